@@ -1,0 +1,11 @@
+# Benchmarks compiled into `jointlab bench` (an object library, so that registrations are kept).
+file(GLOB BENCH_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(jointlab_bench_deps INTERFACE)
+target_link_libraries(jointlab_bench_deps INTERFACE benchmark::benchmark jointlab_engine)
+if(TARGET jointlab_render)
+  target_link_libraries(jointlab_bench_deps INTERFACE jointlab_render)
+else()
+  list(FILTER BENCH_SOURCES EXCLUDE REGEX "render_bench\\.cpp$")
+endif()
+add_library(jointlab_bench OBJECT ${BENCH_SOURCES})
+target_link_libraries(jointlab_bench PRIVATE jointlab_bench_deps)

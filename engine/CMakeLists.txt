@@ -1,0 +1,13 @@
+# engine: plant, references, metrics, networks, their gradients and optimisers.
+# Eigen is public; Ipopt stays private (no Ipopt header under include/).
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+
+add_library(jointlab_engine STATIC
+  src/plant.cpp
+  src/reference.cpp
+  src/metrics.cpp
+  src/version.cpp
+)
+target_include_directories(jointlab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(jointlab_engine PUBLIC jointlab_common Eigen3::Eigen PRIVATE PkgConfig::IPOPT)
+target_compile_definitions(jointlab_engine PRIVATE JOINTLAB_VERSION="${PROJECT_VERSION}")

@@ -1,0 +1,35 @@
+// Error figures of a tracking or identification run, in degrees.
+#pragma once
+
+#include <cstddef>
+#include <vector>
+
+namespace jointlab::engine {
+
+/// Max and RMS of |a - b| over a window of samples, degrees; `samples` is 0 for an empty window.
+struct ErrorStats {
+  double max_deg = 0.0;
+  double rms_deg = 0.0;
+  size_t samples = 0;
+};
+
+/// Index range [begin, end) of the samples k with t_k = k*dt in [from, to), clamped to n.
+struct SampleWindow {
+  size_t begin = 0;
+  size_t end = 0;
+};
+SampleWindow WindowOf(double from, double to, double dt, size_t n);
+
+/// Error statistics of a - b (both radians) over samples [w.begin, w.end).
+ErrorStats ErrorOver(const std::vector<double>& a, const std::vector<double>& b, SampleWindow w);
+
+/// Half the peak-to-peak of `v` over the window, degrees.
+double HalfPeakToPeakDeg(const std::vector<double>& v, SampleWindow w);
+
+/// 100 * (1 - ||y - yhat|| / ||y - mean(y)||) over the window (the "fit percent").
+double FitPercent(const std::vector<double>& y, const std::vector<double>& yhat, SampleWindow w);
+
+/// Radians to degrees.
+constexpr double kRadToDeg = 57.29577951308232;
+
+}  // namespace jointlab::engine

@@ -1,0 +1,171 @@
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "cli.h"
+#include "runner.h"
+#include "spec.h"
+
+namespace jointlab::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr const char* kRunHelp =
+    "usage: jointlab run SPEC.json [--out DIR] [--json]\n"
+    "       jointlab run --preset paper [--out DIR] [--json]\n"
+    "Runs one job spec in this process. SPEC.json may be - for standard input.\n"
+    "  --out DIR   write the result document, trajectories (CSV) and models (JSON) to DIR\n"
+    "  --json      print the result document on standard output\n"
+    "Exit status: 0 success, 1 a threshold missed, 2 bad usage or spec, 3 job failed.\n";
+
+bool ReadAll(const std::string& path, std::string& text) {
+  if (path == "-") {
+    std::ostringstream ss;
+    ss << std::cin.rdbuf();
+    text = ss.str();
+    return true;
+  }
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return false;
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  text = ss.str();
+  return true;
+}
+
+Status WriteCsv(const std::filesystem::path& file, const engine::Trajectory& t) {
+  FILE* f = std::fopen(file.c_str(), "w");
+  if (!f) return Status(StatusCode::kUnavailable, "cannot write " + file.string());
+  for (size_t c = 0; c < t.columns.size(); ++c) std::fprintf(f, "%s%s", c ? "," : "", t.columns[c].c_str());
+  std::fputc('\n', f);
+  for (size_t k = 0; k < t.samples(); ++k) {
+    for (size_t c = 0; c < t.columns.size(); ++c) std::fprintf(f, "%s%.17g", c ? "," : "", t.data[c][k]);
+    std::fputc('\n', f);
+  }
+  const bool ok = std::fclose(f) == 0;
+  if (!ok) return Status(StatusCode::kUnavailable, "cannot write " + file.string());
+  return Status::Ok();
+}
+
+Status WriteText(const std::filesystem::path& file, const std::string& text) {
+  std::ofstream f(file, std::ios::binary);
+  f << text;
+  if (!f) return Status(StatusCode::kUnavailable, "cannot write " + file.string());
+  return Status::Ok();
+}
+
+Status WriteOut(const std::filesystem::path& dir, const json& doc, const JobOutput& out) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) return Status(StatusCode::kUnavailable, "cannot create " + dir.string() + ": " + ec.message());
+  JL_RETURN_IF_ERROR(WriteText(dir / "result.json", doc.dump(2) + "\n"));
+  for (const engine::Trajectory& t : out.trajectories) JL_RETURN_IF_ERROR(WriteCsv(dir / (t.name + ".csv"), t));
+  for (size_t i = 0; i < out.models.size(); ++i) {
+    const ModelOutput& m = out.models[i];
+    json mj = {{"id", m.id}, {"kind", m.kind}, {"structure", m.structure}, {"scaling", m.scaling},
+               {"weights", m.weights}};
+    JL_RETURN_IF_ERROR(WriteText(dir / (m.kind + "_model.json"), mj.dump() + "\n"));
+  }
+  return Status::Ok();
+}
+
+void PrintSummary(const json& doc) {
+  std::printf("%s job%s%s: %s\n", doc["type"].get<std::string>().c_str(),
+              doc["spec"]["name"].get<std::string>().empty() ? "" : " ",
+              doc["spec"]["name"].get<std::string>().c_str(), doc["status"].get<std::string>().c_str());
+  for (auto it = doc["metrics"].begin(); it != doc["metrics"].end(); ++it)
+    std::printf("  %-36s %12.6f\n", it.key().c_str(), it.value().get<double>());
+  for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it) {
+    const json& t = it.value();
+    std::printf("  threshold %-26s %s %g: %s\n", it.key().c_str(), t["kind"] == "max" ? "<=" : ">=",
+                t["limit"].get<double>(), t["passed"].get<bool>() ? "passed" : "MISSED");
+  }
+  std::printf("  total time %.3f s\n", doc["timing"].value("total_s", 0.0));
+}
+
+}  // namespace
+
+int RunCommand(const std::vector<std::string>& args) {
+  std::string spec_path, out_dir, preset;
+  bool as_json = false;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (a == "--help" || a == "-h") {
+      std::fputs(kRunHelp, stdout);
+      return kExitOk;
+    } else if (a == "--json") {
+      as_json = true;
+    } else if (a == "--out" || a == "--preset") {
+      if (i + 1 >= args.size()) {
+        std::fprintf(stderr, "jointlab run: %s needs a value\n%s", a.c_str(), kRunHelp);
+        return kExitUsage;
+      }
+      (a == "--out" ? out_dir : preset) = args[++i];
+    } else if (a.size() > 1 && a[0] == '-' && a != "-") {
+      std::fprintf(stderr, "jointlab run: unknown option %s\n%s", a.c_str(), kRunHelp);
+      return kExitUsage;
+    } else if (spec_path.empty()) {
+      spec_path = a;
+    } else {
+      std::fprintf(stderr, "jointlab run: one spec only (got %s and %s)\n", spec_path.c_str(), a.c_str());
+      return kExitUsage;
+    }
+  }
+  if (spec_path.empty() == preset.empty()) {
+    std::fprintf(stderr, "jointlab run: give a spec file or --preset paper\n%s", kRunHelp);
+    return kExitUsage;
+  }
+  json doc;
+  if (!preset.empty()) {
+    if (preset != "paper") {
+      std::fprintf(stderr, "jointlab run: unknown preset '%s' (known: paper)\n", preset.c_str());
+      return kExitUsage;
+    }
+    doc = json{{"type", "experiment"}, {"name", "paper"}};
+  } else {
+    std::string text;
+    if (!ReadAll(spec_path, text)) {
+      std::fprintf(stderr, "jointlab run: cannot read %s\n", spec_path.c_str());
+      return kExitUsage;
+    }
+    auto parsed = ParseJsonText(text);
+    if (!parsed.ok()) {
+      std::fprintf(stderr, "jointlab run: %s: %s\n", spec_path.c_str(), parsed.status().ToString().c_str());
+      return kExitUsage;
+    }
+    doc = std::move(*parsed);
+  }
+  auto spec = ParseJobSpec(doc);
+  if (!spec.ok()) {
+    std::fprintf(stderr, "jointlab run: %s\n", spec.status().ToString().c_str());
+    return kExitUsage;
+  }
+  RunContext ctx;
+  auto out = RunJob(*spec, ctx);
+  if (!out.ok()) {
+    const bool bad_input = out.status().code() == StatusCode::kInvalidArgument;
+    std::fprintf(stderr, "jointlab run: %s%s\n", bad_input ? "" : "job failed: ", out.status().ToString().c_str());
+    return bad_input ? kExitUsage : kExitJobFailed;
+  }
+  const json result = ResultDocument("local", *spec, *out, "succeeded");
+  if (!out_dir.empty()) {
+    const Status st = WriteOut(out_dir, result, *out);
+    if (!st.ok()) {
+      std::fprintf(stderr, "jointlab run: %s\n", st.ToString().c_str());
+      return kExitUsage;
+    }
+  }
+  if (as_json) {
+    std::fputs((result.dump(2, ' ', false, json::error_handler_t::replace) + "\n").c_str(), stdout);
+  } else {
+    PrintSummary(result);
+  }
+  for (const ThresholdResult& t : EvaluateThresholds(*spec, *out))
+    if (!t.passed) return kExitThresholdMissed;
+  return kExitOk;
+}
+
+}  // namespace jointlab::server

@@ -1,0 +1,72 @@
+// Runs one job spec with the engine, in this process, and gathers what the job produced.
+#pragma once
+
+#include <atomic>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "jointlab/engine/trajectory.h"
+#include "jointlab/status.h"
+#include "spec.h"
+
+namespace jointlab::server {
+
+/// A trained network as the result document and the store keep it.
+struct ModelOutput {
+  std::string id;              ///< assigned by the caller's store; "" until stored
+  std::string kind;            ///< "rknn" or "controller"
+  nlohmann::json structure;    ///< sizes and settings needed to rebuild it
+  nlohmann::json scaling;      ///< signal scales
+  std::vector<double> weights; ///< all parameters, in the network's order
+};
+
+/// Everything one job produced.
+struct JobOutput {
+  std::vector<std::pair<std::string, double>> metrics;  ///< in report order
+  std::vector<engine::Trajectory> trajectories;
+  std::vector<ModelOutput> models;
+  std::vector<std::pair<std::string, double>> timing;  ///< "identify_s", ..., "total_s"
+  nlohmann::json reports = nlohmann::json::object();   ///< training reports by name
+};
+
+/// Progress of a running job.
+struct Progress {
+  std::string phase;      ///< "simulate", "identify", "controller", ...
+  int iteration = 0;
+  double objective = 0.0;
+};
+
+/// What a job may ask of whoever runs it.
+struct RunContext {
+  /// Called at least once per optimiser iteration; may be empty.
+  std::function<void(const Progress&)> on_progress;
+  /// Set to stop the job at the next safe point (cancelled status).
+  const std::atomic<bool>* cancel = nullptr;
+  /// Loads a stored model by id (kNotFound if there is none); may be empty.
+  std::function<Result<ModelOutput>(const std::string& id)> load_model;
+};
+
+/// Runs the job. A bad reference to stored data is kInvalidArgument naming the field.
+Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx);
+
+/// Threshold verdicts for the metrics of an output.
+struct ThresholdResult {
+  Threshold threshold;
+  double value = 0.0;
+  bool found = false;
+  bool passed = false;
+};
+std::vector<ThresholdResult> EvaluateThresholds(const JobSpec& spec, const JobOutput& out);
+
+/// The result document of interface.md ("id", "type", "status", "spec", "metrics", ...).
+nlohmann::json ResultDocument(const std::string& id, const JobSpec& spec, const JobOutput& out,
+                              const std::string& status);
+
+/// Library versions ("jointlab", "ipopt", "eigen").
+nlohmann::json Versions();
+
+}  // namespace jointlab::server

@@ -1,0 +1,285 @@
+#include "spec.h"
+
+#include <algorithm>
+#include <limits>
+
+#include "spec_io.h"
+
+namespace jointlab::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr size_t kMaxSamples = 20'000'000;
+
+const EnumNames<JobType> kJobTypes = {{"simulate", JobType::kSimulate},
+                                      {"identify", JobType::kIdentify},
+                                      {"train_controller", JobType::kTrainController},
+                                      {"experiment", JobType::kExperiment}};
+
+const EnumNames<engine::StiffnessModel> kStiffness = {
+    {"continuous", engine::StiffnessModel::kContinuous},
+    {"printed", engine::StiffnessModel::kPrinted}};
+
+enum class RefKind { kSine, kMultisine, kChirp, kRandom, kSamples, kDataset };
+const EnumNames<RefKind> kRefKinds = {{"sine", RefKind::kSine},       {"multisine", RefKind::kMultisine},
+                                      {"chirp", RefKind::kChirp},     {"random", RefKind::kRandom},
+                                      {"samples", RefKind::kSamples}, {"dataset", RefKind::kDataset}};
+
+// Turns an engine Status into a SpecError under `prefix`.
+void Check(const Status& st, const std::string& prefix) {
+  if (st.ok()) return;
+  const Status s = st.WithFieldPrefix(prefix);
+  throw SpecError{s.field(), s.message()};
+}
+
+template <typename IO>
+void VisitHeldSignal(IO& io, engine::HeldSignal& s) {
+  std::string kind = "samples";
+  io.Str("kind", kind, 20);
+  if (kind != "samples") io.Fail("kind", "must be \"samples\"");
+  io.Num("dt", s.dt, Range::Positive());
+  io.NumArray("values", s.values, kMaxSamples);
+}
+
+template <typename IO>
+void VisitPlant(IO& io, JobSpec& s) {
+  engine::PlantParams& p = s.plant;
+  io.Enum("stiffness", p.stiffness, kStiffness);
+  io.Num("internal_step", s.plant_options.internal_step, Range::Positive());
+  io.Num("control_period", s.plant_options.control_period, Range::Positive());
+  io.Num("J_M", p.J_M);
+  io.Num("J_A", p.J_A);
+  io.Num("u_G", p.u_G);
+  io.Num("phi_B", p.phi_B);
+  io.Num("phi_LM", p.phi_LM);
+  io.Num("tau_E0", p.tau_E0);
+  io.Num("c_LM", p.c_LM);
+  io.Num("c_G", p.c_G);
+  io.Num("tau_C0", p.tau_C0);
+  io.Num("R_G", p.R_G);
+  io.Num("P_1", p.P_1);
+  io.Num("I_1", p.I_1);
+  io.Num("P_2", p.P_2);
+  io.Optional("load_torque", s.load_torque, [](auto& sub, engine::HeldSignal& h) { VisitHeldSignal(sub, h); });
+}
+
+RefKind KindOf(const ReferenceSection& r) {
+  if (!r.dataset_id.empty()) return RefKind::kDataset;
+  switch (r.spec.kind) {
+    case engine::ReferenceKind::kSine: return RefKind::kSine;
+    case engine::ReferenceKind::kMultisine: return RefKind::kMultisine;
+    case engine::ReferenceKind::kChirp: return RefKind::kChirp;
+    case engine::ReferenceKind::kRandom: return RefKind::kRandom;
+    case engine::ReferenceKind::kSamples: return RefKind::kSamples;
+  }
+  return RefKind::kSine;
+}
+
+template <typename IO>
+void VisitReference(IO& io, ReferenceSection& r) {
+  engine::ReferenceSpec& s = r.spec;
+  RefKind kind = KindOf(r);
+  io.Enum("kind", kind, kRefKinds);
+  switch (kind) {
+    case RefKind::kSine: s.kind = engine::ReferenceKind::kSine; break;
+    case RefKind::kMultisine: s.kind = engine::ReferenceKind::kMultisine; break;
+    case RefKind::kChirp: s.kind = engine::ReferenceKind::kChirp; break;
+    case RefKind::kRandom: s.kind = engine::ReferenceKind::kRandom; break;
+    case RefKind::kSamples:
+    case RefKind::kDataset: s.kind = engine::ReferenceKind::kSamples; break;
+  }
+  if (kind == RefKind::kDataset) {
+    io.Str("id", r.dataset_id, 100);
+    if (IO::kReading && r.dataset_id.empty()) io.Fail("id", "must name a dataset");
+    return;
+  }
+  if (kind != RefKind::kSamples) io.Num("duration", s.duration, {0.0, 3600.0, true});
+  io.Num("offset_deg", s.offset_deg);
+  switch (kind) {
+    case RefKind::kSine:
+      io.Num("amplitude_deg", s.amplitude_deg);
+      io.Num("frequency_hz", s.frequency_hz, Range::NonNegative());
+      io.Num("phase_deg", s.phase_deg);
+      break;
+    case RefKind::kMultisine:
+      if (IO::kReading && !io.Has("components")) io.Fail("components", "is required for a multisine");
+      io.ObjectArray("components", s.components, 1000, [](auto& sub, engine::SineComponent& c) {
+        sub.Num("amplitude_deg", c.amplitude_deg);
+        sub.Num("frequency_hz", c.frequency_hz, Range::NonNegative());
+        sub.Num("phase_deg", c.phase_deg);
+      });
+      break;
+    case RefKind::kChirp:
+      io.Num("amplitude_deg", s.amplitude_deg);
+      io.Num("f0_hz", s.f0_hz, Range::NonNegative());
+      io.Num("f1_hz", s.f1_hz, Range::NonNegative());
+      break;
+    case RefKind::kRandom:
+      io.Num("amplitude_deg", s.amplitude_deg, Range::NonNegative());
+      io.Num("bandwidth_hz", s.bandwidth_hz, Range::Positive());
+      io.Int("tones", s.tones, 1, 256);
+      io.U64("seed", s.seed);
+      io.Num("fade_in", s.fade_in, Range::NonNegative());
+      break;
+    case RefKind::kSamples:
+      io.Num("dt", s.dt, Range::Positive());
+      if (IO::kReading && !io.Has("values")) io.Fail("values", "is required for samples");
+      io.NumArray("values", s.values, kMaxSamples);
+      break;
+    case RefKind::kDataset: break;
+  }
+}
+
+template <typename IO>
+void VisitJob(IO& io, JobSpec& s) {
+  io.Enum("type", s.type, kJobTypes);
+  io.Str("name", s.name, 200);
+  io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
+  io.Object("reference", s.reference, [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
+  if (s.type == JobType::kSimulate) {
+    io.Str("controller", s.controller_model, 100);
+    io.Num("apply_from", s.apply_from, Range::NonNegative());
+  }
+}
+
+void ReadThresholds(SpecIn& top, const json& doc, JobSpec& s) {
+  const auto it = doc.find("thresholds");
+  top.Skip("thresholds");
+  if (it == doc.end()) return;
+  if (!it->is_object()) throw SpecError{"thresholds", "must be an object of metric: limit"};
+  const std::vector<std::string> names = MetricNames(s.type);
+  for (auto e = it->begin(); e != it->end(); ++e) {
+    const std::string path = "thresholds." + e.key();
+    if (std::find(names.begin(), names.end(), e.key()) == names.end()) {
+      std::string known;
+      for (const auto& n : names) known += (known.empty() ? "" : ", ") + n;
+      throw SpecError{path, std::string("is not a metric of a ") + JobTypeName(s.type) +
+                                " job (known: " + known + ")"};
+    }
+    if (!e->is_number() || !std::isfinite(e->get<double>()))
+      throw SpecError{path, "must be a finite number (the limit)"};
+    s.thresholds.push_back({e.key(), e->get<double>(), !HigherIsBetter(e.key())});
+  }
+}
+
+void ValidateSemantics(const JobSpec& s) {
+  Check(s.plant.Validate(), "plant");
+  Check(s.plant_options.Validate(), "plant");
+  if (s.load_torque) Check(s.load_torque->Validate(), "plant.load_torque");
+  if (s.reference.dataset_id.empty()) Check(s.reference.spec.Validate(), "reference");
+  const double period = s.plant_options.control_period;
+  if (s.reference.dataset_id.empty()) {
+    const double duration = s.reference.spec.kind == engine::ReferenceKind::kSamples
+                                ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
+                                : s.reference.spec.duration;
+    if (duration / period > 5e7)
+      throw SpecError{"reference.duration", "gives more than 5e7 control periods"};
+    if (duration < period) throw SpecError{"reference.duration", "is shorter than one control period"};
+    if (s.type == JobType::kSimulate && s.apply_from >= duration)
+      throw SpecError{"apply_from", "must be before the end of the reference"};
+  }
+}
+
+}  // namespace
+
+const char* JobTypeName(JobType t) {
+  for (const auto& [n, e] : kJobTypes)
+    if (e == t) return n;
+  return "?";
+}
+
+bool HigherIsBetter(const std::string& m) {
+  return m.find("accuracy") != std::string::npos || m.find("fit_percent") != std::string::npos ||
+         m.find("improvement") != std::string::npos;
+}
+
+std::vector<std::string> MetricNames(JobType type) {
+  switch (type) {
+    case JobType::kSimulate: return {"tracking_max_error_deg", "tracking_rmse_deg"};
+    case JobType::kIdentify:
+    case JobType::kTrainController:
+    case JobType::kExperiment: return {};
+  }
+  return {};
+}
+
+Result<json> ParseJsonText(const std::string& text, int max_depth) {
+  int depth = 0;
+  bool too_deep = false;
+  json::parser_callback_t cb = [&](int d, json::parse_event_t ev, json&) {
+    if (ev == json::parse_event_t::object_start || ev == json::parse_event_t::array_start) {
+      depth = d + 1;
+      if (depth > max_depth) too_deep = true;
+    }
+    return !too_deep;
+  };
+  json doc;
+  try {
+    doc = json::parse(text, cb, /*allow_exceptions=*/false);
+  } catch (const json::exception&) {
+    doc = json(json::value_t::discarded);  // e.g. number overflow: located below
+  }
+  if (too_deep)
+    return Status::Invalid("", "JSON nests deeper than " + std::to_string(max_depth) + " levels");
+  if (doc.is_discarded()) {
+    // Find the failing position with an exception-based parse for its byte offset.
+    size_t pos = 0;
+    std::string what = "invalid JSON";
+    try {
+      json probe = json::parse(text);
+      (void)probe;
+    } catch (const json::parse_error& e) {
+      pos = e.byte;
+      what = e.what();
+      const auto colon = what.find("syntax error");
+      if (colon != std::string::npos) what = what.substr(colon);
+    } catch (const json::exception& e) {
+      what = e.what();
+      const auto close = what.find("] ");
+      if (close != std::string::npos) what = what.substr(close + 2);
+      return Status::Invalid("", "malformed JSON: " + what);
+    }
+    size_t line = 1, col = 1;
+    for (size_t i = 0; i + 1 < pos && i < text.size(); ++i) {
+      if (text[i] == '\n') {
+        ++line;
+        col = 1;
+      } else {
+        ++col;
+      }
+    }
+    return Status::Invalid("", "malformed JSON at line " + std::to_string(line) + ", column " +
+                                   std::to_string(col) + ": " + what);
+  }
+  return doc;
+}
+
+Result<JobSpec> ParseJobSpec(const json& doc) {
+  if (!doc.is_object()) return Status::Invalid("", "a job spec must be a JSON object");
+  JobSpec s;
+  s.type = JobType::kExperiment;
+  try {
+    SpecIn in(&doc, "");
+    VisitJob(in, s);
+    ReadThresholds(in, doc, s);
+    in.Finish();
+    ValidateSemantics(s);
+  } catch (const SpecError& e) {
+    return Status::Invalid(e.field, e.message);
+  }
+  return s;
+}
+
+json JobSpecToJson(const JobSpec& spec) {
+  JobSpec s = spec;
+  json out = json::object();
+  SpecOut o(out);
+  VisitJob(o, s);
+  json th = json::object();
+  for (const Threshold& t : s.thresholds) th[t.metric] = t.limit;
+  out["thresholds"] = th;
+  return out;
+}
+
+}  // namespace jointlab::server

@@ -1,0 +1,168 @@
+// The store behind which jobs and their results live: an abstract interface so that callers
+// (server, supervisor, workers) do not depend on the database behind it. OpenSqliteStore
+// (sqlite_store.h) gives the SQLite implementation.
+//
+// Threads and processes: one Store object is one database connection. It must not be shared
+// between threads, nor used after fork(): every process and every thread opens its own. Many
+// stores (in many processes) may use one database at once; writes are serialised by the
+// database, and every multi-row change is a single transaction.
+//
+// Errors: every fallible call returns Status or Result<T>, no exception leaves the store.
+//   kInvalidArgument     bad input (the field names the culprit)
+//   kNotFound            an id that does not exist; the message names it
+//   kFailedPrecondition  the job is not in a state that allows the call (stale attempt,
+//                        finished job, ...); nothing was written
+//   kUnavailable         the database is busy beyond the timeout, the disk is full or
+//                        unreadable: may pass on retry
+//   kInternal            a corrupt row, a bug
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "jointlab/status.h"
+#include "jointlab/storage/records.h"
+
+namespace jointlab::storage {
+
+/// What the submitter gives to create a job.
+struct NewJob {
+  std::string type;  ///< non-empty
+  std::string name;
+  std::string spec_json;
+  int max_attempts = 3;   ///< 1..100
+  std::string parent_id;  ///< an existing job, or empty
+};
+
+/// Filters for ListJobs; empty strings match everything.
+struct JobFilter {
+  std::string status;         ///< one of the five statuses, or empty
+  std::string type;           ///< exact type, or empty
+  std::string name_contains;  ///< case-sensitive substring of the name, or empty
+  std::string parent_id;      ///< children of this job only, or empty
+  int limit = 50;             ///< page size, 1..1000
+  std::string cursor;         ///< JobPage::next_cursor of the previous page; empty = first page
+};
+
+/// One page of ListJobs, newest first.
+struct JobPage {
+  std::vector<JobRecord> jobs;
+  std::string next_cursor;  ///< opaque; empty when this is the last page
+};
+
+/// Everything a worker hands in when a job ends; written in one transaction by CompleteJob.
+struct JobOutcome {
+  std::string status;  ///< succeeded, failed or cancelled
+  std::string result_json;
+  std::string error;
+  std::map<std::string, double> metrics;  ///< NaN and infinities are kept
+  std::vector<Trajectory> trajectories;
+  std::vector<Model> models;
+  std::vector<Artifact> artifacts;
+};
+
+/// A new sortable unique id: 10 characters of milliseconds since the epoch, then 16 random
+/// ones (80 bits), all in lowercase Crockford base32 (0-9, a-z without i, l, o, u); URL-safe.
+/// Ids made in later milliseconds sort after earlier ones.
+std::string GenerateId(double unix_seconds);
+
+/// The job and result store. See the top of this file for threads, fork and errors.
+class Store {
+ public:
+  virtual ~Store() = default;
+
+  // --- Jobs -------------------------------------------------------------------------------
+
+  /// Creates a queued job with a new id and created_at = now; returns the stored record.
+  virtual Result<JobRecord> CreateJob(const NewJob& job) = 0;
+  /// Creates several jobs in one transaction: all of them or none. Records in input order.
+  virtual Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) = 0;
+  /// The job with this id; kNotFound if there is none.
+  virtual Result<JobRecord> GetJob(const std::string& job_id) = 0;
+  /// One page of the jobs matching the filter, newest first (created_at, then id, descending).
+  /// Keyset pagination: following next_cursor visits every matching job exactly once, even
+  /// while new jobs are created. A malformed cursor is kInvalidArgument.
+  virtual Result<JobPage> ListJobs(const JobFilter& filter) = 0;
+
+  /// Claims the oldest queued job for `worker_id`: it becomes running, attempt+1, leased to the
+  /// worker until now + lease_seconds, started_at = now. Empty when nothing is queued.
+  virtual Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id,
+                                                        double lease_seconds, double now) = 0;
+  /// Moves the lease deadline of a running attempt. kFailedPrecondition when the job is no
+  /// longer running as this attempt of this worker (requeued, finished, taken by another).
+  virtual Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                            double new_deadline) = 0;
+  /// Stores a progress report of a running attempt; returns whether a cancel was requested.
+  /// kFailedPrecondition when the job is no longer running as this attempt.
+  virtual Result<bool> UpdateProgress(const std::string& job_id, int attempt,
+                                      const std::string& progress_json) = 0;
+  /// Ends a running attempt: status, result, error, metrics, trajectories, models and artifacts
+  /// in ONE transaction. If the job is not running as `attempt`, nothing is written and the
+  /// answer is kFailedPrecondition (a stale worker does no harm); completing the same attempt
+  /// again with the same status is a no-op returning Ok (the first completion stands).
+  virtual Status CompleteJob(const std::string& job_id, int attempt,
+                             const JobOutcome& outcome) = 0;
+  /// Cancels a job: queued -> cancelled at once; running -> cancel_requested is set, the
+  /// worker learns it from UpdateProgress and ends the job; finished -> kFailedPrecondition.
+  /// Returns the record after the change.
+  virtual Result<JobRecord> RequestCancel(const std::string& job_id) = 0;
+
+  /// Recovers running jobs whose lease deadline is before `now` (their worker is presumed
+  /// gone). Each goes back to queued if attempt < max_attempts, else becomes failed with a
+  /// reason like "worker died 3 times (last: lease of worker w1 expired)"; a job whose cancel
+  /// was requested becomes cancelled. Returns the changed records.
+  virtual Result<std::vector<JobRecord>> RequeueExpired(double now) = 0;
+  /// The same for every running job leased to `worker_id`, with `reason` for the error text
+  /// ("killed by signal 9"). Used by the supervisor when it reaps a worker.
+  virtual Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
+                                                           const std::string& reason) = 0;
+  /// The same for every running job (at supervisor start, no worker of before survives).
+  virtual Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) = 0;
+
+  /// Number of jobs in each status; all five statuses are present, zero included.
+  virtual Result<std::map<std::string, int64_t>> CountJobsByStatus() = 0;
+  /// Number of queued jobs.
+  virtual Result<int64_t> QueueDepth() = 0;
+
+  // --- Results of a job (kNotFound names the job, or the job and the name) ----------------
+
+  /// One trajectory with its data.
+  virtual Result<Trajectory> GetTrajectory(const std::string& job_id,
+                                           const std::string& name) = 0;
+  /// The job's trajectories without data (name, dt, columns, rows), by name.
+  virtual Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) = 0;
+  /// One model with its weights.
+  virtual Result<Model> GetModel(const std::string& model_id) = 0;
+  /// The job's models, weights included (they are small), oldest first.
+  virtual Result<std::vector<Model>> ListModels(const std::string& job_id) = 0;
+  /// The job's metrics by name (empty for a job without any).
+  virtual Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) = 0;
+  /// One artifact with its bytes.
+  virtual Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) = 0;
+  /// The job's artifacts without bytes, by name.
+  virtual Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) = 0;
+  /// Adds or replaces an artifact of an existing job (a re-rendered plot), in any status.
+  virtual Status PutArtifact(const Artifact& artifact) = 0;
+
+  // --- Datasets ---------------------------------------------------------------------------
+
+  /// Stores an uploaded log under a new id; returns it with id (and created_at) filled.
+  virtual Result<Dataset> CreateDataset(Dataset dataset) = 0;
+  /// One dataset with its data.
+  virtual Result<Dataset> GetDataset(const std::string& dataset_id) = 0;
+  /// All datasets without data, newest first.
+  virtual Result<std::vector<Dataset>> ListDatasets() = 0;
+
+  // --- Maintenance ------------------------------------------------------------------------
+
+  /// The schema version of the database (the last migration applied).
+  virtual Result<int> SchemaVersion() = 0;
+  /// The database's own consistency check: "ok", or its findings one per line.
+  virtual Result<std::string> IntegrityCheck() = 0;
+};
+
+}  // namespace jointlab::storage

@@ -1,0 +1,203 @@
+#include "migrations.h"
+
+#include <string>
+
+#include "jointlab/storage/sqlite_store.h"
+
+namespace jointlab::storage::internal {
+
+namespace {
+
+// 'JLAB' in the database header, so that another application's file is not migrated.
+constexpr int64_t kApplicationId = 0x4a4c4142;
+
+constexpr const char* kSchemaV1 = R"sql(
+CREATE TABLE jobs (
+  id                TEXT PRIMARY KEY NOT NULL,
+  type              TEXT NOT NULL,
+  name              TEXT NOT NULL DEFAULT '',
+  status            TEXT NOT NULL
+                    CHECK (status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+  spec_json         TEXT NOT NULL DEFAULT '',
+  result_json       TEXT NOT NULL DEFAULT '',
+  error             TEXT NOT NULL DEFAULT '',
+  attempt           INTEGER NOT NULL DEFAULT 0 CHECK (attempt >= 0),
+  max_attempts      INTEGER NOT NULL CHECK (max_attempts >= 1),
+  completed_attempt INTEGER NOT NULL DEFAULT 0,
+  lease_owner       TEXT NOT NULL DEFAULT '',
+  lease_deadline    REAL NOT NULL DEFAULT 0,
+  progress_json     TEXT NOT NULL DEFAULT '',
+  parent_id         TEXT REFERENCES jobs (id),
+  cancel_requested  INTEGER NOT NULL DEFAULT 0 CHECK (cancel_requested IN (0, 1)),
+  created_at        REAL NOT NULL,
+  started_at        REAL NOT NULL DEFAULT 0,
+  finished_at       REAL NOT NULL DEFAULT 0
+);
+-- ListJobs without filters (scanned backwards), with a status (also ClaimNextJob: the oldest
+-- queued job, and the requeue scans of running jobs), with a type, with a parent.
+CREATE INDEX jobs_by_created ON jobs (created_at, id);
+CREATE INDEX jobs_by_status ON jobs (status, created_at, id);
+CREATE INDEX jobs_by_type ON jobs (type, created_at, id);
+CREATE INDEX jobs_by_parent ON jobs (parent_id, created_at, id) WHERE parent_id IS NOT NULL;
+
+-- Array columns hold little-endian float64 values; the shape is beside them and is checked
+-- against the length on every read. The BLOB is the last column so listings skip it.
+CREATE TABLE trajectories (
+  job_id    TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name      TEXT NOT NULL,
+  dt        REAL NOT NULL,
+  n_columns INTEGER NOT NULL,
+  n_rows    INTEGER NOT NULL,
+  columns   TEXT NOT NULL,
+  data      BLOB NOT NULL,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE models (
+  id             TEXT PRIMARY KEY NOT NULL,
+  job_id         TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  kind           TEXT NOT NULL,
+  structure_json TEXT NOT NULL DEFAULT '',
+  scaling_json   TEXT NOT NULL DEFAULT '',
+  created_at     REAL NOT NULL,
+  n_weights      INTEGER NOT NULL,
+  weights        BLOB NOT NULL
+);
+CREATE INDEX models_by_job ON models (job_id, created_at, id);
+
+-- value NULL stands for NaN (SQLite stores a NaN REAL as NULL).
+CREATE TABLE metrics (
+  job_id TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name   TEXT NOT NULL,
+  value  REAL,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE artifacts (
+  job_id       TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name         TEXT NOT NULL,
+  content_type TEXT NOT NULL,
+  updated_at   REAL NOT NULL,
+  size_bytes   INTEGER NOT NULL,
+  bytes        BLOB NOT NULL,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE datasets (
+  id         TEXT PRIMARY KEY NOT NULL,
+  name       TEXT NOT NULL DEFAULT '',
+  dt         REAL NOT NULL,
+  created_at REAL NOT NULL,
+  n_columns  INTEGER NOT NULL,
+  n_rows     INTEGER NOT NULL,
+  columns    TEXT NOT NULL,
+  data       BLOB NOT NULL
+);
+CREATE INDEX datasets_by_created ON datasets (created_at, id);
+)sql";
+
+}  // namespace
+
+const std::vector<Migration>& Migrations() {
+  static const std::vector<Migration> kAll = {
+      {1, "jobs, trajectories, models, metrics, artifacts, datasets", kSchemaV1},
+  };
+  return kAll;
+}
+
+namespace {
+
+Result<bool> HasMigrationsTable(Db& db) {
+  Result<Query> q = db.Prepare(
+      "SELECT count(*) FROM sqlite_schema WHERE type = 'table' AND name = 'schema_migrations'");
+  if (!q.ok()) return q.status();
+  Result<bool> row = q->Step();
+  if (!row.ok()) return row.status();
+  return *row && q->Int(0) > 0;
+}
+
+Status CheckApplicationId(Db& db) {
+  Result<Query> q = db.Prepare("PRAGMA application_id");
+  if (!q.ok()) return q.status();
+  Result<bool> row = q->Step();
+  if (!row.ok()) return row.status();
+  const int64_t id = *row ? q->Int(0) : 0;
+  if (id != 0 && id != kApplicationId) {
+    return Status(StatusCode::kFailedPrecondition,
+                  "the database belongs to another application (application_id " +
+                      std::to_string(id) + "), not jointlab");
+  }
+  return Status::Ok();
+}
+
+Status CheckNotNewer(int current, int latest) {
+  if (current > latest) {
+    return Status(StatusCode::kFailedPrecondition,
+                  "the database has schema version " + std::to_string(current) +
+                      ", newer than the " + std::to_string(latest) +
+                      " this build supports; use a newer jointlab (or another database file)");
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Result<int> CurrentSchemaVersion(Db& db) {
+  Result<bool> has = HasMigrationsTable(db);
+  if (!has.ok()) return has.status();
+  if (!*has) return 0;
+  Result<Query> q = db.Prepare("SELECT coalesce(max(version), 0) FROM schema_migrations");
+  if (!q.ok()) return q.status();
+  Result<bool> row = q->Step();
+  if (!row.ok()) return row.status();
+  return static_cast<int>(*row ? q->Int(0) : 0);
+}
+
+Status Migrate(Db& db, const std::vector<Migration>& migrations,
+               const std::function<double()>& now) {
+  const int latest = migrations.empty() ? 0 : migrations.back().version;
+  JL_RETURN_IF_ERROR(CheckApplicationId(db));
+  {
+    // Fast path without the write lock: already up to date (or newer, which is refused).
+    Result<int> current = CurrentSchemaVersion(db);
+    if (!current.ok()) return current.status();
+    JL_RETURN_IF_ERROR(CheckNotNewer(*current, latest));
+    if (*current == latest) return Status::Ok();
+  }
+  for (const Migration& m : migrations) {
+    Result<Txn> txn = Txn::Begin(db);
+    if (!txn.ok()) return txn.status();
+    // Another process may have migrated since: decide again under the write lock.
+    JL_RETURN_IF_ERROR(db.Exec(
+        "CREATE TABLE IF NOT EXISTS schema_migrations (\n"
+        "  version    INTEGER PRIMARY KEY NOT NULL,\n"
+        "  name       TEXT NOT NULL DEFAULT '',\n"
+        "  applied_at REAL NOT NULL\n"
+        ")"));
+    JL_RETURN_IF_ERROR(CheckApplicationId(db));
+    Result<int> current = CurrentSchemaVersion(db);
+    if (!current.ok()) return current.status();
+    JL_RETURN_IF_ERROR(CheckNotNewer(*current, latest));
+    if (m.version <= *current) continue;  // the Txn rolls back the no-op
+    if (m.version != *current + 1) {
+      return Status(StatusCode::kInternal, "schema migration " + std::to_string(m.version) +
+                                               " follows version " + std::to_string(*current));
+    }
+    Status st = db.Exec(m.sql);
+    if (!st.ok()) {
+      return Status(st.code(),
+                    "schema migration " + std::to_string(m.version) + " failed: " + st.message());
+    }
+    JL_RETURN_IF_ERROR(db.Exec("PRAGMA application_id = " + std::to_string(kApplicationId)));
+    {
+      Result<Query> q = db.Prepare(
+          "INSERT INTO schema_migrations (version, name, applied_at) VALUES (?1, ?2, ?3)");
+      if (!q.ok()) return q.status();
+      JL_RETURN_IF_ERROR(q->Bind(1, m.version).Bind(2, std::string(m.name)).Bind(3, now()).Run());
+    }
+    JL_RETURN_IF_ERROR(txn->Commit());
+  }
+  return Status::Ok();
+}
+
+}  // namespace jointlab::storage::internal

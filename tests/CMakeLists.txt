@@ -1,0 +1,31 @@
+include(GoogleTest)
+
+# One test binary per room; one test file per module.
+function(jointlab_room_tests name dir)
+  file(GLOB srcs ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cpp)
+  if(srcs)
+    add_executable(${name} ${srcs})
+    target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS unit)
+  endif()
+endfunction()
+
+jointlab_room_tests(engine_tests engine jointlab_engine)
+if(TARGET jointlab_storage)
+  jointlab_room_tests(storage_tests storage jointlab_storage)
+endif()
+if(TARGET jointlab_render)
+  jointlab_room_tests(render_tests render jointlab_render)
+endif()
+jointlab_room_tests(server_tests server jointlab_server)
+
+# Command-line and integration tests drive the real binary.
+file(GLOB CLI_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*_test.cpp)
+if(CLI_TESTS)
+  add_executable(cli_tests ${CLI_TESTS})
+  target_link_libraries(cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+  target_compile_definitions(cli_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
+                                               JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(cli_tests jointlab)
+  gtest_discover_tests(cli_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration)
+endif()

@@ -1,0 +1,103 @@
+// `jointlab run` and `jointlab bench` as a user calls them: exit codes, outputs, files.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct Output {
+  int code = -1;
+  std::string out;
+};
+
+// Runs `jointlab ARGS` through the shell, stdin from `input`, stderr into out when asked.
+Output Jointlab(const std::string& args, const std::string& input = "", bool with_stderr = false) {
+  const fs::path in = fs::temp_directory_path() / ("jl_in_" + std::to_string(::getpid()));
+  { std::ofstream(in) << input; }
+  const std::string cmd = std::string(JOINTLAB_BINARY) + " " + args + " < " + in.string() +
+                          (with_stderr ? " 2>&1" : " 2>/dev/null");
+  Output o;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  std::array<char, 4096> buf;
+  size_t n;
+  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0) o.out.append(buf.data(), n);
+  const int st = ::pclose(p);
+  o.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  fs::remove(in);
+  return o;
+}
+
+const std::string kExample = std::string(JOINTLAB_SOURCE_DIR) + "/examples/paper-baseline.json";
+
+TEST(RunCommandTest, PaperBaselineJson) {
+  const Output o = Jointlab("run " + kExample + " --json");
+  ASSERT_EQ(o.code, 0) << o.out;
+  const json doc = json::parse(o.out);
+  EXPECT_EQ(doc["type"], "simulate");
+  EXPECT_EQ(doc["status"], "succeeded");
+  EXPECT_NEAR(doc["metrics"]["tracking_max_error_deg"].get<double>(), 0.1189, 5e-4);
+  EXPECT_NEAR(doc["metrics"]["tracking_rmse_deg"].get<double>(), 0.0602, 5e-4);
+  EXPECT_EQ(doc["spec"]["plant"]["J_A"], 1092.0);
+  EXPECT_EQ(doc["trajectories"][0]["samples"], 2500);
+  EXPECT_EQ(doc["versions"]["ipopt"], "3.11.9");
+}
+
+TEST(RunCommandTest, StdinAndCsvOut) {
+  const fs::path dir = fs::temp_directory_path() / ("jl_out_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const Output o = Jointlab("run - --out " + dir.string(),
+                            R"({"type":"simulate","reference":{"kind":"sine","duration":0.1}})");
+  ASSERT_EQ(o.code, 0) << o.out;
+  std::ifstream csv(dir / "run.csv");
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header.rfind("t,r,u,y", 0), 0u) << header;
+  int rows = 0;
+  for (std::string line; std::getline(csv, line);) ++rows;
+  EXPECT_EQ(rows, 100);
+  EXPECT_TRUE(fs::exists(dir / "result.json"));
+  fs::remove_all(dir);
+}
+
+TEST(RunCommandTest, BadSpecExitsTwoNamingTheField) {
+  const Output o = Jointlab("run -", R"({"type":"simulate","plant":{"J_A":-3}})", true);
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("plant.J_A: must be > 0"), std::string::npos) << o.out;
+  EXPECT_EQ(Jointlab("run -", "{not json").code, 2);
+  EXPECT_EQ(Jointlab("run /nonexistent/spec.json").code, 2);
+  EXPECT_EQ(Jointlab("run --frobnicate " + kExample).code, 2);
+  EXPECT_EQ(Jointlab("frobnicate").code, 2);
+}
+
+TEST(RunCommandTest, ThresholdsDecideTheExitCode) {
+  const Output pass = Jointlab(
+      "run - --json", R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.2}})");
+  EXPECT_EQ(pass.code, 0);
+  EXPECT_TRUE(json::parse(pass.out)["thresholds"]["tracking_max_error_deg"]["passed"].get<bool>());
+  const Output miss = Jointlab(
+      "run - --json", R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.05}})");
+  EXPECT_EQ(miss.code, 1);
+  EXPECT_FALSE(json::parse(miss.out)["thresholds"]["tracking_max_error_deg"]["passed"].get<bool>());
+}
+
+TEST(BenchCommandTest, JsonHasMedians) {
+  const Output o = Jointlab("bench --json --filter plant_paper_run --repetitions 1");
+  ASSERT_EQ(o.code, 0) << o.out;
+  const json doc = json::parse(o.out);
+  ASSERT_EQ(doc["benchmarks"].size(), 1u);
+  EXPECT_EQ(doc["benchmarks"][0]["name"], "plant_paper_run");
+  EXPECT_GT(doc["benchmarks"][0]["median_s"].get<double>(), 0.0);
+  EXPECT_EQ(Jointlab("bench --bogus").code, 2);
+}
+
+}  // namespace

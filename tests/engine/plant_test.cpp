@@ -1,0 +1,174 @@
+// Plant: check values of paper-scenario.md section 1, RK4 order, branch boundaries, validation.
+#include "jointlab/engine/plant.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/reference.h"
+#include "jointlab/engine/rk4.h"
+
+namespace jointlab::engine {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+std::vector<double> PaperSine(size_t n) {
+  std::vector<double> r(n);
+  for (size_t k = 0; k < n; ++k) r[k] = 0.52 * kPi / 180.0 * std::sin(2.0 * kPi * 1.0 * static_cast<double>(k) * 1e-3);
+  return r;
+}
+
+TEST(PlantTest, PaperCheckValues) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  const std::vector<double> r = PaperSine(2500);
+  const PlantRun run = plant->Simulate(r);
+  ASSERT_EQ(run.size(), 2500u);
+  const ErrorStats whole = ErrorOver(r, run.phi_A, WindowOf(0.0, 2.5, 1e-3, 2500));
+  const ErrorStats late = ErrorOver(r, run.phi_A, WindowOf(1.5, 2.5, 1e-3, 2500));
+  EXPECT_EQ(whole.samples, 2500u);
+  EXPECT_EQ(late.samples, 1000u);
+  EXPECT_NEAR(whole.max_deg, 0.1189, 5e-4);
+  EXPECT_NEAR(whole.rms_deg, 0.0602, 5e-4);
+  EXPECT_NEAR(late.max_deg, 0.0813, 5e-4);
+  EXPECT_NEAR(late.rms_deg, 0.0601, 5e-4);
+}
+
+TEST(PlantTest, ConvergedInTheInternalStep) {
+  PlantOptions fine;
+  fine.internal_step = 2e-6;
+  auto a = Plant::Create(PlantParams{}, PlantOptions{});
+  auto b = Plant::Create(PlantParams{}, fine);
+  ASSERT_TRUE(a.ok() && b.ok());
+  const std::vector<double> r = PaperSine(2500);
+  const PlantRun ra = a->Simulate(r), rb = b->Simulate(r);
+  const ErrorStats d = ErrorOver(ra.phi_A, rb.phi_A, WindowOf(0, 2.5, 1e-3, 2500));
+  EXPECT_LT(d.max_deg, 2e-4);
+}
+
+// dx/dt = A x for the undamped oscillator: x(t) = [cos t, -sin t] from [1, 0].
+struct Vec2 {
+  double a, b;
+};
+Vec2 operator+(Vec2 x, Vec2 y) { return {x.a + y.a, x.b + y.b}; }
+Vec2 operator*(double s, Vec2 x) { return {s * x.a, s * x.b}; }
+
+double Rk4Error(double h) {
+  const auto f = [](Vec2 x) { return Vec2{x.b, -x.a}; };
+  Vec2 x{1.0, 0.0};
+  const int n = static_cast<int>(std::lround(2.0 / h));
+  for (int i = 0; i < n; ++i) x = Rk4Step(f, x, h);
+  return std::hypot(x.a - std::cos(2.0), x.b + std::sin(2.0));
+}
+
+TEST(Rk4Test, FourthOrder) {
+  const double e1 = Rk4Error(0.1), e2 = Rk4Error(0.05), e3 = Rk4Error(0.025);
+  EXPECT_NEAR(e1 / e2, 16.0, 1.0);
+  EXPECT_NEAR(e2 / e3, 16.0, 0.5);
+}
+
+TEST(PlantTest, ContinuousStiffnessBranches) {
+  PlantParams p;
+  const double eps = 1e-12;
+  EXPECT_EQ(StiffnessTorque(p, 0.0), 0.0);
+  EXPECT_EQ(StiffnessTorque(p, p.phi_B), 0.0);
+  EXPECT_EQ(StiffnessTorque(p, -p.phi_B), 0.0);
+  EXPECT_NEAR(StiffnessTorque(p, p.phi_B + eps), p.c_LM * eps, 1e-9);
+  // Lost motion to full contact: continuous in the default reading.
+  const double at = p.c_LM * (p.phi_LM - p.phi_B);
+  EXPECT_NEAR(StiffnessTorque(p, p.phi_LM), at, 1e-9);
+  EXPECT_NEAR(StiffnessTorque(p, p.phi_LM + eps), p.tau_E0 + p.c_G * eps, 1e-6);
+  EXPECT_NEAR(StiffnessTorque(p, -(p.phi_LM + 1e-4)), -(p.tau_E0 + p.c_G * 1e-4), 1e-9);
+  EXPECT_NEAR(StiffnessTorque(p, -(p.phi_B + 1e-5)), -p.c_LM * 1e-5, 1e-9);
+}
+
+TEST(PlantTest, PrintedStiffnessBranches) {
+  PlantParams p;
+  p.stiffness = StiffnessModel::kPrinted;
+  EXPECT_EQ(StiffnessTorque(p, p.phi_B), 0.0);
+  const double d = 0.2e-3;
+  EXPECT_DOUBLE_EQ(StiffnessTorque(p, d), p.c_LM * d - p.c_LM * p.phi_B / 2.0);
+  EXPECT_DOUBLE_EQ(StiffnessTorque(p, -d), -p.c_LM * d + p.c_LM * p.phi_B / 2.0);
+  EXPECT_DOUBLE_EQ(StiffnessTorque(p, p.phi_LM), p.c_LM * p.phi_LM - p.c_LM * p.phi_B / 2.0);
+  const double d2 = 0.5e-3;
+  EXPECT_DOUBLE_EQ(StiffnessTorque(p, d2), p.c_G * d2 + p.tau_E0);
+  EXPECT_DOUBLE_EQ(StiffnessTorque(p, -d2), -p.c_G * d2 - p.tau_E0);
+  // The printed reading jumps at phi_LM (by about 2.5 kNm with Table 1).
+  const double jump = StiffnessTorque(p, p.phi_LM + 1e-15) - StiffnessTorque(p, p.phi_LM);
+  EXPECT_NEAR(jump, p.c_G * p.phi_LM + p.tau_E0 - p.c_LM * (p.phi_LM - p.phi_B / 2), 1e-6);
+  EXPECT_GT(jump, 2.0e3);
+}
+
+TEST(PlantTest, FrictionBranches) {
+  PlantParams p;
+  EXPECT_EQ(FrictionTorque(p, 0.0), 0.0);
+  EXPECT_DOUBLE_EQ(FrictionTorque(p, 1e-9), p.R_G * 1e-9 + p.tau_C0);
+  EXPECT_DOUBLE_EQ(FrictionTorque(p, -1e-9), -p.R_G * 1e-9 - p.tau_C0);
+  EXPECT_DOUBLE_EQ(FrictionTorque(p, 0.01), p.R_G * 0.01 + p.tau_C0);
+}
+
+TEST(PlantTest, AtRestStaysAtRest) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  const PlantRun run = plant->Simulate(std::vector<double>(100, 0.0));
+  for (double y : run.phi_A) EXPECT_EQ(y, 0.0);
+}
+
+TEST(PlantTest, SymmetricUnderSignFlip) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  std::vector<double> r = PaperSine(800), m(800);
+  for (size_t k = 0; k < r.size(); ++k) m[k] = -r[k];
+  const PlantRun a = plant->Simulate(r), b = plant->Simulate(m);
+  for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(a.phi_A[k], -b.phi_A[k], 1e-15);
+}
+
+TEST(PlantTest, LoadTorqueDeflectsTheArm) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  HeldSignal load{1e-3, std::vector<double>(1000, 2000.0)};
+  ASSERT_TRUE(load.Validate().ok());
+  const PlantRun run = plant->Simulate(std::vector<double>(1000, 0.0), &load);
+  // A constant load is rejected by the integral action; the arm moves against it first.
+  double min_y = 0.0;
+  for (double y : run.phi_A) min_y = std::min(min_y, y);
+  EXPECT_LT(min_y, -1e-6);
+  EXPECT_LT(std::fabs(run.phi_A.back()), std::fabs(min_y));
+}
+
+TEST(PlantTest, AdvancePeriodMatchesSimulate) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  const std::vector<double> r = PaperSine(50);
+  const PlantRun run = plant->Simulate(r);
+  PlantState x;
+  for (size_t k = 0; k < r.size(); ++k) {
+    EXPECT_EQ(x.phi_A, run.phi_A[k]);
+    x = plant->AdvancePeriod(x, r[k], nullptr, static_cast<double>(k) * 1e-3);
+  }
+}
+
+TEST(PlantTest, ValidationNamesTheField) {
+  PlantParams p;
+  p.J_A = 0.0;
+  EXPECT_EQ(p.Validate().field(), "J_A");
+  p = PlantParams{};
+  p.phi_B = 0.5e-3;
+  EXPECT_EQ(p.Validate().field(), "phi_LM");
+  p = PlantParams{};
+  p.c_G = std::nan("");
+  EXPECT_EQ(p.Validate().field(), "c_G");
+  PlantOptions o;
+  o.control_period = 1.5e-5;
+  EXPECT_EQ(o.Validate().field(), "control_period");
+  o = PlantOptions{};
+  o.internal_step = -1;
+  EXPECT_EQ(o.Validate().field(), "internal_step");
+  EXPECT_FALSE(Plant::Create(PlantParams{}, o).ok());
+}
+
+}  // namespace
+}  // namespace jointlab::engine

@@ -1,0 +1,99 @@
+// Job spec parsing: defaults, strictness, field paths, round trip.
+#include "spec.h"
+
+#include <gtest/gtest.h>
+
+namespace jointlab::server {
+namespace {
+
+using nlohmann::json;
+
+Status ParseError(const std::string& text) {
+  auto doc = ParseJsonText(text);
+  if (!doc.ok()) return doc.status();
+  auto spec = ParseJobSpec(*doc);
+  return spec.ok() ? Status::Ok() : spec.status();
+}
+
+TEST(SpecTest, DefaultsAreThePaperScenario) {
+  auto spec = ParseJobSpec(json::object());
+  ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+  EXPECT_EQ(spec->type, JobType::kExperiment);
+  EXPECT_DOUBLE_EQ(spec->plant.J_A, 1092.0);
+  EXPECT_DOUBLE_EQ(spec->plant_options.internal_step, 1e-5);
+  EXPECT_DOUBLE_EQ(spec->plant_options.control_period, 1e-3);
+  EXPECT_EQ(spec->reference.spec.kind, engine::ReferenceKind::kSine);
+  EXPECT_DOUBLE_EQ(spec->reference.spec.amplitude_deg, 0.52);
+  EXPECT_DOUBLE_EQ(spec->reference.spec.duration, 3.5);
+}
+
+TEST(SpecTest, FieldPathsInErrors) {
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":0}})").field(), "plant.J_A");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":-1}})").message(), "must be > 0 (finite)");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":"big"}})").field(), "plant.J_A");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"phi_B":1e-3}})").field(), "plant.phi_LM");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"stiffness":"soft"}})").field(), "plant.stiffness");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"control_period":1.5e-5}})").field(),
+            "plant.control_period");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_X":1}})").field(), "plant.J_X");
+  EXPECT_EQ(ParseError(R"({"type":"walk"})").field(), "type");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","colour":"red"})").field(), "colour");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"sine","duration":0}})").field(),
+            "reference.duration");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"samples","dt":0.001,"values":[0,1,"x"]}})")
+                .field(),
+            "reference.values[2]");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"multisine","components":[{"frequency_hz":-1}]}})")
+                .field(),
+            "reference.components[0].frequency_hz");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"random","tones":0}})").field(),
+            "reference.tones");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"load_torque":{"kind":"samples","dt":0.001,"values":[]}}})")
+                .field(),
+            "plant.load_torque.values");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","thresholds":{"speed":1}})").field(), "thresholds.speed");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","thresholds":{"tracking_rmse_deg":"low"}})").field(),
+            "thresholds.tracking_rmse_deg");
+  const Status overflow = ParseError(R"({"type":"simulate","plant":{"J_A":1e999}})");
+  EXPECT_EQ(overflow.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(overflow.message().find("overflow"), std::string::npos) << overflow.message();
+  EXPECT_EQ(ParseError(R"({"type":"simulate","apply_from":99})").field(), "apply_from");
+}
+
+TEST(SpecTest, MalformedJsonNamesLineAndColumn) {
+  const Status st = ParseError("{\n  \"type\": \"simulate\",\n  \"plant\": {,}\n}");
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("line 3"), std::string::npos) << st.message();
+}
+
+TEST(SpecTest, DeepNestingIsRefused) {
+  std::string deep(200, '[');
+  deep += std::string(200, ']');
+  const Status st = ParseError(deep);
+  EXPECT_NE(st.message().find("deeper"), std::string::npos) << st.message();
+}
+
+TEST(SpecTest, RoundTripFillsDefaults) {
+  auto spec = ParseJobSpec(json::parse(R"({"type":"simulate","plant":{"c_G":9e6},
+      "reference":{"kind":"chirp","f1_hz":3},"thresholds":{"tracking_rmse_deg":0.1}})"));
+  ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+  const json filled = JobSpecToJson(*spec);
+  EXPECT_EQ(filled["plant"]["c_G"], 9e6);
+  EXPECT_EQ(filled["plant"]["J_M"], 0.0145);
+  EXPECT_EQ(filled["plant"]["stiffness"], "continuous");
+  EXPECT_EQ(filled["reference"]["kind"], "chirp");
+  EXPECT_EQ(filled["reference"]["f0_hz"], 0.5);
+  EXPECT_EQ(filled["thresholds"]["tracking_rmse_deg"], 0.1);
+  auto again = ParseJobSpec(filled);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_EQ(JobSpecToJson(*again), filled);
+}
+
+TEST(SpecTest, ThresholdDirection) {
+  EXPECT_TRUE(HigherIsBetter("rknn_accuracy"));
+  EXPECT_TRUE(HigherIsBetter("improvement"));
+  EXPECT_FALSE(HigherIsBetter("tracking_rmse_deg"));
+}
+
+}  // namespace
+}  // namespace jointlab::server
