@@ -7,7 +7,13 @@ add_library(jointlab_engine STATIC
   src/reference.cpp
   src/metrics.cpp
   src/version.cpp
+  src/optimizer_ipopt.cpp
+  src/optimizer_lbfgs.cpp
+  src/mlp.cpp
+  src/rknn.cpp
+  src/identify.cpp
 )
 target_include_directories(jointlab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(jointlab_engine PUBLIC jointlab_common Eigen3::Eigen PRIVATE PkgConfig::IPOPT)
+target_compile_options(jointlab_engine PRIVATE $<$<CONFIG:Release>:-O3>)
 target_compile_definitions(jointlab_engine PRIVATE JOINTLAB_VERSION="${PROJECT_VERSION}")

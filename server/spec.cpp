@@ -131,6 +131,89 @@ void VisitReference(IO& io, ReferenceSection& r) {
   }
 }
 
+const EnumNames<engine::FitCost> kFitCosts = {{"multiple_shooting", engine::FitCost::kMultipleShooting},
+                                              {"single_rollout", engine::FitCost::kSingleRollout}};
+const EnumNames<engine::OptimizerMethod> kOptimizers = {{"lbfgs", engine::OptimizerMethod::kLbfgs},
+                                                        {"ipopt", engine::OptimizerMethod::kIpopt}};
+const EnumNames<DataSection::Kind> kDataKinds = {{"plant", DataSection::Kind::kPlant},
+                                                 {"samples", DataSection::Kind::kSamples},
+                                                 {"dataset", DataSection::Kind::kDataset}};
+
+template <typename IO>
+void VisitOptimizer(IO& io, engine::OptimizerOptions& o) {
+  io.Enum("optimizer", o.method, kOptimizers);
+  io.Int("iterations", o.max_iterations, 0, 100000);
+  io.Num("tolerance", o.tolerance, Range::Positive());
+  io.Int("lbfgs_memory", o.lbfgs_memory, 1, 200);
+}
+
+template <typename IO>
+void VisitRknn(IO& io, engine::IdentifyOptions& o) {
+  io.Int("states", o.shape.states, 1, 64);
+  io.Object("hidden", o.shape, [](auto& sub, engine::RknnShape& sh) {
+    sub.Int("f", sh.hidden_f, 1, 512);
+    sub.Int("h", sh.hidden_h, 1, 512);
+    sub.Int("i", sh.hidden_i, 1, 512);
+  });
+  io.Int("n1", o.shape.n1, 1, 1000);
+  io.Int("n2", o.shape.n2, 1, 1000);
+  io.Num("step", o.step, {0.0, 1.0, true});
+  io.Num("time_scale", o.time_scale, Range::Positive());
+  double scale_deg = o.angle_scale * 57.29577951308232;
+  io.Num("angle_scale_deg", scale_deg, Range::NonNegative());
+  o.angle_scale = scale_deg / 57.29577951308232;
+  io.Num("lambda1", o.lambda1, Range::NonNegative());
+  io.Enum("cost", o.cost, kFitCosts);
+  io.Int("shooting_window", o.shooting_window, 2, 1000000);
+  io.Bool("full_rollout", o.full_rollout);
+  io.Num("first_stage", o.first_stage, {0.0, 1.0, false});
+  io.Bool("mirror", o.mirror);
+  io.U64("seed", o.seed);
+  VisitOptimizer(io, o.optimizer);
+}
+
+template <typename IO>
+void VisitData(IO& io, DataSection& d) {
+  io.Enum("kind", d.kind, kDataKinds);
+  switch (d.kind) {
+    case DataSection::Kind::kPlant:
+      io.Num("from", d.from, Range::NonNegative());
+      io.Num("to", d.to, Range::Positive());
+      break;
+    case DataSection::Kind::kSamples:
+      io.Num("dt", d.dt, Range::Positive());
+      if (IO::kReading && !io.Has("u")) io.Fail("u", "is required for samples (rad)");
+      if (IO::kReading && !io.Has("y")) io.Fail("y", "is required for samples (rad)");
+      io.NumArray("u", d.u, kMaxSamples);
+      io.NumArray("y", d.y, kMaxSamples);
+      if (IO::kReading && d.u.size() != d.y.size())
+        io.Fail("y", "must have as many samples as u (" + std::to_string(d.u.size()) + ")");
+      break;
+    case DataSection::Kind::kDataset:
+      io.Str("id", d.dataset_id, 100);
+      if (IO::kReading && d.dataset_id.empty()) io.Fail("id", "must name a dataset");
+      break;
+  }
+}
+
+template <typename IO>
+void VisitValidation(IO& io, ValidationSection& v) {
+  std::string kind = v.samples ? "samples" : "reference";
+  io.Str("kind", kind, 20);
+  if (kind != "samples" && kind != "reference") io.Fail("kind", "must be \"reference\" or \"samples\"");
+  v.samples = kind == "samples";
+  if (v.samples) {
+    io.Num("dt", v.dt, Range::Positive());
+    if (IO::kReading && (!io.Has("u") || !io.Has("y"))) io.Fail("u", "u and y are required for samples (rad)");
+    io.NumArray("u", v.u, kMaxSamples);
+    io.NumArray("y", v.y, kMaxSamples);
+    if (IO::kReading && v.u.size() != v.y.size())
+      io.Fail("y", "must have as many samples as u (" + std::to_string(v.u.size()) + ")");
+  } else {
+    io.Object("reference", v.reference, [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
+  }
+}
+
 template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
   io.Enum("type", s.type, kJobTypes);
@@ -140,6 +223,12 @@ void VisitJob(IO& io, JobSpec& s) {
   if (s.type == JobType::kSimulate) {
     io.Str("controller", s.controller_model, 100);
     io.Num("apply_from", s.apply_from, Range::NonNegative());
+  }
+  if (s.type == JobType::kIdentify || s.type == JobType::kExperiment)
+    io.Object("rknn", s.rknn, [](auto& sub, engine::IdentifyOptions& o) { VisitRknn(sub, o); });
+  if (s.type == JobType::kIdentify) {
+    io.Object("data", s.data, [](auto& sub, DataSection& d) { VisitData(sub, d); });
+    io.Optional("validation", s.validation, [](auto& sub, ValidationSection& v) { VisitValidation(sub, v); });
   }
 }
 
@@ -178,7 +267,19 @@ void ValidateSemantics(const JobSpec& s) {
     if (duration < period) throw SpecError{"reference.duration", "is shorter than one control period"};
     if (s.type == JobType::kSimulate && s.apply_from >= duration)
       throw SpecError{"apply_from", "must be before the end of the reference"};
+    if (s.type == JobType::kIdentify && s.data.kind == DataSection::Kind::kPlant) {
+      if (s.data.to <= s.data.from) throw SpecError{"data.to", "must be after data.from"};
+      if (s.data.to > duration + 1e-12)
+        throw SpecError{"data.to", "is past the end of the reference (" + std::to_string(duration) + " s)"};
+    }
   }
+  if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
+    Check(s.rknn.Validate(), "rknn");
+    if (s.rknn.step < s.plant_options.control_period * (1 - 1e-9))
+      throw SpecError{"rknn.step", "must be >= plant.control_period (the logging period)"};
+  }
+  if (s.validation && !s.validation->samples && s.validation->reference.dataset_id.empty())
+    Check(s.validation->reference.spec.Validate(), "validation.reference");
 }
 
 }  // namespace
@@ -198,6 +299,10 @@ std::vector<std::string> MetricNames(JobType type) {
   switch (type) {
     case JobType::kSimulate: return {"tracking_max_error_deg", "tracking_rmse_deg"};
     case JobType::kIdentify:
+      return {"rknn_max_error_deg", "rknn_rmse_deg", "rknn_accuracy", "rknn_fit_percent",
+              "rknn_extrapolation_max_error_deg", "rknn_extrapolation_rmse_deg",
+              "rknn_validation_max_error_deg", "rknn_validation_rmse_deg", "rknn_validation_accuracy",
+              "rknn_validation_fit_percent", "rknn_iterations", "rknn_final_objective"};
     case JobType::kTrainController:
     case JobType::kExperiment: return {};
   }

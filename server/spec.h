@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "jointlab/engine/identify.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
 #include "jointlab/status.h"
@@ -35,6 +36,24 @@ struct ReferenceSection {
   std::string dataset_id;  ///< non-empty for {"kind": "dataset", "id": ...}
 };
 
+/// Where an identify job's measured (u, y) come from.
+struct DataSection {
+  enum class Kind { kPlant, kSamples, kDataset } kind = Kind::kPlant;
+  double from = 0.0;  ///< plant: the fitted window [from, to), s
+  double to = 1.0;
+  double dt = 1e-3;   ///< samples: spacing, s
+  std::vector<double> u, y;  ///< samples: rad
+  std::string dataset_id;    ///< dataset
+};
+
+/// Data the model was not fitted to: another reference through the same plant, or samples.
+struct ValidationSection {
+  bool samples = false;             ///< true: u/y below; false: `reference` through the plant
+  ReferenceSection reference;
+  double dt = 1e-3;
+  std::vector<double> u, y;
+};
+
 /// A parsed, validated job spec.
 struct JobSpec {
   JobType type = JobType::kSimulate;
@@ -46,6 +65,10 @@ struct JobSpec {
   // simulate
   std::string controller_model;  ///< model id of a trained controller ("" = u = r)
   double apply_from = 0.0;       ///< s; controller on and metrics from here
+  // identify (and the identification phase of an experiment)
+  engine::IdentifyOptions rknn;
+  DataSection data;
+  std::optional<ValidationSection> validation;
   std::vector<Threshold> thresholds;
 };
 

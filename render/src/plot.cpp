@@ -38,8 +38,8 @@ Status CheckPanel(const Panel& p) {
                                            std::to_string(s.y.size()) + ")");
     }
     if (s.x.size() > kMaxPointsPerSeries) {
-      return Status::Invalid(f + ".x", "must have at most " +
-                                           std::to_string(kMaxPointsPerSeries) + " values");
+      return Status::Invalid(
+          f + ".x", "must have at most " + std::to_string(kMaxPointsPerSeries) + " values");
     }
     if (!(s.width_px > 0.0f && s.width_px <= 20.0f)) {
       return Status::Invalid(f + ".width_px", "must be in (0, 20]");

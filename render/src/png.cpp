@@ -5,6 +5,8 @@
 #include <png.h>
 
 #include <csetjmp>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -64,7 +66,7 @@ bool WriteRows(png_bytep* rows, int width, int height, int color_type, int level
   }
   png_set_write_fn(png, sink, OnWrite, OnFlush);
   png_set_compression_level(png, level);
-  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
+  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
   png_set_IHDR(png, info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), 8,
                color_type, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_BASE, PNG_FILTER_TYPE_BASE);
   png_write_info(png, info);
@@ -74,12 +76,7 @@ bool WriteRows(png_bytep* rows, int width, int height, int color_type, int level
   return true;
 }
 
-struct DecodedHeader {
-  png_uint_32 width = 0, height = 0;
-};
-
-// Reads the header into `hdr`, then, once the caller has sized `pixels` via `alloc`, the rows.
-// `alloc` is called between setjmp frames only through plain pointers.
+// Reads the whole image into `image` as 8-bit RGBA. Returns false with err set.
 bool ReadImage(ReadSource* src, Image* image, PngError* err) {
   png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, err, OnError, OnWarning);
   if (png == nullptr) return false;

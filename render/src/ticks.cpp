@@ -54,9 +54,10 @@ bool ChooseStep(double lo, double hi, int target_count, StepChoice* out) {
       double first = 0.0, last = 0.0;
       IndexRange(lo, hi, s, &first, &last);
       const double count = last - first + 1.0;
-      const double err = std::fabs(count - target);
-      // Ties go to the larger step (fewer, roomier ticks): candidates come in ascending order.
-      if (!found || err <= best_err) {
+      // Fewer than two ticks do not show a scale: only if nothing else is possible.
+      const double err = std::fabs(count - target) + (count < 2.0 ? 1000.0 : 0.0);
+      // Ties go to the smaller step (candidates come in ascending order).
+      if (!found || err < best_err) {
         best_err = err;
         *out = c;
         found = true;
@@ -145,13 +146,21 @@ std::vector<double> LogTicks(double lo, double hi, int target_count) {
   const int k1 = static_cast<int>(std::floor(std::log10(hi) + 1e-9));
   const int n = k1 - k0 + 1;
   if (n >= 2) {
-    const int stride = (n + target - 1) / target;
+    // The smallest stride (in decades) whose multiples give at most `target` ticks, but at
+    // least two; exponents are multiples of the stride so that the labels look regular.
+    auto count = [k0, k1](int stride) {
+      const int first = static_cast<int>(std::ceil(static_cast<double>(k0) / stride));
+      const int last = static_cast<int>(std::floor(static_cast<double>(k1) / stride));
+      return last - first + 1;
+    };
+    int stride = 1;
+    while (count(stride) > target) {
+      if (count(stride + 1) < 2) break;
+      ++stride;
+    }
     for (int k = k0; k <= k1; ++k) {
       if (((k % stride) + stride) % stride == 0) ticks.push_back(Pow10(k));
     }
-    if (ticks.size() >= 2) return ticks;
-    ticks.clear();
-    for (int k = k0; k <= k1; k += stride) ticks.push_back(Pow10(k));
     return ticks;
   }
   static constexpr double kMantissas[] = {1.0, 2.0, 5.0};

@@ -5,43 +5,9 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
-#include <random>
 #include <set>
 
-#include "jointlab/storage/store.h"
-
-namespace jointlab::storage {
-
-namespace {
-constexpr char kBase32[] = "0123456789abcdefghjkmnpqrstvwxyz";  // Crockford, lowercase
-}  // namespace
-
-std::string GenerateId(double unix_seconds) {
-  uint64_t ms = 0;
-  if (std::isfinite(unix_seconds) && unix_seconds > 0) {
-    const double m = std::floor(unix_seconds * 1000.0);
-    ms = m >= 281474976710655.0 ? 281474976710655ULL : static_cast<uint64_t>(m);  // 48 bits
-  }
-  std::string id(26, '0');
-  for (int i = 9; i >= 0; --i) {
-    id[static_cast<size_t>(i)] = kBase32[ms & 31U];
-    ms >>= 5;
-  }
-  // A fresh random_device per id: no generator state is shared across fork().
-  std::random_device rd;
-  uint64_t hi = (static_cast<uint64_t>(rd()) << 32) | rd();
-  uint64_t lo = (static_cast<uint64_t>(rd()) << 32) | rd();
-  // 80 random bits: 40 from each word, 8 characters each.
-  for (int i = 0; i < 8; ++i) {
-    id[static_cast<size_t>(10 + i)] = kBase32[hi & 31U];
-    hi >>= 5;
-    id[static_cast<size_t>(18 + i)] = kBase32[lo & 31U];
-    lo >>= 5;
-  }
-  return id;
-}
-
-namespace internal {
+namespace jointlab::storage::internal {
 
 std::vector<uint8_t> EncodeFloat64(const std::vector<double>& values) {
   static_assert(sizeof(double) == 8 && std::numeric_limits<double>::is_iec559,
@@ -193,5 +159,4 @@ double WallClockSeconds() {
          1e-6;
 }
 
-}  // namespace internal
-}  // namespace jointlab::storage
+}  // namespace jointlab::storage::internal

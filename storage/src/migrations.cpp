@@ -109,7 +109,7 @@ namespace {
 
 Result<bool> HasMigrationsTable(Db& db) {
   Result<Query> q = db.Prepare(
-      "SELECT count(*) FROM sqlite_schema WHERE type = 'table' AND name = 'schema_migrations'");
+      "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'schema_migrations'");
   if (!q.ok()) return q.status();
   Result<bool> row = q->Step();
   if (!row.ok()) return row.status();
@@ -168,12 +168,12 @@ Status Migrate(Db& db, const std::vector<Migration>& migrations,
     Result<Txn> txn = Txn::Begin(db);
     if (!txn.ok()) return txn.status();
     // Another process may have migrated since: decide again under the write lock.
-    JL_RETURN_IF_ERROR(db.Exec(
-        "CREATE TABLE IF NOT EXISTS schema_migrations (\n"
-        "  version    INTEGER PRIMARY KEY NOT NULL,\n"
-        "  name       TEXT NOT NULL DEFAULT '',\n"
-        "  applied_at REAL NOT NULL\n"
-        ")"));
+    JL_RETURN_IF_ERROR(
+        db.Exec("CREATE TABLE IF NOT EXISTS schema_migrations (\n"
+                "  version    INTEGER PRIMARY KEY NOT NULL,\n"
+                "  name       TEXT NOT NULL DEFAULT '',\n"
+                "  applied_at REAL NOT NULL\n"
+                ")"));
     JL_RETURN_IF_ERROR(CheckApplicationId(db));
     Result<int> current = CurrentSchemaVersion(db);
     if (!current.ok()) return current.status();

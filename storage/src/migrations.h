@@ -26,6 +26,7 @@ Result<int> CurrentSchemaVersion(Db& db);
 /// re-reads the version, so concurrent openers apply each step once). kFailedPrecondition when
 /// the database is at a newer version than the last of `migrations`, or belongs to another
 /// application.
-Status Migrate(Db& db, const std::vector<Migration>& migrations, const std::function<double()>& now);
+Status Migrate(Db& db, const std::vector<Migration>& migrations,
+               const std::function<double()>& now);
 
 }  // namespace jointlab::storage::internal

@@ -110,11 +110,17 @@ std::string Query::Text(int col) const {
   return std::string(reinterpret_cast<const char*>(p), static_cast<size_t>(n));
 }
 
-double Query::Real(int col) const { return sqlite3_column_double(stmt_, col); }
+double Query::Real(int col) const {
+  return sqlite3_column_double(stmt_, col);
+}
 
-int64_t Query::Int(int col) const { return static_cast<int64_t>(sqlite3_column_int64(stmt_, col)); }
+int64_t Query::Int(int col) const {
+  return static_cast<int64_t>(sqlite3_column_int64(stmt_, col));
+}
 
-bool Query::IsNull(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+bool Query::IsNull(int col) const {
+  return sqlite3_column_type(stmt_, col) == SQLITE_NULL;
+}
 
 std::pair<const void*, size_t> Query::Blob(int col) const {
   const void* p = sqlite3_column_blob(stmt_, col);
@@ -187,9 +193,13 @@ Result<std::string> Db::QueryText(const std::string& sql) {
   return q->Text(0);
 }
 
-int64_t Db::Changes() const { return static_cast<int64_t>(sqlite3_changes64(db_)); }
+int64_t Db::Changes() const {
+  return static_cast<int64_t>(sqlite3_changes64(db_));
+}
 
-bool Db::AutoCommit() const { return sqlite3_get_autocommit(db_) != 0; }
+bool Db::AutoCommit() const {
+  return sqlite3_get_autocommit(db_) != 0;
+}
 
 // --- Txn --------------------------------------------------------------------------------------
 

@@ -51,9 +51,9 @@ struct Panel {
 
 /// A figure: panels stacked top to bottom, sharing the figure width.
 struct PlotSpec {
-  int width = 1200;   ///< output pixels, 64..4096
-  int height = 600;   ///< output pixels, 64..4096
-  std::string title;  ///< figure title on top; empty = none
+  int width = 1200;           ///< output pixels, 64..4096
+  int height = 600;           ///< output pixels, 64..4096
+  std::string title;          ///< figure title on top; empty = none
   std::vector<Panel> panels;  ///< 1..16 panels
 
   /// Ok, or InvalidArgument naming the field at fault, e.g.

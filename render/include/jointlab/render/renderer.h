@@ -18,7 +18,7 @@ struct RendererOptions {
   /// Titles; when the file is missing the regular face is used for them.
   std::string bold_font_path = "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf";
   /// zlib level of the PNGs, 0..9; fixed so that equal specs give equal bytes.
-  int png_compression_level = 6;
+  int png_compression_level = 3;
 };
 
 /// A pixel rectangle: top-left corner (x right, y down from the image's top-left), size in px.

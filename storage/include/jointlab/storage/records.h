@@ -23,23 +23,23 @@ bool IsTerminalJobStatus(const std::string& status);
 
 /// One job. Times are unix seconds; 0 means "not yet". Text fields are "" when unset.
 struct JobRecord {
-  std::string id;             ///< sortable unique id (see GenerateId)
-  std::string type;           ///< e.g. "identification", "simulation", "experiment"
-  std::string name;           ///< free text given by the submitter, may be empty
-  std::string status;         ///< queued|running|succeeded|failed|cancelled
-  std::string spec_json;      ///< the submitted spec, verbatim
-  std::string result_json;    ///< empty until done
-  std::string error;          ///< why it failed or was cancelled; a note after a lost attempt
-  int attempt = 0;            ///< number of times it was claimed (0 while never run)
-  int max_attempts = 0;       ///< claims allowed before a lost job counts as failed
-  std::string lease_owner;    ///< worker id of the current (or last) attempt
-  double lease_deadline = 0;  ///< unix seconds; the lease expires after it
-  std::string progress_json;  ///< the worker's latest progress report, verbatim
-  std::string parent_id;      ///< the experiment job that spawned this one, or empty
+  std::string id;                 ///< sortable unique id (see GenerateId)
+  std::string type;               ///< e.g. "identification", "simulation", "experiment"
+  std::string name;               ///< free text given by the submitter, may be empty
+  std::string status;             ///< queued|running|succeeded|failed|cancelled
+  std::string spec_json;          ///< the submitted spec, verbatim
+  std::string result_json;        ///< empty until done
+  std::string error;              ///< why it failed or was cancelled; a note after a lost attempt
+  int attempt = 0;                ///< number of times it was claimed (0 while never run)
+  int max_attempts = 0;           ///< claims allowed before a lost job counts as failed
+  std::string lease_owner;        ///< worker id of the current (or last) attempt
+  double lease_deadline = 0;      ///< unix seconds; the lease expires after it
+  std::string progress_json;      ///< the worker's latest progress report, verbatim
+  std::string parent_id;          ///< the experiment job that spawned this one, or empty
   bool cancel_requested = false;  ///< a cancel arrived while running
-  double created_at = 0;
-  double started_at = 0;   ///< start of the current (or last) attempt
-  double finished_at = 0;  ///< when it reached a terminal status
+  double created_at = 0;          ///< when CreateJob ran (the store's clock)
+  double started_at = 0;          ///< start of the current (or last) attempt
+  double finished_at = 0;         ///< when it reached a terminal status
 };
 
 /// A uniformly sampled multi-column signal stored for a job (a simulation log, say).
@@ -54,11 +54,11 @@ struct Trajectory {
 
 /// A trained model (an RKNN plant model or a controller network).
 struct Model {
-  std::string id;              ///< unique; CompleteJob generates one when empty
-  std::string job_id;          ///< producing job (CompleteJob fills it when empty)
-  std::string kind;            ///< "rknn" or "controller"; any non-empty text is stored
-  std::string structure_json;  ///< layer sizes, activations... verbatim
-  std::string scaling_json;    ///< input/output scaling, verbatim
+  std::string id;               ///< unique; CompleteJob generates one when empty
+  std::string job_id;           ///< producing job (CompleteJob fills it when empty)
+  std::string kind;             ///< "rknn" or "controller"; any non-empty text is stored
+  std::string structure_json;   ///< layer sizes, activations... verbatim
+  std::string scaling_json;     ///< input/output scaling, verbatim
   std::vector<double> weights;  ///< flat parameter vector
   double created_at = 0;        ///< unix seconds; the store's clock when 0
 };

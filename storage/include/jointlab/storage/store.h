@@ -59,7 +59,9 @@ struct JobOutcome {
   std::string status;  ///< succeeded, failed or cancelled
   std::string result_json;
   std::string error;
-  std::map<std::string, double> metrics;  ///< NaN and infinities are kept
+  /// By name. Kept as numbers: NaN and infinities survive, -0.0 reads back as 0.0 (arrays,
+  /// unlike metrics, are bit-exact).
+  std::map<std::string, double> metrics;
   std::vector<Trajectory> trajectories;
   std::vector<Model> models;
   std::vector<Artifact> artifacts;
@@ -104,8 +106,7 @@ class Store {
   /// in ONE transaction. If the job is not running as `attempt`, nothing is written and the
   /// answer is kFailedPrecondition (a stale worker does no harm); completing the same attempt
   /// again with the same status is a no-op returning Ok (the first completion stands).
-  virtual Status CompleteJob(const std::string& job_id, int attempt,
-                             const JobOutcome& outcome) = 0;
+  virtual Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& outcome) = 0;
   /// Cancels a job: queued -> cancelled at once; running -> cancel_requested is set, the
   /// worker learns it from UpdateProgress and ends the job; finished -> kFailedPrecondition.
   /// Returns the record after the change.
@@ -131,8 +132,7 @@ class Store {
   // --- Results of a job (kNotFound names the job, or the job and the name) ----------------
 
   /// One trajectory with its data.
-  virtual Result<Trajectory> GetTrajectory(const std::string& job_id,
-                                           const std::string& name) = 0;
+  virtual Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) = 0;
   /// The job's trajectories without data (name, dt, columns, rows), by name.
   virtual Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) = 0;
   /// One model with its weights.

@@ -1,0 +1,108 @@
+// Black-box identification of the closed loop with an RKNN: cost (5) and its exact gradient,
+// the multiple-shooting variant that generalises, and training with the optimiser.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "jointlab/engine/optimizer.h"
+#include "jointlab/engine/rknn.h"
+
+namespace jointlab::engine {
+
+/// How the fit is posed.
+enum class FitCost {
+  kMultipleShooting,  ///< default: windows of `shooting_window` steps, each from i(z), + the full rollout
+  kSingleRollout,     ///< the paper's cost (5): one rollout over the whole window
+};
+
+/// Identification settings (spec section `rknn`).
+struct IdentifyOptions {
+  RknnShape shape;
+  double step = 2e-3;          ///< s; RK4 step h = training period (data resampled to it)
+  double time_scale = 0.02;    ///< s; see RknnScaling
+  double angle_scale = 0.0;    ///< rad; 0 = max |y| over the window
+  double lambda1 = 1e-7;       ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
+  FitCost cost = FitCost::kMultipleShooting;
+  int shooting_window = 100;   ///< steps per shooting window
+  bool full_rollout = true;    ///< multiple shooting: also fit the full rollout (second stage)
+  double first_stage = 0.5;    ///< multiple shooting: share of the iterations on the short windows
+                               ///< alone, before the full rollout joins, 0..1
+  bool mirror = true;          ///< also fit the sign-mirrored window (-u, -y)
+  uint64_t seed = 1;           ///< parameter initialisation
+  int restarts = 3;            ///< multiple shooting: initialisations tried in the first stage (seeds
+                               ///< seed, seed+1, ...); the second stage continues the one whose
+                               ///< full-rollout cost is lowest, 1..64
+  OptimizerOptions optimizer;  ///< iterations etc. (default 500)
+
+  /// Checks every field; the status names it ("shape.hidden_f", "step").
+  Status Validate() const;
+};
+
+/// One rollout the cost sums over: samples [start, start+length) of the (resampled) data,
+/// started from i(z_start), with the signals multiplied by `sign`.
+struct FitSequence {
+  int start = 0;
+  int length = 0;
+  double sign = 1.0;
+};
+
+/// Cost (5) over a set of rollouts: mean squared scaled output error + lambda1 ||theta||^2.
+class RknnFitObjective : public Objective {
+ public:
+  /// `u`, `y` are scaled (divided by the angle scale), at the model step.
+  RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u, std::vector<double> y,
+                   std::vector<FitSequence> sequences, double lambda1);
+  int Dimension() const override { return shape_.ParameterCount(); }
+  bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
+
+ private:
+  RknnShape shape_;
+  double hs_;
+  std::vector<double> u_, y_;
+  std::vector<FitSequence> seq_;
+  double lambda1_;
+  double inv_terms_ = 1.0;
+  RknnRollout roll_;
+  std::vector<double> us_, yhat_, dy_;
+  Eigen::VectorXd z_, x0_, g_, dx0_;
+};
+
+/// The sequences of a cost on n samples (multiple shooting or single rollout, mirrored or not).
+/// `with_full`: include the full rollout (multiple shooting's second stage).
+std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with_full = true);
+
+/// What an identification produced.
+struct IdentifyResult {
+  RknnModel model;
+  OptimizerReport report;
+  double dt = 0.0;              ///< model step, s
+  std::vector<double> u, y;     ///< the fitted data at the model step, rad
+  std::vector<double> yhat;     ///< the model's single rollout over it from i(z_lead), rad
+  int lead = 0;                 ///< first fitted sample, max(N1, N2)
+};
+
+/// Fits an RKNN to measured (u, y) sampled every `dt` seconds (radians). The data is resampled
+/// linearly to options.step when that differs from dt.
+Result<IdentifyResult> Identify(const std::vector<double>& u, const std::vector<double>& y, double dt,
+                                const IdentifyOptions& options, const IterationCallback& on_iteration = {});
+
+/// How a model follows measured data it is run on (from i(z) on the first max(N1, N2) samples).
+struct ModelFit {
+  double dt = 0.0;                ///< model step, s
+  std::vector<double> u, y, yhat; ///< at the model step, rad; yhat[k] = y[k] for k < lead
+  int lead = 0;                   ///< first simulated sample
+  int begin = 0;                  ///< first sample the figures below cover (>= lead)
+  double max_error_deg = 0.0;     ///< max |y - yhat| over [begin, n)
+  double rmse_deg = 0.0;
+  double accuracy = 0.0;          ///< 1 - max error / (half the peak-to-peak of y over [begin, n))
+  double fit_percent = 0.0;       ///< 100 (1 - ||y - yhat|| / ||y - mean y||) over [begin, n)
+};
+
+/// Runs `model` on measured (u, y) at spacing dt (resampled to the model step) and compares
+/// from time `from` (s, relative to the data's start; clamped to the lead) to the end.
+Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u, const std::vector<double>& y,
+                               double dt, double from = 0.0);
+
+}  // namespace jointlab::engine

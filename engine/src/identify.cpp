@@ -1,0 +1,225 @@
+#include "jointlab/engine/identify.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::engine {
+
+Status IdentifyOptions::Validate() const {
+  JL_RETURN_IF_ERROR(shape.Validate());
+  if (!std::isfinite(step) || step <= 0.0 || step > 1.0) return Status::Invalid("step", "must be in (0, 1] s");
+  if (!std::isfinite(time_scale) || time_scale <= 0.0) return Status::Invalid("time_scale", "must be > 0 (s)");
+  if (!std::isfinite(angle_scale) || angle_scale < 0.0)
+    return Status::Invalid("angle_scale", "must be >= 0 (rad; 0 = automatic)");
+  if (!std::isfinite(lambda1) || lambda1 < 0.0) return Status::Invalid("lambda1", "must be >= 0");
+  if (!std::isfinite(first_stage) || first_stage < 0.0 || first_stage > 1.0)
+    return Status::Invalid("first_stage", "must be in 0..1");
+  if (restarts < 1 || restarts > 64) return Status::Invalid("restarts", "must be an integer in 1..64");
+  if (shooting_window < 2 || shooting_window > 1000000)
+    return Status::Invalid("shooting_window", "must be an integer in 2..1000000");
+  return optimizer.Validate();
+}
+
+std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with_full) {
+  std::vector<FitSequence> seq;
+  const int lead = o.shape.Lead();
+  for (double sign : {1.0, -1.0}) {
+    if (sign < 0 && !o.mirror) break;
+    if (o.cost == FitCost::kSingleRollout || (o.full_rollout && with_full)) seq.push_back({lead, n - lead, sign});
+    if (o.cost == FitCost::kMultipleShooting)
+      for (int s = lead; s < n - 1; s += o.shooting_window)
+        seq.push_back({s, std::min(o.shooting_window, n - s), sign});
+  }
+  return seq;
+}
+
+RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u,
+                                   std::vector<double> y, std::vector<FitSequence> sequences, double lambda1)
+    : shape_(shape),
+      hs_(scaled_step),
+      u_(std::move(u)),
+      y_(std::move(y)),
+      seq_(std::move(sequences)),
+      lambda1_(lambda1),
+      roll_(shape),
+      z_(shape.n1 + shape.n2) {
+  size_t terms = 0, longest = 0;
+  for (const FitSequence& s : seq_) {
+    terms += static_cast<size_t>(s.length);
+    longest = std::max(longest, static_cast<size_t>(s.length));
+  }
+  inv_terms_ = terms ? 1.0 / static_cast<double>(terms) : 1.0;
+  us_.resize(longest);
+  yhat_.resize(longest);
+  dy_.resize(longest);
+}
+
+bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
+  grad.setZero(theta.size());
+  double sum = 0.0;
+  for (const FitSequence& s : seq_) {
+    for (int j = 0; j < shape_.n1; ++j) z_[j] = s.sign * u_[static_cast<size_t>(s.start - shape_.n1 + j)];
+    for (int j = 0; j < shape_.n2; ++j) z_[shape_.n1 + j] = s.sign * y_[static_cast<size_t>(s.start - shape_.n2 + j)];
+    InitialForward(shape_, theta.data(), z_, x0_, g_);
+    for (int k = 0; k < s.length; ++k) us_[static_cast<size_t>(k)] = s.sign * u_[static_cast<size_t>(s.start + k)];
+    roll_.Forward(theta.data(), hs_, x0_, us_.data(), s.length, yhat_.data());
+    for (int k = 0; k < s.length; ++k) {
+      const double e = yhat_[static_cast<size_t>(k)] - s.sign * y_[static_cast<size_t>(s.start + k)];
+      sum += e * e;
+      dy_[static_cast<size_t>(k)] = 2.0 * e * inv_terms_;
+    }
+    roll_.Backward(theta.data(), hs_, dy_.data(), grad.data(), dx0_, nullptr);
+    InitialBackward(shape_, theta.data(), z_, g_, dx0_, grad.data());
+  }
+  f = sum * inv_terms_ + lambda1_ * theta.squaredNorm();
+  grad += 2.0 * lambda1_ * theta;
+  return std::isfinite(f);
+}
+
+Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vector<double>& y_in, double dt,
+                                const IdentifyOptions& o, const IterationCallback& on_iteration) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  if (u_in.size() != y_in.size()) return Status::Invalid("data", "u and y must have the same length");
+  if (!(dt > 0.0) || !std::isfinite(dt)) return Status::Invalid("data.dt", "must be > 0 (seconds)");
+  for (size_t k = 0; k < u_in.size(); ++k) {
+    if (!std::isfinite(u_in[k])) return Status::Invalid("data.u[" + std::to_string(k) + "]", "must be finite");
+    if (!std::isfinite(y_in[k])) return Status::Invalid("data.y[" + std::to_string(k) + "]", "must be finite");
+  }
+  IdentifyResult r;
+  r.dt = o.step;
+  r.u = ResampleLinear(u_in, dt, o.step);
+  r.y = ResampleLinear(y_in, dt, o.step);
+  const int n = static_cast<int>(r.u.size());
+  const int lead = o.shape.Lead();
+  if (n < lead + 10)
+    return Status::Invalid("data", "has " + std::to_string(n) + " samples at the model step; needs at least " +
+                                       std::to_string(lead + 10) + " (max(N1, N2) + 10)");
+  double scale = o.angle_scale;
+  if (scale == 0.0) {
+    for (double v : r.y) scale = std::max(scale, std::fabs(v));
+    for (double v : r.u) scale = std::max(scale, std::fabs(v));
+  }
+  if (!(scale > 0.0)) return Status::Invalid("data", "is all zeros: nothing to identify");
+  r.lead = lead;
+  r.model.shape = o.shape;
+  r.model.scaling = {scale, o.step, o.time_scale};
+  std::vector<double> us(r.u), ys(r.y);
+  for (double& v : us) v /= scale;
+  for (double& v : ys) v /= scale;
+  // Multiple shooting in two stages: the short windows alone (well conditioned), then with the
+  // full rollout, which makes the model hold over the whole window. The first stage is run from
+  // `restarts` initialisations; the second continues the one whose second-stage cost is lowest.
+  const bool staged = o.cost == FitCost::kMultipleShooting && o.full_rollout && o.first_stage > 0.0;
+  const int first = staged ? static_cast<int>(std::lround(o.first_stage * o.optimizer.max_iterations)) : 0;
+  const double hs = r.model.scaling.ScaledStep();
+  RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1);
+  OptimizerReport total;
+  auto absorb = [&total](const OptimizerReport& rep) {
+    const bool first_report = total.objective_history.empty();
+    total.iterations += rep.iterations;
+    total.evaluations += rep.evaluations;
+    total.wall_s += rep.wall_s;
+    total.evaluation_s += rep.evaluation_s;
+    if (first_report) total.initial_objective = rep.initial_objective;
+    total.final_objective = rep.final_objective;
+    total.status = rep.status;
+    total.converged = rep.converged;
+    total.cancelled = rep.cancelled;
+    total.objective_history.insert(total.objective_history.end(),
+                                   rep.objective_history.begin() + (first_report ? 0 : 1),
+                                   rep.objective_history.end());
+  };
+  Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
+  if (staged && first > 0) {
+    RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1);
+    OptimizerOptions oo = o.optimizer;
+    oo.max_iterations = first;
+    double best = std::numeric_limits<double>::infinity();
+    Eigen::VectorXd best_theta = theta, grad(theta.size());
+    OptimizerReport best_report;
+    for (int k = 0; k < o.restarts; ++k) {
+      Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + static_cast<uint64_t>(k));
+      const bool report_progress = k == o.restarts - 1;
+      auto rep = Minimize(windows, t, oo, [&](int it, double obj) {
+        if (!on_iteration) return true;
+        // Progress of the first stage is reported once per iteration of the last restart; a
+        // stop request is honoured in every restart.
+        return report_progress ? on_iteration(it, obj) : on_iteration(-1, obj);
+      });
+      if (!rep.ok()) return rep.status();
+      double v = 0.0;
+      if (second.Evaluate(t, v, grad) && v < best) {
+        best = v;
+        best_theta = t;
+        best_report = *rep;
+      }
+      total.evaluations += rep->evaluations;
+      total.evaluation_s += rep->evaluation_s;
+      total.wall_s += rep->wall_s;
+      if (rep->cancelled) {
+        best_report = *rep;
+        break;
+      }
+    }
+    theta = best_theta;
+    const int ev = total.evaluations;
+    const double es = total.evaluation_s, ws = total.wall_s;
+    total.evaluations = total.iterations = 0;
+    total.evaluation_s = total.wall_s = 0.0;
+    absorb(best_report);
+    total.evaluations = ev;
+    total.evaluation_s = es;
+    total.wall_s = ws;
+  }
+  if (!total.cancelled) {
+    OptimizerOptions oo = o.optimizer;
+    oo.max_iterations = o.optimizer.max_iterations - first;
+    const int offset = total.iterations;
+    auto rep = Minimize(second, theta, oo, [&](int it, double obj) {
+      return on_iteration ? on_iteration(offset + it, obj) : true;
+    });
+    if (!rep.ok()) return rep.status();
+    absorb(*rep);
+  }
+  r.report = std::move(total);
+  r.model.theta = theta;
+  r.yhat.assign(static_cast<size_t>(lead), 0.0);
+  const std::vector<double> tail = r.model.Simulate(r.u, r.y, static_cast<size_t>(lead), static_cast<size_t>(n - lead));
+  r.yhat.insert(r.yhat.end(), tail.begin(), tail.end());
+  for (int k = 0; k < lead; ++k) r.yhat[static_cast<size_t>(k)] = r.y[static_cast<size_t>(k)];
+  return r;
+}
+
+Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u, const std::vector<double>& y,
+                               double dt, double from) {
+  if (u.size() != y.size()) return Status::Invalid("y", "must have as many samples as u");
+  ModelFit fit;
+  fit.dt = model.scaling.step;
+  fit.u = ResampleLinear(u, dt, fit.dt);
+  fit.y = ResampleLinear(y, dt, fit.dt);
+  const int n = static_cast<int>(fit.u.size());
+  fit.lead = model.shape.Lead();
+  if (n < fit.lead + 2)
+    return Status::Invalid("", "has " + std::to_string(n) + " samples at the model step; needs at least " +
+                                   std::to_string(fit.lead + 2));
+  fit.yhat = fit.y;
+  const std::vector<double> tail =
+      model.Simulate(fit.u, fit.y, static_cast<size_t>(fit.lead), static_cast<size_t>(n - fit.lead));
+  std::copy(tail.begin(), tail.end(), fit.yhat.begin() + fit.lead);
+  SampleWindow w = WindowOf(from, 1e300, fit.dt, fit.u.size());
+  w.begin = std::max(w.begin, static_cast<size_t>(fit.lead));
+  fit.begin = static_cast<int>(w.begin);
+  const ErrorStats e = ErrorOver(fit.y, fit.yhat, w);
+  fit.max_error_deg = e.max_deg;
+  fit.rmse_deg = e.rms_deg;
+  const double amp = HalfPeakToPeakDeg(fit.y, w);
+  fit.accuracy = amp > 0.0 ? 1.0 - e.max_deg / amp : 0.0;
+  fit.fit_percent = FitPercent(fit.y, fit.yhat, w);
+  return fit;
+}
+
+}  // namespace jointlab::engine

@@ -1,0 +1,220 @@
+// Ipopt adapter: an unconstrained (box-bounded) NLP with a limited-memory Hessian.
+#include <IpIpoptApplication.hpp>
+#include <IpTNLP.hpp>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <cstdlib>
+#include <string>
+
+#include "jointlab/engine/optimizer.h"
+
+namespace jointlab::engine {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using Ipopt::Index;
+using Ipopt::Number;
+
+const char* SolverReturnText(Ipopt::SolverReturn s) {
+  switch (s) {
+    case Ipopt::SUCCESS: return "converged to the tolerance";
+    case Ipopt::MAXITER_EXCEEDED: return "iteration limit reached";
+    case Ipopt::CPUTIME_EXCEEDED: return "time limit reached";
+    case Ipopt::STOP_AT_TINY_STEP: return "stopped: steps became tiny";
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT: return "converged to the acceptable tolerance";
+    case Ipopt::LOCAL_INFEASIBILITY: return "locally infeasible";
+    case Ipopt::USER_REQUESTED_STOP: return "stopped on request";
+    case Ipopt::FEASIBLE_POINT_FOUND: return "feasible point found";
+    case Ipopt::DIVERGING_ITERATES: return "iterates diverged";
+    case Ipopt::RESTORATION_FAILURE: return "restoration phase failed";
+    case Ipopt::ERROR_IN_STEP_COMPUTATION: return "error in step computation";
+    case Ipopt::INVALID_NUMBER_DETECTED: return "invalid number (NaN or inf) in the objective";
+    case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM: return "too few degrees of freedom";
+    case Ipopt::INVALID_OPTION: return "invalid option";
+    case Ipopt::OUT_OF_MEMORY: return "out of memory";
+    case Ipopt::INTERNAL_ERROR: return "internal error";
+    case Ipopt::UNASSIGNED: return "unassigned";
+  }
+  return "unknown";
+}
+
+class Problem : public Ipopt::TNLP {
+ public:
+  Problem(Objective& f, Eigen::VectorXd& x, const Eigen::VectorXd* lo, const Eigen::VectorXd* hi,
+          const IterationCallback& cb, OptimizerReport& report)
+      : f_(f), x_(x), lo_(lo), hi_(hi), cb_(cb), report_(report), grad_(x.size()), best_x_(x) {}
+
+  bool get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
+                    IndexStyleEnum& index_style) override {
+    n = static_cast<Index>(x_.size());
+    m = 0;
+    nnz_jac_g = 0;
+    nnz_h_lag = 0;
+    index_style = C_STYLE;
+    return true;
+  }
+  bool get_bounds_info(Index n, Number* x_l, Number* x_u, Index, Number*, Number*) override {
+    for (Index i = 0; i < n; ++i) {
+      x_l[i] = lo_ ? (*lo_)[i] : -2e19;
+      x_u[i] = hi_ ? (*hi_)[i] : 2e19;
+    }
+    return true;
+  }
+  bool get_starting_point(Index n, bool init_x, Number* x, bool, Number*, Number*, Index, bool,
+                          Number*) override {
+    if (init_x)
+      for (Index i = 0; i < n; ++i) x[i] = x_[i];
+    return true;
+  }
+  bool eval_f(Index n, const Number* x, bool new_x, Number& obj) override {
+    if (!Ensure(n, x, new_x)) return false;
+    obj = value_;
+    return true;
+  }
+  bool eval_grad_f(Index n, const Number* x, bool new_x, Number* g) override {
+    if (!Ensure(n, x, new_x)) return false;
+    for (Index i = 0; i < n; ++i) g[i] = grad_[i];
+    return true;
+  }
+  bool eval_g(Index, const Number*, bool, Index, Number*) override { return true; }
+  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index*, Index*, Number*) override { return true; }
+  void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*, const Number*,
+                         Index, const Number*, const Number*, Number obj_value, const Ipopt::IpoptData*,
+                         Ipopt::IpoptCalculatedQuantities*) override {
+    report_.status = SolverReturnText(status);
+    report_.converged = status == Ipopt::SUCCESS || status == Ipopt::STOP_AT_ACCEPTABLE_POINT;
+    // Keep the best point seen at an iteration: Ipopt's last iterate is that point except
+    // after an aborted line search.
+    Eigen::Map<const Eigen::VectorXd> xf(x, n);
+    if (std::isfinite(obj_value) && obj_value <= best_f_) {
+      x_ = xf;
+      report_.final_objective = obj_value;
+    } else {
+      x_ = best_x_;
+      report_.final_objective = best_f_;
+    }
+  }
+  bool intermediate_callback(Ipopt::AlgorithmMode, Index iter, Number obj_value, Number, Number, Number,
+                             Number, Number, Number, Number, Index, const Ipopt::IpoptData*,
+                             Ipopt::IpoptCalculatedQuantities*) override {
+    report_.iterations = iter;
+    report_.objective_history.push_back(obj_value);
+    if (iter == 0) report_.initial_objective = obj_value;
+    if (std::isfinite(obj_value) && obj_value <= best_f_ && have_current_) {
+      best_f_ = obj_value;
+      best_x_ = current_x_;
+    }
+    if (cb_ && !cb_(iter, obj_value)) {
+      report_.cancelled = true;
+      return false;
+    }
+    return true;
+  }
+
+ private:
+  bool Ensure(Index n, const Number* x, bool new_x) {
+    if (!new_x && have_value_) return value_ok_;
+    Eigen::Map<const Eigen::VectorXd> xm(x, n);
+    current_x_ = xm;
+    have_current_ = true;
+    const auto t0 = Clock::now();
+    value_ok_ = f_.Evaluate(current_x_, value_, grad_) && std::isfinite(value_) && grad_.allFinite();
+    report_.evaluation_s += std::chrono::duration<double>(Clock::now() - t0).count();
+    ++report_.evaluations;
+    have_value_ = true;
+    return value_ok_;
+  }
+
+  Objective& f_;
+  Eigen::VectorXd& x_;
+  const Eigen::VectorXd* lo_;
+  const Eigen::VectorXd* hi_;
+  const IterationCallback& cb_;
+  OptimizerReport& report_;
+  Eigen::VectorXd grad_;
+  Eigen::VectorXd current_x_;
+  Eigen::VectorXd best_x_;
+  double best_f_ = std::numeric_limits<double>::infinity();
+  double value_ = 0.0;
+  bool value_ok_ = false;
+  bool have_value_ = false;
+  bool have_current_ = false;
+};
+
+}  // namespace
+
+Status OptimizerOptions::Validate() const {
+  if (max_iterations < 0 || max_iterations > 100000)
+    return Status::Invalid("iterations", "must be an integer in 0..100000");
+  if (!std::isfinite(tolerance) || tolerance <= 0.0) return Status::Invalid("tolerance", "must be > 0");
+  if (lbfgs_memory < 1 || lbfgs_memory > 200) return Status::Invalid("lbfgs_memory", "must be in 1..200");
+  return Status::Ok();
+}
+
+Result<OptimizerReport> Minimize(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
+                                 const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
+                                 const Eigen::VectorXd* upper) {
+  JL_RETURN_IF_ERROR(options.Validate());
+  if (options.method == OptimizerMethod::kLbfgs) return MinimizeLbfgs(f, x, options, on_iteration, lower, upper);
+  return MinimizeIpopt(f, x, options, on_iteration, lower, upper);
+}
+
+Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
+                                      const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
+                                      const Eigen::VectorXd* upper) {
+  if (x.size() != f.Dimension()) return Status(StatusCode::kInternal, "start point has the wrong size");
+  OptimizerReport report;
+  const auto t0 = Clock::now();
+  if (options.max_iterations == 0) {
+    Eigen::VectorXd g(x.size());
+    double v = 0.0;
+    if (!f.Evaluate(x, v, g)) return Status(StatusCode::kInternal, "objective cannot be evaluated at the start");
+    report.evaluations = 1;
+    report.initial_objective = report.final_objective = v;
+    report.objective_history = {v};
+    report.status = "no iterations requested";
+    report.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    return report;
+  }
+  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
+  app->RethrowNonIpoptException(false);
+  Ipopt::SmartPtr<Ipopt::OptionsList> o = app->Options();
+  o->SetIntegerValue("print_level", 0);
+  o->SetStringValue("sb", "yes");
+  o->SetStringValue("hessian_approximation", "limited-memory");
+  o->SetIntegerValue("limited_memory_max_history", options.lbfgs_memory);
+  o->SetIntegerValue("max_iter", options.max_iterations);
+  o->SetNumericValue("tol", options.tolerance);
+  o->SetNumericValue("acceptable_tol", options.tolerance);
+  o->SetStringValue("mu_strategy", "adaptive");
+  o->SetStringValue("honor_original_bounds", "yes");
+  if (const char* extra = std::getenv("JL_IPOPT_DEV")) {  // TEMP
+    std::string e(extra);
+    size_t p = 0;
+    while (p < e.size()) {
+      size_t q = e.find(';', p); if (q == std::string::npos) q = e.size();
+      std::string kv = e.substr(p, q - p); size_t eq = kv.find('=');
+      std::string k = kv.substr(0, eq), v = kv.substr(eq + 1);
+      char* end; double d = std::strtod(v.c_str(), &end);
+      if (*end == 0 && v.find('.') == std::string::npos && v.find('e') == std::string::npos) o->SetIntegerValue(k, static_cast<int>(d));
+      else if (*end == 0) o->SetNumericValue(k, d); else o->SetStringValue(k, v);
+      p = q + 1;
+    }
+  }
+  if (app->Initialize("") != Ipopt::Solve_Succeeded)
+    return Status(StatusCode::kInternal, "Ipopt could not be initialised");
+  Ipopt::SmartPtr<Problem> problem = new Problem(f, x, lower, upper, on_iteration, report);
+  const Ipopt::ApplicationReturnStatus st = app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(problem)));
+  report.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  if (st == Ipopt::Invalid_Option || st == Ipopt::Internal_Error || st == Ipopt::Insufficient_Memory ||
+      st == Ipopt::NonIpopt_Exception_Thrown || st == Ipopt::Unrecoverable_Exception ||
+      st == Ipopt::Invalid_Problem_Definition) {
+    if (report.status.empty())
+      return Status(StatusCode::kInternal, "Ipopt failed with status " + std::to_string(static_cast<int>(st)));
+  }
+  if (report.status.empty()) report.status = "ended without a solution (status " + std::to_string(static_cast<int>(st)) + ")";
+  return report;
+}
+
+}  // namespace jointlab::engine

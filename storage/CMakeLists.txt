@@ -1,0 +1,13 @@
+# storage: the job and result store. Callers see the abstract Store (store.h) and the factory
+# of its SQLite implementation (sqlite_store.h); SQLite itself stays private.
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+
+add_library(jointlab_storage STATIC
+  src/codec.cpp
+  src/migrations.cpp
+  src/records.cpp
+  src/sqlite_db.cpp
+  src/sqlite_store.cpp
+)
+target_include_directories(jointlab_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(jointlab_storage PUBLIC jointlab_common PRIVATE PkgConfig::SQLITE3)

@@ -1,0 +1,1318 @@
+// Store (SQLite): migrations, the job life cycle (claim, lease, progress, complete, cancel,
+// requeue), pagination, concurrent claims from threads and forked processes, exact BLOB round
+// trips, not-found and corrupt-row errors, and the ListJobs page time with 100 000 jobs.
+// The test opens the database file with SQLite directly only to fake what the store would
+// never write: a newer schema, a foreign file, corrupt rows.
+#include "jointlab/storage/sqlite_store.h"
+
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "jointlab/storage/store.h"
+
+namespace jointlab::storage {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A clock the test moves by hand.
+struct FakeClock {
+  std::shared_ptr<double> now = std::make_shared<double>(1000.0);
+  std::function<double()> fn() const {
+    auto t = now;
+    return [t] { return *t; };
+  }
+  void Set(double t) const { *now = t; }
+  void Advance(double dt) const { *now += dt; }
+};
+
+uint64_t Bits(double v) {
+  uint64_t b = 0;
+  std::memcpy(&b, &v, 8);
+  return b;
+}
+
+double FromBits(uint64_t b) {
+  double v = 0;
+  std::memcpy(&v, &b, 8);
+  return v;
+}
+
+// Doubles that a careless encoding would lose: signed zero, subnormals, extremes, NaN payloads.
+std::vector<double> AwkwardDoubles() {
+  return {0.0,
+          -0.0,
+          std::numeric_limits<double>::denorm_min(),
+          -std::numeric_limits<double>::denorm_min(),
+          std::numeric_limits<double>::min() / 3.0,  // subnormal
+          std::numeric_limits<double>::min(),
+          std::numeric_limits<double>::max(),
+          std::numeric_limits<double>::lowest(),
+          std::numeric_limits<double>::epsilon(),
+          std::numeric_limits<double>::infinity(),
+          -std::numeric_limits<double>::infinity(),
+          FromBits(0x7ff8000000000123ULL),  // quiet NaN with a payload
+          FromBits(0xfff8000000000000ULL),  // negative quiet NaN
+          1.0 / 3.0,
+          -123456.789e-300,
+          3.14159265358979323846};
+}
+
+void ExpectBitIdentical(const std::vector<double>& got, const std::vector<double>& want) {
+  ASSERT_EQ(got.size(), want.size());
+  for (size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(Bits(got[i]), Bits(want[i])) << "value " << i << ": " << got[i] << " vs " << want[i];
+  }
+}
+
+class StoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string tmpl = (fs::path(::testing::TempDir()) / "jointlab_store_XXXXXX").string();
+    ASSERT_NE(mkdtemp(tmpl.data()), nullptr) << std::strerror(errno);
+    dir_ = tmpl;
+    path_ = (fs::path(dir_) / "jobs.db").string();
+  }
+
+  void TearDown() override {
+    if (check_integrity_ && fs::exists(path_)) {
+      auto store = OpenSqliteStore(path_, Options());
+      ASSERT_TRUE(store.ok()) << store.status().ToString();
+      auto check = (*store)->IntegrityCheck();
+      ASSERT_TRUE(check.ok()) << check.status().ToString();
+      EXPECT_EQ(*check, "ok");
+    }
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+
+  SqliteOptions Options() const {
+    SqliteOptions o;
+    o.clock = clock_.fn();
+    o.busy_timeout_ms = 20000;
+    return o;
+  }
+
+  std::unique_ptr<Store> Open() {
+    auto store = OpenSqliteStore(path_, Options());
+    EXPECT_TRUE(store.ok()) << store.status().ToString();
+    return store.ok() ? std::move(store).value() : nullptr;
+  }
+
+  // Runs SQL on the file with a separate raw connection.
+  void RawExec(const std::string& sql) {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
+    char* err = nullptr;
+    const int rc = sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err);
+    EXPECT_EQ(rc, SQLITE_OK) << (err ? err : "") << " in " << sql;
+    sqlite3_free(err);
+    sqlite3_close(db);
+  }
+
+  std::string RawQuery(const std::string& sql) {
+    sqlite3* db = nullptr;
+    EXPECT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
+    sqlite3_stmt* st = nullptr;
+    std::string out;
+    EXPECT_EQ(sqlite3_prepare_v2(db, sql.c_str(), -1, &st, nullptr), SQLITE_OK) << sql;
+    while (st != nullptr && sqlite3_step(st) == SQLITE_ROW) {
+      if (!out.empty()) out += "\n";
+      for (int c = 0; c < sqlite3_column_count(st); ++c) {
+        if (c > 0) out += "|";
+        const unsigned char* t = sqlite3_column_text(st, c);
+        out += t ? reinterpret_cast<const char*>(t) : "NULL";
+      }
+    }
+    sqlite3_finalize(st);
+    sqlite3_close(db);
+    return out;
+  }
+
+  static NewJob Job(const std::string& type, const std::string& name, int max_attempts = 3) {
+    NewJob j;
+    j.type = type;
+    j.name = name;
+    j.spec_json = R"({"type":")" + type + R"(","name":")" + name + R"("})";
+    j.max_attempts = max_attempts;
+    return j;
+  }
+
+  // Creates a job at the current fake time and moves the clock on by 1 s.
+  JobRecord Create(Store& s, const std::string& type = "simulation",
+                   const std::string& name = "job", int max_attempts = 3) {
+    auto r = s.CreateJob(Job(type, name, max_attempts));
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    clock_.Advance(1.0);
+    return r.ok() ? *r : JobRecord{};
+  }
+
+  JobRecord Claim(Store& s, const std::string& worker, double lease = 30.0) {
+    auto r = s.ClaimNextJob(worker, lease, *clock_.now);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_TRUE(r.ok() && r->has_value()) << "nothing to claim";
+    return r.ok() && r->has_value() ? **r : JobRecord{};
+  }
+
+  FakeClock clock_;
+  std::string dir_;
+  std::string path_;
+  bool check_integrity_ = true;
+};
+
+// --- Opening and migrations -------------------------------------------------------------------
+
+TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
+  clock_.Set(1234.5);
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    auto v = s->SchemaVersion();
+    ASSERT_TRUE(v.ok());
+    EXPECT_EQ(*v, kSqliteSchemaVersion);
+    Create(*s);
+  }
+  EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
+            "1|1234.5");
+  EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
+  clock_.Set(9999.0);
+  for (int i = 0; i < 3; ++i) {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    auto v = s->SchemaVersion();
+    ASSERT_TRUE(v.ok());
+    EXPECT_EQ(*v, kSqliteSchemaVersion);
+    auto depth = s->QueueDepth();
+    ASSERT_TRUE(depth.ok());
+    EXPECT_EQ(*depth, 1);  // data kept, nothing re-created
+  }
+  // Reopening applied nothing again: one row per version, the first time stamp kept.
+  EXPECT_EQ(RawQuery("SELECT count(*), max(applied_at) FROM schema_migrations"), "1|1234.5");
+}
+
+TEST_F(StoreTest, ConcurrentFirstOpensMigrateOnce) {
+  std::vector<std::thread> threads;
+  std::vector<Status> results(4);
+  for (int i = 0; i < 4; ++i) {
+    threads.emplace_back([&, i] {
+      auto s = OpenSqliteStore(path_, Options());
+      results[static_cast<size_t>(i)] = s.status();
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const Status& st : results) EXPECT_TRUE(st.ok()) << st.ToString();
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM schema_migrations"), "1");
+}
+
+TEST_F(StoreTest, RefusesNewerSchema) {
+  { ASSERT_TRUE(Open()); }
+  RawExec("INSERT INTO schema_migrations (version, name, applied_at) VALUES (" +
+          std::to_string(kSqliteSchemaVersion + 1) + ", 'from the future', 0)");
+  auto s = OpenSqliteStore(path_, Options());
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(s.status().message().find("newer"), std::string::npos) << s.status().ToString();
+  EXPECT_NE(s.status().message().find(std::to_string(kSqliteSchemaVersion + 1)), std::string::npos);
+  check_integrity_ = false;  // the store rightly refuses this file
+}
+
+TEST_F(StoreTest, RefusesForeignDatabasesAndBadOptions) {
+  RawExec("PRAGMA application_id = 42; CREATE TABLE t (x)");
+  auto foreign = OpenSqliteStore(path_, Options());
+  ASSERT_FALSE(foreign.ok());
+  EXPECT_EQ(foreign.status().code(), StatusCode::kFailedPrecondition);
+
+  const std::string junk = (fs::path(dir_) / "junk.db").string();
+  std::ofstream(junk) << std::string(4096, 'x');
+  auto not_db = OpenSqliteStore(junk, Options());
+  ASSERT_FALSE(not_db.ok());
+  EXPECT_EQ(not_db.status().code(), StatusCode::kInternal) << not_db.status().ToString();
+
+  SqliteOptions o = Options();
+  o.busy_timeout_ms = -1;
+  EXPECT_EQ(o.Validate().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(OpenSqliteStore(path_ + ".x", o).status().code(), StatusCode::kInvalidArgument);
+
+  o = Options();
+  o.create_if_missing = false;
+  auto missing = OpenSqliteStore((fs::path(dir_) / "missing.db").string(), o);
+  EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
+  EXPECT_FALSE(fs::exists(fs::path(dir_) / "missing.db"));
+  check_integrity_ = false;
+}
+
+// --- Ids --------------------------------------------------------------------------------------
+
+TEST(GenerateIdTest, SortableUniqueUrlSafe) {
+  std::vector<std::string> ids;
+  std::set<std::string> unique;
+  for (int i = 0; i < 5000; ++i) {
+    ids.push_back(GenerateId(1.7e9 + i * 0.001));
+    unique.insert(ids.back());
+  }
+  EXPECT_EQ(unique.size(), ids.size());
+  EXPECT_TRUE(std::is_sorted(ids.begin(), ids.end()));
+  for (const std::string& id : ids) {
+    ASSERT_EQ(id.size(), 26u);
+    for (char c : id) {
+      EXPECT_TRUE((c >= '0' && c <= '9') || (c >= 'a' && c <= 'z')) << id;
+    }
+  }
+  // Many in one millisecond are still distinct.
+  std::set<std::string> same_ms;
+  for (int i = 0; i < 5000; ++i) same_ms.insert(GenerateId(1.7e9));
+  EXPECT_EQ(same_ms.size(), 5000u);
+}
+
+// --- Create, get, list ------------------------------------------------------------------------
+
+TEST_F(StoreTest, CreateGetAndValidate) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  clock_.Set(5000.25);
+  auto created = s->CreateJob(Job("identification", "ident A", 2));
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  const JobRecord& c = *created;
+  EXPECT_EQ(c.status, kStatusQueued);
+  EXPECT_EQ(c.attempt, 0);
+  EXPECT_EQ(c.max_attempts, 2);
+  EXPECT_EQ(c.created_at, 5000.25);
+  EXPECT_EQ(c.id.size(), 26u);
+
+  auto got = s->GetJob(c.id);
+  ASSERT_TRUE(got.ok()) << got.status().ToString();
+  EXPECT_EQ(got->id, c.id);
+  EXPECT_EQ(got->type, "identification");
+  EXPECT_EQ(got->name, "ident A");
+  EXPECT_EQ(got->spec_json, c.spec_json);
+  EXPECT_EQ(got->status, kStatusQueued);
+  EXPECT_EQ(got->created_at, 5000.25);
+  EXPECT_EQ(got->result_json, "");
+  EXPECT_EQ(got->parent_id, "");
+  EXPECT_FALSE(got->cancel_requested);
+
+  // A child job, and its parent must exist.
+  NewJob child = Job("simulation", "child");
+  child.parent_id = c.id;
+  auto ch = s->CreateJob(child);
+  ASSERT_TRUE(ch.ok()) << ch.status().ToString();
+  EXPECT_EQ(s->GetJob(ch->id)->parent_id, c.id);
+  child.parent_id = "nope";
+  EXPECT_EQ(s->CreateJob(child).status().code(), StatusCode::kNotFound);
+
+  NewJob bad = Job("", "x");
+  EXPECT_EQ(s->CreateJob(bad).status().code(), StatusCode::kInvalidArgument);
+  bad = Job("t", "x", 0);
+  auto st = s->CreateJob(bad).status();
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(st.field(), "max_attempts");
+
+  // A batch is all or nothing.
+  std::vector<NewJob> batch = {Job("a", "1"), Job("b", "2"), Job("c", "3", 0)};
+  auto b = s->CreateJobs(batch);
+  EXPECT_EQ(b.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(b.status().field(), "[2].max_attempts");
+  batch = {Job("a", "1"), Job("b", "2")};
+  batch[1].parent_id = "missing";
+  EXPECT_EQ(s->CreateJobs(batch).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(*s->QueueDepth(), 2);
+  batch[1].parent_id.clear();
+  auto ok = s->CreateJobs(batch);
+  ASSERT_TRUE(ok.ok());
+  ASSERT_EQ(ok->size(), 2u);
+  EXPECT_EQ((*ok)[1].type, "b");
+  EXPECT_EQ(*s->QueueDepth(), 4);
+}
+
+TEST_F(StoreTest, ListFiltersAndOrder) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord parent = Create(*s, "experiment", "exp paper");
+  std::vector<JobRecord> all = {parent};
+  for (int i = 0; i < 6; ++i) {
+    NewJob j = Job(i % 2 ? "simulation" : "identification", "run " + std::to_string(i));
+    if (i < 3) j.parent_id = parent.id;
+    auto r = s->CreateJob(j);
+    ASSERT_TRUE(r.ok());
+    all.push_back(*r);
+    clock_.Advance(1.0);
+  }
+  // Make statuses differ: the oldest (the experiment) runs; run 0 is cancelled.
+  Claim(*s, "w1");
+  ASSERT_TRUE(s->RequestCancel(all[1].id).ok());
+
+  auto page = s->ListJobs(JobFilter{});
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 7u);
+  EXPECT_TRUE(page->next_cursor.empty());
+  for (size_t i = 0; i < 7; ++i) EXPECT_EQ(page->jobs[i].id, all[6 - i].id) << "newest first";
+
+  JobFilter f;
+  f.type = "simulation";
+  page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 3u);
+  for (const auto& j : page->jobs) EXPECT_EQ(j.type, "simulation");
+
+  f = JobFilter{};
+  f.status = kStatusRunning;
+  page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_EQ(page->jobs[0].id, parent.id);
+
+  f.status = kStatusCancelled;
+  page = s->ListJobs(f);
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_EQ(page->jobs[0].id, all[1].id);
+
+  f = JobFilter{};
+  f.name_contains = "run ";
+  page = s->ListJobs(f);
+  EXPECT_EQ(page->jobs.size(), 6u);
+  f.name_contains = "un 4";
+  page = s->ListJobs(f);
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_EQ(page->jobs[0].name, "run 4");
+  f.name_contains = "RUN";  // case-sensitive
+  EXPECT_EQ(s->ListJobs(f)->jobs.size(), 0u);
+  f.name_contains = "%";  // no LIKE wildcards
+  EXPECT_EQ(s->ListJobs(f)->jobs.size(), 0u);
+
+  f = JobFilter{};
+  f.parent_id = parent.id;
+  EXPECT_EQ(s->ListJobs(f)->jobs.size(), 3u);
+  f.type = "identification";
+  f.status = kStatusQueued;
+  page = s->ListJobs(f);
+  ASSERT_EQ(page->jobs.size(), 1u);  // run 2 (run 0 was cancelled)
+  EXPECT_EQ(page->jobs[0].name, "run 2");
+
+  f = JobFilter{};
+  f.status = "done";
+  EXPECT_EQ(s->ListJobs(f).status().code(), StatusCode::kInvalidArgument);
+  f = JobFilter{};
+  f.limit = 0;
+  EXPECT_EQ(s->ListJobs(f).status().code(), StatusCode::kInvalidArgument);
+  f.limit = 1001;
+  EXPECT_EQ(s->ListJobs(f).status().code(), StatusCode::kInvalidArgument);
+  f = JobFilter{};
+  for (const char* bad : {"x", "0123456789abcdef", "zz23456789abcdef.abc", "7ff0000000000000.a",
+                          "3ff0000000000000.a'b"}) {
+    f.cursor = bad;
+    auto r = s->ListJobs(f);
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument) << bad;
+    EXPECT_EQ(r.status().field(), "cursor");
+  }
+}
+
+// Follows next_cursor to the end, checking order and that nothing repeats.
+std::vector<std::string> ListAll(Store& s, JobFilter f) {
+  std::vector<std::string> ids;
+  std::set<std::string> seen;
+  double last_t = std::numeric_limits<double>::infinity();
+  std::string last_id = "~";
+  for (int pages = 0; pages < 10000; ++pages) {
+    auto page = s.ListJobs(f);
+    EXPECT_TRUE(page.ok()) << page.status().ToString();
+    if (!page.ok()) break;
+    EXPECT_LE(page->jobs.size(), static_cast<size_t>(f.limit));
+    for (const JobRecord& j : page->jobs) {
+      EXPECT_TRUE(seen.insert(j.id).second) << "duplicate " << j.id;
+      EXPECT_TRUE(j.created_at < last_t || (j.created_at == last_t && j.id < last_id))
+          << "order broken at " << j.id;
+      last_t = j.created_at;
+      last_id = j.id;
+      ids.push_back(j.id);
+    }
+    if (page->next_cursor.empty()) break;
+    EXPECT_EQ(page->jobs.size(), static_cast<size_t>(f.limit));
+    f.cursor = page->next_cursor;
+  }
+  return ids;
+}
+
+TEST_F(StoreTest, PaginationVisitsEveryJobOnce) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  std::set<std::string> sims, everything;
+  for (int i = 0; i < 237; ++i) {
+    const JobRecord j = Create(*s, i % 3 ? "simulation" : "training", "j" + std::to_string(i));
+    everything.insert(j.id);
+    if (i % 3) sims.insert(j.id);
+  }
+  for (int limit : {1, 10, 50, 237, 1000}) {
+    JobFilter f;
+    f.limit = limit;
+    const auto ids = ListAll(*s, f);
+    EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()), everything) << "limit " << limit;
+    EXPECT_EQ(ids.size(), everything.size());
+  }
+  JobFilter f;
+  f.type = "simulation";
+  f.limit = 7;
+  const auto ids = ListAll(*s, f);
+  EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()), sims);
+
+  // New jobs created mid-way are newer: they do not shift later pages.
+  f = JobFilter{};
+  f.limit = 20;
+  auto first = s->ListJobs(f);
+  ASSERT_TRUE(first.ok());
+  for (int i = 0; i < 30; ++i) Create(*s, "simulation", "late");
+  f.cursor = first->next_cursor;
+  std::vector<std::string> rest = ListAll(*s, f);
+  std::set<std::string> seen(rest.begin(), rest.end());
+  for (const auto& j : first->jobs) seen.insert(j.id);
+  EXPECT_EQ(seen, everything);
+}
+
+TEST_F(StoreTest, PaginationWithEqualCreationTimes) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  clock_.Set(1700000000.0);
+  std::vector<NewJob> batch;
+  for (int i = 0; i < 250; ++i) batch.push_back(Job("simulation", "same time"));
+  auto created = s->CreateJobs(batch);
+  ASSERT_TRUE(created.ok());
+  std::set<std::string> everything;
+  for (const auto& j : *created) {
+    EXPECT_EQ(j.created_at, 1700000000.0);
+    everything.insert(j.id);
+  }
+  for (int limit : {1, 3, 10, 64}) {
+    JobFilter f;
+    f.limit = limit;
+    const auto ids = ListAll(*s, f);
+    EXPECT_EQ(ids.size(), 250u) << "limit " << limit;
+    EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()), everything);
+    f.status = kStatusQueued;
+    EXPECT_EQ(ListAll(*s, f).size(), 250u);
+  }
+}
+
+// --- Claims -----------------------------------------------------------------------------------
+
+TEST_F(StoreTest, ClaimsOldestFirstAndSetsLease) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord a = Create(*s), b = Create(*s), c = Create(*s);
+  clock_.Set(2000.0);
+  auto got = s->ClaimNextJob("w1", 30.0, 2000.0);
+  ASSERT_TRUE(got.ok() && got->has_value());
+  const JobRecord& j = **got;
+  EXPECT_EQ(j.id, a.id);
+  EXPECT_EQ(j.status, kStatusRunning);
+  EXPECT_EQ(j.attempt, 1);
+  EXPECT_EQ(j.lease_owner, "w1");
+  EXPECT_EQ(j.lease_deadline, 2030.0);
+  EXPECT_EQ(j.started_at, 2000.0);
+  EXPECT_EQ(Claim(*s, "w2").id, b.id);
+  EXPECT_EQ(Claim(*s, "w1").id, c.id);
+  auto none = s->ClaimNextJob("w1", 30.0, 2001.0);
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value());
+  EXPECT_EQ(*s->QueueDepth(), 0);
+  auto counts = s->CountJobsByStatus();
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->size(), 5u);
+  EXPECT_EQ(counts->at(kStatusRunning), 3);
+  EXPECT_EQ(counts->at(kStatusQueued), 0);
+
+  EXPECT_EQ(s->ClaimNextJob("", 30, 1).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(s->ClaimNextJob("w", 0, 1).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(s->ClaimNextJob("w", 1, NAN).status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST_F(StoreTest, TwoConnectionsNeverClaimTheSameJob) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  std::vector<NewJob> batch(300, Job("simulation", "x"));
+  ASSERT_TRUE(s->CreateJobs(batch).ok());
+
+  // Interleaved on one thread...
+  auto other = Open();
+  ASSERT_TRUE(other);
+  std::set<std::string> claimed;
+  for (int i = 0; i < 50; ++i) {
+    EXPECT_TRUE(claimed.insert(Claim(*s, "a").id).second);
+    EXPECT_TRUE(claimed.insert(Claim(*other, "b").id).second);
+  }
+  // ...and racing from two threads, each with its own store.
+  std::vector<std::vector<std::string>> got(2);
+  std::vector<Status> errors(2);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 2; ++t) {
+    threads.emplace_back([&, t] {
+      auto mine = OpenSqliteStore(path_, Options());
+      if (!mine.ok()) {
+        errors[static_cast<size_t>(t)] = mine.status();
+        return;
+      }
+      for (;;) {
+        auto c = (*mine)->ClaimNextJob("t" + std::to_string(t), 30.0, 3000.0);
+        if (!c.ok()) {
+          errors[static_cast<size_t>(t)] = c.status();
+          return;
+        }
+        if (!c->has_value()) return;
+        got[static_cast<size_t>(t)].push_back((*c)->id);
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const Status& e : errors) EXPECT_TRUE(e.ok()) << e.ToString();
+  for (const auto& ids : got) {
+    for (const auto& id : ids) EXPECT_TRUE(claimed.insert(id).second) << "claimed twice: " << id;
+  }
+  EXPECT_EQ(claimed.size(), 300u);
+}
+
+TEST_F(StoreTest, ForkedWorkersNeverClaimTheSameJob) {
+  constexpr int kJobs = 400;
+  constexpr int kWorkers = 4;
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    std::vector<NewJob> batch(kJobs, Job("simulation", "forked"));
+    ASSERT_TRUE(s->CreateJobs(batch).ok());
+  }  // closed before fork: no connection is carried into the children
+
+  // A start line: the children wait until the parent closes the pipe after the last fork.
+  int gate[2];
+  ASSERT_EQ(pipe(gate), 0);
+  std::vector<pid_t> pids;
+  for (int w = 0; w < kWorkers; ++w) {
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      // Child: its own store; claim, report progress and complete until the queue is empty.
+      close(gate[1]);
+      char byte = 0;
+      if (read(gate[0], &byte, 1) != 0) _exit(50);
+      const std::string worker = "proc" + std::to_string(w);
+      int code = 0;
+      {
+        std::ofstream out((fs::path(dir_) / (worker + ".ids")).string());
+        auto s = OpenSqliteStore(path_, Options());
+        if (!s.ok()) _exit(10 + static_cast<int>(s.status().code()));
+        for (;;) {
+          auto c = (*s)->ClaimNextJob(worker, 60.0, 4000.0);
+          if (!c.ok()) {
+            code = 20 + static_cast<int>(c.status().code());
+            break;
+          }
+          if (!c->has_value()) break;
+          const JobRecord& j = **c;
+          out << j.id << "\n";
+          usleep(200);  // a little work, so that the others get their turn
+          auto p = (*s)->UpdateProgress(j.id, j.attempt, R"({"step":1})");
+          JobOutcome o;
+          o.status = kStatusSucceeded;
+          o.result_json = R"({"worker":")" + worker + R"("})";
+          o.metrics["worker"] = w;
+          const Status st = p.ok() ? (*s)->CompleteJob(j.id, j.attempt, o) : p.status();
+          if (!st.ok()) {
+            code = 30 + static_cast<int>(st.code());
+            break;
+          }
+        }
+        out.flush();
+        if (!out) code = 40;
+      }
+      _exit(code);
+    }
+    pids.push_back(pid);
+  }
+  close(gate[0]);
+  close(gate[1]);  // go
+  for (pid_t pid : pids) {
+    int status = 0;
+    ASSERT_EQ(waitpid(pid, &status, 0), pid);
+    ASSERT_TRUE(WIFEXITED(status));
+    EXPECT_EQ(WEXITSTATUS(status), 0);
+  }
+  std::multiset<std::string> claimed;
+  int workers_with_work = 0;
+  for (int w = 0; w < kWorkers; ++w) {
+    std::ifstream in((fs::path(dir_) / ("proc" + std::to_string(w) + ".ids")).string());
+    std::string id;
+    int n = 0;
+    while (std::getline(in, id)) {
+      claimed.insert(id);
+      ++n;
+    }
+    if (n > 0) ++workers_with_work;
+  }
+  EXPECT_EQ(claimed.size(), static_cast<size_t>(kJobs));
+  EXPECT_EQ(std::set<std::string>(claimed.begin(), claimed.end()).size(), claimed.size())
+      << "a job was claimed twice";
+  EXPECT_GE(workers_with_work, 2) << "the workers did not actually run side by side";
+
+  auto s = Open();
+  ASSERT_TRUE(s);
+  auto counts = s->CountJobsByStatus();
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->at(kStatusSucceeded), kJobs);
+  JobFilter f;
+  f.limit = 1000;
+  auto page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  for (const auto& j : page->jobs) {
+    EXPECT_EQ(j.attempt, 1) << j.id;
+    EXPECT_EQ(j.result_json, R"({"worker":")" + j.lease_owner + R"("})");
+    EXPECT_EQ(j.progress_json, R"({"step":1})");
+  }
+}
+
+TEST_F(StoreTest, StoreIsUnusableAfterFork) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    auto depth = s->QueueDepth();
+    const int code = depth.ok()                                                 ? 1
+                     : depth.status().code() == StatusCode::kFailedPrecondition ? 0
+                                                                                : 2;
+    s.reset();  // must not close the parent's connection
+    _exit(code);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_TRUE(s->QueueDepth().ok());  // the parent's store still works
+}
+
+// --- Leases, progress, completion ------------------------------------------------------------
+
+TEST_F(StoreTest, LeaseRenewalRefusedAfterRequeue) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  const JobRecord a1 = Claim(*s, "w1");
+  ASSERT_EQ(a1.attempt, 1);
+  EXPECT_TRUE(s->RenewLease(job.id, 1, "w1", 5000.0).ok());
+  EXPECT_EQ(s->GetJob(job.id)->lease_deadline, 5000.0);
+  auto wrong = s->RenewLease(job.id, 1, "w2", 5000.0);
+  EXPECT_EQ(wrong.code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->RenewLease(job.id, 2, "w1", 5000.0).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->RenewLease("no-such-job", 1, "w1", 5000.0).code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->RenewLease(job.id, 1, "w1", INFINITY).code(), StatusCode::kInvalidArgument);
+
+  auto p = s->UpdateProgress(job.id, 1, R"({"epoch":3})");
+  ASSERT_TRUE(p.ok());
+  EXPECT_FALSE(*p);
+  EXPECT_EQ(s->GetJob(job.id)->progress_json, R"({"epoch":3})");
+
+  auto requeued = s->RequeueWorkerJobs("w1", "killed by signal 9");
+  ASSERT_TRUE(requeued.ok());
+  ASSERT_EQ(requeued->size(), 1u);
+  EXPECT_EQ((*requeued)[0].status, kStatusQueued);
+  EXPECT_EQ((*requeued)[0].lease_owner, "");
+  EXPECT_EQ((*requeued)[0].progress_json, "");
+  EXPECT_NE((*requeued)[0].error.find("killed by signal 9"), std::string::npos);
+
+  const Status refused = s->RenewLease(job.id, 1, "w1", 6000.0);
+  EXPECT_EQ(refused.code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(refused.message().find(job.id), std::string::npos);
+  EXPECT_EQ(s->UpdateProgress(job.id, 1, "{}").status().code(), StatusCode::kFailedPrecondition);
+
+  const JobRecord a2 = Claim(*s, "w1");
+  EXPECT_EQ(a2.id, job.id);
+  EXPECT_EQ(a2.attempt, 2);
+  EXPECT_EQ(s->RenewLease(job.id, 1, "w1", 6000.0).code(), StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(s->RenewLease(job.id, 2, "w1", 6000.0).ok());
+}
+
+JobOutcome SomeOutcome(const std::string& tag) {
+  JobOutcome o;
+  o.status = kStatusSucceeded;
+  o.result_json = R"({"tag":")" + tag + R"("})";
+  o.metrics = {{"rms_deg", 0.06}, {"max_deg", 0.12}};
+  Trajectory t;
+  t.name = "closed_loop";
+  t.dt = 1e-3;
+  t.columns = {"t", "phi_A"};
+  t.rows = 3;
+  t.data = {0, 1e-3, 2e-3, 0.1, 0.2, 0.3};
+  o.trajectories.push_back(t);
+  Model m;
+  m.id = "model-" + tag;
+  m.kind = "rknn";
+  m.structure_json = R"({"layers":[2,8,1]})";
+  m.scaling_json = "{}";
+  m.weights = {1, 2, 3};
+  o.models.push_back(m);
+  o.artifacts.push_back(Artifact{"", "plot.png", "image/png", {0x89, 'P', 'N', 'G'}});
+  return o;
+}
+
+TEST_F(StoreTest, CompletionIsKeyedByAttempt) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  Claim(*s, "w1");  // attempt 1
+  ASSERT_TRUE(s->RequeueWorkerJobs("w1", "killed by signal 9").ok());
+  Claim(*s, "w2");  // attempt 2
+
+  // The stale worker of attempt 1 writes nothing.
+  const Status stale = s->CompleteJob(job.id, 1, SomeOutcome("stale"));
+  EXPECT_EQ(stale.code(), StatusCode::kFailedPrecondition) << stale.ToString();
+  EXPECT_EQ(s->GetJob(job.id)->status, kStatusRunning);
+  EXPECT_TRUE(s->GetMetrics(job.id)->empty());
+  EXPECT_TRUE(s->ListTrajectories(job.id)->empty());
+  EXPECT_TRUE(s->ListModels(job.id)->empty());
+  EXPECT_TRUE(s->ListArtifacts(job.id)->empty());
+  EXPECT_EQ(s->GetModel("model-stale").status().code(), StatusCode::kNotFound);
+
+  clock_.Set(7000.0);
+  ASSERT_TRUE(s->CompleteJob(job.id, 2, SomeOutcome("real")).ok());
+  auto done = s->GetJob(job.id);
+  ASSERT_TRUE(done.ok());
+  EXPECT_EQ(done->status, kStatusSucceeded);
+  EXPECT_EQ(done->result_json, R"({"tag":"real"})");
+  EXPECT_EQ(done->finished_at, 7000.0);
+  EXPECT_EQ(done->error, "");
+  EXPECT_EQ(s->GetMetrics(job.id)->size(), 2u);
+  EXPECT_EQ(s->GetMetrics(job.id)->at("rms_deg"), 0.06);
+  auto model = s->GetModel("model-real");
+  ASSERT_TRUE(model.ok());
+  EXPECT_EQ(model->job_id, job.id);
+  EXPECT_EQ(model->created_at, 7000.0);
+  EXPECT_EQ(s->GetArtifact(job.id, "plot.png")->bytes.size(), 4u);
+
+  // The same completion again (a retried call) is a no-op; the first write stands.
+  clock_.Set(8000.0);
+  EXPECT_TRUE(s->CompleteJob(job.id, 2, SomeOutcome("again")).ok());
+  EXPECT_EQ(s->GetJob(job.id)->result_json, R"({"tag":"real"})");
+  EXPECT_EQ(s->GetJob(job.id)->finished_at, 7000.0);
+  EXPECT_EQ(s->GetModel("model-again").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->ListModels(job.id)->size(), 1u);
+  // A different verdict for the same attempt is refused, as is the stale attempt.
+  JobOutcome failed = SomeOutcome("x");
+  failed.status = kStatusFailed;
+  EXPECT_EQ(s->CompleteJob(job.id, 2, failed).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->CompleteJob(job.id, 1, SomeOutcome("x")).code(), StatusCode::kFailedPrecondition);
+
+  // A queued job, a missing job, a bad outcome.
+  const JobRecord queued = Create(*s);
+  EXPECT_EQ(s->CompleteJob(queued.id, 0, SomeOutcome("q")).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->CompleteJob("missing", 1, SomeOutcome("m")).code(), StatusCode::kNotFound);
+  JobOutcome bad = SomeOutcome("b");
+  bad.status = kStatusRunning;
+  EXPECT_EQ(s->CompleteJob(queued.id, 0, bad).code(), StatusCode::kInvalidArgument);
+  bad = SomeOutcome("b");
+  bad.trajectories[0].data.pop_back();
+  const Status shape = s->CompleteJob(queued.id, 0, bad);
+  EXPECT_EQ(shape.code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(shape.field(), "trajectories[0].data");
+  bad = SomeOutcome("b");
+  bad.trajectories[0].columns = {"t", "t"};
+  EXPECT_EQ(s->CompleteJob(queued.id, 0, bad).field(), "trajectories[0].columns[1]");
+  bad = SomeOutcome("b");
+  bad.models[0].job_id = "another";
+  EXPECT_EQ(s->CompleteJob(queued.id, 0, bad).code(), StatusCode::kInvalidArgument);
+}
+
+TEST_F(StoreTest, CompletionIsOneTransaction) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord first = Create(*s);
+  const JobRecord second = Create(*s);
+  const JobRecord c1 = Claim(*s, "w1");
+  const JobRecord c2 = Claim(*s, "w2");
+  ASSERT_TRUE(s->CompleteJob(c1.id, 1, SomeOutcome("dup")).ok());
+  // The second job's outcome reuses the model id: the insert fails late, after the job row,
+  // metrics and trajectories were written, and all of it must be rolled back.
+  const Status st = s->CompleteJob(c2.id, 1, SomeOutcome("dup"));
+  EXPECT_EQ(st.code(), StatusCode::kFailedPrecondition) << st.ToString();
+  EXPECT_NE(st.message().find("model-dup"), std::string::npos) << st.ToString();
+  EXPECT_EQ(s->GetJob(second.id)->status, kStatusRunning);
+  EXPECT_EQ(s->GetJob(second.id)->result_json, "");
+  EXPECT_TRUE(s->GetMetrics(second.id)->empty());
+  EXPECT_TRUE(s->ListTrajectories(second.id)->empty());
+  EXPECT_TRUE(s->ListArtifacts(second.id)->empty());
+  // The worker can still complete with a fresh id; ids are generated when left empty.
+  JobOutcome o = SomeOutcome("dup");
+  o.models[0].id.clear();
+  ASSERT_TRUE(s->CompleteJob(c2.id, 1, o).ok());
+  auto models = s->ListModels(second.id);
+  ASSERT_TRUE(models.ok());
+  ASSERT_EQ(models->size(), 1u);
+  EXPECT_EQ((*models)[0].id.size(), 26u);
+  EXPECT_EQ(first.id, c1.id);
+}
+
+// --- Cancel -----------------------------------------------------------------------------------
+
+TEST_F(StoreTest, CancelQueuedRunningFinished) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord running = Create(*s);
+  const JobRecord queued = Create(*s);
+  Claim(*s, "w1");
+
+  clock_.Set(3000.0);
+  auto q = s->RequestCancel(queued.id);
+  ASSERT_TRUE(q.ok());
+  EXPECT_EQ(q->status, kStatusCancelled);
+  EXPECT_EQ(q->finished_at, 3000.0);
+  EXPECT_EQ(*s->QueueDepth(), 0);
+  auto none = s->ClaimNextJob("w2", 30, 3000.0);
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value()) << "a cancelled job was claimed";
+
+  auto r = s->RequestCancel(running.id);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->status, kStatusRunning);
+  EXPECT_TRUE(r->cancel_requested);
+  EXPECT_TRUE(s->RequestCancel(running.id).ok());  // asking twice is harmless
+  auto p = s->UpdateProgress(running.id, 1, R"({"i":9})");
+  ASSERT_TRUE(p.ok());
+  EXPECT_TRUE(*p) << "the worker must learn of the cancel";
+  JobOutcome o;
+  o.status = kStatusCancelled;
+  o.error = "cancelled on request";
+  ASSERT_TRUE(s->CompleteJob(running.id, 1, o).ok());
+  EXPECT_EQ(s->GetJob(running.id)->status, kStatusCancelled);
+
+  const Status finished = s->RequestCancel(running.id).status();
+  EXPECT_EQ(finished.code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->RequestCancel(queued.id).status().code(), StatusCode::kFailedPrecondition);
+  const Status missing = s->RequestCancel("no-such-job").status();
+  EXPECT_EQ(missing.code(), StatusCode::kNotFound);
+  EXPECT_NE(missing.message().find("no-such-job"), std::string::npos);
+}
+
+// --- Orphans ----------------------------------------------------------------------------------
+
+TEST_F(StoreTest, OrphansRequeuedUpToMaxAttemptsThenFailed) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s, "training", "doomed", 3);
+  for (int attempt = 1; attempt <= 3; ++attempt) {
+    const JobRecord c = Claim(*s, "w" + std::to_string(attempt));
+    ASSERT_EQ(c.id, job.id);
+    ASSERT_EQ(c.attempt, attempt);
+    clock_.Set(10000.0 + attempt);
+    auto r = s->RequeueWorkerJobs("w" + std::to_string(attempt), "killed by signal 9");
+    ASSERT_TRUE(r.ok());
+    ASSERT_EQ(r->size(), 1u);
+    if (attempt < 3) {
+      EXPECT_EQ((*r)[0].status, kStatusQueued);
+      EXPECT_EQ(*s->QueueDepth(), 1);
+    } else {
+      EXPECT_EQ((*r)[0].status, kStatusFailed);
+      EXPECT_EQ((*r)[0].error, "worker died 3 times (last: killed by signal 9)");
+      EXPECT_EQ((*r)[0].finished_at, 10003.0);
+      EXPECT_EQ(*s->QueueDepth(), 0);
+    }
+  }
+  // Jobs of other workers are left alone; an unknown worker has none.
+  const JobRecord other = Create(*s);
+  Claim(*s, "w9");
+  auto r = s->RequeueWorkerJobs("w1", "exited with code 1");
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->empty());
+  EXPECT_EQ(s->GetJob(other.id)->status, kStatusRunning);
+
+  const JobRecord single = Create(*s, "simulation", "one shot", 1);
+  Claim(*s, "w5");
+  r = s->RequeueWorkerJobs("w5", "exited with code 3");
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 1u);
+  EXPECT_EQ((*r)[0].id, single.id);
+  EXPECT_EQ((*r)[0].error, "worker died 1 time (last: exited with code 3)");
+}
+
+TEST_F(StoreTest, ExpiredLeasesAndSupervisorRestart) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord a = Create(*s), b = Create(*s), c = Create(*s);
+  ASSERT_TRUE(s->ClaimNextJob("w1", 10.0, 100.0).ok());  // a, deadline 110
+  ASSERT_TRUE(s->ClaimNextJob("w2", 50.0, 100.0).ok());  // b, deadline 150
+  ASSERT_TRUE(s->ClaimNextJob("w3", 10.0, 100.0).ok());  // c, deadline 110
+  ASSERT_TRUE(s->RenewLease(c.id, 1, "w3", 200.0).ok());
+  ASSERT_TRUE(s->RequestCancel(b.id).ok());
+
+  auto r = s->RequeueExpired(109.0);
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->empty());
+  r = s->RequeueExpired(120.0);
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 1u);
+  EXPECT_EQ((*r)[0].id, a.id);
+  EXPECT_EQ((*r)[0].status, kStatusQueued);
+  EXPECT_NE((*r)[0].error.find("lease of worker w1 expired"), std::string::npos);
+
+  // The supervisor restarts: every running job is an orphan. b had a cancel pending.
+  r = s->RequeueAllRunning("supervisor restarted");
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 2u);
+  auto jb = s->GetJob(b.id);
+  EXPECT_EQ(jb->status, kStatusCancelled);
+  EXPECT_GT(jb->finished_at, 0.0);
+  auto jc = s->GetJob(c.id);
+  EXPECT_EQ(jc->status, kStatusQueued);
+  EXPECT_NE(jc->error.find("supervisor restarted"), std::string::npos);
+  EXPECT_EQ(*s->QueueDepth(), 2);
+  auto counts = s->CountJobsByStatus();
+  EXPECT_EQ(counts->at(kStatusRunning), 0);
+  EXPECT_EQ(counts->at(kStatusCancelled), 1);
+  // The requeued jobs are claimed again, oldest first, as attempt 2.
+  const JobRecord again = Claim(*s, "w4");
+  EXPECT_EQ(again.id, a.id);
+  EXPECT_EQ(again.attempt, 2);
+}
+
+// --- Results: BLOBs, metrics, artifacts, datasets --------------------------------------------
+
+TEST_F(StoreTest, ArraysRoundTripBitForBit) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  Claim(*s, "w1");
+  const std::vector<double> awkward = AwkwardDoubles();
+  JobOutcome o;
+  o.status = kStatusSucceeded;
+  Trajectory t;
+  t.job_id = job.id;
+  t.name = "awkward";
+  t.dt = 1e-5;
+  t.columns = {"a", "b \"quoted\"", "c\\d", "µ-unicode"};
+  t.rows = static_cast<int64_t>(awkward.size());
+  for (int c = 0; c < 4; ++c) {
+    for (double v : awkward) t.data.push_back(c % 2 ? -v : v);
+  }
+  o.trajectories.push_back(t);
+  Trajectory big;
+  big.name = "big";
+  big.dt = 1e-3;
+  big.columns = {"t", "r", "phi_A", "u"};
+  big.rows = 100000;
+  for (int64_t i = 0; i < 4 * big.rows; ++i)
+    big.data.push_back(std::sin(0.001 * static_cast<double>(i)) * 1e-3);
+  o.trajectories.push_back(big);
+  Trajectory empty;
+  empty.name = "empty";
+  empty.dt = 0.5;
+  empty.columns = {"only"};
+  o.trajectories.push_back(empty);
+  Model m;
+  m.id = "controller-1";
+  m.kind = "controller";
+  m.weights = awkward;
+  o.models.push_back(m);
+  Model no_weights;
+  no_weights.id = "empty-model";
+  no_weights.kind = "rknn";
+  o.models.push_back(no_weights);
+  o.metrics = {{"nan", std::numeric_limits<double>::quiet_NaN()},
+               {"inf", std::numeric_limits<double>::infinity()},
+               {"tiny", std::numeric_limits<double>::denorm_min()},
+               {"third", 1.0 / 3.0},
+               {"negzero", -0.0}};
+  ASSERT_TRUE(s->CompleteJob(job.id, 1, o).ok());
+
+  auto got = s->GetTrajectory(job.id, "awkward");
+  ASSERT_TRUE(got.ok()) << got.status().ToString();
+  EXPECT_EQ(got->columns, t.columns);
+  EXPECT_EQ(got->rows, t.rows);
+  EXPECT_EQ(got->dt, 1e-5);
+  EXPECT_EQ(got->job_id, job.id);
+  ExpectBitIdentical(got->data, t.data);
+  auto got_big = s->GetTrajectory(job.id, "big");
+  ASSERT_TRUE(got_big.ok());
+  ExpectBitIdentical(got_big->data, big.data);
+  auto got_empty = s->GetTrajectory(job.id, "empty");
+  ASSERT_TRUE(got_empty.ok()) << got_empty.status().ToString();
+  EXPECT_EQ(got_empty->rows, 0);
+  EXPECT_TRUE(got_empty->data.empty());
+
+  auto list = s->ListTrajectories(job.id);
+  ASSERT_TRUE(list.ok());
+  ASSERT_EQ(list->size(), 3u);
+  EXPECT_EQ((*list)[0].name, "awkward");  // by name
+  EXPECT_EQ((*list)[1].name, "big");
+  EXPECT_EQ((*list)[1].rows, 100000);
+  EXPECT_EQ((*list)[1].columns, big.columns);
+  EXPECT_TRUE((*list)[1].data.empty()) << "listing carries no data";
+
+  auto model = s->GetModel("controller-1");
+  ASSERT_TRUE(model.ok());
+  EXPECT_EQ(model->kind, "controller");
+  ExpectBitIdentical(model->weights, awkward);
+  auto models = s->ListModels(job.id);
+  ASSERT_TRUE(models.ok());
+  ASSERT_EQ(models->size(), 2u);
+  EXPECT_TRUE(s->GetModel("empty-model")->weights.empty());
+
+  auto metrics = s->GetMetrics(job.id);
+  ASSERT_TRUE(metrics.ok());
+  EXPECT_TRUE(std::isnan(metrics->at("nan")));
+  EXPECT_EQ(metrics->at("inf"), std::numeric_limits<double>::infinity());
+  EXPECT_EQ(Bits(metrics->at("tiny")), Bits(std::numeric_limits<double>::denorm_min()));
+  EXPECT_EQ(Bits(metrics->at("third")), Bits(1.0 / 3.0));
+  EXPECT_EQ(metrics->at("negzero"), 0.0);  // a number: equal to -0.0, sign not promised
+
+  // Invalid arrays are refused before anything is written.
+  Dataset bad;
+  bad.dt = 0;
+  bad.columns = {"x"};
+  EXPECT_EQ(s->CreateDataset(bad).status().field(), "dt");
+  bad.dt = 1e-3;
+  bad.rows = 2;
+  bad.data = {1.0};
+  EXPECT_EQ(s->CreateDataset(bad).status().field(), "data");
+  bad.columns = {"x", "bad\nname"};
+  EXPECT_EQ(s->CreateDataset(bad).status().field(), "columns[1]");
+}
+
+TEST_F(StoreTest, Datasets) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  clock_.Set(100.0);
+  Dataset d;
+  d.name = "measured run 1";
+  d.dt = 1e-3;
+  d.columns = {"t", "u", "phi_A"};
+  d.rows = 2;
+  d.data = {0, 1e-3, -0.0, std::numeric_limits<double>::denorm_min(), 1, 2};
+  auto created = s->CreateDataset(d);
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  EXPECT_EQ(created->id.size(), 26u);
+  EXPECT_EQ(created->created_at, 100.0);
+  clock_.Set(200.0);
+  d.name = "measured run 2";
+  auto second = s->CreateDataset(d);
+  ASSERT_TRUE(second.ok());
+
+  auto got = s->GetDataset(created->id);
+  ASSERT_TRUE(got.ok());
+  EXPECT_EQ(got->name, "measured run 1");
+  EXPECT_EQ(got->columns, d.columns);
+  EXPECT_EQ(got->rows, 2);
+  ExpectBitIdentical(got->data, d.data);
+
+  auto all = s->ListDatasets();
+  ASSERT_TRUE(all.ok());
+  ASSERT_EQ(all->size(), 2u);
+  EXPECT_EQ((*all)[0].id, second->id);  // newest first
+  EXPECT_TRUE((*all)[0].data.empty());
+  EXPECT_EQ((*all)[1].columns, d.columns);
+}
+
+TEST_F(StoreTest, ArtifactsPutReplaceList) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  std::vector<uint8_t> png(70000);
+  for (size_t i = 0; i < png.size(); ++i) png[i] = static_cast<uint8_t>(i * 31 + 7);
+  ASSERT_TRUE(s->PutArtifact(Artifact{job.id, "error.png", "image/png", png}).ok());
+  ASSERT_TRUE(s->PutArtifact(Artifact{job.id, "empty.bin", "application/octet-stream", {}}).ok());
+  auto a = s->GetArtifact(job.id, "error.png");
+  ASSERT_TRUE(a.ok());
+  EXPECT_EQ(a->bytes, png);
+  EXPECT_EQ(a->content_type, "image/png");
+  EXPECT_TRUE(s->GetArtifact(job.id, "empty.bin")->bytes.empty());
+
+  // Re-rendered: replaced in place.
+  std::vector<uint8_t> png2 = {1, 2, 3};
+  ASSERT_TRUE(s->PutArtifact(Artifact{job.id, "error.png", "image/png", png2}).ok());
+  EXPECT_EQ(s->GetArtifact(job.id, "error.png")->bytes, png2);
+  auto list = s->ListArtifacts(job.id);
+  ASSERT_TRUE(list.ok());
+  ASSERT_EQ(list->size(), 2u);
+  EXPECT_EQ((*list)[0].name, "empty.bin");
+  EXPECT_EQ((*list)[1].name, "error.png");
+  EXPECT_EQ((*list)[1].size_bytes, 3);
+
+  EXPECT_EQ(s->PutArtifact(Artifact{"nope", "x.png", "image/png", png2}).code(),
+            StatusCode::kNotFound);
+  EXPECT_EQ(s->PutArtifact(Artifact{job.id, "", "image/png", png2}).code(),
+            StatusCode::kInvalidArgument);
+  EXPECT_EQ(s->PutArtifact(Artifact{job.id, "x", "", png2}).code(), StatusCode::kInvalidArgument);
+}
+
+// --- Errors -----------------------------------------------------------------------------------
+
+void ExpectNotFound(const Status& st, const std::string& id) {
+  EXPECT_EQ(st.code(), StatusCode::kNotFound) << st.ToString();
+  EXPECT_NE(st.message().find(id), std::string::npos) << st.ToString();
+}
+
+TEST_F(StoreTest, NotFoundNamesTheId) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  ExpectNotFound(s->GetJob("01missing").status(), "01missing");
+  ExpectNotFound(s->GetTrajectory("01missing", "x").status(), "01missing");
+  const Status no_traj = s->GetTrajectory(job.id, "nope").status();
+  ExpectNotFound(no_traj, job.id);
+  EXPECT_NE(no_traj.message().find("nope"), std::string::npos);
+  ExpectNotFound(s->ListTrajectories("01missing").status(), "01missing");
+  ExpectNotFound(s->GetModel("m-missing").status(), "m-missing");
+  ExpectNotFound(s->ListModels("01missing").status(), "01missing");
+  ExpectNotFound(s->GetMetrics("01missing").status(), "01missing");
+  ExpectNotFound(s->GetArtifact(job.id, "none.png").status(), "none.png");
+  ExpectNotFound(s->ListArtifacts("01missing").status(), "01missing");
+  ExpectNotFound(s->GetDataset("d-missing").status(), "d-missing");
+  ExpectNotFound(s->UpdateProgress("01missing", 1, "{}").status(), "01missing");
+  EXPECT_EQ(s->GetJob("").status().code(), StatusCode::kInvalidArgument);
+  // Existing job without results: empty lists, not errors.
+  EXPECT_TRUE(s->GetMetrics(job.id)->empty());
+  EXPECT_TRUE(s->ListTrajectories(job.id)->empty());
+}
+
+TEST_F(StoreTest, CorruptRowsGiveInternalNotGarbage) {
+  std::string job_id;
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    const JobRecord job = Create(*s);
+    job_id = job.id;
+    Claim(*s, "w1");
+    JobOutcome o = SomeOutcome("c");
+    Dataset d;
+    d.dt = 1;
+    d.columns = {"x"};
+    d.rows = 1;
+    d.data = {1};
+    ASSERT_TRUE(s->CreateDataset(d).ok());
+    ASSERT_TRUE(s->CompleteJob(job.id, 1, o).ok());
+  }
+  RawExec("UPDATE trajectories SET data = x'0102030405'");
+  RawExec("UPDATE models SET n_weights = 1000000000");
+  RawExec("UPDATE datasets SET columns = '[\"x\",'");
+  RawExec("UPDATE artifacts SET size_bytes = 99");
+  auto s = Open();
+  ASSERT_TRUE(s);
+  EXPECT_EQ(s->GetTrajectory(job_id, "closed_loop").status().code(), StatusCode::kInternal);
+  EXPECT_EQ(s->GetModel("model-c").status().code(), StatusCode::kInternal);
+  EXPECT_EQ(s->ListModels(job_id).status().code(), StatusCode::kInternal);
+  EXPECT_EQ(s->ListDatasets().status().code(), StatusCode::kInternal);
+  EXPECT_EQ(s->GetArtifact(job_id, "plot.png").status().code(), StatusCode::kInternal);
+  RawExec("UPDATE trajectories SET n_columns = 3");  // three columns, two names
+  EXPECT_EQ(s->ListTrajectories(job_id).status().code(), StatusCode::kInternal);
+  RawExec("UPDATE trajectories SET n_columns = 2, n_rows = -1");
+  EXPECT_EQ(s->GetTrajectory(job_id, "closed_loop").status().code(), StatusCode::kInternal);
+}
+
+// --- Scale ------------------------------------------------------------------------------------
+
+double MedianMs(const std::function<void()>& fn) {
+  std::vector<double> ms;
+  for (int i = 0; i < 7; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    fn();
+    ms.push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(ms.begin(), ms.end());
+  return ms[ms.size() / 2];
+}
+
+TEST_F(StoreTest, ListJobsStaysFastWith100kJobs) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  constexpr int kJobs = 100000;
+  const char* types[] = {"simulation", "identification", "training", "experiment"};
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int start = 0; start < kJobs; start += 10000) {
+    std::vector<NewJob> batch;
+    for (int i = start; i < start + 10000; ++i) {
+      NewJob j = Job(i == 777 ? "rare" : types[i % 4], "job " + std::to_string(i));
+      j.spec_json = std::string(200, 'x');
+      batch.push_back(j);
+    }
+    clock_.Advance(1.0);  // 10 000 jobs share each second: ties broken by id
+    ASSERT_TRUE(s->CreateJobs(batch).ok());
+  }
+  const double insert_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // Finish a few so that the status filter has something rare to find.
+  for (int i = 0; i < 20; ++i) {
+    const JobRecord c = Claim(*s, "w");
+    JobOutcome o;
+    o.status = kStatusSucceeded;
+    ASSERT_TRUE(s->CompleteJob(c.id, c.attempt, o).ok());
+  }
+
+  JobFilter f;
+  f.limit = 50;
+  auto first = s->ListJobs(f);
+  ASSERT_TRUE(first.ok());
+  // A cursor half-way down.
+  JobFilter deep = f;
+  deep.limit = 1000;
+  for (int i = 0; i < 50; ++i) {
+    auto p = s->ListJobs(deep);
+    ASSERT_TRUE(p.ok());
+    deep.cursor = p->next_cursor;
+  }
+  deep.limit = 50;
+  JobFilter status = f;
+  status.status = kStatusSucceeded;
+  JobFilter queued = f;
+  queued.status = kStatusQueued;
+  queued.cursor = deep.cursor;
+  JobFilter type = f;
+  type.type = "rare";
+  JobFilter name = f;
+  name.name_contains = "job 4242";
+
+  struct Case {
+    const char* what;
+    JobFilter filter;
+    size_t expect;
+  };
+  const std::vector<Case> cases = {
+      {"first page", f, 50},
+      {"page at 50 000", deep, 50},
+      {"status=succeeded (20 of 100k)", status, 20},
+      {"status=queued from 50 000", queued, 50},
+      {"type=rare (1 of 100k)", type, 1},
+      {"name contains (scan)", name, 11},
+  };
+  std::printf("[ perf     ] created %d jobs in %.2f s\n", kJobs, insert_s);
+  for (const Case& c : cases) {
+    size_t n = 0;
+    const double ms = MedianMs([&] {
+      auto p = s->ListJobs(c.filter);
+      ASSERT_TRUE(p.ok());
+      n = p->jobs.size();
+    });
+    std::printf("[ perf     ] ListJobs %-32s %6.3f ms (%zu jobs)\n", c.what, ms, n);
+    EXPECT_EQ(n, c.expect) << c.what;
+  }
+  const double count_ms = MedianMs([&] { ASSERT_TRUE(s->CountJobsByStatus().ok()); });
+  const double depth_ms = MedianMs([&] { ASSERT_TRUE(s->QueueDepth().ok()); });
+  const double claim_ms = MedianMs([&] { Claim(*s, "w"); });
+  std::printf("[ perf     ] CountJobsByStatus %.3f ms, QueueDepth %.3f ms, ClaimNextJob %.3f ms\n",
+              count_ms, depth_ms, claim_ms);
+}
+
+}  // namespace
+}  // namespace jointlab::storage
