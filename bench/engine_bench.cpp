@@ -4,6 +4,9 @@
 #include <cmath>
 #include <vector>
 
+#include <algorithm>
+
+#include "jointlab/engine/identify.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
 
@@ -23,5 +26,53 @@ void BM_plant_paper_run(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_plant_paper_run)->Name("plant_paper_run")->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+namespace {
+
+// The paper's measurement: 0..1 s of the plant on the paper sine, as (u, y).
+struct PaperWindow {
+  std::vector<double> u, y;
+  PaperWindow() {
+    auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+    ReferenceSpec ref;
+    ref.duration = 1.0;
+    u = *SampleReference(ref, 1e-3);
+    y = plant->Simulate(u).phi_A;
+  }
+};
+
+// One cost + gradient of the default identification cost on the paper window.
+void BM_rknn_gradient(benchmark::State& state) {
+  const PaperWindow w;
+  const IdentifyOptions o;
+  std::vector<double> u = ResampleLinear(w.u, 1e-3, o.step), y = ResampleLinear(w.y, 1e-3, o.step);
+  double scale = 0;
+  for (double v : y) scale = std::max(scale, std::fabs(v));
+  for (double& v : u) v /= scale;
+  for (double& v : y) v /= scale;
+  const int n = static_cast<int>(u.size());
+  RknnFitObjective obj(o.shape, o.step / o.time_scale, u, y, FitSequences(o, n, true), o.lambda1);
+  const Eigen::VectorXd theta = InitRknnParameters(o.shape, 1);
+  Eigen::VectorXd grad(theta.size());
+  double f = 0;
+  for (auto _ : state) {
+    obj.Evaluate(theta, f, grad);
+    benchmark::DoNotOptimize(grad.data());
+  }
+}
+BENCHMARK(BM_rknn_gradient)->Name("rknn_gradient")->Unit(benchmark::kMillisecond);
+
+// The paper's identification: 0..1 s window, 500 iterations, defaults.
+void BM_identify_paper(benchmark::State& state) {
+  const PaperWindow w;
+  const IdentifyOptions o;
+  for (auto _ : state) {
+    auto r = Identify(w.u, w.y, 1e-3, o);
+    benchmark::DoNotOptimize(r.ok());
+  }
+}
+BENCHMARK(BM_identify_paper)->Name("identify_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
 
 }  // namespace

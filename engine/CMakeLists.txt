@@ -12,6 +12,8 @@ add_library(jointlab_engine STATIC
   src/mlp.cpp
   src/rknn.cpp
   src/identify.cpp
+  src/controller.cpp
+  src/experiment.cpp
 )
 target_include_directories(jointlab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(jointlab_engine PUBLIC jointlab_common Eigen3::Eigen PRIVATE PkgConfig::IPOPT)

@@ -1,3 +1,4 @@
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -65,25 +66,77 @@ Status WriteOut(const std::filesystem::path& dir, const json& doc, const JobOutp
   for (const engine::Trajectory& t : out.trajectories) JL_RETURN_IF_ERROR(WriteCsv(dir / (t.name + ".csv"), t));
   for (size_t i = 0; i < out.models.size(); ++i) {
     const ModelOutput& m = out.models[i];
-    json mj = {{"id", m.id}, {"kind", m.kind}, {"structure", m.structure}, {"scaling", m.scaling},
-               {"weights", m.weights}};
-    JL_RETURN_IF_ERROR(WriteText(dir / (m.kind + "_model.json"), mj.dump() + "\n"));
+    JL_RETURN_IF_ERROR(WriteText(dir / (m.kind + "_model.json"), ModelToJson(m).dump() + "\n"));
   }
   return Status::Ok();
+}
+
+double Metric(const json& doc, const char* name) { return doc["metrics"].value(name, std::nan("")); }
+
+// The paper's figures beside ours, with the window each is measured on.
+void PrintPaperTable(const json& doc) {
+  const json& ph = doc["spec"]["phases"];
+  const double end = doc["spec"]["reference"].value("duration", 0.0);
+  const double m_to = ph["measure_to"], a_from = ph["apply_from"], w_to = ph["window_to"], s_from = ph["settled_from"];
+  const double s_to = ph["settled_to"].get<double>() > 0 ? ph["settled_to"].get<double>() : end;
+  char win[8][96];
+  std::snprintf(win[0], sizeof win[0], "fitted window %g..%g s", ph["measure_from"].get<double>(), m_to);
+  std::snprintf(win[1], sizeof win[1], "model run on, %g..%g s, u = r", m_to, end);
+  std::snprintf(win[2], sizeof win[2], "u = r, whole run 0..%g s", end);
+  std::snprintf(win[3], sizeof win[3], "u = r, settled %g..%g s", s_from, s_to);
+  std::snprintf(win[4], sizeof win[4], "controller on, settled %g..%g s", s_from, s_to);
+  std::snprintf(win[5], sizeof win[5], "controller on, paper window %g..%g s", a_from, w_to);
+  std::printf("\n  %-38s %11s %11s   %s\n", "figure", "paper", "jointlab", "measured on");
+  auto row = [](const char* what, const char* paper, double v, const char* unit, const char* w) {
+    char buf[32];
+    if (std::string(unit) == "%")
+      std::snprintf(buf, sizeof buf, "%.1f %%", 100 * v);
+    else
+      std::snprintf(buf, sizeof buf, "%.4f %s", v, unit);
+    std::printf("  %-38s %11s %11s   %s\n", what, paper, buf, w);
+  };
+  row("RKNN max error", "0.016 deg", Metric(doc, "rknn_max_error_deg"), "deg", win[0]);
+  row("RKNN accuracy", "96 %", Metric(doc, "rknn_accuracy"), "%", win[0]);
+  row("RKNN drift past its window", "-", Metric(doc, "rknn_extrapolation_max_error_deg"), "deg", win[1]);
+  row("max error without the algorithm", "0.121 deg", Metric(doc, "baseline_max_error_whole_deg"), "deg", win[2]);
+  row("  the same, settled", "-", Metric(doc, "baseline_settled_max_error_deg"), "deg", win[3]);
+  row("tracking max error with controller", "0.012 deg", Metric(doc, "tracking_settled_max_error_deg"), "deg", win[4]);
+  row("tracking RMSE with controller", "0.0026 deg", Metric(doc, "tracking_settled_rmse_deg"), "deg", win[4]);
+  row("  model-predicted max error", "-", Metric(doc, "model_predicted_settled_max_error_deg"), "deg", win[4]);
+  row("  model-predicted RMSE", "-", Metric(doc, "model_predicted_settled_rmse_deg"), "deg", win[4]);
+  row("improvement (settled max)", "90 %", Metric(doc, "improvement"), "%", "vs u = r on the same window");
+  row("improvement vs whole-run baseline", "90 %", Metric(doc, "improvement_vs_whole"), "%", "as the paper divides");
+  row("tracking max error, paper window", "0.012 deg", Metric(doc, "tracking_max_error_deg"), "deg", win[5]);
+  row("tracking RMSE, paper window", "0.0026 deg", Metric(doc, "tracking_rmse_deg"), "deg", win[5]);
+  std::printf("\n  Switch-on transient: at %g s the joint already lags its reference by %.4f deg (u = r until\n"
+              "  then); a feed-forward cannot undo an existing error and the closed loop works it off slowly,\n"
+              "  so the paper window %g..%g s keeps that maximum whatever the controller does. The paper's\n"
+              "  figures are compared on the settled window %g..%g s.\n",
+              a_from, Metric(doc, "switch_on_error_deg"), a_from, w_to, s_from, s_to);
+  const json& t = doc["timing"];
+  std::printf("\n  identify %.2f s + controller %.2f s = %.2f s of training (the paper's budget: %.2f s between\n"
+              "  measuring and applying); whole job %.2f s\n",
+              t.value("identify_s", 0.0), t.value("controller_s", 0.0), t.value("train_s", 0.0),
+              t.value("phase_budget_s", 0.0), t.value("total_s", 0.0));
 }
 
 void PrintSummary(const json& doc) {
   std::printf("%s job%s%s: %s\n", doc["type"].get<std::string>().c_str(),
               doc["spec"]["name"].get<std::string>().empty() ? "" : " ",
               doc["spec"]["name"].get<std::string>().c_str(), doc["status"].get<std::string>().c_str());
-  for (auto it = doc["metrics"].begin(); it != doc["metrics"].end(); ++it)
-    std::printf("  %-36s %12.6f\n", it.key().c_str(), it.value().get<double>());
+  if (doc["type"] != "experiment")
+    for (auto it = doc["metrics"].begin(); it != doc["metrics"].end(); ++it)
+      std::printf("  %-36s %12.6f\n", it.key().c_str(), it.value().get<double>());
   for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it) {
     const json& t = it.value();
     std::printf("  threshold %-26s %s %g: %s\n", it.key().c_str(), t["kind"] == "max" ? "<=" : ">=",
                 t["limit"].get<double>(), t["passed"].get<bool>() ? "passed" : "MISSED");
   }
-  std::printf("  total time %.3f s\n", doc["timing"].value("total_s", 0.0));
+  if (doc["type"] == "experiment") {
+    PrintPaperTable(doc);
+  } else {
+    std::printf("  total time %.3f s\n", doc["timing"].value("total_s", 0.0));
+  }
 }
 
 }  // namespace
@@ -144,6 +197,14 @@ int RunCommand(const std::vector<std::string>& args) {
     return kExitUsage;
   }
   RunContext ctx;
+  // Without a server, a model id is the path of a model file written by `--out`.
+  ctx.load_model = [](const std::string& id) -> Result<ModelOutput> {
+    std::string text;
+    if (!ReadAll(id, text)) return Status(StatusCode::kNotFound, "no model file '" + id + "'");
+    auto j = ParseJsonText(text);
+    if (!j.ok()) return Status::Invalid("", "model file '" + id + "': " + j.status().message());
+    return ModelFromJson(*j);
+  };
   auto out = RunJob(*spec, ctx);
   if (!out.ok()) {
     const bool bad_input = out.status().code() == StatusCode::kInvalidArgument;

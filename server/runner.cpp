@@ -1,8 +1,11 @@
 #include "runner.h"
 
 #include <chrono>
+#include <cmath>
 #include <optional>
 
+#include "jointlab/engine/controller.h"
+#include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/plant.h"
@@ -35,6 +38,27 @@ engine::Trajectory RunTrajectory(const std::string& name, const std::vector<doub
   return t;
 }
 
+ModelOutput ControllerToOutput(const engine::ControllerModel& c) {
+  ModelOutput o;
+  o.kind = "controller";
+  o.structure = {{"preview", c.preview},
+                 {"hidden", c.hidden},
+                 {"form", c.form == engine::ControllerForm::kResidual ? "residual" : "direct"},
+                 {"layout", "MLP [W_h (column-major, hidden x (preview+1)), b_h, W_o, b_o]"}};
+  o.scaling = {{"angle_rad", c.angle_scale}, {"step_s", c.step}};
+  o.weights.assign(c.theta.data(), c.theta.data() + c.theta.size());
+  return o;
+}
+
+Result<engine::ControllerModel> LoadController(const std::string& id, const RunContext& ctx, const char* field) {
+  if (!ctx.load_model) return Status::Invalid(field, "no model store to load '" + id + "' from");
+  auto m = ctx.load_model(id);
+  if (!m.ok()) return Status::Invalid(field, m.status().message());
+  auto c = ControllerFromOutput(*m);
+  if (!c.ok()) return Status::Invalid(field, c.status().message());
+  return c;
+}
+
 Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
@@ -43,8 +67,21 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   auto r = engine::SampleReference(spec.reference.spec, dt);
   if (!r.ok()) return r.status().WithFieldPrefix("reference");
   std::vector<double> u = *r;
-  if (!spec.controller_model.empty())
-    return Status::Invalid("controller", "controller models are not supported yet");
+  if (!spec.controller_model.empty()) {
+    auto c = LoadController(spec.controller_model, ctx, "controller");
+    if (!c.ok()) return c.status();
+    // The preview reads the reference past its end: sample it further where it is a function.
+    std::vector<double> r_long = *r;
+    if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+      engine::ReferenceSpec longer = spec.reference.spec;
+      longer.duration += c->Horizon() + 2 * dt;
+      auto rl = engine::SampleReference(longer, dt);
+      if (rl.ok()) r_long = *rl;
+    }
+    const size_t from = engine::WindowOf(spec.apply_from, 1e300, dt, r->size()).begin;
+    u = c->Apply(r_long, dt, from, r->size());
+    u.resize(r->size());
+  }
   if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
   const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr);
   JobOutput out;
@@ -206,7 +243,171 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   return out;
 }
 
+// The reference of a job, sampled over its duration, and past it for a preview of `horizon` s.
+Status SampleWithPreview(const JobSpec& spec, double horizon, std::vector<double>& r, std::vector<double>& preview) {
+  const double dt = spec.plant_options.control_period;
+  auto rr = engine::SampleReference(spec.reference.spec, dt);
+  if (!rr.ok()) return rr.status().WithFieldPrefix("reference");
+  r = std::move(*rr);
+  preview.clear();
+  if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+    engine::ReferenceSpec longer = spec.reference.spec;
+    longer.duration += horizon + 2 * dt;
+    auto rl = engine::SampleReference(longer, dt);
+    if (rl.ok() && rl->size() > r.size()) preview.assign(rl->begin() + static_cast<std::ptrdiff_t>(r.size()), rl->end());
+  }
+  return Status::Ok();
+}
+
+Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
+  const auto t0 = Clock::now();
+  auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
+  if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
+  const double dt = spec.plant_options.control_period;
+  std::vector<double> r, preview;
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
+  auto x = engine::RunExperiment(*plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, spec.phases,
+                                 spec.rknn, spec.controller, Relay(ctx, "identify"), Relay(ctx, "controller"));
+  if (!x.ok()) return x.status();
+  JobOutput out;
+  out.metrics = x->metrics;
+  engine::Trajectory run = RunTrajectory("run", r, x->run);
+  run.Add("y_baseline", x->baseline.phi_A);
+  run.Add("y_predicted", x->predicted);
+  out.trajectories.push_back(std::move(run));
+  out.trajectories.push_back(RunTrajectory("baseline", r, x->baseline));
+  out.trajectories.push_back(FitTrajectory("identification", x->fit, spec.phases.measure_from));
+  out.trajectories.push_back(FitTrajectory("extrapolation", x->extrapolation, spec.phases.measure_from));
+  {
+    engine::Trajectory t;
+    t.name = "controller_training";
+    t.dt = x->controller.dt;
+    t.Add("t", engine::TimeColumn(x->controller.r.size(), x->controller.dt));
+    t.Add("r", x->controller.r);
+    t.Add("u", x->controller.u);
+    t.Add("yhat", x->controller.yhat);
+    out.trajectories.push_back(std::move(t));
+  }
+  out.models.push_back(RknnToOutput(x->identification.model));
+  out.models.push_back(ControllerToOutput(x->controller.controller));
+  out.reports["rknn"] = OptimizerReportJson(x->identification.report);
+  out.reports["controller"] = OptimizerReportJson(x->controller.report);
+  out.timing.push_back({"plant_s", x->plant_s});
+  out.timing.push_back({"identify_s", x->identify_s});
+  out.timing.push_back({"controller_s", x->controller_s});
+  out.timing.push_back({"train_s", x->identify_s + x->controller_s});
+  out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});
+  out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
+  (void)dt;
+  return out;
+}
+
+Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx) {
+  const auto t0 = Clock::now();
+  if (!ctx.load_model) return Status::Invalid("model", "no model store to load '" + spec.model + "' from");
+  auto stored = ctx.load_model(spec.model);
+  if (!stored.ok()) return Status::Invalid("model", stored.status().message());
+  auto model = RknnFromOutput(*stored);
+  if (!model.ok()) return Status::Invalid("model", model.status().message());
+  const double dt = spec.plant_options.control_period;
+  std::vector<double> r, preview;
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * model->scaling.step, r, preview));
+  if (spec.controller.preview * model->scaling.step >= static_cast<double>(r.size()) * dt)
+    return Status::Invalid("controller.preview", "reaches past the reference (N4 * model step >= its duration)");
+  r.insert(r.end(), preview.begin(), preview.end());
+  auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"));
+  if (!c.ok()) return c.status().WithFieldPrefix("controller");
+  if (c->report.cancelled) return Status(StatusCode::kCancelled, "cancelled during controller training");
+  JobOutput out;
+  out.metrics.push_back({"controller_predicted_max_error_deg", c->predicted_max_error_deg});
+  out.metrics.push_back({"controller_predicted_rmse_deg", c->predicted_rmse_deg});
+  out.metrics.push_back({"controller_iterations", c->report.iterations});
+  out.metrics.push_back({"controller_final_objective", c->report.final_objective});
+  engine::Trajectory t;
+  t.name = "controller_training";
+  t.dt = c->dt;
+  t.Add("t", engine::TimeColumn(c->r.size(), c->dt));
+  t.Add("r", c->r);
+  t.Add("u", c->u);
+  t.Add("yhat", c->yhat);
+  out.trajectories.push_back(std::move(t));
+  out.models.push_back(ControllerToOutput(c->controller));
+  out.reports["controller"] = OptimizerReportJson(c->report);
+  out.timing.push_back({"controller_s", c->report.wall_s});
+  out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
+  return out;
+}
+
 }  // namespace
+
+Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m) {
+  if (m.kind != "rknn") return Status::Invalid("kind", "is '" + m.kind + "', not an RKNN model");
+  engine::RknnModel r;
+  try {
+    r.shape.states = m.structure.at("states").get<int>();
+    r.shape.hidden_f = m.structure.at("hidden").at("f").get<int>();
+    r.shape.hidden_h = m.structure.at("hidden").at("h").get<int>();
+    r.shape.hidden_i = m.structure.at("hidden").at("i").get<int>();
+    r.shape.n1 = m.structure.at("n1").get<int>();
+    r.shape.n2 = m.structure.at("n2").get<int>();
+    r.scaling.angle = m.scaling.at("angle_rad").get<double>();
+    r.scaling.step = m.scaling.at("step_s").get<double>();
+    r.scaling.time_scale = m.scaling.at("time_scale_s").get<double>();
+  } catch (const json::exception& e) {
+    return Status::Invalid("structure", std::string("malformed RKNN model: ") + e.what());
+  }
+  JL_RETURN_IF_ERROR(r.shape.Validate().WithFieldPrefix("structure"));
+  JL_RETURN_IF_ERROR(r.scaling.Validate().WithFieldPrefix("scaling"));
+  if (static_cast<int>(m.weights.size()) != r.shape.ParameterCount())
+    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) + " values; the structure needs " +
+                                          std::to_string(r.shape.ParameterCount()));
+  r.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(), static_cast<Eigen::Index>(m.weights.size()));
+  return r;
+}
+
+Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
+  if (m.kind != "controller") return Status::Invalid("kind", "is '" + m.kind + "', not a controller model");
+  engine::ControllerModel c;
+  try {
+    c.preview = m.structure.at("preview").get<int>();
+    c.hidden = m.structure.at("hidden").get<int>();
+    const std::string form = m.structure.at("form").get<std::string>();
+    if (form != "residual" && form != "direct") return Status::Invalid("structure.form", "must be residual or direct");
+    c.form = form == "residual" ? engine::ControllerForm::kResidual : engine::ControllerForm::kDirect;
+    c.angle_scale = m.scaling.at("angle_rad").get<double>();
+    c.step = m.scaling.at("step_s").get<double>();
+  } catch (const json::exception& e) {
+    return Status::Invalid("structure", std::string("malformed controller model: ") + e.what());
+  }
+  if (c.preview < 1 || c.preview > 1000 || c.hidden < 1 || c.hidden > 512)
+    return Status::Invalid("structure", "preview or hidden out of range");
+  if (!(c.angle_scale > 0) || !(c.step > 0)) return Status::Invalid("scaling", "must be positive");
+  if (static_cast<int>(m.weights.size()) != c.Shape().ParameterCount())
+    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) + " values; the structure needs " +
+                                          std::to_string(c.Shape().ParameterCount()));
+  c.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(), static_cast<Eigen::Index>(m.weights.size()));
+  return c;
+}
+
+json ModelToJson(const ModelOutput& m) {
+  return {{"id", m.id}, {"kind", m.kind}, {"structure", m.structure}, {"scaling", m.scaling}, {"weights", m.weights}};
+}
+
+Result<ModelOutput> ModelFromJson(const json& j) {
+  ModelOutput m;
+  try {
+    m.id = j.value("id", "");
+    m.kind = j.at("kind").get<std::string>();
+    m.structure = j.at("structure");
+    m.scaling = j.at("scaling");
+    m.weights = j.at("weights").get<std::vector<double>>();
+  } catch (const json::exception& e) {
+    return Status::Invalid("", std::string("not a jointlab model document: ") + e.what());
+  }
+  for (double w : m.weights)
+    if (!std::isfinite(w)) return Status::Invalid("weights", "must be finite numbers");
+  return m;
+}
 
 Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx) {
   if (!spec.reference.dataset_id.empty())
@@ -214,10 +415,8 @@ Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx) {
   switch (spec.type) {
     case JobType::kSimulate: return RunSimulate(spec, ctx);
     case JobType::kIdentify: return RunIdentify(spec, ctx);
-    case JobType::kTrainController:
-    case JobType::kExperiment:
-      return Status(StatusCode::kFailedPrecondition,
-                    std::string("job type ") + JobTypeName(spec.type) + " is not implemented yet", "type");
+    case JobType::kTrainController: return RunTrainController(spec, ctx);
+    case JobType::kExperiment: return RunExperimentJob(spec, ctx);
   }
   return Status(StatusCode::kInternal, "unknown job type");
 }

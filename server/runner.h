@@ -50,6 +50,14 @@ struct RunContext {
   std::function<Result<ModelOutput>(const std::string& id)> load_model;
 };
 
+/// Rebuilds engine models from their stored form (kInvalidArgument when it does not fit).
+Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m);
+Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m);
+/// A model as a JSON document (the form of `GET /api/v1/models/{id}` and of model files).
+nlohmann::json ModelToJson(const ModelOutput& m);
+/// Parses a model document written by ModelToJson.
+Result<ModelOutput> ModelFromJson(const nlohmann::json& j);
+
 /// Runs the job. A bad reference to stored data is kInvalidArgument naming the field.
 Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx);
 

@@ -172,6 +172,36 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   VisitOptimizer(io, o.optimizer);
 }
 
+const EnumNames<engine::ControllerForm> kForms = {{"residual", engine::ControllerForm::kResidual},
+                                                  {"direct", engine::ControllerForm::kDirect}};
+
+template <typename IO>
+void VisitController(IO& io, engine::ControllerOptions& c) {
+  io.Int("preview", c.preview, 1, 1000);
+  io.Int("hidden", c.hidden, 1, 512);
+  io.Enum("form", c.form, kForms);
+  io.Num("lambda2", c.lambda2, Range::NonNegative());
+  io.Num("lambda3", c.lambda3, Range::NonNegative());
+  io.Num("lambda_u", c.lambda_u, Range::NonNegative());
+  io.U64("seed", c.seed);
+  io.Int("random_trajectories", c.random_trajectories, 0, 64);
+  io.Num("random_amplitude_deg", c.random_amplitude_deg, Range::NonNegative());
+  io.Num("random_bandwidth_hz", c.random_bandwidth_hz, Range::NonNegative());
+  io.Num("random_weight", c.random_weight, Range::NonNegative());
+  io.Num("trajectory_duration", c.trajectory_duration, {0.0, 600.0, true});
+  VisitOptimizer(io, c.optimizer);
+}
+
+template <typename IO>
+void VisitPhases(IO& io, engine::ExperimentPhases& p) {
+  io.Num("measure_from", p.measure_from, Range::NonNegative());
+  io.Num("measure_to", p.measure_to, Range::Positive());
+  io.Num("apply_from", p.apply_from, Range::NonNegative());
+  io.Num("window_to", p.window_to, Range::Positive());
+  io.Num("settled_from", p.settled_from, Range::NonNegative());
+  io.Num("settled_to", p.settled_to, Range::NonNegative());
+}
+
 template <typename IO>
 void VisitData(IO& io, DataSection& d) {
   io.Enum("kind", d.kind, kDataKinds);
@@ -221,7 +251,7 @@ void VisitJob(IO& io, JobSpec& s) {
   io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
   io.Object("reference", s.reference, [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
   if (s.type == JobType::kSimulate) {
-    io.Str("controller", s.controller_model, 100);
+    io.Str("controller", s.controller_model, 1000);
     io.Num("apply_from", s.apply_from, Range::NonNegative());
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment)
@@ -230,6 +260,14 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Object("data", s.data, [](auto& sub, DataSection& d) { VisitData(sub, d); });
     io.Optional("validation", s.validation, [](auto& sub, ValidationSection& v) { VisitValidation(sub, v); });
   }
+  if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
+    io.Object("controller", s.controller, [](auto& sub, engine::ControllerOptions& c) { VisitController(sub, c); });
+  if (s.type == JobType::kTrainController) {
+    io.Str("model", s.model, 1000);
+    if (IO::kReading && s.model.empty()) io.Fail("model", "is required: the id of a trained RKNN model");
+  }
+  if (s.type == JobType::kExperiment)
+    io.Object("phases", s.phases, [](auto& sub, engine::ExperimentPhases& p) { VisitPhases(sub, p); });
 }
 
 void ReadThresholds(SpecIn& top, const json& doc, JobSpec& s) {
@@ -278,6 +316,16 @@ void ValidateSemantics(const JobSpec& s) {
     if (s.rknn.step < s.plant_options.control_period * (1 - 1e-9))
       throw SpecError{"rknn.step", "must be >= plant.control_period (the logging period)"};
   }
+  if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
+    Check(s.controller.Validate(), "controller");
+  if (s.type == JobType::kExperiment && s.reference.dataset_id.empty()) {
+    const double duration = s.reference.spec.kind == engine::ReferenceKind::kSamples
+                                ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
+                                : s.reference.spec.duration;
+    Check(s.phases.Validate(duration), "phases");
+    if (s.controller.preview * s.rknn.step >= duration)
+      throw SpecError{"controller.preview", "reaches past the reference (N4 * rknn.step >= its duration)"};
+  }
   if (s.validation && !s.validation->samples && s.validation->reference.dataset_id.empty())
     Check(s.validation->reference.spec.Validate(), "validation.reference");
 }
@@ -304,7 +352,18 @@ std::vector<std::string> MetricNames(JobType type) {
               "rknn_validation_max_error_deg", "rknn_validation_rmse_deg", "rknn_validation_accuracy",
               "rknn_validation_fit_percent", "rknn_iterations", "rknn_final_objective"};
     case JobType::kTrainController:
-    case JobType::kExperiment: return {};
+      return {"controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "controller_iterations",
+              "controller_final_objective"};
+    case JobType::kExperiment:
+      return {"rknn_max_error_deg", "rknn_rmse_deg", "rknn_accuracy", "rknn_fit_percent",
+              "rknn_extrapolation_max_error_deg", "rknn_extrapolation_rmse_deg", "baseline_max_error_deg",
+              "baseline_rmse_deg", "baseline_settled_max_error_deg", "baseline_settled_rmse_deg",
+              "baseline_max_error_whole_deg", "tracking_max_error_deg", "tracking_rmse_deg",
+              "tracking_settled_max_error_deg", "tracking_settled_rmse_deg", "improvement", "improvement_vs_whole",
+              "improvement_rmse", "model_predicted_settled_max_error_deg", "model_predicted_settled_rmse_deg",
+              "model_error_on_applied_max_deg", "model_error_on_applied_rmse_deg",
+              "controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "switch_on_error_deg",
+              "rknn_iterations", "controller_iterations"};
   }
   return {};
 }

@@ -10,6 +10,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "jointlab/engine/controller.h"
+#include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
@@ -69,6 +71,11 @@ struct JobSpec {
   engine::IdentifyOptions rknn;
   DataSection data;
   std::optional<ValidationSection> validation;
+  // train_controller (and the controller phase of an experiment)
+  engine::ControllerOptions controller;
+  std::string model;  ///< train_controller: the RKNN's model id (or, for `jointlab run`, a model file)
+  // experiment
+  engine::ExperimentPhases phases;
   std::vector<Threshold> thresholds;
 };
 

@@ -214,6 +214,7 @@ void RknnRollout::Backward(const double* theta, double hs, const double* dy, dou
     if (du) du[k] = du_k;
   }
   dx0 = lam_v;
+  if (grad == nullptr) return;  // only dL/dx0 and dL/du wanted
   // Batched weight gradients.
   const int m = 4 * n;
   MlpGradView gf(s_.f(), grad + s_.OffsetF());

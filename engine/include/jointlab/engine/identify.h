@@ -23,7 +23,7 @@ struct IdentifyOptions {
   double step = 2e-3;          ///< s; RK4 step h = training period (data resampled to it)
   double time_scale = 0.02;    ///< s; see RknnScaling
   double angle_scale = 0.0;    ///< rad; 0 = max |y| over the window
-  double lambda1 = 1e-7;       ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
+  double lambda1 = 1e-6;       ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
   FitCost cost = FitCost::kMultipleShooting;
   int shooting_window = 100;   ///< steps per shooting window
   bool full_rollout = true;    ///< multiple shooting: also fit the full rollout (second stage)

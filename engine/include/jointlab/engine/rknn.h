@@ -73,7 +73,7 @@ class RknnRollout {
   /// State after the last forward step (x_n).
   const Eigen::VectorXd& FinalState() const { return x_; }
   /// Reverse pass of the last Forward: given dL/dyhat_k in dy, adds dL/dtheta (f and h blocks)
-  /// to grad, writes dL/dx0, and, if du is not null, dL/du_k into du[0..n).
+  /// to grad (skipped when grad is null), writes dL/dx0, and, if du is not null, dL/du_k into du[0..n).
   void Backward(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
                 double* du);
 

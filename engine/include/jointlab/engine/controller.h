@@ -1,0 +1,109 @@
+// The feed-forward controller network of paper section 4: u_k = c(r_k .. r_{k+N4}) (eq. 6),
+// trained through an identified RKNN with cost (7), and applied online.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "jointlab/engine/optimizer.h"
+#include "jointlab/engine/rknn.h"
+
+namespace jointlab::engine {
+
+/// How the network's output becomes the input u of the closed loop.
+enum class ControllerForm {
+  kResidual,  ///< default: u = r_k + c(s_k); with zero output weights it starts as the pass-through u = r
+  kDirect,    ///< the paper's eq. (6) literally: u = c(s_k)
+};
+
+/// A controller network: preview window and sizes, the scaling it was trained with, weights.
+struct ControllerModel {
+  int preview = 25;            ///< N4: future reference samples after r_k (N4 + 1 inputs)
+  int hidden = 16;             ///< hidden tanh units
+  ControllerForm form = ControllerForm::kResidual;
+  double angle_scale = 0.01;   ///< rad; inputs and output are divided by this
+  double step = 2e-3;          ///< s; spacing of the preview samples (the model step it was trained at)
+  Eigen::VectorXd theta;       ///< MLP parameters (MlpShape{N4+1, hidden, 1} layout)
+
+  MlpShape Shape() const { return {preview + 1, hidden, 1}; }
+  /// Preview horizon N4 * step, s.
+  double Horizon() const { return preview * step; }
+  /// u at every sample of `r` (spacing dt, rad) in [from, to); u = r elsewhere. The preview at
+  /// t_k reads r(t_k + j*step) by linear interpolation, holding the last sample past the end.
+  std::vector<double> Apply(const std::vector<double>& r, double dt, size_t from, size_t to) const;
+};
+
+/// Training settings (spec section `controller`).
+struct ControllerOptions {
+  int preview = 25;             ///< N4, 1..1000; preview * model step should cover the loop's lag
+  int hidden = 16;              ///< 1..512
+  ControllerForm form = ControllerForm::kResidual;
+  double lambda2 = 1e-6;        ///< weight of ||Theta_C||^2
+  double lambda3 = 0.1;         ///< weight of the mean squared step of u (scaled units)
+  double lambda_u = 0.0;        ///< weight of the mean squared correction (u - r), keeps u near the data
+  uint64_t seed = 1;            ///< initialisation and random trajectories
+  int random_trajectories = 4;  ///< seeded smooth random references in the training set, 0..64
+  double random_amplitude_deg = 0.0;  ///< 0 = the reference's peak
+  double random_bandwidth_hz = 0.0;   ///< 0 = 1.5 x the reference's mean frequency
+  double random_weight = 0.5;   ///< weight of each random trajectory against the reference's 1
+  double trajectory_duration = 1.0;  ///< s, each training trajectory
+  OptimizerOptions optimizer = [] {
+    OptimizerOptions o;
+    o.max_iterations = 100;
+    return o;
+  }();
+  Status Validate() const;
+};
+
+/// One training trajectory: a reference (scaled, at the model step) long enough for its preview.
+struct ControllerTrajectory {
+  std::vector<double> r;  ///< length + preview samples
+  int length = 0;         ///< samples whose tracking error counts
+  double weight = 1.0;
+};
+
+/// Cost (7) through the RKNN: weighted mean squared tracking error of the model output
+/// + lambda2 ||theta||^2 + lambda3 mean (u_{k+1} - u_k)^2 + lambda_u mean (u_k - r_k)^2.
+class ControllerObjective : public Objective {
+ public:
+  ControllerObjective(const RknnModel& model, const ControllerModel& shape, std::vector<ControllerTrajectory> set,
+                      const ControllerOptions& options);
+  int Dimension() const override { return shape_.Shape().ParameterCount(); }
+  bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
+  /// Model-predicted tracking error (rad, max and RMS) on trajectory i for parameters theta.
+  void Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u, std::vector<double>& yhat);
+
+ private:
+  RknnModel model_;
+  ControllerModel shape_;
+  std::vector<ControllerTrajectory> set_;
+  ControllerOptions o_;
+  RknnRollout roll_;
+  Eigen::VectorXd x0_;
+  double err_norm_ = 1.0, du_norm_ = 1.0;
+  // Per-trajectory scratch.
+  Eigen::MatrixXd S_, G_, DA_;
+  std::vector<double> u_, yhat_, dy_, du_;
+  Eigen::VectorXd dummy_grad_;
+};
+
+/// What a training produced.
+struct ControllerResult {
+  ControllerModel controller;
+  OptimizerReport report;
+  std::vector<double> r, u, yhat;  ///< the reference's training trajectory at the model step, rad
+  double dt = 0.0;                 ///< model step, s
+  double predicted_max_error_deg = 0.0;  ///< model-predicted tracking on it (after the first 10 %)
+  double predicted_rmse_deg = 0.0;
+};
+
+/// Trains a controller through `model` on the reference `r` (rad, spacing dt; extended by
+/// reflection-free holding when shorter than needed) plus seeded random trajectories.
+Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r, double dt,
+                                         const ControllerOptions& options, const IterationCallback& on_iteration = {});
+
+/// Initial controller parameters: hidden weights N(0, 1/inputs), output weights zero (residual
+/// form: exactly u = r) or small (direct form).
+Eigen::VectorXd InitControllerParameters(const ControllerModel& c, uint64_t seed);
+
+}  // namespace jointlab::engine

@@ -1,0 +1,232 @@
+#include "jointlab/engine/controller.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "fast_math.h"
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::engine {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// Linear interpolation of r (spacing dt) at fractional index s, holding the ends.
+inline double At(const std::vector<double>& r, double s) {
+  if (s <= 0.0) return r.front();
+  const size_t i = static_cast<size_t>(s);
+  if (i + 1 >= r.size()) return r.back();
+  const double a = s - static_cast<double>(i);
+  return (1.0 - a) * r[i] + a * r[i + 1];
+}
+
+}  // namespace
+
+Status ControllerOptions::Validate() const {
+  if (preview < 1 || preview > 1000) return Status::Invalid("preview", "must be an integer in 1..1000");
+  if (hidden < 1 || hidden > 512) return Status::Invalid("hidden", "must be an integer in 1..512");
+  for (auto [name, v] : {std::pair{"lambda2", lambda2}, {"lambda3", lambda3}, {"lambda_u", lambda_u}})
+    if (!std::isfinite(v) || v < 0.0) return Status::Invalid(name, "must be >= 0");
+  if (random_trajectories < 0 || random_trajectories > 64)
+    return Status::Invalid("random_trajectories", "must be an integer in 0..64");
+  if (!std::isfinite(random_amplitude_deg) || random_amplitude_deg < 0.0)
+    return Status::Invalid("random_amplitude_deg", "must be >= 0 (0 = the reference's peak)");
+  if (!std::isfinite(random_bandwidth_hz) || random_bandwidth_hz < 0.0)
+    return Status::Invalid("random_bandwidth_hz", "must be >= 0 (0 = automatic)");
+  if (!std::isfinite(random_weight) || random_weight < 0.0) return Status::Invalid("random_weight", "must be >= 0");
+  if (!std::isfinite(trajectory_duration) || trajectory_duration <= 0.0 || trajectory_duration > 600.0)
+    return Status::Invalid("trajectory_duration", "must be in (0, 600] s");
+  Status st = optimizer.Validate();
+  return st;
+}
+
+Eigen::VectorXd InitControllerParameters(const ControllerModel& c, uint64_t seed) {
+  const MlpShape s = c.Shape();
+  Eigen::VectorXd theta = Eigen::VectorXd::Zero(s.ParameterCount());
+  SplitMix64 rng(seed * 0x9E3779B97F4A7C15ull + 17);
+  InitMlp(s, theta.data(), rng, 1.0, c.form == ControllerForm::kResidual ? 0.0 : 0.5);
+  return theta;
+}
+
+std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double dt, size_t from, size_t to) const {
+  std::vector<double> u = r;
+  const MlpShape s = Shape();
+  const MlpView c(s, theta.data());
+  Eigen::VectorXd in(s.inputs), g(s.hidden);
+  const double ratio = step / dt;
+  to = std::min(to, r.size());
+  for (size_t k = from; k < to; ++k) {
+    for (int j = 0; j <= preview; ++j) in[j] = At(r, static_cast<double>(k) + j * ratio) / angle_scale;
+    g = c.Wh * in + c.bh;
+    fastmath::TanhInPlace(g.data(), s.hidden);
+    const double out = (c.Wo.row(0).dot(g) + c.bo[0]) * angle_scale;
+    u[k] = (form == ControllerForm::kResidual ? r[k] : 0.0) + out;
+  }
+  return u;
+}
+
+ControllerObjective::ControllerObjective(const RknnModel& model, const ControllerModel& shape,
+                                         std::vector<ControllerTrajectory> set, const ControllerOptions& options)
+    : model_(model), shape_(shape), set_(std::move(set)), o_(options), roll_(model.shape) {
+  Eigen::VectorXd z = Eigen::VectorXd::Zero(model.shape.n1 + model.shape.n2), g;
+  InitialForward(model.shape, model_.theta.data(), z, x0_, g);  // every trajectory starts at rest
+  double werr = 0.0, steps = 0.0;
+  int longest = 0;
+  for (const ControllerTrajectory& t : set_) {
+    werr += t.weight * t.length;
+    steps += t.weight * std::max(0, t.length - 1);
+    longest = std::max(longest, t.length);
+  }
+  err_norm_ = werr > 0 ? 1.0 / werr : 1.0;
+  du_norm_ = steps > 0 ? 1.0 / steps : 1.0;
+  const MlpShape s = shape_.Shape();
+  S_.resize(s.inputs, longest);
+  G_.resize(s.hidden, longest);
+  DA_.resize(s.hidden, longest);
+  u_.resize(static_cast<size_t>(longest));
+  yhat_.resize(static_cast<size_t>(longest));
+  dy_.resize(static_cast<size_t>(longest));
+  du_.resize(static_cast<size_t>(longest));
+}
+
+void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u,
+                                  std::vector<double>& yhat) {
+  const ControllerTrajectory& t = set_[i];
+  ControllerModel c = shape_;
+  c.theta = theta;
+  c.angle_scale = 1.0;  // trajectories are already scaled
+  c.step = 1.0;
+  std::vector<double> full = c.Apply(t.r, 1.0, 0, static_cast<size_t>(t.length));
+  u.assign(full.begin(), full.begin() + t.length);
+  yhat.resize(u.size());
+  roll_.Forward(model_.theta.data(), model_.scaling.ScaledStep(), x0_, u.data(), t.length, yhat.data());
+}
+
+bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
+  const MlpShape s = shape_.Shape();
+  const MlpView c(s, theta.data());
+  grad.setZero(theta.size());
+  MlpGradView gc(s, grad.data());
+  const bool residual = shape_.form == ControllerForm::kResidual;
+  const double hs = model_.scaling.ScaledStep();
+  double err = 0.0, smooth = 0.0, corr = 0.0;
+  Eigen::VectorXd dx0;
+  for (const ControllerTrajectory& t : set_) {
+    const int L = t.length;
+    // Controller forward over the trajectory (columns of S_: preview windows).
+    for (int k = 0; k < L; ++k)
+      for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k + j)];
+    G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
+    G_.leftCols(L).colwise() += c.bh;
+    for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
+    for (int k = 0; k < L; ++k) {
+      const double out = c.Wo.row(0).dot(G_.col(k)) + c.bo[0];
+      u_[static_cast<size_t>(k)] = (residual ? t.r[static_cast<size_t>(k)] : 0.0) + out;
+    }
+    roll_.Forward(model_.theta.data(), hs, x0_, u_.data(), L, yhat_.data());
+    const double we = 2.0 * t.weight * err_norm_;
+    for (int k = 0; k < L; ++k) {
+      const double e = yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+      err += t.weight * e * e;
+      dy_[static_cast<size_t>(k)] = we * e;
+    }
+    roll_.Backward(model_.theta.data(), hs, dy_.data(), nullptr, dx0, du_.data());
+    const double ws = 2.0 * o_.lambda3 * t.weight * du_norm_;
+    for (int k = 0; k + 1 < L; ++k) {
+      const double d = u_[static_cast<size_t>(k + 1)] - u_[static_cast<size_t>(k)];
+      smooth += t.weight * d * d;
+      du_[static_cast<size_t>(k + 1)] += ws * d;
+      du_[static_cast<size_t>(k)] -= ws * d;
+    }
+    if (o_.lambda_u > 0.0) {
+      const double wu = 2.0 * o_.lambda_u * t.weight * err_norm_;
+      for (int k = 0; k < L; ++k) {
+        const double d = u_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+        corr += t.weight * d * d;
+        du_[static_cast<size_t>(k)] += wu * d;
+      }
+    }
+    // Controller reverse: dL/du_k -> weights.
+    Eigen::Map<const Eigen::RowVectorXd> du(du_.data(), L);
+    gc.Wo.noalias() += du * G_.leftCols(L).transpose();
+    gc.bo[0] += du.sum();
+    for (int k = 0; k < L; ++k)
+      DA_.col(k) = (c.Wo.row(0).transpose() * du_[static_cast<size_t>(k)]).array() *
+                   (1.0 - G_.col(k).array().square());
+    gc.Wh.noalias() += DA_.leftCols(L) * S_.leftCols(L).transpose();
+    gc.bh += DA_.leftCols(L).rowwise().sum();
+  }
+  f = err * err_norm_ + o_.lambda3 * smooth * du_norm_ + o_.lambda_u * corr * err_norm_ +
+      o_.lambda2 * theta.squaredNorm();
+  grad += 2.0 * o_.lambda2 * theta;
+  return std::isfinite(f);
+}
+
+Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r_in, double dt,
+                                         const ControllerOptions& o, const IterationCallback& on_iteration) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  if (r_in.size() < 2) return Status::Invalid("reference", "needs at least two samples");
+  ControllerResult res;
+  ControllerModel& c = res.controller;
+  c.preview = o.preview;
+  c.hidden = o.hidden;
+  c.form = o.form;
+  c.angle_scale = model.scaling.angle;
+  c.step = model.scaling.step;
+  res.dt = c.step;
+  const int L = static_cast<int>(std::lround(o.trajectory_duration / c.step));
+  if (L < 10) return Status::Invalid("trajectory_duration", "gives fewer than 10 model steps");
+  const size_t need = static_cast<size_t>(L + o.preview);
+  // The reference's training trajectory: from its start, at the model step, held past its end.
+  std::vector<double> r = ResampleLinear(r_in, dt, c.step);
+  if (r.size() < 2 + static_cast<size_t>(o.preview))
+    return Status::Invalid("preview", "reaches past the reference: N4 * step must be shorter than it");
+  r.resize(need, r.back());
+  double peak = 0.0, ms = 0.0, msd = 0.0;
+  for (size_t k = 0; k < static_cast<size_t>(L); ++k) {
+    peak = std::max(peak, std::fabs(r[k]));
+    ms += r[k] * r[k];
+    const double d = (r[k + 1] - r[k]) / c.step;
+    msd += d * d;
+  }
+  const double f_mean = ms > 0 ? std::sqrt(msd / ms) / (2.0 * kPi) : 1.0;
+  std::vector<ControllerTrajectory> set;
+  auto scaled = [&](std::vector<double> v, double w) {
+    for (double& x : v) x /= c.angle_scale;
+    set.push_back({std::move(v), L, w});
+  };
+  scaled(r, 1.0);
+  for (int i = 0; i < o.random_trajectories; ++i) {
+    ReferenceSpec rs;
+    rs.kind = ReferenceKind::kRandom;
+    rs.duration = static_cast<double>(need) * c.step;
+    rs.amplitude_deg = o.random_amplitude_deg > 0 ? o.random_amplitude_deg : peak * kRadToDeg;
+    rs.bandwidth_hz = o.random_bandwidth_hz > 0 ? o.random_bandwidth_hz : 1.5 * std::max(f_mean, 0.1);
+    rs.seed = o.seed * 1000003ull + static_cast<uint64_t>(i);
+    rs.fade_in = std::min(0.2, 0.2 * rs.duration);
+    auto v = SampleReference(rs, c.step);
+    if (!v.ok()) return v.status();
+    v->resize(need, v->back());
+    scaled(std::move(*v), o.random_weight);
+  }
+  ControllerObjective objective(model, c, set, o);
+  c.theta = InitControllerParameters(c, o.seed);
+  auto report = Minimize(objective, c.theta, o.optimizer, on_iteration);
+  if (!report.ok()) return report.status();
+  res.report = std::move(*report);
+  std::vector<double> u, yhat;
+  objective.Predict(c.theta, 0, u, yhat);
+  res.r.assign(r.begin(), r.begin() + L);
+  res.u = u;
+  res.yhat = yhat;
+  for (double& v : res.u) v *= c.angle_scale;
+  for (double& v : res.yhat) v *= c.angle_scale;
+  const ErrorStats e = ErrorOver(res.r, res.yhat, {static_cast<size_t>(L / 10), static_cast<size_t>(L)});
+  res.predicted_max_error_deg = e.max_deg;
+  res.predicted_rmse_deg = e.rms_deg;
+  return res;
+}
+
+}  // namespace jointlab::engine

@@ -1,0 +1,147 @@
+#include "jointlab/engine/experiment.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::engine {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+}  // namespace
+
+Status ExperimentPhases::Validate(double duration) const {
+  auto bad = [](const char* f, const std::string& m) { return Status::Invalid(f, m); };
+  for (auto [name, v] : {std::pair{"measure_from", measure_from}, {"measure_to", measure_to},
+                         {"apply_from", apply_from}, {"window_to", window_to}, {"settled_from", settled_from},
+                         {"settled_to", settled_to}})
+    if (!std::isfinite(v) || v < 0.0) return bad(name, "must be a time >= 0 (s)");
+  if (measure_to <= measure_from) return bad("measure_to", "must be after measure_from");
+  if (apply_from < measure_to) return bad("apply_from", "must not be before measure_to (identify on measured data)");
+  if (apply_from >= duration) return bad("apply_from", "must be before the end of the run");
+  if (window_to <= apply_from) return bad("window_to", "must be after apply_from");
+  if (window_to > duration + 1e-9) return bad("window_to", "is past the end of the run");
+  if (settled_from < apply_from) return bad("settled_from", "must not be before apply_from");
+  const double end = settled_to > 0.0 ? settled_to : duration;
+  if (end > duration + 1e-9) return bad("settled_to", "is past the end of the run");
+  if (end <= settled_from) return bad("settled_from", "must be before the end of the settled window");
+  return Status::Ok();
+}
+
+Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
+                                       const std::vector<double>& r_preview, const HeldSignal* load,
+                                       const ExperimentPhases& ph, const IdentifyOptions& rknn,
+                                       const ControllerOptions& copt, const IterationCallback& on_identify,
+                                       const IterationCallback& on_controller) {
+  ExperimentResult x;
+  x.dt = plant.options().control_period;
+  const size_t n = r.size();
+  const double duration = static_cast<double>(n) * x.dt;
+  JL_RETURN_IF_ERROR(ph.Validate(duration));
+  x.r = r;
+  auto t0 = Clock::now();
+  // Baseline: u = r throughout. Its first part is also the measurement of phase 1 (the plant
+  // is deterministic, so the compensated run coincides with it until apply_from).
+  x.baseline = plant.Simulate(r, load);
+  x.plant_s = Since(t0);
+  const SampleWindow mw = WindowOf(ph.measure_from, ph.measure_to, x.dt, n);
+  const auto mb = static_cast<std::ptrdiff_t>(mw.begin), me = static_cast<std::ptrdiff_t>(mw.end);
+  const std::vector<double> u_meas(x.baseline.u.begin() + mb, x.baseline.u.begin() + me);
+  const std::vector<double> y_meas(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.begin() + me);
+
+  // Phase 2a: identification on the measured window.
+  t0 = Clock::now();
+  auto id = Identify(u_meas, y_meas, x.dt, rknn, on_identify);
+  if (!id.ok()) return id.status().WithFieldPrefix("rknn");
+  x.identification = std::move(*id);
+  x.identify_s = Since(t0);
+  if (x.identification.report.cancelled) return Status(StatusCode::kCancelled, "cancelled during identification");
+  const RknnModel& model = x.identification.model;
+  auto fit = EvaluateModel(model, u_meas, y_meas, x.dt);
+  if (!fit.ok()) return fit.status();
+  x.fit = std::move(*fit);
+  const std::vector<double> u_on(x.baseline.u.begin() + mb, x.baseline.u.end());
+  const std::vector<double> y_on(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.end());
+  auto ex = EvaluateModel(model, u_on, y_on, x.dt, static_cast<double>(mw.end - mw.begin) * x.dt);
+  if (!ex.ok()) return ex.status();
+  x.extrapolation = std::move(*ex);
+
+  // Phase 2b: the controller, trained through the model on the reference (from its start).
+  t0 = Clock::now();
+  std::vector<double> r_long = r;
+  r_long.insert(r_long.end(), r_preview.begin(), r_preview.end());
+  auto ctrl = TrainController(model, r_long, x.dt, copt, on_controller);
+  if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
+  x.controller = std::move(*ctrl);
+  x.controller_s = Since(t0);
+  if (x.controller.report.cancelled) return Status(StatusCode::kCancelled, "cancelled during controller training");
+
+  // Phase 3: the controller online from apply_from (u = r before).
+  const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
+  std::vector<double> u = x.controller.controller.Apply(r_long, x.dt, apply, n);
+  u.resize(n);
+  t0 = Clock::now();
+  x.run = plant.Simulate(u, load);
+  x.plant_s += Since(t0);
+
+  // The model's own prediction of the compensated run: from rest, on the applied u.
+  {
+    const double step = model.scaling.step;
+    std::vector<double> us = ResampleLinear(u, x.dt, step);
+    std::vector<double> zeros(us.size(), 0.0);
+    std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
+    pad_u.insert(pad_u.end(), us.begin(), us.end());
+    pad_y.resize(pad_u.size(), 0.0);
+    const std::vector<double> yh = model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
+    x.predicted = ResampleLinear(yh, step, x.dt);
+    x.predicted.resize(n, x.predicted.empty() ? 0.0 : x.predicted.back());
+  }
+
+  // Figures (paper-scenario.md section 4).
+  const SampleWindow whole{0, n};
+  const SampleWindow apply_w = WindowOf(ph.apply_from, ph.window_to, x.dt, n);
+  const SampleWindow settled = WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
+  const ErrorStats b_apply = ErrorOver(r, x.baseline.phi_A, apply_w);
+  const ErrorStats b_settled = ErrorOver(r, x.baseline.phi_A, settled);
+  const ErrorStats b_whole = ErrorOver(r, x.baseline.phi_A, whole);
+  const ErrorStats t_apply = ErrorOver(r, x.run.phi_A, apply_w);
+  const ErrorStats t_settled = ErrorOver(r, x.run.phi_A, settled);
+  const ErrorStats p_settled = ErrorOver(r, x.predicted, settled);
+  const ErrorStats m_settled = ErrorOver(x.run.phi_A, x.predicted, settled);
+  auto& m = x.metrics;
+  m.push_back({"rknn_max_error_deg", x.fit.max_error_deg});
+  m.push_back({"rknn_rmse_deg", x.fit.rmse_deg});
+  m.push_back({"rknn_accuracy", x.fit.accuracy});
+  m.push_back({"rknn_fit_percent", x.fit.fit_percent});
+  m.push_back({"rknn_extrapolation_max_error_deg", x.extrapolation.max_error_deg});
+  m.push_back({"rknn_extrapolation_rmse_deg", x.extrapolation.rmse_deg});
+  m.push_back({"baseline_max_error_deg", b_apply.max_deg});
+  m.push_back({"baseline_rmse_deg", b_apply.rms_deg});
+  m.push_back({"baseline_settled_max_error_deg", b_settled.max_deg});
+  m.push_back({"baseline_settled_rmse_deg", b_settled.rms_deg});
+  m.push_back({"baseline_max_error_whole_deg", b_whole.max_deg});
+  m.push_back({"tracking_max_error_deg", t_apply.max_deg});
+  m.push_back({"tracking_rmse_deg", t_apply.rms_deg});
+  m.push_back({"tracking_settled_max_error_deg", t_settled.max_deg});
+  m.push_back({"tracking_settled_rmse_deg", t_settled.rms_deg});
+  m.push_back({"improvement", b_settled.max_deg > 0 ? 1.0 - t_settled.max_deg / b_settled.max_deg : 0.0});
+  m.push_back({"improvement_vs_whole", b_whole.max_deg > 0 ? 1.0 - t_settled.max_deg / b_whole.max_deg : 0.0});
+  m.push_back({"improvement_rmse", b_settled.rms_deg > 0 ? 1.0 - t_settled.rms_deg / b_settled.rms_deg : 0.0});
+  m.push_back({"model_predicted_settled_max_error_deg", p_settled.max_deg});
+  m.push_back({"model_predicted_settled_rmse_deg", p_settled.rms_deg});
+  m.push_back({"model_error_on_applied_max_deg", m_settled.max_deg});
+  m.push_back({"model_error_on_applied_rmse_deg", m_settled.rms_deg});
+  m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
+  m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
+  m.push_back({"switch_on_error_deg",
+               apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});
+  m.push_back({"rknn_iterations", x.identification.report.iterations});
+  m.push_back({"controller_iterations", x.controller.report.iterations});
+  return x;
+}
+
+}  // namespace jointlab::engine
