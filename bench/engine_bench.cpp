@@ -6,6 +6,8 @@
 
 #include <algorithm>
 
+#include "jointlab/engine/controller.h"
+#include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
@@ -74,5 +76,37 @@ void BM_identify_paper(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_identify_paper)->Name("identify_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
+
+}  // namespace
+
+namespace {
+
+// The paper's controller training: 100 iterations through a model identified on the paper window.
+void BM_controller_paper(benchmark::State& state) {
+  const PaperWindow w;
+  auto id = Identify(w.u, w.y, 1e-3, IdentifyOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  for (auto _ : state) {
+    auto c = TrainController(id->model, r, 1e-3, ControllerOptions{});
+    benchmark::DoNotOptimize(c.ok());
+  }
+}
+BENCHMARK(BM_controller_paper)->Name("controller_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
+
+// The whole three-phase experiment with its baseline, at the defaults.
+void BM_experiment_paper(benchmark::State& state) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500), pre(r_long.begin() + 3500, r_long.end());
+  for (auto _ : state) {
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{}, ControllerOptions{});
+    benchmark::DoNotOptimize(x.ok());
+  }
+}
+BENCHMARK(BM_experiment_paper)->Name("experiment_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
 
 }  // namespace

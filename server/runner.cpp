@@ -292,6 +292,7 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.models.push_back(ControllerToOutput(x->controller.controller));
   out.reports["rknn"] = OptimizerReportJson(x->identification.report);
   out.reports["controller"] = OptimizerReportJson(x->controller.report);
+  out.reports["guard"] = {{"controller_applied", x->controller_applied}, {"reason", x->guard_reason}};
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
   out.timing.push_back({"controller_s", x->controller_s});

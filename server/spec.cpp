@@ -163,12 +163,15 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   io.Num("angle_scale_deg", scale_deg, Range::NonNegative());
   o.angle_scale = scale_deg / 57.29577951308232;
   io.Num("lambda1", o.lambda1, Range::NonNegative());
+  io.Num("emphasis", o.emphasis, Range::NonNegative());
+  io.Num("emphasis_knee", o.emphasis_knee, Range::Positive());
   io.Enum("cost", o.cost, kFitCosts);
   io.Int("shooting_window", o.shooting_window, 2, 1000000);
   io.Bool("full_rollout", o.full_rollout);
   io.Num("first_stage", o.first_stage, {0.0, 1.0, false});
   io.Bool("mirror", o.mirror);
   io.U64("seed", o.seed);
+  io.Int("restarts", o.restarts, 1, 64);
   VisitOptimizer(io, o.optimizer);
 }
 
@@ -189,6 +192,9 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("random_bandwidth_hz", c.random_bandwidth_hz, Range::NonNegative());
   io.Num("random_weight", c.random_weight, Range::NonNegative());
   io.Num("trajectory_duration", c.trajectory_duration, {0.0, 600.0, true});
+  io.Num("washout", c.washout, Range::NonNegative());
+  io.Num("guard_factor", c.guard_factor, Range::NonNegative());
+  io.Num("guard_ratio", c.guard_ratio, Range::NonNegative());
   VisitOptimizer(io, c.optimizer);
 }
 
@@ -362,7 +368,8 @@ std::vector<std::string> MetricNames(JobType type) {
               "tracking_settled_max_error_deg", "tracking_settled_rmse_deg", "improvement", "improvement_vs_whole",
               "improvement_rmse", "model_predicted_settled_max_error_deg", "model_predicted_settled_rmse_deg",
               "model_error_on_applied_max_deg", "model_error_on_applied_rmse_deg",
-              "controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "switch_on_error_deg",
+              "controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "rknn_holdout_max_error_deg",
+              "controller_applied", "switch_on_error_deg",
               "rknn_iterations", "controller_iterations"};
   }
   return {};

@@ -38,6 +38,10 @@ Status ControllerOptions::Validate() const {
   if (!std::isfinite(random_weight) || random_weight < 0.0) return Status::Invalid("random_weight", "must be >= 0");
   if (!std::isfinite(trajectory_duration) || trajectory_duration <= 0.0 || trajectory_duration > 600.0)
     return Status::Invalid("trajectory_duration", "must be in (0, 600] s");
+  if (!std::isfinite(washout) || washout < 0.0 || washout >= trajectory_duration)
+    return Status::Invalid("washout", "must be in [0, trajectory_duration) s");
+  if (!std::isfinite(guard_factor) || guard_factor < 0.0) return Status::Invalid("guard_factor", "must be >= 0");
+  if (!std::isfinite(guard_ratio) || guard_ratio < 0.0) return Status::Invalid("guard_ratio", "must be >= 0");
   Status st = optimizer.Validate();
   return st;
 }
@@ -75,7 +79,7 @@ ControllerObjective::ControllerObjective(const RknnModel& model, const Controlle
   double werr = 0.0, steps = 0.0;
   int longest = 0;
   for (const ControllerTrajectory& t : set_) {
-    werr += t.weight * t.length;
+    werr += t.weight * (t.length - t.washout);
     steps += t.weight * std::max(0, t.length - 1);
     longest = std::max(longest, t.length);
   }
@@ -128,7 +132,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     roll_.Forward(model_.theta.data(), hs, x0_, u_.data(), L, yhat_.data());
     const double we = 2.0 * t.weight * err_norm_;
     for (int k = 0; k < L; ++k) {
-      const double e = yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+      const double e = k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
       err += t.weight * e * e;
       dy_[static_cast<size_t>(k)] = we * e;
     }
@@ -193,9 +197,10 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
   }
   const double f_mean = ms > 0 ? std::sqrt(msd / ms) / (2.0 * kPi) : 1.0;
   std::vector<ControllerTrajectory> set;
+  const int washout = static_cast<int>(std::lround(o.washout / c.step));
   auto scaled = [&](std::vector<double> v, double w) {
     for (double& x : v) x /= c.angle_scale;
-    set.push_back({std::move(v), L, w});
+    set.push_back({std::move(v), L, washout, w});
   };
   scaled(r, 1.0);
   for (int i = 0; i < o.random_trajectories; ++i) {
@@ -223,7 +228,7 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
   res.yhat = yhat;
   for (double& v : res.u) v *= c.angle_scale;
   for (double& v : res.yhat) v *= c.angle_scale;
-  const ErrorStats e = ErrorOver(res.r, res.yhat, {static_cast<size_t>(L / 10), static_cast<size_t>(L)});
+  const ErrorStats e = ErrorOver(res.r, res.yhat, {static_cast<size_t>(washout), static_cast<size_t>(L)});
   res.predicted_max_error_deg = e.max_deg;
   res.predicted_rmse_deg = e.rms_deg;
   return res;

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/reference.h"
@@ -80,9 +81,32 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   x.controller_s = Since(t0);
   if (x.controller.report.cancelled) return Status(StatusCode::kCancelled, "cancelled during controller training");
 
-  // Phase 3: the controller online from apply_from (u = r before).
+  // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
+  // At switch-on the plant has been measured on u = r past the fitted window; a model that
+  // does not predict that data is not trusted with the joint.
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
-  std::vector<double> u = x.controller.controller.Apply(r_long, x.dt, apply, n);
+  double holdout_max = 0.0, holdout_tracking = 0.0;
+  {
+    const SampleWindow hw = WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
+                                     x.extrapolation.dt, x.extrapolation.y.size());
+    holdout_max = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw).max_deg;
+    holdout_tracking = ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
+  }
+  const double limit_fit = copt.guard_factor * x.fit.max_error_deg;
+  const double limit_track = copt.guard_ratio * holdout_tracking;
+  const bool fit_ok = copt.guard_factor == 0.0 || holdout_max <= limit_fit;
+  const bool track_ok = copt.guard_ratio == 0.0 || holdout_max <= limit_track;
+  x.controller_applied = fit_ok && track_ok;
+  char why[400];
+  std::snprintf(why, sizeof why,
+                "the model's error on %.3g..%.3g s (measured after its window, before switch-on) is %.4f deg; "
+                "limits %.4f deg (guard_factor x its window error %.4f) and %.4f deg (guard_ratio x the "
+                "tracking error measured there, %.4f)",
+                ph.measure_to, ph.apply_from, holdout_max, limit_fit, x.fit.max_error_deg, limit_track,
+                holdout_tracking);
+  x.guard_reason = (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why);
+  std::vector<double> u =
+      x.controller_applied ? x.controller.controller.Apply(r_long, x.dt, apply, n) : std::vector<double>(r);
   u.resize(n);
   t0 = Clock::now();
   x.run = plant.Simulate(u, load);
@@ -137,6 +161,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"model_error_on_applied_rmse_deg", m_settled.rms_deg});
   m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
   m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
+  m.push_back({"rknn_holdout_max_error_deg", holdout_max});
+  m.push_back({"controller_applied", x.controller_applied ? 1.0 : 0.0});
   m.push_back({"switch_on_error_deg",
                apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});
   m.push_back({"rknn_iterations", x.identification.report.iterations});

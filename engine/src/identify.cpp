@@ -18,6 +18,8 @@ Status IdentifyOptions::Validate() const {
   if (!std::isfinite(lambda1) || lambda1 < 0.0) return Status::Invalid("lambda1", "must be >= 0");
   if (!std::isfinite(first_stage) || first_stage < 0.0 || first_stage > 1.0)
     return Status::Invalid("first_stage", "must be in 0..1");
+  if (!std::isfinite(emphasis) || emphasis < 0.0) return Status::Invalid("emphasis", "must be >= 0");
+  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0) return Status::Invalid("emphasis_knee", "must be > 0");
   if (restarts < 1 || restarts > 64) return Status::Invalid("restarts", "must be an integer in 1..64");
   if (shooting_window < 2 || shooting_window > 1000000)
     return Status::Invalid("shooting_window", "must be an integer in 2..1000000");
@@ -38,7 +40,8 @@ std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with
 }
 
 RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u,
-                                   std::vector<double> y, std::vector<FitSequence> sequences, double lambda1)
+                                   std::vector<double> y, std::vector<FitSequence> sequences, double lambda1,
+                                   double emphasis, double knee)
     : shape_(shape),
       hs_(scaled_step),
       u_(std::move(u)),
@@ -46,7 +49,8 @@ RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step, s
       seq_(std::move(sequences)),
       lambda1_(lambda1),
       roll_(shape),
-      z_(shape.n1 + shape.n2) {
+      z_(shape.n1 + shape.n2),
+      q_(emphasis > 0.0 ? emphasis / (knee * knee) : 0.0) {
   size_t terms = 0, longest = 0;
   for (const FitSequence& s : seq_) {
     terms += static_cast<size_t>(s.length);
@@ -69,8 +73,9 @@ bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
     roll_.Forward(theta.data(), hs_, x0_, us_.data(), s.length, yhat_.data());
     for (int k = 0; k < s.length; ++k) {
       const double e = yhat_[static_cast<size_t>(k)] - s.sign * y_[static_cast<size_t>(s.start + k)];
-      sum += e * e;
-      dy_[static_cast<size_t>(k)] = 2.0 * e * inv_terms_;
+      const double e2 = e * e;
+      sum += e2 + q_ * e2 * e2;
+      dy_[static_cast<size_t>(k)] = (2.0 * e + 4.0 * q_ * e2 * e) * inv_terms_;
     }
     roll_.Backward(theta.data(), hs_, dy_.data(), grad.data(), dx0_, nullptr);
     InitialBackward(shape_, theta.data(), z_, g_, dx0_, grad.data());
@@ -116,7 +121,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   const bool staged = o.cost == FitCost::kMultipleShooting && o.full_rollout && o.first_stage > 0.0;
   const int first = staged ? static_cast<int>(std::lround(o.first_stage * o.optimizer.max_iterations)) : 0;
   const double hs = r.model.scaling.ScaledStep();
-  RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1);
+  RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1, o.emphasis, o.emphasis_knee);
   OptimizerReport total;
   auto absorb = [&total](const OptimizerReport& rep) {
     const bool first_report = total.objective_history.empty();
@@ -135,14 +140,14 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   };
   Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
   if (staged && first > 0) {
-    RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1);
+    RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1, o.emphasis, o.emphasis_knee);
     OptimizerOptions oo = o.optimizer;
     oo.max_iterations = first;
     double best = std::numeric_limits<double>::infinity();
     Eigen::VectorXd best_theta = theta, grad(theta.size());
     OptimizerReport best_report;
     for (int k = 0; k < o.restarts; ++k) {
-      Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + static_cast<uint64_t>(k));
+      Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + 1000u * static_cast<uint64_t>(k));
       const bool report_progress = k == o.restarts - 1;
       auto rep = Minimize(windows, t, oo, [&](int it, double obj) {
         if (!on_iteration) return true;

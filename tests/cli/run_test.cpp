@@ -101,3 +101,65 @@ TEST(BenchCommandTest, JsonHasMedians) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(RunCommandTest, IdentifyThenTrainThenSimulateThroughModelFiles) {
+  const fs::path dir = fs::temp_directory_path() / ("jl_chain_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  const Output id = Jointlab("run - --json --out " + (dir / "id").string(),
+                             R"({"type":"identify","rknn":{"iterations":30,"restarts":1}})");
+  ASSERT_EQ(id.code, 0) << id.out;
+  const json idoc = json::parse(id.out);
+  EXPECT_EQ(idoc["models"][0]["kind"], "rknn");
+  EXPECT_TRUE(idoc["metrics"].contains("rknn_extrapolation_max_error_deg"));
+  EXPECT_EQ(idoc["reports"]["rknn"]["iterations"], 30);
+  ASSERT_TRUE(fs::exists(dir / "id" / "rknn_model.json"));
+  ASSERT_TRUE(fs::exists(dir / "id" / "identification.csv"));
+
+  const std::string model = (dir / "id" / "rknn_model.json").string();
+  const Output tc = Jointlab("run - --json --out " + (dir / "tc").string(),
+                             R"({"type":"train_controller","model":")" + model +
+                                 R"(","controller":{"iterations":10}})");
+  ASSERT_EQ(tc.code, 0) << tc.out;
+  EXPECT_EQ(json::parse(tc.out)["models"][0]["kind"], "controller");
+  const std::string ctrl = (dir / "tc" / "controller_model.json").string();
+  const Output sim = Jointlab("run - --json", R"({"type":"simulate","controller":")" + ctrl +
+                                                   R"(","apply_from":1.5,"reference":{"duration":2.5}})");
+  ASSERT_EQ(sim.code, 0) << sim.out;
+  EXPECT_GT(json::parse(sim.out)["metrics"]["tracking_max_error_deg"].get<double>(), 0.0);
+  // An RKNN is not a controller, and a missing file is named.
+  const Output wrong = Jointlab("run -", R"({"type":"simulate","controller":")" + model + R"("})", true);
+  EXPECT_EQ(wrong.code, 2);
+  EXPECT_NE(wrong.out.find("controller:"), std::string::npos) << wrong.out;
+  const Output missing = Jointlab("run -", R"({"type":"train_controller","model":"/nonexistent/m.json"})", true);
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.out.find("model:"), std::string::npos) << missing.out;
+  fs::remove_all(dir);
+}
+
+TEST(RunCommandTest, BadExperimentSpecsExitTwo) {
+  auto err = [](const std::string& spec) { return Jointlab("run -", spec, true); };
+  Output o = err(R"({"type":"experiment","phases":{"apply_from":0.5}})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("phases.apply_from"), std::string::npos) << o.out;
+  o = err(R"({"type":"experiment","controller":{"preview":2000}})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("controller.preview"), std::string::npos) << o.out;
+  o = err(R"({"type":"experiment","reference":{"duration":1.0},"controller":{"preview":600}})");
+  EXPECT_EQ(o.code, 2);
+  o = err(R"({"type":"experiment","rknn":{"hidden":{"f":0}}})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("rknn.hidden.f: must be an integer in 1..512"), std::string::npos) << o.out;
+  o = err(R"({"type":"identify","data":{"kind":"samples","dt":0.001,"u":[0,1,2],"y":[0,1]}})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("data.y"), std::string::npos) << o.out;
+  o = err(R"({"type":"identify","data":{"kind":"samples","dt":0.001,"u":[0,0.001,0.002],"y":[0,0.001,0.002]}})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("data"), std::string::npos) << o.out;
+  o = err(R"({"type":"train_controller"})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.out.find("model: is required"), std::string::npos) << o.out;
+}
+
+}  // namespace

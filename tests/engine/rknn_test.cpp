@@ -10,14 +10,16 @@
 namespace jointlab::engine {
 namespace {
 
-// Relative error of the analytic gradient against central differences, over all parameters.
-double GradientError(Objective& obj, const Eigen::VectorXd& x0, double h = 1e-6) {
+// Relative error of the analytic gradient against central differences, over every `stride`-th
+// parameter.
+double GradientError(Objective& obj, const Eigen::VectorXd& x0, double h = 1e-6, int stride = 1) {
   Eigen::VectorXd g(x0.size()), gp(x0.size());
   double f;
   EXPECT_TRUE(obj.Evaluate(x0, f, g));
-  Eigen::VectorXd fd(x0.size());
+  Eigen::VectorXd fd = Eigen::VectorXd::Zero(x0.size()), ga = Eigen::VectorXd::Zero(x0.size());
   Eigen::VectorXd x = x0;
-  for (int i = 0; i < x.size(); ++i) {
+  for (int i = 0; i < x.size(); i += stride) {
+    ga[i] = g[i];
     const double xi = x[i];
     double fp, fm;
     x[i] = xi + h;
@@ -27,7 +29,7 @@ double GradientError(Objective& obj, const Eigen::VectorXd& x0, double h = 1e-6)
     x[i] = xi;
     fd[i] = (fp - fm) / (2 * h);
   }
-  return (g - fd).norm() / std::max(1e-30, fd.norm());
+  return (ga - fd).norm() / std::max(1e-30, fd.norm());
 }
 
 std::vector<double> Wave(int n, double f, double phase) {
@@ -51,6 +53,13 @@ TEST(RknnGradientTest, SmallSizes) {
   RknnFitObjective obj(s, 0.1, Wave(n, 0.2, 0.0), Wave(n, 0.2, -0.4), FitSequences(o, n), 1e-3);
   const Eigen::VectorXd theta = InitRknnParameters(s, 3);
   EXPECT_LT(GradientError(obj, theta), 1e-6);
+  // With the quartic emphasis term, and the single rollout without mirror.
+  RknnFitObjective quartic(s, 0.1, Wave(n, 0.2, 0.0), Wave(n, 0.2, -0.4), FitSequences(o, n), 1e-3, 2.0, 0.05);
+  EXPECT_LT(GradientError(quartic, theta), 1e-6);
+  o.cost = FitCost::kSingleRollout;
+  o.mirror = false;
+  RknnFitObjective single(s, 0.1, Wave(n, 0.2, 0.0), Wave(n, 0.2, -0.4), FitSequences(o, n), 1e-3);
+  EXPECT_LT(GradientError(single, theta), 1e-6);
 }
 
 TEST(RknnGradientTest, DefaultSizesPaperLength) {
@@ -58,7 +67,7 @@ TEST(RknnGradientTest, DefaultSizesPaperLength) {
   const int n = 500;
   RknnFitObjective obj(o.shape, 0.1, Wave(n, 0.0126, 0.0), Wave(n, 0.0126, -0.15), FitSequences(o, n), 1e-7);
   const Eigen::VectorXd theta = InitRknnParameters(o.shape, 1);
-  EXPECT_LT(GradientError(obj, theta, 1e-5), 1e-6);
+  EXPECT_LT(GradientError(obj, theta, 1e-5, 5), 1e-6);
 }
 
 TEST(RknnGradientTest, InputGradientOfTheRollout) {

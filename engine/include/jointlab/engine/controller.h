@@ -18,7 +18,7 @@ enum class ControllerForm {
 
 /// A controller network: preview window and sizes, the scaling it was trained with, weights.
 struct ControllerModel {
-  int preview = 25;            ///< N4: future reference samples after r_k (N4 + 1 inputs)
+  int preview = 40;            ///< N4: future reference samples after r_k (N4 + 1 inputs)
   int hidden = 16;             ///< hidden tanh units
   ControllerForm form = ControllerForm::kResidual;
   double angle_scale = 0.01;   ///< rad; inputs and output are divided by this
@@ -35,7 +35,7 @@ struct ControllerModel {
 
 /// Training settings (spec section `controller`).
 struct ControllerOptions {
-  int preview = 25;             ///< N4, 1..1000; preview * model step should cover the loop's lag
+  int preview = 40;             ///< N4, 1..1000; preview * model step (80 ms) covers the loop's lag
   int hidden = 16;              ///< 1..512
   ControllerForm form = ControllerForm::kResidual;
   double lambda2 = 1e-6;        ///< weight of ||Theta_C||^2
@@ -47,6 +47,14 @@ struct ControllerOptions {
   double random_bandwidth_hz = 0.0;   ///< 0 = 1.5 x the reference's mean frequency
   double random_weight = 0.5;   ///< weight of each random trajectory against the reference's 1
   double trajectory_duration = 1.0;  ///< s, each training trajectory
+  double washout = 0.25;        ///< s; tracking errors before this time of each trajectory do not count
+                                ///< (the reference's own start from rest is not what is compensated)
+  double guard_factor = 2.0;    ///< experiment: apply the controller only if the model's error on
+                                ///< data measured after its window (up to switch-on) is at most this
+                                ///< many times its error on the window; 0 = always apply
+  double guard_ratio = 0.5;     ///< ... and at most this share of the tracking error measured on that
+                                ///< data (a model must know the joint better than the error it is to
+                                ///< remove); 0 = no such check
   OptimizerOptions optimizer = [] {
     OptimizerOptions o;
     o.max_iterations = 100;
@@ -58,7 +66,8 @@ struct ControllerOptions {
 /// One training trajectory: a reference (scaled, at the model step) long enough for its preview.
 struct ControllerTrajectory {
   std::vector<double> r;  ///< length + preview samples
-  int length = 0;         ///< samples whose tracking error counts
+  int length = 0;         ///< samples the rollout covers
+  int washout = 0;        ///< first samples whose tracking error does not count
   double weight = 1.0;
 };
 

@@ -37,6 +37,8 @@ struct ExperimentResult {
   ModelFit extrapolation;       ///< the model run on past its window (baseline data), from measure_from
   ControllerResult controller;
   std::vector<double> predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
+  bool controller_applied = false;  ///< false: the guard kept u = r (see guard_reason)
+  std::string guard_reason;       ///< why the controller was or was not switched on
   std::vector<std::pair<std::string, double>> metrics;  ///< interface.md names, in report order
   double identify_s = 0.0, controller_s = 0.0, plant_s = 0.0;  ///< wall time of each phase, s
 };

@@ -23,6 +23,10 @@ struct IdentifyOptions {
   double step = 2e-3;          ///< s; RK4 step h = training period (data resampled to it)
   double time_scale = 0.02;    ///< s; see RknnScaling
   double angle_scale = 0.0;    ///< rad; 0 = max |y| over the window
+  double emphasis = 30.0;      ///< weight of the quartic error term: each sample costs e^2 + emphasis
+                               ///< e^4 / knee^2, so errors above the knee weigh more (the paper's
+                               ///< figure of merit is the maximum error)
+  double emphasis_knee = 0.015;  ///< knee of that term, as a share of the angle scale
   double lambda1 = 1e-6;       ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
   FitCost cost = FitCost::kMultipleShooting;
   int shooting_window = 100;   ///< steps per shooting window
@@ -32,7 +36,7 @@ struct IdentifyOptions {
   bool mirror = true;          ///< also fit the sign-mirrored window (-u, -y)
   uint64_t seed = 1;           ///< parameter initialisation
   int restarts = 3;            ///< multiple shooting: initialisations tried in the first stage (seeds
-                               ///< seed, seed+1, ...); the second stage continues the one whose
+                               ///< seed, seed+1000, seed+2000, ...); the second stage continues the one whose
                                ///< full-rollout cost is lowest, 1..64
   OptimizerOptions optimizer;  ///< iterations etc. (default 500)
 
@@ -53,7 +57,7 @@ class RknnFitObjective : public Objective {
  public:
   /// `u`, `y` are scaled (divided by the angle scale), at the model step.
   RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u, std::vector<double> y,
-                   std::vector<FitSequence> sequences, double lambda1);
+                   std::vector<FitSequence> sequences, double lambda1, double emphasis = 0.0, double knee = 0.03);
   int Dimension() const override { return shape_.ParameterCount(); }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
 
@@ -65,8 +69,10 @@ class RknnFitObjective : public Objective {
   double lambda1_;
   double inv_terms_ = 1.0;
   RknnRollout roll_;
+  Eigen::VectorXd z_;
+  double q_ = 0.0;  // emphasis / knee^2
   std::vector<double> us_, yhat_, dy_;
-  Eigen::VectorXd z_, x0_, g_, dx0_;
+  Eigen::VectorXd x0_, g_, dx0_;
 };
 
 /// The sequences of a cost on n samples (multiple shooting or single rollout, mirrored or not).

@@ -1,0 +1,344 @@
+#include "job_runner.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <utility>
+
+namespace jointlab::server {
+namespace {
+
+using nlohmann::json;
+
+constexpr size_t kMaxRefLength = 200;
+
+bool IdChar(char c) {
+  return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || c == '-' ||
+         c == '_';
+}
+
+bool NameChar(char c) { return IdChar(c) || c == '.'; }
+
+// A series (one stored 2-D array) loaded with its data.
+struct Series {
+  double dt = 0;
+  std::vector<std::string> columns;
+  int64_t rows = 0;
+  std::vector<double> data;  // column-major
+
+  std::vector<double> Column(const std::string& c) const {
+    const auto it = std::find(columns.begin(), columns.end(), c);
+    const auto i = static_cast<int64_t>(it - columns.begin());
+    const auto b = data.begin() + static_cast<std::ptrdiff_t>(i * rows);
+    return std::vector<double>(b, b + static_cast<std::ptrdiff_t>(rows));
+  }
+};
+
+std::string JoinColumns(const std::vector<std::string>& cols) {
+  std::string s;
+  for (const auto& c : cols) s += (s.empty() ? "" : ",") + c;
+  return s;
+}
+
+std::string Describe(const SeriesRef& r) {
+  return r.dataset_id.empty() ? "trajectory '" + r.trajectory + "' of job " + r.job_id
+                              : "dataset " + r.dataset_id;
+}
+
+// The columns of a stored series without loading its data. kInvalidArgument naming `field`
+// when it does not exist.
+Result<std::vector<std::string>> ColumnsOf(const SeriesRef& ref, storage::Store& store,
+                                           const std::string& field) {
+  if (!ref.dataset_id.empty()) {
+    auto all = store.ListDatasets();
+    if (!all.ok()) return all.status();
+    for (const storage::Dataset& d : *all)
+      if (d.id == ref.dataset_id) return d.columns;
+    return Status::Invalid(field, "no dataset '" + ref.dataset_id + "' (see GET /api/v1/datasets)");
+  }
+  auto trajs = store.ListTrajectories(ref.job_id);
+  if (!trajs.ok()) {
+    if (trajs.status().code() == StatusCode::kNotFound)
+      return Status::Invalid(field, "no job '" + ref.job_id + "'");
+    return trajs.status();
+  }
+  for (const storage::Trajectory& t : *trajs)
+    if (t.name == ref.trajectory) return t.columns;
+  std::string names;
+  for (const storage::Trajectory& t : *trajs) names += (names.empty() ? "" : ", ") + t.name;
+  return Status::Invalid(field, "job " + ref.job_id + " has no trajectory '" + ref.trajectory +
+                                    "' (it has: " + (names.empty() ? "none" : names) + ")");
+}
+
+Result<Series> LoadSeries(const SeriesRef& ref, storage::Store& store, const std::string& field) {
+  Series s;
+  if (!ref.dataset_id.empty()) {
+    auto d = store.GetDataset(ref.dataset_id);
+    if (!d.ok()) {
+      if (d.status().code() == StatusCode::kNotFound)
+        return Status::Invalid(field, "no dataset '" + ref.dataset_id + "'");
+      return d.status();
+    }
+    s.dt = d->dt;
+    s.columns = std::move(d->columns);
+    s.rows = d->rows;
+    s.data = std::move(d->data);
+    return s;
+  }
+  auto t = store.GetTrajectory(ref.job_id, ref.trajectory);
+  if (!t.ok()) {
+    if (t.status().code() == StatusCode::kNotFound)
+      return Status::Invalid(field, t.status().message());
+    return t.status();
+  }
+  s.dt = t->dt;
+  s.columns = std::move(t->columns);
+  s.rows = t->rows;
+  s.data = std::move(t->data);
+  return s;
+}
+
+// Which column of a series a reference reads: r, else u.
+Result<std::string> ReferenceColumn(const std::vector<std::string>& cols, const SeriesRef& ref,
+                                    const std::string& field) {
+  for (const char* c : {"r", "u"})
+    if (std::find(cols.begin(), cols.end(), c) != cols.end()) return std::string(c);
+  return Status::Invalid(field, Describe(ref) + " has neither an 'r' nor a 'u' column (columns: " +
+                                    JoinColumns(cols) + ")");
+}
+
+Status NeedColumns(const std::vector<std::string>& cols, const SeriesRef& ref,
+                   const std::string& field, std::initializer_list<const char*> need) {
+  for (const char* c : need)
+    if (std::find(cols.begin(), cols.end(), c) == cols.end())
+      return Status::Invalid(field, Describe(ref) + " has no '" + c + "' column (columns: " +
+                                        JoinColumns(cols) + ")");
+  return Status::Ok();
+}
+
+Status CheckModel(const std::string& id, const char* kind, const std::string& field,
+                  storage::Store& store) {
+  if (id.empty()) return Status::Ok();
+  if (id.size() > kMaxRefLength || !std::all_of(id.begin(), id.end(), IdChar))
+    return Status::Invalid(field, "is not a model id");
+  auto m = store.GetModel(id);
+  if (!m.ok()) {
+    if (m.status().code() == StatusCode::kNotFound)
+      return Status::Invalid(field, "no model '" + id + "'");
+    return m.status();
+  }
+  if (m->kind != kind)
+    return Status::Invalid(field, "model " + id + " is a " + m->kind + " model, not a " + kind +
+                                      " model");
+  return Status::Ok();
+}
+
+Status CheckReference(const ReferenceSection& r, const std::string& prefix,
+                      storage::Store& store) {
+  if (r.dataset_id.empty()) return Status::Ok();
+  const std::string field = prefix + ".id";
+  auto ref = ParseSeriesRef(r.dataset_id, field);
+  if (!ref.ok()) return ref.status();
+  auto cols = ColumnsOf(*ref, store, field);
+  if (!cols.ok()) return cols.status();
+  auto col = ReferenceColumn(*cols, *ref, field);
+  return col.status();
+}
+
+Status ResolveReference(ReferenceSection& r, const std::string& prefix, storage::Store& store) {
+  if (r.dataset_id.empty()) return Status::Ok();
+  const std::string field = prefix + ".id";
+  auto ref = ParseSeriesRef(r.dataset_id, field);
+  if (!ref.ok()) return ref.status();
+  auto s = LoadSeries(*ref, store, field);
+  if (!s.ok()) return s.status();
+  auto col = ReferenceColumn(s->columns, *ref, field);
+  if (!col.ok()) return col.status();
+  r.spec.kind = engine::ReferenceKind::kSamples;
+  r.spec.dt = s->dt;
+  r.spec.values = s->Column(*col);
+  r.dataset_id.clear();
+  return Status::Ok();
+}
+
+// Builds the JSON error document of a status.
+json ErrorJson(const Status& st) {
+  json e = {{"code", StatusCodeName(st.code())}, {"message", st.message()}};
+  if (!st.field().empty()) e["field"] = st.field();
+  return e;
+}
+
+std::string Dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
+}  // namespace
+
+Result<SeriesRef> ParseSeriesRef(const std::string& id, const std::string& field) {
+  SeriesRef r;
+  if (id.empty() || id.size() > kMaxRefLength)
+    return Status::Invalid(field, "must be a dataset id or JOBID/TRAJECTORY");
+  const auto slash = id.find('/');
+  if (slash == std::string::npos) {
+    if (!std::all_of(id.begin(), id.end(), IdChar))
+      return Status::Invalid(field, "'" + id + "' is not a dataset id (letters, digits, - and _)");
+    r.dataset_id = id;
+    return r;
+  }
+  r.job_id = id.substr(0, slash);
+  r.trajectory = id.substr(slash + 1);
+  if (r.job_id.empty() || r.trajectory.empty() || r.trajectory.find('/') != std::string::npos ||
+      !std::all_of(r.job_id.begin(), r.job_id.end(), IdChar) ||
+      !std::all_of(r.trajectory.begin(), r.trajectory.end(), NameChar) || r.trajectory[0] == '.')
+    return Status::Invalid(field, "'" + id + "' is neither a dataset id nor JOBID/TRAJECTORY");
+  return r;
+}
+
+Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
+  JL_RETURN_IF_ERROR(CheckReference(spec.reference, "reference", store));
+  if (spec.validation && !spec.validation->samples)
+    JL_RETURN_IF_ERROR(CheckReference(spec.validation->reference, "validation.reference", store));
+  if (spec.type == JobType::kIdentify && spec.data.kind == DataSection::Kind::kDataset) {
+    auto ref = ParseSeriesRef(spec.data.dataset_id, "data.id");
+    if (!ref.ok()) return ref.status();
+    auto cols = ColumnsOf(*ref, store, "data.id");
+    if (!cols.ok()) return cols.status();
+    JL_RETURN_IF_ERROR(NeedColumns(*cols, *ref, "data.id", {"u", "y"}));
+  }
+  if (spec.type == JobType::kSimulate)
+    JL_RETURN_IF_ERROR(CheckModel(spec.controller_model, "controller", "controller", store));
+  if (spec.type == JobType::kTrainController)
+    JL_RETURN_IF_ERROR(CheckModel(spec.model, "rknn", "model", store));
+  return Status::Ok();
+}
+
+Result<JobSpec> ResolveStoredInputs(const JobSpec& spec, storage::Store& store) {
+  JobSpec s = spec;
+  bool changed = !s.reference.dataset_id.empty();
+  JL_RETURN_IF_ERROR(ResolveReference(s.reference, "reference", store));
+  if (s.validation && !s.validation->samples && !s.validation->reference.dataset_id.empty()) {
+    changed = true;
+    JL_RETURN_IF_ERROR(ResolveReference(s.validation->reference, "validation.reference", store));
+  }
+  if (s.type == JobType::kIdentify && s.data.kind == DataSection::Kind::kDataset) {
+    changed = true;
+    auto ref = ParseSeriesRef(s.data.dataset_id, "data.id");
+    if (!ref.ok()) return ref.status();
+    auto series = LoadSeries(*ref, store, "data.id");
+    if (!series.ok()) return series.status();
+    JL_RETURN_IF_ERROR(NeedColumns(series->columns, *ref, "data.id", {"u", "y"}));
+    s.data.kind = DataSection::Kind::kSamples;
+    s.data.dt = series->dt;
+    s.data.u = series->Column("u");
+    s.data.y = series->Column("y");
+    s.data.dataset_id.clear();
+  }
+  if (!changed) return s;
+  // The whole spec again, now with its samples: the checks that needed the data run here.
+  auto again = ParseJobSpec(JobSpecToJson(s));
+  if (!again.ok()) return again.status();
+  return std::move(again).value();
+}
+
+Result<ModelOutput> ModelFromRecord(const storage::Model& m) {
+  ModelOutput o;
+  o.id = m.id;
+  o.kind = m.kind;
+  o.weights = m.weights;
+  auto structure = ParseJsonText(m.structure_json.empty() ? "{}" : m.structure_json);
+  if (!structure.ok()) return Status::Invalid("structure", "model " + m.id + ": stored structure is not JSON");
+  auto scaling = ParseJsonText(m.scaling_json.empty() ? "{}" : m.scaling_json);
+  if (!scaling.ok()) return Status::Invalid("scaling", "model " + m.id + ": stored scaling is not JSON");
+  o.structure = std::move(*structure);
+  o.scaling = std::move(*scaling);
+  return o;
+}
+
+json StatusToErrorJson(const Status& st) { return ErrorJson(st); }
+
+storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
+                                     double now) {
+  storage::JobOutcome o;
+  o.status = storage::kStatusSucceeded;
+  for (ModelOutput& m : out.models) {
+    if (m.id.empty()) m.id = storage::GenerateId(now);
+    storage::Model sm;
+    sm.id = m.id;
+    sm.job_id = job_id;
+    sm.kind = m.kind;
+    sm.structure_json = Dump(m.structure);
+    sm.scaling_json = Dump(m.scaling);
+    sm.weights = m.weights;
+    o.models.push_back(std::move(sm));
+  }
+  for (const auto& [name, value] : out.metrics) o.metrics[name] = value;
+  o.result_json = Dump(ResultDocument(job_id, spec, out, storage::kStatusSucceeded));
+  for (engine::Trajectory& t : out.trajectories) {
+    storage::Trajectory st;
+    st.job_id = job_id;
+    st.name = t.name;
+    st.dt = t.dt;
+    st.columns = t.columns;
+    st.rows = static_cast<int64_t>(t.samples());
+    st.data.reserve(t.columns.size() * t.samples());
+    for (std::vector<double>& col : t.data) {
+      col.resize(t.samples());  // a short column would break the shape; pad it (never expected)
+      st.data.insert(st.data.end(), col.begin(), col.end());
+      std::vector<double>().swap(col);
+    }
+    o.trajectories.push_back(std::move(st));
+  }
+  return o;
+}
+
+storage::JobOutcome UnsuccessfulOutcome(const std::string& job_id, const std::string& type,
+                                        const Status& st) {
+  storage::JobOutcome o;
+  const bool cancelled = st.code() == StatusCode::kCancelled;
+  o.status = cancelled ? storage::kStatusCancelled : storage::kStatusFailed;
+  o.error = st.ToString();
+  json doc = {{"id", job_id}, {"type", type}, {"status", o.status}, {"error", ErrorJson(st)}};
+  o.result_json = Dump(doc);
+  return o;
+}
+
+storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& store,
+                                 const StoredJobHooks& hooks, double now_for_ids,
+                                 bool* cancelled_by_stop) {
+  if (cancelled_by_stop) *cancelled_by_stop = false;
+  auto doc = ParseJsonText(job.spec_json);
+  if (!doc.ok())
+    return UnsuccessfulOutcome(job.id, job.type,
+                               Status(StatusCode::kInternal, "stored spec is not JSON: " +
+                                                                 doc.status().ToString()));
+  auto spec = ParseJobSpec(*doc);
+  if (!spec.ok()) return UnsuccessfulOutcome(job.id, job.type, spec.status());
+  auto resolved = ResolveStoredInputs(*spec, store);
+  if (!resolved.ok()) return UnsuccessfulOutcome(job.id, job.type, resolved.status());
+
+  RunContext ctx;
+  ctx.on_progress = hooks.on_progress;
+  ctx.cancel = hooks.cancel;
+  ctx.load_model = [&store](const std::string& id) -> Result<ModelOutput> {
+    auto m = store.GetModel(id);
+    if (!m.ok()) return m.status();
+    return ModelFromRecord(*m);
+  };
+  Result<JobOutput> out = Status(StatusCode::kInternal, "not run");
+  try {
+    out = RunJob(*resolved, ctx);
+  } catch (const std::bad_alloc&) {
+    out = Status(StatusCode::kInternal, "out of memory while running the job");
+  } catch (const std::exception& e) {
+    out = Status(StatusCode::kInternal, std::string("unexpected error: ") + e.what());
+  } catch (...) {
+    out = Status(StatusCode::kInternal, "unexpected error while running the job");
+  }
+  // A run that returns normally finished its work (the engine reports a stop on the flag as
+  // kCancelled), so its result stands even when a cancel arrived at the very end.
+  if (!out.ok()) {
+    if (out.status().code() == StatusCode::kCancelled && cancelled_by_stop) *cancelled_by_stop = true;
+    return UnsuccessfulOutcome(job.id, job.type, out.status());
+  }
+  return SucceededOutcome(job.id, *spec, std::move(out).value(), now_for_ids);
+}
+
+}  // namespace jointlab::server

@@ -1,0 +1,75 @@
+// What a worker does with one claimed job, as functions of a spec and a Store: resolving stored
+// inputs (datasets, trajectories of finished jobs, models), checking references at submission,
+// running the engine and turning its output into one storage::JobOutcome.
+#pragma once
+
+#include <atomic>
+#include <functional>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "jointlab/status.h"
+#include "jointlab/storage/store.h"
+#include "runner.h"
+#include "spec.h"
+
+namespace jointlab::server {
+
+/// A stored series named by an id in a spec: a dataset id ("01h...") or "JOBID/TRAJECTORY", the
+/// trajectory of a finished job.
+struct SeriesRef {
+  std::string dataset_id;  ///< set for a dataset
+  std::string job_id;      ///< set (with trajectory) for a job's trajectory
+  std::string trajectory;
+};
+
+/// Splits a reference id; kInvalidArgument naming `field` when it is neither form.
+Result<SeriesRef> ParseSeriesRef(const std::string& id, const std::string& field);
+
+/// Checks, without loading any samples, that every stored thing the spec names exists and has
+/// the columns the job needs: reference/data datasets or trajectories and model ids
+/// (`controller` of a simulate job, `model` of a train_controller job, with the right kind).
+/// kInvalidArgument naming the field ("reference.id", "data.id", "model") otherwise.
+Status CheckStoredReferences(const JobSpec& spec, storage::Store& store);
+
+/// The spec with every stored series filled in as samples: a dataset reference becomes a
+/// `samples` reference (column `r` if the dataset has one, else `u`, at the dataset's dt); a
+/// dataset `data` of an identify job becomes samples of its `u` and `y` columns. The result is
+/// validated again as a whole (durations, windows). Errors name the spec field.
+Result<JobSpec> ResolveStoredInputs(const JobSpec& spec, storage::Store& store);
+
+/// A stored model in the runner's form (structure and scaling parsed from their JSON text).
+Result<ModelOutput> ModelFromRecord(const storage::Model& m);
+
+/// The error object of the API: {"code", "message", "field"} ("field" only when set).
+nlohmann::json StatusToErrorJson(const Status& st);
+
+/// Everything CompleteJob needs from a successful run: result document (with the job id and the
+/// model ids assigned here), metrics, trajectories (column-major) and models. `spec` is the job
+/// as submitted (dataset references kept), `now` the clock used for model ids.
+storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
+                                     double now);
+
+/// The outcome of a run that ended with `st`: cancelled for kCancelled, failed otherwise; the
+/// result document is {"id", "type", "status", "error": {...}}.
+storage::JobOutcome UnsuccessfulOutcome(const std::string& job_id, const std::string& type,
+                                        const Status& st);
+
+/// How RunStoredJob reports and stops.
+struct StoredJobHooks {
+  /// Progress of the run (called from the running thread); may be empty.
+  std::function<void(const Progress&)> on_progress;
+  /// Set to stop the run at its next safe point.
+  const std::atomic<bool>* cancel = nullptr;
+};
+
+/// Parses the stored spec of `job`, resolves its stored inputs, runs it and returns its outcome
+/// (never an error: a failure is a failed outcome). `cancelled_by_stop`, when given, is set when
+/// the run stopped on the cancel flag (the caller decides whether that is a user's cancel or a
+/// shutdown).
+storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& store,
+                                 const StoredJobHooks& hooks, double now_for_ids,
+                                 bool* cancelled_by_stop = nullptr);
+
+}  // namespace jointlab::server

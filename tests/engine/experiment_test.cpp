@@ -1,0 +1,98 @@
+// The three-phase experiment: phases, figures, the guard, determinism.
+#include "jointlab/engine/experiment.h"
+
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::engine {
+namespace {
+
+std::map<std::string, double> Metrics(const ExperimentResult& x) { return {x.metrics.begin(), x.metrics.end()}; }
+
+TEST(ExperimentPhasesTest, OrderIsChecked) {
+  ExperimentPhases p;
+  EXPECT_TRUE(p.Validate(3.5).ok());
+  p.measure_to = 2.0;
+  EXPECT_EQ(p.Validate(3.5).field(), "apply_from");
+  p = ExperimentPhases{};
+  p.window_to = 1.2;
+  EXPECT_EQ(p.Validate(3.5).field(), "window_to");
+  p = ExperimentPhases{};
+  EXPECT_EQ(p.Validate(2.0).field(), "window_to");
+  p = ExperimentPhases{};
+  p.settled_from = 1.0;
+  EXPECT_EQ(p.Validate(3.5).field(), "settled_from");
+  p = ExperimentPhases{};
+  p.measure_from = 1.0;
+  EXPECT_EQ(p.Validate(3.5).field(), "measure_to");
+}
+
+class PaperExperimentTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+    ReferenceSpec ref;
+    ref.duration = 3.6;
+    const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+    const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
+    const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{}, ControllerOptions{});
+    ASSERT_TRUE(x.ok()) << x.status().ToString();
+    result_ = new ExperimentResult(std::move(*x));
+  }
+  static void TearDownTestSuite() { delete result_; }
+  static ExperimentResult* result_;
+};
+ExperimentResult* PaperExperimentTest::result_ = nullptr;
+
+TEST_F(PaperExperimentTest, BaselineFiguresMatchTheScenario) {
+  auto m = Metrics(*result_);
+  EXPECT_NEAR(m["baseline_max_error_whole_deg"], 0.1189, 5e-4);
+  EXPECT_NEAR(m["baseline_max_error_deg"], 0.0813, 5e-4);
+  EXPECT_NEAR(m["baseline_rmse_deg"], 0.0601, 5e-4);
+  EXPECT_NEAR(m["baseline_settled_max_error_deg"], 0.0813, 5e-4);
+  EXPECT_NEAR(m["switch_on_error_deg"], 0.0813, 5e-4);
+}
+
+TEST_F(PaperExperimentTest, OneContinuousRunUntilSwitchOn) {
+  // u = r and the same plant trajectory as the baseline before 1.5 s; the controller after.
+  for (size_t k = 0; k < 1500; ++k) {
+    ASSERT_EQ(result_->run.u[k], result_->r[k]);
+    ASSERT_EQ(result_->run.phi_A[k], result_->baseline.phi_A[k]);
+  }
+  EXPECT_TRUE(result_->controller_applied) << result_->guard_reason;
+  EXPECT_NE(result_->run.u[2000], result_->r[2000]);
+}
+
+TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
+  auto m = Metrics(*result_);
+  EXPECT_GE(m["rknn_accuracy"], 0.96);
+  EXPECT_LE(m["rknn_extrapolation_max_error_deg"], 0.025);
+  EXPECT_GE(m["improvement"], 0.6);  // settled max error cut by at least 60 %
+  EXPECT_LT(m["tracking_settled_rmse_deg"], 0.5 * m["baseline_settled_rmse_deg"]);
+  EXPECT_GT(m["improvement_vs_whole"], m["improvement"]);
+}
+
+TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.5;
+  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  IdentifyOptions bad;  // far too little training: the model cannot hold past its window
+  bad.optimizer.max_iterations = 4;
+  bad.restarts = 1;
+  ControllerOptions c;
+  c.optimizer.max_iterations = 5;
+  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, bad, c);
+  ASSERT_TRUE(x.ok());
+  EXPECT_FALSE(x->controller_applied) << x->guard_reason;
+  auto m = Metrics(*x);
+  EXPECT_EQ(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
+  EXPECT_EQ(m["improvement"], 0.0);
+}
+
+}  // namespace
+}  // namespace jointlab::engine

@@ -1,0 +1,74 @@
+// The job runner: every metric a job reports is a known metric name (so thresholds can name it),
+// result documents are complete, models round-trip through their JSON form.
+#include "runner.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+namespace jointlab::server {
+namespace {
+
+using nlohmann::json;
+
+JobOutput RunSpec(const json& doc) {
+  auto spec = ParseJobSpec(doc);
+  EXPECT_TRUE(spec.ok()) << spec.status().ToString();
+  auto out = RunJob(*spec, RunContext{});
+  EXPECT_TRUE(out.ok()) << out.status().ToString();
+  return out.ok() ? *out : JobOutput{};
+}
+
+void ExpectKnownMetrics(JobType type, const JobOutput& out) {
+  const auto names = MetricNames(type);
+  for (const auto& [name, value] : out.metrics)
+    EXPECT_NE(std::find(names.begin(), names.end(), name), names.end()) << name << " is not in MetricNames";
+}
+
+TEST(RunnerTest, ExperimentMetricsAreAllKnownAndTheDocumentIsComplete) {
+  const json doc = {{"type", "experiment"},
+                    {"rknn", {{"iterations", 10}, {"restarts", 1}}},
+                    {"controller", {{"iterations", 5}}},
+                    {"thresholds", {{"improvement", -100.0}}}};
+  const JobOutput out = RunSpec(doc);
+  ExpectKnownMetrics(JobType::kExperiment, out);
+  EXPECT_EQ(out.models.size(), 2u);
+  auto spec = ParseJobSpec(doc);
+  const json r = ResultDocument("x1", *spec, out, "succeeded");
+  for (const char* k : {"id", "type", "status", "spec", "metrics", "trajectories", "models", "thresholds", "timing",
+                        "versions", "reports"})
+    EXPECT_TRUE(r.contains(k)) << k;
+  EXPECT_TRUE(r["thresholds"]["improvement"]["passed"].get<bool>());
+  EXPECT_EQ(r["spec"]["phases"]["apply_from"], 1.5);
+  // Every metric the spec list promises for experiments is reported.
+  for (const std::string& n : MetricNames(JobType::kExperiment)) EXPECT_TRUE(r["metrics"].contains(n)) << n;
+}
+
+TEST(RunnerTest, IdentifyAndSimulateMetricsAreKnown) {
+  ExpectKnownMetrics(JobType::kIdentify,
+                     RunSpec({{"type", "identify"},
+                          {"rknn", {{"iterations", 5}, {"restarts", 1}}},
+                          {"validation", {{"kind", "reference"}, {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}}}}));
+  ExpectKnownMetrics(JobType::kSimulate, RunSpec({{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}));
+}
+
+TEST(RunnerTest, ModelsRoundTripThroughJson) {
+  const JobOutput out = RunSpec({{"type", "experiment"},
+                             {"rknn", {{"iterations", 3}, {"restarts", 1}}},
+                             {"controller", {{"iterations", 2}}}});
+  ASSERT_EQ(out.models.size(), 2u);
+  auto rk = ModelFromJson(ModelToJson(out.models[0]));
+  ASSERT_TRUE(rk.ok());
+  auto rknn = RknnFromOutput(*rk);
+  ASSERT_TRUE(rknn.ok()) << rknn.status().ToString();
+  EXPECT_EQ(rknn->theta.size(), static_cast<long>(out.models[0].weights.size()));
+  auto c = ControllerFromOutput(*ModelFromJson(ModelToJson(out.models[1])));
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_FALSE(ControllerFromOutput(out.models[0]).ok());
+  ModelOutput broken = out.models[0];
+  broken.weights.pop_back();
+  EXPECT_EQ(RknnFromOutput(broken).status().field(), "weights");
+}
+
+}  // namespace
+}  // namespace jointlab::server
