@@ -106,7 +106,8 @@ int BenchCommand(const std::vector<std::string>& args) {
       as_json = true;
     } else if (a == "--filter" && value(filter)) {
     } else if (a == "--repetitions" && value(reps)) {
-      if (reps.find_first_not_of("0123456789") != std::string::npos || reps.empty() || std::stoi(reps) < 1) {
+      if (reps.find_first_not_of("0123456789") != std::string::npos || reps.empty() ||
+          std::stoi(reps) < 1) {
         std::fprintf(stderr, "jointlab bench: --repetitions must be a positive integer\n");
         return 2;
       }
@@ -133,16 +134,20 @@ int BenchCommand(const std::vector<std::string>& args) {
   int argc = static_cast<int>(argv.size());
   benchmark::Initialize(&argc, argv.data());
   MedianReporter reporter(as_json);
-  if (!as_json) std::fprintf(stderr, "jointlab bench: %s, pinned to core %d%s\n", CpuModel().c_str(), cpu, pinned ? "" : " (pinning failed)");
+  if (!as_json)
+    std::fprintf(stderr, "jointlab bench: %s, pinned to core %d%s\n", CpuModel().c_str(), cpu,
+                 pinned ? "" : " (pinning failed)");
   benchmark::RunSpecifiedBenchmarks(&reporter);
   const auto rows = reporter.Rows();
   if (as_json) {
-    std::printf("{\"machine\": {\"cpu\": \"%s\", \"pinned_core\": %d}, \"benchmarks\": [", JsonEscape(CpuModel()).c_str(), pinned ? cpu : -1);
+    std::printf("{\"machine\": {\"cpu\": \"%s\", \"pinned_core\": %d}, \"benchmarks\": [",
+                JsonEscape(CpuModel()).c_str(), pinned ? cpu : -1);
     for (size_t i = 0; i < rows.size(); ++i) {
       const auto& r = rows[i];
-      std::printf("%s\n  {\"name\": \"%s\", \"median_s\": %.9g, \"min_s\": %.9g, \"max_s\": %.9g, "
-                  "\"iterations\": %lld, \"repetitions\": %zu}",
-                  i ? "," : "", r.name.c_str(), r.median_s, r.min_s, r.max_s, r.iterations, r.repetitions);
+      std::printf(
+          "%s\n  {\"name\": \"%s\", \"median_s\": %.9g, \"min_s\": %.9g, \"max_s\": %.9g, "
+          "\"iterations\": %lld, \"repetitions\": %zu}",
+          i ? "," : "", r.name.c_str(), r.median_s, r.min_s, r.max_s, r.iterations, r.repetitions);
     }
     std::printf("\n]}\n");
   } else {

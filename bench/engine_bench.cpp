@@ -93,7 +93,10 @@ void BM_controller_paper(benchmark::State& state) {
     benchmark::DoNotOptimize(c.ok());
   }
 }
-BENCHMARK(BM_controller_paper)->Name("controller_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_controller_paper)
+    ->Name("controller_paper")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 
 // The whole three-phase experiment with its baseline, at the defaults.
 void BM_experiment_paper(benchmark::State& state) {
@@ -101,12 +104,17 @@ void BM_experiment_paper(benchmark::State& state) {
   ReferenceSpec ref;
   ref.duration = 3.6;
   const std::vector<double> r_long = *SampleReference(ref, 1e-3);
-  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500), pre(r_long.begin() + 3500, r_long.end());
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500),
+      pre(r_long.begin() + 3500, r_long.end());
   for (auto _ : state) {
-    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{}, ControllerOptions{});
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{},
+                           ControllerOptions{});
     benchmark::DoNotOptimize(x.ok());
   }
 }
-BENCHMARK(BM_experiment_paper)->Name("experiment_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_experiment_paper)
+    ->Name("experiment_paper")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 
 }  // namespace

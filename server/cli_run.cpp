@@ -6,6 +6,8 @@
 #include <sstream>
 
 #include "cli.h"
+#include "jointlab/render/renderer.h"
+#include "plots.h"
 #include "runner.h"
 #include "spec.h"
 
@@ -40,10 +42,12 @@ bool ReadAll(const std::string& path, std::string& text) {
 Status WriteCsv(const std::filesystem::path& file, const engine::Trajectory& t) {
   FILE* f = std::fopen(file.c_str(), "w");
   if (!f) return Status(StatusCode::kUnavailable, "cannot write " + file.string());
-  for (size_t c = 0; c < t.columns.size(); ++c) std::fprintf(f, "%s%s", c ? "," : "", t.columns[c].c_str());
+  for (size_t c = 0; c < t.columns.size(); ++c)
+    std::fprintf(f, "%s%s", c ? "," : "", t.columns[c].c_str());
   std::fputc('\n', f);
   for (size_t k = 0; k < t.samples(); ++k) {
-    for (size_t c = 0; c < t.columns.size(); ++c) std::fprintf(f, "%s%.17g", c ? "," : "", t.data[c][k]);
+    for (size_t c = 0; c < t.columns.size(); ++c)
+      std::fprintf(f, "%s%.17g", c ? "," : "", t.data[c][k]);
     std::fputc('\n', f);
   }
   const bool ok = std::fclose(f) == 0;
@@ -58,29 +62,53 @@ Status WriteText(const std::filesystem::path& file, const std::string& text) {
   return Status::Ok();
 }
 
-Status WriteOut(const std::filesystem::path& dir, const json& doc, const JobOutput& out) {
+Status WriteOut(const std::filesystem::path& dir, const json& doc, const JobSpec& spec,
+                const JobOutput& out) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
-  if (ec) return Status(StatusCode::kUnavailable, "cannot create " + dir.string() + ": " + ec.message());
+  if (ec)
+    return Status(StatusCode::kUnavailable, "cannot create " + dir.string() + ": " + ec.message());
   JL_RETURN_IF_ERROR(WriteText(dir / "result.json", doc.dump(2) + "\n"));
-  for (const engine::Trajectory& t : out.trajectories) JL_RETURN_IF_ERROR(WriteCsv(dir / (t.name + ".csv"), t));
+  for (const engine::Trajectory& t : out.trajectories)
+    JL_RETURN_IF_ERROR(WriteCsv(dir / (t.name + ".csv"), t));
   for (size_t i = 0; i < out.models.size(); ++i) {
     const ModelOutput& m = out.models[i];
     JL_RETURN_IF_ERROR(WriteText(dir / (m.kind + "_model.json"), ModelToJson(m).dump() + "\n"));
   }
+  const std::vector<StandardPlot> plots = StandardPlots(spec, out);
+  if (!plots.empty()) {
+    auto renderer = render::Renderer::Create();
+    if (!renderer.ok())
+      return Status(StatusCode::kInternal, "plots: " + renderer.status().ToString());
+    for (const StandardPlot& p : plots) {
+      auto png = (*renderer)->RenderPng(p.spec);
+      if (!png.ok())
+        return Status(StatusCode::kInternal, "plot " + p.name + ": " + png.status().ToString());
+      std::ofstream f(dir / (p.name + ".png"), std::ios::binary);
+      f.write(reinterpret_cast<const char*>(png->data()),
+              static_cast<std::streamsize>(png->size()));
+      if (!f)
+        return Status(StatusCode::kUnavailable,
+                      "cannot write " + (dir / (p.name + ".png")).string());
+    }
+  }
   return Status::Ok();
 }
 
-double Metric(const json& doc, const char* name) { return doc["metrics"].value(name, std::nan("")); }
+double Metric(const json& doc, const char* name) {
+  return doc["metrics"].value(name, std::nan(""));
+}
 
 // The paper's figures beside ours, with the window each is measured on.
 void PrintPaperTable(const json& doc) {
   const json& ph = doc["spec"]["phases"];
   const double end = doc["spec"]["reference"].value("duration", 0.0);
-  const double m_to = ph["measure_to"], a_from = ph["apply_from"], w_to = ph["window_to"], s_from = ph["settled_from"];
+  const double m_to = ph["measure_to"], a_from = ph["apply_from"], w_to = ph["window_to"],
+               s_from = ph["settled_from"];
   const double s_to = ph["settled_to"].get<double>() > 0 ? ph["settled_to"].get<double>() : end;
   char win[8][96];
-  std::snprintf(win[0], sizeof win[0], "fitted window %g..%g s", ph["measure_from"].get<double>(), m_to);
+  std::snprintf(win[0], sizeof win[0], "fitted window %g..%g s", ph["measure_from"].get<double>(),
+                m_to);
   std::snprintf(win[1], sizeof win[1], "model run on, %g..%g s, u = r", m_to, end);
   std::snprintf(win[2], sizeof win[2], "u = r, whole run 0..%g s", end);
   std::snprintf(win[3], sizeof win[3], "u = r, settled %g..%g s", s_from, s_to);
@@ -97,40 +125,57 @@ void PrintPaperTable(const json& doc) {
   };
   row("RKNN max error", "0.016 deg", Metric(doc, "rknn_max_error_deg"), "deg", win[0]);
   row("RKNN accuracy", "96 %", Metric(doc, "rknn_accuracy"), "%", win[0]);
-  row("RKNN drift past its window", "-", Metric(doc, "rknn_extrapolation_max_error_deg"), "deg", win[1]);
-  row("max error without the algorithm", "0.121 deg", Metric(doc, "baseline_max_error_whole_deg"), "deg", win[2]);
+  row("RKNN drift past its window", "-", Metric(doc, "rknn_extrapolation_max_error_deg"), "deg",
+      win[1]);
+  row("max error without the algorithm", "0.121 deg", Metric(doc, "baseline_max_error_whole_deg"),
+      "deg", win[2]);
   row("  the same, settled", "-", Metric(doc, "baseline_settled_max_error_deg"), "deg", win[3]);
-  row("tracking max error with controller", "0.012 deg", Metric(doc, "tracking_settled_max_error_deg"), "deg", win[4]);
-  row("tracking RMSE with controller", "0.0026 deg", Metric(doc, "tracking_settled_rmse_deg"), "deg", win[4]);
-  row("  model-predicted max error", "-", Metric(doc, "model_predicted_settled_max_error_deg"), "deg", win[4]);
-  row("  model-predicted RMSE", "-", Metric(doc, "model_predicted_settled_rmse_deg"), "deg", win[4]);
-  row("improvement (settled max)", "90 %", Metric(doc, "improvement"), "%", "vs u = r on the same window");
-  row("improvement vs whole-run baseline", "90 %", Metric(doc, "improvement_vs_whole"), "%", "as the paper divides");
-  row("tracking max error, paper window", "0.012 deg", Metric(doc, "tracking_max_error_deg"), "deg", win[5]);
+  row("tracking max error with controller", "0.012 deg",
+      Metric(doc, "tracking_settled_max_error_deg"), "deg", win[4]);
+  row("tracking RMSE with controller", "0.0026 deg", Metric(doc, "tracking_settled_rmse_deg"),
+      "deg", win[4]);
+  row("  model-predicted max error", "-", Metric(doc, "model_predicted_settled_max_error_deg"),
+      "deg", win[4]);
+  row("  model-predicted RMSE", "-", Metric(doc, "model_predicted_settled_rmse_deg"), "deg",
+      win[4]);
+  row("improvement (settled max)", "90 %", Metric(doc, "improvement"), "%",
+      "vs u = r on the same window");
+  row("improvement vs whole-run baseline", "90 %", Metric(doc, "improvement_vs_whole"), "%",
+      "as the paper divides");
+  row("tracking max error, paper window", "0.012 deg", Metric(doc, "tracking_max_error_deg"), "deg",
+      win[5]);
   row("tracking RMSE, paper window", "0.0026 deg", Metric(doc, "tracking_rmse_deg"), "deg", win[5]);
-  std::printf("\n  Switch-on transient: at %g s the joint already lags its reference by %.4f deg (u = r until\n"
-              "  then); a feed-forward cannot undo an existing error and the closed loop works it off slowly,\n"
-              "  so the paper window %g..%g s keeps that maximum whatever the controller does. The paper's\n"
-              "  figures are compared on the settled window %g..%g s.\n",
-              a_from, Metric(doc, "switch_on_error_deg"), a_from, w_to, s_from, s_to);
+  std::printf(
+      "\n  Switch-on transient: at %g s the joint already lags its reference by %.4f deg (u = r "
+      "until\n"
+      "  then); a feed-forward cannot undo an existing error and the closed loop works it off "
+      "slowly,\n"
+      "  so the paper window %g..%g s keeps that maximum whatever the controller does. The "
+      "paper's\n"
+      "  figures are compared on the settled window %g..%g s.\n",
+      a_from, Metric(doc, "switch_on_error_deg"), a_from, w_to, s_from, s_to);
   const json& t = doc["timing"];
-  std::printf("\n  identify %.2f s + controller %.2f s = %.2f s of training (the paper's budget: %.2f s between\n"
-              "  measuring and applying); whole job %.2f s\n",
-              t.value("identify_s", 0.0), t.value("controller_s", 0.0), t.value("train_s", 0.0),
-              t.value("phase_budget_s", 0.0), t.value("total_s", 0.0));
+  std::printf(
+      "\n  identify %.2f s + controller %.2f s = %.2f s of training (the paper's budget: %.2f s "
+      "between\n"
+      "  measuring and applying); whole job %.2f s\n",
+      t.value("identify_s", 0.0), t.value("controller_s", 0.0), t.value("train_s", 0.0),
+      t.value("phase_budget_s", 0.0), t.value("total_s", 0.0));
 }
 
 void PrintSummary(const json& doc) {
   std::printf("%s job%s%s: %s\n", doc["type"].get<std::string>().c_str(),
               doc["spec"]["name"].get<std::string>().empty() ? "" : " ",
-              doc["spec"]["name"].get<std::string>().c_str(), doc["status"].get<std::string>().c_str());
+              doc["spec"]["name"].get<std::string>().c_str(),
+              doc["status"].get<std::string>().c_str());
   if (doc["type"] != "experiment")
     for (auto it = doc["metrics"].begin(); it != doc["metrics"].end(); ++it)
       std::printf("  %-36s %12.6f\n", it.key().c_str(), it.value().get<double>());
   for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it) {
     const json& t = it.value();
-    std::printf("  threshold %-26s %s %g: %s\n", it.key().c_str(), t["kind"] == "max" ? "<=" : ">=",
-                t["limit"].get<double>(), t["passed"].get<bool>() ? "passed" : "MISSED");
+    std::printf("  threshold %-26s %s %g: %s\n", it.key().c_str(),
+                t["kind"] == "max" ? "<=" : ">=", t["limit"].get<double>(),
+                t["passed"].get<bool>() ? "passed" : "MISSED");
   }
   if (doc["type"] == "experiment") {
     PrintPaperTable(doc);
@@ -163,7 +208,8 @@ int RunCommand(const std::vector<std::string>& args) {
     } else if (spec_path.empty()) {
       spec_path = a;
     } else {
-      std::fprintf(stderr, "jointlab run: one spec only (got %s and %s)\n", spec_path.c_str(), a.c_str());
+      std::fprintf(stderr, "jointlab run: one spec only (got %s and %s)\n", spec_path.c_str(),
+                   a.c_str());
       return kExitUsage;
     }
   }
@@ -186,7 +232,8 @@ int RunCommand(const std::vector<std::string>& args) {
     }
     auto parsed = ParseJsonText(text);
     if (!parsed.ok()) {
-      std::fprintf(stderr, "jointlab run: %s: %s\n", spec_path.c_str(), parsed.status().ToString().c_str());
+      std::fprintf(stderr, "jointlab run: %s: %s\n", spec_path.c_str(),
+                   parsed.status().ToString().c_str());
       return kExitUsage;
     }
     doc = std::move(*parsed);
@@ -208,12 +255,13 @@ int RunCommand(const std::vector<std::string>& args) {
   auto out = RunJob(*spec, ctx);
   if (!out.ok()) {
     const bool bad_input = out.status().code() == StatusCode::kInvalidArgument;
-    std::fprintf(stderr, "jointlab run: %s%s\n", bad_input ? "" : "job failed: ", out.status().ToString().c_str());
+    std::fprintf(stderr, "jointlab run: %s%s\n",
+                 bad_input ? "" : "job failed: ", out.status().ToString().c_str());
     return bad_input ? kExitUsage : kExitJobFailed;
   }
   const json result = ResultDocument("local", *spec, *out, "succeeded");
   if (!out_dir.empty()) {
-    const Status st = WriteOut(out_dir, result, *out);
+    const Status st = WriteOut(out_dir, result, *spec, *out);
     if (!st.ok()) {
       std::fprintf(stderr, "jointlab run: %s\n", st.ToString().c_str());
       return kExitUsage;

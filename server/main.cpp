@@ -1,18 +1,24 @@
-// jointlab: one binary, several subcommands (interface.md).
+// jointlab: one binary, several subcommands (interface.md). This file is the composition root:
+// it is the one place that knows both the server room and the API room.
 #include <cstdio>
 #include <cstring>
 #include <string>
 #include <vector>
 
 #include "../bench/bench.h"
+#include "api_commands.h"
 #include "cli.h"
+#include "worker.h"
 
 namespace {
 
 constexpr const char* kHelp =
     "usage: jointlab <command> [options]\n"
     "commands:\n"
+    "  serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F]\n"
+    "                                       the server: REST API, job queue, worker processes\n"
     "  run SPEC.json [--out DIR] [--json]   run one job spec in this process (also --preset paper)\n"
+    "  show --server URL [--wait] JOBID     print a server job's figures and result links\n"
     "  bench [--json] [--filter REGEX]      engine benchmarks (medians)\n"
     "Each command has --help.\n";
 
@@ -31,6 +37,9 @@ int main(int argc, char** argv) {
   }
   if (cmd == "run") return jointlab::server::RunCommand(args);
   if (cmd == "bench") return jointlab::bench::BenchCommand(args);
+  if (cmd == "serve") return jointlab::api::ServeCommand(args);
+  if (cmd == "show") return jointlab::api::ShowCommand(args);
+  if (cmd == "worker") return jointlab::server::WorkerCommand(args);  // internal: started by serve
   std::fprintf(stderr, "jointlab: unknown command '%s'\n%s", cmd.c_str(), kHelp);
   return jointlab::server::kExitUsage;
 }

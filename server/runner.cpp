@@ -50,7 +50,8 @@ ModelOutput ControllerToOutput(const engine::ControllerModel& c) {
   return o;
 }
 
-Result<engine::ControllerModel> LoadController(const std::string& id, const RunContext& ctx, const char* field) {
+Result<engine::ControllerModel> LoadController(const std::string& id, const RunContext& ctx,
+                                               const char* field) {
   if (!ctx.load_model) return Status::Invalid(field, "no model store to load '" + id + "' from");
   auto m = ctx.load_model(id);
   if (!m.ok()) return Status::Invalid(field, m.status().message());
@@ -112,12 +113,15 @@ json OptimizerReportJson(const engine::OptimizerReport& r) {
 ModelOutput RknnToOutput(const engine::RknnModel& m) {
   ModelOutput o;
   o.kind = "rknn";
-  o.structure = {{"states", m.shape.states},
-                 {"hidden", {{"f", m.shape.hidden_f}, {"h", m.shape.hidden_h}, {"i", m.shape.hidden_i}}},
-                 {"n1", m.shape.n1},
-                 {"n2", m.shape.n2},
-                 {"layout", "[i, f, h]; each MLP [W_h (column-major), b_h, W_o (column-major), b_o]"}};
-  o.scaling = {{"angle_rad", m.scaling.angle}, {"step_s", m.scaling.step}, {"time_scale_s", m.scaling.time_scale}};
+  o.structure = {
+      {"states", m.shape.states},
+      {"hidden", {{"f", m.shape.hidden_f}, {"h", m.shape.hidden_h}, {"i", m.shape.hidden_i}}},
+      {"n1", m.shape.n1},
+      {"n2", m.shape.n2},
+      {"layout", "[i, f, h]; each MLP [W_h (column-major), b_h, W_o (column-major), b_o]"}};
+  o.scaling = {{"angle_rad", m.scaling.angle},
+               {"step_s", m.scaling.step},
+               {"time_scale_s", m.scaling.time_scale}};
   o.weights.assign(m.theta.data(), m.theta.data() + m.theta.size());
   return o;
 }
@@ -146,9 +150,9 @@ engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase)
 // Measured (u, y) of an identify job, plus the plant's whole run when the data comes from one.
 struct Measured {
   double dt = 1e-3;
-  std::vector<double> u, y;            // the fitted window
-  std::vector<double> u_all, y_all;    // from the window's start to the end of the run (plant only)
-  double window_s = 0.0;               // length of the window, s
+  std::vector<double> u, y;          // the fitted window
+  std::vector<double> u_all, y_all;  // from the window's start to the end of the run (plant only)
+  double window_s = 0.0;             // length of the window, s
   std::optional<engine::PlantRun> run;
   std::vector<double> r;
   double from = 0.0;
@@ -164,7 +168,8 @@ Result<Measured> MeasureForIdentify(const JobSpec& spec) {
     return m;
   }
   if (spec.data.kind == DataSection::Kind::kDataset)
-    return Status::Invalid("data.id", "dataset references need the server's store (jointlab serve)");
+    return Status::Invalid("data.id",
+                           "dataset references need the server's store (jointlab serve)");
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
   if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
   m.dt = spec.plant_options.control_period;
@@ -190,8 +195,10 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   JobOutput out;
   const auto t1 = Clock::now();
   auto id = engine::Identify(meas->u, meas->y, meas->dt, spec.rknn, Relay(ctx, "identify"));
-  if (!id.ok()) return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
-  if (id->report.cancelled) return Status(StatusCode::kCancelled, "cancelled during identification");
+  if (!id.ok())
+    return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
+  if (id->report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during identification");
   const auto t2 = Clock::now();
   auto fit = engine::EvaluateModel(id->model, meas->u, meas->y, meas->dt);
   if (!fit.ok()) return fit.status().WithFieldPrefix("data");
@@ -220,7 +227,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
       vdt = spec.plant_options.control_period;
       auto r = engine::SampleReference(spec.validation->reference.spec, vdt);
       if (!r.ok()) return r.status().WithFieldPrefix("validation.reference");
-      const engine::PlantRun run = plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr);
+      const engine::PlantRun run =
+          plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr);
       vu = run.u;
       vy = run.phi_A;
     }
@@ -244,7 +252,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
 }
 
 // The reference of a job, sampled over its duration, and past it for a preview of `horizon` s.
-Status SampleWithPreview(const JobSpec& spec, double horizon, std::vector<double>& r, std::vector<double>& preview) {
+Status SampleWithPreview(const JobSpec& spec, double horizon, std::vector<double>& r,
+                         std::vector<double>& preview) {
   const double dt = spec.plant_options.control_period;
   auto rr = engine::SampleReference(spec.reference.spec, dt);
   if (!rr.ok()) return rr.status().WithFieldPrefix("reference");
@@ -254,7 +263,8 @@ Status SampleWithPreview(const JobSpec& spec, double horizon, std::vector<double
     engine::ReferenceSpec longer = spec.reference.spec;
     longer.duration += horizon + 2 * dt;
     auto rl = engine::SampleReference(longer, dt);
-    if (rl.ok() && rl->size() > r.size()) preview.assign(rl->begin() + static_cast<std::ptrdiff_t>(r.size()), rl->end());
+    if (rl.ok() && rl->size() > r.size())
+      preview.assign(rl->begin() + static_cast<std::ptrdiff_t>(r.size()), rl->end());
   }
   return Status::Ok();
 }
@@ -266,8 +276,9 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   const double dt = spec.plant_options.control_period;
   std::vector<double> r, preview;
   JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
-  auto x = engine::RunExperiment(*plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, spec.phases,
-                                 spec.rknn, spec.controller, Relay(ctx, "identify"), Relay(ctx, "controller"));
+  auto x = engine::RunExperiment(
+      *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, spec.phases, spec.rknn,
+      spec.controller, Relay(ctx, "identify"), Relay(ctx, "controller"));
   if (!x.ok()) return x.status();
   JobOutput out;
   out.metrics = x->metrics;
@@ -277,7 +288,8 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.trajectories.push_back(std::move(run));
   out.trajectories.push_back(RunTrajectory("baseline", r, x->baseline));
   out.trajectories.push_back(FitTrajectory("identification", x->fit, spec.phases.measure_from));
-  out.trajectories.push_back(FitTrajectory("extrapolation", x->extrapolation, spec.phases.measure_from));
+  out.trajectories.push_back(
+      FitTrajectory("extrapolation", x->extrapolation, spec.phases.measure_from));
   {
     engine::Trajectory t;
     t.name = "controller_training";
@@ -292,7 +304,8 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.models.push_back(ControllerToOutput(x->controller.controller));
   out.reports["rknn"] = OptimizerReportJson(x->identification.report);
   out.reports["controller"] = OptimizerReportJson(x->controller.report);
-  out.reports["guard"] = {{"controller_applied", x->controller_applied}, {"reason", x->guard_reason}};
+  out.reports["guard"] = {{"controller_applied", x->controller_applied},
+                          {"reason", x->guard_reason}};
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
   out.timing.push_back({"controller_s", x->controller_s});
@@ -305,20 +318,24 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
 
 Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
-  if (!ctx.load_model) return Status::Invalid("model", "no model store to load '" + spec.model + "' from");
+  if (!ctx.load_model)
+    return Status::Invalid("model", "no model store to load '" + spec.model + "' from");
   auto stored = ctx.load_model(spec.model);
   if (!stored.ok()) return Status::Invalid("model", stored.status().message());
   auto model = RknnFromOutput(*stored);
   if (!model.ok()) return Status::Invalid("model", model.status().message());
   const double dt = spec.plant_options.control_period;
   std::vector<double> r, preview;
-  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * model->scaling.step, r, preview));
+  JL_RETURN_IF_ERROR(
+      SampleWithPreview(spec, spec.controller.preview * model->scaling.step, r, preview));
   if (spec.controller.preview * model->scaling.step >= static_cast<double>(r.size()) * dt)
-    return Status::Invalid("controller.preview", "reaches past the reference (N4 * model step >= its duration)");
+    return Status::Invalid("controller.preview",
+                           "reaches past the reference (N4 * model step >= its duration)");
   r.insert(r.end(), preview.begin(), preview.end());
   auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"));
   if (!c.ok()) return c.status().WithFieldPrefix("controller");
-  if (c->report.cancelled) return Status(StatusCode::kCancelled, "cancelled during controller training");
+  if (c->report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during controller training");
   JobOutput out;
   out.metrics.push_back({"controller_predicted_max_error_deg", c->predicted_max_error_deg});
   out.metrics.push_back({"controller_predicted_rmse_deg", c->predicted_rmse_deg});
@@ -360,21 +377,26 @@ Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m) {
   JL_RETURN_IF_ERROR(r.shape.Validate().WithFieldPrefix("structure"));
   JL_RETURN_IF_ERROR(r.scaling.Validate().WithFieldPrefix("scaling"));
   if (static_cast<int>(m.weights.size()) != r.shape.ParameterCount())
-    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) + " values; the structure needs " +
+    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) +
+                                          " values; the structure needs " +
                                           std::to_string(r.shape.ParameterCount()));
-  r.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(), static_cast<Eigen::Index>(m.weights.size()));
+  r.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(),
+                                              static_cast<Eigen::Index>(m.weights.size()));
   return r;
 }
 
 Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
-  if (m.kind != "controller") return Status::Invalid("kind", "is '" + m.kind + "', not a controller model");
+  if (m.kind != "controller")
+    return Status::Invalid("kind", "is '" + m.kind + "', not a controller model");
   engine::ControllerModel c;
   try {
     c.preview = m.structure.at("preview").get<int>();
     c.hidden = m.structure.at("hidden").get<int>();
     const std::string form = m.structure.at("form").get<std::string>();
-    if (form != "residual" && form != "direct") return Status::Invalid("structure.form", "must be residual or direct");
-    c.form = form == "residual" ? engine::ControllerForm::kResidual : engine::ControllerForm::kDirect;
+    if (form != "residual" && form != "direct")
+      return Status::Invalid("structure.form", "must be residual or direct");
+    c.form =
+        form == "residual" ? engine::ControllerForm::kResidual : engine::ControllerForm::kDirect;
     c.angle_scale = m.scaling.at("angle_rad").get<double>();
     c.step = m.scaling.at("step_s").get<double>();
   } catch (const json::exception& e) {
@@ -384,14 +406,20 @@ Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
     return Status::Invalid("structure", "preview or hidden out of range");
   if (!(c.angle_scale > 0) || !(c.step > 0)) return Status::Invalid("scaling", "must be positive");
   if (static_cast<int>(m.weights.size()) != c.Shape().ParameterCount())
-    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) + " values; the structure needs " +
+    return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) +
+                                          " values; the structure needs " +
                                           std::to_string(c.Shape().ParameterCount()));
-  c.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(), static_cast<Eigen::Index>(m.weights.size()));
+  c.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(),
+                                              static_cast<Eigen::Index>(m.weights.size()));
   return c;
 }
 
 json ModelToJson(const ModelOutput& m) {
-  return {{"id", m.id}, {"kind", m.kind}, {"structure", m.structure}, {"scaling", m.scaling}, {"weights", m.weights}};
+  return {{"id", m.id},
+          {"kind", m.kind},
+          {"structure", m.structure},
+          {"scaling", m.scaling},
+          {"weights", m.weights}};
 }
 
 Result<ModelOutput> ModelFromJson(const json& j) {
@@ -412,12 +440,17 @@ Result<ModelOutput> ModelFromJson(const json& j) {
 
 Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx) {
   if (!spec.reference.dataset_id.empty())
-    return Status::Invalid("reference.id", "dataset references need the server's store (jointlab serve)");
+    return Status::Invalid("reference.id",
+                           "dataset references need the server's store (jointlab serve)");
   switch (spec.type) {
-    case JobType::kSimulate: return RunSimulate(spec, ctx);
-    case JobType::kIdentify: return RunIdentify(spec, ctx);
-    case JobType::kTrainController: return RunTrainController(spec, ctx);
-    case JobType::kExperiment: return RunExperimentJob(spec, ctx);
+    case JobType::kSimulate:
+      return RunSimulate(spec, ctx);
+    case JobType::kIdentify:
+      return RunIdentify(spec, ctx);
+    case JobType::kTrainController:
+      return RunTrainController(spec, ctx);
+    case JobType::kExperiment:
+      return RunExperimentJob(spec, ctx);
   }
   return Status(StatusCode::kInternal, "unknown job type");
 }
@@ -454,14 +487,16 @@ json ResultDocument(const std::string& id, const JobSpec& spec, const JobOutput&
   doc["metrics"] = metrics;
   json trajs = json::array();
   for (const engine::Trajectory& t : out.trajectories)
-    trajs.push_back({{"name", t.name}, {"dt", t.dt}, {"columns", t.columns}, {"samples", t.samples()}});
+    trajs.push_back(
+        {{"name", t.name}, {"dt", t.dt}, {"columns", t.columns}, {"samples", t.samples()}});
   doc["trajectories"] = trajs;
   json models = json::array();
   for (const ModelOutput& m : out.models) models.push_back({{"id", m.id}, {"kind", m.kind}});
   doc["models"] = models;
   json th = json::object();
   for (const ThresholdResult& r : EvaluateThresholds(spec, out)) {
-    json e = {{"limit", r.threshold.limit}, {"passed", r.passed},
+    json e = {{"limit", r.threshold.limit},
+              {"passed", r.passed},
               {"kind", r.threshold.upper ? "max" : "min"}};
     e["value"] = r.found ? json(r.value) : json(nullptr);
     th[r.threshold.metric] = e;

@@ -17,11 +17,11 @@ namespace jointlab::server {
 
 /// A trained network as the result document and the store keep it.
 struct ModelOutput {
-  std::string id;              ///< assigned by the caller's store; "" until stored
-  std::string kind;            ///< "rknn" or "controller"
-  nlohmann::json structure;    ///< sizes and settings needed to rebuild it
-  nlohmann::json scaling;      ///< signal scales
-  std::vector<double> weights; ///< all parameters, in the network's order
+  std::string id;               ///< assigned by the caller's store; "" until stored
+  std::string kind;             ///< "rknn" or "controller"
+  nlohmann::json structure;     ///< sizes and settings needed to rebuild it
+  nlohmann::json scaling;       ///< signal scales
+  std::vector<double> weights;  ///< all parameters, in the network's order
 };
 
 /// Everything one job produced.
@@ -35,7 +35,7 @@ struct JobOutput {
 
 /// Progress of a running job.
 struct Progress {
-  std::string phase;      ///< "simulate", "identify", "controller", ...
+  std::string phase;  ///< "simulate", "identify", "controller", ...
   int iteration = 0;
   double objective = 0.0;
 };

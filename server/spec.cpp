@@ -22,9 +22,10 @@ const EnumNames<engine::StiffnessModel> kStiffness = {
     {"printed", engine::StiffnessModel::kPrinted}};
 
 enum class RefKind { kSine, kMultisine, kChirp, kRandom, kSamples, kDataset };
-const EnumNames<RefKind> kRefKinds = {{"sine", RefKind::kSine},       {"multisine", RefKind::kMultisine},
-                                      {"chirp", RefKind::kChirp},     {"random", RefKind::kRandom},
-                                      {"samples", RefKind::kSamples}, {"dataset", RefKind::kDataset}};
+const EnumNames<RefKind> kRefKinds = {
+    {"sine", RefKind::kSine},       {"multisine", RefKind::kMultisine},
+    {"chirp", RefKind::kChirp},     {"random", RefKind::kRandom},
+    {"samples", RefKind::kSamples}, {"dataset", RefKind::kDataset}};
 
 // Turns an engine Status into a SpecError under `prefix`.
 void Check(const Status& st, const std::string& prefix) {
@@ -61,17 +62,23 @@ void VisitPlant(IO& io, JobSpec& s) {
   io.Num("P_1", p.P_1);
   io.Num("I_1", p.I_1);
   io.Num("P_2", p.P_2);
-  io.Optional("load_torque", s.load_torque, [](auto& sub, engine::HeldSignal& h) { VisitHeldSignal(sub, h); });
+  io.Optional("load_torque", s.load_torque,
+              [](auto& sub, engine::HeldSignal& h) { VisitHeldSignal(sub, h); });
 }
 
 RefKind KindOf(const ReferenceSection& r) {
   if (!r.dataset_id.empty()) return RefKind::kDataset;
   switch (r.spec.kind) {
-    case engine::ReferenceKind::kSine: return RefKind::kSine;
-    case engine::ReferenceKind::kMultisine: return RefKind::kMultisine;
-    case engine::ReferenceKind::kChirp: return RefKind::kChirp;
-    case engine::ReferenceKind::kRandom: return RefKind::kRandom;
-    case engine::ReferenceKind::kSamples: return RefKind::kSamples;
+    case engine::ReferenceKind::kSine:
+      return RefKind::kSine;
+    case engine::ReferenceKind::kMultisine:
+      return RefKind::kMultisine;
+    case engine::ReferenceKind::kChirp:
+      return RefKind::kChirp;
+    case engine::ReferenceKind::kRandom:
+      return RefKind::kRandom;
+    case engine::ReferenceKind::kSamples:
+      return RefKind::kSamples;
   }
   return RefKind::kSine;
 }
@@ -82,12 +89,22 @@ void VisitReference(IO& io, ReferenceSection& r) {
   RefKind kind = KindOf(r);
   io.Enum("kind", kind, kRefKinds);
   switch (kind) {
-    case RefKind::kSine: s.kind = engine::ReferenceKind::kSine; break;
-    case RefKind::kMultisine: s.kind = engine::ReferenceKind::kMultisine; break;
-    case RefKind::kChirp: s.kind = engine::ReferenceKind::kChirp; break;
-    case RefKind::kRandom: s.kind = engine::ReferenceKind::kRandom; break;
+    case RefKind::kSine:
+      s.kind = engine::ReferenceKind::kSine;
+      break;
+    case RefKind::kMultisine:
+      s.kind = engine::ReferenceKind::kMultisine;
+      break;
+    case RefKind::kChirp:
+      s.kind = engine::ReferenceKind::kChirp;
+      break;
+    case RefKind::kRandom:
+      s.kind = engine::ReferenceKind::kRandom;
+      break;
     case RefKind::kSamples:
-    case RefKind::kDataset: s.kind = engine::ReferenceKind::kSamples; break;
+    case RefKind::kDataset:
+      s.kind = engine::ReferenceKind::kSamples;
+      break;
   }
   if (kind == RefKind::kDataset) {
     io.Str("id", r.dataset_id, 100);
@@ -103,7 +120,8 @@ void VisitReference(IO& io, ReferenceSection& r) {
       io.Num("phase_deg", s.phase_deg);
       break;
     case RefKind::kMultisine:
-      if (IO::kReading && !io.Has("components")) io.Fail("components", "is required for a multisine");
+      if (IO::kReading && !io.Has("components"))
+        io.Fail("components", "is required for a multisine");
       io.ObjectArray("components", s.components, 1000, [](auto& sub, engine::SineComponent& c) {
         sub.Num("amplitude_deg", c.amplitude_deg);
         sub.Num("frequency_hz", c.frequency_hz, Range::NonNegative());
@@ -127,12 +145,14 @@ void VisitReference(IO& io, ReferenceSection& r) {
       if (IO::kReading && !io.Has("values")) io.Fail("values", "is required for samples");
       io.NumArray("values", s.values, kMaxSamples);
       break;
-    case RefKind::kDataset: break;
+    case RefKind::kDataset:
+      break;
   }
 }
 
-const EnumNames<engine::FitCost> kFitCosts = {{"multiple_shooting", engine::FitCost::kMultipleShooting},
-                                              {"single_rollout", engine::FitCost::kSingleRollout}};
+const EnumNames<engine::FitCost> kFitCosts = {
+    {"multiple_shooting", engine::FitCost::kMultipleShooting},
+    {"single_rollout", engine::FitCost::kSingleRollout}};
 const EnumNames<engine::OptimizerMethod> kOptimizers = {{"lbfgs", engine::OptimizerMethod::kLbfgs},
                                                         {"ipopt", engine::OptimizerMethod::kIpopt}};
 const EnumNames<DataSection::Kind> kDataKinds = {{"plant", DataSection::Kind::kPlant},
@@ -236,17 +256,20 @@ template <typename IO>
 void VisitValidation(IO& io, ValidationSection& v) {
   std::string kind = v.samples ? "samples" : "reference";
   io.Str("kind", kind, 20);
-  if (kind != "samples" && kind != "reference") io.Fail("kind", "must be \"reference\" or \"samples\"");
+  if (kind != "samples" && kind != "reference")
+    io.Fail("kind", "must be \"reference\" or \"samples\"");
   v.samples = kind == "samples";
   if (v.samples) {
     io.Num("dt", v.dt, Range::Positive());
-    if (IO::kReading && (!io.Has("u") || !io.Has("y"))) io.Fail("u", "u and y are required for samples (rad)");
+    if (IO::kReading && (!io.Has("u") || !io.Has("y")))
+      io.Fail("u", "u and y are required for samples (rad)");
     io.NumArray("u", v.u, kMaxSamples);
     io.NumArray("y", v.y, kMaxSamples);
     if (IO::kReading && v.u.size() != v.y.size())
       io.Fail("y", "must have as many samples as u (" + std::to_string(v.u.size()) + ")");
   } else {
-    io.Object("reference", v.reference, [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
+    io.Object("reference", v.reference,
+              [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
   }
 }
 
@@ -255,7 +278,8 @@ void VisitJob(IO& io, JobSpec& s) {
   io.Enum("type", s.type, kJobTypes);
   io.Str("name", s.name, 200);
   io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
-  io.Object("reference", s.reference, [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
+  io.Object("reference", s.reference,
+            [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
   if (s.type == JobType::kSimulate) {
     io.Str("controller", s.controller_model, 1000);
     io.Num("apply_from", s.apply_from, Range::NonNegative());
@@ -264,16 +288,20 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Object("rknn", s.rknn, [](auto& sub, engine::IdentifyOptions& o) { VisitRknn(sub, o); });
   if (s.type == JobType::kIdentify) {
     io.Object("data", s.data, [](auto& sub, DataSection& d) { VisitData(sub, d); });
-    io.Optional("validation", s.validation, [](auto& sub, ValidationSection& v) { VisitValidation(sub, v); });
+    io.Optional("validation", s.validation,
+                [](auto& sub, ValidationSection& v) { VisitValidation(sub, v); });
   }
   if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
-    io.Object("controller", s.controller, [](auto& sub, engine::ControllerOptions& c) { VisitController(sub, c); });
+    io.Object("controller", s.controller,
+              [](auto& sub, engine::ControllerOptions& c) { VisitController(sub, c); });
   if (s.type == JobType::kTrainController) {
     io.Str("model", s.model, 1000);
-    if (IO::kReading && s.model.empty()) io.Fail("model", "is required: the id of a trained RKNN model");
+    if (IO::kReading && s.model.empty())
+      io.Fail("model", "is required: the id of a trained RKNN model");
   }
   if (s.type == JobType::kExperiment)
-    io.Object("phases", s.phases, [](auto& sub, engine::ExperimentPhases& p) { VisitPhases(sub, p); });
+    io.Object("phases", s.phases,
+              [](auto& sub, engine::ExperimentPhases& p) { VisitPhases(sub, p); });
 }
 
 void ReadThresholds(SpecIn& top, const json& doc, JobSpec& s) {
@@ -303,18 +331,21 @@ void ValidateSemantics(const JobSpec& s) {
   if (s.reference.dataset_id.empty()) Check(s.reference.spec.Validate(), "reference");
   const double period = s.plant_options.control_period;
   if (s.reference.dataset_id.empty()) {
-    const double duration = s.reference.spec.kind == engine::ReferenceKind::kSamples
-                                ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
-                                : s.reference.spec.duration;
+    const double duration =
+        s.reference.spec.kind == engine::ReferenceKind::kSamples
+            ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
+            : s.reference.spec.duration;
     if (duration / period > 5e7)
       throw SpecError{"reference.duration", "gives more than 5e7 control periods"};
-    if (duration < period) throw SpecError{"reference.duration", "is shorter than one control period"};
+    if (duration < period)
+      throw SpecError{"reference.duration", "is shorter than one control period"};
     if (s.type == JobType::kSimulate && s.apply_from >= duration)
       throw SpecError{"apply_from", "must be before the end of the reference"};
     if (s.type == JobType::kIdentify && s.data.kind == DataSection::Kind::kPlant) {
       if (s.data.to <= s.data.from) throw SpecError{"data.to", "must be after data.from"};
       if (s.data.to > duration + 1e-12)
-        throw SpecError{"data.to", "is past the end of the reference (" + std::to_string(duration) + " s)"};
+        throw SpecError{"data.to",
+                        "is past the end of the reference (" + std::to_string(duration) + " s)"};
     }
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
@@ -325,12 +356,14 @@ void ValidateSemantics(const JobSpec& s) {
   if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
     Check(s.controller.Validate(), "controller");
   if (s.type == JobType::kExperiment && s.reference.dataset_id.empty()) {
-    const double duration = s.reference.spec.kind == engine::ReferenceKind::kSamples
-                                ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
-                                : s.reference.spec.duration;
+    const double duration =
+        s.reference.spec.kind == engine::ReferenceKind::kSamples
+            ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
+            : s.reference.spec.duration;
     Check(s.phases.Validate(duration), "phases");
     if (s.controller.preview * s.rknn.step >= duration)
-      throw SpecError{"controller.preview", "reaches past the reference (N4 * rknn.step >= its duration)"};
+      throw SpecError{"controller.preview",
+                      "reaches past the reference (N4 * rknn.step >= its duration)"};
   }
   if (s.validation && !s.validation->samples && s.validation->reference.dataset_id.empty())
     Check(s.validation->reference.spec.Validate(), "validation.reference");
@@ -351,26 +384,54 @@ bool HigherIsBetter(const std::string& m) {
 
 std::vector<std::string> MetricNames(JobType type) {
   switch (type) {
-    case JobType::kSimulate: return {"tracking_max_error_deg", "tracking_rmse_deg"};
+    case JobType::kSimulate:
+      return {"tracking_max_error_deg", "tracking_rmse_deg"};
     case JobType::kIdentify:
-      return {"rknn_max_error_deg", "rknn_rmse_deg", "rknn_accuracy", "rknn_fit_percent",
-              "rknn_extrapolation_max_error_deg", "rknn_extrapolation_rmse_deg",
-              "rknn_validation_max_error_deg", "rknn_validation_rmse_deg", "rknn_validation_accuracy",
-              "rknn_validation_fit_percent", "rknn_iterations", "rknn_final_objective"};
+      return {"rknn_max_error_deg",
+              "rknn_rmse_deg",
+              "rknn_accuracy",
+              "rknn_fit_percent",
+              "rknn_extrapolation_max_error_deg",
+              "rknn_extrapolation_rmse_deg",
+              "rknn_validation_max_error_deg",
+              "rknn_validation_rmse_deg",
+              "rknn_validation_accuracy",
+              "rknn_validation_fit_percent",
+              "rknn_iterations",
+              "rknn_final_objective"};
     case JobType::kTrainController:
-      return {"controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "controller_iterations",
-              "controller_final_objective"};
+      return {"controller_predicted_max_error_deg", "controller_predicted_rmse_deg",
+              "controller_iterations", "controller_final_objective"};
     case JobType::kExperiment:
-      return {"rknn_max_error_deg", "rknn_rmse_deg", "rknn_accuracy", "rknn_fit_percent",
-              "rknn_extrapolation_max_error_deg", "rknn_extrapolation_rmse_deg", "baseline_max_error_deg",
-              "baseline_rmse_deg", "baseline_settled_max_error_deg", "baseline_settled_rmse_deg",
-              "baseline_max_error_whole_deg", "tracking_max_error_deg", "tracking_rmse_deg",
-              "tracking_settled_max_error_deg", "tracking_settled_rmse_deg", "improvement", "improvement_vs_whole",
-              "improvement_rmse", "model_predicted_settled_max_error_deg", "model_predicted_settled_rmse_deg",
-              "model_error_on_applied_max_deg", "model_error_on_applied_rmse_deg",
-              "controller_predicted_max_error_deg", "controller_predicted_rmse_deg", "rknn_holdout_max_error_deg",
-              "controller_applied", "switch_on_error_deg",
-              "rknn_iterations", "controller_iterations"};
+      return {"rknn_max_error_deg",
+              "rknn_rmse_deg",
+              "rknn_accuracy",
+              "rknn_fit_percent",
+              "rknn_extrapolation_max_error_deg",
+              "rknn_extrapolation_rmse_deg",
+              "baseline_max_error_deg",
+              "baseline_rmse_deg",
+              "baseline_settled_max_error_deg",
+              "baseline_settled_rmse_deg",
+              "baseline_max_error_whole_deg",
+              "tracking_max_error_deg",
+              "tracking_rmse_deg",
+              "tracking_settled_max_error_deg",
+              "tracking_settled_rmse_deg",
+              "improvement",
+              "improvement_vs_whole",
+              "improvement_rmse",
+              "model_predicted_settled_max_error_deg",
+              "model_predicted_settled_rmse_deg",
+              "model_error_on_applied_max_deg",
+              "model_error_on_applied_rmse_deg",
+              "controller_predicted_max_error_deg",
+              "controller_predicted_rmse_deg",
+              "rknn_holdout_max_error_deg",
+              "controller_applied",
+              "switch_on_error_deg",
+              "rknn_iterations",
+              "controller_iterations"};
   }
   return {};
 }

@@ -43,14 +43,14 @@ struct DataSection {
   enum class Kind { kPlant, kSamples, kDataset } kind = Kind::kPlant;
   double from = 0.0;  ///< plant: the fitted window [from, to), s
   double to = 1.0;
-  double dt = 1e-3;   ///< samples: spacing, s
+  double dt = 1e-3;          ///< samples: spacing, s
   std::vector<double> u, y;  ///< samples: rad
   std::string dataset_id;    ///< dataset
 };
 
 /// Data the model was not fitted to: another reference through the same plant, or samples.
 struct ValidationSection {
-  bool samples = false;             ///< true: u/y below; false: `reference` through the plant
+  bool samples = false;  ///< true: u/y below; false: `reference` through the plant
   ReferenceSection reference;
   double dt = 1e-3;
   std::vector<double> u, y;
@@ -73,7 +73,8 @@ struct JobSpec {
   std::optional<ValidationSection> validation;
   // train_controller (and the controller phase of an experiment)
   engine::ControllerOptions controller;
-  std::string model;  ///< train_controller: the RKNN's model id (or, for `jointlab run`, a model file)
+  std::string
+      model;  ///< train_controller: the RKNN's model id (or, for `jointlab run`, a model file)
   // experiment
   engine::ExperimentPhases phases;
   std::vector<Threshold> thresholds;

@@ -25,7 +25,9 @@ std::string SpecIn::PathOf(const std::string& key) const {
   return path_.empty() ? key : path_ + "." + key;
 }
 
-bool SpecIn::Has(const char* key) const { return j_ && j_->contains(key); }
+bool SpecIn::Has(const char* key) const {
+  return j_ && j_->contains(key);
+}
 
 void SpecIn::Fail(const std::string& key, const std::string& message) const {
   throw SpecError{PathOf(key), message};
@@ -102,7 +104,8 @@ void SpecIn::NumArray(const char* key, std::vector<double>& v, size_t max_n, Ran
     if (!e.is_number()) throw SpecError{p, "must be a number"};
     const double x = e.get<double>();
     if (!std::isfinite(x)) throw SpecError{p, "must be a finite number"};
-    if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi) throw SpecError{p, "must be " + RangeText(r)};
+    if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi)
+      throw SpecError{p, "must be " + RangeText(r)};
     v.push_back(x);
   }
 }

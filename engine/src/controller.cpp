@@ -25,9 +25,11 @@ inline double At(const std::vector<double>& r, double s) {
 }  // namespace
 
 Status ControllerOptions::Validate() const {
-  if (preview < 1 || preview > 1000) return Status::Invalid("preview", "must be an integer in 1..1000");
+  if (preview < 1 || preview > 1000)
+    return Status::Invalid("preview", "must be an integer in 1..1000");
   if (hidden < 1 || hidden > 512) return Status::Invalid("hidden", "must be an integer in 1..512");
-  for (auto [name, v] : {std::pair{"lambda2", lambda2}, {"lambda3", lambda3}, {"lambda_u", lambda_u}})
+  for (auto [name, v] :
+       {std::pair{"lambda2", lambda2}, {"lambda3", lambda3}, {"lambda_u", lambda_u}})
     if (!std::isfinite(v) || v < 0.0) return Status::Invalid(name, "must be >= 0");
   if (random_trajectories < 0 || random_trajectories > 64)
     return Status::Invalid("random_trajectories", "must be an integer in 0..64");
@@ -35,13 +37,17 @@ Status ControllerOptions::Validate() const {
     return Status::Invalid("random_amplitude_deg", "must be >= 0 (0 = the reference's peak)");
   if (!std::isfinite(random_bandwidth_hz) || random_bandwidth_hz < 0.0)
     return Status::Invalid("random_bandwidth_hz", "must be >= 0 (0 = automatic)");
-  if (!std::isfinite(random_weight) || random_weight < 0.0) return Status::Invalid("random_weight", "must be >= 0");
-  if (!std::isfinite(trajectory_duration) || trajectory_duration <= 0.0 || trajectory_duration > 600.0)
+  if (!std::isfinite(random_weight) || random_weight < 0.0)
+    return Status::Invalid("random_weight", "must be >= 0");
+  if (!std::isfinite(trajectory_duration) || trajectory_duration <= 0.0 ||
+      trajectory_duration > 600.0)
     return Status::Invalid("trajectory_duration", "must be in (0, 600] s");
   if (!std::isfinite(washout) || washout < 0.0 || washout >= trajectory_duration)
     return Status::Invalid("washout", "must be in [0, trajectory_duration) s");
-  if (!std::isfinite(guard_factor) || guard_factor < 0.0) return Status::Invalid("guard_factor", "must be >= 0");
-  if (!std::isfinite(guard_ratio) || guard_ratio < 0.0) return Status::Invalid("guard_ratio", "must be >= 0");
+  if (!std::isfinite(guard_factor) || guard_factor < 0.0)
+    return Status::Invalid("guard_factor", "must be >= 0");
+  if (!std::isfinite(guard_ratio) || guard_ratio < 0.0)
+    return Status::Invalid("guard_ratio", "must be >= 0");
   Status st = optimizer.Validate();
   return st;
 }
@@ -54,7 +60,8 @@ Eigen::VectorXd InitControllerParameters(const ControllerModel& c, uint64_t seed
   return theta;
 }
 
-std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double dt, size_t from, size_t to) const {
+std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double dt, size_t from,
+                                           size_t to) const {
   std::vector<double> u = r;
   const MlpShape s = Shape();
   const MlpView c(s, theta.data());
@@ -62,7 +69,8 @@ std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double 
   const double ratio = step / dt;
   to = std::min(to, r.size());
   for (size_t k = from; k < to; ++k) {
-    for (int j = 0; j <= preview; ++j) in[j] = At(r, static_cast<double>(k) + j * ratio) / angle_scale;
+    for (int j = 0; j <= preview; ++j)
+      in[j] = At(r, static_cast<double>(k) + j * ratio) / angle_scale;
     g = c.Wh * in + c.bh;
     fastmath::TanhInPlace(g.data(), s.hidden);
     const double out = (c.Wo.row(0).dot(g) + c.bo[0]) * angle_scale;
@@ -72,7 +80,8 @@ std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double 
 }
 
 ControllerObjective::ControllerObjective(const RknnModel& model, const ControllerModel& shape,
-                                         std::vector<ControllerTrajectory> set, const ControllerOptions& options)
+                                         std::vector<ControllerTrajectory> set,
+                                         const ControllerOptions& options)
     : model_(model), shape_(shape), set_(std::move(set)), o_(options), roll_(model.shape) {
   Eigen::VectorXd z = Eigen::VectorXd::Zero(model.shape.n1 + model.shape.n2), g;
   InitialForward(model.shape, model_.theta.data(), z, x0_, g);  // every trajectory starts at rest
@@ -105,7 +114,8 @@ void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::v
   std::vector<double> full = c.Apply(t.r, 1.0, 0, static_cast<size_t>(t.length));
   u.assign(full.begin(), full.begin() + t.length);
   yhat.resize(u.size());
-  roll_.Forward(model_.theta.data(), model_.scaling.ScaledStep(), x0_, u.data(), t.length, yhat.data());
+  roll_.Forward(model_.theta.data(), model_.scaling.ScaledStep(), x0_, u.data(), t.length,
+                yhat.data());
 }
 
 bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
@@ -132,7 +142,8 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     roll_.Forward(model_.theta.data(), hs, x0_, u_.data(), L, yhat_.data());
     const double we = 2.0 * t.weight * err_norm_;
     for (int k = 0; k < L; ++k) {
-      const double e = k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+      const double e =
+          k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
       err += t.weight * e * e;
       dy_[static_cast<size_t>(k)] = we * e;
     }
@@ -168,8 +179,9 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   return std::isfinite(f);
 }
 
-Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r_in, double dt,
-                                         const ControllerOptions& o, const IterationCallback& on_iteration) {
+Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r_in,
+                                         double dt, const ControllerOptions& o,
+                                         const IterationCallback& on_iteration) {
   JL_RETURN_IF_ERROR(o.Validate());
   if (r_in.size() < 2) return Status::Invalid("reference", "needs at least two samples");
   ControllerResult res;
@@ -186,7 +198,8 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
   // The reference's training trajectory: from its start, at the model step, held past its end.
   std::vector<double> r = ResampleLinear(r_in, dt, c.step);
   if (r.size() < 2 + static_cast<size_t>(o.preview))
-    return Status::Invalid("preview", "reaches past the reference: N4 * step must be shorter than it");
+    return Status::Invalid("preview",
+                           "reaches past the reference: N4 * step must be shorter than it");
   r.resize(need, r.back());
   double peak = 0.0, ms = 0.0, msd = 0.0;
   for (size_t k = 0; k < static_cast<size_t>(L); ++k) {
@@ -208,7 +221,8 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
     rs.kind = ReferenceKind::kRandom;
     rs.duration = static_cast<double>(need) * c.step;
     rs.amplitude_deg = o.random_amplitude_deg > 0 ? o.random_amplitude_deg : peak * kRadToDeg;
-    rs.bandwidth_hz = o.random_bandwidth_hz > 0 ? o.random_bandwidth_hz : 1.5 * std::max(f_mean, 0.1);
+    rs.bandwidth_hz =
+        o.random_bandwidth_hz > 0 ? o.random_bandwidth_hz : 1.5 * std::max(f_mean, 0.1);
     rs.seed = o.seed * 1000003ull + static_cast<uint64_t>(i);
     rs.fade_in = std::min(0.2, 0.2 * rs.duration);
     auto v = SampleReference(rs, c.step);
@@ -228,7 +242,8 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
   res.yhat = yhat;
   for (double& v : res.u) v *= c.angle_scale;
   for (double& v : res.yhat) v *= c.angle_scale;
-  const ErrorStats e = ErrorOver(res.r, res.yhat, {static_cast<size_t>(washout), static_cast<size_t>(L)});
+  const ErrorStats e =
+      ErrorOver(res.r, res.yhat, {static_cast<size_t>(washout), static_cast<size_t>(L)});
   res.predicted_max_error_deg = e.max_deg;
   res.predicted_rmse_deg = e.rms_deg;
   return res;

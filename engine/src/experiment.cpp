@@ -11,32 +11,40 @@ namespace jointlab::engine {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+double Since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
 
 }  // namespace
 
 Status ExperimentPhases::Validate(double duration) const {
   auto bad = [](const char* f, const std::string& m) { return Status::Invalid(f, m); };
-  for (auto [name, v] : {std::pair{"measure_from", measure_from}, {"measure_to", measure_to},
-                         {"apply_from", apply_from}, {"window_to", window_to}, {"settled_from", settled_from},
+  for (auto [name, v] : {std::pair{"measure_from", measure_from},
+                         {"measure_to", measure_to},
+                         {"apply_from", apply_from},
+                         {"window_to", window_to},
+                         {"settled_from", settled_from},
                          {"settled_to", settled_to}})
     if (!std::isfinite(v) || v < 0.0) return bad(name, "must be a time >= 0 (s)");
   if (measure_to <= measure_from) return bad("measure_to", "must be after measure_from");
-  if (apply_from < measure_to) return bad("apply_from", "must not be before measure_to (identify on measured data)");
+  if (apply_from < measure_to)
+    return bad("apply_from", "must not be before measure_to (identify on measured data)");
   if (apply_from >= duration) return bad("apply_from", "must be before the end of the run");
   if (window_to <= apply_from) return bad("window_to", "must be after apply_from");
   if (window_to > duration + 1e-9) return bad("window_to", "is past the end of the run");
   if (settled_from < apply_from) return bad("settled_from", "must not be before apply_from");
   const double end = settled_to > 0.0 ? settled_to : duration;
   if (end > duration + 1e-9) return bad("settled_to", "is past the end of the run");
-  if (end <= settled_from) return bad("settled_from", "must be before the end of the settled window");
+  if (end <= settled_from)
+    return bad("settled_from", "must be before the end of the settled window");
   return Status::Ok();
 }
 
 Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
                                        const std::vector<double>& r_preview, const HeldSignal* load,
                                        const ExperimentPhases& ph, const IdentifyOptions& rknn,
-                                       const ControllerOptions& copt, const IterationCallback& on_identify,
+                                       const ControllerOptions& copt,
+                                       const IterationCallback& on_identify,
                                        const IterationCallback& on_controller) {
   ExperimentResult x;
   x.dt = plant.options().control_period;
@@ -60,7 +68,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   if (!id.ok()) return id.status().WithFieldPrefix("rknn");
   x.identification = std::move(*id);
   x.identify_s = Since(t0);
-  if (x.identification.report.cancelled) return Status(StatusCode::kCancelled, "cancelled during identification");
+  if (x.identification.report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during identification");
   const RknnModel& model = x.identification.model;
   auto fit = EvaluateModel(model, u_meas, y_meas, x.dt);
   if (!fit.ok()) return fit.status();
@@ -79,7 +88,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
   x.controller = std::move(*ctrl);
   x.controller_s = Since(t0);
-  if (x.controller.report.cancelled) return Status(StatusCode::kCancelled, "cancelled during controller training");
+  if (x.controller.report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during controller training");
 
   // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
   // At switch-on the plant has been measured on u = r past the fitted window; a model that
@@ -87,10 +97,12 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
   double holdout_max = 0.0, holdout_tracking = 0.0;
   {
-    const SampleWindow hw = WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
-                                     x.extrapolation.dt, x.extrapolation.y.size());
+    const SampleWindow hw =
+        WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
+                 x.extrapolation.dt, x.extrapolation.y.size());
     holdout_max = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw).max_deg;
-    holdout_tracking = ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
+    holdout_tracking =
+        ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
   }
   const double limit_fit = copt.guard_factor * x.fit.max_error_deg;
   const double limit_track = copt.guard_ratio * holdout_tracking;
@@ -98,15 +110,19 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const bool track_ok = copt.guard_ratio == 0.0 || holdout_max <= limit_track;
   x.controller_applied = fit_ok && track_ok;
   char why[400];
-  std::snprintf(why, sizeof why,
-                "the model's error on %.3g..%.3g s (measured after its window, before switch-on) is %.4f deg; "
-                "limits %.4f deg (guard_factor x its window error %.4f) and %.4f deg (guard_ratio x the "
-                "tracking error measured there, %.4f)",
-                ph.measure_to, ph.apply_from, holdout_max, limit_fit, x.fit.max_error_deg, limit_track,
-                holdout_tracking);
-  x.guard_reason = (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why);
-  std::vector<double> u =
-      x.controller_applied ? x.controller.controller.Apply(r_long, x.dt, apply, n) : std::vector<double>(r);
+  std::snprintf(
+      why, sizeof why,
+      "the model's error on %.3g..%.3g s (measured after its window, before switch-on) is %.4f "
+      "deg; "
+      "limits %.4f deg (guard_factor x its window error %.4f) and %.4f deg (guard_ratio x the "
+      "tracking error measured there, %.4f)",
+      ph.measure_to, ph.apply_from, holdout_max, limit_fit, x.fit.max_error_deg, limit_track,
+      holdout_tracking);
+  x.guard_reason =
+      (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why);
+  std::vector<double> u = x.controller_applied
+                              ? x.controller.controller.Apply(r_long, x.dt, apply, n)
+                              : std::vector<double>(r);
   u.resize(n);
   t0 = Clock::now();
   x.run = plant.Simulate(u, load);
@@ -120,7 +136,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
     pad_u.insert(pad_u.end(), us.begin(), us.end());
     pad_y.resize(pad_u.size(), 0.0);
-    const std::vector<double> yh = model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
+    const std::vector<double> yh =
+        model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
     x.predicted = ResampleLinear(yh, step, x.dt);
     x.predicted.resize(n, x.predicted.empty() ? 0.0 : x.predicted.back());
   }
@@ -128,7 +145,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   // Figures (paper-scenario.md section 4).
   const SampleWindow whole{0, n};
   const SampleWindow apply_w = WindowOf(ph.apply_from, ph.window_to, x.dt, n);
-  const SampleWindow settled = WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
+  const SampleWindow settled =
+      WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
   const ErrorStats b_apply = ErrorOver(r, x.baseline.phi_A, apply_w);
   const ErrorStats b_settled = ErrorOver(r, x.baseline.phi_A, settled);
   const ErrorStats b_whole = ErrorOver(r, x.baseline.phi_A, whole);
@@ -152,9 +170,12 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"tracking_rmse_deg", t_apply.rms_deg});
   m.push_back({"tracking_settled_max_error_deg", t_settled.max_deg});
   m.push_back({"tracking_settled_rmse_deg", t_settled.rms_deg});
-  m.push_back({"improvement", b_settled.max_deg > 0 ? 1.0 - t_settled.max_deg / b_settled.max_deg : 0.0});
-  m.push_back({"improvement_vs_whole", b_whole.max_deg > 0 ? 1.0 - t_settled.max_deg / b_whole.max_deg : 0.0});
-  m.push_back({"improvement_rmse", b_settled.rms_deg > 0 ? 1.0 - t_settled.rms_deg / b_settled.rms_deg : 0.0});
+  m.push_back(
+      {"improvement", b_settled.max_deg > 0 ? 1.0 - t_settled.max_deg / b_settled.max_deg : 0.0});
+  m.push_back({"improvement_vs_whole",
+               b_whole.max_deg > 0 ? 1.0 - t_settled.max_deg / b_whole.max_deg : 0.0});
+  m.push_back({"improvement_rmse",
+               b_settled.rms_deg > 0 ? 1.0 - t_settled.rms_deg / b_settled.rms_deg : 0.0});
   m.push_back({"model_predicted_settled_max_error_deg", p_settled.max_deg});
   m.push_back({"model_predicted_settled_rmse_deg", p_settled.rms_deg});
   m.push_back({"model_error_on_applied_max_deg", m_settled.max_deg});

@@ -14,9 +14,19 @@ constexpr double kLog2e = 1.4426950408889634;
 constexpr double kLn2Hi = 6.93147180369123816490e-01;
 constexpr double kLn2Lo = 1.90821492927058770002e-10;
 constexpr double kShift = 6755399441055744.0;  // 1.5 * 2^52: rounds to an integer in the low bits
-constexpr double kC[13] = {1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0, 1.0 / 362880.0, 1.0 / 40320.0,
-                           1.0 / 5040.0,      1.0 / 720.0,      1.0 / 120.0,     1.0 / 24.0,     1.0 / 6.0,
-                           0.5,               1.0,              1.0};
+constexpr double kC[13] = {1.0 / 479001600.0,
+                           1.0 / 39916800.0,
+                           1.0 / 3628800.0,
+                           1.0 / 362880.0,
+                           1.0 / 40320.0,
+                           1.0 / 5040.0,
+                           1.0 / 720.0,
+                           1.0 / 120.0,
+                           1.0 / 24.0,
+                           1.0 / 6.0,
+                           0.5,
+                           1.0,
+                           1.0};
 constexpr double kClamp = 19.0;  // tanh(19) == 1 in double precision
 }  // namespace detail
 
@@ -39,7 +49,8 @@ inline double Exp(double x) {
 
 /// tanh(x), absolute error below 4e-16.
 inline double Tanh(double x) {
-  const double c = x < detail::kClamp ? (x > -detail::kClamp ? x : -detail::kClamp) : detail::kClamp;
+  const double c =
+      x < detail::kClamp ? (x > -detail::kClamp ? x : -detail::kClamp) : detail::kClamp;
   return 1.0 - 2.0 / (Exp(2.0 * c) + 1.0);
 }
 
@@ -60,7 +71,8 @@ inline void TanhInPlace(double* a, int n) {
                                  _mm_mul_pd(nn, _mm_set1_pd(kLn2Lo)));
     __m128d p = _mm_set1_pd(kC[0]);
     for (int k = 1; k < 13; ++k) p = _mm_add_pd(_mm_mul_pd(p, r), _mm_set1_pd(kC[k]));
-    const __m128i bits = _mm_slli_epi64(_mm_add_epi64(_mm_sub_epi64(_mm_castpd_si128(t), sbits), bias), 52);
+    const __m128i bits =
+        _mm_slli_epi64(_mm_add_epi64(_mm_sub_epi64(_mm_castpd_si128(t), sbits), bias), 52);
     const __m128d e = _mm_mul_pd(p, _mm_castsi128_pd(bits));
     const __m128d one = _mm_set1_pd(1.0);
     _mm_storeu_pd(a + i, _mm_sub_pd(one, _mm_div_pd(_mm_set1_pd(2.0), _mm_add_pd(e, one))));

@@ -11,16 +11,21 @@ namespace jointlab::engine {
 
 Status IdentifyOptions::Validate() const {
   JL_RETURN_IF_ERROR(shape.Validate());
-  if (!std::isfinite(step) || step <= 0.0 || step > 1.0) return Status::Invalid("step", "must be in (0, 1] s");
-  if (!std::isfinite(time_scale) || time_scale <= 0.0) return Status::Invalid("time_scale", "must be > 0 (s)");
+  if (!std::isfinite(step) || step <= 0.0 || step > 1.0)
+    return Status::Invalid("step", "must be in (0, 1] s");
+  if (!std::isfinite(time_scale) || time_scale <= 0.0)
+    return Status::Invalid("time_scale", "must be > 0 (s)");
   if (!std::isfinite(angle_scale) || angle_scale < 0.0)
     return Status::Invalid("angle_scale", "must be >= 0 (rad; 0 = automatic)");
   if (!std::isfinite(lambda1) || lambda1 < 0.0) return Status::Invalid("lambda1", "must be >= 0");
   if (!std::isfinite(first_stage) || first_stage < 0.0 || first_stage > 1.0)
     return Status::Invalid("first_stage", "must be in 0..1");
-  if (!std::isfinite(emphasis) || emphasis < 0.0) return Status::Invalid("emphasis", "must be >= 0");
-  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0) return Status::Invalid("emphasis_knee", "must be > 0");
-  if (restarts < 1 || restarts > 64) return Status::Invalid("restarts", "must be an integer in 1..64");
+  if (!std::isfinite(emphasis) || emphasis < 0.0)
+    return Status::Invalid("emphasis", "must be >= 0");
+  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0)
+    return Status::Invalid("emphasis_knee", "must be > 0");
+  if (restarts < 1 || restarts > 64)
+    return Status::Invalid("restarts", "must be an integer in 1..64");
   if (shooting_window < 2 || shooting_window > 1000000)
     return Status::Invalid("shooting_window", "must be an integer in 2..1000000");
   return optimizer.Validate();
@@ -31,7 +36,8 @@ std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with
   const int lead = o.shape.Lead();
   for (double sign : {1.0, -1.0}) {
     if (sign < 0 && !o.mirror) break;
-    if (o.cost == FitCost::kSingleRollout || (o.full_rollout && with_full)) seq.push_back({lead, n - lead, sign});
+    if (o.cost == FitCost::kSingleRollout || (o.full_rollout && with_full))
+      seq.push_back({lead, n - lead, sign});
     if (o.cost == FitCost::kMultipleShooting)
       for (int s = lead; s < n - 1; s += o.shooting_window)
         seq.push_back({s, std::min(o.shooting_window, n - s), sign});
@@ -39,8 +45,9 @@ std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with
   return seq;
 }
 
-RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u,
-                                   std::vector<double> y, std::vector<FitSequence> sequences, double lambda1,
+RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step,
+                                   std::vector<double> u, std::vector<double> y,
+                                   std::vector<FitSequence> sequences, double lambda1,
                                    double emphasis, double knee)
     : shape_(shape),
       hs_(scaled_step),
@@ -66,13 +73,17 @@ bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
   grad.setZero(theta.size());
   double sum = 0.0;
   for (const FitSequence& s : seq_) {
-    for (int j = 0; j < shape_.n1; ++j) z_[j] = s.sign * u_[static_cast<size_t>(s.start - shape_.n1 + j)];
-    for (int j = 0; j < shape_.n2; ++j) z_[shape_.n1 + j] = s.sign * y_[static_cast<size_t>(s.start - shape_.n2 + j)];
+    for (int j = 0; j < shape_.n1; ++j)
+      z_[j] = s.sign * u_[static_cast<size_t>(s.start - shape_.n1 + j)];
+    for (int j = 0; j < shape_.n2; ++j)
+      z_[shape_.n1 + j] = s.sign * y_[static_cast<size_t>(s.start - shape_.n2 + j)];
     InitialForward(shape_, theta.data(), z_, x0_, g_);
-    for (int k = 0; k < s.length; ++k) us_[static_cast<size_t>(k)] = s.sign * u_[static_cast<size_t>(s.start + k)];
+    for (int k = 0; k < s.length; ++k)
+      us_[static_cast<size_t>(k)] = s.sign * u_[static_cast<size_t>(s.start + k)];
     roll_.Forward(theta.data(), hs_, x0_, us_.data(), s.length, yhat_.data());
     for (int k = 0; k < s.length; ++k) {
-      const double e = yhat_[static_cast<size_t>(k)] - s.sign * y_[static_cast<size_t>(s.start + k)];
+      const double e =
+          yhat_[static_cast<size_t>(k)] - s.sign * y_[static_cast<size_t>(s.start + k)];
       const double e2 = e * e;
       sum += e2 + q_ * e2 * e2;
       dy_[static_cast<size_t>(k)] = (2.0 * e + 4.0 * q_ * e2 * e) * inv_terms_;
@@ -85,14 +96,18 @@ bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
   return std::isfinite(f);
 }
 
-Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vector<double>& y_in, double dt,
-                                const IdentifyOptions& o, const IterationCallback& on_iteration) {
+Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vector<double>& y_in,
+                                double dt, const IdentifyOptions& o,
+                                const IterationCallback& on_iteration) {
   JL_RETURN_IF_ERROR(o.Validate());
-  if (u_in.size() != y_in.size()) return Status::Invalid("data", "u and y must have the same length");
+  if (u_in.size() != y_in.size())
+    return Status::Invalid("data", "u and y must have the same length");
   if (!(dt > 0.0) || !std::isfinite(dt)) return Status::Invalid("data.dt", "must be > 0 (seconds)");
   for (size_t k = 0; k < u_in.size(); ++k) {
-    if (!std::isfinite(u_in[k])) return Status::Invalid("data.u[" + std::to_string(k) + "]", "must be finite");
-    if (!std::isfinite(y_in[k])) return Status::Invalid("data.y[" + std::to_string(k) + "]", "must be finite");
+    if (!std::isfinite(u_in[k]))
+      return Status::Invalid("data.u[" + std::to_string(k) + "]", "must be finite");
+    if (!std::isfinite(y_in[k]))
+      return Status::Invalid("data.y[" + std::to_string(k) + "]", "must be finite");
   }
   IdentifyResult r;
   r.dt = o.step;
@@ -101,7 +116,8 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   const int n = static_cast<int>(r.u.size());
   const int lead = o.shape.Lead();
   if (n < lead + 10)
-    return Status::Invalid("data", "has " + std::to_string(n) + " samples at the model step; needs at least " +
+    return Status::Invalid("data", "has " + std::to_string(n) +
+                                       " samples at the model step; needs at least " +
                                        std::to_string(lead + 10) + " (max(N1, N2) + 10)");
   double scale = o.angle_scale;
   if (scale == 0.0) {
@@ -119,9 +135,11 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   // full rollout, which makes the model hold over the whole window. The first stage is run from
   // `restarts` initialisations; the second continues the one whose second-stage cost is lowest.
   const bool staged = o.cost == FitCost::kMultipleShooting && o.full_rollout && o.first_stage > 0.0;
-  const int first = staged ? static_cast<int>(std::lround(o.first_stage * o.optimizer.max_iterations)) : 0;
+  const int first =
+      staged ? static_cast<int>(std::lround(o.first_stage * o.optimizer.max_iterations)) : 0;
   const double hs = r.model.scaling.ScaledStep();
-  RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1, o.emphasis, o.emphasis_knee);
+  RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1, o.emphasis,
+                          o.emphasis_knee);
   OptimizerReport total;
   auto absorb = [&total](const OptimizerReport& rep) {
     const bool first_report = total.objective_history.empty();
@@ -140,7 +158,8 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   };
   Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
   if (staged && first > 0) {
-    RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1, o.emphasis, o.emphasis_knee);
+    RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1, o.emphasis,
+                             o.emphasis_knee);
     OptimizerOptions oo = o.optimizer;
     oo.max_iterations = first;
     double best = std::numeric_limits<double>::infinity();
@@ -193,14 +212,15 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   r.report = std::move(total);
   r.model.theta = theta;
   r.yhat.assign(static_cast<size_t>(lead), 0.0);
-  const std::vector<double> tail = r.model.Simulate(r.u, r.y, static_cast<size_t>(lead), static_cast<size_t>(n - lead));
+  const std::vector<double> tail =
+      r.model.Simulate(r.u, r.y, static_cast<size_t>(lead), static_cast<size_t>(n - lead));
   r.yhat.insert(r.yhat.end(), tail.begin(), tail.end());
   for (int k = 0; k < lead; ++k) r.yhat[static_cast<size_t>(k)] = r.y[static_cast<size_t>(k)];
   return r;
 }
 
-Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u, const std::vector<double>& y,
-                               double dt, double from) {
+Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u,
+                               const std::vector<double>& y, double dt, double from) {
   if (u.size() != y.size()) return Status::Invalid("y", "must have as many samples as u");
   ModelFit fit;
   fit.dt = model.scaling.step;
@@ -209,11 +229,12 @@ Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>
   const int n = static_cast<int>(fit.u.size());
   fit.lead = model.shape.Lead();
   if (n < fit.lead + 2)
-    return Status::Invalid("", "has " + std::to_string(n) + " samples at the model step; needs at least " +
+    return Status::Invalid("", "has " + std::to_string(n) +
+                                   " samples at the model step; needs at least " +
                                    std::to_string(fit.lead + 2));
   fit.yhat = fit.y;
-  const std::vector<double> tail =
-      model.Simulate(fit.u, fit.y, static_cast<size_t>(fit.lead), static_cast<size_t>(n - fit.lead));
+  const std::vector<double> tail = model.Simulate(fit.u, fit.y, static_cast<size_t>(fit.lead),
+                                                  static_cast<size_t>(n - fit.lead));
   std::copy(tail.begin(), tail.end(), fit.yhat.begin() + fit.lead);
   SampleWindow w = WindowOf(from, 1e300, fit.dt, fit.u.size());
   w.begin = std::max(w.begin, static_cast<size_t>(fit.lead));

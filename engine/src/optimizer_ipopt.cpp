@@ -3,8 +3,8 @@
 #include <IpTNLP.hpp>
 #include <chrono>
 #include <cmath>
-#include <limits>
 #include <cstdlib>
+#include <limits>
 #include <string>
 
 #include "jointlab/engine/optimizer.h"
@@ -18,23 +18,40 @@ using Ipopt::Number;
 
 const char* SolverReturnText(Ipopt::SolverReturn s) {
   switch (s) {
-    case Ipopt::SUCCESS: return "converged to the tolerance";
-    case Ipopt::MAXITER_EXCEEDED: return "iteration limit reached";
-    case Ipopt::CPUTIME_EXCEEDED: return "time limit reached";
-    case Ipopt::STOP_AT_TINY_STEP: return "stopped: steps became tiny";
-    case Ipopt::STOP_AT_ACCEPTABLE_POINT: return "converged to the acceptable tolerance";
-    case Ipopt::LOCAL_INFEASIBILITY: return "locally infeasible";
-    case Ipopt::USER_REQUESTED_STOP: return "stopped on request";
-    case Ipopt::FEASIBLE_POINT_FOUND: return "feasible point found";
-    case Ipopt::DIVERGING_ITERATES: return "iterates diverged";
-    case Ipopt::RESTORATION_FAILURE: return "restoration phase failed";
-    case Ipopt::ERROR_IN_STEP_COMPUTATION: return "error in step computation";
-    case Ipopt::INVALID_NUMBER_DETECTED: return "invalid number (NaN or inf) in the objective";
-    case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM: return "too few degrees of freedom";
-    case Ipopt::INVALID_OPTION: return "invalid option";
-    case Ipopt::OUT_OF_MEMORY: return "out of memory";
-    case Ipopt::INTERNAL_ERROR: return "internal error";
-    case Ipopt::UNASSIGNED: return "unassigned";
+    case Ipopt::SUCCESS:
+      return "converged to the tolerance";
+    case Ipopt::MAXITER_EXCEEDED:
+      return "iteration limit reached";
+    case Ipopt::CPUTIME_EXCEEDED:
+      return "time limit reached";
+    case Ipopt::STOP_AT_TINY_STEP:
+      return "stopped: steps became tiny";
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT:
+      return "converged to the acceptable tolerance";
+    case Ipopt::LOCAL_INFEASIBILITY:
+      return "locally infeasible";
+    case Ipopt::USER_REQUESTED_STOP:
+      return "stopped on request";
+    case Ipopt::FEASIBLE_POINT_FOUND:
+      return "feasible point found";
+    case Ipopt::DIVERGING_ITERATES:
+      return "iterates diverged";
+    case Ipopt::RESTORATION_FAILURE:
+      return "restoration phase failed";
+    case Ipopt::ERROR_IN_STEP_COMPUTATION:
+      return "error in step computation";
+    case Ipopt::INVALID_NUMBER_DETECTED:
+      return "invalid number (NaN or inf) in the objective";
+    case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM:
+      return "too few degrees of freedom";
+    case Ipopt::INVALID_OPTION:
+      return "invalid option";
+    case Ipopt::OUT_OF_MEMORY:
+      return "out of memory";
+    case Ipopt::INTERNAL_ERROR:
+      return "internal error";
+    case Ipopt::UNASSIGNED:
+      return "unassigned";
   }
   return "unknown";
 }
@@ -78,10 +95,12 @@ class Problem : public Ipopt::TNLP {
     return true;
   }
   bool eval_g(Index, const Number*, bool, Index, Number*) override { return true; }
-  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index*, Index*, Number*) override { return true; }
-  void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*, const Number*,
-                         Index, const Number*, const Number*, Number obj_value, const Ipopt::IpoptData*,
-                         Ipopt::IpoptCalculatedQuantities*) override {
+  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index*, Index*, Number*) override {
+    return true;
+  }
+  void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*,
+                         const Number*, Index, const Number*, const Number*, Number obj_value,
+                         const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) override {
     report_.status = SolverReturnText(status);
     report_.converged = status == Ipopt::SUCCESS || status == Ipopt::STOP_AT_ACCEPTABLE_POINT;
     // Keep the best point seen at an iteration: Ipopt's last iterate is that point except
@@ -95,8 +114,8 @@ class Problem : public Ipopt::TNLP {
       report_.final_objective = best_f_;
     }
   }
-  bool intermediate_callback(Ipopt::AlgorithmMode, Index iter, Number obj_value, Number, Number, Number,
-                             Number, Number, Number, Number, Index, const Ipopt::IpoptData*,
+  bool intermediate_callback(Ipopt::AlgorithmMode, Index iter, Number obj_value, Number, Number,
+                             Number, Number, Number, Number, Number, Index, const Ipopt::IpoptData*,
                              Ipopt::IpoptCalculatedQuantities*) override {
     report_.iterations = iter;
     report_.objective_history.push_back(obj_value);
@@ -119,7 +138,8 @@ class Problem : public Ipopt::TNLP {
     current_x_ = xm;
     have_current_ = true;
     const auto t0 = Clock::now();
-    value_ok_ = f_.Evaluate(current_x_, value_, grad_) && std::isfinite(value_) && grad_.allFinite();
+    value_ok_ =
+        f_.Evaluate(current_x_, value_, grad_) && std::isfinite(value_) && grad_.allFinite();
     report_.evaluation_s += std::chrono::duration<double>(Clock::now() - t0).count();
     ++report_.evaluations;
     have_value_ = true;
@@ -147,29 +167,35 @@ class Problem : public Ipopt::TNLP {
 Status OptimizerOptions::Validate() const {
   if (max_iterations < 0 || max_iterations > 100000)
     return Status::Invalid("iterations", "must be an integer in 0..100000");
-  if (!std::isfinite(tolerance) || tolerance <= 0.0) return Status::Invalid("tolerance", "must be > 0");
-  if (lbfgs_memory < 1 || lbfgs_memory > 200) return Status::Invalid("lbfgs_memory", "must be in 1..200");
+  if (!std::isfinite(tolerance) || tolerance <= 0.0)
+    return Status::Invalid("tolerance", "must be > 0");
+  if (lbfgs_memory < 1 || lbfgs_memory > 200)
+    return Status::Invalid("lbfgs_memory", "must be in 1..200");
   return Status::Ok();
 }
 
 Result<OptimizerReport> Minimize(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
-                                 const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
-                                 const Eigen::VectorXd* upper) {
+                                 const IterationCallback& on_iteration,
+                                 const Eigen::VectorXd* lower, const Eigen::VectorXd* upper) {
   JL_RETURN_IF_ERROR(options.Validate());
-  if (options.method == OptimizerMethod::kLbfgs) return MinimizeLbfgs(f, x, options, on_iteration, lower, upper);
+  if (options.method == OptimizerMethod::kLbfgs)
+    return MinimizeLbfgs(f, x, options, on_iteration, lower, upper);
   return MinimizeIpopt(f, x, options, on_iteration, lower, upper);
 }
 
-Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
-                                      const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
-                                      const Eigen::VectorXd* upper) {
-  if (x.size() != f.Dimension()) return Status(StatusCode::kInternal, "start point has the wrong size");
+Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
+                                      const OptimizerOptions& options,
+                                      const IterationCallback& on_iteration,
+                                      const Eigen::VectorXd* lower, const Eigen::VectorXd* upper) {
+  if (x.size() != f.Dimension())
+    return Status(StatusCode::kInternal, "start point has the wrong size");
   OptimizerReport report;
   const auto t0 = Clock::now();
   if (options.max_iterations == 0) {
     Eigen::VectorXd g(x.size());
     double v = 0.0;
-    if (!f.Evaluate(x, v, g)) return Status(StatusCode::kInternal, "objective cannot be evaluated at the start");
+    if (!f.Evaluate(x, v, g))
+      return Status(StatusCode::kInternal, "objective cannot be evaluated at the start");
     report.evaluations = 1;
     report.initial_objective = report.final_objective = v;
     report.objective_history = {v};
@@ -193,27 +219,38 @@ Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x, const Op
     std::string e(extra);
     size_t p = 0;
     while (p < e.size()) {
-      size_t q = e.find(';', p); if (q == std::string::npos) q = e.size();
-      std::string kv = e.substr(p, q - p); size_t eq = kv.find('=');
+      size_t q = e.find(';', p);
+      if (q == std::string::npos) q = e.size();
+      std::string kv = e.substr(p, q - p);
+      size_t eq = kv.find('=');
       std::string k = kv.substr(0, eq), v = kv.substr(eq + 1);
-      char* end; double d = std::strtod(v.c_str(), &end);
-      if (*end == 0 && v.find('.') == std::string::npos && v.find('e') == std::string::npos) o->SetIntegerValue(k, static_cast<int>(d));
-      else if (*end == 0) o->SetNumericValue(k, d); else o->SetStringValue(k, v);
+      char* end;
+      double d = std::strtod(v.c_str(), &end);
+      if (*end == 0 && v.find('.') == std::string::npos && v.find('e') == std::string::npos)
+        o->SetIntegerValue(k, static_cast<int>(d));
+      else if (*end == 0)
+        o->SetNumericValue(k, d);
+      else
+        o->SetStringValue(k, v);
       p = q + 1;
     }
   }
   if (app->Initialize("") != Ipopt::Solve_Succeeded)
     return Status(StatusCode::kInternal, "Ipopt could not be initialised");
   Ipopt::SmartPtr<Problem> problem = new Problem(f, x, lower, upper, on_iteration, report);
-  const Ipopt::ApplicationReturnStatus st = app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(problem)));
+  const Ipopt::ApplicationReturnStatus st =
+      app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(problem)));
   report.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  if (st == Ipopt::Invalid_Option || st == Ipopt::Internal_Error || st == Ipopt::Insufficient_Memory ||
-      st == Ipopt::NonIpopt_Exception_Thrown || st == Ipopt::Unrecoverable_Exception ||
-      st == Ipopt::Invalid_Problem_Definition) {
+  if (st == Ipopt::Invalid_Option || st == Ipopt::Internal_Error ||
+      st == Ipopt::Insufficient_Memory || st == Ipopt::NonIpopt_Exception_Thrown ||
+      st == Ipopt::Unrecoverable_Exception || st == Ipopt::Invalid_Problem_Definition) {
     if (report.status.empty())
-      return Status(StatusCode::kInternal, "Ipopt failed with status " + std::to_string(static_cast<int>(st)));
+      return Status(StatusCode::kInternal,
+                    "Ipopt failed with status " + std::to_string(static_cast<int>(st)));
   }
-  if (report.status.empty()) report.status = "ended without a solution (status " + std::to_string(static_cast<int>(st)) + ")";
+  if (report.status.empty())
+    report.status =
+        "ended without a solution (status " + std::to_string(static_cast<int>(st)) + ")";
   return report;
 }
 

@@ -32,7 +32,8 @@ struct Evaluator {
 };
 
 // Minimiser of the cubic through (a, fa, ga), (b, fb, gb), safeguarded into [lo, hi].
-double CubicMin(double a, double fa, double ga, double b, double fb, double gb, double lo, double hi) {
+double CubicMin(double a, double fa, double ga, double b, double fb, double gb, double lo,
+                double hi) {
   const double d1 = ga + gb - 3.0 * (fa - fb) / (a - b);
   const double disc = d1 * d1 - ga * gb;
   double t;
@@ -58,7 +59,8 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
   const int n = static_cast<int>(x.size());
   VectorXd g(n), xn(n), gn(n), d(n);
   double fx = 0.0;
-  if (!eval(x, fx, g)) return Status(StatusCode::kInternal, "objective cannot be evaluated at the start point");
+  if (!eval(x, fx, g))
+    return Status(StatusCode::kInternal, "objective cannot be evaluated at the start point");
   report.initial_objective = report.final_objective = fx;
   report.objective_history.push_back(fx);
   if (on_iteration && !on_iteration(0, fx)) {
@@ -75,10 +77,12 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
     d = -g;
     const int m = static_cast<int>(S.size());
     for (int i = m - 1; i >= 0; --i) {
-      alpha[static_cast<size_t>(i)] = Rho[static_cast<size_t>(i)] * S[static_cast<size_t>(i)].dot(d);
+      alpha[static_cast<size_t>(i)] =
+          Rho[static_cast<size_t>(i)] * S[static_cast<size_t>(i)].dot(d);
       d -= alpha[static_cast<size_t>(i)] * Y[static_cast<size_t>(i)];
     }
-    if (m > 0) d *= 1.0 / (Rho[static_cast<size_t>(m - 1)] * Y[static_cast<size_t>(m - 1)].squaredNorm());
+    if (m > 0)
+      d *= 1.0 / (Rho[static_cast<size_t>(m - 1)] * Y[static_cast<size_t>(m - 1)].squaredNorm());
     for (int i = 0; i < m; ++i) {
       const double beta = Rho[static_cast<size_t>(i)] * Y[static_cast<size_t>(i)].dot(d);
       d += (alpha[static_cast<size_t>(i)] - beta) * S[static_cast<size_t>(i)];
@@ -99,7 +103,8 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
     }
     // Line search for the weak Wolfe conditions.
     double step = m == 0 ? std::min(1.0, 1.0 / gnorm) : 1.0;
-    double lo = 0.0, f_lo = fx, g_lo = dg0, hi = std::numeric_limits<double>::infinity(), f_hi = 0.0, g_hi = 0.0;
+    double lo = 0.0, f_lo = fx, g_lo = dg0, hi = std::numeric_limits<double>::infinity(),
+           f_hi = 0.0, g_hi = 0.0;
     double fn = 0.0;
     bool accepted = false;
     for (int ls = 0; ls < 30; ++ls) {
@@ -111,8 +116,9 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
         hi = step;
         f_hi = ok ? fn : std::numeric_limits<double>::infinity();
         g_hi = dg;
-        step = ok && std::isfinite(f_hi) ? CubicMin(lo, f_lo, g_lo, hi, f_hi, g_hi, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo))
-                                        : 0.5 * (lo + hi);
+        step = ok && std::isfinite(f_hi) ? CubicMin(lo, f_lo, g_lo, hi, f_hi, g_hi,
+                                                    lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo))
+                                         : 0.5 * (lo + hi);
         continue;
       }
       if (dg >= c2 * dg0) {  // curvature condition (weak Wolfe)
@@ -122,7 +128,8 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
       lo = step;
       f_lo = fn;
       g_lo = dg;
-      step = std::isfinite(hi) ? CubicMin(lo, f_lo, g_lo, hi, f_hi, g_hi, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo))
+      step = std::isfinite(hi) ? CubicMin(lo, f_lo, g_lo, hi, f_hi, g_hi, lo + 0.1 * (hi - lo),
+                                          hi - 0.1 * (hi - lo))
                                : 2.0 * step;
     }
     if (!accepted) {
@@ -167,7 +174,8 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
       break;
     }
   }
-  if (report.status.empty()) report.status = it >= options.max_iterations ? "iteration limit reached" : "stopped";
+  if (report.status.empty())
+    report.status = it >= options.max_iterations ? "iteration limit reached" : "stopped";
   report.final_objective = fx;
   report.wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();
   return report;

@@ -8,7 +8,9 @@
 namespace jointlab::engine {
 namespace {
 
-bool Finite(double v) { return std::isfinite(v); }
+bool Finite(double v) {
+  return std::isfinite(v);
+}
 
 Status Positive(const char* name, double v) {
   if (!Finite(v) || v <= 0.0) return Status::Invalid(name, "must be > 0 (finite)");
@@ -19,8 +21,9 @@ Status NonNegative(const char* name, double v) {
   return Status::Ok();
 }
 
-inline double Sign(double v) { return (v > 0.0) - (v < 0.0); }
-
+inline double Sign(double v) {
+  return (v > 0.0) - (v < 0.0);
+}
 
 inline double StiffnessInline(const PlantParams& p, double dphi) {
   const double a = std::fabs(dphi);
@@ -53,8 +56,8 @@ struct Coeffs {
         c_ja(p.tau_C0 / p.J_A) {}
 };
 
-inline PlantState DerivativeFast(const PlantParams& p, const Coeffs& c, const PlantState& x, double phi_R,
-                                 double tau_L) {
+inline PlantState DerivativeFast(const PlantParams& p, const Coeffs& c, const PlantState& x,
+                                 double phi_R, double tau_L) {
   const double e = p.P_2 * (phi_R - x.phi_A) - x.w_M;
   const double tau_E = StiffnessInline(p, x.phi_M * c.inv_u_G - x.phi_A);
   const double fr = x.w_A == 0.0 ? 0.0 : c.r_ja * x.w_A + c.c_ja * Sign(x.w_A);
@@ -109,7 +112,8 @@ Status PlantOptions::Validate() const {
   if (std::fabs(ratio - std::round(ratio)) > 1e-6 * ratio)
     return Status::Invalid("control_period", "must be a whole multiple of internal_step (ratio " +
                                                  std::to_string(ratio) + ")");
-  if (ratio > 1e7) return Status::Invalid("internal_step", "too small: more than 1e7 steps per period");
+  if (ratio > 1e7)
+    return Status::Invalid("internal_step", "too small: more than 1e7 steps per period");
   if (control_period > 1.0) return Status::Invalid("control_period", "must be <= 1 s");
   return Status::Ok();
 }
@@ -127,8 +131,12 @@ Status HeldSignal::Validate() const {
   return Status::Ok();
 }
 
-double StiffnessTorque(const PlantParams& p, double dphi) { return StiffnessInline(p, dphi); }
-double FrictionTorque(const PlantParams& p, double w_A) { return FrictionInline(p, w_A); }
+double StiffnessTorque(const PlantParams& p, double dphi) {
+  return StiffnessInline(p, dphi);
+}
+double FrictionTorque(const PlantParams& p, double w_A) {
+  return FrictionInline(p, w_A);
+}
 double MotorTorque(const PlantParams& p, const PlantState& x, double phi_R) {
   return p.P_1 * (p.P_2 * (phi_R - x.phi_A) - x.w_M) + p.I_1 * x.z;
 }

@@ -10,7 +10,9 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 
-bool Finite(double v) { return std::isfinite(v); }
+bool Finite(double v) {
+  return std::isfinite(v);
+}
 
 Status FiniteField(const char* name, double v) {
   if (!Finite(v)) return Status::Invalid(name, "must be a finite number");
@@ -26,7 +28,9 @@ uint64_t SplitMix64::Next() {
   return z ^ (z >> 31);
 }
 
-double SplitMix64::Uniform() { return static_cast<double>(Next() >> 11) * 0x1.0p-53; }
+double SplitMix64::Uniform() {
+  return static_cast<double>(Next() >> 11) * 0x1.0p-53;
+}
 
 double SplitMix64::Normal() {
   double u1 = Uniform();
@@ -38,7 +42,8 @@ double SplitMix64::Normal() {
 Status ReferenceSpec::Validate() const {
   JL_RETURN_IF_ERROR(FiniteField("offset_deg", offset_deg));
   if (kind != ReferenceKind::kSamples) {
-    if (!Finite(duration) || duration <= 0.0) return Status::Invalid("duration", "must be > 0 (seconds)");
+    if (!Finite(duration) || duration <= 0.0)
+      return Status::Invalid("duration", "must be > 0 (seconds)");
     if (duration > 3600.0) return Status::Invalid("duration", "must be <= 3600 s");
   }
   switch (kind) {
@@ -49,13 +54,16 @@ Status ReferenceSpec::Validate() const {
         return Status::Invalid("frequency_hz", "must be >= 0 (Hz)");
       break;
     case ReferenceKind::kMultisine:
-      if (components.empty()) return Status::Invalid("components", "must hold at least one component");
+      if (components.empty())
+        return Status::Invalid("components", "must hold at least one component");
       if (components.size() > 1000) return Status::Invalid("components", "at most 1000 components");
       for (size_t i = 0; i < components.size(); ++i) {
         const std::string p = "components[" + std::to_string(i) + "]";
         const SineComponent& c = components[i];
-        if (!Finite(c.amplitude_deg)) return Status::Invalid(p + ".amplitude_deg", "must be a finite number");
-        if (!Finite(c.phase_deg)) return Status::Invalid(p + ".phase_deg", "must be a finite number");
+        if (!Finite(c.amplitude_deg))
+          return Status::Invalid(p + ".amplitude_deg", "must be a finite number");
+        if (!Finite(c.phase_deg))
+          return Status::Invalid(p + ".phase_deg", "must be a finite number");
         if (!Finite(c.frequency_hz) || c.frequency_hz < 0.0)
           return Status::Invalid(p + ".frequency_hz", "must be >= 0 (Hz)");
       }
@@ -71,7 +79,8 @@ Status ReferenceSpec::Validate() const {
       if (!Finite(bandwidth_hz) || bandwidth_hz <= 0.0)
         return Status::Invalid("bandwidth_hz", "must be > 0 (Hz)");
       if (tones < 1 || tones > 256) return Status::Invalid("tones", "must be an integer in 1..256");
-      if (!Finite(fade_in) || fade_in < 0.0) return Status::Invalid("fade_in", "must be >= 0 (seconds)");
+      if (!Finite(fade_in) || fade_in < 0.0)
+        return Status::Invalid("fade_in", "must be >= 0 (seconds)");
       break;
     case ReferenceKind::kSamples:
       if (!Finite(dt) || dt <= 0.0) return Status::Invalid("dt", "must be > 0 (seconds)");
@@ -110,7 +119,8 @@ Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double pe
   if (spec.kind == ReferenceKind::kSamples) {
     // n samples at dt cover n*dt seconds; sample k at t = k*period interpolates linearly.
     std::vector<double> out;
-    const size_t n = static_cast<size_t>(std::llround(static_cast<double>(spec.values.size()) * spec.dt / period));
+    const size_t n = static_cast<size_t>(
+        std::llround(static_cast<double>(spec.values.size()) * spec.dt / period));
     if (n == 0) return Status::Invalid("values", "cover less than one control period");
     out.resize(n);
     for (size_t k = 0; k < n; ++k) {
@@ -136,7 +146,8 @@ Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double pe
     case ReferenceKind::kSine: {
       const double A = spec.amplitude_deg * kDeg, w = 2.0 * kPi * spec.frequency_hz,
                    ph = spec.phase_deg * kDeg;
-      for (size_t k = 0; k < n; ++k) out[k] = A * std::sin(w * static_cast<double>(k) * period + ph);
+      for (size_t k = 0; k < n; ++k)
+        out[k] = A * std::sin(w * static_cast<double>(k) * period + ph);
       break;
     }
     case ReferenceKind::kMultisine:
@@ -144,7 +155,8 @@ Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double pe
         const double t = static_cast<double>(k) * period;
         double s = 0.0;
         for (const SineComponent& c : spec.components)
-          s += c.amplitude_deg * kDeg * std::sin(2.0 * kPi * c.frequency_hz * t + c.phase_deg * kDeg);
+          s += c.amplitude_deg * kDeg *
+               std::sin(2.0 * kPi * c.frequency_hz * t + c.phase_deg * kDeg);
         out[k] = s;
       }
       break;
@@ -152,7 +164,8 @@ Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double pe
       const double A = spec.amplitude_deg * kDeg;
       for (size_t k = 0; k < n; ++k) {
         const double t = static_cast<double>(k) * period;
-        out[k] = A * std::sin(2.0 * kPi * (spec.f0_hz * t + (spec.f1_hz - spec.f0_hz) * t * t / (2.0 * T)));
+        out[k] = A * std::sin(2.0 * kPi *
+                              (spec.f0_hz * t + (spec.f1_hz - spec.f0_hz) * t * t / (2.0 * T)));
       }
       break;
     }
@@ -171,7 +184,8 @@ Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double pe
         const double t = static_cast<double>(k) * period;
         double s = 0.0;
         for (int i = 0; i < m; ++i) s += a[i] * std::sin(2.0 * kPi * f[i] * t + ph[i]);
-        if (spec.fade_in > 0.0 && t < spec.fade_in) s *= 0.5 - 0.5 * std::cos(kPi * t / spec.fade_in);
+        if (spec.fade_in > 0.0 && t < spec.fade_in)
+          s *= 0.5 - 0.5 * std::cos(kPi * t / spec.fade_in);
         out[k] = s;
         peak = std::max(peak, std::fabs(s));
       }

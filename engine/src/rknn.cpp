@@ -11,7 +11,8 @@ namespace {
 
 Status SizeIn(const char* name, int v, int lo, int hi) {
   if (v < lo || v > hi)
-    return Status::Invalid(name, "must be an integer in " + std::to_string(lo) + ".." + std::to_string(hi));
+    return Status::Invalid(
+        name, "must be an integer in " + std::to_string(lo) + ".." + std::to_string(hi));
   return Status::Ok();
 }
 
@@ -28,9 +29,12 @@ Status RknnShape::Validate() const {
 }
 
 Status RknnScaling::Validate() const {
-  if (!std::isfinite(angle) || angle <= 0.0) return Status::Invalid("angle_scale", "must be > 0 (rad)");
-  if (!std::isfinite(step) || step <= 0.0 || step > 1.0) return Status::Invalid("step", "must be in (0, 1] s");
-  if (!std::isfinite(time_scale) || time_scale <= 0.0) return Status::Invalid("time_scale", "must be > 0 (s)");
+  if (!std::isfinite(angle) || angle <= 0.0)
+    return Status::Invalid("angle_scale", "must be > 0 (rad)");
+  if (!std::isfinite(step) || step <= 0.0 || step > 1.0)
+    return Status::Invalid("step", "must be in (0, 1] s");
+  if (!std::isfinite(time_scale) || time_scale <= 0.0)
+    return Status::Invalid("time_scale", "must be > 0 (s)");
   return Status::Ok();
 }
 
@@ -43,21 +47,22 @@ Eigen::VectorXd InitRknnParameters(const RknnShape& s, uint64_t seed) {
   return theta;
 }
 
-void InitialForward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z, Eigen::VectorXd& x0,
-                    Eigen::VectorXd& g) {
+void InitialForward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z,
+                    Eigen::VectorXd& x0, Eigen::VectorXd& g) {
   const MlpView i(s.i(), theta + s.OffsetI());
   g = i.Wh * z + i.bh;
   fastmath::TanhInPlace(g.data(), static_cast<int>(g.size()));
   x0 = i.Wo * g + i.bo;
 }
 
-void InitialBackward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z, const Eigen::VectorXd& g,
-                     const Eigen::VectorXd& dx0, double* grad) {
+void InitialBackward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z,
+                     const Eigen::VectorXd& g, const Eigen::VectorXd& dx0, double* grad) {
   const MlpView i(s.i(), theta + s.OffsetI());
   MlpGradView gi(s.i(), grad + s.OffsetI());
   gi.Wo.noalias() += dx0 * g.transpose();
   gi.bo += dx0;
-  const Eigen::VectorXd da = ((i.Wo.transpose() * dx0).array() * (1.0 - g.array().square())).matrix();
+  const Eigen::VectorXd da =
+      ((i.Wo.transpose() * dx0).array() * (1.0 - g.array().square())).matrix();
   gi.Wh.noalias() += da * z.transpose();
   gi.bh += da;
 }
@@ -80,14 +85,14 @@ void RknnRollout::Reserve(int n) {
 
 // The kernels below are written as plain loops over contiguous columns (column-major storage),
 // which the compiler vectorises; Eigen's general products cost more than the work at these sizes.
-void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n,
-                          double* yhat) {
+void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0,
+                          const double* u, int n, double* yhat) {
   Reserve(n);
   n_ = n;
   const int nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
   const MlpView f(s_.f(), theta + s_.OffsetF());
   const MlpView h(s_.h(), theta + s_.OffsetH());
-  const double* Wx = f.Wh.data();           // nf x nx, column c at Wx + c*nf
+  const double* Wx = f.Wh.data();            // nf x nx, column c at Wx + c*nf
   const double* Wu = f.Wh.data() + nx * nf;  // nf
   const double* bf = f.bh.data();
   const double* Wo = f.Wo.data();  // nx x nf
@@ -152,8 +157,8 @@ void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd&
   }
 }
 
-void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
-                           double* du) {
+void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad,
+                           Eigen::VectorXd& dx0, double* du) {
   const int n = n_, nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
   const MlpView f(s_.f(), theta + s_.OffsetF());
   const MlpView h(s_.h(), theta + s_.OffsetH());
@@ -230,11 +235,12 @@ void RknnRollout::Backward(const double* theta, double hs, const double* dy, dou
   gh.bh += DAH_.leftCols(n).rowwise().sum();
 }
 
-std::vector<double> RknnModel::Simulate(const std::vector<double>& u, const std::vector<double>& y, size_t start,
-                                        size_t n) const {
+std::vector<double> RknnModel::Simulate(const std::vector<double>& u, const std::vector<double>& y,
+                                        size_t start, size_t n) const {
   const double a = scaling.angle;
   Eigen::VectorXd z(shape.n1 + shape.n2), x0, g;
-  for (int j = 0; j < shape.n1; ++j) z[j] = u[start - static_cast<size_t>(shape.n1) + static_cast<size_t>(j)] / a;
+  for (int j = 0; j < shape.n1; ++j)
+    z[j] = u[start - static_cast<size_t>(shape.n1) + static_cast<size_t>(j)] / a;
   for (int j = 0; j < shape.n2; ++j)
     z[shape.n1 + j] = y[start - static_cast<size_t>(shape.n2) + static_cast<size_t>(j)] / a;
   InitialForward(shape, theta.data(), z, x0, g);

@@ -1,7 +1,7 @@
 #include "jointlab/engine/version.h"
 
-#include <Eigen/Core>
 #include <IpoptConfig.h>
+#include <Eigen/Core>
 
 #ifndef JOINTLAB_VERSION
 #define JOINTLAB_VERSION "0.0.0"

@@ -1,4 +1,5 @@
 // PlotSpec::Validate: every field checked, the status names the field at fault.
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -20,6 +21,10 @@ Status CheckRange(const AxisRange& r, bool log, const std::string& field) {
   if (!std::isfinite(r.lo)) return Status::Invalid(field + ".lo", "must be finite");
   if (!std::isfinite(r.hi)) return Status::Invalid(field + ".hi", "must be finite");
   if (!(r.lo < r.hi)) return Status::Invalid(field + ".hi", "must be greater than lo");
+  if (!std::isfinite(r.hi - r.lo)) return Status::Invalid(field, "must span a finite width");
+  if (r.hi - r.lo <= 1e-9 * std::max(std::fabs(r.lo), std::fabs(r.hi))) {
+    return Status::Invalid(field + ".hi", "must exceed lo by more than 1e-9 of their magnitude");
+  }
   if (log && !(r.lo > 0.0)) return Status::Invalid(field + ".lo", "must be > 0 with log_y");
   return Status::Ok();
 }

@@ -103,10 +103,14 @@ bool Usable(const Panel& p, double x, double y) {
   return std::isfinite(x) && std::isfinite(y) && (!p.log_y || y > 0.0);
 }
 
+// A range that can be drawn and ticked: an empty or vanishing one (narrower than 1e-9 of its
+// magnitude, i.e. close to double precision) is widened around its centre.
 AxisRange Widen(double lo, double hi) {
-  if (hi > lo) return {lo, hi};
-  const double d = lo != 0.0 ? std::fabs(lo) * 0.1 : 0.5;
-  return {lo - d, hi + d};
+  const double mag = std::max(std::fabs(lo), std::fabs(hi));
+  if (hi - lo > mag * 1e-9) return {lo, hi};
+  const double mid = lo + (hi - lo) / 2.0;
+  const double d = mid != 0.0 ? std::fabs(mid) * 0.1 : 0.5;
+  return {mid - d, mid + d};
 }
 
 AxisRange XRangeOf(const Panel& p) {
@@ -142,7 +146,7 @@ AxisRange YRangeOf(const Panel& p) {
   if (!(lo <= hi)) return p.log_y ? AxisRange{1.0, 10.0} : AxisRange{0.0, 1.0};
   if (p.log_y) {
     double l0 = std::log10(lo), l1 = std::log10(hi);
-    if (l1 > l0) {
+    if (l1 - l0 > 1e-6) {
       const double m = 0.05 * (l1 - l0);
       l0 -= m;
       l1 += m;
@@ -152,13 +156,11 @@ AxisRange YRangeOf(const Panel& p) {
     }
     return {std::pow(10.0, l0), std::pow(10.0, l1)};
   }
-  if (hi > lo) {
-    const double m = 0.05 * (hi - lo);
-    AxisRange r{lo - m, hi + m};
-    if (!std::isfinite(r.hi - r.lo)) r = {-1e307, 1e307};
-    return r;
-  }
-  return Widen(lo, hi);
+  AxisRange r = Widen(lo, hi);
+  const double m = 0.05 * (r.hi - r.lo);
+  r = {r.lo - m, r.hi + m};
+  if (!std::isfinite(r.hi - r.lo)) r = {-1e307, 1e307};
+  return r;
 }
 
 // ---- text compositing --------------------------------------------------------------------

@@ -114,7 +114,12 @@ std::vector<double> NiceTicks(double lo, double hi, int target_count) {
   double first = 0.0, last = 0.0;
   IndexRange(lo, hi, c.step(), &first, &last);
   if (!(last >= first) || last - first > 10000.0) return ticks;
-  for (double i = first; i <= last; i += 1.0) ticks.push_back(Scaled(i * c.m, c.e) + 0.0);
+  // Counted, not `i += 1` on the double: past 2^53 that would not advance.
+  const int n = static_cast<int>(last - first);
+  for (int k = 0; k <= n; ++k) {
+    const double v = Scaled((first + k) * c.m, c.e) + 0.0;
+    if (ticks.empty() || v > ticks.back()) ticks.push_back(v);
+  }
   return ticks;
 }
 

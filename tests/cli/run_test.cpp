@@ -81,11 +81,13 @@ TEST(RunCommandTest, BadSpecExitsTwoNamingTheField) {
 
 TEST(RunCommandTest, ThresholdsDecideTheExitCode) {
   const Output pass = Jointlab(
-      "run - --json", R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.2}})");
+      "run - --json",
+      R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.2}})");
   EXPECT_EQ(pass.code, 0);
   EXPECT_TRUE(json::parse(pass.out)["thresholds"]["tracking_max_error_deg"]["passed"].get<bool>());
   const Output miss = Jointlab(
-      "run - --json", R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.05}})");
+      "run - --json",
+      R"({"type":"simulate","reference":{"duration":2.5},"thresholds":{"tracking_max_error_deg":0.05}})");
   EXPECT_EQ(miss.code, 1);
   EXPECT_FALSE(json::parse(miss.out)["thresholds"]["tracking_max_error_deg"]["passed"].get<bool>());
 }
@@ -118,21 +120,24 @@ TEST(RunCommandTest, IdentifyThenTrainThenSimulateThroughModelFiles) {
   ASSERT_TRUE(fs::exists(dir / "id" / "identification.csv"));
 
   const std::string model = (dir / "id" / "rknn_model.json").string();
-  const Output tc = Jointlab("run - --json --out " + (dir / "tc").string(),
-                             R"({"type":"train_controller","model":")" + model +
-                                 R"(","controller":{"iterations":10}})");
+  const Output tc = Jointlab(
+      "run - --json --out " + (dir / "tc").string(),
+      R"({"type":"train_controller","model":")" + model + R"(","controller":{"iterations":10}})");
   ASSERT_EQ(tc.code, 0) << tc.out;
   EXPECT_EQ(json::parse(tc.out)["models"][0]["kind"], "controller");
   const std::string ctrl = (dir / "tc" / "controller_model.json").string();
-  const Output sim = Jointlab("run - --json", R"({"type":"simulate","controller":")" + ctrl +
-                                                   R"(","apply_from":1.5,"reference":{"duration":2.5}})");
+  const Output sim =
+      Jointlab("run - --json", R"({"type":"simulate","controller":")" + ctrl +
+                                   R"(","apply_from":1.5,"reference":{"duration":2.5}})");
   ASSERT_EQ(sim.code, 0) << sim.out;
   EXPECT_GT(json::parse(sim.out)["metrics"]["tracking_max_error_deg"].get<double>(), 0.0);
   // An RKNN is not a controller, and a missing file is named.
-  const Output wrong = Jointlab("run -", R"({"type":"simulate","controller":")" + model + R"("})", true);
+  const Output wrong =
+      Jointlab("run -", R"({"type":"simulate","controller":")" + model + R"("})", true);
   EXPECT_EQ(wrong.code, 2);
   EXPECT_NE(wrong.out.find("controller:"), std::string::npos) << wrong.out;
-  const Output missing = Jointlab("run -", R"({"type":"train_controller","model":"/nonexistent/m.json"})", true);
+  const Output missing =
+      Jointlab("run -", R"({"type":"train_controller","model":"/nonexistent/m.json"})", true);
   EXPECT_EQ(missing.code, 2);
   EXPECT_NE(missing.out.find("model:"), std::string::npos) << missing.out;
   fs::remove_all(dir);
@@ -154,7 +159,8 @@ TEST(RunCommandTest, BadExperimentSpecsExitTwo) {
   o = err(R"({"type":"identify","data":{"kind":"samples","dt":0.001,"u":[0,1,2],"y":[0,1]}})");
   EXPECT_EQ(o.code, 2);
   EXPECT_NE(o.out.find("data.y"), std::string::npos) << o.out;
-  o = err(R"({"type":"identify","data":{"kind":"samples","dt":0.001,"u":[0,0.001,0.002],"y":[0,0.001,0.002]}})");
+  o = err(
+      R"({"type":"identify","data":{"kind":"samples","dt":0.001,"u":[0,0.001,0.002],"y":[0,0.001,0.002]}})");
   EXPECT_EQ(o.code, 2);
   EXPECT_NE(o.out.find("data"), std::string::npos) << o.out;
   o = err(R"({"type":"train_controller"})");

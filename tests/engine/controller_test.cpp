@@ -48,7 +48,8 @@ TEST(ControllerGradientTest, MatchesFiniteDifferences) {
     ControllerObjective obj(SmallModel(), c, Set(c.preview), o);
     Eigen::VectorXd theta = InitControllerParameters(c, 5);
     SplitMix64 rng(3);
-    for (int i = 0; i < theta.size(); ++i) theta[i] += 0.3 * rng.Normal();  // off the zero output weights
+    for (int i = 0; i < theta.size(); ++i)
+      theta[i] += 0.3 * rng.Normal();  // off the zero output weights
     Eigen::VectorXd g(theta.size()), tmp(theta.size());
     double f;
     ASSERT_TRUE(obj.Evaluate(theta, f, g));

@@ -10,7 +10,9 @@
 namespace jointlab::engine {
 namespace {
 
-std::map<std::string, double> Metrics(const ExperimentResult& x) { return {x.metrics.begin(), x.metrics.end()}; }
+std::map<std::string, double> Metrics(const ExperimentResult& x) {
+  return {x.metrics.begin(), x.metrics.end()};
+}
 
 TEST(ExperimentPhasesTest, OrderIsChecked) {
   ExperimentPhases p;
@@ -39,7 +41,8 @@ class PaperExperimentTest : public ::testing::Test {
     const std::vector<double> r_long = *SampleReference(ref, 1e-3);
     const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
     const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
-    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{}, ControllerOptions{});
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{},
+                           ControllerOptions{});
     ASSERT_TRUE(x.ok()) << x.status().ToString();
     result_ = new ExperimentResult(std::move(*x));
   }

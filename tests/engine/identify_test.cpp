@@ -78,7 +78,8 @@ TEST(IdentifyTest, SingleRolloutOptionAndIpopt) {
 TEST(IdentifyTest, CancelStopsWithinAnIteration) {
   const PaperData& d = Data();
   int calls = 0;
-  auto id = Identify(d.U(500), d.Y(500), 1e-3, IdentifyOptions{}, [&](int, double) { return ++calls < 5; });
+  auto id = Identify(d.U(500), d.Y(500), 1e-3, IdentifyOptions{},
+                     [&](int, double) { return ++calls < 5; });
   ASSERT_TRUE(id.ok());
   EXPECT_TRUE(id->report.cancelled);
   EXPECT_EQ(calls, 5);
@@ -109,7 +110,8 @@ TEST(IdentifyTest, BadInputNamesTheField) {
   o = IdentifyOptions{};
   o.restarts = 0;
   EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "restarts");
-  EXPECT_EQ(Identify(std::vector<double>(300, 0.0), std::vector<double>(300, 0.0), 1e-3, IdentifyOptions{})
+  EXPECT_EQ(Identify(std::vector<double>(300, 0.0), std::vector<double>(300, 0.0), 1e-3,
+                     IdentifyOptions{})
                 .status()
                 .field(),
             "data");

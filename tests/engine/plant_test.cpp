@@ -17,7 +17,8 @@ constexpr double kPi = 3.14159265358979323846;
 
 std::vector<double> PaperSine(size_t n) {
   std::vector<double> r(n);
-  for (size_t k = 0; k < n; ++k) r[k] = 0.52 * kPi / 180.0 * std::sin(2.0 * kPi * 1.0 * static_cast<double>(k) * 1e-3);
+  for (size_t k = 0; k < n; ++k)
+    r[k] = 0.52 * kPi / 180.0 * std::sin(2.0 * kPi * 1.0 * static_cast<double>(k) * 1e-3);
   return r;
 }
 
@@ -53,8 +54,12 @@ TEST(PlantTest, ConvergedInTheInternalStep) {
 struct Vec2 {
   double a, b;
 };
-Vec2 operator+(Vec2 x, Vec2 y) { return {x.a + y.a, x.b + y.b}; }
-Vec2 operator*(double s, Vec2 x) { return {s * x.a, s * x.b}; }
+Vec2 operator+(Vec2 x, Vec2 y) {
+  return {x.a + y.a, x.b + y.b};
+}
+Vec2 operator*(double s, Vec2 x) {
+  return {s * x.a, s * x.b};
+}
 
 double Rk4Error(double h) {
   const auto f = [](Vec2 x) { return Vec2{x.b, -x.a}; };

@@ -34,7 +34,8 @@ double GradientError(Objective& obj, const Eigen::VectorXd& x0, double h = 1e-6,
 
 std::vector<double> Wave(int n, double f, double phase) {
   std::vector<double> v(static_cast<size_t>(n));
-  for (int k = 0; k < n; ++k) v[static_cast<size_t>(k)] = std::sin(f * k + phase) + 0.3 * std::sin(3.1 * f * k);
+  for (int k = 0; k < n; ++k)
+    v[static_cast<size_t>(k)] = std::sin(f * k + phase) + 0.3 * std::sin(3.1 * f * k);
   return v;
 }
 
@@ -54,7 +55,8 @@ TEST(RknnGradientTest, SmallSizes) {
   const Eigen::VectorXd theta = InitRknnParameters(s, 3);
   EXPECT_LT(GradientError(obj, theta), 1e-6);
   // With the quartic emphasis term, and the single rollout without mirror.
-  RknnFitObjective quartic(s, 0.1, Wave(n, 0.2, 0.0), Wave(n, 0.2, -0.4), FitSequences(o, n), 1e-3, 2.0, 0.05);
+  RknnFitObjective quartic(s, 0.1, Wave(n, 0.2, 0.0), Wave(n, 0.2, -0.4), FitSequences(o, n), 1e-3,
+                           2.0, 0.05);
   EXPECT_LT(GradientError(quartic, theta), 1e-6);
   o.cost = FitCost::kSingleRollout;
   o.mirror = false;
@@ -65,7 +67,8 @@ TEST(RknnGradientTest, SmallSizes) {
 TEST(RknnGradientTest, DefaultSizesPaperLength) {
   IdentifyOptions o;
   const int n = 500;
-  RknnFitObjective obj(o.shape, 0.1, Wave(n, 0.0126, 0.0), Wave(n, 0.0126, -0.15), FitSequences(o, n), 1e-7);
+  RknnFitObjective obj(o.shape, 0.1, Wave(n, 0.0126, 0.0), Wave(n, 0.0126, -0.15),
+                       FitSequences(o, n), 1e-7);
   const Eigen::VectorXd theta = InitRknnParameters(o.shape, 1);
   EXPECT_LT(GradientError(obj, theta, 1e-5, 5), 1e-6);
 }

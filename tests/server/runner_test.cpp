@@ -22,7 +22,8 @@ JobOutput RunSpec(const json& doc) {
 void ExpectKnownMetrics(JobType type, const JobOutput& out) {
   const auto names = MetricNames(type);
   for (const auto& [name, value] : out.metrics)
-    EXPECT_NE(std::find(names.begin(), names.end(), name), names.end()) << name << " is not in MetricNames";
+    EXPECT_NE(std::find(names.begin(), names.end(), name), names.end())
+        << name << " is not in MetricNames";
 }
 
 TEST(RunnerTest, ExperimentMetricsAreAllKnownAndTheDocumentIsComplete) {
@@ -35,27 +36,31 @@ TEST(RunnerTest, ExperimentMetricsAreAllKnownAndTheDocumentIsComplete) {
   EXPECT_EQ(out.models.size(), 2u);
   auto spec = ParseJobSpec(doc);
   const json r = ResultDocument("x1", *spec, out, "succeeded");
-  for (const char* k : {"id", "type", "status", "spec", "metrics", "trajectories", "models", "thresholds", "timing",
-                        "versions", "reports"})
+  for (const char* k : {"id", "type", "status", "spec", "metrics", "trajectories", "models",
+                        "thresholds", "timing", "versions", "reports"})
     EXPECT_TRUE(r.contains(k)) << k;
   EXPECT_TRUE(r["thresholds"]["improvement"]["passed"].get<bool>());
   EXPECT_EQ(r["spec"]["phases"]["apply_from"], 1.5);
   // Every metric the spec list promises for experiments is reported.
-  for (const std::string& n : MetricNames(JobType::kExperiment)) EXPECT_TRUE(r["metrics"].contains(n)) << n;
+  for (const std::string& n : MetricNames(JobType::kExperiment))
+    EXPECT_TRUE(r["metrics"].contains(n)) << n;
 }
 
 TEST(RunnerTest, IdentifyAndSimulateMetricsAreKnown) {
-  ExpectKnownMetrics(JobType::kIdentify,
-                     RunSpec({{"type", "identify"},
-                          {"rknn", {{"iterations", 5}, {"restarts", 1}}},
-                          {"validation", {{"kind", "reference"}, {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}}}}));
-  ExpectKnownMetrics(JobType::kSimulate, RunSpec({{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}));
+  ExpectKnownMetrics(
+      JobType::kIdentify,
+      RunSpec({{"type", "identify"},
+               {"rknn", {{"iterations", 5}, {"restarts", 1}}},
+               {"validation",
+                {{"kind", "reference"}, {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}}}}));
+  ExpectKnownMetrics(JobType::kSimulate,
+                     RunSpec({{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}));
 }
 
 TEST(RunnerTest, ModelsRoundTripThroughJson) {
   const JobOutput out = RunSpec({{"type", "experiment"},
-                             {"rknn", {{"iterations", 3}, {"restarts", 1}}},
-                             {"controller", {{"iterations", 2}}}});
+                                 {"rknn", {{"iterations", 3}, {"restarts", 1}}},
+                                 {"controller", {{"iterations", 2}}}});
   ASSERT_EQ(out.models.size(), 2u);
   auto rk = ModelFromJson(ModelToJson(out.models[0]));
   ASSERT_TRUE(rk.ok());

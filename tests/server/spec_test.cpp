@@ -29,10 +29,12 @@ TEST(SpecTest, DefaultsAreThePaperScenario) {
 
 TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":0}})").field(), "plant.J_A");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":-1}})").message(), "must be > 0 (finite)");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":-1}})").message(),
+            "must be > 0 (finite)");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":"big"}})").field(), "plant.J_A");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"phi_B":1e-3}})").field(), "plant.phi_LM");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"stiffness":"soft"}})").field(), "plant.stiffness");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"stiffness":"soft"}})").field(),
+            "plant.stiffness");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"control_period":1.5e-5}})").field(),
             "plant.control_period");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_X":1}})").field(), "plant.J_X");
@@ -40,18 +42,25 @@ TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(ParseError(R"({"type":"simulate","colour":"red"})").field(), "colour");
   EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"sine","duration":0}})").field(),
             "reference.duration");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"samples","dt":0.001,"values":[0,1,"x"]}})")
-                .field(),
-            "reference.values[2]");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"multisine","components":[{"frequency_hz":-1}]}})")
-                .field(),
-            "reference.components[0].frequency_hz");
+  EXPECT_EQ(
+      ParseError(
+          R"({"type":"simulate","reference":{"kind":"samples","dt":0.001,"values":[0,1,"x"]}})")
+          .field(),
+      "reference.values[2]");
+  EXPECT_EQ(
+      ParseError(
+          R"({"type":"simulate","reference":{"kind":"multisine","components":[{"frequency_hz":-1}]}})")
+          .field(),
+      "reference.components[0].frequency_hz");
   EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"random","tones":0}})").field(),
             "reference.tones");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"load_torque":{"kind":"samples","dt":0.001,"values":[]}}})")
-                .field(),
-            "plant.load_torque.values");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","thresholds":{"speed":1}})").field(), "thresholds.speed");
+  EXPECT_EQ(
+      ParseError(
+          R"({"type":"simulate","plant":{"load_torque":{"kind":"samples","dt":0.001,"values":[]}}})")
+          .field(),
+      "plant.load_torque.values");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","thresholds":{"speed":1}})").field(),
+            "thresholds.speed");
   EXPECT_EQ(ParseError(R"({"type":"simulate","thresholds":{"tracking_rmse_deg":"low"}})").field(),
             "thresholds.tracking_rmse_deg");
   const Status overflow = ParseError(R"({"type":"simulate","plant":{"J_A":1e999}})");

@@ -11,24 +11,31 @@ namespace jointlab {
 /// Error classes, stable across releases (they become the API's error codes).
 enum class StatusCode {
   kOk = 0,
-  kInvalidArgument,   ///< bad input: a spec field, a CSV line; exit 2 / HTTP 400
-  kNotFound,          ///< an id that does not exist; HTTP 404
+  kInvalidArgument,  ///< bad input: a spec field, a CSV line; exit 2 / HTTP 400
+  kNotFound,         ///< an id that does not exist; HTTP 404
   kFailedPrecondition,
-  kCancelled,         ///< stopped on request
-  kInternal,          ///< a bug or a failed dependency; exit 3 / HTTP 500
-  kUnavailable,       ///< a transport or storage problem that may pass
+  kCancelled,    ///< stopped on request
+  kInternal,     ///< a bug or a failed dependency; exit 3 / HTTP 500
+  kUnavailable,  ///< a transport or storage problem that may pass
 };
 
 /// Name of a code in snake case ("invalid_argument").
 inline const char* StatusCodeName(StatusCode c) {
   switch (c) {
-    case StatusCode::kOk: return "ok";
-    case StatusCode::kInvalidArgument: return "invalid_argument";
-    case StatusCode::kNotFound: return "not_found";
-    case StatusCode::kFailedPrecondition: return "failed_precondition";
-    case StatusCode::kCancelled: return "cancelled";
-    case StatusCode::kInternal: return "internal";
-    case StatusCode::kUnavailable: return "unavailable";
+    case StatusCode::kOk:
+      return "ok";
+    case StatusCode::kInvalidArgument:
+      return "invalid_argument";
+    case StatusCode::kNotFound:
+      return "not_found";
+    case StatusCode::kFailedPrecondition:
+      return "failed_precondition";
+    case StatusCode::kCancelled:
+      return "cancelled";
+    case StatusCode::kInternal:
+      return "internal";
+    case StatusCode::kUnavailable:
+      return "unavailable";
   }
   return "unknown";
 }
@@ -61,7 +68,8 @@ class Status {
   /// The same status with `prefix` put before the field path ("plant" + "J_A" -> "plant.J_A").
   Status WithFieldPrefix(const std::string& prefix) const {
     if (ok() || prefix.empty()) return *this;
-    std::string f = field_.empty() ? prefix : (field_[0] == '[' ? prefix + field_ : prefix + "." + field_);
+    std::string f =
+        field_.empty() ? prefix : (field_[0] == '[' ? prefix + field_ : prefix + "." + field_);
     return Status(code_, message_, f);
   }
 
@@ -96,8 +104,8 @@ class Result {
 }  // namespace jointlab
 
 /// Returns the status from the enclosing function when it is not ok.
-#define JL_RETURN_IF_ERROR(expr)            \
-  do {                                      \
-    ::jointlab::Status _jl_st = (expr);     \
-    if (!_jl_st.ok()) return _jl_st;        \
+#define JL_RETURN_IF_ERROR(expr)        \
+  do {                                  \
+    ::jointlab::Status _jl_st = (expr); \
+    if (!_jl_st.ok()) return _jl_st;    \
   } while (0)

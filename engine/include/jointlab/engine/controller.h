@@ -12,18 +12,19 @@ namespace jointlab::engine {
 
 /// How the network's output becomes the input u of the closed loop.
 enum class ControllerForm {
-  kResidual,  ///< default: u = r_k + c(s_k); with zero output weights it starts as the pass-through u = r
+  kResidual,  ///< default: u = r_k + c(s_k); with zero output weights it starts as the pass-through
+              ///< u = r
   kDirect,    ///< the paper's eq. (6) literally: u = c(s_k)
 };
 
 /// A controller network: preview window and sizes, the scaling it was trained with, weights.
 struct ControllerModel {
-  int preview = 40;            ///< N4: future reference samples after r_k (N4 + 1 inputs)
-  int hidden = 16;             ///< hidden tanh units
+  int preview = 40;  ///< N4: future reference samples after r_k (N4 + 1 inputs)
+  int hidden = 16;   ///< hidden tanh units
   ControllerForm form = ControllerForm::kResidual;
-  double angle_scale = 0.01;   ///< rad; inputs and output are divided by this
-  double step = 2e-3;          ///< s; spacing of the preview samples (the model step it was trained at)
-  Eigen::VectorXd theta;       ///< MLP parameters (MlpShape{N4+1, hidden, 1} layout)
+  double angle_scale = 0.01;  ///< rad; inputs and output are divided by this
+  double step = 2e-3;     ///< s; spacing of the preview samples (the model step it was trained at)
+  Eigen::VectorXd theta;  ///< MLP parameters (MlpShape{N4+1, hidden, 1} layout)
 
   MlpShape Shape() const { return {preview + 1, hidden, 1}; }
   /// Preview horizon N4 * step, s.
@@ -35,26 +36,26 @@ struct ControllerModel {
 
 /// Training settings (spec section `controller`).
 struct ControllerOptions {
-  int preview = 40;             ///< N4, 1..1000; preview * model step (80 ms) covers the loop's lag
-  int hidden = 16;              ///< 1..512
+  int preview = 40;  ///< N4, 1..1000; preview * model step (80 ms) covers the loop's lag
+  int hidden = 16;   ///< 1..512
   ControllerForm form = ControllerForm::kResidual;
-  double lambda2 = 1e-6;        ///< weight of ||Theta_C||^2
-  double lambda3 = 0.1;         ///< weight of the mean squared step of u (scaled units)
-  double lambda_u = 0.0;        ///< weight of the mean squared correction (u - r), keeps u near the data
-  uint64_t seed = 1;            ///< initialisation and random trajectories
+  double lambda2 = 1e-6;  ///< weight of ||Theta_C||^2
+  double lambda3 = 0.1;   ///< weight of the mean squared step of u (scaled units)
+  double lambda_u = 0.0;  ///< weight of the mean squared correction (u - r), keeps u near the data
+  uint64_t seed = 1;      ///< initialisation and random trajectories
   int random_trajectories = 4;  ///< seeded smooth random references in the training set, 0..64
   double random_amplitude_deg = 0.0;  ///< 0 = the reference's peak
   double random_bandwidth_hz = 0.0;   ///< 0 = 1.5 x the reference's mean frequency
-  double random_weight = 0.5;   ///< weight of each random trajectory against the reference's 1
+  double random_weight = 0.5;        ///< weight of each random trajectory against the reference's 1
   double trajectory_duration = 1.0;  ///< s, each training trajectory
-  double washout = 0.25;        ///< s; tracking errors before this time of each trajectory do not count
-                                ///< (the reference's own start from rest is not what is compensated)
-  double guard_factor = 2.0;    ///< experiment: apply the controller only if the model's error on
-                                ///< data measured after its window (up to switch-on) is at most this
-                                ///< many times its error on the window; 0 = always apply
-  double guard_ratio = 0.5;     ///< ... and at most this share of the tracking error measured on that
-                                ///< data (a model must know the joint better than the error it is to
-                                ///< remove); 0 = no such check
+  double washout = 0.25;  ///< s; tracking errors before this time of each trajectory do not count
+                          ///< (the reference's own start from rest is not what is compensated)
+  double guard_factor = 2.0;  ///< experiment: apply the controller only if the model's error on
+                              ///< data measured after its window (up to switch-on) is at most this
+                              ///< many times its error on the window; 0 = always apply
+  double guard_ratio = 0.5;   ///< ... and at most this share of the tracking error measured on that
+                              ///< data (a model must know the joint better than the error it is to
+                              ///< remove); 0 = no such check
   OptimizerOptions optimizer = [] {
     OptimizerOptions o;
     o.max_iterations = 100;
@@ -75,12 +76,13 @@ struct ControllerTrajectory {
 /// + lambda2 ||theta||^2 + lambda3 mean (u_{k+1} - u_k)^2 + lambda_u mean (u_k - r_k)^2.
 class ControllerObjective : public Objective {
  public:
-  ControllerObjective(const RknnModel& model, const ControllerModel& shape, std::vector<ControllerTrajectory> set,
-                      const ControllerOptions& options);
+  ControllerObjective(const RknnModel& model, const ControllerModel& shape,
+                      std::vector<ControllerTrajectory> set, const ControllerOptions& options);
   int Dimension() const override { return shape_.Shape().ParameterCount(); }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
   /// Model-predicted tracking error (rad, max and RMS) on trajectory i for parameters theta.
-  void Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u, std::vector<double>& yhat);
+  void Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u,
+               std::vector<double>& yhat);
 
  private:
   RknnModel model_;
@@ -108,8 +110,9 @@ struct ControllerResult {
 
 /// Trains a controller through `model` on the reference `r` (rad, spacing dt; extended by
 /// reflection-free holding when shorter than needed) plus seeded random trajectories.
-Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r, double dt,
-                                         const ControllerOptions& options, const IterationCallback& on_iteration = {});
+Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r,
+                                         double dt, const ControllerOptions& options,
+                                         const IterationCallback& on_iteration = {});
 
 /// Initial controller parameters: hidden weights N(0, 1/inputs), output weights zero (residual
 /// form: exactly u = r) or small (direct form).

@@ -21,24 +21,25 @@ struct ExperimentPhases {
   double window_to = 2.5;     ///< the paper's apply window [apply_from, window_to)
   double settled_from = 2.5;  ///< settled window [settled_from, settled_to)
   double settled_to = 0.0;    ///< 0 = the end of the run
-  /// Checks the order measure_from < measure_to <= apply_from < window_to, settled_from >= apply_from,
-  /// and that everything lies inside a run of `duration` seconds.
+  /// Checks the order measure_from < measure_to <= apply_from < window_to, settled_from >=
+  /// apply_from, and that everything lies inside a run of `duration` seconds.
   Status Validate(double duration) const;
 };
 
 /// Everything an experiment produced.
 struct ExperimentResult {
-  double dt = 1e-3;             ///< control period, s
-  std::vector<double> r;        ///< reference, rad (n samples)
-  PlantRun run;                 ///< the compensated run (u = r before apply_from)
-  PlantRun baseline;            ///< u = r throughout
+  double dt = 1e-3;       ///< control period, s
+  std::vector<double> r;  ///< reference, rad (n samples)
+  PlantRun run;           ///< the compensated run (u = r before apply_from)
+  PlantRun baseline;      ///< u = r throughout
   IdentifyResult identification;
-  ModelFit fit;                 ///< the model on its window
-  ModelFit extrapolation;       ///< the model run on past its window (baseline data), from measure_from
+  ModelFit fit;            ///< the model on its window
+  ModelFit extrapolation;  ///< the model run on past its window (baseline data), from measure_from
   ControllerResult controller;
-  std::vector<double> predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
+  std::vector<double>
+      predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
   bool controller_applied = false;  ///< false: the guard kept u = r (see guard_reason)
-  std::string guard_reason;       ///< why the controller was or was not switched on
+  std::string guard_reason;         ///< why the controller was or was not switched on
   std::vector<std::pair<std::string, double>> metrics;  ///< interface.md names, in report order
   double identify_s = 0.0, controller_s = 0.0, plant_s = 0.0;  ///< wall time of each phase, s
 };

@@ -13,31 +13,32 @@ namespace jointlab::engine {
 
 /// How the fit is posed.
 enum class FitCost {
-  kMultipleShooting,  ///< default: windows of `shooting_window` steps, each from i(z), + the full rollout
+  kMultipleShooting,  ///< default: windows of `shooting_window` steps, each from i(z), + the full
+                      ///< rollout
   kSingleRollout,     ///< the paper's cost (5): one rollout over the whole window
 };
 
 /// Identification settings (spec section `rknn`).
 struct IdentifyOptions {
   RknnShape shape;
-  double step = 2e-3;          ///< s; RK4 step h = training period (data resampled to it)
-  double time_scale = 0.02;    ///< s; see RknnScaling
-  double angle_scale = 0.0;    ///< rad; 0 = max |y| over the window
-  double emphasis = 30.0;      ///< weight of the quartic error term: each sample costs e^2 + emphasis
-                               ///< e^4 / knee^2, so errors above the knee weigh more (the paper's
-                               ///< figure of merit is the maximum error)
+  double step = 2e-3;        ///< s; RK4 step h = training period (data resampled to it)
+  double time_scale = 0.02;  ///< s; see RknnScaling
+  double angle_scale = 0.0;  ///< rad; 0 = max |y| over the window
+  double emphasis = 30.0;    ///< weight of the quartic error term: each sample costs e^2 + emphasis
+                             ///< e^4 / knee^2, so errors above the knee weigh more (the paper's
+                             ///< figure of merit is the maximum error)
   double emphasis_knee = 0.015;  ///< knee of that term, as a share of the angle scale
-  double lambda1 = 1e-6;       ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
+  double lambda1 = 1e-6;         ///< weight of ||Theta_M||^2 (the cost's error term is a mean)
   FitCost cost = FitCost::kMultipleShooting;
-  int shooting_window = 100;   ///< steps per shooting window
-  bool full_rollout = true;    ///< multiple shooting: also fit the full rollout (second stage)
-  double first_stage = 0.5;    ///< multiple shooting: share of the iterations on the short windows
-                               ///< alone, before the full rollout joins, 0..1
-  bool mirror = true;          ///< also fit the sign-mirrored window (-u, -y)
-  uint64_t seed = 1;           ///< parameter initialisation
-  int restarts = 3;            ///< multiple shooting: initialisations tried in the first stage (seeds
-                               ///< seed, seed+1000, seed+2000, ...); the second stage continues the one whose
-                               ///< full-rollout cost is lowest, 1..64
+  int shooting_window = 100;  ///< steps per shooting window
+  bool full_rollout = true;   ///< multiple shooting: also fit the full rollout (second stage)
+  double first_stage = 0.5;   ///< multiple shooting: share of the iterations on the short windows
+                              ///< alone, before the full rollout joins, 0..1
+  bool mirror = true;         ///< also fit the sign-mirrored window (-u, -y)
+  uint64_t seed = 1;          ///< parameter initialisation
+  int restarts = 3;  ///< multiple shooting: initialisations tried in the first stage (seeds
+                     ///< seed, seed+1000, seed+2000, ...); the second stage continues the one whose
+                     ///< full-rollout cost is lowest, 1..64
   OptimizerOptions optimizer;  ///< iterations etc. (default 500)
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
@@ -56,8 +57,9 @@ struct FitSequence {
 class RknnFitObjective : public Objective {
  public:
   /// `u`, `y` are scaled (divided by the angle scale), at the model step.
-  RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u, std::vector<double> y,
-                   std::vector<FitSequence> sequences, double lambda1, double emphasis = 0.0, double knee = 0.03);
+  RknnFitObjective(const RknnShape& shape, double scaled_step, std::vector<double> u,
+                   std::vector<double> y, std::vector<FitSequence> sequences, double lambda1,
+                   double emphasis = 0.0, double knee = 0.03);
   int Dimension() const override { return shape_.ParameterCount(); }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
 
@@ -83,32 +85,33 @@ std::vector<FitSequence> FitSequences(const IdentifyOptions& o, int n, bool with
 struct IdentifyResult {
   RknnModel model;
   OptimizerReport report;
-  double dt = 0.0;              ///< model step, s
-  std::vector<double> u, y;     ///< the fitted data at the model step, rad
-  std::vector<double> yhat;     ///< the model's single rollout over it from i(z_lead), rad
-  int lead = 0;                 ///< first fitted sample, max(N1, N2)
+  double dt = 0.0;           ///< model step, s
+  std::vector<double> u, y;  ///< the fitted data at the model step, rad
+  std::vector<double> yhat;  ///< the model's single rollout over it from i(z_lead), rad
+  int lead = 0;              ///< first fitted sample, max(N1, N2)
 };
 
 /// Fits an RKNN to measured (u, y) sampled every `dt` seconds (radians). The data is resampled
 /// linearly to options.step when that differs from dt.
-Result<IdentifyResult> Identify(const std::vector<double>& u, const std::vector<double>& y, double dt,
-                                const IdentifyOptions& options, const IterationCallback& on_iteration = {});
+Result<IdentifyResult> Identify(const std::vector<double>& u, const std::vector<double>& y,
+                                double dt, const IdentifyOptions& options,
+                                const IterationCallback& on_iteration = {});
 
 /// How a model follows measured data it is run on (from i(z) on the first max(N1, N2) samples).
 struct ModelFit {
-  double dt = 0.0;                ///< model step, s
-  std::vector<double> u, y, yhat; ///< at the model step, rad; yhat[k] = y[k] for k < lead
-  int lead = 0;                   ///< first simulated sample
-  int begin = 0;                  ///< first sample the figures below cover (>= lead)
-  double max_error_deg = 0.0;     ///< max |y - yhat| over [begin, n)
+  double dt = 0.0;                 ///< model step, s
+  std::vector<double> u, y, yhat;  ///< at the model step, rad; yhat[k] = y[k] for k < lead
+  int lead = 0;                    ///< first simulated sample
+  int begin = 0;                   ///< first sample the figures below cover (>= lead)
+  double max_error_deg = 0.0;      ///< max |y - yhat| over [begin, n)
   double rmse_deg = 0.0;
-  double accuracy = 0.0;          ///< 1 - max error / (half the peak-to-peak of y over [begin, n))
-  double fit_percent = 0.0;       ///< 100 (1 - ||y - yhat|| / ||y - mean y||) over [begin, n)
+  double accuracy = 0.0;     ///< 1 - max error / (half the peak-to-peak of y over [begin, n))
+  double fit_percent = 0.0;  ///< 100 (1 - ||y - yhat|| / ||y - mean y||) over [begin, n)
 };
 
 /// Runs `model` on measured (u, y) at spacing dt (resampled to the model step) and compares
 /// from time `from` (s, relative to the data's start; clamped to the lead) to the end.
-Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u, const std::vector<double>& y,
-                               double dt, double from = 0.0);
+Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u,
+                               const std::vector<double>& y, double dt, double from = 0.0);
 
 }  // namespace jointlab::engine

@@ -24,17 +24,19 @@ class Objective {
 
 /// Which optimiser runs.
 enum class OptimizerMethod {
-  kIpopt,  ///< Ipopt, interior point with a limited-memory quasi-Newton Hessian (Armijo backtracking)
+  kIpopt,  ///< Ipopt, interior point with a limited-memory quasi-Newton Hessian (Armijo
+           ///< backtracking)
   kLbfgs,  ///< L-BFGS with a Wolfe line search (jointlab's own, Eigen only)
 };
 
 /// How to minimise.
 struct OptimizerOptions {
-  OptimizerMethod method = OptimizerMethod::kLbfgs;  ///< L-BFGS: about 1.1 evaluations per iteration
-                                                    ///< here, where Ipopt's backtracking takes 5-10
-  int max_iterations = 500;   ///< iterations, 0..100000
-  double tolerance = 1e-10;   ///< Ipopt's `tol` (scaled NLP error)
-  int lbfgs_memory = 20;      ///< limited-memory history (Ipopt's limited_memory_max_history), 1..200
+  OptimizerMethod method =
+      OptimizerMethod::kLbfgs;  ///< L-BFGS: about 1.1 evaluations per iteration
+                                ///< here, where Ipopt's backtracking takes 5-10
+  int max_iterations = 500;     ///< iterations, 0..100000
+  double tolerance = 1e-10;     ///< Ipopt's `tol` (scaled NLP error)
+  int lbfgs_memory = 20;  ///< limited-memory history (Ipopt's limited_memory_max_history), 1..200
   Status Validate() const;
 };
 
@@ -43,15 +45,15 @@ using IterationCallback = std::function<bool(int iteration, double objective)>;
 
 /// How and why a minimisation ended.
 struct OptimizerReport {
-  int iterations = 0;          ///< iterations done
-  int evaluations = 0;         ///< objective+gradient evaluations
+  int iterations = 0;   ///< iterations done
+  int evaluations = 0;  ///< objective+gradient evaluations
   double initial_objective = 0.0;
   double final_objective = 0.0;
-  std::string status;          ///< the optimiser's status in words ("iteration limit reached")
-  bool converged = false;      ///< met its tolerance
-  bool cancelled = false;      ///< stopped by the callback
-  double wall_s = 0.0;         ///< total wall time, s
-  double evaluation_s = 0.0;   ///< of which in objective evaluations, s (the rest is the optimiser)
+  std::string status;         ///< the optimiser's status in words ("iteration limit reached")
+  bool converged = false;     ///< met its tolerance
+  bool cancelled = false;     ///< stopped by the callback
+  double wall_s = 0.0;        ///< total wall time, s
+  double evaluation_s = 0.0;  ///< of which in objective evaluations, s (the rest is the optimiser)
   std::vector<double> objective_history;  ///< objective after each iteration (iteration 0 first)
 };
 
@@ -64,11 +66,13 @@ Result<OptimizerReport> Minimize(Objective& f, Eigen::VectorXd& x, const Optimiz
                                  const Eigen::VectorXd* upper = nullptr);
 
 /// The two back ends behind Minimize (same contract).
-Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
-                                      const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
-                                      const Eigen::VectorXd* upper);
-Result<OptimizerReport> MinimizeLbfgs(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,
-                                      const IterationCallback& on_iteration, const Eigen::VectorXd* lower,
-                                      const Eigen::VectorXd* upper);
+Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
+                                      const OptimizerOptions& options,
+                                      const IterationCallback& on_iteration,
+                                      const Eigen::VectorXd* lower, const Eigen::VectorXd* upper);
+Result<OptimizerReport> MinimizeLbfgs(Objective& f, Eigen::VectorXd& x,
+                                      const OptimizerOptions& options,
+                                      const IterationCallback& on_iteration,
+                                      const Eigen::VectorXd* lower, const Eigen::VectorXd* upper);
 
 }  // namespace jointlab::engine

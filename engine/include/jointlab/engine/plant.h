@@ -17,19 +17,19 @@ enum class StiffnessModel {
 
 /// Table 1 of the paper, under the symbols' names. Defaults are the printed values.
 struct PlantParams {
-  double J_M = 0.0145;     ///< motor inertia, kg m^2
-  double J_A = 1092.0;     ///< arm inertia, kg m^2
-  double u_G = 203.52;     ///< gearbox ratio, 1
-  double phi_B = 0.15e-3;  ///< backlash angle, rad
-  double phi_LM = 0.29e-3; ///< lost-motion angle, rad
-  double tau_E0 = 210.0;   ///< offset torque, Nm
-  double c_LM = 1.44e6;    ///< lost-motion stiffness, Nm/rad
-  double c_G = 8.94e6;     ///< linear (full-contact) stiffness, Nm/rad
-  double tau_C0 = 500.0;   ///< Coulomb friction, Nm
-  double R_G = 764.0;      ///< viscous friction, Nm s/rad
-  double P_1 = 2.0;        ///< proportional speed gain, Nm s/rad
-  double I_1 = 16.0;       ///< integral speed gain, Nm s^2/rad (per second of integral)
-  double P_2 = 8192.0;     ///< proportional position gain, 1/s
+  double J_M = 0.0145;      ///< motor inertia, kg m^2
+  double J_A = 1092.0;      ///< arm inertia, kg m^2
+  double u_G = 203.52;      ///< gearbox ratio, 1
+  double phi_B = 0.15e-3;   ///< backlash angle, rad
+  double phi_LM = 0.29e-3;  ///< lost-motion angle, rad
+  double tau_E0 = 210.0;    ///< offset torque, Nm
+  double c_LM = 1.44e6;     ///< lost-motion stiffness, Nm/rad
+  double c_G = 8.94e6;      ///< linear (full-contact) stiffness, Nm/rad
+  double tau_C0 = 500.0;    ///< Coulomb friction, Nm
+  double R_G = 764.0;       ///< viscous friction, Nm s/rad
+  double P_1 = 2.0;         ///< proportional speed gain, Nm s/rad
+  double I_1 = 16.0;        ///< integral speed gain, Nm s^2/rad (per second of integral)
+  double P_2 = 8192.0;      ///< proportional position gain, 1/s
   StiffnessModel stiffness = StiffnessModel::kContinuous;
 
   /// Checks every field; the status names the field by its symbol ("J_A").
@@ -38,8 +38,9 @@ struct PlantParams {
 
 /// Integration settings.
 struct PlantOptions {
-  double internal_step = 1e-5;   ///< RK4 step, s
-  double control_period = 1e-3;  ///< zero-order-hold and logging period, s; a whole multiple of the step
+  double internal_step = 1e-5;  ///< RK4 step, s
+  double control_period =
+      1e-3;  ///< zero-order-hold and logging period, s; a whole multiple of the step
 
   /// Checks both fields and that the period is a whole multiple of the step.
   Status Validate() const;
@@ -78,14 +79,14 @@ struct HeldSignal {
 /// Everything logged from a run: sample k is at t_k = k * control_period; u_k is held over
 /// [t_k, t_k+1), the states are taken at t_k (before the period's integration).
 struct PlantRun {
-  double dt = 1e-3;                ///< control period, s
-  std::vector<double> u;           ///< input phi_R held over each period, rad
-  std::vector<double> phi_A;       ///< arm angle y_k, rad
-  std::vector<double> phi_M;       ///< motor angle, rad
-  std::vector<double> w_M;         ///< motor speed, rad/s
-  std::vector<double> w_A;         ///< arm speed, rad/s
-  std::vector<double> tau_M;       ///< motor torque at t_k, Nm
-  PlantState final_state;          ///< state at t_n, after the last period
+  double dt = 1e-3;           ///< control period, s
+  std::vector<double> u;      ///< input phi_R held over each period, rad
+  std::vector<double> phi_A;  ///< arm angle y_k, rad
+  std::vector<double> phi_M;  ///< motor angle, rad
+  std::vector<double> w_M;    ///< motor speed, rad/s
+  std::vector<double> w_A;    ///< arm speed, rad/s
+  std::vector<double> tau_M;  ///< motor torque at t_k, Nm
+  PlantState final_state;     ///< state at t_n, after the last period
   size_t size() const { return u.size(); }
 };
 

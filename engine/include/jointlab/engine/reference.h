@@ -22,7 +22,7 @@ struct SineComponent {
 /// A reference: its kind and the fields of that kind (the others are ignored).
 struct ReferenceSpec {
   ReferenceKind kind = ReferenceKind::kSine;
-  double duration = 3.5;  ///< s; samples k = 0 .. round(duration/period)-1 (not for `samples`)
+  double duration = 3.5;    ///< s; samples k = 0 .. round(duration/period)-1 (not for `samples`)
   double offset_deg = 0.0;  ///< constant added to every sample, deg
 
   // sine: A sin(2 pi f t + phase)

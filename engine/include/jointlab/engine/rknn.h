@@ -53,8 +53,8 @@ struct RknnModel {
   /// Simulates from the regression vector of measured u, y (radians) before sample `start`:
   /// returns yhat (radians) for inputs u[start .. start+n) at the model step.
   /// u and y must hold at least `start` samples (start >= Lead()); y is read only before start.
-  std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y, size_t start,
-                               size_t n) const;
+  std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y,
+                               size_t start, size_t n) const;
 };
 
 /// Draws initial parameters (seeded).
@@ -73,9 +73,10 @@ class RknnRollout {
   /// State after the last forward step (x_n).
   const Eigen::VectorXd& FinalState() const { return x_; }
   /// Reverse pass of the last Forward: given dL/dyhat_k in dy, adds dL/dtheta (f and h blocks)
-  /// to grad (skipped when grad is null), writes dL/dx0, and, if du is not null, dL/du_k into du[0..n).
-  void Backward(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
-                double* du);
+  /// to grad (skipped when grad is null), writes dL/dx0, and, if du is not null, dL/du_k into
+  /// du[0..n).
+  void Backward(const double* theta, double hs, const double* dy, double* grad,
+                Eigen::VectorXd& dx0, double* du);
 
  private:
   RknnShape s_;
@@ -96,10 +97,10 @@ class RknnRollout {
 };
 
 /// Initial network forward: x0 = i(z) (scaled units); keeps the hidden activations in g.
-void InitialForward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z, Eigen::VectorXd& x0,
-                    Eigen::VectorXd& g);
+void InitialForward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z,
+                    Eigen::VectorXd& x0, Eigen::VectorXd& g);
 /// Initial network reverse: adds dL/dtheta_i for dL/dx0 to grad.
-void InitialBackward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z, const Eigen::VectorXd& g,
-                     const Eigen::VectorXd& dx0, double* grad);
+void InitialBackward(const RknnShape& s, const double* theta, const Eigen::VectorXd& z,
+                     const Eigen::VectorXd& g, const Eigen::VectorXd& dx0, double* grad);
 
 }  // namespace jointlab::engine

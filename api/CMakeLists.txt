@@ -1,0 +1,18 @@
+# api: HTTP routes, request decoding and validation, JSON codecs, errors, the OpenAPI document,
+# the guarded connection layer in front of cpp-httplib, and the `serve` and `show` subcommands.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+add_library(jointlab_api STATIC
+  api.cpp
+  codecs.cpp
+  errors.cpp
+  http_server.cpp
+  openapi.cpp
+  serve_command.cpp
+  show_command.cpp
+)
+target_include_directories(jointlab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(jointlab_api PUBLIC jointlab_server jointlab_storage PkgConfig::HTTPLIB Threads::Threads)
+
+# The binary (server/CMakeLists.txt) is the composition root and takes the API's commands.
+target_link_libraries(jointlab PRIVATE jointlab_api)

@@ -1,0 +1,81 @@
+// The REST API of interface.md on an httplib::Server: the guard in front of every route, the
+// route table (also the source of the OpenAPI document), and the handlers over the store.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "errors.h"
+#include "jointlab/status.h"
+#include "jointlab/storage/records.h"
+
+namespace httplib {
+class Server;
+}
+
+namespace jointlab::api {
+
+/// How the API behaves.
+struct ApiOptions {
+  std::string db_path;                        ///< every request thread opens its own store
+  std::string token;                          ///< bearer token for writes; empty = none needed
+  size_t max_body_bytes = 256u << 20;         ///< larger bodies: 413 before they are read
+  int max_attempts = 3;                       ///< of each submitted job
+  std::string web_dir;                        ///< static web UI ("" = a placeholder page)
+  std::function<void()> on_queued;            ///< a job was queued (wake the workers)
+  /// A cancel was requested for a running job (tell its worker); record after the change.
+  std::function<void(const storage::JobRecord&)> on_cancel_running;
+
+  /// Every field in range; the status names the first that is not.
+  Status Validate() const;
+};
+
+/// One route: method, path pattern ("/api/v1/jobs/{id}"), what it does, for the OpenAPI
+/// document and the router.
+struct RouteInfo {
+  std::string method;               ///< GET or POST (GET routes answer HEAD too)
+  std::string pattern;              ///< literal segments and {param} (or {param}.ext) segments
+  std::string operation_id;         ///< OpenAPI operationId
+  std::string summary;              ///< one line
+  std::vector<std::string> query;   ///< accepted query parameters
+  bool body = false;                ///< takes a request body
+  bool write = false;               ///< needs the bearer token when one is configured
+};
+
+/// The API. Thread-safe after Install (handlers run on many threads, each with its own store
+/// connection from a pool).
+class Api {
+ public:
+  /// Validates the options and opens one store connection to check the database.
+  static Result<std::unique_ptr<Api>> Create(const ApiOptions& options);
+  ~Api();
+  Api(const Api&) = delete;
+  Api& operator=(const Api&) = delete;
+
+  /// Installs the guard, the routes and the error and exception handlers on `server`.
+  void Install(httplib::Server& server);
+
+  /// The route table.
+  static const std::vector<RouteInfo>& Routes();
+
+  struct Impl;  ///< defined in api.cpp
+
+ private:
+  explicit Api(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+/// The OpenAPI 3 document of every route and schema (GET /api/v1/openapi.json).
+nlohmann::json OpenApiDocument();
+
+/// True for 127.0.0.0/8, ::1 and "localhost".
+bool IsLoopbackHost(const std::string& host);
+
+/// Constant-time comparison of a presented token with the expected one.
+bool SameToken(const std::string& presented, const std::string& expected);
+
+}  // namespace jointlab::api

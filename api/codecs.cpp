@@ -1,0 +1,450 @@
+#include "codecs.h"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <set>
+
+namespace jointlab::api {
+namespace {
+
+using nlohmann::json;
+
+json Time(double t) { return t > 0 ? json(t) : json(nullptr); }
+
+// Raw JSON object text we wrote ourselves, or empty when it does not look like one.
+bool LooksLikeObject(const std::string& s) {
+  return s.size() >= 2 && s.front() == '{' && s.back() == '}';
+}
+
+json ProgressOf(const storage::JobRecord& j) {
+  if (!LooksLikeObject(j.progress_json)) return nullptr;
+  json p = json::parse(j.progress_json, nullptr, false);
+  return p.is_object() ? p : json(nullptr);
+}
+
+json OwnFields(const storage::JobRecord& j) {
+  json d = json::object();
+  d["id"] = j.id;
+  d["name"] = j.name;
+  d["type"] = j.type;
+  d["status"] = j.status;
+  d["attempt"] = j.attempt;
+  d["max_attempts"] = j.max_attempts;
+  d["cancel_requested"] = j.cancel_requested;
+  d["progress"] = ProgressOf(j);
+  d["created_at"] = Time(j.created_at);
+  d["started_at"] = Time(j.started_at);
+  d["finished_at"] = Time(j.finished_at);
+  const std::string self = "/api/v1/jobs/" + j.id;
+  d["links"] = {{"self", self},
+                {"cancel", self + "/cancel"},
+                {"trajectories", self + "/trajectories"},
+                {"models", self + "/models"}};
+  const bool terminal = storage::IsTerminalJobStatus(j.status);
+  if (!terminal) {
+    d["error"] = nullptr;
+    if (!j.error.empty()) d["note"] = j.error;
+  } else if (j.status == storage::kStatusSucceeded) {
+    d["error"] = nullptr;
+  } else {
+    const bool cancelled = j.status == storage::kStatusCancelled;
+    d["error"] = {{"code", cancelled ? "cancelled" : "worker_lost"},
+                  {"message", j.error.empty() ? std::string(cancelled ? "cancelled" : "failed") : j.error}};
+  }
+  return d;
+}
+
+// "{...own fields...}" + "," + the inner text of `raw_object` ("{...}"), as one object.
+std::string Splice(const json& own, const std::string& key, const std::string& raw) {
+  std::string s = DumpJson(own);
+  s.pop_back();
+  s += ",\"";
+  s += key;
+  s += "\":";
+  s += raw;
+  s += '}';
+  return s;
+}
+
+bool ValidColumnName(const std::string& s) {
+  if (s.empty() || s.size() > 64) return false;
+  return std::all_of(s.begin(), s.end(), [](char c) {
+    return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || c == '_' ||
+           c == '-' || c == '.';
+  });
+}
+
+constexpr size_t kMaxColumns = 64;
+
+ApiError DatasetError(std::string message, int line = 0, int column = 0, std::string field = {}) {
+  ApiError e;
+  e.status = 400;
+  e.code = codes::kInvalidDataset;
+  e.line = line;
+  e.column = column;
+  e.field = std::move(field);
+  if (line > 0)
+    e.message = "line " + std::to_string(line) +
+                (column > 0 ? ", column " + std::to_string(column) : std::string()) + ": " + message;
+  else
+    e.message = std::move(message);
+  return e;
+}
+
+std::string_view Trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  return s;
+}
+
+std::string Shown(std::string_view cell) {
+  std::string s(cell.substr(0, 40));
+  for (char& c : s)
+    if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f) c = '?';
+  return "\"" + s + (cell.size() > 40 ? "...\"" : "\"");
+}
+
+bool ParseNumber(std::string_view cell, double& v) {
+  if (cell.empty()) return false;
+  if (cell.front() == '+') cell.remove_prefix(1);
+  const char* b = cell.data();
+  const char* e = b + cell.size();
+  const auto r = std::from_chars(b, e, v);
+  return r.ec == std::errc() && r.ptr == e;
+}
+
+// Checks that t is uniform with step dt; on failure the index of the first bad sample.
+bool Uniform(const std::vector<double>& t, double dt, size_t& bad) {
+  for (size_t k = 0; k < t.size(); ++k) {
+    const double expect = t[0] + static_cast<double>(k) * dt;
+    if (!(std::fabs(t[k] - expect) <= 0.01 * dt)) {
+      bad = k;
+      return false;
+    }
+  }
+  return true;
+}
+
+DatasetParse Done(std::string name, double dt, std::vector<std::string> columns,
+                  std::vector<std::vector<double>> cols) {
+  DatasetParse p;
+  p.ok = true;
+  p.dataset.name = std::move(name);
+  p.dataset.dt = dt;
+  p.dataset.columns = std::move(columns);
+  p.dataset.rows = cols.empty() ? 0 : static_cast<int64_t>(cols[0].size());
+  p.dataset.data.reserve(cols.size() * static_cast<size_t>(p.dataset.rows));
+  for (auto& c : cols) {
+    p.dataset.data.insert(p.dataset.data.end(), c.begin(), c.end());
+    std::vector<double>().swap(c);
+  }
+  return p;
+}
+
+DatasetParse Fail(ApiError e) {
+  DatasetParse p;
+  p.error = std::move(e);
+  return p;
+}
+
+}  // namespace
+
+std::string DumpJson(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
+std::string JobDocument(const storage::JobRecord& j) {
+  json own = OwnFields(j);
+  if (j.status == storage::kStatusSucceeded && LooksLikeObject(j.result_json)) {
+    // The result document carries id, type, status and spec itself; the splice keeps it whole.
+    own.erase("id");
+    own.erase("type");
+    own.erase("status");
+    std::string s = DumpJson(own);
+    s.pop_back();
+    s += ',';
+    s.append(j.result_json, 1, std::string::npos);
+    return s;
+  }
+  if (LooksLikeObject(j.result_json)) {
+    const json r = json::parse(j.result_json, nullptr, false);
+    if (r.is_object())
+      for (auto it = r.begin(); it != r.end(); ++it)
+        if (it.key() != "spec" && it.key() != "id" && it.key() != "status") own[it.key()] = it.value();
+  }
+  if (LooksLikeObject(j.spec_json)) return Splice(own, "spec", j.spec_json);
+  own["spec"] = nullptr;
+  return DumpJson(own);
+}
+
+json JobSummary(const storage::JobRecord& j) {
+  json d = OwnFields(j);
+  d["links"] = {{"self", "/api/v1/jobs/" + j.id}};
+  return d;
+}
+
+json ModelDocument(const storage::Model& m) {
+  json d;
+  d["id"] = m.id;
+  d["job_id"] = m.job_id;
+  d["kind"] = m.kind;
+  json st = json::parse(m.structure_json.empty() ? "{}" : m.structure_json, nullptr, false);
+  json sc = json::parse(m.scaling_json.empty() ? "{}" : m.scaling_json, nullptr, false);
+  d["structure"] = st.is_discarded() ? json(nullptr) : st;
+  d["scaling"] = sc.is_discarded() ? json(nullptr) : sc;
+  d["weights"] = m.weights;
+  d["created_at"] = Time(m.created_at);
+  d["links"] = {{"self", "/api/v1/models/" + m.id}, {"job", "/api/v1/jobs/" + m.job_id}};
+  return d;
+}
+
+void AppendNumber(std::string& out, double v, bool as_json) {
+  if (!std::isfinite(v)) {
+    if (as_json)
+      out += "null";
+    else
+      out += std::isnan(v) ? "NaN" : (v > 0 ? "inf" : "-inf");
+    return;
+  }
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  out.append(buf, r.ptr);
+}
+
+std::string ArrayCsv(const std::vector<std::string>& columns, int64_t rows,
+                     const std::vector<double>& data) {
+  std::string out;
+  out.reserve(static_cast<size_t>(rows) * columns.size() * 12 + 64);
+  for (size_t c = 0; c < columns.size(); ++c) {
+    if (c) out += ',';
+    out += columns[c];
+  }
+  out += '\n';
+  const auto n = static_cast<size_t>(rows);
+  for (size_t k = 0; k < n; ++k) {
+    for (size_t c = 0; c < columns.size(); ++c) {
+      if (c) out += ',';
+      AppendNumber(out, data[c * n + k], false);
+    }
+    out += '\n';
+  }
+  return out;
+}
+
+std::string ArrayJson(const json& meta, const std::vector<std::string>& columns, int64_t rows,
+                      const std::vector<double>& data) {
+  json head = meta;
+  head["columns"] = columns;
+  head["rows"] = rows;
+  std::string out = DumpJson(head);
+  out.pop_back();
+  out.reserve(out.size() + static_cast<size_t>(rows) * columns.size() * 12 + 64);
+  out += ",\"data\":[";
+  const auto n = static_cast<size_t>(rows);
+  for (size_t c = 0; c < columns.size(); ++c) {
+    if (c) out += ',';
+    out += '[';
+    for (size_t k = 0; k < n; ++k) {
+      if (k) out += ',';
+      AppendNumber(out, data[c * n + k], true);
+    }
+    out += ']';
+  }
+  out += "]}";
+  return out;
+}
+
+json DatasetInfo(const storage::Dataset& d) {
+  return {{"id", d.id},
+          {"name", d.name},
+          {"dt", d.dt},
+          {"columns", d.columns},
+          {"rows", d.rows},
+          {"created_at", Time(d.created_at)},
+          {"links", {{"self", "/api/v1/datasets/" + d.id}}}};
+}
+
+DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, double dt) {
+  if (body.size() >= 3 && static_cast<unsigned char>(body[0]) == 0xEF &&
+      static_cast<unsigned char>(body[1]) == 0xBB && static_cast<unsigned char>(body[2]) == 0xBF)
+    body.remove_prefix(3);
+  std::vector<std::string> columns;
+  std::vector<std::vector<double>> cols;
+  size_t pos = 0;
+  int line = 0;
+  bool have_header = false;
+  long t_col = -1;  // index of the t column, if any
+  std::vector<std::string_view> cells;
+  while (pos < body.size()) {
+    size_t end = body.find('\n', pos);
+    if (end == std::string_view::npos) end = body.size();
+    std::string_view text = body.substr(pos, end - pos);
+    pos = end + 1;
+    ++line;
+    if (!text.empty() && text.back() == '\r') text.remove_suffix(1);
+    const std::string_view trimmed = Trim(text);
+    if (trimmed.empty() || trimmed.front() == '#') continue;
+    cells.clear();
+    size_t b = 0;
+    for (;;) {
+      const size_t comma = text.find(',', b);
+      cells.push_back(Trim(text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
+      if (comma == std::string_view::npos) break;
+      b = comma + 1;
+    }
+    if (!have_header) {
+      if (cells.size() > kMaxColumns)
+        return Fail(DatasetError("the header has " + std::to_string(cells.size()) + " columns; at most " +
+                                     std::to_string(kMaxColumns) + " are allowed",
+                                 line));
+      std::set<std::string> seen;
+      for (size_t c = 0; c < cells.size(); ++c) {
+        std::string_view n = cells[c];
+        if (n.size() >= 2 && n.front() == '"' && n.back() == '"') n = n.substr(1, n.size() - 2);
+        const std::string s(n);
+        if (!ValidColumnName(s))
+          return Fail(DatasetError("column name " + Shown(cells[c]) +
+                                       " must be 1..64 letters, digits, '_', '-' or '.' (the first "
+                                       "line is the header, e.g. t,u,y)",
+                                   line, static_cast<int>(c) + 1));
+        if (!seen.insert(s).second)
+          return Fail(DatasetError("column name \"" + s + "\" appears twice", line, static_cast<int>(c) + 1));
+        if (s == "t") t_col = static_cast<long>(c);
+        columns.push_back(s);
+      }
+      cols.resize(columns.size());
+      have_header = true;
+      continue;
+    }
+    if (cells.size() != columns.size())
+      return Fail(DatasetError("has " + std::to_string(cells.size()) + " values; the header has " +
+                                   std::to_string(columns.size()) + " columns",
+                               line));
+    for (size_t c = 0; c < cells.size(); ++c) {
+      double v = 0;
+      if (!ParseNumber(cells[c], v))
+        return Fail(DatasetError(cells[c].empty() ? std::string("is empty; a number is needed")
+                                                  : Shown(cells[c]) + " is not a number",
+                                 line, static_cast<int>(c) + 1));
+      if (!std::isfinite(v))
+        return Fail(DatasetError(Shown(cells[c]) + " is not a finite number", line, static_cast<int>(c) + 1));
+      cols[c].push_back(v);
+    }
+    if (t_col >= 0) {
+      const std::vector<double>& t = cols[static_cast<size_t>(t_col)];
+      const size_t k = t.size() - 1;
+      if (k == 1 && dt <= 0) {
+        dt = t[1] - t[0];
+        if (!(dt > 0))
+          return Fail(DatasetError("t must increase from one row to the next", line, static_cast<int>(t_col) + 1));
+      }
+      if (k >= 1) {
+        const double expect = t[0] + static_cast<double>(k) * dt;
+        if (!(std::fabs(t[k] - expect) <= 0.01 * dt)) {
+          char msg[160];
+          std::snprintf(msg, sizeof msg, "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[k],
+                        dt, expect);
+          return Fail(DatasetError(msg, line, static_cast<int>(t_col) + 1));
+        }
+      }
+    }
+  }
+  if (!have_header) return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
+  const size_t rows = cols.empty() ? 0 : cols[0].size();
+  if (rows == 0) return Fail(DatasetError("the CSV has a header but no rows of data"));
+  if (dt <= 0)
+    return Fail(DatasetError(t_col >= 0 ? "one row of t cannot give the time step; pass ?dt=SECONDS"
+                                        : "the CSV has no t column; pass the time step as ?dt=SECONDS",
+                             0, 0, "dt"));
+  return Done(name, dt, std::move(columns), std::move(cols));
+}
+
+DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
+  if (!doc.is_object()) return Fail(DatasetError("a JSON dataset must be an object", 0, 0, ""));
+  std::string name = name_in;
+  double dt = 0;
+  std::vector<std::string> columns;
+  std::vector<std::vector<double>> cols;
+  auto numbers = [](const json& arr, const std::string& field, std::vector<double>& out) -> ApiError {
+    if (!arr.is_array()) return DatasetError("must be an array of numbers", 0, 0, field);
+    out.reserve(arr.size());
+    for (size_t i = 0; i < arr.size(); ++i) {
+      const json& v = arr[i];
+      if (!v.is_number() || !std::isfinite(v.get<double>()))
+        return DatasetError("must be a finite number", 0, 0, field + "[" + std::to_string(i) + "]");
+      out.push_back(v.get<double>());
+    }
+    return ApiError{0, "", "", "", 0, 0, false};
+  };
+  const bool tabular = doc.contains("columns") || doc.contains("data");
+  for (auto it = doc.begin(); it != doc.end(); ++it) {
+    const std::string& k = it.key();
+    if (k == "name") {
+      if (!it->is_string() || it->get<std::string>().size() > 200)
+        return Fail(DatasetError("must be a string of at most 200 characters", 0, 0, "name"));
+      name = it->get<std::string>();
+    } else if (k == "dt") {
+      if (!it->is_number() || !(it->get<double>() > 0) || !std::isfinite(it->get<double>()))
+        return Fail(DatasetError("must be a finite number > 0 (seconds)", 0, 0, "dt"));
+      dt = it->get<double>();
+    } else if (tabular && k == "columns") {
+      if (!it->is_array() || it->empty() || it->size() > kMaxColumns)
+        return Fail(DatasetError("must be an array of 1..64 column names", 0, 0, "columns"));
+      for (size_t i = 0; i < it->size(); ++i) {
+        const json& c = (*it)[i];
+        if (!c.is_string() || !ValidColumnName(c.get<std::string>()))
+          return Fail(DatasetError("must be 1..64 letters, digits, '_', '-' or '.'", 0, 0,
+                                   "columns[" + std::to_string(i) + "]"));
+        columns.push_back(c.get<std::string>());
+      }
+    } else if (tabular && k == "data") {
+      if (!it->is_array()) return Fail(DatasetError("must be an array of columns (arrays of numbers)", 0, 0, "data"));
+      cols.resize(it->size());
+      for (size_t c = 0; c < it->size(); ++c) {
+        ApiError e = numbers((*it)[c], "data[" + std::to_string(c) + "]", cols[c]);
+        if (e.status) return Fail(e);
+      }
+    } else if (tabular) {
+      return Fail(DatasetError("is not a field of a dataset (name, dt, columns, data)", 0, 0, k));
+    } else {
+      if (!ValidColumnName(k))
+        return Fail(DatasetError("is neither name, dt nor a valid column name", 0, 0, k));
+      if (columns.size() >= kMaxColumns) return Fail(DatasetError("too many columns (at most 64)", 0, 0, k));
+      columns.push_back(k);
+      cols.emplace_back();
+      ApiError e = numbers(*it, k, cols.back());
+      if (e.status) return Fail(e);
+    }
+  }
+  if (columns.empty()) return Fail(DatasetError("has no columns (give u and y, or columns and data)", 0, 0, "columns"));
+  if (cols.size() != columns.size())
+    return Fail(DatasetError("has " + std::to_string(cols.size()) + " columns of data for " +
+                                 std::to_string(columns.size()) + " names",
+                             0, 0, "data"));
+  std::set<std::string> seen(columns.begin(), columns.end());
+  if (seen.size() != columns.size()) return Fail(DatasetError("has a column name twice", 0, 0, "columns"));
+  const size_t rows = cols[0].size();
+  if (rows == 0) return Fail(DatasetError("has no samples", 0, 0, tabular ? "data[0]" : columns[0]));
+  for (size_t c = 1; c < cols.size(); ++c)
+    if (cols[c].size() != rows)
+      return Fail(DatasetError("has " + std::to_string(cols[c].size()) + " samples; the first column has " +
+                                   std::to_string(rows),
+                               0, 0, tabular ? "data[" + std::to_string(c) + "]" : columns[c]));
+  const auto t_it = std::find(columns.begin(), columns.end(), "t");
+  if (t_it != columns.end()) {
+    const std::vector<double>& t = cols[static_cast<size_t>(t_it - columns.begin())];
+    if (dt <= 0) {
+      if (rows < 2) return Fail(DatasetError("is required with fewer than two samples", 0, 0, "dt"));
+      dt = t[1] - t[0];
+    }
+    size_t bad = 0;
+    if (!(dt > 0) || !Uniform(t, dt, bad))
+      return Fail(DatasetError("breaks the uniform spacing of t (dt = " + std::to_string(dt) + " s)", 0, 0,
+                               (tabular ? "data[" + std::to_string(t_it - columns.begin()) + "]" : std::string("t")) +
+                                   "[" + std::to_string(bad) + "]"));
+  } else if (dt <= 0) {
+    return Fail(DatasetError("is required (seconds) when there is no t column", 0, 0, "dt"));
+  }
+  return Done(name, dt, std::move(columns), std::move(cols));
+}
+
+}  // namespace jointlab::api

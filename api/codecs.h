@@ -1,0 +1,64 @@
+// JSON and CSV codecs of the API: job documents, trajectories, models and dataset uploads.
+#pragma once
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "errors.h"
+#include "jointlab/storage/records.h"
+
+namespace jointlab::api {
+
+/// Dumps JSON for a response: compact, invalid UTF-8 replaced, never throws on content.
+std::string DumpJson(const nlohmann::json& j);
+
+/// The job document of GET /api/v1/jobs/{id}: the job's own fields (id, name, type, status,
+/// attempt, max_attempts, cancel_requested, progress, created_at, started_at, finished_at,
+/// error, note, links) and, once it has one, every field of its result document. The stored
+/// result document of a succeeded job is spliced in as text, not parsed again.
+std::string JobDocument(const storage::JobRecord& job);
+
+/// The short form listed by GET /api/v1/jobs (no spec, no result).
+nlohmann::json JobSummary(const storage::JobRecord& job);
+
+/// A model as GET /api/v1/models/{id} gives it (the ModelToJson form plus job_id and
+/// created_at). Structure and scaling are parsed from their stored JSON text.
+nlohmann::json ModelDocument(const storage::Model& m);
+
+/// Appends the shortest text that reads back as `v` ("NaN", "inf", "-inf" for the others
+/// when `json` is false; null for them when it is true).
+void AppendNumber(std::string& out, double v, bool json);
+
+/// A 2-D array (trajectory or dataset) as CSV with a header row, column-major `data`.
+std::string ArrayCsv(const std::vector<std::string>& columns, int64_t rows,
+                     const std::vector<double>& data);
+
+/// The same as a JSON object text: {...meta, "columns": [...], "rows": n, "data": [[col0],
+/// [col1], ...]}; `meta` (an object) gives the leading fields.
+std::string ArrayJson(const nlohmann::json& meta, const std::vector<std::string>& columns,
+                      int64_t rows, const std::vector<double>& data);
+
+/// Dataset metadata (no data): id, name, dt, columns, rows, created_at, links.
+nlohmann::json DatasetInfo(const storage::Dataset& d);
+
+/// The outcome of parsing a dataset upload.
+struct DatasetParse {
+  bool ok = false;
+  storage::Dataset dataset;
+  ApiError error;  ///< when !ok: 400 invalid_dataset naming the line and column, or the field
+};
+
+/// Parses a CSV upload: a header row of column names, then one row of numbers per sample.
+/// Blank lines and lines starting with '#' are skipped. The time step is `dt` when > 0, else
+/// the spacing of the `t` column, whose uniformity is checked (to 1% of dt) in both cases.
+DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, double dt);
+
+/// Parses a JSON upload, either {"name", "dt", "columns": [...], "data": [[col0], ...]} or
+/// {"name", "dt", "u": [...], "y": [...], ...} (every other key a column). `dt` may be left
+/// out when a `t` column gives it.
+DatasetParse ParseDatasetJson(const nlohmann::json& doc, const std::string& name);
+
+}  // namespace jointlab::api

@@ -1,0 +1,488 @@
+#include "http_server.h"
+
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netdb.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "errors.h"
+
+namespace jointlab::api {
+
+Status HttpLimits::Validate() const {
+  if (max_line_bytes < 256 || max_line_bytes > (1u << 20))
+    return Status::Invalid("max_line_bytes", "must be within 256..1048576");
+  if (max_header_lines < 8 || max_header_lines > 10000)
+    return Status::Invalid("max_header_lines", "must be within 8..10000");
+  if (max_head_bytes < max_line_bytes || max_head_bytes > (16u << 20))
+    return Status::Invalid("max_head_bytes", "must be within max_line_bytes..16 MiB");
+  auto positive = [](double v) { return std::isfinite(v) && v > 0 && v < 86400; };
+  if (!positive(head_timeout_seconds)) return Status::Invalid("head_timeout_seconds", "must be > 0");
+  if (!positive(io_timeout_seconds)) return Status::Invalid("io_timeout_seconds", "must be > 0");
+  if (!positive(keep_alive_seconds)) return Status::Invalid("keep_alive_seconds", "must be > 0");
+  if (keep_alive_max_requests < 1 || keep_alive_max_requests > 100000)
+    return Status::Invalid("keep_alive_max_requests", "must be within 1..100000");
+  if (threads < 1 || threads > 1024) return Status::Invalid("threads", "must be within 1..1024");
+  if (max_connections < 1 || max_connections > 100000)
+    return Status::Invalid("max_connections", "must be within 1..100000");
+  return Status::Ok();
+}
+
+namespace {
+
+double Mono() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+int Ms(double s) { return static_cast<int>(std::clamp(s * 1000.0, 0.0, 2.0e9)); }
+
+bool SetNonBlocking(int fd) {
+  const int fl = ::fcntl(fd, F_GETFL);
+  return fl >= 0 && ::fcntl(fd, F_SETFL, fl | O_NONBLOCK) == 0;
+}
+
+void AddrToString(const sockaddr_storage& ss, std::string& ip, int& port) {
+  char buf[INET6_ADDRSTRLEN] = {0};
+  if (ss.ss_family == AF_INET) {
+    const auto* a = reinterpret_cast<const sockaddr_in*>(&ss);
+    ::inet_ntop(AF_INET, &a->sin_addr, buf, sizeof buf);
+    port = ntohs(a->sin_port);
+  } else if (ss.ss_family == AF_INET6) {
+    const auto* a = reinterpret_cast<const sockaddr_in6*>(&ss);
+    ::inet_ntop(AF_INET6, &a->sin6_addr, buf, sizeof buf);
+    port = ntohs(a->sin6_port);
+  }
+  ip = buf;
+}
+
+// Writes all of `data` within the timeout; false on error or timeout.
+bool WriteAll(int fd, const char* data, size_t n, double timeout_s) {
+  const double deadline = Mono() + timeout_s;
+  while (n > 0) {
+    const ssize_t w = ::send(fd, data, n, MSG_NOSIGNAL);
+    if (w > 0) {
+      data += w;
+      n -= static_cast<size_t>(w);
+      continue;
+    }
+    if (w < 0 && errno == EINTR) continue;
+    if (w < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+      const double left = deadline - Mono();
+      if (left <= 0) return false;
+      pollfd p = {fd, POLLOUT, 0};
+      if (::poll(&p, 1, Ms(left)) <= 0) return false;
+      continue;
+    }
+    return false;
+  }
+  return true;
+}
+
+std::string RawErrorResponse(int status, const char* code, const std::string& message) {
+  ApiError e;
+  e.status = status;
+  e.code = code;
+  e.message = message;
+  const std::string body = e.Body();
+  return "HTTP/1.1 " + std::to_string(status) + " " + StatusText(status) +
+         "\r\nContent-Type: application/json\r\nContent-Length: " + std::to_string(body.size()) +
+         "\r\nConnection: close\r\n\r\n" + body;
+}
+
+bool ContainsConnectionClose(const std::string& head) {
+  std::string lower(head);
+  std::transform(lower.begin(), lower.end(), lower.begin(),
+                 [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
+  return lower.find("\r\nconnection: close\r\n") != std::string::npos;
+}
+
+}  // namespace
+
+struct GuardedServer::Conn {
+  int fd = -1;
+  std::string remote_ip, local_ip;
+  int remote_port = -1, local_port = -1;
+  std::vector<char> buf = std::vector<char>(16384);
+  size_t pos = 0, len = 0;
+  bool eof = false;
+  int requests = 0;
+  double idle_deadline = 0;
+  // the request head being read
+  bool in_head = false;
+  size_t head_bytes = 0, line_bytes = 0, lines = 0;
+  double head_deadline = 0;
+  // the response being written
+  bool dead = false;         // the guard answered, or the socket failed: no more I/O
+  bool close_after = false;  // the response said Connection: close
+  bool head_done = false;
+  std::string resp_head;
+};
+
+namespace {
+
+// httplib's view of a connection: buffered reads with the head limits, writes that notice
+// "Connection: close".
+class ConnStream final : public httplib::Stream {
+ public:
+  ConnStream(GuardedServer::Conn& c, const HttpLimits& l) : c_(c), l_(l) {}
+
+  bool is_readable() const override {
+    if (c_.pos < c_.len) return true;
+    pollfd p = {c_.fd, POLLIN, 0};
+    return ::poll(&p, 1, Ms(l_.io_timeout_seconds)) > 0;
+  }
+  bool is_writable() const override {
+    if (c_.dead) return false;
+    pollfd p = {c_.fd, POLLOUT, 0};
+    return ::poll(&p, 1, Ms(l_.io_timeout_seconds)) > 0;
+  }
+
+  ssize_t read(char* ptr, size_t size) override {
+    if (c_.dead || size == 0) return c_.dead ? -1 : 0;
+    if (c_.pos == c_.len) {
+      if (!Fill()) return c_.eof ? 0 : -1;
+    }
+    const size_t n = std::min(size, c_.len - c_.pos);
+    std::memcpy(ptr, c_.buf.data() + c_.pos, n);
+    c_.pos += n;
+    // httplib reads the request line and headers one byte at a time, bodies in blocks.
+    if (size == 1 && !Track(*ptr)) return -1;
+    return static_cast<ssize_t>(n);
+  }
+
+  ssize_t write(const char* ptr, size_t size) override {
+    if (c_.dead) return -1;
+    if (!c_.head_done) {
+      const size_t take = std::min(size, static_cast<size_t>(65536) - std::min<size_t>(65536, c_.resp_head.size()));
+      c_.resp_head.append(ptr, take);
+      if (c_.resp_head.find("\r\n\r\n") != std::string::npos || c_.resp_head.size() >= 65536) {
+        c_.head_done = true;
+        if (ContainsConnectionClose(c_.resp_head)) c_.close_after = true;
+      }
+    }
+    if (!WriteAll(c_.fd, ptr, size, l_.io_timeout_seconds)) {
+      c_.dead = true;
+      return -1;
+    }
+    return static_cast<ssize_t>(size);
+  }
+
+  void get_remote_ip_and_port(std::string& ip, int& port) const override {
+    ip = c_.remote_ip;
+    port = c_.remote_port;
+  }
+  void get_local_ip_and_port(std::string& ip, int& port) const override {
+    ip = c_.local_ip;
+    port = c_.local_port;
+  }
+  socket_t socket() const override { return c_.fd; }
+
+ private:
+  bool Fill() {
+    for (;;) {
+      double wait = l_.io_timeout_seconds;
+      if (c_.in_head) {
+        const double left = c_.head_deadline - Mono();
+        if (left <= 0) return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
+        wait = std::min(wait, left);
+      }
+      pollfd p = {c_.fd, POLLIN, 0};
+      const int rc = ::poll(&p, 1, Ms(wait));
+      if (rc < 0 && errno == EINTR) continue;
+      if (rc == 0) {
+        if (c_.in_head && Mono() >= c_.head_deadline)
+          return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
+        return false;
+      }
+      if (rc < 0) return false;
+      const ssize_t n = ::recv(c_.fd, c_.buf.data(), c_.buf.size(), 0);
+      if (n > 0) {
+        c_.pos = 0;
+        c_.len = static_cast<size_t>(n);
+        return true;
+      }
+      if (n == 0) {
+        c_.eof = true;
+        return false;
+      }
+      if (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK) continue;
+      return false;
+    }
+  }
+
+  // Counts one byte of a request head; false (after answering) when a limit is passed.
+  bool Track(char ch) {
+    if (!c_.in_head) {
+      c_.in_head = true;
+      c_.head_bytes = c_.line_bytes = c_.lines = 0;
+      c_.head_deadline = Mono() + l_.head_timeout_seconds;
+    }
+    ++c_.head_bytes;
+    ++c_.line_bytes;
+    if (c_.line_bytes > l_.max_line_bytes) {
+      if (c_.lines == 0)
+        return Reject(414, codes::kUriTooLong,
+                      "the request line is longer than " + std::to_string(l_.max_line_bytes) + " bytes");
+      return Reject(431, codes::kHeadersTooLarge,
+                    "a header line is longer than " + std::to_string(l_.max_line_bytes) + " bytes");
+    }
+    if (c_.head_bytes > l_.max_head_bytes)
+      return Reject(431, codes::kHeadersTooLarge,
+                    "the request head is larger than " + std::to_string(l_.max_head_bytes) + " bytes");
+    if (ch == '\n') {
+      if (c_.line_bytes <= 2 && c_.lines > 0) {
+        c_.in_head = false;  // the blank line: the head is complete
+      } else if (++c_.lines > l_.max_header_lines + 1) {
+        return Reject(431, codes::kHeadersTooLarge,
+                      "more than " + std::to_string(l_.max_header_lines) + " header lines");
+      }
+      c_.line_bytes = 0;
+    }
+    return true;
+  }
+
+  bool Reject(int status, const char* code, const std::string& message) {
+    if (!c_.dead) {
+      const std::string r = RawErrorResponse(status, code, message);
+      WriteAll(c_.fd, r.data(), r.size(), 2.0);
+      c_.dead = true;
+    }
+    return false;
+  }
+
+  GuardedServer::Conn& c_;
+  const HttpLimits& l_;
+};
+
+}  // namespace
+
+GuardedServer::GuardedServer(const HttpLimits& limits) : limits_(limits) {
+  if (::pipe(wake_) == 0) {
+    for (int fd : wake_) {
+      ::fcntl(fd, F_SETFD, FD_CLOEXEC);
+      SetNonBlocking(fd);
+    }
+  }
+  set_keep_alive_max_count(static_cast<size_t>(limits_.keep_alive_max_requests));
+  set_keep_alive_timeout(static_cast<time_t>(std::ceil(limits_.keep_alive_seconds)));
+}
+
+GuardedServer::~GuardedServer() {
+  if (listen_fd_ >= 0) ::close(listen_fd_);
+  for (int fd : wake_)
+    if (fd >= 0) ::close(fd);
+}
+
+Result<int> GuardedServer::Bind(const std::string& host, int port) {
+  if (port < 0 || port > 65535) return Status::Invalid("port", "must be within 0..65535");
+  addrinfo hints;
+  std::memset(&hints, 0, sizeof hints);
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
+  addrinfo* res = nullptr;
+  const std::string service = std::to_string(port);
+  const int gai = ::getaddrinfo(host.c_str(), service.c_str(), &hints, &res);
+  if (gai != 0) return Status::Invalid("listen", "cannot resolve '" + host + "': " + ::gai_strerror(gai));
+  std::string last_error = "no address";
+  for (addrinfo* ai = res; ai; ai = ai->ai_next) {
+    const int fd = ::socket(ai->ai_family, ai->ai_socktype | SOCK_CLOEXEC | SOCK_NONBLOCK, ai->ai_protocol);
+    if (fd < 0) continue;
+    const int one = 1;
+    ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    if (::bind(fd, ai->ai_addr, ai->ai_addrlen) != 0 || ::listen(fd, 512) != 0) {
+      last_error = std::strerror(errno);
+      ::close(fd);
+      continue;
+    }
+    sockaddr_storage ss;
+    socklen_t sl = sizeof ss;
+    ::getsockname(fd, reinterpret_cast<sockaddr*>(&ss), &sl);
+    std::string ip;
+    int bound = 0;
+    AddrToString(ss, ip, bound);
+    ::freeaddrinfo(res);
+    listen_fd_ = fd;
+    return bound;
+  }
+  ::freeaddrinfo(res);
+  return Status(StatusCode::kUnavailable, "cannot listen on " + host + ":" + service + ": " + last_error,
+                "listen");
+}
+
+void GuardedServer::Wake() {
+  const char b = 1;
+  const ssize_t n = ::write(wake_[1], &b, 1);
+  (void)n;
+}
+
+void GuardedServer::Stop() {
+  stopping_.store(true);
+  Wake();
+}
+
+void GuardedServer::CloseConn(Conn* c) {
+  ::close(c->fd);
+  delete c;
+  std::lock_guard<std::mutex> lock(mu_);
+  --open_conns_;
+  if (stopping_.load()) Wake();
+}
+
+void GuardedServer::Serve() {
+  std::vector<std::thread> threads;
+  for (int i = 0; i < limits_.threads; ++i) threads.emplace_back([this] { WorkLoop(); });
+  PollLoop();
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    poller_done_ = true;
+  }
+  cv_.notify_all();
+  for (std::thread& t : threads) t.join();
+}
+
+void GuardedServer::ServeRequest(Conn* c) {
+  for (;;) {
+    ConnStream s(*c, limits_);
+    c->resp_head.clear();
+    c->head_done = false;
+    c->close_after = false;
+    const bool last = c->requests + 1 >= limits_.keep_alive_max_requests || stopping_.load();
+    bool closed = false;
+    bool ok = false;
+    try {
+      ok = process_request(s, last, closed, nullptr);
+    } catch (...) {
+      ok = false;  // an allocation failure inside httplib: drop the connection
+    }
+    ++c->requests;
+    if (!ok || closed || last || c->dead || c->close_after || stopping_.load() || c->eof) {
+      CloseConn(c);
+      return;
+    }
+    if (c->pos < c->len) continue;  // a pipelined request is already buffered
+    c->idle_deadline = Mono() + limits_.keep_alive_seconds;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      returned_.push_back(c);
+    }
+    Wake();
+    return;
+  }
+}
+
+void GuardedServer::WorkLoop() {
+  for (;;) {
+    Conn* c = nullptr;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      cv_.wait(lock, [this] { return !ready_.empty() || poller_done_; });
+      if (ready_.empty()) return;
+      c = ready_.front();
+      ready_.pop_front();
+      ++busy_;
+    }
+    ServeRequest(c);
+    std::lock_guard<std::mutex> lock(mu_);
+    --busy_;
+  }
+}
+
+void GuardedServer::PollLoop() {
+  std::vector<Conn*> idle;
+  std::vector<pollfd> fds;
+  for (;;) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      idle.insert(idle.end(), returned_.begin(), returned_.end());
+      returned_.clear();
+    }
+    if (stopping_.load()) {
+      if (listen_fd_ >= 0) {
+        ::close(listen_fd_);
+        listen_fd_ = -1;
+      }
+      for (Conn* c : idle) CloseConn(c);
+      idle.clear();
+      std::lock_guard<std::mutex> lock(mu_);
+      if (open_conns_ == 0) return;
+    }
+    const double now = Mono();
+    double next = now + 1.0;
+    fds.clear();
+    fds.push_back({wake_[0], POLLIN, 0});
+    fds.push_back({listen_fd_, static_cast<short>(listen_fd_ >= 0 ? POLLIN : 0), 0});
+    for (Conn* c : idle) {
+      fds.push_back({c->fd, POLLIN, 0});
+      next = std::min(next, c->idle_deadline);
+    }
+    const int rc = ::poll(fds.data(), fds.size(), Ms(next - now) + 1);
+    if (rc < 0 && errno != EINTR) continue;
+    if (fds[0].revents) {
+      char buf[256];
+      while (::read(wake_[0], buf, sizeof buf) > 0) {
+      }
+    }
+    if (listen_fd_ >= 0 && (fds[1].revents & POLLIN)) {
+      for (;;) {
+        sockaddr_storage ss;
+        socklen_t sl = sizeof ss;
+        const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&ss), &sl, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        if (fd < 0) break;
+        bool full = false;
+        {
+          std::lock_guard<std::mutex> lock(mu_);
+          full = open_conns_ >= limits_.max_connections;
+          if (!full) ++open_conns_;
+        }
+        if (full) {
+          const std::string r = RawErrorResponse(503, codes::kUnavailable, "too many connections; retry");
+          WriteAll(fd, r.data(), r.size(), 0.1);
+          ::close(fd);
+          continue;
+        }
+        const int one = 1;
+        ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+        Conn* c = new Conn;
+        c->fd = fd;
+        AddrToString(ss, c->remote_ip, c->remote_port);
+        sockaddr_storage ls;
+        socklen_t ll = sizeof ls;
+        if (::getsockname(fd, reinterpret_cast<sockaddr*>(&ls), &ll) == 0) AddrToString(ls, c->local_ip, c->local_port);
+        c->idle_deadline = Mono() + limits_.keep_alive_seconds;
+        idle.push_back(c);
+      }
+    }
+    // Readable idle connections go to a request thread; expired ones are closed.
+    const double after = Mono();
+    std::vector<Conn*> still;
+    bool handed = false;
+    for (size_t i = 0; i < idle.size(); ++i) {
+      Conn* c = idle[i];
+      const short ev = i + 2 < fds.size() && fds[i + 2].fd == c->fd ? fds[i + 2].revents : 0;
+      if (ev & (POLLIN | POLLHUP | POLLERR)) {
+        std::lock_guard<std::mutex> lock(mu_);
+        ready_.push_back(c);
+        handed = true;
+      } else if (after >= c->idle_deadline) {
+        CloseConn(c);
+      } else {
+        still.push_back(c);
+      }
+    }
+    idle.swap(still);
+    if (handed) cv_.notify_all();
+  }
+}
+
+}  // namespace jointlab::api

@@ -1,0 +1,83 @@
+// An httplib::Server (cpp-httplib 0.11.4) with our own accept loop and connection streams, so
+// that what 0.11.4 leaves unbounded is bounded before httplib sees it:
+//   - a request head (request line and headers) is limited in line length, line count, bytes
+//     and time; past a limit the client gets 414/431/408 JSON and the connection is closed;
+//   - a response that says "Connection: close" really closes the connection, so a request
+//     refused before its body was read never has that body parsed as the next request;
+//   - idle keep-alive connections wait in one poll() thread, not in a worker thread each, and
+//     a connection serves at most `keep_alive_max_requests` requests;
+//   - the peer address comes from accept(), never from a header.
+// Routing, handlers and response writing stay httplib's (Server::process_request).
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <httplib.h>
+
+#include "jointlab/status.h"
+
+namespace jointlab::api {
+
+/// Limits of the connection layer.
+struct HttpLimits {
+  size_t max_line_bytes = 8192 + 2;    ///< request line or one header line, with its CRLF
+  size_t max_header_lines = 100;       ///< header lines of one request
+  size_t max_head_bytes = 64 * 1024;   ///< request line plus headers
+  double head_timeout_seconds = 10.0;  ///< a started request head must be complete by then
+  double io_timeout_seconds = 30.0;    ///< one read or write may wait this long
+  double keep_alive_seconds = 5.0;     ///< an idle connection is closed after this
+  int keep_alive_max_requests = 100;   ///< requests per connection
+  int threads = 8;                     ///< request threads
+  int max_connections = 1024;          ///< open connections; more are refused with 503
+
+  /// Every field in range; the status names the first that is not.
+  Status Validate() const;
+};
+
+/// See the top of this file.
+class GuardedServer : public httplib::Server {
+ public:
+  explicit GuardedServer(const HttpLimits& limits);
+  ~GuardedServer() override;
+  GuardedServer(const GuardedServer&) = delete;
+  GuardedServer& operator=(const GuardedServer&) = delete;
+
+  /// Binds and listens on host:port (port 0 = a free port); returns the port bound.
+  Result<int> Bind(const std::string& host, int port);
+  /// Serves until Stop(); returns when every request in flight has been answered.
+  void Serve();
+  /// Stops accepting at once, lets requests in flight finish, closes idle connections. Any
+  /// thread; safe before Serve() too.
+  void Stop();
+
+  struct Conn;  ///< one client connection (defined in the .cpp)
+
+ private:
+  void PollLoop();
+  void WorkLoop();
+  void ServeRequest(Conn* c);
+  void CloseConn(Conn* c);
+  void Wake();
+
+  HttpLimits limits_;
+  int listen_fd_ = -1;
+  int wake_[2] = {-1, -1};
+  std::atomic<bool> stopping_{false};
+
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<Conn*> ready_;     // readable connections waiting for a request thread
+  std::vector<Conn*> returned_; // connections handed back to the poller
+  int open_conns_ = 0;
+  int busy_ = 0;
+  bool poller_done_ = false;
+};
+
+}  // namespace jointlab::api

@@ -1,0 +1,261 @@
+// `jointlab serve`: the REST API on a guarded httplib server, the supervisor and its workers.
+#include <signal.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "api.h"
+#include "api_commands.h"
+#include "cli.h"
+#include "http_server.h"
+#include "signals.h"
+#include "supervisor.h"
+
+namespace jointlab::api {
+namespace {
+
+constexpr const char* kServeHelp =
+    "usage: jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file FILE]\n"
+    "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir DIR]\n"
+    "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
+    "The REST API, the job queue and its worker processes.\n"
+    "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
+    "  --listen HOST:PORT  default 127.0.0.1:8080; port 0 takes a free port (see --port-file)\n"
+    "  --workers N         worker processes (one job each); default: the number of cores\n"
+    "  --token-file FILE   bearer token for every write request (POST). Without one the server\n"
+    "                      listens on loopback addresses only\n"
+    "  --max-body-mb N     largest request body, MiB; default 256 (a CSV of ~8 million samples)\n"
+    "  --max-attempts N    runs of a job whose worker dies before it counts as failed; default 3\n"
+    "  --port-file FILE    write the bound port to FILE once listening\n"
+    "  --web-dir DIR       the web UI's files; default ./web when it exists\n"
+    "  --http-threads N    request threads; default 8\n"
+    "  --cancel-grace S    a cancelled job still running after S seconds: its worker is killed; 5\n"
+    "  --shutdown-grace S  on SIGTERM, workers still running after S seconds are killed; 10\n"
+    "SIGTERM or SIGINT: stop accepting, stop jobs at a safe point (they go back to the queue),\n"
+    "exit 0.\n";
+
+/// Everything `jointlab serve` is told on its command line.
+struct ServeOptions {
+  std::string db = "./jointlab.db";
+  std::string host = "127.0.0.1";
+  int port = 8080;
+  int workers = 1;
+  std::string token_file;
+  double max_body_mb = 256;
+  int max_attempts = 3;
+  std::string port_file;
+  std::string web_dir;
+  int http_threads = 8;
+  double cancel_grace = 5;
+  double shutdown_grace = 10;
+
+  /// Every field in range; the status names the option.
+  Status Validate() const {
+    if (db.empty()) return Status::Invalid("--db", "is empty");
+    if (host.empty()) return Status::Invalid("--listen", "needs a host");
+    if (port < 0 || port > 65535) return Status::Invalid("--listen", "port must be within 0..65535");
+    if (workers < 1 || workers > 256) return Status::Invalid("--workers", "must be within 1..256");
+    if (!(max_body_mb >= 0.01) || max_body_mb > 16384)
+      return Status::Invalid("--max-body-mb", "must be within 0.01..16384");
+    if (max_attempts < 1 || max_attempts > 100) return Status::Invalid("--max-attempts", "must be within 1..100");
+    if (http_threads < 1 || http_threads > 1024) return Status::Invalid("--http-threads", "must be within 1..1024");
+    if (!(cancel_grace > 0) || cancel_grace > 3600) return Status::Invalid("--cancel-grace", "must be within 0..3600 s");
+    if (!(shutdown_grace > 0) || shutdown_grace > 3600)
+      return Status::Invalid("--shutdown-grace", "must be within 0..3600 s");
+    return Status::Ok();
+  }
+};
+
+bool ToInt(const std::string& s, int& v) {
+  if (s.empty() || s.size() > 9) return false;
+  for (char c : s)
+    if (c < '0' || c > '9') return false;
+  v = std::stoi(s);
+  return true;
+}
+
+bool ToDouble(const std::string& s, double& v) {
+  char* end = nullptr;
+  v = std::strtod(s.c_str(), &end);
+  return !s.empty() && *end == '\0' && std::isfinite(v);
+}
+
+// "host:port", "[v6]:port", ":port" or "port".
+bool ParseListen(const std::string& s, std::string& host, int& port) {
+  std::string h, p;
+  if (!s.empty() && s[0] == '[') {
+    const auto close = s.find(']');
+    if (close == std::string::npos || close + 1 >= s.size() || s[close + 1] != ':') return false;
+    h = s.substr(1, close - 1);
+    p = s.substr(close + 2);
+  } else {
+    const auto colon = s.rfind(':');
+    if (colon == std::string::npos) {
+      p = s;
+    } else {
+      h = s.substr(0, colon);
+      p = s.substr(colon + 1);
+      if (h.find(':') != std::string::npos) return false;  // a bare IPv6 address: needs [...]
+    }
+  }
+  if (!ToInt(p, port)) return false;
+  host = h.empty() ? "127.0.0.1" : h;
+  return true;
+}
+
+Status ReadToken(const std::string& path, std::string& token) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return Status::Invalid("--token-file", "cannot read " + path);
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  token = ss.str();
+  while (!token.empty() && std::isspace(static_cast<unsigned char>(token.back()))) token.pop_back();
+  size_t b = 0;
+  while (b < token.size() && std::isspace(static_cast<unsigned char>(token[b]))) ++b;
+  token.erase(0, b);
+  if (token.empty()) return Status::Invalid("--token-file", path + " is empty");
+  if (token.size() < 16)
+    std::fprintf(stderr, "jointlab serve: warning: the token in %s is shorter than 16 characters\n", path.c_str());
+  std::error_code ec;
+  const auto perms = std::filesystem::status(path, ec).permissions();
+  if (!ec && (perms & (std::filesystem::perms::group_read | std::filesystem::perms::others_read)) !=
+                 std::filesystem::perms::none)
+    std::fprintf(stderr, "jointlab serve: warning: %s is readable by other users\n", path.c_str());
+  return Status::Ok();
+}
+
+int Usage(const std::string& msg) {
+  std::fprintf(stderr, "jointlab serve: %s\n%s", msg.c_str(), kServeHelp);
+  return server::kExitUsage;
+}
+
+}  // namespace
+
+int ServeCommand(const std::vector<std::string>& args) {
+  ServeOptions o;
+  const unsigned cores = std::thread::hardware_concurrency();
+  o.workers = cores > 0 ? static_cast<int>(std::min(cores, 256u)) : 1;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (a == "--help" || a == "-h") {
+      std::fputs(kServeHelp, stdout);
+      return server::kExitOk;
+    }
+    static const char* kValued[] = {"--db", "--listen", "--workers", "--token-file", "--max-body-mb",
+                                    "--max-attempts", "--port-file", "--web-dir", "--http-threads",
+                                    "--cancel-grace", "--shutdown-grace"};
+    bool known = false;
+    for (const char* k : kValued) known = known || a == k;
+    if (!known) return Usage("unknown option " + a);
+    if (i + 1 >= args.size()) return Usage(a + " needs a value");
+    const std::string& v = args[++i];
+    bool ok = true;
+    if (a == "--db") o.db = v;
+    else if (a == "--listen") ok = ParseListen(v, o.host, o.port);
+    else if (a == "--workers") ok = ToInt(v, o.workers);
+    else if (a == "--token-file") o.token_file = v;
+    else if (a == "--max-body-mb") ok = ToDouble(v, o.max_body_mb);
+    else if (a == "--max-attempts") ok = ToInt(v, o.max_attempts);
+    else if (a == "--port-file") o.port_file = v;
+    else if (a == "--web-dir") o.web_dir = v;
+    else if (a == "--http-threads") ok = ToInt(v, o.http_threads);
+    else if (a == "--cancel-grace") ok = ToDouble(v, o.cancel_grace);
+    else if (a == "--shutdown-grace") ok = ToDouble(v, o.shutdown_grace);
+    if (!ok) return Usage(a + ": not a valid value: " + v);
+  }
+  const Status valid = o.Validate();
+  if (!valid.ok()) return Usage(valid.ToString());
+  std::string token;
+  if (!o.token_file.empty()) {
+    const Status st = ReadToken(o.token_file, token);
+    if (!st.ok()) return Usage(st.ToString());
+  } else if (!IsLoopbackHost(o.host)) {
+    std::fprintf(stderr,
+                 "jointlab serve: refusing to listen on %s without --token-file: anyone who can reach it "
+                 "could submit jobs. Give a token file, or listen on 127.0.0.1.\n",
+                 o.host.c_str());
+    return server::kExitUsage;
+  }
+  if (o.web_dir.empty() && std::filesystem::exists("web/index.html")) o.web_dir = "web";
+
+  // Signals first, before any thread exists: SIGTERM/SIGINT stop, SIGCHLD reaps.
+  auto sig = server::InstallSignalPipe({SIGTERM, SIGINT, SIGCHLD});
+  if (!sig.ok()) {
+    std::fprintf(stderr, "jointlab serve: %s\n", sig.status().ToString().c_str());
+    return server::kExitJobFailed;
+  }
+  ::signal(SIGPIPE, SIG_IGN);
+
+  server::SupervisorOptions so;
+  so.db_path = o.db;
+  so.workers = o.workers;
+  so.cancel_grace_seconds = o.cancel_grace;
+  so.shutdown_grace_seconds = o.shutdown_grace;
+  auto sup = server::Supervisor::Create(so);
+  if (!sup.ok()) {
+    std::fprintf(stderr, "jointlab serve: cannot open the database %s: %s\n", o.db.c_str(),
+                 sup.status().ToString().c_str());
+    return server::kExitUsage;
+  }
+  server::Supervisor* supervisor = sup->get();
+
+  ApiOptions ao;
+  ao.db_path = o.db;
+  ao.token = token;
+  ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
+  ao.max_attempts = o.max_attempts;
+  ao.web_dir = o.web_dir;
+  ao.on_queued = [supervisor] { supervisor->WakeWorkers(); };
+  ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
+    supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
+  };
+  auto api = Api::Create(ao);
+  if (!api.ok()) {
+    std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
+    return server::kExitUsage;
+  }
+
+  HttpLimits limits;
+  limits.threads = o.http_threads;
+  GuardedServer http(limits);
+  (*api)->Install(http);
+  auto port = http.Bind(o.host, o.port);
+  if (!port.ok()) {
+    std::fprintf(stderr, "jointlab serve: %s\n", port.status().ToString().c_str());
+    return server::kExitUsage;
+  }
+  const Status started = supervisor->Start();
+  if (!started.ok()) {
+    std::fprintf(stderr, "jointlab serve: cannot start the workers: %s\n", started.ToString().c_str());
+    supervisor->Shutdown();
+    return server::kExitJobFailed;
+  }
+  std::thread http_thread([&http] { http.Serve(); });
+  const std::string shown_host = o.host.find(':') != std::string::npos ? "[" + o.host + "]" : o.host;
+  std::fprintf(stderr, "jointlab serve: listening on http://%s:%d (database %s, %d worker%s%s)\n",
+               shown_host.c_str(), *port, o.db.c_str(), o.workers, o.workers == 1 ? "" : "s",
+               token.empty() ? "" : ", bearer token required for writes");
+  if (!o.port_file.empty()) {
+    const std::string tmp = o.port_file + ".tmp";
+    { std::ofstream(tmp) << *port << "\n"; }
+    std::error_code ec;
+    std::filesystem::rename(tmp, o.port_file, ec);
+    if (ec) std::fprintf(stderr, "jointlab serve: cannot write %s: %s\n", o.port_file.c_str(), ec.message().c_str());
+  }
+
+  const int stop_sig = supervisor->Run(*sig);
+  std::fprintf(stderr, "jointlab serve: %s: stopping (no new requests; jobs stop at a safe point)\n",
+               stop_sig == SIGINT ? "SIGINT" : "SIGTERM");
+  http.Stop();
+  http_thread.join();
+  supervisor->Shutdown();
+  std::fprintf(stderr, "jointlab serve: stopped\n");
+  return server::kExitOk;
+}
+
+}  // namespace jointlab::api

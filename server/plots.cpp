@@ -1,0 +1,220 @@
+#include "plots.h"
+
+#include <cmath>
+
+#include "jointlab/engine/metrics.h"
+
+namespace jointlab::server {
+namespace {
+
+using engine::kRadToDeg;
+using render::Band;
+using render::Color;
+using render::Panel;
+using render::Series;
+
+const Color kReference{20, 20, 20};
+const Color kArm{31, 119, 180};
+const Color kBaseline{255, 127, 14};
+const Color kModel{214, 39, 40};
+const Color kController{44, 160, 44};
+const Color kBandOn{44, 160, 44};
+const Color kBandSettled{148, 103, 189};
+const Color kBandWindow{255, 187, 120};
+
+const engine::Trajectory* Find(const JobOutput& out, const std::string& name) {
+  for (const engine::Trajectory& t : out.trajectories)
+    if (t.name == name) return &t;
+  return nullptr;
+}
+
+std::vector<double> Deg(const std::vector<double>& v) {
+  std::vector<double> d(v.size());
+  for (size_t i = 0; i < v.size(); ++i) d[i] = v[i] * kRadToDeg;
+  return d;
+}
+
+std::vector<double> DiffDeg(const std::vector<double>& a, const std::vector<double>& b) {
+  std::vector<double> d(a.size());
+  for (size_t i = 0; i < a.size(); ++i) d[i] = (a[i] - b[i]) * kRadToDeg;
+  return d;
+}
+
+Series Line(const std::vector<double>& x, std::vector<double> y, Color c, const std::string& label,
+            float width = 1.6f, bool dashed = false) {
+  Series s;
+  s.x = x;
+  s.y = std::move(y);
+  s.color = c;
+  s.label = label;
+  s.width_px = width;
+  s.dashed = dashed;
+  return s;
+}
+
+// Controller-on and settled-window bands of a run that ends at t_end.
+std::vector<Band> RunBands(const JobSpec& spec, double t_end) {
+  std::vector<Band> b;
+  if (spec.type == JobType::kExperiment) {
+    b.push_back({spec.phases.apply_from, spec.phases.settled_from, kBandOn, "controller on"});
+    const double s_to = spec.phases.settled_to > 0 ? spec.phases.settled_to : t_end;
+    b.push_back({spec.phases.settled_from, s_to, kBandSettled, "controller on, settled window"});
+  } else if (spec.type == JobType::kSimulate && !spec.controller_model.empty()) {
+    b.push_back({spec.apply_from, t_end, kBandOn, "controller on"});
+  }
+  return b;
+}
+
+}  // namespace
+
+std::vector<std::string> StandardPlotNames(JobType type) {
+  switch (type) {
+    case JobType::kSimulate:
+      return {"tracking", "error"};
+    case JobType::kIdentify:
+      return {"identification", "objective"};
+    case JobType::kTrainController:
+      return {"tracking", "objective"};
+    case JobType::kExperiment:
+      return {"tracking", "error", "identification", "objective"};
+  }
+  return {};
+}
+
+std::vector<StandardPlot> StandardPlots(const JobSpec& spec, const JobOutput& out, int width,
+                                        int height) {
+  std::vector<StandardPlot> plots;
+  auto add = [&](const std::string& name, const std::string& title, std::vector<Panel> panels) {
+    StandardPlot p;
+    p.name = name;
+    p.title = title;
+    p.spec.width = width;
+    p.spec.height = height;
+    p.spec.title = title;
+    p.spec.panels = std::move(panels);
+    plots.push_back(std::move(p));
+  };
+  const std::string label = spec.name.empty() ? std::string(JobTypeName(spec.type)) : spec.name;
+
+  if (const engine::Trajectory* run = Find(out, "run"); run && spec.type != JobType::kIdentify) {
+    const auto& t = *run->Column("t");
+    const auto& r = *run->Column("r");
+    const auto& u = *run->Column("u");
+    const auto& y = *run->Column("y");
+    const double t_end = t.empty() ? 0.0 : t.back() + run->dt;
+    const std::vector<Band> bands = RunBands(spec, t_end);
+    Panel angles;
+    angles.title = "reference and arm angle";
+    angles.x_label = "time [s]";
+    angles.y_label = "angle [deg]";
+    angles.bands = bands;
+    angles.series.push_back(Line(t, Deg(r), kReference, "reference r", 1.4f));
+    if (const auto* yb = run->Column("y_baseline"))
+      angles.series.push_back(
+          Line(t, Deg(*yb), kBaseline, "arm angle, u = r (baseline)", 1.4f, true));
+    angles.series.push_back(Line(t, Deg(y), kArm, "arm angle y", 1.6f));
+    Panel corr;
+    corr.title = "controller correction";
+    corr.x_label = "time [s]";
+    corr.y_label = "u - r [deg]";
+    corr.bands = bands;
+    corr.series.push_back(Line(t, DiffDeg(u, r), kController, "u - r"));
+    add("tracking", "Tracking: " + label, {angles, corr});
+
+    Panel err;
+    err.title = "tracking error r - y";
+    err.x_label = "time [s]";
+    err.y_label = "error [deg]";
+    err.bands = bands;
+    if (const auto* yb = run->Column("y_baseline"))
+      err.series.push_back(Line(t, DiffDeg(r, *yb), kBaseline, "without controller (u = r)", 1.4f));
+    err.series.push_back(Line(t, DiffDeg(r, y), kArm,
+                              spec.type == JobType::kExperiment || !spec.controller_model.empty()
+                                  ? "with controller"
+                                  : "r - y"));
+    if (const auto* yp = run->Column("y_predicted"))
+      err.series.push_back(
+          Line(t, DiffDeg(r, *yp), kModel, "with controller, as the model predicts", 1.2f, true));
+    add("error", "Tracking error: " + label, {err});
+  }
+
+  if (spec.type == JobType::kTrainController) {
+    if (const engine::Trajectory* ct = Find(out, "controller_training")) {
+      const auto& t = *ct->Column("t");
+      Panel p;
+      p.title = "training trajectory through the model";
+      p.x_label = "time [s]";
+      p.y_label = "angle [deg]";
+      p.series.push_back(Line(t, Deg(*ct->Column("r")), kReference, "reference r", 1.4f));
+      p.series.push_back(
+          Line(t, Deg(*ct->Column("u")), kController, "controller output u", 1.4f, true));
+      p.series.push_back(Line(t, Deg(*ct->Column("yhat")), kModel, "model output yhat"));
+      Panel e;
+      e.title = "model-predicted tracking error";
+      e.x_label = "time [s]";
+      e.y_label = "r - yhat [deg]";
+      e.series.push_back(
+          Line(t, DiffDeg(*ct->Column("r"), *ct->Column("yhat")), kModel, "r - yhat"));
+      add("tracking", "Controller training: " + label, {p, e});
+    }
+  }
+
+  const engine::Trajectory* fit = Find(out, "extrapolation");
+  if (!fit) fit = Find(out, "identification");
+  if (fit && (spec.type == JobType::kIdentify || spec.type == JobType::kExperiment)) {
+    const auto& t = *fit->Column("t");
+    const auto& y = *fit->Column("y");
+    const auto& yh = *fit->Column("yhat");
+    std::vector<Band> bands;
+    const engine::Trajectory* win = Find(out, "identification");
+    if (win && win != fit && !win->Column("t")->empty())
+      bands.push_back({win->Column("t")->front(), win->Column("t")->back() + win->dt, kBandWindow,
+                       "fitted window"});
+    Panel p;
+    p.title = "measured and simulated arm angle";
+    p.x_label = "time [s]";
+    p.y_label = "angle [deg]";
+    p.bands = bands;
+    p.series.push_back(Line(t, Deg(y), kArm, "measured y", 2.0f));
+    p.series.push_back(Line(t, Deg(yh), kModel, "RKNN yhat", 1.4f, true));
+    Panel d;
+    d.title = "model error";
+    d.x_label = "time [s]";
+    d.y_label = "y - yhat [deg]";
+    d.bands = bands;
+    d.series.push_back(Line(t, DiffDeg(y, yh), kModel, "y - yhat"));
+    add("identification", "Identification: " + label, {p, d});
+  }
+
+  Panel obj;
+  obj.title = "training objective per iteration";
+  obj.x_label = "iteration";
+  obj.y_label = "objective (scaled units)";
+  obj.log_y = true;
+  const std::pair<const char*, Color> reports[] = {{"rknn", kModel}, {"controller", kController}};
+  for (const auto& [name, color] : reports) {
+    if (!out.reports.contains(name)) continue;
+    const auto& h = out.reports[name]["objective_history"];
+    if (!h.is_array() || h.empty()) continue;
+    std::vector<double> x(h.size()), y(h.size());
+    for (size_t i = 0; i < h.size(); ++i) {
+      x[i] = static_cast<double>(i);
+      y[i] = h[i].get<double>();
+    }
+    obj.series.push_back(Line(
+        x, y, color, name == std::string("rknn") ? "RKNN identification" : "controller training"));
+  }
+  bool positive = false;
+  for (const Series& s : obj.series)
+    for (double v : s.y) positive = positive || (v > 0 && std::isfinite(v));
+  if (out.reports.contains("rknn") && spec.rknn.cost == engine::FitCost::kMultipleShooting &&
+      spec.rknn.full_rollout && spec.rknn.first_stage > 0.0 && spec.rknn.first_stage < 1.0)
+    obj.title += " (RKNN: the full rollout joins the short windows at iteration " +
+                 std::to_string(static_cast<int>(
+                     std::lround(spec.rknn.first_stage * spec.rknn.optimizer.max_iterations))) +
+                 ")";
+  if (!obj.series.empty() && positive) add("objective", "Training objective: " + label, {obj});
+  return plots;
+}
+
+}  // namespace jointlab::server

@@ -1,0 +1,315 @@
+#include "supervisor.h"
+
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <thread>
+
+#include "jointlab/storage/sqlite_store.h"
+#include "signals.h"
+
+namespace jointlab::server {
+namespace {
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+void Log(const std::string& msg) { std::fprintf(stderr, "jointlab serve: %s\n", msg.c_str()); }
+
+std::string DescribeExit(const std::string& who, pid_t pid, int st) {
+  const std::string w = who + " (pid " + std::to_string(pid) + ")";
+  if (WIFSIGNALED(st)) {
+    const int sig = WTERMSIG(st);
+    const char* name = strsignal(sig);
+    return w + " was killed by signal " + std::to_string(sig) + (name ? std::string(" (") + name + ")" : "");
+  }
+  if (WIFEXITED(st)) return w + " exited with status " + std::to_string(WEXITSTATUS(st));
+  return w + " ended";
+}
+
+}  // namespace
+
+Status SupervisorOptions::Validate() const {
+  if (db_path.empty()) return Status::Invalid("db_path", "is empty");
+  if (workers < 1 || workers > 256) return Status::Invalid("workers", "must be within 1..256");
+  auto positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!positive(lease_seconds)) return Status::Invalid("lease_seconds", "must be > 0");
+  if (!positive(cancel_grace_seconds)) return Status::Invalid("cancel_grace_seconds", "must be > 0");
+  if (!positive(shutdown_grace_seconds))
+    return Status::Invalid("shutdown_grace_seconds", "must be > 0");
+  if (!positive(requeue_expired_seconds))
+    return Status::Invalid("requeue_expired_seconds", "must be > 0");
+  if (exe.empty()) return Status::Invalid("exe", "is empty");
+  return Status::Ok();
+}
+
+Supervisor::Supervisor(const SupervisorOptions& options) : o_(options), self_(::getpid()) {}
+
+Supervisor::~Supervisor() {
+  for (Slot& s : slots_)
+    if (s.wake_fd >= 0) ::close(s.wake_fd);
+  if (poke_[0] >= 0) ::close(poke_[0]);
+  if (poke_[1] >= 0) ::close(poke_[1]);
+}
+
+Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& options) {
+  JL_RETURN_IF_ERROR(options.Validate());
+  std::unique_ptr<Supervisor> s(new Supervisor(options));
+  auto store = storage::OpenSqliteStore(options.db_path);
+  if (!store.ok()) return store.status();
+  s->store_ = std::move(*store);
+  JL_RETURN_IF_ERROR(MakePipe(s->poke_, true, true));
+  s->slots_.resize(static_cast<size_t>(options.workers));
+  for (size_t i = 0; i < s->slots_.size(); ++i) s->slots_[i].index = static_cast<int>(i) + 1;
+  return s;
+}
+
+Status Supervisor::Start() {
+  auto orphans = store_->RequeueAllRunning("the server restarted; its worker was gone");
+  if (!orphans.ok()) return orphans.status();
+  if (!orphans->empty())
+    Log("returned " + std::to_string(orphans->size()) + " job(s) left running by an earlier server");
+  std::lock_guard<std::mutex> lock(mu_);
+  for (Slot& s : slots_) JL_RETURN_IF_ERROR(Spawn(s));
+  last_expired_check_ = Now();
+  return Status::Ok();
+}
+
+Status Supervisor::Spawn(Slot& slot) {
+  int wake[2];
+  JL_RETURN_IF_ERROR(MakePipe(wake, true, true));
+  slot.generation += 1;
+  slot.id = "w" + std::to_string(slot.index) + "." + std::to_string(slot.generation) + "-" +
+            std::to_string(self_);
+  // Everything the child needs is built before fork: it may only make async-signal-safe calls.
+  std::vector<std::string> args = {"jointlab", "worker", "--db", o_.db_path, "--id", slot.id,
+                                   "--wake-fd", "3", "--lease", std::to_string(o_.lease_seconds)};
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const char* exe = o_.exe.c_str();
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    const int err = errno;
+    ::close(wake[0]);
+    ::close(wake[1]);
+    return Status(StatusCode::kUnavailable, std::string("fork failed: ") + std::strerror(err));
+  }
+  if (pid == 0) {
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // the worker dies with the server
+    if (::getppid() != parent) ::_exit(111);
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    if (wake[0] == 3) {
+      ::fcntl(3, F_SETFD, 0);
+    } else if (::dup2(wake[0], 3) != 3) {
+      ::_exit(112);
+    }
+    ::close_range(4, ~0U, 0);  // no socket, database or pipe of the server leaks into a worker
+    ::execv(exe, argv.data());
+    ::_exit(127);
+  }
+  ::close(wake[0]);
+  if (slot.wake_fd >= 0) ::close(slot.wake_fd);
+  slot.wake_fd = wake[1];
+  slot.pid = pid;
+  slot.started = Now();
+  slot.killed_for_cancel = false;
+  slot.stopping = false;
+  return Status::Ok();
+}
+
+void Supervisor::Poke() {
+  const char b = 1;
+  const ssize_t n = ::write(poke_[1], &b, 1);
+  (void)n;
+}
+
+void Supervisor::WakeWorkers() {
+  std::lock_guard<std::mutex> lock(mu_);
+  const char b = 1;
+  for (const Slot& s : slots_) {
+    if (s.pid <= 0 || s.wake_fd < 0) continue;
+    const ssize_t n = ::write(s.wake_fd, &b, 1);  // a full pipe: a wakeup is pending already
+    (void)n;
+  }
+}
+
+void Supervisor::CancelRunning(const std::string& job_id, const std::string& worker_id, int attempt) {
+  std::lock_guard<std::mutex> lock(mu_);
+  for (const Slot& s : slots_) {
+    if (s.pid > 0 && s.id == worker_id) {
+      ::kill(s.pid, SIGUSR1);
+      cancels_.push_back({job_id, worker_id, attempt, Now() + o_.cancel_grace_seconds});
+      Poke();
+      return;
+    }
+  }
+}
+
+std::vector<std::string> Supervisor::WorkerIds() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<std::string> ids;
+  for (const Slot& s : slots_)
+    if (s.pid > 0) ids.push_back(s.id);
+  return ids;
+}
+
+void Supervisor::HandleExit(Slot& slot, int wait_status, bool shutting_down) {
+  const std::string who = "worker " + std::to_string(slot.index);
+  std::string reason = DescribeExit(who, slot.pid, wait_status);
+  if (slot.killed_for_cancel) reason = who + " was stopped with SIGKILL after a cancel request";
+  if (shutting_down || slot.stopping) reason = "the server shut down before the job finished";
+  const std::string id = slot.id;
+  slot.pid = -1;
+  if (slot.wake_fd >= 0) {
+    ::close(slot.wake_fd);
+    slot.wake_fd = -1;
+  }
+  auto requeued = store_->RequeueWorkerJobs(id, reason);
+  if (!requeued.ok()) {
+    Log("cannot requeue the jobs of " + who + ": " + requeued.status().ToString() +
+        " (their leases will expire)");
+  } else {
+    for (const storage::JobRecord& j : *requeued)
+      Log("job " + j.id + " -> " + j.status + " (" + j.error + ")");
+  }
+  if (shutting_down) return;
+  const bool clean = WIFEXITED(wait_status) && WEXITSTATUS(wait_status) == 0;
+  if (!clean || !requeued.ok() || !requeued->empty()) Log(reason + "; restarting it");
+  const double lived = Now() - slot.started;
+  slot.quick_deaths = lived < 2.0 ? slot.quick_deaths + 1 : 0;
+  const double delay = slot.quick_deaths == 0 ? 0.0 : std::min(10.0, 0.25 * std::pow(2.0, slot.quick_deaths));
+  slot.restart_at = Now() + delay;
+}
+
+void Supervisor::Reap(bool shutting_down) {
+  for (;;) {
+    int st = 0;
+    const pid_t pid = ::waitpid(-1, &st, WNOHANG);
+    if (pid <= 0) return;
+    std::lock_guard<std::mutex> lock(mu_);
+    for (Slot& s : slots_)
+      if (s.pid == pid) HandleExit(s, st, shutting_down);
+  }
+}
+
+void Supervisor::EnforceCancels() {
+  std::vector<PendingCancel> due;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    const double now = Now();
+    auto it = std::partition(cancels_.begin(), cancels_.end(),
+                             [now](const PendingCancel& c) { return c.deadline > now; });
+    due.assign(it, cancels_.end());
+    cancels_.erase(it, cancels_.end());
+  }
+  for (const PendingCancel& c : due) {
+    auto job = store_->GetJob(c.job_id);
+    if (!job.ok() || job->status != storage::kStatusRunning || job->attempt != c.attempt ||
+        job->lease_owner != c.worker_id)
+      continue;  // it stopped in time
+    std::lock_guard<std::mutex> lock(mu_);
+    for (Slot& s : slots_) {
+      if (s.pid > 0 && s.id == c.worker_id) {
+        Log("job " + c.job_id + " did not stop within " + std::to_string(o_.cancel_grace_seconds) +
+            " s of its cancel; killing worker " + std::to_string(s.index));
+        s.killed_for_cancel = true;
+        ::kill(s.pid, SIGKILL);
+      }
+    }
+  }
+}
+
+int Supervisor::Run(int signal_fd) {
+  for (;;) {
+    double next = Now() + 0.5;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (const PendingCancel& c : cancels_) next = std::min(next, c.deadline);
+      for (const Slot& s : slots_)
+        if (s.pid <= 0) next = std::min(next, s.restart_at);
+    }
+    const int timeout = static_cast<int>(std::clamp((next - Now()) * 1000.0, 0.0, 500.0)) + 1;
+    pollfd fds[2] = {{signal_fd, POLLIN, 0}, {poke_[0], POLLIN, 0}};
+    const int rc = ::poll(fds, 2, timeout);
+    if (rc > 0 && fds[1].revents) DrainFd(poke_[0]);
+    if (rc > 0 && fds[0].revents) {
+      for (int sig : DrainSignalPipe(signal_fd))
+        if (sig == SIGTERM || sig == SIGINT) return sig;
+    }
+    Reap(false);
+    EnforceCancels();
+    bool spawned = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      const double now = Now();
+      for (Slot& s : slots_) {
+        if (s.pid > 0 || s.restart_at > now) continue;
+        const Status st = Spawn(s);
+        if (!st.ok()) {
+          Log("cannot start worker " + std::to_string(s.index) + ": " + st.ToString());
+          s.restart_at = now + 1.0;
+        } else {
+          spawned = true;
+        }
+      }
+    }
+    if (Now() - last_expired_check_ >= o_.requeue_expired_seconds) {
+      last_expired_check_ = Now();
+      auto expired = store_->RequeueExpired(last_expired_check_);
+      if (expired.ok() && !expired->empty()) {
+        for (const storage::JobRecord& j : *expired)
+          Log("job " + j.id + " -> " + j.status + " (" + j.error + ")");
+        spawned = true;
+      }
+    }
+    if (spawned) WakeWorkers();
+  }
+}
+
+void Supervisor::Shutdown() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (Slot& s : slots_) {
+      if (s.pid <= 0) continue;
+      s.stopping = true;
+      ::kill(s.pid, SIGTERM);
+    }
+  }
+  const double deadline = Now() + o_.shutdown_grace_seconds;
+  auto alive = [this] {
+    std::lock_guard<std::mutex> lock(mu_);
+    return std::any_of(slots_.begin(), slots_.end(), [](const Slot& s) { return s.pid > 0; });
+  };
+  while (alive() && Now() < deadline) {
+    Reap(true);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  if (alive()) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (Slot& s : slots_)
+      if (s.pid > 0) {
+        Log("worker " + std::to_string(s.index) + " did not stop in time; killing it");
+        ::kill(s.pid, SIGKILL);
+      }
+  }
+  while (alive()) {
+    Reap(true);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+}  // namespace jointlab::server

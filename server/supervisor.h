@@ -1,0 +1,100 @@
+// The supervisor: keeps `workers` worker processes alive (fork + exec of `jointlab worker`),
+// wakes them when a job is queued, returns the jobs of dead workers to the queue, and enforces
+// cancellation with SIGKILL when a worker does not stop within the grace period.
+//
+// Threads: Start, Run and Shutdown belong to one thread (the one that forks: the workers are
+// tied to it by PR_SET_PDEATHSIG); WakeWorkers and CancelRunning may be called from any thread.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <sys/types.h>
+
+#include "jointlab/status.h"
+#include "jointlab/storage/store.h"
+
+namespace jointlab::server {
+
+/// How the supervisor runs its workers.
+struct SupervisorOptions {
+  std::string db_path;                  ///< the store every process opens for itself
+  int workers = 1;                      ///< worker processes, 1..256
+  double lease_seconds = 10.0;          ///< lease the workers take and renew
+  double cancel_grace_seconds = 5.0;    ///< a cancelled job still running after this: SIGKILL
+  double shutdown_grace_seconds = 10.0; ///< on shutdown, SIGKILL workers still alive after this
+  double requeue_expired_seconds = 5.0; ///< how often expired leases are looked for
+  std::string exe = "/proc/self/exe";   ///< the jointlab binary the workers run
+
+  /// Every field in range; the status names the first that is not.
+  Status Validate() const;
+};
+
+/// The worker pool of one server process.
+class Supervisor {
+ public:
+  /// Opens the supervisor's own store connection. Starts nothing yet.
+  static Result<std::unique_ptr<Supervisor>> Create(const SupervisorOptions& options);
+  ~Supervisor();
+  Supervisor(const Supervisor&) = delete;
+  Supervisor& operator=(const Supervisor&) = delete;
+
+  /// Returns the jobs left running by an earlier server to the queue and starts the workers.
+  Status Start();
+  /// Wakes every idle worker to look at the queue (a byte on its wake pipe). Any thread.
+  void WakeWorkers();
+  /// A cancel was requested for a running job leased to `worker_id` as `attempt`: tells that
+  /// worker to look now (SIGUSR1) and SIGKILLs it if the job still runs after the grace period.
+  /// Any thread.
+  void CancelRunning(const std::string& job_id, const std::string& worker_id, int attempt);
+  /// Supervises until SIGTERM or SIGINT arrives on `signal_fd` (a pipe from InstallSignalPipe
+  /// that also carries SIGCHLD); returns that signal.
+  int Run(int signal_fd);
+  /// Graceful stop: SIGTERM to every worker (they stop at a safe point), SIGKILL after the
+  /// grace period, every unfinished job back to the queue.
+  void Shutdown();
+
+  /// Worker ids of the live workers (for status pages and tests).
+  std::vector<std::string> WorkerIds() const;
+
+ private:
+  struct Slot {
+    int index = 0;
+    int generation = 0;
+    pid_t pid = -1;
+    int wake_fd = -1;  // write end of the worker's wake pipe
+    std::string id;
+    double started = 0;
+    double restart_at = 0;
+    int quick_deaths = 0;
+    bool killed_for_cancel = false;
+    bool stopping = false;
+  };
+  struct PendingCancel {
+    std::string job_id, worker_id;
+    int attempt = 0;
+    double deadline = 0;
+  };
+
+  explicit Supervisor(const SupervisorOptions& options);
+  Status Spawn(Slot& slot);
+  void Reap(bool shutting_down);
+  void HandleExit(Slot& slot, int wait_status, bool shutting_down);
+  void EnforceCancels();
+  void Poke();
+
+  SupervisorOptions o_;
+  std::unique_ptr<storage::Store> store_;
+  int poke_[2] = {-1, -1};
+  pid_t self_ = 0;
+  double last_expired_check_ = 0;
+
+  mutable std::mutex mu_;  // guards slots_ and cancels_
+  std::vector<Slot> slots_;
+  std::vector<PendingCancel> cancels_;
+};
+
+}  // namespace jointlab::server
