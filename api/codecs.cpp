@@ -33,6 +33,7 @@ json OwnFields(const storage::JobRecord& j) {
   d["max_attempts"] = j.max_attempts;
   d["cancel_requested"] = j.cancel_requested;
   d["progress"] = ProgressOf(j);
+  d["worker"] = j.lease_owner.empty() ? json(nullptr) : json(j.lease_owner);
   d["created_at"] = Time(j.created_at);
   d["started_at"] = Time(j.started_at);
   d["finished_at"] = Time(j.finished_at);
@@ -272,7 +273,8 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
   size_t pos = 0;
   int line = 0;
   bool have_header = false;
-  long t_col = -1;  // index of the t column, if any
+  long t_col = -1;              // index of the t column, if any
+  std::vector<int> row_lines;   // the CSV line of each row (with a t column, for messages)
   std::vector<std::string_view> cells;
   while (pos < body.size()) {
     size_t end = body.find('\n', pos);
@@ -329,28 +331,25 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
         return Fail(DatasetError(Shown(cells[c]) + " is not a finite number", line, static_cast<int>(c) + 1));
       cols[c].push_back(v);
     }
-    if (t_col >= 0) {
-      const std::vector<double>& t = cols[static_cast<size_t>(t_col)];
-      const size_t k = t.size() - 1;
-      if (k == 1 && dt <= 0) {
-        dt = t[1] - t[0];
-        if (!(dt > 0))
-          return Fail(DatasetError("t must increase from one row to the next", line, static_cast<int>(t_col) + 1));
-      }
-      if (k >= 1) {
-        const double expect = t[0] + static_cast<double>(k) * dt;
-        if (!(std::fabs(t[k] - expect) <= 0.01 * dt)) {
-          char msg[160];
-          std::snprintf(msg, sizeof msg, "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[k],
-                        dt, expect);
-          return Fail(DatasetError(msg, line, static_cast<int>(t_col) + 1));
-        }
-      }
-    }
+    if (t_col >= 0) row_lines.push_back(line);
   }
   if (!have_header) return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
   const size_t rows = cols.empty() ? 0 : cols[0].size();
   if (rows == 0) return Fail(DatasetError("the CSV has a header but no rows of data"));
+  if (t_col >= 0) {
+    // The time step is the mean spacing of t (or ?dt=); every t must sit within 1% of its grid.
+    const std::vector<double>& t = cols[static_cast<size_t>(t_col)];
+    if (dt <= 0 && rows >= 2) dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
+    if (rows >= 2 && !(dt > 0))
+      return Fail(DatasetError("t must increase from one row to the next", row_lines[1], static_cast<int>(t_col) + 1));
+    size_t bad = 0;
+    if (dt > 0 && !Uniform(t, dt, bad)) {
+      char msg[160];
+      std::snprintf(msg, sizeof msg, "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
+                    t[0] + static_cast<double>(bad) * dt);
+      return Fail(DatasetError(msg, row_lines[bad], static_cast<int>(t_col) + 1));
+    }
+  }
   if (dt <= 0)
     return Fail(DatasetError(t_col >= 0 ? "one row of t cannot give the time step; pass ?dt=SECONDS"
                                         : "the CSV has no t column; pass the time step as ?dt=SECONDS",

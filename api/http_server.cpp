@@ -112,11 +112,13 @@ struct GuardedServer::Conn {
   int fd = -1;
   std::string remote_ip, local_ip;
   int remote_port = -1, local_port = -1;
-  std::vector<char> buf = std::vector<char>(16384);
+  std::vector<char> buf = std::vector<char>(16384);  // pending input is buf[pos, len)
   size_t pos = 0, len = 0;
   bool eof = false;
   int requests = 0;
   double idle_deadline = 0;
+  double partial_since = 0;  // when the first byte of a still incomplete head arrived (0 = none)
+  size_t scanned = 0;        // bytes of buf[pos, len) already searched for the end of the head
   // the request head being read
   bool in_head = false;
   size_t head_bytes = 0, line_bytes = 0, lines = 0;
@@ -127,6 +129,55 @@ struct GuardedServer::Conn {
   bool head_done = false;
   std::string resp_head;
 };
+
+
+namespace {
+
+// True when buf[pos, len) holds a complete request head (it ends with an empty line).
+bool HeadComplete(GuardedServer::Conn& c) {
+  const char* b = c.buf.data() + c.pos;
+  const size_t n = c.len - c.pos;
+  size_t from = c.scanned >= 3 ? c.scanned - 3 : 0;
+  for (size_t i = from; i + 3 < n; ++i)
+    if (b[i] == '\r' && b[i + 1] == '\n' && b[i + 2] == '\r' && b[i + 3] == '\n') return true;
+  c.scanned = n;
+  return false;
+}
+
+enum class HeadRead { kComplete, kPartial, kClosed, kTooLarge };
+
+// Reads what the socket has (never blocks) into the connection's buffer, up to a head's limit.
+HeadRead ReadHead(GuardedServer::Conn& c, size_t max_head) {
+  for (;;) {
+    if (HeadComplete(c)) return HeadRead::kComplete;
+    if (c.len - c.pos > max_head) return HeadRead::kTooLarge;
+    if (c.len == c.buf.size()) {
+      if (c.pos > 0) {
+        std::memmove(c.buf.data(), c.buf.data() + c.pos, c.len - c.pos);
+        c.len -= c.pos;
+        c.pos = 0;
+      } else {
+        c.buf.resize(std::min(c.buf.size() * 2, max_head + 16384));
+        if (c.len == c.buf.size()) return HeadRead::kTooLarge;
+      }
+    }
+    const ssize_t n = ::recv(c.fd, c.buf.data() + c.len, c.buf.size() - c.len, 0);
+    if (n > 0) {
+      if (c.len == c.pos) c.partial_since = Mono();
+      c.len += static_cast<size_t>(n);
+      continue;
+    }
+    if (n == 0) {
+      c.eof = true;
+      return c.len > c.pos ? HeadRead::kPartial : HeadRead::kClosed;
+    }
+    if (errno == EINTR) continue;
+    if (errno == EAGAIN || errno == EWOULDBLOCK) return HeadRead::kPartial;
+    return HeadRead::kClosed;
+  }
+}
+
+}  // namespace
 
 namespace {
 
@@ -205,9 +256,9 @@ class ConnStream final : public httplib::Stream {
         return false;
       }
       if (rc < 0) return false;
+      c_.pos = c_.len = c_.scanned = 0;
       const ssize_t n = ::recv(c_.fd, c_.buf.data(), c_.buf.size(), 0);
       if (n > 0) {
-        c_.pos = 0;
         c_.len = static_cast<size_t>(n);
         return true;
       }
@@ -370,7 +421,15 @@ void GuardedServer::ServeRequest(Conn* c) {
       CloseConn(c);
       return;
     }
-    if (c->pos < c->len) continue;  // a pipelined request is already buffered
+    c->scanned = 0;
+    if (c->pos == c->len) {
+      c->pos = c->len = 0;
+      c->partial_since = 0;
+    } else if (HeadComplete(*c)) {
+      continue;  // a pipelined request is already buffered
+    } else {
+      c->partial_since = Mono();
+    }
     c->idle_deadline = Mono() + limits_.keep_alive_seconds;
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -424,7 +483,8 @@ void GuardedServer::PollLoop() {
     fds.push_back({listen_fd_, static_cast<short>(listen_fd_ >= 0 ? POLLIN : 0), 0});
     for (Conn* c : idle) {
       fds.push_back({c->fd, POLLIN, 0});
-      next = std::min(next, c->idle_deadline);
+      next = std::min(next, c->partial_since > 0 ? c->partial_since + limits_.head_timeout_seconds
+                                                 : c->idle_deadline);
     }
     const int rc = ::poll(fds.data(), fds.size(), Ms(next - now) + 1);
     if (rc < 0 && errno != EINTR) continue;
@@ -463,18 +523,43 @@ void GuardedServer::PollLoop() {
         idle.push_back(c);
       }
     }
-    // Readable idle connections go to a request thread; expired ones are closed.
-    const double after = Mono();
+    // Idle connections: read what arrived; a complete head goes to a request thread, so that
+    // a client that sends half a request never holds one. Expired ones are closed.
     std::vector<Conn*> still;
     bool handed = false;
     for (size_t i = 0; i < idle.size(); ++i) {
       Conn* c = idle[i];
       const short ev = i + 2 < fds.size() && fds[i + 2].fd == c->fd ? fds[i + 2].revents : 0;
       if (ev & (POLLIN | POLLHUP | POLLERR)) {
-        std::lock_guard<std::mutex> lock(mu_);
-        ready_.push_back(c);
-        handed = true;
-      } else if (after >= c->idle_deadline) {
+        const HeadRead r = ReadHead(*c, limits_.max_head_bytes);
+        if (r == HeadRead::kComplete) {
+          std::lock_guard<std::mutex> lock(mu_);
+          ready_.push_back(c);
+          handed = true;
+          continue;
+        }
+        if (r == HeadRead::kTooLarge) {
+          const std::string resp = RawErrorResponse(
+              431, codes::kHeadersTooLarge,
+              "the request head is larger than " + std::to_string(limits_.max_head_bytes) + " bytes");
+          WriteAll(c->fd, resp.data(), resp.size(), 2.0);
+          CloseConn(c);
+          continue;
+        }
+        if (r == HeadRead::kClosed || c->eof) {
+          CloseConn(c);
+          continue;
+        }
+      }
+      const double after = Mono();
+      const bool partial = c->partial_since > 0;
+      const double deadline = partial ? c->partial_since + limits_.head_timeout_seconds : c->idle_deadline;
+      if (after >= deadline) {
+        if (partial) {
+          const std::string resp =
+              RawErrorResponse(408, codes::kRequestTimeout, "the request head did not arrive in time");
+          WriteAll(c->fd, resp.data(), resp.size(), 0.5);
+        }
         CloseConn(c);
       } else {
         still.push_back(c);

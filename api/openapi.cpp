@@ -188,6 +188,7 @@ json Schemas() {
                         {"max_attempts", {{"type", "integer"}}},
                         {"cancel_requested", {{"type", "boolean"}}},
                         {"progress", Nullable(Ref("Progress"))},
+                        {"worker", Nullable({{"type", "string"}, {"description", "the worker of the current (or last) attempt"}})},
                         {"created_at", time},
                         {"started_at", time},
                         {"finished_at", time},

@@ -1,10 +1,10 @@
 # render: plot description in, PNG bytes out. OpenGL through OSMesa (llvmpipe), text with
-# FreeType, PNG with libpng; all private (no GL, FreeType or png header under include/).
-# GL entry points come from libOSMesa itself: do not also link libGL (its dispatch would route
-# the calls to a GLX context that does not exist).
-pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
-pkg_check_modules(FREETYPE REQUIRED IMPORTED_TARGET freetype2)
-pkg_check_modules(LIBPNG REQUIRED IMPORTED_TARGET libpng)
+# FreeType (fonts-dejavu-core), PNG with libpng; all private: no GL, FreeType or png header
+# under include/. The GL entry points come from libOSMesa itself: do not also link libGL (its
+# dispatch would send the calls to a GLX context that does not exist).
+pkg_check_modules(JL_RENDER_OSMESA REQUIRED IMPORTED_TARGET osmesa)
+pkg_check_modules(JL_RENDER_FREETYPE REQUIRED IMPORTED_TARGET freetype2)
+pkg_check_modules(JL_RENDER_PNG REQUIRED IMPORTED_TARGET libpng)
 
 add_library(jointlab_render STATIC
   src/plot.cpp
@@ -18,9 +18,4 @@ add_library(jointlab_render STATIC
 target_include_directories(jointlab_render PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(jointlab_render
   PUBLIC jointlab_common
-  PRIVATE PkgConfig::OSMESA PkgConfig::FREETYPE PkgConfig::LIBPNG)
-
-if(JOINTLAB_RENDER_DEV)
-  add_executable(render_dev_tests ${PROJECT_SOURCE_DIR}/tests/render/render_test.cpp)
-  target_link_libraries(render_dev_tests PRIVATE jointlab_render GTest::gtest_main)
-endif()
+  PRIVATE PkgConfig::JL_RENDER_OSMESA PkgConfig::JL_RENDER_FREETYPE PkgConfig::JL_RENDER_PNG)

@@ -277,10 +277,11 @@ storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& s
     st.name = t.name;
     st.dt = t.dt;
     st.columns = t.columns;
-    st.rows = static_cast<int64_t>(t.samples());
-    st.data.reserve(t.columns.size() * t.samples());
+    const size_t rows = t.samples();
+    st.rows = static_cast<int64_t>(rows);
+    st.data.reserve(t.columns.size() * rows);
     for (std::vector<double>& col : t.data) {
-      col.resize(t.samples());  // a short column would break the shape; pad it (never expected)
+      col.resize(rows, std::nan(""));  // a short column would break the shape (never expected)
       st.data.insert(st.data.end(), col.begin(), col.end());
       std::vector<double>().swap(col);
     }

@@ -168,6 +168,14 @@ class Worker {
       if (st.ok() || st.code() != StatusCode::kUnavailable) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(500));
     }
+    if (!st.ok() && (st.code() == StatusCode::kInvalidArgument || st.code() == StatusCode::kInternal)) {
+      // The outcome itself cannot be stored (a bug): the job fails with the reason rather than
+      // running again and again.
+      Log(what + ": outcome not stored: " + st.ToString() + "; failing the job");
+      outcome = UnsuccessfulOutcome(job.id, job.type,
+                                    Status(StatusCode::kInternal, "its result could not be stored: " + st.ToString()));
+      st = store_->CompleteJob(job.id, job.attempt, outcome);
+    }
     if (st.ok()) {
       Log(what + ": " + outcome.status + " in " + took +
           (outcome.error.empty() ? "" : " (" + outcome.error + ")"));

@@ -18,6 +18,9 @@ if(TARGET jointlab_render)
   jointlab_room_tests(render_tests render jointlab_render)
 endif()
 jointlab_room_tests(server_tests server jointlab_server)
+if(TARGET jointlab_api)
+  jointlab_room_tests(api_tests api jointlab_api)
+endif()
 
 # Command-line and integration tests drive the real binary.
 file(GLOB CLI_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*_test.cpp)
@@ -28,4 +31,17 @@ if(CLI_TESTS)
                                                JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(cli_tests jointlab)
   gtest_discover_tests(cli_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration)
+endif()
+
+# Integration tests: the real `jointlab serve` on a free loopback port with a temporary database,
+# driven over HTTP (httplib client and raw sockets).
+file(GLOB INTEGRATION_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
+if(INTEGRATION_TESTS AND TARGET jointlab_api)
+  add_executable(integration_tests ${INTEGRATION_TESTS})
+  target_link_libraries(integration_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json
+                                                  jointlab_storage PkgConfig::HTTPLIB Threads::Threads)
+  target_compile_definitions(integration_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
+                                                       JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(integration_tests jointlab)
+  gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600)
 endif()

@@ -6,6 +6,10 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define JOINTLAB_HAVE_AVX2_KERNELS 1
+#endif
 
 namespace jointlab::engine::fastmath {
 
@@ -79,6 +83,51 @@ inline void TanhInPlace(double* a, int n) {
   }
 #endif
   for (; i < n; ++i) a[i] = Tanh(a[i]);
+}
+
+#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
+/// The same as TanhInPlace, four lanes at a time; call only where the CPU has AVX2 and FMA
+/// (the results differ from TanhInPlace in the last bits, through fused multiply-adds).
+__attribute__((target("avx2,fma"))) inline void TanhInPlaceAvx2(double* a, int n) {
+  using namespace detail;
+  int i = 0;
+  const __m256d lo = _mm256_set1_pd(-kClamp), hi = _mm256_set1_pd(kClamp), shift = _mm256_set1_pd(kShift);
+  const __m256i bias = _mm256_set1_epi64x(1023), sbits = _mm256_castpd_si256(shift);
+  const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0);
+  for (; i + 4 <= n; i += 4) {
+    __m256d x = _mm256_loadu_pd(a + i);
+    x = _mm256_min_pd(_mm256_max_pd(x, lo), hi);
+    x = _mm256_add_pd(x, x);
+    const __m256d t = _mm256_fmadd_pd(x, _mm256_set1_pd(kLog2e), shift);
+    const __m256d nn = _mm256_sub_pd(t, shift);
+    const __m256d r = _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Lo), _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Hi), x));
+    __m256d p = _mm256_set1_pd(kC[0]);
+    for (int k = 1; k < 13; ++k) p = _mm256_fmadd_pd(p, r, _mm256_set1_pd(kC[k]));
+    const __m256i bits =
+        _mm256_slli_epi64(_mm256_add_epi64(_mm256_sub_epi64(_mm256_castpd_si256(t), sbits), bias), 52);
+    const __m256d e = _mm256_mul_pd(p, _mm256_castsi256_pd(bits));
+    _mm256_storeu_pd(a + i, _mm256_sub_pd(one, _mm256_div_pd(two, _mm256_add_pd(e, one))));
+  }
+  for (; i < n; ++i) a[i] = Tanh(a[i]);
+}
+
+/// Whether this CPU runs the AVX2 kernels (checked once).
+inline bool HaveAvx2() {
+  static const bool have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return have;
+}
+#else
+inline bool HaveAvx2() { return false; }
+inline void TanhInPlaceAvx2(double* a, int n) { TanhInPlace(a, n); }
+#endif
+
+/// TanhInPlace in the instruction set of the kernel calling it.
+template <bool kAvx2>
+inline void TanhIn(double* a, int n) {
+  if constexpr (kAvx2)
+    TanhInPlaceAvx2(a, n);
+  else
+    TanhInPlace(a, n);
 }
 
 }  // namespace jointlab::engine::fastmath

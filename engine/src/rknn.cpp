@@ -85,8 +85,41 @@ void RknnRollout::Reserve(int n) {
 
 // The kernels below are written as plain loops over contiguous columns (column-major storage),
 // which the compiler vectorises; Eigen's general products cost more than the work at these sizes.
-void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0,
-                          const double* u, int n, double* yhat) {
+// Forward and Backward are compiled twice: for the baseline x86-64 and, selected at run time,
+// for CPUs with AVX2 and FMA (the same loops, wider vectors).
+void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n,
+                          double* yhat) {
+#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
+  if (fastmath::HaveAvx2()) return ForwardAvx2(theta, hs, x0, u, n, yhat);
+#endif
+  ForwardImpl<false>(theta, hs, x0, u, n, yhat);
+}
+
+void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
+                           double* du) {
+#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
+  if (fastmath::HaveAvx2()) return BackwardAvx2(theta, hs, dy, grad, dx0, du);
+#endif
+  BackwardImpl<false>(theta, hs, dy, grad, dx0, du);
+}
+
+#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
+__attribute__((target("avx2,fma"))) void RknnRollout::ForwardAvx2(const double* theta, double hs,
+                                                                  const Eigen::VectorXd& x0, const double* u,
+                                                                  int n, double* yhat) {
+  ForwardImpl<true>(theta, hs, x0, u, n, yhat);
+}
+__attribute__((target("avx2,fma"))) void RknnRollout::BackwardAvx2(const double* theta, double hs,
+                                                                   const double* dy, double* grad,
+                                                                   Eigen::VectorXd& dx0, double* du) {
+  BackwardImpl<true>(theta, hs, dy, grad, dx0, du);
+}
+#endif
+
+template <bool kAvx2>
+__attribute__((always_inline)) inline void RknnRollout::ForwardImpl(const double* theta, double hs,
+                                                                    const Eigen::VectorXd& x0, const double* u,
+                                                                    int n, double* yhat) {
   Reserve(n);
   n_ = n;
   const int nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
@@ -125,7 +158,7 @@ void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd&
       const double* col = Hx + cc * nh;
       for (int i = 0; i < nh; ++i) gh[i] += col[i] * xc;
     }
-    fastmath::TanhInPlace(gh, nh);
+    fastmath::TanhIn<kAvx2>(gh, nh);
     double y = hbo;
     for (int i = 0; i < nh; ++i) y += Ho[i] * gh[i];
     yhat[k] = y;
@@ -143,7 +176,7 @@ void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd&
         const double* wc = Wx + cc * nf;
         for (int i = 0; i < nf; ++i) g[i] += wc[i] * sc;
       }
-      fastmath::TanhInPlace(g, nf);
+      fastmath::TanhIn<kAvx2>(g, nf);
       for (int r = 0; r < nx; ++r) {
         const double* wr = WoT + r * nf;
         double a = bo[r];
@@ -157,8 +190,10 @@ void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd&
   }
 }
 
-void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad,
-                           Eigen::VectorXd& dx0, double* du) {
+template <bool kAvx2>
+__attribute__((always_inline)) inline void RknnRollout::BackwardImpl(const double* theta, double hs,
+                                                                     const double* dy, double* grad,
+                                                                     Eigen::VectorXd& dx0, double* du) {
   const int n = n_, nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
   const MlpView f(s_.f(), theta + s_.OffsetF());
   const MlpView h(s_.h(), theta + s_.OffsetH());

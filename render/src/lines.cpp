@@ -249,7 +249,18 @@ void LineBuilder::Segment(Pt a, Pt b) {
     double s = 0.0;
     while (s < len) {
       const bool on = phase < dash_on_;
-      const double e = std::min(len, s + ((on ? dash_on_ : period) - phase));
+      const double left = (on ? dash_on_ : period) - phase;  // of the current dash or gap
+      if (!(left > 1e-9)) {
+        // Rounding left (almost) nothing: step to the next dash or gap, so the loop advances.
+        if (on) {
+          phase = dash_on_;
+        } else {
+          phase = 0.0;
+        }
+        continue;
+      }
+      const double e = std::min(len, s + left);
+      if (!(e > s)) break;
       if (on) {
         Extend({ca.x + ux * s, ca.y + uy * s});
         Extend({ca.x + ux * e, ca.y + uy * e});

@@ -15,7 +15,9 @@
 #if defined(__SANITIZE_ADDRESS__)
 // Mesa's OSMesa keeps its framebuffer records in a global list it never frees (a fixed few
 // hundred bytes per process, not per render): not ours to fix, so LeakSanitizer is told.
-extern "C" const char* __lsan_default_suppressions() { return "leak:libOSMesa.so\n"; }
+extern "C" const char* __lsan_default_suppressions() {
+  return "leak:libOSMesa.so\n";
+}
 #endif
 
 namespace jointlab::render {
@@ -189,6 +191,38 @@ TEST(PlotSpecTest, RejectsOtherBadFields) {
   s = ValidSpec();
   s.panels[0].x_range = AxisRange{1.0, 1.0};
   ExpectInvalid(s, "panels[0].x_range.hi");
+  s.panels[0].x_range = AxisRange{1e6, 1e6 + 1e-6};  // below double-precision drawing
+  ExpectInvalid(s, "panels[0].x_range.hi");
+  s.panels[0].x_range = AxisRange{-1e308, 1e308};
+  ExpectInvalid(s, "panels[0].x_range");
+}
+
+TEST_F(RenderTest, DashedNoisyAndDegenerateDataRender) {
+  // Dashes across thousands of short, noisy segments (phase rounding at dash ends) and a
+  // series whose values differ only in the last bits.
+  Series noisy = Line({}, {}, kRed, 1.3f);
+  noisy.dashed = true;
+  Series flat = Line({}, {}, kBlue, 1.0f);
+  unsigned state = 1;
+  for (int i = 0; i < 20000; ++i) {
+    state = state * 1103515245u + 12345u;
+    noisy.x.push_back(i * 1e-4);
+    noisy.y.push_back(0.5 + 0.3 * std::sin(i * 1e-3) + ((state >> 16) % 1000) * 1e-4);
+    flat.x.push_back(i * 1e-4);
+    flat.y.push_back(1.0 + (i % 2) * 2.220446049250313e-16);
+  }
+  PlotSpec spec = UnitPanel({noisy});
+  spec.panels[0].x_range.reset();
+  spec.panels[0].y_range.reset();
+  Panel second;
+  second.series = {flat};
+  spec.panels.push_back(second);
+  const Image img = Render(spec);
+  EXPECT_EQ(img.width, spec.width);
+  const FigureLayout l = Layout(spec);
+  EXPECT_GT(Count(img, l.panels[0].plot, IsRed), 500);
+  EXPECT_GT(l.panels[1].y.hi - l.panels[1].y.lo, 0.1);  // widened, ticks drawable
+  EXPECT_GE(l.panels[1].y_ticks.size(), 2u);
 }
 
 TEST_F(RenderTest, RenderRejectsBadSpecWithTheField) {
@@ -241,6 +275,16 @@ TEST(TicksTest, NiceTicksDegenerateInput) {
   EXPECT_TRUE(NiceTicks(NAN, 1.0, 5).empty());
   EXPECT_TRUE(NiceTicks(0.0, INFINITY, 5).empty());
   EXPECT_EQ(NiceStep(1.0, 1.0, 5), 0.0);
+  // Far beyond 2^53 steps from zero: still terminates, ascending, inside the range.
+  const std::vector<double> far = NiceTicks(1e17, 1e17 + 640.0, 5);
+  ASSERT_FALSE(far.empty());
+  for (size_t i = 0; i < far.size(); ++i) {
+    EXPECT_GE(far[i], 1e17);
+    EXPECT_LE(far[i], 1e17 + 640.0);
+    if (i > 0) {
+      EXPECT_GT(far[i], far[i - 1]);
+    }
+  }
 }
 
 TEST(TicksTest, FormatTick) {

@@ -94,6 +94,14 @@ class RknnRollout {
   Eigen::MatrixXd WoT_;
   Eigen::VectorXd base_, v_, acc_;
   void Reserve(int n);
+  template <bool kAvx2>
+  void ForwardImpl(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n, double* yhat);
+  template <bool kAvx2>
+  void BackwardImpl(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
+                    double* du);
+  void ForwardAvx2(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n, double* yhat);
+  void BackwardAvx2(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
+                    double* du);
 };
 
 /// Initial network forward: x0 = i(z) (scaled units); keeps the hidden activations in g.

@@ -1,0 +1,149 @@
+// The API's codecs without a server: dataset uploads (CSV and JSON), job documents, tokens.
+#include <gtest/gtest.h>
+
+#include "api.h"
+#include "codecs.h"
+
+namespace jointlab::api {
+namespace {
+
+using nlohmann::json;
+
+TEST(DatasetCsvTest, ParsesHeaderRowsAndTimeStep) {
+  const DatasetParse p = ParseDatasetCsv("# a comment\nt, u ,y\r\n0,1,2\r\n0.001,3,4\r\n\n0.002,5,6\n", "log", 0);
+  ASSERT_TRUE(p.ok) << p.error.message;
+  EXPECT_EQ(p.dataset.columns, (std::vector<std::string>{"t", "u", "y"}));
+  EXPECT_EQ(p.dataset.rows, 3);
+  EXPECT_DOUBLE_EQ(p.dataset.dt, 0.001);
+  EXPECT_EQ(p.dataset.name, "log");
+  // Column-major: t, then u, then y.
+  EXPECT_EQ(p.dataset.data, (std::vector<double>{0, 0.001, 0.002, 1, 3, 5, 2, 4, 6}));
+}
+
+TEST(DatasetCsvTest, ErrorsNameLineAndColumn) {
+  DatasetParse p = ParseDatasetCsv("t,u,y\n0,0,0\n0.001,0,abc\n", "", 0);
+  ASSERT_FALSE(p.ok);
+  EXPECT_EQ(p.error.status, 400);
+  EXPECT_EQ(p.error.code, "invalid_dataset");
+  EXPECT_EQ(p.error.message, "line 3, column 3: \"abc\" is not a number");
+  EXPECT_EQ(p.error.line, 3);
+  EXPECT_EQ(p.error.column, 3);
+  p = ParseDatasetCsv("t,u,y\n0,0,0\n0.001,,0\n", "", 0);
+  EXPECT_EQ(p.error.message, "line 3, column 2: is empty; a number is needed");
+  p = ParseDatasetCsv("t,u,y\n0,0,0\n0.001,1e999,0\n", "", 0);
+  EXPECT_FALSE(p.ok);
+  EXPECT_EQ(p.error.column, 2);
+  p = ParseDatasetCsv("t,u,y\n0,0,0,0\n", "", 0);
+  EXPECT_EQ(p.error.message, "line 2: has 4 values; the header has 3 columns");
+  p = ParseDatasetCsv("t,u,u\n", "", 0);
+  EXPECT_EQ(p.error.column, 3);
+  p = ParseDatasetCsv("t,u,y\n0,0,0\n0.001,0,0\n0.0021,0,0\n0.003,0,0\n", "", 0);
+  ASSERT_FALSE(p.ok);
+  EXPECT_EQ(p.error.line, 4);
+  EXPECT_EQ(p.error.column, 1);
+  p = ParseDatasetCsv("t,u,y\n0.001,0,0\n0,0,0\n", "", 0);
+  EXPECT_FALSE(p.ok);  // t must increase
+  EXPECT_FALSE(ParseDatasetCsv("", "", 0).ok);
+  EXPECT_FALSE(ParseDatasetCsv("t,u,y\n", "", 0).ok);
+  EXPECT_FALSE(ParseDatasetCsv("u,y\n1,2\n", "", 0).ok);  // no t and no dt
+  EXPECT_TRUE(ParseDatasetCsv("u,y\n1,2\n", "", 0.01).ok);
+}
+
+TEST(DatasetCsvTest, SmallJitterInTIsAccepted) {
+  std::string csv = "t,u\n";
+  for (int k = 0; k < 1000; ++k) csv += std::to_string(k * 0.001 + (k % 2 ? 2e-6 : -2e-6)) + ",0\n";
+  EXPECT_TRUE(ParseDatasetCsv(csv, "", 0).ok);
+}
+
+TEST(DatasetJsonTest, BothFormsAndTheirErrors) {
+  DatasetParse p = ParseDatasetJson(json{{"dt", 0.01}, {"u", {1, 2}}, {"y", {3, 4}}}, "");
+  ASSERT_TRUE(p.ok) << p.error.message;
+  EXPECT_EQ(p.dataset.columns, (std::vector<std::string>{"u", "y"}));
+  p = ParseDatasetJson(json{{"name", "n"}, {"columns", {"t", "u"}}, {"data", {{0, 0.5}, {1, 2}}}}, "");
+  ASSERT_TRUE(p.ok) << p.error.message;
+  EXPECT_DOUBLE_EQ(p.dataset.dt, 0.5);
+  EXPECT_EQ(p.dataset.name, "n");
+  p = ParseDatasetJson(json{{"dt", 0.01}, {"u", {1, "x"}}}, "");
+  EXPECT_EQ(p.error.field, "u[1]");
+  p = ParseDatasetJson(json{{"columns", {"u"}}, {"data", {{1}}}, {"extra", 1}}, "");
+  EXPECT_EQ(p.error.field, "extra");
+  p = ParseDatasetJson(json{{"u", {1, 2}}}, "");
+  EXPECT_EQ(p.error.field, "dt");
+  EXPECT_FALSE(ParseDatasetJson(json::array(), "").ok);
+}
+
+TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
+  storage::JobRecord j;
+  j.id = "01abc";
+  j.type = "simulate";
+  j.status = "succeeded";
+  j.attempt = 1;
+  j.max_attempts = 3;
+  j.created_at = 100;
+  j.started_at = 101;
+  j.finished_at = 102;
+  j.progress_json = R"({"phase":"simulate","iteration":0})";
+  j.result_json = R"({"id":"01abc","metrics":{"m":1.5},"spec":{"type":"simulate"},"status":"succeeded","type":"simulate"})";
+  const json d = json::parse(JobDocument(j));
+  EXPECT_EQ(d["id"], "01abc");
+  EXPECT_EQ(d["status"], "succeeded");
+  EXPECT_EQ(d["metrics"]["m"], 1.5);
+  EXPECT_EQ(d["attempt"], 1);
+  EXPECT_EQ(d["progress"]["phase"], "simulate");
+  EXPECT_TRUE(d["error"].is_null());
+
+  j.status = "queued";
+  j.result_json.clear();
+  j.error = "attempt 1 lost (worker 1 was killed by signal 9); requeued";
+  j.spec_json = R"({"type":"simulate"})";
+  const json q = json::parse(JobDocument(j));
+  EXPECT_EQ(q["spec"]["type"], "simulate");
+  EXPECT_EQ(q["note"], j.error);
+  EXPECT_TRUE(q["error"].is_null());
+
+  j.status = "failed";
+  j.result_json = R"({"error":{"code":"invalid_argument","field":"data.id","message":"no dataset 'x'"},"id":"01abc","status":"failed","type":"simulate"})";
+  const json f = json::parse(JobDocument(j));
+  EXPECT_EQ(f["error"]["field"], "data.id");
+  EXPECT_EQ(f["status"], "failed");
+}
+
+TEST(ArrayCodecTest, CsvAndJsonRoundTrip) {
+  const std::vector<std::string> cols = {"t", "y"};
+  const std::vector<double> data = {0, 0.1, 1.0 / 3, std::nan("")};
+  EXPECT_EQ(ArrayCsv(cols, 2, data), "t,y\n0,0.3333333333333333\n0.1,NaN\n");
+  const json j = json::parse(ArrayJson({{"name", "x"}}, cols, 2, data));
+  EXPECT_EQ(j["rows"], 2);
+  EXPECT_DOUBLE_EQ(j["data"][1][0].get<double>(), 1.0 / 3);
+  EXPECT_TRUE(j["data"][1][1].is_null());
+}
+
+TEST(AuthHelpersTest, TokensAndLoopback) {
+  EXPECT_TRUE(SameToken("abc", "abc"));
+  EXPECT_FALSE(SameToken("abd", "abc"));
+  EXPECT_FALSE(SameToken("ab", "abc"));
+  EXPECT_FALSE(SameToken("abcd", "abc"));
+  EXPECT_FALSE(SameToken("", "abc"));
+  EXPECT_FALSE(SameToken("", ""));
+  EXPECT_TRUE(IsLoopbackHost("127.0.0.1"));
+  EXPECT_TRUE(IsLoopbackHost("127.1.2.3"));
+  EXPECT_TRUE(IsLoopbackHost("localhost"));
+  EXPECT_TRUE(IsLoopbackHost("::1"));
+  EXPECT_FALSE(IsLoopbackHost("0.0.0.0"));
+  EXPECT_FALSE(IsLoopbackHost("192.168.1.1"));
+  EXPECT_FALSE(IsLoopbackHost("::"));
+  EXPECT_FALSE(IsLoopbackHost("127.0.0.1.example.com"));
+}
+
+TEST(OpenApiTest, ListsEveryRouteOfTheTable) {
+  const json doc = OpenApiDocument();
+  for (const RouteInfo& r : Api::Routes()) {
+    std::string m = r.method;
+    for (char& c : m) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    EXPECT_TRUE(doc["paths"].contains(r.pattern) && doc["paths"][r.pattern].contains(m)) << r.pattern;
+  }
+  EXPECT_TRUE(doc["components"]["schemas"].contains("JobSpec"));
+}
+
+}  // namespace
+}  // namespace jointlab::api

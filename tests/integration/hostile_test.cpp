@@ -1,0 +1,269 @@
+// Malformed and hostile requests: each gets a 4xx JSON error, nothing is queued, and the
+// server keeps serving. Also the bearer token and the loopback rule.
+#include "server_harness.h"
+
+namespace jltest {
+namespace {
+
+struct Case {
+  std::string what;
+  std::string request;  ///< raw bytes sent on a fresh connection
+  int status;           ///< expected status
+  std::string code;     ///< expected error code
+  std::string field;    ///< expected field ("" = not checked)
+};
+
+std::string Post(const std::string& path, const std::string& body, const std::string& extra = "",
+                 const std::string& ctype = "application/json") {
+  return "POST " + path + " HTTP/1.1\r\nHost: x\r\nContent-Type: " + ctype +
+         "\r\nContent-Length: " + std::to_string(body.size()) + "\r\n" + extra + "\r\n" + body;
+}
+
+std::string Get(const std::string& target, const std::string& extra = "") {
+  return "GET " + target + " HTTP/1.1\r\nHost: x\r\n" + extra + "\r\n";
+}
+
+std::string Deep(int n) { return std::string(static_cast<size_t>(n), '[') + std::string(static_cast<size_t>(n), ']'); }
+
+std::vector<Case> Corpus() {
+  const std::string jobs = "/api/v1/jobs";
+  std::string flood;
+  for (int i = 0; i < 500; ++i) flood += "X-Flood-" + std::to_string(i) + ": y\r\n";
+  std::vector<Case> c = {
+      {"broken JSON", Post(jobs, "{\"type\": \"simulate\","), 400, "invalid_json", ""},
+      {"not JSON at all", Post(jobs, "type=simulate"), 400, "invalid_json", ""},
+      {"empty body", Post(jobs, ""), 400, "invalid_json", ""},
+      {"an array, not an object", Post(jobs, "[1, 2]"), 400, "invalid_spec", ""},
+      {"wrong type", Post(jobs, R"({"type":"simulate","plant":{"J_A":"heavy"}})"), 400, "invalid_spec", "plant.J_A"},
+      {"wrong type of type", Post(jobs, R"({"type":5})"), 400, "invalid_spec", "type"},
+      {"unknown job type", Post(jobs, R"({"type":"frobnicate"})"), 400, "invalid_spec", "type"},
+      {"unknown field", Post(jobs, R"({"type":"simulate","bogus":1})"), 400, "invalid_spec", "bogus"},
+      {"unknown nested field", Post(jobs, R"({"type":"simulate","plant":{"J_AA":1}})"), 400, "invalid_spec", "plant.J_AA"},
+      {"out of range", Post(jobs, R"({"type":"simulate","plant":{"J_A":-3}})"), 400, "invalid_spec", "plant.J_A"},
+      {"NaN", Post(jobs, R"({"type":"simulate","plant":{"J_A":NaN}})"), 400, "invalid_json", ""},
+      {"Infinity", Post(jobs, R"({"type":"simulate","plant":{"J_A":Infinity}})"), 400, "invalid_json", ""},
+      {"overflowing number", Post(jobs, R"({"type":"simulate","plant":{"J_A":1e999}})"), 400, "invalid_json", ""},
+      {"huge integer", Post(jobs, R"({"type":"identify","rknn":{"iterations":99999999999999999999999}})"), 400, "", ""},
+      {"deep nesting", Post(jobs, Deep(100000)), 400, "invalid_json", ""},
+      {"deep nesting inside a spec", Post(jobs, "{\"type\":\"simulate\",\"name\":" + Deep(200) + "}"), 400, "invalid_json", ""},
+      {"invalid UTF-8", Post(jobs, "{\"type\":\"simulate\",\"name\":\"\xff\xfe\"}"), 400, "invalid_json", ""},
+      {"duplicate keys with a bad value", Post(jobs, R"({"type":"simulate","type":"nope"})"), 400, "invalid_spec", "type"},
+      {"a reference to no dataset", Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"zz"}})"), 400,
+       "invalid_spec", "reference.id"},
+      {"path traversal in a dataset id", Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"../../etc/passwd"}})"),
+       400, "invalid_spec", "reference.id"},
+      {"a form body", Post(jobs, "type=simulate", "", "application/x-www-form-urlencoded"), 415, "unsupported_media_type", ""},
+      {"a multipart body", Post(jobs, "--b\r\n\r\n--b--", "", "multipart/form-data; boundary=b"), 415, "unsupported_media_type", ""},
+      {"oversized body (by Content-Length)",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 1000000000000\r\n\r\n{", 413,
+       "payload_too_large", ""},
+      {"oversized body with Expect: 100-continue",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: 999999999999\r\n\r\n", 413,
+       "payload_too_large", ""},
+      {"chunked body",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
+       "5\r\n{\"a\":\r\n0\r\n\r\n",
+       411, "unsupported_transfer_encoding", ""},
+      {"chunked and a length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\nContent-Length: 2\r\n\r\n{}",
+       411, "unsupported_transfer_encoding", ""},
+      {"gzip body", Post(jobs, std::string("\x1f\x8b\x08\x00\x00\x00\x00\x00", 8), "Content-Encoding: gzip\r\n"), 415,
+       "unsupported_content_encoding", ""},
+      {"no Content-Length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n", 411,
+       "length_required", ""},
+      {"two different Content-Lengths", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}}",
+       400, "bad_request", ""},
+      {"negative Content-Length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: -5\r\n\r\n", 400, "bad_request", ""},
+      {"header flood", Get("/api/v1/jobs", flood), 431, "headers_too_large", ""},
+      {"very long header", Get("/api/v1/jobs", "X-Long: " + std::string(20000, 'a') + "\r\n"), 431, "headers_too_large", ""},
+      {"very long URL", Get("/api/v1/jobs/" + std::string(20000, 'a')), 414, "uri_too_long", ""},
+      {"long but allowed URL, bad id", Get("/api/v1/jobs/" + std::string(5000, 'a')), 400, "invalid_id", "id"},
+      {"path traversal, encoded", Get("/api/v1/jobs/..%2f..%2f..%2fetc%2fpasswd"), 400, "invalid_id", "id"},
+      {"path traversal, plain", Get("/api/v1/../../../etc/passwd"), 404, "not_found", ""},
+      {"path traversal to a static file", Get("/..%2f..%2fetc%2fpasswd"), 404, "not_found", ""},
+      {"dot-dot id", Get("/api/v1/jobs/%2e%2e"), 400, "invalid_id", "id"},
+      {"NUL in an id", Get("/api/v1/jobs/abc%00def"), 400, "invalid_id", "id"},
+      {"bad escape", Get("/api/v1/jobs/%zz"), 400, "bad_request", ""},
+      {"uppercase id", Get("/api/v1/jobs/ABC"), 400, "invalid_id", "id"},
+      {"trajectory name traversal", Get("/api/v1/jobs/abc/trajectories/..%2f..%2fx"), 400, "invalid_id", "name"},
+      {"unknown job", Get("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
+      {"unknown dataset", Get("/api/v1/datasets/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
+      {"unknown model", Get("/api/v1/models/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
+      {"unknown job's trajectories", Get("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/trajectories"), 404, "not_found", ""},
+      {"cancel an unknown job", Post("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/cancel", ""), 404, "not_found", ""},
+      {"unknown route", Get("/api/v2/jobs"), 404, "not_found", ""},
+      {"unknown route under a job", Get("/api/v1/jobs/abc/frobnicate"), 404, "not_found", ""},
+      {"wrong method on a collection", "DELETE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405, "method_not_allowed", ""},
+      {"wrong method on a job", "PUT /api/v1/jobs/abc HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\n\r\n{}", 405,
+       "method_not_allowed", ""},
+      {"GET on cancel", Get("/api/v1/jobs/abc/cancel"), 405, "method_not_allowed", ""},
+      {"POST on healthz", Post("/healthz", "{}"), 405, "method_not_allowed", ""},
+      {"TRACE", "TRACE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405, "method_not_allowed", ""},
+      {"unknown method", "FROB /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 400, "bad_request", ""},
+      {"garbage request line", "GARBAGE\r\n\r\n", 400, "bad_request", ""},
+      {"limit zero", Get("/api/v1/jobs?limit=0"), 400, "invalid_query", "limit"},
+      {"limit not a number", Get("/api/v1/jobs?limit=ten"), 400, "invalid_query", "limit"},
+      {"limit too large", Get("/api/v1/jobs?limit=100000"), 400, "invalid_query", "limit"},
+      {"unknown status filter", Get("/api/v1/jobs?status=sleeping"), 400, "invalid_query", "status"},
+      {"unknown query parameter", Get("/api/v1/jobs?stauts=queued"), 400, "invalid_query", "stauts"},
+      {"a parameter twice", Get("/api/v1/jobs?limit=1&limit=2"), 400, "invalid_query", "limit"},
+      {"malformed cursor", Get("/api/v1/jobs?cursor=!!!"), 400, "invalid_query", "cursor"},
+      {"forged cursor", Get("/api/v1/jobs?cursor=zzzzzzzzzzzzzzzz.abc"), 400, "invalid_query", "cursor"},
+      {"query on a route without any", Get("/api/v1/jobs/abc?x=1"), 400, "invalid_query", "x"},
+      {"bad dataset CSV", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,abc,2\n", "", "text/csv"), 400, "invalid_dataset", ""},
+      {"dataset with NaN", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,nan,2\n", "", "text/csv"), 400, "invalid_dataset", ""},
+      {"dataset with a bad column name", Post("/api/v1/datasets", "t,u;drop table,y\n0,1,2\n", "", "text/csv"), 400,
+       "invalid_dataset", ""},
+      {"dataset JSON not an object", Post("/api/v1/datasets", "[1,2,3]"), 400, "invalid_dataset", ""},
+      {"dataset JSON, unequal columns", Post("/api/v1/datasets", R"({"dt":0.001,"u":[1,2],"y":[1]})"), 400, "invalid_dataset", "y"},
+      {"dataset dt negative", Post("/api/v1/datasets?dt=-1", "u,y\n0,0\n", "", "text/csv"), 400, "invalid_query", "dt"},
+      {"spoofed REMOTE_ADDR header", Get("/api/v1/jobs/abc?x=1", "REMOTE_ADDR: 10.0.0.1\r\n"), 400, "invalid_query", "x"},
+  };
+  return c;
+}
+
+class HostileTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    server_ = Server::Start(dir_.path(), {1, {"--max-body-mb", "16"}});
+    ASSERT_TRUE(server_);
+    api_ = std::make_unique<Api>(server_->port());
+  }
+  TempDir dir_;
+  std::unique_ptr<Server> server_;
+  std::unique_ptr<Api> api_;
+};
+
+TEST_F(HostileTest, EveryHostileRequestGetsA4xxJsonErrorAndNothingIsQueued) {
+  // One finished job, so that the job count has something to compare with.
+  ASSERT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
+  const size_t jobs_before = api_->AllJobIds().size();
+  const size_t datasets_before = api_->Get("/api/v1/datasets").doc["datasets"].size();
+  for (const Case& c : Corpus()) {
+    SCOPED_TRACE(c.what);
+    const std::string resp = RawExchange(server_->port(), c.request, 30.0);
+    ASSERT_EQ(RawStatus(resp), c.status) << resp.substr(0, 600);
+    std::string head = resp.substr(0, resp.find("\r\n\r\n"));
+    for (char& ch : head) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    EXPECT_NE(head.find("content-type: application/json"), std::string::npos) << head;
+    const json body = RawBody(resp);
+    ASSERT_TRUE(body.is_object()) << resp.substr(0, 600);
+    ASSERT_TRUE(body.contains("error")) << body.dump();
+    EXPECT_TRUE(body["error"]["message"].is_string() && !body["error"]["message"].get<std::string>().empty());
+    if (!c.code.empty()) {
+      EXPECT_EQ(body["error"]["code"], c.code) << body.dump();
+    }
+    if (!c.field.empty()) {
+      EXPECT_EQ(body["error"]["field"], c.field) << body.dump();
+    }
+    // The server keeps serving after each one.
+    ASSERT_EQ(api_->Get("/healthz").status, 200);
+  }
+  EXPECT_EQ(api_->AllJobIds().size(), jobs_before);
+  EXPECT_EQ(api_->Get("/api/v1/datasets").doc["datasets"].size(), datasets_before);
+  EXPECT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
+}
+
+TEST_F(HostileTest, OversizedBodyIsRefusedBeforeItIsRead) {
+  // 17 MiB promised, only the head sent: the answer comes without the body.
+  const std::string resp = RawExchange(server_->port(),
+                                       "POST /api/v1/datasets HTTP/1.1\r\nHost: x\r\nContent-Type: text/csv\r\n"
+                                       "Content-Length: 17825792\r\n\r\nt,u,y\n",
+                                       30.0);
+  EXPECT_EQ(RawStatus(resp), 413) << resp;
+  EXPECT_EQ(RawBody(resp)["error"]["code"], "payload_too_large");
+}
+
+TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
+  // Two requests in one write on one connection: both answered.
+  const std::string two = Get("/healthz") + Get("/api/v1/jobs?limit=1", "Connection: close\r\n");
+  const std::string resp = RawExchange(server_->port(), two, 30.0, true);
+  size_t n = 0;
+  for (size_t p = 0; (p = resp.find("HTTP/1.1 200", p)) != std::string::npos; ++p) ++n;
+  EXPECT_EQ(n, 2u) << resp;
+  // A refused request with a body closes the connection: the body is never taken for a request.
+  const std::string refused = RawExchange(
+      server_->port(), Post("/api/v1/jobs", "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", "", "multipart/form-data"), 30.0,
+      true);
+  EXPECT_EQ(RawStatus(refused), 415);
+  EXPECT_EQ(refused.find("HTTP/1.1 200"), std::string::npos) << refused;
+}
+
+TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {
+  // More half-sent requests than the server has request threads, all held open while other
+  // clients are served: none of them may wait for a stalled one.
+  std::vector<std::unique_ptr<StalledClient>> stalls;
+  for (int i = 0; i < 40; ++i)
+    stalls.push_back(std::make_unique<StalledClient>(server_->port(), "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow:"));
+  for (int i = 0; i < 20; ++i) ASSERT_EQ(api_->Get("/healthz").status, 200);
+  ASSERT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
+  stalls.clear();
+  // A stalled head is answered with 408 once its time is up.
+  const std::string resp = RawExchange(server_->port(), "GET /healthz HTTP/1.1\r\nHost: x\r\n", 60.0);
+  EXPECT_EQ(RawStatus(resp), 408) << resp;
+}
+
+TEST(AuthTest, WritesNeedTheBearerTokenReadsDoNot) {
+  TempDir dir;
+  const std::string token_file = dir.path() + "/token";
+  { std::ofstream(token_file) << "s3cret-token-for-tests-0123456789\n"; }
+  fs::permissions(token_file, fs::perms::owner_read | fs::perms::owner_write);
+  auto server = Server::Start(dir.path(), {1, {"--token-file", token_file}});
+  ASSERT_TRUE(server);
+  Api anonymous(server->port());
+  Api wrong(server->port(), "s3cret-token-for-tests-0123456788");
+  Api right(server->port(), "s3cret-token-for-tests-0123456789");
+  Reply r = anonymous.Submit(FastSpec());
+  EXPECT_EQ(r.status, 401);
+  EXPECT_EQ(r.doc["error"]["code"], "unauthorized");
+  EXPECT_NE(r.header("WWW-Authenticate").find("Bearer"), std::string::npos);
+  EXPECT_EQ(wrong.Submit(FastSpec()).status, 401);
+  EXPECT_EQ(Api(server->port(), "s3cret").Submit(FastSpec()).status, 401);
+  EXPECT_EQ(anonymous.Post("/api/v1/datasets", "u,y\n0,0\n").status, 401);
+  EXPECT_EQ(anonymous.Get("/api/v1/jobs").doc["jobs"].size(), 0u);  // nothing was queued
+  const std::string id = right.SubmitOk(FastSpec());
+  EXPECT_EQ(anonymous.WaitDone(id)["status"], "succeeded");  // reads need no token
+  EXPECT_EQ(anonymous.Post("/api/v1/jobs/" + id + "/cancel", "").status, 401);
+  EXPECT_EQ(right.Post("/api/v1/jobs/" + id + "/cancel", "").status, 409);
+  // A token in another scheme does not count.
+  httplib::Headers basic = {{"Authorization", "Basic czNjcmV0"}};
+  auto res = anonymous.raw().Post("/api/v1/jobs", basic, FastSpec().dump(), "application/json");
+  ASSERT_TRUE(res);
+  EXPECT_EQ(res->status, 401);
+}
+
+TEST(AuthTest, RefusesNonLoopbackWithoutAToken) {
+  TempDir dir;
+  const pid_t pid = Server::Spawn({JOINTLAB_BINARY, "serve", "--db", dir.path() + "/x.db", "--listen", "0.0.0.0:0"},
+                                  dir.path() + "/log");
+  int st = 0;
+  ASSERT_EQ(::waitpid(pid, &st, 0), pid);
+  ASSERT_TRUE(WIFEXITED(st));
+  EXPECT_EQ(WEXITSTATUS(st), 2);
+  std::ifstream f(dir.path() + "/log");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  EXPECT_NE(ss.str().find("without --token-file"), std::string::npos) << ss.str();
+  EXPECT_FALSE(fs::exists(dir.path() + "/x.db"));  // refused before touching anything
+}
+
+TEST(AuthTest, UsageErrorsExitTwo) {
+  TempDir dir;
+  for (const std::vector<std::string>& extra :
+       std::vector<std::vector<std::string>>{{"--frobnicate"},
+                                             {"--workers", "0"},
+                                             {"--workers", "many"},
+                                             {"--listen", "127.0.0.1:99999"},
+                                             {"--token-file", dir.path() + "/missing"},
+                                             {"--max-body-mb", "-1"},
+                                             {"--db"}}) {
+    std::vector<std::string> args = {JOINTLAB_BINARY, "serve", "--listen", "127.0.0.1:0"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    const pid_t pid = Server::Spawn(args, dir.path() + "/log");
+    int st = 0;
+    ASSERT_EQ(::waitpid(pid, &st, 0), pid);
+    EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 2) << extra[0];
+  }
+}
+
+}  // namespace
+}  // namespace jltest

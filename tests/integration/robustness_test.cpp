@@ -1,0 +1,232 @@
+// Cancellation, crashes and restarts, graceful shutdown, and many clients at once.
+#include <atomic>
+#include <mutex>
+#include <set>
+
+#include "jointlab/storage/sqlite_store.h"
+#include "server_harness.h"
+
+namespace jltest {
+namespace {
+
+std::string StatusOf(const json& j) { return j.is_object() ? j.value("status", "") : ""; }
+
+TEST(CancelTest, QueuedJobIsCancelledAtOnce) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  // One worker, busy with a long job: the next one stays queued.
+  const std::string busy = api.SubmitOk(LongIdentify());
+  api.WaitRunning(busy);
+  const std::string queued = api.SubmitOk(FastSpec());
+  EXPECT_EQ(StatusOf(api.Job(queued)), "queued");
+  Reply c = api.Post("/api/v1/jobs/" + queued + "/cancel", "");
+  ASSERT_EQ(c.status, 200) << c.body;
+  EXPECT_EQ(c.doc["status"], "cancelled");
+  EXPECT_EQ(c.doc["error"]["code"], "cancelled");
+  // Cancelling again: it has finished.
+  Reply again = api.Post("/api/v1/jobs/" + queued + "/cancel", "");
+  EXPECT_EQ(again.status, 409);
+  EXPECT_EQ(again.doc["error"]["code"], "conflict");
+  EXPECT_EQ(api.Post("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/cancel", "").status, 404);
+  api.Post("/api/v1/jobs/" + busy + "/cancel", "");
+  EXPECT_EQ(StatusOf(api.WaitDone(busy)), "cancelled");
+  EXPECT_EQ(StatusOf(api.Job(queued)), "cancelled");  // never ran
+}
+
+TEST(CancelTest, RunningJobStopsAtTheNextIteration) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string id = api.SubmitOk(LongIdentify());
+  // Wait until it reports optimiser progress, then cancel.
+  const json running = api.WaitJob(id, [](const json& j) {
+    return j.value("status", "") == "running" && j["progress"].is_object() &&
+           j["progress"].value("phase", "") == "identify";
+  });
+  ASSERT_EQ(StatusOf(running), "running") << running.dump();
+  Reply c = api.Post("/api/v1/jobs/" + id + "/cancel", "");
+  ASSERT_EQ(c.status, 202) << c.body;
+  EXPECT_TRUE(c.doc["cancel_requested"].get<bool>());
+  const json done = api.WaitDone(id);
+  EXPECT_EQ(StatusOf(done), "cancelled") << done.dump();
+  EXPECT_EQ(done["attempt"], 1);
+  // Stopped by the flag, not by the SIGKILL fallback: the worker lives on and takes new jobs.
+  EXPECT_EQ(server->Log().find("killing worker"), std::string::npos) << server->Log();
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
+}
+
+TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {"--cancel-grace", "1"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  // One long plant run: no optimiser iterations, so no point where the flag is seen.
+  const std::string id = api.SubmitOk({{"type", "simulate"}, {"reference", {{"kind", "sine"}, {"duration", 3000}}}});
+  ASSERT_EQ(StatusOf(api.WaitRunning(id)), "running");
+  ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
+  const json done = api.WaitDone(id);
+  EXPECT_EQ(StatusOf(done), "cancelled") << done.dump();
+  EXPECT_NE(server->Log().find("killing worker"), std::string::npos);
+  // The supervisor started a new worker.
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
+}
+
+TEST(CrashTest, WorkerKilledMidJobIsRetried) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string id = api.SubmitOk(SmallIdentify(1500, "survives a crash"));
+  const json running = api.WaitJob(id, [](const json& j) {
+    return j.value("status", "") == "running" && j["progress"].is_object();
+  });
+  ASSERT_EQ(StatusOf(running), "running");
+  const auto workers = server->Children();
+  ASSERT_EQ(workers.size(), 1u);
+  ::kill(workers[0], SIGKILL);
+  // Back to the queue, onto a new worker, and done on the second attempt.
+  const json done = api.WaitDone(id);
+  ASSERT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 1500);
+  EXPECT_EQ(done["attempt"], 2);
+  EXPECT_NE(server->Log().find("killed by signal 9"), std::string::npos) << server->Log();
+  EXPECT_TRUE(server->Children().size() == 1u);
+}
+
+TEST(CrashTest, JobFailsWithAReasonWhenItsWorkersKeepDying) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {"--max-attempts", "2"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string id = api.SubmitOk(LongIdentify("doomed"));
+  for (int attempt = 1; attempt <= 2; ++attempt) {
+    const json running = api.WaitJob(id, [attempt](const json& j) {
+      return j.value("status", "") == "running" && j.value("attempt", 0) == attempt;
+    });
+    ASSERT_EQ(StatusOf(running), "running") << running.dump();
+    std::vector<pid_t> w;
+    WaitFor([&] { return (w = server->Children()).size() == 1; });
+    ASSERT_EQ(w.size(), 1u);
+    ::kill(w[0], SIGKILL);
+  }
+  const json done = api.WaitDone(id);
+  EXPECT_EQ(StatusOf(done), "failed") << done.dump();
+  EXPECT_EQ(done["error"]["code"], "worker_lost");
+  EXPECT_NE(done["error"]["message"].get<std::string>().find("killed by signal 9"), std::string::npos)
+      << done["error"].dump();
+}
+
+TEST(CrashTest, ServerKilledMidJobAndRestartedFinishesTheJob) {
+  TempDir dir;
+  std::string finished_id, finished_doc, running_id;
+  {
+    auto server = Server::Start(dir.path(), {1, {}});
+    ASSERT_TRUE(server);
+    Api api(server->port());
+    finished_id = api.SubmitOk(FastSpec("done before the crash"));
+    ASSERT_EQ(StatusOf(api.WaitDone(finished_id)), "succeeded");
+    finished_doc = api.Get("/api/v1/jobs/" + finished_id).body;
+    running_id = api.SubmitOk(SmallIdentify(1500, "interrupted"));
+    ASSERT_EQ(StatusOf(api.WaitJob(running_id, [](const json& j) {
+                return j.value("status", "") == "running" && j["progress"].is_object();
+              })),
+              "running");
+    const auto workers = server->Children();
+    server->Kill(SIGKILL);
+    server->Wait(30);
+    ASSERT_TRUE(server->KilledBySignal());
+    // Its workers die with it.
+    for (pid_t w : workers) EXPECT_TRUE(WaitFor([w] { return Server::Gone(w); }, 30)) << "worker " << w;
+  }
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const json done = api.WaitDone(running_id);
+  ASSERT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 1500);
+  EXPECT_EQ(done["attempt"], 2);
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + finished_id).body, finished_doc);  // finished results unchanged
+  auto store = jointlab::storage::OpenSqliteStore(dir.path() + "/jointlab.db");
+  ASSERT_TRUE(store.ok()) << store.status().ToString();
+  auto check = (*store)->IntegrityCheck();
+  ASSERT_TRUE(check.ok());
+  EXPECT_EQ(*check, "ok");
+}
+
+TEST(ShutdownTest, SigtermStopsGracefullyAndRequeues) {
+  TempDir dir;
+  std::string id;
+  {
+    auto server = Server::Start(dir.path(), {1, {}});
+    ASSERT_TRUE(server);
+    Api api(server->port());
+    id = api.SubmitOk(LongIdentify("outlives a restart"));
+    ASSERT_EQ(StatusOf(api.WaitJob(id, [](const json& j) {
+                return j.value("status", "") == "running" && j["progress"].is_object();
+              })),
+              "running");
+    server->Kill(SIGTERM);
+    EXPECT_EQ(server->Wait(60), 0) << server->Log();
+    EXPECT_NE(server->Log().find("stopped for shutdown"), std::string::npos) << server->Log();
+  }
+  {
+    auto store = jointlab::storage::OpenSqliteStore(dir.path() + "/jointlab.db");
+    ASSERT_TRUE(store.ok());
+    auto job = (*store)->GetJob(id);
+    ASSERT_TRUE(job.ok());
+    EXPECT_EQ(job->status, "queued");
+    EXPECT_NE(job->error.find("shut down"), std::string::npos) << job->error;
+  }
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const json again = api.WaitRunning(id);
+  EXPECT_EQ(StatusOf(again), "running");
+  api.Post("/api/v1/jobs/" + id + "/cancel", "");
+  EXPECT_EQ(StatusOf(api.WaitDone(id)), "cancelled");
+}
+
+TEST(ConcurrencyTest, ManyClientsNothingLostOrDuplicated) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {2, {}});
+  ASSERT_TRUE(server);
+  constexpr int kThreads = 6, kEach = 20;
+  std::mutex mu;
+  std::vector<std::string> ids;
+  std::atomic<int> failures{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      Api api(server->port());
+      for (int i = 0; i < kEach; ++i) {
+        json spec = {{"type", "simulate"},
+                     {"name", "client " + std::to_string(t) + " job " + std::to_string(i)},
+                     {"reference", {{"kind", "sine"}, {"duration", 0.05}}}};
+        Reply r = api.Submit(spec);
+        if (r.status != 202) {
+          ++failures;
+          continue;
+        }
+        if (i % 5 == 0) api.Get("/api/v1/jobs?limit=10");  // reads mixed in
+        std::lock_guard<std::mutex> lock(mu);
+        ids.push_back(r.doc["id"]);
+      }
+    });
+  }
+  for (auto& th : threads) th.join();
+  EXPECT_EQ(failures.load(), 0);
+  ASSERT_EQ(ids.size(), static_cast<size_t>(kThreads * kEach));
+  EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()).size(), ids.size());
+  Api api(server->port());
+  for (const std::string& id : ids) ASSERT_EQ(StatusOf(api.WaitDone(id)), "succeeded") << id;
+  std::vector<std::string> listed = api.AllJobIds(7);
+  std::sort(listed.begin(), listed.end());
+  std::sort(ids.begin(), ids.end());
+  EXPECT_EQ(listed, ids);
+  // Each ran exactly once.
+  for (const std::string& id : ids) EXPECT_EQ(api.Job(id)["attempt"], 1);
+}
+
+}  // namespace
+}  // namespace jltest
