@@ -1,8 +1,12 @@
 // `jointlab serve`: the REST API on a guarded httplib server, the supervisor and its workers.
+#include <fcntl.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -134,6 +138,33 @@ int Usage(const std::string& msg) {
   return server::kExitUsage;
 }
 
+// One server per database: an exclusive lock on DB.lock, held for the process's life (the
+// kernel drops it when the process dies, however it dies). Returns the fd, or -1 after saying why.
+int LockDatabase(const std::string& db) {
+  const std::string path = db + ".lock";
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    std::fprintf(stderr, "jointlab serve: cannot create %s: %s\n", path.c_str(), std::strerror(errno));
+    return -1;
+  }
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    char pid[32] = {0};
+    const ssize_t n = ::pread(fd, pid, sizeof pid - 1, 0);
+    (void)n;
+    std::fprintf(stderr,
+                 "jointlab serve: another jointlab serve (pid %s) is using %s; one server per database\n",
+                 pid[0] ? std::string(pid).substr(0, std::string(pid).find('\n')).c_str() : "?", db.c_str());
+    ::close(fd);
+    return -1;
+  }
+  const std::string me = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(fd, 0) == 0) {
+    const ssize_t w = ::pwrite(fd, me.data(), me.size(), 0);
+    (void)w;
+  }
+  return fd;
+}
+
 }  // namespace
 
 int ServeCommand(const std::vector<std::string>& args) {
@@ -182,6 +213,9 @@ int ServeCommand(const std::vector<std::string>& args) {
     return server::kExitUsage;
   }
   if (o.web_dir.empty() && std::filesystem::exists("web/index.html")) o.web_dir = "web";
+
+  const int lock_fd = LockDatabase(o.db);
+  if (lock_fd < 0) return server::kExitUsage;
 
   // Signals first, before any thread exists: SIGTERM/SIGINT stop, SIGCHLD reaps.
   auto sig = server::InstallSignalPipe({SIGTERM, SIGINT, SIGCHLD});
@@ -255,6 +289,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   http_thread.join();
   supervisor->Shutdown();
   std::fprintf(stderr, "jointlab serve: stopped\n");
+  ::close(lock_fd);
   return server::kExitOk;
 }
 

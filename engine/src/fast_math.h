@@ -91,7 +91,8 @@ inline void TanhInPlace(double* a, int n) {
 __attribute__((target("avx2,fma"))) inline void TanhInPlaceAvx2(double* a, int n) {
   using namespace detail;
   int i = 0;
-  const __m256d lo = _mm256_set1_pd(-kClamp), hi = _mm256_set1_pd(kClamp), shift = _mm256_set1_pd(kShift);
+  const __m256d lo = _mm256_set1_pd(-kClamp), hi = _mm256_set1_pd(kClamp),
+                shift = _mm256_set1_pd(kShift);
   const __m256i bias = _mm256_set1_epi64x(1023), sbits = _mm256_castpd_si256(shift);
   const __m256d one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0);
   for (; i + 4 <= n; i += 4) {
@@ -100,11 +101,12 @@ __attribute__((target("avx2,fma"))) inline void TanhInPlaceAvx2(double* a, int n
     x = _mm256_add_pd(x, x);
     const __m256d t = _mm256_fmadd_pd(x, _mm256_set1_pd(kLog2e), shift);
     const __m256d nn = _mm256_sub_pd(t, shift);
-    const __m256d r = _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Lo), _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Hi), x));
+    const __m256d r = _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Lo),
+                                       _mm256_fnmadd_pd(nn, _mm256_set1_pd(kLn2Hi), x));
     __m256d p = _mm256_set1_pd(kC[0]);
     for (int k = 1; k < 13; ++k) p = _mm256_fmadd_pd(p, r, _mm256_set1_pd(kC[k]));
-    const __m256i bits =
-        _mm256_slli_epi64(_mm256_add_epi64(_mm256_sub_epi64(_mm256_castpd_si256(t), sbits), bias), 52);
+    const __m256i bits = _mm256_slli_epi64(
+        _mm256_add_epi64(_mm256_sub_epi64(_mm256_castpd_si256(t), sbits), bias), 52);
     const __m256d e = _mm256_mul_pd(p, _mm256_castsi256_pd(bits));
     _mm256_storeu_pd(a + i, _mm256_sub_pd(one, _mm256_div_pd(two, _mm256_add_pd(e, one))));
   }
@@ -117,8 +119,12 @@ inline bool HaveAvx2() {
   return have;
 }
 #else
-inline bool HaveAvx2() { return false; }
-inline void TanhInPlaceAvx2(double* a, int n) { TanhInPlace(a, n); }
+inline bool HaveAvx2() {
+  return false;
+}
+inline void TanhInPlaceAvx2(double* a, int n) {
+  TanhInPlace(a, n);
+}
 #endif
 
 /// TanhInPlace in the instruction set of the kernel calling it.

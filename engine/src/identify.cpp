@@ -58,38 +58,67 @@ RknnFitObjective::RknnFitObjective(const RknnShape& shape, double scaled_step,
       roll_(shape),
       z_(shape.n1 + shape.n2),
       q_(emphasis > 0.0 ? emphasis / (knee * knee) : 0.0) {
-  size_t terms = 0, longest = 0;
-  for (const FitSequence& s : seq_) {
-    terms += static_cast<size_t>(s.length);
-    longest = std::max(longest, static_cast<size_t>(s.length));
-  }
+  size_t terms = 0;
+  for (const FitSequence& s : seq_) terms += static_cast<size_t>(s.length);
   inv_terms_ = terms ? 1.0 / static_cast<double>(terms) : 1.0;
-  us_.resize(longest);
-  yhat_.resize(longest);
-  dy_.resize(longest);
+  // Batches of sequences of similar length, rolled in lock step; shorter ones are padded at
+  // their end, where zero output weights make the padding contribute nothing.
+  std::vector<size_t> order(seq_.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t a, size_t b) { return seq_[a].length > seq_[b].length; });
+  for (size_t i = 0; i < order.size();) {
+    Batch batch;
+    batch.length = seq_[order[i]].length;
+    while (i < order.size() && seq_[order[i]].length * 5 >= batch.length * 4)
+      batch.members.push_back(order[i++]);
+    batches_.push_back(std::move(batch));
+  }
 }
 
 bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
   grad.setZero(theta.size());
   double sum = 0.0;
-  for (const FitSequence& s : seq_) {
-    for (int j = 0; j < shape_.n1; ++j)
-      z_[j] = s.sign * u_[static_cast<size_t>(s.start - shape_.n1 + j)];
-    for (int j = 0; j < shape_.n2; ++j)
-      z_[shape_.n1 + j] = s.sign * y_[static_cast<size_t>(s.start - shape_.n2 + j)];
-    InitialForward(shape_, theta.data(), z_, x0_, g_);
-    for (int k = 0; k < s.length; ++k)
-      us_[static_cast<size_t>(k)] = s.sign * u_[static_cast<size_t>(s.start + k)];
-    roll_.Forward(theta.data(), hs_, x0_, us_.data(), s.length, yhat_.data());
-    for (int k = 0; k < s.length; ++k) {
-      const double e =
-          yhat_[static_cast<size_t>(k)] - s.sign * y_[static_cast<size_t>(s.start + k)];
-      const double e2 = e * e;
-      sum += e2 + q_ * e2 * e2;
-      dy_[static_cast<size_t>(k)] = (2.0 * e + 4.0 * q_ * e2 * e) * inv_terms_;
+  const int nz = shape_.n1 + shape_.n2;
+  for (const Batch& batch : batches_) {
+    const int B = static_cast<int>(batch.members.size()), L = batch.length;
+    Z_.resize(nz, B);
+    G0_.resize(shape_.hidden_i, B);
+    X0_.resize(shape_.states, B);
+    us_.assign(static_cast<size_t>(L) * B, 0.0);
+    yhat_.resize(static_cast<size_t>(L) * B);
+    dy_.assign(static_cast<size_t>(L) * B, 0.0);
+    for (int b = 0; b < B; ++b) {
+      const FitSequence& s = seq_[batch.members[static_cast<size_t>(b)]];
+      for (int j = 0; j < shape_.n1; ++j)
+        z_[j] = s.sign * u_[static_cast<size_t>(s.start - shape_.n1 + j)];
+      for (int j = 0; j < shape_.n2; ++j)
+        z_[shape_.n1 + j] = s.sign * y_[static_cast<size_t>(s.start - shape_.n2 + j)];
+      InitialForward(shape_, theta.data(), z_, x0_, g_);
+      Z_.col(b) = z_;
+      G0_.col(b) = g_;
+      X0_.col(b) = x0_;
+      for (int k = 0; k < s.length; ++k)
+        us_[static_cast<size_t>(k) * B + b] = s.sign * u_[static_cast<size_t>(s.start + k)];
     }
-    roll_.Backward(theta.data(), hs_, dy_.data(), grad.data(), dx0_, nullptr);
-    InitialBackward(shape_, theta.data(), z_, g_, dx0_, grad.data());
+    roll_.ForwardBatch(theta.data(), hs_, X0_, us_.data(), L, B, yhat_.data());
+    for (int b = 0; b < B; ++b) {
+      const FitSequence& s = seq_[batch.members[static_cast<size_t>(b)]];
+      for (int k = 0; k < s.length; ++k) {
+        const size_t kb = static_cast<size_t>(k) * B + b;
+        const double e = yhat_[kb] - s.sign * y_[static_cast<size_t>(s.start + k)];
+        const double e2 = e * e;
+        sum += e2 + q_ * e2 * e2;
+        dy_[kb] = (2.0 * e + 4.0 * q_ * e2 * e) * inv_terms_;
+      }
+    }
+    roll_.BackwardBatch(theta.data(), hs_, dy_.data(), grad.data(), dX0_, nullptr);
+    for (int b = 0; b < B; ++b) {
+      z_ = Z_.col(b);
+      g_ = G0_.col(b);
+      dx0_ = dX0_.col(b);
+      InitialBackward(shape_, theta.data(), z_, g_, dx0_, grad.data());
+    }
   }
   f = sum * inv_terms_ + lambda1_ * theta.squaredNorm();
   grad += 2.0 * lambda1_ * theta;

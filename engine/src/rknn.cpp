@@ -67,7 +67,7 @@ void InitialBackward(const RknnShape& s, const double* theta, const Eigen::Vecto
   gi.bh += da;
 }
 
-RknnRollout::RknnRollout(const RknnShape& shape) : s_(shape), x_(shape.states) {}
+RknnRollout::RknnRollout(const RknnShape& shape) : s_(shape), x_(shape.states, 1) {}
 
 void RknnRollout::Reserve(int n) {
   if (S_.cols() >= 4 * n) return;
@@ -86,42 +86,59 @@ void RknnRollout::Reserve(int n) {
 // The kernels below are written as plain loops over contiguous columns (column-major storage),
 // which the compiler vectorises; Eigen's general products cost more than the work at these sizes.
 // Forward and Backward are compiled twice: for the baseline x86-64 and, selected at run time,
-// for CPUs with AVX2 and FMA (the same loops, wider vectors).
-void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n,
-                          double* yhat) {
-#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
-  if (fastmath::HaveAvx2()) return ForwardAvx2(theta, hs, x0, u, n, yhat);
-#endif
-  ForwardImpl<false>(theta, hs, x0, u, n, yhat);
+// for CPUs with AVX2 and FMA (the same loops, wider vectors). A batch of B sequences is rolled in
+// lock step, so that the B independent dependency chains of each RK4 stage overlap.
+void RknnRollout::Forward(const double* theta, double hs, const Eigen::VectorXd& x0,
+                          const double* u, int n, double* yhat) {
+  ForwardBatch(theta, hs, x0, u, n, 1, yhat);
 }
 
-void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
-                           double* du) {
+void RknnRollout::Backward(const double* theta, double hs, const double* dy, double* grad,
+                           Eigen::VectorXd& dx0, double* du) {
+  Eigen::MatrixXd dX0;
+  BackwardBatch(theta, hs, dy, grad, dX0, du);
+  dx0 = dX0.col(0);
+}
+
+void RknnRollout::ForwardBatch(const double* theta, double hs, const Eigen::MatrixXd& X0,
+                               const double* u, int n, int batch, double* yhat) {
 #if defined(JOINTLAB_HAVE_AVX2_KERNELS)
-  if (fastmath::HaveAvx2()) return BackwardAvx2(theta, hs, dy, grad, dx0, du);
+  if (fastmath::HaveAvx2()) return ForwardAvx2(theta, hs, X0, u, n, batch, yhat);
 #endif
-  BackwardImpl<false>(theta, hs, dy, grad, dx0, du);
+  ForwardImpl<false>(theta, hs, X0, u, n, batch, yhat);
+}
+
+void RknnRollout::BackwardBatch(const double* theta, double hs, const double* dy, double* grad,
+                                Eigen::MatrixXd& dX0, double* du) {
+#if defined(JOINTLAB_HAVE_AVX2_KERNELS)
+  if (fastmath::HaveAvx2()) return BackwardAvx2(theta, hs, dy, grad, dX0, du);
+#endif
+  BackwardImpl<false>(theta, hs, dy, grad, dX0, du);
 }
 
 #if defined(JOINTLAB_HAVE_AVX2_KERNELS)
 __attribute__((target("avx2,fma"))) void RknnRollout::ForwardAvx2(const double* theta, double hs,
-                                                                  const Eigen::VectorXd& x0, const double* u,
-                                                                  int n, double* yhat) {
-  ForwardImpl<true>(theta, hs, x0, u, n, yhat);
+                                                                  const Eigen::MatrixXd& X0,
+                                                                  const double* u, int n, int batch,
+                                                                  double* yhat) {
+  ForwardImpl<true>(theta, hs, X0, u, n, batch, yhat);
 }
 __attribute__((target("avx2,fma"))) void RknnRollout::BackwardAvx2(const double* theta, double hs,
                                                                    const double* dy, double* grad,
-                                                                   Eigen::VectorXd& dx0, double* du) {
-  BackwardImpl<true>(theta, hs, dy, grad, dx0, du);
+                                                                   Eigen::MatrixXd& dX0,
+                                                                   double* du) {
+  BackwardImpl<true>(theta, hs, dy, grad, dX0, du);
 }
 #endif
 
 template <bool kAvx2>
 __attribute__((always_inline)) inline void RknnRollout::ForwardImpl(const double* theta, double hs,
-                                                                    const Eigen::VectorXd& x0, const double* u,
-                                                                    int n, double* yhat) {
-  Reserve(n);
+                                                                    const Eigen::MatrixXd& X0,
+                                                                    const double* u, int n, int B,
+                                                                    double* yhat) {
+  Reserve(n * B);
   n_ = n;
+  b_ = B;
   const int nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
   const MlpView f(s_.f(), theta + s_.OffsetF());
   const MlpView h(s_.h(), theta + s_.OffsetH());
@@ -137,64 +154,80 @@ __attribute__((always_inline)) inline void RknnRollout::ForwardImpl(const double
   WoT_.resize(nf, nx);
   for (int r = 0; r < nx; ++r)
     for (int i = 0; i < nf; ++i) WoT_(i, r) = Wo[i * nx + r];
-  x_ = x0;
-  double* x = x_.data();
-  base_.resize(nf);
-  v_.resize(nx);
-  acc_.resize(nx);
+  x_ = X0;
+  base_.resize(nf * B);
+  v_.resize(nx * B);
+  acc_.resize(nx * B);
   double* base = base_.data();
-  double* v = v_.data();
+  double* vv = v_.data();
   double* acc = acc_.data();
   const double* WoT = WoT_.data();
   const double c[4] = {0.0, 0.5 * hs, 0.5 * hs, hs};
   const double w[4] = {hs / 6.0, hs / 3.0, hs / 3.0, hs / 6.0};
   for (int k = 0; k < n; ++k) {
-    double* xk = X_.data() + static_cast<ptrdiff_t>(k) * nx;
-    for (int r = 0; r < nx; ++r) xk[r] = x[r];
-    double* gh = GH_.data() + static_cast<ptrdiff_t>(k) * nh;
-    for (int i = 0; i < nh; ++i) gh[i] = hb[i];
-    for (int cc = 0; cc < nx; ++cc) {
-      const double xc = x[cc];
-      const double* col = Hx + cc * nh;
-      for (int i = 0; i < nh; ++i) gh[i] += col[i] * xc;
-    }
-    fastmath::TanhIn<kAvx2>(gh, nh);
-    double y = hbo;
-    for (int i = 0; i < nh; ++i) y += Ho[i] * gh[i];
-    yhat[k] = y;
-    const double uk = u[k];
-    for (int i = 0; i < nf; ++i) base[i] = bf[i] + Wu[i] * uk;
-    for (int r = 0; r < nx; ++r) acc[r] = 0.0;
-    for (int q = 0; q < 4; ++q) {
-      const ptrdiff_t col = 4 * static_cast<ptrdiff_t>(k) + q;
-      double* sq = S_.data() + col * nx;
-      for (int r = 0; r < nx; ++r) sq[r] = q == 0 ? x[r] : x[r] + c[q] * v[r];
-      double* g = G_.data() + col * nf;
-      for (int i = 0; i < nf; ++i) g[i] = base[i];
+    for (int b = 0; b < B; ++b) {
+      const double* x = x_.data() + static_cast<ptrdiff_t>(b) * nx;
+      const ptrdiff_t kb = static_cast<ptrdiff_t>(k) * B + b;
+      double* xk = X_.data() + kb * nx;
+      for (int r = 0; r < nx; ++r) xk[r] = x[r];
+      double* gh = GH_.data() + kb * nh;
+      for (int i = 0; i < nh; ++i) gh[i] = hb[i];
       for (int cc = 0; cc < nx; ++cc) {
-        const double sc = sq[cc];
-        const double* wc = Wx + cc * nf;
-        for (int i = 0; i < nf; ++i) g[i] += wc[i] * sc;
+        const double xc = x[cc];
+        const double* col = Hx + cc * nh;
+        for (int i = 0; i < nh; ++i) gh[i] += col[i] * xc;
       }
-      fastmath::TanhIn<kAvx2>(g, nf);
-      for (int r = 0; r < nx; ++r) {
-        const double* wr = WoT + r * nf;
-        double a = bo[r];
-        for (int i = 0; i < nf; ++i) a += wr[i] * g[i];
-        v[r] = a;
-        acc[r] += w[q] * a;
-      }
-      U_[col] = uk;
+      fastmath::TanhIn<kAvx2>(gh, nh);
+      double y = hbo;
+      for (int i = 0; i < nh; ++i) y += Ho[i] * gh[i];
+      yhat[kb] = y;
+      const double uk = u[kb];
+      double* bs = base + static_cast<ptrdiff_t>(b) * nf;
+      for (int i = 0; i < nf; ++i) bs[i] = bf[i] + Wu[i] * uk;
+      double* ac = acc + static_cast<ptrdiff_t>(b) * nx;
+      for (int r = 0; r < nx; ++r) ac[r] = 0.0;
     }
-    for (int r = 0; r < nx; ++r) x[r] += acc[r];
+    for (int q = 0; q < 4; ++q) {
+      for (int b = 0; b < B; ++b) {
+        const double* x = x_.data() + static_cast<ptrdiff_t>(b) * nx;
+        double* v = vv + static_cast<ptrdiff_t>(b) * nx;
+        double* ac = acc + static_cast<ptrdiff_t>(b) * nx;
+        const ptrdiff_t col = (4 * static_cast<ptrdiff_t>(k) + q) * B + b;
+        double* sq = S_.data() + col * nx;
+        for (int r = 0; r < nx; ++r) sq[r] = q == 0 ? x[r] : x[r] + c[q] * v[r];
+        double* g = G_.data() + col * nf;
+        const double* bs = base + static_cast<ptrdiff_t>(b) * nf;
+        for (int i = 0; i < nf; ++i) g[i] = bs[i];
+        for (int cc = 0; cc < nx; ++cc) {
+          const double sc = sq[cc];
+          const double* wc = Wx + cc * nf;
+          for (int i = 0; i < nf; ++i) g[i] += wc[i] * sc;
+        }
+        fastmath::TanhIn<kAvx2>(g, nf);
+        for (int r = 0; r < nx; ++r) {
+          const double* wr = WoT + r * nf;
+          double a = bo[r];
+          for (int i = 0; i < nf; ++i) a += wr[i] * g[i];
+          v[r] = a;
+          ac[r] += w[q] * a;
+        }
+        U_[col] = u[static_cast<ptrdiff_t>(k) * B + b];
+      }
+    }
+    for (int b = 0; b < B; ++b) {
+      double* x = x_.data() + static_cast<ptrdiff_t>(b) * nx;
+      const double* ac = acc + static_cast<ptrdiff_t>(b) * nx;
+      for (int r = 0; r < nx; ++r) x[r] += ac[r];
+    }
   }
 }
 
 template <bool kAvx2>
 __attribute__((always_inline)) inline void RknnRollout::BackwardImpl(const double* theta, double hs,
                                                                      const double* dy, double* grad,
-                                                                     Eigen::VectorXd& dx0, double* du) {
-  const int n = n_, nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
+                                                                     Eigen::MatrixXd& dX0,
+                                                                     double* du) {
+  const int n = n_, B = b_, nx = s_.states, nf = s_.hidden_f, nh = s_.hidden_h;
   const MlpView f(s_.f(), theta + s_.OffsetF());
   const MlpView h(s_.h(), theta + s_.OffsetH());
   const double* Wx = f.Wh.data();
@@ -202,61 +235,78 @@ __attribute__((always_inline)) inline void RknnRollout::BackwardImpl(const doubl
   const double* WoT = WoT_.data();  // from Forward
   const double* Hx = h.Wh.data();
   const double* Ho = h.Wo.data();
-  Eigen::VectorXd lam_v = Eigen::VectorXd::Zero(nx), lam_next_v(nx), ds_v(nx), dv_v(nx);
-  double* lam = lam_v.data();  // dL/dx_{k+1}
-  double* lam_next = lam_next_v.data();
-  double* ds = ds_v.data();
+  dX0.setZero(nx, B);  // holds dL/dx_{k+1} per sequence during the sweep, dL/dx_0 at its end
+  lam_next_.resize(nx * B);
+  ds_.resize(nx * B);
+  du_k_.resize(B);
+  double* lam_all = dX0.data();
+  double* lam_next_all = lam_next_.data();
+  double* ds_all = ds_.data();
   const double w[4] = {hs / 6.0, hs / 3.0, hs / 3.0, hs / 6.0};
   const double c[4] = {0.0, 0.5 * hs, 0.5 * hs, hs};
   for (int k = n - 1; k >= 0; --k) {
-    // Through the RK4 step: x_{k+1} = x_k + sum_q w_q v_q, s_q = x_k + c_q v_{q-1}.
-    for (int r = 0; r < nx; ++r) {
-      lam_next[r] = lam[r];
-      ds[r] = 0.0;
-    }
-    double du_k = 0.0;
-    for (int q = 3; q >= 0; --q) {
-      const ptrdiff_t col = 4 * static_cast<ptrdiff_t>(k) + q;
-      double* dv = DV_.data() + col * nx;
-      for (int r = 0; r < nx; ++r) dv[r] = w[q] * lam[r] + (q < 3 ? c[q + 1] * ds[r] : 0.0);
-      const double* g = G_.data() + col * nf;
-      double* da = DA_.data() + col * nf;
-      for (int i = 0; i < nf; ++i) da[i] = 0.0;
+    for (int b = 0; b < B; ++b) {
+      const double* lam = lam_all + static_cast<ptrdiff_t>(b) * nx;
+      double* lam_next = lam_next_all + static_cast<ptrdiff_t>(b) * nx;
+      double* ds = ds_all + static_cast<ptrdiff_t>(b) * nx;
       for (int r = 0; r < nx; ++r) {
-        const double d = dv[r];
-        const double* wr = WoT + r * nf;
-        for (int i = 0; i < nf; ++i) da[i] += wr[i] * d;
+        lam_next[r] = lam[r];
+        ds[r] = 0.0;
       }
-      for (int i = 0; i < nf; ++i) da[i] *= 1.0 - g[i] * g[i];
-      for (int cc = 0; cc < nx; ++cc) {
-        const double* wc = Wx + cc * nf;
+      du_k_[b] = 0.0;
+    }
+    // Through the RK4 step: x_{k+1} = x_k + sum_q w_q v_q, s_q = x_k + c_q v_{q-1}.
+    for (int q = 3; q >= 0; --q) {
+      for (int b = 0; b < B; ++b) {
+        const double* lam = lam_all + static_cast<ptrdiff_t>(b) * nx;
+        double* lam_next = lam_next_all + static_cast<ptrdiff_t>(b) * nx;
+        double* ds = ds_all + static_cast<ptrdiff_t>(b) * nx;
+        const ptrdiff_t col = (4 * static_cast<ptrdiff_t>(k) + q) * B + b;
+        double* dv = DV_.data() + col * nx;
+        for (int r = 0; r < nx; ++r) dv[r] = w[q] * lam[r] + (q < 3 ? c[q + 1] * ds[r] : 0.0);
+        const double* g = G_.data() + col * nf;
+        double* da = DA_.data() + col * nf;
+        for (int i = 0; i < nf; ++i) da[i] = 0.0;
+        for (int r = 0; r < nx; ++r) {
+          const double d = dv[r];
+          const double* wr = WoT + r * nf;
+          for (int i = 0; i < nf; ++i) da[i] += wr[i] * d;
+        }
+        for (int i = 0; i < nf; ++i) da[i] *= 1.0 - g[i] * g[i];
+        for (int cc = 0; cc < nx; ++cc) {
+          const double* wc = Wx + cc * nf;
+          double a = 0.0;
+          for (int i = 0; i < nf; ++i) a += wc[i] * da[i];
+          ds[cc] = a;
+          lam_next[cc] += a;
+        }
         double a = 0.0;
-        for (int i = 0; i < nf; ++i) a += wc[i] * da[i];
-        ds[cc] = a;
-        lam_next[cc] += a;
+        for (int i = 0; i < nf; ++i) a += Wu[i] * da[i];
+        du_k_[b] += a;
       }
-      double a = 0.0;
-      for (int i = 0; i < nf; ++i) a += Wu[i] * da[i];
-      du_k += a;
     }
     // Output network at x_k.
-    DY_[k] = dy[k];
-    const double* gh = GH_.data() + static_cast<ptrdiff_t>(k) * nh;
-    double* dah = DAH_.data() + static_cast<ptrdiff_t>(k) * nh;
-    for (int i = 0; i < nh; ++i) dah[i] = Ho[i] * dy[k] * (1.0 - gh[i] * gh[i]);
-    for (int cc = 0; cc < nx; ++cc) {
-      const double* col = Hx + cc * nh;
-      double a = 0.0;
-      for (int i = 0; i < nh; ++i) a += col[i] * dah[i];
-      lam_next[cc] += a;
+    for (int b = 0; b < B; ++b) {
+      const ptrdiff_t kb = static_cast<ptrdiff_t>(k) * B + b;
+      double* lam = lam_all + static_cast<ptrdiff_t>(b) * nx;
+      double* lam_next = lam_next_all + static_cast<ptrdiff_t>(b) * nx;
+      DY_[kb] = dy[kb];
+      const double* gh = GH_.data() + kb * nh;
+      double* dah = DAH_.data() + kb * nh;
+      for (int i = 0; i < nh; ++i) dah[i] = Ho[i] * dy[kb] * (1.0 - gh[i] * gh[i]);
+      for (int cc = 0; cc < nx; ++cc) {
+        const double* col = Hx + cc * nh;
+        double a = 0.0;
+        for (int i = 0; i < nh; ++i) a += col[i] * dah[i];
+        lam_next[cc] += a;
+      }
+      for (int r = 0; r < nx; ++r) lam[r] = lam_next[r];
+      if (du) du[kb] = du_k_[b];
     }
-    for (int r = 0; r < nx; ++r) lam[r] = lam_next[r];
-    if (du) du[k] = du_k;
   }
-  dx0 = lam_v;
   if (grad == nullptr) return;  // only dL/dx0 and dL/du wanted
-  // Batched weight gradients.
-  const int m = 4 * n;
+  // Batched weight gradients over every step and stage of every sequence.
+  const int m = 4 * n * B, mk = n * B;
   MlpGradView gf(s_.f(), grad + s_.OffsetF());
   gf.Wh.leftCols(nx).noalias() += DA_.leftCols(m) * S_.leftCols(m).transpose();
   gf.Wh.col(nx).noalias() += DA_.leftCols(m) * U_.head(m);
@@ -264,10 +314,10 @@ __attribute__((always_inline)) inline void RknnRollout::BackwardImpl(const doubl
   gf.Wo.noalias() += DV_.leftCols(m) * G_.leftCols(m).transpose();
   gf.bo += DV_.leftCols(m).rowwise().sum();
   MlpGradView gh(s_.h(), grad + s_.OffsetH());
-  gh.Wo.noalias() += DY_.head(n) * GH_.leftCols(n).transpose();
-  gh.bo[0] += DY_.head(n).sum();
-  gh.Wh.noalias() += DAH_.leftCols(n) * X_.leftCols(n).transpose();
-  gh.bh += DAH_.leftCols(n).rowwise().sum();
+  gh.Wo.noalias() += DY_.head(mk) * GH_.leftCols(mk).transpose();
+  gh.bo[0] += DY_.head(mk).sum();
+  gh.Wh.noalias() += DAH_.leftCols(mk) * X_.leftCols(mk).transpose();
+  gh.bh += DAH_.leftCols(mk).rowwise().sum();
 }
 
 std::vector<double> RknnModel::Simulate(const std::vector<double>& u, const std::vector<double>& y,

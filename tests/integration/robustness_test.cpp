@@ -187,6 +187,19 @@ TEST(ShutdownTest, SigtermStopsGracefullyAndRequeues) {
   EXPECT_EQ(StatusOf(api.WaitDone(id)), "cancelled");
 }
 
+TEST(ShutdownTest, OneServerPerDatabase) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  const pid_t second = Server::Spawn({JOINTLAB_BINARY, "serve", "--db", dir.path() + "/jointlab.db", "--listen",
+                                      "127.0.0.1:0"},
+                                     dir.path() + "/second.log");
+  int st = 0;
+  ASSERT_EQ(::waitpid(second, &st, 0), second);
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 2);
+  EXPECT_EQ(Api(server->port()).Get("/healthz").status, 200);  // the first one is untouched
+}
+
 TEST(ConcurrencyTest, ManyClientsNothingLostOrDuplicated) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {2, {}});

@@ -73,8 +73,14 @@ class RknnFitObjective : public Objective {
   RknnRollout roll_;
   Eigen::VectorXd z_;
   double q_ = 0.0;  // emphasis / knee^2
+  struct Batch {
+    int length = 0;               // longest member
+    std::vector<size_t> members;  // indices into seq_
+  };
+  std::vector<Batch> batches_;
   std::vector<double> us_, yhat_, dy_;
   Eigen::VectorXd x0_, g_, dx0_;
+  Eigen::MatrixXd Z_, G0_, X0_, dX0_;
 };
 
 /// The sequences of a cost on n samples (multiple shooting or single rollout, mirrored or not).

@@ -70,8 +70,15 @@ class RknnRollout {
   /// Keeps the forward values the reverse pass needs. `theta` is the full parameter vector.
   void Forward(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n,
                double* yhat);
-  /// State after the last forward step (x_n).
-  const Eigen::VectorXd& FinalState() const { return x_; }
+  /// A batch of `batch` sequences of n steps in lock step: X0 is nx x batch, u and yhat hold
+  /// sample k of sequence b at [k*batch + b]. Same results as `batch` separate Forward calls.
+  void ForwardBatch(const double* theta, double hs, const Eigen::MatrixXd& X0, const double* u,
+                    int n, int batch, double* yhat);
+  /// Reverse pass of the last ForwardBatch: dy and du as u above; dX0 becomes nx x batch.
+  void BackwardBatch(const double* theta, double hs, const double* dy, double* grad,
+                     Eigen::MatrixXd& dX0, double* du);
+  /// States after the last forward step (x_n), nx x batch.
+  const Eigen::MatrixXd& FinalStates() const { return x_; }
   /// Reverse pass of the last Forward: given dL/dyhat_k in dy, adds dL/dtheta (f and h blocks)
   /// to grad (skipped when grad is null), writes dL/dx0, and, if du is not null, dL/du_k into
   /// du[0..n).
@@ -81,7 +88,8 @@ class RknnRollout {
  private:
   RknnShape s_;
   int n_ = 0;
-  Eigen::VectorXd x_;
+  int b_ = 1;
+  Eigen::MatrixXd x_;
   // Per step k and stage q (column 4k+q): stage inputs, hidden activations, input u.
   Eigen::MatrixXd S_, G_;
   Eigen::VectorXd U_;
@@ -92,16 +100,18 @@ class RknnRollout {
   Eigen::RowVectorXd DY_;
   // Scratch: transposed output weights of f, per-step temporaries.
   Eigen::MatrixXd WoT_;
-  Eigen::VectorXd base_, v_, acc_;
-  void Reserve(int n);
+  Eigen::VectorXd base_, v_, acc_, lam_next_, ds_, du_k_;
+  void Reserve(int columns);
   template <bool kAvx2>
-  void ForwardImpl(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n, double* yhat);
+  void ForwardImpl(const double* theta, double hs, const Eigen::MatrixXd& X0, const double* u,
+                   int n, int batch, double* yhat);
   template <bool kAvx2>
-  void BackwardImpl(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
-                    double* du);
-  void ForwardAvx2(const double* theta, double hs, const Eigen::VectorXd& x0, const double* u, int n, double* yhat);
-  void BackwardAvx2(const double* theta, double hs, const double* dy, double* grad, Eigen::VectorXd& dx0,
-                    double* du);
+  void BackwardImpl(const double* theta, double hs, const double* dy, double* grad,
+                    Eigen::MatrixXd& dX0, double* du);
+  void ForwardAvx2(const double* theta, double hs, const Eigen::MatrixXd& X0, const double* u,
+                   int n, int batch, double* yhat);
+  void BackwardAvx2(const double* theta, double hs, const double* dy, double* grad,
+                    Eigen::MatrixXd& dX0, double* du);
 };
 
 /// Initial network forward: x0 = i(z) (scaled units); keeps the hidden activations in g.
