@@ -15,6 +15,7 @@
 #include "jointlab/storage/store.h"
 #include "runner.h"
 #include "spec.h"
+
 // Last: httplib.h pulls in <resolv.h>, whose `_res` macro breaks Eigen headers included after it.
 #include <httplib.h>
 
@@ -29,7 +30,8 @@ Status ApiOptions::Validate() const {
   if (db_path.empty()) return Status::Invalid("db_path", "is empty");
   if (max_body_bytes < 1024 || max_body_bytes > (size_t{1} << 34))
     return Status::Invalid("max_body_bytes", "must be within 1 KiB..16 GiB");
-  if (max_attempts < 1 || max_attempts > 100) return Status::Invalid("max_attempts", "must be within 1..100");
+  if (max_attempts < 1 || max_attempts > 100)
+    return Status::Invalid("max_attempts", "must be within 1..100");
   if (token.size() > 4096) return Status::Invalid("token", "is longer than 4096 bytes");
   for (char c : token)
     if (static_cast<unsigned char>(c) <= 0x20 || static_cast<unsigned char>(c) >= 0x7f)
@@ -51,7 +53,8 @@ bool SameToken(const std::string& presented, const std::string& expected) {
   unsigned char diff = presented.size() == expected.size() ? 0 : 1;
   const size_t n = expected.size();
   for (size_t i = 0; i < n; ++i) {
-    const unsigned char p = presented.empty() ? 0 : static_cast<unsigned char>(presented[i % presented.size()]);
+    const unsigned char p =
+        presented.empty() ? 0 : static_cast<unsigned char>(presented[i % presented.size()]);
     diff = static_cast<unsigned char>(diff | (p ^ static_cast<unsigned char>(expected[i])));
   }
   return diff == 0 && !expected.empty();
@@ -108,15 +111,16 @@ class StorePool {
 // --- Small helpers -------------------------------------------------------------------------
 
 bool IsIdParam(const std::string& s) {
-  return !s.empty() && s.size() <= 64 &&
-         std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z'); });
+  return !s.empty() && s.size() <= 64 && std::all_of(s.begin(), s.end(), [](char c) {
+    return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z');
+  });
 }
 
 bool IsNameParam(const std::string& s) {
   return !s.empty() && s.size() <= 100 && s[0] != '.' && s.find("..") == std::string::npos &&
          std::all_of(s.begin(), s.end(), [](char c) {
-           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || c == '_' ||
-                  c == '-' || c == '.';
+           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') ||
+                  c == '_' || c == '-' || c == '.';
          });
 }
 
@@ -149,7 +153,8 @@ bool PercentDecode(const std::string& in, bool plus_is_space, std::string& out) 
 }
 
 std::string Lower(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  std::transform(s.begin(), s.end(), s.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   return s;
 }
 
@@ -211,7 +216,7 @@ constexpr const char* kPlaceholderPage =
 struct Seg {
   std::string literal;  // or, for a parameter:
   std::string param;
-  std::string suffix;   // "{name}.png": ".png"
+  std::string suffix;  // "{name}.png": ".png"
 };
 
 std::vector<Seg> ParsePattern(const std::string& pattern) {
@@ -241,26 +246,90 @@ const std::vector<RouteInfo>& Api::Routes() {
   static const std::vector<RouteInfo> kRoutes = {
       {"GET", "/healthz", "health", "Liveness: the server answers", {}, false, false},
       {"GET", "/api/v1/openapi.json", "openapi", "This OpenAPI document", {}, false, false},
-      {"POST", "/api/v1/jobs", "submitJob", "Submit a job spec; it is validated and queued", {}, true, true},
-      {"GET", "/api/v1/jobs", "listJobs", "List jobs, newest first, with an opaque cursor",
-       {"status", "type", "name", "limit", "cursor"}, false, false},
-      {"GET", "/api/v1/jobs/{id}", "getJob", "A job document: status, progress and, once done, its result",
-       {}, false, false},
-      {"POST", "/api/v1/jobs/{id}/cancel", "cancelJob", "Cancel a queued or running job", {}, false, true},
-      {"GET", "/api/v1/jobs/{id}/trajectories", "listTrajectories", "A job's trajectories (without data)",
-       {}, false, false},
-      {"GET", "/api/v1/jobs/{id}/trajectories/{name}", "getTrajectory", "A trajectory as JSON or CSV",
-       {"format"}, false, false},
-      {"GET", "/api/v1/jobs/{id}/models", "listJobModels", "The models a job trained", {}, false, false},
-      {"GET", "/api/v1/jobs/{id}/plots/{name}.png", "getPlot", "A plot of a job, once rendered", {}, false,
+      {"POST",
+       "/api/v1/jobs",
+       "submitJob",
+       "Submit a job spec; it is validated and queued",
+       {},
+       true,
+       true},
+      {"GET",
+       "/api/v1/jobs",
+       "listJobs",
+       "List jobs, newest first, with an opaque cursor",
+       {"status", "type", "name", "limit", "cursor"},
+       false,
        false},
-      {"GET", "/api/v1/models/{id}", "getModel", "A model: kind, structure, scaling, weights", {}, false, false},
-      {"POST", "/api/v1/datasets", "createDataset", "Upload a measured trajectory (CSV or JSON)",
-       {"name", "dt"}, true, true},
-      {"GET", "/api/v1/datasets", "listDatasets", "Uploaded datasets, newest first (without data)", {}, false,
+      {"GET",
+       "/api/v1/jobs/{id}",
+       "getJob",
+       "A job document: status, progress and, once done, its result",
+       {},
+       false,
        false},
-      {"GET", "/api/v1/datasets/{id}", "getDataset", "A dataset's metadata, or its data as CSV or JSON",
-       {"format"}, false, false},
+      {"POST",
+       "/api/v1/jobs/{id}/cancel",
+       "cancelJob",
+       "Cancel a queued or running job",
+       {},
+       false,
+       true},
+      {"GET",
+       "/api/v1/jobs/{id}/trajectories",
+       "listTrajectories",
+       "A job's trajectories (without data)",
+       {},
+       false,
+       false},
+      {"GET",
+       "/api/v1/jobs/{id}/trajectories/{name}",
+       "getTrajectory",
+       "A trajectory as JSON or CSV",
+       {"format"},
+       false,
+       false},
+      {"GET",
+       "/api/v1/jobs/{id}/models",
+       "listJobModels",
+       "The models a job trained",
+       {},
+       false,
+       false},
+      {"GET",
+       "/api/v1/jobs/{id}/plots/{name}.png",
+       "getPlot",
+       "A plot of a job, once rendered",
+       {},
+       false,
+       false},
+      {"GET",
+       "/api/v1/models/{id}",
+       "getModel",
+       "A model: kind, structure, scaling, weights",
+       {},
+       false,
+       false},
+      {"POST",
+       "/api/v1/datasets",
+       "createDataset",
+       "Upload a measured trajectory (CSV or JSON)",
+       {"name", "dt"},
+       true,
+       true},
+      {"GET",
+       "/api/v1/datasets",
+       "listDatasets",
+       "Uploaded datasets, newest first (without data)",
+       {},
+       false,
+       false},
+      {"GET",
+       "/api/v1/datasets/{id}",
+       "getDataset",
+       "A dataset's metadata, or its data as CSV or JSON",
+       {"format"},
+       false,
+       false},
       {"GET", "/", "webUi", "The web UI", {}, false, false},
   };
   return kRoutes;
@@ -324,7 +393,8 @@ struct Api::Impl {
     long long v = -1;
     for (size_t i = 0; i < n; ++i) {
       const std::string s = req.get_header_value("Content-Length", i);
-      if (s.empty() || s.size() > 15 || !std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; }))
+      if (s.empty() || s.size() > 15 ||
+          !std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; }))
         return -1;
       const long long x = std::stoll(s);
       if (v >= 0 && x != v) return -1;
@@ -337,21 +407,25 @@ struct Api::Impl {
   bool GuardHead(const Request& req, ApiError& e) const {
     const long long len = ContentLength(req);
     if (req.has_header("Transfer-Encoding")) {
-      e = Err(411, codes::kUnsupportedTransferEncoding,
-              "chunked or otherwise transfer-encoded request bodies are not accepted; send the body "
-              "with a Content-Length");
+      e = Err(
+          411, codes::kUnsupportedTransferEncoding,
+          "chunked or otherwise transfer-encoded request bodies are not accepted; send the body "
+          "with a Content-Length");
       e.close = true;
       return false;
     }
-    if (req.has_header("Content-Encoding") && Lower(req.get_header_value("Content-Encoding")) != "identity") {
+    if (req.has_header("Content-Encoding") &&
+        Lower(req.get_header_value("Content-Encoding")) != "identity") {
       e = Err(415, codes::kUnsupportedContentEncoding,
-              "compressed request bodies (Content-Encoding: " + req.get_header_value("Content-Encoding") +
+              "compressed request bodies (Content-Encoding: " +
+                  req.get_header_value("Content-Encoding") +
                   ") are not accepted; send it uncompressed");
       e.close = true;
       return false;
     }
     if (len < 0) {
-      e = Err(400, codes::kBadRequest, "Content-Length is not a number, or given twice with different values");
+      e = Err(400, codes::kBadRequest,
+              "Content-Length is not a number, or given twice with different values");
       e.close = true;
       return false;
     }
@@ -362,7 +436,8 @@ struct Api::Impl {
       e.close = true;
       return false;
     }
-    const bool write = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" || req.method == "DELETE";
+    const bool write = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
+                       req.method == "DELETE";
     if (write && !opts.token.empty()) {
       const size_t n = req.get_header_value_count("Authorization");
       const std::string h = n == 1 ? req.get_header_value("Authorization") : std::string();
@@ -429,10 +504,12 @@ struct Api::Impl {
         const std::string& v = params[pi++];
         const bool valid = s.param == "id" ? IsIdParam(v) : IsNameParam(v);
         if (!valid) {
-          e = Err(400, codes::kInvalidId,
-                  s.param == "id" ? "'" + v.substr(0, 80) + "' is not an id (1..64 lowercase letters and digits)"
-                                  : "'" + v.substr(0, 80) + "' is not a name (letters, digits, _ - .)",
-                  s.param);
+          e = Err(
+              400, codes::kInvalidId,
+              s.param == "id"
+                  ? "'" + v.substr(0, 80) + "' is not an id (1..64 lowercase letters and digits)"
+                  : "'" + v.substr(0, 80) + "' is not a name (letters, digits, _ - .)",
+              s.param);
           return false;
         }
       }
@@ -442,13 +519,15 @@ struct Api::Impl {
     }
     if (!allowed.empty()) {
       std::string allow;
-      for (const std::string& a : allowed) allow += (allow.empty() ? "" : ", ") + a + (a == "GET" ? ", HEAD" : "");
+      for (const std::string& a : allowed)
+        allow += (allow.empty() ? "" : ", ") + a + (a == "GET" ? ", HEAD" : "");
       if (res) res->set_header("Allow", allow);
       if (req.method == "OPTIONS") {
         e = Err(204, "", "");
         return false;
       }
-      e = Err(405, codes::kMethodNotAllowed, req.method + " is not allowed here; allowed: " + allow);
+      e = Err(405, codes::kMethodNotAllowed,
+              req.method + " is not allowed here; allowed: " + allow);
       return false;
     }
     // Not an API route: a static file of the web UI for GET, else 404.
@@ -465,13 +544,14 @@ struct Api::Impl {
         return true;  // a query on a static file (a cache buster) is ignored
       }
     }
-    e = Err(404, codes::kNotFound, "no route " + req.method + " " + raw_path.substr(0, 200) +
-                                       " (see GET /api/v1/openapi.json)");
+    e = Err(404, codes::kNotFound,
+            "no route " + req.method + " " + raw_path.substr(0, 200) +
+                " (see GET /api/v1/openapi.json)");
     return false;
   }
 
-  static bool ParseQuery(const std::string& raw, const RouteInfo& r, std::map<std::string, std::string>& out,
-                         ApiError& e) {
+  static bool ParseQuery(const std::string& raw, const RouteInfo& r,
+                         std::map<std::string, std::string>& out, ApiError& e) {
     if (raw.empty()) return true;
     size_t p = 0;
     while (p <= raw.size()) {
@@ -490,10 +570,11 @@ struct Api::Impl {
       if (std::find(r.query.begin(), r.query.end(), k) == r.query.end()) {
         std::string known;
         for (const std::string& q : r.query) known += (known.empty() ? "" : ", ") + q;
-        e = Err(400, codes::kInvalidQuery,
-                "unknown query parameter '" + k.substr(0, 60) + "'" +
-                    (known.empty() ? " (this route takes none)" : " (this route takes: " + known + ")"),
-                k.substr(0, 60));
+        e = Err(
+            400, codes::kInvalidQuery,
+            "unknown query parameter '" + k.substr(0, 60) + "'" +
+                (known.empty() ? " (this route takes none)" : " (this route takes: " + known + ")"),
+            k.substr(0, 60));
         return false;
       }
       if (v.size() > 1000) {
@@ -545,7 +626,8 @@ struct Api::Impl {
         if (mt == "application/x-www-form-urlencoded" || mt.rfind("multipart/", 0) == 0) {
           e = Err(415, codes::kUnsupportedMediaType,
                   "the body is sent as " + mt +
-                      "; send JSON (or CSV for datasets), e.g. curl -H 'Content-Type: application/json' "
+                      "; send JSON (or CSV for datasets), e.g. curl -H 'Content-Type: "
+                      "application/json' "
                       "--data-binary @spec.json");
           e.close = true;
           SendError(res, e);
@@ -584,7 +666,8 @@ struct Api::Impl {
       ApiError e;
       Match m{nullptr, Call{req, {}, {}}, false, {}};
       if (!FindRoute(req, m, e, &res) || m.is_static || !m.route->info->body) {
-        if (e.status == 0 || e.status == 204) e = Err(405, codes::kMethodNotAllowed, "not allowed here");
+        if (e.status == 0 || e.status == 204)
+          e = Err(405, codes::kMethodNotAllowed, "not allowed here");
         e.close = true;
         SendError(res, e);
         return;
@@ -687,35 +770,41 @@ struct Api::Impl {
     };
     if (const std::string* s = q("status")) {
       if (!storage::IsValidJobStatus(*s)) {
-        SendError(res, Err(400, codes::kInvalidQuery,
-                           "must be one of queued, running, succeeded, failed, cancelled", "status"));
+        SendError(res,
+                  Err(400, codes::kInvalidQuery,
+                      "must be one of queued, running, succeeded, failed, cancelled", "status"));
         return;
       }
       f.status = *s;
     }
     if (const std::string* s = q("type")) {
       if (*s != "simulate" && *s != "identify" && *s != "train_controller" && *s != "experiment") {
-        SendError(res, Err(400, codes::kInvalidQuery,
-                           "must be one of simulate, identify, train_controller, experiment", "type"));
+        SendError(res,
+                  Err(400, codes::kInvalidQuery,
+                      "must be one of simulate, identify, train_controller, experiment", "type"));
         return;
       }
       f.type = *s;
     }
     if (const std::string* s = q("name")) f.name_contains = *s;
     if (const std::string* s = q("limit")) {
-      const bool digits = !s->empty() && s->size() <= 4 &&
-                          std::all_of(s->begin(), s->end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+      const bool digits =
+          !s->empty() && s->size() <= 4 &&
+          std::all_of(s->begin(), s->end(), [](char ch) { return ch >= '0' && ch <= '9'; });
       const int v = digits ? std::stoi(*s) : 0;
       if (v < 1 || v > 1000) {
-        SendError(res, Err(400, codes::kInvalidQuery, "must be an integer within 1..1000", "limit"));
+        SendError(res,
+                  Err(400, codes::kInvalidQuery, "must be an integer within 1..1000", "limit"));
         return;
       }
       f.limit = v;
     }
     if (const std::string* s = q("cursor")) {
-      const bool ok = !s->empty() && s->size() <= 200 && std::all_of(s->begin(), s->end(), [](char ch) {
-        return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '-' || ch == '_';
-      });
+      const bool ok =
+          !s->empty() && s->size() <= 200 && std::all_of(s->begin(), s->end(), [](char ch) {
+            return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '-' ||
+                   ch == '_';
+          });
       if (!ok) {
         SendError(res, Err(400, codes::kInvalidQuery, "is not a cursor of this API", "cursor"));
         return;
@@ -809,8 +898,9 @@ struct Api::Impl {
       res.set_content(ArrayCsv(t->columns, t->rows, t->data), "text/csv; charset=utf-8");
       return;
     }
-    SendJson(res, 200, ArrayJson({{"job_id", t->job_id}, {"name", t->name}, {"dt", t->dt}}, t->columns, t->rows,
-                                 t->data));
+    SendJson(res, 200,
+             ArrayJson({{"job_id", t->job_id}, {"name", t->name}, {"dt", t->dt}}, t->columns,
+                       t->rows, t->data));
   }
 
   void ListJobModels(const Call& c, Response& res) {
@@ -832,7 +922,8 @@ struct Api::Impl {
     auto a = (*store)->GetArtifact(c.params[0], c.params[1] + ".png");
     if (!a.ok()) {
       ApiError e = FromStatus(a.status());
-      if (a.status().code() == StatusCode::kNotFound && a.status().message().rfind("artifact", 0) == 0)
+      if (a.status().code() == StatusCode::kNotFound &&
+          a.status().message().rfind("artifact", 0) == 0)
         e.message = "job " + c.params[0] + " has no plot '" + c.params[1] + "' (not rendered)";
       SendError(res, e);
       return;
@@ -873,7 +964,8 @@ struct Api::Impl {
     const std::string mt = MediaType(c.req);
     const std::string& body = c.req.body;
     const size_t first = body.find_first_not_of(" \t\r\n");
-    const bool is_json = mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0) ||
+    const bool is_json = mt == "application/json" ||
+                         (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0) ||
                          (mt != "text/csv" && first != std::string::npos && body[first] == '{');
     DatasetParse p;
     if (is_json) {
@@ -954,34 +1046,60 @@ Api::~Api() = default;
 void Api::Install(httplib::Server& server) {
   Impl* impl = impl_.get();
   server.set_payload_max_length(impl->opts.max_body_bytes);
-  server.set_pre_routing_handler([impl](const Request& req, Response& res) { return impl->PreRoute(req, res); });
-  server.set_expect_100_continue_handler([impl](const Request& req, Response& res) { return impl->Expect100(req, res); });
-  const httplib::Server::Handler body = [impl](const Request& req, Response& res) { impl->BodyRoute(req, res); };
+  server.set_pre_routing_handler(
+      [impl](const Request& req, Response& res) { return impl->PreRoute(req, res); });
+  server.set_expect_100_continue_handler(
+      [impl](const Request& req, Response& res) { return impl->Expect100(req, res); });
+  const httplib::Server::Handler body = [impl](const Request& req, Response& res) {
+    impl->BodyRoute(req, res);
+  };
   server.Post(".*", body);
   server.Put(".*", body);
   server.Patch(".*", body);
   server.Delete(".*", body);
-  server.set_error_handler(httplib::Server::HandlerWithResponse([](const Request& req, Response& res) -> HandlerResponse {
-    if (!res.body.empty()) return HandlerResponse::Unhandled;  // ours already
-    ApiError e;
-    e.status = res.status;
-    switch (res.status) {
-      case 400: e.code = codes::kBadRequest; e.message = "the request is not valid HTTP (request line or headers)"; break;
-      case 404: e.code = codes::kNotFound; e.message = "no such route " + req.path.substr(0, 200); break;
-      case 405: e.code = codes::kMethodNotAllowed; e.message = "method not allowed"; break;
-      case 413: e.code = codes::kPayloadTooLarge; e.message = "the request body is too large"; break;
-      case 414: e.code = codes::kUriTooLong; e.message = "the request line is too long"; break;
-      case 416: e.code = codes::kBadRequest; e.message = "the Range header cannot be satisfied"; break;
-      case 503: e.code = codes::kUnavailable; e.message = "unavailable; retry"; break;
-      default:
-        e.code = res.status >= 500 ? codes::kInternal : codes::kBadRequest;
-        e.message = res.status >= 500 ? "internal error; see the server's log" : "bad request";
-    }
-    e.close = true;
-    res.headers.erase("EXCEPTION_WHAT");
-    SendError(res, e);
-    return HandlerResponse::Handled;
-  }));
+  server.set_error_handler(httplib::Server::HandlerWithResponse(
+      [](const Request& req, Response& res) -> HandlerResponse {
+        if (!res.body.empty()) return HandlerResponse::Unhandled;  // ours already
+        ApiError e;
+        e.status = res.status;
+        switch (res.status) {
+          case 400:
+            e.code = codes::kBadRequest;
+            e.message = "the request is not valid HTTP (request line or headers)";
+            break;
+          case 404:
+            e.code = codes::kNotFound;
+            e.message = "no such route " + req.path.substr(0, 200);
+            break;
+          case 405:
+            e.code = codes::kMethodNotAllowed;
+            e.message = "method not allowed";
+            break;
+          case 413:
+            e.code = codes::kPayloadTooLarge;
+            e.message = "the request body is too large";
+            break;
+          case 414:
+            e.code = codes::kUriTooLong;
+            e.message = "the request line is too long";
+            break;
+          case 416:
+            e.code = codes::kBadRequest;
+            e.message = "the Range header cannot be satisfied";
+            break;
+          case 503:
+            e.code = codes::kUnavailable;
+            e.message = "unavailable; retry";
+            break;
+          default:
+            e.code = res.status >= 500 ? codes::kInternal : codes::kBadRequest;
+            e.message = res.status >= 500 ? "internal error; see the server's log" : "bad request";
+        }
+        e.close = true;
+        res.headers.erase("EXCEPTION_WHAT");
+        SendError(res, e);
+        return HandlerResponse::Handled;
+      }));
   server.set_exception_handler([](const Request&, Response& res, std::exception_ptr ep) {
     try {
       if (ep) std::rethrow_exception(ep);

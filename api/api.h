@@ -21,12 +21,12 @@ namespace jointlab::api {
 
 /// How the API behaves.
 struct ApiOptions {
-  std::string db_path;                        ///< every request thread opens its own store
-  std::string token;                          ///< bearer token for writes; empty = none needed
-  size_t max_body_bytes = 256u << 20;         ///< larger bodies: 413 before they are read
-  int max_attempts = 3;                       ///< of each submitted job
-  std::string web_dir;                        ///< static web UI ("" = a placeholder page)
-  std::function<void()> on_queued;            ///< a job was queued (wake the workers)
+  std::string db_path;                 ///< every request thread opens its own store
+  std::string token;                   ///< bearer token for writes; empty = none needed
+  size_t max_body_bytes = 256u << 20;  ///< larger bodies: 413 before they are read
+  int max_attempts = 3;                ///< of each submitted job
+  std::string web_dir;                 ///< static web UI ("" = a placeholder page)
+  std::function<void()> on_queued;     ///< a job was queued (wake the workers)
   /// A cancel was requested for a running job (tell its worker); record after the change.
   std::function<void(const storage::JobRecord&)> on_cancel_running;
 
@@ -37,13 +37,13 @@ struct ApiOptions {
 /// One route: method, path pattern ("/api/v1/jobs/{id}"), what it does, for the OpenAPI
 /// document and the router.
 struct RouteInfo {
-  std::string method;               ///< GET or POST (GET routes answer HEAD too)
-  std::string pattern;              ///< literal segments and {param} (or {param}.ext) segments
-  std::string operation_id;         ///< OpenAPI operationId
-  std::string summary;              ///< one line
-  std::vector<std::string> query;   ///< accepted query parameters
-  bool body = false;                ///< takes a request body
-  bool write = false;               ///< needs the bearer token when one is configured
+  std::string method;              ///< GET or POST (GET routes answer HEAD too)
+  std::string pattern;             ///< literal segments and {param} (or {param}.ext) segments
+  std::string operation_id;        ///< OpenAPI operationId
+  std::string summary;             ///< one line
+  std::vector<std::string> query;  ///< accepted query parameters
+  bool body = false;               ///< takes a request body
+  bool write = false;              ///< needs the bearer token when one is configured
 };
 
 /// The API. Thread-safe after Install (handlers run on many threads, each with its own store

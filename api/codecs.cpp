@@ -10,7 +10,9 @@ namespace {
 
 using nlohmann::json;
 
-json Time(double t) { return t > 0 ? json(t) : json(nullptr); }
+json Time(double t) {
+  return t > 0 ? json(t) : json(nullptr);
+}
 
 // Raw JSON object text we wrote ourselves, or empty when it does not look like one.
 bool LooksLikeObject(const std::string& s) {
@@ -50,8 +52,9 @@ json OwnFields(const storage::JobRecord& j) {
     d["error"] = nullptr;
   } else {
     const bool cancelled = j.status == storage::kStatusCancelled;
-    d["error"] = {{"code", cancelled ? "cancelled" : "worker_lost"},
-                  {"message", j.error.empty() ? std::string(cancelled ? "cancelled" : "failed") : j.error}};
+    d["error"] = {
+        {"code", cancelled ? "cancelled" : "worker_lost"},
+        {"message", j.error.empty() ? std::string(cancelled ? "cancelled" : "failed") : j.error}};
   }
   return d;
 }
@@ -87,7 +90,8 @@ ApiError DatasetError(std::string message, int line = 0, int column = 0, std::st
   e.field = std::move(field);
   if (line > 0)
     e.message = "line " + std::to_string(line) +
-                (column > 0 ? ", column " + std::to_string(column) : std::string()) + ": " + message;
+                (column > 0 ? ", column " + std::to_string(column) : std::string()) + ": " +
+                message;
   else
     e.message = std::move(message);
   return e;
@@ -95,7 +99,8 @@ ApiError DatasetError(std::string message, int line = 0, int column = 0, std::st
 
 std::string_view Trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r'))
+    s.remove_suffix(1);
   return s;
 }
 
@@ -151,7 +156,9 @@ DatasetParse Fail(ApiError e) {
 
 }  // namespace
 
-std::string DumpJson(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+std::string DumpJson(const json& j) {
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
 
 std::string JobDocument(const storage::JobRecord& j) {
   json own = OwnFields(j);
@@ -170,7 +177,8 @@ std::string JobDocument(const storage::JobRecord& j) {
     const json r = json::parse(j.result_json, nullptr, false);
     if (r.is_object())
       for (auto it = r.begin(); it != r.end(); ++it)
-        if (it.key() != "spec" && it.key() != "id" && it.key() != "status") own[it.key()] = it.value();
+        if (it.key() != "spec" && it.key() != "id" && it.key() != "status")
+          own[it.key()] = it.value();
   }
   if (LooksLikeObject(j.spec_json)) return Splice(own, "spec", j.spec_json);
   own["spec"] = nullptr;
@@ -273,8 +281,8 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
   size_t pos = 0;
   int line = 0;
   bool have_header = false;
-  long t_col = -1;              // index of the t column, if any
-  std::vector<int> row_lines;   // the CSV line of each row (with a t column, for messages)
+  long t_col = -1;             // index of the t column, if any
+  std::vector<int> row_lines;  // the CSV line of each row (with a t column, for messages)
   std::vector<std::string_view> cells;
   while (pos < body.size()) {
     size_t end = body.find('\n', pos);
@@ -289,14 +297,16 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
     size_t b = 0;
     for (;;) {
       const size_t comma = text.find(',', b);
-      cells.push_back(Trim(text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
+      cells.push_back(Trim(
+          text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
       if (comma == std::string_view::npos) break;
       b = comma + 1;
     }
     if (!have_header) {
       if (cells.size() > kMaxColumns)
-        return Fail(DatasetError("the header has " + std::to_string(cells.size()) + " columns; at most " +
-                                     std::to_string(kMaxColumns) + " are allowed",
+        return Fail(DatasetError("the header has " + std::to_string(cells.size()) +
+                                     " columns; at most " + std::to_string(kMaxColumns) +
+                                     " are allowed",
                                  line));
       std::set<std::string> seen;
       for (size_t c = 0; c < cells.size(); ++c) {
@@ -309,7 +319,8 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
                                        "line is the header, e.g. t,u,y)",
                                    line, static_cast<int>(c) + 1));
         if (!seen.insert(s).second)
-          return Fail(DatasetError("column name \"" + s + "\" appears twice", line, static_cast<int>(c) + 1));
+          return Fail(DatasetError("column name \"" + s + "\" appears twice", line,
+                                   static_cast<int>(c) + 1));
         if (s == "t") t_col = static_cast<long>(c);
         columns.push_back(s);
       }
@@ -328,12 +339,14 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
                                                   : Shown(cells[c]) + " is not a number",
                                  line, static_cast<int>(c) + 1));
       if (!std::isfinite(v))
-        return Fail(DatasetError(Shown(cells[c]) + " is not a finite number", line, static_cast<int>(c) + 1));
+        return Fail(DatasetError(Shown(cells[c]) + " is not a finite number", line,
+                                 static_cast<int>(c) + 1));
       cols[c].push_back(v);
     }
     if (t_col >= 0) row_lines.push_back(line);
   }
-  if (!have_header) return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
+  if (!have_header)
+    return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
   const size_t rows = cols.empty() ? 0 : cols[0].size();
   if (rows == 0) return Fail(DatasetError("the CSV has a header but no rows of data"));
   if (t_col >= 0) {
@@ -341,18 +354,21 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
     const std::vector<double>& t = cols[static_cast<size_t>(t_col)];
     if (dt <= 0 && rows >= 2) dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
     if (rows >= 2 && !(dt > 0))
-      return Fail(DatasetError("t must increase from one row to the next", row_lines[1], static_cast<int>(t_col) + 1));
+      return Fail(DatasetError("t must increase from one row to the next", row_lines[1],
+                               static_cast<int>(t_col) + 1));
     size_t bad = 0;
     if (dt > 0 && !Uniform(t, dt, bad)) {
       char msg[160];
-      std::snprintf(msg, sizeof msg, "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
+      std::snprintf(msg, sizeof msg,
+                    "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
                     t[0] + static_cast<double>(bad) * dt);
       return Fail(DatasetError(msg, row_lines[bad], static_cast<int>(t_col) + 1));
     }
   }
   if (dt <= 0)
-    return Fail(DatasetError(t_col >= 0 ? "one row of t cannot give the time step; pass ?dt=SECONDS"
-                                        : "the CSV has no t column; pass the time step as ?dt=SECONDS",
+    return Fail(DatasetError(t_col >= 0
+                                 ? "one row of t cannot give the time step; pass ?dt=SECONDS"
+                                 : "the CSV has no t column; pass the time step as ?dt=SECONDS",
                              0, 0, "dt"));
   return Done(name, dt, std::move(columns), std::move(cols));
 }
@@ -363,7 +379,8 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
   double dt = 0;
   std::vector<std::string> columns;
   std::vector<std::vector<double>> cols;
-  auto numbers = [](const json& arr, const std::string& field, std::vector<double>& out) -> ApiError {
+  auto numbers = [](const json& arr, const std::string& field,
+                    std::vector<double>& out) -> ApiError {
     if (!arr.is_array()) return DatasetError("must be an array of numbers", 0, 0, field);
     out.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) {
@@ -396,7 +413,8 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
         columns.push_back(c.get<std::string>());
       }
     } else if (tabular && k == "data") {
-      if (!it->is_array()) return Fail(DatasetError("must be an array of columns (arrays of numbers)", 0, 0, "data"));
+      if (!it->is_array())
+        return Fail(DatasetError("must be an array of columns (arrays of numbers)", 0, 0, "data"));
       cols.resize(it->size());
       for (size_t c = 0; c < it->size(); ++c) {
         ApiError e = numbers((*it)[c], "data[" + std::to_string(c) + "]", cols[c]);
@@ -407,39 +425,46 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
     } else {
       if (!ValidColumnName(k))
         return Fail(DatasetError("is neither name, dt nor a valid column name", 0, 0, k));
-      if (columns.size() >= kMaxColumns) return Fail(DatasetError("too many columns (at most 64)", 0, 0, k));
+      if (columns.size() >= kMaxColumns)
+        return Fail(DatasetError("too many columns (at most 64)", 0, 0, k));
       columns.push_back(k);
       cols.emplace_back();
       ApiError e = numbers(*it, k, cols.back());
       if (e.status) return Fail(e);
     }
   }
-  if (columns.empty()) return Fail(DatasetError("has no columns (give u and y, or columns and data)", 0, 0, "columns"));
+  if (columns.empty())
+    return Fail(
+        DatasetError("has no columns (give u and y, or columns and data)", 0, 0, "columns"));
   if (cols.size() != columns.size())
     return Fail(DatasetError("has " + std::to_string(cols.size()) + " columns of data for " +
                                  std::to_string(columns.size()) + " names",
                              0, 0, "data"));
   std::set<std::string> seen(columns.begin(), columns.end());
-  if (seen.size() != columns.size()) return Fail(DatasetError("has a column name twice", 0, 0, "columns"));
+  if (seen.size() != columns.size())
+    return Fail(DatasetError("has a column name twice", 0, 0, "columns"));
   const size_t rows = cols[0].size();
-  if (rows == 0) return Fail(DatasetError("has no samples", 0, 0, tabular ? "data[0]" : columns[0]));
+  if (rows == 0)
+    return Fail(DatasetError("has no samples", 0, 0, tabular ? "data[0]" : columns[0]));
   for (size_t c = 1; c < cols.size(); ++c)
     if (cols[c].size() != rows)
-      return Fail(DatasetError("has " + std::to_string(cols[c].size()) + " samples; the first column has " +
-                                   std::to_string(rows),
+      return Fail(DatasetError("has " + std::to_string(cols[c].size()) +
+                                   " samples; the first column has " + std::to_string(rows),
                                0, 0, tabular ? "data[" + std::to_string(c) + "]" : columns[c]));
   const auto t_it = std::find(columns.begin(), columns.end(), "t");
   if (t_it != columns.end()) {
     const std::vector<double>& t = cols[static_cast<size_t>(t_it - columns.begin())];
     if (dt <= 0) {
-      if (rows < 2) return Fail(DatasetError("is required with fewer than two samples", 0, 0, "dt"));
+      if (rows < 2)
+        return Fail(DatasetError("is required with fewer than two samples", 0, 0, "dt"));
       dt = t[1] - t[0];
     }
     size_t bad = 0;
     if (!(dt > 0) || !Uniform(t, dt, bad))
-      return Fail(DatasetError("breaks the uniform spacing of t (dt = " + std::to_string(dt) + " s)", 0, 0,
-                               (tabular ? "data[" + std::to_string(t_it - columns.begin()) + "]" : std::string("t")) +
-                                   "[" + std::to_string(bad) + "]"));
+      return Fail(DatasetError(
+          "breaks the uniform spacing of t (dt = " + std::to_string(dt) + " s)", 0, 0,
+          (tabular ? "data[" + std::to_string(t_it - columns.begin()) + "]" : std::string("t")) +
+              "[" + std::to_string(bad) + "]"));
   } else if (dt <= 0) {
     return Fail(DatasetError("is required (seconds) when there is no t column", 0, 0, "dt"));
   }

@@ -9,28 +9,36 @@ std::string ApiError::Body() const {
   e["field"] = field.empty() ? nlohmann::json(nullptr) : nlohmann::json(field);
   if (line > 0) e["line"] = line;
   if (column > 0) e["column"] = column;
-  return nlohmann::json{{"error", e}}.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  return nlohmann::json{{"error", e}}.dump(-1, ' ', false,
+                                           nlohmann::json::error_handler_t::replace);
 }
 
 const CodeInfo* AllCodes(size_t* n) {
   static const CodeInfo kCodes[] = {
       {codes::kBadRequest, 400, "the request could not be parsed as HTTP"},
-      {codes::kInvalidJson, 400, "the body is not JSON (or nests too deep, or has a number out of range)"},
+      {codes::kInvalidJson, 400,
+       "the body is not JSON (or nests too deep, or has a number out of range)"},
       {codes::kInvalidSpec, 400, "the job spec is not valid; `field` names the JSON path"},
-      {codes::kInvalidDataset, 400, "the dataset upload is not valid; `line`/`column` or `field` say where"},
+      {codes::kInvalidDataset, 400,
+       "the dataset upload is not valid; `line`/`column` or `field` say where"},
       {codes::kInvalidQuery, 400, "a query parameter is unknown, repeated or out of range"},
       {codes::kInvalidId, 400, "an id in the path has characters or a length no id has"},
       {codes::kUnauthorized, 401, "a write request without the server's bearer token"},
       {codes::kNotFound, 404, "no such route, job, trajectory, model, dataset or file"},
-      {codes::kMethodNotAllowed, 405, "the route exists, the method does not (see the Allow header)"},
+      {codes::kMethodNotAllowed, 405,
+       "the route exists, the method does not (see the Allow header)"},
       {codes::kRequestTimeout, 408, "the request head did not arrive in time"},
-      {codes::kConflict, 409, "the job is in a state that does not allow this (a finished job's cancel)"},
+      {codes::kConflict, 409,
+       "the job is in a state that does not allow this (a finished job's cancel)"},
       {codes::kLengthRequired, 411, "a request body needs a Content-Length"},
-      {codes::kUnsupportedTransferEncoding, 411, "chunked (Transfer-Encoding) request bodies are refused"},
+      {codes::kUnsupportedTransferEncoding, 411,
+       "chunked (Transfer-Encoding) request bodies are refused"},
       {codes::kPayloadTooLarge, 413, "the body is larger than the server's --max-body-mb"},
       {codes::kUriTooLong, 414, "the request line is too long"},
-      {codes::kUnsupportedMediaType, 415, "a Content-Type this route does not take (form or multipart)"},
-      {codes::kUnsupportedContentEncoding, 415, "compressed (Content-Encoding) request bodies are refused"},
+      {codes::kUnsupportedMediaType, 415,
+       "a Content-Type this route does not take (form or multipart)"},
+      {codes::kUnsupportedContentEncoding, 415,
+       "compressed (Content-Encoding) request bodies are refused"},
       {codes::kHeadersTooLarge, 431, "too many header lines, or one too long"},
       {codes::kInternal, 500, "a bug or a failed dependency"},
       {codes::kUnavailable, 503, "the database is busy or the server is stopping; retry"},
@@ -71,24 +79,42 @@ ApiError FromStatus(const Status& st, const char* invalid_code) {
 
 const char* StatusText(int status) {
   switch (status) {
-    case 200: return "OK";
-    case 201: return "Created";
-    case 202: return "Accepted";
-    case 204: return "No Content";
-    case 400: return "Bad Request";
-    case 401: return "Unauthorized";
-    case 404: return "Not Found";
-    case 405: return "Method Not Allowed";
-    case 408: return "Request Timeout";
-    case 409: return "Conflict";
-    case 411: return "Length Required";
-    case 413: return "Payload Too Large";
-    case 414: return "URI Too Long";
-    case 415: return "Unsupported Media Type";
-    case 431: return "Request Header Fields Too Large";
-    case 500: return "Internal Server Error";
-    case 503: return "Service Unavailable";
-    default: return "Error";
+    case 200:
+      return "OK";
+    case 201:
+      return "Created";
+    case 202:
+      return "Accepted";
+    case 204:
+      return "No Content";
+    case 400:
+      return "Bad Request";
+    case 401:
+      return "Unauthorized";
+    case 404:
+      return "Not Found";
+    case 405:
+      return "Method Not Allowed";
+    case 408:
+      return "Request Timeout";
+    case 409:
+      return "Conflict";
+    case 411:
+      return "Length Required";
+    case 413:
+      return "Payload Too Large";
+    case 414:
+      return "URI Too Long";
+    case 415:
+      return "Unsupported Media Type";
+    case 431:
+      return "Request Header Fields Too Large";
+    case 500:
+      return "Internal Server Error";
+    case 503:
+      return "Service Unavailable";
+    default:
+      return "Error";
   }
 }
 

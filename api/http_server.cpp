@@ -27,7 +27,8 @@ Status HttpLimits::Validate() const {
   if (max_head_bytes < max_line_bytes || max_head_bytes > (16u << 20))
     return Status::Invalid("max_head_bytes", "must be within max_line_bytes..16 MiB");
   auto positive = [](double v) { return std::isfinite(v) && v > 0 && v < 86400; };
-  if (!positive(head_timeout_seconds)) return Status::Invalid("head_timeout_seconds", "must be > 0");
+  if (!positive(head_timeout_seconds))
+    return Status::Invalid("head_timeout_seconds", "must be > 0");
   if (!positive(io_timeout_seconds)) return Status::Invalid("io_timeout_seconds", "must be > 0");
   if (!positive(keep_alive_seconds)) return Status::Invalid("keep_alive_seconds", "must be > 0");
   if (keep_alive_max_requests < 1 || keep_alive_max_requests > 100000)
@@ -44,7 +45,9 @@ double Mono() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-int Ms(double s) { return static_cast<int>(std::clamp(s * 1000.0, 0.0, 2.0e9)); }
+int Ms(double s) {
+  return static_cast<int>(std::clamp(s * 1000.0, 0.0, 2.0e9));
+}
 
 bool SetNonBlocking(int fd) {
   const int fl = ::fcntl(fd, F_GETFL);
@@ -130,7 +133,6 @@ struct GuardedServer::Conn {
   std::string resp_head;
 };
 
-
 namespace {
 
 // True when buf[pos, len) holds a complete request head (it ends with an empty line).
@@ -214,11 +216,16 @@ class ConnStream final : public httplib::Stream {
   ssize_t write(const char* ptr, size_t size) override {
     if (c_.dead) return -1;
     if (!c_.head_done) {
-      const size_t take = std::min(size, static_cast<size_t>(65536) - std::min<size_t>(65536, c_.resp_head.size()));
+      const size_t take =
+          std::min(size, static_cast<size_t>(65536) - std::min<size_t>(65536, c_.resp_head.size()));
       c_.resp_head.append(ptr, take);
       if (c_.resp_head.find("\r\n\r\n") != std::string::npos || c_.resp_head.size() >= 65536) {
-        c_.head_done = true;
-        if (ContainsConnectionClose(c_.resp_head)) c_.close_after = true;
+        if (c_.resp_head.compare(0, 10, "HTTP/1.1 1") == 0) {
+          c_.resp_head.clear();  // an interim "100 Continue": the real head follows
+        } else {
+          c_.head_done = true;
+          if (ContainsConnectionClose(c_.resp_head)) c_.close_after = true;
+        }
       }
     }
     if (!WriteAll(c_.fd, ptr, size, l_.io_timeout_seconds)) {
@@ -244,7 +251,8 @@ class ConnStream final : public httplib::Stream {
       double wait = l_.io_timeout_seconds;
       if (c_.in_head) {
         const double left = c_.head_deadline - Mono();
-        if (left <= 0) return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
+        if (left <= 0)
+          return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
         wait = std::min(wait, left);
       }
       pollfd p = {c_.fd, POLLIN, 0};
@@ -282,14 +290,16 @@ class ConnStream final : public httplib::Stream {
     ++c_.line_bytes;
     if (c_.line_bytes > l_.max_line_bytes) {
       if (c_.lines == 0)
-        return Reject(414, codes::kUriTooLong,
-                      "the request line is longer than " + std::to_string(l_.max_line_bytes) + " bytes");
+        return Reject(
+            414, codes::kUriTooLong,
+            "the request line is longer than " + std::to_string(l_.max_line_bytes) + " bytes");
       return Reject(431, codes::kHeadersTooLarge,
                     "a header line is longer than " + std::to_string(l_.max_line_bytes) + " bytes");
     }
     if (c_.head_bytes > l_.max_head_bytes)
-      return Reject(431, codes::kHeadersTooLarge,
-                    "the request head is larger than " + std::to_string(l_.max_head_bytes) + " bytes");
+      return Reject(
+          431, codes::kHeadersTooLarge,
+          "the request head is larger than " + std::to_string(l_.max_head_bytes) + " bytes");
     if (ch == '\n') {
       if (c_.line_bytes <= 2 && c_.lines > 0) {
         c_.in_head = false;  // the blank line: the head is complete
@@ -344,10 +354,12 @@ Result<int> GuardedServer::Bind(const std::string& host, int port) {
   addrinfo* res = nullptr;
   const std::string service = std::to_string(port);
   const int gai = ::getaddrinfo(host.c_str(), service.c_str(), &hints, &res);
-  if (gai != 0) return Status::Invalid("listen", "cannot resolve '" + host + "': " + ::gai_strerror(gai));
+  if (gai != 0)
+    return Status::Invalid("listen", "cannot resolve '" + host + "': " + ::gai_strerror(gai));
   std::string last_error = "no address";
   for (addrinfo* ai = res; ai; ai = ai->ai_next) {
-    const int fd = ::socket(ai->ai_family, ai->ai_socktype | SOCK_CLOEXEC | SOCK_NONBLOCK, ai->ai_protocol);
+    const int fd =
+        ::socket(ai->ai_family, ai->ai_socktype | SOCK_CLOEXEC | SOCK_NONBLOCK, ai->ai_protocol);
     if (fd < 0) continue;
     const int one = 1;
     ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
@@ -367,8 +379,8 @@ Result<int> GuardedServer::Bind(const std::string& host, int port) {
     return bound;
   }
   ::freeaddrinfo(res);
-  return Status(StatusCode::kUnavailable, "cannot listen on " + host + ":" + service + ": " + last_error,
-                "listen");
+  return Status(StatusCode::kUnavailable,
+                "cannot listen on " + host + ":" + service + ": " + last_error, "listen");
 }
 
 void GuardedServer::Wake() {
@@ -497,7 +509,8 @@ void GuardedServer::PollLoop() {
       for (;;) {
         sockaddr_storage ss;
         socklen_t sl = sizeof ss;
-        const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&ss), &sl, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&ss), &sl,
+                                 SOCK_NONBLOCK | SOCK_CLOEXEC);
         if (fd < 0) break;
         bool full = false;
         {
@@ -506,7 +519,8 @@ void GuardedServer::PollLoop() {
           if (!full) ++open_conns_;
         }
         if (full) {
-          const std::string r = RawErrorResponse(503, codes::kUnavailable, "too many connections; retry");
+          const std::string r =
+              RawErrorResponse(503, codes::kUnavailable, "too many connections; retry");
           WriteAll(fd, r.data(), r.size(), 0.1);
           ::close(fd);
           continue;
@@ -518,7 +532,8 @@ void GuardedServer::PollLoop() {
         AddrToString(ss, c->remote_ip, c->remote_port);
         sockaddr_storage ls;
         socklen_t ll = sizeof ls;
-        if (::getsockname(fd, reinterpret_cast<sockaddr*>(&ls), &ll) == 0) AddrToString(ls, c->local_ip, c->local_port);
+        if (::getsockname(fd, reinterpret_cast<sockaddr*>(&ls), &ll) == 0)
+          AddrToString(ls, c->local_ip, c->local_port);
         c->idle_deadline = Mono() + limits_.keep_alive_seconds;
         idle.push_back(c);
       }
@@ -539,9 +554,10 @@ void GuardedServer::PollLoop() {
           continue;
         }
         if (r == HeadRead::kTooLarge) {
-          const std::string resp = RawErrorResponse(
-              431, codes::kHeadersTooLarge,
-              "the request head is larger than " + std::to_string(limits_.max_head_bytes) + " bytes");
+          const std::string resp =
+              RawErrorResponse(431, codes::kHeadersTooLarge,
+                               "the request head is larger than " +
+                                   std::to_string(limits_.max_head_bytes) + " bytes");
           WriteAll(c->fd, resp.data(), resp.size(), 2.0);
           CloseConn(c);
           continue;
@@ -553,11 +569,12 @@ void GuardedServer::PollLoop() {
       }
       const double after = Mono();
       const bool partial = c->partial_since > 0;
-      const double deadline = partial ? c->partial_since + limits_.head_timeout_seconds : c->idle_deadline;
+      const double deadline =
+          partial ? c->partial_since + limits_.head_timeout_seconds : c->idle_deadline;
       if (after >= deadline) {
         if (partial) {
-          const std::string resp =
-              RawErrorResponse(408, codes::kRequestTimeout, "the request head did not arrive in time");
+          const std::string resp = RawErrorResponse(408, codes::kRequestTimeout,
+                                                    "the request head did not arrive in time");
           WriteAll(c->fd, resp.data(), resp.size(), 0.5);
         }
         CloseConn(c);

@@ -35,7 +35,7 @@ struct HttpLimits {
   double keep_alive_seconds = 5.0;     ///< an idle connection is closed after this
   int keep_alive_max_requests = 100;   ///< requests per connection
   int threads = 8;                     ///< request threads
-  int max_connections = 1024;          ///< open connections; more are refused with 503
+  int max_connections = 512;           ///< open connections; more are refused with 503
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;
@@ -73,8 +73,8 @@ class GuardedServer : public httplib::Server {
 
   std::mutex mu_;
   std::condition_variable cv_;
-  std::deque<Conn*> ready_;     // readable connections waiting for a request thread
-  std::vector<Conn*> returned_; // connections handed back to the poller
+  std::deque<Conn*> ready_;      // readable connections waiting for a request thread
+  std::vector<Conn*> returned_;  // connections handed back to the poller
   int open_conns_ = 0;
   int busy_ = 0;
   bool poller_done_ = false;

@@ -12,7 +12,9 @@ namespace {
 
 using nlohmann::json;
 
-json Ref(const std::string& name) { return {{"$ref", "#/components/schemas/" + name}}; }
+json Ref(const std::string& name) {
+  return {{"$ref", "#/components/schemas/" + name}};
+}
 
 json Nullable(json s) {
   s["nullable"] = true;
@@ -30,17 +32,23 @@ json SchemaOf(const json& v) {
     case json::value_t::array:
       return {{"type", "array"}, {"items", v.empty() ? json::object() : SchemaOf(v[0])}};
     case json::value_t::number_integer:
-    case json::value_t::number_unsigned: return {{"type", "integer"}, {"default", v}};
-    case json::value_t::number_float: return {{"type", "number"}, {"default", v}};
-    case json::value_t::boolean: return {{"type", "boolean"}, {"default", v}};
-    case json::value_t::string: return {{"type", "string"}, {"default", v}};
-    default: return json::object();
+    case json::value_t::number_unsigned:
+      return {{"type", "integer"}, {"default", v}};
+    case json::value_t::number_float:
+      return {{"type", "number"}, {"default", v}};
+    case json::value_t::boolean:
+      return {{"type", "boolean"}, {"default", v}};
+    case json::value_t::string:
+      return {{"type", "string"}, {"default", v}};
+    default:
+      return json::object();
   }
 }
 
 // Merges schema b's properties into a (both object schemas).
 void MergeInto(json& a, const json& b) {
-  if (!a.is_object() || !b.is_object() || !a.contains("properties") || !b.contains("properties")) return;
+  if (!a.is_object() || !b.is_object() || !a.contains("properties") || !b.contains("properties"))
+    return;
   for (auto it = b["properties"].begin(); it != b["properties"].end(); ++it) {
     if (!a["properties"].contains(it.key()))
       a["properties"][it.key()] = it.value();
@@ -58,66 +66,72 @@ json DefaultSpec(const char* type) {
 
 json ReferenceSchema() {
   json kinds = {"sine", "multisine", "chirp", "random", "samples", "dataset"};
-  return {{"type", "object"},
-          {"description",
-           "The reference r(t) for the arm angle. Fields by kind: sine (amplitude_deg, frequency_hz, "
-           "phase_deg), multisine (components: [{amplitude_deg, frequency_hz, phase_deg}]), chirp "
-           "(amplitude_deg, f0_hz, f1_hz), random (amplitude_deg, bandwidth_hz, tones, seed, fade_in), "
-           "samples (dt, values in rad), dataset (id: a dataset id or JOBID/TRAJECTORY; column r, "
-           "else u). All but samples/dataset take duration (s); all but dataset take offset_deg."},
-          {"properties",
-           {{"kind", {{"type", "string"}, {"enum", kinds}, {"default", "sine"}}},
-            {"duration", {{"type", "number"}, {"default", 3.5}}},
-            {"offset_deg", {{"type", "number"}, {"default", 0.0}}},
-            {"amplitude_deg", {{"type", "number"}, {"default", 0.52}}},
-            {"frequency_hz", {{"type", "number"}, {"default", 1.0}}},
-            {"phase_deg", {{"type", "number"}, {"default", 0.0}}},
-            {"components",
-             {{"type", "array"},
-              {"items",
-               {{"type", "object"},
-                {"properties",
-                 {{"amplitude_deg", {{"type", "number"}}},
-                  {"frequency_hz", {{"type", "number"}}},
-                  {"phase_deg", {{"type", "number"}}}}}}}}},
-            {"f0_hz", {{"type", "number"}}},
-            {"f1_hz", {{"type", "number"}}},
-            {"bandwidth_hz", {{"type", "number"}}},
-            {"tones", {{"type", "integer"}}},
-            {"seed", {{"type", "integer"}}},
-            {"fade_in", {{"type", "number"}}},
-            {"dt", {{"type", "number"}}},
-            {"values", {{"type", "array"}, {"items", {{"type", "number"}}}}},
-            {"id", {{"type", "string"}}}}}};
+  return {
+      {"type", "object"},
+      {"description",
+       "The reference r(t) for the arm angle. Fields by kind: sine (amplitude_deg, frequency_hz, "
+       "phase_deg), multisine (components: [{amplitude_deg, frequency_hz, phase_deg}]), chirp "
+       "(amplitude_deg, f0_hz, f1_hz), random (amplitude_deg, bandwidth_hz, tones, seed, fade_in), "
+       "samples (dt, values in rad), dataset (id: a dataset id or JOBID/TRAJECTORY; column r, "
+       "else u). All but samples/dataset take duration (s); all but dataset take offset_deg."},
+      {"properties",
+       {{"kind", {{"type", "string"}, {"enum", kinds}, {"default", "sine"}}},
+        {"duration", {{"type", "number"}, {"default", 3.5}}},
+        {"offset_deg", {{"type", "number"}, {"default", 0.0}}},
+        {"amplitude_deg", {{"type", "number"}, {"default", 0.52}}},
+        {"frequency_hz", {{"type", "number"}, {"default", 1.0}}},
+        {"phase_deg", {{"type", "number"}, {"default", 0.0}}},
+        {"components",
+         {{"type", "array"},
+          {"items",
+           {{"type", "object"},
+            {"properties",
+             {{"amplitude_deg", {{"type", "number"}}},
+              {"frequency_hz", {{"type", "number"}}},
+              {"phase_deg", {{"type", "number"}}}}}}}}},
+        {"f0_hz", {{"type", "number"}}},
+        {"f1_hz", {{"type", "number"}}},
+        {"bandwidth_hz", {{"type", "number"}}},
+        {"tones", {{"type", "integer"}}},
+        {"seed", {{"type", "integer"}}},
+        {"fade_in", {{"type", "number"}}},
+        {"dt", {{"type", "number"}}},
+        {"values", {{"type", "array"}, {"items", {{"type", "number"}}}}},
+        {"id", {{"type", "string"}}}}}};
 }
 
 json JobSpecSchema() {
   json s = SchemaOf(DefaultSpec("experiment"));
-  for (const char* t : {"simulate", "identify", "train_controller"}) MergeInto(s, SchemaOf(DefaultSpec(t)));
+  for (const char* t : {"simulate", "identify", "train_controller"})
+    MergeInto(s, SchemaOf(DefaultSpec(t)));
   json& p = s["properties"];
   p["type"] = {{"type", "string"},
                {"enum", {"simulate", "identify", "train_controller", "experiment"}},
                {"default", "experiment"}};
   p["reference"] = ReferenceSchema();
-  p["thresholds"] = {{"type", "object"},
-                     {"description", "metric name: limit; errors are maxima, accuracy/fit/improvement minima"},
-                     {"additionalProperties", {{"type", "number"}}}};
-  p["data"] = {{"type", "object"},
-               {"description",
-                "identify: where (u, y) come from: plant (from, to: a window of the plant run on the "
-                "reference), samples (dt, u, y in rad) or dataset (id: a dataset id or JOBID/TRAJECTORY "
-                "with columns u and y)"},
-               {"properties",
-                {{"kind", {{"type", "string"}, {"enum", {"plant", "samples", "dataset"}}, {"default", "plant"}}},
-                 {"from", {{"type", "number"}}},
-                 {"to", {{"type", "number"}}},
-                 {"dt", {{"type", "number"}}},
-                 {"u", {{"type", "array"}, {"items", {{"type", "number"}}}}},
-                 {"y", {{"type", "array"}, {"items", {{"type", "number"}}}}},
-                 {"id", {{"type", "string"}}}}}};
+  p["thresholds"] = {
+      {"type", "object"},
+      {"description", "metric name: limit; errors are maxima, accuracy/fit/improvement minima"},
+      {"additionalProperties", {{"type", "number"}}}};
+  p["data"] = {
+      {"type", "object"},
+      {"description",
+       "identify: where (u, y) come from: plant (from, to: a window of the plant run on the "
+       "reference), samples (dt, u, y in rad) or dataset (id: a dataset id or JOBID/TRAJECTORY "
+       "with columns u and y)"},
+      {"properties",
+       {{"kind",
+         {{"type", "string"}, {"enum", {"plant", "samples", "dataset"}}, {"default", "plant"}}},
+        {"from", {{"type", "number"}}},
+        {"to", {{"type", "number"}}},
+        {"dt", {{"type", "number"}}},
+        {"u", {{"type", "array"}, {"items", {{"type", "number"}}}}},
+        {"y", {{"type", "array"}, {"items", {{"type", "number"}}}}},
+        {"id", {{"type", "string"}}}}}};
   p["validation"] = {{"type", "object"},
-                     {"description", "identify: data the model was not fitted to: reference (another "
-                                     "reference through the plant) or samples (dt, u, y)"},
+                     {"description",
+                      "identify: data the model was not fitted to: reference (another "
+                      "reference through the plant) or samples (dt, u, y)"},
                      {"properties",
                       {{"kind", {{"type", "string"}, {"enum", {"reference", "samples"}}}},
                        {"reference", ReferenceSchema()},
@@ -127,8 +141,10 @@ json JobSpecSchema() {
   p["controller"]["description"] =
       "train_controller and experiment: the controller network's options; simulate: a controller "
       "model id (string)";
-  p["model"] = {{"type", "string"}, {"description", "train_controller: the id of a trained RKNN model"}};
-  p["apply_from"] = {{"type", "number"}, {"description", "simulate: controller on and metrics from here, s"}};
+  p["model"] = {{"type", "string"},
+                {"description", "train_controller: the id of a trained RKNN model"}};
+  p["apply_from"] = {{"type", "number"},
+                     {"description", "simulate: controller on and metrics from here, s"}};
   if (p.contains("plant") && p["plant"].contains("properties"))
     p["plant"]["properties"]["load_torque"] = {
         {"type", "object"},
@@ -152,18 +168,20 @@ json Schemas() {
   const json str = {{"type", "string"}};
   const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
   json s;
-  s["Error"] = {{"type", "object"},
-                {"required", {"error"}},
-                {"properties",
-                 {{"error",
-                   {{"type", "object"},
-                    {"required", {"code", "message", "field"}},
-                    {"properties",
-                     {{"code", {{"type", "string"}, {"enum", code_enum}}},
-                      {"message", str},
-                      {"field", Nullable(str)},
-                      {"line", {{"type", "integer"}, {"description", "CSV uploads: 1-based line"}}},
-                      {"column", {{"type", "integer"}, {"description", "CSV uploads: 1-based column"}}}}}}}}}};
+  s["Error"] = {
+      {"type", "object"},
+      {"required", {"error"}},
+      {"properties",
+       {{"error",
+         {{"type", "object"},
+          {"required", {"code", "message", "field"}},
+          {"properties",
+           {{"code", {{"type", "string"}, {"enum", code_enum}}},
+            {"message", str},
+            {"field", Nullable(str)},
+            {"line", {{"type", "integer"}, {"description", "CSV uploads: 1-based line"}}},
+            {"column",
+             {{"type", "integer"}, {"description", "CSV uploads: 1-based column"}}}}}}}}}};
   s["JobSpec"] = JobSpecSchema();
   s["Progress"] = {{"type", "object"},
                    {"properties",
@@ -171,54 +189,64 @@ json Schemas() {
                      {"iteration", {{"type", "integer"}}},
                      {"objective", Nullable(num)},
                      {"updated_at", num}}}};
-  s["JobError"] = {{"type", "object"},
-                   {"properties",
-                    {{"code",
-                      {{"type", "string"},
-                       {"description",
-                        "invalid_argument (a bad spec or stored input; see field), cancelled, internal, "
-                        "worker_lost (its workers died max_attempts times), ..."}}},
-                     {"message", str},
-                     {"field", str}}}};
-  json summary_props = {{"id", str},
-                        {"name", str},
-                        {"type", {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
-                        {"status", {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
-                        {"attempt", {{"type", "integer"}}},
-                        {"max_attempts", {{"type", "integer"}}},
-                        {"cancel_requested", {{"type", "boolean"}}},
-                        {"progress", Nullable(Ref("Progress"))},
-                        {"worker", Nullable({{"type", "string"}, {"description", "the worker of the current (or last) attempt"}})},
-                        {"created_at", time},
-                        {"started_at", time},
-                        {"finished_at", time},
-                        {"error", Nullable(Ref("JobError"))},
-                        {"note", {{"type", "string"}, {"description", "why an earlier attempt was lost"}}},
-                        {"links", {{"type", "object"}, {"additionalProperties", str}}}};
+  s["JobError"] = {
+      {"type", "object"},
+      {"properties",
+       {{"code",
+         {{"type", "string"},
+          {"description",
+           "invalid_argument (a bad spec or stored input; see field), cancelled, internal, "
+           "worker_lost (its workers died max_attempts times), ..."}}},
+        {"message", str},
+        {"field", str}}}};
+  json summary_props = {
+      {"id", str},
+      {"name", str},
+      {"type",
+       {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
+      {"status",
+       {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
+      {"attempt", {{"type", "integer"}}},
+      {"max_attempts", {{"type", "integer"}}},
+      {"cancel_requested", {{"type", "boolean"}}},
+      {"progress", Nullable(Ref("Progress"))},
+      {"worker", Nullable({{"type", "string"},
+                           {"description", "the worker of the current (or last) attempt"}})},
+      {"created_at", time},
+      {"started_at", time},
+      {"finished_at", time},
+      {"error", Nullable(Ref("JobError"))},
+      {"note", {{"type", "string"}, {"description", "why an earlier attempt was lost"}}},
+      {"links", {{"type", "object"}, {"additionalProperties", str}}}};
   s["JobSummary"] = {{"type", "object"}, {"properties", summary_props}};
   json job_props = summary_props;
   job_props["spec"] = Ref("JobSpec");
   job_props["metrics"] = {{"type", "object"}, {"additionalProperties", Nullable(num)}};
   job_props["trajectories"] = {{"type", "array"}, {"items", Ref("TrajectoryInfo")}};
-  job_props["models"] = {{"type", "array"},
-                         {"items", {{"type", "object"}, {"properties", {{"id", str}, {"kind", str}}}}}};
-  job_props["thresholds"] = {
-      {"type", "object"},
-      {"additionalProperties",
-       {{"type", "object"},
-        {"properties",
-         {{"limit", num}, {"value", Nullable(num)}, {"passed", {{"type", "boolean"}}}, {"kind", {{"type", "string"}, {"enum", {"max", "min"}}}}}}}}};
+  job_props["models"] = {
+      {"type", "array"},
+      {"items", {{"type", "object"}, {"properties", {{"id", str}, {"kind", str}}}}}};
+  job_props["thresholds"] = {{"type", "object"},
+                             {"additionalProperties",
+                              {{"type", "object"},
+                               {"properties",
+                                {{"limit", num},
+                                 {"value", Nullable(num)},
+                                 {"passed", {{"type", "boolean"}}},
+                                 {"kind", {{"type", "string"}, {"enum", {"max", "min"}}}}}}}}};
   job_props["timing"] = {{"type", "object"}, {"additionalProperties", num}};
   job_props["versions"] = {{"type", "object"}, {"additionalProperties", str}};
   job_props["reports"] = {{"type", "object"}, {"description", "optimiser reports by phase"}};
   s["Job"] = {{"type", "object"},
-              {"description", "The job document: the job's own fields and, once it is done, every field of its "
-                              "result document (interface.md)."},
+              {"description",
+               "The job document: the job's own fields and, once it is done, every field of its "
+               "result document (interface.md)."},
               {"properties", job_props}};
   s["JobList"] = {{"type", "object"},
                   {"properties",
                    {{"jobs", {{"type", "array"}, {"items", Ref("JobSummary")}}},
-                    {"next_cursor", Nullable({{"type", "string"}, {"description", "opaque; pass as ?cursor="}})}}}};
+                    {"next_cursor", Nullable({{"type", "string"},
+                                              {"description", "opaque; pass as ?cursor="}})}}}};
   s["TrajectoryInfo"] = {{"type", "object"},
                          {"properties",
                           {{"name", str},
@@ -226,18 +254,21 @@ json Schemas() {
                            {"columns", {{"type", "array"}, {"items", str}}},
                            {"samples", {{"type", "integer"}}},
                            {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
-  s["TrajectoryList"] = {{"type", "object"},
-                         {"properties", {{"job_id", str}, {"trajectories", {{"type", "array"}, {"items", Ref("TrajectoryInfo")}}}}}};
-  s["ArrayData"] = {{"type", "object"},
-                    {"description", "Column-major data: data[c] is the column named columns[c]. SI units."},
-                    {"properties",
-                     {{"job_id", str},
-                      {"id", str},
-                      {"name", str},
-                      {"dt", num},
-                      {"columns", {{"type", "array"}, {"items", str}}},
-                      {"rows", {{"type", "integer"}}},
-                      {"data", {{"type", "array"}, {"items", {{"type", "array"}, {"items", Nullable(num)}}}}}}}};
+  s["TrajectoryList"] = {
+      {"type", "object"},
+      {"properties",
+       {{"job_id", str}, {"trajectories", {{"type", "array"}, {"items", Ref("TrajectoryInfo")}}}}}};
+  s["ArrayData"] = {
+      {"type", "object"},
+      {"description", "Column-major data: data[c] is the column named columns[c]. SI units."},
+      {"properties",
+       {{"job_id", str},
+        {"id", str},
+        {"name", str},
+        {"dt", num},
+        {"columns", {{"type", "array"}, {"items", str}}},
+        {"rows", {{"type", "integer"}}},
+        {"data", {{"type", "array"}, {"items", {{"type", "array"}, {"items", Nullable(num)}}}}}}}};
   s["Model"] = {{"type", "object"},
                 {"properties",
                  {{"id", str},
@@ -248,8 +279,9 @@ json Schemas() {
                   {"weights", {{"type", "array"}, {"items", num}}},
                   {"created_at", time},
                   {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
-  s["ModelList"] = {{"type", "object"},
-                    {"properties", {{"job_id", str}, {"models", {{"type", "array"}, {"items", Ref("Model")}}}}}};
+  s["ModelList"] = {
+      {"type", "object"},
+      {"properties", {{"job_id", str}, {"models", {{"type", "array"}, {"items", Ref("Model")}}}}}};
   s["DatasetInfo"] = {{"type", "object"},
                       {"properties",
                        {{"id", str},
@@ -259,11 +291,13 @@ json Schemas() {
                         {"rows", {{"type", "integer"}}},
                         {"created_at", time},
                         {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
-  s["DatasetList"] = {{"type", "object"},
-                      {"properties", {{"datasets", {{"type", "array"}, {"items", Ref("DatasetInfo")}}}}}};
+  s["DatasetList"] = {
+      {"type", "object"},
+      {"properties", {{"datasets", {{"type", "array"}, {"items", Ref("DatasetInfo")}}}}}};
   s["DatasetUpload"] = {
       {"description",
-       "Either columns and data (data[c] is column c) or one array per column by name (u, y, t, r...). dt "
+       "Either columns and data (data[c] is column c) or one array per column by name (u, y, t, "
+       "r...). dt "
        "may be left out when a t column gives it (uniform spacing is checked)."},
       {"oneOf",
        {{{"type", "object"},
@@ -296,17 +330,20 @@ json Operation(const RouteInfo& r) {
   while ((p = r.pattern.find('{', p)) != std::string::npos) {
     const size_t e = r.pattern.find('}', p);
     const std::string name = r.pattern.substr(p + 1, e - p - 1);
-    params.push_back({{"name", name},
-                      {"in", "path"},
-                      {"required", true},
-                      {"schema",
-                       name == "id" ? json{{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}
-                                    : json{{"type", "string"}, {"pattern", "^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"}}}});
+    params.push_back(
+        {{"name", name},
+         {"in", "path"},
+         {"required", true},
+         {"schema", name == "id" ? json{{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}
+                                 : json{{"type", "string"},
+                                        {"pattern", "^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"}}}});
     p = e;
   }
   const std::map<std::string, json> query_schemas = {
-      {"status", {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
-      {"type", {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
+      {"status",
+       {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
+      {"type",
+       {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
       {"name", {{"type", "string"}, {"maxLength", 200}}},
       {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}}},
       {"cursor", {{"type", "string"}}},
@@ -316,62 +353,82 @@ json Operation(const RouteInfo& r) {
   const std::map<std::string, std::string> query_docs = {
       {"status", "only jobs in this status"},
       {"type", "only jobs of this type"},
-      {"name", r.operation_id == "createDataset" ? "the dataset's name" : "only jobs whose name contains this"},
+      {"name", r.operation_id == "createDataset" ? "the dataset's name"
+                                                 : "only jobs whose name contains this"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
       {"format", "json or csv (with a header row)"},
       {"dt", "time step, s, for a CSV without a t column"},
   };
   for (const std::string& q : r.query)
-    params.push_back({{"name", q}, {"in", "query"}, {"required", false}, {"description", query_docs.at(q)},
+    params.push_back({{"name", q},
+                      {"in", "query"},
+                      {"required", false},
+                      {"description", query_docs.at(q)},
                       {"schema", query_schemas.at(q)}});
   if (!params.empty()) op["parameters"] = params;
   json responses = json::object();
   const std::string id = r.operation_id;
   if (id == "health") responses["200"] = JsonResponse("alive", "Health");
-  if (id == "openapi") responses["200"] = {{"description", "this document"}, {"content", {{"application/json", json::object()}}}};
+  if (id == "openapi")
+    responses["200"] = {{"description", "this document"},
+                        {"content", {{"application/json", json::object()}}}};
   if (id == "submitJob") {
-    op["requestBody"] = {{"required", true}, {"content", {{"application/json", {{"schema", Ref("JobSpec")}}}}}};
+    op["requestBody"] = {{"required", true},
+                         {"content", {{"application/json", {{"schema", Ref("JobSpec")}}}}}};
     responses["202"] = JsonResponse("queued; the Location header names the job", "Job");
   }
   if (id == "listJobs") responses["200"] = JsonResponse("one page, newest first", "JobList");
   if (id == "getJob") responses["200"] = JsonResponse("the job document", "Job");
   if (id == "cancelJob") {
     responses["200"] = JsonResponse("cancelled (it was queued)", "Job");
-    responses["202"] = JsonResponse("cancel requested; the running job stops at its next iteration", "Job");
+    responses["202"] =
+        JsonResponse("cancel requested; the running job stops at its next iteration", "Job");
     responses["409"] = ErrorResponse("the job has finished");
   }
-  if (id == "listTrajectories") responses["200"] = JsonResponse("the trajectories, without data", "TrajectoryList");
+  if (id == "listTrajectories")
+    responses["200"] = JsonResponse("the trajectories, without data", "TrajectoryList");
   if (id == "getTrajectory" || id == "getDataset") {
-    json content = {{"application/json", {{"schema", Ref(id == "getDataset" ? "DatasetInfo" : "ArrayData")}}},
-                    {"text/csv", {{"schema", {{"type", "string"}}}}}};
+    json content = {
+        {"application/json", {{"schema", Ref(id == "getDataset" ? "DatasetInfo" : "ArrayData")}}},
+        {"text/csv", {{"schema", {{"type", "string"}}}}}};
     if (id == "getDataset")
       content["application/json"]["schema"] = {{"oneOf", {Ref("DatasetInfo"), Ref("ArrayData")}}};
-    responses["200"] = {{"description", id == "getDataset" ? "metadata; with ?format= its data as well"
-                                                           : "the trajectory (format=json or csv)"},
-                        {"content", content}};
+    responses["200"] = {
+        {"description", id == "getDataset" ? "metadata; with ?format= its data as well"
+                                           : "the trajectory (format=json or csv)"},
+        {"content", content}};
   }
   if (id == "listJobModels") responses["200"] = JsonResponse("the models", "ModelList");
   if (id == "getPlot")
-    responses["200"] = {{"description", "a PNG"}, {"content", {{"image/png", {{"schema", {{"type", "string"}, {"format", "binary"}}}}}}}};
+    responses["200"] = {
+        {"description", "a PNG"},
+        {"content", {{"image/png", {{"schema", {{"type", "string"}, {"format", "binary"}}}}}}}};
   if (id == "getModel") responses["200"] = JsonResponse("the model", "Model");
   if (id == "createDataset") {
-    op["requestBody"] = {{"required", true},
-                         {"content",
-                          {{"text/csv",
-                            {{"schema",
-                              {{"type", "string"},
-                               {"description", "a header row of column names (t,u,y ...), then one row per sample; "
-                                               "errors name the line and column"}}}}},
-                           {"application/json", {{"schema", Ref("DatasetUpload")}}}}}};
+    op["requestBody"] = {
+        {"required", true},
+        {"content",
+         {{"text/csv",
+           {{"schema",
+             {{"type", "string"},
+              {"description",
+               "a header row of column names (t,u,y ...), then one row per sample; "
+               "errors name the line and column"}}}}},
+          {"application/json", {{"schema", Ref("DatasetUpload")}}}}}};
     responses["201"] = JsonResponse("stored; the Location header names it", "DatasetInfo");
   }
-  if (id == "listDatasets") responses["200"] = JsonResponse("every dataset, newest first", "DatasetList");
+  if (id == "listDatasets")
+    responses["200"] = JsonResponse("every dataset, newest first", "DatasetList");
   if (id == "webUi")
-    responses["200"] = {{"description", "the web UI"}, {"content", {{"text/html", json::object()}}}};
-  if (!params.empty() || r.body) responses["400"] = ErrorResponse("a bad id, query parameter or body");
-  if (r.write) responses["401"] = ErrorResponse("no or wrong bearer token (when the server has one)");
-  if (r.pattern.find('{') != std::string::npos) responses["404"] = ErrorResponse("no such job, model, dataset or part");
+    responses["200"] = {{"description", "the web UI"},
+                        {"content", {{"text/html", json::object()}}}};
+  if (!params.empty() || r.body)
+    responses["400"] = ErrorResponse("a bad id, query parameter or body");
+  if (r.write)
+    responses["401"] = ErrorResponse("no or wrong bearer token (when the server has one)");
+  if (r.pattern.find('{') != std::string::npos)
+    responses["404"] = ErrorResponse("no such job, model, dataset or part");
   if (r.body) {
     responses["411"] = ErrorResponse("no Content-Length, or a chunked body");
     responses["413"] = ErrorResponse("the body is larger than the server's limit");
@@ -396,16 +453,18 @@ json OpenApiDocument() {
   }
   json doc;
   doc["openapi"] = "3.0.3";
-  doc["info"] = {{"title", "jointlab"},
-                 {"version", server::Versions().value("jointlab", "0")},
-                 {"description",
-                  "Experiment server for neural adaptive control of a robot joint: submit job specs, follow "
-                  "them, fetch their trajectories and models, upload datasets. Every error is "
-                  "{\"error\": {\"code\", \"message\", \"field\"}} with a 4xx/5xx status. Write requests "
-                  "(POST) need `Authorization: Bearer <token>` when the server has a token."}};
+  doc["info"] = {
+      {"title", "jointlab"},
+      {"version", server::Versions().value("jointlab", "0")},
+      {"description",
+       "Experiment server for neural adaptive control of a robot joint: submit job specs, follow "
+       "them, fetch their trajectories and models, upload datasets. Every error is "
+       "{\"error\": {\"code\", \"message\", \"field\"}} with a 4xx/5xx status. Write requests "
+       "(POST) need `Authorization: Bearer <token>` when the server has a token."}};
   doc["paths"] = paths;
-  doc["components"] = {{"schemas", Schemas()},
-                       {"securitySchemes", {{"bearerAuth", {{"type", "http"}, {"scheme", "bearer"}}}}}};
+  doc["components"] = {
+      {"schemas", Schemas()},
+      {"securitySchemes", {{"bearerAuth", {{"type", "http"}, {"scheme", "bearer"}}}}}};
   return doc;
 }
 

@@ -6,8 +6,8 @@
 
 #include <cerrno>
 #include <cmath>
-#include <cstring>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -25,7 +25,8 @@ namespace {
 
 constexpr const char* kServeHelp =
     "usage: jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file FILE]\n"
-    "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir DIR]\n"
+    "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir "
+    "DIR]\n"
     "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
     "The REST API, the job queue and its worker processes.\n"
     "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
@@ -62,13 +63,17 @@ struct ServeOptions {
   Status Validate() const {
     if (db.empty()) return Status::Invalid("--db", "is empty");
     if (host.empty()) return Status::Invalid("--listen", "needs a host");
-    if (port < 0 || port > 65535) return Status::Invalid("--listen", "port must be within 0..65535");
+    if (port < 0 || port > 65535)
+      return Status::Invalid("--listen", "port must be within 0..65535");
     if (workers < 1 || workers > 256) return Status::Invalid("--workers", "must be within 1..256");
     if (!(max_body_mb >= 0.01) || max_body_mb > 16384)
       return Status::Invalid("--max-body-mb", "must be within 0.01..16384");
-    if (max_attempts < 1 || max_attempts > 100) return Status::Invalid("--max-attempts", "must be within 1..100");
-    if (http_threads < 1 || http_threads > 1024) return Status::Invalid("--http-threads", "must be within 1..1024");
-    if (!(cancel_grace > 0) || cancel_grace > 3600) return Status::Invalid("--cancel-grace", "must be within 0..3600 s");
+    if (max_attempts < 1 || max_attempts > 100)
+      return Status::Invalid("--max-attempts", "must be within 1..100");
+    if (http_threads < 1 || http_threads > 1024)
+      return Status::Invalid("--http-threads", "must be within 1..1024");
+    if (!(cancel_grace > 0) || cancel_grace > 3600)
+      return Status::Invalid("--cancel-grace", "must be within 0..3600 s");
     if (!(shutdown_grace > 0) || shutdown_grace > 3600)
       return Status::Invalid("--shutdown-grace", "must be within 0..3600 s");
     return Status::Ok();
@@ -124,7 +129,8 @@ Status ReadToken(const std::string& path, std::string& token) {
   token.erase(0, b);
   if (token.empty()) return Status::Invalid("--token-file", path + " is empty");
   if (token.size() < 16)
-    std::fprintf(stderr, "jointlab serve: warning: the token in %s is shorter than 16 characters\n", path.c_str());
+    std::fprintf(stderr, "jointlab serve: warning: the token in %s is shorter than 16 characters\n",
+                 path.c_str());
   std::error_code ec;
   const auto perms = std::filesystem::status(path, ec).permissions();
   if (!ec && (perms & (std::filesystem::perms::group_read | std::filesystem::perms::others_read)) !=
@@ -144,16 +150,18 @@ int LockDatabase(const std::string& db) {
   const std::string path = db + ".lock";
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
-    std::fprintf(stderr, "jointlab serve: cannot create %s: %s\n", path.c_str(), std::strerror(errno));
+    std::fprintf(stderr, "jointlab serve: cannot create %s: %s\n", path.c_str(),
+                 std::strerror(errno));
     return -1;
   }
   if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     char pid[32] = {0};
     const ssize_t n = ::pread(fd, pid, sizeof pid - 1, 0);
     (void)n;
-    std::fprintf(stderr,
-                 "jointlab serve: another jointlab serve (pid %s) is using %s; one server per database\n",
-                 pid[0] ? std::string(pid).substr(0, std::string(pid).find('\n')).c_str() : "?", db.c_str());
+    std::fprintf(
+        stderr,
+        "jointlab serve: another jointlab serve (pid %s) is using %s; one server per database\n",
+        pid[0] ? std::string(pid).substr(0, std::string(pid).find('\n')).c_str() : "?", db.c_str());
     ::close(fd);
     return -1;
   }
@@ -177,8 +185,9 @@ int ServeCommand(const std::vector<std::string>& args) {
       std::fputs(kServeHelp, stdout);
       return server::kExitOk;
     }
-    static const char* kValued[] = {"--db", "--listen", "--workers", "--token-file", "--max-body-mb",
-                                    "--max-attempts", "--port-file", "--web-dir", "--http-threads",
+    static const char* kValued[] = {"--db",           "--listen",        "--workers",
+                                    "--token-file",   "--max-body-mb",   "--max-attempts",
+                                    "--port-file",    "--web-dir",       "--http-threads",
                                     "--cancel-grace", "--shutdown-grace"};
     bool known = false;
     for (const char* k : kValued) known = known || a == k;
@@ -186,17 +195,28 @@ int ServeCommand(const std::vector<std::string>& args) {
     if (i + 1 >= args.size()) return Usage(a + " needs a value");
     const std::string& v = args[++i];
     bool ok = true;
-    if (a == "--db") o.db = v;
-    else if (a == "--listen") ok = ParseListen(v, o.host, o.port);
-    else if (a == "--workers") ok = ToInt(v, o.workers);
-    else if (a == "--token-file") o.token_file = v;
-    else if (a == "--max-body-mb") ok = ToDouble(v, o.max_body_mb);
-    else if (a == "--max-attempts") ok = ToInt(v, o.max_attempts);
-    else if (a == "--port-file") o.port_file = v;
-    else if (a == "--web-dir") o.web_dir = v;
-    else if (a == "--http-threads") ok = ToInt(v, o.http_threads);
-    else if (a == "--cancel-grace") ok = ToDouble(v, o.cancel_grace);
-    else if (a == "--shutdown-grace") ok = ToDouble(v, o.shutdown_grace);
+    if (a == "--db")
+      o.db = v;
+    else if (a == "--listen")
+      ok = ParseListen(v, o.host, o.port);
+    else if (a == "--workers")
+      ok = ToInt(v, o.workers);
+    else if (a == "--token-file")
+      o.token_file = v;
+    else if (a == "--max-body-mb")
+      ok = ToDouble(v, o.max_body_mb);
+    else if (a == "--max-attempts")
+      ok = ToInt(v, o.max_attempts);
+    else if (a == "--port-file")
+      o.port_file = v;
+    else if (a == "--web-dir")
+      o.web_dir = v;
+    else if (a == "--http-threads")
+      ok = ToInt(v, o.http_threads);
+    else if (a == "--cancel-grace")
+      ok = ToDouble(v, o.cancel_grace);
+    else if (a == "--shutdown-grace")
+      ok = ToDouble(v, o.shutdown_grace);
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
   const Status valid = o.Validate();
@@ -206,10 +226,11 @@ int ServeCommand(const std::vector<std::string>& args) {
     const Status st = ReadToken(o.token_file, token);
     if (!st.ok()) return Usage(st.ToString());
   } else if (!IsLoopbackHost(o.host)) {
-    std::fprintf(stderr,
-                 "jointlab serve: refusing to listen on %s without --token-file: anyone who can reach it "
-                 "could submit jobs. Give a token file, or listen on 127.0.0.1.\n",
-                 o.host.c_str());
+    std::fprintf(
+        stderr,
+        "jointlab serve: refusing to listen on %s without --token-file: anyone who can reach it "
+        "could submit jobs. Give a token file, or listen on 127.0.0.1.\n",
+        o.host.c_str());
     return server::kExitUsage;
   }
   if (o.web_dir.empty() && std::filesystem::exists("web/index.html")) o.web_dir = "web";
@@ -265,12 +286,14 @@ int ServeCommand(const std::vector<std::string>& args) {
   }
   const Status started = supervisor->Start();
   if (!started.ok()) {
-    std::fprintf(stderr, "jointlab serve: cannot start the workers: %s\n", started.ToString().c_str());
+    std::fprintf(stderr, "jointlab serve: cannot start the workers: %s\n",
+                 started.ToString().c_str());
     supervisor->Shutdown();
     return server::kExitJobFailed;
   }
   std::thread http_thread([&http] { http.Serve(); });
-  const std::string shown_host = o.host.find(':') != std::string::npos ? "[" + o.host + "]" : o.host;
+  const std::string shown_host =
+      o.host.find(':') != std::string::npos ? "[" + o.host + "]" : o.host;
   std::fprintf(stderr, "jointlab serve: listening on http://%s:%d (database %s, %d worker%s%s)\n",
                shown_host.c_str(), *port, o.db.c_str(), o.workers, o.workers == 1 ? "" : "s",
                token.empty() ? "" : ", bearer token required for writes");
@@ -279,11 +302,14 @@ int ServeCommand(const std::vector<std::string>& args) {
     { std::ofstream(tmp) << *port << "\n"; }
     std::error_code ec;
     std::filesystem::rename(tmp, o.port_file, ec);
-    if (ec) std::fprintf(stderr, "jointlab serve: cannot write %s: %s\n", o.port_file.c_str(), ec.message().c_str());
+    if (ec)
+      std::fprintf(stderr, "jointlab serve: cannot write %s: %s\n", o.port_file.c_str(),
+                   ec.message().c_str());
   }
 
   const int stop_sig = supervisor->Run(*sig);
-  std::fprintf(stderr, "jointlab serve: %s: stopping (no new requests; jobs stop at a safe point)\n",
+  std::fprintf(stderr,
+               "jointlab serve: %s: stopping (no new requests; jobs stop at a safe point)\n",
                stop_sig == SIGINT ? "SIGINT" : "SIGTERM");
   http.Stop();
   http_thread.join();

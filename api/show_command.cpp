@@ -29,7 +29,9 @@ int Usage(const std::string& msg) {
   return server::kExitUsage;
 }
 
-bool Terminal(const std::string& s) { return s == "succeeded" || s == "failed" || s == "cancelled"; }
+bool Terminal(const std::string& s) {
+  return s == "succeeded" || s == "failed" || s == "cancelled";
+}
 
 std::string Num(const json& v) {
   if (!v.is_number()) return "-";
@@ -42,11 +44,12 @@ void Print(const json& d, const std::string& base) {
   const std::string id = d.value("id", "");
   const std::string name = d.value("name", "");
   std::printf("job %s%s%s%s (%s): %s, attempt %d of %d\n", id.c_str(), name.empty() ? "" : " \"",
-              name.c_str(), name.empty() ? "" : "\"", d.value("type", "").c_str(), d.value("status", "").c_str(),
-              d.value("attempt", 0), d.value("max_attempts", 0));
+              name.c_str(), name.empty() ? "" : "\"", d.value("type", "").c_str(),
+              d.value("status", "").c_str(), d.value("attempt", 0), d.value("max_attempts", 0));
   if (d.contains("error") && d["error"].is_object())
     std::printf("  error: %s%s%s\n", d["error"].value("field", "").c_str(),
-                d["error"].value("field", "").empty() ? "" : ": ", d["error"].value("message", "").c_str());
+                d["error"].value("field", "").empty() ? "" : ": ",
+                d["error"].value("message", "").c_str());
   if (d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
     std::printf("\n  %-44s %14s\n", "metric", "value");
     for (auto it = d["metrics"].begin(); it != d["metrics"].end(); ++it)
@@ -71,8 +74,8 @@ void Print(const json& d, const std::string& base) {
     std::printf("\n  trajectories:\n");
     for (const json& t : d["trajectories"])
       std::printf("    %-22s %8lld samples  %s/api/v1/jobs/%s/trajectories/%s?format=csv\n",
-                  t.value("name", "").c_str(), static_cast<long long>(t.value("samples", 0)), base.c_str(),
-                  id.c_str(), t.value("name", "").c_str());
+                  t.value("name", "").c_str(), static_cast<long long>(t.value("samples", 0)),
+                  base.c_str(), id.c_str(), t.value("name", "").c_str());
   }
   if (d.contains("models") && d["models"].is_array() && !d["models"].empty()) {
     std::printf("\n  models:\n");
@@ -107,7 +110,8 @@ int ShowCommand(const std::vector<std::string>& args) {
       if (a == "--timeout") {
         char* end = nullptr;
         timeout = std::strtod(v.c_str(), &end);
-        if (v.empty() || *end || !(timeout > 0)) return Usage("--timeout: not a number of seconds: " + v);
+        if (v.empty() || *end || !(timeout > 0))
+          return Usage("--timeout: not a number of seconds: " + v);
       }
     } else if (!a.empty() && a[0] == '-') {
       return Usage("unknown option " + a);
@@ -133,12 +137,14 @@ int ShowCommand(const std::vector<std::string>& args) {
   for (;;) {
     auto res = cli.Get(("/api/v1/jobs/" + id).c_str(), headers);
     if (!res) {
-      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(), httplib::to_string(res.error()).c_str());
+      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(),
+                   httplib::to_string(res.error()).c_str());
       return server::kExitUsage;
     }
     doc = json::parse(res->body, nullptr, false);
     if (res->status != 200 || !doc.is_object()) {
-      const std::string msg = doc.is_object() && doc.contains("error") ? doc["error"].value("message", "") : res->body;
+      const std::string msg =
+          doc.is_object() && doc.contains("error") ? doc["error"].value("message", "") : res->body;
       std::fprintf(stderr, "jointlab show: %d: %s\n", res->status, msg.c_str());
       return server::kExitUsage;
     }
@@ -153,7 +159,8 @@ int ShowCommand(const std::vector<std::string>& args) {
       last_progress = progress;
     }
     if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout) {
-      std::fprintf(stderr, "jointlab show: the job is still %s after %g s\n", status.c_str(), timeout);
+      std::fprintf(stderr, "jointlab show: the job is still %s after %g s\n", status.c_str(),
+                   timeout);
       return server::kExitUsage;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(250));

@@ -17,7 +17,9 @@ bool IdChar(char c) {
          c == '_';
 }
 
-bool NameChar(char c) { return IdChar(c) || c == '.'; }
+bool NameChar(char c) {
+  return IdChar(c) || c == '.';
+}
 
 // A series (one stored 2-D array) loaded with its data.
 struct Series {
@@ -111,8 +113,8 @@ Status NeedColumns(const std::vector<std::string>& cols, const SeriesRef& ref,
                    const std::string& field, std::initializer_list<const char*> need) {
   for (const char* c : need)
     if (std::find(cols.begin(), cols.end(), c) == cols.end())
-      return Status::Invalid(field, Describe(ref) + " has no '" + c + "' column (columns: " +
-                                        JoinColumns(cols) + ")");
+      return Status::Invalid(
+          field, Describe(ref) + " has no '" + c + "' column (columns: " + JoinColumns(cols) + ")");
   return Status::Ok();
 }
 
@@ -128,13 +130,12 @@ Status CheckModel(const std::string& id, const char* kind, const std::string& fi
     return m.status();
   }
   if (m->kind != kind)
-    return Status::Invalid(field, "model " + id + " is a " + m->kind + " model, not a " + kind +
-                                      " model");
+    return Status::Invalid(field,
+                           "model " + id + " is a " + m->kind + " model, not a " + kind + " model");
   return Status::Ok();
 }
 
-Status CheckReference(const ReferenceSection& r, const std::string& prefix,
-                      storage::Store& store) {
+Status CheckReference(const ReferenceSection& r, const std::string& prefix, storage::Store& store) {
   if (r.dataset_id.empty()) return Status::Ok();
   const std::string field = prefix + ".id";
   auto ref = ParseSeriesRef(r.dataset_id, field);
@@ -168,7 +169,9 @@ json ErrorJson(const Status& st) {
   return e;
 }
 
-std::string Dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+std::string Dump(const json& j) {
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
 
 }  // namespace
 
@@ -244,15 +247,19 @@ Result<ModelOutput> ModelFromRecord(const storage::Model& m) {
   o.kind = m.kind;
   o.weights = m.weights;
   auto structure = ParseJsonText(m.structure_json.empty() ? "{}" : m.structure_json);
-  if (!structure.ok()) return Status::Invalid("structure", "model " + m.id + ": stored structure is not JSON");
+  if (!structure.ok())
+    return Status::Invalid("structure", "model " + m.id + ": stored structure is not JSON");
   auto scaling = ParseJsonText(m.scaling_json.empty() ? "{}" : m.scaling_json);
-  if (!scaling.ok()) return Status::Invalid("scaling", "model " + m.id + ": stored scaling is not JSON");
+  if (!scaling.ok())
+    return Status::Invalid("scaling", "model " + m.id + ": stored scaling is not JSON");
   o.structure = std::move(*structure);
   o.scaling = std::move(*scaling);
   return o;
 }
 
-json StatusToErrorJson(const Status& st) { return ErrorJson(st); }
+json StatusToErrorJson(const Status& st) {
+  return ErrorJson(st);
+}
 
 storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
                                      double now) {
@@ -307,9 +314,9 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
   if (cancelled_by_stop) *cancelled_by_stop = false;
   auto doc = ParseJsonText(job.spec_json);
   if (!doc.ok())
-    return UnsuccessfulOutcome(job.id, job.type,
-                               Status(StatusCode::kInternal, "stored spec is not JSON: " +
-                                                                 doc.status().ToString()));
+    return UnsuccessfulOutcome(
+        job.id, job.type,
+        Status(StatusCode::kInternal, "stored spec is not JSON: " + doc.status().ToString()));
   auto spec = ParseJobSpec(*doc);
   if (!spec.ok()) return UnsuccessfulOutcome(job.id, job.type, spec.status());
   auto resolved = ResolveStoredInputs(*spec, store);
@@ -336,7 +343,8 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
   // A run that returns normally finished its work (the engine reports a stop on the flag as
   // kCancelled), so its result stands even when a cancel arrived at the very end.
   if (!out.ok()) {
-    if (out.status().code() == StatusCode::kCancelled && cancelled_by_stop) *cancelled_by_stop = true;
+    if (out.status().code() == StatusCode::kCancelled && cancelled_by_stop)
+      *cancelled_by_stop = true;
     return UnsuccessfulOutcome(job.id, job.type, out.status());
   }
   return SucceededOutcome(job.id, *spec, std::move(out).value(), now_for_ids);

@@ -17,7 +17,8 @@ constexpr const char* kHelp =
     "commands:\n"
     "  serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F]\n"
     "                                       the server: REST API, job queue, worker processes\n"
-    "  run SPEC.json [--out DIR] [--json]   run one job spec in this process (also --preset paper)\n"
+    "  run SPEC.json [--out DIR] [--json]   run one job spec in this process (also --preset "
+    "paper)\n"
     "  show --server URL [--wait] JOBID     print a server job's figures and result links\n"
     "  bench [--json] [--filter REGEX]      engine benchmarks (medians)\n"
     "Each command has --help.\n";

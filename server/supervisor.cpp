@@ -24,14 +24,17 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-void Log(const std::string& msg) { std::fprintf(stderr, "jointlab serve: %s\n", msg.c_str()); }
+void Log(const std::string& msg) {
+  std::fprintf(stderr, "jointlab serve: %s\n", msg.c_str());
+}
 
 std::string DescribeExit(const std::string& who, pid_t pid, int st) {
   const std::string w = who + " (pid " + std::to_string(pid) + ")";
   if (WIFSIGNALED(st)) {
     const int sig = WTERMSIG(st);
     const char* name = strsignal(sig);
-    return w + " was killed by signal " + std::to_string(sig) + (name ? std::string(" (") + name + ")" : "");
+    return w + " was killed by signal " + std::to_string(sig) +
+           (name ? std::string(" (") + name + ")" : "");
   }
   if (WIFEXITED(st)) return w + " exited with status " + std::to_string(WEXITSTATUS(st));
   return w + " ended";
@@ -44,7 +47,8 @@ Status SupervisorOptions::Validate() const {
   if (workers < 1 || workers > 256) return Status::Invalid("workers", "must be within 1..256");
   auto positive = [](double v) { return std::isfinite(v) && v > 0; };
   if (!positive(lease_seconds)) return Status::Invalid("lease_seconds", "must be > 0");
-  if (!positive(cancel_grace_seconds)) return Status::Invalid("cancel_grace_seconds", "must be > 0");
+  if (!positive(cancel_grace_seconds))
+    return Status::Invalid("cancel_grace_seconds", "must be > 0");
   if (!positive(shutdown_grace_seconds))
     return Status::Invalid("shutdown_grace_seconds", "must be > 0");
   if (!positive(requeue_expired_seconds))
@@ -78,7 +82,8 @@ Status Supervisor::Start() {
   auto orphans = store_->RequeueAllRunning("the server restarted; its worker was gone");
   if (!orphans.ok()) return orphans.status();
   if (!orphans->empty())
-    Log("returned " + std::to_string(orphans->size()) + " job(s) left running by an earlier server");
+    Log("returned " + std::to_string(orphans->size()) +
+        " job(s) left running by an earlier server");
   std::lock_guard<std::mutex> lock(mu_);
   for (Slot& s : slots_) JL_RETURN_IF_ERROR(Spawn(s));
   last_expired_check_ = Now();
@@ -92,8 +97,9 @@ Status Supervisor::Spawn(Slot& slot) {
   slot.id = "w" + std::to_string(slot.index) + "." + std::to_string(slot.generation) + "-" +
             std::to_string(self_);
   // Everything the child needs is built before fork: it may only make async-signal-safe calls.
-  std::vector<std::string> args = {"jointlab", "worker", "--db", o_.db_path, "--id", slot.id,
-                                   "--wake-fd", "3", "--lease", std::to_string(o_.lease_seconds)};
+  std::vector<std::string> args = {
+      "jointlab", "worker",    "--db", o_.db_path, "--id",
+      slot.id,    "--wake-fd", "3",    "--lease",  std::to_string(o_.lease_seconds)};
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -147,7 +153,8 @@ void Supervisor::WakeWorkers() {
   }
 }
 
-void Supervisor::CancelRunning(const std::string& job_id, const std::string& worker_id, int attempt) {
+void Supervisor::CancelRunning(const std::string& job_id, const std::string& worker_id,
+                               int attempt) {
   std::lock_guard<std::mutex> lock(mu_);
   for (const Slot& s : slots_) {
     if (s.pid > 0 && s.id == worker_id) {
@@ -191,7 +198,8 @@ void Supervisor::HandleExit(Slot& slot, int wait_status, bool shutting_down) {
   if (!clean || !requeued.ok() || !requeued->empty()) Log(reason + "; restarting it");
   const double lived = Now() - slot.started;
   slot.quick_deaths = lived < 2.0 ? slot.quick_deaths + 1 : 0;
-  const double delay = slot.quick_deaths == 0 ? 0.0 : std::min(10.0, 0.25 * std::pow(2.0, slot.quick_deaths));
+  const double delay =
+      slot.quick_deaths == 0 ? 0.0 : std::min(10.0, 0.25 * std::pow(2.0, slot.quick_deaths));
   slot.restart_at = Now() + delay;
 }
 

@@ -21,13 +21,13 @@ namespace jointlab::server {
 
 /// How the supervisor runs its workers.
 struct SupervisorOptions {
-  std::string db_path;                  ///< the store every process opens for itself
-  int workers = 1;                      ///< worker processes, 1..256
-  double lease_seconds = 10.0;          ///< lease the workers take and renew
-  double cancel_grace_seconds = 5.0;    ///< a cancelled job still running after this: SIGKILL
-  double shutdown_grace_seconds = 10.0; ///< on shutdown, SIGKILL workers still alive after this
-  double requeue_expired_seconds = 5.0; ///< how often expired leases are looked for
-  std::string exe = "/proc/self/exe";   ///< the jointlab binary the workers run
+  std::string db_path;                   ///< the store every process opens for itself
+  int workers = 1;                       ///< worker processes, 1..256
+  double lease_seconds = 10.0;           ///< lease the workers take and renew
+  double cancel_grace_seconds = 5.0;     ///< a cancelled job still running after this: SIGKILL
+  double shutdown_grace_seconds = 10.0;  ///< on shutdown, SIGKILL workers still alive after this
+  double requeue_expired_seconds = 5.0;  ///< how often expired leases are looked for
+  std::string exe = "/proc/self/exe";    ///< the jointlab binary the workers run
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

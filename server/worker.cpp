@@ -29,7 +29,8 @@ Status WorkerOptions::Validate() const {
   if (!positive(lease_seconds)) return Status::Invalid("lease_seconds", "must be > 0");
   if (!positive(renew_seconds) || renew_seconds >= lease_seconds)
     return Status::Invalid("renew_seconds", "must be > 0 and shorter than the lease");
-  if (!positive(progress_min_seconds)) return Status::Invalid("progress_min_seconds", "must be > 0");
+  if (!positive(progress_min_seconds))
+    return Status::Invalid("progress_min_seconds", "must be > 0");
   if (!positive(progress_max_seconds) || progress_max_seconds < progress_min_seconds)
     return Status::Invalid("progress_max_seconds", "must be >= progress_min_seconds");
   if (!positive(idle_poll_seconds)) return Status::Invalid("idle_poll_seconds", "must be > 0");
@@ -49,7 +50,9 @@ double Mono() {
   return std::chrono::duration<double>(SteadyClock::now().time_since_epoch()).count();
 }
 
-int Millis(double s) { return static_cast<int>(std::lround(std::max(0.0, s) * 1000.0)); }
+int Millis(double s) {
+  return static_cast<int>(std::lround(std::max(0.0, s) * 1000.0));
+}
 
 class Worker {
  public:
@@ -168,12 +171,14 @@ class Worker {
       if (st.ok() || st.code() != StatusCode::kUnavailable) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(500));
     }
-    if (!st.ok() && (st.code() == StatusCode::kInvalidArgument || st.code() == StatusCode::kInternal)) {
+    if (!st.ok() &&
+        (st.code() == StatusCode::kInvalidArgument || st.code() == StatusCode::kInternal)) {
       // The outcome itself cannot be stored (a bug): the job fails with the reason rather than
       // running again and again.
       Log(what + ": outcome not stored: " + st.ToString() + "; failing the job");
-      outcome = UnsuccessfulOutcome(job.id, job.type,
-                                    Status(StatusCode::kInternal, "its result could not be stored: " + st.ToString()));
+      outcome = UnsuccessfulOutcome(
+          job.id, job.type,
+          Status(StatusCode::kInternal, "its result could not be stored: " + st.ToString()));
       st = store_->CompleteJob(job.id, job.attempt, outcome);
     }
     if (st.ok()) {
@@ -241,7 +246,8 @@ class Worker {
         }
       }
       if (now - last_renew_ >= o_.renew_seconds && !lost_.load()) {
-        const Status st = store->RenewLease(job_id_, attempt_, o_.worker_id, WallNow() + o_.lease_seconds);
+        const Status st =
+            store->RenewLease(job_id_, attempt_, o_.worker_id, WallNow() + o_.lease_seconds);
         if (st.ok()) {
           last_renew_ = now;
         } else if (st.code() == StatusCode::kFailedPrecondition) {
@@ -264,9 +270,9 @@ class Worker {
   int ctl_[2] = {-1, -1};
   std::unique_ptr<storage::Store> store_;
   std::thread control_;
-  std::atomic<bool> stop_{false};   // SIGTERM or orphaned: leave after this job
-  std::atomic<bool> quit_{false};   // the control thread ends
-  std::atomic<bool> cancel_{false}; // the running job stops at its next safe point
+  std::atomic<bool> stop_{false};    // SIGTERM or orphaned: leave after this job
+  std::atomic<bool> quit_{false};    // the control thread ends
+  std::atomic<bool> cancel_{false};  // the running job stops at its next safe point
   std::atomic<bool> user_cancel_{false};
   std::atomic<bool> lost_{false};
 
@@ -318,8 +324,10 @@ int WorkerCommand(const std::vector<std::string>& args) {
       std::fputs(kWorkerHelp, stdout);
       return kExitOk;
     }
-    if (i + 1 >= args.size() || (a != "--db" && a != "--id" && a != "--wake-fd" && a != "--lease")) {
-      std::fprintf(stderr, "jointlab worker: unknown or incomplete option %s\n%s", a.c_str(), kWorkerHelp);
+    if (i + 1 >= args.size() ||
+        (a != "--db" && a != "--id" && a != "--wake-fd" && a != "--lease")) {
+      std::fprintf(stderr, "jointlab worker: unknown or incomplete option %s\n%s", a.c_str(),
+                   kWorkerHelp);
       return kExitUsage;
     }
     const std::string& v = args[++i];

@@ -16,15 +16,15 @@ namespace jointlab::server {
 
 /// How a worker runs.
 struct WorkerOptions {
-  std::string db_path;             ///< the store, opened by this process alone
-  std::string worker_id;           ///< lease owner; unique per worker process
-  int wake_fd = -1;                ///< read end of the supervisor's wake pipe; -1 = none
-  double lease_seconds = 10.0;     ///< lease length granted at claim and on each renewal
-  double renew_seconds = 2.0;      ///< lease renewal period
+  std::string db_path;                 ///< the store, opened by this process alone
+  std::string worker_id;               ///< lease owner; unique per worker process
+  int wake_fd = -1;                    ///< read end of the supervisor's wake pipe; -1 = none
+  double lease_seconds = 10.0;         ///< lease length granted at claim and on each renewal
+  double renew_seconds = 2.0;          ///< lease renewal period
   double progress_min_seconds = 0.25;  ///< progress writes at most this often...
   double progress_max_seconds = 1.0;   ///< ...and at least this often while a job runs
-  double idle_poll_seconds = 1.0;  ///< look at the queue this often without a wakeup
-  bool exit_when_orphaned = true;  ///< exit when the wake pipe's writer (the server) is gone
+  double idle_poll_seconds = 1.0;      ///< look at the queue this often without a wakeup
+  bool exit_when_orphaned = true;      ///< exit when the wake pipe's writer (the server) is gone
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

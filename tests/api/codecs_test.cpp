@@ -10,7 +10,8 @@ namespace {
 using nlohmann::json;
 
 TEST(DatasetCsvTest, ParsesHeaderRowsAndTimeStep) {
-  const DatasetParse p = ParseDatasetCsv("# a comment\nt, u ,y\r\n0,1,2\r\n0.001,3,4\r\n\n0.002,5,6\n", "log", 0);
+  const DatasetParse p =
+      ParseDatasetCsv("# a comment\nt, u ,y\r\n0,1,2\r\n0.001,3,4\r\n\n0.002,5,6\n", "log", 0);
   ASSERT_TRUE(p.ok) << p.error.message;
   EXPECT_EQ(p.dataset.columns, (std::vector<std::string>{"t", "u", "y"}));
   EXPECT_EQ(p.dataset.rows, 3);
@@ -59,7 +60,8 @@ TEST(DatasetJsonTest, BothFormsAndTheirErrors) {
   DatasetParse p = ParseDatasetJson(json{{"dt", 0.01}, {"u", {1, 2}}, {"y", {3, 4}}}, "");
   ASSERT_TRUE(p.ok) << p.error.message;
   EXPECT_EQ(p.dataset.columns, (std::vector<std::string>{"u", "y"}));
-  p = ParseDatasetJson(json{{"name", "n"}, {"columns", {"t", "u"}}, {"data", {{0, 0.5}, {1, 2}}}}, "");
+  p = ParseDatasetJson(json{{"name", "n"}, {"columns", {"t", "u"}}, {"data", {{0, 0.5}, {1, 2}}}},
+                       "");
   ASSERT_TRUE(p.ok) << p.error.message;
   EXPECT_DOUBLE_EQ(p.dataset.dt, 0.5);
   EXPECT_EQ(p.dataset.name, "n");
@@ -83,7 +85,8 @@ TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   j.started_at = 101;
   j.finished_at = 102;
   j.progress_json = R"({"phase":"simulate","iteration":0})";
-  j.result_json = R"({"id":"01abc","metrics":{"m":1.5},"spec":{"type":"simulate"},"status":"succeeded","type":"simulate"})";
+  j.result_json =
+      R"({"id":"01abc","metrics":{"m":1.5},"spec":{"type":"simulate"},"status":"succeeded","type":"simulate"})";
   const json d = json::parse(JobDocument(j));
   EXPECT_EQ(d["id"], "01abc");
   EXPECT_EQ(d["status"], "succeeded");
@@ -102,7 +105,8 @@ TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   EXPECT_TRUE(q["error"].is_null());
 
   j.status = "failed";
-  j.result_json = R"({"error":{"code":"invalid_argument","field":"data.id","message":"no dataset 'x'"},"id":"01abc","status":"failed","type":"simulate"})";
+  j.result_json =
+      R"({"error":{"code":"invalid_argument","field":"data.id","message":"no dataset 'x'"},"id":"01abc","status":"failed","type":"simulate"})";
   const json f = json::parse(JobDocument(j));
   EXPECT_EQ(f["error"]["field"], "data.id");
   EXPECT_EQ(f["status"], "failed");
@@ -140,7 +144,8 @@ TEST(OpenApiTest, ListsEveryRouteOfTheTable) {
   for (const RouteInfo& r : Api::Routes()) {
     std::string m = r.method;
     for (char& c : m) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    EXPECT_TRUE(doc["paths"].contains(r.pattern) && doc["paths"][r.pattern].contains(m)) << r.pattern;
+    EXPECT_TRUE(doc["paths"].contains(r.pattern) && doc["paths"][r.pattern].contains(m))
+        << r.pattern;
   }
   EXPECT_TRUE(doc["components"]["schemas"].contains("JobSpec"));
 }

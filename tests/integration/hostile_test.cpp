@@ -23,7 +23,9 @@ std::string Get(const std::string& target, const std::string& extra = "") {
   return "GET " + target + " HTTP/1.1\r\nHost: x\r\n" + extra + "\r\n";
 }
 
-std::string Deep(int n) { return std::string(static_cast<size_t>(n), '[') + std::string(static_cast<size_t>(n), ']'); }
+std::string Deep(int n) {
+  return std::string(static_cast<size_t>(n), '[') + std::string(static_cast<size_t>(n), ']');
+}
 
 std::vector<Case> Corpus() {
   const std::string jobs = "/api/v1/jobs";
@@ -34,66 +36,99 @@ std::vector<Case> Corpus() {
       {"not JSON at all", Post(jobs, "type=simulate"), 400, "invalid_json", ""},
       {"empty body", Post(jobs, ""), 400, "invalid_json", ""},
       {"an array, not an object", Post(jobs, "[1, 2]"), 400, "invalid_spec", ""},
-      {"wrong type", Post(jobs, R"({"type":"simulate","plant":{"J_A":"heavy"}})"), 400, "invalid_spec", "plant.J_A"},
+      {"wrong type", Post(jobs, R"({"type":"simulate","plant":{"J_A":"heavy"}})"), 400,
+       "invalid_spec", "plant.J_A"},
       {"wrong type of type", Post(jobs, R"({"type":5})"), 400, "invalid_spec", "type"},
       {"unknown job type", Post(jobs, R"({"type":"frobnicate"})"), 400, "invalid_spec", "type"},
-      {"unknown field", Post(jobs, R"({"type":"simulate","bogus":1})"), 400, "invalid_spec", "bogus"},
-      {"unknown nested field", Post(jobs, R"({"type":"simulate","plant":{"J_AA":1}})"), 400, "invalid_spec", "plant.J_AA"},
-      {"out of range", Post(jobs, R"({"type":"simulate","plant":{"J_A":-3}})"), 400, "invalid_spec", "plant.J_A"},
+      {"unknown field", Post(jobs, R"({"type":"simulate","bogus":1})"), 400, "invalid_spec",
+       "bogus"},
+      {"unknown nested field", Post(jobs, R"({"type":"simulate","plant":{"J_AA":1}})"), 400,
+       "invalid_spec", "plant.J_AA"},
+      {"out of range", Post(jobs, R"({"type":"simulate","plant":{"J_A":-3}})"), 400, "invalid_spec",
+       "plant.J_A"},
       {"NaN", Post(jobs, R"({"type":"simulate","plant":{"J_A":NaN}})"), 400, "invalid_json", ""},
-      {"Infinity", Post(jobs, R"({"type":"simulate","plant":{"J_A":Infinity}})"), 400, "invalid_json", ""},
-      {"overflowing number", Post(jobs, R"({"type":"simulate","plant":{"J_A":1e999}})"), 400, "invalid_json", ""},
-      {"huge integer", Post(jobs, R"({"type":"identify","rknn":{"iterations":99999999999999999999999}})"), 400, "", ""},
+      {"Infinity", Post(jobs, R"({"type":"simulate","plant":{"J_A":Infinity}})"), 400,
+       "invalid_json", ""},
+      {"overflowing number", Post(jobs, R"({"type":"simulate","plant":{"J_A":1e999}})"), 400,
+       "invalid_json", ""},
+      {"huge integer",
+       Post(jobs, R"({"type":"identify","rknn":{"iterations":99999999999999999999999}})"), 400, "",
+       ""},
       {"deep nesting", Post(jobs, Deep(100000)), 400, "invalid_json", ""},
-      {"deep nesting inside a spec", Post(jobs, "{\"type\":\"simulate\",\"name\":" + Deep(200) + "}"), 400, "invalid_json", ""},
-      {"invalid UTF-8", Post(jobs, "{\"type\":\"simulate\",\"name\":\"\xff\xfe\"}"), 400, "invalid_json", ""},
-      {"duplicate keys with a bad value", Post(jobs, R"({"type":"simulate","type":"nope"})"), 400, "invalid_spec", "type"},
-      {"a reference to no dataset", Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"zz"}})"), 400,
+      {"deep nesting inside a spec",
+       Post(jobs, "{\"type\":\"simulate\",\"name\":" + Deep(200) + "}"), 400, "invalid_json", ""},
+      {"invalid UTF-8", Post(jobs, "{\"type\":\"simulate\",\"name\":\"\xff\xfe\"}"), 400,
+       "invalid_json", ""},
+      {"duplicate keys with a bad value", Post(jobs, R"({"type":"simulate","type":"nope"})"), 400,
+       "invalid_spec", "type"},
+      {"a reference to no dataset",
+       Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"zz"}})"), 400,
        "invalid_spec", "reference.id"},
-      {"path traversal in a dataset id", Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"../../etc/passwd"}})"),
+      {"path traversal in a dataset id",
+       Post(jobs, R"({"type":"simulate","reference":{"kind":"dataset","id":"../../etc/passwd"}})"),
        400, "invalid_spec", "reference.id"},
-      {"a form body", Post(jobs, "type=simulate", "", "application/x-www-form-urlencoded"), 415, "unsupported_media_type", ""},
-      {"a multipart body", Post(jobs, "--b\r\n\r\n--b--", "", "multipart/form-data; boundary=b"), 415, "unsupported_media_type", ""},
+      {"a form body", Post(jobs, "type=simulate", "", "application/x-www-form-urlencoded"), 415,
+       "unsupported_media_type", ""},
+      {"a multipart body", Post(jobs, "--b\r\n\r\n--b--", "", "multipart/form-data; boundary=b"),
+       415, "unsupported_media_type", ""},
       {"oversized body (by Content-Length)",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 1000000000000\r\n\r\n{", 413,
-       "payload_too_large", ""},
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: "
+       "1000000000000\r\n\r\n{",
+       413, "payload_too_large", ""},
       {"oversized body with Expect: 100-continue",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: 999999999999\r\n\r\n", 413,
-       "payload_too_large", ""},
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: "
+       "999999999999\r\n\r\n",
+       413, "payload_too_large", ""},
       {"chunked body",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: "
+       "application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
        "5\r\n{\"a\":\r\n0\r\n\r\n",
        411, "unsupported_transfer_encoding", ""},
-      {"chunked and a length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\nContent-Length: 2\r\n\r\n{}",
+      {"chunked and a length",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\nContent-Length: "
+       "2\r\n\r\n{}",
        411, "unsupported_transfer_encoding", ""},
-      {"gzip body", Post(jobs, std::string("\x1f\x8b\x08\x00\x00\x00\x00\x00", 8), "Content-Encoding: gzip\r\n"), 415,
-       "unsupported_content_encoding", ""},
-      {"no Content-Length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n", 411,
+      {"gzip body",
+       Post(jobs, std::string("\x1f\x8b\x08\x00\x00\x00\x00\x00", 8), "Content-Encoding: gzip\r\n"),
+       415, "unsupported_content_encoding", ""},
+      {"no Content-Length",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n", 411,
        "length_required", ""},
-      {"two different Content-Lengths", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}}",
+      {"two different Content-Lengths",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}}",
        400, "bad_request", ""},
-      {"negative Content-Length", "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: -5\r\n\r\n", 400, "bad_request", ""},
+      {"negative Content-Length",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: -5\r\n\r\n", 400, "bad_request",
+       ""},
       {"header flood", Get("/api/v1/jobs", flood), 431, "headers_too_large", ""},
-      {"very long header", Get("/api/v1/jobs", "X-Long: " + std::string(20000, 'a') + "\r\n"), 431, "headers_too_large", ""},
+      {"very long header", Get("/api/v1/jobs", "X-Long: " + std::string(20000, 'a') + "\r\n"), 431,
+       "headers_too_large", ""},
       {"very long URL", Get("/api/v1/jobs/" + std::string(20000, 'a')), 414, "uri_too_long", ""},
-      {"long but allowed URL, bad id", Get("/api/v1/jobs/" + std::string(5000, 'a')), 400, "invalid_id", "id"},
-      {"path traversal, encoded", Get("/api/v1/jobs/..%2f..%2f..%2fetc%2fpasswd"), 400, "invalid_id", "id"},
+      {"long but allowed URL, bad id", Get("/api/v1/jobs/" + std::string(5000, 'a')), 400,
+       "invalid_id", "id"},
+      {"path traversal, encoded", Get("/api/v1/jobs/..%2f..%2f..%2fetc%2fpasswd"), 400,
+       "invalid_id", "id"},
       {"path traversal, plain", Get("/api/v1/../../../etc/passwd"), 404, "not_found", ""},
       {"path traversal to a static file", Get("/..%2f..%2fetc%2fpasswd"), 404, "not_found", ""},
       {"dot-dot id", Get("/api/v1/jobs/%2e%2e"), 400, "invalid_id", "id"},
       {"NUL in an id", Get("/api/v1/jobs/abc%00def"), 400, "invalid_id", "id"},
       {"bad escape", Get("/api/v1/jobs/%zz"), 400, "bad_request", ""},
       {"uppercase id", Get("/api/v1/jobs/ABC"), 400, "invalid_id", "id"},
-      {"trajectory name traversal", Get("/api/v1/jobs/abc/trajectories/..%2f..%2fx"), 400, "invalid_id", "name"},
+      {"trajectory name traversal", Get("/api/v1/jobs/abc/trajectories/..%2f..%2fx"), 400,
+       "invalid_id", "name"},
       {"unknown job", Get("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
       {"unknown dataset", Get("/api/v1/datasets/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
       {"unknown model", Get("/api/v1/models/0000000000zzzzzzzzzzzzzzzz"), 404, "not_found", ""},
-      {"unknown job's trajectories", Get("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/trajectories"), 404, "not_found", ""},
-      {"cancel an unknown job", Post("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/cancel", ""), 404, "not_found", ""},
+      {"unknown job's trajectories", Get("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/trajectories"),
+       404, "not_found", ""},
+      {"cancel an unknown job", Post("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/cancel", ""), 404,
+       "not_found", ""},
       {"unknown route", Get("/api/v2/jobs"), 404, "not_found", ""},
       {"unknown route under a job", Get("/api/v1/jobs/abc/frobnicate"), 404, "not_found", ""},
-      {"wrong method on a collection", "DELETE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405, "method_not_allowed", ""},
-      {"wrong method on a job", "PUT /api/v1/jobs/abc HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\n\r\n{}", 405,
+      {"wrong method on a collection", "DELETE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405,
+       "method_not_allowed", ""},
+      {"wrong method on a job",
+       "PUT /api/v1/jobs/abc HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\n\r\n{}", 405,
        "method_not_allowed", ""},
       {"GET on cancel", Get("/api/v1/jobs/abc/cancel"), 405, "method_not_allowed", ""},
       {"POST on healthz", Post("/healthz", "{}"), 405, "method_not_allowed", ""},
@@ -103,20 +138,30 @@ std::vector<Case> Corpus() {
       {"limit zero", Get("/api/v1/jobs?limit=0"), 400, "invalid_query", "limit"},
       {"limit not a number", Get("/api/v1/jobs?limit=ten"), 400, "invalid_query", "limit"},
       {"limit too large", Get("/api/v1/jobs?limit=100000"), 400, "invalid_query", "limit"},
-      {"unknown status filter", Get("/api/v1/jobs?status=sleeping"), 400, "invalid_query", "status"},
-      {"unknown query parameter", Get("/api/v1/jobs?stauts=queued"), 400, "invalid_query", "stauts"},
+      {"unknown status filter", Get("/api/v1/jobs?status=sleeping"), 400, "invalid_query",
+       "status"},
+      {"unknown query parameter", Get("/api/v1/jobs?stauts=queued"), 400, "invalid_query",
+       "stauts"},
       {"a parameter twice", Get("/api/v1/jobs?limit=1&limit=2"), 400, "invalid_query", "limit"},
       {"malformed cursor", Get("/api/v1/jobs?cursor=!!!"), 400, "invalid_query", "cursor"},
-      {"forged cursor", Get("/api/v1/jobs?cursor=zzzzzzzzzzzzzzzz.abc"), 400, "invalid_query", "cursor"},
+      {"forged cursor", Get("/api/v1/jobs?cursor=zzzzzzzzzzzzzzzz.abc"), 400, "invalid_query",
+       "cursor"},
       {"query on a route without any", Get("/api/v1/jobs/abc?x=1"), 400, "invalid_query", "x"},
-      {"bad dataset CSV", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,abc,2\n", "", "text/csv"), 400, "invalid_dataset", ""},
-      {"dataset with NaN", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,nan,2\n", "", "text/csv"), 400, "invalid_dataset", ""},
-      {"dataset with a bad column name", Post("/api/v1/datasets", "t,u;drop table,y\n0,1,2\n", "", "text/csv"), 400,
+      {"bad dataset CSV", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,abc,2\n", "", "text/csv"),
+       400, "invalid_dataset", ""},
+      {"dataset with NaN", Post("/api/v1/datasets", "t,u,y\n0,1,2\n0.001,nan,2\n", "", "text/csv"),
+       400, "invalid_dataset", ""},
+      {"dataset with a bad column name",
+       Post("/api/v1/datasets", "t,u;drop table,y\n0,1,2\n", "", "text/csv"), 400,
        "invalid_dataset", ""},
-      {"dataset JSON not an object", Post("/api/v1/datasets", "[1,2,3]"), 400, "invalid_dataset", ""},
-      {"dataset JSON, unequal columns", Post("/api/v1/datasets", R"({"dt":0.001,"u":[1,2],"y":[1]})"), 400, "invalid_dataset", "y"},
-      {"dataset dt negative", Post("/api/v1/datasets?dt=-1", "u,y\n0,0\n", "", "text/csv"), 400, "invalid_query", "dt"},
-      {"spoofed REMOTE_ADDR header", Get("/api/v1/jobs/abc?x=1", "REMOTE_ADDR: 10.0.0.1\r\n"), 400, "invalid_query", "x"},
+      {"dataset JSON not an object", Post("/api/v1/datasets", "[1,2,3]"), 400, "invalid_dataset",
+       ""},
+      {"dataset JSON, unequal columns",
+       Post("/api/v1/datasets", R"({"dt":0.001,"u":[1,2],"y":[1]})"), 400, "invalid_dataset", "y"},
+      {"dataset dt negative", Post("/api/v1/datasets?dt=-1", "u,y\n0,0\n", "", "text/csv"), 400,
+       "invalid_query", "dt"},
+      {"spoofed REMOTE_ADDR header", Get("/api/v1/jobs/abc?x=1", "REMOTE_ADDR: 10.0.0.1\r\n"), 400,
+       "invalid_query", "x"},
   };
   return c;
 }
@@ -148,7 +193,8 @@ TEST_F(HostileTest, EveryHostileRequestGetsA4xxJsonErrorAndNothingIsQueued) {
     const json body = RawBody(resp);
     ASSERT_TRUE(body.is_object()) << resp.substr(0, 600);
     ASSERT_TRUE(body.contains("error")) << body.dump();
-    EXPECT_TRUE(body["error"]["message"].is_string() && !body["error"]["message"].get<std::string>().empty());
+    EXPECT_TRUE(body["error"]["message"].is_string() &&
+                !body["error"]["message"].get<std::string>().empty());
     if (!c.code.empty()) {
       EXPECT_EQ(body["error"]["code"], c.code) << body.dump();
     }
@@ -165,10 +211,11 @@ TEST_F(HostileTest, EveryHostileRequestGetsA4xxJsonErrorAndNothingIsQueued) {
 
 TEST_F(HostileTest, OversizedBodyIsRefusedBeforeItIsRead) {
   // 17 MiB promised, only the head sent: the answer comes without the body.
-  const std::string resp = RawExchange(server_->port(),
-                                       "POST /api/v1/datasets HTTP/1.1\r\nHost: x\r\nContent-Type: text/csv\r\n"
-                                       "Content-Length: 17825792\r\n\r\nt,u,y\n",
-                                       30.0);
+  const std::string resp =
+      RawExchange(server_->port(),
+                  "POST /api/v1/datasets HTTP/1.1\r\nHost: x\r\nContent-Type: text/csv\r\n"
+                  "Content-Length: 17825792\r\n\r\nt,u,y\n",
+                  30.0);
   EXPECT_EQ(RawStatus(resp), 413) << resp;
   EXPECT_EQ(RawBody(resp)["error"]["code"], "payload_too_large");
 }
@@ -182,8 +229,9 @@ TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
   EXPECT_EQ(n, 2u) << resp;
   // A refused request with a body closes the connection: the body is never taken for a request.
   const std::string refused = RawExchange(
-      server_->port(), Post("/api/v1/jobs", "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", "", "multipart/form-data"), 30.0,
-      true);
+      server_->port(),
+      Post("/api/v1/jobs", "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", "", "multipart/form-data"),
+      30.0, true);
   EXPECT_EQ(RawStatus(refused), 415);
   EXPECT_EQ(refused.find("HTTP/1.1 200"), std::string::npos) << refused;
 }
@@ -193,12 +241,14 @@ TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {
   // clients are served: none of them may wait for a stalled one.
   std::vector<std::unique_ptr<StalledClient>> stalls;
   for (int i = 0; i < 40; ++i)
-    stalls.push_back(std::make_unique<StalledClient>(server_->port(), "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow:"));
+    stalls.push_back(std::make_unique<StalledClient>(
+        server_->port(), "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow:"));
   for (int i = 0; i < 20; ++i) ASSERT_EQ(api_->Get("/healthz").status, 200);
   ASSERT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
   stalls.clear();
   // A stalled head is answered with 408 once its time is up.
-  const std::string resp = RawExchange(server_->port(), "GET /healthz HTTP/1.1\r\nHost: x\r\n", 60.0);
+  const std::string resp =
+      RawExchange(server_->port(), "GET /healthz HTTP/1.1\r\nHost: x\r\n", 60.0);
   EXPECT_EQ(RawStatus(resp), 408) << resp;
 }
 
@@ -233,8 +283,9 @@ TEST(AuthTest, WritesNeedTheBearerTokenReadsDoNot) {
 
 TEST(AuthTest, RefusesNonLoopbackWithoutAToken) {
   TempDir dir;
-  const pid_t pid = Server::Spawn({JOINTLAB_BINARY, "serve", "--db", dir.path() + "/x.db", "--listen", "0.0.0.0:0"},
-                                  dir.path() + "/log");
+  const pid_t pid = Server::Spawn(
+      {JOINTLAB_BINARY, "serve", "--db", dir.path() + "/x.db", "--listen", "0.0.0.0:0"},
+      dir.path() + "/log");
   int st = 0;
   ASSERT_EQ(::waitpid(pid, &st, 0), pid);
   ASSERT_TRUE(WIFEXITED(st));

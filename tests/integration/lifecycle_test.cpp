@@ -86,14 +86,18 @@ TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
   EXPECT_EQ(ms.doc["models"][0]["id"], model_id);
 
   // A controller trained through the stored model, then applied in a simulation.
-  const std::string tc = api_->SubmitOk({{"type", "train_controller"}, {"model", model_id},
-                                         {"reference", {{"kind", "sine"}, {"duration", 1.0}}},
-                                         {"controller", {{"iterations", 5}, {"random_trajectories", 0}}}});
+  const std::string tc =
+      api_->SubmitOk({{"type", "train_controller"},
+                      {"model", model_id},
+                      {"reference", {{"kind", "sine"}, {"duration", 1.0}}},
+                      {"controller", {{"iterations", 5}, {"random_trajectories", 0}}}});
   const json tdone = api_->WaitDone(tc);
   ASSERT_EQ(tdone["status"], "succeeded") << tdone.dump();
   ASSERT_EQ(tdone["models"].size(), 1u);
   const std::string ctl = tdone["models"][0]["id"];
-  const std::string sim = api_->SubmitOk({{"type", "simulate"}, {"controller", ctl}, {"apply_from", 0.2},
+  const std::string sim = api_->SubmitOk({{"type", "simulate"},
+                                          {"controller", ctl},
+                                          {"apply_from", 0.2},
                                           {"reference", {{"kind", "sine"}, {"duration", 1.0}}}});
   EXPECT_EQ(api_->WaitDone(sim)["status"], "succeeded");
 
@@ -112,14 +116,16 @@ TEST_F(LifecycleTest, PaperExperiment) {
   const json done = api_->WaitDone(id);
   ASSERT_EQ(done["status"], "succeeded") << done.dump().substr(0, 2000);
   EXPECT_EQ(done["models"].size(), 2u);
-  for (const char* m : {"rknn_accuracy", "tracking_settled_max_error_deg", "improvement", "baseline_max_error_deg"})
+  for (const char* m :
+       {"rknn_accuracy", "tracking_settled_max_error_deg", "improvement", "baseline_max_error_deg"})
     EXPECT_TRUE(done["metrics"].contains(m)) << m;
   EXPECT_GT(done["metrics"]["rknn_accuracy"].get<double>(), 0.9);
 }
 
 TEST_F(LifecycleTest, ListNewestFirstWithPaginationAndFilters) {
   std::vector<std::string> ids;
-  for (int i = 0; i < 7; ++i) ids.push_back(api_->SubmitOk(FastSpec(i % 2 ? "odd job" : "even job")));
+  for (int i = 0; i < 7; ++i)
+    ids.push_back(api_->SubmitOk(FastSpec(i % 2 ? "odd job" : "even job")));
   for (const std::string& id : ids) ASSERT_EQ(api_->WaitDone(id)["status"], "succeeded");
   std::vector<std::string> seen;
   std::string cursor;
@@ -154,7 +160,8 @@ TEST_F(LifecycleTest, ListNewestFirstWithPaginationAndFilters) {
 
 TEST_F(LifecycleTest, DatasetsUploadListAndUse) {
   // A measured log: the plant's own answer to a sine, as t,u,y CSV.
-  const std::string sim = api_->SubmitOk({{"type", "simulate"}, {"reference", {{"kind", "sine"}, {"duration", 1.2}}}});
+  const std::string sim =
+      api_->SubmitOk({{"type", "simulate"}, {"reference", {{"kind", "sine"}, {"duration", 1.2}}}});
   ASSERT_EQ(api_->WaitDone(sim)["status"], "succeeded");
   Reply tj = api_->Get("/api/v1/jobs/" + sim + "/trajectories/run?format=json");
   ASSERT_EQ(tj.status, 200);
@@ -184,7 +191,9 @@ TEST_F(LifecycleTest, DatasetsUploadListAndUse) {
   EXPECT_EQ(api_->Get("/api/v1/datasets/" + ds + "?format=json").doc["data"].size(), 3u);
 
   // A JSON upload, with the time step given.
-  Reply upj = api_->Post("/api/v1/datasets", json{{"name", "tiny"}, {"dt", 0.002}, {"u", {0.0, 1e-4, 2e-4}}, {"y", {0, 0, 1e-5}}}.dump());
+  Reply upj = api_->Post(
+      "/api/v1/datasets",
+      json{{"name", "tiny"}, {"dt", 0.002}, {"u", {0.0, 1e-4, 2e-4}}, {"y", {0, 0, 1e-5}}}.dump());
   ASSERT_EQ(upj.status, 201) << upj.body;
   EXPECT_EQ(upj.doc["rows"], 3);
 
@@ -192,8 +201,8 @@ TEST_F(LifecycleTest, DatasetsUploadListAndUse) {
   const std::string ident = api_->SubmitOk({{"type", "identify"},
                                             {"data", {{"kind", "dataset"}, {"id", ds}}},
                                             {"rknn", {{"iterations", 10}}}});
-  const std::string replay = api_->SubmitOk({{"type", "simulate"},
-                                             {"reference", {{"kind", "dataset"}, {"id", sim + "/run"}}}});
+  const std::string replay = api_->SubmitOk(
+      {{"type", "simulate"}, {"reference", {{"kind", "dataset"}, {"id", sim + "/run"}}}});
   const json idone = api_->WaitDone(ident);
   EXPECT_EQ(idone["status"], "succeeded") << idone.dump().substr(0, 1500);
   EXPECT_EQ(idone["spec"]["data"]["id"], ds);  // the result names the dataset, not its samples
@@ -202,13 +211,18 @@ TEST_F(LifecycleTest, DatasetsUploadListAndUse) {
   EXPECT_EQ(rdone["trajectories"][0]["samples"], 1200);
 
   // References that do not exist are refused at submission, naming the field.
-  Reply bad = api_->Submit({{"type", "simulate"}, {"reference", {{"kind", "dataset"}, {"id", "0000000000zzzzzzzzzzzzzzzz"}}}});
+  Reply bad =
+      api_->Submit({{"type", "simulate"},
+                    {"reference", {{"kind", "dataset"}, {"id", "0000000000zzzzzzzzzzzzzzzz"}}}});
   EXPECT_EQ(bad.status, 400);
   EXPECT_EQ(bad.doc["error"]["field"], "reference.id");
-  bad = api_->Submit({{"type", "simulate"}, {"reference", {{"kind", "dataset"}, {"id", sim + "/nope"}}}});
+  bad = api_->Submit(
+      {{"type", "simulate"}, {"reference", {{"kind", "dataset"}, {"id", sim + "/nope"}}}});
   EXPECT_EQ(bad.status, 400);
   EXPECT_EQ(bad.doc["error"]["field"], "reference.id");
-  bad = api_->Submit({{"type", "identify"}, {"data", {{"kind", "dataset"}, {"id", upj.doc["id"].get<std::string>() + "x"}}}});
+  bad = api_->Submit(
+      {{"type", "identify"},
+       {"data", {{"kind", "dataset"}, {"id", upj.doc["id"].get<std::string>() + "x"}}}});
   EXPECT_EQ(bad.status, 400);
   EXPECT_EQ(bad.doc["error"]["field"], "data.id");
 }
@@ -221,10 +235,12 @@ TEST_F(LifecycleTest, DatasetErrorsNameLineAndColumn) {
   EXPECT_EQ(r.doc["error"]["line"], 3);
   EXPECT_EQ(r.doc["error"]["column"], 2);
   std::string gap = "t,u,y\n";
-  for (int k = 0; k < 10; ++k) gap += (k == 5 ? std::string("0.0057") : std::to_string(k * 0.001)) + ",0,0\n";
+  for (int k = 0; k < 10; ++k)
+    gap += (k == 5 ? std::string("0.0057") : std::to_string(k * 0.001)) + ",0,0\n";
   r = api_->Post("/api/v1/datasets", gap, "text/csv");
   ASSERT_EQ(r.status, 400);
-  EXPECT_NE(r.doc["error"]["message"].get<std::string>().find("line 7, column 1: t = 0.0057 breaks the uniform spacing"),
+  EXPECT_NE(r.doc["error"]["message"].get<std::string>().find(
+                "line 7, column 1: t = 0.0057 breaks the uniform spacing"),
             std::string::npos)
       << r.body;
   r = api_->Post("/api/v1/datasets", "t,u,y\n0,0\n", "text/csv");
@@ -284,7 +300,8 @@ TEST_F(LifecycleTest, OpenApiDescribesEveryRoute) {
   check(doc);
   // The job spec schema knows the spec's sections.
   const json& spec = doc["components"]["schemas"]["JobSpec"]["properties"];
-  for (const char* k : {"type", "plant", "reference", "rknn", "controller", "phases", "thresholds", "data"})
+  for (const char* k :
+       {"type", "plant", "reference", "rknn", "controller", "phases", "thresholds", "data"})
     EXPECT_TRUE(spec.contains(k)) << k;
   EXPECT_TRUE(spec["plant"]["properties"].contains("J_A"));
   // The web UI (or its placeholder).

@@ -9,7 +9,9 @@
 namespace jltest {
 namespace {
 
-std::string StatusOf(const json& j) { return j.is_object() ? j.value("status", "") : ""; }
+std::string StatusOf(const json& j) {
+  return j.is_object() ? j.value("status", "") : "";
+}
 
 TEST(CancelTest, QueuedJobIsCancelledAtOnce) {
   TempDir dir;
@@ -37,7 +39,8 @@ TEST(CancelTest, QueuedJobIsCancelledAtOnce) {
 
 TEST(CancelTest, RunningJobStopsAtTheNextIteration) {
   TempDir dir;
-  auto server = Server::Start(dir.path(), {1, {}});
+  // A long grace period: only the flag can stop this job within the test.
+  auto server = Server::Start(dir.path(), {1, {"--cancel-grace", "600"}});
   ASSERT_TRUE(server);
   Api api(server->port());
   const std::string id = api.SubmitOk(LongIdentify());
@@ -64,7 +67,8 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   ASSERT_TRUE(server);
   Api api(server->port());
   // One long plant run: no optimiser iterations, so no point where the flag is seen.
-  const std::string id = api.SubmitOk({{"type", "simulate"}, {"reference", {{"kind", "sine"}, {"duration", 3000}}}});
+  const std::string id =
+      api.SubmitOk({{"type", "simulate"}, {"reference", {{"kind", "sine"}, {"duration", 3000}}}});
   ASSERT_EQ(StatusOf(api.WaitRunning(id)), "running");
   ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
   const json done = api.WaitDone(id);
@@ -114,7 +118,8 @@ TEST(CrashTest, JobFailsWithAReasonWhenItsWorkersKeepDying) {
   const json done = api.WaitDone(id);
   EXPECT_EQ(StatusOf(done), "failed") << done.dump();
   EXPECT_EQ(done["error"]["code"], "worker_lost");
-  EXPECT_NE(done["error"]["message"].get<std::string>().find("killed by signal 9"), std::string::npos)
+  EXPECT_NE(done["error"]["message"].get<std::string>().find("killed by signal 9"),
+            std::string::npos)
       << done["error"].dump();
 }
 
@@ -129,16 +134,19 @@ TEST(CrashTest, ServerKilledMidJobAndRestartedFinishesTheJob) {
     ASSERT_EQ(StatusOf(api.WaitDone(finished_id)), "succeeded");
     finished_doc = api.Get("/api/v1/jobs/" + finished_id).body;
     running_id = api.SubmitOk(SmallIdentify(1500, "interrupted"));
-    ASSERT_EQ(StatusOf(api.WaitJob(running_id, [](const json& j) {
-                return j.value("status", "") == "running" && j["progress"].is_object();
-              })),
+    ASSERT_EQ(StatusOf(api.WaitJob(running_id,
+                                   [](const json& j) {
+                                     return j.value("status", "") == "running" &&
+                                            j["progress"].is_object();
+                                   })),
               "running");
     const auto workers = server->Children();
     server->Kill(SIGKILL);
     server->Wait(30);
     ASSERT_TRUE(server->KilledBySignal());
     // Its workers die with it.
-    for (pid_t w : workers) EXPECT_TRUE(WaitFor([w] { return Server::Gone(w); }, 30)) << "worker " << w;
+    for (pid_t w : workers)
+      EXPECT_TRUE(WaitFor([w] { return Server::Gone(w); }, 30)) << "worker " << w;
   }
   auto server = Server::Start(dir.path(), {1, {}});
   ASSERT_TRUE(server);
@@ -146,7 +154,8 @@ TEST(CrashTest, ServerKilledMidJobAndRestartedFinishesTheJob) {
   const json done = api.WaitDone(running_id);
   ASSERT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 1500);
   EXPECT_EQ(done["attempt"], 2);
-  EXPECT_EQ(api.Get("/api/v1/jobs/" + finished_id).body, finished_doc);  // finished results unchanged
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + finished_id).body,
+            finished_doc);  // finished results unchanged
   auto store = jointlab::storage::OpenSqliteStore(dir.path() + "/jointlab.db");
   ASSERT_TRUE(store.ok()) << store.status().ToString();
   auto check = (*store)->IntegrityCheck();
@@ -162,9 +171,11 @@ TEST(ShutdownTest, SigtermStopsGracefullyAndRequeues) {
     ASSERT_TRUE(server);
     Api api(server->port());
     id = api.SubmitOk(LongIdentify("outlives a restart"));
-    ASSERT_EQ(StatusOf(api.WaitJob(id, [](const json& j) {
-                return j.value("status", "") == "running" && j["progress"].is_object();
-              })),
+    ASSERT_EQ(StatusOf(api.WaitJob(id,
+                                   [](const json& j) {
+                                     return j.value("status", "") == "running" &&
+                                            j["progress"].is_object();
+                                   })),
               "running");
     server->Kill(SIGTERM);
     EXPECT_EQ(server->Wait(60), 0) << server->Log();
@@ -191,9 +202,9 @@ TEST(ShutdownTest, OneServerPerDatabase) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {}});
   ASSERT_TRUE(server);
-  const pid_t second = Server::Spawn({JOINTLAB_BINARY, "serve", "--db", dir.path() + "/jointlab.db", "--listen",
-                                      "127.0.0.1:0"},
-                                     dir.path() + "/second.log");
+  const pid_t second = Server::Spawn(
+      {JOINTLAB_BINARY, "serve", "--db", dir.path() + "/jointlab.db", "--listen", "127.0.0.1:0"},
+      dir.path() + "/second.log");
   int st = 0;
   ASSERT_EQ(::waitpid(second, &st, 0), second);
   EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 2);

@@ -83,19 +83,21 @@ class Server {
     const std::string port_file = dir + "/port";
     std::error_code ec;
     fs::remove(port_file, ec);
-    std::vector<std::string> args = {JOINTLAB_BINARY,      "serve",     "--db", dir + "/jointlab.db",
-                                     "--listen",           "127.0.0.1:0", "--port-file", port_file,
-                                     "--workers",          std::to_string(o.workers)};
+    std::vector<std::string> args = {
+        JOINTLAB_BINARY, "serve",       "--db",    dir + "/jointlab.db", "--listen",
+        "127.0.0.1:0",   "--port-file", port_file, "--workers",          std::to_string(o.workers)};
     args.insert(args.end(), o.extra.begin(), o.extra.end());
     s->pid_ = Spawn(args, dir + "/server.log");
     if (!WaitFor([&] { return fs::exists(port_file) || !s->Alive(); }, 60)) return nullptr;
     if (!s->Alive()) return nullptr;
     std::ifstream(port_file) >> s->port_;
     httplib::Client cli("127.0.0.1", s->port_);
-    if (!WaitFor([&] {
-          auto r = cli.Get("/healthz");
-          return r && r->status == 200;
-        }, 60))
+    if (!WaitFor(
+            [&] {
+              auto r = cli.Get("/healthz");
+              return r && r->status == 200;
+            },
+            60))
       return nullptr;
     return s;
   }
@@ -201,7 +203,7 @@ class Server {
 struct Reply {
   int status = 0;  ///< 0: no response (transport error)
   std::string body;
-  json doc;        ///< the body parsed, or discarded
+  json doc;  ///< the body parsed, or discarded
   httplib::Headers headers;
   std::string header(const std::string& k) const {
     auto it = headers.find(k);
@@ -222,7 +224,8 @@ inline Reply ToReply(const httplib::Result& r) {
 /// A small client bound to one server.
 class Api {
  public:
-  explicit Api(int port, std::string token = {}) : cli_("127.0.0.1", port), token_(std::move(token)) {
+  explicit Api(int port, std::string token = {})
+      : cli_("127.0.0.1", port), token_(std::move(token)) {
     cli_.set_read_timeout(60, 0);
     cli_.set_connection_timeout(10, 0);
   }
@@ -240,29 +243,37 @@ class Api {
   }
   json Job(const std::string& id) { return Get("/api/v1/jobs/" + id).doc; }
   /// Waits until the job's status satisfies `pred`; returns the last document.
-  json WaitJob(const std::string& id, const std::function<bool(const json&)>& pred, double timeout = kWaitSeconds) {
+  json WaitJob(const std::string& id, const std::function<bool(const json&)>& pred,
+               double timeout = kWaitSeconds) {
     json last;
-    WaitFor([&] {
-      last = Job(id);
-      return last.is_object() && pred(last);
-    }, timeout);
+    WaitFor(
+        [&] {
+          last = Job(id);
+          return last.is_object() && pred(last);
+        },
+        timeout);
     return last;
   }
   json WaitDone(const std::string& id, double timeout = kWaitSeconds) {
-    return WaitJob(id, [](const json& j) {
-      const std::string s = j.value("status", "");
-      return s == "succeeded" || s == "failed" || s == "cancelled";
-    }, timeout);
+    return WaitJob(
+        id,
+        [](const json& j) {
+          const std::string s = j.value("status", "");
+          return s == "succeeded" || s == "failed" || s == "cancelled";
+        },
+        timeout);
   }
   json WaitRunning(const std::string& id, double timeout = kWaitSeconds) {
-    return WaitJob(id, [](const json& j) { return j.value("status", "") != "queued"; }, timeout);
+    return WaitJob(
+        id, [](const json& j) { return j.value("status", "") != "queued"; }, timeout);
   }
   /// Every job id, following the cursor.
   std::vector<std::string> AllJobIds(int page = 1000) {
     std::vector<std::string> ids;
     std::string cursor;
     for (;;) {
-      Reply r = Get("/api/v1/jobs?limit=" + std::to_string(page) + (cursor.empty() ? "" : "&cursor=" + cursor));
+      Reply r = Get("/api/v1/jobs?limit=" + std::to_string(page) +
+                    (cursor.empty() ? "" : "&cursor=" + cursor));
       if (r.status != 200) break;
       for (const json& j : r.doc["jobs"]) ids.push_back(j["id"]);
       if (r.doc["next_cursor"].is_null()) break;
@@ -373,7 +384,8 @@ inline json RawBody(const std::string& resp) {
 
 /// A fast job: the plant on half a second of the paper's sine (a few ms).
 inline json FastSpec(const std::string& name = "fast") {
-  return {{"type", "simulate"}, {"name", name}, {"reference", {{"kind", "sine"}, {"duration", 0.5}}}};
+  return {
+      {"type", "simulate"}, {"name", name}, {"reference", {{"kind", "sine"}, {"duration", 0.5}}}};
 }
 
 /// A small identification (a second or so).
@@ -383,7 +395,9 @@ inline json SmallIdentify(int iterations = 20, const std::string& name = "small 
 
 /// An identification that runs for minutes unless stopped (cancellable each iteration).
 inline json LongIdentify(const std::string& name = "long identify") {
-  return {{"type", "identify"}, {"name", name}, {"rknn", {{"iterations", 100000}, {"tolerance", 1e-300}}}};
+  return {{"type", "identify"},
+          {"name", name},
+          {"rknn", {{"iterations", 100000}, {"tolerance", 1e-300}}}};
 }
 
 }  // namespace jltest

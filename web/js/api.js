@@ -1,0 +1,129 @@
+// The public HTTP API of jointlab (GET /api/v1/openapi.json), and nothing else.
+
+const TOKEN_KEY = 'jointlab.token';
+
+/** An error answer of the API: {"error": {"code", "message", "field"}} with its HTTP status. */
+export class ApiError extends Error {
+  constructor(status, code, message, field, extra = {}) {
+    super(message);
+    this.status = status;
+    this.code = code;
+    this.field = field || '';
+    this.line = extra.line || 0;
+    this.column = extra.column || 0;
+  }
+  /** "field: message", or the message alone. */
+  toString() {
+    return this.field ? `${this.field}: ${this.message}` : this.message;
+  }
+}
+
+let askToken = async () => false;
+
+/** Installs the function asked for a token after a 401 (resolves true when one was given). */
+export function setTokenPrompt(fn) {
+  askToken = fn;
+}
+
+export function getToken() {
+  try {
+    return localStorage.getItem(TOKEN_KEY) || '';
+  } catch {
+    return '';
+  }
+}
+
+export function setToken(t) {
+  try {
+    if (t) localStorage.setItem(TOKEN_KEY, t);
+    else localStorage.removeItem(TOKEN_KEY);
+  } catch {
+    /* private mode: the token lives for this page only */
+  }
+}
+
+async function errorOf(res) {
+  const text = await res.text();
+  try {
+    const e = JSON.parse(text).error;
+    if (e && e.code) return new ApiError(res.status, e.code, e.message || e.code, e.field, e);
+  } catch {
+    /* not our JSON: a proxy's page, say */
+  }
+  return new ApiError(res.status, 'http_' + res.status, text.slice(0, 200) || res.statusText);
+}
+
+/**
+ * Calls the API. `body` (an object) is sent as JSON, a string as `contentType`. Resolves to the
+ * parsed JSON (or the Response when `raw`); rejects with ApiError on a 4xx/5xx answer, and
+ * with ApiError code "network" when the server cannot be reached.
+ */
+export async function api(path, { method = 'GET', body, contentType, raw = false, signal, retried = false } = {}) {
+  const headers = { Accept: 'application/json' };
+  let payload;
+  if (body !== undefined) {
+    if (typeof body === 'string' || body instanceof Blob) {
+      payload = body;
+      headers['Content-Type'] = contentType || 'application/json';
+    } else {
+      payload = JSON.stringify(body);
+      headers['Content-Type'] = 'application/json';
+    }
+  }
+  const token = getToken();
+  if (method !== 'GET' && token) headers.Authorization = 'Bearer ' + token;
+  let res;
+  try {
+    res = await fetch(path, { method, headers, body: payload, signal, cache: 'no-store' });
+  } catch (e) {
+    if (e.name === 'AbortError') throw e;
+    throw new ApiError(0, 'network', 'the server cannot be reached (' + e.message + ')');
+  }
+  if (res.status === 401 && !retried && (await askToken())) {
+    return api(path, { method, body, contentType, raw, signal, retried: true });
+  }
+  if (!res.ok) throw await errorOf(res);
+  if (raw) return res;
+  return res.json();
+}
+
+/** URL helpers for links (downloads, images). */
+export const urls = {
+  job: (id) => `/api/v1/jobs/${encodeURIComponent(id)}`,
+  plot: (id, name, w, hgt) =>
+    `/api/v1/jobs/${encodeURIComponent(id)}/plots/${encodeURIComponent(name)}.png` + (w ? `?width=${w}&height=${hgt}` : ''),
+  trajectory: (id, name, format) =>
+    `/api/v1/jobs/${encodeURIComponent(id)}/trajectories/${encodeURIComponent(name)}?format=${format}`,
+  model: (id) => `/api/v1/models/${encodeURIComponent(id)}`,
+  junit: (id) => `/api/v1/jobs/${encodeURIComponent(id)}/junit.xml`,
+  badge: (id, metric) => `/api/v1/jobs/${encodeURIComponent(id)}/badge.svg` + (metric ? `?metric=${encodeURIComponent(metric)}` : ''),
+  dataset: (id, format) => `/api/v1/datasets/${encodeURIComponent(id)}` + (format ? `?format=${format}` : ''),
+};
+
+/** GET /api/v1/jobs with filters; resolves to {jobs, next_cursor}. */
+export function listJobs({ status, type, name, limit = 50, cursor } = {}, signal) {
+  const q = new URLSearchParams();
+  if (status) q.set('status', status);
+  if (type) q.set('type', type);
+  if (name) q.set('name', name);
+  if (limit) q.set('limit', String(limit));
+  if (cursor) q.set('cursor', cursor);
+  return api('/api/v1/jobs?' + q.toString(), { signal });
+}
+
+export const getJob = (id, signal) => api(urls.job(id), { signal });
+export const cancelJob = (id) => api(urls.job(id) + '/cancel', { method: 'POST' });
+export const submitJob = (spec) => api('/api/v1/jobs', { method: 'POST', body: spec });
+export const getModel = (id) => api(urls.model(id));
+export const listDatasets = () => api('/api/v1/datasets');
+export const getDataset = (id, format) => api(urls.dataset(id, format));
+
+let openapi = null;
+/** The OpenAPI document, fetched once. */
+export function getOpenApi() {
+  if (!openapi) openapi = api('/api/v1/openapi.json').catch((e) => {
+    openapi = null;
+    throw e;
+  });
+  return openapi;
+}

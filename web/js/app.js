@@ -1,0 +1,131 @@
+// The single-page shell: hash routes, navigation, the token dialog, keyboard shortcuts.
+//
+//   #/jobs?status=&type=&q=&cursor=   the jobs table
+//   #/job/ID                          one job
+//   #/compare?ids=A,B,...             jobs side by side
+//   #/new?from=ID | ?type=&model=&dataset=&controller=   the new-job form
+//   #/datasets                        uploads
+import { setToken, getToken, setTokenPrompt } from './api.js';
+import { byId } from './dom.js';
+import { startLive } from './live.js';
+import { currentRoute, go } from './nav.js';
+import * as jobsPage from './pages/jobs.js';
+
+const pages = {
+  jobs: async () => jobsPage,
+  job: () => import('./pages/job.js'),
+  compare: () => import('./pages/compare.js'),
+  new: () => import('./pages/newjob.js'),
+  datasets: () => import('./pages/datasets.js'),
+};
+
+let cleanup = null;
+let generation = 0;
+
+async function route() {
+  const my = ++generation;
+  const r = currentRoute();
+  const load = pages[r.page];
+  const main = byId('main');
+  for (const a of document.querySelectorAll('[data-nav]')) {
+    if (a.dataset.nav === (r.page === 'job' ? 'jobs' : r.page)) a.setAttribute('aria-current', 'page');
+    else a.removeAttribute('aria-current');
+  }
+  if (cleanup) {
+    try {
+      cleanup();
+    } catch (e) {
+      console.error(e);
+    }
+    cleanup = null;
+  }
+  if (!load) {
+    main.replaceChildren();
+    const p = document.createElement('p');
+    p.textContent = `No page "${r.page}". `;
+    const a = document.createElement('a');
+    a.href = '#/jobs';
+    a.textContent = 'Go to the jobs.';
+    p.append(a);
+    main.append(p);
+    return;
+  }
+  try {
+    const mod = await load();
+    if (my !== generation) return;
+    main.replaceChildren();
+    const c = await mod.render(main, r);
+    if (my !== generation) {
+      if (typeof c === 'function') c();
+      return;
+    }
+    cleanup = typeof c === 'function' ? c : null;
+  } catch (e) {
+    console.error(e);
+    if (my !== generation) return;
+    main.replaceChildren();
+    const p = document.createElement('p');
+    p.className = 'error-banner';
+    p.setAttribute('role', 'alert');
+    p.textContent = 'This page could not be shown: ' + (e && e.message ? e.message : e);
+    main.append(p);
+  }
+}
+
+function tokenDialog() {
+  const dlg = byId('token-dialog');
+  const input = byId('token-input');
+  return new Promise((resolve) => {
+    input.value = getToken();
+    const done = () => {
+      dlg.removeEventListener('close', done);
+      if (dlg.returnValue === 'save' && input.value.trim()) {
+        setToken(input.value.trim());
+        resolve(true);
+      } else {
+        if (dlg.returnValue === 'clear') setToken('');
+        resolve(false);
+      }
+    };
+    dlg.addEventListener('close', done);
+    dlg.returnValue = '';
+    dlg.showModal();
+    input.focus();
+  });
+}
+
+function shortcuts(e) {
+  if (e.defaultPrevented || e.ctrlKey || e.metaKey || e.altKey) return;
+  const t = e.target;
+  const typing = t && (t.isContentEditable || /^(INPUT|TEXTAREA|SELECT)$/.test(t.tagName));
+  if (typing) {
+    if (e.key === 'Escape' && t.blur) t.blur();
+    return;
+  }
+  if (e.key === '/') {
+    const search = document.querySelector('[data-shortcut="search"]');
+    if (search) {
+      e.preventDefault();
+      search.focus();
+      search.select && search.select();
+    }
+  } else if (e.key === 'n') {
+    go('#/new');
+  } else if (e.key === 'j' || e.key === 'k') {
+    // Moves the focus along the rows of a table of jobs.
+    const links = [...document.querySelectorAll('[data-row-link]')];
+    if (!links.length) return;
+    const i = links.indexOf(document.activeElement);
+    const next = e.key === 'j' ? Math.min(links.length - 1, i + 1) : Math.max(0, i < 0 ? 0 : i - 1);
+    e.preventDefault();
+    links[next].focus();
+  }
+}
+
+setTokenPrompt(tokenDialog);
+byId('token-button').addEventListener('click', () => tokenDialog());
+window.addEventListener('hashchange', route);
+document.addEventListener('keydown', shortcuts);
+startLive(byId('live'));
+if (!location.hash) history.replaceState(null, '', '#/jobs');
+route();

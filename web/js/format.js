@@ -1,0 +1,117 @@
+// Formatting of numbers, times and metrics, and what the UI knows about metric names.
+
+/** The key figures shown in the jobs table, in column order. */
+export const KEY_FIGURES = [
+  { metric: 'rknn_accuracy', short: 'accuracy', title: 'RKNN accuracy on the fitted window' },
+  { metric: 'tracking_settled_max_error_deg', short: 'settled max', title: 'tracking max error, settled window' },
+  { metric: 'tracking_settled_rmse_deg', short: 'settled RMS', title: 'tracking RMS error, settled window' },
+  { metric: 'improvement', short: 'improvement', title: 'improvement of the settled max error over u = r' },
+];
+
+/** The paper's figures (section 6) beside the metric that measures the same thing. */
+export const PAPER_FIGURES = [
+  { label: 'RKNN max error', metric: 'rknn_max_error_deg', paper: 0.016, where: 'fitted window' },
+  { label: 'RKNN accuracy', metric: 'rknn_accuracy', paper: 0.96, where: 'fitted window' },
+  { label: 'max error without the algorithm', metric: 'baseline_max_error_whole_deg', paper: 0.121, where: 'u = r, whole run' },
+  { label: 'tracking max error with controller', metric: 'tracking_settled_max_error_deg', paper: 0.012, where: 'settled window' },
+  { label: 'tracking RMSE with controller', metric: 'tracking_settled_rmse_deg', paper: 0.0026, where: 'settled window' },
+  { label: 'improvement (settled max)', metric: 'improvement', paper: 0.9, where: 'vs u = r, same window' },
+  { label: 'improvement vs whole-run baseline', metric: 'improvement_vs_whole', paper: 0.9, where: 'as the paper divides' },
+];
+
+/** Metrics where larger is better (the others are errors or costs: smaller is better). */
+export function higherIsBetter(metric) {
+  return /(accuracy|fit_percent|improvement|controller_applied)/.test(metric);
+}
+
+/** The unit a metric is in, from its name. */
+export function unitOf(metric) {
+  if (metric.endsWith('_deg')) return 'deg';
+  if (metric.endsWith('_s')) return 's';
+  if (metric.endsWith('_percent')) return '%';
+  if (/accuracy|improvement/.test(metric)) return '%';
+  return '';
+}
+
+/** A number with about 4 significant digits ("0.01472", "97.1", "1.2e-7"). */
+export function num(v, digits = 4) {
+  if (v === null || v === undefined || v === '') return '–';
+  if (typeof v !== 'number') return String(v);
+  if (!Number.isFinite(v)) return Number.isNaN(v) ? 'NaN' : v > 0 ? '∞' : '−∞';
+  if (v === 0) return '0';
+  const a = Math.abs(v);
+  if (a >= 1e6 || a < 1e-4) return v.toExponential(digits - 1).replace('e', 'e');
+  const s = v.toPrecision(digits);
+  return s.includes('e') ? String(Number(s)) : s.replace(/(\.\d*?)0+$/, '$1').replace(/\.$/, '');
+}
+
+/** A metric's value with its unit: accuracies and improvements as percentages. */
+export function metricValue(metric, v) {
+  if (typeof v !== 'number') return num(v);
+  if (metric === 'controller_applied') return v ? 'yes' : 'no';
+  if (/iterations$/.test(metric)) return String(Math.round(v));
+  const unit = unitOf(metric);
+  if (unit === '%' && !metric.endsWith('_percent')) return num(v * 100, 3) + ' %';
+  if (unit === '%') return num(v, 3) + ' %';
+  return unit ? `${num(v)} ${unit}` : num(v);
+}
+
+/** A readable name of a metric ("tracking settled max error"). */
+export function metricLabel(metric) {
+  return metric.replace(/_deg$/, '').replace(/_s$/, ' time').replace(/_/g, ' ');
+}
+
+/** Seconds as "0.42 s", "12.3 s", "4 min 05 s", "2 h 03 min". */
+export function duration(s) {
+  if (s === null || s === undefined || !Number.isFinite(s) || s < 0) return '–';
+  if (s < 10) return s.toFixed(2) + ' s';
+  if (s < 60) return s.toFixed(1) + ' s';
+  if (s < 3600) return `${Math.floor(s / 60)} min ${String(Math.floor(s % 60)).padStart(2, '0')} s`;
+  return `${Math.floor(s / 3600)} h ${String(Math.floor((s % 3600) / 60)).padStart(2, '0')} min`;
+}
+
+/** A job's run time: finished - started, or now - started while it runs. */
+export function jobDuration(job, now = Date.now() / 1000) {
+  if (!job.started_at) return null;
+  const end = job.finished_at || (job.status === 'running' ? now : null);
+  return end ? Math.max(0, end - job.started_at) : null;
+}
+
+/** Unix seconds as local "2024-05-01 14:03:22" (today: "14:03:22"). */
+export function when(t) {
+  if (!t) return '–';
+  const d = new Date(t * 1000);
+  const pad = (x) => String(x).padStart(2, '0');
+  const time = `${pad(d.getHours())}:${pad(d.getMinutes())}:${pad(d.getSeconds())}`;
+  const today = new Date();
+  if (d.toDateString() === today.toDateString()) return time;
+  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())} ${time}`;
+}
+
+/** "3 s ago", "5 min ago", for titles. */
+export function ago(t) {
+  if (!t) return '';
+  const s = Date.now() / 1000 - t;
+  if (s < 60) return `${Math.max(0, Math.round(s))} s ago`;
+  if (s < 3600) return `${Math.round(s / 60)} min ago`;
+  if (s < 86400) return `${Math.round(s / 3600)} h ago`;
+  return `${Math.round(s / 86400)} d ago`;
+}
+
+/** A job's display name: its name, or its type and the id's tail. */
+export function jobName(job) {
+  return job.name || `${job.type} ${String(job.id).slice(-6)}`;
+}
+
+/** The progress of a running job as text: "identify · iteration 120/500 · objective 3.1e-4". */
+export function progressText(p) {
+  if (!p) return '';
+  const parts = [p.phase || 'running'];
+  if (Number.isFinite(p.iteration) && p.iteration >= 0) {
+    parts.push(`iteration ${p.iteration}` + (p.total ? `/${p.total}` : ''));
+  } else if (p.iteration < 0) {
+    parts.push('initialising');
+  }
+  if (Number.isFinite(p.objective) && p.objective !== 0) parts.push(`objective ${num(p.objective, 3)}`);
+  return parts.join(' · ');
+}

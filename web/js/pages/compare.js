@@ -1,0 +1,116 @@
+// Two or more jobs side by side: their metrics with differences to the first, thresholds, plots.
+import { getJob, listJobs } from '../api.js';
+import { h, replace } from '../dom.js';
+import { PAPER_FIGURES, duration, higherIsBetter, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
+import { go, href } from '../nav.js';
+import { errorBanner, loading, statusBadge } from '../widgets.js';
+import { plotFigure } from './job.js';
+
+const MAX_JOBS = 6;
+
+export async function render(main, route) {
+  const ids = [...new Set((route.params.get('ids') || '').split(',').map((s) => s.trim()).filter(Boolean))].slice(0, MAX_JOBS);
+  const setIds = (list) => go(href('#/compare', { ids: list.join(',') }));
+
+  // --- picker: add a job by id or from the recent ones ---
+  const input = h('input', { id: 'compare-add', list: 'recent-jobs', placeholder: 'job id or name', 'aria-label': 'Add a job to compare', autocomplete: 'off' });
+  const datalist = h('datalist', { id: 'recent-jobs' });
+  const addBtn = h('button', { type: 'submit' }, 'Add');
+  const form = h('form', { class: 'filters', id: 'compare-form' }, input, datalist, addBtn);
+  let recent = [];
+  form.addEventListener('submit', (e) => {
+    e.preventDefault();
+    const v = input.value.trim();
+    if (!v) return;
+    const hit = recent.find((j) => j.id === v || j.name === v || `${jobName(j)} · ${j.id}` === v);
+    const id = hit ? hit.id : v.split(' · ').pop();
+    if (!ids.includes(id)) setIds([...ids, id]);
+  });
+  listJobs({ limit: 100 }).then((p) => {
+    recent = p.jobs;
+    replace(datalist, recent.map((j) => h('option', { value: j.id }, `${jobName(j)} · ${j.type} · ${j.status}`)));
+  }).catch(() => {});
+
+  const head = h('div', { class: 'page-head' }, h('h1', null, 'Compare'), h('span', { class: 'spacer' }), form);
+  replace(main, head, ids.length ? loading('Loading ' + ids.length + ' jobs') : null);
+  if (ids.length < 2) {
+    main.append(h('p', { class: 'muted' }, ids.length === 1 ? 'Add at least one more job to compare with.' : 'Pick two or more jobs: tick them in the ', h('a', { href: '#/jobs' }, 'jobs table'), ', or add them here by id.'));
+    if (ids.length !== 1) return;
+  }
+
+  const docs = await Promise.all(ids.map((id) => getJob(id).catch((e) => ({ id, __error: e }))));
+  main.querySelector('.loading')?.remove();
+  const ok = docs.filter((d) => !d.__error);
+  for (const d of docs.filter((x) => x.__error)) main.append(errorBanner(d.__error, `Job ${d.id}:`));
+  if (!ok.length) return;
+
+  const remove = (id) => setIds(ids.filter((x) => x !== id));
+  const base = ok[0];
+
+  // --- header row: one column per job ---
+  const cols = ok.map((d, i) => h('th', { scope: 'col', class: 'job-col' },
+    h('a', { href: `#/job/${d.id}` }, jobName(d)), h('br'),
+    h('span', { class: 'muted' }, d.type, ' · '), statusBadge(d.status), h('br'),
+    h('span', { class: 'muted' }, duration(jobDuration(d))), ' ',
+    i === 0 ? h('span', { class: 'badge' }, 'baseline') : h('button', { type: 'button', class: 'linkish', onclick: () => setIds([d.id, ...ids.filter((x) => x !== d.id)]) }, 'make baseline'),
+    ' ', h('button', { type: 'button', class: 'linkish', 'aria-label': `Remove ${jobName(d)}`, onclick: () => remove(d.id) }, 'remove')));
+
+  // --- metrics: the paper's figures first, then every other metric any of the jobs has ---
+  const seen = new Set();
+  const names = [];
+  for (const f of PAPER_FIGURES) if (ok.some((d) => d.metrics && f.metric in d.metrics)) { names.push(f.metric); seen.add(f.metric); }
+  const rest = new Set();
+  for (const d of ok) for (const k of Object.keys(d.metrics || {})) if (!seen.has(k)) rest.add(k);
+  names.push(...[...rest].sort());
+
+  const rows = names.map((n) => {
+    const b = base.metrics ? base.metrics[n] : undefined;
+    return h('tr', { dataset: { metric: n }, class: seen.has(n) ? 'key' : '' },
+      h('th', { scope: 'row', title: n }, metricLabel(n)),
+      ok.map((d, i) => {
+        const v = d.metrics ? d.metrics[n] : undefined;
+        if (typeof v !== 'number') return h('td', { class: 'num muted' }, '–');
+        if (i === 0 || typeof b !== 'number') return h('td', { class: 'num' }, metricValue(n, v));
+        return h('td', { class: 'num' }, metricValue(n, v), h('br'), diff(n, v, b));
+      }));
+  });
+  const tables = [h('table', { class: 'compare', id: 'compare-table' },
+    h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), cols)),
+    h('tbody', null, rows))];
+
+  // --- thresholds ---
+  const tnames = [...new Set(ok.flatMap((d) => Object.keys(d.thresholds || {})))];
+  if (tnames.length) {
+    tables.push(h('h2', null, 'Thresholds'), h('table', { class: 'compare' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'threshold'), ok.map((d) => h('th', { scope: 'col' }, jobName(d))))),
+      h('tbody', null, tnames.map((t) => h('tr', null, h('th', { scope: 'row' }, h('code', null, t)), ok.map((d) => {
+        const x = d.thresholds && d.thresholds[t];
+        if (!x) return h('td', { class: 'muted' }, '–');
+        return h('td', { class: x.passed ? 'pass' : 'fail' }, `${x.kind === 'min' ? '≥' : '≤'} ${metricValue(t, x.limit)}: `, h('strong', null, x.passed ? 'passed' : 'missed'));
+      }))))));
+  }
+
+  // --- plots: one row per plot name ---
+  const plotNames = [...new Set(ok.flatMap((d) => (d.plots || []).map((p) => p.name)))];
+  const plotRows = plotNames.map((name) => h('section', { class: 'plot-row', dataset: { plot: name } },
+    h('h3', null, name),
+    h('div', { class: 'plot-grid', style: { gridTemplateColumns: `repeat(${ok.length}, minmax(0, 1fr))` } },
+      ok.map((d) => {
+        const p = (d.plots || []).find((x) => x.name === name);
+        return p ? h('div', null, h('p', { class: 'muted small' }, jobName(d)), plotFigure(d.id, p)) : h('p', { class: 'muted' }, `${jobName(d)} has no ${name} plot`);
+      }))));
+
+  main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted' }, 'Differences are to the baseline (first) job; green is better, red is worse.'), h('div', { class: 'table-wrap' }, tables)));
+  if (plotRows.length) main.append(h('section', { class: 'card', id: 'compare-plots' }, h('h2', null, 'Plots'), plotRows));
+}
+
+/** The difference of v to the baseline b, coloured by whether it is better. */
+function diff(metric, v, b) {
+  const d = v - b;
+  if (d === 0) return h('span', { class: 'delta same' }, '±0');
+  const better = higherIsBetter(metric) ? d > 0 : d < 0;
+  const rel = b !== 0 ? ` (${d > 0 ? '+' : ''}${num((d / Math.abs(b)) * 100, 3)} %)` : '';
+  const pct = /accuracy|improvement/.test(metric) && !metric.endsWith('_percent');
+  const abs = pct ? `${d > 0 ? '+' : ''}${num(d * 100, 3)} pt` : `${d > 0 ? '+' : ''}${num(d)}`;
+  return h('span', { class: better ? 'delta good' : 'delta bad', title: better ? 'better than the baseline' : 'worse than the baseline' }, abs + rel);
+}

@@ -1,0 +1,157 @@
+// Datasets: upload a measured CSV (t,u,y), see its shape, start an identification on it.
+import { api, getDataset, listDatasets, submitJob, urls } from '../api.js';
+import { dl, h, replace } from '../dom.js';
+import { num, when } from '../format.js';
+import { stripChart } from '../chart.js';
+import { go, href } from '../nav.js';
+import { errorBanner, loading } from '../widgets.js';
+
+const PREVIEW_MAX_ROWS = 2_000_000;
+
+export async function render(main, route) {
+  const file = h('input', { type: 'file', id: 'dataset-file', accept: '.csv,text/csv', required: true });
+  const name = h('input', { type: 'text', id: 'dataset-name', placeholder: 'e.g. bench log 2024-05-01', autocomplete: 'off' });
+  const dt = h('input', { type: 'number', id: 'dataset-dt', step: 'any', placeholder: 'from the t column', inputmode: 'decimal' });
+  const upBtn = h('button', { type: 'submit', class: 'primary', id: 'upload-dataset' }, 'Upload');
+  const result = h('div', { id: 'upload-result', 'aria-live': 'polite' });
+  const form = h('form', { id: 'dataset-form', class: 'stack', novalidate: true },
+    h('p', { class: 'hint' }, 'A CSV with a header row ', h('code', null, 't,u,y'), ' (more columns are kept) and one row per sample: t in seconds, u and y in radians. The time step is the spacing of t; every t must lie within 1 % of that grid.'),
+    h('div', { class: 'grid wide-fields' },
+      h('div', { class: 'field' }, h('label', { for: 'dataset-file' }, 'CSV file'), file),
+      h('div', { class: 'field' }, h('label', { for: 'dataset-name' }, 'name'), name),
+      h('div', { class: 'field' }, h('label', { for: 'dataset-dt' }, 'time step ', h('span', { class: 'unit' }, '[s], only without a t column')), dt)),
+    h('div', { class: 'row' }, upBtn));
+  form.addEventListener('submit', async (e) => {
+    e.preventDefault();
+    replace(result);
+    const f = file.files && file.files[0];
+    if (!f) {
+      result.append(errorBanner(new Error('choose a CSV file first')));
+      file.focus();
+      return;
+    }
+    const q = new URLSearchParams();
+    q.set('name', name.value.trim() || f.name.replace(/\.csv$/i, ''));
+    if (dt.value) q.set('dt', dt.value);
+    upBtn.disabled = true;
+    upBtn.textContent = 'Uploading...';
+    try {
+      const d = await api('/api/v1/datasets?' + q.toString(), { method: 'POST', body: f, contentType: 'text/csv' });
+      form.reset();
+      replace(result, h('p', { class: 'ok-banner', role: 'status' }, `Stored "${d.name}": ${d.rows} rows of ${d.columns.join(', ')} every ${num(d.dt)} s.`));
+      await refresh();
+      show(d.id);
+    } catch (err) {
+      const where = err.line ? ` (line ${err.line}${err.column ? ', column ' + err.column : ''})` : '';
+      replace(result, errorBanner(err, 'Not stored' + where + ':'));
+    } finally {
+      upBtn.disabled = false;
+      upBtn.textContent = 'Upload';
+    }
+  });
+
+  const tbody = h('tbody');
+  const table = h('table', { id: 'datasets-table', class: 'jobs' },
+    h('thead', null, h('tr', null, ['name', 'columns', 'rows', 'dt', 'duration', 'uploaded', ''].map((c, i) => h('th', { scope: 'col', class: i >= 2 && i <= 4 ? 'num' : '' }, c)))),
+    tbody);
+  const detail = h('section', { class: 'card', id: 'dataset-detail', hidden: true });
+
+  replace(main,
+    h('div', { class: 'page-head' }, h('h1', null, 'Datasets')),
+    h('section', { class: 'card' }, h('h2', null, 'Upload a measured trajectory'), form, result),
+    detail,
+    h('section', { class: 'card' }, h('h2', null, 'Stored datasets'), h('div', { class: 'table-wrap' }, table)));
+
+  let all = [];
+  async function refresh() {
+    try {
+      all = (await listDatasets()).datasets;
+    } catch (e) {
+      replace(tbody, h('tr', null, h('td', { colspan: '7' }, errorBanner(e))));
+      return;
+    }
+    if (!all.length) {
+      replace(tbody, h('tr', null, h('td', { colspan: '7', class: 'empty' }, 'No dataset yet: upload a CSV above.')));
+      return;
+    }
+    replace(tbody, all.map((d) => {
+      const view = h('button', { type: 'button', class: 'linkish', 'data-row-link': '' }, d.name || d.id);
+      view.addEventListener('click', () => show(d.id));
+      const ident = h('button', { type: 'button', class: 'small' }, 'Identify');
+      ident.addEventListener('click', () => identify(d, ident));
+      return h('tr', { dataset: { id: d.id } },
+        h('td', null, view),
+        h('td', null, h('code', null, d.columns.join(', '))),
+        h('td', { class: 'num' }, String(d.rows)),
+        h('td', { class: 'num' }, num(d.dt) + ' s'),
+        h('td', { class: 'num' }, num(d.rows * d.dt) + ' s'),
+        h('td', null, when(d.created_at)),
+        h('td', null, ident, ' ', h('a', { href: href('#/new', { type: 'identify', dataset: d.id, name: `identify ${d.name || d.id}` }) }, 'customise')));
+    }));
+  }
+
+  async function identify(d, btn) {
+    btn.disabled = true;
+    try {
+      const job = await submitJob({ type: 'identify', name: `identify ${d.name || d.id}`, data: { kind: 'dataset', id: d.id } });
+      go(`#/job/${job.id}`);
+    } catch (e) {
+      btn.disabled = false;
+      btn.after(errorBanner(e, 'Not submitted:'));
+    }
+  }
+
+  async function show(id) {
+    detail.hidden = false;
+    replace(detail, h('h2', null, 'Dataset'), loading('Loading its shape'));
+    try {
+      const meta = await getDataset(id);
+      const ident = h('button', { type: 'button', class: 'primary', id: 'identify-dataset' }, 'Identify a model from it');
+      ident.addEventListener('click', () => identify(meta, ident));
+      const cols = [];
+      const facts = dl([
+        ['id', h('code', null, meta.id)],
+        ['columns', meta.columns.join(', ')],
+        ['rows', String(meta.rows)],
+        ['time step', num(meta.dt) + ' s'],
+        ['duration', num(meta.rows * meta.dt) + ' s'],
+        ['uploaded', when(meta.created_at)],
+        ['download', [h('a', { href: urls.dataset(meta.id, 'csv'), download: `${meta.id}.csv` }, 'CSV'), ' · ', h('a', { href: urls.dataset(meta.id, 'json'), download: `${meta.id}.json` }, 'JSON')]],
+      ]);
+      replace(detail, h('div', { class: 'row' }, h('h2', null, `Dataset "${meta.name || meta.id}"`), h('span', { class: 'spacer' }), ident,
+        h('a', { class: 'button', href: href('#/new', { type: 'identify', dataset: meta.id, name: `identify ${meta.name || meta.id}` }) }, 'Customise the identification')), facts, cols);
+      if (meta.rows <= PREVIEW_MAX_ROWS) {
+        const full = await getDataset(id, 'json');
+        const stats = h('table', { class: 'metrics', id: 'dataset-stats' },
+          h('thead', null, h('tr', null, ['column', 'min', 'max', 'mean'].map((c, i) => h('th', { scope: 'col', class: i ? 'num' : '' }, c)))),
+          h('tbody', null, full.columns.map((c, i) => {
+            const col = full.data[i];
+            let lo = Infinity;
+            let hi = -Infinity;
+            let sum = 0;
+            for (const v of col) {
+              if (v < lo) lo = v;
+              if (v > hi) hi = v;
+              sum += v;
+            }
+            const unit = c === 't' ? ' s' : ' rad';
+            return h('tr', null, h('th', { scope: 'row' }, c), h('td', { class: 'num' }, num(lo) + unit), h('td', { class: 'num' }, num(hi) + unit), h('td', { class: 'num' }, num(sum / col.length) + unit));
+          })));
+        detail.append(h('h3', null, 'Shape (u and y in degrees)'), stripChart({
+          columns: full.columns, data: full.data, dt: full.dt, width: Math.min(1100, detail.clientWidth - 40 || 900), title: meta.name,
+          unitOf: (c) => (c === 'u' || c === 'y' || c === 'r' ? 'deg' : ''), scale: (c) => (c === 'u' || c === 'y' || c === 'r' ? 180 / Math.PI : 1),
+        }), stats);
+      } else {
+        detail.append(h('p', { class: 'muted' }, `${meta.rows} rows: too many to preview in the browser.`));
+      }
+      detail.scrollIntoView({ block: 'start' });
+    } catch (e) {
+      replace(detail, h('h2', null, 'Dataset'), errorBanner(e));
+    }
+  }
+
+  replace(tbody, h('tr', null, h('td', { colspan: '7' }, loading())));
+  await refresh();
+  const want = route.params.get('id');
+  if (want) show(want);
+}

@@ -1,0 +1,353 @@
+// One job: live status and progress, cancel, the metrics beside the paper's figures, thresholds,
+// plots, downloads, lineage (data -> model -> controller -> run), the spec, and "run again".
+import { ApiError, cancelJob, getDataset, getJob, getModel, urls } from '../api.js';
+import { dl, h, replace, section } from '../dom.js';
+import { PAPER_FIGURES, duration, higherIsBetter, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
+import { onJobEvent, onPoll } from '../live.js';
+import { go, href } from '../nav.js';
+import { errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
+
+const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
+
+export async function render(main, route) {
+  const id = route.id;
+  if (!id) {
+    go('#/jobs', true);
+    return;
+  }
+  replace(main, loading('Loading job ' + id));
+  let doc;
+  try {
+    doc = await getJob(id);
+  } catch (e) {
+    replace(main, h('h1', null, 'Job ' + id), errorBanner(e), h('p', null, h('a', { href: '#/jobs' }, '← all jobs')));
+    return;
+  }
+
+  let progressEl = null;
+  let durationEl = null;
+  let cancelBtn = null;
+  let statusEl = null;
+
+  function draw() {
+    progressEl = null;
+    const running = !TERMINAL.has(doc.status);
+    statusEl = statusBadge(doc.status);
+    durationEl = h('span', { class: 'duration' }, duration(jobDuration(doc)));
+    cancelBtn = running ? h('button', { type: 'button', id: 'cancel-job', class: 'danger', disabled: doc.cancel_requested }, doc.cancel_requested ? 'Cancelling...' : 'Cancel') : null;
+    if (cancelBtn) cancelBtn.addEventListener('click', onCancel);
+    const again = h('a', { class: 'button', href: href('#/new', { from: doc.id }), id: 'run-again' }, 'Run again with changes');
+    const compare = h('a', { class: 'button', href: href('#/compare', { ids: doc.id }) }, 'Compare with...');
+
+    const head = h('div', { class: 'page-head' },
+      h('div', null,
+        h('p', { class: 'crumbs' }, h('a', { href: '#/jobs' }, 'Jobs'), ' / ', h('code', null, doc.id)),
+        h('h1', { id: 'job-title' }, jobName(doc), ' ', statusEl)),
+      h('span', { class: 'spacer' }),
+      cancelBtn, again, compare);
+
+    const facts = dl([
+      ['type', doc.type],
+      ['created', when(doc.created_at)],
+      ['started', when(doc.started_at)],
+      ['finished', when(doc.finished_at)],
+      ['duration', durationEl],
+      ['attempt', `${doc.attempt} of ${doc.max_attempts}`],
+      doc.worker ? ['worker', doc.worker] : null,
+    ]);
+
+    const parts = [head, facts];
+    if (running) {
+      progressEl = progressBar(doc);
+      parts.push(h('section', { class: 'card', id: 'progress-card' }, h('h2', null, 'Progress'), progressEl, doc.note ? h('p', { class: 'muted' }, doc.note) : null));
+    }
+    if (doc.error && doc.error.message) parts.push(errorBanner(new ApiError(0, doc.error.code, doc.error.message, doc.error.field), doc.status === 'cancelled' ? 'Cancelled:' : 'Failed:'));
+    if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
+    if (doc.thresholds && Object.keys(doc.thresholds).length) parts.push(thresholdsCard(doc));
+    if (TERMINAL.has(doc.status)) parts.push(plotsCard(doc));
+    if ((doc.trajectories && doc.trajectories.length) || (doc.models && doc.models.length)) parts.push(dataCard(doc));
+    const lineage = h('section', { class: 'card', id: 'lineage' }, h('h2', null, 'Lineage'), loading('Following the lineage'));
+    parts.push(lineage);
+    parts.push(specCard(doc));
+    if (TERMINAL.has(doc.status)) parts.push(ciCard(doc));
+    if (doc.timing || doc.versions) parts.push(timingCard(doc));
+    replace(main, parts);
+    fillLineage(lineage, doc);
+  }
+
+  async function onCancel() {
+    cancelBtn.disabled = true;
+    cancelBtn.textContent = 'Cancelling...';
+    try {
+      doc = await cancelJob(doc.id);
+      draw();
+    } catch (e) {
+      cancelBtn.disabled = false;
+      cancelBtn.textContent = 'Cancel';
+      cancelBtn.after(errorBanner(e, 'Not cancelled:'));
+    }
+  }
+
+  async function reload() {
+    try {
+      const fresh = await getJob(id);
+      const changed = fresh.status !== doc.status || fresh.cancel_requested !== doc.cancel_requested || fresh.attempt !== doc.attempt;
+      doc = fresh;
+      if (changed || !progressEl) draw();
+      else updateProgress(progressEl, doc);
+    } catch {
+      /* the next event or poll retries */
+    }
+  }
+
+  draw();
+
+  const offEvents = onJobEvent((kind, job) => {
+    if (job.id !== id) return;
+    if (kind === 'job_progress' && progressEl && job.status === doc.status) {
+      doc.progress = job.progress;
+      updateProgress(progressEl, job);
+      return;
+    }
+    reload();
+  });
+  const offPoll = onPoll(() => {
+    if (!TERMINAL.has(doc.status)) reload();
+  });
+  const ticker = setInterval(() => {
+    if (doc.status === 'running' && durationEl) durationEl.textContent = duration(jobDuration(doc));
+  }, 1000);
+  return () => {
+    offEvents();
+    offPoll();
+    clearInterval(ticker);
+  };
+}
+
+function metricsCard(doc) {
+  const m = doc.metrics;
+  const children = [];
+  if (doc.type === 'experiment') {
+    const rows = PAPER_FIGURES.filter((f) => f.metric in m).map((f) => {
+      const v = m[f.metric];
+      return h('tr', { dataset: { metric: f.metric } },
+        h('th', { scope: 'row' }, f.label),
+        h('td', { class: 'num' }, metricValue(f.metric, f.paper)),
+        h('td', { class: 'num ours' }, metricValue(f.metric, v)),
+        h('td', { class: 'num' }, versusPaper(f, v)),
+        h('td', { class: 'muted' }, f.where, ' · ', h('code', null, f.metric)));
+    });
+    children.push(h('h3', null, 'Beside the paper'), h('table', { class: 'paper', id: 'paper-table' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'figure'), h('th', { scope: 'col', class: 'num' }, 'paper'), h('th', { scope: 'col', class: 'num' }, 'this job'), h('th', { scope: 'col', class: 'num' }, 'vs paper'), h('th', { scope: 'col' }, 'measured on'))),
+      h('tbody', null, rows)));
+  }
+  const names = Object.keys(m).sort();
+  const all = h('table', { class: 'metrics', id: 'metrics-table' },
+    h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), h('th', { scope: 'col', class: 'num' }, 'value'), h('th', { scope: 'col' }, 'name'))),
+    h('tbody', null, names.map((n) => h('tr', { dataset: { metric: n } }, h('th', { scope: 'row' }, metricLabel(n)), h('td', { class: 'num' }, metricValue(n, m[n])), h('td', null, h('code', null, n))))));
+  const details = h('details', { open: doc.type !== 'experiment' }, h('summary', null, `All ${names.length} metrics`), all);
+  children.push(details);
+  return h('section', { class: 'card', id: 'metrics' }, h('h2', null, 'Metrics'), children);
+}
+
+/** How far a figure is from the paper's: relative, coloured when it is a goal (not the
+ * uncontrolled plant's baseline, which only shows that the plant matches the paper's). */
+function versusPaper(f, v) {
+  if (typeof v !== 'number' || !f.paper) return '';
+  const rel = (v - f.paper) / Math.abs(f.paper);
+  const text = `${rel >= 0 ? '+' : '−'}${num(Math.abs(rel) * 100, 3)} %`;
+  if (f.metric.startsWith('baseline_')) return h('span', { class: 'delta same', title: 'the plant without controller: should match the paper' }, text);
+  const better = higherIsBetter(f.metric) ? v >= f.paper : v <= f.paper;
+  return h('span', { class: better ? 'delta good' : 'delta bad', title: better ? 'as good as the paper or better' : 'worse than the paper' }, text);
+}
+
+function thresholdsCard(doc) {
+  const rows = Object.entries(doc.thresholds).map(([metric, t]) =>
+    h('tr', { dataset: { metric }, class: t.passed ? 'pass' : 'fail' },
+      h('th', { scope: 'row' }, h('code', null, metric)),
+      h('td', null, t.kind === 'min' ? '≥' : '≤'),
+      h('td', { class: 'num' }, metricValue(metric, t.limit)),
+      h('td', { class: 'num' }, metricValue(metric, t.value)),
+      h('td', null, verdict(t.passed))));
+  const passed = Object.values(doc.thresholds).filter((t) => t.passed).length;
+  const total = Object.keys(doc.thresholds).length;
+  return h('section', { class: 'card', id: 'thresholds' },
+    h('h2', null, `Thresholds: ${passed} of ${total} met`),
+    h('table', { class: 'thresholds' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), h('th', { scope: 'col' }, ''), h('th', { scope: 'col', class: 'num' }, 'limit'), h('th', { scope: 'col', class: 'num' }, 'value'), h('th', { scope: 'col' }, 'verdict'))),
+      h('tbody', null, rows)));
+}
+
+function plotsCard(doc) {
+  const plots = doc.plots || [];
+  if (!plots.length) return section('Plots', h('p', { class: 'muted' }, doc.status === 'succeeded' ? 'This job has no plots.' : 'No plots: the job did not finish.'));
+  return h('section', { class: 'card', id: 'plots' }, h('h2', null, 'Plots'),
+    h('div', { class: 'plots' }, plots.map((p) => plotFigure(doc.id, p))));
+}
+
+/** A plot of a job as a figure with its title and links to larger renderings. */
+export function plotFigure(jobId, p) {
+  const src = urls.plot(jobId, p.name);
+  const img = h('img', { src, alt: p.title || p.name, width: '1200', height: '600', dataset: { plot: p.name }, decoding: 'async' });
+  img.addEventListener('error', () => img.replaceWith(h('p', { class: 'error-banner' }, `The plot ${p.name} could not be loaded.`)));
+  return h('figure', { class: 'plot' },
+    h('a', { href: src, target: '_blank', rel: 'noopener', title: 'Open the PNG' }, img),
+    h('figcaption', null, p.title || p.name, ' · ',
+      h('a', { href: src, download: `${jobId}-${p.name}.png` }, 'PNG'), ' · ',
+      h('a', { href: urls.plot(jobId, p.name, 2400, 1200), target: '_blank', rel: 'noopener' }, '2400×1200')));
+}
+
+function dataCard(doc) {
+  const parts = [];
+  if (doc.trajectories && doc.trajectories.length) {
+    parts.push(h('h3', null, 'Trajectories'), h('table', { class: 'downloads', id: 'trajectories' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'name'), h('th', { scope: 'col', class: 'num' }, 'samples'), h('th', { scope: 'col', class: 'num' }, 'dt'), h('th', { scope: 'col' }, 'columns'), h('th', { scope: 'col' }, 'download'))),
+      h('tbody', null, doc.trajectories.map((t) => h('tr', null,
+        h('th', { scope: 'row' }, t.name),
+        h('td', { class: 'num' }, String(t.samples)),
+        h('td', { class: 'num' }, num(t.dt) + ' s'),
+        h('td', null, h('code', null, (t.columns || []).join(', '))),
+        h('td', null,
+          h('a', { href: urls.trajectory(doc.id, t.name, 'csv'), download: `${doc.id}-${t.name}.csv` }, 'CSV'), ' · ',
+          h('a', { href: urls.trajectory(doc.id, t.name, 'json'), download: `${doc.id}-${t.name}.json` }, 'JSON')))))));
+  }
+  if (doc.models && doc.models.length) {
+    parts.push(h('h3', null, 'Models'), h('table', { class: 'downloads', id: 'models' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'kind'), h('th', { scope: 'col' }, 'id'), h('th', { scope: 'col' }, 'download'), h('th', { scope: 'col' }, 'use it'))),
+      h('tbody', null, doc.models.map((m) => h('tr', null,
+        h('th', { scope: 'row' }, m.kind),
+        h('td', null, h('code', null, m.id)),
+        h('td', null, h('a', { href: urls.model(m.id), download: `model-${m.id}.json` }, 'JSON')),
+        h('td', null, m.kind === 'rknn'
+          ? h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it')
+          : h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, 'simulate with this controller')))))));
+  }
+  return h('section', { class: 'card', id: 'downloads' }, h('h2', null, 'Data and models'), parts);
+}
+
+function specCard(doc) {
+  const text = JSON.stringify(doc.spec, null, 2);
+  const copy = h('button', { type: 'button', class: 'linkish' }, 'copy');
+  copy.addEventListener('click', async () => {
+    try {
+      await navigator.clipboard.writeText(text);
+      copy.textContent = 'copied';
+    } catch {
+      copy.textContent = 'select the text to copy';
+    }
+  });
+  return h('section', { class: 'card', id: 'spec' },
+    h('details', null, h('summary', null, h('h2', { class: 'inline' }, 'Spec'), ' (every default filled in) '),
+      h('p', null, copy, ' · ', h('a', { href: href('#/new', { from: doc.id }) }, 'run again with changes')),
+      h('pre', { class: 'json', tabindex: '0' }, text)));
+}
+
+function ciCard(doc) {
+  const metric = doc.thresholds && Object.keys(doc.thresholds)[0] ? Object.keys(doc.thresholds)[0] : doc.metrics && 'rknn_accuracy' in doc.metrics ? 'rknn_accuracy' : '';
+  const badge = urls.badge(doc.id, metric);
+  const abs = new URL(badge, location.href).href;
+  return h('section', { class: 'card', id: 'ci' }, h('h2', null, 'CI'),
+    h('p', null, h('img', { src: badge, alt: `badge: ${doc.status}${metric ? ', ' + metric : ''}`, class: 'badge-img' })),
+    h('p', null, h('a', { href: urls.junit(doc.id) }, 'JUnit report (junit.xml)'), ' · markdown: ', h('code', null, `![jointlab](${abs})`)));
+}
+
+function timingCard(doc) {
+  const t = doc.timing || {};
+  const v = doc.versions || {};
+  return h('section', { class: 'card small' }, h('h2', null, 'Timing and versions'),
+    dl([...Object.entries(t).map(([k, x]) => [k.replace(/_s$/, ''), typeof x === 'number' ? num(x) + ' s' : String(x)]), ...Object.entries(v).map(([k, x]) => [k, String(x)])]));
+}
+
+// --- Lineage -------------------------------------------------------------------------------
+
+/** What a spec was made from: [{kind: 'dataset'|'trajectory'|'model', id, field}]. */
+function inputsOf(spec) {
+  const out = [];
+  if (!spec) return out;
+  if (spec.data && spec.data.kind === 'dataset' && spec.data.id) out.push({ ref: spec.data.id, field: 'data.id' });
+  if (spec.reference && spec.reference.kind === 'dataset' && spec.reference.id) out.push({ ref: spec.reference.id, field: 'reference.id' });
+  if (spec.type === 'train_controller' && typeof spec.model === 'string' && spec.model) out.push({ model: spec.model, field: 'model' });
+  if (spec.type === 'simulate' && typeof spec.controller === 'string' && spec.controller) out.push({ model: spec.controller, field: 'controller' });
+  return out;
+}
+
+async function upstream(doc, depth = 0) {
+  // Returns a list of chains (arrays of nodes, oldest first) ending at `doc`.
+  const self = { kind: 'job', job: doc };
+  const inputs = inputsOf(doc.spec);
+  if (!inputs.length || depth > 6) return [[self]];
+  const chains = [];
+  for (const inp of inputs) {
+    try {
+      if (inp.model) {
+        const m = await getModel(inp.model);
+        const node = { kind: 'model', model: m, field: inp.field };
+        let parent = null;
+        try {
+          parent = await getJob(m.job_id);
+        } catch {
+          /* the producing job is gone */
+        }
+        const before = parent ? await upstream(parent, depth + 1) : [[]];
+        for (const c of before) chains.push([...c, node, self]);
+      } else if (inp.ref.includes('/')) {
+        const [jobId, traj] = inp.ref.split('/');
+        let parent = null;
+        try {
+          parent = await getJob(jobId);
+        } catch {
+          /* gone */
+        }
+        const node = { kind: 'trajectory', job: jobId, name: traj, field: inp.field };
+        const before = parent ? await upstream(parent, depth + 1) : [[]];
+        for (const c of before) chains.push([...c, node, self]);
+      } else {
+        let d = null;
+        try {
+          d = await getDataset(inp.ref);
+        } catch {
+          /* gone */
+        }
+        chains.push([{ kind: 'dataset', id: inp.ref, dataset: d, field: inp.field }, self]);
+      }
+    } catch {
+      chains.push([{ kind: 'missing', id: inp.model || inp.ref, field: inp.field }, self]);
+    }
+  }
+  return chains;
+}
+
+function nodeView(n, current) {
+  switch (n.kind) {
+    case 'job':
+      return n.job.id === current
+        ? h('span', { class: 'node current', 'aria-current': 'page' }, h('strong', null, jobName(n.job)), ' ', h('span', { class: 'muted' }, n.job.type), ' (this job)')
+        : h('a', { class: 'node', href: `#/job/${n.job.id}` }, jobName(n.job), ' ', h('span', { class: 'muted' }, n.job.type), ' ', statusBadge(n.job.status));
+    case 'model':
+      return h('a', { class: 'node model', href: urls.model(n.model.id), title: `model ${n.model.id} (used as ${n.field})` }, `${n.model.kind} model `, h('code', null, n.model.id.slice(-8)));
+    case 'dataset':
+      return h('a', { class: 'node data', href: `#/datasets?id=${encodeURIComponent(n.id)}`, title: `dataset ${n.id}` }, 'dataset ', n.dataset && n.dataset.name ? `"${n.dataset.name}"` : h('code', null, n.id.slice(-8)), n.dataset ? ` (${n.dataset.rows} rows)` : '');
+    case 'trajectory':
+      return h('a', { class: 'node data', href: `#/job/${n.job}` }, 'trajectory ', h('code', null, n.name), ' of a job');
+    default:
+      return h('span', { class: 'node missing' }, `${n.field}: ${n.id} (not found)`);
+  }
+}
+
+async function fillLineage(el, doc) {
+  let chains;
+  try {
+    chains = await upstream(doc);
+  } catch (e) {
+    replace(el, h('h2', null, 'Lineage'), errorBanner(e));
+    return;
+  }
+  const made = [];
+  for (const m of doc.models || []) made.push(h('li', null, `made a ${m.kind} model `, h('code', null, m.id.slice(-8)), ' → ',
+    m.kind === 'rknn' ? h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it') : h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, 'run the joint with it')));
+  const lines = chains.map((c) => h('li', { class: 'chain' }, c.map((n, i) => [i ? h('span', { class: 'arrow', 'aria-hidden': 'true' }, ' → ') : null, i ? h('span', { class: 'sr-only' }, ' then ') : null, nodeView(n, doc.id)])));
+  const only = chains.length === 1 && chains[0].length === 1;
+  replace(el, h('h2', null, 'Lineage'),
+    only ? h('p', { class: 'muted' }, doc.type === 'experiment' ? 'An experiment measures, identifies, trains and applies in one run: it needs no stored input.' : 'Made from the spec alone (no stored data, model or controller).') : h('ul', { class: 'lineage' }, lines),
+    made.length ? h('ul', { class: 'lineage made' }, made) : null);
+}

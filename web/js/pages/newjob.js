@@ -1,0 +1,511 @@
+// The new-job form: the common choices as fields, everything else in a JSON editor; both edit
+// one spec. The API's errors ({"error": {"field": "rknn.hidden.f", ...}}) are shown at the
+// field they name, or in the editor when the form has no such field.
+import { ApiError, getJob, getOpenApi, listDatasets, submitJob } from '../api.js';
+import { h, replace } from '../dom.js';
+import { jobName } from '../format.js';
+import { go } from '../nav.js';
+import { errorBanner, loading } from '../widgets.js';
+
+const TYPES = [
+  ['experiment', 'experiment', 'identify, train and apply in one run (the paper)'],
+  ['identify', 'identify', 'fit an RKNN to measured (u, y)'],
+  ['train_controller', 'train_controller', 'train a feed-forward controller through a stored RKNN'],
+  ['simulate', 'simulate', 'the plant on a reference, optionally with a trained controller'],
+];
+
+/** Metrics each type reports (interface.md), offered for thresholds. */
+const METRICS = {
+  experiment: ['rknn_accuracy', 'rknn_max_error_deg', 'rknn_rmse_deg', 'rknn_fit_percent', 'rknn_extrapolation_max_error_deg', 'baseline_max_error_deg', 'baseline_max_error_whole_deg', 'tracking_max_error_deg', 'tracking_rmse_deg', 'tracking_settled_max_error_deg', 'tracking_settled_rmse_deg', 'improvement', 'improvement_vs_whole'],
+  identify: ['rknn_accuracy', 'rknn_max_error_deg', 'rknn_rmse_deg', 'rknn_fit_percent', 'rknn_extrapolation_max_error_deg', 'rknn_validation_max_error_deg', 'rknn_validation_rmse_deg'],
+  train_controller: ['controller_predicted_max_error_deg', 'controller_predicted_rmse_deg'],
+  simulate: ['tracking_max_error_deg', 'tracking_rmse_deg'],
+};
+
+const DEFAULT_SPEC = {
+  type: 'experiment',
+  name: '',
+  reference: { kind: 'sine', amplitude_deg: 0.52, frequency_hz: 1.0, duration: 3.5 },
+  rknn: { iterations: 500, seed: 1 },
+  controller: { iterations: 100, seed: 1 },
+  thresholds: { tracking_settled_max_error_deg: 0.025, rknn_accuracy: 0.96 },
+};
+
+// --- paths into a spec ------------------------------------------------------------------------
+
+function getPath(obj, path) {
+  let o = obj;
+  for (const k of path.split('.')) {
+    if (o === null || typeof o !== 'object' || !(k in o)) return undefined;
+    o = o[k];
+  }
+  return o;
+}
+
+function setPath(obj, path, value) {
+  const keys = path.split('.');
+  let o = obj;
+  for (let i = 0; i < keys.length - 1; ++i) {
+    if (o[keys[i]] === null || typeof o[keys[i]] !== 'object' || Array.isArray(o[keys[i]])) o[keys[i]] = {};
+    o = o[keys[i]];
+  }
+  const last = keys[keys.length - 1];
+  if (value === undefined) {
+    delete o[last];
+    // Drops sections left empty by the deletion (but keeps the top level).
+    for (let n = keys.length - 1; n > 0; --n) {
+      const parent = getPath(obj, keys.slice(0, n).join('.'));
+      if (parent && typeof parent === 'object' && !Array.isArray(parent) && Object.keys(parent).length === 0) {
+        const gp = n > 1 ? getPath(obj, keys.slice(0, n - 1).join('.')) : obj;
+        delete gp[keys[n - 1]];
+      } else break;
+    }
+  } else {
+    o[last] = value;
+  }
+}
+
+/** Keeps only what makes sense for the spec's type (switching type must not leave a
+ * train_controller's `model` in an experiment). */
+function fitToType(spec) {
+  const t = spec.type;
+  if (t !== 'identify' && t !== 'experiment') delete spec.rknn;
+  if (t !== 'identify') {
+    delete spec.data;
+    delete spec.validation;
+  }
+  if (t !== 'train_controller') delete spec.model;
+  if (t !== 'simulate') delete spec.apply_from;
+  if (t === 'simulate' && spec.controller && typeof spec.controller === 'object') delete spec.controller;
+  if (t !== 'simulate' && typeof spec.controller === 'string') delete spec.controller;
+  if (t === 'identify') delete spec.controller;
+  if (t !== 'experiment') delete spec.phases;
+  if (spec.thresholds) {
+    const known = new Set(METRICS[t] || []);
+    for (const m of Object.keys(spec.thresholds)) if (!known.has(m)) delete spec.thresholds[m];
+  }
+  return spec;
+}
+
+// --- the form's fields ------------------------------------------------------------------------
+
+/** One field: label, path, kind (int, number, text, select), sections it belongs to. */
+function field(label, path, kind = 'number', opts = {}) {
+  return { label, path, kind, ...opts };
+}
+
+const SECTIONS = [
+  {
+    title: 'Reference',
+    id: 'sec-reference',
+    types: ['experiment', 'identify', 'train_controller', 'simulate'],
+    hint: 'The reference r(t) for the arm angle.',
+    fields: [
+      field('kind', 'reference.kind', 'select', { options: ['sine', 'multisine', 'chirp', 'random'] }),
+      field('amplitude', 'reference.amplitude_deg', 'number', { unit: 'deg' }),
+      field('frequency', 'reference.frequency_hz', 'number', { unit: 'Hz', kinds: ['sine'] }),
+      field('start frequency', 'reference.f0_hz', 'number', { unit: 'Hz', kinds: ['chirp'] }),
+      field('end frequency', 'reference.f1_hz', 'number', { unit: 'Hz', kinds: ['chirp'] }),
+      field('bandwidth', 'reference.bandwidth_hz', 'number', { unit: 'Hz', kinds: ['random'] }),
+      field('seed', 'reference.seed', 'int', { kinds: ['random'] }),
+      field('duration', 'reference.duration', 'number', { unit: 's' }),
+    ],
+  },
+  {
+    title: 'Measured data',
+    id: 'sec-data',
+    types: ['identify'],
+    hint: 'Where (u, y) come from: a window of the plant run on the reference, or an uploaded dataset.',
+    fields: [
+      field('source', 'data.kind', 'select', { options: ['plant', 'dataset'] }),
+      field('from', 'data.from', 'number', { unit: 's', dataKinds: ['plant'] }),
+      field('to', 'data.to', 'number', { unit: 's', dataKinds: ['plant'] }),
+      field('dataset', 'data.id', 'dataset', { dataKinds: ['dataset'] }),
+    ],
+  },
+  {
+    title: 'RKNN (identification)',
+    id: 'sec-rknn',
+    types: ['experiment', 'identify'],
+    hint: 'The Runge-Kutta neural network: states, hidden sizes of f, h and i, and the fit.',
+    fields: [
+      field('states', 'rknn.states', 'int'),
+      field('hidden f', 'rknn.hidden.f', 'int'),
+      field('hidden h', 'rknn.hidden.h', 'int'),
+      field('hidden i', 'rknn.hidden.i', 'int'),
+      field('iterations', 'rknn.iterations', 'int'),
+      field('restarts', 'rknn.restarts', 'int'),
+      field('seed', 'rknn.seed', 'int'),
+    ],
+  },
+  {
+    title: 'Controller (training)',
+    id: 'sec-controller',
+    types: ['experiment', 'train_controller'],
+    hint: 'The feed-forward network u = r + c(r_k .. r_k+N4).',
+    fields: [
+      field('hidden', 'controller.hidden', 'int'),
+      field('preview N4', 'controller.preview', 'int', { unit: 'samples' }),
+      field('iterations', 'controller.iterations', 'int'),
+      field('seed', 'controller.seed', 'int'),
+    ],
+  },
+  {
+    title: 'Model',
+    id: 'sec-model',
+    types: ['train_controller'],
+    hint: 'The id of a trained RKNN model (see a job\'s "Data and models").',
+    fields: [field('RKNN model id', 'model', 'text')],
+  },
+  {
+    title: 'Controller to apply',
+    id: 'sec-apply',
+    types: ['simulate'],
+    hint: 'Optional: a trained controller model id, switched on at apply_from.',
+    fields: [field('controller model id', 'controller', 'text'), field('apply from', 'apply_from', 'number', { unit: 's' })],
+  },
+];
+
+function defaultsFrom(openapi) {
+  try {
+    return openapi.components.schemas.JobSpec;
+  } catch {
+    return null;
+  }
+}
+
+function schemaDefault(schema, path) {
+  let s = schema;
+  for (const k of path.split('.')) {
+    if (!s || !s.properties || !s.properties[k]) return undefined;
+    s = s.properties[k];
+  }
+  return s.default;
+}
+
+export async function render(main, route) {
+  replace(main, loading('Preparing the form'));
+  const p = route.params;
+  let spec;
+  let origin = null;
+  try {
+    if (p.get('from')) {
+      origin = await getJob(p.get('from'));
+      spec = JSON.parse(JSON.stringify(origin.spec || {}));
+      spec.name = (origin.name || jobName(origin)) + ' (again)';
+    }
+  } catch (e) {
+    main.append(errorBanner(e, 'The job to start from could not be loaded:'));
+  }
+  if (!spec) {
+    spec = JSON.parse(JSON.stringify(DEFAULT_SPEC));
+    const t = p.get('type');
+    if (t && METRICS[t]) {
+      spec.type = t;
+      spec.thresholds = {};
+      fitToType(spec);
+    }
+    if (p.get('model')) spec.model = p.get('model');
+    if (p.get('controller')) spec.controller = p.get('controller');
+    if (p.get('dataset')) {
+      spec.data = { kind: 'dataset', id: p.get('dataset') };
+      spec.name = p.get('name') || 'identify from dataset';
+    }
+  }
+  const [openapi, datasets] = await Promise.all([getOpenApi().catch(() => null), listDatasets().then((d) => d.datasets).catch(() => [])]);
+  const schema = openapi ? defaultsFrom(openapi) : null;
+
+  // --- the widgets ---
+  const inputs = new Map(); // path -> element
+  const banner = h('div', { id: 'form-errors', 'aria-live': 'assertive' });
+
+  function inputFor(f) {
+    const id = 'f-' + f.path.replace(/\./g, '-');
+    let el;
+    if (f.kind === 'select') {
+      el = h('select', { id, dataset: { path: f.path } }, f.options.map((o) => h('option', { value: o }, o)));
+    } else if (f.kind === 'dataset') {
+      el = h('select', { id, dataset: { path: f.path } }, h('option', { value: '' }, datasets.length ? 'choose a dataset' : 'no dataset uploaded yet'),
+        datasets.map((d) => h('option', { value: d.id }, `${d.name || d.id} (${d.rows} rows, ${d.columns.join(',')})`)));
+    } else {
+      const def = schema ? schemaDefault(schema, f.path) : undefined;
+      el = h('input', { id, type: f.kind === 'text' ? 'text' : 'number', step: f.kind === 'int' ? '1' : 'any', inputmode: f.kind === 'text' ? 'text' : 'decimal', placeholder: def !== undefined ? String(def) : '', dataset: { path: f.path }, autocomplete: 'off', spellcheck: 'false' });
+    }
+    inputs.set(f.path, el);
+    el.addEventListener('change', () => fromField(f, el));
+    if (el.tagName === 'INPUT') el.addEventListener('input', () => fromField(f, el));
+    const err = h('span', { class: 'field-error', id: id + '-error', role: 'alert' });
+    el.setAttribute('aria-describedby', id + '-error');
+    return h('div', { class: 'field', dataset: { field: f.path, kinds: (f.kinds || []).join(' '), dataKinds: (f.dataKinds || []).join(' ') } },
+      h('label', { for: id }, f.label, f.unit ? h('span', { class: 'unit' }, ` [${f.unit}]`) : null), el, err);
+  }
+
+  const typeSel = h('select', { id: 'f-type', dataset: { path: 'type' } }, TYPES.map(([v, label, what]) => h('option', { value: v, title: what }, label)));
+  const typeHint = h('span', { class: 'hint', id: 'type-hint' });
+  inputs.set('type', typeSel);
+  typeSel.addEventListener('change', () => {
+    spec.type = typeSel.value;
+    fitToType(spec);
+    syncAll();
+  });
+  const nameIn = h('input', { id: 'f-name', type: 'text', dataset: { path: 'name' }, placeholder: 'e.g. paper baseline, 8 hidden', autocomplete: 'off' });
+  inputs.set('name', nameIn);
+  nameIn.addEventListener('input', () => {
+    setPath(spec, 'name', nameIn.value);
+    syncJson();
+  });
+  const fieldOf = (el, path, extra = null) => h('div', { class: 'field', dataset: { field: path } }, h('label', { for: el.id }, path), el, extra, h('span', { class: 'field-error', id: el.id + '-error', role: 'alert' }));
+  typeSel.setAttribute('aria-describedby', 'f-type-error');
+  nameIn.setAttribute('aria-describedby', 'f-name-error');
+
+  const sectionEls = SECTIONS.map((s) => h('fieldset', { id: s.id, dataset: { types: s.types.join(' ') } }, h('legend', null, s.title), h('p', { class: 'hint' }, s.hint), h('div', { class: 'grid' }, s.fields.map(inputFor))));
+
+  // thresholds: rows of metric + limit
+  const thrList = h('div', { id: 'thresholds-rows', class: 'stack' });
+  const metricList = h('datalist', { id: 'metric-names' });
+  const addThr = h('button', { type: 'button', id: 'add-threshold' }, 'Add a threshold');
+  addThr.addEventListener('click', () => {
+    const used = new Set(Object.keys(spec.thresholds || {}));
+    const next = (METRICS[spec.type] || []).find((m) => !used.has(m)) || '';
+    if (!next) return;
+    spec.thresholds = spec.thresholds || {};
+    spec.thresholds[next] = '';
+    syncAll();
+    const row = thrList.querySelector(`[data-metric="${next}"] input.limit`);
+    if (row) row.focus();
+  });
+  const thrSection = h('fieldset', { id: 'sec-thresholds' }, h('legend', null, 'Thresholds'),
+    h('p', { class: 'hint' }, 'The job passes when every threshold holds: errors are maxima (≤), accuracy, fit and improvement minima (≥). ', h('code', null, 'jointlab submit'), ' exits 1 when one is missed.'),
+    thrList, metricList, addThr);
+
+  function thresholdRows() {
+    replace(metricList, (METRICS[spec.type] || []).map((m) => h('option', { value: m })));
+    const t = spec.thresholds || {};
+    replace(thrList, Object.keys(t).map((metric) => {
+      const mIn = h('input', { type: 'text', class: 'metric', value: metric, list: 'metric-names', 'aria-label': 'metric', spellcheck: 'false' });
+      const lIn = h('input', { type: 'number', step: 'any', class: 'limit', value: t[metric] === '' || t[metric] === null ? '' : String(t[metric]), 'aria-label': `limit of ${metric}`, dataset: { path: 'thresholds.' + metric } });
+      const err = h('span', { class: 'field-error', role: 'alert', id: 'thr-' + metric + '-error' });
+      lIn.setAttribute('aria-describedby', err.id);
+      const del = h('button', { type: 'button', class: 'linkish', 'aria-label': `remove the threshold on ${metric}` }, 'remove');
+      const rebuild = () => {
+        const out = {};
+        for (const row of thrList.querySelectorAll('.threshold')) {
+          const m = row.querySelector('.metric').value.trim();
+          const v = row.querySelector('.limit').value;
+          if (m) out[m] = v === '' ? '' : Number(v);
+        }
+        spec.thresholds = out;
+        syncJson();
+      };
+      mIn.addEventListener('change', () => {
+        rebuild();
+        thresholdRows();
+      });
+      lIn.addEventListener('input', rebuild);
+      del.addEventListener('click', () => {
+        delete spec.thresholds[metric];
+        syncAll();
+      });
+      inputs.set('thresholds.' + metric, lIn);
+      return h('div', { class: 'threshold row', dataset: { metric, field: 'thresholds.' + metric } },
+        mIn, h('span', { class: 'op' }, /accuracy|percent|improvement/.test(metric) ? '≥' : '≤'), lIn, del, err);
+    }));
+  }
+
+  // JSON editor
+  const editor = h('textarea', { id: 'spec-json', spellcheck: 'false', rows: '24', 'aria-label': 'The spec as JSON', 'aria-describedby': 'json-status', autocomplete: 'off' });
+  const jsonStatus = h('p', { id: 'json-status', class: 'muted', role: 'status' });
+  const jsonError = h('p', { id: 'json-error', class: 'field-error', role: 'alert' });
+  editor.addEventListener('input', () => {
+    try {
+      const parsed = JSON.parse(editor.value);
+      if (!parsed || typeof parsed !== 'object' || Array.isArray(parsed)) throw new Error('the spec must be a JSON object');
+      spec = parsed;
+      jsonStatus.textContent = 'valid JSON';
+      jsonStatus.classList.remove('bad');
+      syncForm();
+    } catch (e) {
+      jsonStatus.textContent = 'not valid JSON yet: ' + e.message;
+      jsonStatus.classList.add('bad');
+    }
+  });
+  const formatBtn = h('button', { type: 'button', class: 'linkish' }, 'format');
+  formatBtn.addEventListener('click', () => syncJson(true));
+
+  // submit
+  const submitBtn = h('button', { type: 'submit', class: 'primary', id: 'submit-job' }, 'Submit job');
+  const form = h('form', { id: 'new-job', novalidate: true, class: 'new-job' },
+    h('div', { class: 'form-side' },
+      h('fieldset', { id: 'sec-job' }, h('legend', null, 'Job'), h('div', { class: 'grid' }, fieldOf(typeSel, 'type', typeHint), fieldOf(nameIn, 'name'))),
+      sectionEls, thrSection,
+      h('div', { class: 'row actions' }, submitBtn, h('span', { class: 'muted' }, 'or Ctrl+Enter'))),
+    h('div', { class: 'json-side' },
+      h('div', { class: 'row' }, h('label', { for: 'spec-json' }, h('strong', null, 'Spec (JSON)')), h('span', { class: 'spacer' }), formatBtn),
+      h('p', { class: 'hint' }, 'The form writes into this spec; edit it for everything else (plant parameters, phases, validation...). Defaults fill what is left out.'),
+      editor, jsonStatus, jsonError));
+  form.addEventListener('submit', (e) => {
+    e.preventDefault();
+    submit();
+  });
+  form.addEventListener('keydown', (e) => {
+    if (e.key === 'Enter' && (e.ctrlKey || e.metaKey)) {
+      e.preventDefault();
+      submit();
+    }
+  });
+
+  replace(main,
+    h('div', { class: 'page-head' }, h('h1', null, 'New job'), h('span', { class: 'spacer' }),
+      origin ? h('p', { class: 'muted' }, 'Starting from ', h('a', { href: `#/job/${origin.id}` }, jobName(origin)), '.') : null),
+    banner, form);
+
+  // --- syncing ---
+  function fromField(f, el) {
+    let v;
+    if (el.value === '') v = undefined;
+    else if (f.kind === 'int' || f.kind === 'number') v = Number(el.value);
+    else v = el.value;
+    if (typeof v === 'number' && Number.isNaN(v)) v = el.value; // the server names it
+    setPath(spec, f.path, v);
+    if (f.path === 'reference.kind' || f.path === 'data.kind') visibility();
+    clearError(f.path);
+    syncJson();
+  }
+
+  function syncJson(force = false) {
+    if (document.activeElement === editor && !force) return;
+    editor.value = JSON.stringify(spec, null, 2);
+    jsonStatus.textContent = 'valid JSON';
+    jsonStatus.classList.remove('bad');
+  }
+
+  function syncForm() {
+    typeSel.value = METRICS[spec.type] ? spec.type : 'experiment';
+    nameIn.value = spec.name || '';
+    for (const s of SECTIONS)
+      for (const f of s.fields) {
+        const el = inputs.get(f.path);
+        const v = getPath(spec, f.path);
+        if (f.kind === 'select' || f.kind === 'dataset') {
+          const fallback = f.kind === 'dataset' ? '' : f.path === 'data.kind' ? 'plant' : schema ? schemaDefault(schema, f.path) || f.options[0] : f.options[0];
+          el.value = v === undefined ? fallback : String(v);
+          if (f.kind === 'dataset' && v && el.value !== v) el.append(h('option', { value: v, selected: true }, v));
+        } else {
+          el.value = v === undefined || v === null || typeof v === 'object' ? '' : String(v);
+        }
+      }
+    thresholdRows();
+    visibility();
+  }
+
+  function syncAll() {
+    syncForm();
+    syncJson(true);
+  }
+
+  function visibility() {
+    const t = spec.type;
+    const info = TYPES.find((x) => x[0] === t);
+    typeHint.textContent = info ? info[2] : '';
+    for (const el of sectionEls) el.hidden = !el.dataset.types.split(' ').includes(t);
+    const kind = getPath(spec, 'reference.kind') || 'sine';
+    const dkind = getPath(spec, 'data.kind') || 'plant';
+    for (const el of form.querySelectorAll('.field[data-kinds]')) {
+      const ks = el.dataset.kinds ? el.dataset.kinds.split(' ') : [];
+      const dks = el.dataset.dataKinds ? el.dataset.dataKinds.split(' ') : [];
+      el.hidden = (ks.length > 0 && !ks.includes(kind)) || (dks.length > 0 && !dks.includes(dkind));
+    }
+  }
+
+  // --- errors at their field ---
+  function clearError(path) {
+    const el = inputs.get(path);
+    if (el) {
+      el.removeAttribute('aria-invalid');
+      const msg = document.getElementById(el.getAttribute('aria-describedby'));
+      if (msg) msg.textContent = '';
+    }
+  }
+
+  function clearErrors() {
+    replace(banner);
+    jsonError.textContent = '';
+    for (const el of form.querySelectorAll('[aria-invalid]')) el.removeAttribute('aria-invalid');
+    for (const el of form.querySelectorAll('.field-error')) el.textContent = '';
+    for (const el of form.querySelectorAll('.has-error')) el.classList.remove('has-error');
+  }
+
+  function showError(err) {
+    clearErrors();
+    const fieldPath = err.field || '';
+    const el = fieldPath ? inputs.get(fieldPath) : null;
+    const visible = el && el.offsetParent !== null;
+    const goto = h('button', { type: 'button', class: 'linkish' }, 'show me');
+    banner.append(h('div', { class: 'error-banner', role: 'alert', id: 'submit-error' },
+      h('strong', null, err.status ? `The server refused this spec (${err.status} ${err.code}): ` : 'Not submitted: '),
+      fieldPath ? [h('code', null, fieldPath), ': '] : null, err.message, ' ', fieldPath ? goto : null));
+    if (visible) {
+      el.setAttribute('aria-invalid', 'true');
+      el.closest('.field, .threshold')?.classList.add('has-error');
+      const msg = document.getElementById(el.getAttribute('aria-describedby'));
+      if (msg) msg.textContent = err.message;
+      goto.addEventListener('click', () => el.focus());
+      el.focus();
+      el.scrollIntoView({ block: 'center' });
+      return;
+    }
+    // No form field: point at it in the JSON editor.
+    jsonError.textContent = fieldPath ? `${fieldPath}: ${err.message}` : err.message;
+    editor.setAttribute('aria-invalid', 'true');
+    const select = () => selectInEditor(editor, fieldPath);
+    goto.addEventListener('click', select);
+    select();
+  }
+
+  async function submit() {
+    let body;
+    try {
+      body = JSON.parse(editor.value);
+    } catch (e) {
+      showError(new ApiError(0, 'invalid_json', 'the JSON editor does not hold valid JSON: ' + e.message, ''));
+      return;
+    }
+    submitBtn.disabled = true;
+    submitBtn.textContent = 'Submitting...';
+    try {
+      const job = await submitJob(body);
+      go(`#/job/${job.id}`);
+    } catch (e) {
+      showError(e instanceof ApiError ? e : new ApiError(0, 'error', String(e.message || e), ''));
+    } finally {
+      submitBtn.disabled = false;
+      submitBtn.textContent = 'Submit job';
+    }
+  }
+
+  syncAll();
+}
+
+/** Selects the key of a dotted path ("rknn.hidden.f") in the JSON text, roughly. */
+function selectInEditor(editor, path) {
+  editor.focus();
+  if (!path) return;
+  const keys = path.replace(/\[\d+\]/g, '').split('.');
+  const text = editor.value;
+  let from = 0;
+  let at = -1;
+  for (const k of keys) {
+    const i = text.indexOf(`"${k}"`, from);
+    if (i < 0) break;
+    at = i;
+    from = i + k.length + 2;
+  }
+  if (at >= 0) {
+    const end = text.indexOf('\n', at);
+    editor.setSelectionRange(at, end < 0 ? text.length : end);
+    // Scrolls the selection into view: the line's share of the text's height.
+    const line = text.slice(0, at).split('\n').length;
+    const lines = text.split('\n').length;
+    editor.scrollTop = Math.max(0, (line / lines) * editor.scrollHeight - editor.clientHeight / 2);
+  }
+}
