@@ -50,7 +50,10 @@ void Print(const json& d, const std::string& base) {
     std::printf("  error: %s%s%s\n", d["error"].value("field", "").c_str(),
                 d["error"].value("field", "").empty() ? "" : ": ",
                 d["error"].value("message", "").c_str());
-  if (d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
+  const bool paper_table = d.value("type", "") == "experiment" && d.contains("spec") &&
+                           d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty();
+  if (paper_table) server::PrintPaperTable(d);  // the figures that matter; every metric is in --json
+  if (!paper_table && d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
     std::printf("\n  %-44s %14s\n", "metric", "value");
     for (auto it = d["metrics"].begin(); it != d["metrics"].end(); ++it)
       std::printf("  %-44s %14s\n", it.key().c_str(), Num(it.value()).c_str());

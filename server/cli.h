@@ -2,6 +2,7 @@
 // 0 success, 1 a threshold missed, 2 bad usage or input, 3 job failed.
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -9,6 +10,10 @@ namespace jointlab::server {
 
 /// `jointlab run SPEC.json|- [--out DIR] [--json] | --preset paper`
 int RunCommand(const std::vector<std::string>& args);
+
+/// Prints the paper's figures beside an experiment's (a result or job document with "spec",
+/// "metrics" and "timing"), with the windows they are measured on.
+void PrintPaperTable(const nlohmann::json& doc);
 
 /// Exit codes.
 inline constexpr int kExitOk = 0;

@@ -99,7 +99,8 @@ double Metric(const json& doc, const char* name) {
   return doc["metrics"].value(name, std::nan(""));
 }
 
-// The paper's figures beside ours, with the window each is measured on.
+}  // namespace
+
 void PrintPaperTable(const json& doc) {
   const json& ph = doc["spec"]["phases"];
   const double end = doc["spec"]["reference"].value("duration", 0.0);
@@ -162,6 +163,8 @@ void PrintPaperTable(const json& doc) {
       t.value("identify_s", 0.0), t.value("controller_s", 0.0), t.value("train_s", 0.0),
       t.value("phase_budget_s", 0.0), t.value("total_s", 0.0));
 }
+
+namespace {
 
 void PrintSummary(const json& doc) {
   std::printf("%s job%s%s: %s\n", doc["type"].get<std::string>().c_str(),

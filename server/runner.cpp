@@ -84,7 +84,9 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
     u.resize(r->size());
   }
   if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
-  const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr);
+  const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr,
+                                               engine::PlantState{}, ctx.cancel);
+  if (run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the simulation");
   JobOutput out;
   const engine::SampleWindow w = engine::WindowOf(spec.apply_from, 1e300, dt, run.size());
   const engine::ErrorStats e = engine::ErrorOver(*r, run.phi_A, w);

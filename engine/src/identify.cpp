@@ -196,12 +196,11 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     OptimizerReport best_report;
     for (int k = 0; k < o.restarts; ++k) {
       Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + 1000u * static_cast<uint64_t>(k));
-      const bool report_progress = k == o.restarts - 1;
       auto rep = Minimize(windows, t, oo, [&](int it, double obj) {
         if (!on_iteration) return true;
-        // Progress of the first stage is reported once per iteration of the last restart; a
-        // stop request is honoured in every restart.
-        return report_progress ? on_iteration(it, obj) : on_iteration(-1, obj);
+        // Every restart of the first stage reports its iterations 0..first; a stop request is
+        // honoured in every restart.
+        return on_iteration(it, obj);
       });
       if (!rep.ok()) return rep.status();
       double v = 0.0;

@@ -175,8 +175,8 @@ PlantState Plant::AdvancePeriod(const PlantState& x0, double phi_R, const HeldSi
   return x;
 }
 
-PlantRun Plant::Simulate(const std::vector<double>& u, const HeldSignal* load,
-                         const PlantState& x0) const {
+PlantRun Plant::Simulate(const std::vector<double>& u, const HeldSignal* load, const PlantState& x0,
+                         const std::atomic<bool>* cancel) const {
   PlantRun run;
   run.dt = options_.control_period;
   const size_t n = u.size();
@@ -188,6 +188,13 @@ PlantRun Plant::Simulate(const std::vector<double>& u, const HeldSignal* load,
   run.tau_M.resize(n);
   PlantState x = x0;
   for (size_t k = 0; k < n; ++k) {
+    if (cancel && (k & 255u) == 0 && cancel->load(std::memory_order_relaxed)) {
+      for (std::vector<double>* v :
+           {&run.u, &run.phi_A, &run.phi_M, &run.w_M, &run.w_A, &run.tau_M})
+        v->resize(k);
+      run.cancelled = true;
+      break;
+    }
     run.phi_A[k] = x.phi_A;
     run.phi_M[k] = x.phi_M;
     run.w_M[k] = x.w_M;

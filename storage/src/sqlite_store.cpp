@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <climits>
 #include <cmath>
 #include <cstdint>
@@ -570,6 +571,36 @@ class SqliteStore final : public Store {
                           db_->Prepare("SELECT count(*) FROM jobs WHERE status = 'queued'"));
       ST_ASSIGN_OR_RETURN(const bool row, q.Step());
       return row ? q.Int(0) : int64_t{0};
+    });
+  }
+
+  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override {
+    for (size_t i = 0; i < bounds.size(); ++i)
+      if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
+        return Status::Invalid("bounds", "must be finite and strictly ascending");
+    return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
+      JobStatistics out;
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, type, count(*) FROM jobs "
+                                                "GROUP BY status, type"));
+      for (;;) {
+        ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+        if (!row) break;
+        out.by_status_type[{q.Text(0), q.Text(1)}] = q.Int(2);
+      }
+      ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("SELECT type, finished_at - started_at FROM jobs "
+                                                "WHERE finished_at > 0 AND started_at > 0"));
+      for (;;) {
+        ST_ASSIGN_OR_RETURN(const bool row, d.Step());
+        if (!row) break;
+        JobStatistics::Durations& h = out.durations_by_type[d.Text(0)];
+        if (h.le.empty()) h.le.assign(bounds.size(), 0);
+        const double s = std::max(0.0, d.Real(1));
+        for (size_t i = 0; i < bounds.size(); ++i)
+          if (s <= bounds[i]) ++h.le[i];
+        ++h.count;
+        h.sum_seconds += s;
+      }
+      return out;
     });
   }
 

@@ -544,6 +544,33 @@ TEST_F(StoreTest, ClaimsOldestFirstAndSetsLease) {
   EXPECT_EQ(s->ClaimNextJob("w", 1, NAN).status().code(), StatusCode::kInvalidArgument);
 }
 
+TEST_F(StoreTest, JobStatsCountByStatusAndTypeAndHistogramRunTimes) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  Create(*s, "simulate");
+  Create(*s, "simulate");
+  Create(*s, "identify");
+  clock_.Set(2000.0);
+  const JobRecord a = Claim(*s, "w1");
+  clock_.Set(2002.5);
+  JobOutcome done;
+  done.status = kStatusSucceeded;
+  ASSERT_TRUE(s->CompleteJob(a.id, a.attempt, done).ok());
+  auto st = s->JobStats({1.0, 2.5, 10.0});
+  ASSERT_TRUE(st.ok()) << st.status().ToString();
+  EXPECT_EQ((st->by_status_type.at({kStatusSucceeded, "simulate"})), 1);
+  EXPECT_EQ((st->by_status_type.at({kStatusQueued, "simulate"})), 1);
+  EXPECT_EQ((st->by_status_type.at({kStatusQueued, "identify"})), 1);
+  EXPECT_EQ(st->by_status_type.size(), 3u);
+  ASSERT_EQ(st->durations_by_type.count("simulate"), 1u);
+  const JobStatistics::Durations& d = st->durations_by_type.at("simulate");
+  EXPECT_EQ(d.le, (std::vector<int64_t>{0, 1, 1}));
+  EXPECT_EQ(d.count, 1);
+  EXPECT_DOUBLE_EQ(d.sum_seconds, 2.5);
+  EXPECT_EQ(st->durations_by_type.count("identify"), 0u);
+  EXPECT_EQ(s->JobStats({2.0, 1.0}).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST_F(StoreTest, TwoConnectionsNeverClaimTheSameJob) {
   auto s = Open();
   ASSERT_TRUE(s);

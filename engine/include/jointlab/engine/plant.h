@@ -3,6 +3,7 @@
 // P-PI cascade controller. SI units throughout (rad, rad/s, Nm, s).
 #pragma once
 
+#include <atomic>
 #include <vector>
 
 #include "jointlab/status.h"
@@ -87,6 +88,7 @@ struct PlantRun {
   std::vector<double> w_A;    ///< arm speed, rad/s
   std::vector<double> tau_M;  ///< motor torque at t_k, Nm
   PlantState final_state;     ///< state at t_n, after the last period
+  bool cancelled = false;     ///< stopped early on request; the vectors hold what was run
   size_t size() const { return u.size(); }
 };
 
@@ -114,9 +116,11 @@ class Plant {
                            double t0) const;
 
   /// Runs the plant on the inputs `u` (rad, one per control period) from `x0` (default: at
-  /// rest). `load` (optional) is the load torque tau_L in Nm. Returns u.size() samples.
+  /// rest). `load` (optional) is the load torque tau_L in Nm. Returns u.size() samples, or
+  /// fewer with `cancelled` set when `cancel` (optional, polled every 256 periods) becomes true.
   PlantRun Simulate(const std::vector<double>& u, const HeldSignal* load = nullptr,
-                    const PlantState& x0 = PlantState{}) const;
+                    const PlantState& x0 = PlantState{},
+                    const std::atomic<bool>* cancel = nullptr) const;
 
  private:
   Plant(const PlantParams& p, const PlantOptions& o) : params_(p), options_(o) {}

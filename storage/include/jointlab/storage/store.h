@@ -67,6 +67,19 @@ struct JobOutcome {
   std::vector<Artifact> artifacts;
 };
 
+/// Counts and run times of the jobs, for monitoring (GET /metrics).
+struct JobStatistics {
+  /// Number of jobs by (status, type); only pairs that occur.
+  std::map<std::pair<std::string, std::string>, int64_t> by_status_type;
+  /// Run times (finished_at - started_at) of the finished jobs that ran, by type.
+  struct Durations {
+    std::vector<int64_t> le;  ///< cumulative: jobs with a run time <= bounds[i], per bound
+    int64_t count = 0;        ///< all of them (the +Inf bucket)
+    double sum_seconds = 0;   ///< their total run time
+  };
+  std::map<std::string, Durations> durations_by_type;
+};
+
 /// A new sortable unique id: 10 characters of milliseconds since the epoch, then 16 random
 /// ones (80 bits), all in lowercase Crockford base32 (0-9, a-z without i, l, o, u); URL-safe.
 /// Ids made in later milliseconds sort after earlier ones.
@@ -128,6 +141,9 @@ class Store {
   virtual Result<std::map<std::string, int64_t>> CountJobsByStatus() = 0;
   /// Number of queued jobs.
   virtual Result<int64_t> QueueDepth() = 0;
+  /// Jobs by status and type, and the run-time histogram of finished jobs by type with the
+  /// given ascending bucket bounds (seconds). kInvalidArgument for unsorted bounds.
+  virtual Result<JobStatistics> JobStats(const std::vector<double>& bounds) = 0;
 
   // --- Results of a job (kNotFound names the job, or the job and the name) ----------------
 
