@@ -439,12 +439,23 @@ std::vector<std::string> MetricNames(JobType type) {
 Result<json> ParseJsonText(const std::string& text, int max_depth) {
   int depth = 0;
   bool too_deep = false;
-  json::parser_callback_t cb = [&](int d, json::parse_event_t ev, json&) {
+  // Keys seen in each open object (duplicate keys are refused: which one would count?).
+  std::vector<std::vector<std::string>> keys;
+  std::string duplicate;
+  json::parser_callback_t cb = [&](int d, json::parse_event_t ev, json& parsed) {
     if (ev == json::parse_event_t::object_start || ev == json::parse_event_t::array_start) {
       depth = d + 1;
       if (depth > max_depth) too_deep = true;
     }
-    return !too_deep;
+    if (ev == json::parse_event_t::object_start) keys.emplace_back();
+    if (ev == json::parse_event_t::object_end && !keys.empty()) keys.pop_back();
+    if (ev == json::parse_event_t::key && !keys.empty() && parsed.is_string()) {
+      const std::string& k = parsed.get_ref<const std::string&>();
+      auto& seen = keys.back();
+      if (std::find(seen.begin(), seen.end(), k) != seen.end() && duplicate.empty()) duplicate = k;
+      seen.push_back(k);
+    }
+    return !too_deep && duplicate.empty();
   };
   json doc;
   try {
@@ -454,6 +465,8 @@ Result<json> ParseJsonText(const std::string& text, int max_depth) {
   }
   if (too_deep)
     return Status::Invalid("", "JSON nests deeper than " + std::to_string(max_depth) + " levels");
+  if (!duplicate.empty())
+    return Status::Invalid("", "duplicate key \"" + duplicate + "\" in a JSON object");
   if (doc.is_discarded()) {
     // Find the failing position with an exception-based parse for its byte offset.
     size_t pos = 0;
