@@ -4,12 +4,16 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 add_library(jointlab_api STATIC
   api.cpp
+  ci_reports.cpp
   codecs.cpp
+  events.cpp
   errors.cpp
   http_server.cpp
   openapi.cpp
+  plot_service.cpp
   serve_command.cpp
   show_command.cpp
+  submit_command.cpp
 )
 target_include_directories(jointlab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(jointlab_api PUBLIC jointlab_server jointlab_storage PkgConfig::HTTPLIB Threads::Threads)

@@ -1,6 +1,7 @@
 #include "api.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -8,11 +9,15 @@
 #include <map>
 #include <mutex>
 #include <sstream>
+#include <tuple>
 
+#include "ci_reports.h"
 #include "codecs.h"
+#include "events.h"
 #include "job_runner.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
+#include "plot_service.h"
 #include "runner.h"
 #include "spec.h"
 
@@ -33,6 +38,10 @@ Status ApiOptions::Validate() const {
   if (max_attempts < 1 || max_attempts > 100)
     return Status::Invalid("max_attempts", "must be within 1..100");
   if (token.size() > 4096) return Status::Invalid("token", "is longer than 4096 bytes");
+  if (max_event_streams < 1 || max_event_streams > 1024)
+    return Status::Invalid("max_event_streams", "must be within 1..1024");
+  if (!std::isfinite(event_poll_seconds) || event_poll_seconds < 0.01 || event_poll_seconds > 60)
+    return Status::Invalid("event_poll_seconds", "must be within 0.01..60");
   for (char c : token)
     if (static_cast<unsigned char>(c) <= 0x20 || static_cast<unsigned char>(c) >= 0x7f)
       return Status::Invalid("token", "must be printable ASCII without spaces");
@@ -298,10 +307,32 @@ const std::vector<RouteInfo>& Api::Routes() {
       {"GET",
        "/api/v1/jobs/{id}/plots/{name}.png",
        "getPlot",
-       "A plot of a job, once rendered",
+       "A standard plot of a succeeded job as PNG; ?width=&height= draws it at another size",
+       {"width", "height"},
+       false,
+       false},
+      {"GET",
+       "/api/v1/jobs/{id}/junit.xml",
+       "getJunit",
+       "The job's thresholds as a JUnit XML report (one test case per threshold)",
        {},
        false,
        false},
+      {"GET",
+       "/api/v1/jobs/{id}/badge.svg",
+       "getBadge",
+       "A status badge of the job, or of one of its metrics (?metric=)",
+       {"metric"},
+       false,
+       false},
+      {"GET",
+       "/api/v1/events",
+       "streamEvents",
+       "Server-sent events: jobs created, progressing, changing status and finishing",
+       {"job"},
+       false,
+       false},
+      {"GET", "/metrics", "metrics", "Prometheus metrics of the server", {}, false, false},
       {"GET",
        "/api/v1/models/{id}",
        "getModel",
@@ -366,6 +397,10 @@ struct Api::Impl {
         {"getTrajectory", &Impl::GetTrajectory},
         {"listJobModels", &Impl::ListJobModels},
         {"getPlot", &Impl::GetPlot},
+        {"getJunit", &Impl::GetJunit},
+        {"getBadge", &Impl::GetBadge},
+        {"streamEvents", &Impl::StreamEvents},
+        {"metrics", &Impl::Metrics},
         {"getModel", &Impl::GetModel},
         {"createDataset", &Impl::CreateDataset},
         {"listDatasets", &Impl::ListDatasets},
@@ -383,6 +418,59 @@ struct Api::Impl {
   std::vector<Route> routes;
   std::string openapi_text;
   std::string version;
+  std::unique_ptr<EventHub> hub;
+  std::unique_ptr<PlotService> plots;
+  std::mutex requests_mu;
+  std::map<std::tuple<std::string, std::string, int>, uint64_t> requests;
+  std::atomic<int> streams_max{0};
+
+  // The summary of a job for lists and events: with its key figures once it succeeded.
+  static json Summary(const storage::JobRecord& j, storage::Store& store) {
+    if (j.status != storage::kStatusSucceeded) return JobSummary(j);
+    auto m = store.GetMetrics(j.id);
+    return m.ok() ? JobSummary(j, &*m) : JobSummary(j);
+  }
+
+  void Publish(const char* name, const storage::JobRecord& j, storage::Store& store) {
+    if (hub) hub->Publish(name, j, store);
+  }
+
+  // The route pattern of a request, for the request counters ("static" for web UI files).
+  std::string RouteLabel(const Request& req) const {
+    const std::string& target = req.target.empty() ? req.path : req.target;
+    const std::string path = target.substr(0, target.find('?'));
+    std::vector<std::string> segs;
+    size_t p = 1;
+    while (p <= path.size()) {
+      size_t e = path.find('/', p);
+      if (e == std::string::npos) e = path.size();
+      segs.push_back(path.substr(p, e - p));
+      p = e + 1;
+    }
+    for (const auto& r : routes) {
+      if (r.segs.size() != segs.size()) continue;
+      bool ok = true;
+      for (size_t i = 0; i < segs.size() && ok; ++i) {
+        const Seg& sg = r.segs[i];
+        if (sg.param.empty())
+          ok = sg.literal == segs[i];
+        else if (!sg.suffix.empty())
+          ok = segs[i].size() > sg.suffix.size() &&
+               segs[i].compare(segs[i].size() - sg.suffix.size(), sg.suffix.size(), sg.suffix) == 0;
+      }
+      if (ok) return r.info->pattern;
+    }
+    return !segs.empty() && segs[0] != "api" && ContentTypeOf(path) ? "static" : "unmatched";
+  }
+
+  void CountRequest(const Request& req, const Response& res) {
+    std::string method = req.method;
+    if (method != "GET" && method != "HEAD" && method != "POST" && method != "OPTIONS")
+      method = "other";
+    const auto key = std::make_tuple(RouteLabel(req), method, res.status);
+    std::lock_guard<std::mutex> lock(requests_mu);
+    if (requests.size() < 4096 || requests.count(key)) ++requests[key];
+  }
 
   // --- The guard ---------------------------------------------------------------------------
 
@@ -758,6 +846,7 @@ struct Api::Impl {
       return;
     }
     if (opts.on_queued) opts.on_queued();
+    Publish("job_created", *rec, **store);
     res.set_header("Location", "/api/v1/jobs/" + rec->id);
     SendJson(res, 202, JobDocument(*rec));
   }
@@ -820,7 +909,7 @@ struct Api::Impl {
       return;
     }
     json jobs = json::array();
-    for (const storage::JobRecord& j : page->jobs) jobs.push_back(JobSummary(j));
+    for (const storage::JobRecord& j : page->jobs) jobs.push_back(Summary(j, **store));
     json out = {{"jobs", std::move(jobs)}};
     out["next_cursor"] = page->next_cursor.empty() ? json(nullptr) : json(page->next_cursor);
     SendJson(res, 200, DumpJson(out));
@@ -847,6 +936,7 @@ struct Api::Impl {
     }
     const bool running = job->status == storage::kStatusRunning;
     if (running && opts.on_cancel_running) opts.on_cancel_running(*job);
+    Publish(running ? "job_updated" : "job_finished", *job, **store);
     SendJson(res, running ? 202 : 200, JobDocument(*job));
   }
 
@@ -916,20 +1006,249 @@ struct Api::Impl {
     SendJson(res, 200, DumpJson({{"job_id", c.params[0]}, {"models", std::move(arr)}}));
   }
 
+  // An integer query parameter within [lo, hi]; false after answering 400 naming it.
+  static bool IntQuery(const Call& c, Response& res, const char* key, int lo, int hi, int& v) {
+    const auto it = c.query.find(key);
+    if (it == c.query.end()) return true;
+    const std::string& s = it->second;
+    const bool digits = !s.empty() && s.size() <= 6 && std::all_of(s.begin(), s.end(), [](char ch) {
+      return ch >= '0' && ch <= '9';
+    });
+    v = digits ? std::stoi(s) : -1;
+    if (v < lo || v > hi) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be an integer number of pixels within " + std::to_string(lo) + ".." +
+                             std::to_string(hi),
+                         key));
+      return false;
+    }
+    return true;
+  }
+
+  // A strong ETag of some bytes (64-bit FNV-1a), quoted.
+  static std::string ETagOf(const std::string& salt, const uint8_t* p, size_t n) {
+    uint64_t h = 1469598103934665603ull;
+    auto mix = [&h](uint8_t b) {
+      h ^= b;
+      h *= 1099511628211ull;
+    };
+    for (char ch : salt) mix(static_cast<uint8_t>(ch));
+    for (size_t i = 0; i < n; ++i) mix(p[i]);
+    char buf[24];
+    std::snprintf(buf, sizeof buf, "\"%016llx\"", static_cast<unsigned long long>(h));
+    return buf;
+  }
+
+  // Answers 304 when the client already has this version; true when it did.
+  static bool NotModified(const Call& c, Response& res, const std::string& etag) {
+    res.set_header("ETag", etag);
+    const std::string inm = c.req.get_header_value("If-None-Match");
+    if (inm.empty() || (inm.find(etag) == std::string::npos && inm != "*")) return false;
+    res.status = 304;
+    return true;
+  }
+
   void GetPlot(const Call& c, Response& res) {
+    int width = 0, height = 0;
+    if (!IntQuery(c, res, "width", kMinPlotPixels, kMaxPlotPixels, width) ||
+        !IntQuery(c, res, "height", kMinPlotPixels, kMaxPlotPixels, height))
+      return;
     auto store = Store(res);
     if (!store) return;
-    auto a = (*store)->GetArtifact(c.params[0], c.params[1] + ".png");
-    if (!a.ok()) {
-      ApiError e = FromStatus(a.status());
-      if (a.status().code() == StatusCode::kNotFound &&
-          a.status().message().rfind("artifact", 0) == 0)
-        e.message = "job " + c.params[0] + " has no plot '" + c.params[1] + "' (not rendered)";
-      SendError(res, e);
+    auto job = (*store)->GetJob(c.params[0]);
+    if (!job.ok()) {
+      SendError(res, FromStatus(job.status()));
+      return;
+    }
+    // Plots never change once a job has finished: cached for a day, revalidated by ETag.
+    const char* cache = "public, max-age=86400";
+    if (width == 0 && height == 0) {
+      auto a = (*store)->GetArtifact(c.params[0], c.params[1] + ".png");
+      if (!a.ok()) {
+        ApiError e = FromStatus(a.status());
+        if (a.status().code() == StatusCode::kNotFound)
+          e.message = "job " + c.params[0] + " has no plot '" + c.params[1] + "'" +
+                      (job->status == storage::kStatusSucceeded
+                           ? std::string()
+                           : std::string(" (it is ") + job->status +
+                                 "; plots are drawn when a job succeeds)");
+        SendError(res, e);
+        return;
+      }
+      res.set_header("Cache-Control", cache);
+      if (NotModified(c, res, ETagOf(a->name, a->bytes.data(), a->bytes.size()))) return;
+      res.status = 200;
+      res.set_content(std::string(a->bytes.begin(), a->bytes.end()), a->content_type.c_str());
+      return;
+    }
+    // Another size: width and height default to each other's 2:1 share.
+    if (width == 0) width = std::clamp(height * 2, kMinPlotPixels, kMaxPlotPixels);
+    if (height == 0) height = std::clamp(width / 2, kMinPlotPixels, kMaxPlotPixels);
+    const std::string rendition = job->id + "/" + c.params[1] + "@" + std::to_string(width) + "x" +
+                                  std::to_string(height) + "/" + std::to_string(job->finished_at);
+    res.set_header("Cache-Control", cache);
+    if (NotModified(c, res, ETagOf(rendition, nullptr, 0))) return;
+    if (!plots) {
+      SendError(res, Err(503, codes::kUnavailable, "plots cannot be drawn on this server"));
+      return;
+    }
+    auto png = plots->Render(*job, c.params[1], width, height, **store);
+    if (!png.ok()) {
+      res.headers.erase("ETag");
+      res.headers.erase("Cache-Control");
+      SendError(res, FromStatus(png.status()));
       return;
     }
     res.status = 200;
-    res.set_content(std::string(a->bytes.begin(), a->bytes.end()), a->content_type.c_str());
+    res.set_content(std::string(png->begin(), png->end()), "image/png");
+  }
+
+  // The job document as JSON, or false after answering with the error.
+  bool JobJson(const Call& c, Response& res, json& doc) {
+    auto store = Store(res);
+    if (!store) return false;
+    auto job = (*store)->GetJob(c.params[0]);
+    if (!job.ok()) {
+      SendError(res, FromStatus(job.status()));
+      return false;
+    }
+    doc = json::parse(JobDocument(*job), nullptr, false);
+    if (!doc.is_object()) {
+      SendError(res, Err(500, codes::kInternal, "the job document of " + job->id + " is corrupt"));
+      return false;
+    }
+    return true;
+  }
+
+  void GetJunit(const Call& c, Response& res) {
+    json doc;
+    if (!JobJson(c, res, doc)) return;
+    const std::string status = doc.value("status", "");
+    if (!storage::IsTerminalJobStatus(status)) {
+      SendError(res, Err(409, codes::kConflict,
+                         "job " + c.params[0] + " is " + status +
+                             "; its JUnit report exists once it has finished"));
+      return;
+    }
+    const std::string host = c.req.get_header_value("Host");
+    const std::string url =
+        (host.empty() ? std::string() : "http://" + host) + "/api/v1/jobs/" + c.params[0];
+    res.status = 200;
+    res.set_header("Cache-Control", "no-cache");
+    res.set_content(JunitXml(doc, url), "application/xml; charset=utf-8");
+  }
+
+  void GetBadge(const Call& c, Response& res) {
+    std::string metric;
+    if (const auto it = c.query.find("metric"); it != c.query.end()) {
+      metric = it->second;
+      const bool ok = !metric.empty() && metric.size() <= 64 &&
+                      std::all_of(metric.begin(), metric.end(), [](char ch) {
+                        return (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_';
+                      });
+      if (!ok) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "must be a metric name (lowercase letters, digits and _)", "metric"));
+        return;
+      }
+    }
+    json doc;
+    if (!JobJson(c, res, doc)) return;
+    res.status = 200;
+    res.set_header("Cache-Control", "no-cache, max-age=0");
+    res.set_content(JobBadgeSvg(doc, metric), "image/svg+xml; charset=utf-8");
+  }
+
+  void StreamEvents(const Call& c, Response& res) {
+    std::string job;
+    if (const auto it = c.query.find("job"); it != c.query.end()) {
+      if (!IsIdParam(it->second)) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "is not a job id (1..64 lowercase letters and digits)", "job"));
+        return;
+      }
+      job = it->second;
+    }
+    std::unique_ptr<EventStream> opened = hub ? hub->Open(job) : nullptr;
+    if (!opened) {
+      SendError(res, Err(503, codes::kUnavailable,
+                         "at most " + std::to_string(opts.max_event_streams) +
+                             " event streams are served at once; poll GET /api/v1/jobs instead, "
+                             "or retry"));
+      return;
+    }
+    const int now_open = hub->OpenStreams();
+    int prev = streams_max.load();
+    while (now_open > prev && !streams_max.compare_exchange_weak(prev, now_open)) {
+    }
+    std::shared_ptr<EventStream> stream(std::move(opened));
+    auto first = std::make_shared<bool>(true);
+    res.status = 200;
+    res.set_header("Cache-Control", "no-store");
+    res.set_header("X-Accel-Buffering", "no");
+    res.set_chunked_content_provider(
+        "text/event-stream",
+        [stream, first](size_t, httplib::DataSink& sink) {
+          std::string out;
+          if (*first) {
+            *first = false;
+            out = "retry: 2000\n: jointlab job events\n\n";
+            return sink.write(out.data(), out.size());
+          }
+          bool ended = false;
+          // Short waits: a client that went away is noticed at the next write.
+          for (const JobEvent& e : stream->Next(1.0, ended)) {
+            out += "id: " + std::to_string(e.seq) + "\nevent: " + e.name + "\ndata: " + e.data +
+                   "\n\n";
+          }
+          if (out.empty() && !ended) out = ": keep-alive\n\n";
+          if (!out.empty() && !sink.write(out.data(), out.size())) return false;
+          if (ended) sink.done();
+          return true;
+        },
+        [stream](bool) {});
+  }
+
+  void Metrics(const Call&, Response& res) {
+    auto store = Store(res);
+    if (!store) return;
+    ServerMetrics m;
+    m.duration_bounds = JobDurationBounds();
+    m.version = version;
+    auto stats = (*store)->JobStats(m.duration_bounds);
+    auto depth = (*store)->QueueDepth();
+    if (!stats.ok() || !depth.ok()) {
+      SendError(res, FromStatus(stats.ok() ? depth.status() : stats.status()));
+      return;
+    }
+    m.jobs = std::move(*stats);
+    m.queue_depth = *depth;
+    if (opts.worker_ids) {
+      const std::vector<std::string> ids = opts.worker_ids();
+      storage::JobFilter f;
+      f.status = storage::kStatusRunning;
+      f.limit = 1000;
+      int busy = 0;
+      auto running = (*store)->ListJobs(f);
+      if (running.ok())
+        for (const std::string& w : ids)
+          for (const storage::JobRecord& j : running->jobs)
+            if (j.lease_owner == w) {
+              ++busy;
+              break;
+            }
+      m.workers_busy = busy;
+      m.workers_idle = static_cast<int>(ids.size()) - busy;
+    }
+    if (hub) m.event_streams = hub->OpenStreams();
+    m.event_streams_max = streams_max.load();
+    {
+      std::lock_guard<std::mutex> lock(requests_mu);
+      m.requests = requests;
+    }
+    res.status = 200;
+    res.set_header("Cache-Control", "no-store");
+    res.set_content(PrometheusText(m), "text/plain; version=0.0.4; charset=utf-8");
   }
 
   void GetModel(const Call& c, Response& res) {
@@ -1035,16 +1354,45 @@ struct Api::Impl {
 Result<std::unique_ptr<Api>> Api::Create(const ApiOptions& options) {
   JL_RETURN_IF_ERROR(options.Validate());
   auto impl = std::make_unique<Impl>(options);
-  auto probe = impl->pool.Acquire();  // opens (and migrates) the database once, here
-  if (!probe.ok()) return probe.status();
+  {
+    auto probe = impl->pool.Acquire();  // opens (and migrates) the database once, here
+    if (!probe.ok()) return probe.status();
+  }
+  EventHubOptions eo;
+  eo.db_path = options.db_path;
+  eo.max_streams = options.max_event_streams;
+  eo.poll_seconds = options.event_poll_seconds;
+  eo.summarize = [](const storage::JobRecord& j, storage::Store& store) {
+    return DumpJson(Impl::Summary(j, store));
+  };
+  auto hub = EventHub::Create(eo);
+  if (!hub.ok()) return hub.status();
+  impl->hub = std::move(*hub);
+  auto plots = PlotService::Create();
+  if (!plots.ok()) return plots.status();
+  impl->plots = std::move(*plots);
   return std::unique_ptr<Api>(new Api(std::move(impl)));
 }
 
 Api::Api(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
-Api::~Api() = default;
+Api::~Api() {
+  Shutdown();
+}
+
+void Api::Shutdown() {
+  if (impl_->hub) impl_->hub->Shutdown();
+  if (impl_->plots) impl_->plots->Shutdown();
+}
 
 void Api::Install(httplib::Server& server) {
   Impl* impl = impl_.get();
+  server.set_logger([impl](const Request& req, const Response& res) {
+    try {
+      impl->CountRequest(req, res);
+    } catch (...) {
+      // A counter is never worth a failed request.
+    }
+  });
   server.set_payload_max_length(impl->opts.max_body_bytes);
   server.set_pre_routing_handler(
       [impl](const Request& req, Response& res) { return impl->PreRoute(req, res); });

@@ -29,6 +29,12 @@ struct ApiOptions {
   std::function<void()> on_queued;     ///< a job was queued (wake the workers)
   /// A cancel was requested for a running job (tell its worker); record after the change.
   std::function<void(const storage::JobRecord&)> on_cancel_running;
+  /// Ids of the live worker processes (GET /metrics: workers busy and idle); may be empty.
+  std::function<std::vector<std::string>()> worker_ids;
+  /// Server-sent event streams open at once (each holds a request thread); more get 503.
+  int max_event_streams = 4;
+  /// How often the running jobs are looked at for events, s.
+  double event_poll_seconds = 0.25;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;
@@ -58,6 +64,10 @@ class Api {
 
   /// Installs the guard, the routes and the error and exception handlers on `server`.
   void Install(httplib::Server& server);
+
+  /// Ends every event stream and the plot thread (call before stopping the HTTP server, whose
+  /// Serve() waits for the requests in flight, streams included). Idempotent.
+  void Shutdown();
 
   /// The route table.
   static const std::vector<RouteInfo>& Routes();

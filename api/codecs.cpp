@@ -5,6 +5,8 @@
 #include <cmath>
 #include <set>
 
+#include "spec.h"
+
 namespace jointlab::api {
 namespace {
 
@@ -19,10 +21,42 @@ bool LooksLikeObject(const std::string& s) {
   return s.size() >= 2 && s.front() == '{' && s.back() == '}';
 }
 
+// The iterations of a section of the stored spec ("rknn", "controller"), 0 when unknown.
+int IterationsOf(const json& spec, const char* section) {
+  if (!spec.is_object() || !spec.contains(section) || !spec[section].is_object()) return 0;
+  const json& it = spec[section].value("iterations", json(nullptr));
+  return it.is_number_integer() ? it.get<int>() : 0;
+}
+
+// The worker's progress report, with the iterations of its phase (`total`) and the fraction of
+// the whole job done (`fraction`, 0..1) where the spec tells them: an experiment spends about
+// 70 % of its time identifying and 30 % training (paper scenario, measured); a simulation has
+// no iterations (fraction null).
 json ProgressOf(const storage::JobRecord& j) {
   if (!LooksLikeObject(j.progress_json)) return nullptr;
   json p = json::parse(j.progress_json, nullptr, false);
-  return p.is_object() ? p : json(nullptr);
+  if (!p.is_object()) return nullptr;
+  if (j.status != storage::kStatusRunning || !LooksLikeObject(j.spec_json)) return p;
+  const json spec = json::parse(j.spec_json, nullptr, false);
+  const std::string phase = p.value("phase", "");
+  const json& iter = p.value("iteration", json(nullptr));
+  const double it = iter.is_number() ? iter.get<double>() : 0.0;
+  int total = 0;
+  double from = 0.0, span = 1.0;
+  if (phase == "identify") {
+    total = IterationsOf(spec, "rknn");
+    if (j.type == "experiment") span = 0.7;
+  } else if (phase == "controller") {
+    total = IterationsOf(spec, "controller");
+    if (j.type == "experiment") from = 0.7, span = 0.3;
+  }
+  if (total > 0) {
+    p["total"] = total;
+    p["fraction"] = from + span * std::clamp(it, 0.0, static_cast<double>(total)) / total;
+  } else {
+    p["fraction"] = nullptr;
+  }
+  return p;
 }
 
 json OwnFields(const storage::JobRecord& j) {
@@ -185,9 +219,44 @@ std::string JobDocument(const storage::JobRecord& j) {
   return DumpJson(own);
 }
 
-json JobSummary(const storage::JobRecord& j) {
+const std::vector<std::string>& KeyMetricNames() {
+  static const std::vector<std::string> kNames = {
+      "rknn_accuracy", "tracking_settled_max_error_deg", "tracking_settled_rmse_deg",
+      "improvement",   "tracking_max_error_deg",         "tracking_rmse_deg"};
+  return kNames;
+}
+
+json JobSummary(const storage::JobRecord& j, const std::map<std::string, double>* metrics) {
   json d = OwnFields(j);
   d["links"] = {{"self", "/api/v1/jobs/" + j.id}};
+  if (!metrics || j.status != storage::kStatusSucceeded) return d;
+  json key = json::object();
+  for (const std::string& n : KeyMetricNames()) {
+    const auto it = metrics->find(n);
+    if (it == metrics->end()) continue;
+    key[n] = std::isfinite(it->second) ? json(it->second) : json(nullptr);
+  }
+  d["key_metrics"] = std::move(key);
+  // Every threshold of the spec against the stored metrics (the rule of EvaluateThresholds).
+  json verdict = nullptr;
+  if (LooksLikeObject(j.spec_json)) {
+    const json spec = json::parse(j.spec_json, nullptr, false);
+    if (spec.is_object() && spec.contains("thresholds") && spec["thresholds"].is_object() &&
+        !spec["thresholds"].empty()) {
+      bool all = true;
+      for (auto it = spec["thresholds"].begin(); it != spec["thresholds"].end(); ++it) {
+        const auto m = metrics->find(it.key());
+        if (m == metrics->end() || !it.value().is_number() || !std::isfinite(m->second)) {
+          all = false;
+          continue;
+        }
+        const double limit = it.value().get<double>();
+        all = all && (server::HigherIsBetter(it.key()) ? m->second >= limit : m->second <= limit);
+      }
+      verdict = all;
+    }
+  }
+  d["thresholds_passed"] = verdict;
   return d;
 }
 

@@ -1,6 +1,7 @@
 // JSON and CSV codecs of the API: job documents, trajectories, models and dataset uploads.
 #pragma once
 
+#include <map>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -21,8 +22,16 @@ std::string DumpJson(const nlohmann::json& j);
 /// result document of a succeeded job is spliced in as text, not parsed again.
 std::string JobDocument(const storage::JobRecord& job);
 
-/// The short form listed by GET /api/v1/jobs (no spec, no result).
-nlohmann::json JobSummary(const storage::JobRecord& job);
+/// The short form listed by GET /api/v1/jobs (no spec, no result). With the job's `metrics`
+/// (of a succeeded job) it also carries `key_metrics` (those of KeyMetricNames it has) and
+/// `thresholds_passed` (whether every threshold of its spec holds; null without thresholds).
+nlohmann::json JobSummary(const storage::JobRecord& job,
+                          const std::map<std::string, double>* metrics = nullptr);
+
+/// The figures the jobs table shows: rknn_accuracy, tracking_settled_max_error_deg,
+/// tracking_settled_rmse_deg, improvement (and tracking_max_error_deg, tracking_rmse_deg of a
+/// simulate job).
+const std::vector<std::string>& KeyMetricNames();
 
 /// A model as GET /api/v1/models/{id} gives it (the ModelToJson form plus job_id and
 /// created_at). Structure and scaling are parsed from their stored JSON text.

@@ -376,6 +376,9 @@ Result<int> GuardedServer::Bind(const std::string& host, int port) {
     AddrToString(ss, ip, bound);
     ::freeaddrinfo(res);
     listen_fd_ = fd;
+    // httplib's streamed responses (content providers) run while svr_sock_ is valid: they
+    // end when Stop() invalidates it. Never used for I/O here: the socket is ours.
+    svr_sock_ = fd;
     return bound;
   }
   ::freeaddrinfo(res);
@@ -391,6 +394,7 @@ void GuardedServer::Wake() {
 
 void GuardedServer::Stop() {
   stopping_.store(true);
+  svr_sock_ = INVALID_SOCKET;  // streamed responses stop at their next chunk
   Wake();
 }
 

@@ -17,6 +17,9 @@ json Ref(const std::string& name) {
 }
 
 json Nullable(json s) {
+  // OpenAPI 3.0: a $ref takes no siblings, so a nullable reference is an allOf of one.
+  if (s.contains("$ref"))
+    return {{"type", "object"}, {"allOf", json::array({s})}, {"nullable", true}};
   s["nullable"] = true;
   return s;
 }
@@ -183,12 +186,21 @@ json Schemas() {
             {"column",
              {{"type", "integer"}, {"description", "CSV uploads: 1-based column"}}}}}}}}}};
   s["JobSpec"] = JobSpecSchema();
-  s["Progress"] = {{"type", "object"},
-                   {"properties",
-                    {{"phase", str},
-                     {"iteration", {{"type", "integer"}}},
-                     {"objective", Nullable(num)},
-                     {"updated_at", num}}}};
+  s["Progress"] = {
+      {"type", "object"},
+      {"properties",
+       {{"phase", str},
+        {"iteration", {{"type", "integer"}}},
+        {"objective", Nullable(num)},
+        {"updated_at", num},
+        {"total",
+         {{"type", "integer"}, {"description", "iterations of this phase (running jobs)"}}},
+        {"fraction", Nullable({{"type", "number"},
+                               {"minimum", 0},
+                               {"maximum", 1},
+                               {"description",
+                                "share of the whole job done (running jobs; null when it "
+                                "cannot be known, e.g. a simulation)"}})}}}};
   s["JobError"] = {
       {"type", "object"},
       {"properties",
@@ -218,8 +230,29 @@ json Schemas() {
       {"error", Nullable(Ref("JobError"))},
       {"note", {{"type", "string"}, {"description", "why an earlier attempt was lost"}}},
       {"links", {{"type", "object"}, {"additionalProperties", str}}}};
-  s["JobSummary"] = {{"type", "object"}, {"properties", summary_props}};
+  json list_props = summary_props;
+  list_props["key_metrics"] = {
+      {"type", "object"},
+      {"description",
+       "succeeded jobs: those of rknn_accuracy, tracking_settled_max_error_deg, "
+       "tracking_settled_rmse_deg, improvement, tracking_max_error_deg, tracking_rmse_deg the "
+       "job has"},
+      {"additionalProperties", Nullable(num)}};
+  list_props["thresholds_passed"] =
+      Nullable({{"type", "boolean"},
+                {"description", "succeeded jobs: every threshold met (null: no thresholds)"}});
+  s["JobSummary"] = {{"type", "object"}, {"properties", list_props}};
   json job_props = summary_props;
+  job_props["plots"] = {{"type", "array"},
+                        {"description", "the standard plots drawn when the job succeeded"},
+                        {"items",
+                         {{"type", "object"},
+                          {"properties",
+                           {{"name", str},
+                            {"title", str},
+                            {"width", {{"type", "integer"}}},
+                            {"height", {{"type", "integer"}}},
+                            {"link", str}}}}}};
   job_props["spec"] = Ref("JobSpec");
   job_props["metrics"] = {{"type", "object"}, {"additionalProperties", Nullable(num)}};
   job_props["trajectories"] = {{"type", "array"}, {"items", Ref("TrajectoryInfo")}};
@@ -299,7 +332,7 @@ json Schemas() {
        "Either columns and data (data[c] is column c) or one array per column by name (u, y, t, "
        "r...). dt "
        "may be left out when a t column gives it (uniform spacing is checked)."},
-      {"oneOf",
+      {"anyOf",
        {{{"type", "object"},
          {"required", {"columns", "data"}},
          {"properties",
@@ -348,7 +381,11 @@ json Operation(const RouteInfo& r) {
       {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}}},
       {"cursor", {{"type", "string"}}},
       {"format", {{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}}},
-      {"dt", {{"type", "number"}, {"exclusiveMinimum", 0}}},
+      {"dt", {{"type", "number"}, {"minimum", 0}, {"exclusiveMinimum", true}}},
+      {"width", {{"type", "integer"}, {"minimum", 200}, {"maximum", 4096}}},
+      {"height", {{"type", "integer"}, {"minimum", 200}, {"maximum", 4096}}},
+      {"metric", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}$"}}},
+      {"job", {{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}},
   };
   const std::map<std::string, std::string> query_docs = {
       {"status", "only jobs in this status"},
@@ -359,6 +396,10 @@ json Operation(const RouteInfo& r) {
       {"cursor", "next_cursor of the previous page"},
       {"format", "json or csv (with a header row)"},
       {"dt", "time step, s, for a CSV without a t column"},
+      {"width", "draw the plot this wide (pixels; height defaults to half of it)"},
+      {"height", "draw the plot this high (pixels; width defaults to twice it)"},
+      {"metric", "show this metric's value (coloured by its threshold) instead of the status"},
+      {"job", "only the events of this job"},
   };
   for (const std::string& q : r.query)
     params.push_back({{"name", q},
@@ -393,17 +434,73 @@ json Operation(const RouteInfo& r) {
         {"application/json", {{"schema", Ref(id == "getDataset" ? "DatasetInfo" : "ArrayData")}}},
         {"text/csv", {{"schema", {{"type", "string"}}}}}};
     if (id == "getDataset")
-      content["application/json"]["schema"] = {{"oneOf", {Ref("DatasetInfo"), Ref("ArrayData")}}};
+      content["application/json"]["schema"] = {{"anyOf", {Ref("DatasetInfo"), Ref("ArrayData")}}};
     responses["200"] = {
         {"description", id == "getDataset" ? "metadata; with ?format= its data as well"
                                            : "the trajectory (format=json or csv)"},
         {"content", content}};
   }
   if (id == "listJobModels") responses["200"] = JsonResponse("the models", "ModelList");
-  if (id == "getPlot")
+  if (id == "getPlot") {
+    const json caching = {
+        {"ETag", {{"description", "version of the picture"}, {"schema", {{"type", "string"}}}}},
+        {"Cache-Control",
+         {{"description", "public, max-age=86400: a finished job's plots never change"},
+          {"schema", {{"type", "string"}}}}}};
     responses["200"] = {
-        {"description", "a PNG"},
+        {"description",
+         "a PNG (8-bit RGB): the stored rendering (1200x600), or with width/height one drawn "
+         "at that size on the server's rendering thread"},
+        {"headers", caching},
         {"content", {{"image/png", {{"schema", {{"type", "string"}, {"format", "binary"}}}}}}}};
+    responses["304"] = {{"description", "If-None-Match matched: the client's copy is current"},
+                        {"headers", caching}};
+    responses["409"] = ErrorResponse("the job has not succeeded (only a succeeded job has plots)");
+  }
+  if (id == "getJunit") {
+    responses["200"] = {
+        {"description",
+         "JUnit XML (GitLab, Jenkins): one testsuite; one testcase per threshold with its metric, "
+         "limit and value as properties, a <failure> when missed, an <error> when the job "
+         "failed or was cancelled; a job without thresholds gets one testcase for itself"},
+        {"content", {{"application/xml", {{"schema", {{"type", "string"}}}}}}}};
+    responses["409"] = ErrorResponse("the job has not finished yet");
+  }
+  if (id == "getBadge")
+    responses["200"] = {
+        {"description",
+         "an SVG badge, 20 px high: the status (green succeeded and thresholds met, red failed "
+         "or missed, blue running, grey queued, amber cancelled), or `metric` and its value"},
+        {"content", {{"image/svg+xml", {{"schema", {{"type", "string"}}}}}}}};
+  if (id == "streamEvents") {
+    responses["200"] = {
+        {"description",
+         "A text/event-stream that stays open. Events (the `event:` field): job_created, "
+         "job_updated (started, requeued, cancel requested), job_progress (phase, iteration, "
+         "objective, fraction), job_finished; each `data:` is the job's summary (a JobSummary "
+         "object, with key_metrics once it succeeded) and each `id:` a sequence number. "
+         "`resync` (data {}) says events were missed: fetch afresh. A comment line comes every "
+         "second when nothing happens; a stream ends after 10 minutes or when the server stops "
+         "(clients reconnect, as EventSource does)."},
+        {"content",
+         {{"text/event-stream",
+           {{"schema", {{"type", "string"}}},
+            {"example",
+             "event: job_progress\nid: 42\ndata: {\"id\":\"01m9...\",\"status\":\"running\","
+             "\"progress\":{\"phase\":\"identify\",\"iteration\":120,\"total\":500,"
+             "\"fraction\":0.168,\"objective\":0.0031}}\n\n"}}}}}};
+    responses["503"] = ErrorResponse(
+        "the server already serves its maximum of event streams (half its request threads): "
+        "poll GET /api/v1/jobs instead");
+  }
+  if (id == "metrics")
+    responses["200"] = {
+        {"description",
+         "Prometheus text format 0.0.4: jointlab_jobs{status,type}, jointlab_queue_depth, "
+         "jointlab_workers{state}, jointlab_job_duration_seconds{type} (histogram), "
+         "jointlab_http_requests_total{route,method,code}, jointlab_event_streams, "
+         "jointlab_build_info{version}"},
+        {"content", {{"text/plain", {{"schema", {{"type", "string"}}}}}}}};
   if (id == "getModel") responses["200"] = JsonResponse("the model", "Model");
   if (id == "createDataset") {
     op["requestBody"] = {
@@ -436,9 +533,10 @@ json Operation(const RouteInfo& r) {
   }
   responses["405"] = ErrorResponse("another method is needed (see Allow)");
   responses["500"] = ErrorResponse("internal error");
-  responses["503"] = ErrorResponse("the database is busy; retry");
+  if (!responses.contains("503")) responses["503"] = ErrorResponse("the database is busy; retry");
   op["responses"] = responses;
-  if (r.write) op["security"] = json::array({{{"bearerAuth", json::array()}}});
+  // Writes need the bearer token when the server has one; reads need nothing.
+  op["security"] = r.write ? json::array({{{"bearerAuth", json::array()}}}) : json::array();
   return op;
 }
 

@@ -4,6 +4,7 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -269,6 +270,9 @@ int ServeCommand(const std::vector<std::string>& args) {
   ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
     supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
   };
+  ao.worker_ids = [supervisor] { return supervisor->WorkerIds(); };
+  // Each event stream holds a request thread: at most half of them, so requests still flow.
+  ao.max_event_streams = std::max(1, o.http_threads / 2);
   auto api = Api::Create(ao);
   if (!api.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
@@ -311,6 +315,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   std::fprintf(stderr,
                "jointlab serve: %s: stopping (no new requests; jobs stop at a safe point)\n",
                stop_sig == SIGINT ? "SIGINT" : "SIGTERM");
+  (*api)->Shutdown();  // event streams end, so that Serve() does not wait for them
   http.Stop();
   http_thread.join();
   supervisor->Shutdown();

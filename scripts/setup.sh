@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs every Debian package jointlab needs to build, test and run.
+# Installs every Debian package jointlab needs to build, test and run, and the npm packages of
+# the browser tests (tests/web: playwright-core, @redocly/cli, pinned by package-lock.json).
 # Idempotent: asks apt-get only for what is missing. Run as root or with sudo.
 set -euo pipefail
 
@@ -9,7 +10,14 @@ packages=(
   libcpp-httplib-dev nlohmann-json3-dev libsqlite3-dev sqlite3
   libosmesa6-dev libfreetype-dev libpng-dev fonts-dejavu-core
   libgtest-dev libgmock-dev googletest libbenchmark-dev
+  chromium prometheus python3-junitparser
 )
+# The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
+# promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports.
+# Node.js (>= 20.19) and npm come with the machine; Debian's are installed only when missing.
+if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
+  packages+=(nodejs npm)
+fi
 
 missing=()
 for p in "${packages[@]}"; do
@@ -20,12 +28,23 @@ done
 
 if [ ${#missing[@]} -eq 0 ]; then
   echo "setup: all ${#packages[@]} packages present"
-  exit 0
+else
+  echo "setup: installing ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-echo "setup: installing ${missing[*]}"
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
-export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# npm packages of tests/web, exactly as locked; again only when the lock file changed.
+web="$(cd "$(dirname "$0")/.." && pwd)/tests/web"
+stamp="$web/node_modules/.jointlab-lock.sha256"
+want="$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)"
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "setup: npm ci in tests/web"
+  PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix "$web" --no-audit --no-fund --loglevel=error
+  echo "$want" > "$stamp"
+else
+  echo "setup: npm packages of tests/web present"
+fi

@@ -262,7 +262,7 @@ json StatusToErrorJson(const Status& st) {
 }
 
 storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
-                                     double now) {
+                                     double now, std::vector<RenderedPlot> plots) {
   storage::JobOutcome o;
   o.status = storage::kStatusSucceeded;
   for (ModelOutput& m : out.models) {
@@ -277,7 +277,23 @@ storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& s
     o.models.push_back(std::move(sm));
   }
   for (const auto& [name, value] : out.metrics) o.metrics[name] = value;
-  o.result_json = Dump(ResultDocument(job_id, spec, out, storage::kStatusSucceeded));
+  json doc = ResultDocument(job_id, spec, out, storage::kStatusSucceeded);
+  json listed = json::array();
+  for (RenderedPlot& p : plots) {
+    listed.push_back({{"name", p.name},
+                      {"title", p.title},
+                      {"width", p.width},
+                      {"height", p.height},
+                      {"link", "/api/v1/jobs/" + job_id + "/plots/" + p.name + ".png"}});
+    storage::Artifact a;
+    a.job_id = job_id;
+    a.name = p.name + ".png";
+    a.content_type = "image/png";
+    a.bytes = std::move(p.png);
+    o.artifacts.push_back(std::move(a));
+  }
+  doc["plots"] = std::move(listed);
+  o.result_json = Dump(doc);
   for (engine::Trajectory& t : out.trajectories) {
     storage::Trajectory st;
     st.job_id = job_id;
@@ -347,7 +363,15 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
       *cancelled_by_stop = true;
     return UnsuccessfulOutcome(job.id, job.type, out.status());
   }
-  return SucceededOutcome(job.id, *spec, std::move(out).value(), now_for_ids);
+  std::vector<RenderedPlot> plots;
+  if (hooks.render_plots) {
+    try {
+      plots = hooks.render_plots(*resolved, *out);
+    } catch (...) {
+      plots.clear();  // a job's result never depends on its pictures
+    }
+  }
+  return SucceededOutcome(job.id, *spec, std::move(out).value(), now_for_ids, std::move(plots));
 }
 
 }  // namespace jointlab::server

@@ -4,8 +4,10 @@
 #pragma once
 
 #include <atomic>
+#include <cstdint>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -45,11 +47,20 @@ Result<ModelOutput> ModelFromRecord(const storage::Model& m);
 /// The error object of the API: {"code", "message", "field"} ("field" only when set).
 nlohmann::json StatusToErrorJson(const Status& st);
 
+/// A standard plot rendered at the end of a job (stored as the artifact `name`.png).
+struct RenderedPlot {
+  std::string name;   ///< "tracking", "error", ...
+  std::string title;  ///< the figure's title
+  int width = 0, height = 0;
+  std::vector<uint8_t> png;
+};
+
 /// Everything CompleteJob needs from a successful run: result document (with the job id and the
-/// model ids assigned here), metrics, trajectories (column-major) and models. `spec` is the job
-/// as submitted (dataset references kept), `now` the clock used for model ids.
+/// model ids assigned here, and the list of `plots`), metrics, trajectories (column-major),
+/// models and the plots as PNG artifacts. `spec` is the job as submitted (dataset references
+/// kept), `now` the clock used for model ids.
 storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
-                                     double now);
+                                     double now, std::vector<RenderedPlot> plots = {});
 
 /// The outcome of a run that ended with `st`: cancelled for kCancelled, failed otherwise; the
 /// result document is {"id", "type", "status", "error": {...}}.
@@ -62,6 +73,8 @@ struct StoredJobHooks {
   std::function<void(const Progress&)> on_progress;
   /// Set to stop the run at its next safe point.
   const std::atomic<bool>* cancel = nullptr;
+  /// Renders the standard plots of a successful run (spec as run, its output); may be empty.
+  std::function<std::vector<RenderedPlot>(const JobSpec&, const JobOutput&)> render_plots;
 };
 
 /// Parses the stored spec of `job`, resolves its stored inputs, runs it and returns its outcome

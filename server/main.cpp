@@ -20,6 +20,10 @@ constexpr const char* kHelp =
     "  run SPEC.json [--out DIR] [--json]   run one job spec in this process (also --preset "
     "paper)\n"
     "  show --server URL [--wait] JOBID     print a server job's figures and result links\n"
+    "  submit --server URL SPEC.json [--wait] [--junit FILE] [--token T]\n"
+    "                                       submit a spec (CI): exit 0 passed, 1 a threshold "
+    "missed,\n"
+    "                                       2 usage/transport/refused spec, 3 the job failed\n"
     "  bench [--json] [--filter REGEX]      engine benchmarks (medians)\n"
     "Each command has --help.\n";
 
@@ -40,6 +44,7 @@ int main(int argc, char** argv) {
   if (cmd == "bench") return jointlab::bench::BenchCommand(args);
   if (cmd == "serve") return jointlab::api::ServeCommand(args);
   if (cmd == "show") return jointlab::api::ShowCommand(args);
+  if (cmd == "submit") return jointlab::api::SubmitCommand(args);
   if (cmd == "worker") return jointlab::server::WorkerCommand(args);  // internal: started by serve
   std::fprintf(stderr, "jointlab: unknown command '%s'\n%s", cmd.c_str(), kHelp);
   return jointlab::server::kExitUsage;

@@ -16,7 +16,9 @@
 
 #include "cli.h"
 #include "job_runner.h"
+#include "jointlab/render/renderer.h"
 #include "jointlab/storage/sqlite_store.h"
+#include "plots.h"
 #include "signals.h"
 
 namespace jointlab::server {
@@ -148,6 +150,9 @@ class Worker {
       dirty_ = true;
     };
     hooks.cancel = &cancel_;
+    hooks.render_plots = [this](const JobSpec& spec, const JobOutput& out) {
+      return RenderPlots(spec, out);
+    };
     bool stopped = false;
     storage::JobOutcome outcome = RunStoredJob(job, *store_, hooks, WallNow(), &stopped);
     {
@@ -187,6 +192,32 @@ class Worker {
     } else {
       Log(what + ": outcome not stored: " + st.ToString());
     }
+  }
+
+  // The standard plots of a finished run, drawn with this process's one renderer (created at
+  // the first job that needs it and kept: a context costs about 60 ms). A plot that cannot be
+  // drawn is left out and logged; the job's result does not depend on it.
+  std::vector<RenderedPlot> RenderPlots(const JobSpec& spec, const JobOutput& out) {
+    std::vector<RenderedPlot> done;
+    if (!renderer_ && !renderer_failed_) {
+      auto r = render::Renderer::Create();
+      if (r.ok()) {
+        renderer_ = std::move(*r);
+      } else {
+        renderer_failed_ = true;
+        Log("no plots: the renderer cannot start: " + r.status().ToString());
+      }
+    }
+    if (!renderer_) return done;
+    for (StandardPlot& p : StandardPlots(spec, out)) {
+      auto png = renderer_->RenderPng(p.spec);
+      if (!png.ok()) {
+        Log("plot " + p.name + " not drawn: " + png.status().ToString());
+        continue;
+      }
+      done.push_back(RenderedPlot{p.name, p.title, p.spec.width, p.spec.height, std::move(*png)});
+    }
+    return done;
   }
 
   // The second thread: signals, progress, lease and cancel, with its own store connection.
@@ -269,6 +300,8 @@ class Worker {
   int signal_fd_;
   int ctl_[2] = {-1, -1};
   std::unique_ptr<storage::Store> store_;
+  std::unique_ptr<render::Renderer> renderer_;  // main thread only
+  bool renderer_failed_ = false;
   std::thread control_;
   std::atomic<bool> stop_{false};    // SIGTERM or orphaned: leave after this job
   std::atomic<bool> quit_{false};    // the control thread ends

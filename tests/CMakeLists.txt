@@ -45,3 +45,31 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
   add_dependencies(integration_tests jointlab)
   gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600)
 endif()
+
+# Browser tests (tests/web/run.mjs): the real `jointlab serve` driven in Debian's headless
+# chromium by playwright-core; the OpenAPI document checked by @redocly/cli (tests/web/
+# lint_openapi.mjs). scripts/setup.sh installs chromium and the npm packages (package-lock.json).
+if(TARGET jointlab_api)
+  add_executable(seed_jobs web/seed_jobs.cpp)
+  target_link_libraries(seed_jobs PRIVATE jointlab_server jointlab_storage)
+  find_program(NODE_EXECUTABLE node)
+  if(NOT NODE_EXECUTABLE)
+    set(NODE_EXECUTABLE node)  # the tests then fail saying so; scripts/setup.sh installs it
+  endif()
+  add_test(NAME web_ui
+           COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/web/run.mjs
+                   --binary $<TARGET_FILE:jointlab> --seed $<TARGET_FILE:seed_jobs>
+                   --web ${PROJECT_SOURCE_DIR}/web --out ${PROJECT_BINARY_DIR}/test-output/web)
+  set_tests_properties(web_ui PROPERTIES LABELS integration TIMEOUT 900)
+  add_test(NAME openapi_lint
+           COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/web/lint_openapi.mjs
+                   --binary $<TARGET_FILE:jointlab> --out ${PROJECT_BINARY_DIR}/test-output/openapi)
+  set_tests_properties(openapi_lint PROPERTIES LABELS integration TIMEOUT 300)
+  # The CI example (examples/ci/gate.sh, used by the GitLab and GitHub files there) end to end.
+  add_test(NAME ci_example
+           COMMAND ${PROJECT_SOURCE_DIR}/examples/ci/gate.sh ${PROJECT_SOURCE_DIR}/examples/ci/gate.json
+                   ${PROJECT_BINARY_DIR}/test-output/ci-example)
+  set_tests_properties(ci_example PROPERTIES LABELS integration TIMEOUT 300
+                                             ENVIRONMENT JOINTLAB=$<TARGET_FILE:jointlab>)
+endif()
+

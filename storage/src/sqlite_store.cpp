@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <climits>
 #include <cmath>
 #include <cstdint>
@@ -12,6 +13,7 @@
 #include <limits>
 #include <new>
 #include <set>
+#include <thread>
 #include <utility>
 
 #include "codec.h"
@@ -1063,7 +1065,20 @@ Result<std::unique_ptr<Store>> OpenSqliteStore(const std::string& path,
     ST_ASSIGN_OR_RETURN(std::unique_ptr<Db> db, Db::Open(path, options.create_if_missing));
     const int rc = sqlite3_busy_timeout(db->raw(), options.busy_timeout_ms);
     if (rc != SQLITE_OK) return internal::SqliteStatus(rc, db->raw(), "cannot set busy timeout");
-    ST_ASSIGN_OR_RETURN(const std::string mode, db->QueryText("PRAGMA journal_mode = WAL"));
+    // Switching to WAL needs a moment alone with the file: when several processes open a new
+    // database at once SQLite answers "busy" without calling the busy handler, so retry here
+    // within the busy timeout.
+    std::string mode;
+    for (int waited_ms = 0;; waited_ms += 5) {
+      Result<std::string> m = db->QueryText("PRAGMA journal_mode = WAL");
+      if (m.ok()) {
+        mode = *m;
+        break;
+      }
+      if (m.status().code() != StatusCode::kUnavailable || waited_ms >= options.busy_timeout_ms)
+        return m.status();
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
     const bool in_memory = path == ":memory:" || mode == "memory";
     if (mode != "wal" && !in_memory) {
       return Status(StatusCode::kUnavailable,

@@ -126,6 +126,7 @@ setTokenPrompt(tokenDialog);
 byId('token-button').addEventListener('click', () => tokenDialog());
 window.addEventListener('hashchange', route);
 document.addEventListener('keydown', shortcuts);
-startLive(byId('live'));
 if (!location.hash) history.replaceState(null, '', '#/jobs');
-route();
+// The event stream starts once the first screen is up: it holds one of the browser's six
+// connections to the server for good.
+route().finally(() => startLive(byId('live')));

@@ -3,8 +3,8 @@
 /** The key figures shown in the jobs table, in column order. */
 export const KEY_FIGURES = [
   { metric: 'rknn_accuracy', short: 'accuracy', title: 'RKNN accuracy on the fitted window' },
-  { metric: 'tracking_settled_max_error_deg', short: 'settled max', title: 'tracking max error, settled window' },
-  { metric: 'tracking_settled_rmse_deg', short: 'settled RMS', title: 'tracking RMS error, settled window' },
+  { metric: 'tracking_settled_max_error_deg', fallback: 'tracking_max_error_deg', short: 'settled max', title: 'tracking max error, settled window (a simulation: its whole run)' },
+  { metric: 'tracking_settled_rmse_deg', fallback: 'tracking_rmse_deg', short: 'settled RMS', title: 'tracking RMS error, settled window (a simulation: its whole run)' },
   { metric: 'improvement', short: 'improvement', title: 'improvement of the settled max error over u = r' },
 ];
 

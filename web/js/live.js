@@ -106,6 +106,7 @@ function connect() {
     if (wasPolling) poll(); // catch up once
   });
   for (const name of EVENT_NAMES) es.addEventListener(name, (e) => dispatch(name, e));
+  es.addEventListener('resync', poll); // events were missed: every page fetches afresh
   es.addEventListener('error', () => {
     // CLOSED: the server refused the stream (503: too many streams) and the browser gave up;
     // CONNECTING: it retries by itself, and we poll meanwhile so nothing is missed.

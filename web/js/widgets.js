@@ -33,7 +33,13 @@ export function updateProgress(el, job) {
   const label = el.querySelector('.progress-text');
   const f = progressFraction(job);
   el.dataset.status = job.status;
+  const wasIndeterminate = el.classList.contains('indeterminate');
   el.classList.toggle('indeterminate', job.status === 'running' && f === null);
+  // From the sliding bar to a known fraction: jump, do not shrink slowly from the slider's width.
+  if (wasIndeterminate && f !== null) {
+    bar.style.transition = 'none';
+    requestAnimationFrame(() => requestAnimationFrame(() => (bar.style.transition = '')));
+  }
   const pct = f === null ? 0 : Math.round(f * 1000) / 10;
   bar.style.width = (job.status === 'queued' ? 0 : f === null ? 100 : pct) + '%';
   if (f === null) el.removeAttribute('aria-valuenow');

@@ -188,7 +188,7 @@ function plotsCard(doc) {
 /** A plot of a job as a figure with its title and links to larger renderings. */
 export function plotFigure(jobId, p) {
   const src = urls.plot(jobId, p.name);
-  const img = h('img', { src, alt: p.title || p.name, width: '1200', height: '600', dataset: { plot: p.name }, decoding: 'async' });
+  const img = h('img', { src, alt: p.title || p.name, width: '1200', height: '600', dataset: { plot: p.name } });
   img.addEventListener('error', () => img.replaceWith(h('p', { class: 'error-banner' }, `The plot ${p.name} could not be loaded.`)));
   return h('figure', { class: 'plot' },
     h('a', { href: src, target: '_blank', rel: 'noopener', title: 'Open the PNG' }, img),

@@ -15,10 +15,18 @@ const trail = { key: '', stack: [] };
 // Jobs ticked for comparison survive paging and filtering.
 const selected = new Map();
 
+/** A key-figure cell; a simulation's whole-run tracking figures stand in for the settled ones. */
+function keyFigure(k, figures) {
+  let metric = k.metric;
+  if (!(metric in figures) && k.fallback && k.fallback in figures) metric = k.fallback;
+  if (!(metric in figures)) return h('td', { class: 'num muted' }, '');
+  return h('td', { class: 'num', dataset: { metric }, title: metric }, metricValue(metric, figures[metric]));
+}
+
 /** What the progress column says about a finished job (null while it is queued or running). */
 function finishedNote(job) {
   if (job.status === 'queued' || job.status === 'running') return null;
-  if (job.status === 'succeeded') return h('span', { class: 'muted small' }, job.progress && job.progress.phase ? `done · ${job.progress.phase} last` : 'done');
+  if (job.status === 'succeeded') return h('span', { class: 'muted small' }, 'done');
   const msg = job.error && job.error.message ? job.error.message : job.status;
   return h('span', { class: 'small note-' + job.status, title: msg }, msg.length > 60 ? msg.slice(0, 57) + '...' : msg);
 }
@@ -119,7 +127,7 @@ export async function render(main, route) {
       h('td', { class: 'progress-col' }, finishedNote(job) || progressBar(job)),
       h('td', { title: ago(job.created_at) }, when(job.created_at)),
       h('td', { class: 'num duration' }, duration(jobDuration(job))),
-      KEY_FIGURES.map((k) => h('td', { class: 'num', dataset: { metric: k.metric } }, k.metric in figures ? metricValue(k.metric, figures[k.metric]) : '')),
+      KEY_FIGURES.map((k) => keyFigure(k, figures)),
       h('td', null, job.thresholds_passed === undefined || job.thresholds_passed === null ? '' : verdict(job.thresholds_passed)));
     return tr;
   }
@@ -178,7 +186,10 @@ export async function render(main, route) {
     if (abort) abort.abort();
     abort = new AbortController();
     try {
-      page = await listJobs({ ...filter, limit: PAGE_SIZE, cursor }, abort.signal);
+      const early = window.__jointlabFirstJobs;
+      window.__jointlabFirstJobs = null;
+      const plain = !cursor && !filter.status && !filter.type && !filter.name;
+      page = early && plain ? await early.catch(() => listJobs({ limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor }, abort.signal);
       replace(errBox);
       renderPage();
       if (!window.__jointlabFirstScreen) {

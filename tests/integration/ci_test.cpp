@@ -1,0 +1,391 @@
+// The CI outputs through the real server: `jointlab submit` and its exit codes, the JUnit report
+// (parsed by Debian's python3-junitparser), the badge, GET /metrics (checked by Debian's
+// promtool), the server-sent event stream, and the plots with their caching headers.
+#include <sys/wait.h>
+
+#include <cstdlib>
+
+#include "server_harness.h"
+
+namespace jltest {
+namespace {
+
+/// Runs a shell command; returns its exit status, stdout and stderr.
+struct Outcome {
+  int status = -1;
+  std::string out, err;
+};
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+Outcome Shell(const std::string& cmd, const std::string& dir) {
+  Outcome r;
+  const std::string out = dir + "/cmd.out", err = dir + "/cmd.err";
+  const int rc = std::system((cmd + " > " + out + " 2> " + err + " < /dev/null").c_str());
+  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  r.out = ReadFile(out);
+  r.err = ReadFile(err);
+  return r;
+}
+
+void WriteFile(const std::string& path, const std::string& text) {
+  std::ofstream(path, std::ios::binary) << text;
+}
+
+class CiTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    server_ = Server::Start(dir_.path(), ServerOptions{2, {}});
+    ASSERT_TRUE(server_) << "the server did not start";
+    api_ = std::make_unique<Api>(server_->port());
+  }
+
+  // `jointlab submit` of `spec`, with more arguments.
+  Outcome Submit(const json& spec, const std::string& more) {
+    const std::string path = dir_.path() + "/spec.json";
+    WriteFile(path, spec.dump());
+    return Shell(std::string(JOINTLAB_BINARY) + " submit --server " + server_->base() + " " + path +
+                     " " + more,
+                 dir_.path());
+  }
+
+  // tests, failures, errors of a JUnit file, as python3-junitparser reads them.
+  std::string JunitCounts(const std::string& file) {
+    const Outcome r = Shell(
+        "/usr/bin/python3 -c \"import sys; from junitparser import JUnitXml\n"
+        "x = JUnitXml.fromfile(sys.argv[1])\n"
+        "t = f = e = 0\n"
+        "for s in x:\n"
+        "    for c in s:\n"
+        "        t += 1\n"
+        "        f += sum(1 for r in c.result if r._tag == 'failure')\n"
+        "        e += sum(1 for r in c.result if r._tag == 'error')\n"
+        "print(t, f, e, x.tests, x.failures, x.errors)\" " +
+            file,
+        dir_.path());
+    EXPECT_EQ(r.status, 0) << r.err;
+    std::string s = r.out;
+    while (!s.empty() && s.back() == '\n') s.pop_back();
+    return s;
+  }
+
+  // A dataset of four samples: identifying it fails at run time (too short).
+  std::string TinyDataset() {
+    Reply d = api_->Post("/api/v1/datasets?name=tiny",
+                         "t,u,y\n0,0,0\n0.001,0.001,0\n0.002,0.002,0\n0.003,0.003,0\n", "text/csv");
+    EXPECT_EQ(d.status, 201) << d.body;
+    return d.doc.value("id", "");
+  }
+
+  TempDir dir_;
+  std::unique_ptr<Server> server_;
+  std::unique_ptr<Api> api_;
+};
+
+json WithThresholds(json spec, const json& t) {
+  spec["thresholds"] = t;
+  return spec;
+}
+
+TEST_F(CiTest, SubmitPassesAndWritesJunit) {
+  const std::string junit = dir_.path() + "/pass.xml";
+  const Outcome r = Submit(WithThresholds(FastSpec("ci pass"), {{"tracking_max_error_deg", 0.2},
+                                                                {"tracking_rmse_deg", 1.0}}),
+                           "--wait --junit " + junit);
+  EXPECT_EQ(r.status, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("succeeded"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("tracking_max_error_deg"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("threshold tracking_rmse_deg <= 1 deg: passed"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("result: " + server_->base() + "/api/v1/jobs/"), std::string::npos);
+  // stdout is a file, not a terminal: no progress lines.
+  EXPECT_EQ(r.out.find('\r'), std::string::npos);
+  EXPECT_EQ(r.out.find("iteration"), std::string::npos);
+  EXPECT_EQ(JunitCounts(junit), "2 0 0 2 0 0");
+  const std::string x = ReadFile(junit);
+  EXPECT_NE(x.find("name=\"tracking_max_error_deg &lt;= 0.2\""), std::string::npos) << x;
+  EXPECT_NE(x.find("<property name=\"value\""), std::string::npos);
+}
+
+TEST_F(CiTest, SubmitExitsOneWhenAThresholdIsMissed) {
+  const std::string junit = dir_.path() + "/miss.xml";
+  const Outcome r = Submit(WithThresholds(FastSpec("ci miss"), {{"tracking_max_error_deg", 0.01},
+                                                                {"tracking_rmse_deg", 1.0}}),
+                           "--wait --junit " + junit);
+  EXPECT_EQ(r.status, 1) << r.out << r.err;
+  EXPECT_NE(r.out.find("MISSED"), std::string::npos) << r.out;
+  EXPECT_EQ(JunitCounts(junit), "2 1 0 2 1 0");
+  EXPECT_NE(ReadFile(junit).find("is above the limit"), std::string::npos);
+}
+
+TEST_F(CiTest, SubmitExitsThreeWhenTheJobFails) {
+  const std::string junit = dir_.path() + "/failed.xml";
+  json spec = {{"type", "identify"},
+               {"name", "ci failing"},
+               {"data", {{"kind", "dataset"}, {"id", TinyDataset()}}},
+               {"thresholds", {{"rknn_accuracy", 0.9}}}};
+  const Outcome r = Submit(spec, "--wait --junit " + junit);
+  EXPECT_EQ(r.status, 3) << r.out << r.err;
+  EXPECT_NE(r.out.find("failed"), std::string::npos) << r.out;
+  EXPECT_EQ(JunitCounts(junit), "1 0 1 1 0 1");
+  // Without thresholds the job itself is the one test case.
+  spec.erase("thresholds");
+  const Outcome again = Submit(spec, "--junit " + junit);
+  EXPECT_EQ(again.status, 3);
+  EXPECT_EQ(JunitCounts(junit), "1 0 1 1 0 1");
+}
+
+TEST_F(CiTest, SubmitExitsTwoOnABadSpecOrNoServer) {
+  const Outcome bad = Submit({{"type", "identify"}, {"rknn", {{"hidden", {{"f", 0}}}}}}, "--wait");
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_NE(bad.err.find("rknn.hidden.f"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("400 invalid_spec"), std::string::npos) << bad.err;
+  EXPECT_EQ(api_->AllJobIds().size(), 0u) << "nothing queued";
+
+  WriteFile(dir_.path() + "/ok.json", FastSpec().dump());
+  const Outcome unreachable =
+      Shell(std::string(JOINTLAB_BINARY) + " submit --server http://127.0.0.1:1 " + dir_.path() +
+                "/ok.json --wait",
+            dir_.path());
+  EXPECT_EQ(unreachable.status, 2);
+  EXPECT_NE(unreachable.err.find("cannot reach"), std::string::npos) << unreachable.err;
+
+  const Outcome usage =
+      Shell(std::string(JOINTLAB_BINARY) + " submit " + dir_.path() + "/ok.json", dir_.path());
+  EXPECT_EQ(usage.status, 2);
+  EXPECT_NE(usage.err.find("--server"), std::string::npos);
+  const Outcome unknown = Shell(std::string(JOINTLAB_BINARY) + " submit --server " +
+                                    server_->base() + " --frobnicate " + dir_.path() + "/ok.json",
+                                dir_.path());
+  EXPECT_EQ(unknown.status, 2);
+  const Outcome missing = Shell(std::string(JOINTLAB_BINARY) + " submit --server " +
+                                    server_->base() + " " + dir_.path() + "/nope.json",
+                                dir_.path());
+  EXPECT_EQ(missing.status, 2);
+
+  // Without --wait: queued, exit 0, the job's URL printed.
+  const Outcome queued = Submit(FastSpec("no wait"), "");
+  EXPECT_EQ(queued.status, 0) << queued.err;
+  EXPECT_NE(queued.out.find("queued job "), std::string::npos);
+}
+
+TEST_F(CiTest, JunitOfAnUnfinishedJobIsAConflictAndBadgesAreSvg) {
+  const std::string id = api_->SubmitOk(LongIdentify("ci long"));
+  api_->WaitRunning(id);
+  Reply x = api_->Get("/api/v1/jobs/" + id + "/junit.xml");
+  EXPECT_EQ(x.status, 409);
+  EXPECT_EQ(x.doc["error"]["code"], "conflict");
+  Reply b = api_->Get("/api/v1/jobs/" + id + "/badge.svg");
+  EXPECT_EQ(b.status, 200);
+  EXPECT_EQ(b.header("Content-Type").rfind("image/svg+xml", 0), 0u);
+  EXPECT_NE(b.body.find(">running</text>"), std::string::npos) << b.body;
+  ASSERT_EQ(api_->Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
+  api_->WaitDone(id);
+
+  const std::string done = api_->SubmitOk(WithThresholds(FastSpec(), {{"tracking_rmse_deg", 1}}));
+  ASSERT_EQ(api_->WaitDone(done)["status"], "succeeded");
+  Reply m = api_->Get("/api/v1/jobs/" + done + "/badge.svg?metric=tracking_rmse_deg");
+  EXPECT_EQ(m.status, 200);
+  EXPECT_NE(m.body.find("tracking_rmse_deg"), std::string::npos);
+  EXPECT_NE(m.body.find(" deg"), std::string::npos) << m.body;
+  EXPECT_NE(m.body.find("#2e8540"), std::string::npos) << "green: its threshold holds";
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + done + "/badge.svg?metric=No-Such").status, 400);
+}
+
+TEST_F(CiTest, MetricsPassPromtool) {
+  const std::string a = api_->SubmitOk(FastSpec("m1"));
+  const std::string b = api_->SubmitOk(SmallIdentify(5, "m2"));
+  api_->WaitDone(a);
+  api_->WaitDone(b);
+  api_->Get("/api/v1/jobs/nope");
+  Reply m = api_->Get("/metrics");
+  ASSERT_EQ(m.status, 200);
+  EXPECT_EQ(m.header("Content-Type").rfind("text/plain; version=0.0.4", 0), 0u);
+  const std::string file = dir_.path() + "/metrics.txt";
+  WriteFile(file, m.body);
+  const Outcome check = Shell("promtool check metrics < " + file, dir_.path());
+  EXPECT_EQ(check.status, 0) << check.out << check.err << m.body;
+  EXPECT_EQ(check.out + check.err, "") << "promtool's lint has findings";
+  EXPECT_NE(m.body.find("jointlab_jobs{status=\"succeeded\",type=\"simulate\"} 1\n"),
+            std::string::npos)
+      << m.body;
+  EXPECT_NE(m.body.find("jointlab_jobs{status=\"succeeded\",type=\"identify\"} 1\n"),
+            std::string::npos);
+  EXPECT_NE(m.body.find("jointlab_queue_depth 0\n"), std::string::npos);
+  EXPECT_NE(m.body.find("jointlab_workers{state=\"idle\"} 2\n"), std::string::npos) << m.body;
+  EXPECT_NE(m.body.find("jointlab_job_duration_seconds_count{type=\"simulate\"} 1\n"),
+            std::string::npos);
+  EXPECT_NE(m.body.find("jointlab_job_duration_seconds_bucket{type=\"simulate\",le=\"+Inf\"} 1\n"),
+            std::string::npos);
+  EXPECT_NE(m.body.find("jointlab_http_requests_total{route=\"/api/v1/jobs/{id}\",method=\"GET\","
+                        "code=\"404\"} 1\n"),
+            std::string::npos)
+      << m.body;
+  EXPECT_NE(m.body.find("jointlab_http_requests_total{route=\"/api/v1/jobs\",method=\"POST\","
+                        "code=\"202\"} 2\n"),
+            std::string::npos);
+}
+
+// An event stream read from a raw socket until `want` appears (or the timeout).
+class Stream {
+ public:
+  Stream(int port, const std::string& path) {
+    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<uint16_t>(port));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) return;
+    const std::string req =
+        "GET " + path + " HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n";
+    if (::send(fd_, req.data(), req.size(), MSG_NOSIGNAL) < 0) return;
+  }
+  ~Stream() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  /// Reads until `want` is in what arrived, the peer closes, or `timeout` s.
+  bool ReadUntil(const std::string& want, double timeout = kWaitSeconds) {
+    const double end = Now() + timeout;
+    while (got_.find(want) == std::string::npos && !closed_ && Now() < end) {
+      pollfd p = {fd_, POLLIN, 0};
+      if (::poll(&p, 1, 50) <= 0) continue;
+      char buf[4096];
+      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+      if (n <= 0)
+        closed_ = true;
+      else
+        got_.append(buf, static_cast<size_t>(n));
+    }
+    return got_.find(want) != std::string::npos;
+  }
+  bool Closed(double timeout) {
+    ReadUntil("\x01never\x01", timeout);
+    return closed_;
+  }
+  const std::string& got() const { return got_; }
+
+ private:
+  int fd_ = -1;
+  std::string got_;
+  bool closed_ = false;
+};
+
+TEST_F(CiTest, EventStreamsAreLiveBoundedAndEndOnShutdown) {
+  // --http-threads 8 (the default): at most 4 streams.
+  std::vector<std::unique_ptr<Stream>> streams;
+  for (int i = 0; i < 4; ++i) {
+    streams.push_back(std::make_unique<Stream>(server_->port(), "/api/v1/events"));
+    ASSERT_TRUE(streams.back()->ReadUntil(": jointlab job events")) << streams.back()->got();
+  }
+  EXPECT_NE(streams[0]->got().find("Content-Type: text/event-stream"), std::string::npos);
+  Reply full = api_->Get("/api/v1/events");
+  EXPECT_EQ(full.status, 503) << full.body;
+  EXPECT_EQ(full.doc["error"]["code"], "unavailable");
+  // Other requests still flow.
+  EXPECT_EQ(api_->Get("/healthz").status, 200);
+
+  const std::string id = api_->SubmitOk(SmallIdentify(30, "events"));
+  for (auto& s : streams) {
+    EXPECT_TRUE(s->ReadUntil("event: job_created")) << s->got();
+    EXPECT_TRUE(s->ReadUntil("event: job_finished")) << s->got();
+  }
+  EXPECT_NE(streams[0]->got().find("\"id\":\"" + id + "\""), std::string::npos);
+  // A job filter: only that job's events. The slot of a client that left is free once the
+  // server's next write to it fails (a keep-alive comment goes out every second).
+  streams.pop_back();
+  std::unique_ptr<Stream> one;
+  ASSERT_TRUE(WaitFor([&] {
+    one = std::make_unique<Stream>(server_->port(), "/api/v1/events?job=" + id);
+    return one->ReadUntil(": jointlab job events", 5);
+  }));
+  api_->SubmitOk(FastSpec("other"));
+  EXPECT_TRUE(streams[0]->ReadUntil("\"name\":\"other\""));
+  EXPECT_EQ(one->got().find("\"name\":\"other\""), std::string::npos) << one->got();
+  EXPECT_EQ(api_->Get("/api/v1/events?job=NOT-AN-ID").status, 400);
+
+  // SIGTERM: the streams end and the server exits.
+  server_->Kill(SIGTERM);
+  for (auto& s : streams) EXPECT_TRUE(s->Closed(60)) << "a stream outlived the server";
+  EXPECT_TRUE(one->Closed(60));
+  EXPECT_EQ(server_->Wait(60), 0);
+}
+
+// Width and height of a PNG from its IHDR chunk.
+std::pair<int, int> PngSize(const std::string& png) {
+  if (png.size() < 24 || png.compare(1, 3, "PNG") != 0) return {0, 0};
+  auto be = [&](size_t o) {
+    return (static_cast<unsigned char>(png[o]) << 24) |
+           (static_cast<unsigned char>(png[o + 1]) << 16) |
+           (static_cast<unsigned char>(png[o + 2]) << 8) | static_cast<unsigned char>(png[o + 3]);
+  };
+  return {be(16), be(20)};
+}
+
+TEST_F(CiTest, PlotsAreServedCachedAndRedrawnAtOtherSizes) {
+  const std::string id = api_->SubmitOk(FastSpec("plots"));
+  const json doc = api_->WaitDone(id);
+  ASSERT_EQ(doc["status"], "succeeded");
+  ASSERT_TRUE(doc["plots"].is_array());
+  std::set<std::string> names;
+  for (const json& p : doc["plots"]) names.insert(p["name"].get<std::string>());
+  EXPECT_EQ(names, (std::set<std::string>{"tracking", "error"}));
+  Reply png = api_->Get("/api/v1/jobs/" + id + "/plots/tracking.png");
+  ASSERT_EQ(png.status, 200);
+  EXPECT_EQ(png.header("Content-Type"), "image/png");
+  EXPECT_EQ(PngSize(png.body), (std::pair<int, int>{1200, 600}));
+  const std::string etag = png.header("ETag");
+  EXPECT_FALSE(etag.empty());
+  EXPECT_NE(png.header("Cache-Control").find("max-age="), std::string::npos);
+  httplib::Headers h = {{"If-None-Match", etag}};
+  auto again = api_->raw().Get(("/api/v1/jobs/" + id + "/plots/tracking.png").c_str(), h);
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->status, 304);
+  EXPECT_TRUE(again->body.empty());
+
+  Reply big = api_->Get("/api/v1/jobs/" + id + "/plots/error.png?width=640&height=360");
+  ASSERT_EQ(big.status, 200) << big.body;
+  EXPECT_EQ(PngSize(big.body), (std::pair<int, int>{640, 360}));
+  Reply wide = api_->Get("/api/v1/jobs/" + id + "/plots/error.png?width=800");
+  EXPECT_EQ(PngSize(wide.body), (std::pair<int, int>{800, 400}));
+  // Drawn again the same: the same bytes.
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + id + "/plots/error.png?width=640&height=360").body,
+            big.body);
+
+  for (const char* bad : {"?width=10", "?width=5000", "?height=abc", "?width=-3"}) {
+    Reply r = api_->Get("/api/v1/jobs/" + id + "/plots/error.png" + bad);
+    EXPECT_EQ(r.status, 400) << bad;
+    EXPECT_EQ(r.doc["error"]["code"], "invalid_query") << bad;
+  }
+  Reply unknown = api_->Get("/api/v1/jobs/" + id + "/plots/nope.png");
+  EXPECT_EQ(unknown.status, 404);
+  EXPECT_EQ(unknown.doc["error"]["code"], "not_found");
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + id + "/plots/identification.png?width=400").status, 404);
+}
+
+TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
+  const std::string id =
+      api_->SubmitOk(WithThresholds(FastSpec("key"), {{"tracking_rmse_deg", 1}}));
+  api_->WaitDone(id);
+  Reply l = api_->Get("/api/v1/jobs?limit=5");
+  ASSERT_EQ(l.status, 200);
+  const json& j = l.doc["jobs"][0];
+  EXPECT_EQ(j["id"], id);
+  EXPECT_TRUE(j["key_metrics"].contains("tracking_max_error_deg")) << j.dump();
+  EXPECT_EQ(j["thresholds_passed"], true);
+  const std::string run = api_->SubmitOk(LongIdentify("progress"));
+  const json running = api_->WaitJob(run, [](const json& d) {
+    return d.value("status", "") == "running" && d["progress"].is_object() &&
+           d["progress"].value("iteration", 0) > 0;
+  });
+  EXPECT_EQ(running["progress"]["total"], 100000) << running.dump();
+  EXPECT_GT(running["progress"]["fraction"].get<double>(), 0.0);
+  api_->Post("/api/v1/jobs/" + run + "/cancel", "");
+  api_->WaitDone(run);
+}
+
+}  // namespace
+}  // namespace jltest

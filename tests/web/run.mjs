@@ -1,0 +1,437 @@
+// Browser tests of the jointlab web UI: the real `jointlab serve` on a free loopback port with a
+// temporary database, driven in Debian's headless Chromium by playwright-core (never a
+// downloaded browser). A screenshot of every page goes to --out.
+//
+//   node tests/web/run.mjs --binary build/jointlab --web web --out build/test-output/web \
+//        [--seed build/tests/seed_jobs] [--jobs 10000]
+//
+// No test fails on a time: the first-screen time with 10 000 jobs is measured and reported
+// (first-screen.json in --out), never asserted.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn, spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+const args = Object.fromEntries(
+  process.argv.slice(2).reduce((acc, a, i, all) => (a.startsWith('--') ? [...acc, [a.slice(2), all[i + 1]]] : acc), []),
+);
+const BINARY = path.resolve(args.binary || 'build/jointlab');
+const WEB = path.resolve(args.web || 'web');
+const OUT = path.resolve(args.out || 'build/test-output/web');
+const SEED = args.seed ? path.resolve(args.seed) : '';
+const SEED_JOBS = Number(args.jobs || 10000);
+const CHROMIUM = process.env.JOINTLAB_CHROMIUM || '/usr/bin/chromium';
+const WAIT_MS = 180_000; // generous: these wait for things to happen, they never assert how fast
+
+fs.mkdirSync(OUT, { recursive: true });
+const TMP = fs.mkdtempSync(path.join(os.tmpdir(), 'jointlab_web_'));
+
+// --- the server -------------------------------------------------------------------------------
+
+async function startServer(name, { workers = 2, dbDir = path.join(TMP, name), extra = [] } = {}) {
+  fs.mkdirSync(dbDir, { recursive: true });
+  const portFile = path.join(dbDir, 'port');
+  fs.rmSync(portFile, { force: true });
+  const log = fs.openSync(path.join(OUT, `server-${name}.log`), 'w');
+  const proc = spawn(BINARY, ['serve', '--db', path.join(dbDir, 'jointlab.db'), '--listen', '127.0.0.1:0', '--port-file', portFile,
+    '--workers', String(workers), '--web-dir', WEB, ...extra], { stdio: ['ignore', log, log] });
+  let exited = false;
+  proc.on('exit', () => { exited = true; });
+  const t0 = Date.now();
+  while (!fs.existsSync(portFile)) {
+    if (exited) throw new Error(`jointlab serve exited; see ${OUT}/server-${name}.log`);
+    if (Date.now() - t0 > 60_000) throw new Error('jointlab serve did not start');
+    await sleep(50);
+  }
+  const base = `http://127.0.0.1:${fs.readFileSync(portFile, 'utf8').trim()}`;
+  return {
+    base,
+    async stop() {
+      if (exited) return;
+      proc.kill('SIGTERM');
+      const until = Date.now() + 20_000;
+      while (!exited && Date.now() < until) await sleep(50);
+      if (!exited) proc.kill('SIGKILL');
+    },
+  };
+}
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function apiJson(base, p, init = {}) {
+  const res = await fetch(base + p, { ...init, headers: { 'Content-Type': 'application/json', ...(init.headers || {}) } });
+  const text = await res.text();
+  let body = null;
+  try {
+    body = JSON.parse(text);
+  } catch {
+    body = text;
+  }
+  return { status: res.status, body };
+}
+
+async function submit(base, spec) {
+  const r = await apiJson(base, '/api/v1/jobs', { method: 'POST', body: JSON.stringify(spec) });
+  assert.equal(r.status, 202, JSON.stringify(r.body));
+  return r.body.id;
+}
+
+async function waitJob(base, id, pred = (j) => ['succeeded', 'failed', 'cancelled'].includes(j.status)) {
+  const until = Date.now() + WAIT_MS;
+  for (;;) {
+    const r = await apiJson(base, `/api/v1/jobs/${id}`);
+    if (r.status === 200 && pred(r.body)) return r.body;
+    if (Date.now() > until) throw new Error(`job ${id} is still ${r.body.status}`);
+    await sleep(100);
+  }
+}
+
+// --- the browser ------------------------------------------------------------------------------
+
+let ctx;
+let server;
+const problems = [];
+
+async function newPage() {
+  const page = await ctx.newPage();
+  page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+  page.on('console', (m) => {
+    // A refused request is reported by the browser itself; the page handles those.
+    if (m.type() === 'error' && !/Failed to load resource/.test(m.text())) problems.push(`console: ${m.text()}`);
+  });
+  return page;
+}
+
+async function shot(page, name) {
+  // Every picture decoded first, so that a full-page screenshot shows them all.
+  await page.evaluate(() => Promise.all([...document.images].map((i) => (i.complete ? i.decode().catch(() => {}) : null))));
+  await page.screenshot({ path: path.join(OUT, `${name}.png`), fullPage: true });
+}
+
+/** Resolves when every <img> of the selector has loaded (a decoded, non-empty picture). */
+async function imagesLoaded(page, selector) {
+  await page.waitForFunction((sel) => {
+    const imgs = [...document.querySelectorAll(sel)];
+    return imgs.length > 0 && imgs.every((i) => i.complete && i.naturalWidth > 0);
+  }, selector, { timeout: WAIT_MS });
+  return page.$$eval(selector, (imgs) => imgs.map((i) => ({ name: i.dataset.plot, w: i.naturalWidth, h: i.naturalHeight })));
+}
+
+before(async () => {
+  assert.ok(fs.existsSync(CHROMIUM), `${CHROMIUM} is missing (Debian package chromium; scripts/setup.sh installs it)`);
+  server = await startServer('ui');
+  const userDataDir = fs.mkdtempSync(path.join(TMP, 'chromium-'));
+  ctx = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+      '--disable-component-update', '--disable-sync'],
+    viewport: { width: 1440, height: 900 },
+  });
+  ctx.setDefaultTimeout(WAIT_MS);
+});
+
+after(async () => {
+  if (ctx) await ctx.close();
+  if (server) await server.stop();
+  fs.rmSync(TMP, { recursive: true, force: true });
+});
+
+// Shared between the tests, in order.
+const jobs = {};
+
+test('the jobs page shows an empty server, live', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/');
+  await page.waitForSelector('#jobs-table');
+  await page.waitForSelector('#live[data-mode="live"]');
+  assert.match(await page.textContent('#jobs-table tbody'), /No jobs yet/);
+  await shot(page, '01-jobs-empty');
+  await page.close();
+});
+
+test('a job submitted from the form shows its progress bar moving, then finishes', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/#/new');
+  await page.waitForSelector('#new-job');
+  await page.selectOption('#f-type', 'experiment');
+  await page.fill('#f-name', 'ui form experiment');
+  await page.fill('#f-rknn-iterations', '2000');
+  await page.fill('#f-controller-iterations', '150');
+  // The JSON editor for what the form has no field for: a tolerance that never stops early.
+  const spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.equal(spec.rknn.iterations, 2000);
+  spec.rknn.tolerance = 1e-30;
+  await page.fill('#spec-json', JSON.stringify(spec, null, 2));
+  await page.waitForFunction(() => document.querySelector('#json-status').textContent === 'valid JSON');
+  await shot(page, '02-new-job');
+  await page.click('#submit-job');
+  await page.waitForURL(/#\/job\/[0-9a-z]+$/);
+  jobs.form = page.url().split('/').pop();
+
+  // The jobs table: the row's progress bar moves while the job runs (server-sent events).
+  await page.goto(server.base + '/#/jobs');
+  const row = `#jobs-table tr[data-id="${jobs.form}"]`;
+  await page.waitForSelector(row);
+  const seen = new Set();
+  let shotTaken = false;
+  const until = Date.now() + WAIT_MS;
+  for (;;) {
+    const state = await page.$eval(row, (tr) => ({ status: tr.dataset.status, fraction: tr.querySelector('.progress')?.dataset.fraction ?? 'done', text: tr.querySelector('.progress-text')?.textContent || '' }));
+    if (state.status === 'running' && state.fraction) {
+      seen.add(state.fraction);
+      if (!shotTaken && Number(state.fraction) > 0.1) {
+        await shot(page, '03-jobs-running');
+        shotTaken = true;
+      }
+    }
+    if (state.status === 'succeeded') break;
+    assert.ok(!['failed', 'cancelled'].includes(state.status), `the job ${state.status}`);
+    assert.ok(Date.now() < until, 'the job did not finish');
+    await sleep(50);
+  }
+  assert.ok(seen.size >= 3, `the progress bar took ${seen.size} positions: ${[...seen].join(', ')}`);
+  const values = [...seen].map(Number);
+  assert.ok(Math.max(...values) > Math.min(...values), 'the bar moved forward');
+  // The finished row carries the key figures and the threshold verdict.
+  await page.waitForSelector(`${row} td[data-metric="rknn_accuracy"]`);
+  await shot(page, '04-jobs-finished');
+  await page.close();
+});
+
+test('the job page shows the metrics beside the paper and every plot loads', async () => {
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${jobs.form}`);
+  await page.waitForSelector('#paper-table');
+  const doc = (await apiJson(server.base, `/api/v1/jobs/${jobs.form}`)).body;
+  assert.ok(doc.plots.length >= 4, 'an experiment has 4 standard plots');
+  const loaded = await imagesLoaded(page, '#plots img[data-plot]');
+  assert.deepEqual(loaded.map((p) => p.name).sort(), doc.plots.map((p) => p.name).sort());
+  for (const p of loaded) assert.deepEqual([p.w, p.h], [1200, 600]);
+  assert.match(await page.textContent('#paper-table'), /0\.016 deg/);
+  assert.ok(await page.$('#trajectories a[href$="format=csv"]'));
+  assert.ok(await page.$('#models a[href^="/api/v1/models/"]'));
+  assert.match(await page.getAttribute('#run-again', 'href'), /#\/new\?from=/);
+  await imagesLoaded(page, '#ci img.badge-img');
+  await shot(page, '05-job');
+  // "Run again with changes" opens the form with this job's spec.
+  await page.click('#run-again');
+  await page.waitForSelector('#new-job');
+  assert.equal(await page.inputValue('#f-rknn-iterations'), '2000');
+  assert.match(await page.inputValue('#f-name'), /ui form experiment \(again\)/);
+  await page.close();
+});
+
+test('two jobs compared side by side', async () => {
+  jobs.quick = await submit(server.base, { type: 'experiment', name: 'ui quick experiment', rknn: { iterations: 200 }, controller: { iterations: 40 }, thresholds: { rknn_accuracy: 0.99 } });
+  await waitJob(server.base, jobs.quick);
+  const page = await newPage();
+  await page.goto(server.base + '/#/jobs');
+  for (const id of [jobs.form, jobs.quick]) await page.check(`#jobs-table tr[data-id="${id}"] input[type=checkbox]`);
+  await page.click('#compare-selected');
+  await page.waitForSelector('#compare-table');
+  const cols = await page.$$eval('#compare-table thead th.job-col', (ths) => ths.length);
+  assert.equal(cols, 2);
+  const deltas = await page.$$eval('#compare-table .delta', (els) => els.length);
+  assert.ok(deltas > 5, `differences shown (${deltas})`);
+  const loaded = await imagesLoaded(page, '#compare-plots img[data-plot]');
+  assert.equal(loaded.length, 8);
+  await shot(page, '06-compare');
+  await page.close();
+});
+
+test('a running job is cancelled from its page', async () => {
+  const id = await submit(server.base, { type: 'identify', name: 'ui long identification', rknn: { iterations: 100000, tolerance: 1e-30 } });
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${id}`);
+  await page.waitForSelector('#job-title .badge[data-status="running"]');
+  await page.waitForSelector('#progress-card .progress[aria-valuenow]');
+  await shot(page, '07-job-running');
+  await page.click('#cancel-job');
+  await page.waitForSelector('#job-title .badge[data-status="cancelled"]');
+  assert.equal((await apiJson(server.base, `/api/v1/jobs/${id}`)).body.status, 'cancelled');
+  await shot(page, '08-job-cancelled');
+  await page.close();
+});
+
+test('an API error is shown at the field it names', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/#/new');
+  await page.waitForSelector('#new-job');
+  await page.fill('#f-rknn-hidden-f', '0');
+  await page.click('#submit-job');
+  await page.waitForSelector('#f-rknn-hidden-f[aria-invalid="true"]');
+  const msg = await page.textContent('#f-rknn-hidden-f-error');
+  assert.match(msg, /must be/);
+  assert.match(await page.textContent('#submit-error'), /rknn\.hidden\.f/);
+  assert.equal(await page.evaluate(() => document.activeElement.id), 'f-rknn-hidden-f');
+  await shot(page, '09-field-error');
+  // A field the form has no input for: shown at the JSON editor.
+  await page.fill('#f-rknn-hidden-f', '16');
+  const spec = JSON.parse(await page.inputValue('#spec-json'));
+  spec.plant = { J_A: -1 };
+  await page.fill('#spec-json', JSON.stringify(spec, null, 2));
+  await page.click('#submit-job');
+  await page.waitForFunction(() => /plant\.J_A/.test(document.querySelector('#json-error').textContent));
+  assert.equal(await page.getAttribute('#spec-json', 'aria-invalid'), 'true');
+  await page.close();
+});
+
+test('a dataset is uploaded, its shape shown, and an identification started on it', async () => {
+  // A measured log: the first second of the form job's run, as t,u,y.
+  const csv = await (await fetch(`${server.base}/api/v1/jobs/${jobs.form}/trajectories/run?format=csv`)).text();
+  const lines = csv.trim().split('\n');
+  const head = lines[0].split(',');
+  const [it, iu, iy] = ['t', 'u', 'y'].map((c) => head.indexOf(c));
+  const body = ['t,u,y', ...lines.slice(1, 1001).map((l) => {
+    const c = l.split(',');
+    return `${c[it]},${c[iu]},${c[iy]}`;
+  })].join('\n') + '\n';
+  const page = await newPage();
+  await page.goto(server.base + '/#/datasets');
+  await page.waitForSelector('#dataset-form');
+  await page.setInputFiles('#dataset-file', { name: 'bench-log.csv', mimeType: 'text/csv', buffer: Buffer.from(body) });
+  await page.fill('#dataset-name', 'bench log');
+  await page.click('#upload-dataset');
+  await page.waitForSelector('#dataset-detail canvas');
+  assert.match(await page.textContent('#dataset-detail'), /1000/);
+  assert.match(await page.textContent('#dataset-stats'), /u/);
+  await shot(page, '10-dataset');
+  await page.click('#identify-dataset');
+  await page.waitForURL(/#\/job\/[0-9a-z]+$/);
+  jobs.identify = page.url().split('/').pop();
+  await page.waitForSelector('#job-title .badge[data-status="succeeded"]');
+  await imagesLoaded(page, '#plots img[data-plot]');
+  await page.close();
+});
+
+test('the lineage links data, model, controller and run', async () => {
+  const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
+  const rknn = ident.models.find((m) => m.kind === 'rknn');
+  assert.ok(rknn, 'the identification made an RKNN');
+  const train = await submit(server.base, { type: 'train_controller', name: 'ui controller', model: rknn.id, controller: { iterations: 30 } });
+  const trained = await waitJob(server.base, train);
+  assert.equal(trained.status, 'succeeded', JSON.stringify(trained.error));
+  const ctl = trained.models.find((m) => m.kind === 'controller');
+  const run = await submit(server.base, { type: 'simulate', name: 'ui run with controller', controller: ctl.id, apply_from: 0.5 });
+  assert.equal((await waitJob(server.base, run)).status, 'succeeded');
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${run}`);
+  await page.waitForSelector('#lineage li.chain');
+  const chain = await page.$$eval('#lineage li.chain .node', (ns) => ns.map((n) => n.textContent));
+  assert.equal(chain.length, 6, chain.join(' | '));
+  assert.match(chain[0], /dataset "bench log"/);
+  assert.match(chain[1], /identify/);
+  assert.match(chain[2], /rknn model/);
+  assert.match(chain[3], /train_controller/);
+  assert.match(chain[4], /controller model/);
+  assert.match(chain[5], /this job/);
+  await page.click('#lineage li.chain a.node >> nth=1');
+  await page.waitForURL(new RegExp(`#/job/${jobs.identify}$`));
+  await page.goto(`${server.base}/#/job/${run}`);
+  await page.waitForSelector('#lineage li.chain');
+  await shot(page, '11-lineage');
+  await page.close();
+});
+
+test('the jobs page is usable from the keyboard', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/#/jobs');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  await page.keyboard.press('/');
+  assert.equal(await page.evaluate(() => document.activeElement.id), 'filter-name');
+  await page.keyboard.type('quick');
+  await page.waitForFunction(() => document.querySelectorAll('#jobs-table tbody tr[data-id]').length === 1);
+  await page.keyboard.press('Escape');
+  await page.keyboard.press('j');
+  assert.match(await page.evaluate(() => document.activeElement.textContent), /ui quick experiment/);
+  await page.keyboard.press('Enter');
+  await page.waitForURL(new RegExp(`#/job/${jobs.quick}$`));
+  await page.waitForSelector('#thresholds');
+  assert.match(await page.textContent('#thresholds'), /missed/);
+  await page.close();
+});
+
+test('a server with a token asks for it once, then submits', async () => {
+  const tokenFile = path.join(TMP, 'token.txt');
+  fs.writeFileSync(tokenFile, 'ui-test-token-0123456789\n', { mode: 0o600 });
+  const guarded = await startServer('token', { workers: 1, extra: ['--token-file', tokenFile] });
+  try {
+    const page = await newPage();
+    await page.goto(guarded.base + '/#/new');
+    await page.waitForSelector('#new-job');
+    await page.selectOption('#f-type', 'simulate');
+    await page.fill('#f-name', 'ui with a token');
+    await page.click('#submit-job');
+    await page.waitForSelector('#token-dialog[open]');
+    await shot(page, '12-token');
+    await page.fill('#token-input', 'ui-test-token-0123456789');
+    await page.click('#token-dialog button[value="save"]');
+    await page.waitForURL(/#\/job\/[0-9a-z]+$/);
+    await page.waitForSelector('#job-title .badge[data-status="succeeded"]');
+    await page.close();
+  } finally {
+    await guarded.stop();
+  }
+});
+
+test('with 10 000 jobs the first screen of the jobs page loads fast (measured, not asserted)', { skip: !SEED && 'no --seed tool given' }, async () => {
+  // The database on tmpfs when there is one: seeding commits 20 000 transactions.
+  const shm = fs.existsSync('/dev/shm') ? fs.mkdtempSync('/dev/shm/jointlab_web_') : path.join(TMP, 'big');
+  try {
+    fs.mkdirSync(shm, { recursive: true });
+    const seeded = spawnSync(SEED, [path.join(shm, 'jointlab.db'), String(SEED_JOBS)], { encoding: 'utf8' });
+    assert.equal(seeded.status, 0, seeded.stderr);
+    const big = await startServer('10k', { workers: 1, dbDir: shm });
+    try {
+      const page = await newPage();
+      const times = [];
+      for (let i = 0; i < 7; ++i) {
+        await page.goto("about:blank");
+        await page.goto(`${big.base}/#/jobs`, { waitUntil: "commit" });
+        await page.waitForFunction(() => document.documentElement.dataset.firstScreen);
+        times.push(Number(await page.evaluate(() => document.documentElement.dataset.firstScreen)));
+      }
+      const rows = await page.$$eval('#jobs-table tbody tr[data-id]', (trs) => trs.length);
+      assert.equal(rows, 50);
+      await shot(page, '13-jobs-10k');
+      // Paging through the keyset cursor, and a filter, on the big table.
+      await page.click('#page-older');
+      await page.waitForFunction(() => /Page 2/.test(document.querySelector('#jobs-status').textContent));
+      await page.click('#page-older');
+      await page.waitForFunction(() => /Page 3/.test(document.querySelector('#jobs-status').textContent));
+      await page.click('#page-newer');
+      await page.waitForFunction(() => /Page 2/.test(document.querySelector('#jobs-status').textContent));
+      await page.selectOption('#filter-status', 'failed');
+      await page.waitForFunction(() => [...document.querySelectorAll('#jobs-table tbody tr[data-id]')].every((tr) => tr.dataset.status === 'failed'));
+      // The API call alone, from node.
+      const api = [];
+      for (let i = 0; i < 20; ++i) {
+        const t0 = performance.now();
+        await (await fetch(`${big.base}/api/v1/jobs?limit=50`)).text();
+        api.push(performance.now() - t0);
+      }
+      const median = (xs) => [...xs].sort((a, b) => a - b)[Math.floor(xs.length / 2)];
+      const report = {
+        jobs: SEED_JOBS,
+        first_screen_ms: { cold: times[0], median_of_warm: median(times.slice(1)), all: times },
+        api_list_50_ms: { median: median(api), max: Math.max(...api) },
+        measured: 'performance.now() at the moment the first page of 50 rows is in the DOM, from navigation start, headless Chromium on this machine',
+      };
+      fs.writeFileSync(path.join(OUT, 'first-screen.json'), JSON.stringify(report, null, 2) + '\n');
+      console.log(`# first screen with ${SEED_JOBS} jobs: cold ${times[0].toFixed(0)} ms, warm median ${median(times.slice(1)).toFixed(0)} ms; GET /api/v1/jobs?limit=50 median ${median(api).toFixed(1)} ms`);
+      await page.close();
+    } finally {
+      await big.stop();
+    }
+  } finally {
+    fs.rmSync(shm, { recursive: true, force: true });
+  }
+});
+
+test('no page raised an error', () => {
+  assert.deepEqual(problems, []);
+});
