@@ -51,8 +51,10 @@ void Print(const json& d, const std::string& base) {
                 d["error"].value("field", "").empty() ? "" : ": ",
                 d["error"].value("message", "").c_str());
   const bool paper_table = d.value("type", "") == "experiment" && d.contains("spec") &&
-                           d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty();
-  if (paper_table) server::PrintPaperTable(d);  // the figures that matter; every metric is in --json
+                           d.contains("metrics") && d["metrics"].is_object() &&
+                           !d["metrics"].empty();
+  if (paper_table)
+    server::PrintPaperTable(d);  // the figures that matter; every metric is in --json
   if (!paper_table && d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
     std::printf("\n  %-44s %14s\n", "metric", "value");
     for (auto it = d["metrics"].begin(); it != d["metrics"].end(); ++it)

@@ -68,9 +68,10 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   Api api(server->port());
   // Plant runs look at the flag every 256 control periods; with 1 s periods of 5e6 RK4 steps
   // each, the flag is seen only at the start, so the grace period runs out first.
-  const std::string id = api.SubmitOk({{"type", "simulate"},
-                                       {"plant", {{"control_period", 1.0}, {"internal_step", 2e-7}}},
-                                       {"reference", {{"kind", "sine"}, {"duration", 200}}}});
+  const std::string id =
+      api.SubmitOk({{"type", "simulate"},
+                    {"plant", {{"control_period", 1.0}, {"internal_step", 2e-7}}},
+                    {"reference", {{"kind", "sine"}, {"duration", 200}}}});
   ASSERT_EQ(StatusOf(api.WaitRunning(id)), "running");
   ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
   const json done = api.WaitDone(id);

@@ -79,7 +79,8 @@ TEST(SpecTest, DuplicateKeysAreRefused) {
   const Status st = ParseError(R"({"type":"simulate","plant":{"J_A":1,"J_A":2}})");
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(st.message().find("duplicate key \"J_A\""), std::string::npos) << st.message();
-  EXPECT_TRUE(ParseError(R"({"type":"simulate","plant":{"J_A":1},"reference":{"duration":1}})").ok());
+  EXPECT_TRUE(
+      ParseError(R"({"type":"simulate","plant":{"J_A":1},"reference":{"duration":1}})").ok());
 }
 
 TEST(SpecTest, DeepNestingIsRefused) {
