@@ -167,7 +167,14 @@ class Worker {
       return;
     }
     if (stopped && stop_.load() && !user_cancel_.load()) {
-      Log(what + ": stopped for shutdown after " + took + "; left for the server to requeue");
+      // Back to the queue without spending the attempt; if that fails the supervisor requeues
+      // it as an orphan (which does count the attempt).
+      const Status released =
+          store_->ReleaseJob(job.id, job.attempt, o_.worker_id,
+                             "the server shut down; requeued without counting the attempt");
+      Log(what + ": stopped for shutdown after " + took +
+          (released.ok() ? "; back in the queue, attempt not counted"
+                         : "; left for the server to requeue (" + released.ToString() + ")"));
       return;
     }
     Status st;

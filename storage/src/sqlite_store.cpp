@@ -542,6 +542,26 @@ class SqliteStore final : public Store {
     });
   }
 
+  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                    const std::string& note) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+      {
+        ST_ASSIGN_OR_RETURN(
+            Query q, db_->Prepare("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
+                                  "error = ?4, lease_deadline = 0, lease_owner = '', "
+                                  "started_at = 0, progress_json = '' WHERE id = ?1 "
+                                  "AND status = 'running' AND attempt = ?2 AND lease_owner = ?3"));
+        JL_RETURN_IF_ERROR(
+            q.Bind(1, job_id).Bind(2, attempt).Bind(3, worker_id).Bind(4, note).Run());
+      }
+      if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+      return txn.Commit();
+    });
+  }
+
   Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override {
     return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
       return Requeue(Orphans::kAll, Now(), std::string(), reason);

@@ -191,6 +191,7 @@ TEST(ShutdownTest, SigtermStopsGracefullyAndRequeues) {
     ASSERT_TRUE(job.ok());
     EXPECT_EQ(job->status, "queued");
     EXPECT_NE(job->error.find("shut down"), std::string::npos) << job->error;
+    EXPECT_EQ(job->attempt, 0) << "a shutdown must not spend an attempt";
   }
   auto server = Server::Start(dir.path(), {1, {}});
   ASSERT_TRUE(server);

@@ -1341,5 +1341,30 @@ TEST_F(StoreTest, ListJobsStaysFastWith100kJobs) {
               count_ms, depth_ms, claim_ms);
 }
 
+TEST_F(StoreTest, ReleaseHandsAJobBackWithoutSpendingItsAttempt) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  const JobRecord c = Claim(*s, "w1");
+  ASSERT_EQ(c.attempt, 1);
+  // Only the holder, at its attempt, may release it.
+  EXPECT_EQ(s->ReleaseJob(job.id, 1, "w2", "x").code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s->ReleaseJob(job.id, 2, "w1", "x").code(), StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(s->ReleaseJob(job.id, 1, "w1", "the server shut down").ok());
+  auto r = s->GetJob(job.id);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->status, kStatusQueued);
+  EXPECT_EQ(r->attempt, 0);
+  EXPECT_EQ(r->lease_owner, "");
+  EXPECT_EQ(r->error, "the server shut down");
+  // Released again: no longer running.
+  EXPECT_EQ(s->ReleaseJob(job.id, 1, "w1", "x").code(), StatusCode::kFailedPrecondition);
+  // Claimed again it runs as attempt 1, and completing that attempt works.
+  const JobRecord again = Claim(*s, "w3");
+  EXPECT_EQ(again.id, job.id);
+  EXPECT_EQ(again.attempt, 1);
+  EXPECT_EQ(s->RenewLease(job.id, 1, "w1", 1e12).code(), StatusCode::kFailedPrecondition);
+}
+
 }  // namespace
 }  // namespace jointlab::storage

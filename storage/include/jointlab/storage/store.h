@@ -134,6 +134,11 @@ class Store {
   /// ("killed by signal 9"). Used by the supervisor when it reaps a worker.
   virtual Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
                                                            const std::string& reason) = 0;
+  /// Hands a running job back to the queue without spending its attempt (a worker that stops it
+  /// for a shutdown, at a safe point): only while `worker_id` holds it at `attempt`, otherwise
+  /// kFailedPrecondition. `note` goes into the job's error text.
+  virtual Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                            const std::string& note) = 0;
   /// The same for every running job (at supervisor start, no worker of before survives).
   virtual Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) = 0;
 
