@@ -275,7 +275,6 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
   if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
-  const double dt = spec.plant_options.control_period;
   std::vector<double> r, preview;
   JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
   auto x = engine::RunExperiment(
@@ -314,7 +313,6 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.timing.push_back({"train_s", x->identify_s + x->controller_s});
   out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
-  (void)dt;
   return out;
 }
 

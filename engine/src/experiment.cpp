@@ -132,7 +132,6 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   {
     const double step = model.scaling.step;
     std::vector<double> us = ResampleLinear(u, x.dt, step);
-    std::vector<double> zeros(us.size(), 0.0);
     std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
     pad_u.insert(pad_u.end(), us.begin(), us.end());
     pad_y.resize(pad_u.size(), 0.0);

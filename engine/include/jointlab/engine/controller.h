@@ -95,7 +95,6 @@ class ControllerObjective : public Objective {
   // Per-trajectory scratch.
   Eigen::MatrixXd S_, G_, DA_;
   std::vector<double> u_, yhat_, dy_, du_;
-  Eigen::VectorXd dummy_grad_;
 };
 
 /// What a training produced.
