@@ -192,6 +192,7 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   io.Bool("mirror", o.mirror);
   io.U64("seed", o.seed);
   io.Int("restarts", o.restarts, 1, 64);
+  io.Int("restart_iterations", o.restart_iterations, 0, 1000000);
   VisitOptimizer(io, o.optimizer);
 }
 
@@ -206,6 +207,8 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("lambda2", c.lambda2, Range::NonNegative());
   io.Num("lambda3", c.lambda3, Range::NonNegative());
   io.Num("lambda_u", c.lambda_u, Range::NonNegative());
+  io.Num("emphasis", c.emphasis, Range::NonNegative());
+  io.Num("emphasis_knee", c.emphasis_knee, Range::Positive());
   io.U64("seed", c.seed);
   io.Int("random_trajectories", c.random_trajectories, 0, 64);
   io.Num("random_amplitude_deg", c.random_amplitude_deg, Range::NonNegative());
@@ -215,6 +218,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("washout", c.washout, Range::NonNegative());
   io.Num("guard_factor", c.guard_factor, Range::NonNegative());
   io.Num("guard_ratio", c.guard_ratio, Range::NonNegative());
+  io.Bool("guard_prediction", c.guard_prediction);
   VisitOptimizer(io, c.optimizer);
 }
 
@@ -428,6 +432,8 @@ std::vector<std::string> MetricNames(JobType type) {
               "controller_predicted_max_error_deg",
               "controller_predicted_rmse_deg",
               "rknn_holdout_max_error_deg",
+              "guard_predicted_rmse_deg",
+              "guard_predicted_passthrough_rmse_deg",
               "controller_applied",
               "switch_on_error_deg",
               "rknn_iterations",

@@ -28,9 +28,13 @@ Status ControllerOptions::Validate() const {
   if (preview < 1 || preview > 1000)
     return Status::Invalid("preview", "must be an integer in 1..1000");
   if (hidden < 1 || hidden > 512) return Status::Invalid("hidden", "must be an integer in 1..512");
-  for (auto [name, v] :
-       {std::pair{"lambda2", lambda2}, {"lambda3", lambda3}, {"lambda_u", lambda_u}})
+  for (auto [name, v] : {std::pair{"lambda2", lambda2},
+                         {"lambda3", lambda3},
+                         {"lambda_u", lambda_u},
+                         {"emphasis", emphasis}})
     if (!std::isfinite(v) || v < 0.0) return Status::Invalid(name, "must be >= 0");
+  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0)
+    return Status::Invalid("emphasis_knee", "must be > 0");
   if (random_trajectories < 0 || random_trajectories > 64)
     return Status::Invalid("random_trajectories", "must be an integer in 0..64");
   if (!std::isfinite(random_amplitude_deg) || random_amplitude_deg < 0.0)
@@ -126,6 +130,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   const bool residual = shape_.form == ControllerForm::kResidual;
   const double hs = model_.scaling.ScaledStep();
   double err = 0.0, smooth = 0.0, corr = 0.0;
+  const double q = o_.emphasis / (o_.emphasis_knee * o_.emphasis_knee);
   Eigen::VectorXd dx0;
   for (const ControllerTrajectory& t : set_) {
     const int L = t.length;
@@ -144,8 +149,8 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     for (int k = 0; k < L; ++k) {
       const double e =
           k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
-      err += t.weight * e * e;
-      dy_[static_cast<size_t>(k)] = we * e;
+      err += t.weight * e * e * (1.0 + q * e * e);
+      dy_[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
     }
     roll_.Backward(model_.theta.data(), hs, dy_.data(), nullptr, dx0, du_.data());
     const double ws = 2.0 * o_.lambda3 * t.weight * du_norm_;

@@ -108,7 +108,28 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const double limit_track = copt.guard_ratio * holdout_tracking;
   const bool fit_ok = copt.guard_factor == 0.0 || holdout_max <= limit_fit;
   const bool track_ok = copt.guard_ratio == 0.0 || holdout_max <= limit_track;
-  x.controller_applied = fit_ok && track_ok;
+  // The model's own prediction of a run on input u: from rest, rad at the control period.
+  auto predict = [&](const std::vector<double>& u_in) {
+    const double step = model.scaling.step;
+    std::vector<double> us = ResampleLinear(u_in, x.dt, step);
+    std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
+    pad_u.insert(pad_u.end(), us.begin(), us.end());
+    pad_y.resize(pad_u.size(), 0.0);
+    const std::vector<double> yh =
+        model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
+    std::vector<double> y = ResampleLinear(yh, step, x.dt);
+    y.resize(n, y.empty() ? 0.0 : y.back());
+    return y;
+  };
+  std::vector<double> u_ctrl = x.controller.controller.Apply(r_long, x.dt, apply, n);
+  u_ctrl.resize(n);
+  const std::vector<double> pred_ctrl = predict(u_ctrl);
+  const SampleWindow on_w{apply, n};
+  const double pred_rms_ctrl = ErrorOver(r, pred_ctrl, on_w).rms_deg;
+  const double pred_rms_pass = ErrorOver(r, predict(r), on_w).rms_deg;
+  const bool pred_ok =
+      !copt.guard_prediction || (std::isfinite(pred_rms_ctrl) && pred_rms_ctrl < pred_rms_pass);
+  x.controller_applied = fit_ok && track_ok && pred_ok;
   char why[400];
   std::snprintf(
       why, sizeof why,
@@ -118,28 +139,19 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
       "tracking error measured there, %.4f)",
       ph.measure_to, ph.apply_from, holdout_max, limit_fit, x.fit.max_error_deg, limit_track,
       holdout_tracking);
+  char why2[300];
+  std::snprintf(why2, sizeof why2,
+                "; from switch-on the model predicts %.4f deg RMS with the controller and %.4f "
+                "deg with u = r%s",
+                pred_rms_ctrl, pred_rms_pass,
+                copt.guard_prediction ? "" : " (not checked: guard_prediction is false)");
   x.guard_reason =
-      (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why);
-  std::vector<double> u = x.controller_applied
-                              ? x.controller.controller.Apply(r_long, x.dt, apply, n)
-                              : std::vector<double>(r);
-  u.resize(n);
+      (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why) + why2;
+  const std::vector<double> u = x.controller_applied ? u_ctrl : r;
+  x.predicted = x.controller_applied ? pred_ctrl : predict(r);
   t0 = Clock::now();
   x.run = plant.Simulate(u, load);
   x.plant_s += Since(t0);
-
-  // The model's own prediction of the compensated run: from rest, on the applied u.
-  {
-    const double step = model.scaling.step;
-    std::vector<double> us = ResampleLinear(u, x.dt, step);
-    std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
-    pad_u.insert(pad_u.end(), us.begin(), us.end());
-    pad_y.resize(pad_u.size(), 0.0);
-    const std::vector<double> yh =
-        model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
-    x.predicted = ResampleLinear(yh, step, x.dt);
-    x.predicted.resize(n, x.predicted.empty() ? 0.0 : x.predicted.back());
-  }
 
   // Figures (paper-scenario.md section 4).
   const SampleWindow whole{0, n};
@@ -182,6 +194,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
   m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
   m.push_back({"rknn_holdout_max_error_deg", holdout_max});
+  m.push_back({"guard_predicted_rmse_deg", pred_rms_ctrl});
+  m.push_back({"guard_predicted_passthrough_rmse_deg", pred_rms_pass});
   m.push_back({"controller_applied", x.controller_applied ? 1.0 : 0.0});
   m.push_back({"switch_on_error_deg",
                apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});

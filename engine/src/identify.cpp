@@ -24,6 +24,8 @@ Status IdentifyOptions::Validate() const {
     return Status::Invalid("emphasis", "must be >= 0");
   if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0)
     return Status::Invalid("emphasis_knee", "must be > 0");
+  if (restart_iterations < 0 || restart_iterations > 1000000)
+    return Status::Invalid("restart_iterations", "must be an integer in 0..1000000");
   if (restarts < 1 || restarts > 64)
     return Status::Invalid("restarts", "must be an integer in 1..64");
   if (shooting_window < 2 || shooting_window > 1000000)
@@ -190,7 +192,9 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1, o.emphasis,
                              o.emphasis_knee);
     OptimizerOptions oo = o.optimizer;
-    oo.max_iterations = first;
+    const int trial =
+        o.restarts > 1 && o.restart_iterations > 0 ? std::min(first, o.restart_iterations) : first;
+    oo.max_iterations = trial;
     double best = std::numeric_limits<double>::infinity();
     Eigen::VectorXd best_theta = theta, grad(theta.size());
     OptimizerReport best_report;
@@ -218,6 +222,26 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
       }
     }
     theta = best_theta;
+    if (trial < first && !best_report.cancelled) {
+      // The chosen initialisation continues the first stage alone.
+      OptimizerOptions rest = o.optimizer;
+      rest.max_iterations = first - trial;
+      auto rep = Minimize(windows, theta, rest, [&](int it, double obj) {
+        return on_iteration ? on_iteration(trial + it, obj) : true;
+      });
+      if (!rep.ok()) return rep.status();
+      best_report.iterations += rep->iterations;
+      best_report.final_objective = rep->final_objective;
+      best_report.status = rep->status;
+      best_report.converged = rep->converged;
+      best_report.cancelled = rep->cancelled;
+      best_report.objective_history.insert(best_report.objective_history.end(),
+                                           rep->objective_history.begin() + 1,
+                                           rep->objective_history.end());
+      total.evaluations += rep->evaluations;
+      total.evaluation_s += rep->evaluation_s;
+      total.wall_s += rep->wall_s;
+    }
     const int ev = total.evaluations;
     const double es = total.evaluation_s, ws = total.wall_s;
     total.evaluations = total.iterations = 0;

@@ -36,36 +36,40 @@ std::vector<ControllerTrajectory> Set(int preview) {
 }
 
 TEST(ControllerGradientTest, MatchesFiniteDifferences) {
-  for (ControllerForm form : {ControllerForm::kResidual, ControllerForm::kDirect}) {
-    ControllerModel c;
-    c.preview = 4;
-    c.hidden = 3;
-    c.form = form;
-    ControllerOptions o;
-    o.lambda2 = 1e-3;
-    o.lambda3 = 0.3;
-    o.lambda_u = 0.2;
-    ControllerObjective obj(SmallModel(), c, Set(c.preview), o);
-    Eigen::VectorXd theta = InitControllerParameters(c, 5);
-    SplitMix64 rng(3);
-    for (int i = 0; i < theta.size(); ++i)
-      theta[i] += 0.3 * rng.Normal();  // off the zero output weights
-    Eigen::VectorXd g(theta.size()), tmp(theta.size());
-    double f;
-    ASSERT_TRUE(obj.Evaluate(theta, f, g));
-    Eigen::VectorXd fd(theta.size());
-    const double h = 1e-6;
-    for (int i = 0; i < theta.size(); ++i) {
-      Eigen::VectorXd xp = theta, xm = theta;
-      xp[i] += h;
-      xm[i] -= h;
-      double fp, fm;
-      obj.Evaluate(xp, fp, tmp);
-      obj.Evaluate(xm, fm, tmp);
-      fd[i] = (fp - fm) / (2 * h);
+  for (ControllerForm form : {ControllerForm::kResidual, ControllerForm::kDirect})
+    for (double emphasis : {0.0, 0.05}) {
+      SCOPED_TRACE(emphasis);
+      ControllerModel c;
+      c.preview = 4;
+      c.hidden = 3;
+      c.form = form;
+      ControllerOptions o;
+      o.lambda2 = 1e-3;
+      o.lambda3 = 0.3;
+      o.lambda_u = 0.2;
+      o.emphasis = emphasis;  // the quartic peak term: comparable to the squared term here
+      o.emphasis_knee = 0.5;
+      ControllerObjective obj(SmallModel(), c, Set(c.preview), o);
+      Eigen::VectorXd theta = InitControllerParameters(c, 5);
+      SplitMix64 rng(3);
+      for (int i = 0; i < theta.size(); ++i)
+        theta[i] += 0.3 * rng.Normal();  // off the zero output weights
+      Eigen::VectorXd g(theta.size()), tmp(theta.size());
+      double f;
+      ASSERT_TRUE(obj.Evaluate(theta, f, g));
+      Eigen::VectorXd fd(theta.size());
+      const double h = 1e-6;
+      for (int i = 0; i < theta.size(); ++i) {
+        Eigen::VectorXd xp = theta, xm = theta;
+        xp[i] += h;
+        xm[i] -= h;
+        double fp, fm;
+        obj.Evaluate(xp, fp, tmp);
+        obj.Evaluate(xm, fm, tmp);
+        fd[i] = (fp - fm) / (2 * h);
+      }
+      EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
     }
-    EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
-  }
 }
 
 TEST(ControllerTest, ResidualStartsAsPassThrough) {
@@ -99,6 +103,12 @@ TEST(ControllerTest, OptionsNameTheField) {
   o = ControllerOptions{};
   o.optimizer.max_iterations = -1;
   EXPECT_EQ(o.Validate().field(), "iterations");
+  o = ControllerOptions{};
+  o.emphasis = -1.0;
+  EXPECT_EQ(o.Validate().field(), "emphasis");
+  o = ControllerOptions{};
+  o.emphasis_knee = 0.0;
+  EXPECT_EQ(o.Validate().field(), "emphasis_knee");
 }
 
 }  // namespace

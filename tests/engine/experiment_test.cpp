@@ -77,6 +77,11 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
   EXPECT_GE(m["improvement"], 0.6);  // settled max error cut by at least 60 %
   EXPECT_LT(m["tracking_settled_rmse_deg"], 0.5 * m["baseline_settled_rmse_deg"]);
   EXPECT_GT(m["improvement_vs_whole"], m["improvement"]);
+  // The acceptance figures of the paper preset, with a margin for floating-point differences
+  // between builds: RMS at most 0.0068 deg (measured 0.0057), max below 0.020 (measured 0.0178).
+  EXPECT_LE(m["tracking_settled_rmse_deg"], 0.0068);
+  EXPECT_LT(m["tracking_settled_max_error_deg"], 0.020);
+  EXPECT_LT(m["guard_predicted_rmse_deg"], m["guard_predicted_passthrough_rmse_deg"]);
 }
 
 TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
@@ -95,6 +100,33 @@ TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
   auto m = Metrics(*x);
   EXPECT_EQ(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
   EXPECT_EQ(m["improvement"], 0.0);
+}
+
+TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
+  // A good model, but a controller that has barely trained in the direct form (u = c(s), a
+  // random network): the model predicts it tracks far worse than u = r, so it is not applied.
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.5;
+  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  ControllerOptions c;
+  c.form = ControllerForm::kDirect;
+  c.optimizer.max_iterations = 1;
+  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, IdentifyOptions{}, c);
+  ASSERT_TRUE(x.ok());
+  EXPECT_FALSE(x->controller_applied) << x->guard_reason;
+  auto m = Metrics(*x);
+  EXPECT_GT(m["guard_predicted_rmse_deg"], m["guard_predicted_passthrough_rmse_deg"]);
+  EXPECT_LT(m["rknn_holdout_max_error_deg"], 0.03);  // the model itself passed its checks
+  EXPECT_EQ(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
+  EXPECT_NE(x->guard_reason.find("with the controller"), std::string::npos);
+  // The same controller with the check switched off goes on, and makes the joint worse.
+  c.guard_prediction = false;
+  auto y = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, IdentifyOptions{}, c);
+  ASSERT_TRUE(y.ok());
+  EXPECT_TRUE(y->controller_applied) << y->guard_reason;
+  auto my = Metrics(*y);
+  EXPECT_GT(my["tracking_settled_max_error_deg"], my["baseline_settled_max_error_deg"]);
 }
 
 }  // namespace

@@ -60,6 +60,37 @@ TEST(IdentifyTest, SameSeedSameModel) {
   EXPECT_NE(a->model.theta, c->model.theta);
 }
 
+TEST(IdentifyTest, ShortRestartsThenTheBestContinues) {
+  // restart_iterations: every initialisation gets 5 first-stage iterations, the best continues
+  // the first stage (to 20) alone, then the second stage runs the remaining 20.
+  const PaperData& d = Data();
+  IdentifyOptions o;
+  o.optimizer.max_iterations = 40;
+  o.restart_iterations = 5;
+  int calls = 0, last = -1, steps_back = 0;
+  auto id = Identify(d.U(600), d.Y(600), 1e-3, o, [&](int it, double) {
+    ++calls;
+    if (it < last) ++steps_back;
+    last = it;
+    return true;
+  });
+  ASSERT_TRUE(id.ok()) << id.status().ToString();
+  EXPECT_EQ(id->report.iterations, 40);
+  EXPECT_EQ(id->report.objective_history.size(), 41u);
+  EXPECT_EQ(steps_back, 2);  // the second and third initialisations start again at 0
+  EXPECT_EQ(last, 40);
+  EXPECT_LT(id->report.final_objective, id->report.initial_objective);
+  // The same as a whole first stage for each initialisation when restart_iterations covers it.
+  IdentifyOptions whole = o;
+  whole.restart_iterations = 20;
+  IdentifyOptions zero = o;
+  zero.restart_iterations = 0;
+  auto a = Identify(d.U(600), d.Y(600), 1e-3, whole);
+  auto b = Identify(d.U(600), d.Y(600), 1e-3, zero);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(a->model.theta, b->model.theta);
+}
+
 TEST(IdentifyTest, SingleRolloutOptionAndIpopt) {
   const PaperData& d = Data();
   IdentifyOptions o;
@@ -110,6 +141,9 @@ TEST(IdentifyTest, BadInputNamesTheField) {
   o = IdentifyOptions{};
   o.restarts = 0;
   EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "restarts");
+  o = IdentifyOptions{};
+  o.restart_iterations = -1;
+  EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "restart_iterations");
   EXPECT_EQ(Identify(std::vector<double>(300, 0.0), std::vector<double>(300, 0.0), 1e-3,
                      IdentifyOptions{})
                 .status()

@@ -42,20 +42,27 @@ struct ControllerOptions {
   double lambda2 = 1e-6;  ///< weight of ||Theta_C||^2
   double lambda3 = 0.1;   ///< weight of the mean squared step of u (scaled units)
   double lambda_u = 0.0;  ///< weight of the mean squared correction (u - r), keeps u near the data
-  uint64_t seed = 1;      ///< initialisation and random trajectories
-  int random_trajectories = 4;  ///< seeded smooth random references in the training set, 0..64
+  double emphasis = 0.0;  ///< weight of a quartic tracking term: each sample costs e^2 + emphasis
+                          ///< e^4 / knee^2, so the peaks (the figure of merit) weigh more
+  double emphasis_knee = 0.015;  ///< knee of that term, as a share of the angle scale
+  uint64_t seed = 1;             ///< initialisation and random trajectories
+  int random_trajectories = 4;   ///< seeded smooth random references in the training set, 0..64
   double random_amplitude_deg = 0.0;  ///< 0 = the reference's peak
   double random_bandwidth_hz = 0.0;   ///< 0 = 1.5 x the reference's mean frequency
   double random_weight = 0.5;        ///< weight of each random trajectory against the reference's 1
-  double trajectory_duration = 1.0;  ///< s, each training trajectory
-  double washout = 0.25;  ///< s; tracking errors before this time of each trajectory do not count
-                          ///< (the reference's own start from rest is not what is compensated)
+  double trajectory_duration = 2.0;  ///< s, each training trajectory (from rest); two periods
+                                     ///< of the paper's reference, so the periodic regime the
+                                     ///< controller is switched into dominates the cost
+  double washout = 0.5;  ///< s; tracking errors before this time of each trajectory do not count
+                         ///< (the start from rest and its transient are not what is compensated)
   double guard_factor = 2.0;  ///< experiment: apply the controller only if the model's error on
                               ///< data measured after its window (up to switch-on) is at most this
                               ///< many times its error on the window; 0 = always apply
   double guard_ratio = 0.5;   ///< ... and at most this share of the tracking error measured on that
                               ///< data (a model must know the joint better than the error it is to
                               ///< remove); 0 = no such check
+  bool guard_prediction = true;  ///< ... and the model must predict that the controller tracks the
+                                 ///< reference better (RMS from switch-on to the end) than u = r
   OptimizerOptions optimizer = [] {
     OptimizerOptions o;
     o.max_iterations = 100;

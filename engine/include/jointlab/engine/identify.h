@@ -39,6 +39,9 @@ struct IdentifyOptions {
   int restarts = 3;  ///< multiple shooting: initialisations tried in the first stage (seeds
                      ///< seed, seed+1000, seed+2000, ...); the second stage continues the one whose
                      ///< full-rollout cost is lowest, 1..64
+  int restart_iterations = 0;  ///< first-stage iterations each initialisation gets before the
+                               ///< best is chosen and continues the first stage alone;
+                               ///< 0 = the whole first stage for every initialisation
   OptimizerOptions optimizer;  ///< iterations etc. (default 500)
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
