@@ -125,10 +125,18 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   u_ctrl.resize(n);
   const std::vector<double> pred_ctrl = predict(u_ctrl);
   const SampleWindow on_w{apply, n};
-  const double pred_rms_ctrl = ErrorOver(r, pred_ctrl, on_w).rms_deg;
-  const double pred_rms_pass = ErrorOver(r, predict(r), on_w).rms_deg;
-  const bool pred_ok =
-      !copt.guard_prediction || (std::isfinite(pred_rms_ctrl) && pred_rms_ctrl < pred_rms_pass);
+  const std::vector<double> pred_r = predict(r);
+  const SampleWindow settled_w =
+      WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
+  const ErrorStats pred_on = ErrorOver(r, pred_ctrl, on_w);
+  const ErrorStats pred_pass = ErrorOver(r, pred_r, on_w);
+  const double pred_on_max = ErrorOver(r, pred_ctrl, settled_w).max_deg;
+  const double pred_pass_max = ErrorOver(r, pred_r, settled_w).max_deg;
+  // Both figures: a controller can lower the RMS and still add peaks the joint would feel. The
+  // maximum is compared on the settled window, past the switch-on transient both runs share.
+  const bool pred_ok = !copt.guard_prediction ||
+                       (std::isfinite(pred_on.rms_deg) && pred_on.rms_deg < pred_pass.rms_deg &&
+                        pred_on_max < pred_pass_max);
   x.controller_applied = fit_ok && track_ok && pred_ok;
   char why[400];
   std::snprintf(
@@ -141,14 +149,14 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
       holdout_tracking);
   char why2[300];
   std::snprintf(why2, sizeof why2,
-                "; from switch-on the model predicts %.4f deg RMS with the controller and %.4f "
-                "deg with u = r%s",
-                pred_rms_ctrl, pred_rms_pass,
+                "; the model predicts %.4f deg RMS from switch-on and %.4f deg max on the settled "
+                "window with the controller, %.4f / %.4f deg with u = r%s",
+                pred_on.rms_deg, pred_on_max, pred_pass.rms_deg, pred_pass_max,
                 copt.guard_prediction ? "" : " (not checked: guard_prediction is false)");
   x.guard_reason =
       (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why) + why2;
   const std::vector<double> u = x.controller_applied ? u_ctrl : r;
-  x.predicted = x.controller_applied ? pred_ctrl : predict(r);
+  x.predicted = x.controller_applied ? pred_ctrl : pred_r;
   t0 = Clock::now();
   x.run = plant.Simulate(u, load);
   x.plant_s += Since(t0);
@@ -194,8 +202,10 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
   m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
   m.push_back({"rknn_holdout_max_error_deg", holdout_max});
-  m.push_back({"guard_predicted_rmse_deg", pred_rms_ctrl});
-  m.push_back({"guard_predicted_passthrough_rmse_deg", pred_rms_pass});
+  m.push_back({"guard_predicted_rmse_deg", pred_on.rms_deg});
+  m.push_back({"guard_predicted_max_error_deg", pred_on_max});
+  m.push_back({"guard_predicted_passthrough_rmse_deg", pred_pass.rms_deg});
+  m.push_back({"guard_predicted_passthrough_max_error_deg", pred_pass_max});
   m.push_back({"controller_applied", x.controller_applied ? 1.0 : 0.0});
   m.push_back({"switch_on_error_deg",
                apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});

@@ -62,7 +62,8 @@ struct ControllerOptions {
                               ///< data (a model must know the joint better than the error it is to
                               ///< remove); 0 = no such check
   bool guard_prediction = true;  ///< ... and the model must predict that the controller tracks the
-                                 ///< reference better (RMS from switch-on to the end) than u = r
+                                 ///< reference better than u = r: lower RMS from switch-on to the
+                                 ///< end, lower maximum on the settled window
   OptimizerOptions optimizer = [] {
     OptimizerOptions o;
     o.max_iterations = 100;
