@@ -188,24 +188,31 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
                                    rep.objective_history.end());
   };
   Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
+  // Progress: the iterations of every initialisation and stage, in the order they run, scaled
+  // to 0..max_iterations, so a progress bar never steps back.
+  const int trial = staged && first > 0 && o.restarts > 1 && o.restart_iterations > 0
+                        ? std::min(first, o.restart_iterations)
+                        : first;
+  const int first_units = staged && first > 0 ? o.restarts * trial + (first - trial) : 0;
+  const double unit_scale = static_cast<double>(o.optimizer.max_iterations) /
+                            std::max(1, first_units + o.optimizer.max_iterations - first);
+  auto report_progress = [&](int units, double obj) {
+    if (!on_iteration) return true;
+    return on_iteration(static_cast<int>(std::lround(units * unit_scale)), obj);
+  };
   if (staged && first > 0) {
     RknnFitObjective windows(o.shape, hs, us, ys, FitSequences(o, n, false), o.lambda1, o.emphasis,
                              o.emphasis_knee);
     OptimizerOptions oo = o.optimizer;
-    const int trial =
-        o.restarts > 1 && o.restart_iterations > 0 ? std::min(first, o.restart_iterations) : first;
     oo.max_iterations = trial;
     double best = std::numeric_limits<double>::infinity();
     Eigen::VectorXd best_theta = theta, grad(theta.size());
     OptimizerReport best_report;
     for (int k = 0; k < o.restarts; ++k) {
       Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + 1000u * static_cast<uint64_t>(k));
-      auto rep = Minimize(windows, t, oo, [&](int it, double obj) {
-        if (!on_iteration) return true;
-        // Every restart of the first stage reports its iterations 0..first; a stop request is
-        // honoured in every restart.
-        return on_iteration(it, obj);
-      });
+      // A stop request is honoured in every restart.
+      auto rep = Minimize(windows, t, oo,
+                          [&](int it, double obj) { return report_progress(k * trial + it, obj); });
       if (!rep.ok()) return rep.status();
       double v = 0.0;
       if (second.Evaluate(t, v, grad) && v < best) {
@@ -227,7 +234,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
       OptimizerOptions rest = o.optimizer;
       rest.max_iterations = first - trial;
       auto rep = Minimize(windows, theta, rest, [&](int it, double obj) {
-        return on_iteration ? on_iteration(trial + it, obj) : true;
+        return report_progress(o.restarts * trial + it, obj);
       });
       if (!rep.ok()) return rep.status();
       best_report.iterations += rep->iterations;
@@ -254,10 +261,8 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   if (!total.cancelled) {
     OptimizerOptions oo = o.optimizer;
     oo.max_iterations = o.optimizer.max_iterations - first;
-    const int offset = total.iterations;
-    auto rep = Minimize(second, theta, oo, [&](int it, double obj) {
-      return on_iteration ? on_iteration(offset + it, obj) : true;
-    });
+    auto rep = Minimize(second, theta, oo,
+                        [&](int it, double obj) { return report_progress(first_units + it, obj); });
     if (!rep.ok()) return rep.status();
     absorb(*rep);
   }

@@ -77,7 +77,7 @@ TEST(IdentifyTest, ShortRestartsThenTheBestContinues) {
   ASSERT_TRUE(id.ok()) << id.status().ToString();
   EXPECT_EQ(id->report.iterations, 40);
   EXPECT_EQ(id->report.objective_history.size(), 41u);
-  EXPECT_EQ(steps_back, 2);  // the second and third initialisations start again at 0
+  EXPECT_EQ(steps_back, 0);  // progress runs over every initialisation without stepping back
   EXPECT_EQ(last, 40);
   EXPECT_LT(id->report.final_objective, id->report.initial_objective);
   // The same as a whole first stage for each initialisation when restart_iterations covers it.
@@ -86,7 +86,15 @@ TEST(IdentifyTest, ShortRestartsThenTheBestContinues) {
   IdentifyOptions zero = o;
   zero.restart_iterations = 0;
   auto a = Identify(d.U(600), d.Y(600), 1e-3, whole);
-  auto b = Identify(d.U(600), d.Y(600), 1e-3, zero);
+  last = -1;
+  steps_back = 0;
+  auto b = Identify(d.U(600), d.Y(600), 1e-3, zero, [&](int it, double) {
+    if (it < last) ++steps_back;
+    last = it;
+    return true;
+  });
+  EXPECT_EQ(steps_back, 0);  // also with whole first stages for every initialisation
+  EXPECT_EQ(last, 40);
   ASSERT_TRUE(a.ok() && b.ok());
   EXPECT_EQ(a->model.theta, b->model.theta);
 }

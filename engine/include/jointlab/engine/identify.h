@@ -101,7 +101,9 @@ struct IdentifyResult {
 };
 
 /// Fits an RKNN to measured (u, y) sampled every `dt` seconds (radians). The data is resampled
-/// linearly to options.step when that differs from dt.
+/// linearly to options.step when that differs from dt. `on_iteration` sees the progress as an
+/// iteration count 0..optimizer.max_iterations that never steps back: the iterations of every
+/// initialisation and stage, in the order they run, scaled to that range; returning false stops.
 Result<IdentifyResult> Identify(const std::vector<double>& u, const std::vector<double>& y,
                                 double dt, const IdentifyOptions& options,
                                 const IterationCallback& on_iteration = {});
