@@ -307,6 +307,10 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.reports["controller"] = OptimizerReportJson(x->controller.report);
   out.reports["guard"] = {{"controller_applied", x->controller_applied},
                           {"reason", x->guard_reason}};
+  out.reports["identification"] = {{"attempts", x->identify_attempts},
+                                   {"seed", x->identify_seed},
+                                   {"free_run_gap_deg", x->plausibility_gap_deg},
+                                   {"free_run_limit_deg", x->plausibility_limit_deg}};
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
   out.timing.push_back({"controller_s", x->controller_s});

@@ -193,6 +193,8 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   io.U64("seed", o.seed);
   io.Int("restarts", o.restarts, 1, 64);
   io.Int("restart_iterations", o.restart_iterations, 0, 1000000);
+  io.Int("attempts", o.attempts, 1, 16);
+  io.Num("plausibility_factor", o.plausibility_factor, Range::Positive());
   VisitOptimizer(io, o.optimizer);
 }
 
@@ -439,6 +441,8 @@ std::vector<std::string> MetricNames(JobType type) {
               "controller_applied",
               "switch_on_error_deg",
               "rknn_iterations",
+              "rknn_attempts",
+              "rknn_free_run_gap_deg",
               "controller_iterations"};
   }
   return {};

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/reference.h"
@@ -62,23 +63,46 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const std::vector<double> u_meas(x.baseline.u.begin() + mb, x.baseline.u.begin() + me);
   const std::vector<double> y_meas(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.begin() + me);
 
-  // Phase 2a: identification on the measured window.
+  // Phase 2a: identification on the measured window. A model whose free run on the (known)
+  // reference wanders off it is identified again from the next seed: a closed loop follows its
+  // input, so |yhat - u| far beyond the window's own |y - u| means the model has drifted.
   t0 = Clock::now();
-  auto id = Identify(u_meas, y_meas, x.dt, rknn, on_identify);
-  if (!id.ok()) return id.status().WithFieldPrefix("rknn");
-  x.identification = std::move(*id);
-  x.identify_s = Since(t0);
-  if (x.identification.report.cancelled)
-    return Status(StatusCode::kCancelled, "cancelled during identification");
-  const RknnModel& model = x.identification.model;
-  auto fit = EvaluateModel(model, u_meas, y_meas, x.dt);
-  if (!fit.ok()) return fit.status();
-  x.fit = std::move(*fit);
   const std::vector<double> u_on(x.baseline.u.begin() + mb, x.baseline.u.end());
   const std::vector<double> y_on(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.end());
-  auto ex = EvaluateModel(model, u_on, y_on, x.dt, static_cast<double>(mw.end - mw.begin) * x.dt);
-  if (!ex.ok()) return ex.status();
-  x.extrapolation = std::move(*ex);
+  const double window_s = static_cast<double>(mw.end - mw.begin) * x.dt;
+  IdentifyOptions attempt_options = rknn;
+  for (int attempt = 0; attempt < rknn.attempts; ++attempt) {
+    attempt_options.seed = rknn.seed + static_cast<uint64_t>(attempt);
+    auto id = Identify(u_meas, y_meas, x.dt, attempt_options, on_identify);
+    if (!id.ok()) return id.status().WithFieldPrefix("rknn");
+    if (id->report.cancelled)
+      return Status(StatusCode::kCancelled, "cancelled during identification");
+    auto fit = EvaluateModel(id->model, u_meas, y_meas, x.dt);
+    if (!fit.ok()) return fit.status();
+    // u_on's y past the window is not used: y only seeds the regression vector inside it.
+    auto ex = EvaluateModel(id->model, u_on, y_on, x.dt, window_s);
+    if (!ex.ok()) return ex.status();
+    double window_gap = 0.0, free_gap = 0.0;
+    for (size_t k = static_cast<size_t>(fit->begin); k < fit->y.size(); ++k)
+      window_gap = std::max(window_gap, std::fabs(fit->y[k] - fit->u[k]));
+    for (size_t k = static_cast<size_t>(ex->begin); k < ex->yhat.size(); ++k)
+      free_gap = std::max(free_gap, std::fabs(ex->yhat[k] - ex->u[k]));
+    if (!std::isfinite(free_gap)) free_gap = std::numeric_limits<double>::infinity();
+    x.identify_attempts = attempt + 1;
+    // Keep the attempt that stays closest to its input (the last one that passes, or the best
+    // of those that do not: the guard then decides whether it may drive the joint).
+    if (attempt == 0 || free_gap < x.plausibility_gap_deg / kRadToDeg) {
+      x.identify_seed = attempt_options.seed;
+      x.plausibility_gap_deg = free_gap * kRadToDeg;
+      x.plausibility_limit_deg = rknn.plausibility_factor * window_gap * kRadToDeg;
+      x.identification = std::move(*id);
+      x.fit = std::move(*fit);
+      x.extrapolation = std::move(*ex);
+    }
+    if (free_gap <= rknn.plausibility_factor * window_gap) break;
+  }
+  x.identify_s = Since(t0);
+  const RknnModel& model = x.identification.model;
 
   // Phase 2b: the controller, trained through the model on the reference (from its start).
   t0 = Clock::now();
@@ -210,6 +234,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"switch_on_error_deg",
                apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});
   m.push_back({"rknn_iterations", x.identification.report.iterations});
+  m.push_back({"rknn_attempts", x.identify_attempts});
+  m.push_back({"rknn_free_run_gap_deg", x.plausibility_gap_deg});
   m.push_back({"controller_iterations", x.controller.report.iterations});
   return x;
 }

@@ -28,6 +28,10 @@ Status IdentifyOptions::Validate() const {
     return Status::Invalid("restart_iterations", "must be an integer in 0..1000000");
   if (restarts < 1 || restarts > 64)
     return Status::Invalid("restarts", "must be an integer in 1..64");
+  if (attempts < 1 || attempts > 16)
+    return Status::Invalid("attempts", "must be an integer in 1..16");
+  if (!std::isfinite(plausibility_factor) || plausibility_factor <= 0.0)
+    return Status::Invalid("plausibility_factor", "must be > 0");
   if (shooting_window < 2 || shooting_window > 1000000)
     return Status::Invalid("shooting_window", "must be an integer in 2..1000000");
   return optimizer.Validate();

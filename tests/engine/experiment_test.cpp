@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 
 #include "jointlab/engine/reference.h"
@@ -82,6 +83,9 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
   EXPECT_LE(m["tracking_settled_rmse_deg"], 0.0068);
   EXPECT_LT(m["tracking_settled_max_error_deg"], 0.020);
   EXPECT_LT(m["guard_predicted_rmse_deg"], m["guard_predicted_passthrough_rmse_deg"]);
+  // The model follows its input past the window: one identification was enough.
+  EXPECT_EQ(m["rknn_attempts"], 1.0);
+  EXPECT_LE(m["rknn_free_run_gap_deg"], result_->plausibility_limit_deg);
 }
 
 TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
@@ -100,6 +104,42 @@ TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
   auto m = Metrics(*x);
   EXPECT_EQ(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
   EXPECT_EQ(m["improvement"], 0.0);
+}
+
+TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
+  // A limit no model can meet: every attempt is run (seeds 1, 2), and the one whose free run
+  // stays closest to its input is kept.
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.5;
+  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  IdentifyOptions o;
+  o.optimizer.max_iterations = 60;
+  o.restarts = 1;
+  o.attempts = 2;
+  o.plausibility_factor = 1e-9;
+  ControllerOptions c;
+  c.optimizer.max_iterations = 2;
+  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, o, c);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  EXPECT_EQ(Metrics(*x)["rknn_attempts"], 2.0);
+  double gaps[2];
+  for (int a = 0; a < 2; ++a) {
+    IdentifyOptions one = o;
+    one.attempts = 1;
+    one.seed = o.seed + static_cast<uint64_t>(a);
+    auto y = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, one, c);
+    ASSERT_TRUE(y.ok());
+    gaps[a] = y->plausibility_gap_deg;
+  }
+  EXPECT_NE(gaps[0], gaps[1]);
+  EXPECT_EQ(x->plausibility_gap_deg, std::min(gaps[0], gaps[1]));
+  // With a limit the first model meets, it is the only one.
+  o.plausibility_factor = 1e9;
+  auto z = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, o, c);
+  ASSERT_TRUE(z.ok());
+  EXPECT_EQ(Metrics(*z)["rknn_attempts"], 1.0);
+  EXPECT_EQ(z->plausibility_gap_deg, gaps[0]);
 }
 
 TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {

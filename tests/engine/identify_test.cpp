@@ -152,6 +152,12 @@ TEST(IdentifyTest, BadInputNamesTheField) {
   o = IdentifyOptions{};
   o.restart_iterations = -1;
   EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "restart_iterations");
+  o = IdentifyOptions{};
+  o.attempts = 0;
+  EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "attempts");
+  o = IdentifyOptions{};
+  o.plausibility_factor = 0.0;
+  EXPECT_EQ(Identify(d.U(300), d.Y(300), 1e-3, o).status().field(), "plausibility_factor");
   EXPECT_EQ(Identify(std::vector<double>(300, 0.0), std::vector<double>(300, 0.0), 1e-3,
                      IdentifyOptions{})
                 .status()

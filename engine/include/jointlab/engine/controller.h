@@ -55,7 +55,7 @@ struct ControllerOptions {
                                      ///< controller is switched into dominates the cost
   double washout = 0.5;  ///< s; tracking errors before this time of each trajectory do not count
                          ///< (the start from rest and its transient are not what is compensated)
-  double guard_factor = 2.0;  ///< experiment: apply the controller only if the model's error on
+  double guard_factor = 3.0;  ///< experiment: apply the controller only if the model's error on
                               ///< data measured after its window (up to switch-on) is at most this
                               ///< many times its error on the window; 0 = always apply
   double guard_ratio = 0.5;   ///< ... and at most this share of the tracking error measured on that

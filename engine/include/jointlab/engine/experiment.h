@@ -28,12 +28,16 @@ struct ExperimentPhases {
 
 /// Everything an experiment produced.
 struct ExperimentResult {
-  double dt = 1e-3;       ///< control period, s
-  std::vector<double> r;  ///< reference, rad (n samples)
-  PlantRun run;           ///< the compensated run (u = r before apply_from)
-  PlantRun baseline;      ///< u = r throughout
-  IdentifyResult identification;
-  ModelFit fit;            ///< the model on its window
+  double dt = 1e-3;                     ///< control period, s
+  std::vector<double> r;                ///< reference, rad (n samples)
+  PlantRun run;                         ///< the compensated run (u = r before apply_from)
+  PlantRun baseline;                    ///< u = r throughout
+  IdentifyResult identification;        ///< the last identification attempt (the model used)
+  int identify_attempts = 1;            ///< identifications run (see IdentifyOptions::attempts)
+  uint64_t identify_seed = 1;           ///< rknn seed of the model kept
+  double plausibility_gap_deg = 0.0;    ///< max |yhat - u| of the model's free run past its window
+  double plausibility_limit_deg = 0.0;  ///< plausibility_factor x max |y - u| on the window
+  ModelFit fit;                         ///< the model on its window
   ModelFit extrapolation;  ///< the model run on past its window (baseline data), from measure_from
   ControllerResult controller;
   std::vector<double>

@@ -43,6 +43,13 @@ struct IdentifyOptions {
                                ///< best is chosen and continues the first stage alone;
                                ///< 0 = the whole first stage for every initialisation
   OptimizerOptions optimizer;  ///< iterations etc. (default 500)
+  /// Experiment only: identifications tried (seeds seed, seed+1, ...) until the model, run
+  /// freely on the whole reference from the start of its window, stays within
+  /// `plausibility_factor` x the largest |y - u| of the window (a closed loop follows its
+  /// input; a model that wanders off it has drifted). Uses the known reference, no data measured
+  /// after the window. 1..16.
+  int attempts = 3;
+  double plausibility_factor = 2.0;  ///< > 0
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
   Status Validate() const;
