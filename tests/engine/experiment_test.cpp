@@ -15,6 +15,13 @@ std::map<std::string, double> Metrics(const ExperimentResult& x) {
   return {x.metrics.begin(), x.metrics.end()};
 }
 
+// The paper's reference over the 3.5 s run, rad at 1 ms.
+std::vector<double> PaperReference() {
+  ReferenceSpec ref;
+  ref.duration = 3.5;
+  return *SampleReference(ref, 1e-3);
+}
+
 TEST(ExperimentPhasesTest, OrderIsChecked) {
   ExperimentPhases p;
   EXPECT_TRUE(p.Validate(3.5).ok());
@@ -90,9 +97,7 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
 
 TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-  ReferenceSpec ref;
-  ref.duration = 3.5;
-  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  const std::vector<double> r = PaperReference();
   IdentifyOptions bad;  // far too little training: the model cannot hold past its window
   bad.optimizer.max_iterations = 4;
   bad.restarts = 1;
@@ -110,9 +115,7 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
   // A limit no model can meet: every attempt is run (seeds 1, 2), and the one whose free run
   // stays closest to its input is kept.
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-  ReferenceSpec ref;
-  ref.duration = 3.5;
-  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  const std::vector<double> r = PaperReference();
   IdentifyOptions o;
   o.optimizer.max_iterations = 60;
   o.restarts = 1;
@@ -146,9 +149,7 @@ TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
   // A good model, but a controller that has barely trained in the direct form (u = c(s), a
   // random network): the model predicts it tracks far worse than u = r, so it is not applied.
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-  ReferenceSpec ref;
-  ref.duration = 3.5;
-  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  const std::vector<double> r = PaperReference();
   ControllerOptions c;
   c.form = ControllerForm::kDirect;
   c.optimizer.max_iterations = 1;
