@@ -71,6 +71,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const std::vector<double> y_on(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.end());
   const double window_s = static_cast<double>(mw.end - mw.begin) * x.dt;
   IdentifyOptions attempt_options = rknn;
+  double kept_gap = std::numeric_limits<double>::infinity();  // rad, of the model kept
   for (int attempt = 0; attempt < rknn.attempts; ++attempt) {
     attempt_options.seed = rknn.seed + static_cast<uint64_t>(attempt);
     auto id = Identify(u_meas, y_meas, x.dt, attempt_options, on_identify);
@@ -91,7 +92,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     x.identify_attempts = attempt + 1;
     // Keep the attempt that stays closest to its input (the last one that passes, or the best
     // of those that do not: the guard then decides whether it may drive the joint).
-    if (attempt == 0 || free_gap < x.plausibility_gap_deg / kRadToDeg) {
+    if (attempt == 0 || free_gap < kept_gap) {
+      kept_gap = free_gap;
       x.identify_seed = attempt_options.seed;
       x.plausibility_gap_deg = free_gap * kRadToDeg;
       x.plausibility_limit_deg = rknn.plausibility_factor * window_gap * kRadToDeg;

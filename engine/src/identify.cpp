@@ -9,6 +9,28 @@
 
 namespace jointlab::engine {
 
+namespace {
+
+// Appends the report of a run that continued where `into` stopped: counts and times add up,
+// the history goes on (its first entry is the point `into` ended at), the end state is the new.
+void AppendReport(OptimizerReport& into, const OptimizerReport& rep) {
+  const bool first_report = into.objective_history.empty();
+  into.iterations += rep.iterations;
+  into.evaluations += rep.evaluations;
+  into.wall_s += rep.wall_s;
+  into.evaluation_s += rep.evaluation_s;
+  if (first_report) into.initial_objective = rep.initial_objective;
+  into.final_objective = rep.final_objective;
+  into.status = rep.status;
+  into.converged = rep.converged;
+  into.cancelled = rep.cancelled;
+  into.objective_history.insert(into.objective_history.end(),
+                                rep.objective_history.begin() + (first_report ? 0 : 1),
+                                rep.objective_history.end());
+}
+
+}  // namespace
+
 Status IdentifyOptions::Validate() const {
   JL_RETURN_IF_ERROR(shape.Validate());
   if (!std::isfinite(step) || step <= 0.0 || step > 1.0)
@@ -176,21 +198,6 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1, o.emphasis,
                           o.emphasis_knee);
   OptimizerReport total;
-  auto absorb = [&total](const OptimizerReport& rep) {
-    const bool first_report = total.objective_history.empty();
-    total.iterations += rep.iterations;
-    total.evaluations += rep.evaluations;
-    total.wall_s += rep.wall_s;
-    total.evaluation_s += rep.evaluation_s;
-    if (first_report) total.initial_objective = rep.initial_objective;
-    total.final_objective = rep.final_objective;
-    total.status = rep.status;
-    total.converged = rep.converged;
-    total.cancelled = rep.cancelled;
-    total.objective_history.insert(total.objective_history.end(),
-                                   rep.objective_history.begin() + (first_report ? 0 : 1),
-                                   rep.objective_history.end());
-  };
   Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
   // Progress: the iterations of every initialisation and stage, in the order they run, scaled
   // to 0..max_iterations, so a progress bar never steps back.
@@ -241,14 +248,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
         return report_progress(o.restarts * trial + it, obj);
       });
       if (!rep.ok()) return rep.status();
-      best_report.iterations += rep->iterations;
-      best_report.final_objective = rep->final_objective;
-      best_report.status = rep->status;
-      best_report.converged = rep->converged;
-      best_report.cancelled = rep->cancelled;
-      best_report.objective_history.insert(best_report.objective_history.end(),
-                                           rep->objective_history.begin() + 1,
-                                           rep->objective_history.end());
+      AppendReport(best_report, *rep);
       total.evaluations += rep->evaluations;
       total.evaluation_s += rep->evaluation_s;
       total.wall_s += rep->wall_s;
@@ -257,7 +257,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     const double es = total.evaluation_s, ws = total.wall_s;
     total.evaluations = total.iterations = 0;
     total.evaluation_s = total.wall_s = 0.0;
-    absorb(best_report);
+    AppendReport(total, best_report);
     total.evaluations = ev;
     total.evaluation_s = es;
     total.wall_s = ws;
@@ -268,7 +268,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     auto rep = Minimize(second, theta, oo,
                         [&](int it, double obj) { return report_progress(first_units + it, obj); });
     if (!rep.ok()) return rep.status();
-    absorb(*rep);
+    AppendReport(total, *rep);
   }
   r.report = std::move(total);
   r.model.theta = theta;

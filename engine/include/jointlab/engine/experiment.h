@@ -32,7 +32,7 @@ struct ExperimentResult {
   std::vector<double> r;                ///< reference, rad (n samples)
   PlantRun run;                         ///< the compensated run (u = r before apply_from)
   PlantRun baseline;                    ///< u = r throughout
-  IdentifyResult identification;        ///< the last identification attempt (the model used)
+  IdentifyResult identification;        ///< the attempt kept (the model used)
   int identify_attempts = 1;            ///< identifications run (see IdentifyOptions::attempts)
   uint64_t identify_seed = 1;           ///< rknn seed of the model kept
   double plausibility_gap_deg = 0.0;    ///< max |yhat - u| of the model's free run past its window
