@@ -1,6 +1,6 @@
 # api: HTTP routes, request decoding and validation, JSON codecs, errors, the OpenAPI document,
 # the guarded connection layer in front of cpp-httplib, and the `serve` and `show` subcommands.
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
+jl_require_pkg(HTTPLIB cpp-httplib libcpp-httplib-dev GLOBAL)
 
 add_library(jointlab_api STATIC
   api.cpp

@@ -1,6 +1,6 @@
 # engine: plant, references, metrics, networks, their gradients and optimisers.
 # Eigen is public; Ipopt stays private (no Ipopt header under include/).
-pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+jl_require_pkg(IPOPT ipopt coinor-libipopt-dev)
 
 add_library(jointlab_engine STATIC
   src/plant.cpp

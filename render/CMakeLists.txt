@@ -2,9 +2,9 @@
 # FreeType (fonts-dejavu-core), PNG with libpng; all private: no GL, FreeType or png header
 # under include/. The GL entry points come from libOSMesa itself: do not also link libGL (its
 # dispatch would send the calls to a GLX context that does not exist).
-pkg_check_modules(JL_RENDER_OSMESA REQUIRED IMPORTED_TARGET osmesa)
-pkg_check_modules(JL_RENDER_FREETYPE REQUIRED IMPORTED_TARGET freetype2)
-pkg_check_modules(JL_RENDER_PNG REQUIRED IMPORTED_TARGET libpng)
+jl_require_pkg(JL_RENDER_OSMESA osmesa libosmesa6-dev)
+jl_require_pkg(JL_RENDER_FREETYPE freetype2 libfreetype-dev)
+jl_require_pkg(JL_RENDER_PNG libpng libpng-dev)
 
 add_library(jointlab_render STATIC
   src/plot.cpp

@@ -6,7 +6,7 @@ set -euo pipefail
 
 packages=(
   build-essential cmake ninja-build pkg-config git curl ca-certificates
-  libeigen3-dev coinor-libipopt-dev liblbfgspp-dev
+  libeigen3-dev coinor-libipopt-dev liblapack-dev libblas-dev liblbfgspp-dev
   libcpp-httplib-dev nlohmann-json3-dev libsqlite3-dev sqlite3
   libosmesa6-dev libfreetype-dev libpng-dev fonts-dejavu-core
   libgtest-dev libgmock-dev googletest libbenchmark-dev
@@ -14,7 +14,10 @@ packages=(
 )
 # The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
 # promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports.
-# Node.js (>= 20.19) and npm come with the machine; Debian's are installed only when missing.
+# Ipopt's pkg-config link line names -llapack and -lblas, whose .so links only the -dev packages
+# give (coinor-libipopt-dev does not pull them in).
+# Node.js and npm: a machine's own (>= 18.17) is kept; Debian 12's (18.20) is installed when missing.
+# The npm packages are pinned to versions that run on both (playwright-core 1.61, @redocly/cli 1.34).
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
   packages+=(nodejs npm)
 fi

@@ -1,6 +1,6 @@
 # storage: the job and result store. Callers see the abstract Store (store.h) and the factory
 # of its SQLite implementation (sqlite_store.h); SQLite itself stays private.
-pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+jl_require_pkg(SQLITE3 sqlite3 libsqlite3-dev)
 
 add_library(jointlab_storage STATIC
   src/codec.cpp
