@@ -1272,6 +1272,16 @@ struct Api::Impl {
       }
       name = it->second;
     }
+    std::string unit;
+    if (auto it = c.query.find("unit"); it != c.query.end()) {
+      server::Unit u;
+      if (!server::ParseUnit(it->second, u)) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "must be one of rad, deg, m, mm (the unit of u and y)", "unit"));
+        return;
+      }
+      unit = it->second;
+    }
     if (auto it = c.query.find("dt"); it != c.query.end()) {
       char* end = nullptr;
       dt = std::strtod(it->second.c_str(), &end);
@@ -1302,6 +1312,7 @@ struct Api::Impl {
       SendError(res, p.error);
       return;
     }
+    if (!unit.empty()) p.dataset.unit = unit;
     auto store = Store(res);
     if (!store) return;
     auto d = (*store)->CreateDataset(std::move(p.dataset));

@@ -334,6 +334,7 @@ std::string ArrayJson(const json& meta, const std::vector<std::string>& columns,
 json DatasetInfo(const storage::Dataset& d) {
   return {{"id", d.id},
           {"name", d.name},
+          {"unit", d.unit},
           {"dt", d.dt},
           {"columns", d.columns},
           {"rows", d.rows},
@@ -445,6 +446,7 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
 DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
   if (!doc.is_object()) return Fail(DatasetError("a JSON dataset must be an object", 0, 0, ""));
   std::string name = name_in;
+  std::string unit_name = "rad";
   double dt = 0;
   std::vector<std::string> columns;
   std::vector<std::vector<double>> cols;
@@ -463,7 +465,12 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
   const bool tabular = doc.contains("columns") || doc.contains("data");
   for (auto it = doc.begin(); it != doc.end(); ++it) {
     const std::string& k = it.key();
-    if (k == "name") {
+    if (k == "unit") {
+      server::Unit unit;
+      if (!it->is_string() || !server::ParseUnit(it->get<std::string>(), unit))
+        return Fail(DatasetError("must be one of \"rad\", \"deg\", \"m\", \"mm\"", 0, 0, "unit"));
+      unit_name = it->get<std::string>();
+    } else if (k == "name") {
       if (!it->is_string() || it->get<std::string>().size() > 200)
         return Fail(DatasetError("must be a string of at most 200 characters", 0, 0, "name"));
       name = it->get<std::string>();
@@ -490,10 +497,11 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
         if (e.status) return Fail(e);
       }
     } else if (tabular) {
-      return Fail(DatasetError("is not a field of a dataset (name, dt, columns, data)", 0, 0, k));
+      return Fail(
+          DatasetError("is not a field of a dataset (name, unit, dt, columns, data)", 0, 0, k));
     } else {
       if (!ValidColumnName(k))
-        return Fail(DatasetError("is neither name, dt nor a valid column name", 0, 0, k));
+        return Fail(DatasetError("is neither name, unit, dt nor a valid column name", 0, 0, k));
       if (columns.size() >= kMaxColumns)
         return Fail(DatasetError("too many columns (at most 64)", 0, 0, k));
       columns.push_back(k);
@@ -526,7 +534,8 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
     if (dt <= 0) {
       if (rows < 2)
         return Fail(DatasetError("is required with fewer than two samples", 0, 0, "dt"));
-      dt = t[1] - t[0];
+      // The mean spacing: a logger's single-precision stamps jitter about their grid.
+      dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
     }
     size_t bad = 0;
     if (!(dt > 0) || !Uniform(t, dt, bad))
@@ -537,7 +546,9 @@ DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
   } else if (dt <= 0) {
     return Fail(DatasetError("is required (seconds) when there is no t column", 0, 0, "dt"));
   }
-  return Done(name, dt, std::move(columns), std::move(cols));
+  DatasetParse p = Done(name, dt, std::move(columns), std::move(cols));
+  p.dataset.unit = unit_name;
+  return p;
 }
 
 }  // namespace jointlab::api

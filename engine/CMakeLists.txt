@@ -12,6 +12,8 @@ add_library(jointlab_engine STATIC
   src/mlp.cpp
   src/rknn.cpp
   src/identify.cpp
+  src/linear_oe.cpp
+  src/linear_neural.cpp
   src/controller.cpp
   src/experiment.cpp
 )

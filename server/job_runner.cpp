@@ -24,6 +24,7 @@ bool NameChar(char c) {
 // A series (one stored 2-D array) loaded with its data.
 struct Series {
   double dt = 0;
+  std::string unit = "rad";
   std::vector<std::string> columns;
   int64_t rows = 0;
   std::vector<double> data;  // column-major
@@ -47,16 +48,45 @@ std::string Describe(const SeriesRef& r) {
                               : "dataset " + r.dataset_id;
 }
 
+// What a stored series is, without its data.
+struct SeriesMeta {
+  std::vector<std::string> columns;
+  std::string unit = "rad";  // a job's trajectories are plant runs, in rad
+  double dt = 0.0;
+  int64_t rows = 0;
+};
+
+// The metadata of a stored series. kInvalidArgument naming `field` when it does not exist.
+Result<SeriesMeta> MetaOf(const SeriesRef& ref, storage::Store& store, const std::string& field) {
+  if (!ref.dataset_id.empty()) {
+    auto all = store.ListDatasets();
+    if (!all.ok()) return all.status();
+    for (const storage::Dataset& d : *all)
+      if (d.id == ref.dataset_id) return SeriesMeta{d.columns, d.unit, d.dt, d.rows};
+    return Status::Invalid(field, "no dataset '" + ref.dataset_id + "' (see GET /api/v1/datasets)");
+  }
+  auto trajs = store.ListTrajectories(ref.job_id);
+  if (!trajs.ok()) {
+    if (trajs.status().code() == StatusCode::kNotFound)
+      return Status::Invalid(field, "no job '" + ref.job_id + "'");
+    return trajs.status();
+  }
+  for (const storage::Trajectory& t : *trajs)
+    if (t.name == ref.trajectory) return SeriesMeta{t.columns, "rad", t.dt, t.rows};
+  std::string names;
+  for (const storage::Trajectory& t : *trajs) names += (names.empty() ? "" : ", ") + t.name;
+  return Status::Invalid(field, "job " + ref.job_id + " has no trajectory '" + ref.trajectory +
+                                    "' (it has: " + (names.empty() ? "none" : names) + ")");
+}
+
 // The columns of a stored series without loading its data. kInvalidArgument naming `field`
 // when it does not exist.
 Result<std::vector<std::string>> ColumnsOf(const SeriesRef& ref, storage::Store& store,
                                            const std::string& field) {
   if (!ref.dataset_id.empty()) {
-    auto all = store.ListDatasets();
-    if (!all.ok()) return all.status();
-    for (const storage::Dataset& d : *all)
-      if (d.id == ref.dataset_id) return d.columns;
-    return Status::Invalid(field, "no dataset '" + ref.dataset_id + "' (see GET /api/v1/datasets)");
+    auto m = MetaOf(ref, store, field);
+    if (!m.ok()) return m.status();
+    return m->columns;
   }
   auto trajs = store.ListTrajectories(ref.job_id);
   if (!trajs.ok()) {
@@ -82,6 +112,7 @@ Result<Series> LoadSeries(const SeriesRef& ref, storage::Store& store, const std
       return d.status();
     }
     s.dt = d->dt;
+    s.unit = d->unit;
     s.columns = std::move(d->columns);
     s.rows = d->rows;
     s.data = std::move(d->data);
@@ -195,16 +226,68 @@ Result<SeriesRef> ParseSeriesRef(const std::string& id, const std::string& field
   return r;
 }
 
+std::string RecordPath(const std::vector<RecordSection>& recs, size_t i, const char* role) {
+  return recs.size() > 1 ? std::string(role) + "[" + std::to_string(i) + "]" : std::string(role);
+}
+
 Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
   JL_RETURN_IF_ERROR(CheckReference(spec.reference, "reference", store));
-  if (spec.validation && !spec.validation->samples)
-    JL_RETURN_IF_ERROR(CheckReference(spec.validation->reference, "validation.reference", store));
-  if (spec.type == JobType::kIdentify && spec.data.kind == DataSection::Kind::kDataset) {
-    auto ref = ParseSeriesRef(spec.data.dataset_id, "data.id");
-    if (!ref.ok()) return ref.status();
-    auto cols = ColumnsOf(*ref, store, "data.id");
-    if (!cols.ok()) return cols.status();
-    JL_RETURN_IF_ERROR(NeedColumns(*cols, *ref, "data.id", {"u", "y"}));
+  if (spec.type == JobType::kIdentify) {
+    // Every record of the job: one unit, one step, long enough for the model's initial window.
+    std::string unit, unit_at;
+    double dt = 0.0;
+    std::string dt_at;
+    const size_t need = static_cast<size_t>(std::max(4, spec.rknn.shape.Lead())) + 10;
+    for (const auto& [recs, role] :
+         {std::pair{&spec.data, "data"}, {&spec.validation, "validation"}, {&spec.test, "test"}}) {
+      for (size_t i = 0; i < recs->size(); ++i) {
+        const RecordSection& r = (*recs)[i];
+        const std::string at = RecordPath(*recs, i, role);
+        std::string u = "rad";
+        double d = spec.plant_options.control_period;
+        if (r.kind == RecordSection::Kind::kReference)
+          JL_RETURN_IF_ERROR(CheckReference(r.reference, at + ".reference", store));
+        if (r.kind == RecordSection::Kind::kSamples) {
+          u = UnitName(r.unit);
+          d = r.dt;
+        }
+        if (r.kind == RecordSection::Kind::kDataset) {
+          const std::string field = at + ".id";
+          auto ref = ParseSeriesRef(r.dataset_id, field);
+          if (!ref.ok()) return ref.status();
+          auto meta = MetaOf(*ref, store, field);
+          if (!meta.ok()) return meta.status();
+          JL_RETURN_IF_ERROR(NeedColumns(meta->columns, *ref, field, {"u", "y"}));
+          Unit parsed;
+          if (!ParseUnit(meta->unit, parsed))
+            return Status::Invalid(field,
+                                   Describe(*ref) + " has the unknown unit '" + meta->unit + "'");
+          u = meta->unit;
+          d = meta->dt;
+          const double at_step = static_cast<double>(meta->rows) * d / spec.rknn.step;
+          if (at_step + 1e-9 < static_cast<double>(need))
+            return Status::Invalid(field, Describe(*ref) + " has " + std::to_string(meta->rows) +
+                                              " samples; the model needs at least " +
+                                              std::to_string(need) +
+                                              " at its step (its initial window + 10)");
+        }
+        if (unit.empty()) {
+          unit = u;
+          unit_at = at;
+        } else if (u != unit) {
+          return Status::Invalid(at, "is in " + u + ", but " + unit_at + " is in " + unit +
+                                         ": all records of a job share one unit");
+        }
+        if (dt == 0.0) {
+          dt = d;
+          dt_at = at;
+        } else if (std::fabs(d - dt) > 1e-6 * dt) {
+          return Status::Invalid(at, "is sampled every " + std::to_string(d) + " s, but " + dt_at +
+                                         " every " + std::to_string(dt) +
+                                         " s: all records of a job share one step");
+        }
+      }
+    }
   }
   if (spec.type == JobType::kSimulate)
     JL_RETURN_IF_ERROR(CheckModel(spec.controller_model, "controller", "controller", store));
@@ -217,22 +300,34 @@ Result<JobSpec> ResolveStoredInputs(const JobSpec& spec, storage::Store& store) 
   JobSpec s = spec;
   bool changed = !s.reference.dataset_id.empty();
   JL_RETURN_IF_ERROR(ResolveReference(s.reference, "reference", store));
-  if (s.validation && !s.validation->samples && !s.validation->reference.dataset_id.empty()) {
-    changed = true;
-    JL_RETURN_IF_ERROR(ResolveReference(s.validation->reference, "validation.reference", store));
-  }
-  if (s.type == JobType::kIdentify && s.data.kind == DataSection::Kind::kDataset) {
-    changed = true;
-    auto ref = ParseSeriesRef(s.data.dataset_id, "data.id");
-    if (!ref.ok()) return ref.status();
-    auto series = LoadSeries(*ref, store, "data.id");
-    if (!series.ok()) return series.status();
-    JL_RETURN_IF_ERROR(NeedColumns(series->columns, *ref, "data.id", {"u", "y"}));
-    s.data.kind = DataSection::Kind::kSamples;
-    s.data.dt = series->dt;
-    s.data.u = series->Column("u");
-    s.data.y = series->Column("y");
-    s.data.dataset_id.clear();
+  if (s.type == JobType::kIdentify) {
+    for (const auto& [recs, role] :
+         {std::pair{&s.data, "data"}, {&s.validation, "validation"}, {&s.test, "test"}}) {
+      for (size_t i = 0; i < recs->size(); ++i) {
+        RecordSection& r = (*recs)[i];
+        const std::string at = RecordPath(*recs, i, role);
+        if (r.kind == RecordSection::Kind::kReference && !r.reference.dataset_id.empty()) {
+          changed = true;
+          JL_RETURN_IF_ERROR(ResolveReference(r.reference, at + ".reference", store));
+        }
+        if (r.kind != RecordSection::Kind::kDataset) continue;
+        changed = true;
+        const std::string field = at + ".id";
+        auto ref = ParseSeriesRef(r.dataset_id, field);
+        if (!ref.ok()) return ref.status();
+        auto series = LoadSeries(*ref, store, field);
+        if (!series.ok()) return series.status();
+        JL_RETURN_IF_ERROR(NeedColumns(series->columns, *ref, field, {"u", "y"}));
+        if (!ParseUnit(series->unit, r.unit))
+          return Status::Invalid(field, "has the unknown unit '" + series->unit + "'");
+        r.kind = RecordSection::Kind::kSamples;
+        r.dt = series->dt;
+        r.u = series->Column("u");
+        r.y = series->Column("y");
+        if (r.name.empty()) r.name = r.dataset_id;
+        r.dataset_id.clear();
+      }
+    }
   }
   if (!changed) return s;
   // The whole spec again, now with its samples: the checks that needed the data run here.

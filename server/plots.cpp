@@ -72,7 +72,7 @@ std::vector<std::string> StandardPlotNames(JobType type) {
     case JobType::kSimulate:
       return {"tracking", "error"};
     case JobType::kIdentify:
-      return {"identification", "objective"};
+      return {"identification", "validation", "objective"};
     case JobType::kTrainController:
       return {"tracking", "objective"};
     case JobType::kExperiment:
@@ -159,32 +159,63 @@ std::vector<StandardPlot> StandardPlots(const JobSpec& spec, const JobOutput& ou
     }
   }
 
+  // Identification plots in the data's unit: measured, the model, the linear model (where the job
+  // fitted one) and their errors; one for the fitted window and one per validation record.
+  double factor = kRadToDeg;
+  std::string unit = "deg";
+  if (out.reports.contains("unit") && out.reports["unit"].contains("figures")) {
+    unit = out.reports["unit"]["figures"].get<std::string>();
+    const std::string data_unit = out.reports["unit"].value("data", "rad");
+    factor = data_unit == "rad" ? kRadToDeg : data_unit == "m" ? 1000.0 : 1.0;
+  }
+  const bool angle = unit == "deg";
+  auto scaled = [factor](const std::vector<double>& v) {
+    std::vector<double> d(v.size());
+    for (size_t i = 0; i < v.size(); ++i) d[i] = v[i] * factor;
+    return d;
+  };
+  auto diff = [factor](const std::vector<double>& a, const std::vector<double>& b) {
+    std::vector<double> d(a.size());
+    for (size_t i = 0; i < a.size(); ++i) d[i] = (a[i] - b[i]) * factor;
+    return d;
+  };
+  auto fit_plot = [&](const engine::Trajectory& tr, std::vector<Band> bands,
+                      const std::string& name, const std::string& title) {
+    const auto& t = *tr.Column("t");
+    const auto& y = *tr.Column("y");
+    const auto& yh = *tr.Column("yhat");
+    const std::vector<double>* yl = tr.Column("ylin");
+    Panel p;
+    p.title = angle ? "measured and simulated arm angle" : "measured and simulated position";
+    p.x_label = "time [s]";
+    p.y_label = (angle ? "angle [" : "position [") + unit + "]";
+    p.bands = bands;
+    p.series.push_back(Line(t, scaled(y), kArm, "measured y", 2.0f));
+    if (yl) p.series.push_back(Line(t, scaled(*yl), kBaseline, "linear model", 1.2f, true));
+    p.series.push_back(Line(t, scaled(yh), kModel, "model yhat", 1.4f, true));
+    Panel d;
+    d.title = "model error";
+    d.x_label = "time [s]";
+    d.y_label = "y - yhat [" + unit + "]";
+    d.bands = bands;
+    if (yl) d.series.push_back(Line(t, diff(y, *yl), kBaseline, "y - linear"));
+    d.series.push_back(Line(t, diff(y, yh), kModel, "y - yhat"));
+    add(name, title, {p, d});
+  };
   const engine::Trajectory* fit = Find(out, "extrapolation");
   if (!fit) fit = Find(out, "identification");
   if (fit && (spec.type == JobType::kIdentify || spec.type == JobType::kExperiment)) {
-    const auto& t = *fit->Column("t");
-    const auto& y = *fit->Column("y");
-    const auto& yh = *fit->Column("yhat");
     std::vector<Band> bands;
     const engine::Trajectory* win = Find(out, "identification");
     if (win && win != fit && !win->Column("t")->empty())
       bands.push_back({win->Column("t")->front(), win->Column("t")->back() + win->dt, kBandWindow,
                        "fitted window"});
-    Panel p;
-    p.title = "measured and simulated arm angle";
-    p.x_label = "time [s]";
-    p.y_label = "angle [deg]";
-    p.bands = bands;
-    p.series.push_back(Line(t, Deg(y), kArm, "measured y", 2.0f));
-    p.series.push_back(Line(t, Deg(yh), kModel, "RKNN yhat", 1.4f, true));
-    Panel d;
-    d.title = "model error";
-    d.x_label = "time [s]";
-    d.y_label = "y - yhat [deg]";
-    d.bands = bands;
-    d.series.push_back(Line(t, DiffDeg(y, yh), kModel, "y - yhat"));
-    add("identification", "Identification: " + label, {p, d});
+    fit_plot(*fit, bands, "identification", "Identification: " + label);
   }
+  if (spec.type == JobType::kIdentify)
+    for (const engine::Trajectory& tr : out.trajectories)
+      if (tr.name.rfind("validation", 0) == 0 && tr.Column("yhat"))
+        fit_plot(tr, {}, tr.name, "Validation (" + tr.name + "): " + label);
 
   Panel obj;
   obj.title = "training objective per iteration";

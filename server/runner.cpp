@@ -1,12 +1,16 @@
 #include "runner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <optional>
 
 #include "jointlab/engine/controller.h"
 #include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
+#include "jointlab/engine/linear_neural.h"
+#include "jointlab/engine/linear_oe.h"
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
@@ -149,37 +153,51 @@ engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase)
   };
 }
 
-// Measured (u, y) of an identify job, plus the plant's whole run when the data comes from one.
+// One measured record of an identify job, at its own spacing, in the job's unit.
 struct Measured {
+  std::string label;  // "data", "validation[1]", a dataset id
+  std::string role;   // "fit", "validation", "test"
   double dt = 1e-3;
-  std::vector<double> u, y;          // the fitted window
-  std::vector<double> u_all, y_all;  // from the window's start to the end of the run (plant only)
-  double window_s = 0.0;             // length of the window, s
+  std::vector<double> u, y;          // the record (plant: the window)
+  std::vector<double> u_all, y_all;  // plant windows: from the window's start to the end
+  double window_s = 0.0;             // length of the record, s
   std::optional<engine::PlantRun> run;
   std::vector<double> r;
-  double from = 0.0;
+  double from = 0.0;  // plant windows: start of the window in the run, s
 };
 
-Result<Measured> MeasureForIdentify(const JobSpec& spec) {
+Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
+                               const std::string& at) {
   Measured m;
-  if (spec.data.kind == DataSection::Kind::kSamples) {
-    m.dt = spec.data.dt;
-    m.u = spec.data.u;
-    m.y = spec.data.y;
+  m.label = rec.name.empty() ? at : rec.name;
+  if (rec.kind == RecordSection::Kind::kSamples) {
+    m.dt = rec.dt;
+    m.u = rec.u;
+    m.y = rec.y;
     m.window_s = static_cast<double>(m.u.size()) * m.dt;
     return m;
   }
-  if (spec.data.kind == DataSection::Kind::kDataset)
-    return Status::Invalid("data.id",
+  if (rec.kind == RecordSection::Kind::kDataset)
+    return Status::Invalid(at + ".id",
                            "dataset references need the server's store (jointlab serve)");
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
   if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
   m.dt = spec.plant_options.control_period;
-  auto r = engine::SampleReference(spec.reference.spec, m.dt);
-  if (!r.ok()) return r.status().WithFieldPrefix("reference");
+  const bool window = rec.kind == RecordSection::Kind::kPlant;
+  if (!window && !rec.reference.dataset_id.empty())
+    return Status::Invalid(at + ".reference.id",
+                           "dataset references need the server's store (jointlab serve)");
+  auto r = engine::SampleReference(window ? spec.reference.spec : rec.reference.spec, m.dt);
+  if (!r.ok()) return r.status().WithFieldPrefix(window ? "reference" : at + ".reference");
   m.r = *r;
   m.run = plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr);
-  const engine::SampleWindow w = engine::WindowOf(spec.data.from, spec.data.to, m.dt, r->size());
+  if (!window) {
+    m.u = m.run->u;
+    m.y = m.run->phi_A;
+    m.window_s = static_cast<double>(m.u.size()) * m.dt;
+    return m;
+  }
+  const engine::SampleWindow w = engine::WindowOf(rec.from, rec.to, m.dt, r->size());
   m.from = static_cast<double>(w.begin) * m.dt;
   const auto b = static_cast<std::ptrdiff_t>(w.begin), e = static_cast<std::ptrdiff_t>(w.end);
   m.u.assign(m.run->u.begin() + b, m.run->u.begin() + e);
@@ -190,65 +208,316 @@ Result<Measured> MeasureForIdentify(const JobSpec& spec) {
   return m;
 }
 
+// Sums of an error over records: RMS and maximum, in the figure unit.
+struct ErrorSum {
+  double sq = 0.0, max = 0.0;
+  size_t n = 0;
+  void Add(const std::vector<double>& y, const std::vector<double>& yhat, size_t from,
+           double factor) {
+    for (size_t k = from; k < y.size() && k < yhat.size(); ++k) {
+      const double e = (y[k] - yhat[k]) * factor;
+      sq += e * e;
+      max = std::max(max, std::fabs(e));
+      ++n;
+    }
+  }
+  double Rms() const { return n ? std::sqrt(sq / static_cast<double>(n)) : 0.0; }
+};
+
+// Fit percent 100 (1 - ||y - yhat|| / ||y - mean y||) over [from, n) of several records.
+struct FitSum {
+  double err = 0.0, s = 0.0, ss = 0.0;
+  size_t n = 0;
+  void Add(const std::vector<double>& y, const std::vector<double>& yhat, size_t from) {
+    for (size_t k = from; k < y.size(); ++k) {
+      err += (y[k] - yhat[k]) * (y[k] - yhat[k]);
+      s += y[k];
+      ss += y[k] * y[k];
+      ++n;
+    }
+  }
+  double Percent() const {
+    if (!n) return 0.0;
+    const double var = ss - s * s / static_cast<double>(n);
+    return var > 0.0 ? 100.0 * (1.0 - std::sqrt(err / var)) : 0.0;
+  }
+};
+
+ModelOutput LinearNeuralToOutput(const engine::LinearNeuralModel& m, Unit unit) {
+  ModelOutput o = RknnToOutput(m.neural);
+  o.kind = "linear_rknn";
+  o.structure["linear"] = {{"order", m.linear.order},
+                           {"b", m.linear.b},
+                           {"f", m.linear.f},
+                           {"form", "yhat_k = sum b_i u_(k-i) - sum f_i yhat_(k-i)"}};
+  o.structure["neural_active"] = m.neural_active;
+  o.structure["form"] = "yhat = y_lin + e_scale * rknn((u - u_center) / u_scale)";
+  o.scaling = {{"unit", UnitName(unit)},
+               {"u_center", m.u_center},
+               {"u_scale", m.u_scale},
+               {"e_scale", m.e_scale},
+               {"step_s", m.neural.scaling.step},
+               {"time_scale_s", m.neural.scaling.time_scale}};
+  return o;
+}
+
+// A fit trajectory at the model step: t, u, y, yhat (the job's model), ylin (the linear model).
+engine::Trajectory RecordTrajectory(const std::string& name, double dt, double t0,
+                                    const std::vector<double>& u, const std::vector<double>& y,
+                                    const std::vector<double>& yhat,
+                                    const std::vector<double>& ylin) {
+  engine::Trajectory t;
+  t.name = name;
+  t.dt = dt;
+  std::vector<double> time = engine::TimeColumn(u.size(), dt);
+  for (double& v : time) v += t0;
+  t.Add("t", std::move(time));
+  t.Add("u", u);
+  t.Add("y", y);
+  t.Add("yhat", yhat);
+  t.Add("ylin", ylin);
+  return t;
+}
+
 Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
-  auto meas = MeasureForIdentify(spec);
-  if (!meas.ok()) return meas.status();
+  std::vector<Measured> recs;
+  for (const auto& [list, role] :
+       {std::pair{&spec.data, "fit"}, {&spec.validation, "validation"}, {&spec.test, "test"}}) {
+    const char* path = std::string(role) == "fit" ? "data" : role;
+    for (size_t i = 0; i < list->size(); ++i) {
+      const std::string at =
+          list->size() > 1 ? std::string(path) + "[" + std::to_string(i) + "]" : path;
+      auto m = MeasureRecord(spec, (*list)[i], at);
+      if (!m.ok()) return m.status();
+      m->role = role;
+      recs.push_back(std::move(*m));
+    }
+  }
+  const RecordSection& first = spec.data.front();
+  const Unit unit = first.kind == RecordSection::Kind::kSamples ? first.unit : Unit::kRad;
+  const double factor = FigureFactor(unit);
+  const std::string suffix = std::string("_") + FigureUnitName(unit);
+  const double step = spec.rknn.step;
+  auto to_record = [&](const Measured& m) {
+    return engine::MeasuredRecord{m.label, m.dt, m.u, m.y};
+  };
+  std::vector<engine::MeasuredRecord> fit_recs, val_recs;
+  for (const Measured& m : recs) {
+    if (m.role == "fit") fit_recs.push_back(to_record(m));
+    if (m.role == "validation") val_recs.push_back(to_record(m));
+  }
   JobOutput out;
   const auto t1 = Clock::now();
-  auto id = engine::Identify(meas->u, meas->y, meas->dt, spec.rknn, Relay(ctx, "identify"));
-  if (!id.ok())
-    return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
-  if (id->report.cancelled)
-    return Status(StatusCode::kCancelled, "cancelled during identification");
+
+  // The model: linear + neural (default) or the paper's RKNN alone; the linear model either way.
+  std::optional<engine::LinearNeuralResult> hybrid;
+  std::optional<engine::IdentifyResult> pure;
+  engine::LinearOeModel linear;
+  json linear_report;
+  const engine::IterationCallback relay = Relay(ctx, "identify");
+  if (spec.structure == "linear_rknn") {
+    auto h = engine::IdentifyLinearNeural(fit_recs, val_recs, spec.rknn, spec.linear, relay);
+    if (!h.ok()) {
+      const std::string f = h.status().field();
+      const bool record = f.rfind("data", 0) == 0 || f.rfind("validation", 0) == 0;
+      return h.status().WithFieldPrefix(record ? "" : "rknn");
+    }
+    if (h->report.neural.cancelled)
+      return Status(StatusCode::kCancelled, "cancelled during identification");
+    hybrid = std::move(*h);
+    linear = hybrid->model.linear;
+  } else {
+    auto id = engine::Identify(recs.front().u, recs.front().y, recs.front().dt, spec.rknn, relay);
+    if (!id.ok())
+      return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
+    if (id->report.cancelled)
+      return Status(StatusCode::kCancelled, "cancelled during identification");
+    pure = std::move(*id);
+  }
   const auto t2 = Clock::now();
-  auto fit = engine::EvaluateModel(id->model, meas->u, meas->y, meas->dt);
-  if (!fit.ok()) return fit.status().WithFieldPrefix("data");
-  out.metrics.push_back({"rknn_max_error_deg", fit->max_error_deg});
-  out.metrics.push_back({"rknn_rmse_deg", fit->rmse_deg});
-  out.metrics.push_back({"rknn_accuracy", fit->accuracy});
-  out.metrics.push_back({"rknn_fit_percent", fit->fit_percent});
-  out.trajectories.push_back(FitTrajectory("identification", *fit, meas->from));
-  if (meas->u_all.size() > meas->u.size() + 1) {
-    auto ex = engine::EvaluateModel(id->model, meas->u_all, meas->y_all, meas->dt, meas->window_s);
-    if (ex.ok()) {
-      out.metrics.push_back({"rknn_extrapolation_max_error_deg", ex->max_error_deg});
-      out.metrics.push_back({"rknn_extrapolation_rmse_deg", ex->rmse_deg});
-      out.trajectories.push_back(FitTrajectory("extrapolation", *ex, meas->from));
-    }
+  if (!hybrid) {
+    std::vector<engine::MeasuredRecord> fr, vr;
+    for (const auto& r : fit_recs)
+      fr.push_back({r.name, step, engine::ResampleLinear(r.u, r.dt, step),
+                    engine::ResampleLinear(r.y, r.dt, step)});
+    for (const auto& r : val_recs)
+      vr.push_back({r.name, step, engine::ResampleLinear(r.u, r.dt, step),
+                    engine::ResampleLinear(r.y, r.dt, step)});
+    std::vector<double> order_rmse;
+    auto lf = engine::FitLinearOeChosen(fr, vr, spec.linear.linear_order,
+                                        spec.linear.linear_iterations, &order_rmse);
+    if (!lf.ok()) return lf.status().WithFieldPrefix(lf.status().field().empty() ? "data" : "");
+    linear = lf->model;
+    linear_report = {{"iterations", lf->report.iterations},
+                     {"status", lf->report.status},
+                     {"validation_rmse_by_order", order_rmse}};
   }
-  if (spec.validation) {
-    std::vector<double> vu, vy;
-    double vdt = spec.validation->dt;
-    if (spec.validation->samples) {
-      vu = spec.validation->u;
-      vy = spec.validation->y;
+  const auto t3 = Clock::now();
+  const int model_lead = hybrid ? hybrid->model.Lead() : spec.rknn.shape.Lead();
+  const size_t begin = static_cast<size_t>(std::max(model_lead, linear.order));
+
+  // Every record through the model, the linear model and y = u, at the model step.
+  std::map<std::string, ErrorSum> sums;  // "{model}|{role}"
+  std::map<std::string, FitSum> fits;
+  std::map<std::string, double> half_range;  // role -> max over records of half the peak-to-peak
+  json per_record = json::array();
+  std::map<std::string, int> count;
+  for (const Measured& m : recs) {
+    const std::vector<double> u = engine::ResampleLinear(m.u, m.dt, step);
+    const std::vector<double> y = engine::ResampleLinear(m.y, m.dt, step);
+    if (u.size() < begin + 2)
+      return Status::Invalid(m.label, "is too short for the model (" + std::to_string(u.size()) +
+                                          " samples at its step)");
+    std::vector<double> yhat, ylin = linear.Simulate(u, y);
+    for (size_t k = 0; k < begin && k < y.size(); ++k) ylin[k] = y[k];
+    if (hybrid) {
+      yhat = hybrid->model.Simulate(u, y);
     } else {
-      auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
-      if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
-      vdt = spec.plant_options.control_period;
-      auto r = engine::SampleReference(spec.validation->reference.spec, vdt);
-      if (!r.ok()) return r.status().WithFieldPrefix("validation.reference");
-      const engine::PlantRun run =
-          plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr);
-      vu = run.u;
-      vy = run.phi_A;
+      yhat = y;
+      const std::vector<double> tail =
+          pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
+      std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
     }
-    auto v = engine::EvaluateModel(id->model, vu, vy, vdt);
-    if (!v.ok()) return v.status().WithFieldPrefix("validation");
-    out.metrics.push_back({"rknn_validation_max_error_deg", v->max_error_deg});
-    out.metrics.push_back({"rknn_validation_rmse_deg", v->rmse_deg});
-    out.metrics.push_back({"rknn_validation_accuracy", v->accuracy});
-    out.metrics.push_back({"rknn_validation_fit_percent", v->fit_percent});
-    out.trajectories.push_back(FitTrajectory("validation", *v, 0.0));
+    ErrorSum e_model, e_lin, e_id;
+    e_model.Add(y, yhat, begin, factor);
+    e_lin.Add(y, ylin, begin, factor);
+    e_id.Add(y, u, begin, factor);
+    FitSum fm, fl;
+    fm.Add(y, yhat, begin);
+    fl.Add(y, ylin, begin);
+    for (auto& [key, e] : {std::pair{"rknn", &e_model}, {"linear", &e_lin}, {"identity", &e_id}}) {
+      ErrorSum& s = sums[std::string(key) + "|" + m.role];
+      s.sq += e->sq;
+      s.n += e->n;
+      s.max = std::max(s.max, e->max);
+    }
+    fits["rknn|" + m.role].Add(y, yhat, begin);
+    fits["linear|" + m.role].Add(y, ylin, begin);
+    double lo = 1e300, hi = -1e300;
+    for (size_t k = begin; k < y.size(); ++k) {
+      lo = std::min(lo, y[k]);
+      hi = std::max(hi, y[k]);
+    }
+    half_range[m.role] = std::max(half_range[m.role], 0.5 * (hi - lo) * factor);
+    per_record.push_back({{"name", m.label},
+                          {"role", m.role},
+                          {"samples", y.size()},
+                          {"unit", FigureUnitName(unit)},
+                          {"rknn_rmse", e_model.Rms()},
+                          {"rknn_max_error", e_model.max},
+                          {"rknn_fit_percent", fm.Percent()},
+                          {"linear_rmse", e_lin.Rms()},
+                          {"linear_max_error", e_lin.max},
+                          {"linear_fit_percent", fl.Percent()},
+                          {"identity_rmse", e_id.Rms()},
+                          {"identity_max_error", e_id.max}});
+    // Trajectories: the first record of each role keeps today's names; others are numbered.
+    const std::string base = m.role == "fit" ? "identification" : m.role;
+    const int c = count[base]++;
+    if (c < 8)
+      out.trajectories.push_back(RecordTrajectory(c ? base + "_" + std::to_string(c) : base, step,
+                                                  m.role == "fit" ? m.from : 0.0, u, y, yhat,
+                                                  ylin));
   }
-  out.metrics.push_back({"rknn_iterations", id->report.iterations});
-  out.metrics.push_back({"rknn_final_objective", id->report.final_objective});
-  if (meas->run) out.trajectories.push_back(RunTrajectory("run", meas->r, *meas->run));
-  out.models.push_back(RknnToOutput(id->model));
-  out.reports["rknn"] = OptimizerReportJson(id->report);
+  for (const char* role : {"fit", "validation", "test"}) {
+    if (!sums.count(std::string("rknn|") + role)) continue;
+    const std::string infix = std::string(role) == "fit" ? "" : std::string(role) + "_";
+    for (const char* model : {"rknn", "linear", "identity"}) {
+      const ErrorSum& s = sums[std::string(model) + "|" + role];
+      out.metrics.push_back({std::string(model) + "_" + infix + "rmse" + suffix, s.Rms()});
+      out.metrics.push_back({std::string(model) + "_" + infix + "max_error" + suffix, s.max});
+    }
+    const double amp = half_range[role];
+    const double acc = amp > 0.0 ? 1.0 - sums[std::string("rknn|") + role].max / amp : 0.0;
+    if (std::string(role) != "test") out.metrics.push_back({"rknn_" + infix + "accuracy", acc});
+    out.metrics.push_back(
+        {"rknn_" + infix + "fit_percent", fits[std::string("rknn|") + role].Percent()});
+    if (std::string(role) != "test")
+      out.metrics.push_back(
+          {"linear_" + infix + "fit_percent", fits[std::string("linear|") + role].Percent()});
+  }
+  // The plant's run past a fitted window: how the model extrapolates.
+  const Measured& m0 = recs.front();
+  if (m0.u_all.size() > m0.u.size() + 1) {
+    const std::vector<double> u = engine::ResampleLinear(m0.u_all, m0.dt, step);
+    const std::vector<double> y = engine::ResampleLinear(m0.y_all, m0.dt, step);
+    std::vector<double> yhat;
+    if (hybrid) {
+      yhat = hybrid->model.Simulate(u, y);
+    } else {
+      yhat = y;
+      const std::vector<double> tail =
+          pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
+      std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
+    }
+    std::vector<double> ylin = linear.Simulate(u, y);
+    const size_t from = std::max(begin, static_cast<size_t>(std::lround(m0.window_s / step)));
+    ErrorSum e;
+    e.Add(y, yhat, from, factor);
+    out.metrics.push_back({"rknn_extrapolation_max_error" + suffix, e.max});
+    out.metrics.push_back({"rknn_extrapolation_rmse" + suffix, e.Rms()});
+    out.trajectories.push_back(RecordTrajectory("extrapolation", step, m0.from, u, y, yhat, ylin));
+  }
+  out.metrics.push_back({"linear_order", linear.order});
+  if (hybrid) {
+    const engine::LinearNeuralReport& r = hybrid->report;
+    out.metrics.push_back({"rknn_iterations", r.neural.iterations});
+    out.metrics.push_back({"rknn_final_objective", r.neural.final_objective});
+    out.models.push_back(LinearNeuralToOutput(hybrid->model, unit));
+    out.reports["rknn"] = OptimizerReportJson(r.neural);
+    json checks = json::array();
+    for (const auto& [it, v] : r.checks) checks.push_back({it, v * factor});
+    out.reports["selection"] = {{"structure", "linear_rknn"},
+                                {"on", r.selected_on_validation ? "validation" : "fitted"},
+                                {"linear_rmse", r.linear_selection_rmse * factor},
+                                {"model_rmse", r.selection_rmse * factor},
+                                {"kept_iteration", r.kept_iteration},
+                                {"neural_active", hybrid->model.neural_active},
+                                {"checks", checks},
+                                {"statement", r.statement}};
+    linear_report = {{"iterations", r.linear.iterations},
+                     {"status", r.linear.status},
+                     {"chosen_on_validation", r.order_chosen_on_validation},
+                     {"validation_rmse_by_order", r.order_validation_rmse}};
+  } else {
+    out.metrics.push_back({"rknn_iterations", pure->report.iterations});
+    out.metrics.push_back({"rknn_final_objective", pure->report.final_objective});
+    out.models.push_back(RknnToOutput(pure->model));
+    out.reports["rknn"] = OptimizerReportJson(pure->report);
+  }
+  linear_report["order"] = linear.order;
+  linear_report["b"] = linear.b;
+  linear_report["f"] = linear.f;
+  linear_report["dc_gain"] = linear.DcGain();
+  out.reports["linear"] = linear_report;
+  // Plain warnings: a model worse than the linear one, or than doing nothing, where it counts.
+  json warnings = json::array();
+  const std::string judge = sums.count("rknn|validation") ? "validation" : "fit";
+  const double e_model = sums["rknn|" + judge].Rms(), e_lin = sums["linear|" + judge].Rms(),
+               e_id = sums["identity|" + judge].Rms();
+  const std::string on = judge == "fit" ? "the fitted records" : "validation";
+  char buf[300];
+  if (e_model > e_lin * (1 + 1e-9)) {
+    std::snprintf(buf, sizeof buf,
+                  "the model is worse than the linear OE(%d) model on %s: RMSE %.4g vs %.4g %s",
+                  linear.order, on.c_str(), e_model, e_lin, FigureUnitName(unit));
+    warnings.push_back(buf);
+  }
+  if (e_model > e_id) {
+    std::snprintf(buf, sizeof buf,
+                  "the model is worse than doing nothing (y = u) on %s: RMSE %.4g vs %.4g %s",
+                  on.c_str(), e_model, e_id, FigureUnitName(unit));
+    warnings.push_back(buf);
+  }
+  out.reports["warnings"] = warnings;
+  out.reports["records"] = per_record;
+  out.reports["unit"] = {{"data", UnitName(unit)}, {"figures", FigureUnitName(unit)}};
+  if (recs.front().run)
+    out.trajectories.push_back(RunTrajectory("run", recs.front().r, *recs.front().run));
   out.timing.push_back({"measure_s", Seconds(t0, t1)});
   out.timing.push_back({"identify_s", Seconds(t1, t2)});
+  out.timing.push_back({"linear_s", hybrid ? hybrid->report.linear.wall_s : Seconds(t2, t3)});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
   return out;
 }
@@ -509,7 +778,16 @@ json ResultDocument(const std::string& id, const JobSpec& spec, const JobOutput&
   json timing = json::object();
   for (const auto& [k, v] : out.timing) timing[k] = v;
   doc["timing"] = timing;
-  if (!out.reports.empty()) doc["reports"] = out.reports;
+  json reports = out.reports;
+  if (reports.contains("records")) {
+    doc["records"] = reports["records"];  // per record figures (interface.md, measured records)
+    reports.erase("records");
+  }
+  if (reports.contains("warnings")) {
+    doc["warnings"] = reports["warnings"];
+    reports.erase("warnings");
+  }
+  if (!reports.empty()) doc["reports"] = reports;
   doc["versions"] = Versions();
   return doc;
 }

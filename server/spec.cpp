@@ -1,7 +1,9 @@
 #include "spec.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
+#include <optional>
 
 #include "spec_io.h"
 
@@ -155,9 +157,13 @@ const EnumNames<engine::FitCost> kFitCosts = {
     {"single_rollout", engine::FitCost::kSingleRollout}};
 const EnumNames<engine::OptimizerMethod> kOptimizers = {{"lbfgs", engine::OptimizerMethod::kLbfgs},
                                                         {"ipopt", engine::OptimizerMethod::kIpopt}};
-const EnumNames<DataSection::Kind> kDataKinds = {{"plant", DataSection::Kind::kPlant},
-                                                 {"samples", DataSection::Kind::kSamples},
-                                                 {"dataset", DataSection::Kind::kDataset}};
+const EnumNames<RecordSection::Kind> kRecordKinds = {{"plant", RecordSection::Kind::kPlant},
+                                                     {"reference", RecordSection::Kind::kReference},
+                                                     {"samples", RecordSection::Kind::kSamples},
+                                                     {"dataset", RecordSection::Kind::kDataset}};
+const EnumNames<Unit> kUnits = {
+    {"rad", Unit::kRad}, {"deg", Unit::kDeg}, {"m", Unit::kM}, {"mm", Unit::kMm}};
+constexpr size_t kMaxRecords = 64;
 
 template <typename IO>
 void VisitOptimizer(IO& io, engine::OptimizerOptions& o) {
@@ -234,50 +240,39 @@ void VisitPhases(IO& io, engine::ExperimentPhases& p) {
   io.Num("settled_to", p.settled_to, Range::NonNegative());
 }
 
+// One record; `default_kind` is the kind of a record that does not say.
 template <typename IO>
-void VisitData(IO& io, DataSection& d) {
-  io.Enum("kind", d.kind, kDataKinds);
+void VisitRecord(IO& io, RecordSection& d, RecordSection::Kind default_kind) {
+  if (IO::kReading && !io.Has("kind")) d.kind = default_kind;
+  io.Enum("kind", d.kind, kRecordKinds);
+  if (IO::kReading || !d.name.empty()) io.Str("name", d.name, 200);
   switch (d.kind) {
-    case DataSection::Kind::kPlant:
+    case RecordSection::Kind::kPlant:
       io.Num("from", d.from, Range::NonNegative());
       io.Num("to", d.to, Range::Positive());
       break;
-    case DataSection::Kind::kSamples:
+    case RecordSection::Kind::kReference:
+      io.Object("reference", d.reference,
+                [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
+      break;
+    case RecordSection::Kind::kSamples:
       io.Num("dt", d.dt, Range::Positive());
-      if (IO::kReading && !io.Has("u")) io.Fail("u", "is required for samples (rad)");
-      if (IO::kReading && !io.Has("y")) io.Fail("y", "is required for samples (rad)");
+      io.Enum("unit", d.unit, kUnits);
+      if (IO::kReading && !io.Has("u")) io.Fail("u", "is required for samples");
+      if (IO::kReading && !io.Has("y")) io.Fail("y", "is required for samples");
       io.NumArray("u", d.u, kMaxSamples);
       io.NumArray("y", d.y, kMaxSamples);
       if (IO::kReading && d.u.size() != d.y.size())
         io.Fail("y", "must have as many samples as u (" + std::to_string(d.u.size()) + ")");
       break;
-    case DataSection::Kind::kDataset:
-      io.Str("id", d.dataset_id, 100);
+    case RecordSection::Kind::kDataset:
+      io.Str("id", d.dataset_id, 200);
       if (IO::kReading && d.dataset_id.empty()) io.Fail("id", "must name a dataset");
       break;
   }
 }
 
-template <typename IO>
-void VisitValidation(IO& io, ValidationSection& v) {
-  std::string kind = v.samples ? "samples" : "reference";
-  io.Str("kind", kind, 20);
-  if (kind != "samples" && kind != "reference")
-    io.Fail("kind", "must be \"reference\" or \"samples\"");
-  v.samples = kind == "samples";
-  if (v.samples) {
-    io.Num("dt", v.dt, Range::Positive());
-    if (IO::kReading && (!io.Has("u") || !io.Has("y")))
-      io.Fail("u", "u and y are required for samples (rad)");
-    io.NumArray("u", v.u, kMaxSamples);
-    io.NumArray("y", v.y, kMaxSamples);
-    if (IO::kReading && v.u.size() != v.y.size())
-      io.Fail("y", "must have as many samples as u (" + std::to_string(v.u.size()) + ")");
-  } else {
-    io.Object("reference", v.reference,
-              [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });
-  }
-}
+const EnumNames<std::string> kStructures = {{"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
 
 template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
@@ -290,12 +285,23 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Str("controller", s.controller_model, 1000);
     io.Num("apply_from", s.apply_from, Range::NonNegative());
   }
-  if (s.type == JobType::kIdentify || s.type == JobType::kExperiment)
+  if (s.type == JobType::kExperiment)
     io.Object("rknn", s.rknn, [](auto& sub, engine::IdentifyOptions& o) { VisitRknn(sub, o); });
   if (s.type == JobType::kIdentify) {
-    io.Object("data", s.data, [](auto& sub, DataSection& d) { VisitData(sub, d); });
-    io.Optional("validation", s.validation,
-                [](auto& sub, ValidationSection& v) { VisitValidation(sub, v); });
+    io.Object("rknn", s, [](auto& sub, JobSpec& js) {
+      VisitRknn(sub, js.rknn);
+      sub.Enum("structure", js.structure, kStructures);
+      sub.Int("linear_order", js.linear.linear_order, 0, 4);
+      sub.Int("linear_iterations", js.linear.linear_iterations, 1, 10000);
+      sub.Int("check_every", js.linear.check_every, 1, 100000);
+    });
+    using K = RecordSection::Kind;
+    io.Records("data", s.data, kMaxRecords,
+               [](auto& sub, RecordSection& d) { VisitRecord(sub, d, K::kPlant); });
+    io.Records("validation", s.validation, kMaxRecords,
+               [](auto& sub, RecordSection& d) { VisitRecord(sub, d, K::kReference); });
+    io.Records("test", s.test, kMaxRecords,
+               [](auto& sub, RecordSection& d) { VisitRecord(sub, d, K::kReference); });
   }
   if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
     io.Object("controller", s.controller,
@@ -347,11 +353,21 @@ void ValidateSemantics(const JobSpec& s) {
       throw SpecError{"reference.duration", "is shorter than one control period"};
     if (s.type == JobType::kSimulate && s.apply_from >= duration)
       throw SpecError{"apply_from", "must be before the end of the reference"};
-    if (s.type == JobType::kIdentify && s.data.kind == DataSection::Kind::kPlant) {
-      if (s.data.to <= s.data.from) throw SpecError{"data.to", "must be after data.from"};
-      if (s.data.to > duration + 1e-12)
-        throw SpecError{"data.to",
-                        "is past the end of the reference (" + std::to_string(duration) + " s)"};
+    if (s.type == JobType::kIdentify) {
+      auto plant_windows = [&](const std::vector<RecordSection>& recs, const std::string& role) {
+        for (size_t i = 0; i < recs.size(); ++i) {
+          const RecordSection& d = recs[i];
+          if (d.kind != RecordSection::Kind::kPlant) continue;
+          const std::string at = recs.size() > 1 ? role + "[" + std::to_string(i) + "]" : role;
+          if (d.to <= d.from) throw SpecError{at + ".to", "must be after " + at + ".from"};
+          if (d.to > duration + 1e-12)
+            throw SpecError{at + ".to", "is past the end of the reference (" +
+                                            std::to_string(duration) + " s)"};
+        }
+      };
+      plant_windows(s.data, "data");
+      plant_windows(s.validation, "validation");
+      plant_windows(s.test, "test");
     }
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
@@ -371,11 +387,83 @@ void ValidateSemantics(const JobSpec& s) {
       throw SpecError{"controller.preview",
                       "reaches past the reference (N4 * rknn.step >= its duration)"};
   }
-  if (s.validation && !s.validation->samples && s.validation->reference.dataset_id.empty())
-    Check(s.validation->reference.spec.Validate(), "validation.reference");
+  if (s.type == JobType::kIdentify) {
+    Check(s.linear.Validate(), "rknn");
+    // One unit and one step for every inline record of the job (datasets: checked when resolved).
+    std::optional<Unit> unit;
+    std::string unit_at;
+    auto records = [&](const std::vector<RecordSection>& recs, const std::string& role) {
+      for (size_t i = 0; i < recs.size(); ++i) {
+        const RecordSection& d = recs[i];
+        const std::string at = recs.size() > 1 ? role + "[" + std::to_string(i) + "]" : role;
+        if (d.kind == RecordSection::Kind::kReference && d.reference.dataset_id.empty())
+          Check(d.reference.spec.Validate(), at + ".reference");
+        if (d.kind == RecordSection::Kind::kDataset) continue;
+        const Unit here = d.kind == RecordSection::Kind::kSamples ? d.unit : Unit::kRad;
+        if (!unit) {
+          unit = here;
+          unit_at = at;
+        } else if (*unit != here) {
+          throw SpecError{at + (d.kind == RecordSection::Kind::kSamples ? ".unit" : ".kind"),
+                          std::string("is in ") + UnitName(here) + ", but " + unit_at + " is in " +
+                              UnitName(*unit) + ": all records of a job share one unit"};
+        }
+        if (d.kind == RecordSection::Kind::kSamples) {
+          const size_t need = static_cast<size_t>(std::max(4, s.rknn.shape.Lead())) + 10;
+          const size_t have = static_cast<size_t>(
+              std::floor(static_cast<double>(d.u.size()) * d.dt / s.rknn.step + 1e-9));
+          if (have < need)
+            throw SpecError{at + ".u", "has " + std::to_string(d.u.size()) + " samples (" +
+                                           std::to_string(have) +
+                                           " at the model step); the model needs at least " +
+                                           std::to_string(need) +
+                                           " (its initial window max(N1, N2, 4) + 10)"};
+        }
+      }
+    };
+    records(s.data, "data");
+    records(s.validation, "validation");
+    records(s.test, "test");
+    if (s.structure == "rknn" && s.data.size() > 1)
+      throw SpecError{"rknn.structure",
+                      "\"rknn\" fits one record; several records need \"linear_rknn\""};
+  }
 }
 
 }  // namespace
+
+const char* UnitName(Unit u) {
+  for (const auto& [n, e] : kUnits)
+    if (e == u) return n;
+  return "?";
+}
+
+bool ParseUnit(const std::string& name, Unit& unit) {
+  for (const auto& [n, e] : kUnits)
+    if (name == n) {
+      unit = e;
+      return true;
+    }
+  return false;
+}
+
+const char* FigureUnitName(Unit u) {
+  return u == Unit::kM || u == Unit::kMm ? "mm" : "deg";
+}
+
+double FigureFactor(Unit u) {
+  switch (u) {
+    case Unit::kRad:
+      return 57.29577951308232;
+    case Unit::kDeg:
+      return 1.0;
+    case Unit::kM:
+      return 1000.0;
+    case Unit::kMm:
+      return 1.0;
+  }
+  return 1.0;
+}
 
 const char* JobTypeName(JobType t) {
   for (const auto& [n, e] : kJobTypes)
@@ -392,19 +480,28 @@ std::vector<std::string> MetricNames(JobType type) {
   switch (type) {
     case JobType::kSimulate:
       return {"tracking_max_error_deg", "tracking_rmse_deg"};
-    case JobType::kIdentify:
-      return {"rknn_max_error_deg",
-              "rknn_rmse_deg",
-              "rknn_accuracy",
-              "rknn_fit_percent",
-              "rknn_extrapolation_max_error_deg",
-              "rknn_extrapolation_rmse_deg",
-              "rknn_validation_max_error_deg",
-              "rknn_validation_rmse_deg",
-              "rknn_validation_accuracy",
-              "rknn_validation_fit_percent",
-              "rknn_iterations",
-              "rknn_final_objective"};
+    case JobType::kIdentify: {
+      std::vector<std::string> names = {"rknn_accuracy",
+                                        "rknn_fit_percent",
+                                        "rknn_validation_accuracy",
+                                        "rknn_validation_fit_percent",
+                                        "rknn_test_fit_percent",
+                                        "linear_fit_percent",
+                                        "linear_validation_fit_percent",
+                                        "rknn_iterations",
+                                        "rknn_final_objective",
+                                        "linear_order"};
+      // Error figures in the data's unit: _deg for angles, _mm for lengths.
+      for (const char* unit : {"deg", "mm"}) {
+        for (const char* model : {"rknn", "linear", "identity"})
+          for (const char* role : {"", "validation_", "test_"})
+            for (const char* what : {"rmse", "max_error"})
+              names.push_back(std::string(model) + "_" + role + what + "_" + unit);
+        names.push_back(std::string("rknn_extrapolation_max_error_") + unit);
+        names.push_back(std::string("rknn_extrapolation_rmse_") + unit);
+      }
+      return names;
+    }
     case JobType::kTrainController:
       return {"controller_predicted_max_error_deg", "controller_predicted_rmse_deg",
               "controller_iterations", "controller_final_objective"};

@@ -13,6 +13,7 @@
 #include "jointlab/engine/controller.h"
 #include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
 #include "jointlab/status.h"
@@ -38,22 +39,34 @@ struct ReferenceSection {
   std::string dataset_id;  ///< non-empty for {"kind": "dataset", "id": ...}
 };
 
-/// Where an identify job's measured (u, y) come from.
-struct DataSection {
-  enum class Kind { kPlant, kSamples, kDataset } kind = Kind::kPlant;
+/// The units a measured record may be in; u and y share it.
+enum class Unit { kRad, kDeg, kM, kMm };
+
+/// "rad", "deg", "m", "mm".
+const char* UnitName(Unit u);
+/// Parses a unit name; false when it is not one of the four.
+bool ParseUnit(const std::string& name, Unit& unit);
+/// The unit error figures are reported in: degrees for angles, millimetres for lengths.
+const char* FigureUnitName(Unit u);
+/// Factor from the data's unit to the figure unit (rad -> deg: 180/pi, m -> mm: 1000).
+double FigureFactor(Unit u);
+
+/// One measured record of an identify job (its `data`, `validation` or `test` lists).
+struct RecordSection {
+  enum class Kind {
+    kPlant,      ///< the window [from, to) of the spec's reference run through the plant
+    kReference,  ///< another reference run through the same plant
+    kSamples,    ///< u, y given inline
+    kDataset,    ///< a stored dataset (or JOBID/TRAJECTORY), resolved by the server
+  } kind = Kind::kPlant;
   double from = 0.0;  ///< plant: the fitted window [from, to), s
   double to = 1.0;
-  double dt = 1e-3;          ///< samples: spacing, s
-  std::vector<double> u, y;  ///< samples: rad
-  std::string dataset_id;    ///< dataset
-};
-
-/// Data the model was not fitted to: another reference through the same plant, or samples.
-struct ValidationSection {
-  bool samples = false;  ///< true: u/y below; false: `reference` through the plant
-  ReferenceSection reference;
-  double dt = 1e-3;
-  std::vector<double> u, y;
+  ReferenceSection reference;  ///< reference
+  double dt = 1e-3;            ///< samples: spacing, s
+  std::vector<double> u, y;    ///< samples, in `unit`
+  Unit unit = Unit::kRad;      ///< samples (a dataset's own unit once resolved; plant runs: rad)
+  std::string dataset_id;      ///< dataset
+  std::string name;            ///< a label for tables and plots (a dataset: its id)
 };
 
 /// A parsed, validated job spec.
@@ -69,8 +82,13 @@ struct JobSpec {
   double apply_from = 0.0;       ///< s; controller on and metrics from here
   // identify (and the identification phase of an experiment)
   engine::IdentifyOptions rknn;
-  DataSection data;
-  std::optional<ValidationSection> validation;
+  /// identify: "linear_rknn" (default: a linear output-error model with a neural correction)
+  /// or "rknn" (the paper's network alone).
+  std::string structure = "linear_rknn";
+  engine::LinearNeuralOptions linear;  ///< identify, linear_rknn: rknn.linear_order etc.
+  std::vector<RecordSection> data{RecordSection{}};  ///< fitted together; >= 1
+  std::vector<RecordSection> validation;             ///< model selection (kind default "reference")
+  std::vector<RecordSection> test;                   ///< reported, never used for a choice
   // train_controller (and the controller phase of an experiment)
   engine::ControllerOptions controller;
   std::string

@@ -103,6 +103,22 @@ class SpecIn {
       sub.Finish();
     }
   }
+  /// One object standing for a list of one, or an array of objects.
+  template <typename T, typename F>
+  void Records(const char* key, std::vector<T>& v, size_t max_n, F visit) {
+    const nlohmann::json* f = Field(key);
+    if (!f) return;
+    if (f->is_object()) {
+      v.assign(1, T{});
+      SpecIn sub(f, PathOf(key));
+      visit(sub, v.back());
+      sub.Finish();
+      return;
+    }
+    if (!f->is_array()) Fail(key, "must be a record (an object) or a list of records");
+    if (f->empty()) Fail(key, "must hold at least one record");
+    ObjectArray(key, v, max_n, visit);
+  }
   /// Rejects every field that was not read.
   void Finish() const;
 
@@ -165,6 +181,14 @@ class SpecOut {
       arr.push_back(std::move(o));
     }
     j_[key] = std::move(arr);
+  }
+  /// One record is written as an object, several as an array (none: nothing).
+  template <typename T, typename F>
+  void Records(const char* key, std::vector<T>& v, size_t n, F visit) {
+    if (v.empty()) return;
+    if (v.size() > 1) return ObjectArray(key, v, n, visit);
+    SpecOut sub(j_[key]);
+    visit(sub, v.front());
   }
   void Finish() const {}
 

@@ -101,6 +101,7 @@ CREATE INDEX datasets_by_created ON datasets (created_at, id);
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> kAll = {
       {1, "jobs, trajectories, models, metrics, artifacts, datasets", kSchemaV1},
+      {2, "datasets.unit", "ALTER TABLE datasets ADD COLUMN unit TEXT NOT NULL DEFAULT 'rad';"},
   };
   return kAll;
 }

@@ -784,8 +784,9 @@ class SqliteStore final : public Store {
       {
         ST_ASSIGN_OR_RETURN(
             Query q,
-            db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, "
-                         "n_rows, columns, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)"));
+            db_->Prepare(
+                "INSERT INTO datasets (id, name, dt, created_at, n_columns, "
+                "n_rows, columns, data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
         q.Bind(1, d.id)
             .Bind(2, d.name)
             .Bind(3, d.dt)
@@ -793,7 +794,8 @@ class SqliteStore final : public Store {
             .Bind(5, static_cast<int64_t>(d.columns.size()))
             .Bind(6, d.rows)
             .Bind(7, internal::EncodeColumns(d.columns))
-            .BindBlobStatic(8, bytes.data, bytes.size);
+            .BindBlobStatic(8, bytes.data, bytes.size)
+            .Bind(9, d.unit);
         JL_RETURN_IF_ERROR(q.Run());
       }
       JL_RETURN_IF_ERROR(txn.Commit());
@@ -805,7 +807,7 @@ class SqliteStore final : public Store {
     return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
       JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
       ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, dt, created_at, n_columns, n_rows, "
-                                                "columns, data FROM datasets WHERE id = ?1"));
+                                                "columns, data, unit FROM datasets WHERE id = ?1"));
       q.Bind(1, dataset_id);
       ST_ASSIGN_OR_RETURN(const bool row, q.Step());
       if (!row) return NotFound("dataset " + dataset_id);
@@ -814,6 +816,7 @@ class SqliteStore final : public Store {
       d.name = q.Text(0);
       d.dt = q.Real(1);
       d.created_at = q.Real(2);
+      d.unit = q.Text(7);
       JL_RETURN_IF_ERROR(
           ReadArray(q, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
       return d;
@@ -823,7 +826,7 @@ class SqliteStore final : public Store {
   Result<std::vector<Dataset>> ListDatasets() override {
     return Guard<Result<std::vector<Dataset>>>([&]() -> Result<std::vector<Dataset>> {
       ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, name, dt, created_at, n_columns, "
-                                                "n_rows, columns FROM datasets "
+                                                "n_rows, columns, unit FROM datasets "
                                                 "ORDER BY created_at DESC, id DESC"));
       std::vector<Dataset> out;
       for (;;) {
@@ -834,6 +837,7 @@ class SqliteStore final : public Store {
         d.name = q.Text(1);
         d.dt = q.Real(2);
         d.created_at = q.Real(3);
+        d.unit = q.Text(7);
         JL_RETURN_IF_ERROR(
             ReadArray(q, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
         out.push_back(std::move(d));

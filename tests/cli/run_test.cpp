@@ -109,8 +109,10 @@ namespace {
 TEST(RunCommandTest, IdentifyThenTrainThenSimulateThroughModelFiles) {
   const fs::path dir = fs::temp_directory_path() / ("jl_chain_" + std::to_string(::getpid()));
   fs::remove_all(dir);
-  const Output id = Jointlab("run - --json --out " + (dir / "id").string(),
-                             R"({"type":"identify","rknn":{"iterations":30,"restarts":1}})");
+  // The paper's RKNN alone: a controller is trained through it (not yet through linear_rknn).
+  const Output id =
+      Jointlab("run - --json --out " + (dir / "id").string(),
+               R"({"type":"identify","rknn":{"structure":"rknn","iterations":30,"restarts":1}})");
   ASSERT_EQ(id.code, 0) << id.out;
   const json idoc = json::parse(id.out);
   EXPECT_EQ(idoc["models"][0]["kind"], "rknn");

@@ -75,9 +75,11 @@ class CiTest : public ::testing::Test {
   }
 
   // A dataset of four samples: identifying it fails at run time (too short).
+  // A record long enough to be accepted, all zeros: the job fails when it runs (nothing to fit).
   std::string TinyDataset() {
-    Reply d = api_->Post("/api/v1/datasets?name=tiny",
-                         "t,u,y\n0,0,0\n0.001,0.001,0\n0.002,0.002,0\n0.003,0.003,0\n", "text/csv");
+    std::string csv = "t,u,y\n";
+    for (int k = 0; k < 100; ++k) csv += std::to_string(k * 0.002) + ",0,0\n";
+    Reply d = api_->Post("/api/v1/datasets?name=tiny", csv, "text/csv");
     EXPECT_EQ(d.status, 201) << d.body;
     return d.doc.value("id", "");
   }

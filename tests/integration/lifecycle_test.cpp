@@ -67,7 +67,25 @@ TEST_F(LifecycleTest, SubmitRunResult) {
 }
 
 TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
-  const std::string id = api_->SubmitOk(SmallIdentify(20));
+  // The default structure (linear + neural) is stored as such, with its linear part; a controller
+  // is not trained through it yet: refused at submission, naming the field.
+  const std::string hid = api_->SubmitOk(SmallIdentify(20));
+  const json hdone = api_->WaitDone(hid);
+  ASSERT_EQ(hdone["status"], "succeeded") << hdone.dump();
+  EXPECT_EQ(hdone["models"][0]["kind"], "linear_rknn");
+  EXPECT_GT(hdone["metrics"]["linear_order"].get<double>(), 0);
+  Reply hm = api_->Get("/api/v1/models/" + hdone["models"][0]["id"].get<std::string>());
+  ASSERT_EQ(hm.status, 200) << hm.body;
+  EXPECT_TRUE(hm.doc["structure"]["linear"].contains("b"));
+  Reply refused =
+      api_->Post("/api/v1/jobs",
+                 json{{"type", "train_controller"}, {"model", hdone["models"][0]["id"]}}.dump());
+  EXPECT_EQ(refused.status, 400) << refused.body;
+  EXPECT_EQ(refused.doc["error"]["field"], "model");
+
+  json pure = SmallIdentify(20);
+  pure["rknn"]["structure"] = "rknn";
+  const std::string id = api_->SubmitOk(pure);
   const json done = api_->WaitDone(id);
   ASSERT_EQ(done["status"], "succeeded") << done.dump();
   ASSERT_EQ(done["models"].size(), 1u);

@@ -193,7 +193,7 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     Create(*s);
   }
   EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
-            "1|1234.5");
+            "1|1234.5\n2|1234.5");
   EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
   clock_.Set(9999.0);
   for (int i = 0; i < 3; ++i) {
@@ -207,7 +207,8 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     EXPECT_EQ(*depth, 1);  // data kept, nothing re-created
   }
   // Reopening applied nothing again: one row per version, the first time stamp kept.
-  EXPECT_EQ(RawQuery("SELECT count(*), max(applied_at) FROM schema_migrations"), "1|1234.5");
+  EXPECT_EQ(RawQuery("SELECT count(*), max(applied_at) FROM schema_migrations"),
+            std::to_string(kSqliteSchemaVersion) + "|1234.5");
 }
 
 TEST_F(StoreTest, ConcurrentFirstOpensMigrateOnce) {
@@ -221,7 +222,8 @@ TEST_F(StoreTest, ConcurrentFirstOpensMigrateOnce) {
   }
   for (auto& t : threads) t.join();
   for (const Status& st : results) EXPECT_TRUE(st.ok()) << st.ToString();
-  EXPECT_EQ(RawQuery("SELECT count(*) FROM schema_migrations"), "1");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM schema_migrations"),
+            std::to_string(kSqliteSchemaVersion));
 }
 
 TEST_F(StoreTest, RefusesNewerSchema) {
@@ -1133,12 +1135,15 @@ TEST_F(StoreTest, Datasets) {
   EXPECT_EQ(created->created_at, 100.0);
   clock_.Set(200.0);
   d.name = "measured run 2";
+  d.unit = "m";
   auto second = s->CreateDataset(d);
   ASSERT_TRUE(second.ok());
 
   auto got = s->GetDataset(created->id);
   ASSERT_TRUE(got.ok());
   EXPECT_EQ(got->name, "measured run 1");
+  EXPECT_EQ(got->unit, "rad");  // the default
+  EXPECT_EQ(s->GetDataset(second->id)->unit, "m");
   EXPECT_EQ(got->columns, d.columns);
   EXPECT_EQ(got->rows, 2);
   ExpectBitIdentical(got->data, d.data);
@@ -1147,6 +1152,8 @@ TEST_F(StoreTest, Datasets) {
   ASSERT_TRUE(all.ok());
   ASSERT_EQ(all->size(), 2u);
   EXPECT_EQ((*all)[0].id, second->id);  // newest first
+  EXPECT_EQ((*all)[0].unit, "m");
+  EXPECT_EQ((*all)[1].unit, "rad");
   EXPECT_TRUE((*all)[0].data.empty());
   EXPECT_EQ((*all)[1].columns, d.columns);
 }

@@ -22,6 +22,18 @@ const TMP = fs.mkdtempSync(path.join(os.tmpdir(), 'jointlab_openapi_'));
 
 let proc;
 let base;
+
+// GET with one retry: Node.js 18's fetch reuses a pooled connection the server has since closed
+// (its keep-alive timeout passes while redocly runs) and fails with "fetch failed" instead of
+// reconnecting, as Node.js 20 does.
+async function get(url) {
+  try {
+    return await fetch(url);
+  } catch (e) {
+    if (!(e instanceof TypeError)) throw e;
+    return await fetch(url);
+  }
+}
 let doc;
 
 before(async () => {
@@ -33,7 +45,7 @@ before(async () => {
     await new Promise((r) => setTimeout(r, 50));
   }
   base = `http://127.0.0.1:${fs.readFileSync(portFile, 'utf8').trim()}`;
-  doc = await (await fetch(base + '/api/v1/openapi.json')).json();
+  doc = await (await get(base + '/api/v1/openapi.json')).json();
   fs.writeFileSync(path.join(OUT, 'openapi.json'), JSON.stringify(doc, null, 2) + '\n');
 });
 
@@ -83,7 +95,7 @@ test('every route of the issue is described', () => {
 test('every described GET route without parameters answers as described', async () => {
   for (const [p, ops] of Object.entries(doc.paths)) {
     if (!ops.get || p.includes('{') || p === '/api/v1/events') continue;
-    const res = await fetch(base + p);
+    const res = await get(base + p);
     assert.ok(ops.get.responses[String(res.status)], `GET ${p} answered ${res.status}, not described`);
     const type = (res.headers.get('content-type') || '').split(';')[0];
     const content = ops.get.responses[String(res.status)].content || {};
