@@ -251,7 +251,7 @@ ModelOutput LinearNeuralToOutput(const engine::LinearNeuralModel& m, Unit unit) 
                            {"f", m.linear.f},
                            {"form", "yhat_k = sum b_i u_(k-i) - sum f_i yhat_(k-i)"}};
   o.structure["neural_active"] = m.neural_active;
-  o.structure["form"] = "yhat = y_lin + e_scale * rknn((u - u_center) / u_scale)";
+  o.structure["form"] = "yhat = y_lin + e_scale * rknn((du/dt - u_center) / u_scale)";
   o.scaling = {{"unit", UnitName(unit)},
                {"u_center", m.u_center},
                {"u_scale", m.u_scale},

@@ -11,6 +11,14 @@ namespace jointlab::engine {
 
 namespace {
 
+// The neural part's input: the rate of u (data unit per second), u[1] - u[0] at k = 0.
+std::vector<double> Rate(const std::vector<double>& u, double step) {
+  std::vector<double> r(u.size(), 0.0);
+  for (size_t k = 1; k < u.size(); ++k) r[k] = (u[k] - u[k - 1]) / step;
+  if (r.size() > 1) r[0] = r[1];
+  return r;
+}
+
 // RMS of the simulation error over several records together, from `from` in each.
 template <typename Sim>
 double RecordsRms(const std::vector<MeasuredRecord>& recs, size_t from, Sim simulate) {
@@ -80,9 +88,9 @@ std::vector<double> LinearNeuralModel::Simulate(const std::vector<double>& u,
   const size_t lead = static_cast<size_t>(Lead());
   if (!neural_active || u.size() <= lead) return yhat;
   const std::vector<double> ylin = linear.Simulate(u, y);
-  std::vector<double> us(u.size()), es(u.size());
+  std::vector<double> us = Rate(u, Step()), es(u.size());
   for (size_t k = 0; k < u.size(); ++k) {
-    us[k] = (u[k] - u_center) / u_scale;
+    us[k] = (us[k] - u_center) / u_scale;
     es[k] = (y[k] - ylin[k]) / e_scale;  // read only before the lead
   }
   const std::vector<double> corr = neural.Simulate(us, es, lead, u.size() - lead);
@@ -149,16 +157,20 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
   m.neural.scaling = {1.0, o.step, o.time_scale};
   const int L = m.Lead();
 
-  // Per-signal scales: the input about its mean, the residual by its RMS.
+  // Per-signal scales: the input's rate by its RMS (about zero), the residual by its RMS. The
+  // correction sees how the input moves, not where it is: what a closed loop leaves to a linear
+  // model (friction, backlash, lost motion) follows the motion, and a rate input carries over
+  // to records that visit other positions.
   double su = 0.0, suu = 0.0, see = 0.0;
   size_t nu = 0, ne = 0;
-  std::vector<std::vector<double>> resid;
+  std::vector<std::vector<double>> resid, rates;
   for (const MeasuredRecord& r : fit) {
     std::vector<double> yl = m.linear.Simulate(r.u, r.y);
+    rates.push_back(Rate(r.u, o.step));
     for (size_t k = 0; k < r.u.size(); ++k) {
       yl[k] = r.y[k] - yl[k];
-      su += r.u[k];
-      suu += r.u[k] * r.u[k];
+      const double v = rates.back()[k];
+      suu += v * v;
       ++nu;
       if (k >= static_cast<size_t>(L)) {
         see += yl[k] * yl[k];
@@ -167,8 +179,9 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
     }
     resid.push_back(std::move(yl));
   }
-  m.u_center = su / static_cast<double>(nu);
-  const double var = suu / static_cast<double>(nu) - m.u_center * m.u_center;
+  (void)su;
+  m.u_center = 0.0;
+  const double var = suu / static_cast<double>(nu);
   m.u_scale = var > 0.0 ? std::sqrt(var) : 1.0;
   m.e_scale = ne && see > 0.0 ? std::sqrt(see / static_cast<double>(ne)) : 1.0;
 
@@ -179,7 +192,7 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
     const int off = static_cast<int>(us.size());
     const int n = static_cast<int>(fit[i].u.size());
     for (int k = 0; k < n; ++k) {
-      us.push_back((fit[i].u[static_cast<size_t>(k)] - m.u_center) / m.u_scale);
+      us.push_back((rates[i][static_cast<size_t>(k)] - m.u_center) / m.u_scale);
       es.push_back(resid[i][static_cast<size_t>(k)] / m.e_scale);
     }
     if (o.full_rollout || o.cost == FitCost::kSingleRollout) seq.push_back({off + L, n - L, 1.0});

@@ -34,13 +34,13 @@ struct LinearNeuralOptions {
 };
 
 /// Linear output-error model + neural correction (immutable). Simulation on a record at the
-/// model step: yhat = y_lin + e_scale h(x), the RKNN run on (u - u_center) / u_scale from the
-/// residual's first Lead() samples.
+/// model step: yhat = y_lin + e_scale h(x), the RKNN run on the input's rate,
+/// (du/dt - u_center) / u_scale, from the residual's first Lead() samples.
 struct LinearNeuralModel {
   LinearOeModel linear;       ///< at the model step
   RknnModel neural;           ///< scaling.angle = 1: its signals are scaled here, not inside
-  double u_center = 0.0;      ///< data unit
-  double u_scale = 1.0;       ///< data unit, > 0
+  double u_center = 0.0;      ///< of du/dt, data unit / s (0: the rate about zero)
+  double u_scale = 1.0;       ///< of du/dt, data unit / s, > 0: its RMS on the fitted records
   double e_scale = 1.0;       ///< data unit, > 0: the RMS of the linear model's fitted residual
   bool neural_active = true;  ///< false: the correction is zero (the linear model alone)
 

@@ -1,0 +1,111 @@
+#include "jointlab/engine/linear_neural.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+namespace jointlab::engine {
+namespace {
+
+// A position loop with Coulomb friction on its velocity: a second-order linear loop whose output
+// lags by a friction term the linear model cannot represent. Input: smoothed random steps.
+MeasuredRecord FrictionLoop(uint64_t seed, int n, double friction) {
+  MeasuredRecord r;
+  r.dt = 2e-3;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> target(-1.0, 1.0);
+  double goal = 0.0, u = 0.0, y = 0.0, v = 0.0;
+  for (int k = 0; k < n; ++k) {
+    if (k % 150 == 0) goal = target(rng);
+    u += 0.03 * (goal - u);
+    const double a = 400.0 * (u - y) - 30.0 * v - friction * std::tanh(v / 0.05);
+    v += r.dt * a;
+    y += r.dt * v;
+    r.u.push_back(u);
+    r.y.push_back(y);
+  }
+  return r;
+}
+
+double Rms(const std::vector<double>& a, const std::vector<double>& b, size_t from) {
+  double s = 0.0;
+  for (size_t k = from; k < a.size(); ++k) s += (a[k] - b[k]) * (a[k] - b[k]);
+  return std::sqrt(s / static_cast<double>(a.size() - from));
+}
+
+IdentifyOptions Small(int iterations) {
+  IdentifyOptions o;
+  o.optimizer.max_iterations = iterations;
+  o.shooting_window = 50;
+  return o;
+}
+
+TEST(LinearNeuralTest, StartsAtTheLinearModelAndNeverEndsAboveIt) {
+  const MeasuredRecord fit = FrictionLoop(1, 1500, 20.0);
+  const MeasuredRecord val = FrictionLoop(2, 1500, 20.0);
+  LinearNeuralOptions lo;
+  lo.check_every = 10;
+  auto r = IdentifyLinearNeural({fit}, {val}, Small(60), lo);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const LinearNeuralReport& rep = r->report;
+  ASSERT_FALSE(rep.checks.empty());
+  // Iteration 0 is the linear model exactly: the correction's output layer starts at zero.
+  EXPECT_DOUBLE_EQ(rep.checks.front().second, rep.linear_selection_rmse);
+  EXPECT_LE(rep.selection_rmse, rep.linear_selection_rmse);
+  EXPECT_TRUE(rep.selected_on_validation);
+  // The returned model's validation error is the one reported.
+  const std::vector<double> yhat = r->model.Simulate(val.u, val.y);
+  EXPECT_NEAR(Rms(val.y, yhat, static_cast<size_t>(r->model.Lead())), rep.selection_rmse,
+              1e-12 + 1e-9 * rep.selection_rmse);
+  EXPECT_FALSE(rep.statement.empty());
+}
+
+TEST(LinearNeuralTest, TheCorrectionLowersTheFittedErrorTheLinearModelLeaves) {
+  // Friction the linear model cannot represent: on the fitted record (the selection records when
+  // there is no validation) the correction is kept and lowers the error.
+  const MeasuredRecord fit = FrictionLoop(3, 2000, 40.0);
+  auto r = IdentifyLinearNeural({fit}, {}, Small(200), LinearNeuralOptions{});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_TRUE(r->model.neural_active) << r->report.statement;
+  EXPECT_LT(r->report.selection_rmse, 0.95 * r->report.linear_selection_rmse)
+      << r->report.statement;
+  EXPECT_GT(r->report.kept_iteration, 0);
+}
+
+TEST(LinearNeuralTest, AZeroCorrectionIsTheLinearModel) {
+  const MeasuredRecord fit = FrictionLoop(5, 800, 0.0);
+  auto r = IdentifyLinearNeural({fit}, {}, Small(5), LinearNeuralOptions{});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  LinearNeuralModel m = r->model;
+  m.neural_active = false;
+  const std::vector<double> lin = m.SimulateLinear(fit.u, fit.y);
+  const std::vector<double> all = m.Simulate(fit.u, fit.y);
+  for (size_t k = 0; k < lin.size(); ++k) ASSERT_DOUBLE_EQ(lin[k], all[k]);
+  EXPECT_FALSE(r->report.selected_on_validation);
+}
+
+TEST(LinearNeuralTest, SeveralRecordsAreFittedTogether) {
+  const MeasuredRecord a = FrictionLoop(6, 700, 20.0), b = FrictionLoop(7, 700, 20.0);
+  auto r = IdentifyLinearNeural({a, b}, {}, Small(20), LinearNeuralOptions{});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_GT(r->report.linear.samples, 1400 - 10);
+}
+
+TEST(LinearNeuralTest, BadRecordsAreNamed) {
+  MeasuredRecord shortr = FrictionLoop(8, 12, 0.0);
+  const MeasuredRecord ok = FrictionLoop(9, 500, 0.0);
+  auto r = IdentifyLinearNeural({ok, shortr}, {}, Small(5), LinearNeuralOptions{});
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().field(), "data[1]");
+  auto v = IdentifyLinearNeural({ok}, {shortr}, Small(5), LinearNeuralOptions{});
+  ASSERT_FALSE(v.ok());
+  EXPECT_EQ(v.status().field(), "validation[0]");
+  EXPECT_FALSE(IdentifyLinearNeural({}, {}, Small(5), LinearNeuralOptions{}).ok());
+  LinearNeuralOptions bad;
+  bad.linear_order = 7;
+  EXPECT_EQ(bad.Validate().field(), "linear_order");
+}
+
+}  // namespace
+}  // namespace jointlab::engine
