@@ -344,7 +344,7 @@ const std::vector<RouteInfo>& Api::Routes() {
        "/api/v1/datasets",
        "createDataset",
        "Upload a measured trajectory (CSV or JSON)",
-       {"name", "dt"},
+       {"name", "dt", "unit"},
        true,
        true},
       {"GET",

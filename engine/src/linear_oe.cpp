@@ -446,7 +446,8 @@ Result<LinearOeFit> FitLinearOe(const std::vector<LinearOeRecord>& records, doub
   JL_RETURN_IF_ERROR(CheckRecords(records, static_cast<size_t>(o.order) + 2, "records"));
   const int n = o.order, m = 2 * n;
 
-  // One common scale for u and y (their RMS of y, else of u): the coefficients do not change.
+  // One common scale for u and y (the RMS of y, else of u), nothing removed: the coefficients
+  // are those of the unscaled data, and the DC gain near 1 of a position loop stays in them.
   double syy = 0.0, suu = 0.0;
   size_t total = 0;
   for (const LinearOeRecord& r : records) {

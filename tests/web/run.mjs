@@ -309,7 +309,12 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
 });
 
 test('the lineage links data, model, controller and run', async () => {
-  const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
+  // The page's identification is linear + neural (the default); a controller is trained through
+  // the paper's RKNN alone, so the chain goes through an identification with that structure.
+  const first = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
+  assert.ok(first.models.find((m) => m.kind === 'linear_rknn'), 'the page identified a linear + neural model');
+  jobs.identify = await submit(server.base, { type: 'identify', name: 'rknn of the bench log', data: first.spec.data, rknn: { structure: 'rknn', iterations: 30 } });
+  const ident = await waitJob(server.base, jobs.identify);
   const rknn = ident.models.find((m) => m.kind === 'rknn');
   assert.ok(rknn, 'the identification made an RKNN');
   const train = await submit(server.base, { type: 'train_controller', name: 'ui controller', model: rknn.id, controller: { iterations: 30 } });

@@ -111,6 +111,7 @@ export async function render(main, route) {
       const cols = [];
       const facts = dl([
         ['id', h('code', null, meta.id)],
+        ['unit', meta.unit || 'rad'],
         ['columns', meta.columns.join(', ')],
         ['rows', String(meta.rows)],
         ['time step', num(meta.dt) + ' s'],

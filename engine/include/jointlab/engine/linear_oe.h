@@ -2,9 +2,11 @@
 // beside its neural model (what MATLAB's oe + compare give). Discrete time, step dt, nb = nf = n,
 // nk = 1:
 //   yhat_k = sum_{i=1..n} b_i u_{k-i} - sum_{i=1..n} f_i yhat_{k-i}.
-// Fitted by an ARX least-squares start and Levenberg-Marquardt on the simulation error, with the
-// exact Jacobian from the sensitivity recursion and every pole kept strictly inside the unit
-// circle.
+// Fitted by an ARX least-squares start (unstable poles reflected inside) and Levenberg-Marquardt
+// on the simulation error, with the exact Jacobian from the sensitivity recursion, steps taken in
+// delta-operator coordinates (well conditioned at high sampling rates) and every pole kept
+// strictly inside the unit circle. Each iteration costs O(samples x order^2), with no allocation
+// per sample.
 #pragma once
 
 #include <Eigen/Core>
@@ -18,14 +20,14 @@ namespace jointlab::engine {
 
 /// Fit settings.
 struct LinearOeOptions {
-  int order = 2;             ///< n = nb = nf, 1..4
-  int max_iterations = 200;  ///< Levenberg-Marquardt iterations (Jacobians), 1..10000
-  double tolerance = 1e-12;  ///< relative cost decrease (achieved or predicted) that ends the fit,
-                             ///< 0..1
-  int max_order = 4;         ///< SelectLinearOe only: orders 1..max_order are fitted, 1..4
+  int order = 2;                   ///< n = nb = nf, 1..4
+  int max_iterations = 200;        ///< Levenberg-Marquardt iterations (Jacobians), 1..10000
+  double tolerance = 1e-12;        ///< relative cost decrease (achieved, or predicted by the
+                                   ///< Gauss-Newton model) below which the fit ends, [0, 1)
+  int max_order = 4;               ///< SelectLinearOe only: orders 1..max_order are fitted, 1..4
   double selection_margin = 0.01;  ///< SelectLinearOe only: a higher order replaces the one chosen
                                    ///< so far only if its validation RMSE is lower by more than
-                                   ///< this share, 0..1 (0 = the lowest RMSE wins)
+                                   ///< this share, [0, 1) (0 = the lowest RMSE wins)
 
   /// Checks every field; the status names it ("order", "tolerance").
   Status Validate() const;
@@ -46,7 +48,8 @@ struct LinearOeModel {
   /// y; y is read only for k < order (it must hold min(order, size of u) samples at least).
   std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y) const;
   /// dL/du (size of dl_dyhat) of a loss L of Simulate(u, y) over u with y fixed, given dL/dyhat
-  /// (one value per sample). Exact (the model is linear, so u itself is not needed); O(n order).
+  /// (one value per sample). Exact (the model is linear, so u itself is not needed); O(size x
+  /// order).
   std::vector<double> SimulateAdjoint(const std::vector<double>& dl_dyhat) const;
   /// d yhat / d(b, f) of Simulate(u, y): size of u x 2 order, columns b_1..b_n then f_1..f_n; the
   /// lead's rows are zero. From the sensitivity recursion (each column obeys the filter 1/F).
@@ -84,7 +87,7 @@ struct LinearOeRecord {
 /// How and why a fit ended. Costs are sums of squared simulation errors over every record (each
 /// simulated from its own lead) in the data's unit squared.
 struct LinearOeReport {
-  int order = 0;
+  int order = 0;                 ///< n of the fit
   int iterations = 0;            ///< Levenberg-Marquardt iterations (Jacobian evaluations)
   int evaluations = 0;           ///< simulations of trial steps (accepted or not)
   int samples = 0;               ///< samples of all records, the lead's included
@@ -94,9 +97,13 @@ struct LinearOeReport {
   double final_cost = 0.0;
   double rmse = 0.0;             ///< sqrt(final_cost / samples), data unit
   double max_pole_radius = 0.0;  ///< largest |z| of the fitted poles, < 1
-  std::string status;      ///< why it ended, in words ("relative cost decrease below tolerance")
-  bool converged = false;  ///< ended on the tolerance or at a minimum, not the iteration limit
-  double wall_s = 0.0;     ///< wall time of the fit, s
+  /// Why it ended, in words: "relative cost decrease below tolerance", "predicted cost decrease
+  /// below tolerance", "no stable step lowers the cost" (also "step below round-off: ..."), all
+  /// converged; "held at the unit circle: ..." (the cost falls only as a pole creeps to |z| = 1:
+  /// the data asks for an integrator or worse) or "iteration limit reached", not converged.
+  std::string status;
+  bool converged = false;            ///< ended on the tolerance or at a (constrained) minimum
+  double wall_s = 0.0;               ///< wall time of the fit, s
   std::vector<double> cost_history;  ///< cost at the start and after each accepted step
 };
 
@@ -114,7 +121,8 @@ Result<LinearOeFit> FitLinearOe(const std::vector<LinearOeRecord>& records, doub
                                 const LinearOeOptions& options);
 
 /// RMS simulation error of `model` over records (each simulated from its lead) over all their
-/// samples, the lead's included (its error is zero), data unit. Records as for FitLinearOe.
+/// samples, the lead's included (its error is zero), data unit. Each record must hold more than
+/// order samples, u and y of equal length and finite (named as for FitLinearOe).
 Result<double> LinearOeRmse(const LinearOeModel& model, const std::vector<LinearOeRecord>& records);
 
 /// What an order selection produced.
