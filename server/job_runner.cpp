@@ -226,33 +226,18 @@ Result<SeriesRef> ParseSeriesRef(const std::string& id, const std::string& field
   return r;
 }
 
-std::string RecordPath(const std::vector<RecordSection>& recs, size_t i, const char* role) {
-  return recs.size() > 1 ? std::string(role) + "[" + std::to_string(i) + "]" : std::string(role);
-}
-
 Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
   JL_RETURN_IF_ERROR(CheckReference(spec.reference, "reference", store));
   if (spec.type == JobType::kIdentify) {
-    // Every record of the job: one unit, one step, long enough for the model's initial window.
-    std::string unit, unit_at;
-    double dt = 0.0;
-    std::string dt_at;
-    const size_t need = static_cast<size_t>(std::max(4, spec.rknn.shape.Lead())) + 10;
-    for (const auto& [recs, role] :
-         {std::pair{&spec.data, "data"}, {&spec.validation, "validation"}, {&spec.test, "test"}}) {
-      for (size_t i = 0; i < recs->size(); ++i) {
-        const RecordSection& r = (*recs)[i];
-        const std::string at = RecordPath(*recs, i, role);
-        std::string u = "rad";
-        double d = spec.plant_options.control_period;
-        if (r.kind == RecordSection::Kind::kReference)
-          JL_RETURN_IF_ERROR(CheckReference(r.reference, at + ".reference", store));
-        if (r.kind == RecordSection::Kind::kSamples) {
-          u = UnitName(r.unit);
-          d = r.dt;
-        }
-        if (r.kind == RecordSection::Kind::kDataset) {
-          const std::string field = at + ".id";
+    JL_RETURN_IF_ERROR(
+        ForEachRecord(spec, [&](const RecordSection& r, const std::string& at, const char*) {
+          return r.kind == RecordSection::Kind::kReference
+                     ? CheckReference(r.reference, at + ".reference", store)
+                     : Status::Ok();
+        }));
+    // One unit, one step, long enough: datasets by their stored metadata.
+    const Status agree = CheckRecordsAgree(
+        spec, [&](const RecordSection& r, const std::string& field) -> Result<RecordFacts> {
           auto ref = ParseSeriesRef(r.dataset_id, field);
           if (!ref.ok()) return ref.status();
           auto meta = MetaOf(*ref, store, field);
@@ -262,32 +247,9 @@ Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
           if (!ParseUnit(meta->unit, parsed))
             return Status::Invalid(field,
                                    Describe(*ref) + " has the unknown unit '" + meta->unit + "'");
-          u = meta->unit;
-          d = meta->dt;
-          const double at_step = static_cast<double>(meta->rows) * d / spec.rknn.step;
-          if (at_step + 1e-9 < static_cast<double>(need))
-            return Status::Invalid(field, Describe(*ref) + " has " + std::to_string(meta->rows) +
-                                              " samples; the model needs at least " +
-                                              std::to_string(need) +
-                                              " at its step (its initial window + 10)");
-        }
-        if (unit.empty()) {
-          unit = u;
-          unit_at = at;
-        } else if (u != unit) {
-          return Status::Invalid(at, "is in " + u + ", but " + unit_at + " is in " + unit +
-                                         ": all records of a job share one unit");
-        }
-        if (dt == 0.0) {
-          dt = d;
-          dt_at = at;
-        } else if (std::fabs(d - dt) > 1e-6 * dt) {
-          return Status::Invalid(at, "is sampled every " + std::to_string(d) + " s, but " + dt_at +
-                                         " every " + std::to_string(dt) +
-                                         " s: all records of a job share one step");
-        }
-      }
-    }
+          return RecordFacts{meta->unit, meta->dt, meta->rows};
+        });
+    if (!agree.ok()) return agree;
   }
   if (spec.type == JobType::kSimulate)
     JL_RETURN_IF_ERROR(CheckModel(spec.controller_model, "controller", "controller", store));
@@ -301,33 +263,31 @@ Result<JobSpec> ResolveStoredInputs(const JobSpec& spec, storage::Store& store) 
   bool changed = !s.reference.dataset_id.empty();
   JL_RETURN_IF_ERROR(ResolveReference(s.reference, "reference", store));
   if (s.type == JobType::kIdentify) {
-    for (const auto& [recs, role] :
-         {std::pair{&s.data, "data"}, {&s.validation, "validation"}, {&s.test, "test"}}) {
-      for (size_t i = 0; i < recs->size(); ++i) {
-        RecordSection& r = (*recs)[i];
-        const std::string at = RecordPath(*recs, i, role);
-        if (r.kind == RecordSection::Kind::kReference && !r.reference.dataset_id.empty()) {
+    const Status resolved =
+        ForEachRecord(s, [&](RecordSection& r, const std::string& at, const char*) -> Status {
+          if (r.kind == RecordSection::Kind::kReference && !r.reference.dataset_id.empty()) {
+            changed = true;
+            JL_RETURN_IF_ERROR(ResolveReference(r.reference, at + ".reference", store));
+          }
+          if (r.kind != RecordSection::Kind::kDataset) return Status::Ok();
           changed = true;
-          JL_RETURN_IF_ERROR(ResolveReference(r.reference, at + ".reference", store));
-        }
-        if (r.kind != RecordSection::Kind::kDataset) continue;
-        changed = true;
-        const std::string field = at + ".id";
-        auto ref = ParseSeriesRef(r.dataset_id, field);
-        if (!ref.ok()) return ref.status();
-        auto series = LoadSeries(*ref, store, field);
-        if (!series.ok()) return series.status();
-        JL_RETURN_IF_ERROR(NeedColumns(series->columns, *ref, field, {"u", "y"}));
-        if (!ParseUnit(series->unit, r.unit))
-          return Status::Invalid(field, "has the unknown unit '" + series->unit + "'");
-        r.kind = RecordSection::Kind::kSamples;
-        r.dt = series->dt;
-        r.u = series->Column("u");
-        r.y = series->Column("y");
-        if (r.name.empty()) r.name = r.dataset_id;
-        r.dataset_id.clear();
-      }
-    }
+          const std::string field = at + ".id";
+          auto ref = ParseSeriesRef(r.dataset_id, field);
+          if (!ref.ok()) return ref.status();
+          auto series = LoadSeries(*ref, store, field);
+          if (!series.ok()) return series.status();
+          JL_RETURN_IF_ERROR(NeedColumns(series->columns, *ref, field, {"u", "y"}));
+          if (!ParseUnit(series->unit, r.unit))
+            return Status::Invalid(field, "has the unknown unit '" + series->unit + "'");
+          r.kind = RecordSection::Kind::kSamples;
+          r.dt = series->dt;
+          r.u = series->Column("u");
+          r.y = series->Column("y");
+          if (r.name.empty()) r.name = r.dataset_id;
+          r.dataset_id.clear();
+          return Status::Ok();
+        });
+    if (!resolved.ok()) return resolved;
   }
   if (!changed) return s;
   // The whole spec again, now with its samples: the checks that needed the data run here.

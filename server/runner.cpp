@@ -163,7 +163,8 @@ struct Measured {
   double window_s = 0.0;             // length of the record, s
   std::optional<engine::PlantRun> run;
   std::vector<double> r;
-  double from = 0.0;  // plant windows: start of the window in the run, s
+  double from = 0.0;           // plant windows: start of the window in the run, s
+  std::vector<double> us, ys;  // the record at the model step
 };
 
 Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
@@ -221,6 +222,11 @@ struct ErrorSum {
       ++n;
     }
   }
+  void Merge(const ErrorSum& o) {
+    sq += o.sq;
+    max = std::max(max, o.max);
+    n += o.n;
+  }
   double Rms() const { return n ? std::sqrt(sq / static_cast<double>(n)) : 0.0; }
 };
 
@@ -235,6 +241,12 @@ struct FitSum {
       ss += y[k] * y[k];
       ++n;
     }
+  }
+  void Merge(const FitSum& o) {
+    err += o.err;
+    s += o.s;
+    ss += o.ss;
+    n += o.n;
   }
   double Percent() const {
     if (!n) return 0.0;
@@ -251,9 +263,8 @@ ModelOutput LinearNeuralToOutput(const engine::LinearNeuralModel& m, Unit unit) 
                            {"f", m.linear.f},
                            {"form", "yhat_k = sum b_i u_(k-i) - sum f_i yhat_(k-i)"}};
   o.structure["neural_active"] = m.neural_active;
-  o.structure["form"] = "yhat = y_lin + e_scale * rknn((du/dt - u_center) / u_scale)";
+  o.structure["form"] = "yhat = y_lin + e_scale * rknn(du/dt / u_scale)";
   o.scaling = {{"unit", UnitName(unit)},
-               {"u_center", m.u_center},
                {"u_scale", m.u_scale},
                {"e_scale", m.e_scale},
                {"step_s", m.neural.scaling.step},
@@ -282,30 +293,26 @@ engine::Trajectory RecordTrajectory(const std::string& name, double dt, double t
 Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   std::vector<Measured> recs;
-  for (const auto& [list, role] :
-       {std::pair{&spec.data, "fit"}, {&spec.validation, "validation"}, {&spec.test, "test"}}) {
-    const char* path = std::string(role) == "fit" ? "data" : role;
-    for (size_t i = 0; i < list->size(); ++i) {
-      const std::string at =
-          list->size() > 1 ? std::string(path) + "[" + std::to_string(i) + "]" : path;
-      auto m = MeasureRecord(spec, (*list)[i], at);
-      if (!m.ok()) return m.status();
-      m->role = role;
-      recs.push_back(std::move(*m));
-    }
-  }
+  JL_RETURN_IF_ERROR(ForEachRecord(
+      spec, [&](const RecordSection& r, const std::string& at, const char* role) -> Status {
+        auto m = MeasureRecord(spec, r, at);
+        if (!m.ok()) return m.status();
+        m->role = std::string(role) == "data" ? "fit" : role;
+        recs.push_back(std::move(*m));
+        return Status::Ok();
+      }));
   const RecordSection& first = spec.data.front();
   const Unit unit = first.kind == RecordSection::Kind::kSamples ? first.unit : Unit::kRad;
   const double factor = FigureFactor(unit);
   const std::string suffix = std::string("_") + FigureUnitName(unit);
   const double step = spec.rknn.step;
-  auto to_record = [&](const Measured& m) {
-    return engine::MeasuredRecord{m.label, m.dt, m.u, m.y};
-  };
+  // Every record at the model step, once: the fits and the figures below all read these.
   std::vector<engine::MeasuredRecord> fit_recs, val_recs;
-  for (const Measured& m : recs) {
-    if (m.role == "fit") fit_recs.push_back(to_record(m));
-    if (m.role == "validation") val_recs.push_back(to_record(m));
+  for (Measured& m : recs) {
+    m.us = engine::ResampleLinear(m.u, m.dt, step);
+    m.ys = engine::ResampleLinear(m.y, m.dt, step);
+    if (m.role == "fit") fit_recs.push_back({m.label, step, m.us, m.ys});
+    if (m.role == "validation") val_recs.push_back({m.label, step, m.us, m.ys});
   }
   JobOutput out;
   const auto t1 = Clock::now();
@@ -337,15 +344,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   }
   const auto t2 = Clock::now();
   if (!hybrid) {
-    std::vector<engine::MeasuredRecord> fr, vr;
-    for (const auto& r : fit_recs)
-      fr.push_back({r.name, step, engine::ResampleLinear(r.u, r.dt, step),
-                    engine::ResampleLinear(r.y, r.dt, step)});
-    for (const auto& r : val_recs)
-      vr.push_back({r.name, step, engine::ResampleLinear(r.u, r.dt, step),
-                    engine::ResampleLinear(r.y, r.dt, step)});
     std::vector<double> order_rmse;
-    auto lf = engine::FitLinearOeChosen(fr, vr, spec.linear.linear_order,
+    auto lf = engine::FitLinearOeChosen(fit_recs, val_recs, spec.linear.linear_order,
                                         spec.linear.linear_iterations, &order_rmse);
     if (!lf.ok()) return lf.status().WithFieldPrefix(lf.status().field().empty() ? "data" : "");
     linear = lf->model;
@@ -357,6 +357,15 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   const int model_lead = hybrid ? hybrid->model.Lead() : spec.rknn.shape.Lead();
   const size_t begin = static_cast<size_t>(std::max(model_lead, linear.order));
 
+  // The job's model over a record at the model step; yhat[k] = y[k] before its lead.
+  auto simulate = [&](const std::vector<double>& u, const std::vector<double>& y) {
+    if (hybrid) return hybrid->model.Simulate(u, y);
+    std::vector<double> yhat = y;
+    const std::vector<double> tail =
+        pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
+    std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
+    return yhat;
+  };
   // Every record through the model, the linear model and y = u, at the model step.
   std::map<std::string, ErrorSum> sums;  // "{model}|{role}"
   std::map<std::string, FitSum> fits;
@@ -364,21 +373,14 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   json per_record = json::array();
   std::map<std::string, int> count;
   for (const Measured& m : recs) {
-    const std::vector<double> u = engine::ResampleLinear(m.u, m.dt, step);
-    const std::vector<double> y = engine::ResampleLinear(m.y, m.dt, step);
+    const std::vector<double>& u = m.us;
+    const std::vector<double>& y = m.ys;
     if (u.size() < begin + 2)
       return Status::Invalid(m.label, "is too short for the model (" + std::to_string(u.size()) +
                                           " samples at its step)");
-    std::vector<double> yhat, ylin = linear.Simulate(u, y);
+    const std::vector<double> yhat = simulate(u, y);
+    std::vector<double> ylin = linear.Simulate(u, y);
     for (size_t k = 0; k < begin && k < y.size(); ++k) ylin[k] = y[k];
-    if (hybrid) {
-      yhat = hybrid->model.Simulate(u, y);
-    } else {
-      yhat = y;
-      const std::vector<double> tail =
-          pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
-      std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
-    }
     ErrorSum e_model, e_lin, e_id;
     e_model.Add(y, yhat, begin, factor);
     e_lin.Add(y, ylin, begin, factor);
@@ -386,14 +388,11 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     FitSum fm, fl;
     fm.Add(y, yhat, begin);
     fl.Add(y, ylin, begin);
-    for (auto& [key, e] : {std::pair{"rknn", &e_model}, {"linear", &e_lin}, {"identity", &e_id}}) {
-      ErrorSum& s = sums[std::string(key) + "|" + m.role];
-      s.sq += e->sq;
-      s.n += e->n;
-      s.max = std::max(s.max, e->max);
-    }
-    fits["rknn|" + m.role].Add(y, yhat, begin);
-    fits["linear|" + m.role].Add(y, ylin, begin);
+    sums["rknn|" + m.role].Merge(e_model);
+    sums["linear|" + m.role].Merge(e_lin);
+    sums["identity|" + m.role].Merge(e_id);
+    fits["rknn|" + m.role].Merge(fm);
+    fits["linear|" + m.role].Merge(fl);
     double lo = 1e300, hi = -1e300;
     for (size_t k = begin; k < y.size(); ++k) {
       lo = std::min(lo, y[k]);
@@ -442,16 +441,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   if (m0.u_all.size() > m0.u.size() + 1) {
     const std::vector<double> u = engine::ResampleLinear(m0.u_all, m0.dt, step);
     const std::vector<double> y = engine::ResampleLinear(m0.y_all, m0.dt, step);
-    std::vector<double> yhat;
-    if (hybrid) {
-      yhat = hybrid->model.Simulate(u, y);
-    } else {
-      yhat = y;
-      const std::vector<double> tail =
-          pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
-      std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
-    }
-    std::vector<double> ylin = linear.Simulate(u, y);
+    const std::vector<double> yhat = simulate(u, y);
+    const std::vector<double> ylin = linear.Simulate(u, y);
     const size_t from = std::max(begin, static_cast<size_t>(std::lround(m0.window_s / step)));
     ErrorSum e;
     e.Add(y, yhat, from, factor);

@@ -354,20 +354,18 @@ void ValidateSemantics(const JobSpec& s) {
     if (s.type == JobType::kSimulate && s.apply_from >= duration)
       throw SpecError{"apply_from", "must be before the end of the reference"};
     if (s.type == JobType::kIdentify) {
-      auto plant_windows = [&](const std::vector<RecordSection>& recs, const std::string& role) {
-        for (size_t i = 0; i < recs.size(); ++i) {
-          const RecordSection& d = recs[i];
-          if (d.kind != RecordSection::Kind::kPlant) continue;
-          const std::string at = recs.size() > 1 ? role + "[" + std::to_string(i) + "]" : role;
-          if (d.to <= d.from) throw SpecError{at + ".to", "must be after " + at + ".from"};
-          if (d.to > duration + 1e-12)
-            throw SpecError{at + ".to", "is past the end of the reference (" +
-                                            std::to_string(duration) + " s)"};
-        }
-      };
-      plant_windows(s.data, "data");
-      plant_windows(s.validation, "validation");
-      plant_windows(s.test, "test");
+      Check(ForEachRecord(s,
+                          [&](const RecordSection& d, const std::string& at, const char*) {
+                            if (d.kind != RecordSection::Kind::kPlant) return Status::Ok();
+                            if (d.to <= d.from)
+                              return Status::Invalid(at + ".to", "must be after " + at + ".from");
+                            if (d.to > duration + 1e-12)
+                              return Status::Invalid(at + ".to",
+                                                     "is past the end of the reference (" +
+                                                         std::to_string(duration) + " s)");
+                            return Status::Ok();
+                          }),
+            "");
     }
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
@@ -390,40 +388,15 @@ void ValidateSemantics(const JobSpec& s) {
   if (s.type == JobType::kIdentify) {
     Check(s.linear.Validate(), "rknn");
     // One unit and one step for every inline record of the job (datasets: checked when resolved).
-    std::optional<Unit> unit;
-    std::string unit_at;
-    auto records = [&](const std::vector<RecordSection>& recs, const std::string& role) {
-      for (size_t i = 0; i < recs.size(); ++i) {
-        const RecordSection& d = recs[i];
-        const std::string at = recs.size() > 1 ? role + "[" + std::to_string(i) + "]" : role;
-        if (d.kind == RecordSection::Kind::kReference && d.reference.dataset_id.empty())
-          Check(d.reference.spec.Validate(), at + ".reference");
-        if (d.kind == RecordSection::Kind::kDataset) continue;
-        const Unit here = d.kind == RecordSection::Kind::kSamples ? d.unit : Unit::kRad;
-        if (!unit) {
-          unit = here;
-          unit_at = at;
-        } else if (*unit != here) {
-          throw SpecError{at + (d.kind == RecordSection::Kind::kSamples ? ".unit" : ".kind"),
-                          std::string("is in ") + UnitName(here) + ", but " + unit_at + " is in " +
-                              UnitName(*unit) + ": all records of a job share one unit"};
-        }
-        if (d.kind == RecordSection::Kind::kSamples) {
-          const size_t need = static_cast<size_t>(std::max(4, s.rknn.shape.Lead())) + 10;
-          const size_t have = static_cast<size_t>(
-              std::floor(static_cast<double>(d.u.size()) * d.dt / s.rknn.step + 1e-9));
-          if (have < need)
-            throw SpecError{at + ".u", "has " + std::to_string(d.u.size()) + " samples (" +
-                                           std::to_string(have) +
-                                           " at the model step); the model needs at least " +
-                                           std::to_string(need) +
-                                           " (its initial window max(N1, N2, 4) + 10)"};
-        }
-      }
-    };
-    records(s.data, "data");
-    records(s.validation, "validation");
-    records(s.test, "test");
+    Check(ForEachRecord(s,
+                        [](const RecordSection& d, const std::string& at, const char*) {
+                          if (d.kind != RecordSection::Kind::kReference ||
+                              !d.reference.dataset_id.empty())
+                            return Status::Ok();
+                          return d.reference.spec.Validate().WithFieldPrefix(at + ".reference");
+                        }),
+          "");
+    Check(CheckRecordsAgree(s, {}), "");
     if (s.structure == "rknn" && s.data.size() > 1)
       throw SpecError{"rknn.structure",
                       "\"rknn\" fits one record; several records need \"linear_rknn\""};
@@ -463,6 +436,53 @@ double FigureFactor(Unit u) {
       return 1.0;
   }
   return 1.0;
+}
+
+Status CheckRecordsAgree(const JobSpec& s, const DatasetFactsFn& dataset_facts) {
+  std::string unit, unit_at, dt_at;
+  double dt = 0.0;
+  const int need = engine::MinRecordSamples(s.rknn.shape);
+  return ForEachRecord(
+      s, [&](const RecordSection& r, const std::string& at, const char*) -> Status {
+        RecordFacts f{"rad", s.plant_options.control_period, -1};
+        std::string field = at + ".kind";  // where a unit that disagrees is
+        if (r.kind == RecordSection::Kind::kSamples) {
+          f = {UnitName(r.unit), r.dt, static_cast<int64_t>(r.u.size())};
+          field = at + ".unit";
+        } else if (r.kind == RecordSection::Kind::kDataset) {
+          if (!dataset_facts) return Status::Ok();  // known once resolved
+          auto got = dataset_facts(r, at + ".id");
+          if (!got.ok()) return got.status();
+          f = *got;
+          field = at;
+        }
+        if (f.samples >= 0) {
+          const double at_step = static_cast<double>(f.samples) * f.dt / s.rknn.step;
+          if (at_step + 1e-9 < need)
+            return Status::Invalid(r.kind == RecordSection::Kind::kSamples ? at + ".u" : at + ".id",
+                                   "has " + std::to_string(f.samples) + " samples (" +
+                                       std::to_string(static_cast<int64_t>(at_step + 1e-9)) +
+                                       " at the model step); the model needs at least " +
+                                       std::to_string(need) +
+                                       " (its initial window max(N1, N2, 4) + 10)");
+        }
+        if (unit.empty()) {
+          unit = f.unit;
+          unit_at = at;
+        } else if (f.unit != unit) {
+          return Status::Invalid(field, "is in " + f.unit + ", but " + unit_at + " is in " + unit +
+                                            ": all records of a job share one unit");
+        }
+        if (dt == 0.0) {
+          dt = f.dt;
+          dt_at = at;
+        } else if (std::fabs(f.dt - dt) > 1e-6 * dt) {
+          return Status::Invalid(at, "is sampled every " + std::to_string(f.dt) + " s, but " +
+                                         dt_at + " every " + std::to_string(dt) +
+                                         " s: all records of a job share one step");
+        }
+        return Status::Ok();
+      });
 }
 
 const char* JobTypeName(JobType t) {

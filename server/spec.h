@@ -3,6 +3,7 @@
 // every default filled in.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <optional>
 #include <string>
@@ -97,6 +98,37 @@ struct JobSpec {
   engine::ExperimentPhases phases;
   std::vector<Threshold> thresholds;
 };
+
+/// Calls f(record, path, role) for every record of an identify job, data first, then
+/// validation, then test; role is "data", "validation" or "test", path the record's field
+/// ("data" for a list of one, "data[1]" in a longer one). Stops at the first error f returns.
+/// Spec is JobSpec or const JobSpec.
+template <typename Spec, typename F>
+Status ForEachRecord(Spec& spec, F f) {
+  for (const auto& [recs, role] :
+       {std::pair{&spec.data, "data"}, {&spec.validation, "validation"}, {&spec.test, "test"}})
+    for (size_t i = 0; i < recs->size(); ++i) {
+      const std::string at =
+          recs->size() > 1 ? std::string(role) + "[" + std::to_string(i) + "]" : std::string(role);
+      JL_RETURN_IF_ERROR(f((*recs)[i], at, role));
+    }
+  return Status::Ok();
+}
+
+/// What a record is measured in, for the check that a job's records agree.
+struct RecordFacts {
+  std::string unit;      ///< "rad", "deg", "m", "mm"
+  double dt = 0.0;       ///< s
+  int64_t samples = -1;  ///< at dt; -1: not known (a reference run through the plant)
+};
+/// The facts of a dataset record, looked up by whoever holds the store; `field` names the id.
+using DatasetFactsFn =
+    std::function<Result<RecordFacts>(const RecordSection& record, const std::string& field)>;
+
+/// Checks that every record of an identify job shares one unit and one step and is long enough
+/// for the model (engine::MinRecordSamples at rknn.step); the status names the record. Dataset
+/// records are looked up with `dataset_facts`, or skipped when it is empty.
+Status CheckRecordsAgree(const JobSpec& spec, const DatasetFactsFn& dataset_facts);
 
 /// Parses a spec document. Errors are kInvalidArgument with the field path ("plant.J_A").
 Result<JobSpec> ParseJobSpec(const nlohmann::json& doc);

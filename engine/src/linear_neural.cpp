@@ -70,6 +70,10 @@ Status LinearNeuralOptions::Validate() const {
   return Status::Ok();
 }
 
+int MinRecordSamples(const RknnShape& shape) {
+  return std::max(4, shape.Lead()) + 10;
+}
+
 int LinearNeuralModel::Lead() const {
   return std::max(linear.order, neural.shape.Lead());
 }
@@ -84,13 +88,15 @@ std::vector<double> LinearNeuralModel::SimulateLinear(const std::vector<double>&
 
 std::vector<double> LinearNeuralModel::Simulate(const std::vector<double>& u,
                                                 const std::vector<double>& y) const {
-  std::vector<double> yhat = SimulateLinear(u, y);
   const size_t lead = static_cast<size_t>(Lead());
-  if (!neural_active || u.size() <= lead) return yhat;
+  if (!neural_active || u.size() <= lead) return SimulateLinear(u, y);
+  // The linear simulation itself (its residual before the lead starts the neural part), once.
   const std::vector<double> ylin = linear.Simulate(u, y);
+  std::vector<double> yhat = ylin;
+  std::copy(y.begin(), y.begin() + static_cast<std::ptrdiff_t>(lead), yhat.begin());
   std::vector<double> us = Rate(u, Step()), es(u.size());
   for (size_t k = 0; k < u.size(); ++k) {
-    us[k] = (us[k] - u_center) / u_scale;
+    us[k] /= u_scale;
     es[k] = (y[k] - ylin[k]) / e_scale;  // read only before the lead
   }
   const std::vector<double> corr = neural.Simulate(us, es, lead, u.size() - lead);
@@ -133,8 +139,7 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
   JL_RETURN_IF_ERROR(o.Validate());
   JL_RETURN_IF_ERROR(lo.Validate());
   if (fit_in.empty()) return Status::Invalid("data", "needs at least one record");
-  const int lead = std::max(4, o.shape.Lead());  // the largest linear order is 4
-  const size_t min_samples = static_cast<size_t>(lead) + 10;
+  const size_t min_samples = static_cast<size_t>(MinRecordSamples(o.shape));
   auto fit_r = Resampled(fit_in, o.step, min_samples, "data");
   if (!fit_r.ok()) return fit_r.status();
   auto val_r = Resampled(val_in, o.step, min_samples, "validation");
@@ -161,7 +166,7 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
   // correction sees how the input moves, not where it is: what a closed loop leaves to a linear
   // model (friction, backlash, lost motion) follows the motion, and a rate input carries over
   // to records that visit other positions.
-  double su = 0.0, suu = 0.0, see = 0.0;
+  double suu = 0.0, see = 0.0;
   size_t nu = 0, ne = 0;
   std::vector<std::vector<double>> resid, rates;
   for (const MeasuredRecord& r : fit) {
@@ -179,8 +184,6 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
     }
     resid.push_back(std::move(yl));
   }
-  (void)su;
-  m.u_center = 0.0;
   const double var = suu / static_cast<double>(nu);
   m.u_scale = var > 0.0 ? std::sqrt(var) : 1.0;
   m.e_scale = ne && see > 0.0 ? std::sqrt(see / static_cast<double>(ne)) : 1.0;
@@ -192,7 +195,7 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
     const int off = static_cast<int>(us.size());
     const int n = static_cast<int>(fit[i].u.size());
     for (int k = 0; k < n; ++k) {
-      us.push_back((rates[i][static_cast<size_t>(k)] - m.u_center) / m.u_scale);
+      us.push_back(rates[i][static_cast<size_t>(k)] / m.u_scale);
       es.push_back(resid[i][static_cast<size_t>(k)] / m.e_scale);
     }
     if (o.full_rollout || o.cost == FitCost::kSingleRollout) seq.push_back({off + L, n - L, 1.0});

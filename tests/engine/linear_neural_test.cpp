@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -50,9 +51,12 @@ TEST(LinearNeuralTest, StartsAtTheLinearModelAndNeverEndsAboveIt) {
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   const LinearNeuralReport& rep = r->report;
   ASSERT_FALSE(rep.checks.empty());
-  // Iteration 0 is the linear model exactly: the correction's output layer starts at zero.
-  EXPECT_DOUBLE_EQ(rep.checks.front().second, rep.linear_selection_rmse);
+  EXPECT_EQ(rep.checks.front().first, 0);
   EXPECT_LE(rep.selection_rmse, rep.linear_selection_rmse);
+  // The linear figure is the linear part's own error on the validation record.
+  const std::vector<double> lin = r->model.SimulateLinear(val.u, val.y);
+  EXPECT_NEAR(Rms(val.y, lin, static_cast<size_t>(r->model.Lead())), rep.linear_selection_rmse,
+              1e-12 + 1e-9 * rep.linear_selection_rmse);
   EXPECT_TRUE(rep.selected_on_validation);
   // The returned model's validation error is the one reported.
   const std::vector<double> yhat = r->model.Simulate(val.u, val.y);
@@ -73,16 +77,25 @@ TEST(LinearNeuralTest, TheCorrectionLowersTheFittedErrorTheLinearModelLeaves) {
   EXPECT_GT(r->report.kept_iteration, 0);
 }
 
-TEST(LinearNeuralTest, AZeroCorrectionIsTheLinearModel) {
-  const MeasuredRecord fit = FrictionLoop(5, 800, 0.0);
-  auto r = IdentifyLinearNeural({fit}, {}, Small(5), LinearNeuralOptions{});
+TEST(LinearNeuralTest, AZeroOutputLayerIsTheLinearModel) {
+  // Training starts from the correction's output layer at zero: with it zero the neural part,
+  // active, adds nothing, whatever its other weights.
+  const MeasuredRecord fit = FrictionLoop(5, 800, 20.0);
+  auto r = IdentifyLinearNeural({fit}, {}, Small(30), LinearNeuralOptions{});
   ASSERT_TRUE(r.ok()) << r.status().ToString();
-  LinearNeuralModel m = r->model;
-  m.neural_active = false;
-  const std::vector<double> lin = m.SimulateLinear(fit.u, fit.y);
-  const std::vector<double> all = m.Simulate(fit.u, fit.y);
-  for (size_t k = 0; k < lin.size(); ++k) ASSERT_DOUBLE_EQ(lin[k], all[k]);
   EXPECT_FALSE(r->report.selected_on_validation);
+  LinearNeuralModel m = r->model;
+  m.neural_active = true;
+  m.neural.theta = InitRknnParameters(m.neural.shape, 77);
+  const std::vector<double> lin = m.SimulateLinear(fit.u, fit.y);
+  const std::vector<double> random = m.Simulate(fit.u, fit.y);
+  double differs = 0.0;
+  for (size_t k = 0; k < lin.size(); ++k)
+    differs = std::max(differs, std::fabs(random[k] - lin[k]));
+  EXPECT_GT(differs, 0.0);  // random output weights do change the output
+  m.neural.theta.tail(m.neural.shape.hidden_h + 1).setZero();
+  const std::vector<double> zero = m.Simulate(fit.u, fit.y);
+  for (size_t k = 0; k < lin.size(); ++k) ASSERT_DOUBLE_EQ(zero[k], lin[k]) << k;
 }
 
 TEST(LinearNeuralTest, SeveralRecordsAreFittedTogether) {

@@ -35,11 +35,10 @@ struct LinearNeuralOptions {
 
 /// Linear output-error model + neural correction (immutable). Simulation on a record at the
 /// model step: yhat = y_lin + e_scale h(x), the RKNN run on the input's rate,
-/// (du/dt - u_center) / u_scale, from the residual's first Lead() samples.
+/// du/dt / u_scale, from the residual's first Lead() samples.
 struct LinearNeuralModel {
   LinearOeModel linear;       ///< at the model step
   RknnModel neural;           ///< scaling.angle = 1: its signals are scaled here, not inside
-  double u_center = 0.0;      ///< of du/dt, data unit / s (0: the rate about zero)
   double u_scale = 1.0;       ///< of du/dt, data unit / s, > 0: its RMS on the fitted records
   double e_scale = 1.0;       ///< data unit, > 0: the RMS of the linear model's fitted residual
   bool neural_active = true;  ///< false: the correction is zero (the linear model alone)
@@ -76,6 +75,10 @@ struct LinearNeuralResult {
   LinearNeuralModel model;
   LinearNeuralReport report;
 };
+
+/// Samples a record needs at the model step: the initial window of the largest model a job can
+/// fit, max(N1, N2, 4) (4: the highest linear order), + 10.
+int MinRecordSamples(const RknnShape& shape);
 
 /// Fits the linear + neural model to `fit` records together (all of one unit and spacing dt;
 /// resampled to rknn.step), choosing the linear order and the neural iteration on `validation`
