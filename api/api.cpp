@@ -494,6 +494,16 @@ struct Api::Impl {
   // Checks what can be checked from the head alone; false with the error filled in.
   bool GuardHead(const Request& req, ApiError& e) const {
     const long long len = ContentLength(req);
+    // Several byte ranges are refused (one is ignored, see PreRoute): a client that asks for
+    // several parts should not take a whole body for them.
+    if (req.get_header_value_count("Range") > 1 ||
+        req.get_header_value("Range").find(',') != std::string::npos) {
+      e = Err(416, codes::kRangeNotSatisfiable,
+              "multiple byte ranges are not served: ask for one range (Range: bytes=FIRST-LAST) "
+              "or for the whole resource");
+      e.close = len > 0;
+      return false;
+    }
     if (req.has_header("Transfer-Encoding")) {
       e = Err(
           411, codes::kUnsupportedTransferEncoding,
@@ -688,6 +698,11 @@ struct Api::Impl {
 
   HandlerResponse PreRoute(const Request& req, Response& res) {
     try {
+      // Byte ranges are ignored (RFC 9110 allows it): httplib would cut every answer to them,
+      // errors included, keep the status 200 for a part, and build a multi-range answer in
+      // memory, one copy of the body per range. The request is httplib's own non-const object,
+      // handed to this hook as const.
+      const_cast<Request&>(req).ranges.clear();
       ApiError e;
       if (!GuardHead(req, e)) {
         SendError(res, e);

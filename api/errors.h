@@ -42,6 +42,7 @@ inline constexpr const char* kPayloadTooLarge = "payload_too_large";            
 inline constexpr const char* kUriTooLong = "uri_too_long";                                    // 414
 inline constexpr const char* kUnsupportedMediaType = "unsupported_media_type";                // 415
 inline constexpr const char* kUnsupportedContentEncoding = "unsupported_content_encoding";    // 415
+inline constexpr const char* kRangeNotSatisfiable = "range_not_satisfiable";                  // 416
 inline constexpr const char* kHeadersTooLarge = "headers_too_large";                          // 431
 inline constexpr const char* kInternal = "internal";                                          // 500
 inline constexpr const char* kUnavailable = "unavailable";                                    // 503

@@ -238,6 +238,52 @@ TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
   EXPECT_EQ(refused.find("HTTP/1.1 200"), std::string::npos) << refused;
 }
 
+// Peak resident memory of a process, kB (VmHWM).
+long PeakRssKb(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
+  return -1;
+}
+
+TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
+  std::string csv = "t,u,y\n";
+  for (int k = 0; csv.size() < 200000; ++k)
+    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
+  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
+  ASSERT_EQ(d.status, 201) << d.body;
+  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  const long before = PeakRssKb(server_->pid());
+  std::string ranges = "Range: bytes=0-";
+  for (int i = 0; i < 2700; ++i) ranges += ",0-";
+  for (const std::string& method : {"GET", "HEAD"}) {
+    const std::string req =
+        method + " " + target + " HTTP/1.1\r\nHost: x\r\n" + ranges + "\r\n\r\n";
+    const std::string resp = RawExchange(server_->port(), req, 30.0);
+    EXPECT_EQ(RawStatus(resp), 416) << resp.substr(0, 400);
+    EXPECT_LT(resp.size(), 4096u);
+  }
+  // Two Range headers are two ranges.
+  const std::string two =
+      RawExchange(server_->port(), Get(target, "Range: bytes=0-9\r\nRange: bytes=10-19\r\n"), 30.0);
+  EXPECT_EQ(RawStatus(two), 416) << two.substr(0, 400);
+  // One range is ignored: the whole resource, with its status (never a part sent as a 200).
+  const std::string one = RawExchange(server_->port(), Get(target, "Range: bytes=0-99\r\n"), 30.0);
+  EXPECT_EQ(RawStatus(one), 200) << one.substr(0, 400);
+  EXPECT_EQ(one.size(), RawExchange(server_->port(), Get(target), 30.0).size());
+  // An error is never cut to a range either.
+  const std::string err =
+      RawExchange(server_->port(), Get("/api/v1/jobs/nosuchjob", "Range: bytes=0-3\r\n"), 30.0);
+  EXPECT_EQ(RawStatus(err), 404) << err;
+  EXPECT_NE(err.find("not_found"), std::string::npos) << err;
+  EXPECT_EQ(api_->Get("/healthz").status, 200);
+  // The refused requests built nothing: the peak stays within a few MB of where it was.
+  const long after = PeakRssKb(server_->pid());
+  ASSERT_GT(before, 0);
+  EXPECT_LT(after - before, 32 * 1024) << before << " kB -> " << after << " kB";
+}
+
 TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {
   // More half-sent requests than the server has request threads, all held open while other
   // clients are served: none of them may wait for a stalled one.
