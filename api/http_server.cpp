@@ -36,6 +36,10 @@ Status HttpLimits::Validate() const {
   if (threads < 1 || threads > 1024) return Status::Invalid("threads", "must be within 1..1024");
   if (max_connections < 1 || max_connections > 100000)
     return Status::Invalid("max_connections", "must be within 1..100000");
+  if (!positive(slow_peer_grace_seconds))
+    return Status::Invalid("slow_peer_grace_seconds", "must be > 0");
+  if (!std::isfinite(min_bytes_per_second) || min_bytes_per_second <= 0)
+    return Status::Invalid("min_bytes_per_second", "must be > 0");
   return Status::Ok();
 }
 
@@ -208,6 +212,7 @@ class ConnStream final : public httplib::Stream {
     const size_t n = std::min(size, c_.len - c_.pos);
     std::memcpy(ptr, c_.buf.data() + c_.pos, n);
     c_.pos += n;
+    if (!c_.in_head) moved_ += static_cast<double>(n);
     // httplib reads the request line and headers one byte at a time, bodies in blocks.
     if (size == 1 && !Track(*ptr)) return -1;
     return static_cast<ssize_t>(n);
@@ -228,10 +233,18 @@ class ConnStream final : public httplib::Stream {
         }
       }
     }
-    if (!WriteAll(c_.fd, ptr, size, l_.io_timeout_seconds)) {
+    // A peer that does not read its answer waits out the slow-peer budget, not the request
+    // thread's life.
+    const double budget = Budget();
+    const double t0 = Mono();
+    const bool sent =
+        budget > 0 && WriteAll(c_.fd, ptr, size, std::min(l_.io_timeout_seconds, budget));
+    waited_ += Mono() - t0;
+    if (!sent) {
       c_.dead = true;
       return -1;
     }
+    moved_ += static_cast<double>(size);
     return static_cast<ssize_t>(size);
   }
 
@@ -246,6 +259,20 @@ class ConnStream final : public httplib::Stream {
   socket_t socket() const override { return c_.fd; }
 
  private:
+  // What this request may still wait on its peer, s: the grace plus the time the bytes moved so
+  // far would take at the minimum rate, less the time already waited.
+  double Budget() const {
+    return l_.slow_peer_grace_seconds + moved_ / l_.min_bytes_per_second - waited_;
+  }
+
+  bool SlowBody() {
+    char msg[160];
+    std::snprintf(msg, sizeof msg,
+                  "the request body arrives slower than %.0f bytes/s (after a %.0f s grace)",
+                  l_.min_bytes_per_second, l_.slow_peer_grace_seconds);
+    return Reject(408, codes::kRequestTimeout, msg);
+  }
+
   bool Fill() {
     for (;;) {
       double wait = l_.io_timeout_seconds;
@@ -254,13 +281,20 @@ class ConnStream final : public httplib::Stream {
         if (left <= 0)
           return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
         wait = std::min(wait, left);
+      } else {
+        const double left = Budget();
+        if (left <= 0) return SlowBody();
+        wait = std::min(wait, left);
       }
       pollfd p = {c_.fd, POLLIN, 0};
+      const double t0 = Mono();
       const int rc = ::poll(&p, 1, Ms(wait));
+      if (!c_.in_head) waited_ += Mono() - t0;
       if (rc < 0 && errno == EINTR) continue;
       if (rc == 0) {
         if (c_.in_head && Mono() >= c_.head_deadline)
           return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
+        if (!c_.in_head && Budget() <= 0) return SlowBody();
         return false;
       }
       if (rc < 0) return false;
@@ -323,6 +357,8 @@ class ConnStream final : public httplib::Stream {
 
   GuardedServer::Conn& c_;
   const HttpLimits& l_;
+  double moved_ = 0.0;   // body bytes read and answer bytes written, this request
+  double waited_ = 0.0;  // s spent waiting on the peer for them
 };
 
 }  // namespace

@@ -36,6 +36,11 @@ struct HttpLimits {
   int keep_alive_max_requests = 100;   ///< requests per connection
   int threads = 8;                     ///< request threads
   int max_connections = 512;           ///< open connections; more are refused with 503
+  /// A request may wait on its peer (for body bytes, or for room to write its answer) for this
+  /// long, plus the time its bytes would take at min_bytes_per_second; past it the request is
+  /// dropped (a slow body with 408). Peers that keep up never wait, however long they take.
+  double slow_peer_grace_seconds = 10.0;
+  double min_bytes_per_second = 16384.0;  ///< see slow_peer_grace_seconds, > 0
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

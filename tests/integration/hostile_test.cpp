@@ -1,5 +1,9 @@
 // Malformed and hostile requests: each gets a 4xx JSON error, nothing is queued, and the
 // server keeps serving. Also the bearer token and the loopback rule.
+#include <chrono>
+#include <fstream>
+#include <thread>
+
 #include "server_harness.h"
 
 namespace jltest {
@@ -257,9 +261,9 @@ TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   const long before = PeakRssKb(server_->pid());
   std::string ranges = "Range: bytes=0-";
   for (int i = 0; i < 2700; ++i) ranges += ",0-";
-  for (const std::string& method : {"GET", "HEAD"}) {
+  for (const char* method : {"GET", "HEAD"}) {
     const std::string req =
-        method + " " + target + " HTTP/1.1\r\nHost: x\r\n" + ranges + "\r\n\r\n";
+        std::string(method) + " " + target + " HTTP/1.1\r\nHost: x\r\n" + ranges + "\r\n\r\n";
     const std::string resp = RawExchange(server_->port(), req, 30.0);
     EXPECT_EQ(RawStatus(resp), 416) << resp.substr(0, 400);
     EXPECT_LT(resp.size(), 4096u);
@@ -282,6 +286,46 @@ TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   const long after = PeakRssKb(server_->pid());
   ASSERT_GT(before, 0);
   EXPECT_LT(after - before, 32 * 1024) << before << " kB -> " << after << " kB";
+}
+
+TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
+  // Bodies sent one byte a second (fewer clients than request threads): each is answered 408
+  // once the slow-peer grace (10 s) is spent, and /healthz is answered within 1 s throughout.
+  const std::string head =
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+      "Content-Length: 1000\r\n\r\n{";
+  std::vector<std::unique_ptr<StalledClient>> slow;
+  for (int i = 0; i < 4; ++i)
+    slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
+  const auto t0 = std::chrono::steady_clock::now();
+  auto seconds = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  };
+  double worst = 0.0;
+  size_t answered = 0;
+  while (answered < slow.size() && seconds() < 40.0) {
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+    answered = 0;
+    for (auto& c : slow) {
+      if (RawStatus(c->Received()) != 0) {
+        ++answered;
+      } else {
+        c->Send(" ");
+      }
+    }
+    const auto h0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(api_->Get("/healthz").status, 200);
+    worst = std::max(worst,
+                     std::chrono::duration<double>(std::chrono::steady_clock::now() - h0).count());
+  }
+  EXPECT_EQ(answered, slow.size());
+  EXPECT_LT(seconds(), 20.0);
+  EXPECT_LT(worst, 1.0);
+  for (auto& c : slow) {
+    EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
+    EXPECT_NE(c->Received().find("slower than"), std::string::npos) << c->Received();
+  }
+  EXPECT_TRUE(api_->AllJobIds().empty());  // nothing was queued
 }
 
 TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {

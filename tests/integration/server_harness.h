@@ -362,11 +362,26 @@ class StalledClient {
       (void)!::send(fd_, partial.data(), partial.size(), MSG_NOSIGNAL);
   }
   ~StalledClient() { ::close(fd_); }
+  /// Sends more of the request (false once the server has closed).
+  bool Send(const std::string& more) {
+    return ::send(fd_, more.data(), more.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(more.size());
+  }
+  /// What the server has answered so far (never blocks).
+  std::string Received() {
+    char b[4096];
+    for (;;) {
+      const ssize_t n = ::recv(fd_, b, sizeof b, MSG_DONTWAIT);
+      if (n <= 0) break;
+      got_.append(b, static_cast<size_t>(n));
+    }
+    return got_;
+  }
   StalledClient(const StalledClient&) = delete;
   StalledClient& operator=(const StalledClient&) = delete;
 
  private:
   int fd_ = -1;
+  std::string got_;
 };
 
 /// The status code of a raw response ("HTTP/1.1 413 ..." -> 413), or 0.
