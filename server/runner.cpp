@@ -317,14 +317,27 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   JobOutput out;
   const auto t1 = Clock::now();
 
-  // The model: linear + neural (default) or the paper's RKNN alone; the linear model either way.
+  // The model: linear + neural, the paper's RKNN alone, or (auto, the default) both, the one
+  // that validates best kept; the linear model either way.
   std::optional<engine::LinearNeuralResult> hybrid;
   std::optional<engine::IdentifyResult> pure;
   engine::LinearOeModel linear;
   json linear_report;
+  const bool try_hybrid = spec.structure != "rknn";
+  const bool try_pure =
+      spec.structure == "rknn" || (spec.structure == "auto" && fit_recs.size() == 1);
+  const int parts = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0);
   const engine::IterationCallback relay = Relay(ctx, "identify");
-  if (spec.structure == "linear_rknn") {
-    auto h = engine::IdentifyLinearNeural(fit_recs, val_recs, spec.rknn, spec.linear, relay);
+  // Progress over every fit in turn on one 0..iterations scale.
+  auto part_relay = [&](int part) -> engine::IterationCallback {
+    const int n = spec.rknn.optimizer.max_iterations;
+    return [&relay, part, n, parts](int it, double obj) {
+      return relay((part * n + it) / parts, obj);
+    };
+  };
+  if (try_hybrid) {
+    auto h =
+        engine::IdentifyLinearNeural(fit_recs, val_recs, spec.rknn, spec.linear, part_relay(0));
     if (!h.ok()) {
       const std::string f = h.status().field();
       const bool record = f.rfind("data", 0) == 0 || f.rfind("validation", 0) == 0;
@@ -334,8 +347,10 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
       return Status(StatusCode::kCancelled, "cancelled during identification");
     hybrid = std::move(*h);
     linear = hybrid->model.linear;
-  } else {
-    auto id = engine::Identify(recs.front().u, recs.front().y, recs.front().dt, spec.rknn, relay);
+  }
+  if (try_pure) {
+    auto id = engine::Identify(recs.front().u, recs.front().y, recs.front().dt, spec.rknn,
+                               part_relay(try_hybrid ? 1 : 0));
     if (!id.ok())
       return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
     if (id->report.cancelled)
@@ -354,17 +369,50 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                      {"validation_rmse_by_order", order_rmse}};
   }
   const auto t3 = Clock::now();
-  const int model_lead = hybrid ? hybrid->model.Lead() : spec.rknn.shape.Lead();
+  const double linear_s = hybrid ? hybrid->report.linear.wall_s : Seconds(t2, t3);
+  if (hybrid) {
+    const engine::LinearNeuralReport& r = hybrid->report;
+    linear_report = {{"iterations", r.linear.iterations},
+                     {"status", r.linear.status},
+                     {"chosen_on_validation", r.order_chosen_on_validation},
+                     {"validation_rmse_by_order", r.order_validation_rmse}};
+  }
+  const int pure_lead = spec.rknn.shape.Lead();
+  auto simulate_pure = [&](const std::vector<double>& u, const std::vector<double>& y) {
+    std::vector<double> yhat = y;
+    const std::vector<double> tail =
+        pure->model.Simulate(u, y, static_cast<size_t>(pure_lead), u.size() - pure_lead);
+    std::copy(tail.begin(), tail.end(), yhat.begin() + pure_lead);
+    return yhat;
+  };
+  // Both fitted: the one with the lower RMSE on the selection records (validation, else the
+  // fitted ones), over the samples both simulate.
+  json candidates = json::object();
+  if (hybrid && pure) {
+    const std::vector<engine::MeasuredRecord>& sel = val_recs.empty() ? fit_recs : val_recs;
+    const size_t from = static_cast<size_t>(std::max(hybrid->model.Lead(), pure_lead));
+    ErrorSum eh, ep, el;
+    for (const engine::MeasuredRecord& r : sel) {
+      eh.Add(r.y, hybrid->model.Simulate(r.u, r.y), from, factor);
+      ep.Add(r.y, simulate_pure(r.u, r.y), from, factor);
+      el.Add(r.y, linear.Simulate(r.u, r.y), from, factor);
+    }
+    candidates = {{"on", val_recs.empty() ? "fitted" : "validation"},
+                  {"unit", FigureUnitName(unit)},
+                  {"linear_rknn_rmse", eh.Rms()},
+                  {"rknn_rmse", ep.Rms()},
+                  {"linear_rmse", el.Rms()}};
+    if (ep.Rms() < eh.Rms())
+      hybrid.reset();
+    else
+      pure.reset();
+  }
+  const int model_lead = hybrid ? hybrid->model.Lead() : pure_lead;
   const size_t begin = static_cast<size_t>(std::max(model_lead, linear.order));
 
   // The job's model over a record at the model step; yhat[k] = y[k] before its lead.
   auto simulate = [&](const std::vector<double>& u, const std::vector<double>& y) {
-    if (hybrid) return hybrid->model.Simulate(u, y);
-    std::vector<double> yhat = y;
-    const std::vector<double> tail =
-        pure->model.Simulate(u, y, static_cast<size_t>(model_lead), u.size() - model_lead);
-    std::copy(tail.begin(), tail.end(), yhat.begin() + model_lead);
-    return yhat;
+    return hybrid ? hybrid->model.Simulate(u, y) : simulate_pure(u, y);
   };
   // Every record through the model, the linear model and y = u, at the model step.
   std::map<std::string, ErrorSum> sums;  // "{model}|{role}"
@@ -460,6 +508,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     json checks = json::array();
     for (const auto& [it, v] : r.checks) checks.push_back({it, v * factor});
     out.reports["selection"] = {{"structure", "linear_rknn"},
+                                {"candidates", candidates},
                                 {"on", r.selected_on_validation ? "validation" : "fitted"},
                                 {"linear_rmse", r.linear_selection_rmse * factor},
                                 {"model_rmse", r.selection_rmse * factor},
@@ -467,15 +516,23 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                                 {"neural_active", hybrid->model.neural_active},
                                 {"checks", checks},
                                 {"statement", r.statement}};
-    linear_report = {{"iterations", r.linear.iterations},
-                     {"status", r.linear.status},
-                     {"chosen_on_validation", r.order_chosen_on_validation},
-                     {"validation_rmse_by_order", r.order_validation_rmse}};
   } else {
     out.metrics.push_back({"rknn_iterations", pure->report.iterations});
     out.metrics.push_back({"rknn_final_objective", pure->report.final_objective});
     out.models.push_back(RknnToOutput(pure->model));
     out.reports["rknn"] = OptimizerReportJson(pure->report);
+    out.reports["selection"] = {{"structure", "rknn"}, {"candidates", candidates}};
+    if (!candidates.empty()) {
+      char buf[300];
+      std::snprintf(buf, sizeof buf,
+                    "the paper's RKNN validates better than the linear + neural model on the %s "
+                    "records (RMSE %.4g vs %.4g %s; linear alone %.4g)",
+                    candidates["on"].get<std::string>().c_str(),
+                    candidates["rknn_rmse"].get<double>(),
+                    candidates["linear_rknn_rmse"].get<double>(), FigureUnitName(unit),
+                    candidates["linear_rmse"].get<double>());
+      out.reports["selection"]["statement"] = buf;
+    }
   }
   linear_report["order"] = linear.order;
   linear_report["b"] = linear.b;
@@ -508,7 +565,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     out.trajectories.push_back(RunTrajectory("run", recs.front().r, *recs.front().run));
   out.timing.push_back({"measure_s", Seconds(t0, t1)});
   out.timing.push_back({"identify_s", Seconds(t1, t2)});
-  out.timing.push_back({"linear_s", hybrid ? hybrid->report.linear.wall_s : Seconds(t2, t3)});
+  out.timing.push_back({"linear_s", linear_s});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
   return out;
 }

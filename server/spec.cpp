@@ -272,7 +272,8 @@ void VisitRecord(IO& io, RecordSection& d, RecordSection::Kind default_kind) {
   }
 }
 
-const EnumNames<std::string> kStructures = {{"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
+const EnumNames<std::string> kStructures = {
+    {"auto", "auto"}, {"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
 
 template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {

@@ -83,9 +83,11 @@ struct JobSpec {
   double apply_from = 0.0;       ///< s; controller on and metrics from here
   // identify (and the identification phase of an experiment)
   engine::IdentifyOptions rknn;
-  /// identify: "linear_rknn" (default: a linear output-error model with a neural correction)
-  /// or "rknn" (the paper's network alone).
-  std::string structure = "linear_rknn";
+  /// identify: "linear_rknn" (a linear output-error model with a neural correction), "rknn"
+  /// (the paper's network alone, one record) or "auto" (default: both where there is one
+  /// fitted record, the one with the lower RMSE on the validation records, else the fitted ones,
+  /// kept; linear_rknn for several records).
+  std::string structure = "auto";
   engine::LinearNeuralOptions linear;  ///< identify, linear_rknn: rknn.linear_order etc.
   std::vector<RecordSection> data{RecordSection{}};  ///< fitted together; >= 1
   std::vector<RecordSection> validation;             ///< model selection (kind default "reference")

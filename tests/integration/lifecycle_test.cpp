@@ -67,9 +67,11 @@ TEST_F(LifecycleTest, SubmitRunResult) {
 }
 
 TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
-  // The default structure (linear + neural) is stored as such, with its linear part; a controller
-  // is not trained through it yet: refused at submission, naming the field.
-  const std::string hid = api_->SubmitOk(SmallIdentify(20));
+  // A linear + neural model is stored as such, with its linear part; a controller is not
+  // trained through it yet: refused at submission, naming the field.
+  json hybrid = SmallIdentify(20);
+  hybrid["rknn"]["structure"] = "linear_rknn";
+  const std::string hid = api_->SubmitOk(hybrid);
   const json hdone = api_->WaitDone(hid);
   ASSERT_EQ(hdone["status"], "succeeded") << hdone.dump();
   EXPECT_EQ(hdone["models"][0]["kind"], "linear_rknn");

@@ -57,6 +57,31 @@ TEST(RunnerTest, IdentifyAndSimulateMetricsAreKnown) {
                      RunSpec({{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}));
 }
 
+TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
+  const json validation = {{"kind", "reference"},
+                           {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}};
+  const JobOutput out = RunSpec({{"type", "identify"},
+                                 {"rknn", {{"iterations", 40}, {"restarts", 1}}},
+                                 {"validation", validation}});
+  const json& sel = out.reports["selection"];
+  const json& c = sel["candidates"];
+  ASSERT_TRUE(c.contains("rknn_rmse") && c.contains("linear_rknn_rmse")) << sel.dump();
+  EXPECT_EQ(c["on"], "validation");
+  const bool pure_better = c["rknn_rmse"].get<double>() < c["linear_rknn_rmse"].get<double>();
+  EXPECT_EQ(sel["structure"], pure_better ? "rknn" : "linear_rknn") << sel.dump();
+  ASSERT_EQ(out.models.size(), 1u);
+  EXPECT_EQ(out.models[0].kind, pure_better ? "rknn" : "linear_rknn");
+  // Several fitted records: linear + neural alone (the paper's RKNN fits one record).
+  const json win = {{"kind", "plant"}, {"from", 0.0}, {"to", 0.5}};
+  const json win2 = {{"kind", "plant"}, {"from", 0.5}, {"to", 1.0}};
+  const JobOutput two = RunSpec({{"type", "identify"},
+                                 {"rknn", {{"iterations", 10}}},
+                                 {"data", json::array({win, win2})},
+                                 {"validation", validation}});
+  EXPECT_EQ(two.reports["selection"]["structure"], "linear_rknn");
+  EXPECT_TRUE(two.reports["selection"]["candidates"].empty());
+}
+
 TEST(RunnerTest, ModelsRoundTripThroughJson) {
   const JobOutput out = RunSpec({{"type", "experiment"},
                                  {"rknn", {{"iterations", 3}, {"restarts", 1}}},

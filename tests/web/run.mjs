@@ -309,10 +309,11 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
 });
 
 test('the lineage links data, model, controller and run', async () => {
-  // The page's identification is linear + neural (the default); a controller is trained through
-  // the paper's RKNN alone, so the chain goes through an identification with that structure.
+  // The page's identification keeps whichever structure validates best (auto); a controller is
+  // trained through the paper's RKNN alone, so the chain goes through an identification with it.
   const first = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
-  assert.ok(first.models.find((m) => m.kind === 'linear_rknn'), 'the page identified a linear + neural model');
+  assert.ok(first.models.find((m) => ['linear_rknn', 'rknn'].includes(m.kind)), 'the page identified a model');
+  assert.ok(['linear_rknn', 'rknn'].includes(first.reports.selection.structure), JSON.stringify(first.reports.selection));
   jobs.identify = await submit(server.base, { type: 'identify', name: 'rknn of the bench log', data: first.spec.data, rknn: { structure: 'rknn', iterations: 30 } });
   const ident = await waitJob(server.base, jobs.identify);
   const rknn = ident.models.find((m) => m.kind === 'rknn');
