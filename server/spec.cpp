@@ -337,6 +337,91 @@ void ReadThresholds(SpecIn& top, const json& doc, JobSpec& s) {
   }
 }
 
+// What one job may cost (the worker runs it to the end): the plant's RK4 steps over all its
+// runs, the control periods of one run (each is stored, 8 columns of doubles), and the work of
+// a fit (optimiser iterations x parameters x samples per iteration).
+constexpr double kMaxPlantSteps = 1e9;
+constexpr double kMaxControlPeriods = 1e7;
+constexpr double kMaxFitWork = 2e12;
+
+double DurationOf(const engine::ReferenceSpec& r) {
+  return r.kind == engine::ReferenceKind::kSamples ? static_cast<double>(r.values.size()) * r.dt
+                                                   : r.duration;
+}
+
+// Refuses a job whose estimated cost passes the limits above, naming the fields that make it.
+void CheckJobCost(const JobSpec& s) {
+  const double h = s.plant_options.internal_step;
+  double plant_s = 0.0;  // simulated seconds of plant, all runs
+  const bool own_reference = s.reference.dataset_id.empty();
+  if (own_reference && (s.type == JobType::kSimulate || s.type == JobType::kExperiment))
+    plant_s += DurationOf(s.reference.spec) * (s.type == JobType::kExperiment ? 2 : 1);
+  double fit_samples = 0.0;  // samples at the model step of the records fitted
+  if (s.type == JobType::kIdentify) {
+    (void)ForEachRecord(s, [&](const RecordSection& r, const std::string&, const char* role) {
+      const bool fitted = std::string(role) == "data";
+      if (r.kind == RecordSection::Kind::kPlant && own_reference) {
+        plant_s += DurationOf(s.reference.spec);
+        if (fitted) fit_samples += (r.to - r.from) / s.rknn.step;
+      } else if (r.kind == RecordSection::Kind::kReference && r.reference.dataset_id.empty()) {
+        plant_s += DurationOf(r.reference.spec);
+      } else if (r.kind == RecordSection::Kind::kSamples && fitted) {
+        fit_samples += static_cast<double>(r.u.size()) * r.dt / s.rknn.step;
+      }
+      return Status::Ok();
+    });
+  }
+  if (s.type == JobType::kExperiment)
+    fit_samples = (s.phases.measure_to - s.phases.measure_from) / s.rknn.step;
+  char buf[300];
+  if (plant_s / h > kMaxPlantSteps) {
+    std::snprintf(buf, sizeof buf,
+                  "with %.4g s of plant runs gives %.3g RK4 steps; a job may take at most %.0e "
+                  "(raise plant.internal_step or shorten the reference)",
+                  plant_s, plant_s / h, kMaxPlantSteps);
+    throw SpecError{"plant.internal_step", buf};
+  }
+  if (own_reference &&
+      DurationOf(s.reference.spec) / s.plant_options.control_period > kMaxControlPeriods) {
+    std::snprintf(buf, sizeof buf,
+                  "gives more than %.0e control periods (every one is stored); raise "
+                  "plant.control_period or split the run",
+                  kMaxControlPeriods);
+    throw SpecError{"reference.duration", buf};
+  }
+  if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
+    // auto and experiments may fit twice (both structures; mirrored data and restarts).
+    const double fits = s.type == JobType::kIdentify && s.structure == "linear_rknn" ? 1.0 : 2.0;
+    const double restarts = 1.0 + s.rknn.first_stage * (s.rknn.restarts - 1);
+    const double work = fits * restarts * (s.rknn.mirror ? 2.0 : 1.0) * 2.0 *
+                        s.rknn.optimizer.max_iterations * s.rknn.shape.ParameterCount() *
+                        fit_samples;
+    if (work > kMaxFitWork) {
+      std::snprintf(buf, sizeof buf,
+                    "x %d restarts x %d parameters x %.0f samples is %.3g units of fit work; a "
+                    "job may take at most %.0e (about an hour on one core)",
+                    s.rknn.restarts, s.rknn.shape.ParameterCount(), fit_samples, work, kMaxFitWork);
+      throw SpecError{"rknn.iterations",
+                      std::to_string(s.rknn.optimizer.max_iterations) + " iterations " + buf};
+    }
+  }
+  if (s.type == JobType::kTrainController || s.type == JobType::kExperiment) {
+    const engine::ControllerOptions& c = s.controller;
+    const double samples = (c.random_trajectories + 1) * (c.trajectory_duration / s.rknn.step);
+    const double params = (c.preview + 2.0) * c.hidden + 1.0 + s.rknn.shape.ParameterCount();
+    const double work = c.optimizer.max_iterations * params * samples * 2.0;
+    if (work > kMaxFitWork) {
+      std::snprintf(buf, sizeof buf,
+                    "iterations over %d trajectories of %.3g s with %d hidden units and a preview "
+                    "of %d are %.3g units of fit work; a job may take at most %.0e",
+                    c.random_trajectories + 1, c.trajectory_duration, c.hidden, c.preview, work,
+                    kMaxFitWork);
+      throw SpecError{"controller.iterations",
+                      std::to_string(c.optimizer.max_iterations) + " " + buf};
+    }
+  }
+}
+
 void ValidateSemantics(const JobSpec& s) {
   Check(s.plant.Validate(), "plant");
   Check(s.plant_options.Validate(), "plant");
@@ -348,8 +433,6 @@ void ValidateSemantics(const JobSpec& s) {
         s.reference.spec.kind == engine::ReferenceKind::kSamples
             ? static_cast<double>(s.reference.spec.values.size()) * s.reference.spec.dt
             : s.reference.spec.duration;
-    if (duration / period > 5e7)
-      throw SpecError{"reference.duration", "gives more than 5e7 control periods"};
     if (duration < period)
       throw SpecError{"reference.duration", "is shorter than one control period"};
     if (s.type == JobType::kSimulate && s.apply_from >= duration)
@@ -640,6 +723,7 @@ Result<JobSpec> ParseJobSpec(const json& doc) {
     ReadThresholds(in, doc, s);
     in.Finish();
     ValidateSemantics(s);
+    CheckJobCost(s);
   } catch (const SpecError& e) {
     return Status::Invalid(e.field, e.message);
   }

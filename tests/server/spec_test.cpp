@@ -69,6 +69,35 @@ TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(ParseError(R"({"type":"simulate","apply_from":99})").field(), "apply_from");
 }
 
+TEST(SpecTest, JobsTooLargeToRunAreRefusedNamingTheField) {
+  // The probes of an adversarial review: each valid field by field, too large as a whole.
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"internal_step":0.000072,)"
+                       R"("control_period":0.000072},"reference":{"duration":3600}})")
+                .field(),
+            "reference.duration");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"internal_step":1e-10},)"
+                       R"("reference":{"duration":3600}})")
+                .field(),
+            "plant.internal_step");
+  EXPECT_EQ(ParseError(R"({"type":"identify","rknn":{"states":64,"hidden":{"f":512,"h":512,)"
+                       R"("i":512},"iterations":100000,"restarts":64}})")
+                .field(),
+            "rknn.iterations");
+  EXPECT_EQ(ParseError(R"({"type":"train_controller","model":"m","controller":{"hidden":512,)"
+                       R"("preview":1000,"iterations":100000,"random_trajectories":64}})")
+                .field(),
+            "controller.iterations");
+  // An identify job's plant runs count: a validation reference of an hour at 1e-7 s.
+  EXPECT_EQ(ParseError(R"({"type":"identify","plant":{"internal_step":1e-7},"validation":)"
+                       R"({"kind":"reference","reference":{"duration":3600}}})")
+                .field(),
+            "plant.internal_step");
+  // What a user runs is far inside the limits.
+  EXPECT_TRUE(ParseError(R"({"type":"simulate","reference":{"duration":3600}})").ok());
+  EXPECT_TRUE(ParseError(R"({"type":"experiment"})").ok());
+  EXPECT_TRUE(ParseError(R"({"type":"identify","rknn":{"iterations":5000}})").ok());
+}
+
 TEST(SpecTest, MalformedJsonNamesLineAndColumn) {
   const Status st = ParseError("{\n  \"type\": \"simulate\",\n  \"plant\": {,}\n}");
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
