@@ -29,6 +29,7 @@ constexpr const char* kServeHelp =
     "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir "
     "DIR]\n"
     "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
+    "                      [--worker-memory-mb N]\n"
     "The REST API, the job queue and its worker processes.\n"
     "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
     "  --listen HOST:PORT  default 127.0.0.1:8080; port 0 takes a free port (see --port-file)\n"
@@ -42,6 +43,8 @@ constexpr const char* kServeHelp =
     "  --http-threads N    request threads; default 8\n"
     "  --cancel-grace S    a cancelled job still running after S seconds: its worker is killed; 5\n"
     "  --shutdown-grace S  on SIGTERM, workers still running after S seconds are killed; 10\n"
+    "  --worker-memory-mb N  address space of each worker (a job that needs more fails, out of\n"
+    "                      memory); 0 = no limit; default 8192\n"
     "SIGTERM or SIGINT: stop accepting, stop jobs at a safe point (they go back to the queue),\n"
     "exit 0.\n";
 
@@ -59,6 +62,7 @@ struct ServeOptions {
   int http_threads = 8;
   double cancel_grace = 5;
   double shutdown_grace = 10;
+  double worker_memory_mb = 8192;
 
   /// Every field in range; the status names the option.
   Status Validate() const {
@@ -77,6 +81,8 @@ struct ServeOptions {
       return Status::Invalid("--cancel-grace", "must be within 0..3600 s");
     if (!(shutdown_grace > 0) || shutdown_grace > 3600)
       return Status::Invalid("--shutdown-grace", "must be within 0..3600 s");
+    if (!(worker_memory_mb == 0 || (worker_memory_mb >= 512 && worker_memory_mb <= 1048576)))
+      return Status::Invalid("--worker-memory-mb", "must be 0 (no limit) or within 512..1048576");
     return Status::Ok();
   }
 };
@@ -186,10 +192,10 @@ int ServeCommand(const std::vector<std::string>& args) {
       std::fputs(kServeHelp, stdout);
       return server::kExitOk;
     }
-    static const char* kValued[] = {"--db",           "--listen",        "--workers",
-                                    "--token-file",   "--max-body-mb",   "--max-attempts",
-                                    "--port-file",    "--web-dir",       "--http-threads",
-                                    "--cancel-grace", "--shutdown-grace"};
+    static const char* kValued[] = {"--db",           "--listen",         "--workers",
+                                    "--token-file",   "--max-body-mb",    "--max-attempts",
+                                    "--port-file",    "--web-dir",        "--http-threads",
+                                    "--cancel-grace", "--shutdown-grace", "--worker-memory-mb"};
     bool known = false;
     for (const char* k : kValued) known = known || a == k;
     if (!known) return Usage("unknown option " + a);
@@ -218,6 +224,8 @@ int ServeCommand(const std::vector<std::string>& args) {
       ok = ToDouble(v, o.cancel_grace);
     else if (a == "--shutdown-grace")
       ok = ToDouble(v, o.shutdown_grace);
+    else if (a == "--worker-memory-mb")
+      ok = ToDouble(v, o.worker_memory_mb);
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
   const Status valid = o.Validate();
@@ -252,6 +260,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   so.workers = o.workers;
   so.cancel_grace_seconds = o.cancel_grace;
   so.shutdown_grace_seconds = o.shutdown_grace;
+  so.worker_memory_mb = o.worker_memory_mb;
   auto sup = server::Supervisor::Create(so);
   if (!sup.ok()) {
     std::fprintf(stderr, "jointlab serve: cannot open the database %s: %s\n", o.db.c_str(),

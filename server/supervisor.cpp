@@ -4,6 +4,7 @@
 #include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -54,6 +55,9 @@ Status SupervisorOptions::Validate() const {
   if (!positive(requeue_expired_seconds))
     return Status::Invalid("requeue_expired_seconds", "must be > 0");
   if (exe.empty()) return Status::Invalid("exe", "is empty");
+  if (!std::isfinite(worker_memory_mb) || worker_memory_mb < 0 ||
+      (worker_memory_mb > 0 && worker_memory_mb < 512))
+    return Status::Invalid("worker_memory_mb", "must be 0 (no limit) or at least 512 MiB");
   return Status::Ok();
 }
 
@@ -104,6 +108,13 @@ Status Supervisor::Spawn(Slot& slot) {
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
   const char* exe = o_.exe.c_str();
+#if defined(__SANITIZE_ADDRESS__)
+  const double memory_mb = 0.0;  // ASan reserves terabytes of shadow address space
+#else
+  const double memory_mb = o_.worker_memory_mb;
+#endif
+  rlimit memory{};
+  memory.rlim_cur = memory.rlim_max = static_cast<rlim_t>(memory_mb * 1024.0 * 1024.0);
   const pid_t parent = ::getpid();
   const pid_t pid = ::fork();
   if (pid < 0) {
@@ -124,6 +135,7 @@ Status Supervisor::Spawn(Slot& slot) {
       ::_exit(112);
     }
     ::close_range(4, ~0U, 0);  // no socket, database or pipe of the server leaks into a worker
+    if (memory_mb > 0 && ::setrlimit(RLIMIT_AS, &memory) != 0) ::_exit(113);
     ::execv(exe, argv.data());
     ::_exit(127);
   }

@@ -28,6 +28,10 @@ struct SupervisorOptions {
   double shutdown_grace_seconds = 10.0;  ///< on shutdown, SIGKILL workers still alive after this
   double requeue_expired_seconds = 5.0;  ///< how often expired leases are looked for
   std::string exe = "/proc/self/exe";    ///< the jointlab binary the workers run
+  /// Address space of each worker, MiB (RLIMIT_AS): a job that needs more fails with "out of
+  /// memory" instead of taking the machine's. 0 = no limit (also in sanitizer builds, whose
+  /// shadow memory needs terabytes of address space).
+  double worker_memory_mb = 8192;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

@@ -81,6 +81,23 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
 
+TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {"--worker-memory-mb", "512"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  // 3 000 s of plant at 1 ms: 3e6 samples of 8 stored columns and their copies, past 512 MiB
+  // of address space (a worker starts at about 300 MiB).
+  const json big = {{"type", "simulate"},
+                    {"plant", {{"internal_step", 1e-3}}},
+                    {"reference", {{"duration", 3000.0}}}};
+  const json done = api.WaitDone(api.SubmitOk(big));
+  EXPECT_EQ(StatusOf(done), "failed") << done.dump().substr(0, 400);
+  EXPECT_NE(done.dump().find("out of memory"), std::string::npos) << done.dump().substr(0, 400);
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
+  EXPECT_EQ(api.Get("/healthz").status, 200);
+}
+
 TEST(CrashTest, WorkerKilledMidJobIsRetried) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {}});
