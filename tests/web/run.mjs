@@ -305,6 +305,36 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   jobs.identify = page.url().split('/').pop();
   await page.waitForSelector('#job-title .badge[data-status="succeeded"]');
   await imagesLoaded(page, '#plots img[data-plot]');
+  // The model beside the linear model and doing nothing, on the fitted records.
+  const heads = await page.$$eval('#model-table thead th', (ths) => ths.map((t) => t.textContent));
+  assert.deepEqual(heads.slice(1).map((t) => t.replace(/\(\d\)/, '(n)')), ['model', 'linear OE(n)', 'y = u']);
+  assert.equal(await page.$$eval('#model-table tbody tr', (rs) => rs.length), 2);
+  assert.match(await page.textContent('#selection'), /Structure kept: (linear_rknn|rknn)/);
+  await shot(page, '10b-identify-models');
+  await page.close();
+});
+
+test('an identification worse than the linear model says so, at desktop and phone sizes', async () => {
+  const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
+  // Three iterations of the paper's RKNN alone: far from the linear model.
+  const id = await submit(server.base, { type: 'identify', name: 'a poor model', data: ident.spec.data, rknn: { structure: 'rknn', iterations: 3, restarts: 1 } });
+  const done = await waitJob(server.base, id);
+  assert.equal(done.status, 'succeeded');
+  assert.ok(done.warnings.length > 0, JSON.stringify(done.metrics));
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${id}`);
+  await page.waitForSelector('.warn-banner');
+  assert.match(await page.textContent('.warn-banner'), /worse than the linear OE\(\d\) model/);
+  await shot(page, '10c-identify-warning');
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.waitForSelector('#model-table');
+  // On a phone the page itself never scrolls sideways (wide tables scroll in their card).
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  const wide = await page.evaluate(() => [...document.querySelectorAll('body *')]
+    .filter((e) => e.getBoundingClientRect().right > window.innerWidth + 1 && !e.closest('.table-wrap'))
+    .slice(0, 5).map((e) => `${e.tagName.toLowerCase()}${e.id ? '#' + e.id : ''}.${e.className}`));
+  assert.ok(overflow <= 1, `the page is ${overflow} px wider than the phone: ${wide.join(', ')}`);
+  await shot(page, '10d-identify-warning-phone');
   await page.close();
 });
 

@@ -27,6 +27,7 @@ export function higherIsBetter(metric) {
 /** The unit a metric is in, from its name. */
 export function unitOf(metric) {
   if (metric.endsWith('_deg')) return 'deg';
+  if (metric.endsWith('_mm')) return 'mm';
   if (metric.endsWith('_s')) return 's';
   if (metric.endsWith('_percent')) return '%';
   if (/accuracy|improvement/.test(metric)) return '%';
@@ -58,7 +59,7 @@ export function metricValue(metric, v) {
 
 /** A readable name of a metric ("tracking settled max error"). */
 export function metricLabel(metric) {
-  return metric.replace(/_deg$/, '').replace(/_s$/, ' time').replace(/_/g, ' ');
+  return metric.replace(/_(deg|mm)$/, '').replace(/_s$/, ' time').replace(/_/g, ' ');
 }
 
 /** Seconds as "0.42 s", "12.3 s", "4 min 05 s", "2 h 03 min". */

@@ -62,6 +62,7 @@ export async function render(main, route) {
       parts.push(h('section', { class: 'card', id: 'progress-card' }, h('h2', null, 'Progress'), progressEl, doc.note ? h('p', { class: 'muted' }, doc.note) : null));
     }
     if (doc.error && doc.error.message) parts.push(errorBanner(new ApiError(0, doc.error.code, doc.error.message, doc.error.field), doc.status === 'cancelled' ? 'Cancelled:' : 'Failed:'));
+    for (const w of doc.warnings || []) parts.push(h('p', { class: 'warn-banner', role: 'note' }, 'Warning: ', w));
     if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
     if (doc.thresholds && Object.keys(doc.thresholds).length) parts.push(thresholdsCard(doc));
     if (TERMINAL.has(doc.status)) parts.push(plotsCard(doc));
@@ -141,13 +142,45 @@ function metricsCard(doc) {
       h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'figure'), h('th', { scope: 'col', class: 'num' }, 'paper'), h('th', { scope: 'col', class: 'num' }, 'this job'), h('th', { scope: 'col', class: 'num' }, 'vs paper'), h('th', { scope: 'col' }, 'measured on'))),
       h('tbody', null, rows)));
   }
+  if (doc.type === 'identify') children.push(...modelComparison(doc));
   const names = Object.keys(m).sort();
   const all = h('table', { class: 'metrics', id: 'metrics-table' },
     h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), h('th', { scope: 'col', class: 'num' }, 'value'), h('th', { scope: 'col' }, 'name'))),
     h('tbody', null, names.map((n) => h('tr', { dataset: { metric: n } }, h('th', { scope: 'row' }, metricLabel(n)), h('td', { class: 'num' }, metricValue(n, m[n])), h('td', null, h('code', null, n))))));
-  const details = h('details', { open: doc.type !== 'experiment' }, h('summary', null, `All ${names.length} metrics`), all);
+  const details = h('details', { open: doc.type !== 'experiment' }, h('summary', null, `All ${names.length} metrics`), h('div', { class: 'table-wrap' }, all));
   children.push(details);
   return h('section', { class: 'card', id: 'metrics' }, h('h2', null, 'Metrics'), children);
+}
+
+/** An identification's model beside the linear model and doing nothing (y = u), on the fitted,
+ * validation and test records, then per record; the structure kept and why. */
+function modelComparison(doc) {
+  const m = doc.metrics;
+  const unit = 'rknn_rmse_mm' in m ? 'mm' : 'deg';
+  const models = [['rknn', 'model'], ['linear', `linear OE(${m.linear_order ?? '?'})`], ['identity', 'y = u']];
+  const roles = [['', 'fitted'], ['validation_', 'validation'], ['test_', 'test']].filter(([p]) => `rknn_${p}rmse_${unit}` in m);
+  const cell = (v, best) => h('td', { class: best ? 'num best' : 'num' }, typeof v === 'number' ? `${num(v)} ${unit}` : '–');
+  const rows = [];
+  for (const [p, label] of roles) {
+    for (const [what, name] of [['rmse', 'RMSE'], ['max_error', 'max error']]) {
+      const vals = models.map(([k]) => m[`${k}_${p}${what}_${unit}`]);
+      const best = Math.min(...vals.filter((v) => typeof v === 'number'));
+      rows.push(h('tr', { dataset: { role: label, what } }, h('th', { scope: 'row' }, `${label} ${name}`), vals.map((v) => cell(v, v === best))));
+    }
+  }
+  const out = [h('h3', null, 'Model, linear model, doing nothing'),
+    h('div', { class: 'table-wrap' }, h('table', { class: 'paper', id: 'model-table' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'records'), models.map(([, label]) => h('th', { scope: 'col', class: 'num' }, label)))),
+      h('tbody', null, rows)))];
+  const sel = doc.reports && doc.reports.selection;
+  if (sel) out.push(h('p', { class: 'muted', id: 'selection' }, `Structure kept: ${sel.structure}`, sel.statement ? ` — ${sel.statement}` : ''));
+  if (doc.records && doc.records.length > 1) {
+    out.push(h('div', { class: 'table-wrap' }, h('table', { class: 'metrics', id: 'records-table' },
+      h('thead', null, h('tr', null, ['record', 'role', 'samples', 'model RMSE', 'linear RMSE', 'y = u RMSE'].map((t) => h('th', { scope: 'col' }, t)))),
+      h('tbody', null, doc.records.map((r) => h('tr', null, h('td', null, h('code', null, r.name)), h('td', null, r.role), h('td', { class: 'num' }, String(r.samples)),
+        [r.rknn_rmse, r.linear_rmse, r.identity_rmse].map((v) => h('td', { class: 'num' }, `${num(v)} ${r.unit}`))))))));
+  }
+  return out;
 }
 
 /** How far a figure is from the paper's: relative, coloured when it is a goal (not the
@@ -222,7 +255,9 @@ function dataCard(doc) {
           ? h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it')
           : h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, 'simulate with this controller')))))));
   }
-  return h('section', { class: 'card', id: 'downloads' }, h('h2', null, 'Data and models'), parts);
+  // Wide tables scroll in their card on a phone, never the page.
+  const wrapped = parts.map((p) => (p.tagName === 'TABLE' ? h('div', { class: 'table-wrap' }, p) : p));
+  return h('section', { class: 'card', id: 'downloads' }, h('h2', null, 'Data and models'), wrapped);
 }
 
 function specCard(doc) {
