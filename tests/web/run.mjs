@@ -295,10 +295,12 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   await page.waitForSelector('#dataset-form');
   await page.setInputFiles('#dataset-file', { name: 'bench-log.csv', mimeType: 'text/csv', buffer: Buffer.from(body) });
   await page.fill('#dataset-name', 'bench log');
+  assert.equal(await page.inputValue('#dataset-unit'), 'rad');
   await page.click('#upload-dataset');
   await page.waitForSelector('#dataset-detail canvas');
   assert.match(await page.textContent('#dataset-detail'), /1000/);
   assert.match(await page.textContent('#dataset-stats'), /u/);
+  assert.match(await page.textContent('#dataset-stats'), /y - u.*deg/s);
   await shot(page, '10-dataset');
   await page.click('#identify-dataset');
   await page.waitForURL(/#\/job\/[0-9a-z]+$/);

@@ -12,13 +12,16 @@ export async function render(main, route) {
   const file = h('input', { type: 'file', id: 'dataset-file', accept: '.csv,text/csv', required: true });
   const name = h('input', { type: 'text', id: 'dataset-name', placeholder: 'e.g. bench log 2024-05-01', autocomplete: 'off' });
   const dt = h('input', { type: 'number', id: 'dataset-dt', step: 'any', placeholder: 'from the t column', inputmode: 'decimal' });
+  const unit = h('select', { id: 'dataset-unit' },
+    [['rad', 'rad (angle)'], ['deg', 'deg (angle)'], ['m', 'm (length)'], ['mm', 'mm (length)']].map(([v, t]) => h('option', { value: v }, t)));
   const upBtn = h('button', { type: 'submit', class: 'primary', id: 'upload-dataset' }, 'Upload');
   const result = h('div', { id: 'upload-result', 'aria-live': 'polite' });
   const form = h('form', { id: 'dataset-form', class: 'stack', novalidate: true },
-    h('p', { class: 'hint' }, 'A CSV with a header row ', h('code', null, 't,u,y'), ' (more columns are kept) and one row per sample: t in seconds, u and y in radians. The time step is the spacing of t; every t must lie within 1 % of that grid.'),
+    h('p', { class: 'hint' }, 'A CSV with a header row ', h('code', null, 't,u,y'), ' (more columns are kept) and one row per sample: t in seconds, u and y in the unit chosen below. The time step is the spacing of t; every t must lie within 1 % of that grid.'),
     h('div', { class: 'grid wide-fields' },
       h('div', { class: 'field' }, h('label', { for: 'dataset-file' }, 'CSV file'), file),
       h('div', { class: 'field' }, h('label', { for: 'dataset-name' }, 'name'), name),
+      h('div', { class: 'field' }, h('label', { for: 'dataset-unit' }, 'unit of u and y'), unit),
       h('div', { class: 'field' }, h('label', { for: 'dataset-dt' }, 'time step ', h('span', { class: 'unit' }, '[s], only without a t column')), dt)),
     h('div', { class: 'row' }, upBtn));
   form.addEventListener('submit', async (e) => {
@@ -33,12 +36,13 @@ export async function render(main, route) {
     const q = new URLSearchParams();
     q.set('name', name.value.trim() || f.name.replace(/\.csv$/i, ''));
     if (dt.value) q.set('dt', dt.value);
+    q.set('unit', unit.value);
     upBtn.disabled = true;
     upBtn.textContent = 'Uploading...';
     try {
       const d = await api('/api/v1/datasets?' + q.toString(), { method: 'POST', body: f, contentType: 'text/csv' });
       form.reset();
-      replace(result, h('p', { class: 'ok-banner', role: 'status' }, `Stored "${d.name}": ${d.rows} rows of ${d.columns.join(', ')} every ${num(d.dt)} s.`));
+      replace(result, h('p', { class: 'ok-banner', role: 'status' }, `Stored "${d.name}": ${d.rows} rows of ${d.columns.join(', ')} every ${num(d.dt)} s, in ${d.unit}.`));
       await refresh();
       show(d.id);
     } catch (err) {
@@ -123,10 +127,23 @@ export async function render(main, route) {
         h('a', { class: 'button', href: href('#/new', { type: 'identify', dataset: meta.id, name: `identify ${meta.name || meta.id}` }) }, 'Customise the identification')), facts, cols);
       if (meta.rows <= PREVIEW_MAX_ROWS) {
         const full = await getDataset(id, 'json');
+        // Signals shown in degrees (angles) or millimetres (lengths); a position loop's y - u
+        // (the part of y a model has to explain) beside them.
+        const unit = meta.unit || 'rad';
+        const shown = { rad: ['deg', 180 / Math.PI], deg: ['deg', 1], m: ['mm', 1000], mm: ['mm', 1] }[unit] || [unit, 1];
+        const columns = [...full.columns];
+        const data = [...full.data];
+        const iu = columns.indexOf('u');
+        const iy = columns.indexOf('y');
+        if (iu >= 0 && iy >= 0) {
+          columns.push('y - u');
+          data.push(data[iy].map((v, k) => v - data[iu][k]));
+        }
+        const signal = (c) => c !== 't';
         const stats = h('table', { class: 'metrics', id: 'dataset-stats' },
           h('thead', null, h('tr', null, ['column', 'min', 'max', 'mean'].map((c, i) => h('th', { scope: 'col', class: i ? 'num' : '' }, c)))),
-          h('tbody', null, full.columns.map((c, i) => {
-            const col = full.data[i];
+          h('tbody', null, columns.map((c, i) => {
+            const col = data[i];
             let lo = Infinity;
             let hi = -Infinity;
             let sum = 0;
@@ -135,13 +152,14 @@ export async function render(main, route) {
               if (v > hi) hi = v;
               sum += v;
             }
-            const unit = c === 't' ? ' s' : ' rad';
-            return h('tr', null, h('th', { scope: 'row' }, c), h('td', { class: 'num' }, num(lo) + unit), h('td', { class: 'num' }, num(hi) + unit), h('td', { class: 'num' }, num(sum / col.length) + unit));
+            const f = signal(c) ? shown[1] : 1;
+            const u = signal(c) ? ` ${shown[0]}` : ' s';
+            return h('tr', null, h('th', { scope: 'row' }, c), h('td', { class: 'num' }, num(lo * f) + u), h('td', { class: 'num' }, num(hi * f) + u), h('td', { class: 'num' }, num((sum / col.length) * f) + u));
           })));
-        detail.append(h('h3', null, 'Shape (u and y in degrees)'), stripChart({
-          columns: full.columns, data: full.data, dt: full.dt, width: Math.min(1100, detail.clientWidth - 40 || 900), title: meta.name,
-          unitOf: (c) => (c === 'u' || c === 'y' || c === 'r' ? 'deg' : ''), scale: (c) => (c === 'u' || c === 'y' || c === 'r' ? 180 / Math.PI : 1),
-        }), stats);
+        detail.append(h('h3', null, `Shape (signals in ${shown[0]})`), stripChart({
+          columns, data, dt: full.dt, width: Math.min(1100, detail.clientWidth - 40 || 900), title: meta.name,
+          unitOf: (c) => (signal(c) ? shown[0] : ''), scale: (c) => (signal(c) ? shown[1] : 1),
+        }), h('div', { class: 'table-wrap' }, stats));
       } else {
         detail.append(h('p', { class: 'muted' }, `${meta.rows} rows: too many to preview in the browser.`));
       }
