@@ -39,6 +39,7 @@ const CodeInfo* AllCodes(size_t* n) {
        "a Content-Type this route does not take (form or multipart)"},
       {codes::kUnsupportedContentEncoding, 415,
        "compressed (Content-Encoding) request bodies are refused"},
+      {codes::kRangeNotSatisfiable, 416, "several byte ranges in one request (one is ignored)"},
       {codes::kHeadersTooLarge, 431, "too many header lines, or one too long"},
       {codes::kInternal, 500, "a bug or a failed dependency"},
       {codes::kUnavailable, 503, "the database is busy or the server is stopping; retry"},

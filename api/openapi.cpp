@@ -170,6 +170,9 @@ json Schemas() {
   const json num = {{"type", "number"}};
   const json str = {{"type", "string"}};
   const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
+  const json unit = {{"type", "string"},
+                     {"enum", {"rad", "deg", "m", "mm"}},
+                     {"description", "of u and y (and every column but t)"}};
   json s;
   s["Error"] = {
       {"type", "object"},
@@ -306,7 +309,12 @@ json Schemas() {
                 {"properties",
                  {{"id", str},
                   {"job_id", str},
-                  {"kind", {{"type", "string"}, {"description", "rknn or controller"}}},
+                  {"kind",
+                   {{"type", "string"},
+                    {"enum", {"rknn", "linear_rknn", "controller"}},
+                    {"description",
+                     "rknn (the paper's network), linear_rknn (a linear output-error model with "
+                     "a neural correction: structure.linear holds it), or controller"}}},
                   {"structure", {{"type", "object"}}},
                   {"scaling", {{"type", "object"}}},
                   {"weights", {{"type", "array"}, {"items", num}}},
@@ -319,6 +327,7 @@ json Schemas() {
                       {"properties",
                        {{"id", str},
                         {"name", str},
+                        {"unit", unit},
                         {"dt", num},
                         {"columns", {{"type", "array"}, {"items", str}}},
                         {"rows", {{"type", "integer"}}},
@@ -337,11 +346,12 @@ json Schemas() {
          {"required", {"columns", "data"}},
          {"properties",
           {{"name", str},
+           {"unit", unit},
            {"dt", num},
            {"columns", {{"type", "array"}, {"items", str}}},
            {"data", {{"type", "array"}, {"items", {{"type", "array"}, {"items", num}}}}}}}},
         {{"type", "object"},
-         {"properties", {{"name", str}, {"dt", num}}},
+         {"properties", {{"name", str}, {"unit", unit}, {"dt", num}}},
          {"additionalProperties", {{"type", "array"}, {"items", num}}}}}}};
   s["Health"] = {{"type", "object"}, {"properties", {{"status", str}, {"version", str}}}};
   return s;
