@@ -276,6 +276,7 @@ class ConnStream final : public httplib::Stream {
   bool Fill() {
     for (;;) {
       double wait = l_.io_timeout_seconds;
+      bool budget_bound = false;  // the wait ends where the slow-peer budget does
       if (c_.in_head) {
         const double left = c_.head_deadline - Mono();
         if (left <= 0)
@@ -284,6 +285,7 @@ class ConnStream final : public httplib::Stream {
       } else {
         const double left = Budget();
         if (left <= 0) return SlowBody();
+        budget_bound = left <= wait;
         wait = std::min(wait, left);
       }
       pollfd p = {c_.fd, POLLIN, 0};
@@ -294,7 +296,8 @@ class ConnStream final : public httplib::Stream {
       if (rc == 0) {
         if (c_.in_head && Mono() >= c_.head_deadline)
           return Reject(408, codes::kRequestTimeout, "the request head did not arrive in time");
-        if (!c_.in_head && Budget() <= 0) return SlowBody();
+        // The poll's millisecond rounding may end it just before the budget: it is spent.
+        if (!c_.in_head && (budget_bound || Budget() <= 0)) return SlowBody();
         return false;
       }
       if (rc < 0) return false;
