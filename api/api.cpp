@@ -1410,6 +1410,13 @@ void Api::Shutdown() {
   if (impl_->plots) impl_->plots->Shutdown();
 }
 
+RequestLane Api::LaneOf(std::string_view method, std::string_view path) {
+  if (method != "GET" && method != "HEAD") return RequestLane::kGeneral;
+  if (path == "/api/v1/events") return RequestLane::kStream;
+  if (path == "/healthz" || path == "/metrics") return RequestLane::kProbe;
+  return RequestLane::kGeneral;
+}
+
 void Api::Install(httplib::Server& server) {
   Impl* impl = impl_.get();
   server.set_logger([impl](const Request& req, const Response& res) {

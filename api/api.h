@@ -12,6 +12,7 @@
 #include "errors.h"
 #include "jointlab/status.h"
 #include "jointlab/storage/records.h"
+#include "request_lane.h"
 
 namespace httplib {
 class Server;
@@ -71,6 +72,10 @@ class Api {
 
   /// The route table.
   static const std::vector<RouteInfo>& Routes();
+
+  /// The lane of a request (for GuardedServer::SetLaneClassifier): the event stream is a
+  /// stream, /healthz and /metrics are probes, everything else general.
+  static RequestLane LaneOf(std::string_view method, std::string_view path);
 
   struct Impl;  ///< defined in api.cpp
 

@@ -34,12 +34,22 @@ Status HttpLimits::Validate() const {
   if (keep_alive_max_requests < 1 || keep_alive_max_requests > 100000)
     return Status::Invalid("keep_alive_max_requests", "must be within 1..100000");
   if (threads < 1 || threads > 1024) return Status::Invalid("threads", "must be within 1..1024");
+  if (stream_threads < 0 || stream_threads > 1024)
+    return Status::Invalid("stream_threads", "must be within 0..1024");
+  if (reserve_threads < 0 || reserve_threads > 64)
+    return Status::Invalid("reserve_threads", "must be within 0..64");
   if (max_connections < 1 || max_connections > 100000)
     return Status::Invalid("max_connections", "must be within 1..100000");
   if (!positive(slow_peer_grace_seconds))
     return Status::Invalid("slow_peer_grace_seconds", "must be > 0");
   if (!std::isfinite(min_bytes_per_second) || min_bytes_per_second <= 0)
     return Status::Invalid("min_bytes_per_second", "must be > 0");
+  if (prebuffer_body_bytes > max_prebuffered_bytes)
+    return Status::Invalid("prebuffer_body_bytes", "must be at most max_prebuffered_bytes");
+  if (max_prebuffered_bytes > (size_t{1} << 34))
+    return Status::Invalid("max_prebuffered_bytes", "must be at most 16 GiB");
+  if (max_buffered_answer_bytes > (size_t{1} << 36))
+    return Status::Invalid("max_buffered_answer_bytes", "must be at most 64 GiB");
   return Status::Ok();
 }
 
@@ -95,6 +105,31 @@ bool WriteAll(int fd, const char* data, size_t n, double timeout_s) {
   return true;
 }
 
+// Sends what the socket takes now, never waiting; the bytes sent, or -1 when the socket failed.
+ssize_t SendSome(int fd, const char* data, size_t n) {
+  size_t sent = 0;
+  while (sent < n) {
+    const ssize_t w = ::send(fd, data + sent, n - sent, MSG_NOSIGNAL);
+    if (w > 0) {
+      sent += static_cast<size_t>(w);
+      continue;
+    }
+    if (w < 0 && errno == EINTR) continue;
+    if (w < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
+    return -1;
+  }
+  return static_cast<ssize_t>(sent);
+}
+
+// Adds n to a byte count unless that passes cap; true when added.
+bool Reserve(std::atomic<size_t>& count, size_t n, size_t cap) {
+  size_t cur = count.load();
+  do {
+    if (n > cap || cur > cap - n) return false;
+  } while (!count.compare_exchange_weak(cur, cur + n));
+  return true;
+}
+
 std::string RawErrorResponse(int status, const char* code, const std::string& message) {
   ApiError e;
   e.status = status;
@@ -106,11 +141,35 @@ std::string RawErrorResponse(int status, const char* code, const std::string& me
          "\r\nConnection: close\r\n\r\n" + body;
 }
 
-bool ContainsConnectionClose(const std::string& head) {
-  std::string lower(head);
+std::string Lower(std::string_view s) {
+  std::string lower(s);
   std::transform(lower.begin(), lower.end(), lower.begin(),
                  [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
-  return lower.find("\r\nconnection: close\r\n") != std::string::npos;
+  return lower;
+}
+
+bool ContainsConnectionClose(const std::string& head) {
+  return Lower(head).find("\r\nconnection: close\r\n") != std::string::npos;
+}
+
+// The value of the one header `name` (lowercase, with its colon) of a head, or "" when it is
+// absent; `count` says how many there are. Only for choosing how to read ahead: httplib
+// parses the head itself, and anything unusual is left to it.
+std::string HeaderValue(const std::string& lower_head, const char* name, int& count) {
+  count = 0;
+  std::string value;
+  const std::string key = std::string("\r\n") + name;
+  for (size_t at = lower_head.find(key); at != std::string::npos;
+       at = lower_head.find(key, at + 1)) {
+    ++count;
+    size_t b = at + key.size();
+    const size_t e = lower_head.find("\r\n", b);
+    while (b < e && (lower_head[b] == ' ' || lower_head[b] == '\t')) ++b;
+    size_t end = e;
+    while (end > b && (lower_head[end - 1] == ' ' || lower_head[end - 1] == '\t')) --end;
+    value = lower_head.substr(b, end - b);
+  }
+  return value;
 }
 
 }  // namespace
@@ -135,6 +194,19 @@ struct GuardedServer::Conn {
   bool close_after = false;  // the response said Connection: close
   bool head_done = false;
   std::string resp_head;
+  bool buffer_answer = false;  // the answer has a Content-Length: what waits goes to `out`
+  // an answer's bytes the peer has not taken yet, written by the poll thread: out[out_pos, )
+  std::string out;
+  size_t out_pos = 0;
+  size_t out_reserved = 0;  // bytes counted in the server's answer_bytes_
+  double flush_since = 0;
+  double flush_moved = 0;
+  bool close_when_flushed = false;
+  // a request body read ahead by the poll thread: dispatched once buf[pos, pos+need) is there
+  size_t need = 0;
+  size_t in_reserved = 0;  // bytes counted in the server's body_bytes_
+  double body_since = 0;
+  bool recheck = false;  // handed back with input already buffered: look at it at once
 };
 
 namespace {
@@ -191,7 +263,8 @@ namespace {
 // "Connection: close".
 class ConnStream final : public httplib::Stream {
  public:
-  ConnStream(GuardedServer::Conn& c, const HttpLimits& l) : c_(c), l_(l) {}
+  ConnStream(GuardedServer::Conn& c, const HttpLimits& l, std::atomic<size_t>& answer_bytes)
+      : c_(c), l_(l), answer_bytes_(answer_bytes) {}
 
   bool is_readable() const override {
     if (c_.pos < c_.len) return true;
@@ -220,6 +293,7 @@ class ConnStream final : public httplib::Stream {
 
   ssize_t write(const char* ptr, size_t size) override {
     if (c_.dead) return -1;
+    const size_t whole = size;
     if (!c_.head_done) {
       const size_t take =
           std::min(size, static_cast<size_t>(65536) - std::min<size_t>(65536, c_.resp_head.size()));
@@ -229,23 +303,40 @@ class ConnStream final : public httplib::Stream {
           c_.resp_head.clear();  // an interim "100 Continue": the real head follows
         } else {
           c_.head_done = true;
+          const std::string lower = Lower(c_.resp_head);
           if (ContainsConnectionClose(c_.resp_head)) c_.close_after = true;
+          // A streamed (chunked) answer is written as it is made; a whole one may wait.
+          c_.buffer_answer = lower.find("\r\ncontent-length:") != std::string::npos &&
+                             lower.find("\r\ntransfer-encoding:") == std::string::npos;
         }
       }
     }
-    // A peer that does not read its answer waits out the slow-peer budget, not the request
-    // thread's life.
-    const double budget = Budget();
-    const double t0 = Mono();
-    const bool sent =
-        budget > 0 && WriteAll(c_.fd, ptr, size, std::min(l_.io_timeout_seconds, budget));
-    waited_ += Mono() - t0;
-    if (!sent) {
-      c_.dead = true;
-      return -1;
+    if (c_.head_done && c_.buffer_answer) {
+      if (c_.out_pos == c_.out.size()) {
+        const ssize_t sent = SendSome(c_.fd, ptr, size);
+        if (sent < 0) {
+          c_.dead = true;
+          return -1;
+        }
+        moved_ += static_cast<double>(sent);
+        ptr += sent;
+        size -= static_cast<size_t>(sent);
+        if (size == 0) return static_cast<ssize_t>(whole);
+      }
+      // The peer has not taken it yet: the poll thread writes it, unless the server's buffer
+      // for such answers is full; then this thread waits on the peer (within the budget).
+      if (Reserve(answer_bytes_, size, l_.max_buffered_answer_bytes)) {
+        c_.out.append(ptr, size);
+        c_.out_reserved += size;
+        return static_cast<ssize_t>(whole);
+      }
+      if (!WaitOut(c_.out.data() + c_.out_pos, c_.out.size() - c_.out_pos)) return -1;
+      answer_bytes_ -= c_.out_reserved;
+      c_.out_reserved = c_.out_pos = 0;
+      std::string().swap(c_.out);
     }
-    moved_ += static_cast<double>(size);
-    return static_cast<ssize_t>(size);
+    if (!WaitOut(ptr, size)) return -1;
+    return static_cast<ssize_t>(whole);
   }
 
   void get_remote_ip_and_port(std::string& ip, int& port) const override {
@@ -259,6 +350,23 @@ class ConnStream final : public httplib::Stream {
   socket_t socket() const override { return c_.fd; }
 
  private:
+  // Writes all of ptr[0, size), waiting on the peer within the slow-peer budget (a peer that
+  // does not read its answer waits out that budget, not the request thread's life).
+  bool WaitOut(const char* ptr, size_t size) {
+    if (size == 0) return true;
+    const double budget = Budget();
+    const double t0 = Mono();
+    const bool sent =
+        budget > 0 && WriteAll(c_.fd, ptr, size, std::min(l_.io_timeout_seconds, budget));
+    waited_ += Mono() - t0;
+    if (!sent) {
+      c_.dead = true;
+      return false;
+    }
+    moved_ += static_cast<double>(size);
+    return true;
+  }
+
   // What this request may still wait on its peer, s: the grace plus the time the bytes moved so
   // far would take at the minimum rate, less the time already waited.
   double Budget() const {
@@ -360,6 +468,7 @@ class ConnStream final : public httplib::Stream {
 
   GuardedServer::Conn& c_;
   const HttpLimits& l_;
+  std::atomic<size_t>& answer_bytes_;
   double moved_ = 0.0;   // body bytes read and answer bytes written, this request
   double waited_ = 0.0;  // s spent waiting on the peer for them
 };
@@ -437,7 +546,17 @@ void GuardedServer::Stop() {
   Wake();
 }
 
+void GuardedServer::ReleaseBuffers(Conn* c) {
+  if (c->out_reserved > 0) answer_bytes_ -= c->out_reserved;
+  c->out_reserved = c->out_pos = 0;
+  std::string().swap(c->out);
+  if (c->in_reserved > 0) body_bytes_ -= c->in_reserved;
+  c->in_reserved = 0;
+  c->need = 0;
+}
+
 void GuardedServer::CloseConn(Conn* c) {
+  ReleaseBuffers(c);
   ::close(c->fd);
   delete c;
   std::lock_guard<std::mutex> lock(mu_);
@@ -447,7 +566,12 @@ void GuardedServer::CloseConn(Conn* c) {
 
 void GuardedServer::Serve() {
   std::vector<std::thread> threads;
-  for (int i = 0; i < limits_.threads; ++i) threads.emplace_back([this] { WorkLoop(); });
+  for (int i = 0; i < limits_.threads; ++i)
+    threads.emplace_back([this] { WorkLoop(Role::kRequest); });
+  for (int i = 0; i < limits_.stream_threads; ++i)
+    threads.emplace_back([this] { WorkLoop(Role::kStream); });
+  for (int i = 0; i < limits_.reserve_threads; ++i)
+    threads.emplace_back([this] { WorkLoop(Role::kReserve); });
   PollLoop();
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -457,53 +581,98 @@ void GuardedServer::Serve() {
   for (std::thread& t : threads) t.join();
 }
 
+namespace {
+
+// A buffer that grew for a large request goes back to its usual size once it is read.
+void ShrinkInput(GuardedServer::Conn& c) {
+  constexpr size_t kUsual = 16384;
+  if (c.buf.size() <= kUsual || c.len - c.pos > kUsual) return;
+  std::memmove(c.buf.data(), c.buf.data() + c.pos, c.len - c.pos);
+  c.len -= c.pos;
+  c.pos = 0;
+  std::vector<char> fresh(kUsual);
+  std::memcpy(fresh.data(), c.buf.data(), c.len);
+  c.buf.swap(fresh);
+}
+
+}  // namespace
+
 void GuardedServer::ServeRequest(Conn* c) {
-  for (;;) {
-    ConnStream s(*c, limits_);
-    c->resp_head.clear();
-    c->head_done = false;
-    c->close_after = false;
-    const bool last = c->requests + 1 >= limits_.keep_alive_max_requests || stopping_.load();
-    bool closed = false;
-    bool ok = false;
-    try {
-      ok = process_request(s, last, closed, nullptr);
-    } catch (...) {
-      ok = false;  // an allocation failure inside httplib: drop the connection
-    }
-    ++c->requests;
-    if (!ok || closed || last || c->dead || c->close_after || stopping_.load() || c->eof) {
+  ConnStream s(*c, limits_, answer_bytes_);
+  c->resp_head.clear();
+  c->head_done = false;
+  c->close_after = false;
+  c->buffer_answer = false;
+  const bool last = c->requests + 1 >= limits_.keep_alive_max_requests || stopping_.load();
+  bool closed = false;
+  bool ok = false;
+  try {
+    ok = process_request(s, last, closed, nullptr);
+  } catch (...) {
+    ok = false;  // an allocation failure inside httplib: drop the connection
+  }
+  ++c->requests;
+  if (c->in_reserved > 0) body_bytes_ -= c->in_reserved;
+  c->in_reserved = 0;
+  c->need = 0;
+  ShrinkInput(*c);
+  if (c->dead) {
+    CloseConn(c);
+    return;
+  }
+  const bool close = !ok || closed || last || c->close_after || stopping_.load() || c->eof;
+  // Whatever is left to do (writing the rest of the answer, waiting for the next request, or
+  // a pipelined request already buffered) is the poll thread's.
+  c->close_when_flushed = close;
+  if (c->out_pos == c->out.size()) {
+    if (close) {
       CloseConn(c);
       return;
     }
-    c->scanned = 0;
-    if (c->pos == c->len) {
-      c->pos = c->len = 0;
-      c->partial_since = 0;
-    } else if (HeadComplete(*c)) {
-      continue;  // a pipelined request is already buffered
-    } else {
-      c->partial_since = Mono();
-    }
-    c->idle_deadline = Mono() + limits_.keep_alive_seconds;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      returned_.push_back(c);
-    }
-    Wake();
-    return;
+    c->recheck = c->pos < c->len;
+  } else {
+    c->flush_since = Mono();
+    c->flush_moved = 0;
   }
+  c->scanned = 0;
+  if (c->pos == c->len) {
+    c->pos = c->len = 0;
+    c->partial_since = 0;
+  } else {
+    c->partial_since = Mono();
+  }
+  c->idle_deadline = Mono() + limits_.keep_alive_seconds;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    returned_.push_back(c);
+  }
+  Wake();
 }
 
-void GuardedServer::WorkLoop() {
+bool GuardedServer::HasWork(Role role) const {
+  switch (role) {
+    case Role::kRequest:
+      return !probes_.empty() || !ready_.empty();
+    case Role::kStream:
+      return !streams_.empty();
+    case Role::kReserve:
+      return !probes_.empty();
+  }
+  return false;
+}
+
+void GuardedServer::WorkLoop(Role role) {
   for (;;) {
     Conn* c = nullptr;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [this] { return !ready_.empty() || poller_done_; });
-      if (ready_.empty()) return;
-      c = ready_.front();
-      ready_.pop_front();
+      if (role == Role::kStream) ++idle_streams_;
+      cv_.wait(lock, [&] { return HasWork(role) || poller_done_; });
+      if (role == Role::kStream) --idle_streams_;
+      if (!HasWork(role)) return;
+      std::deque<Conn*>& q = role == Role::kStream ? streams_ : !probes_.empty() ? probes_ : ready_;
+      c = q.front();
+      q.pop_front();
       ++busy_;
     }
     ServeRequest(c);
@@ -512,13 +681,98 @@ void GuardedServer::WorkLoop() {
   }
 }
 
+void GuardedServer::Dispatch(Conn* c) {
+  RequestLane lane = RequestLane::kGeneral;
+  if (classify_) {
+    // The request line: METHOD SP TARGET SP VERSION; the path is the target before any '?'.
+    const std::string_view head(c->buf.data() + c->pos, c->len - c->pos);
+    const std::string_view line = head.substr(0, head.find("\r\n"));
+    const size_t sp1 = line.find(' ');
+    const size_t sp2 = sp1 == std::string_view::npos ? sp1 : line.find(' ', sp1 + 1);
+    if (sp2 != std::string_view::npos) {
+      std::string_view target = line.substr(sp1 + 1, sp2 - sp1 - 1);
+      target = target.substr(0, target.find('?'));
+      lane = classify_(line.substr(0, sp1), target);
+    }
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (lane == RequestLane::kStream && idle_streams_ > static_cast<int>(streams_.size()))
+      streams_.push_back(c);
+    else if (lane == RequestLane::kProbe)
+      probes_.push_back(c);
+    else
+      ready_.push_back(c);
+  }
+  cv_.notify_all();
+}
+
+void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
+  // A small body announced by one Content-Length (and nothing that makes the client wait for
+  // us first) is read here; anything else goes to a request thread as it is.
+  const std::string_view raw(c->buf.data() + c->pos, c->len - c->pos);
+  const size_t head_len = raw.find("\r\n\r\n") + 4;
+  const std::string lower = Lower(raw.substr(0, head_len));
+  int n_length = 0, n_te = 0, n_expect = 0;
+  const std::string length = HeaderValue(lower, "content-length:", n_length);
+  HeaderValue(lower, "transfer-encoding:", n_te);
+  HeaderValue(lower, "expect:", n_expect);
+  size_t body = 0;
+  bool plain =
+      n_length == 1 && n_te == 0 && n_expect == 0 && !length.empty() && length.size() <= 12 &&
+      std::all_of(length.begin(), length.end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+  if (plain) body = static_cast<size_t>(std::stoull(length));
+  if (plain && body > 0 && body <= std::min(limits_.prebuffer_body_bytes, payload_max_length_) &&
+      head_len + body > raw.size() &&
+      Reserve(body_bytes_, head_len + body, limits_.max_prebuffered_bytes)) {
+    c->in_reserved = head_len + body;
+    c->need = head_len + body;
+    c->body_since = Mono();
+    if (c->pos > 0) {
+      std::memmove(c->buf.data(), c->buf.data() + c->pos, c->len - c->pos);
+      c->len -= c->pos;
+      c->pos = 0;
+    }
+    if (c->buf.size() < c->need) c->buf.resize(c->need);
+    bodies.push_back(c);
+    return;
+  }
+  Dispatch(c);
+}
+
+namespace {
+
+enum class BodyRead { kComplete, kPartial, kClosed };
+
+// Reads what the socket has (never blocks) until buf[pos, pos + need) is there.
+BodyRead ReadBody(GuardedServer::Conn& c) {
+  while (c.len - c.pos < c.need) {
+    const ssize_t n = ::recv(c.fd, c.buf.data() + c.len, c.pos + c.need - c.len, 0);
+    if (n > 0) {
+      c.len += static_cast<size_t>(n);
+      continue;
+    }
+    if (n == 0) return BodyRead::kClosed;
+    if (errno == EINTR) continue;
+    if (errno == EAGAIN || errno == EWOULDBLOCK) return BodyRead::kPartial;
+    return BodyRead::kClosed;
+  }
+  return BodyRead::kComplete;
+}
+
+}  // namespace
+
 void GuardedServer::PollLoop() {
-  std::vector<Conn*> idle;
+  std::vector<Conn*> idle;      // waiting for a request head
+  std::vector<Conn*> bodies;    // waiting for the rest of a small body
+  std::vector<Conn*> flushing;  // writing the rest of an answer
   std::vector<pollfd> fds;
+  const double grace = limits_.slow_peer_grace_seconds;
+  const double rate = limits_.min_bytes_per_second;
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      idle.insert(idle.end(), returned_.begin(), returned_.end());
+      for (Conn* c : returned_) (c->out_pos < c->out.size() ? flushing : idle).push_back(c);
       returned_.clear();
     }
     if (stopping_.load()) {
@@ -526,8 +780,11 @@ void GuardedServer::PollLoop() {
         ::close(listen_fd_);
         listen_fd_ = -1;
       }
+      // Answers being written are in flight: they finish (or time out) first.
       for (Conn* c : idle) CloseConn(c);
       idle.clear();
+      for (Conn* c : bodies) CloseConn(c);
+      bodies.clear();
       std::lock_guard<std::mutex> lock(mu_);
       if (open_conns_ == 0) return;
     }
@@ -536,12 +793,22 @@ void GuardedServer::PollLoop() {
     fds.clear();
     fds.push_back({wake_[0], POLLIN, 0});
     fds.push_back({listen_fd_, static_cast<short>(listen_fd_ >= 0 ? POLLIN : 0), 0});
+    bool recheck = false;
     for (Conn* c : idle) {
       fds.push_back({c->fd, POLLIN, 0});
+      recheck = recheck || c->recheck;
       next = std::min(next, c->partial_since > 0 ? c->partial_since + limits_.head_timeout_seconds
                                                  : c->idle_deadline);
     }
-    const int rc = ::poll(fds.data(), fds.size(), Ms(next - now) + 1);
+    for (Conn* c : bodies) {
+      fds.push_back({c->fd, POLLIN, 0});
+      next = std::min(next, c->body_since + grace + static_cast<double>(c->len - c->pos) / rate);
+    }
+    for (Conn* c : flushing) {
+      fds.push_back({c->fd, POLLOUT, 0});
+      next = std::min(next, c->flush_since + grace + c->flush_moved / rate);
+    }
+    const int rc = ::poll(fds.data(), fds.size(), recheck ? 0 : Ms(next - now) + 1);
     if (rc < 0 && errno != EINTR) continue;
     if (fds[0].revents) {
       char buf[256];
@@ -581,19 +848,23 @@ void GuardedServer::PollLoop() {
         idle.push_back(c);
       }
     }
-    // Idle connections: read what arrived; a complete head goes to a request thread, so that
-    // a client that sends half a request never holds one. Expired ones are closed.
-    std::vector<Conn*> still;
-    bool handed = false;
-    for (size_t i = 0; i < idle.size(); ++i) {
-      Conn* c = idle[i];
-      const short ev = i + 2 < fds.size() && fds[i + 2].fd == c->fd ? fds[i + 2].revents : 0;
-      if (ev & (POLLIN | POLLHUP | POLLERR)) {
+    size_t at = 2;  // fds[at] belongs to the connection being looked at
+    auto events = [&](Conn* c) -> short {
+      const short ev = at < fds.size() && fds[at].fd == c->fd ? fds[at].revents : 0;
+      ++at;
+      return ev;
+    };
+    // Idle connections: read what arrived; a complete head goes to a request thread (or is
+    // read on to its body first), so that a client that sends half a request never holds
+    // one. Expired ones are closed.
+    std::vector<Conn*> still, new_bodies;
+    for (Conn* c : idle) {
+      const short ev = events(c);
+      if ((ev & (POLLIN | POLLHUP | POLLERR)) || c->recheck) {
+        c->recheck = false;
         const HeadRead r = ReadHead(*c, limits_.max_head_bytes);
         if (r == HeadRead::kComplete) {
-          std::lock_guard<std::mutex> lock(mu_);
-          ready_.push_back(c);
-          handed = true;
+          Admit(c, new_bodies);
           continue;
         }
         if (r == HeadRead::kTooLarge) {
@@ -626,7 +897,68 @@ void GuardedServer::PollLoop() {
       }
     }
     idle.swap(still);
-    if (handed) cv_.notify_all();
+    // Small bodies being read ahead: within the slow-peer budget, or 408.
+    still.clear();
+    for (Conn* c : bodies) {
+      const short ev = events(c);
+      if (ev & (POLLIN | POLLHUP | POLLERR)) {
+        const BodyRead r = ReadBody(*c);
+        if (r == BodyRead::kComplete) {
+          Dispatch(c);
+          continue;
+        }
+        if (r == BodyRead::kClosed) {
+          CloseConn(c);
+          continue;
+        }
+      }
+      const double allowed = grace + static_cast<double>(c->len - c->pos) / rate;
+      if (Mono() - c->body_since >= allowed) {
+        char msg[160];
+        std::snprintf(msg, sizeof msg,
+                      "the request body arrives slower than %.0f bytes/s (after a %.0f s grace)",
+                      rate, grace);
+        const std::string resp = RawErrorResponse(408, codes::kRequestTimeout, msg);
+        WriteAll(c->fd, resp.data(), resp.size(), 0.5);
+        CloseConn(c);
+      } else {
+        still.push_back(c);
+      }
+    }
+    bodies.swap(still);
+    bodies.insert(bodies.end(), new_bodies.begin(), new_bodies.end());
+    // Answers being written for slow peers: within the slow-peer budget, or dropped.
+    still.clear();
+    for (Conn* c : flushing) {
+      const short ev = events(c);
+      if (ev & (POLLOUT | POLLHUP | POLLERR)) {
+        const ssize_t sent =
+            SendSome(c->fd, c->out.data() + c->out_pos, c->out.size() - c->out_pos);
+        if (sent < 0) {
+          CloseConn(c);
+          continue;
+        }
+        c->out_pos += static_cast<size_t>(sent);
+        c->flush_moved += static_cast<double>(sent);
+        if (c->out_pos == c->out.size()) {
+          ReleaseBuffers(c);
+          if (c->close_when_flushed || stopping_.load()) {
+            CloseConn(c);
+          } else {
+            c->recheck = c->pos < c->len;
+            c->idle_deadline = Mono() + limits_.keep_alive_seconds;
+            idle.push_back(c);
+          }
+          continue;
+        }
+      }
+      if (Mono() - c->flush_since >= grace + c->flush_moved / rate) {
+        CloseConn(c);  // the peer does not read its answer
+      } else {
+        still.push_back(c);
+      }
+    }
+    flushing.swap(still);
   }
 }
 

@@ -6,6 +6,13 @@
 //     refused before its body was read never has that body parsed as the next request;
 //   - idle keep-alive connections wait in one poll() thread, not in a worker thread each, and
 //     a connection serves at most `keep_alive_max_requests` requests;
+//   - a small request body (Content-Length up to `prebuffer_body_bytes`) is read by that poll()
+//     thread before a request thread sees the request, and an answer with a Content-Length
+//     that the peer does not take at once is handed back to it to be written: a slow client
+//     holds buffered bytes (bounded in total), not a request thread;
+//   - requests go to lanes: event streams to threads of their own, health and metrics probes
+//     to the request threads or, when all are busy, to reserve threads, so that streams and
+//     slow peers never take the last thread a probe needs;
 //   - the peer address comes from accept(), never from a header.
 // Routing, handlers and response writing stay httplib's (Server::process_request).
 #pragma once
@@ -13,15 +20,18 @@
 #include <atomic>
 #include <condition_variable>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
 #include <httplib.h>
 
 #include "jointlab/status.h"
+#include "request_lane.h"
 
 namespace jointlab::api {
 
@@ -35,12 +45,21 @@ struct HttpLimits {
   double keep_alive_seconds = 5.0;     ///< an idle connection is closed after this
   int keep_alive_max_requests = 100;   ///< requests per connection
   int threads = 8;                     ///< request threads
+  int stream_threads = 4;              ///< threads for RequestLane::kStream requests, 0..1024
+  int reserve_threads = 1;             ///< threads for RequestLane::kProbe requests only, 0..64
   int max_connections = 512;           ///< open connections; more are refused with 503
   /// A request may wait on its peer (for body bytes, or for room to write its answer) for this
   /// long, plus the time its bytes would take at min_bytes_per_second; past it the request is
   /// dropped (a slow body with 408). Peers that keep up never wait, however long they take.
   double slow_peer_grace_seconds = 10.0;
   double min_bytes_per_second = 16384.0;  ///< see slow_peer_grace_seconds, > 0
+  /// A request body of at most this many bytes (by Content-Length) is read in full before a
+  /// request thread takes the request; larger ones are read by the request thread.
+  size_t prebuffer_body_bytes = 1u << 20;
+  size_t max_prebuffered_bytes = 64u << 20;  ///< all bodies being read ahead, bytes
+  /// Answer bytes waiting for slow peers, all connections together; past it a request thread
+  /// writes the rest itself (within the slow-peer budget).
+  size_t max_buffered_answer_bytes = 256u << 20;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;
@@ -54,6 +73,9 @@ class GuardedServer : public httplib::Server {
   GuardedServer(const GuardedServer&) = delete;
   GuardedServer& operator=(const GuardedServer&) = delete;
 
+  /// Sets how requests are put in lanes (default: all kGeneral). Before Serve().
+  void SetLaneClassifier(LaneClassifier classify) { classify_ = std::move(classify); }
+
   /// Binds and listens on host:port (port 0 = a free port); returns the port bound.
   Result<int> Bind(const std::string& host, int port);
   /// Serves until Stop(); returns when every request in flight has been answered.
@@ -65,24 +87,35 @@ class GuardedServer : public httplib::Server {
   struct Conn;  ///< one client connection (defined in the .cpp)
 
  private:
+  enum class Role { kRequest, kStream, kReserve };
   void PollLoop();
-  void WorkLoop();
+  void WorkLoop(Role role);
+  bool HasWork(Role role) const;  // mu_ held
   void ServeRequest(Conn* c);
+  void Admit(Conn* c, std::vector<Conn*>& bodies);  // poll thread: a complete head arrived
+  void Dispatch(Conn* c);                           // to a lane's queue
+  void ReleaseBuffers(Conn* c);
   void CloseConn(Conn* c);
   void Wake();
 
   HttpLimits limits_;
+  LaneClassifier classify_;
   int listen_fd_ = -1;
   int wake_[2] = {-1, -1};
   std::atomic<bool> stopping_{false};
 
   std::mutex mu_;
   std::condition_variable cv_;
-  std::deque<Conn*> ready_;      // readable connections waiting for a request thread
+  std::deque<Conn*> ready_;      // kGeneral requests waiting for a request thread
+  std::deque<Conn*> probes_;     // kProbe requests
+  std::deque<Conn*> streams_;    // kStream requests, at most as many as idle stream threads
   std::vector<Conn*> returned_;  // connections handed back to the poller
   int open_conns_ = 0;
   int busy_ = 0;
+  int idle_streams_ = 0;
   bool poller_done_ = false;
+  std::atomic<size_t> answer_bytes_{0};  // answer bytes waiting in connections' buffers
+  std::atomic<size_t> body_bytes_{0};    // request body bytes reserved for reading ahead
 };
 
 }  // namespace jointlab::api

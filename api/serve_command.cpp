@@ -29,7 +29,7 @@ constexpr const char* kServeHelp =
     "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir "
     "DIR]\n"
     "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
-    "                      [--worker-memory-mb N]\n"
+    "                      [--worker-memory-mb N] [--max-job-seconds S]\n"
     "The REST API, the job queue and its worker processes.\n"
     "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
     "  --listen HOST:PORT  default 127.0.0.1:8080; port 0 takes a free port (see --port-file)\n"
@@ -45,6 +45,8 @@ constexpr const char* kServeHelp =
     "  --shutdown-grace S  on SIGTERM, workers still running after S seconds are killed; 10\n"
     "  --worker-memory-mb N  address space of each worker (a job that needs more fails, out of\n"
     "                      memory); 0 = no limit; default 8192\n"
+    "  --max-job-seconds S a job running longer fails with that reason and its worker is\n"
+    "                      replaced; 0 = no limit; default 21600 (6 h)\n"
     "SIGTERM or SIGINT: stop accepting, stop jobs at a safe point (they go back to the queue),\n"
     "exit 0.\n";
 
@@ -63,6 +65,7 @@ struct ServeOptions {
   double cancel_grace = 5;
   double shutdown_grace = 10;
   double worker_memory_mb = 8192;
+  double max_job_seconds = 6 * 3600;
 
   /// Every field in range; the status names the option.
   Status Validate() const {
@@ -83,6 +86,8 @@ struct ServeOptions {
       return Status::Invalid("--shutdown-grace", "must be within 0..3600 s");
     if (!(worker_memory_mb == 0 || (worker_memory_mb >= 512 && worker_memory_mb <= 1048576)))
       return Status::Invalid("--worker-memory-mb", "must be 0 (no limit) or within 512..1048576");
+    if (!(max_job_seconds == 0 || (max_job_seconds >= 1 && max_job_seconds <= 1e8)))
+      return Status::Invalid("--max-job-seconds", "must be 0 (no limit) or within 1..1e8");
     return Status::Ok();
   }
 };
@@ -192,10 +197,19 @@ int ServeCommand(const std::vector<std::string>& args) {
       std::fputs(kServeHelp, stdout);
       return server::kExitOk;
     }
-    static const char* kValued[] = {"--db",           "--listen",         "--workers",
-                                    "--token-file",   "--max-body-mb",    "--max-attempts",
-                                    "--port-file",    "--web-dir",        "--http-threads",
-                                    "--cancel-grace", "--shutdown-grace", "--worker-memory-mb"};
+    static const char* kValued[] = {"--db",
+                                    "--listen",
+                                    "--workers",
+                                    "--token-file",
+                                    "--max-body-mb",
+                                    "--max-attempts",
+                                    "--port-file",
+                                    "--web-dir",
+                                    "--http-threads",
+                                    "--cancel-grace",
+                                    "--shutdown-grace",
+                                    "--worker-memory-mb",
+                                    "--max-job-seconds"};
     bool known = false;
     for (const char* k : kValued) known = known || a == k;
     if (!known) return Usage("unknown option " + a);
@@ -226,6 +240,8 @@ int ServeCommand(const std::vector<std::string>& args) {
       ok = ToDouble(v, o.shutdown_grace);
     else if (a == "--worker-memory-mb")
       ok = ToDouble(v, o.worker_memory_mb);
+    else if (a == "--max-job-seconds")
+      ok = ToDouble(v, o.max_job_seconds);
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
   const Status valid = o.Validate();
@@ -261,6 +277,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   so.cancel_grace_seconds = o.cancel_grace;
   so.shutdown_grace_seconds = o.shutdown_grace;
   so.worker_memory_mb = o.worker_memory_mb;
+  so.max_job_seconds = o.max_job_seconds;
   auto sup = server::Supervisor::Create(so);
   if (!sup.ok()) {
     std::fprintf(stderr, "jointlab serve: cannot open the database %s: %s\n", o.db.c_str(),
@@ -280,8 +297,8 @@ int ServeCommand(const std::vector<std::string>& args) {
     supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
   };
   ao.worker_ids = [supervisor] { return supervisor->WorkerIds(); };
-  // Each event stream holds a request thread: at most half of them, so requests still flow.
-  ao.max_event_streams = std::max(1, o.http_threads / 2);
+  // Event streams have threads of their own (HttpLimits::stream_threads).
+  ao.max_event_streams = 4;
   auto api = Api::Create(ao);
   if (!api.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
@@ -290,7 +307,9 @@ int ServeCommand(const std::vector<std::string>& args) {
 
   HttpLimits limits;
   limits.threads = o.http_threads;
+  limits.stream_threads = ao.max_event_streams;
   GuardedServer http(limits);
+  http.SetLaneClassifier(&Api::LaneOf);
   (*api)->Install(http);
   auto port = http.Bind(o.host, o.port);
   if (!port.ok()) {

@@ -15,13 +15,21 @@
 #include <cstring>
 #include <thread>
 
+#include "job_runner.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "signals.h"
 
 namespace jointlab::server {
 namespace {
 
+// The supervisor's own timing (cancel grace, restarts, lease watching): monotonic, so that a
+// step of the wall clock neither fires nor delays any of it.
 double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// The clock of lease deadlines in the store (the workers write them from theirs).
+double WallNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
@@ -58,6 +66,12 @@ Status SupervisorOptions::Validate() const {
   if (!std::isfinite(worker_memory_mb) || worker_memory_mb < 0 ||
       (worker_memory_mb > 0 && worker_memory_mb < 512))
     return Status::Invalid("worker_memory_mb", "must be 0 (no limit) or at least 512 MiB");
+  if (!std::isfinite(max_job_seconds) || max_job_seconds < 0)
+    return Status::Invalid("max_job_seconds", "must be 0 (no limit) or > 0");
+  if (!std::isfinite(hung_worker_seconds) || hung_worker_seconds < 3 * lease_seconds)
+    return Status::Invalid("hung_worker_seconds", "must be at least 3 lease periods");
+  if (!positive(watch_seconds) || watch_seconds > 60)
+    return Status::Invalid("watch_seconds", "must be within (0, 60]");
   return Status::Ok();
 }
 
@@ -144,7 +158,9 @@ Status Supervisor::Spawn(Slot& slot) {
   slot.wake_fd = wake[1];
   slot.pid = pid;
   slot.started = Now();
-  slot.killed_for_cancel = false;
+  slot.killed = KillReason::kNone;
+  slot.killed_job.clear();
+  slot.watch = Watch{};
   slot.stopping = false;
   return Status::Ok();
 }
@@ -189,13 +205,42 @@ std::vector<std::string> Supervisor::WorkerIds() const {
 void Supervisor::HandleExit(Slot& slot, int wait_status, bool shutting_down) {
   const std::string who = "worker " + std::to_string(slot.index);
   std::string reason = DescribeExit(who, slot.pid, wait_status);
-  if (slot.killed_for_cancel) reason = who + " was stopped with SIGKILL after a cancel request";
+  char limit[64];
+  std::snprintf(limit, sizeof limit, "%g s",
+                slot.killed == KillReason::kHung ? o_.hung_worker_seconds : o_.max_job_seconds);
+  switch (slot.killed) {
+    case KillReason::kCancel:
+      reason = who + " was stopped with SIGKILL after a cancel request";
+      break;
+    case KillReason::kHung:
+      reason = who + " was killed: its lease had not moved for " + limit;
+      break;
+    case KillReason::kTimeLimit:
+    case KillReason::kNone:
+      break;
+  }
   if (shutting_down || slot.stopping) reason = "the server shut down before the job finished";
   const std::string id = slot.id;
   slot.pid = -1;
   if (slot.wake_fd >= 0) {
     ::close(slot.wake_fd);
     slot.wake_fd = -1;
+  }
+  if (slot.killed == KillReason::kTimeLimit && !shutting_down) {
+    // Over its time: the job fails with the reason (running it again would take as long).
+    auto job = store_->GetJob(slot.killed_job);
+    const Status why(StatusCode::kDeadlineExceeded,
+                     std::string("it ran longer than the time limit of ") + limit +
+                         " (serve --max-job-seconds); its worker was stopped");
+    const Status done =
+        job.ok() ? store_->CompleteJob(slot.killed_job, slot.killed_attempt,
+                                       UnsuccessfulOutcome(slot.killed_job, job->type, why))
+                 : job.status();
+    if (done.ok())
+      Log("job " + slot.killed_job + " -> failed (" + why.message() + ")");
+    else
+      Log("job " + slot.killed_job + ": cannot record the time limit: " + done.ToString());
+    reason = who + " was stopped: its job ran past the time limit of " + limit;
   }
   auto requeued = store_->RequeueWorkerJobs(id, reason);
   if (!requeued.ok()) {
@@ -226,6 +271,28 @@ void Supervisor::Reap(bool shutting_down) {
   }
 }
 
+bool Supervisor::CompareAndKill(Slot& slot, const std::string& job_id, int attempt,
+                                KillReason why) {
+  if (slot.pid <= 0 || slot.killed != KillReason::kNone) return false;
+  // Frozen, the worker cannot finish this job and claim another before the check below.
+  if (::kill(slot.pid, SIGSTOP) != 0) return false;
+  auto job = store_->GetJob(job_id);
+  const bool still = job.ok() && job->status == storage::kStatusRunning &&
+                     job->attempt == attempt && job->lease_owner == slot.id;
+  if (!still) {
+    ::kill(slot.pid, SIGCONT);
+    return false;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    slot.killed = why;
+    slot.killed_job = job_id;
+    slot.killed_attempt = attempt;
+  }
+  ::kill(slot.pid, SIGKILL);
+  return true;
+}
+
 void Supervisor::EnforceCancels() {
   std::vector<PendingCancel> due;
   {
@@ -237,18 +304,42 @@ void Supervisor::EnforceCancels() {
     cancels_.erase(it, cancels_.end());
   }
   for (const PendingCancel& c : due) {
-    auto job = store_->GetJob(c.job_id);
-    if (!job.ok() || job->status != storage::kStatusRunning || job->attempt != c.attempt ||
-        job->lease_owner != c.worker_id)
-      continue;  // it stopped in time
-    std::lock_guard<std::mutex> lock(mu_);
-    for (Slot& s : slots_) {
-      if (s.pid > 0 && s.id == c.worker_id) {
+    for (Slot& s : slots_) {  // the Run thread is the only one that changes slots_
+      if (s.pid <= 0 || s.id != c.worker_id) continue;
+      if (CompareAndKill(s, c.job_id, c.attempt, KillReason::kCancel))
         Log("job " + c.job_id + " did not stop within " + std::to_string(o_.cancel_grace_seconds) +
-            " s of its cancel; killing worker " + std::to_string(s.index));
-        s.killed_for_cancel = true;
-        ::kill(s.pid, SIGKILL);
-      }
+            " s of its cancel; killed worker " + std::to_string(s.index));
+    }
+  }
+}
+
+void Supervisor::WatchLeases() {
+  auto leases = store_->RunningLeases();
+  if (!leases.ok()) return;  // a locked or failing store decides nothing
+  const double now = Now();
+  for (Slot& s : slots_) {
+    if (s.pid <= 0 || s.killed != KillReason::kNone) continue;
+    const auto it = std::find_if(leases->begin(), leases->end(),
+                                 [&](const storage::Lease& l) { return l.owner == s.id; });
+    if (it == leases->end()) {
+      s.watch = Watch{};
+      continue;
+    }
+    Watch& w = s.watch;
+    if (w.job_id != it->job_id || w.attempt != it->attempt) {
+      w = Watch{it->job_id, it->attempt, it->deadline, now, now};
+    } else if (w.lease_deadline != it->deadline) {
+      w.lease_deadline = it->deadline;
+      w.moved_at = now;
+    }
+    if (o_.max_job_seconds > 0 && now - w.first_seen > o_.max_job_seconds) {
+      if (CompareAndKill(s, w.job_id, w.attempt, KillReason::kTimeLimit))
+        Log("job " + w.job_id + " ran past the time limit; killed worker " +
+            std::to_string(s.index));
+    } else if (now - w.moved_at > o_.hung_worker_seconds) {
+      if (CompareAndKill(s, w.job_id, w.attempt, KillReason::kHung))
+        Log("worker " + std::to_string(s.index) + " has not renewed the lease of job " + w.job_id +
+            " for " + std::to_string(static_cast<int>(now - w.moved_at)) + " s; killed it");
     }
   }
 }
@@ -272,6 +363,10 @@ int Supervisor::Run(int signal_fd) {
     }
     Reap(false);
     EnforceCancels();
+    if (Now() - last_watch_ >= o_.watch_seconds) {
+      last_watch_ = Now();
+      WatchLeases();
+    }
     bool spawned = false;
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -289,7 +384,9 @@ int Supervisor::Run(int signal_fd) {
     }
     if (Now() - last_expired_check_ >= o_.requeue_expired_seconds) {
       last_expired_check_ = Now();
-      auto expired = store_->RequeueExpired(last_expired_check_);
+      // Only the leases of workers that are gone: a live worker's end is seen by Reap, and
+      // its stalled lease by WatchLeases.
+      auto expired = store_->RequeueExpired(WallNow(), WorkerIds());
       if (expired.ok() && !expired->empty()) {
         for (const storage::JobRecord& j : *expired)
           Log("job " + j.id + " -> " + j.status + " (" + j.error + ")");

@@ -2,6 +2,14 @@
 // wakes them when a job is queued, returns the jobs of dead workers to the queue, and enforces
 // cancellation with SIGKILL when a worker does not stop within the grace period.
 //
+// It watches the leases of its own workers' jobs on its monotonic clock: a job that runs past
+// `max_job_seconds` fails with that reason and its worker is replaced; a worker whose lease has
+// not moved for `hung_worker_seconds` is replaced and its job requeued. An expired lease of a
+// live worker is never requeued from under it (a locked database or a wall-clock step delays
+// renewals without ending the job), only leases of workers that are gone. Every kill is
+// compare-and-kill: the worker is stopped (SIGSTOP), its job checked in the store, and only
+// then killed, so a worker that moved on to its next job in between is left alone.
+//
 // Threads: Start, Run and Shutdown belong to one thread (the one that forks: the workers are
 // tied to it by PR_SET_PDEATHSIG); WakeWorkers and CancelRunning may be called from any thread.
 #pragma once
@@ -32,6 +40,13 @@ struct SupervisorOptions {
   /// memory" instead of taking the machine's. 0 = no limit (also in sanitizer builds, whose
   /// shadow memory needs terabytes of address space).
   double worker_memory_mb = 8192;
+  /// A job running longer than this, s, fails with the reason and its worker is replaced.
+  /// 0 = no limit.
+  double max_job_seconds = 6 * 3600;
+  /// A live worker whose lease has not moved for this long, s, is hung: replaced, its job
+  /// requeued. At least 3 lease periods.
+  double hung_worker_seconds = 60;
+  double watch_seconds = 1.0;  ///< how often the running jobs' leases are looked at
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;
@@ -65,6 +80,16 @@ class Supervisor {
   std::vector<std::string> WorkerIds() const;
 
  private:
+  /// Why the supervisor killed a worker.
+  enum class KillReason { kNone, kCancel, kTimeLimit, kHung };
+  /// What the supervisor has seen of a worker's current job (monotonic times).
+  struct Watch {
+    std::string job_id;
+    int attempt = 0;
+    double lease_deadline = 0;
+    double first_seen = 0;  ///< when this attempt was first seen running
+    double moved_at = 0;    ///< when its lease deadline last changed
+  };
   struct Slot {
     int index = 0;
     int generation = 0;
@@ -74,8 +99,11 @@ class Supervisor {
     double started = 0;
     double restart_at = 0;
     int quick_deaths = 0;
-    bool killed_for_cancel = false;
     bool stopping = false;
+    KillReason killed = KillReason::kNone;
+    std::string killed_job;  ///< the job it was killed over, and its attempt
+    int killed_attempt = 0;
+    Watch watch;
   };
   struct PendingCancel {
     std::string job_id, worker_id;
@@ -88,6 +116,10 @@ class Supervisor {
   void Reap(bool shutting_down);
   void HandleExit(Slot& slot, int wait_status, bool shutting_down);
   void EnforceCancels();
+  void WatchLeases();
+  /// Stops the worker, checks that it still runs `job_id` as `attempt`, and kills it if so;
+  /// true when killed. Run thread only.
+  bool CompareAndKill(Slot& slot, const std::string& job_id, int attempt, KillReason why);
   void Poke();
 
   SupervisorOptions o_;
@@ -95,6 +127,7 @@ class Supervisor {
   int poke_[2] = {-1, -1};
   pid_t self_ = 0;
   double last_expired_check_ = 0;
+  double last_watch_ = 0;
 
   mutable std::mutex mu_;  // guards slots_ and cancels_
   std::vector<Slot> slots_;

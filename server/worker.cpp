@@ -155,10 +155,16 @@ class Worker {
     };
     bool stopped = false;
     storage::JobOutcome outcome = RunStoredJob(job, *store_, hooks, WallNow(), &stopped);
-    {
-      std::lock_guard<std::mutex> lock(job_mu_);  // waits for a control-thread write in flight
-      active_ = false;
-    }
+    // The control thread keeps renewing the lease until the outcome is stored (or given up):
+    // a slow or locked store while completing must not let the lease lapse.
+    struct EndWatch {
+      Worker* w;
+      void Done() {
+        std::lock_guard<std::mutex> lock(w->job_mu_);  // waits for a control-thread write
+        w->active_ = false;
+      }
+      ~EndWatch() { Done(); }
+    } end_watch{this};
     char took[32];
     std::snprintf(took, sizeof took, "%.2f s", Mono() - t0);
     const std::string what = "job " + job.id + " attempt " + std::to_string(job.attempt);
@@ -193,6 +199,7 @@ class Worker {
           Status(StatusCode::kInternal, "its result could not be stored: " + st.ToString()));
       st = store_->CompleteJob(job.id, job.attempt, outcome);
     }
+    end_watch.Done();
     if (st.ok()) {
       Log(what + ": " + outcome.status + " in " + took +
           (outcome.error.empty() ? "" : " (" + outcome.error + ")"));

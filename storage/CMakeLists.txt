@@ -1,6 +1,6 @@
 # storage: the job and result store. Callers see the abstract Store (store.h) and the factory
 # of its SQLite implementation (sqlite_store.h); SQLite itself stays private.
-jl_require_pkg(SQLITE3 sqlite3 libsqlite3-dev)
+jl_require_pkg(SQLITE3 sqlite3 libsqlite3-dev GLOBAL)  # the integration tests lock a database
 
 add_library(jointlab_storage STATIC
   src/codec.cpp

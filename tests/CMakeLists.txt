@@ -39,7 +39,8 @@ file(GLOB INTEGRATION_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 if(INTEGRATION_TESTS AND TARGET jointlab_api)
   add_executable(integration_tests ${INTEGRATION_TESTS})
   target_link_libraries(integration_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json
-                                                  jointlab_storage PkgConfig::HTTPLIB Threads::Threads)
+                                                  jointlab_storage PkgConfig::HTTPLIB Threads::Threads
+                                                  PkgConfig::SQLITE3)
   target_compile_definitions(integration_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
                                                        JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(integration_tests jointlab)

@@ -527,10 +527,26 @@ class SqliteStore final : public Store {
     });
   }
 
-  Result<std::vector<JobRecord>> RequeueExpired(double now) override {
+  Result<std::vector<JobRecord>> RequeueExpired(
+      double now, const std::vector<std::string>& spare_owners) override {
     return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
       JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-      return Requeue(Orphans::kExpired, now, std::string(), std::string());
+      return Requeue(Orphans::kExpired, now, std::string(), std::string(), &spare_owners);
+    });
+  }
+
+  Result<std::vector<Lease>> RunningLeases() override {
+    return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, attempt, lease_owner, lease_deadline "
+                                                "FROM jobs WHERE status = 'running' "
+                                                "ORDER BY created_at, id"));
+      std::vector<Lease> out;
+      for (;;) {
+        ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+        if (!row) break;
+        out.push_back(Lease{q.Text(0), static_cast<int>(q.Int(1)), q.Text(2), q.Real(3)});
+      }
+      return out;
     });
   }
 
@@ -1000,7 +1016,8 @@ class SqliteStore final : public Store {
 
   // Returns orphaned running jobs to the queue (or ends them), in one transaction.
   Result<std::vector<JobRecord>> Requeue(Orphans which, double now, const std::string& worker_id,
-                                         const std::string& reason_in) {
+                                         const std::string& reason_in,
+                                         const std::vector<std::string>* spare = nullptr) {
     const std::string reason = reason_in.empty() ? std::string("worker lost") : reason_in;
     struct Orphan {
       std::string id, owner;
@@ -1034,7 +1051,9 @@ class SqliteStore final : public Store {
       for (;;) {
         ST_ASSIGN_OR_RETURN(const bool row, q.Step());
         if (!row) break;
-        orphans.push_back(Orphan{q.Text(0), q.Text(1), q.Int(2), q.Int(3), q.Int(4) != 0});
+        Orphan o{q.Text(0), q.Text(1), q.Int(2), q.Int(3), q.Int(4) != 0};
+        if (spare && std::find(spare->begin(), spare->end(), o.owner) != spare->end()) continue;
+        orphans.push_back(std::move(o));
       }
     }
     std::vector<JobRecord> out;

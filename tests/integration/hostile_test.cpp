@@ -2,6 +2,7 @@
 // server keeps serving. Also the bearer token and the loopback rule.
 #include <chrono>
 #include <fstream>
+#include <functional>
 #include <thread>
 
 #include "server_harness.h"
@@ -288,44 +289,136 @@ TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   EXPECT_LT(after - before, 32 * 1024) << before << " kB -> " << after << " kB";
 }
 
+// The slowest of `calls` answers while `tick` runs once a second for at most `seconds` (or
+// until it returns true), s.
+double WorstAnswerWhile(const std::function<bool()>& tick, double seconds,
+                        const std::vector<std::function<int()>>& calls) {
+  const double end = Now() + seconds;
+  double worst = 0.0;
+  while (Now() < end) {
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+    if (tick()) break;
+    for (const auto& call : calls) {
+      const double t0 = Now();
+      EXPECT_EQ(call(), 200);
+      worst = std::max(worst, Now() - t0);
+    }
+  }
+  return worst;
+}
+
 TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
-  // Bodies sent one byte a second (fewer clients than request threads): each is answered 408
-  // once the slow-peer grace (10 s) is spent, and /healthz is answered within 1 s throughout.
+  // Small bodies sent one byte a second by more clients than the server has request threads
+  // (8): they are read ahead by the poll thread, each is answered 408 once the slow-peer grace
+  // (10 s) is spent, and other clients, not only /healthz, are answered within 1 s throughout.
   const std::string head =
       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
       "Content-Length: 1000\r\n\r\n{";
   std::vector<std::unique_ptr<StalledClient>> slow;
-  for (int i = 0; i < 4; ++i)
+  for (int i = 0; i < 12; ++i)
     slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
-  const auto t0 = std::chrono::steady_clock::now();
-  auto seconds = [&] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  };
-  double worst = 0.0;
-  size_t answered = 0;
-  while (answered < slow.size() && seconds() < 40.0) {
-    std::this_thread::sleep_for(std::chrono::seconds(1));
-    answered = 0;
-    for (auto& c : slow) {
-      if (RawStatus(c->Received()) != 0) {
-        ++answered;
-      } else {
-        c->Send(" ");
-      }
-    }
-    const auto h0 = std::chrono::steady_clock::now();
-    EXPECT_EQ(api_->Get("/healthz").status, 200);
-    worst = std::max(worst,
-                     std::chrono::duration<double>(std::chrono::steady_clock::now() - h0).count());
-  }
-  EXPECT_EQ(answered, slow.size());
-  EXPECT_LT(seconds(), 20.0);
+  const double t0 = Now();
+  Api other(server_->port());
+  const double worst = WorstAnswerWhile(
+      [&] {
+        size_t answered = 0;
+        for (auto& c : slow) {
+          if (RawStatus(c->Received()) != 0)
+            ++answered;
+          else
+            c->Send(" ");
+        }
+        return answered == slow.size();
+      },
+      40.0,
+      {[&] { return api_->Get("/healthz").status; },
+       [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
+  EXPECT_LT(Now() - t0, 20.0);
   EXPECT_LT(worst, 1.0);
   for (auto& c : slow) {
     EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
     EXPECT_NE(c->Received().find("slower than"), std::string::npos) << c->Received();
   }
   EXPECT_TRUE(api_->AllJobIds().empty());  // nothing was queued
+}
+
+TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
+  // Every event stream the server allows (4) plus large bodies (read by request threads)
+  // trickling on all 8 request threads: /healthz and /metrics still answer within 1 s (the
+  // streams have threads of their own, probes a reserve), and the bodies get 408.
+  std::vector<std::unique_ptr<StalledClient>> streams;
+  for (int i = 0; i < 4; ++i)
+    streams.push_back(std::make_unique<StalledClient>(
+        server_->port(), "GET /api/v1/events HTTP/1.1\r\nHost: x\r\n\r\n"));
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        for (auto& s : streams)
+          if (RawStatus(s->Received()) != 200) return false;
+        return true;
+      },
+      10.0));
+  const std::string head =
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+      "Content-Length: 4000000\r\n\r\n{";
+  std::vector<std::unique_ptr<StalledClient>> slow;
+  for (int i = 0; i < 10; ++i)
+    slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
+  const double worst = WorstAnswerWhile(
+      [&] {
+        size_t answered = 0;
+        for (auto& c : slow) {
+          if (RawStatus(c->Received()) != 0)
+            ++answered;
+          else
+            c->Send(" ");
+        }
+        return answered == slow.size();
+      },
+      40.0,
+      {[&] { return api_->Get("/healthz").status; }, [&] { return api_->Get("/metrics").status; }});
+  EXPECT_LT(worst, 1.0);
+  for (auto& c : slow) EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
+  // A fifth stream is refused at once rather than queued behind the four.
+  const std::string fifth = RawExchange(server_->port(), Get("/api/v1/events"), 5.0);
+  EXPECT_EQ(RawStatus(fifth), 503) << fifth.substr(0, 300);
+}
+
+TEST_F(HostileTest, ClientsThatDoNotReadTheirAnswerHoldNoRequestThread) {
+  std::string csv = "t,u,y\n";
+  for (int k = 0; csv.size() < 4000000; ++k)
+    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
+  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
+  ASSERT_EQ(d.status, 201) << d.body;
+  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  const std::string whole = RawExchange(server_->port(), Get(target, "Connection: close\r\n"), 30);
+  ASSERT_EQ(RawStatus(whole), 200);
+  const long before = PeakRssKb(server_->pid());
+  // More non-readers than request threads, each with a 4 KB receive buffer.
+  std::vector<std::unique_ptr<StalledClient>> stuck;
+  for (int i = 0; i < 16; ++i)
+    stuck.push_back(std::make_unique<StalledClient>(server_->port(), Get(target), 4096));
+  Api other(server_->port());
+  const double worst = WorstAnswerWhile([] { return false; }, 5.0,
+                                        {[&] { return api_->Get("/healthz").status; },
+                                         [&] { return other.Get("/api/v1/jobs?limit=3").status; },
+                                         [&] { return other.Get("/api/v1/datasets").status; }});
+  EXPECT_LT(worst, 1.0);
+  // Their answers wait in the server (bounded: each once), then are dropped once the
+  // slow-peer budget (10 s grace) is spent.
+  const long after = PeakRssKb(server_->pid());
+  EXPECT_LT(after - before, 16 * 8 * 1024 + 64 * 1024) << before << " kB -> " << after << " kB";
+  for (auto& c : stuck)
+    EXPECT_TRUE(c->ReadSlowly(15.0, 1e9) || c->Received().size() < whole.size());
+  // A slow reader that keeps up (about 1 MB/s) gets every byte, and its connection serves a
+  // second request after the first answer was written by the poll thread.
+  StalledClient reader(server_->port(), Get(target) + Get("/healthz", "Connection: close\r\n"),
+                       4096);
+  EXPECT_TRUE(reader.ReadSlowly(30.0, 1e6));
+  const std::string got = reader.Received();
+  ASSERT_GE(got.size(), whole.size());
+  const size_t body_at = whole.find("\r\n\r\n");
+  EXPECT_EQ(got.substr(got.find("\r\n\r\n"), whole.size() - body_at), whole.substr(body_at));
+  EXPECT_NE(got.find("HTTP/1.1 200", whole.size() - 200), std::string::npos);
 }
 
 TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {

@@ -3,6 +3,8 @@
 #include <mutex>
 #include <set>
 
+#include <sqlite3.h>
+
 #include "jointlab/storage/sqlite_store.h"
 #include "server_harness.h"
 
@@ -76,7 +78,7 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
   const json done = api.WaitDone(id);
   EXPECT_EQ(StatusOf(done), "cancelled") << done.dump();
-  EXPECT_NE(server->Log().find("killing worker"), std::string::npos);
+  EXPECT_NE(server->Log().find("of its cancel; killed worker"), std::string::npos) << server->Log();
   // The supervisor started a new worker.
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
@@ -96,6 +98,47 @@ TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {
   EXPECT_NE(done.dump().find("out of memory"), std::string::npos) << done.dump().substr(0, 400);
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
   EXPECT_EQ(api.Get("/healthz").status, 200);
+}
+
+TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {"--max-job-seconds", "2"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const double t0 = Now();
+  const json done = api.WaitDone(api.SubmitOk(LongIdentify("too long")));
+  EXPECT_EQ(StatusOf(done), "failed") << done.dump().substr(0, 400);
+  EXPECT_NE(done.dump().find("longer than the time limit of 2 s"), std::string::npos)
+      << done.dump().substr(0, 400);
+  EXPECT_EQ(done["attempt"], 1);  // failed, not retried
+  EXPECT_LT(Now() - t0, 10.0);
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
+  EXPECT_EQ(server->Children().size(), 1u);
+}
+
+TEST(LeaseTest, ADatabaseLockedAcrossTheEndOfAJobNeitherLosesNorRepeatsIt) {
+  // Another connection holds the database's write lock for 15 s (longer than a lease) while
+  // the job ends: its lease cannot be renewed nor its outcome written until then. The job
+  // completes once, on its first attempt; its expired lease is not requeued from under it.
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string id = api.SubmitOk(SmallIdentify(200, "ends under a lock"));
+  ASSERT_EQ(StatusOf(api.WaitRunning(id)), "running");
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir.path() + "/jointlab.db").c_str(), &db), SQLITE_OK);
+  sqlite3_busy_timeout(db, 10000);
+  ASSERT_EQ(sqlite3_exec(db, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK)
+      << sqlite3_errmsg(db);
+  std::this_thread::sleep_for(std::chrono::seconds(15));
+  EXPECT_EQ(sqlite3_exec(db, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  const json done = api.WaitDone(id);
+  EXPECT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 600);
+  EXPECT_EQ(done["attempt"], 1) << server->Log();
+  EXPECT_EQ(server->Log().find("expired"), std::string::npos) << server->Log();
+  EXPECT_EQ(server->Log().find("outcome dropped"), std::string::npos) << server->Log();
 }
 
 TEST(CrashTest, WorkerKilledMidJobIsRetried) {

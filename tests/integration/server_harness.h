@@ -352,8 +352,10 @@ inline std::string RawExchange(int port, const std::string& request, double time
 /// A connection that sent `partial` (half a request) and then stalls; closed by the destructor.
 class StalledClient {
  public:
-  StalledClient(int port, const std::string& partial) {
+  /// rcvbuf > 0 sets a small receive buffer, so that an answer not read stays in the server.
+  StalledClient(int port, const std::string& partial, int rcvbuf = 0) {
     fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    if (rcvbuf > 0) ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_port = htons(static_cast<uint16_t>(port));
@@ -365,6 +367,19 @@ class StalledClient {
   /// Sends more of the request (false once the server has closed).
   bool Send(const std::string& more) {
     return ::send(fd_, more.data(), more.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(more.size());
+  }
+  /// Reads for `seconds` at about `bytes_per_second`; true when the server closed.
+  bool ReadSlowly(double seconds, double bytes_per_second) {
+    const double end = Now() + seconds;
+    char b[1024];
+    while (Now() < end) {
+      const ssize_t n = ::recv(fd_, b, sizeof b, MSG_DONTWAIT);
+      if (n == 0) return true;
+      if (n > 0) got_.append(b, static_cast<size_t>(n));
+      std::this_thread::sleep_for(
+          std::chrono::duration<double>(n > 0 ? static_cast<double>(n) / bytes_per_second : 0.01));
+    }
+    return false;
   }
   /// What the server has answered so far (never blocks).
   std::string Received() {

@@ -986,10 +986,23 @@ TEST_F(StoreTest, ExpiredLeasesAndSupervisorRestart) {
   ASSERT_TRUE(s->RenewLease(c.id, 1, "w3", 200.0).ok());
   ASSERT_TRUE(s->RequestCancel(b.id).ok());
 
-  auto r = s->RequeueExpired(109.0);
+  auto leases = s->RunningLeases();
+  ASSERT_TRUE(leases.ok());
+  ASSERT_EQ(leases->size(), 3u);
+  EXPECT_EQ((*leases)[0].job_id, a.id);
+  EXPECT_EQ((*leases)[0].owner, "w1");
+  EXPECT_EQ((*leases)[0].attempt, 1);
+  EXPECT_EQ((*leases)[0].deadline, 110.0);
+  EXPECT_EQ((*leases)[2].deadline, 200.0);
+  auto r = s->RequeueExpired(109.0, {});
   ASSERT_TRUE(r.ok());
   EXPECT_TRUE(r->empty());
-  r = s->RequeueExpired(120.0);
+  // A live worker's expired lease is spared (its supervisor sees that worker end for itself).
+  r = s->RequeueExpired(120.0, {"w1"});
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->empty());
+  EXPECT_EQ(s->GetJob(a.id)->status, kStatusRunning);
+  r = s->RequeueExpired(120.0, {});
   ASSERT_TRUE(r.ok());
   ASSERT_EQ(r->size(), 1u);
   EXPECT_EQ((*r)[0].id, a.id);

@@ -14,9 +14,10 @@ enum class StatusCode {
   kInvalidArgument,  ///< bad input: a spec field, a CSV line; exit 2 / HTTP 400
   kNotFound,         ///< an id that does not exist; HTTP 404
   kFailedPrecondition,
-  kCancelled,    ///< stopped on request
-  kInternal,     ///< a bug or a failed dependency; exit 3 / HTTP 500
-  kUnavailable,  ///< a transport or storage problem that may pass
+  kCancelled,         ///< stopped on request
+  kInternal,          ///< a bug or a failed dependency; exit 3 / HTTP 500
+  kUnavailable,       ///< a transport or storage problem that may pass
+  kDeadlineExceeded,  ///< a time limit was reached (a job's wall time)
 };
 
 /// Name of a code in snake case ("invalid_argument").
@@ -36,6 +37,8 @@ inline const char* StatusCodeName(StatusCode c) {
       return "internal";
     case StatusCode::kUnavailable:
       return "unavailable";
+    case StatusCode::kDeadlineExceeded:
+      return "deadline_exceeded";
   }
   return "unknown";
 }

@@ -42,6 +42,14 @@ struct JobRecord {
   double finished_at = 0;         ///< when it reached a terminal status
 };
 
+/// The lease of one running job (what a supervisor watches, without the job's spec).
+struct Lease {
+  std::string job_id;
+  int attempt = 0;
+  std::string owner;    ///< worker id
+  double deadline = 0;  ///< as JobRecord::lease_deadline; moves at every renewal
+};
+
 /// A uniformly sampled multi-column signal stored for a job (a simulation log, say).
 struct Trajectory {
   std::string job_id;                ///< owning job (CompleteJob fills it when empty)

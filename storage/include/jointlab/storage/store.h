@@ -126,11 +126,16 @@ class Store {
   virtual Result<JobRecord> RequestCancel(const std::string& job_id) = 0;
 
   /// Recovers running jobs whose lease deadline is before `now` (their worker is presumed
-  /// gone). Each goes back to queued if attempt < max_attempts, else becomes failed with a
-  /// reason like "worker died 3 times (last: lease of worker w1 expired)"; a job whose cancel
-  /// was requested becomes cancelled. Returns the changed records.
-  virtual Result<std::vector<JobRecord>> RequeueExpired(double now) = 0;
-  /// The same for every running job leased to `worker_id`, with `reason` for the error text
+  /// gone), except those leased to one of `spare_owners` (workers known to be alive, whose
+  /// end the caller sees for itself). Each goes back to queued if attempt < max_attempts, else
+  /// becomes failed with a reason like "worker died 3 times (last: lease of worker w1
+  /// expired)"; a job whose cancel was requested becomes cancelled. Returns the changed records.
+  virtual Result<std::vector<JobRecord>> RequeueExpired(
+      double now, const std::vector<std::string>& spare_owners) = 0;
+  /// The leases of every running job, oldest job first.
+  virtual Result<std::vector<Lease>> RunningLeases() = 0;
+  /// As RequeueExpired, for every running job leased to `worker_id`, with `reason` for the error
+  /// text
   /// ("killed by signal 9"). Used by the supervisor when it reaps a worker.
   virtual Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
                                                            const std::string& reason) = 0;
