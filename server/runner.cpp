@@ -210,25 +210,44 @@ Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
 }
 
 // Sums of an error over records: RMS and maximum, in the figure unit.
+// Max and RMS of y - yhat over several records; both NaN once any sample is not finite.
 struct ErrorSum {
   double sq = 0.0, max = 0.0;
   size_t n = 0;
+  size_t nonfinite = 0;  // samples where y - yhat is NaN or infinite
+  size_t first_nonfinite = 0;  // index of the first (of the first record that has one)
   void Add(const std::vector<double>& y, const std::vector<double>& yhat, size_t from,
            double factor) {
     for (size_t k = from; k < y.size() && k < yhat.size(); ++k) {
       const double e = (y[k] - yhat[k]) * factor;
+      ++n;
+      if (!std::isfinite(e)) {
+        if (nonfinite++ == 0) first_nonfinite = k;
+        continue;
+      }
       sq += e * e;
       max = std::max(max, std::fabs(e));
-      ++n;
     }
   }
   void Merge(const ErrorSum& o) {
+    if (nonfinite == 0 && o.nonfinite > 0) first_nonfinite = o.first_nonfinite;
     sq += o.sq;
     max = std::max(max, o.max);
     n += o.n;
+    nonfinite += o.nonfinite;
   }
-  double Rms() const { return n ? std::sqrt(sq / static_cast<double>(n)) : 0.0; }
+  double Max() const { return nonfinite ? std::nan("") : max; }
+  double Rms() const {
+    if (nonfinite) return std::nan("");
+    return n ? std::sqrt(sq / static_cast<double>(n)) : 0.0;
+  }
 };
+
+// True when a is the better (lower) error figure: a finite one beats a NaN.
+bool Lower(double a, double b) {
+  if (!std::isfinite(b)) return std::isfinite(a);
+  return std::isfinite(a) && a < b;
+}
 
 // Fit percent 100 (1 - ||y - yhat|| / ||y - mean y||) over [from, n) of several records.
 struct FitSum {
@@ -402,7 +421,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                   {"linear_rknn_rmse", eh.Rms()},
                   {"rknn_rmse", ep.Rms()},
                   {"linear_rmse", el.Rms()}};
-    if (ep.Rms() < eh.Rms())
+    if (Lower(ep.Rms(), eh.Rms()))
       hybrid.reset();
     else
       pure.reset();
@@ -419,6 +438,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   std::map<std::string, FitSum> fits;
   std::map<std::string, double> half_range;  // role -> max over records of half the peak-to-peak
   json per_record = json::array();
+  std::vector<std::string> nonfinite_warnings;
   std::map<std::string, int> count;
   for (const Measured& m : recs) {
     const std::vector<double>& u = m.us;
@@ -452,13 +472,23 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                           {"samples", y.size()},
                           {"unit", FigureUnitName(unit)},
                           {"rknn_rmse", e_model.Rms()},
-                          {"rknn_max_error", e_model.max},
+                          {"rknn_max_error", e_model.Max()},
+                          {"rknn_nonfinite", e_model.nonfinite},
                           {"rknn_fit_percent", fm.Percent()},
                           {"linear_rmse", e_lin.Rms()},
-                          {"linear_max_error", e_lin.max},
+                          {"linear_max_error", e_lin.Max()},
                           {"linear_fit_percent", fl.Percent()},
                           {"identity_rmse", e_id.Rms()},
-                          {"identity_max_error", e_id.max}});
+                          {"identity_max_error", e_id.Max()}});
+    if (e_model.nonfinite > 0) {
+      char nf[300];
+      std::snprintf(nf, sizeof nf,
+                    "the model's prediction of %s is not finite at %zu of %zu samples (the "
+                    "first at t = %.6g s): its figures there are NaN and fail every threshold",
+                    m.label.c_str(), e_model.nonfinite, e_model.n,
+                    static_cast<double>(e_model.first_nonfinite) * step);
+      nonfinite_warnings.push_back(nf);
+    }
     // Trajectories: the first record of each role keeps today's names; others are numbered.
     const std::string base = m.role == "fit" ? "identification" : m.role;
     const int c = count[base]++;
@@ -473,10 +503,10 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     for (const char* model : {"rknn", "linear", "identity"}) {
       const ErrorSum& s = sums[std::string(model) + "|" + role];
       out.metrics.push_back({std::string(model) + "_" + infix + "rmse" + suffix, s.Rms()});
-      out.metrics.push_back({std::string(model) + "_" + infix + "max_error" + suffix, s.max});
+      out.metrics.push_back({std::string(model) + "_" + infix + "max_error" + suffix, s.Max()});
     }
     const double amp = half_range[role];
-    const double acc = amp > 0.0 ? 1.0 - sums[std::string("rknn|") + role].max / amp : 0.0;
+    const double acc = amp > 0.0 ? 1.0 - sums[std::string("rknn|") + role].Max() / amp : 0.0;
     if (std::string(role) != "test") out.metrics.push_back({"rknn_" + infix + "accuracy", acc});
     out.metrics.push_back(
         {"rknn_" + infix + "fit_percent", fits[std::string("rknn|") + role].Percent()});
@@ -494,7 +524,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     const size_t from = std::max(begin, static_cast<size_t>(std::lround(m0.window_s / step)));
     ErrorSum e;
     e.Add(y, yhat, from, factor);
-    out.metrics.push_back({"rknn_extrapolation_max_error" + suffix, e.max});
+    out.metrics.push_back({"rknn_extrapolation_max_error" + suffix, e.Max()});
     out.metrics.push_back({"rknn_extrapolation_rmse" + suffix, e.Rms()});
     out.trajectories.push_back(RecordTrajectory("extrapolation", step, m0.from, u, y, yhat, ylin));
   }
@@ -546,6 +576,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                e_id = sums["identity|" + judge].Rms();
   const std::string on = judge == "fit" ? "the fitted records" : "validation";
   char buf[300];
+  for (const std::string& w : nonfinite_warnings) warnings.push_back(w);
   if (e_model > e_lin * (1 + 1e-9)) {
     std::snprintf(buf, sizeof buf,
                   "the model is worse than the linear OE(%d) model on %s: RMSE %.4g vs %.4g %s",
@@ -785,7 +816,9 @@ std::vector<ThresholdResult> EvaluateThresholds(const JobSpec& spec, const JobOu
         r.found = true;
         r.value = value;
       }
-    r.passed = r.found && (t.upper ? r.value <= t.limit : r.value >= t.limit);
+    // A non-finite figure (a model that output NaN) fails every threshold, either way.
+    r.passed =
+        r.found && std::isfinite(r.value) && (t.upper ? r.value <= t.limit : r.value >= t.limit);
     res.push_back(r);
   }
   return res;

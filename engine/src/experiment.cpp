@@ -85,9 +85,10 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     if (!ex.ok()) return ex.status();
     double window_gap = 0.0, free_gap = 0.0;
     for (size_t k = static_cast<size_t>(fit->begin); k < fit->y.size(); ++k)
-      window_gap = std::max(window_gap, std::fabs(fit->y[k] - fit->u[k]));
+      window_gap = MaxKeepNan(window_gap, std::fabs(fit->y[k] - fit->u[k]));
     for (size_t k = static_cast<size_t>(ex->begin); k < ex->yhat.size(); ++k)
-      free_gap = std::max(free_gap, std::fabs(ex->yhat[k] - ex->u[k]));
+      free_gap = MaxKeepNan(free_gap, std::fabs(ex->yhat[k] - ex->u[k]));
+    // A model whose free run is not finite has drifted as far as a model can.
     if (!std::isfinite(free_gap)) free_gap = std::numeric_limits<double>::infinity();
     x.identify_attempts = attempt + 1;
     // Keep the attempt that stays closest to its input (the last one that passes, or the best

@@ -306,6 +306,8 @@ Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>
   const double amp = HalfPeakToPeakDeg(fit.y, w);
   fit.accuracy = amp > 0.0 ? 1.0 - e.max_deg / amp : 0.0;
   fit.fit_percent = FitPercent(fit.y, fit.yhat, w);
+  fit.nonfinite = e.nonfinite;
+  fit.first_nonfinite_s = static_cast<double>(e.first_nonfinite) * fit.dt;
   return fit;
 }
 

@@ -23,9 +23,17 @@ ErrorStats ErrorOver(const std::vector<double>& a, const std::vector<double>& b,
   double sq = 0.0;
   for (size_t k = w.begin; k < end; ++k) {
     const double e = std::fabs(a[k] - b[k]);
+    ++s.samples;
+    if (!std::isfinite(e)) {
+      if (s.nonfinite++ == 0) s.first_nonfinite = k;
+      continue;
+    }
     s.max_deg = std::max(s.max_deg, e);
     sq += e * e;
-    ++s.samples;
+  }
+  if (s.nonfinite > 0) {
+    s.max_deg = s.rms_deg = std::nan("");
+    return s;
   }
   s.max_deg *= kRadToDeg;
   s.rms_deg = s.samples ? std::sqrt(sq / static_cast<double>(s.samples)) * kRadToDeg : 0.0;
@@ -35,6 +43,8 @@ ErrorStats ErrorOver(const std::vector<double>& a, const std::vector<double>& b,
 double HalfPeakToPeakDeg(const std::vector<double>& v, SampleWindow w) {
   const size_t end = std::min(w.end, v.size());
   if (w.begin >= end) return 0.0;
+  for (size_t k = w.begin; k < end; ++k)
+    if (!std::isfinite(v[k])) return std::nan("");
   const auto [lo, hi] = std::minmax_element(v.begin() + static_cast<long>(w.begin),
                                             v.begin() + static_cast<long>(end));
   return 0.5 * (*hi - *lo) * kRadToDeg;
@@ -51,6 +61,7 @@ double FitPercent(const std::vector<double>& y, const std::vector<double>& yhat,
     num += (y[k] - yhat[k]) * (y[k] - yhat[k]);
     den += (y[k] - mean) * (y[k] - mean);
   }
+  if (!std::isfinite(num) || !std::isfinite(den)) return std::nan("");
   if (den <= 0.0) return 0.0;
   return 100.0 * (1.0 - std::sqrt(num / den));
 }

@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 
 namespace jointlab::server {
 namespace {
@@ -55,6 +57,26 @@ TEST(RunnerTest, IdentifyAndSimulateMetricsAreKnown) {
                 {{"kind", "reference"}, {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}}}}));
   ExpectKnownMetrics(JobType::kSimulate,
                      RunSpec({{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}));
+}
+
+TEST(RunnerTest, ANonFiniteFigureFailsEveryThreshold) {
+  JobSpec spec;
+  spec.thresholds = {{"rknn_max_error_deg", 0.1, true},
+                     {"rknn_accuracy", 0.9, false},
+                     {"rknn_rmse_deg", 0.1, true},
+                     {"improvement", 0.5, false}};
+  JobOutput out;
+  out.metrics = {{"rknn_max_error_deg", std::nan("")},
+                 {"rknn_accuracy", std::numeric_limits<double>::infinity()},
+                 {"rknn_rmse_deg", 0.05},
+                 {"improvement", std::nan("")}};
+  const std::vector<ThresholdResult> r = EvaluateThresholds(spec, out);
+  ASSERT_EQ(r.size(), 4u);
+  EXPECT_FALSE(r[0].passed);  // NaN <= 0.1
+  EXPECT_FALSE(r[1].passed);  // +inf >= 0.9 would hold: a non-finite figure never passes
+  EXPECT_TRUE(r[2].passed);
+  EXPECT_FALSE(r[3].passed);  // NaN >= 0.5
+  for (const ThresholdResult& t : r) EXPECT_TRUE(t.found);
 }
 
 TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {

@@ -125,6 +125,9 @@ struct ModelFit {
   double rmse_deg = 0.0;
   double accuracy = 0.0;     ///< 1 - max error / (half the peak-to-peak of y over [begin, n))
   double fit_percent = 0.0;  ///< 100 (1 - ||y - yhat|| / ||y - mean y||) over [begin, n)
+  /// Samples of [begin, n) where yhat is NaN or infinite; the figures above are then NaN.
+  size_t nonfinite = 0;
+  double first_nonfinite_s = 0.0;  ///< time of the first of them, s from the data's start
 };
 
 /// Runs `model` on measured (u, y) at spacing dt (resampled to the model step) and compares

@@ -1,17 +1,28 @@
-// Error figures of a tracking or identification run, in degrees.
+// Error figures of a tracking or identification run, in degrees. A figure over samples of
+// which any is NaN or infinite is NaN: a non-finite sample never vanishes from a maximum, and
+// NaN fails every comparison a guard or a threshold makes.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <vector>
 
 namespace jointlab::engine {
 
 /// Max and RMS of |a - b| over a window of samples, degrees; `samples` is 0 for an empty window.
+/// Both are NaN when any sample of the window is not finite (`nonfinite` > 0).
 struct ErrorStats {
   double max_deg = 0.0;
   double rms_deg = 0.0;
   size_t samples = 0;
+  size_t nonfinite = 0;        ///< samples where a - b is NaN or infinite
+  size_t first_nonfinite = 0;  ///< index of the first of them (when nonfinite > 0)
 };
+
+/// max(m, e) that keeps a NaN: once either is NaN, the result is NaN.
+inline double MaxKeepNan(double m, double e) {
+  return (std::isnan(m) || std::isnan(e)) ? std::nan("") : (e > m ? e : m);
+}
 
 /// Index range [begin, end) of the samples k with t_k = k*dt in [from, to), clamped to n.
 struct SampleWindow {
@@ -23,10 +34,11 @@ SampleWindow WindowOf(double from, double to, double dt, size_t n);
 /// Error statistics of a - b (both radians) over samples [w.begin, w.end).
 ErrorStats ErrorOver(const std::vector<double>& a, const std::vector<double>& b, SampleWindow w);
 
-/// Half the peak-to-peak of `v` over the window, degrees.
+/// Half the peak-to-peak of `v` over the window, degrees; NaN if a sample is not finite.
 double HalfPeakToPeakDeg(const std::vector<double>& v, SampleWindow w);
 
-/// 100 * (1 - ||y - yhat|| / ||y - mean(y)||) over the window (the "fit percent").
+/// 100 * (1 - ||y - yhat|| / ||y - mean(y)||) over the window (the "fit percent"); NaN if a
+/// sample is not finite.
 double FitPercent(const std::vector<double>& y, const std::vector<double>& yhat, SampleWindow w);
 
 /// Radians to degrees.
