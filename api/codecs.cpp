@@ -31,7 +31,7 @@ int IterationsOf(const json& spec, const char* section) {
 // The worker's progress report, with the iterations of its phase (`total`) and the fraction of
 // the whole job done (`fraction`, 0..1) where the spec tells them: an experiment spends about
 // 70 % of its time identifying and 30 % training (paper scenario, measured); a simulation has
-// no iterations (fraction null).
+// no iterations but the control periods of its plant run (`total` from the worker).
 json ProgressOf(const storage::JobRecord& j) {
   if (!LooksLikeObject(j.progress_json)) return nullptr;
   json p = json::parse(j.progress_json, nullptr, false);
@@ -49,6 +49,13 @@ json ProgressOf(const storage::JobRecord& j) {
   } else if (phase == "controller") {
     total = IterationsOf(spec, "controller");
     if (j.type == "experiment") from = 0.7, span = 0.3;
+  } else if (p.contains("total") && p["total"].is_number_integer()) {
+    // A plant run says how many control periods it has: a simulation is nothing else.
+    const int64_t periods = p["total"].get<int64_t>();
+    p["fraction"] = j.type == "simulate" && periods > 0
+                        ? json(std::clamp(it / static_cast<double>(periods), 0.0, 1.0))
+                        : json(nullptr);
+    return p;
   }
   if (total > 0) {
     p["total"] = total;

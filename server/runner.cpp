@@ -64,6 +64,24 @@ Result<engine::ControllerModel> LoadController(const std::string& id, const RunC
   return c;
 }
 
+// A cancellation-aware progress relay for the optimiser.
+engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase) {
+  return [&ctx, phase](int it, double obj) {
+    if (ctx.on_progress) ctx.on_progress({phase, it, obj});
+    return !(ctx.cancel && ctx.cancel->load());
+  };
+}
+
+// The same for a plant run: the iteration is the control period reached, of `total`.
+engine::PeriodCallback PlantRelay(const RunContext& ctx, const std::string& phase) {
+  return [&ctx, phase](size_t done, size_t total) {
+    if (ctx.on_progress)
+      ctx.on_progress({phase, static_cast<int>(std::min<size_t>(done, 2000000000)), std::nan(""),
+                       static_cast<int64_t>(total)});
+    return !(ctx.cancel && ctx.cancel->load());
+  };
+}
+
 Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
@@ -89,7 +107,7 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   }
   if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
   const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr,
-                                               engine::PlantState{}, ctx.cancel);
+                                               engine::PlantState{}, PlantRelay(ctx, "simulate"));
   if (run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the simulation");
   JobOutput out;
   const engine::SampleWindow w = engine::WindowOf(spec.apply_from, 1e300, dt, run.size());
@@ -145,14 +163,6 @@ engine::Trajectory FitTrajectory(const std::string& name, const engine::ModelFit
   return t;
 }
 
-// A cancellation-aware progress relay for the optimiser.
-engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase) {
-  return [&ctx, phase](int it, double obj) {
-    if (ctx.on_progress) ctx.on_progress({phase, it, obj});
-    return !(ctx.cancel && ctx.cancel->load());
-  };
-}
-
 // One measured record of an identify job, at its own spacing, in the job's unit.
 struct Measured {
   std::string label;  // "data", "validation[1]", a dataset id
@@ -167,8 +177,8 @@ struct Measured {
   std::vector<double> us, ys;  // the record at the model step
 };
 
-Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
-                               const std::string& at) {
+Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec, const std::string& at,
+                               const RunContext& ctx) {
   Measured m;
   m.label = rec.name.empty() ? at : rec.name;
   if (rec.kind == RecordSection::Kind::kSamples) {
@@ -191,7 +201,9 @@ Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
   auto r = engine::SampleReference(window ? spec.reference.spec : rec.reference.spec, m.dt);
   if (!r.ok()) return r.status().WithFieldPrefix(window ? "reference" : at + ".reference");
   m.r = *r;
-  m.run = plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr);
+  m.run = plant->Simulate(*r, spec.load_torque ? &*spec.load_torque : nullptr, engine::PlantState{},
+                          PlantRelay(ctx, "simulate"));
+  if (m.run->cancelled) return Status(StatusCode::kCancelled, "cancelled during the plant run");
   if (!window) {
     m.u = m.run->u;
     m.y = m.run->phi_A;
@@ -214,7 +226,7 @@ Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec,
 struct ErrorSum {
   double sq = 0.0, max = 0.0;
   size_t n = 0;
-  size_t nonfinite = 0;  // samples where y - yhat is NaN or infinite
+  size_t nonfinite = 0;        // samples where y - yhat is NaN or infinite
   size_t first_nonfinite = 0;  // index of the first (of the first record that has one)
   void Add(const std::vector<double>& y, const std::vector<double>& yhat, size_t from,
            double factor) {
@@ -314,7 +326,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   std::vector<Measured> recs;
   JL_RETURN_IF_ERROR(ForEachRecord(
       spec, [&](const RecordSection& r, const std::string& at, const char* role) -> Status {
-        auto m = MeasureRecord(spec, r, at);
+        auto m = MeasureRecord(spec, r, at, ctx);
         if (!m.ok()) return m.status();
         m->role = std::string(role) == "data" ? "fit" : role;
         recs.push_back(std::move(*m));
@@ -627,7 +639,9 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
   auto x = engine::RunExperiment(
       *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, spec.phases, spec.rknn,
-      spec.controller, Relay(ctx, "identify"), Relay(ctx, "controller"));
+      spec.controller,
+      engine::ExperimentCallbacks{PlantRelay(ctx, "baseline"), Relay(ctx, "identify"),
+                                  Relay(ctx, "controller"), PlantRelay(ctx, "run")});
   if (!x.ok()) return x.status();
   JobOutput out;
   out.metrics = x->metrics;

@@ -35,9 +35,10 @@ struct JobOutput {
 
 /// Progress of a running job.
 struct Progress {
-  std::string phase;  ///< "simulate", "identify", "controller", ...
-  int iteration = 0;
-  double objective = 0.0;
+  std::string phase;       ///< "simulate", "baseline", "identify", "controller", "run", ...
+  int iteration = 0;       ///< optimiser iteration, or control period reached in a plant run
+  double objective = 0.0;  ///< NaN for plant runs
+  int64_t total = 0;       ///< control periods of a plant run (0: not known here)
 };
 
 /// What a job may ask of whoever runs it.

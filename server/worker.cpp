@@ -274,6 +274,7 @@ class Worker {
         check_now = false;
         json pj = {{"phase", p.phase}, {"iteration", p.iteration}, {"updated_at", WallNow()}};
         pj["objective"] = std::isfinite(p.objective) ? json(p.objective) : json(nullptr);
+        if (p.total > 0) pj["total"] = p.total;
         auto r = store->UpdateProgress(job_id_, attempt_, pj.dump());
         last_progress_write_ = now;
         if (r.ok()) {

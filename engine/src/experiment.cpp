@@ -45,8 +45,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                                        const std::vector<double>& r_preview, const HeldSignal* load,
                                        const ExperimentPhases& ph, const IdentifyOptions& rknn,
                                        const ControllerOptions& copt,
-                                       const IterationCallback& on_identify,
-                                       const IterationCallback& on_controller) {
+                                       const ExperimentCallbacks& callbacks) {
+  const IterationCallback& on_identify = callbacks.on_identify;
+  const IterationCallback& on_controller = callbacks.on_controller;
   ExperimentResult x;
   x.dt = plant.options().control_period;
   const size_t n = r.size();
@@ -56,8 +57,10 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   auto t0 = Clock::now();
   // Baseline: u = r throughout. Its first part is also the measurement of phase 1 (the plant
   // is deterministic, so the compensated run coincides with it until apply_from).
-  x.baseline = plant.Simulate(r, load);
+  x.baseline = plant.Simulate(r, load, PlantState{}, callbacks.on_baseline);
   x.plant_s = Since(t0);
+  if (x.baseline.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during the baseline run");
   const SampleWindow mw = WindowOf(ph.measure_from, ph.measure_to, x.dt, n);
   const auto mb = static_cast<std::ptrdiff_t>(mw.begin), me = static_cast<std::ptrdiff_t>(mw.end);
   const std::vector<double> u_meas(x.baseline.u.begin() + mb, x.baseline.u.begin() + me);
@@ -185,8 +188,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const std::vector<double> u = x.controller_applied ? u_ctrl : r;
   x.predicted = x.controller_applied ? pred_ctrl : pred_r;
   t0 = Clock::now();
-  x.run = plant.Simulate(u, load);
+  x.run = plant.Simulate(u, load, PlantState{}, callbacks.on_run);
   x.plant_s += Since(t0);
+  if (x.run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the final run");
 
   // Figures (paper-scenario.md section 4).
   const SampleWindow whole{0, n};

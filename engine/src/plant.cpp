@@ -1,5 +1,6 @@
 #include "jointlab/engine/plant.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -176,7 +177,7 @@ PlantState Plant::AdvancePeriod(const PlantState& x0, double phi_R, const HeldSi
 }
 
 PlantRun Plant::Simulate(const std::vector<double>& u, const HeldSignal* load, const PlantState& x0,
-                         const std::atomic<bool>* cancel) const {
+                         const PeriodCallback& on_progress) const {
   PlantRun run;
   run.dt = options_.control_period;
   const size_t n = u.size();
@@ -187,8 +188,11 @@ PlantRun Plant::Simulate(const std::vector<double>& u, const HeldSignal* load, c
   run.w_A.resize(n);
   run.tau_M.resize(n);
   PlantState x = x0;
+  // Internal RK4 steps between two progress calls: a few ms of work.
+  const size_t every =
+      std::max<size_t>(1, 65536 / static_cast<size_t>(std::max(1, steps_per_period_)));
   for (size_t k = 0; k < n; ++k) {
-    if (cancel && (k & 255u) == 0 && cancel->load(std::memory_order_relaxed)) {
+    if (on_progress && k % every == 0 && !on_progress(k, n)) {
       for (std::vector<double>* v :
            {&run.u, &run.phi_A, &run.phi_M, &run.w_M, &run.w_A, &run.tau_M})
         v->resize(k);

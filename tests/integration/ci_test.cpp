@@ -380,8 +380,9 @@ TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   EXPECT_EQ(j["thresholds_passed"], true);
   const std::string run = api_->SubmitOk(LongIdentify("progress"));
   const json running = api_->WaitJob(run, [](const json& d) {
+    // (its plant run reports first, as phase "simulate" with its control periods)
     return d.value("status", "") == "running" && d["progress"].is_object() &&
-           d["progress"].value("iteration", 0) > 0;
+           d["progress"].value("phase", "") == "identify" && d["progress"].value("iteration", 0) > 0;
   });
   EXPECT_EQ(running["progress"]["total"], 100000) << running.dump();
   EXPECT_GT(running["progress"]["fraction"].get<double>(), 0.0);

@@ -63,21 +63,69 @@ TEST(CancelTest, RunningJobStopsAtTheNextIteration) {
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
 
+TEST(CancelTest, AnExperimentCancelledInEachPhaseStopsWithinASecond) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  auto experiment = [](double duration, int rknn_iterations, int controller_iterations) {
+    return json{{"type", "experiment"},
+                {"reference", {{"kind", "sine"}, {"duration", duration}}},
+                {"rknn", {{"iterations", rknn_iterations}, {"tolerance", 1e-300}, {"restarts", 1}}},
+                {"controller", {{"iterations", controller_iterations}, {"tolerance", 1e-300}}}};
+  };
+  struct Case {
+    const char* phase;
+    json spec;
+  };
+  const std::vector<Case> cases = {{"baseline", experiment(400, 5, 5)},
+                                   {"identify", experiment(20, 100000, 5)},
+                                   {"controller", experiment(20, 5, 100000)},
+                                   {"run", experiment(400, 5, 5)}};
+  for (const Case& c : cases) {
+    const std::string id = api.SubmitOk(c.spec);
+    const json seen = api.WaitJob(
+        id,
+        [&](const json& j) {
+          return j.value("status", "") != "running" && j.value("status", "") != "queued"
+                     ? true
+                     : j["progress"].is_object() && j["progress"].value("phase", "") == c.phase;
+        },
+        120);
+    ASSERT_EQ(StatusOf(seen), "running") << c.phase << ": " << seen.dump().substr(0, 400);
+    const double t0 = Now();
+    ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
+    json done;
+    while (Now() - t0 < 30) {
+      done = api.Job(id);
+      if (StatusOf(done) != "running") break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    const double took = Now() - t0;
+    EXPECT_EQ(StatusOf(done), "cancelled") << c.phase << ": " << done.dump().substr(0, 400);
+    EXPECT_LT(took, 1.0) << "cancelled in phase " << c.phase;
+    EXPECT_EQ(server->Log().find("killed worker"), std::string::npos) << server->Log();
+  }
+}
+
 TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {"--cancel-grace", "1"}});
   ASSERT_TRUE(server);
   Api api(server->port());
-  // Plant runs look at the flag every 256 control periods; with 1 s periods of 5e6 RK4 steps
-  // each, the flag is seen only at the start, so the grace period runs out first.
-  const std::string id =
-      api.SubmitOk({{"type", "simulate"},
-                    {"plant", {{"control_period", 1.0}, {"internal_step", 2e-7}}},
-                    {"reference", {{"kind", "sine"}, {"duration", 200}}}});
+  // Every run the engine makes has safe points now (a plant run looks at the flag at least
+  // once per control period, about a second of work at most); a worker that reaches none is
+  // simulated by freezing it (SIGSTOP), so that only the supervisor can end the job.
+  const std::string id = api.SubmitOk(LongIdentify("frozen"));
   ASSERT_EQ(StatusOf(api.WaitRunning(id)), "running");
+  const auto workers = server->Children();
+  ASSERT_EQ(workers.size(), 1u);
+  ASSERT_EQ(::kill(workers[0], SIGSTOP), 0);
   ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
+  const double t0 = Now();
   const json done = api.WaitDone(id);
   EXPECT_EQ(StatusOf(done), "cancelled") << done.dump();
+  EXPECT_LT(Now() - t0, 5.0);
   EXPECT_NE(server->Log().find("of its cancel; killed worker"), std::string::npos) << server->Log();
   // The supervisor started a new worker.
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");

@@ -48,6 +48,15 @@ struct ExperimentResult {
   double identify_s = 0.0, controller_s = 0.0, plant_s = 0.0;  ///< wall time of each phase, s
 };
 
+/// Progress and stopping of each phase of an experiment (each may be empty). Any of them
+/// returning false stops the experiment with kCancelled at that point.
+struct ExperimentCallbacks {
+  PeriodCallback on_baseline;       ///< the plant run on u = r (phase 1)
+  IterationCallback on_identify;    ///< identification iterations (phase 2a)
+  IterationCallback on_controller;  ///< controller training iterations (phase 2b)
+  PeriodCallback on_run;            ///< the plant run with the controller (phase 3)
+};
+
 /// Runs the experiment on reference `r` (rad, one sample per control period; n = r.size()).
 /// `r_preview` extends r past its end for the controller's preview (may be empty: r is held).
 /// `load` (may be null) is the load torque.
@@ -55,7 +64,6 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                                        const std::vector<double>& r_preview, const HeldSignal* load,
                                        const ExperimentPhases& phases, const IdentifyOptions& rknn,
                                        const ControllerOptions& controller,
-                                       const IterationCallback& on_identify = {},
-                                       const IterationCallback& on_controller = {});
+                                       const ExperimentCallbacks& callbacks = {});
 
 }  // namespace jointlab::engine

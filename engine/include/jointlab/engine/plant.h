@@ -4,6 +4,7 @@
 #pragma once
 
 #include <atomic>
+#include <functional>
 #include <vector>
 
 #include "jointlab/status.h"
@@ -102,6 +103,9 @@ double MotorTorque(const PlantParams& p, const PlantState& x, double phi_R);
 PlantState Derivative(const PlantParams& p, const PlantState& x, double phi_R, double tau_L);
 
 /// The closed-loop joint. Immutable: the state lives outside it.
+/// Progress of a plant run: (periods done, periods in all); return false to stop it.
+using PeriodCallback = std::function<bool(size_t done, size_t total)>;
+
 class Plant {
  public:
   /// A plant with validated parameters and options.
@@ -117,10 +121,12 @@ class Plant {
 
   /// Runs the plant on the inputs `u` (rad, one per control period) from `x0` (default: at
   /// rest). `load` (optional) is the load torque tau_L in Nm. Returns u.size() samples, or
-  /// fewer with `cancelled` set when `cancel` (optional, polled every 256 periods) becomes true.
+  /// fewer with `cancelled` set when `on_progress` (optional) returns false: it is called with
+  /// (periods done, u.size()) before the first period and then about every 65 536 internal
+  /// steps (a few ms of work; at every period when a period is longer than that).
   PlantRun Simulate(const std::vector<double>& u, const HeldSignal* load = nullptr,
                     const PlantState& x0 = PlantState{},
-                    const std::atomic<bool>* cancel = nullptr) const;
+                    const PeriodCallback& on_progress = {}) const;
 
  private:
   Plant(const PlantParams& p, const PlantOptions& o) : params_(p), options_(o) {}
