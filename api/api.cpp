@@ -5,6 +5,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -165,6 +166,18 @@ std::string Lower(std::string s) {
   std::transform(s.begin(), s.end(), s.begin(),
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   return s;
+}
+
+// The name of a Host header value without its port, lowercase ("[::1]:8080" -> "[::1]").
+std::string HostName(const std::string& host) {
+  std::string h = Lower(host);
+  if (!h.empty() && h.front() == '[') {
+    const size_t close = h.find(']');
+    return close == std::string::npos ? h : h.substr(0, close + 1);
+  }
+  const size_t colon = h.find(':');
+  if (colon != std::string::npos && h.find(':', colon + 1) == std::string::npos) h.resize(colon);
+  return h;
 }
 
 std::string MediaType(const Request& req) {
@@ -536,6 +549,36 @@ struct Api::Impl {
     }
     const bool write = req.method == "POST" || req.method == "PUT" || req.method == "PATCH" ||
                        req.method == "DELETE";
+    const std::string host = req.get_header_value("Host");
+    if (!opts.allowed_hosts.empty()) {
+      const std::string name = HostName(host);
+      if (req.get_header_value_count("Host") != 1 ||
+          std::find(opts.allowed_hosts.begin(), opts.allowed_hosts.end(), name) ==
+              opts.allowed_hosts.end()) {
+        e = Err(403, codes::kForbiddenHost,
+                "this server does not answer to the host '" + host.substr(0, 200) +
+                    "' (it answers its listen address and loopback names; add a name with "
+                    "serve --allow-host, or use a token)");
+        e.close = len > 0;
+        return false;
+      }
+    }
+    // A browser sends Origin with every cross-site POST (a form or a script on another page):
+    // such a write is refused, whoever the page is. Same-origin pages and non-browser clients
+    // (no Origin) are not affected.
+    if (write && req.has_header("Origin")) {
+      const std::string origin = Lower(req.get_header_value("Origin"));
+      const size_t scheme = origin.find("://");
+      const std::string authority = scheme == std::string::npos ? "" : origin.substr(scheme + 3);
+      if (req.get_header_value_count("Origin") != 1 || authority.empty() ||
+          authority != Lower(host)) {
+        e = Err(403, codes::kForbiddenOrigin,
+                "a write from the web page origin '" + origin.substr(0, 200) +
+                    "' is refused: only pages this server serves may write to it");
+        e.close = len > 0;
+        return false;
+      }
+    }
     if (write && !opts.token.empty()) {
       const size_t n = req.get_header_value_count("Authorization");
       const std::string h = n == 1 ? req.get_header_value("Authorization") : std::string();
@@ -712,6 +755,9 @@ struct Api::Impl {
       if (!FindRoute(req, m, e, &res)) {
         if (e.status == 204) {
           res.status = 204;
+          // An OPTIONS body is never read: the connection closes so it is not read as the next
+          // request either.
+          if (ContentLength(req) > 0) res.set_header("Connection", "close");
           return HandlerResponse::Handled;
         }
         e.close = ContentLength(req) > 0;
@@ -725,13 +771,16 @@ struct Api::Impl {
           SendError(res, e);
           return HandlerResponse::Handled;
         }
+        // Only the media types the route reads: a body sent as text/plain or with no type at
+        // all is what an HTML form on another site can send without asking.
         const std::string mt = MediaType(req);
-        if (mt == "application/x-www-form-urlencoded" || mt.rfind("multipart/", 0) == 0) {
+        const bool dataset = m.route->info->operation_id == "createDataset";
+        if (mt != "application/json" && !(dataset && mt == "text/csv")) {
           e = Err(415, codes::kUnsupportedMediaType,
-                  "the body is sent as " + mt +
-                      "; send JSON (or CSV for datasets), e.g. curl -H 'Content-Type: "
-                      "application/json' "
-                      "--data-binary @spec.json");
+                  "the body is sent as " + (mt.empty() ? std::string("(no Content-Type)") : mt) +
+                      (dataset ? "; send CSV (Content-Type: text/csv) or JSON (application/json)"
+                               : "; send JSON, e.g. curl -H 'Content-Type: application/json' "
+                                 "--data-binary @spec.json"));
           e.close = true;
           SendError(res, e);
           return HandlerResponse::Handled;
@@ -804,32 +853,57 @@ struct Api::Impl {
 
   void OpenApi(const Call&, Response& res) { SendJson(res, 200, openapi_text); }
 
+  // The web UI's own headers: scripts, styles, images and API calls from this server only, no
+  // framing by other pages, no MIME sniffing, no referrer sent elsewhere.
+  static void SecurityHeaders(Response& res) {
+    res.set_header("Content-Security-Policy",
+                   "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+                   "img-src 'self' data: blob:; connect-src 'self'; object-src 'none'; "
+                   "base-uri 'none'; form-action 'self'; frame-ancestors 'none'");
+    res.set_header("X-Frame-Options", "DENY");
+    res.set_header("X-Content-Type-Options", "nosniff");
+    res.set_header("Referrer-Policy", "no-referrer");
+  }
+
+  // A file of the web directory, or nothing: a path that resolves (through symbolic links)
+  // outside the directory is not served.
+  bool ReadWebFile(const std::string& rel, std::string& out) const {
+    std::error_code ec;
+    const std::filesystem::path root = std::filesystem::canonical(opts.web_dir, ec);
+    if (ec) return false;
+    const std::filesystem::path file = std::filesystem::canonical(root.string() + rel, ec);
+    if (ec || !std::filesystem::is_regular_file(file, ec)) return false;
+    const std::string r = root.string() + "/", f = file.string();
+    if (f.compare(0, r.size(), r) != 0) return false;
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return false;
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    out = ss.str();
+    return true;
+  }
+
   void WebUi(const Call&, Response& res) {
-    if (!opts.web_dir.empty()) {
-      std::ifstream f(opts.web_dir + "/index.html", std::ios::binary);
-      if (f) {
-        std::ostringstream ss;
-        ss << f.rdbuf();
-        res.status = 200;
-        res.set_content(ss.str(), "text/html; charset=utf-8");
-        return;
-      }
+    SecurityHeaders(res);
+    std::string page;
+    if (!opts.web_dir.empty() && ReadWebFile("/index.html", page)) {
+      res.status = 200;
+      res.set_content(page, "text/html; charset=utf-8");
+      return;
     }
     res.status = 200;
     res.set_content(kPlaceholderPage, "text/html; charset=utf-8");
   }
 
   void ServeStatic(const std::string& rel, Response& res) {
-    std::ifstream f(opts.web_dir + rel, std::ios::binary);
-    if (!f) {
+    std::string body;
+    if (!ReadWebFile(rel, body)) {
       SendError(res, Err(404, codes::kNotFound, "no file " + rel));
       return;
     }
-    std::ostringstream ss;
-    ss << f.rdbuf();
     res.status = 200;
-    res.set_header("X-Content-Type-Options", "nosniff");
-    res.set_content(ss.str(), ContentTypeOf(rel));
+    SecurityHeaders(res);
+    res.set_content(body, ContentTypeOf(rel));
   }
 
   void SubmitJob(const Call& c, Response& res) {

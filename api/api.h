@@ -36,6 +36,10 @@ struct ApiOptions {
   int max_event_streams = 4;
   /// How often the running jobs are looked at for events, s.
   double event_poll_seconds = 0.25;
+  /// Host header names (without port, lowercase) the server answers; empty = any. `serve`
+  /// sets it on a server without a token (loopback names, its listen address and --allow-host
+  /// names), so that a web page whose name was rebound to 127.0.0.1 gets 403.
+  std::vector<std::string> allowed_hosts;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

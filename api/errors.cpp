@@ -24,6 +24,10 @@ const CodeInfo* AllCodes(size_t* n) {
       {codes::kInvalidQuery, 400, "a query parameter is unknown, repeated or out of range"},
       {codes::kInvalidId, 400, "an id in the path has characters or a length no id has"},
       {codes::kUnauthorized, 401, "a write request without the server's bearer token"},
+      {codes::kForbiddenHost, 403,
+       "a Host this server does not answer to (a server without a token answers its own "
+       "address, loopback names and serve --allow-host names)"},
+      {codes::kForbiddenOrigin, 403, "a write request from a web page of another origin"},
       {codes::kNotFound, 404, "no such route, job, trajectory, model, dataset or file"},
       {codes::kMethodNotAllowed, 405,
        "the route exists, the method does not (see the Allow header)"},
@@ -36,7 +40,8 @@ const CodeInfo* AllCodes(size_t* n) {
       {codes::kPayloadTooLarge, 413, "the body is larger than the server's --max-body-mb"},
       {codes::kUriTooLong, 414, "the request line is too long"},
       {codes::kUnsupportedMediaType, 415,
-       "a Content-Type this route does not take (form or multipart)"},
+       "a Content-Type this route does not take (specs: application/json; datasets: text/csv "
+       "or application/json)"},
       {codes::kUnsupportedContentEncoding, 415,
        "compressed (Content-Encoding) request bodies are refused"},
       {codes::kRangeNotSatisfiable, 416, "several byte ranges in one request (one is ignored)"},
@@ -92,6 +97,8 @@ const char* StatusText(int status) {
       return "Bad Request";
     case 401:
       return "Unauthorized";
+    case 403:
+      return "Forbidden";
     case 404:
       return "Not Found";
     case 405:

@@ -211,7 +211,7 @@ json Schemas() {
          {{"type", "string"},
           {"description",
            "invalid_argument (a bad spec or stored input; see field), cancelled, internal, "
-           "worker_lost (its workers died max_attempts times), ..."}}},
+           "worker_lost (its workers died max_attempts times), deadline_exceeded (it ran past serve --max-job-seconds), ..."}}},
         {"message", str},
         {"field", str}}}};
   json summary_props = {

@@ -29,7 +29,7 @@ constexpr const char* kServeHelp =
     "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir "
     "DIR]\n"
     "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
-    "                      [--worker-memory-mb N] [--max-job-seconds S]\n"
+    "                      [--worker-memory-mb N] [--max-job-seconds S] [--allow-host NAME]\n"
     "The REST API, the job queue and its worker processes.\n"
     "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
     "  --listen HOST:PORT  default 127.0.0.1:8080; port 0 takes a free port (see --port-file)\n"
@@ -47,6 +47,8 @@ constexpr const char* kServeHelp =
     "                      memory); 0 = no limit; default 8192\n"
     "  --max-job-seconds S a job running longer fails with that reason and its worker is\n"
     "                      replaced; 0 = no limit; default 21600 (6 h)\n"
+    "  --allow-host NAME   without --token-file the server answers only requests whose Host is\n"
+    "                      its listen address or a loopback name; NAME adds one (repeatable)\n"
     "SIGTERM or SIGINT: stop accepting, stop jobs at a safe point (they go back to the queue),\n"
     "exit 0.\n";
 
@@ -66,6 +68,7 @@ struct ServeOptions {
   double shutdown_grace = 10;
   double worker_memory_mb = 8192;
   double max_job_seconds = 6 * 3600;
+  std::vector<std::string> allow_hosts;
 
   /// Every field in range; the status names the option.
   Status Validate() const {
@@ -209,7 +212,8 @@ int ServeCommand(const std::vector<std::string>& args) {
                                     "--cancel-grace",
                                     "--shutdown-grace",
                                     "--worker-memory-mb",
-                                    "--max-job-seconds"};
+                                    "--max-job-seconds",
+                                    "--allow-host"};
     bool known = false;
     for (const char* k : kValued) known = known || a == k;
     if (!known) return Usage("unknown option " + a);
@@ -242,6 +246,12 @@ int ServeCommand(const std::vector<std::string>& args) {
       ok = ToDouble(v, o.worker_memory_mb);
     else if (a == "--max-job-seconds")
       ok = ToDouble(v, o.max_job_seconds);
+    else if (a == "--allow-host") {
+      ok = !v.empty() && v.size() <= 253 && v.find_first_of(" /\t\r\n") == std::string::npos;
+      std::string lower = v;
+      for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      o.allow_hosts.push_back(lower);
+    }
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
   const Status valid = o.Validate();
@@ -292,6 +302,14 @@ int ServeCommand(const std::vector<std::string>& args) {
   ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
   ao.max_attempts = o.max_attempts;
   ao.web_dir = o.web_dir;
+  if (token.empty()) {
+    // Without a token, a web page whose name is rebound to this address must not reach it.
+    ao.allowed_hosts = {"localhost", "127.0.0.1", "[::1]"};
+    std::string listen = o.host;
+    for (char& ch : listen) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    ao.allowed_hosts.push_back(listen.find(':') != std::string::npos ? "[" + listen + "]" : listen);
+    for (const std::string& h : o.allow_hosts) ao.allowed_hosts.push_back(h);
+  }
   ao.on_queued = [supervisor] { supervisor->WakeWorkers(); };
   ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
     supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);

@@ -243,7 +243,7 @@ class Stream {
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
     if (::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) return;
     const std::string req =
-        "GET " + path + " HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n";
+        "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: text/event-stream\r\n\r\n";
     if (::send(fd_, req.data(), req.size(), MSG_NOSIGNAL) < 0) return;
   }
   ~Stream() {
@@ -382,7 +382,8 @@ TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   const json running = api_->WaitJob(run, [](const json& d) {
     // (its plant run reports first, as phase "simulate" with its control periods)
     return d.value("status", "") == "running" && d["progress"].is_object() &&
-           d["progress"].value("phase", "") == "identify" && d["progress"].value("iteration", 0) > 0;
+           d["progress"].value("phase", "") == "identify" &&
+           d["progress"].value("iteration", 0) > 0;
   });
   EXPECT_EQ(running["progress"]["total"], 100000) << running.dump();
   EXPECT_GT(running["progress"]["fraction"].get<double>(), 0.0);

@@ -1,6 +1,7 @@
 // Malformed and hostile requests: each gets a 4xx JSON error, nothing is queued, and the
 // server keeps serving. Also the bearer token and the loopback rule.
 #include <chrono>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <thread>
@@ -20,12 +21,12 @@ struct Case {
 
 std::string Post(const std::string& path, const std::string& body, const std::string& extra = "",
                  const std::string& ctype = "application/json") {
-  return "POST " + path + " HTTP/1.1\r\nHost: x\r\nContent-Type: " + ctype +
+  return "POST " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: " + ctype +
          "\r\nContent-Length: " + std::to_string(body.size()) + "\r\n" + extra + "\r\n" + body;
 }
 
 std::string Get(const std::string& target, const std::string& extra = "") {
-  return "GET " + target + " HTTP/1.1\r\nHost: x\r\n" + extra + "\r\n";
+  return "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\n" + extra + "\r\n";
 }
 
 std::string Deep(int n) {
@@ -79,34 +80,37 @@ std::vector<Case> Corpus() {
       {"a multipart body", Post(jobs, "--b\r\n\r\n--b--", "", "multipart/form-data; boundary=b"),
        415, "unsupported_media_type", ""},
       {"oversized body (by Content-Length)",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: "
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+       "application/json\r\nContent-Length: "
        "1000000000000\r\n\r\n{",
        413, "payload_too_large", ""},
       {"oversized body with Expect: 100-continue",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: "
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nExpect: 100-continue\r\nContent-Length: "
        "999999999999\r\n\r\n",
        413, "payload_too_large", ""},
       {"chunked body",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: "
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
        "application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
        "5\r\n{\"a\":\r\n0\r\n\r\n",
        411, "unsupported_transfer_encoding", ""},
       {"chunked and a length",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\nContent-Length: "
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: "
+       "chunked\r\nContent-Length: "
        "2\r\n\r\n{}",
        411, "unsupported_transfer_encoding", ""},
       {"gzip body",
        Post(jobs, std::string("\x1f\x8b\x08\x00\x00\x00\x00\x00", 8), "Content-Encoding: gzip\r\n"),
        415, "unsupported_content_encoding", ""},
       {"no Content-Length",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n", 411,
-       "length_required", ""},
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n\r\n",
+       411, "length_required", ""},
       {"two different Content-Lengths",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}}",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 2\r\nContent-Length: "
+       "3\r\n\r\n{}}",
        400, "bad_request", ""},
       {"negative Content-Length",
-       "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: -5\r\n\r\n", 400, "bad_request",
-       ""},
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: -5\r\n\r\n", 400,
+       "bad_request", ""},
       {"header flood", Get("/api/v1/jobs", flood), 431, "headers_too_large", ""},
       {"very long header", Get("/api/v1/jobs", "X-Long: " + std::string(20000, 'a') + "\r\n"), 431,
        "headers_too_large", ""},
@@ -132,15 +136,17 @@ std::vector<Case> Corpus() {
        "not_found", ""},
       {"unknown route", Get("/api/v2/jobs"), 404, "not_found", ""},
       {"unknown route under a job", Get("/api/v1/jobs/abc/frobnicate"), 404, "not_found", ""},
-      {"wrong method on a collection", "DELETE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405,
-       "method_not_allowed", ""},
+      {"wrong method on a collection", "DELETE /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n",
+       405, "method_not_allowed", ""},
       {"wrong method on a job",
-       "PUT /api/v1/jobs/abc HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\n\r\n{}", 405,
+       "PUT /api/v1/jobs/abc HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 2\r\n\r\n{}", 405,
        "method_not_allowed", ""},
       {"GET on cancel", Get("/api/v1/jobs/abc/cancel"), 405, "method_not_allowed", ""},
       {"POST on healthz", Post("/healthz", "{}"), 405, "method_not_allowed", ""},
-      {"TRACE", "TRACE /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 405, "method_not_allowed", ""},
-      {"unknown method", "FROB /api/v1/jobs HTTP/1.1\r\nHost: x\r\n\r\n", 400, "bad_request", ""},
+      {"TRACE", "TRACE /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 405, "method_not_allowed",
+       ""},
+      {"unknown method", "FROB /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", 400,
+       "bad_request", ""},
       {"garbage request line", "GARBAGE\r\n\r\n", 400, "bad_request", ""},
       {"limit zero", Get("/api/v1/jobs?limit=0"), 400, "invalid_query", "limit"},
       {"limit not a number", Get("/api/v1/jobs?limit=ten"), 400, "invalid_query", "limit"},
@@ -167,6 +173,35 @@ std::vector<Case> Corpus() {
        Post("/api/v1/datasets", R"({"dt":0.001,"u":[1,2],"y":[1]})"), 400, "invalid_dataset", "y"},
       {"dataset dt negative", Post("/api/v1/datasets?dt=-1", "u,y\n0,0\n", "", "text/csv"), 400,
        "invalid_query", "dt"},
+      {"a spec sent as text/plain (what a cross-site form sends)",
+       Post(jobs, R"({"type":"simulate"})", "", "text/plain"), 415, "unsupported_media_type", ""},
+      {"a spec without a Content-Type",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 19\r\n\r\n"
+       "{\"type\":\"simulate\"}",
+       415, "unsupported_media_type", ""},
+      {"a dataset sent as text/plain", Post("/api/v1/datasets", "t,u,y\n0,1,2\n", "", "text/plain"),
+       415, "unsupported_media_type", ""},
+      {"a cross-site submit",
+       Post(jobs, R"({"type":"simulate"})", "Origin: http://evil.example\r\n"), 403,
+       "forbidden_origin", ""},
+      {"a cross-site cancel",
+       Post("/api/v1/jobs/0000000000zzzzzzzzzzzzzzzz/cancel", "",
+            "Origin: https://evil.example\r\n"),
+       403, "forbidden_origin", ""},
+      {"a sandboxed page's null origin", Post(jobs, R"({"type":"simulate"})", "Origin: null\r\n"),
+       403, "forbidden_origin", ""},
+      {"a name rebound to loopback", "GET /api/v1/jobs HTTP/1.1\r\nHost: evil.example\r\n\r\n", 403,
+       "forbidden_host", ""},
+      {"a name rebound to loopback, with a port",
+       "GET /api/v1/jobs HTTP/1.1\r\nHost: evil.example:8080\r\n\r\n", 403, "forbidden_host", ""},
+      {"a rebound name writing",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: evil.example\r\nContent-Type: application/json\r\n"
+       "Content-Length: 19\r\n\r\n{\"type\":\"simulate\"}",
+       403, "forbidden_host", ""},
+      {"two Host headers",
+       "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nHost: evil.example\r\n\r\n", 403,
+       "forbidden_host", ""},
+      {"no Host header", "GET /api/v1/jobs HTTP/1.1\r\n\r\n", 403, "forbidden_host", ""},
       {"spoofed REMOTE_ADDR header", Get("/api/v1/jobs/abc?x=1", "REMOTE_ADDR: 10.0.0.1\r\n"), 400,
        "invalid_query", "x"},
   };
@@ -216,11 +251,72 @@ TEST_F(HostileTest, EveryHostileRequestGetsA4xxJsonErrorAndNothingIsQueued) {
   EXPECT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
 }
 
+TEST_F(HostileTest, SameOriginWritesAndLoopbackNamesAreServed) {
+  const std::string self = "127.0.0.1:" + std::to_string(server_->port());
+  const std::string spec = FastSpec().dump();
+  const std::string ok =
+      RawExchange(server_->port(),
+                  "POST /api/v1/jobs HTTP/1.1\r\nHost: " + self + "\r\nOrigin: http://" + self +
+                      "\r\nContent-Type: application/json; charset=utf-8\r\nContent-Length: " +
+                      std::to_string(spec.size()) + "\r\nConnection: close\r\n\r\n" + spec,
+                  30.0);
+  EXPECT_EQ(RawStatus(ok), 202) << ok.substr(0, 400);
+  for (const char* host : {"localhost", "LOCALHOST:1", "127.0.0.1", "[::1]:8080"}) {
+    const std::string r = RawExchange(
+        server_->port(),
+        std::string("GET /healthz HTTP/1.1\r\nHost: ") + host + "\r\nConnection: close\r\n\r\n",
+        30.0);
+    EXPECT_EQ(RawStatus(r), 200) << host << ": " << r.substr(0, 300);
+  }
+}
+
+TEST_F(HostileTest, AnOptionsBodyIsNeverAnsweredAsARequest) {
+  // The body of an OPTIONS request is a whole request of its own: answering it would be a
+  // desync behind a keep-alive proxy. The connection closes after the 204.
+  const std::string inner = Get("/api/v1/jobs?limit=1");
+  const std::string resp =
+      RawExchange(server_->port(),
+                  "OPTIONS /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: " +
+                      std::to_string(inner.size()) + "\r\n\r\n" + inner,
+                  10.0);
+  EXPECT_EQ(RawStatus(resp), 204) << resp;
+  EXPECT_EQ(resp.find("HTTP/1.1", 8), std::string::npos) << resp;
+}
+
+TEST(WebDirTest, TheUiHasSecurityHeadersAndLinksOutOfItsDirectoryAreNotFollowed) {
+  TempDir dir;
+  const std::string web = dir.path() + "/web";
+  std::filesystem::create_directories(web + "/js");
+  std::ofstream(web + "/index.html") << "<!doctype html><title>t</title>";
+  std::ofstream(web + "/js/app.js") << "export {};";
+  std::ofstream(dir.path() + "/secret.txt") << "not for the web";
+  std::filesystem::create_symlink(dir.path() + "/secret.txt", web + "/js/leak.js");
+  std::filesystem::create_symlink(web + "/js/app.js", web + "/js/alias.js");  // inside: served
+  auto server = Server::Start(dir.path(), {1, {"--web-dir", web}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const Reply index = api.Get("/");
+  EXPECT_EQ(index.status, 200);
+  const std::string raw = RawExchange(server->port(), Get("/", "Connection: close\r\n"), 10.0);
+  std::string head = raw.substr(0, raw.find("\r\n\r\n"));
+  for (char& ch : head) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  EXPECT_NE(head.find("content-security-policy: default-src 'self'; script-src 'self'"),
+            std::string::npos)
+      << head;
+  EXPECT_NE(head.find("x-frame-options: deny"), std::string::npos) << head;
+  EXPECT_NE(head.find("x-content-type-options: nosniff"), std::string::npos) << head;
+  EXPECT_EQ(api.Get("/js/app.js").status, 200);
+  EXPECT_EQ(api.Get("/js/alias.js").status, 200);
+  const Reply leak = api.Get("/js/leak.js");
+  EXPECT_EQ(leak.status, 404);
+  EXPECT_EQ(leak.body.find("not for the web"), std::string::npos);
+}
+
 TEST_F(HostileTest, OversizedBodyIsRefusedBeforeItIsRead) {
   // 17 MiB promised, only the head sent: the answer comes without the body.
   const std::string resp =
       RawExchange(server_->port(),
-                  "POST /api/v1/datasets HTTP/1.1\r\nHost: x\r\nContent-Type: text/csv\r\n"
+                  "POST /api/v1/datasets HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: text/csv\r\n"
                   "Content-Length: 17825792\r\n\r\nt,u,y\n",
                   30.0);
   EXPECT_EQ(RawStatus(resp), 413) << resp;
@@ -235,10 +331,11 @@ TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
   for (size_t p = 0; (p = resp.find("HTTP/1.1 200", p)) != std::string::npos; ++p) ++n;
   EXPECT_EQ(n, 2u) << resp;
   // A refused request with a body closes the connection: the body is never taken for a request.
-  const std::string refused = RawExchange(
-      server_->port(),
-      Post("/api/v1/jobs", "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", "", "multipart/form-data"),
-      30.0, true);
+  const std::string refused =
+      RawExchange(server_->port(),
+                  Post("/api/v1/jobs", "GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", "",
+                       "multipart/form-data"),
+                  30.0, true);
   EXPECT_EQ(RawStatus(refused), 415);
   EXPECT_EQ(refused.find("HTTP/1.1 200"), std::string::npos) << refused;
 }
@@ -263,8 +360,8 @@ TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   std::string ranges = "Range: bytes=0-";
   for (int i = 0; i < 2700; ++i) ranges += ",0-";
   for (const char* method : {"GET", "HEAD"}) {
-    const std::string req =
-        std::string(method) + " " + target + " HTTP/1.1\r\nHost: x\r\n" + ranges + "\r\n\r\n";
+    const std::string req = std::string(method) + " " + target +
+                            " HTTP/1.1\r\nHost: 127.0.0.1\r\n" + ranges + "\r\n\r\n";
     const std::string resp = RawExchange(server_->port(), req, 30.0);
     EXPECT_EQ(RawStatus(resp), 416) << resp.substr(0, 400);
     EXPECT_LT(resp.size(), 4096u);
@@ -312,7 +409,7 @@ TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
   // (8): they are read ahead by the poll thread, each is answered 408 once the slow-peer grace
   // (10 s) is spent, and other clients, not only /healthz, are answered within 1 s throughout.
   const std::string head =
-      "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
       "Content-Length: 1000\r\n\r\n{";
   std::vector<std::unique_ptr<StalledClient>> slow;
   for (int i = 0; i < 12; ++i)
@@ -349,7 +446,7 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
   std::vector<std::unique_ptr<StalledClient>> streams;
   for (int i = 0; i < 4; ++i)
     streams.push_back(std::make_unique<StalledClient>(
-        server_->port(), "GET /api/v1/events HTTP/1.1\r\nHost: x\r\n\r\n"));
+        server_->port(), "GET /api/v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"));
   ASSERT_TRUE(WaitFor(
       [&] {
         for (auto& s : streams)
@@ -358,7 +455,7 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
       },
       10.0));
   const std::string head =
-      "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
       "Content-Length: 4000000\r\n\r\n{";
   std::vector<std::unique_ptr<StalledClient>> slow;
   for (int i = 0; i < 10; ++i)
@@ -427,13 +524,13 @@ TEST_F(HostileTest, StalledClientsDoNotHoldRequestThreads) {
   std::vector<std::unique_ptr<StalledClient>> stalls;
   for (int i = 0; i < 40; ++i)
     stalls.push_back(std::make_unique<StalledClient>(
-        server_->port(), "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow:"));
+        server_->port(), "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow:"));
   for (int i = 0; i < 20; ++i) ASSERT_EQ(api_->Get("/healthz").status, 200);
   ASSERT_EQ(api_->WaitDone(api_->SubmitOk(FastSpec()))["status"], "succeeded");
   stalls.clear();
   // A stalled head is answered with 408 once its time is up.
   const std::string resp =
-      RawExchange(server_->port(), "GET /healthz HTTP/1.1\r\nHost: x\r\n", 60.0);
+      RawExchange(server_->port(), "GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n", 60.0);
   EXPECT_EQ(RawStatus(resp), 408) << resp;
 }
 
