@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -40,6 +41,8 @@ Status HttpLimits::Validate() const {
     return Status::Invalid("reserve_threads", "must be within 0..64");
   if (max_connections < 1 || max_connections > 100000)
     return Status::Invalid("max_connections", "must be within 1..100000");
+  if (max_connections_per_client < 1 || max_connections_per_client > max_connections)
+    return Status::Invalid("max_connections_per_client", "must be within 1..max_connections");
   if (!positive(slow_peer_grace_seconds))
     return Status::Invalid("slow_peer_grace_seconds", "must be > 0");
   if (!std::isfinite(min_bytes_per_second) || min_bytes_per_second <= 0)
@@ -211,15 +214,76 @@ struct GuardedServer::Conn {
 
 namespace {
 
-// True when buf[pos, len) holds a complete request head (it ends with an empty line).
+// True when buf[pos, len) holds a complete request head (it ends with an empty line), or a
+// line that ends in a bare LF (refused at once by CheckHead rather than waited for).
 bool HeadComplete(GuardedServer::Conn& c) {
   const char* b = c.buf.data() + c.pos;
   const size_t n = c.len - c.pos;
   size_t from = c.scanned >= 3 ? c.scanned - 3 : 0;
-  for (size_t i = from; i + 3 < n; ++i)
-    if (b[i] == '\r' && b[i + 1] == '\n' && b[i + 2] == '\r' && b[i + 3] == '\n') return true;
+  for (size_t i = from; i < n; ++i) {
+    if (b[i] == '\n' && (i == 0 || b[i - 1] != '\r')) return true;
+    if (i + 3 < n && b[i] == '\r' && b[i + 1] == '\n' && b[i + 2] == '\r' && b[i + 3] == '\n')
+      return true;
+  }
   c.scanned = n;
   return false;
+}
+
+// What is wrong with a request head (up to and with its empty line, or up to a bare LF), by
+// the strict rules of RFC 9112 that cpp-httplib 0.11.4 does not apply itself: every line ends
+// in CRLF, no folded lines, a header name is a token directly followed by its colon, no
+// control characters, and no percent-encoding in the values the server compares (httplib
+// decodes every header value). status 0: nothing.
+struct HeadIssue {
+  int status = 0;
+  std::string message;
+};
+
+bool IsTokenChar(unsigned char ch) {
+  return std::isalnum(ch) || std::strchr("!#$%&'*+-.^_`|~", ch) != nullptr;
+}
+
+HeadIssue CheckHead(std::string_view head) {
+  size_t at = 0;
+  int line = 0;
+  while (at < head.size()) {
+    const size_t lf = head.find('\n', at);
+    if (lf == std::string_view::npos) break;
+    ++line;
+    if (lf == at || head[lf - 1] != '\r')
+      return {400, "line " + std::to_string(line) + " of the request head ends in a bare LF; " +
+                       "lines end in CRLF"};
+    const std::string_view text = head.substr(at, lf - 1 - at);
+    at = lf + 1;
+    if (text.empty()) break;  // the end of the head
+    for (unsigned char ch : text)
+      if ((ch < 0x20 && ch != '\t') || ch == 0x7f)
+        return {400,
+                "line " + std::to_string(line) + " of the request head has a control character"};
+    if (line == 1) continue;  // the request line: httplib parses it
+    if (text.front() == ' ' || text.front() == '\t')
+      return {400, "header line " + std::to_string(line - 1) +
+                       " is folded onto the previous one (obsolete line folding is refused)"};
+    const size_t colon = text.find(':');
+    if (colon == std::string_view::npos || colon == 0)
+      return {400, "header line " + std::to_string(line - 1) + " has no name and colon"};
+    for (size_t i = 0; i < colon; ++i)
+      if (!IsTokenChar(static_cast<unsigned char>(text[i])))
+        return {400, "header line " + std::to_string(line - 1) + ": the name '" +
+                         std::string(text.substr(0, std::min<size_t>(colon, 64))) +
+                         "' is not a token (no space may come before the colon)"};
+    const std::string name = Lower(text.substr(0, colon));
+    if (name == "authorization" || name == "host" || name == "origin" || name == "content-type" ||
+        name == "content-length" || name == "range" || name == "transfer-encoding") {
+      const std::string_view value = text.substr(colon + 1);
+      for (size_t i = 0; i + 2 < value.size(); ++i)
+        if (value[i] == '%' && std::isxdigit(static_cast<unsigned char>(value[i + 1])) &&
+            std::isxdigit(static_cast<unsigned char>(value[i + 2])))
+          return {400, "the " + name + " header is percent-encoded; send it as it is meant " +
+                           "(header values are not decoded)"};
+    }
+  }
+  return {};
 }
 
 enum class HeadRead { kComplete, kPartial, kClosed, kTooLarge };
@@ -558,9 +622,12 @@ void GuardedServer::ReleaseBuffers(Conn* c) {
 void GuardedServer::CloseConn(Conn* c) {
   ReleaseBuffers(c);
   ::close(c->fd);
+  const std::string peer = c->remote_ip;
   delete c;
   std::lock_guard<std::mutex> lock(mu_);
   --open_conns_;
+  if (auto it = conns_of_.find(peer); it != conns_of_.end() && --it->second <= 0)
+    conns_of_.erase(it);
   if (stopping_.load()) Wake();
 }
 
@@ -708,10 +775,21 @@ void GuardedServer::Dispatch(Conn* c) {
 }
 
 void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
+  const std::string_view raw(c->buf.data() + c->pos, c->len - c->pos);
+  const size_t end = raw.find("\r\n\r\n");
+  const HeadIssue issue =
+      CheckHead(raw.substr(0, end == std::string_view::npos ? raw.size() : end + 4));
+  if (issue.status != 0 || end == std::string_view::npos) {
+    const std::string resp =
+        RawErrorResponse(issue.status ? issue.status : 400, codes::kBadRequest,
+                         issue.status ? issue.message : "the request head is not valid HTTP");
+    WriteAll(c->fd, resp.data(), resp.size(), 2.0);
+    CloseConn(c);
+    return;
+  }
   // A small body announced by one Content-Length (and nothing that makes the client wait for
   // us first) is read here; anything else goes to a request thread as it is.
-  const std::string_view raw(c->buf.data() + c->pos, c->len - c->pos);
-  const size_t head_len = raw.find("\r\n\r\n") + 4;
+  const size_t head_len = end + 4;
   const std::string lower = Lower(raw.substr(0, head_len));
   int n_length = 0, n_te = 0, n_expect = 0;
   const std::string length = HeaderValue(lower, "content-length:", n_length);
@@ -792,7 +870,9 @@ void GuardedServer::PollLoop() {
     double next = now + 1.0;
     fds.clear();
     fds.push_back({wake_[0], POLLIN, 0});
-    fds.push_back({listen_fd_, static_cast<short>(listen_fd_ >= 0 ? POLLIN : 0), 0});
+    const bool accepting = listen_fd_ >= 0 && now >= accept_paused_until_;
+    if (listen_fd_ >= 0 && !accepting) next = std::min(next, accept_paused_until_);
+    fds.push_back({listen_fd_, static_cast<short>(accepting ? POLLIN : 0), 0});
     bool recheck = false;
     for (Conn* c : idle) {
       fds.push_back({c->fd, POLLIN, 0});
@@ -821,16 +901,31 @@ void GuardedServer::PollLoop() {
         socklen_t sl = sizeof ss;
         const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&ss), &sl,
                                  SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0) break;
-        bool full = false;
+        if (fd < 0) {
+          // Out of file descriptors: the pending connection stays in the backlog and the
+          // listening socket stays readable; look again in 100 ms instead of spinning.
+          if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM)
+            accept_paused_until_ = Mono() + 0.1;
+          break;
+        }
+        std::string ip;
+        int port = -1;
+        AddrToString(ss, ip, port);
+        const char* refused = nullptr;
         {
           std::lock_guard<std::mutex> lock(mu_);
-          full = open_conns_ >= limits_.max_connections;
-          if (!full) ++open_conns_;
+          if (open_conns_ >= limits_.max_connections) {
+            refused = "too many connections; retry";
+          } else if (conns_of_[ip] >= limits_.max_connections_per_client) {
+            refused = "too many connections from this address; close some and retry";
+          } else {
+            ++open_conns_;
+            ++conns_of_[ip];
+          }
+          if (refused && conns_of_[ip] == 0) conns_of_.erase(ip);
         }
-        if (full) {
-          const std::string r =
-              RawErrorResponse(503, codes::kUnavailable, "too many connections; retry");
+        if (refused) {
+          const std::string r = RawErrorResponse(503, codes::kUnavailable, refused);
           WriteAll(fd, r.data(), r.size(), 0.1);
           ::close(fd);
           continue;
@@ -839,7 +934,8 @@ void GuardedServer::PollLoop() {
         ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
         Conn* c = new Conn;
         c->fd = fd;
-        AddrToString(ss, c->remote_ip, c->remote_port);
+        c->remote_ip = ip;
+        c->remote_port = port;
         sockaddr_storage ls;
         socklen_t ll = sizeof ls;
         if (::getsockname(fd, reinterpret_cast<sockaddr*>(&ls), &ll) == 0)

@@ -21,6 +21,7 @@
 #include <condition_variable>
 #include <deque>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -48,6 +49,9 @@ struct HttpLimits {
   int stream_threads = 4;              ///< threads for RequestLane::kStream requests, 0..1024
   int reserve_threads = 1;             ///< threads for RequestLane::kProbe requests only, 0..64
   int max_connections = 512;           ///< open connections; more are refused with 503
+  /// Open connections from one peer address; more from it are refused with 503, so that one
+  /// client cannot take every connection (loopback tools all count as 127.0.0.1).
+  int max_connections_per_client = 128;
   /// A request may wait on its peer (for body bytes, or for room to write its answer) for this
   /// long, plus the time its bytes would take at min_bytes_per_second; past it the request is
   /// dropped (a slow body with 408). Peers that keep up never wait, however long they take.
@@ -111,6 +115,8 @@ class GuardedServer : public httplib::Server {
   std::deque<Conn*> streams_;    // kStream requests, at most as many as idle stream threads
   std::vector<Conn*> returned_;  // connections handed back to the poller
   int open_conns_ = 0;
+  std::map<std::string, int> conns_of_;  // open connections by peer address
+  double accept_paused_until_ = 0;       // the open-file limit was hit: accept again after it
   int busy_ = 0;
   int idle_streams_ = 0;
   bool poller_done_ = false;

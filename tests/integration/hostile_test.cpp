@@ -202,6 +202,26 @@ std::vector<Case> Corpus() {
        "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nHost: evil.example\r\n\r\n", 403,
        "forbidden_host", ""},
       {"no Host header", "GET /api/v1/jobs HTTP/1.1\r\n\r\n", 403, "forbidden_host", ""},
+      {"a bare LF ending the request line", "GET /api/v1/jobs HTTP/1.1\nHost: 127.0.0.1\r\n\r\n",
+       400, "bad_request", ""},
+      {"bare LFs throughout", "GET /api/v1/jobs HTTP/1.1\nHost: 127.0.0.1\n\n", 400, "bad_request",
+       ""},
+      {"a bare 'x' LF line among the headers (it reset the line count)",
+       "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nx\n" + flood + "\r\n", 400, "bad_request",
+       ""},
+      {"a space before the colon", "GET /api/v1/jobs HTTP/1.1\r\nHost : 127.0.0.1\r\n\r\n", 400,
+       "bad_request", ""},
+      {"a folded header line",
+       "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nX-A: a\r\n  b\r\n\r\n", 400, "bad_request",
+       ""},
+      {"a header line without a colon",
+       "GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nnonsense\r\n\r\n", 400, "bad_request", ""},
+      {"a control character in a header value",
+       std::string("GET /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nX-A: a\x01b\r\n\r\n"), 400,
+       "bad_request", ""},
+      {"a percent-encoded Authorization",
+       Post(jobs, R"({"type":"simulate"})", "Authorization: Bearer%20abc\r\n"), 400, "bad_request",
+       ""},
       {"spoofed REMOTE_ADDR header", Get("/api/v1/jobs/abc?x=1", "REMOTE_ADDR: 10.0.0.1\r\n"), 400,
        "invalid_query", "x"},
   };
@@ -268,6 +288,21 @@ TEST_F(HostileTest, SameOriginWritesAndLoopbackNamesAreServed) {
         30.0);
     EXPECT_EQ(RawStatus(r), 200) << host << ": " << r.substr(0, 300);
   }
+}
+
+TEST_F(HostileTest, OneClientCannotTakeEveryConnection) {
+  // 128 connections from one address are served; the next one from it gets 503 at once
+  // (other addresses are not limited by it); closing some lets it in again.
+  std::vector<std::unique_ptr<StalledClient>> held;
+  for (int i = 0; i < 128; ++i)
+    held.push_back(std::make_unique<StalledClient>(server_->port(), ""));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const std::string refused = RawExchange(server_->port(), Get("/healthz"), 5.0);
+  EXPECT_EQ(RawStatus(refused), 503) << refused.substr(0, 300);
+  EXPECT_NE(refused.find("from this address"), std::string::npos) << refused.substr(0, 300);
+  held.resize(100);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_EQ(api_->Get("/healthz").status, 200);
 }
 
 TEST_F(HostileTest, AnOptionsBodyIsNeverAnsweredAsARequest) {
