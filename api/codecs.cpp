@@ -370,18 +370,26 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
     if (!text.empty() && text.back() == '\r') text.remove_suffix(1);
     const std::string_view trimmed = Trim(text);
     if (trimmed.empty() || trimmed.front() == '#') continue;
+    // Split at most one cell past what the line may have (the header: kMaxColumns; a row: the
+    // header's count), so that a line of millions of commas costs nothing before it is refused.
     cells.clear();
+    const size_t most = (have_header ? columns.size() : kMaxColumns) + 1;
     size_t b = 0;
+    size_t more = 0;  // cells past `most`, counted but not kept
     for (;;) {
       const size_t comma = text.find(',', b);
-      cells.push_back(Trim(
-          text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
+      if (cells.size() < most)
+        cells.push_back(Trim(
+            text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
+      else
+        ++more;
       if (comma == std::string_view::npos) break;
       b = comma + 1;
     }
+    const size_t n_cells = cells.size() + more;
     if (!have_header) {
-      if (cells.size() > kMaxColumns)
-        return Fail(DatasetError("the header has " + std::to_string(cells.size()) +
+      if (n_cells > kMaxColumns)
+        return Fail(DatasetError("the header has " + std::to_string(n_cells) +
                                      " columns; at most " + std::to_string(kMaxColumns) +
                                      " are allowed",
                                  line));
@@ -405,8 +413,8 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
       have_header = true;
       continue;
     }
-    if (cells.size() != columns.size())
-      return Fail(DatasetError("has " + std::to_string(cells.size()) + " values; the header has " +
+    if (n_cells != columns.size())
+      return Fail(DatasetError("has " + std::to_string(n_cells) + " values; the header has " +
                                    std::to_string(columns.size()) + " columns",
                                line));
     for (size_t c = 0; c < cells.size(); ++c) {

@@ -50,6 +50,19 @@ TEST(DatasetCsvTest, ErrorsNameLineAndColumn) {
   EXPECT_TRUE(ParseDatasetCsv("u,y\n1,2\n", "", 0.01).ok);
 }
 
+TEST(DatasetCsvTest, LinesOfManyCommasAreCountedNotSplit) {
+  // A header and a row of a million commas each: refused with the right count, without a
+  // cell for each comma.
+  DatasetParse p = ParseDatasetCsv(std::string(1000000, ',') + "\n", "", 0.001);
+  ASSERT_FALSE(p.ok);
+  EXPECT_NE(p.error.message.find("the header has 1000001 columns"), std::string::npos)
+      << p.error.message;
+  p = ParseDatasetCsv("t,u,y\n" + std::string(1000000, ',') + "\n", "", 0);
+  ASSERT_FALSE(p.ok);
+  EXPECT_EQ(p.error.message, "line 2: has 1000001 values; the header has 3 columns");
+  EXPECT_EQ(p.error.line, 2);
+}
+
 TEST(DatasetCsvTest, SmallJitterInTIsAccepted) {
   std::string csv = "t,u\n";
   for (int k = 0; k < 1000; ++k) csv += std::to_string(k * 0.001 + (k % 2 ? 2e-6 : -2e-6)) + ",0\n";
