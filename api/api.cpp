@@ -36,6 +36,7 @@ Status ApiOptions::Validate() const {
   if (db_path.empty()) return Status::Invalid("db_path", "is empty");
   if (max_body_bytes < 1024 || max_body_bytes > (size_t{1} << 34))
     return Status::Invalid("max_body_bytes", "must be within 1 KiB..16 GiB");
+  if (max_spec_bytes < 1024) return Status::Invalid("max_spec_bytes", "must be at least 1 KiB");
   if (max_attempts < 1 || max_attempts > 100)
     return Status::Invalid("max_attempts", "must be within 1..100");
   if (token.size() > 4096) return Status::Invalid("token", "is longer than 4096 bytes");
@@ -767,6 +768,17 @@ struct Api::Impl {
       if (!m.is_static && m.route->info->body) {
         if (!req.has_header("Content-Length")) {
           e = Err(411, codes::kLengthRequired, "this request needs a body with a Content-Length");
+          e.close = true;
+          SendError(res, e);
+          return HandlerResponse::Handled;
+        }
+        if (m.route->info->operation_id == "submitJob" &&
+            static_cast<unsigned long long>(ContentLength(req)) > opts.max_spec_bytes) {
+          e = Err(413, codes::kPayloadTooLarge,
+                  "the spec has " + std::to_string(ContentLength(req)) +
+                      " bytes; a spec may have at most " + std::to_string(opts.max_spec_bytes) +
+                      ": upload long signals as a dataset (POST /api/v1/datasets) and refer to "
+                      "it by id ({\"kind\": \"dataset\", \"id\": ...})");
           e.close = true;
           SendError(res, e);
           return HandlerResponse::Handled;

@@ -25,9 +25,12 @@ struct ApiOptions {
   std::string db_path;                 ///< every request thread opens its own store
   std::string token;                   ///< bearer token for writes; empty = none needed
   size_t max_body_bytes = 256u << 20;  ///< larger bodies: 413 before they are read
-  int max_attempts = 3;                ///< of each submitted job
-  std::string web_dir;                 ///< static web UI ("" = a placeholder page)
-  std::function<void()> on_queued;     ///< a job was queued (wake the workers)
+  /// Largest job spec, bytes: a spec is stored in the job's row and read by every list, so
+  /// long signals belong in datasets (referenced by id). Larger: 413 before it is read.
+  size_t max_spec_bytes = 8u << 20;
+  int max_attempts = 3;             ///< of each submitted job
+  std::string web_dir;              ///< static web UI ("" = a placeholder page)
+  std::function<void()> on_queued;  ///< a job was queued (wake the workers)
   /// A cancel was requested for a running job (tell its worker); record after the change.
   std::function<void(const storage::JobRecord&)> on_cancel_running;
   /// Ids of the live worker processes (GET /metrics: workers busy and idle); may be empty.

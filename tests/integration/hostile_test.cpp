@@ -84,6 +84,10 @@ std::vector<Case> Corpus() {
        "application/json\r\nContent-Length: "
        "1000000000000\r\n\r\n{",
        413, "payload_too_large", ""},
+      {"a spec over 8 MiB (long signals belong in datasets)",
+       "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+       "Content-Length: 9000000\r\n\r\n{",
+       413, "payload_too_large", ""},
       {"oversized body with Expect: 100-continue",
        "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nExpect: 100-continue\r\nContent-Length: "
        "999999999999\r\n\r\n",
