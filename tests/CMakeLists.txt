@@ -10,6 +10,7 @@ function(jointlab_room_tests name dir)
   endif()
 endfunction()
 
+jointlab_room_tests(common_tests common jointlab_common)
 jointlab_room_tests(engine_tests engine jointlab_engine)
 if(TARGET jointlab_storage)
   jointlab_room_tests(storage_tests storage jointlab_storage)

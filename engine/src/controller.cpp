@@ -1,5 +1,7 @@
 #include "jointlab/engine/controller.h"
 
+#include "jointlab/check.h"
+
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -64,8 +66,25 @@ Eigen::VectorXd InitControllerParameters(const ControllerModel& c, uint64_t seed
   return theta;
 }
 
+Status ControllerModel::Validate() const {
+  if (preview < 0 || preview > 1000) return Status::Invalid("preview", "must be within 0..1000");
+  if (hidden < 1 || hidden > 512) return Status::Invalid("hidden", "must be within 1..512");
+  if (!(angle_scale > 0) || !std::isfinite(angle_scale))
+    return Status::Invalid("angle_scale", "must be finite and > 0");
+  if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be finite and > 0");
+  if (theta.size() != Shape().ParameterCount())
+    return Status::Invalid("theta", "has " + std::to_string(theta.size()) +
+                                        " weights; the shape needs " +
+                                        std::to_string(Shape().ParameterCount()));
+  for (Eigen::Index i = 0; i < theta.size(); ++i)
+    if (!std::isfinite(theta[i])) return Status::Invalid("theta", "must be finite numbers");
+  return Status::Ok();
+}
+
 std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double dt, size_t from,
                                            size_t to) const {
+  JL_DEMAND(Validate().ok(), "a controller is applied only with a valid structure and weights");
+  JL_DEMAND(dt > 0, "the sample spacing is > 0");
   std::vector<double> u = r;
   const MlpShape s = Shape();
   const MlpView c(s, theta.data());

@@ -1,5 +1,7 @@
 #include "jointlab/engine/rknn.h"
 
+#include "jointlab/check.h"
+
 #include <cmath>
 #include <cstddef>
 #include <string>
@@ -322,6 +324,11 @@ __attribute__((always_inline)) inline void RknnRollout::BackwardImpl(const doubl
 
 std::vector<double> RknnModel::Simulate(const std::vector<double>& u, const std::vector<double>& y,
                                         size_t start, size_t n) const {
+  JL_DEMAND(start >= static_cast<size_t>(std::max(shape.n1, shape.n2)),
+            "a simulation starts after the regression vector's lead");
+  JL_DEMAND(start + n <= u.size() && start <= y.size(), "u and y cover the simulated samples");
+  JL_DEMAND(scaling.angle > 0 && theta.size() == shape.ParameterCount(),
+            "the model's scaling and weights are set");
   const double a = scaling.angle;
   Eigen::VectorXd z(shape.n1 + shape.n2), x0, g;
   for (int j = 0; j < shape.n1; ++j)

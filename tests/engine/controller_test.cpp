@@ -35,6 +35,27 @@ std::vector<ControllerTrajectory> Set(int preview) {
   return set;
 }
 
+TEST(ControllerModelTest, ValidateNamesTheFieldAndApplyDemandsIt) {
+  ControllerModel m;
+  m.theta = Eigen::VectorXd::Zero(m.Shape().ParameterCount());
+  EXPECT_TRUE(m.Validate().ok());
+  const std::vector<double> r(100, 0.01);
+  EXPECT_EQ(m.Apply(r, 1e-3, 10, 100).size(), r.size());
+  ControllerModel bad = m;
+  bad.angle_scale = 0.0;
+  EXPECT_EQ(bad.Validate().field(), "angle_scale");
+  bad = m;
+  bad.theta.resize(3);
+  EXPECT_EQ(bad.Validate().field(), "theta");
+  bad = m;
+  bad.theta[0] = std::nan("");
+  EXPECT_EQ(bad.Validate().field(), "theta");
+  ControllerModel unscaled = m;
+  unscaled.angle_scale = 0.0;
+  EXPECT_DEATH((void)unscaled.Apply(r, 1e-3, 10, 100), "valid structure and weights");
+  EXPECT_DEATH((void)m.Apply(r, 0.0, 10, 100), "spacing");
+}
+
 TEST(ControllerGradientTest, MatchesFiniteDifferences) {
   for (ControllerForm form : {ControllerForm::kResidual, ControllerForm::kDirect})
     for (double emphasis : {0.0, 0.05}) {

@@ -542,7 +542,11 @@ TEST_F(HostileTest, ClientsThatDoNotReadTheirAnswerHoldNoRequestThread) {
   // Their answers wait in the server (bounded: each once), then are dropped once the
   // slow-peer budget (10 s grace) is spent.
   const long after = PeakRssKb(server_->pid());
+#if !defined(__SANITIZE_ADDRESS__)  // ASan's quarantine keeps freed answers counted
   EXPECT_LT(after - before, 16 * 8 * 1024 + 64 * 1024) << before << " kB -> " << after << " kB";
+#endif
+  std::printf("# 16 non-readers of a %zu-byte answer: server peak RSS %ld kB -> %ld kB\n",
+              whole.size(), before, after);
   for (auto& c : stuck)
     EXPECT_TRUE(c->ReadSlowly(15.0, 1e9) || c->Received().size() < whole.size());
   // A slow reader that keeps up (about 1 MB/s) gets every byte, and its connection serves a

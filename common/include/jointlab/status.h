@@ -6,6 +6,8 @@
 #include <string>
 #include <utility>
 
+#include "jointlab/check.h"
+
 namespace jointlab {
 
 /// Error classes, stable across releases (they become the API's error codes).
@@ -45,7 +47,7 @@ inline const char* StatusCodeName(StatusCode c) {
 
 /// Outcome of an operation: ok, or a code, a message for a person and the path of the field
 /// at fault ("plant.J_A", "data.values[12]"), if one applies.
-class Status {
+class [[nodiscard]] Status {
  public:
   Status() = default;
   Status(StatusCode code, std::string message, std::string field = {})
@@ -83,23 +85,35 @@ class Status {
 };
 
 /// A value or the Status saying why there is none.
+/// Reading the value of an error Result is a bug: it stops the program (JL_DEMAND), in every
+/// build.
 template <typename T>
-class Result {
+class [[nodiscard]] Result {
  public:
-  Result(T value) : value_(std::move(value)) {}  // NOLINT: implicit by design
-  Result(Status status) : status_(std::move(status)) { assert(!status_.ok()); }  // NOLINT
+  Result(T value) : value_(std::move(value)) {}         // NOLINT: implicit by design
+  Result(Status status) : status_(std::move(status)) {  // NOLINT: implicit by design
+    JL_DEMAND(!status_.ok(), "a Result made from an ok Status has no value");
+  }
 
   bool ok() const { return status_.ok(); }
   const Status& status() const { return status_; }
-  const T& value() const& { return *value_; }
-  T& value() & { return *value_; }
-  T&& value() && { return std::move(*value_); }
-  const T& operator*() const& { return *value_; }
-  T& operator*() & { return *value_; }
-  const T* operator->() const { return &*value_; }
-  T* operator->() { return &*value_; }
+  const T& value() const& { return Checked(); }
+  T& value() & { return Checked(); }
+  T&& value() && { return std::move(Checked()); }
+  const T& operator*() const& { return Checked(); }
+  T& operator*() & { return Checked(); }
+  const T* operator->() const { return &Checked(); }
+  T* operator->() { return &Checked(); }
 
  private:
+  const T& Checked() const {
+    JL_DEMAND(value_.has_value(), "the value of an error Result was read");
+    return *value_;
+  }
+  T& Checked() {
+    JL_DEMAND(value_.has_value(), "the value of an error Result was read");
+    return *value_;
+  }
   Status status_;
   std::optional<T> value_;
 };

@@ -29,8 +29,12 @@ struct ControllerModel {
   MlpShape Shape() const { return {preview + 1, hidden, 1}; }
   /// Preview horizon N4 * step, s.
   double Horizon() const { return preview * step; }
-  /// u at every sample of `r` (spacing dt, rad) in [from, to); u = r elsewhere. The preview at
-  /// t_k reads r(t_k + j*step) by linear interpolation, holding the last sample past the end.
+  /// Every field in range and the weights finite and of the shape's count; the status names
+  /// the first that is not.
+  Status Validate() const;
+  /// u at every sample of `r` (spacing dt > 0, rad) in [from, to); u = r elsewhere. The preview
+  /// at t_k reads r(t_k + j*step) by linear interpolation, holding the last sample past the end.
+  /// Demands a valid model (Validate).
   std::vector<double> Apply(const std::vector<double>& r, double dt, size_t from, size_t to) const;
 };
 
