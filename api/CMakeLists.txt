@@ -8,6 +8,7 @@ add_library(jointlab_api STATIC
   codecs.cpp
   events.cpp
   errors.cpp
+  http_head.cpp
   http_server.cpp
   openapi.cpp
   plot_service.cpp
