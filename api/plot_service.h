@@ -27,7 +27,9 @@ inline constexpr int kMaxPlotPixels = 4096;
 
 /// How the plot service runs.
 struct PlotServiceOptions {
-  int max_pending = 8;     ///< renderings waiting at most; more are kUnavailable (503)
+  /// Renderings waiting at most (each holds a request thread while it waits); more are
+  /// kUnavailable (503 with Retry-After), so that re-renders never take most request threads.
+  int max_pending = 2;
   size_t cache_size = 32;  ///< recent renderings kept (by job, plot and size)
 
   /// Every field in range; the status names the first that is not.
