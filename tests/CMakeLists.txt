@@ -14,6 +14,8 @@ jointlab_room_tests(common_tests common jointlab_common)
 jointlab_room_tests(engine_tests engine jointlab_engine)
 if(TARGET jointlab_storage)
   jointlab_room_tests(storage_tests storage jointlab_storage)
+  # The migration test builds an old schema from the store's own migration steps.
+  target_include_directories(storage_tests PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)
 endif()
 if(TARGET jointlab_render)
   jointlab_room_tests(render_tests render jointlab_render)

@@ -96,12 +96,28 @@ CREATE TABLE datasets (
 CREATE INDEX datasets_by_created ON datasets (created_at, id);
 )sql";
 
+// The job's documents (its spec, up to the API's limit, and its result) apart from the row
+// that leases and progress reports update several times a second: an UPDATE rewrites the
+// whole row, documents included.
+constexpr const char* kSchemaV3 = R"sql(
+CREATE TABLE job_documents (
+  job_id      TEXT PRIMARY KEY NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  spec_json   TEXT NOT NULL DEFAULT '',
+  result_json TEXT NOT NULL DEFAULT ''
+);
+INSERT INTO job_documents (job_id, spec_json, result_json)
+  SELECT id, spec_json, result_json FROM jobs;
+ALTER TABLE jobs DROP COLUMN spec_json;
+ALTER TABLE jobs DROP COLUMN result_json;
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> kAll = {
       {1, "jobs, trajectories, models, metrics, artifacts, datasets", kSchemaV1},
       {2, "datasets.unit", "ALTER TABLE datasets ADD COLUMN unit TEXT NOT NULL DEFAULT 'rad';"},
+      {3, "job documents apart from the jobs row", kSchemaV3},
   };
   return kAll;
 }

@@ -47,10 +47,13 @@ using internal::Query;
 using internal::Txn;
 
 // Column list shared by every query that reads a JobRecord (ReadJob follows this order).
-#define JOB_COLUMNS                                                                             \
-  "id, type, name, status, spec_json, result_json, error, attempt, max_attempts, lease_owner, " \
-  "lease_deadline, progress_json, parent_id, cancel_requested, created_at, started_at, "        \
+// The documents live in job_documents (migration 3): every query reads jobs through JOB_FROM.
+#define JOB_COLUMNS                                                                      \
+  "id, type, name, status, d.spec_json, d.result_json, error, attempt, max_attempts, "   \
+  "lease_owner, "                                                                        \
+  "lease_deadline, progress_json, parent_id, cancel_requested, created_at, started_at, " \
   "finished_at"
+#define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
 
 // Column list of the queries that read a Model (ReadModel follows this order).
 #define MODEL_COLUMNS \
@@ -296,7 +299,7 @@ class SqliteStore final : public Store {
       }
       // The SQL is assembled from fixed fragments only; every value is bound. Each of the 32
       // shapes is prepared once and cached.
-      std::string sql = "SELECT " JOB_COLUMNS " FROM jobs WHERE 1";
+      std::string sql = "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE 1";
       if (!filter.status.empty()) sql += " AND status = ?1";
       if (!filter.type.empty()) sql += " AND type = ?2";
       if (!filter.name_contains.empty()) sql += " AND instr(name, ?3) > 0";
@@ -437,16 +440,20 @@ class SqliteStore final : public Store {
       }
       {
         ST_ASSIGN_OR_RETURN(
-            Query q, db_->Prepare("UPDATE jobs SET status = ?2, result_json = ?3, error = ?4, "
+            Query q, db_->Prepare("UPDATE jobs SET status = ?2, error = ?4, "
                                   "finished_at = ?5, completed_attempt = ?6, lease_deadline = 0 "
                                   "WHERE id = ?1 AND status = 'running' AND attempt = ?6"));
         JL_RETURN_IF_ERROR(q.Bind(1, job_id)
                                .Bind(2, o.status)
-                               .Bind(3, o.result_json)
                                .Bind(4, o.error)
                                .Bind(5, now)
                                .Bind(6, attempt)
                                .Run());
+      }
+      {
+        ST_ASSIGN_OR_RETURN(
+            Query q, db_->Prepare("UPDATE job_documents SET result_json = ?2 WHERE job_id = ?1"));
+        JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, o.result_json).Run());
       }
       for (const auto& m : o.metrics) {
         ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO metrics (job_id, name, value) "
@@ -907,7 +914,8 @@ class SqliteStore final : public Store {
   double Now() const { return clock_(); }
 
   Result<JobRecord> LoadJob(const std::string& job_id) {
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT " JOB_COLUMNS " FROM jobs WHERE id = ?1"));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE id = ?1"));
     q.Bind(1, job_id);
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
     if (!row) return NotFound("job " + job_id);
@@ -962,14 +970,12 @@ class SqliteStore final : public Store {
     JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
     for (int tries = 0;; ++tries) {
       rec.id = GenerateId(rec.created_at);
-      ST_ASSIGN_OR_RETURN(Query q,
-                          db_->Prepare("INSERT INTO jobs (id, type, name, status, spec_json, "
-                                       "max_attempts, parent_id, created_at) "
-                                       "VALUES (?1, ?2, ?3, 'queued', ?4, ?5, ?6, ?7)"));
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO jobs (id, type, name, status, "
+                                                "max_attempts, parent_id, created_at) "
+                                                "VALUES (?1, ?2, ?3, 'queued', ?5, ?6, ?7)"));
       q.Bind(1, rec.id)
           .Bind(2, rec.type)
           .Bind(3, rec.name)
-          .Bind(4, rec.spec_json)
           .Bind(5, rec.max_attempts)
           .Bind(7, rec.created_at);
       if (rec.parent_id.empty())
@@ -980,6 +986,9 @@ class SqliteStore final : public Store {
       // A clash of 80 random bits within one millisecond: draw again.
       if (st.code() == StatusCode::kFailedPrecondition && tries < 3) continue;
       JL_RETURN_IF_ERROR(st);
+      ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("INSERT INTO job_documents (job_id, spec_json) "
+                                                "VALUES (?1, ?2)"));
+      JL_RETURN_IF_ERROR(d.Bind(1, rec.id).Bind(2, rec.spec_json).Run());
       return rec;
     }
   }

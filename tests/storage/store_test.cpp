@@ -4,6 +4,7 @@
 // The test opens the database file with SQLite directly only to fake what the store would
 // never write: a newer schema, a foreign file, corrupt rows.
 #include "jointlab/storage/sqlite_store.h"
+#include "migrations.h"
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -193,7 +194,7 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     Create(*s);
   }
   EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
-            "1|1234.5\n2|1234.5");
+            "1|1234.5\n2|1234.5\n3|1234.5");
   EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
   clock_.Set(9999.0);
   for (int i = 0; i < 3; ++i) {
@@ -209,6 +210,37 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
   // Reopening applied nothing again: one row per version, the first time stamp kept.
   EXPECT_EQ(RawQuery("SELECT count(*), max(applied_at) FROM schema_migrations"),
             std::to_string(kSqliteSchemaVersion) + "|1234.5");
+}
+
+TEST_F(StoreTest, AVersion2DatabaseKeepsItsJobsDocumentsWhenMigrated) {
+  // A database as version 2 left it, with a finished job whose spec and result are in the
+  // jobs row: after migration 3 they are read from job_documents, and the jobs row has no
+  // document left to rewrite on every lease and progress update.
+  const auto& all = internal::Migrations();
+  ASSERT_GE(all.size(), 3u);
+  RawExec(std::string("PRAGMA application_id = 1246511426;") +
+          "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+          "applied_at REAL NOT NULL);" +
+          all[0].sql + all[1].sql +
+          "INSERT INTO schema_migrations VALUES (1, 'v1', 1), (2, 'v2', 2);"
+          "INSERT INTO jobs (id, type, name, status, spec_json, result_json, max_attempts, "
+          "created_at) VALUES ('j1', 'simulate', 'old', 'succeeded', '{\"type\":\"simulate\"}', "
+          "'{\"status\":\"succeeded\"}', 3, 10.0);");
+  auto s = Open();
+  ASSERT_TRUE(s);
+  EXPECT_EQ(*s->SchemaVersion(), kSqliteSchemaVersion);
+  auto j = s->GetJob("j1");
+  ASSERT_TRUE(j.ok()) << j.status().ToString();
+  EXPECT_EQ(j->spec_json, "{\"type\":\"simulate\"}");
+  EXPECT_EQ(j->result_json, "{\"status\":\"succeeded\"}");
+  EXPECT_EQ(j->name, "old");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM pragma_table_info('jobs') WHERE name IN "
+                     "('spec_json', 'result_json')"),
+            "0");
+  // New jobs get their documents there too, and complete into them.
+  const JobRecord n = Create(*s);
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM job_documents"), "2");
+  EXPECT_EQ(s->GetJob(n.id)->spec_json, n.spec_json);
 }
 
 TEST_F(StoreTest, ConcurrentFirstOpensMigrateOnce) {
