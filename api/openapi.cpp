@@ -4,6 +4,7 @@
 
 #include "api.h"
 #include "errors.h"
+#include "metric_catalogue.h"
 #include "runner.h"
 #include "spec.h"
 
@@ -211,7 +212,8 @@ json Schemas() {
          {{"type", "string"},
           {"description",
            "invalid_argument (a bad spec or stored input; see field), cancelled, internal, "
-           "worker_lost (its workers died max_attempts times), deadline_exceeded (it ran past serve --max-job-seconds), ..."}}},
+           "worker_lost (its workers died max_attempts times), deadline_exceeded (it ran past "
+           "serve --max-job-seconds), ..."}}},
         {"message", str},
         {"field", str}}}};
   json summary_props = {
@@ -572,6 +574,18 @@ json OpenApiDocument() {
        "{\"error\": {\"code\", \"message\", \"field\"}} with a 4xx/5xx status. Write requests "
        "(POST) need `Authorization: Bearer <token>` when the server has a token."}};
   doc["paths"] = paths;
+  // The metric catalogue: what every metric a job can report means (thresholds name them).
+  json metrics = json::array();
+  for (const server::MetricInfo& m : server::MetricCatalogue()) {
+    json types = json::array();
+    for (server::JobType t : m.types) types.push_back(server::JobTypeName(t));
+    metrics.push_back({{"name", m.name},
+                       {"unit", m.unit},
+                       {"better", server::BetterName(m.better)},
+                       {"job_types", types},
+                       {"definition", m.definition}});
+  }
+  doc["x-jointlab-metrics"] = metrics;
   doc["components"] = {
       {"schemas", Schemas()},
       {"securitySchemes", {{"bearerAuth", {{"type", "http"}, {"scheme", "bearer"}}}}}};

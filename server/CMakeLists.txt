@@ -5,6 +5,7 @@
 add_library(jointlab_server STATIC
   spec_io.cpp
   spec.cpp
+  metric_catalogue.cpp
   runner.cpp
   cli_run.cpp
   plots.cpp

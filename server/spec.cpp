@@ -1,5 +1,7 @@
 #include "spec.h"
 
+#include "metric_catalogue.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -576,77 +578,15 @@ const char* JobTypeName(JobType t) {
 }
 
 bool HigherIsBetter(const std::string& m) {
-  return m.find("accuracy") != std::string::npos || m.find("fit_percent") != std::string::npos ||
-         m.find("improvement") != std::string::npos;
+  const MetricInfo* info = FindMetric(m);
+  return info && info->better == Better::kHigher;
 }
 
 std::vector<std::string> MetricNames(JobType type) {
-  switch (type) {
-    case JobType::kSimulate:
-      return {"tracking_max_error_deg", "tracking_rmse_deg"};
-    case JobType::kIdentify: {
-      std::vector<std::string> names = {"rknn_accuracy",
-                                        "rknn_fit_percent",
-                                        "rknn_validation_accuracy",
-                                        "rknn_validation_fit_percent",
-                                        "rknn_test_fit_percent",
-                                        "linear_fit_percent",
-                                        "linear_validation_fit_percent",
-                                        "rknn_iterations",
-                                        "rknn_final_objective",
-                                        "linear_order"};
-      // Error figures in the data's unit: _deg for angles, _mm for lengths.
-      for (const char* unit : {"deg", "mm"}) {
-        for (const char* model : {"rknn", "linear", "identity"})
-          for (const char* role : {"", "validation_", "test_"})
-            for (const char* what : {"rmse", "max_error"})
-              names.push_back(std::string(model) + "_" + role + what + "_" + unit);
-        names.push_back(std::string("rknn_extrapolation_max_error_") + unit);
-        names.push_back(std::string("rknn_extrapolation_rmse_") + unit);
-      }
-      return names;
-    }
-    case JobType::kTrainController:
-      return {"controller_predicted_max_error_deg", "controller_predicted_rmse_deg",
-              "controller_iterations", "controller_final_objective"};
-    case JobType::kExperiment:
-      return {"rknn_max_error_deg",
-              "rknn_rmse_deg",
-              "rknn_accuracy",
-              "rknn_fit_percent",
-              "rknn_extrapolation_max_error_deg",
-              "rknn_extrapolation_rmse_deg",
-              "baseline_max_error_deg",
-              "baseline_rmse_deg",
-              "baseline_settled_max_error_deg",
-              "baseline_settled_rmse_deg",
-              "baseline_max_error_whole_deg",
-              "tracking_max_error_deg",
-              "tracking_rmse_deg",
-              "tracking_settled_max_error_deg",
-              "tracking_settled_rmse_deg",
-              "improvement",
-              "improvement_vs_whole",
-              "improvement_rmse",
-              "model_predicted_settled_max_error_deg",
-              "model_predicted_settled_rmse_deg",
-              "model_error_on_applied_max_deg",
-              "model_error_on_applied_rmse_deg",
-              "controller_predicted_max_error_deg",
-              "controller_predicted_rmse_deg",
-              "rknn_holdout_max_error_deg",
-              "guard_predicted_rmse_deg",
-              "guard_predicted_max_error_deg",
-              "guard_predicted_passthrough_rmse_deg",
-              "guard_predicted_passthrough_max_error_deg",
-              "controller_applied",
-              "switch_on_error_deg",
-              "rknn_iterations",
-              "rknn_attempts",
-              "rknn_free_run_gap_deg",
-              "controller_iterations"};
-  }
-  return {};
+  std::vector<std::string> names;
+  for (const MetricInfo& m : MetricCatalogue())
+    if (std::find(m.types.begin(), m.types.end(), type) != m.types.end()) names.push_back(m.name);
+  return names;
 }
 
 Result<json> ParseJsonText(const std::string& text, int max_depth) {

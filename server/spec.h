@@ -141,10 +141,12 @@ Result<nlohmann::json> ParseJsonText(const std::string& text, int max_depth = 64
 /// The spec as JSON with every default filled in (parsing it again gives the same spec).
 nlohmann::json JobSpecToJson(const JobSpec& spec);
 
-/// The metric names a job of this type reports (for threshold validation).
+/// The metric names a job of this type reports (for threshold validation), from
+/// MetricCatalogue (metric_catalogue.h).
 std::vector<std::string> MetricNames(JobType type);
 
-/// Whether a larger value of the metric is better (accuracy, fit, improvement).
+/// Whether a larger value of the metric is better (accuracy, fit, improvement), from
+/// MetricCatalogue; false for a name not in it.
 bool HigherIsBetter(const std::string& metric);
 
 }  // namespace jointlab::server

@@ -299,6 +299,16 @@ TEST_F(LifecycleTest, OpenApiDescribesEveryRoute) {
       {"/api/v1/datasets/{id}", "get"},
       {"/", "get"},
   };
+  // The metric catalogue: every metric a finished job reports is described.
+  ASSERT_TRUE(doc["x-jointlab-metrics"].is_array());
+  std::set<std::string> described;
+  for (const json& m : doc["x-jointlab-metrics"]) {
+    described.insert(m["name"].get<std::string>());
+    EXPECT_TRUE(m["better"] == "lower" || m["better"] == "higher" || m["better"] == "neither");
+  }
+  const json done = api_->WaitDone(api_->SubmitOk(FastSpec("catalogued")));
+  for (const auto& [name, value] : done["metrics"].items())
+    EXPECT_TRUE(described.count(name)) << name << " is not in x-jointlab-metrics";
   for (const auto& [path, method] : routes) {
     ASSERT_TRUE(doc["paths"].contains(path)) << path;
     ASSERT_TRUE(doc["paths"][path].contains(method)) << method << " " << path;
