@@ -939,7 +939,9 @@ struct Api::Impl {
     storage::NewJob nj;
     nj.type = server::JobTypeName(spec->type);
     nj.name = spec->name;
-    nj.spec_json = DumpJson(server::JobSpecToJson(*spec));
+    const json filled = server::JobSpecToJson(*spec);
+    nj.spec_json = DumpJson(filled);
+    nj.digest_json = DumpJson(server::SpecDigest(filled));
     nj.max_attempts = opts.max_attempts;
     auto rec = (*store)->CreateJob(nj);
     if (!rec.ok()) {
@@ -1003,6 +1005,7 @@ struct Api::Impl {
     }
     auto store = Store(res);
     if (!store) return;
+    f.documents = false;  // summaries read the digest, never a (possibly large) spec
     auto page = (*store)->ListJobs(f);
     if (!page.ok()) {
       ApiError e = FromStatus(page.status(), codes::kInvalidQuery);
@@ -1329,6 +1332,7 @@ struct Api::Impl {
       storage::JobFilter f;
       f.status = storage::kStatusRunning;
       f.limit = 1000;
+      f.documents = false;
       int busy = 0;
       auto running = (*store)->ListJobs(f);
       if (running.ok())

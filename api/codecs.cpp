@@ -21,6 +21,14 @@ bool LooksLikeObject(const std::string& s) {
   return s.size() >= 2 && s.front() == '{' && s.back() == '}';
 }
 
+// What the lists read of a job's spec: its digest, or the spec itself for a job stored
+// without one.
+json DigestOf(const storage::JobRecord& j) {
+  if (LooksLikeObject(j.digest_json)) return json::parse(j.digest_json, nullptr, false);
+  if (LooksLikeObject(j.spec_json)) return json::parse(j.spec_json, nullptr, false);
+  return nullptr;
+}
+
 // The iterations of a section of the stored spec ("rknn", "controller"), 0 when unknown.
 int IterationsOf(const json& spec, const char* section) {
   if (!spec.is_object() || !spec.contains(section) || !spec[section].is_object()) return 0;
@@ -36,8 +44,8 @@ json ProgressOf(const storage::JobRecord& j) {
   if (!LooksLikeObject(j.progress_json)) return nullptr;
   json p = json::parse(j.progress_json, nullptr, false);
   if (!p.is_object()) return nullptr;
-  if (j.status != storage::kStatusRunning || !LooksLikeObject(j.spec_json)) return p;
-  const json spec = json::parse(j.spec_json, nullptr, false);
+  if (j.status != storage::kStatusRunning) return p;
+  const json spec = DigestOf(j);
   const std::string phase = p.value("phase", "");
   const json& iter = p.value("iteration", json(nullptr));
   const double it = iter.is_number() ? iter.get<double>() : 0.0;
@@ -246,8 +254,8 @@ json JobSummary(const storage::JobRecord& j, const std::map<std::string, double>
   d["key_metrics"] = std::move(key);
   // Every threshold of the spec against the stored metrics (the rule of EvaluateThresholds).
   json verdict = nullptr;
-  if (LooksLikeObject(j.spec_json)) {
-    const json spec = json::parse(j.spec_json, nullptr, false);
+  {
+    const json spec = DigestOf(j);
     if (spec.is_object() && spec.contains("thresholds") && spec["thresholds"].is_object() &&
         !spec["thresholds"].empty()) {
       bool all = true;

@@ -174,6 +174,7 @@ void EventHub::PollOnce(storage::Store& store) {
   storage::JobFilter f;
   f.status = storage::kStatusRunning;
   f.limit = 1000;
+  f.documents = false;
   auto page = store.ListJobs(f);
   if (!page.ok()) return;  // busy: the next poll sees the same changes
   std::map<std::string, std::string> now_running, now_progress;

@@ -577,6 +577,21 @@ const char* JobTypeName(JobType t) {
   return "?";
 }
 
+json SpecDigest(const json& spec) {
+  json d = json::object();
+  d["thresholds"] =
+      spec.is_object() && spec.contains("thresholds") && spec["thresholds"].is_object()
+          ? spec["thresholds"]
+          : json::object();
+  for (const char* section : {"rknn", "controller"}) {
+    json it = nullptr;
+    if (spec.is_object() && spec.contains(section) && spec[section].is_object())
+      it = spec[section].value("iterations", json(nullptr));
+    d[section] = {{"iterations", it}};
+  }
+  return d;
+}
+
 bool HigherIsBetter(const std::string& m) {
   const MetricInfo* info = FindMetric(m);
   return info && info->better == Better::kHigher;

@@ -141,6 +141,11 @@ Result<nlohmann::json> ParseJsonText(const std::string& text, int max_depth = 64
 /// The spec as JSON with every default filled in (parsing it again gives the same spec).
 nlohmann::json JobSpecToJson(const JobSpec& spec);
 
+/// What the job lists read of a filled spec (JobSpecToJson), stored beside it at submission
+/// (storage NewJob::digest_json) so that no list parses a spec: {"thresholds": {...},
+/// "rknn": {"iterations": N}, "controller": {"iterations": N}}.
+nlohmann::json SpecDigest(const nlohmann::json& spec);
+
 /// The metric names a job of this type reports (for threshold validation), from
 /// MetricCatalogue (metric_catalogue.h).
 std::vector<std::string> MetricNames(JobType type);

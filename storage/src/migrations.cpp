@@ -103,10 +103,19 @@ constexpr const char* kSchemaV3 = R"sql(
 CREATE TABLE job_documents (
   job_id      TEXT PRIMARY KEY NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
   spec_json   TEXT NOT NULL DEFAULT '',
-  result_json TEXT NOT NULL DEFAULT ''
+  result_json TEXT NOT NULL DEFAULT '',
+  digest_json TEXT NOT NULL DEFAULT ''
 );
-INSERT INTO job_documents (job_id, spec_json, result_json)
-  SELECT id, spec_json, result_json FROM jobs;
+-- The digest of the jobs of before: what the API's lists read (thresholds, iterations).
+INSERT INTO job_documents (job_id, spec_json, result_json, digest_json)
+  SELECT id, spec_json, result_json,
+         CASE WHEN json_valid(spec_json) THEN json_object(
+           'thresholds', json(coalesce(json_extract(spec_json, '$.thresholds'), '{}')),
+           'rknn', json_object('iterations', json_extract(spec_json, '$.rknn.iterations')),
+           'controller', json_object('iterations', json_extract(spec_json,
+                                                                '$.controller.iterations')))
+         ELSE '' END
+  FROM jobs;
 ALTER TABLE jobs DROP COLUMN spec_json;
 ALTER TABLE jobs DROP COLUMN result_json;
 )sql";

@@ -48,11 +48,12 @@ using internal::Txn;
 
 // Column list shared by every query that reads a JobRecord (ReadJob follows this order).
 // The documents live in job_documents (migration 3): every query reads jobs through JOB_FROM.
-#define JOB_COLUMNS                                                                      \
-  "id, type, name, status, d.spec_json, d.result_json, error, attempt, max_attempts, "   \
-  "lease_owner, "                                                                        \
-  "lease_deadline, progress_json, parent_id, cancel_requested, created_at, started_at, " \
-  "finished_at"
+#define JOB_TAIL_COLUMNS                                                                  \
+  "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, parent_id, " \
+  "cancel_requested, created_at, started_at, finished_at, d.digest_json"
+#define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL_COLUMNS
+// The same without the documents (lists): ReadJob gets empty texts for them.
+#define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL_COLUMNS
 #define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
 
 // Column list of the queries that read a Model (ReadModel follows this order).
@@ -163,6 +164,7 @@ Result<JobRecord> ReadJob(const Query& q) {
   j.created_at = q.Real(14);
   j.started_at = q.Real(15);
   j.finished_at = q.Real(16);
+  j.digest_json = q.Text(17);
   return j;
 }
 
@@ -299,7 +301,8 @@ class SqliteStore final : public Store {
       }
       // The SQL is assembled from fixed fragments only; every value is bound. Each of the 32
       // shapes is prepared once and cached.
-      std::string sql = "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE 1";
+      std::string sql = filter.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE 1"
+                                         : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE 1";
       if (!filter.status.empty()) sql += " AND status = ?1";
       if (!filter.type.empty()) sql += " AND type = ?2";
       if (!filter.name_contains.empty()) sql += " AND instr(name, ?3) > 0";
@@ -964,6 +967,7 @@ class SqliteStore final : public Store {
     rec.name = job.name;
     rec.status = kStatusQueued;
     rec.spec_json = job.spec_json;
+    rec.digest_json = job.digest_json;
     rec.max_attempts = job.max_attempts;
     rec.parent_id = job.parent_id;
     rec.created_at = Now();
@@ -986,9 +990,9 @@ class SqliteStore final : public Store {
       // A clash of 80 random bits within one millisecond: draw again.
       if (st.code() == StatusCode::kFailedPrecondition && tries < 3) continue;
       JL_RETURN_IF_ERROR(st);
-      ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("INSERT INTO job_documents (job_id, spec_json) "
-                                                "VALUES (?1, ?2)"));
-      JL_RETURN_IF_ERROR(d.Bind(1, rec.id).Bind(2, rec.spec_json).Run());
+      ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("INSERT INTO job_documents (job_id, spec_json, "
+                                                "digest_json) VALUES (?1, ?2, ?3)"));
+      JL_RETURN_IF_ERROR(d.Bind(1, rec.id).Bind(2, rec.spec_json).Bind(3, rec.digest_json).Run());
       return rec;
     }
   }

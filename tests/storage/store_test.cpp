@@ -224,16 +224,31 @@ TEST_F(StoreTest, AVersion2DatabaseKeepsItsJobsDocumentsWhenMigrated) {
           all[0].sql + all[1].sql +
           "INSERT INTO schema_migrations VALUES (1, 'v1', 1), (2, 'v2', 2);"
           "INSERT INTO jobs (id, type, name, status, spec_json, result_json, max_attempts, "
-          "created_at) VALUES ('j1', 'simulate', 'old', 'succeeded', '{\"type\":\"simulate\"}', "
+          "created_at) VALUES ('j1', 'simulate', 'old', 'succeeded', "
+          "'{\"type\":\"simulate\",\"thresholds\":{\"tracking_max_error_deg\":0.1}}', "
           "'{\"status\":\"succeeded\"}', 3, 10.0);");
   auto s = Open();
   ASSERT_TRUE(s);
   EXPECT_EQ(*s->SchemaVersion(), kSqliteSchemaVersion);
   auto j = s->GetJob("j1");
   ASSERT_TRUE(j.ok()) << j.status().ToString();
-  EXPECT_EQ(j->spec_json, "{\"type\":\"simulate\"}");
+  EXPECT_EQ(j->spec_json,
+            "{\"type\":\"simulate\",\"thresholds\":{\"tracking_max_error_deg\":0.1}}");
   EXPECT_EQ(j->result_json, "{\"status\":\"succeeded\"}");
   EXPECT_EQ(j->name, "old");
+  // Its digest (what lists read) was made from the spec by the migration.
+  EXPECT_NE(j->digest_json.find("\"thresholds\":{\"tracking_max_error_deg\":0.1}"),
+            std::string::npos)
+      << j->digest_json;
+  // A list without documents reads neither the spec nor the result.
+  JobFilter f;
+  f.documents = false;
+  auto page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_TRUE(page->jobs[0].spec_json.empty());
+  EXPECT_TRUE(page->jobs[0].result_json.empty());
+  EXPECT_EQ(page->jobs[0].digest_json, j->digest_json);
   EXPECT_EQ(RawQuery("SELECT count(*) FROM pragma_table_info('jobs') WHERE name IN "
                      "('spec_json', 'result_json')"),
             "0");

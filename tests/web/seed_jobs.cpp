@@ -30,7 +30,7 @@ int main(int argc, char** argv) {
     return 1;
   }
   const char* types[] = {"experiment", "identify", "simulate", "experiment"};
-  std::vector<std::string> specs;
+  std::vector<std::string> specs, digests;
   for (const char* t : types) {
     nlohmann::json doc = {{"type", t}, {"thresholds", nlohmann::json::object()}};
     if (std::string(t) == "experiment") doc["thresholds"]["rknn_accuracy"] = 0.96;
@@ -40,6 +40,7 @@ int main(int argc, char** argv) {
       return 1;
     }
     specs.push_back(server::JobSpecToJson(*spec).dump());
+    digests.push_back(server::SpecDigest(server::JobSpecToJson(*spec)).dump());
   }
   std::vector<storage::NewJob> jobs;
   jobs.reserve(static_cast<size_t>(n));
@@ -48,6 +49,7 @@ int main(int argc, char** argv) {
     j.type = types[i % 4];
     j.name = "seeded " + j.type + " " + std::to_string(i);
     j.spec_json = specs[static_cast<size_t>(i % 4)];
+    j.digest_json = digests[static_cast<size_t>(i % 4)];
     jobs.push_back(std::move(j));
   }
   auto made = (*store)->CreateJobs(jobs);

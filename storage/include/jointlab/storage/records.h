@@ -28,6 +28,7 @@ struct JobRecord {
   std::string name;               ///< free text given by the submitter, may be empty
   std::string status;             ///< queued|running|succeeded|failed|cancelled
   std::string spec_json;          ///< the submitted spec, verbatim
+  std::string digest_json;        ///< NewJob::digest_json (small; what lists read)
   std::string result_json;        ///< empty until done
   std::string error;              ///< why it failed or was cancelled; a note after a lost attempt
   int attempt = 0;                ///< number of times it was claimed (0 while never run)

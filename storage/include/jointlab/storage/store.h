@@ -34,6 +34,9 @@ struct NewJob {
   std::string type;  ///< non-empty
   std::string name;
   std::string spec_json;
+  /// A small JSON the lists read instead of the spec (the caller decides what it holds:
+  /// the API keeps the thresholds and iteration counts there); may be empty.
+  std::string digest_json;
   int max_attempts = 3;   ///< 1..100
   std::string parent_id;  ///< an existing job, or empty
 };
@@ -46,6 +49,9 @@ struct JobFilter {
   std::string parent_id;      ///< children of this job only, or empty
   int limit = 50;             ///< page size, 1..1000
   std::string cursor;         ///< JobPage::next_cursor of the previous page; empty = first page
+  /// false: spec_json and result_json are left empty (a list that needs the digest only
+  /// never reads a large spec).
+  bool documents = true;
 };
 
 /// One page of ListJobs, newest first.
