@@ -487,6 +487,18 @@ double WorstAnswerWhile(const std::function<bool()>& tick, double seconds,
   return worst;
 }
 
+// Sends one more body byte on every client not answered yet; true once all are answered.
+bool TrickleOneByte(std::vector<std::unique_ptr<StalledClient>>& slow) {
+  size_t answered = 0;
+  for (auto& c : slow) {
+    if (RawStatus(c->Received()) != 0)
+      ++answered;
+    else
+      c->Send(" ");
+  }
+  return answered == slow.size();
+}
+
 TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
   // Small bodies sent one byte a second by more clients than the server has request threads
   // (8): they are read ahead by the poll thread, each is answered 408 once the slow-peer grace
@@ -499,20 +511,9 @@ TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
     slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
   const double t0 = Now();
   Api other(server_->port());
-  const double worst = WorstAnswerWhile(
-      [&] {
-        size_t answered = 0;
-        for (auto& c : slow) {
-          if (RawStatus(c->Received()) != 0)
-            ++answered;
-          else
-            c->Send(" ");
-        }
-        return answered == slow.size();
-      },
-      40.0,
-      {[&] { return api_->Get("/healthz").status; },
-       [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
+  const double worst = WorstAnswerWhile([&] { return TrickleOneByte(slow); }, 40.0,
+                                        {[&] { return api_->Get("/healthz").status; },
+                                         [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
   EXPECT_LT(Now() - t0, 20.0);
   EXPECT_LT(worst, 1.0);
   for (auto& c : slow) {
@@ -544,17 +545,7 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
   for (int i = 0; i < 10; ++i)
     slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
   const double worst = WorstAnswerWhile(
-      [&] {
-        size_t answered = 0;
-        for (auto& c : slow) {
-          if (RawStatus(c->Received()) != 0)
-            ++answered;
-          else
-            c->Send(" ");
-        }
-        return answered == slow.size();
-      },
-      40.0,
+      [&] { return TrickleOneByte(slow); }, 40.0,
       {[&] { return api_->Get("/healthz").status; }, [&] { return api_->Get("/metrics").status; }});
   EXPECT_LT(worst, 1.0);
   for (auto& c : slow) EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
