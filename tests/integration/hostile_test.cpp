@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
+#include <sstream>
 #include <thread>
 
 #include "server_harness.h"
@@ -351,6 +353,40 @@ TEST_F(HostileTest, PlotReRendersAtManySizesDoNotTakeTheRequestThreads) {
   std::printf(
       "# 16 re-renders at once: %d drawn, %d refused with 503; worst other request %.0f ms\n",
       drawn, 16 - drawn, worst * 1000);
+}
+
+// CPU seconds (user + system) of a process so far.
+double CpuSeconds(pid_t pid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/stat");
+  std::string stat((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  std::istringstream rest(stat.substr(stat.rfind(')') + 2));
+  std::string field;
+  long ticks = 0;
+  for (int i = 3; i <= 15 && rest >> field; ++i)
+    if (i == 14 || i == 15) ticks += std::stol(field);  // utime, stime
+  return static_cast<double>(ticks) / static_cast<double>(::sysconf(_SC_CLK_TCK));
+}
+
+TEST(FileLimitTest, TheAcceptLoopBacksOffAtTheOpenFileLimit) {
+  // With 64 descriptors and 100 connections held, the pending ones wait in the backlog: the
+  // server does not spin on accept (it used to take a whole core), and serves again after.
+  TempDir dir;
+  ServerOptions o;
+  o.max_open_files = 64;
+  auto server = Server::Start(dir.path(), o);
+  ASSERT_TRUE(server);
+  std::vector<std::unique_ptr<StalledClient>> held;
+  for (int i = 0; i < 100; ++i) held.push_back(std::make_unique<StalledClient>(server->port(), ""));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const double c0 = CpuSeconds(server->pid());
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  const double used = CpuSeconds(server->pid()) - c0;
+  EXPECT_LT(used, 0.5) << "server CPU over 2 s at the file limit";
+  std::printf("# at the open-file limit: %.2f s of CPU over 2 s\n", used);
+  held.clear();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  Api api(server->port());
+  EXPECT_EQ(api.Get("/healthz").status, 200);
 }
 
 TEST_F(HostileTest, AnOptionsBodyIsNeverAnsweredAsARequest) {

@@ -8,6 +8,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -70,6 +71,7 @@ class TempDir {
 struct ServerOptions {
   int workers = 1;
   std::vector<std::string> extra;  ///< more command-line arguments
+  int max_open_files = 0;          ///< RLIMIT_NOFILE of the server (0: inherited)
 };
 
 /// `jointlab serve` as a child process. The destructor SIGKILLs it if it still runs (its workers
@@ -87,7 +89,7 @@ class Server {
         JOINTLAB_BINARY, "serve",       "--db",    dir + "/jointlab.db", "--listen",
         "127.0.0.1:0",   "--port-file", port_file, "--workers",          std::to_string(o.workers)};
     args.insert(args.end(), o.extra.begin(), o.extra.end());
-    s->pid_ = Spawn(args, dir + "/server.log");
+    s->pid_ = Spawn(args, dir + "/server.log", o.max_open_files);
     if (!WaitFor([&] { return fs::exists(port_file) || !s->Alive(); }, 60)) return nullptr;
     if (!s->Alive()) return nullptr;
     std::ifstream(port_file) >> s->port_;
@@ -172,7 +174,8 @@ class Server {
   }
 
   /// Runs a command with stdout and stderr appended to `log`; returns its pid.
-  static pid_t Spawn(const std::vector<std::string>& args, const std::string& log) {
+  static pid_t Spawn(const std::vector<std::string>& args, const std::string& log,
+                     int max_open_files = 0) {
     std::vector<char*> argv;
     std::vector<std::string> copy = args;
     for (std::string& a : copy) argv.push_back(a.data());
@@ -183,6 +186,11 @@ class Server {
       if (fd >= 0) {
         ::dup2(fd, 1);
         ::dup2(fd, 2);
+      }
+      if (max_open_files > 0) {
+        rlimit lim{};
+        lim.rlim_cur = lim.rlim_max = static_cast<rlim_t>(max_open_files);
+        ::setrlimit(RLIMIT_NOFILE, &lim);
       }
       ::execv(argv[0], argv.data());
       ::_exit(127);
