@@ -762,6 +762,8 @@ void GuardedServer::PollLoop() {
   std::vector<Conn*> bodies;    // waiting for the rest of a small body
   std::vector<Conn*> flushing;  // writing the rest of an answer
   std::vector<pollfd> fds;
+  double stopped_at = 0;  // when Stop() was first seen
+  constexpr double kStopFlushSeconds = 3.0;
   const double grace = limits_.slow_peer_grace_seconds;
   const double rate = limits_.min_bytes_per_second;
   for (;;) {
@@ -775,11 +777,17 @@ void GuardedServer::PollLoop() {
         ::close(listen_fd_);
         listen_fd_ = -1;
       }
-      // Answers being written are in flight: they finish (or time out) first.
+      // Answers being written are in flight: they get a few seconds to finish, not the whole
+      // slow-peer budget (a client that does not read must not hold up a shutdown).
+      if (stopped_at == 0) stopped_at = Mono();
       for (Conn* c : idle) CloseConn(c);
       idle.clear();
       for (Conn* c : bodies) CloseConn(c);
       bodies.clear();
+      if (Mono() - stopped_at > kStopFlushSeconds) {
+        for (Conn* c : flushing) CloseConn(c);
+        flushing.clear();
+      }
       std::lock_guard<std::mutex> lock(mu_);
       if (open_conns_ == 0) return;
     }

@@ -367,6 +367,24 @@ double CpuSeconds(pid_t pid) {
   return static_cast<double>(ticks) / static_cast<double>(::sysconf(_SC_CLK_TCK));
 }
 
+TEST_F(HostileTest, AClientThatDoesNotReadDoesNotHoldUpAShutdown) {
+  std::string csv = "t,u,y\n";
+  for (int k = 0; csv.size() < 4000000; ++k)
+    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
+  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
+  ASSERT_EQ(d.status, 201) << d.body;
+  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  std::vector<std::unique_ptr<StalledClient>> stuck;
+  for (int i = 0; i < 2; ++i)
+    stuck.push_back(std::make_unique<StalledClient>(server_->port(), Get(target), 4096));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const double t0 = Now();
+  server_->Kill(SIGTERM);
+  EXPECT_EQ(server_->Wait(30.0), 0);
+  // Its answer's budget would be minutes (10 s + 4 MB at 16 KiB/s); a shutdown gives 3 s.
+  EXPECT_LT(Now() - t0, 10.0);
+}
+
 TEST(FileLimitTest, TheAcceptLoopBacksOffAtTheOpenFileLimit) {
   // With 64 descriptors and 100 connections held, the pending ones wait in the backlog: the
   // server does not spin on accept (it used to take a whole core), and serves again after.
