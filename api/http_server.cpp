@@ -40,6 +40,8 @@ Status HttpLimits::Validate() const {
     return Status::Invalid("stream_threads", "must be within 0..1024");
   if (reserve_threads < 0 || reserve_threads > 64)
     return Status::Invalid("reserve_threads", "must be within 0..64");
+  if (upload_threads < 0 || upload_threads > 1024)
+    return Status::Invalid("upload_threads", "must be within 0..1024");
   if (max_connections < 1 || max_connections > 100000)
     return Status::Invalid("max_connections", "must be within 1..100000");
   if (max_connections_per_client < 1 || max_connections_per_client > max_connections)
@@ -556,6 +558,8 @@ void GuardedServer::Serve() {
     threads.emplace_back([this] { WorkLoop(Role::kStream); });
   for (int i = 0; i < limits_.reserve_threads; ++i)
     threads.emplace_back([this] { WorkLoop(Role::kReserve); });
+  for (int i = 0; i < limits_.upload_threads; ++i)
+    threads.emplace_back([this] { WorkLoop(Role::kUpload); });
   PollLoop();
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -641,6 +645,8 @@ bool GuardedServer::HasWork(Role role) const {
       return !streams_.empty();
     case Role::kReserve:
       return !probes_.empty();
+    case Role::kUpload:
+      return !uploads_.empty();
   }
   return false;
 }
@@ -654,7 +660,10 @@ void GuardedServer::WorkLoop(Role role) {
       cv_.wait(lock, [&] { return HasWork(role) || poller_done_; });
       if (role == Role::kStream) --idle_streams_;
       if (!HasWork(role)) return;
-      std::deque<Conn*>& q = role == Role::kStream ? streams_ : !probes_.empty() ? probes_ : ready_;
+      std::deque<Conn*>& q = role == Role::kStream   ? streams_
+                             : role == Role::kUpload ? uploads_
+                             : !probes_.empty()      ? probes_
+                                                     : ready_;
       c = q.front();
       q.pop_front();
       ++busy_;
@@ -665,9 +674,9 @@ void GuardedServer::WorkLoop(Role role) {
   }
 }
 
-void GuardedServer::Dispatch(Conn* c) {
+void GuardedServer::Dispatch(Conn* c, bool upload) {
   RequestLane lane = RequestLane::kGeneral;
-  if (classify_) {
+  if (classify_ && !upload) {
     // The request line: METHOD SP TARGET SP VERSION; the path is the target before any '?'.
     const std::string_view head(c->buf.data() + c->pos, c->len - c->pos);
     const std::string_view line = head.substr(0, head.find("\r\n"));
@@ -681,7 +690,9 @@ void GuardedServer::Dispatch(Conn* c) {
   }
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (lane == RequestLane::kStream && idle_streams_ > static_cast<int>(streams_.size()))
+    if (upload && limits_.upload_threads > 0)
+      uploads_.push_back(c);
+    else if (lane == RequestLane::kStream && idle_streams_ > static_cast<int>(streams_.size()))
       streams_.push_back(c);
     else if (lane == RequestLane::kProbe)
       probes_.push_back(c);
@@ -713,10 +724,11 @@ void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
   HeaderValue(lower, "transfer-encoding:", n_te);
   HeaderValue(lower, "expect:", n_expect);
   size_t body = 0;
-  bool plain =
-      n_length == 1 && n_te == 0 && n_expect == 0 && !length.empty() && length.size() <= 12 &&
+  const bool sized =
+      n_length == 1 && n_te == 0 && !length.empty() && length.size() <= 12 &&
       std::all_of(length.begin(), length.end(), [](char ch) { return ch >= '0' && ch <= '9'; });
-  if (plain) body = static_cast<size_t>(std::stoull(length));
+  if (sized) body = static_cast<size_t>(std::stoull(length));
+  const bool plain = sized && n_expect == 0;
   if (plain && body > 0 && body <= std::min(limits_.prebuffer_body_bytes, payload_max_length_) &&
       head_len + body > raw.size() &&
       Reserve(body_bytes_, head_len + body, limits_.max_prebuffered_bytes)) {
@@ -732,7 +744,10 @@ void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
     bodies.push_back(c);
     return;
   }
-  Dispatch(c);
+  // A body a request thread will wait for (too large to read ahead, or past the read-ahead
+  // budget) goes to the upload threads: slow uploads never take the threads other requests
+  // need. Bodies over the limit are refused without being read: any thread.
+  Dispatch(c, sized && body > 0 && body <= payload_max_length_ && head_len + body > raw.size());
 }
 
 namespace {

@@ -11,8 +11,8 @@
 //     that the peer does not take at once is handed back to it to be written: a slow client
 //     holds buffered bytes (bounded in total), not a request thread;
 //   - requests go to lanes: event streams to threads of their own, health and metrics probes
-//     to the request threads or, when all are busy, to reserve threads, so that streams and
-//     slow peers never take the last thread a probe needs;
+//     to the request threads or, when all are busy, to reserve threads, larger uploads to
+//     upload threads, so that streams and slow uploads never take the threads others need;
 //   - the peer address comes from accept(), never from a header.
 // Routing, handlers and response writing stay httplib's (Server::process_request).
 #pragma once
@@ -48,7 +48,10 @@ struct HttpLimits {
   int threads = 8;                     ///< request threads
   int stream_threads = 4;              ///< threads for RequestLane::kStream requests, 0..1024
   int reserve_threads = 1;             ///< threads for RequestLane::kProbe requests only, 0..64
-  int max_connections = 512;           ///< open connections; more are refused with 503
+  /// Threads for requests whose body is read by a request thread (larger than
+  /// prebuffer_body_bytes, or past max_prebuffered_bytes); 0 = the request threads read them.
+  int upload_threads = 8;
+  int max_connections = 512;  ///< open connections; more are refused with 503
   /// Open connections from one peer address; more from it are refused with 503, so that one
   /// client cannot take every connection (loopback tools all count as 127.0.0.1).
   int max_connections_per_client = 128;
@@ -91,13 +94,13 @@ class GuardedServer : public httplib::Server {
   struct Conn;  ///< one client connection (defined in the .cpp)
 
  private:
-  enum class Role { kRequest, kStream, kReserve };
+  enum class Role { kRequest, kStream, kReserve, kUpload };
   void PollLoop();
   void WorkLoop(Role role);
   bool HasWork(Role role) const;  // mu_ held
   void ServeRequest(Conn* c);
   void Admit(Conn* c, std::vector<Conn*>& bodies);  // poll thread: a complete head arrived
-  void Dispatch(Conn* c);                           // to a lane's queue
+  void Dispatch(Conn* c, bool upload = false);      // to a lane's queue
   void ReleaseBuffers(Conn* c);
   void CloseConn(Conn* c);
   void Wake();
@@ -113,6 +116,7 @@ class GuardedServer : public httplib::Server {
   std::deque<Conn*> ready_;      // kGeneral requests waiting for a request thread
   std::deque<Conn*> probes_;     // kProbe requests
   std::deque<Conn*> streams_;    // kStream requests, at most as many as idle stream threads
+  std::deque<Conn*> uploads_;    // requests with a body a thread reads as it arrives
   std::vector<Conn*> returned_;  // connections handed back to the poller
   int open_conns_ = 0;
   std::map<std::string, int> conns_of_;  // open connections by peer address

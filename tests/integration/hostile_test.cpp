@@ -578,9 +578,9 @@ TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
 }
 
 TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
-  // Every event stream the server allows (4) plus large bodies (read by request threads)
-  // trickling on all 8 request threads: /healthz and /metrics still answer within 1 s (the
-  // streams have threads of their own, probes a reserve), and the bodies get 408.
+  // Every event stream the server allows (4) plus 10 large bodies (too large to read ahead)
+  // trickling in: /healthz, /metrics and the job list still answer within 1 s (streams and
+  // uploads have threads of their own, probes a reserve), and the bodies get 408.
   std::vector<std::unique_ptr<StalledClient>> streams;
   for (int i = 0; i < 4; ++i)
     streams.push_back(std::make_unique<StalledClient>(
@@ -598,9 +598,11 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
   std::vector<std::unique_ptr<StalledClient>> slow;
   for (int i = 0; i < 10; ++i)
     slow.push_back(std::make_unique<StalledClient>(server_->port(), head));
+  Api other(server_->port());
   const double worst = WorstAnswerWhile(
       [&] { return TrickleOneByte(slow); }, 40.0,
-      {[&] { return api_->Get("/healthz").status; }, [&] { return api_->Get("/metrics").status; }});
+      {[&] { return api_->Get("/healthz").status; }, [&] { return api_->Get("/metrics").status; },
+       [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
   EXPECT_LT(worst, 1.0);
   for (auto& c : slow) EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
   // A fifth stream is refused at once rather than queued behind the four.
