@@ -774,6 +774,7 @@ BodyRead ReadBody(GuardedServer::Conn& c) {
 
 void GuardedServer::PollLoop() {
   std::vector<Conn*> idle;      // waiting for a request head
+  std::vector<Conn*> accepted;  // accepted this round: idle from the next
   std::vector<Conn*> bodies;    // waiting for the rest of a small body
   std::vector<Conn*> flushing;  // writing the rest of an answer
   std::vector<pollfd> fds;
@@ -851,13 +852,34 @@ void GuardedServer::PollLoop() {
         std::string ip;
         int port = -1;
         AddrToString(ss, ip, port);
+        // An address at its limit makes room first by closing its longest-idle connection
+        // (one waiting for a request, keep-alive or a stalled head): a new request from it, a
+        // health check say, is served; only an address whose connections are all busy is
+        // refused.
+        bool at_limit = false;
+        {
+          std::lock_guard<std::mutex> lock(mu_);
+          const auto it = conns_of_.find(ip);
+          at_limit = it != conns_of_.end() && it->second >= limits_.max_connections_per_client;
+        }
+        if (at_limit) {
+          auto oldest = idle.end();
+          for (auto i = idle.begin(); i != idle.end(); ++i)
+            if (*i && (*i)->remote_ip == ip &&
+                (oldest == idle.end() || (*i)->idle_deadline < (*oldest)->idle_deadline))
+              oldest = i;
+          if (oldest != idle.end()) {
+            CloseConn(*oldest);
+            *oldest = nullptr;  // its poll entry is skipped below
+          }
+        }
         const char* refused = nullptr;
         {
           std::lock_guard<std::mutex> lock(mu_);
           if (open_conns_ >= limits_.max_connections) {
             refused = "too many connections; retry";
           } else if (conns_of_[ip] >= limits_.max_connections_per_client) {
-            refused = "too many connections from this address; close some and retry";
+            refused = "too many busy connections from this address; retry";
           } else {
             ++open_conns_;
             ++conns_of_[ip];
@@ -881,12 +903,12 @@ void GuardedServer::PollLoop() {
         if (::getsockname(fd, reinterpret_cast<sockaddr*>(&ls), &ll) == 0)
           AddrToString(ls, c->local_ip, c->local_port);
         c->idle_deadline = Mono() + limits_.keep_alive_seconds;
-        idle.push_back(c);
+        accepted.push_back(c);
       }
     }
-    size_t at = 2;  // fds[at] belongs to the connection being looked at
+    size_t at = 2;  // fds[at] belongs to the connection being looked at (nullptr: evicted)
     auto events = [&](Conn* c) -> short {
-      const short ev = at < fds.size() && fds[at].fd == c->fd ? fds[at].revents : 0;
+      const short ev = c && at < fds.size() && fds[at].fd == c->fd ? fds[at].revents : 0;
       ++at;
       return ev;
     };
@@ -896,6 +918,7 @@ void GuardedServer::PollLoop() {
     std::vector<Conn*> still, new_bodies;
     for (Conn* c : idle) {
       const short ev = events(c);
+      if (!c) continue;
       if ((ev & (POLLIN | POLLHUP | POLLERR)) || c->recheck) {
         c->recheck = false;
         const HeadRead r = ReadHead(*c, limits_.max_head_bytes);
@@ -933,6 +956,8 @@ void GuardedServer::PollLoop() {
       }
     }
     idle.swap(still);
+    idle.insert(idle.end(), accepted.begin(), accepted.end());  // polled from the next round
+    accepted.clear();
     // Small bodies being read ahead: within the slow-peer budget, or 408.
     still.clear();
     for (Conn* c : bodies) {
