@@ -316,6 +316,50 @@ TEST_F(HostileTest, OneClientCannotTakeEveryConnection) {
   EXPECT_TRUE(held.front()->ReadSlowly(0.05, 1e9));  // the longest idle first
 }
 
+TEST_F(HostileTest, PlotReRendersAtManySizesDoNotTakeTheRequestThreads) {
+  // 16 re-renders at distinct sizes at once (the renderer draws one at a time): two wait, the
+  // rest get 503 with Retry-After at once, and other requests are answered within 1 s.
+  const std::string id = api_->SubmitOk(FastSpec("plots"));
+  ASSERT_EQ(api_->WaitDone(id)["status"], "succeeded");
+  std::vector<std::thread> clients;
+  std::vector<int> statuses(16, 0);
+  std::vector<std::string> retry(16);
+  for (int i = 0; i < 16; ++i)
+    clients.emplace_back([&, i] {
+      Api a(server_->port());
+      const std::string path = "/api/v1/jobs/" + id +
+                               "/plots/tracking.png?width=" + std::to_string(2400 + 37 * i) +
+                               "&height=1800";
+      const Reply r = a.Get(path);
+      statuses[static_cast<size_t>(i)] = r.status;
+      retry[static_cast<size_t>(i)] = r.header("Retry-After");
+    });
+  Api other(server_->port());
+  double worst = 0.0;
+  for (int k = 0; k < 10; ++k) {
+    for (const char* path : {"/healthz", "/api/v1/jobs?limit=3"}) {
+      const double t0 = Now();
+      EXPECT_EQ(other.Get(path).status, 200);
+      worst = std::max(worst, Now() - t0);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  for (std::thread& t : clients) t.join();
+  EXPECT_LT(worst, 1.0);
+  int drawn = 0;
+  for (size_t i = 0; i < statuses.size(); ++i) {
+    EXPECT_TRUE(statuses[i] == 200 || statuses[i] == 503) << statuses[i];
+    if (statuses[i] == 200) ++drawn;
+    if (statuses[i] == 503) {
+      EXPECT_EQ(retry[i], "1");
+    }
+  }
+  EXPECT_GE(drawn, 1);
+  std::printf(
+      "# 16 re-renders at once: %d drawn, %d refused with 503; worst other request %.0f ms\n",
+      drawn, 16 - drawn, worst * 1000);
+}
+
 // CPU seconds (user + system) of a process so far.
 double CpuSeconds(pid_t pid) {
   std::ifstream f("/proc/" + std::to_string(pid) + "/stat");
