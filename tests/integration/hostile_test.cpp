@@ -241,6 +241,16 @@ class HostileTest : public ::testing::Test {
     ASSERT_TRUE(server_);
     api_ = std::make_unique<Api>(server_->port());
   }
+  // Uploads a t,u,y dataset CSV of about `bytes` bytes; the path of its CSV, or "" on failure.
+  std::string UploadCsv(size_t bytes) {
+    std::string csv = "t,u,y\n";
+    for (int k = 0; csv.size() < bytes; ++k)
+      csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
+    Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
+    EXPECT_EQ(d.status, 201) << d.body;
+    if (d.status != 201) return "";
+    return "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  }
   TempDir dir_;
   std::unique_ptr<Server> server_;
   std::unique_ptr<Api> api_;
@@ -373,12 +383,8 @@ double CpuSeconds(pid_t pid) {
 }
 
 TEST_F(HostileTest, AClientThatDoesNotReadDoesNotHoldUpAShutdown) {
-  std::string csv = "t,u,y\n";
-  for (int k = 0; csv.size() < 4000000; ++k)
-    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
-  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
-  ASSERT_EQ(d.status, 201) << d.body;
-  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  const std::string target = UploadCsv(4000000);
+  ASSERT_FALSE(target.empty());
   std::vector<std::unique_ptr<StalledClient>> stuck;
   for (int i = 0; i < 2; ++i)
     stuck.push_back(std::make_unique<StalledClient>(server_->port(), Get(target), 4096));
@@ -492,12 +498,8 @@ long PeakRssKb(pid_t pid) {
 }
 
 TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
-  std::string csv = "t,u,y\n";
-  for (int k = 0; csv.size() < 200000; ++k)
-    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
-  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
-  ASSERT_EQ(d.status, 201) << d.body;
-  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  const std::string target = UploadCsv(200000);
+  ASSERT_FALSE(target.empty());
   const long before = PeakRssKb(server_->pid());
   std::string ranges = "Range: bytes=0-";
   for (int i = 0; i < 2700; ++i) ranges += ",0-";
@@ -616,12 +618,8 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
 }
 
 TEST_F(HostileTest, ClientsThatDoNotReadTheirAnswerHoldNoRequestThread) {
-  std::string csv = "t,u,y\n";
-  for (int k = 0; csv.size() < 4000000; ++k)
-    csv += std::to_string(k * 1e-3) + ",0.123456789,0.987654321\n";
-  Reply d = api_->Post("/api/v1/datasets?name=big", csv, "text/csv");
-  ASSERT_EQ(d.status, 201) << d.body;
-  const std::string target = "/api/v1/datasets/" + d.doc["id"].get<std::string>() + "?format=csv";
+  const std::string target = UploadCsv(4000000);
+  ASSERT_FALSE(target.empty());
   const std::string whole = RawExchange(server_->port(), Get(target, "Connection: close\r\n"), 30);
   ASSERT_EQ(RawStatus(whole), 200);
   const long before = PeakRssKb(server_->pid());
