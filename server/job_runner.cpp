@@ -149,6 +149,57 @@ Status NeedColumns(const std::vector<std::string>& cols, const SeriesRef& ref,
   return Status::Ok();
 }
 
+// The unit of the model a controller is trained through: rad for an RKNN, a linear_rknn
+// model's stored data unit. kInvalidArgument naming `field` for a missing or unusable model.
+Result<Unit> TrainingModelUnit(const std::string& id, const std::string& field,
+                               storage::Store& store) {
+  if (id.size() > kMaxRefLength || !std::all_of(id.begin(), id.end(), IdChar))
+    return Status::Invalid(field, "is not a model id");
+  auto m = store.GetModel(id);
+  if (!m.ok()) {
+    if (m.status().code() == StatusCode::kNotFound)
+      return Status::Invalid(field, "no model '" + id + "'");
+    return m.status();
+  }
+  if (m->kind != "rknn" && m->kind != "linear_rknn")
+    return Status::Invalid(
+        field, "model " + id + " is a " + m->kind + " model, not an rknn or linear_rknn model");
+  Unit unit = Unit::kRad;
+  if (m->kind == "linear_rknn") {
+    const json scaling = json::parse(m->scaling_json, nullptr, false);
+    if (!scaling.is_object() || !scaling.contains("unit") || !scaling["unit"].is_string() ||
+        !ParseUnit(scaling["unit"].get<std::string>(), unit))
+      return Status::Invalid(field, "model " + id + " has no known unit");
+  }
+  return unit;
+}
+
+// A train_controller job's reference must be in its model's unit: a generated reference (an
+// angle) only for angle models, a dataset of the model's unit.
+Status CheckTrainingReference(const JobSpec& spec, storage::Store& store) {
+  auto unit = TrainingModelUnit(spec.model, "model", store);
+  if (!unit.ok()) return unit.status();
+  const bool angle = *unit == Unit::kRad || *unit == Unit::kDeg;
+  if (!spec.reference.dataset_id.empty()) {
+    auto ref = ParseSeriesRef(spec.reference.dataset_id, "reference.id");
+    if (!ref.ok()) return ref.status();
+    auto meta = MetaOf(*ref, store, "reference.id");
+    if (!meta.ok()) return meta.status();
+    // The model's data unit, with rad the unit of plant runs and of an RKNN.
+    if (meta->unit != UnitName(*unit))
+      return Status::Invalid("reference.id", Describe(*ref) + " is in " + meta->unit +
+                                                 "; the model " + spec.model + " is in " +
+                                                 UnitName(*unit));
+    return Status::Ok();
+  }
+  if (!angle && spec.reference.spec.kind != engine::ReferenceKind::kSamples)
+    return Status::Invalid("reference", std::string("the model ") + spec.model +
+                                            " is of a linear axis (" + UnitName(*unit) +
+                                            "): give the reference as samples or a dataset in " +
+                                            UnitName(*unit));
+  return Status::Ok();
+}
+
 Status CheckModel(const std::string& id, const char* kind, const std::string& field,
                   storage::Store& store) {
   if (id.empty()) return Status::Ok();
@@ -254,7 +305,7 @@ Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
   if (spec.type == JobType::kSimulate)
     JL_RETURN_IF_ERROR(CheckModel(spec.controller_model, "controller", "controller", store));
   if (spec.type == JobType::kTrainController)
-    JL_RETURN_IF_ERROR(CheckModel(spec.model, "rknn", "model", store));
+    JL_RETURN_IF_ERROR(CheckTrainingReference(spec, store));
   return Status::Ok();
 }
 

@@ -77,6 +77,17 @@ std::vector<MetricInfo> Build() {
       "max |r - yhat| the model predicts with the controller on the training reference");
   Add(m, "controller_predicted_rmse_deg", "deg", lo, {T::kTrainController, T::kExperiment},
       "RMS of the same");
+  Add(m, "controller_predicted_max_error_mm", "mm", lo, {T::kTrainController},
+      "the same, through the model of a linear axis (a linear_rknn model in m or mm)");
+  Add(m, "controller_predicted_rmse_mm", "mm", lo, {T::kTrainController}, "RMS of the same");
+  for (const char* unit : {"deg", "mm"}) {
+    Add(m, std::string("controller_passthrough_predicted_max_error_") + unit, unit, lo,
+        {T::kTrainController},
+        "max |r - yhat| the model predicts with u = r (no controller) on the same window: what "
+        "the controller improves on");
+    Add(m, std::string("controller_passthrough_predicted_rmse_") + unit, unit, lo,
+        {T::kTrainController}, "RMS of the same");
+  }
   Add(m, "controller_iterations", "count", lo, {T::kTrainController, T::kExperiment},
       "optimiser iterations of the controller training");
   Add(m, "controller_final_objective", "", lo, {T::kTrainController},

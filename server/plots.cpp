@@ -141,21 +141,36 @@ std::vector<StandardPlot> StandardPlots(const JobSpec& spec, const JobOutput& ou
   if (spec.type == JobType::kTrainController) {
     if (const engine::Trajectory* ct = Find(out, "controller_training")) {
       const auto& t = *ct->Column("t");
+      // In the model's unit: deg for an angle, mm for a linear axis (reports.unit).
+      double k = kRadToDeg;
+      std::string fu = "deg";
+      if (out.reports.contains("unit") && out.reports["unit"].contains("figures")) {
+        fu = out.reports["unit"]["figures"].get<std::string>();
+        const std::string du = out.reports["unit"].value("data", "rad");
+        k = du == "rad" ? kRadToDeg : du == "m" ? 1000.0 : 1.0;
+      }
+      auto in_unit = [k](const std::vector<double>& v) {
+        std::vector<double> d(v.size());
+        for (size_t i = 0; i < v.size(); ++i) d[i] = v[i] * k;
+        return d;
+      };
+      const std::vector<double> r = in_unit(*ct->Column("r")), yh = in_unit(*ct->Column("yhat"));
+      std::vector<double> e(r.size());
+      for (size_t i = 0; i < r.size(); ++i) e[i] = r[i] - yh[i];
       Panel p;
       p.title = "training trajectory through the model";
       p.x_label = "time [s]";
-      p.y_label = "angle [deg]";
-      p.series.push_back(Line(t, Deg(*ct->Column("r")), kReference, "reference r", 1.4f));
+      p.y_label = (fu == "deg" ? "angle [" : "position [") + fu + "]";
+      p.series.push_back(Line(t, r, kReference, "reference r", 1.4f));
       p.series.push_back(
-          Line(t, Deg(*ct->Column("u")), kController, "controller output u", 1.4f, true));
-      p.series.push_back(Line(t, Deg(*ct->Column("yhat")), kModel, "model output yhat"));
-      Panel e;
-      e.title = "model-predicted tracking error";
-      e.x_label = "time [s]";
-      e.y_label = "r - yhat [deg]";
-      e.series.push_back(
-          Line(t, DiffDeg(*ct->Column("r"), *ct->Column("yhat")), kModel, "r - yhat"));
-      add("tracking", "Controller training: " + label, {p, e});
+          Line(t, in_unit(*ct->Column("u")), kController, "controller output u", 1.4f, true));
+      p.series.push_back(Line(t, yh, kModel, "model output yhat"));
+      Panel pe;
+      pe.title = "model-predicted tracking error";
+      pe.x_label = "time [s]";
+      pe.y_label = "r - yhat [" + fu + "]";
+      pe.series.push_back(Line(t, e, kModel, "r - yhat"));
+      add("tracking", "Controller training: " + label, {p, pe});
     }
   }
 

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <map>
 #include <optional>
+#include <type_traits>
+#include <variant>
 
 #include "jointlab/engine/controller.h"
 #include "jointlab/engine/experiment.h"
@@ -667,6 +669,11 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.models.push_back(ControllerToOutput(x->controller.controller));
   out.reports["rknn"] = OptimizerReportJson(x->identification.report);
   out.reports["controller"] = OptimizerReportJson(x->controller.report);
+  out.reports["model"] = {
+      {"kind", "rknn"},
+      {"statement",
+       "identified and trained through the paper's RKNN: an experiment runs the paper's method "
+       "on its one measured window (use identify + train_controller for a linear_rknn model)"}};
   out.reports["guard"] = {{"controller_applied", x->controller_applied},
                           {"reason", x->guard_reason}};
   out.reports["identification"] = {{"attempts", x->identify_attempts},
@@ -688,23 +695,52 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
     return Status::Invalid("model", "no model store to load '" + spec.model + "' from");
   auto stored = ctx.load_model(spec.model);
   if (!stored.ok()) return Status::Invalid("model", stored.status().message());
-  auto model = RknnFromOutput(*stored);
+  Unit unit = Unit::kRad;
+  auto model = TrainingModelFromOutput(*stored, unit);
   if (!model.ok()) return Status::Invalid("model", model.status().message());
+  const double step = std::visit(
+      [](const auto& m) {
+        using M = std::decay_t<decltype(m)>;
+        if constexpr (std::is_same_v<M, engine::RknnModel>)
+          return m.scaling.step;
+        else
+          return m.Step();
+      },
+      *model);
   const double dt = spec.plant_options.control_period;
   std::vector<double> r, preview;
-  JL_RETURN_IF_ERROR(
-      SampleWithPreview(spec, spec.controller.preview * model->scaling.step, r, preview));
-  if (spec.controller.preview * model->scaling.step >= static_cast<double>(r.size()) * dt)
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * step, r, preview));
+  if (spec.controller.preview * step >= static_cast<double>(r.size()) * dt)
     return Status::Invalid("controller.preview",
                            "reaches past the reference (N4 * model step >= its duration)");
   r.insert(r.end(), preview.begin(), preview.end());
-  auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"));
+  // A generated reference comes in radians; samples (a dataset's column) are in the model's unit.
+  const bool angle = unit == Unit::kRad || unit == Unit::kDeg;
+  const double unit_per_rad = unit == Unit::kRad   ? 1.0
+                              : unit == Unit::kDeg ? engine::kRadToDeg
+                                                   : 0.0;
+  if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+    if (!angle)
+      return Status::Invalid(
+          "reference", std::string("the model is of a linear axis (") + UnitName(unit) +
+                           "): give the reference as samples or a dataset in " + UnitName(unit));
+    for (double& v : r) v *= unit_per_rad;
+  }
+  auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"),
+                                   unit_per_rad);
   if (!c.ok()) return c.status().WithFieldPrefix("controller");
   if (c->report.cancelled)
     return Status(StatusCode::kCancelled, "cancelled during controller training");
   JobOutput out;
-  out.metrics.push_back({"controller_predicted_max_error_deg", c->predicted_max_error_deg});
-  out.metrics.push_back({"controller_predicted_rmse_deg", c->predicted_rmse_deg});
+  const std::string suffix = std::string("_") + FigureUnitName(unit);
+  const double factor = FigureFactor(unit);
+  out.metrics.push_back(
+      {"controller_predicted_max_error" + suffix, c->predicted_max_error * factor});
+  out.metrics.push_back({"controller_predicted_rmse" + suffix, c->predicted_rmse * factor});
+  out.metrics.push_back(
+      {"controller_passthrough_predicted_max_error" + suffix, c->passthrough_max_error * factor});
+  out.metrics.push_back(
+      {"controller_passthrough_predicted_rmse" + suffix, c->passthrough_rmse * factor});
   out.metrics.push_back({"controller_iterations", c->report.iterations});
   out.metrics.push_back({"controller_final_objective", c->report.final_objective});
   engine::Trajectory t;
@@ -717,6 +753,20 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   out.trajectories.push_back(std::move(t));
   out.models.push_back(ControllerToOutput(c->controller));
   out.reports["controller"] = OptimizerReportJson(c->report);
+  // Which model the controller was trained through, in words as well.
+  json through = {{"model", spec.model}, {"kind", stored->kind}};
+  if (const auto* ln = std::get_if<engine::LinearNeuralModel>(&*model)) {
+    through["linear_order"] = ln->linear.order;
+    through["neural_active"] = ln->neural_active;
+    through["statement"] =
+        std::string("trained through the linear + neural model ") + spec.model + " (OE(" +
+        std::to_string(ln->linear.order) + ")" +
+        (ln->neural_active ? " with its neural correction" : ", its correction off") + ")";
+  } else {
+    through["statement"] = "trained through the RKNN " + spec.model;
+  }
+  out.reports["model"] = through;
+  out.reports["unit"] = {{"data", UnitName(unit)}, {"figures", FigureUnitName(unit)}};
   out.timing.push_back({"controller_s", c->report.wall_s});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
   return out;
@@ -749,6 +799,47 @@ Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m) {
   r.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(),
                                               static_cast<Eigen::Index>(m.weights.size()));
   return r;
+}
+
+Result<engine::TrainingModel> TrainingModelFromOutput(const ModelOutput& m, Unit& unit) {
+  if (m.kind == "rknn") {
+    unit = Unit::kRad;
+    auto r = RknnFromOutput(m);
+    if (!r.ok()) return r.status();
+    return engine::TrainingModel(std::move(*r));
+  }
+  if (m.kind != "linear_rknn")
+    return Status::Invalid("kind", "is '" + m.kind +
+                                       "': a controller is trained through an rknn or a "
+                                       "linear_rknn model");
+  engine::LinearNeuralModel ln;
+  // The neural part is stored as an RKNN document with the linear fields beside it.
+  ModelOutput neural = m;
+  neural.kind = "rknn";
+  try {
+    if (!ParseUnit(m.scaling.at("unit").get<std::string>(), unit))
+      return Status::Invalid("scaling.unit", "is not one of rad, deg, m, mm");
+    ln.u_scale = m.scaling.at("u_scale").get<double>();
+    ln.e_scale = m.scaling.at("e_scale").get<double>();
+    ln.neural_active = m.structure.at("neural_active").get<bool>();
+    const json& lin = m.structure.at("linear");
+    ln.linear.order = lin.at("order").get<int>();
+    ln.linear.b = lin.at("b").get<std::vector<double>>();
+    ln.linear.f = lin.at("f").get<std::vector<double>>();
+    ln.linear.dt = m.scaling.at("step_s").get<double>();
+    neural.scaling = {{"angle_rad", 1.0},
+                      {"step_s", ln.linear.dt},
+                      {"time_scale_s", m.scaling.at("time_scale_s").get<double>()}};
+  } catch (const json::exception& e) {
+    return Status::Invalid("structure", std::string("malformed linear_rknn model: ") + e.what());
+  }
+  JL_RETURN_IF_ERROR(ln.linear.Validate().WithFieldPrefix("structure.linear"));
+  for (auto [name, v] : {std::pair{"scaling.u_scale", ln.u_scale}, {"scaling.e_scale", ln.e_scale}})
+    if (!(v > 0.0) || !std::isfinite(v)) return Status::Invalid(name, "must be finite and > 0");
+  auto r = RknnFromOutput(neural);
+  if (!r.ok()) return r.status();
+  ln.neural = std::move(*r);
+  return engine::TrainingModel(std::move(ln));
 }
 
 Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {

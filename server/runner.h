@@ -53,6 +53,9 @@ struct RunContext {
 
 /// Rebuilds engine models from their stored form (kInvalidArgument when it does not fit).
 Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m);
+/// An identified model a controller can be trained through: an "rknn" model (radians) or a
+/// "linear_rknn" model (its `unit` read from the stored scaling); `unit` receives the data unit.
+Result<engine::TrainingModel> TrainingModelFromOutput(const ModelOutput& m, Unit& unit);
 Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m);
 /// A model as a JSON document (the form of `GET /api/v1/models/{id}` and of model files).
 nlohmann::json ModelToJson(const ModelOutput& m);

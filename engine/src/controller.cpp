@@ -102,12 +102,109 @@ std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double 
   return u;
 }
 
-ControllerObjective::ControllerObjective(const RknnModel& model, const ControllerModel& shape,
+namespace {
+
+// The paper's RKNN in its own scaled units (the controller's angle_scale is the model's).
+class RknnTrainingRollout final : public TrainingRollout {
+ public:
+  explicit RknnTrainingRollout(const RknnModel& m) : m_(m), roll_(m.shape) {
+    Eigen::VectorXd z = Eigen::VectorXd::Zero(m.shape.n1 + m.shape.n2), g;
+    InitialForward(m.shape, m_.theta.data(), z, x0_, g);  // every trajectory starts at rest
+  }
+  void Forward(const double* u, int n, double* yhat) override {
+    roll_.Forward(m_.theta.data(), m_.scaling.ScaledStep(), x0_, u, n, yhat);
+  }
+  void Backward(const double* dy, double* du) override {
+    roll_.Backward(m_.theta.data(), m_.scaling.ScaledStep(), dy, nullptr, dx0_, du);
+  }
+
+ private:
+  RknnModel m_;
+  RknnRollout roll_;
+  Eigen::VectorXd x0_, dx0_;
+};
+
+// The linear + neural model driven by a controller at scale a: U = a u (data unit),
+// yhat = (y_lin(U) + e_scale c(rate(U) / u_scale)) / a, the linear part settled at U_0 (its past
+// inputs and outputs U_0), the correction from rest (rate 0 before sample 1, residual 0).
+class LinearNeuralTrainingRollout final : public TrainingRollout {
+ public:
+  LinearNeuralTrainingRollout(const LinearNeuralModel& m, double a)
+      : m_(m), a_(a), roll_(m.neural.shape) {
+    Eigen::VectorXd z = Eigen::VectorXd::Zero(m.neural.shape.n1 + m.neural.shape.n2), g;
+    InitialForward(m.neural.shape, m_.neural.theta.data(), z, x0_, g);
+  }
+  void Forward(const double* u, int n, double* yhat) override {
+    const size_t N = static_cast<size_t>(n);
+    U_.assign(u, u + n);
+    for (double& v : U_) v *= a_;
+    std::vector<double> ylin = m_.linear.SimulateHeld(U_);
+    if (m_.neural_active) {
+      rate_.assign(N, 0.0);
+      const double k = 1.0 / (m_.Step() * m_.u_scale);
+      for (size_t i = 1; i < N; ++i) rate_[i] = (U_[i] - U_[i - 1]) * k;
+      corr_.resize(N);
+      roll_.Forward(m_.neural.theta.data(), m_.neural.scaling.ScaledStep(), x0_, rate_.data(), n,
+                    corr_.data());
+      for (size_t i = 0; i < N; ++i) ylin[i] += m_.e_scale * corr_[i];
+    }
+    for (size_t i = 0; i < N; ++i) yhat[i] = ylin[i] / a_;
+  }
+  void Backward(const double* dy, double* du) override {
+    const size_t N = U_.size();
+    std::vector<double> dylin(dy, dy + N);
+    for (double& v : dylin) v /= a_;
+    std::vector<double> dU = m_.linear.SimulateFromPastAdjoint(dylin);
+    if (N > 0) {
+      // The held past is U_0 too: yhat_lin = S(U; past 0) + U_0 g, g the response to a past of
+      // ones under zero input.
+      const size_t n = static_cast<size_t>(m_.linear.order);
+      const std::vector<double> g = m_.linear.SimulateFromPast(
+          std::vector<double>(N, 0.0), std::vector<double>(n, 1.0), std::vector<double>(n, 1.0));
+      double s = 0.0;
+      for (size_t i = 0; i < N; ++i) s += dylin[i] * g[i];
+      dU[0] += s;
+    }
+    if (m_.neural_active) {
+      std::vector<double> dc(N), drate(N, 0.0);
+      for (size_t i = 0; i < N; ++i) dc[i] = dylin[i] * m_.e_scale;
+      roll_.Backward(m_.neural.theta.data(), m_.neural.scaling.ScaledStep(), dc.data(), nullptr,
+                     dx0_, drate.data());
+      const double k = 1.0 / (m_.Step() * m_.u_scale);
+      for (size_t i = 1; i < N; ++i) {
+        dU[i] += drate[i] * k;
+        dU[i - 1] -= drate[i] * k;
+      }
+    }
+    for (size_t i = 0; i < N; ++i) du[i] = dU[i] * a_;
+  }
+
+ private:
+  LinearNeuralModel m_;
+  double a_;
+  RknnRollout roll_;
+  Eigen::VectorXd x0_, dx0_;
+  std::vector<double> U_, rate_, corr_;
+};
+
+}  // namespace
+
+std::unique_ptr<TrainingRollout> TrainingRollout::Create(const TrainingModel& model,
+                                                         double angle_scale) {
+  JL_DEMAND(angle_scale > 0.0 && std::isfinite(angle_scale), "a controller scale is > 0");
+  if (const auto* rknn = std::get_if<RknnModel>(&model))
+    return std::make_unique<RknnTrainingRollout>(*rknn);
+  return std::make_unique<LinearNeuralTrainingRollout>(std::get<LinearNeuralModel>(model),
+                                                       angle_scale);
+}
+
+ControllerObjective::ControllerObjective(const TrainingModel& model, const ControllerModel& shape,
                                          std::vector<ControllerTrajectory> set,
                                          const ControllerOptions& options)
-    : model_(model), shape_(shape), set_(std::move(set)), o_(options), roll_(model.shape) {
-  Eigen::VectorXd z = Eigen::VectorXd::Zero(model.shape.n1 + model.shape.n2), g;
-  InitialForward(model.shape, model_.theta.data(), z, x0_, g);  // every trajectory starts at rest
+    : shape_(shape),
+      set_(std::move(set)),
+      o_(options),
+      roll_(TrainingRollout::Create(model, shape.angle_scale)) {
   double werr = 0.0, steps = 0.0;
   int longest = 0;
   for (const ControllerTrajectory& t : set_) {
@@ -137,8 +234,14 @@ void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::v
   std::vector<double> full = c.Apply(t.r, 1.0, 0, static_cast<size_t>(t.length));
   u.assign(full.begin(), full.begin() + t.length);
   yhat.resize(u.size());
-  roll_.Forward(model_.theta.data(), model_.scaling.ScaledStep(), x0_, u.data(), t.length,
-                yhat.data());
+  roll_->Forward(u.data(), t.length, yhat.data());
+}
+
+std::vector<double> ControllerObjective::PredictPassThrough(size_t i) {
+  const ControllerTrajectory& t = set_[i];
+  std::vector<double> yhat(static_cast<size_t>(t.length));
+  roll_->Forward(t.r.data(), t.length, yhat.data());
+  return yhat;
 }
 
 bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
@@ -147,10 +250,8 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   grad.setZero(theta.size());
   MlpGradView gc(s, grad.data());
   const bool residual = shape_.form == ControllerForm::kResidual;
-  const double hs = model_.scaling.ScaledStep();
   double err = 0.0, smooth = 0.0, corr = 0.0;
   const double q = o_.emphasis / (o_.emphasis_knee * o_.emphasis_knee);
-  Eigen::VectorXd dx0;
   for (const ControllerTrajectory& t : set_) {
     const int L = t.length;
     // Controller forward over the trajectory (columns of S_: preview windows).
@@ -163,7 +264,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
       const double out = c.Wo.row(0).dot(G_.col(k)) + c.bo[0];
       u_[static_cast<size_t>(k)] = (residual ? t.r[static_cast<size_t>(k)] : 0.0) + out;
     }
-    roll_.Forward(model_.theta.data(), hs, x0_, u_.data(), L, yhat_.data());
+    roll_->Forward(u_.data(), L, yhat_.data());
     const double we = 2.0 * t.weight * err_norm_;
     for (int k = 0; k < L; ++k) {
       const double e =
@@ -171,7 +272,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
       err += t.weight * e * e * (1.0 + q * e * e);
       dy_[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
     }
-    roll_.Backward(model_.theta.data(), hs, dy_.data(), nullptr, dx0, du_.data());
+    roll_->Backward(dy_.data(), du_.data());
     const double ws = 2.0 * o_.lambda3 * t.weight * du_norm_;
     for (int k = 0; k + 1 < L; ++k) {
       const double d = u_[static_cast<size_t>(k + 1)] - u_[static_cast<size_t>(k)];
@@ -203,18 +304,38 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   return std::isfinite(f);
 }
 
-Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r_in,
-                                         double dt, const ControllerOptions& o,
-                                         const IterationCallback& on_iteration) {
+Result<ControllerResult> TrainController(const TrainingModel& model,
+                                         const std::vector<double>& r_in, double dt,
+                                         const ControllerOptions& o,
+                                         const IterationCallback& on_iteration,
+                                         double unit_per_rad) {
   JL_RETURN_IF_ERROR(o.Validate());
   if (r_in.size() < 2) return Status::Invalid("reference", "needs at least two samples");
+  if (!(dt > 0.0) || !std::isfinite(dt)) return Status::Invalid("dt", "must be > 0 s");
+  for (size_t k = 0; k < r_in.size(); ++k)
+    if (!std::isfinite(r_in[k]))
+      return Status::Invalid("reference", "sample " + std::to_string(k) + " is not finite");
+  if (!(unit_per_rad >= 0.0) || !std::isfinite(unit_per_rad))
+    return Status::Invalid("unit_per_rad", "must be finite and >= 0");
+  if (unit_per_rad == 0.0 && o.random_amplitude_deg > 0.0)
+    return Status::Invalid("random_amplitude_deg",
+                           "is an angle; for a model of a linear axis leave it 0 (the "
+                           "reference's peak)");
   ControllerResult res;
   ControllerModel& c = res.controller;
   c.preview = o.preview;
   c.hidden = o.hidden;
   c.form = o.form;
-  c.angle_scale = model.scaling.angle;
-  c.step = model.scaling.step;
+  if (const auto* rknn = std::get_if<RknnModel>(&model)) {
+    c.angle_scale = rknn->scaling.angle;
+    c.step = rknn->scaling.step;
+  } else {
+    const LinearNeuralModel& ln = std::get<LinearNeuralModel>(model);
+    double peak = 0.0;
+    for (double v : r_in) peak = std::max(peak, std::fabs(v));
+    c.angle_scale = peak > 0.0 ? peak : 1.0;
+    c.step = ln.Step();
+  }
   res.dt = c.step;
   const int L = static_cast<int>(std::lround(o.trajectory_duration / c.step));
   if (L < 10) return Status::Invalid("trajectory_duration", "gives fewer than 10 model steps");
@@ -244,7 +365,10 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
     ReferenceSpec rs;
     rs.kind = ReferenceKind::kRandom;
     rs.duration = static_cast<double>(need) * c.step;
-    rs.amplitude_deg = o.random_amplitude_deg > 0 ? o.random_amplitude_deg : peak * kRadToDeg;
+    // The generator works in degrees and returns radians; a peak in the model's unit goes
+    // through it unchanged (peak * kRadToDeg "degrees" come back as peak).
+    rs.amplitude_deg =
+        o.random_amplitude_deg > 0 ? o.random_amplitude_deg * unit_per_rad : peak * kRadToDeg;
     rs.bandwidth_hz =
         o.random_bandwidth_hz > 0 ? o.random_bandwidth_hz : 1.5 * std::max(f_mean, 0.1);
     rs.seed = o.seed * 1000003ull + static_cast<uint64_t>(i);
@@ -270,6 +394,14 @@ Result<ControllerResult> TrainController(const RknnModel& model, const std::vect
       ErrorOver(res.r, res.yhat, {static_cast<size_t>(washout), static_cast<size_t>(L)});
   res.predicted_max_error_deg = e.max_deg;
   res.predicted_rmse_deg = e.rms_deg;
+  res.predicted_max_error = e.max_deg / kRadToDeg;
+  res.predicted_rmse = e.rms_deg / kRadToDeg;
+  std::vector<double> ypass = objective.PredictPassThrough(0);
+  for (double& v : ypass) v *= c.angle_scale;
+  const ErrorStats ep =
+      ErrorOver(res.r, ypass, {static_cast<size_t>(washout), static_cast<size_t>(L)});
+  res.passthrough_max_error = ep.max_deg / kRadToDeg;
+  res.passthrough_rmse = ep.rms_deg / kRadToDeg;
   return res;
 }
 

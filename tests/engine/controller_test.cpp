@@ -1,5 +1,5 @@
-// Controller network: exact gradient through the RKNN (finite differences), pass-through start,
-// online application consistent with training.
+// Controller network: exact gradient through the RKNN and through the linear + neural model
+// (finite differences), pass-through start, online application consistent with training.
 #include "jointlab/engine/controller.h"
 
 #include <gtest/gtest.h>
@@ -91,6 +91,83 @@ TEST(ControllerGradientTest, MatchesFiniteDifferences) {
       }
       EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
     }
+}
+
+// A linear + neural model of a lagging position loop (data unit: m): OE(2) with unit DC gain and
+// a random correction network on the input's rate.
+LinearNeuralModel SmallLinearNeural(bool active) {
+  LinearNeuralModel m;
+  m.linear.order = 2;
+  m.linear.dt = 2e-3;
+  m.linear.f = {-1.6, 0.65};  // poles 0.8 +- 0.1i
+  m.linear.b = {0.03, 0.02};  // gain (0.05) / (1 - 1.6 + 0.65) = 1
+  m.neural = SmallModel();
+  m.neural.scaling.angle = 1.0;
+  m.u_scale = 0.4;
+  m.e_scale = 0.003;
+  m.neural_active = active;
+  return m;
+}
+
+TEST(ControllerGradientTest, ThroughTheLinearNeuralModelMatchesFiniteDifferences) {
+  for (bool active : {false, true}) {
+    SCOPED_TRACE(active);
+    ControllerModel c;
+    c.preview = 4;
+    c.hidden = 3;
+    c.angle_scale = 0.05;  // m; the trajectories below are scaled by it
+    ControllerOptions o;
+    o.lambda2 = 1e-3;
+    o.lambda3 = 0.3;
+    o.lambda_u = 0.2;
+    std::vector<ControllerTrajectory> set = Set(c.preview);
+    for (ControllerTrajectory& t : set)
+      for (double& v : t.r) v += 0.7;  // a position loop away from zero: the held past matters
+    ControllerObjective obj(TrainingModel(SmallLinearNeural(active)), c, set, o);
+    Eigen::VectorXd theta = InitControllerParameters(c, 5);
+    SplitMix64 rng(3);
+    for (int i = 0; i < theta.size(); ++i) theta[i] += 0.3 * rng.Normal();
+    Eigen::VectorXd g(theta.size()), tmp(theta.size());
+    double f;
+    ASSERT_TRUE(obj.Evaluate(theta, f, g));
+    Eigen::VectorXd fd(theta.size());
+    const double h = 1e-6;
+    for (int i = 0; i < theta.size(); ++i) {
+      Eigen::VectorXd xp = theta, xm = theta;
+      xp[i] += h;
+      xm[i] -= h;
+      double fp, fm;
+      obj.Evaluate(xp, fp, tmp);
+      obj.Evaluate(xm, fm, tmp);
+      fd[i] = (fp - fm) / (2 * h);
+    }
+    EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
+  }
+}
+
+TEST(ControllerTest, TrainedThroughTheLinearNeuralModelItTracksBetterThanPassThrough) {
+  const LinearNeuralModel m = SmallLinearNeural(true);
+  const double dt = 1e-3;
+  std::vector<double> r(3000);
+  for (size_t k = 0; k < r.size(); ++k)
+    r[k] = 0.2 + 0.05 * std::sin(2.0 * 3.14159265358979 * 1.5 * static_cast<double>(k) * dt);
+  ControllerOptions o;
+  o.preview = 20;
+  o.random_trajectories = 1;
+  o.optimizer.max_iterations = 0;
+  auto before = TrainController(m, r, dt, o, {}, 0.0);
+  ASSERT_TRUE(before.ok()) << before.status().ToString();
+  o.optimizer.max_iterations = 60;
+  auto after = TrainController(m, r, dt, o, {}, 0.0);
+  ASSERT_TRUE(after.ok()) << after.status().ToString();
+  // The controller's scale is the reference's peak, in the model's unit.
+  EXPECT_DOUBLE_EQ(after->controller.angle_scale, 0.25);
+  EXPECT_DOUBLE_EQ(after->controller.step, m.Step());
+  EXPECT_GT(before->predicted_rmse, 0.0);
+  EXPECT_LT(after->predicted_rmse, 0.5 * before->predicted_rmse);
+  // An angle given for a model of a linear axis is refused, naming the field.
+  o.random_amplitude_deg = 1.0;
+  EXPECT_EQ(TrainController(m, r, dt, o, {}, 0.0).status().field(), "random_amplitude_deg");
 }
 
 TEST(ControllerTest, ResidualStartsAsPassThrough) {

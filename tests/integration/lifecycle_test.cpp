@@ -67,8 +67,8 @@ TEST_F(LifecycleTest, SubmitRunResult) {
 }
 
 TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
-  // A linear + neural model is stored as such, with its linear part; a controller is not
-  // trained through it yet: refused at submission, naming the field.
+  // A linear + neural model is stored as such, with its linear part, and a controller is trained
+  // through it; the job says which model it went through.
   json hybrid = SmallIdentify(20);
   hybrid["rknn"]["structure"] = "linear_rknn";
   const std::string hid = api_->SubmitOk(hybrid);
@@ -79,11 +79,15 @@ TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
   Reply hm = api_->Get("/api/v1/models/" + hdone["models"][0]["id"].get<std::string>());
   ASSERT_EQ(hm.status, 200) << hm.body;
   EXPECT_TRUE(hm.doc["structure"]["linear"].contains("b"));
-  Reply refused =
-      api_->Post("/api/v1/jobs",
-                 json{{"type", "train_controller"}, {"model", hdone["models"][0]["id"]}}.dump());
-  EXPECT_EQ(refused.status, 400) << refused.body;
-  EXPECT_EQ(refused.doc["error"]["field"], "model");
+  const std::string htc =
+      api_->SubmitOk({{"type", "train_controller"},
+                      {"model", hdone["models"][0]["id"]},
+                      {"reference", {{"kind", "sine"}, {"duration", 1.0}}},
+                      {"controller", {{"iterations", 5}, {"random_trajectories", 0}}}});
+  const json htdone = api_->WaitDone(htc);
+  ASSERT_EQ(htdone["status"], "succeeded") << htdone.dump();
+  EXPECT_EQ(htdone["reports"]["model"]["kind"], "linear_rknn") << htdone["reports"].dump();
+  EXPECT_TRUE(htdone["metrics"].contains("controller_predicted_rmse_deg"));
 
   json pure = SmallIdentify(20);
   pure["rknn"]["structure"] = "rknn";

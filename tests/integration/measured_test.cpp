@@ -106,5 +106,40 @@ TEST_F(MeasuredTest, BadRecordListsAreRefusedNamingTheField) {
   EXPECT_EQ(api_->Get("/api/v1/jobs").doc["jobs"].size(), 0u);
 }
 
+TEST_F(MeasuredTest, AControllerIsTrainedThroughTheLinearNeuralModelOfALinearAxis) {
+  const std::string a = Upload("m", 1500, 0.0), v = Upload("m", 1500, 2.0),
+                    angle = Upload("rad", 1500, 0.0);
+  const std::string id = api_->SubmitOk(Identify(Ds(a), Ds(v)));
+  const json done = api_->WaitDone(id);
+  ASSERT_EQ(done["status"], "succeeded") << done.dump();
+  std::string model;
+  for (const json& m : done["models"])
+    if (m["kind"] == "linear_rknn") model = m["id"];
+  ASSERT_FALSE(model.empty()) << done["models"].dump();
+  auto train = [&](json reference) {
+    return json{{"type", "train_controller"},
+                {"model", model},
+                {"reference", std::move(reference)},
+                {"controller", {{"iterations", 30}, {"random_trajectories", 1}, {"preview", 20}}}};
+  };
+  // The reference of a linear axis is a dataset (or samples) in the model's unit.
+  const std::string tc = api_->SubmitOk(train(Ds(v)));
+  const json tdone = api_->WaitDone(tc);
+  ASSERT_EQ(tdone["status"], "succeeded") << tdone.dump();
+  const json& m = tdone["metrics"];
+  ASSERT_TRUE(m.contains("controller_predicted_rmse_mm")) << m.dump();
+  EXPECT_FALSE(m.contains("controller_predicted_rmse_deg"));
+  EXPECT_TRUE(std::isfinite(m["controller_predicted_rmse_mm"].get<double>()));
+  EXPECT_EQ(tdone["reports"]["model"]["kind"], "linear_rknn");
+  EXPECT_EQ(tdone["reports"]["unit"]["figures"], "mm");
+  // An angle reference, or a dataset in another unit, is refused at submission, naming it.
+  Reply sine = api_->Submit(train({{"kind", "sine"}, {"duration", 1.0}}));
+  EXPECT_EQ(sine.status, 400) << sine.body;
+  EXPECT_EQ(sine.doc["error"].value("field", ""), "reference");
+  Reply rad = api_->Submit(train(Ds(angle)));
+  EXPECT_EQ(rad.status, 400) << rad.body;
+  EXPECT_EQ(rad.doc["error"].value("field", ""), "reference.id");
+}
+
 }  // namespace
 }  // namespace jltest

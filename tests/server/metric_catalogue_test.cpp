@@ -44,10 +44,11 @@ TEST(MetricCatalogueTest, EveryEntryIsCompleteAndNamedOnce) {
 }
 
 TEST(MetricCatalogueTest, MetricNamesOfEachJobTypeComeFromIt) {
-  // The counts each job type reported before the catalogue existed.
+  // The counts each job type reported before the catalogue existed; train_controller has since
+  // gained the pass-through figures and the _mm names of a linear axis (4 -> 10).
   EXPECT_EQ(MetricNames(JobType::kSimulate).size(), 2u);
   EXPECT_EQ(MetricNames(JobType::kIdentify).size(), 50u);
-  EXPECT_EQ(MetricNames(JobType::kTrainController).size(), 4u);
+  EXPECT_EQ(MetricNames(JobType::kTrainController).size(), 10u);
   EXPECT_EQ(MetricNames(JobType::kExperiment).size(), 35u);
   for (const std::string& n : MetricNames(JobType::kExperiment)) {
     ASSERT_NE(FindMetric(n), nullptr) << n;

@@ -1,10 +1,14 @@
 // The feed-forward controller network of paper section 4: u_k = c(r_k .. r_{k+N4}) (eq. 6),
-// trained through an identified RKNN with cost (7), and applied online.
+// trained through an identified model (the paper's RKNN, or the linear + neural model of a
+// measured record) with cost (7), and applied online.
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
+#include <variant>
 #include <vector>
 
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/optimizer.h"
 #include "jointlab/engine/rknn.h"
 
@@ -22,7 +26,8 @@ struct ControllerModel {
   int preview = 40;  ///< N4: future reference samples after r_k (N4 + 1 inputs)
   int hidden = 16;   ///< hidden tanh units
   ControllerForm form = ControllerForm::kResidual;
-  double angle_scale = 0.01;  ///< rad; inputs and output are divided by this
+  double angle_scale = 0.01;  ///< data unit (rad for the paper's joint); inputs and output are
+                              ///< divided by this
   double step = 2e-3;     ///< s; spacing of the preview samples (the model step it was trained at)
   Eigen::VectorXd theta;  ///< MLP parameters (MlpShape{N4+1, hidden, 1} layout)
 
@@ -84,25 +89,47 @@ struct ControllerTrajectory {
   double weight = 1.0;
 };
 
-/// Cost (7) through the RKNN: weighted mean squared tracking error of the model output
+/// The identified model a controller is trained through: the paper's RKNN (radians, its own
+/// scaling) or a linear + neural model of measured records (in their unit). Either is run from
+/// rest: the RKNN from a zero regression vector, the linear + neural model settled at the first
+/// input (its linear part's past held at u_0, its correction's inputs zero).
+using TrainingModel = std::variant<RknnModel, LinearNeuralModel>;
+
+/// The model's response to an input sequence from rest, in the controller's scaled units
+/// (signals divided by ControllerModel::angle_scale), and its reverse pass.
+class TrainingRollout {
+ public:
+  virtual ~TrainingRollout() = default;
+  /// yhat[0..n) for inputs u[0..n) (scaled units, model step); keeps what Backward needs.
+  virtual void Forward(const double* u, int n, double* yhat) = 0;
+  /// Given dL/dyhat[0..n) of the last Forward, writes dL/du[0..n) (exact).
+  virtual void Backward(const double* dy, double* du) = 0;
+  /// For `model` and a controller working at `angle_scale` (data unit, > 0).
+  static std::unique_ptr<TrainingRollout> Create(const TrainingModel& model, double angle_scale);
+};
+
+/// Cost (7) through the model: weighted mean squared tracking error of the model output
 /// + lambda2 ||theta||^2 + lambda3 mean (u_{k+1} - u_k)^2 + lambda_u mean (u_k - r_k)^2.
 class ControllerObjective : public Objective {
  public:
-  ControllerObjective(const RknnModel& model, const ControllerModel& shape,
+  /// `shape` gives the controller's sizes and its angle_scale (the unit the trajectories of
+  /// `set` are scaled by).
+  ControllerObjective(const TrainingModel& model, const ControllerModel& shape,
                       std::vector<ControllerTrajectory> set, const ControllerOptions& options);
   int Dimension() const override { return shape_.Shape().ParameterCount(); }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
-  /// Model-predicted tracking error (rad, max and RMS) on trajectory i for parameters theta.
+  /// Controller output u and model output yhat (scaled units) on trajectory i for parameters
+  /// theta.
   void Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u,
                std::vector<double>& yhat);
+  /// Model output (scaled units) on trajectory i with u = r, no controller.
+  std::vector<double> PredictPassThrough(size_t i);
 
  private:
-  RknnModel model_;
   ControllerModel shape_;
   std::vector<ControllerTrajectory> set_;
   ControllerOptions o_;
-  RknnRollout roll_;
-  Eigen::VectorXd x0_;
+  std::unique_ptr<TrainingRollout> roll_;
   double err_norm_ = 1.0, du_norm_ = 1.0;
   // Per-trajectory scratch.
   Eigen::MatrixXd S_, G_, DA_;
@@ -113,17 +140,29 @@ class ControllerObjective : public Objective {
 struct ControllerResult {
   ControllerModel controller;
   OptimizerReport report;
-  std::vector<double> r, u, yhat;  ///< the reference's training trajectory at the model step, rad
-  double dt = 0.0;                 ///< model step, s
-  double predicted_max_error_deg = 0.0;  ///< model-predicted tracking on it (after the first 10 %)
-  double predicted_rmse_deg = 0.0;
+  std::vector<double> r, u, yhat;        ///< the reference's training trajectory at the model step,
+                                         ///< in the model's unit (rad for an RKNN)
+  double dt = 0.0;                       ///< model step, s
+  double predicted_max_error = 0.0;      ///< model-predicted tracking on it after the washout, in
+                                         ///< the model's unit
+  double predicted_rmse = 0.0;           ///< the same, RMS
+  double predicted_max_error_deg = 0.0;  ///< predicted_max_error in degrees (radian models)
+  double predicted_rmse_deg = 0.0;       ///< predicted_rmse in degrees (radian models)
+  double passthrough_max_error = 0.0;    ///< the same window with u = r (no controller), model
+                                         ///< unit: what the controller is to improve on
+  double passthrough_rmse = 0.0;
 };
 
-/// Trains a controller through `model` on the reference `r` (rad, spacing dt; extended by
-/// reflection-free holding when shorter than needed) plus seeded random trajectories.
-Result<ControllerResult> TrainController(const RknnModel& model, const std::vector<double>& r,
+/// Trains a controller through `model` on the reference `r` (spacing dt, in the model's unit:
+/// rad for an RKNN; held at its last value when shorter than needed) plus seeded random
+/// trajectories. `unit_per_rad` converts options.random_amplitude_deg to the model's unit (1 for
+/// rad, 180/pi for deg; 0 for a length unit, where only 0 = the reference's peak is accepted).
+/// The controller's angle_scale is the RKNN's, or for a linear + neural model the reference's
+/// peak |r| (its largest deviation from zero).
+Result<ControllerResult> TrainController(const TrainingModel& model, const std::vector<double>& r,
                                          double dt, const ControllerOptions& options,
-                                         const IterationCallback& on_iteration = {});
+                                         const IterationCallback& on_iteration = {},
+                                         double unit_per_rad = 1.0);
 
 /// Initial controller parameters: hidden weights N(0, 1/inputs), output weights zero (residual
 /// form: exactly u = r) or small (direct form).
