@@ -6,12 +6,19 @@ add_library(jointlab_api STATIC
   api.cpp
   ci_reports.cpp
   codecs.cpp
+  dataset_handlers.cpp
   events.cpp
   errors.cpp
+  guard.cpp
   http_head.cpp
   http_server.cpp
+  http_util.cpp
+  job_handlers.cpp
   openapi.cpp
   plot_service.cpp
+  result_handlers.cpp
+  router.cpp
+  server_handlers.cpp
   serve_command.cpp
   show_command.cpp
   submit_command.cpp

@@ -84,7 +84,7 @@ class Api {
   /// stream, /healthz and /metrics are probes, everything else general.
   static RequestLane LaneOf(std::string_view method, std::string_view path);
 
-  struct Impl;  ///< defined in api.cpp
+  struct Impl;  ///< defined in api_impl.h (internal to the api room)
 
  private:
   explicit Api(std::unique_ptr<Impl> impl);

@@ -1,0 +1,132 @@
+// The API's implementation, shared by the files that hold its parts: api.cpp (the request path
+// and installation), guard.cpp, router.{h,cpp} (pure matching), and the handlers by resource:
+// job_handlers.cpp, result_handlers.cpp, dataset_handlers.cpp, server_handlers.cpp.
+// Internal to the api room: included by those files only.
+#pragma once
+
+#include <atomic>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "api.h"
+#include "events.h"
+#include "http_util.h"
+#include "plot_service.h"
+#include "router.h"
+#include "store_pool.h"
+
+// Last: httplib.h pulls in <resolv.h>, whose `_res` macro breaks Eigen headers included after it.
+#include <httplib.h>
+
+namespace jointlab::api {
+
+using httplib::Request;
+using httplib::Response;
+using HandlerResponse = httplib::Server::HandlerResponse;
+using nlohmann::json;
+
+struct Api::Impl {
+  /// A request as a handler sees it: path parameters and query already checked.
+  struct Call {
+    const Request& req;
+    std::vector<std::string> params;
+    std::map<std::string, std::string> query;
+  };
+  using Handler = void (Impl::*)(const Call&, Response&);
+  /// A request's route (info and handler; both null for a web UI file) and its call.
+  struct Match {
+    const RouteInfo* info = nullptr;
+    Handler handler = nullptr;
+    Call call;
+    bool is_static = false;
+    std::string static_file;
+  };
+
+  ApiOptions opts;
+  StorePool pool;
+  Router router;                  ///< over Api::Routes()
+  std::vector<Handler> handlers;  ///< per route of Api::Routes()
+  std::string openapi_text;
+  std::string version;
+  std::unique_ptr<EventHub> hub;
+  std::unique_ptr<PlotService> plots;
+  std::mutex requests_mu;
+  std::map<std::tuple<std::string, std::string, int>, uint64_t> requests;
+  std::atomic<int> streams_max{0};
+
+  // --- The request path: guard, route, run a handler -----------------------------------------
+  explicit Impl(const ApiOptions& o);
+  // The summary of a job for lists and events: with its key figures once it succeeded.
+  static json Summary(const storage::JobRecord& j, storage::Store& store);
+  void Publish(const char* name, const storage::JobRecord& j, storage::Store& store);
+  void CountRequest(const Request& req, const Response& res);
+  // Finds the route of a request (Router::Find) and sets the Allow header on `res` when only
+  // other methods match; false with the error filled in (404, 405, 400...).
+  bool FindRoute(const Request& req, Match& m, ApiError& e, Response* res) const;
+  void Run(const Match& m, const Request& req, Response& res);
+  HandlerResponse PreRoute(const Request& req, Response& res);
+  int Expect100(const Request& req, Response& res);
+  void BodyRoute(const Request& req, Response& res);
+  static void Fail(Response& res);
+  // A store connection, or false after answering 503.
+  std::optional<StorePool::Lease> Store(Response& res);
+
+  // --- The guard (guard.cpp) -----------------------------------------------------------------
+  // Content-Length of the request: 0 when absent, -1 when malformed or given twice differently.
+  static long long ContentLength(const Request& req);
+  // Checks what can be checked from the head alone; false with the error filled in.
+  bool GuardHead(const Request& req, ApiError& e) const;
+
+  // --- Server and web UI (server_handlers.cpp) -----------------------------------------------
+  // The web UI's own headers: scripts, styles, images and API calls from this server only, no
+  // framing by other pages, no MIME sniffing, no referrer sent elsewhere.
+  static void SecurityHeaders(Response& res);
+  void Health(const Call&, Response& res);
+  void OpenApi(const Call&, Response& res);
+  // A file of the web directory, or nothing: a path that resolves (through symbolic links)
+  // outside the directory is not served.
+  bool ReadWebFile(const std::string& rel, std::string& out) const;
+  void WebUi(const Call&, Response& res);
+  void ServeStatic(const std::string& rel, Response& res);
+  void StreamEvents(const Call& c, Response& res);
+  void Metrics(const Call&, Response& res);
+
+  // --- Jobs (job_handlers.cpp) ---------------------------------------------------------------
+  void SubmitJob(const Call& c, Response& res);
+  void ListJobs(const Call& c, Response& res);
+  void GetJob(const Call& c, Response& res);
+  void CancelJob(const Call& c, Response& res);
+  // The job document as JSON, or false after answering with the error.
+  bool JobJson(const Call& c, Response& res, json& doc);
+  void GetJunit(const Call& c, Response& res);
+  void GetBadge(const Call& c, Response& res);
+
+  // --- Trajectories, models and plots of a job (result_handlers.cpp) -------------------------
+  void ListTrajectories(const Call& c, Response& res);
+  // The `format` query parameter: json (default) or csv; false after answering 400.
+  static bool Format(const Call& c, Response& res, bool& csv);
+  void GetTrajectory(const Call& c, Response& res);
+  void ListJobModels(const Call& c, Response& res);
+  // An integer query parameter within [lo, hi]; false after answering 400 naming it.
+  static bool IntQuery(const Call& c, Response& res, const char* key, int lo, int hi, int& v);
+  // A strong ETag of some bytes (64-bit FNV-1a), quoted.
+  static std::string ETagOf(const std::string& salt, const uint8_t* p, size_t n);
+  // Answers 304 when the client already has this version; true when it did.
+  static bool NotModified(const Call& c, Response& res, const std::string& etag);
+  void GetPlot(const Call& c, Response& res);
+  void GetModel(const Call& c, Response& res);
+
+  // --- Datasets (dataset_handlers.cpp) -------------------------------------------------------
+  void CreateDataset(const Call& c, Response& res);
+  void ListDatasets(const Call&, Response& res);
+  void GetDataset(const Call& c, Response& res);
+};
+
+}  // namespace jointlab::api

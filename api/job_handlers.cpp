@@ -1,0 +1,195 @@
+// Handlers of /api/v1/jobs: submit, list, get, cancel, and the JUnit report and badge of a job.
+#include <algorithm>
+#include <cctype>
+
+#include "ci_reports.h"
+#include "codecs.h"
+#include "job_runner.h"
+#include "spec.h"
+
+// Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
+#include "api_impl.h"
+
+namespace jointlab::api {
+
+void Api::Impl::SubmitJob(const Call& c, Response& res) {
+  auto doc = server::ParseJsonText(c.req.body, 64);
+  if (!doc.ok()) {
+    SendError(res, Err(400, codes::kInvalidJson, doc.status().message()));
+    return;
+  }
+  auto spec = server::ParseJobSpec(*doc);
+  if (!spec.ok()) {
+    SendError(res, FromStatus(spec.status(), codes::kInvalidSpec));
+    return;
+  }
+  auto store = Store(res);
+  if (!store) return;
+  const Status refs = server::CheckStoredReferences(*spec, **store);
+  if (!refs.ok()) {
+    SendError(res, FromStatus(refs, codes::kInvalidSpec));
+    return;
+  }
+  storage::NewJob nj;
+  nj.type = server::JobTypeName(spec->type);
+  nj.name = spec->name;
+  const json filled = server::JobSpecToJson(*spec);
+  nj.spec_json = DumpJson(filled);
+  nj.digest_json = DumpJson(server::SpecDigest(filled));
+  nj.max_attempts = opts.max_attempts;
+  auto rec = (*store)->CreateJob(nj);
+  if (!rec.ok()) {
+    SendError(res, FromStatus(rec.status(), codes::kInvalidSpec));
+    return;
+  }
+  if (opts.on_queued) opts.on_queued();
+  Publish("job_created", *rec, **store);
+  res.set_header("Location", "/api/v1/jobs/" + rec->id);
+  SendJson(res, 202, JobDocument(*rec));
+}
+
+void Api::Impl::ListJobs(const Call& c, Response& res) {
+  storage::JobFilter f;
+  auto q = [&](const char* k) -> const std::string* {
+    const auto it = c.query.find(k);
+    return it == c.query.end() ? nullptr : &it->second;
+  };
+  if (const std::string* s = q("status")) {
+    if (!storage::IsValidJobStatus(*s)) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be one of queued, running, succeeded, failed, cancelled", "status"));
+      return;
+    }
+    f.status = *s;
+  }
+  if (const std::string* s = q("type")) {
+    if (*s != "simulate" && *s != "identify" && *s != "train_controller" && *s != "experiment") {
+      SendError(res,
+                Err(400, codes::kInvalidQuery,
+                    "must be one of simulate, identify, train_controller, experiment", "type"));
+      return;
+    }
+    f.type = *s;
+  }
+  if (const std::string* s = q("name")) f.name_contains = *s;
+  if (const std::string* s = q("limit")) {
+    const bool digits =
+        !s->empty() && s->size() <= 4 &&
+        std::all_of(s->begin(), s->end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+    const int v = digits ? std::stoi(*s) : 0;
+    if (v < 1 || v > 1000) {
+      SendError(res, Err(400, codes::kInvalidQuery, "must be an integer within 1..1000", "limit"));
+      return;
+    }
+    f.limit = v;
+  }
+  if (const std::string* s = q("cursor")) {
+    const bool ok =
+        !s->empty() && s->size() <= 200 && std::all_of(s->begin(), s->end(), [](char ch) {
+          return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '-' ||
+                 ch == '_';
+        });
+    if (!ok) {
+      SendError(res, Err(400, codes::kInvalidQuery, "is not a cursor of this API", "cursor"));
+      return;
+    }
+    f.cursor = *s;
+  }
+  auto store = Store(res);
+  if (!store) return;
+  f.documents = false;  // summaries read the digest, never a (possibly large) spec
+  auto page = (*store)->ListJobs(f);
+  if (!page.ok()) {
+    ApiError e = FromStatus(page.status(), codes::kInvalidQuery);
+    SendError(res, e);
+    return;
+  }
+  json jobs = json::array();
+  for (const storage::JobRecord& j : page->jobs) jobs.push_back(Summary(j, **store));
+  json out = {{"jobs", std::move(jobs)}};
+  out["next_cursor"] = page->next_cursor.empty() ? json(nullptr) : json(page->next_cursor);
+  SendJson(res, 200, DumpJson(out));
+}
+
+void Api::Impl::GetJob(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto job = (*store)->GetJob(c.params[0]);
+  if (!job.ok()) {
+    SendError(res, FromStatus(job.status()));
+    return;
+  }
+  SendJson(res, 200, JobDocument(*job));
+}
+
+void Api::Impl::CancelJob(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto job = (*store)->RequestCancel(c.params[0]);
+  if (!job.ok()) {
+    SendError(res, FromStatus(job.status()));
+    return;
+  }
+  const bool running = job->status == storage::kStatusRunning;
+  if (running && opts.on_cancel_running) opts.on_cancel_running(*job);
+  Publish(running ? "job_updated" : "job_finished", *job, **store);
+  SendJson(res, running ? 202 : 200, JobDocument(*job));
+}
+
+// The job document as JSON, or false after answering with the error.
+bool Api::Impl::JobJson(const Call& c, Response& res, json& doc) {
+  auto store = Store(res);
+  if (!store) return false;
+  auto job = (*store)->GetJob(c.params[0]);
+  if (!job.ok()) {
+    SendError(res, FromStatus(job.status()));
+    return false;
+  }
+  doc = json::parse(JobDocument(*job), nullptr, false);
+  if (!doc.is_object()) {
+    SendError(res, Err(500, codes::kInternal, "the job document of " + job->id + " is corrupt"));
+    return false;
+  }
+  return true;
+}
+
+void Api::Impl::GetJunit(const Call& c, Response& res) {
+  json doc;
+  if (!JobJson(c, res, doc)) return;
+  const std::string status = doc.value("status", "");
+  if (!storage::IsTerminalJobStatus(status)) {
+    SendError(res, Err(409, codes::kConflict,
+                       "job " + c.params[0] + " is " + status +
+                           "; its JUnit report exists once it has finished"));
+    return;
+  }
+  const std::string host = c.req.get_header_value("Host");
+  const std::string url =
+      (host.empty() ? std::string() : "http://" + host) + "/api/v1/jobs/" + c.params[0];
+  res.status = 200;
+  res.set_header("Cache-Control", "no-cache");
+  res.set_content(JunitXml(doc, url), "application/xml; charset=utf-8");
+}
+
+void Api::Impl::GetBadge(const Call& c, Response& res) {
+  std::string metric;
+  if (const auto it = c.query.find("metric"); it != c.query.end()) {
+    metric = it->second;
+    const bool ok = !metric.empty() && metric.size() <= 64 &&
+                    std::all_of(metric.begin(), metric.end(), [](char ch) {
+                      return (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_';
+                    });
+    if (!ok) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be a metric name (lowercase letters, digits and _)", "metric"));
+      return;
+    }
+  }
+  json doc;
+  if (!JobJson(c, res, doc)) return;
+  res.status = 200;
+  res.set_header("Cache-Control", "no-cache, max-age=0");
+  res.set_content(JobBadgeSvg(doc, metric), "image/svg+xml; charset=utf-8");
+}
+
+}  // namespace jointlab::api

@@ -1,0 +1,186 @@
+// Handlers of what a job produced: trajectories, models and plots.
+#include <algorithm>
+#include <cstdio>
+
+#include "codecs.h"
+
+// Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
+#include "api_impl.h"
+
+namespace jointlab::api {
+
+void Api::Impl::ListTrajectories(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto list = (*store)->ListTrajectories(c.params[0]);
+  if (!list.ok()) {
+    SendError(res, FromStatus(list.status()));
+    return;
+  }
+  json arr = json::array();
+  for (const storage::Trajectory& t : *list) {
+    const std::string self = "/api/v1/jobs/" + c.params[0] + "/trajectories/" + t.name;
+    arr.push_back({{"name", t.name},
+                   {"dt", t.dt},
+                   {"columns", t.columns},
+                   {"samples", t.rows},
+                   {"links", {{"json", self + "?format=json"}, {"csv", self + "?format=csv"}}}});
+  }
+  SendJson(res, 200, DumpJson({{"job_id", c.params[0]}, {"trajectories", std::move(arr)}}));
+}
+
+// The `format` query parameter: json (default) or csv; false after answering 400.
+bool Api::Impl::Format(const Call& c, Response& res, bool& csv) {
+  const auto it = c.query.find("format");
+  csv = false;
+  if (it == c.query.end() || it->second == "json") return true;
+  if (it->second == "csv") {
+    csv = true;
+    return true;
+  }
+  SendError(res, Err(400, codes::kInvalidQuery, "must be json or csv", "format"));
+  return false;
+}
+
+void Api::Impl::GetTrajectory(const Call& c, Response& res) {
+  bool csv = false;
+  if (!Format(c, res, csv)) return;
+  auto store = Store(res);
+  if (!store) return;
+  auto t = (*store)->GetTrajectory(c.params[0], c.params[1]);
+  if (!t.ok()) {
+    SendError(res, FromStatus(t.status()));
+    return;
+  }
+  if (csv) {
+    res.status = 200;
+    res.set_content(ArrayCsv(t->columns, t->rows, t->data), "text/csv; charset=utf-8");
+    return;
+  }
+  SendJson(res, 200,
+           ArrayJson({{"job_id", t->job_id}, {"name", t->name}, {"dt", t->dt}}, t->columns, t->rows,
+                     t->data));
+}
+
+void Api::Impl::ListJobModels(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto models = (*store)->ListModels(c.params[0]);
+  if (!models.ok()) {
+    SendError(res, FromStatus(models.status()));
+    return;
+  }
+  json arr = json::array();
+  for (const storage::Model& m : *models) arr.push_back(ModelDocument(m));
+  SendJson(res, 200, DumpJson({{"job_id", c.params[0]}, {"models", std::move(arr)}}));
+}
+
+// An integer query parameter within [lo, hi]; false after answering 400 naming it.
+bool Api::Impl::IntQuery(const Call& c, Response& res, const char* key, int lo, int hi, int& v) {
+  const auto it = c.query.find(key);
+  if (it == c.query.end()) return true;
+  const std::string& s = it->second;
+  const bool digits = !s.empty() && s.size() <= 6 && std::all_of(s.begin(), s.end(), [](char ch) {
+    return ch >= '0' && ch <= '9';
+  });
+  v = digits ? std::stoi(s) : -1;
+  if (v < lo || v > hi) {
+    SendError(res, Err(400, codes::kInvalidQuery,
+                       "must be an integer number of pixels within " + std::to_string(lo) + ".." +
+                           std::to_string(hi),
+                       key));
+    return false;
+  }
+  return true;
+}
+
+// A strong ETag of some bytes (64-bit FNV-1a), quoted.
+std::string Api::Impl::ETagOf(const std::string& salt, const uint8_t* p, size_t n) {
+  uint64_t h = 1469598103934665603ull;
+  auto mix = [&h](uint8_t b) {
+    h ^= b;
+    h *= 1099511628211ull;
+  };
+  for (char ch : salt) mix(static_cast<uint8_t>(ch));
+  for (size_t i = 0; i < n; ++i) mix(p[i]);
+  char buf[24];
+  std::snprintf(buf, sizeof buf, "\"%016llx\"", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+// Answers 304 when the client already has this version; true when it did.
+bool Api::Impl::NotModified(const Call& c, Response& res, const std::string& etag) {
+  res.set_header("ETag", etag);
+  const std::string inm = c.req.get_header_value("If-None-Match");
+  if (inm.empty() || (inm.find(etag) == std::string::npos && inm != "*")) return false;
+  res.status = 304;
+  return true;
+}
+
+void Api::Impl::GetPlot(const Call& c, Response& res) {
+  int width = 0, height = 0;
+  if (!IntQuery(c, res, "width", kMinPlotPixels, kMaxPlotPixels, width) ||
+      !IntQuery(c, res, "height", kMinPlotPixels, kMaxPlotPixels, height))
+    return;
+  auto store = Store(res);
+  if (!store) return;
+  auto job = (*store)->GetJob(c.params[0]);
+  if (!job.ok()) {
+    SendError(res, FromStatus(job.status()));
+    return;
+  }
+  // Plots never change once a job has finished: cached for a day, revalidated by ETag.
+  const char* cache = "public, max-age=86400";
+  if (width == 0 && height == 0) {
+    auto a = (*store)->GetArtifact(c.params[0], c.params[1] + ".png");
+    if (!a.ok()) {
+      ApiError e = FromStatus(a.status());
+      if (a.status().code() == StatusCode::kNotFound)
+        e.message = "job " + c.params[0] + " has no plot '" + c.params[1] + "'" +
+                    (job->status == storage::kStatusSucceeded
+                         ? std::string()
+                         : std::string(" (it is ") + job->status +
+                               "; plots are drawn when a job succeeds)");
+      SendError(res, e);
+      return;
+    }
+    res.set_header("Cache-Control", cache);
+    if (NotModified(c, res, ETagOf(a->name, a->bytes.data(), a->bytes.size()))) return;
+    res.status = 200;
+    res.set_content(std::string(a->bytes.begin(), a->bytes.end()), a->content_type.c_str());
+    return;
+  }
+  // Another size: width and height default to each other's 2:1 share.
+  if (width == 0) width = std::clamp(height * 2, kMinPlotPixels, kMaxPlotPixels);
+  if (height == 0) height = std::clamp(width / 2, kMinPlotPixels, kMaxPlotPixels);
+  const std::string rendition = job->id + "/" + c.params[1] + "@" + std::to_string(width) + "x" +
+                                std::to_string(height) + "/" + std::to_string(job->finished_at);
+  res.set_header("Cache-Control", cache);
+  if (NotModified(c, res, ETagOf(rendition, nullptr, 0))) return;
+  if (!plots) {
+    SendError(res, Err(503, codes::kUnavailable, "plots cannot be drawn on this server"));
+    return;
+  }
+  auto png = plots->Render(*job, c.params[1], width, height, **store);
+  if (!png.ok()) {
+    res.headers.erase("ETag");
+    res.headers.erase("Cache-Control");
+    SendError(res, FromStatus(png.status()));
+    return;
+  }
+  res.status = 200;
+  res.set_content(std::string(png->begin(), png->end()), "image/png");
+}
+
+void Api::Impl::GetModel(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto m = (*store)->GetModel(c.params[0]);
+  if (!m.ok()) {
+    SendError(res, FromStatus(m.status()));
+    return;
+  }
+  SendJson(res, 200, DumpJson(ModelDocument(*m)));
+}
+
+}  // namespace jointlab::api
