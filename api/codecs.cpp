@@ -102,7 +102,8 @@ json OwnFields(const storage::JobRecord& j) {
   } else {
     const bool cancelled = j.status == storage::kStatusCancelled;
     d["error"] = {
-        {"code", cancelled ? "cancelled" : "worker_lost"},
+        {"code", !j.error_code.empty() ? j.error_code
+                                       : std::string(cancelled ? "cancelled" : "worker_lost")},
         {"message", j.error.empty() ? std::string(cancelled ? "cancelled" : "failed") : j.error}};
   }
   return d;

@@ -425,6 +425,7 @@ storage::JobOutcome UnsuccessfulOutcome(const std::string& job_id, const std::st
   const bool cancelled = st.code() == StatusCode::kCancelled;
   o.status = cancelled ? storage::kStatusCancelled : storage::kStatusFailed;
   o.error = st.ToString();
+  o.error_code = StatusCodeName(st.code());
   json doc = {{"id", job_id}, {"type", type}, {"status", o.status}, {"error", ErrorJson(st)}};
   o.result_json = Dump(doc);
   return o;

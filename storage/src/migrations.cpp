@@ -120,6 +120,19 @@ ALTER TABLE jobs DROP COLUMN spec_json;
 ALTER TABLE jobs DROP COLUMN result_json;
 )sql";
 
+// The stable code of why a job failed or was cancelled, beside its message, so that lists
+// (which read no documents) show it. Jobs finished before: from their result document, else
+// what the store itself wrote (its workers lost, or cancelled).
+constexpr const char* kSchemaV4 = R"sql(
+ALTER TABLE jobs ADD COLUMN error_code TEXT NOT NULL DEFAULT '';
+UPDATE jobs SET error_code = coalesce(
+    (SELECT json_extract(d.result_json, '$.error.code') FROM job_documents d
+      WHERE d.job_id = jobs.id AND json_valid(d.result_json)), '')
+  WHERE status IN ('failed', 'cancelled');
+UPDATE jobs SET error_code = CASE status WHEN 'cancelled' THEN 'cancelled' ELSE 'worker_lost' END
+  WHERE status IN ('failed', 'cancelled') AND error_code = '';
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& Migrations() {
@@ -127,6 +140,7 @@ const std::vector<Migration>& Migrations() {
       {1, "jobs, trajectories, models, metrics, artifacts, datasets", kSchemaV1},
       {2, "datasets.unit", "ALTER TABLE datasets ADD COLUMN unit TEXT NOT NULL DEFAULT 'rad';"},
       {3, "job documents apart from the jobs row", kSchemaV3},
+      {4, "jobs.error_code", kSchemaV4},
   };
   return kAll;
 }

@@ -50,7 +50,7 @@ using internal::Txn;
 // The documents live in job_documents (migration 3): every query reads jobs through JOB_FROM.
 #define JOB_TAIL_COLUMNS                                                                  \
   "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, parent_id, " \
-  "cancel_requested, created_at, started_at, finished_at, d.digest_json"
+  "cancel_requested, created_at, started_at, finished_at, d.digest_json, error_code"
 #define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL_COLUMNS
 // The same without the documents (lists): ReadJob gets empty texts for them.
 #define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL_COLUMNS
@@ -165,6 +165,7 @@ Result<JobRecord> ReadJob(const Query& q) {
   j.started_at = q.Real(15);
   j.finished_at = q.Real(16);
   j.digest_json = q.Text(17);
+  j.error_code = q.Text(18);
   return j;
 }
 
@@ -443,11 +444,17 @@ class SqliteStore final : public Store {
       }
       {
         ST_ASSIGN_OR_RETURN(
-            Query q, db_->Prepare("UPDATE jobs SET status = ?2, error = ?4, "
+            Query q, db_->Prepare("UPDATE jobs SET status = ?2, error = ?4, error_code = ?3, "
                                   "finished_at = ?5, completed_attempt = ?6, lease_deadline = 0 "
                                   "WHERE id = ?1 AND status = 'running' AND attempt = ?6"));
+        const std::string code =
+            o.status == kStatusSucceeded ? std::string()
+            : !o.error_code.empty()
+                ? o.error_code
+                : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
         JL_RETURN_IF_ERROR(q.Bind(1, job_id)
                                .Bind(2, o.status)
+                               .Bind(3, code)
                                .Bind(4, o.error)
                                .Bind(5, now)
                                .Bind(6, attempt)
@@ -519,7 +526,8 @@ class SqliteStore final : public Store {
       if (job.status == kStatusQueued) {
         ST_ASSIGN_OR_RETURN(
             Query q, db_->Prepare("UPDATE jobs SET status = 'cancelled', cancel_requested = 1, "
-                                  "finished_at = ?2, error = 'cancelled before it started' "
+                                  "finished_at = ?2, error = 'cancelled before it started', "
+                                  "error_code = 'cancelled' "
                                   "WHERE id = ?1 AND status = 'queued'"));
         JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, now).Run());
       } else if (job.status == kStatusRunning) {
@@ -1089,6 +1097,8 @@ class SqliteStore final : public Store {
         ST_ASSIGN_OR_RETURN(
             Query q,
             db_->Prepare("UPDATE jobs SET status = ?3, error = ?4, lease_deadline = 0, "
+                         "error_code = CASE ?3 WHEN 'failed' THEN 'worker_lost' "
+                         "WHEN 'cancelled' THEN 'cancelled' ELSE '' END, "
                          "lease_owner = CASE WHEN ?3 = 'queued' THEN '' ELSE lease_owner END, "
                          "started_at = CASE WHEN ?3 = 'queued' THEN 0 ELSE started_at END, "
                          "progress_json = CASE WHEN ?3 = 'queued' THEN '' ELSE progress_json END, "

@@ -159,6 +159,11 @@ TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
   EXPECT_NE(done.dump().find("longer than the time limit of 2 s"), std::string::npos)
       << done.dump().substr(0, 400);
   EXPECT_EQ(done["attempt"], 1);  // failed, not retried
+  EXPECT_EQ(done["error"]["code"], "deadline_exceeded");
+  // The job list (which reads no documents) gives the same code, not a guess.
+  const json list = api.Get("/api/v1/jobs").doc;
+  ASSERT_EQ(list["jobs"].size(), 1u) << list.dump();
+  EXPECT_EQ(list["jobs"][0]["error"]["code"], "deadline_exceeded") << list.dump();
   EXPECT_LT(Now() - t0, 10.0);
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
   EXPECT_EQ(server->Children().size(), 1u);

@@ -23,6 +23,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <map>
 #include <memory>
 #include <set>
 #include <string>
@@ -194,7 +195,7 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     Create(*s);
   }
   EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
-            "1|1234.5\n2|1234.5\n3|1234.5");
+            "1|1234.5\n2|1234.5\n3|1234.5\n4|1234.5");
   EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
   clock_.Set(9999.0);
   for (int i = 0; i < 3; ++i) {
@@ -256,6 +257,63 @@ TEST_F(StoreTest, AVersion2DatabaseKeepsItsJobsDocumentsWhenMigrated) {
   const JobRecord n = Create(*s);
   EXPECT_EQ(RawQuery("SELECT count(*) FROM job_documents"), "2");
   EXPECT_EQ(s->GetJob(n.id)->spec_json, n.spec_json);
+}
+
+TEST_F(StoreTest, AVersion3DatabaseGetsTheErrorCodesOfItsFinishedJobs) {
+  // Failed and cancelled jobs as version 3 left them: the code only in the result document
+  // (or, for jobs whose workers were lost, nowhere). Migration 4 puts it in the jobs row,
+  // where lists (no documents) read it.
+  const auto& all = internal::Migrations();
+  ASSERT_GE(all.size(), 4u);
+  RawExec(std::string("PRAGMA application_id = 1246511426;") +
+          "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+          "applied_at REAL NOT NULL);" +
+          all[0].sql + all[1].sql + all[2].sql +
+          "INSERT INTO schema_migrations VALUES (1, 'v1', 1), (2, 'v2', 2), (3, 'v3', 3);"
+          "INSERT INTO jobs (id, type, status, error, max_attempts, created_at) VALUES "
+          "('bad', 'identify', 'failed', 'data: too short', 3, 1.0), "
+          "('lost', 'identify', 'failed', 'worker died 3 times', 3, 2.0), "
+          "('stop', 'identify', 'cancelled', 'cancelled before it started', 3, 3.0), "
+          "('good', 'identify', 'succeeded', '', 3, 4.0);"
+          "INSERT INTO job_documents (job_id, spec_json, result_json, digest_json) VALUES "
+          "('bad', '{}', '{\"error\":{\"code\":\"invalid_argument\"}}', '{}'), "
+          "('lost', '{}', '', '{}'), ('stop', '{}', '', '{}'), ('good', '{}', '{}', '{}');");
+  auto s = Open();
+  ASSERT_TRUE(s);
+  EXPECT_EQ(*s->SchemaVersion(), kSqliteSchemaVersion);
+  JobFilter f;
+  f.documents = false;
+  auto page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok()) << page.status().ToString();
+  std::map<std::string, std::string> code;
+  for (const JobRecord& j : page->jobs) code[j.id] = j.error_code;
+  EXPECT_EQ(code["bad"], "invalid_argument");
+  EXPECT_EQ(code["lost"], "worker_lost");
+  EXPECT_EQ(code["stop"], "cancelled");
+  EXPECT_EQ(code["good"], "");
+}
+
+TEST_F(StoreTest, AFailedJobKeepsItsErrorCodeInTheRow) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord job = Create(*s);
+  const JobRecord c = Claim(*s, "w1");
+  ASSERT_EQ(c.id, job.id);
+  JobOutcome failed;
+  failed.status = kStatusFailed;
+  failed.error = "it ran longer than the time limit";
+  failed.error_code = "deadline_exceeded";
+  ASSERT_TRUE(s->CompleteJob(job.id, c.attempt, failed).ok());
+  JobFilter f;
+  f.documents = false;
+  auto page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_EQ(page->jobs[0].error_code, "deadline_exceeded");
+  // Cancelling a queued job says so in the code as well.
+  const JobRecord q = Create(*s);
+  ASSERT_TRUE(s->RequestCancel(q.id).ok());
+  EXPECT_EQ(s->GetJob(q.id)->error_code, "cancelled");
 }
 
 TEST_F(StoreTest, ConcurrentFirstOpensMigrateOnce) {
@@ -1002,6 +1060,7 @@ TEST_F(StoreTest, OrphansRequeuedUpToMaxAttemptsThenFailed) {
     } else {
       EXPECT_EQ((*r)[0].status, kStatusFailed);
       EXPECT_EQ((*r)[0].error, "worker died 3 times (last: killed by signal 9)");
+      EXPECT_EQ((*r)[0].error_code, "worker_lost");
       EXPECT_EQ((*r)[0].finished_at, 10003.0);
       EXPECT_EQ(*s->QueueDepth(), 0);
     }

@@ -31,6 +31,8 @@ struct JobRecord {
   std::string digest_json;        ///< NewJob::digest_json (small; what lists read)
   std::string result_json;        ///< empty until done
   std::string error;              ///< why it failed or was cancelled; a note after a lost attempt
+  std::string error_code;         ///< stable code of a failure or cancel ("invalid_argument",
+                                  ///< "worker_lost", "cancelled"...); "" otherwise
   int attempt = 0;                ///< number of times it was claimed (0 while never run)
   int max_attempts = 0;           ///< claims allowed before a lost job counts as failed
   std::string lease_owner;        ///< worker id of the current (or last) attempt

@@ -11,7 +11,7 @@
 namespace jointlab::storage {
 
 /// The newest schema version this build knows; a database at a higher one is refused.
-inline constexpr int kSqliteSchemaVersion = 3;
+inline constexpr int kSqliteSchemaVersion = 4;
 
 /// How to open a SQLite store.
 struct SqliteOptions {

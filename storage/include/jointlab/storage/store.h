@@ -65,6 +65,8 @@ struct JobOutcome {
   std::string status;  ///< succeeded, failed or cancelled
   std::string result_json;
   std::string error;
+  /// Stable code of a failure or cancel (a StatusCodeName, "worker_lost"); "" for success.
+  std::string error_code;
   /// By name. Kept as numbers: NaN and infinities survive, -0.0 reads back as 0.0 (arrays,
   /// unlike metrics, are bit-exact).
   std::map<std::string, double> metrics;
