@@ -44,6 +44,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/api/CMakeLists.txt)
   add_subdirectory(api)
 endif()
 add_subdirectory(bench)
+add_subdirectory(cli)
 
 
 enable_testing()

@@ -1,5 +1,5 @@
 # api: HTTP routes, request decoding and validation, JSON codecs, errors, the OpenAPI document,
-# the guarded connection layer in front of cpp-httplib, and the `serve` and `show` subcommands.
+# and the guarded connection layer in front of cpp-httplib.
 jl_require_pkg(HTTPLIB cpp-httplib libcpp-httplib-dev GLOBAL)
 
 add_library(jointlab_api STATIC
@@ -19,12 +19,6 @@ add_library(jointlab_api STATIC
   result_handlers.cpp
   router.cpp
   server_handlers.cpp
-  serve_command.cpp
-  show_command.cpp
-  submit_command.cpp
 )
 target_include_directories(jointlab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(jointlab_api PUBLIC jointlab_server jointlab_storage PkgConfig::HTTPLIB Threads::Threads)
-
-# The binary (server/CMakeLists.txt) is the composition root and takes the API's commands.
-target_link_libraries(jointlab PRIVATE jointlab_api)

@@ -14,7 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "cli.h"
+#include "exit_codes.h"
 #include "job_runner.h"
 #include "jointlab/render/renderer.h"
 #include "jointlab/storage/sqlite_store.h"

@@ -10,6 +10,10 @@ function(jointlab_room_tests name dir)
   endif()
 endfunction()
 
+# The include graph of the rooms runs downwards only (scripts/check-layers.sh).
+add_test(NAME RoomLayers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-layers.sh)
+set_tests_properties(RoomLayers PROPERTIES LABELS unit)
+
 jointlab_room_tests(common_tests common jointlab_common)
 jointlab_room_tests(engine_tests engine jointlab_engine)
 if(TARGET jointlab_storage)

@@ -7,10 +7,10 @@
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
-#include "api_commands.h"
-#include "cli.h"
+#include "commands.h"
 
-namespace jointlab::api {
+namespace jointlab::cli {
+
 namespace {
 
 using nlohmann::json;
@@ -26,7 +26,7 @@ constexpr const char* kShowHelp =
 
 int Usage(const std::string& msg) {
   std::fprintf(stderr, "jointlab show: %s\n%s", msg.c_str(), kShowHelp);
-  return server::kExitUsage;
+  return kExitUsage;
 }
 
 bool Terminal(const std::string& s) {
@@ -53,8 +53,7 @@ void Print(const json& d, const std::string& base) {
   const bool paper_table = d.value("type", "") == "experiment" && d.contains("spec") &&
                            d.contains("metrics") && d["metrics"].is_object() &&
                            !d["metrics"].empty();
-  if (paper_table)
-    server::PrintPaperTable(d);  // the figures that matter; every metric is in --json
+  if (paper_table) PrintPaperTable(d);  // the figures that matter; every metric is in --json
   if (!paper_table && d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
     std::printf("\n  %-44s %14s\n", "metric", "value");
     for (auto it = d["metrics"].begin(); it != d["metrics"].end(); ++it)
@@ -101,7 +100,7 @@ int ShowCommand(const std::vector<std::string>& args) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
       std::fputs(kShowHelp, stdout);
-      return server::kExitOk;
+      return kExitOk;
     }
     if (a == "--wait") {
       wait = true;
@@ -144,14 +143,14 @@ int ShowCommand(const std::vector<std::string>& args) {
     if (!res) {
       std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(),
                    httplib::to_string(res.error()).c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     }
     doc = json::parse(res->body, nullptr, false);
     if (res->status != 200 || !doc.is_object()) {
       const std::string msg =
           doc.is_object() && doc.contains("error") ? doc["error"].value("message", "") : res->body;
       std::fprintf(stderr, "jointlab show: %d: %s\n", res->status, msg.c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     }
     const std::string status = doc.value("status", "");
     if (!wait || Terminal(status)) break;
@@ -166,7 +165,7 @@ int ShowCommand(const std::vector<std::string>& args) {
     if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout) {
       std::fprintf(stderr, "jointlab show: the job is still %s after %g s\n", status.c_str(),
                    timeout);
-      return server::kExitUsage;
+      return kExitUsage;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(250));
   }
@@ -176,11 +175,11 @@ int ShowCommand(const std::vector<std::string>& args) {
     Print(doc, url);
   }
   const std::string status = doc.value("status", "");
-  if (status != "succeeded") return server::kExitJobFailed;
+  if (status != "succeeded") return kExitJobFailed;
   if (doc.contains("thresholds") && doc["thresholds"].is_object())
     for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it)
-      if (!it.value().value("passed", false)) return server::kExitThresholdMissed;
-  return server::kExitOk;
+      if (!it.value().value("passed", false)) return kExitThresholdMissed;
+  return kExitOk;
 }
 
-}  // namespace jointlab::api
+}  // namespace jointlab::cli

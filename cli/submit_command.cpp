@@ -15,11 +15,13 @@
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
-#include "api_commands.h"
 #include "ci_reports.h"
-#include "cli.h"
+#include "commands.h"
 
-namespace jointlab::api {
+namespace jointlab::cli {
+
+using namespace api;  // NOLINT: the command drives the api room
+
 namespace {
 
 using nlohmann::json;
@@ -42,7 +44,7 @@ constexpr const char* kSubmitHelp =
 
 int Usage(const std::string& msg) {
   std::fprintf(stderr, "jointlab submit: %s\n%s", msg.c_str(), kSubmitHelp);
-  return server::kExitUsage;
+  return kExitUsage;
 }
 
 bool Terminal(const std::string& s) {
@@ -167,7 +169,7 @@ int SubmitCommand(const std::vector<std::string>& args) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
       std::fputs(kSubmitHelp, stdout);
-      return server::kExitOk;
+      return kExitOk;
     }
     if (a == "--wait") {
       wait = true;
@@ -224,24 +226,24 @@ int SubmitCommand(const std::vector<std::string>& args) {
   if (!posted) {
     std::fprintf(stderr, "jointlab submit: cannot reach %s: %s\n", url.c_str(),
                  httplib::to_string(posted.error()).c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
   if (posted->status != 202) {
     std::fprintf(stderr, "jointlab submit: the server refused the spec: %s\n",
                  ErrorText(posted).c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
   json doc = json::parse(posted->body, nullptr, false);
   const std::string id = doc.is_object() ? doc.value("id", "") : "";
   if (id.empty()) {
     std::fprintf(stderr, "jointlab submit: the server's answer has no job id\n");
-    return server::kExitUsage;
+    return kExitUsage;
   }
   const bool tty = ::isatty(STDOUT_FILENO) == 1;
   if (!wait) {
     std::printf("queued job %s\nresult: %s/api/v1/jobs/%s\nweb: %s/#/job/%s\n", id.c_str(),
                 url.c_str(), id.c_str(), url.c_str(), id.c_str());
-    return server::kExitOk;
+    return kExitOk;
   }
 
   const double t0 = Mono();
@@ -255,18 +257,18 @@ int SubmitCommand(const std::vector<std::string>& args) {
         if (tty) std::printf("\n");
         std::fprintf(stderr, "jointlab submit: lost %s while waiting: %s\n", url.c_str(),
                      httplib::to_string(res.error()).c_str());
-        return server::kExitUsage;
+        return kExitUsage;
       }
     } else if (res->status != 200) {
       if (tty) std::printf("\n");
       std::fprintf(stderr, "jointlab submit: job %s: %s\n", id.c_str(), ErrorText(res).c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     } else {
       transport_failures = 0;
       doc = json::parse(res->body, nullptr, false);
       if (!doc.is_object()) {
         std::fprintf(stderr, "jointlab submit: the job document is not JSON\n");
-        return server::kExitUsage;
+        return kExitUsage;
       }
       if (Terminal(doc.value("status", ""))) break;
       if (tty) ShowProgress(doc);
@@ -276,7 +278,7 @@ int SubmitCommand(const std::vector<std::string>& args) {
       std::fprintf(stderr,
                    "jointlab submit: job %s is still %s after %g s (see %s/api/v1/jobs/%s)\n",
                    id.c_str(), doc.value("status", "?").c_str(), timeout, url.c_str(), id.c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     }
     std::this_thread::sleep_for(std::chrono::duration<double>(pause));
     pause = std::min(1.0, pause * 1.5);
@@ -288,13 +290,13 @@ int SubmitCommand(const std::vector<std::string>& args) {
     if (!x || x->status != 200) {
       std::fprintf(stderr, "jointlab submit: cannot fetch the JUnit report: %s\n",
                    x ? ErrorText(x).c_str() : httplib::to_string(x.error()).c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     }
     std::ofstream out(junit, std::ios::binary);
     out << x->body;
     if (!out) {
       std::fprintf(stderr, "jointlab submit: cannot write %s\n", junit.c_str());
-      return server::kExitUsage;
+      return kExitUsage;
     }
   }
   if (as_json)
@@ -303,11 +305,11 @@ int SubmitCommand(const std::vector<std::string>& args) {
     PrintFigures(doc, url);
 
   const std::string status = doc.value("status", "");
-  if (status != "succeeded") return server::kExitJobFailed;
+  if (status != "succeeded") return kExitJobFailed;
   if (doc.contains("thresholds") && doc["thresholds"].is_object())
     for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it)
-      if (!it.value().value("passed", false)) return server::kExitThresholdMissed;
-  return server::kExitOk;
+      if (!it.value().value("passed", false)) return kExitThresholdMissed;
+  return kExitOk;
 }
 
-}  // namespace jointlab::api
+}  // namespace jointlab::cli

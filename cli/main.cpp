@@ -5,9 +5,8 @@
 #include <string>
 #include <vector>
 
-#include "../bench/bench.h"
-#include "api_commands.h"
-#include "cli.h"
+#include "bench.h"
+#include "commands.h"
 #include "worker.h"
 
 namespace {
@@ -40,11 +39,11 @@ int main(int argc, char** argv) {
     std::fputs(kHelp, stdout);
     return 0;
   }
-  if (cmd == "run") return jointlab::server::RunCommand(args);
+  if (cmd == "run") return jointlab::cli::RunCommand(args);
   if (cmd == "bench") return jointlab::bench::BenchCommand(args);
-  if (cmd == "serve") return jointlab::api::ServeCommand(args);
-  if (cmd == "show") return jointlab::api::ShowCommand(args);
-  if (cmd == "submit") return jointlab::api::SubmitCommand(args);
+  if (cmd == "serve") return jointlab::cli::ServeCommand(args);
+  if (cmd == "show") return jointlab::cli::ShowCommand(args);
+  if (cmd == "submit") return jointlab::cli::SubmitCommand(args);
   if (cmd == "worker") return jointlab::server::WorkerCommand(args);  // internal: started by serve
   std::fprintf(stderr, "jointlab: unknown command '%s'\n%s", cmd.c_str(), kHelp);
   return jointlab::server::kExitUsage;

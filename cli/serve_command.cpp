@@ -15,13 +15,15 @@
 #include <thread>
 
 #include "api.h"
-#include "api_commands.h"
-#include "cli.h"
+#include "commands.h"
 #include "http_server.h"
 #include "signals.h"
 #include "supervisor.h"
 
-namespace jointlab::api {
+namespace jointlab::cli {
+
+using namespace api;  // NOLINT: the command drives the api room
+
 namespace {
 
 constexpr const char* kServeHelp =
@@ -156,7 +158,7 @@ Status ReadToken(const std::string& path, std::string& token) {
 
 int Usage(const std::string& msg) {
   std::fprintf(stderr, "jointlab serve: %s\n%s", msg.c_str(), kServeHelp);
-  return server::kExitUsage;
+  return kExitUsage;
 }
 
 // One server per database: an exclusive lock on DB.lock, held for the process's life (the
@@ -198,7 +200,7 @@ int ServeCommand(const std::vector<std::string>& args) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
       std::fputs(kServeHelp, stdout);
-      return server::kExitOk;
+      return kExitOk;
     }
     static const char* kValued[] = {"--db",
                                     "--listen",
@@ -266,18 +268,18 @@ int ServeCommand(const std::vector<std::string>& args) {
         "jointlab serve: refusing to listen on %s without --token-file: anyone who can reach it "
         "could submit jobs. Give a token file, or listen on 127.0.0.1.\n",
         o.host.c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
   if (o.web_dir.empty() && std::filesystem::exists("web/index.html")) o.web_dir = "web";
 
   const int lock_fd = LockDatabase(o.db);
-  if (lock_fd < 0) return server::kExitUsage;
+  if (lock_fd < 0) return kExitUsage;
 
   // Signals first, before any thread exists: SIGTERM/SIGINT stop, SIGCHLD reaps.
   auto sig = server::InstallSignalPipe({SIGTERM, SIGINT, SIGCHLD});
   if (!sig.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", sig.status().ToString().c_str());
-    return server::kExitJobFailed;
+    return kExitJobFailed;
   }
   ::signal(SIGPIPE, SIG_IGN);
 
@@ -292,7 +294,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   if (!sup.ok()) {
     std::fprintf(stderr, "jointlab serve: cannot open the database %s: %s\n", o.db.c_str(),
                  sup.status().ToString().c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
   server::Supervisor* supervisor = sup->get();
 
@@ -320,7 +322,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   auto api = Api::Create(ao);
   if (!api.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
 
   HttpLimits limits;
@@ -332,14 +334,14 @@ int ServeCommand(const std::vector<std::string>& args) {
   auto port = http.Bind(o.host, o.port);
   if (!port.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", port.status().ToString().c_str());
-    return server::kExitUsage;
+    return kExitUsage;
   }
   const Status started = supervisor->Start();
   if (!started.ok()) {
     std::fprintf(stderr, "jointlab serve: cannot start the workers: %s\n",
                  started.ToString().c_str());
     supervisor->Shutdown();
-    return server::kExitJobFailed;
+    return kExitJobFailed;
   }
   std::thread http_thread([&http] { http.Serve(); });
   const std::string shown_host =
@@ -367,7 +369,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   supervisor->Shutdown();
   std::fprintf(stderr, "jointlab serve: stopped\n");
   ::close(lock_fd);
-  return server::kExitOk;
+  return kExitOk;
 }
 
-}  // namespace jointlab::api
+}  // namespace jointlab::cli

@@ -5,13 +5,16 @@
 #include <iostream>
 #include <sstream>
 
-#include "cli.h"
+#include "commands.h"
 #include "jointlab/render/renderer.h"
 #include "plots.h"
 #include "runner.h"
 #include "spec.h"
 
-namespace jointlab::server {
+namespace jointlab::cli {
+
+using namespace server;  // NOLINT: the command drives the server room's runner
+
 namespace {
 
 using nlohmann::json;
@@ -280,4 +283,4 @@ int RunCommand(const std::vector<std::string>& args) {
   return kExitOk;
 }
 
-}  // namespace jointlab::server
+}  // namespace jointlab::cli

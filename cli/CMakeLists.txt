@@ -1,0 +1,13 @@
+# cli: the `jointlab` binary and every command a user runs (run, serve, show, submit; bench's
+# benchmarks come from bench/). The composition root: it depends on the other rooms, none on it.
+add_executable(jointlab
+  main.cpp
+  run_command.cpp
+  serve_command.cpp
+  show_command.cpp
+  submit_command.cpp
+  $<TARGET_OBJECTS:jointlab_bench>
+)
+target_include_directories(jointlab PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/bench)
+target_link_libraries(jointlab PRIVATE jointlab_api jointlab_server jointlab_bench_deps)
+set_target_properties(jointlab PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -1,0 +1,36 @@
+// Every `jointlab` subcommand a user runs (the command-line room: it depends on the server, api
+// and bench rooms, none of which depends on it). Each returns the process exit status
+// (interface.md): 0 success, 1 a threshold missed, 2 bad usage or input, 3 job failed.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "exit_codes.h"
+
+namespace jointlab::cli {
+
+using server::kExitJobFailed;
+using server::kExitOk;
+using server::kExitThresholdMissed;
+using server::kExitUsage;
+
+/// `jointlab run SPEC.json|- [--out DIR] [--json] | --preset paper`: a job in this process.
+int RunCommand(const std::vector<std::string>& args);
+
+/// Prints the paper's figures beside an experiment's (a result or job document with "spec",
+/// "metrics" and "timing"), with the windows they are measured on.
+void PrintPaperTable(const nlohmann::json& doc);
+
+/// `jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F] ...`
+int ServeCommand(const std::vector<std::string>& args);
+
+/// `jointlab show --server URL [--wait] [--json] [--token T] JOBID` (prints figures and links).
+int ShowCommand(const std::vector<std::string>& args);
+
+/// `jointlab submit --server URL SPEC.json [--wait] [--junit FILE] [--token T]`: submits, waits,
+/// prints the figures, writes a JUnit report; exits 0/1/2/3 (interface.md).
+int SubmitCommand(const std::vector<std::string>& args);
+
+}  // namespace jointlab::cli

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Checks the include graph of the rooms: every #include "..." of a room's sources names a header
+# of the room itself or of a room below it. Prints each include that runs upwards; exits 1 if any.
+#   common < engine, storage, render < server < api < cli;  engine, render < bench < cli
+set -euo pipefail
+cd "$(dirname "$0")/.."
+declare -A allowed=(
+  [common]="common"
+  [engine]="common engine"
+  [storage]="common storage"
+  [render]="common render"
+  [server]="common engine storage render server"
+  [api]="common engine storage render server api"
+  [bench]="common engine render bench"
+  [cli]="common engine storage render server api bench cli"
+)
+rooms="common engine storage render server api bench cli"
+# The room a header belongs to: jointlab/<room>/..., jointlab/x.h (common), or a file of one room.
+room_of() {
+  local inc=$1 r
+  case $inc in
+    jointlab/*/*) r=${inc#jointlab/}; echo "${r%%/*}"; return ;;
+    jointlab/*) echo common; return ;;
+  esac
+  for r in $rooms; do
+    if [ -n "$(find "$r" -name "$(basename "$inc")" -print -quit 2>/dev/null)" ]; then
+      echo "$r"
+      return
+    fi
+  done
+  echo unknown
+}
+bad=0
+for room in $rooms; do
+  [ -d "$room" ] || continue
+  while IFS= read -r line; do
+    file=${line%%:*}
+    inc=$(sed -n 's/.*#include "\([^"]*\)".*/\1/p' <<<"${line#*:}")
+    # A header of the including file's own room wins (same basename in two rooms).
+    if [ -n "$(find "$room" -name "$(basename "$inc")" -print -quit)" ]; then continue; fi
+    owner=$(room_of "$inc")
+    case " ${allowed[$room]} " in
+      *" $owner "*) ;;
+      *) echo "layers: $file includes \"$inc\" of room '$owner', above '$room'"; bad=1 ;;
+    esac
+  done < <(grep -rn --include='*.h' --include='*.cpp' '#include "' "$room" | sed 's/:[0-9]*:/:/')
+done
+if [ "$bad" -eq 0 ]; then echo "layers: every include runs downwards ($rooms)"; fi
+exit "$bad"
