@@ -11,6 +11,9 @@ endif()
 
 option(JOINTLAB_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(JOINTLAB_NATIVE "Optimise for the build machine's CPU (-march=native)" OFF)
+# libFuzzer targets (tests/fuzz, scripts/fuzz.sh): needs clang (Debian's clang and
+# libclang-rt-14-dev); every library is built with coverage, ASan and UBSan for them.
+option(JOINTLAB_FUZZ "Build the libFuzzer targets of tests/fuzz (clang)" OFF)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
 if(CMAKE_BUILD_TYPE STREQUAL "Release")
@@ -21,6 +24,15 @@ if(JOINTLAB_NATIVE)
 endif()
 if(JOINTLAB_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(JOINTLAB_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "jointlab: JOINTLAB_FUZZ needs clang (-DCMAKE_CXX_COMPILER=clang++; "
+                        "Debian packages clang and libclang-rt-14-dev)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

@@ -72,7 +72,8 @@ std::string HeaderValue(const std::string& lower_head, const char* name, int& co
        at = lower_head.find(key, at + 1)) {
     ++count;
     size_t b = at + key.size();
-    const size_t e = lower_head.find("\r\n", b);
+    // The value ends at the line's CRLF, or at the end of the text for an unterminated last line.
+    const size_t e = std::min(lower_head.find("\r\n", b), lower_head.size());
     while (b < e && (lower_head[b] == ' ' || lower_head[b] == '\t')) ++b;
     size_t end = e;
     while (end > b && (lower_head[end - 1] == ' ' || lower_head[end - 1] == '\t')) --end;

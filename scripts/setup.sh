@@ -11,9 +11,11 @@ packages=(
   libosmesa6-dev libfreetype-dev libpng-dev fonts-dejavu-core
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   chromium prometheus python3-junitparser
+  clang libclang-rt-14-dev
 )
 # The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
-# promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports.
+# promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports;
+# clang with its libFuzzer runtime (libclang-rt-14-dev) builds the fuzz targets (scripts/fuzz.sh).
 # Ipopt's pkg-config link line names -llapack and -lblas, whose .so links only the -dev packages
 # give (coinor-libipopt-dev does not pull them in).
 # Node.js and npm: a machine's own (>= 18.17) is kept; Debian 12's (18.20) is installed when missing.

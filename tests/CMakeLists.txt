@@ -6,9 +6,22 @@ function(jointlab_room_tests name dir)
   if(srcs)
     add_executable(${name} ${srcs})
     target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # support/
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS unit)
   endif()
 endfunction()
+
+# libFuzzer targets (scripts/fuzz.sh builds and runs them; JOINTLAB_FUZZ=ON, clang).
+if(JOINTLAB_FUZZ AND TARGET jointlab_api)
+  add_custom_target(fuzz_targets)
+  foreach(target http_head dataset job_spec ids model)
+    add_executable(fuzz_${target} fuzz/fuzz_${target}.cpp)
+    target_link_libraries(fuzz_${target} PRIVATE jointlab_api jointlab_server jointlab_storage)
+    target_include_directories(fuzz_${target} PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)
+    target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+    add_dependencies(fuzz_targets fuzz_${target})
+  endforeach()
+endif()
 
 # The include graph of the rooms runs downwards only (scripts/check-layers.sh).
 add_test(NAME RoomLayers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-layers.sh)

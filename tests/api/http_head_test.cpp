@@ -56,5 +56,19 @@ TEST(HttpHeadTest, HeaderValueCountsAndTrims) {
   EXPECT_EQ(Lower("AbC-1"), "abc-1");
 }
 
+TEST(HeaderValueTest, AnUnterminatedLastLineIsReadToTheEndOfTheText) {
+  // Found by the http_head fuzz target: the value of a last line without its CRLF was read
+  // from one past the end of the text (undefined behaviour).
+  int n = -1;
+  EXPECT_EQ(HeaderValue("get / http/1.1\r\nhost: a\r\ncontent-length: 27", "content-length:", n),
+            "27");
+  EXPECT_EQ(n, 1);
+  EXPECT_EQ(HeaderValue("get / http/1.1\r\nhost:", "host:", n), "");
+  EXPECT_EQ(n, 1);
+  EXPECT_EQ(HeaderValue("get / http/1.1\r\nhost:   \t", "host:", n), "");
+  EXPECT_EQ(HeaderValue("x\r\nhost: a\r\nhost: b \r\n\r\n", "host:", n), "b");
+  EXPECT_EQ(n, 2);
+}
+
 }  // namespace
 }  // namespace jointlab::api

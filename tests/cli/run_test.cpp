@@ -109,7 +109,7 @@ namespace {
 TEST(RunCommandTest, IdentifyThenTrainThenSimulateThroughModelFiles) {
   const fs::path dir = fs::temp_directory_path() / ("jl_chain_" + std::to_string(::getpid()));
   fs::remove_all(dir);
-  // The paper's RKNN alone: a controller is trained through it (not yet through linear_rknn).
+  // The paper's RKNN alone: a controller is trained through it (linear_rknn: below).
   const Output id =
       Jointlab("run - --json --out " + (dir / "id").string(),
                R"({"type":"identify","rknn":{"structure":"rknn","iterations":30,"restarts":1}})");
@@ -142,6 +142,21 @@ TEST(RunCommandTest, IdentifyThenTrainThenSimulateThroughModelFiles) {
       Jointlab("run -", R"({"type":"train_controller","model":"/nonexistent/m.json"})", true);
   EXPECT_EQ(missing.code, 2);
   EXPECT_NE(missing.out.find("model:"), std::string::npos) << missing.out;
+
+  // A linear + neural model file: the controller is trained through it, and the job says so.
+  const Output lid = Jointlab("run - --json --out " + (dir / "lid").string(),
+                              R"({"type":"identify","rknn":{"structure":"linear_rknn",)"
+                              R"("iterations":10}})");
+  ASSERT_EQ(lid.code, 0) << lid.out;
+  const std::string lmodel = (dir / "lid" / "linear_rknn_model.json").string();
+  ASSERT_TRUE(fs::exists(lmodel));
+  const Output ltc = Jointlab("run - --json", R"({"type":"train_controller","model":")" + lmodel +
+                                                  R"(","controller":{"iterations":10}})");
+  ASSERT_EQ(ltc.code, 0) << ltc.out;
+  const json ldoc = json::parse(ltc.out);
+  EXPECT_EQ(ldoc["reports"]["model"]["kind"], "linear_rknn");
+  EXPECT_LT(ldoc["metrics"]["controller_predicted_rmse_deg"].get<double>(),
+            ldoc["metrics"]["controller_passthrough_predicted_rmse_deg"].get<double>());
   fs::remove_all(dir);
 }
 

@@ -6,6 +6,8 @@
 
 #include <cmath>
 
+#include "support/gradient_check.h"
+
 namespace jointlab::engine {
 namespace {
 
@@ -75,21 +77,7 @@ TEST(ControllerGradientTest, MatchesFiniteDifferences) {
       SplitMix64 rng(3);
       for (int i = 0; i < theta.size(); ++i)
         theta[i] += 0.3 * rng.Normal();  // off the zero output weights
-      Eigen::VectorXd g(theta.size()), tmp(theta.size());
-      double f;
-      ASSERT_TRUE(obj.Evaluate(theta, f, g));
-      Eigen::VectorXd fd(theta.size());
-      const double h = 1e-6;
-      for (int i = 0; i < theta.size(); ++i) {
-        Eigen::VectorXd xp = theta, xm = theta;
-        xp[i] += h;
-        xm[i] -= h;
-        double fp, fm;
-        obj.Evaluate(xp, fp, tmp);
-        obj.Evaluate(xm, fm, tmp);
-        fd[i] = (fp - fm) / (2 * h);
-      }
-      EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
+      EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta), 1e-6);
     }
 }
 
@@ -127,21 +115,7 @@ TEST(ControllerGradientTest, ThroughTheLinearNeuralModelMatchesFiniteDifferences
     Eigen::VectorXd theta = InitControllerParameters(c, 5);
     SplitMix64 rng(3);
     for (int i = 0; i < theta.size(); ++i) theta[i] += 0.3 * rng.Normal();
-    Eigen::VectorXd g(theta.size()), tmp(theta.size());
-    double f;
-    ASSERT_TRUE(obj.Evaluate(theta, f, g));
-    Eigen::VectorXd fd(theta.size());
-    const double h = 1e-6;
-    for (int i = 0; i < theta.size(); ++i) {
-      Eigen::VectorXd xp = theta, xm = theta;
-      xp[i] += h;
-      xm[i] -= h;
-      double fp, fm;
-      obj.Evaluate(xp, fp, tmp);
-      obj.Evaluate(xm, fm, tmp);
-      fd[i] = (fp - fm) / (2 * h);
-    }
-    EXPECT_LT((g - fd).norm() / fd.norm(), 1e-6);
+    EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta), 1e-6);
   }
 }
 

@@ -12,6 +12,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "support/gradient_check.h"
+
 namespace jointlab::engine {
 namespace {
 
@@ -158,18 +160,23 @@ TEST(LinearOeTest, JacobianMatchesCentralDifferences) {
   ASSERT_EQ(J.rows(), 300);
   ASSERT_EQ(J.cols(), 6);
   EXPECT_EQ(J.topRows(3).norm(), 0.0);  // the lead does not depend on the coefficients
+  // Column c of J is d yhat / d theta_c, theta = (b, f): central differences of each sample.
   Eigen::MatrixXd Jfd(300, 6);
-  const double h = 1e-6;
-  for (int c = 0; c < 6; ++c) {
-    LinearOeModel plus = m, minus = m;
-    std::vector<double>& vp = c < 3 ? plus.b : plus.f;
-    std::vector<double>& vm = c < 3 ? minus.b : minus.f;
-    vp[static_cast<size_t>(c % 3)] += h;
-    vm[static_cast<size_t>(c % 3)] -= h;
-    const std::vector<double> yp = plus.Simulate(u, y), ym = minus.Simulate(u, y);
-    for (int k = 0; k < 300; ++k)
-      Jfd(k, c) = (yp[static_cast<size_t>(k)] - ym[static_cast<size_t>(k)]) / (2.0 * h);
-  }
+  Eigen::VectorXd theta(6);
+  for (int c = 0; c < 6; ++c)
+    theta[c] = c < 3 ? m.b[static_cast<size_t>(c)] : m.f[static_cast<size_t>(c - 3)];
+  auto sample = [&](int k) {
+    return [&, k](const Eigen::VectorXd& t) {
+      LinearOeModel p = m;
+      for (int c = 0; c < 3; ++c) {
+        p.b[static_cast<size_t>(c)] = t[c];
+        p.f[static_cast<size_t>(c)] = t[c + 3];
+      }
+      return p.Simulate(u, y)[static_cast<size_t>(k)];
+    };
+  };
+  for (int k = 0; k < 300; ++k)
+    Jfd.row(k) = jointlab::testing::CentralDifferences(sample(k), theta).transpose();
   EXPECT_LT((J - Jfd).norm() / J.norm(), 1e-6);
   for (int c = 0; c < 6; ++c)
     EXPECT_LT((J.col(c) - Jfd.col(c)).norm() / J.col(c).norm(), 1e-6) << "column " << c;
@@ -196,17 +203,10 @@ TEST(LinearOeTest, AdjointsMatchCentralDifferences) {
     for (bool past : {false, true}) {
       const std::vector<double> du = past ? m.SimulateFromPastAdjoint(g) : m.SimulateAdjoint(g);
       ASSERT_EQ(du.size(), n);
-      double err = 0.0, norm = 0.0;
-      const double h = 1e-4;
-      for (size_t j = 0; j < n; ++j) {
-        std::vector<double> up = u, um = u;
-        up[j] += h;
-        um[j] -= h;
-        const double fd = (loss(up, past) - loss(um, past)) / (2.0 * h);
-        err += (fd - du[j]) * (fd - du[j]);
-        norm += fd * fd;
-      }
-      EXPECT_LT(std::sqrt(err / norm), 1e-6) << "order " << order << (past ? " from past" : "");
+      const std::vector<double> fd = jointlab::testing::CentralDifferences(
+          [&](const std::vector<double>& v) { return loss(v, past); }, u, 1e-4);
+      EXPECT_LT(jointlab::testing::RelativeError(du, fd), 1e-6)
+          << "order " << order << (past ? " from past" : "");
       EXPECT_EQ(du.back(), 0.0);  // yhat never depends on the last input (nk = 1)
     }
   }

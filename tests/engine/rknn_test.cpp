@@ -6,30 +6,15 @@
 #include <cmath>
 
 #include "jointlab/engine/identify.h"
+#include "support/gradient_check.h"
 
 namespace jointlab::engine {
 namespace {
 
 // Relative error of the analytic gradient against central differences, over every `stride`-th
-// parameter.
+// parameter (the one checker of tests/support).
 double GradientError(Objective& obj, const Eigen::VectorXd& x0, double h = 1e-6, int stride = 1) {
-  Eigen::VectorXd g(x0.size()), gp(x0.size());
-  double f;
-  EXPECT_TRUE(obj.Evaluate(x0, f, g));
-  Eigen::VectorXd fd = Eigen::VectorXd::Zero(x0.size()), ga = Eigen::VectorXd::Zero(x0.size());
-  Eigen::VectorXd x = x0;
-  for (int i = 0; i < x.size(); i += stride) {
-    ga[i] = g[i];
-    const double xi = x[i];
-    double fp, fm;
-    x[i] = xi + h;
-    obj.Evaluate(x, fp, gp);
-    x[i] = xi - h;
-    obj.Evaluate(x, fm, gp);
-    x[i] = xi;
-    fd[i] = (fp - fm) / (2 * h);
-  }
-  return (ga - fd).norm() / std::max(1e-30, fd.norm());
+  return jointlab::testing::ObjectiveGradientError(obj, x0, h, stride);
 }
 
 std::vector<double> Wave(int n, double f, double phase) {
@@ -94,21 +79,12 @@ TEST(RknnGradientTest, InputGradientOfTheRollout) {
   loss(u, x0);
   Eigen::VectorXd grad = Eigen::VectorXd::Zero(theta.size());
   roll.Backward(theta.data(), 0.2, dy.data(), grad.data(), dx0, du.data());
-  const double h = 1e-6;
-  for (int k = 0; k < n; k += 3) {
-    std::vector<double> up = u, um = u;
-    up[static_cast<size_t>(k)] += h;
-    um[static_cast<size_t>(k)] -= h;
-    const double fd = (loss(up, x0) - loss(um, x0)) / (2 * h);
-    EXPECT_NEAR(du[static_cast<size_t>(k)], fd, 1e-6 * std::max(1.0, std::fabs(fd))) << "k=" << k;
-  }
-  for (int i = 0; i < 3; ++i) {
-    Eigen::VectorXd xp = x0, xm = x0;
-    xp[i] += h;
-    xm[i] -= h;
-    const double fd = (loss(u, xp) - loss(u, xm)) / (2 * h);
-    EXPECT_NEAR(dx0[i], fd, 1e-6 * std::max(1.0, std::fabs(fd)));
-  }
+  const std::vector<double> fdu = jointlab::testing::CentralDifferences(
+      [&](const std::vector<double>& uu) { return loss(uu, x0); }, u, 1e-6, 3);
+  EXPECT_LT(jointlab::testing::RelativeError(du, fdu, 3), 1e-6);
+  const Eigen::VectorXd fdx = jointlab::testing::CentralDifferences(
+      [&](const Eigen::VectorXd& xx) { return loss(u, xx); }, x0);
+  EXPECT_LT(jointlab::testing::RelativeError(dx0, fdx), 1e-6);
 }
 
 }  // namespace

@@ -19,8 +19,26 @@ export const PAPER_FIGURES = [
   { label: 'improvement vs whole-run baseline', metric: 'improvement_vs_whole', paper: 0.9, where: 'as the paper divides' },
 ];
 
-/** Metrics where larger is better (the others are errors or costs: smaller is better). */
+// The server's metric catalogue (GET /api/v1/openapi.json, `x-jointlab-metrics`): name, unit,
+// which way is better, job types, definition. Loaded once; pages that colour differences await it.
+const catalogue = new Map();
+export const metricCatalogue = fetch('/api/v1/openapi.json', { headers: { Accept: 'application/json' } })
+  .then((r) => (r.ok ? r.json() : null))
+  .then((doc) => {
+    for (const m of (doc && doc['x-jointlab-metrics']) || []) catalogue.set(m.name, m);
+  })
+  .catch(() => {});
+
+/** The catalogue entry of a metric ({name, unit, better, job_types, definition}), or null. */
+export function metricInfo(metric) {
+  return catalogue.get(metric) || null;
+}
+
+/** Metrics where larger is better (the others are errors or costs: smaller is better), as the
+ * server's catalogue says; by name only for a metric it does not list (or before it loaded). */
 export function higherIsBetter(metric) {
+  const m = catalogue.get(metric);
+  if (m) return m.better === 'higher';
   return /(accuracy|fit_percent|improvement|controller_applied)/.test(metric);
 }
 

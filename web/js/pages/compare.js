@@ -1,7 +1,7 @@
 // Two or more jobs side by side: their metrics with differences to the first, thresholds, plots.
 import { getJob, listJobs } from '../api.js';
 import { h, replace } from '../dom.js';
-import { PAPER_FIGURES, duration, higherIsBetter, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
+import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
 import { go, href } from '../nav.js';
 import { errorBanner, loading, statusBadge } from '../widgets.js';
 import { plotFigure } from './job.js';
@@ -9,6 +9,7 @@ import { plotFigure } from './job.js';
 const MAX_JOBS = 6;
 
 export async function render(main, route) {
+  await metricCatalogue; // which way each metric is better, from the server
   const ids = [...new Set((route.params.get('ids') || '').split(',').map((s) => s.trim()).filter(Boolean))].slice(0, MAX_JOBS);
   const setIds = (list) => go(href('#/compare', { ids: list.join(',') }));
 

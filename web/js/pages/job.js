@@ -2,7 +2,7 @@
 // plots, downloads, lineage (data -> model -> controller -> run), the spec, and "run again".
 import { ApiError, cancelJob, getDataset, getJob, getModel, urls } from '../api.js';
 import { dl, h, replace, section } from '../dom.js';
-import { PAPER_FIGURES, duration, higherIsBetter, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
+import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
@@ -10,6 +10,7 @@ import { errorBanner, loading, progressBar, statusBadge, updateProgress, verdict
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
 
 export async function render(main, route) {
+  await metricCatalogue; // which way each metric is better, from the server
   const id = route.id;
   if (!id) {
     go('#/jobs', true);
@@ -146,7 +147,7 @@ function metricsCard(doc) {
   const names = Object.keys(m).sort();
   const all = h('table', { class: 'metrics', id: 'metrics-table' },
     h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), h('th', { scope: 'col', class: 'num' }, 'value'), h('th', { scope: 'col' }, 'name'))),
-    h('tbody', null, names.map((n) => h('tr', { dataset: { metric: n } }, h('th', { scope: 'row' }, metricLabel(n)), h('td', { class: 'num' }, metricValue(n, m[n])), h('td', null, h('code', null, n))))));
+    h('tbody', null, names.map((n) => h('tr', { dataset: { metric: n } }, h('th', { scope: 'row', title: (metricInfo(n) || {}).definition || '' }, metricLabel(n)), h('td', { class: 'num' }, metricValue(n, m[n])), h('td', null, h('code', null, n))))));
   const details = h('details', { open: doc.type !== 'experiment' }, h('summary', null, `All ${names.length} metrics`), h('div', { class: 'table-wrap' }, all));
   children.push(details);
   return h('section', { class: 'card', id: 'metrics' }, h('h2', null, 'Metrics'), children);
