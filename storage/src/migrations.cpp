@@ -170,6 +170,31 @@ Status CheckApplicationId(Db& db) {
   return Status::Ok();
 }
 
+// A file without jointlab's application id and without its migrations table, but with tables of
+// its own, is another application's database: it is refused, never migrated into.
+Status CheckNotForeign(Db& db) {
+  Result<bool> has = HasMigrationsTable(db);
+  if (!has.ok()) return has.status();
+  if (*has) return Status::Ok();
+  Result<Query> q = db.Prepare(
+      "SELECT name FROM sqlite_master WHERE type IN ('table', 'view') AND name NOT LIKE 'sqlite_%' "
+      "ORDER BY name LIMIT 4");
+  if (!q.ok()) return q.status();
+  std::string names;
+  int n = 0;
+  for (;;) {
+    Result<bool> row = q->Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    if (++n <= 3) names += (names.empty() ? "" : ", ") + q->Text(0);
+  }
+  if (n == 0) return Status::Ok();  // empty: a new database
+  return Status(StatusCode::kFailedPrecondition,
+                "the file is an SQLite database of another application (tables " + names +
+                    (n > 3 ? ", ..." : "") +
+                    "), not a jointlab database; it was left as it is (give another --db path)");
+}
+
 Status CheckNotNewer(int current, int latest) {
   if (current > latest) {
     return Status(StatusCode::kFailedPrecondition,
@@ -181,6 +206,11 @@ Status CheckNotNewer(int current, int latest) {
 }
 
 }  // namespace
+
+Status CheckJointlabDatabase(Db& db) {
+  JL_RETURN_IF_ERROR(CheckApplicationId(db));
+  return CheckNotForeign(db);
+}
 
 Result<int> CurrentSchemaVersion(Db& db) {
   Result<bool> has = HasMigrationsTable(db);
@@ -197,6 +227,7 @@ Status Migrate(Db& db, const std::vector<Migration>& migrations,
                const std::function<double()>& now) {
   const int latest = migrations.empty() ? 0 : migrations.back().version;
   JL_RETURN_IF_ERROR(CheckApplicationId(db));
+  JL_RETURN_IF_ERROR(CheckNotForeign(db));
   {
     // Fast path without the write lock: already up to date (or newer, which is refused).
     Result<int> current = CurrentSchemaVersion(db);

@@ -20,6 +20,10 @@ struct Migration {
 const std::vector<Migration>& Migrations();
 
 /// The highest version recorded in schema_migrations (0 for a fresh database).
+/// Refuses a file that is another application's: a foreign application_id, or tables without
+/// jointlab's migrations table. Reads only (run before anything writes, the journal mode included).
+Status CheckJointlabDatabase(Db& db);
+
 Result<int> CurrentSchemaVersion(Db& db);
 
 /// Applies the pending migrations of `migrations` (each in a BEGIN IMMEDIATE transaction that

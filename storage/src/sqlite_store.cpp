@@ -1134,6 +1134,14 @@ Result<std::unique_ptr<Store>> OpenSqliteStore(const std::string& path,
     // Switching to WAL needs a moment alone with the file: when several processes open a new
     // database at once SQLite answers "busy" without calling the busy handler, so retry here
     // within the busy timeout.
+    // Another application's database is refused before anything is written to it.
+    for (int waited_ms = 0;; waited_ms += 5) {
+      const Status mine = internal::CheckJointlabDatabase(*db);
+      if (mine.ok()) break;
+      if (mine.code() != StatusCode::kUnavailable || waited_ms >= options.busy_timeout_ms)
+        return mine;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
     std::string mode;
     for (int waited_ms = 0;; waited_ms += 5) {
       Result<std::string> m = db->QueryText("PRAGMA journal_mode = WAL");

@@ -22,6 +22,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <limits>
 #include <map>
 #include <memory>
@@ -348,6 +349,36 @@ TEST_F(StoreTest, RefusesForeignDatabasesAndBadOptions) {
   auto foreign = OpenSqliteStore(path_, Options());
   ASSERT_FALSE(foreign.ok());
   EXPECT_EQ(foreign.status().code(), StatusCode::kFailedPrecondition);
+
+  // Another application's database without an application id: refused, and left exactly as it
+  // was (not migrated into, not even switched to WAL).
+  const std::string other = (fs::path(dir_) / "other.db").string();
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(other.c_str(), &db), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(db, "CREATE TABLE notes (x); INSERT INTO notes VALUES (1);", nullptr,
+                           nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+  }
+  const auto before = fs::file_size(other);
+  std::string bytes_before;
+  {
+    std::ifstream in(other, std::ios::binary);
+    bytes_before.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  auto unmarked = OpenSqliteStore(other, Options());
+  ASSERT_FALSE(unmarked.ok());
+  EXPECT_EQ(unmarked.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(unmarked.status().message().find("another application (tables notes)"),
+            std::string::npos)
+      << unmarked.status().ToString();
+  EXPECT_EQ(fs::file_size(other), before);
+  {
+    std::ifstream in(other, std::ios::binary);
+    EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), bytes_before);
+  }
+  EXPECT_FALSE(fs::exists(other + "-wal"));
 
   const std::string junk = (fs::path(dir_) / "junk.db").string();
   std::ofstream(junk) << std::string(4096, 'x');
