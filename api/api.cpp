@@ -4,7 +4,7 @@
 #include <cstdio>
 
 #include "codecs.h"
-#include "runner.h"
+#include "spec_runner.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
 #include "api_impl.h"

@@ -4,8 +4,8 @@
 
 #include "ci_reports.h"
 #include "codecs.h"
-#include "job_runner.h"
 #include "spec.h"
+#include "stored_job.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
 #include "api_impl.h"

@@ -5,8 +5,8 @@
 #include "api.h"
 #include "errors.h"
 #include "metric_catalogue.h"
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 namespace jointlab::api {
 namespace {

@@ -5,8 +5,8 @@
 
 #include "jointlab/render/renderer.h"
 #include "plots.h"
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 namespace jointlab::api {
 

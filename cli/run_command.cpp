@@ -8,8 +8,8 @@
 #include "commands.h"
 #include "jointlab/render/renderer.h"
 #include "plots.h"
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 namespace jointlab::cli {
 

@@ -1,4 +1,5 @@
-# server: configuration, job specs, the job runner, the job queue's worker processes and their
+# server: configuration, job specs, the spec runner (one job in this process), stored jobs (a
+# job of the store: references, resolution, outcome), the worker processes and their
 # supervisor.
 
 
@@ -6,9 +7,9 @@ add_library(jointlab_server STATIC
   spec_io.cpp
   spec.cpp
   metric_catalogue.cpp
-  runner.cpp
+  spec_runner.cpp
   plots.cpp
-  job_runner.cpp
+  stored_job.cpp
   signals.cpp
   supervisor.cpp
   worker.cpp

@@ -6,8 +6,8 @@
 #include <vector>
 
 #include "jointlab/render/plot.h"
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 namespace jointlab::server {
 

@@ -15,9 +15,9 @@
 #include <cstring>
 #include <thread>
 
-#include "job_runner.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "signals.h"
+#include "stored_job.h"
 
 namespace jointlab::server {
 namespace {

@@ -15,11 +15,11 @@
 #include <nlohmann/json.hpp>
 
 #include "exit_codes.h"
-#include "job_runner.h"
 #include "jointlab/render/renderer.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "plots.h"
 #include "signals.h"
+#include "stored_job.h"
 
 namespace jointlab::server {
 

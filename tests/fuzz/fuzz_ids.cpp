@@ -1,13 +1,13 @@
 // Fuzz target: what a request names by text: the route and query of a request target
-// (api/router.h), dataset and trajectory references (server/job_runner.h) and the job list's
+// (api/router.h), dataset and trajectory references (server/stored_job.h) and the job list's
 // cursor (storage). Each is accepted consistently or refused with a message.
 #include <cstddef>
 #include <cstdint>
 #include <string>
 
 #include "codec.h"
-#include "job_runner.h"
 #include "router.h"
+#include "stored_job.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace jointlab;

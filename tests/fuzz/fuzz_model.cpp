@@ -1,11 +1,11 @@
-// Fuzz target: model documents (a model file given to `jointlab run`, server/runner.h): parsed,
-// then rebuilt as each engine model; every malformed one is refused, none crashes.
+// Fuzz target: model documents (a model file given to `jointlab run`, server/spec_runner.h):
+// parsed, then rebuilt as each engine model; every malformed one is refused, none crashes.
 #include <cstddef>
 #include <cstdint>
 #include <string>
 
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace jointlab::server;

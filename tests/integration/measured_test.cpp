@@ -65,6 +65,9 @@ TEST_F(MeasuredTest, MetresGiveMillimetreFiguresForModelLinearAndIdentity) {
   // The linear model of a linear loop is far better than doing nothing.
   EXPECT_LT(m["linear_validation_rmse_mm"].get<double>(),
             0.1 * m["identity_validation_rmse_mm"].get<double>());
+  // The selection's statement gives its RMSE in the figure unit too.
+  const std::string statement = done["reports"]["selection"].value("statement", "");
+  EXPECT_NE(statement.find(" mm"), std::string::npos) << statement;
   ASSERT_EQ(done["records"].size(), 3u);
   EXPECT_EQ(done["records"][0]["name"], a);
   EXPECT_EQ(done["records"][2]["role"], "validation");

@@ -13,8 +13,8 @@
 
 #include "jointlab/status.h"
 #include "jointlab/storage/store.h"
-#include "runner.h"
 #include "spec.h"
+#include "spec_runner.h"
 
 namespace jointlab::server {
 

@@ -1,4 +1,4 @@
-#include "job_runner.h"
+#include "stored_job.h"
 
 #include <algorithm>
 #include <chrono>

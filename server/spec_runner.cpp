@@ -1,4 +1,4 @@
-#include "runner.h"
+#include "spec_runner.h"
 
 #include <algorithm>
 #include <chrono>
@@ -558,8 +558,25 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                                 {"model_rmse", r.selection_rmse * factor},
                                 {"kept_iteration", r.kept_iteration},
                                 {"neural_active", hybrid->model.neural_active},
-                                {"checks", checks},
-                                {"statement", r.statement}};
+                                {"checks", checks}};
+    // The engine's statement in words, here in the figure unit (mm, deg) the job reports.
+    char buf[400];
+    const char* on = r.selected_on_validation ? "validation" : "fitted";
+    if (hybrid->model.neural_active)
+      std::snprintf(buf, sizeof buf,
+                    "the neural correction lowers the %s RMSE from %.4g to %.4g %s (%.1f %%) over "
+                    "the linear OE(%d) model; kept at iteration %d of %d",
+                    on, r.linear_selection_rmse * factor, r.selection_rmse * factor,
+                    FigureUnitName(unit),
+                    100.0 * (1.0 - r.selection_rmse / r.linear_selection_rmse),
+                    hybrid->model.linear.order, r.kept_iteration, r.neural.iterations);
+    else
+      std::snprintf(buf, sizeof buf,
+                    "the neural correction did not beat the linear OE(%d) model on the %s records "
+                    "(RMSE %.4g %s); the model returned is the linear one",
+                    hybrid->model.linear.order, on, r.linear_selection_rmse * factor,
+                    FigureUnitName(unit));
+    out.reports["selection"]["statement"] = buf;
   } else {
     out.metrics.push_back({"rknn_iterations", pure->report.iterations});
     out.metrics.push_back({"rknn_final_objective", pure->report.final_objective});

@@ -1,6 +1,6 @@
 // The job runner: every metric a job reports is a known metric name (so thresholds can name it),
 // result documents are complete, models round-trip through their JSON form.
-#include "runner.h"
+#include "spec_runner.h"
 
 #include <gtest/gtest.h>
 
