@@ -282,6 +282,9 @@ int ServeCommand(const std::vector<std::string>& args) {
     return kExitJobFailed;
   }
   ::signal(SIGPIPE, SIG_IGN);
+  // A file size limit (RLIMIT_FSIZE, a full quota) makes writes fail with EFBIG, which the store
+  // reports as an error, instead of killing the server.
+  ::signal(SIGXFSZ, SIG_IGN);
 
   server::SupervisorOptions so;
   so.db_path = o.db;

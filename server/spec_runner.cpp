@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <climits>
 #include <cmath>
 #include <map>
 #include <optional>
+#include <stdexcept>
 #include <type_traits>
 #include <variant>
 
@@ -134,6 +136,14 @@ json OptimizerReportJson(const engine::OptimizerReport& r) {
           {"evaluation_s", r.evaluation_s},
           {"optimizer_overhead_s", r.wall_s - r.evaluation_s},
           {"objective_history", r.objective_history}};
+}
+
+// An integer field of a stored model: a JSON integer within int's range (a number such as 1e46
+// or 2.5 is refused, never converted).
+int IntOf(const json& v) {
+  if (!v.is_number_integer() || v.get<int64_t>() < INT_MIN || v.get<int64_t>() > INT_MAX)
+    throw std::invalid_argument(v.dump().substr(0, 40) + " is not an integer");
+  return static_cast<int>(v.get<int64_t>());
 }
 
 ModelOutput RknnToOutput(const engine::RknnModel& m) {
@@ -795,16 +805,16 @@ Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m) {
   if (m.kind != "rknn") return Status::Invalid("kind", "is '" + m.kind + "', not an RKNN model");
   engine::RknnModel r;
   try {
-    r.shape.states = m.structure.at("states").get<int>();
-    r.shape.hidden_f = m.structure.at("hidden").at("f").get<int>();
-    r.shape.hidden_h = m.structure.at("hidden").at("h").get<int>();
-    r.shape.hidden_i = m.structure.at("hidden").at("i").get<int>();
-    r.shape.n1 = m.structure.at("n1").get<int>();
-    r.shape.n2 = m.structure.at("n2").get<int>();
+    r.shape.states = IntOf(m.structure.at("states"));
+    r.shape.hidden_f = IntOf(m.structure.at("hidden").at("f"));
+    r.shape.hidden_h = IntOf(m.structure.at("hidden").at("h"));
+    r.shape.hidden_i = IntOf(m.structure.at("hidden").at("i"));
+    r.shape.n1 = IntOf(m.structure.at("n1"));
+    r.shape.n2 = IntOf(m.structure.at("n2"));
     r.scaling.angle = m.scaling.at("angle_rad").get<double>();
     r.scaling.step = m.scaling.at("step_s").get<double>();
     r.scaling.time_scale = m.scaling.at("time_scale_s").get<double>();
-  } catch (const json::exception& e) {
+  } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed RKNN model: ") + e.what());
   }
   JL_RETURN_IF_ERROR(r.shape.Validate().WithFieldPrefix("structure"));
@@ -840,14 +850,14 @@ Result<engine::TrainingModel> TrainingModelFromOutput(const ModelOutput& m, Unit
     ln.e_scale = m.scaling.at("e_scale").get<double>();
     ln.neural_active = m.structure.at("neural_active").get<bool>();
     const json& lin = m.structure.at("linear");
-    ln.linear.order = lin.at("order").get<int>();
+    ln.linear.order = IntOf(lin.at("order"));
     ln.linear.b = lin.at("b").get<std::vector<double>>();
     ln.linear.f = lin.at("f").get<std::vector<double>>();
     ln.linear.dt = m.scaling.at("step_s").get<double>();
     neural.scaling = {{"angle_rad", 1.0},
                       {"step_s", ln.linear.dt},
                       {"time_scale_s", m.scaling.at("time_scale_s").get<double>()}};
-  } catch (const json::exception& e) {
+  } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed linear_rknn model: ") + e.what());
   }
   JL_RETURN_IF_ERROR(ln.linear.Validate().WithFieldPrefix("structure.linear"));
@@ -864,8 +874,8 @@ Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
     return Status::Invalid("kind", "is '" + m.kind + "', not a controller model");
   engine::ControllerModel c;
   try {
-    c.preview = m.structure.at("preview").get<int>();
-    c.hidden = m.structure.at("hidden").get<int>();
+    c.preview = IntOf(m.structure.at("preview"));
+    c.hidden = IntOf(m.structure.at("hidden"));
     const std::string form = m.structure.at("form").get<std::string>();
     if (form != "residual" && form != "direct")
       return Status::Invalid("structure.form", "must be residual or direct");
@@ -873,7 +883,7 @@ Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
         form == "residual" ? engine::ControllerForm::kResidual : engine::ControllerForm::kDirect;
     c.angle_scale = m.scaling.at("angle_rad").get<double>();
     c.step = m.scaling.at("step_s").get<double>();
-  } catch (const json::exception& e) {
+  } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed controller model: ") + e.what());
   }
   if (c.preview < 1 || c.preview > 1000 || c.hidden < 1 || c.hidden > 512)

@@ -187,6 +187,9 @@ class Worker {
     for (int tries = 0; tries < 60; ++tries) {
       st = store_->CompleteJob(job.id, job.attempt, outcome);
       if (st.ok() || st.code() != StatusCode::kUnavailable) break;
+      // Said once: a busy or full database is waited for (the lease is renewed meanwhile).
+      if (tries == 0)
+        Log(what + ": cannot store the outcome yet (" + st.ToString() + "); retrying");
       std::this_thread::sleep_for(std::chrono::milliseconds(500));
     }
     if (!st.ok() &&
@@ -355,6 +358,7 @@ int RunWorker(const WorkerOptions& options) {
     return kExitUsage;
   }
   ::signal(SIGINT, SIG_IGN);
+  ::signal(SIGXFSZ, SIG_IGN);  // past a file size limit a write fails (an error), not the worker
   auto sig = InstallSignalPipe({SIGTERM, SIGUSR1});
   if (!sig.ok()) {
     std::fprintf(stderr, "jointlab worker: %s\n", sig.status().ToString().c_str());

@@ -1,5 +1,6 @@
 #include "sqlite_db.h"
 
+#include <cerrno>
 #include <climits>
 
 namespace jointlab::storage::internal {
@@ -7,7 +8,15 @@ namespace jointlab::storage::internal {
 Status SqliteStatus(int rc, sqlite3* db, const std::string& what) {
   std::string detail = sqlite3_errstr(rc);
   if (db != nullptr && sqlite3_errcode(db) == rc) detail = sqlite3_errmsg(db);
-  const std::string message = what + ": " + detail;
+  std::string message = what + ": " + detail;
+  // Out of space: say so. A file size limit (EFBIG) comes as a failed write, SQLITE_IOERR_WRITE;
+  // a full disk as SQLITE_FULL.
+  const int sys = db != nullptr ? sqlite3_system_errno(db) : 0;
+  if ((rc & 0xff) == SQLITE_FULL || rc == SQLITE_IOERR_WRITE || rc == SQLITE_IOERR_FSYNC ||
+      ((rc & 0xff) == SQLITE_IOERR && (sys == ENOSPC || sys == EFBIG || sys == EDQUOT)))
+    message +=
+        " (writing to the database failed: the disk or a quota may be full, or the file size "
+        "limit reached; what is stored is kept; free space and retry)";
   switch (rc & 0xff) {
     case SQLITE_BUSY:
     case SQLITE_LOCKED:

@@ -148,6 +148,78 @@ TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {
   EXPECT_EQ(api.Get("/healthz").status, 200);
 }
 
+TEST(DiskFullTest, AFullDatabaseRefusesWithAMessageLosesNothingAndServesWhenSpaceReturns) {
+  // The database's file size is limited (RLIMIT_FSIZE, SIGXFSZ ignored by the server and its
+  // workers) to 100 kB above what two finished jobs take: the next jobs cannot store their
+  // results. Submissions then get 503 with the reason or are queued; finished jobs keep their
+  // outcome waiting; reads go on; the file stays sound; when the limit is lifted every job
+  // completes once.
+  TempDir dir;
+  const json spec = {{"type", "simulate"}, {"reference", {{"duration", 2.0}}}};
+  std::string first;
+  {
+    auto server = Server::Start(dir.path(), {1, {}});
+    ASSERT_TRUE(server);
+    Api api(server->port());
+    first = api.SubmitOk(spec);
+    EXPECT_EQ(StatusOf(api.WaitDone(first)), "succeeded");
+    EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(spec))), "succeeded");
+    server->Kill(SIGTERM);
+    EXPECT_EQ(server->Wait(30), 0);
+  }
+  const std::string db = dir.path() + "/jointlab.db";
+  const long long size = static_cast<long long>(fs::file_size(db));
+  ServerOptions o{1, {}};
+  o.max_file_bytes = size + 100000;
+  auto server = Server::Start(dir.path(), o);
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  std::vector<std::string> queued;
+  int refused = 0;
+  for (int i = 0; i < 8; ++i) {
+    Reply r = api.Submit(spec);
+    if (r.status == 202) {
+      queued.push_back(r.doc.value("id", ""));
+    } else {
+      ++refused;
+      EXPECT_EQ(r.status, 503) << r.body;
+      EXPECT_NE(r.body.find("writing to the database failed"), std::string::npos) << r.body;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  }
+  // Full by now: some job cannot store its result (or was refused); reads are answered.
+  std::this_thread::sleep_for(std::chrono::seconds(5));
+  int unfinished = 0;
+  for (const std::string& id : queued)
+    if (StatusOf(api.Job(id)) != "succeeded") ++unfinished;
+  EXPECT_GT(unfinished + refused, 0);
+  EXPECT_EQ(api.Get("/api/v1/jobs?limit=50").status, 200);
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + first + "/trajectories/run?format=csv").status, 200);
+  // Space returns: every queued job completes, new ones are taken, nothing was run twice.
+  ASSERT_TRUE(server->SetFileSizeLimit(RLIM_INFINITY));
+  for (const std::string& id : queued) {
+    const json done = api.WaitDone(id, 120);
+    EXPECT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 300);
+    EXPECT_EQ(done["attempt"], 1);
+  }
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(spec))), "succeeded");
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + first + "/trajectories/run?format=csv").status, 200);
+  server->Kill(SIGTERM);
+  EXPECT_EQ(server->Wait(30), 0);
+  sqlite3* h = nullptr;
+  ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
+  std::string integrity;
+  sqlite3_exec(
+      h, "PRAGMA integrity_check",
+      [](void* out, int, char** v, char**) {
+        *static_cast<std::string*>(out) += v[0] ? v[0] : "";
+        return 0;
+      },
+      &integrity, nullptr);
+  sqlite3_close(h);
+  EXPECT_EQ(integrity, "ok");
+}
+
 TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {"--max-job-seconds", "2"}});

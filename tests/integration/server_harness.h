@@ -72,6 +72,9 @@ struct ServerOptions {
   int workers = 1;
   std::vector<std::string> extra;  ///< more command-line arguments
   int max_open_files = 0;          ///< RLIMIT_NOFILE of the server (0: inherited)
+  /// Soft RLIMIT_FSIZE of the server and its workers, bytes (0: inherited); the hard limit is
+  /// left unlimited, so that SetFileSizeLimit can give the space back.
+  long long max_file_bytes = 0;
 };
 
 /// `jointlab serve` as a child process. The destructor SIGKILLs it if it still runs (its workers
@@ -89,7 +92,7 @@ class Server {
         JOINTLAB_BINARY, "serve",       "--db",    dir + "/jointlab.db", "--listen",
         "127.0.0.1:0",   "--port-file", port_file, "--workers",          std::to_string(o.workers)};
     args.insert(args.end(), o.extra.begin(), o.extra.end());
-    s->pid_ = Spawn(args, dir + "/server.log", o.max_open_files);
+    s->pid_ = Spawn(args, dir + "/server.log", o.max_open_files, o.max_file_bytes);
     if (!WaitFor([&] { return fs::exists(port_file) || !s->Alive(); }, 60)) return nullptr;
     if (!s->Alive()) return nullptr;
     std::ifstream(port_file) >> s->port_;
@@ -139,6 +142,21 @@ class Server {
   }
   bool KilledBySignal() const { return reaped_ && WIFSIGNALED(status_); }
 
+  /// Sets the soft RLIMIT_FSIZE of the server and its workers (bytes; RLIM_INFINITY: none), as
+  /// when a full disk gets space again. False if a process refused it.
+  bool SetFileSizeLimit(rlim_t bytes) {
+    bool ok = true;
+    std::vector<pid_t> all = Children();
+    all.push_back(pid_);
+    for (pid_t p : all) {
+      rlimit lim{};
+      lim.rlim_cur = bytes;
+      lim.rlim_max = RLIM_INFINITY;
+      ok = ::prlimit(p, RLIMIT_FSIZE, &lim, nullptr) == 0 && ok;
+    }
+    return ok;
+  }
+
   /// The server's child processes (its workers).
   std::vector<pid_t> Children() const { return ChildrenOf(pid_); }
 
@@ -175,7 +193,7 @@ class Server {
 
   /// Runs a command with stdout and stderr appended to `log`; returns its pid.
   static pid_t Spawn(const std::vector<std::string>& args, const std::string& log,
-                     int max_open_files = 0) {
+                     int max_open_files = 0, long long max_file_bytes = 0) {
     std::vector<char*> argv;
     std::vector<std::string> copy = args;
     for (std::string& a : copy) argv.push_back(a.data());
@@ -191,6 +209,12 @@ class Server {
         rlimit lim{};
         lim.rlim_cur = lim.rlim_max = static_cast<rlim_t>(max_open_files);
         ::setrlimit(RLIMIT_NOFILE, &lim);
+      }
+      if (max_file_bytes > 0) {
+        rlimit lim{};
+        lim.rlim_cur = static_cast<rlim_t>(max_file_bytes);
+        lim.rlim_max = RLIM_INFINITY;
+        ::setrlimit(RLIMIT_FSIZE, &lim);
       }
       ::execv(argv[0], argv.data());
       ::_exit(127);

@@ -120,6 +120,16 @@ TEST(RunnerTest, ModelsRoundTripThroughJson) {
   ModelOutput broken = out.models[0];
   broken.weights.pop_back();
   EXPECT_EQ(RknnFromOutput(broken).status().field(), "weights");
+  // Found by the model fuzz target: a size given as a huge or fractional number was converted
+  // to int (undefined behaviour); it is refused naming the structure.
+  for (const json& bad : {json(2.44444e46), json(2.5), json(-1e10), json("4")}) {
+    ModelOutput m = out.models[0];
+    m.structure["states"] = bad;
+    EXPECT_EQ(RknnFromOutput(m).status().field(), "structure") << bad.dump();
+    ModelOutput c2 = out.models[1];
+    c2.structure["hidden"] = bad;
+    EXPECT_EQ(ControllerFromOutput(c2).status().field(), "structure") << bad.dump();
+  }
 }
 
 }  // namespace
