@@ -65,15 +65,22 @@ struct Api::Impl {
   explicit Impl(const ApiOptions& o);
   // The summary of a job for lists and events: with its key figures once it succeeded.
   static json Summary(const storage::JobRecord& j, storage::Store& store);
+  // Publishes an event ("job_created", ...) of a job to the event streams.
   void Publish(const char* name, const storage::JobRecord& j, storage::Store& store);
+  // Counts a finished request by route pattern, method and status (GET /metrics).
   void CountRequest(const Request& req, const Response& res);
   // Finds the route of a request (Router::Find) and sets the Allow header on `res` when only
   // other methods match; false with the error filled in (404, 405, 400...).
   bool FindRoute(const Request& req, Match& m, ApiError& e, Response* res) const;
+  // Runs the handler of a match (or serves its web file).
   void Run(const Match& m, const Request& req, Response& res);
+  // Before httplib reads a body: the guard, the route, and every request without a body.
   HandlerResponse PreRoute(const Request& req, Response& res);
+  // `Expect: 100-continue`: 100, or the error the body would get, before it is sent.
   int Expect100(const Request& req, Response& res);
+  // A request whose body httplib has read (PreRoute let it through).
   void BodyRoute(const Request& req, Response& res);
+  // Answers 500 (an exception escaped a handler).
   static void Fail(Response& res);
   // A store connection, or false after answering 503.
   std::optional<StorePool::Lease> Store(Response& res);
