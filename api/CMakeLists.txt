@@ -11,6 +11,7 @@ add_library(jointlab_api STATIC
   errors.cpp
   guard.cpp
   http_head.cpp
+  http_client.cpp
   http_server.cpp
   http_util.cpp
   job_handlers.cpp

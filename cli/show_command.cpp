@@ -4,10 +4,10 @@
 #include <cstdio>
 #include <thread>
 
-#include <httplib.h>
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "http_client.h"
 
 namespace jointlab::cli {
 
@@ -129,27 +129,22 @@ int ShowCommand(const std::vector<std::string>& args) {
   while (!url.empty() && url.back() == '/') url.pop_back();
   for (char c : id)
     if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'z'))) return Usage("not a job id: " + id);
-  httplib::Client cli(url);
-  if (!cli.is_valid()) return Usage("not a server URL: " + url);
-  cli.set_connection_timeout(5, 0);
-  cli.set_read_timeout(30, 0);
-  httplib::Headers headers;
-  if (!token.empty()) headers.emplace("Authorization", "Bearer " + token);
+  api::HttpClient cli(url, token, 30);
+  if (!cli.Valid()) return Usage("not a server URL: " + url);
   const auto t0 = std::chrono::steady_clock::now();
   std::string last_progress;
   json doc;
   for (;;) {
-    auto res = cli.Get(("/api/v1/jobs/" + id).c_str(), headers);
-    if (!res) {
-      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(),
-                   httplib::to_string(res.error()).c_str());
+    const api::HttpReply res = cli.Get("/api/v1/jobs/" + id);
+    if (!res.reached) {
+      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(), res.error.c_str());
       return kExitUsage;
     }
-    doc = json::parse(res->body, nullptr, false);
-    if (res->status != 200 || !doc.is_object()) {
+    doc = json::parse(res.body, nullptr, false);
+    if (res.status != 200 || !doc.is_object()) {
       const std::string msg =
-          doc.is_object() && doc.contains("error") ? doc["error"].value("message", "") : res->body;
-      std::fprintf(stderr, "jointlab show: %d: %s\n", res->status, msg.c_str());
+          doc.is_object() && doc.contains("error") ? doc["error"].value("message", "") : res.body;
+      std::fprintf(stderr, "jointlab show: %d: %s\n", res.status, msg.c_str());
       return kExitUsage;
     }
     const std::string status = doc.value("status", "");

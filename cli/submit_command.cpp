@@ -12,11 +12,11 @@
 #include <sstream>
 #include <thread>
 
-#include <httplib.h>
 #include <nlohmann/json.hpp>
 
 #include "ci_reports.h"
 #include "commands.h"
+#include "http_client.h"
 
 namespace jointlab::cli {
 
@@ -53,19 +53,6 @@ bool Terminal(const std::string& s) {
 
 double Mono() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-// "400 invalid_spec: rknn.hidden.f: must be ..." from an error response.
-std::string ErrorText(const httplib::Result& res) {
-  const json doc = json::parse(res->body, nullptr, false);
-  if (doc.is_object() && doc.contains("error") && doc["error"].is_object()) {
-    const json& e = doc["error"];
-    const std::string field =
-        e.value("field", json(nullptr)).is_string() ? e.value("field", "") : "";
-    return std::to_string(res->status) + " " + e.value("code", "") + ": " +
-           (field.empty() ? "" : field + ": ") + e.value("message", "");
-  }
-  return std::to_string(res->status) + ": " + res->body.substr(0, 300);
 }
 
 // The paper's figures of an experiment, in the paper's order; other jobs show all metrics.
@@ -215,25 +202,21 @@ int SubmitCommand(const std::vector<std::string>& args) {
     body = ss.str();
   }
 
-  httplib::Client cli(url);
-  if (!cli.is_valid()) return Usage("not a server URL: " + url);
-  cli.set_connection_timeout(5, 0);
-  cli.set_read_timeout(60, 0);
-  httplib::Headers headers;
-  if (!token.empty()) headers.emplace("Authorization", "Bearer " + token);
+  api::HttpClient cli(url, token, 60);
+  if (!cli.Valid()) return Usage("not a server URL: " + url);
 
-  auto posted = cli.Post("/api/v1/jobs", headers, body, "application/json");
-  if (!posted) {
+  const api::HttpReply posted = cli.Post("/api/v1/jobs", body);
+  if (!posted.reached) {
     std::fprintf(stderr, "jointlab submit: cannot reach %s: %s\n", url.c_str(),
-                 httplib::to_string(posted.error()).c_str());
+                 posted.error.c_str());
     return kExitUsage;
   }
-  if (posted->status != 202) {
+  if (posted.status != 202) {
     std::fprintf(stderr, "jointlab submit: the server refused the spec: %s\n",
-                 ErrorText(posted).c_str());
+                 posted.ErrorText().c_str());
     return kExitUsage;
   }
-  json doc = json::parse(posted->body, nullptr, false);
+  json doc = json::parse(posted.body, nullptr, false);
   const std::string id = doc.is_object() ? doc.value("id", "") : "";
   if (id.empty()) {
     std::fprintf(stderr, "jointlab submit: the server's answer has no job id\n");
@@ -250,22 +233,22 @@ int SubmitCommand(const std::vector<std::string>& args) {
   double pause = 0.1;
   int transport_failures = 0;
   for (;;) {
-    auto res = cli.Get(("/api/v1/jobs/" + id).c_str(), headers);
-    if (!res) {
+    const api::HttpReply res = cli.Get("/api/v1/jobs/" + id);
+    if (!res.reached) {
       // The server may be restarting: a few retries before giving up.
       if (++transport_failures > 20) {
         if (tty) std::printf("\n");
         std::fprintf(stderr, "jointlab submit: lost %s while waiting: %s\n", url.c_str(),
-                     httplib::to_string(res.error()).c_str());
+                     res.error.c_str());
         return kExitUsage;
       }
-    } else if (res->status != 200) {
+    } else if (res.status != 200) {
       if (tty) std::printf("\n");
-      std::fprintf(stderr, "jointlab submit: job %s: %s\n", id.c_str(), ErrorText(res).c_str());
+      std::fprintf(stderr, "jointlab submit: job %s: %s\n", id.c_str(), res.ErrorText().c_str());
       return kExitUsage;
     } else {
       transport_failures = 0;
-      doc = json::parse(res->body, nullptr, false);
+      doc = json::parse(res.body, nullptr, false);
       if (!doc.is_object()) {
         std::fprintf(stderr, "jointlab submit: the job document is not JSON\n");
         return kExitUsage;
@@ -286,14 +269,14 @@ int SubmitCommand(const std::vector<std::string>& args) {
   if (tty) std::printf("\r\033[K");
 
   if (!junit.empty()) {
-    auto x = cli.Get(("/api/v1/jobs/" + id + "/junit.xml").c_str(), headers);
-    if (!x || x->status != 200) {
+    const api::HttpReply x = cli.Get("/api/v1/jobs/" + id + "/junit.xml");
+    if (!x.reached || x.status != 200) {
       std::fprintf(stderr, "jointlab submit: cannot fetch the JUnit report: %s\n",
-                   x ? ErrorText(x).c_str() : httplib::to_string(x.error()).c_str());
+                   x.ErrorText().c_str());
       return kExitUsage;
     }
     std::ofstream out(junit, std::ios::binary);
-    out << x->body;
+    out << x.body;
     if (!out) {
       std::fprintf(stderr, "jointlab submit: cannot write %s\n", junit.c_str());
       return kExitUsage;

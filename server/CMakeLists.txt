@@ -7,6 +7,7 @@ add_library(jointlab_server STATIC
   spec_io.cpp
   spec.cpp
   metric_catalogue.cpp
+  model_io.cpp
   spec_runner.cpp
   plots.cpp
   stored_job.cpp

@@ -11,18 +11,10 @@
 
 #include "jointlab/engine/trajectory.h"
 #include "jointlab/status.h"
+#include "model_io.h"
 #include "spec.h"
 
 namespace jointlab::server {
-
-/// A trained network as the result document and the store keep it.
-struct ModelOutput {
-  std::string id;               ///< assigned by the caller's store; "" until stored
-  std::string kind;             ///< "rknn" or "controller"
-  nlohmann::json structure;     ///< sizes and settings needed to rebuild it
-  nlohmann::json scaling;       ///< signal scales
-  std::vector<double> weights;  ///< all parameters, in the network's order
-};
 
 /// Everything one job produced.
 struct JobOutput {
@@ -50,17 +42,6 @@ struct RunContext {
   /// Loads a stored model by id (kNotFound if there is none); may be empty.
   std::function<Result<ModelOutput>(const std::string& id)> load_model;
 };
-
-/// Rebuilds engine models from their stored form (kInvalidArgument when it does not fit).
-Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m);
-/// An identified model a controller can be trained through: an "rknn" model (radians) or a
-/// "linear_rknn" model (its `unit` read from the stored scaling); `unit` receives the data unit.
-Result<engine::TrainingModel> TrainingModelFromOutput(const ModelOutput& m, Unit& unit);
-Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m);
-/// A model as a JSON document (the form of `GET /api/v1/models/{id}` and of model files).
-nlohmann::json ModelToJson(const ModelOutput& m);
-/// Parses a model document written by ModelToJson.
-Result<ModelOutput> ModelFromJson(const nlohmann::json& j);
 
 /// Runs the job. A bad reference to stored data is kInvalidArgument naming the field.
 Result<JobOutput> RunJob(const JobSpec& spec, const RunContext& ctx);

@@ -21,8 +21,7 @@ TEST(RouterTest, FindsTheRouteWithItsParametersAndQuery) {
   const Router r(Api::Routes(), true);
   RouteMatch m;
   ApiError e;
-  ASSERT_TRUE(r.Find("GET", "/api/v1/jobs/abc123/plots/tracking.png?width=800", m, e))
-      << e.message;
+  ASSERT_TRUE(r.Find("GET", "/api/v1/jobs/abc123/plots/tracking.png?width=800", m, e)) << e.message;
   EXPECT_EQ(r.Info(m.route).operation_id, "getPlot");
   EXPECT_EQ(m.params, (std::vector<std::string>{"abc123", "tracking"}));
   EXPECT_EQ(m.query.at("width"), "800");
