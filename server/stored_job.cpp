@@ -149,18 +149,24 @@ Status NeedColumns(const std::vector<std::string>& cols, const SeriesRef& ref,
   return Status::Ok();
 }
 
+// A stored model named by a spec field: kInvalidArgument naming `field` when the id is malformed
+// or names no model.
+Result<storage::Model> StoredModel(const std::string& id, const std::string& field,
+                                   storage::Store& store) {
+  if (id.size() > kMaxRefLength || !std::all_of(id.begin(), id.end(), IdChar))
+    return Status::Invalid(field, "is not a model id");
+  auto m = store.GetModel(id);
+  if (!m.ok() && m.status().code() == StatusCode::kNotFound)
+    return Status::Invalid(field, "no model '" + id + "'");
+  return m;
+}
+
 // The unit of the model a controller is trained through: rad for an RKNN, a linear_rknn
 // model's stored data unit. kInvalidArgument naming `field` for a missing or unusable model.
 Result<Unit> TrainingModelUnit(const std::string& id, const std::string& field,
                                storage::Store& store) {
-  if (id.size() > kMaxRefLength || !std::all_of(id.begin(), id.end(), IdChar))
-    return Status::Invalid(field, "is not a model id");
-  auto m = store.GetModel(id);
-  if (!m.ok()) {
-    if (m.status().code() == StatusCode::kNotFound)
-      return Status::Invalid(field, "no model '" + id + "'");
-    return m.status();
-  }
+  auto m = StoredModel(id, field, store);
+  if (!m.ok()) return m.status();
   if (m->kind != "rknn" && m->kind != "linear_rknn")
     return Status::Invalid(
         field, "model " + id + " is a " + m->kind + " model, not an rknn or linear_rknn model");
@@ -203,14 +209,8 @@ Status CheckTrainingReference(const JobSpec& spec, storage::Store& store) {
 Status CheckModel(const std::string& id, const char* kind, const std::string& field,
                   storage::Store& store) {
   if (id.empty()) return Status::Ok();
-  if (id.size() > kMaxRefLength || !std::all_of(id.begin(), id.end(), IdChar))
-    return Status::Invalid(field, "is not a model id");
-  auto m = store.GetModel(id);
-  if (!m.ok()) {
-    if (m.status().code() == StatusCode::kNotFound)
-      return Status::Invalid(field, "no model '" + id + "'");
-    return m.status();
-  }
+  auto m = StoredModel(id, field, store);
+  if (!m.ok()) return m.status();
   if (m->kind != kind)
     return Status::Invalid(field,
                            "model " + id + " is a " + m->kind + " model, not a " + kind + " model");
