@@ -8,6 +8,7 @@
 
 #include "commands.h"
 #include "http_client.h"
+#include "jointlab/storage/records.h"
 
 namespace jointlab::cli {
 
@@ -27,10 +28,6 @@ constexpr const char* kShowHelp =
 int Usage(const std::string& msg) {
   std::fprintf(stderr, "jointlab show: %s\n%s", msg.c_str(), kShowHelp);
   return kExitUsage;
-}
-
-bool Terminal(const std::string& s) {
-  return s == "succeeded" || s == "failed" || s == "cancelled";
 }
 
 std::string Num(const json& v) {
@@ -148,7 +145,7 @@ int ShowCommand(const std::vector<std::string>& args) {
       return kExitUsage;
     }
     const std::string status = doc.value("status", "");
-    if (!wait || Terminal(status)) break;
+    if (!wait || storage::IsTerminalJobStatus(status)) break;
     std::string progress = status;
     if (doc.contains("progress") && doc["progress"].is_object())
       progress += " " + doc["progress"].value("phase", "") + " iteration " +

@@ -17,6 +17,7 @@
 #include "ci_reports.h"
 #include "commands.h"
 #include "http_client.h"
+#include "jointlab/storage/records.h"
 
 namespace jointlab::cli {
 
@@ -45,10 +46,6 @@ constexpr const char* kSubmitHelp =
 int Usage(const std::string& msg) {
   std::fprintf(stderr, "jointlab submit: %s\n%s", msg.c_str(), kSubmitHelp);
   return kExitUsage;
-}
-
-bool Terminal(const std::string& s) {
-  return s == "succeeded" || s == "failed" || s == "cancelled";
 }
 
 double Mono() {
@@ -253,7 +250,7 @@ int SubmitCommand(const std::vector<std::string>& args) {
         std::fprintf(stderr, "jointlab submit: the job document is not JSON\n");
         return kExitUsage;
       }
-      if (Terminal(doc.value("status", ""))) break;
+      if (storage::IsTerminalJobStatus(doc.value("status", ""))) break;
       if (tty) ShowProgress(doc);
     }
     if (Mono() - t0 > timeout) {

@@ -83,23 +83,9 @@ Result<SeriesMeta> MetaOf(const SeriesRef& ref, storage::Store& store, const std
 // when it does not exist.
 Result<std::vector<std::string>> ColumnsOf(const SeriesRef& ref, storage::Store& store,
                                            const std::string& field) {
-  if (!ref.dataset_id.empty()) {
-    auto m = MetaOf(ref, store, field);
-    if (!m.ok()) return m.status();
-    return m->columns;
-  }
-  auto trajs = store.ListTrajectories(ref.job_id);
-  if (!trajs.ok()) {
-    if (trajs.status().code() == StatusCode::kNotFound)
-      return Status::Invalid(field, "no job '" + ref.job_id + "'");
-    return trajs.status();
-  }
-  for (const storage::Trajectory& t : *trajs)
-    if (t.name == ref.trajectory) return t.columns;
-  std::string names;
-  for (const storage::Trajectory& t : *trajs) names += (names.empty() ? "" : ", ") + t.name;
-  return Status::Invalid(field, "job " + ref.job_id + " has no trajectory '" + ref.trajectory +
-                                    "' (it has: " + (names.empty() ? "none" : names) + ")");
+  auto m = MetaOf(ref, store, field);
+  if (!m.ok()) return m.status();
+  return m->columns;
 }
 
 Result<Series> LoadSeries(const SeriesRef& ref, storage::Store& store, const std::string& field) {
