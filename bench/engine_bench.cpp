@@ -107,8 +107,7 @@ void BM_experiment_paper(benchmark::State& state) {
   const std::vector<double> r(r_long.begin(), r_long.begin() + 3500),
       pre(r_long.begin() + 3500, r_long.end());
   for (auto _ : state) {
-    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{},
-                           ControllerOptions{});
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentOptions{});
     benchmark::DoNotOptimize(x.ok());
   }
 }

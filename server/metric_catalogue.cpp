@@ -120,6 +120,19 @@ std::vector<MetricInfo> Build() {
   Add(m, "model_error_on_applied_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of the same");
   Add(m, "rknn_holdout_max_error_deg", "deg", lo, {T::kExperiment},
       "max |y - yhat| measured after the window, before switch-on (the guard's hold-out)");
+  Add(m, "rknn_holdout_rmse_deg", "deg", lo, {T::kExperiment},
+      "RMS of y - yhat of the RKNN on the hold-out (the model choice's figure)");
+  Add(m, "linear_max_error_deg", "deg", lo, {T::kExperiment},
+      "max |y - yhat| of the linear OE model on the measured window");
+  Add(m, "linear_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of y - yhat on the window");
+  Add(m, "linear_holdout_max_error_deg", "deg", lo, {T::kExperiment},
+      "max |y - yhat| of the linear OE model on the hold-out");
+  Add(m, "linear_holdout_rmse_deg", "deg", lo, {T::kExperiment},
+      "RMS of the same (compared with rknn_holdout_rmse_deg to choose the model)");
+  Add(m, "linear_order", "count", none, {T::kExperiment},
+      "order of the linear output-error model (chosen on the hold-out)");
+  Add(m, "controller_through_linear", "flag", none, {T::kExperiment},
+      "1 when the controller was trained through the linear model, 0 through the RKNN");
   Add(m, "guard_predicted_rmse_deg", "deg", lo, {T::kExperiment},
       "RMS tracking error the model predicts from switch-on with the controller");
   Add(m, "guard_predicted_max_error_deg", "deg", lo, {T::kExperiment},

@@ -276,6 +276,9 @@ void VisitRecord(IO& io, RecordSection& d, RecordSection::Kind default_kind) {
 
 const EnumNames<std::string> kStructures = {
     {"auto", "auto"}, {"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
+// An experiment's: the model the controller is trained through (engine::ExperimentStructure).
+const EnumNames<std::string> kExperimentStructures = {
+    {"auto", "auto"}, {"linear", "linear"}, {"rknn", "rknn"}};
 
 template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
@@ -289,7 +292,12 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Num("apply_from", s.apply_from, Range::NonNegative());
   }
   if (s.type == JobType::kExperiment)
-    io.Object("rknn", s.rknn, [](auto& sub, engine::IdentifyOptions& o) { VisitRknn(sub, o); });
+    io.Object("rknn", s, [](auto& sub, JobSpec& js) {
+      VisitRknn(sub, js.rknn);
+      sub.Enum("structure", js.structure, kExperimentStructures);
+      sub.Int("linear_order", js.linear.linear_order, 0, 4);
+      sub.Int("linear_iterations", js.linear.linear_iterations, 1, 10000);
+    });
   if (s.type == JobType::kIdentify) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
       VisitRknn(sub, js.rknn);
@@ -471,6 +479,7 @@ void ValidateSemantics(const JobSpec& s) {
       throw SpecError{"controller.preview",
                       "reaches past the reference (N4 * rknn.step >= its duration)"};
   }
+  if (s.type == JobType::kExperiment) Check(s.linear.Validate(), "rknn");
   if (s.type == JobType::kIdentify) {
     Check(s.linear.Validate(), "rknn");
     // One unit and one step for every inline record of the job (datasets: checked when resolved).

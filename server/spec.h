@@ -86,9 +86,11 @@ struct JobSpec {
   /// identify: "linear_rknn" (a linear output-error model with a neural correction), "rknn"
   /// (the paper's network alone, one record) or "auto" (default: both where there is one
   /// fitted record, the one with the lower RMSE on the validation records, else the fitted ones,
-  /// kept; linear_rknn for several records).
+  /// kept; linear_rknn for several records). experiment: the model the controller is trained
+  /// through, "auto" (default: the RKNN or the linear OE model, the better on the hold-out),
+  /// "rknn" or "linear".
   std::string structure = "auto";
-  engine::LinearNeuralOptions linear;  ///< identify, linear_rknn: rknn.linear_order etc.
+  engine::LinearNeuralOptions linear;  ///< identify, experiment: rknn.linear_order etc.
   std::vector<RecordSection> data{RecordSection{}};  ///< fitted together; >= 1
   std::vector<RecordSection> validation;             ///< model selection (kind default "reference")
   std::vector<RecordSection> test;                   ///< reported, never used for a choice

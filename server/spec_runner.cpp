@@ -613,9 +613,17 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
   std::vector<double> r, preview;
   JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
+  engine::ExperimentOptions xo;
+  xo.phases = spec.phases;
+  xo.rknn = spec.rknn;
+  xo.controller = spec.controller;
+  xo.structure = spec.structure == "rknn"     ? engine::ExperimentStructure::kRknn
+                 : spec.structure == "linear" ? engine::ExperimentStructure::kLinear
+                                              : engine::ExperimentStructure::kAuto;
+  xo.linear_order = spec.linear.linear_order;
+  xo.linear_iterations = spec.linear.linear_iterations;
   auto x = engine::RunExperiment(
-      *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, spec.phases, spec.rknn,
-      spec.controller,
+      *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, xo,
       engine::ExperimentCallbacks{PlantRelay(ctx, "baseline"), Relay(ctx, "identify"),
                                   Relay(ctx, "controller"), PlantRelay(ctx, "run")});
   if (!x.ok()) return x.status();
@@ -641,13 +649,30 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   }
   out.models.push_back(RknnToOutput(x->identification.model));
   out.models.push_back(ControllerToOutput(x->controller.controller));
+  // The linear model last: the RKNN and the controller keep their places for clients.
+  out.models.push_back(LinearNeuralToOutput(x->linear.model, Unit::kRad));
   out.reports["rknn"] = OptimizerReportJson(x->identification.report);
+  {
+    const engine::LinearOeModel& lin = x->linear.model.linear;
+    std::vector<double> holdout_deg;
+    for (double v : x->linear.order_holdout_rmse) holdout_deg.push_back(v * engine::kRadToDeg);
+    out.reports["linear"] = {{"iterations", x->linear.report.iterations},
+                             {"status", x->linear.report.status},
+                             {"chosen_on_holdout", !holdout_deg.empty()},
+                             {"holdout_rmse_deg_by_order", holdout_deg},
+                             {"order", lin.order},
+                             {"b", lin.b},
+                             {"f", lin.f},
+                             {"dc_gain", lin.DcGain()}};
+  }
   out.reports["controller"] = OptimizerReportJson(x->controller.report);
-  out.reports["model"] = {
-      {"kind", "rknn"},
-      {"statement",
-       "identified and trained through the paper's RKNN: an experiment runs the paper's method "
-       "on its one measured window (use identify + train_controller for a linear_rknn model)"}};
+  out.reports["model"] = {{"kind", x->through_linear ? "linear_rknn" : "rknn"},
+                          {"linear_order", x->linear.model.linear.order},
+                          {"correction", false},
+                          {"structure", spec.structure},
+                          {"rknn_holdout_rmse_deg", x->rknn_holdout_rmse_deg},
+                          {"linear_holdout_rmse_deg", x->linear_holdout_rmse_deg},
+                          {"statement", x->model_statement}};
   out.reports["guard"] = {{"controller_applied", x->controller_applied},
                           {"reason", x->guard_reason}};
   out.reports["identification"] = {{"attempts", x->identify_attempts},
@@ -656,6 +681,7 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
                                    {"free_run_limit_deg", x->plausibility_limit_deg}};
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
+  out.timing.push_back({"linear_s", x->linear_s});
   out.timing.push_back({"controller_s", x->controller_s});
   out.timing.push_back({"train_s", x->identify_s + x->controller_s});
   out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});

@@ -41,18 +41,70 @@ Status ExperimentPhases::Validate(double duration) const {
   return Status::Ok();
 }
 
+Status ExperimentOptions::Validate(double duration) const {
+  JL_RETURN_IF_ERROR(phases.Validate(duration).WithFieldPrefix("phases"));
+  JL_RETURN_IF_ERROR(rknn.Validate().WithFieldPrefix("rknn"));
+  JL_RETURN_IF_ERROR(controller.Validate().WithFieldPrefix("controller"));
+  if (linear_order < 0 || linear_order > 4)
+    return Status::Invalid("linear_order", "must be an integer in 0..4 (0 = chosen)");
+  if (linear_iterations < 1 || linear_iterations > 10000)
+    return Status::Invalid("linear_iterations", "must be an integer in 1..10000");
+  return Status::Ok();
+}
+
+namespace {
+
+std::string Num(double v, const char* format = "%.4f") {
+  char b[64];
+  std::snprintf(b, sizeof b, format, v);
+  return b;
+}
+
+// The guard's decision (phase 3) from its figures; the reason names every one of them.
+GuardDecision Decide(GuardDecision g, const ExperimentPhases& ph, const ControllerOptions& c,
+                     double window_max_deg, double holdout_tracking_deg, const char* model) {
+  g.limit_fit_deg = c.guard_factor * window_max_deg;
+  g.limit_track_deg = c.guard_ratio * holdout_tracking_deg;
+  // NaN compares false: a model that is not finite on the hold-out never passes.
+  g.fit_ok = c.guard_factor == 0.0 || g.holdout_max_deg <= g.limit_fit_deg;
+  g.track_ok = c.guard_ratio == 0.0 || g.holdout_max_deg <= g.limit_track_deg;
+  // Both figures: a controller can lower the RMS and still add peaks the joint would feel. The
+  // maximum is compared on the settled window, past the switch-on transient both runs share.
+  g.prediction_ok = !c.guard_prediction || (std::isfinite(g.predicted_rmse_deg) &&
+                                            g.predicted_rmse_deg < g.passthrough_rmse_deg &&
+                                            g.predicted_max_deg < g.passthrough_max_deg);
+  g.applied = g.fit_ok && g.track_ok && g.prediction_ok;
+  g.reason = std::string(g.applied ? "applied: " : "not applied, u = r kept: ") + "the " + model +
+             " model's error on " + Num(ph.measure_to, "%.3g") + ".." +
+             Num(ph.apply_from, "%.3g") +
+             " s (measured after its window, before switch-on) is " + Num(g.holdout_max_deg) +
+             " deg; limits " + Num(g.limit_fit_deg) + " deg (guard_factor x its window error " +
+             Num(window_max_deg) + ") and " + Num(g.limit_track_deg) +
+             " deg (guard_ratio x the tracking error measured there, " +
+             Num(holdout_tracking_deg) + "); the model predicts " + Num(g.predicted_rmse_deg) +
+             " deg RMS from switch-on and " + Num(g.predicted_max_deg) +
+             " deg max on the settled window with the controller, " +
+             Num(g.passthrough_rmse_deg) + " / " + Num(g.passthrough_max_deg) + " deg with u = r" +
+             (c.guard_prediction ? "" : " (not checked: guard_prediction is false)");
+  return g;
+}
+
+}  // namespace
+
 Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
                                        const std::vector<double>& r_preview, const HeldSignal* load,
-                                       const ExperimentPhases& ph, const IdentifyOptions& rknn,
-                                       const ControllerOptions& copt,
+                                       const ExperimentOptions& options,
                                        const ExperimentCallbacks& callbacks) {
+  const ExperimentPhases& ph = options.phases;
+  const IdentifyOptions& rknn = options.rknn;
+  const ControllerOptions& copt = options.controller;
   const IterationCallback& on_identify = callbacks.on_identify;
   const IterationCallback& on_controller = callbacks.on_controller;
   ExperimentResult x;
   x.dt = plant.options().control_period;
   const size_t n = r.size();
   const double duration = static_cast<double>(n) * x.dt;
-  JL_RETURN_IF_ERROR(ph.Validate(duration));
+  JL_RETURN_IF_ERROR(options.Validate(duration));
   x.r = r;
   auto t0 = Clock::now();
   // Baseline: u = r throughout. Its first part is also the measurement of phase 1 (the plant
@@ -107,8 +159,82 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     }
     if (free_gap <= rknn.plausibility_factor * window_gap) break;
   }
+
+  // The hold-out: measured on u = r after the window, before switch-on. Neither model has seen
+  // it; the one that predicts it better is the one the controller is trained through.
+  const SampleWindow hw_model = WindowOf(ph.measure_to - ph.measure_from,
+                                         ph.apply_from - ph.measure_from, rknn.step,
+                                         x.extrapolation.y.size());
+  {
+    const ErrorStats e = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw_model);
+    x.rknn_holdout_max_deg = e.max_deg;
+    x.rknn_holdout_rmse_deg = e.rms_deg;
+  }
+
+  // The linear output-error model beside it, on the same window at the same step (a few ms).
+  const auto t_linear = Clock::now();
+  {
+    MeasuredRecord window{"window", x.dt, u_meas, y_meas};
+    MeasuredRecord holdout{"holdout", x.dt, {}, {}};
+    const SampleWindow hw = WindowOf(ph.measure_to, ph.apply_from, x.dt, n);
+    holdout.u.assign(x.baseline.u.begin() + static_cast<std::ptrdiff_t>(hw.begin),
+                     x.baseline.u.begin() + static_cast<std::ptrdiff_t>(hw.end));
+    holdout.y.assign(x.baseline.phi_A.begin() + static_cast<std::ptrdiff_t>(hw.begin),
+                     x.baseline.phi_A.begin() + static_cast<std::ptrdiff_t>(hw.end));
+    window.u = ResampleLinear(window.u, x.dt, rknn.step);
+    window.y = ResampleLinear(window.y, x.dt, rknn.step);
+    window.dt = rknn.step;
+    holdout.u = ResampleLinear(holdout.u, x.dt, rknn.step);
+    holdout.y = ResampleLinear(holdout.y, x.dt, rknn.step);
+    holdout.dt = rknn.step;
+    std::vector<MeasuredRecord> val;
+    if (holdout.u.size() > 6) val.push_back(std::move(holdout));
+    auto lf = FitLinearOeChosen({window}, val, options.linear_order, options.linear_iterations,
+                                &x.linear.order_holdout_rmse);
+    if (!lf.ok()) return lf.status().WithFieldPrefix("linear");
+    x.linear.report = lf->report;
+    x.linear.model = LinearModelAlone(lf->model, rknn.shape, rknn.time_scale);
+    auto fit = EvaluateModel(x.linear.model, u_meas, y_meas, x.dt);
+    if (!fit.ok()) return fit.status();
+    auto ex = EvaluateModel(x.linear.model, u_on, y_on, x.dt, window_s);
+    if (!ex.ok()) return ex.status();
+    x.linear.fit = std::move(*fit);
+    x.linear.extrapolation = std::move(*ex);
+    const ErrorStats e = ErrorOver(x.linear.extrapolation.y, x.linear.extrapolation.yhat,
+                                   WindowOf(ph.measure_to - ph.measure_from,
+                                            ph.apply_from - ph.measure_from, rknn.step,
+                                            x.linear.extrapolation.y.size()));
+    x.linear_holdout_max_deg = e.max_deg;
+    x.linear_holdout_rmse_deg = e.rms_deg;
+  }
+  x.linear_s = Since(t_linear);
   x.identify_s = Since(t0);
-  const RknnModel& model = x.identification.model;
+
+  const bool rknn_finite = std::isfinite(x.rknn_holdout_rmse_deg);
+  switch (options.structure) {
+    case ExperimentStructure::kRknn: x.through_linear = false; break;
+    case ExperimentStructure::kLinear: x.through_linear = true; break;
+    case ExperimentStructure::kAuto:
+      x.through_linear = !rknn_finite || x.linear_holdout_rmse_deg < x.rknn_holdout_rmse_deg;
+      break;
+  }
+  const std::string holdout = " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." +
+                              Num(ph.apply_from, "%.3g") + " s (RKNN " +
+                              Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS, linear OE(" +
+                              std::to_string(x.linear.model.linear.order) + ") " +
+                              Num(x.linear_holdout_rmse_deg, "%.5f") + ")";
+  if (options.structure == ExperimentStructure::kAuto)
+    x.model_statement = x.through_linear
+                            ? "trained through the linear OE model: it predicts better" + holdout
+                            : "trained through the paper's RKNN: it predicts at least as well" +
+                                  holdout;
+  else
+    x.model_statement = std::string("trained through the ") +
+                        (x.through_linear ? "linear OE model" : "paper's RKNN") +
+                        " (rknn.structure); for comparison" + holdout;
+  const TrainingModel model = x.through_linear ? TrainingModel{x.linear.model}
+                                               : TrainingModel{x.identification.model};
+  const ModelFit& window_fit = x.through_linear ? x.linear.fit : x.fit;
 
   // Phase 2b: the controller, trained through the model on the reference (from its start).
   t0 = Clock::now();
@@ -125,28 +251,25 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   // At switch-on the plant has been measured on u = r past the fitted window; a model that
   // does not predict that data is not trusted with the joint.
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
-  double holdout_max = 0.0, holdout_tracking = 0.0;
-  {
-    const SampleWindow hw =
-        WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
-                 x.extrapolation.dt, x.extrapolation.y.size());
-    holdout_max = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw).max_deg;
-    holdout_tracking =
-        ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
-  }
-  const double limit_fit = copt.guard_factor * x.fit.max_error_deg;
-  const double limit_track = copt.guard_ratio * holdout_tracking;
-  const bool fit_ok = copt.guard_factor == 0.0 || holdout_max <= limit_fit;
-  const bool track_ok = copt.guard_ratio == 0.0 || holdout_max <= limit_track;
+  const double holdout_tracking =
+      ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
   // The model's own prediction of a run on input u: from rest, rad at the control period.
   auto predict = [&](const std::vector<double>& u_in) {
-    const double step = model.scaling.step;
+    const double step = rknn.step;
     std::vector<double> us = ResampleLinear(u_in, x.dt, step);
-    std::vector<double> pad_u(static_cast<size_t>(model.shape.Lead()), 0.0), pad_y = pad_u;
-    pad_u.insert(pad_u.end(), us.begin(), us.end());
-    pad_y.resize(pad_u.size(), 0.0);
-    const std::vector<double> yh =
-        model.Simulate(pad_u, pad_y, static_cast<size_t>(model.shape.Lead()), us.size());
+    std::vector<double> yh;
+    if (x.through_linear) {
+      // As the controller saw it in training: settled at the first input.
+      yh.resize(us.size());
+      TrainingRollout::Create(model, 1.0)->Forward(us.data(), static_cast<int>(us.size()),
+                                                   yh.data());
+    } else {
+      const RknnModel& m = x.identification.model;
+      std::vector<double> pad_u(static_cast<size_t>(m.shape.Lead()), 0.0), pad_y = pad_u;
+      pad_u.insert(pad_u.end(), us.begin(), us.end());
+      pad_y.resize(pad_u.size(), 0.0);
+      yh = m.Simulate(pad_u, pad_y, static_cast<size_t>(m.shape.Lead()), us.size());
+    }
     std::vector<double> y = ResampleLinear(yh, step, x.dt);
     y.resize(n, y.empty() ? 0.0 : y.back());
     return y;
@@ -158,33 +281,16 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const std::vector<double> pred_r = predict(r);
   const SampleWindow settled_w =
       WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
-  const ErrorStats pred_on = ErrorOver(r, pred_ctrl, on_w);
-  const ErrorStats pred_pass = ErrorOver(r, pred_r, on_w);
-  const double pred_on_max = ErrorOver(r, pred_ctrl, settled_w).max_deg;
-  const double pred_pass_max = ErrorOver(r, pred_r, settled_w).max_deg;
-  // Both figures: a controller can lower the RMS and still add peaks the joint would feel. The
-  // maximum is compared on the settled window, past the switch-on transient both runs share.
-  const bool pred_ok = !copt.guard_prediction ||
-                       (std::isfinite(pred_on.rms_deg) && pred_on.rms_deg < pred_pass.rms_deg &&
-                        pred_on_max < pred_pass_max);
-  x.controller_applied = fit_ok && track_ok && pred_ok;
-  char why[400];
-  std::snprintf(
-      why, sizeof why,
-      "the model's error on %.3g..%.3g s (measured after its window, before switch-on) is %.4f "
-      "deg; "
-      "limits %.4f deg (guard_factor x its window error %.4f) and %.4f deg (guard_ratio x the "
-      "tracking error measured there, %.4f)",
-      ph.measure_to, ph.apply_from, holdout_max, limit_fit, x.fit.max_error_deg, limit_track,
-      holdout_tracking);
-  char why2[300];
-  std::snprintf(why2, sizeof why2,
-                "; the model predicts %.4f deg RMS from switch-on and %.4f deg max on the settled "
-                "window with the controller, %.4f / %.4f deg with u = r%s",
-                pred_on.rms_deg, pred_on_max, pred_pass.rms_deg, pred_pass_max,
-                copt.guard_prediction ? "" : " (not checked: guard_prediction is false)");
-  x.guard_reason =
-      (x.controller_applied ? "applied: " : "not applied, u = r kept: ") + std::string(why) + why2;
+  GuardDecision g;
+  g.holdout_max_deg = x.through_linear ? x.linear_holdout_max_deg : x.rknn_holdout_max_deg;
+  g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
+  g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
+  g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
+  g.passthrough_max_deg = ErrorOver(r, pred_r, settled_w).max_deg;
+  x.guard = Decide(g, ph, copt, window_fit.max_error_deg, holdout_tracking,
+                   x.through_linear ? "linear" : "RKNN");
+  x.controller_applied = x.guard.applied;
+  x.guard_reason = x.guard.reason;
   const std::vector<double> u = x.controller_applied ? u_ctrl : r;
   x.predicted = x.controller_applied ? pred_ctrl : pred_r;
   t0 = Clock::now();
@@ -232,11 +338,18 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"model_error_on_applied_rmse_deg", m_settled.rms_deg});
   m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
   m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
-  m.push_back({"rknn_holdout_max_error_deg", holdout_max});
-  m.push_back({"guard_predicted_rmse_deg", pred_on.rms_deg});
-  m.push_back({"guard_predicted_max_error_deg", pred_on_max});
-  m.push_back({"guard_predicted_passthrough_rmse_deg", pred_pass.rms_deg});
-  m.push_back({"guard_predicted_passthrough_max_error_deg", pred_pass_max});
+  m.push_back({"rknn_holdout_max_error_deg", x.rknn_holdout_max_deg});
+  m.push_back({"rknn_holdout_rmse_deg", x.rknn_holdout_rmse_deg});
+  m.push_back({"linear_max_error_deg", x.linear.fit.max_error_deg});
+  m.push_back({"linear_rmse_deg", x.linear.fit.rmse_deg});
+  m.push_back({"linear_holdout_max_error_deg", x.linear_holdout_max_deg});
+  m.push_back({"linear_holdout_rmse_deg", x.linear_holdout_rmse_deg});
+  m.push_back({"linear_order", x.linear.model.linear.order});
+  m.push_back({"controller_through_linear", x.through_linear ? 1.0 : 0.0});
+  m.push_back({"guard_predicted_rmse_deg", x.guard.predicted_rmse_deg});
+  m.push_back({"guard_predicted_max_error_deg", x.guard.predicted_max_deg});
+  m.push_back({"guard_predicted_passthrough_rmse_deg", x.guard.passthrough_rmse_deg});
+  m.push_back({"guard_predicted_passthrough_max_error_deg", x.guard.passthrough_max_deg});
   m.push_back({"controller_applied", x.controller_applied ? 1.0 : 0.0});
   m.push_back({"switch_on_error_deg",
                apply < n ? std::fabs(r[apply] - x.run.phi_A[apply]) * kRadToDeg : 0.0});

@@ -297,7 +297,12 @@ Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>
   const std::vector<double> tail = model.Simulate(fit.u, fit.y, static_cast<size_t>(fit.lead),
                                                   static_cast<size_t>(n - fit.lead));
   std::copy(tail.begin(), tail.end(), fit.yhat.begin() + fit.lead);
-  SampleWindow w = WindowOf(from, 1e300, fit.dt, fit.u.size());
+  ScoreModelFit(fit, from);
+  return fit;
+}
+
+void ScoreModelFit(ModelFit& fit, double from) {
+  SampleWindow w = WindowOf(from, 1e300, fit.dt, fit.y.size());
   w.begin = std::max(w.begin, static_cast<size_t>(fit.lead));
   fit.begin = static_cast<int>(w.begin);
   const ErrorStats e = ErrorOver(fit.y, fit.yhat, w);
@@ -308,7 +313,6 @@ Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>
   fit.fit_percent = FitPercent(fit.y, fit.yhat, w);
   fit.nonfinite = e.nonfinite;
   fit.first_nonfinite_s = static_cast<double>(e.first_nonfinite) * fit.dt;
-  return fit;
 }
 
 }  // namespace jointlab::engine

@@ -104,6 +104,34 @@ std::vector<double> LinearNeuralModel::Simulate(const std::vector<double>& u,
   return yhat;
 }
 
+LinearNeuralModel LinearModelAlone(const LinearOeModel& linear, const RknnShape& shape,
+                                   double time_scale) {
+  LinearNeuralModel m;
+  m.linear = linear;
+  m.neural.shape = shape;
+  m.neural.scaling = {1.0, linear.dt, time_scale};
+  m.neural.theta = Eigen::VectorXd::Zero(shape.ParameterCount());
+  m.neural_active = false;
+  return m;
+}
+
+Result<ModelFit> EvaluateModel(const LinearNeuralModel& model, const std::vector<double>& u,
+                               const std::vector<double>& y, double dt, double from) {
+  if (u.size() != y.size()) return Status::Invalid("y", "must have as many samples as u");
+  ModelFit fit;
+  fit.dt = model.Step();
+  fit.u = ResampleLinear(u, dt, fit.dt);
+  fit.y = ResampleLinear(y, dt, fit.dt);
+  fit.lead = model.Lead();
+  if (fit.u.size() < static_cast<size_t>(fit.lead) + 2)
+    return Status::Invalid("", "has " + std::to_string(fit.u.size()) +
+                                   " samples at the model step; needs at least " +
+                                   std::to_string(fit.lead + 2));
+  fit.yhat = model.Simulate(fit.u, fit.y);
+  ScoreModelFit(fit, from);
+  return fit;
+}
+
 Result<LinearOeFit> FitLinearOeChosen(const std::vector<MeasuredRecord>& fit,
                                       const std::vector<MeasuredRecord>& validation, int order,
                                       int iterations, std::vector<double>* order_rmse) {

@@ -40,6 +40,15 @@ TEST(ExperimentPhasesTest, OrderIsChecked) {
   EXPECT_EQ(p.Validate(3.5).field(), "measure_to");
 }
 
+ExperimentOptions With(const IdentifyOptions& rknn, const ControllerOptions& c,
+                       ExperimentStructure structure = ExperimentStructure::kAuto) {
+  ExperimentOptions o;
+  o.rknn = rknn;
+  o.controller = c;
+  o.structure = structure;
+  return o;
+}
+
 class PaperExperimentTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -49,8 +58,7 @@ class PaperExperimentTest : public ::testing::Test {
     const std::vector<double> r_long = *SampleReference(ref, 1e-3);
     const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
     const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
-    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentPhases{}, IdentifyOptions{},
-                           ControllerOptions{});
+    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentOptions{});
     ASSERT_TRUE(x.ok()) << x.status().ToString();
     result_ = new ExperimentResult(std::move(*x));
   }
@@ -95,6 +103,70 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
   EXPECT_LE(m["rknn_free_run_gap_deg"], result_->plausibility_limit_deg);
 }
 
+TEST_F(PaperExperimentTest, ChoosesTheRknnOverTheLinearModelOnTheHoldout) {
+  // Backlash and friction: the linear model cannot predict the hold-out as the RKNN does.
+  auto m = Metrics(*result_);
+  EXPECT_FALSE(result_->through_linear) << result_->model_statement;
+  EXPECT_EQ(m["controller_through_linear"], 0.0);
+  EXPECT_LT(m["rknn_holdout_rmse_deg"], m["linear_holdout_rmse_deg"]);
+  EXPECT_GE(m["linear_order"], 1.0);
+  EXPECT_LE(m["linear_order"], 4.0);
+  EXPECT_EQ(result_->linear.order_holdout_rmse.size(), 4u);  // chosen on the hold-out
+  EXPECT_GT(m["linear_rmse_deg"], 0.0);
+  EXPECT_NE(result_->model_statement.find("paper's RKNN"), std::string::npos);
+  EXPECT_NE(result_->guard_reason.find("RKNN model's error"), std::string::npos);
+  EXPECT_TRUE(result_->guard.applied && result_->guard.fit_ok && result_->guard.track_ok &&
+              result_->guard.prediction_ok);
+}
+
+TEST(ExperimentTest, AnRknnThatDoesNotPredictTheHoldoutGivesWayToTheLinearModel) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  const std::vector<double> r = PaperReference();
+  IdentifyOptions bad;  // far too little training: the RKNN cannot hold past its window
+  bad.optimizer.max_iterations = 4;
+  bad.restarts = 1;
+  ControllerOptions c;
+  c.optimizer.max_iterations = 20;
+  auto x = RunExperiment(*plant, r, {}, nullptr, With(bad, c));
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  EXPECT_TRUE(x->through_linear) << x->model_statement;
+  EXPECT_LT(x->linear_holdout_rmse_deg, x->rknn_holdout_rmse_deg);
+  EXPECT_NE(x->model_statement.find("linear OE model"), std::string::npos);
+  EXPECT_NE(x->guard_reason.find("linear model's error"), std::string::npos);
+  EXPECT_EQ(x->guard.holdout_max_deg, x->linear_holdout_max_deg);
+  EXPECT_FALSE(x->linear.model.neural_active);
+  // The controller was trained through the linear model: its prediction is that model's.
+  EXPECT_GT(x->controller.passthrough_rmse, 0.0);
+  // Forcing the RKNN gives the other model (and the guard then refuses it: see below).
+  auto y = RunExperiment(*plant, r, {}, nullptr, With(bad, c, ExperimentStructure::kRknn));
+  ASSERT_TRUE(y.ok());
+  EXPECT_FALSE(y->through_linear);
+  EXPECT_EQ(y->linear_holdout_rmse_deg, x->linear_holdout_rmse_deg);  // reported either way
+}
+
+TEST(ExperimentTest, TheLinearModelCanBeChosenAndItsOrderFixed) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  const std::vector<double> r = PaperReference();
+  IdentifyOptions o;
+  o.optimizer.max_iterations = 5;
+  o.restarts = 1;
+  ControllerOptions c;
+  c.optimizer.max_iterations = 5;
+  ExperimentOptions xo = With(o, c, ExperimentStructure::kLinear);
+  xo.linear_order = 3;
+  auto x = RunExperiment(*plant, r, {}, nullptr, xo);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  EXPECT_TRUE(x->through_linear);
+  EXPECT_EQ(x->linear.model.linear.order, 3);
+  EXPECT_TRUE(x->linear.order_holdout_rmse.empty());
+  EXPECT_NE(x->model_statement.find("rknn.structure"), std::string::npos);
+  xo.linear_order = 5;
+  EXPECT_EQ(RunExperiment(*plant, r, {}, nullptr, xo).status().field(), "linear_order");
+  xo.linear_order = 2;
+  xo.phases.measure_to = 0.0;
+  EXPECT_EQ(RunExperiment(*plant, r, {}, nullptr, xo).status().field(), "phases.measure_to");
+}
+
 TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
   const std::vector<double> r = PaperReference();
@@ -103,9 +175,11 @@ TEST(ExperimentTest, GuardKeepsPassThroughWhenTheModelFailsItsHoldout) {
   bad.restarts = 1;
   ControllerOptions c;
   c.optimizer.max_iterations = 5;
-  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, bad, c);
+  auto x = RunExperiment(*plant, r, {}, nullptr, With(bad, c, ExperimentStructure::kRknn));
   ASSERT_TRUE(x.ok());
+  EXPECT_FALSE(x->through_linear);
   EXPECT_FALSE(x->controller_applied) << x->guard_reason;
+  EXPECT_FALSE(x->guard.fit_ok && x->guard.track_ok) << x->guard_reason;
   auto m = Metrics(*x);
   EXPECT_EQ(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
   EXPECT_EQ(m["improvement"], 0.0);
@@ -123,7 +197,7 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
   o.plausibility_factor = 1e-9;
   ControllerOptions c;
   c.optimizer.max_iterations = 2;
-  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, o, c);
+  auto x = RunExperiment(*plant, r, {}, nullptr, With(o, c));
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   EXPECT_EQ(Metrics(*x)["rknn_attempts"], 2.0);
   double gaps[2];
@@ -131,7 +205,7 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
     IdentifyOptions one = o;
     one.attempts = 1;
     one.seed = o.seed + static_cast<uint64_t>(a);
-    auto y = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, one, c);
+    auto y = RunExperiment(*plant, r, {}, nullptr, With(one, c));
     ASSERT_TRUE(y.ok());
     gaps[a] = y->plausibility_gap_deg;
   }
@@ -139,7 +213,7 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
   EXPECT_EQ(x->plausibility_gap_deg, std::min(gaps[0], gaps[1]));
   // With a limit the first model meets, it is the only one.
   o.plausibility_factor = 1e9;
-  auto z = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, o, c);
+  auto z = RunExperiment(*plant, r, {}, nullptr, With(o, c));
   ASSERT_TRUE(z.ok());
   EXPECT_EQ(Metrics(*z)["rknn_attempts"], 1.0);
   EXPECT_EQ(z->plausibility_gap_deg, gaps[0]);
@@ -153,7 +227,7 @@ TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
   ControllerOptions c;
   c.form = ControllerForm::kDirect;
   c.optimizer.max_iterations = 1;
-  auto x = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, IdentifyOptions{}, c);
+  auto x = RunExperiment(*plant, r, {}, nullptr, With(IdentifyOptions{}, c));
   ASSERT_TRUE(x.ok());
   EXPECT_FALSE(x->controller_applied) << x->guard_reason;
   auto m = Metrics(*x);
@@ -163,7 +237,7 @@ TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
   EXPECT_NE(x->guard_reason.find("with the controller"), std::string::npos);
   // The same controller with the check switched off goes on, and makes the joint worse.
   c.guard_prediction = false;
-  auto y = RunExperiment(*plant, r, {}, nullptr, ExperimentPhases{}, IdentifyOptions{}, c);
+  auto y = RunExperiment(*plant, r, {}, nullptr, With(IdentifyOptions{}, c));
   ASSERT_TRUE(y.ok());
   EXPECT_TRUE(y->controller_applied) << y->guard_reason;
   auto my = Metrics(*y);

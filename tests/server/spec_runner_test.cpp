@@ -35,7 +35,16 @@ TEST(RunnerTest, ExperimentMetricsAreAllKnownAndTheDocumentIsComplete) {
                     {"thresholds", {{"improvement", -100.0}}}};
   const JobOutput out = RunSpec(doc);
   ExpectKnownMetrics(JobType::kExperiment, out);
-  EXPECT_EQ(out.models.size(), 2u);
+  ASSERT_EQ(out.models.size(), 3u);  // the RKNN, the controller, the linear model beside them
+  EXPECT_EQ(out.models[2].kind, "linear_rknn");
+  // Ten iterations leave the RKNN behind the linear model on the hold-out: the controller is
+  // trained through the linear one, and the document says so.
+  double through_linear = -1;
+  for (const auto& [name, v] : out.metrics)
+    if (name == "controller_through_linear") through_linear = v;
+  EXPECT_EQ(through_linear, 1.0);
+  EXPECT_EQ(out.reports.at("model").at("kind"), "linear_rknn");
+  EXPECT_EQ(out.reports.at("model").at("structure"), "auto");
   auto spec = ParseJobSpec(doc);
   const json r = ResultDocument("x1", *spec, out, "succeeded");
   for (const char* k : {"id", "type", "status", "spec", "metrics", "trajectories", "models",
@@ -108,7 +117,13 @@ TEST(RunnerTest, ModelsRoundTripThroughJson) {
   const JobOutput out = RunSpec({{"type", "experiment"},
                                  {"rknn", {{"iterations", 3}, {"restarts", 1}}},
                                  {"controller", {{"iterations", 2}}}});
-  ASSERT_EQ(out.models.size(), 2u);
+  ASSERT_EQ(out.models.size(), 3u);
+  Unit unit = Unit::kMm;
+  auto lin = TrainingModelFromOutput(*ModelFromJson(ModelToJson(out.models[2])), unit);
+  ASSERT_TRUE(lin.ok()) << lin.status().ToString();
+  ASSERT_TRUE(std::holds_alternative<engine::LinearNeuralModel>(*lin));
+  EXPECT_FALSE(std::get<engine::LinearNeuralModel>(*lin).neural_active);
+  EXPECT_EQ(unit, Unit::kRad);
   auto rk = ModelFromJson(ModelToJson(out.models[0]));
   ASSERT_TRUE(rk.ok());
   auto rknn = RknnFromOutput(*rk);

@@ -67,6 +67,16 @@ TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(overflow.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(overflow.message().find("overflow"), std::string::npos) << overflow.message();
   EXPECT_EQ(ParseError(R"({"type":"simulate","apply_from":99})").field(), "apply_from");
+  // An experiment's model choice: rknn, linear or auto; a linear + neural fit is for identify.
+  EXPECT_EQ(ParseError(R"({"type":"experiment","rknn":{"structure":"linear_rknn"}})").field(),
+            "rknn.structure");
+  EXPECT_EQ(ParseError(R"({"type":"experiment","rknn":{"linear_order":7}})").field(),
+            "rknn.linear_order");
+  EXPECT_EQ(ParseError(R"({"type":"identify","rknn":{"structure":"linear"}})").field(),
+            "rknn.structure");
+  auto linear = ParseJobSpec(json::parse(R"({"type":"experiment","rknn":{"structure":"linear"}})"));
+  ASSERT_TRUE(linear.ok()) << linear.status().ToString();
+  EXPECT_EQ(linear->structure, "linear");
 }
 
 TEST(SpecTest, JobsTooLargeToRunAreRefusedNamingTheField) {

@@ -212,8 +212,18 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   assert.deepEqual(loaded.map((p) => p.name).sort(), doc.plots.map((p) => p.name).sort());
   for (const p of loaded) assert.deepEqual([p.w, p.h], [1200, 600]);
   assert.match(await page.textContent('#paper-table'), /0\.016 deg/);
+  // The RKNN beside the linear model, the one the controller went through and the guard's verdict.
+  const used = doc.reports.model.kind === 'rknn' ? /RKNN \(used\)/ : /linear OE\(\d\) \(used\)/;
+  assert.match(await page.textContent('#experiment-models thead'), used);
+  assert.match(await page.textContent('#experiment-models tbody'), /hold-out RMSE/);
+  assert.equal(await page.textContent('#model-statement'), doc.reports.model.statement);
+  assert.match(await page.textContent('#guard-reason'), /^Guard: (applied|not applied)/);
   assert.ok(await page.$('#trajectories a[href$="format=csv"]'));
   assert.ok(await page.$('#models a[href^="/api/v1/models/"]'));
+  // An identified model (the linear one too) trains a controller; only a controller drives the joint.
+  const uses = await page.$$eval('#models tbody tr', (rows) => rows.map((r) => [r.querySelector('th').textContent, r.querySelector('td:last-child a').getAttribute('href')]));
+  assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn']);
+  for (const [kind, link] of uses) assert.match(link, kind === 'controller' ? /type=simulate/ : /type=train_controller/, kind);
   assert.match(await page.getAttribute('#run-again', 'href'), /#\/new\?from=/);
   await imagesLoaded(page, '#ci img.badge-img');
   await shot(page, '05-job');

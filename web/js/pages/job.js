@@ -143,6 +143,7 @@ function metricsCard(doc) {
       h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'figure'), h('th', { scope: 'col', class: 'num' }, 'paper'), h('th', { scope: 'col', class: 'num' }, 'this job'), h('th', { scope: 'col', class: 'num' }, 'vs paper'), h('th', { scope: 'col' }, 'measured on'))),
       h('tbody', null, rows)));
   }
+  if (doc.type === 'experiment') children.push(...experimentModels(doc));
   if (doc.type === 'identify') children.push(...modelComparison(doc));
   const names = Object.keys(m).sort();
   const all = h('table', { class: 'metrics', id: 'metrics-table' },
@@ -181,6 +182,31 @@ function modelComparison(doc) {
       h('tbody', null, doc.records.map((r) => h('tr', null, h('td', null, h('code', null, r.name)), h('td', null, r.role), h('td', { class: 'num' }, String(r.samples)),
         [r.rknn_rmse, r.linear_rmse, r.identity_rmse].map((v) => h('td', { class: 'num' }, `${num(v)} ${r.unit}`))))))));
   }
+  return out;
+}
+
+/** An experiment's two models on the window and the hold-out, which one the controller was
+ * trained through and why, and the guard's decision. */
+function experimentModels(doc) {
+  const m = doc.metrics;
+  if (!('linear_holdout_rmse_deg' in m)) return [];
+  const through = m.controller_through_linear === 1 ? 'linear' : 'rknn';
+  const cols = [['rknn', 'RKNN'], ['linear', `linear OE(${m.linear_order ?? '?'})`]];
+  const figures = [['window RMSE', (k) => m[`${k}_rmse_deg`]], ['window max error', (k) => m[`${k}_max_error_deg`]],
+    ['hold-out RMSE', (k) => m[`${k}_holdout_rmse_deg`]], ['hold-out max error', (k) => m[`${k}_holdout_max_error_deg`]]];
+  const rows = figures.map(([label, get]) => {
+    const vals = cols.map(([k]) => get(k));
+    const best = Math.min(...vals.filter((v) => typeof v === 'number'));
+    return h('tr', null, h('th', { scope: 'row' }, label), vals.map((v) => h('td', { class: v === best ? 'num best' : 'num' }, typeof v === 'number' ? `${num(v)} deg` : '–')));
+  });
+  const out = [h('h3', null, 'The model the controller went through'),
+    h('div', { class: 'table-wrap' }, h('table', { class: 'paper', id: 'experiment-models' },
+      h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'figure'), cols.map(([k, label]) => h('th', { scope: 'col', class: k === through ? 'num ours' : 'num' }, k === through ? `${label} (used)` : label)))),
+      h('tbody', null, rows)))];
+  const model = doc.reports && doc.reports.model;
+  if (model && model.statement) out.push(h('p', { class: 'muted', id: 'model-statement' }, model.statement));
+  const guard = doc.reports && doc.reports.guard;
+  if (guard && guard.reason) out.push(h('p', { class: guard.controller_applied ? 'muted' : 'warn-banner', id: 'guard-reason' }, `Guard: ${guard.reason}`));
   return out;
 }
 
@@ -231,6 +257,14 @@ export function plotFigure(jobId, p) {
       h('a', { href: urls.plot(jobId, p.name, 2400, 1200), target: '_blank', rel: 'noopener' }, '2400×1200')));
 }
 
+/** What a stored model is for: an identified model (rknn, linear_rknn) trains a controller, a
+ * controller drives the joint. */
+function useModel(m, controllerLabel) {
+  return m.kind === 'controller'
+    ? h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, controllerLabel)
+    : h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it');
+}
+
 function dataCard(doc) {
   const parts = [];
   if (doc.trajectories && doc.trajectories.length) {
@@ -252,9 +286,7 @@ function dataCard(doc) {
         h('th', { scope: 'row' }, m.kind),
         h('td', null, h('code', null, m.id)),
         h('td', null, h('a', { href: urls.model(m.id), download: `model-${m.id}.json` }, 'JSON')),
-        h('td', null, m.kind === 'rknn'
-          ? h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it')
-          : h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, 'simulate with this controller')))))));
+        h('td', null, useModel(m, 'simulate with this controller')))))));
   }
   // Wide tables scroll in their card on a phone, never the page.
   const wrapped = parts.map((p) => (p.tagName === 'TABLE' ? h('div', { class: 'table-wrap' }, p) : p));
@@ -380,7 +412,7 @@ async function fillLineage(el, doc) {
   }
   const made = [];
   for (const m of doc.models || []) made.push(h('li', null, `made a ${m.kind} model `, h('code', null, m.id.slice(-8)), ' → ',
-    m.kind === 'rknn' ? h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it') : h('a', { href: href('#/new', { type: 'simulate', controller: m.id }) }, 'run the joint with it')));
+    useModel(m, 'run the joint with it')));
   const lines = chains.map((c) => h('li', { class: 'chain' }, c.map((n, i) => [i ? h('span', { class: 'arrow', 'aria-hidden': 'true' }, ' → ') : null, i ? h('span', { class: 'sr-only' }, ' then ') : null, nodeView(n, doc.id)])));
   const only = chains.length === 1 && chains[0].length === 1;
   replace(el, h('h2', null, 'Lineage'),

@@ -1,6 +1,8 @@
 // The paper's three-phase experiment (paper section 6, paper-scenario.md section 2) as one
-// library call: measure on u = r, identify an RKNN and train the controller through it, apply
-// the controller online; plus the baseline run on u = r throughout, and every figure.
+// library call: measure on u = r, identify an RKNN (and a linear output-error model beside it),
+// train the controller through the one that predicts the data measured after the window best,
+// apply the controller online if the guard lets it; plus the baseline run on u = r throughout,
+// and every figure.
 #pragma once
 
 #include <string>
@@ -9,6 +11,7 @@
 
 #include "jointlab/engine/controller.h"
 #include "jointlab/engine/identify.h"
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/plant.h"
 
 namespace jointlab::engine {
@@ -26,6 +29,52 @@ struct ExperimentPhases {
   Status Validate(double duration) const;
 };
 
+/// Which identified model the controller is trained through.
+enum class ExperimentStructure {
+  kAuto,    ///< default: the paper's RKNN or the linear OE model, the one with the lower RMS error
+            ///< on the hold-out (measured after the window, before switch-on); the RKNN on a tie
+  kRknn,    ///< the paper's RKNN (the linear model is still fitted and reported)
+  kLinear,  ///< the linear output-error model alone
+};
+
+/// Everything an experiment is run with (spec sections phases, rknn, controller).
+struct ExperimentOptions {
+  ExperimentPhases phases;
+  IdentifyOptions rknn;
+  ControllerOptions controller;
+  ExperimentStructure structure = ExperimentStructure::kAuto;
+  int linear_order = 0;         ///< 1..4 for the linear model; 0 = chosen on the hold-out (else 2)
+  int linear_iterations = 200;  ///< Levenberg-Marquardt iterations per linear fit, 1..10000
+  /// Checks every field for a run of `duration` s; the status names it ("phases.measure_to",
+  /// "rknn.step", "controller.preview", "linear_order").
+  Status Validate(double duration) const;
+};
+
+/// Whether the controller may drive the joint (phase 3), the figures it was decided on and why.
+struct GuardDecision {
+  bool applied = false;              ///< all checks below passed
+  bool fit_ok = true;                ///< hold-out error <= guard_factor x window error (or off)
+  bool track_ok = true;              ///< hold-out error <= guard_ratio x tracking error (or off)
+  bool prediction_ok = true;         ///< the model predicts the controller beats u = r (or off)
+  double holdout_max_deg = 0.0;      ///< the model's max error on the hold-out
+  double limit_fit_deg = 0.0;        ///< guard_factor x the model's window max error
+  double limit_track_deg = 0.0;      ///< guard_ratio x max |r - phi_A| on the hold-out
+  double predicted_rmse_deg = 0.0;   ///< the model's tracking RMS from switch-on, controller on
+  double predicted_max_deg = 0.0;    ///< ... and its max on the settled window
+  double passthrough_rmse_deg = 0.0; ///< the same two with u = r
+  double passthrough_max_deg = 0.0;
+  std::string reason;                ///< in words, every figure above and the verdict
+};
+
+/// The linear output-error model of an experiment, fitted on the same window as the RKNN.
+struct ExperimentLinear {
+  LinearNeuralModel model;     ///< the linear model alone (correction off), at the model step
+  LinearOeReport report;       ///< its fit
+  std::vector<double> order_holdout_rmse;  ///< rad, orders 1..4 when the order was chosen
+  ModelFit fit;                ///< on the window
+  ModelFit extrapolation;      ///< run on past the window, from measure_from
+};
+
 /// Everything an experiment produced.
 struct ExperimentResult {
   double dt = 1e-3;                     ///< control period, s
@@ -39,13 +88,20 @@ struct ExperimentResult {
   double plausibility_limit_deg = 0.0;  ///< plausibility_factor x max |y - u| on the window
   ModelFit fit;                         ///< the model on its window
   ModelFit extrapolation;  ///< the model run on past its window (baseline data), from measure_from
+  ExperimentLinear linear;  ///< the linear model beside the RKNN
+  double rknn_holdout_rmse_deg = 0.0, linear_holdout_rmse_deg = 0.0;  ///< the selection figures
+  double rknn_holdout_max_deg = 0.0, linear_holdout_max_deg = 0.0;
+  bool through_linear = false;  ///< the controller was trained through the linear model
+  std::string model_statement;  ///< which model the controller went through, and why
   ControllerResult controller;
   std::vector<double>
       predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
   bool controller_applied = false;  ///< false: the guard kept u = r (see guard_reason)
   std::string guard_reason;         ///< why the controller was or was not switched on
+  GuardDecision guard;              ///< the same decision with its figures
   std::vector<std::pair<std::string, double>> metrics;  ///< interface.md names, in report order
   double identify_s = 0.0, controller_s = 0.0, plant_s = 0.0;  ///< wall time of each phase, s
+  double linear_s = 0.0;  ///< of identify_s, the linear model's fits and evaluation, s
 };
 
 /// Progress and stopping of each phase of an experiment (each may be empty). Any of them
@@ -62,8 +118,7 @@ struct ExperimentCallbacks {
 /// `load` (may be null) is the load torque.
 Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
                                        const std::vector<double>& r_preview, const HeldSignal* load,
-                                       const ExperimentPhases& phases, const IdentifyOptions& rknn,
-                                       const ControllerOptions& controller,
+                                       const ExperimentOptions& options,
                                        const ExperimentCallbacks& callbacks = {});
 
 }  // namespace jointlab::engine

@@ -130,6 +130,10 @@ struct ModelFit {
   double first_nonfinite_s = 0.0;  ///< time of the first of them, s from the data's start
 };
 
+/// Sets the figures of `fit` (begin, errors, accuracy, fit percent, non-finite samples) from its
+/// dt, y, yhat and lead, comparing from time `from` (s from the data's start; clamped to the lead).
+void ScoreModelFit(ModelFit& fit, double from);
+
 /// Runs `model` on measured (u, y) at spacing dt (resampled to the model step) and compares
 /// from time `from` (s, relative to the data's start; clamped to the lead) to the end.
 Result<ModelFit> EvaluateModel(const RknnModel& model, const std::vector<double>& u,

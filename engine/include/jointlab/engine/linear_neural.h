@@ -91,6 +91,17 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
                                                 const LinearNeuralOptions& options,
                                                 const IterationCallback& on_iteration = {});
 
+/// The linear model alone as a linear + neural model: correction off (zero weights of `shape`,
+/// which sets the lead with the linear order), at the linear model's own step (its dt).
+LinearNeuralModel LinearModelAlone(const LinearOeModel& linear, const RknnShape& shape,
+                                   double time_scale);
+
+/// Runs `model` on measured (u, y) at spacing dt (resampled to the model step) and compares from
+/// time `from` (s from the data's start; clamped to the lead) to the end; figures in degrees for
+/// a record in radians (ModelFit's unit).
+Result<ModelFit> EvaluateModel(const LinearNeuralModel& model, const std::vector<double>& u,
+                               const std::vector<double>& y, double dt, double from = 0.0);
+
 /// Fits a linear output-error model to `fit` records at spacing dt; order 0 = the one of 1..4
 /// with the lowest simulation RMSE on `validation` (2 when there is none).
 /// `order_rmse` (optional) receives the validation RMSE per order 1..4.
