@@ -75,15 +75,13 @@ GuardDecision Decide(GuardDecision g, const ExperimentPhases& ph, const Controll
                                             g.predicted_max_deg < g.passthrough_max_deg);
   g.applied = g.fit_ok && g.track_ok && g.prediction_ok;
   g.reason = std::string(g.applied ? "applied: " : "not applied, u = r kept: ") + "the " + model +
-             " model's error on " + Num(ph.measure_to, "%.3g") + ".." +
-             Num(ph.apply_from, "%.3g") +
+             " model's error on " + Num(ph.measure_to, "%.3g") + ".." + Num(ph.apply_from, "%.3g") +
              " s (measured after its window, before switch-on) is " + Num(g.holdout_max_deg) +
              " deg; limits " + Num(g.limit_fit_deg) + " deg (guard_factor x its window error " +
              Num(window_max_deg) + ") and " + Num(g.limit_track_deg) +
-             " deg (guard_ratio x the tracking error measured there, " +
-             Num(holdout_tracking_deg) + "); the model predicts " + Num(g.predicted_rmse_deg) +
-             " deg RMS from switch-on and " + Num(g.predicted_max_deg) +
-             " deg max on the settled window with the controller, " +
+             " deg (guard_ratio x the tracking error measured there, " + Num(holdout_tracking_deg) +
+             "); the model predicts " + Num(g.predicted_rmse_deg) + " deg RMS from switch-on and " +
+             Num(g.predicted_max_deg) + " deg max on the settled window with the controller, " +
              Num(g.passthrough_rmse_deg) + " / " + Num(g.passthrough_max_deg) + " deg with u = r" +
              (c.guard_prediction ? "" : " (not checked: guard_prediction is false)");
   return g;
@@ -162,9 +160,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
 
   // The hold-out: measured on u = r after the window, before switch-on. Neither model has seen
   // it; the one that predicts it better is the one the controller is trained through.
-  const SampleWindow hw_model = WindowOf(ph.measure_to - ph.measure_from,
-                                         ph.apply_from - ph.measure_from, rknn.step,
-                                         x.extrapolation.y.size());
+  const SampleWindow hw_model =
+      WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from, rknn.step,
+               x.extrapolation.y.size());
   {
     const ErrorStats e = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw_model);
     x.rknn_holdout_max_deg = e.max_deg;
@@ -200,10 +198,10 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     if (!ex.ok()) return ex.status();
     x.linear.fit = std::move(*fit);
     x.linear.extrapolation = std::move(*ex);
-    const ErrorStats e = ErrorOver(x.linear.extrapolation.y, x.linear.extrapolation.yhat,
-                                   WindowOf(ph.measure_to - ph.measure_from,
-                                            ph.apply_from - ph.measure_from, rknn.step,
-                                            x.linear.extrapolation.y.size()));
+    const ErrorStats e =
+        ErrorOver(x.linear.extrapolation.y, x.linear.extrapolation.yhat,
+                  WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
+                           rknn.step, x.linear.extrapolation.y.size()));
     x.linear_holdout_max_deg = e.max_deg;
     x.linear_holdout_rmse_deg = e.rms_deg;
   }
@@ -212,8 +210,12 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
 
   const bool rknn_finite = std::isfinite(x.rknn_holdout_rmse_deg);
   switch (options.structure) {
-    case ExperimentStructure::kRknn: x.through_linear = false; break;
-    case ExperimentStructure::kLinear: x.through_linear = true; break;
+    case ExperimentStructure::kRknn:
+      x.through_linear = false;
+      break;
+    case ExperimentStructure::kLinear:
+      x.through_linear = true;
+      break;
     case ExperimentStructure::kAuto:
       x.through_linear = !rknn_finite || x.linear_holdout_rmse_deg < x.rknn_holdout_rmse_deg;
       break;
@@ -224,16 +226,16 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                               std::to_string(x.linear.model.linear.order) + ") " +
                               Num(x.linear_holdout_rmse_deg, "%.5f") + ")";
   if (options.structure == ExperimentStructure::kAuto)
-    x.model_statement = x.through_linear
-                            ? "trained through the linear OE model: it predicts better" + holdout
-                            : "trained through the paper's RKNN: it predicts at least as well" +
-                                  holdout;
+    x.model_statement =
+        x.through_linear
+            ? "trained through the linear OE model: it predicts better" + holdout
+            : "trained through the paper's RKNN: it predicts at least as well" + holdout;
   else
     x.model_statement = std::string("trained through the ") +
                         (x.through_linear ? "linear OE model" : "paper's RKNN") +
                         " (rknn.structure); for comparison" + holdout;
-  const TrainingModel model = x.through_linear ? TrainingModel{x.linear.model}
-                                               : TrainingModel{x.identification.model};
+  const TrainingModel model =
+      x.through_linear ? TrainingModel{x.linear.model} : TrainingModel{x.identification.model};
   const ModelFit& window_fit = x.through_linear ? x.linear.fit : x.fit;
 
   // Phase 2b: the controller, trained through the model on the reference (from its start).
@@ -261,8 +263,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     if (x.through_linear) {
       // As the controller saw it in training: settled at the first input.
       yh.resize(us.size());
-      TrainingRollout::Create(model, 1.0)->Forward(us.data(), static_cast<int>(us.size()),
-                                                   yh.data());
+      TrainingRollout::Create(model, 1.0)
+          ->Forward(us.data(), static_cast<int>(us.size()), yh.data());
     } else {
       const RknnModel& m = x.identification.model;
       std::vector<double> pad_u(static_cast<size_t>(m.shape.Lead()), 0.0), pad_y = pad_u;

@@ -52,27 +52,27 @@ struct ExperimentOptions {
 
 /// Whether the controller may drive the joint (phase 3), the figures it was decided on and why.
 struct GuardDecision {
-  bool applied = false;              ///< all checks below passed
-  bool fit_ok = true;                ///< hold-out error <= guard_factor x window error (or off)
-  bool track_ok = true;              ///< hold-out error <= guard_ratio x tracking error (or off)
-  bool prediction_ok = true;         ///< the model predicts the controller beats u = r (or off)
-  double holdout_max_deg = 0.0;      ///< the model's max error on the hold-out
-  double limit_fit_deg = 0.0;        ///< guard_factor x the model's window max error
-  double limit_track_deg = 0.0;      ///< guard_ratio x max |r - phi_A| on the hold-out
-  double predicted_rmse_deg = 0.0;   ///< the model's tracking RMS from switch-on, controller on
-  double predicted_max_deg = 0.0;    ///< ... and its max on the settled window
-  double passthrough_rmse_deg = 0.0; ///< the same two with u = r
+  bool applied = false;               ///< all checks below passed
+  bool fit_ok = true;                 ///< hold-out error <= guard_factor x window error (or off)
+  bool track_ok = true;               ///< hold-out error <= guard_ratio x tracking error (or off)
+  bool prediction_ok = true;          ///< the model predicts the controller beats u = r (or off)
+  double holdout_max_deg = 0.0;       ///< the model's max error on the hold-out
+  double limit_fit_deg = 0.0;         ///< guard_factor x the model's window max error
+  double limit_track_deg = 0.0;       ///< guard_ratio x max |r - phi_A| on the hold-out
+  double predicted_rmse_deg = 0.0;    ///< the model's tracking RMS from switch-on, controller on
+  double predicted_max_deg = 0.0;     ///< ... and its max on the settled window
+  double passthrough_rmse_deg = 0.0;  ///< the same two with u = r
   double passthrough_max_deg = 0.0;
-  std::string reason;                ///< in words, every figure above and the verdict
+  std::string reason;  ///< in words, every figure above and the verdict
 };
 
 /// The linear output-error model of an experiment, fitted on the same window as the RKNN.
 struct ExperimentLinear {
-  LinearNeuralModel model;     ///< the linear model alone (correction off), at the model step
-  LinearOeReport report;       ///< its fit
+  LinearNeuralModel model;  ///< the linear model alone (correction off), at the model step
+  LinearOeReport report;    ///< its fit
   std::vector<double> order_holdout_rmse;  ///< rad, orders 1..4 when the order was chosen
-  ModelFit fit;                ///< on the window
-  ModelFit extrapolation;      ///< run on past the window, from measure_from
+  ModelFit fit;                            ///< on the window
+  ModelFit extrapolation;                  ///< run on past the window, from measure_from
 };
 
 /// Everything an experiment produced.
@@ -87,7 +87,7 @@ struct ExperimentResult {
   double plausibility_gap_deg = 0.0;    ///< max |yhat - u| of the model's free run past its window
   double plausibility_limit_deg = 0.0;  ///< plausibility_factor x max |y - u| on the window
   ModelFit fit;                         ///< the model on its window
-  ModelFit extrapolation;  ///< the model run on past its window (baseline data), from measure_from
+  ModelFit extrapolation;   ///< the model run on past its window (baseline data), from measure_from
   ExperimentLinear linear;  ///< the linear model beside the RKNN
   double rknn_holdout_rmse_deg = 0.0, linear_holdout_rmse_deg = 0.0;  ///< the selection figures
   double rknn_holdout_max_deg = 0.0, linear_holdout_max_deg = 0.0;
