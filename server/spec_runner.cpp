@@ -382,17 +382,25 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
     const std::vector<engine::MeasuredRecord>& sel = val_recs.empty() ? fit_recs : val_recs;
     const size_t from = static_cast<size_t>(std::max(hybrid->model.Lead(), pure_lead));
     ErrorSum eh, ep, el;
+    // The paper's RKNN has no linear part to fall back on: it is kept only if it also does no
+    // worse than the linear model on every selection record, as the linear + neural one does.
+    bool pure_each_ok = true;
     for (const engine::MeasuredRecord& r : sel) {
+      ErrorSum epr, elr;
+      epr.Add(r.y, simulate_pure(r.u, r.y), from, factor);
+      elr.Add(r.y, linear.Simulate(r.u, r.y), from, factor);
+      if (!(epr.Rms() <= elr.Rms() * (1.0 + 1e-12))) pure_each_ok = false;
       eh.Add(r.y, hybrid->model.Simulate(r.u, r.y), from, factor);
-      ep.Add(r.y, simulate_pure(r.u, r.y), from, factor);
-      el.Add(r.y, linear.Simulate(r.u, r.y), from, factor);
+      ep.Merge(epr);
+      el.Merge(elr);
     }
     candidates = {{"on", val_recs.empty() ? "fitted" : "validation"},
                   {"unit", FigureUnitName(unit)},
                   {"linear_rknn_rmse", eh.Rms()},
                   {"rknn_rmse", ep.Rms()},
-                  {"linear_rmse", el.Rms()}};
-    if (Lower(ep.Rms(), eh.Rms()))
+                  {"linear_rmse", el.Rms()},
+                  {"rknn_no_worse_than_linear_on_each_record", pure_each_ok}};
+    if (pure_each_ok && Lower(ep.Rms(), eh.Rms()))
       hybrid.reset();
     else
       pure.reset();
@@ -515,7 +523,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                                 {"model_rmse", r.selection_rmse * factor},
                                 {"kept_iteration", r.kept_iteration},
                                 {"neural_active", hybrid->model.neural_active},
-                                {"checks", checks}};
+                                {"checks", checks},
+                                {"checks_worse_on_a_record", r.checks_worse_on_a_record}};
     // The engine's statement in words, here in the figure unit (mm, deg) the job reports.
     char buf[400];
     const char* on = r.selected_on_validation ? "validation" : "fitted";
@@ -533,7 +542,16 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                     "(RMSE %.4g %s); the model returned is the linear one",
                     hybrid->model.linear.order, on, r.linear_selection_rmse * factor,
                     FigureUnitName(unit));
-    out.reports["selection"]["statement"] = buf;
+    std::string statement = buf;
+    if (r.checks_worse_on_a_record > 0)
+      statement += "; " + std::to_string(r.checks_worse_on_a_record) +
+                   " checked iterations lowered the combined RMSE but did worse than the "
+                   "linear model on some " +
+                   on + " record and were not kept";
+    if (!candidates.empty() && !candidates["rknn_no_worse_than_linear_on_each_record"].get<bool>())
+      statement += "; the paper's RKNN did worse than the linear model on some " + std::string(on) +
+                   " record and was not kept";
+    out.reports["selection"]["statement"] = statement;
   } else {
     out.metrics.push_back({"rknn_iterations", pure->report.iterations});
     out.metrics.push_back({"rknn_final_objective", pure->report.final_objective});

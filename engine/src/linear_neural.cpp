@@ -19,14 +19,22 @@ std::vector<double> Rate(const std::vector<double>& u, double step) {
   return r;
 }
 
-// RMS of the simulation error over several records together, from `from` in each.
+// RMS of the simulation error over several records together, from `from` in each; `each`
+// (optional) receives every record's own RMS.
 template <typename Sim>
-double RecordsRms(const std::vector<MeasuredRecord>& recs, size_t from, Sim simulate) {
+double RecordsRms(const std::vector<MeasuredRecord>& recs, size_t from, Sim simulate,
+                  std::vector<double>* each = nullptr) {
   double s = 0.0;
   size_t n = 0;
+  if (each) each->clear();
   for (const MeasuredRecord& r : recs) {
     const std::vector<double> yhat = simulate(r);
-    for (size_t k = from; k < r.y.size(); ++k, ++n) s += (r.y[k] - yhat[k]) * (r.y[k] - yhat[k]);
+    double sr = 0.0;
+    size_t nr = 0;
+    for (size_t k = from; k < r.y.size(); ++k, ++nr) sr += (r.y[k] - yhat[k]) * (r.y[k] - yhat[k]);
+    if (each) each->push_back(nr ? std::sqrt(sr / static_cast<double>(nr)) : 0.0);
+    s += sr;
+    n += nr;
   }
   return n ? std::sqrt(s / static_cast<double>(n)) : 0.0;
 }
@@ -241,23 +249,33 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
 
   const std::vector<MeasuredRecord>& sel = val.empty() ? fit : val;
   rep.selected_on_validation = !val.empty();
-  auto selection_rms = [&](bool active) {
+  auto selection_rms = [&](bool active, std::vector<double>* each) {
     m.neural_active = active;
-    return RecordsRms(sel, static_cast<size_t>(L),
-                      [&](const MeasuredRecord& r) { return m.Simulate(r.u, r.y); });
+    return RecordsRms(
+        sel, static_cast<size_t>(L), [&](const MeasuredRecord& r) { return m.Simulate(r.u, r.y); },
+        each);
   };
   m.neural.theta = theta;
-  rep.linear_selection_rmse = selection_rms(false);
+  std::vector<double> linear_each, each;
+  rep.linear_selection_rmse = selection_rms(false, &linear_each);
   double best = rep.linear_selection_rmse;
   Eigen::VectorXd best_theta = theta;
   rep.kept_iteration = 0;
   rep.checks.push_back({0, best});
+  rep.check_no_worse_on_each.push_back(true);
   auto check = [&](int it, const Eigen::VectorXd& t) {
     if (!t.allFinite()) return;
     m.neural.theta = t;
-    const double v = selection_rms(true);
+    const double v = selection_rms(true, &each);
+    // Kept only if no selection record does worse than with the linear model alone: a
+    // correction that helps one record at another's expense is not kept.
+    bool each_ok = true;
+    for (size_t i = 0; i < each.size(); ++i)
+      if (!(each[i] <= linear_each[i] * (1.0 + 1e-12))) each_ok = false;
     rep.checks.push_back({it, v});
-    if (std::isfinite(v) && v < best) {
+    rep.check_no_worse_on_each.push_back(each_ok);
+    if (!each_ok && std::isfinite(v) && v < best) ++rep.checks_worse_on_a_record;
+    if (std::isfinite(v) && v < best && each_ok) {
       best = v;
       best_theta = t;
       rep.kept_iteration = it;
@@ -296,6 +314,10 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
                   m.linear.order, on, rep.linear_selection_rmse);
   }
   rep.statement = buf;
+  if (rep.checks_worse_on_a_record > 0)
+    rep.statement += "; " + std::to_string(rep.checks_worse_on_a_record) +
+                     " checked iterations lowered the combined RMSE but did worse than the linear "
+                     "model on some record and were not kept";
   return res;
 }
 

@@ -77,6 +77,42 @@ TEST(LinearNeuralTest, TheCorrectionLowersTheFittedErrorTheLinearModelLeaves) {
   EXPECT_GT(r->report.kept_iteration, 0);
 }
 
+TEST(LinearNeuralTest, NoValidationRecordEndsAboveTheLinearModel) {
+  // Two validation records: one with the friction the correction learns, one without it, where
+  // that correction does harm. No iteration that lowers the combined error at the second
+  // record's expense is kept.
+  const MeasuredRecord fit = FrictionLoop(3, 2000, 40.0);
+  const std::vector<MeasuredRecord> val = {FrictionLoop(4, 3000, 40.0), FrictionLoop(5, 600, 0.0)};
+  LinearNeuralOptions lo;
+  lo.check_every = 10;
+  auto r = IdentifyLinearNeural({fit}, val, Small(200), lo);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const size_t lead = static_cast<size_t>(r->model.Lead());
+  for (const MeasuredRecord& v : val) {
+    const double model = Rms(v.y, r->model.Simulate(v.u, v.y), lead);
+    const double linear = Rms(v.y, r->model.SimulateLinear(v.u, v.y), lead);
+    EXPECT_LE(model, linear * (1 + 1e-12)) << r->report.statement;
+  }
+  // The kept check is the best of those no worse on each record; every check with a lower
+  // combined error was worse on some record (so the rule changed the choice here).
+  const LinearNeuralReport& rep = r->report;
+  ASSERT_EQ(rep.checks.size(), rep.check_no_worse_on_each.size());
+  double kept_rmse = rep.linear_selection_rmse;
+  int better_overall = 0;
+  for (size_t i = 0; i < rep.checks.size(); ++i)
+    if (rep.checks[i].first == rep.kept_iteration) kept_rmse = rep.checks[i].second;
+  EXPECT_DOUBLE_EQ(kept_rmse, rep.selection_rmse);
+  for (size_t i = 0; i < rep.checks.size(); ++i) {
+    if (rep.check_no_worse_on_each[i]) EXPECT_GE(rep.checks[i].second, kept_rmse);
+    if (rep.checks[i].second < kept_rmse) {
+      EXPECT_FALSE(rep.check_no_worse_on_each[i]) << rep.checks[i].first;
+      ++better_overall;
+    }
+  }
+  EXPECT_GT(better_overall, 0) << rep.statement;
+  EXPECT_GT(rep.checks_worse_on_a_record, 0) << rep.statement;
+}
+
 TEST(LinearNeuralTest, AZeroOutputLayerIsTheLinearModel) {
   // Training starts from the correction's output layer at zero: with it zero the neural part,
   // active, adds nothing, whatever its other weights.

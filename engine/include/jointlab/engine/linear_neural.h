@@ -2,8 +2,9 @@
 // neural correction on top. The linear part (linear_oe.h) is fitted first; the RKNN then learns
 // what it leaves, y - y_lin, from the input, each signal at its own scale, starting from zero
 // output, so training starts exactly at the linear model's error. The neural parameters kept are
-// those that validate best (early stopping), the zero correction (the linear model alone)
-// included: on its selection records the model never does worse than its linear part.
+// those that validate best (early stopping) among those that do no worse than the linear part on
+// any selection record, the zero correction (the linear model alone) included: on each of its
+// selection records the model never does worse than its linear part.
 #pragma once
 
 #include <string>
@@ -67,7 +68,11 @@ struct LinearNeuralReport {
   double selection_rmse = 0.0;                ///< of the model returned
   int kept_iteration = 0;  ///< neural iteration kept (0 = the linear model alone)
   std::vector<std::pair<int, double>> checks;  ///< (iteration, selection RMSE)
-  std::string statement;                       ///< in words: what was kept and why
+  std::vector<bool> check_no_worse_on_each;    ///< per check: no selection record above the linear
+                                               ///< model alone (else the check is never kept)
+  int checks_worse_on_a_record = 0;  ///< checks that would have been kept on the combined RMSE
+                                     ///< but did worse than the linear model on some record
+  std::string statement;             ///< in words: what was kept and why
 };
 
 /// Model and report.
