@@ -89,52 +89,34 @@ GuardDecision Decide(GuardDecision g, const ExperimentPhases& ph, const Controll
 
 }  // namespace
 
-Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
-                                       const std::vector<double>& r_preview, const HeldSignal* load,
-                                       const ExperimentOptions& options,
-                                       const ExperimentCallbacks& callbacks) {
-  const ExperimentPhases& ph = options.phases;
-  const IdentifyOptions& rknn = options.rknn;
-  const ControllerOptions& copt = options.controller;
-  const IterationCallback& on_identify = callbacks.on_identify;
-  const IterationCallback& on_controller = callbacks.on_controller;
-  ExperimentResult x;
-  x.dt = plant.options().control_period;
-  const size_t n = r.size();
-  const double duration = static_cast<double>(n) * x.dt;
-  JL_RETURN_IF_ERROR(options.Validate(duration));
-  x.r = r;
-  auto t0 = Clock::now();
-  // Baseline: u = r throughout. Its first part is also the measurement of phase 1 (the plant
-  // is deterministic, so the compensated run coincides with it until apply_from).
-  x.baseline = plant.Simulate(r, load, PlantState{}, callbacks.on_baseline);
-  x.plant_s = Since(t0);
-  if (x.baseline.cancelled)
-    return Status(StatusCode::kCancelled, "cancelled during the baseline run");
-  const SampleWindow mw = WindowOf(ph.measure_from, ph.measure_to, x.dt, n);
-  const auto mb = static_cast<std::ptrdiff_t>(mw.begin), me = static_cast<std::ptrdiff_t>(mw.end);
-  const std::vector<double> u_meas(x.baseline.u.begin() + mb, x.baseline.u.begin() + me);
-  const std::vector<double> y_meas(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.begin() + me);
+namespace {
 
-  // Phase 2a: identification on the measured window. A model whose free run on the (known)
-  // reference wanders off it is identified again from the next seed: a closed loop follows its
-  // input, so |yhat - u| far beyond the window's own |y - u| means the model has drifted.
-  t0 = Clock::now();
-  const std::vector<double> u_on(x.baseline.u.begin() + mb, x.baseline.u.end());
-  const std::vector<double> y_on(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.end());
-  const double window_s = static_cast<double>(mw.end - mw.begin) * x.dt;
+// What phase 1 measured, as the identification sees it (rad, at the control period).
+struct Measured {
+  double dt = 1e-3;
+  size_t n = 0;                    // samples of the run
+  std::vector<double> u, y;        // the fitted window [measure_from, measure_to)
+  std::vector<double> u_on, y_on;  // from measure_from to the end (y past the window unused)
+  double window_s = 0.0;           // length of the window, s
+};
+
+// Phase 2a: the RKNN on the measured window. A model whose free run on the (known) reference
+// wanders off it is identified again from the next seed: a closed loop follows its input, so
+// |yhat - u| far beyond the window's own |y - u| means the model has drifted.
+Status IdentifyWithRetry(const Measured& ms, const IdentifyOptions& rknn,
+                         const IterationCallback& on_identify, ExperimentResult& x) {
   IdentifyOptions attempt_options = rknn;
   double kept_gap = std::numeric_limits<double>::infinity();  // rad, of the model kept
   for (int attempt = 0; attempt < rknn.attempts; ++attempt) {
     attempt_options.seed = rknn.seed + static_cast<uint64_t>(attempt);
-    auto id = Identify(u_meas, y_meas, x.dt, attempt_options, on_identify);
+    auto id = Identify(ms.u, ms.y, ms.dt, attempt_options, on_identify);
     if (!id.ok()) return id.status().WithFieldPrefix("rknn");
     if (id->report.cancelled)
       return Status(StatusCode::kCancelled, "cancelled during identification");
-    auto fit = EvaluateModel(id->model, u_meas, y_meas, x.dt);
+    auto fit = EvaluateModel(id->model, ms.u, ms.y, ms.dt);
     if (!fit.ok()) return fit.status();
     // u_on's y past the window is not used: y only seeds the regression vector inside it.
-    auto ex = EvaluateModel(id->model, u_on, y_on, x.dt, window_s);
+    auto ex = EvaluateModel(id->model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
     if (!ex.ok()) return ex.status();
     double window_gap = 0.0, free_gap = 0.0;
     for (size_t k = static_cast<size_t>(fit->begin); k < fit->y.size(); ++k)
@@ -157,59 +139,55 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     }
     if (free_gap <= rknn.plausibility_factor * window_gap) break;
   }
+  return Status::Ok();
+}
 
-  // The hold-out: measured on u = r after the window, before switch-on. Neither model has seen
-  // it; the one that predicts it better is the one the controller is trained through.
-  const SampleWindow hw_model =
-      WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from, rknn.step,
-               x.extrapolation.y.size());
-  {
-    const ErrorStats e = ErrorOver(x.extrapolation.y, x.extrapolation.yhat, hw_model);
-    x.rknn_holdout_max_deg = e.max_deg;
-    x.rknn_holdout_rmse_deg = e.rms_deg;
-  }
+// Samples [from, to) s of v (at spacing dt), resampled to `step`.
+std::vector<double> Slice(const std::vector<double>& v, double dt, double from, double to,
+                          double step) {
+  const SampleWindow w = WindowOf(from, to, dt, v.size());
+  const std::vector<double> part(v.begin() + static_cast<std::ptrdiff_t>(w.begin),
+                                 v.begin() + static_cast<std::ptrdiff_t>(w.end));
+  return ResampleLinear(part, dt, step);
+}
 
-  // The linear output-error model beside it, on the same window at the same step (a few ms).
-  const auto t_linear = Clock::now();
-  {
-    MeasuredRecord window{"window", x.dt, u_meas, y_meas};
-    MeasuredRecord holdout{"holdout", x.dt, {}, {}};
-    const SampleWindow hw = WindowOf(ph.measure_to, ph.apply_from, x.dt, n);
-    holdout.u.assign(x.baseline.u.begin() + static_cast<std::ptrdiff_t>(hw.begin),
-                     x.baseline.u.begin() + static_cast<std::ptrdiff_t>(hw.end));
-    holdout.y.assign(x.baseline.phi_A.begin() + static_cast<std::ptrdiff_t>(hw.begin),
-                     x.baseline.phi_A.begin() + static_cast<std::ptrdiff_t>(hw.end));
-    window.u = ResampleLinear(window.u, x.dt, rknn.step);
-    window.y = ResampleLinear(window.y, x.dt, rknn.step);
-    window.dt = rknn.step;
-    holdout.u = ResampleLinear(holdout.u, x.dt, rknn.step);
-    holdout.y = ResampleLinear(holdout.y, x.dt, rknn.step);
-    holdout.dt = rknn.step;
-    std::vector<MeasuredRecord> val;
-    if (holdout.u.size() > 6) val.push_back(std::move(holdout));
-    auto lf = FitLinearOeChosen({window}, val, options.linear_order, options.linear_iterations,
-                                &x.linear.order_holdout_rmse);
-    if (!lf.ok()) return lf.status().WithFieldPrefix("linear");
-    x.linear.report = lf->report;
-    x.linear.model = LinearModelAlone(lf->model, rknn.shape, rknn.time_scale);
-    auto fit = EvaluateModel(x.linear.model, u_meas, y_meas, x.dt);
-    if (!fit.ok()) return fit.status();
-    auto ex = EvaluateModel(x.linear.model, u_on, y_on, x.dt, window_s);
-    if (!ex.ok()) return ex.status();
-    x.linear.fit = std::move(*fit);
-    x.linear.extrapolation = std::move(*ex);
-    const ErrorStats e =
-        ErrorOver(x.linear.extrapolation.y, x.linear.extrapolation.yhat,
-                  WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
-                           rknn.step, x.linear.extrapolation.y.size()));
-    x.linear_holdout_max_deg = e.max_deg;
-    x.linear_holdout_rmse_deg = e.rms_deg;
-  }
-  x.linear_s = Since(t_linear);
-  x.identify_s = Since(t0);
+// The linear output-error model beside the RKNN, on the same window at the same step (a few
+// ms), its order chosen on the hold-out unless fixed; scored like the RKNN.
+Status FitLinearBeside(const Measured& ms, const ExperimentOptions& o, ExperimentResult& x) {
+  const ExperimentPhases& ph = o.phases;
+  const double step = o.rknn.step;
+  const MeasuredRecord window{"window", step, ResampleLinear(ms.u, ms.dt, step),
+                              ResampleLinear(ms.y, ms.dt, step)};
+  MeasuredRecord holdout{"holdout", step,
+                         Slice(x.baseline.u, ms.dt, ph.measure_to, ph.apply_from, step),
+                         Slice(x.baseline.phi_A, ms.dt, ph.measure_to, ph.apply_from, step)};
+  std::vector<MeasuredRecord> val;
+  if (holdout.u.size() > 6) val.push_back(std::move(holdout));
+  auto lf = FitLinearOeChosen({window}, val, o.linear_order, o.linear_iterations,
+                              &x.linear.order_holdout_rmse);
+  if (!lf.ok()) return lf.status().WithFieldPrefix("linear");
+  x.linear.report = lf->report;
+  x.linear.model = LinearModelAlone(lf->model, o.rknn.shape, o.rknn.time_scale);
+  auto fit = EvaluateModel(x.linear.model, ms.u, ms.y, ms.dt);
+  if (!fit.ok()) return fit.status();
+  auto ex = EvaluateModel(x.linear.model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
+  if (!ex.ok()) return ex.status();
+  x.linear.fit = std::move(*fit);
+  x.linear.extrapolation = std::move(*ex);
+  return Status::Ok();
+}
 
-  const bool rknn_finite = std::isfinite(x.rknn_holdout_rmse_deg);
-  switch (options.structure) {
+// Max and RMS error of a model run on past its window (from measure_from) over the hold-out.
+ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& ph) {
+  return ErrorOver(extrapolation.y, extrapolation.yhat,
+                   WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
+                            extrapolation.dt, extrapolation.y.size()));
+}
+
+// Which model the controller goes through, and the statement saying why.
+void ChooseModel(const ExperimentOptions& o, ExperimentResult& x) {
+  const ExperimentPhases& ph = o.phases;
+  switch (o.structure) {
     case ExperimentStructure::kRknn:
       x.through_linear = false;
       break;
@@ -217,7 +195,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
       x.through_linear = true;
       break;
     case ExperimentStructure::kAuto:
-      x.through_linear = !rknn_finite || x.linear_holdout_rmse_deg < x.rknn_holdout_rmse_deg;
+      // NaN compares false: an RKNN that is not finite on the hold-out gives way.
+      x.through_linear = !std::isfinite(x.rknn_holdout_rmse_deg) ||
+                         x.linear_holdout_rmse_deg < x.rknn_holdout_rmse_deg;
       break;
   }
   const std::string holdout = " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." +
@@ -225,7 +205,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                               Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS, linear OE(" +
                               std::to_string(x.linear.model.linear.order) + ") " +
                               Num(x.linear_holdout_rmse_deg, "%.5f") + ")";
-  if (options.structure == ExperimentStructure::kAuto)
+  if (o.structure == ExperimentStructure::kAuto)
     x.model_statement =
         x.through_linear
             ? "trained through the linear OE model: it predicts better" + holdout
@@ -234,73 +214,36 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     x.model_statement = std::string("trained through the ") +
                         (x.through_linear ? "linear OE model" : "paper's RKNN") +
                         " (rknn.structure); for comparison" + holdout;
-  const TrainingModel model =
-      x.through_linear ? TrainingModel{x.linear.model} : TrainingModel{x.identification.model};
-  const ModelFit& window_fit = x.through_linear ? x.linear.fit : x.fit;
+}
 
-  // Phase 2b: the controller, trained through the model on the reference (from its start).
-  t0 = Clock::now();
-  std::vector<double> r_long = r;
-  r_long.insert(r_long.end(), r_preview.begin(), r_preview.end());
-  auto ctrl = TrainController(model, r_long, x.dt, copt, on_controller);
-  if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
-  x.controller = std::move(*ctrl);
-  x.controller_s = Since(t0);
-  if (x.controller.report.cancelled)
-    return Status(StatusCode::kCancelled, "cancelled during controller training");
+// The chosen model's own prediction of a run on input u (rad, at the control period dt, n
+// samples): from rest, as the controller saw it in training.
+std::vector<double> PredictFromRest(const ExperimentResult& x, const TrainingModel& model,
+                                    double step, const std::vector<double>& u_in, size_t n) {
+  std::vector<double> us = ResampleLinear(u_in, x.dt, step);
+  std::vector<double> yh;
+  if (x.through_linear) {
+    // Settled at the first input.
+    yh.resize(us.size());
+    TrainingRollout::Create(model, 1.0)->Forward(us.data(), static_cast<int>(us.size()), yh.data());
+  } else {
+    const RknnModel& m = x.identification.model;
+    std::vector<double> pad_u(static_cast<size_t>(m.shape.Lead()), 0.0), pad_y = pad_u;
+    pad_u.insert(pad_u.end(), us.begin(), us.end());
+    pad_y.resize(pad_u.size(), 0.0);
+    yh = m.Simulate(pad_u, pad_y, static_cast<size_t>(m.shape.Lead()), us.size());
+  }
+  std::vector<double> y = ResampleLinear(yh, step, x.dt);
+  y.resize(n, y.empty() ? 0.0 : y.back());
+  return y;
+}
 
-  // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
-  // At switch-on the plant has been measured on u = r past the fitted window; a model that
-  // does not predict that data is not trusted with the joint.
+// Every figure of the experiment (paper-scenario.md section 4), in report order.
+void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
+  const std::vector<double>& r = x.r;
+  const size_t n = r.size();
+  const double duration = static_cast<double>(n) * x.dt;
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
-  const double holdout_tracking =
-      ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
-  // The model's own prediction of a run on input u: from rest, rad at the control period.
-  auto predict = [&](const std::vector<double>& u_in) {
-    const double step = rknn.step;
-    std::vector<double> us = ResampleLinear(u_in, x.dt, step);
-    std::vector<double> yh;
-    if (x.through_linear) {
-      // As the controller saw it in training: settled at the first input.
-      yh.resize(us.size());
-      TrainingRollout::Create(model, 1.0)
-          ->Forward(us.data(), static_cast<int>(us.size()), yh.data());
-    } else {
-      const RknnModel& m = x.identification.model;
-      std::vector<double> pad_u(static_cast<size_t>(m.shape.Lead()), 0.0), pad_y = pad_u;
-      pad_u.insert(pad_u.end(), us.begin(), us.end());
-      pad_y.resize(pad_u.size(), 0.0);
-      yh = m.Simulate(pad_u, pad_y, static_cast<size_t>(m.shape.Lead()), us.size());
-    }
-    std::vector<double> y = ResampleLinear(yh, step, x.dt);
-    y.resize(n, y.empty() ? 0.0 : y.back());
-    return y;
-  };
-  std::vector<double> u_ctrl = x.controller.controller.Apply(r_long, x.dt, apply, n);
-  u_ctrl.resize(n);
-  const std::vector<double> pred_ctrl = predict(u_ctrl);
-  const SampleWindow on_w{apply, n};
-  const std::vector<double> pred_r = predict(r);
-  const SampleWindow settled_w =
-      WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
-  GuardDecision g;
-  g.holdout_max_deg = x.through_linear ? x.linear_holdout_max_deg : x.rknn_holdout_max_deg;
-  g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
-  g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
-  g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
-  g.passthrough_max_deg = ErrorOver(r, pred_r, settled_w).max_deg;
-  x.guard = Decide(g, ph, copt, window_fit.max_error_deg, holdout_tracking,
-                   x.through_linear ? "linear" : "RKNN");
-  x.controller_applied = x.guard.applied;
-  x.guard_reason = x.guard.reason;
-  const std::vector<double> u = x.controller_applied ? u_ctrl : r;
-  x.predicted = x.controller_applied ? pred_ctrl : pred_r;
-  t0 = Clock::now();
-  x.run = plant.Simulate(u, load, PlantState{}, callbacks.on_run);
-  x.plant_s += Since(t0);
-  if (x.run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the final run");
-
-  // Figures (paper-scenario.md section 4).
   const SampleWindow whole{0, n};
   const SampleWindow apply_w = WindowOf(ph.apply_from, ph.window_to, x.dt, n);
   const SampleWindow settled =
@@ -359,6 +302,101 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   m.push_back({"rknn_attempts", x.identify_attempts});
   m.push_back({"rknn_free_run_gap_deg", x.plausibility_gap_deg});
   m.push_back({"controller_iterations", x.controller.report.iterations});
+}
+
+}  // namespace
+
+Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<double>& r,
+                                       const std::vector<double>& r_preview, const HeldSignal* load,
+                                       const ExperimentOptions& options,
+                                       const ExperimentCallbacks& callbacks) {
+  const ExperimentPhases& ph = options.phases;
+  ExperimentResult x;
+  x.dt = plant.options().control_period;
+  const size_t n = r.size();
+  const double duration = static_cast<double>(n) * x.dt;
+  JL_RETURN_IF_ERROR(options.Validate(duration));
+  x.r = r;
+  auto t0 = Clock::now();
+  // Baseline: u = r throughout. Its first part is also the measurement of phase 1 (the plant
+  // is deterministic, so the compensated run coincides with it until apply_from).
+  x.baseline = plant.Simulate(r, load, PlantState{}, callbacks.on_baseline);
+  x.plant_s = Since(t0);
+  if (x.baseline.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during the baseline run");
+  Measured ms;
+  ms.dt = x.dt;
+  ms.n = n;
+  {
+    const SampleWindow mw = WindowOf(ph.measure_from, ph.measure_to, x.dt, n);
+    const auto mb = static_cast<std::ptrdiff_t>(mw.begin);
+    const auto me = static_cast<std::ptrdiff_t>(mw.end);
+    ms.u.assign(x.baseline.u.begin() + mb, x.baseline.u.begin() + me);
+    ms.y.assign(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.begin() + me);
+    ms.u_on.assign(x.baseline.u.begin() + mb, x.baseline.u.end());
+    ms.y_on.assign(x.baseline.phi_A.begin() + mb, x.baseline.phi_A.end());
+    ms.window_s = static_cast<double>(mw.end - mw.begin) * x.dt;
+  }
+
+  // Phase 2a: both models on the window, both scored on the hold-out (measured on u = r after
+  // the window, before switch-on), which neither has seen.
+  t0 = Clock::now();
+  JL_RETURN_IF_ERROR(IdentifyWithRetry(ms, options.rknn, callbacks.on_identify, x));
+  const auto t_linear = Clock::now();
+  JL_RETURN_IF_ERROR(FitLinearBeside(ms, options, x));
+  x.linear_s = Since(t_linear);
+  x.identify_s = Since(t0);
+  const ErrorStats rknn_holdout = HoldoutError(x.extrapolation, ph);
+  const ErrorStats linear_holdout = HoldoutError(x.linear.extrapolation, ph);
+  x.rknn_holdout_max_deg = rknn_holdout.max_deg;
+  x.rknn_holdout_rmse_deg = rknn_holdout.rms_deg;
+  x.linear_holdout_max_deg = linear_holdout.max_deg;
+  x.linear_holdout_rmse_deg = linear_holdout.rms_deg;
+  ChooseModel(options, x);
+  const TrainingModel model =
+      x.through_linear ? TrainingModel{x.linear.model} : TrainingModel{x.identification.model};
+
+  // Phase 2b: the controller, trained through the model on the reference (from its start).
+  t0 = Clock::now();
+  std::vector<double> r_long = r;
+  r_long.insert(r_long.end(), r_preview.begin(), r_preview.end());
+  auto ctrl = TrainController(model, r_long, x.dt, options.controller, callbacks.on_controller);
+  if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
+  x.controller = std::move(*ctrl);
+  x.controller_s = Since(t0);
+  if (x.controller.report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during controller training");
+
+  // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
+  // At switch-on the plant has been measured on u = r past the fitted window; a model that
+  // does not predict that data is not trusted with the joint.
+  const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
+  std::vector<double> u_ctrl = x.controller.controller.Apply(r_long, x.dt, apply, n);
+  u_ctrl.resize(n);
+  const std::vector<double> pred_ctrl = PredictFromRest(x, model, options.rknn.step, u_ctrl, n);
+  const std::vector<double> pred_r = PredictFromRest(x, model, options.rknn.step, r, n);
+  const SampleWindow on_w{apply, n};
+  const SampleWindow settled_w =
+      WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
+  GuardDecision g;
+  g.holdout_max_deg = x.through_linear ? x.linear_holdout_max_deg : x.rknn_holdout_max_deg;
+  g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
+  g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
+  g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
+  g.passthrough_max_deg = ErrorOver(r, pred_r, settled_w).max_deg;
+  const double holdout_tracking =
+      ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
+  x.guard = Decide(g, ph, options.controller,
+                   x.through_linear ? x.linear.fit.max_error_deg : x.fit.max_error_deg,
+                   holdout_tracking, x.through_linear ? "linear" : "RKNN");
+  x.controller_applied = x.guard.applied;
+  x.guard_reason = x.guard.reason;
+  x.predicted = x.controller_applied ? pred_ctrl : pred_r;
+  t0 = Clock::now();
+  x.run = plant.Simulate(x.controller_applied ? u_ctrl : r, load, PlantState{}, callbacks.on_run);
+  x.plant_s += Since(t0);
+  if (x.run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the final run");
+  AddMetrics(ph, x);
   return x;
 }
 
