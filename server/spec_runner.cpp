@@ -399,7 +399,8 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                   {"linear_rknn_rmse", eh.Rms()},
                   {"rknn_rmse", ep.Rms()},
                   {"linear_rmse", el.Rms()},
-                  {"rknn_no_worse_than_linear_on_each_record", pure_each_ok}};
+                  {"rknn_no_worse_than_linear_on_each_record", pure_each_ok},
+                  {"rknn_refused_on_a_record", !pure_each_ok && Lower(ep.Rms(), eh.Rms())}};
     if (pure_each_ok && Lower(ep.Rms(), eh.Rms()))
       hybrid.reset();
     else
@@ -548,9 +549,9 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
                    " checked iterations lowered the combined RMSE but did worse than the "
                    "linear model on some " +
                    on + " record and were not kept";
-    if (!candidates.empty() && !candidates["rknn_no_worse_than_linear_on_each_record"].get<bool>())
-      statement += "; the paper's RKNN did worse than the linear model on some " + std::string(on) +
-                   " record and was not kept";
+    if (!candidates.empty() && candidates["rknn_refused_on_a_record"].get<bool>())
+      statement += "; the paper's RKNN, lower overall, did worse than the linear model on some " +
+                   std::string(on) + " record and was not kept";
     out.reports["selection"]["statement"] = statement;
   } else {
     out.metrics.push_back({"rknn_iterations", pure->report.iterations});
