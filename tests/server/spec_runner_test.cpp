@@ -98,7 +98,12 @@ TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   const json& c = sel["candidates"];
   ASSERT_TRUE(c.contains("rknn_rmse") && c.contains("linear_rknn_rmse")) << sel.dump();
   EXPECT_EQ(c["on"], "validation");
-  const bool pure_better = c["rknn_rmse"].get<double>() < c["linear_rknn_rmse"].get<double>();
+  // The paper's RKNN is kept when it validates better and is no worse than the linear model on
+  // any validation record (one record here: no worse overall).
+  const bool pure_each_ok = c["rknn_no_worse_than_linear_on_each_record"].get<bool>();
+  EXPECT_EQ(pure_each_ok, c["rknn_rmse"].get<double>() <= c["linear_rmse"].get<double>());
+  const bool pure_better =
+      pure_each_ok && c["rknn_rmse"].get<double>() < c["linear_rknn_rmse"].get<double>();
   EXPECT_EQ(sel["structure"], pure_better ? "rknn" : "linear_rknn") << sel.dump();
   ASSERT_EQ(out.models.size(), 1u);
   EXPECT_EQ(out.models[0].kind, pure_better ? "rknn" : "linear_rknn");
