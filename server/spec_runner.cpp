@@ -113,7 +113,10 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
 }
 
 json OptimizerReportJson(const engine::OptimizerReport& r) {
-  return {{"iterations", r.iterations},
+  return {{"method", r.method == engine::OptimizerMethod::kIpopt ? "ipopt" : "lbfgs"},
+          {"termination", engine::TerminationName(r.termination)},
+          {"summary", r.BriefReport()},
+          {"iterations", r.iterations},
           {"evaluations", r.evaluations},
           {"initial_objective", r.initial_objective},
           {"final_objective", r.final_objective},

@@ -21,6 +21,9 @@ void AppendReport(OptimizerReport& into, const OptimizerReport& rep) {
   into.evaluation_s += rep.evaluation_s;
   if (first_report) into.initial_objective = rep.initial_objective;
   into.final_objective = rep.final_objective;
+  // The last stage says how the whole ended.
+  into.method = rep.method;
+  into.termination = rep.termination;
   into.status = rep.status;
   into.converged = rep.converged;
   into.cancelled = rep.cancelled;

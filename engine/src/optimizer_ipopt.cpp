@@ -1,9 +1,10 @@
 // Ipopt adapter: an unconstrained (box-bounded) NLP with a limited-memory Hessian.
 #include <IpIpoptApplication.hpp>
 #include <IpTNLP.hpp>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdlib>
+#include <cstdio>
 #include <limits>
 #include <string>
 
@@ -15,6 +16,26 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using Ipopt::Index;
 using Ipopt::Number;
+
+Termination TerminationOf(Ipopt::SolverReturn s, bool cancelled) {
+  switch (s) {
+    case Ipopt::SUCCESS:
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT:
+      return Termination::kConverged;
+    case Ipopt::MAXITER_EXCEEDED:
+    case Ipopt::CPUTIME_EXCEEDED:
+      return Termination::kIterationLimit;
+    case Ipopt::STOP_AT_TINY_STEP:
+    case Ipopt::RESTORATION_FAILURE:
+    case Ipopt::LOCAL_INFEASIBILITY:
+    case Ipopt::FEASIBLE_POINT_FOUND:
+      return Termination::kNoProgress;
+    case Ipopt::USER_REQUESTED_STOP:
+      return cancelled ? Termination::kCancelled : Termination::kNumericalFailure;
+    default:
+      return Termination::kNumericalFailure;
+  }
+}
 
 const char* SolverReturnText(Ipopt::SolverReturn s) {
   switch (s) {
@@ -101,8 +122,7 @@ class Problem : public Ipopt::TNLP {
   void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*,
                          const Number*, Index, const Number*, const Number*, Number obj_value,
                          const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) override {
-    report_.status = SolverReturnText(status);
-    report_.converged = status == Ipopt::SUCCESS || status == Ipopt::STOP_AT_ACCEPTABLE_POINT;
+    report_.End(TerminationOf(status, report_.cancelled), SolverReturnText(status));
     // Keep the best point seen at an iteration: Ipopt's last iterate is that point except
     // after an aborted line search.
     Eigen::Map<const Eigen::VectorXd> xf(x, n);
@@ -164,6 +184,60 @@ class Problem : public Ipopt::TNLP {
 
 }  // namespace
 
+const char* TerminationName(Termination t) {
+  switch (t) {
+    case Termination::kNotRun:
+      return "not_run";
+    case Termination::kConverged:
+      return "converged";
+    case Termination::kIterationLimit:
+      return "iteration_limit";
+    case Termination::kNoProgress:
+      return "no_progress";
+    case Termination::kCancelled:
+      return "cancelled";
+    case Termination::kNumericalFailure:
+      return "numerical_failure";
+  }
+  return "numerical_failure";
+}
+
+void OptimizerReport::End(Termination t, const std::string& words) {
+  termination = t;
+  converged = t == Termination::kConverged;
+  cancelled = t == Termination::kCancelled;
+  if (status.empty()) status = words;
+}
+
+std::string OptimizerReport::BriefReport() const {
+  char b[320];
+  std::snprintf(b, sizeof b,
+                "%s: %s (%s) after %d iterations, %d evaluations; objective %.6g -> %.6g; %.3g s",
+                method == OptimizerMethod::kIpopt ? "Ipopt" : "L-BFGS",
+                TerminationName(termination), status.c_str(), iterations, evaluations,
+                initial_objective, final_objective, wall_s);
+  return b;
+}
+
+std::string OptimizerReport::FullReport() const {
+  std::string out = BriefReport() + "\n";
+  char b[320];
+  std::snprintf(b, sizeof b, "time: %.3g s in objective evaluations, %.3g s in the optimiser\n",
+                evaluation_s, wall_s - evaluation_s);
+  out += b;
+  if (objective_history.size() >= 2) {
+    const size_t n = objective_history.size();
+    const size_t k = n - 1 - std::max<size_t>(1, (n - 1) / 10);
+    std::snprintf(b, sizeof b, "last %zu iterations: objective %.6g -> %.6g (%.3g %% lower)\n",
+                  n - 1 - k, objective_history[k], objective_history[n - 1],
+                  objective_history[k] != 0.0
+                      ? 100.0 * (1.0 - objective_history[n - 1] / objective_history[k])
+                      : 0.0);
+    out += b;
+  }
+  return out;
+}
+
 Status OptimizerOptions::Validate() const {
   if (max_iterations < 0 || max_iterations > 100000)
     return Status::Invalid("iterations", "must be an integer in 0..100000");
@@ -190,6 +264,7 @@ Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
   if (x.size() != f.Dimension())
     return Status(StatusCode::kInternal, "start point has the wrong size");
   OptimizerReport report;
+  report.method = OptimizerMethod::kIpopt;
   const auto t0 = Clock::now();
   if (options.max_iterations == 0) {
     Eigen::VectorXd g(x.size());
@@ -199,7 +274,7 @@ Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
     report.evaluations = 1;
     report.initial_objective = report.final_objective = v;
     report.objective_history = {v};
-    report.status = "no iterations requested";
+    report.End(Termination::kNotRun, "no iterations requested");
     report.wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
     return report;
   }
@@ -215,26 +290,6 @@ Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
   o->SetNumericValue("acceptable_tol", options.tolerance);
   o->SetStringValue("mu_strategy", "adaptive");
   o->SetStringValue("honor_original_bounds", "yes");
-  if (const char* extra = std::getenv("JL_IPOPT_DEV")) {  // TEMP
-    std::string e(extra);
-    size_t p = 0;
-    while (p < e.size()) {
-      size_t q = e.find(';', p);
-      if (q == std::string::npos) q = e.size();
-      std::string kv = e.substr(p, q - p);
-      size_t eq = kv.find('=');
-      std::string k = kv.substr(0, eq), v = kv.substr(eq + 1);
-      char* end;
-      double d = std::strtod(v.c_str(), &end);
-      if (*end == 0 && v.find('.') == std::string::npos && v.find('e') == std::string::npos)
-        o->SetIntegerValue(k, static_cast<int>(d));
-      else if (*end == 0)
-        o->SetNumericValue(k, d);
-      else
-        o->SetStringValue(k, v);
-      p = q + 1;
-    }
-  }
   if (app->Initialize("") != Ipopt::Solve_Succeeded)
     return Status(StatusCode::kInternal, "Ipopt could not be initialised");
   Ipopt::SmartPtr<Problem> problem = new Problem(f, x, lower, upper, on_iteration, report);
@@ -249,8 +304,8 @@ Result<OptimizerReport> MinimizeIpopt(Objective& f, Eigen::VectorXd& x,
                     "Ipopt failed with status " + std::to_string(static_cast<int>(st)));
   }
   if (report.status.empty())
-    report.status =
-        "ended without a solution (status " + std::to_string(static_cast<int>(st)) + ")";
+    report.End(Termination::kNumericalFailure,
+               "ended without a solution (status " + std::to_string(static_cast<int>(st)) + ")");
   return report;
 }
 

@@ -53,6 +53,7 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
                                       const IterationCallback& on_iteration, const VectorXd* lower,
                                       const VectorXd* upper) {
   OptimizerReport report;
+  report.method = OptimizerMethod::kLbfgs;
   const auto t_start = Clock::now();
   Evaluator eval{obj, report, lower, upper};
   eval.Project(x);
@@ -63,10 +64,8 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
     return Status(StatusCode::kInternal, "objective cannot be evaluated at the start point");
   report.initial_objective = report.final_objective = fx;
   report.objective_history.push_back(fx);
-  if (on_iteration && !on_iteration(0, fx)) {
-    report.cancelled = true;
-    report.status = "stopped on request";
-  }
+  if (on_iteration && !on_iteration(0, fx))
+    report.End(Termination::kCancelled, "stopped on request");
   std::deque<VectorXd> S, Y;
   std::deque<double> Rho;
   std::vector<double> alpha(static_cast<size_t>(options.lbfgs_memory));
@@ -97,8 +96,7 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
     }
     const double gnorm = g.norm();
     if (gnorm <= options.tolerance * std::max(1.0, std::fabs(fx))) {
-      report.converged = true;
-      report.status = "converged: gradient below the tolerance";
+      report.End(Termination::kConverged, "converged: gradient below the tolerance");
       break;
     }
     // Line search for the weak Wolfe conditions.
@@ -137,11 +135,22 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
       if (lo > 0.0) {
         xn = x + lo * d;
         eval.Project(xn);
-        if (!eval(xn, fn, gn)) break;
+        if (!eval(xn, fn, gn)) {
+          report.End(Termination::kNumericalFailure,
+                     "stopped: the objective could not be evaluated at the line search's point");
+          break;
+        }
       } else {
-        report.status = "stopped: the line search found no decrease";
+        report.End(Termination::kNoProgress, "stopped: the line search found no decrease");
         break;
       }
+    }
+    // A step that moves nowhere or does not lower f (the line search shrank it below
+    // round-off, e.g. along a direction that is not downhill) is no progress, not convergence.
+    if (!(fn < fx) && (xn - x).squaredNorm() == 0.0) {
+      report.End(Termination::kNoProgress,
+                 "stopped: the line search found no decrease (the step fell below round-off)");
+      break;
     }
     const VectorXd s = xn - x, y = gn - g;
     const double sy = s.dot(y);
@@ -164,18 +173,20 @@ Result<OptimizerReport> MinimizeLbfgs(Objective& obj, VectorXd& x, const Optimiz
     report.objective_history.push_back(fx);
     report.final_objective = fx;
     if (on_iteration && !on_iteration(it, fx)) {
-      report.cancelled = true;
-      report.status = "stopped on request";
+      report.End(Termination::kCancelled, "stopped on request");
       break;
     }
     if (std::fabs(f_prev - fx) <= 1e-16 * std::max(1.0, std::fabs(fx))) {
-      report.converged = true;
-      report.status = "converged: no further decrease";
+      report.End(Termination::kConverged, "converged: no further decrease");
       break;
     }
   }
-  if (report.status.empty())
-    report.status = it >= options.max_iterations ? "iteration limit reached" : "stopped";
+  if (report.status.empty()) {
+    if (options.max_iterations == 0)
+      report.End(Termination::kNotRun, "no iterations requested");
+    else
+      report.End(Termination::kIterationLimit, "iteration limit reached");
+  }
   report.final_objective = fx;
   report.wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();
   return report;

@@ -110,6 +110,8 @@ TEST(IdentifyTest, SingleRolloutOptionAndIpopt) {
   ASSERT_TRUE(id.ok()) << id.status().ToString();
   EXPECT_EQ(id->report.iterations, 15);
   EXPECT_EQ(id->report.status, "iteration limit reached");
+  EXPECT_EQ(id->report.termination, Termination::kIterationLimit);
+  EXPECT_EQ(id->report.method, OptimizerMethod::kIpopt);
   EXPECT_LT(id->report.final_objective, id->report.initial_objective);
   EXPECT_GT(id->report.evaluations, 0);
 }
@@ -121,6 +123,7 @@ TEST(IdentifyTest, CancelStopsWithinAnIteration) {
                      [&](int, double) { return ++calls < 5; });
   ASSERT_TRUE(id.ok());
   EXPECT_TRUE(id->report.cancelled);
+  EXPECT_EQ(id->report.termination, Termination::kCancelled);
   EXPECT_EQ(calls, 5);
 }
 

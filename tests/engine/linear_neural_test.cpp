@@ -103,7 +103,9 @@ TEST(LinearNeuralTest, NoValidationRecordEndsAboveTheLinearModel) {
     if (rep.checks[i].first == rep.kept_iteration) kept_rmse = rep.checks[i].second;
   EXPECT_DOUBLE_EQ(kept_rmse, rep.selection_rmse);
   for (size_t i = 0; i < rep.checks.size(); ++i) {
-    if (rep.check_no_worse_on_each[i]) EXPECT_GE(rep.checks[i].second, kept_rmse);
+    if (rep.check_no_worse_on_each[i]) {
+      EXPECT_GE(rep.checks[i].second, kept_rmse);
+    }
     if (rep.checks[i].second < kept_rmse) {
       EXPECT_FALSE(rep.check_no_worse_on_each[i]) << rep.checks[i].first;
       ++better_overall;

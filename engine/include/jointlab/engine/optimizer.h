@@ -43,18 +43,42 @@ struct OptimizerOptions {
 /// Called once per iteration with the iteration number and objective; return false to stop.
 using IterationCallback = std::function<bool(int iteration, double objective)>;
 
+/// Why a minimisation ended (the kind of ending; OptimizerReport::status says it in words).
+enum class Termination {
+  kNotRun,            ///< max_iterations = 0: the start point was evaluated only
+  kConverged,         ///< met its tolerance (or no further decrease is possible)
+  kIterationLimit,    ///< max_iterations (or Ipopt's time limit) reached
+  kNoProgress,        ///< no step lowers the objective short of the tolerance (line search,
+                      ///< tiny steps, Ipopt's restoration): the best point is kept
+  kCancelled,         ///< the callback asked to stop
+  kNumericalFailure,  ///< the objective could not be evaluated, or the solver failed on it
+};
+
+/// "not_run", "converged", "iteration_limit", "no_progress", "cancelled", "numerical_failure".
+const char* TerminationName(Termination t);
+
 /// How and why a minimisation ended.
 struct OptimizerReport {
-  int iterations = 0;   ///< iterations done
-  int evaluations = 0;  ///< objective+gradient evaluations
+  OptimizerMethod method = OptimizerMethod::kLbfgs;  ///< which back end ran
+  Termination termination = Termination::kNotRun;    ///< the kind of ending
+  int iterations = 0;                                ///< iterations done
+  int evaluations = 0;                               ///< objective+gradient evaluations
   double initial_objective = 0.0;
   double final_objective = 0.0;
   std::string status;         ///< the optimiser's status in words ("iteration limit reached")
-  bool converged = false;     ///< met its tolerance
-  bool cancelled = false;     ///< stopped by the callback
+  bool converged = false;     ///< termination == kConverged
+  bool cancelled = false;     ///< termination == kCancelled
   double wall_s = 0.0;        ///< total wall time, s
   double evaluation_s = 0.0;  ///< of which in objective evaluations, s (the rest is the optimiser)
   std::vector<double> objective_history;  ///< objective after each iteration (iteration 0 first)
+  /// Sets termination, converged and cancelled together, and status if it is empty.
+  void End(Termination t, const std::string& words);
+  /// One line: "L-BFGS: converged (...) after 120 iterations, 131 evaluations; objective 3.2 ->
+  /// 1.1e-05; 0.41 s".
+  std::string BriefReport() const;
+  /// Several lines: the brief report, the time in evaluations and in the optimiser, and the
+  /// objective's decrease over the last tenth of the iterations.
+  std::string FullReport() const;
 };
 
 /// Minimises `f` from `x` (in/out: the best point found). `lower`/`upper` (may be null) are
