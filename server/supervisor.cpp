@@ -87,7 +87,14 @@ Supervisor::~Supervisor() {
 Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& options) {
   JL_RETURN_IF_ERROR(options.Validate());
   std::unique_ptr<Supervisor> s(new Supervisor(options));
-  auto store = storage::OpenSqliteStore(options.db_path);
+  // The first to open the database (before the workers): converts an old one so that
+  // deletions give their space back.
+  storage::SqliteOptions so;
+  so.convert_to_incremental_vacuum = true;
+  so.on_warning = [](const std::string& w) {
+    std::fprintf(stderr, "jointlab serve: %s\n", w.c_str());
+  };
+  auto store = storage::OpenSqliteStore(options.db_path, so);
   if (!store.ok()) return store.status();
   s->store_ = std::move(*store);
   JL_RETURN_IF_ERROR(MakePipe(s->poke_, true, true));

@@ -4,6 +4,7 @@ jl_require_pkg(SQLITE3 sqlite3 libsqlite3-dev GLOBAL)  # the integration tests l
 
 add_library(jointlab_storage STATIC
   src/codec.cpp
+  src/lifecycle.cpp
   src/migrations.cpp
   src/records.cpp
   src/sqlite_db.cpp

@@ -133,7 +133,35 @@ UPDATE jobs SET error_code = CASE status WHEN 'cancelled' THEN 'cancelled' ELSE 
   WHERE status IN ('failed', 'cancelled') AND error_code = '';
 )sql";
 
+// What each job refers to: a dataset or a model whose id its spec holds as a string (so that
+// neither is deleted while a job names it). Jobs of before: found the same way in their specs.
+constexpr const char* kSchemaV5 = R"sql(
+CREATE TABLE job_refs (
+  job_id   TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  ref_id   TEXT NOT NULL,
+  ref_kind TEXT NOT NULL CHECK (ref_kind IN ('dataset', 'model')),
+  PRIMARY KEY (job_id, ref_id)
+);
+CREATE INDEX job_refs_by_ref ON job_refs (ref_id);
+INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind)
+  SELECT d.job_id, t.value, CASE WHEN t.value IN (SELECT id FROM datasets)
+                                 THEN 'dataset' ELSE 'model' END
+  FROM job_documents d,
+       json_tree(CASE WHEN json_valid(d.spec_json) THEN d.spec_json ELSE '{}' END) t
+  WHERE t.type = 'text' AND (t.value IN (SELECT id FROM datasets)
+                             OR t.value IN (SELECT id FROM models WHERE job_id <> d.job_id));
+)sql";
+
 }  // namespace
+
+const char* JobRefsInsertSql() {
+  return "INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind) "
+         "SELECT ?1, t.value, CASE WHEN t.value IN (SELECT id FROM datasets) "
+         "THEN 'dataset' ELSE 'model' END "
+         "FROM json_tree(CASE WHEN json_valid(?2) THEN ?2 ELSE '{}' END) t "
+         "WHERE t.type = 'text' AND (t.value IN (SELECT id FROM datasets) "
+         "OR t.value IN (SELECT id FROM models))";
+}
 
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> kAll = {
@@ -141,6 +169,7 @@ const std::vector<Migration>& Migrations() {
       {2, "datasets.unit", "ALTER TABLE datasets ADD COLUMN unit TEXT NOT NULL DEFAULT 'rad';"},
       {3, "job documents apart from the jobs row", kSchemaV3},
       {4, "jobs.error_code", kSchemaV4},
+      {5, "job references (datasets and models a job's spec names)", kSchemaV5},
   };
   return kAll;
 }

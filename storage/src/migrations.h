@@ -26,6 +26,10 @@ Status CheckJointlabDatabase(Db& db);
 
 Result<int> CurrentSchemaVersion(Db& db);
 
+/// The statement that records a new job's references (?1 its id, ?2 its spec JSON): every
+/// string of the spec that is the id of a stored dataset or model (schema version 5).
+const char* JobRefsInsertSql();
+
 /// Applies the pending migrations of `migrations` (each in a BEGIN IMMEDIATE transaction that
 /// re-reads the version, so concurrent openers apply each step once). kFailedPrecondition when
 /// the database is at a newer version than the last of `migrations`, or belongs to another

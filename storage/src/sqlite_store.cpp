@@ -17,18 +17,9 @@
 #include <utility>
 
 #include "codec.h"
+#include "lifecycle.h"
 #include "migrations.h"
 #include "sqlite_db.h"
-
-// Evaluates `expr` (a Result); returns its status when not ok, else moves its value to `lhs`.
-#define ST_CONCAT_INNER(a, b) a##b
-#define ST_CONCAT(a, b) ST_CONCAT_INNER(a, b)
-#define ST_ASSIGN_OR_RETURN(lhs, expr) \
-  ST_ASSIGN_OR_RETURN_IMPL(ST_CONCAT(st_tmp_, __LINE__), lhs, expr)
-#define ST_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
-  auto tmp = (expr);                             \
-  if (!tmp.ok()) return tmp.status();            \
-  lhs = std::move(tmp).value()
 
 namespace jointlab::storage {
 
@@ -880,6 +871,35 @@ class SqliteStore final : public Store {
     });
   }
 
+  // --- Deletion -------------------------------------------------------------------------
+
+  Result<std::vector<JobRecord>> Referrers(const std::string& id) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      JL_RETURN_IF_ERROR(CheckId(id, "id"));
+      ST_ASSIGN_OR_RETURN(const std::vector<std::string> ids, internal::ReferrerIds(*db_, id));
+      std::vector<JobRecord> out;
+      for (const std::string& r : ids) {
+        ST_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
+        out.push_back(std::move(rec));
+      }
+      return out;
+    });
+  }
+
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override {
+    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return internal::DeleteWithReferrers(*db_, job_id, "", cascade);
+    });
+  }
+
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override {
+    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+      return internal::DeleteWithReferrers(*db_, "", dataset_id, cascade);
+    });
+  }
+
   // --- Maintenance ----------------------------------------------------------------------
 
   Result<int> SchemaVersion() override {
@@ -1001,6 +1021,8 @@ class SqliteStore final : public Store {
       ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("INSERT INTO job_documents (job_id, spec_json, "
                                                 "digest_json) VALUES (?1, ?2, ?3)"));
       JL_RETURN_IF_ERROR(d.Bind(1, rec.id).Bind(2, rec.spec_json).Bind(3, rec.digest_json).Run());
+      ST_ASSIGN_OR_RETURN(Query refs, db_->Prepare(internal::JobRefsInsertSql()));
+      JL_RETURN_IF_ERROR(refs.Bind(1, rec.id).Bind(2, rec.spec_json).Run());
       return rec;
     }
   }
@@ -1142,6 +1164,12 @@ Result<std::unique_ptr<Store>> OpenSqliteStore(const std::string& path,
         return mine;
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
+    // A new database gives deleted space back (incremental vacuum): set before its first table.
+    {
+      ST_ASSIGN_OR_RETURN(const std::string tables,
+                          db->QueryText("SELECT count(*) FROM sqlite_master"));
+      if (tables == "0") JL_RETURN_IF_ERROR(db->Exec("PRAGMA auto_vacuum = INCREMENTAL"));
+    }
     std::string mode;
     for (int waited_ms = 0;; waited_ms += 5) {
       Result<std::string> m = db->QueryText("PRAGMA journal_mode = WAL");
@@ -1163,6 +1191,10 @@ Result<std::unique_ptr<Store>> OpenSqliteStore(const std::string& path,
     ST_ASSIGN_OR_RETURN(const std::string fk, db->QueryText("PRAGMA foreign_keys"));
     if (fk != "1") return Status(StatusCode::kInternal, "SQLite refused to enable foreign keys");
     JL_RETURN_IF_ERROR(internal::Migrate(*db, internal::Migrations(), clock));
+    if (options.convert_to_incremental_vacuum && !in_memory) {
+      const Status converted = internal::ConvertToIncrementalVacuum(*db);
+      if (!converted.ok() && options.on_warning) options.on_warning(converted.message());
+    }
     return std::unique_ptr<Store>(new SqliteStore(std::move(db), std::move(clock)));
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal,

@@ -32,22 +32,10 @@
 #include <vector>
 
 #include "jointlab/storage/store.h"
+#include "storage/store_fixture.h"
 
 namespace jointlab::storage {
 namespace {
-
-namespace fs = std::filesystem;
-
-// A clock the test moves by hand.
-struct FakeClock {
-  std::shared_ptr<double> now = std::make_shared<double>(1000.0);
-  std::function<double()> fn() const {
-    auto t = now;
-    return [t] { return *t; };
-  }
-  void Set(double t) const { *now = t; }
-  void Advance(double dt) const { *now += dt; }
-};
 
 uint64_t Bits(double v) {
   uint64_t b = 0;
@@ -88,101 +76,6 @@ void ExpectBitIdentical(const std::vector<double>& got, const std::vector<double
   }
 }
 
-class StoreTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    std::string tmpl = (fs::path(::testing::TempDir()) / "jointlab_store_XXXXXX").string();
-    ASSERT_NE(mkdtemp(tmpl.data()), nullptr) << std::strerror(errno);
-    dir_ = tmpl;
-    path_ = (fs::path(dir_) / "jobs.db").string();
-  }
-
-  void TearDown() override {
-    if (check_integrity_ && fs::exists(path_)) {
-      auto store = OpenSqliteStore(path_, Options());
-      ASSERT_TRUE(store.ok()) << store.status().ToString();
-      auto check = (*store)->IntegrityCheck();
-      ASSERT_TRUE(check.ok()) << check.status().ToString();
-      EXPECT_EQ(*check, "ok");
-    }
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-
-  SqliteOptions Options() const {
-    SqliteOptions o;
-    o.clock = clock_.fn();
-    o.busy_timeout_ms = 20000;
-    return o;
-  }
-
-  std::unique_ptr<Store> Open() {
-    auto store = OpenSqliteStore(path_, Options());
-    EXPECT_TRUE(store.ok()) << store.status().ToString();
-    return store.ok() ? std::move(store).value() : nullptr;
-  }
-
-  // Runs SQL on the file with a separate raw connection.
-  void RawExec(const std::string& sql) {
-    sqlite3* db = nullptr;
-    ASSERT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
-    char* err = nullptr;
-    const int rc = sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err);
-    EXPECT_EQ(rc, SQLITE_OK) << (err ? err : "") << " in " << sql;
-    sqlite3_free(err);
-    sqlite3_close(db);
-  }
-
-  std::string RawQuery(const std::string& sql) {
-    sqlite3* db = nullptr;
-    EXPECT_EQ(sqlite3_open(path_.c_str(), &db), SQLITE_OK);
-    sqlite3_stmt* st = nullptr;
-    std::string out;
-    EXPECT_EQ(sqlite3_prepare_v2(db, sql.c_str(), -1, &st, nullptr), SQLITE_OK) << sql;
-    while (st != nullptr && sqlite3_step(st) == SQLITE_ROW) {
-      if (!out.empty()) out += "\n";
-      for (int c = 0; c < sqlite3_column_count(st); ++c) {
-        if (c > 0) out += "|";
-        const unsigned char* t = sqlite3_column_text(st, c);
-        out += t ? reinterpret_cast<const char*>(t) : "NULL";
-      }
-    }
-    sqlite3_finalize(st);
-    sqlite3_close(db);
-    return out;
-  }
-
-  static NewJob Job(const std::string& type, const std::string& name, int max_attempts = 3) {
-    NewJob j;
-    j.type = type;
-    j.name = name;
-    j.spec_json = R"({"type":")" + type + R"(","name":")" + name + R"("})";
-    j.max_attempts = max_attempts;
-    return j;
-  }
-
-  // Creates a job at the current fake time and moves the clock on by 1 s.
-  JobRecord Create(Store& s, const std::string& type = "simulation",
-                   const std::string& name = "job", int max_attempts = 3) {
-    auto r = s.CreateJob(Job(type, name, max_attempts));
-    EXPECT_TRUE(r.ok()) << r.status().ToString();
-    clock_.Advance(1.0);
-    return r.ok() ? *r : JobRecord{};
-  }
-
-  JobRecord Claim(Store& s, const std::string& worker, double lease = 30.0) {
-    auto r = s.ClaimNextJob(worker, lease, *clock_.now);
-    EXPECT_TRUE(r.ok()) << r.status().ToString();
-    EXPECT_TRUE(r.ok() && r->has_value()) << "nothing to claim";
-    return r.ok() && r->has_value() ? **r : JobRecord{};
-  }
-
-  FakeClock clock_;
-  std::string dir_;
-  std::string path_;
-  bool check_integrity_ = true;
-};
-
 // --- Opening and migrations -------------------------------------------------------------------
 
 TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
@@ -196,7 +89,7 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     Create(*s);
   }
   EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
-            "1|1234.5\n2|1234.5\n3|1234.5\n4|1234.5");
+            "1|1234.5\n2|1234.5\n3|1234.5\n4|1234.5\n5|1234.5");
   EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
   clock_.Set(9999.0);
   for (int i = 0; i < 3; ++i) {
@@ -909,29 +802,6 @@ TEST_F(StoreTest, LeaseRenewalRefusedAfterRequeue) {
   EXPECT_EQ(a2.attempt, 2);
   EXPECT_EQ(s->RenewLease(job.id, 1, "w1", 6000.0).code(), StatusCode::kFailedPrecondition);
   EXPECT_TRUE(s->RenewLease(job.id, 2, "w1", 6000.0).ok());
-}
-
-JobOutcome SomeOutcome(const std::string& tag) {
-  JobOutcome o;
-  o.status = kStatusSucceeded;
-  o.result_json = R"({"tag":")" + tag + R"("})";
-  o.metrics = {{"rms_deg", 0.06}, {"max_deg", 0.12}};
-  Trajectory t;
-  t.name = "closed_loop";
-  t.dt = 1e-3;
-  t.columns = {"t", "phi_A"};
-  t.rows = 3;
-  t.data = {0, 1e-3, 2e-3, 0.1, 0.2, 0.3};
-  o.trajectories.push_back(t);
-  Model m;
-  m.id = "model-" + tag;
-  m.kind = "rknn";
-  m.structure_json = R"({"layers":[2,8,1]})";
-  m.scaling_json = "{}";
-  m.weights = {1, 2, 3};
-  o.models.push_back(m);
-  o.artifacts.push_back(Artifact{"", "plot.png", "image/png", {0x89, 'P', 'N', 'G'}});
-  return o;
 }
 
 TEST_F(StoreTest, CompletionIsKeyedByAttempt) {

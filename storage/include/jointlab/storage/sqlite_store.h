@@ -11,7 +11,7 @@
 namespace jointlab::storage {
 
 /// The newest schema version this build knows; a database at a higher one is refused.
-inline constexpr int kSqliteSchemaVersion = 4;
+inline constexpr int kSqliteSchemaVersion = 5;
 
 /// How to open a SQLite store.
 struct SqliteOptions {
@@ -22,6 +22,11 @@ struct SqliteOptions {
   /// Source of "now" (unix seconds) for the times the caller does not pass: created_at,
   /// finished_at, applied_at. Empty = the system clock. Tests inject a fixed clock.
   std::function<double()> clock;
+  /// Convert a database of before incremental vacuum (auto_vacuum NONE) with one VACUUM, so
+  /// that deletions give space back. The one process that opens it first (the server) sets it.
+  bool convert_to_incremental_vacuum = false;
+  /// Told what did not work out but is no reason to fail (a conversion that could not run).
+  std::function<void(const std::string&)> on_warning;
 
   /// busy_timeout_ms within [0, 3600000].
   Status Validate() const;

@@ -88,6 +88,13 @@ struct JobStatistics {
   std::map<std::string, Durations> durations_by_type;
 };
 
+/// What a deletion removed.
+struct Deletion {
+  std::vector<std::string> jobs;      ///< deleted jobs (with everything they stored), newest first
+  std::vector<std::string> datasets;  ///< deleted datasets
+  int64_t freed_bytes = 0;            ///< file space given back (incremental vacuum), bytes
+};
+
 /// A new sortable unique id: 10 characters of milliseconds since the epoch, then 16 random
 /// ones (80 bits), all in lowercase Crockford base32 (0-9, a-z without i, l, o, u); URL-safe.
 /// Ids made in later milliseconds sort after earlier ones.
@@ -190,6 +197,22 @@ class Store {
   virtual Result<Dataset> GetDataset(const std::string& dataset_id) = 0;
   /// All datasets without data, newest first.
   virtual Result<std::vector<Dataset>> ListDatasets() = 0;
+
+  // --- Deletion ---------------------------------------------------------------------------
+  // A job refers to a dataset or a model when its spec holds that id as a string (recorded
+  // at creation); a child job refers to its parent. What is referred to is not deleted
+  // without its referrers.
+
+  /// The jobs that refer to `id` (a job: its children and the jobs naming one of its models;
+  /// a dataset: the jobs naming it), oldest first; empty for an unknown id.
+  virtual Result<std::vector<JobRecord>> Referrers(const std::string& id) = 0;
+  /// Deletes a finished job with its trajectories, models, metrics, artifacts and documents,
+  /// and gives the space back. kNotFound for no such job; kFailedPrecondition for a queued or
+  /// running job ("cancel it first") and for a job others refer to, naming them, unless
+  /// `cascade`: then they (and theirs, every one finished) go too, in one transaction.
+  virtual Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) = 0;
+  /// The same for a dataset and the jobs that refer to it.
+  virtual Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) = 0;
 
   // --- Maintenance ------------------------------------------------------------------------
 

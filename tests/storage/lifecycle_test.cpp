@@ -1,0 +1,199 @@
+// Deleting jobs and datasets: what refers to them (recorded from the specs, migrated for the
+// jobs of before), refusal naming the referrers, cascade on request, running jobs never
+// deleted, and the space given back.
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "migrations.h"
+#include "storage/store_fixture.h"
+
+namespace jointlab::storage {
+namespace {
+
+class LifecycleTest : public StoreTest {
+ protected:
+  // A job whose spec is `spec`, run to success with the outcome of SomeOutcome(tag).
+  JobRecord Finished(Store& s, const std::string& spec, const std::string& tag) {
+    NewJob j = Job("identify", tag);
+    j.spec_json = spec;
+    auto created = s.CreateJob(j);
+    EXPECT_TRUE(created.ok()) << created.status().ToString();
+    clock_.Advance(1.0);
+    const JobRecord run = Claim(s, "w1");
+    EXPECT_EQ(run.id, created->id);
+    EXPECT_TRUE(s.CompleteJob(run.id, run.attempt, SomeOutcome(tag)).ok());
+    clock_.Advance(1.0);
+    return *created;
+  }
+
+  Dataset BigDataset(Store& s) {
+    Dataset d;
+    d.name = "log";
+    d.dt = 1e-3;
+    d.columns = {"t", "u", "y"};
+    d.rows = 100000;  // 2.4 MB
+    d.data.assign(static_cast<size_t>(d.rows) * 3, 0.5);
+    auto c = s.CreateDataset(d);
+    EXPECT_TRUE(c.ok()) << c.status().ToString();
+    return *c;
+  }
+
+  static std::vector<std::string> Ids(const Result<std::vector<JobRecord>>& r) {
+    std::vector<std::string> out;
+    if (r.ok())
+      for (const JobRecord& j : *r) out.push_back(j.id);
+    return out;
+  }
+};
+
+TEST_F(LifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const Dataset d = BigDataset(*s);
+  // identify on the dataset -> model-a; train_controller through model-a -> model-b; a
+  // simulation with controller model-b, still queued.
+  const JobRecord a = Finished(*s, R"({"data":[{"kind":"dataset","id":")" + d.id + R"("}]})", "a");
+  const JobRecord b = Finished(*s, R"({"type":"train_controller","model":"model-a"})", "b");
+  NewJob cj = Job("simulate", "c");
+  cj.spec_json = R"({"type":"simulate","controller":"model-b","name":"model-b is a string"})";
+  const JobRecord c = *s->CreateJob(cj);
+
+  EXPECT_EQ(Ids(s->Referrers(d.id)), std::vector<std::string>{a.id});
+  EXPECT_EQ(Ids(s->Referrers(a.id)), std::vector<std::string>{b.id});
+  EXPECT_EQ(Ids(s->Referrers(b.id)), std::vector<std::string>{c.id});
+  EXPECT_TRUE(Ids(s->Referrers(c.id)).empty());
+
+  // Refused, naming the referrer, and nothing is deleted.
+  auto refused = s->DeleteDataset(d.id, false);
+  EXPECT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(refused.status().field(), "cascade");
+  EXPECT_NE(refused.status().message().find(a.id), std::string::npos) << refused.status().message();
+  auto refused_a = s->DeleteJob(a.id, false);
+  EXPECT_EQ(refused_a.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(refused_a.status().message().find(b.id), std::string::npos);
+  // A queued job is never deleted, not even by a cascade.
+  auto queued = s->DeleteJob(c.id, false);
+  EXPECT_EQ(queued.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(queued.status().message().find("cancel it first"), std::string::npos);
+  EXPECT_EQ(s->DeleteJob(a.id, true).status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(s->GetJob(a.id).ok());
+  EXPECT_TRUE(s->GetModel("model-a").ok());
+
+  // Cancelled, the chain goes with a cascade: newest first, with everything it stored.
+  ASSERT_TRUE(s->RequestCancel(c.id).ok());
+  auto gone = s->DeleteJob(a.id, true);
+  ASSERT_TRUE(gone.ok()) << gone.status().ToString();
+  EXPECT_EQ(gone->jobs, (std::vector<std::string>{c.id, b.id, a.id}));
+  for (const std::string& id : {a.id, b.id, c.id})
+    EXPECT_EQ(s->GetJob(id).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->GetModel("model-a").status().code(), StatusCode::kNotFound);
+  for (const char* table :
+       {"trajectories", "models", "metrics", "artifacts", "job_documents", "job_refs"})
+    EXPECT_EQ(RawQuery(std::string("SELECT count(*) FROM ") + table), "0") << table;
+  // The dataset is free now; deleting it gives its pages back.
+  auto dd = s->DeleteDataset(d.id, false);
+  ASSERT_TRUE(dd.ok()) << dd.status().ToString();
+  EXPECT_EQ(dd->datasets, std::vector<std::string>{d.id});
+  EXPECT_GT(dd->freed_bytes, 2'000'000);
+  EXPECT_EQ(s->GetDataset(d.id).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->DeleteDataset(d.id, false).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->DeleteJob(a.id, false).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");  // incremental, from its creation
+}
+
+TEST_F(LifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const Dataset d = BigDataset(*s);
+  const JobRecord a = Finished(*s, R"({"validation":[{"id":")" + d.id + R"("}]})", "a");
+  auto both = s->DeleteDataset(d.id, true);
+  ASSERT_TRUE(both.ok()) << both.status().ToString();
+  EXPECT_EQ(both->jobs, std::vector<std::string>{a.id});
+  EXPECT_EQ(both->datasets, std::vector<std::string>{d.id});
+
+  const JobRecord parent = Finished(*s, "{}", "p");
+  NewJob child = Job("simulate", "child");
+  child.parent_id = parent.id;
+  const JobRecord kid = *s->CreateJob(child);
+  ASSERT_TRUE(s->RequestCancel(kid.id).ok());
+  EXPECT_EQ(Ids(s->Referrers(parent.id)), std::vector<std::string>{kid.id});
+  EXPECT_EQ(s->DeleteJob(parent.id, false).status().field(), "cascade");
+  auto family = s->DeleteJob(parent.id, true);
+  ASSERT_TRUE(family.ok()) << family.status().ToString();
+  EXPECT_EQ(family->jobs, (std::vector<std::string>{kid.id, parent.id}));
+  // A child alone goes without its parent.
+  const JobRecord p2 = Finished(*s, "{}", "p2");
+  child.parent_id = p2.id;
+  const JobRecord k2 = *s->CreateJob(child);
+  ASSERT_TRUE(s->RequestCancel(k2.id).ok());
+  ASSERT_TRUE(s->DeleteJob(k2.id, false).ok());
+  EXPECT_TRUE(s->GetJob(p2.id).ok());
+  EXPECT_EQ(s->DeleteJob("", false).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(s->DeleteJob("no-such-job", false).status().code(), StatusCode::kNotFound);
+}
+
+TEST_F(LifecycleTest, AVersion4DatabaseLearnsWhatItsJobsReferTo) {
+  // Jobs as version 4 left them: migration 5 finds the dataset and model ids in their specs.
+  const auto& all = internal::Migrations();
+  ASSERT_GE(all.size(), 5u);
+  RawExec(std::string("PRAGMA application_id = 1246511426;") +
+          "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, name TEXT NOT NULL, "
+          "applied_at REAL NOT NULL);" +
+          all[0].sql + all[1].sql + all[2].sql + all[3].sql +
+          "INSERT INTO schema_migrations VALUES (1, 'v1', 1), (2, 'v2', 2), (3, 'v3', 3), "
+          "(4, 'v4', 4);"
+          "INSERT INTO datasets (id, name, dt, created_at, n_columns, n_rows, columns, data) "
+          "VALUES ('ds1', '', 0.001, 1.0, 1, 1, '[\"u\"]', x'000000000000f03f');"
+          "INSERT INTO jobs (id, type, status, max_attempts, created_at) VALUES "
+          "('j1', 'identify', 'succeeded', 3, 1.0), ('j2', 'train_controller', 'succeeded', 3, "
+          "2.0), ('j3', 'simulate', 'failed', 3, 3.0);"
+          "INSERT INTO models (id, job_id, kind, created_at, n_weights, weights) VALUES "
+          "('m1', 'j1', 'rknn', 1.0, 1, x'000000000000f03f');"
+          "INSERT INTO job_documents (job_id, spec_json) VALUES "
+          "('j1', '{\"data\":[{\"kind\":\"dataset\",\"id\":\"ds1\"}]}'), "
+          "('j2', '{\"model\":\"m1\"}'), ('j3', 'not json');");
+  auto s = Open();
+  ASSERT_TRUE(s);
+  EXPECT_EQ(*s->SchemaVersion(), kSqliteSchemaVersion);
+  EXPECT_EQ(RawQuery("SELECT job_id, ref_id, ref_kind FROM job_refs ORDER BY job_id"),
+            "j1|ds1|dataset\nj2|m1|model");
+  EXPECT_EQ(Ids(s->Referrers("ds1")), std::vector<std::string>{"j1"});
+  EXPECT_EQ(Ids(s->Referrers("j1")), std::vector<std::string>{"j2"});
+  EXPECT_EQ(s->DeleteDataset("ds1", false).status().field(), "cascade");
+}
+
+TEST_F(LifecycleTest, AnOldDatabaseIsConvertedToGiveSpaceBack) {
+  // A database as the versions before left it (auto_vacuum NONE): reopened with the
+  // conversion, deleting a dataset shrinks it.
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    BigDataset(*s);
+  }
+  RawExec("PRAGMA auto_vacuum = NONE; VACUUM;");
+  ASSERT_EQ(RawQuery("PRAGMA auto_vacuum"), "0");
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+  }
+  EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "0");  // not converted without the option
+  SqliteOptions o = Options();
+  o.convert_to_incremental_vacuum = true;
+  std::string warning;
+  o.on_warning = [&](const std::string& w) { warning = w; };
+  auto s = OpenSqliteStore(path_, o);
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_TRUE(warning.empty()) << warning;
+  EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");
+  auto all = (*s)->ListDatasets();
+  ASSERT_TRUE(all.ok());
+  ASSERT_EQ(all->size(), 1u);
+  auto dd = (*s)->DeleteDataset((*all)[0].id, false);
+  ASSERT_TRUE(dd.ok()) << dd.status().ToString();
+  EXPECT_GT(dd->freed_bytes, 2'000'000);
+}
+
+}  // namespace
+}  // namespace jointlab::storage
