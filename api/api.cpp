@@ -75,6 +75,13 @@ const std::vector<RouteInfo>& Api::Routes() {
        {},
        false,
        false},
+      {"DELETE",
+       "/api/v1/jobs/{id}",
+       "deleteJob",
+       "Delete a finished job with everything it stored (409 while other jobs refer to it)",
+       {"cascade"},
+       false,
+       true},
       {"POST",
        "/api/v1/jobs/{id}/cancel",
        "cancelJob",
@@ -160,6 +167,13 @@ const std::vector<RouteInfo>& Api::Routes() {
        {"format"},
        false,
        false},
+      {"DELETE",
+       "/api/v1/datasets/{id}",
+       "deleteDataset",
+       "Delete a dataset (409 while jobs refer to it)",
+       {"cascade"},
+       false,
+       true},
       {"GET", "/", "webUi", "The web UI", {}, false, false},
   };
   return kRoutes;
@@ -174,6 +188,7 @@ Api::Impl::Impl(const ApiOptions& o)
       {"listJobs", &Impl::ListJobs},
       {"getJob", &Impl::GetJob},
       {"cancelJob", &Impl::CancelJob},
+      {"deleteJob", &Impl::DeleteJob},
       {"listTrajectories", &Impl::ListTrajectories},
       {"getTrajectory", &Impl::GetTrajectory},
       {"listJobModels", &Impl::ListJobModels},
@@ -186,6 +201,7 @@ Api::Impl::Impl(const ApiOptions& o)
       {"createDataset", &Impl::CreateDataset},
       {"listDatasets", &Impl::ListDatasets},
       {"getDataset", &Impl::GetDataset},
+      {"deleteDataset", &Impl::DeleteDataset},
       {"webUi", &Impl::WebUi},
   };
   for (const RouteInfo& r : Api::Routes()) handlers.push_back(by_operation.at(r.operation_id));

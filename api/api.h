@@ -51,7 +51,7 @@ struct ApiOptions {
 /// One route: method, path pattern ("/api/v1/jobs/{id}"), what it does, for the OpenAPI
 /// document and the router.
 struct RouteInfo {
-  std::string method;              ///< GET or POST (GET routes answer HEAD too)
+  std::string method;              ///< GET, POST or DELETE (GET routes answer HEAD too)
   std::string pattern;             ///< literal segments and {param} (or {param}.ext) segments
   std::string operation_id;        ///< OpenAPI operationId
   std::string summary;             ///< one line

@@ -110,6 +110,7 @@ struct Api::Impl {
   void ListJobs(const Call& c, Response& res);
   void GetJob(const Call& c, Response& res);
   void CancelJob(const Call& c, Response& res);
+  void DeleteJob(const Call& c, Response& res);
   // The job document as JSON, or false after answering with the error.
   bool JobJson(const Call& c, Response& res, json& doc);
   void GetJunit(const Call& c, Response& res);
@@ -134,6 +135,11 @@ struct Api::Impl {
   void CreateDataset(const Call& c, Response& res);
   void ListDatasets(const Call&, Response& res);
   void GetDataset(const Call& c, Response& res);
+  void DeleteDataset(const Call& c, Response& res);
+  // ?cascade=true|false (default false), or false after answering 400.
+  static bool CascadeParam(const Call& c, Response& res, bool& cascade);
+  // The answer to a deletion: 200 with what went, or the error (409 naming the referrers).
+  static void SendDeletion(const Result<storage::Deletion>& d, Response& res);
 };
 
 }  // namespace jointlab::api

@@ -109,4 +109,12 @@ void Api::Impl::GetDataset(const Call& c, Response& res) {
   }
 }
 
+void Api::Impl::DeleteDataset(const Call& c, Response& res) {
+  bool cascade = false;
+  if (!CascadeParam(c, res, cascade)) return;
+  auto store = Store(res);
+  if (!store) return;
+  SendDeletion((*store)->DeleteDataset(c.params[0], cascade), res);
+}
+
 }  // namespace jointlab::api

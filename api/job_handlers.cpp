@@ -136,6 +136,36 @@ void Api::Impl::CancelJob(const Call& c, Response& res) {
   SendJson(res, running ? 202 : 200, JobDocument(*job));
 }
 
+bool Api::Impl::CascadeParam(const Call& c, Response& res, bool& cascade) {
+  cascade = false;
+  const auto it = c.query.find("cascade");
+  if (it == c.query.end()) return true;
+  if (it->second != "true" && it->second != "false") {
+    SendError(res, Err(400, codes::kInvalidQuery, "must be true or false", "cascade"));
+    return false;
+  }
+  cascade = it->second == "true";
+  return true;
+}
+
+void Api::Impl::SendDeletion(const Result<storage::Deletion>& d, Response& res) {
+  if (!d.ok()) {
+    SendError(res, FromStatus(d.status(), codes::kInvalidId));
+    return;
+  }
+  const json body = {{"deleted", {{"jobs", d->jobs}, {"datasets", d->datasets}}},
+                     {"freed_bytes", d->freed_bytes}};
+  SendJson(res, 200, DumpJson(body));
+}
+
+void Api::Impl::DeleteJob(const Call& c, Response& res) {
+  bool cascade = false;
+  if (!CascadeParam(c, res, cascade)) return;
+  auto store = Store(res);
+  if (!store) return;
+  SendDeletion((*store)->DeleteJob(c.params[0], cascade), res);
+}
+
 // The job document as JSON, or false after answering with the error.
 bool Api::Impl::JobJson(const Call& c, Response& res, json& doc) {
   auto store = Store(res);

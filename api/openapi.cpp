@@ -355,6 +355,19 @@ json Schemas() {
         {{"type", "object"},
          {"properties", {{"name", str}, {"unit", unit}, {"dt", num}}},
          {"additionalProperties", {{"type", "array"}, {"items", num}}}}}}};
+  s["Deletion"] = {
+      {"type", "object"},
+      {"properties",
+       {{"deleted",
+         {{"type", "object"},
+          {"properties",
+           {{"jobs",
+             {{"type", "array"},
+              {"items", str},
+              {"description", "deleted jobs with their results, newest first"}}},
+            {"datasets", {{"type", "array"}, {"items", str}}}}}}},
+        {"freed_bytes",
+         {{"type", "integer"}, {"description", "file space given back (incremental vacuum)"}}}}}};
   s["Health"] = {{"type", "object"}, {"properties", {{"status", str}, {"version", str}}}};
   return s;
 }
@@ -399,6 +412,7 @@ json Operation(const RouteInfo& r) {
       {"height", {{"type", "integer"}, {"minimum", 200}, {"maximum", 4096}}},
       {"metric", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}$"}}},
       {"job", {{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}},
+      {"cascade", {{"type", "boolean"}, {"default", false}}},
   };
   const std::map<std::string, std::string> query_docs = {
       {"status", "only jobs in this status"},
@@ -414,6 +428,9 @@ json Operation(const RouteInfo& r) {
       {"height", "draw the plot this high (pixels; width defaults to twice it)"},
       {"metric", "show this metric's value (coloured by its threshold) instead of the status"},
       {"job", "only the events of this job"},
+      {"cascade",
+       "also delete the jobs that refer to it (and theirs), every one finished; without it a "
+       "deletion of something referred to is refused with 409 naming the referrers"},
   };
   for (const std::string& q : r.query)
     params.push_back({{"name", q},
@@ -440,6 +457,14 @@ json Operation(const RouteInfo& r) {
     responses["202"] =
         JsonResponse("cancel requested; the running job stops at its next iteration", "Job");
     responses["409"] = ErrorResponse("the job has finished");
+  }
+  if (id == "deleteJob" || id == "deleteDataset") {
+    responses["200"] = JsonResponse("deleted, with the space given back", "Deletion");
+    responses["409"] = ErrorResponse(
+        id == "deleteJob"
+            ? "the job is queued or running (cancel it first), or other jobs refer to it "
+              "(its children, jobs naming its models): the message names them; field cascade"
+            : "jobs refer to the dataset: the message names them; field cascade");
   }
   if (id == "listTrajectories")
     responses["200"] = JsonResponse("the trajectories, without data", "TrajectoryList");

@@ -133,13 +133,14 @@ UPDATE jobs SET error_code = CASE status WHEN 'cancelled' THEN 'cancelled' ELSE 
   WHERE status IN ('failed', 'cancelled') AND error_code = '';
 )sql";
 
-// What each job refers to: a dataset or a model whose id its spec holds as a string (so that
-// neither is deleted while a job names it). Jobs of before: found the same way in their specs.
+// What each job refers to: a dataset or a model whose id its spec holds as a string, or a job
+// whose trajectory it names ("JOB/NAME"), so that none of them is deleted while a job needs
+// it. Jobs of before: found the same way in their specs.
 constexpr const char* kSchemaV5 = R"sql(
 CREATE TABLE job_refs (
   job_id   TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
   ref_id   TEXT NOT NULL,
-  ref_kind TEXT NOT NULL CHECK (ref_kind IN ('dataset', 'model')),
+  ref_kind TEXT NOT NULL CHECK (ref_kind IN ('dataset', 'model', 'job')),
   PRIMARY KEY (job_id, ref_id)
 );
 CREATE INDEX job_refs_by_ref ON job_refs (ref_id);
@@ -150,6 +151,12 @@ INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind)
        json_tree(CASE WHEN json_valid(d.spec_json) THEN d.spec_json ELSE '{}' END) t
   WHERE t.type = 'text' AND (t.value IN (SELECT id FROM datasets)
                              OR t.value IN (SELECT id FROM models WHERE job_id <> d.job_id));
+INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind)
+  SELECT d.job_id, substr(t.value, 1, instr(t.value, '/') - 1), 'job'
+  FROM job_documents d,
+       json_tree(CASE WHEN json_valid(d.spec_json) THEN d.spec_json ELSE '{}' END) t
+  WHERE t.type = 'text' AND instr(t.value, '/') > 1
+    AND substr(t.value, 1, instr(t.value, '/') - 1) IN (SELECT id FROM jobs WHERE id <> d.job_id);
 )sql";
 
 }  // namespace
@@ -160,7 +167,11 @@ const char* JobRefsInsertSql() {
          "THEN 'dataset' ELSE 'model' END "
          "FROM json_tree(CASE WHEN json_valid(?2) THEN ?2 ELSE '{}' END) t "
          "WHERE t.type = 'text' AND (t.value IN (SELECT id FROM datasets) "
-         "OR t.value IN (SELECT id FROM models))";
+         "OR t.value IN (SELECT id FROM models)) "
+         "UNION SELECT ?1, substr(t.value, 1, instr(t.value, '/') - 1), 'job' "
+         "FROM json_tree(CASE WHEN json_valid(?2) THEN ?2 ELSE '{}' END) t "
+         "WHERE t.type = 'text' AND instr(t.value, '/') > 1 "
+         "AND substr(t.value, 1, instr(t.value, '/') - 1) IN (SELECT id FROM jobs WHERE id <> ?1)";
 }
 
 const std::vector<Migration>& Migrations() {

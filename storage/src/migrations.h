@@ -27,7 +27,8 @@ Status CheckJointlabDatabase(Db& db);
 Result<int> CurrentSchemaVersion(Db& db);
 
 /// The statement that records a new job's references (?1 its id, ?2 its spec JSON): every
-/// string of the spec that is the id of a stored dataset or model (schema version 5).
+/// string of the spec that is the id of a stored dataset or model, or "JOB/NAME" of a stored
+/// job's trajectory (schema version 5).
 const char* JobRefsInsertSql();
 
 /// Applies the pending migrations of `migrations` (each in a BEGIN IMMEDIATE transaction that

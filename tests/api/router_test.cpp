@@ -67,7 +67,9 @@ TEST(RouterTest, OtherMethodsGet405WithAllowAndOptionsGets204) {
   EXPECT_EQ(m.allow, "POST, GET, HEAD");
   EXPECT_FALSE(r.Find("OPTIONS", "/api/v1/jobs/abc", m, e));
   EXPECT_EQ(e.status, 204);
-  EXPECT_EQ(m.allow, "GET, HEAD");
+  EXPECT_EQ(m.allow, "GET, HEAD, DELETE");
+  ASSERT_TRUE(r.Find("DELETE", "/api/v1/datasets/abc", m, e)) << e.message;
+  EXPECT_EQ(r.Label("/api/v1/datasets/abc"), "/api/v1/datasets/{id}");
   EXPECT_FALSE(r.Find("GET", "/api/v1/nothing", m, e));
   EXPECT_EQ(e.status, 404);
   EXPECT_TRUE(m.allow.empty());

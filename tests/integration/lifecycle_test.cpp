@@ -1,5 +1,6 @@
 // The job lifecycle through the real server: submit -> run -> result, list and pagination,
 // trajectories, models, datasets, the OpenAPI document.
+#include <cmath>
 #include <set>
 
 #include "server_harness.h"
@@ -133,6 +134,65 @@ TEST_F(LifecycleTest, IdentifyModelsAndControllerJobs) {
   EXPECT_EQ(bad.status, 400);
   EXPECT_EQ(bad.doc["error"]["field"], "controller");
   EXPECT_EQ(api_->Get("/api/v1/models/0000000000zzzzzzzzzzzzzzzz").status, 404);
+}
+
+TEST_F(LifecycleTest, DeleteJobsAndDatasetsWithWhatRefersToThem) {
+  // A dataset, an identification on it, a controller trained through its model.
+  std::string csv = "t,u,y\n";
+  for (int k = 0; k < 600; ++k) {
+    char line[96];
+    const double t = k * 1e-3, u = 0.01 * std::sin(6.0 * t);
+    std::snprintf(line, sizeof line, "%.3f,%.17g,%.17g\n", t, u, 0.98 * u);
+    csv += line;
+  }
+  Reply up = api_->Post("/api/v1/datasets?name=to%20delete", csv, "text/csv");
+  ASSERT_EQ(up.status, 201) << up.body;
+  const std::string ds = up.doc["id"];
+  const std::string ident = api_->SubmitOk({{"type", "identify"},
+                                            {"data", {{"kind", "dataset"}, {"id", ds}}},
+                                            {"rknn", {{"iterations", 5}, {"structure", "rknn"}}}});
+  const json idone = api_->WaitDone(ident);
+  ASSERT_EQ(idone["status"], "succeeded") << idone.dump().substr(0, 1500);
+  const std::string model = idone["models"][0]["id"];
+  const std::string train = api_->SubmitOk(
+      {{"type", "train_controller"}, {"model", model}, {"controller", {{"iterations", 2}}}});
+  ASSERT_EQ(api_->WaitDone(train)["status"], "succeeded");
+
+  // Refused with 409 naming the referrer; nothing is deleted.
+  Reply r = api_->Delete("/api/v1/datasets/" + ds);
+  EXPECT_EQ(r.status, 409) << r.body;
+  EXPECT_EQ(r.doc["error"]["code"], "conflict");
+  EXPECT_EQ(r.doc["error"]["field"], "cascade");
+  EXPECT_NE(r.doc["error"]["message"].get<std::string>().find(ident), std::string::npos) << r.body;
+  r = api_->Delete("/api/v1/jobs/" + ident);
+  EXPECT_EQ(r.status, 409) << r.body;
+  EXPECT_NE(r.doc["error"]["message"].get<std::string>().find(train), std::string::npos) << r.body;
+  EXPECT_EQ(api_->Delete("/api/v1/jobs/" + ident + "?cascade=maybe").status, 400);
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + ident).status, 200);
+  // A queued or running job is refused too.
+  const std::string busy = api_->SubmitOk(LongIdentify("busy"));
+  r = api_->Delete("/api/v1/jobs/" + busy);
+  EXPECT_EQ(r.status, 409) << r.body;
+  EXPECT_NE(r.body.find("cancel it first"), std::string::npos) << r.body;
+  ASSERT_TRUE(api_->Post("/api/v1/jobs/" + busy + "/cancel", "").status / 100 == 2);
+  api_->WaitDone(busy);
+  EXPECT_EQ(api_->Delete("/api/v1/jobs/" + busy).status, 200);
+
+  // The dataset with a cascade: its identification and the training through its model go too.
+  r = api_->Delete("/api/v1/datasets/" + ds + "?cascade=true");
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(r.doc["deleted"]["jobs"], json({train, ident}));
+  EXPECT_EQ(r.doc["deleted"]["datasets"], json({ds}));
+  EXPECT_GE(r.doc["freed_bytes"].get<int64_t>(), 0);
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + ident).status, 404);
+  EXPECT_EQ(api_->Get("/api/v1/models/" + model).status, 404);
+  EXPECT_EQ(api_->Get("/api/v1/datasets/" + ds).status, 404);
+  EXPECT_EQ(api_->Delete("/api/v1/datasets/" + ds).status, 404);
+  EXPECT_EQ(api_->Delete("/api/v1/jobs/" + ident).status, 404);
+  // The server goes on serving and its lists no longer show them.
+  Reply list = api_->Get("/api/v1/jobs?limit=1000");
+  ASSERT_EQ(list.status, 200);
+  for (const json& j : list.doc["jobs"]) EXPECT_NE(j["id"], ident);
 }
 
 TEST_F(LifecycleTest, PaperExperiment) {

@@ -266,6 +266,7 @@ class Api {
              const std::string& content_type = "application/json") {
     return ToReply(cli_.Post(path.c_str(), Auth(), body, content_type.c_str()));
   }
+  Reply Delete(const std::string& path) { return ToReply(cli_.Delete(path.c_str(), Auth())); }
   Reply Submit(const json& spec) { return Post("/api/v1/jobs", spec.dump()); }
   /// Submits and returns the new job's id (asserting 202).
   std::string SubmitOk(const json& spec) {

@@ -123,6 +123,12 @@ TEST_F(LifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
   auto family = s->DeleteJob(parent.id, true);
   ASSERT_TRUE(family.ok()) << family.status().ToString();
   EXPECT_EQ(family->jobs, (std::vector<std::string>{kid.id, parent.id}));
+  // A job whose trajectory another job replays ("JOB/NAME", a dataset reference).
+  const JobRecord source = Finished(*s, "{}", "src");
+  NewJob replay = Job("simulate", "replay");
+  replay.spec_json = R"({"reference":{"kind":"dataset","id":")" + source.id + R"(/run"}})";
+  const JobRecord r = *s->CreateJob(replay);
+  EXPECT_EQ(Ids(s->Referrers(source.id)), std::vector<std::string>{r.id});
   // A child alone goes without its parent.
   const JobRecord p2 = Finished(*s, "{}", "p2");
   child.parent_id = p2.id;
@@ -153,14 +159,17 @@ TEST_F(LifecycleTest, AVersion4DatabaseLearnsWhatItsJobsReferTo) {
           "('m1', 'j1', 'rknn', 1.0, 1, x'000000000000f03f');"
           "INSERT INTO job_documents (job_id, spec_json) VALUES "
           "('j1', '{\"data\":[{\"kind\":\"dataset\",\"id\":\"ds1\"}]}'), "
-          "('j2', '{\"model\":\"m1\"}'), ('j3', 'not json');");
+          "('j2', '{\"model\":\"m1\"}'), ('j3', 'not json'), "
+          "('j4', '{\"reference\":{\"id\":\"j1/run\"}}');"
+          "INSERT INTO jobs (id, type, status, max_attempts, created_at) VALUES "
+          "('j4', 'simulate', 'succeeded', 3, 4.0);");
   auto s = Open();
   ASSERT_TRUE(s);
   EXPECT_EQ(*s->SchemaVersion(), kSqliteSchemaVersion);
   EXPECT_EQ(RawQuery("SELECT job_id, ref_id, ref_kind FROM job_refs ORDER BY job_id"),
-            "j1|ds1|dataset\nj2|m1|model");
+            "j1|ds1|dataset\nj2|m1|model\nj4|j1|job");
   EXPECT_EQ(Ids(s->Referrers("ds1")), std::vector<std::string>{"j1"});
-  EXPECT_EQ(Ids(s->Referrers("j1")), std::vector<std::string>{"j2"});
+  EXPECT_EQ(Ids(s->Referrers("j1")), (std::vector<std::string>{"j2", "j4"}));
   EXPECT_EQ(s->DeleteDataset("ds1", false).status().field(), "cascade");
 }
 

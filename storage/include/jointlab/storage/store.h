@@ -199,11 +199,12 @@ class Store {
   virtual Result<std::vector<Dataset>> ListDatasets() = 0;
 
   // --- Deletion ---------------------------------------------------------------------------
-  // A job refers to a dataset or a model when its spec holds that id as a string (recorded
-  // at creation); a child job refers to its parent. What is referred to is not deleted
-  // without its referrers.
+  // A job refers to a dataset or a model when its spec holds that id as a string, and to a job
+  // when it names one of its trajectories ("JOB/NAME") (recorded at creation); a child job
+  // refers to its parent. What is referred to is not deleted without its referrers.
 
-  /// The jobs that refer to `id` (a job: its children and the jobs naming one of its models;
+  /// The jobs that refer to `id` (a job: its children, the jobs naming one of its models or
+  /// trajectories;
   /// a dataset: the jobs naming it), oldest first; empty for an unknown id.
   virtual Result<std::vector<JobRecord>> Referrers(const std::string& id) = 0;
   /// Deletes a finished job with its trajectories, models, metrics, artifacts and documents,
