@@ -64,4 +64,8 @@ HttpReply HttpClient::Post(const std::string& path, const std::string& body,
   return ToReply(impl_->cli.Post(path.c_str(), impl_->headers, body, content_type.c_str()));
 }
 
+HttpReply HttpClient::Delete(const std::string& path) {
+  return ToReply(impl_->cli.Delete(path.c_str(), impl_->headers));
+}
+
 }  // namespace jointlab::api

@@ -1,4 +1,4 @@
-// A small HTTP client of this API for the command line (`jointlab show`, `jointlab submit`), so
+// A small HTTP client of this API for the command line (`jointlab show`, `submit`, `gc`), so
 // that cpp-httplib stays in the api room.
 #pragma once
 
@@ -33,6 +33,7 @@ class HttpClient {
   HttpReply Get(const std::string& path);
   HttpReply Post(const std::string& path, const std::string& body,
                  const std::string& content_type = "application/json");
+  HttpReply Delete(const std::string& path);
 
  private:
   struct Impl;

@@ -1,6 +1,7 @@
-# cli: the `jointlab` binary and every command a user runs (run, serve, show, submit; bench's
+# cli: the `jointlab` binary and every command a user runs (run, serve, show, submit, gc; bench's
 # benchmarks come from bench/). The composition root: it depends on the other rooms, none on it.
 add_executable(jointlab
+  gc_command.cpp
   main.cpp
   run_command.cpp
   serve_command.cpp

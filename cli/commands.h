@@ -33,4 +33,8 @@ int ShowCommand(const std::vector<std::string>& args);
 /// prints the figures, writes a JUnit report; exits 0/1/2/3 (interface.md).
 int SubmitCommand(const std::vector<std::string>& args);
 
+/// `jointlab gc --server URL (--keep N | --before DATE) [--dry-run]`: deletes old finished jobs
+/// through the API, never what a kept job refers to; exits 0 done, 2 usage or transport error.
+int GcCommand(const std::vector<std::string>& args);
+
 }  // namespace jointlab::cli

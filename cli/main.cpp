@@ -23,6 +23,8 @@ constexpr const char* kHelp =
     "                                       submit a spec (CI): exit 0 passed, 1 a threshold "
     "missed,\n"
     "                                       2 usage/transport/refused spec, 3 the job failed\n"
+    "  gc --server URL --keep N | --before DATE [--dry-run]\n"
+    "                                       delete old finished jobs, never what kept ones need\n"
     "  bench [--json] [--filter REGEX]      engine benchmarks (medians)\n"
     "Each command has --help.\n";
 
@@ -44,6 +46,7 @@ int main(int argc, char** argv) {
   if (cmd == "serve") return jointlab::cli::ServeCommand(args);
   if (cmd == "show") return jointlab::cli::ShowCommand(args);
   if (cmd == "submit") return jointlab::cli::SubmitCommand(args);
+  if (cmd == "gc") return jointlab::cli::GcCommand(args);
   if (cmd == "worker") return jointlab::server::WorkerCommand(args);  // internal: started by serve
   std::fprintf(stderr, "jointlab: unknown command '%s'\n%s", cmd.c_str(), kHelp);
   return jointlab::server::kExitUsage;

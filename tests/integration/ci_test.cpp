@@ -94,6 +94,55 @@ json WithThresholds(json spec, const json& t) {
   return spec;
 }
 
+TEST_F(CiTest, GcKeepsTheNewestJobsAndWhatTheyReferTo) {
+  // identify (oldest) -> train_controller through its model -> three fast simulations.
+  const std::string ident = api_->SubmitOk(SmallIdentify(5, "gc identify"));
+  const json idone = api_->WaitDone(ident);
+  ASSERT_EQ(idone["status"], "succeeded") << idone.dump().substr(0, 1000);
+  const std::string train = api_->SubmitOk({{"type", "train_controller"},
+                                            {"model", idone["models"][0]["id"]},
+                                            {"controller", {{"iterations", 2}}}});
+  ASSERT_EQ(api_->WaitDone(train)["status"], "succeeded");
+  std::vector<std::string> fast;
+  for (int i = 0; i < 3; ++i) {
+    fast.push_back(api_->SubmitOk(FastSpec("gc fast")));
+    ASSERT_EQ(api_->WaitDone(fast.back())["status"], "succeeded");
+  }
+  const std::string gc = std::string(JOINTLAB_BINARY) + " gc --server " + server_->base();
+  // Usage errors exit 2 and delete nothing.
+  EXPECT_EQ(Shell(gc, dir_.path()).status, 2);
+  EXPECT_EQ(Shell(gc + " --before 2026-13-01", dir_.path()).status, 2);
+  EXPECT_EQ(Shell(gc + " --keep -1", dir_.path()).status, 2);
+  // A dry run names the candidates.
+  Outcome r = Shell(gc + " --keep 3 --dry-run", dir_.path());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("would delete " + train), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("would delete " + ident), std::string::npos) << r.out;
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + ident).status, 200);
+  // Keeping 4: the identification is a candidate, but the kept training refers to its model.
+  r = Shell(gc + " --keep 4", dir_.path());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("kept " + ident), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("deleted 0 of 5 jobs, kept 1"), std::string::npos) << r.out;
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + ident).status, 200);
+  // Keeping 1: the training goes first, then what it referred to.
+  r = Shell(gc + " --keep 1", dir_.path());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("deleted 4 of 5 jobs, kept 0"), std::string::npos) << r.out;
+  for (const std::string& id : {ident, train, fast[0], fast[1]})
+    EXPECT_EQ(api_->Get("/api/v1/jobs/" + id).status, 404) << id;
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + fast[2]).status, 200);
+  // Before a date long past: nothing to delete.
+  r = Shell(gc + " --before 2000-01-01", dir_.path());
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("deleted 0 of 1 jobs"), std::string::npos) << r.out;
+  // A server that is not there: exit 2.
+  EXPECT_EQ(
+      Shell(std::string(JOINTLAB_BINARY) + " gc --server http://127.0.0.1:1 --keep 0", dir_.path())
+          .status,
+      2);
+}
+
 TEST_F(CiTest, SubmitPassesAndWritesJunit) {
   const std::string junit = dir_.path() + "/pass.xml";
   const Outcome r = Submit(WithThresholds(FastSpec("ci pass"), {{"tracking_max_error_deg", 0.2},
