@@ -135,6 +135,7 @@ class Worker {
       last_renew_ = t0;
       user_cancel_.store(false);
       lost_.store(false);
+      completing_.store(false);
       cancel_.store(stop_.load());
       {
         std::lock_guard<std::mutex> plock(progress_mu_);
@@ -184,6 +185,9 @@ class Worker {
       return;
     }
     Status st;
+    // From here a refused renewal or progress write is the completion's own doing (or a loss
+    // that CompleteJob reports itself): the control thread stops writing without a word.
+    completing_.store(true);
     for (int tries = 0; tries < 60; ++tries) {
       st = store_->CompleteJob(job.id, job.attempt, outcome);
       if (st.ok() || st.code() != StatusCode::kUnavailable) break;
@@ -309,6 +313,9 @@ class Worker {
   }
 
   void LoseJob(const Status& why) {
+    // While the outcome is being stored, "no longer running" is that outcome (a renewal that
+    // raced the completion's commit); CompleteJob's own answer says whether the job was ours.
+    if (completing_.load()) return;
     if (lost_.exchange(true)) return;
     cancel_.store(true);
     Log("job " + job_id_ + ": " + why.message() + "; stopping it");
@@ -329,6 +336,7 @@ class Worker {
 
   std::mutex job_mu_;  // the job the control thread looks after
   bool active_ = false;
+  std::atomic<bool> completing_{false};  // RunOne is storing the outcome
   std::string job_id_;
   int attempt_ = 0;
   double last_progress_write_ = 0;
