@@ -44,7 +44,8 @@ inline double FrictionInline(const PlantParams& p, double w_A) {
 }
 
 // Coefficients of the derivative with the divisions folded in, so that the inner loop only
-// multiplies and adds (same equations as Derivative, rounded differently in the last bits).
+// multiplies and adds. DerivativeFast is THE derivative: Simulate, AdvancePeriod and the public
+// Derivative all run it (eqs. (8)-(13); plant_test checks it against them term by term).
 struct Coeffs {
   double inv_u_G, p1_jm, i1_jm, e_jm, inv_J_A, r_ja, c_ja;
   explicit Coeffs(const PlantParams& p)
@@ -64,15 +65,6 @@ inline PlantState DerivativeFast(const PlantParams& p, const Coeffs& c, const Pl
   const double fr = x.w_A == 0.0 ? 0.0 : c.r_ja * x.w_A + c.c_ja * Sign(x.w_A);
   return {x.w_M, c.p1_jm * e + c.i1_jm * x.z - c.e_jm * tau_E, x.w_A,
           (tau_E - tau_L) * c.inv_J_A - fr, e};
-}
-
-inline PlantState DerivativeInline(const PlantParams& p, const PlantState& x, double phi_R,
-                                   double tau_L) {
-  const double e = p.P_2 * (phi_R - x.phi_A) - x.w_M;
-  const double tau_M = p.P_1 * e + p.I_1 * x.z;
-  const double tau_E = StiffnessInline(p, x.phi_M / p.u_G - x.phi_A);
-  const double tau_F = FrictionInline(p, x.w_A);
-  return {x.w_M, (tau_M - tau_E / p.u_G) / p.J_M, x.w_A, (-tau_L - tau_F + tau_E) / p.J_A, e};
 }
 
 inline double LoadAt(const HeldSignal& load, double t) {
@@ -142,7 +134,7 @@ double MotorTorque(const PlantParams& p, const PlantState& x, double phi_R) {
   return p.P_1 * (p.P_2 * (phi_R - x.phi_A) - x.w_M) + p.I_1 * x.z;
 }
 PlantState Derivative(const PlantParams& p, const PlantState& x, double phi_R, double tau_L) {
-  return DerivativeInline(p, x, phi_R, tau_L);
+  return DerivativeFast(p, Coeffs(p), x, phi_R, tau_L);
 }
 
 Result<Plant> Plant::Create(const PlantParams& params, const PlantOptions& options) {

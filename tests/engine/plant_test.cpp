@@ -156,6 +156,45 @@ TEST(PlantTest, AdvancePeriodMatchesSimulate) {
   }
 }
 
+TEST(PlantTest, TheDerivativeIsTheModelsEquationsAndTheOneSimulateRuns) {
+  const PlantParams p;
+  // States in every branch: backlash, lost motion, gear stiffness; friction of either sign.
+  const double th = p.phi_B * 0.5, lm = 0.5 * (p.phi_B + p.phi_LM), gear = p.phi_LM * 3.0;
+  for (const PlantState& x :
+       {PlantState{th * p.u_G, 0.1, 0.0, 0.0, 1e-5}, PlantState{lm * p.u_G, -2.0, 1e-5, 0.3, -2e-6},
+        PlantState{gear * p.u_G + 1e-3, 5.0, 1e-3, -0.7, 3e-4}}) {
+    for (double tau_L : {0.0, 2.5}) {
+      const double phi_R = 2e-3;
+      const PlantState d = Derivative(p, x, phi_R, tau_L);
+      // Eqs. (8)-(13) written out from the model's parts.
+      const double e = p.P_2 * (phi_R - x.phi_A) - x.w_M;
+      const double tau_M = MotorTorque(p, x, phi_R);
+      const double tau_E = StiffnessTorque(p, x.phi_M / p.u_G - x.phi_A);
+      const double tau_F = FrictionTorque(p, x.w_A);
+      const double want[5] = {x.w_M, (tau_M - tau_E / p.u_G) / p.J_M, x.w_A,
+                              (tau_E - tau_L - tau_F) / p.J_A, e};
+      const double got[5] = {d.phi_M, d.w_M, d.phi_A, d.w_A, d.z};
+      for (int i = 0; i < 5; ++i)
+        EXPECT_NEAR(got[i], want[i], 1e-12 * (1.0 + std::fabs(want[i]))) << "component " << i;
+    }
+  }
+  // One RK4 step of the public derivative is, bit for bit, the plant's own period (one step).
+  PlantOptions one;
+  one.internal_step = one.control_period;
+  auto plant = Plant::Create(p, one);
+  ASSERT_TRUE(plant.ok());
+  const PlantState x0{1e-3, 0.2, 5e-5, 0.01, 1e-6};
+  const double phi_R = 1e-3;
+  const PlantState a = plant->AdvancePeriod(x0, phi_R, nullptr, 0.0);
+  const PlantState b = Rk4Step([&](const PlantState& s) { return Derivative(p, s, phi_R, 0.0); },
+                               x0, one.internal_step);
+  EXPECT_EQ(a.phi_M, b.phi_M);
+  EXPECT_EQ(a.w_M, b.w_M);
+  EXPECT_EQ(a.phi_A, b.phi_A);
+  EXPECT_EQ(a.w_A, b.w_A);
+  EXPECT_EQ(a.z, b.z);
+}
+
 TEST(PlantTest, ValidationNamesTheField) {
   PlantParams p;
   p.J_A = 0.0;

@@ -99,7 +99,8 @@ double StiffnessTorque(const PlantParams& p, double dphi);
 double FrictionTorque(const PlantParams& p, double w_A);
 /// Motor torque of the cascade controller (13), Nm, for reference phi_R (rad) in state x.
 double MotorTorque(const PlantParams& p, const PlantState& x, double phi_R);
-/// Time derivative of the state, eqs. (8)-(13), for held reference phi_R (rad), load tau_L (Nm).
+/// Time derivative of the state, eqs. (8)-(13), for held reference phi_R (rad), load tau_L (Nm):
+/// the very function Simulate and AdvancePeriod integrate.
 PlantState Derivative(const PlantParams& p, const PlantState& x, double phi_R, double tau_L);
 
 /// The closed-loop joint. Immutable: the state lives outside it.
