@@ -385,6 +385,47 @@ test('the lineage links data, model, controller and run', async () => {
   await page.close();
 });
 
+test('a job and a dataset are deleted from their pages, what refers to them only when asked', async () => {
+  // A dataset, an identification on it, a controller trained through its model.
+  const rows = Array.from({ length: 600 }, (_, k) => {
+    const t = k * 1e-3;
+    const u = 0.01 * Math.sin(6 * t);
+    return `${t.toFixed(3)},${u},${0.98 * u}`;
+  });
+  const up = await fetch(`${server.base}/api/v1/datasets?name=to%20delete`, { method: 'POST', headers: { 'Content-Type': 'text/csv' }, body: `t,u,y\n${rows.join('\n')}\n` });
+  assert.equal(up.status, 201);
+  const ds = (await up.json()).id;
+  const ident = await submit(server.base, { type: 'identify', name: 'ui delete identify', data: { kind: 'dataset', id: ds }, rknn: { iterations: 5 } });
+  const idoc = await waitJob(server.base, ident);
+  assert.equal(idoc.status, 'succeeded');
+  const train = await submit(server.base, { type: 'train_controller', name: 'ui delete train', model: idoc.models[0].id, controller: { iterations: 2 } });
+  assert.equal((await waitJob(server.base, train)).status, 'succeeded');
+  const page = await newPage();
+  // The identification: "Keep" keeps it; deleting is refused because the training refers to
+  // its model, and offered with that training; then both go.
+  await page.goto(`${server.base}/#/job/${ident}`);
+  await page.click('#delete-job');
+  await page.click('#delete-job-keep');
+  await page.waitForSelector('#delete-job');
+  assert.equal((await apiJson(server.base, `/api/v1/jobs/${ident}`)).status, 200);
+  await page.click('#delete-job');
+  await page.click('#delete-job-confirm');
+  await page.waitForSelector('#delete-job-confirm:has-text("Delete them all")');
+  assert.match(await page.textContent('#delete-job-control'), new RegExp(train));
+  await shot(page, '13-delete-cascade');
+  await page.click('#delete-job-confirm');
+  await page.waitForURL(/#\/jobs$/);
+  assert.equal((await apiJson(server.base, `/api/v1/jobs/${ident}`)).status, 404);
+  assert.equal((await apiJson(server.base, `/api/v1/jobs/${train}`)).status, 404);
+  // The dataset, referred to by nothing now, goes from its page at once.
+  await page.goto(`${server.base}/#/datasets?id=${ds}`);
+  await page.click('#delete-dataset');
+  await page.click('#delete-dataset-confirm');
+  await page.waitForFunction(() => !document.querySelector('#delete-dataset-confirm'));
+  assert.equal((await apiJson(server.base, `/api/v1/datasets/${ds}`)).status, 404);
+  await page.close();
+});
+
 test('the jobs page is usable from the keyboard', async () => {
   const page = await newPage();
   await page.goto(server.base + '/#/jobs');

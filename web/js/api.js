@@ -113,6 +113,8 @@ export function listJobs({ status, type, name, limit = 50, cursor } = {}, signal
 
 export const getJob = (id, signal) => api(urls.job(id), { signal });
 export const cancelJob = (id) => api(urls.job(id) + '/cancel', { method: 'POST' });
+export const deleteJob = (id, cascade = false) => api(urls.job(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });
+export const deleteDataset = (id, cascade = false) => api(urls.dataset(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });
 export const submitJob = (spec) => api('/api/v1/jobs', { method: 'POST', body: spec });
 export const getModel = (id) => api(urls.model(id));
 export const listDatasets = () => api('/api/v1/datasets');

@@ -1,4 +1,4 @@
-// Pieces several pages show: status badges, progress bars, error banners.
+// Pieces several pages show: status badges, progress bars, error banners, a delete control.
 import { h } from './dom.js';
 import { progressText } from './format.js';
 
@@ -71,4 +71,39 @@ export function verdict(passed) {
   if (passed === true) return h('span', { class: 'badge pass' }, 'passed');
   if (passed === false) return h('span', { class: 'badge fail' }, 'missed');
   return h('span', { class: 'badge' }, '–');
+}
+
+/**
+ * A "Delete" button that asks first, in place: "Delete WHAT? [Delete] [Keep]". `del(cascade)`
+ * deletes (rejecting with the API's error); a 409 naming the jobs that refer to it offers the
+ * cascade ("Delete it and those jobs"). `done(result)` runs after a deletion.
+ */
+export function deleteControl(what, del, done, id = 'delete') {
+  const box = h('span', { class: 'delete-control', id: `${id}-control` });
+  const start = h('button', { type: 'button', class: 'danger', id }, 'Delete');
+  const ask = (cascade, question) => {
+    const yes = h('button', { type: 'button', class: 'danger', id: `${id}-confirm` }, cascade ? 'Delete them all' : 'Delete');
+    const no = h('button', { type: 'button', id: `${id}-keep` }, 'Keep');
+    const q = h('span', { class: 'delete-question', role: 'alert' }, question, ' ');
+    box.replaceChildren(q, yes, no);
+    no.addEventListener('click', () => box.replaceChildren(start));
+    yes.addEventListener('click', async () => {
+      yes.disabled = true;
+      no.disabled = true;
+      yes.textContent = 'Deleting...';
+      try {
+        done(await del(cascade));
+      } catch (e) {
+        if (e.status === 409 && e.field === 'cascade' && !cascade) {
+          ask(true, `${e.message}. Delete ${what} and every job that refers to it?`);
+          return;
+        }
+        box.replaceChildren(start, errorBanner(e, 'Not deleted:'));
+      }
+    });
+    yes.focus();
+  };
+  start.addEventListener('click', () => ask(false, `Delete ${what} and everything stored with it?`));
+  box.append(start);
+  return box;
 }

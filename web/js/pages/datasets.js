@@ -1,10 +1,10 @@
-// Datasets: upload a measured CSV (t,u,y), see its shape, start an identification on it.
-import { api, getDataset, listDatasets, submitJob, urls } from '../api.js';
+// Datasets: upload a measured CSV (t,u,y), see its shape, start an identification on it, delete it.
+import { api, deleteDataset, getDataset, listDatasets, submitJob, urls } from '../api.js';
 import { dl, h, replace } from '../dom.js';
 import { num, when } from '../format.js';
 import { stripChart } from '../chart.js';
 import { go, href } from '../nav.js';
-import { errorBanner, loading } from '../widgets.js';
+import { deleteControl, errorBanner, loading } from '../widgets.js';
 
 const PREVIEW_MAX_ROWS = 2_000_000;
 
@@ -124,7 +124,8 @@ export async function render(main, route) {
         ['download', [h('a', { href: urls.dataset(meta.id, 'csv'), download: `${meta.id}.csv` }, 'CSV'), ' · ', h('a', { href: urls.dataset(meta.id, 'json'), download: `${meta.id}.json` }, 'JSON')]],
       ]);
       replace(detail, h('div', { class: 'row' }, h('h2', null, `Dataset "${meta.name || meta.id}"`), h('span', { class: 'spacer' }), ident,
-        h('a', { class: 'button', href: href('#/new', { type: 'identify', dataset: meta.id, name: `identify ${meta.name || meta.id}` }) }, 'Customise the identification')), facts, cols);
+        h('a', { class: 'button', href: href('#/new', { type: 'identify', dataset: meta.id, name: `identify ${meta.name || meta.id}` }) }, 'Customise the identification'),
+        deleteControl('this dataset', (cascade) => deleteDataset(meta.id, cascade), () => go('#/datasets', true), 'delete-dataset')), facts, cols);
       if (meta.rows <= PREVIEW_MAX_ROWS) {
         const full = await getDataset(id, 'json');
         // Signals shown in degrees (angles) or millimetres (lengths); a position loop's y - u

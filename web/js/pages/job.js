@@ -1,11 +1,11 @@
 // One job: live status and progress, cancel, the metrics beside the paper's figures, thresholds,
-// plots, downloads, lineage (data -> model -> controller -> run), the spec, and "run again".
-import { ApiError, cancelJob, getDataset, getJob, getModel, urls } from '../api.js';
+// plots, downloads, lineage (data -> model -> controller -> run), the spec, "run again", delete.
+import { ApiError, cancelJob, deleteJob, getDataset, getJob, getModel, urls } from '../api.js';
 import { dl, h, replace, section } from '../dom.js';
 import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
-import { errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
+import { deleteControl, errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
 
@@ -45,7 +45,8 @@ export async function render(main, route) {
         h('p', { class: 'crumbs' }, h('a', { href: '#/jobs' }, 'Jobs'), ' / ', h('code', null, doc.id)),
         h('h1', { id: 'job-title' }, jobName(doc), ' ', statusEl)),
       h('span', { class: 'spacer' }),
-      cancelBtn, again, compare);
+      cancelBtn, again, compare,
+      running ? null : deleteControl('this job', (cascade) => deleteJob(doc.id, cascade), () => go('#/jobs'), 'delete-job'));
 
     const facts = dl([
       ['type', doc.type],
