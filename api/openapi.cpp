@@ -1,5 +1,7 @@
 // The OpenAPI 3 document: paths from the route table, the job spec schema generated from the
-// spec parser's own defaults (so that it cannot drift from what POST /api/v1/jobs accepts).
+// spec parser's own defaults and ranges (so that it cannot drift from what POST /api/v1/jobs
+// accepts).
+#include <algorithm>
 #include <set>
 
 #include "api.h"
@@ -49,8 +51,13 @@ json SchemaOf(const json& v) {
   }
 }
 
-// Merges schema b's properties into a (both object schemas).
+// Merges schema b's properties into a (both object schemas); enums of one field in several
+// job types are joined.
 void MergeInto(json& a, const json& b) {
+  if (a.is_object() && b.is_object() && a.contains("enum") && b.contains("enum"))
+    for (const json& v : b["enum"])
+      if (std::find(a["enum"].begin(), a["enum"].end(), v) == a["enum"].end())
+        a["enum"].push_back(v);
   if (!a.is_object() || !b.is_object() || !a.contains("properties") || !b.contains("properties"))
     return;
   for (auto it = b["properties"].begin(); it != b["properties"].end(); ++it) {
@@ -61,11 +68,36 @@ void MergeInto(json& a, const json& b) {
   }
 }
 
-json DefaultSpec(const char* type) {
+// Adds the parser's constraints (server::JobSpecConstraints) to a schema made from defaults.
+void Constrain(json& schema, const json& constraints) {
+  if (!constraints.is_object()) return;
+  json* target = &schema;
+  if (schema.value("type", "") == "array" && schema.contains("items")) target = &schema["items"];
+  for (auto it = constraints.begin(); it != constraints.end(); ++it) {
+    if (it.key() == "properties") {
+      if (!target->contains("properties")) continue;
+      for (auto f = it.value().begin(); f != it.value().end(); ++f)
+        if ((*target)["properties"].contains(f.key()))
+          Constrain((*target)["properties"][f.key()], f.value());
+    } else if (it.key() == "items" && schema.contains("items")) {
+      for (auto k = it.value().begin(); k != it.value().end(); ++k)
+        schema["items"][k.key()] = k.value();
+    } else {
+      schema[it.key()] = it.value();
+    }
+  }
+}
+
+// The schema of one job type's spec: types and defaults from its filled-in defaults, ranges and
+// names from the parser.
+json TypeSchema(const char* type) {
   json doc = {{"type", type}};
   if (std::string(type) == "train_controller") doc["model"] = "MODEL_ID";
   auto spec = server::ParseJobSpec(doc);
-  return spec.ok() ? server::JobSpecToJson(*spec) : json::object();
+  if (!spec.ok()) return json::object();
+  json s = SchemaOf(server::JobSpecToJson(*spec));
+  Constrain(s, json{{"properties", server::JobSpecConstraints(*spec)}});
+  return s;
 }
 
 json ReferenceSchema() {
@@ -105,9 +137,8 @@ json ReferenceSchema() {
 }
 
 json JobSpecSchema() {
-  json s = SchemaOf(DefaultSpec("experiment"));
-  for (const char* t : {"simulate", "identify", "train_controller"})
-    MergeInto(s, SchemaOf(DefaultSpec(t)));
+  json s = TypeSchema("experiment");
+  for (const char* t : {"simulate", "identify", "train_controller"}) MergeInto(s, TypeSchema(t));
   json& p = s["properties"];
   p["type"] = {{"type", "string"},
                {"enum", {"simulate", "identify", "train_controller", "experiment"}},

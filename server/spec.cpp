@@ -694,6 +694,14 @@ Result<JobSpec> ParseJobSpec(const json& doc) {
   return s;
 }
 
+json JobSpecConstraints(const JobSpec& spec) {
+  JobSpec s = spec;
+  json out = json::object(), constraints = json::object();
+  SpecOut o(out, &constraints);
+  VisitJob(o, s);
+  return constraints;
+}
+
 json JobSpecToJson(const JobSpec& spec) {
   JobSpec s = spec;
   json out = json::object();

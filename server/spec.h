@@ -142,6 +142,10 @@ Result<nlohmann::json> ParseJsonText(const std::string& text, int max_depth = 64
 
 /// The spec as JSON with every default filled in (parsing it again gives the same spec).
 nlohmann::json JobSpecToJson(const JobSpec& spec);
+/// What each field of `spec`'s type accepts, as JSON Schema keywords nested like
+/// JobSpecToJson's fields (an object's under "properties"): the ranges and names the parser
+/// checks, for the OpenAPI document.
+nlohmann::json JobSpecConstraints(const JobSpec& spec);
 
 /// What the job lists read of a filled spec (JobSpecToJson), stored beside it at submission
 /// (storage NewJob::digest_json) so that no list parses a spec: {"thresholds": {...},

@@ -137,11 +137,14 @@ class SpecIn {
   std::set<std::string> seen_;
 };
 
-/// Writes fields into a JSON object (the spec with its defaults filled in).
+/// Writes fields into a JSON object (the spec with its defaults filled in). With `constraints`,
+/// also what each field accepts, as JSON Schema keywords in the same nesting (an object's
+/// fields under "properties"): minimum/maximum (exclusiveMinimum), enum, maxLength, maxItems.
 class SpecOut {
  public:
   static constexpr bool kReading = false;
-  explicit SpecOut(nlohmann::json& j) : j_(j) {
+  explicit SpecOut(nlohmann::json& j, nlohmann::json* constraints = nullptr)
+      : j_(j), c_(constraints) {
     if (!j_.is_object()) j_ = nlohmann::json::object();
   }
   bool Has(const char*) const { return true; }
@@ -149,51 +152,82 @@ class SpecOut {
   [[noreturn]] void Fail(const std::string& key, const std::string& message) const {
     throw SpecError{key, message};
   }
-  void Num(const char* key, double& v, Range = {}) { j_[key] = v; }
-  void Int(const char* key, int& v, int, int) { j_[key] = v; }
-  void U64(const char* key, uint64_t& v) { j_[key] = v; }
+  void Num(const char* key, double& v, Range r = {}) {
+    j_[key] = v;
+    if (c_) (*c_)[key] = RangeSchema(r);
+  }
+  void Int(const char* key, int& v, int lo, int hi) {
+    j_[key] = v;
+    if (c_) (*c_)[key] = {{"minimum", lo}, {"maximum", hi}};
+  }
+  void U64(const char* key, uint64_t& v) {
+    j_[key] = v;
+    if (c_) (*c_)[key] = {{"minimum", 0}};
+  }
   void Bool(const char* key, bool& v) { j_[key] = v; }
-  void Str(const char* key, std::string& v, size_t = 0) { j_[key] = v; }
-  void NumArray(const char* key, std::vector<double>& v, size_t, Range = {}) { j_[key] = v; }
+  void Str(const char* key, std::string& v, size_t max_len = 0) {
+    j_[key] = v;
+    if (c_ && max_len > 0) (*c_)[key] = {{"maxLength", max_len}};
+  }
+  void NumArray(const char* key, std::vector<double>& v, size_t max_n, Range r = {}) {
+    j_[key] = v;
+    if (c_) (*c_)[key] = {{"maxItems", max_n}, {"items", RangeSchema(r)}};
+  }
   template <typename E>
   void Enum(const char* key, E& v, const EnumNames<E>& names) {
-    for (const auto& [n, e] : names)
+    nlohmann::json all = nlohmann::json::array();
+    for (const auto& [n, e] : names) {
       if (e == v) j_[key] = n;
+      all.push_back(n);
+    }
+    if (c_) (*c_)[key] = {{"enum", all}};
   }
   template <typename T, typename F>
   void Object(const char* key, T& v, F visit) {
-    SpecOut sub(j_[key]);
+    SpecOut sub(j_[key], Sub(key));
     visit(sub, v);
   }
   template <typename T, typename F>
   void Optional(const char* key, std::optional<T>& v, F visit) {
     if (!v) return;
-    SpecOut sub(j_[key]);
+    SpecOut sub(j_[key], Sub(key));
     visit(sub, *v);
   }
   template <typename T, typename F>
-  void ObjectArray(const char* key, std::vector<T>& v, size_t, F visit) {
+  void ObjectArray(const char* key, std::vector<T>& v, size_t max_n, F visit) {
     nlohmann::json arr = nlohmann::json::array();
     for (T& e : v) {
       nlohmann::json o = nlohmann::json::object();
-      SpecOut sub(o);
+      SpecOut sub(o, Sub(key));  // every element accepts the same
       visit(sub, e);
       arr.push_back(std::move(o));
     }
     j_[key] = std::move(arr);
+    if (c_) (*c_)[key]["maxItems"] = max_n;
   }
   /// One record is written as an object, several as an array (none: nothing).
   template <typename T, typename F>
   void Records(const char* key, std::vector<T>& v, size_t n, F visit) {
     if (v.empty()) return;
     if (v.size() > 1) return ObjectArray(key, v, n, visit);
-    SpecOut sub(j_[key]);
+    SpecOut sub(j_[key], Sub(key));
     visit(sub, v.front());
   }
   void Finish() const {}
 
  private:
+  nlohmann::json* Sub(const char* key) { return c_ ? &(*c_)[key]["properties"] : nullptr; }
+  static nlohmann::json RangeSchema(const Range& r) {
+    nlohmann::json f = nlohmann::json::object();
+    if (std::isfinite(r.lo)) {
+      f["minimum"] = r.lo;
+      if (r.lo_open) f["exclusiveMinimum"] = true;
+    }
+    if (std::isfinite(r.hi)) f["maximum"] = r.hi;
+    return f;
+  }
   nlohmann::json& j_;
+  nlohmann::json* c_;
 };
 
 }  // namespace jointlab::server

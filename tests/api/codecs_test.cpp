@@ -1,8 +1,11 @@
 // The API's codecs without a server: dataset uploads (CSV and JSON), job documents, tokens.
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include "api.h"
 #include "codecs.h"
+#include "spec.h"
 
 namespace jointlab::api {
 namespace {
@@ -161,6 +164,31 @@ TEST(OpenApiTest, ListsEveryRouteOfTheTable) {
         << r.pattern;
   }
   EXPECT_TRUE(doc["components"]["schemas"].contains("JobSpec"));
+}
+
+TEST(OpenApiTest, TheJobSpecSchemaShowsTheParsersRangesAndNames) {
+  const json doc = OpenApiDocument();
+  const json& p = doc["components"]["schemas"]["JobSpec"]["properties"];
+  const json& order = p["rknn"]["properties"]["linear_order"];
+  EXPECT_EQ(order["minimum"], 0);
+  EXPECT_EQ(order["maximum"], 4);
+  const json& f = p["rknn"]["properties"]["hidden"]["properties"]["f"];
+  EXPECT_EQ(f["minimum"], 1);
+  EXPECT_EQ(f["maximum"], 512);
+  EXPECT_EQ(p["phases"]["properties"]["measure_to"]["exclusiveMinimum"], true);
+  EXPECT_EQ(p["name"]["maxLength"], 200);
+  // The structures of identify and experiment jobs, joined.
+  std::set<std::string> names;
+  for (const json& n : p["rknn"]["properties"]["structure"]["enum"]) names.insert(n);
+  EXPECT_EQ(names, (std::set<std::string>{"auto", "linear", "linear_rknn", "rknn"}));
+  // A value just past a range the document states is what the parser refuses.
+  const int past = order["maximum"].get<int>() + 1;
+  auto refused =
+      jointlab::server::ParseJobSpec({{"type", "identify"}, {"rknn", {{"linear_order", past}}}});
+  EXPECT_EQ(refused.status().field(), "rknn.linear_order");
+  auto at = jointlab::server::ParseJobSpec(
+      {{"type", "identify"}, {"rknn", {{"linear_order", order["maximum"].get<int>()}}}});
+  EXPECT_TRUE(at.ok()) << at.status().ToString();
 }
 
 }  // namespace
