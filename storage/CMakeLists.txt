@@ -8,6 +8,7 @@ add_library(jointlab_storage STATIC
   src/migrations.cpp
   src/records.cpp
   src/sqlite_db.cpp
+  src/sqlite_results.cpp
   src/sqlite_store.cpp
 )
 target_include_directories(jointlab_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

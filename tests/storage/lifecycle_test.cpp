@@ -128,6 +128,7 @@ TEST_F(LifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
   NewJob replay = Job("simulate", "replay");
   replay.spec_json = R"({"reference":{"kind":"dataset","id":")" + source.id + R"(/run"}})";
   const JobRecord r = *s->CreateJob(replay);
+  ASSERT_TRUE(s->RequestCancel(r.id).ok());  // not claimed by the Finished() below
   EXPECT_EQ(Ids(s->Referrers(source.id)), std::vector<std::string>{r.id});
   // A child alone goes without its parent.
   const JobRecord p2 = Finished(*s, "{}", "p2");

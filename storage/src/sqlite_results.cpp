@@ -1,0 +1,265 @@
+// The SQLite Store (sqlite_store_impl.h): a job's results, datasets, deletion and maintenance.
+#include "lifecycle.h"
+#include "migrations.h"
+#include "sqlite_store_impl.h"
+
+namespace jointlab::storage::internal {
+
+Result<Trajectory> SqliteStore::GetTrajectory(const std::string& job_id, const std::string& name) {
+  return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT dt, n_columns, n_rows, columns, data "
+                                              "FROM trajectories WHERE job_id = ?1 AND name = ?2"));
+    q.Bind(1, job_id).Bind(2, name);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return MissingPart(job_id, "trajectory '" + name + "'");
+    Trajectory t;
+    t.job_id = job_id;
+    t.name = name;
+    t.dt = q.Real(0);
+    JL_RETURN_IF_ERROR(ReadArray(q, 1, 2, 3, 4, "trajectory '" + name + "' of job " + job_id,
+                                 &t.columns, &t.rows, &t.data));
+    return t;
+  });
+}
+
+Result<std::vector<Trajectory>> SqliteStore::ListTrajectories(const std::string& job_id) {
+  return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, dt, n_columns, n_rows, columns "
+                                              "FROM trajectories WHERE job_id = ?1 ORDER BY name"));
+    q.Bind(1, job_id);
+    std::vector<Trajectory> out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      Trajectory t;
+      t.job_id = job_id;
+      t.name = q.Text(0);
+      t.dt = q.Real(1);
+      JL_RETURN_IF_ERROR(ReadArray(q, 2, 3, 4, -1, "trajectory '" + t.name + "' of job " + job_id,
+                                   &t.columns, &t.rows, nullptr));
+      out.push_back(std::move(t));
+    }
+    return out;
+  });
+}
+
+Result<Model> SqliteStore::GetModel(const std::string& model_id) {
+  return Guard<Result<Model>>([&]() -> Result<Model> {
+    JL_RETURN_IF_ERROR(CheckId(model_id, "model_id"));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("SELECT " MODEL_COLUMNS " FROM models WHERE id = ?1"));
+    q.Bind(1, model_id);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return NotFound("model " + model_id);
+    return ReadModel(q);
+  });
+}
+
+Result<std::vector<Model>> SqliteStore::ListModels(const std::string& job_id) {
+  return Guard<Result<std::vector<Model>>>([&]() -> Result<std::vector<Model>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT " MODEL_COLUMNS " FROM models "
+                                              "WHERE job_id = ?1 ORDER BY created_at, id"));
+    q.Bind(1, job_id);
+    std::vector<Model> out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      ST_ASSIGN_OR_RETURN(Model m, ReadModel(q));
+      out.push_back(std::move(m));
+    }
+    return out;
+  });
+}
+
+Result<std::map<std::string, double>> SqliteStore::GetMetrics(const std::string& job_id) {
+  using R = Result<std::map<std::string, double>>;
+  return Guard<R>([&]() -> R {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, value FROM metrics WHERE job_id = ?1"));
+    q.Bind(1, job_id);
+    std::map<std::string, double> out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      out[q.Text(0)] = q.IsNull(1) ? std::numeric_limits<double>::quiet_NaN() : q.Real(1);
+    }
+    return out;
+  });
+}
+
+Result<Artifact> SqliteStore::GetArtifact(const std::string& job_id, const std::string& name) {
+  return Guard<Result<Artifact>>([&]() -> Result<Artifact> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT content_type, size_bytes, bytes FROM "
+                                              "artifacts WHERE job_id = ?1 AND name = ?2"));
+    q.Bind(1, job_id).Bind(2, name);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return MissingPart(job_id, "artifact '" + name + "'");
+    Artifact a;
+    a.job_id = job_id;
+    a.name = name;
+    a.content_type = q.Text(0);
+    const auto blob = q.Blob(2);
+    if (q.Int(1) < 0 || static_cast<uint64_t>(q.Int(1)) != blob.second) {
+      return Status(StatusCode::kInternal, "artifact '" + name + "' of job " + job_id +
+                                               ": stored size does not match its bytes");
+    }
+    const auto* p = static_cast<const uint8_t*>(blob.first);
+    if (blob.second > 0) a.bytes.assign(p, p + blob.second);
+    return a;
+  });
+}
+
+Result<std::vector<ArtifactInfo>> SqliteStore::ListArtifacts(const std::string& job_id) {
+  return Guard<Result<std::vector<ArtifactInfo>>>([&]() -> Result<std::vector<ArtifactInfo>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, content_type, size_bytes FROM "
+                                              "artifacts WHERE job_id = ?1 ORDER BY name"));
+    q.Bind(1, job_id);
+    std::vector<ArtifactInfo> out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      out.push_back(ArtifactInfo{job_id, q.Text(0), q.Text(1), q.Int(2)});
+    }
+    return out;
+  });
+}
+
+Status SqliteStore::PutArtifact(const Artifact& a) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
+    if (a.name.empty()) return Status::Invalid("name", "is empty");
+    if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
+    const double now = Now();
+    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+    JL_RETURN_IF_ERROR(RequireJob(a.job_id));
+    JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
+    return txn.Commit();
+  });
+}
+
+Result<Dataset> SqliteStore::CreateDataset(Dataset d) {
+  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+    if (!std::isfinite(d.created_at) || d.created_at < 0) {
+      return Status::Invalid("created_at", "must be finite and >= 0");
+    }
+    const double now = Now();
+    if (d.created_at == 0) d.created_at = now;
+    d.id = GenerateId(now);
+    const Float64Bytes bytes(d.data);
+    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+    {
+      ST_ASSIGN_OR_RETURN(
+          Query q,
+          db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, "
+                       "n_rows, columns, data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
+      q.Bind(1, d.id)
+          .Bind(2, d.name)
+          .Bind(3, d.dt)
+          .Bind(4, d.created_at)
+          .Bind(5, static_cast<int64_t>(d.columns.size()))
+          .Bind(6, d.rows)
+          .Bind(7, internal::EncodeColumns(d.columns))
+          .BindBlobStatic(8, bytes.data, bytes.size)
+          .Bind(9, d.unit);
+      JL_RETURN_IF_ERROR(q.Run());
+    }
+    JL_RETURN_IF_ERROR(txn.Commit());
+    return std::move(d);
+  });
+}
+
+Result<Dataset> SqliteStore::GetDataset(const std::string& dataset_id) {
+  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, dt, created_at, n_columns, n_rows, "
+                                              "columns, data, unit FROM datasets WHERE id = ?1"));
+    q.Bind(1, dataset_id);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return NotFound("dataset " + dataset_id);
+    Dataset d;
+    d.id = dataset_id;
+    d.name = q.Text(0);
+    d.dt = q.Real(1);
+    d.created_at = q.Real(2);
+    d.unit = q.Text(7);
+    JL_RETURN_IF_ERROR(
+        ReadArray(q, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
+    return d;
+  });
+}
+
+Result<std::vector<Dataset>> SqliteStore::ListDatasets() {
+  return Guard<Result<std::vector<Dataset>>>([&]() -> Result<std::vector<Dataset>> {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, name, dt, created_at, n_columns, "
+                                              "n_rows, columns, unit FROM datasets "
+                                              "ORDER BY created_at DESC, id DESC"));
+    std::vector<Dataset> out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      Dataset d;
+      d.id = q.Text(0);
+      d.name = q.Text(1);
+      d.dt = q.Real(2);
+      d.created_at = q.Real(3);
+      d.unit = q.Text(7);
+      JL_RETURN_IF_ERROR(
+          ReadArray(q, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
+      out.push_back(std::move(d));
+    }
+    return out;
+  });
+}
+
+Result<std::vector<JobRecord>> SqliteStore::Referrers(const std::string& id) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    JL_RETURN_IF_ERROR(CheckId(id, "id"));
+    ST_ASSIGN_OR_RETURN(const std::vector<std::string> ids, internal::ReferrerIds(*db_, id));
+    std::vector<JobRecord> out;
+    for (const std::string& r : ids) {
+      ST_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
+      out.push_back(std::move(rec));
+    }
+    return out;
+  });
+}
+
+Result<Deletion> SqliteStore::DeleteJob(const std::string& job_id, bool cascade) {
+  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    return internal::DeleteWithReferrers(*db_, job_id, "", cascade);
+  });
+}
+
+Result<Deletion> SqliteStore::DeleteDataset(const std::string& dataset_id, bool cascade) {
+  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+    return internal::DeleteWithReferrers(*db_, "", dataset_id, cascade);
+  });
+}
+
+Result<int> SqliteStore::SchemaVersion() {
+  return Guard<Result<int>>([&]() -> Result<int> { return internal::CurrentSchemaVersion(*db_); });
+}
+
+Result<std::string> SqliteStore::IntegrityCheck() {
+  return Guard<Result<std::string>>([&]() -> Result<std::string> {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("PRAGMA integrity_check"));
+    std::string out;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      if (!out.empty()) out += '\n';
+      out += q.Text(0);
+    }
+    return out;
+  });
+}
+
+}  // namespace jointlab::storage::internal

@@ -1,0 +1,368 @@
+// Internal: the SQLite Store class, shared by the files that implement it
+// (sqlite_store.cpp: opening and the job life cycle; sqlite_results.cpp: results, datasets,
+// deletion and maintenance). Not a public header.
+#pragma once
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <climits>
+#include <cmath>
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <new>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "codec.h"
+#include "jointlab/storage/sqlite_store.h"
+#include "jointlab/storage/store.h"
+#include "sqlite_db.h"
+
+namespace jointlab::storage::internal {
+
+// Column list shared by every query that reads a JobRecord (ReadJob follows this order).
+// The documents live in job_documents (migration 3): every query reads jobs through JOB_FROM.
+#define JOB_TAIL_COLUMNS                                                                  \
+  "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, parent_id, " \
+  "cancel_requested, created_at, started_at, finished_at, d.digest_json, error_code"
+#define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL_COLUMNS
+// The same without the documents (lists): ReadJob gets empty texts for them.
+#define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL_COLUMNS
+#define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
+
+// Column list of the queries that read a Model (ReadModel follows this order).
+#define MODEL_COLUMNS \
+  "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
+
+constexpr size_t kMaxIdLength = 200;
+
+inline Status NotFound(const std::string& what) {
+  return Status(StatusCode::kNotFound, what + " not found");
+}
+
+inline Status CheckId(const std::string& id, const std::string& field) {
+  if (id.empty()) return Status::Invalid(field, "is empty");
+  if (id.size() > kMaxIdLength) return Status::Invalid(field, "is longer than 200 characters");
+  return Status::Ok();
+}
+
+inline Status CheckFinite(double v, const std::string& field) {
+  if (!std::isfinite(v)) return Status::Invalid(field, "must be finite");
+  return Status::Ok();
+}
+
+inline int64_t CheckedProduct(int64_t a, int64_t b) {
+  if (a < 0 || b < 0) return -1;
+  if (a != 0 && b > INT64_MAX / 8 / a) return -1;
+  return a * b;
+}
+
+// The bytes to bind for a float64 array: the vector itself on little-endian machines, else a
+// swapped copy. Must outlive the Query it is bound to.
+struct Float64Bytes {
+  explicit Float64Bytes(const std::vector<double>& v) {
+    if (internal::kNativeLittleEndian) {
+      data = v.data();
+    } else {
+      owned = internal::EncodeFloat64(v);
+      data = owned.data();
+    }
+    size = v.size() * sizeof(double);
+  }
+  std::vector<uint8_t> owned;
+  const void* data = nullptr;
+  size_t size = 0;
+};
+
+// A 2-D array (trajectory or dataset) as validated on write.
+inline Status CheckArray(double dt, const std::vector<std::string>& columns, int64_t rows,
+                         const std::vector<double>& data) {
+  if (!std::isfinite(dt) || dt <= 0) return Status::Invalid("dt", "must be finite and > 0");
+  JL_RETURN_IF_ERROR(internal::ValidateColumns(columns, "columns"));
+  if (rows < 0) return Status::Invalid("rows", "must be >= 0");
+  const int64_t n = CheckedProduct(static_cast<int64_t>(columns.size()), rows);
+  if (n < 0 || static_cast<uint64_t>(n) != data.size()) {
+    return Status::Invalid("data",
+                           "has " + std::to_string(data.size()) + " values, columns x rows = " +
+                               std::to_string(columns.size()) + " x " + std::to_string(rows));
+  }
+  return Status::Ok();
+}
+
+// Reads a 2-D array's shape, names and (when data_col >= 0) values, checking that they agree.
+inline Status ReadArray(const Query& q, int n_columns_col, int n_rows_col, int columns_col,
+                        int data_col, const std::string& what, std::vector<std::string>* columns,
+                        int64_t* rows, std::vector<double>* data) {
+  const int64_t n_columns = q.Int(n_columns_col);
+  const int64_t n_rows = q.Int(n_rows_col);
+  ST_ASSIGN_OR_RETURN(*columns, internal::DecodeColumns(q.Text(columns_col), what));
+  const int64_t n = CheckedProduct(n_columns, n_rows);
+  if (n_columns < 1 || n_rows < 0 || n < 0 || static_cast<int64_t>(columns->size()) != n_columns) {
+    return Status(StatusCode::kInternal, what + ": stored shape " + std::to_string(n_columns) +
+                                             " x " + std::to_string(n_rows) + " with " +
+                                             std::to_string(columns->size()) +
+                                             " column names is inconsistent");
+  }
+  *rows = n_rows;
+  if (data_col >= 0) {
+    const auto blob = q.Blob(data_col);
+    ST_ASSIGN_OR_RETURN(*data, internal::DecodeFloat64(blob.first, blob.second, n, what));
+  }
+  return Status::Ok();
+}
+
+inline Result<JobRecord> ReadJob(const Query& q) {
+  JobRecord j;
+  j.id = q.Text(0);
+  j.type = q.Text(1);
+  j.name = q.Text(2);
+  j.status = q.Text(3);
+  j.spec_json = q.Text(4);
+  j.result_json = q.Text(5);
+  j.error = q.Text(6);
+  const int64_t attempt = q.Int(7);
+  const int64_t max_attempts = q.Int(8);
+  if (attempt < 0 || attempt > INT_MAX || max_attempts < 1 || max_attempts > INT_MAX ||
+      !IsValidJobStatus(j.status)) {
+    return Status(StatusCode::kInternal, "job " + j.id + ": corrupt row (status '" + j.status +
+                                             "', attempt " + std::to_string(attempt) + " of " +
+                                             std::to_string(max_attempts) + ")");
+  }
+  j.attempt = static_cast<int>(attempt);
+  j.max_attempts = static_cast<int>(max_attempts);
+  j.lease_owner = q.Text(9);
+  j.lease_deadline = q.Real(10);
+  j.progress_json = q.Text(11);
+  j.parent_id = q.Text(12);
+  j.cancel_requested = q.Int(13) != 0;
+  j.created_at = q.Real(14);
+  j.started_at = q.Real(15);
+  j.finished_at = q.Real(16);
+  j.digest_json = q.Text(17);
+  j.error_code = q.Text(18);
+  return j;
+}
+
+inline Status ValidateNewJob(const NewJob& job) {
+  if (job.type.empty()) return Status::Invalid("type", "is empty");
+  if (job.type.size() > kMaxIdLength) return Status::Invalid("type", "is longer than 200 bytes");
+  if (job.max_attempts < 1 || job.max_attempts > 100) {
+    return Status::Invalid("max_attempts", "must be within [1, 100]");
+  }
+  if (!job.parent_id.empty()) JL_RETURN_IF_ERROR(CheckId(job.parent_id, "parent_id"));
+  return Status::Ok();
+}
+
+inline Status ValidateOutcome(const std::string& job_id, const JobOutcome& o) {
+  if (!IsTerminalJobStatus(o.status)) {
+    return Status::Invalid("status",
+                           "must be succeeded, failed or cancelled, got '" + o.status + "'");
+  }
+  for (const auto& m : o.metrics) {
+    if (m.first.empty()) return Status::Invalid("metrics", "a metric name is empty");
+  }
+  std::set<std::string> names;
+  for (size_t i = 0; i < o.trajectories.size(); ++i) {
+    const Trajectory& t = o.trajectories[i];
+    const std::string f = "trajectories[" + std::to_string(i) + "]";
+    if (!t.job_id.empty() && t.job_id != job_id) {
+      return Status::Invalid(f + ".job_id", "is '" + t.job_id + "', not the job " + job_id);
+    }
+    if (t.name.empty()) return Status::Invalid(f + ".name", "is empty");
+    if (!names.insert(t.name).second)
+      return Status::Invalid(f + ".name", "duplicate '" + t.name + "'");
+    JL_RETURN_IF_ERROR(CheckArray(t.dt, t.columns, t.rows, t.data).WithFieldPrefix(f));
+  }
+  names.clear();
+  for (size_t i = 0; i < o.models.size(); ++i) {
+    const Model& m = o.models[i];
+    const std::string f = "models[" + std::to_string(i) + "]";
+    if (!m.job_id.empty() && m.job_id != job_id) {
+      return Status::Invalid(f + ".job_id", "is '" + m.job_id + "', not the job " + job_id);
+    }
+    if (!m.id.empty()) {
+      JL_RETURN_IF_ERROR(CheckId(m.id, f + ".id"));
+      if (!names.insert(m.id).second) return Status::Invalid(f + ".id", "duplicate '" + m.id + "'");
+    }
+    if (m.kind.empty()) return Status::Invalid(f + ".kind", "is empty");
+    if (!std::isfinite(m.created_at) || m.created_at < 0) {
+      return Status::Invalid(f + ".created_at", "must be finite and >= 0");
+    }
+  }
+  names.clear();
+  for (size_t i = 0; i < o.artifacts.size(); ++i) {
+    const Artifact& a = o.artifacts[i];
+    const std::string f = "artifacts[" + std::to_string(i) + "]";
+    if (!a.job_id.empty() && a.job_id != job_id) {
+      return Status::Invalid(f + ".job_id", "is '" + a.job_id + "', not the job " + job_id);
+    }
+    if (a.name.empty()) return Status::Invalid(f + ".name", "is empty");
+    if (!names.insert(a.name).second)
+      return Status::Invalid(f + ".name", "duplicate '" + a.name + "'");
+    if (a.content_type.empty()) return Status::Invalid(f + ".content_type", "is empty");
+  }
+  return Status::Ok();
+}
+
+inline std::string Times(int n) {
+  return std::to_string(n) + (n == 1 ? " time" : " times");
+}
+
+// Which running jobs a requeue call is about.
+enum class Orphans { kExpired, kOfWorker, kAll };
+
+class SqliteStore final : public Store {
+ public:
+  SqliteStore(std::unique_ptr<Db> db, std::function<double()> clock)
+      : db_(std::move(db)), clock_(std::move(clock)), pid_(getpid()) {}
+
+  ~SqliteStore() override {
+    // After fork the child must not close the parent's connection (SQLite forbids carrying
+    // a connection across fork); leak it instead.
+    if (getpid() != pid_) (void)db_.release();
+  }
+
+  SqliteStore(const SqliteStore&) = delete;
+  SqliteStore& operator=(const SqliteStore&) = delete;
+
+  // --- Jobs -----------------------------------------------------------------------------
+
+  Result<JobRecord> CreateJob(const NewJob& job) override;
+
+  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override;
+
+  Result<JobRecord> GetJob(const std::string& job_id) override;
+
+  Result<JobPage> ListJobs(const JobFilter& filter) override;
+
+  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                                double now) override;
+
+  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                    double new_deadline) override;
+
+  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
+                              const std::string& progress_json) override;
+
+  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override;
+
+  Result<JobRecord> RequestCancel(const std::string& job_id) override;
+
+  Result<std::vector<JobRecord>> RequeueExpired(
+      double now, const std::vector<std::string>& spare_owners) override;
+
+  Result<std::vector<Lease>> RunningLeases() override;
+
+  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
+                                                   const std::string& reason) override;
+
+  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                    const std::string& note) override;
+
+  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override;
+
+  Result<std::map<std::string, int64_t>> CountJobsByStatus() override;
+
+  Result<int64_t> QueueDepth() override;
+
+  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override;
+
+  // --- Results --------------------------------------------------------------------------
+
+  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
+
+  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
+
+  Result<Model> GetModel(const std::string& model_id) override;
+
+  Result<std::vector<Model>> ListModels(const std::string& job_id) override;
+
+  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override;
+
+  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override;
+
+  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override;
+
+  Status PutArtifact(const Artifact& a) override;
+
+  // --- Datasets -------------------------------------------------------------------------
+
+  Result<Dataset> CreateDataset(Dataset d) override;
+
+  Result<Dataset> GetDataset(const std::string& dataset_id) override;
+
+  Result<std::vector<Dataset>> ListDatasets() override;
+
+  // --- Deletion -------------------------------------------------------------------------
+
+  Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
+
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override;
+
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override;
+
+  // --- Maintenance ----------------------------------------------------------------------
+
+  Result<int> SchemaVersion() override;
+
+  Result<std::string> IntegrityCheck() override;
+
+ private:
+  // Runs `body` in this process only, turning any escaping exception into kInternal.
+  template <typename R, typename F>
+  R Guard(F&& body) {
+    if (getpid() != pid_) {
+      return Status(StatusCode::kFailedPrecondition,
+                    "this store was opened by process " + std::to_string(pid_) +
+                        " and cannot be used after fork; open a new one");
+    }
+    try {
+      return body();
+    } catch (const std::bad_alloc&) {
+      return Status(StatusCode::kInternal, "out of memory in the store");
+    } catch (const std::exception& e) {
+      return Status(StatusCode::kInternal,
+                    std::string("unexpected error in the store: ") + e.what());
+    } catch (...) {
+      return Status(StatusCode::kInternal, "unexpected error in the store");
+    }
+  }
+
+  double Now() const { return clock_(); }
+
+  Result<JobRecord> LoadJob(const std::string& job_id);
+
+  // Ok when the job exists, else kNotFound naming it.
+  Status RequireJob(const std::string& job_id);
+
+  // kNotFound for a part of a job: names the job when it is the job that is missing.
+  Status MissingPart(const std::string& job_id, const std::string& part);
+
+  // Why a guarded update of a running attempt touched no row (inside the caller's txn).
+  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id);
+
+  // Inserts one queued job (inside the caller's transaction).
+  Result<JobRecord> InsertJob(const NewJob& job);
+
+  Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now);
+
+  Result<Model> ReadModel(const Query& q);
+
+  // Returns orphaned running jobs to the queue (or ends them), in one transaction.
+  Result<std::vector<JobRecord>> Requeue(Orphans which, double now, const std::string& worker_id,
+                                         const std::string& reason_in,
+                                         const std::vector<std::string>* spare = nullptr);
+
+  std::unique_ptr<Db> db_;
+  std::function<double()> clock_;
+  pid_t pid_;
+};
+
+}  // namespace jointlab::storage::internal
