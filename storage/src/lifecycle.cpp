@@ -1,6 +1,7 @@
 #include "lifecycle.h"
 
 #include <algorithm>
+#include <functional>
 #include <set>
 
 namespace jointlab::storage::internal {
@@ -110,8 +111,9 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
     }
     JL_RETURN_IF_ERROR(txn.Commit());
   }
-  // Newest first: the order in which a client would have had to delete them one by one.
-  std::reverse(d.jobs.begin(), d.jobs.end());
+  // Newest first (ids sort by creation time): the order in which a client would have had to
+  // delete them one by one, referrers before what they refer to.
+  std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
   ST_ASSIGN_OR_RETURN(d.freed_bytes, IncrementalVacuum(db));
   return d;
 }
