@@ -153,7 +153,9 @@ void EventHub::PollLoop() {
     }
     if (!store) {
       if (Mono() < next_open) continue;
-      auto s = storage::OpenSqliteStore(o_.db_path);
+      storage::SqliteOptions so;
+      so.cache_kib = 256;  // the poller reads a few rows per poll
+      auto s = storage::OpenSqliteStore(o_.db_path, so);
       if (!s.ok()) {
         std::fprintf(stderr, "jointlab serve: events: cannot open the store: %s\n",
                      s.status().ToString().c_str());

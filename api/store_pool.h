@@ -43,9 +43,18 @@ class StorePool {
         return Lease(this, std::move(s));
       }
     }
-    auto s = storage::OpenSqliteStore(path_);
+    auto s = storage::OpenSqliteStore(path_, PoolOptions());
     if (!s.ok()) return s.status();
     return Lease(this, std::move(*s));
+  }
+
+  /// How a pool connection is opened: a small page cache, since up to 64 of them live in the
+  /// server (with SQLite's default of 2 MiB each, the server grew by 22 MB over the first
+  /// 40 minutes of an hour's soak as the caches filled).
+  static storage::SqliteOptions PoolOptions() {
+    storage::SqliteOptions o;
+    o.cache_kib = 256;
+    return o;
   }
 
  private:

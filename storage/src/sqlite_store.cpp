@@ -16,6 +16,9 @@ Status SqliteOptions::Validate() const {
     return Status::Invalid("busy_timeout_ms", "must be within [0, 3600000] ms, got " +
                                                   std::to_string(busy_timeout_ms));
   }
+  if (cache_kib < 64 || cache_kib > 1048576)
+    return Status::Invalid("cache_kib",
+                           "must be within [64, 1048576] KiB, got " + std::to_string(cache_kib));
   return Status::Ok();
 }
 
@@ -665,6 +668,7 @@ Result<std::unique_ptr<Store>> OpenSqliteStore(const std::string& path,
     }
     JL_RETURN_IF_ERROR(db->Exec("PRAGMA foreign_keys = ON"));
     JL_RETURN_IF_ERROR(db->Exec("PRAGMA synchronous = FULL"));
+    JL_RETURN_IF_ERROR(db->Exec("PRAGMA cache_size = -" + std::to_string(options.cache_kib)));
     ST_ASSIGN_OR_RETURN(const std::string fk, db->QueryText("PRAGMA foreign_keys"));
     if (fk != "1") return Status(StatusCode::kInternal, "SQLite refused to enable foreign keys");
     JL_RETURN_IF_ERROR(internal::Migrate(*db, internal::Migrations(), clock));

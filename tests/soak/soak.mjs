@@ -97,9 +97,9 @@ async function waitForPort(portFile) {
   throw new Error('the server did not write its port file within 30 s');
 }
 
-function rssKb(pid) {
+function rssKb(pid, field = 'VmRSS') {
   try {
-    const m = /VmRSS:\s+(\d+)/.exec(fs.readFileSync(`/proc/${pid}/status`, 'utf8'));
+    const m = new RegExp(`${field}:\\s+(\\d+)`).exec(fs.readFileSync(`/proc/${pid}/status`, 'utf8'));
     return m ? Number(m[1]) : null;
   } catch {
     return null;
@@ -221,7 +221,9 @@ const sample = () => {
   const kids = childrenOf(proc.pid);
   const pids = { [proc.pid]: rssKb(proc.pid) };
   for (const k of kids) pids[k] = rssKb(k);
-  samples.push({ t: (Date.now() - t0) / 1000, pids });
+  // The server's resident memory split into heap and anonymous maps vs mapped files.
+  const server = { anon: rssKb(proc.pid, 'RssAnon'), file: rssKb(proc.pid, 'RssFile') };
+  samples.push({ t: (Date.now() - t0) / 1000, pids, server });
   for (const k of kids) if (!workerPids.includes(k)) fail(`a new worker process ${k} appeared (a worker died)`);
   workerPids = kids;
 };
@@ -268,6 +270,8 @@ for (const pid of Object.keys(last.pids)) {
   if (growth > GROWTH_LIMIT) growthOk = false;
   lines.push(`soak rss ${role} ${pid}: start ${a ?? '-'} KiB, at ${Math.round(base_.t)} s ${b} KiB, end ${c} KiB (${(100 * growth).toFixed(1)} %)`);
 }
+if (last.server && base_.server)
+  lines.push(`soak rss server anon/file: at ${Math.round(base_.t)} s ${base_.server.anon}/${base_.server.file} KiB, end ${last.server.anon}/${last.server.file} KiB`);
 fs.writeFileSync(path.join(OUT, 'rss.json'), JSON.stringify(samples));
 console.log(`soak: ${SECONDS} s against serve --workers 2 (${os.cpus().length} cores); files in ${OUT}`);
 console.log(`soak requests: ${stats.requests}, errors: ${stats.errors}`);

@@ -283,6 +283,12 @@ TEST_F(StoreTest, RefusesForeignDatabasesAndBadOptions) {
   o.busy_timeout_ms = -1;
   EXPECT_EQ(o.Validate().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(OpenSqliteStore(path_ + ".x", o).status().code(), StatusCode::kInvalidArgument);
+  o = Options();
+  o.cache_kib = 10;
+  EXPECT_EQ(o.Validate().field(), "cache_kib");
+  o.cache_kib = 256;
+  EXPECT_TRUE(o.Validate().ok());
+  EXPECT_TRUE(OpenSqliteStore(path_ + ".small", o).ok());
 
   o = Options();
   o.create_if_missing = false;

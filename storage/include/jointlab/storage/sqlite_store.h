@@ -17,6 +17,10 @@ inline constexpr int kSqliteSchemaVersion = 5;
 struct SqliteOptions {
   /// How long a call waits for another connection's write lock before kUnavailable, ms.
   int busy_timeout_ms = 5000;
+  /// Page cache of this connection, KiB (PRAGMA cache_size = -cache_kib), 64..1048576; SQLite's
+  /// own default is 2000. A process with many connections (the server's pool) keeps it small:
+  /// each cache fills up to this as the database grows.
+  int cache_kib = 2000;
   /// Create the file when missing (else opening a missing file is kNotFound).
   bool create_if_missing = true;
   /// Source of "now" (unix seconds) for the times the caller does not pass: created_at,
@@ -28,7 +32,7 @@ struct SqliteOptions {
   /// Told what did not work out but is no reason to fail (a conversion that could not run).
   std::function<void(const std::string&)> on_warning;
 
-  /// busy_timeout_ms within [0, 3600000].
+  /// busy_timeout_ms within [0, 3600000], cache_kib within [64, 1048576].
   Status Validate() const;
 };
 
