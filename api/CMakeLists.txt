@@ -12,7 +12,10 @@ add_library(jointlab_api STATIC
   guard.cpp
   http_head.cpp
   http_client.cpp
+  http_conn.cpp
+  http_poll.cpp
   http_server.cpp
+  http_stream.cpp
   http_util.cpp
   job_handlers.cpp
   openapi.cpp

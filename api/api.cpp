@@ -50,10 +50,14 @@ bool SameToken(const std::string& presented, const std::string& expected) {
   return diff == 0 && !expected.empty();
 }
 
+// The route table: one entry per route, in one place on purpose (long as a table is).
 const std::vector<RouteInfo>& Api::Routes() {
   static const std::vector<RouteInfo> kRoutes = {
       {"GET", "/healthz", "health", "Liveness: the server answers", {}, false, false},
       {"GET", "/api/v1/openapi.json", "openapi", "This OpenAPI document", {}, false, false},
+      {"GET", "/api/v1/spec-defaults", "specDefaults",
+       "The filled-in default spec of every job type (to show what a job changed)", {}, false,
+       false},
       {"POST",
        "/api/v1/jobs",
        "submitJob",
@@ -184,6 +188,7 @@ Api::Impl::Impl(const ApiOptions& o)
   const std::map<std::string, Handler> by_operation = {
       {"health", &Impl::Health},
       {"openapi", &Impl::OpenApi},
+      {"specDefaults", &Impl::SpecDefaults},
       {"submitJob", &Impl::SubmitJob},
       {"listJobs", &Impl::ListJobs},
       {"getJob", &Impl::GetJob},
@@ -206,6 +211,7 @@ Api::Impl::Impl(const ApiOptions& o)
   };
   for (const RouteInfo& r : Api::Routes()) handlers.push_back(by_operation.at(r.operation_id));
   openapi_text = DumpJson(OpenApiDocument());
+  spec_defaults_text = DumpJson(server::JobSpecDefaults());
   version = server::Versions().value("jointlab", "");
 }
 

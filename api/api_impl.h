@@ -54,6 +54,7 @@ struct Api::Impl {
   Router router;                  ///< over Api::Routes()
   std::vector<Handler> handlers;  ///< per route of Api::Routes()
   std::string openapi_text;
+  std::string spec_defaults_text;  // server::JobSpecDefaults(), made once
   std::string version;
   std::unique_ptr<EventHub> hub;
   std::unique_ptr<PlotService> plots;
@@ -97,6 +98,7 @@ struct Api::Impl {
   static void SecurityHeaders(Response& res);
   void Health(const Call&, Response& res);
   void OpenApi(const Call&, Response& res);
+  void SpecDefaults(const Call&, Response& res);
   // A file of the web directory, or nothing: a path that resolves (through symbolic links)
   // outside the directory is not served.
   bool ReadWebFile(const std::string& rel, std::string& out) const;

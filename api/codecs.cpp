@@ -358,6 +358,111 @@ json DatasetInfo(const storage::Dataset& d) {
           {"links", {{"self", "/api/v1/datasets/" + d.id}}}};
 }
 
+namespace {
+
+// Splits a CSV line at its commas into `cells` (trimmed), keeping at most `most` and counting
+// the rest, so that a line of millions of commas costs nothing before it is refused. Returns
+// the number of cells on the line.
+size_t SplitCells(std::string_view text, size_t most, std::vector<std::string_view>& cells) {
+  cells.clear();
+  size_t b = 0;
+  size_t more = 0;  // cells past `most`, counted but not kept
+  for (;;) {
+    const size_t comma = text.find(',', b);
+    if (cells.size() < most)
+      cells.push_back(Trim(
+          text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
+    else
+      ++more;
+    if (comma == std::string_view::npos) break;
+    b = comma + 1;
+  }
+  return cells.size() + more;
+}
+
+// The header row's column names into `columns` (and the t column's index into t_col); false
+// with the error, naming the line and column, in `e`.
+bool ParseCsvHeader(const std::vector<std::string_view>& cells, size_t n_cells, int line,
+                    std::vector<std::string>& columns, long& t_col, ApiError& e) {
+  if (n_cells > kMaxColumns) {
+    e = DatasetError("the header has " + std::to_string(n_cells) + " columns; at most " +
+                         std::to_string(kMaxColumns) + " are allowed",
+                     line);
+    return false;
+  }
+  std::set<std::string> seen;
+  for (size_t c = 0; c < cells.size(); ++c) {
+    std::string_view n = cells[c];
+    if (n.size() >= 2 && n.front() == '"' && n.back() == '"') n = n.substr(1, n.size() - 2);
+    const std::string s(n);
+    if (!ValidColumnName(s)) {
+      e = DatasetError("column name " + Shown(cells[c]) +
+                           " must be 1..64 letters, digits, '_', '-' or '.' (the first "
+                           "line is the header, e.g. t,u,y)",
+                       line, static_cast<int>(c) + 1);
+      return false;
+    }
+    if (!seen.insert(s).second) {
+      e = DatasetError("column name \"" + s + "\" appears twice", line, static_cast<int>(c) + 1);
+      return false;
+    }
+    if (s == "t") t_col = static_cast<long>(c);
+    columns.push_back(s);
+  }
+  return true;
+}
+
+// One data row's numbers appended to `cols`; false with the error in `e`.
+bool ParseCsvRow(const std::vector<std::string_view>& cells, size_t n_cells, int line,
+                 std::vector<std::vector<double>>& cols, ApiError& e) {
+  if (n_cells != cols.size()) {
+    e = DatasetError("has " + std::to_string(n_cells) + " values; the header has " +
+                         std::to_string(cols.size()) + " columns",
+                     line);
+    return false;
+  }
+  for (size_t c = 0; c < cells.size(); ++c) {
+    double v = 0;
+    if (!ParseNumber(cells[c], v)) {
+      e = DatasetError(cells[c].empty() ? std::string("is empty; a number is needed")
+                                        : Shown(cells[c]) + " is not a number",
+                       line, static_cast<int>(c) + 1);
+      return false;
+    }
+    if (!std::isfinite(v)) {
+      e = DatasetError(Shown(cells[c]) + " is not a finite number", line, static_cast<int>(c) + 1);
+      return false;
+    }
+    cols[c].push_back(v);
+  }
+  return true;
+}
+
+// The time step of a CSV from its t column (its mean spacing, or the given dt), every t within
+// 1% of its grid; `row_lines` are the rows' CSV lines. False with the error in `e`.
+bool CsvTimeStep(const std::vector<double>& t, long t_col, const std::vector<int>& row_lines,
+                 double& dt, ApiError& e) {
+  const size_t rows = t.size();
+  if (dt <= 0 && rows >= 2) dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
+  if (rows >= 2 && !(dt > 0)) {
+    e = DatasetError("t must increase from one row to the next", row_lines[1],
+                     static_cast<int>(t_col) + 1);
+    return false;
+  }
+  size_t bad = 0;
+  if (dt > 0 && !Uniform(t, dt, bad)) {
+    char msg[160];
+    std::snprintf(msg, sizeof msg,
+                  "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
+                  t[0] + static_cast<double>(bad) * dt);
+    e = DatasetError(msg, row_lines[bad], static_cast<int>(t_col) + 1);
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
 DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, double dt) {
   if (body.size() >= 3 && static_cast<unsigned char>(body[0]) == 0xEF &&
       static_cast<unsigned char>(body[1]) == 0xBB && static_cast<unsigned char>(body[2]) == 0xBF)
@@ -370,6 +475,7 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
   long t_col = -1;             // index of the t column, if any
   std::vector<int> row_lines;  // the CSV line of each row (with a t column, for messages)
   std::vector<std::string_view> cells;
+  ApiError e;
   while (pos < body.size()) {
     size_t end = body.find('\n', pos);
     if (end == std::string_view::npos) end = body.size();
@@ -379,86 +485,25 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
     if (!text.empty() && text.back() == '\r') text.remove_suffix(1);
     const std::string_view trimmed = Trim(text);
     if (trimmed.empty() || trimmed.front() == '#') continue;
-    // Split at most one cell past what the line may have (the header: kMaxColumns; a row: the
-    // header's count), so that a line of millions of commas costs nothing before it is refused.
-    cells.clear();
-    const size_t most = (have_header ? columns.size() : kMaxColumns) + 1;
-    size_t b = 0;
-    size_t more = 0;  // cells past `most`, counted but not kept
-    for (;;) {
-      const size_t comma = text.find(',', b);
-      if (cells.size() < most)
-        cells.push_back(Trim(
-            text.substr(b, comma == std::string_view::npos ? std::string_view::npos : comma - b)));
-      else
-        ++more;
-      if (comma == std::string_view::npos) break;
-      b = comma + 1;
-    }
-    const size_t n_cells = cells.size() + more;
+    // At most one cell past what the line may have (the header: kMaxColumns; a row: the
+    // header's count).
+    const size_t n_cells =
+        SplitCells(text, (have_header ? columns.size() : kMaxColumns) + 1, cells);
     if (!have_header) {
-      if (n_cells > kMaxColumns)
-        return Fail(DatasetError("the header has " + std::to_string(n_cells) +
-                                     " columns; at most " + std::to_string(kMaxColumns) +
-                                     " are allowed",
-                                 line));
-      std::set<std::string> seen;
-      for (size_t c = 0; c < cells.size(); ++c) {
-        std::string_view n = cells[c];
-        if (n.size() >= 2 && n.front() == '"' && n.back() == '"') n = n.substr(1, n.size() - 2);
-        const std::string s(n);
-        if (!ValidColumnName(s))
-          return Fail(DatasetError("column name " + Shown(cells[c]) +
-                                       " must be 1..64 letters, digits, '_', '-' or '.' (the first "
-                                       "line is the header, e.g. t,u,y)",
-                                   line, static_cast<int>(c) + 1));
-        if (!seen.insert(s).second)
-          return Fail(DatasetError("column name \"" + s + "\" appears twice", line,
-                                   static_cast<int>(c) + 1));
-        if (s == "t") t_col = static_cast<long>(c);
-        columns.push_back(s);
-      }
+      if (!ParseCsvHeader(cells, n_cells, line, columns, t_col, e)) return Fail(e);
       cols.resize(columns.size());
       have_header = true;
       continue;
     }
-    if (n_cells != columns.size())
-      return Fail(DatasetError("has " + std::to_string(n_cells) + " values; the header has " +
-                                   std::to_string(columns.size()) + " columns",
-                               line));
-    for (size_t c = 0; c < cells.size(); ++c) {
-      double v = 0;
-      if (!ParseNumber(cells[c], v))
-        return Fail(DatasetError(cells[c].empty() ? std::string("is empty; a number is needed")
-                                                  : Shown(cells[c]) + " is not a number",
-                                 line, static_cast<int>(c) + 1));
-      if (!std::isfinite(v))
-        return Fail(DatasetError(Shown(cells[c]) + " is not a finite number", line,
-                                 static_cast<int>(c) + 1));
-      cols[c].push_back(v);
-    }
+    if (!ParseCsvRow(cells, n_cells, line, cols, e)) return Fail(e);
     if (t_col >= 0) row_lines.push_back(line);
   }
   if (!have_header)
     return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
   const size_t rows = cols.empty() ? 0 : cols[0].size();
   if (rows == 0) return Fail(DatasetError("the CSV has a header but no rows of data"));
-  if (t_col >= 0) {
-    // The time step is the mean spacing of t (or ?dt=); every t must sit within 1% of its grid.
-    const std::vector<double>& t = cols[static_cast<size_t>(t_col)];
-    if (dt <= 0 && rows >= 2) dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
-    if (rows >= 2 && !(dt > 0))
-      return Fail(DatasetError("t must increase from one row to the next", row_lines[1],
-                               static_cast<int>(t_col) + 1));
-    size_t bad = 0;
-    if (dt > 0 && !Uniform(t, dt, bad)) {
-      char msg[160];
-      std::snprintf(msg, sizeof msg,
-                    "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
-                    t[0] + static_cast<double>(bad) * dt);
-      return Fail(DatasetError(msg, row_lines[bad], static_cast<int>(t_col) + 1));
-    }
-  }
+  if (t_col >= 0 && !CsvTimeStep(cols[static_cast<size_t>(t_col)], t_col, row_lines, dt, e))
+    return Fail(e);
   if (dt <= 0)
     return Fail(DatasetError(t_col >= 0
                                  ? "one row of t cannot give the time step; pass ?dt=SECONDS"
@@ -467,111 +512,144 @@ DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, dou
   return Done(name, dt, std::move(columns), std::move(cols));
 }
 
-DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
-  if (!doc.is_object()) return Fail(DatasetError("a JSON dataset must be an object", 0, 0, ""));
-  std::string name = name_in;
+namespace {
+
+// A JSON dataset upload being read.
+struct JsonDataset {
+  std::string name;
   std::string unit_name = "rad";
-  double dt = 0;
+  double dt = 0;  // s; 0 = from the t column
   std::vector<std::string> columns;
   std::vector<std::vector<double>> cols;
-  auto numbers = [](const json& arr, const std::string& field,
-                    std::vector<double>& out) -> ApiError {
-    if (!arr.is_array()) return DatasetError("must be an array of numbers", 0, 0, field);
-    out.reserve(arr.size());
-    for (size_t i = 0; i < arr.size(); ++i) {
-      const json& v = arr[i];
-      if (!v.is_number() || !std::isfinite(v.get<double>()))
-        return DatasetError("must be a finite number", 0, 0, field + "[" + std::to_string(i) + "]");
-      out.push_back(v.get<double>());
-    }
-    return ApiError{0, "", "", "", 0, 0, false};
-  };
-  const bool tabular = doc.contains("columns") || doc.contains("data");
-  for (auto it = doc.begin(); it != doc.end(); ++it) {
-    const std::string& k = it.key();
-    if (k == "unit") {
-      server::Unit unit;
-      if (!it->is_string() || !server::ParseUnit(it->get<std::string>(), unit))
-        return Fail(DatasetError("must be one of \"rad\", \"deg\", \"m\", \"mm\"", 0, 0, "unit"));
-      unit_name = it->get<std::string>();
-    } else if (k == "name") {
-      if (!it->is_string() || it->get<std::string>().size() > 200)
-        return Fail(DatasetError("must be a string of at most 200 characters", 0, 0, "name"));
-      name = it->get<std::string>();
-    } else if (k == "dt") {
-      if (!it->is_number() || !(it->get<double>() > 0) || !std::isfinite(it->get<double>()))
-        return Fail(DatasetError("must be a finite number > 0 (seconds)", 0, 0, "dt"));
-      dt = it->get<double>();
-    } else if (tabular && k == "columns") {
-      if (!it->is_array() || it->empty() || it->size() > kMaxColumns)
-        return Fail(DatasetError("must be an array of 1..64 column names", 0, 0, "columns"));
-      for (size_t i = 0; i < it->size(); ++i) {
-        const json& c = (*it)[i];
-        if (!c.is_string() || !ValidColumnName(c.get<std::string>()))
-          return Fail(DatasetError("must be 1..64 letters, digits, '_', '-' or '.'", 0, 0,
+  bool tabular = false;  // {"columns", "data"} rather than one key per column
+};
+
+// Sets the error and returns false.
+bool Bad(ApiError& e, ApiError v) {
+  e = std::move(v);
+  return false;
+}
+
+// An array of finite numbers into `out`; an error (status 0 when fine) naming the element.
+ApiError JsonNumbers(const json& arr, const std::string& field, std::vector<double>& out) {
+  if (!arr.is_array()) return DatasetError("must be an array of numbers", 0, 0, field);
+  out.reserve(arr.size());
+  for (size_t i = 0; i < arr.size(); ++i) {
+    const json& v = arr[i];
+    if (!v.is_number() || !std::isfinite(v.get<double>()))
+      return DatasetError("must be a finite number", 0, 0, field + "[" + std::to_string(i) + "]");
+    out.push_back(v.get<double>());
+  }
+  return ApiError{0, "", "", "", 0, 0, false};
+}
+
+// One top-level field of the upload; false with the error, naming the field, in `e`.
+bool ReadJsonDatasetField(const std::string& k, const json& v, JsonDataset& d, ApiError& e) {
+  if (k == "unit") {
+    server::Unit unit;
+    if (!v.is_string() || !server::ParseUnit(v.get<std::string>(), unit))
+      return Bad(e, DatasetError("must be one of \"rad\", \"deg\", \"m\", \"mm\"", 0, 0, "unit"));
+    d.unit_name = v.get<std::string>();
+  } else if (k == "name") {
+    if (!v.is_string() || v.get<std::string>().size() > 200)
+      return Bad(e, DatasetError("must be a string of at most 200 characters", 0, 0, "name"));
+    d.name = v.get<std::string>();
+  } else if (k == "dt") {
+    if (!v.is_number() || !(v.get<double>() > 0) || !std::isfinite(v.get<double>()))
+      return Bad(e, DatasetError("must be a finite number > 0 (seconds)", 0, 0, "dt"));
+    d.dt = v.get<double>();
+  } else if (d.tabular && k == "columns") {
+    if (!v.is_array() || v.empty() || v.size() > kMaxColumns)
+      return Bad(e, DatasetError("must be an array of 1..64 column names", 0, 0, "columns"));
+    for (size_t i = 0; i < v.size(); ++i) {
+      const json& c = v[i];
+      if (!c.is_string() || !ValidColumnName(c.get<std::string>()))
+        return Bad(e, DatasetError("must be 1..64 letters, digits, '_', '-' or '.'", 0, 0,
                                    "columns[" + std::to_string(i) + "]"));
-        columns.push_back(c.get<std::string>());
-      }
-    } else if (tabular && k == "data") {
-      if (!it->is_array())
-        return Fail(DatasetError("must be an array of columns (arrays of numbers)", 0, 0, "data"));
-      cols.resize(it->size());
-      for (size_t c = 0; c < it->size(); ++c) {
-        ApiError e = numbers((*it)[c], "data[" + std::to_string(c) + "]", cols[c]);
-        if (e.status) return Fail(e);
-      }
-    } else if (tabular) {
-      return Fail(
-          DatasetError("is not a field of a dataset (name, unit, dt, columns, data)", 0, 0, k));
-    } else {
-      if (!ValidColumnName(k))
-        return Fail(DatasetError("is neither name, unit, dt nor a valid column name", 0, 0, k));
-      if (columns.size() >= kMaxColumns)
-        return Fail(DatasetError("too many columns (at most 64)", 0, 0, k));
-      columns.push_back(k);
-      cols.emplace_back();
-      ApiError e = numbers(*it, k, cols.back());
-      if (e.status) return Fail(e);
+      d.columns.push_back(c.get<std::string>());
     }
+  } else if (d.tabular && k == "data") {
+    if (!v.is_array())
+      return Bad(e, DatasetError("must be an array of columns (arrays of numbers)", 0, 0, "data"));
+    d.cols.resize(v.size());
+    for (size_t c = 0; c < v.size(); ++c) {
+      e = JsonNumbers(v[c], "data[" + std::to_string(c) + "]", d.cols[c]);
+      if (e.status) return false;
+    }
+  } else if (d.tabular) {
+    return Bad(
+        e, DatasetError("is not a field of a dataset (name, unit, dt, columns, data)", 0, 0, k));
+  } else {
+    if (!ValidColumnName(k))
+      return Bad(e, DatasetError("is neither name, unit, dt nor a valid column name", 0, 0, k));
+    if (d.columns.size() >= kMaxColumns)
+      return Bad(e, DatasetError("too many columns (at most 64)", 0, 0, k));
+    d.columns.push_back(k);
+    d.cols.emplace_back();
+    e = JsonNumbers(v, k, d.cols.back());
+    if (e.status) return false;
   }
-  if (columns.empty())
-    return Fail(
-        DatasetError("has no columns (give u and y, or columns and data)", 0, 0, "columns"));
-  if (cols.size() != columns.size())
-    return Fail(DatasetError("has " + std::to_string(cols.size()) + " columns of data for " +
-                                 std::to_string(columns.size()) + " names",
-                             0, 0, "data"));
-  std::set<std::string> seen(columns.begin(), columns.end());
-  if (seen.size() != columns.size())
-    return Fail(DatasetError("has a column name twice", 0, 0, "columns"));
-  const size_t rows = cols[0].size();
+  return true;
+}
+
+// The upload's shape: named columns of equal length, and a time step (given, or from a uniform
+// t column). False with the error in `e`.
+bool CheckJsonDataset(JsonDataset& d, ApiError& e) {
+  if (d.columns.empty())
+    return Bad(e,
+               DatasetError("has no columns (give u and y, or columns and data)", 0, 0, "columns"));
+  if (d.cols.size() != d.columns.size())
+    return Bad(e, DatasetError("has " + std::to_string(d.cols.size()) + " columns of data for " +
+                                   std::to_string(d.columns.size()) + " names",
+                               0, 0, "data"));
+  std::set<std::string> seen(d.columns.begin(), d.columns.end());
+  if (seen.size() != d.columns.size())
+    return Bad(e, DatasetError("has a column name twice", 0, 0, "columns"));
+  const size_t rows = d.cols[0].size();
   if (rows == 0)
-    return Fail(DatasetError("has no samples", 0, 0, tabular ? "data[0]" : columns[0]));
-  for (size_t c = 1; c < cols.size(); ++c)
-    if (cols[c].size() != rows)
-      return Fail(DatasetError("has " + std::to_string(cols[c].size()) +
-                                   " samples; the first column has " + std::to_string(rows),
-                               0, 0, tabular ? "data[" + std::to_string(c) + "]" : columns[c]));
-  const auto t_it = std::find(columns.begin(), columns.end(), "t");
-  if (t_it != columns.end()) {
-    const std::vector<double>& t = cols[static_cast<size_t>(t_it - columns.begin())];
-    if (dt <= 0) {
-      if (rows < 2)
-        return Fail(DatasetError("is required with fewer than two samples", 0, 0, "dt"));
-      // The mean spacing: a logger's single-precision stamps jitter about their grid.
-      dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
-    }
-    size_t bad = 0;
-    if (!(dt > 0) || !Uniform(t, dt, bad))
-      return Fail(DatasetError(
-          "breaks the uniform spacing of t (dt = " + std::to_string(dt) + " s)", 0, 0,
-          (tabular ? "data[" + std::to_string(t_it - columns.begin()) + "]" : std::string("t")) +
-              "[" + std::to_string(bad) + "]"));
-  } else if (dt <= 0) {
-    return Fail(DatasetError("is required (seconds) when there is no t column", 0, 0, "dt"));
+    return Bad(e, DatasetError("has no samples", 0, 0, d.tabular ? "data[0]" : d.columns[0]));
+  for (size_t c = 1; c < d.cols.size(); ++c)
+    if (d.cols[c].size() != rows)
+      return Bad(e,
+                 DatasetError("has " + std::to_string(d.cols[c].size()) +
+                                  " samples; the first column has " + std::to_string(rows),
+                              0, 0, d.tabular ? "data[" + std::to_string(c) + "]" : d.columns[c]));
+  const auto t_it = std::find(d.columns.begin(), d.columns.end(), "t");
+  if (t_it == d.columns.end()) {
+    if (d.dt <= 0)
+      return Bad(e, DatasetError("is required (seconds) when there is no t column", 0, 0, "dt"));
+    return true;
   }
-  DatasetParse p = Done(name, dt, std::move(columns), std::move(cols));
-  p.dataset.unit = unit_name;
+  const std::vector<double>& t = d.cols[static_cast<size_t>(t_it - d.columns.begin())];
+  if (d.dt <= 0) {
+    if (rows < 2)
+      return Bad(e, DatasetError("is required with fewer than two samples", 0, 0, "dt"));
+    // The mean spacing: a logger's single-precision stamps jitter about their grid.
+    d.dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
+  }
+  size_t bad = 0;
+  if (!(d.dt > 0) || !Uniform(t, d.dt, bad))
+    return Bad(e, DatasetError(
+                      "breaks the uniform spacing of t (dt = " + std::to_string(d.dt) + " s)", 0, 0,
+                      (d.tabular ? "data[" + std::to_string(t_it - d.columns.begin()) + "]"
+                                 : std::string("t")) +
+                          "[" + std::to_string(bad) + "]"));
+  return true;
+}
+
+}  // namespace
+
+DatasetParse ParseDatasetJson(const json& doc, const std::string& name_in) {
+  if (!doc.is_object()) return Fail(DatasetError("a JSON dataset must be an object", 0, 0, ""));
+  JsonDataset d;
+  d.name = name_in;
+  d.tabular = doc.contains("columns") || doc.contains("data");
+  ApiError e;
+  for (auto it = doc.begin(); it != doc.end(); ++it)
+    if (!ReadJsonDatasetField(it.key(), *it, d, e)) return Fail(e);
+  if (!CheckJsonDataset(d, e)) return Fail(e);
+  DatasetParse p = Done(d.name, d.dt, std::move(d.columns), std::move(d.cols));
+  p.dataset.unit = d.unit_name;
   return p;
 }
 

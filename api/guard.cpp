@@ -26,7 +26,9 @@ long long Api::Impl::ContentLength(const Request& req) {
   return v;
 }
 
-// Checks what can be checked from the head alone; false with the error filled in.
+// Checks what can be checked from the head alone; false with the error filled in. One check
+// after another in the order a client would fix them (long on purpose: each is a few lines and
+// the order is the contract).
 bool Api::Impl::GuardHead(const Request& req, ApiError& e) const {
   const long long len = ContentLength(req);
   // Several byte ranges are refused (one is ignored, see PreRoute): a client that asks for

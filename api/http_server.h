@@ -91,11 +91,20 @@ class GuardedServer : public httplib::Server {
   /// thread; safe before Serve() too.
   void Stop();
 
-  struct Conn;  ///< one client connection (defined in the .cpp)
+  struct Conn;  ///< one client connection (defined in http_conn.h)
 
  private:
   enum class Role { kRequest, kStream, kReserve, kUpload };
+  struct PollSet;  // the poll thread's connections (http_poll.cpp)
   void PollLoop();
+  // The steps of one poll round, poll thread only (http_poll.cpp).
+  bool DrainForStop(PollSet& p);                 // true when the last connection is closed
+  double BuildPollSet(PollSet& p, double now);   // the next deadline, monotonic s
+  void AcceptAll(PollSet& p);
+  const char* CountPeer(PollSet& p, const std::string& ip);  // nullptr, or why refused
+  void ServiceIdle(PollSet& p);
+  void ServiceBodies(PollSet& p);
+  void ServiceFlushing(PollSet& p);
   void WorkLoop(Role role);
   bool HasWork(Role role) const;  // mu_ held
   void ServeRequest(Conn* c);

@@ -194,18 +194,14 @@ json JobSpecSchema() {
   return s;
 }
 
-json Schemas() {
+// The component schemas, in four groups (each a table of shapes, long on purpose: one entry
+// per schema, as the document shows them).
+void AddErrorSchema(json& s) {
   size_t n = 0;
   const CodeInfo* all = AllCodes(&n);
   json code_enum = json::array();
   for (size_t i = 0; i < n; ++i) code_enum.push_back(all[i].code);
-  const json num = {{"type", "number"}};
   const json str = {{"type", "string"}};
-  const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
-  const json unit = {{"type", "string"},
-                     {"enum", {"rad", "deg", "m", "mm"}},
-                     {"description", "of u and y (and every column but t)"}};
-  json s;
   s["Error"] = {
       {"type", "object"},
       {"required", {"error"}},
@@ -220,6 +216,13 @@ json Schemas() {
             {"line", {{"type", "integer"}, {"description", "CSV uploads: 1-based line"}}},
             {"column",
              {{"type", "integer"}, {"description", "CSV uploads: 1-based column"}}}}}}}}}};
+}
+
+// Job specs, jobs, their summaries, progress and lists.
+void AddJobSchemas(json& s) {
+  const json num = {{"type", "number"}};
+  const json str = {{"type", "string"}};
+  const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
   s["JobSpec"] = JobSpecSchema();
   s["Progress"] = {
       {"type", "object"},
@@ -316,6 +319,13 @@ json Schemas() {
                    {{"jobs", {{"type", "array"}, {"items", Ref("JobSummary")}}},
                     {"next_cursor", Nullable({{"type", "string"},
                                               {"description", "opaque; pass as ?cursor="}})}}}};
+}
+
+// A job's trajectories and models.
+void AddPartSchemas(json& s) {
+  const json num = {{"type", "number"}};
+  const json str = {{"type", "string"}};
+  const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
   s["TrajectoryInfo"] = {{"type", "object"},
                          {"properties",
                           {{"name", str},
@@ -356,6 +366,16 @@ json Schemas() {
   s["ModelList"] = {
       {"type", "object"},
       {"properties", {{"job_id", str}, {"models", {{"type", "array"}, {"items", Ref("Model")}}}}}};
+}
+
+// Datasets, deletions and health.
+void AddDatasetSchemas(json& s) {
+  const json num = {{"type", "number"}};
+  const json str = {{"type", "string"}};
+  const json time = Nullable({{"type", "number"}, {"description", "unix seconds"}});
+  const json unit = {{"type", "string"},
+                     {"enum", {"rad", "deg", "m", "mm"}},
+                     {"description", "of u and y (and every column but t)"}};
   s["DatasetInfo"] = {{"type", "object"},
                       {"properties",
                        {{"id", str},
@@ -400,6 +420,14 @@ json Schemas() {
         {"freed_bytes",
          {{"type", "integer"}, {"description", "file space given back (incremental vacuum)"}}}}}};
   s["Health"] = {{"type", "object"}, {"properties", {{"status", str}, {"version", str}}}};
+}
+
+json Schemas() {
+  json s;
+  AddErrorSchema(s);
+  AddJobSchemas(s);
+  AddPartSchemas(s);
+  AddDatasetSchemas(s);
   return s;
 }
 
@@ -411,8 +439,8 @@ json JsonResponse(const char* what, const std::string& schema) {
   return {{"description", what}, {"content", {{"application/json", {{"schema", Ref(schema)}}}}}};
 }
 
-json Operation(const RouteInfo& r) {
-  json op = {{"operationId", r.operation_id}, {"summary", r.summary}};
+// The parameters of a route's path ({id}, {name}), in pattern order.
+json PathParameters(const RouteInfo& r) {
   json params = json::array();
   // Path parameters, in pattern order.
   size_t p = 0;
@@ -428,6 +456,11 @@ json Operation(const RouteInfo& r) {
                                         {"pattern", "^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"}}}});
     p = e;
   }
+  return params;
+}
+
+// The schema and description of a query parameter (`op_id` is the operation it belongs to).
+json QueryParameter(const std::string& q, const std::string& op_id) {
   const std::map<std::string, json> query_schemas = {
       {"status",
        {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
@@ -448,8 +481,8 @@ json Operation(const RouteInfo& r) {
   const std::map<std::string, std::string> query_docs = {
       {"status", "only jobs in this status"},
       {"type", "only jobs of this type"},
-      {"name", r.operation_id == "createDataset" ? "the dataset's name"
-                                                 : "only jobs whose name contains this"},
+      {"name",
+       op_id == "createDataset" ? "the dataset's name" : "only jobs whose name contains this (ASCII case ignored)"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
       {"format", "json or csv (with a header row)"},
@@ -463,19 +496,64 @@ json Operation(const RouteInfo& r) {
        "also delete the jobs that refer to it (and theirs), every one finished; without it a "
        "deletion of something referred to is refused with 409 naming the referrers"},
   };
-  for (const std::string& q : r.query)
-    params.push_back({{"name", q},
-                      {"in", "query"},
-                      {"required", false},
-                      {"description", query_docs.at(q)},
-                      {"schema", query_schemas.at(q)}});
-  if (!params.empty()) op["parameters"] = params;
-  json responses = json::object();
-  const std::string id = r.operation_id;
+  return {{"name", q},
+          {"in", "query"},
+          {"required", false},
+          {"description", query_docs.at(q)},
+          {"schema", query_schemas.at(q)}};
+}
+
+// Success answers of the server's own routes: health, this document, events, metrics, the UI.
+void AddServerResponses(const std::string& id, json& responses) {
   if (id == "health") responses["200"] = JsonResponse("alive", "Health");
+  if (id == "specDefaults")
+    responses["200"] = {
+        {"description",
+         "an object with one filled-in JobSpec per job type (simulate, identify, "
+         "train_controller, experiment): every field at its default"},
+        {"content",
+         {{"application/json",
+           {{"schema", {{"type", "object"}, {"additionalProperties", Ref("JobSpec")}}}}}}}};
   if (id == "openapi")
     responses["200"] = {{"description", "this document"},
                         {"content", {{"application/json", json::object()}}}};
+  if (id == "streamEvents") {
+    responses["200"] = {
+        {"description",
+         "A text/event-stream that stays open. Events (the `event:` field): job_created, "
+         "job_updated (started, requeued, cancel requested), job_progress (phase, iteration, "
+         "objective, fraction), job_finished; each `data:` is the job's summary (a JobSummary "
+         "object, with key_metrics once it succeeded) and each `id:` a sequence number. "
+         "`resync` (data {}) says events were missed: fetch afresh. A comment line comes every "
+         "second when nothing happens; a stream ends after 10 minutes or when the server stops "
+         "(clients reconnect, as EventSource does)."},
+        {"content",
+         {{"text/event-stream",
+           {{"schema", {{"type", "string"}}},
+            {"example",
+             "event: job_progress\nid: 42\ndata: {\"id\":\"01m9...\",\"status\":\"running\","
+             "\"progress\":{\"phase\":\"identify\",\"iteration\":120,\"total\":500,"
+             "\"fraction\":0.168,\"objective\":0.0031}}\n\n"}}}}}};
+    responses["503"] = ErrorResponse(
+        "the server already serves its maximum of event streams (half its request threads): "
+        "poll GET /api/v1/jobs instead");
+  }
+  if (id == "metrics")
+    responses["200"] = {
+        {"description",
+         "Prometheus text format 0.0.4: jointlab_jobs{status,type}, jointlab_queue_depth, "
+         "jointlab_workers{state}, jointlab_job_duration_seconds{type} (histogram), "
+         "jointlab_http_requests_total{route,method,code}, jointlab_event_streams, "
+         "jointlab_build_info{version}"},
+        {"content", {{"text/plain", {{"schema", {{"type", "string"}}}}}}}};
+  if (id == "webUi")
+    responses["200"] = {{"description", "the web UI"},
+                        {"content", {{"text/html", json::object()}}}};
+}
+
+// Success and conflict answers of the job routes, of a job's parts, and of a dataset's read and
+// deletion (which share their shapes).
+void AddJobResponses(const std::string& id, json& op, json& responses) {
   if (id == "submitJob") {
     op["requestBody"] = {{"required", true},
                          {"content", {{"application/json", {{"schema", Ref("JobSpec")}}}}}};
@@ -542,36 +620,11 @@ json Operation(const RouteInfo& r) {
          "an SVG badge, 20 px high: the status (green succeeded and thresholds met, red failed "
          "or missed, blue running, grey queued, amber cancelled), or `metric` and its value"},
         {"content", {{"image/svg+xml", {{"schema", {{"type", "string"}}}}}}}};
-  if (id == "streamEvents") {
-    responses["200"] = {
-        {"description",
-         "A text/event-stream that stays open. Events (the `event:` field): job_created, "
-         "job_updated (started, requeued, cancel requested), job_progress (phase, iteration, "
-         "objective, fraction), job_finished; each `data:` is the job's summary (a JobSummary "
-         "object, with key_metrics once it succeeded) and each `id:` a sequence number. "
-         "`resync` (data {}) says events were missed: fetch afresh. A comment line comes every "
-         "second when nothing happens; a stream ends after 10 minutes or when the server stops "
-         "(clients reconnect, as EventSource does)."},
-        {"content",
-         {{"text/event-stream",
-           {{"schema", {{"type", "string"}}},
-            {"example",
-             "event: job_progress\nid: 42\ndata: {\"id\":\"01m9...\",\"status\":\"running\","
-             "\"progress\":{\"phase\":\"identify\",\"iteration\":120,\"total\":500,"
-             "\"fraction\":0.168,\"objective\":0.0031}}\n\n"}}}}}};
-    responses["503"] = ErrorResponse(
-        "the server already serves its maximum of event streams (half its request threads): "
-        "poll GET /api/v1/jobs instead");
-  }
-  if (id == "metrics")
-    responses["200"] = {
-        {"description",
-         "Prometheus text format 0.0.4: jointlab_jobs{status,type}, jointlab_queue_depth, "
-         "jointlab_workers{state}, jointlab_job_duration_seconds{type} (histogram), "
-         "jointlab_http_requests_total{route,method,code}, jointlab_event_streams, "
-         "jointlab_build_info{version}"},
-        {"content", {{"text/plain", {{"schema", {{"type", "string"}}}}}}}};
   if (id == "getModel") responses["200"] = JsonResponse("the model", "Model");
+}
+
+// Success answers and bodies of the dataset routes.
+void AddDatasetResponses(const std::string& id, json& op, json& responses) {
   if (id == "createDataset") {
     op["requestBody"] = {
         {"required", true},
@@ -587,11 +640,11 @@ json Operation(const RouteInfo& r) {
   }
   if (id == "listDatasets")
     responses["200"] = JsonResponse("every dataset, newest first", "DatasetList");
-  if (id == "webUi")
-    responses["200"] = {{"description", "the web UI"},
-                        {"content", {{"text/html", json::object()}}}};
-  if (!params.empty() || r.body)
-    responses["400"] = ErrorResponse("a bad id, query parameter or body");
+}
+
+// The error answers every route of its kind can give.
+void AddErrorResponses(const RouteInfo& r, bool has_params, json& responses) {
+  if (has_params || r.body) responses["400"] = ErrorResponse("a bad id, query parameter or body");
   if (r.write)
     responses["401"] = ErrorResponse("no or wrong bearer token (when the server has one)");
   if (r.pattern.find('{') != std::string::npos)
@@ -604,6 +657,19 @@ json Operation(const RouteInfo& r) {
   responses["405"] = ErrorResponse("another method is needed (see Allow)");
   responses["500"] = ErrorResponse("internal error");
   if (!responses.contains("503")) responses["503"] = ErrorResponse("the database is busy; retry");
+}
+
+json Operation(const RouteInfo& r) {
+  json op = {{"operationId", r.operation_id}, {"summary", r.summary}};
+  json params = PathParameters(r);
+  for (const std::string& q : r.query) params.push_back(QueryParameter(q, r.operation_id));
+  if (!params.empty()) op["parameters"] = params;
+  json responses = json::object();
+  const std::string id = r.operation_id;
+  AddServerResponses(id, responses);
+  AddJobResponses(id, op, responses);
+  AddDatasetResponses(id, op, responses);
+  AddErrorResponses(r, !params.empty(), responses);
   op["responses"] = responses;
   // Writes need the bearer token when the server has one; reads need nothing.
   op["security"] = r.write ? json::array({{{"bearerAuth", json::array()}}}) : json::array();

@@ -42,6 +42,10 @@ void Api::Impl::OpenApi(const Call&, Response& res) {
   SendJson(res, 200, openapi_text);
 }
 
+void Api::Impl::SpecDefaults(const Call&, Response& res) {
+  SendJson(res, 200, spec_defaults_text);
+}
+
 // A file of the web directory, or nothing: a path that resolves (through symbolic links)
 // outside the directory is not served.
 bool Api::Impl::ReadWebFile(const std::string& rel, std::string& out) const {

@@ -60,13 +60,17 @@ double ParseDate(const std::string& s) {
   return t < 0 ? -1 : static_cast<double>(t);
 }
 
-}  // namespace
-
-int GcCommand(const std::vector<std::string>& args) {
+// What the command line asked for.
+struct GcArgs {
   std::string url, token, token_file;
-  long keep = -1;
-  double before = -1;
+  long keep = -1;      // keep the newest N (-1: no count)
+  double before = -1;  // delete only jobs created before this, unix s (-1: no date)
   bool dry_run = false;
+};
+
+// Reads the command line (and the token file) into `o`; kExitOk after --help, kExitUsage after
+// a bad option (both printed), -1 to go on.
+int ParseGcArgs(const std::vector<std::string>& args, GcArgs& o) {
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
@@ -74,55 +78,58 @@ int GcCommand(const std::vector<std::string>& args) {
       return kExitOk;
     }
     if (a == "--dry-run") {
-      dry_run = true;
+      o.dry_run = true;
     } else if (a == "--server" || a == "--token" || a == "--token-file" || a == "--keep" ||
                a == "--before") {
       if (i + 1 >= args.size()) return Usage(a + " needs a value");
       const std::string& v = args[++i];
-      if (a == "--server") url = v;
-      if (a == "--token") token = v;
-      if (a == "--token-file") token_file = v;
+      if (a == "--server") o.url = v;
+      if (a == "--token") o.token = v;
+      if (a == "--token-file") o.token_file = v;
       if (a == "--keep") {
         char* end = nullptr;
-        keep = std::strtol(v.c_str(), &end, 10);
-        if (v.empty() || *end || keep < 0) return Usage("--keep: not a count >= 0: " + v);
+        o.keep = std::strtol(v.c_str(), &end, 10);
+        if (v.empty() || *end || o.keep < 0) return Usage("--keep: not a count >= 0: " + v);
       }
       if (a == "--before") {
-        before = ParseDate(v);
-        if (before < 0) return Usage("--before: not YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ: " + v);
+        o.before = ParseDate(v);
+        if (o.before < 0) return Usage("--before: not YYYY-MM-DD or YYYY-MM-DDTHH:MM:SSZ: " + v);
       }
     } else {
       return Usage("unknown argument " + a);
     }
   }
-  if (url.empty()) return Usage("give --server URL");
-  if (keep < 0 && before < 0) return Usage("give --keep N or --before DATE (or both)");
-  if (!token_file.empty()) {
-    std::ifstream f(token_file);
-    if (!f) return Usage("cannot read --token-file " + token_file);
-    token.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
-    while (!token.empty() && (token.back() == '\n' || token.back() == '\r')) token.pop_back();
+  if (o.url.empty()) return Usage("give --server URL");
+  if (o.keep < 0 && o.before < 0) return Usage("give --keep N or --before DATE (or both)");
+  if (!o.token_file.empty()) {
+    std::ifstream f(o.token_file);
+    if (!f) return Usage("cannot read --token-file " + o.token_file);
+    o.token.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+    while (!o.token.empty() && (o.token.back() == '\n' || o.token.back() == '\r'))
+      o.token.pop_back();
   }
-  while (!url.empty() && url.back() == '/') url.pop_back();
-  api::HttpClient cli(url, token, 120);
-  if (!cli.Valid()) return Usage("not a server URL: " + url);
+  while (!o.url.empty() && o.url.back() == '/') o.url.pop_back();
+  return -1;
+}
 
-  // Every job, newest first; the candidates are the finished ones past the kept ones.
-  std::vector<std::pair<std::string, std::string>> candidates;  // id, type
-  long seen = 0;
+// Every job, newest first, into `candidates` (id, type): the finished ones past the kept ones.
+// `seen` counts all jobs. False after saying why.
+bool ListCandidates(api::HttpClient& cli, const GcArgs& o,
+                    std::vector<std::pair<std::string, std::string>>& candidates, long& seen) {
+  seen = 0;
   std::string cursor;
   for (;;) {
     const api::HttpReply r =
         cli.Get("/api/v1/jobs?limit=1000" + (cursor.empty() ? "" : "&cursor=" + cursor));
     if (!r.reached || r.status != 200) {
-      std::fprintf(stderr, "jointlab gc: listing the jobs of %s: %s\n", url.c_str(),
+      std::fprintf(stderr, "jointlab gc: listing the jobs of %s: %s\n", o.url.c_str(),
                    r.ErrorText().c_str());
-      return kExitUsage;
+      return false;
     }
     const json page = json::parse(r.body, nullptr, false);
     if (!page.is_object() || !page.contains("jobs") || !page["jobs"].is_array()) {
-      std::fprintf(stderr, "jointlab gc: %s answered a list that is not one\n", url.c_str());
-      return kExitUsage;
+      std::fprintf(stderr, "jointlab gc: %s answered a list that is not one\n", o.url.c_str());
+      return false;
     }
     for (const json& j : page["jobs"]) {
       ++seen;
@@ -130,25 +137,38 @@ int GcCommand(const std::vector<std::string>& args) {
       const double created = j.contains("created_at") && j["created_at"].is_number()
                                  ? j["created_at"].get<double>()
                                  : 0.0;
-      const bool old_enough = keep < 0 || seen > keep;
-      const bool before_date = before < 0 || created < before;
+      const bool old_enough = o.keep < 0 || seen > o.keep;
+      const bool before_date = o.before < 0 || created < o.before;
       if (old_enough && before_date && storage::IsTerminalJobStatus(status))
         candidates.push_back({j.value("id", ""), j.value("type", "")});
     }
     if (!page.contains("next_cursor") || !page["next_cursor"].is_string()) break;
     cursor = page["next_cursor"].get<std::string>();
   }
+  return true;
+}
+
+}  // namespace
+
+int GcCommand(const std::vector<std::string>& args) {
+  GcArgs o;
+  if (const int rc = ParseGcArgs(args, o); rc >= 0) return rc;
+  api::HttpClient cli(o.url, o.token, 120);
+  if (!cli.Valid()) return Usage("not a server URL: " + o.url);
+  std::vector<std::pair<std::string, std::string>> candidates;  // id, type
+  long seen = 0;
+  if (!ListCandidates(cli, o, candidates, seen)) return kExitUsage;
 
   long deleted = 0, kept = 0;
   long long freed = 0;
   for (const auto& [id, type] : candidates) {
-    if (dry_run) {
+    if (o.dry_run) {
       std::printf("would delete %s (%s)\n", id.c_str(), type.c_str());
       continue;
     }
     const api::HttpReply r = cli.Delete("/api/v1/jobs/" + id);
     if (!r.reached) {
-      std::fprintf(stderr, "jointlab gc: cannot reach %s: %s\n", url.c_str(), r.error.c_str());
+      std::fprintf(stderr, "jointlab gc: cannot reach %s: %s\n", o.url.c_str(), r.error.c_str());
       return kExitUsage;
     }
     if (r.status == 200) {
@@ -164,7 +184,7 @@ int GcCommand(const std::vector<std::string>& args) {
       return kExitUsage;
     }
   }
-  if (dry_run)
+  if (o.dry_run)
     std::printf("%zu of %ld jobs would be deleted (dry run)\n", candidates.size(), seen);
   else
     std::printf("deleted %ld of %ld jobs, kept %ld that newer jobs refer to; %.1f MiB given back\n",

@@ -191,10 +191,9 @@ int LockDatabase(const std::string& db) {
   return fd;
 }
 
-}  // namespace
-
-int ServeCommand(const std::vector<std::string>& args) {
-  ServeOptions o;
+// Reads the command line into `o`; kExitOk after --help, kExitUsage after a bad option (both
+// printed), -1 to go on.
+int ParseServeArgs(const std::vector<std::string>& args, ServeOptions& o) {
   const unsigned cores = std::thread::hardware_concurrency();
   o.workers = cores > 0 ? static_cast<int>(std::min(cores, 256u)) : 1;
   for (size_t i = 0; i < args.size(); ++i) {
@@ -257,6 +256,54 @@ int ServeCommand(const std::vector<std::string>& args) {
     }
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
+  return -1;
+}
+
+// The API's options for this server: limits, the token, the hosts a tokenless server answers,
+// and the hooks into the supervisor's workers.
+ApiOptions ApiOptionsFor(const ServeOptions& o, const std::string& token,
+                         server::Supervisor* supervisor) {
+  ApiOptions ao;
+  ao.db_path = o.db;
+  ao.token = token;
+  ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
+  ao.max_attempts = o.max_attempts;
+  ao.web_dir = o.web_dir;
+  if (token.empty()) {
+    // Without a token, a web page whose name is rebound to this address must not reach it.
+    ao.allowed_hosts = {"localhost", "127.0.0.1", "[::1]"};
+    std::string listen = o.host;
+    for (char& ch : listen) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    ao.allowed_hosts.push_back(listen.find(':') != std::string::npos ? "[" + listen + "]" : listen);
+    for (const std::string& h : o.allow_hosts) ao.allowed_hosts.push_back(h);
+  }
+  ao.on_queued = [supervisor] { supervisor->WakeWorkers(); };
+  ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
+    supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
+  };
+  ao.worker_ids = [supervisor] { return supervisor->WorkerIds(); };
+  // Event streams have threads of their own (HttpLimits::stream_threads).
+  ao.max_event_streams = 4;
+  return ao;
+}
+
+// Writes the bound port to o.port_file (atomically: a temporary file renamed), if asked.
+void WritePortFile(const ServeOptions& o, int port) {
+  if (o.port_file.empty()) return;
+  const std::string tmp = o.port_file + ".tmp";
+  { std::ofstream(tmp) << port << "\n"; }
+  std::error_code ec;
+  std::filesystem::rename(tmp, o.port_file, ec);
+  if (ec)
+    std::fprintf(stderr, "jointlab serve: cannot write %s: %s\n", o.port_file.c_str(),
+                 ec.message().c_str());
+}
+
+}  // namespace
+
+int ServeCommand(const std::vector<std::string>& args) {
+  ServeOptions o;
+  if (const int rc = ParseServeArgs(args, o); rc >= 0) return rc;
   const Status valid = o.Validate();
   if (!valid.ok()) return Usage(valid.ToString());
   std::string token;
@@ -302,27 +349,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   }
   server::Supervisor* supervisor = sup->get();
 
-  ApiOptions ao;
-  ao.db_path = o.db;
-  ao.token = token;
-  ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
-  ao.max_attempts = o.max_attempts;
-  ao.web_dir = o.web_dir;
-  if (token.empty()) {
-    // Without a token, a web page whose name is rebound to this address must not reach it.
-    ao.allowed_hosts = {"localhost", "127.0.0.1", "[::1]"};
-    std::string listen = o.host;
-    for (char& ch : listen) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-    ao.allowed_hosts.push_back(listen.find(':') != std::string::npos ? "[" + listen + "]" : listen);
-    for (const std::string& h : o.allow_hosts) ao.allowed_hosts.push_back(h);
-  }
-  ao.on_queued = [supervisor] { supervisor->WakeWorkers(); };
-  ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
-    supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
-  };
-  ao.worker_ids = [supervisor] { return supervisor->WorkerIds(); };
-  // Event streams have threads of their own (HttpLimits::stream_threads).
-  ao.max_event_streams = 4;
+  ApiOptions ao = ApiOptionsFor(o, token, supervisor);
   auto api = Api::Create(ao);
   if (!api.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
@@ -353,15 +380,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   std::fprintf(stderr, "jointlab serve: listening on http://%s:%d (database %s, %d worker%s%s)\n",
                shown_host.c_str(), *port, o.db.c_str(), o.workers, o.workers == 1 ? "" : "s",
                token.empty() ? "" : ", bearer token required for writes");
-  if (!o.port_file.empty()) {
-    const std::string tmp = o.port_file + ".tmp";
-    { std::ofstream(tmp) << *port << "\n"; }
-    std::error_code ec;
-    std::filesystem::rename(tmp, o.port_file, ec);
-    if (ec)
-      std::fprintf(stderr, "jointlab serve: cannot write %s: %s\n", o.port_file.c_str(),
-                   ec.message().c_str());
-  }
+  WritePortFile(o, *port);
 
   const int stop_sig = supervisor->Run(*sig);
   std::fprintf(stderr,

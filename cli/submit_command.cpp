@@ -142,13 +142,17 @@ void ShowProgress(const json& d) {
   std::fflush(stdout);
 }
 
-}  // namespace
-
-int SubmitCommand(const std::vector<std::string>& args) {
+// What the command line asked for.
+struct SubmitArgs {
   std::string url, spec_path, junit, token;
   bool wait = false, as_json = false;
-  double timeout = 3600;
-  if (const char* env = std::getenv("JOINTLAB_TOKEN")) token = env;
+  double timeout = 3600;  // s, with --wait
+};
+
+// Reads the command line into `o`; kExitOk after --help, kExitUsage after a bad option (both
+// printed), -1 to go on.
+int ParseSubmitArgs(const std::vector<std::string>& args, SubmitArgs& o) {
+  if (const char* env = std::getenv("JOINTLAB_TOKEN")) o.token = env;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
@@ -156,76 +160,56 @@ int SubmitCommand(const std::vector<std::string>& args) {
       return kExitOk;
     }
     if (a == "--wait") {
-      wait = true;
+      o.wait = true;
     } else if (a == "--json") {
-      as_json = true;
+      o.as_json = true;
     } else if (a == "--server" || a == "--junit" || a == "--token" || a == "--timeout") {
       if (i + 1 >= args.size()) return Usage(a + " needs a value");
       const std::string& v = args[++i];
-      if (a == "--server") url = v;
-      if (a == "--junit") junit = v;
-      if (a == "--token") token = v;
+      if (a == "--server") o.url = v;
+      if (a == "--junit") o.junit = v;
+      if (a == "--token") o.token = v;
       if (a == "--timeout") {
         char* end = nullptr;
-        timeout = std::strtod(v.c_str(), &end);
-        if (v.empty() || *end || !(timeout > 0) || !std::isfinite(timeout))
+        o.timeout = std::strtod(v.c_str(), &end);
+        if (v.empty() || *end || !(o.timeout > 0) || !std::isfinite(o.timeout))
           return Usage("--timeout: not a number of seconds: " + v);
       }
     } else if (a != "-" && !a.empty() && a[0] == '-') {
       return Usage("unknown option " + a);
-    } else if (spec_path.empty()) {
-      spec_path = a;
+    } else if (o.spec_path.empty()) {
+      o.spec_path = a;
     } else {
-      return Usage("one spec only (got " + spec_path + " and " + a + ")");
+      return Usage("one spec only (got " + o.spec_path + " and " + a + ")");
     }
   }
-  if (url.empty()) return Usage("give --server URL");
-  if (spec_path.empty()) return Usage("give a spec file (or - for stdin)");
-  if (!junit.empty()) wait = true;
-  while (!url.empty() && url.back() == '/') url.pop_back();
-  if (url.rfind("http://", 0) != 0 && url.rfind("https://", 0) != 0)
-    return Usage("--server must be an http:// URL: " + url);
+  if (o.url.empty()) return Usage("give --server URL");
+  if (o.spec_path.empty()) return Usage("give a spec file (or - for stdin)");
+  if (!o.junit.empty()) o.wait = true;
+  while (!o.url.empty() && o.url.back() == '/') o.url.pop_back();
+  if (o.url.rfind("http://", 0) != 0 && o.url.rfind("https://", 0) != 0)
+    return Usage("--server must be an http:// URL: " + o.url);
+  return -1;
+}
 
-  std::string body;
-  if (spec_path == "-") {
-    std::ostringstream ss;
+// The spec's text from its file, or standard input for "-"; false when it cannot be read.
+bool ReadSpecText(const std::string& path, std::string& body) {
+  std::ostringstream ss;
+  if (path == "-") {
     ss << std::cin.rdbuf();
-    body = ss.str();
   } else {
-    std::ifstream f(spec_path, std::ios::binary);
-    if (!f) return Usage("cannot read " + spec_path);
-    std::ostringstream ss;
+    std::ifstream f(path, std::ios::binary);
+    if (!f) return false;
     ss << f.rdbuf();
-    body = ss.str();
   }
+  body = ss.str();
+  return true;
+}
 
-  api::HttpClient cli(url, token, 60);
-  if (!cli.Valid()) return Usage("not a server URL: " + url);
-
-  const api::HttpReply posted = cli.Post("/api/v1/jobs", body);
-  if (!posted.reached) {
-    std::fprintf(stderr, "jointlab submit: cannot reach %s: %s\n", url.c_str(),
-                 posted.error.c_str());
-    return kExitUsage;
-  }
-  if (posted.status != 202) {
-    std::fprintf(stderr, "jointlab submit: the server refused the spec: %s\n",
-                 posted.ErrorText().c_str());
-    return kExitUsage;
-  }
-  json doc = json::parse(posted.body, nullptr, false);
-  const std::string id = doc.is_object() ? doc.value("id", "") : "";
-  if (id.empty()) {
-    std::fprintf(stderr, "jointlab submit: the server's answer has no job id\n");
-    return kExitUsage;
-  }
+// Polls the job until it has finished, showing its progress on a terminal; kExitUsage after
+// saying why (lost server, timeout, a bad answer), -1 with `doc` the finished job.
+int WaitForJob(api::HttpClient& cli, const SubmitArgs& o, const std::string& id, json& doc) {
   const bool tty = ::isatty(STDOUT_FILENO) == 1;
-  if (!wait) {
-    std::printf("queued job %s\nresult: %s/api/v1/jobs/%s\nweb: %s/#/job/%s\n", id.c_str(),
-                url.c_str(), id.c_str(), url.c_str(), id.c_str());
-    return kExitOk;
-  }
-
   const double t0 = Mono();
   double pause = 0.1;
   int transport_failures = 0;
@@ -235,7 +219,7 @@ int SubmitCommand(const std::vector<std::string>& args) {
       // The server may be restarting: a few retries before giving up.
       if (++transport_failures > 20) {
         if (tty) std::printf("\n");
-        std::fprintf(stderr, "jointlab submit: lost %s while waiting: %s\n", url.c_str(),
+        std::fprintf(stderr, "jointlab submit: lost %s while waiting: %s\n", o.url.c_str(),
                      res.error.c_str());
         return kExitUsage;
       }
@@ -253,43 +237,85 @@ int SubmitCommand(const std::vector<std::string>& args) {
       if (storage::IsTerminalJobStatus(doc.value("status", ""))) break;
       if (tty) ShowProgress(doc);
     }
-    if (Mono() - t0 > timeout) {
+    if (Mono() - t0 > o.timeout) {
       if (tty) std::printf("\n");
-      std::fprintf(stderr,
-                   "jointlab submit: job %s is still %s after %g s (see %s/api/v1/jobs/%s)\n",
-                   id.c_str(), doc.value("status", "?").c_str(), timeout, url.c_str(), id.c_str());
+      std::fprintf(
+          stderr, "jointlab submit: job %s is still %s after %g s (see %s/api/v1/jobs/%s)\n",
+          id.c_str(), doc.value("status", "?").c_str(), o.timeout, o.url.c_str(), id.c_str());
       return kExitUsage;
     }
     std::this_thread::sleep_for(std::chrono::duration<double>(pause));
     pause = std::min(1.0, pause * 1.5);
   }
   if (tty) std::printf("\r\033[K");
+  return -1;
+}
 
-  if (!junit.empty()) {
-    const api::HttpReply x = cli.Get("/api/v1/jobs/" + id + "/junit.xml");
-    if (!x.reached || x.status != 200) {
-      std::fprintf(stderr, "jointlab submit: cannot fetch the JUnit report: %s\n",
-                   x.ErrorText().c_str());
-      return kExitUsage;
-    }
-    std::ofstream out(junit, std::ios::binary);
-    out << x.body;
-    if (!out) {
-      std::fprintf(stderr, "jointlab submit: cannot write %s\n", junit.c_str());
-      return kExitUsage;
-    }
+// Writes the finished job's JUnit report to o.junit; false after saying why.
+bool FetchJunit(api::HttpClient& cli, const SubmitArgs& o, const std::string& id) {
+  const api::HttpReply x = cli.Get("/api/v1/jobs/" + id + "/junit.xml");
+  if (!x.reached || x.status != 200) {
+    std::fprintf(stderr, "jointlab submit: cannot fetch the JUnit report: %s\n",
+                 x.ErrorText().c_str());
+    return false;
   }
-  if (as_json)
-    std::printf("%s\n", doc.dump(2, ' ', false, json::error_handler_t::replace).c_str());
-  else
-    PrintFigures(doc, url);
+  std::ofstream out(o.junit, std::ios::binary);
+  out << x.body;
+  if (!out) {
+    std::fprintf(stderr, "jointlab submit: cannot write %s\n", o.junit.c_str());
+    return false;
+  }
+  return true;
+}
 
-  const std::string status = doc.value("status", "");
-  if (status != "succeeded") return kExitJobFailed;
+// The exit status of a finished job: failed, a threshold missed, or success.
+int ExitOf(const json& doc) {
+  if (doc.value("status", "") != "succeeded") return kExitJobFailed;
   if (doc.contains("thresholds") && doc["thresholds"].is_object())
     for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it)
       if (!it.value().value("passed", false)) return kExitThresholdMissed;
   return kExitOk;
+}
+
+}  // namespace
+
+int SubmitCommand(const std::vector<std::string>& args) {
+  SubmitArgs o;
+  if (const int rc = ParseSubmitArgs(args, o); rc >= 0) return rc;
+  std::string body;
+  if (!ReadSpecText(o.spec_path, body)) return Usage("cannot read " + o.spec_path);
+
+  api::HttpClient cli(o.url, o.token, 60);
+  if (!cli.Valid()) return Usage("not a server URL: " + o.url);
+  const api::HttpReply posted = cli.Post("/api/v1/jobs", body);
+  if (!posted.reached) {
+    std::fprintf(stderr, "jointlab submit: cannot reach %s: %s\n", o.url.c_str(),
+                 posted.error.c_str());
+    return kExitUsage;
+  }
+  if (posted.status != 202) {
+    std::fprintf(stderr, "jointlab submit: the server refused the spec: %s\n",
+                 posted.ErrorText().c_str());
+    return kExitUsage;
+  }
+  json doc = json::parse(posted.body, nullptr, false);
+  const std::string id = doc.is_object() ? doc.value("id", "") : "";
+  if (id.empty()) {
+    std::fprintf(stderr, "jointlab submit: the server's answer has no job id\n");
+    return kExitUsage;
+  }
+  if (!o.wait) {
+    std::printf("queued job %s\nresult: %s/api/v1/jobs/%s\nweb: %s/#/job/%s\n", id.c_str(),
+                o.url.c_str(), id.c_str(), o.url.c_str(), id.c_str());
+    return kExitOk;
+  }
+  if (const int rc = WaitForJob(cli, o, id, doc); rc >= 0) return rc;
+  if (!o.junit.empty() && !FetchJunit(cli, o, id)) return kExitUsage;
+  if (o.as_json)
+    std::printf("%s\n", doc.dump(2, ' ', false, json::error_handler_t::replace).c_str());
+  else
+    PrintFigures(doc, o.url);
+  return ExitOf(doc);
 }
 
 }  // namespace jointlab::cli

@@ -9,6 +9,9 @@ add_library(jointlab_server STATIC
   metric_catalogue.cpp
   model_io.cpp
   spec_runner.cpp
+  job_common.cpp
+  identify_job.cpp
+  control_jobs.cpp
   plots.cpp
   stored_job.cpp
   signals.cpp

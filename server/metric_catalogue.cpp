@@ -22,6 +22,7 @@ void Add(std::vector<MetricInfo>& all, std::string name, std::string unit, Bette
       {std::move(name), std::move(unit), better, std::move(types), std::move(definition)});
 }
 
+// The catalogue itself: one entry per metric, in one place on purpose (long as a table is).
 std::vector<MetricInfo> Build() {
   std::vector<MetricInfo> m;
   const Better lo = Better::kLower, hi = Better::kHigher, none = Better::kNeither;

@@ -6,7 +6,9 @@
 #include <cmath>
 #include <limits>
 #include <optional>
+#include <tuple>
 
+#include "jointlab/check.h"
 #include "spec_io.h"
 
 namespace jointlab::server {
@@ -51,21 +53,10 @@ template <typename IO>
 void VisitPlant(IO& io, JobSpec& s) {
   engine::PlantParams& p = s.plant;
   io.Enum("stiffness", p.stiffness, kStiffness);
-  io.Num("internal_step", s.plant_options.internal_step, Range::Positive());
-  io.Num("control_period", s.plant_options.control_period, Range::Positive());
-  io.Num("J_M", p.J_M);
-  io.Num("J_A", p.J_A);
-  io.Num("u_G", p.u_G);
-  io.Num("phi_B", p.phi_B);
-  io.Num("phi_LM", p.phi_LM);
-  io.Num("tau_E0", p.tau_E0);
-  io.Num("c_LM", p.c_LM);
-  io.Num("c_G", p.c_G);
-  io.Num("tau_C0", p.tau_C0);
-  io.Num("R_G", p.R_G);
-  io.Num("P_1", p.P_1);
-  io.Num("I_1", p.I_1);
-  io.Num("P_2", p.P_2);
+  for (const auto& f : engine::PlantOptions::Fields().nums)
+    io.Num(f.name, s.plant_options.*f.member, f.range);
+  // Table 1's fields, names and ranges from the engine's table.
+  for (const auto& f : engine::PlantParams::Fields().nums) io.Num(f.name, p.*f.member, f.range);
   io.Optional("load_torque", s.load_torque,
               [](auto& sub, engine::HeldSignal& h) { VisitHeldSignal(sub, h); });
 }
@@ -167,42 +158,55 @@ const EnumNames<Unit> kUnits = {
     {"rad", Unit::kRad}, {"deg", Unit::kDeg}, {"m", Unit::kM}, {"mm", Unit::kMm}};
 constexpr size_t kMaxRecords = 64;
 
+// An integer field, its bounds from the engine's table.
+template <typename IO, typename T>
+void Int(IO& io, const FieldTable<T>& t, const char* name, int& v) {
+  const IntField<T>& f = t.IntOf(name);
+  io.Int(name, v, f.lo, f.hi);
+}
+
 template <typename IO>
 void VisitOptimizer(IO& io, engine::OptimizerOptions& o) {
+  const auto& t = engine::OptimizerOptions::Fields();
   io.Enum("optimizer", o.method, kOptimizers);
-  io.Int("iterations", o.max_iterations, 0, 100000);
-  io.Num("tolerance", o.tolerance, Range::Positive());
-  io.Int("lbfgs_memory", o.lbfgs_memory, 1, 200);
+  Int(io, t, "iterations", o.max_iterations);
+  io.Num("tolerance", o.tolerance, t.RangeOf("tolerance"));
+  Int(io, t, "lbfgs_memory", o.lbfgs_memory);
 }
 
 template <typename IO>
 void VisitRknn(IO& io, engine::IdentifyOptions& o) {
-  io.Int("states", o.shape.states, 1, 64);
-  io.Object("hidden", o.shape, [](auto& sub, engine::RknnShape& sh) {
-    sub.Int("f", sh.hidden_f, 1, 512);
-    sub.Int("h", sh.hidden_h, 1, 512);
-    sub.Int("i", sh.hidden_i, 1, 512);
+  const auto& t = engine::IdentifyOptions::Fields();
+  const auto& shape = engine::RknnShape::Fields();
+  Int(io, shape, "states", o.shape.states);
+  io.Object("hidden", o.shape, [&shape](auto& sub, engine::RknnShape& sh) {
+    for (auto [key, v, name] : {std::tuple{"f", &sh.hidden_f, "hidden_f"},
+                                {"h", &sh.hidden_h, "hidden_h"},
+                                {"i", &sh.hidden_i, "hidden_i"}}) {
+      const IntField<engine::RknnShape>& f = shape.IntOf(name);
+      sub.Int(key, *v, f.lo, f.hi);
+    }
   });
-  io.Int("n1", o.shape.n1, 1, 1000);
-  io.Int("n2", o.shape.n2, 1, 1000);
-  io.Num("step", o.step, {0.0, 1.0, true});
-  io.Num("time_scale", o.time_scale, Range::Positive());
+  Int(io, shape, "n1", o.shape.n1);
+  Int(io, shape, "n2", o.shape.n2);
+  io.Num("step", o.step, t.RangeOf("step"));
+  io.Num("time_scale", o.time_scale, t.RangeOf("time_scale"));
   double scale_deg = o.angle_scale * 57.29577951308232;
-  io.Num("angle_scale_deg", scale_deg, Range::NonNegative());
+  io.Num("angle_scale_deg", scale_deg, t.RangeOf("angle_scale"));  // same range in deg
   o.angle_scale = scale_deg / 57.29577951308232;
-  io.Num("lambda1", o.lambda1, Range::NonNegative());
-  io.Num("emphasis", o.emphasis, Range::NonNegative());
-  io.Num("emphasis_knee", o.emphasis_knee, Range::Positive());
+  io.Num("lambda1", o.lambda1, t.RangeOf("lambda1"));
+  io.Num("emphasis", o.emphasis, t.RangeOf("emphasis"));
+  io.Num("emphasis_knee", o.emphasis_knee, t.RangeOf("emphasis_knee"));
   io.Enum("cost", o.cost, kFitCosts);
-  io.Int("shooting_window", o.shooting_window, 2, 1000000);
+  Int(io, t, "shooting_window", o.shooting_window);
   io.Bool("full_rollout", o.full_rollout);
-  io.Num("first_stage", o.first_stage, {0.0, 1.0, false});
+  io.Num("first_stage", o.first_stage, t.RangeOf("first_stage"));
   io.Bool("mirror", o.mirror);
   io.U64("seed", o.seed);
-  io.Int("restarts", o.restarts, 1, 64);
-  io.Int("restart_iterations", o.restart_iterations, 0, 1000000);
-  io.Int("attempts", o.attempts, 1, 16);
-  io.Num("plausibility_factor", o.plausibility_factor, Range::Positive());
+  Int(io, t, "restarts", o.restarts);
+  Int(io, t, "restart_iterations", o.restart_iterations);
+  Int(io, t, "attempts", o.attempts);
+  io.Num("plausibility_factor", o.plausibility_factor, t.RangeOf("plausibility_factor"));
   VisitOptimizer(io, o.optimizer);
 }
 
@@ -211,35 +215,32 @@ const EnumNames<engine::ControllerForm> kForms = {{"residual", engine::Controlle
 
 template <typename IO>
 void VisitController(IO& io, engine::ControllerOptions& c) {
-  io.Int("preview", c.preview, 1, 1000);
-  io.Int("hidden", c.hidden, 1, 512);
+  const auto& t = engine::ControllerOptions::Fields();
+  Int(io, t, "preview", c.preview);
+  Int(io, t, "hidden", c.hidden);
   io.Enum("form", c.form, kForms);
-  io.Num("lambda2", c.lambda2, Range::NonNegative());
-  io.Num("lambda3", c.lambda3, Range::NonNegative());
-  io.Num("lambda_u", c.lambda_u, Range::NonNegative());
-  io.Num("emphasis", c.emphasis, Range::NonNegative());
-  io.Num("emphasis_knee", c.emphasis_knee, Range::Positive());
+  io.Num("lambda2", c.lambda2, t.RangeOf("lambda2"));
+  io.Num("lambda3", c.lambda3, t.RangeOf("lambda3"));
+  io.Num("lambda_u", c.lambda_u, t.RangeOf("lambda_u"));
+  io.Num("emphasis", c.emphasis, t.RangeOf("emphasis"));
+  io.Num("emphasis_knee", c.emphasis_knee, t.RangeOf("emphasis_knee"));
   io.U64("seed", c.seed);
-  io.Int("random_trajectories", c.random_trajectories, 0, 64);
-  io.Num("random_amplitude_deg", c.random_amplitude_deg, Range::NonNegative());
-  io.Num("random_bandwidth_hz", c.random_bandwidth_hz, Range::NonNegative());
-  io.Num("random_weight", c.random_weight, Range::NonNegative());
-  io.Num("trajectory_duration", c.trajectory_duration, {0.0, 600.0, true});
-  io.Num("washout", c.washout, Range::NonNegative());
-  io.Num("guard_factor", c.guard_factor, Range::NonNegative());
-  io.Num("guard_ratio", c.guard_ratio, Range::NonNegative());
+  Int(io, t, "random_trajectories", c.random_trajectories);
+  io.Num("random_amplitude_deg", c.random_amplitude_deg, t.RangeOf("random_amplitude_deg"));
+  io.Num("random_bandwidth_hz", c.random_bandwidth_hz, t.RangeOf("random_bandwidth_hz"));
+  io.Num("random_weight", c.random_weight, t.RangeOf("random_weight"));
+  io.Num("trajectory_duration", c.trajectory_duration, t.RangeOf("trajectory_duration"));
+  io.Num("washout", c.washout, t.RangeOf("washout"));
+  io.Num("guard_factor", c.guard_factor, t.RangeOf("guard_factor"));
+  io.Num("guard_ratio", c.guard_ratio, t.RangeOf("guard_ratio"));
   io.Bool("guard_prediction", c.guard_prediction);
   VisitOptimizer(io, c.optimizer);
 }
 
 template <typename IO>
 void VisitPhases(IO& io, engine::ExperimentPhases& p) {
-  io.Num("measure_from", p.measure_from, Range::NonNegative());
-  io.Num("measure_to", p.measure_to, Range::Positive());
-  io.Num("apply_from", p.apply_from, Range::NonNegative());
-  io.Num("window_to", p.window_to, Range::Positive());
-  io.Num("settled_from", p.settled_from, Range::NonNegative());
-  io.Num("settled_to", p.settled_to, Range::NonNegative());
+  for (const auto& f : engine::ExperimentPhases::Fields().nums)
+    io.Num(f.name, p.*f.member, f.range);
 }
 
 // One record; `default_kind` is the kind of a record that does not say.
@@ -295,16 +296,18 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
       VisitRknn(sub, js.rknn);
       sub.Enum("structure", js.structure, kExperimentStructures);
-      sub.Int("linear_order", js.linear.linear_order, 0, 4);
-      sub.Int("linear_iterations", js.linear.linear_iterations, 1, 10000);
+      const auto& t = engine::LinearNeuralOptions::Fields();
+      Int(sub, t, "linear_order", js.linear.linear_order);
+      Int(sub, t, "linear_iterations", js.linear.linear_iterations);
     });
   if (s.type == JobType::kIdentify) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
       VisitRknn(sub, js.rknn);
       sub.Enum("structure", js.structure, kStructures);
-      sub.Int("linear_order", js.linear.linear_order, 0, 4);
-      sub.Int("linear_iterations", js.linear.linear_iterations, 1, 10000);
-      sub.Int("check_every", js.linear.check_every, 1, 100000);
+      const auto& t = engine::LinearNeuralOptions::Fields();
+      Int(sub, t, "linear_order", js.linear.linear_order);
+      Int(sub, t, "linear_iterations", js.linear.linear_iterations);
+      Int(sub, t, "check_every", js.linear.check_every);
     });
     using K = RecordSection::Kind;
     io.Records("data", s.data, kMaxRecords,
@@ -692,6 +695,20 @@ Result<JobSpec> ParseJobSpec(const json& doc) {
     return Status::Invalid(e.field, e.message);
   }
   return s;
+}
+
+json JobSpecDefaults() {
+  json out = json::object();
+  for (const char* t : {"simulate", "identify", "train_controller", "experiment"}) {
+    json doc = {{"type", t}};
+    if (std::string(t) == "train_controller") doc["model"] = "MODEL";
+    auto spec = ParseJobSpec(doc);
+    JL_DEMAND(spec.ok(), "the default spec of each job type parses");
+    json filled = JobSpecToJson(*spec);
+    if (filled.contains("model")) filled["model"] = "";
+    out[t] = std::move(filled);
+  }
+  return out;
 }
 
 json JobSpecConstraints(const JobSpec& spec) {

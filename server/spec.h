@@ -142,6 +142,11 @@ Result<nlohmann::json> ParseJsonText(const std::string& text, int max_depth = 64
 
 /// The spec as JSON with every default filled in (parsing it again gives the same spec).
 nlohmann::json JobSpecToJson(const JobSpec& spec);
+
+/// The filled-in default spec of every job type, by type name ({"simulate": {...}, ...}): what a
+/// spec of only {"type": T} becomes (train_controller with "model": ""). Clients diff a job's
+/// spec against it to show the parameters a run changed.
+nlohmann::json JobSpecDefaults();
 /// What each field of `spec`'s type accepts, as JSON Schema keywords nested like
 /// JobSpecToJson's fields (an object's under "properties"): the ranges and names the parser
 /// checks, for the OpenAPI document.

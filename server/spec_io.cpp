@@ -1,23 +1,6 @@
 #include "spec_io.h"
 
 namespace jointlab::server {
-namespace {
-
-std::string FormatNumber(double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%g", v);
-  return buf;
-}
-
-std::string RangeText(const Range& r) {
-  const bool lo = std::isfinite(r.lo), hi = std::isfinite(r.hi);
-  if (lo && hi) return "in " + FormatNumber(r.lo) + ".." + FormatNumber(r.hi);
-  if (lo) return (r.lo_open ? "> " : ">= ") + FormatNumber(r.lo);
-  if (hi) return "<= " + FormatNumber(r.hi);
-  return "finite";
-}
-
-}  // namespace
 
 SpecIn::SpecIn(const nlohmann::json* j, std::string path) : j_(j), path_(std::move(path)) {}
 
@@ -47,7 +30,7 @@ void SpecIn::Num(const char* key, double& v, Range r) {
   if (!f->is_number()) Fail(key, "must be a number");
   const double x = f->get<double>();
   if (!std::isfinite(x)) Fail(key, "must be a finite number");
-  if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi) Fail(key, "must be " + RangeText(r));
+  if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi) Fail(key, "must be " + r.Text());
   v = x;
 }
 
@@ -104,8 +87,7 @@ void SpecIn::NumArray(const char* key, std::vector<double>& v, size_t max_n, Ran
     if (!e.is_number()) throw SpecError{p, "must be a number"};
     const double x = e.get<double>();
     if (!std::isfinite(x)) throw SpecError{p, "must be a finite number"};
-    if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi)
-      throw SpecError{p, "must be " + RangeText(r)};
+    if (x < r.lo || (r.lo_open && x == r.lo) || x > r.hi) throw SpecError{p, "must be " + r.Text()};
     v.push_back(x);
   }
 }

@@ -13,22 +13,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "jointlab/field_range.h"
+
 namespace jointlab::server {
 
 /// Thrown inside the spec parser only; ParseJobSpec turns it into a Status.
 struct SpecError {
   std::string field;
   std::string message;
-};
-
-/// Inclusive/exclusive numeric range of a field.
-struct Range {
-  double lo = -std::numeric_limits<double>::infinity();
-  double hi = std::numeric_limits<double>::infinity();
-  bool lo_open = false;  ///< lo itself is not allowed
-  static Range Positive() { return {0.0, std::numeric_limits<double>::infinity(), true}; }
-  static Range NonNegative() { return {0.0, std::numeric_limits<double>::infinity(), false}; }
-  static Range Between(double a, double b) { return {a, b, false}; }
 };
 
 /// A named enum value for SpecIn::Enum / SpecOut::Enum.

@@ -26,36 +26,33 @@ inline double At(const std::vector<double>& r, double s) {
 
 }  // namespace
 
+const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
+  using O = ControllerOptions;
+  static const FieldTable<O> kTable = {
+      {{"lambda2", &O::lambda2, Range::NonNegative()},
+       {"lambda3", &O::lambda3, Range::NonNegative()},
+       {"lambda_u", &O::lambda_u, Range::NonNegative()},
+       {"emphasis", &O::emphasis, Range::NonNegative()},
+       {"emphasis_knee", &O::emphasis_knee, Range::Positive()},
+       {"random_amplitude_deg", &O::random_amplitude_deg, Range::NonNegative(),
+        "0 = the reference's peak"},
+       {"random_bandwidth_hz", &O::random_bandwidth_hz, Range::NonNegative(), "0 = automatic"},
+       {"random_weight", &O::random_weight, Range::NonNegative()},
+       {"trajectory_duration", &O::trajectory_duration, {0.0, 600.0, true}, "s"},
+       {"washout", &O::washout, Range::NonNegative(), "s"},
+       {"guard_factor", &O::guard_factor, Range::NonNegative()},
+       {"guard_ratio", &O::guard_ratio, Range::NonNegative()}},
+      {{"preview", &O::preview, 1, 1000},
+       {"hidden", &O::hidden, 1, 512},
+       {"random_trajectories", &O::random_trajectories, 0, 64}}};
+  return kTable;
+}
+
 Status ControllerOptions::Validate() const {
-  if (preview < 1 || preview > 1000)
-    return Status::Invalid("preview", "must be an integer in 1..1000");
-  if (hidden < 1 || hidden > 512) return Status::Invalid("hidden", "must be an integer in 1..512");
-  for (auto [name, v] : {std::pair{"lambda2", lambda2},
-                         {"lambda3", lambda3},
-                         {"lambda_u", lambda_u},
-                         {"emphasis", emphasis}})
-    if (!std::isfinite(v) || v < 0.0) return Status::Invalid(name, "must be >= 0");
-  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0)
-    return Status::Invalid("emphasis_knee", "must be > 0");
-  if (random_trajectories < 0 || random_trajectories > 64)
-    return Status::Invalid("random_trajectories", "must be an integer in 0..64");
-  if (!std::isfinite(random_amplitude_deg) || random_amplitude_deg < 0.0)
-    return Status::Invalid("random_amplitude_deg", "must be >= 0 (0 = the reference's peak)");
-  if (!std::isfinite(random_bandwidth_hz) || random_bandwidth_hz < 0.0)
-    return Status::Invalid("random_bandwidth_hz", "must be >= 0 (0 = automatic)");
-  if (!std::isfinite(random_weight) || random_weight < 0.0)
-    return Status::Invalid("random_weight", "must be >= 0");
-  if (!std::isfinite(trajectory_duration) || trajectory_duration <= 0.0 ||
-      trajectory_duration > 600.0)
-    return Status::Invalid("trajectory_duration", "must be in (0, 600] s");
-  if (!std::isfinite(washout) || washout < 0.0 || washout >= trajectory_duration)
+  JL_RETURN_IF_ERROR(Fields().Check(*this));
+  if (washout >= trajectory_duration)
     return Status::Invalid("washout", "must be in [0, trajectory_duration) s");
-  if (!std::isfinite(guard_factor) || guard_factor < 0.0)
-    return Status::Invalid("guard_factor", "must be >= 0");
-  if (!std::isfinite(guard_ratio) || guard_ratio < 0.0)
-    return Status::Invalid("guard_ratio", "must be >= 0");
-  Status st = optimizer.Validate();
-  return st;
+  return optimizer.Validate();
 }
 
 Eigen::VectorXd InitControllerParameters(const ControllerModel& c, uint64_t seed) {

@@ -18,15 +18,22 @@ double Since(Clock::time_point t) {
 
 }  // namespace
 
+const FieldTable<ExperimentPhases>& ExperimentPhases::Fields() {
+  using P = ExperimentPhases;
+  static const FieldTable<P> kTable = {
+      {{"measure_from", &P::measure_from, Range::NonNegative(), "s"},
+       {"measure_to", &P::measure_to, Range::Positive(), "s"},
+       {"apply_from", &P::apply_from, Range::NonNegative(), "s"},
+       {"window_to", &P::window_to, Range::Positive(), "s"},
+       {"settled_from", &P::settled_from, Range::NonNegative(), "s"},
+       {"settled_to", &P::settled_to, Range::NonNegative(), "s; 0 = the end of the run"}},
+      {}};
+  return kTable;
+}
+
 Status ExperimentPhases::Validate(double duration) const {
   auto bad = [](const char* f, const std::string& m) { return Status::Invalid(f, m); };
-  for (auto [name, v] : {std::pair{"measure_from", measure_from},
-                         {"measure_to", measure_to},
-                         {"apply_from", apply_from},
-                         {"window_to", window_to},
-                         {"settled_from", settled_from},
-                         {"settled_to", settled_to}})
-    if (!std::isfinite(v) || v < 0.0) return bad(name, "must be a time >= 0 (s)");
+  JL_RETURN_IF_ERROR(Fields().Check(*this));
   if (measure_to <= measure_from) return bad("measure_to", "must be after measure_from");
   if (apply_from < measure_to)
     return bad("apply_from", "must not be before measure_to (identify on measured data)");

@@ -34,31 +34,27 @@ void AppendReport(OptimizerReport& into, const OptimizerReport& rep) {
 
 }  // namespace
 
+const FieldTable<IdentifyOptions>& IdentifyOptions::Fields() {
+  using O = IdentifyOptions;
+  static const FieldTable<O> kTable = {
+      {{"step", &O::step, {0.0, 1.0, true}, "s"},
+       {"time_scale", &O::time_scale, Range::Positive(), "s"},
+       {"angle_scale", &O::angle_scale, Range::NonNegative(), "rad; 0 = automatic"},
+       {"lambda1", &O::lambda1, Range::NonNegative()},
+       {"emphasis", &O::emphasis, Range::NonNegative()},
+       {"emphasis_knee", &O::emphasis_knee, Range::Positive()},
+       {"first_stage", &O::first_stage, Range::Between(0.0, 1.0)},
+       {"plausibility_factor", &O::plausibility_factor, Range::Positive()}},
+      {{"shooting_window", &O::shooting_window, 2, 1000000},
+       {"restarts", &O::restarts, 1, 64},
+       {"restart_iterations", &O::restart_iterations, 0, 1000000},
+       {"attempts", &O::attempts, 1, 16}}};
+  return kTable;
+}
+
 Status IdentifyOptions::Validate() const {
   JL_RETURN_IF_ERROR(shape.Validate());
-  if (!std::isfinite(step) || step <= 0.0 || step > 1.0)
-    return Status::Invalid("step", "must be in (0, 1] s");
-  if (!std::isfinite(time_scale) || time_scale <= 0.0)
-    return Status::Invalid("time_scale", "must be > 0 (s)");
-  if (!std::isfinite(angle_scale) || angle_scale < 0.0)
-    return Status::Invalid("angle_scale", "must be >= 0 (rad; 0 = automatic)");
-  if (!std::isfinite(lambda1) || lambda1 < 0.0) return Status::Invalid("lambda1", "must be >= 0");
-  if (!std::isfinite(first_stage) || first_stage < 0.0 || first_stage > 1.0)
-    return Status::Invalid("first_stage", "must be in 0..1");
-  if (!std::isfinite(emphasis) || emphasis < 0.0)
-    return Status::Invalid("emphasis", "must be >= 0");
-  if (!std::isfinite(emphasis_knee) || emphasis_knee <= 0.0)
-    return Status::Invalid("emphasis_knee", "must be > 0");
-  if (restart_iterations < 0 || restart_iterations > 1000000)
-    return Status::Invalid("restart_iterations", "must be an integer in 0..1000000");
-  if (restarts < 1 || restarts > 64)
-    return Status::Invalid("restarts", "must be an integer in 1..64");
-  if (attempts < 1 || attempts > 16)
-    return Status::Invalid("attempts", "must be an integer in 1..16");
-  if (!std::isfinite(plausibility_factor) || plausibility_factor <= 0.0)
-    return Status::Invalid("plausibility_factor", "must be > 0");
-  if (shooting_window < 2 || shooting_window > 1000000)
-    return Status::Invalid("shooting_window", "must be an integer in 2..1000000");
+  JL_RETURN_IF_ERROR(Fields().Check(*this));
   return optimizer.Validate();
 }
 

@@ -68,14 +68,17 @@ Result<std::vector<MeasuredRecord>> Resampled(const std::vector<MeasuredRecord>&
 
 }  // namespace
 
+const FieldTable<LinearNeuralOptions>& LinearNeuralOptions::Fields() {
+  using O = LinearNeuralOptions;
+  static const FieldTable<O> kTable = {{},
+                                       {{"linear_order", &O::linear_order, 0, 4},
+                                        {"linear_iterations", &O::linear_iterations, 1, 10000},
+                                        {"check_every", &O::check_every, 1, 100000}}};
+  return kTable;
+}
+
 Status LinearNeuralOptions::Validate() const {
-  if (linear_order < 0 || linear_order > 4)
-    return Status::Invalid("linear_order", "must be an integer in 0..4 (0 = chosen)");
-  if (linear_iterations < 1 || linear_iterations > 10000)
-    return Status::Invalid("linear_iterations", "must be an integer in 1..10000");
-  if (check_every < 1 || check_every > 100000)
-    return Status::Invalid("check_every", "must be an integer in 1..100000");
-  return Status::Ok();
+  return Fields().Check(*this);
 }
 
 int MinRecordSamples(const RknnShape& shape) {

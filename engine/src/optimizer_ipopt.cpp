@@ -238,14 +238,16 @@ std::string OptimizerReport::FullReport() const {
   return out;
 }
 
+const FieldTable<OptimizerOptions>& OptimizerOptions::Fields() {
+  using O = OptimizerOptions;
+  static const FieldTable<O> kTable = {
+      {{"tolerance", &O::tolerance, Range::Positive()}},
+      {{"iterations", &O::max_iterations, 0, 100000}, {"lbfgs_memory", &O::lbfgs_memory, 1, 200}}};
+  return kTable;
+}
+
 Status OptimizerOptions::Validate() const {
-  if (max_iterations < 0 || max_iterations > 100000)
-    return Status::Invalid("iterations", "must be an integer in 0..100000");
-  if (!std::isfinite(tolerance) || tolerance <= 0.0)
-    return Status::Invalid("tolerance", "must be > 0");
-  if (lbfgs_memory < 1 || lbfgs_memory > 200)
-    return Status::Invalid("lbfgs_memory", "must be in 1..200");
-  return Status::Ok();
+  return Fields().Check(*this);
 }
 
 Result<OptimizerReport> Minimize(Objective& f, Eigen::VectorXd& x, const OptimizerOptions& options,

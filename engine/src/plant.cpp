@@ -13,15 +13,6 @@ bool Finite(double v) {
   return std::isfinite(v);
 }
 
-Status Positive(const char* name, double v) {
-  if (!Finite(v) || v <= 0.0) return Status::Invalid(name, "must be > 0 (finite)");
-  return Status::Ok();
-}
-Status NonNegative(const char* name, double v) {
-  if (!Finite(v) || v < 0.0) return Status::Invalid(name, "must be >= 0 (finite)");
-  return Status::Ok();
-}
-
 inline double Sign(double v) {
   return (v > 0.0) - (v < 0.0);
 }
@@ -76,29 +67,42 @@ inline double LoadAt(const HeldSignal& load, double t) {
 
 }  // namespace
 
+const FieldTable<PlantParams>& PlantParams::Fields() {
+  using P = PlantParams;
+  static const FieldTable<P> kTable = {{{"J_M", &P::J_M, Range::Positive(), "kg m^2"},
+                                        {"J_A", &P::J_A, Range::Positive(), "kg m^2"},
+                                        {"u_G", &P::u_G, Range::Positive()},
+                                        {"phi_B", &P::phi_B, Range::NonNegative(), "rad"},
+                                        {"phi_LM", &P::phi_LM, Range::NonNegative(), "rad"},
+                                        {"tau_E0", &P::tau_E0, Range::NonNegative(), "Nm"},
+                                        {"c_LM", &P::c_LM, Range::Positive(), "Nm/rad"},
+                                        {"c_G", &P::c_G, Range::Positive(), "Nm/rad"},
+                                        {"tau_C0", &P::tau_C0, Range::NonNegative(), "Nm"},
+                                        {"R_G", &P::R_G, Range::NonNegative(), "Nm s/rad"},
+                                        {"P_1", &P::P_1, Range::Positive(), "Nm s/rad"},
+                                        {"I_1", &P::I_1, Range::NonNegative(), "Nm s^2/rad"},
+                                        {"P_2", &P::P_2, Range::Positive(), "1/s"}},
+                                       {}};
+  return kTable;
+}
+
 Status PlantParams::Validate() const {
-  JL_RETURN_IF_ERROR(Positive("J_M", J_M));
-  JL_RETURN_IF_ERROR(Positive("J_A", J_A));
-  JL_RETURN_IF_ERROR(Positive("u_G", u_G));
-  JL_RETURN_IF_ERROR(NonNegative("phi_B", phi_B));
-  JL_RETURN_IF_ERROR(NonNegative("phi_LM", phi_LM));
+  JL_RETURN_IF_ERROR(Fields().Check(*this));
   if (phi_LM < phi_B) return Status::Invalid("phi_LM", "must be >= phi_B");
-  JL_RETURN_IF_ERROR(NonNegative("tau_E0", tau_E0));
-  JL_RETURN_IF_ERROR(Positive("c_LM", c_LM));
-  JL_RETURN_IF_ERROR(Positive("c_G", c_G));
-  JL_RETURN_IF_ERROR(NonNegative("tau_C0", tau_C0));
-  JL_RETURN_IF_ERROR(NonNegative("R_G", R_G));
-  JL_RETURN_IF_ERROR(Positive("P_1", P_1));
-  JL_RETURN_IF_ERROR(NonNegative("I_1", I_1));
-  JL_RETURN_IF_ERROR(Positive("P_2", P_2));
   return Status::Ok();
 }
 
+const FieldTable<PlantOptions>& PlantOptions::Fields() {
+  using O = PlantOptions;
+  static const FieldTable<O> kTable = {
+      {{"internal_step", &O::internal_step, Range::Positive(), "seconds"},
+       {"control_period", &O::control_period, {0.0, 1.0, true}, "seconds"}},
+      {}};
+  return kTable;
+}
+
 Status PlantOptions::Validate() const {
-  if (!Finite(internal_step) || internal_step <= 0.0)
-    return Status::Invalid("internal_step", "must be > 0 (seconds)");
-  if (!Finite(control_period) || control_period <= 0.0)
-    return Status::Invalid("control_period", "must be > 0 (seconds)");
+  JL_RETURN_IF_ERROR(Fields().Check(*this));
   if (control_period < internal_step)
     return Status::Invalid("control_period", "must be >= internal_step");
   const double ratio = control_period / internal_step;
@@ -107,7 +111,6 @@ Status PlantOptions::Validate() const {
                                                  std::to_string(ratio) + ")");
   if (ratio > 1e7)
     return Status::Invalid("internal_step", "too small: more than 1e7 steps per period");
-  if (control_period > 1.0) return Status::Invalid("control_period", "must be <= 1 s");
   return Status::Ok();
 }
 

@@ -112,6 +112,7 @@ std::vector<double> ResampleLinear(const std::vector<double>& v, double dt_in, d
   return out;
 }
 
+// One case per reference kind (long on purpose: each is a few lines of its formula).
 Result<std::vector<double>> SampleReference(const ReferenceSpec& spec, double period) {
   JL_RETURN_IF_ERROR(spec.Validate());
   if (!Finite(period) || period <= 0.0) return Status::Invalid("period", "must be > 0");

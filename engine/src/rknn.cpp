@@ -9,25 +9,21 @@
 #include "fast_math.h"
 
 namespace jointlab::engine {
-namespace {
 
-Status SizeIn(const char* name, int v, int lo, int hi) {
-  if (v < lo || v > hi)
-    return Status::Invalid(
-        name, "must be an integer in " + std::to_string(lo) + ".." + std::to_string(hi));
-  return Status::Ok();
+const FieldTable<RknnShape>& RknnShape::Fields() {
+  using S = RknnShape;
+  static const FieldTable<S> kTable = {{},
+                                       {{"states", &S::states, 1, 64},
+                                        {"hidden_f", &S::hidden_f, 1, 512},
+                                        {"hidden_h", &S::hidden_h, 1, 512},
+                                        {"hidden_i", &S::hidden_i, 1, 512},
+                                        {"n1", &S::n1, 1, 1000},
+                                        {"n2", &S::n2, 1, 1000}}};
+  return kTable;
 }
 
-}  // namespace
-
 Status RknnShape::Validate() const {
-  JL_RETURN_IF_ERROR(SizeIn("states", states, 1, 64));
-  JL_RETURN_IF_ERROR(SizeIn("hidden_f", hidden_f, 1, 512));
-  JL_RETURN_IF_ERROR(SizeIn("hidden_h", hidden_h, 1, 512));
-  JL_RETURN_IF_ERROR(SizeIn("hidden_i", hidden_i, 1, 512));
-  JL_RETURN_IF_ERROR(SizeIn("n1", n1, 1, 1000));
-  JL_RETURN_IF_ERROR(SizeIn("n2", n2, 1, 1000));
-  return Status::Ok();
+  return Fields().Check(*this);
 }
 
 Status RknnScaling::Validate() const {

@@ -77,7 +77,7 @@ Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
                                        : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE 1";
     if (!filter.status.empty()) sql += " AND status = ?1";
     if (!filter.type.empty()) sql += " AND type = ?2";
-    if (!filter.name_contains.empty()) sql += " AND instr(name, ?3) > 0";
+    if (!filter.name_contains.empty()) sql += " AND instr(lower(name), lower(?3)) > 0";
     if (!filter.parent_id.empty()) sql += " AND parent_id = ?4";
     if (!filter.cursor.empty()) sql += " AND (created_at, id) < (?5, ?6)";
     sql += " ORDER BY created_at DESC, id DESC LIMIT ?7";
@@ -182,6 +182,59 @@ Result<bool> SqliteStore::UpdateProgress(const std::string& job_id, int attempt,
   });
 }
 
+// The rows of a finishing job's results: metrics, trajectories and models (inside
+// CompleteJob's transaction).
+Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
+  for (const auto& m : o.metrics) {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO metrics (job_id, name, value) "
+                                              "VALUES (?1, ?2, ?3) ON CONFLICT (job_id, name) "
+                                              "DO UPDATE SET value = excluded.value"));
+    q.Bind(1, job_id).Bind(2, m.first);
+    if (std::isnan(m.second)) {
+      q.BindNull(3);  // SQLite would store NULL for a NaN anyway; say so
+    } else {
+      q.Bind(3, m.second);
+    }
+    JL_RETURN_IF_ERROR(q.Run());
+  }
+  for (const Trajectory& t : o.trajectories) {
+    const Float64Bytes bytes(t.data);
+    ST_ASSIGN_OR_RETURN(
+        Query q, db_->Prepare("INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
+                              "columns, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)"));
+    q.Bind(1, job_id)
+        .Bind(2, t.name)
+        .Bind(3, t.dt)
+        .Bind(4, static_cast<int64_t>(t.columns.size()))
+        .Bind(5, t.rows)
+        .Bind(6, internal::EncodeColumns(t.columns))
+        .BindBlobStatic(7, bytes.data, bytes.size);
+    JL_RETURN_IF_ERROR(q.Run());
+  }
+  for (const Model& m : o.models) {
+    const Float64Bytes bytes(m.weights);
+    const std::string id = m.id.empty() ? GenerateId(now) : m.id;
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("INSERT INTO models (id, job_id, kind, structure_json, "
+                                     "scaling_json, created_at, n_weights, weights) "
+                                     "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)"));
+    q.Bind(1, id)
+        .Bind(2, job_id)
+        .Bind(3, m.kind)
+        .Bind(4, m.structure_json)
+        .Bind(5, m.scaling_json)
+        .Bind(6, m.created_at > 0 ? m.created_at : now)
+        .Bind(7, static_cast<int64_t>(m.weights.size()))
+        .BindBlobStatic(8, bytes.data, bytes.size);
+    Status st = q.Run();
+    if (st.code() == StatusCode::kFailedPrecondition) {
+      return Status(st.code(), "model id " + id + " exists already (" + st.message() + ")");
+    }
+    JL_RETURN_IF_ERROR(st);
+  }
+  return Status::Ok();
+}
+
 Status SqliteStore::CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
   return Guard<Status>([&]() -> Status {
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
@@ -233,53 +286,7 @@ Status SqliteStore::CompleteJob(const std::string& job_id, int attempt, const Jo
           Query q, db_->Prepare("UPDATE job_documents SET result_json = ?2 WHERE job_id = ?1"));
       JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, o.result_json).Run());
     }
-    for (const auto& m : o.metrics) {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO metrics (job_id, name, value) "
-                                                "VALUES (?1, ?2, ?3) ON CONFLICT (job_id, name) "
-                                                "DO UPDATE SET value = excluded.value"));
-      q.Bind(1, job_id).Bind(2, m.first);
-      if (std::isnan(m.second)) {
-        q.BindNull(3);  // SQLite would store NULL for a NaN anyway; say so
-      } else {
-        q.Bind(3, m.second);
-      }
-      JL_RETURN_IF_ERROR(q.Run());
-    }
-    for (const Trajectory& t : o.trajectories) {
-      const Float64Bytes bytes(t.data);
-      ST_ASSIGN_OR_RETURN(
-          Query q, db_->Prepare("INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
-                                "columns, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)"));
-      q.Bind(1, job_id)
-          .Bind(2, t.name)
-          .Bind(3, t.dt)
-          .Bind(4, static_cast<int64_t>(t.columns.size()))
-          .Bind(5, t.rows)
-          .Bind(6, internal::EncodeColumns(t.columns))
-          .BindBlobStatic(7, bytes.data, bytes.size);
-      JL_RETURN_IF_ERROR(q.Run());
-    }
-    for (const Model& m : o.models) {
-      const Float64Bytes bytes(m.weights);
-      const std::string id = m.id.empty() ? GenerateId(now) : m.id;
-      ST_ASSIGN_OR_RETURN(Query q,
-                          db_->Prepare("INSERT INTO models (id, job_id, kind, structure_json, "
-                                       "scaling_json, created_at, n_weights, weights) "
-                                       "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)"));
-      q.Bind(1, id)
-          .Bind(2, job_id)
-          .Bind(3, m.kind)
-          .Bind(4, m.structure_json)
-          .Bind(5, m.scaling_json)
-          .Bind(6, m.created_at > 0 ? m.created_at : now)
-          .Bind(7, static_cast<int64_t>(m.weights.size()))
-          .BindBlobStatic(8, bytes.data, bytes.size);
-      Status st = q.Run();
-      if (st.code() == StatusCode::kFailedPrecondition) {
-        return Status(st.code(), "model id " + id + " exists already (" + st.message() + ")");
-      }
-      JL_RETURN_IF_ERROR(st);
-    }
+    JL_RETURN_IF_ERROR(InsertOutcomeRows(job_id, o, now));
     for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
     return txn.Commit();
   });

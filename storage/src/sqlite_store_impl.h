@@ -352,6 +352,8 @@ class SqliteStore final : public Store {
   Result<JobRecord> InsertJob(const NewJob& job);
 
   Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now);
+  // Metrics, trajectories and models of a finishing job, in the caller's transaction.
+  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now);
 
   Result<Model> ReadModel(const Query& q);
 

@@ -176,6 +176,10 @@ TEST(OpenApiTest, TheJobSpecSchemaShowsTheParsersRangesAndNames) {
   EXPECT_EQ(f["minimum"], 1);
   EXPECT_EQ(f["maximum"], 512);
   EXPECT_EQ(p["phases"]["properties"]["measure_to"]["exclusiveMinimum"], true);
+  // The plant's ranges come from the engine's table (they were absent before it).
+  EXPECT_EQ(p["plant"]["properties"]["J_A"]["exclusiveMinimum"], true);
+  EXPECT_EQ(p["plant"]["properties"]["tau_C0"]["minimum"], 0.0);
+  EXPECT_EQ(p["plant"]["properties"]["control_period"]["maximum"], 1.0);
   EXPECT_EQ(p["name"]["maxLength"], 200);
   // The structures of identify and experiment jobs, joined.
   std::set<std::string> names;

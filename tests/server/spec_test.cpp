@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 namespace jointlab::server {
 namespace {
 
@@ -29,8 +31,7 @@ TEST(SpecTest, DefaultsAreThePaperScenario) {
 
 TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":0}})").field(), "plant.J_A");
-  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":-1}})").message(),
-            "must be > 0 (finite)");
+  EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":-1}})").message(), "must be > 0");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_A":"big"}})").field(), "plant.J_A");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"phi_B":1e-3}})").field(), "plant.phi_LM");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"stiffness":"soft"}})").field(),
@@ -149,6 +150,74 @@ TEST(SpecTest, ThresholdDirection) {
   EXPECT_TRUE(HigherIsBetter("rknn_accuracy"));
   EXPECT_TRUE(HigherIsBetter("improvement"));
   EXPECT_FALSE(HigherIsBetter("tracking_rmse_deg"));
+}
+
+}  // namespace
+}  // namespace jointlab::server
+
+namespace jointlab::server {
+namespace {
+
+// A value just outside a range (below it where it has a lower bound, else above it).
+double Outside(const Range& r) {
+  if (std::isfinite(r.lo)) return r.lo_open ? r.lo : r.lo - 1.0;
+  return r.hi * 2.0 + 1.0;
+}
+
+// Every field of an engine options table: the range the job spec's visitor states for it (the
+// constraints the OpenAPI schema shows, at section.field) is the table's, and a value just
+// outside it is refused naming section.field. So the parser's range is the engine's.
+template <typename T>
+void ExpectParserUsesTable(const FieldTable<T>& table, const std::string& type,
+                           const std::string& section, const char* skip = "") {
+  auto defaults = ParseJobSpec({{"type", type}});
+  ASSERT_TRUE(defaults.ok());
+  const json all = JobSpecConstraints(*defaults);
+  ASSERT_TRUE(all.contains(section) && all[section].contains("properties")) << section;
+  const json c = {{section, all[section]["properties"]}};
+  for (const NumField<T>& f : table.nums) {
+    if (std::string(f.name) == skip) continue;
+    ASSERT_TRUE(c[section].contains(f.name)) << section << "." << f.name;
+    const json& got = c[section][std::string(f.name)];
+    const Range& r = f.range;
+    EXPECT_EQ(got.contains("minimum"), std::isfinite(r.lo)) << f.name;
+    if (std::isfinite(r.lo)) {
+      EXPECT_EQ(got["minimum"].get<double>(), r.lo) << f.name;
+    }
+    EXPECT_EQ(got.contains("exclusiveMinimum"), r.lo_open) << f.name;
+    EXPECT_EQ(got.contains("maximum"), std::isfinite(r.hi)) << f.name;
+    if (std::isfinite(r.hi)) {
+      EXPECT_EQ(got["maximum"].get<double>(), r.hi) << f.name;
+    }
+    const double bad = Outside(r);
+    auto spec = ParseJobSpec({{"type", type}, {section, {{f.name, bad}}}});
+    ASSERT_FALSE(spec.ok()) << section << "." << f.name << " = " << bad;
+    EXPECT_EQ(spec.status().field(), section + "." + f.name);
+  }
+  for (const IntField<T>& f : table.ints) {
+    ASSERT_TRUE(c[section].contains(f.name)) << section << "." << f.name;
+    const json& ci = c[section][std::string(f.name)];
+    EXPECT_EQ(ci["minimum"].get<int>(), f.lo) << f.name;
+    EXPECT_EQ(ci["maximum"].get<int>(), f.hi) << f.name;
+    for (int bad : {f.lo - 1, f.hi + 1}) {
+      auto spec = ParseJobSpec({{"type", type}, {section, {{f.name, bad}}}});
+      ASSERT_FALSE(spec.ok()) << section << "." << f.name << " = " << bad;
+      EXPECT_EQ(spec.status().field(), section + "." + f.name);
+    }
+  }
+}
+
+TEST(SpecTest, TheParserTakesEveryRangeFromTheEngine) {
+  ExpectParserUsesTable(engine::PlantParams::Fields(), "simulate", "plant");
+  ExpectParserUsesTable(engine::PlantOptions::Fields(), "simulate", "plant");
+  ExpectParserUsesTable(engine::ControllerOptions::Fields(), "experiment", "controller");
+  ExpectParserUsesTable(engine::ExperimentPhases::Fields(), "experiment", "phases");
+  ExpectParserUsesTable(engine::OptimizerOptions::Fields(), "identify", "rknn");
+  // angle_scale is spelled angle_scale_deg in a spec (same range, in degrees).
+  ExpectParserUsesTable(engine::IdentifyOptions::Fields(), "identify", "rknn", "angle_scale");
+  ExpectParserUsesTable(engine::LinearNeuralOptions::Fields(), "identify", "rknn");
+  auto deg = ParseJobSpec({{"type", "identify"}, {"rknn", {{"angle_scale_deg", -1.0}}}});
+  EXPECT_EQ(deg.status().field(), "rknn.angle_scale_deg");
 }
 
 }  // namespace

@@ -431,8 +431,10 @@ TEST_F(StoreTest, ListFiltersAndOrder) {
   page = s->ListJobs(f);
   ASSERT_EQ(page->jobs.size(), 1u);
   EXPECT_EQ(page->jobs[0].name, "run 4");
-  f.name_contains = "RUN";  // case-sensitive
-  EXPECT_EQ(s->ListJobs(f)->jobs.size(), 0u);
+  f.name_contains = "RUN";  // ASCII case is ignored
+  EXPECT_EQ(s->ListJobs(f)->jobs.size(), 6u);
+  f.name_contains = "Un 4";
+  ASSERT_EQ(s->ListJobs(f)->jobs.size(), 1u);
   f.name_contains = "%";  // no LIKE wildcards
   EXPECT_EQ(s->ListJobs(f)->jobs.size(), 0u);
 

@@ -225,6 +225,12 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn']);
   for (const [kind, link] of uses) assert.match(link, kind === 'controller' ? /type=simulate/ : /type=train_controller/, kind);
   assert.match(await page.getAttribute('#run-again', 'href'), /#\/new\?from=/);
+  // The parameters the run changed, against the defaults of an experiment job.
+  await page.waitForSelector('#parameters-table tr[data-path="rknn.iterations"]');
+  const iters = await page.$$eval('#parameters-table tr[data-path="rknn.iterations"] td', (tds) => tds.map((t) => t.textContent));
+  assert.deepEqual(iters, ['2000', '500']);
+  const paths = await page.$$eval('#parameters-table tbody tr', (trs) => trs.map((t) => t.dataset.path));
+  assert.ok(!paths.includes('name') && !paths.includes('plant.J_A'), `only changed fields: ${paths}`);
   await imagesLoaded(page, '#ci img.badge-img');
   await shot(page, '05-job');
   // "Run again with changes" opens the form with this job's spec.
@@ -247,9 +253,38 @@ test('two jobs compared side by side', async () => {
   assert.equal(cols, 2);
   const deltas = await page.$$eval('#compare-table .delta', (els) => els.length);
   assert.ok(deltas > 5, `differences shown (${deltas})`);
+  // What the specs change, first; no seed spread is known, so no difference is coloured.
+  const changed = await page.$$eval('#compare-params-table tbody tr', (trs) => trs.map((t) => t.dataset.path));
+  assert.ok(changed.includes('rknn.iterations') && changed.includes('controller.iterations'), `parameters: ${changed}`);
+  assert.ok(!changed.includes('plant.J_A'), 'only what differs');
+  assert.equal(await page.$$eval('#compare-table .delta.good, #compare-table .delta.bad', (els) => els.length), 0);
+  // A ratio differs in percentage points.
+  assert.match(await page.textContent('#compare-table tr[data-metric="rknn_accuracy"]'), / pt/);
+  const visible = () => page.$$eval('#compare-table tbody tr', (trs) => trs.filter((t) => t.offsetParent !== null).length);
+  const all = await visible();
+  await page.check('#differences-only');
+  const differing = await visible();
+  assert.ok(differing > 0 && differing < all, `differences only: ${differing} of ${all} rows`);
   const loaded = await imagesLoaded(page, '#compare-plots img[data-plot]');
   assert.equal(loaded.length, 8);
   await shot(page, '06-compare');
+  await page.close();
+});
+
+test('runs that differ only in their seeds colour what lies outside their spread', async () => {
+  jobs.quick2 = await submit(server.base, { type: 'experiment', name: 'ui second seed experiment', rknn: { iterations: 200, seed: 2 }, controller: { iterations: 40, seed: 2 }, thresholds: { rknn_accuracy: 0.99 } });
+  await waitJob(server.base, jobs.quick2);
+  const page = await newPage();
+  await page.goto(`${server.base}/#/compare?ids=${jobs.quick},${jobs.quick2},${jobs.form}`);
+  await page.waitForSelector('#compare-table');
+  assert.match(await page.textContent('#compare-legend'), /2 of the runs differ from it only in their seeds/);
+  const seedCol = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => t.children[2].querySelector('.delta')).filter(Boolean).map((d) => d.className));
+  assert.ok(seedCol.length > 5 && seedCol.every((c) => /neutral|same/.test(c)), `the seed run's differences are grey: ${[...new Set(seedCol)]}`);
+  const coloured = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => t.children[3].querySelector('.delta')).filter((d) => d && /good|bad/.test(d.className)).length);
+  assert.ok(coloured > 0, 'the run with other parameters is coloured where outside the spread');
+  const changed = await page.$$eval('#compare-params-table tbody tr', (trs) => trs.map((t) => t.dataset.path));
+  assert.equal(changed[changed.length - 1].endsWith('seed'), true, `seeds last: ${changed}`);
+  await shot(page, '06b-compare-seeds');
   await page.close();
 });
 

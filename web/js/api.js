@@ -129,3 +129,13 @@ export function getOpenApi() {
   });
   return openapi;
 }
+
+let specDefaults = null;
+/** The filled-in default spec of every job type ({simulate, identify, ...}), fetched once. */
+export function getSpecDefaults() {
+  if (!specDefaults) specDefaults = api('/api/v1/spec-defaults').catch((e) => {
+    specDefaults = null;
+    throw e;
+  });
+  return specDefaults;
+}

@@ -1,8 +1,10 @@
-// Two or more jobs side by side: their metrics with differences to the first, thresholds, plots.
+// Two or more jobs side by side: what their specs change, their metrics with differences to the
+// first, thresholds, plots.
 import { getJob, listJobs } from '../api.js';
 import { h, replace } from '../dom.js';
-import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
+import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
 import { go, href } from '../nav.js';
+import { differingParameters, isSeedPath, seedlessKey, showValue } from '../params.js';
 import { errorBanner, loading, statusBadge } from '../widgets.js';
 import { plotFigure } from './job.js';
 
@@ -64,20 +66,37 @@ export async function render(main, route) {
   for (const d of ok) for (const k of Object.keys(d.metrics || {})) if (!seen.has(k)) rest.add(k);
   names.push(...[...rest].sort());
 
+  // The baseline's seed group: the compared runs whose specs equal the baseline's but for
+  // seeds. With two or more, each metric's spread over them is known, and a difference is
+  // coloured only outside it; without, differences stay neutral (seed noise cannot be told
+  // from an effect).
+  const key0 = seedlessKey(base.spec);
+  const group = ok.filter((d) => seedlessKey(d.spec) === key0);
+  const spreadOf = (n) => {
+    if (group.length < 2) return null;
+    const vs = group.map((d) => (d.metrics || {})[n]).filter((v) => typeof v === 'number' && Number.isFinite(v));
+    return vs.length >= 2 ? [Math.min(...vs), Math.max(...vs)] : null;
+  };
   const rows = names.map((n) => {
     const b = base.metrics ? base.metrics[n] : undefined;
-    return h('tr', { dataset: { metric: n }, class: seen.has(n) ? 'key' : '' },
+    const values = ok.map((d) => (d.metrics ? d.metrics[n] : undefined));
+    const same = values.every((v) => v === values[0]);
+    const spread = spreadOf(n);
+    return h('tr', { dataset: { metric: n, same: same ? '1' : '0' }, class: seen.has(n) ? 'key' : '' },
       h('th', { scope: 'row', title: n }, metricLabel(n)),
       ok.map((d, i) => {
-        const v = d.metrics ? d.metrics[n] : undefined;
+        const v = values[i];
         if (typeof v !== 'number') return h('td', { class: 'num muted' }, '–');
         if (i === 0 || typeof b !== 'number') return h('td', { class: 'num' }, metricValue(n, v));
-        return h('td', { class: 'num' }, metricValue(n, v), h('br'), diff(n, v, b));
+        return h('td', { class: 'num' }, metricValue(n, v), h('br'), diff(n, v, b, spread));
       }));
   });
-  const tables = [h('table', { class: 'compare', id: 'compare-table' },
+  const metricTable = h('table', { class: 'compare', id: 'compare-table' },
     h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), cols)),
-    h('tbody', null, rows))];
+    h('tbody', null, rows));
+  const onlyDiff = h('input', { type: 'checkbox', id: 'differences-only' });
+  onlyDiff.addEventListener('change', () => metricTable.classList.toggle('differences-only', onlyDiff.checked));
+  const tables = [h('p', null, h('label', null, onlyDiff, ' differences only')), metricTable];
 
   // --- thresholds ---
   const tnames = [...new Set(ok.flatMap((d) => Object.keys(d.thresholds || {})))];
@@ -101,17 +120,45 @@ export async function render(main, route) {
         return p ? h('div', null, h('p', { class: 'muted small' }, jobName(d)), plotFigure(d.id, p)) : h('p', { class: 'muted' }, `${jobName(d)} has no ${name} plot`);
       }))));
 
-  main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted' }, 'Differences are to the baseline (first) job; green is better, red is worse.'), h('div', { class: 'table-wrap' }, tables)));
+  main.append(parametersCard(ok));
+  const legend = group.length >= 2
+    ? `Differences are to the baseline (first) job. ${group.length} of the runs differ from it only in their seeds: a difference inside their spread is grey, outside it green (better) or red (worse).`
+    : 'Differences are to the baseline (first) job. They stay grey: no two of these runs differ only in their seeds, so the seed noise is not known (compare several seeds of a run to colour what lies outside it).';
+  main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted', id: 'compare-legend' }, legend), h('div', { class: 'table-wrap' }, tables)));
   if (plotRows.length) main.append(h('section', { class: 'card', id: 'compare-plots' }, h('h2', null, 'Plots'), plotRows));
 }
 
-/** The difference of v to the baseline b, coloured by whether it is better. */
-function diff(metric, v, b) {
+/** What the jobs' specs set differently, one row per field (only what differs), seeds last. */
+function parametersCard(ok) {
+  const rows = differingParameters(ok.map((d) => d.spec));
+  rows.sort((a, b) => Number(isSeedPath(a.path)) - Number(isSeedPath(b.path)));
+  const title = h('h2', null, 'Parameters that differ');
+  if (!rows.length) return h('section', { class: 'card', id: 'compare-params' }, title, h('p', { class: 'muted' }, 'The specs are the same (but for their names): differences below are run to run.'));
+  const table = h('table', { class: 'compare', id: 'compare-params-table' },
+    h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'parameter'), ok.map((d) => h('th', { scope: 'col', class: 'job-col' }, jobName(d))))),
+    h('tbody', null, rows.map((r) => h('tr', { dataset: { path: r.path } },
+      h('th', { scope: 'row' }, h('code', null, r.path)),
+      r.values.map((v, i) => h('td', { class: i > 0 && JSON.stringify(v) !== JSON.stringify(r.values[0]) ? 'changed' : '' }, showValue(v)))))));
+  return h('section', { class: 'card', id: 'compare-params' }, title, h('div', { class: 'table-wrap' }, table));
+}
+
+/** The difference of v to the baseline b: in pt for ratios and percentages, else absolute and
+ * relative; coloured (better, worse) only when v lies outside the baseline's seed spread
+ * [lo, hi], neutral when inside it or when the spread is not known. */
+function diff(metric, v, b, spread) {
   const d = v - b;
   if (d === 0) return h('span', { class: 'delta same' }, '±0');
+  const sign = d > 0 ? '+' : '';
+  const info = metricInfo(metric);
+  const unit = info ? info.unit : '';
+  const ratio = unit === '1' || (!info && /accuracy|improvement/.test(metric) && !metric.endsWith('_percent'));
+  const percent = unit === '%' || (!info && metric.endsWith('_percent'));
+  let text;
+  if (ratio) text = `${sign}${num(d * 100, 3)} pt`;
+  else if (percent) text = `${sign}${num(d, 3)} pt`;
+  else text = `${sign}${num(d)}` + (b !== 0 ? ` (${sign}${num((d / Math.abs(b)) * 100, 3)} %)` : '');
+  if (!spread) return h('span', { class: 'delta neutral', title: 'the seed spread is not known: not coloured' }, text);
+  if (v >= spread[0] && v <= spread[1]) return h('span', { class: 'delta neutral', title: 'within the spread of the baseline\'s seeds' }, text);
   const better = higherIsBetter(metric) ? d > 0 : d < 0;
-  const rel = b !== 0 ? ` (${d > 0 ? '+' : ''}${num((d / Math.abs(b)) * 100, 3)} %)` : '';
-  const pct = /accuracy|improvement/.test(metric) && !metric.endsWith('_percent');
-  const abs = pct ? `${d > 0 ? '+' : ''}${num(d * 100, 3)} pt` : `${d > 0 ? '+' : ''}${num(d)}`;
-  return h('span', { class: better ? 'delta good' : 'delta bad', title: better ? 'better than the baseline' : 'worse than the baseline' }, abs + rel);
+  return h('span', { class: better ? 'delta good' : 'delta bad', title: (better ? 'better' : 'worse') + ' than the baseline, outside its seed spread' }, text);
 }

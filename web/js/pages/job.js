@@ -5,6 +5,7 @@ import { dl, h, replace, section } from '../dom.js';
 import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
+import { changedParameters, showValue } from '../params.js';
 import { deleteControl, errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
@@ -71,11 +72,14 @@ export async function render(main, route) {
     if ((doc.trajectories && doc.trajectories.length) || (doc.models && doc.models.length)) parts.push(dataCard(doc));
     const lineage = h('section', { class: 'card', id: 'lineage' }, h('h2', null, 'Lineage'), loading('Following the lineage'));
     parts.push(lineage);
+    const params = h('section', { class: 'card', id: 'parameters' }, h('h2', null, 'Parameters'), loading('Comparing with the defaults'));
+    parts.push(params);
     parts.push(specCard(doc));
     if (TERMINAL.has(doc.status)) parts.push(ciCard(doc));
     if (doc.timing || doc.versions) parts.push(timingCard(doc));
     replace(main, parts);
     fillLineage(lineage, doc);
+    fillParameters(params, doc);
   }
 
   async function onCancel() {
@@ -292,6 +296,27 @@ function dataCard(doc) {
   // Wide tables scroll in their card on a phone, never the page.
   const wrapped = parts.map((p) => (p.tagName === 'TABLE' ? h('div', { class: 'table-wrap' }, p) : p));
   return h('section', { class: 'card', id: 'downloads' }, h('h2', null, 'Data and models'), wrapped);
+}
+
+/** The spec's fields that differ from its type's defaults, as a table of flat paths. */
+async function fillParameters(card, doc) {
+  const changed = doc.spec ? await changedParameters(doc.spec) : null;
+  const title = h('h2', null, 'Parameters');
+  if (!changed) {
+    replace(card, title, h('p', { class: 'muted' }, 'The defaults could not be loaded: see the full spec below.'));
+    return;
+  }
+  if (!changed.length) {
+    replace(card, title, h('p', { class: 'muted' }, `Every field at the default of a ${doc.type} job.`));
+    return;
+  }
+  const table = h('table', { class: 'params', id: 'parameters-table' },
+    h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'parameter'), h('th', { scope: 'col' }, 'value'), h('th', { scope: 'col' }, 'default'))),
+    h('tbody', null, changed.map((c) => h('tr', { dataset: { path: c.path } },
+      h('th', { scope: 'row' }, h('code', null, c.path)),
+      h('td', { class: 'value' }, showValue(c.value)),
+      h('td', { class: 'muted' }, c.def === undefined ? '(none)' : showValue(c.def))))));
+  replace(card, title, h('p', { class: 'muted' }, `${changed.length} field${changed.length === 1 ? '' : 's'} of the spec differ from the defaults of a ${doc.type} job; the full spec is below.`), h('div', { class: 'table-wrap' }, table));
 }
 
 function specCard(doc) {

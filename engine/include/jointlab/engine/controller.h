@@ -78,7 +78,11 @@ struct ControllerOptions {
     o.max_iterations = 100;
     return o;
   }();
+  /// Every field in range (from Fields(), and washout < trajectory_duration); the status names
+  /// the first that is not.
   Status Validate() const;
+  /// The numeric fields (not the optimizer's) with their ranges, under the job spec's names.
+  static const FieldTable<ControllerOptions>& Fields();
 };
 
 /// One training trajectory: a reference (scaled, at the model step) long enough for its preview.

@@ -27,6 +27,8 @@ struct ExperimentPhases {
   /// Checks the order measure_from < measure_to <= apply_from < window_to, settled_from >=
   /// apply_from, and that everything lies inside a run of `duration` seconds.
   Status Validate(double duration) const;
+  /// The six times with their ranges, s (the order rules are Validate()'s).
+  static const FieldTable<ExperimentPhases>& Fields();
 };
 
 /// Which identified model the controller is trained through.

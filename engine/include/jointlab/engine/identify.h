@@ -53,6 +53,9 @@ struct IdentifyOptions {
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
   Status Validate() const;
+  /// The numeric fields of these options (not of shape or optimizer) with their ranges, under
+  /// the job spec's names; angle_scale is in rad here (the spec shows angle_scale_deg).
+  static const FieldTable<IdentifyOptions>& Fields();
 };
 
 /// One rollout the cost sums over: samples [start, start+length) of the (resampled) data,

@@ -32,6 +32,8 @@ struct LinearNeuralOptions {
   int check_every = 25;         ///< iterations between checks of the selection error, 1..100000
   /// Checks every field; the status names it.
   Status Validate() const;
+  /// The three fields with their bounds, under the job spec's names.
+  static const FieldTable<LinearNeuralOptions>& Fields();
 };
 
 /// Linear output-error model + neural correction (immutable). Simulation on a record at the

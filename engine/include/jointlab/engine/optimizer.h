@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "jointlab/field_range.h"
 #include "jointlab/status.h"
 
 namespace jointlab::engine {
@@ -37,7 +38,10 @@ struct OptimizerOptions {
   int max_iterations = 500;     ///< iterations, 0..100000
   double tolerance = 1e-10;     ///< Ipopt's `tol` (scaled NLP error)
   int lbfgs_memory = 20;  ///< limited-memory history (Ipopt's limited_memory_max_history), 1..200
+  /// Every field in range (from Fields()); the status names the first that is not.
   Status Validate() const;
+  /// The numeric fields with their ranges, under the job spec's names ("iterations").
+  static const FieldTable<OptimizerOptions>& Fields();
 };
 
 /// Called once per iteration with the iteration number and objective; return false to stop.

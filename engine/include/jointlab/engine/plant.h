@@ -7,6 +7,7 @@
 #include <functional>
 #include <vector>
 
+#include "jointlab/field_range.h"
 #include "jointlab/status.h"
 
 namespace jointlab::engine {
@@ -36,6 +37,9 @@ struct PlantParams {
 
   /// Checks every field; the status names the field by its symbol ("J_A").
   Status Validate() const;
+  /// Every real field with its range, in Table 1's order (Validate(), the job spec parser and
+  /// the OpenAPI document read it).
+  static const FieldTable<PlantParams>& Fields();
 };
 
 /// Integration settings.
@@ -46,6 +50,8 @@ struct PlantOptions {
 
   /// Checks both fields and that the period is a whole multiple of the step.
   Status Validate() const;
+  /// Both fields with their ranges (the period's multiple-of-step rule is Validate()'s alone).
+  static const FieldTable<PlantOptions>& Fields();
   /// Internal steps per control period (valid options only).
   int StepsPerPeriod() const;
 };

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "jointlab/engine/mlp.h"
+#include "jointlab/field_range.h"
 #include "jointlab/status.h"
 
 namespace jointlab::engine {
@@ -33,6 +34,8 @@ struct RknnShape {
   int Lead() const { return n1 > n2 ? n1 : n2; }
   /// Sizes in 1..512, states in 1..64, N1/N2 in 1..1000; messages name the field.
   Status Validate() const;
+  /// Those bounds, by field name ("hidden_f"; a job spec nests it as hidden.f).
+  static const FieldTable<RknnShape>& Fields();
 };
 
 /// Signal scaling and the integration step.

@@ -45,7 +45,7 @@ struct NewJob {
 struct JobFilter {
   std::string status;         ///< one of the five statuses, or empty
   std::string type;           ///< exact type, or empty
-  std::string name_contains;  ///< case-sensitive substring of the name, or empty
+  std::string name_contains;  ///< substring of the name, ASCII case ignored; or empty
   std::string parent_id;      ///< children of this job only, or empty
   int limit = 50;             ///< page size, 1..1000
   std::string cursor;         ///< JobPage::next_cursor of the previous page; empty = first page

@@ -1,0 +1,222 @@
+// The runners of simulate, experiment and train-controller jobs.
+#include <algorithm>
+#include <cmath>
+#include <type_traits>
+#include <variant>
+
+#include "job_common.h"
+#include "jointlab/engine/controller.h"
+#include "jointlab/engine/experiment.h"
+#include "jointlab/engine/linear_neural.h"
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/plant.h"
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::server::jobs {
+
+using nlohmann::json;
+
+Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
+  const auto t0 = Clock::now();
+  auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
+  if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
+  const double dt = spec.plant_options.control_period;
+  auto r = engine::SampleReference(spec.reference.spec, dt);
+  if (!r.ok()) return r.status().WithFieldPrefix("reference");
+  std::vector<double> u = *r;
+  if (!spec.controller_model.empty()) {
+    auto c = LoadController(spec.controller_model, ctx, "controller");
+    if (!c.ok()) return c.status();
+    // The preview reads the reference past its end: sample it further where it is a function.
+    std::vector<double> r_long = *r;
+    if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+      engine::ReferenceSpec longer = spec.reference.spec;
+      longer.duration += c->Horizon() + 2 * dt;
+      auto rl = engine::SampleReference(longer, dt);
+      if (rl.ok()) r_long = *rl;
+    }
+    const size_t from = engine::WindowOf(spec.apply_from, 1e300, dt, r->size()).begin;
+    u = c->Apply(r_long, dt, from, r->size());
+    u.resize(r->size());
+  }
+  if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
+  const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr,
+                                               engine::PlantState{}, PlantRelay(ctx, "simulate"));
+  if (run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the simulation");
+  JobOutput out;
+  const engine::SampleWindow w = engine::WindowOf(spec.apply_from, 1e300, dt, run.size());
+  const engine::ErrorStats e = engine::ErrorOver(*r, run.phi_A, w);
+  out.metrics.push_back({"tracking_max_error_deg", e.max_deg});
+  out.metrics.push_back({"tracking_rmse_deg", e.rms_deg});
+  out.trajectories.push_back(RunTrajectory("run", *r, run));
+  out.timing.push_back({"simulate_s", Seconds(t0, Clock::now())});
+  out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
+  return out;
+}
+
+Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
+  const auto t0 = Clock::now();
+  auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
+  if (!plant.ok()) return plant.status().WithFieldPrefix("plant");
+  std::vector<double> r, preview;
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * spec.rknn.step, r, preview));
+  engine::ExperimentOptions xo;
+  xo.phases = spec.phases;
+  xo.rknn = spec.rknn;
+  xo.controller = spec.controller;
+  xo.structure = spec.structure == "rknn"     ? engine::ExperimentStructure::kRknn
+                 : spec.structure == "linear" ? engine::ExperimentStructure::kLinear
+                                              : engine::ExperimentStructure::kAuto;
+  xo.linear_order = spec.linear.linear_order;
+  xo.linear_iterations = spec.linear.linear_iterations;
+  auto x = engine::RunExperiment(
+      *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, xo,
+      engine::ExperimentCallbacks{PlantRelay(ctx, "baseline"), Relay(ctx, "identify"),
+                                  Relay(ctx, "controller"), PlantRelay(ctx, "run")});
+  if (!x.ok()) return x.status();
+  JobOutput out;
+  out.metrics = x->metrics;
+  engine::Trajectory run = RunTrajectory("run", r, x->run);
+  run.Add("y_baseline", x->baseline.phi_A);
+  run.Add("y_predicted", x->predicted);
+  out.trajectories.push_back(std::move(run));
+  out.trajectories.push_back(RunTrajectory("baseline", r, x->baseline));
+  out.trajectories.push_back(FitTrajectory("identification", x->fit, spec.phases.measure_from));
+  out.trajectories.push_back(
+      FitTrajectory("extrapolation", x->extrapolation, spec.phases.measure_from));
+  {
+    engine::Trajectory t;
+    t.name = "controller_training";
+    t.dt = x->controller.dt;
+    t.Add("t", engine::TimeColumn(x->controller.r.size(), x->controller.dt));
+    t.Add("r", x->controller.r);
+    t.Add("u", x->controller.u);
+    t.Add("yhat", x->controller.yhat);
+    out.trajectories.push_back(std::move(t));
+  }
+  out.models.push_back(RknnToOutput(x->identification.model));
+  out.models.push_back(ControllerToOutput(x->controller.controller));
+  // The linear model last: the RKNN and the controller keep their places for clients.
+  out.models.push_back(LinearNeuralToOutput(x->linear.model, Unit::kRad));
+  out.reports["rknn"] = OptimizerReportJson(x->identification.report);
+  {
+    const engine::LinearOeModel& lin = x->linear.model.linear;
+    std::vector<double> holdout_deg;
+    for (double v : x->linear.order_holdout_rmse) holdout_deg.push_back(v * engine::kRadToDeg);
+    out.reports["linear"] = {{"iterations", x->linear.report.iterations},
+                             {"status", x->linear.report.status},
+                             {"chosen_on_holdout", !holdout_deg.empty()},
+                             {"holdout_rmse_deg_by_order", holdout_deg},
+                             {"order", lin.order},
+                             {"b", lin.b},
+                             {"f", lin.f},
+                             {"dc_gain", lin.DcGain()}};
+  }
+  out.reports["controller"] = OptimizerReportJson(x->controller.report);
+  out.reports["model"] = {{"kind", x->through_linear ? "linear_rknn" : "rknn"},
+                          {"linear_order", x->linear.model.linear.order},
+                          {"correction", false},
+                          {"structure", spec.structure},
+                          {"rknn_holdout_rmse_deg", x->rknn_holdout_rmse_deg},
+                          {"linear_holdout_rmse_deg", x->linear_holdout_rmse_deg},
+                          {"statement", x->model_statement}};
+  out.reports["guard"] = {{"controller_applied", x->controller_applied},
+                          {"reason", x->guard_reason}};
+  out.reports["identification"] = {{"attempts", x->identify_attempts},
+                                   {"seed", x->identify_seed},
+                                   {"free_run_gap_deg", x->plausibility_gap_deg},
+                                   {"free_run_limit_deg", x->plausibility_limit_deg}};
+  out.timing.push_back({"plant_s", x->plant_s});
+  out.timing.push_back({"identify_s", x->identify_s});
+  out.timing.push_back({"linear_s", x->linear_s});
+  out.timing.push_back({"controller_s", x->controller_s});
+  out.timing.push_back({"train_s", x->identify_s + x->controller_s});
+  out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});
+  out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
+  return out;
+}
+
+Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx) {
+  const auto t0 = Clock::now();
+  if (!ctx.load_model)
+    return Status::Invalid("model", "no model store to load '" + spec.model + "' from");
+  auto stored = ctx.load_model(spec.model);
+  if (!stored.ok()) return Status::Invalid("model", stored.status().message());
+  Unit unit = Unit::kRad;
+  auto model = TrainingModelFromOutput(*stored, unit);
+  if (!model.ok()) return Status::Invalid("model", model.status().message());
+  const double step = std::visit(
+      [](const auto& m) {
+        using M = std::decay_t<decltype(m)>;
+        if constexpr (std::is_same_v<M, engine::RknnModel>)
+          return m.scaling.step;
+        else
+          return m.Step();
+      },
+      *model);
+  const double dt = spec.plant_options.control_period;
+  std::vector<double> r, preview;
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * step, r, preview));
+  if (spec.controller.preview * step >= static_cast<double>(r.size()) * dt)
+    return Status::Invalid("controller.preview",
+                           "reaches past the reference (N4 * model step >= its duration)");
+  r.insert(r.end(), preview.begin(), preview.end());
+  // A generated reference comes in radians; samples (a dataset's column) are in the model's unit.
+  const bool angle = unit == Unit::kRad || unit == Unit::kDeg;
+  const double unit_per_rad = unit == Unit::kRad   ? 1.0
+                              : unit == Unit::kDeg ? engine::kRadToDeg
+                                                   : 0.0;
+  if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+    if (!angle)
+      return Status::Invalid(
+          "reference", std::string("the model is of a linear axis (") + UnitName(unit) +
+                           "): give the reference as samples or a dataset in " + UnitName(unit));
+    for (double& v : r) v *= unit_per_rad;
+  }
+  auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"),
+                                   unit_per_rad);
+  if (!c.ok()) return c.status().WithFieldPrefix("controller");
+  if (c->report.cancelled)
+    return Status(StatusCode::kCancelled, "cancelled during controller training");
+  JobOutput out;
+  const std::string suffix = std::string("_") + FigureUnitName(unit);
+  const double factor = FigureFactor(unit);
+  out.metrics.push_back(
+      {"controller_predicted_max_error" + suffix, c->predicted_max_error * factor});
+  out.metrics.push_back({"controller_predicted_rmse" + suffix, c->predicted_rmse * factor});
+  out.metrics.push_back(
+      {"controller_passthrough_predicted_max_error" + suffix, c->passthrough_max_error * factor});
+  out.metrics.push_back(
+      {"controller_passthrough_predicted_rmse" + suffix, c->passthrough_rmse * factor});
+  out.metrics.push_back({"controller_iterations", c->report.iterations});
+  out.metrics.push_back({"controller_final_objective", c->report.final_objective});
+  engine::Trajectory t;
+  t.name = "controller_training";
+  t.dt = c->dt;
+  t.Add("t", engine::TimeColumn(c->r.size(), c->dt));
+  t.Add("r", c->r);
+  t.Add("u", c->u);
+  t.Add("yhat", c->yhat);
+  out.trajectories.push_back(std::move(t));
+  out.models.push_back(ControllerToOutput(c->controller));
+  out.reports["controller"] = OptimizerReportJson(c->report);
+  // Which model the controller was trained through, in words as well.
+  json through = {{"model", spec.model}, {"kind", stored->kind}};
+  if (const auto* ln = std::get_if<engine::LinearNeuralModel>(&*model)) {
+    through["linear_order"] = ln->linear.order;
+    through["neural_active"] = ln->neural_active;
+    through["statement"] =
+        std::string("trained through the linear + neural model ") + spec.model + " (OE(" +
+        std::to_string(ln->linear.order) + ")" +
+        (ln->neural_active ? " with its neural correction" : ", its correction off") + ")";
+  } else {
+    through["statement"] = "trained through the RKNN " + spec.model;
+  }
+  out.reports["model"] = through;
+  out.reports["unit"] = {{"data", UnitName(unit)}, {"figures", FigureUnitName(unit)}};
+  out.timing.push_back({"controller_s", c->report.wall_s});
+  out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
+  return out;
+}
+
+}  // namespace jointlab::server::jobs
