@@ -13,12 +13,6 @@
 namespace jointlab::bench {
 namespace {
 
-constexpr const char* kHelp =
-    "usage: jointlab bench [--json] [--filter REGEX] [--repetitions N] [--cpu K]\n"
-    "Runs the engine benchmarks pinned to one core (K, default 0) and reports the median\n"
-    "wall time per run over N repetitions (default 5).\n"
-    "  --json   print {\"benchmarks\": [{\"name\", \"median_s\", \"iterations\", ...}]}\n";
-
 // Collects the per-repetition times of every benchmark and prints medians.
 class MedianReporter : public benchmark::BenchmarkReporter {
  public:
@@ -76,88 +70,37 @@ std::string CpuModel() {
   return "unknown";
 }
 
-std::string JsonEscape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '"' || c == '\\') o += '\\';
-    if (static_cast<unsigned char>(c) >= 0x20) o += c;
-  }
-  return o;
-}
-
 }  // namespace
 
-int BenchCommand(const std::vector<std::string>& args) {
-  bool as_json = false;
-  std::string filter = ".", reps = "5";
-  int cpu = 0;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    auto value = [&](std::string& dst) {
-      if (i + 1 >= args.size()) return false;
-      dst = args[++i];
-      return true;
-    };
-    std::string v;
-    if (a == "--help" || a == "-h") {
-      std::fputs(kHelp, stdout);
-      return 0;
-    } else if (a == "--json") {
-      as_json = true;
-    } else if (a == "--filter" && value(filter)) {
-    } else if (a == "--repetitions" && value(reps)) {
-      if (reps.find_first_not_of("0123456789") != std::string::npos || reps.empty() ||
-          std::stoi(reps) < 1) {
-        std::fprintf(stderr, "jointlab bench: --repetitions must be a positive integer\n");
-        return 2;
-      }
-    } else if (a == "--cpu" && value(v)) {
-      if (v.find_first_not_of("0123456789") != std::string::npos || v.empty()) {
-        std::fprintf(stderr, "jointlab bench: --cpu must be a core number\n");
-        return 2;
-      }
-      cpu = std::stoi(v);
-    } else {
-      std::fprintf(stderr, "jointlab bench: unknown or incomplete option %s\n%s", a.c_str(), kHelp);
-      return 2;
-    }
-  }
+Status BenchOptions::Validate() const {
+  if (filter.empty()) return Status::Invalid("filter", "must not be empty");
+  if (repetitions < 1 || repetitions > 1000)
+    return Status::Invalid("repetitions", "must be an integer in 1..1000");
+  if (cpu < 0 || cpu > 1023) return Status::Invalid("cpu", "must be a core number in 0..1023");
+  return Status::Ok();
+}
+
+Result<BenchReport> RunBenchmarks(const BenchOptions& o) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  BenchReport report;
+  report.cpu_model = CpuModel();
   cpu_set_t set;
   CPU_ZERO(&set);
-  CPU_SET(cpu, &set);
-  const bool pinned = sched_setaffinity(0, sizeof set, &set) == 0;
+  CPU_SET(o.cpu, &set);
+  report.pinned_core = sched_setaffinity(0, sizeof set, &set) == 0 ? o.cpu : -1;
 
-  std::vector<std::string> store = {"jointlab-bench", "--benchmark_filter=" + filter,
-                                    "--benchmark_repetitions=" + reps};
+  std::vector<std::string> store = {"jointlab-bench", "--benchmark_filter=" + o.filter,
+                                    "--benchmark_repetitions=" + std::to_string(o.repetitions)};
   std::vector<char*> argv;
   for (std::string& s : store) argv.push_back(s.data());
   int argc = static_cast<int>(argv.size());
   benchmark::Initialize(&argc, argv.data());
-  MedianReporter reporter(as_json);
-  if (!as_json)
-    std::fprintf(stderr, "jointlab bench: %s, pinned to core %d%s\n", CpuModel().c_str(), cpu,
-                 pinned ? "" : " (pinning failed)");
+  MedianReporter reporter(o.quiet);
   benchmark::RunSpecifiedBenchmarks(&reporter);
-  const auto rows = reporter.Rows();
-  if (as_json) {
-    std::printf("{\"machine\": {\"cpu\": \"%s\", \"pinned_core\": %d}, \"benchmarks\": [",
-                JsonEscape(CpuModel()).c_str(), pinned ? cpu : -1);
-    for (size_t i = 0; i < rows.size(); ++i) {
-      const auto& r = rows[i];
-      std::printf(
-          "%s\n  {\"name\": \"%s\", \"median_s\": %.9g, \"min_s\": %.9g, \"max_s\": %.9g, "
-          "\"iterations\": %lld, \"repetitions\": %zu}",
-          i ? "," : "", r.name.c_str(), r.median_s, r.min_s, r.max_s, r.iterations, r.repetitions);
-    }
-    std::printf("\n]}\n");
-  } else {
-    std::printf("%-28s %14s %14s %14s %12s\n", "benchmark", "median", "min", "max", "iterations");
-    for (const auto& r : rows)
-      std::printf("%-28s %12.3f ms %12.3f ms %12.3f ms %12lld\n", r.name.c_str(), r.median_s * 1e3,
-                  r.min_s * 1e3, r.max_s * 1e3, r.iterations);
-  }
+  for (const auto& r : reporter.Rows())
+    report.rows.push_back({r.name, r.median_s, r.min_s, r.max_s, r.iterations, r.repetitions});
   benchmark::Shutdown();
-  return 0;
+  return report;
 }
 
 }  // namespace jointlab::bench

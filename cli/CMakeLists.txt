@@ -1,6 +1,7 @@
-# cli: the `jointlab` binary and every command a user runs (run, serve, show, submit, gc; bench's
-# benchmarks come from bench/). The composition root: it depends on the other rooms, none on it.
+# cli: the `jointlab` binary and every command a user runs (run, serve, show, submit, gc, bench;
+# the benchmarks themselves come from bench/). The composition root: it depends on the other rooms, none on it.
 add_executable(jointlab
+  bench_command.cpp
   gc_command.cpp
   main.cpp
   run_command.cpp

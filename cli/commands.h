@@ -23,6 +23,10 @@ int RunCommand(const std::vector<std::string>& args);
 /// "metrics" and "timing"), with the windows they are measured on.
 void PrintPaperTable(const nlohmann::json& doc);
 
+/// `jointlab bench [--json] [--filter REGEX] [--repetitions N] [--cpu K]`: the benchmarks'
+/// medians, pinned to one core.
+int BenchCommand(const std::vector<std::string>& args);
+
 /// `jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F] ...`
 int ServeCommand(const std::vector<std::string>& args);
 

@@ -5,7 +5,6 @@
 #include <string>
 #include <vector>
 
-#include "bench.h"
 #include "commands.h"
 #include "worker.h"
 
@@ -42,7 +41,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (cmd == "run") return jointlab::cli::RunCommand(args);
-  if (cmd == "bench") return jointlab::bench::BenchCommand(args);
+  if (cmd == "bench") return jointlab::cli::BenchCommand(args);
   if (cmd == "serve") return jointlab::cli::ServeCommand(args);
   if (cmd == "show") return jointlab::cli::ShowCommand(args);
   if (cmd == "submit") return jointlab::cli::SubmitCommand(args);
