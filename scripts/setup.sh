@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs every Debian package jointlab needs to build, test and run, and the npm packages of
-# the browser tests (tests/web: playwright-core, @redocly/cli, pinned by package-lock.json).
+# the browser tests (tests/web: playwright-core, @redocly/cli) and of the web UI (web: uPlot),
+# each pinned by its package-lock.json.
 # Idempotent: asks apt-get only for what is missing. Run as root or with sudo.
 set -euo pipefail
 
@@ -42,14 +43,18 @@ else
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-# npm packages of tests/web, exactly as locked; again only when the lock file changed.
-web="$(cd "$(dirname "$0")/.." && pwd)/tests/web"
-stamp="$web/node_modules/.jointlab-lock.sha256"
-want="$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "setup: npm ci in tests/web"
-  PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix "$web" --no-audit --no-fund --loglevel=error
-  echo "$want" > "$stamp"
-else
-  echo "setup: npm packages of tests/web present"
-fi
+# npm packages, exactly as locked, again only when a lock file changed: the browser tests
+# (tests/web) and the web UI's charting library (web: uPlot, served by jointlab serve).
+root="$(cd "$(dirname "$0")/.." && pwd)"
+for dir in "$root/tests/web" "$root/web"; do
+  stamp="$dir/node_modules/.jointlab-lock.sha256"
+  want="$(sha256sum "$dir/package-lock.json" | cut -d' ' -f1)"
+  rel="${dir#"$root"/}"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    echo "setup: npm ci in $rel"
+    PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix "$dir" --no-audit --no-fund --loglevel=error
+    echo "$want" > "$stamp"
+  else
+    echo "setup: npm packages of $rel present"
+  fi
+done

@@ -131,6 +131,34 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
 
+TEST(CancelTest, AGracePeriodThatEndsAfterTheJobStoppedNeverKillsTheWorkersNextJob) {
+  // One worker, a 1 s grace: job A is cancelled and stops at once (its flag), the worker takes
+  // job B (about 3 s of work) and is running it when A's grace period ends. The supervisor's
+  // kill for A must see that the worker has moved on (compare-and-kill on job, attempt and
+  // lease owner) and leave B alone: killing by worker id would fail B or requeue it.
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {1, {"--cancel-grace", "1"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string a = api.SubmitOk(LongIdentify("a"));
+  const json running = api.WaitJob(a, [](const json& j) {
+    return j.value("status", "") == "running" && j["progress"].is_object() &&
+           j["progress"].value("phase", "") == "identify";
+  });
+  ASSERT_EQ(StatusOf(running), "running") << running.dump();
+  const std::string b = api.SubmitOk(SmallIdentify(600, "b"));
+  ASSERT_EQ(api.Post("/api/v1/jobs/" + a + "/cancel", "").status, 202);
+  EXPECT_EQ(StatusOf(api.WaitDone(a)), "cancelled");
+  const json b_running = api.WaitRunning(b);
+  ASSERT_EQ(StatusOf(b_running), "running") << b_running.dump();
+  const double t0 = Now();
+  const json b_done = api.WaitDone(b);
+  EXPECT_GT(Now() - t0, 1.0) << "B must still run when A's grace ends, or the test proves nothing";
+  EXPECT_EQ(StatusOf(b_done), "succeeded") << b_done.dump().substr(0, 400);
+  EXPECT_EQ(b_done["attempt"], 1);
+  EXPECT_EQ(server->Log().find("killed worker"), std::string::npos) << server->Log();
+}
+
 TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {"--worker-memory-mb", "512"}});

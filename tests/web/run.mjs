@@ -225,6 +225,22 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn']);
   for (const [kind, link] of uses) assert.match(link, kind === 'controller' ? /type=simulate/ : /type=train_controller/, kind);
   assert.match(await page.getAttribute('#run-again', 'href'), /#\/new\?from=/);
+  // Interactive charts from the trajectories' JSON: signals and errors in degrees, a hover
+  // read-out with the unit, zoom by dragging.
+  await page.waitForSelector('#chart-signals .uplot');
+  await page.waitForSelector('#chart-error .uplot');
+  assert.ok(Number(await page.getAttribute('#chart-signals', 'data-series')) >= 4);
+  assert.ok(Number(await page.getAttribute('#chart-signals', 'data-points')) > 1000);
+  const over = await page.$('#chart-signals .u-over');
+  await over.scrollIntoViewIfNeeded();
+  const box = await over.boundingBox();
+  await page.mouse.move(box.x + box.width * 0.4, box.y + box.height * 0.5);
+  await page.mouse.move(box.x + box.width * 0.5, box.y + box.height * 0.5, { steps: 3 });
+  assert.match(await page.textContent('#chart-signals .u-legend'), /deg/);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width * 0.6, box.y + box.height * 0.5, { steps: 4 });
+  await page.mouse.up();
+  await shot(page, '05b-job-charts');
   // The parameters the run changed, against the defaults of an experiment job.
   await page.waitForSelector('#parameters-table tr[data-path="rknn.iterations"]');
   const iters = await page.$$eval('#parameters-table tr[data-path="rknn.iterations"] td', (tds) => tds.map((t) => t.textContent));
@@ -284,6 +300,11 @@ test('runs that differ only in their seeds colour what lies outside their spread
   assert.ok(coloured > 0, 'the run with other parameters is coloured where outside the spread');
   const changed = await page.$$eval('#compare-params-table tbody tr', (trs) => trs.map((t) => t.dataset.path));
   assert.equal(changed[changed.length - 1].endsWith('seed'), true, `seeds last: ${changed}`);
+  // Every run overlaid on one axis per quantity.
+  for (const q of ['tracking', 'model', 'objective-rknn']) {
+    await page.waitForSelector(`#compare-overlays [data-overlay="${q}"] .uplot`);
+    assert.equal(await page.getAttribute(`#compare-overlays [data-overlay="${q}"]`, 'data-series'), '3', q);
+  }
   await shot(page, '06b-compare-seeds');
   await page.close();
 });

@@ -5,6 +5,8 @@ import { h, replace } from '../dom.js';
 import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num } from '../format.js';
 import { go, href } from '../nav.js';
 import { differingParameters, isSeedPath, seedlessKey, showValue } from '../params.js';
+import { column, displayOf, getTrajectory, minus, overlayChart, timeOf } from '../plot.js';
+import { dataUnitOf } from './job.js';
 import { errorBanner, loading, statusBadge } from '../widgets.js';
 import { plotFigure } from './job.js';
 
@@ -125,7 +127,59 @@ export async function render(main, route) {
     ? `Differences are to the baseline (first) job. ${group.length} of the runs differ from it only in their seeds: a difference inside their spread is grey, outside it green (better) or red (worse).`
     : 'Differences are to the baseline (first) job. They stay grey: no two of these runs differ only in their seeds, so the seed noise is not known (compare several seeds of a run to colour what lies outside it).';
   main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted', id: 'compare-legend' }, legend), h('div', { class: 'table-wrap' }, tables)));
+  const overlays = overlaysCard(ok);
+  if (overlays) main.append(overlays);
   if (plotRows.length) main.append(h('section', { class: 'card', id: 'compare-plots' }, h('h2', null, 'Plots'), plotRows));
+}
+
+// The quantities overlaid on Compare: from which trajectory, and how (a - b).
+const OVERLAYS = [
+  { id: 'tracking', title: 'Tracking error y − r', trajectory: 'run', a: 'y', b: 'r' },
+  { id: 'model', title: 'Model error y − ŷ on the fitted window', trajectory: 'identification', a: 'y', b: 'yhat' },
+  { id: 'identification', title: 'Identification: the model ŷ', trajectory: 'identification', a: 'yhat' },
+];
+
+/** One interactive chart per quantity with every run overlaid (runs that lack it are left out),
+ * and the optimisers' objective per iteration. */
+function overlaysCard(ok) {
+  const boxes = [];
+  const card = h('section', { class: 'card', id: 'compare-overlays' }, h('h2', null, 'Overlays'),
+    h('p', { class: 'muted small' }, 'Every run on one axis: drag to zoom, double-click to reset, wheel to zoom, shift-drag to pan; click a legend entry to hide a run.'));
+  for (const q of OVERLAYS) {
+    const jobs = ok.filter((d) => (d.trajectories || []).some((t) => t.name === q.trajectory));
+    if (jobs.length < 2) continue;
+    const box = h('div', { class: 'uplot-box', dataset: { overlay: q.id } });
+    boxes.push(box);
+    card.append(box);
+    Promise.all(jobs.map((d) => getTrajectory(d.id, q.trajectory).then((t) => ({ d, t })))).then((got) => {
+      const runs = [];
+      let unit = '';
+      for (const { d, t } of got) {
+        const a = column(t, q.a);
+        const b = q.b ? column(t, q.b) : null;
+        if (!a || (q.b && !b)) continue;
+        const disp = displayOf(q.a, dataUnitOf(d));
+        unit = disp.unit;
+        runs.push({ label: jobName(d), x: timeOf(t), unit: disp.unit, values: b ? minus(a, b, disp.factor) : a.map((v) => (v === null ? null : v * disp.factor)) });
+      }
+      if (runs.length >= 2) overlayChart(box, { title: `${q.title} [${unit}]`, runs });
+      else box.remove();
+    }).catch((e) => box.replaceChildren(errorBanner(e, `${q.title}:`)));
+  }
+  // The objective per iteration, from the optimisers' reports (identification and controller).
+  for (const [key, title] of [['rknn', 'Identification objective per iteration'], ['controller', 'Controller objective per iteration']]) {
+    const runs = ok.filter((d) => d.reports && d.reports[key] && Array.isArray(d.reports[key].objective_history) && d.reports[key].objective_history.length > 1)
+      .map((d) => {
+        const hist = d.reports[key].objective_history;
+        return { label: jobName(d), x: hist.map((_, i) => i), values: hist.map((v) => (v > 0 ? Math.log10(v) : null)), unit: 'log10' };
+      });
+    if (runs.length < 2) continue;
+    const box = h('div', { class: 'uplot-box', dataset: { overlay: 'objective-' + key } });
+    boxes.push(box);
+    card.append(box);
+    overlayChart(box, { title: title + ' (log10)', runs, xLabel: 'iteration' });
+  }
+  return boxes.length ? card : null;
 }
 
 /** What the jobs' specs set differently, one row per field (only what differs), seeds last. */

@@ -6,6 +6,7 @@ import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, j
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { changedParameters, showValue } from '../params.js';
+import { column, displayOf, getTrajectory, lineChart, minus, timeOf } from '../plot.js';
 import { deleteControl, errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
@@ -68,6 +69,8 @@ export async function render(main, route) {
     for (const w of doc.warnings || []) parts.push(h('p', { class: 'warn-banner', role: 'note' }, 'Warning: ', w));
     if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
     if (doc.thresholds && Object.keys(doc.thresholds).length) parts.push(thresholdsCard(doc));
+    const charts = TERMINAL.has(doc.status) && doc.trajectories && doc.trajectories.length ? chartsCard(doc) : null;
+    if (charts) parts.push(charts);
     if (TERMINAL.has(doc.status)) parts.push(plotsCard(doc));
     if ((doc.trajectories && doc.trajectories.length) || (doc.models && doc.models.length)) parts.push(dataCard(doc));
     const lineage = h('section', { class: 'card', id: 'lineage' }, h('h2', null, 'Lineage'), loading('Following the lineage'));
@@ -296,6 +299,57 @@ function dataCard(doc) {
   // Wide tables scroll in their card on a phone, never the page.
   const wrapped = parts.map((p) => (p.tagName === 'TABLE' ? h('div', { class: 'table-wrap' }, p) : p));
   return h('section', { class: 'card', id: 'downloads' }, h('h2', null, 'Data and models'), wrapped);
+}
+
+// Columns shown on the signal chart (angles or positions), and what each error chart subtracts.
+const SIGNALS = ['r', 'u', 'y', 'y_baseline', 'y_predicted', 'yhat', 'ylin'];
+const LABELS = { r: 'r (reference)', u: 'u (command)', y: 'y (measured)', y_baseline: 'y with u = r', y_predicted: 'y predicted', yhat: 'ŷ (model)', ylin: 'ŷ linear' };
+
+/** The unit the job's data are in ('rad' for a simulated joint). */
+export function dataUnitOf(doc) {
+  return (doc.reports && doc.reports.unit && doc.reports.unit.data) || 'rad';
+}
+
+/** Interactive charts of one trajectory at a time: its signals and its error, in the data's
+ * unit (zoom, pan, hover read-out, series toggles). */
+function chartsCard(doc) {
+  const names = doc.trajectories.map((t) => t.name);
+  const first = names.includes('run') ? 'run' : names[0];
+  const select = h('select', { id: 'chart-trajectory', 'aria-label': 'Trajectory to chart' }, names.map((n) => h('option', { value: n, selected: n === first }, n)));
+  const signals = h('div', { class: 'uplot-box', id: 'chart-signals' });
+  const errors = h('div', { class: 'uplot-box', id: 'chart-error' });
+  const status = h('p', { class: 'muted small' }, 'Drag to zoom, double-click to reset, wheel to zoom time, shift-drag to pan; click a legend entry to hide it.');
+  const draw = async () => {
+    replace(signals, loading('Loading ' + select.value));
+    errors.replaceChildren();
+    try {
+      const traj = await getTrajectory(doc.id, select.value);
+      drawTrajectory(traj, select.value, dataUnitOf(doc), signals, errors);
+    } catch (e) {
+      replace(signals, errorBanner(e, 'Cannot chart it:'));
+    }
+  };
+  select.addEventListener('change', draw);
+  const card = h('section', { class: 'card', id: 'charts' }, h('h2', null, 'Charts'), h('p', null, h('label', null, 'trajectory ', select)), status, signals, errors);
+  requestAnimationFrame(draw);
+  return card;
+}
+
+function drawTrajectory(traj, name, unit, signals, errors) {
+  const t = timeOf(traj);
+  const shown = SIGNALS.filter((c) => column(traj, c));
+  const series = shown.map((c) => {
+    const d = displayOf(c, unit);
+    return { label: LABELS[c] || c, unit: d.unit, values: column(traj, c).map((v) => (v === null ? null : v * d.factor)) };
+  });
+  lineChart(signals, { title: `${name}: signals [${series[0] ? series[0].unit : ''}]`, x: t, series });
+  const d = displayOf('y', unit);
+  const errs = [];
+  if (column(traj, 'y') && column(traj, 'r')) errs.push({ label: 'y − r (tracking error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'r'), d.factor) });
+  if (column(traj, 'y') && column(traj, 'yhat')) errs.push({ label: 'y − ŷ (model error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'yhat'), d.factor) });
+  if (column(traj, 'y') && column(traj, 'ylin')) errs.push({ label: 'y − ŷ linear', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'ylin'), d.factor) });
+  if (column(traj, 'y_baseline') && column(traj, 'r')) errs.push({ label: 'y − r with u = r', unit: d.unit, values: minus(column(traj, 'y_baseline'), column(traj, 'r'), d.factor) });
+  if (errs.length) lineChart(errors, { title: `${name}: error [${d.unit}]`, x: t, series: errs, height: 240 });
 }
 
 /** The spec's fields that differ from its type's defaults, as a table of flat paths. */
