@@ -55,8 +55,12 @@ const std::vector<RouteInfo>& Api::Routes() {
   static const std::vector<RouteInfo> kRoutes = {
       {"GET", "/healthz", "health", "Liveness: the server answers", {}, false, false},
       {"GET", "/api/v1/openapi.json", "openapi", "This OpenAPI document", {}, false, false},
-      {"GET", "/api/v1/spec-defaults", "specDefaults",
-       "The filled-in default spec of every job type (to show what a job changed)", {}, false,
+      {"GET",
+       "/api/v1/spec-defaults",
+       "specDefaults",
+       "The filled-in default spec of every job type (to show what a job changed)",
+       {},
+       false,
        false},
       {"POST",
        "/api/v1/jobs",
@@ -69,7 +73,7 @@ const std::vector<RouteInfo>& Api::Routes() {
        "/api/v1/jobs",
        "listJobs",
        "List jobs, newest first, with an opaque cursor",
-       {"status", "type", "name", "limit", "cursor"},
+       {"status", "type", "name", "limit", "cursor", "metrics"},
        false,
        false},
       {"GET",
@@ -216,10 +220,11 @@ Api::Impl::Impl(const ApiOptions& o)
 }
 
 // The summary of a job for lists and events: with its key figures once it succeeded.
-json Api::Impl::Summary(const storage::JobRecord& j, storage::Store& store) {
+json Api::Impl::Summary(const storage::JobRecord& j, storage::Store& store,
+                        const std::vector<std::string>* extra) {
   if (j.status != storage::kStatusSucceeded) return JobSummary(j);
   auto m = store.GetMetrics(j.id);
-  return m.ok() ? JobSummary(j, &*m) : JobSummary(j);
+  return m.ok() ? JobSummary(j, &*m, extra) : JobSummary(j);
 }
 
 void Api::Impl::Publish(const char* name, const storage::JobRecord& j, storage::Store& store) {

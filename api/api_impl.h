@@ -65,7 +65,8 @@ struct Api::Impl {
   // --- The request path: guard, route, run a handler -----------------------------------------
   explicit Impl(const ApiOptions& o);
   // The summary of a job for lists and events: with its key figures once it succeeded.
-  static json Summary(const storage::JobRecord& j, storage::Store& store);
+  static json Summary(const storage::JobRecord& j, storage::Store& store,
+                      const std::vector<std::string>* extra = nullptr);
   // Publishes an event ("job_created", ...) of a job to the event streams.
   void Publish(const char* name, const storage::JobRecord& j, storage::Store& store);
   // Counts a finished request by route pattern, method and status (GET /metrics).

@@ -242,7 +242,27 @@ const std::vector<std::string>& KeyMetricNames() {
   return kNames;
 }
 
-json JobSummary(const storage::JobRecord& j, const std::map<std::string, double>* metrics) {
+std::string ModelVerdict(const std::map<std::string, double>& m) {
+  // An identify job's model against the linear one and y = u, where it counts: on validation
+  // when the job had validation records, else on the fitted ones (the rule of its warnings).
+  for (const char* unit : {"deg", "mm"}) {
+    for (const char* role : {"validation_", ""}) {
+      const std::string s = std::string(role) + "rmse_" + unit;
+      const auto model = m.find("rknn_" + s), lin = m.find("linear_" + s),
+                 id = m.find("identity_" + s);
+      if (model == m.end() || lin == m.end() || id == m.end()) continue;
+      const double e = model->second;
+      if (!std::isfinite(e)) return "not_finite";
+      if (e > id->second) return "worse_than_nothing";
+      if (e > lin->second * (1 + 1e-9)) return "worse_than_linear";
+      return "ok";
+    }
+  }
+  return "";
+}
+
+json JobSummary(const storage::JobRecord& j, const std::map<std::string, double>* metrics,
+                const std::vector<std::string>* extra) {
   json d = OwnFields(j);
   d["links"] = {{"self", "/api/v1/jobs/" + j.id}};
   if (!metrics || j.status != storage::kStatusSucceeded) return d;
@@ -253,6 +273,16 @@ json JobSummary(const storage::JobRecord& j, const std::map<std::string, double>
     key[n] = std::isfinite(it->second) ? json(it->second) : json(nullptr);
   }
   d["key_metrics"] = std::move(key);
+  d["model_verdict"] = ModelVerdict(*metrics);
+  if (extra) {
+    json more = json::object();
+    for (const std::string& n : *extra) {
+      const auto it = metrics->find(n);
+      if (it != metrics->end())
+        more[n] = std::isfinite(it->second) ? json(it->second) : json(nullptr);
+    }
+    d["metrics"] = std::move(more);
+  }
   // Every threshold of the spec against the stored metrics (the rule of EvaluateThresholds).
   json verdict = nullptr;
   {

@@ -25,8 +25,15 @@ std::string JobDocument(const storage::JobRecord& job);
 /// The short form listed by GET /api/v1/jobs (no spec, no result). With the job's `metrics`
 /// (of a succeeded job) it also carries `key_metrics` (those of KeyMetricNames it has) and
 /// `thresholds_passed` (whether every threshold of its spec holds; null without thresholds).
+/// With `extra` names as well, a `metrics` object of those it has (the list's ?metrics=).
 nlohmann::json JobSummary(const storage::JobRecord& job,
-                          const std::map<std::string, double>* metrics = nullptr);
+                          const std::map<std::string, double>* metrics = nullptr,
+                          const std::vector<std::string>* extra = nullptr);
+
+/// An identify job's model judged from its metrics as its warnings judge it (validation RMSE,
+/// else the fitted one): "worse_than_nothing" (above y = u), "worse_than_linear", "not_finite",
+/// "ok"; "" for a job without those figures.
+std::string ModelVerdict(const std::map<std::string, double>& metrics);
 
 /// The figures the jobs table shows: rknn_accuracy, tracking_settled_max_error_deg,
 /// tracking_settled_rmse_deg, improvement (and tracking_max_error_deg, tracking_rmse_deg of a

@@ -98,8 +98,8 @@ class GuardedServer : public httplib::Server {
   struct PollSet;  // the poll thread's connections (http_poll.cpp)
   void PollLoop();
   // The steps of one poll round, poll thread only (http_poll.cpp).
-  bool DrainForStop(PollSet& p);                 // true when the last connection is closed
-  double BuildPollSet(PollSet& p, double now);   // the next deadline, monotonic s
+  bool DrainForStop(PollSet& p);                // true when the last connection is closed
+  double BuildPollSet(PollSet& p, double now);  // the next deadline, monotonic s
   void AcceptAll(PollSet& p);
   const char* CountPeer(PollSet& p, const std::string& ip);  // nullptr, or why refused
   void ServiceIdle(PollSet& p);

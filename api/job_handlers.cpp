@@ -95,6 +95,31 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     }
     f.cursor = *s;
   }
+  // ?metrics=a,b: those metrics of each succeeded job as well (a column chooser's).
+  std::vector<std::string> extra;
+  const std::string* wanted = q("metrics");
+  if (wanted) {
+    std::string name;
+    for (size_t i = 0; i <= wanted->size(); ++i) {
+      if (i < wanted->size() && (*wanted)[i] != ',') {
+        name += (*wanted)[i];
+        continue;
+      }
+      const bool ok =
+          !name.empty() && name.size() <= 64 && std::all_of(name.begin(), name.end(), [](char ch) {
+            return (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_';
+          });
+      if (!ok || extra.size() >= 32) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "must be up to 32 metric names (a-z, 0-9, _; 1..64 characters) "
+                           "separated by commas",
+                           "metrics"));
+        return;
+      }
+      extra.push_back(name);
+      name.clear();
+    }
+  }
   auto store = Store(res);
   if (!store) return;
   f.documents = false;  // summaries read the digest, never a (possibly large) spec
@@ -105,7 +130,8 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     return;
   }
   json jobs = json::array();
-  for (const storage::JobRecord& j : page->jobs) jobs.push_back(Summary(j, **store));
+  for (const storage::JobRecord& j : page->jobs)
+    jobs.push_back(Summary(j, **store, wanted ? &extra : nullptr));
   json out = {{"jobs", std::move(jobs)}};
   out["next_cursor"] = page->next_cursor.empty() ? json(nullptr) : json(page->next_cursor);
   SendJson(res, 200, DumpJson(out));

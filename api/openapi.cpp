@@ -277,6 +277,17 @@ void AddJobSchemas(json& s) {
        "tracking_settled_rmse_deg, improvement, tracking_max_error_deg, tracking_rmse_deg the "
        "job has"},
       {"additionalProperties", Nullable(num)}};
+  list_props["model_verdict"] = {
+      {"type", "string"},
+      {"enum", {"", "ok", "worse_than_linear", "worse_than_nothing", "not_finite"}},
+      {"description",
+       "succeeded identify jobs: the model's RMSE (validation, else fitted) against the linear "
+       "model and y = u, as its warnings judge it; empty for other jobs"}};
+  list_props["metrics"] = {
+      {"type", "object"},
+      {"description",
+       "succeeded jobs, with ?metrics= on the list: those of the named metrics the job has"},
+      {"additionalProperties", Nullable(num)}};
   list_props["thresholds_passed"] =
       Nullable({{"type", "boolean"},
                 {"description", "succeeded jobs: every threshold met (null: no thresholds)"}});
@@ -477,12 +488,14 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"metric", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}$"}}},
       {"job", {{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}},
       {"cascade", {{"type", "boolean"}, {"default", false}}},
+      {"metrics", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}(,[a-z0-9_]{1,64}){0,31}$"}}},
   };
   const std::map<std::string, std::string> query_docs = {
       {"status", "only jobs in this status"},
       {"type", "only jobs of this type"},
-      {"name",
-       op_id == "createDataset" ? "the dataset's name" : "only jobs whose name contains this (ASCII case ignored)"},
+      {"name", op_id == "createDataset"
+                   ? "the dataset's name"
+                   : "only jobs whose name contains this (ASCII case ignored)"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
       {"format", "json or csv (with a header row)"},
@@ -492,6 +505,9 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"height", "draw the plot this high (pixels; width defaults to twice it)"},
       {"metric", "show this metric's value (coloured by its threshold) instead of the status"},
       {"job", "only the events of this job"},
+      {"metrics",
+       "comma-separated metric names: each succeeded job's summary carries those it has in "
+       "`metrics` (for a table's chosen columns)"},
       {"cascade",
        "also delete the jobs that refer to it (and theirs), every one finished; without it a "
        "deletion of something referred to is refused with 409 naming the referrers"},

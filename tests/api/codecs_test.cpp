@@ -1,6 +1,8 @@
 // The API's codecs without a server: dataset uploads (CSV and JSON), job documents, tokens.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <map>
 #include <set>
 
 #include "api.h"
@@ -126,6 +128,29 @@ TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   const json f = json::parse(JobDocument(j));
   EXPECT_EQ(f["error"]["field"], "data.id");
   EXPECT_EQ(f["status"], "failed");
+}
+
+TEST(JobSummaryTest, ModelVerdictJudgesAsTheWarningsDo) {
+  using M = std::map<std::string, double>;
+  EXPECT_EQ(ModelVerdict(M{}), "");
+  EXPECT_EQ(ModelVerdict(M{{"tracking_rmse_deg", 0.1}}), "");
+  const M fit = {{"rknn_rmse_mm", 0.01}, {"linear_rmse_mm", 0.02}, {"identity_rmse_mm", 0.5}};
+  EXPECT_EQ(ModelVerdict(fit), "ok");
+  M worse = fit;
+  worse["rknn_rmse_mm"] = 0.03;
+  EXPECT_EQ(ModelVerdict(worse), "worse_than_linear");
+  worse["rknn_rmse_mm"] = 0.6;
+  EXPECT_EQ(ModelVerdict(worse), "worse_than_nothing");
+  worse["rknn_rmse_mm"] = std::nan("");
+  EXPECT_EQ(ModelVerdict(worse), "not_finite");
+  // Validation decides when the job had it, whatever the fitted figures say.
+  M val = worse;
+  val["rknn_validation_rmse_mm"] = 0.04;
+  val["linear_validation_rmse_mm"] = 0.03;
+  val["identity_validation_rmse_mm"] = 0.5;
+  EXPECT_EQ(ModelVerdict(val), "worse_than_linear");
+  val["rknn_validation_rmse_mm"] = 0.02;
+  EXPECT_EQ(ModelVerdict(val), "ok");
 }
 
 TEST(ArrayCodecTest, CsvAndJsonRoundTrip) {

@@ -244,6 +244,23 @@ TEST_F(LifecycleTest, ListNewestFirstWithPaginationAndFilters) {
   EXPECT_EQ(odd.doc["jobs"].size(), 3u);
   EXPECT_EQ(api_->Get("/api/v1/jobs?type=identify").doc["jobs"].size(), 0u);
   EXPECT_EQ(api_->Get("/api/v1/jobs?status=queued").doc["jobs"].size(), 0u);
+  // The name filter ignores ASCII case.
+  EXPECT_EQ(api_->Get("/api/v1/jobs?name=ODD%20Job").doc["jobs"].size(), 3u);
+
+  // Chosen metrics come with each summary (a table's columns); names not produced are absent.
+  Reply chosen = api_->Get("/api/v1/jobs?limit=2&metrics=tracking_rmse_deg,no_such_metric");
+  ASSERT_EQ(chosen.status, 200) << chosen.body;
+  for (const json& j : chosen.doc["jobs"]) {
+    ASSERT_TRUE(j["metrics"].is_object()) << j.dump();
+    EXPECT_GT(j["metrics"]["tracking_rmse_deg"].get<double>(), 0.0);
+    EXPECT_FALSE(j["metrics"].contains("no_such_metric"));
+  }
+  EXPECT_FALSE(api_->Get("/api/v1/jobs?limit=1").doc["jobs"][0].contains("metrics"));
+  for (const char* bad : {"metrics=", "metrics=a,,b", "metrics=Tracking", "metrics=a%20b"}) {
+    Reply r = api_->Get(std::string("/api/v1/jobs?") + bad);
+    EXPECT_EQ(r.status, 400) << bad;
+    EXPECT_EQ(r.doc["error"]["field"], "metrics") << bad;
+  }
 }
 
 TEST_F(LifecycleTest, DatasetsUploadListAndUse) {

@@ -162,6 +162,8 @@ test('a job submitted from the form shows its progress bar moving, then finishes
   await page.fill('#f-rknn-iterations', '2000');
   await page.fill('#f-controller-iterations', '150');
   // The JSON editor for what the form has no field for: a tolerance that never stops early.
+  // (The editor follows the form a moment after typing stops, at once when it gets the focus.)
+  await page.focus('#spec-json');
   const spec = JSON.parse(await page.inputValue('#spec-json'));
   assert.equal(spec.rknn.iterations, 2000);
   spec.rknn.tolerance = 1e-30;
@@ -305,7 +307,93 @@ test('runs that differ only in their seeds colour what lies outside their spread
     await page.waitForSelector(`#compare-overlays [data-overlay="${q}"] .uplot`);
     assert.equal(await page.getAttribute(`#compare-overlays [data-overlay="${q}"]`, 'data-series'), '3', q);
   }
+  // The overlay zooms: a drag across a third of it narrows the time shown.
+  const ov = '#compare-overlays [data-overlay="tracking"]';
+  const before = await page.$eval(ov, (e) => Number(e.dataset.xmax) - Number(e.dataset.xmin));
+  const area = await page.$(`${ov} .u-over`);
+  await area.scrollIntoViewIfNeeded();
+  const b = await area.boundingBox();
+  await page.mouse.move(b.x + b.width * 0.3, b.y + b.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(b.x + b.width * 0.6, b.y + b.height / 2, { steps: 5 });
+  await page.mouse.up();
+  await page.waitForFunction((sel) => {
+    const e = document.querySelector(sel);
+    return e && Number(e.dataset.xmax) - Number(e.dataset.xmin) > 0;
+  }, ov);
+  const after = await page.$eval(ov, (e) => Number(e.dataset.xmax) - Number(e.dataset.xmin));
+  assert.ok(after < before * 0.5, `zoomed from ${before} s to ${after} s`);
   await shot(page, '06b-compare-seeds');
+  await page.close();
+});
+
+test('a parameter diff of two jobs that differ in one field shows exactly that field', async () => {
+  const a = await submit(server.base, { type: 'simulate', name: 'ui one field a', reference: { duration: 1.0 } });
+  const b = await submit(server.base, { type: 'simulate', name: 'ui one field b', reference: { duration: 1.5 } });
+  await waitJob(server.base, a);
+  await waitJob(server.base, b);
+  const page = await newPage();
+  await page.goto(`${server.base}/#/compare?ids=${a},${b}`);
+  await page.waitForSelector('#compare-params-table');
+  const rows = await page.$$eval('#compare-params-table tbody tr', (trs) => trs.map((t) => [t.dataset.path, ...[...t.querySelectorAll('td')].map((d) => d.textContent)]));
+  assert.deepEqual(rows, [['reference.duration', '1', '1.5']]);
+  await page.close();
+});
+
+test('every page fits a phone (390x844) and the jobs table its card at 1400x900', async () => {
+  const page = await newPage();
+  await page.setViewportSize({ width: 1400, height: 900 });
+  await page.goto(server.base + '/#/jobs');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  const fit = await page.evaluate(() => {
+    const t = document.querySelector('#jobs-table');
+    return { table: t.scrollWidth, card: t.closest('.table-wrap').clientWidth };
+  });
+  assert.ok(fit.table <= fit.card, `the jobs table (${fit.table} px) fits its card (${fit.card} px)`);
+  await page.setViewportSize({ width: 390, height: 844 });
+  const pages = [
+    ['jobs', '/#/jobs', '#jobs-table tbody tr[data-id]'],
+    ['job', `/#/job/${jobs.form}`, '#charts .uplot'],
+    ['compare', `/#/compare?ids=${jobs.quick},${jobs.form}`, '#compare-overlays .uplot'],
+    ['new', '/#/new', '#new-job'],
+    ['datasets', '/#/datasets', '#datasets-table, table'],
+  ];
+  for (const [name, url, ready] of pages) {
+    await page.goto(server.base + url);
+    await page.waitForSelector(ready);
+    await page.waitForTimeout(300);
+    const width = await page.evaluate(() => document.documentElement.scrollWidth);
+    const wide = await page.evaluate(() => [...document.querySelectorAll('body *')]
+      .filter((e) => e.getBoundingClientRect().right > window.innerWidth + 1 && !e.closest('.table-wrap, .uplot-box, pre'))
+      .slice(0, 5).map((e) => `${e.tagName.toLowerCase()}${e.id ? '#' + e.id : ''}.${e.className}`));
+    assert.ok(width <= 390, `${name}: the page is ${width} px wide at 390: ${wide.join(', ')}`);
+    await shot(page, `phone-${name}`);
+  }
+  await page.close();
+});
+
+test('a job whose spec holds a 25 000-sample record opens "run again" (measured, not asserted)', async () => {
+  const n = 25000;
+  const u = Array.from({ length: n }, (_, k) => 0.01 * Math.sin(k * 0.002));
+  const y = u.map((v, k) => (k ? u[k - 1] : 0));
+  const id = await submit(server.base, { type: 'identify', name: 'ui big record', data: { kind: 'samples', dt: 0.001, u, y }, rknn: { structure: 'linear_rknn', iterations: 5 } });
+  await waitJob(server.base, id);
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${id}`);
+  await page.waitForSelector('#run-again');
+  const t0 = Date.now();
+  await page.click('#run-again');
+  await page.waitForSelector('#new-job');
+  await page.waitForFunction(() => document.querySelector('#f-name') && document.querySelector('#f-name').value.length > 0);
+  const open_ms = Date.now() - t0;
+  await page.click('#f-name');
+  const t1 = Date.now();
+  await page.keyboard.type(' edited', { delay: 0 });
+  await page.waitForFunction(() => document.querySelector('#f-name').value.endsWith(' edited'));
+  const type_ms = (Date.now() - t1) / 7;
+  const out = { samples: n, run_again_open_ms: open_ms, per_keystroke_ms: Number(type_ms.toFixed(1)) };
+  fs.writeFileSync(path.join(OUT, 'run-again.json'), JSON.stringify(out, null, 2) + '\n');
+  console.log(`# run again with a ${n}-sample record: opened in ${open_ms} ms, ${type_ms.toFixed(1)} ms per keystroke`);
   await page.close();
 });
 
@@ -319,6 +407,9 @@ test('a running job is cancelled from its page', async () => {
   await page.click('#cancel-job');
   await page.waitForSelector('#job-title .badge[data-status="cancelled"]');
   assert.equal((await apiJson(server.base, `/api/v1/jobs/${id}`)).body.status, 'cancelled');
+  // A cancel someone asked for is a plain note, not a red error.
+  await page.waitForSelector('#cancel-note');
+  assert.equal(await page.$$eval('.error-banner', (els) => els.length), 0);
   await shot(page, '08-job-cancelled');
   await page.close();
 });
@@ -337,6 +428,7 @@ test('an API error is shown at the field it names', async () => {
   await shot(page, '09-field-error');
   // A field the form has no input for: shown at the JSON editor.
   await page.fill('#f-rknn-hidden-f', '16');
+  await page.focus('#spec-json');
   const spec = JSON.parse(await page.inputValue('#spec-json'));
   spec.plant = { J_A: -1 };
   await page.fill('#spec-json', JSON.stringify(spec, null, 2));
@@ -393,6 +485,14 @@ test('an identification worse than the linear model says so, at desktop and phon
   await page.goto(`${server.base}/#/job/${id}`);
   await page.waitForSelector('.warn-banner');
   assert.match(await page.textContent('.warn-banner'), /worse than the linear OE\(\d\) model/);
+  // The jobs list marks it.
+  const listed = await newPage();
+  await listed.goto(`${server.base}/#/jobs`);
+  const marker = await listed.waitForSelector(`#jobs-table tr[data-id="${id}"] .model-verdict`);
+  assert.match(await marker.getAttribute('data-verdict'), /^worse_than_(linear|nothing)$/);
+  await listed.close();
+  // A model with an accuracy below zero is flagged as collapsed.
+  if (done.metrics.rknn_accuracy < 0) assert.match(await page.textContent('#collapse-note'), /collapsed \(fitted accuracy -/);
   await shot(page, '10c-identify-warning');
   await page.setViewportSize({ width: 390, height: 844 });
   await page.waitForSelector('#model-table');
@@ -500,6 +600,36 @@ test('the jobs page is usable from the keyboard', async () => {
   await page.close();
 });
 
+test('the jobs table sorts on a click, shows the metric columns one chooses, and fits 1280 px', async () => {
+  const page = await newPage();
+  await page.setViewportSize({ width: 1280, height: 800 });
+  await page.goto(server.base + '/#/jobs?q=UI%20QUICK');  // the search ignores case
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  assert.equal(await page.$$eval('#jobs-table tbody tr[data-id]', (trs) => trs.length), 1);
+  await page.goto(server.base + '/#/jobs');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  const accuracies = async () => page.$$eval('#jobs-table tbody td[data-metric="rknn_accuracy"]', (tds) => tds.map((t) => parseFloat(t.textContent)));
+  await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  const down = await accuracies();
+  assert.ok(down.length >= 3, `accuracies: ${down}`);
+  assert.deepEqual(down, [...down].sort((a, b) => b - a), 'descending after one click');
+  assert.equal(await page.getAttribute('#jobs-table th:has(button[data-sort="rknn_accuracy"])', 'aria-sort'), 'descending');
+  await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  const up = await accuracies();
+  assert.deepEqual(up, [...down].reverse(), 'ascending after a second click');
+  // A metric column of one's choice, remembered over a reload.
+  await page.click('#column-chooser summary');
+  await page.check('#column-chooser input[value="rknn_fit_percent"]');
+  await page.waitForSelector('#jobs-table button.sort[data-sort="rknn_fit_percent"]');
+  await page.waitForSelector('#jobs-table tbody td[data-metric="rknn_fit_percent"]');
+  await page.reload();
+  await page.waitForSelector('#jobs-table tbody td[data-metric="rknn_fit_percent"]');
+  const width = await page.evaluate(() => document.scrollingElement.scrollWidth);
+  assert.ok(width <= 1280, `no sideways scroll at 1280 px (page ${width} px wide)`);
+  await shot(page, '12b-jobs-columns');
+  await page.close();
+});
+
 test('a server with a token asks for it once, then submits', async () => {
   const tokenFile = path.join(TMP, 'token.txt');
   fs.writeFileSync(tokenFile, 'ui-test-token-0123456789\n', { mode: 0o600 });
@@ -512,6 +642,7 @@ test('a server with a token asks for it once, then submits', async () => {
     await page.fill('#f-name', 'ui with a token');
     await page.click('#submit-job');
     await page.waitForSelector('#token-dialog[open]');
+    assert.match(await page.textContent('#token-why'), /refused the write/);
     await shot(page, '12-token');
     await page.fill('#token-input', 'ui-test-token-0123456789');
     await page.click('#token-dialog button[value="save"]');

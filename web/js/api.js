@@ -100,9 +100,11 @@ export const urls = {
   dataset: (id, format) => `/api/v1/datasets/${encodeURIComponent(id)}` + (format ? `?format=${format}` : ''),
 };
 
-/** GET /api/v1/jobs with filters; resolves to {jobs, next_cursor}. */
-export function listJobs({ status, type, name, limit = 50, cursor } = {}, signal) {
+/** GET /api/v1/jobs with filters (and `metrics`: names each summary should carry); resolves to
+ * {jobs, next_cursor}. */
+export function listJobs({ status, type, name, limit = 50, cursor, metrics } = {}, signal) {
   const q = new URLSearchParams();
+  if (metrics && metrics.length) q.set('metrics', metrics.join(','));
   if (status) q.set('status', status);
   if (type) q.set('type', type);
   if (name) q.set('name', name);

@@ -72,9 +72,14 @@ async function route() {
   }
 }
 
-function tokenDialog() {
+/** Asks for the bearer token: after the server refused a write (`refused`), or from the Token
+ * button, when nothing says one is needed. */
+function tokenDialog(refused = false) {
   const dlg = byId('token-dialog');
   const input = byId('token-input');
+  byId('token-why').textContent = refused
+    ? 'This server refused the write without a valid token (it was started with --token-file). The token is kept in this browser\'s local storage only.'
+    : 'Only a server started with --token-file needs a token (for writes: submit, cancel, delete, upload); this one has not asked for one yet. A token given here is kept in this browser\'s local storage only.';
   return new Promise((resolve) => {
     input.value = getToken();
     const done = () => {
@@ -122,7 +127,7 @@ function shortcuts(e) {
   }
 }
 
-setTokenPrompt(tokenDialog);
+setTokenPrompt(() => tokenDialog(true));
 byId('token-button').addEventListener('click', () => tokenDialog());
 window.addEventListener('hashchange', route);
 document.addEventListener('keydown', shortcuts);

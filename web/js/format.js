@@ -29,6 +29,11 @@ export const metricCatalogue = fetch('/api/v1/openapi.json', { headers: { Accept
   })
   .catch(() => {});
 
+/** Every metric of the catalogue, or those of one job type, by name. */
+export function catalogueMetrics(type = '') {
+  return [...catalogue.values()].filter((m) => !type || (m.job_types || []).includes(type)).sort((a, b) => a.name.localeCompare(b.name));
+}
+
 /** The catalogue entry of a metric ({name, unit, better, job_types, definition}), or null. */
 export function metricInfo(metric) {
   return catalogue.get(metric) || null;

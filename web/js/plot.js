@@ -128,6 +128,14 @@ export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUn
     series: [{ label: xLabel.replace(/ \[.*\]$/, ''), value: value(xLabel.includes('[s]') ? 's' : '') },
       ...series.map((s, i) => ({ label: s.label, stroke: s.color || COLORS[i % COLORS.length], width: 1.25, value: value(s.unit || unit), spanGaps: false }))],
     plugins: [zoomPan()],
+    hooks: {
+      // The shown time span, for tests and for whoever reads the DOM.
+      setScale: [(u, key) => {
+        if (key !== 'x') return;
+        el.dataset.xmin = String(u.scales.x.min);
+        el.dataset.xmax = String(u.scales.x.max);
+      }],
+    },
   };
   el.replaceChildren();
   const chart = new U(opts, [x, ...series.map((s) => s.values)], el);

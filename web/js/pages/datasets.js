@@ -46,8 +46,8 @@ export async function render(main, route) {
       await refresh();
       show(d.id);
     } catch (err) {
-      const where = err.line ? ` (line ${err.line}${err.column ? ', column ' + err.column : ''})` : '';
-      replace(result, errorBanner(err, 'Not stored' + where + ':'));
+      // The server's message names the line and column already ("line 3, column 2: ...").
+      replace(result, errorBanner(err, 'Not stored:'));
     } finally {
       upBtn.disabled = false;
       upBtn.textContent = 'Upload';

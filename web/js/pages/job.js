@@ -65,8 +65,14 @@ export async function render(main, route) {
       progressEl = progressBar(doc);
       parts.push(h('section', { class: 'card', id: 'progress-card' }, h('h2', null, 'Progress'), progressEl, doc.note ? h('p', { class: 'muted' }, doc.note) : null));
     }
-    if (doc.error && doc.error.message) parts.push(errorBanner(new ApiError(0, doc.error.code, doc.error.message, doc.error.field), doc.status === 'cancelled' ? 'Cancelled:' : 'Failed:'));
+    if (doc.error && doc.error.message) {
+      // A cancel someone asked for is no failure: said plainly, not in red.
+      if (doc.status === 'cancelled' && doc.error.code === 'cancelled') parts.push(h('p', { class: 'note-banner', role: 'status', id: 'cancel-note' }, 'Cancelled: ', doc.error.message));
+      else parts.push(errorBanner(new ApiError(0, doc.error.code, doc.error.message, doc.error.field), doc.status === 'cancelled' ? 'Cancelled:' : 'Failed:'));
+    }
     for (const w of doc.warnings || []) parts.push(h('p', { class: 'warn-banner', role: 'note' }, 'Warning: ', w));
+    const collapsed = collapseNote(doc);
+    if (collapsed) parts.push(collapsed);
     if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
     if (doc.thresholds && Object.keys(doc.thresholds).length) parts.push(thresholdsCard(doc));
     const charts = TERMINAL.has(doc.status) && doc.trajectories && doc.trajectories.length ? chartsCard(doc) : null;
@@ -147,9 +153,9 @@ function metricsCard(doc) {
         h('td', { class: 'num' }, versusPaper(f, v)),
         h('td', { class: 'muted' }, f.where, ' · ', h('code', null, f.metric)));
     });
-    children.push(h('h3', null, 'Beside the paper'), h('table', { class: 'paper', id: 'paper-table' },
+    children.push(h('h3', null, 'Beside the paper'), h('div', { class: 'table-wrap' }, h('table', { class: 'paper', id: 'paper-table' },
       h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'figure'), h('th', { scope: 'col', class: 'num' }, 'paper'), h('th', { scope: 'col', class: 'num' }, 'this job'), h('th', { scope: 'col', class: 'num' }, 'vs paper'), h('th', { scope: 'col' }, 'measured on'))),
-      h('tbody', null, rows)));
+      h('tbody', null, rows))));
   }
   if (doc.type === 'experiment') children.push(...experimentModels(doc));
   if (doc.type === 'identify') children.push(...modelComparison(doc));
@@ -241,9 +247,9 @@ function thresholdsCard(doc) {
   const total = Object.keys(doc.thresholds).length;
   return h('section', { class: 'card', id: 'thresholds' },
     h('h2', null, `Thresholds: ${passed} of ${total} met`),
-    h('table', { class: 'thresholds' },
+    h('div', { class: 'table-wrap' }, h('table', { class: 'thresholds' },
       h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'metric'), h('th', { scope: 'col' }, ''), h('th', { scope: 'col', class: 'num' }, 'limit'), h('th', { scope: 'col', class: 'num' }, 'value'), h('th', { scope: 'col' }, 'verdict'))),
-      h('tbody', null, rows)));
+      h('tbody', null, rows))));
 }
 
 function plotsCard(doc) {
@@ -304,6 +310,16 @@ function dataCard(doc) {
 // Columns shown on the signal chart (angles or positions), and what each error chart subtracts.
 const SIGNALS = ['r', 'u', 'y', 'y_baseline', 'y_predicted', 'yhat', 'ylin'];
 const LABELS = { r: 'r (reference)', u: 'u (command)', y: 'y (measured)', y_baseline: 'y with u = r', y_predicted: 'y predicted', yhat: 'ŷ (model)', ylin: 'ŷ linear' };
+
+/** A warning when an accuracy is below zero: the model's largest error exceeds half the
+ * signal's range there, so it predicts worse than a constant would (a collapsed model). */
+function collapseNote(doc) {
+  const m = doc.metrics || {};
+  const bad = ['rknn_accuracy', 'rknn_validation_accuracy'].filter((k) => typeof m[k] === 'number' && m[k] < 0);
+  if (!bad.length) return null;
+  const where = bad.map((k) => `${k === 'rknn_accuracy' ? 'fitted' : 'validation'} accuracy ${metricValue(k, m[k])}`).join(', ');
+  return h('p', { class: 'warn-banner', role: 'note', id: 'collapse-note' }, `Warning: the model has collapsed (${where}): its largest error exceeds half the signal's range, so it predicts worse than a constant. Do not train a controller through it; identify again (more iterations, another seed, or the linear model).`);
+}
 
 /** The unit the job's data are in ('rad' for a simulated joint). */
 export function dataUnitOf(doc) {

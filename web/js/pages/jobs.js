@@ -1,7 +1,9 @@
-// The jobs table: newest first, live progress, filters, search, cursor pagination.
+// The jobs table: newest first, live progress, filters, search (ASCII case ignored), cursor
+// pagination, columns sorted on a click (within the page) and metric columns of one's choice
+// (remembered per job type).
 import { listJobs } from '../api.js';
 import { h, replace } from '../dom.js';
-import { KEY_FIGURES, duration, jobDuration, jobName, metricValue, when, ago } from '../format.js';
+import { KEY_FIGURES, catalogueMetrics, duration, jobDuration, jobName, metricCatalogue, metricLabel, metricValue, when, ago } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { errorBanner, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
@@ -14,6 +16,39 @@ const TYPES = ['experiment', 'identify', 'train_controller', 'simulate'];
 const trail = { key: '', stack: [] };
 // Jobs ticked for comparison survive paging and filtering.
 const selected = new Map();
+// The column the page is sorted by ({key, dir: 1 ascending, -1 descending}; key '' = newest first).
+const sort = { key: '', dir: -1 };
+const COLUMNS_KEY = 'jointlab.jobColumns';
+
+/** The metric columns chosen for a job type ('' = any type), from this browser's storage. */
+function chosenColumns(type) {
+  try {
+    const all = JSON.parse(localStorage.getItem(COLUMNS_KEY) || '{}');
+    return Array.isArray(all[type]) ? all[type].filter((n) => /^[a-z0-9_]{1,64}$/.test(n)).slice(0, 32) : [];
+  } catch {
+    return [];
+  }
+}
+
+function saveColumns(type, names) {
+  try {
+    const all = JSON.parse(localStorage.getItem(COLUMNS_KEY) || '{}');
+    all[type] = names;
+    localStorage.setItem(COLUMNS_KEY, JSON.stringify(all));
+  } catch {
+    /* private mode: the choice lasts for this page */
+  }
+}
+
+/** The value a row is sorted by in column `key`. */
+function sortValue(job, key) {
+  if (key === 'name') return jobName(job).toLowerCase();
+  if (key === 'type' || key === 'status') return job[key];
+  if (key === 'created') return job.created_at || 0;
+  if (key === 'duration') return jobDuration(job) ?? -1;
+  const v = (job.metrics && job.metrics[key]) ?? (job.key_metrics && job.key_metrics[key]);
+  return typeof v === 'number' ? v : null;
+}
 
 /** A key-figure cell; a simulation's whole-run tracking figures stand in for the settled ones. */
 function keyFigure(k, figures) {
@@ -21,6 +56,15 @@ function keyFigure(k, figures) {
   if (!(metric in figures) && k.fallback && k.fallback in figures) metric = k.fallback;
   if (!(metric in figures)) return h('td', { class: 'num muted' }, '');
   return h('td', { class: 'num', dataset: { metric }, title: metric }, metricValue(metric, figures[metric]));
+}
+
+/** A marker on a model that loses to the linear baseline or to doing nothing (the server's
+ * model_verdict, judged on validation where the job had it). */
+function verdictMarker(job) {
+  const v = job.model_verdict;
+  const text = { worse_than_linear: 'worse than linear', worse_than_nothing: 'worse than y = u', not_finite: 'not finite' }[v];
+  if (!text) return null;
+  return h('span', { class: 'badge warn model-verdict', dataset: { verdict: v }, title: `this model's RMSE is ${text === 'not finite' ? 'not finite' : 'above that of ' + (v === 'worse_than_linear' ? 'the linear model' : 'y = u (doing nothing)')}` }, '⚠ ' + text);
 }
 
 /** What the progress column says about a finished job (null while it is queued or running). */
@@ -32,6 +76,7 @@ function finishedNote(job) {
 }
 
 export async function render(main, route) {
+  await metricCatalogue;
   const p = route.params;
   const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '' };
   const cursor = p.get('cursor') || '';
@@ -71,26 +116,61 @@ export async function render(main, route) {
     refreshSelection();
   });
 
+  // --- columns: metrics of one's choice beside the key figures ---
+  const extras = chosenColumns(filter.type);
+  const chooser = h('details', { class: 'column-chooser', id: 'column-chooser' },
+    h('summary', null, `Columns${extras.length ? ' (' + extras.length + ')' : ''}`),
+    h('div', { class: 'chooser-list' }, catalogueMetrics(filter.type).map((m) => {
+      const cb = h('input', { type: 'checkbox', value: m.name, checked: extras.includes(m.name) });
+      cb.addEventListener('change', () => {
+        const names = [...chooser.querySelectorAll('input:checked')].map((x) => x.value).slice(0, 32);
+        saveColumns(filter.type, names);
+        nav({}, true);
+      });
+      return h('label', { title: m.definition || m.name }, cb, ' ', h('code', null, m.name));
+    })));
+
+  // --- sortable headers (within the page; the server lists newest first) ---
+  const sortable = (key, label, attrs = {}) => {
+    const active = sort.key === key;
+    const btn = h('button', { type: 'button', class: 'sort', dataset: { sort: key } }, label, active ? (sort.dir > 0 ? ' ▲' : ' ▼') : '');
+    btn.addEventListener('click', () => {
+      if (sort.key === key) sort.dir = -sort.dir;
+      else {
+        sort.key = key;
+        sort.dir = key === 'name' || key === 'type' || key === 'status' ? 1 : -1;
+      }
+      renderPage();
+      refreshHeads();
+    });
+    return h('th', { scope: 'col', 'aria-sort': active ? (sort.dir > 0 ? 'ascending' : 'descending') : 'none', ...attrs }, btn);
+  };
+  const headRow = h('tr');
+  function refreshHeads() {
+    replace(headRow,
+      h('th', { scope: 'col', class: 'sel' }, h('span', { class: 'sr-only' }, 'Compare')),
+      sortable('name', 'Name', { class: 'name' }),
+      sortable('type', 'Type'),
+      sortable('status', 'Status'),
+      h('th', { scope: 'col', class: 'progress-col' }, 'Progress'),
+      sortable('created', 'Created'),
+      sortable('duration', 'Duration', { class: 'num' }),
+      KEY_FIGURES.map((k) => sortable(k.metric, k.short, { class: 'num', title: k.title })),
+      extras.map((n) => sortable(n, metricLabel(n), { class: 'num', title: n })),
+      h('th', { scope: 'col' }, 'Thresholds'));
+  }
+  refreshHeads();
   const headerRow = h('div', { class: 'page-head' },
     h('h1', null, 'Jobs'),
     h('div', { class: 'filters', role: 'search' }, statusSel, typeSel, search),
     h('span', { class: 'spacer' }),
-    clearSel, compareBtn,
+    chooser, clearSel, compareBtn,
     h('a', { class: 'button primary', href: '#/new' }, 'New job'));
 
   const tbody = h('tbody');
   const table = h('table', { class: 'jobs', id: 'jobs-table' },
     h('caption', { class: 'sr-only' }, 'Jobs, newest first'),
-    h('thead', null, h('tr', null,
-      h('th', { scope: 'col', class: 'sel' }, h('span', { class: 'sr-only' }, 'Compare')),
-      h('th', { scope: 'col' }, 'Name'),
-      h('th', { scope: 'col' }, 'Type'),
-      h('th', { scope: 'col' }, 'Status'),
-      h('th', { scope: 'col', class: 'progress-col' }, 'Progress'),
-      h('th', { scope: 'col' }, 'Created'),
-      h('th', { scope: 'col', class: 'num' }, 'Duration'),
-      KEY_FIGURES.map((k) => h('th', { scope: 'col', class: 'num', title: k.title }, k.short)),
-      h('th', { scope: 'col' }, 'Thresholds'))),
+    h('thead', null, headRow),
     tbody);
   const status = h('p', { class: 'muted', role: 'status', id: 'jobs-status' });
   const pager = h('nav', { class: 'pager', 'aria-label': 'Pages' });
@@ -117,17 +197,21 @@ export async function render(main, route) {
       else selected.delete(job.id);
       refreshSelection();
     });
-    const link = h('a', { href: `#/job/${job.id}`, 'data-row-link': '', title: job.id }, jobName(job));
+    const link = h('a', { href: `#/job/${job.id}`, 'data-row-link': '', title: `${jobName(job)} (${job.id})` }, jobName(job));
     const figures = job.key_metrics || {};
     const tr = h('tr', { dataset: { id: job.id, status: job.status } },
       h('td', { class: 'sel' }, cb),
-      h('td', { class: 'name' }, link),
+      h('td', { class: 'name' }, link, verdictMarker(job)),
       h('td', null, job.type),
       h('td', null, statusBadge(job.status)),
       h('td', { class: 'progress-col' }, finishedNote(job) || progressBar(job)),
       h('td', { title: ago(job.created_at) }, when(job.created_at)),
       h('td', { class: 'num duration' }, duration(jobDuration(job))),
       KEY_FIGURES.map((k) => keyFigure(k, figures)),
+      extras.map((n) => {
+        const v = job.metrics ? job.metrics[n] : undefined;
+        return typeof v === 'number' ? h('td', { class: 'num', dataset: { metric: n }, title: n }, metricValue(n, v)) : h('td', { class: 'num muted' }, '');
+      }),
       h('td', null, job.thresholds_passed === undefined || job.thresholds_passed === null ? '' : verdict(job.thresholds_passed)));
     return tr;
   }
@@ -152,19 +236,30 @@ export async function render(main, route) {
   }
 
   function matches(job) {
-    return (!filter.status || job.status === filter.status) && (!filter.type || job.type === filter.type) && (!filter.name || (job.name || '').includes(filter.name));
+    return (!filter.status || job.status === filter.status) && (!filter.type || job.type === filter.type) && (!filter.name || (job.name || '').toLowerCase().includes(filter.name.toLowerCase()));
   }
 
   function renderPage() {
+    if (!page) return;
     rows.clear();
-    const trs = page.jobs.map((j) => {
+    const ordered = [...page.jobs];
+    if (sort.key) {
+      // Missing values last either way; ties keep the server's order (newest first).
+      ordered.sort((a, b) => {
+        const x = sortValue(a, sort.key);
+        const y = sortValue(b, sort.key);
+        if (x === null || y === null) return x === null ? (y === null ? 0 : 1) : -1;
+        return x < y ? -sort.dir : x > y ? sort.dir : 0;
+      });
+    }
+    const trs = ordered.map((j) => {
       const tr = rowOf(j);
       rows.set(j.id, { tr, job: j });
       return tr;
     });
     replace(tbody, trs);
     if (!page.jobs.length) {
-      replace(tbody, h('tr', null, h('td', { colspan: String(9 + KEY_FIGURES.length), class: 'empty' },
+      replace(tbody, h('tr', null, h('td', { colspan: String(9 + KEY_FIGURES.length + extras.length), class: 'empty' },
         filter.status || filter.type || filter.name ? 'No job matches these filters.' : ['No jobs yet. ', h('a', { href: '#/new' }, 'Submit one'), '.'])));
     }
     const first = !cursor;
@@ -188,8 +283,8 @@ export async function render(main, route) {
     try {
       const early = window.__jointlabFirstJobs;
       window.__jointlabFirstJobs = null;
-      const plain = !cursor && !filter.status && !filter.type && !filter.name;
-      page = early && plain ? await early.catch(() => listJobs({ limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor }, abort.signal);
+      const plain = !cursor && !filter.status && !filter.type && !filter.name && !extras.length;
+      page = early && plain ? await early.catch(() => listJobs({ limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras }, abort.signal);
       replace(errBox);
       renderPage();
       if (!window.__jointlabFirstScreen) {
@@ -206,6 +301,11 @@ export async function render(main, route) {
 
   const offEvents = onJobEvent((kind, job) => {
     if (!page) return;
+    // Events carry no chosen metrics: a job that just succeeded is listed again for them.
+    if (extras.length && kind === 'job_finished' && job.status === 'succeeded' && rows.has(job.id)) {
+      load();
+      return;
+    }
     if (updateRow(job)) return;
     if (kind === 'job_created' && !cursor && matches(job)) {
       page.jobs.unshift(job);
@@ -224,7 +324,7 @@ export async function render(main, route) {
   const offPoll = onPoll(async () => {
     // Fallback: the first page is fetched again; later pages only refresh their running rows.
     try {
-      const fresh = await listJobs({ ...filter, limit: PAGE_SIZE, cursor });
+      const fresh = await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras });
       if (!cursor && fresh.jobs.some((j) => !rows.has(j.id))) {
         page = fresh;
         renderPage();

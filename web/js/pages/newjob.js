@@ -183,6 +183,22 @@ function schemaDefault(schema, path) {
   return s.default;
 }
 
+/** A spec as JSON text: objects indented, arrays of numbers or strings on one line (a record's
+ * 25 000 samples are one line, not 25 000). */
+export function specText(v, indent = '') {
+  if (Array.isArray(v)) {
+    if (v.every((x) => x === null || typeof x !== 'object')) return JSON.stringify(v);
+    const inner = indent + '  ';
+    return v.length ? '[\n' + v.map((x) => inner + specText(x, inner)).join(',\n') + '\n' + indent + ']' : '[]';
+  }
+  if (v && typeof v === 'object') {
+    const keys = Object.keys(v);
+    const inner = indent + '  ';
+    return keys.length ? '{\n' + keys.map((k) => inner + JSON.stringify(k) + ': ' + specText(v[k], inner)).join(',\n') + '\n' + indent + '}' : '{}';
+  }
+  return JSON.stringify(v);
+}
+
 export async function render(main, route) {
   replace(main, loading('Preparing the form'));
   const p = route.params;
@@ -316,7 +332,26 @@ export async function render(main, route) {
   const editor = h('textarea', { id: 'spec-json', spellcheck: 'false', rows: '24', 'aria-label': 'The spec as JSON', 'aria-describedby': 'json-status', autocomplete: 'off' });
   const jsonStatus = h('p', { id: 'json-status', class: 'muted', role: 'status' });
   const jsonError = h('p', { id: 'json-error', class: 'field-error', role: 'alert' });
+  let parseTimer = 0;
+  // What waits for the pause after a keystroke is done at once before it matters: on submit,
+  // and when the editor gets the focus (it then shows the form's latest values).
+  function flushPending() {
+    if (parseTimer) {
+      clearTimeout(parseTimer);
+      parseTimer = 0;
+      parseEditor();
+    }
+    if (jsonTimer) syncJson(true);
+  }
+  editor.addEventListener('focus', () => {
+    if (jsonTimer) syncJson(true);
+  });
   editor.addEventListener('input', () => {
+    clearTimeout(parseTimer);
+    parseTimer = setTimeout(parseEditor, 150);
+  });
+  function parseEditor() {
+    parseTimer = 0;
     try {
       const parsed = JSON.parse(editor.value);
       if (!parsed || typeof parsed !== 'object' || Array.isArray(parsed)) throw new Error('the spec must be a JSON object');
@@ -328,7 +363,7 @@ export async function render(main, route) {
       jsonStatus.textContent = 'not valid JSON yet: ' + e.message;
       jsonStatus.classList.add('bad');
     }
-  });
+  }
   const formatBtn = h('button', { type: 'button', class: 'linkish' }, 'format');
   formatBtn.addEventListener('click', () => syncJson(true));
 
@@ -372,11 +407,20 @@ export async function render(main, route) {
     syncJson();
   }
 
+  // The editor follows the form a moment after the last keystroke, not at each one: a spec
+  // holding a record of 25 000 samples is half a megabyte of text.
+  let jsonTimer = 0;
   function syncJson(force = false) {
     if (document.activeElement === editor && !force) return;
-    editor.value = JSON.stringify(spec, null, 2);
-    jsonStatus.textContent = 'valid JSON';
-    jsonStatus.classList.remove('bad');
+    clearTimeout(jsonTimer);
+    const write = () => {
+      jsonTimer = 0;
+      editor.value = specText(spec);
+      jsonStatus.textContent = 'valid JSON';
+      jsonStatus.classList.remove('bad');
+    };
+    if (force) write();
+    else jsonTimer = setTimeout(write, 150);
   }
 
   function syncForm() {
@@ -463,6 +507,7 @@ export async function render(main, route) {
   }
 
   async function submit() {
+    flushPending();
     let body;
     try {
       body = JSON.parse(editor.value);
