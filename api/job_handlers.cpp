@@ -48,6 +48,29 @@ void Api::Impl::SubmitJob(const Call& c, Response& res) {
   SendJson(res, 202, JobDocument(*rec));
 }
 
+namespace {
+
+// "a,b,c" into names: false unless 1..32 names of 1..64 characters a-z, 0-9, _.
+bool SplitMetricNames(const std::string& list, std::vector<std::string>& out) {
+  std::string name;
+  for (size_t i = 0; i <= list.size(); ++i) {
+    if (i < list.size() && list[i] != ',') {
+      name += list[i];
+      continue;
+    }
+    const bool ok =
+        !name.empty() && name.size() <= 64 && std::all_of(name.begin(), name.end(), [](char ch) {
+          return (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_';
+        });
+    if (!ok || out.size() >= 32) return false;
+    out.push_back(name);
+    name.clear();
+  }
+  return true;
+}
+
+}  // namespace
+
 void Api::Impl::ListJobs(const Call& c, Response& res) {
   storage::JobFilter f;
   auto q = [&](const char* k) -> const std::string* {
@@ -98,27 +121,12 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
   // ?metrics=a,b: those metrics of each succeeded job as well (a column chooser's).
   std::vector<std::string> extra;
   const std::string* wanted = q("metrics");
-  if (wanted) {
-    std::string name;
-    for (size_t i = 0; i <= wanted->size(); ++i) {
-      if (i < wanted->size() && (*wanted)[i] != ',') {
-        name += (*wanted)[i];
-        continue;
-      }
-      const bool ok =
-          !name.empty() && name.size() <= 64 && std::all_of(name.begin(), name.end(), [](char ch) {
-            return (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_';
-          });
-      if (!ok || extra.size() >= 32) {
-        SendError(res, Err(400, codes::kInvalidQuery,
-                           "must be up to 32 metric names (a-z, 0-9, _; 1..64 characters) "
-                           "separated by commas",
-                           "metrics"));
-        return;
-      }
-      extra.push_back(name);
-      name.clear();
-    }
+  if (wanted && !SplitMetricNames(*wanted, extra)) {
+    SendError(res, Err(400, codes::kInvalidQuery,
+                       "must be up to 32 metric names (a-z, 0-9, _; 1..64 characters) "
+                       "separated by commas",
+                       "metrics"));
+    return;
   }
   auto store = Store(res);
   if (!store) return;

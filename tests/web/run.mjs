@@ -608,6 +608,12 @@ test('the jobs table sorts on a click, shows the metric columns one chooses, and
   assert.equal(await page.$$eval('#jobs-table tbody tr[data-id]', (trs) => trs.length), 1);
   await page.goto(server.base + '/#/jobs');
   await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  // The shipped columns fit the table's card at 1280 px, every kind of job listed: nothing cut.
+  const fit = await page.evaluate(() => {
+    const t = document.querySelector('#jobs-table');
+    return { table: t.scrollWidth, card: t.closest('.table-wrap').clientWidth };
+  });
+  assert.ok(fit.table <= fit.card, `the jobs table (${fit.table} px) fits its card (${fit.card} px) at 1280 px`);
   const accuracies = async () => page.$$eval('#jobs-table tbody td[data-metric="rknn_accuracy"]', (tds) => tds.map((t) => parseFloat(t.textContent)));
   await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
   const down = await accuracies();
@@ -626,6 +632,7 @@ test('the jobs table sorts on a click, shows the metric columns one chooses, and
   await page.waitForSelector('#jobs-table tbody td[data-metric="rknn_fit_percent"]');
   const width = await page.evaluate(() => document.scrollingElement.scrollWidth);
   assert.ok(width <= 1280, `no sideways scroll at 1280 px (page ${width} px wide)`);
+  // (More chosen columns than fit scroll inside the table's card, never the page.)
   await shot(page, '12b-jobs-columns');
   await page.close();
 });

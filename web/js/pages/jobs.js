@@ -67,12 +67,12 @@ function verdictMarker(job) {
   return h('span', { class: 'badge warn model-verdict', dataset: { verdict: v }, title: `this model's RMSE is ${text === 'not finite' ? 'not finite' : 'above that of ' + (v === 'worse_than_linear' ? 'the linear model' : 'y = u (doing nothing)')}` }, '⚠ ' + text);
 }
 
-/** What the progress column says about a finished job (null while it is queued or running). */
+/** What the status cell says under a failed or cancelled job's badge (null otherwise). */
 function finishedNote(job) {
   if (job.status === 'queued' || job.status === 'running') return null;
-  if (job.status === 'succeeded') return h('span', { class: 'muted small' }, 'done');
+  if (job.status === 'succeeded') return null;
   const msg = job.error && job.error.message ? job.error.message : job.status;
-  return h('span', { class: 'small note-' + job.status, title: msg }, msg.length > 60 ? msg.slice(0, 57) + '...' : msg);
+  return h('span', { class: 'small status-note note-' + job.status, title: msg }, msg.length > 60 ? msg.slice(0, 57) + '...' : msg);
 }
 
 export async function render(main, route) {
@@ -152,7 +152,6 @@ export async function render(main, route) {
       sortable('name', 'Name', { class: 'name' }),
       sortable('type', 'Type'),
       sortable('status', 'Status'),
-      h('th', { scope: 'col', class: 'progress-col' }, 'Progress'),
       sortable('created', 'Created'),
       sortable('duration', 'Duration', { class: 'num' }),
       KEY_FIGURES.map((k) => sortable(k.metric, k.short, { class: 'num', title: k.title })),
@@ -203,8 +202,7 @@ export async function render(main, route) {
       h('td', { class: 'sel' }, cb),
       h('td', { class: 'name' }, link, verdictMarker(job)),
       h('td', null, job.type),
-      h('td', null, statusBadge(job.status)),
-      h('td', { class: 'progress-col' }, finishedNote(job) || progressBar(job)),
+      h('td', { class: 'status-col' }, statusBadge(job.status), finishedNote(job) || (job.status === 'queued' || job.status === 'running' ? progressBar(job) : null)),
       h('td', { title: ago(job.created_at) }, when(job.created_at)),
       h('td', { class: 'num duration' }, duration(jobDuration(job))),
       KEY_FIGURES.map((k) => keyFigure(k, figures)),
@@ -259,7 +257,7 @@ export async function render(main, route) {
     });
     replace(tbody, trs);
     if (!page.jobs.length) {
-      replace(tbody, h('tr', null, h('td', { colspan: String(9 + KEY_FIGURES.length + extras.length), class: 'empty' },
+      replace(tbody, h('tr', null, h('td', { colspan: String(8 + KEY_FIGURES.length + extras.length), class: 'empty' },
         filter.status || filter.type || filter.name ? 'No job matches these filters.' : ['No jobs yet. ', h('a', { href: '#/new' }, 'Submit one'), '.'])));
     }
     const first = !cursor;
