@@ -190,60 +190,78 @@ void PrintSummary(const json& doc) {
   }
 }
 
-}  // namespace
-
-int RunCommand(const std::vector<std::string>& args) {
+// What the command line asked for.
+struct RunArgs {
   std::string spec_path, out_dir, preset;
   bool as_json = false;
+};
+
+// Reads the command line into `o`; kExitOk after --help, kExitUsage after a bad option (both
+// printed), -1 to go on.
+int ParseRunArgs(const std::vector<std::string>& args, RunArgs& o) {
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
       std::fputs(kRunHelp, stdout);
       return kExitOk;
     } else if (a == "--json") {
-      as_json = true;
+      o.as_json = true;
     } else if (a == "--out" || a == "--preset") {
       if (i + 1 >= args.size()) {
         std::fprintf(stderr, "jointlab run: %s needs a value\n%s", a.c_str(), kRunHelp);
         return kExitUsage;
       }
-      (a == "--out" ? out_dir : preset) = args[++i];
+      (a == "--out" ? o.out_dir : o.preset) = args[++i];
     } else if (a.size() > 1 && a[0] == '-' && a != "-") {
       std::fprintf(stderr, "jointlab run: unknown option %s\n%s", a.c_str(), kRunHelp);
       return kExitUsage;
-    } else if (spec_path.empty()) {
-      spec_path = a;
+    } else if (o.spec_path.empty()) {
+      o.spec_path = a;
     } else {
-      std::fprintf(stderr, "jointlab run: one spec only (got %s and %s)\n", spec_path.c_str(),
+      std::fprintf(stderr, "jointlab run: one spec only (got %s and %s)\n", o.spec_path.c_str(),
                    a.c_str());
       return kExitUsage;
     }
   }
-  if (spec_path.empty() == preset.empty()) {
+  if (o.spec_path.empty() == o.preset.empty()) {
     std::fprintf(stderr, "jointlab run: give a spec file or --preset paper\n%s", kRunHelp);
     return kExitUsage;
   }
-  json doc;
-  if (!preset.empty()) {
-    if (preset != "paper") {
-      std::fprintf(stderr, "jointlab run: unknown preset '%s' (known: paper)\n", preset.c_str());
-      return kExitUsage;
+  return -1;
+}
+
+// The spec document: the preset's, or the file's (- for standard input); false after saying why.
+bool LoadSpecDocument(const RunArgs& o, json& doc) {
+  if (!o.preset.empty()) {
+    if (o.preset != "paper") {
+      std::fprintf(stderr, "jointlab run: unknown preset '%s' (known: paper)\n", o.preset.c_str());
+      return false;
     }
     doc = json{{"type", "experiment"}, {"name", "paper"}};
-  } else {
-    std::string text;
-    if (!ReadAll(spec_path, text)) {
-      std::fprintf(stderr, "jointlab run: cannot read %s\n", spec_path.c_str());
-      return kExitUsage;
-    }
-    auto parsed = ParseJsonText(text);
-    if (!parsed.ok()) {
-      std::fprintf(stderr, "jointlab run: %s: %s\n", spec_path.c_str(),
-                   parsed.status().ToString().c_str());
-      return kExitUsage;
-    }
-    doc = std::move(*parsed);
+    return true;
   }
+  std::string text;
+  if (!ReadAll(o.spec_path, text)) {
+    std::fprintf(stderr, "jointlab run: cannot read %s\n", o.spec_path.c_str());
+    return false;
+  }
+  auto parsed = ParseJsonText(text);
+  if (!parsed.ok()) {
+    std::fprintf(stderr, "jointlab run: %s: %s\n", o.spec_path.c_str(),
+                 parsed.status().ToString().c_str());
+    return false;
+  }
+  doc = std::move(*parsed);
+  return true;
+}
+
+}  // namespace
+
+int RunCommand(const std::vector<std::string>& args) {
+  RunArgs o;
+  if (const int rc = ParseRunArgs(args, o); rc >= 0) return rc;
+  json doc;
+  if (!LoadSpecDocument(o, doc)) return kExitUsage;
   auto spec = ParseJobSpec(doc);
   if (!spec.ok()) {
     std::fprintf(stderr, "jointlab run: %s\n", spec.status().ToString().c_str());
@@ -266,14 +284,14 @@ int RunCommand(const std::vector<std::string>& args) {
     return bad_input ? kExitUsage : kExitJobFailed;
   }
   const json result = ResultDocument("local", *spec, *out, "succeeded");
-  if (!out_dir.empty()) {
-    const Status st = WriteOut(out_dir, result, *spec, *out);
+  if (!o.out_dir.empty()) {
+    const Status st = WriteOut(o.out_dir, result, *spec, *out);
     if (!st.ok()) {
       std::fprintf(stderr, "jointlab run: %s\n", st.ToString().c_str());
       return kExitUsage;
     }
   }
-  if (as_json) {
+  if (o.as_json) {
     std::fputs((result.dump(2, ' ', false, json::error_handler_t::replace) + "\n").c_str(), stdout);
   } else {
     PrintSummary(result);

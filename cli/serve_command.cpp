@@ -299,14 +299,11 @@ void WritePortFile(const ServeOptions& o, int port) {
                  ec.message().c_str());
 }
 
-}  // namespace
-
-int ServeCommand(const std::vector<std::string>& args) {
-  ServeOptions o;
-  if (const int rc = ParseServeArgs(args, o); rc >= 0) return rc;
+// The options in range, the token read (or a loopback address without one), the web directory
+// found; kExitUsage after saying why, -1 to go on.
+int CheckServeOptions(ServeOptions& o, std::string& token) {
   const Status valid = o.Validate();
   if (!valid.ok()) return Usage(valid.ToString());
-  std::string token;
   if (!o.token_file.empty()) {
     const Status st = ReadToken(o.token_file, token);
     if (!st.ok()) return Usage(st.ToString());
@@ -319,6 +316,16 @@ int ServeCommand(const std::vector<std::string>& args) {
     return kExitUsage;
   }
   if (o.web_dir.empty() && std::filesystem::exists("web/index.html")) o.web_dir = "web";
+  return -1;
+}
+
+}  // namespace
+
+int ServeCommand(const std::vector<std::string>& args) {
+  ServeOptions o;
+  if (const int rc = ParseServeArgs(args, o); rc >= 0) return rc;
+  std::string token;
+  if (const int rc = CheckServeOptions(o, token); rc >= 0) return rc;
 
   const int lock_fd = LockDatabase(o.db);
   if (lock_fd < 0) return kExitUsage;

@@ -87,12 +87,16 @@ void Print(const json& d, const std::string& base) {
   std::printf("\nresult: %s/api/v1/jobs/%s\n", base.c_str(), id.c_str());
 }
 
-}  // namespace
-
-int ShowCommand(const std::vector<std::string>& args) {
+// What the command line asked for.
+struct ShowArgs {
   std::string url, id, token;
   bool wait = false, as_json = false;
-  double timeout = 3600;
+  double timeout = 3600;  // s, with --wait
+};
+
+// Reads the command line into `o`; kExitOk after --help, kExitUsage after a bad option (both
+// printed), -1 to go on.
+int ParseShowArgs(const std::vector<std::string>& args, ShowArgs& o) {
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
@@ -100,41 +104,45 @@ int ShowCommand(const std::vector<std::string>& args) {
       return kExitOk;
     }
     if (a == "--wait") {
-      wait = true;
+      o.wait = true;
     } else if (a == "--json") {
-      as_json = true;
+      o.as_json = true;
     } else if (a == "--server" || a == "--token" || a == "--timeout") {
       if (i + 1 >= args.size()) return Usage(a + " needs a value");
       const std::string& v = args[++i];
-      if (a == "--server") url = v;
-      if (a == "--token") token = v;
+      if (a == "--server") o.url = v;
+      if (a == "--token") o.token = v;
       if (a == "--timeout") {
         char* end = nullptr;
-        timeout = std::strtod(v.c_str(), &end);
-        if (v.empty() || *end || !(timeout > 0))
+        o.timeout = std::strtod(v.c_str(), &end);
+        if (v.empty() || *end || !(o.timeout > 0))
           return Usage("--timeout: not a number of seconds: " + v);
       }
     } else if (!a.empty() && a[0] == '-') {
       return Usage("unknown option " + a);
-    } else if (id.empty()) {
-      id = a;
+    } else if (o.id.empty()) {
+      o.id = a;
     } else {
       return Usage("one job id only");
     }
   }
-  if (url.empty() || id.empty()) return Usage("give --server URL and a job id");
-  while (!url.empty() && url.back() == '/') url.pop_back();
-  for (char c : id)
-    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'z'))) return Usage("not a job id: " + id);
-  api::HttpClient cli(url, token, 30);
-  if (!cli.Valid()) return Usage("not a server URL: " + url);
+  if (o.url.empty() || o.id.empty()) return Usage("give --server URL and a job id");
+  while (!o.url.empty() && o.url.back() == '/') o.url.pop_back();
+  for (char c : o.id)
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'z'))) return Usage("not a job id: " + o.id);
+  return -1;
+}
+
+// Fetches the job into `doc`, with --wait until it has finished (its progress on standard
+// error); kExitUsage after saying why, -1 with `doc` filled.
+int FetchJob(api::HttpClient& cli, const ShowArgs& o, json& doc) {
   const auto t0 = std::chrono::steady_clock::now();
   std::string last_progress;
-  json doc;
   for (;;) {
-    const api::HttpReply res = cli.Get("/api/v1/jobs/" + id);
+    const api::HttpReply res = cli.Get("/api/v1/jobs/" + o.id);
     if (!res.reached) {
-      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", url.c_str(), res.error.c_str());
+      std::fprintf(stderr, "jointlab show: cannot reach %s: %s\n", o.url.c_str(),
+                   res.error.c_str());
       return kExitUsage;
     }
     doc = json::parse(res.body, nullptr, false);
@@ -145,7 +153,7 @@ int ShowCommand(const std::vector<std::string>& args) {
       return kExitUsage;
     }
     const std::string status = doc.value("status", "");
-    if (!wait || storage::IsTerminalJobStatus(status)) break;
+    if (!o.wait || storage::IsTerminalJobStatus(status)) return -1;
     std::string progress = status;
     if (doc.contains("progress") && doc["progress"].is_object())
       progress += " " + doc["progress"].value("phase", "") + " iteration " +
@@ -154,17 +162,28 @@ int ShowCommand(const std::vector<std::string>& args) {
       std::fprintf(stderr, "  %s\n", progress.c_str());
       last_progress = progress;
     }
-    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout) {
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > o.timeout) {
       std::fprintf(stderr, "jointlab show: the job is still %s after %g s\n", status.c_str(),
-                   timeout);
+                   o.timeout);
       return kExitUsage;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(250));
   }
-  if (as_json) {
+}
+
+}  // namespace
+
+int ShowCommand(const std::vector<std::string>& args) {
+  ShowArgs o;
+  if (const int rc = ParseShowArgs(args, o); rc >= 0) return rc;
+  api::HttpClient cli(o.url, o.token, 30);
+  if (!cli.Valid()) return Usage("not a server URL: " + o.url);
+  json doc;
+  if (const int rc = FetchJob(cli, o, doc); rc >= 0) return rc;
+  if (o.as_json) {
     std::printf("%s\n", doc.dump(2, ' ', false, json::error_handler_t::replace).c_str());
   } else {
-    Print(doc, url);
+    Print(doc, o.url);
   }
   const std::string status = doc.value("status", "");
   if (status != "succeeded") return kExitJobFailed;

@@ -54,6 +54,38 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   return out;
 }
 
+// The experiment's reports: both optimisers', the linear model's, the model the controller went
+// through, the guard's decision and the identification's attempts.
+void AddExperimentReports(const engine::ExperimentResult& r, const JobSpec& spec, JobOutput& out) {
+  out.reports["rknn"] = OptimizerReportJson(r.identification.report);
+  {
+    const engine::LinearOeModel& lin = r.linear.model.linear;
+    std::vector<double> holdout_deg;
+    for (double v : r.linear.order_holdout_rmse) holdout_deg.push_back(v * engine::kRadToDeg);
+    out.reports["linear"] = {{"iterations", r.linear.report.iterations},
+                             {"status", r.linear.report.status},
+                             {"chosen_on_holdout", !holdout_deg.empty()},
+                             {"holdout_rmse_deg_by_order", holdout_deg},
+                             {"order", lin.order},
+                             {"b", lin.b},
+                             {"f", lin.f},
+                             {"dc_gain", lin.DcGain()}};
+  }
+  out.reports["controller"] = OptimizerReportJson(r.controller.report);
+  out.reports["model"] = {{"kind", r.through_linear ? "linear_rknn" : "rknn"},
+                          {"linear_order", r.linear.model.linear.order},
+                          {"correction", false},
+                          {"structure", spec.structure},
+                          {"rknn_holdout_rmse_deg", r.rknn_holdout_rmse_deg},
+                          {"linear_holdout_rmse_deg", r.linear_holdout_rmse_deg},
+                          {"statement", r.model_statement}};
+  out.reports["guard"] = {{"controller_applied", r.controller_applied}, {"reason", r.guard_reason}};
+  out.reports["identification"] = {{"attempts", r.identify_attempts},
+                                   {"seed", r.identify_seed},
+                                   {"free_run_gap_deg", r.plausibility_gap_deg},
+                                   {"free_run_limit_deg", r.plausibility_limit_deg}};
+}
+
 Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
@@ -98,34 +130,7 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.models.push_back(ControllerToOutput(x->controller.controller));
   // The linear model last: the RKNN and the controller keep their places for clients.
   out.models.push_back(LinearNeuralToOutput(x->linear.model, Unit::kRad));
-  out.reports["rknn"] = OptimizerReportJson(x->identification.report);
-  {
-    const engine::LinearOeModel& lin = x->linear.model.linear;
-    std::vector<double> holdout_deg;
-    for (double v : x->linear.order_holdout_rmse) holdout_deg.push_back(v * engine::kRadToDeg);
-    out.reports["linear"] = {{"iterations", x->linear.report.iterations},
-                             {"status", x->linear.report.status},
-                             {"chosen_on_holdout", !holdout_deg.empty()},
-                             {"holdout_rmse_deg_by_order", holdout_deg},
-                             {"order", lin.order},
-                             {"b", lin.b},
-                             {"f", lin.f},
-                             {"dc_gain", lin.DcGain()}};
-  }
-  out.reports["controller"] = OptimizerReportJson(x->controller.report);
-  out.reports["model"] = {{"kind", x->through_linear ? "linear_rknn" : "rknn"},
-                          {"linear_order", x->linear.model.linear.order},
-                          {"correction", false},
-                          {"structure", spec.structure},
-                          {"rknn_holdout_rmse_deg", x->rknn_holdout_rmse_deg},
-                          {"linear_holdout_rmse_deg", x->linear_holdout_rmse_deg},
-                          {"statement", x->model_statement}};
-  out.reports["guard"] = {{"controller_applied", x->controller_applied},
-                          {"reason", x->guard_reason}};
-  out.reports["identification"] = {{"attempts", x->identify_attempts},
-                                   {"seed", x->identify_seed},
-                                   {"free_run_gap_deg", x->plausibility_gap_deg},
-                                   {"free_run_limit_deg", x->plausibility_limit_deg}};
+  AddExperimentReports(*x, spec, out);
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
   out.timing.push_back({"linear_s", x->linear_s});
@@ -134,6 +139,30 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
   return out;
+}
+
+// The reference a controller is trained on, with its preview, in the model's unit: a generated
+// one (radians) scaled to it, samples taken as they are. unit_per_rad is 0 for a linear axis.
+Status TrainingReference(const JobSpec& spec, double step, Unit unit, std::vector<double>& r,
+                         double& unit_per_rad) {
+  const double dt = spec.plant_options.control_period;
+  std::vector<double> preview;
+  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * step, r, preview));
+  if (spec.controller.preview * step >= static_cast<double>(r.size()) * dt)
+    return Status::Invalid("controller.preview",
+                           "reaches past the reference (N4 * model step >= its duration)");
+  r.insert(r.end(), preview.begin(), preview.end());
+  // A generated reference comes in radians; samples (a dataset's column) are in the model's unit.
+  const bool angle = unit == Unit::kRad || unit == Unit::kDeg;
+  unit_per_rad = unit == Unit::kRad ? 1.0 : unit == Unit::kDeg ? engine::kRadToDeg : 0.0;
+  if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
+    if (!angle)
+      return Status::Invalid(
+          "reference", std::string("the model is of a linear axis (") + UnitName(unit) +
+                           "): give the reference as samples or a dataset in " + UnitName(unit));
+    for (double& v : r) v *= unit_per_rad;
+  }
+  return Status::Ok();
 }
 
 Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx) {
@@ -155,24 +184,9 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
       },
       *model);
   const double dt = spec.plant_options.control_period;
-  std::vector<double> r, preview;
-  JL_RETURN_IF_ERROR(SampleWithPreview(spec, spec.controller.preview * step, r, preview));
-  if (spec.controller.preview * step >= static_cast<double>(r.size()) * dt)
-    return Status::Invalid("controller.preview",
-                           "reaches past the reference (N4 * model step >= its duration)");
-  r.insert(r.end(), preview.begin(), preview.end());
-  // A generated reference comes in radians; samples (a dataset's column) are in the model's unit.
-  const bool angle = unit == Unit::kRad || unit == Unit::kDeg;
-  const double unit_per_rad = unit == Unit::kRad   ? 1.0
-                              : unit == Unit::kDeg ? engine::kRadToDeg
-                                                   : 0.0;
-  if (spec.reference.spec.kind != engine::ReferenceKind::kSamples) {
-    if (!angle)
-      return Status::Invalid(
-          "reference", std::string("the model is of a linear axis (") + UnitName(unit) +
-                           "): give the reference as samples or a dataset in " + UnitName(unit));
-    for (double& v : r) v *= unit_per_rad;
-  }
+  std::vector<double> r;
+  double unit_per_rad = 0.0;
+  JL_RETURN_IF_ERROR(TrainingReference(spec, step, unit, r, unit_per_rad));
   auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"),
                                    unit_per_rad);
   if (!c.ok()) return c.status().WithFieldPrefix("controller");
