@@ -61,9 +61,15 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
   target_link_libraries(integration_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json
                                                   jointlab_storage PkgConfig::HTTPLIB Threads::Threads
                                                   PkgConfig::SQLITE3)
+  # A wall-clock step for the lease tests: a preloaded shim, never linked into jointlab.
+  add_library(jl_clock_shift SHARED integration/clock_shift.cpp)
+  target_link_libraries(jl_clock_shift PRIVATE ${CMAKE_DL_LIBS})
+  target_compile_options(jl_clock_shift PRIVATE -fno-sanitize=all)
+  target_link_options(jl_clock_shift PRIVATE -fno-sanitize=all)
   target_compile_definitions(integration_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
-                                                       JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  add_dependencies(integration_tests jointlab)
+                                                       JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                       JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>")
+  add_dependencies(integration_tests jointlab jl_clock_shift)
   gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600)
 endif()
 

@@ -1,7 +1,10 @@
 // Cancellation, crashes and restarts, graceful shutdown, and many clients at once.
 #include <atomic>
+#include <chrono>
+#include <fstream>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include <sqlite3.h>
 
@@ -157,6 +160,51 @@ TEST(CancelTest, AGracePeriodThatEndsAfterTheJobStoppedNeverKillsTheWorkersNextJ
   EXPECT_EQ(StatusOf(b_done), "succeeded") << b_done.dump().substr(0, 400);
   EXPECT_EQ(b_done["attempt"], 1);
   EXPECT_EQ(server->Log().find("killed worker"), std::string::npos) << server->Log();
+}
+
+TEST(LeaseTest, AWallClockStepOfAnHourNeitherRequeuesNorRepeatsARunningJob) {
+  // The server sees the wall clock through a preloaded shim that adds the seconds written in a
+  // file. While a job runs (leases of 10 s), the server's clock jumps an hour forward; its
+  // workers' clock does not, so every lease they renew stays an hour in the server's past (the
+  // worst case of a step, where the check comes before the renewal, every time). A live
+  // worker's lease is judged on the supervisor's monotonic clock, so the job must finish once,
+  // at attempt 1, and the next job must run as usual. Then the clock jumps back.
+  TempDir dir;
+  const std::string shift = dir.path() + "/clock_shift";
+  { std::ofstream(shift) << "0\n"; }
+  auto server = Server::Start(dir.path(), {1,
+                                           {"--cancel-grace", "600"},
+                                           0,
+                                           0,
+                                           {std::string("LD_PRELOAD=") + JOINTLAB_CLOCK_SHIFT_LIB,
+                                            "JOINTLAB_TEST_CLOCK_SHIFT_FILE=" + shift,
+                                            "JOINTLAB_TEST_CLOCK_SHIFT_ONLY=serve"}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string id = api.SubmitOk(SmallIdentify(4000, "through a clock step"));
+  const json running = api.WaitJob(id, [](const json& j) {
+    return j.value("status", "") == "running" && j["progress"].is_object() &&
+           j["progress"].value("phase", "") == "identify";
+  });
+  ASSERT_EQ(StatusOf(running), "running") << running.dump();
+  const double started = running["started_at"].get<double>();
+  { std::ofstream(shift) << "3600\n"; }
+  // The supervisor looks for expired leases every 5 s: the job must still run after 6 s of it.
+  std::this_thread::sleep_for(std::chrono::seconds(6));
+  ASSERT_EQ(StatusOf(api.Get("/api/v1/jobs/" + id).doc), "running")
+      << "the job ended before the supervisor looked; the test proves nothing";
+  const json done = api.WaitDone(id);
+  EXPECT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 400);
+  EXPECT_EQ(done["attempt"], 1);
+  // The worker's clock did not move (the job started and finished on it, within a minute);
+  // the server's did: a job submitted now is created "an hour" after the first.
+  EXPECT_LT(done["finished_at"].get<double>() - started, 60.0);
+  EXPECT_EQ(server->Log().find("expired"), std::string::npos) << server->Log();
+  const json next = api.WaitDone(api.SubmitOk(FastSpec()));
+  EXPECT_EQ(StatusOf(next), "succeeded");
+  EXPECT_GT(next["created_at"].get<double>() - done["created_at"].get<double>(), 3000.0);
+  { std::ofstream(shift) << "0\n"; }
+  EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
 
 TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {

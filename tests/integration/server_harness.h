@@ -75,6 +75,8 @@ struct ServerOptions {
   /// Soft RLIMIT_FSIZE of the server and its workers, bytes (0: inherited); the hard limit is
   /// left unlimited, so that SetFileSizeLimit can give the space back.
   long long max_file_bytes = 0;
+  /// More environment variables of the server (and so of its workers): "NAME=value".
+  std::vector<std::string> env = {};
 };
 
 /// `jointlab serve` as a child process. The destructor SIGKILLs it if it still runs (its workers
@@ -92,7 +94,7 @@ class Server {
         JOINTLAB_BINARY, "serve",       "--db",    dir + "/jointlab.db", "--listen",
         "127.0.0.1:0",   "--port-file", port_file, "--workers",          std::to_string(o.workers)};
     args.insert(args.end(), o.extra.begin(), o.extra.end());
-    s->pid_ = Spawn(args, dir + "/server.log", o.max_open_files, o.max_file_bytes);
+    s->pid_ = Spawn(args, dir + "/server.log", o.max_open_files, o.max_file_bytes, o.env);
     if (!WaitFor([&] { return fs::exists(port_file) || !s->Alive(); }, 60)) return nullptr;
     if (!s->Alive()) return nullptr;
     std::ifstream(port_file) >> s->port_;
@@ -193,7 +195,8 @@ class Server {
 
   /// Runs a command with stdout and stderr appended to `log`; returns its pid.
   static pid_t Spawn(const std::vector<std::string>& args, const std::string& log,
-                     int max_open_files = 0, long long max_file_bytes = 0) {
+                     int max_open_files = 0, long long max_file_bytes = 0,
+                     const std::vector<std::string>& env = {}) {
     std::vector<char*> argv;
     std::vector<std::string> copy = args;
     for (std::string& a : copy) argv.push_back(a.data());
@@ -215,6 +218,10 @@ class Server {
         lim.rlim_cur = static_cast<rlim_t>(max_file_bytes);
         lim.rlim_max = RLIM_INFINITY;
         ::setrlimit(RLIMIT_FSIZE, &lim);
+      }
+      for (const std::string& kv : env) {
+        const size_t eq = kv.find('=');
+        if (eq != std::string::npos) ::setenv(kv.substr(0, eq).c_str(), kv.c_str() + eq + 1, 1);
       }
       ::execv(argv[0], argv.data());
       ::_exit(127);
