@@ -30,6 +30,10 @@ int BenchCommand(const std::vector<std::string>& args);
 /// `jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F] ...`
 int ServeCommand(const std::vector<std::string>& args);
 
+/// The exit status of a finished job's document (a job or result document): kExitJobFailed
+/// unless it succeeded, kExitThresholdMissed when a threshold was missed, else kExitOk.
+int JobExitStatus(const nlohmann::json& doc);
+
 /// `jointlab show --server URL [--wait] [--json] [--token T] JOBID` (prints figures and links).
 int ShowCommand(const std::vector<std::string>& args);
 

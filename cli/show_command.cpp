@@ -185,12 +185,7 @@ int ShowCommand(const std::vector<std::string>& args) {
   } else {
     Print(doc, o.url);
   }
-  const std::string status = doc.value("status", "");
-  if (status != "succeeded") return kExitJobFailed;
-  if (doc.contains("thresholds") && doc["thresholds"].is_object())
-    for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it)
-      if (!it.value().value("passed", false)) return kExitThresholdMissed;
-  return kExitOk;
+  return JobExitStatus(doc);
 }
 
 }  // namespace jointlab::cli

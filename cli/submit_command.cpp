@@ -268,16 +268,15 @@ bool FetchJunit(api::HttpClient& cli, const SubmitArgs& o, const std::string& id
   return true;
 }
 
-// The exit status of a finished job: failed, a threshold missed, or success.
-int ExitOf(const json& doc) {
+}  // namespace
+
+int JobExitStatus(const json& doc) {
   if (doc.value("status", "") != "succeeded") return kExitJobFailed;
   if (doc.contains("thresholds") && doc["thresholds"].is_object())
     for (auto it = doc["thresholds"].begin(); it != doc["thresholds"].end(); ++it)
       if (!it.value().value("passed", false)) return kExitThresholdMissed;
   return kExitOk;
 }
-
-}  // namespace
 
 int SubmitCommand(const std::vector<std::string>& args) {
   SubmitArgs o;
@@ -315,7 +314,7 @@ int SubmitCommand(const std::vector<std::string>& args) {
     std::printf("%s\n", doc.dump(2, ' ', false, json::error_handler_t::replace).c_str());
   else
     PrintFigures(doc, o.url);
-  return ExitOf(doc);
+  return JobExitStatus(doc);
 }
 
 }  // namespace jointlab::cli

@@ -122,22 +122,20 @@ export const getModel = (id) => api(urls.model(id));
 export const listDatasets = () => api('/api/v1/datasets');
 export const getDataset = (id, format) => api(urls.dataset(id, format));
 
-let openapi = null;
-/** The OpenAPI document, fetched once. */
-export function getOpenApi() {
-  if (!openapi) openapi = api('/api/v1/openapi.json').catch((e) => {
-    openapi = null;
-    throw e;
-  });
-  return openapi;
+/** A GET of `path` made once and shared; a failed one is tried again at the next call. */
+function fetchedOnce(path) {
+  let pending = null;
+  return () => {
+    if (!pending) pending = api(path).catch((e) => {
+      pending = null;
+      throw e;
+    });
+    return pending;
+  };
 }
 
-let specDefaults = null;
+/** The OpenAPI document, fetched once. */
+export const getOpenApi = fetchedOnce('/api/v1/openapi.json');
+
 /** The filled-in default spec of every job type ({simulate, identify, ...}), fetched once. */
-export function getSpecDefaults() {
-  if (!specDefaults) specDefaults = api('/api/v1/spec-defaults').catch((e) => {
-    specDefaults = null;
-    throw e;
-  });
-  return specDefaults;
-}
+export const getSpecDefaults = fetchedOnce('/api/v1/spec-defaults');
