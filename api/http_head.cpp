@@ -64,6 +64,34 @@ HeadIssue CheckHead(std::string_view head) {
   return {};
 }
 
+int DropBrotli(char* head, size_t size) {
+  int dropped = 0;
+  static constexpr char kName[] = "\r\naccept-encoding:";
+  const size_t name_len = sizeof(kName) - 1;
+  for (size_t at = 0; at + name_len <= size; ++at) {
+    size_t k = 0;
+    while (k < name_len && std::tolower(static_cast<unsigned char>(head[at + k])) == kName[k]) ++k;
+    if (k < name_len) continue;
+    size_t i = at + name_len;
+    // The codings of this line, comma-separated, each with optional ";q=..." parameters.
+    while (i < size && head[i] != '\r') {
+      while (i < size && (head[i] == ' ' || head[i] == '\t' || head[i] == ',')) ++i;
+      const size_t b = i;
+      while (i < size && head[i] != ',' && head[i] != '\r') ++i;
+      bool has_br = false;  // httplib looks for "br" anywhere in the value
+      for (size_t j = b; j + 1 < i; ++j)
+        has_br = has_br || (std::tolower(static_cast<unsigned char>(head[j])) == 'b' &&
+                            std::tolower(static_cast<unsigned char>(head[j + 1])) == 'r');
+      if (has_br) {
+        std::memset(head + b, ' ', i - b);
+        ++dropped;
+      }
+    }
+    at = i - 1;  // the loop's step lands on this line's CR: the next line's name follows
+  }
+  return dropped;
+}
+
 std::string HeaderValue(const std::string& lower_head, const char* name, int& count) {
   count = 0;
   std::string value;

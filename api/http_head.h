@@ -26,6 +26,13 @@ HeadIssue CheckHead(std::string_view head);
 /// last one's value is returned).
 std::string HeaderValue(const std::string& lower_head, const char* name, int& count);
 
+/// Blanks the `br` coding (any coding with "br" in it) out of every Accept-Encoding line of a
+/// request head (in place, the same length: the codings become spaces), so that cpp-httplib answers
+/// with gzip instead. Its brotli encoder runs at quality 11: 0.86 s for a 1 MB job document against
+/// 0.06 s for gzip, which made the web UI wait seconds for a job with an inline record. Returns how
+/// many codings were blanked. `head` is the head up to and with its empty line.
+int DropBrotli(char* head, size_t size);
+
 /// `s` in lowercase ASCII.
 std::string Lower(std::string_view s);
 

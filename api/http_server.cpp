@@ -297,6 +297,7 @@ void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
     CloseConn(c);
     return;
   }
+  DropBrotli(c->buf.data() + c->pos, end + 4);
   // A small body announced by one Content-Length (and nothing that makes the client wait for
   // us first) is read here; anything else goes to a request thread as it is.
   const size_t head_len = end + 4;

@@ -70,5 +70,28 @@ TEST(HeaderValueTest, AnUnterminatedLastLineIsReadToTheEndOfTheText) {
   EXPECT_EQ(n, 2);
 }
 
+TEST(DropBrotliTest, BlanksTheBrCodingAndKeepsTheOthersAndTheLength) {
+  std::string head =
+      "GET / HTTP/1.1\r\nHost: a\r\nAccept-Encoding: gzip, deflate, br\r\n"
+      "X-Br: br\r\naccept-encoding: BR;q=1.0,gzip;q=0.5, brotli\r\n\r\n";
+  const size_t size = head.size();
+  EXPECT_EQ(DropBrotli(head.data(), head.size()), 3);
+  EXPECT_EQ(head.size(), size);
+  EXPECT_EQ(head,
+            "GET / HTTP/1.1\r\nHost: a\r\nAccept-Encoding: gzip, deflate,   \r\n"
+            "X-Br: br\r\naccept-encoding:" +
+                std::string(9, ' ') + ",gzip;q=0.5,       \r\n\r\n");
+  // httplib picks brotli on any "br" in the value: none is left.
+  int n = 0;
+  EXPECT_EQ(HeaderValue(Lower(head), "accept-encoding:", n).find("br"), std::string::npos);
+  std::string none = "GET / HTTP/1.1\r\nAccept-Encoding: gzip\r\n\r\n";
+  EXPECT_EQ(DropBrotli(none.data(), none.size()), 0);
+  EXPECT_EQ(none, "GET / HTTP/1.1\r\nAccept-Encoding: gzip\r\n\r\n");
+  std::string twice = "GET / HTTP/1.1\r\nAccept-Encoding: br\r\nAccept-Encoding: br\r\n\r\n";
+  EXPECT_EQ(DropBrotli(twice.data(), twice.size()), 2);
+  std::string cut = "GET / HTTP/1.1\r\nAccept-Encoding: br";
+  EXPECT_EQ(DropBrotli(cut.data(), cut.size()), 1);
+}
+
 }  // namespace
 }  // namespace jointlab::api

@@ -17,5 +17,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const std::string v = jointlab::api::HeaderValue(lower, name, count);
     if (count < 0 || (count == 0 && !v.empty())) __builtin_trap();
   }
+  std::string blanked = head;
+  if (jointlab::api::DropBrotli(blanked.data(), blanked.size()) < 0) __builtin_trap();
+  for (size_t i = 0; i < head.size(); ++i)  // only codings become spaces, nothing moves
+    if (blanked[i] != head[i] && blanked[i] != ' ') __builtin_trap();
   return 0;
 }

@@ -381,11 +381,20 @@ test('a job whose spec holds a 25 000-sample record opens "run again" (measured,
   const page = await newPage();
   await page.goto(`${server.base}/#/job/${id}`);
   await page.waitForSelector('#run-again');
-  const t0 = Date.now();
+  await page.waitForTimeout(2000); // the job page has drawn its charts, as when a user clicks
+  // Timed in the page: from the click to the first frame painted with the form filled in.
+  await page.evaluate(() => {
+    window.__clickAt = 0;
+    document.addEventListener('click', () => { window.__clickAt = performance.now(); }, { capture: true, once: true });
+  });
   await page.click('#run-again');
   await page.waitForSelector('#new-job');
   await page.waitForFunction(() => document.querySelector('#f-name') && document.querySelector('#f-name').value.length > 0);
-  const open_ms = Date.now() - t0;
+  const open_ms = Math.round(await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => setTimeout(() => r(performance.now() - window.__clickAt), 0)))));
+  const kept = await page.evaluate(() => document.querySelector('#kept-note').hidden ? '' : document.querySelector('#kept-note').textContent);
+  assert.match(kept, /data\.u \(25000 values\), data\.y \(25000 values\) are kept aside/);
+  assert.ok((await page.inputValue('#spec-json')).length < 5000, 'the samples are not in the editor');
+  await shot(page, '16-run-again-kept-samples');
   await page.click('#f-name');
   const t1 = Date.now();
   await page.keyboard.type(' edited', { delay: 0 });
@@ -394,6 +403,13 @@ test('a job whose spec holds a 25 000-sample record opens "run again" (measured,
   const out = { samples: n, run_again_open_ms: open_ms, per_keystroke_ms: Number(type_ms.toFixed(1)) };
   fs.writeFileSync(path.join(OUT, 'run-again.json'), JSON.stringify(out, null, 2) + '\n');
   console.log(`# run again with a ${n}-sample record: opened in ${open_ms} ms, ${type_ms.toFixed(1)} ms per keystroke`);
+  // Submitted, the kept samples go with it, as they were.
+  await page.click('#submit-job');
+  await page.waitForFunction((old) => /^#\/job\//.test(location.hash) && !location.hash.includes(old), id);
+  const again = (await apiJson(server.base, `/api/v1/jobs/${page.url().split('#/job/')[1]}`)).body;
+  assert.equal(again.name, 'ui big record (again) edited');
+  assert.deepEqual(again.spec.data.u, u);
+  assert.deepEqual(again.spec.data.y, y);
   await page.close();
 });
 

@@ -113,7 +113,25 @@ export function listJobs({ status, type, name, limit = 50, cursor, metrics } = {
   return api('/api/v1/jobs?' + q.toString(), { signal });
 }
 
-export const getJob = (id, signal) => api(urls.job(id), { signal });
+// The last few job documents fetched: a job's spec and name never change once it is
+// created, so "run again" starts from the one its page just loaded (with an inline record it
+// is a megabyte) instead of fetching it again.
+const recentJobs = new Map();
+
+/** GET /api/v1/jobs/ID. */
+export async function getJob(id, signal) {
+  const doc = await api(urls.job(id), { signal });
+  recentJobs.delete(id);
+  recentJobs.set(id, doc);
+  while (recentJobs.size > 4) recentJobs.delete(recentJobs.keys().next().value);
+  return doc;
+}
+
+/** A job's spec and name ({id, name, type, spec}), from a document fetched before when there is one. */
+export async function getJobSpec(id) {
+  const doc = recentJobs.get(id) || (await getJob(id));
+  return { id: doc.id, name: doc.name, type: doc.type, spec: doc.spec };
+}
 export const cancelJob = (id) => api(urls.job(id) + '/cancel', { method: 'POST' });
 export const deleteJob = (id, cascade = false) => api(urls.job(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });
 export const deleteDataset = (id, cascade = false) => api(urls.dataset(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });

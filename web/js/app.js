@@ -134,4 +134,11 @@ document.addEventListener('keydown', shortcuts);
 if (!location.hash) history.replaceState(null, '', '#/jobs');
 // The event stream starts once the first screen is up: it holds one of the browser's six
 // connections to the server for good.
-route().finally(() => startLive(byId('live')));
+// Then, when the browser is idle, the other pages' modules load, so that the first visit to
+// one (a click on "run again") does not wait for its files.
+route().finally(() => {
+  startLive(byId('live'));
+  const warm = () => Object.values(pages).forEach((load) => load().catch(() => {}));
+  if (window.requestIdleCallback) requestIdleCallback(warm, { timeout: 3000 });
+  else setTimeout(warm, 1000);
+});

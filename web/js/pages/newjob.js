@@ -1,7 +1,7 @@
 // The new-job form: the common choices as fields, everything else in a JSON editor; both edit
 // one spec. The API's errors ({"error": {"field": "rknn.hidden.f", ...}}) are shown at the
 // field they name, or in the editor when the form has no such field.
-import { ApiError, getJob, getOpenApi, listDatasets, submitJob } from '../api.js';
+import { ApiError, getJobSpec, getOpenApi, listDatasets, submitJob } from '../api.js';
 import { h, replace } from '../dom.js';
 import { jobName } from '../format.js';
 import { go } from '../nav.js';
@@ -115,9 +115,9 @@ const SECTIONS = [
     title: 'Measured data',
     id: 'sec-data',
     types: ['identify'],
-    hint: 'Where (u, y) come from: a window of the plant run on the reference, or an uploaded dataset.',
+    hint: 'Where (u, y) come from: a window of the plant run on the reference, an uploaded dataset, or samples written in the spec (data.u, data.y).',
     fields: [
-      field('source', 'data.kind', 'select', { options: ['plant', 'dataset'] }),
+      field('source', 'data.kind', 'select', { options: ['plant', 'dataset', 'samples'] }),
       field('from', 'data.from', 'number', { unit: 's', dataKinds: ['plant'] }),
       field('to', 'data.to', 'number', { unit: 's', dataKinds: ['plant'] }),
       field('dataset', 'data.id', 'dataset', { dataKinds: ['dataset'] }),
@@ -183,20 +183,55 @@ function schemaDefault(schema, path) {
   return s.default;
 }
 
-/** A spec as JSON text: objects indented, arrays of numbers or strings on one line (a record's
- * 25 000 samples are one line, not 25 000). */
-export function specText(v, indent = '') {
+/** Arrays longer than this are kept aside, not written into the editor: a textarea takes half a
+ * second to lay out a megabyte (a record of 25 000 samples), and nobody edits it sample by sample. */
+export const KEEP_OVER = 2000;
+const KEPT = /^<kept: ([A-Za-z0-9_.\[\]]+), (\d+) values>$/;
+
+/** A spec as JSON text: objects indented, arrays of numbers or strings on one line. With `kept`
+ * (a Map), an array of more than KEEP_OVER plain values is written as the string
+ * "<kept: PATH, N values>" and the array goes into `kept` under PATH. */
+export function specText(v, indent = '', kept = null, path = '') {
   if (Array.isArray(v)) {
-    if (v.every((x) => x === null || typeof x !== 'object')) return JSON.stringify(v);
+    if (v.every((x) => x === null || typeof x !== 'object')) {
+      if (kept && v.length > KEEP_OVER) {
+        kept.set(path, v);
+        return JSON.stringify(`<kept: ${path}, ${v.length} values>`);
+      }
+      return JSON.stringify(v);
+    }
     const inner = indent + '  ';
-    return v.length ? '[\n' + v.map((x) => inner + specText(x, inner)).join(',\n') + '\n' + indent + ']' : '[]';
+    return v.length ? '[\n' + v.map((x, i) => inner + specText(x, inner, kept, `${path}[${i}]`)).join(',\n') + '\n' + indent + ']' : '[]';
   }
   if (v && typeof v === 'object') {
     const keys = Object.keys(v);
     const inner = indent + '  ';
-    return keys.length ? '{\n' + keys.map((k) => inner + JSON.stringify(k) + ': ' + specText(v[k], inner)).join(',\n') + '\n' + indent + '}' : '{}';
+    return keys.length ? '{\n' + keys.map((k) => inner + JSON.stringify(k) + ': ' + specText(v[k], inner, kept, path ? `${path}.${k}` : k)).join(',\n') + '\n' + indent + '}' : '{}';
   }
   return JSON.stringify(v);
+}
+
+/** Puts the kept arrays back in place of their "<kept: ...>" strings (in place; returns `v`).
+ * Throws naming the path of a placeholder that names no kept array. */
+export function restoreKept(v, kept, path = '') {
+  if (Array.isArray(v)) {
+    v.forEach((x, i) => {
+      v[i] = restoreKept(x, kept, `${path}[${i}]`);
+    });
+    return v;
+  }
+  if (v && typeof v === 'object') {
+    for (const k of Object.keys(v)) v[k] = restoreKept(v[k], kept, path ? `${path}.${k}` : k);
+    return v;
+  }
+  if (typeof v === 'string') {
+    const m = KEPT.exec(v);
+    if (m) {
+      if (!kept.has(m[1])) throw new Error(`${path || 'the spec'}: "${v}" names no array kept by this form (paste the values instead)`);
+      return kept.get(m[1]);
+    }
+  }
+  return v;
 }
 
 export async function render(main, route) {
@@ -206,8 +241,8 @@ export async function render(main, route) {
   let origin = null;
   try {
     if (p.get('from')) {
-      origin = await getJob(p.get('from'));
-      spec = JSON.parse(JSON.stringify(origin.spec || {}));
+      origin = await getJobSpec(p.get('from'));
+      spec = structuredClone(origin.spec || {});
       spec.name = (origin.name || jobName(origin)) + ' (again)';
     }
   } catch (e) {
@@ -355,7 +390,7 @@ export async function render(main, route) {
     try {
       const parsed = JSON.parse(editor.value);
       if (!parsed || typeof parsed !== 'object' || Array.isArray(parsed)) throw new Error('the spec must be a JSON object');
-      spec = parsed;
+      spec = restoreKept(parsed, kept);
       jsonStatus.textContent = 'valid JSON';
       jsonStatus.classList.remove('bad');
       syncForm();
@@ -366,6 +401,16 @@ export async function render(main, route) {
   }
   const formatBtn = h('button', { type: 'button', class: 'linkish' }, 'format');
   formatBtn.addEventListener('click', () => syncJson(true));
+  // Long arrays (a record's samples) stay out of the editor unless asked for.
+  const kept = new Map(); // path -> array
+  let showAll = false;
+  const showAllBtn = h('button', { type: 'button', class: 'linkish', id: 'show-kept' }, 'show every value in the editor');
+  const keptNote = h('p', { class: 'hint', id: 'kept-note', hidden: true }, h('span'), showAllBtn);
+  showAllBtn.addEventListener('click', () => {
+    flushPending();
+    showAll = true;
+    syncJson(true);
+  });
 
   // submit
   const submitBtn = h('button', { type: 'submit', class: 'primary', id: 'submit-job' }, 'Submit job');
@@ -377,7 +422,7 @@ export async function render(main, route) {
     h('div', { class: 'json-side' },
       h('div', { class: 'row' }, h('label', { for: 'spec-json' }, h('strong', null, 'Spec (JSON)')), h('span', { class: 'spacer' }), formatBtn),
       h('p', { class: 'hint' }, 'The form writes into this spec; edit it for everything else (plant parameters, phases, validation...). Defaults fill what is left out.'),
-      editor, jsonStatus, jsonError));
+      keptNote, editor, jsonStatus, jsonError));
   form.addEventListener('submit', (e) => {
     e.preventDefault();
     submit();
@@ -415,7 +460,12 @@ export async function render(main, route) {
     clearTimeout(jsonTimer);
     const write = () => {
       jsonTimer = 0;
-      editor.value = specText(spec);
+      kept.clear();
+      editor.value = specText(spec, '', showAll ? null : kept);
+      keptNote.hidden = kept.size === 0;
+      keptNote.firstChild.textContent = kept.size
+        ? `${[...kept].map(([k, a]) => `${k} (${a.length} values)`).join(', ')} ${kept.size > 1 ? 'are' : 'is'} kept aside as "<kept: ...>" and sent as loaded. `
+        : '';
       jsonStatus.textContent = 'valid JSON';
       jsonStatus.classList.remove('bad');
     };
@@ -513,6 +563,12 @@ export async function render(main, route) {
       body = JSON.parse(editor.value);
     } catch (e) {
       showError(new ApiError(0, 'invalid_json', 'the JSON editor does not hold valid JSON: ' + e.message, ''));
+      return;
+    }
+    try {
+      body = restoreKept(body, kept);
+    } catch (e) {
+      showError(new ApiError(0, 'invalid_spec', e.message, ''));
       return;
     }
     submitBtn.disabled = true;
