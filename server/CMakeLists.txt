@@ -19,5 +19,5 @@ add_library(jointlab_server STATIC
   worker.cpp
 )
 target_include_directories(jointlab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(jointlab_server PUBLIC jointlab_engine jointlab_storage jointlab_render nlohmann_json::nlohmann_json
+target_link_libraries(jointlab_server PUBLIC jointlab_engine jointlab_storage jointlab_render jointlab_study nlohmann_json::nlohmann_json
                                       Threads::Threads)

@@ -1,0 +1,204 @@
+#include "jointlab/study/bayes.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "sampling.h"
+
+namespace jointlab::study {
+
+using nlohmann::json;
+
+double GaussianProcess::Kernel(const Eigen::RowVectorXd& a, const Eigen::RowVectorXd& b) const {
+  const double r = (a - b).norm() / length_;
+  const double s5 = std::sqrt(5.0) * r;
+  return (1.0 + s5 + 5.0 / 3.0 * r * r) * std::exp(-s5);  // Matern 5/2, unit variance
+}
+
+GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::VectorXd& y) {
+  GaussianProcess best;
+  best.x_ = x;
+  const Eigen::Index m = x.rows();
+  best.y_mean_ = m > 0 ? y.mean() : 0.0;
+  double var = 0;
+  for (Eigen::Index i = 0; i < m; ++i) var += (y(i) - best.y_mean_) * (y(i) - best.y_mean_);
+  best.y_scale_ = m > 1 && var > 0 ? std::sqrt(var / static_cast<double>(m - 1)) : 1.0;
+  const Eigen::VectorXd z = (y.array() - best.y_mean_) / best.y_scale_;
+  double best_lml = -std::numeric_limits<double>::infinity();
+  bool any = false;
+  for (double length : {0.05, 0.08, 0.12, 0.18, 0.27, 0.4, 0.6, 0.9, 1.4, 2.0}) {
+    for (double noise : {1e-6, 1e-4, 1e-3, 1e-2, 0.05, 0.2}) {
+      GaussianProcess g = best;
+      g.length_ = length;
+      g.noise_ = noise;
+      Eigen::MatrixXd k(m, m);
+      for (Eigen::Index i = 0; i < m; ++i)
+        for (Eigen::Index j = 0; j <= i; ++j) k(i, j) = k(j, i) = g.Kernel(x.row(i), x.row(j));
+      k.diagonal().array() += noise;
+      g.llt_.compute(k);
+      if (g.llt_.info() != Eigen::Success) continue;
+      g.alpha_ = g.llt_.solve(z);
+      const Eigen::MatrixXd l = g.llt_.matrixL();
+      const double lml = -0.5 * z.dot(g.alpha_) - l.diagonal().array().log().sum();
+      if (!std::isfinite(lml) || (any && lml <= best_lml)) continue;
+      best_lml = lml;
+      best = std::move(g);
+      any = true;
+    }
+  }
+  return best;
+}
+
+void GaussianProcess::Predict(const Eigen::RowVectorXd& p, double& mean, double& sd) const {
+  const Eigen::Index m = x_.rows();
+  if (m == 0 || alpha_.size() != m) {
+    mean = y_mean_;
+    sd = y_scale_;
+    return;
+  }
+  Eigen::VectorXd ks(m);
+  for (Eigen::Index i = 0; i < m; ++i) ks(i) = Kernel(p, x_.row(i));
+  const double mu = ks.dot(alpha_);
+  const double var = std::max(1e-12, 1.0 - ks.dot(llt_.solve(ks)));
+  mean = y_mean_ + y_scale_ * mu;
+  sd = y_scale_ * std::sqrt(var);
+}
+
+double ExpectedImprovement(double mean, double sd, double best) {
+  if (!(sd > 0)) return std::max(0.0, best - mean);
+  const double z = (best - mean) / sd;
+  const double pdf = std::exp(-0.5 * z * z) / std::sqrt(2.0 * M_PI);
+  const double cdf = 0.5 * std::erfc(-z / std::sqrt(2.0));
+  return (best - mean) * cdf + sd * pdf;
+}
+
+Eigen::RowVectorXd Encode(const StudySpec& spec, const Configuration& c) {
+  Eigen::RowVectorXd e(static_cast<Eigen::Index>(spec.parameters.size()));
+  for (size_t i = 0; i < spec.parameters.size(); ++i) {
+    const Domain& d = spec.parameters[i].domain;
+    const json& v = i < c.values.size() ? c.values[i] : json(nullptr);
+    double u = 0.5;
+    switch (d.kind) {
+      case Domain::Kind::kValues:
+      case Domain::Kind::kChoice:
+      case Domain::Kind::kRange: {
+        const std::vector<json> g = d.GridValues();
+        const auto it = std::find(g.begin(), g.end(), v);
+        if (it != g.end() && g.size() > 1)
+          u = static_cast<double>(it - g.begin()) / static_cast<double>(g.size() - 1);
+        break;
+      }
+      case Domain::Kind::kUniform:
+      case Domain::Kind::kInt:
+        if (v.is_number()) u = (v.get<double>() - d.lo) / (d.hi - d.lo);
+        break;
+      case Domain::Kind::kLogUniform:
+        if (v.is_number() && v.get<double>() > 0)
+          u = (std::log(v.get<double>()) - std::log(d.lo)) / (std::log(d.hi) - std::log(d.lo));
+        break;
+    }
+    e(static_cast<Eigen::Index>(i)) = std::clamp(u, 0.0, 1.0);
+  }
+  return e;
+}
+
+namespace {
+
+// Every configuration of a finite space (at most `limit`; empty when it has more).
+std::vector<Configuration> Enumerate(const StudySpec& spec, size_t limit) {
+  std::vector<std::vector<json>> axes;
+  double size = 1;
+  for (const Parameter& p : spec.parameters) {
+    axes.push_back(detail::AllValues(p.domain));
+    if (axes.back().empty()) return {};  // a continuous parameter
+    size *= static_cast<double>(axes.back().size());
+  }
+  if (size > static_cast<double>(limit) || axes.empty()) return {};
+  std::vector<Configuration> out;
+  std::vector<size_t> at(axes.size(), 0);
+  for (;;) {
+    Configuration c;
+    for (size_t i = 0; i < axes.size(); ++i) c.values.push_back(axes[i][at[i]]);
+    out.push_back(std::move(c));
+    size_t k = axes.size();
+    for (;;) {
+      if (k == 0) return out;
+      --k;
+      if (++at[k] < axes[k].size()) break;
+      at[k] = 0;
+    }
+  }
+}
+
+bool Contains(const std::vector<Configuration>& v, const Configuration& c) {
+  return std::find(v.begin(), v.end(), c) != v.end();
+}
+
+}  // namespace
+
+std::vector<Configuration> ProposeBayesian(const StudySpec& spec,
+                                           const std::vector<Configuration>& observed,
+                                           const std::vector<double>& means,
+                                           const std::vector<Configuration>& pending, int n,
+                                           uint64_t seed) {
+  std::mt19937_64 rng(seed * 0xD1B54A32D192ED03ull + 7);
+  std::vector<Configuration> candidates = Enumerate(spec, 20000);
+  size_t best_i = 0;
+  for (size_t i = 1; i < means.size(); ++i)
+    if (means[i] < means[best_i]) best_i = i;
+  if (candidates.empty()) {
+    for (int k = 0; k < 4000; ++k) {
+      Configuration c;
+      for (const Parameter& p : spec.parameters) c.values.push_back(detail::Draw(p.domain, rng));
+      candidates.push_back(std::move(c));
+    }
+    // Around the best so far: one parameter drawn anew at a time.
+    for (int k = 0; k < 1000 && !observed.empty(); ++k) {
+      Configuration c = observed[best_i];
+      const size_t i = static_cast<size_t>(rng() % spec.parameters.size());
+      c.values[i] = detail::Draw(spec.parameters[i].domain, rng);
+      candidates.push_back(std::move(c));
+    }
+  }
+  std::vector<Configuration> xs = observed;
+  std::vector<double> ys = means;
+  const double liar = means.empty() ? 0.0 : means[best_i];
+  for (const Configuration& p : pending) {
+    xs.push_back(p);
+    ys.push_back(liar);
+  }
+  std::vector<Configuration> chosen;
+  while (static_cast<int>(chosen.size()) < n) {
+    Eigen::MatrixXd x(static_cast<Eigen::Index>(xs.size()),
+                      static_cast<Eigen::Index>(spec.parameters.size()));
+    Eigen::VectorXd y(static_cast<Eigen::Index>(xs.size()));
+    for (size_t i = 0; i < xs.size(); ++i) {
+      x.row(static_cast<Eigen::Index>(i)) = Encode(spec, xs[i]);
+      y(static_cast<Eigen::Index>(i)) = ys[i];
+    }
+    const GaussianProcess gp = GaussianProcess::Fit(x, y);
+    const double best = means.empty() ? 0.0 : means[best_i];
+    double top = -1, top_sd = -1;
+    const Configuration* pick = nullptr;
+    for (const Configuration& c : candidates) {
+      if (Contains(xs, c)) continue;
+      double mu = 0, sd = 0;
+      gp.Predict(Encode(spec, c), mu, sd);
+      const double ei = ExpectedImprovement(mu, sd, best);
+      if (ei > top || (ei == top && sd > top_sd)) {
+        top = ei;
+        top_sd = sd;
+        pick = &c;
+      }
+    }
+    if (!pick) break;  // the space is exhausted
+    chosen.push_back(*pick);
+    xs.push_back(*pick);
+    ys.push_back(liar);
+  }
+  return chosen;
+}
+
+}  // namespace jointlab::study
