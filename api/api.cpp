@@ -73,7 +73,7 @@ const std::vector<RouteInfo>& Api::Routes() {
        "/api/v1/jobs",
        "listJobs",
        "List jobs, newest first, with an opaque cursor",
-       {"status", "type", "name", "limit", "cursor", "metrics"},
+       {"status", "type", "name", "parent", "limit", "cursor", "metrics"},
        false,
        false},
       {"GET",
@@ -123,6 +123,14 @@ const std::vector<RouteInfo>& Api::Routes() {
        "getPlot",
        "A standard plot of a succeeded job as PNG; ?width=&height= draws it at another size",
        {"width", "height"},
+       false,
+       false},
+      {"GET",
+       "/api/v1/jobs/{id}/study",
+       "getStudyTable",
+       "A finished study's results: the study object as JSON, or one row per configuration as "
+       "CSV",
+       {"format"},
        false,
        false},
       {"GET",
@@ -202,6 +210,7 @@ Api::Impl::Impl(const ApiOptions& o)
       {"getTrajectory", &Impl::GetTrajectory},
       {"listJobModels", &Impl::ListJobModels},
       {"getPlot", &Impl::GetPlot},
+      {"getStudyTable", &Impl::GetStudyTable},
       {"getJunit", &Impl::GetJunit},
       {"getBadge", &Impl::GetBadge},
       {"streamEvents", &Impl::StreamEvents},
@@ -409,6 +418,11 @@ Result<std::unique_ptr<Api>> Api::Create(const ApiOptions& options) {
 Api::Api(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Api::~Api() {
   Shutdown();
+}
+
+Result<std::vector<uint8_t>> Api::DrawPlot(const render::PlotSpec& spec) {
+  if (!impl_->plots) return Status(StatusCode::kUnavailable, "no plot service");
+  return impl_->plots->DrawNow(spec);
 }
 
 void Api::Shutdown() {

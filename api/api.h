@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "errors.h"
+#include "jointlab/render/plot.h"
 #include "jointlab/status.h"
 #include "jointlab/storage/records.h"
 #include "request_lane.h"
@@ -76,6 +77,10 @@ class Api {
   /// Ends every event stream and the plot thread (call before stopping the HTTP server, whose
   /// Serve() waits for the requests in flight, streams included). Idempotent.
   void Shutdown();
+
+  /// Draws a plot to PNG on the plot service's rendering thread (for the server's own use: a
+  /// study's plots); waits its turn. kUnavailable once shut down.
+  Result<std::vector<uint8_t>> DrawPlot(const render::PlotSpec& spec);
 
   /// The route table.
   static const std::vector<RouteInfo>& Routes();

@@ -110,6 +110,7 @@ struct Api::Impl {
 
   // --- Jobs (job_handlers.cpp) ---------------------------------------------------------------
   void SubmitJob(const Call& c, Response& res);
+  void SubmitStudy(const json& doc, Response& res);
   void ListJobs(const Call& c, Response& res);
   void GetJob(const Call& c, Response& res);
   void CancelJob(const Call& c, Response& res);
@@ -132,6 +133,7 @@ struct Api::Impl {
   // Answers 304 when the client already has this version; true when it did.
   static bool NotModified(const Call& c, Response& res, const std::string& etag);
   void GetPlot(const Call& c, Response& res);
+  void GetStudyTable(const Call& c, Response& res);
   void GetModel(const Call& c, Response& res);
 
   // --- Datasets (dataset_handlers.cpp) -------------------------------------------------------

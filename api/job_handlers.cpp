@@ -6,16 +6,61 @@
 #include "codecs.h"
 #include "spec.h"
 #include "stored_job.h"
+#include "study_job.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
 #include "api_impl.h"
 
 namespace jointlab::api {
 
+void Api::Impl::SubmitStudy(const json& doc, Response& res) {
+  auto study = server::PrepareStudy(doc);
+  if (!study.ok()) {
+    SendError(res, FromStatus(study.status(), codes::kInvalidSpec));
+    return;
+  }
+  auto store = Store(res);
+  if (!store) return;
+  // The base's stored references (datasets, models) exist, as for any job.
+  auto base = server::ParseJobSpec(study->spec.base);
+  if (base.ok()) {
+    const Status refs = server::CheckStoredReferences(*base, **store);
+    if (!refs.ok()) {
+      SendError(res, FromStatus(refs.WithFieldPrefix("base"), codes::kInvalidSpec));
+      return;
+    }
+  }
+  storage::NewJob nj;
+  nj.type = server::kStudyType;
+  nj.name = study->spec.name;
+  nj.spec_json = DumpJson(study->filled);
+  nj.digest_json = DumpJson({{"thresholds", json::object()},
+                             {"study",
+                              {{"method", study::MethodName(study->spec.method)},
+                               {"configurations", study->spec.Configurations()},
+                               {"jobs", study->spec.Jobs()},
+                               {"objective", study->spec.objective}}}});
+  // A study outlives server restarts (each claims it again, spending an attempt).
+  nj.max_attempts = 100;
+  auto rec = (*store)->CreateJob(nj);
+  if (!rec.ok()) {
+    SendError(res, FromStatus(rec.status(), codes::kInvalidSpec));
+    return;
+  }
+  if (opts.on_queued) opts.on_queued();
+  Publish("job_created", *rec, **store);
+  res.set_header("Location", "/api/v1/jobs/" + rec->id);
+  SendJson(res, 202, JobDocument(*rec));
+}
+
 void Api::Impl::SubmitJob(const Call& c, Response& res) {
   auto doc = server::ParseJsonText(c.req.body, 64);
   if (!doc.ok()) {
     SendError(res, Err(400, codes::kInvalidJson, doc.status().message()));
+    return;
+  }
+  if (server::IsStudyDocument(*doc)) {
+    SubmitStudy(*doc, res);
     return;
   }
   auto spec = server::ParseJobSpec(*doc);
@@ -86,13 +131,25 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     f.status = *s;
   }
   if (const std::string* s = q("type")) {
-    if (*s != "simulate" && *s != "identify" && *s != "train_controller" && *s != "experiment") {
-      SendError(res,
-                Err(400, codes::kInvalidQuery,
-                    "must be one of simulate, identify, train_controller, experiment", "type"));
+    if (*s != "simulate" && *s != "identify" && *s != "train_controller" && *s != "experiment" &&
+        *s != server::kStudyType) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be one of simulate, identify, train_controller, experiment, study",
+                         "type"));
       return;
     }
     f.type = *s;
+  }
+  if (const std::string* s = q("parent")) {
+    const bool ok =
+        !s->empty() && s->size() <= 64 && std::all_of(s->begin(), s->end(), [](char ch) {
+          return std::isalnum(static_cast<unsigned char>(ch)) != 0;
+        });
+    if (!ok) {
+      SendError(res, Err(400, codes::kInvalidQuery, "must be a job id", "parent"));
+      return;
+    }
+    f.parent_id = *s;
   }
   if (const std::string* s = q("name")) f.name_contains = *s;
   if (const std::string* s = q("limit")) {

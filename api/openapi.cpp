@@ -476,8 +476,10 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"status",
        {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
       {"type",
-       {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
+       {{"type", "string"},
+        {"enum", {"simulate", "identify", "train_controller", "experiment", "study"}}}},
       {"name", {{"type", "string"}, {"maxLength", 200}}},
+      {"parent", {{"type", "string"}, {"pattern", "^[0-9A-Za-z]{1,64}$"}}},
       {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}}},
       {"cursor", {{"type", "string"}}},
       {"format", {{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}}},
@@ -496,6 +498,7 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"name", op_id == "createDataset"
                    ? "the dataset's name"
                    : "only jobs whose name contains this (ASCII case ignored)"},
+      {"parent", "only the children of this job (a study's)"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
       {"format", "json or csv (with a header row)"},

@@ -7,6 +7,7 @@
 #include "plots.h"
 #include "spec.h"
 #include "spec_runner.h"
+#include "study_job.h"
 
 namespace jointlab::api {
 
@@ -81,19 +82,47 @@ void PlotService::Loop() {
   }
 }
 
-Result<std::vector<uint8_t>> PlotService::Draw(const render::PlotSpec& spec) {
+Result<std::vector<uint8_t>> PlotService::DrawNow(const render::PlotSpec& spec) {
+  return Draw(spec, false);
+}
+
+Result<std::vector<uint8_t>> PlotService::Draw(const render::PlotSpec& spec, bool queue_limit) {
   auto t = std::make_shared<Task>();
   t->spec = spec;
   auto f = t->done.get_future();
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (stop_) return Status(StatusCode::kUnavailable, "the server is stopping");
-    if (static_cast<int>(queue_.size()) >= o_.max_pending)
+    if (queue_limit && static_cast<int>(queue_.size()) >= o_.max_pending)
       return Status(StatusCode::kUnavailable, "too many plots are being drawn; retry");
     queue_.push_back(t);
   }
   cv_.notify_one();
   return f.get();
+}
+
+Result<std::vector<uint8_t>> PlotService::RenderStudy(const storage::JobRecord& job,
+                                                      const std::string& name, int width,
+                                                      int height, const std::string& key) {
+  // A study's plots come from its study object alone.
+  auto study = server::LoadStudy(job.spec_json);
+  if (!study.ok()) return study.status();
+  auto result = server::ParseJsonText(job.result_json);
+  if (!result.ok() || !result->contains("study"))
+    return Status(StatusCode::kInternal, "the study's result has no study object");
+  for (server::StandardPlot& p :
+       server::StudyPlots(study->spec, (*result)["study"], width, height)) {
+    if (p.name != name) continue;
+    auto png = Draw(p.spec);
+    if (!png.ok()) return png.status();
+    if (o_.cache_size > 0) {
+      std::lock_guard<std::mutex> lock(mu_);
+      cache_.emplace_front(key, std::make_shared<const std::vector<uint8_t>>(*png));
+      while (cache_.size() > o_.cache_size) cache_.pop_back();
+    }
+    return png;
+  }
+  return Status(StatusCode::kNotFound, "job " + job.id + " has no plot '" + name + "'");
 }
 
 Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
@@ -112,6 +141,7 @@ Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
   if (job.status != storage::kStatusSucceeded)
     return Status(StatusCode::kFailedPrecondition,
                   "job " + job.id + " is " + job.status + ": only a succeeded job has plots");
+  if (job.type == server::kStudyType) return RenderStudy(job, name, width, height, key);
   // The job's output as the worker had it: trajectories from the store, training reports from
   // the result document.
   auto doc = server::ParseJsonText(job.spec_json);

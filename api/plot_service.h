@@ -52,6 +52,10 @@ class PlotService {
   Result<std::vector<uint8_t>> Render(const storage::JobRecord& job, const std::string& name,
                                       int width, int height, storage::Store& store);
 
+  /// Draws `spec` on the rendering thread, waiting behind the others (no max_pending: for the
+  /// server's own plots, never a request's). kUnavailable once stopped.
+  Result<std::vector<uint8_t>> DrawNow(const render::PlotSpec& spec);
+
   /// Stops the rendering thread; later calls are kUnavailable. Idempotent.
   void Shutdown();
 
@@ -59,7 +63,9 @@ class PlotService {
   struct Task;
   explicit PlotService(const PlotServiceOptions& options);
   void Loop();
-  Result<std::vector<uint8_t>> Draw(const render::PlotSpec& spec);
+  Result<std::vector<uint8_t>> RenderStudy(const storage::JobRecord& job, const std::string& name,
+                                           int width, int height, const std::string& key);
+  Result<std::vector<uint8_t>> Draw(const render::PlotSpec& spec, bool queue_limit = true);
 
   PlotServiceOptions o_;
   std::mutex mu_;

@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "codecs.h"
+#include "study_job.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
 #include "api_impl.h"
@@ -170,6 +171,39 @@ void Api::Impl::GetPlot(const Call& c, Response& res) {
   }
   res.status = 200;
   res.set_content(std::string(png->begin(), png->end()), "image/png");
+}
+
+void Api::Impl::GetStudyTable(const Call& c, Response& res) {
+  bool csv = false;
+  if (!Format(c, res, csv)) return;
+  auto store = Store(res);
+  if (!store) return;
+  auto job = (*store)->GetJob(c.params[0]);
+  if (!job.ok()) {
+    SendError(res, FromStatus(job.status()));
+    return;
+  }
+  if (job->type != server::kStudyType) {
+    SendError(res, Err(404, codes::kNotFound,
+                       "job " + job->id + " is a " + job->type + " job, not a study"));
+    return;
+  }
+  auto a = (*store)->GetArtifact(job->id, csv ? "study.csv" : "study.json");
+  if (!a.ok()) {
+    if (a.status().code() == StatusCode::kNotFound)
+      SendError(res, Err(409, codes::kConflict,
+                         "study " + job->id + " is " + job->status +
+                             ": its table is written when it ends; "
+                             "GET /api/v1/jobs?parent=" +
+                             job->id + " lists its children meanwhile"));
+    else
+      SendError(res, FromStatus(a.status()));
+    return;
+  }
+  res.status = 200;
+  if (csv)
+    res.set_header("Content-Disposition", "attachment; filename=\"study-" + job->id + ".csv\"");
+  res.set_content(std::string(a->bytes.begin(), a->bytes.end()), a->content_type.c_str());
 }
 
 void Api::Impl::GetModel(const Call& c, Response& res) {

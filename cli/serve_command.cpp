@@ -14,6 +14,9 @@
 #include <sstream>
 #include <thread>
 
+// Before api.h: httplib.h's <resolv.h> `_res` macro breaks the Eigen headers after it.
+#include "study_conductor.h"
+
 #include "api.h"
 #include "commands.h"
 #include "http_server.h"
@@ -262,7 +265,7 @@ int ParseServeArgs(const std::vector<std::string>& args, ServeOptions& o) {
 // The API's options for this server: limits, the token, the hosts a tokenless server answers,
 // and the hooks into the supervisor's workers.
 ApiOptions ApiOptionsFor(const ServeOptions& o, const std::string& token,
-                         server::Supervisor* supervisor) {
+                         server::Supervisor* supervisor, server::StudyConductor* studies) {
   ApiOptions ao;
   ao.db_path = o.db;
   ao.token = token;
@@ -277,9 +280,15 @@ ApiOptions ApiOptionsFor(const ServeOptions& o, const std::string& token,
     ao.allowed_hosts.push_back(listen.find(':') != std::string::npos ? "[" + listen + "]" : listen);
     for (const std::string& h : o.allow_hosts) ao.allowed_hosts.push_back(h);
   }
-  ao.on_queued = [supervisor] { supervisor->WakeWorkers(); };
-  ao.on_cancel_running = [supervisor](const storage::JobRecord& j) {
-    supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
+  ao.on_queued = [supervisor, studies] {
+    supervisor->WakeWorkers();
+    studies->Wake();
+  };
+  ao.on_cancel_running = [supervisor, studies](const storage::JobRecord& j) {
+    if (j.type == server::kStudyType)
+      studies->Wake();  // the conductor cancels the children, then the study
+    else
+      supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
   };
   ao.worker_ids = [supervisor] { return supervisor->WorkerIds(); };
   // Event streams have threads of their own (HttpLimits::stream_threads).
@@ -356,7 +365,28 @@ int ServeCommand(const std::vector<std::string>& args) {
   }
   server::Supervisor* supervisor = sup->get();
 
-  ApiOptions ao = ApiOptionsFor(o, token, supervisor);
+  // Studies run in this process: the conductor queues their children for the workers, and
+  // draws its plots on the API's plot thread (one OpenGL context in the process).
+  Api* plot_api = nullptr;
+  server::StudyConductorOptions co;
+  co.draw = [&plot_api](const render::PlotSpec& spec) -> Result<std::vector<uint8_t>> {
+    if (!plot_api) return Status(StatusCode::kUnavailable, "no plot service yet");
+    return plot_api->DrawPlot(spec);
+  };
+  co.db_path = o.db;
+  co.child_max_attempts = o.max_attempts;
+  co.wake_workers = [supervisor] { supervisor->WakeWorkers(); };
+  co.cancel_running = [supervisor](const storage::JobRecord& j) {
+    supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
+  };
+  auto conductor = server::StudyConductor::Create(co);
+  if (!conductor.ok()) {
+    std::fprintf(stderr, "jointlab serve: %s\n", conductor.status().ToString().c_str());
+    return kExitUsage;
+  }
+  server::StudyConductor* studies = conductor->get();
+
+  ApiOptions ao = ApiOptionsFor(o, token, supervisor, studies);
   auto api = Api::Create(ao);
   if (!api.ok()) {
     std::fprintf(stderr, "jointlab serve: %s\n", api.status().ToString().c_str());
@@ -381,6 +411,8 @@ int ServeCommand(const std::vector<std::string>& args) {
     supervisor->Shutdown();
     return kExitJobFailed;
   }
+  plot_api = api->get();
+  studies->Start();
   std::thread http_thread([&http] { http.Serve(); });
   const std::string shown_host =
       o.host.find(':') != std::string::npos ? "[" + o.host + "]" : o.host;
@@ -393,6 +425,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   std::fprintf(stderr,
                "jointlab serve: %s: stopping (no new requests; jobs stop at a safe point)\n",
                stop_sig == SIGINT ? "SIGINT" : "SIGTERM");
+  studies->Stop();     // its studies stay running in the store: the next server resumes them
   (*api)->Shutdown();  // event streams end, so that Serve() does not wait for them
   http.Stop();
   http_thread.join();

@@ -13,6 +13,8 @@ add_library(jointlab_server STATIC
   identify_job.cpp
   control_jobs.cpp
   plots.cpp
+  study_job.cpp
+  study_conductor.cpp
   stored_job.cpp
   signals.cpp
   supervisor.cpp

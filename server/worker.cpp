@@ -20,6 +20,7 @@
 #include "plots.h"
 #include "signals.h"
 #include "stored_job.h"
+#include "study_job.h"
 
 namespace jointlab::server {
 
@@ -74,7 +75,8 @@ class Worker {
     }
     control_ = std::thread([this] { ControlLoop(); });
     while (!stop_.load()) {
-      auto claimed = store_->ClaimNextJob(o_.worker_id, o_.lease_seconds, WallNow());
+      auto claimed = store_->ClaimNextJob(o_.worker_id, o_.lease_seconds, WallNow(),
+                                          storage::ClaimScope{{}, {kStudyType}});
       if (!claimed.ok()) {
         Log("claim failed: " + claimed.status().ToString());
         if (!WaitForWork()) break;

@@ -105,7 +105,8 @@ Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
 }
 
 Result<std::optional<JobRecord>> SqliteStore::ClaimNextJob(const std::string& worker_id,
-                                                           double lease_seconds, double now) {
+                                                           double lease_seconds, double now,
+                                                           const ClaimScope& scope) {
   using R = Result<std::optional<JobRecord>>;
   return Guard<R>([&]() -> R {
     JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
@@ -113,11 +114,25 @@ Result<std::optional<JobRecord>> SqliteStore::ClaimNextJob(const std::string& wo
       return Status::Invalid("lease_seconds", "must be finite and > 0");
     }
     JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+    if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
+      return Status::Invalid("scope", "at most 8 types in each list");
+    // "... AND type IN (?1, ?2) AND type NOT IN (?3)": the types are bound, never spliced.
+    std::string sql = "SELECT id FROM jobs WHERE status = 'queued'";
+    int n = 0;
+    for (const auto* list : {&scope.only_types, &scope.except_types}) {
+      if (list->empty()) continue;
+      sql += list == &scope.only_types ? " AND type IN (" : " AND type NOT IN (";
+      for (size_t i = 0; i < list->size(); ++i) sql += (i ? ", ?" : "?") + std::to_string(++n);
+      sql += ")";
+    }
+    sql += " ORDER BY created_at, id LIMIT 1";
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
     std::string id;
     {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id FROM jobs WHERE status = 'queued' "
-                                                "ORDER BY created_at, id LIMIT 1"));
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(sql));
+      int at = 0;
+      for (const auto* list : {&scope.only_types, &scope.except_types})
+        for (const std::string& t : *list) q.Bind(++at, t);
       ST_ASSIGN_OR_RETURN(const bool row, q.Step());
       if (!row) {
         JL_RETURN_IF_ERROR(txn.Commit());

@@ -242,8 +242,9 @@ class SqliteStore final : public Store {
 
   Result<JobPage> ListJobs(const JobFilter& filter) override;
 
+  using Store::ClaimNextJob;
   Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
-                                                double now) override;
+                                                double now, const ClaimScope& scope) override;
 
   Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
                     double new_deadline) override;

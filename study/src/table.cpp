@@ -123,11 +123,18 @@ json StudyObject(const StudySpec& spec, const std::vector<ConfigState>& configs)
     for (const std::string& n : names) metrics[n] = SummaryJson(MetricSummary(c, n));
     e["metrics"] = metrics;
     const Summary o = MetricSummary(c, spec.objective);
+    json values = json::array();  // per child, in seed order; null where there is none
+    for (const ChildState& ch : c.children) {
+      const auto it = ch.metrics.find(spec.objective);
+      values.push_back(ch.status == "succeeded" && it != ch.metrics.end() ? Finite(it->second)
+                                                                         : json(nullptr));
+    }
     e["objective"] = o.n == 0 ? json(nullptr)
                               : json{{"mean", Finite(o.mean)},
                                      {"std", Finite(o.std)},
                                      {"n", o.n},
-                                     {"ci95", {Finite(o.ci_low), Finite(o.ci_high)}}};
+                                     {"ci95", {Finite(o.ci_low), Finite(o.ci_high)}},
+                                     {"values", values}};
     e["feasible"] = Feasible(spec, c);
     list.push_back(std::move(e));
   }

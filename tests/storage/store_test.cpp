@@ -583,6 +583,34 @@ TEST_F(StoreTest, ClaimsOldestFirstAndSetsLease) {
   EXPECT_EQ(s->ClaimNextJob("w", 1, NAN).status().code(), StatusCode::kInvalidArgument);
 }
 
+TEST_F(StoreTest, AClaimTakesOnlyTheTypesOfItsScope) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord study = Create(*s, "study"), sim = Create(*s, "simulate"),
+                  ident = Create(*s, "identify");
+  const ClaimScope workers{{}, {"study"}}, coordinator{{"study"}, {}};
+  auto w = s->ClaimNextJob("w1", 30, 2000, workers);
+  ASSERT_TRUE(w.ok() && w->has_value()) << w.status().ToString();
+  EXPECT_EQ((*w)->id, sim.id);  // the older study is not the worker's
+  auto c = s->ClaimNextJob("c1", 30, 2000, coordinator);
+  ASSERT_TRUE(c.ok() && c->has_value());
+  EXPECT_EQ((*c)->id, study.id);
+  auto none = s->ClaimNextJob("c1", 30, 2000, coordinator);
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value());  // the identify job stays for the workers
+  auto both = s->ClaimNextJob("w2", 30, 2000, ClaimScope{{"identify", "simulate"}, {"simulate"}});
+  ASSERT_TRUE(both.ok() && both->has_value());
+  EXPECT_EQ((*both)->id, ident.id);
+  // Types are bound as values, never spliced into the SQL.
+  Create(*s, "x' OR '1'='1");
+  auto odd = s->ClaimNextJob("w3", 30, 2000, ClaimScope{{"x' OR '1'='1"}, {}});
+  ASSERT_TRUE(odd.ok() && odd->has_value());
+  EXPECT_EQ((*odd)->type, "x' OR '1'='1");
+  ClaimScope big;
+  big.only_types.assign(9, "t");
+  EXPECT_EQ(s->ClaimNextJob("w", 30, 2000, big).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST_F(StoreTest, JobStatsCountByStatusAndTypeAndHistogramRunTimes) {
   auto s = Open();
   ASSERT_TRUE(s);

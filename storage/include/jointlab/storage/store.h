@@ -54,6 +54,13 @@ struct JobFilter {
   bool documents = true;
 };
 
+/// Which queued jobs a claim may take, by type (a study's coordinator claims studies, workers
+/// everything else).
+struct ClaimScope {
+  std::vector<std::string> only_types;    ///< non-empty: only jobs of one of these types
+  std::vector<std::string> except_types;  ///< never jobs of these types
+};
+
 /// One page of ListJobs, newest first.
 struct JobPage {
   std::vector<JobRecord> jobs;
@@ -118,10 +125,17 @@ class Store {
   /// while new jobs are created. A malformed cursor is kInvalidArgument.
   virtual Result<JobPage> ListJobs(const JobFilter& filter) = 0;
 
-  /// Claims the oldest queued job for `worker_id`: it becomes running, attempt+1, leased to the
-  /// worker until now + lease_seconds, started_at = now. Empty when nothing is queued.
+  /// Claims the oldest queued job within `scope` for `worker_id`: it becomes running,
+  /// attempt+1, leased to the worker until now + lease_seconds, started_at = now. Empty when
+  /// nothing is queued there. At most 8 types in each list of the scope.
   virtual Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id,
-                                                        double lease_seconds, double now) = 0;
+                                                        double lease_seconds, double now,
+                                                        const ClaimScope& scope) = 0;
+  /// The same for any type.
+  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                                double now) {
+    return ClaimNextJob(worker_id, lease_seconds, now, ClaimScope{});
+  }
   /// Moves the lease deadline of a running attempt. kFailedPrecondition when the job is no
   /// longer running as this attempt of this worker (requeued, finished, taken by another).
   virtual Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
