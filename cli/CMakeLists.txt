@@ -7,6 +7,7 @@ add_executable(jointlab
   run_command.cpp
   serve_command.cpp
   show_command.cpp
+  study_output.cpp
   submit_command.cpp
   $<TARGET_OBJECTS:jointlab_bench>
 )

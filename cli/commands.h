@@ -23,6 +23,10 @@ int RunCommand(const std::vector<std::string>& args);
 /// "metrics" and "timing"), with the windows they are measured on.
 void PrintPaperTable(const nlohmann::json& doc);
 
+/// Prints a finished study's ranking (a job or result document with "study"): the `top` best
+/// configurations with their parameters, objective mean +- sd (n), 95 % interval and failures.
+void PrintStudy(const nlohmann::json& doc, size_t top = 10);
+
 /// `jointlab bench [--json] [--filter REGEX] [--repetitions N] [--cpu K]`: the benchmarks'
 /// medians, pinned to one core.
 int BenchCommand(const std::vector<std::string>& args);

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "commands.h"
+#include "study_job.h"
 #include "jointlab/render/renderer.h"
 #include "plots.h"
 #include "spec.h"
@@ -255,20 +256,9 @@ bool LoadSpecDocument(const RunArgs& o, json& doc) {
   return true;
 }
 
-}  // namespace
-
-int RunCommand(const std::vector<std::string>& args) {
-  RunArgs o;
-  if (const int rc = ParseRunArgs(args, o); rc >= 0) return rc;
-  json doc;
-  if (!LoadSpecDocument(o, doc)) return kExitUsage;
-  auto spec = ParseJobSpec(doc);
-  if (!spec.ok()) {
-    std::fprintf(stderr, "jointlab run: %s\n", spec.status().ToString().c_str());
-    return kExitUsage;
-  }
+// Without a server, a model id is the path of a model file written by `--out`.
+RunContext LocalContext() {
   RunContext ctx;
-  // Without a server, a model id is the path of a model file written by `--out`.
   ctx.load_model = [](const std::string& id) -> Result<ModelOutput> {
     std::string text;
     if (!ReadAll(id, text)) return Status(StatusCode::kNotFound, "no model file '" + id + "'");
@@ -276,6 +266,99 @@ int RunCommand(const std::vector<std::string>& args) {
     if (!j.ok()) return Status::Invalid("", "model file '" + id + "': " + j.status().message());
     return ModelFromJson(*j);
   };
+  return ctx;
+}
+
+// A study in this process: its children in sequence, a line for each as it ends; the study's
+// result document (with its table and, with --out, its plots, CSV and best spec).
+int RunStudy(const RunArgs& o, const json& doc) {
+  auto study = PrepareStudy(doc);
+  if (!study.ok()) {
+    std::fprintf(stderr, "jointlab run: %s\n", study.status().ToString().c_str());
+    return kExitUsage;
+  }
+  const RunContext ctx = LocalContext();
+  const auto run_child = [&ctx](const json& child) {
+    study::ChildState r;
+    auto spec = ParseJobSpec(child);
+    if (!spec.ok()) {
+      r.status = "failed";
+      r.error = spec.status().ToString();
+      return r;
+    }
+    auto out = RunJob(*spec, ctx);
+    r.status = out.ok() ? "succeeded" : "failed";
+    if (!out.ok()) r.error = out.status().ToString();
+    if (out.ok())
+      for (const auto& [k, v] : out->metrics) r.metrics[k] = v;
+    return r;
+  };
+  const std::string objective = study->spec.objective;
+  const auto on_child = [&objective](const study::ChildState& c, int done, int64_t total) {
+    const auto it = c.metrics.find(objective);
+    std::fprintf(stderr, "jointlab run: child %d/%lld seed %llu: %s%s%s\n", done,
+                 static_cast<long long>(total), static_cast<unsigned long long>(c.seed),
+                 c.status.c_str(),
+                 it != c.metrics.end() ? (", " + objective + " " + std::to_string(it->second)).c_str()
+                                       : "",
+                 c.error.empty() ? "" : (": " + c.error).c_str());
+  };
+  const std::vector<study::ConfigState> configs = RunStudyInProcess(*study, run_child, on_child);
+  std::unique_ptr<render::Renderer> renderer;
+  if (!o.out_dir.empty()) {
+    auto r = render::Renderer::Create();
+    if (r.ok()) renderer = std::move(*r);
+  }
+  const PlotDrawer draw = [&renderer](const render::PlotSpec& p) -> Result<std::vector<uint8_t>> {
+    if (!renderer) return Status(StatusCode::kUnavailable, "no renderer");
+    return renderer->RenderPng(p);
+  };
+  const storage::JobOutcome outcome = StudyOutcome("local", *study, configs, false, draw);
+  json result = json::parse(outcome.result_json);
+  if (!o.out_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(o.out_dir, ec);
+    Status st = WriteText(std::filesystem::path(o.out_dir) / "result.json", result.dump(2) + "\n");
+    for (const storage::Artifact& a : outcome.artifacts)
+      if (st.ok())
+        st = WriteText(std::filesystem::path(o.out_dir) / a.name,
+                       std::string(a.bytes.begin(), a.bytes.end()));
+    if (st.ok() && result["study"]["best"].is_object())
+      st = WriteText(std::filesystem::path(o.out_dir) / "best.json",
+                     result["study"]["best"]["spec"].dump(2) + "\n");
+    if (!st.ok()) {
+      std::fprintf(stderr, "jointlab run: %s\n", st.ToString().c_str());
+      return kExitUsage;
+    }
+  }
+  if (o.as_json) {
+    std::fputs((result.dump(2, ' ', false, json::error_handler_t::replace) + "\n").c_str(), stdout);
+  } else {
+    std::printf("study %s: %s\n", study->spec.name.c_str(), outcome.status.c_str());
+    if (!outcome.error.empty()) std::printf("  error: %s\n", outcome.error.c_str());
+    PrintStudy(result);
+    for (auto it = result["thresholds"].begin(); it != result["thresholds"].end(); ++it)
+      std::printf("  constraint %s %s %g: %s\n", it.key().c_str(),
+                  it.value()["kind"] == "max" ? "<=" : ">=", it.value()["limit"].get<double>(),
+                  it.value()["passed"].get<bool>() ? "passed" : "MISSED");
+  }
+  return JobExitStatus(result);
+}
+
+}  // namespace
+
+int RunCommand(const std::vector<std::string>& args) {
+  RunArgs o;
+  if (const int rc = ParseRunArgs(args, o); rc >= 0) return rc;
+  json doc;
+  if (!LoadSpecDocument(o, doc)) return kExitUsage;
+  if (IsStudyDocument(doc)) return RunStudy(o, doc);
+  auto spec = ParseJobSpec(doc);
+  if (!spec.ok()) {
+    std::fprintf(stderr, "jointlab run: %s\n", spec.status().ToString().c_str());
+    return kExitUsage;
+  }
+  const RunContext ctx = LocalContext();
   auto out = RunJob(*spec, ctx);
   if (!out.ok()) {
     const bool bad_input = out.status().code() == StatusCode::kInvalidArgument;

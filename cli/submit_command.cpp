@@ -88,6 +88,7 @@ void PrintFigures(const json& d, const std::string& base) {
       if (metrics[m].is_number())
         std::printf("  %-36s %s\n", m.c_str(), MetricText(m, metrics[m].get<double>()).c_str());
   }
+  if (d.value("type", "") == "study") PrintStudy(d);
   if (d.contains("thresholds") && d["thresholds"].is_object()) {
     for (auto it = d["thresholds"].begin(); it != d["thresholds"].end(); ++it) {
       const json& t = it.value();

@@ -452,4 +452,38 @@ storage::JobOutcome StudyOutcome(const std::string& study_id, const PreparedStud
   return o;
 }
 
+std::vector<study::ConfigState> RunStudyInProcess(
+    const PreparedStudy& p, const std::function<study::ChildState(const json&)>& run_child,
+    const std::function<void(const study::ChildState&, int, int64_t)>& on_child,
+    const std::atomic<bool>* cancel) {
+  std::vector<study::ConfigState> configs;
+  int done = 0;
+  for (;;) {
+    const study::StudyStep step = study::PlanStudy(p.spec, configs);
+    if (step.done || step.add.empty()) break;
+    for (const study::Configuration& c : step.add) {
+      study::ConfigState st;
+      st.config = c;
+      for (uint64_t seed : study::SeedsOf(p.spec)) {
+        study::ChildState ch;
+        ch.seed = seed;
+        ch.id = "local-" + std::to_string(done + 1);
+        if (cancel && cancel->load()) {
+          ch.status = storage::kStatusCancelled;
+        } else {
+          const study::ChildState r = run_child(study::ChildSpec(p.spec, c, seed, p.seed_paths));
+          ch.status = r.status;
+          ch.error = r.error;
+          ch.metrics = r.metrics;
+        }
+        ++done;
+        if (on_child) on_child(ch, done, p.spec.Jobs());
+        st.children.push_back(std::move(ch));
+      }
+      configs.push_back(std::move(st));
+    }
+  }
+  return configs;
+}
+
 }  // namespace jointlab::server

@@ -4,7 +4,9 @@
 // "study" object, the table as CSV and JSON, its plots).
 #pragma once
 
+#include <atomic>
 #include <cstdint>
+#include <map>
 #include <functional>
 #include <string>
 #include <vector>
@@ -79,5 +81,15 @@ std::vector<StandardPlot> StudyPlots(const study::StudySpec& spec, const nlohman
 storage::JobOutcome StudyOutcome(const std::string& study_id, const PreparedStudy& study,
                                  const std::vector<study::ConfigState>& configs, bool cancelled,
                                  const PlotDrawer& draw);
+
+/// Runs a study in this process, its children one after another (`jointlab run`): `run_child`
+/// runs one child spec and says how it ended (status, error, metrics); `on_child` (may be
+/// empty) hears of each as it ends; a set `cancel` stops before the next child. Returns the
+/// configurations with their children (ids "local-N").
+std::vector<study::ConfigState> RunStudyInProcess(
+    const PreparedStudy& study,
+    const std::function<study::ChildState(const nlohmann::json& child_spec)>& run_child,
+    const std::function<void(const study::ChildState&, int done, int64_t total)>& on_child,
+    const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace jointlab::server
