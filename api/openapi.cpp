@@ -254,7 +254,9 @@ void AddJobSchemas(json& s) {
       {"id", str},
       {"name", str},
       {"type",
-       {{"type", "string"}, {"enum", {"simulate", "identify", "train_controller", "experiment"}}}},
+       {{"type", "string"},
+        {"enum", {"simulate", "identify", "train_controller", "experiment", "study"}}}},
+      {"parent_id", Nullable({{"type", "string"}, {"description", "the study that queued it"}})},
       {"status",
        {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
       {"attempt", {{"type", "integer"}}},
@@ -320,6 +322,7 @@ void AddJobSchemas(json& s) {
   job_props["timing"] = {{"type", "object"}, {"additionalProperties", num}};
   job_props["versions"] = {{"type", "object"}, {"additionalProperties", str}};
   job_props["reports"] = {{"type", "object"}, {"description", "optimiser reports by phase"}};
+  job_props["study"] = Ref("StudyResult");
   s["Job"] = {{"type", "object"},
               {"description",
                "The job document: the job's own fields and, once it is done, every field of its "
@@ -330,6 +333,137 @@ void AddJobSchemas(json& s) {
                    {{"jobs", {{"type", "array"}, {"items", Ref("JobSummary")}}},
                     {"next_cursor", Nullable({{"type", "string"},
                                               {"description", "opaque; pass as ?cursor="}})}}}};
+}
+
+// A study: what is submitted, and the "study" object of its job document.
+void AddStudySchemas(json& s) {
+  const json num = {{"type", "number"}};
+  const json str = {{"type", "string"}};
+  const json interval = {{"type", "array"}, {"items", num}, {"minItems", 2}, {"maxItems", 2}};
+  const json range = {{"type", "array"}, {"items", num}, {"minItems", 2}, {"maxItems", 2}};
+  json domain = {
+      {"description",
+       "a list of values; or one of {values}, {range: [lo, hi], count, log, integer}, "
+       "{uniform: [lo, hi]}, {log_uniform: [lo, hi]}, {int: [lo, hi]}, {choice: [...]} (the "
+       "distributions are for the random and bayesian methods)"},
+      {"oneOf",
+       {{{"type", "array"}, {"minItems", 1}, {"maxItems", 1000}},
+        {{"type", "object"},
+         {"properties",
+          {{"values", {{"type", "array"}}},
+           {"range", range},
+           {"count", {{"type", "integer"}, {"minimum", 2}, {"maximum", 1000}}},
+           {"log", {{"type", "boolean"}}},
+           {"integer", {{"type", "boolean"}}},
+           {"uniform", range},
+           {"log_uniform", range},
+           {"int", range},
+           {"choice", {{"type", "array"}}}}},
+         {"additionalProperties", false}}}}};
+  s["StudySpec"] = {
+      {"type", "object"},
+      {"description",
+       "A sweep of a base job spec: every configuration (a value per parameter) runs once per "
+       "seed as a child job (parent = the study). Validation names the path of a bad "
+       "parameter before anything is queued."},
+      {"required", {"type", "base", "objective"}},
+      {"additionalProperties", false},
+      {"properties",
+       {{"type", {{"type", "string"}, {"enum", {"study"}}}},
+        {"name", {{"type", "string"}, {"maxLength", 200}}},
+        {"base", Ref("JobSpec")},
+        {"parameters",
+         {{"type", "object"},
+          {"description", "spec path (\"rknn.hidden.f\", \"data[1].from\") -> its values"},
+          {"maxProperties", 16},
+          {"additionalProperties", domain}}},
+        {"seeds",
+         {{"description",
+           "a count N (seeds 1..N) or a list; each sets every seed field of the base"},
+          {"oneOf",
+           {{{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}},
+            {{"type", "array"}, {"items", {{"type", "integer"}, {"minimum", 0}}}}}}}},
+        {"method",
+         {{"type", "string"}, {"enum", {"grid", "random", "bayesian"}}, {"default", "grid"}}},
+        {"budget",
+         {{"type", "integer"},
+          {"minimum", 1},
+          {"description", "random, bayesian: configurations"}}},
+        {"initial",
+         {{"type", "integer"},
+          {"minimum", 1},
+          {"description",
+           "bayesian: random configurations first (default max(3, 2 x parameters))"}}},
+        {"batch",
+         {{"type", "integer"},
+          {"minimum", 1},
+          {"maximum", 64},
+          {"default", 1},
+          {"description", "bayesian: configurations proposed at a time"}}},
+        {"seed", {{"type", "integer"}, {"minimum", 0}, {"description", "the sampler's seed"}}},
+        {"objective",
+         {{"type", "object"},
+          {"required", {"metric"}},
+          {"properties",
+           {{"metric", str}, {"goal", {{"type", "string"}, {"enum", {"min", "max"}}}}}}}},
+        {"constraints",
+         {{"type", "object"},
+          {"description",
+           "metric -> limit the best configuration's mean must meet (as thresholds)"},
+          {"additionalProperties", num}}},
+        {"max_jobs",
+         {{"type", "integer"}, {"minimum", 1}, {"maximum", 100000}, {"default", 500}}}}}};
+  const json stats = {{"type", "object"},
+                      {"properties",
+                       {{"mean", Nullable(num)},
+                        {"std", Nullable({{"type", "number"}, {"description", "with n - 1"}})},
+                        {"min", Nullable(num)},
+                        {"max", Nullable(num)},
+                        {"n", {{"type", "integer"}}}}}};
+  s["StudyResult"] = {
+      {"type", "object"},
+      {"description", "A finished study's results (the job document's `study`)"},
+      {"properties",
+       {{"method", str},
+        {"objective", {{"type", "object"}}},
+        {"parameters", {{"type", "array"}, {"items", str}}},
+        {"seeds", {{"type", "array"}, {"items", {{"type", "integer"}}}}},
+        {"configurations",
+         {{"type", "array"},
+          {"items",
+           {{"type", "object"},
+            {"properties",
+             {{"index", {{"type", "integer"}}},
+              {"parameters", {{"type", "object"}, {"description", "path -> value"}}},
+              {"jobs", {{"type", "array"}, {"items", str}}},
+              {"seeds", {{"type", "array"}, {"items", {{"type", "integer"}}}}},
+              {"status", {{"type", "string"}, {"enum", {"pending", "ended"}}}},
+              {"failed", {{"type", "integer"}}},
+              {"errors", {{"type", "array"}, {"items", {{"type", "object"}}}}},
+              {"metrics", {{"type", "object"}, {"additionalProperties", stats}}},
+              {"objective",
+               Nullable({{"type", "object"},
+                         {"properties",
+                          {{"mean", Nullable(num)},
+                           {"std", Nullable(num)},
+                           {"n", {{"type", "integer"}}},
+                           {"ci95",
+                            {{"type", "array"},
+                             {"items", Nullable(num)},
+                             {"description", "95 % interval of the mean (t distribution)"}}},
+                           {"values", {{"type", "array"}, {"items", Nullable(num)}}}}}})},
+              {"feasible", {{"type", "boolean"}}}}}}}}},
+        {"ranking",
+         {{"type", "array"},
+          {"items", {{"type", "integer"}}},
+          {"description", "configuration indices, best first by the objective's mean"}}},
+        {"best",
+         Nullable({{"type", "object"},
+                   {"properties",
+                    {{"configuration", {{"type", "integer"}}}, {"spec", Ref("JobSpec")}}}})},
+        {"constraints", {{"type", "object"}}},
+        {"counts", {{"type", "object"}, {"additionalProperties", {{"type", "integer"}}}}}}}};
+  (void)interval;
 }
 
 // A job's trajectories and models.
@@ -437,6 +571,7 @@ json Schemas() {
   json s;
   AddErrorSchema(s);
   AddJobSchemas(s);
+  AddStudySchemas(s);
   AddPartSchemas(s);
   AddDatasetSchemas(s);
   return s;
@@ -574,8 +709,10 @@ void AddServerResponses(const std::string& id, json& responses) {
 // deletion (which share their shapes).
 void AddJobResponses(const std::string& id, json& op, json& responses) {
   if (id == "submitJob") {
-    op["requestBody"] = {{"required", true},
-                         {"content", {{"application/json", {{"schema", Ref("JobSpec")}}}}}};
+    op["requestBody"] = {
+        {"required", true},
+        {"content",
+         {{"application/json", {{"schema", {{"oneOf", {Ref("JobSpec"), Ref("StudySpec")}}}}}}}}};
     responses["202"] = JsonResponse("queued; the Location header names the job", "Job");
   }
   if (id == "listJobs") responses["200"] = JsonResponse("one page, newest first", "JobList");
@@ -623,6 +760,16 @@ void AddJobResponses(const std::string& id, json& op, json& responses) {
     responses["304"] = {{"description", "If-None-Match matched: the client's copy is current"},
                         {"headers", caching}};
     responses["409"] = ErrorResponse("the job has not succeeded (only a succeeded job has plots)");
+  }
+  if (id == "getStudyTable") {
+    responses["200"] = {{"description",
+                         "the study object (format=json, as the job document's `study`) or one "
+                         "row per configuration (format=csv: parameters, n, then mean, std, min, "
+                         "max of every metric)"},
+                        {"content",
+                         {{"application/json", {{"schema", Ref("StudyResult")}}},
+                          {"text/csv", {{"schema", {{"type", "string"}}}}}}}};
+    responses["409"] = ErrorResponse("the study has not ended yet");
   }
   if (id == "getJunit") {
     responses["200"] = {

@@ -1,7 +1,9 @@
 // The ranking of a finished study as a table on standard output (submit --wait, show, run).
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 #include "commands.h"
 
@@ -65,6 +67,26 @@ void PrintStudy(const json& doc, size_t top) {
     const std::string ci = "[" + Num(o["ci95"][0]) + ", " + Num(o["ci95"][1]) + "]";
     std::printf("%s  %-30s  %-27s  %d%s\n", row.c_str(), stat.c_str(), ci.c_str(),
                 c.value("failed", 0), c.value("feasible", true) ? "" : "  (misses a constraint)");
+  }
+  // The best configuration's figures over its seeds (the paper's, where the children have them).
+  if (!s["ranking"].empty()) {
+    const json& best = s["configurations"][s["ranking"][0].get<size_t>()];
+    std::vector<std::string> names = {metric};
+    for (const char* m : {"rknn_accuracy", "rknn_max_error_deg", "tracking_settled_max_error_deg",
+                          "tracking_settled_rmse_deg", "improvement", "rknn_rmse_deg",
+                          "rknn_validation_rmse_deg", "rknn_rmse_mm", "rknn_validation_rmse_mm"})
+      if (std::find(names.begin(), names.end(), m) == names.end()) names.push_back(m);
+    for (auto it = s["constraints"].begin(); it != s["constraints"].end(); ++it)
+      if (std::find(names.begin(), names.end(), it.key()) == names.end())
+        names.push_back(it.key());
+    std::printf("  the best configuration over its seeds:\n");
+    for (const std::string& n : names) {
+      if (!best["metrics"].contains(n)) continue;
+      const json& m = best["metrics"][n];
+      std::printf("    %-32s %s +- %s  [%s, %s]  (n %d)\n", n.c_str(), Num(m["mean"]).c_str(),
+                  Num(m["std"]).c_str(), Num(m["min"]).c_str(), Num(m["max"]).c_str(),
+                  m.value("n", 0));
+    }
   }
   if (s["ranking"].size() > top)
     std::printf("  ... %zu more in the table (GET /api/v1/jobs/ID/study?format=csv)\n",
