@@ -85,6 +85,7 @@ json OwnFields(const storage::JobRecord& j) {
   d["cancel_requested"] = j.cancel_requested;
   d["progress"] = ProgressOf(j);
   d["worker"] = j.lease_owner.empty() ? json(nullptr) : json(j.lease_owner);
+  d["parent_id"] = j.parent_id.empty() ? json(nullptr) : json(j.parent_id);
   d["created_at"] = Time(j.created_at);
   d["started_at"] = Time(j.started_at);
   d["finished_at"] = Time(j.finished_at);

@@ -6,11 +6,11 @@
 #include <sstream>
 
 #include "commands.h"
-#include "study_job.h"
 #include "jointlab/render/renderer.h"
 #include "plots.h"
 #include "spec.h"
 #include "spec_runner.h"
+#include "study_job.h"
 
 namespace jointlab::cli {
 
@@ -296,12 +296,11 @@ int RunStudy(const RunArgs& o, const json& doc) {
   const std::string objective = study->spec.objective;
   const auto on_child = [&objective](const study::ChildState& c, int done, int64_t total) {
     const auto it = c.metrics.find(objective);
-    std::fprintf(stderr, "jointlab run: child %d/%lld seed %llu: %s%s%s\n", done,
-                 static_cast<long long>(total), static_cast<unsigned long long>(c.seed),
-                 c.status.c_str(),
-                 it != c.metrics.end() ? (", " + objective + " " + std::to_string(it->second)).c_str()
-                                       : "",
-                 c.error.empty() ? "" : (": " + c.error).c_str());
+    std::fprintf(
+        stderr, "jointlab run: child %d/%lld seed %llu: %s%s%s\n", done,
+        static_cast<long long>(total), static_cast<unsigned long long>(c.seed), c.status.c_str(),
+        it != c.metrics.end() ? (", " + objective + " " + std::to_string(it->second)).c_str() : "",
+        c.error.empty() ? "" : (": " + c.error).c_str());
   };
   const std::vector<study::ConfigState> configs = RunStudyInProcess(*study, run_child, on_child);
   std::unique_ptr<render::Renderer> renderer;

@@ -51,7 +51,8 @@ void Print(const json& d, const std::string& base) {
                            d.contains("metrics") && d["metrics"].is_object() &&
                            !d["metrics"].empty();
   if (paper_table) PrintPaperTable(d);
-  if (d.value("type", "") == "study") PrintStudy(d);  // the figures that matter; every metric is in --json
+  if (d.value("type", "") == "study")
+    PrintStudy(d);  // the figures that matter; every metric is in --json
   if (!paper_table && d.contains("metrics") && d["metrics"].is_object() && !d["metrics"].empty()) {
     std::printf("\n  %-44s %14s\n", "metric", "value");
     for (auto it = d["metrics"].begin(); it != d["metrics"].end(); ++it)

@@ -33,15 +33,15 @@ void PrintStudy(const json& doc, size_t top) {
   const json& s = doc["study"];
   const json& counts = s["counts"];
   const std::string metric = s["objective"].value("metric", "");
-  std::printf("  %lld configurations, %lld children (%lld succeeded, %lld failed, %lld "
-              "cancelled); method %s; objective %s (%s)\n",
-              static_cast<long long>(counts.value("configurations", 0)),
-              static_cast<long long>(counts.value("jobs", 0)),
-              static_cast<long long>(counts.value("succeeded", 0)),
-              static_cast<long long>(counts.value("failed", 0)),
-              static_cast<long long>(counts.value("cancelled", 0)),
-              s.value("method", "").c_str(), metric.c_str(),
-              s["objective"].value("goal", "min").c_str());
+  std::printf(
+      "  %lld configurations, %lld children (%lld succeeded, %lld failed, %lld "
+      "cancelled); method %s; objective %s (%s)\n",
+      static_cast<long long>(counts.value("configurations", 0)),
+      static_cast<long long>(counts.value("jobs", 0)),
+      static_cast<long long>(counts.value("succeeded", 0)),
+      static_cast<long long>(counts.value("failed", 0)),
+      static_cast<long long>(counts.value("cancelled", 0)), s.value("method", "").c_str(),
+      metric.c_str(), s["objective"].value("goal", "min").c_str());
   std::string head = "  rank";
   for (const json& p : s["parameters"]) {
     char col[64];
@@ -58,12 +58,13 @@ void PrintStudy(const json& doc, size_t top) {
     std::snprintf(cell, sizeof cell, "  %4zu", shown);
     row += cell;
     for (const json& p : s["parameters"]) {
-      std::snprintf(cell, sizeof cell, "  %-16s", Value(c["parameters"][p.get<std::string>()]).c_str());
+      std::snprintf(cell, sizeof cell, "  %-16s",
+                    Value(c["parameters"][p.get<std::string>()]).c_str());
       row += cell;
     }
     const json& o = c["objective"];
-    const std::string stat = Num(o["mean"]) + " +- " + Num(o["std"]) + " (" +
-                             std::to_string(o.value("n", 0)) + ")";
+    const std::string stat =
+        Num(o["mean"]) + " +- " + Num(o["std"]) + " (" + std::to_string(o.value("n", 0)) + ")";
     const std::string ci = "[" + Num(o["ci95"][0]) + ", " + Num(o["ci95"][1]) + "]";
     std::printf("%s  %-30s  %-27s  %d%s\n", row.c_str(), stat.c_str(), ci.c_str(),
                 c.value("failed", 0), c.value("feasible", true) ? "" : "  (misses a constraint)");
@@ -77,8 +78,7 @@ void PrintStudy(const json& doc, size_t top) {
                           "rknn_validation_rmse_deg", "rknn_rmse_mm", "rknn_validation_rmse_mm"})
       if (std::find(names.begin(), names.end(), m) == names.end()) names.push_back(m);
     for (auto it = s["constraints"].begin(); it != s["constraints"].end(); ++it)
-      if (std::find(names.begin(), names.end(), it.key()) == names.end())
-        names.push_back(it.key());
+      if (std::find(names.begin(), names.end(), it.key()) == names.end()) names.push_back(it.key());
     std::printf("  the best configuration over its seeds:\n");
     for (const std::string& n : names) {
       if (!best["metrics"].contains(n)) continue;
