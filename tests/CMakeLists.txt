@@ -14,7 +14,7 @@ endfunction()
 # libFuzzer targets (scripts/fuzz.sh builds and runs them; JOINTLAB_FUZZ=ON, clang).
 if(JOINTLAB_FUZZ AND TARGET jointlab_api)
   add_custom_target(fuzz_targets)
-  foreach(target http_head dataset job_spec ids model)
+  foreach(target http_head dataset job_spec ids model study)
     add_executable(fuzz_${target} fuzz/fuzz_${target}.cpp)
     target_link_libraries(fuzz_${target} PRIVATE jointlab_api jointlab_server jointlab_storage)
     target_include_directories(fuzz_${target} PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)

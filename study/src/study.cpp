@@ -322,6 +322,11 @@ std::vector<json> Domain::GridValues() const {
         double v =
             log ? std::exp(std::log(lo) + f * (std::log(hi) - std::log(lo))) : lo + f * (hi - lo);
         if (i == count - 1) v = hi;
+        // 12 significant digits: a geometric grid reads 1e-05, not 1.0000000000000016e-05.
+        if (log && v != 0) {
+          const double scale = std::pow(10.0, 11 - std::floor(std::log10(std::fabs(v))));
+          v = std::round(v * scale) / scale;
+        }
         if (integer) v = std::round(v);
         out.push_back(Number(v, integer));
       }

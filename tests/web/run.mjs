@@ -413,6 +413,54 @@ test('a job whose spec holds a 25 000-sample record opens "run again" (measured,
   await page.close();
 });
 
+test('a study shows its ranked configurations, sorts them, and links the children and Compare', async () => {
+  const id = await submit(server.base, {
+    type: 'study', name: 'ui study', base: { type: 'identify', rknn: { iterations: 20, restarts: 1 } },
+    parameters: { 'rknn.hidden.f': [4, 8, 12] }, seeds: 2, objective: { metric: 'rknn_rmse_deg' },
+  });
+  const done = await waitJob(server.base, id);
+  assert.equal(done.status, 'succeeded');
+  for (const [w, hgt, name] of [[1400, 900, '17-study'], [390, 844, 'phone-study']]) {
+    const page = await newPage();
+    await page.setViewportSize({ width: w, height: hgt });
+    await page.goto(`${server.base}/#/job/${id}`);
+    await page.waitForSelector('#study-table tbody tr');
+    assert.equal(await page.$$eval('#study-table tbody tr', (rs) => rs.length), 3);
+    assert.equal(await page.$$eval('#study-table td.children a', (as) => as.length), 6);
+    // Rank order first; a click on the objective's column sorts by it, a second click reverses.
+    const ranks = () => page.$$eval('#study-table tbody tr', (rs) => rs.map((r) => r.cells[0].textContent));
+    assert.deepEqual(await ranks(), ['1', '2', '3']);
+    await page.click('#study-table button[data-sort="mean"]');
+    await page.click('#study-table button[data-sort="mean"]');
+    assert.deepEqual(await ranks(), ['3', '2', '1']);
+    const compare = await page.getAttribute('#compare-best', 'href');
+    assert.match(compare, /^#\/compare\?ids=[0-9a-z]+%2C[0-9a-z]+%2C[0-9a-z]+$/);
+    await page.waitForSelector('#study-progress-chart .uplot');
+    await page.waitForSelector('#plots img[data-plot="study_parameters"]');
+    if (w === 390) {
+      const width = await page.evaluate(() => document.documentElement.scrollWidth);
+      assert.ok(width <= 390, `the study page is ${width} px wide at 390`);
+    }
+    await page.waitForTimeout(300);
+    await shot(page, name);
+    await page.close();
+  }
+  // A child's page names its study.
+  const kids = (await apiJson(server.base, `/api/v1/jobs?parent=${id}`)).body.jobs;
+  assert.equal(kids.length, 6);
+  const page = await newPage();
+  await page.goto(`${server.base}/#/job/${kids[0].id}`);
+  await page.waitForSelector('#parent-study');
+  assert.equal(await page.textContent('#parent-study'), id);
+  // The best configuration opens in the form, ready to submit.
+  await page.goto(`${server.base}/#/new?fromStudy=${id}`);
+  await page.waitForFunction(() => document.querySelector('#spec-json') && document.querySelector('#spec-json').value.includes('"hidden"'));
+  const spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.equal(spec.type, 'identify');
+  assert.equal(spec.rknn.hidden.f, done.study.configurations[done.study.ranking[0]].parameters['rknn.hidden.f']);
+  await page.close();
+});
+
 test('a running job is cancelled from its page', async () => {
   const id = await submit(server.base, { type: 'identify', name: 'ui long identification', rknn: { iterations: 100000, tolerance: 1e-30 } });
   const page = await newPage();

@@ -102,12 +102,13 @@ export const urls = {
 
 /** GET /api/v1/jobs with filters (and `metrics`: names each summary should carry); resolves to
  * {jobs, next_cursor}. */
-export function listJobs({ status, type, name, limit = 50, cursor, metrics } = {}, signal) {
+export function listJobs({ status, type, name, parent, limit = 50, cursor, metrics } = {}, signal) {
   const q = new URLSearchParams();
   if (metrics && metrics.length) q.set('metrics', metrics.join(','));
   if (status) q.set('status', status);
   if (type) q.set('type', type);
   if (name) q.set('name', name);
+  if (parent) q.set('parent', parent);
   if (limit) q.set('limit', String(limit));
   if (cursor) q.set('cursor', cursor);
   return api('/api/v1/jobs?' + q.toString(), { signal });

@@ -1,6 +1,7 @@
 // One job: live status and progress, cancel, the metrics beside the paper's figures, thresholds,
 // plots, downloads, lineage (data -> model -> controller -> run), the spec, "run again", delete.
 import { ApiError, cancelJob, deleteJob, getDataset, getJob, getModel, urls } from '../api.js';
+import { childrenCard, studyCard } from './study.js';
 import { dl, h, replace, section } from '../dom.js';
 import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, jobDuration, jobName, metricLabel, metricValue, num, when } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
@@ -58,6 +59,7 @@ export async function render(main, route) {
       ['duration', durationEl],
       ['attempt', `${doc.attempt} of ${doc.max_attempts}`],
       doc.worker ? ['worker', doc.worker] : null,
+      doc.parent_id ? ['study', h('a', { href: `#/job/${doc.parent_id}`, id: 'parent-study' }, doc.parent_id)] : null,
     ]);
 
     const parts = [head, facts];
@@ -75,6 +77,9 @@ export async function render(main, route) {
     if (collapsed) parts.push(collapsed);
     if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
     if (doc.thresholds && Object.keys(doc.thresholds).length) parts.push(thresholdsCard(doc));
+    const study = doc.type === 'study' ? studyCard(doc) : null;
+    if (study) parts.push(study);
+    if (doc.type === 'study' && running) parts.push(childrenCard(doc));
     const charts = TERMINAL.has(doc.status) && doc.trajectories && doc.trajectories.length ? chartsCard(doc) : null;
     if (charts) parts.push(charts);
     if (TERMINAL.has(doc.status)) parts.push(plotsCard(doc));
@@ -82,13 +87,13 @@ export async function render(main, route) {
     const lineage = h('section', { class: 'card', id: 'lineage' }, h('h2', null, 'Lineage'), loading('Following the lineage'));
     parts.push(lineage);
     const params = h('section', { class: 'card', id: 'parameters' }, h('h2', null, 'Parameters'), loading('Comparing with the defaults'));
-    parts.push(params);
+    if (doc.type !== 'study') parts.push(params);
     parts.push(specCard(doc));
     if (TERMINAL.has(doc.status)) parts.push(ciCard(doc));
     if (doc.timing || doc.versions) parts.push(timingCard(doc));
     replace(main, parts);
     fillLineage(lineage, doc);
-    fillParameters(params, doc);
+    if (doc.type !== 'study') fillParameters(params, doc);
   }
 
   async function onCancel() {

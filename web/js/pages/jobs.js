@@ -10,7 +10,7 @@ import { errorBanner, progressBar, statusBadge, updateProgress, verdict } from '
 
 const PAGE_SIZE = 50;
 const STATUSES = ['queued', 'running', 'succeeded', 'failed', 'cancelled'];
-const TYPES = ['experiment', 'identify', 'train_controller', 'simulate'];
+const TYPES = ['experiment', 'identify', 'train_controller', 'simulate', 'study'];
 
 // Cursors of the pages before the current one, per filter, so that "Newer" goes back.
 const trail = { key: '', stack: [] };
@@ -78,7 +78,7 @@ function finishedNote(job) {
 export async function render(main, route) {
   await metricCatalogue;
   const p = route.params;
-  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '' };
+  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '', parent: p.get('parent') || '' };
   const cursor = p.get('cursor') || '';
   const key = JSON.stringify(filter);
   if (trail.key !== key) {
@@ -87,7 +87,7 @@ export async function render(main, route) {
   }
   if (!cursor) trail.stack = [];
 
-  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, ...params }), replaceEntry);
+  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, parent: filter.parent, ...params }), replaceEntry);
 
   // --- filters ---
   const statusSel = h('select', { id: 'filter-status', 'aria-label': 'Status' }, h('option', { value: '' }, 'any status'), STATUSES.map((s) => h('option', { value: s, selected: s === filter.status }, s)));
@@ -281,7 +281,7 @@ export async function render(main, route) {
     try {
       const early = window.__jointlabFirstJobs;
       window.__jointlabFirstJobs = null;
-      const plain = !cursor && !filter.status && !filter.type && !filter.name && !extras.length;
+      const plain = !cursor && !filter.status && !filter.type && !filter.name && !filter.parent && !extras.length;
       page = early && plain ? await early.catch(() => listJobs({ limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras }, abort.signal);
       replace(errBox);
       renderPage();

@@ -1,7 +1,7 @@
 // The new-job form: the common choices as fields, everything else in a JSON editor; both edit
 // one spec. The API's errors ({"error": {"field": "rknn.hidden.f", ...}}) are shown at the
 // field they name, or in the editor when the form has no such field.
-import { ApiError, getJobSpec, getOpenApi, listDatasets, submitJob } from '../api.js';
+import { ApiError, getJob, getJobSpec, getOpenApi, listDatasets, submitJob } from '../api.js';
 import { h, replace } from '../dom.js';
 import { jobName } from '../format.js';
 import { go } from '../nav.js';
@@ -244,6 +244,11 @@ export async function render(main, route) {
       origin = await getJobSpec(p.get('from'));
       spec = structuredClone(origin.spec || {});
       spec.name = (origin.name || jobName(origin)) + ' (again)';
+    } else if (p.get('fromStudy')) {
+      // The best configuration of a finished study, ready to submit.
+      const study = await getJob(p.get('fromStudy'));
+      origin = study;
+      spec = structuredClone(study.study && study.study.best ? study.study.best.spec : {});
     }
   } catch (e) {
     main.append(errorBanner(e, 'The job to start from could not be loaded:'));

@@ -1,0 +1,112 @@
+// A study on its job page: the configurations ranked by the objective (a sortable table with
+// mean +- sd, the 95 % interval and the children of each), an interactive chart of the study's
+// progress, links to Compare for the best few; while it runs, its children as they end.
+import { listJobs, urls } from '../api.js';
+import { h, replace } from '../dom.js';
+import { jobName, metricValue, num } from '../format.js';
+import { href } from '../nav.js';
+import { lineChart } from '../plot.js';
+import { statusBadge } from '../widgets.js';
+
+function show(v) {
+  if (typeof v === 'number') return num(v, 4);
+  return typeof v === 'string' ? v : JSON.stringify(v);
+}
+
+/** The card of a finished study's results (doc.study), or null. */
+export function studyCard(doc) {
+  const s = doc.study;
+  if (!s || !Array.isArray(s.configurations)) return null;
+  const metric = s.objective.metric;
+  const rankOf = new Map(s.ranking.map((c, i) => [c, i + 1]));
+  const rows = s.configurations.map((c) => ({ c, rank: rankOf.get(c.index) || Infinity, mean: c.objective ? c.objective.mean : null }));
+  const cols = [
+    { key: 'rank', label: 'rank', value: (r) => r.rank, cell: (r) => (Number.isFinite(r.rank) ? String(r.rank) : '–') },
+    ...s.parameters.map((p) => ({ key: 'p:' + p, label: p, code: true, value: (r) => r.c.parameters[p], cell: (r) => show(r.c.parameters[p]) })),
+    { key: 'mean', label: `${metric} mean ± sd (n)`, value: (r) => r.mean, cell: (r) => (r.c.objective ? `${metricValue(metric, r.c.objective.mean)} ± ${r.c.objective.std === null ? '–' : metricValue(metric, r.c.objective.std)} (${r.c.objective.n})` : 'no result') },
+    { key: 'ci', label: '95 % interval', value: (r) => (r.c.objective ? r.c.objective.ci95[0] : null), cell: (r) => (r.c.objective && r.c.objective.ci95[0] !== null ? `${metricValue(metric, r.c.objective.ci95[0])} … ${metricValue(metric, r.c.objective.ci95[1])}` : '–') },
+    { key: 'failed', label: 'failed', value: (r) => r.c.failed, cell: (r) => String(r.c.failed) },
+  ];
+  let sortKey = 'rank';
+  let ascending = true;
+  const tbody = h('tbody');
+  const heads = cols.map((col) => {
+    const btn = h('button', { type: 'button', class: 'sort linkish', dataset: { sort: col.key } }, col.label);
+    btn.addEventListener('click', () => {
+      ascending = sortKey === col.key ? !ascending : true;
+      sortKey = col.key;
+      fill();
+    });
+    return h('th', { scope: 'col', 'aria-sort': 'none' }, btn);
+  });
+  function fill() {
+    const col = cols.find((c) => c.key === sortKey);
+    const sorted = [...rows].sort((a, b) => {
+      const x = col.value(a), y = col.value(b);
+      if (x === y) return a.rank - b.rank;
+      if (x === null || x === undefined) return 1;
+      if (y === null || y === undefined) return -1;
+      return (x < y ? -1 : 1) * (ascending ? 1 : -1);
+    });
+    heads.forEach((th, i) => th.setAttribute('aria-sort', cols[i].key === sortKey ? (ascending ? 'ascending' : 'descending') : 'none'));
+    replace(tbody, sorted.map((r) => h('tr', { dataset: { configuration: String(r.c.index) }, class: r.c.feasible ? '' : 'infeasible' },
+      cols.map((col) => h('td', { class: col.code ? 'code' : 'num' }, col.cell(r))),
+      h('td', { class: 'children' }, r.c.jobs.map((id, k) => [k ? ' ' : '', h('a', { href: `#/job/${id}`, title: `seed ${r.c.seeds[k]}` }, `s${r.c.seeds[k]}`)])))));
+  }
+  fill();
+  const table = h('table', { class: 'study-table', id: 'study-table' },
+    h('thead', null, h('tr', null, heads, h('th', { scope: 'col' }, 'children (by seed)'))), tbody);
+  const best = s.ranking.slice(0, 3).map((i) => s.configurations[i].jobs[0]).filter(Boolean);
+  const counts = s.counts;
+  const chart = h('div', { class: 'uplot-box', id: 'study-progress-chart' });
+  const card = h('section', { class: 'card', id: 'study' },
+    h('h2', null, 'Study'),
+    h('p', null, `${counts.configurations} configurations × ${s.seeds.length || 1} seed${(s.seeds.length || 1) === 1 ? '' : 's'} (${s.method}); `,
+      `${counts.succeeded} children succeeded, ${counts.failed} failed, ${counts.cancelled} cancelled; ranked by ${metric} (${s.objective.goal}). `,
+      best.length > 1 ? h('a', { href: href('#/compare', { ids: best.join(',') }), id: 'compare-best' }, `Compare the best ${best.length}`) : null,
+      ' · ', h('a', { href: `/api/v1/jobs/${doc.id}/study?format=csv`, download: `study-${doc.id}.csv` }, 'table as CSV'),
+      ' · ', h('a', { href: `/api/v1/jobs/${doc.id}/study` }, 'JSON'),
+      ' · ', h('a', { href: href('#/jobs', { parent: doc.id }) }, 'every child')),
+    h('div', { class: 'table-wrap' }, table),
+    s.best ? h('p', { class: 'muted' }, 'The best configuration\'s spec is ready to submit: ',
+      h('a', { href: href('#/new', { fromStudy: doc.id }), id: 'submit-best' }, 'open it in the form'), '.') : null,
+    chart);
+  // The objective over the study's progress: each configuration's mean and the best so far.
+  const x = [], each = [], bestSoFar = [];
+  let so = null;
+  s.configurations.forEach((c, i) => {
+    const m = c.objective ? c.objective.mean : null;
+    if (m !== null && (so === null || (s.objective.goal === 'max' ? m > so : m < so))) so = m;
+    x.push(i + 1);
+    each.push(m);
+    bestSoFar.push(so);
+  });
+  if (x.length >= 2) {
+    requestAnimationFrame(() => lineChart(chart, { title: 'the study\'s progress', x, xLabel: 'configuration', series: [{ label: 'mean over seeds', values: each }, { label: 'best so far', values: bestSoFar }], yUnit: '', height: 260 }));
+  } else {
+    chart.remove();
+  }
+  return card;
+}
+
+/** While a study runs: its children so far, refreshed by the caller. */
+export function childrenCard(doc) {
+  const card = h('section', { class: 'card', id: 'study-children' }, h('h2', null, 'Children'), h('p', { class: 'muted' }, 'Loading the children...'));
+  (async () => {
+    try {
+      const page = await listJobs({ parent: doc.id, limit: 200 });
+      const jobs = page.jobs;
+      const ended = jobs.filter((j) => ['succeeded', 'failed', 'cancelled'].includes(j.status)).length;
+      replace(card, h('h2', null, 'Children'),
+        h('p', { class: 'muted' }, `${jobs.length} queued so far, ${ended} ended; the table is written when every child has ended.`),
+        h('div', { class: 'table-wrap' }, h('table', { class: 'children-table' },
+          h('tbody', null, jobs.map((j) => h('tr', null, h('td', null, h('a', { href: `#/job/${j.id}` }, jobName(j))), h('td', null, statusBadge(j.status))))))));
+    } catch (e) {
+      replace(card, h('h2', null, 'Children'), h('p', { class: 'muted' }, 'The children could not be listed: ' + e.message));
+    }
+  })();
+  return card;
+}
+
+/** The link of a study's plot images (the job page's plot card shows them). */
+export const studyPlot = (id, name) => urls.plot(id, name);
