@@ -281,7 +281,7 @@ render::Panel ParameterPanel(const study::StudySpec& spec, size_t i, const json&
   mean.label = "mean";
   lo.color = hi.color = kGrey;
   lo.dashed = hi.dashed = true;
-  lo.label = "min and max (over seeds and the other parameters)";
+  lo.label = "min and max";
   for (const auto& [x, ms] : at) {
     double s = 0;
     for (double m : ms) s += m;
