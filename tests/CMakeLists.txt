@@ -7,9 +7,20 @@ function(jointlab_room_tests name dir)
     add_executable(${name} ${srcs})
     target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # support/
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS unit)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS unit
+                         ${JL_ROOM_TEST_PROPERTIES})
   endif()
 endfunction()
+
+# A real PostgreSQL for the store tests (tests/support/pg_cluster.sh: initdb + pg_ctl into the
+# build tree on a free loopback port), started once per ctest run and stopped at its end.
+set(JL_PG_DIR ${PROJECT_BINARY_DIR}/test-postgresql)
+add_test(NAME PostgresClusterStart
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/support/pg_cluster.sh start ${JL_PG_DIR})
+add_test(NAME PostgresClusterStop
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/support/pg_cluster.sh stop ${JL_PG_DIR})
+set_tests_properties(PostgresClusterStart PROPERTIES FIXTURES_SETUP postgresql LABELS unit)
+set_tests_properties(PostgresClusterStop PROPERTIES FIXTURES_CLEANUP postgresql LABELS unit)
 
 # libFuzzer targets (scripts/fuzz.sh builds and runs them; JOINTLAB_FUZZ=ON, clang).
 if(JOINTLAB_FUZZ AND TARGET jointlab_api)
@@ -30,7 +41,9 @@ set_tests_properties(RoomLayers PROPERTIES LABELS unit)
 jointlab_room_tests(common_tests common jointlab_common)
 jointlab_room_tests(engine_tests engine jointlab_engine)
 if(TARGET jointlab_storage)
+  set(JL_ROOM_TEST_PROPERTIES FIXTURES_REQUIRED postgresql ENVIRONMENT JOINTLAB_TEST_PG_DIR=${JL_PG_DIR})
   jointlab_room_tests(storage_tests storage jointlab_storage)
+  unset(JL_ROOM_TEST_PROPERTIES)
   # The migration test builds an old schema from the store's own migration steps.
   target_include_directories(storage_tests PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)
 endif()

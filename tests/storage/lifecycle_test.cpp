@@ -12,8 +12,13 @@
 namespace jointlab::storage {
 namespace {
 
-class LifecycleTest : public StoreTest {
+// The helpers of the deletion tests, on the SQLite-only fixture or on each store.
+template <typename Base>
+class LifecycleHelpers : public Base {
  protected:
+  using Base::Claim;
+  using Base::clock_;
+  using Base::Job;
   // A job whose spec is `spec`, run to success with the outcome of SomeOutcome(tag).
   JobRecord Finished(Store& s, const std::string& spec, const std::string& tag) {
     NewJob j = Job("identify", tag);
@@ -47,8 +52,10 @@ class LifecycleTest : public StoreTest {
     return out;
   }
 };
+using LifecycleTest = LifecycleHelpers<StoreTest>;
+using AnyLifecycleTest = LifecycleHelpers<AnyStoreTest>;
 
-TEST_F(LifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
+TEST_P(AnyLifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
   auto s = Open();
   ASSERT_TRUE(s);
   const Dataset d = BigDataset(*s);
@@ -91,19 +98,20 @@ TEST_F(LifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
   EXPECT_EQ(s->GetModel("model-a").status().code(), StatusCode::kNotFound);
   for (const char* table :
        {"trajectories", "models", "metrics", "artifacts", "job_documents", "job_refs"})
-    EXPECT_EQ(RawQuery(std::string("SELECT count(*) FROM ") + table), "0") << table;
+    EXPECT_EQ(SqlValue(std::string("SELECT count(*) FROM ") + table), "0") << table;
   // The dataset is free now; deleting it gives its pages back.
   auto dd = s->DeleteDataset(d.id, false);
   ASSERT_TRUE(dd.ok()) << dd.status().ToString();
   EXPECT_EQ(dd->datasets, std::vector<std::string>{d.id});
-  EXPECT_GT(dd->freed_bytes, 2'000'000);
+  // SQLite gives the pages back at once; PostgreSQL frees the rows for reuse (VACUUM's part).
+  if (backend_ == "sqlite") EXPECT_GT(dd->freed_bytes, 2'000'000);
   EXPECT_EQ(s->GetDataset(d.id).status().code(), StatusCode::kNotFound);
   EXPECT_EQ(s->DeleteDataset(d.id, false).status().code(), StatusCode::kNotFound);
   EXPECT_EQ(s->DeleteJob(a.id, false).status().code(), StatusCode::kNotFound);
-  EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");  // incremental, from its creation
+  if (backend_ == "sqlite") EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");  // incremental
 }
 
-TEST_F(LifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
+TEST_P(AnyLifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
   auto s = Open();
   ASSERT_TRUE(s);
   const Dataset d = BigDataset(*s);
@@ -202,8 +210,12 @@ TEST_F(LifecycleTest, AnOldDatabaseIsConvertedToGiveSpaceBack) {
   ASSERT_EQ(all->size(), 1u);
   auto dd = (*s)->DeleteDataset((*all)[0].id, false);
   ASSERT_TRUE(dd.ok()) << dd.status().ToString();
-  EXPECT_GT(dd->freed_bytes, 2'000'000);
+  // SQLite gives the pages back at once; PostgreSQL frees the rows for reuse (VACUUM's part).
+  if (backend_ == "sqlite") EXPECT_GT(dd->freed_bytes, 2'000'000);
 }
+
+INSTANTIATE_TEST_SUITE_P(Stores, AnyLifecycleTest, ::testing::Values("sqlite", "postgresql"),
+                         [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 
 }  // namespace
 }  // namespace jointlab::storage

@@ -1,18 +1,26 @@
 // The fixture of the store tests: a temporary database file, a clock the test moves by hand,
 // raw SQLite access for what the store would never write, and helpers that create and claim jobs.
+// AnyStoreTest runs a test on each store: SQLite, and PostgreSQL in a database of its own on the
+// cluster tests/support/pg_cluster.sh started (ctest's fixture; its URL in
+// $JOINTLAB_TEST_PG_DIR/url). Without that variable (a test binary run by hand) the PostgreSQL
+// cases are skipped; with it, a cluster that cannot be reached fails them.
 #pragma once
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <memory>
+#include <random>
 #include <string>
 
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
 
@@ -64,6 +72,10 @@ class StoreTest : public ::testing::Test {
   }
 
   void TearDown() override {
+    if (!pg_db_.empty()) {
+      Psql("DROP DATABASE IF EXISTS " + pg_db_ + " WITH (FORCE)");
+      pg_db_.clear();
+    }
     if (check_integrity_ && fs::exists(path_)) {
       auto store = OpenSqliteStore(path_, Options());
       ASSERT_TRUE(store.ok()) << store.status().ToString();
@@ -82,10 +94,55 @@ class StoreTest : public ::testing::Test {
     return o;
   }
 
-  std::unique_ptr<Store> Open() {
-    auto store = OpenSqliteStore(path_, Options());
+  std::unique_ptr<Store> Open() { return OpenAt(Location()); }
+
+  std::unique_ptr<Store> OpenAt(const std::string& location) {
+    auto store = OpenStore(location, Options());
     EXPECT_TRUE(store.ok()) << store.status().ToString();
     return store.ok() ? std::move(store).value() : nullptr;
+  }
+
+  // Where this test's store lives: the SQLite file, or its own PostgreSQL database (created at
+  // the first call).
+  std::string Location() {
+    if (backend_ != "postgresql") return path_;
+    if (pg_db_.empty()) {
+      std::random_device rd;
+      pg_db_ = "jl_test_" + std::to_string(rd()) + std::to_string(rd());
+      Psql("CREATE DATABASE " + pg_db_);
+    }
+    return pg_base_.substr(0, pg_base_.rfind('/') + 1) + pg_db_;
+  }
+
+  // The cluster's URL, "" when none is configured.
+  static std::string PgBase() {
+    const char* dir = std::getenv("JOINTLAB_TEST_PG_DIR");
+    if (!dir || !*dir) return "";
+    std::ifstream in(std::string(dir) + "/url");
+    std::string url;
+    std::getline(in, url);
+    return url;
+  }
+
+  // One value of a query on this test's database, by a separate client (as RawQuery).
+  std::string SqlValue(const std::string& sql) {
+    if (backend_ != "postgresql") return RawQuery(sql);
+    const std::string url = Location();
+    const std::string cmd = "psql -X -tA '" + url + "' -c \"" + sql + "\"";
+    std::string out;
+    if (FILE* f = popen(cmd.c_str(), "r")) {
+      char buf[256];
+      while (fgets(buf, sizeof buf, f)) out += buf;
+      pclose(f);
+    }
+    while (!out.empty() && out.back() == '\n') out.pop_back();
+    return out;
+  }
+
+  void Psql(const std::string& sql) {
+    const std::string cmd =
+        "psql -q -X -v ON_ERROR_STOP=1 '" + pg_base_ + "' -c '" + sql + "' > /dev/null";
+    EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
   }
 
   // Runs SQL on the file with a separate raw connection.
@@ -147,6 +204,26 @@ class StoreTest : public ::testing::Test {
   std::string dir_;
   std::string path_;
   bool check_integrity_ = true;
+  std::string backend_ = "sqlite";
+  std::string pg_base_;  // the cluster's maintenance database
+  std::string pg_db_;    // this test's database, "" until created
+};
+
+// The same test on each store (the parameter: "sqlite" or "postgresql").
+class AnyStoreTest : public StoreTest, public ::testing::WithParamInterface<std::string> {
+ protected:
+  void SetUp() override {
+    StoreTest::SetUp();
+    backend_ = GetParam();
+    if (backend_ == "postgresql") {
+      pg_base_ = PgBase();
+      if (pg_base_.empty()) {
+        if (std::getenv("JOINTLAB_TEST_PG_DIR"))
+          FAIL() << "JOINTLAB_TEST_PG_DIR is set but holds no cluster URL";
+        GTEST_SKIP() << "no PostgreSQL cluster (ctest starts one: tests/support/pg_cluster.sh)";
+      }
+    }
+  }
 };
 
 }  // namespace jointlab::storage

@@ -187,7 +187,7 @@ TEST_F(StoreTest, AVersion3DatabaseGetsTheErrorCodesOfItsFinishedJobs) {
   EXPECT_EQ(code["good"], "");
 }
 
-TEST_F(StoreTest, AFailedJobKeepsItsErrorCodeInTheRow) {
+TEST_P(AnyStoreTest, AFailedJobKeepsItsErrorCodeInTheRow) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -323,7 +323,7 @@ TEST(GenerateIdTest, SortableUniqueUrlSafe) {
 
 // --- Create, get, list ------------------------------------------------------------------------
 
-TEST_F(StoreTest, CreateGetAndValidate) {
+TEST_P(AnyStoreTest, CreateGetAndValidate) {
   auto s = Open();
   ASSERT_TRUE(s);
   clock_.Set(5000.25);
@@ -381,7 +381,7 @@ TEST_F(StoreTest, CreateGetAndValidate) {
   EXPECT_EQ(*s->QueueDepth(), 4);
 }
 
-TEST_F(StoreTest, ListFiltersAndOrder) {
+TEST_P(AnyStoreTest, ListFiltersAndOrder) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord parent = Create(*s, "experiment", "exp paper");
@@ -491,7 +491,7 @@ std::vector<std::string> ListAll(Store& s, JobFilter f) {
   return ids;
 }
 
-TEST_F(StoreTest, PaginationVisitsEveryJobOnce) {
+TEST_P(AnyStoreTest, PaginationVisitsEveryJobOnce) {
   auto s = Open();
   ASSERT_TRUE(s);
   std::set<std::string> sims, everything;
@@ -526,7 +526,7 @@ TEST_F(StoreTest, PaginationVisitsEveryJobOnce) {
   EXPECT_EQ(seen, everything);
 }
 
-TEST_F(StoreTest, PaginationWithEqualCreationTimes) {
+TEST_P(AnyStoreTest, PaginationWithEqualCreationTimes) {
   auto s = Open();
   ASSERT_TRUE(s);
   clock_.Set(1700000000.0);
@@ -552,7 +552,7 @@ TEST_F(StoreTest, PaginationWithEqualCreationTimes) {
 
 // --- Claims -----------------------------------------------------------------------------------
 
-TEST_F(StoreTest, ClaimsOldestFirstAndSetsLease) {
+TEST_P(AnyStoreTest, ClaimsOldestFirstAndSetsLease) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord a = Create(*s), b = Create(*s), c = Create(*s);
@@ -583,7 +583,7 @@ TEST_F(StoreTest, ClaimsOldestFirstAndSetsLease) {
   EXPECT_EQ(s->ClaimNextJob("w", 1, NAN).status().code(), StatusCode::kInvalidArgument);
 }
 
-TEST_F(StoreTest, AClaimTakesOnlyTheTypesOfItsScope) {
+TEST_P(AnyStoreTest, AClaimTakesOnlyTheTypesOfItsScope) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord study = Create(*s, "study"), sim = Create(*s, "simulate"),
@@ -611,7 +611,7 @@ TEST_F(StoreTest, AClaimTakesOnlyTheTypesOfItsScope) {
   EXPECT_EQ(s->ClaimNextJob("w", 30, 2000, big).status().code(), StatusCode::kInvalidArgument);
 }
 
-TEST_F(StoreTest, JobStatsCountByStatusAndTypeAndHistogramRunTimes) {
+TEST_P(AnyStoreTest, JobStatsCountByStatusAndTypeAndHistogramRunTimes) {
   auto s = Open();
   ASSERT_TRUE(s);
   Create(*s, "simulate");
@@ -638,7 +638,7 @@ TEST_F(StoreTest, JobStatsCountByStatusAndTypeAndHistogramRunTimes) {
   EXPECT_EQ(s->JobStats({2.0, 1.0}).status().code(), StatusCode::kInvalidArgument);
 }
 
-TEST_F(StoreTest, TwoConnectionsNeverClaimTheSameJob) {
+TEST_P(AnyStoreTest, TwoConnectionsNeverClaimTheSameJob) {
   auto s = Open();
   ASSERT_TRUE(s);
   std::vector<NewJob> batch(300, Job("simulation", "x"));
@@ -655,10 +655,11 @@ TEST_F(StoreTest, TwoConnectionsNeverClaimTheSameJob) {
   // ...and racing from two threads, each with its own store.
   std::vector<std::vector<std::string>> got(2);
   std::vector<Status> errors(2);
+  const std::string location = Location();
   std::vector<std::thread> threads;
   for (int t = 0; t < 2; ++t) {
     threads.emplace_back([&, t] {
-      auto mine = OpenSqliteStore(path_, Options());
+      auto mine = OpenStore(location, Options());
       if (!mine.ok()) {
         errors[static_cast<size_t>(t)] = mine.status();
         return;
@@ -682,7 +683,7 @@ TEST_F(StoreTest, TwoConnectionsNeverClaimTheSameJob) {
   EXPECT_EQ(claimed.size(), 300u);
 }
 
-TEST_F(StoreTest, ForkedWorkersNeverClaimTheSameJob) {
+TEST_P(AnyStoreTest, ForkedWorkersNeverClaimTheSameJob) {
   constexpr int kJobs = 400;
   constexpr int kWorkers = 4;
   {
@@ -692,6 +693,7 @@ TEST_F(StoreTest, ForkedWorkersNeverClaimTheSameJob) {
     ASSERT_TRUE(s->CreateJobs(batch).ok());
   }  // closed before fork: no connection is carried into the children
 
+  const std::string location = Location();
   // A start line: the children wait until the parent closes the pipe after the last fork.
   int gate[2];
   ASSERT_EQ(pipe(gate), 0);
@@ -708,7 +710,7 @@ TEST_F(StoreTest, ForkedWorkersNeverClaimTheSameJob) {
       int code = 0;
       {
         std::ofstream out((fs::path(dir_) / (worker + ".ids")).string());
-        auto s = OpenSqliteStore(path_, Options());
+        auto s = OpenStore(location, Options());
         if (!s.ok()) _exit(10 + static_cast<int>(s.status().code()));
         for (;;) {
           auto c = (*s)->ClaimNextJob(worker, 60.0, 4000.0);
@@ -779,7 +781,7 @@ TEST_F(StoreTest, ForkedWorkersNeverClaimTheSameJob) {
   }
 }
 
-TEST_F(StoreTest, StoreIsUnusableAfterFork) {
+TEST_P(AnyStoreTest, StoreIsUnusableAfterFork) {
   auto s = Open();
   ASSERT_TRUE(s);
   const pid_t pid = fork();
@@ -801,7 +803,7 @@ TEST_F(StoreTest, StoreIsUnusableAfterFork) {
 
 // --- Leases, progress, completion ------------------------------------------------------------
 
-TEST_F(StoreTest, LeaseRenewalRefusedAfterRequeue) {
+TEST_P(AnyStoreTest, LeaseRenewalRefusedAfterRequeue) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -840,7 +842,7 @@ TEST_F(StoreTest, LeaseRenewalRefusedAfterRequeue) {
   EXPECT_TRUE(s->RenewLease(job.id, 2, "w1", 6000.0).ok());
 }
 
-TEST_F(StoreTest, CompletionIsKeyedByAttempt) {
+TEST_P(AnyStoreTest, CompletionIsKeyedByAttempt) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -907,7 +909,7 @@ TEST_F(StoreTest, CompletionIsKeyedByAttempt) {
   EXPECT_EQ(s->CompleteJob(queued.id, 0, bad).code(), StatusCode::kInvalidArgument);
 }
 
-TEST_F(StoreTest, CompletionIsOneTransaction) {
+TEST_P(AnyStoreTest, CompletionIsOneTransaction) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord first = Create(*s);
@@ -938,7 +940,7 @@ TEST_F(StoreTest, CompletionIsOneTransaction) {
 
 // --- Cancel -----------------------------------------------------------------------------------
 
-TEST_F(StoreTest, CancelQueuedRunningFinished) {
+TEST_P(AnyStoreTest, CancelQueuedRunningFinished) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord running = Create(*s);
@@ -979,7 +981,7 @@ TEST_F(StoreTest, CancelQueuedRunningFinished) {
 
 // --- Orphans ----------------------------------------------------------------------------------
 
-TEST_F(StoreTest, OrphansRequeuedUpToMaxAttemptsThenFailed) {
+TEST_P(AnyStoreTest, OrphansRequeuedUpToMaxAttemptsThenFailed) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s, "training", "doomed", 3);
@@ -1019,7 +1021,7 @@ TEST_F(StoreTest, OrphansRequeuedUpToMaxAttemptsThenFailed) {
   EXPECT_EQ((*r)[0].error, "worker died 1 time (last: exited with code 3)");
 }
 
-TEST_F(StoreTest, ExpiredLeasesAndSupervisorRestart) {
+TEST_P(AnyStoreTest, ExpiredLeasesAndSupervisorRestart) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord a = Create(*s), b = Create(*s), c = Create(*s);
@@ -1074,7 +1076,7 @@ TEST_F(StoreTest, ExpiredLeasesAndSupervisorRestart) {
 
 // --- Results: BLOBs, metrics, artifacts, datasets --------------------------------------------
 
-TEST_F(StoreTest, ArraysRoundTripBitForBit) {
+TEST_P(AnyStoreTest, ArraysRoundTripBitForBit) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -1175,7 +1177,7 @@ TEST_F(StoreTest, ArraysRoundTripBitForBit) {
   EXPECT_EQ(s->CreateDataset(bad).status().field(), "columns[1]");
 }
 
-TEST_F(StoreTest, Datasets) {
+TEST_P(AnyStoreTest, Datasets) {
   auto s = Open();
   ASSERT_TRUE(s);
   clock_.Set(100.0);
@@ -1214,7 +1216,7 @@ TEST_F(StoreTest, Datasets) {
   EXPECT_EQ((*all)[1].columns, d.columns);
 }
 
-TEST_F(StoreTest, ArtifactsPutReplaceList) {
+TEST_P(AnyStoreTest, ArtifactsPutReplaceList) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -1253,7 +1255,7 @@ void ExpectNotFound(const Status& st, const std::string& id) {
   EXPECT_NE(st.message().find(id), std::string::npos) << st.ToString();
 }
 
-TEST_F(StoreTest, NotFoundNamesTheId) {
+TEST_P(AnyStoreTest, NotFoundNamesTheId) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -1404,7 +1406,7 @@ TEST_F(StoreTest, ListJobsStaysFastWith100kJobs) {
               count_ms, depth_ms, claim_ms);
 }
 
-TEST_F(StoreTest, ReleaseHandsAJobBackWithoutSpendingItsAttempt) {
+TEST_P(AnyStoreTest, ReleaseHandsAJobBackWithoutSpendingItsAttempt) {
   auto s = Open();
   ASSERT_TRUE(s);
   const JobRecord job = Create(*s);
@@ -1430,4 +1432,7 @@ TEST_F(StoreTest, ReleaseHandsAJobBackWithoutSpendingItsAttempt) {
 }
 
 }  // namespace
+INSTANTIATE_TEST_SUITE_P(Stores, AnyStoreTest, ::testing::Values("sqlite", "postgresql"),
+                         [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
+
 }  // namespace jointlab::storage

@@ -1,0 +1,1528 @@
+// The PostgreSQL Store (pg_store.h): one libpq connection, parameters always bound (never
+// spliced), text results (bytea as hex), every change of more than one row in one transaction.
+// The rules are those of the SQLite store (sqlite_store.cpp); where the databases differ:
+//   claims    FOR UPDATE SKIP LOCKED on the oldest queued row (concurrent claims skip each
+//             other's row instead of waiting for it or taking it twice);
+//   locking   a finishing, cancelled or requeued job's row is locked (FOR UPDATE) before its
+//             state is judged, as SQLite's one writer did implicitly;
+//   ids       an id clash is INSERT ... ON CONFLICT DO NOTHING and a new draw (a failed
+//             statement would end the transaction);
+//   NaN       metrics keep NaN (float8 has it; SQLite stored NULL);
+//   space     a deletion frees rows for reuse; giving disk space back is VACUUM's (freed_bytes
+//             is 0).
+#include "jointlab/storage/pg_store.h"
+
+#include <libpq-fe.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <set>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "codec.h"
+
+namespace jointlab::storage {
+
+Status PostgresOptions::Validate() const {
+  if (connect_timeout_s < 1 || connect_timeout_s > 600)
+    return Status::Invalid("connect_timeout_s", "must be within 1..600");
+  if (lock_timeout_ms < 1 || lock_timeout_ms > 3600000)
+    return Status::Invalid("lock_timeout_ms", "must be within 1..3600000");
+  return Status::Ok();
+}
+
+bool IsPostgresUrl(const std::string& location) {
+  return location.rfind("postgresql://", 0) == 0 || location.rfind("postgres://", 0) == 0;
+}
+
+namespace pg {
+
+namespace {
+
+constexpr size_t kMaxIdLength = 200;
+
+// --- Parameters and results ------------------------------------------------------------------
+
+struct Param {
+  std::string text;
+  bool null = false;
+  const void* bytes = nullptr;  // a binary (bytea) parameter when set
+  size_t size = 0;
+};
+
+Param P(const std::string& s) {
+  return Param{s};
+}
+Param P(const char* s) {
+  return Param{s};
+}
+Param P(int64_t v) {
+  return Param{std::to_string(v)};
+}
+Param P(int v) {
+  return Param{std::to_string(v)};
+}
+Param P(double v) {
+  if (std::isnan(v)) return Param{"NaN"};
+  if (std::isinf(v)) return Param{v > 0 ? "Infinity" : "-Infinity"};
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return Param{buf};
+}
+Param Null() {
+  Param p;
+  p.null = true;
+  return p;
+}
+Param Bytes(const void* p, size_t n) {
+  Param x;
+  x.bytes = p == nullptr ? "" : p;
+  x.size = n;
+  return x;
+}
+
+// SQLSTATE classes to Status codes.
+StatusCode CodeOf(const char* sqlstate) {
+  const std::string s = sqlstate ? sqlstate : "";
+  if (s.rfind("08", 0) == 0 || s.rfind("53", 0) == 0 || s.rfind("57", 0) == 0 || s == "40001" ||
+      s == "40P01" || s == "55P03")
+    return StatusCode::kUnavailable;  // connection, resources, cancelled, conflicts: retry
+  if (s.rfind("23", 0) == 0) return StatusCode::kFailedPrecondition;  // a constraint
+  if (s.rfind("22", 0) == 0) return StatusCode::kInvalidArgument;     // bad data
+  return StatusCode::kInternal;
+}
+
+class Res {
+ public:
+  Res() = default;
+  explicit Res(PGresult* r) : r_(r) {}
+  Res(Res&& o) noexcept : r_(std::exchange(o.r_, nullptr)) {}
+  Res& operator=(Res&& o) noexcept {
+    if (this != &o) {
+      if (r_) PQclear(r_);
+      r_ = std::exchange(o.r_, nullptr);
+    }
+    return *this;
+  }
+  ~Res() {
+    if (r_) PQclear(r_);
+  }
+  PGresult* get() const { return r_; }
+  int Rows() const { return r_ ? PQntuples(r_) : 0; }
+  bool IsNull(int row, int col) const { return PQgetisnull(r_, row, col) != 0; }
+  std::string Text(int row, int col) const {
+    return std::string(PQgetvalue(r_, row, col), static_cast<size_t>(PQgetlength(r_, row, col)));
+  }
+  int64_t Int(int row, int col) const {
+    return IsNull(row, col) ? 0 : std::strtoll(PQgetvalue(r_, row, col), nullptr, 10);
+  }
+  double Real(int row, int col) const {
+    return IsNull(row, col) ? 0.0 : std::strtod(PQgetvalue(r_, row, col), nullptr);
+  }
+  bool Bool(int row, int col) const { return PQgetvalue(r_, row, col)[0] == 't'; }
+  // A bytea column (text format: \x followed by hex digits).
+  std::vector<uint8_t> Blob(int row, int col) const {
+    size_t n = 0;
+    unsigned char* p =
+        PQunescapeBytea(reinterpret_cast<const unsigned char*>(PQgetvalue(r_, row, col)), &n);
+    std::vector<uint8_t> out;
+    if (p) {
+      out.assign(p, p + n);
+      PQfreemem(p);
+    }
+    return out;
+  }
+  int64_t Affected() const {
+    const char* n = PQcmdTuples(r_);
+    return n && *n ? std::strtoll(n, nullptr, 10) : 0;
+  }
+
+ private:
+  PGresult* r_ = nullptr;
+};
+
+class Conn {
+ public:
+  explicit Conn(PGconn* c) : c_(c) {}
+  ~Conn() {
+    if (c_) PQfinish(c_);
+  }
+  Conn(const Conn&) = delete;
+  Conn& operator=(const Conn&) = delete;
+  PGconn* raw() { return c_; }
+  void Leak() { c_ = nullptr; }
+
+  // One statement with bound parameters ($1, $2, ...); text results.
+  Result<Res> Exec(const std::string& sql, const std::vector<Param>& ps = {}) {
+    std::vector<const char*> values(ps.size());
+    std::vector<int> lengths(ps.size()), formats(ps.size());
+    for (size_t i = 0; i < ps.size(); ++i) {
+      if (ps[i].null) {
+        values[i] = nullptr;
+      } else if (ps[i].bytes) {
+        values[i] = static_cast<const char*>(ps[i].bytes);
+        lengths[i] = static_cast<int>(ps[i].size);
+        formats[i] = 1;
+      } else {
+        values[i] = ps[i].text.c_str();
+      }
+    }
+    Res r(PQexecParams(c_, sql.c_str(), static_cast<int>(ps.size()), nullptr, values.data(),
+                       lengths.data(), formats.data(), 0));
+    return Check(std::move(r), sql);
+  }
+
+  // Several statements without parameters (migrations).
+  Status ExecScript(const std::string& sql) {
+    auto r = Check(Res(PQexec(c_, sql.c_str())), sql.substr(0, 60));
+    return r.ok() ? Status::Ok() : r.status();
+  }
+
+ private:
+  Result<Res> Check(Res r, const std::string& sql) {
+    PGresult* raw = r.get();
+    const ExecStatusType st = raw ? PQresultStatus(raw) : PGRES_FATAL_ERROR;
+    if (st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) return r;
+    const char* state = raw ? PQresultErrorField(raw, PG_DIAG_SQLSTATE) : nullptr;
+    std::string msg = raw ? PQresultErrorMessage(raw) : PQerrorMessage(c_);
+    while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
+    StatusCode code = CodeOf(state);
+    if (PQstatus(c_) != CONNECTION_OK) code = StatusCode::kUnavailable;
+    return Status(code, "PostgreSQL: " + msg +
+                            (code == StatusCode::kInternal ? " (in: " + sql.substr(0, 80) + ")"
+                                                           : std::string()));
+  }
+  PGconn* c_;
+};
+
+class Txn {
+ public:
+  static Result<Txn> Begin(Conn& c) {
+    auto r = c.Exec("BEGIN");
+    if (!r.ok()) return r.status();
+    return Txn(c);
+  }
+  Txn(Txn&& o) noexcept : c_(o.c_), open_(std::exchange(o.open_, false)) {}
+  ~Txn() {
+    if (open_) (void)c_->Exec("ROLLBACK");
+  }
+  Status Commit() {
+    open_ = false;
+    auto r = c_->Exec("COMMIT");
+    return r.ok() ? Status::Ok() : r.status();
+  }
+
+ private:
+  explicit Txn(Conn& c) : c_(&c) {}
+  Conn* c_;
+  bool open_ = true;
+};
+
+#define PG_ASSIGN_OR_RETURN(lhs, expr) PG_ASSIGN_IMPL(PG_CAT(_pg_r, __LINE__), lhs, expr)
+#define PG_CAT(a, b) PG_CAT2(a, b)
+#define PG_CAT2(a, b) a##b
+#define PG_ASSIGN_IMPL(tmp, lhs, expr) \
+  auto tmp = (expr);                   \
+  if (!tmp.ok()) return tmp.status();  \
+  lhs = std::move(tmp).value()
+
+// --- The schema ------------------------------------------------------------------------------
+
+constexpr const char* kSchemaV1 = R"sql(
+CREATE TABLE jobs (
+  id                TEXT COLLATE "C" PRIMARY KEY,
+  type              TEXT NOT NULL,
+  name              TEXT NOT NULL DEFAULT '',
+  status            TEXT NOT NULL
+                    CHECK (status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+  error             TEXT NOT NULL DEFAULT '',
+  error_code        TEXT NOT NULL DEFAULT '',
+  attempt           INTEGER NOT NULL DEFAULT 0 CHECK (attempt >= 0),
+  max_attempts      INTEGER NOT NULL CHECK (max_attempts >= 1),
+  completed_attempt INTEGER NOT NULL DEFAULT 0,
+  lease_owner       TEXT NOT NULL DEFAULT '',
+  lease_deadline    DOUBLE PRECISION NOT NULL DEFAULT 0,
+  progress_json     TEXT NOT NULL DEFAULT '',
+  parent_id         TEXT COLLATE "C" REFERENCES jobs (id) DEFERRABLE INITIALLY IMMEDIATE,
+  cancel_requested  BOOLEAN NOT NULL DEFAULT false,
+  created_at        DOUBLE PRECISION NOT NULL,
+  started_at        DOUBLE PRECISION NOT NULL DEFAULT 0,
+  finished_at       DOUBLE PRECISION NOT NULL DEFAULT 0
+);
+CREATE INDEX jobs_by_created ON jobs (created_at, id);
+CREATE INDEX jobs_by_status ON jobs (status, created_at, id);
+CREATE INDEX jobs_by_type ON jobs (type, created_at, id);
+CREATE INDEX jobs_by_parent ON jobs (parent_id, created_at, id) WHERE parent_id IS NOT NULL;
+
+CREATE TABLE job_documents (
+  job_id      TEXT COLLATE "C" PRIMARY KEY REFERENCES jobs (id) ON DELETE CASCADE,
+  spec_json   TEXT NOT NULL DEFAULT '',
+  result_json TEXT NOT NULL DEFAULT '',
+  digest_json TEXT NOT NULL DEFAULT ''
+);
+
+CREATE TABLE job_refs (
+  job_id   TEXT COLLATE "C" NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  ref_id   TEXT COLLATE "C" NOT NULL,
+  ref_kind TEXT NOT NULL CHECK (ref_kind IN ('dataset', 'model', 'job')),
+  PRIMARY KEY (job_id, ref_id)
+);
+CREATE INDEX job_refs_by_ref ON job_refs (ref_id);
+
+CREATE TABLE trajectories (
+  job_id    TEXT COLLATE "C" NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name      TEXT COLLATE "C" NOT NULL,
+  dt        DOUBLE PRECISION NOT NULL,
+  n_columns INTEGER NOT NULL,
+  n_rows    BIGINT NOT NULL,
+  columns   TEXT NOT NULL,
+  data      BYTEA NOT NULL,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE models (
+  id             TEXT COLLATE "C" PRIMARY KEY,
+  job_id         TEXT COLLATE "C" NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  kind           TEXT NOT NULL,
+  structure_json TEXT NOT NULL DEFAULT '',
+  scaling_json   TEXT NOT NULL DEFAULT '',
+  created_at     DOUBLE PRECISION NOT NULL,
+  n_weights      BIGINT NOT NULL,
+  weights        BYTEA NOT NULL
+);
+CREATE INDEX models_by_job ON models (job_id, created_at, id);
+
+CREATE TABLE metrics (
+  job_id TEXT COLLATE "C" NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name   TEXT COLLATE "C" NOT NULL,
+  value  DOUBLE PRECISION,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE artifacts (
+  job_id       TEXT COLLATE "C" NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  name         TEXT COLLATE "C" NOT NULL,
+  content_type TEXT NOT NULL,
+  updated_at   DOUBLE PRECISION NOT NULL,
+  size_bytes   BIGINT NOT NULL,
+  bytes        BYTEA NOT NULL,
+  PRIMARY KEY (job_id, name)
+);
+
+CREATE TABLE datasets (
+  id         TEXT COLLATE "C" PRIMARY KEY,
+  name       TEXT NOT NULL DEFAULT '',
+  unit       TEXT NOT NULL DEFAULT 'rad',
+  dt         DOUBLE PRECISION NOT NULL,
+  created_at DOUBLE PRECISION NOT NULL,
+  n_columns  INTEGER NOT NULL,
+  n_rows     BIGINT NOT NULL,
+  columns    TEXT NOT NULL,
+  data       BYTEA NOT NULL
+);
+CREATE INDEX datasets_by_created ON datasets (created_at, id);
+)sql";
+
+struct Migration {
+  int version;
+  const char* description;
+  const char* sql;
+};
+
+const std::vector<Migration>& Migrations() {
+  static const std::vector<Migration> kAll = {
+      {1, "jobs, documents, references, trajectories, models, metrics, artifacts, datasets",
+       kSchemaV1},
+  };
+  return kAll;
+}
+
+// An advisory lock key of our own ('JLAB' and 1): concurrent first opens migrate once.
+constexpr int64_t kMigrationLock = 0x4a4c414201;
+
+Status Migrate(Conn& c, const std::function<double()>& clock) {
+  for (int tries = 0;; ++tries) {
+    Status st = [&]() -> Status {
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(c));
+      PG_ASSIGN_OR_RETURN(Res lock,
+                          c.Exec("SELECT pg_advisory_xact_lock($1)", {P(kMigrationLock)}));
+      (void)lock;
+      PG_ASSIGN_OR_RETURN(
+          Res has, c.Exec("SELECT count(*) FROM information_schema.tables WHERE table_schema = "
+                          "current_schema() AND table_name = 'schema_migrations'"));
+      if (has.Int(0, 0) == 0) {
+        PG_ASSIGN_OR_RETURN(Res others,
+                            c.Exec("SELECT count(*) FROM information_schema.tables WHERE "
+                                   "table_schema = current_schema()"));
+        if (others.Int(0, 0) > 0)
+          return Status(StatusCode::kFailedPrecondition,
+                        "the database has " + std::to_string(others.Int(0, 0)) +
+                            " tables and no jointlab schema: it belongs to another application");
+        JL_RETURN_IF_ERROR(c.ExecScript(
+            "CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, description TEXT NOT "
+            "NULL, applied_at DOUBLE PRECISION NOT NULL)"));
+      }
+      PG_ASSIGN_OR_RETURN(Res v, c.Exec("SELECT coalesce(max(version), 0) FROM schema_migrations"));
+      const int64_t current = v.Int(0, 0);
+      const int64_t newest = Migrations().back().version;
+      if (current > newest)
+        return Status(StatusCode::kFailedPrecondition,
+                      "the database's schema is version " + std::to_string(current) +
+                          ", newer than this build's " + std::to_string(newest) +
+                          "; use a newer jointlab");
+      for (const Migration& m : Migrations()) {
+        if (m.version <= current) continue;
+        JL_RETURN_IF_ERROR(c.ExecScript(m.sql));
+        PG_ASSIGN_OR_RETURN(Res ins, c.Exec("INSERT INTO schema_migrations (version, description, "
+                                            "applied_at) VALUES ($1, $2, $3)",
+                                            {P(m.version), P(m.description), P(clock())}));
+        (void)ins;
+      }
+      return txn.Commit();
+    }();
+    // Two first opens may both create schema_migrations before either holds the lock.
+    if (st.code() == StatusCode::kFailedPrecondition && tries < 3 &&
+        st.message().find("already exists") != std::string::npos)
+      continue;
+    return st;
+  }
+}
+
+// --- Reading rows ----------------------------------------------------------------------------
+
+#define JOB_TAIL                                                                     \
+  "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, "       \
+  "coalesce(parent_id, ''), cancel_requested, created_at, started_at, finished_at, " \
+  "d.digest_json, error_code"
+#define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL
+#define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL
+#define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
+#define MODEL_COLUMNS \
+  "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
+
+Result<JobRecord> ReadJob(const Res& r, int i) {
+  JobRecord j;
+  j.id = r.Text(i, 0);
+  j.type = r.Text(i, 1);
+  j.name = r.Text(i, 2);
+  j.status = r.Text(i, 3);
+  j.spec_json = r.Text(i, 4);
+  j.result_json = r.Text(i, 5);
+  j.error = r.Text(i, 6);
+  const int64_t attempt = r.Int(i, 7), max_attempts = r.Int(i, 8);
+  if (attempt < 0 || attempt > INT_MAX || max_attempts < 1 || max_attempts > INT_MAX ||
+      !IsValidJobStatus(j.status))
+    return Status(StatusCode::kInternal, "job " + j.id + ": corrupt row");
+  j.attempt = static_cast<int>(attempt);
+  j.max_attempts = static_cast<int>(max_attempts);
+  j.lease_owner = r.Text(i, 9);
+  j.lease_deadline = r.Real(i, 10);
+  j.progress_json = r.Text(i, 11);
+  j.parent_id = r.Text(i, 12);
+  j.cancel_requested = r.Bool(i, 13);
+  j.created_at = r.Real(i, 14);
+  j.started_at = r.Real(i, 15);
+  j.finished_at = r.Real(i, 16);
+  j.digest_json = r.Text(i, 17);
+  j.error_code = r.Text(i, 18);
+  return j;
+}
+
+Status CheckId(const std::string& id, const std::string& field) {
+  if (id.empty()) return Status::Invalid(field, "is empty");
+  if (id.size() > kMaxIdLength) return Status::Invalid(field, "is longer than 200 characters");
+  return Status::Ok();
+}
+
+Status CheckFinite(double v, const std::string& field) {
+  if (!std::isfinite(v)) return Status::Invalid(field, "must be finite");
+  return Status::Ok();
+}
+
+Status NotFound(const std::string& what) {
+  return Status(StatusCode::kNotFound, what + " not found");
+}
+
+int64_t CheckedProduct(int64_t a, int64_t b) {
+  if (a < 0 || b < 0) return -1;
+  if (a != 0 && b > INT64_MAX / 8 / a) return -1;
+  return a * b;
+}
+
+Status CheckArray(double dt, const std::vector<std::string>& columns, int64_t rows,
+                  const std::vector<double>& data) {
+  if (!std::isfinite(dt) || dt <= 0) return Status::Invalid("dt", "must be finite and > 0");
+  JL_RETURN_IF_ERROR(internal::ValidateColumns(columns, "columns"));
+  if (rows < 0) return Status::Invalid("rows", "must be >= 0");
+  const int64_t n = CheckedProduct(static_cast<int64_t>(columns.size()), rows);
+  if (n < 0 || static_cast<uint64_t>(n) != data.size())
+    return Status::Invalid("data",
+                           "has " + std::to_string(data.size()) + " values, columns x rows = " +
+                               std::to_string(columns.size()) + " x " + std::to_string(rows));
+  return Status::Ok();
+}
+
+// The little-endian bytes of an array (the vector itself on little-endian machines).
+struct F64 {
+  explicit F64(const std::vector<double>& v) {
+    if (internal::kNativeLittleEndian) {
+      data = v.data();
+    } else {
+      owned = internal::EncodeFloat64(v);
+      data = owned.data();
+    }
+    size = v.size() * sizeof(double);
+  }
+  std::vector<uint8_t> owned;
+  const void* data = nullptr;
+  size_t size = 0;
+};
+
+Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int columns_col,
+                 int data_col, const std::string& what, std::vector<std::string>* columns,
+                 int64_t* rows, std::vector<double>* data) {
+  const int64_t n_columns = r.Int(i, n_columns_col), n_rows = r.Int(i, n_rows_col);
+  auto names = internal::DecodeColumns(r.Text(i, columns_col), what);
+  if (!names.ok()) return names.status();
+  *columns = std::move(*names);
+  const int64_t n = CheckedProduct(n_columns, n_rows);
+  if (n_columns < 1 || n_rows < 0 || n < 0 || static_cast<int64_t>(columns->size()) != n_columns)
+    return Status(StatusCode::kInternal, what + ": stored shape is inconsistent");
+  *rows = n_rows;
+  if (data_col >= 0) {
+    const std::vector<uint8_t> blob = r.Blob(i, data_col);
+    auto values = internal::DecodeFloat64(blob.data(), blob.size(), n, what);
+    if (!values.ok()) return values.status();
+    *data = std::move(*values);
+  }
+  return Status::Ok();
+}
+
+// Every string value of a JSON document (the ids a spec may name).
+void Strings(const nlohmann::json& v, std::set<std::string>& out) {
+  if (v.is_string()) {
+    out.insert(v.get<std::string>());
+  } else if (v.is_structured()) {
+    for (const auto& e : v) Strings(e, out);
+  }
+}
+
+// "{a,b}": a text[] literal, each element quoted.
+std::string TextArray(const std::set<std::string>& values) {
+  std::string s = "{";
+  bool first = true;
+  for (const std::string& v : values) {
+    if (!first) s += ',';
+    first = false;
+    s += '"';
+    for (char ch : v) {
+      if (ch == '"' || ch == '\\') s += '\\';
+      s += ch;
+    }
+    s += '"';
+  }
+  return s + "}";
+}
+
+std::string Times(int n) {
+  return std::to_string(n) + (n == 1 ? " time" : " times");
+}
+
+std::string Naming(const std::vector<std::string>& ids) {
+  std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
+  for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
+  return s + (ids.size() > 5 ? ", ...)" : ")");
+}
+
+enum class Orphans { kExpired, kOfWorker, kAll };
+
+}  // namespace
+
+// --- The store -------------------------------------------------------------------------------
+
+class PgStore final : public Store {
+ public:
+  PgStore(std::unique_ptr<Conn> c, std::function<double()> clock)
+      : c_(std::move(c)), clock_(std::move(clock)), pid_(getpid()) {}
+  ~PgStore() override {
+    if (getpid() != pid_) c_->Leak();  // the parent's socket: never closed from a child
+  }
+
+  Result<JobRecord> CreateJob(const NewJob& job) override {
+    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+      JL_RETURN_IF_ERROR(ValidateNewJob(job));
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
+      JL_RETURN_IF_ERROR(txn.Commit());
+      return rec;
+    });
+  }
+
+  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      for (size_t i = 0; i < jobs.size(); ++i)
+        JL_RETURN_IF_ERROR(ValidateNewJob(jobs[i]).WithFieldPrefix("[" + std::to_string(i) + "]"));
+      std::vector<JobRecord> out;
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      for (const NewJob& job : jobs) {
+        PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
+        out.push_back(std::move(rec));
+      }
+      JL_RETURN_IF_ERROR(txn.Commit());
+      return out;
+    });
+  }
+
+  Result<JobRecord> GetJob(const std::string& job_id) override {
+    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return LoadJob(job_id);
+    });
+  }
+
+  Result<JobPage> ListJobs(const JobFilter& f) override {
+    return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
+      if (!f.status.empty() && !IsValidJobStatus(f.status))
+        return Status::Invalid("status", "unknown job status '" + f.status + "'");
+      if (f.limit < 1 || f.limit > 1000)
+        return Status::Invalid("limit", "must be within [1, 1000]");
+      double cursor_time = 0;
+      std::string cursor_id;
+      if (!f.cursor.empty())
+        JL_RETURN_IF_ERROR(internal::DecodeCursor(f.cursor, &cursor_time, &cursor_id));
+      std::string sql = f.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE true"
+                                    : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE true";
+      std::vector<Param> ps;
+      const auto bind = [&](Param p) {
+        ps.push_back(std::move(p));
+        return "$" + std::to_string(ps.size());
+      };
+      if (!f.status.empty()) sql += " AND status = " + bind(P(f.status));
+      if (!f.type.empty()) sql += " AND type = " + bind(P(f.type));
+      if (!f.name_contains.empty())
+        sql += " AND strpos(lower(name), lower(" + bind(P(f.name_contains)) + ")) > 0";
+      if (!f.parent_id.empty()) sql += " AND parent_id = " + bind(P(f.parent_id));
+      if (!f.cursor.empty()) {
+        const std::string t = bind(P(cursor_time));
+        sql += " AND (created_at, id) < (" + t + "::float8, " + bind(P(cursor_id)) + ")";
+      }
+      sql += " ORDER BY created_at DESC, id DESC LIMIT " + bind(P(f.limit + 1));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+      JobPage page;
+      for (int i = 0; i < r.Rows(); ++i) {
+        if (static_cast<int>(page.jobs.size()) == f.limit) {
+          const JobRecord& last = page.jobs.back();
+          page.next_cursor = internal::EncodeCursor(last.created_at, last.id);
+          break;
+        }
+        PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));
+        page.jobs.push_back(std::move(rec));
+      }
+      return page;
+    });
+  }
+
+  using Store::ClaimNextJob;
+  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                                double now, const ClaimScope& scope) override {
+    using R = Result<std::optional<JobRecord>>;
+    return Guard<R>([&]() -> R {
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      if (!std::isfinite(lease_seconds) || lease_seconds <= 0)
+        return Status::Invalid("lease_seconds", "must be finite and > 0");
+      JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+      if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
+        return Status::Invalid("scope", "at most 8 types in each list");
+      std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
+      std::string where = "status = 'queued'";
+      if (!scope.only_types.empty()) {
+        ps.push_back(P(TextArray({scope.only_types.begin(), scope.only_types.end()})));
+        where += " AND type = ANY ($" + std::to_string(ps.size()) + "::text[])";
+      }
+      if (!scope.except_types.empty()) {
+        ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
+        where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
+      }
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+                          "lease_owner = $1, lease_deadline = $2, started_at = $3, "
+                          "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM jobs "
+                          "WHERE " +
+                              where +
+                              " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
+                              "RETURNING id",
+                          ps));
+      if (r.Rows() == 0) {
+        JL_RETURN_IF_ERROR(txn.Commit());
+        return std::optional<JobRecord>();
+      }
+      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r.Text(0, 0)));
+      JL_RETURN_IF_ERROR(txn.Commit());
+      return std::optional<JobRecord>(std::move(rec));
+    });
+  }
+
+  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                    double new_deadline) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET lease_deadline = $4 WHERE id = $1 AND "
+                                          "status = 'running' AND attempt = $2 AND "
+                                          "lease_owner = $3",
+                                          {P(job_id), P(attempt), P(worker_id), P(new_deadline)}));
+      if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+      return Status::Ok();
+    });
+  }
+
+  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
+                              const std::string& progress_json) override {
+    return Guard<Result<bool>>([&]() -> Result<bool> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET progress_json = $3 WHERE id = $1 AND "
+                                          "status = 'running' AND attempt = $2 "
+                                          "RETURNING cancel_requested",
+                                          {P(job_id), P(attempt), P(progress_json)}));
+      if (r.Rows() == 0) return NotRunningAs(job_id, attempt, nullptr);
+      return r.Bool(0, 0);
+    });
+  }
+
+  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
+      const double now = Now();
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
+                                          "WHERE id = $1 FOR UPDATE",
+                                          {P(job_id)}));
+      if (r.Rows() == 0) return NotFound("job " + job_id);
+      const std::string status = r.Text(0, 0);
+      const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
+      if (status != kStatusRunning || current != attempt) {
+        if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
+          return Status::Ok();  // this attempt was completed already: the first write stands
+        return Status(StatusCode::kFailedPrecondition,
+                      "job " + job_id + " is " + status + " at attempt " + std::to_string(current) +
+                          ", not running as attempt " + std::to_string(attempt) +
+                          "; the outcome was not stored");
+      }
+      const std::string code =
+          o.status == kStatusSucceeded ? std::string()
+          : !o.error_code.empty()
+              ? o.error_code
+              : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
+      PG_ASSIGN_OR_RETURN(
+          Res u, c_->Exec("UPDATE jobs SET status = $2, error = $4, error_code = $3, "
+                          "finished_at = $5, completed_attempt = $6, "
+                          "lease_deadline = 0 WHERE id = $1",
+                          {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt)}));
+      (void)u;
+      PG_ASSIGN_OR_RETURN(Res d, c_->Exec("UPDATE job_documents SET result_json = $2 WHERE "
+                                          "job_id = $1",
+                                          {P(job_id), P(o.result_json)}));
+      (void)d;
+      JL_RETURN_IF_ERROR(InsertOutcomeRows(job_id, o, now));
+      for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
+      return txn.Commit();
+    });
+  }
+
+  Result<JobRecord> RequestCancel(const std::string& job_id) override {
+    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      const double now = Now();
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      PG_ASSIGN_OR_RETURN(
+          Res lock, c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(job_id)}));
+      if (lock.Rows() == 0) return NotFound("job " + job_id);
+      const std::string status = lock.Text(0, 0);
+      if (status == kStatusQueued) {
+        PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'cancelled', "
+                                            "cancel_requested = true, finished_at = $2, error = "
+                                            "'cancelled before it started', error_code = "
+                                            "'cancelled' WHERE id = $1",
+                                            {P(job_id), P(now)}));
+        (void)r;
+      } else if (status == kStatusRunning) {
+        PG_ASSIGN_OR_RETURN(
+            Res r, c_->Exec("UPDATE jobs SET cancel_requested = true WHERE id = $1", {P(job_id)}));
+        (void)r;
+      } else {
+        return Status(StatusCode::kFailedPrecondition,
+                      "job " + job_id + " has finished (" + status + "); it cannot be cancelled");
+      }
+      PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
+      JL_RETURN_IF_ERROR(txn.Commit());
+      return job;
+    });
+  }
+
+  Result<std::vector<JobRecord>> RequeueExpired(
+      double now, const std::vector<std::string>& spare_owners) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+      return Requeue(Orphans::kExpired, now, "", "", &spare_owners);
+    });
+  }
+
+  Result<std::vector<Lease>> RunningLeases() override {
+    return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
+                                          "jobs WHERE status = 'running' ORDER BY created_at, id"));
+      std::vector<Lease> out;
+      for (int i = 0; i < r.Rows(); ++i)
+        out.push_back(
+            Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
+      return out;
+    });
+  }
+
+  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
+                                                   const std::string& reason) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      return Requeue(Orphans::kOfWorker, Now(), worker_id, reason);
+    });
+  }
+
+  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                    const std::string& note) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      PG_ASSIGN_OR_RETURN(Res r,
+                          c_->Exec("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
+                                   "error = $4, lease_deadline = 0, lease_owner = '', "
+                                   "started_at = 0, progress_json = '' WHERE id = $1 AND "
+                                   "status = 'running' AND attempt = $2 AND "
+                                   "lease_owner = $3",
+                                   {P(job_id), P(attempt), P(worker_id), P(note)}));
+      if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+      return Status::Ok();
+    });
+  }
+
+  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      return Requeue(Orphans::kAll, Now(), "", reason);
+    });
+  }
+
+  Result<std::map<std::string, int64_t>> CountJobsByStatus() override {
+    using R = Result<std::map<std::string, int64_t>>;
+    return Guard<R>([&]() -> R {
+      std::map<std::string, int64_t> out;
+      for (const char* s :
+           {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled})
+        out[s] = 0;
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
+      for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
+      return out;
+    });
+  }
+
+  Result<int64_t> QueueDepth() override {
+    return Guard<Result<int64_t>>([&]() -> Result<int64_t> {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT count(*) FROM jobs WHERE status = 'queued'"));
+      return r.Int(0, 0);
+    });
+  }
+
+  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override {
+    for (size_t i = 0; i < bounds.size(); ++i)
+      if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
+        return Status::Invalid("bounds", "must be finite and strictly ascending");
+    return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
+      JobStatistics out;
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
+                                          "status, type"));
+      for (int i = 0; i < r.Rows(); ++i)
+        out.by_status_type[{r.Text(i, 0), r.Text(i, 1)}] = r.Int(i, 2);
+      PG_ASSIGN_OR_RETURN(Res d, c_->Exec("SELECT type, finished_at - started_at FROM jobs WHERE "
+                                          "finished_at > 0 AND started_at > 0"));
+      for (int i = 0; i < d.Rows(); ++i) {
+        JobStatistics::Durations& h = out.durations_by_type[d.Text(i, 0)];
+        if (h.le.empty()) h.le.assign(bounds.size(), 0);
+        const double s = std::max(0.0, d.Real(i, 1));
+        for (size_t k = 0; k < bounds.size(); ++k)
+          if (s <= bounds[k]) ++h.le[k];
+        ++h.count;
+        h.sum_seconds += s;
+      }
+      return out;
+    });
+  }
+
+  // --- Results ------------------------------------------------------------------------------
+
+  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override {
+    return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT dt, n_columns, n_rows, columns, data FROM "
+                                          "trajectories WHERE job_id = $1 AND name = $2",
+                                          {P(job_id), P(name)}));
+      if (r.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
+      Trajectory t;
+      t.job_id = job_id;
+      t.name = name;
+      t.dt = r.Real(0, 0);
+      JL_RETURN_IF_ERROR(ReadArray(r, 0, 1, 2, 3, 4, "trajectory '" + name + "' of job " + job_id,
+                                   &t.columns, &t.rows, &t.data));
+      return t;
+    });
+  }
+
+  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override {
+    return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
+      JL_RETURN_IF_ERROR(RequireJob(job_id));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, n_columns, n_rows, columns FROM "
+                                          "trajectories WHERE job_id = $1 ORDER BY name",
+                                          {P(job_id)}));
+      std::vector<Trajectory> out;
+      for (int i = 0; i < r.Rows(); ++i) {
+        Trajectory t;
+        t.job_id = job_id;
+        t.name = r.Text(i, 0);
+        t.dt = r.Real(i, 1);
+        JL_RETURN_IF_ERROR(ReadArray(r, i, 2, 3, 4, -1,
+                                     "trajectory '" + t.name + "' of job " + job_id, &t.columns,
+                                     &t.rows, nullptr));
+        out.push_back(std::move(t));
+      }
+      return out;
+    });
+  }
+
+  Result<Model> GetModel(const std::string& model_id) override {
+    return Guard<Result<Model>>([&]() -> Result<Model> {
+      JL_RETURN_IF_ERROR(CheckId(model_id, "model_id"));
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE id = $1", {P(model_id)}));
+      if (r.Rows() == 0) return NotFound("model " + model_id);
+      return ReadModel(r, 0);
+    });
+  }
+
+  Result<std::vector<Model>> ListModels(const std::string& job_id) override {
+    return Guard<Result<std::vector<Model>>>([&]() -> Result<std::vector<Model>> {
+      JL_RETURN_IF_ERROR(RequireJob(job_id));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE job_id = $1 "
+                                          "ORDER BY created_at, id",
+                                          {P(job_id)}));
+      std::vector<Model> out;
+      for (int i = 0; i < r.Rows(); ++i) {
+        PG_ASSIGN_OR_RETURN(Model m, ReadModel(r, i));
+        out.push_back(std::move(m));
+      }
+      return out;
+    });
+  }
+
+  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override {
+    using R = Result<std::map<std::string, double>>;
+    return Guard<R>([&]() -> R {
+      JL_RETURN_IF_ERROR(RequireJob(job_id));
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("SELECT name, value FROM metrics WHERE job_id = $1", {P(job_id)}));
+      std::map<std::string, double> out;
+      for (int i = 0; i < r.Rows(); ++i)
+        out[r.Text(i, 0)] =
+            r.IsNull(i, 1) ? std::numeric_limits<double>::quiet_NaN() : r.Real(i, 1);
+      return out;
+    });
+  }
+
+  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override {
+    return Guard<Result<Artifact>>([&]() -> Result<Artifact> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT content_type, size_bytes, bytes FROM artifacts "
+                                          "WHERE job_id = $1 AND name = $2",
+                                          {P(job_id), P(name)}));
+      if (r.Rows() == 0) return MissingPart(job_id, "artifact '" + name + "'");
+      Artifact a;
+      a.job_id = job_id;
+      a.name = name;
+      a.content_type = r.Text(0, 0);
+      a.bytes = r.Blob(0, 2);
+      if (r.Int(0, 1) < 0 || static_cast<uint64_t>(r.Int(0, 1)) != a.bytes.size())
+        return Status(StatusCode::kInternal, "artifact '" + name + "' of job " + job_id +
+                                                 ": stored size does not match its bytes");
+      return a;
+    });
+  }
+
+  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override {
+    return Guard<Result<std::vector<ArtifactInfo>>>([&]() -> Result<std::vector<ArtifactInfo>> {
+      JL_RETURN_IF_ERROR(RequireJob(job_id));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, content_type, size_bytes FROM artifacts "
+                                          "WHERE job_id = $1 ORDER BY name",
+                                          {P(job_id)}));
+      std::vector<ArtifactInfo> out;
+      for (int i = 0; i < r.Rows(); ++i)
+        out.push_back(ArtifactInfo{job_id, r.Text(i, 0), r.Text(i, 1), r.Int(i, 2)});
+      return out;
+    });
+  }
+
+  Status PutArtifact(const Artifact& a) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
+      if (a.name.empty()) return Status::Invalid("name", "is empty");
+      if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
+      const double now = Now();
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      JL_RETURN_IF_ERROR(RequireJob(a.job_id));
+      JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
+      return txn.Commit();
+    });
+  }
+
+  // --- Datasets -----------------------------------------------------------------------------
+
+  Result<Dataset> CreateDataset(Dataset d) override {
+    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+      JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+      if (!std::isfinite(d.created_at) || d.created_at < 0)
+        return Status::Invalid("created_at", "must be finite and >= 0");
+      const double now = Now();
+      if (d.created_at == 0) d.created_at = now;
+      d.id = GenerateId(now);
+      const F64 bytes(d.data);
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
+                                          "n_columns, n_rows, columns, data, unit) VALUES ($1, "
+                                          "$2, $3, $4, $5, $6, $7, $8, $9)",
+                                          {P(d.id), P(d.name), P(d.dt), P(d.created_at),
+                                           P(static_cast<int64_t>(d.columns.size())), P(d.rows),
+                                           P(internal::EncodeColumns(d.columns)),
+                                           Bytes(bytes.data, bytes.size), P(d.unit)}));
+      (void)r;
+      return std::move(d);
+    });
+  }
+
+  Result<Dataset> GetDataset(const std::string& dataset_id) override {
+    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, created_at, n_columns, n_rows, "
+                                          "columns, data, unit FROM datasets WHERE id = $1",
+                                          {P(dataset_id)}));
+      if (r.Rows() == 0) return NotFound("dataset " + dataset_id);
+      Dataset d;
+      d.id = dataset_id;
+      d.name = r.Text(0, 0);
+      d.dt = r.Real(0, 1);
+      d.created_at = r.Real(0, 2);
+      d.unit = r.Text(0, 7);
+      JL_RETURN_IF_ERROR(
+          ReadArray(r, 0, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
+      return d;
+    });
+  }
+
+  Result<std::vector<Dataset>> ListDatasets() override {
+    return Guard<Result<std::vector<Dataset>>>([&]() -> Result<std::vector<Dataset>> {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, name, dt, created_at, n_columns, n_rows, "
+                                          "columns, unit FROM datasets ORDER BY created_at DESC, "
+                                          "id DESC"));
+      std::vector<Dataset> out;
+      for (int i = 0; i < r.Rows(); ++i) {
+        Dataset d;
+        d.id = r.Text(i, 0);
+        d.name = r.Text(i, 1);
+        d.dt = r.Real(i, 2);
+        d.created_at = r.Real(i, 3);
+        d.unit = r.Text(i, 7);
+        JL_RETURN_IF_ERROR(
+            ReadArray(r, i, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
+        out.push_back(std::move(d));
+      }
+      return out;
+    });
+  }
+
+  // --- Deletion -----------------------------------------------------------------------------
+
+  Result<std::vector<JobRecord>> Referrers(const std::string& id) override {
+    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+      JL_RETURN_IF_ERROR(CheckId(id, "id"));
+      PG_ASSIGN_OR_RETURN(const std::vector<std::string> ids, ReferrerIds(id));
+      std::vector<JobRecord> out;
+      for (const std::string& r : ids) {
+        PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
+        out.push_back(std::move(rec));
+      }
+      return out;
+    });
+  }
+
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override {
+    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return DeleteWithReferrers(job_id, "", cascade);
+    });
+  }
+
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override {
+    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+      return DeleteWithReferrers("", dataset_id, cascade);
+    });
+  }
+
+  // --- Maintenance --------------------------------------------------------------------------
+
+  Result<int> SchemaVersion() override {
+    return Guard<Result<int>>([&]() -> Result<int> {
+      PG_ASSIGN_OR_RETURN(Res r,
+                          c_->Exec("SELECT coalesce(max(version), 0) FROM schema_migrations"));
+      return static_cast<int>(r.Int(0, 0));
+    });
+  }
+
+  // PostgreSQL checks its own pages; this checks what the store promises about its rows.
+  Result<std::string> IntegrityCheck() override {
+    return Guard<Result<std::string>>([&]() -> Result<std::string> {
+      std::string out;
+      const auto check = [&](const char* sql, const char* what) -> Status {
+        PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql));
+        if (r.Int(0, 0) > 0) {
+          if (!out.empty()) out += '\n';
+          out += std::to_string(r.Int(0, 0)) + " " + what;
+        }
+        return Status::Ok();
+      };
+      JL_RETURN_IF_ERROR(
+          check("SELECT count(*) FROM jobs j WHERE NOT EXISTS (SELECT 1 FROM "
+                "job_documents d WHERE d.job_id = j.id)",
+                "jobs without their documents"));
+      JL_RETURN_IF_ERROR(
+          check("SELECT count(*) FROM trajectories WHERE length(data) <> "
+                "8 * n_columns * n_rows",
+                "trajectories whose data does not match their shape"));
+      JL_RETURN_IF_ERROR(
+          check("SELECT count(*) FROM datasets WHERE length(data) <> "
+                "8 * n_columns * n_rows",
+                "datasets whose data does not match their shape"));
+      JL_RETURN_IF_ERROR(check("SELECT count(*) FROM models WHERE length(weights) <> 8 * n_weights",
+                               "models whose weights do not match their count"));
+      JL_RETURN_IF_ERROR(check("SELECT count(*) FROM artifacts WHERE length(bytes) <> size_bytes",
+                               "artifacts whose bytes do not match their size"));
+      return out.empty() ? std::string("ok") : out;
+    });
+  }
+
+ private:
+  template <typename R, typename F>
+  R Guard(F&& body) {
+    if (getpid() != pid_)
+      return Status(StatusCode::kFailedPrecondition,
+                    "this store was opened by process " + std::to_string(pid_) +
+                        " and cannot be used after fork; open a new one");
+    try {
+      return body();
+    } catch (const std::bad_alloc&) {
+      return Status(StatusCode::kInternal, "out of memory in the store");
+    } catch (const std::exception& e) {
+      return Status(StatusCode::kInternal,
+                    std::string("unexpected error in the store: ") + e.what());
+    }
+  }
+
+  double Now() const { return clock_(); }
+
+  static Status ValidateNewJob(const NewJob& job) {
+    if (job.type.empty()) return Status::Invalid("type", "is empty");
+    if (job.type.size() > kMaxIdLength) return Status::Invalid("type", "is longer than 200 bytes");
+    if (job.max_attempts < 1 || job.max_attempts > 100)
+      return Status::Invalid("max_attempts", "must be within [1, 100]");
+    if (!job.parent_id.empty()) JL_RETURN_IF_ERROR(CheckId(job.parent_id, "parent_id"));
+    return Status::Ok();
+  }
+
+  static Status ValidateOutcome(const std::string& job_id, const JobOutcome& o) {
+    if (!IsTerminalJobStatus(o.status))
+      return Status::Invalid("status",
+                             "must be succeeded, failed or cancelled, got '" + o.status + "'");
+    for (const auto& m : o.metrics)
+      if (m.first.empty()) return Status::Invalid("metrics", "a metric name is empty");
+    std::set<std::string> names;
+    for (size_t i = 0; i < o.trajectories.size(); ++i) {
+      const Trajectory& t = o.trajectories[i];
+      const std::string f = "trajectories[" + std::to_string(i) + "]";
+      if (!t.job_id.empty() && t.job_id != job_id)
+        return Status::Invalid(f + ".job_id", "is '" + t.job_id + "', not the job " + job_id);
+      if (t.name.empty()) return Status::Invalid(f + ".name", "is empty");
+      if (!names.insert(t.name).second)
+        return Status::Invalid(f + ".name", "duplicate '" + t.name + "'");
+      JL_RETURN_IF_ERROR(CheckArray(t.dt, t.columns, t.rows, t.data).WithFieldPrefix(f));
+    }
+    names.clear();
+    for (size_t i = 0; i < o.models.size(); ++i) {
+      const Model& m = o.models[i];
+      const std::string f = "models[" + std::to_string(i) + "]";
+      if (!m.job_id.empty() && m.job_id != job_id)
+        return Status::Invalid(f + ".job_id", "is '" + m.job_id + "', not the job " + job_id);
+      if (!m.id.empty()) {
+        JL_RETURN_IF_ERROR(CheckId(m.id, f + ".id"));
+        if (!names.insert(m.id).second)
+          return Status::Invalid(f + ".id", "duplicate '" + m.id + "'");
+      }
+      if (m.kind.empty()) return Status::Invalid(f + ".kind", "is empty");
+      if (!std::isfinite(m.created_at) || m.created_at < 0)
+        return Status::Invalid(f + ".created_at", "must be finite and >= 0");
+    }
+    names.clear();
+    for (size_t i = 0; i < o.artifacts.size(); ++i) {
+      const Artifact& a = o.artifacts[i];
+      const std::string f = "artifacts[" + std::to_string(i) + "]";
+      if (!a.job_id.empty() && a.job_id != job_id)
+        return Status::Invalid(f + ".job_id", "is '" + a.job_id + "', not the job " + job_id);
+      if (a.name.empty()) return Status::Invalid(f + ".name", "is empty");
+      if (!names.insert(a.name).second)
+        return Status::Invalid(f + ".name", "duplicate '" + a.name + "'");
+      if (a.content_type.empty()) return Status::Invalid(f + ".content_type", "is empty");
+    }
+    return Status::Ok();
+  }
+
+  Result<JobRecord> LoadJob(const std::string& job_id) {
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE id = $1", {P(job_id)}));
+    if (r.Rows() == 0) return NotFound("job " + job_id);
+    return ReadJob(r, 0);
+  }
+
+  Status RequireJob(const std::string& job_id) {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM jobs WHERE id = $1", {P(job_id)}));
+    return r.Rows() > 0 ? Status::Ok() : NotFound("job " + job_id);
+  }
+
+  Status MissingPart(const std::string& job_id, const std::string& part) {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    return NotFound(part + " of job " + job_id);
+  }
+
+  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id) {
+    PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
+    std::string as = "attempt " + std::to_string(attempt);
+    if (worker_id) as += " of worker " + *worker_id;
+    return Status(StatusCode::kFailedPrecondition,
+                  "job " + job_id + " is no longer running as " + as + " (it is " + job.status +
+                      ", attempt " + std::to_string(job.attempt) +
+                      (job.lease_owner.empty() ? std::string() : ", worker " + job.lease_owner) +
+                      ")");
+  }
+
+  // One queued job with its documents and references (inside the caller's transaction).
+  Result<JobRecord> InsertJob(const NewJob& job) {
+    if (!job.parent_id.empty()) {
+      Status st = RequireJob(job.parent_id);
+      if (st.code() == StatusCode::kNotFound)
+        return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
+                      "parent_id");
+      JL_RETURN_IF_ERROR(st);
+    }
+    JobRecord rec;
+    rec.type = job.type;
+    rec.name = job.name;
+    rec.status = kStatusQueued;
+    rec.spec_json = job.spec_json;
+    rec.digest_json = job.digest_json;
+    rec.max_attempts = job.max_attempts;
+    rec.parent_id = job.parent_id;
+    rec.created_at = Now();
+    JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
+    for (int tries = 0;; ++tries) {
+      rec.id = GenerateId(rec.created_at);
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("INSERT INTO jobs (id, type, name, status, max_attempts, parent_id, "
+                          "created_at) VALUES ($1, $2, $3, 'queued', $4, $5, $6) "
+                          "ON CONFLICT (id) DO NOTHING",
+                          {P(rec.id), P(rec.type), P(rec.name), P(rec.max_attempts),
+                           rec.parent_id.empty() ? Null() : P(rec.parent_id), P(rec.created_at)}));
+      if (r.Affected() == 0) {
+        if (tries < 3) continue;  // 80 random bits clashed within one millisecond
+        return Status(StatusCode::kInternal, "could not draw a new job id");
+      }
+      break;
+    }
+    PG_ASSIGN_OR_RETURN(Res d, c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
+                                        "digest_json) VALUES ($1, $2, $3)",
+                                        {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
+    (void)d;
+    // The datasets, models and jobs ("JOBID/TRAJECTORY") its spec names.
+    std::set<std::string> strings;
+    const nlohmann::json spec = nlohmann::json::parse(rec.spec_json, nullptr, false);
+    if (!spec.is_discarded()) Strings(spec, strings);
+    std::set<std::string> job_prefixes;
+    for (const std::string& s : strings) {
+      const size_t slash = s.find('/');
+      if (slash != std::string::npos && slash > 0) job_prefixes.insert(s.substr(0, slash));
+    }
+    if (!strings.empty()) {
+      PG_ASSIGN_OR_RETURN(
+          Res refs,
+          c_->Exec("INSERT INTO job_refs (job_id, ref_id, ref_kind) "
+                   "SELECT $1, v, CASE WHEN v IN (SELECT id FROM datasets) THEN 'dataset' "
+                   "ELSE 'model' END FROM unnest($2::text[]) v "
+                   "WHERE v IN (SELECT id FROM datasets) OR v IN (SELECT id FROM models) "
+                   "UNION SELECT $1, v, 'job' FROM unnest($3::text[]) v "
+                   "WHERE v IN (SELECT id FROM jobs WHERE id <> $1) "
+                   "ON CONFLICT DO NOTHING",
+                   {P(rec.id), P(TextArray(strings)), P(TextArray(job_prefixes))}));
+      (void)refs;
+    }
+    return rec;
+  }
+
+  Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now) {
+    PG_ASSIGN_OR_RETURN(
+        Res r,
+        c_->Exec("INSERT INTO artifacts (job_id, name, content_type, updated_at, "
+                 "size_bytes, bytes) VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (job_id, "
+                 "name) DO UPDATE SET content_type = excluded.content_type, updated_at = "
+                 "excluded.updated_at, size_bytes = excluded.size_bytes, bytes = "
+                 "excluded.bytes",
+                 {P(job_id), P(a.name), P(a.content_type), P(now),
+                  P(static_cast<int64_t>(a.bytes.size())), Bytes(a.bytes.data(), a.bytes.size())}));
+    (void)r;
+    return Status::Ok();
+  }
+
+  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
+    for (const auto& m : o.metrics) {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) VALUES ($1, "
+                                          "$2, $3) ON CONFLICT (job_id, name) DO UPDATE SET "
+                                          "value = excluded.value",
+                                          {P(job_id), P(m.first), P(m.second)}));
+      (void)r;
+    }
+    for (const Trajectory& t : o.trajectories) {
+      const F64 bytes(t.data);
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
+                          "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
+                          "$6, $7)",
+                          {P(job_id), P(t.name), P(t.dt), P(static_cast<int64_t>(t.columns.size())),
+                           P(t.rows), P(internal::EncodeColumns(t.columns)),
+                           Bytes(bytes.data, bytes.size)}));
+      (void)r;
+    }
+    for (const Model& m : o.models) {
+      const F64 bytes(m.weights);
+      const std::string id = m.id.empty() ? GenerateId(now) : m.id;
+      auto r = c_->Exec(
+          "INSERT INTO models (id, job_id, kind, structure_json, scaling_json, "
+          "created_at, n_weights, weights) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+          {P(id), P(job_id), P(m.kind), P(m.structure_json), P(m.scaling_json),
+           P(m.created_at > 0 ? m.created_at : now), P(static_cast<int64_t>(m.weights.size())),
+           Bytes(bytes.data, bytes.size)});
+      if (!r.ok() && r.status().code() == StatusCode::kFailedPrecondition)
+        return Status(StatusCode::kFailedPrecondition,
+                      "model id " + id + " exists already (" + r.status().message() + ")");
+      if (!r.ok()) return r.status();
+    }
+    return Status::Ok();
+  }
+
+  Result<Model> ReadModel(const Res& r, int i) {
+    Model m;
+    m.id = r.Text(i, 0);
+    m.job_id = r.Text(i, 1);
+    m.kind = r.Text(i, 2);
+    m.structure_json = r.Text(i, 3);
+    m.scaling_json = r.Text(i, 4);
+    m.created_at = r.Real(i, 5);
+    const std::vector<uint8_t> blob = r.Blob(i, 7);
+    auto w = internal::DecodeFloat64(blob.data(), blob.size(), r.Int(i, 6), "model " + m.id);
+    if (!w.ok()) return w.status();
+    m.weights = std::move(*w);
+    return m;
+  }
+
+  Result<std::vector<JobRecord>> Requeue(Orphans which, double now, const std::string& worker_id,
+                                         const std::string& reason_in,
+                                         const std::vector<std::string>* spare = nullptr) {
+    const std::string reason = reason_in.empty() ? std::string("worker lost") : reason_in;
+    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+    std::string sql =
+        "SELECT id, lease_owner, attempt, max_attempts, cancel_requested FROM jobs WHERE status "
+        "= 'running'";
+    std::vector<Param> ps;
+    if (which == Orphans::kExpired) {
+      sql += " AND lease_deadline < $1";
+      ps.push_back(P(now));
+    }
+    if (which == Orphans::kOfWorker) {
+      sql += " AND lease_owner = $1";
+      ps.push_back(P(worker_id));
+    }
+    sql += " ORDER BY created_at, id FOR UPDATE";
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+    std::vector<JobRecord> out;
+    for (int i = 0; i < r.Rows(); ++i) {
+      const std::string id = r.Text(i, 0), owner = r.Text(i, 1);
+      const int64_t attempt = r.Int(i, 2), max_attempts = r.Int(i, 3);
+      const bool cancel = r.Bool(i, 4);
+      if (spare && std::find(spare->begin(), spare->end(), owner) != spare->end()) continue;
+      const std::string why =
+          which == Orphans::kExpired ? "lease of worker " + owner + " expired" : reason;
+      const int n = static_cast<int>(attempt);
+      std::string status, error;
+      if (cancel) {
+        status = kStatusCancelled;
+        error = "cancelled; its worker was lost (" + why + ")";
+      } else if (attempt < max_attempts) {
+        status = kStatusQueued;
+        error = "attempt " + std::to_string(n) + " lost (" + why + "); requeued";
+      } else {
+        status = kStatusFailed;
+        error = "worker died " + Times(n) + " (last: " + why + ")";
+      }
+      PG_ASSIGN_OR_RETURN(
+          Res u, c_->Exec("UPDATE jobs SET status = $3, error = $4, lease_deadline = 0, "
+                          "error_code = CASE $3 WHEN 'failed' THEN 'worker_lost' "
+                          "WHEN 'cancelled' THEN 'cancelled' ELSE '' END, "
+                          "lease_owner = CASE WHEN $3 = 'queued' THEN '' ELSE lease_owner END, "
+                          "started_at = CASE WHEN $3 = 'queued' THEN 0 ELSE started_at END, "
+                          "progress_json = CASE WHEN $3 = 'queued' THEN '' ELSE progress_json "
+                          "END, finished_at = CASE WHEN $3 = 'queued' THEN 0 ELSE $5 END "
+                          "WHERE id = $1 AND status = 'running' AND attempt = $2",
+                          {P(id), P(attempt), P(status), P(error), P(now)}));
+      (void)u;
+      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
+      out.push_back(std::move(rec));
+    }
+    JL_RETURN_IF_ERROR(txn.Commit());
+    return out;
+  }
+
+  Result<std::vector<std::string>> ReferrerIds(const std::string& id) {
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("SELECT j.id FROM jobs j WHERE j.id <> $1 AND j.id IN ("
+                        "SELECT id FROM jobs WHERE parent_id = $1 "
+                        "UNION SELECT job_id FROM job_refs WHERE ref_id = $1 "
+                        "UNION SELECT r.job_id FROM job_refs r JOIN models m ON r.ref_id = m.id "
+                        "WHERE m.job_id = $1) ORDER BY j.created_at, j.id",
+                        {P(id)}));
+    std::vector<std::string> out;
+    for (int i = 0; i < r.Rows(); ++i) out.push_back(r.Text(i, 0));
+    return out;
+  }
+
+  Result<Deletion> DeleteWithReferrers(const std::string& job_id, const std::string& dataset_id,
+                                       bool cascade) {
+    Deletion d;
+    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+    std::vector<std::string> queue;
+    if (!dataset_id.empty()) {
+      PG_ASSIGN_OR_RETURN(
+          Res e, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR UPDATE", {P(dataset_id)}));
+      if (e.Rows() == 0)
+        return Status(StatusCode::kNotFound, "dataset " + dataset_id + " not found");
+      PG_ASSIGN_OR_RETURN(queue, ReferrerIds(dataset_id));
+      if (!queue.empty() && !cascade)
+        return Status(StatusCode::kFailedPrecondition,
+                      "dataset " + dataset_id + " is referred to by " + Naming(queue) +
+                          "; delete them first, or delete with cascade",
+                      "cascade");
+      d.datasets.push_back(dataset_id);
+    } else {
+      queue.push_back(job_id);
+    }
+    std::set<std::string> doomed;
+    for (size_t i = 0; i < queue.size(); ++i) {
+      const std::string id = queue[i];
+      if (doomed.count(id)) continue;
+      PG_ASSIGN_OR_RETURN(Res s,
+                          c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(id)}));
+      if (s.Rows() == 0) return Status(StatusCode::kNotFound, "job " + id + " not found");
+      const std::string status = s.Text(0, 0);
+      if (status == kStatusQueued || status == kStatusRunning)
+        return Status(StatusCode::kFailedPrecondition,
+                      "job " + id + " is " + status + ": cancel it first" +
+                          (id == job_id ? "" : " (it refers to what is to be deleted)"));
+      PG_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(id));
+      std::vector<std::string> others;
+      for (const std::string& r : refs)
+        if (!doomed.count(r)) others.push_back(r);
+      if (!others.empty() && !cascade)
+        return Status(StatusCode::kFailedPrecondition,
+                      "job " + id + " is referred to by " + Naming(others) +
+                          "; delete them first, or delete with cascade",
+                      "cascade");
+      doomed.insert(id);
+      d.jobs.push_back(id);
+      queue.insert(queue.end(), others.begin(), others.end());
+    }
+    JL_RETURN_IF_ERROR(c_->ExecScript("SET CONSTRAINTS ALL DEFERRED"));
+    for (const std::string& id : d.jobs) {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM jobs WHERE id = $1", {P(id)}));
+      (void)r;
+    }
+    for (const std::string& id : d.datasets) {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM datasets WHERE id = $1", {P(id)}));
+      (void)r;
+    }
+    JL_RETURN_IF_ERROR(txn.Commit());
+    std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
+    d.freed_bytes = 0;  // rows are free for reuse; VACUUM gives the space back
+    return d;
+  }
+
+  std::unique_ptr<Conn> c_;
+  std::function<double()> clock_;
+  pid_t pid_;
+};
+
+}  // namespace pg
+
+Result<std::unique_ptr<Store>> OpenPostgresStore(const std::string& url,
+                                                 const PostgresOptions& options) {
+  JL_RETURN_IF_ERROR(options.Validate());
+  if (!IsPostgresUrl(url)) return Status::Invalid("url", "is not a postgresql:// URL");
+  const std::string timeout = std::to_string(options.connect_timeout_s);
+  const char* keys[] = {"dbname", "connect_timeout", "application_name", nullptr};
+  const char* values[] = {url.c_str(), timeout.c_str(), options.application_name.c_str(), nullptr};
+  PGconn* raw = PQconnectdbParams(keys, values, /*expand_dbname=*/1);
+  auto conn = std::make_unique<pg::Conn>(raw);
+  if (raw == nullptr || PQstatus(raw) != CONNECTION_OK) {
+    std::string msg = raw ? PQerrorMessage(raw) : "out of memory";
+    while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
+    return Status(StatusCode::kUnavailable, "cannot connect to PostgreSQL: " + msg);
+  }
+  std::function<double()> clock =
+      options.clock ? options.clock : std::function<double()>(internal::WallClockSeconds);
+  JL_RETURN_IF_ERROR(
+      conn->ExecScript("SET lock_timeout = " + std::to_string(options.lock_timeout_ms) +
+                       "; SET client_min_messages = warning"));
+  JL_RETURN_IF_ERROR(pg::Migrate(*conn, clock));
+  return std::unique_ptr<Store>(new pg::PgStore(std::move(conn), std::move(clock)));
+}
+
+Result<std::unique_ptr<Store>> OpenStore(const std::string& location, const SqliteOptions& sqlite) {
+  if (IsPostgresUrl(location)) {
+    PostgresOptions o;
+    o.clock = sqlite.clock;
+    return OpenPostgresStore(location, o);
+  }
+  const std::string path = location.rfind("sqlite:", 0) == 0 ? location.substr(7) : location;
+  return OpenSqliteStore(path, sqlite);
+}
+
+}  // namespace jointlab::storage
