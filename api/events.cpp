@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 
 namespace jointlab::api {
@@ -155,7 +156,7 @@ void EventHub::PollLoop() {
       if (Mono() < next_open) continue;
       storage::SqliteOptions so;
       so.cache_kib = 256;  // the poller reads a few rows per poll
-      auto s = storage::OpenSqliteStore(o_.db_path, so);
+      auto s = storage::OpenStore(o_.db_path, so);
       if (!s.ok()) {
         std::fprintf(stderr, "jointlab serve: events: cannot open the store: %s\n",
                      s.status().ToString().c_str());

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "jointlab/status.h"
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
 
@@ -43,7 +44,7 @@ class StorePool {
         return Lease(this, std::move(s));
       }
     }
-    auto s = storage::OpenSqliteStore(path_, PoolOptions());
+    auto s = storage::OpenStore(path_, PoolOptions());
     if (!s.ok()) return s.status();
     return Lease(this, std::move(*s));
   }

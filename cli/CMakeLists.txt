@@ -9,6 +9,7 @@ add_executable(jointlab
   show_command.cpp
   study_output.cpp
   submit_command.cpp
+  worker_command.cpp
   $<TARGET_OBJECTS:jointlab_bench>
 )
 target_include_directories(jointlab PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/bench)

@@ -45,6 +45,10 @@ int ShowCommand(const std::vector<std::string>& args);
 /// prints the figures, writes a JUnit report; exits 0/1/2/3 (interface.md).
 int SubmitCommand(const std::vector<std::string>& args);
 
+/// `jointlab worker --db URL [--workers N]`: a worker pool without the HTTP front end, on a
+/// store that servers share; exits 0 after SIGTERM/SIGINT, 2 for bad usage.
+int WorkerPoolCommand(const std::vector<std::string>& args);
+
 /// `jointlab gc --server URL (--keep N | --before DATE) [--dry-run]`: deletes old finished jobs
 /// through the API, never what a kept job refers to; exits 0 done, 2 usage or transport error.
 int GcCommand(const std::vector<std::string>& args);

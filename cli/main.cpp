@@ -1,5 +1,6 @@
 // jointlab: one binary, several subcommands (interface.md). This file is the composition root:
 // it is the one place that knows both the server room and the API room.
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <string>
@@ -13,8 +14,9 @@ namespace {
 constexpr const char* kHelp =
     "usage: jointlab <command> [options]\n"
     "commands:\n"
-    "  serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file F]\n"
+    "  serve [--db PATH|URL] [--listen HOST:PORT] [--workers N] [--token-file F]\n"
     "                                       the server: REST API, job queue, worker processes\n"
+    "  worker --db URL [--workers N]        a worker pool without the front end (other machines)\n"
     "  run SPEC.json [--out DIR] [--json]   run one job spec in this process (also --preset "
     "paper)\n"
     "  show --server URL [--wait] JOBID     print a server job's figures and result links\n"
@@ -46,7 +48,11 @@ int main(int argc, char** argv) {
   if (cmd == "show") return jointlab::cli::ShowCommand(args);
   if (cmd == "submit") return jointlab::cli::SubmitCommand(args);
   if (cmd == "gc") return jointlab::cli::GcCommand(args);
-  if (cmd == "worker") return jointlab::server::WorkerCommand(args);  // internal: started by serve
+  if (cmd == "worker") {
+    // With --id: one worker process of a supervisor (internal); without: a pool of them.
+    const bool one = std::find(args.begin(), args.end(), "--id") != args.end();
+    return one ? jointlab::server::WorkerCommand(args) : jointlab::cli::WorkerPoolCommand(args);
+  }
   std::fprintf(stderr, "jointlab: unknown command '%s'\n%s", cmd.c_str(), kHelp);
   return jointlab::server::kExitUsage;
 }

@@ -20,6 +20,7 @@
 #include "api.h"
 #include "commands.h"
 #include "http_server.h"
+#include "jointlab/storage/pg_store.h"
 #include "signals.h"
 #include "supervisor.h"
 
@@ -30,15 +31,19 @@ using namespace api;  // NOLINT: the command drives the api room
 namespace {
 
 constexpr const char* kServeHelp =
-    "usage: jointlab serve [--db PATH] [--listen HOST:PORT] [--workers N] [--token-file FILE]\n"
+    "usage: jointlab serve [--db PATH|URL] [--listen HOST:PORT] [--workers N] [--token-file FILE]\n"
     "                      [--max-body-mb N] [--max-attempts N] [--port-file FILE] [--web-dir "
     "DIR]\n"
     "                      [--http-threads N] [--cancel-grace S] [--shutdown-grace S]\n"
     "                      [--worker-memory-mb N] [--max-job-seconds S] [--allow-host NAME]\n"
     "The REST API, the job queue and its worker processes.\n"
-    "  --db PATH           the SQLite database (created when missing); default ./jointlab.db\n"
+    "  --db PATH|URL       the SQLite database (created when missing; one server each), or\n"
+    "                      postgresql://USER@HOST:PORT/DB shared by several servers and worker\n"
+    "                      pools (the password from PGPASSFILE or PGPASSWORD); default "
+    "./jointlab.db\n"
     "  --listen HOST:PORT  default 127.0.0.1:8080; port 0 takes a free port (see --port-file)\n"
-    "  --workers N         worker processes (one job each); default: the number of cores\n"
+    "  --workers N         worker processes (one job each; 0: a front end alone); default: the\n"
+    "                      number of cores\n"
     "  --token-file FILE   bearer token for every write request (POST, DELETE). Without one the "
     "server\n"
     "                      listens on loopback addresses only\n"
@@ -82,7 +87,7 @@ struct ServeOptions {
     if (host.empty()) return Status::Invalid("--listen", "needs a host");
     if (port < 0 || port > 65535)
       return Status::Invalid("--listen", "port must be within 0..65535");
-    if (workers < 1 || workers > 256) return Status::Invalid("--workers", "must be within 1..256");
+    if (workers < 0 || workers > 256) return Status::Invalid("--workers", "must be within 0..256");
     if (!(max_body_mb >= 0.01) || max_body_mb > 16384)
       return Status::Invalid("--max-body-mb", "must be within 0.01..16384");
     if (max_attempts < 1 || max_attempts > 100)
@@ -336,8 +341,10 @@ int ServeCommand(const std::vector<std::string>& args) {
   std::string token;
   if (const int rc = CheckServeOptions(o, token); rc >= 0) return rc;
 
-  const int lock_fd = LockDatabase(o.db);
-  if (lock_fd < 0) return kExitUsage;
+  // One server per SQLite file; a PostgreSQL database is shared by design.
+  const bool shared = storage::IsPostgresUrl(o.db);
+  const int lock_fd = shared ? -2 : LockDatabase(o.db);
+  if (lock_fd == -1) return kExitUsage;
 
   // Signals first, before any thread exists: SIGTERM/SIGINT stop, SIGCHLD reaps.
   auto sig = server::InstallSignalPipe({SIGTERM, SIGINT, SIGCHLD});
@@ -353,6 +360,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   server::SupervisorOptions so;
   so.db_path = o.db;
   so.workers = o.workers;
+  so.shared_store = shared;
   so.cancel_grace_seconds = o.cancel_grace;
   so.shutdown_grace_seconds = o.shutdown_grace;
   so.worker_memory_mb = o.worker_memory_mb;
@@ -431,7 +439,7 @@ int ServeCommand(const std::vector<std::string>& args) {
   http_thread.join();
   supervisor->Shutdown();
   std::fprintf(stderr, "jointlab serve: stopped\n");
-  ::close(lock_fd);
+  if (lock_fd >= 0) ::close(lock_fd);
   return kExitOk;
 }
 

@@ -13,10 +13,13 @@ packages=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   chromium prometheus python3-junitparser
   clang libclang-rt-14-dev
+  postgresql-15 libpq-dev
 )
 # The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
 # promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports;
 # clang with its libFuzzer runtime (libclang-rt-14-dev) builds the fuzz targets (scripts/fuzz.sh).
+# libpq-dev links the PostgreSQL store; the tests run a throw-away postgresql-15 cluster
+# (tests/support/pg_cluster.sh; the package's own cluster is not used).
 # Ipopt's pkg-config link line names -llapack and -lblas, whose .so links only the -dev packages
 # give (coinor-libipopt-dev does not pull them in).
 # Node.js and npm: a machine's own (>= 18.17) is kept; Debian 12's (18.20) is installed when missing.

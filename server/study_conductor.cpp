@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <set>
 
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/study/table.h"
 
@@ -25,6 +26,12 @@ double MonoNow() {
 }
 
 const storage::ClaimScope kStudies{{kStudyType}, {}};
+
+std::string HostName() {
+  char buf[256] = {};
+  if (::gethostname(buf, sizeof buf - 1) != 0 || buf[0] == '\0') return "host";
+  return buf;
+}
 
 }  // namespace
 
@@ -56,7 +63,7 @@ Result<std::unique_ptr<StudyConductor>> StudyConductor::Create(const StudyConduc
 }
 
 StudyConductor::StudyConductor(const StudyConductorOptions& o)
-    : o_(o), owner_("study-" + std::to_string(::getpid())) {}
+    : o_(o), owner_("study-" + std::to_string(::getpid()) + "@" + HostName()) {}
 
 StudyConductor::~StudyConductor() {
   Stop();
@@ -109,7 +116,7 @@ void StudyConductor::Loop() {
       woken_ = false;
     }
     if (!store) {
-      auto s = storage::OpenSqliteStore(o_.db_path);
+      auto s = storage::OpenStore(o_.db_path);
       if (!s.ok()) {
         Note(s.status());
         continue;

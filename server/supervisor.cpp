@@ -15,6 +15,7 @@
 #include <cstring>
 #include <thread>
 
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "signals.h"
 #include "stored_job.h"
@@ -29,6 +30,13 @@ double Now() {
 }
 
 // The clock of lease deadlines in the store (the workers write them from theirs).
+// This machine's name (for ids that must differ between machines sharing a store).
+std::string HostName() {
+  char buf[256] = {};
+  if (::gethostname(buf, sizeof buf - 1) != 0 || buf[0] == '\0') return "host";
+  return buf;
+}
+
 double WallNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
@@ -53,7 +61,7 @@ std::string DescribeExit(const std::string& who, pid_t pid, int st) {
 
 Status SupervisorOptions::Validate() const {
   if (db_path.empty()) return Status::Invalid("db_path", "is empty");
-  if (workers < 1 || workers > 256) return Status::Invalid("workers", "must be within 1..256");
+  if (workers < 0 || workers > 256) return Status::Invalid("workers", "must be within 0..256");
   auto positive = [](double v) { return std::isfinite(v) && v > 0; };
   if (!positive(lease_seconds)) return Status::Invalid("lease_seconds", "must be > 0");
   if (!positive(cancel_grace_seconds))
@@ -78,6 +86,8 @@ Status SupervisorOptions::Validate() const {
 Supervisor::Supervisor(const SupervisorOptions& options) : o_(options), self_(::getpid()) {}
 
 Supervisor::~Supervisor() {
+  stop_listening_.store(true);
+  if (listener_.joinable()) listener_.join();
   for (Slot& s : slots_)
     if (s.wake_fd >= 0) ::close(s.wake_fd);
   if (poke_[0] >= 0) ::close(poke_[0]);
@@ -94,7 +104,7 @@ Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& 
   so.on_warning = [](const std::string& w) {
     std::fprintf(stderr, "jointlab serve: %s\n", w.c_str());
   };
-  auto store = storage::OpenSqliteStore(options.db_path, so);
+  auto store = storage::OpenStore(options.db_path, so);
   if (!store.ok()) return store.status();
   s->store_ = std::move(*store);
   JL_RETURN_IF_ERROR(MakePipe(s->poke_, true, true));
@@ -104,15 +114,44 @@ Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& 
 }
 
 Status Supervisor::Start() {
-  auto orphans = store_->RequeueAllRunning("the server restarted; its worker was gone");
+  // Alone on the store, every running job is an earlier server's; shared, only the jobs whose
+  // lease expired are (the others' workers renew theirs).
+  auto orphans = o_.shared_store
+                     ? store_->RequeueExpired(WallNow(), {})
+                     : store_->RequeueAllRunning("the server restarted; its worker was gone");
   if (!orphans.ok()) return orphans.status();
   if (!orphans->empty())
     Log("returned " + std::to_string(orphans->size()) +
         " job(s) left running by an earlier server");
-  std::lock_guard<std::mutex> lock(mu_);
-  for (Slot& s : slots_) JL_RETURN_IF_ERROR(Spawn(s));
-  last_expired_check_ = Now();
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (Slot& s : slots_) JL_RETURN_IF_ERROR(Spawn(s));
+    last_expired_check_ = Now();
+  }
+  if (o_.shared_store && o_.workers > 0) listener_ = std::thread([this] { ListenLoop(); });
   return Status::Ok();
+}
+
+void Supervisor::ListenLoop() {
+  std::unique_ptr<storage::Store> store;
+  while (!stop_listening_.load()) {
+    if (!store) {
+      auto s = storage::OpenStore(o_.db_path);
+      if (!s.ok()) {
+        std::this_thread::sleep_for(std::chrono::seconds(1));
+        continue;
+      }
+      store = std::move(*s);
+    }
+    auto queued = store->WaitForQueued(0.5);
+    if (queued.ok()) {
+      if (*queued) WakeWorkers();
+      continue;
+    }
+    if (queued.status().code() == StatusCode::kFailedPrecondition) return;  // cannot tell
+    store.reset();  // a lost connection: open a new one
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
 }
 
 Status Supervisor::Spawn(Slot& slot) {
@@ -120,7 +159,7 @@ Status Supervisor::Spawn(Slot& slot) {
   JL_RETURN_IF_ERROR(MakePipe(wake, true, true));
   slot.generation += 1;
   slot.id = "w" + std::to_string(slot.index) + "." + std::to_string(slot.generation) + "-" +
-            std::to_string(self_);
+            std::to_string(self_) + (o_.shared_store ? "@" + HostName() : std::string());
   // Everything the child needs is built before fork: it may only make async-signal-safe calls.
   std::vector<std::string> args = {
       "jointlab", "worker",    "--db", o_.db_path, "--id",
@@ -405,6 +444,8 @@ int Supervisor::Run(int signal_fd) {
 }
 
 void Supervisor::Shutdown() {
+  stop_listening_.store(true);
+  if (listener_.joinable()) listener_.join();
   {
     std::lock_guard<std::mutex> lock(mu_);
     for (Slot& s : slots_) {

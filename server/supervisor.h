@@ -14,10 +14,12 @@
 // tied to it by PR_SET_PDEATHSIG); WakeWorkers and CancelRunning may be called from any thread.
 #pragma once
 
+#include <atomic>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <sys/types.h>
@@ -29,8 +31,12 @@ namespace jointlab::server {
 
 /// How the supervisor runs its workers.
 struct SupervisorOptions {
-  std::string db_path;                   ///< the store every process opens for itself
-  int workers = 1;                       ///< worker processes, 1..256
+  std::string db_path;  ///< the store every process opens for itself
+  int workers = 1;      ///< worker processes, 0..256 (0: a front end alone)
+  /// Other servers or worker pools use the store too (PostgreSQL, `jointlab worker`): at start
+  /// only expired leases are recovered (never the running jobs of the others), and worker ids
+  /// name this host.
+  bool shared_store = false;
   double lease_seconds = 10.0;           ///< lease the workers take and renew
   double cancel_grace_seconds = 5.0;     ///< a cancelled job still running after this: SIGKILL
   double shutdown_grace_seconds = 10.0;  ///< on shutdown, SIGKILL workers still alive after this
@@ -121,8 +127,12 @@ class Supervisor {
   /// true when killed. Run thread only.
   bool CompareAndKill(Slot& slot, const std::string& job_id, int attempt, KillReason why);
   void Poke();
+  /// Shared stores that can tell (PostgreSQL): wakes the workers when any process queues a job.
+  void ListenLoop();
 
   SupervisorOptions o_;
+  std::thread listener_;
+  std::atomic<bool> stop_listening_{false};
   std::unique_ptr<storage::Store> store_;
   int poke_[2] = {-1, -1};
   pid_t self_ = 0;

@@ -16,6 +16,7 @@
 
 #include "exit_codes.h"
 #include "jointlab/render/renderer.h"
+#include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "plots.h"
 #include "signals.h"
@@ -62,7 +63,7 @@ class Worker {
   Worker(WorkerOptions o, int signal_fd) : o_(std::move(o)), signal_fd_(signal_fd) {}
 
   int Run() {
-    auto store = storage::OpenSqliteStore(o_.db_path);
+    auto store = storage::OpenStore(o_.db_path);
     if (!store.ok()) {
       Log("cannot open the store: " + store.status().ToString());
       return kExitUsage;
@@ -245,7 +246,7 @@ class Worker {
 
   // The second thread: signals, progress, lease and cancel, with its own store connection.
   void ControlLoop() {
-    auto opened = storage::OpenSqliteStore(o_.db_path);
+    auto opened = storage::OpenStore(o_.db_path);
     if (!opened.ok()) Log("control thread: cannot open the store: " + opened.status().ToString());
     std::unique_ptr<storage::Store> store = opened.ok() ? std::move(*opened) : nullptr;
     bool check_now = false;

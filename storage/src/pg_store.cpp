@@ -13,9 +13,13 @@
 #include "jointlab/storage/pg_store.h"
 
 #include <libpq-fe.h>
+#include <poll.h>
 #include <unistd.h>
 
+#include <chrono>
+
 #include <algorithm>
+#include <cerrno>
 #include <climits>
 #include <cmath>
 #include <cstdio>
@@ -812,7 +816,7 @@ class PgStore final : public Store {
                                    "lease_owner = $3",
                                    {P(job_id), P(attempt), P(worker_id), P(note)}));
       if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-      return Status::Ok();
+      return NotifyQueued();
     });
   }
 
@@ -864,6 +868,37 @@ class PgStore final : public Store {
         h.sum_seconds += s;
       }
       return out;
+    });
+  }
+
+  Result<bool> WaitForQueued(double timeout_seconds) override {
+    return Guard<Result<bool>>([&]() -> Result<bool> {
+      if (!std::isfinite(timeout_seconds) || timeout_seconds < 0)
+        return Status::Invalid("timeout_seconds", "must be finite and >= 0");
+      if (!listening_) {
+        JL_RETURN_IF_ERROR(c_->ExecScript("LISTEN jointlab_queued"));
+        listening_ = true;
+      }
+      const auto until =
+          std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_seconds);
+      for (;;) {
+        if (PQconsumeInput(c_->raw()) == 0)
+          return Status(StatusCode::kUnavailable,
+                        std::string("PostgreSQL: ") + PQerrorMessage(c_->raw()));
+        bool any = false;
+        while (PGnotify* n = PQnotifies(c_->raw())) {
+          any = true;
+          PQfreemem(n);
+        }
+        if (any) return true;
+        const double left =
+            std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
+        if (left <= 0) return false;
+        pollfd p = {PQsocket(c_->raw()), POLLIN, 0};
+        const int rc = ::poll(&p, 1, static_cast<int>(std::ceil(left * 1000)));
+        if (rc < 0 && errno != EINTR)
+          return Status(StatusCode::kUnavailable, "poll on the PostgreSQL socket failed");
+      }
     });
   }
 
@@ -1144,6 +1179,13 @@ class PgStore final : public Store {
 
   double Now() const { return clock_(); }
 
+  // A job became claimable: wakes the listeners (WaitForQueued) when the transaction commits.
+  Status NotifyQueued() {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT pg_notify('jointlab_queued', '')"));
+    (void)r;
+    return Status::Ok();
+  }
+
   static Status ValidateNewJob(const NewJob& job) {
     if (job.type.empty()) return Status::Invalid("type", "is empty");
     if (job.type.size() > kMaxIdLength) return Status::Invalid("type", "is longer than 200 bytes");
@@ -1265,6 +1307,7 @@ class PgStore final : public Store {
                                         "digest_json) VALUES ($1, $2, $3)",
                                         {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
     (void)d;
+    JL_RETURN_IF_ERROR(NotifyQueued());
     // The datasets, models and jobs ("JOBID/TRAJECTORY") its spec names.
     std::set<std::string> strings;
     const nlohmann::json spec = nlohmann::json::parse(rec.spec_json, nullptr, false);
@@ -1405,6 +1448,7 @@ class PgStore final : public Store {
                           "WHERE id = $1 AND status = 'running' AND attempt = $2",
                           {P(id), P(attempt), P(status), P(error), P(now)}));
       (void)u;
+      if (status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
       PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
       out.push_back(std::move(rec));
     }
@@ -1488,6 +1532,7 @@ class PgStore final : public Store {
   std::unique_ptr<Conn> c_;
   std::function<double()> clock_;
   pid_t pid_;
+  bool listening_ = false;
 };
 
 }  // namespace pg

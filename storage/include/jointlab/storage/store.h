@@ -184,6 +184,15 @@ class Store {
   /// given ascending bucket bounds (seconds). kInvalidArgument for unsorted bounds.
   virtual Result<JobStatistics> JobStats(const std::vector<double>& bounds) = 0;
 
+  /// Waits up to `timeout_seconds` for a job to be queued by any process (true), for stores
+  /// that can tell (PostgreSQL: LISTEN/NOTIFY; a claim, a requeue and a release notify);
+  /// false when the time passed. kFailedPrecondition for a store that cannot tell (SQLite:
+  /// its processes share one machine and are woken by their supervisor).
+  virtual Result<bool> WaitForQueued(double timeout_seconds) {
+    (void)timeout_seconds;
+    return Status(StatusCode::kFailedPrecondition, "this store cannot wait for queued jobs");
+  }
+
   // --- Results of a job (kNotFound names the job, or the job and the name) ----------------
 
   /// One trajectory with its data.
