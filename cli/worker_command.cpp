@@ -42,6 +42,7 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
   const unsigned cores = std::thread::hardware_concurrency();
   so.workers = cores > 0 ? static_cast<int>(std::min(cores, 256u)) : 1;
   so.shared_store = true;  // beside servers by definition
+  so.log_name = "jointlab worker";
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {

@@ -41,8 +41,14 @@ double WallNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
+// The name its lines start with ("jointlab serve", "jointlab worker"): one supervisor a process.
+std::string& LogName() {
+  static std::string name = "jointlab serve";
+  return name;
+}
+
 void Log(const std::string& msg) {
-  std::fprintf(stderr, "jointlab serve: %s\n", msg.c_str());
+  std::fprintf(stderr, "%s: %s\n", LogName().c_str(), msg.c_str());
 }
 
 std::string DescribeExit(const std::string& who, pid_t pid, int st) {
@@ -96,13 +102,14 @@ Supervisor::~Supervisor() {
 
 Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& options) {
   JL_RETURN_IF_ERROR(options.Validate());
+  LogName() = options.log_name;
   std::unique_ptr<Supervisor> s(new Supervisor(options));
   // The first to open the database (before the workers): converts an old one so that
   // deletions give their space back.
   storage::SqliteOptions so;
   so.convert_to_incremental_vacuum = true;
   so.on_warning = [](const std::string& w) {
-    std::fprintf(stderr, "jointlab serve: %s\n", w.c_str());
+    std::fprintf(stderr, "%s: %s\n", LogName().c_str(), w.c_str());
   };
   auto store = storage::OpenStore(options.db_path, so);
   if (!store.ok()) return store.status();

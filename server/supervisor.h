@@ -37,11 +37,12 @@ struct SupervisorOptions {
   /// only expired leases are recovered (never the running jobs of the others), and worker ids
   /// name this host.
   bool shared_store = false;
-  double lease_seconds = 10.0;           ///< lease the workers take and renew
-  double cancel_grace_seconds = 5.0;     ///< a cancelled job still running after this: SIGKILL
-  double shutdown_grace_seconds = 10.0;  ///< on shutdown, SIGKILL workers still alive after this
-  double requeue_expired_seconds = 5.0;  ///< how often expired leases are looked for
-  std::string exe = "/proc/self/exe";    ///< the jointlab binary the workers run
+  std::string log_name = "jointlab serve";  ///< what its log lines start with
+  double lease_seconds = 10.0;              ///< lease the workers take and renew
+  double cancel_grace_seconds = 5.0;        ///< a cancelled job still running after this: SIGKILL
+  double shutdown_grace_seconds = 10.0;     ///< on shutdown, SIGKILL workers still alive after this
+  double requeue_expired_seconds = 5.0;     ///< how often expired leases are looked for
+  std::string exe = "/proc/self/exe";       ///< the jointlab binary the workers run
   /// Address space of each worker, MiB (RLIMIT_AS): a job that needs more fails with "out of
   /// memory" instead of taking the machine's. 0 = no limit (also in sanitizer builds, whose
   /// shadow memory needs terabytes of address space).

@@ -84,7 +84,8 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
                                                        JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                        JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>")
   add_dependencies(integration_tests jointlab jl_clock_shift)
-  gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600)
+  gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600
+                       FIXTURES_REQUIRED postgresql ENVIRONMENT JOINTLAB_TEST_PG_DIR=${JL_PG_DIR})
 endif()
 
 # Browser tests (tests/web/run.mjs): the real `jointlab serve` driven in Debian's headless

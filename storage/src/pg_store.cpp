@@ -1444,7 +1444,7 @@ class PgStore final : public Store {
                           "lease_owner = CASE WHEN $3 = 'queued' THEN '' ELSE lease_owner END, "
                           "started_at = CASE WHEN $3 = 'queued' THEN 0 ELSE started_at END, "
                           "progress_json = CASE WHEN $3 = 'queued' THEN '' ELSE progress_json "
-                          "END, finished_at = CASE WHEN $3 = 'queued' THEN 0 ELSE $5 END "
+                          "END, finished_at = CASE WHEN $3 = 'queued' THEN 0 ELSE $5::float8 END "
                           "WHERE id = $1 AND status = 'running' AND attempt = $2",
                           {P(id), P(attempt), P(status), P(error), P(now)}));
       (void)u;

@@ -19,6 +19,7 @@ double GaussianProcess::Kernel(const Eigen::RowVectorXd& a, const Eigen::RowVect
 
 GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::VectorXd& y) {
   GaussianProcess best;
+  best.llt_.compute(Eigen::MatrixXd(0, 0));  // an LLT is only copied once it has computed
   best.x_ = x;
   const Eigen::Index m = x.rows();
   best.y_mean_ = m > 0 ? y.mean() : 0.0;
@@ -30,7 +31,10 @@ GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::Vect
   bool any = false;
   for (double length : {0.05, 0.08, 0.12, 0.18, 0.27, 0.4, 0.6, 0.9, 1.4, 2.0}) {
     for (double noise : {1e-6, 1e-4, 1e-3, 1e-2, 0.05, 0.2}) {
-      GaussianProcess g = best;
+      GaussianProcess g;
+      g.x_ = x;
+      g.y_mean_ = best.y_mean_;
+      g.y_scale_ = best.y_scale_;
       g.length_ = length;
       g.noise_ = noise;
       Eigen::MatrixXd k(m, m);

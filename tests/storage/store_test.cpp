@@ -1432,6 +1432,70 @@ TEST_P(AnyStoreTest, ReleaseHandsAJobBackWithoutSpendingItsAttempt) {
 }
 
 }  // namespace
+// Times keep their fractions through every change of state (a parameter PostgreSQL would type
+// as an integer from its context would refuse them).
+TEST_P(AnyStoreTest, TimesKeepTheirFractionsThroughEveryChange) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  clock_.Set(1234.5678);
+  const JobRecord a = Create(*s);
+  EXPECT_EQ(a.created_at, 1234.5678);
+  auto c = s->ClaimNextJob("w", 30.25, 2000.125);
+  ASSERT_TRUE(c.ok() && c->has_value()) << c.status().ToString();
+  EXPECT_EQ((*c)->started_at, 2000.125);
+  EXPECT_EQ((*c)->lease_deadline, 2030.375);
+  ASSERT_TRUE(s->RenewLease(a.id, 1, "w", 2040.0625).ok());
+  clock_.Set(2050.5);
+  auto back = s->RequeueWorkerJobs("w", "killed");  // attempt 1 of 3: queued again
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  ASSERT_EQ(back->size(), 1u);
+  EXPECT_EQ((*back)[0].status, kStatusQueued);
+  NewJob last = Job("simulation", "once", 1);
+  auto once = s->CreateJob(last);
+  ASSERT_TRUE(once.ok());
+  (void)Claim(*s, "v");  // the requeued one (older)
+  auto second = s->ClaimNextJob("v2", 10, 2060.75);
+  ASSERT_TRUE(second.ok() && second->has_value());
+  clock_.Set(2070.875);
+  auto failed = s->RequeueWorkerJobs("v2", "killed");  // its only attempt: failed
+  ASSERT_TRUE(failed.ok()) << failed.status().ToString();
+  ASSERT_EQ(failed->size(), 1u);
+  EXPECT_EQ((*failed)[0].status, kStatusFailed);
+  EXPECT_EQ((*failed)[0].finished_at, 2070.875);
+  auto expired = s->RequeueExpired(1e12 + 0.5, {});
+  ASSERT_TRUE(expired.ok()) << expired.status().ToString();
+  EXPECT_EQ(expired->size(), 1u);
+}
+
+// A job queued by one connection wakes another that waits (PostgreSQL: LISTEN/NOTIFY); SQLite
+// says it cannot tell (its supervisor wakes its own workers).
+TEST_P(AnyStoreTest, WaitForQueuedHearsOfAJobQueuedByAnotherConnection) {
+  auto listener = Open();
+  auto writer = Open();
+  ASSERT_TRUE(listener && writer);
+  if (backend_ == "sqlite") {
+    EXPECT_EQ(listener->WaitForQueued(0.01).status().code(), StatusCode::kFailedPrecondition);
+    return;
+  }
+  auto quiet = listener->WaitForQueued(0.05);
+  ASSERT_TRUE(quiet.ok()) << quiet.status().ToString();
+  EXPECT_FALSE(*quiet);  // nothing queued: the time passes
+  Create(*writer);
+  auto heard = listener->WaitForQueued(10.0);
+  ASSERT_TRUE(heard.ok()) << heard.status().ToString();
+  EXPECT_TRUE(*heard);
+  // A requeue after a lost worker is news too; a claim is not.
+  const JobRecord j = Claim(*writer, "w");
+  auto after_claim = listener->WaitForQueued(0.05);
+  ASSERT_TRUE(after_claim.ok());
+  EXPECT_FALSE(*after_claim);
+  ASSERT_TRUE(writer->RequeueWorkerJobs("w", "killed").ok());
+  auto requeued = listener->WaitForQueued(10.0);
+  ASSERT_TRUE(requeued.ok());
+  EXPECT_TRUE(*requeued) << j.id;
+  EXPECT_EQ(listener->WaitForQueued(-1).status().code(), StatusCode::kInvalidArgument);
+}
+
 INSTANTIATE_TEST_SUITE_P(Stores, AnyStoreTest, ::testing::Values("sqlite", "postgresql"),
                          [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 

@@ -1,0 +1,198 @@
+// Several front ends and worker pools on one PostgreSQL database (a real cluster, started by
+// ctest with tests/support/pg_cluster.sh): jobs submitted to any front end run on any pool,
+// each exactly once, through kill -9 of workers and of a front end; their results equal a
+// single SQLite server's.
+#include <signal.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <map>
+#include <random>
+#include <set>
+
+#include "server_harness.h"
+
+namespace jltest {
+namespace {
+
+std::string PgBase() {
+  const char* dir = std::getenv("JOINTLAB_TEST_PG_DIR");
+  if (!dir || !*dir) return "";
+  std::ifstream in(std::string(dir) + "/url");
+  std::string url;
+  std::getline(in, url);
+  return url;
+}
+
+int Psql(const std::string& base, const std::string& sql) {
+  return std::system(
+      ("psql -q -X -v ON_ERROR_STOP=1 '" + base + "' -c '" + sql + "' > /dev/null").c_str());
+}
+
+std::string PsqlValue(const std::string& url, const std::string& sql) {
+  std::string out;
+  if (FILE* f = popen(("psql -X -tA '" + url + "' -c \"" + sql + "\"").c_str(), "r")) {
+    char buf[256];
+    while (fgets(buf, sizeof buf, f)) out += buf;
+    pclose(f);
+  }
+  while (!out.empty() && out.back() == '\n') out.pop_back();
+  return out;
+}
+
+// A trivial job (a fraction of a second): a short simulation whose figures depend on its name.
+json Trivial(int i) {
+  return {{"type", "simulate"},
+          {"name", "scale " + std::to_string(i)},
+          {"reference",
+           {{"kind", "sine"},
+            {"duration", 0.2},
+            {"amplitude_deg", 0.2 + 0.001 * (i % 300)},
+            {"frequency_hz", 1.0}}}};
+}
+
+class ScaleOutTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    base_ = PgBase();
+    if (base_.empty()) {
+      if (std::getenv("JOINTLAB_TEST_PG_DIR"))
+        FAIL() << "JOINTLAB_TEST_PG_DIR holds no cluster URL";
+      GTEST_SKIP() << "no PostgreSQL cluster (ctest starts one: tests/support/pg_cluster.sh)";
+    }
+    std::random_device rd;
+    db_ = "jl_scale_" + std::to_string(rd());
+    ASSERT_EQ(Psql(base_, "CREATE DATABASE " + db_), 0);
+    url_ = base_.substr(0, base_.rfind('/') + 1) + db_;
+  }
+  void TearDown() override {
+    for (pid_t p : pools_) {
+      ::kill(-p, SIGKILL);
+      ::waitpid(p, nullptr, 0);
+    }
+    fronts_.clear();
+    if (!db_.empty()) Psql(base_, "DROP DATABASE IF EXISTS " + db_ + " WITH (FORCE)");
+  }
+  // A worker pool in a process group of its own (standing in for a machine).
+  pid_t StartPool(int workers) {
+    const std::string log = dir_.path() + "/pool" + std::to_string(pools_.size()) + ".log";
+    std::vector<std::string> args = {
+        JOINTLAB_BINARY,         "worker",           "--db", url_, "--workers",
+        std::to_string(workers), "--shutdown-grace", "2"};
+    const pid_t pid = ::fork();
+    if (pid == 0) {
+      ::setpgid(0, 0);
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      if (fd >= 0) {
+        ::dup2(fd, 1);
+        ::dup2(fd, 2);
+      }
+      ::execv(argv[0], argv.data());
+      ::_exit(127);
+    }
+    pools_.push_back(pid);
+    return pid;
+  }
+  std::unique_ptr<Server> StartFront(int workers, const std::string& name) {
+    const std::string dir = dir_.path() + "/" + name;
+    fs::create_directories(dir);
+    return Server::Start(dir, ServerOptions{workers, {"--db", url_}});
+  }
+
+  TempDir dir_;
+  std::string base_, db_, url_;
+  std::vector<pid_t> pools_;
+  std::vector<std::unique_ptr<Server>> fronts_;
+};
+
+TEST_F(ScaleOutTest, FiveHundredJobsOnThreeFrontEndsAndFourPoolsEachEndOnce) {
+  constexpr int kJobs = 500;
+  fronts_.push_back(StartFront(0, "front0"));  // a front end alone
+  fronts_.push_back(StartFront(1, "front1"));
+  fronts_.push_back(StartFront(1, "front2"));
+  for (const auto& f : fronts_) ASSERT_TRUE(f) << "a front end did not start";
+  for (int p = 0; p < 4; ++p) StartPool(1);
+  std::vector<std::unique_ptr<Api>> apis;
+  for (const auto& f : fronts_) apis.push_back(std::make_unique<Api>(f->port()));
+  std::map<std::string, int> index_of;  // job id -> spec index
+  for (int i = 0; i < kJobs; ++i) {
+    // Round-robin over the front ends still up (the third is killed at job 300).
+    const size_t to = i <= 300 ? static_cast<size_t>(i % 3) : static_cast<size_t>(i % 2);
+    const std::string id = apis[to]->SubmitOk(Trivial(i));
+    ASSERT_FALSE(id.empty());
+    index_of[id] = i;
+    if (i == 150) {
+      // Two workers of two pools, and the front end with the most recent worker, killed.
+      for (int k = 0; k < 2; ++k) {
+        const auto kids = Server::ChildrenOf(pools_[static_cast<size_t>(k)]);
+        if (!kids.empty()) ::kill(kids.front(), SIGKILL);
+      }
+    }
+    if (i == 300) {
+      fronts_[2]->Kill(SIGKILL);
+      fronts_[2]->Wait(30);
+    }
+  }
+  // Every job ends, each once, wherever it ran.
+  Api& api = *apis[0];
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return PsqlValue(url_, "SELECT count(*) FROM jobs WHERE status = 'succeeded'") ==
+               std::to_string(kJobs);
+      },
+      600))
+      << PsqlValue(url_, "SELECT status, count(*) FROM jobs GROUP BY status");
+  EXPECT_EQ(PsqlValue(url_, "SELECT count(*) FROM jobs"), std::to_string(kJobs));
+  EXPECT_EQ(PsqlValue(url_, "SELECT count(DISTINCT job_id) FROM metrics"), std::to_string(kJobs));
+  // Every finished attempt wrote its results once: as many jobs with trajectories as jobs.
+  EXPECT_EQ(PsqlValue(url_, "SELECT count(DISTINCT job_id) FROM trajectories"),
+            std::to_string(kJobs));
+  // Jobs ran on several hosts' workers: the pools and the surviving front end.
+  const std::string owners = PsqlValue(url_, "SELECT count(DISTINCT lease_owner) FROM jobs");
+  EXPECT_GE(std::stoi(owners), 4) << owners;
+  // The same specs on one SQLite server give the same figures.
+  TempDir single;
+  auto alone = Server::Start(single.path(), ServerOptions{2, {}});
+  ASSERT_TRUE(alone);
+  Api one(alone->port());
+  std::map<int, std::string> single_ids;
+  for (int i = 0; i < kJobs; i += 25) single_ids[i] = one.SubmitOk(Trivial(i));
+  for (const auto& [id, i] : index_of) {
+    if (!single_ids.count(i)) continue;
+    const json shared = api.Job(id);
+    const json mine = one.WaitDone(single_ids[i]);
+    ASSERT_EQ(mine["status"], "succeeded");
+    EXPECT_EQ(shared["metrics"], mine["metrics"]) << "spec " << i;
+    EXPECT_EQ(shared["spec"], mine["spec"]) << "spec " << i;
+  }
+}
+
+TEST_F(ScaleOutTest, AnIdlePoolOnAnotherHostStartsAJobQueuedElsewhereAtOnce) {
+  fronts_.push_back(StartFront(0, "front"));
+  ASSERT_TRUE(fronts_[0]);
+  StartPool(2);
+  Api api(fronts_[0]->port());
+  // Let the pool go idle first.
+  const std::string warm = api.SubmitOk(Trivial(0));
+  ASSERT_EQ(api.WaitDone(warm)["status"], "succeeded");
+  std::vector<double> waits;
+  for (int i = 1; i <= 20; ++i) {
+    const std::string id = api.SubmitOk(Trivial(i));
+    const json done = api.WaitDone(id);
+    ASSERT_EQ(done["status"], "succeeded");
+    waits.push_back(done["started_at"].get<double>() - done["created_at"].get<double>());
+  }
+  std::sort(waits.begin(), waits.end());
+  const double median_ms = 1000 * waits[waits.size() / 2];
+  std::printf("# submit to running with idle workers elsewhere: median %.1f ms, max %.1f ms\n",
+              median_ms, 1000 * waits.back());
+  // Reported, not asserted (the store test AnyStoreTest.WaitForQueued... checks the
+  // notification itself); without it the pool finds a job at its next idle poll (1 s).
+  EXPECT_EQ(waits.size(), 20u);
+}
+
+}  // namespace
+}  // namespace jltest
