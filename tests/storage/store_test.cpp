@@ -1467,6 +1467,58 @@ TEST_P(AnyStoreTest, TimesKeepTheirFractionsThroughEveryChange) {
   EXPECT_EQ(expired->size(), 1u);
 }
 
+// Claims with 8 connections at once (as 8 workers would): every job claimed and completed once;
+// the rate is reported (measured, not asserted).
+TEST_P(AnyStoreTest, EightConnectionsClaimEveryJobOnceAndReportTheRate) {
+  constexpr int kJobs = 2000, kThreads = 8;
+  {
+    auto s = Open();
+    ASSERT_TRUE(s);
+    std::vector<NewJob> batch(kJobs, Job("simulation", "trivial"));
+    ASSERT_TRUE(s->CreateJobs(batch).ok());
+  }
+  const std::string location = Location();
+  std::vector<std::vector<std::string>> got(kThreads);
+  std::vector<Status> errors(kThreads);
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t)
+    threads.emplace_back([&, t] {
+      auto mine = OpenStore(location, Options());
+      if (!mine.ok()) {
+        errors[static_cast<size_t>(t)] = mine.status();
+        return;
+      }
+      JobOutcome done;
+      done.status = kStatusSucceeded;
+      done.result_json = "{}";
+      for (;;) {
+        auto c = (*mine)->ClaimNextJob("w" + std::to_string(t), 30.0, 3000.0);
+        if (!c.ok()) {
+          errors[static_cast<size_t>(t)] = c.status();
+          return;
+        }
+        if (!c->has_value()) return;
+        const Status st = (*mine)->CompleteJob((*c)->id, (*c)->attempt, done);
+        if (!st.ok()) {
+          errors[static_cast<size_t>(t)] = st;
+          return;
+        }
+        got[static_cast<size_t>(t)].push_back((*c)->id);
+      }
+    });
+  for (auto& t : threads) t.join();
+  const double secs =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  for (const Status& e : errors) EXPECT_TRUE(e.ok()) << e.ToString();
+  std::set<std::string> all;
+  for (const auto& ids : got)
+    for (const auto& id : ids) EXPECT_TRUE(all.insert(id).second) << "claimed twice: " << id;
+  EXPECT_EQ(all.size(), static_cast<size_t>(kJobs));
+  std::printf("# %s: %d claims and completions by %d connections in %.2f s: %.0f claims/s\n",
+              backend_.c_str(), kJobs, kThreads, secs, kJobs / secs);
+}
+
 // A job queued by one connection wakes another that waits (PostgreSQL: LISTEN/NOTIFY); SQLite
 // says it cannot tell (its supervisor wakes its own workers).
 TEST_P(AnyStoreTest, WaitForQueuedHearsOfAJobQueuedByAnotherConnection) {
