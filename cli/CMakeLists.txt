@@ -2,6 +2,7 @@
 # the benchmarks themselves come from bench/). The composition root: it depends on the other rooms, none on it.
 add_executable(jointlab
   bench_command.cpp
+  db_command.cpp
   gc_command.cpp
   main.cpp
   run_command.cpp

@@ -49,6 +49,10 @@ int SubmitCommand(const std::vector<std::string>& args);
 /// store that servers share; exits 0 after SIGTERM/SIGINT, 2 for bad usage.
 int WorkerPoolCommand(const std::vector<std::string>& args);
 
+/// `jointlab db copy SRC DST`: copies every dataset and job of one store into an empty other
+/// (ids, times, results and plots kept) and compares the counts; exits 0, 2 usage, 3 failed.
+int DbCommand(const std::vector<std::string>& args);
+
 /// `jointlab gc --server URL (--keep N | --before DATE) [--dry-run]`: deletes old finished jobs
 /// through the API, never what a kept job refers to; exits 0 done, 2 usage or transport error.
 int GcCommand(const std::vector<std::string>& args);

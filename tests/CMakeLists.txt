@@ -82,8 +82,9 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
   target_link_options(jl_clock_shift PRIVATE -fno-sanitize=all)
   target_compile_definitions(integration_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
                                                        JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-                                                       JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>")
-  add_dependencies(integration_tests jointlab jl_clock_shift)
+                                                       JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>"
+                                                       JOINTLAB_SEED_JOBS="$<TARGET_FILE:seed_jobs>")
+  add_dependencies(integration_tests jointlab jl_clock_shift seed_jobs)
   gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600
                        FIXTURES_REQUIRED postgresql ENVIRONMENT JOINTLAB_TEST_PG_DIR=${JL_PG_DIR})
 endif()

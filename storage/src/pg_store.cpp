@@ -1089,6 +1089,68 @@ class PgStore final : public Store {
     });
   }
 
+  // --- Copies -------------------------------------------------------------------------------
+
+  Status ImportJob(const JobRecord& j, const JobOutcome& r) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
+      if (!IsValidJobStatus(j.status))
+        return Status::Invalid("status", "unknown '" + j.status + "'");
+      if (j.status == kStatusRunning)
+        return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
+      NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id};
+      JL_RETURN_IF_ERROR(ValidateNewJob(shape));
+      const bool finished = IsTerminalJobStatus(j.status);
+      if (finished && j.status == r.status) JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
+      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      auto ins = c_->Exec(
+          "INSERT INTO jobs (id, type, name, status, error, attempt, max_attempts, "
+          "completed_attempt, lease_owner, lease_deadline, progress_json, parent_id, "
+          "cancel_requested, created_at, started_at, finished_at, error_code) VALUES ($1, $2, "
+          "$3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)",
+          {P(j.id), P(j.type), P(j.name), P(j.status), P(j.error), P(j.attempt), P(j.max_attempts),
+           P(finished ? j.attempt : 0), P(j.lease_owner), P(j.lease_deadline), P(j.progress_json),
+           j.parent_id.empty() ? Null() : P(j.parent_id),
+           Param{j.cancel_requested ? "true" : "false"}, P(j.created_at), P(j.started_at),
+           P(j.finished_at), P(j.error_code)});
+      if (!ins.ok() && ins.status().code() == StatusCode::kFailedPrecondition)
+        return Status(StatusCode::kFailedPrecondition,
+                      "job " + j.id + " exists already, or its parent does not (" +
+                          ins.status().message() + ")");
+      if (!ins.ok()) return ins.status();
+      PG_ASSIGN_OR_RETURN(Res d,
+                          c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
+                                   "result_json, digest_json) VALUES ($1, $2, $3, $4)",
+                                   {P(j.id), P(j.spec_json), P(j.result_json), P(j.digest_json)}));
+      (void)d;
+      JL_RETURN_IF_ERROR(InsertRefs(j.id, j.spec_json));
+      if (finished) {
+        JL_RETURN_IF_ERROR(InsertOutcomeRows(j.id, r, j.finished_at));
+        for (const Artifact& a : r.artifacts)
+          JL_RETURN_IF_ERROR(UpsertArtifact(j.id, a, j.finished_at));
+      }
+      if (j.status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
+      return txn.Commit();
+    });
+  }
+
+  Status ImportDataset(const Dataset& d) override {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
+      JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+      const F64 bytes(d.data);
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
+                                          "n_columns, n_rows, columns, data, unit) VALUES ($1, "
+                                          "$2, $3, $4, $5, $6, $7, $8, $9)",
+                                          {P(d.id), P(d.name), P(d.dt), P(d.created_at),
+                                           P(static_cast<int64_t>(d.columns.size())), P(d.rows),
+                                           P(internal::EncodeColumns(d.columns)),
+                                           Bytes(bytes.data, bytes.size), P(d.unit)}));
+      (void)r;
+      return Status::Ok();
+    });
+  }
+
   // --- Deletion -----------------------------------------------------------------------------
 
   Result<std::vector<JobRecord>> Referrers(const std::string& id) override {
@@ -1308,29 +1370,32 @@ class PgStore final : public Store {
                                         {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
     (void)d;
     JL_RETURN_IF_ERROR(NotifyQueued());
-    // The datasets, models and jobs ("JOBID/TRAJECTORY") its spec names.
+    JL_RETURN_IF_ERROR(InsertRefs(rec.id, rec.spec_json));
+    return rec;
+  }
+
+  // What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").
+  Status InsertRefs(const std::string& job_id, const std::string& spec_json) {
     std::set<std::string> strings;
-    const nlohmann::json spec = nlohmann::json::parse(rec.spec_json, nullptr, false);
+    const nlohmann::json spec = nlohmann::json::parse(spec_json, nullptr, false);
     if (!spec.is_discarded()) Strings(spec, strings);
     std::set<std::string> job_prefixes;
     for (const std::string& s : strings) {
       const size_t slash = s.find('/');
       if (slash != std::string::npos && slash > 0) job_prefixes.insert(s.substr(0, slash));
     }
-    if (!strings.empty()) {
-      PG_ASSIGN_OR_RETURN(
-          Res refs,
-          c_->Exec("INSERT INTO job_refs (job_id, ref_id, ref_kind) "
-                   "SELECT $1, v, CASE WHEN v IN (SELECT id FROM datasets) THEN 'dataset' "
-                   "ELSE 'model' END FROM unnest($2::text[]) v "
-                   "WHERE v IN (SELECT id FROM datasets) OR v IN (SELECT id FROM models) "
-                   "UNION SELECT $1, v, 'job' FROM unnest($3::text[]) v "
-                   "WHERE v IN (SELECT id FROM jobs WHERE id <> $1) "
-                   "ON CONFLICT DO NOTHING",
-                   {P(rec.id), P(TextArray(strings)), P(TextArray(job_prefixes))}));
-      (void)refs;
-    }
-    return rec;
+    if (strings.empty()) return Status::Ok();
+    PG_ASSIGN_OR_RETURN(
+        Res refs, c_->Exec("INSERT INTO job_refs (job_id, ref_id, ref_kind) "
+                           "SELECT $1, v, CASE WHEN v IN (SELECT id FROM datasets) THEN 'dataset' "
+                           "ELSE 'model' END FROM unnest($2::text[]) v "
+                           "WHERE v IN (SELECT id FROM datasets) OR v IN (SELECT id FROM models) "
+                           "UNION SELECT $1, v, 'job' FROM unnest($3::text[]) v "
+                           "WHERE v IN (SELECT id FROM jobs WHERE id <> $1) "
+                           "ON CONFLICT DO NOTHING",
+                           {P(job_id), P(TextArray(strings)), P(TextArray(job_prefixes))}));
+    (void)refs;
+    return Status::Ok();
   }
 
   Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now) {

@@ -217,6 +217,93 @@ Result<std::vector<Dataset>> SqliteStore::ListDatasets() {
   });
 }
 
+Status SqliteStore::ImportJob(const JobRecord& j, const JobOutcome& r) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
+    if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
+    if (j.status == kStatusRunning)
+      return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
+    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id};
+    JL_RETURN_IF_ERROR(ValidateNewJob(shape));
+    if (IsTerminalJobStatus(j.status) && j.status == r.status)
+      JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
+    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+    {
+      ST_ASSIGN_OR_RETURN(
+          Query q,
+          db_->Prepare("INSERT INTO jobs (id, type, name, status, error, attempt, max_attempts, "
+                       "completed_attempt, lease_owner, lease_deadline, progress_json, parent_id, "
+                       "cancel_requested, created_at, started_at, finished_at, error_code) "
+                       "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, "
+                       "?16, ?17)"));
+      q.Bind(1, j.id)
+          .Bind(2, j.type)
+          .Bind(3, j.name)
+          .Bind(4, j.status)
+          .Bind(5, j.error)
+          .Bind(6, j.attempt)
+          .Bind(7, j.max_attempts)
+          .Bind(8, IsTerminalJobStatus(j.status) ? j.attempt : 0)
+          .Bind(9, j.lease_owner)
+          .Bind(10, j.lease_deadline)
+          .Bind(11, j.progress_json)
+          .Bind(13, j.cancel_requested ? 1 : 0)
+          .Bind(14, j.created_at)
+          .Bind(15, j.started_at)
+          .Bind(16, j.finished_at)
+          .Bind(17, j.error_code);
+      if (j.parent_id.empty())
+        q.BindNull(12);
+      else
+        q.Bind(12, j.parent_id);
+      Status st = q.Run();
+      if (st.code() == StatusCode::kFailedPrecondition)
+        return Status(st.code(), "job " + j.id + " exists already, or its parent does not (" +
+                                     st.message() + ")");
+      JL_RETURN_IF_ERROR(st);
+    }
+    {
+      ST_ASSIGN_OR_RETURN(Query d,
+                          db_->Prepare("INSERT INTO job_documents (job_id, spec_json, "
+                                       "result_json, digest_json) VALUES (?1, ?2, ?3, ?4)"));
+      JL_RETURN_IF_ERROR(
+          d.Bind(1, j.id).Bind(2, j.spec_json).Bind(3, j.result_json).Bind(4, j.digest_json).Run());
+    }
+    {
+      ST_ASSIGN_OR_RETURN(Query refs, db_->Prepare(internal::JobRefsInsertSql()));
+      JL_RETURN_IF_ERROR(refs.Bind(1, j.id).Bind(2, j.spec_json).Run());
+    }
+    if (IsTerminalJobStatus(j.status)) {
+      JL_RETURN_IF_ERROR(InsertOutcomeRows(j.id, r, j.finished_at));
+      for (const Artifact& a : r.artifacts)
+        JL_RETURN_IF_ERROR(UpsertArtifact(j.id, a, j.finished_at));
+    }
+    return txn.Commit();
+  });
+}
+
+Status SqliteStore::ImportDataset(const Dataset& d) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
+    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+    const Float64Bytes bytes(d.data);
+    ST_ASSIGN_OR_RETURN(
+        Query q,
+        db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, n_rows, columns, "
+                     "data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
+    q.Bind(1, d.id)
+        .Bind(2, d.name)
+        .Bind(3, d.dt)
+        .Bind(4, d.created_at)
+        .Bind(5, static_cast<int64_t>(d.columns.size()))
+        .Bind(6, d.rows)
+        .Bind(7, internal::EncodeColumns(d.columns))
+        .BindBlobStatic(8, bytes.data, bytes.size)
+        .Bind(9, d.unit);
+    return q.Run();
+  });
+}
+
 Result<std::vector<JobRecord>> SqliteStore::Referrers(const std::string& id) {
   return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
     JL_RETURN_IF_ERROR(CheckId(id, "id"));

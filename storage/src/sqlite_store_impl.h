@@ -301,6 +301,12 @@ class SqliteStore final : public Store {
 
   Result<std::vector<Dataset>> ListDatasets() override;
 
+  // --- Copies ---------------------------------------------------------------------------
+
+  Status ImportJob(const JobRecord& job, const JobOutcome& results) override;
+
+  Status ImportDataset(const Dataset& d) override;
+
   // --- Deletion -------------------------------------------------------------------------
 
   Result<std::vector<JobRecord>> Referrers(const std::string& id) override;

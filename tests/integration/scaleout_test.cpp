@@ -194,5 +194,61 @@ TEST_F(ScaleOutTest, AnIdlePoolOnAnotherHostStartsAJobQueuedElsewhereAtOnce) {
   EXPECT_EQ(waits.size(), 20u);
 }
 
+// `jointlab db copy` of a SQLite history of 1 000 seeded jobs and real ones (trajectories, models,
+// plots, a study with its children) into PostgreSQL: the counts match, and the documents, a
+// trajectory and a plot read back through the API are the same bytes.
+TEST_F(ScaleOutTest, ADatabaseCopyKeepsEveryDocumentTrajectoryAndPlot) {
+  TempDir src;
+  std::string study, ident;
+  {
+    auto server = Server::Start(src.path(), ServerOptions{2, {}});
+    ASSERT_TRUE(server);
+    Api api(server->port());
+    ident = api.SubmitOk(SmallIdentify(20, "copied identify"));
+    study = api.SubmitOk({{"type", "study"},
+                          {"base", {{"type", "simulate"}, {"reference", {{"duration", 0.2}}}}},
+                          {"parameters", {{"reference.amplitude_deg", {0.2, 0.4}}}},
+                          {"objective", {{"metric", "tracking_rmse_deg"}}}});
+    ASSERT_EQ(api.WaitDone(ident)["status"], "succeeded");
+    ASSERT_EQ(api.WaitDone(study)["status"], "succeeded");
+    server->Kill(SIGTERM);
+    ASSERT_EQ(server->Wait(60), 0);
+  }
+  const std::string db = src.path() + "/jointlab.db";
+  ASSERT_EQ(std::system((std::string(JOINTLAB_SEED_JOBS) + " " + db + " 1000 > /dev/null").c_str()),
+            0);
+  const std::string copy = std::string(JOINTLAB_BINARY) + " db copy " + db + " '" + url_ + "'";
+  EXPECT_EQ(std::system((copy + " > " + dir_.path() + "/copy.log 2>&1").c_str()), 0)
+      << std::ifstream(dir_.path() + "/copy.log").rdbuf();
+  // Into a store that is not empty: refused, exit 2.
+  const int again = std::system((copy + " > /dev/null 2>&1").c_str());
+  EXPECT_TRUE(WIFEXITED(again) && WEXITSTATUS(again) == 2);
+  auto a = Server::Start(src.path(), ServerOptions{0, {}});
+  auto b = StartFront(0, "copy");
+  ASSERT_TRUE(a && b);
+  Api from(a->port()), to(b->port());
+  const std::vector<std::string> ids = from.AllJobIds();
+  ASSERT_EQ(ids.size(), 1000u + 2 + 2);  // seeded, identify, study and its two children
+  EXPECT_EQ(to.AllJobIds(), ids);
+  std::mt19937 rng(7);
+  std::vector<std::string> sample = {ident, study};
+  for (int k = 0; k < 3; ++k) sample.push_back(ids[rng() % ids.size()]);
+  for (const std::string& id : sample) {
+    const Reply x = from.Get("/api/v1/jobs/" + id), y = to.Get("/api/v1/jobs/" + id);
+    ASSERT_EQ(x.status, 200);
+    EXPECT_EQ(x.body, y.body) << id;
+  }
+  const json doc = from.Job(ident);
+  const std::string traj = doc["trajectories"][0]["name"], plot = doc["plots"][0]["name"];
+  EXPECT_EQ(from.Get("/api/v1/jobs/" + ident + "/trajectories/" + traj + "?format=csv").body,
+            to.Get("/api/v1/jobs/" + ident + "/trajectories/" + traj + "?format=csv").body);
+  EXPECT_EQ(from.Get("/api/v1/jobs/" + ident + "/plots/" + plot + ".png").body,
+            to.Get("/api/v1/jobs/" + ident + "/plots/" + plot + ".png").body);
+  const std::string model = doc["models"][0]["id"];
+  EXPECT_EQ(from.Get("/api/v1/models/" + model).body, to.Get("/api/v1/models/" + model).body);
+  EXPECT_EQ(from.Get("/api/v1/jobs?parent=" + study).body,
+            to.Get("/api/v1/jobs?parent=" + study).body);
+}
+
 }  // namespace
 }  // namespace jltest

@@ -1508,8 +1508,7 @@ TEST_P(AnyStoreTest, EightConnectionsClaimEveryJobOnceAndReportTheRate) {
       }
     });
   for (auto& t : threads) t.join();
-  const double secs =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   for (const Status& e : errors) EXPECT_TRUE(e.ok()) << e.ToString();
   std::set<std::string> all;
   for (const auto& ids : got)
@@ -1517,6 +1516,77 @@ TEST_P(AnyStoreTest, EightConnectionsClaimEveryJobOnceAndReportTheRate) {
   EXPECT_EQ(all.size(), static_cast<size_t>(kJobs));
   std::printf("# %s: %d claims and completions by %d connections in %.2f s: %.0f claims/s\n",
               backend_.c_str(), kJobs, kThreads, secs, kJobs / secs);
+}
+
+// A job and a dataset copied from one store into another (each backend into each): the record,
+// documents and results read back the same; a running job and an existing id are refused.
+TEST_P(AnyStoreTest, ImportedJobsAndDatasetsReadBackAsTheyWere) {
+  auto from = OpenAt((fs::path(dir_) / "source.db").string());
+  auto to = Open();
+  ASSERT_TRUE(from && to);
+  Dataset d;
+  d.name = "log";
+  d.unit = "m";
+  d.dt = 1e-3;
+  d.columns = {"t", "u", "y"};
+  d.rows = 2;
+  d.data = {0, 1e-3, 0.5, -0.25, 1.0 / 3, 2.0 / 3};
+  auto made = from->CreateDataset(d);
+  ASSERT_TRUE(made.ok());
+  NewJob parent = Job("study", "parent");
+  parent.spec_json = R"({"data": {"id": ")" + made->id + R"("}})";
+  auto p = from->CreateJob(parent);
+  ASSERT_TRUE(p.ok());
+  NewJob child = Job("identify", "child");
+  child.parent_id = p->id;
+  auto c = from->CreateJob(child);
+  ASSERT_TRUE(c.ok());
+  const JobRecord run = Claim(*from, "w");  // the parent (older)
+  JobOutcome o = SomeOutcome("imp");
+  o.metrics["nan"] = std::nan("");
+  ASSERT_TRUE(from->CompleteJob(run.id, run.attempt, o).ok());
+  auto pd = from->GetDataset(made->id);
+  ASSERT_TRUE(pd.ok());
+  ASSERT_TRUE(to->ImportDataset(*pd).ok());
+  for (const std::string& id : {p->id, c->id}) {
+    auto j = from->GetJob(id);
+    ASSERT_TRUE(j.ok());
+    JobOutcome r;
+    r.status = j->status;
+    r.result_json = j->result_json;
+    if (j->status == kStatusSucceeded) {
+      r.metrics = *from->GetMetrics(id);
+      r.trajectories.push_back(*from->GetTrajectory(id, "closed_loop"));
+      r.models = *from->ListModels(id);
+      r.artifacts.push_back(*from->GetArtifact(id, "plot.png"));
+    }
+    const Status st = to->ImportJob(*j, r);
+    ASSERT_TRUE(st.ok()) << st.ToString();
+    auto back = to->GetJob(id);
+    ASSERT_TRUE(back.ok());
+    EXPECT_EQ(back->status, j->status);
+    EXPECT_EQ(back->created_at, j->created_at);
+    EXPECT_EQ(back->finished_at, j->finished_at);
+    EXPECT_EQ(back->attempt, j->attempt);
+    EXPECT_EQ(back->spec_json, j->spec_json);
+    EXPECT_EQ(back->result_json, j->result_json);
+    EXPECT_EQ(back->parent_id, j->parent_id);
+    EXPECT_EQ(to->ImportJob(*j, r).code(), StatusCode::kFailedPrecondition);  // exists
+  }
+  EXPECT_EQ(to->GetDataset(made->id)->data, d.data);
+  EXPECT_EQ(to->GetDataset(made->id)->unit, "m");
+  EXPECT_EQ(to->GetTrajectory(p->id, "closed_loop")->data, o.trajectories[0].data);
+  EXPECT_EQ(to->GetModel("model-imp")->weights, o.models[0].weights);
+  EXPECT_TRUE(std::isnan(to->GetMetrics(p->id)->at("nan")));
+  EXPECT_EQ(to->GetArtifact(p->id, "plot.png")->bytes, o.artifacts[0].bytes);
+  EXPECT_EQ(to->Referrers(made->id)->size(), 1u);  // its reference was recorded
+  EXPECT_EQ(to->Referrers(p->id)->size(), 1u);     // and the child's parent
+  // The queued child can be claimed from the copy; a running job is not copied.
+  EXPECT_EQ(Claim(*to, "w2").id, c->id);
+  auto running = to->GetJob(c->id);
+  JobRecord other = *running;
+  other.id = "another";
+  EXPECT_EQ(to->ImportJob(other, JobOutcome{}).code(), StatusCode::kInvalidArgument);
 }
 
 // A job queued by one connection wakes another that waits (PostgreSQL: LISTEN/NOTIFY); SQLite

@@ -221,6 +221,18 @@ class Store {
   /// All datasets without data, newest first.
   virtual Result<std::vector<Dataset>> ListDatasets() = 0;
 
+  // --- Copies between stores (jointlab db copy) -----------------------------------------------
+
+  /// Writes a job as another store holds it: its record as it is (id, status, attempts, times,
+  /// error, progress, parent) with its spec, digest and result documents, and, for a finished
+  /// job, its metrics, trajectories, models (ids kept) and artifacts, in one transaction; what
+  /// its spec refers to is recorded as at creation (import what it refers to first). A running
+  /// job is refused (kInvalidArgument): copy a store whose server is stopped. kFailedPrecondition
+  /// when the id exists.
+  virtual Status ImportJob(const JobRecord& job, const JobOutcome& results) = 0;
+  /// Writes a dataset with its own id and creation time; kFailedPrecondition when the id exists.
+  virtual Status ImportDataset(const Dataset& dataset) = 0;
+
   // --- Deletion ---------------------------------------------------------------------------
   // A job refers to a dataset or a model when its spec holds that id as a string, and to a job
   // when it names one of its trajectories ("JOB/NAME") (recorded at creation); a child job
