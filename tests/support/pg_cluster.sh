@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # A throw-away PostgreSQL cluster for the tests (Debian's postgresql-15, never a mock):
-#   tests/support/pg_cluster.sh start DIR   initdb into DIR/data, start it on a free loopback
-#                                           port, write its URL to DIR/url
-#   tests/support/pg_cluster.sh stop DIR    stop it and remove DIR
+#   tests/support/pg_cluster.sh start DIR   initdb into a new /tmp/jointlab-pg.XXXXXX, start it
+#                                           on a free loopback port, write its URL to DIR/url
+#   tests/support/pg_cluster.sh stop DIR    stop it and remove both
 # Run as root (a CI container), the cluster belongs to the postgres user (PostgreSQL refuses
 # to run as root); local connections are trusted (loopback only, a temporary cluster).
 set -euo pipefail
@@ -16,24 +16,34 @@ as_owner() {
 }
 case $cmd in
   start)
-    if [ -f "$dir/url" ] && as_owner "$bin/pg_ctl" -D "$dir/data" status >/dev/null 2>&1; then
+    if [ -f "$dir/url" ] && [ -f "$dir/datadir" ] &&
+      as_owner "$bin/pg_ctl" -D "$(cat "$dir/datadir")" status >/dev/null 2>&1; then
       exit 0  # already running
     fi
-    rm -rf "$dir"
+    bash "$0" stop "$dir"
     mkdir -p "$dir"
-    if [ "$(id -u)" -eq 0 ]; then chown postgres "$dir"; fi
+    # The cluster lives in /tmp: the owner (postgres, when run as root) may not be able to
+    # reach a build tree under /root.
+    data=$(mktemp -d /tmp/jointlab-pg.XXXXXX)
+    echo "$data" >"$dir/datadir"
+    if [ "$(id -u)" -eq 0 ]; then chown postgres "$data"; fi
     user=$(if [ "$(id -u)" -eq 0 ]; then echo postgres; else id -un; fi)
-    as_owner "$bin/initdb" -D "$dir/data" --auth=trust --username="$user" --encoding=UTF8 \
+    as_owner "$bin/initdb" -D "$data/data" --auth=trust --username="$user" --encoding=UTF8 \
       --locale=C.UTF-8 >"$dir/initdb.log" 2>&1 || { cat "$dir/initdb.log" >&2; exit 1; }
     port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-    as_owner "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
-      -o "-c listen_addresses=127.0.0.1 -c port=$port -c unix_socket_directories=$dir -c max_connections=200 -c fsync=off -c shared_buffers=64MB" \
-      start >/dev/null || { cat "$dir/server.log" >&2; exit 1; }
+    as_owner "$bin/pg_ctl" -D "$data/data" -l "$data/server.log" -w -t 60 \
+      -o "-c listen_addresses=127.0.0.1 -c port=$port -c unix_socket_directories=$data -c max_connections=200 -c fsync=off -c shared_buffers=64MB" \
+      start >/dev/null || { cat "$data/server.log" >&2; exit 1; }
     echo "postgresql://$user@127.0.0.1:$port/postgres" >"$dir/url"
-    chmod a+r "$dir/url"
     ;;
   stop)
-    if [ -d "$dir/data" ]; then as_owner "$bin/pg_ctl" -D "$dir/data" -m immediate stop >/dev/null 2>&1 || true; fi
+    if [ -f "$dir/datadir" ]; then
+      data=$(cat "$dir/datadir")
+      if [ -d "$data/data" ]; then
+        as_owner "$bin/pg_ctl" -D "$data/data" -m immediate stop >/dev/null 2>&1 || true
+      fi
+      case $data in /tmp/jointlab-pg.*) rm -rf "$data" ;; esac
+    fi
     rm -rf "$dir"
     ;;
   *) echo "usage: $0 start|stop DIR" >&2; exit 2 ;;
