@@ -114,6 +114,11 @@ std::string Describe(const Counts& c) {
 }
 
 int Copy(const std::string& from, const std::string& to) {
+  for (const std::string* url : {&from, &to})
+    if (const Status pw = storage::CheckNoPassword(*url, url == &from ? "SRC" : "DST"); !pw.ok()) {
+      std::fprintf(stderr, "jointlab db copy: %s\n", pw.ToString().c_str());
+      return kExitUsage;
+    }
   auto src = storage::OpenStore(from);
   if (!src.ok()) {
     std::fprintf(stderr, "jointlab db copy: %s: %s\n", from.c_str(),

@@ -84,6 +84,7 @@ struct ServeOptions {
   /// Every field in range; the status names the option.
   Status Validate() const {
     if (db.empty()) return Status::Invalid("--db", "is empty");
+    JL_RETURN_IF_ERROR(storage::CheckNoPassword(db, "--db"));
     if (host.empty()) return Status::Invalid("--listen", "needs a host");
     if (port < 0 || port > 65535)
       return Status::Invalid("--listen", "port must be within 0..65535");

@@ -86,6 +86,10 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
     std::fprintf(stderr, "jointlab worker: --workers must be within 1..256\n");
     return kExitUsage;
   }
+  if (const Status pw = storage::CheckNoPassword(so.db_path, "--db"); !pw.ok()) {
+    std::fprintf(stderr, "jointlab worker: %s\n", pw.ToString().c_str());
+    return kExitUsage;
+  }
   const Status valid = so.Validate();
   if (!valid.ok()) {
     std::fprintf(stderr, "jointlab worker: %s\n", valid.ToString().c_str());

@@ -48,6 +48,24 @@ bool IsPostgresUrl(const std::string& location) {
   return location.rfind("postgresql://", 0) == 0 || location.rfind("postgres://", 0) == 0;
 }
 
+Status CheckNoPassword(const std::string& location, const std::string& field) {
+  if (!IsPostgresUrl(location)) return Status::Ok();
+  const size_t start = location.find("://") + 3;
+  const size_t end = location.find_first_of("/?", start);
+  const std::string authority =
+      location.substr(start, end == std::string::npos ? std::string::npos : end - start);
+  const size_t at = authority.rfind('@');
+  const bool in_user =
+      at != std::string::npos && authority.substr(0, at).find(':') != std::string::npos;
+  const bool in_query = location.find("password=") != std::string::npos;
+  if (in_user || in_query)
+    return Status::Invalid(field,
+                           "carries a password; put it in PGPASSFILE, ~/.pgpass or "
+                           "PGPASSWORD instead (a command line is visible to every user "
+                           "of the machine)");
+  return Status::Ok();
+}
+
 namespace pg {
 
 namespace {

@@ -185,4 +185,28 @@ TEST(RunCommandTest, BadExperimentSpecsExitTwo) {
   EXPECT_NE(o.out.find("model: is required"), std::string::npos) << o.out;
 }
 
+// A study in this process: its ranking printed, the exit by its constraints, a bad parameter
+// named.
+TEST(RunCommandTest, AStudyExitsByItsConstraints) {
+  const auto study = [](double accuracy) {
+    return json{{"type", "study"},
+                {"base", {{"type", "identify"}, {"rknn", {{"iterations", 5}, {"restarts", 1}}}}},
+                {"parameters", {{"rknn.hidden.f", {4, 8}}}},
+                {"seeds", 2},
+                {"objective", {{"metric", "rknn_rmse_deg"}}},
+                {"constraints", {{"rknn_accuracy", accuracy}}}}
+        .dump();
+  };
+  const Output met = Jointlab("run -", study(0.1));
+  EXPECT_EQ(met.code, 0) << met.out;
+  EXPECT_NE(met.out.find("rknn.hidden.f"), std::string::npos) << met.out;
+  EXPECT_NE(met.out.find("constraint rknn_accuracy >= 0.1: passed"), std::string::npos) << met.out;
+  EXPECT_EQ(Jointlab("run -", study(0.9999)).code, 1);
+  json bad = json::parse(study(0.1));
+  bad["parameters"]["rknn.hidden.f"] = {4, 0};
+  const Output refused = Jointlab("run -", bad.dump(), true);
+  EXPECT_EQ(refused.code, 2);
+  EXPECT_NE(refused.out.find("parameters.rknn.hidden.f"), std::string::npos) << refused.out;
+}
+
 }  // namespace

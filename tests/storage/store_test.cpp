@@ -26,6 +26,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <random>
 #include <set>
 #include <string>
 #include <thread>
@@ -1587,6 +1588,49 @@ TEST_P(AnyStoreTest, ImportedJobsAndDatasetsReadBackAsTheyWere) {
   JobRecord other = *running;
   other.id = "another";
   EXPECT_EQ(to->ImportJob(other, JobOutcome{}).code(), StatusCode::kInvalidArgument);
+}
+
+// PostgreSQL's own opening rules (SQLite's: StoreTest.RefusesForeignDatabasesAndBadOptions,
+// RefusesNewerSchema, ConcurrentFirstOpensMigrateOnce).
+TEST_P(AnyStoreTest, PostgresMigratesOnceAndRefusesForeignAndNewerDatabases) {
+  if (backend_ != "postgresql") GTEST_SKIP() << "the SQLite rules have tests of their own";
+  const std::string url = Location();
+  // Four first opens at once: one migration.
+  std::vector<std::thread> threads;
+  std::vector<Status> errors(4);
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      auto s = OpenStore(url, Options());
+      errors[static_cast<size_t>(t)] = s.ok() ? Status::Ok() : s.status();
+    });
+  for (auto& t : threads) t.join();
+  for (const Status& e : errors) EXPECT_TRUE(e.ok()) << e.ToString();
+  EXPECT_EQ(SqlValue("SELECT count(*) FROM schema_migrations"), "1");
+  auto s = Open();
+  ASSERT_TRUE(s);
+  EXPECT_EQ(*s->SchemaVersion(), kPostgresSchemaVersion);
+  EXPECT_EQ(*s->IntegrityCheck(), "ok");
+  // A newer schema is refused.
+  Psql("SELECT 1");  // the maintenance connection works
+  SqlValue("INSERT INTO schema_migrations VALUES (99, 'from the future', 0)");
+  auto newer = OpenStore(url, Options());
+  ASSERT_FALSE(newer.ok());
+  EXPECT_EQ(newer.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(newer.status().message().find("newer"), std::string::npos) << newer.status().ToString();
+  // Another application's database is left alone.
+  const std::string other = "jl_other_" + std::to_string(std::random_device{}());
+  Psql("CREATE DATABASE " + other);
+  const std::string other_url = pg_base_.substr(0, pg_base_.rfind('/') + 1) + other;
+  ASSERT_EQ(std::system(("psql -q -X '" + other_url + "' -c 'CREATE TABLE parts (x int)'").c_str()),
+            0);
+  auto foreign = OpenStore(other_url, Options());
+  ASSERT_FALSE(foreign.ok());
+  EXPECT_EQ(foreign.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(foreign.status().message().find("another application"), std::string::npos);
+  Psql("DROP DATABASE " + other + " WITH (FORCE)");
+  // A server that cannot be reached: kUnavailable, saying so.
+  auto down = OpenStore("postgresql://nobody@127.0.0.1:1/none", Options());
+  EXPECT_EQ(down.status().code(), StatusCode::kUnavailable);
 }
 
 // A job queued by one connection wakes another that waits (PostgreSQL: LISTEN/NOTIFY); SQLite

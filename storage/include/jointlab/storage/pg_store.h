@@ -37,6 +37,11 @@ struct PostgresOptions {
 /// True for "postgresql://..." and "postgres://..." (libpq connection URIs).
 bool IsPostgresUrl(const std::string& location);
 
+/// kInvalidArgument naming `field` when a postgresql:// URL carries a password
+/// ("user:secret@host" or "?password="): a command line is readable by every user of the
+/// machine (ps), so the password belongs in PGPASSFILE, ~/.pgpass or PGPASSWORD.
+Status CheckNoPassword(const std::string& location, const std::string& field);
+
 /// Connects to the database of `url` and brings its schema up to date (each migration in its
 /// own transaction under an advisory lock, recorded in schema_migrations). A database with
 /// other tables and no jointlab schema, or a newer schema, is kFailedPrecondition; a server
