@@ -1538,11 +1538,13 @@ TEST_P(AnyStoreTest, ImportedJobsAndDatasetsReadBackAsTheyWere) {
   parent.spec_json = R"({"data": {"id": ")" + made->id + R"("}})";
   auto p = from->CreateJob(parent);
   ASSERT_TRUE(p.ok());
+  clock_.Advance(1.0);  // the parent is the older: the one claimed below
   NewJob child = Job("identify", "child");
   child.parent_id = p->id;
   auto c = from->CreateJob(child);
   ASSERT_TRUE(c.ok());
   const JobRecord run = Claim(*from, "w");  // the parent (older)
+  ASSERT_EQ(run.id, p->id);
   JobOutcome o = SomeOutcome("imp");
   o.metrics["nan"] = std::nan("");
   ASSERT_TRUE(from->CompleteJob(run.id, run.attempt, o).ok());
