@@ -720,7 +720,7 @@ TEST(AuthTest, UsageErrorsExitTwo) {
   TempDir dir;
   for (const std::vector<std::string>& extra :
        std::vector<std::vector<std::string>>{{"--frobnicate"},
-                                             {"--workers", "0"},
+                                             {"--workers", "257"},
                                              {"--workers", "many"},
                                              {"--listen", "127.0.0.1:99999"},
                                              {"--token-file", dir.path() + "/missing"},
