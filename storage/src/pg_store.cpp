@@ -33,6 +33,7 @@
 #include <nlohmann/json.hpp>
 
 #include "codec.h"
+#include "store_checks.h"
 
 namespace jointlab::storage {
 
@@ -68,9 +69,16 @@ Status CheckNoPassword(const std::string& location, const std::string& field) {
 
 namespace pg {
 
-namespace {
+using internal::CheckArray;
+using internal::CheckFinite;
+using internal::CheckId;
+using internal::kMaxIdLength;
+using internal::Orphans;
+using internal::Times;
+using internal::ValidateNewJob;
+using internal::ValidateOutcome;
 
-constexpr size_t kMaxIdLength = 200;
+namespace {
 
 // --- Parameters and results ------------------------------------------------------------------
 
@@ -459,55 +467,9 @@ Result<JobRecord> ReadJob(const Res& r, int i) {
   return j;
 }
 
-Status CheckId(const std::string& id, const std::string& field) {
-  if (id.empty()) return Status::Invalid(field, "is empty");
-  if (id.size() > kMaxIdLength) return Status::Invalid(field, "is longer than 200 characters");
-  return Status::Ok();
-}
-
-Status CheckFinite(double v, const std::string& field) {
-  if (!std::isfinite(v)) return Status::Invalid(field, "must be finite");
-  return Status::Ok();
-}
-
 Status NotFound(const std::string& what) {
   return Status(StatusCode::kNotFound, what + " not found");
 }
-
-int64_t CheckedProduct(int64_t a, int64_t b) {
-  if (a < 0 || b < 0) return -1;
-  if (a != 0 && b > INT64_MAX / 8 / a) return -1;
-  return a * b;
-}
-
-Status CheckArray(double dt, const std::vector<std::string>& columns, int64_t rows,
-                  const std::vector<double>& data) {
-  if (!std::isfinite(dt) || dt <= 0) return Status::Invalid("dt", "must be finite and > 0");
-  JL_RETURN_IF_ERROR(internal::ValidateColumns(columns, "columns"));
-  if (rows < 0) return Status::Invalid("rows", "must be >= 0");
-  const int64_t n = CheckedProduct(static_cast<int64_t>(columns.size()), rows);
-  if (n < 0 || static_cast<uint64_t>(n) != data.size())
-    return Status::Invalid("data",
-                           "has " + std::to_string(data.size()) + " values, columns x rows = " +
-                               std::to_string(columns.size()) + " x " + std::to_string(rows));
-  return Status::Ok();
-}
-
-// The little-endian bytes of an array (the vector itself on little-endian machines).
-struct F64 {
-  explicit F64(const std::vector<double>& v) {
-    if (internal::kNativeLittleEndian) {
-      data = v.data();
-    } else {
-      owned = internal::EncodeFloat64(v);
-      data = owned.data();
-    }
-    size = v.size() * sizeof(double);
-  }
-  std::vector<uint8_t> owned;
-  const void* data = nullptr;
-  size_t size = 0;
-};
 
 Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int columns_col,
                  int data_col, const std::string& what, std::vector<std::string>* columns,
@@ -516,7 +478,7 @@ Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int col
   auto names = internal::DecodeColumns(r.Text(i, columns_col), what);
   if (!names.ok()) return names.status();
   *columns = std::move(*names);
-  const int64_t n = CheckedProduct(n_columns, n_rows);
+  const int64_t n = internal::CheckedProduct(n_columns, n_rows);
   if (n_columns < 1 || n_rows < 0 || n < 0 || static_cast<int64_t>(columns->size()) != n_columns)
     return Status(StatusCode::kInternal, what + ": stored shape is inconsistent");
   *rows = n_rows;
@@ -555,17 +517,11 @@ std::string TextArray(const std::set<std::string>& values) {
   return s + "}";
 }
 
-std::string Times(int n) {
-  return std::to_string(n) + (n == 1 ? " time" : " times");
-}
-
 std::string Naming(const std::vector<std::string>& ids) {
   std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
   for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
   return s + (ids.size() > 5 ? ", ...)" : ")");
 }
-
-enum class Orphans { kExpired, kOfWorker, kAll };
 
 }  // namespace
 
@@ -1054,7 +1010,7 @@ class PgStore final : public Store {
       const double now = Now();
       if (d.created_at == 0) d.created_at = now;
       d.id = GenerateId(now);
-      const F64 bytes(d.data);
+      const internal::Float64Bytes bytes(d.data);
       PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
                                           "n_columns, n_rows, columns, data, unit) VALUES ($1, "
                                           "$2, $3, $4, $5, $6, $7, $8, $9)",
@@ -1156,7 +1112,7 @@ class PgStore final : public Store {
     return Guard<Status>([&]() -> Status {
       JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
       JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-      const F64 bytes(d.data);
+      const internal::Float64Bytes bytes(d.data);
       PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
                                           "n_columns, n_rows, columns, data, unit) VALUES ($1, "
                                           "$2, $3, $4, $5, $6, $7, $8, $9)",
@@ -1263,61 +1219,6 @@ class PgStore final : public Store {
   Status NotifyQueued() {
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT pg_notify('jointlab_queued', '')"));
     (void)r;
-    return Status::Ok();
-  }
-
-  static Status ValidateNewJob(const NewJob& job) {
-    if (job.type.empty()) return Status::Invalid("type", "is empty");
-    if (job.type.size() > kMaxIdLength) return Status::Invalid("type", "is longer than 200 bytes");
-    if (job.max_attempts < 1 || job.max_attempts > 100)
-      return Status::Invalid("max_attempts", "must be within [1, 100]");
-    if (!job.parent_id.empty()) JL_RETURN_IF_ERROR(CheckId(job.parent_id, "parent_id"));
-    return Status::Ok();
-  }
-
-  static Status ValidateOutcome(const std::string& job_id, const JobOutcome& o) {
-    if (!IsTerminalJobStatus(o.status))
-      return Status::Invalid("status",
-                             "must be succeeded, failed or cancelled, got '" + o.status + "'");
-    for (const auto& m : o.metrics)
-      if (m.first.empty()) return Status::Invalid("metrics", "a metric name is empty");
-    std::set<std::string> names;
-    for (size_t i = 0; i < o.trajectories.size(); ++i) {
-      const Trajectory& t = o.trajectories[i];
-      const std::string f = "trajectories[" + std::to_string(i) + "]";
-      if (!t.job_id.empty() && t.job_id != job_id)
-        return Status::Invalid(f + ".job_id", "is '" + t.job_id + "', not the job " + job_id);
-      if (t.name.empty()) return Status::Invalid(f + ".name", "is empty");
-      if (!names.insert(t.name).second)
-        return Status::Invalid(f + ".name", "duplicate '" + t.name + "'");
-      JL_RETURN_IF_ERROR(CheckArray(t.dt, t.columns, t.rows, t.data).WithFieldPrefix(f));
-    }
-    names.clear();
-    for (size_t i = 0; i < o.models.size(); ++i) {
-      const Model& m = o.models[i];
-      const std::string f = "models[" + std::to_string(i) + "]";
-      if (!m.job_id.empty() && m.job_id != job_id)
-        return Status::Invalid(f + ".job_id", "is '" + m.job_id + "', not the job " + job_id);
-      if (!m.id.empty()) {
-        JL_RETURN_IF_ERROR(CheckId(m.id, f + ".id"));
-        if (!names.insert(m.id).second)
-          return Status::Invalid(f + ".id", "duplicate '" + m.id + "'");
-      }
-      if (m.kind.empty()) return Status::Invalid(f + ".kind", "is empty");
-      if (!std::isfinite(m.created_at) || m.created_at < 0)
-        return Status::Invalid(f + ".created_at", "must be finite and >= 0");
-    }
-    names.clear();
-    for (size_t i = 0; i < o.artifacts.size(); ++i) {
-      const Artifact& a = o.artifacts[i];
-      const std::string f = "artifacts[" + std::to_string(i) + "]";
-      if (!a.job_id.empty() && a.job_id != job_id)
-        return Status::Invalid(f + ".job_id", "is '" + a.job_id + "', not the job " + job_id);
-      if (a.name.empty()) return Status::Invalid(f + ".name", "is empty");
-      if (!names.insert(a.name).second)
-        return Status::Invalid(f + ".name", "duplicate '" + a.name + "'");
-      if (a.content_type.empty()) return Status::Invalid(f + ".content_type", "is empty");
-    }
     return Status::Ok();
   }
 
@@ -1439,7 +1340,7 @@ class PgStore final : public Store {
       (void)r;
     }
     for (const Trajectory& t : o.trajectories) {
-      const F64 bytes(t.data);
+      const internal::Float64Bytes bytes(t.data);
       PG_ASSIGN_OR_RETURN(
           Res r, c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
                           "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
@@ -1450,7 +1351,7 @@ class PgStore final : public Store {
       (void)r;
     }
     for (const Model& m : o.models) {
-      const F64 bytes(m.weights);
+      const internal::Float64Bytes bytes(m.weights);
       const std::string id = m.id.empty() ? GenerateId(now) : m.id;
       auto r = c_->Exec(
           "INSERT INTO models (id, job_id, kind, structure_json, scaling_json, "

@@ -24,6 +24,7 @@
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
 #include "sqlite_db.h"
+#include "store_checks.h"
 
 namespace jointlab::storage::internal {
 
@@ -40,61 +41,6 @@ namespace jointlab::storage::internal {
 // Column list of the queries that read a Model (ReadModel follows this order).
 #define MODEL_COLUMNS \
   "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
-
-constexpr size_t kMaxIdLength = 200;
-
-inline Status NotFound(const std::string& what) {
-  return Status(StatusCode::kNotFound, what + " not found");
-}
-
-inline Status CheckId(const std::string& id, const std::string& field) {
-  if (id.empty()) return Status::Invalid(field, "is empty");
-  if (id.size() > kMaxIdLength) return Status::Invalid(field, "is longer than 200 characters");
-  return Status::Ok();
-}
-
-inline Status CheckFinite(double v, const std::string& field) {
-  if (!std::isfinite(v)) return Status::Invalid(field, "must be finite");
-  return Status::Ok();
-}
-
-inline int64_t CheckedProduct(int64_t a, int64_t b) {
-  if (a < 0 || b < 0) return -1;
-  if (a != 0 && b > INT64_MAX / 8 / a) return -1;
-  return a * b;
-}
-
-// The bytes to bind for a float64 array: the vector itself on little-endian machines, else a
-// swapped copy. Must outlive the Query it is bound to.
-struct Float64Bytes {
-  explicit Float64Bytes(const std::vector<double>& v) {
-    if (internal::kNativeLittleEndian) {
-      data = v.data();
-    } else {
-      owned = internal::EncodeFloat64(v);
-      data = owned.data();
-    }
-    size = v.size() * sizeof(double);
-  }
-  std::vector<uint8_t> owned;
-  const void* data = nullptr;
-  size_t size = 0;
-};
-
-// A 2-D array (trajectory or dataset) as validated on write.
-inline Status CheckArray(double dt, const std::vector<std::string>& columns, int64_t rows,
-                         const std::vector<double>& data) {
-  if (!std::isfinite(dt) || dt <= 0) return Status::Invalid("dt", "must be finite and > 0");
-  JL_RETURN_IF_ERROR(internal::ValidateColumns(columns, "columns"));
-  if (rows < 0) return Status::Invalid("rows", "must be >= 0");
-  const int64_t n = CheckedProduct(static_cast<int64_t>(columns.size()), rows);
-  if (n < 0 || static_cast<uint64_t>(n) != data.size()) {
-    return Status::Invalid("data",
-                           "has " + std::to_string(data.size()) + " values, columns x rows = " +
-                               std::to_string(columns.size()) + " x " + std::to_string(rows));
-  }
-  return Status::Ok();
-}
 
 // Reads a 2-D array's shape, names and (when data_col >= 0) values, checking that they agree.
 inline Status ReadArray(const Query& q, int n_columns_col, int n_rows_col, int columns_col,
@@ -149,74 +95,6 @@ inline Result<JobRecord> ReadJob(const Query& q) {
   j.error_code = q.Text(18);
   return j;
 }
-
-inline Status ValidateNewJob(const NewJob& job) {
-  if (job.type.empty()) return Status::Invalid("type", "is empty");
-  if (job.type.size() > kMaxIdLength) return Status::Invalid("type", "is longer than 200 bytes");
-  if (job.max_attempts < 1 || job.max_attempts > 100) {
-    return Status::Invalid("max_attempts", "must be within [1, 100]");
-  }
-  if (!job.parent_id.empty()) JL_RETURN_IF_ERROR(CheckId(job.parent_id, "parent_id"));
-  return Status::Ok();
-}
-
-inline Status ValidateOutcome(const std::string& job_id, const JobOutcome& o) {
-  if (!IsTerminalJobStatus(o.status)) {
-    return Status::Invalid("status",
-                           "must be succeeded, failed or cancelled, got '" + o.status + "'");
-  }
-  for (const auto& m : o.metrics) {
-    if (m.first.empty()) return Status::Invalid("metrics", "a metric name is empty");
-  }
-  std::set<std::string> names;
-  for (size_t i = 0; i < o.trajectories.size(); ++i) {
-    const Trajectory& t = o.trajectories[i];
-    const std::string f = "trajectories[" + std::to_string(i) + "]";
-    if (!t.job_id.empty() && t.job_id != job_id) {
-      return Status::Invalid(f + ".job_id", "is '" + t.job_id + "', not the job " + job_id);
-    }
-    if (t.name.empty()) return Status::Invalid(f + ".name", "is empty");
-    if (!names.insert(t.name).second)
-      return Status::Invalid(f + ".name", "duplicate '" + t.name + "'");
-    JL_RETURN_IF_ERROR(CheckArray(t.dt, t.columns, t.rows, t.data).WithFieldPrefix(f));
-  }
-  names.clear();
-  for (size_t i = 0; i < o.models.size(); ++i) {
-    const Model& m = o.models[i];
-    const std::string f = "models[" + std::to_string(i) + "]";
-    if (!m.job_id.empty() && m.job_id != job_id) {
-      return Status::Invalid(f + ".job_id", "is '" + m.job_id + "', not the job " + job_id);
-    }
-    if (!m.id.empty()) {
-      JL_RETURN_IF_ERROR(CheckId(m.id, f + ".id"));
-      if (!names.insert(m.id).second) return Status::Invalid(f + ".id", "duplicate '" + m.id + "'");
-    }
-    if (m.kind.empty()) return Status::Invalid(f + ".kind", "is empty");
-    if (!std::isfinite(m.created_at) || m.created_at < 0) {
-      return Status::Invalid(f + ".created_at", "must be finite and >= 0");
-    }
-  }
-  names.clear();
-  for (size_t i = 0; i < o.artifacts.size(); ++i) {
-    const Artifact& a = o.artifacts[i];
-    const std::string f = "artifacts[" + std::to_string(i) + "]";
-    if (!a.job_id.empty() && a.job_id != job_id) {
-      return Status::Invalid(f + ".job_id", "is '" + a.job_id + "', not the job " + job_id);
-    }
-    if (a.name.empty()) return Status::Invalid(f + ".name", "is empty");
-    if (!names.insert(a.name).second)
-      return Status::Invalid(f + ".name", "duplicate '" + a.name + "'");
-    if (a.content_type.empty()) return Status::Invalid(f + ".content_type", "is empty");
-  }
-  return Status::Ok();
-}
-
-inline std::string Times(int n) {
-  return std::to_string(n) + (n == 1 ? " time" : " times");
-}
-
-// Which running jobs a requeue call is about.
-enum class Orphans { kExpired, kOfWorker, kAll };
 
 class SqliteStore final : public Store {
  public:

@@ -127,7 +127,7 @@ json StudyObject(const StudySpec& spec, const std::vector<ConfigState>& configs)
     for (const ChildState& ch : c.children) {
       const auto it = ch.metrics.find(spec.objective);
       values.push_back(ch.status == "succeeded" && it != ch.metrics.end() ? Finite(it->second)
-                                                                         : json(nullptr));
+                                                                          : json(nullptr));
     }
     e["objective"] = o.n == 0 ? json(nullptr)
                               : json{{"mean", Finite(o.mean)},
