@@ -11,6 +11,7 @@ add_library(jointlab_storage STATIC
   src/sqlite_db.cpp
   src/sqlite_results.cpp
   src/sqlite_store.cpp
+  src/pg_schema.cpp
   src/pg_store.cpp
 )
 target_include_directories(jointlab_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

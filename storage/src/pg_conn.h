@@ -1,0 +1,203 @@
+// Internal: the PostgreSQL store's connection layer (libpq): bound parameters, text results
+// (bytea as hex), SQLSTATEs as Status codes, transactions. Not a public header.
+#pragma once
+
+#include <libpq-fe.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "jointlab/status.h"
+
+namespace jointlab::storage::pg {
+
+// --- Parameters and results ------------------------------------------------------------------
+
+struct Param {
+  std::string text;
+  bool null = false;
+  const void* bytes = nullptr;  // a binary (bytea) parameter when set
+  size_t size = 0;
+};
+
+inline Param P(const std::string& s) {
+  return Param{s};
+}
+inline Param P(const char* s) {
+  return Param{s};
+}
+inline Param P(int64_t v) {
+  return Param{std::to_string(v)};
+}
+inline Param P(int v) {
+  return Param{std::to_string(v)};
+}
+inline Param P(double v) {
+  if (std::isnan(v)) return Param{"NaN"};
+  if (std::isinf(v)) return Param{v > 0 ? "Infinity" : "-Infinity"};
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return Param{buf};
+}
+inline Param Null() {
+  Param p;
+  p.null = true;
+  return p;
+}
+inline Param Bytes(const void* p, size_t n) {
+  Param x;
+  x.bytes = p == nullptr ? "" : p;
+  x.size = n;
+  return x;
+}
+
+// SQLSTATE classes to Status codes.
+inline StatusCode CodeOf(const char* sqlstate) {
+  const std::string s = sqlstate ? sqlstate : "";
+  if (s.rfind("08", 0) == 0 || s.rfind("53", 0) == 0 || s.rfind("57", 0) == 0 || s == "40001" ||
+      s == "40P01" || s == "55P03")
+    return StatusCode::kUnavailable;  // connection, resources, cancelled, conflicts: retry
+  if (s.rfind("23", 0) == 0) return StatusCode::kFailedPrecondition;  // a constraint
+  if (s.rfind("22", 0) == 0) return StatusCode::kInvalidArgument;     // bad data
+  return StatusCode::kInternal;
+}
+
+class Res {
+ public:
+  Res() = default;
+  explicit Res(PGresult* r) : r_(r) {}
+  Res(Res&& o) noexcept : r_(std::exchange(o.r_, nullptr)) {}
+  Res& operator=(Res&& o) noexcept {
+    if (this != &o) {
+      if (r_) PQclear(r_);
+      r_ = std::exchange(o.r_, nullptr);
+    }
+    return *this;
+  }
+  ~Res() {
+    if (r_) PQclear(r_);
+  }
+  PGresult* get() const { return r_; }
+  int Rows() const { return r_ ? PQntuples(r_) : 0; }
+  bool IsNull(int row, int col) const { return PQgetisnull(r_, row, col) != 0; }
+  std::string Text(int row, int col) const {
+    return std::string(PQgetvalue(r_, row, col), static_cast<size_t>(PQgetlength(r_, row, col)));
+  }
+  int64_t Int(int row, int col) const {
+    return IsNull(row, col) ? 0 : std::strtoll(PQgetvalue(r_, row, col), nullptr, 10);
+  }
+  double Real(int row, int col) const {
+    return IsNull(row, col) ? 0.0 : std::strtod(PQgetvalue(r_, row, col), nullptr);
+  }
+  bool Bool(int row, int col) const { return PQgetvalue(r_, row, col)[0] == 't'; }
+  // A bytea column (text format: \x followed by hex digits).
+  std::vector<uint8_t> Blob(int row, int col) const {
+    size_t n = 0;
+    unsigned char* p =
+        PQunescapeBytea(reinterpret_cast<const unsigned char*>(PQgetvalue(r_, row, col)), &n);
+    std::vector<uint8_t> out;
+    if (p) {
+      out.assign(p, p + n);
+      PQfreemem(p);
+    }
+    return out;
+  }
+  int64_t Affected() const {
+    const char* n = PQcmdTuples(r_);
+    return n && *n ? std::strtoll(n, nullptr, 10) : 0;
+  }
+
+ private:
+  PGresult* r_ = nullptr;
+};
+
+class Conn {
+ public:
+  explicit Conn(PGconn* c) : c_(c) {}
+  ~Conn() {
+    if (c_) PQfinish(c_);
+  }
+  Conn(const Conn&) = delete;
+  Conn& operator=(const Conn&) = delete;
+  PGconn* raw() { return c_; }
+  void Leak() { c_ = nullptr; }
+
+  // One statement with bound parameters ($1, $2, ...); text results.
+  Result<Res> Exec(const std::string& sql, const std::vector<Param>& ps = {}) {
+    std::vector<const char*> values(ps.size());
+    std::vector<int> lengths(ps.size()), formats(ps.size());
+    for (size_t i = 0; i < ps.size(); ++i) {
+      if (ps[i].null) {
+        values[i] = nullptr;
+      } else if (ps[i].bytes) {
+        values[i] = static_cast<const char*>(ps[i].bytes);
+        lengths[i] = static_cast<int>(ps[i].size);
+        formats[i] = 1;
+      } else {
+        values[i] = ps[i].text.c_str();
+      }
+    }
+    Res r(PQexecParams(c_, sql.c_str(), static_cast<int>(ps.size()), nullptr, values.data(),
+                       lengths.data(), formats.data(), 0));
+    return Check(std::move(r), sql);
+  }
+
+  // Several statements without parameters (migrations).
+  Status ExecScript(const std::string& sql) {
+    auto r = Check(Res(PQexec(c_, sql.c_str())), sql.substr(0, 60));
+    return r.ok() ? Status::Ok() : r.status();
+  }
+
+ private:
+  Result<Res> Check(Res r, const std::string& sql) {
+    PGresult* raw = r.get();
+    const ExecStatusType st = raw ? PQresultStatus(raw) : PGRES_FATAL_ERROR;
+    if (st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) return r;
+    const char* state = raw ? PQresultErrorField(raw, PG_DIAG_SQLSTATE) : nullptr;
+    std::string msg = raw ? PQresultErrorMessage(raw) : PQerrorMessage(c_);
+    while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
+    StatusCode code = CodeOf(state);
+    if (PQstatus(c_) != CONNECTION_OK) code = StatusCode::kUnavailable;
+    return Status(code, "PostgreSQL: " + msg +
+                            (code == StatusCode::kInternal ? " (in: " + sql.substr(0, 80) + ")"
+                                                           : std::string()));
+  }
+  PGconn* c_;
+};
+
+class Txn {
+ public:
+  static Result<Txn> Begin(Conn& c) {
+    auto r = c.Exec("BEGIN");
+    if (!r.ok()) return r.status();
+    return Txn(c);
+  }
+  Txn(Txn&& o) noexcept : c_(o.c_), open_(std::exchange(o.open_, false)) {}
+  ~Txn() {
+    if (open_) (void)c_->Exec("ROLLBACK");
+  }
+  Status Commit() {
+    open_ = false;
+    auto r = c_->Exec("COMMIT");
+    return r.ok() ? Status::Ok() : r.status();
+  }
+
+ private:
+  explicit Txn(Conn& c) : c_(&c) {}
+  Conn* c_;
+  bool open_ = true;
+};
+
+#define PG_ASSIGN_OR_RETURN(lhs, expr) PG_ASSIGN_IMPL(PG_CAT(_pg_r, __LINE__), lhs, expr)
+#define PG_CAT(a, b) PG_CAT2(a, b)
+#define PG_CAT2(a, b) a##b
+#define PG_ASSIGN_IMPL(tmp, lhs, expr) \
+  auto tmp = (expr);                   \
+  if (!tmp.ok()) return tmp.status();  \
+  lhs = std::move(tmp).value()
+
+}  // namespace jointlab::storage::pg
