@@ -101,6 +101,13 @@ Result<std::vector<uint8_t>> PlotService::Draw(const render::PlotSpec& spec, boo
   return f.get();
 }
 
+void PlotService::Remember(const std::string& key, const std::vector<uint8_t>& png) {
+  if (o_.cache_size == 0) return;
+  std::lock_guard<std::mutex> lock(mu_);
+  cache_.emplace_front(key, std::make_shared<const std::vector<uint8_t>>(png));
+  while (cache_.size() > o_.cache_size) cache_.pop_back();
+}
+
 Result<std::vector<uint8_t>> PlotService::RenderStudy(const storage::JobRecord& job,
                                                       const std::string& name, int width,
                                                       int height, const std::string& key) {
@@ -115,11 +122,7 @@ Result<std::vector<uint8_t>> PlotService::RenderStudy(const storage::JobRecord& 
     if (p.name != name) continue;
     auto png = Draw(p.spec);
     if (!png.ok()) return png.status();
-    if (o_.cache_size > 0) {
-      std::lock_guard<std::mutex> lock(mu_);
-      cache_.emplace_front(key, std::make_shared<const std::vector<uint8_t>>(*png));
-      while (cache_.size() > o_.cache_size) cache_.pop_back();
-    }
+    Remember(key, *png);
     return png;
   }
   return Status(StatusCode::kNotFound, "job " + job.id + " has no plot '" + name + "'");
@@ -175,11 +178,7 @@ Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
     if (p.name != name) continue;
     auto png = Draw(p.spec);
     if (!png.ok()) return png.status();
-    if (o_.cache_size > 0) {
-      std::lock_guard<std::mutex> lock(mu_);
-      cache_.emplace_front(key, std::make_shared<const std::vector<uint8_t>>(*png));
-      while (cache_.size() > o_.cache_size) cache_.pop_back();
-    }
+    Remember(key, *png);
     return png;
   }
   return Status(StatusCode::kNotFound, "job " + job.id + " has no plot '" + name + "'");

@@ -63,6 +63,8 @@ class PlotService {
   struct Task;
   explicit PlotService(const PlotServiceOptions& options);
   void Loop();
+  /// Keeps a rendering in the cache of recent ones (most recent first).
+  void Remember(const std::string& key, const std::vector<uint8_t>& png);
   Result<std::vector<uint8_t>> RenderStudy(const storage::JobRecord& job, const std::string& name,
                                            int width, int height, const std::string& key);
   Result<std::vector<uint8_t>> Draw(const render::PlotSpec& spec, bool queue_limit = true);

@@ -1,5 +1,7 @@
 #include "lifecycle.h"
 
+#include "store_checks.h"
+
 #include <algorithm>
 #include <functional>
 #include <set>
@@ -29,13 +31,6 @@ Result<bool> DatasetExists(Db& db, const std::string& id) {
   ST_ASSIGN_OR_RETURN(Query q, db.Prepare("SELECT 1 FROM datasets WHERE id = ?1"));
   q.Bind(1, id);
   return q.Step();
-}
-
-// "3 jobs (a, b, c)" for the first few of `ids`.
-std::string Naming(const std::vector<std::string>& ids) {
-  std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
-  for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
-  return s + (ids.size() > 5 ? ", ...)" : ")");
 }
 
 }  // namespace
@@ -69,7 +64,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
       ST_ASSIGN_OR_RETURN(queue, ReferrerIds(db, dataset_id));
       if (!queue.empty() && !cascade)
         return Status(StatusCode::kFailedPrecondition,
-                      "dataset " + dataset_id + " is referred to by " + Naming(queue) +
+                      "dataset " + dataset_id + " is referred to by " + NamingJobs(queue) +
                           "; delete them first, or delete with cascade",
                       "cascade");
       d.datasets.push_back(dataset_id);
@@ -92,7 +87,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
         if (!doomed.count(r)) others.push_back(r);
       if (!others.empty() && !cascade)
         return Status(StatusCode::kFailedPrecondition,
-                      "job " + id + " is referred to by " + Naming(others) +
+                      "job " + id + " is referred to by " + NamingJobs(others) +
                           "; delete them first, or delete with cascade",
                       "cascade");
       doomed.insert(id);

@@ -74,9 +74,10 @@ namespace pg {
 using internal::CheckArray;
 using internal::CheckFinite;
 using internal::CheckId;
+using internal::JudgeLostAttempt;
 using internal::kMaxIdLength;
+using internal::NamingJobs;
 using internal::Orphans;
-using internal::Times;
 using internal::ValidateNewJob;
 using internal::ValidateOutcome;
 
@@ -170,12 +171,6 @@ std::string TextArray(const std::set<std::string>& values) {
     s += '"';
   }
   return s + "}";
-}
-
-std::string Naming(const std::vector<std::string>& ids) {
-  std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
-  for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
-  return s + (ids.size() > 5 ? ", ...)" : ")");
 }
 
 }  // namespace
@@ -1064,18 +1059,7 @@ class PgStore final : public Store {
       if (spare && std::find(spare->begin(), spare->end(), owner) != spare->end()) continue;
       const std::string why =
           which == Orphans::kExpired ? "lease of worker " + owner + " expired" : reason;
-      const int n = static_cast<int>(attempt);
-      std::string status, error;
-      if (cancel) {
-        status = kStatusCancelled;
-        error = "cancelled; its worker was lost (" + why + ")";
-      } else if (attempt < max_attempts) {
-        status = kStatusQueued;
-        error = "attempt " + std::to_string(n) + " lost (" + why + "); requeued";
-      } else {
-        status = kStatusFailed;
-        error = "worker died " + Times(n) + " (last: " + why + ")";
-      }
+      const auto [status, error] = JudgeLostAttempt(cancel, attempt, max_attempts, why);
       PG_ASSIGN_OR_RETURN(
           Res u, c_->Exec("UPDATE jobs SET status = $3, error = $4, lease_deadline = 0, "
                           "error_code = CASE $3 WHEN 'failed' THEN 'worker_lost' "
@@ -1121,7 +1105,7 @@ class PgStore final : public Store {
       PG_ASSIGN_OR_RETURN(queue, ReferrerIds(dataset_id));
       if (!queue.empty() && !cascade)
         return Status(StatusCode::kFailedPrecondition,
-                      "dataset " + dataset_id + " is referred to by " + Naming(queue) +
+                      "dataset " + dataset_id + " is referred to by " + NamingJobs(queue) +
                           "; delete them first, or delete with cascade",
                       "cascade");
       d.datasets.push_back(dataset_id);
@@ -1146,7 +1130,7 @@ class PgStore final : public Store {
         if (!doomed.count(r)) others.push_back(r);
       if (!others.empty() && !cascade)
         return Status(StatusCode::kFailedPrecondition,
-                      "job " + id + " is referred to by " + Naming(others) +
+                      "job " + id + " is referred to by " + NamingJobs(others) +
                           "; delete them first, or delete with cascade",
                       "cascade");
       doomed.insert(id);

@@ -607,18 +607,7 @@ Result<std::vector<JobRecord>> SqliteStore::Requeue(Orphans which, double now,
   for (const Orphan& o : orphans) {
     const std::string why =
         which == Orphans::kExpired ? "lease of worker " + o.owner + " expired" : reason;
-    const int n = static_cast<int>(o.attempt);
-    std::string status, error;
-    if (o.cancel) {
-      status = kStatusCancelled;
-      error = "cancelled; its worker was lost (" + why + ")";
-    } else if (o.attempt < o.max_attempts) {
-      status = kStatusQueued;
-      error = "attempt " + std::to_string(n) + " lost (" + why + "); requeued";
-    } else {
-      status = kStatusFailed;
-      error = "worker died " + Times(n) + " (last: " + why + ")";
-    }
+    const auto [status, error] = JudgeLostAttempt(o.cancel, o.attempt, o.max_attempts, why);
     {
       ST_ASSIGN_OR_RETURN(
           Query q,

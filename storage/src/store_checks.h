@@ -139,4 +139,25 @@ inline std::string Times(int n) {
 // Which running jobs a requeue call is about.
 enum class Orphans { kExpired, kOfWorker, kAll };
 
+/// What becomes of a running job whose worker was lost (`why`): cancelled when a cancel was
+/// asked, queued again while attempts remain, else failed; with the error text it keeps.
+struct RequeueVerdict {
+  std::string status, error;
+};
+inline RequeueVerdict JudgeLostAttempt(bool cancel, int64_t attempt, int64_t max_attempts,
+                                       const std::string& why) {
+  const int n = static_cast<int>(attempt);
+  if (cancel) return {kStatusCancelled, "cancelled; its worker was lost (" + why + ")"};
+  if (attempt < max_attempts)
+    return {kStatusQueued, "attempt " + std::to_string(n) + " lost (" + why + "); requeued"};
+  return {kStatusFailed, "worker died " + Times(n) + " (last: " + why + ")"};
+}
+
+/// "3 jobs (a, b, c)" for the first few of `ids` (deletion refusals).
+inline std::string NamingJobs(const std::vector<std::string>& ids) {
+  std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
+  for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
+  return s + (ids.size() > 5 ? ", ...)" : ")");
+}
+
 }  // namespace jointlab::storage::internal
