@@ -46,7 +46,7 @@ jl_require_cmake_package(nlohmann_json nlohmann-json3-dev 3.10)
 
 add_subdirectory(common)
 add_subdirectory(engine)
-foreach(room storage render study)
+foreach(room storage render study deploy)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${room}/CMakeLists.txt)
     add_subdirectory(${room})
   endif()

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Checks the include graph of the rooms: every #include "..." of a room's sources names a header
 # of the room itself or of a room below it. Prints each include that runs upwards; exits 1 if any.
-#   common < engine, storage, render, study < server < api < cli;  engine, render < bench < cli
+#   common < engine, storage, render, study < server < api < cli;  engine < deploy < server;
+#   engine, render < bench < cli
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A allowed=(
@@ -10,12 +11,13 @@ declare -A allowed=(
   [storage]="common storage"
   [render]="common render"
   [study]="common study"
-  [server]="common engine storage render study server"
-  [api]="common engine storage render study server api"
-  [bench]="common engine render bench"
-  [cli]="common engine storage render study server api bench cli"
+  [deploy]="common engine deploy"
+  [server]="common engine storage render study deploy server"
+  [api]="common engine storage render study deploy server api"
+  [bench]="common engine render deploy bench"
+  [cli]="common engine storage render study deploy server api bench cli"
 )
-rooms="common engine storage render study server api bench cli"
+rooms="common engine storage render study deploy server api bench cli"
 # The room a header belongs to: jointlab/<room>/..., jointlab/x.h (common), or a file of one room.
 room_of() {
   local inc=$1 r

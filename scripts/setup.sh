@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs every Debian package jointlab needs to build, test and run, and the npm packages of
-# the browser tests (tests/web: playwright-core, @redocly/cli) and of the web UI (web: uPlot),
+# the browser tests (tests/web: playwright-core, @redocly/cli, onnxruntime-web) and of the web UI (web: uPlot),
 # each pinned by its package-lock.json.
 # Idempotent: asks apt-get only for what is missing. Run as root or with sudo.
 set -euo pipefail
@@ -14,12 +14,15 @@ packages=(
   chromium prometheus python3-junitparser
   clang libclang-rt-14-dev
   postgresql-15 libpq-dev
+  libonnx-dev libprotobuf-dev python3-onnx
 )
 # The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
 # promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports;
 # clang with its libFuzzer runtime (libclang-rt-14-dev) builds the fuzz targets (scripts/fuzz.sh).
 # libpq-dev links the PostgreSQL store; the tests run a throw-away postgresql-15 cluster
 # (tests/support/pg_cluster.sh; the package's own cluster is not used).
+# libonnx-dev and libprotobuf-dev write the ONNX exports (deploy/); python3-onnx's checker and
+# onnxruntime-web (npm, tests/web) check them in the tests.
 # Ipopt's pkg-config link line names -llapack and -lblas, whose .so links only the -dev packages
 # give (coinor-libipopt-dev does not pull them in).
 # Node.js and npm: a machine's own (>= 18.17) is kept; Debian 12's (18.20) is installed when missing.

@@ -8,6 +8,7 @@ add_library(jointlab_server STATIC
   spec.cpp
   metric_catalogue.cpp
   model_io.cpp
+  model_export.cpp
   spec_runner.cpp
   job_common.cpp
   identify_job.cpp
@@ -21,5 +22,5 @@ add_library(jointlab_server STATIC
   worker.cpp
 )
 target_include_directories(jointlab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(jointlab_server PUBLIC jointlab_engine jointlab_storage jointlab_render jointlab_study nlohmann_json::nlohmann_json
+target_link_libraries(jointlab_server PUBLIC jointlab_engine jointlab_storage jointlab_render jointlab_study jointlab_deploy nlohmann_json::nlohmann_json
                                       Threads::Threads)

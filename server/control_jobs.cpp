@@ -127,7 +127,8 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
     out.trajectories.push_back(std::move(t));
   }
   out.models.push_back(RknnToOutput(x->identification.model));
-  out.models.push_back(ControllerToOutput(x->controller.controller));
+  out.models.push_back(
+      ControllerToOutput(x->controller.controller, Unit::kRad, spec.plant_options.control_period));
   // The linear model last: the RKNN and the controller keep their places for clients.
   out.models.push_back(LinearNeuralToOutput(x->linear.model, Unit::kRad));
   AddExperimentReports(*x, spec, out);
@@ -212,7 +213,7 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   t.Add("u", c->u);
   t.Add("yhat", c->yhat);
   out.trajectories.push_back(std::move(t));
-  out.models.push_back(ControllerToOutput(c->controller));
+  out.models.push_back(ControllerToOutput(c->controller, unit, spec.plant_options.control_period));
   out.reports["controller"] = OptimizerReportJson(c->report);
   // Which model the controller was trained through, in words as well.
   json through = {{"model", spec.model}, {"kind", stored->kind}};

@@ -19,14 +19,18 @@ int IntOf(const json& v) {
 
 }  // namespace
 
-ModelOutput ControllerToOutput(const engine::ControllerModel& c) {
+ModelOutput ControllerToOutput(const engine::ControllerModel& c, Unit unit, double control_period) {
   ModelOutput o;
   o.kind = "controller";
   o.structure = {{"preview", c.preview},
                  {"hidden", c.hidden},
                  {"form", c.form == engine::ControllerForm::kResidual ? "residual" : "direct"},
                  {"layout", "MLP [W_h (column-major, hidden x (preview+1)), b_h, W_o, b_o]"}};
-  o.scaling = {{"angle_rad", c.angle_scale}, {"step_s", c.step}};
+  // angle_rad keeps its name for stored models; it is in `unit` (rad for the paper's joint).
+  o.scaling = {{"angle_rad", c.angle_scale},
+               {"step_s", c.step},
+               {"unit", UnitName(unit)},
+               {"control_period_s", control_period}};
   o.weights.assign(c.theta.data(), c.theta.data() + c.theta.size());
   return o;
 }

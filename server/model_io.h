@@ -27,7 +27,9 @@ struct ModelOutput {
 /// The stored form of each engine model; LinearNeuralToOutput records the data's unit.
 ModelOutput RknnToOutput(const engine::RknnModel& m);
 ModelOutput LinearNeuralToOutput(const engine::LinearNeuralModel& m, Unit unit);
-ModelOutput ControllerToOutput(const engine::ControllerModel& c);
+/// A controller also records the data unit it works in and the control period it was applied
+/// at (s), which an export takes as its defaults.
+ModelOutput ControllerToOutput(const engine::ControllerModel& c, Unit unit, double control_period);
 
 /// Rebuilds engine models from their stored form (kInvalidArgument when it does not fit).
 Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m);

@@ -52,6 +52,38 @@ if(TARGET jointlab_render)
 endif()
 jointlab_room_tests(study_tests study jointlab_study)
 jointlab_room_tests(server_tests server jointlab_server)
+
+# The deploy room's files against the engine: Debian's onnx checker (python3-onnx, found on an
+# interpreter that imports it), ONNX Runtime (onnxruntime-web from tests/web's lock file, under
+# Node) and gcc -std=c99 -Wall -Wextra -Werror. scripts/setup.sh installs them all; a missing one
+# fails the tests naming it.
+if(TARGET jointlab_deploy)
+  set(JL_PYTHON_ONNX "")
+  foreach(py /usr/bin/python3 python3)
+    find_program(_jl_py NAMES ${py} NO_CACHE)
+    if(_jl_py AND NOT JL_PYTHON_ONNX)
+      execute_process(COMMAND ${_jl_py} -c "import onnx" RESULT_VARIABLE _jl_py_rc OUTPUT_QUIET ERROR_QUIET)
+      if(_jl_py_rc EQUAL 0)
+        set(JL_PYTHON_ONNX ${_jl_py})
+      endif()
+    endif()
+    unset(_jl_py)
+  endforeach()
+  if(NOT JL_PYTHON_ONNX)
+    set(JL_PYTHON_ONNX "python3-with-onnx-missing-install-python3-onnx")
+  endif()
+  find_program(JL_GCC NAMES gcc cc)
+  find_program(JL_NODE NAMES node)
+  if(NOT JL_NODE)
+    set(JL_NODE node)
+  endif()
+  jointlab_room_tests(deploy_tests deploy jointlab_deploy jointlab_engine nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+  target_include_directories(deploy_tests PRIVATE ${PROJECT_SOURCE_DIR}/deploy/src)
+  target_compile_definitions(deploy_tests PRIVATE
+    JOINTLAB_PYTHON_ONNX="${JL_PYTHON_ONNX}" JOINTLAB_CC="${JL_GCC}" JOINTLAB_NODE="${JL_NODE}"
+    JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    JOINTLAB_ORT_MODULE="${PROJECT_SOURCE_DIR}/tests/web/node_modules/onnxruntime-web/dist/ort.node.min.mjs")
+endif()
 if(TARGET jointlab_api)
   jointlab_room_tests(api_tests api jointlab_api)
 endif()

@@ -1,0 +1,275 @@
+// C99 sources of the controller and of the RKNN: the weights as static const arrays, one
+// function per network call, no heap, nothing from libm but tanh.
+#include <charconv>
+#include <cmath>
+#include <sstream>
+
+#include "emit.h"
+#include "jointlab/engine/mlp.h"
+
+namespace jointlab::deploy::internal {
+
+std::string CLiteral(double v, Precision p) {
+  char buf[64];
+  std::to_chars_result r = p == Precision::kDouble
+                               ? std::to_chars(buf, buf + sizeof buf, v)
+                               : std::to_chars(buf, buf + sizeof buf, static_cast<float>(v));
+  std::string s(buf, r.ptr);
+  if (s.find_first_of(".e") == std::string::npos) s += ".0";  // "3" is an int literal
+  if (p == Precision::kFloat) s += "f";
+  return s;
+}
+
+namespace {
+
+std::string Str(double v) { return CLiteral(v, Precision::kDouble); }
+
+// Writes one C file; `P` is the symbol prefix ("controller", "model"), `R` its real type.
+class CWriter {
+ public:
+  CWriter(std::string prefix, Precision p) : P(std::move(prefix)), p_(p) {}
+  std::ostringstream out;
+  const std::string P;
+
+  std::string Lit(double v) const { return CLiteral(v, p_); }
+  std::string Real() const { return P + "_real"; }
+
+  // static const R name[n] = {...};
+  void Vector(const std::string& name, const double* v, int n, const std::string& comment) {
+    out << "/* " << comment << " */\nstatic const " << Real() << " " << name << "[" << n
+        << "] = {";
+    for (int i = 0; i < n; ++i) out << (i % 4 == 0 ? "\n    " : " ") << Lit(v[i]) << ",";
+    out << "\n};\n";
+  }
+  // static const R name[rows][cols] from the engine's column-major map.
+  void Matrix(const std::string& name, const Eigen::Ref<const Eigen::MatrixXd>& W, int col0,
+              int cols, const std::string& comment) {
+    out << "/* " << comment << " */\nstatic const " << Real() << " " << name << "[" << W.rows()
+        << "][" << cols << "] = {\n";
+    for (Eigen::Index r = 0; r < W.rows(); ++r) {
+      out << "    {";
+      for (int c = 0; c < cols; ++c)
+        out << (c == 0 ? "" : c % 4 == 0 ? ",\n     " : ", ") << Lit(W(r, col0 + c));
+      out << "},\n";
+    }
+    out << "};\n";
+  }
+
+ private:
+  Precision p_;
+};
+
+// The header's common opening: the real type and the tanh it uses, by macro.
+std::string HeaderTop(const std::string& P, const std::string& guard, const std::string& doc,
+                      Precision p) {
+  std::string U = P;
+  for (char& ch : U) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  const bool dbl = p == Precision::kDouble;
+  std::ostringstream h;
+  h << doc << "#ifndef " << guard << "\n#define " << guard << "\n\n"
+    << "/* The arithmetic: " << (dbl ? "double" : "float")
+    << " as exported; define " << U << "_REAL (and " << U
+    << "_TANH) before including to change it. */\n"
+    << "#ifndef " << U << "_REAL\n#define " << U << "_REAL " << (dbl ? "double" : "float")
+    << "\n#endif\n#ifndef " << U << "_TANH\n#define " << U << "_TANH " << (dbl ? "tanh" : "tanhf")
+    << "\n#endif\ntypedef " << U << "_REAL " << P << "_real;\n\n";
+  return h.str();
+}
+
+std::string Origin(const Provenance& p) {
+  std::string s = "jointlab " + p.version;
+  if (!p.model_id.empty()) s += ", model " + p.model_id;
+  if (!p.job_id.empty()) s += " of job " + p.job_id;
+  return s;
+}
+
+}  // namespace
+
+std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p) {
+  const engine::MlpShape s = c.Shape();
+  const engine::MlpView v(s, c.theta.data());
+  const bool residual = c.form == engine::ControllerForm::kResidual;
+  std::ostringstream doc;
+  doc << "/* controller.h: the feed-forward controller of " << Origin(p) << ".\n"
+      << " * Generated; C99, no heap, no libm but tanh. u = "
+      << (residual ? "r_k + " : "") << "a (W_o tanh(W_h w / a + b_h) + b_o), a = "
+      << Str(c.angle_scale) << " " << p.unit << ".\n"
+      << " *\n"
+      << " * Call it once per control period (" << Str(p.period_s) << " s) with the window of\n"
+      << " * the planned reference w = r_k, r_k+s, ..., r_k+" << c.preview << "*s, s = "
+      << p.stride << " periods, in " << p.unit << ":\n"
+      << " *\n"
+      << " *     controller_real w[CONTROLLER_WINDOW];\n"
+      << " *     controller_window(r, n, k, w);   r: the reference, n samples, one per period\n"
+      << " *     u = controller_step(w);          the command of period k, in " << p.unit
+      << "\n *\n"
+      << " * Build: cc -std=c99 -O2 -c controller.c, link with -lm. Both functions are\n"
+      << " * reentrant and take " << s.hidden << " x " << s.inputs << " multiply-adds a call.\n"
+      << " */\n";
+  std::ostringstream h;
+  h << HeaderTop("controller", "JOINTLAB_CONTROLLER_H", doc.str(), p.precision)
+    << "#define CONTROLLER_WINDOW " << s.inputs << " /* N4 + 1 reference samples */\n"
+    << "#define CONTROLLER_STRIDE " << p.stride << " /* control periods between them */\n"
+    << "#define CONTROLLER_PERIOD_S " << Str(p.period_s) << " /* s, the control period */\n"
+    << "#define CONTROLLER_HIDDEN " << s.hidden << "\n\n"
+    << "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n"
+    << "/* u_k (" << p.unit << ") for the window r_k, r_k+s, ..., r_k+N4*s (" << p.unit << "). */\n"
+    << "controller_real controller_step(const controller_real r_window[CONTROLLER_WINDOW]);\n\n"
+    << "/* Fills w with r[k], r[k+s], ..., r[k+N4*s] of a reference of n > 0 samples at the\n"
+    << " * control period, holding r[n-1] past its end (what the engine does); 0 <= k < n. */\n"
+    << "void controller_window(const controller_real* r, long n, long k,\n"
+    << "                       controller_real w[CONTROLLER_WINDOW]);\n\n"
+    << "#ifdef __cplusplus\n}\n#endif\n\n#endif\n";
+
+  CWriter w("controller", p.precision);
+  w.out << "/* controller.c: generated by " << Origin(p) << "; see controller.h. */\n"
+        << "#include \"controller.h\"\n\n#include <math.h>\n\n";
+  w.Matrix("hidden_w", v.Wh, 0, s.inputs, "W_h, hidden x window");
+  w.Vector("hidden_b", v.bh.data(), s.hidden, "b_h");
+  w.Vector("output_w", v.Wo.data(), s.hidden, "W_o");
+  w.out << "static const controller_real output_b = " << w.Lit(v.bo[0]) << "; /* b_o */\n"
+        << "static const controller_real angle_scale = " << w.Lit(c.angle_scale) << "; /* a, "
+        << p.unit << " */\n\n"
+        << "controller_real controller_step(const controller_real r_window[CONTROLLER_WINDOW]) {\n"
+        << "  controller_real x[CONTROLLER_WINDOW];\n"
+        << "  controller_real out = 0;\n"
+        << "  int i, j;\n"
+        << "  for (j = 0; j < CONTROLLER_WINDOW; ++j) x[j] = r_window[j] / angle_scale;\n"
+        << "  for (i = 0; i < CONTROLLER_HIDDEN; ++i) {\n"
+        << "    controller_real a = hidden_b[i];\n"
+        << "    for (j = 0; j < CONTROLLER_WINDOW; ++j) a += hidden_w[i][j] * x[j];\n"
+        << "    out += output_w[i] * CONTROLLER_TANH(a);\n"
+        << "  }\n"
+        << "  return " << (residual ? "r_window[0] + " : "")
+        << "(out + output_b) * angle_scale;\n"
+        << "}\n\n"
+        << "void controller_window(const controller_real* r, long n, long k,\n"
+        << "                       controller_real w[CONTROLLER_WINDOW]) {\n"
+        << "  int j;\n"
+        << "  for (j = 0; j < CONTROLLER_WINDOW; ++j) {\n"
+        << "    const long i = k + (long)j * CONTROLLER_STRIDE;\n"
+        << "    w[j] = r[i < n ? i : n - 1];\n"
+        << "  }\n"
+        << "}\n";
+  return {{"controller.h", "text/x-c", h.str()}, {"controller.c", "text/x-c", w.out.str()}};
+}
+
+std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p) {
+  const engine::RknnShape& s = m.shape;
+  const double* th = m.theta.data();
+  const engine::MlpView f(s.f(), th + s.OffsetF());
+  const engine::MlpView hn(s.h(), th + s.OffsetH());
+  const engine::MlpView in(s.i(), th + s.OffsetI());
+  const double hs = m.scaling.ScaledStep();
+  std::ostringstream doc;
+  doc << "/* model.h: the identified RKNN of " << Origin(p) << ", as a twin run\n"
+      << " * sample by sample at its step (" << Str(m.scaling.step) << " s). Generated; C99, no "
+      << "heap, no libm but tanh.\n"
+      << " * Signals in " << p.unit << "; the state is the model's own (scaled, no unit).\n"
+      << " *\n"
+      << " *     model_real z[MODEL_HISTORY], x[MODEL_STATES];\n"
+      << " *     z = u[k-N1] .. u[k-1], then y[k-N2] .. y[k-1]: measured, oldest first\n"
+      << " *     model_init(z, x);\n"
+      << " *     for each step k: y_hat = model_step(x, u[k], x);   y_hat = y(k)\n"
+      << " *\n"
+      << " * Build: cc -std=c99 -O2 -c model.c, link with -lm.\n"
+      << " */\n";
+  std::ostringstream h;
+  h << HeaderTop("model", "JOINTLAB_MODEL_H", doc.str(), p.precision)
+    << "#define MODEL_STATES " << s.states << "\n"
+    << "#define MODEL_N1 " << s.n1 << " /* past inputs in z */\n"
+    << "#define MODEL_N2 " << s.n2 << " /* past outputs in z */\n"
+    << "#define MODEL_HISTORY " << s.n1 + s.n2 << "\n"
+    << "#define MODEL_STEP_S " << Str(m.scaling.step) << " /* s */\n\n"
+    << "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n"
+    << "/* The initial state x_0 = i(z) from the N1 inputs and N2 outputs before it. */\n"
+    << "void model_init(const model_real z[MODEL_HISTORY], model_real x[MODEL_STATES]);\n\n"
+    << "/* One step: returns y_k = h(x_k) and writes x_k+1 (an RK4 step with u_k held) to\n"
+    << " * x_next, which may be x itself. */\n"
+    << "model_real model_step(const model_real x[MODEL_STATES], model_real u,\n"
+    << "                      model_real x_next[MODEL_STATES]);\n\n"
+    << "#ifdef __cplusplus\n}\n#endif\n\n#endif\n";
+
+  CWriter w("model", p.precision);
+  w.out << "/* model.c: generated by " << Origin(p) << "; see model.h. */\n"
+        << "#include \"model.h\"\n\n#include <math.h>\n\n"
+        << "#define F_HIDDEN " << s.hidden_f << "\n#define H_HIDDEN " << s.hidden_h
+        << "\n#define I_HIDDEN " << s.hidden_i << "\n\n";
+  w.Matrix("f_wx", f.Wh, 0, s.states, "f: first layer on the state");
+  w.Matrix("f_wu", f.Wh, s.states, 1, "f: first layer on the input");
+  w.Vector("f_b", f.bh.data(), s.hidden_f, "f: first bias");
+  w.Matrix("f_wo", f.Wo, 0, s.hidden_f, "f: output layer, states x hidden");
+  w.Vector("f_bo", f.bo.data(), s.states, "f: output bias");
+  w.Matrix("h_w", hn.Wh, 0, s.states, "h: first layer");
+  w.Vector("h_b", hn.bh.data(), s.hidden_h, "h: first bias");
+  w.Vector("h_wo", hn.Wo.data(), s.hidden_h, "h: output layer");
+  w.Matrix("i_w", in.Wh, 0, s.n1 + s.n2, "i: first layer on z");
+  w.Vector("i_b", in.bh.data(), s.hidden_i, "i: first bias");
+  w.Matrix("i_wo", in.Wo, 0, s.hidden_i, "i: output layer, states x hidden");
+  w.Vector("i_bo", in.bo.data(), s.states, "i: output bias");
+  w.out << "static const model_real h_bo = " << w.Lit(hn.bo[0]) << ";\n"
+        << "static const model_real angle_scale = " << w.Lit(m.scaling.angle) << "; /* "
+        << p.unit << " */\n"
+        << "static const model_real half_step = " << w.Lit(0.5 * hs) << ";\n"
+        << "static const model_real full_step = " << w.Lit(hs) << ";\n"
+        << "static const model_real w_outer = " << w.Lit(hs / 6.0) << ";\n"
+        << "static const model_real w_inner = " << w.Lit(hs / 3.0) << ";\n\n"
+        << "/* k = f(s, u): base holds the input's share of the first layer. */\n"
+        << "static void f_eval(const model_real s[MODEL_STATES], const model_real base[F_HIDDEN],\n"
+        << "                   model_real k[MODEL_STATES]) {\n"
+        << "  model_real g[F_HIDDEN];\n"
+        << "  int i, r;\n"
+        << "  for (i = 0; i < F_HIDDEN; ++i) {\n"
+        << "    model_real a = base[i];\n"
+        << "    for (r = 0; r < MODEL_STATES; ++r) a += f_wx[i][r] * s[r];\n"
+        << "    g[i] = MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
+        << "    model_real a = f_bo[r];\n"
+        << "    for (i = 0; i < F_HIDDEN; ++i) a += f_wo[r][i] * g[i];\n"
+        << "    k[r] = a;\n"
+        << "  }\n"
+        << "}\n\n"
+        << "void model_init(const model_real z[MODEL_HISTORY], model_real x[MODEL_STATES]) {\n"
+        << "  model_real g[I_HIDDEN];\n"
+        << "  int i, j, r;\n"
+        << "  for (i = 0; i < I_HIDDEN; ++i) {\n"
+        << "    model_real a = i_b[i];\n"
+        << "    for (j = 0; j < MODEL_HISTORY; ++j) a += i_w[i][j] * (z[j] / angle_scale);\n"
+        << "    g[i] = MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
+        << "    model_real a = i_bo[r];\n"
+        << "    for (i = 0; i < I_HIDDEN; ++i) a += i_wo[r][i] * g[i];\n"
+        << "    x[r] = a;\n"
+        << "  }\n"
+        << "}\n\n"
+        << "model_real model_step(const model_real x[MODEL_STATES], model_real u,\n"
+        << "                      model_real x_next[MODEL_STATES]) {\n"
+        << "  model_real base[F_HIDDEN], k1[MODEL_STATES], k2[MODEL_STATES], k3[MODEL_STATES],\n"
+        << "      k4[MODEL_STATES], st[MODEL_STATES];\n"
+        << "  const model_real us = u / angle_scale;\n"
+        << "  model_real y = h_bo;\n"
+        << "  int i, r;\n"
+        << "  for (i = 0; i < H_HIDDEN; ++i) {\n"
+        << "    model_real a = h_b[i];\n"
+        << "    for (r = 0; r < MODEL_STATES; ++r) a += h_w[i][r] * x[r];\n"
+        << "    y += h_wo[i] * MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (i = 0; i < F_HIDDEN; ++i) base[i] = f_b[i] + f_wu[i][0] * us;\n"
+        << "  f_eval(x, base, k1);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k1[r];\n"
+        << "  f_eval(st, base, k2);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k2[r];\n"
+        << "  f_eval(st, base, k3);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + full_step * k3[r];\n"
+        << "  f_eval(st, base, k4);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r)\n"
+        << "    x_next[r] = x[r] + (((w_outer * k1[r] + w_inner * k2[r]) + w_inner * k3[r]) +\n"
+        << "                        w_outer * k4[r]);\n"
+        << "  return y * angle_scale;\n"
+        << "}\n";
+  return {{"model.h", "text/x-c", h.str()}, {"model.c", "text/x-c", w.out.str()}};
+}
+
+}  // namespace jointlab::deploy::internal

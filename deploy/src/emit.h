@@ -1,0 +1,37 @@
+// Inside the deploy room: the emitters of each file kind, called by export.cpp once the model
+// and the options have been checked.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "jointlab/deploy/export.h"
+
+namespace jointlab::deploy::internal {
+
+/// What every emitter is told besides the model.
+struct Provenance {
+  std::string version;     ///< jointlab's version
+  std::string job_id;      ///< may be empty
+  std::string model_id;    ///< may be empty
+  std::string unit;        ///< data unit
+  double period_s = 0.0;   ///< s, the period a call is made at
+  int stride = 1;          ///< controller: control periods between window samples
+  Precision precision = Precision::kDouble;
+};
+
+/// controller.onnx (checked with the ONNX checker; kInternal if it fails).
+Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& c,
+                                                 const Provenance& p);
+/// model.onnx (the step) and model_init.onnx (the initial state), checked likewise.
+Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& m, const Provenance& p);
+/// controller.h and controller.c.
+std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p);
+/// model.h and model.c.
+std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p);
+
+/// A weight as a C literal that reads back to the same value at the precision (shortest
+/// round-trip form; float literals carry the f suffix).
+std::string CLiteral(double v, Precision p);
+
+}  // namespace jointlab::deploy::internal

@@ -1,0 +1,583 @@
+// Exported models against the engine: the ONNX files pass Debian's onnx checker (python3-onnx)
+// and ONNX Runtime (onnxruntime-web under Node) gives the engine's outputs; the C files compile
+// with gcc -std=c99 -Wall -Wextra -Werror -O2 and give them too; the paper's plant driven period
+// by period by the exported C controller runs as with the engine's; the tar archive reads back.
+#include "jointlab/deploy/export.h"
+
+#include <dlfcn.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+
+#include "emit.h"  // deploy/src: CLiteral
+#include "jointlab/engine/plant.h"
+
+namespace jointlab::deploy {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+constexpr int kWindows = 10000;
+
+// A controller of the paper's size with weights of a trained one's magnitude.
+engine::ControllerModel PaperSizeController(engine::ControllerForm form, uint64_t seed) {
+  engine::ControllerModel c;
+  c.preview = 40;
+  c.hidden = 16;
+  c.form = form;
+  c.angle_scale = 0.01;
+  c.step = 2e-3;
+  c.theta.resize(c.Shape().ParameterCount());
+  std::mt19937_64 g(seed);
+  std::normal_distribution<double> n(0.0, 0.4);
+  for (Eigen::Index i = 0; i < c.theta.size(); ++i) c.theta[i] = n(g);
+  return c;
+}
+
+engine::RknnModel PaperSizeRknn(uint64_t seed) {
+  engine::RknnModel m;  // the paper's shape (4 states, 16/8/8 hidden, N1 = N2 = 5)
+  m.scaling = {0.01, 2e-3, 0.02};
+  m.theta = engine::InitRknnParameters(m.shape, seed);
+  return m;
+}
+
+class TempDir {
+ public:
+  TempDir() {
+    char t[] = "/tmp/jointlab-deploy-XXXXXX";
+    path_ = mkdtemp(t);
+  }
+  ~TempDir() {
+    if (!std::getenv("JOINTLAB_KEEP_TEST_FILES")) fs::remove_all(path_);
+  }
+  fs::path operator/(const std::string& n) const { return path_ / n; }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+void Write(const fs::path& p, const std::string& bytes) {
+  std::ofstream(p, std::ios::binary) << bytes;
+}
+
+std::string Read(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Runs a shell command; returns its exit status and its output (stdout and stderr).
+int Shell(const std::string& cmd, std::string* out = nullptr) {
+  std::string text;
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return -1;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) text.append(buf, n);
+  const int st = pclose(p);
+  if (out) *out = text;
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+void WriteFiles(const Export& e, const TempDir& d) {
+  for (const ExportedFile& f : e.files) Write(d / f.name, f.bytes);
+}
+
+// Debian's onnx checker (full check, shape inference included); returns the model's opset and
+// metadata.
+json PythonCheck(const fs::path& model) {
+  const std::string script =
+      "import json, sys, onnx\n"
+      "m = onnx.load(sys.argv[1])\n"
+      "onnx.checker.check_model(m, full_check=True)\n"
+      "print(json.dumps({'opset': m.opset_import[0].version, 'ir': m.ir_version,\n"
+      "  'meta': {p.key: p.value for p in m.metadata_props}}))\n";
+  const std::string py = model.parent_path() / "check.py";
+  Write(py, script);
+  std::string out;
+  const int rc = Shell(std::string(JOINTLAB_PYTHON_ONNX) + " " + py + " " + model.string(), &out);
+  EXPECT_EQ(rc, 0) << "the onnx checker refused " << model << ":\n" << out;
+  try {
+    return json::parse(out.substr(out.find('{')));
+  } catch (const std::exception&) {
+    ADD_FAILURE() << out;
+    return json::object();
+  }
+}
+
+// ONNX Runtime on `inputs` (name -> (values, columns)), `rows` rows; returns the outputs.
+std::map<std::string, std::vector<double>> OrtRun(
+    const fs::path& model, Precision p,
+    const std::map<std::string, std::pair<std::vector<double>, int>>& inputs, int rows,
+    const std::vector<std::string>& outputs) {
+  const fs::path dir = model.parent_path();
+  json job = {{"model", model.string()},
+              {"type", p == Precision::kDouble ? "float64" : "float32"},
+              {"inputs", json::object()},
+              {"outputs", json::object()}};
+  for (const auto& [name, in] : inputs) {
+    std::string raw;
+    if (p == Precision::kDouble) {
+      raw.assign(reinterpret_cast<const char*>(in.first.data()), in.first.size() * 8);
+    } else {
+      std::vector<float> f(in.first.begin(), in.first.end());
+      raw.assign(reinterpret_cast<const char*>(f.data()), f.size() * 4);
+    }
+    Write(dir / (name + ".in"), raw);
+    job["inputs"][name] = {{"file", (dir / (name + ".in")).string()}, {"dims", {rows, in.second}}};
+  }
+  for (const std::string& o : outputs) job["outputs"][o] = (dir / (o + ".out")).string();
+  Write(dir / "job.json", job.dump());
+  std::string out;
+  const int rc = Shell(std::string(JOINTLAB_NODE) + " " + JOINTLAB_SOURCE_DIR +
+                         "/tests/deploy/onnx_run.mjs " + JOINTLAB_ORT_MODULE + " " +
+                         (dir / "job.json").string(),
+                     &out);
+  EXPECT_EQ(rc, 0) << out;
+  std::map<std::string, std::vector<double>> res;
+  for (const std::string& o : outputs) {
+    const std::string raw = Read(dir / (o + ".out"));
+    std::vector<double>& v = res[o];
+    if (p == Precision::kDouble) {
+      v.resize(raw.size() / 8);
+      std::memcpy(v.data(), raw.data(), v.size() * 8);
+    } else {
+      std::vector<float> f(raw.size() / 4);
+      std::memcpy(f.data(), raw.data(), f.size() * 4);
+      v.assign(f.begin(), f.end());
+    }
+  }
+  return res;
+}
+
+// Compiles the export's .c into a shared object with the flags of the issue and opens it.
+void* CompileC(const TempDir& d, const std::string& source) {
+  const std::string so = (d / (source + ".so")).string();
+  std::string out;
+  const int rc = Shell(std::string(JOINTLAB_CC) + " -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared -o " +
+                         so + " " + (d / source).string() + " -lm",
+                     &out);
+  EXPECT_EQ(rc, 0) << out;
+  void* h = dlopen(so.c_str(), RTLD_NOW | RTLD_LOCAL);
+  EXPECT_NE(h, nullptr) << dlerror();
+  return h;
+}
+
+// max |a - b| / max(|b|, floor, RMS of b): relative, except for values far below the signal's
+// own size (a command crossing zero); and the plain max difference.
+struct Diff {
+  double rel = 0.0, abs = 0.0;
+};
+Diff Compare(const std::vector<double>& got, const std::vector<double>& want, double floor) {
+  Diff d;
+  EXPECT_EQ(got.size(), want.size());
+  double ss = 0.0;
+  for (double v : want) ss += v * v;
+  if (!want.empty()) floor = std::max(floor, std::sqrt(ss / static_cast<double>(want.size())));
+  for (size_t i = 0; i < std::min(got.size(), want.size()); ++i) {
+    const double e = std::abs(got[i] - want[i]);
+    d.abs = std::max(d.abs, e);
+    d.rel = std::max(d.rel, e / std::max(std::abs(want[i]), floor));
+  }
+  return d;
+}
+
+// A reference of iid samples in [-2a, 2a], and the engine's u for each of its first kWindows
+// samples; the windows are r[k + j s], held at the end (the engine's rule).
+struct ControllerCase {
+  engine::ControllerModel c;
+  std::vector<double> r, u;
+  int stride = 2;
+  double dt = 1e-3;
+  std::vector<double> Windows() const {
+    const int n = c.preview + 1;
+    std::vector<double> w(static_cast<size_t>(kWindows) * n);
+    for (int k = 0; k < kWindows; ++k)
+      for (int j = 0; j < n; ++j)
+        w[static_cast<size_t>(k) * n + j] =
+            r[std::min(r.size() - 1, static_cast<size_t>(k + j * stride))];
+    return w;
+  }
+};
+
+ControllerCase MakeControllerCase(engine::ControllerForm form) {
+  ControllerCase x;
+  x.c = PaperSizeController(form, 7);
+  std::mt19937_64 g(3);
+  std::uniform_real_distribution<double> U(-2 * x.c.angle_scale, 2 * x.c.angle_scale);
+  x.r.resize(kWindows + 40);  // the last windows run past the end: the hold is tested too
+  for (double& v : x.r) v = U(g);
+  x.u = x.c.Apply(x.r, x.dt, 0, kWindows);
+  x.u.resize(kWindows);
+  return x;
+}
+
+ExportOptions Options(Format f, Precision p, double period = 1e-3) {
+  ExportOptions o;
+  o.format = f;
+  o.precision = p;
+  o.control_period_s = period;
+  o.job_id = "job-1";
+  o.model_id = "model-2";
+  return o;
+}
+
+class ControllerExportTest
+    : public ::testing::TestWithParam<std::tuple<engine::ControllerForm, Precision>> {};
+
+TEST_P(ControllerExportTest, OnnxRuntimeGivesTheEnginesOutputsOnTenThousandWindows) {
+  const auto [form, precision] = GetParam();
+  const ControllerCase x = MakeControllerCase(form);
+  auto e = ExportController(x.c, Options(Format::kOnnx, precision));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->files.size(), 1u);
+  EXPECT_EQ(e->files[0].name, "controller.onnx");
+  EXPECT_EQ(e->preview_samples, 41);
+  EXPECT_EQ(e->preview_stride, 2);
+  TempDir d;
+  WriteFiles(*e, d);
+  const json meta = PythonCheck(d / "controller.onnx");
+  EXPECT_EQ(meta.value("opset", 0), 17);
+  EXPECT_EQ(meta.value("ir", 0), 8);
+  const json m = meta.value("meta", json::object());
+  EXPECT_EQ(m.value("jointlab.job_id", ""), "job-1");
+  EXPECT_EQ(m.value("jointlab.model_id", ""), "model-2");
+  EXPECT_EQ(m.value("jointlab.preview_samples", ""), "41");
+  EXPECT_EQ(m.value("jointlab.preview_stride", ""), "2");
+  EXPECT_EQ(std::stod(m.value("jointlab.control_period_s", "0")), 1e-3);
+  EXPECT_EQ(m.value("jointlab.unit", ""), "rad");
+  EXPECT_FALSE(m.value("jointlab.version", "").empty());
+  auto out = OrtRun(d / "controller.onnx", precision, {{"r_window", {x.Windows(), 41}}},
+                    kWindows, {"u"});
+  const Diff diff = Compare(out["u"], x.u, 1e-3 * x.c.angle_scale);
+  const double tol = precision == Precision::kDouble ? 1e-12 : 1e-5;
+  EXPECT_LT(diff.rel, tol) << "max abs " << diff.abs;
+  std::printf("[ measured ] ONNX Runtime controller (%s, %s): max relative %.3g, max abs %.3g rad\n",
+              form == engine::ControllerForm::kResidual ? "residual" : "direct",
+              PrecisionName(precision), diff.rel, diff.abs);
+}
+
+using StepFn = double (*)(const double*);
+using StepFnF = float (*)(const float*);
+using WindowFn = void (*)(const double*, long, long, double*);
+using WindowFnF = void (*)(const float*, long, long, float*);
+
+TEST_P(ControllerExportTest, TheCCompilesWithWerrorAndGivesTheEnginesOutputs) {
+  const auto [form, precision] = GetParam();
+  const ControllerCase x = MakeControllerCase(form);
+  auto e = ExportController(x.c, Options(Format::kC, precision));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->files.size(), 2u);
+  EXPECT_EQ(e->files[0].name, "controller.h");
+  EXPECT_EQ(e->files[1].name, "controller.c");
+  // No heap, nothing from libm but tanh.
+  for (const char* banned : {"malloc", "calloc", "free(", "exp(", "pow(", "sqrt("})
+    EXPECT_EQ(e->files[1].bytes.find(banned), std::string::npos) << banned;
+  TempDir d;
+  WriteFiles(*e, d);
+  void* h = CompileC(d, "controller.c");
+  ASSERT_NE(h, nullptr);
+  std::vector<double> got(kWindows);
+  const int n = x.c.preview + 1;
+  if (precision == Precision::kDouble) {
+    auto step = reinterpret_cast<StepFn>(dlsym(h, "controller_step"));
+    auto window = reinterpret_cast<WindowFn>(dlsym(h, "controller_window"));
+    ASSERT_TRUE(step && window);
+    std::vector<double> w(n);
+    for (int k = 0; k < kWindows; ++k) {
+      window(x.r.data(), static_cast<long>(x.r.size()), k, w.data());
+      got[k] = step(w.data());
+    }
+  } else {
+    auto step = reinterpret_cast<StepFnF>(dlsym(h, "controller_step"));
+    auto window = reinterpret_cast<WindowFnF>(dlsym(h, "controller_window"));
+    ASSERT_TRUE(step && window);
+    std::vector<float> rf(x.r.begin(), x.r.end()), w(n);
+    for (int k = 0; k < kWindows; ++k) {
+      window(rf.data(), static_cast<long>(rf.size()), k, w.data());
+      got[k] = step(w.data());
+    }
+  }
+  dlclose(h);
+  const Diff diff = Compare(got, x.u, 1e-3 * x.c.angle_scale);
+  EXPECT_LT(diff.rel, precision == Precision::kDouble ? 1e-12 : 1e-5) << "max abs " << diff.abs;
+  std::printf("[ measured ] C controller (%s, %s): max relative %.3g, max abs %.3g rad\n",
+              form == engine::ControllerForm::kResidual ? "residual" : "direct",
+              PrecisionName(precision), diff.rel, diff.abs);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    FormsAndPrecisions, ControllerExportTest,
+    ::testing::Combine(::testing::Values(engine::ControllerForm::kResidual,
+                                         engine::ControllerForm::kDirect),
+                       ::testing::Values(Precision::kDouble, Precision::kFloat)));
+
+// The paper's joint run period by period with the exported C controller in the loop gives the
+// run of the engine's controller (applied over the reference, then simulated).
+TEST(ControllerExportTest, ThePaperPlantDrivenByTheExportedCRunsAsWithTheEngine) {
+  auto plant = engine::Plant::Create(engine::PlantParams{}, engine::PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  const engine::ControllerModel c = PaperSizeController(engine::ControllerForm::kResidual, 11);
+  const double dt = plant->options().control_period;
+  std::vector<double> r(2500);
+  for (size_t k = 0; k < r.size(); ++k)
+    r[k] = 0.52 * M_PI / 180.0 * std::sin(2 * M_PI * static_cast<double>(k) * dt);
+  const engine::PlantRun want = plant->Simulate(c.Apply(r, dt, 0, r.size()));
+  for (Precision p : {Precision::kDouble, Precision::kFloat}) {
+    auto e = ExportController(c, Options(Format::kC, p, dt));
+    ASSERT_TRUE(e.ok()) << e.status().ToString();
+    TempDir d;
+    WriteFiles(*e, d);
+    void* h = CompileC(d, "controller.c");
+    ASSERT_NE(h, nullptr);
+    engine::PlantState x;
+    std::vector<double> phi, u;
+    std::vector<float> rf(r.begin(), r.end());
+    for (size_t k = 0; k < r.size(); ++k) {  // the 1 kHz loop: sample, command, advance
+      phi.push_back(x.phi_A);
+      double uk;
+      if (p == Precision::kDouble) {
+        double w[41];
+        reinterpret_cast<WindowFn>(dlsym(h, "controller_window"))(r.data(), 2500, long(k), w);
+        uk = reinterpret_cast<StepFn>(dlsym(h, "controller_step"))(w);
+      } else {
+        float w[41];
+        reinterpret_cast<WindowFnF>(dlsym(h, "controller_window"))(rf.data(), 2500, long(k), w);
+        uk = reinterpret_cast<StepFnF>(dlsym(h, "controller_step"))(w);
+      }
+      u.push_back(uk);
+      x = plant->AdvancePeriod(x, uk, nullptr, static_cast<double>(k) * dt);
+    }
+    dlclose(h);
+    const double peak = 0.52 * M_PI / 180.0;
+    const Diff du = Compare(u, want.u, peak), dy = Compare(phi, want.phi_A, peak);
+    const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
+    EXPECT_LT(du.rel, tol);
+    EXPECT_LT(dy.rel, tol);
+    std::printf("[ measured ] closed loop with the C controller (%s): max |du| %.3g rad, max "
+                "|dphi_A| %.3g rad over %zu periods\n",
+                PrecisionName(p), du.abs, dy.abs, r.size());
+  }
+}
+
+// The engine's step of an RKNN: (x_k, u_k) -> (x_k+1, y_k) for a batch of states and inputs.
+void EngineSteps(const engine::RknnModel& m, const std::vector<double>& X,
+                 const std::vector<double>& u, std::vector<double>& next, std::vector<double>& y) {
+  const int nx = m.shape.states, B = static_cast<int>(u.size());
+  Eigen::MatrixXd X0 = Eigen::Map<const Eigen::MatrixXd>(X.data(), nx, B);
+  std::vector<double> us(u.size());
+  for (size_t b = 0; b < u.size(); ++b) us[b] = u[b] / m.scaling.angle;
+  y.assign(u.size(), 0.0);
+  engine::RknnRollout roll(m.shape);
+  roll.ForwardBatch(m.theta.data(), m.scaling.ScaledStep(), X0, us.data(), 1, B, y.data());
+  for (double& v : y) v *= m.scaling.angle;
+  const Eigen::MatrixXd& Xn = roll.FinalStates();
+  next.assign(Xn.data(), Xn.data() + Xn.size());
+}
+
+struct RknnCase {
+  engine::RknnModel m = PaperSizeRknn(5);
+  std::vector<double> X, u, Z, next, y, x0;
+  RknnCase() {
+    const int nx = m.shape.states, nz = m.shape.n1 + m.shape.n2;
+    std::mt19937_64 g(9);
+    std::uniform_real_distribution<double> S(-2, 2), A(-2 * m.scaling.angle, 2 * m.scaling.angle);
+    X.resize(static_cast<size_t>(kWindows) * nx);
+    for (double& v : X) v = S(g);
+    u.resize(kWindows);
+    for (double& v : u) v = A(g);
+    Z.resize(static_cast<size_t>(kWindows) * nz);
+    for (double& v : Z) v = A(g);
+    EngineSteps(m, X, u, next, y);
+    Eigen::VectorXd z(nz), x, gi;
+    for (int k = 0; k < kWindows; ++k) {
+      for (int j = 0; j < nz; ++j) z[j] = Z[static_cast<size_t>(k) * nz + j] / m.scaling.angle;
+      engine::InitialForward(m.shape, m.theta.data(), z, x, gi);
+      x0.insert(x0.end(), x.data(), x.data() + nx);
+    }
+  }
+};
+
+class RknnExportTest : public ::testing::TestWithParam<Precision> {};
+
+TEST_P(RknnExportTest, OnnxRuntimeGivesTheEnginesStepAndInitialState) {
+  const Precision p = GetParam();
+  const RknnCase x;
+  auto e = ExportRknn(x.m, Options(Format::kOnnx, p, 0.0));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->files.size(), 2u);
+  EXPECT_EQ(e->files[0].name, "model.onnx");
+  EXPECT_EQ(e->files[1].name, "model_init.onnx");
+  TempDir d;
+  WriteFiles(*e, d);
+  for (const char* f : {"model.onnx", "model_init.onnx"}) {
+    const json meta = PythonCheck(d / f);
+    EXPECT_EQ(meta.value("opset", 0), 17);
+    EXPECT_EQ(meta["meta"].value("jointlab.model_id", ""), "model-2");
+  }
+  const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
+  auto step = OrtRun(d / "model.onnx", p, {{"state", {x.X, 4}}, {"u", {x.u, 1}}}, kWindows,
+                     {"next_state", "y"});
+  const Diff dn = Compare(step["next_state"], x.next, 1e-3), dy = Compare(step["y"], x.y, 1e-3 * x.m.scaling.angle);
+  EXPECT_LT(dn.rel, tol);
+  EXPECT_LT(dy.rel, tol);
+  auto init = OrtRun(d / "model_init.onnx", p, {{"z", {x.Z, 10}}}, kWindows, {"state"});
+  const Diff d0 = Compare(init["state"], x.x0, 1e-3);
+  EXPECT_LT(d0.rel, tol);
+  std::printf("[ measured ] ONNX Runtime RKNN (%s): next state %.3g, y %.3g, initial state %.3g "
+              "(max relative)\n",
+              PrecisionName(p), dn.rel, dy.rel, d0.rel);
+}
+
+using InitFn = void (*)(const double*, double*);
+using ModelStepFn = double (*)(const double*, double, double*);
+using InitFnF = void (*)(const float*, float*);
+using ModelStepFnF = float (*)(const float*, float, float*);
+
+TEST_P(RknnExportTest, TheCGivesTheEnginesStepAndRunsAsATwin) {
+  const Precision p = GetParam();
+  const RknnCase x;
+  auto e = ExportRknn(x.m, Options(Format::kC, p, 0.0));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  TempDir d;
+  WriteFiles(*e, d);
+  void* h = CompileC(d, "model.c");
+  ASSERT_NE(h, nullptr);
+  const int nx = 4, nz = 10;
+  std::vector<double> next(x.X.size()), y(kWindows), x0(x.x0.size());
+  // The twin: from measured history, sample by sample over a record, against Simulate.
+  std::vector<double> ru(3000), ry(3000);
+  for (size_t k = 0; k < ru.size(); ++k) {
+    const double t = static_cast<double>(k) * 2e-3;
+    ru[k] = 0.009 * std::sin(2 * M_PI * t) + 0.002 * std::sin(2 * M_PI * 7.3 * t);
+    ry[k] = 0.9 * ru[k];
+  }
+  const size_t start = 5;
+  const std::vector<double> want = x.m.Simulate(ru, ry, start, ru.size() - start);
+  std::vector<double> twin;
+  if (p == Precision::kDouble) {
+    auto init = reinterpret_cast<InitFn>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<ModelStepFn>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    for (int k = 0; k < kWindows; ++k) {
+      y[k] = step(&x.X[size_t(k) * nx], x.u[k], &next[size_t(k) * nx]);
+      init(&x.Z[size_t(k) * nz], &x0[size_t(k) * nx]);
+    }
+    double z[10], s[4];
+    for (int j = 0; j < 5; ++j) z[j] = ru[start - 5 + j], z[5 + j] = ry[start - 5 + j];
+    init(z, s);
+    for (size_t k = start; k < ru.size(); ++k) twin.push_back(step(s, ru[k], s));
+  } else {
+    auto init = reinterpret_cast<InitFnF>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<ModelStepFnF>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    float xf[4], nf[4], zf[10], s[4];
+    for (int k = 0; k < kWindows; ++k) {
+      for (int r = 0; r < nx; ++r) xf[r] = float(x.X[size_t(k) * nx + r]);
+      y[k] = step(xf, float(x.u[k]), nf);
+      for (int r = 0; r < nx; ++r) next[size_t(k) * nx + r] = nf[r];
+      for (int j = 0; j < nz; ++j) zf[j] = float(x.Z[size_t(k) * nz + j]);
+      init(zf, xf);
+      for (int r = 0; r < nx; ++r) x0[size_t(k) * nx + r] = xf[r];
+    }
+    for (int j = 0; j < 5; ++j) zf[j] = float(ru[start - 5 + j]), zf[5 + j] = float(ry[start - 5 + j]);
+    init(zf, s);
+    for (size_t k = start; k < ru.size(); ++k) twin.push_back(step(s, float(ru[k]), s));
+  }
+  dlclose(h);
+  const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
+  const Diff dn = Compare(next, x.next, 1e-3), dy = Compare(y, x.y, 1e-3 * x.m.scaling.angle),
+             d0 = Compare(x0, x.x0, 1e-3);
+  EXPECT_LT(dn.rel, tol);
+  EXPECT_LT(dy.rel, tol);
+  EXPECT_LT(d0.rel, tol);
+  // Over 2995 steps the float state drifts from the double one; the twin is compared on the
+  // signal's peak (0.011 rad).
+  const Diff dt = Compare(twin, want, 0.011);
+  EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-11 : 1e-4);
+  std::printf("[ measured ] C RKNN (%s): step %.3g, y %.3g, init %.3g; twin over %zu steps %.3g "
+              "of the peak\n",
+              PrecisionName(p), dn.rel, dy.rel, d0.rel, twin.size(), dt.rel);
+}
+
+INSTANTIATE_TEST_SUITE_P(Precisions, RknnExportTest,
+                         ::testing::Values(Precision::kDouble, Precision::kFloat));
+
+TEST(ExportOptionsTest, BadRequestsNameTheField) {
+  const engine::ControllerModel c = PaperSizeController(engine::ControllerForm::kResidual, 1);
+  auto e = ExportController(c, Options(Format::kOnnx, Precision::kDouble, 3e-4));
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.status().field(), "control_period_s");
+  EXPECT_NE(e.status().message().find("whole number"), std::string::npos);
+  e = ExportController(c, Options(Format::kOnnx, Precision::kDouble, 4e-3));  // > the step
+  EXPECT_EQ(e.status().field(), "control_period_s");
+  e = ExportController(c, Options(Format::kOnnx, Precision::kDouble, -1));
+  EXPECT_EQ(e.status().field(), "control_period_s");
+  ExportOptions o = Options(Format::kC, Precision::kDouble);
+  o.job_id = "a*/b";  // would close the C comment it goes into
+  EXPECT_EQ(ExportController(c, o).status().field(), "job_id");
+  engine::ControllerModel bad = c;
+  bad.theta[3] = NAN;
+  EXPECT_EQ(ExportController(bad, Options(Format::kC, Precision::kDouble)).status().field(),
+            "model.theta");
+  EXPECT_EQ(ExportRknn(PaperSizeRknn(1), Options(Format::kC, Precision::kDouble, 1e-3))
+                .status()
+                .field(),
+            "control_period_s");
+  // Stride 1 at the model step; stride 4 at 0.5 ms.
+  EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 0))->preview_stride, 1);
+  EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 5e-4))->preview_stride,
+            4);
+  Format f;
+  Precision p;
+  EXPECT_TRUE(ParseFormat("c", f) && f == Format::kC);
+  EXPECT_FALSE(ParseFormat("tflite", f));
+  EXPECT_TRUE(ParsePrecision("float32", p) && p == Precision::kFloat);
+  EXPECT_FALSE(ParsePrecision("half", p));
+}
+
+TEST(CLiteralTest, ReadsBackToTheSameValue) {
+  std::mt19937_64 g(1);
+  std::normal_distribution<double> n(0, 3);
+  for (int i = 0; i < 2000; ++i) {
+    const double v = n(g) * std::pow(10.0, i % 9 - 4);
+    EXPECT_EQ(std::strtod(internal::CLiteral(v, Precision::kDouble).c_str(), nullptr), v);
+    const std::string f = internal::CLiteral(v, Precision::kFloat);
+    ASSERT_EQ(f.back(), 'f');
+    EXPECT_EQ(std::strtof(f.c_str(), nullptr), static_cast<float>(v));
+  }
+  EXPECT_EQ(internal::CLiteral(3.0, Precision::kDouble), "3.0");
+  EXPECT_EQ(internal::CLiteral(-2.0, Precision::kFloat), "-2.0f");
+  EXPECT_EQ(internal::CLiteral(1e-5, Precision::kFloat), "1e-05f");
+}
+
+TEST(TarArchiveTest, TarListsAndExtractsTheFiles) {
+  std::vector<ExportedFile> files = {{"controller.h", "text/x-c", "/* h */\n"},
+                                     {"controller.c", "text/x-c", std::string(1500, 'x')},
+                                     {"empty.txt", "text/plain", ""}};
+  TempDir d;
+  Write(d / "a.tar", TarArchive(files, 1765000000));
+  std::string out;
+  ASSERT_EQ(Shell("tar -tvf " + (d / "a.tar").string(), &out), 0) << out;
+  EXPECT_NE(out.find("controller.h"), std::string::npos);
+  EXPECT_NE(out.find("1500"), std::string::npos);
+  ASSERT_EQ(Shell("tar -xf " + (d / "a.tar").string() + " -C " + d.path().string(), &out), 0)
+      << out;
+  for (const ExportedFile& f : files) EXPECT_EQ(Read(d / f.name), f.bytes) << f.name;
+  EXPECT_EQ(TarArchive(files).size() % 512, 0u);
+}
+
+}  // namespace
+}  // namespace jointlab::deploy
