@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.20)
-project(jointlab VERSION 0.1.0 LANGUAGES CXX)
+project(jointlab VERSION 0.1.0 LANGUAGES CXX C)  # C: the deploy room's generated code in the bench
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

@@ -135,6 +135,7 @@ struct Api::Impl {
   void GetPlot(const Call& c, Response& res);
   void GetStudyTable(const Call& c, Response& res);
   void GetModel(const Call& c, Response& res);
+  void ExportModel(const Call& c, Response& res);
 
   // --- Datasets (dataset_handlers.cpp) -------------------------------------------------------
   void CreateDataset(const Call& c, Response& res);

@@ -617,7 +617,15 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"parent", {{"type", "string"}, {"pattern", "^[0-9A-Za-z]{1,64}$"}}},
       {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}}},
       {"cursor", {{"type", "string"}}},
-      {"format", {{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}}},
+      {"format", op_id == "exportModel"
+                     ? json{{"type", "string"}, {"enum", {"onnx", "c"}}, {"default", "onnx"}}
+                     : json{{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}}},
+      {"precision",
+       {{"type", "string"},
+        {"enum", {"double", "float", "float64", "float32"}},
+        {"default", "double"}}},
+      {"period", {{"type", "number"}, {"minimum", 0}, {"exclusiveMinimum", true}}},
+      {"file", {{"type", "string"}, {"maxLength", 100}}},
       {"dt", {{"type", "number"}, {"minimum", 0}, {"exclusiveMinimum", true}}},
       {"unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}, {"default", "rad"}}},
       {"width", {{"type", "integer"}, {"minimum", 200}, {"maximum", 4096}}},
@@ -636,7 +644,14 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"parent", "only the children of this job (a study's)"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
-      {"format", "json or csv (with a header row)"},
+      {"format", op_id == "exportModel"
+                     ? "onnx (an ONNX graph, opset 17) or c (C99: a header and a source)"
+                     : "json or csv (with a header row)"},
+      {"precision", "the exported arithmetic: double (float64) or float (float32)"},
+      {"period",
+       "a controller's loop period, s (the preview stride is its step / period, a whole "
+       "number); default: the period it was applied at. An RKNN runs at its own step"},
+      {"file", "only this file of the export (controller.c, model_init.onnx...), not the tar"},
       {"dt", "time step, s, for a CSV without a t column"},
       {"unit", "the unit of u and y: rad, deg, m or mm"},
       {"width", "draw the plot this wide (pixels; height defaults to half of it)"},
@@ -787,6 +802,23 @@ void AddJobResponses(const std::string& id, json& op, json& responses) {
          "or missed, blue running, grey queued, amber cancelled), or `metric` and its value"},
         {"content", {{"image/svg+xml", {{"schema", {{"type", "string"}}}}}}}};
   if (id == "getModel") responses["200"] = JsonResponse("the model", "Model");
+  if (id == "exportModel") {
+    const json binary = {{"schema", {{"type", "string"}, {"format", "binary"}}}};
+    responses["200"] = {
+        {"description",
+         "a download (Content-Disposition names it): a controller as controller.onnx (input "
+         "r_window [batch, N4+1], output u [batch, 1], metadata jointlab.*) or, for C and for "
+         "an RKNN (model.onnx the step, model_init.onnx the initial state; model.h/.c), a tar "
+         "archive of the files; ?file= gives one file"},
+        {"headers",
+         {{"Content-Disposition",
+           {{"description", "attachment; filename=\"controller-ID.onnx\""},
+            {"schema", {{"type", "string"}}}}}}},
+        {"content",
+         {{"application/onnx", binary}, {"application/x-tar", binary}, {"text/x-c", binary}}}};
+    responses["409"] = ErrorResponse(
+        "the model cannot be exported: its kind (linear_rknn) or its stored form (field)");
+  }
 }
 
 // Success answers and bodies of the dataset routes.

@@ -3,6 +3,8 @@
 #include <cstdio>
 
 #include "codecs.h"
+#include "model_export.h"
+#include "stored_job.h"
 #include "study_job.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
@@ -215,6 +217,85 @@ void Api::Impl::GetModel(const Call& c, Response& res) {
     return;
   }
   SendJson(res, 200, DumpJson(ModelDocument(*m)));
+}
+
+// ?format=onnx|c&precision=double|float&period=S&file=NAME: one file as itself, several as a
+// tar archive; every refusal names its query parameter.
+void Api::Impl::ExportModel(const Call& c, Response& res) {
+  server::ModelExportRequest r;
+  const auto q = [&c](const char* k) -> const std::string* {
+    const auto it = c.query.find(k);
+    return it == c.query.end() ? nullptr : &it->second;
+  };
+  if (const std::string* f = q("format"); f && !deploy::ParseFormat(*f, r.format)) {
+    SendError(res, Err(400, codes::kInvalidQuery, "must be onnx or c", "format"));
+    return;
+  }
+  if (const std::string* p = q("precision"); p && !deploy::ParsePrecision(*p, r.precision)) {
+    SendError(res, Err(400, codes::kInvalidQuery, "must be double or float", "precision"));
+    return;
+  }
+  if (const std::string* p = q("period")) {
+    char* end = nullptr;
+    r.control_period_s = p->empty() || p->size() > 32 ? -1 : std::strtod(p->c_str(), &end);
+    if (end == nullptr || *end != '\0' || !(r.control_period_s > 0) ||
+        !std::isfinite(r.control_period_s)) {
+      SendError(res, Err(400, codes::kInvalidQuery, "must be a number of seconds > 0", "period"));
+      return;
+    }
+  }
+  auto store = Store(res);
+  if (!store) return;
+  auto stored = (*store)->GetModel(c.params[0]);
+  if (!stored.ok()) {
+    SendError(res, FromStatus(stored.status()));
+    return;
+  }
+  auto m = server::ModelFromRecord(*stored);
+  if (!m.ok()) {
+    SendError(res, FromStatus(m.status()));
+    return;
+  }
+  r.job_id = stored->job_id;
+  auto e = server::ExportStoredModel(*m, r);
+  if (!e.ok()) {
+    // The request's period is the one parameter the export judges; the rest is the model's.
+    ApiError err = FromStatus(e.status());
+    if (e.status().field() == "control_period_s") {
+      err.status = 400;
+      err.code = codes::kInvalidQuery;
+      err.field = "period";
+    } else if (e.status().code() == StatusCode::kInvalidArgument) {
+      err.status = 409;  // the stored model is what cannot be exported
+      err.code = codes::kConflict;
+    }
+    SendError(res, err);
+    return;
+  }
+  std::string name = server::ExportDownloadName(*m, r, *e);
+  std::string type = "application/x-tar", body;
+  if (const std::string* want = q("file")) {
+    const auto f = std::find_if(e->files.begin(), e->files.end(),
+                                [&](const deploy::ExportedFile& x) { return x.name == *want; });
+    if (f == e->files.end()) {
+      std::string names;
+      for (const deploy::ExportedFile& x : e->files) names += (names.empty() ? "" : ", ") + x.name;
+      SendError(res, Err(400, codes::kInvalidQuery, "is not a file of this export (" + names + ")",
+                         "file"));
+      return;
+    }
+    name = f->name;
+    type = f->content_type;
+    body = f->bytes;
+  } else if (e->files.size() == 1) {
+    type = e->files[0].content_type;
+    body = e->files[0].bytes;
+  } else {
+    body = deploy::TarArchive(e->files, static_cast<int64_t>(stored->created_at));
+  }
+  res.status = 200;
+  res.set_header("Content-Disposition", "attachment; filename=\"" + name + "\"");
+  res.set_content(std::move(body), type);
 }
 
 }  // namespace jointlab::api

@@ -3,6 +3,7 @@
 add_executable(jointlab
   bench_command.cpp
   db_command.cpp
+  export_command.cpp
   gc_command.cpp
   main.cpp
   run_command.cpp
@@ -12,6 +13,8 @@ add_executable(jointlab
   submit_command.cpp
   worker_command.cpp
   $<TARGET_OBJECTS:jointlab_bench>
+  $<TARGET_OBJECTS:jl_bench_c_double>
+  $<TARGET_OBJECTS:jl_bench_c_float>
 )
 target_include_directories(jointlab PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/bench)
 target_link_libraries(jointlab PRIVATE jointlab_api jointlab_server jointlab_bench_deps)

@@ -46,11 +46,17 @@ void PrintJson(const bench::BenchReport& r) {
   std::printf("%s\n", doc.dump(2, ' ', false, nlohmann::json::error_handler_t::replace).c_str());
 }
 
+// Each row in ms, or in ns when its median is under 10 us (a controller call).
 void PrintTable(const bench::BenchReport& r) {
   std::printf("%-28s %14s %14s %14s %12s\n", "benchmark", "median", "min", "max", "iterations");
-  for (const bench::BenchRow& b : r.rows)
-    std::printf("%-28s %12.3f ms %12.3f ms %12.3f ms %12lld\n", b.name.c_str(), b.median_s * 1e3,
-                b.min_s * 1e3, b.max_s * 1e3, b.iterations);
+  for (const bench::BenchRow& b : r.rows) {
+    const bool ns = b.median_s < 1e-5;
+    const double f = ns ? 1e9 : 1e3;
+    const char* u = ns ? "ns" : "ms";
+    std::printf("%-28s %12.*f %s %12.*f %s %12.*f %s %12lld\n", b.name.c_str(), ns ? 1 : 3,
+                b.median_s * f, u, ns ? 1 : 3, b.min_s * f, u, ns ? 1 : 3, b.max_s * f, u,
+                b.iterations);
+  }
 }
 
 }  // namespace

@@ -53,6 +53,10 @@ int WorkerPoolCommand(const std::vector<std::string>& args);
 /// (ids, times, results and plots kept) and compares the counts; exits 0, 2 usage, 3 failed.
 int DbCommand(const std::vector<std::string>& args);
 
+/// `jointlab export MODEL_FILE|MODEL_ID --out DIR [--format onnx|c] [--precision double|float]
+/// [--period S] [--server URL]`: a controller or an RKNN as ONNX or C files; exits 0 or 2.
+int ExportCommand(const std::vector<std::string>& args);
+
 /// `jointlab gc --server URL (--keep N | --before DATE) [--dry-run]`: deletes old finished jobs
 /// through the API, never what a kept job refers to; exits 0 done, 2 usage or transport error.
 int GcCommand(const std::vector<std::string>& args);

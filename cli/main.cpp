@@ -26,6 +26,8 @@ constexpr const char* kHelp =
     "                                       2 usage/transport/refused spec, 3 the job failed\n"
     "  gc --server URL --keep N | --before DATE [--dry-run]\n"
     "                                       delete old finished jobs, never what kept ones need\n"
+    "  export MODEL --out DIR [--format onnx|c] [--precision double|float]\n"
+    "                                       a controller or RKNN as ONNX or C99 files\n"
     "  db copy SRC DST                      copy a store (SQLite -> PostgreSQL) and check it\n"
     "  bench [--json] [--filter REGEX]      engine benchmarks (medians)\n"
     "Each command has --help.\n";
@@ -50,6 +52,7 @@ int main(int argc, char** argv) {
   if (cmd == "submit") return jointlab::cli::SubmitCommand(args);
   if (cmd == "gc") return jointlab::cli::GcCommand(args);
   if (cmd == "db") return jointlab::cli::DbCommand(args);
+  if (cmd == "export") return jointlab::cli::ExportCommand(args);
   if (cmd == "worker") {
     // With --id: one worker process of a supervisor (internal); without: a pool of them.
     const bool one = std::find(args.begin(), args.end(), "--id") != args.end();

@@ -1,6 +1,7 @@
 // The deploy room's entry points: options, checks, and the dispatch to the emitters.
 #include <cmath>
 #include <cstring>
+#include <sstream>
 
 #include "emit.h"
 #include "jointlab/engine/version.h"
@@ -41,6 +42,12 @@ Status ExportOptions::Validate() const {
 
 namespace {
 
+std::string Seconds(double s) {
+  std::ostringstream o;
+  o << s << " s";
+  return o.str();
+}
+
 internal::Provenance ProvenanceOf(const ExportOptions& o, double period, int stride) {
   internal::Provenance p;
   p.version = engine::Versions().jointlab;
@@ -65,9 +72,9 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
   const double stride = std::round(ratio);
   if (stride < 1 || std::abs(ratio - stride) > 1e-9 * ratio || stride * c.preview > 1e7)
     return Status::Invalid("control_period_s",
-                           "the controller's preview step " + std::to_string(c.step) +
-                               " s is not a whole number (1 or more) of control periods of " +
-                               std::to_string(period) + " s");
+                           "the controller's preview step " + Seconds(c.step) +
+                               " is not a whole number (1 or more) of control periods of " +
+                               Seconds(period));
   const internal::Provenance p = ProvenanceOf(o, period, static_cast<int>(stride));
   Export e;
   e.preview_samples = c.preview + 1;
@@ -95,8 +102,7 @@ Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
     if (!std::isfinite(m.theta[i])) return Status::Invalid("model.theta", "must be finite");
   const double step = m.scaling.step;
   if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
-    return Status::Invalid("control_period_s", "an RKNN runs at its own step, " +
-                                                   std::to_string(step) + " s");
+    return Status::Invalid("control_period_s", "an RKNN runs at its own step, " + Seconds(step));
   const internal::Provenance p = ProvenanceOf(o, step, 1);
   Export e;
   e.period_s = step;

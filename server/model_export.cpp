@@ -1,0 +1,52 @@
+#include "model_export.h"
+
+namespace jointlab::server {
+
+Result<deploy::Export> ExportStoredModel(const ModelOutput& m, const ModelExportRequest& r) {
+  deploy::ExportOptions o;
+  o.format = r.format;
+  o.precision = r.precision;
+  o.control_period_s = r.control_period_s;
+  o.job_id = r.job_id;
+  o.model_id = m.id;
+  if (m.kind == "controller") {
+    auto c = ControllerFromOutput(m);
+    if (!c.ok()) return c.status();
+    // Controllers stored since exports exist record their unit and loop period.
+    if (m.scaling.is_object()) {
+      const auto unit = m.scaling.find("unit");
+      if (unit != m.scaling.end() && unit->is_string()) o.unit = unit->get<std::string>();
+      const auto period = m.scaling.find("control_period_s");
+      if (o.control_period_s == 0 && period != m.scaling.end() && period->is_number())
+        o.control_period_s = period->get<double>();
+    }
+    return deploy::ExportController(*c, o);
+  }
+  if (m.kind == "rknn") {
+    auto n = RknnFromOutput(m);
+    if (!n.ok()) return n.status();
+    return deploy::ExportRknn(*n, o);
+  }
+  return Status::Invalid("kind", "is '" + m.kind +
+                                     "': controller and rknn models can be exported; a "
+                                     "linear_rknn model cannot yet");
+}
+
+std::string ExportDownloadName(const ModelOutput& m, const ModelExportRequest& r,
+                               const deploy::Export& e) {
+  std::string id;
+  for (char ch : m.id)  // a header-safe name whatever the id holds
+    if (std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_') id += ch;
+  const std::string base = (m.kind == "controller" ? "controller" : "model") +
+                           (id.empty() ? "" : "-" + id);
+  if (e.files.size() == 1) {
+    const std::string& n = e.files[0].name;
+    const size_t dot = n.rfind('.');
+    return base + (r.precision == deploy::Precision::kFloat ? "-float" : "") +
+           (dot == std::string::npos ? "" : n.substr(dot));
+  }
+  return base + "-" + deploy::FormatName(r.format) + "-" + deploy::PrecisionName(r.precision) +
+         ".tar";
+}
+
+}  // namespace jointlab::server
