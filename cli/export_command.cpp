@@ -101,9 +101,9 @@ int LoadModel(const ExportArgs& o, json& doc) {
       return Fail(o.model + ": not a JSON model document");
     return -1;
   }
-  const bool id = !o.model.empty() && o.model.size() <= 64 &&
-                  o.model.find_first_not_of("0123456789abcdefghijklmnopqrstuvwxyz") ==
-                      std::string::npos;
+  const bool id =
+      !o.model.empty() && o.model.size() <= 64 &&
+      o.model.find_first_not_of("0123456789abcdefghijklmnopqrstuvwxyz") == std::string::npos;
   if (!id) return Fail(o.model + ": no such file, and not a model id");
   if (o.url.empty()) return Fail(o.model + ": no such file; for a model id give --server URL");
   api::HttpClient client(o.url, o.token, 60);
@@ -130,8 +130,7 @@ int ExportCommand(const std::vector<std::string>& args) {
   if (!e.ok()) {
     const Status& st = e.status();
     const bool period = st.field() == "control_period_s";
-    return Fail((period ? "--period: " : o.model + ": ") +
-                (period ? st.message() : st.ToString()));
+    return Fail((period ? "--period: " : o.model + ": ") + (period ? st.message() : st.ToString()));
   }
   std::error_code ec;
   std::filesystem::create_directories(o.out, ec);
@@ -145,10 +144,11 @@ int ExportCommand(const std::vector<std::string>& args) {
     std::printf("%s  %zu bytes\n", p.string().c_str(), f.bytes.size());
   }
   if (e->preview_samples > 0)
-    std::printf("controller: %d reference samples a call, %d control periods apart, one call "
-                "every %g s (%s)\n",
-                e->preview_samples, e->preview_stride, e->period_s,
-                deploy::PrecisionName(o.request.precision));
+    std::printf(
+        "controller: %d reference samples a call, %d control periods apart, one call "
+        "every %g s (%s)\n",
+        e->preview_samples, e->preview_stride, e->period_s,
+        deploy::PrecisionName(o.request.precision));
   else
     std::printf("model: one step every %g s (%s)\n", e->period_s,
                 deploy::PrecisionName(o.request.precision));

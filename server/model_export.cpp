@@ -37,8 +37,8 @@ std::string ExportDownloadName(const ModelOutput& m, const ModelExportRequest& r
   std::string id;
   for (char ch : m.id)  // a header-safe name whatever the id holds
     if (std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_') id += ch;
-  const std::string base = (m.kind == "controller" ? "controller" : "model") +
-                           (id.empty() ? "" : "-" + id);
+  const std::string base =
+      (m.kind == "controller" ? "controller" : "model") + (id.empty() ? "" : "-" + id);
   if (e.files.size() == 1) {
     const std::string& n = e.files[0].name;
     const size_t dot = n.rfind('.');

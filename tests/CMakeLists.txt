@@ -93,8 +93,10 @@ file(GLOB CLI_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*_test.cpp)
 if(CLI_TESTS)
   add_executable(cli_tests ${CLI_TESTS})
   target_link_libraries(cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+  find_program(JL_CLI_GCC NAMES gcc cc)
   target_compile_definitions(cli_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
-                                               JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+                                               JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                               JOINTLAB_CC="${JL_CLI_GCC}")
   add_dependencies(cli_tests jointlab)
   gtest_discover_tests(cli_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration)
 endif()

@@ -22,7 +22,9 @@ std::string CLiteral(double v, Precision p) {
 
 namespace {
 
-std::string Str(double v) { return CLiteral(v, Precision::kDouble); }
+std::string Str(double v) {
+  return CLiteral(v, Precision::kDouble);
+}
 
 // Writes one C file; `P` is the symbol prefix ("controller", "model"), `R` its real type.
 class CWriter {
@@ -36,8 +38,7 @@ class CWriter {
 
   // static const R name[n] = {...};
   void Vector(const std::string& name, const double* v, int n, const std::string& comment) {
-    out << "/* " << comment << " */\nstatic const " << Real() << " " << name << "[" << n
-        << "] = {";
+    out << "/* " << comment << " */\nstatic const " << Real() << " " << name << "[" << n << "] = {";
     for (int i = 0; i < n; ++i) out << (i % 4 == 0 ? "\n    " : " ") << Lit(v[i]) << ",";
     out << "\n};\n";
   }
@@ -67,9 +68,8 @@ std::string HeaderTop(const std::string& P, const std::string& guard, const std:
   const bool dbl = p == Precision::kDouble;
   std::ostringstream h;
   h << doc << "#ifndef " << guard << "\n#define " << guard << "\n\n"
-    << "/* The arithmetic: " << (dbl ? "double" : "float")
-    << " as exported; define " << U << "_REAL (and " << U
-    << "_TANH) before including to change it. */\n"
+    << "/* The arithmetic: " << (dbl ? "double" : "float") << " as exported; define " << U
+    << "_REAL (and " << U << "_TANH) before including to change it. */\n"
     << "#ifndef " << U << "_REAL\n#define " << U << "_REAL " << (dbl ? "double" : "float")
     << "\n#endif\n#ifndef " << U << "_TANH\n#define " << U << "_TANH " << (dbl ? "tanh" : "tanhf")
     << "\n#endif\ntypedef " << U << "_REAL " << P << "_real;\n\n";
@@ -91,13 +91,12 @@ std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Pr
   const bool residual = c.form == engine::ControllerForm::kResidual;
   std::ostringstream doc;
   doc << "/* controller.h: the feed-forward controller of " << Origin(p) << ".\n"
-      << " * Generated; C99, no heap, no libm but tanh. u = "
-      << (residual ? "r_k + " : "") << "a (W_o tanh(W_h w / a + b_h) + b_o), a = "
-      << Str(c.angle_scale) << " " << p.unit << ".\n"
+      << " * Generated; C99, no heap, no libm but tanh. u = " << (residual ? "r_k + " : "")
+      << "a (W_o tanh(W_h w / a + b_h) + b_o), a = " << Str(c.angle_scale) << " " << p.unit << ".\n"
       << " *\n"
       << " * Call it once per control period (" << Str(p.period_s) << " s) with the window of\n"
-      << " * the planned reference w = r_k, r_k+s, ..., r_k+" << c.preview << "*s, s = "
-      << p.stride << " periods, in " << p.unit << ":\n"
+      << " * the planned reference w = r_k, r_k+s, ..., r_k+" << c.preview << "*s, s = " << p.stride
+      << " periods, in " << p.unit << ":\n"
       << " *\n"
       << " *     controller_real w[CONTROLLER_WINDOW];\n"
       << " *     controller_window(r, n, k, w);   r: the reference, n samples, one per period\n"
@@ -140,8 +139,7 @@ std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Pr
         << "    for (j = 0; j < CONTROLLER_WINDOW; ++j) a += hidden_w[i][j] * x[j];\n"
         << "    out += output_w[i] * CONTROLLER_TANH(a);\n"
         << "  }\n"
-        << "  return " << (residual ? "r_window[0] + " : "")
-        << "(out + output_b) * angle_scale;\n"
+        << "  return " << (residual ? "r_window[0] + " : "") << "(out + output_b) * angle_scale;\n"
         << "}\n\n"
         << "void controller_window(const controller_real* r, long n, long k,\n"
         << "                       controller_real w[CONTROLLER_WINDOW]) {\n"
@@ -175,8 +173,8 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
       << " * Build: cc -std=c99 -O2 -c model.c, link with -lm.\n"
       << " */\n";
   std::ostringstream h;
-  h << HeaderTop("model", "JOINTLAB_MODEL_H", doc.str(), p.precision)
-    << "#define MODEL_STATES " << s.states << "\n"
+  h << HeaderTop("model", "JOINTLAB_MODEL_H", doc.str(), p.precision) << "#define MODEL_STATES "
+    << s.states << "\n"
     << "#define MODEL_N1 " << s.n1 << " /* past inputs in z */\n"
     << "#define MODEL_N2 " << s.n2 << " /* past outputs in z */\n"
     << "#define MODEL_HISTORY " << s.n1 + s.n2 << "\n"
@@ -208,8 +206,8 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
   w.Matrix("i_wo", in.Wo, 0, s.hidden_i, "i: output layer, states x hidden");
   w.Vector("i_bo", in.bo.data(), s.states, "i: output bias");
   w.out << "static const model_real h_bo = " << w.Lit(hn.bo[0]) << ";\n"
-        << "static const model_real angle_scale = " << w.Lit(m.scaling.angle) << "; /* "
-        << p.unit << " */\n"
+        << "static const model_real angle_scale = " << w.Lit(m.scaling.angle) << "; /* " << p.unit
+        << " */\n"
         << "static const model_real half_step = " << w.Lit(0.5 * hs) << ";\n"
         << "static const model_real full_step = " << w.Lit(hs) << ";\n"
         << "static const model_real w_outer = " << w.Lit(hs / 6.0) << ";\n"

@@ -11,12 +11,12 @@ namespace jointlab::deploy::internal {
 
 /// What every emitter is told besides the model.
 struct Provenance {
-  std::string version;     ///< jointlab's version
-  std::string job_id;      ///< may be empty
-  std::string model_id;    ///< may be empty
-  std::string unit;        ///< data unit
-  double period_s = 0.0;   ///< s, the period a call is made at
-  int stride = 1;          ///< controller: control periods between window samples
+  std::string version;    ///< jointlab's version
+  std::string job_id;     ///< may be empty
+  std::string model_id;   ///< may be empty
+  std::string unit;       ///< data unit
+  double period_s = 0.0;  ///< s, the period a call is made at
+  int stride = 1;         ///< controller: control periods between window samples
   Precision precision = Precision::kDouble;
 };
 

@@ -9,33 +9,46 @@
 namespace jointlab::deploy {
 
 bool ParseFormat(const std::string& s, Format& f) {
-  if (s == "onnx") f = Format::kOnnx;
-  else if (s == "c") f = Format::kC;
-  else return false;
+  if (s == "onnx")
+    f = Format::kOnnx;
+  else if (s == "c")
+    f = Format::kC;
+  else
+    return false;
   return true;
 }
 
 bool ParsePrecision(const std::string& s, Precision& p) {
-  if (s == "double" || s == "float64") p = Precision::kDouble;
-  else if (s == "float" || s == "float32") p = Precision::kFloat;
-  else return false;
+  if (s == "double" || s == "float64")
+    p = Precision::kDouble;
+  else if (s == "float" || s == "float32")
+    p = Precision::kFloat;
+  else
+    return false;
   return true;
 }
 
-const char* FormatName(Format f) { return f == Format::kOnnx ? "onnx" : "c"; }
-const char* PrecisionName(Precision p) { return p == Precision::kDouble ? "double" : "float"; }
+const char* FormatName(Format f) {
+  return f == Format::kOnnx ? "onnx" : "c";
+}
+const char* PrecisionName(Precision p) {
+  return p == Precision::kDouble ? "double" : "float";
+}
 
 Status ExportOptions::Validate() const {
   if (!std::isfinite(control_period_s) || control_period_s < 0)
-    return Status::Invalid("control_period_s", "must be a finite number of seconds > 0 (or 0: "
-                                               "the model step)");
+    return Status::Invalid("control_period_s",
+                           "must be a finite number of seconds > 0 (or 0: "
+                           "the model step)");
   if (unit.empty() || unit.size() > 16)
     return Status::Invalid("unit", "must be a unit name of 1 to 16 characters");
   for (const std::string* s : {&unit, &job_id, &model_id})
     for (char ch : *s)
       if (static_cast<unsigned char>(ch) < 0x20 || ch == '*' || ch == '/' || ch == '\\' ||
           ch == '"')
-        return Status::Invalid(s == &unit ? "unit" : s == &job_id ? "job_id" : "model_id",
+        return Status::Invalid(s == &unit     ? "unit"
+                               : s == &job_id ? "job_id"
+                                              : "model_id",
                                "holds a character that cannot go into a C comment or string");
   return Status::Ok();
 }
@@ -129,17 +142,17 @@ std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {
     char h[512];
     std::memset(h, 0, sizeof h);
     std::memcpy(h, f.name.data(), std::min<size_t>(f.name.size(), 99));
-    octal(h + 100, 8, 0644);                                   // mode
-    octal(h + 108, 8, 0);                                      // uid
-    octal(h + 116, 8, 0);                                      // gid
-    octal(h + 124, 12, f.bytes.size());                        // size
+    octal(h + 100, 8, 0644);                                           // mode
+    octal(h + 108, 8, 0);                                              // uid
+    octal(h + 116, 8, 0);                                              // gid
+    octal(h + 124, 12, f.bytes.size());                                // size
     octal(h + 136, 12, static_cast<uint64_t>(mtime < 0 ? 0 : mtime));  // mtime
-    h[156] = '0';                                              // a regular file
-    std::memcpy(h + 257, "ustar", 6);                          // magic with its NUL
-    std::memcpy(h + 263, "00", 2);                             // version
-    std::memcpy(h + 265, "jointlab", 8);                       // uname
-    std::memcpy(h + 297, "jointlab", 8);                       // gname
-    std::memset(h + 148, ' ', 8);                              // the checksum counts as spaces
+    h[156] = '0';                                                      // a regular file
+    std::memcpy(h + 257, "ustar", 6);                                  // magic with its NUL
+    std::memcpy(h + 263, "00", 2);                                     // version
+    std::memcpy(h + 265, "jointlab", 8);                               // uname
+    std::memcpy(h + 297, "jointlab", 8);                               // gname
+    std::memset(h + 148, ' ', 8);  // the checksum counts as spaces
     unsigned sum = 0;
     for (unsigned char ch : h) sum += ch;
     octal(h + 148, 7, sum);  // six digits, a NUL, then the space already there

@@ -14,8 +14,8 @@ namespace jointlab::deploy::internal {
 
 namespace {
 
-constexpr int kOpset = 17;      // the newest opset Debian 12's onnx 1.12 checks
-constexpr int kIrVersion = 8;   // the IR version of opset 17
+constexpr int kOpset = 17;     // the newest opset Debian 12's onnx 1.12 checks
+constexpr int kIrVersion = 8;  // the IR version of opset 17
 
 std::string Str(double v) {
   std::ostringstream s;
@@ -145,8 +145,8 @@ Result<ExportedFile> Finish(const onnx::ModelProto& m, const std::string& name) 
   try {
     onnx::checker::check_model(m);
   } catch (const std::exception& e) {  // onnx::checker::ValidationError and what it wraps
-    return Status(StatusCode::kInternal, std::string("the ONNX checker refused ") + name + ": " +
-                                             e.what());
+    return Status(StatusCode::kInternal,
+                  std::string("the ONNX checker refused ") + name + ": " + e.what());
   }
   ExportedFile f;
   f.name = name;
@@ -167,9 +167,9 @@ Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& 
       p, "controller",
       std::string("jointlab feed-forward controller (") + (residual ? "residual" : "direct") +
           " form): u = " + (residual ? "r_k + " : "") +
-          "a * (W_o tanh(W_h r_window / a + b_h) + b_o), a = " + Str(c.angle_scale) + " " +
-          p.unit + "; r_window = r_k, r_k+s, ..., r_k+N4*s with s = " +
-          std::to_string(p.stride) + " control periods of " + Str(p.period_s) + " s");
+          "a * (W_o tanh(W_h r_window / a + b_h) + b_o), a = " + Str(c.angle_scale) + " " + p.unit +
+          "; r_window = r_k, r_k+s, ..., r_k+N4*s with s = " + std::to_string(p.stride) +
+          " control periods of " + Str(p.period_s) + " s");
   Meta(m, "jointlab.control_period_s", Str(p.period_s));
   Meta(m, "jointlab.preview_samples", std::to_string(s.inputs));
   Meta(m, "jointlab.preview_stride", std::to_string(p.stride));
@@ -188,8 +188,8 @@ Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& 
       g.Dense("output", hid, v.Wo, v.bo, residual ? "correction" : "u", c.angle_scale);
   if (residual) {
     const std::string r0 = g.Node("Slice",
-                                  {"r_window", g.Int64s("r_k_start", {0}),
-                                   g.Int64s("r_k_end", {1}), g.Int64s("r_k_axis", {1})},
+                                  {"r_window", g.Int64s("r_k_start", {0}), g.Int64s("r_k_end", {1}),
+                                   g.Int64s("r_k_axis", {1})},
                                   "r_k");
     g.Node("Add", {r0, out}, "u");
   }
@@ -209,12 +209,12 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
   std::vector<ExportedFile> files;
 
   {  // One RK4 step of eq. (4), u held over it.
-    onnx::ModelProto m = NewModel(
-        p, "rknn_step",
-        "jointlab RKNN, one step at " + Str(model.scaling.step) +
-            " s: y_k = a h(x_k), x_k+1 = x_k + RK4 of f(x, u_k / a), a = " +
-            Str(model.scaling.angle) + " " + p.unit +
-            "; start from the state model_init.onnx gives");
+    onnx::ModelProto m =
+        NewModel(p, "rknn_step",
+                 "jointlab RKNN, one step at " + Str(model.scaling.step) +
+                     " s: y_k = a h(x_k), x_k+1 = x_k + RK4 of f(x, u_k / a), a = " +
+                     Str(model.scaling.angle) + " " + p.unit +
+                     "; start from the state model_init.onnx gives");
     Meta(m, "jointlab.step_s", Str(model.scaling.step));
     Meta(m, "jointlab.states", std::to_string(s.states));
     Meta(m, "jointlab.angle_scale", Str(model.scaling.angle));
@@ -239,13 +239,12 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
     int stage = 0;
     auto F = [&](const std::string& x) {
       const std::string q = std::to_string(++stage);
-      const std::string pre = g.Node("Add", {g.Node("MatMul", {x, wxn}, "f_mm" + q), base},
-                                     "f_pre" + q);
+      const std::string pre =
+          g.Node("Add", {g.Node("MatMul", {x, wxn}, "f_mm" + q), base}, "f_pre" + q);
       const std::string act = g.Node("Tanh", {pre}, "f_act" + q);
       std::vector<double> wot(static_cast<size_t>(s.hidden_f * s.states));
       for (int c = 0; c < s.hidden_f; ++c)
-        for (int r = 0; r < s.states; ++r)
-          wot[static_cast<size_t>(c * s.states + r)] = f.Wo(r, c);
+        for (int r = 0; r < s.states; ++r) wot[static_cast<size_t>(c * s.states + r)] = f.Wo(r, c);
       if (stage == 1) {
         g.Constant("f_out_w", {s.hidden_f, s.states}, wot);
         g.Constant("f_out_b", {s.states}, {f.bo.data(), f.bo.data() + s.states});
@@ -264,8 +263,8 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
     acc = g.Node("Add", {acc, g.Node("Mul", {w2, k3}, "w_k3")}, "acc3");
     acc = g.Node("Add", {acc, g.Node("Mul", {w1, k4}, "w_k4")}, "acc4");
     g.Node("Add", {"state", acc}, "next_state");
-    const std::string hid = g.Node("Tanh", {g.Dense("h_hidden", "state", h.Wh, h.bh, "h_pre")},
-                                   "h_act");
+    const std::string hid =
+        g.Node("Tanh", {g.Dense("h_hidden", "state", h.Wh, h.bh, "h_pre")}, "h_act");
     g.Dense("h_output", hid, h.Wo, h.bo, "y", model.scaling.angle);
     g.Output("next_state", s.states, "model state x_k+1");
     g.Output("y", 1, "model output y_k = a h(x_k) in " + p.unit);
@@ -287,8 +286,8 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
             "the N1 inputs then the N2 outputs before the first step, oldest first, in " + p.unit);
     const std::string a = g.Scalar("angle_scale", model.scaling.angle);
     const std::string zs = g.Node("Div", {"z", a}, "z_scaled");
-    const std::string hid = g.Node("Tanh", {g.Dense("i_hidden", zs, in.Wh, in.bh, "i_pre")},
-                                   "i_act");
+    const std::string hid =
+        g.Node("Tanh", {g.Dense("i_hidden", zs, in.Wh, in.bh, "i_pre")}, "i_act");
     g.Dense("i_output", hid, in.Wo, in.bo, "state");
     g.Output("state", s.states, "model state x_0");
     auto file = Finish(m, "model_init.onnx");

@@ -141,10 +141,10 @@ std::map<std::string, std::vector<double>> OrtRun(
   for (const std::string& o : outputs) job["outputs"][o] = (dir / (o + ".out")).string();
   Write(dir / "job.json", job.dump());
   std::string out;
-  const int rc = Shell(std::string(JOINTLAB_NODE) + " " + JOINTLAB_SOURCE_DIR +
-                         "/tests/deploy/onnx_run.mjs " + JOINTLAB_ORT_MODULE + " " +
-                         (dir / "job.json").string(),
-                     &out);
+  const int rc =
+      Shell(std::string(JOINTLAB_NODE) + " " + JOINTLAB_SOURCE_DIR + "/tests/deploy/onnx_run.mjs " +
+                JOINTLAB_ORT_MODULE + " " + (dir / "job.json").string(),
+            &out);
   EXPECT_EQ(rc, 0) << out;
   std::map<std::string, std::vector<double>> res;
   for (const std::string& o : outputs) {
@@ -166,9 +166,10 @@ std::map<std::string, std::vector<double>> OrtRun(
 void* CompileC(const TempDir& d, const std::string& source) {
   const std::string so = (d / (source + ".so")).string();
   std::string out;
-  const int rc = Shell(std::string(JOINTLAB_CC) + " -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared -o " +
-                         so + " " + (d / source).string() + " -lm",
-                     &out);
+  const int rc =
+      Shell(std::string(JOINTLAB_CC) + " -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared -o " +
+                so + " " + (d / source).string() + " -lm",
+            &out);
   EXPECT_EQ(rc, 0) << out;
   void* h = dlopen(so.c_str(), RTLD_NOW | RTLD_LOCAL);
   EXPECT_NE(h, nullptr) << dlerror();
@@ -259,14 +260,15 @@ TEST_P(ControllerExportTest, OnnxRuntimeGivesTheEnginesOutputsOnTenThousandWindo
   EXPECT_EQ(std::stod(m.value("jointlab.control_period_s", "0")), 1e-3);
   EXPECT_EQ(m.value("jointlab.unit", ""), "rad");
   EXPECT_FALSE(m.value("jointlab.version", "").empty());
-  auto out = OrtRun(d / "controller.onnx", precision, {{"r_window", {x.Windows(), 41}}},
-                    kWindows, {"u"});
+  auto out =
+      OrtRun(d / "controller.onnx", precision, {{"r_window", {x.Windows(), 41}}}, kWindows, {"u"});
   const Diff diff = Compare(out["u"], x.u, 1e-3 * x.c.angle_scale);
   const double tol = precision == Precision::kDouble ? 1e-12 : 1e-5;
   EXPECT_LT(diff.rel, tol) << "max abs " << diff.abs;
-  std::printf("[ measured ] ONNX Runtime controller (%s, %s): max relative %.3g, max abs %.3g rad\n",
-              form == engine::ControllerForm::kResidual ? "residual" : "direct",
-              PrecisionName(precision), diff.rel, diff.abs);
+  std::printf(
+      "[ measured ] ONNX Runtime controller (%s, %s): max relative %.3g, max abs %.3g rad\n",
+      form == engine::ControllerForm::kResidual ? "residual" : "direct", PrecisionName(precision),
+      diff.rel, diff.abs);
 }
 
 using StepFn = double (*)(const double*);
@@ -318,11 +320,11 @@ TEST_P(ControllerExportTest, TheCCompilesWithWerrorAndGivesTheEnginesOutputs) {
               PrecisionName(precision), diff.rel, diff.abs);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    FormsAndPrecisions, ControllerExportTest,
-    ::testing::Combine(::testing::Values(engine::ControllerForm::kResidual,
-                                         engine::ControllerForm::kDirect),
-                       ::testing::Values(Precision::kDouble, Precision::kFloat)));
+INSTANTIATE_TEST_SUITE_P(FormsAndPrecisions, ControllerExportTest,
+                         ::testing::Combine(::testing::Values(engine::ControllerForm::kResidual,
+                                                              engine::ControllerForm::kDirect),
+                                            ::testing::Values(Precision::kDouble,
+                                                              Precision::kFloat)));
 
 // The paper's joint run period by period with the exported C controller in the loop gives the
 // run of the engine's controller (applied over the reference, then simulated).
@@ -366,9 +368,10 @@ TEST(ControllerExportTest, ThePaperPlantDrivenByTheExportedCRunsAsWithTheEngine)
     const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
     EXPECT_LT(du.rel, tol);
     EXPECT_LT(dy.rel, tol);
-    std::printf("[ measured ] closed loop with the C controller (%s): max |du| %.3g rad, max "
-                "|dphi_A| %.3g rad over %zu periods\n",
-                PrecisionName(p), du.abs, dy.abs, r.size());
+    std::printf(
+        "[ measured ] closed loop with the C controller (%s): max |du| %.3g rad, max "
+        "|dphi_A| %.3g rad over %zu periods\n",
+        PrecisionName(p), du.abs, dy.abs, r.size());
   }
 }
 
@@ -430,15 +433,17 @@ TEST_P(RknnExportTest, OnnxRuntimeGivesTheEnginesStepAndInitialState) {
   const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
   auto step = OrtRun(d / "model.onnx", p, {{"state", {x.X, 4}}, {"u", {x.u, 1}}}, kWindows,
                      {"next_state", "y"});
-  const Diff dn = Compare(step["next_state"], x.next, 1e-3), dy = Compare(step["y"], x.y, 1e-3 * x.m.scaling.angle);
+  const Diff dn = Compare(step["next_state"], x.next, 1e-3),
+             dy = Compare(step["y"], x.y, 1e-3 * x.m.scaling.angle);
   EXPECT_LT(dn.rel, tol);
   EXPECT_LT(dy.rel, tol);
   auto init = OrtRun(d / "model_init.onnx", p, {{"z", {x.Z, 10}}}, kWindows, {"state"});
   const Diff d0 = Compare(init["state"], x.x0, 1e-3);
   EXPECT_LT(d0.rel, tol);
-  std::printf("[ measured ] ONNX Runtime RKNN (%s): next state %.3g, y %.3g, initial state %.3g "
-              "(max relative)\n",
-              PrecisionName(p), dn.rel, dy.rel, d0.rel);
+  std::printf(
+      "[ measured ] ONNX Runtime RKNN (%s): next state %.3g, y %.3g, initial state %.3g "
+      "(max relative)\n",
+      PrecisionName(p), dn.rel, dy.rel, d0.rel);
 }
 
 using InitFn = void (*)(const double*, double*);
@@ -492,7 +497,8 @@ TEST_P(RknnExportTest, TheCGivesTheEnginesStepAndRunsAsATwin) {
       init(zf, xf);
       for (int r = 0; r < nx; ++r) x0[size_t(k) * nx + r] = xf[r];
     }
-    for (int j = 0; j < 5; ++j) zf[j] = float(ru[start - 5 + j]), zf[5 + j] = float(ry[start - 5 + j]);
+    for (int j = 0; j < 5; ++j)
+      zf[j] = float(ru[start - 5 + j]), zf[5 + j] = float(ry[start - 5 + j]);
     init(zf, s);
     for (size_t k = start; k < ru.size(); ++k) twin.push_back(step(s, float(ru[k]), s));
   }
@@ -507,9 +513,10 @@ TEST_P(RknnExportTest, TheCGivesTheEnginesStepAndRunsAsATwin) {
   // signal's peak (0.011 rad).
   const Diff dt = Compare(twin, want, 0.011);
   EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-11 : 1e-4);
-  std::printf("[ measured ] C RKNN (%s): step %.3g, y %.3g, init %.3g; twin over %zu steps %.3g "
-              "of the peak\n",
-              PrecisionName(p), dn.rel, dy.rel, d0.rel, twin.size(), dt.rel);
+  std::printf(
+      "[ measured ] C RKNN (%s): step %.3g, y %.3g, init %.3g; twin over %zu steps %.3g "
+      "of the peak\n",
+      PrecisionName(p), dn.rel, dy.rel, d0.rel, twin.size(), dt.rel);
 }
 
 INSTANTIATE_TEST_SUITE_P(Precisions, RknnExportTest,
@@ -532,14 +539,12 @@ TEST(ExportOptionsTest, BadRequestsNameTheField) {
   bad.theta[3] = NAN;
   EXPECT_EQ(ExportController(bad, Options(Format::kC, Precision::kDouble)).status().field(),
             "model.theta");
-  EXPECT_EQ(ExportRknn(PaperSizeRknn(1), Options(Format::kC, Precision::kDouble, 1e-3))
-                .status()
-                .field(),
-            "control_period_s");
+  EXPECT_EQ(
+      ExportRknn(PaperSizeRknn(1), Options(Format::kC, Precision::kDouble, 1e-3)).status().field(),
+      "control_period_s");
   // Stride 1 at the model step; stride 4 at 0.5 ms.
   EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 0))->preview_stride, 1);
-  EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 5e-4))->preview_stride,
-            4);
+  EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 5e-4))->preview_stride, 4);
   Format f;
   Precision p;
   EXPECT_TRUE(ParseFormat("c", f) && f == Format::kC);

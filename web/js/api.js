@@ -95,6 +95,8 @@ export const urls = {
   trajectory: (id, name, format) =>
     `/api/v1/jobs/${encodeURIComponent(id)}/trajectories/${encodeURIComponent(name)}?format=${format}`,
   model: (id) => `/api/v1/models/${encodeURIComponent(id)}`,
+  modelExport: (id, format, precision = 'double') =>
+    `/api/v1/models/${encodeURIComponent(id)}/export?format=${format}&precision=${precision}`,
   junit: (id) => `/api/v1/jobs/${encodeURIComponent(id)}/junit.xml`,
   badge: (id, metric) => `/api/v1/jobs/${encodeURIComponent(id)}/badge.svg` + (metric ? `?metric=${encodeURIComponent(metric)}` : ''),
   dataset: (id, format) => `/api/v1/datasets/${encodeURIComponent(id)}` + (format ? `?format=${format}` : ''),

@@ -284,6 +284,13 @@ function useModel(m, controllerLabel) {
     : h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it');
 }
 
+/** A controller's or an RKNN's deployable files (ONNX, C; the server names the download). */
+function exportLinks(m) {
+  if (m.kind !== 'controller' && m.kind !== 'rknn') return null;
+  const a = (format, precision, label) => h('a', { href: urls.modelExport(m.id, format, precision), download: '', class: 'export', title: `${m.kind === 'controller' ? 'controller' : 'RKNN twin'} as ${format === 'c' ? 'C99 (a tar of .h and .c)' : 'ONNX, opset 17'} in ${precision}` }, label);
+  return [' · ', a('onnx', 'double', 'ONNX'), ' · ', a('c', 'double', 'C'), ' · ', a('c', 'float', 'C float')];
+}
+
 function dataCard(doc) {
   const parts = [];
   if (doc.trajectories && doc.trajectories.length) {
@@ -304,7 +311,8 @@ function dataCard(doc) {
       h('tbody', null, doc.models.map((m) => h('tr', null,
         h('th', { scope: 'row' }, m.kind),
         h('td', null, h('code', null, m.id)),
-        h('td', null, h('a', { href: urls.model(m.id), download: `model-${m.id}.json` }, 'JSON')),
+        h('td', null, h('a', { href: urls.model(m.id), download: `model-${m.id}.json` }, 'JSON'),
+          exportLinks(m)),
         h('td', null, useModel(m, 'simulate with this controller')))))));
   }
   // Wide tables scroll in their card on a phone, never the page.
