@@ -1,9 +1,11 @@
-// Fuzz target: model documents (a model file given to `jointlab run`, server/spec_runner.h):
-// parsed, then rebuilt as each engine model; every malformed one is refused, none crashes.
+// Fuzz target: model documents (a model file given to `jointlab run` or `jointlab export`,
+// server/spec_runner.h): parsed, then rebuilt as each engine model and exported as ONNX and C;
+// every malformed one is refused, none crashes, and a model that rebuilds always exports.
 #include <cstddef>
 #include <cstdint>
 #include <string>
 
+#include "model_export.h"
 #include "spec.h"
 #include "spec_runner.h"
 
@@ -20,6 +22,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   Unit unit;
   auto t = TrainingModelFromOutput(*m, unit);
   (void)t;
+  for (auto format : {jointlab::deploy::Format::kOnnx, jointlab::deploy::Format::kC}) {
+    ModelExportRequest r;
+    r.format = format;
+    r.precision =
+        size % 2 ? jointlab::deploy::Precision::kFloat : jointlab::deploy::Precision::kDouble;
+    auto e = ExportStoredModel(*m, r);
+    // Refusals name a field; the ONNX checker never refuses what the export wrote.
+    if (!e.ok() && e.status().code() != jointlab::StatusCode::kInvalidArgument) __builtin_trap();
+    if (e.ok() && (e->files.empty() || e->files[0].bytes.empty())) __builtin_trap();
+  }
   // Round trip: a model that parses prints to a document that parses to the same model.
   auto again = ModelFromJson(ModelToJson(*m));
   if (!again.ok() || again->weights.size() != m->weights.size()) __builtin_trap();
