@@ -90,8 +90,10 @@ std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Pr
   const engine::MlpView v(s, c.theta.data());
   const bool residual = c.form == engine::ControllerForm::kResidual;
   std::ostringstream doc;
-  doc << "/* controller.h: the feed-forward controller of " << Origin(p) << ".\n"
-      << " * Generated; C99, no heap, no libm but tanh. u = " << (residual ? "r_k + " : "")
+  doc << "/* controller.h: a feed-forward controller exported by jointlab.\n"
+      << " * From " << Origin(p) << ".\n"
+      << " * Generated; C99, no heap, no libm but tanh.\n"
+      << " * u = " << (residual ? "r_k + " : "")
       << "a (W_o tanh(W_h w / a + b_h) + b_o), a = " << Str(c.angle_scale) << " " << p.unit << ".\n"
       << " *\n"
       << " * Call it once per control period (" << Str(p.period_s) << " s) with the window of\n"
@@ -160,9 +162,9 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
   const engine::MlpView in(s.i(), th + s.OffsetI());
   const double hs = m.scaling.ScaledStep();
   std::ostringstream doc;
-  doc << "/* model.h: the identified RKNN of " << Origin(p) << ", as a twin run\n"
-      << " * sample by sample at its step (" << Str(m.scaling.step) << " s). Generated; C99, no "
-      << "heap, no libm but tanh.\n"
+  doc << "/* model.h: an identified RKNN exported by jointlab, as a twin run sample by\n"
+      << " * sample at its step (" << Str(m.scaling.step) << " s). From " << Origin(p) << ".\n"
+      << " * Generated; C99, no heap, no libm but tanh.\n"
       << " * Signals in " << p.unit << "; the state is the model's own (scaled, no unit).\n"
       << " *\n"
       << " *     model_real z[MODEL_HISTORY], x[MODEL_STATES];\n"

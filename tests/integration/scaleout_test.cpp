@@ -1,7 +1,8 @@
 // Several front ends and worker pools on one PostgreSQL database (a real cluster, started by
 // ctest with tests/support/pg_cluster.sh): jobs submitted to any front end run on any pool,
 // each exactly once, through kill -9 of workers and of a front end; their results equal a
-// single SQLite server's.
+// single SQLite server's (the whole document but for ids, times, workers and timing, and the
+// trajectory value for value).
 #include <signal.h>
 #include <sys/wait.h>
 
@@ -41,6 +42,34 @@ std::string PsqlValue(const std::string& url, const std::string& sql) {
 }
 
 // A trivial job (a fraction of a second): a short simulation whose figures depend on its name.
+// A finished job document without what differs by nature between two servers: its identity
+// (ids, and the job id inside links), when and where it ran (times, worker, attempt: a job
+// whose worker was killed ran twice), how long it took (timing) and the last progress report
+// its worker happened to send while it ran (throttled, so a short job may have none). Every
+// thing else (spec, metrics, thresholds, reports, the lists of trajectories, models and plots)
+// must be equal.
+json Normalized(json d) {
+  const std::string id = d.value("id", "");
+  for (const char* k : {"id", "created_at", "started_at", "finished_at", "worker", "attempt",
+                        "timing", "links", "progress"})
+    d.erase(k);
+  std::function<void(json&)> strip = [&](json& v) {
+    if (v.is_object()) {
+      for (const char* k : {"id", "job_id", "created_at"}) v.erase(k);
+      for (auto& [k, x] : v.items()) strip(x);
+    } else if (v.is_array()) {
+      for (json& x : v) strip(x);
+    } else if (v.is_string() && !id.empty()) {
+      std::string s = v.get<std::string>();
+      for (size_t at; (at = s.find(id)) != std::string::npos;) s.replace(at, id.size(), "JOB");
+      v = s;
+    }
+  };
+  for (const char* k : {"models", "trajectories", "plots"})
+    if (d.contains(k)) strip(d[k]);
+  return d;
+}
+
 json Trivial(int i) {
   return {{"type", "simulate"},
           {"name", "scale " + std::to_string(i)},
@@ -74,11 +103,16 @@ class ScaleOutTest : public ::testing::Test {
     if (!db_.empty()) Psql(base_, "DROP DATABASE IF EXISTS " + db_ + " WITH (FORCE)");
   }
   // A worker pool in a process group of its own (standing in for a machine).
-  pid_t StartPool(int workers) {
+  pid_t StartPool(int workers, const std::string& url = {}) {
     const std::string log = dir_.path() + "/pool" + std::to_string(pools_.size()) + ".log";
-    std::vector<std::string> args = {
-        JOINTLAB_BINARY,         "worker",           "--db", url_, "--workers",
-        std::to_string(workers), "--shutdown-grace", "2"};
+    std::vector<std::string> args = {JOINTLAB_BINARY,
+                                     "worker",
+                                     "--db",
+                                     url.empty() ? url_ : url,
+                                     "--workers",
+                                     std::to_string(workers),
+                                     "--shutdown-grace",
+                                     "2"};
     const pid_t pid = ::fork();
     if (pid == 0) {
       ::setpgid(0, 0);
@@ -96,10 +130,11 @@ class ScaleOutTest : public ::testing::Test {
     pools_.push_back(pid);
     return pid;
   }
-  std::unique_ptr<Server> StartFront(int workers, const std::string& name) {
+  std::unique_ptr<Server> StartFront(int workers, const std::string& name,
+                                     const std::string& url = {}) {
     const std::string dir = dir_.path() + "/" + name;
     fs::create_directories(dir);
-    return Server::Start(dir, ServerOptions{workers, {"--db", url_}});
+    return Server::Start(dir, ServerOptions{workers, {"--db", url.empty() ? url_ : url}});
   }
 
   TempDir dir_;
@@ -160,14 +195,71 @@ TEST_F(ScaleOutTest, FiveHundredJobsOnThreeFrontEndsAndFourPoolsEachEndOnce) {
   Api one(alone->port());
   std::map<int, std::string> single_ids;
   for (int i = 0; i < kJobs; i += 25) single_ids[i] = one.SubmitOk(Trivial(i));
+  int compared = 0;
   for (const auto& [id, i] : index_of) {
     if (!single_ids.count(i)) continue;
     const json shared = api.Job(id);
     const json mine = one.WaitDone(single_ids[i]);
     ASSERT_EQ(mine["status"], "succeeded");
-    EXPECT_EQ(shared["metrics"], mine["metrics"]) << "spec " << i;
-    EXPECT_EQ(shared["spec"], mine["spec"]) << "spec " << i;
+    EXPECT_EQ(Normalized(shared), Normalized(mine)) << "spec " << i;
+    EXPECT_FALSE(Normalized(mine)["metrics"].empty());
+    // The trajectory itself, value for value.
+    const Reply a = api.Get("/api/v1/jobs/" + id + "/trajectories/run?format=csv");
+    const Reply b = one.Get("/api/v1/jobs/" + single_ids[i] + "/trajectories/run?format=csv");
+    EXPECT_EQ(a.status, 200);
+    EXPECT_EQ(a.body, b.body) << "spec " << i;
+    ++compared;
   }
+  EXPECT_EQ(compared, kJobs / 25);
+}
+
+// Claim throughput as a lab would see it: a cluster with PostgreSQL's durable defaults (fsync and
+// synchronous_commit on, its own: the shared test cluster runs with fsync off), a front end
+// without workers, trivial jobs (a 0.1 s simulate) queued first, then one host's pool of 8
+// worker processes drains them. Every job succeeds once; the rates are reported, not asserted
+// (this machine has 2 cores for 8 workers, the front end and the database).
+TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
+  constexpr int kJobs = 400;
+  const std::string pg = dir_.path() + "/durable";
+  const std::string script = std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh";
+  ASSERT_EQ(std::system(("bash " + script + " start " + pg + " durable").c_str()), 0);
+  struct Stop {
+    std::string cmd;
+    ~Stop() { (void)std::system(cmd.c_str()); }
+  } stop{"bash " + script + " stop " + pg};
+  std::ifstream in(pg + "/url");
+  std::string url;
+  std::getline(in, url);
+  ASSERT_EQ(PsqlValue(url, "SHOW fsync"), "on");
+  ASSERT_EQ(PsqlValue(url, "SHOW synchronous_commit"), "on");
+  fronts_.push_back(StartFront(0, "durable-front", url));
+  ASSERT_TRUE(fronts_[0]);
+  Api api(fronts_[0]->port());
+  for (int i = 0; i < kJobs; ++i) {
+    json spec = Trivial(i);
+    spec["reference"]["duration"] = 0.1;
+    ASSERT_FALSE(api.SubmitOk(spec).empty());
+  }
+  StartPool(8, url);
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return PsqlValue(url, "SELECT count(*) FROM jobs WHERE status = 'succeeded'") ==
+               std::to_string(kJobs);
+      },
+      600))
+      << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status");
+  EXPECT_EQ(PsqlValue(url, "SELECT count(*) FROM jobs WHERE attempt = 1"), std::to_string(kJobs));
+  EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM trajectories"),
+            std::to_string(kJobs));
+  const double first_start = std::stod(PsqlValue(url, "SELECT min(started_at) FROM jobs"));
+  const double last_start = std::stod(PsqlValue(url, "SELECT max(started_at) FROM jobs"));
+  const double last_end = std::stod(PsqlValue(url, "SELECT max(finished_at) FROM jobs"));
+  const double run_s =
+      std::stod(PsqlValue(url, "SELECT avg(finished_at - started_at) FROM jobs"));
+  std::printf("# 8 worker processes, fsync on: %d trivial jobs claimed in %.2f s (%.0f claims/s), "
+              "all done in %.2f s (%.0f jobs/s); a job ran %.1f ms from claim to completion\n",
+              kJobs, last_start - first_start, kJobs / (last_start - first_start),
+              last_end - first_start, kJobs / (last_end - first_start), 1000 * run_s);
 }
 
 TEST_F(ScaleOutTest, AnIdlePoolOnAnotherHostStartsAJobQueuedElsewhereAtOnce) {

@@ -1,13 +1,20 @@
 #!/usr/bin/env bash
 # A throw-away PostgreSQL cluster for the tests (Debian's postgresql-15, never a mock):
-#   tests/support/pg_cluster.sh start DIR   initdb into a new /tmp/jointlab-pg.XXXXXX, start it
-#                                           on a free loopback port, write its URL to DIR/url
+#   tests/support/pg_cluster.sh start DIR [durable]
+#                                           initdb into a new /tmp/jointlab-pg.XXXXXX, start it
+#                                           on a free loopback port, write its URL to DIR/url;
+#                                           fsync off unless `durable` (PostgreSQL's defaults:
+#                                           fsync and synchronous_commit on, for throughput
+#                                           figures a production database would give)
 #   tests/support/pg_cluster.sh stop DIR    stop it and remove both
 # Run as root (a CI container), the cluster belongs to the postgres user (PostgreSQL refuses
 # to run as root); local connections are trusted (loopback only, a temporary cluster).
 set -euo pipefail
 cmd=${1:-}
 dir=${2:-}
+durable=${3:-}
+fsync=off
+if [ "$durable" = durable ]; then fsync=on; fi
 [ -n "$cmd" ] && [ -n "$dir" ] || { echo "usage: $0 start|stop DIR" >&2; exit 2; }
 bin=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1)
 [ -x "$bin/initdb" ] || { echo "pg_cluster: no PostgreSQL server (apt install postgresql-15)" >&2; exit 1; }
@@ -32,7 +39,7 @@ case $cmd in
       --locale=C.UTF-8 >"$dir/initdb.log" 2>&1 || { cat "$dir/initdb.log" >&2; exit 1; }
     port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
     as_owner "$bin/pg_ctl" -D "$data/data" -l "$data/server.log" -w -t 60 \
-      -o "-c listen_addresses=127.0.0.1 -c port=$port -c unix_socket_directories=$data -c max_connections=200 -c fsync=off -c shared_buffers=64MB" \
+      -o "-c listen_addresses=127.0.0.1 -c port=$port -c unix_socket_directories=$data -c max_connections=200 -c fsync=$fsync -c shared_buffers=64MB" \
       start >/dev/null || { cat "$data/server.log" >&2; exit 1; }
     echo "postgresql://$user@127.0.0.1:$port/postgres" >"$dir/url"
     ;;
