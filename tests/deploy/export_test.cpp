@@ -320,11 +320,16 @@ TEST_P(ControllerExportTest, TheCCompilesWithWerrorAndGivesTheEnginesOutputs) {
               PrecisionName(precision), diff.rel, diff.abs);
 }
 
-INSTANTIATE_TEST_SUITE_P(FormsAndPrecisions, ControllerExportTest,
-                         ::testing::Combine(::testing::Values(engine::ControllerForm::kResidual,
-                                                              engine::ControllerForm::kDirect),
-                                            ::testing::Values(Precision::kDouble,
-                                                              Precision::kFloat)));
+INSTANTIATE_TEST_SUITE_P(
+    FormsAndPrecisions, ControllerExportTest,
+    ::testing::Combine(::testing::Values(engine::ControllerForm::kResidual,
+                                         engine::ControllerForm::kDirect),
+                       ::testing::Values(Precision::kDouble, Precision::kFloat)),
+    [](const ::testing::TestParamInfo<ControllerExportTest::ParamType>& i) {
+      const bool residual = std::get<0>(i.param) == engine::ControllerForm::kResidual;
+      const bool dbl = std::get<1>(i.param) == Precision::kDouble;
+      return std::string(residual ? "Residual" : "Direct") + (dbl ? "Double" : "Float");
+    });
 
 // The paper's joint run period by period with the exported C controller in the loop gives the
 // run of the engine's controller (applied over the reference, then simulated).
@@ -520,7 +525,10 @@ TEST_P(RknnExportTest, TheCGivesTheEnginesStepAndRunsAsATwin) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Precisions, RknnExportTest,
-                         ::testing::Values(Precision::kDouble, Precision::kFloat));
+                         ::testing::Values(Precision::kDouble, Precision::kFloat),
+                         [](const ::testing::TestParamInfo<Precision>& i) {
+                           return std::string(i.param == Precision::kDouble ? "Double" : "Float");
+                         });
 
 TEST(ExportOptionsTest, BadRequestsNameTheField) {
   const engine::ControllerModel c = PaperSizeController(engine::ControllerForm::kResidual, 1);
