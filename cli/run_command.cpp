@@ -79,7 +79,8 @@ Status WriteOut(const std::filesystem::path& dir, const json& doc, const JobSpec
     const ModelOutput& m = out.models[i];
     JL_RETURN_IF_ERROR(WriteText(dir / (m.kind + "_model.json"), ModelToJson(m).dump() + "\n"));
   }
-  const std::vector<StandardPlot> plots = StandardPlots(spec, out);
+  const std::vector<StandardPlot> plots =
+      spec.plots ? StandardPlots(spec, out) : std::vector<StandardPlot>{};
   if (!plots.empty()) {
     auto renderer = render::Renderer::Create();
     if (!renderer.ok())

@@ -285,6 +285,7 @@ template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
   io.Enum("type", s.type, kJobTypes);
   io.Str("name", s.name, 200);
+  io.Bool("plots", s.plots);
   io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
   io.Object("reference", s.reference,
             [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });

@@ -101,6 +101,9 @@ struct JobSpec {
   // experiment
   engine::ExperimentPhases phases;
   std::vector<Threshold> thresholds;
+  /// Draw the job's standard plots when it ends (PNG artifacts). false: none are drawn or stored
+  /// (many short jobs, a study's children): the job's figures and trajectories are the same.
+  bool plots = true;
 };
 
 /// Calls f(record, path, role) for every record of an identify job, data first, then

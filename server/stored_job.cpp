@@ -457,7 +457,7 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
     return UnsuccessfulOutcome(job.id, job.type, out.status());
   }
   std::vector<RenderedPlot> plots;
-  if (hooks.render_plots) {
+  if (hooks.render_plots && resolved->plots) {
     try {
       plots = hooks.render_plots(*resolved, *out);
     } catch (...) {

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <unordered_map>
 #include <utility>
 #include <vector>
 
@@ -141,8 +142,14 @@ class Conn {
         values[i] = ps[i].text.c_str();
       }
     }
-    Res r(PQexecParams(c_, sql.c_str(), static_cast<int>(ps.size()), nullptr, values.data(),
-                       lengths.data(), formats.data(), 0));
+    const int n = static_cast<int>(ps.size());
+    Res prepare_error;
+    const std::string* name = Prepared(sql, n, prepare_error);
+    if (prepare_error.get()) return Check(std::move(prepare_error), sql);
+    Res r(name ? PQexecPrepared(c_, name->c_str(), n, values.data(), lengths.data(), formats.data(),
+                                0)
+               : PQexecParams(c_, sql.c_str(), n, nullptr, values.data(), lengths.data(),
+                              formats.data(), 0));
     return Check(std::move(r), sql);
   }
 
@@ -153,6 +160,25 @@ class Conn {
   }
 
  private:
+  // Statements are parsed and planned once per connection: each SQL text is prepared at its
+  // first use (protocol-level, not transactional) and executed by name after; past
+  // kMaxPrepared texts they are sent unprepared. A text that fails to prepare (a syntax error,
+  // an aborted transaction) gives that failure in `error` and is not kept.
+  static constexpr size_t kMaxPrepared = 256;
+  const std::string* Prepared(const std::string& sql, int n, Res& error) {
+    const auto it = prepared_.find(sql);
+    if (it != prepared_.end()) return &it->second;
+    if (prepared_.size() >= kMaxPrepared) return nullptr;
+    std::string name = "jl_" + std::to_string(prepared_.size());
+    Res p(PQprepare(c_, name.c_str(), sql.c_str(), n, nullptr));
+    if (!p.get() || PQresultStatus(p.get()) != PGRES_COMMAND_OK) {
+      error = std::move(p);
+      if (!error.get()) error = Res(PQmakeEmptyPGresult(c_, PGRES_FATAL_ERROR));
+      return nullptr;
+    }
+    return &prepared_.emplace(sql, std::move(name)).first->second;
+  }
+
   Result<Res> Check(Res r, const std::string& sql) {
     PGresult* raw = r.get();
     const ExecStatusType st = raw ? PQresultStatus(raw) : PGRES_FATAL_ERROR;
@@ -167,6 +193,7 @@ class Conn {
                                                            : std::string()));
   }
   PGconn* c_;
+  std::unordered_map<std::string, std::string> prepared_;  // SQL text -> statement name
 };
 
 class Txn {

@@ -280,7 +280,8 @@ class PgStore final : public Store {
         ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
         where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
       }
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+      // One statement, its own transaction: the row is locked, claimed and committed at once
+      // (the claim is what matters; reading the job's documents after it needs no lock).
       PG_ASSIGN_OR_RETURN(
           Res r, c_->Exec("UPDATE jobs SET status = 'running', attempt = attempt + 1, "
                           "lease_owner = $1, lease_deadline = $2, started_at = $3, "
@@ -288,14 +289,12 @@ class PgStore final : public Store {
                           "WHERE " +
                               where +
                               " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
-                              "RETURNING id",
+                              "RETURNING id, attempt",
                           ps));
-      if (r.Rows() == 0) {
-        JL_RETURN_IF_ERROR(txn.Commit());
-        return std::optional<JobRecord>();
-      }
+      if (r.Rows() == 0) return std::optional<JobRecord>();
       PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r.Text(0, 0)));
-      JL_RETURN_IF_ERROR(txn.Commit());
+      // What this claim made it, whatever happened to the row since (a cancel, say).
+      rec.attempt = static_cast<int>(r.Int(0, 1));
       return std::optional<JobRecord>(std::move(rec));
     });
   }
@@ -982,11 +981,21 @@ class PgStore final : public Store {
   }
 
   Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
-    for (const auto& m : o.metrics) {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) VALUES ($1, "
-                                          "$2, $3) ON CONFLICT (job_id, name) DO UPDATE SET "
-                                          "value = excluded.value",
-                                          {P(job_id), P(m.first), P(m.second)}));
+    if (!o.metrics.empty()) {  // one statement for them all: names and values as two arrays
+      std::set<std::string> names;
+      std::string values = "{";
+      for (const auto& [name, value] : o.metrics) {  // a map: in name order, as the set
+        names.insert(name);
+        char v[32];
+        std::snprintf(v, sizeof v, "%s%.17g", values.size() > 1 ? "," : "", value);
+        values += v;
+      }
+      values += '}';
+      PG_ASSIGN_OR_RETURN(
+          Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) SELECT $1, n, v FROM "
+                          "unnest($2::text[], $3::double precision[]) AS m(n, v) ON CONFLICT "
+                          "(job_id, name) DO UPDATE SET value = excluded.value",
+                          {P(job_id), P(TextArray(names)), P(values)}));
       (void)r;
     }
     for (const Trajectory& t : o.trajectories) {

@@ -105,14 +105,9 @@ class ScaleOutTest : public ::testing::Test {
   // A worker pool in a process group of its own (standing in for a machine).
   pid_t StartPool(int workers, const std::string& url = {}) {
     const std::string log = dir_.path() + "/pool" + std::to_string(pools_.size()) + ".log";
-    std::vector<std::string> args = {JOINTLAB_BINARY,
-                                     "worker",
-                                     "--db",
-                                     url.empty() ? url_ : url,
-                                     "--workers",
-                                     std::to_string(workers),
-                                     "--shutdown-grace",
-                                     "2"};
+    std::vector<std::string> args = {JOINTLAB_BINARY,          "worker",    "--db",
+                                     url.empty() ? url_ : url, "--workers", std::to_string(workers),
+                                     "--shutdown-grace",       "2"};
     const pid_t pid = ::fork();
     if (pid == 0) {
       ::setpgid(0, 0);
@@ -219,7 +214,6 @@ TEST_F(ScaleOutTest, FiveHundredJobsOnThreeFrontEndsAndFourPoolsEachEndOnce) {
 // worker processes drains them. Every job succeeds once; the rates are reported, not asserted
 // (this machine has 2 cores for 8 workers, the front end and the database).
 TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
-  constexpr int kJobs = 400;
   const std::string pg = dir_.path() + "/durable";
   const std::string script = std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh";
   ASSERT_EQ(std::system(("bash " + script + " start " + pg + " durable").c_str()), 0);
@@ -235,31 +229,43 @@ TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
   fronts_.push_back(StartFront(0, "durable-front", url));
   ASSERT_TRUE(fronts_[0]);
   Api api(fronts_[0]->port());
-  for (int i = 0; i < kJobs; ++i) {
-    json spec = Trivial(i);
-    spec["reference"]["duration"] = 0.1;
-    ASSERT_FALSE(api.SubmitOk(spec).empty());
+  // Two rounds: trivial jobs without their standard plots (spec "plots": false), then with
+  // them (two 1200x600 PNGs a job, drawn by the worker).
+  int queued = 0;
+  for (const bool plots : {false, true}) {
+    const int jobs = plots ? 200 : 1000;
+    const std::string since = PsqlValue(url, "SELECT coalesce(max(finished_at), 0) FROM jobs");
+    for (int i = 0; i < jobs; ++i) {
+      json spec = Trivial(i);
+      spec["reference"]["duration"] = 0.1;
+      spec["plots"] = plots;
+      ASSERT_FALSE(api.SubmitOk(spec).empty());
+    }
+    queued += jobs;
+    if (!plots) StartPool(8, url);
+    ASSERT_TRUE(WaitFor(
+        [&] {
+          return PsqlValue(url, "SELECT count(*) FROM jobs WHERE status = 'succeeded'") ==
+                 std::to_string(queued);
+        },
+        600))
+        << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status");
+    const std::string round = " FROM jobs WHERE started_at > " + since;
+    const double first = std::stod(PsqlValue(url, "SELECT min(started_at)" + round));
+    const double last_start = std::stod(PsqlValue(url, "SELECT max(started_at)" + round));
+    const double last_end = std::stod(PsqlValue(url, "SELECT max(finished_at)" + round));
+    const double run_s = std::stod(PsqlValue(url, "SELECT avg(finished_at - started_at)" + round));
+    std::printf(
+        "# 8 worker processes, fsync on, %s: %d trivial jobs (a 0.1 s simulate) claimed "
+        "in %.2f s (%.0f claims/s), all done in %.2f s (%.0f jobs/s); %.1f ms from "
+        "claim to completion\n",
+        plots ? "with plots" : "\"plots\": false", jobs, last_start - first,
+        jobs / (last_start - first), last_end - first, jobs / (last_end - first), 1000 * run_s);
   }
-  StartPool(8, url);
-  ASSERT_TRUE(WaitFor(
-      [&] {
-        return PsqlValue(url, "SELECT count(*) FROM jobs WHERE status = 'succeeded'") ==
-               std::to_string(kJobs);
-      },
-      600))
-      << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status");
-  EXPECT_EQ(PsqlValue(url, "SELECT count(*) FROM jobs WHERE attempt = 1"), std::to_string(kJobs));
+  EXPECT_EQ(PsqlValue(url, "SELECT count(*) FROM jobs WHERE attempt = 1"), std::to_string(queued));
   EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM trajectories"),
-            std::to_string(kJobs));
-  const double first_start = std::stod(PsqlValue(url, "SELECT min(started_at) FROM jobs"));
-  const double last_start = std::stod(PsqlValue(url, "SELECT max(started_at) FROM jobs"));
-  const double last_end = std::stod(PsqlValue(url, "SELECT max(finished_at) FROM jobs"));
-  const double run_s =
-      std::stod(PsqlValue(url, "SELECT avg(finished_at - started_at) FROM jobs"));
-  std::printf("# 8 worker processes, fsync on: %d trivial jobs claimed in %.2f s (%.0f claims/s), "
-              "all done in %.2f s (%.0f jobs/s); a job ran %.1f ms from claim to completion\n",
-              kJobs, last_start - first_start, kJobs / (last_start - first_start),
-              last_end - first_start, kJobs / (last_end - first_start), 1000 * run_s);
+            std::to_string(queued));
+  EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM artifacts"), "200");
 }
 
 TEST_F(ScaleOutTest, AnIdlePoolOnAnotherHostStartsAJobQueuedElsewhereAtOnce) {
