@@ -181,6 +181,24 @@ void EventHub::PollOnce(storage::Store& store) {
   auto page = store.ListJobs(f);
   if (!page.ok()) return;  // busy: the next poll sees the same changes
   std::map<std::string, std::string> now_running, now_progress;
+  bool listened;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    listened = open_ > 0;
+  }
+  if (!listened) {
+    // Nobody listens (a stream starts at the events after it opens): keep what runs and what
+    // it last reported, so that the first stream sees only changes, without reading every
+    // job that changed (the queued jobs stay watched). A front end of a busy shared store
+    // spends one query a poll on events then.
+    for (const storage::JobRecord& j : page->jobs) {
+      now_running[j.id] = StateOf(j);
+      now_progress[j.id] = j.progress_json;
+    }
+    running_.swap(now_running);
+    progress_.swap(now_progress);
+    return;
+  }
   for (const storage::JobRecord& j : page->jobs) {
     const std::string state = StateOf(j);
     now_running[j.id] = state;

@@ -333,13 +333,24 @@ class PgStore final : public Store {
       JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
       const double now = Now();
       PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
-                                          "WHERE id = $1 FOR UPDATE",
-                                          {P(job_id)}));
-      if (r.Rows() == 0) return NotFound("job " + job_id);
-      const std::string status = r.Text(0, 0);
-      const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
-      if (status != kStatusRunning || current != attempt) {
+      const std::string code =
+          o.status == kStatusSucceeded ? std::string()
+          : !o.error_code.empty()
+              ? o.error_code
+              : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
+      // The row is locked and judged by the update itself: it ends only the attempt that runs.
+      PG_ASSIGN_OR_RETURN(
+          Res u, c_->Exec("UPDATE jobs SET status = $2, error = $4, error_code = $3, "
+                          "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
+                          "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING 1",
+                          {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt)}));
+      if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
+        PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
+                                            "WHERE id = $1 FOR UPDATE",
+                                            {P(job_id)}));
+        if (r.Rows() == 0) return NotFound("job " + job_id);
+        const std::string status = r.Text(0, 0);
+        const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
         if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
           return Status::Ok();  // this attempt was completed already: the first write stands
         return Status(StatusCode::kFailedPrecondition,
@@ -347,17 +358,6 @@ class PgStore final : public Store {
                           ", not running as attempt " + std::to_string(attempt) +
                           "; the outcome was not stored");
       }
-      const std::string code =
-          o.status == kStatusSucceeded ? std::string()
-          : !o.error_code.empty()
-              ? o.error_code
-              : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
-      PG_ASSIGN_OR_RETURN(
-          Res u, c_->Exec("UPDATE jobs SET status = $2, error = $4, error_code = $3, "
-                          "finished_at = $5, completed_attempt = $6, "
-                          "lease_deadline = 0 WHERE id = $1",
-                          {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt)}));
-      (void)u;
       PG_ASSIGN_OR_RETURN(Res d, c_->Exec("UPDATE job_documents SET result_json = $2 WHERE "
                                           "job_id = $1",
                                           {P(job_id), P(o.result_json)}));

@@ -13,6 +13,11 @@
 namespace jltest {
 namespace {
 
+// A request that waits for a held request thread waits out the slow-peer grace (10 s) or for
+// ever; an answer within kServedWithin says none is held. (1 s was missed by 4 ms once, with a
+// browser starting beside the test on the 2-core CI machine.)
+constexpr double kServedWithin = 3.0;
+
 struct Case {
   std::string what;
   std::string request;  ///< raw bytes sent on a fresh connection
@@ -355,7 +360,7 @@ TEST_F(HostileTest, PlotReRendersAtManySizesDoNotTakeTheRequestThreads) {
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
   for (std::thread& t : clients) t.join();
-  EXPECT_LT(worst, 1.0);
+  EXPECT_LT(worst, kServedWithin);
   int drawn = 0;
   for (size_t i = 0; i < statuses.size(); ++i) {
     EXPECT_TRUE(statuses[i] == 200 || statuses[i] == 503) << statuses[i];
@@ -576,7 +581,7 @@ TEST_F(HostileTest, ATricklingBodyIsDroppedWith408AndOthersAreServed) {
                                         {[&] { return api_->Get("/healthz").status; },
                                          [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
   EXPECT_LT(Now() - t0, 20.0);
-  EXPECT_LT(worst, 1.0);
+  EXPECT_LT(worst, kServedWithin);
   for (auto& c : slow) {
     EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
     EXPECT_NE(c->Received().find("slower than"), std::string::npos) << c->Received();
@@ -610,7 +615,7 @@ TEST_F(HostileTest, LargeTricklingBodiesAndEventStreamsLeaveProbesAThread) {
       [&] { return TrickleOneByte(slow); }, 40.0,
       {[&] { return api_->Get("/healthz").status; }, [&] { return api_->Get("/metrics").status; },
        [&] { return other.Get("/api/v1/jobs?limit=3").status; }});
-  EXPECT_LT(worst, 1.0);
+  EXPECT_LT(worst, kServedWithin);
   for (auto& c : slow) EXPECT_EQ(RawStatus(c->Received()), 408) << c->Received();
   // A fifth stream is refused at once rather than queued behind the four.
   const std::string fifth = RawExchange(server_->port(), Get("/api/v1/events"), 5.0);
@@ -632,7 +637,7 @@ TEST_F(HostileTest, ClientsThatDoNotReadTheirAnswerHoldNoRequestThread) {
                                         {[&] { return api_->Get("/healthz").status; },
                                          [&] { return other.Get("/api/v1/jobs?limit=3").status; },
                                          [&] { return other.Get("/api/v1/datasets").status; }});
-  EXPECT_LT(worst, 1.0);
+  EXPECT_LT(worst, kServedWithin);
   // Their answers wait in the server (bounded: each once), then are dropped once the
   // slow-peer budget (10 s grace) is spent.
   const long after = PeakRssKb(server_->pid());

@@ -53,8 +53,12 @@ async function route() {
   try {
     const mod = await load();
     if (my !== generation) return;
-    main.replaceChildren();
-    const c = await mod.render(main, r);
+    // Each route renders into a view of its own: a page still loading when the user moves on
+    // (a slow server) finishes into a detached view, never over the page that replaced it.
+    const view = document.createElement('div');
+    view.className = 'view';
+    main.replaceChildren(view);
+    const c = await mod.render(view, r);
     if (my !== generation) {
       if (typeof c === 'function') c();
       return;
