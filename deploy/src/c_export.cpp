@@ -1,5 +1,6 @@
 // C99 sources of the controller and of the RKNN: the weights as static const arrays, one
 // function per network call, no heap, nothing from libm but tanh.
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <sstream>

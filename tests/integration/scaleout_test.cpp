@@ -11,19 +11,13 @@
 #include <random>
 #include <set>
 
+#include "../support/pg_cluster_url.h"
 #include "server_harness.h"
 
 namespace jltest {
 namespace {
 
-std::string PgBase() {
-  const char* dir = std::getenv("JOINTLAB_TEST_PG_DIR");
-  if (!dir || !*dir) return "";
-  std::ifstream in(std::string(dir) + "/url");
-  std::string url;
-  std::getline(in, url);
-  return url;
-}
+using jltest_support::PgClusterUrl;
 
 int Psql(const std::string& base, const std::string& sql) {
   return std::system(
@@ -83,7 +77,7 @@ json Trivial(int i) {
 class ScaleOutTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    base_ = PgBase();
+    base_ = PgClusterUrl();
     if (base_.empty()) {
       if (std::getenv("JOINTLAB_TEST_PG_DIR"))
         FAIL() << "JOINTLAB_TEST_PG_DIR holds no cluster URL";

@@ -104,11 +104,15 @@ TEST_P(AnyLifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
   ASSERT_TRUE(dd.ok()) << dd.status().ToString();
   EXPECT_EQ(dd->datasets, std::vector<std::string>{d.id});
   // SQLite gives the pages back at once; PostgreSQL frees the rows for reuse (VACUUM's part).
-  if (backend_ == "sqlite") EXPECT_GT(dd->freed_bytes, 2'000'000);
+  if (backend_ == "sqlite") {
+    EXPECT_GT(dd->freed_bytes, 2'000'000);
+  }
   EXPECT_EQ(s->GetDataset(d.id).status().code(), StatusCode::kNotFound);
   EXPECT_EQ(s->DeleteDataset(d.id, false).status().code(), StatusCode::kNotFound);
   EXPECT_EQ(s->DeleteJob(a.id, false).status().code(), StatusCode::kNotFound);
-  if (backend_ == "sqlite") EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");  // incremental
+  if (backend_ == "sqlite") {
+    EXPECT_EQ(RawQuery("PRAGMA auto_vacuum"), "2");  // incremental
+  }
 }
 
 TEST_P(AnyLifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
@@ -211,7 +215,9 @@ TEST_F(LifecycleTest, AnOldDatabaseIsConvertedToGiveSpaceBack) {
   auto dd = (*s)->DeleteDataset((*all)[0].id, false);
   ASSERT_TRUE(dd.ok()) << dd.status().ToString();
   // SQLite gives the pages back at once; PostgreSQL frees the rows for reuse (VACUUM's part).
-  if (backend_ == "sqlite") EXPECT_GT(dd->freed_bytes, 2'000'000);
+  if (backend_ == "sqlite") {
+    EXPECT_GT(dd->freed_bytes, 2'000'000);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Stores, AnyLifecycleTest, ::testing::Values("sqlite", "postgresql"),

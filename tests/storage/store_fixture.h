@@ -23,6 +23,7 @@
 #include "jointlab/storage/pg_store.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
+#include "support/pg_cluster_url.h"
 
 namespace jointlab::storage {
 namespace fs = std::filesystem;
@@ -115,14 +116,7 @@ class StoreTest : public ::testing::Test {
   }
 
   // The cluster's URL, "" when none is configured.
-  static std::string PgBase() {
-    const char* dir = std::getenv("JOINTLAB_TEST_PG_DIR");
-    if (!dir || !*dir) return "";
-    std::ifstream in(std::string(dir) + "/url");
-    std::string url;
-    std::getline(in, url);
-    return url;
-  }
+  static std::string PgBase() { return jltest_support::PgClusterUrl(); }
 
   // One value of a query on this test's database, by a separate client (as RawQuery).
   std::string SqlValue(const std::string& sql) {
