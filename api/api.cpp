@@ -166,7 +166,7 @@ const std::vector<RouteInfo>& Api::Routes() {
        "/api/v1/models/{id}/export",
        "exportModel",
        "A controller or RKNN model as deployable files: ONNX (opset 17) or C99",
-       {"format", "precision", "period", "file"},
+       {"format", "precision", "period", "prefix", "file"},
        false,
        false},
       {"POST",

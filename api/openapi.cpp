@@ -626,6 +626,7 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
         {"default", "double"}}},
       {"period", {{"type", "number"}, {"minimum", 0}, {"exclusiveMinimum", true}}},
       {"file", {{"type", "string"}, {"maxLength", 100}}},
+      {"prefix", {{"type", "string"}, {"pattern", "^[a-z][a-z0-9_]{0,31}$"}}},
       {"dt", {{"type", "number"}, {"minimum", 0}, {"exclusiveMinimum", true}}},
       {"unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}, {"default", "rad"}}},
       {"width", {{"type", "integer"}, {"minimum", 200}, {"maximum", 4096}}},
@@ -652,6 +653,9 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
        "a controller's loop period, s (the preview stride is its step / period, a whole "
        "number); default: the period it was applied at. An RKNN runs at its own step"},
       {"file", "only this file of the export (controller.c, model_init.onnx...), not the tar"},
+      {"prefix",
+       "format=c: name the files and prefix every symbol and macro with this (axis1: axis1.h, "
+       "axis1_step, AXIS1_WINDOW), so that several exports link into one program"},
       {"dt", "time step, s, for a CSV without a t column"},
       {"unit", "the unit of u and y: rad, deg, m or mm"},
       {"width", "draw the plot this wide (pixels; height defaults to half of it)"},

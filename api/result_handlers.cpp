@@ -219,8 +219,8 @@ void Api::Impl::GetModel(const Call& c, Response& res) {
   SendJson(res, 200, DumpJson(ModelDocument(*m)));
 }
 
-// ?format=onnx|c&precision=double|float&period=S&file=NAME: one file as itself, several as a
-// tar archive; every refusal names its query parameter.
+// ?format=onnx|c&precision=double|float&period=S&prefix=P&file=NAME: one file as itself, several as
+// a tar archive; every refusal names its query parameter.
 void Api::Impl::ExportModel(const Call& c, Response& res) {
   server::ModelExportRequest r;
   const auto q = [&c](const char* k) -> const std::string* {
@@ -244,6 +244,7 @@ void Api::Impl::ExportModel(const Call& c, Response& res) {
       return;
     }
   }
+  if (const std::string* p = q("prefix")) r.c_prefix = *p;  // judged by the export, by name
   auto store = Store(res);
   if (!store) return;
   auto stored = (*store)->GetModel(c.params[0]);
@@ -261,10 +262,10 @@ void Api::Impl::ExportModel(const Call& c, Response& res) {
   if (!e.ok()) {
     // The request's period is the one parameter the export judges; the rest is the model's.
     ApiError err = FromStatus(e.status());
-    if (e.status().field() == "control_period_s") {
+    if (e.status().field() == "control_period_s" || e.status().field() == "c_prefix") {
       err.status = 400;
       err.code = codes::kInvalidQuery;
-      err.field = "period";
+      err.field = e.status().field() == "c_prefix" ? "prefix" : "period";
     } else if (e.status().code() == StatusCode::kInvalidArgument) {
       err.status = 409;  // the stored model is what cannot be exported
       err.code = codes::kConflict;

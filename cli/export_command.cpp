@@ -23,7 +23,8 @@ using nlohmann::json;
 
 constexpr const char* kExportHelp =
     "usage: jointlab export MODEL_FILE|MODEL_ID --out DIR [--format onnx|c]\n"
-    "                       [--precision double|float] [--period S] [--server URL] [--token T]\n"
+    "                       [--precision double|float] [--period S] [--prefix P] [--server URL]\n"
+    "                       [--token T]\n"
     "Writes a controller as controller.onnx or controller.h + controller.c, an RKNN as\n"
     "model.onnx + model_init.onnx or model.h + model.c.\n"
     "  MODEL_FILE   a model document: *_model.json of `jointlab run --out`, or what\n"
@@ -32,6 +33,8 @@ constexpr const char* kExportHelp =
     "  --format     onnx (default; opset 17) or c (C99, no heap, no libm but tanh)\n"
     "  --precision  double (default) or float\n"
     "  --period S   a controller's loop period, s; default: the period it was applied at\n"
+    "  --prefix P   C: files P.h and P.c, symbols P_step..., macros P_WINDOW... (several\n"
+    "               controllers in one program: one prefix each)\n"
     "Exit status: 0 written, 2 usage, a bad or unexportable model, or a transport error.\n";
 
 int Usage(const std::string& msg) {
@@ -58,12 +61,13 @@ int ParseExportArgs(const std::vector<std::string>& args, ExportArgs& o) {
       return kExitOk;
     }
     if (a == "--out" || a == "--format" || a == "--precision" || a == "--period" ||
-        a == "--server" || a == "--token") {
+        a == "--prefix" || a == "--server" || a == "--token") {
       if (i + 1 >= args.size()) return Usage(a + " needs a value");
       const std::string& v = args[++i];
       if (a == "--out") o.out = v;
       if (a == "--server") o.url = v;
       if (a == "--token") o.token = v;
+      if (a == "--prefix") o.request.c_prefix = v;
       if (a == "--format" && !deploy::ParseFormat(v, o.request.format))
         return Usage("--format: must be onnx or c, not " + v);
       if (a == "--precision" && !deploy::ParsePrecision(v, o.request.precision))
@@ -129,8 +133,9 @@ int ExportCommand(const std::vector<std::string>& args) {
   auto e = server::ExportStoredModel(*m, o.request);
   if (!e.ok()) {
     const Status& st = e.status();
-    const bool period = st.field() == "control_period_s";
-    return Fail((period ? "--period: " : o.model + ": ") + (period ? st.message() : st.ToString()));
+    if (st.field() == "control_period_s") return Fail("--period: " + st.message());
+    if (st.field() == "c_prefix") return Fail("--prefix: " + st.message());
+    return Fail(o.model + ": " + st.ToString());
   }
   std::error_code ec;
   std::filesystem::create_directories(o.out, ec);

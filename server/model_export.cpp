@@ -9,6 +9,7 @@ Result<deploy::Export> ExportStoredModel(const ModelOutput& m, const ModelExport
   o.control_period_s = r.control_period_s;
   o.job_id = r.job_id;
   o.model_id = m.id;
+  o.c_prefix = r.c_prefix;
   if (m.kind == "controller") {
     auto c = ControllerFromOutput(m);
     if (!c.ok()) return c.status();
@@ -37,8 +38,8 @@ std::string ExportDownloadName(const ModelOutput& m, const ModelExportRequest& r
   std::string id;
   for (char ch : m.id)  // a header-safe name whatever the id holds
     if (std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_') id += ch;
-  const std::string base =
-      (m.kind == "controller" ? "controller" : "model") + (id.empty() ? "" : "-" + id);
+  const std::string kind = m.kind == "controller" ? "controller" : "model";
+  const std::string base = (r.c_prefix.empty() ? kind : r.c_prefix) + (id.empty() ? "" : "-" + id);
   if (e.files.size() == 1) {
     const std::string& n = e.files[0].name;
     const size_t dot = n.rfind('.');

@@ -84,6 +84,27 @@ std::string Origin(const Provenance& p) {
   return s;
 }
 
+// The files of a C export under another prefix: `from` ("controller") becomes `to` in the
+// file names, the include, every symbol (from_...) and every macro (FROM_...). Words of the
+// comments stay (no generated text holds `from` followed by _ or . but those names).
+std::vector<ExportedFile> Renamed(std::vector<ExportedFile> files, const std::string& from,
+                                  const std::string& to) {
+  if (to.empty() || to == from) return files;
+  std::string FROM = from, TO = to;
+  for (char& ch : FROM) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  for (char& ch : TO) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  auto swap = [](std::string& s, const std::string& a, const std::string& b) {
+    for (size_t at = 0; (at = s.find(a, at)) != std::string::npos; at += b.size())
+      s.replace(at, a.size(), b);
+  };
+  for (ExportedFile& f : files) {
+    swap(f.name, from + ".", to + ".");
+    for (const char* tail : {"_", ".h", ".c"}) swap(f.bytes, from + tail, to + tail);
+    swap(f.bytes, FROM + "_", TO + "_");
+  }
+  return files;
+}
+
 }  // namespace
 
 std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p) {
@@ -152,7 +173,8 @@ std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Pr
         << "    w[j] = r[i < n ? i : n - 1];\n"
         << "  }\n"
         << "}\n";
-  return {{"controller.h", "text/x-c", h.str()}, {"controller.c", "text/x-c", w.out.str()}};
+  return Renamed({{"controller.h", "text/x-c", h.str()}, {"controller.c", "text/x-c", w.out.str()}},
+                 "controller", p.c_prefix);
 }
 
 std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p) {
@@ -270,7 +292,8 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
         << "                        w_outer * k4[r]);\n"
         << "  return y * angle_scale;\n"
         << "}\n";
-  return {{"model.h", "text/x-c", h.str()}, {"model.c", "text/x-c", w.out.str()}};
+  return Renamed({{"model.h", "text/x-c", h.str()}, {"model.c", "text/x-c", w.out.str()}}, "model",
+                 p.c_prefix);
 }
 
 }  // namespace jointlab::deploy::internal

@@ -18,6 +18,7 @@ struct Provenance {
   double period_s = 0.0;  ///< s, the period a call is made at
   int stride = 1;         ///< controller: control periods between window samples
   Precision precision = Precision::kDouble;
+  std::string c_prefix;  ///< C: the files' and symbols' prefix; "" = the kind's own
 };
 
 /// controller.onnx (checked with the ONNX checker; kInternal if it fails).

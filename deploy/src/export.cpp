@@ -50,6 +50,16 @@ Status ExportOptions::Validate() const {
                                : s == &job_id ? "job_id"
                                               : "model_id",
                                "holds a character that cannot go into a C comment or string");
+  if (!c_prefix.empty()) {
+    bool ok = c_prefix.size() <= 32 && c_prefix[0] >= 'a' && c_prefix[0] <= 'z';
+    for (char ch : c_prefix)
+      ok = ok && ((ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_');
+    if (!ok)
+      return Status::Invalid("c_prefix",
+                             "must be a lowercase C name: a letter, then letters, "
+                             "digits or _, at most 32 characters");
+    if (format != Format::kC) return Status::Invalid("c_prefix", "applies to C exports only");
+  }
   return Status::Ok();
 }
 
@@ -70,6 +80,7 @@ internal::Provenance ProvenanceOf(const ExportOptions& o, double period, int str
   p.period_s = period;
   p.stride = stride;
   p.precision = o.precision;
+  p.c_prefix = o.c_prefix;
   return p;
 }
 

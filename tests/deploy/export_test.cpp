@@ -530,6 +530,65 @@ INSTANTIATE_TEST_SUITE_P(Precisions, RknnExportTest,
                            return std::string(i.param == Precision::kDouble ? "Double" : "Float");
                          });
 
+// Two controllers and a twin under prefixes of their own build into one program (every header
+// included in one file, -Werror): no symbol or macro clashes, and each gives its own engine's u.
+TEST(ControllerExportTest, SeveralExportsWithTheirOwnPrefixesLinkIntoOneProgram) {
+  const ControllerCase a = MakeControllerCase(engine::ControllerForm::kResidual);
+  ControllerCase b = a;
+  b.c = PaperSizeController(engine::ControllerForm::kDirect, 8);
+  b.u = b.c.Apply(b.r, b.dt, 0, kWindows);
+  b.u.resize(kWindows);
+  TempDir d;
+  std::string sources;
+  for (const auto& [prefix, x] :
+       {std::pair<std::string, const ControllerCase*>{"axis1", &a}, {"axis2", &b}}) {
+    ExportOptions o = Options(Format::kC, Precision::kDouble);
+    o.c_prefix = prefix;
+    auto e = ExportController(x->c, o);
+    ASSERT_TRUE(e.ok()) << e.status().ToString();
+    ASSERT_EQ(e->files[0].name, prefix + ".h");
+    ASSERT_EQ(e->files[1].name, prefix + ".c");
+    EXPECT_EQ(e->files[1].bytes.find("controller_"), std::string::npos);
+    EXPECT_EQ(e->files[0].bytes.find("CONTROLLER_"), std::string::npos);
+    WriteFiles(*e, d);
+    sources += " " + (d / (prefix + ".c")).string();
+  }
+  ExportOptions o = Options(Format::kC, Precision::kDouble, 0.0);
+  o.c_prefix = "twin1";
+  auto twin = ExportRknn(PaperSizeRknn(5), o);
+  ASSERT_TRUE(twin.ok());
+  EXPECT_EQ(twin->files[1].name, "twin1.c");
+  WriteFiles(*twin, d);
+  Write(d / "all.c",
+        "#include \"axis1.h\"\n#include \"axis2.h\"\n#include \"twin1.h\"\n"
+        "double both(const double* w) { return axis1_step(w) + axis2_step(w); }\n"
+        "int windows(void) { return AXIS1_WINDOW + AXIS2_WINDOW + TWIN1_STATES; }\n");
+  const std::string so = (d / "all.so").string();
+  std::string out;
+  ASSERT_EQ(Shell(std::string(JOINTLAB_CC) +
+                      " -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared -o " + so + sources + " " +
+                      (d / "twin1.c").string() + " " + (d / "all.c").string() + " -lm",
+                  &out),
+            0)
+      << out;
+  void* h = dlopen(so.c_str(), RTLD_NOW | RTLD_LOCAL);
+  ASSERT_NE(h, nullptr) << dlerror();
+  auto s1 = reinterpret_cast<StepFn>(dlsym(h, "axis1_step"));
+  auto s2 = reinterpret_cast<StepFn>(dlsym(h, "axis2_step"));
+  auto n = reinterpret_cast<int (*)()>(dlsym(h, "windows"));
+  ASSERT_TRUE(s1 && s2 && n && dlsym(h, "twin1_step") && dlsym(h, "twin1_init"));
+  EXPECT_EQ(n(), 41 + 41 + 4);
+  const std::vector<double> w = a.Windows();
+  std::vector<double> u1(kWindows), u2(kWindows);
+  for (int k = 0; k < kWindows; ++k) {
+    u1[k] = s1(&w[static_cast<size_t>(k) * 41]);
+    u2[k] = s2(&w[static_cast<size_t>(k) * 41]);
+  }
+  dlclose(h);
+  EXPECT_LT(Compare(u1, a.u, 1e-5).rel, 1e-12);
+  EXPECT_LT(Compare(u2, b.u, 1e-5).rel, 1e-12);
+}
+
 TEST(ExportOptionsTest, BadRequestsNameTheField) {
   const engine::ControllerModel c = PaperSizeController(engine::ControllerForm::kResidual, 1);
   auto e = ExportController(c, Options(Format::kOnnx, Precision::kDouble, 3e-4));
@@ -553,6 +612,14 @@ TEST(ExportOptionsTest, BadRequestsNameTheField) {
   // Stride 1 at the model step; stride 4 at 0.5 ms.
   EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 0))->preview_stride, 1);
   EXPECT_EQ(ExportController(c, Options(Format::kC, Precision::kDouble, 5e-4))->preview_stride, 4);
+  for (const char* name : {"Axis", "1axis", "axis-1", "a b", "abcdefghijklmnopqrstuvwxyz0123456"}) {
+    ExportOptions q = Options(Format::kC, Precision::kDouble);
+    q.c_prefix = name;
+    EXPECT_EQ(ExportController(c, q).status().field(), "c_prefix") << name;
+  }
+  ExportOptions onnx = Options(Format::kOnnx, Precision::kDouble);
+  onnx.c_prefix = "axis1";
+  EXPECT_EQ(ExportController(c, onnx).status().field(), "c_prefix");  // C only
   Format f;
   Precision p;
   EXPECT_TRUE(ParseFormat("c", f) && f == Format::kC);

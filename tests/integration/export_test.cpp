@@ -103,6 +103,12 @@ TEST_F(ExportTest, TheCComesAsATarThatCompilesWithWerror) {
   Reply h = api_->Get("/api/v1/models/" + c + "/export?format=c&file=controller.h");
   EXPECT_NE(h.body.find("#define CONTROLLER_STRIDE 2"), std::string::npos);
   EXPECT_NE(h.body.find("#define CONTROLLER_PERIOD_S 0.001"), std::string::npos);
+  // Under a prefix of its own: axis1.h and axis1.c in axis1-ID-c-double.tar.
+  Reply p = api_->Get("/api/v1/models/" + c + "/export?format=c&prefix=axis1");
+  ASSERT_EQ(p.status, 200) << p.body;
+  EXPECT_EQ(p.header("Content-Disposition"),
+            "attachment; filename=\"axis1-" + c + "-c-double.tar\"");
+  EXPECT_NE(p.body.find("axis1_step"), std::string::npos);
   // At 0.5 ms the same controller reads every 4th sample.
   h = api_->Get("/api/v1/models/" + c + "/export?format=c&file=controller.h&period=0.0005");
   EXPECT_NE(h.body.find("#define CONTROLLER_STRIDE 4"), std::string::npos);
@@ -138,6 +144,8 @@ TEST_F(ExportTest, RefusalsNameTheirParameter) {
   EXPECT_EQ(field("period=-1", 400), "period");
   EXPECT_EQ(field("period=1ms", 400), "period");
   EXPECT_EQ(field("file=model.c", 400), "file");
+  EXPECT_EQ(field("format=c&prefix=Axis1", 400), "prefix");
+  EXPECT_EQ(field("prefix=axis1", 400), "prefix");  // ONNX has no prefix
   Reply lin = api_->Get("/api/v1/models/" + Model("linear_rknn") + "/export");
   EXPECT_EQ(lin.status, 409) << lin.body;
   EXPECT_EQ(lin.doc["error"].value("field", ""), "kind");

@@ -43,6 +43,10 @@ struct ExportOptions {
   std::string unit = "rad";  ///< the data unit of the signals (rad, deg, m, mm)
   std::string job_id;        ///< the job that trained the model; may be empty
   std::string model_id;      ///< the stored model's id; may be empty
+  /// C only: the name of the files and the prefix of every symbol and macro ("axis1": axis1.h,
+  /// axis1_step, AXIS1_WINDOW), so that several exports link into one program; [a-z][a-z0-9_]
+  /// up to 32 characters. "": controller / model.
+  std::string c_prefix;
   /// Every field in range; the status names the first that is not ("control_period_s").
   Status Validate() const;
 };
@@ -66,7 +70,8 @@ struct Export {
 /// s = model step / period. ONNX: input `r_window` [batch, N4 + 1], output `u` [batch, 1], the
 /// scaling and (residual form) the pass-through r_k inside the graph; file controller.onnx. C:
 /// controller.h + controller.c with controller_step(window) and controller_window(r, n, k, w),
-/// the engine's window (samples past the end held at the last). kInvalidArgument when the
+/// the engine's window (samples past the end held at the last); with a c_prefix P: P.h, P.c,
+/// P_step, P_window, P_WINDOW... kInvalidArgument when the
 /// model or the options do not hold, naming the field.
 Result<Export> ExportController(const engine::ControllerModel& c, const ExportOptions& o);
 
