@@ -84,6 +84,20 @@ internal::Provenance ProvenanceOf(const ExportOptions& o, double period, int str
   return p;
 }
 
+// `e` with the files of `format`: C (which cannot fail) or ONNX (checked, so it can).
+template <typename Model, typename CFiles, typename OnnxFiles>
+Result<Export> WithFiles(Export e, Format format, const Model& m, const internal::Provenance& p,
+                         CFiles c_files, OnnxFiles onnx_files) {
+  if (format == Format::kC) {
+    e.files = c_files(m, p);
+    return e;
+  }
+  auto f = onnx_files(m, p);
+  if (!f.ok()) return f.status();
+  e.files = std::move(*f);
+  return e;
+}
+
 }  // namespace
 
 Result<Export> ExportController(const engine::ControllerModel& c, const ExportOptions& o) {
@@ -104,14 +118,7 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
   e.preview_samples = c.preview + 1;
   e.preview_stride = p.stride;
   e.period_s = period;
-  if (o.format == Format::kC) {
-    e.files = internal::CController(c, p);
-    return e;
-  }
-  auto f = internal::OnnxController(c, p);
-  if (!f.ok()) return f.status();
-  e.files = std::move(*f);
-  return e;
+  return WithFiles(std::move(e), o.format, c, p, internal::CController, internal::OnnxController);
 }
 
 Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
@@ -130,14 +137,7 @@ Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
   const internal::Provenance p = ProvenanceOf(o, step, 1);
   Export e;
   e.period_s = step;
-  if (o.format == Format::kC) {
-    e.files = internal::CRknn(m, p);
-    return e;
-  }
-  auto f = internal::OnnxRknn(m, p);
-  if (!f.ok()) return f.status();
-  e.files = std::move(*f);
-  return e;
+  return WithFiles(std::move(e), o.format, m, p, internal::CRknn, internal::OnnxRknn);
 }
 
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {
