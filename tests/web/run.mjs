@@ -597,7 +597,7 @@ test('the lineage links data, model, controller and run', async () => {
   assert.equal((await waitJob(server.base, run)).status, 'succeeded');
   const page = await newPage();
   await page.goto(`${server.base}/#/job/${run}`);
-  await page.waitForSelector('#lineage li.chain');
+  await page.waitForSelector('#lineage li.chain .node');
   const chain = await page.$$eval('#lineage li.chain .node', (ns) => ns.map((n) => n.textContent));
   assert.equal(chain.length, 6, chain.join(' | '));
   assert.match(chain[0], /dataset "bench log"/);

@@ -112,10 +112,12 @@ export async function render(main, route) {
   async function reload() {
     try {
       const fresh = await getJob(id);
-      const changed = fresh.status !== doc.status || fresh.cancel_requested !== doc.cancel_requested || fresh.attempt !== doc.attempt;
+      // A finished job's page is drawn again only when the document changed: an event replayed
+      // for it must not throw away the lineage and parameters cards it is still filling.
+      const changed = signature(fresh) !== signature(doc);
       doc = fresh;
-      if (changed || !progressEl) draw();
-      else updateProgress(progressEl, doc);
+      if (changed) draw();
+      else if (progressEl) updateProgress(progressEl, doc);
     } catch {
       /* the next event or poll retries */
     }
@@ -436,6 +438,12 @@ function timingCard(doc) {
 }
 
 // --- Lineage -------------------------------------------------------------------------------
+
+/** What decides whether a job's page is drawn again (progress is updated in place). */
+function signature(doc) {
+  return JSON.stringify([doc.status, doc.cancel_requested, doc.attempt, doc.finished_at, doc.note || '',
+    Object.keys(doc.metrics || {}).length, (doc.models || []).length, (doc.trajectories || []).length, (doc.plots || []).length]);
+}
 
 /** What a spec was made from: [{kind: 'dataset'|'trajectory'|'model', id, field}]. */
 function inputsOf(spec) {
