@@ -134,7 +134,7 @@ class Worker {
       active_ = true;
       job_id_ = job.id;
       attempt_ = job.attempt;
-      last_progress_write_ = 0;
+      last_progress_write_ = t0;  // a job shorter than progress_min_seconds writes none
       last_renew_ = t0;
       user_cancel_.store(false);
       lost_.store(false);

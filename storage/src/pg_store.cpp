@@ -26,6 +26,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <set>
 #include <utility>
 #include <vector>
@@ -173,6 +174,46 @@ std::string TextArray(const std::set<std::string>& values) {
   return s + "}";
 }
 
+// "{a,b}" of a list, in its order and with its repeats (element i pairs with the other arrays'
+// element i in an unnest).
+std::string TextArrayOf(const std::vector<std::string>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += '"';
+    for (char ch : values[i]) {
+      if (ch == '"' || ch == '\\') s += '\\';
+      s += ch;
+    }
+    s += '"';
+  }
+  return s + "}";
+}
+
+// "{1.5,NaN}": a double precision[] literal, every value to its last bit.
+std::string RealArray(const std::vector<double>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += P(values[i]).text;
+  }
+  return s + "}";
+}
+
+// "{1,2}": a bigint[] literal.
+std::string IntArray(const std::vector<int64_t>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += std::to_string(values[i]);
+  }
+  return s + "}";
+}
+
+// Trajectories up to this size in all go inside a completion's one statement; larger ones are
+// inserted one by one (a bytea value is limited to 1 GiB).
+constexpr size_t kInlineTrajectoryBytes = size_t{256} << 20;
+
 }  // namespace
 
 // --- The store -------------------------------------------------------------------------------
@@ -280,21 +321,20 @@ class PgStore final : public Store {
         ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
         where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
       }
-      // One statement, its own transaction: the row is locked, claimed and committed at once
-      // (the claim is what matters; reading the job's documents after it needs no lock).
+      // One statement, its own transaction: the row is locked, claimed, committed and read
+      // back with its documents at once (RETURNING gives the row as this claim made it).
       PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+          Res r, c_->Exec("WITH c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
                           "lease_owner = $1, lease_deadline = $2, started_at = $3, "
                           "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM jobs "
                           "WHERE " +
                               where +
                               " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
-                              "RETURNING id, attempt",
+                              "RETURNING *) SELECT " JOB_COLUMNS
+                              " FROM c JOIN job_documents d ON d.job_id = c.id",
                           ps));
       if (r.Rows() == 0) return std::optional<JobRecord>();
-      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r.Text(0, 0)));
-      // What this claim made it, whatever happened to the row since (a cancel, say).
-      rec.attempt = static_cast<int>(r.Int(0, 1));
+      PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
       return std::optional<JobRecord>(std::move(rec));
     });
   }
@@ -332,21 +372,73 @@ class PgStore final : public Store {
       JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
       JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
       const double now = Now();
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
       const std::string code =
           o.status == kStatusSucceeded ? std::string()
           : !o.error_code.empty()
               ? o.error_code
               : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
-      // The row is locked and judged by the update itself: it ends only the attempt that runs.
+      // The state, the document, the metrics and the trajectories go in one statement, judged
+      // by the update of the row itself: it ends only the attempt that runs, and writes nothing
+      // otherwise. Alone it is its own transaction (a short job's whole completion is one
+      // round trip and one commit); models and plots follow it in a transaction of their own.
+      size_t trajectory_bytes = 0;
+      for (const Trajectory& t : o.trajectories) trajectory_bytes += t.data.size() * sizeof(double);
+      const bool inline_trajectories = trajectory_bytes <= kInlineTrajectoryBytes;
+      const bool alone = inline_trajectories && o.models.empty() && o.artifacts.empty();
+      std::optional<Txn> txn;
+      if (!alone) {
+        PG_ASSIGN_OR_RETURN(Txn t, Txn::Begin(*c_));
+        txn.emplace(std::move(t));
+      }
+      std::vector<std::string> metric_names;
+      std::vector<double> metric_values;
+      for (const auto& [name, value] : o.metrics) {
+        metric_names.push_back(name);
+        metric_values.push_back(value);
+      }
+      std::vector<std::string> names, columns;
+      std::vector<double> dts;
+      std::vector<int64_t> n_columns, n_rows, offsets, lengths;
+      std::vector<uint8_t> data;
+      if (inline_trajectories) {
+        data.reserve(trajectory_bytes);
+        for (const Trajectory& t : o.trajectories) {
+          const internal::Float64Bytes bytes(t.data);
+          names.push_back(t.name);
+          columns.push_back(internal::EncodeColumns(t.columns));
+          dts.push_back(t.dt);
+          n_columns.push_back(static_cast<int64_t>(t.columns.size()));
+          n_rows.push_back(t.rows);
+          offsets.push_back(static_cast<int64_t>(data.size()));
+          lengths.push_back(static_cast<int64_t>(bytes.size));
+          const auto* b = static_cast<const uint8_t*>(bytes.data);
+          data.insert(data.end(), b, b + bytes.size);
+        }
+      }
       PG_ASSIGN_OR_RETURN(
-          Res u, c_->Exec("UPDATE jobs SET status = $2, error = $4, error_code = $3, "
-                          "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
-                          "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING 1",
-                          {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt)}));
+          Res u,
+          c_->Exec("WITH u AS (UPDATE jobs SET status = $2, error = $4, error_code = $3, "
+                   "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
+                   "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING id), "
+                   "d AS (UPDATE job_documents SET result_json = $7 WHERE job_id IN "
+                   "(SELECT id FROM u)), "
+                   "m AS (INSERT INTO metrics (job_id, name, value) SELECT u.id, n, v FROM u, "
+                   "unnest($8::text[], $9::double precision[]) AS m(n, v) ON CONFLICT "
+                   "(job_id, name) DO UPDATE SET value = excluded.value), "
+                   "t AS (INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
+                   "columns, data) SELECT u.id, n, dt, nc, nr, cols, "
+                   "substring($16::bytea FROM (o + 1)::int FOR l::int) FROM u, unnest($10::text[], "
+                   "$11::double precision[], $12::int8[], $13::int8[], $14::text[], "
+                   "$15::int8[], $17::int8[]) AS t(n, dt, nc, nr, cols, o, l)) "
+                   "SELECT 1 FROM u",
+                   {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt),
+                    P(o.result_json), P(TextArrayOf(metric_names)), P(RealArray(metric_values)),
+                    P(TextArrayOf(names)), P(RealArray(dts)), P(IntArray(n_columns)),
+                    P(IntArray(n_rows)), P(TextArrayOf(columns)), P(IntArray(offsets)),
+                    Bytes(data.data(), data.size()), P(IntArray(lengths))}));
       if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
         PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
-                                            "WHERE id = $1 FOR UPDATE",
+                                            "WHERE id = $1",
                                             {P(job_id)}));
         if (r.Rows() == 0) return NotFound("job " + job_id);
         const std::string status = r.Text(0, 0);
@@ -358,13 +450,12 @@ class PgStore final : public Store {
                           ", not running as attempt " + std::to_string(attempt) +
                           "; the outcome was not stored");
       }
-      PG_ASSIGN_OR_RETURN(Res d, c_->Exec("UPDATE job_documents SET result_json = $2 WHERE "
-                                          "job_id = $1",
-                                          {P(job_id), P(o.result_json)}));
-      (void)d;
-      JL_RETURN_IF_ERROR(InsertOutcomeRows(job_id, o, now));
+      if (alone) return Status::Ok();
+      if (!inline_trajectories)
+        for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
+      JL_RETURN_IF_ERROR(InsertModels(job_id, o.models, now));
       for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
-      return txn.Commit();
+      return txn->Commit();
     });
   }
 
@@ -980,36 +1071,41 @@ class PgStore final : public Store {
     return Status::Ok();
   }
 
+  // The metrics, trajectories and models of an outcome (inside the caller's transaction).
   Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
     if (!o.metrics.empty()) {  // one statement for them all: names and values as two arrays
-      std::set<std::string> names;
-      std::string values = "{";
-      for (const auto& [name, value] : o.metrics) {  // a map: in name order, as the set
-        names.insert(name);
-        char v[32];
-        std::snprintf(v, sizeof v, "%s%.17g", values.size() > 1 ? "," : "", value);
-        values += v;
+      std::vector<std::string> names;
+      std::vector<double> values;
+      for (const auto& [name, value] : o.metrics) {
+        names.push_back(name);
+        values.push_back(value);
       }
-      values += '}';
       PG_ASSIGN_OR_RETURN(
           Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) SELECT $1, n, v FROM "
                           "unnest($2::text[], $3::double precision[]) AS m(n, v) ON CONFLICT "
                           "(job_id, name) DO UPDATE SET value = excluded.value",
-                          {P(job_id), P(TextArray(names)), P(values)}));
+                          {P(job_id), P(TextArrayOf(names)), P(RealArray(values))}));
       (void)r;
     }
-    for (const Trajectory& t : o.trajectories) {
-      const internal::Float64Bytes bytes(t.data);
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
-                          "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
-                          "$6, $7)",
-                          {P(job_id), P(t.name), P(t.dt), P(static_cast<int64_t>(t.columns.size())),
-                           P(t.rows), P(internal::EncodeColumns(t.columns)),
-                           Bytes(bytes.data, bytes.size)}));
-      (void)r;
-    }
-    for (const Model& m : o.models) {
+    for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
+    return InsertModels(job_id, o.models, now);
+  }
+
+  Status InsertTrajectory(const std::string& job_id, const Trajectory& t) {
+    const internal::Float64Bytes bytes(t.data);
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
+                        "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
+                        "$6, $7)",
+                        {P(job_id), P(t.name), P(t.dt), P(static_cast<int64_t>(t.columns.size())),
+                         P(t.rows), P(internal::EncodeColumns(t.columns)),
+                         Bytes(bytes.data, bytes.size)}));
+    (void)r;
+    return Status::Ok();
+  }
+
+  Status InsertModels(const std::string& job_id, const std::vector<Model>& models, double now) {
+    for (const Model& m : models) {
       const internal::Float64Bytes bytes(m.weights);
       const std::string id = m.id.empty() ? GenerateId(now) : m.id;
       auto r = c_->Exec(
