@@ -26,7 +26,8 @@ constexpr const char* kExportHelp =
     "                       [--precision double|float] [--period S] [--prefix P] [--server URL]\n"
     "                       [--token T]\n"
     "Writes a controller as controller.onnx or controller.h + controller.c, an RKNN as\n"
-    "model.onnx + model_init.onnx or model.h + model.c.\n"
+    "model.onnx + model_init.onnx or model.h + model.c, a linear_rknn model (the\n"
+    "identification of measured records) as model.h + model.c (C only so far).\n"
     "  MODEL_FILE   a model document: *_model.json of `jointlab run --out`, or what\n"
     "               GET /api/v1/models/ID returned\n"
     "  MODEL_ID     a model on the server of --server (token: --token or JOINTLAB_TOKEN)\n"
@@ -135,6 +136,7 @@ int ExportCommand(const std::vector<std::string>& args) {
     const Status& st = e.status();
     if (st.field() == "control_period_s") return Fail("--period: " + st.message());
     if (st.field() == "c_prefix") return Fail("--prefix: " + st.message());
+    if (st.field() == "format") return Fail("--format: " + st.message());
     return Fail(o.model + ": " + st.ToString());
   }
   std::error_code ec;

@@ -1,5 +1,7 @@
 #include "model_export.h"
 
+#include <variant>
+
 namespace jointlab::server {
 
 Result<deploy::Export> ExportStoredModel(const ModelOutput& m, const ModelExportRequest& r) {
@@ -28,9 +30,16 @@ Result<deploy::Export> ExportStoredModel(const ModelOutput& m, const ModelExport
     if (!n.ok()) return n.status();
     return deploy::ExportRknn(*n, o);
   }
+  if (m.kind == "linear_rknn") {
+    Unit unit = Unit::kRad;
+    auto t = TrainingModelFromOutput(m, unit);
+    if (!t.ok()) return t.status();
+    o.unit = UnitName(unit);
+    return deploy::ExportLinearRknn(std::get<engine::LinearNeuralModel>(*t), o);
+  }
   return Status::Invalid("kind", "is '" + m.kind +
-                                     "': controller and rknn models can be exported; a "
-                                     "linear_rknn model cannot yet");
+                                     "': controller, rknn and linear_rknn models can be "
+                                     "exported");
 }
 
 std::string ExportDownloadName(const ModelOutput& m, const ModelExportRequest& r,

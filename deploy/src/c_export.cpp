@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "emit.h"
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/mlp.h"
 
 namespace jointlab::deploy::internal {
@@ -105,6 +106,95 @@ std::vector<ExportedFile> Renamed(std::vector<ExportedFile> files, const std::st
   return files;
 }
 
+// The RKNN's weights and functions in `w`: its hidden sizes as macros, the initial-state network
+// as `void INIT(z, x)` and one step as `model_real STEP(x, u, x_next)` returning y = h(x),
+// `qualifier` before each ("static " inside a twin's file).
+void RknnSource(CWriter& w, const engine::RknnModel& m, const std::string& qualifier,
+                const std::string& init, const std::string& step) {
+  const engine::RknnShape& s = m.shape;
+  const double* th = m.theta.data();
+  const engine::MlpView f(s.f(), th + s.OffsetF());
+  const engine::MlpView hn(s.h(), th + s.OffsetH());
+  const engine::MlpView in(s.i(), th + s.OffsetI());
+  const double hs = m.scaling.ScaledStep();
+  w.out << "#define F_HIDDEN " << s.hidden_f << "\n#define H_HIDDEN " << s.hidden_h
+        << "\n#define I_HIDDEN " << s.hidden_i << "\n\n";
+  w.Matrix("f_wx", f.Wh, 0, s.states, "f: first layer on the state");
+  w.Matrix("f_wu", f.Wh, s.states, 1, "f: first layer on the input");
+  w.Vector("f_b", f.bh.data(), s.hidden_f, "f: first bias");
+  w.Matrix("f_wo", f.Wo, 0, s.hidden_f, "f: output layer, states x hidden");
+  w.Vector("f_bo", f.bo.data(), s.states, "f: output bias");
+  w.Matrix("h_w", hn.Wh, 0, s.states, "h: first layer");
+  w.Vector("h_b", hn.bh.data(), s.hidden_h, "h: first bias");
+  w.Vector("h_wo", hn.Wo.data(), s.hidden_h, "h: output layer");
+  w.Matrix("i_w", in.Wh, 0, s.n1 + s.n2, "i: first layer on z");
+  w.Vector("i_b", in.bh.data(), s.hidden_i, "i: first bias");
+  w.Matrix("i_wo", in.Wo, 0, s.hidden_i, "i: output layer, states x hidden");
+  w.Vector("i_bo", in.bo.data(), s.states, "i: output bias");
+  w.out << "static const model_real h_bo = " << w.Lit(hn.bo[0]) << ";\n"
+        << "static const model_real angle_scale = " << w.Lit(m.scaling.angle) << ";\n"
+        << "static const model_real half_step = " << w.Lit(0.5 * hs) << ";\n"
+        << "static const model_real full_step = " << w.Lit(hs) << ";\n"
+        << "static const model_real w_outer = " << w.Lit(hs / 6.0) << ";\n"
+        << "static const model_real w_inner = " << w.Lit(hs / 3.0) << ";\n\n"
+        << "/* k = f(s, u): base holds the input's share of the first layer. */\n"
+        << "static void f_eval(const model_real s[MODEL_STATES], const model_real base[F_HIDDEN],\n"
+        << "                   model_real k[MODEL_STATES]) {\n"
+        << "  model_real g[F_HIDDEN];\n"
+        << "  int i, r;\n"
+        << "  for (i = 0; i < F_HIDDEN; ++i) {\n"
+        << "    model_real a = base[i];\n"
+        << "    for (r = 0; r < MODEL_STATES; ++r) a += f_wx[i][r] * s[r];\n"
+        << "    g[i] = MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
+        << "    model_real a = f_bo[r];\n"
+        << "    for (i = 0; i < F_HIDDEN; ++i) a += f_wo[r][i] * g[i];\n"
+        << "    k[r] = a;\n"
+        << "  }\n"
+        << "}\n\n"
+        << qualifier << "void " << init
+        << "(const model_real z[MODEL_HISTORY], model_real x[MODEL_STATES]) {\n"
+        << "  model_real g[I_HIDDEN];\n"
+        << "  int i, j, r;\n"
+        << "  for (i = 0; i < I_HIDDEN; ++i) {\n"
+        << "    model_real a = i_b[i];\n"
+        << "    for (j = 0; j < MODEL_HISTORY; ++j) a += i_w[i][j] * (z[j] / angle_scale);\n"
+        << "    g[i] = MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
+        << "    model_real a = i_bo[r];\n"
+        << "    for (i = 0; i < I_HIDDEN; ++i) a += i_wo[r][i] * g[i];\n"
+        << "    x[r] = a;\n"
+        << "  }\n"
+        << "}\n\n"
+        << qualifier << "model_real " << step
+        << "(const model_real x[MODEL_STATES], model_real u, model_real x_next[MODEL_STATES]) {\n"
+        << "  model_real base[F_HIDDEN], k1[MODEL_STATES], k2[MODEL_STATES], k3[MODEL_STATES],\n"
+        << "      k4[MODEL_STATES], st[MODEL_STATES];\n"
+        << "  const model_real us = u / angle_scale;\n"
+        << "  model_real y = h_bo;\n"
+        << "  int i, r;\n"
+        << "  for (i = 0; i < H_HIDDEN; ++i) {\n"
+        << "    model_real a = h_b[i];\n"
+        << "    for (r = 0; r < MODEL_STATES; ++r) a += h_w[i][r] * x[r];\n"
+        << "    y += h_wo[i] * MODEL_TANH(a);\n"
+        << "  }\n"
+        << "  for (i = 0; i < F_HIDDEN; ++i) base[i] = f_b[i] + f_wu[i][0] * us;\n"
+        << "  f_eval(x, base, k1);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k1[r];\n"
+        << "  f_eval(st, base, k2);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k2[r];\n"
+        << "  f_eval(st, base, k3);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + full_step * k3[r];\n"
+        << "  f_eval(st, base, k4);\n"
+        << "  for (r = 0; r < MODEL_STATES; ++r)\n"
+        << "    x_next[r] = x[r] + (((w_outer * k1[r] + w_inner * k2[r]) + w_inner * k3[r]) +\n"
+        << "                        w_outer * k4[r]);\n"
+        << "  return y * angle_scale;\n"
+        << "}\n";
+}
+
 }  // namespace
 
 std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p) {
@@ -179,11 +269,6 @@ std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Pr
 
 std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p) {
   const engine::RknnShape& s = m.shape;
-  const double* th = m.theta.data();
-  const engine::MlpView f(s.f(), th + s.OffsetF());
-  const engine::MlpView hn(s.h(), th + s.OffsetH());
-  const engine::MlpView in(s.i(), th + s.OffsetI());
-  const double hs = m.scaling.ScaledStep();
   std::ostringstream doc;
   doc << "/* model.h: an identified RKNN exported by jointlab, as a twin run sample by\n"
       << " * sample at its step (" << Str(m.scaling.step) << " s). From " << Origin(p) << ".\n"
@@ -215,82 +300,135 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
 
   CWriter w("model", p.precision);
   w.out << "/* model.c: generated by " << Origin(p) << "; see model.h. */\n"
-        << "#include \"model.h\"\n\n#include <math.h>\n\n"
-        << "#define F_HIDDEN " << s.hidden_f << "\n#define H_HIDDEN " << s.hidden_h
-        << "\n#define I_HIDDEN " << s.hidden_i << "\n\n";
-  w.Matrix("f_wx", f.Wh, 0, s.states, "f: first layer on the state");
-  w.Matrix("f_wu", f.Wh, s.states, 1, "f: first layer on the input");
-  w.Vector("f_b", f.bh.data(), s.hidden_f, "f: first bias");
-  w.Matrix("f_wo", f.Wo, 0, s.hidden_f, "f: output layer, states x hidden");
-  w.Vector("f_bo", f.bo.data(), s.states, "f: output bias");
-  w.Matrix("h_w", hn.Wh, 0, s.states, "h: first layer");
-  w.Vector("h_b", hn.bh.data(), s.hidden_h, "h: first bias");
-  w.Vector("h_wo", hn.Wo.data(), s.hidden_h, "h: output layer");
-  w.Matrix("i_w", in.Wh, 0, s.n1 + s.n2, "i: first layer on z");
-  w.Vector("i_b", in.bh.data(), s.hidden_i, "i: first bias");
-  w.Matrix("i_wo", in.Wo, 0, s.hidden_i, "i: output layer, states x hidden");
-  w.Vector("i_bo", in.bo.data(), s.states, "i: output bias");
-  w.out << "static const model_real h_bo = " << w.Lit(hn.bo[0]) << ";\n"
-        << "static const model_real angle_scale = " << w.Lit(m.scaling.angle) << "; /* " << p.unit
-        << " */\n"
-        << "static const model_real half_step = " << w.Lit(0.5 * hs) << ";\n"
-        << "static const model_real full_step = " << w.Lit(hs) << ";\n"
-        << "static const model_real w_outer = " << w.Lit(hs / 6.0) << ";\n"
-        << "static const model_real w_inner = " << w.Lit(hs / 3.0) << ";\n\n"
-        << "/* k = f(s, u): base holds the input's share of the first layer. */\n"
-        << "static void f_eval(const model_real s[MODEL_STATES], const model_real base[F_HIDDEN],\n"
-        << "                   model_real k[MODEL_STATES]) {\n"
-        << "  model_real g[F_HIDDEN];\n"
-        << "  int i, r;\n"
-        << "  for (i = 0; i < F_HIDDEN; ++i) {\n"
-        << "    model_real a = base[i];\n"
-        << "    for (r = 0; r < MODEL_STATES; ++r) a += f_wx[i][r] * s[r];\n"
-        << "    g[i] = MODEL_TANH(a);\n"
+        << "#include \"model.h\"\n\n#include <math.h>\n\n";
+  RknnSource(w, m, "", "model_init", "model_step");
+  return Renamed({{"model.h", "text/x-c", h.str()}, {"model.c", "text/x-c", w.out.str()}}, "model",
+                 p.c_prefix);
+}
+
+std::vector<ExportedFile> CLinearRknn(const engine::LinearNeuralModel& m, const Provenance& p) {
+  const engine::RknnShape& s = m.neural.shape;
+  const int n = m.linear.order, lead = m.Lead();
+  const bool net = m.neural_active;
+  const bool pending = net && lead < 2;  // z's first rate needs the first input after the lead
+  std::ostringstream doc;
+  doc << "/* model.h: an identified linear + neural model exported by jointlab, as a twin run\n"
+      << " * sample by sample at its step (" << Str(m.Step()) << " s). From " << Origin(p) << ".\n"
+      << " * Generated; C99, no heap, no libm but tanh. Signals in " << p.unit << ".\n"
+      << " * y_hat = y_lin + e (order " << n << " output-error model y_lin, "
+      << (net ? "neural correction e: an RKNN on du/dt" : "no neural correction: it was not kept")
+      << ").\n"
+      << " *\n"
+      << " *     model_state s;\n"
+      << " *     model_init(u, y, &s);               the first MODEL_LEAD measured u, y\n"
+      << " *     for each k >= MODEL_LEAD: y_hat = model_step(&s, u[k]);   y_hat = y(k)\n"
+      << " *\n"
+      << " * Build: cc -std=c99 -O2 -c model.c, link with -lm.\n"
+      << " */\n";
+  std::ostringstream h;
+  h << HeaderTop("model", "JOINTLAB_MODEL_H", doc.str(), p.precision) << "#define MODEL_ORDER " << n
+    << " /* of the linear part */\n"
+    << "#define MODEL_LEAD " << lead << " /* measured samples model_init reads */\n"
+    << "#define MODEL_STEP_S " << Str(m.Step()) << " /* s */\n";
+  if (net)
+    h << "#define MODEL_STATES " << s.states << "\n"
+      << "#define MODEL_N1 " << s.n1 << " /* past input rates in the correction's z */\n"
+      << "#define MODEL_N2 " << s.n2 << " /* past residuals in z */\n"
+      << "#define MODEL_HISTORY " << s.n1 + s.n2 << "\n";
+  h << "\n/* What the twin remembers between steps. */\n"
+    << "typedef struct {\n"
+    << "  model_real u[MODEL_ORDER];     /* u_k-1, u_k-2, ...: newest first */\n"
+    << "  model_real y_lin[MODEL_ORDER]; /* the linear part's outputs, newest first */\n";
+  if (net) h << "  model_real x[MODEL_STATES];    /* the correction's state */\n";
+  if (pending)
+    h << "  model_real z[MODEL_HISTORY];   /* the correction's z until the first step */\n"
+      << "  int started;\n";
+  h << "} model_state;\n\n"
+    << "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n"
+    << "/* The state after the first MODEL_LEAD samples of a record, u and y oldest first. */\n"
+    << "void model_init(const model_real u[MODEL_LEAD], const model_real y[MODEL_LEAD],\n"
+    << "                model_state* s);\n\n"
+    << "/* One step: returns y_hat_k for the input u_k and moves s on to k + 1. */\n"
+    << "model_real model_step(model_state* s, model_real u);\n\n"
+    << "#ifdef __cplusplus\n}\n#endif\n\n#endif\n";
+
+  CWriter w("model", p.precision);
+  w.out << "/* model.c: generated by " << Origin(p) << "; see model.h. */\n"
+        << "#include \"model.h\"\n\n#include <math.h>\n\n";
+  w.Vector("lin_b", m.linear.b.data(), n, "linear part: b_1..b_n");
+  w.Vector("lin_f", m.linear.f.data(), n, "linear part: f_1..f_n");
+  if (net) {
+    w.out << "static const model_real step = " << w.Lit(m.Step()) << "; /* s */\n"
+          << "static const model_real u_scale = " << w.Lit(m.u_scale) << "; /* of du/dt, " << p.unit
+          << "/s */\n"
+          << "static const model_real e_scale = " << w.Lit(m.e_scale) << "; /* " << p.unit
+          << " */\n\n";
+    RknnSource(w, m.neural, "static ", "net_init", "net_step");
+    w.out << "\n";
+  }
+  // The linear recursion of the engine: acc += b_i u_k-i - f_i y_k-i, i = 1..n.
+  w.out << "void model_init(const model_real u[MODEL_LEAD], const model_real y[MODEL_LEAD],\n"
+        << "                model_state* s) {\n"
+        << "  model_real yl[MODEL_LEAD];\n";
+  if (net) w.out << "  model_real z[MODEL_HISTORY];\n";
+  w.out << "  int k, i;\n"
+        << "  for (k = 0; k < MODEL_LEAD; ++k) {\n"
+        << "    model_real acc = 0;\n"
+        << "    if (k < MODEL_ORDER) {\n"
+        << "      yl[k] = y[k];\n"
+        << "      continue;\n"
+        << "    }\n"
+        << "    for (i = 1; i <= MODEL_ORDER; ++i) acc += lin_b[i - 1] * u[k - i] - lin_f[i - 1] * "
+           "yl[k - i];\n"
+        << "    yl[k] = acc;\n"
         << "  }\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
-        << "    model_real a = f_bo[r];\n"
-        << "    for (i = 0; i < F_HIDDEN; ++i) a += f_wo[r][i] * g[i];\n"
-        << "    k[r] = a;\n"
+        << "  for (i = 0; i < MODEL_ORDER; ++i) {\n"
+        << "    s->u[i] = u[MODEL_LEAD - 1 - i];\n"
+        << "    s->y_lin[i] = yl[MODEL_LEAD - 1 - i];\n"
+        << "  }\n";
+  if (net) {
+    if (pending)  // N1 = 1: the one rate in z is that of u_0, which is that of u_1
+      w.out << "  z[0] = 0; /* set at the first step, from u_1 */\n";
+    else
+      w.out << "  for (i = 0; i < MODEL_N1; ++i) {\n"
+            << "    const int j = MODEL_LEAD - MODEL_N1 + i;\n"
+            << "    const int r = j > 0 ? j : 1; /* the rate of u_0 is that of u_1 */\n"
+            << "    z[i] = ((u[r] - u[r - 1]) / step) / u_scale;\n"
+            << "  }\n";
+    w.out << "  for (i = 0; i < MODEL_N2; ++i) {\n"
+          << "    const int j = MODEL_LEAD - MODEL_N2 + i;\n"
+          << "    z[MODEL_N1 + i] = (y[j] - yl[j]) / e_scale;\n"
+          << "  }\n";
+    if (pending)
+      w.out << "  for (i = 0; i < MODEL_HISTORY; ++i) s->z[i] = z[i];\n"
+            << "  s->started = 0;\n";
+    else
+      w.out << "  net_init(z, s->x);\n";
+  }
+  w.out << "}\n\n"
+        << "model_real model_step(model_state* s, model_real u) {\n"
+        << "  model_real y_lin = 0, y_hat;\n";
+  if (net) w.out << "  const model_real rate = ((u - s->u[0]) / step) / u_scale;\n";
+  w.out << "  int i;\n"
+        << "  for (i = 1; i <= MODEL_ORDER; ++i)\n"
+        << "    y_lin += lin_b[i - 1] * s->u[i - 1] - lin_f[i - 1] * s->y_lin[i - 1];\n";
+  if (pending)
+    w.out << "  if (!s->started) {\n"
+          << "    s->z[0] = rate;\n"
+          << "    net_init(s->z, s->x);\n"
+          << "    s->started = 1;\n"
+          << "  }\n";
+  if (net)
+    w.out << "  y_hat = y_lin + e_scale * net_step(s->x, rate, s->x);\n";
+  else
+    w.out << "  y_hat = y_lin;\n";
+  w.out << "  for (i = MODEL_ORDER - 1; i > 0; --i) {\n"
+        << "    s->u[i] = s->u[i - 1];\n"
+        << "    s->y_lin[i] = s->y_lin[i - 1];\n"
         << "  }\n"
-        << "}\n\n"
-        << "void model_init(const model_real z[MODEL_HISTORY], model_real x[MODEL_STATES]) {\n"
-        << "  model_real g[I_HIDDEN];\n"
-        << "  int i, j, r;\n"
-        << "  for (i = 0; i < I_HIDDEN; ++i) {\n"
-        << "    model_real a = i_b[i];\n"
-        << "    for (j = 0; j < MODEL_HISTORY; ++j) a += i_w[i][j] * (z[j] / angle_scale);\n"
-        << "    g[i] = MODEL_TANH(a);\n"
-        << "  }\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r) {\n"
-        << "    model_real a = i_bo[r];\n"
-        << "    for (i = 0; i < I_HIDDEN; ++i) a += i_wo[r][i] * g[i];\n"
-        << "    x[r] = a;\n"
-        << "  }\n"
-        << "}\n\n"
-        << "model_real model_step(const model_real x[MODEL_STATES], model_real u,\n"
-        << "                      model_real x_next[MODEL_STATES]) {\n"
-        << "  model_real base[F_HIDDEN], k1[MODEL_STATES], k2[MODEL_STATES], k3[MODEL_STATES],\n"
-        << "      k4[MODEL_STATES], st[MODEL_STATES];\n"
-        << "  const model_real us = u / angle_scale;\n"
-        << "  model_real y = h_bo;\n"
-        << "  int i, r;\n"
-        << "  for (i = 0; i < H_HIDDEN; ++i) {\n"
-        << "    model_real a = h_b[i];\n"
-        << "    for (r = 0; r < MODEL_STATES; ++r) a += h_w[i][r] * x[r];\n"
-        << "    y += h_wo[i] * MODEL_TANH(a);\n"
-        << "  }\n"
-        << "  for (i = 0; i < F_HIDDEN; ++i) base[i] = f_b[i] + f_wu[i][0] * us;\n"
-        << "  f_eval(x, base, k1);\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k1[r];\n"
-        << "  f_eval(st, base, k2);\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + half_step * k2[r];\n"
-        << "  f_eval(st, base, k3);\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r) st[r] = x[r] + full_step * k3[r];\n"
-        << "  f_eval(st, base, k4);\n"
-        << "  for (r = 0; r < MODEL_STATES; ++r)\n"
-        << "    x_next[r] = x[r] + (((w_outer * k1[r] + w_inner * k2[r]) + w_inner * k3[r]) +\n"
-        << "                        w_outer * k4[r]);\n"
-        << "  return y * angle_scale;\n"
+        << "  s->u[0] = u;\n"
+        << "  s->y_lin[0] = y_lin;\n"
+        << "  return y_hat;\n"
         << "}\n";
   return Renamed({{"model.h", "text/x-c", h.str()}, {"model.c", "text/x-c", w.out.str()}}, "model",
                  p.c_prefix);

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "jointlab/deploy/export.h"
+#include "jointlab/engine/linear_neural.h"
 
 namespace jointlab::deploy::internal {
 
@@ -30,6 +31,11 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& m, const Pro
 std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p);
 /// model.h and model.c.
 std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p);
+
+/// model.h and model.c of a linear + neural model: model_init(u, y, s) from the first Lead()
+/// samples and model_step(s, u) returning y_hat, the linear part's history and the correction's
+/// RKNN state in a model_state struct.
+std::vector<ExportedFile> CLinearRknn(const engine::LinearNeuralModel& m, const Provenance& p);
 
 /// A weight as a C literal that reads back to the same value at the precision (shortest
 /// round-trip form; float literals carry the f suffix).

@@ -140,6 +140,37 @@ Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
   return WithFiles(std::move(e), o.format, m, p, internal::CRknn, internal::OnnxRknn);
 }
 
+Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  if (o.format != Format::kC)
+    return Status::Invalid("format",
+                           "a linear_rknn model exports as C only so far (its ONNX twin, with "
+                           "the linear part's history in the state, is not written yet)");
+  JL_RETURN_IF_ERROR(m.linear.Validate().WithFieldPrefix("model.linear"));
+  if (m.neural_active) {
+    const engine::RknnModel& n = m.neural;
+    JL_RETURN_IF_ERROR(n.shape.Validate().WithFieldPrefix("model.neural.shape"));
+    JL_RETURN_IF_ERROR(n.scaling.Validate().WithFieldPrefix("model.neural.scaling"));
+    if (n.theta.size() != n.shape.ParameterCount())
+      return Status::Invalid("model.neural.theta", "does not fit the shape");
+    for (Eigen::Index i = 0; i < n.theta.size(); ++i)
+      if (!std::isfinite(n.theta[i]))
+        return Status::Invalid("model.neural.theta", "must be finite");
+    for (auto [name, v] : {std::pair{"model.u_scale", m.u_scale}, {"model.e_scale", m.e_scale}})
+      if (!(v > 0.0) || !std::isfinite(v)) return Status::Invalid(name, "must be finite and > 0");
+    if (std::abs(n.scaling.step - m.linear.dt) > 1e-12 * m.linear.dt)
+      return Status::Invalid("model.neural.scaling", "runs at another step than the linear part");
+  }
+  const double step = m.linear.dt;
+  if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
+    return Status::Invalid("control_period_s", "the model runs at its own step, " + Seconds(step));
+  const internal::Provenance p = ProvenanceOf(o, step, 1);
+  Export e;
+  e.period_s = step;
+  e.files = internal::CLinearRknn(m, p);
+  return e;
+}
+
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {
   std::string out;
   auto octal = [](char* field, size_t width, uint64_t v) {  // width - 1 digits and a NUL

@@ -19,6 +19,7 @@
 #include <sstream>
 
 #include "emit.h"  // deploy/src: CLiteral
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/plant.h"
 
 namespace jointlab::deploy {
@@ -529,6 +530,149 @@ INSTANTIATE_TEST_SUITE_P(Precisions, RknnExportTest,
                          [](const ::testing::TestParamInfo<Precision>& i) {
                            return std::string(i.param == Precision::kDouble ? "Double" : "Float");
                          });
+
+// A linear + neural model of a measured record (the identification's default on real data):
+// the linear part stable with poles `poles`, the neural correction an RKNN of `shape` (off when
+// `active` is false), on a ball-screw-like record in metres at 1 kHz.
+struct LinearRknnCase {
+  const char* name;
+  std::vector<double> poles;
+  engine::RknnShape shape;
+  bool active;
+};
+
+engine::LinearNeuralModel MakeLinearRknn(const LinearRknnCase& c, uint64_t seed) {
+  engine::LinearNeuralModel m;
+  const int n = static_cast<int>(c.poles.size());
+  m.linear.order = n;
+  m.linear.dt = 1e-3;
+  std::vector<double> poly = {1.0};  // prod (z - p): 1, f_1, ..., f_n
+  for (double pole : c.poles) {
+    std::vector<double> next(poly.size() + 1, 0.0);
+    for (size_t i = 0; i < poly.size(); ++i) {
+      next[i] += poly[i];
+      next[i + 1] -= pole * poly[i];
+    }
+    poly = next;
+  }
+  m.linear.f.assign(poly.begin() + 1, poly.end());
+  double f1 = 1.0;
+  for (double v : m.linear.f) f1 += v;
+  std::mt19937_64 g(seed);
+  std::uniform_real_distribution<double> share(0.2, 1.0);
+  std::vector<double> w(static_cast<size_t>(n));
+  double sum = 0.0;
+  for (double& v : w) sum += (v = share(g));
+  for (double& v : w) m.linear.b.push_back(v / sum * f1);  // unit DC gain
+  m.neural.shape = c.shape;
+  m.neural.scaling = {1.0, 1e-3, 0.02};
+  m.neural.theta = engine::InitRknnParameters(c.shape, seed + 1);
+  m.u_scale = 0.3;   // m/s
+  m.e_scale = 2e-4;  // m
+  m.neural_active = c.active;
+  return m;
+}
+
+class LinearRknnExportTest
+    : public ::testing::TestWithParam<std::tuple<LinearRknnCase, Precision>> {};
+
+using TwinInitFn = void (*)(const double*, const double*, void*);
+using TwinStepFn = double (*)(void*, double);
+using TwinInitFnF = void (*)(const float*, const float*, void*);
+using TwinStepFnF = float (*)(void*, float);
+
+TEST_P(LinearRknnExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
+  const auto& [c, p] = GetParam();
+  const engine::LinearNeuralModel m = MakeLinearRknn(c, 7);
+  ExportOptions o = Options(Format::kC, p, 0.0);
+  o.unit = "m";
+  auto e = ExportLinearRknn(m, o);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_EQ(e->period_s, 1e-3);
+  TempDir d;
+  WriteFiles(*e, d);
+  ASSERT_EQ(e->files.size(), 2u);
+  EXPECT_NE(e->files[0].bytes.find("#define MODEL_LEAD " + std::to_string(m.Lead())),
+            std::string::npos);
+  void* h = CompileC(d, "model.c");
+  ASSERT_NE(h, nullptr);
+  // Three seconds of a positioning move with a small dither, and a "measured" output.
+  std::vector<double> u(3000), y(3000);
+  for (size_t k = 0; k < u.size(); ++k) {
+    const double t = static_cast<double>(k) * 1e-3;
+    u[k] = 0.1 * std::sin(2 * M_PI * 0.5 * t) + 0.004 * std::sin(2 * M_PI * 13.0 * t);
+    y[k] = 0.98 * u[k] + 1e-4 * std::cos(2 * M_PI * 3.0 * t);
+  }
+  const std::vector<double> all = m.Simulate(u, y);
+  const size_t lead = static_cast<size_t>(m.Lead());
+  const std::vector<double> want(all.begin() + static_cast<std::ptrdiff_t>(lead), all.end());
+  alignas(16) unsigned char state[4096];
+  std::vector<double> twin;
+  if (p == Precision::kDouble) {
+    auto init = reinterpret_cast<TwinInitFn>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<TwinStepFn>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    init(u.data(), y.data(), state);
+    for (size_t k = lead; k < u.size(); ++k) twin.push_back(step(state, u[k]));
+  } else {
+    auto init = reinterpret_cast<TwinInitFnF>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<TwinStepFnF>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    std::vector<float> uf(u.begin(), u.end()), yf(y.begin(), y.end());
+    init(uf.data(), yf.data(), state);
+    for (size_t k = lead; k < u.size(); ++k) twin.push_back(step(state, uf[k]));
+  }
+  dlclose(h);
+  // The correction must matter, or the comparison would not test it.
+  if (c.active) {
+    const std::vector<double> lin = m.SimulateLinear(u, y);
+    double most = 0.0;
+    for (size_t k = lead; k < u.size(); ++k) most = std::max(most, std::abs(all[k] - lin[k]));
+    EXPECT_GT(most, 1e-6);
+  }
+  // Relative to the signal's peak (0.104 m). Over 2 990 steps a float state drifts, the more so
+  // the higher the linear order (its coefficients rounded to float move the poles near 1): the
+  // RKNN twin's bound.
+  const Diff dt = Compare(twin, want, 0.104);
+  EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-12 : 1e-4);
+  std::printf("[ measured ] C linear + neural twin (%s, %s): %zu steps, %.3g of the peak\n", c.name,
+              PrecisionName(p), twin.size(), dt.rel);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    ShapesAndPrecisions, LinearRknnExportTest,
+    ::testing::Combine(
+        ::testing::Values(
+            LinearRknnCase{"Order2", {0.95, 0.6}, {4, 16, 8, 8, 5, 5}, true},
+            LinearRknnCase{"Order1Lead1", {0.9}, {3, 6, 4, 4, 1, 1}, true},
+            LinearRknnCase{"Order4Lead4", {0.97, 0.9, 0.5, -0.3}, {2, 5, 3, 3, 4, 2}, true},
+            LinearRknnCase{"Order3LinearAlone", {0.9, 0.8, 0.2}, {4, 16, 8, 8, 5, 5}, false}),
+        ::testing::Values(Precision::kDouble, Precision::kFloat)),
+    [](const ::testing::TestParamInfo<std::tuple<LinearRknnCase, Precision>>& i) {
+      return std::string(std::get<0>(i.param).name) +
+             (std::get<1>(i.param) == Precision::kDouble ? "Double" : "Float");
+    });
+
+TEST(LinearRknnExportTest, OnnxAndAnotherPeriodAreRefusedNamingTheField) {
+  const engine::LinearNeuralModel m =
+      MakeLinearRknn(LinearRknnCase{"x", {0.9}, {4, 16, 8, 8, 5, 5}, true}, 3);
+  auto onnx = ExportLinearRknn(m, Options(Format::kOnnx, Precision::kDouble, 0.0));
+  ASSERT_FALSE(onnx.ok());
+  EXPECT_EQ(onnx.status().field(), "format");
+  auto period = ExportLinearRknn(m, Options(Format::kC, Precision::kDouble, 5e-4));
+  ASSERT_FALSE(period.ok());
+  EXPECT_EQ(period.status().field(), "control_period_s");
+  engine::LinearNeuralModel bad = m;
+  bad.e_scale = 0.0;
+  auto scale = ExportLinearRknn(bad, Options(Format::kC, Precision::kDouble, 0.0));
+  ASSERT_FALSE(scale.ok());
+  EXPECT_EQ(scale.status().field(), "model.e_scale");
+  bad = m;
+  bad.linear.b.pop_back();
+  auto lin = ExportLinearRknn(bad, Options(Format::kC, Precision::kDouble, 0.0));
+  ASSERT_FALSE(lin.ok());
+  EXPECT_EQ(lin.status().field().rfind("model.linear", 0), 0u) << lin.status().ToString();
+}
 
 // Two controllers and a twin under prefixes of their own build into one program (every header
 // included in one file, -Werror): no symbol or macro clashes, and each gives its own engine's u.

@@ -114,6 +114,34 @@ TEST_F(ExportTest, TheCComesAsATarThatCompilesWithWerror) {
   EXPECT_NE(h.body.find("#define CONTROLLER_STRIDE 4"), std::string::npos);
 }
 
+TEST_F(ExportTest, TheLinearModelComesAsACTwinThatCompilesWithWerror) {
+  const std::string m = Model("linear_rknn");
+  ASSERT_FALSE(m.empty());
+  Reply r = api_->Get("/api/v1/models/" + m + "/export?format=c");
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(r.header("Content-Disposition"),
+            "attachment; filename=\"model-" + m + "-c-double.tar\"");
+  const std::string dir = Path("lintar");
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/c.tar", std::ios::binary) << r.body;
+  ASSERT_EQ(Sh("tar -xf " + dir + "/c.tar -C " + dir), 0);
+  ASSERT_EQ(
+      Sh("gcc -std=c99 -Wall -Wextra -Werror -O2 -c " + dir + "/model.c -o " + dir + "/model.o"),
+      0);
+  const std::string h = ReadAll(dir + "/model.h");
+  EXPECT_NE(h.find("model_state"), std::string::npos);
+  EXPECT_NE(h.find("#define MODEL_LEAD "), std::string::npos);
+  EXPECT_NE(h.find("Signals in rad"), std::string::npos);
+  // The CLI writes the same two files from the stored model.
+  const std::string out = Path("lincli");
+  ASSERT_EQ(Sh(std::string(JOINTLAB_BINARY) + " export " + m +
+               " --format c --server http://127.0.0.1:" + std::to_string(server_->port()) +
+               " --out " + out + " > /dev/null"),
+            0);
+  EXPECT_EQ(ReadAll(out + "/model.h"), h);
+  EXPECT_EQ(ReadAll(out + "/model.c"), ReadAll(dir + "/model.c"));
+}
+
 TEST_F(ExportTest, TheRknnComesAsATwin) {
   const std::string m = Model("rknn");
   Reply r = api_->Get("/api/v1/models/" + m + "/export");
@@ -146,9 +174,10 @@ TEST_F(ExportTest, RefusalsNameTheirParameter) {
   EXPECT_EQ(field("file=model.c", 400), "file");
   EXPECT_EQ(field("format=c&prefix=Axis1", 400), "prefix");
   EXPECT_EQ(field("prefix=axis1", 400), "prefix");  // ONNX has no prefix
+  // The linear + neural model exports as C only so far: ONNX is the model's conflict.
   Reply lin = api_->Get("/api/v1/models/" + Model("linear_rknn") + "/export");
   EXPECT_EQ(lin.status, 409) << lin.body;
-  EXPECT_EQ(lin.doc["error"].value("field", ""), "kind");
+  EXPECT_EQ(lin.doc["error"].value("field", ""), "format");
   EXPECT_EQ(api_->Get("/api/v1/models/" + Model("rknn") + "/export?period=0.001").status, 400);
   EXPECT_EQ(api_->Get("/api/v1/models/0000000000000000000000000a/export").status, 404);
   EXPECT_EQ(api_->Get("/api/v1/models/" + c).status, 200);  // the model itself is untouched

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "jointlab/engine/controller.h"
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/rknn.h"
 #include "jointlab/status.h"
 
@@ -82,6 +83,15 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
 /// model_init.onnx (input `z` [batch, N1 + N2]; output `state`). C: model.h + model.c with
 /// model_init(z, x) and model_step(x, u, x_next) returning y.
 Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o);
+
+/// A linear + neural model (the identification of measured records) as a digital twin run sample
+/// by sample at its step. C only: model.h + model.c with model_init(u, y, s), which reads the
+/// first Lead() measured samples (u, y oldest first, data unit), and model_step(s, u_k)
+/// returning y_hat_k, k >= Lead(), equal to LinearNeuralModel::Simulate on the same record; the
+/// linear part's past inputs and outputs and the correction's RKNN state live in a model_state
+/// struct. ONNX is refused naming `format` (not yet). kInvalidArgument naming the field when the
+/// model or the options do not hold.
+Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o);
 
 /// The files as one POSIX ustar archive (regular files, mode 0644, mtime `mtime` unix s).
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime = 0);
