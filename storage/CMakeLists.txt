@@ -11,6 +11,7 @@ add_library(jointlab_storage STATIC
   src/sqlite_db.cpp
   src/sqlite_results.cpp
   src/sqlite_store.cpp
+  src/pg_results.cpp
   src/pg_schema.cpp
   src/pg_store.cpp
 )

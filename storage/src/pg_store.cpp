@@ -10,33 +10,22 @@
 //   NaN       metrics keep NaN (float8 has it; SQLite stored NULL);
 //   space     a deletion frees rows for reuse; giving disk space back is VACUUM's (freed_bytes
 //             is 0).
+// This file: opening and the job life cycle; pg_results.cpp: results, datasets, copies,
+// deletion and maintenance (the class: pg_store_impl.h).
 #include "jointlab/storage/pg_store.h"
 
 #include <libpq-fe.h>
 #include <poll.h>
-#include <unistd.h>
-
-#include <chrono>
 
 #include <algorithm>
 #include <cerrno>
-#include <climits>
+#include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
-#include <cstring>
-#include <limits>
-#include <optional>
-#include <set>
-#include <utility>
-#include <vector>
 
 #include <nlohmann/json.hpp>
 
-#include "codec.h"
-#include "pg_conn.h"
 #include "pg_schema.h"
-#include "store_checks.h"
+#include "pg_store_impl.h"
 
 namespace jointlab::storage {
 
@@ -72,81 +61,7 @@ Status CheckNoPassword(const std::string& location, const std::string& field) {
 
 namespace pg {
 
-using internal::CheckArray;
-using internal::CheckFinite;
-using internal::CheckId;
-using internal::JudgeLostAttempt;
-using internal::kMaxIdLength;
-using internal::NamingJobs;
-using internal::Orphans;
-using internal::ValidateNewJob;
-using internal::ValidateOutcome;
-
 namespace {
-
-// --- Reading rows ----------------------------------------------------------------------------
-
-#define JOB_TAIL                                                                     \
-  "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, "       \
-  "coalesce(parent_id, ''), cancel_requested, created_at, started_at, finished_at, " \
-  "d.digest_json, error_code"
-#define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL
-#define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL
-#define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
-#define MODEL_COLUMNS \
-  "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
-
-Result<JobRecord> ReadJob(const Res& r, int i) {
-  JobRecord j;
-  j.id = r.Text(i, 0);
-  j.type = r.Text(i, 1);
-  j.name = r.Text(i, 2);
-  j.status = r.Text(i, 3);
-  j.spec_json = r.Text(i, 4);
-  j.result_json = r.Text(i, 5);
-  j.error = r.Text(i, 6);
-  const int64_t attempt = r.Int(i, 7), max_attempts = r.Int(i, 8);
-  if (attempt < 0 || attempt > INT_MAX || max_attempts < 1 || max_attempts > INT_MAX ||
-      !IsValidJobStatus(j.status))
-    return Status(StatusCode::kInternal, "job " + j.id + ": corrupt row");
-  j.attempt = static_cast<int>(attempt);
-  j.max_attempts = static_cast<int>(max_attempts);
-  j.lease_owner = r.Text(i, 9);
-  j.lease_deadline = r.Real(i, 10);
-  j.progress_json = r.Text(i, 11);
-  j.parent_id = r.Text(i, 12);
-  j.cancel_requested = r.Bool(i, 13);
-  j.created_at = r.Real(i, 14);
-  j.started_at = r.Real(i, 15);
-  j.finished_at = r.Real(i, 16);
-  j.digest_json = r.Text(i, 17);
-  j.error_code = r.Text(i, 18);
-  return j;
-}
-
-Status NotFound(const std::string& what) {
-  return Status(StatusCode::kNotFound, what + " not found");
-}
-
-Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int columns_col,
-                 int data_col, const std::string& what, std::vector<std::string>* columns,
-                 int64_t* rows, std::vector<double>* data) {
-  const int64_t n_columns = r.Int(i, n_columns_col), n_rows = r.Int(i, n_rows_col);
-  auto names = internal::DecodeColumns(r.Text(i, columns_col), what);
-  if (!names.ok()) return names.status();
-  *columns = std::move(*names);
-  const int64_t n = internal::CheckedProduct(n_columns, n_rows);
-  if (n_columns < 1 || n_rows < 0 || n < 0 || static_cast<int64_t>(columns->size()) != n_columns)
-    return Status(StatusCode::kInternal, what + ": stored shape is inconsistent");
-  *rows = n_rows;
-  if (data_col >= 0) {
-    const std::vector<uint8_t> blob = r.Blob(i, data_col);
-    auto values = internal::DecodeFloat64(blob.data(), blob.size(), n, what);
-    if (!values.ok()) return values.status();
-    *data = std::move(*values);
-  }
-  return Status::Ok();
-}
 
 // Every string value of a JSON document (the ids a spec may name).
 void Strings(const nlohmann::json& v, std::set<std::string>& out) {
@@ -157,1111 +72,589 @@ void Strings(const nlohmann::json& v, std::set<std::string>& out) {
   }
 }
 
-// "{a,b}": a text[] literal, each element quoted.
-std::string TextArray(const std::set<std::string>& values) {
-  std::string s = "{";
-  bool first = true;
-  for (const std::string& v : values) {
-    if (!first) s += ',';
-    first = false;
-    s += '"';
-    for (char ch : v) {
-      if (ch == '"' || ch == '\\') s += '\\';
-      s += ch;
-    }
-    s += '"';
-  }
-  return s + "}";
-}
-
-// "{a,b}" of a list, in its order and with its repeats (element i pairs with the other arrays'
-// element i in an unnest).
-std::string TextArrayOf(const std::vector<std::string>& values) {
-  std::string s = "{";
-  for (size_t i = 0; i < values.size(); ++i) {
-    if (i) s += ',';
-    s += '"';
-    for (char ch : values[i]) {
-      if (ch == '"' || ch == '\\') s += '\\';
-      s += ch;
-    }
-    s += '"';
-  }
-  return s + "}";
-}
-
-// "{1.5,NaN}": a double precision[] literal, every value to its last bit.
-std::string RealArray(const std::vector<double>& values) {
-  std::string s = "{";
-  for (size_t i = 0; i < values.size(); ++i) {
-    if (i) s += ',';
-    s += P(values[i]).text;
-  }
-  return s + "}";
-}
-
-// "{1,2}": a bigint[] literal.
-std::string IntArray(const std::vector<int64_t>& values) {
-  std::string s = "{";
-  for (size_t i = 0; i < values.size(); ++i) {
-    if (i) s += ',';
-    s += std::to_string(values[i]);
-  }
-  return s + "}";
-}
-
 // Trajectories up to this size in all go inside a completion's one statement; larger ones are
 // inserted one by one (a bytea value is limited to 1 GiB).
 constexpr size_t kInlineTrajectoryBytes = size_t{256} << 20;
 
 }  // namespace
 
-// --- The store -------------------------------------------------------------------------------
-
-class PgStore final : public Store {
- public:
-  PgStore(std::unique_ptr<Conn> c, std::function<double()> clock)
-      : c_(std::move(c)), clock_(std::move(clock)), pid_(getpid()) {}
-  ~PgStore() override {
-    if (getpid() != pid_) c_->Leak();  // the parent's socket: never closed from a child
-  }
-
-  Result<JobRecord> CreateJob(const NewJob& job) override {
-    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-      JL_RETURN_IF_ERROR(ValidateNewJob(job));
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-      JL_RETURN_IF_ERROR(txn.Commit());
-      return rec;
-    });
-  }
-
-  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override {
-    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-      for (size_t i = 0; i < jobs.size(); ++i)
-        JL_RETURN_IF_ERROR(ValidateNewJob(jobs[i]).WithFieldPrefix("[" + std::to_string(i) + "]"));
-      std::vector<JobRecord> out;
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      for (const NewJob& job : jobs) {
-        PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-        out.push_back(std::move(rec));
-      }
-      JL_RETURN_IF_ERROR(txn.Commit());
-      return out;
-    });
-  }
-
-  Result<JobRecord> GetJob(const std::string& job_id) override {
-    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      return LoadJob(job_id);
-    });
-  }
-
-  Result<JobPage> ListJobs(const JobFilter& f) override {
-    return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
-      if (!f.status.empty() && !IsValidJobStatus(f.status))
-        return Status::Invalid("status", "unknown job status '" + f.status + "'");
-      if (f.limit < 1 || f.limit > 1000)
-        return Status::Invalid("limit", "must be within [1, 1000]");
-      double cursor_time = 0;
-      std::string cursor_id;
-      if (!f.cursor.empty())
-        JL_RETURN_IF_ERROR(internal::DecodeCursor(f.cursor, &cursor_time, &cursor_id));
-      std::string sql = f.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE true"
-                                    : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE true";
-      std::vector<Param> ps;
-      const auto bind = [&](Param p) {
-        ps.push_back(std::move(p));
-        return "$" + std::to_string(ps.size());
-      };
-      if (!f.status.empty()) sql += " AND status = " + bind(P(f.status));
-      if (!f.type.empty()) sql += " AND type = " + bind(P(f.type));
-      if (!f.name_contains.empty())
-        sql += " AND strpos(lower(name), lower(" + bind(P(f.name_contains)) + ")) > 0";
-      if (!f.parent_id.empty()) sql += " AND parent_id = " + bind(P(f.parent_id));
-      if (!f.cursor.empty()) {
-        const std::string t = bind(P(cursor_time));
-        sql += " AND (created_at, id) < (" + t + "::float8, " + bind(P(cursor_id)) + ")";
-      }
-      sql += " ORDER BY created_at DESC, id DESC LIMIT " + bind(P(f.limit + 1));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
-      JobPage page;
-      for (int i = 0; i < r.Rows(); ++i) {
-        if (static_cast<int>(page.jobs.size()) == f.limit) {
-          const JobRecord& last = page.jobs.back();
-          page.next_cursor = internal::EncodeCursor(last.created_at, last.id);
-          break;
-        }
-        PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));
-        page.jobs.push_back(std::move(rec));
-      }
-      return page;
-    });
-  }
-
-  using Store::ClaimNextJob;
-  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
-                                                double now, const ClaimScope& scope) override {
-    using R = Result<std::optional<JobRecord>>;
-    return Guard<R>([&]() -> R {
-      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-      if (!std::isfinite(lease_seconds) || lease_seconds <= 0)
-        return Status::Invalid("lease_seconds", "must be finite and > 0");
-      JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-      if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
-        return Status::Invalid("scope", "at most 8 types in each list");
-      std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
-      std::string where = "status = 'queued'";
-      if (!scope.only_types.empty()) {
-        ps.push_back(P(TextArray({scope.only_types.begin(), scope.only_types.end()})));
-        where += " AND type = ANY ($" + std::to_string(ps.size()) + "::text[])";
-      }
-      if (!scope.except_types.empty()) {
-        ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
-        where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
-      }
-      // One statement, its own transaction: the row is locked, claimed, committed and read
-      // back with its documents at once (RETURNING gives the row as this claim made it).
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("WITH c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
-                          "lease_owner = $1, lease_deadline = $2, started_at = $3, "
-                          "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM jobs "
-                          "WHERE " +
-                              where +
-                              " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
-                              "RETURNING *) SELECT " JOB_COLUMNS
-                              " FROM c JOIN job_documents d ON d.job_id = c.id",
-                          ps));
-      if (r.Rows() == 0) return std::optional<JobRecord>();
-      PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
-      return std::optional<JobRecord>(std::move(rec));
-    });
-  }
-
-  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                    double new_deadline) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-      JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET lease_deadline = $4 WHERE id = $1 AND "
-                                          "status = 'running' AND attempt = $2 AND "
-                                          "lease_owner = $3",
-                                          {P(job_id), P(attempt), P(worker_id), P(new_deadline)}));
-      if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-      return Status::Ok();
-    });
-  }
-
-  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
-                              const std::string& progress_json) override {
-    return Guard<Result<bool>>([&]() -> Result<bool> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET progress_json = $3 WHERE id = $1 AND "
-                                          "status = 'running' AND attempt = $2 "
-                                          "RETURNING cancel_requested",
-                                          {P(job_id), P(attempt), P(progress_json)}));
-      if (r.Rows() == 0) return NotRunningAs(job_id, attempt, nullptr);
-      return r.Bool(0, 0);
-    });
-  }
-
-  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
-      const double now = Now();
-      const std::string code =
-          o.status == kStatusSucceeded ? std::string()
-          : !o.error_code.empty()
-              ? o.error_code
-              : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
-      // The state, the document, the metrics and the trajectories go in one statement, judged
-      // by the update of the row itself: it ends only the attempt that runs, and writes nothing
-      // otherwise. Alone it is its own transaction (a short job's whole completion is one
-      // round trip and one commit); models and plots follow it in a transaction of their own.
-      size_t trajectory_bytes = 0;
-      for (const Trajectory& t : o.trajectories) trajectory_bytes += t.data.size() * sizeof(double);
-      const bool inline_trajectories = trajectory_bytes <= kInlineTrajectoryBytes;
-      const bool alone = inline_trajectories && o.models.empty() && o.artifacts.empty();
-      std::optional<Txn> txn;
-      if (!alone) {
-        PG_ASSIGN_OR_RETURN(Txn t, Txn::Begin(*c_));
-        txn.emplace(std::move(t));
-      }
-      std::vector<std::string> metric_names;
-      std::vector<double> metric_values;
-      for (const auto& [name, value] : o.metrics) {
-        metric_names.push_back(name);
-        metric_values.push_back(value);
-      }
-      std::vector<std::string> names, columns;
-      std::vector<double> dts;
-      std::vector<int64_t> n_columns, n_rows, offsets, lengths;
-      std::vector<uint8_t> data;
-      if (inline_trajectories) {
-        data.reserve(trajectory_bytes);
-        for (const Trajectory& t : o.trajectories) {
-          const internal::Float64Bytes bytes(t.data);
-          names.push_back(t.name);
-          columns.push_back(internal::EncodeColumns(t.columns));
-          dts.push_back(t.dt);
-          n_columns.push_back(static_cast<int64_t>(t.columns.size()));
-          n_rows.push_back(t.rows);
-          offsets.push_back(static_cast<int64_t>(data.size()));
-          lengths.push_back(static_cast<int64_t>(bytes.size));
-          const auto* b = static_cast<const uint8_t*>(bytes.data);
-          data.insert(data.end(), b, b + bytes.size);
-        }
-      }
-      PG_ASSIGN_OR_RETURN(
-          Res u,
-          c_->Exec("WITH u AS (UPDATE jobs SET status = $2, error = $4, error_code = $3, "
-                   "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
-                   "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING id), "
-                   "d AS (UPDATE job_documents SET result_json = $7 WHERE job_id IN "
-                   "(SELECT id FROM u)), "
-                   "m AS (INSERT INTO metrics (job_id, name, value) SELECT u.id, n, v FROM u, "
-                   "unnest($8::text[], $9::double precision[]) AS m(n, v) ON CONFLICT "
-                   "(job_id, name) DO UPDATE SET value = excluded.value), "
-                   "t AS (INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
-                   "columns, data) SELECT u.id, n, dt, nc, nr, cols, "
-                   "substring($16::bytea FROM (o + 1)::int FOR l::int) FROM u, unnest($10::text[], "
-                   "$11::double precision[], $12::int8[], $13::int8[], $14::text[], "
-                   "$15::int8[], $17::int8[]) AS t(n, dt, nc, nr, cols, o, l)) "
-                   "SELECT 1 FROM u",
-                   {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt),
-                    P(o.result_json), P(TextArrayOf(metric_names)), P(RealArray(metric_values)),
-                    P(TextArrayOf(names)), P(RealArray(dts)), P(IntArray(n_columns)),
-                    P(IntArray(n_rows)), P(TextArrayOf(columns)), P(IntArray(offsets)),
-                    Bytes(data.data(), data.size()), P(IntArray(lengths))}));
-      if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
-        PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
-                                            "WHERE id = $1",
-                                            {P(job_id)}));
-        if (r.Rows() == 0) return NotFound("job " + job_id);
-        const std::string status = r.Text(0, 0);
-        const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
-        if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
-          return Status::Ok();  // this attempt was completed already: the first write stands
-        return Status(StatusCode::kFailedPrecondition,
-                      "job " + job_id + " is " + status + " at attempt " + std::to_string(current) +
-                          ", not running as attempt " + std::to_string(attempt) +
-                          "; the outcome was not stored");
-      }
-      if (alone) return Status::Ok();
-      if (!inline_trajectories)
-        for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
-      JL_RETURN_IF_ERROR(InsertModels(job_id, o.models, now));
-      for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
-      return txn->Commit();
-    });
-  }
-
-  Result<JobRecord> RequestCancel(const std::string& job_id) override {
-    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      const double now = Now();
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      PG_ASSIGN_OR_RETURN(
-          Res lock, c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(job_id)}));
-      if (lock.Rows() == 0) return NotFound("job " + job_id);
-      const std::string status = lock.Text(0, 0);
-      if (status == kStatusQueued) {
-        PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'cancelled', "
-                                            "cancel_requested = true, finished_at = $2, error = "
-                                            "'cancelled before it started', error_code = "
-                                            "'cancelled' WHERE id = $1",
-                                            {P(job_id), P(now)}));
-        (void)r;
-      } else if (status == kStatusRunning) {
-        PG_ASSIGN_OR_RETURN(
-            Res r, c_->Exec("UPDATE jobs SET cancel_requested = true WHERE id = $1", {P(job_id)}));
-        (void)r;
-      } else {
-        return Status(StatusCode::kFailedPrecondition,
-                      "job " + job_id + " has finished (" + status + "); it cannot be cancelled");
-      }
-      PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-      JL_RETURN_IF_ERROR(txn.Commit());
-      return job;
-    });
-  }
-
-  Result<std::vector<JobRecord>> RequeueExpired(
-      double now, const std::vector<std::string>& spare_owners) override {
-    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-      JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-      return Requeue(Orphans::kExpired, now, "", "", &spare_owners);
-    });
-  }
-
-  Result<std::vector<Lease>> RunningLeases() override {
-    return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
-                                          "jobs WHERE status = 'running' ORDER BY created_at, id"));
-      std::vector<Lease> out;
-      for (int i = 0; i < r.Rows(); ++i)
-        out.push_back(
-            Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
-      return out;
-    });
-  }
-
-  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
-                                                   const std::string& reason) override {
-    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-      return Requeue(Orphans::kOfWorker, Now(), worker_id, reason);
-    });
-  }
-
-  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                    const std::string& note) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-      PG_ASSIGN_OR_RETURN(Res r,
-                          c_->Exec("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
-                                   "error = $4, lease_deadline = 0, lease_owner = '', "
-                                   "started_at = 0, progress_json = '' WHERE id = $1 AND "
-                                   "status = 'running' AND attempt = $2 AND "
-                                   "lease_owner = $3",
-                                   {P(job_id), P(attempt), P(worker_id), P(note)}));
-      if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-      return NotifyQueued();
-    });
-  }
-
-  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override {
-    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-      return Requeue(Orphans::kAll, Now(), "", reason);
-    });
-  }
-
-  Result<std::map<std::string, int64_t>> CountJobsByStatus() override {
-    using R = Result<std::map<std::string, int64_t>>;
-    return Guard<R>([&]() -> R {
-      std::map<std::string, int64_t> out;
-      for (const char* s :
-           {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled})
-        out[s] = 0;
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
-      for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
-      return out;
-    });
-  }
-
-  Result<int64_t> QueueDepth() override {
-    return Guard<Result<int64_t>>([&]() -> Result<int64_t> {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT count(*) FROM jobs WHERE status = 'queued'"));
-      return r.Int(0, 0);
-    });
-  }
-
-  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override {
-    for (size_t i = 0; i < bounds.size(); ++i)
-      if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
-        return Status::Invalid("bounds", "must be finite and strictly ascending");
-    return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
-      JobStatistics out;
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
-                                          "status, type"));
-      for (int i = 0; i < r.Rows(); ++i)
-        out.by_status_type[{r.Text(i, 0), r.Text(i, 1)}] = r.Int(i, 2);
-      PG_ASSIGN_OR_RETURN(Res d, c_->Exec("SELECT type, finished_at - started_at FROM jobs WHERE "
-                                          "finished_at > 0 AND started_at > 0"));
-      for (int i = 0; i < d.Rows(); ++i) {
-        JobStatistics::Durations& h = out.durations_by_type[d.Text(i, 0)];
-        if (h.le.empty()) h.le.assign(bounds.size(), 0);
-        const double s = std::max(0.0, d.Real(i, 1));
-        for (size_t k = 0; k < bounds.size(); ++k)
-          if (s <= bounds[k]) ++h.le[k];
-        ++h.count;
-        h.sum_seconds += s;
-      }
-      return out;
-    });
-  }
-
-  Result<bool> WaitForQueued(double timeout_seconds) override {
-    return Guard<Result<bool>>([&]() -> Result<bool> {
-      if (!std::isfinite(timeout_seconds) || timeout_seconds < 0)
-        return Status::Invalid("timeout_seconds", "must be finite and >= 0");
-      if (!listening_) {
-        JL_RETURN_IF_ERROR(c_->ExecScript("LISTEN jointlab_queued"));
-        listening_ = true;
-      }
-      const auto until =
-          std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_seconds);
-      for (;;) {
-        if (PQconsumeInput(c_->raw()) == 0)
-          return Status(StatusCode::kUnavailable,
-                        std::string("PostgreSQL: ") + PQerrorMessage(c_->raw()));
-        bool any = false;
-        while (PGnotify* n = PQnotifies(c_->raw())) {
-          any = true;
-          PQfreemem(n);
-        }
-        if (any) return true;
-        const double left =
-            std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
-        if (left <= 0) return false;
-        pollfd p = {PQsocket(c_->raw()), POLLIN, 0};
-        const int rc = ::poll(&p, 1, static_cast<int>(std::ceil(left * 1000)));
-        if (rc < 0 && errno != EINTR)
-          return Status(StatusCode::kUnavailable, "poll on the PostgreSQL socket failed");
-      }
-    });
-  }
-
-  // --- Results ------------------------------------------------------------------------------
-
-  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override {
-    return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT dt, n_columns, n_rows, columns, data FROM "
-                                          "trajectories WHERE job_id = $1 AND name = $2",
-                                          {P(job_id), P(name)}));
-      if (r.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
-      Trajectory t;
-      t.job_id = job_id;
-      t.name = name;
-      t.dt = r.Real(0, 0);
-      JL_RETURN_IF_ERROR(ReadArray(r, 0, 1, 2, 3, 4, "trajectory '" + name + "' of job " + job_id,
-                                   &t.columns, &t.rows, &t.data));
-      return t;
-    });
-  }
-
-  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override {
-    return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
-      JL_RETURN_IF_ERROR(RequireJob(job_id));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, n_columns, n_rows, columns FROM "
-                                          "trajectories WHERE job_id = $1 ORDER BY name",
-                                          {P(job_id)}));
-      std::vector<Trajectory> out;
-      for (int i = 0; i < r.Rows(); ++i) {
-        Trajectory t;
-        t.job_id = job_id;
-        t.name = r.Text(i, 0);
-        t.dt = r.Real(i, 1);
-        JL_RETURN_IF_ERROR(ReadArray(r, i, 2, 3, 4, -1,
-                                     "trajectory '" + t.name + "' of job " + job_id, &t.columns,
-                                     &t.rows, nullptr));
-        out.push_back(std::move(t));
-      }
-      return out;
-    });
-  }
-
-  Result<Model> GetModel(const std::string& model_id) override {
-    return Guard<Result<Model>>([&]() -> Result<Model> {
-      JL_RETURN_IF_ERROR(CheckId(model_id, "model_id"));
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE id = $1", {P(model_id)}));
-      if (r.Rows() == 0) return NotFound("model " + model_id);
-      return ReadModel(r, 0);
-    });
-  }
-
-  Result<std::vector<Model>> ListModels(const std::string& job_id) override {
-    return Guard<Result<std::vector<Model>>>([&]() -> Result<std::vector<Model>> {
-      JL_RETURN_IF_ERROR(RequireJob(job_id));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE job_id = $1 "
-                                          "ORDER BY created_at, id",
-                                          {P(job_id)}));
-      std::vector<Model> out;
-      for (int i = 0; i < r.Rows(); ++i) {
-        PG_ASSIGN_OR_RETURN(Model m, ReadModel(r, i));
-        out.push_back(std::move(m));
-      }
-      return out;
-    });
-  }
-
-  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override {
-    using R = Result<std::map<std::string, double>>;
-    return Guard<R>([&]() -> R {
-      JL_RETURN_IF_ERROR(RequireJob(job_id));
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("SELECT name, value FROM metrics WHERE job_id = $1", {P(job_id)}));
-      std::map<std::string, double> out;
-      for (int i = 0; i < r.Rows(); ++i)
-        out[r.Text(i, 0)] =
-            r.IsNull(i, 1) ? std::numeric_limits<double>::quiet_NaN() : r.Real(i, 1);
-      return out;
-    });
-  }
-
-  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override {
-    return Guard<Result<Artifact>>([&]() -> Result<Artifact> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT content_type, size_bytes, bytes FROM artifacts "
-                                          "WHERE job_id = $1 AND name = $2",
-                                          {P(job_id), P(name)}));
-      if (r.Rows() == 0) return MissingPart(job_id, "artifact '" + name + "'");
-      Artifact a;
-      a.job_id = job_id;
-      a.name = name;
-      a.content_type = r.Text(0, 0);
-      a.bytes = r.Blob(0, 2);
-      if (r.Int(0, 1) < 0 || static_cast<uint64_t>(r.Int(0, 1)) != a.bytes.size())
-        return Status(StatusCode::kInternal, "artifact '" + name + "' of job " + job_id +
-                                                 ": stored size does not match its bytes");
-      return a;
-    });
-  }
-
-  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override {
-    return Guard<Result<std::vector<ArtifactInfo>>>([&]() -> Result<std::vector<ArtifactInfo>> {
-      JL_RETURN_IF_ERROR(RequireJob(job_id));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, content_type, size_bytes FROM artifacts "
-                                          "WHERE job_id = $1 ORDER BY name",
-                                          {P(job_id)}));
-      std::vector<ArtifactInfo> out;
-      for (int i = 0; i < r.Rows(); ++i)
-        out.push_back(ArtifactInfo{job_id, r.Text(i, 0), r.Text(i, 1), r.Int(i, 2)});
-      return out;
-    });
-  }
-
-  Status PutArtifact(const Artifact& a) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
-      if (a.name.empty()) return Status::Invalid("name", "is empty");
-      if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
-      const double now = Now();
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      JL_RETURN_IF_ERROR(RequireJob(a.job_id));
-      JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
-      return txn.Commit();
-    });
-  }
-
-  // --- Datasets -----------------------------------------------------------------------------
-
-  Result<Dataset> CreateDataset(Dataset d) override {
-    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
-      JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-      if (!std::isfinite(d.created_at) || d.created_at < 0)
-        return Status::Invalid("created_at", "must be finite and >= 0");
-      const double now = Now();
-      if (d.created_at == 0) d.created_at = now;
-      d.id = GenerateId(now);
-      const internal::Float64Bytes bytes(d.data);
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
-                                          "n_columns, n_rows, columns, data, unit) VALUES ($1, "
-                                          "$2, $3, $4, $5, $6, $7, $8, $9)",
-                                          {P(d.id), P(d.name), P(d.dt), P(d.created_at),
-                                           P(static_cast<int64_t>(d.columns.size())), P(d.rows),
-                                           P(internal::EncodeColumns(d.columns)),
-                                           Bytes(bytes.data, bytes.size), P(d.unit)}));
-      (void)r;
-      return std::move(d);
-    });
-  }
-
-  Result<Dataset> GetDataset(const std::string& dataset_id) override {
-    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
-      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, created_at, n_columns, n_rows, "
-                                          "columns, data, unit FROM datasets WHERE id = $1",
-                                          {P(dataset_id)}));
-      if (r.Rows() == 0) return NotFound("dataset " + dataset_id);
-      Dataset d;
-      d.id = dataset_id;
-      d.name = r.Text(0, 0);
-      d.dt = r.Real(0, 1);
-      d.created_at = r.Real(0, 2);
-      d.unit = r.Text(0, 7);
-      JL_RETURN_IF_ERROR(
-          ReadArray(r, 0, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
-      return d;
-    });
-  }
-
-  Result<std::vector<Dataset>> ListDatasets() override {
-    return Guard<Result<std::vector<Dataset>>>([&]() -> Result<std::vector<Dataset>> {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, name, dt, created_at, n_columns, n_rows, "
-                                          "columns, unit FROM datasets ORDER BY created_at DESC, "
-                                          "id DESC"));
-      std::vector<Dataset> out;
-      for (int i = 0; i < r.Rows(); ++i) {
-        Dataset d;
-        d.id = r.Text(i, 0);
-        d.name = r.Text(i, 1);
-        d.dt = r.Real(i, 2);
-        d.created_at = r.Real(i, 3);
-        d.unit = r.Text(i, 7);
-        JL_RETURN_IF_ERROR(
-            ReadArray(r, i, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
-        out.push_back(std::move(d));
-      }
-      return out;
-    });
-  }
-
-  // --- Copies -------------------------------------------------------------------------------
-
-  Status ImportJob(const JobRecord& j, const JobOutcome& r) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
-      if (!IsValidJobStatus(j.status))
-        return Status::Invalid("status", "unknown '" + j.status + "'");
-      if (j.status == kStatusRunning)
-        return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
-      NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id};
-      JL_RETURN_IF_ERROR(ValidateNewJob(shape));
-      const bool finished = IsTerminalJobStatus(j.status);
-      if (finished && j.status == r.status) JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
-      PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-      auto ins = c_->Exec(
-          "INSERT INTO jobs (id, type, name, status, error, attempt, max_attempts, "
-          "completed_attempt, lease_owner, lease_deadline, progress_json, parent_id, "
-          "cancel_requested, created_at, started_at, finished_at, error_code) VALUES ($1, $2, "
-          "$3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)",
-          {P(j.id), P(j.type), P(j.name), P(j.status), P(j.error), P(j.attempt), P(j.max_attempts),
-           P(finished ? j.attempt : 0), P(j.lease_owner), P(j.lease_deadline), P(j.progress_json),
-           j.parent_id.empty() ? Null() : P(j.parent_id),
-           Param{j.cancel_requested ? "true" : "false"}, P(j.created_at), P(j.started_at),
-           P(j.finished_at), P(j.error_code)});
-      if (!ins.ok() && ins.status().code() == StatusCode::kFailedPrecondition)
-        return Status(StatusCode::kFailedPrecondition,
-                      "job " + j.id + " exists already, or its parent does not (" +
-                          ins.status().message() + ")");
-      if (!ins.ok()) return ins.status();
-      PG_ASSIGN_OR_RETURN(Res d,
-                          c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
-                                   "result_json, digest_json) VALUES ($1, $2, $3, $4)",
-                                   {P(j.id), P(j.spec_json), P(j.result_json), P(j.digest_json)}));
-      (void)d;
-      JL_RETURN_IF_ERROR(InsertRefs(j.id, j.spec_json));
-      if (finished) {
-        JL_RETURN_IF_ERROR(InsertOutcomeRows(j.id, r, j.finished_at));
-        for (const Artifact& a : r.artifacts)
-          JL_RETURN_IF_ERROR(UpsertArtifact(j.id, a, j.finished_at));
-      }
-      if (j.status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
-      return txn.Commit();
-    });
-  }
-
-  Status ImportDataset(const Dataset& d) override {
-    return Guard<Status>([&]() -> Status {
-      JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
-      JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-      const internal::Float64Bytes bytes(d.data);
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
-                                          "n_columns, n_rows, columns, data, unit) VALUES ($1, "
-                                          "$2, $3, $4, $5, $6, $7, $8, $9)",
-                                          {P(d.id), P(d.name), P(d.dt), P(d.created_at),
-                                           P(static_cast<int64_t>(d.columns.size())), P(d.rows),
-                                           P(internal::EncodeColumns(d.columns)),
-                                           Bytes(bytes.data, bytes.size), P(d.unit)}));
-      (void)r;
-      return Status::Ok();
-    });
-  }
-
-  // --- Deletion -----------------------------------------------------------------------------
-
-  Result<std::vector<JobRecord>> Referrers(const std::string& id) override {
-    return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-      JL_RETURN_IF_ERROR(CheckId(id, "id"));
-      PG_ASSIGN_OR_RETURN(const std::vector<std::string> ids, ReferrerIds(id));
-      std::vector<JobRecord> out;
-      for (const std::string& r : ids) {
-        PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
-        out.push_back(std::move(rec));
-      }
-      return out;
-    });
-  }
-
-  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override {
-    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-      return DeleteWithReferrers(job_id, "", cascade);
-    });
-  }
-
-  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override {
-    return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-      return DeleteWithReferrers("", dataset_id, cascade);
-    });
-  }
-
-  // --- Maintenance --------------------------------------------------------------------------
-
-  Result<int> SchemaVersion() override {
-    return Guard<Result<int>>([&]() -> Result<int> {
-      PG_ASSIGN_OR_RETURN(Res r,
-                          c_->Exec("SELECT coalesce(max(version), 0) FROM schema_migrations"));
-      return static_cast<int>(r.Int(0, 0));
-    });
-  }
-
-  // PostgreSQL checks its own pages; this checks what the store promises about its rows.
-  Result<std::string> IntegrityCheck() override {
-    return Guard<Result<std::string>>([&]() -> Result<std::string> {
-      std::string out;
-      const auto check = [&](const char* sql, const char* what) -> Status {
-        PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql));
-        if (r.Int(0, 0) > 0) {
-          if (!out.empty()) out += '\n';
-          out += std::to_string(r.Int(0, 0)) + " " + what;
-        }
-        return Status::Ok();
-      };
-      JL_RETURN_IF_ERROR(
-          check("SELECT count(*) FROM jobs j WHERE NOT EXISTS (SELECT 1 FROM "
-                "job_documents d WHERE d.job_id = j.id)",
-                "jobs without their documents"));
-      JL_RETURN_IF_ERROR(
-          check("SELECT count(*) FROM trajectories WHERE length(data) <> "
-                "8 * n_columns * n_rows",
-                "trajectories whose data does not match their shape"));
-      JL_RETURN_IF_ERROR(
-          check("SELECT count(*) FROM datasets WHERE length(data) <> "
-                "8 * n_columns * n_rows",
-                "datasets whose data does not match their shape"));
-      JL_RETURN_IF_ERROR(check("SELECT count(*) FROM models WHERE length(weights) <> 8 * n_weights",
-                               "models whose weights do not match their count"));
-      JL_RETURN_IF_ERROR(check("SELECT count(*) FROM artifacts WHERE length(bytes) <> size_bytes",
-                               "artifacts whose bytes do not match their size"));
-      return out.empty() ? std::string("ok") : out;
-    });
-  }
-
- private:
-  template <typename R, typename F>
-  R Guard(F&& body) {
-    if (getpid() != pid_)
-      return Status(StatusCode::kFailedPrecondition,
-                    "this store was opened by process " + std::to_string(pid_) +
-                        " and cannot be used after fork; open a new one");
-    try {
-      return body();
-    } catch (const std::bad_alloc&) {
-      return Status(StatusCode::kInternal, "out of memory in the store");
-    } catch (const std::exception& e) {
-      return Status(StatusCode::kInternal,
-                    std::string("unexpected error in the store: ") + e.what());
-    }
-  }
-
-  double Now() const { return clock_(); }
-
-  // A job became claimable: wakes the listeners (WaitForQueued) when the transaction commits.
-  Status NotifyQueued() {
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT pg_notify('jointlab_queued', '')"));
-    (void)r;
-    return Status::Ok();
-  }
-
-  Result<JobRecord> LoadJob(const std::string& job_id) {
-    PG_ASSIGN_OR_RETURN(
-        Res r, c_->Exec("SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE id = $1", {P(job_id)}));
-    if (r.Rows() == 0) return NotFound("job " + job_id);
-    return ReadJob(r, 0);
-  }
-
-  Status RequireJob(const std::string& job_id) {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM jobs WHERE id = $1", {P(job_id)}));
-    return r.Rows() > 0 ? Status::Ok() : NotFound("job " + job_id);
-  }
-
-  Status MissingPart(const std::string& job_id, const std::string& part) {
-    JL_RETURN_IF_ERROR(RequireJob(job_id));
-    return NotFound(part + " of job " + job_id);
-  }
-
-  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id) {
-    PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-    std::string as = "attempt " + std::to_string(attempt);
-    if (worker_id) as += " of worker " + *worker_id;
-    return Status(StatusCode::kFailedPrecondition,
-                  "job " + job_id + " is no longer running as " + as + " (it is " + job.status +
-                      ", attempt " + std::to_string(job.attempt) +
-                      (job.lease_owner.empty() ? std::string() : ", worker " + job.lease_owner) +
-                      ")");
-  }
-
-  // One queued job with its documents and references (inside the caller's transaction).
-  Result<JobRecord> InsertJob(const NewJob& job) {
-    if (!job.parent_id.empty()) {
-      Status st = RequireJob(job.parent_id);
-      if (st.code() == StatusCode::kNotFound)
-        return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
-                      "parent_id");
-      JL_RETURN_IF_ERROR(st);
-    }
-    JobRecord rec;
-    rec.type = job.type;
-    rec.name = job.name;
-    rec.status = kStatusQueued;
-    rec.spec_json = job.spec_json;
-    rec.digest_json = job.digest_json;
-    rec.max_attempts = job.max_attempts;
-    rec.parent_id = job.parent_id;
-    rec.created_at = Now();
-    JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
-    for (int tries = 0;; ++tries) {
-      rec.id = GenerateId(rec.created_at);
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("INSERT INTO jobs (id, type, name, status, max_attempts, parent_id, "
-                          "created_at) VALUES ($1, $2, $3, 'queued', $4, $5, $6) "
-                          "ON CONFLICT (id) DO NOTHING",
-                          {P(rec.id), P(rec.type), P(rec.name), P(rec.max_attempts),
-                           rec.parent_id.empty() ? Null() : P(rec.parent_id), P(rec.created_at)}));
-      if (r.Affected() == 0) {
-        if (tries < 3) continue;  // 80 random bits clashed within one millisecond
-        return Status(StatusCode::kInternal, "could not draw a new job id");
-      }
-      break;
-    }
-    PG_ASSIGN_OR_RETURN(Res d, c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
-                                        "digest_json) VALUES ($1, $2, $3)",
-                                        {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
-    (void)d;
-    JL_RETURN_IF_ERROR(NotifyQueued());
-    JL_RETURN_IF_ERROR(InsertRefs(rec.id, rec.spec_json));
-    return rec;
-  }
-
-  // What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").
-  Status InsertRefs(const std::string& job_id, const std::string& spec_json) {
-    std::set<std::string> strings;
-    const nlohmann::json spec = nlohmann::json::parse(spec_json, nullptr, false);
-    if (!spec.is_discarded()) Strings(spec, strings);
-    std::set<std::string> job_prefixes;
-    for (const std::string& s : strings) {
-      const size_t slash = s.find('/');
-      if (slash != std::string::npos && slash > 0) job_prefixes.insert(s.substr(0, slash));
-    }
-    if (strings.empty()) return Status::Ok();
-    PG_ASSIGN_OR_RETURN(
-        Res refs, c_->Exec("INSERT INTO job_refs (job_id, ref_id, ref_kind) "
-                           "SELECT $1, v, CASE WHEN v IN (SELECT id FROM datasets) THEN 'dataset' "
-                           "ELSE 'model' END FROM unnest($2::text[]) v "
-                           "WHERE v IN (SELECT id FROM datasets) OR v IN (SELECT id FROM models) "
-                           "UNION SELECT $1, v, 'job' FROM unnest($3::text[]) v "
-                           "WHERE v IN (SELECT id FROM jobs WHERE id <> $1) "
-                           "ON CONFLICT DO NOTHING",
-                           {P(job_id), P(TextArray(strings)), P(TextArray(job_prefixes))}));
-    (void)refs;
-    return Status::Ok();
-  }
-
-  Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now) {
-    PG_ASSIGN_OR_RETURN(
-        Res r,
-        c_->Exec("INSERT INTO artifacts (job_id, name, content_type, updated_at, "
-                 "size_bytes, bytes) VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (job_id, "
-                 "name) DO UPDATE SET content_type = excluded.content_type, updated_at = "
-                 "excluded.updated_at, size_bytes = excluded.size_bytes, bytes = "
-                 "excluded.bytes",
-                 {P(job_id), P(a.name), P(a.content_type), P(now),
-                  P(static_cast<int64_t>(a.bytes.size())), Bytes(a.bytes.data(), a.bytes.size())}));
-    (void)r;
-    return Status::Ok();
-  }
-
-  // The metrics, trajectories and models of an outcome (inside the caller's transaction).
-  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
-    if (!o.metrics.empty()) {  // one statement for them all: names and values as two arrays
-      std::vector<std::string> names;
-      std::vector<double> values;
-      for (const auto& [name, value] : o.metrics) {
-        names.push_back(name);
-        values.push_back(value);
-      }
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) SELECT $1, n, v FROM "
-                          "unnest($2::text[], $3::double precision[]) AS m(n, v) ON CONFLICT "
-                          "(job_id, name) DO UPDATE SET value = excluded.value",
-                          {P(job_id), P(TextArrayOf(names)), P(RealArray(values))}));
-      (void)r;
-    }
-    for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
-    return InsertModels(job_id, o.models, now);
-  }
-
-  Status InsertTrajectory(const std::string& job_id, const Trajectory& t) {
-    const internal::Float64Bytes bytes(t.data);
-    PG_ASSIGN_OR_RETURN(
-        Res r, c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
-                        "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
-                        "$6, $7)",
-                        {P(job_id), P(t.name), P(t.dt), P(static_cast<int64_t>(t.columns.size())),
-                         P(t.rows), P(internal::EncodeColumns(t.columns)),
-                         Bytes(bytes.data, bytes.size)}));
-    (void)r;
-    return Status::Ok();
-  }
-
-  Status InsertModels(const std::string& job_id, const std::vector<Model>& models, double now) {
-    for (const Model& m : models) {
-      const internal::Float64Bytes bytes(m.weights);
-      const std::string id = m.id.empty() ? GenerateId(now) : m.id;
-      auto r = c_->Exec(
-          "INSERT INTO models (id, job_id, kind, structure_json, scaling_json, "
-          "created_at, n_weights, weights) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
-          {P(id), P(job_id), P(m.kind), P(m.structure_json), P(m.scaling_json),
-           P(m.created_at > 0 ? m.created_at : now), P(static_cast<int64_t>(m.weights.size())),
-           Bytes(bytes.data, bytes.size)});
-      if (!r.ok() && r.status().code() == StatusCode::kFailedPrecondition)
-        return Status(StatusCode::kFailedPrecondition,
-                      "model id " + id + " exists already (" + r.status().message() + ")");
-      if (!r.ok()) return r.status();
-    }
-    return Status::Ok();
-  }
-
-  Result<Model> ReadModel(const Res& r, int i) {
-    Model m;
-    m.id = r.Text(i, 0);
-    m.job_id = r.Text(i, 1);
-    m.kind = r.Text(i, 2);
-    m.structure_json = r.Text(i, 3);
-    m.scaling_json = r.Text(i, 4);
-    m.created_at = r.Real(i, 5);
-    const std::vector<uint8_t> blob = r.Blob(i, 7);
-    auto w = internal::DecodeFloat64(blob.data(), blob.size(), r.Int(i, 6), "model " + m.id);
-    if (!w.ok()) return w.status();
-    m.weights = std::move(*w);
-    return m;
-  }
-
-  Result<std::vector<JobRecord>> Requeue(Orphans which, double now, const std::string& worker_id,
-                                         const std::string& reason_in,
-                                         const std::vector<std::string>* spare = nullptr) {
-    const std::string reason = reason_in.empty() ? std::string("worker lost") : reason_in;
+Result<JobRecord> PgStore::CreateJob(const NewJob& job) {
+  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+    JL_RETURN_IF_ERROR(ValidateNewJob(job));
     PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    std::string sql =
-        "SELECT id, lease_owner, attempt, max_attempts, cancel_requested FROM jobs WHERE status "
-        "= 'running'";
-    std::vector<Param> ps;
-    if (which == Orphans::kExpired) {
-      sql += " AND lease_deadline < $1";
-      ps.push_back(P(now));
-    }
-    if (which == Orphans::kOfWorker) {
-      sql += " AND lease_owner = $1";
-      ps.push_back(P(worker_id));
-    }
-    sql += " ORDER BY created_at, id FOR UPDATE";
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+    PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
+    JL_RETURN_IF_ERROR(txn.Commit());
+    return rec;
+  });
+}
+
+Result<std::vector<JobRecord>> PgStore::CreateJobs(const std::vector<NewJob>& jobs) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    for (size_t i = 0; i < jobs.size(); ++i)
+      JL_RETURN_IF_ERROR(ValidateNewJob(jobs[i]).WithFieldPrefix("[" + std::to_string(i) + "]"));
     std::vector<JobRecord> out;
-    for (int i = 0; i < r.Rows(); ++i) {
-      const std::string id = r.Text(i, 0), owner = r.Text(i, 1);
-      const int64_t attempt = r.Int(i, 2), max_attempts = r.Int(i, 3);
-      const bool cancel = r.Bool(i, 4);
-      if (spare && std::find(spare->begin(), spare->end(), owner) != spare->end()) continue;
-      const std::string why =
-          which == Orphans::kExpired ? "lease of worker " + owner + " expired" : reason;
-      const auto [status, error] = JudgeLostAttempt(cancel, attempt, max_attempts, why);
-      PG_ASSIGN_OR_RETURN(
-          Res u, c_->Exec("UPDATE jobs SET status = $3, error = $4, lease_deadline = 0, "
-                          "error_code = CASE $3 WHEN 'failed' THEN 'worker_lost' "
-                          "WHEN 'cancelled' THEN 'cancelled' ELSE '' END, "
-                          "lease_owner = CASE WHEN $3 = 'queued' THEN '' ELSE lease_owner END, "
-                          "started_at = CASE WHEN $3 = 'queued' THEN 0 ELSE started_at END, "
-                          "progress_json = CASE WHEN $3 = 'queued' THEN '' ELSE progress_json "
-                          "END, finished_at = CASE WHEN $3 = 'queued' THEN 0 ELSE $5::float8 END "
-                          "WHERE id = $1 AND status = 'running' AND attempt = $2",
-                          {P(id), P(attempt), P(status), P(error), P(now)}));
-      (void)u;
-      if (status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
-      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
+    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+    for (const NewJob& job : jobs) {
+      PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
       out.push_back(std::move(rec));
     }
     JL_RETURN_IF_ERROR(txn.Commit());
     return out;
-  }
+  });
+}
 
-  Result<std::vector<std::string>> ReferrerIds(const std::string& id) {
+Result<JobRecord> PgStore::GetJob(const std::string& job_id) {
+  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    return LoadJob(job_id);
+  });
+}
+
+Result<JobPage> PgStore::ListJobs(const JobFilter& f) {
+  return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
+    if (!f.status.empty() && !IsValidJobStatus(f.status))
+      return Status::Invalid("status", "unknown job status '" + f.status + "'");
+    if (f.limit < 1 || f.limit > 1000) return Status::Invalid("limit", "must be within [1, 1000]");
+    double cursor_time = 0;
+    std::string cursor_id;
+    if (!f.cursor.empty())
+      JL_RETURN_IF_ERROR(internal::DecodeCursor(f.cursor, &cursor_time, &cursor_id));
+    std::string sql = f.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE true"
+                                  : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE true";
+    std::vector<Param> ps;
+    const auto bind = [&](Param p) {
+      ps.push_back(std::move(p));
+      return "$" + std::to_string(ps.size());
+    };
+    if (!f.status.empty()) sql += " AND status = " + bind(P(f.status));
+    if (!f.type.empty()) sql += " AND type = " + bind(P(f.type));
+    if (!f.name_contains.empty())
+      sql += " AND strpos(lower(name), lower(" + bind(P(f.name_contains)) + ")) > 0";
+    if (!f.parent_id.empty()) sql += " AND parent_id = " + bind(P(f.parent_id));
+    if (!f.cursor.empty()) {
+      const std::string t = bind(P(cursor_time));
+      sql += " AND (created_at, id) < (" + t + "::float8, " + bind(P(cursor_id)) + ")";
+    }
+    sql += " ORDER BY created_at DESC, id DESC LIMIT " + bind(P(f.limit + 1));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+    JobPage page;
+    for (int i = 0; i < r.Rows(); ++i) {
+      if (static_cast<int>(page.jobs.size()) == f.limit) {
+        const JobRecord& last = page.jobs.back();
+        page.next_cursor = internal::EncodeCursor(last.created_at, last.id);
+        break;
+      }
+      PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));
+      page.jobs.push_back(std::move(rec));
+    }
+    return page;
+  });
+}
+
+Result<std::optional<JobRecord>> PgStore::ClaimNextJob(const std::string& worker_id,
+                                                       double lease_seconds, double now,
+                                                       const ClaimScope& scope) {
+  using R = Result<std::optional<JobRecord>>;
+  return Guard<R>([&]() -> R {
+    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+    if (!std::isfinite(lease_seconds) || lease_seconds <= 0)
+      return Status::Invalid("lease_seconds", "must be finite and > 0");
+    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+    if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
+      return Status::Invalid("scope", "at most 8 types in each list");
+    std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
+    std::string where = "status = 'queued'";
+    if (!scope.only_types.empty()) {
+      ps.push_back(P(TextArray({scope.only_types.begin(), scope.only_types.end()})));
+      where += " AND type = ANY ($" + std::to_string(ps.size()) + "::text[])";
+    }
+    if (!scope.except_types.empty()) {
+      ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
+      where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
+    }
+    // One statement, its own transaction: the row is locked, claimed, committed and read
+    // back with its documents at once (RETURNING gives the row as this claim made it).
     PG_ASSIGN_OR_RETURN(
-        Res r, c_->Exec("SELECT j.id FROM jobs j WHERE j.id <> $1 AND j.id IN ("
-                        "SELECT id FROM jobs WHERE parent_id = $1 "
-                        "UNION SELECT job_id FROM job_refs WHERE ref_id = $1 "
-                        "UNION SELECT r.job_id FROM job_refs r JOIN models m ON r.ref_id = m.id "
-                        "WHERE m.job_id = $1) ORDER BY j.created_at, j.id",
-                        {P(id)}));
-    std::vector<std::string> out;
-    for (int i = 0; i < r.Rows(); ++i) out.push_back(r.Text(i, 0));
-    return out;
-  }
+        Res r, c_->Exec("WITH c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+                        "lease_owner = $1, lease_deadline = $2, started_at = $3, "
+                        "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM jobs "
+                        "WHERE " +
+                            where +
+                            " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
+                            "RETURNING *) SELECT " JOB_COLUMNS
+                            " FROM c JOIN job_documents d ON d.job_id = c.id",
+                        ps));
+    if (r.Rows() == 0) return std::optional<JobRecord>();
+    PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
+    return std::optional<JobRecord>(std::move(rec));
+  });
+}
 
-  Result<Deletion> DeleteWithReferrers(const std::string& job_id, const std::string& dataset_id,
-                                       bool cascade) {
-    Deletion d;
+Status PgStore::RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                           double new_deadline) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+    JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET lease_deadline = $4 WHERE id = $1 AND "
+                                        "status = 'running' AND attempt = $2 AND "
+                                        "lease_owner = $3",
+                                        {P(job_id), P(attempt), P(worker_id), P(new_deadline)}));
+    if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+    return Status::Ok();
+  });
+}
+
+Result<bool> PgStore::UpdateProgress(const std::string& job_id, int attempt,
+                                     const std::string& progress_json) {
+  return Guard<Result<bool>>([&]() -> Result<bool> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET progress_json = $3 WHERE id = $1 AND "
+                                        "status = 'running' AND attempt = $2 "
+                                        "RETURNING cancel_requested",
+                                        {P(job_id), P(attempt), P(progress_json)}));
+    if (r.Rows() == 0) return NotRunningAs(job_id, attempt, nullptr);
+    return r.Bool(0, 0);
+  });
+}
+
+Status PgStore::CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
+    const double now = Now();
+    const std::string code =
+        o.status == kStatusSucceeded ? std::string()
+        : !o.error_code.empty()
+            ? o.error_code
+            : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
+    // The state, the document, the metrics and the trajectories go in one statement, judged
+    // by the update of the row itself: it ends only the attempt that runs, and writes nothing
+    // otherwise. Alone it is its own transaction (a short job's whole completion is one
+    // round trip and one commit); models and plots follow it in a transaction of their own.
+    size_t trajectory_bytes = 0;
+    for (const Trajectory& t : o.trajectories) trajectory_bytes += t.data.size() * sizeof(double);
+    const bool inline_trajectories = trajectory_bytes <= kInlineTrajectoryBytes;
+    const bool alone = inline_trajectories && o.models.empty() && o.artifacts.empty();
+    std::optional<Txn> txn;
+    if (!alone) {
+      PG_ASSIGN_OR_RETURN(Txn t, Txn::Begin(*c_));
+      txn.emplace(std::move(t));
+    }
+    std::vector<std::string> metric_names;
+    std::vector<double> metric_values;
+    for (const auto& [name, value] : o.metrics) {
+      metric_names.push_back(name);
+      metric_values.push_back(value);
+    }
+    std::vector<std::string> names, columns;
+    std::vector<double> dts;
+    std::vector<int64_t> n_columns, n_rows, offsets, lengths;
+    std::vector<uint8_t> data;
+    if (inline_trajectories) {
+      data.reserve(trajectory_bytes);
+      for (const Trajectory& t : o.trajectories) {
+        const internal::Float64Bytes bytes(t.data);
+        names.push_back(t.name);
+        columns.push_back(internal::EncodeColumns(t.columns));
+        dts.push_back(t.dt);
+        n_columns.push_back(static_cast<int64_t>(t.columns.size()));
+        n_rows.push_back(t.rows);
+        offsets.push_back(static_cast<int64_t>(data.size()));
+        lengths.push_back(static_cast<int64_t>(bytes.size));
+        const auto* b = static_cast<const uint8_t*>(bytes.data);
+        data.insert(data.end(), b, b + bytes.size);
+      }
+    }
+    PG_ASSIGN_OR_RETURN(
+        Res u,
+        c_->Exec("WITH u AS (UPDATE jobs SET status = $2, error = $4, error_code = $3, "
+                 "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
+                 "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING id), "
+                 "d AS (UPDATE job_documents SET result_json = $7 WHERE job_id IN "
+                 "(SELECT id FROM u)), "
+                 "m AS (INSERT INTO metrics (job_id, name, value) SELECT u.id, n, v FROM u, "
+                 "unnest($8::text[], $9::double precision[]) AS m(n, v) ON CONFLICT "
+                 "(job_id, name) DO UPDATE SET value = excluded.value), "
+                 "t AS (INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
+                 "columns, data) SELECT u.id, n, dt, nc, nr, cols, "
+                 "substring($16::bytea FROM (o + 1)::int FOR l::int) FROM u, unnest($10::text[], "
+                 "$11::double precision[], $12::int8[], $13::int8[], $14::text[], "
+                 "$15::int8[], $17::int8[]) AS t(n, dt, nc, nr, cols, o, l)) "
+                 "SELECT 1 FROM u",
+                 {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt), P(o.result_json),
+                  P(TextArrayOf(metric_names)), P(RealArray(metric_values)), P(TextArrayOf(names)),
+                  P(RealArray(dts)), P(IntArray(n_columns)), P(IntArray(n_rows)),
+                  P(TextArrayOf(columns)), P(IntArray(offsets)), Bytes(data.data(), data.size()),
+                  P(IntArray(lengths))}));
+    if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
+                                          "WHERE id = $1",
+                                          {P(job_id)}));
+      if (r.Rows() == 0) return NotFound("job " + job_id);
+      const std::string status = r.Text(0, 0);
+      const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
+      if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
+        return Status::Ok();  // this attempt was completed already: the first write stands
+      return Status(StatusCode::kFailedPrecondition,
+                    "job " + job_id + " is " + status + " at attempt " + std::to_string(current) +
+                        ", not running as attempt " + std::to_string(attempt) +
+                        "; the outcome was not stored");
+    }
+    if (alone) return Status::Ok();
+    if (!inline_trajectories)
+      for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
+    JL_RETURN_IF_ERROR(InsertModels(job_id, o.models, now));
+    for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
+    return txn->Commit();
+  });
+}
+
+Result<JobRecord> PgStore::RequestCancel(const std::string& job_id) {
+  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    const double now = Now();
     PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    std::vector<std::string> queue;
-    if (!dataset_id.empty()) {
+    PG_ASSIGN_OR_RETURN(Res lock,
+                        c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(job_id)}));
+    if (lock.Rows() == 0) return NotFound("job " + job_id);
+    const std::string status = lock.Text(0, 0);
+    if (status == kStatusQueued) {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'cancelled', "
+                                          "cancel_requested = true, finished_at = $2, error = "
+                                          "'cancelled before it started', error_code = "
+                                          "'cancelled' WHERE id = $1",
+                                          {P(job_id), P(now)}));
+      (void)r;
+    } else if (status == kStatusRunning) {
       PG_ASSIGN_OR_RETURN(
-          Res e, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR UPDATE", {P(dataset_id)}));
-      if (e.Rows() == 0)
-        return Status(StatusCode::kNotFound, "dataset " + dataset_id + " not found");
-      PG_ASSIGN_OR_RETURN(queue, ReferrerIds(dataset_id));
-      if (!queue.empty() && !cascade)
-        return Status(StatusCode::kFailedPrecondition,
-                      "dataset " + dataset_id + " is referred to by " + NamingJobs(queue) +
-                          "; delete them first, or delete with cascade",
-                      "cascade");
-      d.datasets.push_back(dataset_id);
+          Res r, c_->Exec("UPDATE jobs SET cancel_requested = true WHERE id = $1", {P(job_id)}));
+      (void)r;
     } else {
-      queue.push_back(job_id);
+      return Status(StatusCode::kFailedPrecondition,
+                    "job " + job_id + " has finished (" + status + "); it cannot be cancelled");
     }
-    std::set<std::string> doomed;
-    for (size_t i = 0; i < queue.size(); ++i) {
-      const std::string id = queue[i];
-      if (doomed.count(id)) continue;
-      PG_ASSIGN_OR_RETURN(Res s,
-                          c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(id)}));
-      if (s.Rows() == 0) return Status(StatusCode::kNotFound, "job " + id + " not found");
-      const std::string status = s.Text(0, 0);
-      if (status == kStatusQueued || status == kStatusRunning)
-        return Status(StatusCode::kFailedPrecondition,
-                      "job " + id + " is " + status + ": cancel it first" +
-                          (id == job_id ? "" : " (it refers to what is to be deleted)"));
-      PG_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(id));
-      std::vector<std::string> others;
-      for (const std::string& r : refs)
-        if (!doomed.count(r)) others.push_back(r);
-      if (!others.empty() && !cascade)
-        return Status(StatusCode::kFailedPrecondition,
-                      "job " + id + " is referred to by " + NamingJobs(others) +
-                          "; delete them first, or delete with cascade",
-                      "cascade");
-      doomed.insert(id);
-      d.jobs.push_back(id);
-      queue.insert(queue.end(), others.begin(), others.end());
-    }
-    JL_RETURN_IF_ERROR(c_->ExecScript("SET CONSTRAINTS ALL DEFERRED"));
-    for (const std::string& id : d.jobs) {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM jobs WHERE id = $1", {P(id)}));
-      (void)r;
-    }
-    for (const std::string& id : d.datasets) {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM datasets WHERE id = $1", {P(id)}));
-      (void)r;
-    }
+    PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
     JL_RETURN_IF_ERROR(txn.Commit());
-    std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
-    d.freed_bytes = 0;  // rows are free for reuse; VACUUM gives the space back
-    return d;
-  }
+    return job;
+  });
+}
 
-  std::unique_ptr<Conn> c_;
-  std::function<double()> clock_;
-  pid_t pid_;
-  bool listening_ = false;
-};
+Result<std::vector<JobRecord>> PgStore::RequeueExpired(
+    double now, const std::vector<std::string>& spare_owners) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+    return Requeue(Orphans::kExpired, now, "", "", &spare_owners);
+  });
+}
+
+Result<std::vector<Lease>> PgStore::RunningLeases() {
+  return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
+                                        "jobs WHERE status = 'running' ORDER BY created_at, id"));
+    std::vector<Lease> out;
+    for (int i = 0; i < r.Rows(); ++i)
+      out.push_back(Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
+    return out;
+  });
+}
+
+Result<std::vector<JobRecord>> PgStore::RequeueWorkerJobs(const std::string& worker_id,
+                                                          const std::string& reason) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+    return Requeue(Orphans::kOfWorker, Now(), worker_id, reason);
+  });
+}
+
+Status PgStore::ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                           const std::string& note) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
+                                        "error = $4, lease_deadline = 0, lease_owner = '', "
+                                        "started_at = 0, progress_json = '' WHERE id = $1 AND "
+                                        "status = 'running' AND attempt = $2 AND "
+                                        "lease_owner = $3",
+                                        {P(job_id), P(attempt), P(worker_id), P(note)}));
+    if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+    return NotifyQueued();
+  });
+}
+
+Result<std::vector<JobRecord>> PgStore::RequeueAllRunning(const std::string& reason) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    return Requeue(Orphans::kAll, Now(), "", reason);
+  });
+}
+
+Result<std::map<std::string, int64_t>> PgStore::CountJobsByStatus() {
+  using R = Result<std::map<std::string, int64_t>>;
+  return Guard<R>([&]() -> R {
+    std::map<std::string, int64_t> out;
+    for (const char* s :
+         {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled})
+      out[s] = 0;
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
+    for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
+    return out;
+  });
+}
+
+Result<int64_t> PgStore::QueueDepth() {
+  return Guard<Result<int64_t>>([&]() -> Result<int64_t> {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT count(*) FROM jobs WHERE status = 'queued'"));
+    return r.Int(0, 0);
+  });
+}
+
+Result<JobStatistics> PgStore::JobStats(const std::vector<double>& bounds) {
+  for (size_t i = 0; i < bounds.size(); ++i)
+    if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
+      return Status::Invalid("bounds", "must be finite and strictly ascending");
+  return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
+    JobStatistics out;
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
+                                        "status, type"));
+    for (int i = 0; i < r.Rows(); ++i)
+      out.by_status_type[{r.Text(i, 0), r.Text(i, 1)}] = r.Int(i, 2);
+    PG_ASSIGN_OR_RETURN(Res d, c_->Exec("SELECT type, finished_at - started_at FROM jobs WHERE "
+                                        "finished_at > 0 AND started_at > 0"));
+    for (int i = 0; i < d.Rows(); ++i) {
+      JobStatistics::Durations& h = out.durations_by_type[d.Text(i, 0)];
+      if (h.le.empty()) h.le.assign(bounds.size(), 0);
+      const double s = std::max(0.0, d.Real(i, 1));
+      for (size_t k = 0; k < bounds.size(); ++k)
+        if (s <= bounds[k]) ++h.le[k];
+      ++h.count;
+      h.sum_seconds += s;
+    }
+    return out;
+  });
+}
+
+Result<bool> PgStore::WaitForQueued(double timeout_seconds) {
+  return Guard<Result<bool>>([&]() -> Result<bool> {
+    if (!std::isfinite(timeout_seconds) || timeout_seconds < 0)
+      return Status::Invalid("timeout_seconds", "must be finite and >= 0");
+    if (!listening_) {
+      JL_RETURN_IF_ERROR(c_->ExecScript("LISTEN jointlab_queued"));
+      listening_ = true;
+    }
+    const auto until =
+        std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_seconds);
+    for (;;) {
+      if (PQconsumeInput(c_->raw()) == 0)
+        return Status(StatusCode::kUnavailable,
+                      std::string("PostgreSQL: ") + PQerrorMessage(c_->raw()));
+      bool any = false;
+      while (PGnotify* n = PQnotifies(c_->raw())) {
+        any = true;
+        PQfreemem(n);
+      }
+      if (any) return true;
+      const double left =
+          std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
+      if (left <= 0) return false;
+      pollfd p = {PQsocket(c_->raw()), POLLIN, 0};
+      const int rc = ::poll(&p, 1, static_cast<int>(std::ceil(left * 1000)));
+      if (rc < 0 && errno != EINTR)
+        return Status(StatusCode::kUnavailable, "poll on the PostgreSQL socket failed");
+    }
+  });
+}
+
+// A job became claimable: wakes the listeners (WaitForQueued) when the transaction commits.
+Status PgStore::NotifyQueued() {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT pg_notify('jointlab_queued', '')"));
+  (void)r;
+  return Status::Ok();
+}
+
+Result<JobRecord> PgStore::LoadJob(const std::string& job_id) {
+  PG_ASSIGN_OR_RETURN(
+      Res r, c_->Exec("SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE id = $1", {P(job_id)}));
+  if (r.Rows() == 0) return NotFound("job " + job_id);
+  return ReadJob(r, 0);
+}
+
+Status PgStore::RequireJob(const std::string& job_id) {
+  JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM jobs WHERE id = $1", {P(job_id)}));
+  return r.Rows() > 0 ? Status::Ok() : NotFound("job " + job_id);
+}
+
+Status PgStore::NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id) {
+  PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
+  std::string as = "attempt " + std::to_string(attempt);
+  if (worker_id) as += " of worker " + *worker_id;
+  return Status(StatusCode::kFailedPrecondition,
+                "job " + job_id + " is no longer running as " + as + " (it is " + job.status +
+                    ", attempt " + std::to_string(job.attempt) +
+                    (job.lease_owner.empty() ? std::string() : ", worker " + job.lease_owner) +
+                    ")");
+}
+
+// One queued job with its documents and references (inside the caller's transaction).
+Result<JobRecord> PgStore::InsertJob(const NewJob& job) {
+  if (!job.parent_id.empty()) {
+    Status st = RequireJob(job.parent_id);
+    if (st.code() == StatusCode::kNotFound)
+      return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
+                    "parent_id");
+    JL_RETURN_IF_ERROR(st);
+  }
+  JobRecord rec;
+  rec.type = job.type;
+  rec.name = job.name;
+  rec.status = kStatusQueued;
+  rec.spec_json = job.spec_json;
+  rec.digest_json = job.digest_json;
+  rec.max_attempts = job.max_attempts;
+  rec.parent_id = job.parent_id;
+  rec.created_at = Now();
+  JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
+  for (int tries = 0;; ++tries) {
+    rec.id = GenerateId(rec.created_at);
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("INSERT INTO jobs (id, type, name, status, max_attempts, parent_id, "
+                        "created_at) VALUES ($1, $2, $3, 'queued', $4, $5, $6) "
+                        "ON CONFLICT (id) DO NOTHING",
+                        {P(rec.id), P(rec.type), P(rec.name), P(rec.max_attempts),
+                         rec.parent_id.empty() ? Null() : P(rec.parent_id), P(rec.created_at)}));
+    if (r.Affected() == 0) {
+      if (tries < 3) continue;  // 80 random bits clashed within one millisecond
+      return Status(StatusCode::kInternal, "could not draw a new job id");
+    }
+    break;
+  }
+  PG_ASSIGN_OR_RETURN(Res d, c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
+                                      "digest_json) VALUES ($1, $2, $3)",
+                                      {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
+  (void)d;
+  JL_RETURN_IF_ERROR(NotifyQueued());
+  JL_RETURN_IF_ERROR(InsertRefs(rec.id, rec.spec_json));
+  return rec;
+}
+
+// What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").
+Status PgStore::InsertRefs(const std::string& job_id, const std::string& spec_json) {
+  std::set<std::string> strings;
+  const nlohmann::json spec = nlohmann::json::parse(spec_json, nullptr, false);
+  if (!spec.is_discarded()) Strings(spec, strings);
+  std::set<std::string> job_prefixes;
+  for (const std::string& s : strings) {
+    const size_t slash = s.find('/');
+    if (slash != std::string::npos && slash > 0) job_prefixes.insert(s.substr(0, slash));
+  }
+  if (strings.empty()) return Status::Ok();
+  PG_ASSIGN_OR_RETURN(
+      Res refs, c_->Exec("INSERT INTO job_refs (job_id, ref_id, ref_kind) "
+                         "SELECT $1, v, CASE WHEN v IN (SELECT id FROM datasets) THEN 'dataset' "
+                         "ELSE 'model' END FROM unnest($2::text[]) v "
+                         "WHERE v IN (SELECT id FROM datasets) OR v IN (SELECT id FROM models) "
+                         "UNION SELECT $1, v, 'job' FROM unnest($3::text[]) v "
+                         "WHERE v IN (SELECT id FROM jobs WHERE id <> $1) "
+                         "ON CONFLICT DO NOTHING",
+                         {P(job_id), P(TextArray(strings)), P(TextArray(job_prefixes))}));
+  (void)refs;
+  return Status::Ok();
+}
+
+Status PgStore::UpsertArtifact(const std::string& job_id, const Artifact& a, double now) {
+  PG_ASSIGN_OR_RETURN(
+      Res r,
+      c_->Exec("INSERT INTO artifacts (job_id, name, content_type, updated_at, "
+               "size_bytes, bytes) VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (job_id, "
+               "name) DO UPDATE SET content_type = excluded.content_type, updated_at = "
+               "excluded.updated_at, size_bytes = excluded.size_bytes, bytes = "
+               "excluded.bytes",
+               {P(job_id), P(a.name), P(a.content_type), P(now),
+                P(static_cast<int64_t>(a.bytes.size())), Bytes(a.bytes.data(), a.bytes.size())}));
+  (void)r;
+  return Status::Ok();
+}
+
+Status PgStore::InsertTrajectory(const std::string& job_id, const Trajectory& t) {
+  const internal::Float64Bytes bytes(t.data);
+  PG_ASSIGN_OR_RETURN(
+      Res r,
+      c_->Exec("INSERT INTO trajectories (job_id, name, dt, n_columns, "
+               "n_rows, columns, data) VALUES ($1, $2, $3, $4, $5, "
+               "$6, $7)",
+               {P(job_id), P(t.name), P(t.dt), P(static_cast<int64_t>(t.columns.size())), P(t.rows),
+                P(internal::EncodeColumns(t.columns)), Bytes(bytes.data, bytes.size)}));
+  (void)r;
+  return Status::Ok();
+}
+
+Status PgStore::InsertModels(const std::string& job_id, const std::vector<Model>& models,
+                             double now) {
+  for (const Model& m : models) {
+    const internal::Float64Bytes bytes(m.weights);
+    const std::string id = m.id.empty() ? GenerateId(now) : m.id;
+    auto r = c_->Exec(
+        "INSERT INTO models (id, job_id, kind, structure_json, scaling_json, "
+        "created_at, n_weights, weights) VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+        {P(id), P(job_id), P(m.kind), P(m.structure_json), P(m.scaling_json),
+         P(m.created_at > 0 ? m.created_at : now), P(static_cast<int64_t>(m.weights.size())),
+         Bytes(bytes.data, bytes.size)});
+    if (!r.ok() && r.status().code() == StatusCode::kFailedPrecondition)
+      return Status(StatusCode::kFailedPrecondition,
+                    "model id " + id + " exists already (" + r.status().message() + ")");
+    if (!r.ok()) return r.status();
+  }
+  return Status::Ok();
+}
+
+Result<std::vector<JobRecord>> PgStore::Requeue(Orphans which, double now,
+                                                const std::string& worker_id,
+                                                const std::string& reason_in,
+                                                const std::vector<std::string>* spare) {
+  const std::string reason = reason_in.empty() ? std::string("worker lost") : reason_in;
+  PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+  std::string sql =
+      "SELECT id, lease_owner, attempt, max_attempts, cancel_requested FROM jobs WHERE status "
+      "= 'running'";
+  std::vector<Param> ps;
+  if (which == Orphans::kExpired) {
+    sql += " AND lease_deadline < $1";
+    ps.push_back(P(now));
+  }
+  if (which == Orphans::kOfWorker) {
+    sql += " AND lease_owner = $1";
+    ps.push_back(P(worker_id));
+  }
+  sql += " ORDER BY created_at, id FOR UPDATE";
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+  std::vector<JobRecord> out;
+  for (int i = 0; i < r.Rows(); ++i) {
+    const std::string id = r.Text(i, 0), owner = r.Text(i, 1);
+    const int64_t attempt = r.Int(i, 2), max_attempts = r.Int(i, 3);
+    const bool cancel = r.Bool(i, 4);
+    if (spare && std::find(spare->begin(), spare->end(), owner) != spare->end()) continue;
+    const std::string why =
+        which == Orphans::kExpired ? "lease of worker " + owner + " expired" : reason;
+    const auto [status, error] = JudgeLostAttempt(cancel, attempt, max_attempts, why);
+    PG_ASSIGN_OR_RETURN(
+        Res u, c_->Exec("UPDATE jobs SET status = $3, error = $4, lease_deadline = 0, "
+                        "error_code = CASE $3 WHEN 'failed' THEN 'worker_lost' "
+                        "WHEN 'cancelled' THEN 'cancelled' ELSE '' END, "
+                        "lease_owner = CASE WHEN $3 = 'queued' THEN '' ELSE lease_owner END, "
+                        "started_at = CASE WHEN $3 = 'queued' THEN 0 ELSE started_at END, "
+                        "progress_json = CASE WHEN $3 = 'queued' THEN '' ELSE progress_json "
+                        "END, finished_at = CASE WHEN $3 = 'queued' THEN 0 ELSE $5::float8 END "
+                        "WHERE id = $1 AND status = 'running' AND attempt = $2",
+                        {P(id), P(attempt), P(status), P(error), P(now)}));
+    (void)u;
+    if (status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
+    PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
+    out.push_back(std::move(rec));
+  }
+  JL_RETURN_IF_ERROR(txn.Commit());
+  return out;
+}
 
 }  // namespace pg
 

@@ -1,0 +1,432 @@
+// The PostgreSQL Store (pg_store_impl.h): a job's results, datasets, copies, deletion and
+// maintenance.
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <set>
+
+#include "pg_store_impl.h"
+
+namespace jointlab::storage::pg {
+
+Result<Trajectory> PgStore::GetTrajectory(const std::string& job_id, const std::string& name) {
+  return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT dt, n_columns, n_rows, columns, data FROM "
+                                        "trajectories WHERE job_id = $1 AND name = $2",
+                                        {P(job_id), P(name)}));
+    if (r.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
+    Trajectory t;
+    t.job_id = job_id;
+    t.name = name;
+    t.dt = r.Real(0, 0);
+    JL_RETURN_IF_ERROR(ReadArray(r, 0, 1, 2, 3, 4, "trajectory '" + name + "' of job " + job_id,
+                                 &t.columns, &t.rows, &t.data));
+    return t;
+  });
+}
+
+Result<std::vector<Trajectory>> PgStore::ListTrajectories(const std::string& job_id) {
+  return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, n_columns, n_rows, columns FROM "
+                                        "trajectories WHERE job_id = $1 ORDER BY name",
+                                        {P(job_id)}));
+    std::vector<Trajectory> out;
+    for (int i = 0; i < r.Rows(); ++i) {
+      Trajectory t;
+      t.job_id = job_id;
+      t.name = r.Text(i, 0);
+      t.dt = r.Real(i, 1);
+      JL_RETURN_IF_ERROR(ReadArray(r, i, 2, 3, 4, -1,
+                                   "trajectory '" + t.name + "' of job " + job_id, &t.columns,
+                                   &t.rows, nullptr));
+      out.push_back(std::move(t));
+    }
+    return out;
+  });
+}
+
+Result<Model> PgStore::GetModel(const std::string& model_id) {
+  return Guard<Result<Model>>([&]() -> Result<Model> {
+    JL_RETURN_IF_ERROR(CheckId(model_id, "model_id"));
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE id = $1", {P(model_id)}));
+    if (r.Rows() == 0) return NotFound("model " + model_id);
+    return ReadModel(r, 0);
+  });
+}
+
+Result<std::vector<Model>> PgStore::ListModels(const std::string& job_id) {
+  return Guard<Result<std::vector<Model>>>([&]() -> Result<std::vector<Model>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT " MODEL_COLUMNS " FROM models WHERE job_id = $1 "
+                                        "ORDER BY created_at, id",
+                                        {P(job_id)}));
+    std::vector<Model> out;
+    for (int i = 0; i < r.Rows(); ++i) {
+      PG_ASSIGN_OR_RETURN(Model m, ReadModel(r, i));
+      out.push_back(std::move(m));
+    }
+    return out;
+  });
+}
+
+Result<std::map<std::string, double>> PgStore::GetMetrics(const std::string& job_id) {
+  using R = Result<std::map<std::string, double>>;
+  return Guard<R>([&]() -> R {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    PG_ASSIGN_OR_RETURN(Res r,
+                        c_->Exec("SELECT name, value FROM metrics WHERE job_id = $1", {P(job_id)}));
+    std::map<std::string, double> out;
+    for (int i = 0; i < r.Rows(); ++i)
+      out[r.Text(i, 0)] = r.IsNull(i, 1) ? std::numeric_limits<double>::quiet_NaN() : r.Real(i, 1);
+    return out;
+  });
+}
+
+Result<Artifact> PgStore::GetArtifact(const std::string& job_id, const std::string& name) {
+  return Guard<Result<Artifact>>([&]() -> Result<Artifact> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT content_type, size_bytes, bytes FROM artifacts "
+                                        "WHERE job_id = $1 AND name = $2",
+                                        {P(job_id), P(name)}));
+    if (r.Rows() == 0) return MissingPart(job_id, "artifact '" + name + "'");
+    Artifact a;
+    a.job_id = job_id;
+    a.name = name;
+    a.content_type = r.Text(0, 0);
+    a.bytes = r.Blob(0, 2);
+    if (r.Int(0, 1) < 0 || static_cast<uint64_t>(r.Int(0, 1)) != a.bytes.size())
+      return Status(StatusCode::kInternal, "artifact '" + name + "' of job " + job_id +
+                                               ": stored size does not match its bytes");
+    return a;
+  });
+}
+
+Result<std::vector<ArtifactInfo>> PgStore::ListArtifacts(const std::string& job_id) {
+  return Guard<Result<std::vector<ArtifactInfo>>>([&]() -> Result<std::vector<ArtifactInfo>> {
+    JL_RETURN_IF_ERROR(RequireJob(job_id));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, content_type, size_bytes FROM artifacts "
+                                        "WHERE job_id = $1 ORDER BY name",
+                                        {P(job_id)}));
+    std::vector<ArtifactInfo> out;
+    for (int i = 0; i < r.Rows(); ++i)
+      out.push_back(ArtifactInfo{job_id, r.Text(i, 0), r.Text(i, 1), r.Int(i, 2)});
+    return out;
+  });
+}
+
+Status PgStore::PutArtifact(const Artifact& a) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
+    if (a.name.empty()) return Status::Invalid("name", "is empty");
+    if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
+    const double now = Now();
+    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+    JL_RETURN_IF_ERROR(RequireJob(a.job_id));
+    JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
+    return txn.Commit();
+  });
+}
+
+Result<Dataset> PgStore::CreateDataset(Dataset d) {
+  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+    if (!std::isfinite(d.created_at) || d.created_at < 0)
+      return Status::Invalid("created_at", "must be finite and >= 0");
+    const double now = Now();
+    if (d.created_at == 0) d.created_at = now;
+    d.id = GenerateId(now);
+    const internal::Float64Bytes bytes(d.data);
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
+                                        "n_columns, n_rows, columns, data, unit) VALUES ($1, "
+                                        "$2, $3, $4, $5, $6, $7, $8, $9)",
+                                        {P(d.id), P(d.name), P(d.dt), P(d.created_at),
+                                         P(static_cast<int64_t>(d.columns.size())), P(d.rows),
+                                         P(internal::EncodeColumns(d.columns)),
+                                         Bytes(bytes.data, bytes.size), P(d.unit)}));
+    (void)r;
+    return std::move(d);
+  });
+}
+
+Result<Dataset> PgStore::GetDataset(const std::string& dataset_id) {
+  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT name, dt, created_at, n_columns, n_rows, "
+                                        "columns, data, unit FROM datasets WHERE id = $1",
+                                        {P(dataset_id)}));
+    if (r.Rows() == 0) return NotFound("dataset " + dataset_id);
+    Dataset d;
+    d.id = dataset_id;
+    d.name = r.Text(0, 0);
+    d.dt = r.Real(0, 1);
+    d.created_at = r.Real(0, 2);
+    d.unit = r.Text(0, 7);
+    JL_RETURN_IF_ERROR(
+        ReadArray(r, 0, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
+    return d;
+  });
+}
+
+Result<std::vector<Dataset>> PgStore::ListDatasets() {
+  return Guard<Result<std::vector<Dataset>>>([&]() -> Result<std::vector<Dataset>> {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, name, dt, created_at, n_columns, n_rows, "
+                                        "columns, unit FROM datasets ORDER BY created_at DESC, "
+                                        "id DESC"));
+    std::vector<Dataset> out;
+    for (int i = 0; i < r.Rows(); ++i) {
+      Dataset d;
+      d.id = r.Text(i, 0);
+      d.name = r.Text(i, 1);
+      d.dt = r.Real(i, 2);
+      d.created_at = r.Real(i, 3);
+      d.unit = r.Text(i, 7);
+      JL_RETURN_IF_ERROR(
+          ReadArray(r, i, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
+      out.push_back(std::move(d));
+    }
+    return out;
+  });
+}
+
+Status PgStore::ImportJob(const JobRecord& j, const JobOutcome& r) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
+    if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
+    if (j.status == kStatusRunning)
+      return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
+    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id};
+    JL_RETURN_IF_ERROR(ValidateNewJob(shape));
+    const bool finished = IsTerminalJobStatus(j.status);
+    if (finished && j.status == r.status) JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
+    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+    auto ins = c_->Exec(
+        "INSERT INTO jobs (id, type, name, status, error, attempt, max_attempts, "
+        "completed_attempt, lease_owner, lease_deadline, progress_json, parent_id, "
+        "cancel_requested, created_at, started_at, finished_at, error_code) VALUES ($1, $2, "
+        "$3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)",
+        {P(j.id), P(j.type), P(j.name), P(j.status), P(j.error), P(j.attempt), P(j.max_attempts),
+         P(finished ? j.attempt : 0), P(j.lease_owner), P(j.lease_deadline), P(j.progress_json),
+         j.parent_id.empty() ? Null() : P(j.parent_id),
+         Param{j.cancel_requested ? "true" : "false"}, P(j.created_at), P(j.started_at),
+         P(j.finished_at), P(j.error_code)});
+    if (!ins.ok() && ins.status().code() == StatusCode::kFailedPrecondition)
+      return Status(StatusCode::kFailedPrecondition,
+                    "job " + j.id + " exists already, or its parent does not (" +
+                        ins.status().message() + ")");
+    if (!ins.ok()) return ins.status();
+    PG_ASSIGN_OR_RETURN(Res d,
+                        c_->Exec("INSERT INTO job_documents (job_id, spec_json, "
+                                 "result_json, digest_json) VALUES ($1, $2, $3, $4)",
+                                 {P(j.id), P(j.spec_json), P(j.result_json), P(j.digest_json)}));
+    (void)d;
+    JL_RETURN_IF_ERROR(InsertRefs(j.id, j.spec_json));
+    if (finished) {
+      JL_RETURN_IF_ERROR(InsertOutcomeRows(j.id, r, j.finished_at));
+      for (const Artifact& a : r.artifacts)
+        JL_RETURN_IF_ERROR(UpsertArtifact(j.id, a, j.finished_at));
+    }
+    if (j.status == kStatusQueued) JL_RETURN_IF_ERROR(NotifyQueued());
+    return txn.Commit();
+  });
+}
+
+Status PgStore::ImportDataset(const Dataset& d) {
+  return Guard<Status>([&]() -> Status {
+    JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
+    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+    const internal::Float64Bytes bytes(d.data);
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
+                                        "n_columns, n_rows, columns, data, unit) VALUES ($1, "
+                                        "$2, $3, $4, $5, $6, $7, $8, $9)",
+                                        {P(d.id), P(d.name), P(d.dt), P(d.created_at),
+                                         P(static_cast<int64_t>(d.columns.size())), P(d.rows),
+                                         P(internal::EncodeColumns(d.columns)),
+                                         Bytes(bytes.data, bytes.size), P(d.unit)}));
+    (void)r;
+    return Status::Ok();
+  });
+}
+
+Result<std::vector<JobRecord>> PgStore::Referrers(const std::string& id) {
+  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
+    JL_RETURN_IF_ERROR(CheckId(id, "id"));
+    PG_ASSIGN_OR_RETURN(const std::vector<std::string> ids, ReferrerIds(id));
+    std::vector<JobRecord> out;
+    for (const std::string& r : ids) {
+      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
+      out.push_back(std::move(rec));
+    }
+    return out;
+  });
+}
+
+Result<Deletion> PgStore::DeleteJob(const std::string& job_id, bool cascade) {
+  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    return DeleteWithReferrers(job_id, "", cascade);
+  });
+}
+
+Result<Deletion> PgStore::DeleteDataset(const std::string& dataset_id, bool cascade) {
+  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
+    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+    return DeleteWithReferrers("", dataset_id, cascade);
+  });
+}
+
+Result<int> PgStore::SchemaVersion() {
+  return Guard<Result<int>>([&]() -> Result<int> {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT coalesce(max(version), 0) FROM schema_migrations"));
+    return static_cast<int>(r.Int(0, 0));
+  });
+}
+
+// PostgreSQL checks its own pages; this checks what the store promises about its rows.
+Result<std::string> PgStore::IntegrityCheck() {
+  return Guard<Result<std::string>>([&]() -> Result<std::string> {
+    std::string out;
+    const auto check = [&](const char* sql, const char* what) -> Status {
+      PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql));
+      if (r.Int(0, 0) > 0) {
+        if (!out.empty()) out += '\n';
+        out += std::to_string(r.Int(0, 0)) + " " + what;
+      }
+      return Status::Ok();
+    };
+    JL_RETURN_IF_ERROR(
+        check("SELECT count(*) FROM jobs j WHERE NOT EXISTS (SELECT 1 FROM "
+              "job_documents d WHERE d.job_id = j.id)",
+              "jobs without their documents"));
+    JL_RETURN_IF_ERROR(
+        check("SELECT count(*) FROM trajectories WHERE length(data) <> "
+              "8 * n_columns * n_rows",
+              "trajectories whose data does not match their shape"));
+    JL_RETURN_IF_ERROR(
+        check("SELECT count(*) FROM datasets WHERE length(data) <> "
+              "8 * n_columns * n_rows",
+              "datasets whose data does not match their shape"));
+    JL_RETURN_IF_ERROR(check("SELECT count(*) FROM models WHERE length(weights) <> 8 * n_weights",
+                             "models whose weights do not match their count"));
+    JL_RETURN_IF_ERROR(check("SELECT count(*) FROM artifacts WHERE length(bytes) <> size_bytes",
+                             "artifacts whose bytes do not match their size"));
+    return out.empty() ? std::string("ok") : out;
+  });
+}
+
+Status PgStore::MissingPart(const std::string& job_id, const std::string& part) {
+  JL_RETURN_IF_ERROR(RequireJob(job_id));
+  return NotFound(part + " of job " + job_id);
+}
+
+// The metrics, trajectories and models of an outcome (inside the caller's transaction).
+Status PgStore::InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
+  if (!o.metrics.empty()) {  // one statement for them all: names and values as two arrays
+    std::vector<std::string> names;
+    std::vector<double> values;
+    for (const auto& [name, value] : o.metrics) {
+      names.push_back(name);
+      values.push_back(value);
+    }
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("INSERT INTO metrics (job_id, name, value) SELECT $1, n, v FROM "
+                        "unnest($2::text[], $3::double precision[]) AS m(n, v) ON CONFLICT "
+                        "(job_id, name) DO UPDATE SET value = excluded.value",
+                        {P(job_id), P(TextArrayOf(names)), P(RealArray(values))}));
+    (void)r;
+  }
+  for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
+  return InsertModels(job_id, o.models, now);
+}
+
+Result<Model> PgStore::ReadModel(const Res& r, int i) {
+  Model m;
+  m.id = r.Text(i, 0);
+  m.job_id = r.Text(i, 1);
+  m.kind = r.Text(i, 2);
+  m.structure_json = r.Text(i, 3);
+  m.scaling_json = r.Text(i, 4);
+  m.created_at = r.Real(i, 5);
+  const std::vector<uint8_t> blob = r.Blob(i, 7);
+  auto w = internal::DecodeFloat64(blob.data(), blob.size(), r.Int(i, 6), "model " + m.id);
+  if (!w.ok()) return w.status();
+  m.weights = std::move(*w);
+  return m;
+}
+
+Result<std::vector<std::string>> PgStore::ReferrerIds(const std::string& id) {
+  PG_ASSIGN_OR_RETURN(
+      Res r, c_->Exec("SELECT j.id FROM jobs j WHERE j.id <> $1 AND j.id IN ("
+                      "SELECT id FROM jobs WHERE parent_id = $1 "
+                      "UNION SELECT job_id FROM job_refs WHERE ref_id = $1 "
+                      "UNION SELECT r.job_id FROM job_refs r JOIN models m ON r.ref_id = m.id "
+                      "WHERE m.job_id = $1) ORDER BY j.created_at, j.id",
+                      {P(id)}));
+  std::vector<std::string> out;
+  for (int i = 0; i < r.Rows(); ++i) out.push_back(r.Text(i, 0));
+  return out;
+}
+
+Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
+                                              const std::string& dataset_id, bool cascade) {
+  Deletion d;
+  PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+  std::vector<std::string> queue;
+  if (!dataset_id.empty()) {
+    PG_ASSIGN_OR_RETURN(
+        Res e, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR UPDATE", {P(dataset_id)}));
+    if (e.Rows() == 0) return Status(StatusCode::kNotFound, "dataset " + dataset_id + " not found");
+    PG_ASSIGN_OR_RETURN(queue, ReferrerIds(dataset_id));
+    if (!queue.empty() && !cascade)
+      return Status(StatusCode::kFailedPrecondition,
+                    "dataset " + dataset_id + " is referred to by " + NamingJobs(queue) +
+                        "; delete them first, or delete with cascade",
+                    "cascade");
+    d.datasets.push_back(dataset_id);
+  } else {
+    queue.push_back(job_id);
+  }
+  std::set<std::string> doomed;
+  for (size_t i = 0; i < queue.size(); ++i) {
+    const std::string id = queue[i];
+    if (doomed.count(id)) continue;
+    PG_ASSIGN_OR_RETURN(Res s,
+                        c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(id)}));
+    if (s.Rows() == 0) return Status(StatusCode::kNotFound, "job " + id + " not found");
+    const std::string status = s.Text(0, 0);
+    if (status == kStatusQueued || status == kStatusRunning)
+      return Status(StatusCode::kFailedPrecondition,
+                    "job " + id + " is " + status + ": cancel it first" +
+                        (id == job_id ? "" : " (it refers to what is to be deleted)"));
+    PG_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(id));
+    std::vector<std::string> others;
+    for (const std::string& r : refs)
+      if (!doomed.count(r)) others.push_back(r);
+    if (!others.empty() && !cascade)
+      return Status(StatusCode::kFailedPrecondition,
+                    "job " + id + " is referred to by " + NamingJobs(others) +
+                        "; delete them first, or delete with cascade",
+                    "cascade");
+    doomed.insert(id);
+    d.jobs.push_back(id);
+    queue.insert(queue.end(), others.begin(), others.end());
+  }
+  JL_RETURN_IF_ERROR(c_->ExecScript("SET CONSTRAINTS ALL DEFERRED"));
+  for (const std::string& id : d.jobs) {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM jobs WHERE id = $1", {P(id)}));
+    (void)r;
+  }
+  for (const std::string& id : d.datasets) {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM datasets WHERE id = $1", {P(id)}));
+    (void)r;
+  }
+  JL_RETURN_IF_ERROR(txn.Commit());
+  std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
+  d.freed_bytes = 0;  // rows are free for reuse; VACUUM gives the space back
+  return d;
+}
+
+}  // namespace jointlab::storage::pg

@@ -1,0 +1,338 @@
+// Internal: the PostgreSQL Store class, shared by the files that implement it
+// (pg_store.cpp: opening and the job life cycle; pg_results.cpp: results, datasets, copies,
+// deletion and maintenance). Not a public header.
+#pragma once
+
+#include <unistd.h>
+
+#include <climits>
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <map>
+#include <memory>
+#include <new>
+#include <optional>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "codec.h"
+#include "jointlab/storage/pg_store.h"
+#include "jointlab/storage/store.h"
+#include "pg_conn.h"
+#include "store_checks.h"
+
+namespace jointlab::storage::pg {
+
+using internal::CheckArray;
+using internal::CheckFinite;
+using internal::CheckId;
+using internal::JudgeLostAttempt;
+using internal::kMaxIdLength;
+using internal::NamingJobs;
+using internal::Orphans;
+using internal::ValidateNewJob;
+using internal::ValidateOutcome;
+
+// --- Reading rows ----------------------------------------------------------------------------
+
+#define JOB_TAIL                                                                     \
+  "error, attempt, max_attempts, lease_owner, lease_deadline, progress_json, "       \
+  "coalesce(parent_id, ''), cancel_requested, created_at, started_at, finished_at, " \
+  "d.digest_json, error_code"
+#define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL
+#define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL
+#define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
+#define MODEL_COLUMNS \
+  "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
+
+inline Result<JobRecord> ReadJob(const Res& r, int i) {
+  JobRecord j;
+  j.id = r.Text(i, 0);
+  j.type = r.Text(i, 1);
+  j.name = r.Text(i, 2);
+  j.status = r.Text(i, 3);
+  j.spec_json = r.Text(i, 4);
+  j.result_json = r.Text(i, 5);
+  j.error = r.Text(i, 6);
+  const int64_t attempt = r.Int(i, 7), max_attempts = r.Int(i, 8);
+  if (attempt < 0 || attempt > INT_MAX || max_attempts < 1 || max_attempts > INT_MAX ||
+      !IsValidJobStatus(j.status))
+    return Status(StatusCode::kInternal, "job " + j.id + ": corrupt row");
+  j.attempt = static_cast<int>(attempt);
+  j.max_attempts = static_cast<int>(max_attempts);
+  j.lease_owner = r.Text(i, 9);
+  j.lease_deadline = r.Real(i, 10);
+  j.progress_json = r.Text(i, 11);
+  j.parent_id = r.Text(i, 12);
+  j.cancel_requested = r.Bool(i, 13);
+  j.created_at = r.Real(i, 14);
+  j.started_at = r.Real(i, 15);
+  j.finished_at = r.Real(i, 16);
+  j.digest_json = r.Text(i, 17);
+  j.error_code = r.Text(i, 18);
+  return j;
+}
+
+inline Status NotFound(const std::string& what) {
+  return Status(StatusCode::kNotFound, what + " not found");
+}
+
+inline Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int columns_col,
+                        int data_col, const std::string& what, std::vector<std::string>* columns,
+                        int64_t* rows, std::vector<double>* data) {
+  const int64_t n_columns = r.Int(i, n_columns_col), n_rows = r.Int(i, n_rows_col);
+  auto names = internal::DecodeColumns(r.Text(i, columns_col), what);
+  if (!names.ok()) return names.status();
+  *columns = std::move(*names);
+  const int64_t n = internal::CheckedProduct(n_columns, n_rows);
+  if (n_columns < 1 || n_rows < 0 || n < 0 || static_cast<int64_t>(columns->size()) != n_columns)
+    return Status(StatusCode::kInternal, what + ": stored shape is inconsistent");
+  *rows = n_rows;
+  if (data_col >= 0) {
+    const std::vector<uint8_t> blob = r.Blob(i, data_col);
+    auto values = internal::DecodeFloat64(blob.data(), blob.size(), n, what);
+    if (!values.ok()) return values.status();
+    *data = std::move(*values);
+  }
+  return Status::Ok();
+}
+
+// "{a,b}": a text[] literal, each element quoted.
+inline std::string TextArray(const std::set<std::string>& values) {
+  std::string s = "{";
+  bool first = true;
+  for (const std::string& v : values) {
+    if (!first) s += ',';
+    first = false;
+    s += '"';
+    for (char ch : v) {
+      if (ch == '"' || ch == '\\') s += '\\';
+      s += ch;
+    }
+    s += '"';
+  }
+  return s + "}";
+}
+
+// "{a,b}" of a list, in its order and with its repeats (element i pairs with the other arrays'
+// element i in an unnest).
+inline std::string TextArrayOf(const std::vector<std::string>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += '"';
+    for (char ch : values[i]) {
+      if (ch == '"' || ch == '\\') s += '\\';
+      s += ch;
+    }
+    s += '"';
+  }
+  return s + "}";
+}
+
+// "{1.5,NaN}": a double precision[] literal, every value to its last bit.
+inline std::string RealArray(const std::vector<double>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += P(values[i]).text;
+  }
+  return s + "}";
+}
+
+// "{1,2}": a bigint[] literal.
+inline std::string IntArray(const std::vector<int64_t>& values) {
+  std::string s = "{";
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (i) s += ',';
+    s += std::to_string(values[i]);
+  }
+  return s + "}";
+}
+
+// --- The store -------------------------------------------------------------------------------
+
+class PgStore final : public Store {
+ public:
+  PgStore(std::unique_ptr<Conn> c, std::function<double()> clock)
+      : c_(std::move(c)), clock_(std::move(clock)), pid_(getpid()) {}
+  ~PgStore() override {
+    if (getpid() != pid_) c_->Leak();  // the parent's socket: never closed from a child
+  }
+
+  // --- Jobs ---------------------------------------------------------------------------------
+
+  Result<JobRecord> CreateJob(const NewJob& job) override;
+
+  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override;
+
+  Result<JobRecord> GetJob(const std::string& job_id) override;
+
+  Result<JobPage> ListJobs(const JobFilter& f) override;
+
+  using Store::ClaimNextJob;
+  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                                double now, const ClaimScope& scope) override;
+
+  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                    double new_deadline) override;
+
+  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
+                              const std::string& progress_json) override;
+
+  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override;
+
+  Result<JobRecord> RequestCancel(const std::string& job_id) override;
+
+  Result<std::vector<JobRecord>> RequeueExpired(
+      double now, const std::vector<std::string>& spare_owners) override;
+
+  Result<std::vector<Lease>> RunningLeases() override;
+
+  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
+                                                   const std::string& reason) override;
+
+  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                    const std::string& note) override;
+
+  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override;
+
+  Result<std::map<std::string, int64_t>> CountJobsByStatus() override;
+
+  Result<int64_t> QueueDepth() override;
+
+  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override;
+
+  Result<bool> WaitForQueued(double timeout_seconds) override;
+
+  // --- Results ------------------------------------------------------------------------------
+
+  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
+
+  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
+
+  Result<Model> GetModel(const std::string& model_id) override;
+
+  Result<std::vector<Model>> ListModels(const std::string& job_id) override;
+
+  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override;
+
+  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override;
+
+  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override;
+
+  Status PutArtifact(const Artifact& a) override;
+
+  // --- Datasets -----------------------------------------------------------------------------
+
+  Result<Dataset> CreateDataset(Dataset d) override;
+
+  Result<Dataset> GetDataset(const std::string& dataset_id) override;
+
+  Result<std::vector<Dataset>> ListDatasets() override;
+
+  // --- Copies -------------------------------------------------------------------------------
+
+  Status ImportJob(const JobRecord& j, const JobOutcome& r) override;
+
+  Status ImportDataset(const Dataset& d) override;
+
+  // --- Deletion -----------------------------------------------------------------------------
+
+  Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
+
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override;
+
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override;
+
+  // --- Maintenance --------------------------------------------------------------------------
+
+  Result<int> SchemaVersion() override;
+
+  // PostgreSQL checks its own pages; this checks what the store promises about its rows.
+  Result<std::string> IntegrityCheck() override;
+
+ private:
+  // Runs `body` in this process only, turning an escaping exception into kInternal.
+  template <typename R, typename F>
+  R Guard(F&& body) {
+    if (getpid() != pid_)
+      return Status(StatusCode::kFailedPrecondition,
+                    "this store was opened by process " + std::to_string(pid_) +
+                        " and cannot be used after fork; open a new one");
+    try {
+      return body();
+    } catch (const std::bad_alloc&) {
+      return Status(StatusCode::kInternal, "out of memory in the store");
+    } catch (const std::exception& e) {
+      return Status(StatusCode::kInternal,
+                    std::string("unexpected error in the store: ") + e.what());
+    } catch (...) {
+      return Status(StatusCode::kInternal, "unexpected error in the store");
+    }
+  }
+
+  // "Now" by the store's clock (unix seconds).
+  double Now() const { return clock_(); }
+
+  // A job became claimable: wakes the listeners (WaitForQueued) when the transaction commits.
+  Status NotifyQueued();
+
+  // The job with its documents, or kNotFound naming it.
+  Result<JobRecord> LoadJob(const std::string& job_id);
+
+  // Ok when the job exists, else kNotFound naming it.
+  Status RequireJob(const std::string& job_id);
+
+  // kNotFound for a part of a job: names the job when it is the job that is missing.
+  Status MissingPart(const std::string& job_id, const std::string& part);
+
+  // Why a guarded update of a running attempt touched no row (inside the caller's txn).
+  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id);
+
+  // One queued job with its documents and references (inside the caller's transaction).
+  Result<JobRecord> InsertJob(const NewJob& job);
+
+  // What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").
+  Status InsertRefs(const std::string& job_id, const std::string& spec_json);
+
+  // Inserts or replaces one artifact of a job (inside the caller's transaction).
+  Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now);
+
+  // The metrics, trajectories and models of an outcome (inside the caller's transaction).
+  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now);
+
+  // One trajectory row (inside the caller's transaction).
+  Status InsertTrajectory(const std::string& job_id, const Trajectory& t);
+
+  // The models of an outcome, each under its own id or a new one; an id that exists
+  // already is kFailedPrecondition (inside the caller's transaction).
+  Status InsertModels(const std::string& job_id, const std::vector<Model>& models, double now);
+
+  // Row i of a MODEL_COLUMNS query.
+  Result<Model> ReadModel(const Res& r, int i);
+
+  // Returns orphaned running jobs to the queue (or ends them), in one transaction.
+  Result<std::vector<JobRecord>> Requeue(Orphans which, double now, const std::string& worker_id,
+                                         const std::string& reason_in,
+                                         const std::vector<std::string>* spare = nullptr);
+
+  // The jobs that refer to `id` (a job, model or dataset), oldest first: its children,
+  // the specs that name it and the specs that name one of its models.
+  Result<std::vector<std::string>> ReferrerIds(const std::string& id);
+
+  // Deletes a job (job_id) or a dataset (dataset_id) and, with `cascade`, every job
+  // that refers to it, in one transaction.
+  Result<Deletion> DeleteWithReferrers(const std::string& job_id, const std::string& dataset_id,
+                                       bool cascade);
+
+  std::unique_ptr<Conn> c_;        // the one connection
+  std::function<double()> clock_;  // "now", unix seconds
+  pid_t pid_;                      // the process that opened the store (Guard refuses others)
+  bool listening_ = false;         // LISTEN jointlab_queued was sent (WaitForQueued)
+};
+
+}  // namespace jointlab::storage::pg
