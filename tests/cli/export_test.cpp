@@ -107,6 +107,85 @@ TEST_F(ExportCommandTest, TheReadmesDeployPathGivesTheEnginesCommands) {
       u.size(), wall, on, worst);
 }
 
+// A twin of a measured axis: an identification of a logged position loop in metres (the
+// linear + neural model, with a validation record), its model exported as C, and
+// examples/deploy/twin.c built against it and run on the validation record's u and y: its y_hat
+// is the job's own (the validation trajectory's yhat column) from the lead on.
+TEST_F(ExportCommandTest, TheTwinOfAMeasuredAxisRunsItsValidationRecordAsTheJobDid) {
+  auto record = [](double phase) {
+    std::vector<double> u(1500), y(1500);
+    double x = 0.0, v = 0.0;
+    for (size_t k = 0; k < u.size(); ++k) {
+      const double t = static_cast<double>(k) * 1e-3;
+      u[k] = 0.05 * std::sin(2 * M_PI * 1.2 * t + phase) + 0.01 * std::sin(2 * M_PI * 5.1 * t);
+      // A second-order loop with Coulomb friction: what the linear part leaves, the correction
+      // learns.
+      const double a = 1600.0 * (u[k] - x) - 60.0 * v - 0.4 * std::tanh(v / 0.002);
+      v += 1e-3 * a;
+      x += 1e-3 * v;
+      y[k] = x;
+    }
+    return std::pair{u, y};
+  };
+  auto samples = [](const std::pair<std::vector<double>, std::vector<double>>& r) {
+    std::ostringstream o;
+    o.precision(17);
+    o << R"({"kind":"samples","dt":0.001,"unit":"m","u":[)";
+    for (size_t k = 0; k < r.first.size(); ++k) o << (k ? "," : "") << r.first[k];
+    o << R"(],"y":[)";
+    for (size_t k = 0; k < r.second.size(); ++k) o << (k ? "," : "") << r.second[k];
+    o << "]}";
+    return o.str();
+  };
+  std::ofstream(D("spec.json")) << R"({"type":"identify","name":"axis twin","data":)"
+                                << samples(record(0.0)) << R"(,"validation":[)"
+                                << samples(record(1.0))
+                                << R"(],"rknn":{"structure":"linear_rknn","iterations":40}})";
+  ASSERT_EQ(
+      Sh(Bin() + " run " + D("spec.json") + " --out " + D("id") + " > " + D("run.txt") + " 2>&1"),
+      0)
+      << std::ifstream(D("run.txt")).rdbuf();
+  ASSERT_EQ(Sh(Bin() + " export " + D("id/linear_rknn_model.json") + " --format c --out " +
+               D("twin") + " > /dev/null 2>&1"),
+            0);
+  const std::string cc = std::string(JOINTLAB_CC) + " -std=c99 -Wall -Wextra -Werror -O2 -I " +
+                         D("twin") + " " + JOINTLAB_SOURCE_DIR + "/examples/deploy/twin.c " +
+                         D("twin/model.c") + " -lm -o " + D("twin.bin") + " > " + D("cc.txt") +
+                         " 2>&1";
+  ASSERT_EQ(Sh(cc), 0) << std::ifstream(D("cc.txt")).rdbuf();
+  // The friction is what the linear part cannot follow: the correction was kept, and is in the C.
+  std::stringstream header;
+  header << std::ifstream(D("twin/model.h")).rdbuf();
+  EXPECT_NE(header.str().find("neural correction e: an RKNN"), std::string::npos) << header.str();
+  const auto val = Columns(D("id/validation.csv"), {"u", "y", "yhat"});
+  {
+    std::ofstream r(D("uy.txt"));
+    r.precision(17);
+    for (size_t k = 0; k < val[0].size(); ++k) r << val[0][k] << " " << val[1][k] << "\n";
+  }
+  ASSERT_EQ(Sh(D("twin.bin") + " " + D("uy.txt") + " > " + D("yhat.txt") + " 2> " + D("twin.txt")),
+            0);
+  std::vector<double> twin;
+  {
+    std::ifstream in(D("yhat.txt"));
+    for (double v; in >> v;) twin.push_back(v);
+  }
+  ASSERT_GT(twin.size(), 500u);
+  const size_t lead = val[2].size() - twin.size();
+  EXPECT_LE(lead, 10u);
+  double worst = 0.0, peak = 0.0, se = 0.0;
+  for (double v : val[1]) peak = std::max(peak, std::abs(v));
+  for (size_t k = 0; k < twin.size(); ++k) {
+    worst = std::max(worst, std::abs(twin[k] - val[2][lead + k]));
+    se += (val[1][lead + k] - twin[k]) * (val[1][lead + k] - twin[k]);
+  }
+  EXPECT_LT(worst, 1e-12 * peak);
+  std::printf(
+      "[ measured ] twin.c on the validation record: %zu samples after a lead of %zu, max "
+      "difference from the job's yhat %.3g of the peak, RMS error %.3g m\n",
+      twin.size(), lead, worst / peak, std::sqrt(se / static_cast<double>(twin.size())));
+}
+
 // The README's "Deploy" section shows the program this test builds, verbatim.
 TEST(ExportReadmeTest, TheReadmeShowsTheProgramTheTestBuilds) {
   auto read = [](const std::string& p) {
