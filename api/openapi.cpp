@@ -813,8 +813,8 @@ void AddJobResponses(const std::string& id, json& op, json& responses) {
          "a download (Content-Disposition names it): a controller as controller.onnx (input "
          "r_window [batch, N4+1], output u [batch, 1], metadata jointlab.*) or, for C and for "
          "an RKNN (model.onnx the step, model_init.onnx the initial state; model.h/.c) and a "
-         "linear_rknn twin (model.h/.c: model_init from the first MODEL_LEAD measured samples, "
-         "model_step; C only so far), a tar archive of the files; ?file= gives one file"},
+         "linear_rknn twin (model.onnx the step, model_init.onnx the state after the first "
+         "lead samples; model.h/.c), a tar archive of the files; ?file= gives one file"},
         {"headers",
          {{"Content-Disposition",
            {{"description", "attachment; filename=\"controller-ID.onnx\""},
@@ -822,8 +822,8 @@ void AddJobResponses(const std::string& id, json& op, json& responses) {
         {"content",
          {{"application/onnx", binary}, {"application/x-tar", binary}, {"text/x-c", binary}}}};
     responses["409"] = ErrorResponse(
-        "the model cannot be exported: in this format (field format: a linear_rknn model as "
-        "ONNX) or from its stored form (field)");
+        "the model cannot be exported from its stored form (field), or not in this format "
+        "(field format)");
   }
 }
 

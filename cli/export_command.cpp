@@ -27,7 +27,7 @@ constexpr const char* kExportHelp =
     "                       [--token T]\n"
     "Writes a controller as controller.onnx or controller.h + controller.c, an RKNN as\n"
     "model.onnx + model_init.onnx or model.h + model.c, a linear_rknn model (the\n"
-    "identification of measured records) as model.h + model.c (C only so far).\n"
+    "identification of measured records) the same way, as a twin with its linear part.\n"
     "  MODEL_FILE   a model document: *_model.json of `jointlab run --out`, or what\n"
     "               GET /api/v1/models/ID returned\n"
     "  MODEL_ID     a model on the server of --server (token: --token or JOINTLAB_TOKEN)\n"

@@ -27,6 +27,10 @@ Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& 
                                                  const Provenance& p);
 /// model.onnx (the step) and model_init.onnx (the initial state), checked likewise.
 Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& m, const Provenance& p);
+/// model.onnx (the twin's step) and model_init.onnx (its state after the lead) of a linear +
+/// neural model, checked likewise; kInvalidArgument naming `format` for a lead of 1 sample.
+Result<std::vector<ExportedFile>> OnnxLinearRknn(const engine::LinearNeuralModel& m,
+                                                 const Provenance& p);
 /// controller.h and controller.c.
 std::vector<ExportedFile> CController(const engine::ControllerModel& c, const Provenance& p);
 /// model.h and model.c.

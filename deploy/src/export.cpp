@@ -142,10 +142,6 @@ Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
 
 Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o) {
   JL_RETURN_IF_ERROR(o.Validate());
-  if (o.format != Format::kC)
-    return Status::Invalid("format",
-                           "a linear_rknn model exports as C only so far (its ONNX twin, with "
-                           "the linear part's history in the state, is not written yet)");
   JL_RETURN_IF_ERROR(m.linear.Validate().WithFieldPrefix("model.linear"));
   if (m.neural_active) {
     const engine::RknnModel& n = m.neural;
@@ -167,8 +163,7 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
   const internal::Provenance p = ProvenanceOf(o, step, 1);
   Export e;
   e.period_s = step;
-  e.files = internal::CLinearRknn(m, p);
-  return e;
+  return WithFiles(std::move(e), o.format, m, p, internal::CLinearRknn, internal::OnnxLinearRknn);
 }
 
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {

@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "emit.h"
+#include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/mlp.h"
 
 namespace jointlab::deploy::internal {
@@ -70,6 +71,27 @@ class Graph {
     n->set_name(op + "_" + std::to_string(++nodes_));
     for (const std::string& i : inputs) n->add_input(i);
     n->add_output(out);
+    return out;
+  }
+
+  // Columns [begin, end) of a [batch, n] tensor.
+  std::string Columns(const std::string& x, int64_t begin, int64_t end, const std::string& out) {
+    return Node("Slice",
+                {x, Int64s(out + "_start", {begin}), Int64s(out + "_end", {end}),
+                 Int64s(out + "_axis", {1})},
+                out);
+  }
+  // The tensors side by side along the columns.
+  std::string Concat(const std::vector<std::string>& xs, const std::string& out) {
+    onnx::NodeProto* n = g_->add_node();
+    n->set_op_type("Concat");
+    n->set_name("Concat_" + std::to_string(++nodes_));
+    for (const std::string& i : xs) n->add_input(i);
+    n->add_output(out);
+    onnx::AttributeProto* a = n->add_attribute();
+    a->set_name("axis");
+    a->set_type(onnx::AttributeProto::INT);
+    a->set_i(1);
     return out;
   }
 
@@ -156,6 +178,63 @@ Result<ExportedFile> Finish(const onnx::ModelProto& m, const std::string& name) 
   return f;
 }
 
+// One RK4 step of eq. (4) in `g`, u held over it: from the state `x` [batch, states] and the
+// input `u` [batch, 1] (data unit), the tensors `next_state` and `y` = y_scale a h(x).
+// `u_divisor` > 0: u is divided by it and by a inside f's input weights instead (no scalar Div
+// before a MatMul: ONNX Runtime would fuse it into the MatMul's float alpha).
+void RknnStep(Graph& g, const engine::RknnModel& model, const std::string& x, const std::string& u,
+              const std::string& next_state, const std::string& y, double y_scale = 1.0,
+              double u_divisor = 0.0) {
+  const engine::RknnShape& s = model.shape;
+  const double* th = model.theta.data();
+  const engine::MlpView f(s.f(), th + s.OffsetF());
+  const engine::MlpView h(s.h(), th + s.OffsetH());
+  const double hs = model.scaling.ScaledStep();
+  // f's first layer split: W_x on the state, the last column w_u on the input.
+  Eigen::MatrixXd wx = f.Wh.leftCols(s.states), wu = f.Wh.rightCols(1);  // nf x nx, nf x 1
+  if (u_divisor > 0) wu /= u_divisor * model.scaling.angle;
+  const std::string us =
+      u_divisor > 0 ? u
+                    : g.Node("Div", {u, g.Scalar("angle_scale", model.scaling.angle)}, "u_scaled");
+  const Eigen::Map<const Eigen::MatrixXd> Wx(wx.data(), wx.rows(), wx.cols());
+  const Eigen::Map<const Eigen::MatrixXd> Wu(wu.data(), wu.rows(), wu.cols());
+  const std::string base = g.Dense("f_input", us, Wu, f.bh, "f_base");  // u w_u + b_h
+  const std::string wxn = g.Constant("f_state_w", {s.states, s.hidden_f}, [&] {
+    std::vector<double> t(static_cast<size_t>(s.states * s.hidden_f));
+    for (int c = 0; c < s.states; ++c)
+      for (int r = 0; r < s.hidden_f; ++r) t[static_cast<size_t>(c * s.hidden_f + r)] = Wx(r, c);
+    return t;
+  }());
+  int stage = 0;
+  auto F = [&](const std::string& at) {
+    const std::string q = std::to_string(++stage);
+    const std::string pre =
+        g.Node("Add", {g.Node("MatMul", {at, wxn}, "f_mm" + q), base}, "f_pre" + q);
+    const std::string act = g.Node("Tanh", {pre}, "f_act" + q);
+    std::vector<double> wot(static_cast<size_t>(s.hidden_f * s.states));
+    for (int c = 0; c < s.hidden_f; ++c)
+      for (int r = 0; r < s.states; ++r) wot[static_cast<size_t>(c * s.states + r)] = f.Wo(r, c);
+    if (stage == 1) {
+      g.Constant("f_out_w", {s.hidden_f, s.states}, wot);
+      g.Constant("f_out_b", {s.states}, {f.bo.data(), f.bo.data() + s.states});
+    }
+    return g.Node("Add", {g.Node("MatMul", {act, "f_out_w"}, "f_out_mm" + q), "f_out_b"}, "k" + q);
+  };
+  const std::string half = g.Scalar("half_step", 0.5 * hs), full = g.Scalar("step", hs);
+  const std::string w1 = g.Scalar("w_outer", hs / 6.0), w2 = g.Scalar("w_inner", hs / 3.0);
+  const std::string k1 = F(x);
+  const std::string k2 = F(g.Node("Add", {x, g.Node("Mul", {half, k1}, "d2")}, "s2"));
+  const std::string k3 = F(g.Node("Add", {x, g.Node("Mul", {half, k2}, "d3")}, "s3"));
+  const std::string k4 = F(g.Node("Add", {x, g.Node("Mul", {full, k3}, "d4")}, "s4"));
+  std::string acc = g.Node("Mul", {w1, k1}, "acc1");
+  acc = g.Node("Add", {acc, g.Node("Mul", {w2, k2}, "w_k2")}, "acc2");
+  acc = g.Node("Add", {acc, g.Node("Mul", {w2, k3}, "w_k3")}, "acc3");
+  acc = g.Node("Add", {acc, g.Node("Mul", {w1, k4}, "w_k4")}, "acc4");
+  g.Node("Add", {x, acc}, next_state);
+  const std::string hid = g.Node("Tanh", {g.Dense("h_hidden", x, h.Wh, h.bh, "h_pre")}, "h_act");
+  g.Dense("h_output", hid, h.Wo, h.bo, y, model.scaling.angle * y_scale);
+}
+
 }  // namespace
 
 Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& c,
@@ -201,11 +280,7 @@ Result<std::vector<ExportedFile>> OnnxController(const engine::ControllerModel& 
 
 Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const Provenance& p) {
   const engine::RknnShape& s = model.shape;
-  const double* th = model.theta.data();
-  const engine::MlpView f(s.f(), th + s.OffsetF());
-  const engine::MlpView h(s.h(), th + s.OffsetH());
-  const engine::MlpView in(s.i(), th + s.OffsetI());
-  const double hs = model.scaling.ScaledStep();
+  const engine::MlpView in(s.i(), model.theta.data() + s.OffsetI());
   std::vector<ExportedFile> files;
 
   {  // One RK4 step of eq. (4), u held over it.
@@ -223,49 +298,7 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
     Graph g(gp, p.precision);
     g.Input("state", s.states, "model state x_k (scaled, no unit)");
     g.Input("u", 1, "input u_k in " + p.unit);
-    const std::string a = g.Scalar("angle_scale", model.scaling.angle);
-    const std::string us = g.Node("Div", {"u", a}, "u_scaled");
-    // f's first layer split: W_x on the state, the last column w_u on the input.
-    Eigen::MatrixXd wx = f.Wh.leftCols(s.states), wu = f.Wh.rightCols(1);  // nf x nx, nf x 1
-    const Eigen::Map<const Eigen::MatrixXd> Wx(wx.data(), wx.rows(), wx.cols());
-    const Eigen::Map<const Eigen::MatrixXd> Wu(wu.data(), wu.rows(), wu.cols());
-    const std::string base = g.Dense("f_input", us, Wu, f.bh, "f_base");  // u w_u + b_h
-    const std::string wxn = g.Constant("f_state_w", {s.states, s.hidden_f}, [&] {
-      std::vector<double> t(static_cast<size_t>(s.states * s.hidden_f));
-      for (int c = 0; c < s.states; ++c)
-        for (int r = 0; r < s.hidden_f; ++r) t[static_cast<size_t>(c * s.hidden_f + r)] = Wx(r, c);
-      return t;
-    }());
-    int stage = 0;
-    auto F = [&](const std::string& x) {
-      const std::string q = std::to_string(++stage);
-      const std::string pre =
-          g.Node("Add", {g.Node("MatMul", {x, wxn}, "f_mm" + q), base}, "f_pre" + q);
-      const std::string act = g.Node("Tanh", {pre}, "f_act" + q);
-      std::vector<double> wot(static_cast<size_t>(s.hidden_f * s.states));
-      for (int c = 0; c < s.hidden_f; ++c)
-        for (int r = 0; r < s.states; ++r) wot[static_cast<size_t>(c * s.states + r)] = f.Wo(r, c);
-      if (stage == 1) {
-        g.Constant("f_out_w", {s.hidden_f, s.states}, wot);
-        g.Constant("f_out_b", {s.states}, {f.bo.data(), f.bo.data() + s.states});
-      }
-      return g.Node("Add", {g.Node("MatMul", {act, "f_out_w"}, "f_out_mm" + q), "f_out_b"},
-                    "k" + q);
-    };
-    const std::string half = g.Scalar("half_step", 0.5 * hs), full = g.Scalar("step", hs);
-    const std::string w1 = g.Scalar("w_outer", hs / 6.0), w2 = g.Scalar("w_inner", hs / 3.0);
-    const std::string k1 = F("state");
-    const std::string k2 = F(g.Node("Add", {"state", g.Node("Mul", {half, k1}, "d2")}, "s2"));
-    const std::string k3 = F(g.Node("Add", {"state", g.Node("Mul", {half, k2}, "d3")}, "s3"));
-    const std::string k4 = F(g.Node("Add", {"state", g.Node("Mul", {full, k3}, "d4")}, "s4"));
-    std::string acc = g.Node("Mul", {w1, k1}, "acc1");
-    acc = g.Node("Add", {acc, g.Node("Mul", {w2, k2}, "w_k2")}, "acc2");
-    acc = g.Node("Add", {acc, g.Node("Mul", {w2, k3}, "w_k3")}, "acc3");
-    acc = g.Node("Add", {acc, g.Node("Mul", {w1, k4}, "w_k4")}, "acc4");
-    g.Node("Add", {"state", acc}, "next_state");
-    const std::string hid =
-        g.Node("Tanh", {g.Dense("h_hidden", "state", h.Wh, h.bh, "h_pre")}, "h_act");
-    g.Dense("h_output", hid, h.Wo, h.bo, "y", model.scaling.angle);
+    RknnStep(g, model, "state", "u", "next_state", "y");
     g.Output("next_state", s.states, "model state x_k+1");
     g.Output("y", 1, "model output y_k = a h(x_k) in " + p.unit);
     auto file = Finish(m, "model.onnx");
@@ -290,6 +323,190 @@ Result<std::vector<ExportedFile>> OnnxRknn(const engine::RknnModel& model, const
         g.Node("Tanh", {g.Dense("i_hidden", zs, in.Wh, in.bh, "i_pre")}, "i_act");
     g.Dense("i_output", hid, in.Wo, in.bo, "state");
     g.Output("state", s.states, "model state x_0");
+    auto file = Finish(m, "model_init.onnx");
+    if (!file.ok()) return file.status();
+    files.push_back(std::move(*file));
+  }
+  return files;
+}
+
+Result<std::vector<ExportedFile>> OnnxLinearRknn(const engine::LinearNeuralModel& model,
+                                                 const Provenance& p) {
+  const engine::RknnShape& s = model.neural.shape;
+  const int n = model.linear.order, L = model.Lead();
+  const bool net = model.neural_active;
+  if (net && L < 2)
+    return Status::Invalid("format",
+                           "a linear_rknn model with a lead of 1 sample exports as C only (its "
+                           "first correction needs the input after the lead)");
+  const int S = 2 * n + (net ? s.states : 0);  // [u_k-1 .. u_k-n, y_lin_k-1 .. y_lin_k-n, x]
+  const std::vector<double>& b = model.linear.b;
+  const std::vector<double>& f = model.linear.f;
+  const std::string layout = "[u_k-1 .. u_k-" + std::to_string(n) + ", y_lin_k-1 .. y_lin_k-" +
+                             std::to_string(n) + (net ? ", x (the correction's RKNN state)" : "") +
+                             "]";
+  auto meta = [&](onnx::ModelProto& m) {
+    Meta(m, "jointlab.step_s", Str(model.Step()));
+    Meta(m, "jointlab.linear_order", std::to_string(n));
+    Meta(m, "jointlab.lead", std::to_string(L));
+    Meta(m, "jointlab.state_size", std::to_string(S));
+    Meta(m, "jointlab.neural_active", net ? "true" : "false");
+  };
+  std::vector<ExportedFile> files;
+  {  // One step: y_hat_k = y_lin_k + e_k from the state, then the state of k + 1.
+    onnx::ModelProto m = NewModel(
+        p, "linear_rknn_step",
+        "jointlab linear + neural twin, one step at " + Str(model.Step()) +
+            " s: y_hat_k = y_lin_k + e_scale h(x_k), y_lin the order " + std::to_string(n) +
+            " output-error model, x the RKNN on du/dt / u_scale; state " + layout +
+            "; start from the state model_init.onnx gives");
+    meta(m);
+    onnx::GraphProto* gp = m.mutable_graph();
+    gp->set_name("jointlab_linear_rknn_step");
+    Graph g(gp, p.precision);
+    g.Input("state", S, "twin state " + layout + ", signals in " + p.unit);
+    g.Input("u", 1, "input u_k in " + p.unit);
+    const std::string in = g.Concat({"state", "u"}, "state_u");
+    std::vector<double> lin(static_cast<size_t>(S + 1), 0.0),
+        shift(static_cast<size_t>(S + 1) * 2 * n, 0.0);
+    for (int i = 0; i < n; ++i) {
+      lin[static_cast<size_t>(i)] = b[static_cast<size_t>(i)];
+      lin[static_cast<size_t>(n + i)] = -f[static_cast<size_t>(i)];
+    }
+    auto at = [&](int row, int col) -> double& {
+      return shift[static_cast<size_t>(row * 2 * n + col)];
+    };
+    at(S, 0) = 1.0;  // u_k becomes the newest past input
+    for (int i = 1; i < n; ++i) {
+      at(i - 1, i) = 1.0;          // u_k-i
+      at(n + i - 1, n + i) = 1.0;  // y_lin_k-i
+    }
+    const std::string y_lin = g.Node("MatMul", {in, g.Constant("lin_w", {S + 1, 1}, lin)}, "y_lin");
+    std::vector<double> newest(static_cast<size_t>(2 * n), 0.0);
+    newest[static_cast<size_t>(n)] = 1.0;
+    const std::string hist = g.Node(
+        "Add",
+        {g.Node("MatMul", {in, g.Constant("shift_w", {S + 1, 2 * n}, shift)}, "hist_shifted"),
+         g.Node("Mul", {y_lin, g.Constant("newest_y_lin", {1, 2 * n}, newest)}, "hist_y_lin")},
+        "next_history");
+    if (net) {
+      // The correction's input, the rate ((u_k - u_k-1) / step) / u_scale, its scale in f's
+      // input weights.
+      const std::string du = g.Node("Sub", {"u", g.Columns("state", 0, 1, "u_prev")}, "du");
+      RknnStep(g, model.neural, g.Columns("state", 2 * n, S, "x"), du, "next_x", "e", model.e_scale,
+               model.Step() * model.u_scale);
+      g.Node("Add", {y_lin, "e"}, "y");
+      g.Concat({hist, "next_x"}, "next_state");
+    } else {
+      g.Node("Identity", {y_lin}, "y");
+      g.Node("Identity", {hist}, "next_state");
+    }
+    g.Output("next_state", S, "twin state of k + 1");
+    g.Output("y", 1, "y_hat_k in " + p.unit);
+    auto file = Finish(m, "model.onnx");
+    if (!file.ok()) return file.status();
+    files.push_back(std::move(*file));
+  }
+  {  // The state after the lead, from its measured u and y: linear maps and the RKNN's i(z).
+    onnx::ModelProto m = NewModel(
+        p, "linear_rknn_init",
+        "jointlab linear + neural twin, the state after the first " + std::to_string(L) +
+            " measured samples u, y (oldest first, in " + p.unit + "); then run model.onnx");
+    meta(m);
+    onnx::GraphProto* gp = m.mutable_graph();
+    gp->set_name("jointlab_linear_rknn_init");
+    Graph g(gp, p.precision);
+    g.Input("u", L, "the first " + std::to_string(L) + " inputs, oldest first, in " + p.unit);
+    g.Input("y", L, "the first " + std::to_string(L) + " outputs, oldest first, in " + p.unit);
+    const std::string in = g.Concat({"u", "y"}, "u_y");
+    // y_lin over the lead as a linear map of [u, y]: y_lin_k = y_k for k < n, then the recursion.
+    const int W = 2 * L;
+    std::vector<std::vector<double>> yl(static_cast<size_t>(L),
+                                        std::vector<double>(static_cast<size_t>(W), 0.0));
+    for (int k = 0; k < L; ++k) {
+      if (k < n) {
+        yl[static_cast<size_t>(k)][static_cast<size_t>(L + k)] = 1.0;
+        continue;
+      }
+      for (int i = 1; i <= n; ++i)
+        for (int c = 0; c < W; ++c)
+          yl[static_cast<size_t>(k)][static_cast<size_t>(c)] -=
+              f[static_cast<size_t>(i - 1)] *
+              yl[static_cast<size_t>(k - i)][static_cast<size_t>(c)];
+      for (int i = 1; i <= n; ++i)
+        yl[static_cast<size_t>(k)][static_cast<size_t>(k - i)] += b[static_cast<size_t>(i - 1)];
+    }
+    auto columns = [&](int cols, auto fill) {  // a [W, cols] map, row-major
+      std::vector<double> w(static_cast<size_t>(W * cols), 0.0);
+      for (int c = 0; c < cols; ++c)
+        for (int r = 0; r < W; ++r) w[static_cast<size_t>(r * cols + c)] = fill(r, c);
+      return w;
+    };
+    const std::string hist =
+        g.Node("MatMul",
+               {in, g.Constant("history_w", {W, 2 * n},
+                               columns(2 * n,
+                                       [&](int r, int c) {
+                                         return c < n ? (r == L - 1 - c ? 1.0 : 0.0)
+                                                      : yl[static_cast<size_t>(L - 1 - (c - n))]
+                                                          [static_cast<size_t>(r)];
+                                       }))},
+               "history");
+    if (net) {
+      const std::string du =
+          g.Node("MatMul",
+                 {in, g.Constant("du_w", {W, s.n1},
+                                 columns(s.n1,
+                                         [&](int r, int c) {
+                                           const int j = L - s.n1 + c,
+                                                     q = j > 0 ? j : 1;  // rate_0 = rate_1
+                                           return r == q ? 1.0 : r == q - 1 ? -1.0 : 0.0;
+                                         }))},
+                 "du");
+      const std::string ys = g.Node(
+          "MatMul",
+          {in,
+           g.Constant(
+               "y_w", {W, s.n2},
+               columns(s.n2, [&](int r, int c) { return r == L + (L - s.n2 + c) ? 1.0 : 0.0; }))},
+          "y_window");
+      const std::string yls = g.Node(
+          "MatMul",
+          {in, g.Constant(
+                   "y_lin_w", {W, s.n2},
+                   columns(s.n2,
+                           [&](int r, int c) {
+                             return yl[static_cast<size_t>(L - s.n2 + c)][static_cast<size_t>(r)];
+                           }))},
+          "y_lin_window");
+      const std::string res = g.Node("Sub", {ys, yls}, "residual");
+      // z = [rates, residuals / e_scale] / a into i's first layer, the scales in its weights
+      // (a scalar Div before a MatMul would become ONNX Runtime's float alpha).
+      const engine::MlpView iv(s.i(), model.neural.theta.data() + s.OffsetI());
+      const double a = model.neural.scaling.angle;
+      auto part = [&](const std::string& name, int col0, int cols, double divisor) {
+        std::vector<double> w(static_cast<size_t>(cols * s.hidden_i));
+        for (int c = 0; c < cols; ++c)
+          for (int r = 0; r < s.hidden_i; ++r)
+            w[static_cast<size_t>(c * s.hidden_i + r)] = iv.Wh(r, col0 + c) / divisor;
+        return g.Constant(name, {cols, s.hidden_i}, w);
+      };
+      const std::string rates = g.Node(
+          "MatMul", {du, part("i_rate_w", 0, s.n1, model.Step() * model.u_scale * a)}, "i_rate");
+      const std::string resid = g.Node(
+          "MatMul", {res, part("i_residual_w", s.n1, s.n2, model.e_scale * a)}, "i_residual");
+      const std::string pre = g.Node(
+          "Add",
+          {g.Node("Add", {rates, resid}, "i_mm"),
+           g.Constant("i_hidden_b", {s.hidden_i}, {iv.bh.data(), iv.bh.data() + s.hidden_i})},
+          "i_pre");
+      const std::string hid = g.Node("Tanh", {pre}, "i_act");
+      g.Dense("i_output", hid, iv.Wo, iv.bo, "x0");
+      g.Concat({hist, "x0"}, "state");
+    } else {
+      g.Node("Identity", {hist}, "state");
+    }
+    g.Output("state", S, "twin state " + layout + " after the lead");
     auto file = Finish(m, "model_init.onnx");
     if (!file.ok()) return file.status();
     files.push_back(std::move(*file));

@@ -220,14 +220,18 @@ TEST_F(ExportCommandTest, BadUsageAndBadModelsExitTwo) {
   err.str("");
   err << std::ifstream(D("err.txt")).rdbuf();
   EXPECT_NE(err.str().find("--period"), std::string::npos) << err.str();
-  // The linear + neural model exports as C only so far.
-  EXPECT_EQ(Sh(Bin() + " export " + D("paper/linear_rknn_model.json") + " --out " + D("o") +
-               " 2> " + D("err.txt") + " > /dev/null"),
+  // The linear + neural model runs at its own step only; as ONNX and as C.
+  EXPECT_EQ(Sh(Bin() + " export " + D("paper/linear_rknn_model.json") + " --period 0.0005 --out " +
+               D("o") + " 2> " + D("err.txt") + " > /dev/null"),
             2);
   EXPECT_FALSE(fs::exists(D("o")));  // nothing written for a refused export
   err.str("");
   err << std::ifstream(D("err.txt")).rdbuf();
-  EXPECT_NE(err.str().find("--format"), std::string::npos) << err.str();
+  EXPECT_NE(err.str().find("--period"), std::string::npos) << err.str();
+  EXPECT_EQ(Sh(Bin() + " export " + D("paper/linear_rknn_model.json") + " --out " + D("lin") +
+               " > /dev/null 2>&1"),
+            0);
+  EXPECT_TRUE(fs::exists(D("lin/model.onnx")) && fs::exists(D("lin/model_init.onnx")));
   EXPECT_EQ(Sh(Bin() + " export " + D("paper/linear_rknn_model.json") + " --format c --out " +
                D("lin") + " > /dev/null 2>&1"),
             0);

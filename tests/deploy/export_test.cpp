@@ -573,6 +573,12 @@ engine::LinearNeuralModel MakeLinearRknn(const LinearRknnCase& c, uint64_t seed)
   return m;
 }
 
+std::string Fmt(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+
 class LinearRknnExportTest
     : public ::testing::TestWithParam<std::tuple<LinearRknnCase, Precision>> {};
 
@@ -639,6 +645,107 @@ TEST_P(LinearRknnExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
               PrecisionName(p), twin.size(), dt.rel);
 }
 
+// The ONNX twin against the C twin in double (which runs a record as the engine simulates it,
+// above): the step on 10 000 random (state, u) and the initial state on 10 000 random leads.
+TEST_P(LinearRknnExportTest, OnnxRuntimeGivesTheCTwinsStepAndInitialState) {
+  const auto& [c, p] = GetParam();
+  const engine::LinearNeuralModel m = MakeLinearRknn(c, 11);
+  ExportOptions o = Options(Format::kOnnx, p, 0.0);
+  o.unit = "m";
+  auto e = ExportLinearRknn(m, o);
+  if (m.neural_active && m.Lead() < 2) {  // the first correction needs the input after the lead
+    ASSERT_FALSE(e.ok());
+    EXPECT_EQ(e.status().field(), "format");
+    return;
+  }
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->files.size(), 2u);
+  TempDir d;
+  WriteFiles(*e, d);
+  for (const char* f : {"model.onnx", "model_init.onnx"}) {
+    const json meta = PythonCheck(d / f);
+    EXPECT_EQ(meta.value("opset", 0), 17);
+    EXPECT_EQ(meta["meta"].value("jointlab.lead", ""), std::to_string(m.Lead()));
+    EXPECT_EQ(meta["meta"].value("jointlab.unit", ""), "m");
+  }
+  auto ce = ExportLinearRknn(m, Options(Format::kC, Precision::kDouble, 0.0));
+  ASSERT_TRUE(ce.ok());
+  WriteFiles(*ce, d);
+  void* h = CompileC(d, "model.c");
+  ASSERT_NE(h, nullptr);
+  auto init = reinterpret_cast<TwinInitFn>(dlsym(h, "model_init"));
+  auto step = reinterpret_cast<TwinStepFn>(dlsym(h, "model_step"));
+  ASSERT_TRUE(init && step);
+  const int n = m.linear.order, L = m.Lead();
+  const int S = 2 * n + (m.neural_active ? m.neural.shape.states : 0);  // the struct's doubles
+  std::mt19937_64 g(13);
+  std::uniform_real_distribution<double> pos(-0.1, 0.1), st(-2, 2), small(-1e-3, 1e-3);
+  std::vector<double> X, U, next, Y, LU, LY, X0;
+  for (int k = 0; k < kWindows; ++k) {
+    std::vector<double> x(static_cast<size_t>(S));
+    for (int i = 0; i < S; ++i) x[static_cast<size_t>(i)] = i < 2 * n ? pos(g) : st(g);
+    const double u = x[0] + small(g);  // a step's move from the last input
+    X.insert(X.end(), x.begin(), x.end());
+    U.push_back(u);
+    Y.push_back(step(x.data(), u));
+    next.insert(next.end(), x.begin(), x.end());
+    std::vector<double> lu(static_cast<size_t>(L)), ly(static_cast<size_t>(L));
+    double walk = pos(g);
+    for (int j = 0; j < L; ++j) {
+      lu[static_cast<size_t>(j)] = (walk += small(g));
+      ly[static_cast<size_t>(j)] = walk + small(g);
+    }
+    LU.insert(LU.end(), lu.begin(), lu.end());
+    LY.insert(LY.end(), ly.begin(), ly.end());
+    std::vector<double> x0(static_cast<size_t>(S));
+    init(lu.data(), ly.data(), x0.data());
+    X0.insert(X0.end(), x0.begin(), x0.end());
+  }
+  dlclose(h);
+  auto ort = OrtRun(d / "model.onnx", p, {{"state", {X, S}}, {"u", {U, 1}}}, kWindows,
+                    {"next_state", "y"});
+  auto ort0 =
+      OrtRun(d / "model_init.onnx", p, {{"u", {LU, L}}, {"y", {LY, L}}}, kWindows, {"state"});
+  const double tol = p == Precision::kDouble ? 1e-12 : 1e-5;
+  const Diff dn = Compare(ort["next_state"], next, 1e-3), dy = Compare(ort["y"], Y, 1e-3),
+             d0 = Compare(ort0["state"], X0, 1e-3);
+  EXPECT_LT(dn.rel, tol);
+  EXPECT_LT(dy.rel, tol);
+  // The correction's start reads the residual y - y_lin over e_scale (2e-4 m of a 0.1 m
+  // signal): in float that costs digits whatever computes it, so the float graph is held to the
+  // float C's own error on the same leads.
+  double c_float = 0.0;
+  if (p == Precision::kFloat) {
+    TempDir fd;
+    auto fe = ExportLinearRknn(m, Options(Format::kC, Precision::kFloat, 0.0));
+    ASSERT_TRUE(fe.ok());
+    WriteFiles(*fe, fd);
+    void* fh = CompileC(fd, "model.c");
+    ASSERT_NE(fh, nullptr);
+    auto finit = reinterpret_cast<TwinInitFnF>(dlsym(fh, "model_init"));
+    ASSERT_TRUE(finit);
+    std::vector<float> lu(static_cast<size_t>(L)), ly(static_cast<size_t>(L)),
+        x0(static_cast<size_t>(S));
+    std::vector<double> got;
+    for (int k = 0; k < kWindows; ++k) {
+      for (int j = 0; j < L; ++j) {
+        lu[static_cast<size_t>(j)] = static_cast<float>(LU[static_cast<size_t>(k * L + j)]);
+        ly[static_cast<size_t>(j)] = static_cast<float>(LY[static_cast<size_t>(k * L + j)]);
+      }
+      finit(lu.data(), ly.data(), x0.data());
+      got.insert(got.end(), x0.begin(), x0.end());
+    }
+    dlclose(fh);
+    c_float = Compare(got, X0, 1e-3).rel;
+  }
+  EXPECT_LT(d0.rel, p == Precision::kDouble ? tol : std::max(tol, 2 * c_float));
+  std::printf(
+      "[ measured ] ONNX Runtime linear + neural twin (%s, %s): next state %.3g, y %.3g, state "
+      "after the lead %.3g (max relative to the C twin in double%s)\n",
+      c.name, PrecisionName(p), dn.rel, dy.rel, d0.rel,
+      p == Precision::kFloat ? (", the float C's " + Fmt(c_float)).c_str() : "");
+}
+
 INSTANTIATE_TEST_SUITE_P(
     ShapesAndPrecisions, LinearRknnExportTest,
     ::testing::Combine(
@@ -653,18 +760,15 @@ INSTANTIATE_TEST_SUITE_P(
              (std::get<1>(i.param) == Precision::kDouble ? "Double" : "Float");
     });
 
-TEST(LinearRknnExportTest, OnnxAndAnotherPeriodAreRefusedNamingTheField) {
+TEST(LinearRknnExportTest, AnotherPeriodAndBadScalesAreRefusedNamingTheField) {
   const engine::LinearNeuralModel m =
       MakeLinearRknn(LinearRknnCase{"x", {0.9}, {4, 16, 8, 8, 5, 5}, true}, 3);
-  auto onnx = ExportLinearRknn(m, Options(Format::kOnnx, Precision::kDouble, 0.0));
-  ASSERT_FALSE(onnx.ok());
-  EXPECT_EQ(onnx.status().field(), "format");
   auto period = ExportLinearRknn(m, Options(Format::kC, Precision::kDouble, 5e-4));
   ASSERT_FALSE(period.ok());
   EXPECT_EQ(period.status().field(), "control_period_s");
   engine::LinearNeuralModel bad = m;
   bad.e_scale = 0.0;
-  auto scale = ExportLinearRknn(bad, Options(Format::kC, Precision::kDouble, 0.0));
+  auto scale = ExportLinearRknn(bad, Options(Format::kOnnx, Precision::kDouble, 0.0));
   ASSERT_FALSE(scale.ok());
   EXPECT_EQ(scale.status().field(), "model.e_scale");
   bad = m;

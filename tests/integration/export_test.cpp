@@ -140,6 +140,15 @@ TEST_F(ExportTest, TheLinearModelComesAsACTwinThatCompilesWithWerror) {
             0);
   EXPECT_EQ(ReadAll(out + "/model.h"), h);
   EXPECT_EQ(ReadAll(out + "/model.c"), ReadAll(dir + "/model.c"));
+  // As ONNX: the twin's step and its state after the lead, in a tar.
+  Reply o = api_->Get("/api/v1/models/" + m + "/export");
+  ASSERT_EQ(o.status, 200) << o.body;
+  EXPECT_EQ(o.header("Content-Disposition"),
+            "attachment; filename=\"model-" + m + "-onnx-double.tar\"");
+  Reply init = api_->Get("/api/v1/models/" + m + "/export?file=model_init.onnx");
+  ASSERT_EQ(init.status, 200);
+  EXPECT_EQ(init.header("Content-Type"), "application/onnx");
+  EXPECT_NE(init.body.find("jointlab.lead"), std::string::npos);
 }
 
 TEST_F(ExportTest, TheRknnComesAsATwin) {
@@ -174,10 +183,10 @@ TEST_F(ExportTest, RefusalsNameTheirParameter) {
   EXPECT_EQ(field("file=model.c", 400), "file");
   EXPECT_EQ(field("format=c&prefix=Axis1", 400), "prefix");
   EXPECT_EQ(field("prefix=axis1", 400), "prefix");  // ONNX has no prefix
-  // The linear + neural model exports as C only so far: ONNX is the model's conflict.
-  Reply lin = api_->Get("/api/v1/models/" + Model("linear_rknn") + "/export");
-  EXPECT_EQ(lin.status, 409) << lin.body;
-  EXPECT_EQ(lin.doc["error"].value("field", ""), "format");
+  // The linear + neural model exports at its own step only.
+  Reply lin = api_->Get("/api/v1/models/" + Model("linear_rknn") + "/export?period=0.0005");
+  EXPECT_EQ(lin.status, 400) << lin.body;
+  EXPECT_EQ(lin.doc["error"].value("field", ""), "period");
   EXPECT_EQ(api_->Get("/api/v1/models/" + Model("rknn") + "/export?period=0.001").status, 400);
   EXPECT_EQ(api_->Get("/api/v1/models/0000000000000000000000000a/export").status, 404);
   EXPECT_EQ(api_->Get("/api/v1/models/" + c).status, 200);  // the model itself is untouched

@@ -286,14 +286,12 @@ function useModel(m, controllerLabel) {
     : h('a', { href: href('#/new', { type: 'train_controller', model: m.id }) }, 'train a controller through it');
 }
 
-/** A model's deployable files (ONNX, C; the server names the download). A linear + neural
- * twin exports as C only so far. */
+/** A model's deployable files (ONNX, C; the server names the download). */
 function exportLinks(m) {
   if (m.kind !== 'controller' && m.kind !== 'rknn' && m.kind !== 'linear_rknn') return null;
   const what = { controller: 'controller', rknn: 'RKNN twin', linear_rknn: 'linear + neural twin' }[m.kind];
   const a = (format, precision, label) => h('a', { href: urls.modelExport(m.id, format, precision), download: '', class: 'export', title: `${what} as ${format === 'c' ? 'C99 (a tar of .h and .c)' : 'ONNX, opset 17'} in ${precision}` }, label);
-  const c = [' · ', a('c', 'double', 'C'), ' · ', a('c', 'float', 'C float')];
-  return m.kind === 'linear_rknn' ? c : [' · ', a('onnx', 'double', 'ONNX'), ...c];
+  return [' · ', a('onnx', 'double', 'ONNX'), ' · ', a('c', 'double', 'C'), ' · ', a('c', 'float', 'C float')];
 }
 
 function dataCard(doc) {

@@ -85,12 +85,16 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
 Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o);
 
 /// A linear + neural model (the identification of measured records) as a digital twin run sample
-/// by sample at its step. C only: model.h + model.c with model_init(u, y, s), which reads the
-/// first Lead() measured samples (u, y oldest first, data unit), and model_step(s, u_k)
-/// returning y_hat_k, k >= Lead(), equal to LinearNeuralModel::Simulate on the same record; the
-/// linear part's past inputs and outputs and the correction's RKNN state live in a model_state
-/// struct. ONNX is refused naming `format` (not yet). kInvalidArgument naming the field when the
-/// model or the options do not hold.
+/// by sample at its step, from the first Lead() measured samples (u, y oldest first, data unit);
+/// y_hat_k for k >= Lead() equals LinearNeuralModel::Simulate on the same record. The twin's
+/// state is [u_k-1 .. u_k-n, y_lin_k-1 .. y_lin_k-n, x] (the linear part's past inputs and
+/// outputs, newest first, then the correction's RKNN state when it is active). C: model.h +
+/// model.c with model_init(u, y, s) and model_step(s, u_k) returning y_hat_k, the state in a
+/// model_state struct. ONNX: model.onnx (inputs `state` [batch, 2n + states], `u` [batch, 1];
+/// outputs `next_state`, `y`) and model_init.onnx (inputs `u`, `y` [batch, Lead()]; output
+/// `state`); a model with a lead of 1 sample and an active correction exports as C only
+/// (kInvalidArgument naming `format`). kInvalidArgument naming the field when the model or the
+/// options do not hold.
 Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o);
 
 /// The files as one POSIX ustar archive (regular files, mode 0644, mtime `mtime` unix s).
