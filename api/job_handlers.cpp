@@ -140,13 +140,15 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     }
     f.type = *s;
   }
-  if (const std::string* s = q("parent")) {
+  if (const std::string* s = q("parent"); s && *s == "none") {
+    f.top_level = true;  // no study's children (no id of ours is 4 characters long)
+  } else if (s) {
     const bool ok =
         !s->empty() && s->size() <= 64 && std::all_of(s->begin(), s->end(), [](char ch) {
           return std::isalnum(static_cast<unsigned char>(ch)) != 0;
         });
     if (!ok) {
-      SendError(res, Err(400, codes::kInvalidQuery, "must be a job id", "parent"));
+      SendError(res, Err(400, codes::kInvalidQuery, "must be a job id or none", "parent"));
       return;
     }
     f.parent_id = *s;

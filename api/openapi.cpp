@@ -642,7 +642,8 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"name", op_id == "createDataset"
                    ? "the dataset's name"
                    : "only jobs whose name contains this (ASCII case ignored)"},
-      {"parent", "only the children of this job (a study's)"},
+      {"parent",
+       "only the children of this job (a study's); none: only jobs that are no study's children"},
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page"},
       {"format", op_id == "exportModel"

@@ -131,6 +131,7 @@ Result<JobPage> PgStore::ListJobs(const JobFilter& f) {
     if (!f.name_contains.empty())
       sql += " AND strpos(lower(name), lower(" + bind(P(f.name_contains)) + ")) > 0";
     if (!f.parent_id.empty()) sql += " AND parent_id = " + bind(P(f.parent_id));
+    if (f.top_level) sql += " AND (parent_id IS NULL OR parent_id = '')";
     if (!f.cursor.empty()) {
       const std::string t = bind(P(cursor_time));
       sql += " AND (created_at, id) < (" + t + "::float8, " + bind(P(cursor_id)) + ")";

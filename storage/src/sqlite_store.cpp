@@ -71,7 +71,7 @@ Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
     if (!filter.cursor.empty()) {
       JL_RETURN_IF_ERROR(internal::DecodeCursor(filter.cursor, &cursor_time, &cursor_id));
     }
-    // The SQL is assembled from fixed fragments only; every value is bound. Each of the 32
+    // The SQL is assembled from fixed fragments only; every value is bound. Each of the 64
     // shapes is prepared once and cached.
     std::string sql = filter.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE 1"
                                        : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE 1";
@@ -79,6 +79,7 @@ Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
     if (!filter.type.empty()) sql += " AND type = ?2";
     if (!filter.name_contains.empty()) sql += " AND instr(lower(name), lower(?3)) > 0";
     if (!filter.parent_id.empty()) sql += " AND parent_id = ?4";
+    if (filter.top_level) sql += " AND (parent_id IS NULL OR parent_id = '')";
     if (!filter.cursor.empty()) sql += " AND (created_at, id) < (?5, ?6)";
     sql += " ORDER BY created_at DESC, id DESC LIMIT ?7";
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(sql));

@@ -66,6 +66,13 @@ TEST_F(StudyTest, TheStatisticsAreThoseOfTheChildren) {
   // Independently: each child's own document, grouped by the value its spec holds.
   const std::vector<json> kids = Children(*api_, id);
   ASSERT_EQ(kids.size(), 6u);
+  // ?parent=none lists the study and none of its children.
+  const Reply top = api_->Get("/api/v1/jobs?parent=none&limit=1000");
+  ASSERT_EQ(top.status, 200) << top.body;
+  ASSERT_FALSE(top.doc["jobs"].empty());
+  EXPECT_EQ(top.doc["jobs"][0]["id"], id);
+  for (const json& j : top.doc["jobs"]) EXPECT_TRUE(j["parent_id"].is_null()) << j.dump();
+  EXPECT_EQ(api_->Get("/api/v1/jobs?parent=no-ne").status, 400);
   std::map<int, std::vector<json>> by_f;
   std::set<int> seeds;
   for (const json& k : kids) {

@@ -448,6 +448,24 @@ TEST_P(AnyStoreTest, ListFiltersAndOrder) {
   ASSERT_EQ(page->jobs.size(), 1u);  // run 2 (run 0 was cancelled)
   EXPECT_EQ(page->jobs[0].name, "run 2");
 
+  // Only the jobs that are nobody's children: the experiment and runs 3 to 5, newest first, a
+  // page at a time.
+  f = JobFilter{};
+  f.top_level = true;
+  page = s->ListJobs(f);
+  ASSERT_TRUE(page.ok());
+  ASSERT_EQ(page->jobs.size(), 4u);
+  EXPECT_EQ(page->jobs[0].name, "run 5");
+  EXPECT_EQ(page->jobs[3].id, parent.id);
+  for (const auto& j : page->jobs) EXPECT_TRUE(j.parent_id.empty()) << j.name;
+  f.limit = 3;
+  page = s->ListJobs(f);
+  ASSERT_EQ(page->jobs.size(), 3u);
+  f.cursor = page->next_cursor;
+  page = s->ListJobs(f);
+  ASSERT_EQ(page->jobs.size(), 1u);
+  EXPECT_EQ(page->jobs[0].id, parent.id);
+
   f = JobFilter{};
   f.status = "done";
   EXPECT_EQ(s->ListJobs(f).status().code(), StatusCode::kInvalidArgument);

@@ -459,6 +459,16 @@ test('a study shows its ranked configurations, sorts them, and links the childre
   const kids = (await apiJson(server.base, `/api/v1/jobs?parent=${id}`)).body.jobs;
   assert.equal(kids.length, 6);
   const page = await newPage();
+  // The jobs list shows the study, not its children, unless asked.
+  await page.goto(`${server.base}/#/jobs`);
+  await page.waitForSelector(`#jobs-table tr[data-id="${id}"]`);
+  for (const k of kids) assert.equal(await page.$(`#jobs-table tr[data-id="${k.id}"]`), null, 'a child is listed');
+  await page.check('#filter-children');
+  await page.waitForSelector(`#jobs-table tr[data-id="${kids[0].id}"]`);
+  assert.match(page.url(), /children=1/);
+  await page.goto(`${server.base}/#/jobs?parent=${id}`);
+  await page.waitForSelector(`#jobs-table tr[data-id="${kids[5].id}"]`);
+  assert.equal(await page.$$eval('#jobs-table tbody tr', (rs) => rs.length), 6);
   await page.goto(`${server.base}/#/job/${kids[0].id}`);
   await page.waitForSelector('#parent-study');
   assert.equal(await page.textContent('#parent-study'), id);

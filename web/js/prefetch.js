@@ -3,7 +3,7 @@
 (function () {
   var h = location.hash;
   if (h === '' || h === '#' || h === '#/' || h === '#/jobs') {
-    window.__jointlabFirstJobs = fetch('/api/v1/jobs?limit=50', { headers: { Accept: 'application/json' }, cache: 'no-store' })
+    window.__jointlabFirstJobs = fetch('/api/v1/jobs?parent=none&limit=50', { headers: { Accept: 'application/json' }, cache: 'no-store' })
       .then(function (r) { return r.ok ? r.json() : Promise.reject(new Error('HTTP ' + r.status)); });
     window.__jointlabFirstJobs.catch(function () {});
   }

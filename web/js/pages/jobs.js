@@ -78,7 +78,11 @@ function finishedNote(job) {
 export async function render(main, route) {
   await metricCatalogue;
   const p = route.params;
-  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '', parent: p.get('parent') || '' };
+  // A study's children are listed on its page and under ?parent=ID; the list itself shows the
+  // jobs that are nobody's children unless asked (children=1).
+  const ofStudy = p.get('parent') || '';
+  const withChildren = p.get('children') === '1';
+  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '', parent: ofStudy || (withChildren ? '' : 'none') };
   const cursor = p.get('cursor') || '';
   const key = JSON.stringify(filter);
   if (trail.key !== key) {
@@ -87,12 +91,15 @@ export async function render(main, route) {
   }
   if (!cursor) trail.stack = [];
 
-  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, parent: filter.parent, ...params }), replaceEntry);
+  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, parent: ofStudy, children: withChildren ? '1' : '', ...params }), replaceEntry);
 
   // --- filters ---
   const statusSel = h('select', { id: 'filter-status', 'aria-label': 'Status' }, h('option', { value: '' }, 'any status'), STATUSES.map((s) => h('option', { value: s, selected: s === filter.status }, s)));
   const typeSel = h('select', { id: 'filter-type', 'aria-label': 'Type' }, h('option', { value: '' }, 'any type'), TYPES.map((t) => h('option', { value: t, selected: t === filter.type }, t)));
   const search = h('input', { id: 'filter-name', type: 'search', placeholder: 'Search by name  ( / )', value: filter.name, 'aria-label': 'Search by name', 'data-shortcut': 'search', autocomplete: 'off' });
+  const childrenBox = h('input', { type: 'checkbox', id: 'filter-children', checked: withChildren || !!ofStudy, disabled: !!ofStudy });
+  const childrenLabel = h('label', { class: 'inline-check', title: ofStudy ? `the children of study ${ofStudy}` : 'list the jobs studies queued too' }, childrenBox, ' study children');
+  childrenBox.addEventListener('change', () => nav({ children: childrenBox.checked ? '1' : '', cursor: '' }));
   statusSel.addEventListener('change', () => nav({ status: statusSel.value, cursor: '' }));
   typeSel.addEventListener('change', () => nav({ type: typeSel.value, cursor: '' }));
   let searchTimer = 0;
@@ -161,7 +168,7 @@ export async function render(main, route) {
   refreshHeads();
   const headerRow = h('div', { class: 'page-head' },
     h('h1', null, 'Jobs'),
-    h('div', { class: 'filters', role: 'search' }, statusSel, typeSel, search),
+    h('div', { class: 'filters', role: 'search' }, statusSel, typeSel, search, childrenLabel),
     h('span', { class: 'spacer' }),
     chooser, clearSel, compareBtn,
     h('a', { class: 'button primary', href: '#/new' }, 'New job'));
@@ -234,7 +241,8 @@ export async function render(main, route) {
   }
 
   function matches(job) {
-    return (!filter.status || job.status === filter.status) && (!filter.type || job.type === filter.type) && (!filter.name || (job.name || '').toLowerCase().includes(filter.name.toLowerCase()));
+    const parentOk = filter.parent === 'none' ? !job.parent_id : !filter.parent || job.parent_id === filter.parent;
+    return parentOk && (!filter.status || job.status === filter.status) && (!filter.type || job.type === filter.type) && (!filter.name || (job.name || '').toLowerCase().includes(filter.name.toLowerCase()));
   }
 
   function renderPage() {
@@ -281,8 +289,8 @@ export async function render(main, route) {
     try {
       const early = window.__jointlabFirstJobs;
       window.__jointlabFirstJobs = null;
-      const plain = !cursor && !filter.status && !filter.type && !filter.name && !filter.parent && !extras.length;
-      page = early && plain ? await early.catch(() => listJobs({ limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras }, abort.signal);
+      const plain = !cursor && !filter.status && !filter.type && !filter.name && filter.parent === 'none' && !extras.length;
+      page = early && plain ? await early.catch(() => listJobs({ parent: 'none', limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras }, abort.signal);
       replace(errBox);
       renderPage();
       if (!window.__jointlabFirstScreen) {

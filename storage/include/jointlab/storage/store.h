@@ -47,6 +47,7 @@ struct JobFilter {
   std::string type;           ///< exact type, or empty
   std::string name_contains;  ///< substring of the name, ASCII case ignored; or empty
   std::string parent_id;      ///< children of this job only, or empty
+  bool top_level = false;     ///< only jobs that are no other job's children (a study's)
   int limit = 50;             ///< page size, 1..1000
   std::string cursor;         ///< JobPage::next_cursor of the previous page; empty = first page
   /// false: spec_json and result_json are left empty (a list that needs the digest only
