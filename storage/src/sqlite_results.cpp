@@ -151,25 +151,7 @@ Result<Dataset> SqliteStore::CreateDataset(Dataset d) {
     const double now = Now();
     if (d.created_at == 0) d.created_at = now;
     d.id = GenerateId(now);
-    const Float64Bytes bytes(d.data);
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    {
-      ST_ASSIGN_OR_RETURN(
-          Query q,
-          db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, "
-                       "n_rows, columns, data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
-      q.Bind(1, d.id)
-          .Bind(2, d.name)
-          .Bind(3, d.dt)
-          .Bind(4, d.created_at)
-          .Bind(5, static_cast<int64_t>(d.columns.size()))
-          .Bind(6, d.rows)
-          .Bind(7, internal::EncodeColumns(d.columns))
-          .BindBlobStatic(8, bytes.data, bytes.size)
-          .Bind(9, d.unit);
-      JL_RETURN_IF_ERROR(q.Run());
-    }
-    JL_RETURN_IF_ERROR(txn.Commit());
+    JL_RETURN_IF_ERROR(InsertDataset(d));
     return std::move(d);
   });
 }
@@ -286,22 +268,25 @@ Status SqliteStore::ImportDataset(const Dataset& d) {
   return Guard<Status>([&]() -> Status {
     JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
     JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-    const Float64Bytes bytes(d.data);
-    ST_ASSIGN_OR_RETURN(
-        Query q,
-        db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, n_rows, columns, "
-                     "data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
-    q.Bind(1, d.id)
-        .Bind(2, d.name)
-        .Bind(3, d.dt)
-        .Bind(4, d.created_at)
-        .Bind(5, static_cast<int64_t>(d.columns.size()))
-        .Bind(6, d.rows)
-        .Bind(7, internal::EncodeColumns(d.columns))
-        .BindBlobStatic(8, bytes.data, bytes.size)
-        .Bind(9, d.unit);
-    return q.Run();
+    return InsertDataset(d);
   });
+}
+
+Status SqliteStore::InsertDataset(const Dataset& d) {
+  const Float64Bytes bytes(d.data);
+  ST_ASSIGN_OR_RETURN(
+      Query q, db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, n_rows, "
+                            "columns, data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
+  q.Bind(1, d.id)
+      .Bind(2, d.name)
+      .Bind(3, d.dt)
+      .Bind(4, d.created_at)
+      .Bind(5, static_cast<int64_t>(d.columns.size()))
+      .Bind(6, d.rows)
+      .Bind(7, internal::EncodeColumns(d.columns))
+      .BindBlobStatic(8, bytes.data, bytes.size)
+      .Bind(9, d.unit);
+  return q.Run();
 }
 
 Result<std::vector<JobRecord>> SqliteStore::Referrers(const std::string& id) {

@@ -237,6 +237,8 @@ class SqliteStore final : public Store {
   Result<JobRecord> InsertJob(const NewJob& job);
 
   Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now);
+  // One dataset row as it is (id, times and all), checked by the caller.
+  Status InsertDataset(const Dataset& d);
   // Metrics, trajectories and models of a finishing job, in the caller's transaction.
   Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now);
 
