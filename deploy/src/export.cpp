@@ -84,6 +84,20 @@ internal::Provenance ProvenanceOf(const ExportOptions& o, double period, int str
   return p;
 }
 
+// An RKNN that can be written: shape, scaling and finite weights that fit them; `at` names it
+// in the field ("model", "model.neural").
+Status CheckRknn(const engine::RknnModel& m, const std::string& at) {
+  JL_RETURN_IF_ERROR(m.shape.Validate().WithFieldPrefix(at + ".shape"));
+  JL_RETURN_IF_ERROR(m.scaling.Validate().WithFieldPrefix(at + ".scaling"));
+  if (m.theta.size() != m.shape.ParameterCount())
+    return Status::Invalid(at + ".theta", "has " + std::to_string(m.theta.size()) +
+                                              " weights; the shape needs " +
+                                              std::to_string(m.shape.ParameterCount()));
+  for (Eigen::Index i = 0; i < m.theta.size(); ++i)
+    if (!std::isfinite(m.theta[i])) return Status::Invalid(at + ".theta", "must be finite");
+  return Status::Ok();
+}
+
 // `e` with the files of `format`: C (which cannot fail) or ONNX (checked, so it can).
 template <typename Model, typename CFiles, typename OnnxFiles>
 Result<Export> WithFiles(Export e, Format format, const Model& m, const internal::Provenance& p,
@@ -123,14 +137,7 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
 
 Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
   JL_RETURN_IF_ERROR(o.Validate());
-  JL_RETURN_IF_ERROR(m.shape.Validate().WithFieldPrefix("model.shape"));
-  JL_RETURN_IF_ERROR(m.scaling.Validate().WithFieldPrefix("model.scaling"));
-  if (m.theta.size() != m.shape.ParameterCount())
-    return Status::Invalid("model.theta", "has " + std::to_string(m.theta.size()) +
-                                              " weights; the shape needs " +
-                                              std::to_string(m.shape.ParameterCount()));
-  for (Eigen::Index i = 0; i < m.theta.size(); ++i)
-    if (!std::isfinite(m.theta[i])) return Status::Invalid("model.theta", "must be finite");
+  JL_RETURN_IF_ERROR(CheckRknn(m, "model"));
   const double step = m.scaling.step;
   if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
     return Status::Invalid("control_period_s", "an RKNN runs at its own step, " + Seconds(step));
@@ -144,17 +151,10 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
   JL_RETURN_IF_ERROR(o.Validate());
   JL_RETURN_IF_ERROR(m.linear.Validate().WithFieldPrefix("model.linear"));
   if (m.neural_active) {
-    const engine::RknnModel& n = m.neural;
-    JL_RETURN_IF_ERROR(n.shape.Validate().WithFieldPrefix("model.neural.shape"));
-    JL_RETURN_IF_ERROR(n.scaling.Validate().WithFieldPrefix("model.neural.scaling"));
-    if (n.theta.size() != n.shape.ParameterCount())
-      return Status::Invalid("model.neural.theta", "does not fit the shape");
-    for (Eigen::Index i = 0; i < n.theta.size(); ++i)
-      if (!std::isfinite(n.theta[i]))
-        return Status::Invalid("model.neural.theta", "must be finite");
+    JL_RETURN_IF_ERROR(CheckRknn(m.neural, "model.neural"));
     for (auto [name, v] : {std::pair{"model.u_scale", m.u_scale}, {"model.e_scale", m.e_scale}})
       if (!(v > 0.0) || !std::isfinite(v)) return Status::Invalid(name, "must be finite and > 0");
-    if (std::abs(n.scaling.step - m.linear.dt) > 1e-12 * m.linear.dt)
+    if (std::abs(m.neural.scaling.step - m.linear.dt) > 1e-12 * m.linear.dt)
       return Status::Invalid("model.neural.scaling", "runs at another step than the linear part");
   }
   const double step = m.linear.dt;

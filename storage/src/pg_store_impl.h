@@ -100,25 +100,8 @@ inline Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, 
   return Status::Ok();
 }
 
-// "{a,b}": a text[] literal, each element quoted.
-inline std::string TextArray(const std::set<std::string>& values) {
-  std::string s = "{";
-  bool first = true;
-  for (const std::string& v : values) {
-    if (!first) s += ',';
-    first = false;
-    s += '"';
-    for (char ch : v) {
-      if (ch == '"' || ch == '\\') s += '\\';
-      s += ch;
-    }
-    s += '"';
-  }
-  return s + "}";
-}
-
-// "{a,b}" of a list, in its order and with its repeats (element i pairs with the other arrays'
-// element i in an unnest).
+// "{a,b}": a text[] literal of a list, each element quoted, in its order and with its repeats
+// (element i pairs with the other arrays' element i in an unnest).
 inline std::string TextArrayOf(const std::vector<std::string>& values) {
   std::string s = "{";
   for (size_t i = 0; i < values.size(); ++i) {
@@ -131,6 +114,11 @@ inline std::string TextArrayOf(const std::vector<std::string>& values) {
     s += '"';
   }
   return s + "}";
+}
+
+// "{a,b}": a text[] literal of a set, in its order.
+inline std::string TextArray(const std::set<std::string>& values) {
+  return TextArrayOf({values.begin(), values.end()});
 }
 
 // "{1.5,NaN}": a double precision[] literal, every value to its last bit.
