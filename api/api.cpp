@@ -433,6 +433,10 @@ Result<std::vector<uint8_t>> Api::DrawPlot(const render::PlotSpec& spec) {
   return impl_->plots->DrawNow(spec);
 }
 
+void Api::AnnounceQueued(const std::vector<storage::JobRecord>& jobs, storage::Store& store) {
+  for (const storage::JobRecord& j : jobs) impl_->Publish("job_created", j, store);
+}
+
 void Api::Shutdown() {
   if (impl_->hub) impl_->hub->Shutdown();
   if (impl_->plots) impl_->plots->Shutdown();

@@ -13,6 +13,7 @@
 #include "jointlab/render/plot.h"
 #include "jointlab/status.h"
 #include "jointlab/storage/records.h"
+#include "jointlab/storage/store.h"
 #include "request_lane.h"
 
 namespace httplib {
@@ -81,6 +82,10 @@ class Api {
   /// Draws a plot to PNG on the plot service's rendering thread (for the server's own use: a
   /// study's plots); waits its turn. kUnavailable once shut down.
   Result<std::vector<uint8_t>> DrawPlot(const render::PlotSpec& spec);
+
+  /// Announces jobs the server queued itself (a study's children) on the event streams, as
+  /// job_created, reading what a summary needs with `store` (the caller's, on its thread).
+  void AnnounceQueued(const std::vector<storage::JobRecord>& jobs, storage::Store& store);
 
   /// The route table.
   static const std::vector<RouteInfo>& Routes();

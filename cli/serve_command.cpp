@@ -376,15 +376,18 @@ int ServeCommand(const std::vector<std::string>& args) {
 
   // Studies run in this process: the conductor queues their children for the workers, and
   // draws its plots on the API's plot thread (one OpenGL context in the process).
-  Api* plot_api = nullptr;
+  Api* the_api = nullptr;
   server::StudyConductorOptions co;
-  co.draw = [&plot_api](const render::PlotSpec& spec) -> Result<std::vector<uint8_t>> {
-    if (!plot_api) return Status(StatusCode::kUnavailable, "no plot service yet");
-    return plot_api->DrawPlot(spec);
+  co.draw = [&the_api](const render::PlotSpec& spec) -> Result<std::vector<uint8_t>> {
+    if (!the_api) return Status(StatusCode::kUnavailable, "no plot service yet");
+    return the_api->DrawPlot(spec);
   };
   co.db_path = o.db;
   co.child_max_attempts = o.max_attempts;
   co.wake_workers = [supervisor] { supervisor->WakeWorkers(); };
+  co.on_queued = [&the_api](const std::vector<storage::JobRecord>& jobs, storage::Store& store) {
+    if (the_api) the_api->AnnounceQueued(jobs, store);  // set before the conductor starts
+  };
   co.cancel_running = [supervisor](const storage::JobRecord& j) {
     supervisor->CancelRunning(j.id, j.lease_owner, j.attempt);
   };
@@ -420,7 +423,7 @@ int ServeCommand(const std::vector<std::string>& args) {
     supervisor->Shutdown();
     return kExitJobFailed;
   }
-  plot_api = api->get();
+  the_api = api->get();
   studies->Start();
   std::thread http_thread([&http] { http.Serve(); });
   const std::string shown_host =

@@ -238,6 +238,7 @@ bool StudyConductor::Advance(storage::Store& store, Owned& s) {
       report_.children += static_cast<int64_t>(made->size());
     }
     if (o_.wake_workers) o_.wake_workers();
+    if (o_.on_queued) o_.on_queued(*made, store);
     return true;  // the next tick reads them back
   }
   // Progress: children ended of those the study will run.

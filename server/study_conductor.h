@@ -31,6 +31,9 @@ struct StudyConductorOptions {
   double tick_seconds = 0.5;           ///< how often owned studies are looked at (also on Wake)
   int child_max_attempts = 3;          ///< NewJob::max_attempts of the children, 1..100
   std::function<void()> wake_workers;  ///< children were queued; may be empty
+  /// Children were queued: announce them (the event stream's job_created), with the
+  /// conductor's store connection, on its thread; may be empty.
+  std::function<void(const std::vector<storage::JobRecord>&, storage::Store&)> on_queued;
   /// A cancel was requested for a running child (tell its worker); may be empty.
   std::function<void(const storage::JobRecord&)> cancel_running;
   PlotDrawer draw;  ///< the study's plots; empty: none

@@ -365,6 +365,34 @@ TEST_F(CiTest, EventStreamsAreLiveBoundedAndEndOnShutdown) {
   EXPECT_EQ(server_->Wait(60), 0);
 }
 
+// The children a study queues (the conductor's, not a request's) are announced too.
+TEST_F(CiTest, AStudysChildrenAreAnnouncedOnTheEventStream) {
+  Stream s(server_->port(), "/api/v1/events");
+  ASSERT_TRUE(s.ReadUntil(": jointlab job events")) << s.got();
+  const std::string id = api_->SubmitOk(
+      {{"type", "study"},
+       {"name", "announced"},
+       {"base", {{"type", "identify"}, {"rknn", {{"iterations", 10}, {"restarts", 1}}}}},
+       {"parameters", {{"rknn.hidden.f", {4, 8}}}},
+       {"seeds", 1},
+       {"objective", {{"metric", "rknn_rmse_deg"}}}});
+  const std::string child = "\"parent_id\":\"" + id + "\"";
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        s.ReadUntil("\x01never\x01", 0.2);
+        size_t n = 0;
+        for (size_t at = 0; (at = s.got().find("event: job_created", at)) != std::string::npos;
+             ++at) {
+          const size_t end = s.got().find("\n\n", at);
+          if (s.got().substr(at, end - at).find(child) != std::string::npos) ++n;
+        }
+        return n == 2;
+      },
+      60))
+      << s.got();
+  EXPECT_EQ(api_->WaitDone(id)["status"], "succeeded");
+}
+
 // Width and height of a PNG from its IHDR chunk.
 std::pair<int, int> PngSize(const std::string& png) {
   if (png.size() < 24 || png.compare(1, 3, "PNG") != 0) return {0, 0};
