@@ -112,6 +112,18 @@ Result<Export> WithFiles(Export e, Format format, const Model& m, const internal
   return e;
 }
 
+// A twin's files: it runs at its own step `step` (s), which a control period, when given, must
+// equal.
+template <typename Model, typename CFiles, typename OnnxFiles>
+Result<Export> AtOwnStep(const Model& m, const ExportOptions& o, double step, CFiles c_files,
+                         OnnxFiles onnx_files) {
+  if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
+    return Status::Invalid("control_period_s", "the model runs at its own step, " + Seconds(step));
+  Export e;
+  e.period_s = step;
+  return WithFiles(std::move(e), o.format, m, ProvenanceOf(o, step, 1), c_files, onnx_files);
+}
+
 }  // namespace
 
 Result<Export> ExportController(const engine::ControllerModel& c, const ExportOptions& o) {
@@ -138,13 +150,7 @@ Result<Export> ExportController(const engine::ControllerModel& c, const ExportOp
 Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o) {
   JL_RETURN_IF_ERROR(o.Validate());
   JL_RETURN_IF_ERROR(CheckRknn(m, "model"));
-  const double step = m.scaling.step;
-  if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
-    return Status::Invalid("control_period_s", "an RKNN runs at its own step, " + Seconds(step));
-  const internal::Provenance p = ProvenanceOf(o, step, 1);
-  Export e;
-  e.period_s = step;
-  return WithFiles(std::move(e), o.format, m, p, internal::CRknn, internal::OnnxRknn);
+  return AtOwnStep(m, o, m.scaling.step, internal::CRknn, internal::OnnxRknn);
 }
 
 Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o) {
@@ -157,13 +163,7 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
     if (std::abs(m.neural.scaling.step - m.linear.dt) > 1e-12 * m.linear.dt)
       return Status::Invalid("model.neural.scaling", "runs at another step than the linear part");
   }
-  const double step = m.linear.dt;
-  if (o.control_period_s > 0 && std::abs(o.control_period_s - step) > 1e-9 * step)
-    return Status::Invalid("control_period_s", "the model runs at its own step, " + Seconds(step));
-  const internal::Provenance p = ProvenanceOf(o, step, 1);
-  Export e;
-  e.period_s = step;
-  return WithFiles(std::move(e), o.format, m, p, internal::CLinearRknn, internal::OnnxLinearRknn);
+  return AtOwnStep(m, o, m.linear.dt, internal::CLinearRknn, internal::OnnxLinearRknn);
 }
 
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {

@@ -211,14 +211,13 @@ Status CheckApplicationId(Db& db) {
 }
 
 // A file without jointlab's application id and without its migrations table, but with tables of
-// its own, is another application's database: it is refused, never migrated into.
+// its own, is another application's database: it is refused, never migrated into. One
+// statement reads both (one snapshot): another process's first migration committing between two
+// reads would otherwise show its tables without their migrations table.
 Status CheckNotForeign(Db& db) {
-  Result<bool> has = HasMigrationsTable(db);
-  if (!has.ok()) return has.status();
-  if (*has) return Status::Ok();
   Result<Query> q = db.Prepare(
       "SELECT name FROM sqlite_master WHERE type IN ('table', 'view') AND name NOT LIKE 'sqlite_%' "
-      "ORDER BY name LIMIT 4");
+      "ORDER BY name = 'schema_migrations' DESC, name");
   if (!q.ok()) return q.status();
   std::string names;
   int n = 0;
@@ -226,7 +225,10 @@ Status CheckNotForeign(Db& db) {
     Result<bool> row = q->Step();
     if (!row.ok()) return row.status();
     if (!*row) break;
-    if (++n <= 3) names += (names.empty() ? "" : ", ") + q->Text(0);
+    const std::string name = q->Text(0);
+    if (name == "schema_migrations") return Status::Ok();  // ordered first when there
+    if (++n <= 3) names += (names.empty() ? "" : ", ") + name;
+    if (n > 3) break;
   }
   if (n == 0) return Status::Ok();  // empty: a new database
   return Status(StatusCode::kFailedPrecondition,
