@@ -14,6 +14,7 @@ add_library(jointlab_engine STATIC
   src/identify.cpp
   src/linear_oe.cpp
   src/linear_neural.cpp
+  src/joint_model.cpp
   src/controller.cpp
   src/experiment.cpp
 )

@@ -16,6 +16,73 @@ namespace jointlab::server::jobs {
 
 using nlohmann::json;
 
+namespace {
+
+// A training's report: how it ended (the last stage's optimiser), the path and each stage with
+// the model-predicted figures on the reference's trajectory (in `unit`, `factor` per model unit).
+json ControllerReportJson(const engine::ControllerResult& c, double factor,
+                          const std::string& unit) {
+  json j = OptimizerReportJson(c.report);
+  j["training"] = c.stages.size() == 1 && c.stages[0].name == "cost" ? "cost" : "optimal_input";
+  json stages = json::array();
+  for (const engine::ControllerStage& s : c.stages)
+    stages.push_back({{"stage", s.name},
+                      {"termination", engine::TerminationName(s.report.termination)},
+                      {"iterations", s.report.iterations},
+                      {"wall_s", s.report.wall_s},
+                      {"predicted_max_error_" + unit, s.predicted_max_error * factor},
+                      {"predicted_rmse_" + unit, s.predicted_rmse * factor}});
+  j["stages"] = stages;
+  j["max_correction_" + unit] = c.controller.max_correction * factor;
+  j["max_rate_" + unit + "_s"] = c.controller.max_rate * factor;
+  return j;
+}
+
+// The grey-box model's fit: its stages and its coefficients under readable names.
+json JointReportJson(const engine::JointModel& m, const engine::JointFitReport& r) {
+  json physical = json::object();
+  for (const auto& [name, v] : m.Physical()) physical[name] = v;
+  return {{"statement", r.statement},
+          {"drive_states", m.drive_states},
+          {"linear_stage", OptimizerReportJson(r.linear)},
+          {"restart_objective", r.restart_objective},
+          {"restart_kept", r.restart_kept},
+          {"full_fit", OptimizerReportJson(r.full)},
+          {"physical", physical}};
+}
+
+// A run whose state stopped being finite fails, naming when.
+Status CheckFinite(const engine::PlantRun& run) {
+  for (size_t k = 0; k < run.phi_A.size(); ++k)
+    if (!std::isfinite(run.phi_A[k]))
+      return Status(StatusCode::kDiverged,
+                    "diverged: the joint's state is no longer finite at t = " +
+                        std::to_string(static_cast<double>(k) * run.dt) + " s");
+  return Status::Ok();
+}
+
+// The controller's options with the spec's bounds in the model's unit (figure unit / factor);
+// a bound named in the other kind of unit is refused naming it.
+Result<engine::ControllerOptions> WithBounds(const JobSpec& spec, Unit unit) {
+  engine::ControllerOptions c = spec.controller;
+  const bool angle = unit == Unit::kRad || unit == Unit::kDeg;
+  const JobSpec::Bounds& b = spec.bounds;
+  if (angle && (b.max_correction_mm > 0 || b.max_rate_mm_s > 0))
+    return Status::Invalid(
+        b.max_correction_mm > 0 ? "controller.max_correction_mm" : "controller.max_rate_mm_s",
+        "the model is of an angle: give the bound in degrees (_deg)");
+  if (!angle && (b.max_correction_deg > 0 || b.max_rate_deg_s > 0))
+    return Status::Invalid(
+        b.max_correction_deg > 0 ? "controller.max_correction_deg" : "controller.max_rate_deg_s",
+        "the model is of a linear axis: give the bound in millimetres (_mm)");
+  const double f = FigureFactor(unit);
+  c.max_correction = (angle ? b.max_correction_deg : b.max_correction_mm) / f;
+  c.max_rate = (angle ? b.max_rate_deg_s : b.max_rate_mm_s) / f;
+  return c;
+}
+
+}  // namespace
+
 Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   const auto t0 = Clock::now();
   auto plant = engine::Plant::Create(spec.plant, spec.plant_options);
@@ -24,6 +91,7 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
   auto r = engine::SampleReference(spec.reference.spec, dt);
   if (!r.ok()) return r.status().WithFieldPrefix("reference");
   std::vector<double> u = *r;
+  size_t saturated = 0, applied = 0;
   if (!spec.controller_model.empty()) {
     auto c = LoadController(spec.controller_model, ctx, "controller");
     if (!c.ok()) return c.status();
@@ -36,18 +104,24 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
       if (rl.ok()) r_long = *rl;
     }
     const size_t from = engine::WindowOf(spec.apply_from, 1e300, dt, r->size()).begin;
-    u = c->Apply(r_long, dt, from, r->size());
+    u = c->Apply(r_long, dt, from, r->size(), &saturated);
     u.resize(r->size());
+    applied = r->size() > from ? r->size() - from : 0;
   }
   if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
   const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr,
                                                engine::PlantState{}, PlantRelay(ctx, "simulate"));
   if (run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the simulation");
+  JL_RETURN_IF_ERROR(CheckFinite(run));
   JobOutput out;
   const engine::SampleWindow w = engine::WindowOf(spec.apply_from, 1e300, dt, run.size());
   const engine::ErrorStats e = engine::ErrorOver(*r, run.phi_A, w);
   out.metrics.push_back({"tracking_max_error_deg", e.max_deg});
   out.metrics.push_back({"tracking_rmse_deg", e.rms_deg});
+  if (!spec.controller_model.empty())
+    out.metrics.push_back(
+        {"controller_saturated_fraction",
+         applied ? static_cast<double>(saturated) / static_cast<double>(applied) : 0.0});
   out.trajectories.push_back(RunTrajectory("run", *r, run));
   out.timing.push_back({"simulate_s", Seconds(t0, Clock::now())});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
@@ -71,13 +145,17 @@ void AddExperimentReports(const engine::ExperimentResult& r, const JobSpec& spec
                              {"f", lin.f},
                              {"dc_gain", lin.DcGain()}};
   }
-  out.reports["controller"] = OptimizerReportJson(r.controller.report);
-  out.reports["model"] = {{"kind", r.through_linear ? "linear_rknn" : "rknn"},
+  out.reports["controller"] = ControllerReportJson(r.controller, engine::kRadToDeg, "deg");
+  out.reports["joint"] = JointReportJson(r.joint.model, r.joint.report);
+  out.reports["model"] = {{"kind", r.through_joint    ? "joint"
+                                   : r.through_linear ? "linear_rknn"
+                                                      : "rknn"},
                           {"linear_order", r.linear.model.linear.order},
                           {"correction", false},
                           {"structure", spec.structure},
                           {"rknn_holdout_rmse_deg", r.rknn_holdout_rmse_deg},
                           {"linear_holdout_rmse_deg", r.linear_holdout_rmse_deg},
+                          {"joint_holdout_rmse_deg", r.joint_holdout_rmse_deg},
                           {"statement", r.model_statement}};
   out.reports["guard"] = {{"controller_applied", r.controller_applied}, {"reason", r.guard_reason}};
   out.reports["identification"] = {{"attempts", r.identify_attempts},
@@ -95,10 +173,14 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   engine::ExperimentOptions xo;
   xo.phases = spec.phases;
   xo.rknn = spec.rknn;
-  xo.controller = spec.controller;
+  auto bounded = WithBounds(spec, Unit::kRad);
+  if (!bounded.ok()) return bounded.status();
+  xo.controller = *bounded;
   xo.structure = spec.structure == "rknn"     ? engine::ExperimentStructure::kRknn
                  : spec.structure == "linear" ? engine::ExperimentStructure::kLinear
+                 : spec.structure == "joint"  ? engine::ExperimentStructure::kJoint
                                               : engine::ExperimentStructure::kAuto;
+  xo.joint = spec.joint;
   xo.linear_order = spec.linear.linear_order;
   xo.linear_iterations = spec.linear.linear_iterations;
   auto x = engine::RunExperiment(
@@ -131,10 +213,12 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
       ControllerToOutput(x->controller.controller, Unit::kRad, spec.plant_options.control_period));
   // The linear model last: the RKNN and the controller keep their places for clients.
   out.models.push_back(LinearNeuralToOutput(x->linear.model, Unit::kRad));
+  out.models.push_back(JointToOutput(x->joint.model, Unit::kRad));
   AddExperimentReports(*x, spec, out);
   out.timing.push_back({"plant_s", x->plant_s});
   out.timing.push_back({"identify_s", x->identify_s});
   out.timing.push_back({"linear_s", x->linear_s});
+  out.timing.push_back({"joint_s", x->joint_s});
   out.timing.push_back({"controller_s", x->controller_s});
   out.timing.push_back({"train_s", x->identify_s + x->controller_s});
   out.timing.push_back({"phase_budget_s", spec.phases.apply_from - spec.phases.measure_to});
@@ -188,8 +272,9 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   std::vector<double> r;
   double unit_per_rad = 0.0;
   JL_RETURN_IF_ERROR(TrainingReference(spec, step, unit, r, unit_per_rad));
-  auto c = engine::TrainController(*model, r, dt, spec.controller, Relay(ctx, "controller"),
-                                   unit_per_rad);
+  auto bounded = WithBounds(spec, unit);
+  if (!bounded.ok()) return bounded.status();
+  auto c = engine::TrainController(*model, r, dt, *bounded, Relay(ctx, "controller"), unit_per_rad);
   if (!c.ok()) return c.status().WithFieldPrefix("controller");
   if (c->report.cancelled)
     return Status(StatusCode::kCancelled, "cancelled during controller training");
@@ -214,7 +299,7 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   t.Add("yhat", c->yhat);
   out.trajectories.push_back(std::move(t));
   out.models.push_back(ControllerToOutput(c->controller, unit, spec.plant_options.control_period));
-  out.reports["controller"] = OptimizerReportJson(c->report);
+  out.reports["controller"] = ControllerReportJson(*c, factor, FigureUnitName(unit));
   // Which model the controller was trained through, in words as well.
   json through = {{"model", spec.model}, {"kind", stored->kind}};
   if (const auto* ln = std::get_if<engine::LinearNeuralModel>(&*model)) {
@@ -224,6 +309,8 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
         std::string("trained through the linear + neural model ") + spec.model + " (OE(" +
         std::to_string(ln->linear.order) + ")" +
         (ln->neural_active ? " with its neural correction" : ", its correction off") + ")";
+  } else if (std::holds_alternative<engine::JointModel>(*model)) {
+    through["statement"] = "trained through the grey-box joint model " + spec.model;
   } else {
     through["statement"] = "trained through the RKNN " + spec.model;
   }

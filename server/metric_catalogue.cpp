@@ -134,6 +134,17 @@ std::vector<MetricInfo> Build() {
       "order of the linear output-error model (chosen on the hold-out)");
   Add(m, "controller_through_linear", "flag", none, {T::kExperiment},
       "1 when the controller was trained through the linear model, 0 through the RKNN");
+  Add(m, "joint_max_error_deg", "deg", lo, {T::kExperiment},
+      "max |y - yhat| of the grey-box joint model on the measured window");
+  Add(m, "joint_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of the same");
+  Add(m, "joint_holdout_max_error_deg", "deg", lo, {T::kExperiment},
+      "max |y - yhat| of the grey-box joint model on the hold-out");
+  Add(m, "joint_holdout_rmse_deg", "deg", lo, {T::kExperiment},
+      "RMS of the same (compared with the RKNN's and the linear model's to choose the model)");
+  Add(m, "controller_through_joint", "flag", none, {T::kExperiment},
+      "1 when the controller was trained through the grey-box joint model");
+  Add(m, "controller_saturated_fraction", "1", lo, {T::kSimulate, T::kExperiment},
+      "share of the applied samples where the correction |u - r| or its rate met a bound");
   Add(m, "guard_predicted_rmse_deg", "deg", lo, {T::kExperiment},
       "RMS tracking error the model predicts from switch-on with the controller");
   Add(m, "guard_predicted_max_error_deg", "deg", lo, {T::kExperiment},

@@ -30,9 +30,51 @@ ModelOutput ControllerToOutput(const engine::ControllerModel& c, Unit unit, doub
   o.scaling = {{"angle_rad", c.angle_scale},
                {"step_s", c.step},
                {"unit", UnitName(unit)},
-               {"control_period_s", control_period}};
+               {"control_period_s", control_period},
+               {"max_correction", c.max_correction},
+               {"max_rate_per_s", c.max_rate}};
   o.weights.assign(c.theta.data(), c.theta.data() + c.theta.size());
   return o;
+}
+
+ModelOutput JointToOutput(const engine::JointModel& m, Unit unit) {
+  ModelOutput o;
+  o.kind = "joint";
+  json physical = json::object();
+  for (const auto& [name, v] : m.Physical()) physical[name] = v;
+  o.structure = {{"drive_states", m.drive_states},
+                 {"substeps", m.substeps},
+                 {"parameters", engine::JointModel::ParameterNames(m.drive_states)},
+                 {"physical", physical},
+                 {"form",
+                  "grey-box joint: linear drive on u - q, spring and damper through a "
+                  "smooth dead zone on the gap, arm with Coulomb and viscous friction"}};
+  o.scaling = {{"unit", UnitName(unit)},
+               {"angle_scale", m.angle_scale},
+               {"step_s", m.step},
+               {"time_scale_s", m.time_scale}};
+  o.weights.assign(m.theta.data(), m.theta.data() + m.theta.size());
+  return o;
+}
+
+Result<engine::JointModel> JointFromOutput(const ModelOutput& m, Unit& unit) {
+  if (m.kind != "joint") return Status::Invalid("kind", "is '" + m.kind + "', not a joint model");
+  engine::JointModel j;
+  try {
+    if (!ParseUnit(m.scaling.at("unit").get<std::string>(), unit))
+      return Status::Invalid("scaling.unit", "is not one of rad, deg, m, mm");
+    j.drive_states = IntOf(m.structure.at("drive_states"));
+    j.substeps = IntOf(m.structure.at("substeps"));
+    j.angle_scale = m.scaling.at("angle_scale").get<double>();
+    j.step = m.scaling.at("step_s").get<double>();
+    j.time_scale = m.scaling.at("time_scale_s").get<double>();
+  } catch (const std::exception& e) {  // json::exception or a field IntOf refused
+    return Status::Invalid("structure", std::string("malformed joint model: ") + e.what());
+  }
+  j.theta = Eigen::Map<const Eigen::VectorXd>(m.weights.data(),
+                                              static_cast<Eigen::Index>(m.weights.size()));
+  JL_RETURN_IF_ERROR(j.Validate());
+  return j;
 }
 
 ModelOutput RknnToOutput(const engine::RknnModel& m) {
@@ -102,10 +144,15 @@ Result<engine::TrainingModel> TrainingModelFromOutput(const ModelOutput& m, Unit
     if (!r.ok()) return r.status();
     return engine::TrainingModel(std::move(*r));
   }
+  if (m.kind == "joint") {
+    auto j = JointFromOutput(m, unit);
+    if (!j.ok()) return j.status();
+    return engine::TrainingModel(std::move(*j));
+  }
   if (m.kind != "linear_rknn")
     return Status::Invalid("kind", "is '" + m.kind +
-                                       "': a controller is trained through an rknn or a "
-                                       "linear_rknn model");
+                                       "': a controller is trained through an rknn, a "
+                                       "linear_rknn or a joint model");
   engine::LinearNeuralModel ln;
   // The neural part is stored as an RKNN document with the linear fields beside it.
   ModelOutput neural = m;
@@ -150,12 +197,19 @@ Result<engine::ControllerModel> ControllerFromOutput(const ModelOutput& m) {
         form == "residual" ? engine::ControllerForm::kResidual : engine::ControllerForm::kDirect;
     c.angle_scale = m.scaling.at("angle_rad").get<double>();
     c.step = m.scaling.at("step_s").get<double>();
+    // Bounds came with the optimal-input training; older documents have none.
+    c.max_correction = m.scaling.value("max_correction", 0.0);
+    c.max_rate = m.scaling.value("max_rate_per_s", 0.0);
   } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed controller model: ") + e.what());
   }
   if (c.preview < 1 || c.preview > 1000 || c.hidden < 1 || c.hidden > 512)
     return Status::Invalid("structure", "preview or hidden out of range");
   if (!(c.angle_scale > 0) || !(c.step > 0)) return Status::Invalid("scaling", "must be positive");
+  if (!(c.max_correction >= 0) || !std::isfinite(c.max_correction))
+    return Status::Invalid("scaling.max_correction", "must be finite and >= 0");
+  if (!(c.max_rate >= 0) || !std::isfinite(c.max_rate))
+    return Status::Invalid("scaling.max_rate_per_s", "must be finite and >= 0");
   if (static_cast<int>(m.weights.size()) != c.Shape().ParameterCount())
     return Status::Invalid("weights", "has " + std::to_string(m.weights.size()) +
                                           " values; the structure needs " +

@@ -18,7 +18,7 @@ namespace jointlab::server {
 /// A trained network as the result document and the store keep it.
 struct ModelOutput {
   std::string id;               ///< assigned by the caller's store; "" until stored
-  std::string kind;             ///< "rknn", "linear_rknn" or "controller"
+  std::string kind;             ///< "rknn", "linear_rknn", "joint" or "controller"
   nlohmann::json structure;     ///< sizes and settings needed to rebuild it
   nlohmann::json scaling;       ///< signal scales
   std::vector<double> weights;  ///< all parameters, in the network's order
@@ -30,6 +30,10 @@ ModelOutput LinearNeuralToOutput(const engine::LinearNeuralModel& m, Unit unit);
 /// A controller also records the data unit it works in and the control period it was applied
 /// at (s), which an export takes as its defaults.
 ModelOutput ControllerToOutput(const engine::ControllerModel& c, Unit unit, double control_period);
+/// The grey-box joint model, with its coefficients under readable names beside the raw ones.
+ModelOutput JointToOutput(const engine::JointModel& m, Unit unit);
+/// Rebuilds a grey-box joint model; `unit` receives its data unit.
+Result<engine::JointModel> JointFromOutput(const ModelOutput& m, Unit& unit);
 
 /// Rebuilds engine models from their stored form (kInvalidArgument when it does not fit).
 Result<engine::RknnModel> RknnFromOutput(const ModelOutput& m);

@@ -210,6 +210,10 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   VisitOptimizer(io, o.optimizer);
 }
 
+const EnumNames<engine::ControllerTraining> kTrainings = {
+    {"optimal_input", engine::ControllerTraining::kOptimalInput},
+    {"cost", engine::ControllerTraining::kCost}};
+
 const EnumNames<engine::ControllerForm> kForms = {{"residual", engine::ControllerForm::kResidual},
                                                   {"direct", engine::ControllerForm::kDirect}};
 
@@ -234,6 +238,13 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("guard_factor", c.guard_factor, t.RangeOf("guard_factor"));
   io.Num("guard_ratio", c.guard_ratio, t.RangeOf("guard_ratio"));
   io.Bool("guard_prediction", c.guard_prediction);
+  io.Enum("training", c.training, kTrainings);
+  Int(io, t, "optimal_iterations", c.optimal_iterations);
+  io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
+  Int(io, t, "distill_iterations", c.distill_iterations);
+  Int(io, t, "fine_tune_iterations", c.fine_tune_iterations);
+  io.Num("default_correction_factor", c.default_correction_factor,
+         t.RangeOf("default_correction_factor"));
   VisitOptimizer(io, c.optimizer);
 }
 
@@ -279,7 +290,22 @@ const EnumNames<std::string> kStructures = {
     {"auto", "auto"}, {"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
 // An experiment's: the model the controller is trained through (engine::ExperimentStructure).
 const EnumNames<std::string> kExperimentStructures = {
-    {"auto", "auto"}, {"linear", "linear"}, {"rknn", "rknn"}};
+    {"auto", "auto"}, {"linear", "linear"}, {"rknn", "rknn"}, {"joint", "joint"}};
+
+// The grey-box model's fit, as rknn.joint_* fields of an experiment.
+template <typename IO>
+void VisitJoint(IO& io, engine::JointFitOptions& o) {
+  const auto& t = engine::JointFitOptions::Fields();
+  for (const auto& f : t.ints) {
+    const std::string name = std::string("joint_") + f.name;
+    int& v = o.*f.member;
+    io.Int(name.c_str(), v, f.lo, f.hi);
+  }
+  for (const auto& f : t.nums) {
+    const std::string name = std::string("joint_") + f.name;
+    io.Num(name.c_str(), o.*f.member, f.range);
+  }
+}
 
 template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
@@ -297,6 +323,7 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
       VisitRknn(sub, js.rknn);
       sub.Enum("structure", js.structure, kExperimentStructures);
+      VisitJoint(sub, js.joint);
       const auto& t = engine::LinearNeuralOptions::Fields();
       Int(sub, t, "linear_order", js.linear.linear_order);
       Int(sub, t, "linear_iterations", js.linear.linear_iterations);
@@ -319,8 +346,14 @@ void VisitJob(IO& io, JobSpec& s) {
                [](auto& sub, RecordSection& d) { VisitRecord(sub, d, K::kReference); });
   }
   if (s.type == JobType::kTrainController || s.type == JobType::kExperiment)
-    io.Object("controller", s.controller,
-              [](auto& sub, engine::ControllerOptions& c) { VisitController(sub, c); });
+    io.Object("controller", s, [](auto& sub, JobSpec& js) {
+      VisitController(sub, js.controller);
+      for (auto [name, v] : {std::pair{"max_correction_deg", &js.bounds.max_correction_deg},
+                             {"max_correction_mm", &js.bounds.max_correction_mm},
+                             {"max_rate_deg_s", &js.bounds.max_rate_deg_s},
+                             {"max_rate_mm_s", &js.bounds.max_rate_mm_s}})
+        sub.Num(name, *v, Range::NonNegative());
+    });
   if (s.type == JobType::kTrainController) {
     io.Str("model", s.model, 1000);
     if (IO::kReading && s.model.empty())
@@ -437,6 +470,21 @@ void CheckJobCost(const JobSpec& s) {
 }
 
 void ValidateSemantics(const JobSpec& s) {
+  if (s.type == JobType::kExperiment) {
+    // The experiment's joint is an angle: bounds in degrees.
+    if (s.bounds.max_correction_mm > 0)
+      throw SpecError{"controller.max_correction_mm",
+                      "an experiment's joint is an angle: use max_correction_deg"};
+    if (s.bounds.max_rate_mm_s > 0)
+      throw SpecError{"controller.max_rate_mm_s",
+                      "an experiment's joint is an angle: use max_rate_deg_s"};
+    Check(s.joint.Validate(), "rknn.joint");
+  }
+  if (s.bounds.max_correction_deg > 0 && s.bounds.max_correction_mm > 0)
+    throw SpecError{"controller.max_correction_mm",
+                    "give one of max_correction_deg and max_correction_mm"};
+  if (s.bounds.max_rate_deg_s > 0 && s.bounds.max_rate_mm_s > 0)
+    throw SpecError{"controller.max_rate_mm_s", "give one of max_rate_deg_s and max_rate_mm_s"};
   Check(s.plant.Validate(), "plant");
   Check(s.plant_options.Validate(), "plant");
   if (s.load_torque) Check(s.load_torque->Validate(), "plant.load_torque");

@@ -87,15 +87,22 @@ struct JobSpec {
   /// (the paper's network alone, one record) or "auto" (default: both where there is one
   /// fitted record, the one with the lower RMSE on the validation records, else the fitted ones,
   /// kept; linear_rknn for several records). experiment: the model the controller is trained
-  /// through, "auto" (default: the RKNN or the linear OE model, the better on the hold-out),
-  /// "rknn" or "linear".
+  /// through, "auto" (default: the RKNN, the linear OE model or the grey-box joint model, the
+  /// best on the hold-out), "rknn", "linear" or "joint".
   std::string structure = "auto";
   engine::LinearNeuralOptions linear;  ///< identify, experiment: rknn.linear_order etc.
   std::vector<RecordSection> data{RecordSection{}};  ///< fitted together; >= 1
   std::vector<RecordSection> validation;             ///< model selection (kind default "reference")
   std::vector<RecordSection> test;                   ///< reported, never used for a choice
+  engine::JointFitOptions joint;  ///< experiment: rknn.joint_* (the grey-box model's fit)
   // train_controller (and the controller phase of an experiment)
   engine::ControllerOptions controller;
+  /// controller.max_correction_deg / _mm and max_rate_deg_s / _mm_s as written (0 = none): the
+  /// engine's bounds are in the model's unit, set from these where the unit is known.
+  struct Bounds {
+    double max_correction_deg = 0.0, max_correction_mm = 0.0;
+    double max_rate_deg_s = 0.0, max_rate_mm_s = 0.0;
+  } bounds;
   std::string
       model;  ///< train_controller: the RKNN's model id (or, for `jointlab run`, a model file)
   // experiment

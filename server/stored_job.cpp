@@ -153,11 +153,11 @@ Result<Unit> TrainingModelUnit(const std::string& id, const std::string& field,
                                storage::Store& store) {
   auto m = StoredModel(id, field, store);
   if (!m.ok()) return m.status();
-  if (m->kind != "rknn" && m->kind != "linear_rknn")
-    return Status::Invalid(
-        field, "model " + id + " is a " + m->kind + " model, not an rknn or linear_rknn model");
+  if (m->kind != "rknn" && m->kind != "linear_rknn" && m->kind != "joint")
+    return Status::Invalid(field, "model " + id + " is a " + m->kind +
+                                      " model, not an rknn, linear_rknn or joint model");
   Unit unit = Unit::kRad;
-  if (m->kind == "linear_rknn") {
+  if (m->kind == "linear_rknn" || m->kind == "joint") {
     const json scaling = json::parse(m->scaling_json, nullptr, false);
     if (!scaling.is_object() || !scaling.contains("unit") || !scaling["unit"].is_string() ||
         !ParseUnit(scaling["unit"].get<std::string>(), unit))
@@ -172,6 +172,17 @@ Status CheckTrainingReference(const JobSpec& spec, storage::Store& store) {
   auto unit = TrainingModelUnit(spec.model, "model", store);
   if (!unit.ok()) return unit.status();
   const bool angle = *unit == Unit::kRad || *unit == Unit::kDeg;
+  // Bounds are named in the model's figure unit: _deg for an angle model, _mm for a linear axis.
+  if (angle && (spec.bounds.max_correction_mm > 0 || spec.bounds.max_rate_mm_s > 0))
+    return Status::Invalid(spec.bounds.max_correction_mm > 0 ? "controller.max_correction_mm"
+                                                             : "controller.max_rate_mm_s",
+                           "the model " + spec.model + " is of an angle (" + UnitName(*unit) +
+                               "): give the bound in degrees (_deg)");
+  if (!angle && (spec.bounds.max_correction_deg > 0 || spec.bounds.max_rate_deg_s > 0))
+    return Status::Invalid(spec.bounds.max_correction_deg > 0 ? "controller.max_correction_deg"
+                                                              : "controller.max_rate_deg_s",
+                           "the model " + spec.model + " is of a linear axis (" + UnitName(*unit) +
+                               "): give the bound in millimetres (_mm)");
   if (!spec.reference.dataset_id.empty()) {
     auto ref = ParseSeriesRef(spec.reference.dataset_id, "reference.id");
     if (!ref.ok()) return ref.status();

@@ -41,10 +41,16 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"trajectory_duration", &O::trajectory_duration, {0.0, 600.0, true}, "s"},
        {"washout", &O::washout, Range::NonNegative(), "s"},
        {"guard_factor", &O::guard_factor, Range::NonNegative()},
-       {"guard_ratio", &O::guard_ratio, Range::NonNegative()}},
+       {"guard_ratio", &O::guard_ratio, Range::NonNegative()},
+       {"optimal_smoothness", &O::optimal_smoothness, Range::NonNegative()},
+       {"default_correction_factor", &O::default_correction_factor, Range::NonNegative(),
+        "x the reference's peak; 0 = no bound"}},
       {{"preview", &O::preview, 1, 1000},
        {"hidden", &O::hidden, 1, 512},
-       {"random_trajectories", &O::random_trajectories, 0, 64}}};
+       {"random_trajectories", &O::random_trajectories, 0, 64},
+       {"optimal_iterations", &O::optimal_iterations, 0, 100000},
+       {"distill_iterations", &O::distill_iterations, 0, 100000},
+       {"fine_tune_iterations", &O::fine_tune_iterations, 0, 100000}}};
   return kTable;
 }
 
@@ -52,6 +58,10 @@ Status ControllerOptions::Validate() const {
   JL_RETURN_IF_ERROR(Fields().Check(*this));
   if (washout >= trajectory_duration)
     return Status::Invalid("washout", "must be in [0, trajectory_duration) s");
+  if (!(max_correction >= 0.0) || !std::isfinite(max_correction))
+    return Status::Invalid("max_correction", "must be finite and >= 0 (0 = the default bound)");
+  if (!(max_rate >= 0.0) || !std::isfinite(max_rate))
+    return Status::Invalid("max_rate", "must be finite and >= 0 (0 = no bound)");
   return optimizer.Validate();
 }
 
@@ -79,7 +89,7 @@ Status ControllerModel::Validate() const {
 }
 
 std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double dt, size_t from,
-                                           size_t to) const {
+                                           size_t to, size_t* saturated) const {
   JL_DEMAND(Validate().ok(), "a controller is applied only with a valid structure and weights");
   JL_DEMAND(dt > 0, "the sample spacing is > 0");
   std::vector<double> u = r;
@@ -88,14 +98,30 @@ std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double 
   Eigen::VectorXd in(s.inputs), g(s.hidden);
   const double ratio = step / dt;
   to = std::min(to, r.size());
+  const double max_step = max_rate > 0.0 ? max_rate * dt : 0.0;
+  double prev = 0.0;  // the correction of the sample before (0: u = r before `from`)
+  size_t limited = 0;
   for (size_t k = from; k < to; ++k) {
     for (int j = 0; j <= preview; ++j)
       in[j] = At(r, static_cast<double>(k) + j * ratio) / angle_scale;
     g = c.Wh * in + c.bh;
     fastmath::TanhInPlace(g.data(), s.hidden);
     const double out = (c.Wo.row(0).dot(g) + c.bo[0]) * angle_scale;
-    u[k] = (form == ControllerForm::kResidual ? r[k] : 0.0) + out;
+    double d = (form == ControllerForm::kResidual ? r[k] : 0.0) + out - r[k];
+    bool hit = false;
+    if (max_correction > 0.0 && std::fabs(d) > max_correction) {
+      d = std::copysign(max_correction, d);
+      hit = true;
+    }
+    if (max_step > 0.0 && std::fabs(d - prev) > max_step) {
+      d = prev + std::copysign(max_step, d - prev);
+      hit = true;
+    }
+    if (hit) ++limited;
+    prev = d;
+    u[k] = r[k] + d;
   }
+  if (saturated) *saturated = limited;
   return u;
 }
 
@@ -184,6 +210,36 @@ class LinearNeuralTrainingRollout final : public TrainingRollout {
   std::vector<double> U_, rate_, corr_;
 };
 
+// The grey-box joint model driven by a controller at scale a: from rest at the first input.
+class JointTrainingRollout final : public TrainingRollout {
+ public:
+  JointTrainingRollout(const JointModel& m, double a)
+      : m_(m), k_(a / m.angle_scale), roll_(m.drive_states, m.substeps, m.ScaledSubstep()) {}
+  void Forward(const double* u, int n, double* yhat) override {
+    U_.assign(u, u + n);
+    for (double& v : U_) v *= k_;
+    const std::vector<double> x0 = JointInitialState(m_.drive_states, n > 0 ? U_[0] : 0.0, 0.0);
+    dx0_.resize(x0.size());
+    roll_.Forward(m_.theta.data(), x0.data(), U_.data(), n, yhat);
+    for (int i = 0; i < n; ++i) yhat[i] /= k_;
+  }
+  void Backward(const double* dy, double* du) override {
+    const int n = static_cast<int>(U_.size());
+    dy_.assign(dy, dy + n);
+    for (double& v : dy_) v /= k_;
+    roll_.Backward(m_.theta.data(), dy_.data(), nullptr, dx0_.data(), du);
+    // The start state p = q = u_0 follows the first input.
+    if (n > 0) du[0] += dx0_[0] + dx0_[static_cast<size_t>(m_.drive_states)];
+    for (int i = 0; i < n; ++i) du[i] *= k_;
+  }
+
+ private:
+  JointModel m_;
+  double k_;  // controller-scaled input to the model's scaled units
+  JointRollout roll_;
+  std::vector<double> U_, dy_, dx0_;
+};
+
 }  // namespace
 
 std::unique_ptr<TrainingRollout> TrainingRollout::Create(const TrainingModel& model,
@@ -191,6 +247,8 @@ std::unique_ptr<TrainingRollout> TrainingRollout::Create(const TrainingModel& mo
   JL_DEMAND(angle_scale > 0.0 && std::isfinite(angle_scale), "a controller scale is > 0");
   if (const auto* rknn = std::get_if<RknnModel>(&model))
     return std::make_unique<RknnTrainingRollout>(*rknn);
+  if (const auto* joint = std::get_if<JointModel>(&model))
+    return std::make_unique<JointTrainingRollout>(*joint, angle_scale);
   return std::make_unique<LinearNeuralTrainingRollout>(std::get<LinearNeuralModel>(model),
                                                        angle_scale);
 }
@@ -211,6 +269,7 @@ ControllerObjective::ControllerObjective(const TrainingModel& model, const Contr
   }
   err_norm_ = werr > 0 ? 1.0 / werr : 1.0;
   du_norm_ = steps > 0 ? 1.0 / steps : 1.0;
+  max_out_ = shape_.max_correction > 0.0 ? shape_.max_correction / shape_.angle_scale : 0.0;
   const MlpShape s = shape_.Shape();
   S_.resize(s.inputs, longest);
   G_.resize(s.hidden, longest);
@@ -228,6 +287,8 @@ void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::v
   c.theta = theta;
   c.angle_scale = 1.0;  // trajectories are already scaled
   c.step = 1.0;
+  c.max_correction = max_out_;
+  c.max_rate = shape_.max_rate > 0.0 ? shape_.max_rate * shape_.step / shape_.angle_scale : 0.0;
   std::vector<double> full = c.Apply(t.r, 1.0, 0, static_cast<size_t>(t.length));
   u.assign(full.begin(), full.begin() + t.length);
   yhat.resize(u.size());
@@ -257,9 +318,16 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
+    clamped_.assign(static_cast<size_t>(L), 0);
     for (int k = 0; k < L; ++k) {
       const double out = c.Wo.row(0).dot(G_.col(k)) + c.bo[0];
-      u_[static_cast<size_t>(k)] = (residual ? t.r[static_cast<size_t>(k)] : 0.0) + out;
+      const double rk = t.r[static_cast<size_t>(k)];
+      double uk = (residual ? rk : 0.0) + out;
+      if (max_out_ > 0.0 && std::fabs(uk - rk) > max_out_) {
+        uk = rk + std::copysign(max_out_, uk - rk);
+        clamped_[static_cast<size_t>(k)] = 1;
+      }
+      u_[static_cast<size_t>(k)] = uk;
     }
     roll_->Forward(u_.data(), L, yhat_.data());
     const double we = 2.0 * t.weight * err_norm_;
@@ -285,7 +353,9 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
         du_[static_cast<size_t>(k)] += wu * d;
       }
     }
-    // Controller reverse: dL/du_k -> weights.
+    // Controller reverse: dL/du_k -> weights (none through a saturated output).
+    for (int k = 0; k < L; ++k)
+      if (clamped_[static_cast<size_t>(k)]) du_[static_cast<size_t>(k)] = 0.0;
     Eigen::Map<const Eigen::RowVectorXd> du(du_.data(), L);
     gc.Wo.noalias() += du * G_.leftCols(L).transpose();
     gc.bo[0] += du.sum();
@@ -298,6 +368,139 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   f = err * err_norm_ + o_.lambda3 * smooth * du_norm_ + o_.lambda_u * corr * err_norm_ +
       o_.lambda2 * theta.squaredNorm();
   grad += 2.0 * o_.lambda2 * theta;
+  return std::isfinite(f);
+}
+
+OptimalInputObjective::OptimalInputObjective(const TrainingModel& model, double angle_scale,
+                                             std::vector<ControllerTrajectory> set,
+                                             const ControllerOptions& options, double max_step)
+    : set_(std::move(set)),
+      o_(options),
+      roll_(TrainingRollout::Create(model, angle_scale)),
+      max_step_(max_step) {
+  double werr = 0.0, steps = 0.0;
+  int longest = 0;
+  for (const ControllerTrajectory& t : set_) {
+    offsets_.push_back(total_);
+    total_ += t.length;
+    werr += t.weight * (t.length - t.washout);
+    steps += t.weight * std::max(0, t.length - 1);
+    longest = std::max(longest, t.length);
+  }
+  err_norm_ = werr > 0 ? 1.0 / werr : 1.0;
+  du_norm_ = steps > 0 ? 1.0 / steps : 1.0;
+  const size_t n = static_cast<size_t>(longest);
+  u_.resize(n);
+  yhat_.resize(n);
+  dy_.resize(n);
+  du_.resize(n);
+}
+
+std::vector<double> OptimalInputObjective::Predict(const Eigen::VectorXd& d, size_t i) {
+  const ControllerTrajectory& t = set_[i];
+  std::vector<double> u(static_cast<size_t>(t.length)), y(u.size());
+  for (int k = 0; k < t.length; ++k)
+    u[static_cast<size_t>(k)] = t.r[static_cast<size_t>(k)] + d[offsets_[i] + k];
+  roll_->Forward(u.data(), t.length, y.data());
+  return y;
+}
+
+bool OptimalInputObjective::Evaluate(const Eigen::VectorXd& d, double& f, Eigen::VectorXd& grad) {
+  grad.setZero(d.size());
+  const double q = o_.emphasis / (o_.emphasis_knee * o_.emphasis_knee);
+  constexpr double kRatePenalty = 1e4;  // per squared excess step, against the smoothness's 1
+  double err = 0.0, smooth = 0.0, excess = 0.0;
+  for (size_t i = 0; i < set_.size(); ++i) {
+    const ControllerTrajectory& t = set_[i];
+    const int L = t.length;
+    const double* di = d.data() + offsets_[i];
+    double* gi = grad.data() + offsets_[i];
+    for (int k = 0; k < L; ++k) u_[static_cast<size_t>(k)] = t.r[static_cast<size_t>(k)] + di[k];
+    roll_->Forward(u_.data(), L, yhat_.data());
+    const double we = 2.0 * t.weight * err_norm_;
+    for (int k = 0; k < L; ++k) {
+      const double e =
+          k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+      err += t.weight * e * e * (1.0 + q * e * e);
+      dy_[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
+    }
+    roll_->Backward(dy_.data(), du_.data());
+    for (int k = 0; k < L; ++k) gi[k] = du_[static_cast<size_t>(k)];
+    const double ws = 2.0 * o_.optimal_smoothness * t.weight * du_norm_;
+    const double wp = 2.0 * kRatePenalty * o_.optimal_smoothness * t.weight * du_norm_;
+    for (int k = 0; k + 1 < L; ++k) {
+      const double s = di[k + 1] - di[k];
+      smooth += t.weight * s * s;
+      gi[k + 1] += ws * s;
+      gi[k] -= ws * s;
+      if (max_step_ > 0.0 && std::fabs(s) > max_step_) {
+        const double x = s - std::copysign(max_step_, s);
+        excess += t.weight * x * x;
+        gi[k + 1] += wp * x;
+        gi[k] -= wp * x;
+      }
+    }
+  }
+  f = err * err_norm_ + o_.optimal_smoothness * du_norm_ * (smooth + kRatePenalty * excess);
+  return std::isfinite(f) && grad.allFinite();
+}
+
+DistillObjective::DistillObjective(const ControllerModel& shape,
+                                   std::vector<ControllerTrajectory> set,
+                                   std::vector<std::vector<double>> targets, double lambda2,
+                                   int tail)
+    : shape_(shape),
+      set_(std::move(set)),
+      targets_(std::move(targets)),
+      lambda2_(lambda2),
+      tail_(std::max(0, tail)) {
+  double w = 0.0;
+  int longest = 0;
+  for (const ControllerTrajectory& t : set_) {
+    w += t.weight * std::max(0, t.length - tail_ - t.washout);
+    longest = std::max(longest, t.length);
+  }
+  norm_ = w > 0 ? 1.0 / w : 1.0;
+  const MlpShape s = shape_.Shape();
+  S_.resize(s.inputs, longest);
+  G_.resize(s.hidden, longest);
+  DA_.resize(s.hidden, longest);
+}
+
+bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
+  const MlpShape s = shape_.Shape();
+  const MlpView c(s, theta.data());
+  grad.setZero(theta.size());
+  MlpGradView gc(s, grad.data());
+  double err = 0.0;
+  Eigen::RowVectorXd dout;
+  for (size_t i = 0; i < set_.size(); ++i) {
+    const ControllerTrajectory& t = set_[i];
+    const int k0 = t.washout;
+    const int L = std::max(0, t.length - tail_ - k0);  // columns: samples k0 .. k0 + L
+    if (L == 0) continue;
+    for (int k = 0; k < L; ++k)
+      for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k0 + k + j)];
+    G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
+    G_.leftCols(L).colwise() += c.bh;
+    for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
+    dout.resize(L);
+    const double w = 2.0 * t.weight * norm_;
+    for (int k = 0; k < L; ++k) {
+      const double e =
+          c.Wo.row(0).dot(G_.col(k)) + c.bo[0] - targets_[i][static_cast<size_t>(k0 + k)];
+      err += t.weight * e * e;
+      dout[k] = w * e;
+    }
+    gc.Wo.noalias() += dout * G_.leftCols(L).transpose();
+    gc.bo[0] += dout.sum();
+    for (int k = 0; k < L; ++k)
+      DA_.col(k) = (c.Wo.row(0).transpose() * dout[k]).array() * (1.0 - G_.col(k).array().square());
+    gc.Wh.noalias() += DA_.leftCols(L) * S_.leftCols(L).transpose();
+    gc.bh += DA_.leftCols(L).rowwise().sum();
+  }
+  f = err * norm_ + lambda2_ * theta.squaredNorm();
+  grad += 2.0 * lambda2_ * theta;
   return std::isfinite(f);
 }
 
@@ -323,16 +526,23 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   c.preview = o.preview;
   c.hidden = o.hidden;
   c.form = o.form;
+  double r_peak = 0.0;
+  for (double v : r_in) r_peak = std::max(r_peak, std::fabs(v));
   if (const auto* rknn = std::get_if<RknnModel>(&model)) {
     c.angle_scale = rknn->scaling.angle;
     c.step = rknn->scaling.step;
+  } else if (const auto* joint = std::get_if<JointModel>(&model)) {
+    JL_RETURN_IF_ERROR(joint->Validate().WithFieldPrefix("model"));
+    c.angle_scale = r_peak > 0.0 ? r_peak : 1.0;
+    c.step = joint->step;
   } else {
     const LinearNeuralModel& ln = std::get<LinearNeuralModel>(model);
-    double peak = 0.0;
-    for (double v : r_in) peak = std::max(peak, std::fabs(v));
-    c.angle_scale = peak > 0.0 ? peak : 1.0;
+    c.angle_scale = r_peak > 0.0 ? r_peak : 1.0;
     c.step = ln.Step();
   }
+  c.max_correction =
+      o.max_correction > 0.0 ? o.max_correction : o.default_correction_factor * r_peak;
+  c.max_rate = o.max_rate;
   res.dt = c.step;
   const int L = static_cast<int>(std::lround(o.trajectory_duration / c.step));
   if (L < 10) return Status::Invalid("trajectory_duration", "gives fewer than 10 model steps");
@@ -377,10 +587,84 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   }
   ControllerObjective objective(model, c, set, o);
   c.theta = InitControllerParameters(c, o.seed);
-  auto report = Minimize(objective, c.theta, o.optimizer, on_iteration);
-  if (!report.ok()) return report.status();
-  res.report = std::move(*report);
+  const SampleWindow judged{static_cast<size_t>(washout), static_cast<size_t>(L)};
+  const std::vector<double> r_judged(r.begin(), r.begin() + L);
+  // A stage's figures: the model's prediction of the reference's trajectory (scaled yhat).
+  auto add_stage = [&](const char* name, const OptimizerReport& rep, std::vector<double> yh) {
+    for (double& v : yh) v *= c.angle_scale;
+    const ErrorStats e = ErrorOver(r_judged, yh, judged);
+    res.stages.push_back({name, rep, e.max_deg / kRadToDeg, e.rms_deg / kRadToDeg});
+  };
+  // Progress over every stage in turn, as one count that never steps back.
+  int done = 0;
+  const int total = o.training == ControllerTraining::kCost
+                        ? o.optimizer.max_iterations
+                        : o.optimal_iterations + o.distill_iterations + o.fine_tune_iterations;
+  auto progress = [&](int base) -> IterationCallback {
+    if (!on_iteration) return {};
+    return [&, base](int it, double f) { return on_iteration(std::min(total, base + it), f); };
+  };
   std::vector<double> u, yhat;
+  if (o.training == ControllerTraining::kCost) {
+    auto report = Minimize(objective, c.theta, o.optimizer, progress(0));
+    if (!report.ok()) return report.status();
+    res.report = std::move(*report);
+    objective.Predict(c.theta, 0, u, yhat);
+    add_stage("cost", res.report, yhat);
+  } else {
+    // Stage 1: the optimal correction for every trajectory, inside the bounds.
+    const double dmax = c.max_correction > 0.0 ? c.max_correction / c.angle_scale : 0.0;
+    const double max_step = c.max_rate > 0.0 ? c.max_rate * c.step / c.angle_scale : 0.0;
+    OptimalInputObjective oi(model, c.angle_scale, set, o, max_step);
+    Eigen::VectorXd d = Eigen::VectorXd::Zero(oi.Dimension());
+    Eigen::VectorXd lo, hi;
+    if (dmax > 0.0) {
+      lo = Eigen::VectorXd::Constant(oi.Dimension(), -dmax);
+      hi = Eigen::VectorXd::Constant(oi.Dimension(), dmax);
+    }
+    OptimizerOptions lb = o.optimizer;
+    lb.method = OptimizerMethod::kLbfgs;  // box bounds by projection
+    lb.max_iterations = o.optimal_iterations;
+    auto r1 =
+        Minimize(oi, d, lb, progress(done), dmax > 0.0 ? &lo : nullptr, dmax > 0.0 ? &hi : nullptr);
+    if (!r1.ok()) return r1.status();
+    done += o.optimal_iterations;
+    add_stage("optimal_input", *r1, oi.Predict(d, 0));
+    res.optimal_u.resize(static_cast<size_t>(L));
+    for (int k = 0; k < L; ++k)
+      res.optimal_u[static_cast<size_t>(k)] =
+          (set[0].r[static_cast<size_t>(k)] + d[oi.Offset(0) + k]) * c.angle_scale;
+    res.report = *r1;
+    if (!r1->cancelled) {
+      // Stage 2: the network fitted to those corrections.
+      std::vector<std::vector<double>> targets(set.size());
+      for (size_t i = 0; i < set.size(); ++i) {
+        targets[i].resize(static_cast<size_t>(set[i].length));
+        for (int k = 0; k < set[i].length; ++k)
+          targets[i][static_cast<size_t>(k)] =
+              d[oi.Offset(i) + k] +
+              (c.form == ControllerForm::kResidual ? 0.0 : set[i].r[static_cast<size_t>(k)]);
+      }
+      DistillObjective dist(c, set, std::move(targets), o.lambda2, o.preview);
+      lb.max_iterations = o.distill_iterations;
+      auto r2 = Minimize(dist, c.theta, lb, progress(done));
+      if (!r2.ok()) return r2.status();
+      done += o.distill_iterations;
+      objective.Predict(c.theta, 0, u, yhat);
+      add_stage("distilled", *r2, yhat);
+      res.report = *r2;
+      // Stage 3 (option): cost (7) from the fitted network.
+      if (!r2->cancelled && o.fine_tune_iterations > 0) {
+        OptimizerOptions ft = o.optimizer;
+        ft.max_iterations = o.fine_tune_iterations;
+        auto r3 = Minimize(objective, c.theta, ft, progress(done));
+        if (!r3.ok()) return r3.status();
+        objective.Predict(c.theta, 0, u, yhat);
+        add_stage("fine_tuned", *r3, yhat);
+        res.report = *r3;
+      }
+    }
+  }
   objective.Predict(c.theta, 0, u, yhat);
   res.r.assign(r.begin(), r.begin() + L);
   res.u = u;

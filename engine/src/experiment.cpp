@@ -56,6 +56,7 @@ Status ExperimentOptions::Validate(double duration) const {
     return Status::Invalid("linear_order", "must be an integer in 0..4 (0 = chosen)");
   if (linear_iterations < 1 || linear_iterations > 10000)
     return Status::Invalid("linear_iterations", "must be an integer in 1..10000");
+  JL_RETURN_IF_ERROR(joint.Validate().WithFieldPrefix("rknn.joint"));
   return Status::Ok();
 }
 
@@ -184,6 +185,32 @@ Status FitLinearBeside(const Measured& ms, const ExperimentOptions& o, Experimen
   return Status::Ok();
 }
 
+// The grey-box model's figures on a record (rad, spacing dt), compared from `from` s.
+ModelFit JointFitOf(const JointModel& m, const std::vector<double>& u, const std::vector<double>& y,
+                    double dt, double from) {
+  ModelFit f;
+  f.dt = m.step;
+  f.u = ResampleLinear(u, dt, m.step);
+  f.y = ResampleLinear(y, dt, m.step);
+  f.lead = JointModel::Lead();
+  f.yhat = f.y.size() >= 3 ? m.Simulate(f.u, f.y) : f.y;
+  ScoreModelFit(f, from);
+  return f;
+}
+
+// The grey-box joint model beside the others, on the same window at the same step.
+Status FitJointBeside(const Measured& ms, const ExperimentOptions& o, ExperimentResult& x) {
+  const MeasuredRecord window{"window", ms.dt, ms.u, ms.y};
+  auto jf =
+      FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, o.joint);
+  if (!jf.ok()) return jf.status().WithFieldPrefix("rknn.joint");
+  x.joint.model = jf->model;
+  x.joint.report = jf->report;
+  x.joint.fit = JointFitOf(x.joint.model, ms.u, ms.y, ms.dt, 0.0);
+  x.joint.extrapolation = JointFitOf(x.joint.model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
+  return Status::Ok();
+}
+
 // Max and RMS error of a model run on past its window (from measure_from) over the hold-out.
 ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& ph) {
   return ErrorOver(extrapolation.y, extrapolation.yhat,
@@ -194,33 +221,45 @@ ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& p
 // Which model the controller goes through, and the statement saying why.
 void ChooseModel(const ExperimentOptions& o, ExperimentResult& x) {
   const ExperimentPhases& ph = o.phases;
+  x.through_linear = x.through_joint = false;
   switch (o.structure) {
     case ExperimentStructure::kRknn:
-      x.through_linear = false;
       break;
     case ExperimentStructure::kLinear:
       x.through_linear = true;
       break;
-    case ExperimentStructure::kAuto:
-      // NaN compares false: an RKNN that is not finite on the hold-out gives way.
-      x.through_linear = !std::isfinite(x.rknn_holdout_rmse_deg) ||
-                         x.linear_holdout_rmse_deg < x.rknn_holdout_rmse_deg;
+    case ExperimentStructure::kJoint:
+      x.through_joint = true;
       break;
+    case ExperimentStructure::kAuto: {
+      // NaN compares false: a model that is not finite on the hold-out gives way.
+      double best = std::isfinite(x.rknn_holdout_rmse_deg)
+                        ? x.rknn_holdout_rmse_deg
+                        : std::numeric_limits<double>::infinity();
+      if (x.linear_holdout_rmse_deg < best) {
+        best = x.linear_holdout_rmse_deg;
+        x.through_linear = true;
+      }
+      if (x.joint_holdout_rmse_deg < best) {
+        x.through_linear = false;
+        x.through_joint = true;
+      }
+      break;
+    }
   }
-  const std::string holdout = " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." +
-                              Num(ph.apply_from, "%.3g") + " s (RKNN " +
-                              Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS, linear OE(" +
-                              std::to_string(x.linear.model.linear.order) + ") " +
-                              Num(x.linear_holdout_rmse_deg, "%.5f") + ")";
+  const std::string holdout =
+      " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." + Num(ph.apply_from, "%.3g") +
+      " s (RKNN " + Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS, linear OE(" +
+      std::to_string(x.linear.model.linear.order) + ") " + Num(x.linear_holdout_rmse_deg, "%.5f") +
+      ", grey-box joint " + Num(x.joint_holdout_rmse_deg, "%.5f") + ")";
+  const std::string name = x.through_joint    ? "grey-box joint model"
+                           : x.through_linear ? "linear OE model"
+                                              : "paper's RKNN";
   if (o.structure == ExperimentStructure::kAuto)
-    x.model_statement =
-        x.through_linear
-            ? "trained through the linear OE model: it predicts better" + holdout
-            : "trained through the paper's RKNN: it predicts at least as well" + holdout;
+    x.model_statement = "trained through the " + name + ": it predicts best" + holdout;
   else
-    x.model_statement = std::string("trained through the ") +
-                        (x.through_linear ? "linear OE model" : "paper's RKNN") +
-                        " (rknn.structure); for comparison" + holdout;
+    x.model_statement =
+        "trained through the " + name + " (rknn.structure); for comparison" + holdout;
 }
 
 // The chosen model's own prediction of a run on input u (rad, at the control period dt, n
@@ -229,7 +268,9 @@ std::vector<double> PredictFromRest(const ExperimentResult& x, const TrainingMod
                                     double step, const std::vector<double>& u_in, size_t n) {
   std::vector<double> us = ResampleLinear(u_in, x.dt, step);
   std::vector<double> yh;
-  if (x.through_linear) {
+  if (x.through_joint) {
+    yh = x.joint.model.SimulateFromRest(us);
+  } else if (x.through_linear) {
     // Settled at the first input.
     yh.resize(us.size());
     TrainingRollout::Create(model, 1.0)->Forward(us.data(), static_cast<int>(us.size()), yh.data());
@@ -298,6 +339,12 @@ void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
   m.push_back({"linear_holdout_rmse_deg", x.linear_holdout_rmse_deg});
   m.push_back({"linear_order", x.linear.model.linear.order});
   m.push_back({"controller_through_linear", x.through_linear ? 1.0 : 0.0});
+  m.push_back({"joint_max_error_deg", x.joint.fit.max_error_deg});
+  m.push_back({"joint_rmse_deg", x.joint.fit.rmse_deg});
+  m.push_back({"joint_holdout_max_error_deg", x.joint_holdout_max_deg});
+  m.push_back({"joint_holdout_rmse_deg", x.joint_holdout_rmse_deg});
+  m.push_back({"controller_through_joint", x.through_joint ? 1.0 : 0.0});
+  m.push_back({"controller_saturated_fraction", x.saturated_fraction});
   m.push_back({"guard_predicted_rmse_deg", x.guard.predicted_rmse_deg});
   m.push_back({"guard_predicted_max_error_deg", x.guard.predicted_max_deg});
   m.push_back({"guard_predicted_passthrough_rmse_deg", x.guard.passthrough_rmse_deg});
@@ -352,6 +399,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const auto t_linear = Clock::now();
   JL_RETURN_IF_ERROR(FitLinearBeside(ms, options, x));
   x.linear_s = Since(t_linear);
+  const auto t_joint = Clock::now();
+  JL_RETURN_IF_ERROR(FitJointBeside(ms, options, x));
+  x.joint_s = Since(t_joint);
   x.identify_s = Since(t0);
   const ErrorStats rknn_holdout = HoldoutError(x.extrapolation, ph);
   const ErrorStats linear_holdout = HoldoutError(x.linear.extrapolation, ph);
@@ -359,9 +409,13 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   x.rknn_holdout_rmse_deg = rknn_holdout.rms_deg;
   x.linear_holdout_max_deg = linear_holdout.max_deg;
   x.linear_holdout_rmse_deg = linear_holdout.rms_deg;
+  const ErrorStats joint_holdout = HoldoutError(x.joint.extrapolation, ph);
+  x.joint_holdout_max_deg = joint_holdout.max_deg;
+  x.joint_holdout_rmse_deg = joint_holdout.rms_deg;
   ChooseModel(options, x);
-  const TrainingModel model =
-      x.through_linear ? TrainingModel{x.linear.model} : TrainingModel{x.identification.model};
+  const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
+                              : x.through_linear ? TrainingModel{x.linear.model}
+                                                 : TrainingModel{x.identification.model};
 
   // Phase 2b: the controller, trained through the model on the reference (from its start).
   t0 = Clock::now();
@@ -378,7 +432,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   // At switch-on the plant has been measured on u = r past the fitted window; a model that
   // does not predict that data is not trusted with the joint.
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
-  std::vector<double> u_ctrl = x.controller.controller.Apply(r_long, x.dt, apply, n);
+  std::vector<double> u_ctrl =
+      x.controller.controller.Apply(r_long, x.dt, apply, n, &x.saturated_samples);
   u_ctrl.resize(n);
   const std::vector<double> pred_ctrl = PredictFromRest(x, model, options.rknn.step, u_ctrl, n);
   const std::vector<double> pred_r = PredictFromRest(x, model, options.rknn.step, r, n);
@@ -386,7 +441,9 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const SampleWindow settled_w =
       WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
   GuardDecision g;
-  g.holdout_max_deg = x.through_linear ? x.linear_holdout_max_deg : x.rknn_holdout_max_deg;
+  g.holdout_max_deg = x.through_joint    ? x.joint_holdout_max_deg
+                      : x.through_linear ? x.linear_holdout_max_deg
+                                         : x.rknn_holdout_max_deg;
   g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
   g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
   g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
@@ -394,15 +451,28 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   const double holdout_tracking =
       ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
   x.guard = Decide(g, ph, options.controller,
-                   x.through_linear ? x.linear.fit.max_error_deg : x.fit.max_error_deg,
-                   holdout_tracking, x.through_linear ? "linear" : "RKNN");
+                   x.through_joint    ? x.joint.fit.max_error_deg
+                   : x.through_linear ? x.linear.fit.max_error_deg
+                                      : x.fit.max_error_deg,
+                   holdout_tracking,
+                   x.through_joint    ? "grey-box joint"
+                   : x.through_linear ? "linear"
+                                      : "RKNN");
   x.controller_applied = x.guard.applied;
   x.guard_reason = x.guard.reason;
   x.predicted = x.controller_applied ? pred_ctrl : pred_r;
   t0 = Clock::now();
+  if (!x.controller_applied) x.saturated_samples = 0;
+  x.saturated_fraction =
+      n > apply ? static_cast<double>(x.saturated_samples) / static_cast<double>(n - apply) : 0.0;
   x.run = plant.Simulate(x.controller_applied ? u_ctrl : r, load, PlantState{}, callbacks.on_run);
   x.plant_s += Since(t0);
   if (x.run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the final run");
+  for (size_t k = 0; k < x.run.phi_A.size(); ++k)
+    if (!std::isfinite(x.run.phi_A[k]))
+      return Status(StatusCode::kDiverged,
+                    "diverged: the joint's state is no longer finite at t = " +
+                        Num(static_cast<double>(k) * x.dt, "%.4g") + " s of the run");
   AddMetrics(ph, x);
   return x;
 }

@@ -209,7 +209,7 @@ TEST(OpenApiTest, TheJobSpecSchemaShowsTheParsersRangesAndNames) {
   // The structures of identify and experiment jobs, joined.
   std::set<std::string> names;
   for (const json& n : p["rknn"]["properties"]["structure"]["enum"]) names.insert(n);
-  EXPECT_EQ(names, (std::set<std::string>{"auto", "linear", "linear_rknn", "rknn"}));
+  EXPECT_EQ(names, (std::set<std::string>{"auto", "joint", "linear", "linear_rknn", "rknn"}));
   // A value just past a range the document states is what the parser refuses.
   const int past = order["maximum"].get<int>() + 1;
   auto refused =

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "support/gradient_check.h"
@@ -128,6 +129,7 @@ TEST(ControllerTest, TrainedThroughTheLinearNeuralModelItTracksBetterThanPassThr
   ControllerOptions o;
   o.preview = 20;
   o.random_trajectories = 1;
+  o.training = ControllerTraining::kCost;  // cost (7) from u = r: 0 iterations is u = r
   o.optimizer.max_iterations = 0;
   auto before = TrainController(m, r, dt, o, {}, 0.0);
   ASSERT_TRUE(before.ok()) << before.status().ToString();
@@ -181,6 +183,133 @@ TEST(ControllerTest, OptionsNameTheField) {
   o = ControllerOptions{};
   o.emphasis_knee = 0.0;
   EXPECT_EQ(o.Validate().field(), "emphasis_knee");
+}
+
+// A small grey-box joint model with every term active.
+JointModel SmallJoint() {
+  JointModel m;
+  m.drive_states = 3;
+  m.angle_scale = 0.01;
+  m.step = 2e-3;
+  m.theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(3));
+  SplitMix64 rng(5);
+  for (int i = 0; i < m.theta.size(); ++i) m.theta[i] = 0.4 * (rng.Uniform() - 0.5);
+  m.theta[0] = -1.4;  // a_vv
+  m.theta[2] = 1.0;   // a_ve
+  return m;
+}
+
+// A stable servo on a spring with a gap and friction (scaled units, time_scale 0.02 s).
+JointModel StableJoint() {
+  auto isp = [](double y) { return std::log(std::expm1(y)); };
+  JointModel m;
+  m.drive_states = 3;
+  m.angle_scale = 0.01;
+  m.step = 2e-3;
+  m.theta.resize(17);
+  m.theta << -1.4, 0.0, 1.0, 0.0, 0.0, 0.0, -0.2, 0.2, 0.0, 0.0, isp(4.0), isp(1.0), isp(0.02),
+      isp(0.005), isp(0.02), isp(0.01), isp(1e-3);
+  return m;
+}
+
+std::vector<ControllerTrajectory> SmallSet(int L, int preview) {
+  std::vector<ControllerTrajectory> set;
+  for (int i = 0; i < 2; ++i) {
+    ControllerTrajectory t;
+    t.length = L;
+    t.washout = 5;
+    t.weight = i == 0 ? 1.0 : 0.5;
+    for (int k = 0; k < L + preview; ++k) t.r.push_back(std::sin(0.07 * k + i) * (1.0 + 0.3 * i));
+    set.push_back(std::move(t));
+  }
+  return set;
+}
+
+TEST(OptimalInputTest, GradientOfTheCorrectionsCostMatchesFiniteDifferences) {
+  ControllerOptions o;
+  o.emphasis = 2.0;
+  o.emphasis_knee = 0.3;
+  for (double max_step : {0.0, 0.01}) {
+    for (const TrainingModel& model :
+         {TrainingModel(SmallJoint()), TrainingModel(SmallLinearNeural(true))}) {
+      OptimalInputObjective obj(model, 0.01, SmallSet(40, 4), o, max_step);
+      SplitMix64 rng(3);
+      Eigen::VectorXd d(obj.Dimension());
+      for (int i = 0; i < d.size(); ++i) d[i] = 0.05 * (rng.Uniform() - 0.5);
+      EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, d), 1e-6) << max_step;
+    }
+  }
+}
+
+TEST(OptimalInputTest, GradientOfTheDistillationMatchesFiniteDifferences) {
+  ControllerModel c;
+  c.preview = 4;
+  c.hidden = 3;
+  const std::vector<ControllerTrajectory> set = SmallSet(30, 4);
+  std::vector<std::vector<double>> targets;
+  for (const ControllerTrajectory& t : set) {
+    targets.emplace_back();
+    for (int k = 0; k < t.length; ++k) targets.back().push_back(0.1 * std::cos(0.2 * k));
+  }
+  DistillObjective obj(c, set, targets, 1e-3, 4);
+  SplitMix64 rng(9);
+  Eigen::VectorXd theta(c.Shape().ParameterCount());
+  for (int i = 0; i < theta.size(); ++i) theta[i] = rng.Uniform() - 0.5;
+  EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta), 1e-6);
+}
+
+// Through a grey-box model, the optimal input path beats the pass-through by far at every
+// stage, and max_correction bounds the optimal input and the applied controller.
+TEST(OptimalInputTest, StagesImproveAndTheBoundHolds) {
+  const JointModel m = StableJoint();
+  std::vector<double> r(2500);
+  for (size_t k = 0; k < r.size(); ++k)
+    r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(k) * 1e-3);
+  ControllerOptions o;
+  o.optimal_iterations = 80;
+  o.distill_iterations = 80;
+  o.fine_tune_iterations = 20;
+  auto free = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(free.ok()) << free.status().ToString();
+  ASSERT_EQ(free->stages.size(), 3u);
+  for (const ControllerStage& st : free->stages)
+    EXPECT_LT(st.predicted_rmse, 0.5 * free->passthrough_rmse) << st.name;
+  double largest = 0.0;
+  for (size_t k = 0; k < free->optimal_u.size(); ++k)
+    largest = std::max(largest, std::fabs(free->optimal_u[k] - free->r[k]));
+  ASSERT_GT(largest, 0.0);
+  o.max_correction = 0.5 * largest;
+  auto bounded = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(bounded.ok());
+  for (size_t k = 0; k < bounded->optimal_u.size(); ++k)
+    EXPECT_LE(std::fabs(bounded->optimal_u[k] - bounded->r[k]), o.max_correction * (1 + 1e-12));
+  size_t saturated = 0;
+  const std::vector<double> u = bounded->controller.Apply(r, 1e-3, 100, r.size(), &saturated);
+  for (size_t k = 0; k < r.size(); ++k)
+    EXPECT_LE(std::fabs(u[k] - r[k]), o.max_correction * (1 + 1e-12)) << k;
+  // A tighter bound than the network's output must saturate somewhere.
+  ControllerModel tight = bounded->controller;
+  tight.max_correction = 0.1 * o.max_correction;
+  tight.Apply(r, 1e-3, 100, r.size(), &saturated);
+  EXPECT_GT(saturated, 0u);
+}
+
+TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {
+  ControllerModel c;
+  c.theta = InitControllerParameters(c, 1);
+  SplitMix64 rng(4);
+  for (int i = 0; i < c.theta.size(); ++i) c.theta[i] = 0.5 * rng.Normal();
+  std::vector<double> r(400);
+  for (size_t k = 0; k < r.size(); ++k) r[k] = 0.01 * std::sin(0.03 * static_cast<double>(k));
+  c.max_rate = 0.05;  // unit / s: at most 5e-5 per 1 ms sample
+  size_t saturated = 0;
+  const std::vector<double> u = c.Apply(r, 1e-3, 10, r.size(), &saturated);
+  double prev = 0.0;
+  for (size_t k = 10; k < r.size(); ++k) {
+    EXPECT_LE(std::fabs((u[k] - r[k]) - prev), 0.05 * 1e-3 * (1 + 1e-9)) << k;
+    prev = u[k] - r[k];
+  }
+  EXPECT_GT(saturated, 0u);
 }
 
 }  // namespace

@@ -93,30 +93,44 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
   EXPECT_GE(m["improvement"], 0.6);  // settled max error cut by at least 60 %
   EXPECT_LT(m["tracking_settled_rmse_deg"], 0.5 * m["baseline_settled_rmse_deg"]);
   EXPECT_GT(m["improvement_vs_whole"], m["improvement"]);
-  // The acceptance figures of the paper preset, with a margin for floating-point differences
-  // between builds: RMS at most 0.0068 deg (measured 0.0057), max below 0.020 (measured 0.0178).
-  EXPECT_LE(m["tracking_settled_rmse_deg"], 0.0068);
-  EXPECT_LT(m["tracking_settled_max_error_deg"], 0.020);
+  // The paper's figures on the settled window (0.012 / 0.0026 deg; measured 0.0057 / 0.0024).
+  EXPECT_LE(m["tracking_settled_rmse_deg"], 0.0026);
+  EXPECT_LE(m["tracking_settled_max_error_deg"], 0.012);
+  EXPECT_EQ(m["controller_saturated_fraction"], 0.0);
   EXPECT_LT(m["guard_predicted_rmse_deg"], m["guard_predicted_passthrough_rmse_deg"]);
   // The model follows its input past the window: one identification was enough.
   EXPECT_EQ(m["rknn_attempts"], 1.0);
   EXPECT_LE(m["rknn_free_run_gap_deg"], result_->plausibility_limit_deg);
 }
 
-TEST_F(PaperExperimentTest, ChoosesTheRknnOverTheLinearModelOnTheHoldout) {
-  // Backlash and friction: the linear model cannot predict the hold-out as the RKNN does.
+TEST_F(PaperExperimentTest, ChoosesTheGreyBoxModelOnTheHoldout) {
+  // Backlash and friction: neither the linear model nor the RKNN predicts the hold-out as the
+  // grey-box joint model does, and its fitted Coulomb friction is the plant's (tau_C0 / J_A).
   auto m = Metrics(*result_);
-  EXPECT_FALSE(result_->through_linear) << result_->model_statement;
-  EXPECT_EQ(m["controller_through_linear"], 0.0);
+  EXPECT_TRUE(result_->through_joint) << result_->model_statement;
+  EXPECT_FALSE(result_->through_linear);
+  EXPECT_EQ(m["controller_through_joint"], 1.0);
+  EXPECT_LT(m["joint_holdout_rmse_deg"], m["rknn_holdout_rmse_deg"]);
   EXPECT_LT(m["rknn_holdout_rmse_deg"], m["linear_holdout_rmse_deg"]);
   EXPECT_GE(m["linear_order"], 1.0);
   EXPECT_LE(m["linear_order"], 4.0);
   EXPECT_EQ(result_->linear.order_holdout_rmse.size(), 4u);  // chosen on the hold-out
   EXPECT_GT(m["linear_rmse_deg"], 0.0);
-  EXPECT_NE(result_->model_statement.find("paper's RKNN"), std::string::npos);
-  EXPECT_NE(result_->guard_reason.find("RKNN model's error"), std::string::npos);
+  double coulomb = 0.0;
+  for (const auto& [name, v] : result_->joint.model.Physical())
+    if (name == "coulomb_per_inertia") coulomb = v;
+  EXPECT_NEAR(coulomb, PlantParams{}.tau_C0 / PlantParams{}.J_A, 0.15 * 500.0 / 1092.0);  // 0.505
+  EXPECT_NE(result_->model_statement.find("grey-box joint model"), std::string::npos);
+  EXPECT_NE(result_->guard_reason.find("grey-box joint model's error"), std::string::npos);
   EXPECT_TRUE(result_->guard.applied && result_->guard.fit_ok && result_->guard.track_ok &&
               result_->guard.prediction_ok);
+  // The training went through its three stages, each predicted better than u = r.
+  ASSERT_EQ(result_->controller.stages.size(), 3u);
+  EXPECT_EQ(result_->controller.stages[0].name, "optimal_input");
+  EXPECT_EQ(result_->controller.stages[1].name, "distilled");
+  EXPECT_EQ(result_->controller.stages[2].name, "fine_tuned");
+  for (const ControllerStage& st : result_->controller.stages)
+    EXPECT_LT(st.predicted_max_error, 0.5 * result_->controller.passthrough_max_error) << st.name;
 }
 
 TEST(ExperimentTest, AnRknnThatDoesNotPredictTheHoldoutGivesWayToTheLinearModel) {
@@ -127,9 +141,14 @@ TEST(ExperimentTest, AnRknnThatDoesNotPredictTheHoldoutGivesWayToTheLinearModel)
   bad.restarts = 1;
   ControllerOptions c;
   c.optimizer.max_iterations = 20;
-  auto x = RunExperiment(*plant, r, {}, nullptr, With(bad, c));
+  ExperimentOptions xo = With(bad, c);
+  xo.joint.linear_iterations = 0;  // and the grey-box model left at its generic start
+  xo.joint.iterations = 1;
+  xo.joint.restarts = 1;
+  auto x = RunExperiment(*plant, r, {}, nullptr, xo);
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   EXPECT_TRUE(x->through_linear) << x->model_statement;
+  EXPECT_LT(x->linear_holdout_rmse_deg, x->joint_holdout_rmse_deg);
   EXPECT_LT(x->linear_holdout_rmse_deg, x->rknn_holdout_rmse_deg);
   EXPECT_NE(x->model_statement.find("linear OE model"), std::string::npos);
   EXPECT_NE(x->guard_reason.find("linear model's error"), std::string::npos);
@@ -138,9 +157,11 @@ TEST(ExperimentTest, AnRknnThatDoesNotPredictTheHoldoutGivesWayToTheLinearModel)
   // The controller was trained through the linear model: its prediction is that model's.
   EXPECT_GT(x->controller.passthrough_rmse, 0.0);
   // Forcing the RKNN gives the other model (and the guard then refuses it: see below).
-  auto y = RunExperiment(*plant, r, {}, nullptr, With(bad, c, ExperimentStructure::kRknn));
+  xo.structure = ExperimentStructure::kRknn;
+  auto y = RunExperiment(*plant, r, {}, nullptr, xo);
   ASSERT_TRUE(y.ok());
   EXPECT_FALSE(y->through_linear);
+  EXPECT_FALSE(y->through_joint);
   EXPECT_EQ(y->linear_holdout_rmse_deg, x->linear_holdout_rmse_deg);  // reported either way
 }
 
@@ -226,6 +247,7 @@ TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
   const std::vector<double> r = PaperReference();
   ControllerOptions c;
   c.form = ControllerForm::kDirect;
+  c.training = ControllerTraining::kCost;
   c.optimizer.max_iterations = 1;
   auto x = RunExperiment(*plant, r, {}, nullptr, With(IdentifyOptions{}, c));
   ASSERT_TRUE(x.ok());

@@ -199,11 +199,12 @@ TEST_F(LifecycleTest, PaperExperiment) {
   const std::string id = api_->SubmitOk({{"type", "experiment"}, {"name", "paper"}});
   const json done = api_->WaitDone(id);
   ASSERT_EQ(done["status"], "succeeded") << done.dump().substr(0, 2000);
-  ASSERT_EQ(done["models"].size(), 3u);
+  ASSERT_EQ(done["models"].size(), 4u);
   EXPECT_EQ(done["models"][0]["kind"], "rknn");
   EXPECT_EQ(done["models"][1]["kind"], "controller");
   EXPECT_EQ(done["models"][2]["kind"], "linear_rknn");
-  EXPECT_EQ(done["reports"]["model"]["kind"], "rknn");
+  EXPECT_EQ(done["models"][3]["kind"], "joint");
+  EXPECT_EQ(done["reports"]["model"]["kind"], "joint");
   for (const char* m :
        {"rknn_accuracy", "tracking_settled_max_error_deg", "improvement", "baseline_max_error_deg"})
     EXPECT_TRUE(done["metrics"].contains(m)) << m;

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
 
 namespace jointlab::server {
 namespace {
@@ -35,15 +36,18 @@ TEST(RunnerTest, ExperimentMetricsAreAllKnownAndTheDocumentIsComplete) {
                     {"thresholds", {{"improvement", -100.0}}}};
   const JobOutput out = RunSpec(doc);
   ExpectKnownMetrics(JobType::kExperiment, out);
-  ASSERT_EQ(out.models.size(), 3u);  // the RKNN, the controller, the linear model beside them
+  ASSERT_EQ(out.models.size(), 4u);  // the RKNN, the controller, the linear and grey-box models
   EXPECT_EQ(out.models[2].kind, "linear_rknn");
-  // Ten iterations leave the RKNN behind the linear model on the hold-out: the controller is
-  // trained through the linear one, and the document says so.
-  double through_linear = -1;
-  for (const auto& [name, v] : out.metrics)
-    if (name == "controller_through_linear") through_linear = v;
-  EXPECT_EQ(through_linear, 1.0);
-  EXPECT_EQ(out.reports.at("model").at("kind"), "linear_rknn");
+  EXPECT_EQ(out.models[3].kind, "joint");
+  // auto trains through the model with the lowest hold-out RMS of the three, and says so.
+  std::map<std::string, double> m;
+  for (const auto& [name, v] : out.metrics) m[name] = v;
+  const double rk = m.at("rknn_holdout_rmse_deg"), li = m.at("linear_holdout_rmse_deg"),
+               jo = m.at("joint_holdout_rmse_deg");
+  const std::string expected = jo < std::min(rk, li) ? "joint" : li < rk ? "linear_rknn" : "rknn";
+  EXPECT_EQ(out.reports.at("model").at("kind"), expected);
+  EXPECT_EQ(m.at("controller_through_joint"), expected == "joint" ? 1.0 : 0.0);
+  EXPECT_EQ(m.at("controller_through_linear"), expected == "linear_rknn" ? 1.0 : 0.0);
   EXPECT_EQ(out.reports.at("model").at("structure"), "auto");
   auto spec = ParseJobSpec(doc);
   const json r = ResultDocument("x1", *spec, out, "succeeded");
@@ -122,8 +126,20 @@ TEST(RunnerTest, ModelsRoundTripThroughJson) {
   const JobOutput out = RunSpec({{"type", "experiment"},
                                  {"rknn", {{"iterations", 3}, {"restarts", 1}}},
                                  {"controller", {{"iterations", 2}}}});
-  ASSERT_EQ(out.models.size(), 3u);
+  ASSERT_EQ(out.models.size(), 4u);
   Unit unit = Unit::kMm;
+  // The grey-box model comes back equal, a controller can be trained through it, and a
+  // document with a wrong parameter count is refused naming theta.
+  Unit junit = Unit::kMm;
+  auto joint = TrainingModelFromOutput(*ModelFromJson(ModelToJson(out.models[3])), junit);
+  ASSERT_TRUE(joint.ok()) << joint.status().ToString();
+  ASSERT_TRUE(std::holds_alternative<engine::JointModel>(*joint));
+  EXPECT_EQ(junit, Unit::kRad);
+  EXPECT_EQ(std::get<engine::JointModel>(*joint).theta.size(),
+            static_cast<long>(out.models[3].weights.size()));
+  ModelOutput short_joint = out.models[3];
+  short_joint.weights.pop_back();
+  EXPECT_EQ(TrainingModelFromOutput(short_joint, junit).status().field(), "theta");
   auto lin = TrainingModelFromOutput(*ModelFromJson(ModelToJson(out.models[2])), unit);
   ASSERT_TRUE(lin.ok()) << lin.status().ToString();
   ASSERT_TRUE(std::holds_alternative<engine::LinearNeuralModel>(*lin));

@@ -215,7 +215,7 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   for (const p of loaded) assert.deepEqual([p.w, p.h], [1200, 600]);
   assert.match(await page.textContent('#paper-table'), /0\.016 deg/);
   // The RKNN beside the linear model, the one the controller went through and the guard's verdict.
-  const used = doc.reports.model.kind === 'rknn' ? /RKNN \(used\)/ : /linear OE\(\d\) \(used\)/;
+  const used = { rknn: /RKNN \(used\)/, linear_rknn: /linear OE\(\d\) \(used\)/, joint: /grey-box joint \(used\)/ }[doc.reports.model.kind];
   assert.match(await page.textContent('#experiment-models thead'), used);
   assert.match(await page.textContent('#experiment-models tbody'), /hold-out RMSE/);
   assert.equal(await page.textContent('#model-statement'), doc.reports.model.statement);
@@ -224,11 +224,12 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   assert.ok(await page.$('#models a[href^="/api/v1/models/"]'));
   // An identified model (the linear one too) trains a controller; only a controller drives the joint.
   const uses = await page.$$eval('#models tbody tr', (rows) => rows.map((r) => [r.querySelector('th').textContent, r.querySelector('td:last-child a').getAttribute('href')]));
-  assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn']);
+  assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn', 'joint']);
   for (const [kind, link] of uses) assert.match(link, kind === 'controller' ? /type=simulate/ : /type=train_controller/, kind);
-  // Every model downloads as ONNX and C (the server names the file).
+  // Every model but the grey-box joint model (no export yet) downloads as ONNX and C (the server
+  // names the file).
   const exports = await page.$$eval('#models tbody tr', (rows) => rows.map((r) => [...r.querySelectorAll('a.export')].map((a) => a.getAttribute('href'))));
-  assert.deepEqual(exports.map((e) => e.length), [3, 3, 3]);
+  assert.deepEqual(exports.map((e) => e.length), [3, 3, 3, 0]);
   for (const [row, name] of [[1, 'controller'], [2, 'model']]) {
     for (const href of exports[row]) {
       const r = await fetch(server.base + href);

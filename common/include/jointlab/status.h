@@ -20,6 +20,7 @@ enum class StatusCode {
   kInternal,          ///< a bug or a failed dependency; exit 3 / HTTP 500
   kUnavailable,       ///< a transport or storage problem that may pass
   kDeadlineExceeded,  ///< a time limit was reached (a job's wall time)
+  kDiverged,          ///< a simulation's state stopped being finite (the job fails, exit 3)
 };
 
 /// Name of a code in snake case ("invalid_argument").
@@ -41,6 +42,8 @@ inline const char* StatusCodeName(StatusCode c) {
       return "unavailable";
     case StatusCode::kDeadlineExceeded:
       return "deadline_exceeded";
+    case StatusCode::kDiverged:
+      return "diverged";
   }
   return "unknown";
 }

@@ -206,13 +206,15 @@ function modelComparison(doc) {
   return out;
 }
 
-/** An experiment's two models on the window and the hold-out, which one the controller was
- * trained through and why, and the guard's decision. */
+/** An experiment's models (the RKNN, the linear OE model and, where fitted, the grey-box joint
+ * model) on the window and the hold-out, which one the controller was trained through and why,
+ * and the guard's decision. */
 function experimentModels(doc) {
   const m = doc.metrics;
   if (!('linear_holdout_rmse_deg' in m)) return [];
-  const through = m.controller_through_linear === 1 ? 'linear' : 'rknn';
+  const through = m.controller_through_joint === 1 ? 'joint' : m.controller_through_linear === 1 ? 'linear' : 'rknn';
   const cols = [['rknn', 'RKNN'], ['linear', `linear OE(${m.linear_order ?? '?'})`]];
+  if ('joint_holdout_rmse_deg' in m) cols.push(['joint', 'grey-box joint']);
   const figures = [['window RMSE', (k) => m[`${k}_rmse_deg`]], ['window max error', (k) => m[`${k}_max_error_deg`]],
     ['hold-out RMSE', (k) => m[`${k}_holdout_rmse_deg`]], ['hold-out max error', (k) => m[`${k}_holdout_max_error_deg`]]];
   const rows = figures.map(([label, get]) => {

@@ -8,6 +8,7 @@
 #include <variant>
 #include <vector>
 
+#include "jointlab/engine/joint_model.h"
 #include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/optimizer.h"
 #include "jointlab/engine/rknn.h"
@@ -30,6 +31,8 @@ struct ControllerModel {
                               ///< divided by this
   double step = 2e-3;     ///< s; spacing of the preview samples (the model step it was trained at)
   Eigen::VectorXd theta;  ///< MLP parameters (MlpShape{N4+1, hidden, 1} layout)
+  double max_correction = 0.0;  ///< data unit; the applied |u - r| saturates here (0 = no bound)
+  double max_rate = 0.0;        ///< data unit / s; |d(u - r)/dt| saturates here (0 = no bound)
 
   MlpShape Shape() const { return {preview + 1, hidden, 1}; }
   /// Preview horizon N4 * step, s.
@@ -39,8 +42,19 @@ struct ControllerModel {
   Status Validate() const;
   /// u at every sample of `r` (spacing dt > 0, rad) in [from, to); u = r elsewhere. The preview
   /// at t_k reads r(t_k + j*step) by linear interpolation, holding the last sample past the end.
+  /// The correction u - r saturates at max_correction and its rate at max_rate (each when > 0);
+  /// `saturated` (may be null) receives how many of the samples in [from, to) were limited.
   /// Demands a valid model (Validate).
-  std::vector<double> Apply(const std::vector<double>& r, double dt, size_t from, size_t to) const;
+  std::vector<double> Apply(const std::vector<double>& r, double dt, size_t from, size_t to,
+                            size_t* saturated = nullptr) const;
+};
+
+/// How the controller network is trained.
+enum class ControllerTraining {
+  kCost,          ///< cost (7) through the model from u = r (the paper's)
+  kOptimalInput,  ///< default: the optimal correction d = u - r through the model for each
+                  ///< training trajectory, the network fitted to it by least squares, optionally
+                  ///< fine-tuned by cost (7)
 };
 
 /// Training settings (spec section `controller`).
@@ -55,7 +69,9 @@ struct ControllerOptions {
                           ///< e^4 / knee^2, so the peaks (the figure of merit) weigh more
   double emphasis_knee = 0.015;  ///< knee of that term, as a share of the angle scale
   uint64_t seed = 1;             ///< initialisation and random trajectories
-  int random_trajectories = 4;   ///< seeded smooth random references in the training set, 0..64
+  int random_trajectories = 0;   ///< seeded smooth random references in the training set, 0..64
+                                 ///< (the paper's 4 measured worse on the reference trained for:
+                                 ///< the network's 16 units are shared with them)
   double random_amplitude_deg = 0.0;  ///< 0 = the reference's peak
   double random_bandwidth_hz = 0.0;   ///< 0 = 1.5 x the reference's mean frequency
   double random_weight = 0.5;        ///< weight of each random trajectory against the reference's 1
@@ -77,7 +93,19 @@ struct ControllerOptions {
     OptimizerOptions o;
     o.max_iterations = 100;
     return o;
-  }();
+  }();  ///< cost (7)'s optimiser: the whole training (kCost) or the fine-tuning (kOptimalInput)
+  ControllerTraining training = ControllerTraining::kOptimalInput;
+  int optimal_iterations = 300;     ///< L-BFGS iterations of the optimal input (all trajectories)
+  double optimal_smoothness = 0.3;  ///< weight of the mean squared step of d in its cost (a
+                                    ///< rougher optimum exploits the model's error)
+  int distill_iterations = 400;     ///< L-BFGS iterations of the least-squares fit of the network
+  int fine_tune_iterations = 100;   ///< cost (7) iterations after the fit (0 = none)
+  double max_correction = 0.0;      ///< model unit (rad for an angle model); |u - r| bound of both
+                                    ///< stages and of the applied controller; 0 = the default below
+  double max_rate = 0.0;            ///< model unit / s; bound of |d(u - r)/dt|; 0 = none
+  double default_correction_factor = 1.0;  ///< without max_correction, |u - r| <= this x the
+                                           ///< reference's peak |r|
+
   /// Every field in range (from Fields(), and washout < trajectory_duration); the status names
   /// the first that is not.
   Status Validate() const;
@@ -97,7 +125,15 @@ struct ControllerTrajectory {
 /// scaling) or a linear + neural model of measured records (in their unit). Either is run from
 /// rest: the RKNN from a zero regression vector, the linear + neural model settled at the first
 /// input (its linear part's past held at u_0, its correction's inputs zero).
-using TrainingModel = std::variant<RknnModel, LinearNeuralModel>;
+using TrainingModel = std::variant<RknnModel, LinearNeuralModel, JointModel>;
+
+/// One stage of a training, as the model predicts the reference's trajectory after it.
+struct ControllerStage {
+  std::string name;                  ///< "optimal_input", "distilled", "fine_tuned" or "cost"
+  OptimizerReport report;            ///< how the stage's minimisation ended
+  double predicted_max_error = 0.0;  ///< model unit, after the washout
+  double predicted_rmse = 0.0;
+};
 
 /// The model's response to an input sequence from rest, in the controller's scaled units
 /// (signals divided by ControllerModel::angle_scale), and its reverse pass.
@@ -135,9 +171,11 @@ class ControllerObjective : public Objective {
   ControllerOptions o_;
   std::unique_ptr<TrainingRollout> roll_;
   double err_norm_ = 1.0, du_norm_ = 1.0;
+  double max_out_ = 0.0;  // scaled bound of the correction (0 = none): clamped, gradient 0 there
   // Per-trajectory scratch.
   Eigen::MatrixXd S_, G_, DA_;
   std::vector<double> u_, yhat_, dy_, du_;
+  std::vector<char> clamped_;
 };
 
 /// What a training produced.
@@ -155,6 +193,58 @@ struct ControllerResult {
   double passthrough_max_error = 0.0;    ///< the same window with u = r (no controller), model
                                          ///< unit: what the controller is to improve on
   double passthrough_rmse = 0.0;
+  std::vector<ControllerStage> stages;  ///< each stage in the order run
+  std::vector<double> optimal_u;        ///< kOptimalInput: the optimal input on the reference's
+                                        ///< trajectory (model unit; empty otherwise)
+};
+
+/// The optimal correction through the model: variables d (every trajectory's L samples in
+/// turn, scaled units), u = r + d; cost: the weighted mean of e^2 (1 + q e^2) after each washout
+/// + smoothness x the mean squared step of d + a steep penalty on steps beyond `max_step`
+/// (scaled units per sample; 0 = none).
+class OptimalInputObjective : public Objective {
+ public:
+  OptimalInputObjective(const TrainingModel& model, double angle_scale,
+                        std::vector<ControllerTrajectory> set, const ControllerOptions& options,
+                        double max_step);
+  int Dimension() const override { return total_; }
+  bool Evaluate(const Eigen::VectorXd& d, double& f, Eigen::VectorXd& grad) override;
+  /// Model output (scaled) on trajectory i with correction d (all trajectories' layout).
+  std::vector<double> Predict(const Eigen::VectorXd& d, size_t i);
+  /// Offset of trajectory i in the variables.
+  int Offset(size_t i) const { return offsets_[i]; }
+
+ private:
+  std::vector<ControllerTrajectory> set_;
+  ControllerOptions o_;
+  std::unique_ptr<TrainingRollout> roll_;
+  double max_step_;
+  std::vector<int> offsets_;
+  int total_ = 0;
+  double err_norm_ = 1.0, du_norm_ = 1.0;
+  std::vector<double> u_, yhat_, dy_, du_;
+};
+
+/// Least-squares fit of the network to target corrections: mean over the samples
+/// [washout, length - tail) of every trajectory of w (c(s_k) - target_k)^2 + lambda2
+/// ||theta||^2 (target: d for the residual form, r + d for the direct form; scaled units). The
+/// washout (the start from rest) and the last `tail` samples (inputs no judged output follows)
+/// hold corrections that no preview window explains.
+class DistillObjective : public Objective {
+ public:
+  DistillObjective(const ControllerModel& shape, std::vector<ControllerTrajectory> set,
+                   std::vector<std::vector<double>> targets, double lambda2, int tail);
+  int Dimension() const override { return shape_.Shape().ParameterCount(); }
+  bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
+
+ private:
+  ControllerModel shape_;
+  std::vector<ControllerTrajectory> set_;
+  std::vector<std::vector<double>> targets_;
+  double lambda2_;
+  int tail_;
+  double norm_ = 1.0;
+  Eigen::MatrixXd S_, G_, DA_;
 };
 
 /// Trains a controller through `model` on the reference `r` (spacing dt, in the model's unit:

@@ -34,9 +34,11 @@ struct ExperimentPhases {
 /// Which identified model the controller is trained through.
 enum class ExperimentStructure {
   kAuto,    ///< default: the paper's RKNN or the linear OE model, the one with the lower RMS error
-            ///< on the hold-out (measured after the window, before switch-on); the RKNN on a tie
+            ///< on the hold-out (measured after the window, before switch-on) of the three: the
+            ///< RKNN, the linear OE model and the grey-box joint model; the RKNN on a tie
   kRknn,    ///< the paper's RKNN (the linear model is still fitted and reported)
   kLinear,  ///< the linear output-error model alone
+  kJoint,   ///< the grey-box joint model (joint_model.h)
 };
 
 /// Everything an experiment is run with (spec sections phases, rknn, controller).
@@ -47,6 +49,7 @@ struct ExperimentOptions {
   ExperimentStructure structure = ExperimentStructure::kAuto;
   int linear_order = 0;         ///< 1..4 for the linear model; 0 = chosen on the hold-out (else 2)
   int linear_iterations = 200;  ///< Levenberg-Marquardt iterations per linear fit, 1..10000
+  JointFitOptions joint;        ///< the grey-box model's fit (spec fields rknn.joint_*)
   /// Checks every field for a run of `duration` s; the status names it ("phases.measure_to",
   /// "rknn.step", "controller.preview", "linear_order").
   Status Validate(double duration) const;
@@ -77,6 +80,14 @@ struct ExperimentLinear {
   ModelFit extrapolation;                  ///< run on past the window, from measure_from
 };
 
+/// The grey-box joint model of an experiment, fitted on the same window.
+struct ExperimentJoint {
+  JointModel model;
+  JointFitReport report;
+  ModelFit fit;            ///< on the window
+  ModelFit extrapolation;  ///< run on past the window, from measure_from
+};
+
 /// Everything an experiment produced.
 struct ExperimentResult {
   double dt = 1e-3;                     ///< control period, s
@@ -91,10 +102,15 @@ struct ExperimentResult {
   ModelFit fit;                         ///< the model on its window
   ModelFit extrapolation;   ///< the model run on past its window (baseline data), from measure_from
   ExperimentLinear linear;  ///< the linear model beside the RKNN
+  ExperimentJoint joint;    ///< the grey-box model beside both
   double rknn_holdout_rmse_deg = 0.0, linear_holdout_rmse_deg = 0.0;  ///< the selection figures
   double rknn_holdout_max_deg = 0.0, linear_holdout_max_deg = 0.0;
-  bool through_linear = false;  ///< the controller was trained through the linear model
-  std::string model_statement;  ///< which model the controller went through, and why
+  double joint_holdout_rmse_deg = 0.0, joint_holdout_max_deg = 0.0;
+  bool through_linear = false;      ///< the controller was trained through the linear model
+  bool through_joint = false;       ///< ... through the grey-box joint model
+  size_t saturated_samples = 0;     ///< applied samples where the correction met a bound
+  double saturated_fraction = 0.0;  ///< of the samples from switch-on to the end
+  std::string model_statement;      ///< which model the controller went through, and why
   ControllerResult controller;
   std::vector<double>
       predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
@@ -104,6 +120,7 @@ struct ExperimentResult {
   std::vector<std::pair<std::string, double>> metrics;  ///< interface.md names, in report order
   double identify_s = 0.0, controller_s = 0.0, plant_s = 0.0;  ///< wall time of each phase, s
   double linear_s = 0.0;  ///< of identify_s, the linear model's fits and evaluation, s
+  double joint_s = 0.0;   ///< of identify_s, the grey-box model's fit and evaluation, s
 };
 
 /// Progress and stopping of each phase of an experiment (each may be empty). Any of them

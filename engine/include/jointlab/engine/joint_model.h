@@ -1,0 +1,161 @@
+// A grey-box model of a closed-loop joint: the structure a control engineer writes down knowing
+// that a geared joint has a servo drive, backlash and friction, with every coefficient fitted to
+// the measured (u, y) by simulation error (not the plant's equations with its true parameters).
+//
+// In scaled units (angles divided by `angle_scale`, time by `time_scale`), state
+// x = [p, v, (z), q, w]: the drive's output p (motor side, in arm units) and its rate v, an
+// optional third drive state z (the speed loop's integral), the arm angle q and its rate w:
+//
+//   e = u - q                       servo error (the loop closes on the arm: secondary encoder)
+//   g = p - q                       drive-arm gap
+//   tau = k D(g; b, s) + c (v - w)  spring through a smooth dead zone of half-width b, smoothing
+//                                   s, and a damper on the gap
+//   dp = v
+//   dv = a_vv v + a_vz z + a_ve e + a_vg g + a_vt tau
+//   dz = a_zv v + a_zz z + a_ze e + a_zg g + a_zt tau              (3 drive states only)
+//   dq = w
+//   dw = tau - F tanh(w / eps) - r w                              Coulomb + viscous friction
+//
+// D(g) = s/2 (softplus((g - b)/s) - softplus((-g - b)/s)) is odd, ~0 inside the gap and g -/+ b
+// outside. Every term is odd and depends on differences of angles only, so the model keeps the
+// joint's sign symmetry and does not care where zero is. k, c, b, F, r are softplus of their raw
+// parameters, s = 1e-4 + softplus, and eps = F h / 2.5 + 1e-6 + softplus: the friction's
+// smoothing can never make the RK4 substep h (scaled) unstable, whatever F the fit finds.
+// The input is held over each model step (zero-order hold), integrated by `substeps` RK4 steps;
+// y_k = q at the start of step k, like the plant's sample.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "jointlab/engine/linear_neural.h"
+#include "jointlab/engine/optimizer.h"
+#include "jointlab/status.h"
+
+namespace jointlab::engine {
+
+/// A fitted (or initial) grey-box joint model. Immutable.
+struct JointModel {
+  int drive_states = 3;       ///< 2 (p, v) or 3 (p, v, z)
+  double angle_scale = 0.01;  ///< data unit (rad for an angle); signals are divided by it inside
+  double time_scale = 0.02;   ///< s; rates are per time_scale seconds inside
+  double step = 2e-3;         ///< s; the model step (the data are resampled to it)
+  int substeps = 2;           ///< RK4 steps per model step, 1..64
+  Eigen::VectorXd theta;      ///< ParameterCount(drive_states) raw parameters (see the layout)
+
+  /// Raw parameters: 17 for 3 drive states, 11 for 2.
+  static int ParameterCount(int drive_states);
+  /// State size: drive_states + 2.
+  int StateCount() const { return drive_states + 2; }
+  /// First simulated sample: 2 (the initial state reads y at samples 0 and 1).
+  static constexpr int Lead() { return 2; }
+  /// The model step, s (as the other models name it).
+  double Step() const { return step; }
+  /// The RK4 substep in scaled time.
+  double ScaledSubstep() const { return step / (substeps * time_scale); }
+  /// Every field in range and theta of the right size and finite; the status names the field.
+  Status Validate() const;
+  /// yhat over a record at the model step (data unit; u, y of equal length >= 3), from the
+  /// state p = q = y_0, v = w = (y_1 - y_0) / step, z = 0; yhat[k] = y[k] for k < Lead().
+  std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y) const;
+  /// yhat from rest at the first input (p = q = u_0, every rate 0), data unit.
+  std::vector<double> SimulateFromRest(const std::vector<double>& u) const;
+  /// The fitted coefficients under readable names, in physical units where they have one
+  /// ("backlash_half_width" in the data unit, "coulomb" in data unit / s^2, "spring" in 1/s^2...).
+  std::vector<std::pair<std::string, double>> Physical() const;
+  /// The raw parameters' names in layout order ("a_vv", ..., "raw_eps").
+  static std::vector<std::string> ParameterNames(int drive_states);
+};
+
+/// Forward and reverse pass of one rollout in scaled units (preallocated; no allocation per
+/// step once reserved). The reverse pass is the exact discrete adjoint of the RK4 substeps.
+class JointRollout {
+ public:
+  explicit JointRollout(int drive_states, int substeps, double scaled_substep);
+  /// Rolls x_0 = x0 (StateCount values) over inputs u[0..n): yhat[k] = q_k. Keeps what Backward
+  /// needs. `theta`: the raw parameters. Returns false if a state became non-finite.
+  bool Forward(const double* theta, const double* x0, const double* u, int n, double* yhat);
+  /// Given dL/dyhat[0..n) of the last Forward: adds dL/dtheta to grad (if not null), writes
+  /// dL/dx0 into dx0 (if not null) and dL/du[0..n) into du (if not null).
+  void Backward(const double* theta, const double* dy, double* grad, double* dx0, double* du);
+  /// Derivative dx/dt (scaled) at state x and input u, for tests.
+  void Derivative(const double* theta, const double* x, double u, double* dx) const;
+
+ private:
+  int nd_, nx_, m_;
+  double h_;
+  int n_ = 0;
+  std::vector<double> stages_;  // per step, substep and stage: the stage state (nx)
+  std::vector<double> u_;
+};
+
+/// How a grey-box joint model is fitted (spec fields rknn.joint_*).
+struct JointFitOptions {
+  int drive_states = 3;          ///< 2 or 3
+  int substeps = 2;              ///< RK4 steps per model step, 1..64
+  int linear_iterations = 150;   ///< first stage: gap and friction held near zero, 0..100000
+  int iterations = 1500;         ///< the full fit, shared by the restarts, 1..100000
+  int restarts = 8;              ///< (gap, friction) initialisations of the full fit, 1..16
+  int restart_iterations = 60;   ///< each restart's iterations before the best continues
+  double emphasis = 30.0;        ///< quartic term as in IdentifyOptions::emphasis
+  double emphasis_knee = 0.015;  ///< as a share of the angle scale
+  /// Checks every field; the status names it.
+  Status Validate() const;
+  /// The numeric fields with their bounds, under the job spec's names (without "joint_").
+  static const FieldTable<JointFitOptions>& Fields();
+};
+
+/// How a grey-box fit went.
+struct JointFitReport {
+  OptimizerReport linear;                 ///< the first stage
+  std::vector<double> restart_objective;  ///< each restart's objective after its iterations
+  int restart_kept = 0;                   ///< the restart the full fit continued
+  OptimizerReport full;                   ///< the full fit (continued from the restart kept)
+  double fitted_rmse = 0.0;               ///< data unit, on the fitted records
+  double selection_rmse = 0.0;            ///< on the validation records (else the fitted ones)
+  std::string statement;                  ///< in words
+};
+
+/// Model and report.
+struct JointFitResult {
+  JointModel model;
+  JointFitReport report;
+};
+
+/// Fits the grey-box model to `fit` records together (each in the data unit, all of one spacing
+/// dt; resampled to `step`), scaled by `angle_scale` (0: the largest |y| of the records) and
+/// `time_scale`. `validation` records only score the result. `on_iteration` sees 0..(linear +
+/// full iterations); returning false stops (the reports say cancelled).
+Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
+                                     const std::vector<MeasuredRecord>& validation, double step,
+                                     double time_scale, double angle_scale,
+                                     const JointFitOptions& options,
+                                     const IterationCallback& on_iteration = {});
+
+/// Simulation-error objective of the grey-box model over records in scaled units at the model
+/// step, each from its measured initial state; mean of e^2 (1 + q e^2) over samples >= Lead().
+/// `mask` (may be empty): raw parameters whose gradient is zeroed (held fixed).
+class JointFitObjective : public Objective {
+ public:
+  JointFitObjective(const JointModel& shape, std::vector<std::vector<double>> u,
+                    std::vector<std::vector<double>> y, double emphasis, double knee,
+                    std::vector<bool> mask = {});
+  int Dimension() const override { return JointModel::ParameterCount(shape_.drive_states); }
+  bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
+
+ private:
+  JointModel shape_;
+  std::vector<std::vector<double>> u_, y_;
+  double q_;
+  std::vector<bool> mask_;
+  JointRollout roll_;
+  std::vector<double> yhat_, dy_;
+  double inv_terms_ = 1.0;
+};
+
+/// The scaled initial state of a record: p = q = y0, v = w = slope (both already scaled).
+std::vector<double> JointInitialState(int drive_states, double y0, double slope);
+
+}  // namespace jointlab::engine

@@ -1,0 +1,638 @@
+#include "jointlab/engine/joint_model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "jointlab/check.h"
+#include "jointlab/engine/metrics.h"
+#include "jointlab/engine/reference.h"
+
+namespace jointlab::engine {
+namespace {
+
+constexpr double kSmoothingFloor = 1e-4;  // s, scaled angle
+constexpr double kEpsFloor = 1e-6;        // eps, scaled rate
+constexpr double kEpsPerFh = 1.0 / 2.5;   // eps >= F h / 2.5 keeps RK4 stable at the stick
+
+inline double Softplus(double x) {
+  return x > 30.0 ? x : std::log1p(std::exp(x));
+}
+inline double Sigmoid(double x) {
+  return 1.0 / (1.0 + std::exp(-x));
+}
+inline double InvSoftplus(double y) {
+  return y > 30.0 ? y : std::log(std::expm1(y));
+}
+
+// Physical (scaled) coefficients decoded from the raw parameters, with d(coef)/d(raw) of those
+// that pass through softplus. Layout of the physical vector (kPhys entries, the 2-state model
+// leaves a_vz and the z row zero):
+enum Phys { kVv, kVz, kVe, kVg, kVt, kZv, kZz, kZe, kZg, kZt, kK, kC, kB, kS, kF, kR, kEps, kPhys };
+
+struct Coefs {
+  double a[kPhys] = {};
+  double d[kPhys] = {};  // d a / d raw for softplus coefficients
+};
+
+// Raw index of each physical coefficient (-1: not in this layout).
+struct Layout {
+  int raw[kPhys];
+  int count;
+  explicit Layout(int nd) {
+    for (int& r : raw) r = -1;
+    int i = 0;
+    if (nd == 3) {
+      for (Phys p : {kVv, kVz, kVe, kVg, kVt, kZv, kZz, kZe, kZg, kZt}) raw[p] = i++;
+    } else {
+      for (Phys p : {kVv, kVe, kVg, kVt}) raw[p] = i++;
+    }
+    for (Phys p : {kK, kC, kB, kS, kF, kR, kEps}) raw[p] = i++;
+    count = i;
+  }
+};
+
+Coefs Decode(const Layout& L, const double* theta, double h) {
+  Coefs c;
+  for (int p = 0; p < kK; ++p)
+    if (L.raw[p] >= 0) {
+      c.a[p] = theta[L.raw[p]];
+      c.d[p] = 1.0;
+    }
+  for (int p : {kK, kC, kB, kF, kR}) {
+    const double x = theta[L.raw[p]];
+    c.a[p] = Softplus(x);
+    c.d[p] = Sigmoid(x);
+  }
+  const double xs = theta[L.raw[kS]];
+  c.a[kS] = kSmoothingFloor + Softplus(xs);
+  c.d[kS] = Sigmoid(xs);
+  const double xe = theta[L.raw[kEps]];
+  c.a[kEps] = kEpsPerFh * c.a[kF] * h + kEpsFloor + Softplus(xe);
+  c.d[kEps] = Sigmoid(xe);
+  return c;
+}
+
+// The smooth dead zone and its partial derivatives.
+struct DeadZone {
+  double D, dg, db, ds;
+};
+inline DeadZone Dz(double g, double b, double s) {
+  const double a1 = (g - b) / s, a2 = (-g - b) / s;
+  const double L1 = Softplus(a1), L2 = Softplus(a2);
+  const double s1 = Sigmoid(a1), s2 = Sigmoid(a2);
+  return {0.5 * s * (L1 - L2), 0.5 * (s1 + s2), 0.5 * (s2 - s1),
+          0.5 * (L1 - L2 - a1 * s1 + a2 * s2)};
+}
+
+// dx = f(x, u) for nd drive states (x: p, v, [z], q, w).
+inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
+  const double* a = c.a;
+  const int Q = nd, W = nd + 1;
+  const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
+  const double e = u - q, g = p - q;
+  const DeadZone dz = Dz(g, a[kB], a[kS]);
+  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  dx[0] = v;
+  dx[1] = a[kVv] * v + a[kVz] * z + a[kVe] * e + a[kVg] * g + a[kVt] * tau;
+  if (nd == 3) dx[2] = a[kZv] * v + a[kZz] * z + a[kZe] * e + a[kZg] * g + a[kZt] * tau;
+  dx[Q] = w;
+  dx[W] = tau - a[kF] * std::tanh(w / a[kEps]) - a[kR] * w;
+}
+
+// Vector-Jacobian product: given cb = dL/d(dx), adds dL/dx to xb, returns dL/du, adds dL/d(phys
+// coefficient) to pb.
+inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const double* cb,
+                     double* xb, double* pb) {
+  const double* a = c.a;
+  const int Q = nd, W = nd + 1;
+  const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
+  const double e = u - q, g = p - q;
+  const DeadZone dz = Dz(g, a[kB], a[kS]);
+  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  double vb = cb[0], zb = 0.0, eb = 0.0, gb = 0.0, taub = 0.0, wb = cb[Q];
+  // dv row
+  const double cv = cb[1];
+  vb += cv * a[kVv];
+  zb += cv * a[kVz];
+  eb += cv * a[kVe];
+  gb += cv * a[kVg];
+  taub += cv * a[kVt];
+  pb[kVv] += cv * v;
+  pb[kVz] += cv * z;
+  pb[kVe] += cv * e;
+  pb[kVg] += cv * g;
+  pb[kVt] += cv * tau;
+  if (nd == 3) {
+    const double cz = cb[2];
+    vb += cz * a[kZv];
+    zb += cz * a[kZz];
+    eb += cz * a[kZe];
+    gb += cz * a[kZg];
+    taub += cz * a[kZt];
+    pb[kZv] += cz * v;
+    pb[kZz] += cz * z;
+    pb[kZe] += cz * e;
+    pb[kZg] += cz * g;
+    pb[kZt] += cz * tau;
+  }
+  // dw row
+  const double cw = cb[W];
+  taub += cw;
+  const double th = std::tanh(w / a[kEps]);
+  const double sech2 = 1.0 - th * th;
+  wb += -cw * (a[kF] * sech2 / a[kEps] + a[kR]);
+  pb[kF] += -cw * th;
+  pb[kEps] += cw * a[kF] * sech2 * w / (a[kEps] * a[kEps]);
+  pb[kR] += -cw * w;
+  // tau
+  pb[kK] += taub * dz.D;
+  pb[kC] += taub * (v - w);
+  vb += taub * a[kC];
+  wb -= taub * a[kC];
+  const double Db = taub * a[kK];
+  gb += Db * dz.dg;
+  pb[kB] += Db * dz.db;
+  pb[kS] += Db * dz.ds;
+  // e, g
+  xb[0] += gb;
+  xb[1] += vb;
+  if (nd == 3) xb[2] += zb;
+  xb[Q] += -eb - gb;
+  xb[W] += wb;
+  return eb;
+}
+
+// Physical-coefficient gradient to raw-parameter gradient (adds to grad).
+void ChainToRaw(const Layout& L, const Coefs& c, const double* pb, double h, double* grad) {
+  for (int p = 0; p < kPhys; ++p) {
+    if (L.raw[p] < 0) continue;
+    double g = pb[p];
+    if (p == kF) g += pb[kEps] * kEpsPerFh * h;  // eps follows F
+    grad[L.raw[p]] += g * c.d[p];
+  }
+}
+
+}  // namespace
+
+int JointModel::ParameterCount(int drive_states) {
+  return Layout(drive_states).count;
+}
+
+std::vector<std::string> JointModel::ParameterNames(int nd) {
+  static const char* kNames[kPhys] = {
+      "a_vv",    "a_vz",          "a_ve",        "a_vg",        "a_vt",       "a_zv",
+      "a_zz",    "a_ze",          "a_zg",        "a_zt",        "raw_spring", "raw_damper",
+      "raw_gap", "raw_smoothing", "raw_coulomb", "raw_viscous", "raw_eps"};
+  const Layout L(nd);
+  std::vector<std::string> out(static_cast<size_t>(L.count));
+  for (int p = 0; p < kPhys; ++p)
+    if (L.raw[p] >= 0) out[static_cast<size_t>(L.raw[p])] = kNames[p];
+  return out;
+}
+
+Status JointModel::Validate() const {
+  if (drive_states != 2 && drive_states != 3)
+    return Status::Invalid("drive_states", "must be 2 or 3");
+  if (!(angle_scale > 0) || !std::isfinite(angle_scale))
+    return Status::Invalid("angle_scale", "must be finite and > 0");
+  if (!(time_scale > 0) || !std::isfinite(time_scale))
+    return Status::Invalid("time_scale", "must be finite and > 0");
+  if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be finite and > 0");
+  if (substeps < 1 || substeps > 64) return Status::Invalid("substeps", "must be in 1..64");
+  if (theta.size() != ParameterCount(drive_states))
+    return Status::Invalid("theta", "has " + std::to_string(theta.size()) + " values; " +
+                                        std::to_string(drive_states) + " drive states need " +
+                                        std::to_string(ParameterCount(drive_states)));
+  for (Eigen::Index i = 0; i < theta.size(); ++i)
+    if (!std::isfinite(theta[i])) return Status::Invalid("theta", "must be finite numbers");
+  return Status::Ok();
+}
+
+std::vector<double> JointInitialState(int nd, double y0, double slope) {
+  std::vector<double> x(static_cast<size_t>(nd + 2), 0.0);
+  x[0] = y0;
+  x[1] = slope;
+  x[static_cast<size_t>(nd)] = y0;
+  x[static_cast<size_t>(nd + 1)] = slope;
+  return x;
+}
+
+std::vector<double> JointModel::Simulate(const std::vector<double>& u,
+                                         const std::vector<double>& y) const {
+  JL_DEMAND(u.size() == y.size() && u.size() >= 3, "a record of 3 samples or more");
+  const double inv = 1.0 / angle_scale;
+  const double slope = (y[1] - y[0]) * inv * time_scale / step;
+  const std::vector<double> x0 = JointInitialState(drive_states, y[0] * inv, slope);
+  std::vector<double> us(u.size()), yh(u.size());
+  for (size_t k = 0; k < u.size(); ++k) us[k] = u[k] * inv;
+  JointRollout roll(drive_states, substeps, ScaledSubstep());
+  roll.Forward(theta.data(), x0.data(), us.data(), static_cast<int>(us.size()), yh.data());
+  for (double& v : yh) v *= angle_scale;
+  yh[0] = y[0];
+  yh[1] = y[1];
+  return yh;
+}
+
+std::vector<double> JointModel::SimulateFromRest(const std::vector<double>& u) const {
+  if (u.empty()) return {};
+  const double inv = 1.0 / angle_scale;
+  const std::vector<double> x0 = JointInitialState(drive_states, u[0] * inv, 0.0);
+  std::vector<double> us(u.size()), yh(u.size());
+  for (size_t k = 0; k < u.size(); ++k) us[k] = u[k] * inv;
+  JointRollout roll(drive_states, substeps, ScaledSubstep());
+  roll.Forward(theta.data(), x0.data(), us.data(), static_cast<int>(us.size()), yh.data());
+  for (double& v : yh) v *= angle_scale;
+  return yh;
+}
+
+std::vector<std::pair<std::string, double>> JointModel::Physical() const {
+  const Layout L(drive_states);
+  const Coefs c = Decode(L, theta.data(), ScaledSubstep());
+  const double T = time_scale, T2 = T * T, a = angle_scale;
+  std::vector<std::pair<std::string, double>> out = {
+      {"backlash_half_width", c.a[kB] * a},      {"gap_smoothing", c.a[kS] * a},
+      {"spring_per_inertia_1_s2", c.a[kK] / T2}, {"damper_per_inertia_1_s", c.a[kC] / T},
+      {"coulomb_per_inertia", c.a[kF] * a / T2}, {"coulomb_smoothing_rate", c.a[kEps] * a / T},
+      {"viscous_per_inertia_1_s", c.a[kR] / T},  {"drive_error_gain_1_s2", c.a[kVe] / T2},
+      {"drive_rate_gain_1_s", c.a[kVv] / T},
+  };
+  return out;
+}
+
+JointRollout::JointRollout(int drive_states, int substeps, double scaled_substep)
+    : nd_(drive_states), nx_(drive_states + 2), m_(substeps), h_(scaled_substep) {}
+
+void JointRollout::Derivative(const double* theta, const double* x, double u, double* dx) const {
+  const Layout L(nd_);
+  Rhs(nd_, Decode(L, theta, h_), x, u, dx);
+}
+
+bool JointRollout::Forward(const double* theta, const double* x0, const double* u, int n,
+                           double* yhat) {
+  const Layout L(nd_);
+  const Coefs c = Decode(L, theta, h_);
+  n_ = n;
+  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
+  stages_.resize(static_cast<size_t>(std::max(n - 1, 0)) * per_step);
+  u_.assign(u, u + n);
+  double x[5], k1[5], k2[5], k3[5], k4[5];
+  std::copy(x0, x0 + nx_, x);
+  bool finite = true;
+  const double h = h_;
+  for (int k = 0; k < n; ++k) {
+    yhat[k] = x[nd_];
+    if (k + 1 == n) break;
+    double* st = stages_.data() + static_cast<size_t>(k) * per_step;
+    for (int j = 0; j < m_; ++j, st += 4 * nx_) {
+      double* s1 = st;
+      double* s2 = st + nx_;
+      double* s3 = st + 2 * nx_;
+      double* s4 = st + 3 * nx_;
+      std::copy(x, x + nx_, s1);
+      Rhs(nd_, c, s1, u[k], k1);
+      for (int i = 0; i < nx_; ++i) s2[i] = x[i] + 0.5 * h * k1[i];
+      Rhs(nd_, c, s2, u[k], k2);
+      for (int i = 0; i < nx_; ++i) s3[i] = x[i] + 0.5 * h * k2[i];
+      Rhs(nd_, c, s3, u[k], k3);
+      for (int i = 0; i < nx_; ++i) s4[i] = x[i] + h * k3[i];
+      Rhs(nd_, c, s4, u[k], k4);
+      for (int i = 0; i < nx_; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    if (!std::isfinite(x[nd_]) || !std::isfinite(x[nd_ + 1])) finite = false;
+  }
+  return finite;
+}
+
+void JointRollout::Backward(const double* theta, const double* dy, double* grad, double* dx0,
+                            double* du) {
+  const Layout L(nd_);
+  const Coefs c = Decode(L, theta, h_);
+  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
+  double lam[5] = {0, 0, 0, 0, 0};
+  double pb[kPhys] = {};
+  double dk1[5], dk2[5], dk3[5], dk4[5], xb[5];
+  const double h = h_;
+  if (du && n_ > 0) du[n_ - 1] = 0.0;  // the last input reaches no output
+  for (int k = n_ - 1; k >= 0; --k) {
+    lam[nd_] += dy[k];
+    if (k == 0) break;
+    // lam is dL/dx_k; step k-1 maps x_{k-1} to x_k through m_ substeps, input u_{k-1}.
+    const int s = k - 1;
+    const double uk = u_[static_cast<size_t>(s)];
+    double ub = 0.0;
+    const double* st0 = stages_.data() + static_cast<size_t>(s) * per_step;
+    for (int j = m_ - 1; j >= 0; --j) {
+      const double* st = st0 + static_cast<size_t>(j) * 4 * static_cast<size_t>(nx_);
+      for (int i = 0; i < nx_; ++i) {
+        dk1[i] = h / 6.0 * lam[i];
+        dk2[i] = h / 3.0 * lam[i];
+        dk3[i] = h / 3.0 * lam[i];
+        dk4[i] = h / 6.0 * lam[i];
+      }
+      // lam stays as the direct term dx += lam.
+      std::fill(xb, xb + nx_, 0.0);
+      ub += RhsVjp(nd_, c, st + 3 * nx_, uk, dk4, xb, pb);
+      for (int i = 0; i < nx_; ++i) {
+        lam[i] += xb[i];
+        dk3[i] += h * xb[i];
+      }
+      std::fill(xb, xb + nx_, 0.0);
+      ub += RhsVjp(nd_, c, st + 2 * nx_, uk, dk3, xb, pb);
+      for (int i = 0; i < nx_; ++i) {
+        lam[i] += xb[i];
+        dk2[i] += 0.5 * h * xb[i];
+      }
+      std::fill(xb, xb + nx_, 0.0);
+      ub += RhsVjp(nd_, c, st + nx_, uk, dk2, xb, pb);
+      for (int i = 0; i < nx_; ++i) {
+        lam[i] += xb[i];
+        dk1[i] += 0.5 * h * xb[i];
+      }
+      std::fill(xb, xb + nx_, 0.0);
+      ub += RhsVjp(nd_, c, st, uk, dk1, xb, pb);
+      for (int i = 0; i < nx_; ++i) lam[i] += xb[i];
+    }
+    if (du) du[s] = ub;
+  }
+  if (dx0) std::copy(lam, lam + nx_, dx0);
+  if (grad) ChainToRaw(L, c, pb, h, grad);
+}
+
+// ---------------------------------------------------------------------------------------------
+
+const FieldTable<JointFitOptions>& JointFitOptions::Fields() {
+  using O = JointFitOptions;
+  static const FieldTable<O> kTable = {{{"emphasis", &O::emphasis, Range::NonNegative()},
+                                        {"emphasis_knee", &O::emphasis_knee, Range::Positive()}},
+                                       {{"drive_states", &O::drive_states, 2, 3},
+                                        {"substeps", &O::substeps, 1, 64},
+                                        {"linear_iterations", &O::linear_iterations, 0, 100000},
+                                        {"iterations", &O::iterations, 1, 100000},
+                                        {"restarts", &O::restarts, 1, 16},
+                                        {"restart_iterations", &O::restart_iterations, 0, 100000}}};
+  return kTable;
+}
+
+Status JointFitOptions::Validate() const {
+  return Fields().Check(*this);
+}
+
+JointFitObjective::JointFitObjective(const JointModel& shape, std::vector<std::vector<double>> u,
+                                     std::vector<std::vector<double>> y, double emphasis,
+                                     double knee, std::vector<bool> mask)
+    : shape_(shape),
+      u_(std::move(u)),
+      y_(std::move(y)),
+      q_(emphasis / (knee * knee)),
+      mask_(std::move(mask)),
+      roll_(shape.drive_states, shape.substeps, shape.ScaledSubstep()) {
+  size_t terms = 0, longest = 0;
+  for (const auto& v : y_) {
+    terms += v.size() > 2 ? v.size() - 2 : 0;
+    longest = std::max(longest, v.size());
+  }
+  inv_terms_ = terms > 0 ? 1.0 / static_cast<double>(terms) : 1.0;
+  yhat_.resize(longest);
+  dy_.resize(longest);
+}
+
+bool JointFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
+  grad.setZero(theta.size());
+  const int nd = shape_.drive_states;
+  const double tscale = 1.0 / shape_.ScaledSubstep() / shape_.substeps;  // samples per unit time
+  double err = 0.0;
+  for (size_t r = 0; r < y_.size(); ++r) {
+    const std::vector<double>& y = y_[r];
+    const int n = static_cast<int>(y.size());
+    if (n < 3) continue;
+    const std::vector<double> x0 = JointInitialState(nd, y[0], (y[1] - y[0]) * tscale);
+    if (!roll_.Forward(theta.data(), x0.data(), u_[r].data(), n, yhat_.data())) return false;
+    for (int k = 0; k < n; ++k) {
+      if (k < JointModel::Lead()) {
+        dy_[static_cast<size_t>(k)] = 0.0;
+        continue;
+      }
+      const double e = yhat_[static_cast<size_t>(k)] - y[static_cast<size_t>(k)];
+      err += e * e * (1.0 + q_ * e * e);
+      dy_[static_cast<size_t>(k)] = 2.0 * e * (1.0 + 2.0 * q_ * e * e) * inv_terms_;
+    }
+    roll_.Backward(theta.data(), dy_.data(), grad.data(), nullptr, nullptr);
+  }
+  f = err * inv_terms_;
+  for (size_t i = 0; i < mask_.size() && i < static_cast<size_t>(grad.size()); ++i)
+    if (mask_[i]) grad[static_cast<Eigen::Index>(i)] = 0.0;
+  return std::isfinite(f) && grad.allFinite();
+}
+
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+// A generic start in scaled units: a servo of unit bandwidth (per time_scale) on a spring of
+// twice that frequency, a small gap and little friction.
+Eigen::VectorXd InitialTheta(int nd, double bandwidth, double gap, double coulomb) {
+  const Layout L(nd);
+  Eigen::VectorXd t = Eigen::VectorXd::Zero(L.count);
+  auto set = [&](Phys p, double v) {
+    if (L.raw[p] >= 0) t[L.raw[p]] = v;
+  };
+  const double w = bandwidth;
+  set(kVv, -1.4 * w);
+  set(kVe, w * w);
+  set(kVg, 0.0);
+  set(kVt, 0.0);
+  set(kVz, 0.0);
+  set(kZv, 0.0);
+  set(kZz, -0.2 * w);
+  set(kZe, 0.2 * w);
+  set(kZg, 0.0);
+  set(kZt, 0.0);
+  set(kK, InvSoftplus(4.0 * w * w));
+  set(kC, InvSoftplus(1.0 * w));
+  set(kB, InvSoftplus(std::max(gap, 1e-6)));
+  set(kS, InvSoftplus(std::max(0.25 * gap, 1e-6)));
+  set(kF, InvSoftplus(std::max(coulomb, 1e-8)));
+  set(kR, InvSoftplus(0.01 * w));
+  set(kEps, InvSoftplus(1e-4));
+  return t;
+}
+
+double Rms(const std::vector<double>& a, const std::vector<double>& b, size_t from) {
+  double s = 0.0;
+  size_t n = 0;
+  for (size_t k = from; k < a.size(); ++k) {
+    s += (a[k] - b[k]) * (a[k] - b[k]);
+    ++n;
+  }
+  return n ? std::sqrt(s / static_cast<double>(n)) : 0.0;
+}
+
+}  // namespace
+
+Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
+                                     const std::vector<MeasuredRecord>& validation, double step,
+                                     double time_scale, double angle_scale,
+                                     const JointFitOptions& o,
+                                     const IterationCallback& on_iteration) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  if (fit.empty()) return Status::Invalid("data", "needs at least one record");
+  if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be > 0 s");
+  if (!(time_scale > 0) || !std::isfinite(time_scale))
+    return Status::Invalid("time_scale", "must be > 0 s");
+  // Records at the model step.
+  std::vector<std::vector<double>> us, ys;
+  double peak = 0.0;
+  for (const MeasuredRecord& r : fit) {
+    us.push_back(ResampleLinear(r.u, r.dt, step));
+    ys.push_back(ResampleLinear(r.y, r.dt, step));
+    if (ys.back().size() < 10)
+      return Status::Invalid(r.name, "is shorter than 10 samples at the model step");
+    for (double v : ys.back()) peak = std::max(peak, std::fabs(v));
+  }
+  JointModel m;
+  m.drive_states = o.drive_states;
+  m.substeps = o.substeps;
+  m.step = step;
+  m.time_scale = time_scale;
+  m.angle_scale = angle_scale > 0 ? angle_scale : (peak > 0 ? peak : 1.0);
+  const double inv = 1.0 / m.angle_scale;
+  // Angles are measured from each record's first sample: the model depends on differences only.
+  std::vector<std::vector<double>> su = us, sy = ys;
+  double acc2 = 0.0;
+  size_t nacc = 0;
+  const double Ts = step / time_scale;  // model step in scaled time
+  for (size_t r = 0; r < sy.size(); ++r) {
+    const double off = sy[r][0];
+    for (double& v : su[r]) v = (v - off) * inv;
+    for (double& v : sy[r]) v = (v - off) * inv;
+    for (size_t k = 1; k + 1 < sy[r].size(); ++k) {
+      const double a = (sy[r][k + 1] - 2 * sy[r][k] + sy[r][k - 1]) / (Ts * Ts);
+      acc2 += a * a;
+      ++nacc;
+    }
+  }
+  const double acc_rms = nacc ? std::sqrt(acc2 / static_cast<double>(nacc)) : 1.0;
+  JointFitResult res;
+  JointFitReport& rep = res.report;
+  int done = 0;  // progress for on_iteration
+  const int total = o.linear_iterations + o.iterations;
+  auto progress = [&](int base) -> IterationCallback {
+    return [&, base](int it, double f) {
+      return !on_iteration || on_iteration(std::min(total, base + it), f);
+    };
+  };
+  // Stage 0: the servo bandwidth of the start, by simulation error of the linear structure.
+  const int np = JointModel::ParameterCount(o.drive_states);
+  const Layout L(o.drive_states);
+  std::vector<bool> lin_mask(static_cast<size_t>(np), false);
+  for (Phys p : {kB, kS, kF, kEps}) lin_mask[static_cast<size_t>(L.raw[p])] = true;
+  JointFitObjective lin(m, su, sy, o.emphasis, o.emphasis_knee, lin_mask);
+  Eigen::VectorXd best;
+  double best_f = std::numeric_limits<double>::infinity();
+  Eigen::VectorXd g;
+  for (double w : {0.25, 0.5, 1.0, 2.0, 4.0}) {
+    Eigen::VectorXd t = InitialTheta(o.drive_states, w, 1e-4, 1e-8);
+    double f = 0.0;
+    if (lin.Evaluate(t, f, g) && f < best_f) {
+      best_f = f;
+      best = t;
+    }
+  }
+  if (!std::isfinite(best_f))
+    return Status(StatusCode::kInternal, "the grey-box model cannot be evaluated at any start");
+  // Stage 1: the linear structure (gap and friction held near zero).
+  OptimizerOptions oo;
+  oo.method = OptimizerMethod::kLbfgs;
+  oo.max_iterations = o.linear_iterations;
+  oo.tolerance = 1e-12;
+  auto r1 = Minimize(lin, best, oo, progress(done));
+  if (!r1.ok()) return r1.status();
+  rep.linear = *r1;
+  done += o.linear_iterations;
+  if (rep.linear.cancelled) {
+    rep.full.End(Termination::kCancelled, "stopped on request");
+    m.theta = best;
+    res.model = m;
+    return res;
+  }
+  // Stage 2: restarts over the gap and the friction, then the best continues.
+  JointFitObjective full(m, su, sy, o.emphasis, o.emphasis_knee);
+  const double gaps[] = {0.01, 0.03,  0.003, 0.06, 0.001, 0.02,  0.1,  0.005,
+                         0.04, 0.015, 0.002, 0.08, 0.007, 0.025, 0.05, 0.012};
+  const double fr[] = {0.5, 1.0, 0.2, 0.5, 0.1, 2.0, 0.5, 1.0,
+                       0.3, 0.7, 0.2, 1.0, 0.5, 0.5, 1.0, 0.3};
+  std::vector<Eigen::VectorXd> starts;
+  const int each = o.restarts > 1 ? std::min(o.restart_iterations, o.iterations) : 0;
+  int kept = 0;
+  double kept_f = std::numeric_limits<double>::infinity();
+  Eigen::VectorXd kept_t = best;
+  for (int i = 0; i < o.restarts; ++i) {
+    Eigen::VectorXd t = best;
+    t[L.raw[kB]] = InvSoftplus(gaps[i]);
+    t[L.raw[kS]] = InvSoftplus(0.25 * gaps[i]);
+    t[L.raw[kF]] = InvSoftplus(std::max(1e-8, fr[i] * acc_rms));
+    if (each > 0) {
+      OptimizerOptions oi = oo;
+      oi.max_iterations = each;
+      auto ri = Minimize(full, t, oi, progress(done));
+      if (!ri.ok()) return ri.status();
+      if (ri->cancelled) {
+        rep.full = *ri;
+        break;
+      }
+    }
+    double f = 0.0;
+    if (!full.Evaluate(t, f, g)) f = std::numeric_limits<double>::infinity();
+    rep.restart_objective.push_back(f);
+    if (f < kept_f || i == 0) {
+      kept_f = f;
+      kept = i;
+      kept_t = t;
+    }
+  }
+  done += each;
+  rep.restart_kept = kept;
+  if (!rep.full.cancelled) {
+    OptimizerOptions of = oo;
+    of.max_iterations = std::max(0, o.iterations - each);
+    auto r2 = Minimize(full, kept_t, of, progress(done));
+    if (!r2.ok()) return r2.status();
+    rep.full = *r2;
+  }
+  m.theta = kept_t;
+  res.model = m;
+  // Figures in the data unit.
+  double ss = 0.0;
+  size_t cnt = 0;
+  for (size_t r = 0; r < ys.size(); ++r) {
+    const std::vector<double> yh = m.Simulate(us[r], ys[r]);
+    const double e = Rms(ys[r], yh, 2);
+    ss += e * e * static_cast<double>(ys[r].size() - 2);
+    cnt += ys[r].size() - 2;
+  }
+  rep.fitted_rmse = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : 0.0;
+  rep.selection_rmse = rep.fitted_rmse;
+  if (!validation.empty()) {
+    ss = 0.0;
+    cnt = 0;
+    for (const MeasuredRecord& v : validation) {
+      const std::vector<double> u = ResampleLinear(v.u, v.dt, step);
+      const std::vector<double> y = ResampleLinear(v.y, v.dt, step);
+      if (y.size() < 3) continue;
+      const std::vector<double> yh = m.Simulate(u, y);
+      const double e = Rms(y, yh, 2);
+      ss += e * e * static_cast<double>(y.size() - 2);
+      cnt += y.size() - 2;
+    }
+    rep.selection_rmse = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : rep.fitted_rmse;
+  }
+  rep.statement = "grey-box joint model (" + std::to_string(o.drive_states) + " drive states, " +
+                  std::to_string(np) + " parameters): linear stage " +
+                  TerminationName(rep.linear.termination) + ", " + std::to_string(o.restarts) +
+                  " gap/friction starts, #" + std::to_string(kept) + " continued, full fit " +
+                  TerminationName(rep.full.termination);
+  return res;
+}
+
+}  // namespace jointlab::engine
