@@ -9,6 +9,7 @@
 #include "jointlab/engine/controller.h"
 #include "jointlab/engine/experiment.h"
 #include "jointlab/engine/identify.h"
+#include "jointlab/engine/joint_model.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
 
@@ -77,6 +78,44 @@ void BM_identify_paper(benchmark::State& state) {
 }
 BENCHMARK(BM_identify_paper)->Name("identify_paper")->Unit(benchmark::kMillisecond)->Iterations(1);
 
+// One cost + gradient (exact RK4 adjoint) of the grey-box joint model on the paper window.
+void BM_joint_gradient(benchmark::State& state) {
+  const PaperWindow w;
+  JointModel m;
+  const std::vector<double> u = ResampleLinear(w.u, 1e-3, m.step),
+                            y = ResampleLinear(w.y, 1e-3, m.step);
+  double scale = 0;
+  for (double v : y) scale = std::max(scale, std::fabs(v));
+  std::vector<double> us = u, ys = y;
+  for (double& v : us) v /= scale;
+  for (double& v : ys) v /= scale;
+  JointFitObjective obj(m, {us}, {ys}, 30.0, 0.015);
+  Eigen::VectorXd theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(m.drive_states));
+  theta[0] = -1.4;
+  theta[2] = 1.0;
+  Eigen::VectorXd grad(theta.size());
+  double f = 0;
+  for (auto _ : state) {
+    obj.Evaluate(theta, f, grad);
+    benchmark::DoNotOptimize(grad.data());
+  }
+}
+BENCHMARK(BM_joint_gradient)->Name("joint_gradient")->Unit(benchmark::kMillisecond);
+
+// The grey-box model's fit on the paper window (linear stage, 8 starts, full fit), defaults.
+void BM_joint_fit_paper(benchmark::State& state) {
+  const PaperWindow w;
+  const MeasuredRecord rec{"window", 1e-3, w.u, w.y};
+  for (auto _ : state) {
+    auto r = FitJointModel({rec}, {}, 2e-3, 0.02, 0.0, JointFitOptions{});
+    benchmark::DoNotOptimize(r.ok());
+  }
+}
+BENCHMARK(BM_joint_fit_paper)
+    ->Name("joint_fit_paper")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
 }  // namespace
 
 namespace {
@@ -95,6 +134,37 @@ void BM_controller_paper(benchmark::State& state) {
 }
 BENCHMARK(BM_controller_paper)
     ->Name("controller_paper")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
+// The default training (optimal input, fitted network, fine-tuning) through the grey-box model of
+// the paper window, and the paper's cost (7) through the same model beside it.
+void ControllerThroughJoint(benchmark::State& state, ControllerTraining training) {
+  const PaperWindow w;
+  const MeasuredRecord rec{"window", 1e-3, w.u, w.y};
+  auto fit = FitJointModel({rec}, {}, 2e-3, 0.02, 0.0, JointFitOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r = *SampleReference(ref, 1e-3);
+  ControllerOptions o;
+  o.training = training;
+  for (auto _ : state) {
+    auto c = TrainController(fit->model, r, 1e-3, o);
+    benchmark::DoNotOptimize(c.ok());
+  }
+}
+void BM_controller_joint_optimal(benchmark::State& state) {
+  ControllerThroughJoint(state, ControllerTraining::kOptimalInput);
+}
+void BM_controller_joint_cost(benchmark::State& state) {
+  ControllerThroughJoint(state, ControllerTraining::kCost);
+}
+BENCHMARK(BM_controller_joint_optimal)
+    ->Name("controller_joint_optimal_input")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+BENCHMARK(BM_controller_joint_cost)
+    ->Name("controller_joint_cost")
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 

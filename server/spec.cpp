@@ -243,6 +243,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
   Int(io, t, "distill_iterations", c.distill_iterations);
   Int(io, t, "fine_tune_iterations", c.fine_tune_iterations);
+  io.Bool("whiten", c.whiten);
   io.Num("default_correction_factor", c.default_correction_factor,
          t.RangeOf("default_correction_factor"));
   VisitOptimizer(io, c.optimizer);

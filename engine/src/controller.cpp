@@ -2,6 +2,7 @@
 
 #include "jointlab/check.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -280,11 +281,17 @@ ControllerObjective::ControllerObjective(const TrainingModel& model, const Contr
   du_.resize(static_cast<size_t>(longest));
 }
 
+void ControllerObjective::SetInputTransform(Eigen::MatrixXd transform, Eigen::VectorXd offset) {
+  transform_ = std::move(transform);
+  offset_ = std::move(offset);
+}
+
 void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u,
                                   std::vector<double>& yhat) {
   const ControllerTrajectory& t = set_[i];
   ControllerModel c = shape_;
   c.theta = theta;
+  if (transform_.size() > 0) FoldInputTransform(c.Shape(), transform_, offset_, c.theta);
   c.angle_scale = 1.0;  // trajectories are already scaled
   c.step = 1.0;
   c.max_correction = max_out_;
@@ -315,6 +322,10 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     // Controller forward over the trajectory (columns of S_: preview windows).
     for (int k = 0; k < L; ++k)
       for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k + j)];
+    if (transform_.size() > 0) {
+      const Eigen::MatrixXd centred = S_.leftCols(L).colwise() - offset_;
+      S_.leftCols(L).noalias() = transform_ * centred;
+    }
     G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
@@ -448,12 +459,14 @@ bool OptimalInputObjective::Evaluate(const Eigen::VectorXd& d, double& f, Eigen:
 DistillObjective::DistillObjective(const ControllerModel& shape,
                                    std::vector<ControllerTrajectory> set,
                                    std::vector<std::vector<double>> targets, double lambda2,
-                                   int tail)
+                                   int tail, Eigen::MatrixXd transform, Eigen::VectorXd offset)
     : shape_(shape),
       set_(std::move(set)),
       targets_(std::move(targets)),
       lambda2_(lambda2),
-      tail_(std::max(0, tail)) {
+      tail_(std::max(0, tail)),
+      transform_(std::move(transform)),
+      offset_(std::move(offset)) {
   double w = 0.0;
   int longest = 0;
   for (const ControllerTrajectory& t : set_) {
@@ -481,6 +494,10 @@ bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
     if (L == 0) continue;
     for (int k = 0; k < L; ++k)
       for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k0 + k + j)];
+    if (transform_.size() > 0) {
+      const Eigen::MatrixXd centred = S_.leftCols(L).colwise() - offset_;
+      S_.leftCols(L).noalias() = transform_ * centred;
+    }
     G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
@@ -502,6 +519,38 @@ bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
   f = err * norm_ + lambda2_ * theta.squaredNorm();
   grad += 2.0 * lambda2_ * theta;
   return std::isfinite(f);
+}
+
+void WhiteningOf(const std::vector<ControllerTrajectory>& set, int preview, int tail,
+                 Eigen::MatrixXd& transform, Eigen::VectorXd& offset) {
+  const int n = preview + 1;
+  Eigen::VectorXd sum = Eigen::VectorXd::Zero(n), s(n);
+  Eigen::MatrixXd outer = Eigen::MatrixXd::Zero(n, n);
+  double count = 0.0;
+  for (const ControllerTrajectory& t : set)
+    for (int k = t.washout; k < t.length - tail; ++k) {
+      for (int j = 0; j < n; ++j) s[j] = t.r[static_cast<size_t>(k + j)];
+      sum += s;
+      outer.noalias() += s * s.transpose();
+      count += 1.0;
+    }
+  offset = count > 0 ? Eigen::VectorXd(sum / count) : Eigen::VectorXd::Zero(n);
+  Eigen::MatrixXd cov =
+      count > 0 ? Eigen::MatrixXd(outer / count - offset * offset.transpose()) : outer;
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(cov);
+  const double top = std::max(es.eigenvalues().maxCoeff(), 1e-300);
+  Eigen::VectorXd scale(n);
+  for (int i = 0; i < n; ++i)
+    scale[i] = 1.0 / std::sqrt(std::max(es.eigenvalues()[i], 0.0) + 1e-9 * top);
+  transform = scale.asDiagonal() * es.eigenvectors().transpose();
+}
+
+void FoldInputTransform(const MlpShape& shape, const Eigen::MatrixXd& transform,
+                        const Eigen::VectorXd& offset, Eigen::VectorXd& theta) {
+  MlpGradView v(shape, theta.data());
+  const Eigen::MatrixXd wh = v.Wh * transform;
+  v.bh -= wh * offset;
+  v.Wh = wh;
 }
 
 Result<ControllerResult> TrainController(const TrainingModel& model,
@@ -645,7 +694,15 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
               d[oi.Offset(i) + k] +
               (c.form == ControllerForm::kResidual ? 0.0 : set[i].r[static_cast<size_t>(k)]);
       }
-      DistillObjective dist(c, set, std::move(targets), o.lambda2, o.preview);
+      // In whitened coordinates: the preview's samples are nearly collinear, and the slope and
+      // curvature that tell where a reversal is would be lost beside the level.
+      Eigen::MatrixXd white;
+      Eigen::VectorXd mean;
+      if (o.whiten) {
+        WhiteningOf(set, o.preview, o.preview, white, mean);
+        objective.SetInputTransform(white, mean);
+      }
+      DistillObjective dist(c, set, std::move(targets), o.lambda2, o.preview, white, mean);
       lb.max_iterations = o.distill_iterations;
       auto r2 = Minimize(dist, c.theta, lb, progress(done));
       if (!r2.ok()) return r2.status();
@@ -653,7 +710,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
       objective.Predict(c.theta, 0, u, yhat);
       add_stage("distilled", *r2, yhat);
       res.report = *r2;
-      // Stage 3 (option): cost (7) from the fitted network.
+      // Stage 3 (option): cost (7) from the fitted network (in the same coordinates).
       if (!r2->cancelled && o.fine_tune_iterations > 0) {
         OptimizerOptions ft = o.optimizer;
         ft.max_iterations = o.fine_tune_iterations;
@@ -662,6 +719,10 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
         objective.Predict(c.theta, 0, u, yhat);
         add_stage("fine_tuned", *r3, yhat);
         res.report = *r3;
+      }
+      if (o.whiten) {
+        FoldInputTransform(c.Shape(), white, mean, c.theta);
+        objective.SetInputTransform({}, {});
       }
     }
   }

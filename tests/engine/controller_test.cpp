@@ -1,6 +1,7 @@
 // Controller network: exact gradient through the RKNN and through the linear + neural model
 // (finite differences), pass-through start, online application consistent with training.
 #include "jointlab/engine/controller.h"
+#include "jointlab/engine/mlp.h"
 
 #include <gtest/gtest.h>
 
@@ -310,6 +311,56 @@ TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {
     prev = u[k] - r[k];
   }
   EXPECT_GT(saturated, 0u);
+}
+
+
+// The whitening makes the preview windows' covariance the identity, and a network trained on
+// whitened windows, folded back, is the same function of the raw windows (the paper's network).
+TEST(OptimalInputTest, WhiteningAndItsFoldKeepTheNetworksFunction) {
+  const std::vector<ControllerTrajectory> set = SmallSet(60, 6);
+  Eigen::MatrixXd T;
+  Eigen::VectorXd mu;
+  WhiteningOf(set, 6, 6, T, mu);
+  ASSERT_EQ(T.rows(), 7);
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(7, 7);
+  double n = 0;
+  for (const ControllerTrajectory& t : set)
+    for (int k = t.washout; k < t.length - 6; ++k) {
+      Eigen::VectorXd s(7);
+      for (int j = 0; j < 7; ++j) s[j] = t.r[static_cast<size_t>(k + j)];
+      const Eigen::VectorXd z = T * (s - mu);
+      cov += z * z.transpose();
+      n += 1;
+    }
+  cov /= n;
+  // Directions below the 1e-9 floor are not blown up to unit variance; the rest are.
+  for (int i = 0; i < 7; ++i) EXPECT_LE(cov(i, i), 1.0 + 1e-6);
+  EXPECT_NEAR(cov.trace(), 7.0, 0.5);
+  ControllerModel c;
+  c.preview = 6;
+  c.hidden = 4;
+  Eigen::VectorXd theta(c.Shape().ParameterCount());
+  SplitMix64 rng(11);
+  for (int i = 0; i < theta.size(); ++i) theta[i] = rng.Uniform() - 0.5;
+  Eigen::VectorXd folded = theta;
+  FoldInputTransform(c.Shape(), T, mu, folded);
+  const MlpView a(c.Shape(), theta.data()), b(c.Shape(), folded.data());
+  const ControllerTrajectory& t = set[0];
+  for (int k = 0; k < 20; ++k) {
+    Eigen::VectorXd s(7);
+    for (int j = 0; j < 7; ++j) s[j] = t.r[static_cast<size_t>(k + j)];
+    const Eigen::VectorXd ga = (a.Wh * (T * (s - mu)) + a.bh).array().tanh().matrix();
+    const Eigen::VectorXd gb = (b.Wh * s + b.bh).array().tanh().matrix();
+    EXPECT_NEAR(a.Wo.row(0).dot(ga) + a.bo[0], b.Wo.row(0).dot(gb) + b.bo[0], 1e-9);
+  }
+  // The distillation's gradient in whitened coordinates.
+  std::vector<std::vector<double>> targets;
+  for (const ControllerTrajectory& tr : set) {
+    targets.emplace_back();
+    for (int k = 0; k < tr.length; ++k) targets.back().push_back(0.1 * std::sin(0.3 * k));
+  }
+  DistillObjective obj(c, set, targets, 1e-3, 6, T, mu);
+  EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, 0.3 * theta), 1e-6);
 }
 
 }  // namespace

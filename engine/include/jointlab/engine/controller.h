@@ -100,9 +100,11 @@ struct ControllerOptions {
                                     ///< rougher optimum exploits the model's error)
   int distill_iterations = 400;     ///< L-BFGS iterations of the least-squares fit of the network
   int fine_tune_iterations = 100;   ///< cost (7) iterations after the fit (0 = none)
-  double max_correction = 0.0;      ///< model unit (rad for an angle model); |u - r| bound of both
-                                    ///< stages and of the applied controller; 0 = the default below
-  double max_rate = 0.0;            ///< model unit / s; bound of |d(u - r)/dt|; 0 = none
+  bool whiten = true;  ///< fit and fine-tune the network on whitened preview windows (folded
+                       ///< back into the paper's network on r_k .. r_k+N4 afterwards)
+  double max_correction = 0.0;  ///< model unit (rad for an angle model); |u - r| bound of both
+                                ///< stages and of the applied controller; 0 = the default below
+  double max_rate = 0.0;        ///< model unit / s; bound of |d(u - r)/dt|; 0 = none
   double default_correction_factor = 1.0;  ///< without max_correction, |u - r| <= this x the
                                            ///< reference's peak |r|
 
@@ -164,6 +166,9 @@ class ControllerObjective : public Objective {
                std::vector<double>& yhat);
   /// Model output (scaled units) on trajectory i with u = r, no controller.
   std::vector<double> PredictPassThrough(size_t i);
+  /// From now on theta is the network on transform (s_k - offset) (see DistillObjective); the
+  /// predictions fold it back first.
+  void SetInputTransform(Eigen::MatrixXd transform, Eigen::VectorXd offset);
 
  private:
   ControllerModel shape_;
@@ -172,11 +177,24 @@ class ControllerObjective : public Objective {
   std::unique_ptr<TrainingRollout> roll_;
   double err_norm_ = 1.0, du_norm_ = 1.0;
   double max_out_ = 0.0;  // scaled bound of the correction (0 = none): clamped, gradient 0 there
+  Eigen::MatrixXd transform_;  // empty: the raw preview window
+  Eigen::VectorXd offset_;
   // Per-trajectory scratch.
   Eigen::MatrixXd S_, G_, DA_;
   std::vector<double> u_, yhat_, dy_, du_;
   std::vector<char> clamped_;
 };
+
+/// The whitening of the preview windows [washout, length - tail) of every trajectory: `offset`
+/// their mean, `transform` D^-1/2 V^T of their covariance's eigen-decomposition, eigenvalues
+/// floored at 1e-9 of the largest (inputs x inputs).
+void WhiteningOf(const std::vector<ControllerTrajectory>& set, int preview, int tail,
+                 Eigen::MatrixXd& transform, Eigen::VectorXd& offset);
+
+/// Weights of a network on transform (s - offset) rewritten as the same network on s: W_h T,
+/// b_h - W_h T offset (in place; `theta` in the MlpShape layout of `shape`).
+void FoldInputTransform(const MlpShape& shape, const Eigen::MatrixXd& transform,
+                        const Eigen::VectorXd& offset, Eigen::VectorXd& theta);
 
 /// What a training produced.
 struct ControllerResult {
@@ -230,10 +248,14 @@ class OptimalInputObjective : public Objective {
 /// ||theta||^2 (target: d for the residual form, r + d for the direct form; scaled units). The
 /// washout (the start from rest) and the last `tail` samples (inputs no judged output follows)
 /// hold corrections that no preview window explains.
+/// `transform` / `offset` (may be empty: none): the network sees transform (s_k - offset)
+/// instead of the preview window s_k (a whitening that conditions the fit; FoldInputTransform
+/// turns the weights back into the paper's network on s_k).
 class DistillObjective : public Objective {
  public:
   DistillObjective(const ControllerModel& shape, std::vector<ControllerTrajectory> set,
-                   std::vector<std::vector<double>> targets, double lambda2, int tail);
+                   std::vector<std::vector<double>> targets, double lambda2, int tail,
+                   Eigen::MatrixXd transform = {}, Eigen::VectorXd offset = {});
   int Dimension() const override { return shape_.Shape().ParameterCount(); }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
 
@@ -243,6 +265,8 @@ class DistillObjective : public Objective {
   std::vector<std::vector<double>> targets_;
   double lambda2_;
   int tail_;
+  Eigen::MatrixXd transform_;
+  Eigen::VectorXd offset_;
   double norm_ = 1.0;
   Eigen::MatrixXd S_, G_, DA_;
 };
