@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 
@@ -333,9 +335,16 @@ TEST(OptimalInputTest, WhiteningAndItsFoldKeepTheNetworksFunction) {
       n += 1;
     }
   cov /= n;
-  // Directions below the 1e-9 floor are not blown up to unit variance; the rest are.
-  for (int i = 0; i < 7; ++i) EXPECT_LE(cov(i, i), 1.0 + 1e-6);
-  EXPECT_NEAR(cov.trace(), 7.0, 0.5);
+  // Each direction has unit variance, or (below the 1e-9 floor: these windows of a sinusoid span
+  // two directions) is not blown up from nothing.
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(cov);
+  int unit = 0;
+  for (int i = 0; i < 7; ++i) {
+    const double l = es.eigenvalues()[i];
+    EXPECT_TRUE(std::fabs(l - 1.0) < 1e-6 || l < 1e-3) << l;
+    unit += std::fabs(l - 1.0) < 1e-6 ? 1 : 0;
+  }
+  EXPECT_EQ(unit, 2);
   ControllerModel c;
   c.preview = 6;
   c.hidden = 4;
