@@ -37,8 +37,15 @@ Result<deploy::Export> ExportStoredModel(const ModelOutput& m, const ModelExport
     o.unit = UnitName(unit);
     return deploy::ExportLinearRknn(std::get<engine::LinearNeuralModel>(*t), o);
   }
+  if (m.kind == "joint") {
+    Unit unit = Unit::kRad;
+    auto j = JointFromOutput(m, unit);
+    if (!j.ok()) return j.status();
+    o.unit = UnitName(unit);
+    return deploy::ExportJoint(*j, o);
+  }
   return Status::Invalid("kind", "is '" + m.kind +
-                                     "': controller, rknn and linear_rknn models can be "
+                                     "': controller, rknn, linear_rknn and joint models can be "
                                      "exported");
 }
 

@@ -41,6 +41,9 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
 /// RKNN state in a model_state struct.
 std::vector<ExportedFile> CLinearRknn(const engine::LinearNeuralModel& m, const Provenance& p);
 
+/// model.h and model.c of a grey-box joint model (see ExportJoint).
+std::vector<ExportedFile> CJoint(const engine::JointModel& m, const Provenance& p);
+
 /// A weight as a C literal that reads back to the same value at the precision (shortest
 /// round-trip form; float literals carry the f suffix).
 std::string CLiteral(double v, Precision p);

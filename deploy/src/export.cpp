@@ -166,6 +166,18 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
   return AtOwnStep(m, o, m.linear.dt, internal::CLinearRknn, internal::OnnxLinearRknn);
 }
 
+Result<Export> ExportJoint(const engine::JointModel& m, const ExportOptions& o) {
+  JL_RETURN_IF_ERROR(o.Validate());
+  JL_RETURN_IF_ERROR(m.Validate().WithFieldPrefix("model"));
+  if (o.format != Format::kC)
+    return Status::Invalid("format", "a grey-box joint model exports as C only (ONNX: not yet)");
+  return AtOwnStep(m, o, m.step, internal::CJoint,
+                   [](const engine::JointModel&,
+                      const internal::Provenance&) -> Result<std::vector<ExportedFile>> {
+                     return Status::Invalid("format", "not reached");
+                   });
+}
+
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {
   std::string out;
   auto octal = [](char* field, size_t width, uint64_t v) {  // width - 1 digits and a NUL

@@ -246,6 +246,11 @@ std::vector<double> JointModel::SimulateFromRest(const std::vector<double>& u) c
   return yh;
 }
 
+std::vector<double> JointModel::ScaledCoefficients() const {
+  const Coefs c = Decode(Layout(drive_states), theta.data(), ScaledSubstep());
+  return std::vector<double>(c.a, c.a + kPhys);
+}
+
 std::vector<std::pair<std::string, double>> JointModel::Physical() const {
   const Layout L(drive_states);
   const Coefs c = Decode(L, theta.data(), ScaledSubstep());

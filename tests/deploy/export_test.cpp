@@ -3,6 +3,8 @@
 // with gcc -std=c99 -Wall -Wextra -Werror -O2 and give them too; the paper's plant driven period
 // by period by the exported C controller runs as with the engine's; the tar archive reads back.
 #include "jointlab/deploy/export.h"
+#include "jointlab/engine/joint_model.h"
+#include "jointlab/engine/reference.h"
 
 #include <dlfcn.h>
 #include <gtest/gtest.h>
@@ -836,6 +838,73 @@ TEST(ControllerExportTest, SeveralExportsWithTheirOwnPrefixesLinkIntoOneProgram)
   EXPECT_LT(Compare(u1, a.u, 1e-5).rel, 1e-12);
   EXPECT_LT(Compare(u2, b.u, 1e-5).rel, 1e-12);
 }
+
+// The grey-box joint model as a C twin: a model fitted to the paper's joint, both drive sizes,
+// runs a record as the engine simulates it (1e-12 of the peak in double), and ONNX is refused
+// naming the format.
+class JointExportTest : public ::testing::TestWithParam<std::tuple<int, Precision>> {};
+
+TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
+  const auto& [nd, p] = GetParam();
+  auto plant = engine::Plant::Create(engine::PlantParams{}, engine::PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  engine::ReferenceSpec rs;
+  rs.duration = 1.0;
+  const std::vector<double> r = *engine::SampleReference(rs, 1e-3);
+  const engine::PlantRun run = plant->Simulate(r);
+  engine::JointFitOptions fo;
+  fo.drive_states = nd;
+  fo.iterations = 200;
+  fo.restarts = 2;
+  auto fit = engine::FitJointModel({{"window", 1e-3, run.u, run.phi_A}}, {}, 2e-3, 0.02, 0.0, fo);
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  const engine::JointModel& m = fit->model;
+  auto e = ExportJoint(m, Options(Format::kC, p, 0.0));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_EQ(e->period_s, 2e-3);
+  TempDir d;
+  WriteFiles(*e, d);
+  void* h = CompileC(d, "model.c");
+  ASSERT_NE(h, nullptr);
+  const std::vector<double> u = engine::ResampleLinear(run.u, 1e-3, 2e-3);
+  const std::vector<double> y = engine::ResampleLinear(run.phi_A, 1e-3, 2e-3);
+  const std::vector<double> all = m.Simulate(u, y);
+  const std::vector<double> want(all.begin() + 2, all.end());
+  alignas(16) unsigned char state[256];
+  std::vector<double> twin;
+  if (p == Precision::kDouble) {
+    auto init = reinterpret_cast<TwinInitFn>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<TwinStepFn>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    init(u.data(), y.data(), state);
+    for (size_t k = 2; k < u.size(); ++k) twin.push_back(step(state, u[k]));
+  } else {
+    auto init = reinterpret_cast<TwinInitFnF>(dlsym(h, "model_init"));
+    auto step = reinterpret_cast<TwinStepFnF>(dlsym(h, "model_step"));
+    ASSERT_TRUE(init && step);
+    std::vector<float> uf(u.begin(), u.end()), yf(y.begin(), y.end());
+    init(uf.data(), yf.data(), state);
+    for (size_t k = 2; k < u.size(); ++k) twin.push_back(step(state, uf[k]));
+  }
+  dlclose(h);
+  double peak = 0.0;
+  for (double v : y) peak = std::max(peak, std::abs(v));
+  const Diff dt = Compare(twin, want, peak);
+  EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-12 : 1e-4);
+  std::printf("[ measured ] C grey-box twin (%d drive states, %s): %zu steps, %.3g of the peak\n",
+              nd, PrecisionName(p), twin.size(), dt.rel);
+  EXPECT_EQ(ExportJoint(m, Options(Format::kOnnx, p, 0.0)).status().field(), "format");
+  EXPECT_EQ(ExportJoint(m, Options(Format::kC, p, 1e-3)).status().field(), "control_period_s");
+}
+
+INSTANTIATE_TEST_SUITE_P(Sizes, JointExportTest,
+                         ::testing::Combine(::testing::Values(2, 3),
+                                            ::testing::Values(Precision::kDouble,
+                                                              Precision::kFloat)),
+                         [](const ::testing::TestParamInfo<std::tuple<int, Precision>>& i) {
+                           return std::to_string(std::get<0>(i.param)) + "States" +
+                                  (std::get<1>(i.param) == Precision::kDouble ? "Double" : "Float");
+                         });
 
 TEST(ExportOptionsTest, BadRequestsNameTheField) {
   const engine::ControllerModel c = PaperSizeController(engine::ControllerForm::kResidual, 1);

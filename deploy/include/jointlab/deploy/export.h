@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "jointlab/engine/controller.h"
+#include "jointlab/engine/joint_model.h"
 #include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/rknn.h"
 #include "jointlab/status.h"
@@ -96,6 +97,13 @@ Result<Export> ExportRknn(const engine::RknnModel& m, const ExportOptions& o);
 /// (kInvalidArgument naming `format`). kInvalidArgument naming the field when the model or the
 /// options do not hold.
 Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const ExportOptions& o);
+
+/// A grey-box joint model as a twin run sample by sample at its step, from the first Lead() (2)
+/// measured samples (u, y oldest first, data unit); y_hat_k for k >= Lead() equals
+/// JointModel::Simulate on the same record. C only: model.h + model.c with model_init(u, y, s)
+/// and model_step(s, u_k) returning y_hat_k, the state (p, v, [z], q, w, scaled) in a
+/// model_state struct; libm's exp, log1p and tanh. ONNX is refused naming `format` (not yet).
+Result<Export> ExportJoint(const engine::JointModel& m, const ExportOptions& o);
 
 /// The files as one POSIX ustar archive (regular files, mode 0644, mtime `mtime` unix s).
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime = 0);

@@ -65,6 +65,10 @@ struct JointModel {
   /// The fitted coefficients under readable names, in physical units where they have one
   /// ("backlash_half_width" in the data unit, "coulomb" in data unit / s^2, "spring" in 1/s^2...).
   std::vector<std::pair<std::string, double>> Physical() const;
+  /// The coefficients the right-hand side uses (scaled units), decoded from theta: a_vv, a_vz,
+  /// a_ve, a_vg, a_vt, a_zv, a_zz, a_ze, a_zg, a_zt, k, c, b, s, F, r, eps (17 values; the
+  /// 2-state model's a_vz and z row are 0). An export writes these.
+  std::vector<double> ScaledCoefficients() const;
   /// The raw parameters' names in layout order ("a_vv", ..., "raw_eps").
   static std::vector<std::string> ParameterNames(int drive_states);
 };
