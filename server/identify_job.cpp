@@ -4,11 +4,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <map>
 #include <optional>
 
 #include "job_common.h"
 #include "jointlab/engine/identify.h"
+#include "jointlab/engine/joint_model.h"
 #include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/linear_oe.h"
 #include "jointlab/engine/metrics.h"
@@ -201,6 +203,7 @@ Result<IdentifyInputs> MeasureInputs(const JobSpec& spec, const RunContext& ctx)
 struct Fitted {
   std::optional<engine::LinearNeuralResult> hybrid;
   std::optional<engine::IdentifyResult> pure;
+  std::optional<engine::JointFitResult> joint;  // the grey-box joint model
   engine::LinearOeModel linear;
   json linear_report;
   json candidates = json::object();  // both fitted: the figures they were chosen by
@@ -218,11 +221,13 @@ struct Fitted {
   }
   // The job's model (after the choice) over a record at the model step.
   std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y) const {
+    if (joint) return joint->model.Simulate(u, y);
     return hybrid ? hybrid->model.Simulate(u, y) : SimulatePure(u, y);
   }
   // The first sample every model simulates (before it, yhat = y).
   size_t Begin() const {
-    return static_cast<size_t>(std::max(hybrid ? hybrid->model.Lead() : pure_lead, linear.order));
+    const int lead = joint ? engine::JointModel::Lead() : hybrid ? hybrid->model.Lead() : pure_lead;
+    return static_cast<size_t>(std::max(lead, linear.order));
   }
 };
 
@@ -230,10 +235,11 @@ struct Fitted {
 // for "rknn" and for "auto" on one fit record; the linear model alone when there is no hybrid.
 Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const RunContext& ctx) {
   Fitted f;
-  const bool try_hybrid = spec.structure != "rknn";
+  const bool try_hybrid = spec.structure == "linear_rknn" || spec.structure == "auto";
   const bool try_pure =
       spec.structure == "rknn" || (spec.structure == "auto" && in.fit_recs.size() == 1);
-  const int parts = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0);
+  const bool try_joint = spec.structure == "joint" || spec.structure == "auto";
+  const int parts = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0) + (try_joint ? 1 : 0);
   const engine::IterationCallback relay = Relay(ctx, "identify");
   // Progress over every fit in turn on one 0..iterations scale.
   auto part_relay = [&](int part) -> engine::IterationCallback {
@@ -265,6 +271,24 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
       return Status(StatusCode::kCancelled, "cancelled during identification");
     f.pure = std::move(*id);
   }
+  if (try_joint) {
+    const int part = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0);
+    const int total = spec.joint.linear_iterations + spec.joint.iterations;
+    const int n = spec.rknn.optimizer.max_iterations;
+    auto jrelay = [&relay, part, n, parts, total](int it, double obj) {
+      return relay((part * n + it * n / std::max(1, total)) / parts, obj);
+    };
+    auto j = engine::FitJointModel(in.fit_recs, in.val_recs, in.step, spec.rknn.time_scale,
+                                   spec.rknn.angle_scale, spec.joint, jrelay);
+    if (!j.ok()) {
+      const std::string field = j.status().field();
+      const bool record = field.rfind("data", 0) == 0 || field.rfind("validation", 0) == 0;
+      return j.status().WithFieldPrefix(record ? "" : "rknn.joint");
+    }
+    if (j->report.full.cancelled || j->report.linear.cancelled)
+      return Status(StatusCode::kCancelled, "cancelled during identification");
+    f.joint = std::move(*j);
+  }
   const auto t2 = Clock::now();
   f.identify_s = Seconds(t1, t2);
   f.pure_lead = spec.rknn.shape.Lead();
@@ -289,36 +313,78 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
   return f;
 }
 
-// Both fitted: keeps the one with the lower RMSE on the selection records (validation, else the
-// fitted ones), over the samples both simulate, and says why in f.candidates.
-void ChooseFitted(Fitted& f, const IdentifyInputs& in) {
-  if (!f.hybrid || !f.pure) return;
+// Two or three fitted: keeps the one with the lower RMSE on the selection records (validation,
+// else the fitted ones), over the samples all simulate, and says why in f.candidates. The paper's
+// RKNN and the grey-box model have no linear part to fall back on: each is kept only if it also
+// does no worse than the linear model on every selection record, as the linear + neural one does.
+void ChooseFitted(Fitted& f, const IdentifyInputs& in, double min_gain) {
+  const int fitted = (f.hybrid ? 1 : 0) + (f.pure ? 1 : 0) + (f.joint ? 1 : 0);
+  if (fitted < 2) return;
   const std::vector<engine::MeasuredRecord>& sel = in.val_recs.empty() ? in.fit_recs : in.val_recs;
-  const size_t from = static_cast<size_t>(std::max(f.hybrid->model.Lead(), f.pure_lead));
-  ErrorSum eh, ep, el;
-  // The paper's RKNN has no linear part to fall back on: it is kept only if it also does no
-  // worse than the linear model on every selection record, as the linear + neural one does.
-  bool pure_each_ok = true;
+  int lead = std::max(f.pure ? f.pure_lead : 0, f.joint ? engine::JointModel::Lead() : 0);
+  if (f.hybrid) lead = std::max(lead, f.hybrid->model.Lead());
+  const size_t from = static_cast<size_t>(std::max(lead, f.linear.order));
+  ErrorSum eh, ep, ej, el;
+  bool pure_each_ok = true, joint_each_ok = true;
   for (const engine::MeasuredRecord& r : sel) {
-    ErrorSum epr, elr;
-    epr.Add(r.y, f.SimulatePure(r.u, r.y), from, in.factor);
+    ErrorSum elr;
     elr.Add(r.y, f.linear.Simulate(r.u, r.y), from, in.factor);
-    if (!(epr.Rms() <= elr.Rms() * (1.0 + 1e-12))) pure_each_ok = false;
-    eh.Add(r.y, f.hybrid->model.Simulate(r.u, r.y), from, in.factor);
-    ep.Merge(epr);
+    if (f.pure) {
+      ErrorSum epr;
+      epr.Add(r.y, f.SimulatePure(r.u, r.y), from, in.factor);
+      if (!(epr.Rms() <= elr.Rms() * (1.0 + 1e-12))) pure_each_ok = false;
+      ep.Merge(epr);
+    }
+    if (f.joint) {
+      ErrorSum ejr;
+      ejr.Add(r.y, f.joint->model.Simulate(r.u, r.y), from, in.factor);
+      if (!(ejr.Rms() <= elr.Rms() * (1.0 + 1e-12))) joint_each_ok = false;
+      ej.Merge(ejr);
+    }
+    if (f.hybrid) eh.Add(r.y, f.hybrid->model.Simulate(r.u, r.y), from, in.factor);
     el.Merge(elr);
   }
+  // The linear + neural model is never worse than its linear part; without it the linear model
+  // is the bar the others must pass.
+  const double inf = std::numeric_limits<double>::infinity();
+  const double h_rmse = f.hybrid ? eh.Rms() : inf;
+  // ... and by min_gain overall: a smaller gain did not carry over to held-out records.
+  const double bar = (1.0 - min_gain) * el.Rms();
+  const bool pure_ok = pure_each_ok && ep.Rms() <= bar;
+  const bool joint_ok = joint_each_ok && ej.Rms() <= bar;
+  const double p_rmse = f.pure && pure_ok ? ep.Rms() : inf;
+  const double j_rmse = f.joint && joint_ok ? ej.Rms() : inf;
+  std::string kept = f.hybrid ? "linear_rknn" : "";
+  double best = h_rmse;
+  if (f.pure && pure_ok && (kept.empty() || Lower(p_rmse, best))) {
+    kept = "rknn";
+    best = p_rmse;
+  }
+  if (f.joint && joint_ok && (kept.empty() || Lower(j_rmse, best))) kept = "joint";
   f.candidates = {{"on", in.val_recs.empty() ? "fitted" : "validation"},
                   {"unit", FigureUnitName(in.unit)},
-                  {"linear_rknn_rmse", eh.Rms()},
-                  {"rknn_rmse", ep.Rms()},
                   {"linear_rmse", el.Rms()},
-                  {"rknn_no_worse_than_linear_on_each_record", pure_each_ok},
-                  {"rknn_refused_on_a_record", !pure_each_ok && Lower(ep.Rms(), eh.Rms())}};
-  if (pure_each_ok && Lower(ep.Rms(), eh.Rms()))
-    f.hybrid.reset();
-  else
-    f.pure.reset();
+                  {"min_gain", min_gain},
+                  {"kept", kept}};
+  if (f.hybrid) f.candidates["linear_rknn_rmse"] = eh.Rms();
+  if (f.pure) {
+    f.candidates["rknn_rmse"] = ep.Rms();
+    f.candidates["rknn_no_worse_than_linear_on_each_record"] = pure_each_ok;
+    f.candidates["rknn_gains_min_gain"] = ep.Rms() <= bar;
+    f.candidates["rknn_refused_on_a_record"] =
+        !pure_each_ok && (!f.hybrid || Lower(ep.Rms(), eh.Rms()));
+  } else {
+    f.candidates["rknn_refused_on_a_record"] = false;
+  }
+  if (f.joint) {
+    f.candidates["joint_rmse"] = ej.Rms();
+    f.candidates["joint_no_worse_than_linear_on_each_record"] = joint_each_ok;
+    f.candidates["joint_gains_min_gain"] = ej.Rms() <= bar;
+  }
+  if (kept.empty()) kept = f.pure ? "rknn" : "joint";  // none passed: the linear bar decides
+  if (kept != "linear_rknn") f.hybrid.reset();
+  if (kept != "rknn") f.pure.reset();
+  if (kept != "joint") f.joint.reset();
 }
 
 // Every record through the model, the linear model and y = u, summed by role.
@@ -454,7 +520,7 @@ std::string HybridStatement(const Fitted& f, Unit unit) {
   else
     std::snprintf(buf, sizeof buf,
                   "the neural correction did not beat the linear OE(%d) model on the %s records "
-                  "(RMSE %.4g %s); the model returned is the linear one",
+                  "by rknn.min_gain (RMSE %.4g %s); the model returned is the linear one",
                   f.hybrid->model.linear.order, on, r.linear_selection_rmse * factor,
                   FigureUnitName(unit));
   std::string statement = buf;
@@ -472,7 +538,32 @@ std::string HybridStatement(const Fitted& f, Unit unit) {
 // The chosen model: its metrics, the stored model, its optimiser report and the selection.
 void AddModel(const Fitted& f, const IdentifyInputs& in, JobOutput& out) {
   out.metrics.push_back({"linear_order", f.linear.order});
-  if (f.hybrid) {
+  if (f.joint) {
+    const engine::JointFitReport& r = f.joint->report;
+    out.metrics.push_back({"rknn_iterations", r.linear.iterations + r.full.iterations});
+    out.metrics.push_back({"rknn_final_objective", r.full.final_objective});
+    out.models.push_back(JointToOutput(f.joint->model, in.unit));
+    out.reports["rknn"] = OptimizerReportJson(r.full);
+    json physical = json::object();
+    for (const auto& [name, v] : f.joint->model.Physical()) physical[name] = v;
+    out.reports["joint"] = {{"statement", r.statement},
+                            {"linear_stage", OptimizerReportJson(r.linear)},
+                            {"restart_objective", r.restart_objective},
+                            {"restart_kept", r.restart_kept},
+                            {"physical", physical}};
+    out.reports["selection"] = {{"structure", "joint"}, {"candidates", f.candidates}};
+    char buf[400];
+    if (!f.candidates.empty() && f.candidates.contains("joint_rmse"))
+      std::snprintf(buf, sizeof buf,
+                    "the grey-box joint model validates best on the %s records (RMSE %.4g %s; "
+                    "linear alone %.4g) and is no worse than the linear model on any of them",
+                    f.candidates["on"].get<std::string>().c_str(),
+                    f.candidates["joint_rmse"].get<double>(), FigureUnitName(in.unit),
+                    f.candidates["linear_rmse"].get<double>());
+    else
+      std::snprintf(buf, sizeof buf, "the grey-box joint model (rknn.structure)");
+    out.reports["selection"]["statement"] = buf;
+  } else if (f.hybrid) {
     const engine::LinearNeuralReport& r = f.hybrid->report;
     out.metrics.push_back({"rknn_iterations", r.neural.iterations});
     out.metrics.push_back({"rknn_final_objective", r.neural.final_objective});
@@ -550,7 +641,7 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   const auto t1 = Clock::now();
   auto f = FitModels(spec, *in, ctx);
   if (!f.ok()) return f.status();
-  ChooseFitted(*f, *in);
+  ChooseFitted(*f, *in, spec.linear.min_gain);
   JobOutput out;
   auto s = ScoreRecords(*f, *in, out);
   if (!s.ok()) return s.status();

@@ -288,7 +288,7 @@ void VisitRecord(IO& io, RecordSection& d, RecordSection::Kind default_kind) {
 }
 
 const EnumNames<std::string> kStructures = {
-    {"auto", "auto"}, {"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}};
+    {"auto", "auto"}, {"linear_rknn", "linear_rknn"}, {"rknn", "rknn"}, {"joint", "joint"}};
 // An experiment's: the model the controller is trained through (engine::ExperimentStructure).
 const EnumNames<std::string> kExperimentStructures = {
     {"auto", "auto"}, {"linear", "linear"}, {"rknn", "rknn"}, {"joint", "joint"}};
@@ -333,10 +333,12 @@ void VisitJob(IO& io, JobSpec& s) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
       VisitRknn(sub, js.rknn);
       sub.Enum("structure", js.structure, kStructures);
+      VisitJoint(sub, js.joint);
       const auto& t = engine::LinearNeuralOptions::Fields();
       Int(sub, t, "linear_order", js.linear.linear_order);
       Int(sub, t, "linear_iterations", js.linear.linear_iterations);
       Int(sub, t, "check_every", js.linear.check_every);
+      sub.Num("min_gain", js.linear.min_gain, t.RangeOf("min_gain"));
     });
     using K = RecordSection::Kind;
     io.Records("data", s.data, kMaxRecords,
@@ -438,8 +440,12 @@ void CheckJobCost(const JobSpec& s) {
     throw SpecError{"reference.duration", buf};
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {
-    // auto and experiments may fit twice (both structures; mirrored data and restarts).
-    const double fits = s.type == JobType::kIdentify && s.structure == "linear_rknn" ? 1.0 : 2.0;
+    // auto and experiments may fit twice (both networks; mirrored data and restarts). The
+    // grey-box model beside them costs about one RKNN fit on the paper's window and is not
+    // counted on its own.
+    const bool one =
+        s.type == JobType::kIdentify && (s.structure == "linear_rknn" || s.structure == "joint");
+    const double fits = one ? 1.0 : 2.0;
     const double restarts = 1.0 + s.rknn.first_stage * (s.rknn.restarts - 1);
     const double work = fits * restarts * (s.rknn.mirror ? 2.0 : 1.0) * 2.0 *
                         s.rknn.optimizer.max_iterations * s.rknn.shape.ParameterCount() *
@@ -471,6 +477,7 @@ void CheckJobCost(const JobSpec& s) {
 }
 
 void ValidateSemantics(const JobSpec& s) {
+  if (s.type == JobType::kIdentify) Check(s.joint.Validate(), "rknn.joint");
   if (s.type == JobType::kExperiment) {
     // The experiment's joint is an angle: bounds in degrees.
     if (s.bounds.max_correction_mm > 0)

@@ -70,7 +70,7 @@ Result<std::vector<MeasuredRecord>> Resampled(const std::vector<MeasuredRecord>&
 
 const FieldTable<LinearNeuralOptions>& LinearNeuralOptions::Fields() {
   using O = LinearNeuralOptions;
-  static const FieldTable<O> kTable = {{},
+  static const FieldTable<O> kTable = {{{"min_gain", &O::min_gain, Range::Between(0.0, 0.5)}},
                                        {{"linear_order", &O::linear_order, 0, 4},
                                         {"linear_iterations", &O::linear_iterations, 1, 10000},
                                         {"check_every", &O::check_every, 1, 100000}}};
@@ -278,7 +278,8 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
     rep.checks.push_back({it, v});
     rep.check_no_worse_on_each.push_back(each_ok);
     if (!each_ok && std::isfinite(v) && v < best) ++rep.checks_worse_on_a_record;
-    if (std::isfinite(v) && v < best && each_ok) {
+    const bool gains = v <= (1.0 - lo.min_gain) * rep.linear_selection_rmse;
+    if (std::isfinite(v) && v < best && each_ok && gains) {
       best = v;
       best_theta = t;
       rep.kept_iteration = it;
@@ -313,8 +314,8 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
   } else {
     std::snprintf(buf, sizeof buf,
                   "the neural correction did not beat the linear OE(%d) model on the %s records "
-                  "(%.6g); the model returned is the linear one",
-                  m.linear.order, on, rep.linear_selection_rmse);
+                  "by %.0f %% (%.6g); the model returned is the linear one",
+                  m.linear.order, on, 100.0 * lo.min_gain, rep.linear_selection_rmse);
   }
   rep.statement = buf;
   if (rep.checks_worse_on_a_record > 0)

@@ -140,7 +140,7 @@ TEST_F(ExportCommandTest, TheTwinOfAMeasuredAxisRunsItsValidationRecordAsTheJobD
   std::ofstream(D("spec.json")) << R"({"type":"identify","name":"axis twin","data":)"
                                 << samples(record(0.0)) << R"(,"validation":[)"
                                 << samples(record(1.0))
-                                << R"(],"rknn":{"structure":"linear_rknn","iterations":40}})";
+                                << R"(],"rknn":{"structure":"linear_rknn","iterations":40,"min_gain":0}})";
   ASSERT_EQ(
       Sh(Bin() + " run " + D("spec.json") + " --out " + D("id") + " > " + D("run.txt") + " 2>&1"),
       0)
@@ -153,7 +153,8 @@ TEST_F(ExportCommandTest, TheTwinOfAMeasuredAxisRunsItsValidationRecordAsTheJobD
                          D("twin/model.c") + " -lm -o " + D("twin.bin") + " > " + D("cc.txt") +
                          " 2>&1";
   ASSERT_EQ(Sh(cc), 0) << std::ifstream(D("cc.txt")).rdbuf();
-  // The friction is what the linear part cannot follow: the correction was kept, and is in the C.
+  // The friction is what the linear part cannot follow: the correction (any gain: min_gain 0)
+  // was kept, and is in the C.
   std::stringstream header;
   header << std::ifstream(D("twin/model.h")).rdbuf();
   EXPECT_NE(header.str().find("neural correction e: an RKNN"), std::string::npos) << header.str();

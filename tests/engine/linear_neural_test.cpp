@@ -158,5 +158,28 @@ TEST(LinearNeuralTest, BadRecordsAreNamed) {
   EXPECT_EQ(bad.Validate().field(), "linear_order");
 }
 
+
+TEST(LinearNeuralTest, ACorrectionIsKeptOnlyIfItGainsMinGain) {
+  // The same friction loop: without a margin the correction is kept; with a margin above what it
+  // gains, the linear model alone is returned and the statement says by how much it had to win.
+  const MeasuredRecord fit = FrictionLoop(3, 2000, 40.0);
+  LinearNeuralOptions lo;
+  lo.min_gain = 0.0;
+  auto free = IdentifyLinearNeural({fit}, {}, Small(200), lo);
+  ASSERT_TRUE(free.ok());
+  ASSERT_TRUE(free->model.neural_active);
+  const double gain = 1.0 - free->report.selection_rmse / free->report.linear_selection_rmse;
+  ASSERT_GT(gain, 0.0);
+  ASSERT_LT(gain, 0.5);
+  lo.min_gain = std::min(0.5, gain + 0.01);
+  auto strict = IdentifyLinearNeural({fit}, {}, Small(200), lo);
+  ASSERT_TRUE(strict.ok());
+  EXPECT_FALSE(strict->model.neural_active) << strict->report.statement;
+  EXPECT_EQ(strict->report.selection_rmse, strict->report.linear_selection_rmse);
+  EXPECT_NE(strict->report.statement.find("by "), std::string::npos);
+  lo.min_gain = 0.6;
+  EXPECT_EQ(lo.Validate().field(), "min_gain");
+}
+
 }  // namespace
 }  // namespace jointlab::engine

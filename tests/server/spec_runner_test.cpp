@@ -92,6 +92,28 @@ TEST(RunnerTest, ANonFiniteFigureFailsEveryThreshold) {
   for (const ThresholdResult& t : r) EXPECT_TRUE(t.found);
 }
 
+// The structure auto keeps by the candidates' figures: the lowest validation RMSE among the
+// linear + neural model and those of the paper's RKNN and the grey-box joint model that are no
+// worse than the linear model on every validation record and beat it by min_gain overall.
+std::string ExpectedKept(const json& c) {
+  std::string kept = "linear_rknn";
+  double best = c["linear_rknn_rmse"].get<double>();
+  for (const char* k : {"rknn", "joint"}) {
+    const std::string rmse = std::string(k) + "_rmse";
+    if (!c.contains(rmse)) continue;
+    const bool each = c[std::string(k) + "_no_worse_than_linear_on_each_record"].get<bool>();
+    EXPECT_EQ(each, c[rmse].get<double>() <= c["linear_rmse"].get<double>() * (1 + 1e-12)) << k;
+    const bool gain = c[std::string(k) + "_gains_min_gain"].get<bool>();
+    EXPECT_EQ(gain, c[rmse].get<double>() <=
+                        (1.0 - c["min_gain"].get<double>()) * c["linear_rmse"].get<double>());
+    if (each && gain && c[rmse].get<double>() < best) {
+      best = c[rmse].get<double>();
+      kept = k;
+    }
+  }
+  return kept;
+}
+
 TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   const json validation = {{"kind", "reference"},
                            {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}};
@@ -100,26 +122,33 @@ TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
                                  {"validation", validation}});
   const json& sel = out.reports["selection"];
   const json& c = sel["candidates"];
-  ASSERT_TRUE(c.contains("rknn_rmse") && c.contains("linear_rknn_rmse")) << sel.dump();
+  ASSERT_TRUE(c.contains("rknn_rmse") && c.contains("linear_rknn_rmse") && c.contains("joint_rmse"))
+      << sel.dump();
   EXPECT_EQ(c["on"], "validation");
-  // The paper's RKNN is kept when it validates better and is no worse than the linear model on
-  // any validation record (one record here: no worse overall).
-  const bool pure_each_ok = c["rknn_no_worse_than_linear_on_each_record"].get<bool>();
-  EXPECT_EQ(pure_each_ok, c["rknn_rmse"].get<double>() <= c["linear_rmse"].get<double>());
-  const bool pure_better =
-      pure_each_ok && c["rknn_rmse"].get<double>() < c["linear_rknn_rmse"].get<double>();
-  EXPECT_EQ(sel["structure"], pure_better ? "rknn" : "linear_rknn") << sel.dump();
+  const std::string kept = ExpectedKept(c);
+  EXPECT_EQ(sel["structure"], kept) << sel.dump();
+  EXPECT_EQ(c["kept"], kept);
   ASSERT_EQ(out.models.size(), 1u);
-  EXPECT_EQ(out.models[0].kind, pure_better ? "rknn" : "linear_rknn");
-  // Several fitted records: linear + neural alone (the paper's RKNN fits one record).
+  EXPECT_EQ(out.models[0].kind, kept);
+  // Several fitted records: linear + neural and the grey-box model (the paper's RKNN fits one
+  // record).
   const json win = {{"kind", "plant"}, {"from", 0.0}, {"to", 0.5}};
   const json win2 = {{"kind", "plant"}, {"from", 0.5}, {"to", 1.0}};
   const JobOutput two = RunSpec({{"type", "identify"},
                                  {"rknn", {{"iterations", 10}}},
                                  {"data", json::array({win, win2})},
                                  {"validation", validation}});
-  EXPECT_EQ(two.reports["selection"]["structure"], "linear_rknn");
-  EXPECT_TRUE(two.reports["selection"]["candidates"].empty());
+  const json& c2 = two.reports["selection"]["candidates"];
+  EXPECT_FALSE(c2.contains("rknn_rmse"));
+  EXPECT_EQ(two.reports["selection"]["structure"], ExpectedKept(c2));
+  // structure "joint" fits the grey-box model alone (with the linear model beside it).
+  const JobOutput joint = RunSpec({{"type", "identify"},
+                                   {"rknn", {{"structure", "joint"}, {"joint_iterations", 100}}},
+                                   {"validation", validation}});
+  EXPECT_EQ(joint.reports["selection"]["structure"], "joint");
+  ASSERT_EQ(joint.models.size(), 1u);
+  EXPECT_EQ(joint.models[0].kind, "joint");
+  EXPECT_TRUE(joint.reports.contains("joint"));
 }
 
 TEST(RunnerTest, ModelsRoundTripThroughJson) {

@@ -426,7 +426,7 @@ test('a job whose spec holds a 25 000-sample record opens "run again" (measured,
 
 test('a study shows its ranked configurations, sorts them, and links the children and Compare', async () => {
   const id = await submit(server.base, {
-    type: 'study', name: 'ui study', base: { type: 'identify', rknn: { iterations: 20, restarts: 1 } },
+    type: 'study', name: 'ui study', base: { type: 'identify', rknn: { structure: 'rknn', iterations: 20, restarts: 1 } },
     parameters: { 'rknn.hidden.f': [4, 8, 12] }, seeds: 2, objective: { metric: 'rknn_rmse_deg' },
   });
   const done = await waitJob(server.base, id);
@@ -554,7 +554,7 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   const heads = await page.$$eval('#model-table thead th', (ths) => ths.map((t) => t.textContent));
   assert.deepEqual(heads.slice(1).map((t) => t.replace(/\(\d\)/, '(n)')), ['model', 'linear OE(n)', 'y = u']);
   assert.equal(await page.$$eval('#model-table tbody tr', (rs) => rs.length), 2);
-  assert.match(await page.textContent('#selection'), /Structure kept: (linear_rknn|rknn)/);
+  assert.match(await page.textContent('#selection'), /Structure kept: (linear_rknn|rknn|joint)/);
   await shot(page, '10b-identify-models');
   await page.close();
 });
@@ -595,8 +595,8 @@ test('the lineage links data, model, controller and run', async () => {
   // The page's identification keeps whichever structure validates best (auto); a controller is
   // trained through the paper's RKNN alone, so the chain goes through an identification with it.
   const first = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
-  assert.ok(first.models.find((m) => ['linear_rknn', 'rknn'].includes(m.kind)), 'the page identified a model');
-  assert.ok(['linear_rknn', 'rknn'].includes(first.reports.selection.structure), JSON.stringify(first.reports.selection));
+  assert.ok(first.models.find((m) => ['linear_rknn', 'rknn', 'joint'].includes(m.kind)), 'the page identified a model');
+  assert.ok(['linear_rknn', 'rknn', 'joint'].includes(first.reports.selection.structure), JSON.stringify(first.reports.selection));
   jobs.identify = await submit(server.base, { type: 'identify', name: 'rknn of the bench log', data: first.spec.data, rknn: { structure: 'rknn', iterations: 30 } });
   const ident = await waitJob(server.base, jobs.identify);
   const rknn = ident.models.find((m) => m.kind === 'rknn');

@@ -30,9 +30,14 @@ struct LinearNeuralOptions {
   int linear_order = 0;         ///< 1..4; 0 = chosen on the validation records (else 2)
   int linear_iterations = 200;  ///< Levenberg-Marquardt iterations per linear fit, 1..10000
   int check_every = 25;         ///< iterations between checks of the selection error, 1..100000
+  /// A nonlinear model (the correction here; the paper's RKNN and the grey-box model in an
+  /// identify job's choice) is kept only if its selection RMSE is at most (1 - min_gain) x the
+  /// linear model's: a smaller gain on the selection records did not carry over to held-out ones
+  /// (EMPS: 0.1 % better on validation, 4.8 % worse on a test record). 0..0.5.
+  double min_gain = 0.05;
   /// Checks every field; the status names it.
   Status Validate() const;
-  /// The three fields with their bounds, under the job spec's names.
+  /// The fields with their bounds, under the job spec's names.
   static const FieldTable<LinearNeuralOptions>& Fields();
 };
 
