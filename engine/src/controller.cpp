@@ -110,8 +110,11 @@ std::vector<double> ControllerModel::Apply(const std::vector<double>& r, double 
     const double out = (c.Wo.row(0).dot(g) + c.bo[0]) * angle_scale;
     double d = (form == ControllerForm::kResidual ? r[k] : 0.0) + out - r[k];
     bool hit = false;
-    if (max_correction > 0.0 && std::fabs(d) > max_correction) {
-      d = std::copysign(max_correction, d);
+    // Saturated 1e-12 inside the bound, so that u - r read back (or converted to degrees) never
+    // shows a value past it through rounding.
+    const double inside = max_correction * (1.0 - 1e-12);
+    if (max_correction > 0.0 && std::fabs(d) > inside) {
+      d = std::copysign(inside, d);
       hit = true;
     }
     if (max_step > 0.0 && std::fabs(d - prev) > max_step) {

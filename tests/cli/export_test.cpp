@@ -137,10 +137,10 @@ TEST_F(ExportCommandTest, TheTwinOfAMeasuredAxisRunsItsValidationRecordAsTheJobD
     o << "]}";
     return o.str();
   };
-  std::ofstream(D("spec.json")) << R"({"type":"identify","name":"axis twin","data":)"
-                                << samples(record(0.0)) << R"(,"validation":[)"
-                                << samples(record(1.0))
-                                << R"(],"rknn":{"structure":"linear_rknn","iterations":40,"min_gain":0}})";
+  std::ofstream(D("spec.json"))
+      << R"({"type":"identify","name":"axis twin","data":)" << samples(record(0.0))
+      << R"(,"validation":[)" << samples(record(1.0))
+      << R"(],"rknn":{"structure":"linear_rknn","iterations":40,"min_gain":0}})";
   ASSERT_EQ(
       Sh(Bin() + " run " + D("spec.json") + " --out " + D("id") + " > " + D("run.txt") + " 2>&1"),
       0)

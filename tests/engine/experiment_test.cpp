@@ -1,5 +1,6 @@
 // The three-phase experiment: phases, figures, the guard, determinism.
 #include "jointlab/engine/experiment.h"
+#include "jointlab/engine/metrics.h"
 
 #include <gtest/gtest.h>
 
@@ -264,6 +265,25 @@ TEST(ExperimentTest, GuardRefusesAControllerTheModelPredictsToBeWorse) {
   EXPECT_TRUE(y->controller_applied) << y->guard_reason;
   auto my = Metrics(*y);
   EXPECT_GT(my["tracking_settled_max_error_deg"], my["baseline_settled_max_error_deg"]);
+}
+
+TEST(ExperimentTest, TheCorrectionBoundHoldsOnTheJoint) {
+  // 0.05 deg is less than the correction the joint needs (about 0.08): the controller saturates,
+  // and the applied |u - r| never exceeds the bound, in degrees as a user reads it.
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  const std::vector<double> r = PaperReference();
+  ExperimentOptions xo;
+  xo.controller.max_correction = 0.05 / kRadToDeg;
+  auto x = RunExperiment(*plant, r, {}, nullptr, xo);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  double largest = 0.0;
+  for (size_t k = 0; k < r.size(); ++k)
+    largest = std::max(largest, std::fabs(x->run.u[k] - r[k]) * kRadToDeg);
+  EXPECT_LE(largest, 0.05);
+  EXPECT_GT(largest, 0.0499);
+  auto m = Metrics(*x);
+  EXPECT_GT(m["controller_saturated_fraction"], 0.0);
+  EXPECT_LE(m["controller_saturated_fraction"], 1.0);
 }
 
 }  // namespace

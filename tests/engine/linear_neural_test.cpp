@@ -158,7 +158,6 @@ TEST(LinearNeuralTest, BadRecordsAreNamed) {
   EXPECT_EQ(bad.Validate().field(), "linear_order");
 }
 
-
 TEST(LinearNeuralTest, ACorrectionIsKeptOnlyIfItGainsMinGain) {
   // The same friction loop: without a margin the correction is kept; with a margin above what it
   // gains, the linear model alone is returned and the statement says by how much it had to win.

@@ -99,7 +99,7 @@ struct ControllerOptions {
   double optimal_smoothness = 0.3;  ///< weight of the mean squared step of d in its cost (a
                                     ///< rougher optimum exploits the model's error)
   int distill_iterations = 400;     ///< L-BFGS iterations of the least-squares fit of the network
-  int fine_tune_iterations = 100;   ///< cost (7) iterations after the fit (0 = none)
+  int fine_tune_iterations = 500;   ///< cost (7) iterations after the fit (0 = none)
   bool whiten = true;  ///< fit and fine-tune the network on whitened preview windows (folded
                        ///< back into the paper's network on r_k .. r_k+N4 afterwards)
   double max_correction = 0.0;  ///< model unit (rad for an angle model); |u - r| bound of both
