@@ -143,6 +143,9 @@ std::vector<MetricInfo> Build() {
       "RMS of the same (compared with the RKNN's and the linear model's to choose the model)");
   Add(m, "controller_through_joint", "flag", none, {T::kExperiment},
       "1 when the controller was trained through the grey-box joint model");
+  Add(m, "controller_attempts", "count", none, {T::kExperiment},
+      "models a controller was trained through: auto tries the next model on the hold-out when "
+      "the guard refuses a controller");
   Add(m, "controller_saturated_fraction", "1", lo, {T::kSimulate, T::kExperiment},
       "share of the applied samples where the correction |u - r| or its rate met a bound");
   Add(m, "guard_predicted_rmse_deg", "deg", lo, {T::kExperiment},

@@ -1,5 +1,6 @@
 #include "jointlab/engine/experiment.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -356,6 +357,7 @@ void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
   m.push_back({"rknn_attempts", x.identify_attempts});
   m.push_back({"rknn_free_run_gap_deg", x.plausibility_gap_deg});
   m.push_back({"controller_iterations", x.controller.report.iterations});
+  m.push_back({"controller_attempts", x.controller_attempts});
 }
 
 }  // namespace
@@ -413,51 +415,107 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   x.joint_holdout_max_deg = joint_holdout.max_deg;
   x.joint_holdout_rmse_deg = joint_holdout.rms_deg;
   ChooseModel(options, x);
-  const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
-                              : x.through_linear ? TrainingModel{x.linear.model}
-                                                 : TrainingModel{x.identification.model};
-
-  // Phase 2b: the controller, trained through the model on the reference (from its start).
-  t0 = Clock::now();
+  // auto: the models in the order of their hold-out RMSE (the chosen one first, NaN last); a
+  // controller the guard refuses gives way to one trained through the next model.
+  enum Kind { kRknnModel, kLinearModel, kJointModel };
+  std::vector<std::pair<double, Kind>> ranked = {{x.rknn_holdout_rmse_deg, kRknnModel},
+                                                 {x.linear_holdout_rmse_deg, kLinearModel},
+                                                 {x.joint_holdout_rmse_deg, kJointModel}};
+  for (auto& e : ranked)
+    if (!std::isfinite(e.first)) e.first = std::numeric_limits<double>::infinity();
+  const Kind chosen = x.through_joint ? kJointModel : x.through_linear ? kLinearModel : kRknnModel;
+  std::stable_sort(ranked.begin(), ranked.end(), [&](const auto& a, const auto& b) {
+    if (a.second == chosen) return b.second != chosen;
+    if (b.second == chosen) return false;
+    return a.first < b.first;
+  });
+  const size_t tries = options.structure == ExperimentStructure::kAuto ? ranked.size() : 1;
   std::vector<double> r_long = r;
   r_long.insert(r_long.end(), r_preview.begin(), r_preview.end());
-  auto ctrl = TrainController(model, r_long, x.dt, options.controller, callbacks.on_controller);
-  if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
-  x.controller = std::move(*ctrl);
-  x.controller_s = Since(t0);
-  if (x.controller.report.cancelled)
-    return Status(StatusCode::kCancelled, "cancelled during controller training");
-
-  // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
-  // At switch-on the plant has been measured on u = r past the fitted window; a model that
-  // does not predict that data is not trusted with the joint.
   const size_t apply = WindowOf(ph.apply_from, 1e300, x.dt, n).begin;
-  std::vector<double> u_ctrl =
-      x.controller.controller.Apply(r_long, x.dt, apply, n, &x.saturated_samples);
-  u_ctrl.resize(n);
-  const std::vector<double> pred_ctrl = PredictFromRest(x, model, options.rknn.step, u_ctrl, n);
-  const std::vector<double> pred_r = PredictFromRest(x, model, options.rknn.step, r, n);
   const SampleWindow on_w{apply, n};
   const SampleWindow settled_w =
       WindowOf(ph.settled_from, ph.settled_to > 0 ? ph.settled_to : duration, x.dt, n);
-  GuardDecision g;
-  g.holdout_max_deg = x.through_joint    ? x.joint_holdout_max_deg
-                      : x.through_linear ? x.linear_holdout_max_deg
-                                         : x.rknn_holdout_max_deg;
-  g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
-  g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
-  g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
-  g.passthrough_max_deg = ErrorOver(r, pred_r, settled_w).max_deg;
   const double holdout_tracking =
       ErrorOver(r, x.baseline.phi_A, WindowOf(ph.measure_to, ph.apply_from, x.dt, n)).max_deg;
-  x.guard = Decide(g, ph, options.controller,
-                   x.through_joint    ? x.joint.fit.max_error_deg
-                   : x.through_linear ? x.linear.fit.max_error_deg
-                                      : x.fit.max_error_deg,
-                   holdout_tracking,
-                   x.through_joint    ? "grey-box joint"
-                   : x.through_linear ? "linear"
-                                      : "RKNN");
+  std::vector<double> u_ctrl, pred_ctrl, pred_r;
+  std::string refused;  // the guard's refusals of earlier models, in words
+  struct {
+    ControllerResult controller;
+    GuardDecision guard;
+    bool through_joint = false, through_linear = false;
+    std::vector<double> u_ctrl, pred_ctrl, pred_r;
+  } first;
+  t0 = Clock::now();
+  for (size_t attempt = 0; attempt < tries; ++attempt) {
+    const Kind kind = ranked[attempt].second;
+    if (attempt > 0 && !std::isfinite(ranked[attempt].first)) break;
+    x.through_joint = kind == kJointModel;
+    x.through_linear = kind == kLinearModel;
+    const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
+                                : x.through_linear ? TrainingModel{x.linear.model}
+                                                   : TrainingModel{x.identification.model};
+    // Phase 2b: the controller, trained through the model on the reference (from its start).
+    auto ctrl = TrainController(model, r_long, x.dt, options.controller, callbacks.on_controller);
+    if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
+    x.controller = std::move(*ctrl);
+    if (x.controller.report.cancelled)
+      return Status(StatusCode::kCancelled, "cancelled during controller training");
+    // Phase 3: the controller online from apply_from (u = r before) -- if the guard lets it.
+    // At switch-on the plant has been measured on u = r past the fitted window; a model that
+    // does not predict that data is not trusted with the joint.
+    u_ctrl = x.controller.controller.Apply(r_long, x.dt, apply, n, &x.saturated_samples);
+    u_ctrl.resize(n);
+    pred_ctrl = PredictFromRest(x, model, options.rknn.step, u_ctrl, n);
+    pred_r = PredictFromRest(x, model, options.rknn.step, r, n);
+    GuardDecision g;
+    g.holdout_max_deg = x.through_joint    ? x.joint_holdout_max_deg
+                        : x.through_linear ? x.linear_holdout_max_deg
+                                           : x.rknn_holdout_max_deg;
+    g.predicted_rmse_deg = ErrorOver(r, pred_ctrl, on_w).rms_deg;
+    g.passthrough_rmse_deg = ErrorOver(r, pred_r, on_w).rms_deg;
+    g.predicted_max_deg = ErrorOver(r, pred_ctrl, settled_w).max_deg;
+    g.passthrough_max_deg = ErrorOver(r, pred_r, settled_w).max_deg;
+    const char* name = x.through_joint ? "grey-box joint" : x.through_linear ? "linear" : "RKNN";
+    x.guard = Decide(g, ph, options.controller,
+                     x.through_joint    ? x.joint.fit.max_error_deg
+                     : x.through_linear ? x.linear.fit.max_error_deg
+                                        : x.fit.max_error_deg,
+                     holdout_tracking, name);
+    x.controller_attempts = static_cast<int>(attempt) + 1;
+    if (x.guard.applied) break;
+    if (attempt == 0) {  // kept to report should every model's controller be refused
+      first.controller = x.controller;
+      first.guard = x.guard;
+      first.through_joint = x.through_joint;
+      first.through_linear = x.through_linear;
+      first.u_ctrl = u_ctrl;
+      first.pred_ctrl = pred_ctrl;
+      first.pred_r = pred_r;
+    }
+    refused += std::string(refused.empty() ? "" : "; ") + "the " + name +
+               " model's controller was refused (" + x.guard.reason + ")";
+  }
+  x.controller_s = Since(t0);
+  if (!x.guard.applied && x.controller_attempts > 1) {
+    // None applied: the job reports the chosen model's controller and the guard's verdict on it.
+    x.controller = std::move(first.controller);
+    x.guard = first.guard;
+    x.through_joint = first.through_joint;
+    x.through_linear = first.through_linear;
+    u_ctrl = std::move(first.u_ctrl);
+    pred_ctrl = std::move(first.pred_ctrl);
+    pred_r = std::move(first.pred_r);
+  }
+  if (x.controller_attempts > 1)
+    x.model_statement += x.guard.applied
+                             ? "; the guard refused the better models' controllers, so it was "
+                               "trained through the " +
+                                   std::string(x.through_joint    ? "grey-box joint model"
+                                               : x.through_linear ? "linear OE model"
+                                                                  : "paper's RKNN") +
+                                   " instead: " + refused
+                             : "; the guard refused every model's controller: " + refused;
   x.controller_applied = x.guard.applied;
   x.guard_reason = x.guard.reason;
   x.predicted = x.controller_applied ? pred_ctrl : pred_r;

@@ -286,5 +286,38 @@ TEST(ExperimentTest, TheCorrectionBoundHoldsOnTheJoint) {
   EXPECT_LE(m["controller_saturated_fraction"], 1.0);
 }
 
+TEST(ExperimentTest, AControllerTheGuardRefusesGivesWayToTheNextModel) {
+  // Twice the backlash, more lost motion and friction, a softer gear: the grey-box model predicts
+  // the hold-out best, but no input through it tracks (the guard refuses its controller); auto
+  // then trains through the next model on the hold-out, forcing the grey-box model does not.
+  PlantParams p;
+  p.phi_B = 0.30e-3;
+  p.phi_LM = 0.44e-3;
+  p.tau_C0 = 750.0;
+  p.c_G = 4.47e6;
+  auto plant = Plant::Create(p, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  const std::vector<double> r = PaperReference();
+  ExperimentOptions xo;
+  xo.structure = ExperimentStructure::kJoint;
+  auto forced = RunExperiment(*plant, r, {}, nullptr, xo);
+  ASSERT_TRUE(forced.ok()) << forced.status().ToString();
+  EXPECT_EQ(forced->controller_attempts, 1);
+  ASSERT_FALSE(forced->controller_applied) << forced->guard_reason;
+  xo.structure = ExperimentStructure::kAuto;
+  auto x = RunExperiment(*plant, r, {}, nullptr, xo);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  EXPECT_LT(x->joint_holdout_rmse_deg, x->rknn_holdout_rmse_deg);
+  EXPECT_GE(x->controller_attempts, 2);
+  EXPECT_NE(x->model_statement.find("grey-box joint model's controller was refused"),
+            std::string::npos)
+      << x->model_statement;
+  if (x->controller_applied) {
+    EXPECT_FALSE(x->through_joint);
+    auto m = Metrics(*x);
+    EXPECT_LT(m["tracking_settled_max_error_deg"], m["baseline_settled_max_error_deg"]);
+  }
+}
+
 }  // namespace
 }  // namespace jointlab::engine
