@@ -41,6 +41,9 @@ std::vector<ExportedFile> CRknn(const engine::RknnModel& m, const Provenance& p)
 /// RKNN state in a model_state struct.
 std::vector<ExportedFile> CLinearRknn(const engine::LinearNeuralModel& m, const Provenance& p);
 
+/// model.onnx (one step) and model_init.onnx (the state after the first 2 samples) of a grey-box
+/// joint model, checked likewise.
+Result<std::vector<ExportedFile>> OnnxJoint(const engine::JointModel& m, const Provenance& p);
 /// model.h and model.c of a grey-box joint model (see ExportJoint).
 std::vector<ExportedFile> CJoint(const engine::JointModel& m, const Provenance& p);
 

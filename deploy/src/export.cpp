@@ -169,13 +169,7 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
 Result<Export> ExportJoint(const engine::JointModel& m, const ExportOptions& o) {
   JL_RETURN_IF_ERROR(o.Validate());
   JL_RETURN_IF_ERROR(m.Validate().WithFieldPrefix("model"));
-  if (o.format != Format::kC)
-    return Status::Invalid("format", "a grey-box joint model exports as C only (ONNX: not yet)");
-  return AtOwnStep(m, o, m.step, internal::CJoint,
-                   [](const engine::JointModel&,
-                      const internal::Provenance&) -> Result<std::vector<ExportedFile>> {
-                     return Status::Invalid("format", "not reached");
-                   });
+  return AtOwnStep(m, o, m.step, internal::CJoint, internal::OnnxJoint);
 }
 
 std::string TarArchive(const std::vector<ExportedFile>& files, int64_t mtime) {

@@ -514,4 +514,168 @@ Result<std::vector<ExportedFile>> OnnxLinearRknn(const engine::LinearNeuralModel
   return files;
 }
 
+namespace {
+
+// The grey-box joint model's arithmetic in a graph, column by column ([batch, 1] tensors), in
+// the engine's order of operations.
+class JointGraph {
+ public:
+  JointGraph(Graph& g, const engine::JointModel& m) : g_(g), nd_(m.drive_states) {
+    const std::vector<double> a = m.ScaledCoefficients();
+    for (size_t i = 0; i < a.size(); ++i) a_.push_back(g.Scalar("a" + std::to_string(i), a[i]));
+    const double h = m.ScaledSubstep();
+    half_s_ = g.Scalar("half_smoothing", 0.5 * a[13]);
+    half_h_ = g.Scalar("half_h", 0.5 * h);
+    h_ = g.Scalar("h", h);
+    h6_ = g.Scalar("h_over_6", h / 6.0);
+    two_ = g.Scalar("two", 2.0);
+    one_ = g.Scalar("one", 1.0);
+    substeps_ = m.substeps;
+  }
+  int States() const { return nd_ + 2; }
+
+  // softplus(x) = max(x, 0) + log(1 + exp(-|x|)), finite for any x in float and double.
+  std::string Softplus(const std::string& x, const std::string& o) {
+    const std::string e = g_.Node(
+        "Exp", {g_.Node("Neg", {g_.Node("Abs", {x}, o + "_abs")}, o + "_nabs")}, o + "_exp");
+    return g_.Node("Add",
+                   {g_.Node("Relu", {x}, o + "_relu"),
+                    g_.Node("Log", {g_.Node("Add", {one_, e}, o + "_1pe")}, o + "_log")},
+                   o);
+  }
+  // dx/dt at the state x [batch, States()] and input u [batch, 1] (scaled), as Concat.
+  std::string Rhs(const std::string& x, const std::string& u, const std::string& o) {
+    auto col = [&](int i, const char* n) { return g_.Columns(x, i, i + 1, o + "_" + n); };
+    auto mul = [&](const std::string& a, const std::string& b, const std::string& n) {
+      return g_.Node("Mul", {a, b}, o + "_" + n);
+    };
+    auto add = [&](const std::string& a, const std::string& b, const std::string& n) {
+      return g_.Node("Add", {a, b}, o + "_" + n);
+    };
+    auto sub = [&](const std::string& a, const std::string& b, const std::string& n) {
+      return g_.Node("Sub", {a, b}, o + "_" + n);
+    };
+    const std::string p = col(0, "p"), v = col(1, "v"), q = col(nd_, "q"), w = col(nd_ + 1, "w");
+    const std::string z = nd_ == 3 ? col(2, "z") : "";
+    const std::string e = sub(u, q, "e"), gap = sub(p, q, "g");
+    const std::string a1 = g_.Node("Div", {sub(gap, a_[12], "gb"), a_[13]}, o + "_a1");
+    const std::string a2 =
+        g_.Node("Div", {sub(g_.Node("Neg", {gap}, o + "_ng"), a_[12], "ngb"), a_[13]}, o + "_a2");
+    const std::string dz =
+        mul(half_s_, sub(Softplus(a1, o + "_sp1"), Softplus(a2, o + "_sp2"), "spd"), "dz");
+    const std::string tau = add(mul(a_[10], dz, "kd"), mul(a_[11], sub(v, w, "vw"), "cvw"), "tau");
+    auto row = [&](int base, const std::string& n) {
+      std::string acc = mul(a_[static_cast<size_t>(base)], v, n + "0");
+      if (nd_ == 3) acc = add(acc, mul(a_[static_cast<size_t>(base + 1)], z, n + "1"), n + "s1");
+      acc = add(acc, mul(a_[static_cast<size_t>(base + 2)], e, n + "2"), n + "s2");
+      acc = add(acc, mul(a_[static_cast<size_t>(base + 3)], gap, n + "3"), n + "s3");
+      return add(acc, mul(a_[static_cast<size_t>(base + 4)], tau, n + "4"), n + "s4");
+    };
+    const std::string dv = row(0, "dv");
+    const std::string fr =
+        mul(a_[14], g_.Node("Tanh", {g_.Node("Div", {w, a_[16]}, o + "_we")}, o + "_th"), "fr");
+    const std::string dw = sub(sub(tau, fr, "tf"), mul(a_[15], w, "rw"), "dw");
+    std::vector<std::string> parts = {v, dv};
+    if (nd_ == 3) parts.push_back(row(5, "dzr"));
+    parts.push_back(w);
+    parts.push_back(dw);
+    return g_.Concat(parts, o);
+  }
+  // One model step: `substeps` RK4 steps with u held.
+  std::string Advance(const std::string& x0, const std::string& u, const std::string& o) {
+    std::string x = x0;
+    for (int j = 0; j < substeps_; ++j) {
+      const std::string t = o + "_s" + std::to_string(j);
+      const std::string k1 = Rhs(x, u, t + "k1");
+      const std::string k2 =
+          Rhs(g_.Node("Add", {x, g_.Node("Mul", {half_h_, k1}, t + "m1")}, t + "x2"), u, t + "k2");
+      const std::string k3 =
+          Rhs(g_.Node("Add", {x, g_.Node("Mul", {half_h_, k2}, t + "m2")}, t + "x3"), u, t + "k3");
+      const std::string k4 =
+          Rhs(g_.Node("Add", {x, g_.Node("Mul", {h_, k3}, t + "m3")}, t + "x4"), u, t + "k4");
+      std::string sum = g_.Node("Add", {k1, g_.Node("Mul", {two_, k2}, t + "2k2")}, t + "s12");
+      sum = g_.Node("Add", {sum, g_.Node("Mul", {two_, k3}, t + "2k3")}, t + "s123");
+      sum = g_.Node("Add", {sum, k4}, t + "s1234");
+      x = g_.Node("Add", {x, g_.Node("Mul", {h6_, sum}, t + "inc")},
+                  j + 1 == substeps_ ? o : t + "x");
+    }
+    return x;
+  }
+
+ private:
+  Graph& g_;
+  int nd_;
+  int substeps_ = 1;
+  std::vector<std::string> a_;
+  std::string half_s_, half_h_, h_, h6_, two_, one_;
+};
+
+}  // namespace
+
+Result<std::vector<ExportedFile>> OnnxJoint(const engine::JointModel& model, const Provenance& p) {
+  std::vector<ExportedFile> files;
+  const int S = model.StateCount();
+  const std::string layout = model.drive_states == 3 ? "[p, v, z, q, w]" : "[p, v, q, w]";
+  {  // One model step.
+    onnx::ModelProto m = NewModel(p, "joint_step",
+                                  "jointlab grey-box joint model, one step at " + Str(model.step) +
+                                      " s (" + std::to_string(model.substeps) +
+                                      " RK4 substeps, u held): y_k = a q_k, state " + layout +
+                                      " scaled by a = " + Str(model.angle_scale) + " " + p.unit +
+                                      "; start from the state model_init.onnx gives");
+    Meta(m, "jointlab.step_s", Str(model.step));
+    Meta(m, "jointlab.states", std::to_string(S));
+    Meta(m, "jointlab.lead", "2");
+    onnx::GraphProto* gp = m.mutable_graph();
+    gp->set_name("jointlab_joint_step");
+    Graph g(gp, p.precision);
+    JointGraph j(g, model);
+    g.Input("state", S, "model state " + layout + " at sample k (scaled)");
+    g.Input("u", 1, "input u_k in " + p.unit);
+    const std::string inv = g.Scalar("inv_scale", 1.0 / model.angle_scale);
+    const std::string scale = g.Scalar("scale", model.angle_scale);
+    g.Node("Mul", {g.Columns("state", model.drive_states, model.drive_states + 1, "q_k"), scale},
+           "y");
+    j.Advance("state", g.Node("Mul", {"u", inv}, "u_scaled"), "next_state");
+    g.Output("next_state", S, "model state at sample k + 1");
+    g.Output("y", 1, "model output y_k = a q_k in " + p.unit);
+    auto file = Finish(m, "model.onnx");
+    if (!file.ok()) return file.status();
+    files.push_back(std::move(*file));
+  }
+  {  // The state after the first two samples.
+    onnx::ModelProto m = NewModel(
+        p, "joint_init",
+        "jointlab grey-box joint model: the state at sample 2 from u_0, u_1 and y_0, y_1 in " +
+            p.unit + " (p = q = y_0, v = w = the slope, then two steps); then run model.onnx");
+    Meta(m, "jointlab.lead", "2");
+    onnx::GraphProto* gp = m.mutable_graph();
+    gp->set_name("jointlab_joint_init");
+    Graph g(gp, p.precision);
+    JointGraph j(g, model);
+    g.Input("u", 2, "u_0, u_1 in " + p.unit);
+    g.Input("y", 2, "y_0, y_1 in " + p.unit);
+    const std::string inv = g.Scalar("inv_scale", 1.0 / model.angle_scale);
+    const std::string slope_factor = g.Scalar("slope_factor", model.time_scale / model.step);
+    const std::string y0raw = g.Columns("y", 0, 1, "y0raw"), y1raw = g.Columns("y", 1, 2, "y1raw");
+    const std::string y0 = g.Node("Mul", {y0raw, inv}, "y0");
+    const std::string slope = g.Node(
+        "Mul", {g.Node("Mul", {g.Node("Sub", {y1raw, y0raw}, "dy"), inv}, "dys"), slope_factor},
+        "slope");
+    std::vector<std::string> parts = {y0, slope};
+    if (model.drive_states == 3) parts.push_back(g.Node("Sub", {y0, y0}, "z0"));
+    parts.push_back(y0);
+    parts.push_back(slope);
+    const std::string x0 = g.Concat(parts, "x0");
+    const std::string u0 = g.Node("Mul", {g.Columns("u", 0, 1, "u0raw"), inv}, "u0");
+    const std::string u1 = g.Node("Mul", {g.Columns("u", 1, 2, "u1raw"), inv}, "u1");
+    j.Advance(j.Advance(x0, u0, "x1"), u1, "state");
+    g.Output("state", S, "model state " + layout + " at sample 2 (scaled)");
+    auto file = Finish(m, "model_init.onnx");
+    if (!file.ok()) return file.status();
+    files.push_back(std::move(*file));
+  }
+  return files;
+}
+
 }  // namespace jointlab::deploy::internal

@@ -840,8 +840,7 @@ TEST(ControllerExportTest, SeveralExportsWithTheirOwnPrefixesLinkIntoOneProgram)
 }
 
 // The grey-box joint model as a C twin: a model fitted to the paper's joint, both drive sizes,
-// runs a record as the engine simulates it (1e-12 of the peak in double), and ONNX is refused
-// naming the format.
+// runs a record as the engine simulates it (1e-12 of the peak in double).
 class JointExportTest : public ::testing::TestWithParam<std::tuple<int, Precision>> {};
 
 TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
@@ -893,8 +892,75 @@ TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
   EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-12 : 1e-4);
   std::printf("[ measured ] C grey-box twin (%d drive states, %s): %zu steps, %.3g of the peak\n",
               nd, PrecisionName(p), twin.size(), dt.rel);
-  EXPECT_EQ(ExportJoint(m, Options(Format::kOnnx, p, 0.0)).status().field(), "format");
   EXPECT_EQ(ExportJoint(m, Options(Format::kC, p, 1e-3)).status().field(), "control_period_s");
+}
+
+// The ONNX twin against the C twin in double (which runs a record as the engine simulates it,
+// above): the step on 10 000 random (state, u) and the state after the lead on 10 000 leads.
+TEST_P(JointExportTest, OnnxRuntimeGivesTheCTwinsStepAndInitialState) {
+  const auto& [nd, p] = GetParam();
+  engine::JointModel m;
+  m.drive_states = nd;
+  m.angle_scale = 0.009;
+  m.theta = Eigen::VectorXd::Zero(engine::JointModel::ParameterCount(nd));
+  std::mt19937_64 gen(21);
+  std::uniform_real_distribution<double> raw(-0.5, 0.5);
+  for (Eigen::Index i = 0; i < m.theta.size(); ++i) m.theta[i] = raw(gen);
+  m.theta[0] = -1.4;               // a_vv
+  m.theta[nd == 3 ? 2 : 1] = 1.0;  // a_ve
+  auto e = ExportJoint(m, Options(Format::kOnnx, p, 0.0));
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  ASSERT_EQ(e->files.size(), 2u);
+  TempDir d;
+  WriteFiles(*e, d);
+  for (const char* f : {"model.onnx", "model_init.onnx"}) {
+    const json meta = PythonCheck(d / f);
+    EXPECT_EQ(meta.value("opset", 0), 17);
+    EXPECT_EQ(meta["meta"].value("jointlab.lead", ""), "2");
+  }
+  auto ce = ExportJoint(m, Options(Format::kC, Precision::kDouble, 0.0));
+  ASSERT_TRUE(ce.ok());
+  WriteFiles(*ce, d);
+  void* h = CompileC(d, "model.c");
+  ASSERT_NE(h, nullptr);
+  auto init = reinterpret_cast<TwinInitFn>(dlsym(h, "model_init"));
+  auto step = reinterpret_cast<TwinStepFn>(dlsym(h, "model_step"));
+  ASSERT_TRUE(init && step);
+  const int S = m.StateCount();
+  std::uniform_real_distribution<double> pos(-1.0, 1.0), rate(-0.2, 0.2), small(-1e-4, 1e-4);
+  std::vector<double> X, U, next, Y, LU, LY, X0;
+  for (int k = 0; k < kWindows; ++k) {
+    std::vector<double> x(static_cast<size_t>(S));
+    for (int i = 0; i < S; ++i)
+      x[static_cast<size_t>(i)] = i == 1 || i == S - 1 ? rate(gen) : pos(gen);
+    const double u = x[static_cast<size_t>(nd)] * m.angle_scale + small(gen);
+    X.insert(X.end(), x.begin(), x.end());
+    U.push_back(u);
+    Y.push_back(step(x.data(), u));
+    next.insert(next.end(), x.begin(), x.end());
+    const double y0 = 0.01 * pos(gen);
+    const std::vector<double> lu = {y0 + small(gen), y0 + small(gen)}, ly = {y0, y0 + small(gen)};
+    LU.insert(LU.end(), lu.begin(), lu.end());
+    LY.insert(LY.end(), ly.begin(), ly.end());
+    std::vector<double> x0(static_cast<size_t>(S));
+    init(lu.data(), ly.data(), x0.data());
+    X0.insert(X0.end(), x0.begin(), x0.end());
+  }
+  dlclose(h);
+  auto ort = OrtRun(d / "model.onnx", p, {{"state", {X, S}}, {"u", {U, 1}}}, kWindows,
+                    {"next_state", "y"});
+  auto ort0 =
+      OrtRun(d / "model_init.onnx", p, {{"u", {LU, 2}}, {"y", {LY, 2}}}, kWindows, {"state"});
+  const double tol = p == Precision::kDouble ? 1e-12 : 1e-4;
+  const Diff dn = Compare(ort["next_state"], next, 1e-3), dy = Compare(ort["y"], Y, 1e-3),
+             d0 = Compare(ort0["state"], X0, 1e-3);
+  EXPECT_LT(dn.rel, tol);
+  EXPECT_LT(dy.rel, tol);
+  EXPECT_LT(d0.rel, tol);
+  std::printf(
+      "[ measured ] ONNX Runtime grey-box twin (%d drive states, %s): next state %.3g, y %.3g, "
+      "state after the lead %.3g (max relative to the C twin in double)\n",
+      nd, PrecisionName(p), dn.rel, dy.rel, d0.rel);
 }
 
 INSTANTIATE_TEST_SUITE_P(Sizes, JointExportTest,

@@ -226,10 +226,9 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   const uses = await page.$$eval('#models tbody tr', (rows) => rows.map((r) => [r.querySelector('th').textContent, r.querySelector('td:last-child a').getAttribute('href')]));
   assert.deepEqual(uses.map(([k]) => k), ['rknn', 'controller', 'linear_rknn', 'joint']);
   for (const [kind, link] of uses) assert.match(link, kind === 'controller' ? /type=simulate/ : /type=train_controller/, kind);
-  // Every model downloads as C, all but the grey-box joint model as ONNX too (the server names
-  // the file).
+  // Every model downloads as ONNX and C (the server names the file).
   const exports = await page.$$eval('#models tbody tr', (rows) => rows.map((r) => [...r.querySelectorAll('a.export')].map((a) => a.getAttribute('href'))));
-  assert.deepEqual(exports.map((e) => e.length), [3, 3, 3, 2]);
+  assert.deepEqual(exports.map((e) => e.length), [3, 3, 3, 3]);
   for (const [row, name] of [[1, 'controller'], [2, 'model'], [3, 'model']]) {
     for (const href of exports[row]) {
       const r = await fetch(server.base + href);

@@ -293,9 +293,7 @@ function exportLinks(m) {
   if (m.kind !== 'controller' && m.kind !== 'rknn' && m.kind !== 'linear_rknn' && m.kind !== 'joint') return null;
   const what = { controller: 'controller', rknn: 'RKNN twin', linear_rknn: 'linear + neural twin', joint: 'grey-box joint twin' }[m.kind];
   const a = (format, precision, label) => h('a', { href: urls.modelExport(m.id, format, precision), download: '', class: 'export', title: `${what} as ${format === 'c' ? 'C99 (a tar of .h and .c)' : 'ONNX, opset 17'} in ${precision}` }, label);
-  const c = [' · ', a('c', 'double', 'C'), ' · ', a('c', 'float', 'C float')];
-  // The grey-box model exports as C only (ONNX: not yet).
-  return m.kind === 'joint' ? c : [' · ', a('onnx', 'double', 'ONNX'), ...c];
+  return [' · ', a('onnx', 'double', 'ONNX'), ' · ', a('c', 'double', 'C'), ' · ', a('c', 'float', 'C float')];
 }
 
 function dataCard(doc) {

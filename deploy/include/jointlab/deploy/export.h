@@ -100,9 +100,11 @@ Result<Export> ExportLinearRknn(const engine::LinearNeuralModel& m, const Export
 
 /// A grey-box joint model as a twin run sample by sample at its step, from the first Lead() (2)
 /// measured samples (u, y oldest first, data unit); y_hat_k for k >= Lead() equals
-/// JointModel::Simulate on the same record. C only: model.h + model.c with model_init(u, y, s)
-/// and model_step(s, u_k) returning y_hat_k, the state (p, v, [z], q, w, scaled) in a
-/// model_state struct; libm's exp, log1p and tanh. ONNX is refused naming `format` (not yet).
+/// JointModel::Simulate on the same record. C: model.h + model.c with model_init(u, y, s) and
+/// model_step(s, u_k) returning y_hat_k, the state (p, v, [z], q, w, scaled) in a model_state
+/// struct; libm's exp, log1p and tanh. ONNX: model.onnx (inputs `state` [batch, states], `u`
+/// [batch, 1]; outputs `next_state`, `y`) and model_init.onnx (inputs `u`, `y` [batch, 2];
+/// output `state`).
 Result<Export> ExportJoint(const engine::JointModel& m, const ExportOptions& o);
 
 /// The files as one POSIX ustar archive (regular files, mode 0644, mtime `mtime` unix s).
