@@ -120,7 +120,7 @@ Result<std::vector<uint8_t>> PlotService::RenderStudy(const storage::JobRecord& 
   for (server::StandardPlot& p :
        server::StudyPlots(study->spec, (*result)["study"], width, height)) {
     if (p.name != name) continue;
-    auto png = Draw(p.spec);
+    auto png = Draw(p.spec, false);  // admitted by Render
     if (!png.ok()) return png.status();
     Remember(key, *png);
     return png;
@@ -144,6 +144,22 @@ Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
   if (job.status != storage::kStatusSucceeded)
     return Status(StatusCode::kFailedPrecondition,
                   "job " + job.id + " is " + job.status + ": only a succeeded job has plots");
+  // Admitted before anything is loaded: a refused request has read nothing, and at most
+  // max_pending trajectories are in memory for re-renderings at once.
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (stop_) return Status(StatusCode::kUnavailable, "the server is stopping");
+    if (admitted_ >= o_.max_pending)
+      return Status(StatusCode::kUnavailable, "too many plots are being drawn; retry");
+    ++admitted_;
+  }
+  struct Admission {
+    PlotService* s;
+    ~Admission() {
+      std::lock_guard<std::mutex> lock(s->mu_);
+      --s->admitted_;
+    }
+  } admission{this};
   if (job.type == server::kStudyType) return RenderStudy(job, name, width, height, key);
   // The job's output as the worker had it: trajectories from the store, training reports from
   // the result document.
@@ -155,6 +171,9 @@ Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
   const std::vector<std::string> names = server::StandardPlotNames(spec->type);
   if (std::find(names.begin(), names.end(), name) == names.end())
     return Status(StatusCode::kNotFound, "job " + job.id + " has no plot '" + name + "'");
+  if (!spec->plots)
+    return Status(StatusCode::kNotFound,
+                  "job " + job.id + " was run with \"plots\": false: it has no plots");
   server::JobOutput out;
   auto result = server::ParseJsonText(job.result_json);
   if (result.ok() && result->contains("reports") && (*result)["reports"].is_object())
@@ -176,7 +195,7 @@ Result<std::vector<uint8_t>> PlotService::Render(const storage::JobRecord& job,
   }
   for (server::StandardPlot& p : server::StandardPlots(*spec, out, width, height)) {
     if (p.name != name) continue;
-    auto png = Draw(p.spec);
+    auto png = Draw(p.spec, false);  // admitted above
     if (!png.ok()) return png.status();
     Remember(key, *png);
     return png;

@@ -47,8 +47,10 @@ class PlotService {
   PlotService& operator=(const PlotService&) = delete;
 
   /// The PNG of the finished job's standard plot `name` at width x height: rebuilt from `store`
-  /// (the caller's connection) and drawn on the rendering thread. kNotFound when the job has no
-  /// such plot, kFailedPrecondition when it has not succeeded, kUnavailable when busy.
+  /// (the caller's connection) and drawn on the rendering thread. A re-rendering is admitted
+  /// (at most max_pending at once) before anything is loaded: kUnavailable when busy, with
+  /// nothing read. kNotFound when the job has no such plot (a job run with "plots": false has
+  /// none), kFailedPrecondition when it has not succeeded.
   Result<std::vector<uint8_t>> Render(const storage::JobRecord& job, const std::string& name,
                                       int width, int height, storage::Store& store);
 
@@ -73,6 +75,7 @@ class PlotService {
   std::mutex mu_;
   std::condition_variable cv_;
   std::deque<std::shared_ptr<Task>> queue_;
+  int admitted_ = 0;  // re-renderings admitted (loading their data or waiting to be drawn)
   bool stop_ = false;
   std::thread thread_;
   // key -> PNG, most recent first

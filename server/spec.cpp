@@ -391,7 +391,7 @@ void ReadThresholds(SpecIn& top, const json& doc, JobSpec& s) {
 // runs, the control periods of one run (each is stored, 8 columns of doubles), and the work of
 // a fit (optimiser iterations x parameters x samples per iteration).
 constexpr double kMaxPlantSteps = 1e9;
-constexpr double kMaxControlPeriods = 1e7;
+constexpr double kMaxControlPeriods = 4e6;  // 256 MB per stored trajectory of 8 columns
 constexpr double kMaxFitWork = 2e12;
 
 double DurationOf(const engine::ReferenceSpec& r) {
@@ -434,9 +434,11 @@ void CheckJobCost(const JobSpec& s) {
   if (own_reference &&
       DurationOf(s.reference.spec) / s.plant_options.control_period > kMaxControlPeriods) {
     std::snprintf(buf, sizeof buf,
-                  "gives more than %.0e control periods (every one is stored); raise "
-                  "plant.control_period or split the run",
-                  kMaxControlPeriods);
+                  "gives %.3g control periods; a job stores at most %.0e (every one is stored, "
+                  "8 columns of doubles: %.0f MB per trajectory); raise plant.control_period or "
+                  "split the run",
+                  DurationOf(s.reference.spec) / s.plant_options.control_period, kMaxControlPeriods,
+                  kMaxControlPeriods * 8 * 8 / 1e6);
     throw SpecError{"reference.duration", buf};
   }
   if (s.type == JobType::kIdentify || s.type == JobType::kExperiment) {

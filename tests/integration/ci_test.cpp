@@ -443,6 +443,14 @@ TEST_F(CiTest, PlotsAreServedCachedAndRedrawnAtOtherSizes) {
   EXPECT_EQ(unknown.status, 404);
   EXPECT_EQ(unknown.doc["error"]["code"], "not_found");
   EXPECT_EQ(api_->Get("/api/v1/jobs/" + id + "/plots/identification.png?width=400").status, 404);
+  // A job run with "plots": false has none to draw again at another size: 404, nothing loaded.
+  json spec = FastSpec("no plots");
+  spec["plots"] = false;
+  const std::string bare = api_->SubmitOk(spec);
+  ASSERT_EQ(api_->WaitDone(bare)["status"], "succeeded");
+  Reply none = api_->Get("/api/v1/jobs/" + bare + "/plots/tracking.png?width=800");
+  EXPECT_EQ(none.status, 404) << none.body;
+  EXPECT_NE(none.body.find("plots"), std::string::npos) << none.body;
 }
 
 TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {

@@ -90,6 +90,15 @@ TEST(SpecTest, JobsTooLargeToRunAreRefusedNamingTheField) {
                        R"("reference":{"duration":3600}})")
                 .field(),
             "plant.internal_step");
+  // 1e7 periods passed the cost limits and stored a 640 MB trajectory: now refused, with the
+  // stored size said; 4e6 periods (256 MB) is the most a job stores.
+  const Status big = ParseError(R"({"type":"simulate","plant":{"internal_step":0.00036,)"
+                                R"("control_period":0.00036},"reference":{"duration":3600}})");
+  EXPECT_EQ(big.field(), "reference.duration");
+  EXPECT_NE(big.message().find("256 MB"), std::string::npos) << big.message();
+  EXPECT_TRUE(ParseJobSpec(json::parse(R"({"type":"simulate","plant":{"internal_step":0.001,)"
+                                       R"("control_period":0.001},"reference":{"duration":1999}})"))
+                  .ok());
   EXPECT_EQ(ParseError(R"({"type":"identify","rknn":{"states":64,"hidden":{"f":512,"h":512,)"
                        R"("i":512},"iterations":100000,"restarts":64}})")
                 .field(),
