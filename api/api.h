@@ -42,9 +42,13 @@ struct ApiOptions {
   /// How often the running jobs are looked at for events, s.
   double event_poll_seconds = 0.25;
   /// Host header names (without port, lowercase) the server answers; empty = any. `serve`
-  /// sets it on a server without a token (loopback names, its listen address and --allow-host
-  /// names), so that a web page whose name was rebound to 127.0.0.1 gets 403.
+  /// sets it on every server (loopback names, its listen address and --allow-host names), so
+  /// that a web page whose name was rebound to the server's address gets 403, reads included.
   std::vector<std::string> allowed_hosts;
+  /// Also answer any IP literal Host (192.0.2.7, [2001:db8::1]): `serve` sets it on a server
+  /// with a token, reached by the addresses of a machine it cannot list. A rebound page's Host
+  /// is a DNS name, never a literal.
+  bool allow_ip_hosts = false;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

@@ -75,13 +75,15 @@ bool Api::Impl::GuardHead(const Request& req, ApiError& e) const {
   const std::string host = req.get_header_value("Host");
   if (!opts.allowed_hosts.empty()) {
     const std::string name = HostName(host);
+    const bool listed = std::find(opts.allowed_hosts.begin(), opts.allowed_hosts.end(), name) !=
+                        opts.allowed_hosts.end();
     if (req.get_header_value_count("Host") != 1 ||
-        std::find(opts.allowed_hosts.begin(), opts.allowed_hosts.end(), name) ==
-            opts.allowed_hosts.end()) {
+        !(listed || (opts.allow_ip_hosts && IsIpLiteral(name)))) {
       e = Err(403, codes::kForbiddenHost,
               "this server does not answer to the host '" + host.substr(0, 200) +
-                  "' (it answers its listen address and loopback names; add a name with "
-                  "serve --allow-host, or use a token)");
+                  "' (it answers its listen address, loopback names" +
+                  (opts.allow_ip_hosts ? ", IP addresses" : "") +
+                  " and the names of serve --allow-host)");
       e.close = len > 0;
       return false;
     }

@@ -1,5 +1,7 @@
 #include "http_util.h"
 
+#include <cctype>
+
 #include <algorithm>
 
 #include "http_head.h"
@@ -68,6 +70,30 @@ std::string HostName(const std::string& host) {
   const size_t colon = h.find(':');
   if (colon != std::string::npos && h.find(':', colon + 1) == std::string::npos) h.resize(colon);
   return h;
+}
+
+bool IsIpLiteral(const std::string& name) {
+  if (name.size() > 2 && name.front() == '[' && name.back() == ']') {
+    const std::string in = name.substr(1, name.size() - 2);
+    if (in.size() > 45 || in.find(':') == std::string::npos) return false;
+    for (char c : in)
+      if (!std::isxdigit(static_cast<unsigned char>(c)) && c != ':' && c != '.') return false;
+    return true;
+  }
+  int parts = 0;
+  size_t i = 0;
+  while (i <= name.size()) {
+    size_t j = i;
+    int v = 0;
+    while (j < name.size() && std::isdigit(static_cast<unsigned char>(name[j])) && j - i < 3)
+      v = v * 10 + (name[j++] - '0');
+    if (j == i || v > 255) return false;
+    ++parts;
+    if (j == name.size()) break;
+    if (name[j] != '.') return false;
+    i = j + 1;
+  }
+  return parts == 4;
 }
 
 std::string MediaType(const Request& req) {

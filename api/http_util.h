@@ -23,6 +23,9 @@ bool IsNameParam(const std::string& s);
 bool PercentDecode(const std::string& in, bool plus_is_space, std::string& out);
 /// The name of a Host header value without its port, lowercase ("[::1]:8080" -> "[::1]").
 std::string HostName(const std::string& host);
+/// True for a Host name that is an IP literal: dotted IPv4 (four numbers 0..255) or a bracketed
+/// IPv6 address ("[2001:db8::1]"), as HostName returns them.
+bool IsIpLiteral(const std::string& name);
 /// The media type of a request's Content-Type, lowercase, without parameters.
 std::string MediaType(const httplib::Request& req);
 /// The Content-Type of a web UI file by its extension, or nullptr when it is not served.

@@ -58,8 +58,9 @@ constexpr const char* kServeHelp =
     "                      memory); 0 = no limit; default 8192\n"
     "  --max-job-seconds S a job running longer fails with that reason and its worker is\n"
     "                      replaced; 0 = no limit; default 21600 (6 h)\n"
-    "  --allow-host NAME   without --token-file the server answers only requests whose Host is\n"
-    "                      its listen address or a loopback name; NAME adds one (repeatable)\n"
+    "  --allow-host NAME   the server answers only requests whose Host is its listen address,\n"
+    "                      a loopback name or (with --token-file) an IP address; NAME adds\n"
+    "                      one (repeatable): the DNS name a token server is reached by\n"
     "SIGTERM or SIGINT: stop accepting, stop jobs at a safe point (they go back to the queue),\n"
     "exit 0.\n";
 
@@ -278,13 +279,16 @@ ApiOptions ApiOptionsFor(const ServeOptions& o, const std::string& token,
   ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
   ao.max_attempts = o.max_attempts;
   ao.web_dir = o.web_dir;
-  if (token.empty()) {
-    // Without a token, a web page whose name is rebound to this address must not reach it.
+  {
+    // A web page whose name is rebound to this address must not reach it, reads included (with
+    // a token the reads need none). A server with a token also answers any IP literal: it is
+    // reached by the machine's addresses, which it cannot list, and a rebound name never is one.
     ao.allowed_hosts = {"localhost", "127.0.0.1", "[::1]"};
     std::string listen = o.host;
     for (char& ch : listen) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
     ao.allowed_hosts.push_back(listen.find(':') != std::string::npos ? "[" + listen + "]" : listen);
     for (const std::string& h : o.allow_hosts) ao.allowed_hosts.push_back(h);
+    ao.allow_ip_hosts = !token.empty();
   }
   ao.on_queued = [supervisor, studies] {
     supervisor->WakeWorkers();

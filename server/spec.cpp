@@ -312,6 +312,24 @@ template <typename IO>
 void VisitJob(IO& io, JobSpec& s) {
   io.Enum("type", s.type, kJobTypes);
   io.Str("name", s.name, 200);
+  if (IO::kReading) {
+    // A name is shown in terminals, logs and pages: no control characters (NUL, escapes that
+    // recolour a terminal) and no bidirectional overrides that show it reversed.
+    const std::string& n = s.name;
+    for (size_t i = 0; i < n.size(); ++i) {
+      const auto c = static_cast<unsigned char>(n[i]);
+      const auto c1 = i + 1 < n.size() ? static_cast<unsigned char>(n[i + 1]) : 0;
+      const auto c2 = i + 2 < n.size() ? static_cast<unsigned char>(n[i + 2]) : 0;
+      const bool control = c < 0x20 || c == 0x7F || (c == 0xC2 && c1 >= 0x80 && c1 <= 0x9F);
+      const bool bidi = c == 0xE2 && ((c1 == 0x80 && c2 >= 0xAA && c2 <= 0xAE) ||
+                                      (c1 == 0x81 && c2 >= 0xA6 && c2 <= 0xA9));
+      if (control || bidi)
+        io.Fail("name", std::string("holds a ") +
+                            (control ? "control character" : "bidirectional override") +
+                            " at byte " + std::to_string(i) +
+                            ": names are shown in terminals and pages as they are");
+    }
+  }
   io.Bool("plots", s.plots);
   io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
   io.Object("reference", s.reference,

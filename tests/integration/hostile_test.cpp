@@ -703,6 +703,42 @@ TEST(AuthTest, WritesNeedTheBearerTokenReadsDoNot) {
   auto res = anonymous.raw().Post("/api/v1/jobs", basic, FastSpec().dump(), "application/json");
   ASSERT_TRUE(res);
   EXPECT_EQ(res->status, 401);
+  // Reads check Host too: a page whose DNS name was rebound to this address reads nothing; the
+  // machine's IP addresses and --allow-host names are answered.
+  for (const char* h : {"attacker.example", "attacker.example:80", "127.0.0.1.nip.io"}) {
+    auto rebound = anonymous.raw().Get(("/api/v1/jobs/" + id).c_str(), {{"Host", h}});
+    ASSERT_TRUE(rebound);
+    EXPECT_EQ(rebound->status, 403) << h;
+    EXPECT_EQ(rebound->body.find(id), std::string::npos) << h;
+  }
+  for (const char* h : {"192.0.2.7:8080", "10.1.2.3", "[2001:db8::1]:8080", "localhost"}) {
+    auto lit = anonymous.raw().Get(("/api/v1/jobs/" + id).c_str(), {{"Host", h}});
+    ASSERT_TRUE(lit);
+    EXPECT_EQ(lit->status, 200) << h;
+  }
+}
+
+TEST(AuthTest, ATokenServerAnswersTheNamesItIsGiven) {
+  TempDir dir;
+  const std::string token_file = dir.path() + "/token";
+  { std::ofstream(token_file) << "s3cret-token-for-tests-0123456789\n"; }
+  fs::permissions(token_file, fs::perms::owner_read | fs::perms::owner_write);
+  auto server = Server::Start(
+      dir.path(), {1, {"--token-file", token_file, "--allow-host", "joint.lab.example"}});
+  ASSERT_TRUE(server);
+  Api anonymous(server->port());
+  auto named = anonymous.raw().Get("/api/v1/jobs", {{"Host", "joint.lab.example:8080"}});
+  ASSERT_TRUE(named);
+  EXPECT_EQ(named->status, 200);
+  auto other = anonymous.raw().Get("/api/v1/jobs", {{"Host", "other.example"}});
+  ASSERT_TRUE(other);
+  EXPECT_EQ(other->status, 403);
+  // Malformed literals are names, and refused.
+  for (const char* h : {"256.1.1.1", "1.2.3", "1.2.3.4.5", "[zz::1]"}) {
+    auto bad = anonymous.raw().Get("/api/v1/jobs", {{"Host", h}});
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 403) << h;
+  }
 }
 
 TEST(AuthTest, RefusesNonLoopbackWithoutAToken) {

@@ -80,6 +80,21 @@ TEST(SpecTest, FieldPathsInErrors) {
   EXPECT_EQ(linear->structure, "linear");
 }
 
+TEST(SpecTest, NamesWithControlCharactersOrBidiOverridesAreRefused) {
+  for (const std::string bad : {std::string("a\0b", 3), std::string("red \x1b[31mX"),
+                                std::string("tab\there"), std::string("c1 \xc2\x9b"),
+                                std::string("rlo \xe2\x80\xae"), std::string("fsi \xe2\x81\xa8")}) {
+    const json doc = {{"type", "simulate"}, {"name", bad}};
+    auto r = ParseJobSpec(doc);
+    ASSERT_FALSE(r.ok()) << bad;
+    EXPECT_EQ(r.status().field(), "name");
+  }
+  // Other scripts and symbols are names like any other.
+  EXPECT_TRUE(ParseJobSpec(
+                  json{{"type", "simulate"}, {"name", "Gelenk \xc3\xa4 \xe2\x80\x94 \xe6\x97\xa5"}})
+                  .ok());
+}
+
 TEST(SpecTest, JobsTooLargeToRunAreRefusedNamingTheField) {
   // The probes of an adversarial review: each valid field by field, too large as a whole.
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"internal_step":0.000072,)"
