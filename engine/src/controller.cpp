@@ -25,6 +25,34 @@ inline double At(const std::vector<double>& r, double s) {
   return (1.0 - a) * r[i] + a * r[i + 1];
 }
 
+// The preview windows s_k = r_{k0+k} .. r_{k0+k+preview}, k = 0..L-1, as the columns of S,
+// whitened (transform (s - offset)) when a transform is given.
+void FillWindows(const ControllerTrajectory& t, int k0, int L, int preview,
+                 const Eigen::MatrixXd& transform, const Eigen::VectorXd& offset,
+                 Eigen::MatrixXd& S) {
+  for (int k = 0; k < L; ++k)
+    for (int j = 0; j <= preview; ++j) S(j, k) = t.r[static_cast<size_t>(k0 + k + j)];
+  if (transform.size() > 0) {
+    const Eigen::MatrixXd centred = S.leftCols(L).colwise() - offset;
+    S.leftCols(L).noalias() = transform * centred;
+  }
+}
+
+// The tracking term of one trajectory: returns the sum of e^2 (1 + q e^2) over the samples past
+// the washout (e = yhat - r, scaled) and writes its derivative, times 2 weight norm, into dy.
+double TrackingTerm(const ControllerTrajectory& t, const std::vector<double>& yhat, double q,
+                    double norm, std::vector<double>& dy) {
+  const double we = 2.0 * t.weight * norm;
+  double err = 0.0;
+  for (int k = 0; k < t.length; ++k) {
+    const double e =
+        k < t.washout ? 0.0 : yhat[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
+    err += e * e * (1.0 + q * e * e);
+    dy[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
+  }
+  return err;
+}
+
 }  // namespace
 
 const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
@@ -323,12 +351,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   for (const ControllerTrajectory& t : set_) {
     const int L = t.length;
     // Controller forward over the trajectory (columns of S_: preview windows).
-    for (int k = 0; k < L; ++k)
-      for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k + j)];
-    if (transform_.size() > 0) {
-      const Eigen::MatrixXd centred = S_.leftCols(L).colwise() - offset_;
-      S_.leftCols(L).noalias() = transform_ * centred;
-    }
+    FillWindows(t, 0, L, shape_.preview, transform_, offset_, S_);
     G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
@@ -344,13 +367,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
       u_[static_cast<size_t>(k)] = uk;
     }
     roll_->Forward(u_.data(), L, yhat_.data());
-    const double we = 2.0 * t.weight * err_norm_;
-    for (int k = 0; k < L; ++k) {
-      const double e =
-          k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
-      err += t.weight * e * e * (1.0 + q * e * e);
-      dy_[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
-    }
+    err += t.weight * TrackingTerm(t, yhat_, q, err_norm_, dy_);
     roll_->Backward(dy_.data(), du_.data());
     const double ws = 2.0 * o_.lambda3 * t.weight * du_norm_;
     for (int k = 0; k + 1 < L; ++k) {
@@ -431,13 +448,7 @@ bool OptimalInputObjective::Evaluate(const Eigen::VectorXd& d, double& f, Eigen:
     double* gi = grad.data() + offsets_[i];
     for (int k = 0; k < L; ++k) u_[static_cast<size_t>(k)] = t.r[static_cast<size_t>(k)] + di[k];
     roll_->Forward(u_.data(), L, yhat_.data());
-    const double we = 2.0 * t.weight * err_norm_;
-    for (int k = 0; k < L; ++k) {
-      const double e =
-          k < t.washout ? 0.0 : yhat_[static_cast<size_t>(k)] - t.r[static_cast<size_t>(k)];
-      err += t.weight * e * e * (1.0 + q * e * e);
-      dy_[static_cast<size_t>(k)] = we * e * (1.0 + 2.0 * q * e * e);
-    }
+    err += t.weight * TrackingTerm(t, yhat_, q, err_norm_, dy_);
     roll_->Backward(dy_.data(), du_.data());
     for (int k = 0; k < L; ++k) gi[k] = du_[static_cast<size_t>(k)];
     const double ws = 2.0 * o_.optimal_smoothness * t.weight * du_norm_;
@@ -495,12 +506,7 @@ bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
     const int k0 = t.washout;
     const int L = std::max(0, t.length - tail_ - k0);  // columns: samples k0 .. k0 + L
     if (L == 0) continue;
-    for (int k = 0; k < L; ++k)
-      for (int j = 0; j <= shape_.preview; ++j) S_(j, k) = t.r[static_cast<size_t>(k0 + k + j)];
-    if (transform_.size() > 0) {
-      const Eigen::MatrixXd centred = S_.leftCols(L).colwise() - offset_;
-      S_.leftCols(L).noalias() = transform_ * centred;
-    }
+    FillWindows(t, k0, L, shape_.preview, transform_, offset_, S_);
     G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);

@@ -315,7 +315,6 @@ TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {
   EXPECT_GT(saturated, 0u);
 }
 
-
 // The whitening makes the preview windows' covariance the identity, and a network trained on
 // whitened windows, folded back, is the same function of the raw windows (the paper's network).
 TEST(OptimalInputTest, WhiteningAndItsFoldKeepTheNetworksFunction) {

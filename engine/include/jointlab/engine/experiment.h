@@ -106,11 +106,11 @@ struct ExperimentResult {
   double rknn_holdout_rmse_deg = 0.0, linear_holdout_rmse_deg = 0.0;  ///< the selection figures
   double rknn_holdout_max_deg = 0.0, linear_holdout_max_deg = 0.0;
   double joint_holdout_rmse_deg = 0.0, joint_holdout_max_deg = 0.0;
-  bool through_linear = false;      ///< the controller was trained through the linear model
-  bool through_joint = false;       ///< ... through the grey-box joint model
-  int controller_attempts = 1;  ///< models a controller was trained through (auto: a controller
-                                ///< the guard refuses gives way to the next model on the hold-out)
-  size_t saturated_samples = 0;     ///< applied samples where the correction met a bound
+  bool through_linear = false;   ///< the controller was trained through the linear model
+  bool through_joint = false;    ///< ... through the grey-box joint model
+  int controller_attempts = 1;   ///< models a controller was trained through (auto: a controller
+                                 ///< the guard refuses gives way to the next model on the hold-out)
+  size_t saturated_samples = 0;  ///< applied samples where the correction met a bound
   double saturated_fraction = 0.0;  ///< of the samples from switch-on to the end
   std::string model_statement;      ///< which model the controller went through, and why
   ControllerResult controller;
