@@ -157,8 +157,21 @@ Status ReadToken(const std::string& path, std::string& token) {
   token.erase(0, b);
   if (token.empty()) return Status::Invalid("--token-file", path + " is empty");
   if (token.size() < 16)
-    std::fprintf(stderr, "jointlab serve: warning: the token in %s is shorter than 16 characters\n",
-                 path.c_str());
+    return Status::Invalid("--token-file", "the token in " + path + " has " +
+                                               std::to_string(token.size()) +
+                                               " characters; a token needs at least 16");
+  // RFC 6750's token68: what a client can send after "Bearer " as it is. Any other character
+  // (a space, %, a quote) could never authenticate.
+  size_t end = token.size();
+  while (end > 0 && token[end - 1] == '=') --end;
+  for (size_t i = 0; i < end; ++i) {
+    const char c = token[i];
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '.' || c == '_' ||
+          c == '~' || c == '+' || c == '/'))
+      return Status::Invalid(
+          "--token-file", "the token in " + path + " holds a character (at " + std::to_string(i) +
+                              ") a bearer token cannot carry: use letters, digits and -._~+/");
+  }
   std::error_code ec;
   const auto perms = std::filesystem::status(path, ec).permissions();
   if (!ec && (perms & (std::filesystem::perms::group_read | std::filesystem::perms::others_read)) !=

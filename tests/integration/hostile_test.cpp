@@ -759,6 +759,23 @@ TEST(AuthTest, RefusesNonLoopbackWithoutAToken) {
 
 TEST(AuthTest, UsageErrorsExitTwo) {
   TempDir dir;
+  // A token too short to be one, or with a character a bearer token cannot carry, is refused
+  // before the server starts (it could never authenticate, or is guessed).
+  { std::ofstream(dir.path() + "/short") << "x\n"; }
+  { std::ofstream(dir.path() + "/spaced") << "a%20b-long-enough-token-0123\n"; }
+  { std::ofstream(dir.path() + "/inner") << "two words long enough 0123\n"; }
+  for (const char* f : {"/short", "/spaced", "/inner"}) {
+    const pid_t pid = Server::Spawn({JOINTLAB_BINARY, "serve", "--db", dir.path() + "/t.db",
+                                     "--listen", "127.0.0.1:0", "--token-file", dir.path() + f},
+                                    dir.path() + "/tlog");
+    int st = 0;
+    ASSERT_EQ(::waitpid(pid, &st, 0), pid);
+    EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 2) << f;
+    std::ifstream log(dir.path() + "/tlog");
+    std::stringstream ls;
+    ls << log.rdbuf();
+    EXPECT_NE(ls.str().find("--token-file"), std::string::npos) << ls.str();
+  }
   for (const std::vector<std::string>& extra :
        std::vector<std::vector<std::string>>{{"--frobnicate"},
                                              {"--workers", "257"},
