@@ -389,7 +389,7 @@ void AddStudySchemas(json& s) {
         {"budget",
          {{"type", "integer"},
           {"minimum", 1},
-          {"description", "random, bayesian: configurations"}}},
+          {"description", "random, bayesian: configurations (bayesian: at most 500)"}}},
         {"initial",
          {{"type", "integer"},
           {"minimum", 1},

@@ -259,6 +259,8 @@ Status ParseObjective(const json& doc, StudySpec& s,
   return Status::Ok();
 }
 
+constexpr int kMaxBayesianBudget = 500;
+
 Status ParseMethod(const json& doc, StudySpec& s) {
   const std::string m = doc.contains("method") && doc["method"].is_string()
                             ? doc["method"].get<std::string>()
@@ -300,6 +302,13 @@ Status ParseMethod(const json& doc, StudySpec& s) {
     return Status::Invalid("initial", "is for the bayesian method");
   if (s.method == Method::kBayesian && s.parameters.empty())
     return Status::Invalid("parameters", "the bayesian method needs at least one parameter");
+  // The Gaussian process over every configuration so far costs m^2 memory and m^3 time per
+  // proposal, in the study's conductor: 12 000 points took 4 GB and minutes.
+  if (s.method == Method::kBayesian && s.budget > kMaxBayesianBudget)
+    return Status::Invalid("budget", "the bayesian method takes at most " +
+                                         std::to_string(kMaxBayesianBudget) +
+                                         " configurations (its Gaussian process grows as their "
+                                         "square); use the random method for more");
   if (doc.contains("seed")) {
     if (!doc["seed"].is_number_unsigned())
       return Status::Invalid("seed", "must be a non-negative integer");

@@ -101,6 +101,23 @@ TEST(StudySpecTest, AStudyOfMoreThanMaxJobsIsRefused) {
                   .ok());
 }
 
+TEST(StudySpecTest, ABayesianStudyOfMoreThan500ConfigurationsIsRefused) {
+  // Its Gaussian process grows as the square of the configurations (12 000 took 4 GB).
+  const json params = {{"x", {{"range", {0, 1}}, {"count", 1000}}}};
+  const Status st = ParseError({{"parameters", params},
+                                {"method", "bayesian"},
+                                {"budget", 12000},
+                                {"initial", 12000},
+                                {"max_jobs", 100000}});
+  EXPECT_EQ(st.field(), "budget");
+  EXPECT_NE(st.message().find("500"), std::string::npos) << st.message();
+  EXPECT_TRUE(ParseError({{"parameters", params}, {"method", "bayesian"}, {"budget", 500}}).ok());
+  EXPECT_TRUE(
+      ParseError(
+          {{"parameters", params}, {"method", "random"}, {"budget", 12000}, {"max_jobs", 100000}})
+          .ok());
+}
+
 TEST(StudySpecTest, ConstraintsTakeTheirDirectionFromTheMetric) {
   auto s =
       ParseStudySpec(Study({{"seeds", 2},
