@@ -29,6 +29,7 @@ inline double InvSoftplus(double y) {
 // that pass through softplus. Layout of the physical vector (kPhys entries, the 2-state model
 // leaves a_vz and the z row zero):
 enum Phys { kVv, kVz, kVe, kVg, kVt, kZv, kZz, kZe, kZg, kZt, kK, kC, kB, kS, kF, kR, kEps, kPhys };
+static_assert(kZv == kVv + 5 && kVt == kVv + 4, "each drive row is 5 consecutive coefficients");
 
 struct Coefs {
   double a[kPhys] = {};
@@ -111,31 +112,18 @@ inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const do
   const DeadZone dz = Dz(g, a[kB], a[kS]);
   const double tau = a[kK] * dz.D + a[kC] * (v - w);
   double vb = cb[0], zb = 0.0, eb = 0.0, gb = 0.0, taub = 0.0, wb = cb[Q];
-  // dv row
-  const double cv = cb[1];
-  vb += cv * a[kVv];
-  zb += cv * a[kVz];
-  eb += cv * a[kVe];
-  gb += cv * a[kVg];
-  taub += cv * a[kVt];
-  pb[kVv] += cv * v;
-  pb[kVz] += cv * z;
-  pb[kVe] += cv * e;
-  pb[kVg] += cv * g;
-  pb[kVt] += cv * tau;
-  if (nd == 3) {
-    const double cz = cb[2];
-    vb += cz * a[kZv];
-    zb += cz * a[kZz];
-    eb += cz * a[kZe];
-    gb += cz * a[kZg];
-    taub += cz * a[kZt];
-    pb[kZv] += cz * v;
-    pb[kZz] += cz * z;
-    pb[kZe] += cz * e;
-    pb[kZg] += cz * g;
-    pb[kZt] += cz * tau;
-  }
+  // The drive rows: d(row) = a[base + 0..4] . (v, z, e, g, tau), base kVv (dv) and kZv (dz).
+  const double terms[5] = {v, z, e, g, tau};
+  auto drive_row = [&](int base, double cr) {
+    vb += cr * a[base];
+    zb += cr * a[base + 1];
+    eb += cr * a[base + 2];
+    gb += cr * a[base + 3];
+    taub += cr * a[base + 4];
+    for (int i = 0; i < 5; ++i) pb[base + i] += cr * terms[i];
+  };
+  drive_row(kVv, cb[1]);
+  if (nd == 3) drive_row(kZv, cb[2]);
   // dw row
   const double cw = cb[W];
   taub += cw;
