@@ -51,6 +51,10 @@ struct GuardedServer::Conn {
   size_t in_reserved = 0;  // bytes counted in the server's body_bytes_
   double body_since = 0;
   bool recheck = false;  // handed back with input already buffered: look at it at once
+  // lingering close: written side shut down, the peer's bytes read and dropped until these run out
+  bool linger = false;
+  double linger_until = 0;
+  size_t linger_left = 0;
 };
 
 namespace http_detail {

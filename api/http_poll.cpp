@@ -26,7 +26,9 @@ struct GuardedServer::PollSet {
   std::vector<Conn*> bodies;        ///< waiting for the rest of a small body
   std::vector<Conn*> fresh_bodies;  ///< heads complete this round: in `bodies` from the next
   std::vector<Conn*> flushing;      ///< writing the rest of an answer
-  /// [0] the wake pipe, [1] the listening socket, then idle, bodies and flushing in that order.
+  std::vector<Conn*> lingering;     ///< read to their end before they are closed
+  /// [0] the wake pipe, [1] the listening socket, then idle, bodies, flushing and lingering in
+  /// that order.
   std::vector<pollfd> fds;
   size_t at = 2;          ///< fds[at] belongs to the connection being looked at
   double stopped_at = 0;  ///< when Stop() was first seen (monotonic s; 0 = not yet)
@@ -45,7 +47,8 @@ void GuardedServer::PollLoop() {
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      for (Conn* c : returned_) (c->out_pos < c->out.size() ? p.flushing : p.idle).push_back(c);
+      for (Conn* c : returned_)
+        (c->linger ? p.lingering : c->out_pos < c->out.size() ? p.flushing : p.idle).push_back(c);
       returned_.clear();
     }
     if (stopping_.load() && DrainForStop(p)) return;
@@ -63,6 +66,7 @@ void GuardedServer::PollLoop() {
     ServiceIdle(p);
     ServiceBodies(p);
     ServiceFlushing(p);
+    ServiceLingering(p);
   }
 }
 
@@ -79,6 +83,8 @@ bool GuardedServer::DrainForStop(PollSet& p) {
   p.idle.clear();
   for (Conn* c : p.bodies) CloseConn(c);
   p.bodies.clear();
+  for (Conn* c : p.lingering) CloseConn(c);
+  p.lingering.clear();
   if (Mono() - p.stopped_at > kStopFlushSeconds) {
     for (Conn* c : p.flushing) CloseConn(c);
     p.flushing.clear();
@@ -110,6 +116,10 @@ double GuardedServer::BuildPollSet(PollSet& p, double now) {
   for (const Conn* c : p.flushing) {
     p.fds.push_back({c->fd, POLLOUT, 0});
     next = std::min(next, c->flush_since + grace + c->flush_moved / rate);
+  }
+  for (const Conn* c : p.lingering) {
+    p.fds.push_back({c->fd, POLLIN, 0});
+    next = std::min(next, c->linger_until);
   }
   return next;
 }
@@ -167,9 +177,19 @@ const char* GuardedServer::CountPeer(PollSet& p, const std::string& ip) {
       if (*i && (*i)->remote_ip == ip &&
           (oldest == p.idle.end() || (*i)->idle_deadline < (*oldest)->idle_deadline))
         oldest = i;
+    // Accepted this round and not polled yet: older than anything accepted after them, and
+    // (not in this round's poll set) removed outright.
+    auto young = p.accepted.end();
+    for (auto i = p.accepted.begin(); i != p.accepted.end(); ++i)
+      if ((*i)->remote_ip == ip &&
+          (young == p.accepted.end() || (*i)->idle_deadline < (*young)->idle_deadline))
+        young = i;
     if (oldest != p.idle.end()) {
       CloseConn(*oldest);
       *oldest = nullptr;  // its poll entry is skipped by ServiceIdle
+    } else if (young != p.accepted.end()) {
+      CloseConn(*young);
+      p.accepted.erase(young);
     }
   }
   const char* refused = nullptr;
@@ -206,7 +226,7 @@ void GuardedServer::ServiceIdle(PollSet& p) {
             431, codes::kHeadersTooLarge,
             "the request head is larger than " + std::to_string(limits_.max_head_bytes) + " bytes");
         WriteAll(c->fd, resp.data(), resp.size(), 2.0);
-        CloseConn(c);
+        Linger(c);
         continue;
       }
       if (r == HeadRead::kClosed || c->eof) {
@@ -286,8 +306,10 @@ void GuardedServer::ServiceFlushing(PollSet& p) {
       c->flush_moved += static_cast<double>(sent);
       if (c->out_pos == c->out.size()) {
         ReleaseBuffers(c);
-        if (c->close_when_flushed || stopping_.load()) {
+        if (stopping_.load()) {
           CloseConn(c);
+        } else if (c->close_when_flushed) {
+          Linger(c);
         } else {
           c->recheck = c->pos < c->len;
           c->idle_deadline = Mono() + limits_.keep_alive_seconds;
@@ -303,6 +325,41 @@ void GuardedServer::ServiceFlushing(PollSet& p) {
     }
   }
   p.flushing.swap(still);
+}
+
+void GuardedServer::ServiceLingering(PollSet& p) {
+  // Connections closed after their answer: what the peer still sends is read and dropped, until
+  // it closes its side, the byte or time budget runs out, or the socket fails.
+  std::vector<Conn*> still;
+  const double now = Mono();
+  for (Conn* c : p.lingering) {
+    const short ev = p.Events(c);
+    bool done = now >= c->linger_until;
+    if (!done && (ev & (POLLIN | POLLHUP | POLLERR))) {
+      char buf[65536];
+      for (;;) {
+        const ssize_t n = ::recv(c->fd, buf, sizeof buf, 0);
+        if (n > 0) {
+          const size_t got = static_cast<size_t>(n);
+          if (got >= c->linger_left) {
+            done = true;
+            break;
+          }
+          c->linger_left -= got;
+          continue;
+        }
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
+        if (n < 0 && errno == EINTR) continue;
+        done = true;  // the peer's end (0) or an error
+        break;
+      }
+    }
+    if (done)
+      CloseConn(c);
+    else
+      still.push_back(c);
+  }
+  p.lingering.swap(still);
 }
 
 }  // namespace jointlab::api

@@ -47,6 +47,8 @@ Status HttpLimits::Validate() const {
     return Status::Invalid("slow_peer_grace_seconds", "must be > 0");
   if (!std::isfinite(min_bytes_per_second) || min_bytes_per_second <= 0)
     return Status::Invalid("min_bytes_per_second", "must be > 0");
+  if (!std::isfinite(linger_seconds) || linger_seconds < 0 || linger_seconds > 600)
+    return Status::Invalid("linger_seconds", "must be within 0..600");
   if (prebuffer_body_bytes > max_prebuffered_bytes)
     return Status::Invalid("prebuffer_body_bytes", "must be at most max_prebuffered_bytes");
   if (max_prebuffered_bytes > (size_t{1} << 34))
@@ -148,6 +150,26 @@ void GuardedServer::CloseConn(Conn* c) {
   if (stopping_.load()) Wake();
 }
 
+void GuardedServer::Linger(Conn* c) {
+  if (limits_.linger_seconds <= 0 || limits_.linger_bytes == 0 || stopping_.load()) {
+    CloseConn(c);
+    return;
+  }
+  ReleaseBuffers(c);
+  c->pos = c->len = 0;  // what was read ahead of the answer is dropped as well
+  // FIN after the answer: the peer sees the end of the answer, and the reset that close() would
+  // send while its bytes are still arriving is put off until they have been read.
+  ::shutdown(c->fd, SHUT_WR);
+  c->linger = true;
+  c->linger_until = Mono() + limits_.linger_seconds;
+  c->linger_left = limits_.linger_bytes;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    returned_.push_back(c);
+  }
+  Wake();
+}
+
 void GuardedServer::Serve() {
   std::vector<std::thread> threads;
   for (int i = 0; i < limits_.threads; ++i)
@@ -187,7 +209,7 @@ void GuardedServer::ServeRequest(Conn* c) {
   c->need = 0;
   ShrinkInput(*c);
   if (c->dead) {
-    CloseConn(c);
+    Linger(c);  // the guard answered before the body was read (or the socket failed)
     return;
   }
   const bool close = !ok || closed || last || c->close_after || stopping_.load() || c->eof;
@@ -196,7 +218,7 @@ void GuardedServer::ServeRequest(Conn* c) {
   c->close_when_flushed = close;
   if (c->out_pos == c->out.size()) {
     if (close) {
-      CloseConn(c);
+      Linger(c);
       return;
     }
     c->recheck = c->pos < c->len;
@@ -294,7 +316,7 @@ void GuardedServer::Admit(Conn* c, std::vector<Conn*>& bodies) {
         RawErrorResponse(issue.status ? issue.status : 400, codes::kBadRequest,
                          issue.status ? issue.message : "the request head is not valid HTTP");
     WriteAll(c->fd, resp.data(), resp.size(), 2.0);
-    CloseConn(c);
+    Linger(c);
     return;
   }
   DropBrotli(c->buf.data() + c->pos, end + 4);

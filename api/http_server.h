@@ -13,6 +13,9 @@
 //   - requests go to lanes: event streams to threads of their own, health and metrics probes
 //     to the request threads or, when all are busy, to reserve threads, larger uploads to
 //     upload threads, so that streams and slow uploads never take the threads others need;
+//   - a connection the server ends after an answer is shut down for writing and read to its
+//     end (bounded in bytes and time) before it is closed, so that a client still sending a
+//     body it was refused reads the refusal instead of a connection reset;
 //   - the peer address comes from accept(), never from a header.
 // Routing, handlers and response writing stay httplib's (Server::process_request).
 #pragma once
@@ -67,6 +70,12 @@ struct HttpLimits {
   /// Answer bytes waiting for slow peers, all connections together; past it a request thread
   /// writes the rest itself (within the slow-peer budget).
   size_t max_buffered_answer_bytes = 256u << 20;
+  /// Lingering close: after an answer that ends the connection (a refusal sent before the body
+  /// was read, say), the server stops writing and reads and discards what the peer still sends,
+  /// for at most this long and this many bytes, before it closes. A client that sends its whole
+  /// body before it reads (no Expect: 100-continue) then reads the answer instead of a reset.
+  double linger_seconds = 5.0;
+  size_t linger_bytes = 64u << 20;  ///< see linger_seconds
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;
@@ -105,6 +114,7 @@ class GuardedServer : public httplib::Server {
   void ServiceIdle(PollSet& p);
   void ServiceBodies(PollSet& p);
   void ServiceFlushing(PollSet& p);
+  void ServiceLingering(PollSet& p);
   void WorkLoop(Role role);
   bool HasWork(Role role) const;  // mu_ held
   void ServeRequest(Conn* c);
@@ -112,6 +122,7 @@ class GuardedServer : public httplib::Server {
   void Dispatch(Conn* c, bool upload = false);      // to a lane's queue
   void ReleaseBuffers(Conn* c);
   void CloseConn(Conn* c);
+  void Linger(Conn* c);  // any thread: closes after the lingering read (see HttpLimits)
   void Wake();
 
   HttpLimits limits_;

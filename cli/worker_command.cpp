@@ -1,6 +1,7 @@
 // `jointlab worker --db URL [--workers N]`: a pool of worker processes on any machine, without
 // the HTTP front end, taking jobs from a store that servers share (PostgreSQL). Stops at SIGTERM
 // or SIGINT as a server does: the workers stop at a safe point, their jobs go back to the queue.
+#include <poll.h>
 #include <signal.h>
 
 #include <cstdio>
@@ -101,7 +102,23 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
     return kExitJobFailed;
   }
   ::signal(SIGPIPE, SIG_IGN);
+  // A database that is not there yet (started in the same boot, restarting, failing over) is
+  // waited for, once a second, until a signal stops the pool; any other refusal ends it.
   auto sup = server::Supervisor::Create(so);
+  for (int waited = 0; !sup.ok() && sup.status().code() == StatusCode::kUnavailable; ++waited) {
+    if (waited % 30 == 0)
+      std::fprintf(stderr, "jointlab worker: the store %s is unavailable (%s); waiting for it\n",
+                   so.db_path.c_str(), sup.status().ToString().c_str());
+    pollfd p = {*sig, POLLIN, 0};
+    if (::poll(&p, 1, 1000) > 0) {
+      for (int s : server::DrainSignalPipe(*sig))
+        if (s == SIGTERM || s == SIGINT) {
+          std::fprintf(stderr, "jointlab worker: stopped while waiting for the store\n");
+          return kExitOk;
+        }
+    }
+    sup = server::Supervisor::Create(so);
+  }
   if (!sup.ok()) {
     std::fprintf(stderr, "jointlab worker: cannot open the store %s: %s\n", so.db_path.c_str(),
                  sup.status().ToString().c_str());

@@ -237,6 +237,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("washout", c.washout, t.RangeOf("washout"));
   io.Num("guard_factor", c.guard_factor, t.RangeOf("guard_factor"));
   io.Num("guard_ratio", c.guard_ratio, t.RangeOf("guard_ratio"));
+  io.Num("guard_floor", c.guard_floor, t.RangeOf("guard_floor"));
   io.Bool("guard_prediction", c.guard_prediction);
   io.Enum("training", c.training, kTrainings);
   Int(io, t, "optimal_iterations", c.optimal_iterations);

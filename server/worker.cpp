@@ -64,6 +64,18 @@ class Worker {
 
   int Run() {
     auto store = storage::OpenStore(o_.db_path);
+    // An unavailable database (a restart, a failover) is waited for, once a second, until a
+    // signal stops the worker.
+    for (int waited = 0; !store.ok() && store.status().code() == StatusCode::kUnavailable;
+         ++waited) {
+      if (waited % 30 == 0)
+        Log("the store is unavailable (" + store.status().ToString() + "); waiting for it");
+      pollfd fd = {signal_fd_, POLLIN, 0};
+      if (::poll(&fd, 1, 1000) > 0)
+        for (int sig : DrainSignalPipe(signal_fd_))
+          if (sig == SIGTERM || sig == SIGINT) return kExitOk;
+      store = storage::OpenStore(o_.db_path);
+    }
     if (!store.ok()) {
       Log("cannot open the store: " + store.status().ToString());
       return kExitUsage;

@@ -46,6 +46,7 @@ if(TARGET jointlab_storage)
   unset(JL_ROOM_TEST_PROPERTIES)
   # The migration test builds an old schema from the store's own migration steps.
   target_include_directories(storage_tests PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)
+  target_compile_definitions(storage_tests PRIVATE JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
 if(TARGET jointlab_render)
   jointlab_room_tests(render_tests render jointlab_render)

@@ -71,6 +71,7 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"washout", &O::washout, Range::NonNegative(), "s"},
        {"guard_factor", &O::guard_factor, Range::NonNegative()},
        {"guard_ratio", &O::guard_ratio, Range::NonNegative()},
+       {"guard_floor", &O::guard_floor, Range::NonNegative()},
        {"optimal_smoothness", &O::optimal_smoothness, Range::NonNegative()},
        {"default_correction_factor", &O::default_correction_factor, Range::NonNegative(),
         "x the reference's peak; 0 = no bound"}},

@@ -72,7 +72,9 @@ std::string Num(double v, const char* format = "%.4f") {
 // The guard's decision (phase 3) from its figures; the reason names every one of them.
 GuardDecision Decide(GuardDecision g, const ExperimentPhases& ph, const ControllerOptions& c,
                      double window_max_deg, double holdout_tracking_deg, const char* model) {
-  g.limit_fit_deg = c.guard_factor * window_max_deg;
+  // The fit check's limit never drops below guard_floor x the tracking error: 3 x a window error
+  // of almost nothing would refuse the model that knows the joint best.
+  g.limit_fit_deg = std::max(c.guard_factor * window_max_deg, c.guard_floor * holdout_tracking_deg);
   g.limit_track_deg = c.guard_ratio * holdout_tracking_deg;
   // NaN compares false: a model that is not finite on the hold-out never passes.
   g.fit_ok = c.guard_factor == 0.0 || g.holdout_max_deg <= g.limit_fit_deg;
@@ -87,11 +89,12 @@ GuardDecision Decide(GuardDecision g, const ExperimentPhases& ph, const Controll
              " model's error on " + Num(ph.measure_to, "%.3g") + ".." + Num(ph.apply_from, "%.3g") +
              " s (measured after its window, before switch-on) is " + Num(g.holdout_max_deg) +
              " deg; limits " + Num(g.limit_fit_deg) + " deg (guard_factor x its window error " +
-             Num(window_max_deg) + ") and " + Num(g.limit_track_deg) +
-             " deg (guard_ratio x the tracking error measured there, " + Num(holdout_tracking_deg) +
-             "); the model predicts " + Num(g.predicted_rmse_deg) + " deg RMS from switch-on and " +
-             Num(g.predicted_max_deg) + " deg max on the settled window with the controller, " +
-             Num(g.passthrough_rmse_deg) + " / " + Num(g.passthrough_max_deg) + " deg with u = r" +
+             Num(window_max_deg) + ", at least guard_floor x the tracking error) and " +
+             Num(g.limit_track_deg) + " deg (guard_ratio x the tracking error measured there, " +
+             Num(holdout_tracking_deg) + "); the model predicts " + Num(g.predicted_rmse_deg) +
+             " deg RMS from switch-on and " + Num(g.predicted_max_deg) +
+             " deg max on the settled window with the controller, " + Num(g.passthrough_rmse_deg) +
+             " / " + Num(g.passthrough_max_deg) + " deg with u = r" +
              (c.guard_prediction ? "" : " (not checked: guard_prediction is false)");
   return g;
 }
@@ -199,24 +202,42 @@ ModelFit JointFitOf(const JointModel& m, const std::vector<double>& u, const std
   return f;
 }
 
-// The grey-box joint model beside the others, on the same window at the same step.
-Status FitJointBeside(const Measured& ms, const ExperimentOptions& o, ExperimentResult& x) {
-  const MeasuredRecord window{"window", ms.dt, ms.u, ms.y};
-  auto jf =
-      FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, o.joint);
-  if (!jf.ok()) return jf.status().WithFieldPrefix("rknn.joint");
-  x.joint.model = jf->model;
-  x.joint.report = jf->report;
-  x.joint.fit = JointFitOf(x.joint.model, ms.u, ms.y, ms.dt, 0.0);
-  x.joint.extrapolation = JointFitOf(x.joint.model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
-  return Status::Ok();
-}
-
 // Max and RMS error of a model run on past its window (from measure_from) over the hold-out.
 ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& ph) {
   return ErrorOver(extrapolation.y, extrapolation.yhat,
                    WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
                             extrapolation.dt, extrapolation.y.size()));
+}
+
+// The grey-box joint model beside the others, on the same window at the same step.
+Status FitJointBeside(const Measured& ms, const ExperimentOptions& o, ExperimentResult& x) {
+  const MeasuredRecord window{"window", ms.dt, ms.u, ms.y};
+  // Substeps 0: each candidate is fitted and the one that predicts the hold-out better is kept
+  // (the same hold-out that chooses between the structures).
+  const std::vector<int> cands = JointSubstepCandidates(o.joint);
+  double best = std::numeric_limits<double>::infinity();
+  std::string tried;
+  for (size_t i = 0; i < cands.size(); ++i) {
+    JointFitOptions one = o.joint;
+    one.substeps = cands[i];
+    auto jf = FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, one);
+    if (!jf.ok()) return jf.status().WithFieldPrefix("rknn.joint");
+    ModelFit extrapolation = JointFitOf(jf->model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
+    const double holdout = HoldoutError(extrapolation, o.phases).rms_deg;
+    tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i]) + " substeps " +
+             Num(holdout, "%.4g") + " deg";
+    if (i == 0 || holdout < best || !std::isfinite(best)) {
+      best = holdout;
+      x.joint.model = jf->model;
+      x.joint.report = jf->report;
+      x.joint.extrapolation = std::move(extrapolation);
+    }
+  }
+  if (cands.size() > 1)
+    x.joint.report.statement += "; kept " + std::to_string(x.joint.model.substeps) +
+                                " RK4 substeps of " + tried + " (hold-out RMS)";
+  x.joint.fit = JointFitOf(x.joint.model, ms.u, ms.y, ms.dt, 0.0);
+  return Status::Ok();
 }
 
 // Which model the controller goes through, and the statement saying why.

@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
+#include <optional>
+#include <string>
 
 #include "jointlab/check.h"
 #include "jointlab/engine/metrics.h"
@@ -359,7 +362,7 @@ const FieldTable<JointFitOptions>& JointFitOptions::Fields() {
   static const FieldTable<O> kTable = {{{"emphasis", &O::emphasis, Range::NonNegative()},
                                         {"emphasis_knee", &O::emphasis_knee, Range::Positive()}},
                                        {{"drive_states", &O::drive_states, 2, 3},
-                                        {"substeps", &O::substeps, 1, 64},
+                                        {"substeps", &O::substeps, 0, 64},
                                         {"linear_iterations", &O::linear_iterations, 0, 100000},
                                         {"iterations", &O::iterations, 1, 100000},
                                         {"restarts", &O::restarts, 1, 16},
@@ -463,12 +466,47 @@ double Rms(const std::vector<double>& a, const std::vector<double>& b, size_t fr
 
 }  // namespace
 
+std::vector<int> JointSubstepCandidates(const JointFitOptions& options) {
+  if (options.substeps > 0) return {options.substeps};
+  return {2, 4};
+}
+
 Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
                                      const std::vector<MeasuredRecord>& validation, double step,
                                      double time_scale, double angle_scale,
                                      const JointFitOptions& o,
                                      const IterationCallback& on_iteration) {
   JL_RETURN_IF_ERROR(o.Validate());
+  if (o.substeps == 0) {
+    // Each candidate in turn; progress runs on over both, and the selection RMSE decides.
+    const std::vector<int> cands = JointSubstepCandidates(o);
+    const int per = o.linear_iterations + o.iterations;
+    std::optional<JointFitResult> kept;
+    std::string tried;
+    for (size_t i = 0; i < cands.size(); ++i) {
+      JointFitOptions one = o;
+      one.substeps = cands[i];
+      const int base = static_cast<int>(i) * per;
+      IterationCallback cb;
+      if (on_iteration)
+        cb = [&on_iteration, base](int it, double f) { return on_iteration(base + it, f); };
+      auto r = FitJointModel(fit, validation, step, time_scale, angle_scale, one, cb);
+      if (!r.ok()) return r.status();
+      char b[96];
+      std::snprintf(b, sizeof b, "%s%d substeps %.4g", tried.empty() ? "" : ", ", cands[i],
+                    r->report.selection_rmse);
+      tried += b;
+      const bool cancelled = r->report.full.cancelled || r->report.linear.cancelled;
+      // NaN compares false: a candidate that is not finite never displaces a finite one.
+      if (!kept || r->report.selection_rmse < kept->report.selection_rmse ||
+          !std::isfinite(kept->report.selection_rmse))
+        kept = std::move(*r);
+      if (cancelled) break;
+    }
+    kept->report.statement += "; kept " + std::to_string(kept->model.substeps) +
+                              " RK4 substeps of " + tried + " (selection RMSE, data unit)";
+    return std::move(*kept);
+  }
   if (fit.empty()) return Status::Invalid("data", "needs at least one record");
   if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be > 0 s");
   if (!(time_scale > 0) || !std::isfinite(time_scale))

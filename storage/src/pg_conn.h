@@ -3,6 +3,7 @@
 #pragma once
 
 #include <libpq-fe.h>
+#include <poll.h>
 
 #include <cmath>
 #include <cstdio>
@@ -127,8 +128,57 @@ class Conn {
   PGconn* raw() { return c_; }
   void Leak() { c_ = nullptr; }
 
+  /// Statements run again on every new session (the SETs made at open) after a reconnect.
+  void SetSessionSetup(std::string sql) { setup_ = std::move(sql); }
+  /// How many times the session was re-established (LISTEN and prepared statements are lost).
+  int Generation() const { return generation_; }
+
+  /// A connection the server dropped (a restart, a failover, pg_terminate_backend) is reset
+  /// before a statement is sent on it, never reused broken: outside a transaction, the
+  /// server's end is read first (non-blocking), and a dead session is replaced by a new one
+  /// (its setup statements run again, prepared statements forgotten). Inside a transaction a
+  /// dead session fails its statement (the transaction is lost; the caller sees kUnavailable
+  /// and retries) and is replaced at the next statement.
+  Status EnsureConnected() {
+    if (!c_) return Status(StatusCode::kUnavailable, "PostgreSQL: no connection");
+    bool dropped = false;
+    if (PQstatus(c_) == CONNECTION_OK && PQtransactionStatus(c_) == PQTRANS_IDLE) {
+      // What the server sent while we were idle (a FATAL, then its end; or notifications):
+      // read while there is something to read, a few times (one read may take the FATAL and
+      // leave the end for the next).
+      for (int i = 0; i < 8; ++i) {
+        pollfd p = {PQsocket(c_), POLLIN, 0};
+        if (::poll(&p, 1, 0) <= 0) break;
+        if (PQconsumeInput(c_) == 0) {
+          dropped = true;
+          break;
+        }
+        if ((p.revents & (POLLHUP | POLLERR)) != 0) {
+          dropped = PQconsumeInput(c_) == 0;
+          break;
+        }
+      }
+    }
+    if (PQstatus(c_) == CONNECTION_OK && !dropped) return Status::Ok();
+    prepared_.clear();
+    PQreset(c_);
+    if (PQstatus(c_) != CONNECTION_OK) {
+      std::string msg = PQerrorMessage(c_);
+      while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
+      return Status(StatusCode::kUnavailable, "PostgreSQL: reconnecting failed: " + msg);
+    }
+    ++generation_;
+    if (!setup_.empty()) {
+      Res r(PQexec(c_, setup_.c_str()));
+      if (!r.get() || PQresultStatus(r.get()) != PGRES_COMMAND_OK)
+        return Status(StatusCode::kUnavailable, "PostgreSQL: the new session's setup failed");
+    }
+    return Status::Ok();
+  }
+
   // One statement with bound parameters ($1, $2, ...); text results.
   Result<Res> Exec(const std::string& sql, const std::vector<Param>& ps = {}) {
+    JL_RETURN_IF_ERROR(EnsureConnected());
     std::vector<const char*> values(ps.size());
     std::vector<int> lengths(ps.size()), formats(ps.size());
     for (size_t i = 0; i < ps.size(); ++i) {
@@ -155,6 +205,7 @@ class Conn {
 
   // Several statements without parameters (migrations).
   Status ExecScript(const std::string& sql) {
+    JL_RETURN_IF_ERROR(EnsureConnected());
     auto r = Check(Res(PQexec(c_, sql.c_str())), sql.substr(0, 60));
     return r.ok() ? Status::Ok() : r.status();
   }
@@ -194,6 +245,8 @@ class Conn {
   }
   PGconn* c_;
   std::unordered_map<std::string, std::string> prepared_;  // SQL text -> statement name
+  std::string setup_;                                      // see SetSessionSetup
+  int generation_ = 0;                                     // see Generation
 };
 
 class Txn {

@@ -439,16 +439,29 @@ Result<bool> PgStore::WaitForQueued(double timeout_seconds) {
   return Guard<Result<bool>>([&]() -> Result<bool> {
     if (!std::isfinite(timeout_seconds) || timeout_seconds < 0)
       return Status::Invalid("timeout_seconds", "must be finite and >= 0");
-    if (!listening_) {
+    // A new session (after a reconnect) listens again, and says "maybe": what was notified
+    // while no session listened is lost, and a caller that looks finds nothing at worst.
+    auto listen = [&]() -> Result<bool> {
+      JL_RETURN_IF_ERROR(c_->EnsureConnected());
+      if (listening_ && listen_generation_ == c_->Generation()) return false;
+      const bool again = listening_;
       JL_RETURN_IF_ERROR(c_->ExecScript("LISTEN jointlab_queued"));
       listening_ = true;
-    }
+      listen_generation_ = c_->Generation();
+      return again;
+    };
+    PG_ASSIGN_OR_RETURN(const bool relistened, listen());
+    if (relistened) return true;
     const auto until =
         std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_seconds);
     for (;;) {
-      if (PQconsumeInput(c_->raw()) == 0)
-        return Status(StatusCode::kUnavailable,
-                      std::string("PostgreSQL: ") + PQerrorMessage(c_->raw()));
+      if (PQconsumeInput(c_->raw()) == 0 || PQstatus(c_->raw()) != CONNECTION_OK ||
+          PQsocket(c_->raw()) < 0) {
+        // The session ended under us (a restart, a killed backend): a new one listens.
+        PG_ASSIGN_OR_RETURN(const bool again, listen());
+        (void)again;
+        return true;
+      }
       bool any = false;
       while (PGnotify* n = PQnotifies(c_->raw())) {
         any = true;
@@ -675,9 +688,10 @@ Result<std::unique_ptr<Store>> OpenPostgresStore(const std::string& url,
   }
   std::function<double()> clock =
       options.clock ? options.clock : std::function<double()>(internal::WallClockSeconds);
-  JL_RETURN_IF_ERROR(
-      conn->ExecScript("SET lock_timeout = " + std::to_string(options.lock_timeout_ms) +
-                       "; SET client_min_messages = warning"));
+  const std::string setup = "SET lock_timeout = " + std::to_string(options.lock_timeout_ms) +
+                            "; SET client_min_messages = warning";
+  JL_RETURN_IF_ERROR(conn->ExecScript(setup));
+  conn->SetSessionSetup(setup);
   JL_RETURN_IF_ERROR(pg::Migrate(*conn, clock));
   return std::unique_ptr<Store>(new pg::PgStore(std::move(conn), std::move(clock)));
 }

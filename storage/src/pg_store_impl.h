@@ -321,6 +321,7 @@ class PgStore final : public Store {
   std::function<double()> clock_;  // "now", unix seconds
   pid_t pid_;                      // the process that opened the store (Guard refuses others)
   bool listening_ = false;         // LISTEN jointlab_queued was sent (WaitForQueued)
+  int listen_generation_ = 0;      // on the session of this Conn::Generation()
 };
 
 }  // namespace jointlab::storage::pg

@@ -1,6 +1,7 @@
 // Malformed and hostile requests: each gets a 4xx JSON error, nothing is queued, and the
 // server keeps serving. Also the bearer token and the loopback rule.
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -476,6 +477,46 @@ TEST_F(HostileTest, OversizedBodyIsRefusedBeforeItIsRead) {
   EXPECT_EQ(RawBody(resp)["error"]["code"], "payload_too_large");
 }
 
+TEST_F(HostileTest, EarlyRefusalReachesAClientThatSendsItsWholeBodyFirst) {
+  // Lingering close: 17 MiB sent in full before anything is read (no Expect: 100-continue);
+  // the server refuses on the head, reads and drops the body, and the client reads the 413.
+  const std::string body(17u << 20, 'x');
+  const std::string resp = SendAllThenRead(
+      server_->port(),
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+      "Content-Length: " +
+          std::to_string(body.size()) + "\r\n\r\n" + body,
+      60.0);
+  EXPECT_EQ(RawStatus(resp), 413) << resp.substr(0, 300);
+  EXPECT_EQ(RawBody(resp)["error"]["code"], "payload_too_large");
+  // The same from Python's urllib, which sends the body before it reads: a 413 JSON, no
+  // broken pipe or reset.
+  const std::string script = dir_.path() + "/early.py";
+  {
+    std::ofstream(script)
+        << "import json, sys, urllib.request, urllib.error\n"
+           "req = urllib.request.Request(sys.argv[1] + '/api/v1/jobs', data=b'x' * (17 << 20),\n"
+           "    headers={'Content-Type': 'application/json'}, method='POST')\n"
+           "try:\n"
+           "    urllib.request.urlopen(req, timeout=60)\n"
+           "    print('no error')\n"
+           "except urllib.error.HTTPError as e:\n"
+           "    print(e.code, json.loads(e.read())['error']['code'])\n"
+           "except Exception as e:\n"
+           "    print('failed', type(e).__name__, e)\n";
+  }
+  const std::string cmd = "/usr/bin/python3 " + script + " " + server_->base() + " 2>&1";
+  std::string out;
+  if (FILE* f = ::popen(cmd.c_str(), "r")) {
+    char b[512];
+    while (std::fgets(b, sizeof b, f)) out += b;
+    ::pclose(f);
+  }
+  EXPECT_EQ(out, "413 payload_too_large\n");
+  // The server keeps serving.
+  EXPECT_EQ(RawStatus(RawExchange(server_->port(), Get("/healthz"))), 200);
+}
+
 TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
   // Two requests in one write on one connection: both answered.
   const std::string two = Get("/healthz") + Get("/api/v1/jobs?limit=1", "Connection: close\r\n");
@@ -698,6 +739,16 @@ TEST(AuthTest, WritesNeedTheBearerTokenReadsDoNot) {
   EXPECT_EQ(anonymous.WaitDone(id)["status"], "succeeded");  // reads need no token
   EXPECT_EQ(anonymous.Post("/api/v1/jobs/" + id + "/cancel", "").status, 401);
   EXPECT_EQ(right.Post("/api/v1/jobs/" + id + "/cancel", "").status, 409);
+  // A refusal on the head (401) reaches a client that sends its whole 2 MiB body first.
+  const std::string big(2u << 20, ' ');
+  const std::string early = SendAllThenRead(
+      server->port(),
+      "POST /api/v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+      "Content-Length: " +
+          std::to_string(big.size()) + "\r\n\r\n" + big,
+      60.0);
+  EXPECT_EQ(RawStatus(early), 401) << early.substr(0, 300);
+  EXPECT_EQ(RawBody(early)["error"]["code"], "unauthorized");
   // A token in another scheme does not count.
   httplib::Headers basic = {{"Authorization", "Basic czNjcmV0"}};
   auto res = anonymous.raw().Post("/api/v1/jobs", basic, FastSpec().dump(), "application/json");

@@ -262,6 +262,116 @@ TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
   EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM artifacts"), "200");
 }
 
+// PostgreSQL restarted under a running front end and worker pool (-m fast, -m immediate), its
+// backends killed, then down for 3 s: submissions during the outage get 503 with Retry-After
+// (never a hang), the front end takes writes again within 5 s of PostgreSQL accepting
+// connections, and every job submitted succeeds exactly once. Its own cluster: the shared one
+// serves the other tests.
+TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
+  const std::string pg = dir_.path() + "/restarted";
+  const std::string script =
+      "bash " + std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh ";
+  ASSERT_EQ(std::system((script + "start " + pg).c_str()), 0);
+  struct Stop {
+    std::string cmd;
+    ~Stop() { (void)std::system(cmd.c_str()); }
+  } stop{script + "stop " + pg};
+  std::ifstream in(pg + "/url");
+  std::string url;
+  std::getline(in, url);
+  fronts_.push_back(StartFront(0, "restarted-front", url));
+  ASSERT_TRUE(fronts_[0]);
+  StartPool(2, url);
+  Api api(fronts_[0]->port());
+  std::set<std::string> ids;
+  int n = 0;
+  // A submission within 5 s (503s with Retry-After meanwhile, each answered at once).
+  auto submit = [&](const std::string& when) {
+    const double until = Now() + 5.0;
+    for (;;) {
+      json spec = Trivial(n);
+      spec["reference"]["duration"] = 1.0;
+      const double t0 = Now();
+      const Reply r = api.Post("/api/v1/jobs", spec.dump());
+      EXPECT_LT(Now() - t0, 15.0) << when << ": a submission hung";
+      if (r.status == 202) {
+        ids.insert(r.doc["id"].get<std::string>());
+        ++n;
+        return;
+      }
+      EXPECT_EQ(r.status, 503) << when << ": " << r.body;
+      EXPECT_EQ(r.header("Retry-After"), "1") << when;
+      if (Now() > until) {
+        ADD_FAILURE() << when << ": no write taken within 5 s: " << r.body;
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  };
+  for (int i = 0; i < 3; ++i) submit("before");
+  for (const char* mode : {"fast", "immediate"}) {
+    ASSERT_EQ(std::system((script + "restart " + pg + " " + mode + " >/dev/null").c_str()), 0);
+    for (int i = 0; i < 3; ++i) submit(std::string("after restart -m ") + mode);
+  }
+  ASSERT_EQ(Psql(url,
+                 "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE pid <> "
+                 "pg_backend_pid() AND datname IS NOT NULL"),
+            0);
+  for (int i = 0; i < 3; ++i) submit("after pg_terminate_backend");
+  ASSERT_EQ(std::system((script + "down " + pg).c_str()), 0);
+  {
+    json spec = Trivial(1000);
+    const double t0 = Now();
+    const Reply r = api.Post("/api/v1/jobs", spec.dump());
+    EXPECT_LT(Now() - t0, 15.0) << "a submission during the outage hung";
+    EXPECT_EQ(r.status, 503) << r.body;
+    EXPECT_EQ(r.header("Retry-After"), "1");
+    EXPECT_EQ(r.doc["error"]["code"], "unavailable") << r.body;
+  }
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  ASSERT_EQ(std::system((script + "up " + pg).c_str()), 0);
+  for (int i = 0; i < 3; ++i) submit("after the outage");
+  EXPECT_EQ(ids.size(), 15u);
+  ASSERT_TRUE(WaitFor(
+      [&] {
+        return PsqlValue(url, "SELECT count(*) FROM jobs WHERE status = 'succeeded'") ==
+               std::to_string(ids.size());
+      },
+      120))
+      << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status");
+  EXPECT_EQ(PsqlValue(url, "SELECT count(*) FROM jobs"), std::to_string(ids.size()));
+  EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM trajectories"),
+            std::to_string(ids.size()));
+  for (const std::string& id : ids)
+    EXPECT_EQ(api.Get("/api/v1/jobs/" + id).doc["status"], "succeeded");
+}
+
+// A worker pool started while its database is down (the same boot, a failover) waits for it
+// instead of exiting, and runs jobs once it is there.
+TEST_F(ScaleOutTest, APoolStartedBeforeItsDatabaseWaitsForIt) {
+  const std::string pg = dir_.path() + "/late";
+  const std::string script =
+      "bash " + std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh ";
+  ASSERT_EQ(std::system((script + "start " + pg).c_str()), 0);
+  struct Stop {
+    std::string cmd;
+    ~Stop() { (void)std::system(cmd.c_str()); }
+  } stop{script + "stop " + pg};
+  std::ifstream in(pg + "/url");
+  std::string url;
+  std::getline(in, url);
+  ASSERT_EQ(std::system((script + "down " + pg).c_str()), 0);
+  const pid_t pool = StartPool(1, url);
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  EXPECT_EQ(::waitpid(pool, nullptr, WNOHANG), 0) << "the pool exited instead of waiting";
+  ASSERT_EQ(std::system((script + "up " + pg).c_str()), 0);
+  fronts_.push_back(StartFront(0, "late-front", url));
+  ASSERT_TRUE(fronts_[0]);
+  Api api(fronts_[0]->port());
+  const std::string id = api.SubmitOk(Trivial(1));
+  EXPECT_EQ(api.WaitDone(id)["status"], "succeeded");
+}
+
 TEST_F(ScaleOutTest, AnIdlePoolOnAnotherHostStartsAJobQueuedElsewhereAtOnce) {
   fronts_.push_back(StartFront(0, "front"));
   ASSERT_TRUE(fronts_[0]);

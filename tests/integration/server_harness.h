@@ -10,6 +10,7 @@
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -384,6 +385,41 @@ inline std::string RawExchange(int port, const std::string& request, double time
       if (n > 0) got.append(buf, static_cast<size_t>(n));
       break;
     }
+  }
+  ::close(fd);
+  return got;
+}
+
+/// Sends the whole of `request` before it reads anything (as a client that does not wait for
+/// 100-continue does, Python's urllib say), then reads until the server closes, at most `timeout`
+/// seconds. Returns what came back; "" when the send failed (a reset: the answer was lost).
+inline std::string SendAllThenRead(int port, const std::string& request, double timeout = 30.0) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return "";
+  }
+  timeval tv{static_cast<time_t>(timeout), 0};
+  ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  for (size_t off = 0; off < request.size();) {
+    const ssize_t n = ::send(fd, request.data() + off, request.size() - off, MSG_NOSIGNAL);
+    if (n <= 0) {
+      ::close(fd);
+      return "";
+    }
+    off += static_cast<size_t>(n);
+  }
+  std::string got;
+  char buf[65536];
+  for (;;) {
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;  // the server's end, a reset or the timeout
+    got.append(buf, static_cast<size_t>(n));
   }
   ::close(fd);
   return got;

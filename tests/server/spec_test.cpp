@@ -81,9 +81,10 @@ TEST(SpecTest, FieldPathsInErrors) {
 }
 
 TEST(SpecTest, NamesWithControlCharactersOrBidiOverridesAreRefused) {
-  for (const std::string bad : {std::string("a\0b", 3), std::string("red \x1b[31mX"),
-                                std::string("tab\there"), std::string("c1 \xc2\x9b"),
-                                std::string("rlo \xe2\x80\xae"), std::string("fsi \xe2\x81\xa8")}) {
+  for (const std::string& bad :
+       {std::string("a\0b", 3), std::string("red \x1b[31mX"), std::string("tab\there"),
+        std::string("c1 \xc2\x9b"), std::string("rlo \xe2\x80\xae"),
+        std::string("fsi \xe2\x81\xa8")}) {
     const json doc = {{"type", "simulate"}, {"name", bad}};
     auto r = ParseJobSpec(doc);
     ASSERT_FALSE(r.ok()) << bad;

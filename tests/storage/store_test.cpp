@@ -1682,6 +1682,91 @@ TEST_P(AnyStoreTest, WaitForQueuedHearsOfAJobQueuedByAnotherConnection) {
   EXPECT_EQ(listener->WaitForQueued(-1).status().code(), StatusCode::kInvalidArgument);
 }
 
+// A PostgreSQL restarted (-m fast, -m immediate), a backend killed and the cluster down for a
+// while: every store connection comes back on its own at its next statement, LISTEN included,
+// and nothing written is lost or doubled. The test runs its own cluster (the shared one serves
+// the other tests).
+TEST(PostgresOutageTest, SessionsSurviveRestartsAKilledBackendAndAnOutage) {
+  if (!std::getenv("JOINTLAB_TEST_PG_DIR")) GTEST_SKIP() << "no PostgreSQL (ctest sets it up)";
+  char tmpl[] = "/tmp/jointlab-pgout.XXXXXX";
+  ASSERT_NE(::mkdtemp(tmpl), nullptr);
+  const std::string dir = tmpl;
+  const std::string script = std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh ";
+  auto cluster = [&](const std::string& what, const std::string& mode = "") {
+    return std::system(
+        ("bash " + script + what + " " + dir + "/c " + mode + " >/dev/null").c_str());
+  };
+  ASSERT_EQ(cluster("start"), 0);
+  std::string url;
+  std::ifstream(dir + "/c/url") >> url;
+  PostgresOptions po;
+  po.connect_timeout_s = 2;
+  po.application_name = "jointlab-outage-test";
+  auto writer = OpenPostgresStore(url, po);
+  auto listener = OpenPostgresStore(url, po);
+  ASSERT_TRUE(writer.ok() && listener.ok()) << writer.status().ToString();
+  Store& w = **writer;
+  Store& l = **listener;
+  int created = 0;
+  auto create = [&](const std::string& name) {
+    NewJob j;
+    j.type = "simulation";
+    j.name = name;
+    j.spec_json = R"({"type":"simulation"})";
+    auto r = w.CreateJob(j);
+    if (r.ok()) ++created;
+    return r.status();
+  };
+  // Writes go through within 5 s of each event (a statement in flight when its backend dies
+  // fails with kUnavailable and is retried, as the server's callers do), and the listener
+  // hears of them.
+  auto after = [&](const std::string& event) {
+    ASSERT_TRUE(l.WaitForQueued(0.0).ok()) << event;  // drains what was heard before
+    Status s = create("after " + event);
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (s.code() == StatusCode::kUnavailable && std::chrono::steady_clock::now() < until) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      s = create("after " + event);
+    }
+    EXPECT_TRUE(s.ok()) << event << ": " << s.ToString();
+    auto heard = l.WaitForQueued(10.0);
+    ASSERT_TRUE(heard.ok()) << event << ": " << heard.status().ToString();
+    EXPECT_TRUE(*heard) << event;
+  };
+  ASSERT_TRUE(l.WaitForQueued(0.0).ok());  // LISTEN on the first session
+  ASSERT_TRUE(create("before").ok());
+  for (const char* mode : {"fast", "immediate"}) {
+    ASSERT_EQ(cluster("restart", mode), 0) << mode;
+    after(std::string("restart -m ") + mode);
+  }
+  // Every backend of this test killed from outside.
+  ASSERT_EQ(std::system(("psql -q '" + url +
+                         "' -c \"SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE "
+                         "application_name = 'jointlab-outage-test'\" >/dev/null")
+                            .c_str()),
+            0);
+  after("pg_terminate_backend");
+  // Down: a write fails with kUnavailable (never hangs past the connect timeout), then the
+  // cluster is back and the next write goes through.
+  ASSERT_EQ(cluster("down"), 0);
+  const Status down = create("while down");
+  EXPECT_EQ(down.code(), StatusCode::kUnavailable) << down.ToString();
+  EXPECT_EQ(l.WaitForQueued(0.1).status().code(), StatusCode::kUnavailable);
+  ASSERT_EQ(cluster("up"), 0);
+  after("the outage");
+  // Nothing lost, nothing doubled.
+  JobFilter all;
+  all.limit = 100;
+  auto page = w.ListJobs(all);
+  ASSERT_TRUE(page.ok()) << page.status().ToString();
+  EXPECT_EQ(static_cast<int>(page->jobs.size()), created);
+  EXPECT_EQ(created, 5);
+  writer->reset();
+  listener->reset();
+  cluster("stop");
+  std::filesystem::remove_all(dir);
+}
+
 INSTANTIATE_TEST_SUITE_P(Stores, AnyStoreTest, ::testing::Values("sqlite", "postgresql"),
                          [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 

@@ -7,6 +7,11 @@
 #                                           fsync and synchronous_commit on, for throughput
 #                                           figures a production database would give)
 #   tests/support/pg_cluster.sh stop DIR    stop it and remove both
+#   tests/support/pg_cluster.sh restart DIR fast|immediate
+#                                           restart it on its port (what an upgrade or a
+#                                           failover does to the clients)
+#   tests/support/pg_cluster.sh down DIR    stop it (-m fast), keeping its data
+#   tests/support/pg_cluster.sh up DIR      start it again on its port
 # Run as root (a CI container), the cluster belongs to the postgres user (PostgreSQL refuses
 # to run as root); local connections are trusted (loopback only, a temporary cluster).
 set -euo pipefail
@@ -15,7 +20,7 @@ dir=${2:-}
 durable=${3:-}
 fsync=off
 if [ "$durable" = durable ]; then fsync=on; fi
-[ -n "$cmd" ] && [ -n "$dir" ] || { echo "usage: $0 start|stop DIR" >&2; exit 2; }
+[ -n "$cmd" ] && [ -n "$dir" ] || { echo "usage: $0 start|stop|restart|down|up DIR" >&2; exit 2; }
 bin=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1)
 [ -x "$bin/initdb" ] || { echo "pg_cluster: no PostgreSQL server (apt install postgresql-15)" >&2; exit 1; }
 as_owner() {
@@ -43,6 +48,24 @@ case $cmd in
       start >/dev/null || { cat "$data/server.log" >&2; exit 1; }
     echo "postgresql://$user@127.0.0.1:$port/postgres" >"$dir/url"
     ;;
+  restart)
+    mode=${3:-fast}
+    data=$(cat "$dir/datadir")
+    as_owner "$bin/pg_ctl" -D "$data/data" -l "$data/server.log" -w -t 60 -m "$mode" restart \
+      >/dev/null || { cat "$data/server.log" >&2; exit 1; }
+    ;;
+  down)
+    data=$(cat "$dir/datadir")
+    as_owner "$bin/pg_ctl" -D "$data/data" -w -t 60 -m fast stop >/dev/null
+    ;;
+  up)
+    # postmaster.opts keeps the options of the last start (the port among them).
+    data=$(cat "$dir/datadir")
+    opts=$(sed -e 's/^[^ ]* //' "$data/data/postmaster.opts")
+    eval "set -- $opts"
+    as_owner "$bin/pg_ctl" -D "$data/data" -l "$data/server.log" -w -t 60 -o "$*" start \
+      >/dev/null || { cat "$data/server.log" >&2; exit 1; }
+    ;;
   stop)
     if [ -f "$dir/datadir" ]; then
       data=$(cat "$dir/datadir")
@@ -53,5 +76,5 @@ case $cmd in
     fi
     rm -rf "$dir"
     ;;
-  *) echo "usage: $0 start|stop DIR" >&2; exit 2 ;;
+  *) echo "usage: $0 start|stop|restart|down|up DIR" >&2; exit 2 ;;
 esac

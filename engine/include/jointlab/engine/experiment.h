@@ -57,13 +57,13 @@ struct ExperimentOptions {
 
 /// Whether the controller may drive the joint (phase 3), the figures it was decided on and why.
 struct GuardDecision {
-  bool applied = false;               ///< all checks below passed
-  bool fit_ok = true;                 ///< hold-out error <= guard_factor x window error (or off)
-  bool track_ok = true;               ///< hold-out error <= guard_ratio x tracking error (or off)
-  bool prediction_ok = true;          ///< the model predicts the controller beats u = r (or off)
-  double holdout_max_deg = 0.0;       ///< the model's max error on the hold-out
-  double limit_fit_deg = 0.0;         ///< guard_factor x the model's window max error
-  double limit_track_deg = 0.0;       ///< guard_ratio x max |r - phi_A| on the hold-out
+  bool applied = false;          ///< all checks below passed
+  bool fit_ok = true;            ///< hold-out error <= guard_factor x window error (or off)
+  bool track_ok = true;          ///< hold-out error <= guard_ratio x tracking error (or off)
+  bool prediction_ok = true;     ///< the model predicts the controller beats u = r (or off)
+  double holdout_max_deg = 0.0;  ///< the model's max error on the hold-out
+  double limit_fit_deg = 0.0;    ///< max(guard_factor x window max error, guard_floor x tracking)
+  double limit_track_deg = 0.0;  ///< guard_ratio x max |r - phi_A| on the hold-out
   double predicted_rmse_deg = 0.0;    ///< the model's tracking RMS from switch-on, controller on
   double predicted_max_deg = 0.0;     ///< ... and its max on the settled window
   double passthrough_rmse_deg = 0.0;  ///< the same two with u = r

@@ -98,7 +98,10 @@ class JointRollout {
 /// How a grey-box joint model is fitted (spec fields rknn.joint_*).
 struct JointFitOptions {
   int drive_states = 3;          ///< 2 or 3
-  int substeps = 2;              ///< RK4 steps per model step, 1..64
+  int substeps = 0;              ///< RK4 steps per model step, 1..64; 0 = both 2 and 4 are
+                                 ///< fitted and the one that predicts the selection records
+                                 ///< better is kept (a finer step lets the friction be sharper,
+                                 ///< and which fits a joint better differs from joint to joint)
   int linear_iterations = 150;   ///< first stage: gap and friction held near zero, 0..100000
   int iterations = 1500;         ///< the full fit, shared by the restarts, 1..100000
   int restarts = 8;              ///< (gap, friction) initialisations of the full fit, 1..16
@@ -127,6 +130,9 @@ struct JointFitResult {
   JointModel model;
   JointFitReport report;
 };
+
+/// The RK4 substeps FitJointModel tries for these options: {substeps}, or {2, 4} for 0.
+std::vector<int> JointSubstepCandidates(const JointFitOptions& options);
 
 /// Fits the grey-box model to `fit` records together (each in the data unit, all of one spacing
 /// dt; resampled to `step`), scaled by `angle_scale` (0: the largest |y| of the records) and
