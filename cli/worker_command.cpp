@@ -20,13 +20,15 @@ namespace {
 
 constexpr const char* kPoolHelp =
     "usage: jointlab worker --db URL [--workers N] [--cancel-grace S] [--shutdown-grace S]\n"
-    "                       [--worker-memory-mb N] [--max-job-seconds S]\n"
+    "                       [--worker-memory-mb N] [--max-job-seconds S] [--db-wait S]\n"
     "A pool of worker processes without the HTTP front end: it takes jobs from the store that\n"
     "`jointlab serve` front ends share, so that the workers can run on other machines.\n"
     "  --db URL            postgresql://USER@HOST:PORT/DB (the password from PGPASSFILE or\n"
     "                      PGPASSWORD, never the command line); a SQLite path works on the\n"
     "                      server's own machine\n"
     "  --workers N         worker processes, 1..256; default: the number of cores\n"
+    "  --db-wait S         how long to wait for a database that is not up at start (the same\n"
+    "                      boot, a restart, a failover), 0..86400 s; default 60; past it, exit 2\n"
     "  --cancel-grace S, --shutdown-grace S, --worker-memory-mb N, --max-job-seconds S\n"
     "                      as for jointlab serve\n";
 
@@ -44,6 +46,7 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
   so.workers = cores > 0 ? static_cast<int>(std::min(cores, 256u)) : 1;
   so.shared_store = true;  // beside servers by definition
   so.log_name = "jointlab worker";
+  double db_wait = 60.0;  // s
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--help" || a == "-h") {
@@ -74,6 +77,8 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
       so.worker_memory_mb = d;
     else if (a == "--max-job-seconds")
       so.max_job_seconds = d;
+    else if (a == "--db-wait" && d >= 0 && d <= 86400)
+      db_wait = d;
     else {
       std::fprintf(stderr, "jointlab worker: unknown option %s\n%s", a.c_str(), kPoolHelp);
       return kExitUsage;
@@ -103,9 +108,11 @@ int WorkerPoolCommand(const std::vector<std::string>& args) {
   }
   ::signal(SIGPIPE, SIG_IGN);
   // A database that is not there yet (started in the same boot, restarting, failing over) is
-  // waited for, once a second, until a signal stops the pool; any other refusal ends it.
+  // waited for, once a second, up to --db-wait or a signal; any other refusal ends it.
   auto sup = server::Supervisor::Create(so);
-  for (int waited = 0; !sup.ok() && sup.status().code() == StatusCode::kUnavailable; ++waited) {
+  for (int waited = 0; !sup.ok() && sup.status().code() == StatusCode::kUnavailable &&
+                       waited < static_cast<int>(db_wait);
+       ++waited) {
     if (waited % 30 == 0)
       std::fprintf(stderr, "jointlab worker: the store %s is unavailable (%s); waiting for it\n",
                    so.db_path.c_str(), sup.status().ToString().c_str());

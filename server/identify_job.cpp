@@ -273,13 +273,19 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
   }
   if (try_joint) {
     const int part = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0);
-    const int total = spec.joint.linear_iterations + spec.joint.iterations;
+    const int total = (spec.joint.linear_iterations + spec.joint.iterations) *
+                      static_cast<int>(engine::JointSubstepCandidates(spec.joint).size());
     const int n = spec.rknn.optimizer.max_iterations;
     auto jrelay = [&relay, part, n, parts, total](int it, double obj) {
       return relay((part * n + it * n / std::max(1, total)) / parts, obj);
     };
+    // The gravity term reads the absolute angle in rad; a linear axis gets a constant load.
+    engine::JointFitOptions jo = spec.joint;
+    jo.radians_per_unit = in.unit == Unit::kRad   ? 1.0
+                          : in.unit == Unit::kDeg ? 3.14159265358979323846 / 180.0
+                                                  : 0.0;
     auto j = engine::FitJointModel(in.fit_recs, in.val_recs, in.step, spec.rknn.time_scale,
-                                   spec.rknn.angle_scale, spec.joint, jrelay);
+                                   spec.rknn.angle_scale, jo, jrelay);
     if (!j.ok()) {
       const std::string field = j.status().field();
       const bool record = field.rfind("data", 0) == 0 || field.rfind("validation", 0) == 0;

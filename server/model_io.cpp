@@ -44,15 +44,20 @@ ModelOutput JointToOutput(const engine::JointModel& m, Unit unit) {
   for (const auto& [name, v] : m.Physical()) physical[name] = v;
   o.structure = {{"drive_states", m.drive_states},
                  {"substeps", m.substeps},
-                 {"parameters", engine::JointModel::ParameterNames(m.drive_states)},
+                 {"parameters", engine::JointModel::ParameterNames(m.drive_states, m.gravity)},
                  {"physical", physical},
-                 {"form",
-                  "grey-box joint: linear drive on u - q, spring and damper through a "
-                  "smooth dead zone on the gap, arm with Coulomb and viscous friction"}};
+                 {"gravity", m.gravity},
+                 {"form", std::string("grey-box joint: linear drive on u - q, spring and damper "
+                                      "through a smooth dead zone on the gap, arm with Coulomb "
+                                      "and viscous friction") +
+                              (m.gravity ? " and a gravity load a sin(angle) + b cos(angle) of "
+                                           "the absolute angle"
+                                         : "")}};
   o.scaling = {{"unit", UnitName(unit)},
                {"angle_scale", m.angle_scale},
                {"step_s", m.step},
                {"time_scale_s", m.time_scale}};
+  if (m.gravity) o.scaling["radians_per_unit"] = m.radians_per_unit;
   o.weights.assign(m.theta.data(), m.theta.data() + m.theta.size());
   return o;
 }
@@ -68,6 +73,9 @@ Result<engine::JointModel> JointFromOutput(const ModelOutput& m, Unit& unit) {
     j.angle_scale = m.scaling.at("angle_scale").get<double>();
     j.step = m.scaling.at("step_s").get<double>();
     j.time_scale = m.scaling.at("time_scale_s").get<double>();
+    // Models stored before the gravity term have none.
+    j.gravity = m.structure.value("gravity", false);
+    if (j.gravity) j.radians_per_unit = m.scaling.at("radians_per_unit").get<double>();
   } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed joint model: ") + e.what());
   }

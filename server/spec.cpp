@@ -307,6 +307,7 @@ void VisitJoint(IO& io, engine::JointFitOptions& o) {
     const std::string name = std::string("joint_") + f.name;
     io.Num(name.c_str(), o.*f.member, f.range);
   }
+  io.Bool("joint_gravity", o.gravity);
 }
 
 template <typename IO>

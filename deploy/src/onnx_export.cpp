@@ -531,6 +531,8 @@ class JointGraph {
     two_ = g.Scalar("two", 2.0);
     one_ = g.Scalar("one", 1.0);
     substeps_ = m.substeps;
+    gravity_ = m.gravity;
+    if (gravity_) g_angle_ = g.Scalar("gravity_angle", m.GravityAngle());
   }
   int States() const { return nd_ + 2; }
 
@@ -574,7 +576,13 @@ class JointGraph {
     const std::string dv = row(0, "dv");
     const std::string fr =
         mul(a_[14], g_.Node("Tanh", {g_.Node("Div", {w, a_[16]}, o + "_we")}, o + "_th"), "fr");
-    const std::string dw = sub(sub(tau, fr, "tf"), mul(a_[15], w, "rw"), "dw");
+    std::string dw = sub(sub(tau, fr, "tf"), mul(a_[15], w, "rw"), gravity_ ? "dw0" : "dw");
+    if (gravity_) {
+      const std::string th = mul(q, g_angle_, "gth");
+      const std::string load = add(mul(a_[17], g_.Node("Sin", {th}, o + "_sin"), "gs"),
+                                   mul(a_[18], g_.Node("Cos", {th}, o + "_cos"), "gc"), "load");
+      dw = sub(dw, load, "dw");
+    }
     std::vector<std::string> parts = {v, dv};
     if (nd_ == 3) parts.push_back(row(5, "dzr"));
     parts.push_back(w);
@@ -606,8 +614,9 @@ class JointGraph {
   Graph& g_;
   int nd_;
   int substeps_ = 1;
+  bool gravity_ = false;
   std::vector<std::string> a_;
-  std::string half_s_, half_h_, h_, h6_, two_, one_;
+  std::string half_s_, half_h_, h_, h6_, two_, one_, g_angle_;
 };
 
 }  // namespace

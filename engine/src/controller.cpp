@@ -246,8 +246,7 @@ class LinearNeuralTrainingRollout final : public TrainingRollout {
 // The grey-box joint model driven by a controller at scale a: from rest at the first input.
 class JointTrainingRollout final : public TrainingRollout {
  public:
-  JointTrainingRollout(const JointModel& m, double a)
-      : m_(m), k_(a / m.angle_scale), roll_(m.drive_states, m.substeps, m.ScaledSubstep()) {}
+  JointTrainingRollout(const JointModel& m, double a) : m_(m), k_(a / m.angle_scale), roll_(m) {}
   void Forward(const double* u, int n, double* yhat) override {
     U_.assign(u, u + n);
     for (double& v : U_) v *= k_;

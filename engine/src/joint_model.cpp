@@ -31,19 +31,45 @@ inline double InvSoftplus(double y) {
 // Physical (scaled) coefficients decoded from the raw parameters, with d(coef)/d(raw) of those
 // that pass through softplus. Layout of the physical vector (kPhys entries, the 2-state model
 // leaves a_vz and the z row zero):
-enum Phys { kVv, kVz, kVe, kVg, kVt, kZv, kZz, kZe, kZg, kZt, kK, kC, kB, kS, kF, kR, kEps, kPhys };
+enum Phys {
+  kVv,
+  kVz,
+  kVe,
+  kVg,
+  kVt,
+  kZv,
+  kZz,
+  kZe,
+  kZg,
+  kZt,
+  kK,
+  kC,
+  kB,
+  kS,
+  kF,
+  kR,
+  kEps,
+  kGs,
+  kGc,  // gravity: a sin(angle) + b cos(angle) on the arm (with `gravity` only)
+  kPhys
+};
+constexpr int kPhysNoGravity = kGs;
 static_assert(kZv == kVv + 5 && kVt == kVv + 4, "each drive row is 5 consecutive coefficients");
 
 struct Coefs {
   double a[kPhys] = {};
   double d[kPhys] = {};  // d a / d raw for softplus coefficients
+  bool gravity = false;
+  double g_angle = 0.0;   // rad per scaled angle unit (0: a linear axis, the load is constant)
+  double g_offset = 0.0;  // scaled angle added to q for the gravity term (a record's origin)
 };
 
 // Raw index of each physical coefficient (-1: not in this layout).
 struct Layout {
   int raw[kPhys];
   int count;
-  explicit Layout(int nd) {
+  bool gravity;
+  explicit Layout(int nd, bool with_gravity = false) : gravity(with_gravity) {
     for (int& r : raw) r = -1;
     int i = 0;
     if (nd == 3) {
@@ -52,12 +78,20 @@ struct Layout {
       for (Phys p : {kVv, kVe, kVg, kVt}) raw[p] = i++;
     }
     for (Phys p : {kK, kC, kB, kS, kF, kR, kEps}) raw[p] = i++;
+    if (gravity)
+      for (Phys p : {kGs, kGc}) raw[p] = i++;
     count = i;
   }
 };
 
 Coefs Decode(const Layout& L, const double* theta, double h) {
   Coefs c;
+  c.gravity = L.gravity;
+  for (int p : {kGs, kGc})
+    if (L.raw[p] >= 0) {
+      c.a[p] = theta[L.raw[p]];
+      c.d[p] = 1.0;
+    }
   for (int p = 0; p < kK; ++p)
     if (L.raw[p] >= 0) {
       c.a[p] = theta[L.raw[p]];
@@ -102,6 +136,10 @@ inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
   if (nd == 3) dx[2] = a[kZv] * v + a[kZz] * z + a[kZe] * e + a[kZg] * g + a[kZt] * tau;
   dx[Q] = w;
   dx[W] = tau - a[kF] * std::tanh(w / a[kEps]) - a[kR] * w;
+  if (c.gravity) {
+    const double th = (q + c.g_offset) * c.g_angle;
+    dx[W] -= a[kGs] * std::sin(th) + a[kGc] * std::cos(th);
+  }
 }
 
 // Vector-Jacobian product: given cb = dL/d(dx), adds dL/dx to xb, returns dL/du, adds dL/d(phys
@@ -136,6 +174,14 @@ inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const do
   pb[kF] += -cw * th;
   pb[kEps] += cw * a[kF] * sech2 * w / (a[kEps] * a[kEps]);
   pb[kR] += -cw * w;
+  double qb = 0.0;
+  if (c.gravity) {
+    const double ang = (q + c.g_offset) * c.g_angle;
+    const double sn = std::sin(ang), cs = std::cos(ang);
+    pb[kGs] += -cw * sn;
+    pb[kGc] += -cw * cs;
+    qb += -cw * (a[kGs] * cs - a[kGc] * sn) * c.g_angle;
+  }
   // tau
   pb[kK] += taub * dz.D;
   pb[kC] += taub * (v - w);
@@ -149,7 +195,7 @@ inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const do
   xb[0] += gb;
   xb[1] += vb;
   if (nd == 3) xb[2] += zb;
-  xb[Q] += -eb - gb;
+  xb[Q] += -eb - gb + qb;
   xb[W] += wb;
   return eb;
 }
@@ -166,16 +212,17 @@ void ChainToRaw(const Layout& L, const Coefs& c, const double* pb, double h, dou
 
 }  // namespace
 
-int JointModel::ParameterCount(int drive_states) {
-  return Layout(drive_states).count;
+int JointModel::ParameterCount(int drive_states, bool gravity) {
+  return Layout(drive_states, gravity).count;
 }
 
-std::vector<std::string> JointModel::ParameterNames(int nd) {
-  static const char* kNames[kPhys] = {
-      "a_vv",    "a_vz",          "a_ve",        "a_vg",        "a_vt",       "a_zv",
-      "a_zz",    "a_ze",          "a_zg",        "a_zt",        "raw_spring", "raw_damper",
-      "raw_gap", "raw_smoothing", "raw_coulomb", "raw_viscous", "raw_eps"};
-  const Layout L(nd);
+std::vector<std::string> JointModel::ParameterNames(int nd, bool gravity) {
+  static const char* kNames[kPhys] = {"a_vv",    "a_vz",          "a_ve",        "a_vg",
+                                      "a_vt",    "a_zv",          "a_zz",        "a_ze",
+                                      "a_zg",    "a_zt",          "raw_spring",  "raw_damper",
+                                      "raw_gap", "raw_smoothing", "raw_coulomb", "raw_viscous",
+                                      "raw_eps", "gravity_sin",   "gravity_cos"};
+  const Layout L(nd, gravity);
   std::vector<std::string> out(static_cast<size_t>(L.count));
   for (int p = 0; p < kPhys; ++p)
     if (L.raw[p] >= 0) out[static_cast<size_t>(L.raw[p])] = kNames[p];
@@ -191,10 +238,13 @@ Status JointModel::Validate() const {
     return Status::Invalid("time_scale", "must be finite and > 0");
   if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be finite and > 0");
   if (substeps < 1 || substeps > 64) return Status::Invalid("substeps", "must be in 1..64");
-  if (theta.size() != ParameterCount(drive_states))
+  if (!std::isfinite(radians_per_unit) || radians_per_unit < 0)
+    return Status::Invalid("radians_per_unit", "must be finite and >= 0");
+  if (theta.size() != ParameterCount(drive_states, gravity))
     return Status::Invalid("theta", "has " + std::to_string(theta.size()) + " values; " +
-                                        std::to_string(drive_states) + " drive states need " +
-                                        std::to_string(ParameterCount(drive_states)));
+                                        std::to_string(drive_states) + " drive states" +
+                                        (gravity ? " with gravity" : "") + " need " +
+                                        std::to_string(ParameterCount(drive_states, gravity)));
   for (Eigen::Index i = 0; i < theta.size(); ++i)
     if (!std::isfinite(theta[i])) return Status::Invalid("theta", "must be finite numbers");
   return Status::Ok();
@@ -217,7 +267,7 @@ std::vector<double> JointModel::Simulate(const std::vector<double>& u,
   const std::vector<double> x0 = JointInitialState(drive_states, y[0] * inv, slope);
   std::vector<double> us(u.size()), yh(u.size());
   for (size_t k = 0; k < u.size(); ++k) us[k] = u[k] * inv;
-  JointRollout roll(drive_states, substeps, ScaledSubstep());
+  JointRollout roll(*this);
   roll.Forward(theta.data(), x0.data(), us.data(), static_cast<int>(us.size()), yh.data());
   for (double& v : yh) v *= angle_scale;
   yh[0] = y[0];
@@ -231,19 +281,19 @@ std::vector<double> JointModel::SimulateFromRest(const std::vector<double>& u) c
   const std::vector<double> x0 = JointInitialState(drive_states, u[0] * inv, 0.0);
   std::vector<double> us(u.size()), yh(u.size());
   for (size_t k = 0; k < u.size(); ++k) us[k] = u[k] * inv;
-  JointRollout roll(drive_states, substeps, ScaledSubstep());
+  JointRollout roll(*this);
   roll.Forward(theta.data(), x0.data(), us.data(), static_cast<int>(us.size()), yh.data());
   for (double& v : yh) v *= angle_scale;
   return yh;
 }
 
 std::vector<double> JointModel::ScaledCoefficients() const {
-  const Coefs c = Decode(Layout(drive_states), theta.data(), ScaledSubstep());
-  return std::vector<double>(c.a, c.a + kPhys);
+  const Coefs c = Decode(Layout(drive_states, gravity), theta.data(), ScaledSubstep());
+  return std::vector<double>(c.a, c.a + (gravity ? kPhys : kPhysNoGravity));
 }
 
 std::vector<std::pair<std::string, double>> JointModel::Physical() const {
-  const Layout L(drive_states);
+  const Layout L(drive_states, gravity);
   const Coefs c = Decode(L, theta.data(), ScaledSubstep());
   const double T = time_scale, T2 = T * T, a = angle_scale;
   std::vector<std::pair<std::string, double>> out = {
@@ -253,21 +303,41 @@ std::vector<std::pair<std::string, double>> JointModel::Physical() const {
       {"viscous_per_inertia_1_s", c.a[kR] / T},  {"drive_error_gain_1_s2", c.a[kVe] / T2},
       {"drive_rate_gain_1_s", c.a[kVv] / T},
   };
+  if (gravity) {
+    out.push_back({"gravity_sin_per_inertia", c.a[kGs] * a / T2});
+    out.push_back({"gravity_cos_per_inertia", c.a[kGc] * a / T2});
+  }
   return out;
 }
 
 JointRollout::JointRollout(int drive_states, int substeps, double scaled_substep)
     : nd_(drive_states), nx_(drive_states + 2), m_(substeps), h_(scaled_substep) {}
 
+JointRollout::JointRollout(const JointModel& shape)
+    : nd_(shape.drive_states),
+      nx_(shape.drive_states + 2),
+      m_(shape.substeps),
+      h_(shape.ScaledSubstep()),
+      gravity_(shape.gravity),
+      g_angle_(shape.angle_scale * shape.radians_per_unit) {}
+
+namespace {
+Coefs DecodeFor(int nd, bool gravity, const double* theta, double h, double g_angle,
+                double offset) {
+  Coefs c = Decode(Layout(nd, gravity), theta, h);
+  c.g_angle = g_angle;
+  c.g_offset = offset;
+  return c;
+}
+}  // namespace
+
 void JointRollout::Derivative(const double* theta, const double* x, double u, double* dx) const {
-  const Layout L(nd_);
-  Rhs(nd_, Decode(L, theta, h_), x, u, dx);
+  Rhs(nd_, DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_), x, u, dx);
 }
 
 bool JointRollout::Forward(const double* theta, const double* x0, const double* u, int n,
                            double* yhat) {
-  const Layout L(nd_);
-  const Coefs c = Decode(L, theta, h_);
+  const Coefs c = DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_);
   n_ = n;
   const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
   stages_.resize(static_cast<size_t>(std::max(n - 1, 0)) * per_step);
@@ -302,8 +372,8 @@ bool JointRollout::Forward(const double* theta, const double* x0, const double* 
 
 void JointRollout::Backward(const double* theta, const double* dy, double* grad, double* dx0,
                             double* du) {
-  const Layout L(nd_);
-  const Coefs c = Decode(L, theta, h_);
+  const Layout L(nd_, gravity_);
+  const Coefs c = DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_);
   const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
   double lam[5] = {0, 0, 0, 0, 0};
   double pb[kPhys] = {};
@@ -371,18 +441,22 @@ const FieldTable<JointFitOptions>& JointFitOptions::Fields() {
 }
 
 Status JointFitOptions::Validate() const {
+  if (!std::isfinite(radians_per_unit) || radians_per_unit < 0)
+    return Status::Invalid("radians_per_unit", "must be finite and >= 0");
   return Fields().Check(*this);
 }
 
 JointFitObjective::JointFitObjective(const JointModel& shape, std::vector<std::vector<double>> u,
                                      std::vector<std::vector<double>> y, double emphasis,
-                                     double knee, std::vector<bool> mask)
+                                     double knee, std::vector<bool> mask,
+                                     std::vector<double> offsets)
     : shape_(shape),
       u_(std::move(u)),
       y_(std::move(y)),
       q_(emphasis / (knee * knee)),
       mask_(std::move(mask)),
-      roll_(shape.drive_states, shape.substeps, shape.ScaledSubstep()) {
+      offsets_(std::move(offsets)),
+      roll_(shape) {
   size_t terms = 0, longest = 0;
   for (const auto& v : y_) {
     terms += v.size() > 2 ? v.size() - 2 : 0;
@@ -403,6 +477,7 @@ bool JointFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen:
     const int n = static_cast<int>(y.size());
     if (n < 3) continue;
     const std::vector<double> x0 = JointInitialState(nd, y[0], (y[1] - y[0]) * tscale);
+    roll_.SetOffset(r < offsets_.size() ? offsets_[r] : 0.0);
     if (!roll_.Forward(theta.data(), x0.data(), u_[r].data(), n, yhat_.data())) return false;
     for (int k = 0; k < n; ++k) {
       if (k < JointModel::Lead()) {
@@ -427,8 +502,8 @@ namespace {
 
 // A generic start in scaled units: a servo of unit bandwidth (per time_scale) on a spring of
 // twice that frequency, a small gap and little friction.
-Eigen::VectorXd InitialTheta(int nd, double bandwidth, double gap, double coulomb) {
-  const Layout L(nd);
+Eigen::VectorXd InitialTheta(int nd, bool gravity, double bandwidth, double gap, double coulomb) {
+  const Layout L(nd, gravity);
   Eigen::VectorXd t = Eigen::VectorXd::Zero(L.count);
   auto set = [&](Phys p, double v) {
     if (L.raw[p] >= 0) t[L.raw[p]] = v;
@@ -524,17 +599,22 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
   JointModel m;
   m.drive_states = o.drive_states;
   m.substeps = o.substeps;
+  m.gravity = o.gravity;
+  m.radians_per_unit = o.radians_per_unit;
   m.step = step;
   m.time_scale = time_scale;
   m.angle_scale = angle_scale > 0 ? angle_scale : (peak > 0 ? peak : 1.0);
   const double inv = 1.0 / m.angle_scale;
   // Angles are measured from each record's first sample: the model depends on differences only.
+  // The gravity term alone sees the absolute angle: each record's origin goes to the rollout.
   std::vector<std::vector<double>> su = us, sy = ys;
+  std::vector<double> offsets(sy.size(), 0.0);
   double acc2 = 0.0;
   size_t nacc = 0;
   const double Ts = step / time_scale;  // model step in scaled time
   for (size_t r = 0; r < sy.size(); ++r) {
     const double off = sy[r][0];
+    offsets[r] = off * inv;
     for (double& v : su[r]) v = (v - off) * inv;
     for (double& v : sy[r]) v = (v - off) * inv;
     for (size_t k = 1; k + 1 < sy[r].size(); ++k) {
@@ -554,16 +634,16 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     };
   };
   // Stage 0: the servo bandwidth of the start, by simulation error of the linear structure.
-  const int np = JointModel::ParameterCount(o.drive_states);
-  const Layout L(o.drive_states);
+  const int np = JointModel::ParameterCount(o.drive_states, o.gravity);
+  const Layout L(o.drive_states, o.gravity);
   std::vector<bool> lin_mask(static_cast<size_t>(np), false);
   for (Phys p : {kB, kS, kF, kEps}) lin_mask[static_cast<size_t>(L.raw[p])] = true;
-  JointFitObjective lin(m, su, sy, o.emphasis, o.emphasis_knee, lin_mask);
+  JointFitObjective lin(m, su, sy, o.emphasis, o.emphasis_knee, lin_mask, offsets);
   Eigen::VectorXd best;
   double best_f = std::numeric_limits<double>::infinity();
   Eigen::VectorXd g;
   for (double w : {0.25, 0.5, 1.0, 2.0, 4.0}) {
-    Eigen::VectorXd t = InitialTheta(o.drive_states, w, 1e-4, 1e-8);
+    Eigen::VectorXd t = InitialTheta(o.drive_states, o.gravity, w, 1e-4, 1e-8);
     double f = 0.0;
     if (lin.Evaluate(t, f, g) && f < best_f) {
       best_f = f;
@@ -588,7 +668,7 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     return res;
   }
   // Stage 2: restarts over the gap and the friction, then the best continues.
-  JointFitObjective full(m, su, sy, o.emphasis, o.emphasis_knee);
+  JointFitObjective full(m, su, sy, o.emphasis, o.emphasis_knee, {}, offsets);
   const double gaps[] = {0.01, 0.03,  0.003, 0.06, 0.001, 0.02,  0.1,  0.005,
                          0.04, 0.015, 0.002, 0.08, 0.007, 0.025, 0.05, 0.012};
   const double fr[] = {0.5, 1.0, 0.2, 0.5, 0.1, 2.0, 0.5, 1.0,
@@ -658,11 +738,11 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     }
     rep.selection_rmse = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : rep.fitted_rmse;
   }
-  rep.statement = "grey-box joint model (" + std::to_string(o.drive_states) + " drive states, " +
-                  std::to_string(np) + " parameters): linear stage " +
-                  TerminationName(rep.linear.termination) + ", " + std::to_string(o.restarts) +
-                  " gap/friction starts, #" + std::to_string(kept) + " continued, full fit " +
-                  TerminationName(rep.full.termination);
+  rep.statement = "grey-box joint model (" + std::to_string(o.drive_states) + " drive states" +
+                  (o.gravity ? " and a gravity load, " : ", ") + std::to_string(np) +
+                  " parameters): linear stage " + TerminationName(rep.linear.termination) + ", " +
+                  std::to_string(o.restarts) + " gap/friction starts, #" + std::to_string(kept) +
+                  " continued, full fit " + TerminationName(rep.full.termination);
   return res;
 }
 

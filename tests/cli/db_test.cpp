@@ -27,7 +27,10 @@ TEST(StoreUrlTest, BadUsageAndUnreachableStoresExitTwo) {
   EXPECT_EQ(Exit("db --help"), 0);
   EXPECT_EQ(Exit("worker"), 2);  // --db is required
   EXPECT_EQ(Exit("worker --db postgresql://lab@127.0.0.1:1/jl --workers 0"), 2);
-  EXPECT_EQ(Exit("worker --db postgresql://lab@127.0.0.1:1/jl --workers 1"), 2);  // no server
+  // No server: at once with --db-wait 0, after the wait otherwise.
+  EXPECT_EQ(Exit("worker --db postgresql://lab@127.0.0.1:1/jl --workers 1 --db-wait 0"), 2);
+  EXPECT_EQ(Exit("worker --db postgresql://lab@127.0.0.1:1/jl --workers 1 --db-wait 2"), 2);
+  EXPECT_EQ(Exit("worker --db postgresql://lab@127.0.0.1:1/jl --db-wait -1"), 2);
   EXPECT_EQ(Exit("db copy /nonexistent/dir/a.db postgresql://lab@127.0.0.1:1/jl"), 2);
 }
 

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/plant.h"
@@ -22,12 +23,12 @@ std::vector<double> Wave(int n, double f, double phase, double amp = 1.0) {
 }
 
 // A start with every term active: a visible gap, friction, and all drive couplings non-zero.
-Eigen::VectorXd Busy(int nd, uint64_t seed) {
-  const int np = JointModel::ParameterCount(nd);
+Eigen::VectorXd Busy(int nd, uint64_t seed, bool gravity = false) {
+  const int np = JointModel::ParameterCount(nd, gravity);
   Eigen::VectorXd t(np);
   SplitMix64 rng(seed);
   for (int i = 0; i < np; ++i) t[i] = 0.6 * (rng.Uniform() - 0.5);
-  const std::vector<std::string> names = JointModel::ParameterNames(nd);
+  const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity);
   for (int i = 0; i < np; ++i) {
     if (names[static_cast<size_t>(i)] == "a_vv") t[i] = -1.4;
     if (names[static_cast<size_t>(i)] == "a_ve") t[i] = 1.0;
@@ -35,28 +36,34 @@ Eigen::VectorXd Busy(int nd, uint64_t seed) {
     if (names[static_cast<size_t>(i)] == "raw_smoothing") t[i] = std::log(std::expm1(0.02));
     if (names[static_cast<size_t>(i)] == "raw_coulomb") t[i] = std::log(std::expm1(0.05));
     if (names[static_cast<size_t>(i)] == "raw_eps") t[i] = std::log(std::expm1(0.01));
+    if (names[static_cast<size_t>(i)] == "gravity_sin") t[i] = 0.4;
+    if (names[static_cast<size_t>(i)] == "gravity_cos") t[i] = -0.3;
   }
   return t;
 }
 
-class JointGradientTest : public ::testing::TestWithParam<std::tuple<int, int, int>> {};
+// (drive states, samples, substeps, gravity)
+class JointGradientTest : public ::testing::TestWithParam<std::tuple<int, int, int, bool>> {};
 
 TEST_P(JointGradientTest, ParametersInputAndInitialState) {
-  const auto [nd, n, substeps] = GetParam();
+  const auto [nd, n, substeps, gravity] = GetParam();
   JointModel m;
   m.drive_states = nd;
   m.substeps = substeps;
   m.step = 2e-3;
   m.time_scale = 0.02;
-  const Eigen::VectorXd theta = Busy(nd, 7 + static_cast<uint64_t>(n));
+  m.gravity = gravity;
+  m.angle_scale = 0.5;  // the gravity angle turns by 0.5 rad per scaled unit
+  const Eigen::VectorXd theta = Busy(nd, 7 + static_cast<uint64_t>(n), gravity);
   const std::vector<double> u = Wave(n, 0.05, 0.3);
   const std::vector<double> y = Wave(n, 0.05, 0.1, 0.9);
-  // Parameters: the fit objective (with the quartic term).
-  JointFitObjective obj(m, {u}, {y}, 5.0, 0.1);
+  // Parameters: the fit objective (with the quartic term; a record origin for the gravity).
+  JointFitObjective obj(m, {u}, {y}, 5.0, 0.1, {}, {0.7});
   EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta, 1e-6), 1e-6);
   // Input and initial state: L = sum w_k yhat_k.
   const std::vector<double> w = Wave(n, 0.11, 1.0);
-  JointRollout roll(nd, substeps, m.ScaledSubstep());
+  JointRollout roll(m);
+  roll.SetOffset(0.7);
   std::vector<double> x0 = JointInitialState(nd, 0.2, -0.1);
   x0[1] = 0.05;  // v != w: the gap's damper is active from the start
   std::vector<double> yh(static_cast<size_t>(n)), du(static_cast<size_t>(n));
@@ -78,10 +85,12 @@ TEST_P(JointGradientTest, ParametersInputAndInitialState) {
   EXPECT_LT(jointlab::testing::RelativeError(dx0, fd_x), 1e-6);
 }
 
-INSTANTIATE_TEST_SUITE_P(Sizes, JointGradientTest,
-                         ::testing::Values(std::make_tuple(2, 5, 1), std::make_tuple(3, 5, 2),
-                                           std::make_tuple(2, 60, 2), std::make_tuple(3, 60, 1),
-                                           std::make_tuple(3, 300, 3)));
+INSTANTIATE_TEST_SUITE_P(
+    Sizes, JointGradientTest,
+    ::testing::Values(std::make_tuple(2, 5, 1, false), std::make_tuple(3, 5, 2, false),
+                      std::make_tuple(2, 60, 2, false), std::make_tuple(3, 60, 1, false),
+                      std::make_tuple(3, 300, 3, false), std::make_tuple(2, 5, 1, true),
+                      std::make_tuple(3, 60, 2, true), std::make_tuple(3, 300, 4, true)));
 
 TEST(JointModelTest, OddAndShiftInvariant) {
   JointModel m;
@@ -97,6 +106,78 @@ TEST(JointModelTest, OddAndShiftInvariant) {
     EXPECT_NEAR(a[k], -b[k], 1e-12);
     EXPECT_NEAR(a[k] + 0.3, c[k], 1e-10);
   }
+}
+
+// A joint with a gravity load (an arm whose weight pulls with sin of its absolute angle): data
+// from a grey-box model with gravity, fitted with and without the term on 0..1.2 s of one
+// trajectory, scored on a second that reaches angles the first never did. The gravity term's
+// coefficients come back, and only the model with it follows the second trajectory.
+TEST(JointModelTest, AGravityLoadIsFittedAndCarriesToAnotherRange) {
+  JointModel truth;
+  truth.drive_states = 2;
+  truth.gravity = true;
+  truth.radians_per_unit = 1.0;  // rad data
+  truth.angle_scale = 0.5;
+  truth.step = 2e-3;
+  truth.substeps = 2;
+  const std::vector<std::string> names = JointModel::ParameterNames(2, true);
+  truth.theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(2, true));
+  auto set = [&](const std::string& n, double v) {
+    for (size_t i = 0; i < names.size(); ++i)
+      if (names[i] == n) truth.theta[static_cast<Eigen::Index>(i)] = v;
+  };
+  const auto isp = [](double y) { return std::log(std::expm1(y)); };
+  set("a_vv", -1.4);
+  set("a_ve", 1.0);
+  set("raw_spring", isp(4.0));
+  set("raw_damper", isp(1.0));
+  set("raw_gap", isp(0.002));
+  set("raw_smoothing", isp(0.0005));
+  set("raw_coulomb", isp(0.02));
+  set("raw_viscous", isp(0.01));
+  set("raw_eps", isp(1e-3));
+  set("gravity_sin", 0.3);
+  set("gravity_cos", 0.1);
+  ASSERT_TRUE(truth.Validate().ok()) << truth.Validate().ToString();
+  auto record = [&](double center, double amp, int n) {
+    std::vector<double> u(static_cast<size_t>(n));
+    for (int k = 0; k < n; ++k)
+      u[static_cast<size_t>(k)] = center + amp * std::sin(2 * M_PI * 1.0 * k * 2e-3);
+    return MeasuredRecord{"r", 2e-3, u, truth.SimulateFromRest(u)};
+  };
+  const MeasuredRecord fit = record(0.2, 0.3, 600), other = record(1.2, 0.3, 600);
+  JointFitOptions o;
+  o.drive_states = 2;
+  o.substeps = 2;
+  o.iterations = 800;
+  o.restarts = 4;
+  auto rms = [&](const JointModel& m) {
+    const std::vector<double> yh = m.Simulate(other.u, other.y);
+    double s = 0.0;
+    for (size_t k = 2; k < yh.size(); ++k) s += (yh[k] - other.y[k]) * (yh[k] - other.y[k]);
+    return std::sqrt(s / static_cast<double>(yh.size() - 2));
+  };
+  auto without = FitJointModel({fit}, {}, 2e-3, 0.02, 0.5, o);
+  o.gravity = true;
+  auto with = FitJointModel({fit}, {}, 2e-3, 0.02, 0.5, o);
+  ASSERT_TRUE(with.ok() && without.ok());
+  const double e_with = rms(with->model), e_without = rms(without->model);
+  std::printf("# gravity: on the other range %.3g rad RMS with the term, %.3g without\n", e_with,
+              e_without);
+  EXPECT_LT(e_with, 0.2 * e_without);
+  double gs = 0.0;
+  for (const auto& [k, v] : with->model.Physical())
+    if (k == "gravity_sin_per_inertia") gs = v;
+  // truth: 0.3 scaled, x angle_scale / time_scale^2
+  EXPECT_NEAR(gs, 0.3 * 0.5 / (0.02 * 0.02), 0.15 * 0.3 * 0.5 / (0.02 * 0.02));
+  // Gravity breaks the shift invariance on purpose: the same input 1 rad higher is not the
+  // same output 1 rad higher.
+  std::vector<double> up = fit.u;
+  for (double& v : up) v += 1.0;
+  const std::vector<double> a = truth.SimulateFromRest(fit.u), b = truth.SimulateFromRest(up);
+  double most = 0.0;
+  for (size_t k = 0; k < a.size(); ++k) most = std::max(most, std::fabs(b[k] - 1.0 - a[k]));
+  EXPECT_GT(most, 1e-4);
 }
 
 TEST(JointModelTest, ValidateNamesTheField) {

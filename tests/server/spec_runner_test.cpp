@@ -149,6 +149,24 @@ TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   ASSERT_EQ(joint.models.size(), 1u);
   EXPECT_EQ(joint.models[0].kind, "joint");
   EXPECT_TRUE(joint.reports.contains("joint"));
+  // rknn.joint_gravity: the model carries the term (19 parameters with 3 drive states) and its
+  // coefficients, and comes back from its document with it.
+  const JobOutput heavy = RunSpec({{"type", "identify"},
+                                   {"rknn",
+                                    {{"structure", "joint"},
+                                     {"joint_iterations", 60},
+                                     {"joint_gravity", true},
+                                     {"joint_substeps", 2}}},
+                                   {"validation", validation}});
+  ASSERT_EQ(heavy.models.size(), 1u);
+  EXPECT_EQ(heavy.models[0].weights.size(), 19u);
+  EXPECT_EQ(heavy.models[0].structure["gravity"], true);
+  EXPECT_TRUE(heavy.models[0].structure["physical"].contains("gravity_sin_per_inertia"));
+  EXPECT_EQ(heavy.models[0].scaling["radians_per_unit"], 1.0);  // rad data
+  Unit hu = Unit::kMm;
+  auto back = TrainingModelFromOutput(*ModelFromJson(ModelToJson(heavy.models[0])), hu);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_TRUE(std::get<engine::JointModel>(*back).gravity);
 }
 
 TEST(RunnerTest, ModelsRoundTripThroughJson) {

@@ -15,6 +15,7 @@
 //   dz = a_zv v + a_zz z + a_ze e + a_zg g + a_zt tau              (3 drive states only)
 //   dq = w
 //   dw = tau - F tanh(w / eps) - r w                              Coulomb + viscous friction
+//        [- (a sin(th) + b cos(th))]    optional gravity load, th the absolute arm angle in rad
 //
 // D(g) = s/2 (softplus((g - b)/s) - softplus((-g - b)/s)) is odd, ~0 inside the gap and g -/+ b
 // outside. Every term is odd and depends on differences of angles only, so the model keeps the
@@ -43,10 +44,15 @@ struct JointModel {
   double time_scale = 0.02;   ///< s; rates are per time_scale seconds inside
   double step = 2e-3;         ///< s; the model step (the data are resampled to it)
   int substeps = 2;           ///< RK4 steps per model step, 1..64
-  Eigen::VectorXd theta;      ///< ParameterCount(drive_states) raw parameters (see the layout)
+  /// A gravity load a sin(th) + b cos(th) on the arm, th = y * radians_per_unit the absolute
+  /// angle (rad): the data's angle origin matters, unlike for every other term. A linear axis
+  /// (radians_per_unit 0) gets a constant load b.
+  bool gravity = false;
+  double radians_per_unit = 1.0;  ///< rad per data unit (1 for rad; 0: a linear axis)
+  Eigen::VectorXd theta;  ///< ParameterCount(drive_states, gravity) raw parameters (the layout)
 
-  /// Raw parameters: 17 for 3 drive states, 11 for 2.
-  static int ParameterCount(int drive_states);
+  /// Raw parameters: 17 for 3 drive states, 11 for 2; 2 more with gravity (a, b last).
+  static int ParameterCount(int drive_states, bool gravity = false);
   /// State size: drive_states + 2.
   int StateCount() const { return drive_states + 2; }
   /// First simulated sample: 2 (the initial state reads y at samples 0 and 1).
@@ -67,17 +73,25 @@ struct JointModel {
   std::vector<std::pair<std::string, double>> Physical() const;
   /// The coefficients the right-hand side uses (scaled units), decoded from theta: a_vv, a_vz,
   /// a_ve, a_vg, a_vt, a_zv, a_zz, a_ze, a_zg, a_zt, k, c, b, s, F, r, eps (17 values; the
-  /// 2-state model's a_vz and z row are 0). An export writes these.
+  /// 2-state model's a_vz and z row are 0), then with gravity a, b (19). An export writes these.
   std::vector<double> ScaledCoefficients() const;
-  /// The raw parameters' names in layout order ("a_vv", ..., "raw_eps").
-  static std::vector<std::string> ParameterNames(int drive_states);
+  /// The gravity term's angle per scaled unit, rad (angle_scale x radians_per_unit).
+  double GravityAngle() const { return angle_scale * radians_per_unit; }
+  /// The raw parameters' names in layout order ("a_vv", ..., "raw_eps"[, "gravity_sin", ...]).
+  static std::vector<std::string> ParameterNames(int drive_states, bool gravity = false);
 };
 
 /// Forward and reverse pass of one rollout in scaled units (preallocated; no allocation per
 /// step once reserved). The reverse pass is the exact discrete adjoint of the RK4 substeps.
 class JointRollout {
  public:
+  /// Without gravity.
   explicit JointRollout(int drive_states, int substeps, double scaled_substep);
+  /// The shape of `shape` (drive states, substeps, step, gravity and its angle scale).
+  explicit JointRollout(const JointModel& shape);
+  /// The scaled angle added to q in the gravity term (a record measured from its first sample
+  /// passes that sample here); 0 for absolute angles. No effect without gravity.
+  void SetOffset(double scaled_offset) { offset_ = scaled_offset; }
   /// Rolls x_0 = x0 (StateCount values) over inputs u[0..n): yhat[k] = q_k. Keeps what Backward
   /// needs. `theta`: the raw parameters. Returns false if a state became non-finite.
   bool Forward(const double* theta, const double* x0, const double* u, int n, double* yhat);
@@ -90,6 +104,9 @@ class JointRollout {
  private:
   int nd_, nx_, m_;
   double h_;
+  bool gravity_ = false;
+  double g_angle_ = 0.0;
+  double offset_ = 0.0;
   int n_ = 0;
   std::vector<double> stages_;  // per step, substep and stage: the stage state (nx)
   std::vector<double> u_;
@@ -97,15 +114,20 @@ class JointRollout {
 
 /// How a grey-box joint model is fitted (spec fields rknn.joint_*).
 struct JointFitOptions {
-  int drive_states = 3;          ///< 2 or 3
-  int substeps = 0;              ///< RK4 steps per model step, 1..64; 0 = both 2 and 4 are
-                                 ///< fitted and the one that predicts the selection records
-                                 ///< better is kept (a finer step lets the friction be sharper,
-                                 ///< and which fits a joint better differs from joint to joint)
-  int linear_iterations = 150;   ///< first stage: gap and friction held near zero, 0..100000
-  int iterations = 1500;         ///< the full fit, shared by the restarts, 1..100000
-  int restarts = 8;              ///< (gap, friction) initialisations of the full fit, 1..16
-  int restart_iterations = 60;   ///< each restart's iterations before the best continues
+  int drive_states = 3;         ///< 2 or 3
+  int substeps = 0;             ///< RK4 steps per model step, 1..64; 0 = both 2 and 4 are
+                                ///< fitted and the one that predicts the selection records
+                                ///< better is kept (a finer step lets the friction be sharper,
+                                ///< and which fits a joint better differs from joint to joint)
+  int linear_iterations = 150;  ///< first stage: gap and friction held near zero, 0..100000
+  int iterations = 1500;        ///< the full fit, shared by the restarts, 1..100000
+  int restarts = 8;             ///< (gap, friction) initialisations of the full fit, 1..16
+  int restart_iterations = 60;  ///< each restart's iterations before the best continues
+  /// A gravity load on the arm (see JointModel::gravity); spec field rknn.joint_gravity.
+  bool gravity = false;
+  /// rad per data unit, for the gravity term: 1 for rad, pi/180 for deg, 0 for a linear axis
+  /// (set from the data's unit, not a spec field).
+  double radians_per_unit = 1.0;
   double emphasis = 30.0;        ///< quartic term as in IdentifyOptions::emphasis
   double emphasis_knee = 0.015;  ///< as a share of the angle scale
   /// Checks every field; the status names it.
@@ -146,13 +168,16 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
 
 /// Simulation-error objective of the grey-box model over records in scaled units at the model
 /// step, each from its measured initial state; mean of e^2 (1 + q e^2) over samples >= Lead().
-/// `mask` (may be empty): raw parameters whose gradient is zeroed (held fixed).
+/// `mask` (may be empty): raw parameters whose gradient is zeroed (held fixed). `offsets` (may
+/// be empty): each record's scaled angle origin, for the gravity term (JointRollout::SetOffset).
 class JointFitObjective : public Objective {
  public:
   JointFitObjective(const JointModel& shape, std::vector<std::vector<double>> u,
                     std::vector<std::vector<double>> y, double emphasis, double knee,
-                    std::vector<bool> mask = {});
-  int Dimension() const override { return JointModel::ParameterCount(shape_.drive_states); }
+                    std::vector<bool> mask = {}, std::vector<double> offsets = {});
+  int Dimension() const override {
+    return JointModel::ParameterCount(shape_.drive_states, shape_.gravity);
+  }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
 
  private:
@@ -160,6 +185,7 @@ class JointFitObjective : public Objective {
   std::vector<std::vector<double>> u_, y_;
   double q_;
   std::vector<bool> mask_;
+  std::vector<double> offsets_;
   JointRollout roll_;
   std::vector<double> yhat_, dy_;
   double inv_terms_ = 1.0;
