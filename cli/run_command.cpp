@@ -4,6 +4,7 @@
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <thread>
 
 #include "commands.h"
 #include "jointlab/render/renderer.h"
@@ -260,6 +261,8 @@ bool LoadSpecDocument(const RunArgs& o, json& doc) {
 // Without a server, a model id is the path of a model file written by `--out`.
 RunContext LocalContext() {
   RunContext ctx;
+  const unsigned cores = std::thread::hardware_concurrency();  // a local run has the machine
+  ctx.threads = cores > 0 ? static_cast<int>(std::min(cores, 64u)) : 1;
   ctx.load_model = [](const std::string& id) -> Result<ModelOutput> {
     std::string text;
     if (!ReadAll(id, text)) return Status(StatusCode::kNotFound, "no model file '" + id + "'");

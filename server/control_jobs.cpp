@@ -183,6 +183,7 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   xo.joint = spec.joint;
   xo.linear_order = spec.linear.linear_order;
   xo.linear_iterations = spec.linear.linear_iterations;
+  xo.threads = spec.threads > 0 ? spec.threads : std::max(1, ctx.threads);
   auto x = engine::RunExperiment(
       *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, xo,
       engine::ExperimentCallbacks{PlantRelay(ctx, "baseline"), Relay(ctx, "identify"),

@@ -41,6 +41,8 @@ struct RunContext {
   const std::atomic<bool>* cancel = nullptr;
   /// Loads a stored model by id (kNotFound if there is none); may be empty.
   std::function<Result<ModelOutput>(const std::string& id)> load_model;
+  /// Threads a job whose spec says `threads: 0` gets, >= 1.
+  int threads = 1;
 };
 
 /// Runs the job. A bad reference to stored data is kInvalidArgument naming the field.

@@ -445,6 +445,7 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
   RunContext ctx;
   ctx.on_progress = hooks.on_progress;
   ctx.cancel = hooks.cancel;
+  ctx.threads = hooks.threads;
   ctx.load_model = [&store](const std::string& id) -> Result<ModelOutput> {
     auto m = store.GetModel(id);
     if (!m.ok()) return m.status();

@@ -75,6 +75,8 @@ struct StoredJobHooks {
   const std::atomic<bool>* cancel = nullptr;
   /// Renders the standard plots of a successful run (spec as run, its output); may be empty.
   std::function<std::vector<RenderedPlot>(const JobSpec&, const JobOutput&)> render_plots;
+  /// Threads a job gets when its spec leaves them to the runner, >= 1.
+  int threads = 1;
 };
 
 /// Parses the stored spec of `job`, resolves its stored inputs, runs it and returns its outcome

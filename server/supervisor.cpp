@@ -23,6 +23,13 @@
 namespace jointlab::server {
 namespace {
 
+// A worker's share of the machine's cores (at least 1): the threads a job gets when its spec
+// leaves them to the runner, so that N workers together use the cores once.
+int ThreadsPerWorker(int workers) {
+  const unsigned cores = std::thread::hardware_concurrency();
+  return std::max(1, static_cast<int>(cores > 0 ? cores : 1) / std::max(1, workers));
+}
+
 // The supervisor's own timing (cancel grace, restarts, lease watching): monotonic, so that a
 // step of the wall clock neither fires nor delays any of it.
 double Now() {
@@ -168,9 +175,12 @@ Status Supervisor::Spawn(Slot& slot) {
   slot.id = "w" + std::to_string(slot.index) + "." + std::to_string(slot.generation) + "-" +
             std::to_string(self_) + (o_.shared_store ? "@" + HostName() : std::string());
   // Everything the child needs is built before fork: it may only make async-signal-safe calls.
-  std::vector<std::string> args = {
-      "jointlab", "worker",    "--db", o_.db_path, "--id",
-      slot.id,    "--wake-fd", "3",    "--lease",  std::to_string(o_.lease_seconds)};
+  std::vector<std::string> args = {"jointlab",  "worker",
+                                   "--db",      o_.db_path,
+                                   "--id",      slot.id,
+                                   "--wake-fd", "3",
+                                   "--lease",   std::to_string(o_.lease_seconds),
+                                   "--threads", std::to_string(ThreadsPerWorker(o_.workers))};
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);

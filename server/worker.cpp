@@ -166,6 +166,7 @@ class Worker {
       dirty_ = true;
     };
     hooks.cancel = &cancel_;
+    hooks.threads = o_.threads;
     hooks.render_plots = [this](const JobSpec& spec, const JobOutput& out) {
       return RenderPlots(spec, out);
     };
@@ -364,6 +365,7 @@ class Worker {
 
 constexpr const char* kWorkerHelp =
     "usage: jointlab worker --db PATH --id WORKER_ID [--wake-fd FD] [--lease SECONDS]\n"
+    "                       [--threads N]\n"
     "Internal: a worker process of `jointlab serve`, started by its supervisor.\n";
 
 bool ParseDouble(const std::string& s, double& v) {
@@ -400,7 +402,7 @@ int WorkerCommand(const std::vector<std::string>& args) {
       return kExitOk;
     }
     if (i + 1 >= args.size() ||
-        (a != "--db" && a != "--id" && a != "--wake-fd" && a != "--lease")) {
+        (a != "--db" && a != "--id" && a != "--wake-fd" && a != "--lease" && a != "--threads")) {
       std::fprintf(stderr, "jointlab worker: unknown or incomplete option %s\n%s", a.c_str(),
                    kWorkerHelp);
       return kExitUsage;
@@ -417,6 +419,12 @@ int WorkerCommand(const std::vector<std::string>& args) {
         return kExitUsage;
       }
       o.wake_fd = static_cast<int>(d);
+    } else if (a == "--threads") {
+      if (!ParseDouble(v, d) || d < 1 || d > 64 || d != std::floor(d)) {
+        std::fprintf(stderr, "jointlab worker: --threads: not 1..64: %s\n", v.c_str());
+        return kExitUsage;
+      }
+      o.threads = static_cast<int>(d);
     } else {
       if (!ParseDouble(v, d)) {
         std::fprintf(stderr, "jointlab worker: --lease: not a number: %s\n", v.c_str());

@@ -25,6 +25,7 @@ struct WorkerOptions {
   double progress_max_seconds = 1.0;   ///< ...and at least this often while a job runs
   double idle_poll_seconds = 1.0;      ///< look at the queue this often without a wakeup
   bool exit_when_orphaned = true;      ///< exit when the wake pipe's writer (the server) is gone
+  int threads = 1;  ///< threads of a job that leaves them to the runner (its share of the cores)
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

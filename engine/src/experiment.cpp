@@ -1,10 +1,13 @@
 #include "jointlab/engine/experiment.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <limits>
+#include <thread>
 
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/reference.h"
@@ -57,6 +60,7 @@ Status ExperimentOptions::Validate(double duration) const {
     return Status::Invalid("linear_order", "must be an integer in 0..4 (0 = chosen)");
   if (linear_iterations < 1 || linear_iterations > 10000)
     return Status::Invalid("linear_iterations", "must be an integer in 1..10000");
+  if (threads < 1 || threads > 64) return Status::Invalid("threads", "must be an integer in 1..64");
   JL_RETURN_IF_ERROR(joint.Validate().WithFieldPrefix("rknn.joint"));
   return Status::Ok();
 }
@@ -209,35 +213,67 @@ ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& p
                             extrapolation.dt, extrapolation.y.size()));
 }
 
-// The grey-box joint model beside the others, on the same window at the same step.
-Status FitJointBeside(const Measured& ms, const ExperimentOptions& o, ExperimentResult& x) {
+// One grey-box candidate (its RK4 substeps), fitted on the window and run past it.
+struct JointCandidate {
+  int substeps = 0;
+  Status status;
+  JointFitResult fit;
+  ModelFit extrapolation;
+  double holdout_rms_deg = 0.0;
+};
+
+void FitJointCandidate(const Measured& ms, const ExperimentOptions& o, JointCandidate& c) {
   const MeasuredRecord window{"window", ms.dt, ms.u, ms.y};
-  // Substeps 0: each candidate is fitted and the one that predicts the hold-out better is kept
-  // (the same hold-out that chooses between the structures).
-  const std::vector<int> cands = JointSubstepCandidates(o.joint);
+  JointFitOptions one = o.joint;
+  one.substeps = c.substeps;
+  auto jf = FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, one);
+  if (!jf.ok()) {
+    c.status = jf.status().WithFieldPrefix("rknn.joint");
+    return;
+  }
+  c.extrapolation = JointFitOf(jf->model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
+  c.holdout_rms_deg = HoldoutError(c.extrapolation, o.phases).rms_deg;
+  c.fit = std::move(*jf);
+}
+
+// The grey-box joint model beside the others: of the candidates (substeps 0: 2 and 4), the one
+// that predicts the hold-out better (the same hold-out that chooses between the structures).
+Status KeepJointCandidate(std::vector<JointCandidate>& cands, const Measured& ms,
+                          ExperimentResult& x) {
   double best = std::numeric_limits<double>::infinity();
   std::string tried;
+  size_t kept = 0;
   for (size_t i = 0; i < cands.size(); ++i) {
-    JointFitOptions one = o.joint;
-    one.substeps = cands[i];
-    auto jf = FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, one);
-    if (!jf.ok()) return jf.status().WithFieldPrefix("rknn.joint");
-    ModelFit extrapolation = JointFitOf(jf->model, ms.u_on, ms.y_on, ms.dt, ms.window_s);
-    const double holdout = HoldoutError(extrapolation, o.phases).rms_deg;
-    tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i]) + " substeps " +
-             Num(holdout, "%.4g") + " deg";
-    if (i == 0 || holdout < best || !std::isfinite(best)) {
-      best = holdout;
-      x.joint.model = jf->model;
-      x.joint.report = jf->report;
-      x.joint.extrapolation = std::move(extrapolation);
+    JL_RETURN_IF_ERROR(cands[i].status);
+    tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i].substeps) + " substeps " +
+             Num(cands[i].holdout_rms_deg, "%.4g") + " deg";
+    if (i == 0 || cands[i].holdout_rms_deg < best || !std::isfinite(best)) {
+      best = cands[i].holdout_rms_deg;
+      kept = i;
     }
   }
+  x.joint.model = cands[kept].fit.model;
+  x.joint.report = cands[kept].fit.report;
+  x.joint.extrapolation = std::move(cands[kept].extrapolation);
   if (cands.size() > 1)
     x.joint.report.statement += "; kept " + std::to_string(x.joint.model.substeps) +
                                 " RK4 substeps of " + tried + " (hold-out RMS)";
   x.joint.fit = JointFitOf(x.joint.model, ms.u, ms.y, ms.dt, 0.0);
   return Status::Ok();
+}
+
+// Runs the tasks on `threads` threads (the calling one among them), each task once, in order of
+// their index as threads come free. Tasks share nothing they write.
+void RunTasks(std::vector<std::function<void()>>& tasks, int threads) {
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t i; (i = next.fetch_add(1)) < tasks.size();) tasks[i]();
+  };
+  std::vector<std::thread> pool;
+  const size_t extra = std::min(tasks.size(), static_cast<size_t>(std::max(threads, 1))) - 1;
+  for (size_t t = 0; t < extra; ++t) pool.emplace_back(work);
+  work();
+  for (std::thread& t : pool) t.join();
 }
 
 // Which model the controller goes through, and the statement saying why.
@@ -417,14 +453,34 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
 
   // Phase 2a: both models on the window, both scored on the hold-out (measured on u = r after
   // the window, before switch-on), which neither has seen.
+  // The fits are independent: the longest first, on options.threads threads.
   t0 = Clock::now();
-  JL_RETURN_IF_ERROR(IdentifyWithRetry(ms, options.rknn, callbacks.on_identify, x));
-  const auto t_linear = Clock::now();
-  JL_RETURN_IF_ERROR(FitLinearBeside(ms, options, x));
-  x.linear_s = Since(t_linear);
-  const auto t_joint = Clock::now();
-  JL_RETURN_IF_ERROR(FitJointBeside(ms, options, x));
-  x.joint_s = Since(t_joint);
+  std::vector<JointCandidate> cands;
+  for (int sub : JointSubstepCandidates(options.joint)) {
+    cands.emplace_back();
+    cands.back().substeps = sub;
+  }
+  Status rknn_status, linear_status;
+  std::vector<double> joint_task_s(cands.size(), 0.0);
+  std::vector<std::function<void()>> tasks;
+  for (size_t i = cands.size(); i-- > 0;)  // 4 substeps first: the longest fit
+    tasks.push_back([&, i] {
+      const auto tj = Clock::now();
+      FitJointCandidate(ms, options, cands[i]);
+      joint_task_s[i] = Since(tj);
+    });
+  tasks.push_back(
+      [&] { rknn_status = IdentifyWithRetry(ms, options.rknn, callbacks.on_identify, x); });
+  tasks.push_back([&] {
+    const auto tl = Clock::now();
+    linear_status = FitLinearBeside(ms, options, x);
+    x.linear_s = Since(tl);
+  });
+  RunTasks(tasks, options.threads);
+  JL_RETURN_IF_ERROR(rknn_status);
+  JL_RETURN_IF_ERROR(linear_status);
+  JL_RETURN_IF_ERROR(KeepJointCandidate(cands, ms, x));
+  for (double v : joint_task_s) x.joint_s += v;
   x.identify_s = Since(t0);
   const ErrorStats rknn_holdout = HoldoutError(x.extrapolation, ph);
   const ErrorStats linear_holdout = HoldoutError(x.linear.extrapolation, ph);

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstring>
 #include <map>
 
 #include "jointlab/engine/reference.h"
@@ -102,6 +103,35 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
   // The model follows its input past the window: one identification was enough.
   EXPECT_EQ(m["rknn_attempts"], 1.0);
   EXPECT_LE(m["rknn_free_run_gap_deg"], result_->plausibility_limit_deg);
+}
+
+// The fits of phase 2a on two threads: every figure and every sample the same as on one (the
+// suite's run), bit for bit.
+TEST_F(PaperExperimentTest, TwoThreadsGiveTheSameRunBitForBit) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
+  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+  ExperimentOptions o;
+  o.threads = 2;
+  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  const auto a = Metrics(*result_), b = Metrics(*x);
+  ASSERT_EQ(a.size(), b.size());
+  for (const auto& [k, v] : a) {
+    ASSERT_TRUE(b.count(k)) << k;
+    EXPECT_EQ(std::memcmp(&v, &b.at(k), sizeof v), 0) << k << ": " << v << " vs " << b.at(k);
+  }
+  ASSERT_EQ(x->run.u.size(), result_->run.u.size());
+  EXPECT_EQ(std::memcmp(x->run.u.data(), result_->run.u.data(), 8 * x->run.u.size()), 0);
+  EXPECT_EQ(std::memcmp(x->run.phi_A.data(), result_->run.phi_A.data(), 8 * x->run.phi_A.size()),
+            0);
+  EXPECT_EQ(x->joint.model.theta, result_->joint.model.theta);
+  ExperimentOptions bad;
+  bad.threads = 0;
+  EXPECT_EQ(bad.Validate(3.5).field(), "threads");
 }
 
 TEST_F(PaperExperimentTest, ChoosesTheGreyBoxModelOnTheHoldout) {

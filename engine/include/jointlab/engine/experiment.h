@@ -50,6 +50,10 @@ struct ExperimentOptions {
   int linear_order = 0;         ///< 1..4 for the linear model; 0 = chosen on the hold-out (else 2)
   int linear_iterations = 200;  ///< Levenberg-Marquardt iterations per linear fit, 1..10000
   JointFitOptions joint;        ///< the grey-box model's fit (spec fields rknn.joint_*)
+  /// Threads for the independent fits of phase 2a (the RKNN, the linear model, each grey-box
+  /// candidate), 1..64; every figure is the same for any count (each fit is deterministic and
+  /// alone on its thread).
+  int threads = 1;
   /// Checks every field for a run of `duration` s; the status names it ("phases.measure_to",
   /// "rknn.step", "controller.preview", "linear_order").
   Status Validate(double duration) const;

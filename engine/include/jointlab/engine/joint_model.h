@@ -120,8 +120,8 @@ struct JointFitOptions {
                                 ///< better is kept (a finer step lets the friction be sharper,
                                 ///< and which fits a joint better differs from joint to joint)
   int linear_iterations = 150;  ///< first stage: gap and friction held near zero, 0..100000
-  int iterations = 1500;        ///< the full fit, shared by the restarts, 1..100000
-  int restarts = 8;             ///< (gap, friction) initialisations of the full fit, 1..16
+  int iterations = 800;         ///< the full fit, shared by the restarts, 1..100000
+  int restarts = 6;             ///< (gap, friction) initialisations of the full fit, 1..16
   int restart_iterations = 60;  ///< each restart's iterations before the best continues
   /// A gravity load on the arm (see JointModel::gravity); spec field rknn.joint_gravity.
   bool gravity = false;
