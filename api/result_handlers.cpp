@@ -50,19 +50,112 @@ void Api::Impl::GetTrajectory(const Call& c, Response& res) {
   if (!Format(c, res, csv)) return;
   auto store = Store(res);
   if (!store) return;
-  auto t = (*store)->GetTrajectory(c.params[0], c.params[1]);
-  if (!t.ok()) {
-    SendError(res, FromStatus(t.status()));
+  const std::string job = c.params[0], name = c.params[1];
+  // The head only (no samples): a missing trajectory answers as it would be read.
+  auto probe = (*store)->ReadTrajectoryColumn(job, name, 0, 0, 0);
+  if (!probe.ok()) {
+    SendError(res, FromStatus(probe.status()));
     return;
   }
-  if (csv) {
-    res.status = 200;
-    res.set_content(ArrayCsv(t->columns, t->rows, t->data), "text/csv; charset=utf-8");
+  auto list = (*store)->ListTrajectories(job);
+  if (!list.ok()) {
+    SendError(res, FromStatus(list.status()));
     return;
   }
-  SendJson(res, 200,
-           ArrayJson({{"job_id", t->job_id}, {"name", t->name}, {"dt", t->dt}}, t->columns, t->rows,
-                     t->data));
+  std::optional<storage::Trajectory> head;
+  for (storage::Trajectory& t : *list)
+    if (t.name == name) head = std::move(t);
+  if (!head) {
+    SendError(res, FromStatus(Status(StatusCode::kNotFound, "no trajectory '" + name + "'")));
+    return;
+  }
+  // Streamed in chunks read from the store as the client takes them: the server never holds
+  // the whole trajectory or its text, and a HEAD request reads no samples at all.
+  struct Cursor {
+    storage::Trajectory head;
+    bool csv = false;
+    bool started = false;
+    int column = 0;   // JSON: the column being written
+    int64_t row = 0;  // the next row (CSV) or the next row of `column` (JSON)
+  };
+  auto cur = std::make_shared<Cursor>();
+  cur->head = std::move(*head);
+  cur->head.job_id = job;
+  cur->csv = csv;
+  StorePool* stores = &pool;
+  res.status = 200;
+  res.set_chunked_content_provider(
+      csv ? "text/csv; charset=utf-8" : "application/json",
+      [cur, stores](size_t, httplib::DataSink& sink) -> bool {
+        constexpr int64_t kRows = 8192;  // rows (CSV) or values (JSON) per chunk
+        const storage::Trajectory& h = cur->head;
+        const int cols = static_cast<int>(h.columns.size());
+        std::string out;
+        if (!cur->started) {
+          cur->started = true;
+          if (cur->csv) {
+            for (int k = 0; k < cols; ++k) {
+              if (k) out += ',';
+              out += h.columns[static_cast<size_t>(k)];
+            }
+            out += '\n';
+          } else {
+            json meta = {{"job_id", h.job_id},
+                         {"name", h.name},
+                         {"dt", h.dt},
+                         {"columns", h.columns},
+                         {"rows", h.rows}};
+            out = DumpJson(meta);
+            out.pop_back();
+            out += ",\"data\":[";
+            if (cols > 0) out += '[';
+          }
+        }
+        auto lease = stores->Acquire();
+        if (!lease.ok()) return false;  // the connection is dropped: the client sees a cut
+        if (cur->csv) {
+          if (cur->row < h.rows) {
+            std::vector<std::vector<double>> part(static_cast<size_t>(cols));
+            for (int k = 0; k < cols; ++k) {
+              auto v = (*lease)->ReadTrajectoryColumn(h.job_id, h.name, k, cur->row, kRows);
+              if (!v.ok()) return false;
+              part[static_cast<size_t>(k)] = std::move(*v);
+            }
+            const size_t n = part.empty() ? 0 : part[0].size();
+            for (size_t i = 0; i < n; ++i) {
+              for (int k = 0; k < cols; ++k) {
+                if (k) out += ',';
+                AppendNumber(out, part[static_cast<size_t>(k)][i], false);
+              }
+              out += '\n';
+            }
+            cur->row += static_cast<int64_t>(n);
+          }
+          if (!out.empty() && !sink.write(out.data(), out.size())) return false;
+          if (cur->row >= h.rows) sink.done();
+          return true;
+        }
+        if (cur->column < cols) {
+          auto v = (*lease)->ReadTrajectoryColumn(h.job_id, h.name, cur->column, cur->row, kRows);
+          if (!v.ok()) return false;
+          for (size_t i = 0; i < v->size(); ++i) {
+            if (cur->row + static_cast<int64_t>(i) > 0) out += ',';
+            AppendNumber(out, (*v)[i], true);
+          }
+          cur->row += static_cast<int64_t>(v->size());
+          if (cur->row >= h.rows) {
+            out += ']';
+            ++cur->column;
+            cur->row = 0;
+            if (cur->column < cols) out += ",[";
+          }
+        }
+        const bool last = cur->column >= cols;
+        if (last) out += "]}";
+        if (!out.empty() && !sink.write(out.data(), out.size())) return false;
+        if (last) sink.done();
+        return true;
+      });
 }
 
 void Api::Impl::ListJobModels(const Call& c, Response& res) {

@@ -27,6 +27,37 @@ Result<Trajectory> PgStore::GetTrajectory(const std::string& job_id, const std::
   });
 }
 
+Result<std::vector<double>> PgStore::ReadTrajectoryColumn(const std::string& job_id,
+                                                          const std::string& name, int column,
+                                                          int64_t first_row, int64_t count) {
+  return Guard<Result<std::vector<double>>>([&]() -> Result<std::vector<double>> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    PG_ASSIGN_OR_RETURN(Res h, c_->Exec("SELECT n_columns, n_rows, octet_length(data) FROM "
+                                        "trajectories WHERE job_id = $1 AND name = $2",
+                                        {P(job_id), P(name)}));
+    if (h.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
+    const int64_t cols = h.Int(0, 0), rows = h.Int(0, 1), bytes = h.Int(0, 2);
+    if (column < 0 || column >= cols)
+      return Status::Invalid("column", "is not a column of trajectory '" + name + "'");
+    if (first_row < 0 || first_row > rows || count < 0)
+      return Status::Invalid("row", "is outside trajectory '" + name + "'");
+    if (bytes != cols * rows * 8)
+      return Status(StatusCode::kInternal, "trajectory '" + name + "' of job " + job_id +
+                                               ": its data is not columns x rows doubles");
+    const int64_t n = std::min(count, rows - first_row);
+    if (n == 0) return std::vector<double>{};
+    // substring of a bytea: only these bytes cross the connection.
+    PG_ASSIGN_OR_RETURN(
+        Res r, c_->Exec("SELECT substring(data FROM $3 FOR $4) FROM trajectories WHERE "
+                        "job_id = $1 AND name = $2",
+                        {P(job_id), P(name), P((column * rows + first_row) * 8 + 1), P(n * 8)}));
+    if (r.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
+    const std::vector<uint8_t> b = r.Blob(0, 0);
+    return internal::DecodeFloat64(b.data(), b.size(), n,
+                                   "trajectory '" + name + "' of job " + job_id);
+  });
+}
+
 Result<std::vector<Trajectory>> PgStore::ListTrajectories(const std::string& job_id) {
   return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
     JL_RETURN_IF_ERROR(RequireJob(job_id));

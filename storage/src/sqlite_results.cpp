@@ -23,6 +23,42 @@ Result<Trajectory> SqliteStore::GetTrajectory(const std::string& job_id, const s
   });
 }
 
+Result<std::vector<double>> SqliteStore::ReadTrajectoryColumn(const std::string& job_id,
+                                                              const std::string& name, int column,
+                                                              int64_t first_row, int64_t count) {
+  return Guard<Result<std::vector<double>>>([&]() -> Result<std::vector<double>> {
+    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT rowid, n_columns, n_rows, length(data) "
+                                              "FROM trajectories WHERE job_id = ?1 AND name = ?2"));
+    q.Bind(1, job_id).Bind(2, name);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return MissingPart(job_id, "trajectory '" + name + "'");
+    const int64_t rowid = q.Int(0), cols = q.Int(1), rows = q.Int(2), bytes = q.Int(3);
+    if (column < 0 || column >= cols)
+      return Status::Invalid("column", "is not a column of trajectory '" + name + "'");
+    if (first_row < 0 || first_row > rows || count < 0)
+      return Status::Invalid("row", "is outside trajectory '" + name + "'");
+    if (bytes != cols * rows * 8)
+      return Status(StatusCode::kInternal, "trajectory '" + name + "' of job " + job_id +
+                                               ": its data is not columns x rows doubles");
+    const int64_t n = std::min(count, rows - first_row);
+    std::vector<double> out(static_cast<size_t>(n));
+    if (n == 0) return out;
+    // Incremental blob I/O: only the bytes asked for leave the database file.
+    sqlite3_blob* blob = nullptr;
+    int rc = sqlite3_blob_open(db_->raw(), "main", "trajectories", "data", rowid, 0, &blob);
+    if (rc != SQLITE_OK) return SqliteStatus(rc, db_->raw(), "cannot open the trajectory");
+    std::vector<uint8_t> buf(static_cast<size_t>(n) * 8);
+    rc = sqlite3_blob_read(blob, buf.data(), static_cast<int>(buf.size()),
+                           static_cast<int>((column * rows + first_row) * 8));
+    sqlite3_blob_close(blob);
+    if (rc != SQLITE_OK) return SqliteStatus(rc, db_->raw(), "cannot read the trajectory");
+    ST_ASSIGN_OR_RETURN(out, DecodeFloat64(buf.data(), buf.size(), n,
+                                           "trajectory '" + name + "' of job " + job_id));
+    return out;
+  });
+}
+
 Result<std::vector<Trajectory>> SqliteStore::ListTrajectories(const std::string& job_id) {
   return Guard<Result<std::vector<Trajectory>>>([&]() -> Result<std::vector<Trajectory>> {
     JL_RETURN_IF_ERROR(RequireJob(job_id));

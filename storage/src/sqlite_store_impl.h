@@ -158,6 +158,9 @@ class SqliteStore final : public Store {
   Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
 
   Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
+  Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
+                                                   const std::string& name, int column,
+                                                   int64_t first_row, int64_t count) override;
 
   Result<Model> GetModel(const std::string& model_id) override;
 

@@ -543,6 +543,84 @@ long PeakRssKb(pid_t pid) {
   return -1;
 }
 
+// Reads a GET answer to its end on a fresh connection (Connection: close), keeping only its
+// head and the last bytes; returns the body's size, or -1.
+long long DrainBody(int port, const std::string& target, std::string& head, std::string& tail) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  const std::string req =
+      "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n";
+  if (::send(fd, req.data(), req.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(req.size())) {
+    ::close(fd);
+    return -1;
+  }
+  long long total = 0;
+  std::string start;
+  char buf[65536];
+  for (;;) {
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) break;
+    if (start.size() < 4096) start.append(buf, static_cast<size_t>(std::min<ssize_t>(n, 4096)));
+    tail.append(buf, static_cast<size_t>(n));
+    if (tail.size() > 256) tail.erase(0, tail.size() - 256);
+    total += n;
+  }
+  ::close(fd);
+  const size_t end = start.find("\r\n\r\n");
+  head = start.substr(0, end);
+  return end == std::string::npos ? -1 : total - static_cast<long long>(end + 4);
+}
+
+TEST_F(HostileTest, ALargeTrajectoryIsStreamedNeverHeldInTheServer) {
+  // 1.2 million samples of 8 columns (77 MB stored, about 190 MB as CSV): a HEAD, two CSV and a
+  // JSON download at once leave the server's peak memory within a few tens of MB.
+  json spec = {{"type", "simulate"},
+               {"name", "large"},
+               {"plots", false},
+               {"plant", {{"internal_step", 0.001}, {"control_period", 0.001}}},
+               {"reference", {{"duration", 1200.0}}}};
+  const std::string id = api_->SubmitOk(spec);
+  ASSERT_EQ(api_->WaitDone(id)["status"], "succeeded");
+  const std::string target = "/api/v1/jobs/" + id + "/trajectories/run";
+  const long before = PeakRssKb(server_->pid());
+  const std::string head_only = RawExchange(
+      server_->port(),
+      "HEAD " + target + "?format=csv HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n",
+      30.0, true);
+  EXPECT_EQ(RawStatus(head_only), 200) << head_only;
+  EXPECT_EQ(head_only.find("\r\n\r\n") + 4, head_only.size()) << "a HEAD answer has no body";
+  std::vector<std::thread> readers;
+  std::vector<long long> sizes(3, 0);
+  std::vector<std::string> heads(3), tails(3);
+  const char* formats[] = {"csv", "csv", "json"};
+  for (int i = 0; i < 3; ++i)
+    readers.emplace_back([&, i] {
+      sizes[static_cast<size_t>(i)] =
+          DrainBody(server_->port(), target + "?format=" + formats[i],
+                    heads[static_cast<size_t>(i)], tails[static_cast<size_t>(i)]);
+    });
+  for (std::thread& t : readers) t.join();
+  const long after = PeakRssKb(server_->pid());
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(RawStatus(heads[static_cast<size_t>(i)]), 200) << heads[static_cast<size_t>(i)];
+    EXPECT_GT(sizes[static_cast<size_t>(i)], 100ll << 20) << formats[i];
+  }
+  EXPECT_NE(tails[2].find("]]}"), std::string::npos) << "the JSON ends as a document";
+  EXPECT_NE(tails[0].find("\n0\r\n\r\n"), std::string::npos) << "the CSV's last chunk";
+  ASSERT_GT(before, 0);
+  std::printf("# server peak RSS %ld kB -> %ld kB over a HEAD and three downloads of %lld bytes\n",
+              before, after, sizes[0]);
+  EXPECT_LT(after - before, 64 * 1024) << before << " kB -> " << after << " kB";
+  EXPECT_EQ(api_->Get("/healthz").status, 200);
+}
+
 TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   const std::string target = UploadCsv(200000);
   ASSERT_FALSE(target.empty());

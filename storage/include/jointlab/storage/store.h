@@ -200,6 +200,12 @@ class Store {
   virtual Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) = 0;
   /// The job's trajectories without data (name, dt, columns, rows), by name.
   virtual Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) = 0;
+  /// Samples [first_row, first_row + count) of column `column` (0-based) of one trajectory,
+  /// clipped to its end, read without loading the rest of it (answers are streamed in chunks of
+  /// these). kInvalidArgument for a column or first row outside it (field "column", "row").
+  virtual Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
+                                                           const std::string& name, int column,
+                                                           int64_t first_row, int64_t count) = 0;
   /// One model with its weights.
   virtual Result<Model> GetModel(const std::string& model_id) = 0;
   /// The job's models, weights included (they are small), oldest first.
