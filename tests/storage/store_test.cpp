@@ -1156,6 +1156,26 @@ TEST_P(AnyStoreTest, ArraysRoundTripBitForBit) {
   ASSERT_TRUE(got_empty.ok()) << got_empty.status().ToString();
   EXPECT_EQ(got_empty->rows, 0);
   EXPECT_TRUE(got_empty->data.empty());
+  // Column slices, read without the rest: bit for bit, clipped at the end; bad columns and
+  // rows name their field, a missing trajectory names the job.
+  for (int c = 0; c < 4; ++c) {
+    auto part = s->ReadTrajectoryColumn(job.id, "big", c, 99990, 50);
+    ASSERT_TRUE(part.ok()) << part.status().ToString();
+    ASSERT_EQ(part->size(), 10u);
+    ExpectBitIdentical(*part, std::vector<double>(big.data.begin() + c * 100000 + 99990,
+                                                  big.data.begin() + (c + 1) * 100000));
+  }
+  auto awk = s->ReadTrajectoryColumn(job.id, "awkward", 3, 0, 1000);
+  ASSERT_TRUE(awk.ok());
+  ExpectBitIdentical(*awk, std::vector<double>(t.data.begin() + 3 * t.rows, t.data.end()));
+  EXPECT_TRUE(s->ReadTrajectoryColumn(job.id, "big", 0, 100000, 10)->empty());
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "big", 4, 0, 1).status().field(), "column");
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "big", -1, 0, 1).status().field(), "column");
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "big", 0, 100001, 1).status().field(), "row");
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "big", 0, 0, -1).status().field(), "row");
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "nope", 0, 0, 1).status().code(),
+            StatusCode::kNotFound);
+  EXPECT_EQ(s->ReadTrajectoryColumn(job.id, "empty", 0, 0, 5)->size(), 0u);
 
   auto list = s->ListTrajectories(job.id);
   ASSERT_TRUE(list.ok());
