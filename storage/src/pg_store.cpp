@@ -175,16 +175,27 @@ Result<std::optional<JobRecord>> PgStore::ClaimNextJob(const std::string& worker
     }
     // One statement, its own transaction: the row is locked, claimed, committed and read
     // back with its documents at once (RETURNING gives the row as this claim made it).
+    // Fair share: the oldest queued job, unless it is a study's child while that study already
+    // runs one and a job of no study waits: then that job (both candidates locked, SKIP LOCKED:
+    // concurrent claims never wait for each other, nor take the same row).
     PG_ASSIGN_OR_RETURN(
-        Res r, c_->Exec("WITH c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
-                        "lease_owner = $1, lease_deadline = $2, started_at = $3, "
-                        "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM jobs "
-                        "WHERE " +
-                            where +
-                            " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED) "
-                            "RETURNING *) SELECT " JOB_COLUMNS
-                            " FROM c JOIN job_documents d ON d.job_id = c.id",
-                        ps));
+        Res r,
+        c_->Exec("WITH oldest AS (SELECT id, parent_id FROM jobs WHERE " + where +
+                     " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED), "
+                     "top AS (SELECT id FROM jobs WHERE " +
+                     where +
+                     " AND parent_id IS NULL ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP "
+                     "LOCKED), "
+                     "pick AS (SELECT CASE WHEN o.parent_id IS NOT NULL AND EXISTS (SELECT 1 "
+                     "FROM jobs x WHERE x.parent_id = o.parent_id AND x.status = 'running') AND "
+                     "EXISTS (SELECT 1 FROM top) THEN (SELECT id FROM top) ELSE o.id END AS id "
+                     "FROM oldest o), "
+                     "c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+                     "lease_owner = $1, lease_deadline = $2, started_at = $3, "
+                     "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM pick) "
+                     "RETURNING *) SELECT " JOB_COLUMNS
+                     " FROM c JOIN job_documents d ON d.job_id = c.id",
+                 ps));
     if (r.Rows() == 0) return std::optional<JobRecord>();
     PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
     return std::optional<JobRecord>(std::move(rec));

@@ -1,4 +1,6 @@
 // The SQLite Store (sqlite_store_impl.h): a job's results, datasets, deletion and maintenance.
+#include <limits>
+
 #include "lifecycle.h"
 #include "migrations.h"
 #include "sqlite_store_impl.h"
@@ -48,6 +50,8 @@ Result<std::vector<double>> SqliteStore::ReadTrajectoryColumn(const std::string&
     sqlite3_blob* blob = nullptr;
     int rc = sqlite3_blob_open(db_->raw(), "main", "trajectories", "data", rowid, 0, &blob);
     if (rc != SQLITE_OK) return SqliteStatus(rc, db_->raw(), "cannot open the trajectory");
+    if ((column * rows + first_row + n) * 8 > std::numeric_limits<int>::max())
+      return Status(StatusCode::kInternal, "trajectory '" + name + "' is larger than 2 GiB");
     std::vector<uint8_t> buf(static_cast<size_t>(n) * 8);
     rc = sqlite3_blob_read(blob, buf.data(), static_cast<int>(buf.size()),
                            static_cast<int>((column * rows + first_row) * 8));

@@ -126,20 +126,47 @@ Result<std::optional<JobRecord>> SqliteStore::ClaimNextJob(const std::string& wo
       for (size_t i = 0; i < list->size(); ++i) sql += (i ? ", ?" : "?") + std::to_string(++n);
       sql += ")";
     }
-    sql += " ORDER BY created_at, id LIMIT 1";
+    // Fair share: the oldest queued job, unless it is a study's child while that study already
+    // runs one and a job of no study waits: then that job. A study of thousands of children
+    // never holds every worker while other users' jobs wait behind it.
+    const std::string oldest = "SELECT id, coalesce(parent_id, '') FROM jobs WHERE " +
+                               sql.substr(sql.find("status = 'queued'")) +
+                               " ORDER BY created_at, id LIMIT 1";
+    const std::string top_level = "SELECT id, '' FROM jobs WHERE " +
+                                  sql.substr(sql.find("status = 'queued'")) +
+                                  " AND (parent_id IS NULL OR parent_id = '') "
+                                  "ORDER BY created_at, id LIMIT 1";
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    std::string id;
-    {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(sql));
+    std::string id, parent;
+    auto pick = [&](const std::string& text, bool& found) -> Status {
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(text));
       int at = 0;
       for (const auto* list : {&scope.only_types, &scope.except_types})
         for (const std::string& t : *list) q.Bind(++at, t);
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (!row) {
-        JL_RETURN_IF_ERROR(txn.Commit());
-        return std::optional<JobRecord>();
+      ST_ASSIGN_OR_RETURN(found, q.Step());
+      if (found) {
+        id = q.Text(0);
+        parent = q.Text(1);
       }
-      id = q.Text(0);
+      return Status::Ok();
+    };
+    bool found = false;
+    JL_RETURN_IF_ERROR(pick(oldest, found));
+    if (!found) {
+      JL_RETURN_IF_ERROR(txn.Commit());
+      return std::optional<JobRecord>();
+    }
+    if (!parent.empty()) {
+      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT EXISTS (SELECT 1 FROM jobs WHERE "
+                                                "parent_id = ?1 AND status = 'running')"));
+      q.Bind(1, parent);
+      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (row && q.Int(0) != 0) {
+        const std::string child = id;
+        bool other = false;
+        JL_RETURN_IF_ERROR(pick(top_level, other));
+        if (!other) id = child;
+      }
     }
     {
       ST_ASSIGN_OR_RETURN(Query q,

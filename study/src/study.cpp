@@ -260,6 +260,7 @@ Status ParseObjective(const json& doc, StudySpec& s,
 }
 
 constexpr int kMaxBayesianBudget = 500;
+constexpr int kMaxStudyJobs = 10000;  // children of one study
 
 Status ParseMethod(const json& doc, StudySpec& s) {
   const std::string m = doc.contains("method") && doc["method"].is_string()
@@ -273,7 +274,9 @@ Status ParseMethod(const json& doc, StudySpec& s) {
     s.method = Method::kBayesian;
   else
     return Status::Invalid("method", "must be grid, random or bayesian");
-  auto max_jobs = IntField(doc, "max_jobs", 1, 100000, 500);
+  // A study of more children than this is a list that outgrows its document (60 MB at 100 000)
+  // and the queue: split it.
+  auto max_jobs = IntField(doc, "max_jobs", 1, kMaxStudyJobs, 500);
   if (!max_jobs.ok()) return max_jobs.status();
   s.max_jobs = *max_jobs;
   if (s.method == Method::kGrid) {

@@ -1673,6 +1673,36 @@ TEST_P(AnyStoreTest, PostgresMigratesOnceAndRefusesForeignAndNewerDatabases) {
   EXPECT_EQ(down.status().code(), StatusCode::kUnavailable);
 }
 
+// Fair share: a study's children queued first do not hold every worker while a job of no study
+// waits. The oldest job is claimed unless it is a child whose study already runs one and another
+// user's job waits; with nothing else waiting, the study's children take every worker.
+TEST_P(AnyStoreTest, AStudysChildrenLeaveRoomForOtherUsersJobs) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const JobRecord study = Create(*s, "study", "the study");
+  std::vector<std::string> children;
+  for (int i = 0; i < 3; ++i) {
+    NewJob c = Job("simulation", "child " + std::to_string(i));
+    c.parent_id = study.id;
+    auto r = s->CreateJob(c);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    children.push_back(r->id);
+    clock_.Advance(1.0);
+  }
+  const JobRecord user = Create(*s, "simulation", "another user's job");
+  const ClaimScope workers{{}, {"study"}};
+  auto claim = [&](const std::string& w) -> std::string {
+    auto r = s->ClaimNextJob(w, 30.0, *clock_.now, workers);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    return r.ok() && r->has_value() ? (*r)->id : std::string();
+  };
+  EXPECT_EQ(claim("w1"), children[0]);  // the oldest: its study runs nothing yet
+  EXPECT_EQ(claim("w2"), user.id);      // the study runs one, a job of no study waits
+  EXPECT_EQ(claim("w3"), children[1]);  // nothing else waits: the study takes the workers
+  EXPECT_EQ(claim("w4"), children[2]);
+  EXPECT_EQ(claim("w5"), "");
+}
+
 // A job queued by one connection wakes another that waits (PostgreSQL: LISTEN/NOTIFY); SQLite
 // says it cannot tell (its supervisor wakes its own workers).
 TEST_P(AnyStoreTest, WaitForQueuedHearsOfAJobQueuedByAnotherConnection) {

@@ -108,14 +108,22 @@ TEST(StudySpecTest, ABayesianStudyOfMoreThan500ConfigurationsIsRefused) {
                                 {"method", "bayesian"},
                                 {"budget", 12000},
                                 {"initial", 12000},
-                                {"max_jobs", 100000}});
+                                {"max_jobs", 10000}});
   EXPECT_EQ(st.field(), "budget");
   EXPECT_NE(st.message().find("500"), std::string::npos) << st.message();
   EXPECT_TRUE(ParseError({{"parameters", params}, {"method", "bayesian"}, {"budget", 500}}).ok());
   EXPECT_TRUE(
       ParseError(
-          {{"parameters", params}, {"method", "random"}, {"budget", 12000}, {"max_jobs", 100000}})
+          {{"parameters", params}, {"method", "random"}, {"budget", 10000}, {"max_jobs", 10000}})
           .ok());
+}
+
+TEST(StudySpecTest, AStudyHasAtMostTenThousandChildren) {
+  // 100 000 children made a 60 MB study document and a queue of ten minutes for everyone.
+  const Status st = ParseError({{"seeds", 3}, {"max_jobs", 10001}});
+  EXPECT_EQ(st.field(), "max_jobs");
+  EXPECT_NE(st.message().find("1..10000"), std::string::npos) << st.message();
+  EXPECT_TRUE(ParseError({{"seeds", 3}, {"max_jobs", 10000}}).ok());
 }
 
 TEST(StudySpecTest, ConstraintsTakeTheirDirectionFromTheMetric) {
