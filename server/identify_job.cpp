@@ -2,11 +2,15 @@
 // linear + neural model, the paper's RKNN or both and keeps one, and scores each record
 // against the linear model and y = u.
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <limits>
 #include <map>
+#include <mutex>
 #include <optional>
+#include <thread>
 
 #include "job_common.h"
 #include "jointlab/engine/identify.h"
@@ -231,6 +235,19 @@ struct Fitted {
   }
 };
 
+// Runs the tasks on `threads` threads (the calling one among them), each once.
+void RunParallel(std::vector<std::function<void()>>& tasks, int threads) {
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t i; (i = next.fetch_add(1)) < tasks.size();) tasks[i]();
+  };
+  std::vector<std::thread> pool;
+  const size_t want = std::min(tasks.size(), static_cast<size_t>(std::max(threads, 1)));
+  for (size_t t = 1; t < want; ++t) pool.emplace_back(work);
+  work();
+  for (std::thread& t : pool) t.join();
+}
+
 // Fits what spec.structure asks for: the linear + neural model unless "rknn", the paper's RKNN
 // for "rknn" and for "auto" on one fit record; the linear model alone when there is no hybrid.
 Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const RunContext& ctx) {
@@ -241,17 +258,50 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
   const bool try_joint = spec.structure == "joint" || spec.structure == "auto";
   const int parts = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0) + (try_joint ? 1 : 0);
   const engine::IterationCallback relay = Relay(ctx, "identify");
-  // Progress over every fit in turn on one 0..iterations scale.
-  auto part_relay = [&](int part) -> engine::IterationCallback {
-    const int n = spec.rknn.optimizer.max_iterations;
-    return [&relay, part, n, parts](int it, double obj) {
-      return relay((part * n + it) / parts, obj);
+  // The fits are independent and run on `threads` threads (each alone on its thread: the same
+  // models for any count). Progress is the sum of the parts' on one 0..iterations scale; the
+  // relay is called under a lock.
+  const int n = spec.rknn.optimizer.max_iterations;
+  std::mutex progress_mu;
+  std::vector<int> at(3, 0);
+  auto part_relay = [&](int part, int scale_total) -> engine::IterationCallback {
+    return [&, part, scale_total](int it, double obj) {
+      std::lock_guard<std::mutex> lock(progress_mu);
+      at[static_cast<size_t>(part)] = scale_total > 0 ? it * n / std::max(1, scale_total) : it;
+      return relay((at[0] + at[1] + at[2]) / parts, obj);
     };
   };
   const auto t1 = Clock::now();
+  Result<engine::LinearNeuralResult> h = Status(StatusCode::kInternal, "not fitted");
+  Result<engine::IdentifyResult> id = Status(StatusCode::kInternal, "not fitted");
+  Result<engine::JointFitResult> j = Status(StatusCode::kInternal, "not fitted");
+  std::vector<std::function<void()>> tasks;
+  // The grey-box fits first: the longest on measured records.
+  if (try_joint)
+    tasks.push_back([&] {
+      // The gravity term reads the absolute angle in rad; a linear axis gets a constant load.
+      engine::JointFitOptions jo = spec.joint;
+      jo.radians_per_unit = in.unit == Unit::kRad   ? 1.0
+                            : in.unit == Unit::kDeg ? 3.14159265358979323846 / 180.0
+                                                    : 0.0;
+      const int total = (spec.joint.linear_iterations + spec.joint.iterations) *
+                        static_cast<int>(engine::JointSubstepCandidates(spec.joint).size());
+      j = engine::FitJointModel(in.fit_recs, in.val_recs, in.step, spec.rknn.time_scale,
+                                spec.rknn.angle_scale, jo, part_relay(2, total));
+    });
+  if (try_hybrid)
+    tasks.push_back([&] {
+      h = engine::IdentifyLinearNeural(in.fit_recs, in.val_recs, spec.rknn, spec.linear,
+                                       part_relay(0, 0));
+    });
+  if (try_pure)
+    tasks.push_back([&] {
+      const Measured& m = in.recs.front();
+      id = engine::Identify(m.u, m.y, m.dt, spec.rknn, part_relay(1, 0));
+    });
+  RunParallel(tasks, spec.threads > 0 ? spec.threads : std::max(1, ctx.threads));
+  // Errors and cancellations in the serial order.
   if (try_hybrid) {
-    auto h = engine::IdentifyLinearNeural(in.fit_recs, in.val_recs, spec.rknn, spec.linear,
-                                          part_relay(0));
     if (!h.ok()) {
       const std::string field = h.status().field();
       const bool record = field.rfind("data", 0) == 0 || field.rfind("validation", 0) == 0;
@@ -263,8 +313,6 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
     f.linear = f.hybrid->model.linear;
   }
   if (try_pure) {
-    const Measured& m = in.recs.front();
-    auto id = engine::Identify(m.u, m.y, m.dt, spec.rknn, part_relay(try_hybrid ? 1 : 0));
     if (!id.ok())
       return id.status().WithFieldPrefix(id.status().field().rfind("data", 0) == 0 ? "" : "rknn");
     if (id->report.cancelled)
@@ -272,20 +320,6 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
     f.pure = std::move(*id);
   }
   if (try_joint) {
-    const int part = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0);
-    const int total = (spec.joint.linear_iterations + spec.joint.iterations) *
-                      static_cast<int>(engine::JointSubstepCandidates(spec.joint).size());
-    const int n = spec.rknn.optimizer.max_iterations;
-    auto jrelay = [&relay, part, n, parts, total](int it, double obj) {
-      return relay((part * n + it * n / std::max(1, total)) / parts, obj);
-    };
-    // The gravity term reads the absolute angle in rad; a linear axis gets a constant load.
-    engine::JointFitOptions jo = spec.joint;
-    jo.radians_per_unit = in.unit == Unit::kRad   ? 1.0
-                          : in.unit == Unit::kDeg ? 3.14159265358979323846 / 180.0
-                                                  : 0.0;
-    auto j = engine::FitJointModel(in.fit_recs, in.val_recs, in.step, spec.rknn.time_scale,
-                                   spec.rknn.angle_scale, jo, jrelay);
     if (!j.ok()) {
       const std::string field = j.status().field();
       const bool record = field.rfind("data", 0) == 0 || field.rfind("validation", 0) == 0;

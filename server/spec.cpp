@@ -333,7 +333,8 @@ void VisitJob(IO& io, JobSpec& s) {
     }
   }
   io.Bool("plots", s.plots);
-  if (s.type == JobType::kExperiment) io.Int("threads", s.threads, 0, 64);
+  if (s.type == JobType::kExperiment || s.type == JobType::kIdentify)
+    io.Int("threads", s.threads, 0, 64);
   io.Object("plant", s, [](auto& sub, JobSpec& js) { VisitPlant(sub, js); });
   io.Object("reference", s.reference,
             [](auto& sub, ReferenceSection& r) { VisitReference(sub, r); });

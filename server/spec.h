@@ -111,8 +111,9 @@ struct JobSpec {
   /// Draw the job's standard plots when it ends (PNG artifacts). false: none are drawn or stored
   /// (many short jobs, a study's children): the job's figures and trajectories are the same.
   bool plots = true;
-  /// Threads for an experiment's independent fits, 0..64; 0 = the runner's default (a worker's
-  /// share of the cores, all cores for `jointlab run`). Figures do not depend on it.
+  /// Threads for an experiment's or identify job's independent fits, 0..64; 0 = the runner's
+  /// default (a worker's share of the cores, all cores for `jointlab run`). Figures do not depend
+  /// on it.
   int threads = 0;
 };
 

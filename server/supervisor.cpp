@@ -185,8 +185,8 @@ Status Supervisor::Spawn(Slot& slot) {
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
   const char* exe = o_.exe.c_str();
-#if defined(__SANITIZE_ADDRESS__)
-  const double memory_mb = 0.0;  // ASan reserves terabytes of shadow address space
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  const double memory_mb = 0.0;  // ASan and TSan reserve terabytes of shadow address space
 #else
   const double memory_mb = o_.worker_memory_mb;
 #endif

@@ -124,6 +124,15 @@ TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   const json& c = sel["candidates"];
   ASSERT_TRUE(c.contains("rknn_rmse") && c.contains("linear_rknn_rmse") && c.contains("joint_rmse"))
       << sel.dump();
+  // The three fits on two threads: the same figures and the same model, bit for bit.
+  const JobOutput par = RunSpec({{"type", "identify"},
+                                 {"threads", 2},
+                                 {"rknn", {{"iterations", 40}, {"restarts", 1}}},
+                                 {"validation", validation}});
+  EXPECT_EQ(par.metrics, out.metrics);
+  EXPECT_EQ(par.reports["selection"]["candidates"], c);
+  ASSERT_EQ(par.models.size(), out.models.size());
+  EXPECT_EQ(par.models[0].weights, out.models[0].weights);
   EXPECT_EQ(c["on"], "validation");
   const std::string kept = ExpectedKept(c);
   EXPECT_EQ(sel["structure"], kept) << sel.dump();
