@@ -2,7 +2,6 @@
 // linear + neural model, the paper's RKNN or both and keeps one, and scores each record
 // against the linear model and y = u.
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -10,7 +9,6 @@
 #include <map>
 #include <mutex>
 #include <optional>
-#include <thread>
 
 #include "job_common.h"
 #include "jointlab/engine/identify.h"
@@ -18,6 +16,7 @@
 #include "jointlab/engine/linear_neural.h"
 #include "jointlab/engine/linear_oe.h"
 #include "jointlab/engine/metrics.h"
+#include "jointlab/engine/parallel.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
 
@@ -235,19 +234,6 @@ struct Fitted {
   }
 };
 
-// Runs the tasks on `threads` threads (the calling one among them), each once.
-void RunParallel(std::vector<std::function<void()>>& tasks, int threads) {
-  std::atomic<size_t> next{0};
-  auto work = [&] {
-    for (size_t i; (i = next.fetch_add(1)) < tasks.size();) tasks[i]();
-  };
-  std::vector<std::thread> pool;
-  const size_t want = std::min(tasks.size(), static_cast<size_t>(std::max(threads, 1)));
-  for (size_t t = 1; t < want; ++t) pool.emplace_back(work);
-  work();
-  for (std::thread& t : pool) t.join();
-}
-
 // Fits what spec.structure asks for: the linear + neural model unless "rknn", the paper's RKNN
 // for "rknn" and for "auto" on one fit record; the linear model alone when there is no hybrid.
 Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const RunContext& ctx) {
@@ -299,7 +285,7 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
       const Measured& m = in.recs.front();
       id = engine::Identify(m.u, m.y, m.dt, spec.rknn, part_relay(1, 0));
     });
-  RunParallel(tasks, spec.threads > 0 ? spec.threads : std::max(1, ctx.threads));
+  engine::RunInParallel(tasks, spec.threads > 0 ? spec.threads : std::max(1, ctx.threads));
   // Errors and cancellations in the serial order.
   if (try_hybrid) {
     if (!h.ok()) {

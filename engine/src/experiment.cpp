@@ -1,15 +1,14 @@
 #include "jointlab/engine/experiment.h"
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <functional>
 #include <limits>
-#include <thread>
 
 #include "jointlab/engine/metrics.h"
+#include "jointlab/engine/parallel.h"
 #include "jointlab/engine/reference.h"
 
 namespace jointlab::engine {
@@ -262,20 +261,6 @@ Status KeepJointCandidate(std::vector<JointCandidate>& cands, const Measured& ms
   return Status::Ok();
 }
 
-// Runs the tasks on `threads` threads (the calling one among them), each task once, in order of
-// their index as threads come free. Tasks share nothing they write.
-void RunTasks(std::vector<std::function<void()>>& tasks, int threads) {
-  std::atomic<size_t> next{0};
-  auto work = [&] {
-    for (size_t i; (i = next.fetch_add(1)) < tasks.size();) tasks[i]();
-  };
-  std::vector<std::thread> pool;
-  const size_t extra = std::min(tasks.size(), static_cast<size_t>(std::max(threads, 1))) - 1;
-  for (size_t t = 0; t < extra; ++t) pool.emplace_back(work);
-  work();
-  for (std::thread& t : pool) t.join();
-}
-
 // Which model the controller goes through, and the statement saying why.
 void ChooseModel(const ExperimentOptions& o, ExperimentResult& x) {
   const ExperimentPhases& ph = o.phases;
@@ -476,7 +461,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     linear_status = FitLinearBeside(ms, options, x);
     x.linear_s = Since(tl);
   });
-  RunTasks(tasks, options.threads);
+  RunInParallel(tasks, options.threads);
   JL_RETURN_IF_ERROR(rknn_status);
   JL_RETURN_IF_ERROR(linear_status);
   JL_RETURN_IF_ERROR(KeepJointCandidate(cands, ms, x));
