@@ -37,14 +37,10 @@ Result<std::vector<double>> PgStore::ReadTrajectoryColumn(const std::string& job
                                         {P(job_id), P(name)}));
     if (h.Rows() == 0) return MissingPart(job_id, "trajectory '" + name + "'");
     const int64_t cols = h.Int(0, 0), rows = h.Int(0, 1), bytes = h.Int(0, 2);
-    if (column < 0 || column >= cols)
-      return Status::Invalid("column", "is not a column of trajectory '" + name + "'");
-    if (first_row < 0 || first_row > rows || count < 0)
-      return Status::Invalid("row", "is outside trajectory '" + name + "'");
-    if (bytes != cols * rows * 8)
-      return Status(StatusCode::kInternal, "trajectory '" + name + "' of job " + job_id +
-                                               ": its data is not columns x rows doubles");
-    const int64_t n = std::min(count, rows - first_row);
+    int64_t n = 0;
+    JL_RETURN_IF_ERROR(internal::CheckTrajectorySlice("trajectory '" + name + "' of job " + job_id,
+                                                      cols, rows, bytes, column, first_row, count,
+                                                      n));
     if (n == 0) return std::vector<double>{};
     // substring of a bytea: only these bytes cross the connection.
     PG_ASSIGN_OR_RETURN(

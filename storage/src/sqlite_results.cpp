@@ -36,14 +36,9 @@ Result<std::vector<double>> SqliteStore::ReadTrajectoryColumn(const std::string&
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
     if (!row) return MissingPart(job_id, "trajectory '" + name + "'");
     const int64_t rowid = q.Int(0), cols = q.Int(1), rows = q.Int(2), bytes = q.Int(3);
-    if (column < 0 || column >= cols)
-      return Status::Invalid("column", "is not a column of trajectory '" + name + "'");
-    if (first_row < 0 || first_row > rows || count < 0)
-      return Status::Invalid("row", "is outside trajectory '" + name + "'");
-    if (bytes != cols * rows * 8)
-      return Status(StatusCode::kInternal, "trajectory '" + name + "' of job " + job_id +
-                                               ": its data is not columns x rows doubles");
-    const int64_t n = std::min(count, rows - first_row);
+    int64_t n = 0;
+    JL_RETURN_IF_ERROR(CheckTrajectorySlice("trajectory '" + name + "' of job " + job_id, cols,
+                                            rows, bytes, column, first_row, count, n));
     std::vector<double> out(static_cast<size_t>(n));
     if (n == 0) return out;
     // Incremental blob I/O: only the bytes asked for leave the database file.

@@ -3,6 +3,7 @@
 // hold, and the wording of a requeue. Not a public header.
 #pragma once
 
+#include <algorithm>
 #include <climits>
 #include <cmath>
 #include <cstdint>
@@ -57,6 +58,20 @@ struct Float64Bytes {
 };
 
 // A 2-D array (trajectory or dataset) as validated on write.
+/// A column slice of a stored trajectory (ReadTrajectoryColumn): the column and first row inside
+/// it, the stored bytes columns x rows doubles; `n` gets the samples to read (clipped at the end).
+inline Status CheckTrajectorySlice(const std::string& what, int64_t cols, int64_t rows,
+                                   int64_t bytes, int column, int64_t first_row, int64_t count,
+                                   int64_t& n) {
+  if (column < 0 || column >= cols) return Status::Invalid("column", "is not a column of " + what);
+  if (first_row < 0 || first_row > rows || count < 0)
+    return Status::Invalid("row", "is outside " + what);
+  if (bytes != cols * rows * 8)
+    return Status(StatusCode::kInternal, what + ": its data is not columns x rows doubles");
+  n = std::min(count, rows - first_row);
+  return Status::Ok();
+}
+
 inline Status CheckArray(double dt, const std::vector<std::string>& columns, int64_t rows,
                          const std::vector<double>& data) {
   if (!std::isfinite(dt) || dt <= 0) return Status::Invalid("dt", "must be finite and > 0");

@@ -95,6 +95,24 @@ class ScaleOutTest : public ::testing::Test {
     }
     fronts_.clear();
     if (!db_.empty()) Psql(base_, "DROP DATABASE IF EXISTS " + db_ + " WITH (FORCE)");
+    for (const std::string& name : own_) Cluster(name, "stop");
+  }
+  // A PostgreSQL cluster of the test's own (tests/support/pg_cluster.sh, in dir_/name; `extra`
+  // "durable" for fsync on), stopped at TearDown. Its URL, "" when it did not start.
+  std::string OwnCluster(const std::string& name, const std::string& extra = "") {
+    if (Cluster(name, "start", extra) != 0) return "";
+    own_.push_back(name);
+    std::ifstream in(dir_.path() + "/" + name + "/url");
+    std::string url;
+    std::getline(in, url);
+    return url;
+  }
+  // pg_cluster.sh `command` (restart, down, up, stop) on the own cluster `name`; its status.
+  int Cluster(const std::string& name, const std::string& command, const std::string& arg = "") {
+    return std::system(("bash " + std::string(JOINTLAB_SOURCE_DIR) +
+                        "/tests/support/pg_cluster.sh " + command + " " + dir_.path() + "/" + name +
+                        " " + arg + " >/dev/null")
+                           .c_str());
   }
   // A worker pool in a process group of its own (standing in for a machine).
   pid_t StartPool(int workers, const std::string& url = {}) {
@@ -129,6 +147,7 @@ class ScaleOutTest : public ::testing::Test {
   TempDir dir_;
   std::string base_, db_, url_;
   std::vector<pid_t> pools_;
+  std::vector<std::string> own_;  // clusters of OwnCluster, stopped at TearDown
   std::vector<std::unique_ptr<Server>> fronts_;
 };
 
@@ -208,16 +227,8 @@ TEST_F(ScaleOutTest, FiveHundredJobsOnThreeFrontEndsAndFourPoolsEachEndOnce) {
 // worker processes drains them. Every job succeeds once; the rates are reported, not asserted
 // (this machine has 2 cores for 8 workers, the front end and the database).
 TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
-  const std::string pg = dir_.path() + "/durable";
-  const std::string script = std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh";
-  ASSERT_EQ(std::system(("bash " + script + " start " + pg + " durable").c_str()), 0);
-  struct Stop {
-    std::string cmd;
-    ~Stop() { (void)std::system(cmd.c_str()); }
-  } stop{"bash " + script + " stop " + pg};
-  std::ifstream in(pg + "/url");
-  std::string url;
-  std::getline(in, url);
+  const std::string url = OwnCluster("durable", "durable");
+  ASSERT_FALSE(url.empty());
   ASSERT_EQ(PsqlValue(url, "SHOW fsync"), "on");
   ASSERT_EQ(PsqlValue(url, "SHOW synchronous_commit"), "on");
   fronts_.push_back(StartFront(0, "durable-front", url));
@@ -268,17 +279,8 @@ TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
 // connections, and every job submitted succeeds exactly once. Its own cluster: the shared one
 // serves the other tests.
 TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
-  const std::string pg = dir_.path() + "/restarted";
-  const std::string script =
-      "bash " + std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh ";
-  ASSERT_EQ(std::system((script + "start " + pg).c_str()), 0);
-  struct Stop {
-    std::string cmd;
-    ~Stop() { (void)std::system(cmd.c_str()); }
-  } stop{script + "stop " + pg};
-  std::ifstream in(pg + "/url");
-  std::string url;
-  std::getline(in, url);
+  const std::string url = OwnCluster("restarted");
+  ASSERT_FALSE(url.empty());
   fronts_.push_back(StartFront(0, "restarted-front", url));
   ASSERT_TRUE(fronts_[0]);
   StartPool(2, url);
@@ -310,7 +312,7 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
   };
   for (int i = 0; i < 3; ++i) submit("before");
   for (const char* mode : {"fast", "immediate"}) {
-    ASSERT_EQ(std::system((script + "restart " + pg + " " + mode + " >/dev/null").c_str()), 0);
+    ASSERT_EQ(Cluster("restarted", "restart", mode), 0);
     for (int i = 0; i < 3; ++i) submit(std::string("after restart -m ") + mode);
   }
   ASSERT_EQ(Psql(url,
@@ -318,7 +320,7 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
                  "pg_backend_pid() AND datname IS NOT NULL"),
             0);
   for (int i = 0; i < 3; ++i) submit("after pg_terminate_backend");
-  ASSERT_EQ(std::system((script + "down " + pg).c_str()), 0);
+  ASSERT_EQ(Cluster("restarted", "down"), 0);
   {
     json spec = Trivial(1000);
     const double t0 = Now();
@@ -329,7 +331,7 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
     EXPECT_EQ(r.doc["error"]["code"], "unavailable") << r.body;
   }
   std::this_thread::sleep_for(std::chrono::seconds(3));
-  ASSERT_EQ(std::system((script + "up " + pg).c_str()), 0);
+  ASSERT_EQ(Cluster("restarted", "up"), 0);
   for (int i = 0; i < 3; ++i) submit("after the outage");
   EXPECT_EQ(ids.size(), 15u);
   ASSERT_TRUE(WaitFor(
@@ -349,22 +351,13 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
 // A worker pool started while its database is down (the same boot, a failover) waits for it
 // instead of exiting, and runs jobs once it is there.
 TEST_F(ScaleOutTest, APoolStartedBeforeItsDatabaseWaitsForIt) {
-  const std::string pg = dir_.path() + "/late";
-  const std::string script =
-      "bash " + std::string(JOINTLAB_SOURCE_DIR) + "/tests/support/pg_cluster.sh ";
-  ASSERT_EQ(std::system((script + "start " + pg).c_str()), 0);
-  struct Stop {
-    std::string cmd;
-    ~Stop() { (void)std::system(cmd.c_str()); }
-  } stop{script + "stop " + pg};
-  std::ifstream in(pg + "/url");
-  std::string url;
-  std::getline(in, url);
-  ASSERT_EQ(std::system((script + "down " + pg).c_str()), 0);
+  const std::string url = OwnCluster("late");
+  ASSERT_FALSE(url.empty());
+  ASSERT_EQ(Cluster("late", "down"), 0);
   const pid_t pool = StartPool(1, url);
   std::this_thread::sleep_for(std::chrono::seconds(2));
   EXPECT_EQ(::waitpid(pool, nullptr, WNOHANG), 0) << "the pool exited instead of waiting";
-  ASSERT_EQ(std::system((script + "up " + pg).c_str()), 0);
+  ASSERT_EQ(Cluster("late", "up"), 0);
   fronts_.push_back(StartFront(0, "late-front", url));
   ASSERT_TRUE(fronts_[0]);
   Api api(fronts_[0]->port());

@@ -334,20 +334,28 @@ class Api {
   std::string token_;
 };
 
-/// Sends `request` bytes on a fresh connection and reads the first complete response (or, with
-/// `until_close`, everything until the server closes), at most `timeout` seconds. Returns what
-/// came back ("" when nothing).
-inline std::string RawExchange(int port, const std::string& request, double timeout = 30.0,
-                               bool until_close = false) {
+/// A blocking TCP connection to 127.0.0.1:port, or -1.
+inline int ConnectLoopback(int port) {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (fd < 0) return -1;
   sockaddr_in a{};
   a.sin_family = AF_INET;
   a.sin_port = htons(static_cast<uint16_t>(port));
   a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
   if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
     ::close(fd);
-    return "";
+    return -1;
   }
+  return fd;
+}
+
+/// Sends `request` bytes on a fresh connection and reads the first complete response (or, with
+/// `until_close`, everything until the server closes), at most `timeout` seconds. Returns what
+/// came back ("" when nothing).
+inline std::string RawExchange(int port, const std::string& request, double timeout = 30.0,
+                               bool until_close = false) {
+  const int fd = ConnectLoopback(port);
+  if (fd < 0) return "";
   size_t off = 0;
   const double end = Now() + timeout;
   ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) | O_NONBLOCK);
@@ -394,15 +402,8 @@ inline std::string RawExchange(int port, const std::string& request, double time
 /// 100-continue does, Python's urllib say), then reads until the server closes, at most `timeout`
 /// seconds. Returns what came back; "" when the send failed (a reset: the answer was lost).
 inline std::string SendAllThenRead(int port, const std::string& request, double timeout = 30.0) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_port = htons(static_cast<uint16_t>(port));
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-    ::close(fd);
-    return "";
-  }
+  const int fd = ConnectLoopback(port);
+  if (fd < 0) return "";
   timeval tv{static_cast<time_t>(timeout), 0};
   ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
   ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);

@@ -89,7 +89,7 @@ struct ControllerOptions {
   double guard_floor = 0.1;   ///< the guard_factor check passes anyway when the hold-out error is
                               ///< at most this share of the tracking error there: a model whose
                               ///< window error is tiny is not refused for being 3x of almost
-                             ///< nothing when it knows the joint 10x better than the error; 0 = off
+  ///< nothing when it knows the joint 10x better than the error; 0 = off
   bool guard_prediction = true;  ///< ... and the model must predict that the controller tracks the
                                  ///< reference better than u = r: lower RMS from switch-on to the
                                  ///< end, lower maximum on the settled window
