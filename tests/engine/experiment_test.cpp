@@ -51,16 +51,22 @@ ExperimentOptions With(const IdentifyOptions& rknn, const ControllerOptions& c,
   return o;
 }
 
+// The paper's experiment (3.5 s of its sine, the preview past its end) with these options.
+Result<ExperimentResult> RunPaper(const ExperimentOptions& o) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  if (!plant.ok()) return plant.status();
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
+  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+  return RunExperiment(*plant, r, pre, nullptr, o);
+}
+
 class PaperExperimentTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-    ReferenceSpec ref;
-    ref.duration = 3.6;
-    const std::vector<double> r_long = *SampleReference(ref, 1e-3);
-    const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
-    const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
-    auto x = RunExperiment(*plant, r, pre, nullptr, ExperimentOptions{});
+    auto x = RunPaper(ExperimentOptions{});
     ASSERT_TRUE(x.ok()) << x.status().ToString();
     result_ = new ExperimentResult(std::move(*x));
   }
@@ -108,15 +114,9 @@ TEST_F(PaperExperimentTest, IdentifiesAndCompensates) {
 // The fits of phase 2a on two threads: every figure and every sample the same as on one (the
 // suite's run), bit for bit.
 TEST_F(PaperExperimentTest, TwoThreadsGiveTheSameRunBitForBit) {
-  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-  ReferenceSpec ref;
-  ref.duration = 3.6;
-  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
-  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
-  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
   ExperimentOptions o;
   o.threads = 2;
-  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  auto x = RunPaper(o);
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   const auto a = Metrics(*result_), b = Metrics(*x);
   ASSERT_EQ(a.size(), b.size());
