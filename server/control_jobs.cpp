@@ -25,13 +25,16 @@ json ControllerReportJson(const engine::ControllerResult& c, double factor,
   json j = OptimizerReportJson(c.report);
   j["training"] = c.stages.size() == 1 && c.stages[0].name == "cost" ? "cost" : "optimal_input";
   json stages = json::array();
-  for (const engine::ControllerStage& s : c.stages)
-    stages.push_back({{"stage", s.name},
-                      {"termination", engine::TerminationName(s.report.termination)},
-                      {"iterations", s.report.iterations},
-                      {"wall_s", s.report.wall_s},
-                      {"predicted_max_error_" + unit, s.predicted_max_error * factor},
-                      {"predicted_rmse_" + unit, s.predicted_rmse * factor}});
+  for (const engine::ControllerStage& s : c.stages) {
+    json st = {{"stage", s.name},
+               {"termination", engine::TerminationName(s.report.termination)},
+               {"iterations", s.report.iterations},
+               {"wall_s", s.report.wall_s},
+               {"predicted_max_error_" + unit, s.predicted_max_error * factor},
+               {"predicted_rmse_" + unit, s.predicted_rmse * factor}};
+    if (!s.start.empty()) st["start"] = s.start;
+    stages.push_back(std::move(st));
+  }
   j["stages"] = stages;
   j["max_correction_" + unit] = c.controller.max_correction * factor;
   j["max_rate_" + unit + "_s"] = c.controller.max_rate * factor;

@@ -242,6 +242,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Enum("training", c.training, kTrainings);
   Int(io, t, "optimal_iterations", c.optimal_iterations);
   io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
+  io.Bool("optimal_inverse_start", c.optimal_inverse_start);
   Int(io, t, "distill_iterations", c.distill_iterations);
   Int(io, t, "fine_tune_iterations", c.fine_tune_iterations);
   io.Bool("whiten", c.whiten);

@@ -1,5 +1,10 @@
 include(GoogleTest)
 
+# The rooms whose code runs on several threads: their tests are labelled "unit-threads" (ctest -L
+# takes a regular expression: -L unit selects them with the others, -L threads alone; the
+# ThreadSanitizer run of .ci/run runs -L threads, which holds the integration tests too).
+set(JL_THREADED_ROOMS common_tests storage_tests study_tests server_tests api_tests)
+
 # One test binary per room; one test file per module.
 function(jointlab_room_tests name dir)
   file(GLOB srcs ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cpp)
@@ -7,7 +12,11 @@ function(jointlab_room_tests name dir)
     add_executable(${name} ${srcs})
     target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # support/
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS unit
+    set(labels unit)
+    if(name IN_LIST JL_THREADED_ROOMS)
+      set(labels unit-threads)
+    endif()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS "${labels}"
                          ${JL_ROOM_TEST_PROPERTIES})
   endif()
 endfunction()
@@ -120,7 +129,7 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
                                                        JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>"
                                                        JOINTLAB_SEED_JOBS="$<TARGET_FILE:seed_jobs>")
   add_dependencies(integration_tests jointlab jl_clock_shift seed_jobs)
-  gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration TIMEOUT 600
+  gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration-threads TIMEOUT 600
                        FIXTURES_REQUIRED postgresql ENVIRONMENT JOINTLAB_TEST_PG_DIR=${JL_PG_DIR})
 endif()
 

@@ -5,7 +5,10 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <limits>
 #include <string>
+#include <variant>
 
 #include "fast_math.h"
 #include "jointlab/engine/metrics.h"
@@ -271,6 +274,42 @@ class JointTrainingRollout final : public TrainingRollout {
   JointRollout roll_;
   std::vector<double> U_, dy_, dx0_;
 };
+
+// Stage 1's start: through a grey-box model, its inverse along each trajectory (the best of four
+// friction smoothings by the stage's own cost, clipped to the bound), kept only where it scores
+// better than zero. Writes the start into d; returns what it is, in words.
+std::string InverseStart(const TrainingModel& model, const ControllerModel& c,
+                         const std::vector<ControllerTrajectory>& set, OptimalInputObjective& oi,
+                         double dmax, bool enabled, Eigen::VectorXd& d) {
+  d.setZero(oi.Dimension());
+  const JointModel* jm = std::get_if<JointModel>(&model);
+  if (!enabled || jm == nullptr || std::fabs(jm->step - c.step) > 1e-9 * c.step) return "zero";
+  Eigen::VectorXd grad, cand(d.size());
+  double best = std::numeric_limits<double>::infinity();
+  if (double f = 0.0; oi.Evaluate(d, f, grad)) best = f;
+  std::string kept = "zero";
+  for (double factor : {1.0, 3.0, 10.0, 30.0}) {
+    bool ok = true;
+    for (size_t i = 0; i < set.size() && ok; ++i) {
+      std::vector<double> r(set[i].r);
+      for (double& v : r) v *= c.angle_scale;
+      const std::vector<double> inv = jm->InverseCorrection(r, factor);
+      ok = inv.size() == r.size();
+      for (int k = 0; ok && k < set[i].length; ++k) {
+        const double v = inv[static_cast<size_t>(k)] / c.angle_scale;
+        cand[oi.Offset(i) + k] = dmax > 0.0 ? std::clamp(v, -dmax, dmax) : v;
+      }
+    }
+    double f = 0.0;
+    if (!ok || !oi.Evaluate(cand, f, grad) || !(f < best)) continue;
+    best = f;
+    d = cand;
+    char text[64];
+    std::snprintf(text, sizeof text, "inverse, friction smoothing x%g", factor);
+    kept = text;
+  }
+  return kept;
+}
 
 }  // namespace
 
@@ -651,7 +690,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   auto add_stage = [&](const char* name, const OptimizerReport& rep, std::vector<double> yh) {
     for (double& v : yh) v *= c.angle_scale;
     const ErrorStats e = ErrorOver(r_judged, yh, judged);
-    res.stages.push_back({name, rep, e.max_deg / kRadToDeg, e.rms_deg / kRadToDeg});
+    res.stages.push_back({name, rep, e.max_deg / kRadToDeg, e.rms_deg / kRadToDeg, ""});
   };
   // Progress over every stage in turn, as one count that never steps back.
   int done = 0;
@@ -680,6 +719,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
       lo = Eigen::VectorXd::Constant(oi.Dimension(), -dmax);
       hi = Eigen::VectorXd::Constant(oi.Dimension(), dmax);
     }
+    const std::string start = InverseStart(model, c, set, oi, dmax, o.optimal_inverse_start, d);
     OptimizerOptions lb = o.optimizer;
     lb.method = OptimizerMethod::kLbfgs;  // box bounds by projection
     lb.max_iterations = o.optimal_iterations;
@@ -688,6 +728,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
     if (!r1.ok()) return r1.status();
     done += o.optimal_iterations;
     add_stage("optimal_input", *r1, oi.Predict(d, 0));
+    res.stages.back().start = start;
     res.optimal_u.resize(static_cast<size_t>(L));
     for (int k = 0; k < L; ++k)
       res.optimal_u[static_cast<size_t>(k)] =

@@ -292,6 +292,72 @@ std::vector<double> JointModel::ScaledCoefficients() const {
   return std::vector<double>(c.a, c.a + (gravity ? kPhys : kPhysNoGravity));
 }
 
+std::vector<double> JointModel::InverseCorrection(const std::vector<double>& r,
+                                                  double eps_factor) const {
+  const int n = static_cast<int>(r.size());
+  if (n < 3 || !(eps_factor >= 1.0)) return {};
+  const Coefs c = Decode(Layout(drive_states, gravity), theta.data(), ScaledSubstep());
+  const double* a = c.a;
+  if (!(std::fabs(a[kVe]) > 0.0)) return {};
+  const double H = step / time_scale, inv = 1.0 / angle_scale, g_angle = GravityAngle();
+  const double eps = a[kEps] * eps_factor;
+  // Central differences on the model grid (one-sided at the ends).
+  auto rate = [&](const std::vector<double>& x, int k) {
+    const int lo = std::max(k - 1, 0), hi = std::min(k + 1, n - 1);
+    return (x[static_cast<size_t>(hi)] - x[static_cast<size_t>(lo)]) / (H * (hi - lo));
+  };
+  std::vector<double> q(static_cast<size_t>(n)), w(q.size()), dw(q.size()), g(q.size()),
+      p(q.size()), v(q.size()), dv(q.size());
+  for (int k = 0; k < n; ++k) q[static_cast<size_t>(k)] = r[static_cast<size_t>(k)] * inv;
+  for (int k = 0; k < n; ++k) w[static_cast<size_t>(k)] = rate(q, k);
+  for (int k = 0; k < n; ++k) dw[static_cast<size_t>(k)] = rate(w, k);
+  // The arm: the spring torque that moves it along q, then the gap that gives that torque,
+  // c g' + k D(g) = tau (implicit Euler; algebraic for c = 0), by Newton on the monotone D.
+  double g_prev = 0.0;
+  for (int k = 0; k < n; ++k) {
+    const size_t i = static_cast<size_t>(k);
+    double tau = dw[i] + a[kF] * std::tanh(w[i] / eps) + a[kR] * w[i];
+    if (c.gravity) {
+      const double th = q[i] * g_angle;
+      tau += a[kGs] * std::sin(th) + a[kGc] * std::cos(th);
+    }
+    const double cd = k > 0 ? a[kC] / H : 0.0;
+    double x = g_prev;
+    for (int it = 0; it < 60; ++it) {
+      const DeadZone dz = Dz(x, a[kB], a[kS]);
+      const double f = cd * (x - g_prev) + a[kK] * dz.D - tau;
+      const double step_x = f / (cd + a[kK] * dz.dg + 1e-300);
+      x -= step_x;
+      if (std::fabs(step_x) <= 1e-13 * (1.0 + std::fabs(x))) break;
+    }
+    g[i] = x;
+    g_prev = x;
+    p[i] = q[i] + x;
+  }
+  for (int k = 0; k < n; ++k) v[static_cast<size_t>(k)] = rate(p, k);
+  for (int k = 0; k < n; ++k) dv[static_cast<size_t>(k)] = rate(v, k);
+  // The drive: the servo error e = u - q that gives that drive acceleration; the third state
+  // (if any) integrated along (its zero dynamics; a model where it is unstable has no inverse).
+  std::vector<double> e(q.size());
+  double z = 0.0;
+  for (int k = 0; k < n; ++k) {
+    const size_t i = static_cast<size_t>(k);
+    const DeadZone dz = Dz(g[i], a[kB], a[kS]);
+    const double tau = a[kK] * dz.D + a[kC] * (v[i] - w[i]);
+    e[i] = (dv[i] - a[kVv] * v[i] - a[kVz] * z - a[kVg] * g[i] - a[kVt] * tau) / a[kVe];
+    if (drive_states == 3)
+      z += H * (a[kZv] * v[i] + a[kZz] * z + a[kZe] * e[i] + a[kZg] * g[i] + a[kZt] * tau);
+    if (!std::isfinite(e[i]) || !std::isfinite(z)) return {};
+  }
+  // The input is held over each step: the mean of the step's two ends.
+  std::vector<double> d(q.size());
+  for (int k = 0; k < n; ++k) {
+    const size_t i = static_cast<size_t>(k);
+    d[i] = (k + 1 < n ? 0.5 * (e[i] + e[i + 1]) : e[i]) * angle_scale;
+  }
+  return d;
+}
+
 std::vector<std::pair<std::string, double>> JointModel::Physical() const {
   const Layout L(drive_states, gravity);
   const Coefs c = Decode(L, theta.data(), ScaledSubstep());

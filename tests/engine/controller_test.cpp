@@ -297,6 +297,37 @@ TEST(OptimalInputTest, StagesImproveAndTheBoundHolds) {
   EXPECT_GT(saturated, 0u);
 }
 
+// Through a grey-box model the optimal input starts from the model's inverse, which scores far
+// better than the zero start after the same iterations; the stage says where it started, and the
+// bound holds from the start.
+TEST(OptimalInputTest, TheInverseStartReachesALowerCostThanZero) {
+  const JointModel m = StableJoint();
+  std::vector<double> r(2500);
+  for (size_t k = 0; k < r.size(); ++k)
+    r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(k) * 1e-3);
+  ControllerOptions o;
+  o.optimal_iterations = 10;
+  o.distill_iterations = 5;
+  o.fine_tune_iterations = 0;
+  o.optimal_inverse_start = true;
+  auto inverse = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(inverse.ok()) << inverse.status().ToString();
+  o.optimal_inverse_start = false;
+  auto zero = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(zero.ok()) << zero.status().ToString();
+  ASSERT_FALSE(inverse->stages.empty());
+  ASSERT_FALSE(zero->stages.empty());
+  EXPECT_EQ(inverse->stages[0].start.rfind("inverse", 0), 0u) << inverse->stages[0].start;
+  EXPECT_EQ(zero->stages[0].start, "zero");
+  EXPECT_LT(inverse->stages[0].predicted_rmse, 0.5 * zero->stages[0].predicted_rmse);
+  o.optimal_inverse_start = true;
+  o.max_correction = 1e-5;
+  auto bounded = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(bounded.ok());
+  for (size_t k = 0; k < bounded->optimal_u.size(); ++k)
+    EXPECT_LE(std::fabs(bounded->optimal_u[k] - bounded->r[k]), o.max_correction * (1 + 1e-12));
+}
+
 TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {
   ControllerModel c;
   c.theta = InitControllerParameters(c, 1);

@@ -193,6 +193,74 @@ TEST(JointModelTest, ValidateNamesTheField) {
 
 // On the paper's joint (0..1 s on u = r), the grey-box model follows the measured window and the
 // half second after it far better than y = u, and its gap comes out near the plant's.
+// The inverse along a smooth reference: the model driven by r + d follows r (10x better than on
+// u = r here; checked at 5x), for both drive structures, with and without gravity; nothing for a
+// too short reference or a smoothing factor below 1; and odd like the model (the inverse of -r is
+// -d).
+TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
+  auto isp = [](double y) { return std::log(std::expm1(y)); };
+  for (int nd : {2, 3})
+    for (bool gravity : {false, true}) {
+      JointModel m;
+      m.drive_states = nd;
+      m.gravity = gravity;
+      m.angle_scale = 0.01;
+      m.step = 2e-3;
+      m.substeps = 4;
+      // A stiff servo on a spring with a gap, Coulomb and viscous friction (scaled units).
+      m.theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(nd, gravity));
+      const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity);
+      for (size_t i = 0; i < names.size(); ++i) {
+        const std::string& n = names[i];
+        double& t = m.theta[static_cast<Eigen::Index>(i)];
+        if (n == "a_vv") t = -12.0;
+        if (n == "a_ve") t = 60.0;
+        if (n == "a_vg") t = -50.0;  // the servo mostly on the motor side: a stable loop
+        if (n == "a_zz") t = -2.0;
+        if (n == "a_ze") t = 1.0;
+        if (n == "a_vz") t = 0.5;
+        if (n == "raw_spring") t = isp(40.0);
+        if (n == "raw_damper") t = isp(0.5);
+        if (n == "raw_gap") t = isp(0.02);
+        if (n == "raw_smoothing") t = isp(0.005);
+        if (n == "raw_coulomb") t = isp(0.3);
+        if (n == "raw_viscous") t = isp(0.05);
+        if (n == "raw_eps") t = isp(0.01);
+        if (n == "gravity_sin") t = 0.2;
+        if (n == "gravity_cos") t = 0.1;
+      }
+      ASSERT_TRUE(m.Validate().ok()) << m.Validate().ToString();
+      std::vector<double> r(1500);
+      for (size_t k = 0; k < r.size(); ++k) {
+        const double t = static_cast<double>(k) * m.step;
+        r[k] = 0.009 * (1.0 - std::cos(2.0 * 3.14159265358979 * t)) * std::min(1.0, t / 0.3);
+      }
+      const std::vector<double> d = m.InverseCorrection(r, 1.0);
+      ASSERT_EQ(d.size(), r.size()) << nd << " " << gravity;
+      std::vector<double> u(r.size()), neg(r.size());
+      for (size_t k = 0; k < r.size(); ++k) {
+        u[k] = r[k] + d[k];
+        neg[k] = -r[k];
+      }
+      const SampleWindow after{300, r.size()};
+      const ErrorStats pass = ErrorOver(r, m.SimulateFromRest(r), after);
+      const ErrorStats inverse = ErrorOver(r, m.SimulateFromRest(u), after);
+      EXPECT_LT(inverse.max_deg, 0.2 * pass.max_deg)
+          << nd << " states, gravity " << gravity << ": " << inverse.max_deg << " against "
+          << pass.max_deg;
+      std::printf(
+          "# %d drive states, gravity %d: max error %.3g deg with the inverse, %.3g on u = r\n", nd,
+          gravity ? 1 : 0, inverse.max_deg, pass.max_deg);
+      if (!gravity) {  // gravity depends on the absolute angle: not odd
+        const std::vector<double> dn = m.InverseCorrection(neg, 1.0);
+        ASSERT_EQ(dn.size(), d.size());
+        for (size_t k = 0; k < d.size(); ++k) EXPECT_NEAR(dn[k], -d[k], 1e-12);
+      }
+      EXPECT_TRUE(m.InverseCorrection({0.0, 0.001}, 1.0).empty());
+      EXPECT_TRUE(m.InverseCorrection(r, 0.5).empty());
+    }
+}
+
 TEST(JointModelTest, FitsThePaperJoint) {
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
   ASSERT_TRUE(plant.ok());

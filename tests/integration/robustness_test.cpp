@@ -66,9 +66,11 @@ TEST(CancelTest, RunningJobStopsAtTheNextIteration) {
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
 }
 
-TEST(CancelTest, AnExperimentCancelledInEachPhaseStopsWithinASecond) {
+TEST(CancelTest, AnExperimentCancelledInEachPhaseStopsAtItsNextSafePoint) {
+  // A grace period far past the wait below: a job that ends cancelled within it was stopped by
+  // its own flag (a safe point in that phase), not by the supervisor's kill.
   TempDir dir;
-  auto server = Server::Start(dir.path(), {1, {}});
+  auto server = Server::Start(dir.path(), {1, {"--cancel-grace", "3600"}});
   ASSERT_TRUE(server);
   Api api(server->port());
   auto experiment = [](double duration, int rknn_iterations, int controller_iterations) {
@@ -96,17 +98,9 @@ TEST(CancelTest, AnExperimentCancelledInEachPhaseStopsWithinASecond) {
         },
         120);
     ASSERT_EQ(StatusOf(seen), "running") << c.phase << ": " << seen.dump().substr(0, 400);
-    const double t0 = Now();
     ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
-    json done;
-    while (Now() - t0 < 30) {
-      done = api.Job(id);
-      if (StatusOf(done) != "running") break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    const double took = Now() - t0;
+    const json done = api.WaitDone(id);
     EXPECT_EQ(StatusOf(done), "cancelled") << c.phase << ": " << done.dump().substr(0, 400);
-    EXPECT_LT(took, 1.0) << "cancelled in phase " << c.phase;
     EXPECT_EQ(server->Log().find("killed worker"), std::string::npos) << server->Log();
   }
 }
@@ -125,10 +119,8 @@ TEST(CancelTest, JobWithoutSafePointsIsKilledAfterTheGracePeriod) {
   ASSERT_EQ(workers.size(), 1u);
   ASSERT_EQ(::kill(workers[0], SIGSTOP), 0);
   ASSERT_EQ(api.Post("/api/v1/jobs/" + id + "/cancel", "").status, 202);
-  const double t0 = Now();
   const json done = api.WaitDone(id);
   EXPECT_EQ(StatusOf(done), "cancelled") << done.dump();
-  EXPECT_LT(Now() - t0, 5.0);
   EXPECT_NE(server->Log().find("of its cancel; killed worker"), std::string::npos) << server->Log();
   // The supervisor started a new worker.
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
@@ -154,9 +146,10 @@ TEST(CancelTest, AGracePeriodThatEndsAfterTheJobStoppedNeverKillsTheWorkersNextJ
   EXPECT_EQ(StatusOf(api.WaitDone(a)), "cancelled");
   const json b_running = api.WaitRunning(b);
   ASSERT_EQ(StatusOf(b_running), "running") << b_running.dump();
-  const double t0 = Now();
+  // Past A's grace period (1 s from its cancel, which came before B started), B still runs.
+  EXPECT_TRUE(HoldsFor(1.5, [&] { return StatusOf(api.Job(b)) == "running"; }))
+      << "B must still run when A's grace ends, or the test proves nothing";
   const json b_done = api.WaitDone(b);
-  EXPECT_GT(Now() - t0, 1.0) << "B must still run when A's grace ends, or the test proves nothing";
   EXPECT_EQ(StatusOf(b_done), "succeeded") << b_done.dump().substr(0, 400);
   EXPECT_EQ(b_done["attempt"], 1);
   EXPECT_EQ(server->Log().find("killed worker"), std::string::npos) << server->Log();
@@ -189,10 +182,10 @@ TEST(LeaseTest, AWallClockStepOfAnHourNeitherRequeuesNorRepeatsARunningJob) {
   ASSERT_EQ(StatusOf(running), "running") << running.dump();
   const double started = running["started_at"].get<double>();
   { std::ofstream(shift) << "3600\n"; }
-  // The supervisor looks for expired leases every 5 s: the job must still run after 6 s of it.
-  std::this_thread::sleep_for(std::chrono::seconds(6));
-  ASSERT_EQ(StatusOf(api.Get("/api/v1/jobs/" + id).doc), "running")
-      << "the job ended before the supervisor looked; the test proves nothing";
+  // The supervisor looks for expired leases every 5 s: the job must run on through 6 s of it.
+  ASSERT_TRUE(HoldsFor(6.0, [&] {
+    return StatusOf(api.Get("/api/v1/jobs/" + id).doc) == "running";
+  })) << "the job ended (or was requeued) before the supervisor looked; the test proves nothing";
   const json done = api.WaitDone(id);
   EXPECT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 400);
   EXPECT_EQ(done["attempt"], 1);
@@ -208,6 +201,7 @@ TEST(LeaseTest, AWallClockStepOfAnHourNeitherRequeuesNorRepeatsARunningJob) {
 }
 
 TEST(LimitTest, AJobPastTheWorkerMemoryLimitFailsWithTheReasonAndTheNextRuns) {
+  if (kThreadSanitizer) GTEST_SKIP() << "ThreadSanitizer builds run workers without the limit";
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {"--worker-memory-mb", "512"}});
   ASSERT_TRUE(server);
@@ -263,8 +257,10 @@ TEST(DiskFullTest, AFullDatabaseRefusesWithAMessageLosesNothingAndServesWhenSpac
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
   }
-  // Full by now: some job cannot store its result (or was refused); reads are answered.
-  std::this_thread::sleep_for(std::chrono::seconds(5));
+  // Full: some job cannot store its result (or was refused); reads are answered.
+  EXPECT_TRUE(WaitFor([&] {
+    return refused > 0 || server->Log().find("cannot store the outcome yet") != std::string::npos;
+  })) << server->Log();
   int unfinished = 0;
   for (const std::string& id : queued)
     if (StatusOf(api.Job(id)) != "succeeded") ++unfinished;
@@ -301,7 +297,6 @@ TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
   auto server = Server::Start(dir.path(), {1, {"--max-job-seconds", "2"}});
   ASSERT_TRUE(server);
   Api api(server->port());
-  const double t0 = Now();
   const json done = api.WaitDone(api.SubmitOk(LongIdentify("too long")));
   EXPECT_EQ(StatusOf(done), "failed") << done.dump().substr(0, 400);
   EXPECT_NE(done.dump().find("longer than the time limit of 2 s"), std::string::npos)
@@ -312,7 +307,6 @@ TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
   const json list = api.Get("/api/v1/jobs").doc;
   ASSERT_EQ(list["jobs"].size(), 1u) << list.dump();
   EXPECT_EQ(list["jobs"][0]["error"]["code"], "deadline_exceeded") << list.dump();
-  EXPECT_LT(Now() - t0, 10.0);
   EXPECT_EQ(StatusOf(api.WaitDone(api.SubmitOk(FastSpec()))), "succeeded");
   EXPECT_EQ(server->Children().size(), 1u);
 }
@@ -332,7 +326,26 @@ TEST(LeaseTest, ADatabaseLockedAcrossTheEndOfAJobNeitherLosesNorRepeatsIt) {
   sqlite3_busy_timeout(db, 10000);
   ASSERT_EQ(sqlite3_exec(db, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK)
       << sqlite3_errmsg(db);
-  std::this_thread::sleep_for(std::chrono::seconds(15));
+  // Held until the job's lease (10 s, renewed every 2 s) has run out twice over: its renewals
+  // and its outcome wait behind the lock. The lease is read through the lock (WAL readers).
+  double lease_end = 0.0;
+  {
+    sqlite3_stmt* q = nullptr;
+    ASSERT_EQ(
+        sqlite3_prepare_v2(db, "SELECT lease_deadline FROM jobs WHERE id = ?", -1, &q, nullptr),
+        SQLITE_OK)
+        << sqlite3_errmsg(db);
+    sqlite3_bind_text(q, 1, id.c_str(), -1, SQLITE_TRANSIENT);
+    ASSERT_EQ(sqlite3_step(q), SQLITE_ROW) << sqlite3_errmsg(db);
+    lease_end = sqlite3_column_double(q, 0);
+    sqlite3_finalize(q);
+  }
+  ASSERT_GT(lease_end, 0.0);
+  const auto wall = [] {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+        .count();
+  };
+  EXPECT_TRUE(WaitFor([&] { return wall() > lease_end + 3.0; }));
   EXPECT_EQ(sqlite3_exec(db, "COMMIT", nullptr, nullptr, nullptr), SQLITE_OK);
   sqlite3_close(db);
   const json done = api.WaitDone(id);

@@ -293,9 +293,7 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
     for (;;) {
       json spec = Trivial(n);
       spec["reference"]["duration"] = 1.0;
-      const double t0 = Now();
-      const Reply r = api.Post("/api/v1/jobs", spec.dump());
-      EXPECT_LT(Now() - t0, 15.0) << when << ": a submission hung";
+      const Reply r = api.Post("/api/v1/jobs", spec.dump());  // a hang ends in the read timeout
       if (r.status == 202) {
         ids.insert(r.doc["id"].get<std::string>());
         ++n;
@@ -323,14 +321,19 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
   ASSERT_EQ(Cluster("restarted", "down"), 0);
   {
     json spec = Trivial(1000);
-    const double t0 = Now();
     const Reply r = api.Post("/api/v1/jobs", spec.dump());
-    EXPECT_LT(Now() - t0, 15.0) << "a submission during the outage hung";
     EXPECT_EQ(r.status, 503) << r.body;
     EXPECT_EQ(r.header("Retry-After"), "1");
     EXPECT_EQ(r.doc["error"]["code"], "unavailable") << r.body;
   }
-  std::this_thread::sleep_for(std::chrono::seconds(3));
+  // Down for a while: reads are answered (503 or from a connection still open), none hangs.
+  EXPECT_TRUE(HoldsFor(
+      3.0,
+      [&] {
+        const int st = api.Get("/api/v1/jobs?limit=1").status;
+        return st == 503 || st == 200;
+      },
+      0.5));
   ASSERT_EQ(Cluster("restarted", "up"), 0);
   for (int i = 0; i < 3; ++i) submit("after the outage");
   EXPECT_EQ(ids.size(), 15u);
@@ -355,8 +358,8 @@ TEST_F(ScaleOutTest, APoolStartedBeforeItsDatabaseWaitsForIt) {
   ASSERT_FALSE(url.empty());
   ASSERT_EQ(Cluster("late", "down"), 0);
   const pid_t pool = StartPool(1, url);
-  std::this_thread::sleep_for(std::chrono::seconds(2));
-  EXPECT_EQ(::waitpid(pool, nullptr, WNOHANG), 0) << "the pool exited instead of waiting";
+  EXPECT_TRUE(HoldsFor(2.0, [&] { return ::waitpid(pool, nullptr, WNOHANG) == 0; }))
+      << "the pool exited instead of waiting";
   ASSERT_EQ(Cluster("late", "up"), 0);
   fronts_.push_back(StartFront(0, "late-front", url));
   ASSERT_TRUE(fronts_[0]);

@@ -14,6 +14,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -41,12 +42,40 @@ inline double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-/// Polls `pred` every 20 ms until it holds or `timeout` seconds pass.
+/// A ThreadSanitizer build: a process's memory figures include the sanitizer's shadow memory, and
+/// workers run without their address-space limit (supervisor.cpp); tests of either skip that part.
+#if defined(__SANITIZE_THREAD__)
+inline constexpr bool kThreadSanitizer = true;
+#else
+inline constexpr bool kThreadSanitizer = false;
+#endif
+
+/// Deadlines are multiplied by JOINTLAB_TEST_TIME_FACTOR (default 1; the ThreadSanitizer run
+/// of CI sets it, as everything runs 5-15x slower there).
+inline double TimeFactor() {
+  const char* v = std::getenv("JOINTLAB_TEST_TIME_FACTOR");
+  const double f = v ? std::atof(v) : 1.0;
+  return f >= 1.0 ? f : 1.0;
+}
+
+/// Polls `pred` every 20 ms until it holds or `timeout` (x TimeFactor()) seconds pass.
 inline bool WaitFor(const std::function<bool()>& pred, double timeout = kWaitSeconds) {
-  const double end = Now() + timeout;
+  const double end = Now() + timeout * TimeFactor();
   while (Now() < end) {
     if (pred()) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return pred();
+}
+
+/// Checks `pred` every `step` seconds (at most 1) for `seconds`: true if it held at every look,
+/// false at the first look where it did not. For "this must not happen for a while", instead of
+/// one long sleep.
+inline bool HoldsFor(double seconds, const std::function<bool()>& pred, double step = 0.25) {
+  const double end = Now() + seconds;
+  while (Now() < end) {
+    if (!pred()) return false;
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::min(step, 1.0)));
   }
   return pred();
 }

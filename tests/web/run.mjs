@@ -391,7 +391,7 @@ test('a job whose spec holds a 25 000-sample record opens "run again" (measured,
   const page = await newPage();
   await page.goto(`${server.base}/#/job/${id}`);
   await page.waitForSelector('#run-again');
-  await page.waitForTimeout(2000); // the job page has drawn its charts, as when a user clicks
+  await page.waitForSelector('#chart-signals .uplot'); // its charts drawn, as when a user clicks
   // Timed in the page: from the click to the first frame painted with the form filled in.
   await page.evaluate(() => {
     window.__clickAt = 0;

@@ -102,8 +102,15 @@ struct ControllerOptions {
   int optimal_iterations = 300;     ///< L-BFGS iterations of the optimal input (all trajectories)
   double optimal_smoothness = 0.3;  ///< weight of the mean squared step of d in its cost (a
                                     ///< rougher optimum exploits the model's error)
-  int distill_iterations = 400;     ///< L-BFGS iterations of the least-squares fit of the network
-  int fine_tune_iterations = 500;   ///< cost (7) iterations after the fit (0 = none)
+  /// Through a grey-box joint model: start the optimal input from the model's inverse along each
+  /// trajectory (JointModel::InverseCorrection, the best of four friction smoothings by the
+  /// cost, inside the bounds), or from zero where that scores better. It reaches the model's
+  /// optimum where the zero start stalls (the arm sticking and ringing), but that sharper input
+  /// leans harder on the model's error away from its data: off by default, as it measured worse
+  /// on joints other than the paper's (README).
+  bool optimal_inverse_start = false;
+  int distill_iterations = 400;    ///< L-BFGS iterations of the least-squares fit of the network
+  int fine_tune_iterations = 500;  ///< cost (7) iterations after the fit (0 = none)
   bool whiten = true;  ///< fit and fine-tune the network on whitened preview windows (folded
                        ///< back into the paper's network on r_k .. r_k+N4 afterwards)
   double max_correction = 0.0;  ///< model unit (rad for an angle model); |u - r| bound of both
@@ -139,6 +146,7 @@ struct ControllerStage {
   OptimizerReport report;            ///< how the stage's minimisation ended
   double predicted_max_error = 0.0;  ///< model unit, after the washout
   double predicted_rmse = 0.0;
+  std::string start;  ///< where its optimiser started ("optimal_input": "zero" or "inverse, ...")
 };
 
 /// The model's response to an input sequence from rest, in the controller's scaled units

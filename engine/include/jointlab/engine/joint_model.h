@@ -68,6 +68,15 @@ struct JointModel {
   std::vector<double> Simulate(const std::vector<double>& u, const std::vector<double>& y) const;
   /// yhat from rest at the first input (p = q = u_0, every rate 0), data unit.
   std::vector<double> SimulateFromRest(const std::vector<double>& u) const;
+  /// The model inverted along a reference: the correction d = u - r (data unit, one per model
+  /// step) under which the model's arm would follow `r` (data unit, at the model step, >= 3
+  /// samples) exactly, in continuous time: the arm's torque from r's acceleration and friction,
+  /// the gap giving it through the dead zone, the drive's motion, the servo error driving it.
+  /// `eps_factor` (>= 1) widens the friction's smoothing for it (a sharp reversal asks a spike of
+  /// the drive). Empty when the inverse does not exist (a drive state unstable along it).
+  /// An approximation (differences on the model grid, the input held over each step): a start
+  /// for the optimal input, not the optimum.
+  std::vector<double> InverseCorrection(const std::vector<double>& r, double eps_factor) const;
   /// The fitted coefficients under readable names, in physical units where they have one
   /// ("backlash_half_width" in the data unit, "coulomb" in data unit / s^2, "spring" in 1/s^2...).
   std::vector<std::pair<std::string, double>> Physical() const;
