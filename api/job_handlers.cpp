@@ -23,14 +23,15 @@ void Api::Impl::SubmitStudy(const json& doc, Response& res) {
   if (!store) return;
   // The base's stored references (datasets, models) exist, as for any job.
   auto base = server::ParseJobSpec(study->spec.base);
+  storage::NewJob nj;
   if (base.ok()) {
     const Status refs = server::CheckStoredReferences(*base, **store);
     if (!refs.ok()) {
       SendError(res, FromStatus(refs.WithFieldPrefix("base"), codes::kInvalidSpec));
       return;
     }
+    nj.requires = server::StoredReferenceIds(*base);
   }
-  storage::NewJob nj;
   nj.type = server::kStudyType;
   nj.name = study->spec.name;
   nj.spec_json = DumpJson(study->filled);
@@ -82,6 +83,7 @@ void Api::Impl::SubmitJob(const Call& c, Response& res) {
   nj.spec_json = DumpJson(filled);
   nj.digest_json = DumpJson(server::SpecDigest(filled));
   nj.max_attempts = opts.max_attempts;
+  nj.requires = server::StoredReferenceIds(*spec);
   auto rec = (*store)->CreateJob(nj);
   if (!rec.ok()) {
     SendError(res, FromStatus(rec.status(), codes::kInvalidSpec));

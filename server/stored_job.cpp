@@ -306,6 +306,27 @@ Status CheckStoredReferences(const JobSpec& spec, storage::Store& store) {
   return Status::Ok();
 }
 
+std::vector<std::string> StoredReferenceIds(const JobSpec& spec) {
+  std::vector<std::string> ids;
+  auto add = [&](const std::string& id) {
+    if (!id.empty() && std::find(ids.begin(), ids.end(), id) == ids.end()) ids.push_back(id);
+  };
+  auto series = [&](const std::string& id) {
+    if (id.empty()) return;
+    auto ref = ParseSeriesRef(id, "id");
+    if (ref.ok()) add(ref->dataset_id.empty() ? ref->job_id : ref->dataset_id);
+  };
+  series(spec.reference.dataset_id);
+  (void)ForEachRecord(spec, [&](const RecordSection& r, const std::string&, const char*) {
+    series(r.dataset_id);
+    series(r.reference.dataset_id);
+    return Status::Ok();
+  });
+  add(spec.controller_model);
+  if (spec.type == JobType::kTrainController) add(spec.model);
+  return ids;
+}
+
 Result<JobSpec> ResolveStoredInputs(const JobSpec& spec, storage::Store& store) {
   JobSpec s = spec;
   bool changed = !s.reference.dataset_id.empty();

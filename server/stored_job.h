@@ -35,6 +35,10 @@ Result<SeriesRef> ParseSeriesRef(const std::string& id, const std::string& field
 /// kInvalidArgument naming the field ("reference.id", "data.id", "model") otherwise.
 Status CheckStoredReferences(const JobSpec& spec, storage::Store& store);
 
+/// The ids of the stored things the spec names (datasets, models, the jobs whose trajectories it
+/// reads), each once: what must still exist when the job is created (storage::NewJob::requires).
+std::vector<std::string> StoredReferenceIds(const JobSpec& spec);
+
 /// The spec with every stored series filled in as samples: a dataset reference becomes a
 /// `samples` reference (column `r` if the dataset has one, else `u`, at the dataset's dt); a
 /// dataset `data` of an identify job becomes samples of its `u` and `y` columns. The result is

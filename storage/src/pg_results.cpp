@@ -225,7 +225,7 @@ Status PgStore::ImportJob(const JobRecord& j, const JobOutcome& r) {
     if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
     if (j.status == kStatusRunning)
       return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
-    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id};
+    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id, {}};
     JL_RETURN_IF_ERROR(ValidateNewJob(shape));
     const bool finished = IsTerminalJobStatus(j.status);
     if (finished && j.status == r.status) JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));

@@ -530,6 +530,20 @@ Result<JobRecord> PgStore::InsertJob(const NewJob& job) {
                     "parent_id");
     JL_RETURN_IF_ERROR(st);
   }
+  // Each required row locked against deletion until this transaction ends (a deletion locks it
+  // FOR UPDATE first, then looks for referrers: it waits, then sees this job, or it went first
+  // and the row is gone here).
+  for (const std::string& id : job.requires) {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR SHARE", {P(id)}));
+    if (r.Rows() > 0) continue;
+    // A model goes with its job: that row is what a deletion locks.
+    PG_ASSIGN_OR_RETURN(Res m, c_->Exec("SELECT 1 FROM jobs WHERE id = (SELECT job_id FROM "
+                                        "models WHERE id = $1) FOR SHARE",
+                                        {P(id)}));
+    if (m.Rows() > 0) continue;
+    PG_ASSIGN_OR_RETURN(Res j, c_->Exec("SELECT 1 FROM jobs WHERE id = $1 FOR SHARE", {P(id)}));
+    if (j.Rows() == 0) return internal::RequiredGone(id);
+  }
   JobRecord rec;
   rec.type = job.type;
   rec.name = job.name;

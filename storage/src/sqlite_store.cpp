@@ -521,6 +521,15 @@ Result<JobRecord> SqliteStore::InsertJob(const NewJob& job) {
     }
     JL_RETURN_IF_ERROR(st);
   }
+  // Inside the write transaction: no deletion can come between this check and the insert.
+  for (const std::string& id : job.requires) {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT 1 FROM datasets WHERE id = ?1 UNION ALL "
+                                              "SELECT 1 FROM models WHERE id = ?1 UNION ALL "
+                                              "SELECT 1 FROM jobs WHERE id = ?1"));
+    q.Bind(1, id);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) return internal::RequiredGone(id);
+  }
   JobRecord rec;
   rec.type = job.type;
   rec.name = job.name;

@@ -93,7 +93,18 @@ inline Status ValidateNewJob(const NewJob& job) {
     return Status::Invalid("max_attempts", "must be within [1, 100]");
   }
   if (!job.parent_id.empty()) JL_RETURN_IF_ERROR(CheckId(job.parent_id, "parent_id"));
+  if (job.requires.size() > 1000) return Status::Invalid("requires", "more than 1000 ids");
+  for (const std::string& id : job.requires) JL_RETURN_IF_ERROR(CheckId(id, "requires"));
   return Status::Ok();
+}
+
+// The refusal of a job whose required dataset, model or job is gone.
+inline Status RequiredGone(const std::string& id) {
+  return Status(StatusCode::kFailedPrecondition,
+                "'" + id +
+                    "' no longer exists (deleted while this job was submitted); nothing was "
+                    "queued",
+                "requires");
 }
 
 inline Status ValidateOutcome(const std::string& job_id, const JobOutcome& o) {

@@ -115,6 +115,45 @@ TEST_P(AnyLifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
   }
 }
 
+// A submission names what its spec needs (NewJob::requires); the store checks it inside the
+// transaction that creates the job: a dataset (or a model, or a job) deleted meanwhile refuses
+// the job, names what is gone, and nothing is created, not even the other jobs of a batch.
+TEST_P(AnyLifecycleTest, AJobWhoseRequiredInputWasDeletedIsNotCreated) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const Dataset d = BigDataset(*s);
+  const JobRecord a = Finished(*s, R"({"data":[{"kind":"dataset","id":")" + d.id + R"("}]})", "a");
+  NewJob ok = Job("train_controller", "through model-a");
+  ok.requires = {d.id, "model-a", a.id};
+  auto made = s->CreateJob(ok);
+  ASSERT_TRUE(made.ok()) << made.status().ToString();
+  Dataset other = d;
+  other.name = "deleted meanwhile";
+  auto gone = s->CreateDataset(other);
+  ASSERT_TRUE(gone.ok());
+  ASSERT_TRUE(s->DeleteDataset(gone->id, false).ok());
+  const std::string before = SqlValue("SELECT count(*) FROM jobs");
+  NewJob late = Job("identify", "on a deleted dataset");
+  late.requires = {d.id, gone->id};
+  auto refused = s->CreateJob(late);
+  EXPECT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(refused.status().field(), "requires");
+  EXPECT_NE(refused.status().message().find(gone->id), std::string::npos)
+      << refused.status().message();
+  auto batch = s->CreateJobs({ok, late});
+  EXPECT_EQ(batch.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(SqlValue("SELECT count(*) FROM jobs"), before);
+  // A model goes with its job.
+  ASSERT_TRUE(s->RequestCancel(made->id).ok());
+  ASSERT_TRUE(s->DeleteJob(a.id, true).ok());
+  NewJob via_model = Job("train_controller", "through a deleted model");
+  via_model.requires = {"model-a"};
+  EXPECT_EQ(s->CreateJob(via_model).status().code(), StatusCode::kFailedPrecondition);
+  NewJob bad = Job("identify", "bad id");
+  bad.requires = {""};
+  EXPECT_EQ(s->CreateJob(bad).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST_P(AnyLifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
   auto s = Open();
   ASSERT_TRUE(s);

@@ -39,6 +39,11 @@ struct NewJob {
   std::string digest_json;
   int max_attempts = 3;   ///< 1..100
   std::string parent_id;  ///< an existing job, or empty
+  /// Datasets, models and jobs the spec needs (the caller checked them): each must still exist
+  /// when the job is created, or nothing is created (kFailedPrecondition naming it), so that a
+  /// deletion racing with the submission cannot leave a job whose input is gone.
+  std::vector<std::string>
+  requires;
 };
 
 /// Filters for ListJobs; empty strings match everything.
