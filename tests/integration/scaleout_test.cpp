@@ -274,7 +274,7 @@ TEST_F(ScaleOutTest, EightWorkerProcessesDrainTrivialJobsOnADurableDatabase) {
 }
 
 // PostgreSQL restarted under a running front end and worker pool (-m fast, -m immediate), its
-// backends killed, then down for 3 s: submissions during the outage get 503 with Retry-After
+// backends killed, then down for 20 s: submissions during the outage get 503 with Retry-After
 // (never a hang), the front end takes writes again within 5 s of PostgreSQL accepting
 // connections, and every job submitted succeeds exactly once. Its own cluster: the shared one
 // serves the other tests.
@@ -326,9 +326,10 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
     EXPECT_EQ(r.header("Retry-After"), "1");
     EXPECT_EQ(r.doc["error"]["code"], "unavailable") << r.body;
   }
-  // Down for a while: reads are answered (503 or from a connection still open), none hangs.
+  // Down for 20 s (a failover, a maintenance window): reads are answered (503, or 200 from a
+  // connection still open), none hangs; the submissions below then take writes within 5 s.
   EXPECT_TRUE(HoldsFor(
-      3.0,
+      20.0,
       [&] {
         const int st = api.Get("/api/v1/jobs?limit=1").status;
         return st == 503 || st == 200;
