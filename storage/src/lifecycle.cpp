@@ -27,6 +27,16 @@ Result<std::string> StatusOf(Db& db, const std::string& job_id) {
   return row ? q.Text(0) : std::string();
 }
 
+// The parent of a job and its status ("" and "" for a top-level job).
+Result<std::pair<std::string, std::string>> ParentOf(Db& db, const std::string& job_id) {
+  ST_ASSIGN_OR_RETURN(Query q, db.Prepare("SELECT p.id, p.status FROM jobs c JOIN jobs p ON "
+                                          "p.id = c.parent_id WHERE c.id = ?1"));
+  q.Bind(1, job_id);
+  ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+  if (!row) return std::pair<std::string, std::string>{};
+  return std::pair<std::string, std::string>{q.Text(0), q.Text(1)};
+}
+
 Result<bool> DatasetExists(Db& db, const std::string& id) {
   ST_ASSIGN_OR_RETURN(Query q, db.Prepare("SELECT 1 FROM datasets WHERE id = ?1"));
   q.Bind(1, id);
@@ -81,6 +91,10 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
         return Status(StatusCode::kFailedPrecondition,
                       "job " + id + " is " + status + ": cancel it first" +
                           (id == job_id ? "" : " (it refers to what is to be deleted)"));
+      ST_ASSIGN_OR_RETURN(const auto parent, ParentOf(db, id));
+      if (!parent.first.empty() && !doomed.count(parent.first) &&
+          (parent.second == kStatusQueued || parent.second == kStatusRunning))
+        return ChildOfRunningStudy(id, parent.first, parent.second);
       ST_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(db, id));
       std::vector<std::string> others;
       for (const std::string& r : refs)

@@ -428,6 +428,12 @@ Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
       return Status(StatusCode::kFailedPrecondition,
                     "job " + id + " is " + status + ": cancel it first" +
                         (id == job_id ? "" : " (it refers to what is to be deleted)"));
+    PG_ASSIGN_OR_RETURN(Res parent, c_->Exec("SELECT p.id, p.status FROM jobs c JOIN jobs p ON "
+                                             "p.id = c.parent_id WHERE c.id = $1",
+                                             {P(id)}));
+    if (parent.Rows() > 0 && !doomed.count(parent.Text(0, 0)) &&
+        (parent.Text(0, 1) == kStatusQueued || parent.Text(0, 1) == kStatusRunning))
+      return internal::ChildOfRunningStudy(id, parent.Text(0, 0), parent.Text(0, 1));
     PG_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(id));
     std::vector<std::string> others;
     for (const std::string& r : refs)

@@ -98,6 +98,14 @@ inline Status ValidateNewJob(const NewJob& job) {
   return Status::Ok();
 }
 
+// The refusal to delete a child of a study that still runs (the study counts its children).
+inline Status ChildOfRunningStudy(const std::string& id, const std::string& parent,
+                                  const std::string& parent_status) {
+  return Status(StatusCode::kFailedPrecondition,
+                "job " + id + " is a child of " + parent + ", which is " + parent_status +
+                    ": cancel it first, or delete it with cascade when it has ended");
+}
+
 // The refusal of a job whose required dataset, model or job is gone.
 inline Status RequiredGone(const std::string& id) {
   return Status(StatusCode::kFailedPrecondition,

@@ -154,6 +154,35 @@ TEST_P(AnyLifecycleTest, AJobWhoseRequiredInputWasDeletedIsNotCreated) {
   EXPECT_EQ(s->CreateJob(bad).status().code(), StatusCode::kInvalidArgument);
 }
 
+// A study counts its children: while it is queued or running, none of them can be deleted
+// (a 409 naming the study); once it has ended they can, alone or with it.
+TEST_P(AnyLifecycleTest, AChildOfARunningStudyIsNotDeleted) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  auto study = s->CreateJob(Job("study", "sweep"));
+  ASSERT_TRUE(study.ok());
+  clock_.Advance(1.0);
+  const JobRecord running = Claim(*s, "conductor");
+  ASSERT_EQ(running.id, study->id);
+  NewJob c = Job("experiment", "child");
+  c.parent_id = study->id;
+  auto child = s->CreateJob(c);
+  ASSERT_TRUE(child.ok());
+  clock_.Advance(1.0);
+  const JobRecord run = Claim(*s, "w1");
+  ASSERT_EQ(run.id, child->id);
+  ASSERT_TRUE(s->CompleteJob(run.id, run.attempt, SomeOutcome("child")).ok());
+  auto refused = s->DeleteJob(child->id, false);
+  EXPECT_EQ(refused.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(refused.status().message().find(study->id), std::string::npos)
+      << refused.status().message();
+  EXPECT_TRUE(s->GetJob(child->id).ok());
+  ASSERT_TRUE(s->CompleteJob(study->id, running.attempt, SomeOutcome("study")).ok());
+  auto gone = s->DeleteJob(child->id, false);
+  ASSERT_TRUE(gone.ok()) << gone.status().ToString();
+  EXPECT_EQ(gone->jobs, std::vector<std::string>{child->id});
+}
+
 TEST_P(AnyLifecycleTest, ADatasetCascadeTakesItsJobsAndAParentItsChildren) {
   auto s = Open();
   ASSERT_TRUE(s);
