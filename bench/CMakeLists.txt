@@ -2,6 +2,12 @@
 file(GLOB BENCH_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_library(jointlab_bench_deps INTERFACE)
 target_link_libraries(jointlab_bench_deps INTERFACE benchmark::benchmark jointlab_engine)
+# job_bench.cpp runs whole jobs through the server room's job runner.
+if(TARGET jointlab_server)
+  target_link_libraries(jointlab_bench_deps INTERFACE jointlab_server)
+else()
+  list(FILTER BENCH_SOURCES EXCLUDE REGEX "job_bench\\.cpp$")
+endif()
 if(TARGET jointlab_render)
   target_link_libraries(jointlab_bench_deps INTERFACE jointlab_render)
 else()

@@ -2,7 +2,7 @@
 # Checks the include graph of the rooms: every #include "..." of a room's sources names a header
 # of the room itself or of a room below it. Prints each include that runs upwards; exits 1 if any.
 #   common < engine, storage, render, study < server < api < cli;  engine < deploy < server;
-#   engine, render < bench < cli
+#   engine, render, server < bench < cli (bench times whole jobs through the server's runner)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A allowed=(
@@ -14,7 +14,7 @@ declare -A allowed=(
   [deploy]="common engine deploy"
   [server]="common engine storage render study deploy server"
   [api]="common engine storage render study deploy server api"
-  [bench]="common engine render deploy bench"
+  [bench]="common engine storage render study deploy server bench"
   [cli]="common engine storage render study deploy server api bench cli"
 )
 rooms="common engine storage render study deploy server api bench cli"

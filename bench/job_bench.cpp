@@ -1,0 +1,135 @@
+// Whole jobs through the job runner (the path of `jointlab run` and of the server's workers):
+// the paper experiment on every core of the machine (beside experiment_paper's one), and
+// identify jobs at the sizes of real records, with the default structure choice (linear +
+// neural, grey-box, and the paper's RKNN on a one-record job): EMPS-sized (24 841 samples at
+// 1 kHz fitted, as many for validation) and KUKA-axis-sized (2 500 samples at 4 ms).
+#include <benchmark/benchmark.h>
+#include <sched.h>
+
+#include <nlohmann/json.hpp>
+#include <thread>
+#include <vector>
+
+#include "jointlab/engine/plant.h"
+#include "jointlab/engine/reference.h"
+#include "spec.h"
+#include "spec_runner.h"
+
+namespace {
+
+using jointlab::engine::Plant;
+using jointlab::engine::PlantOptions;
+using jointlab::engine::PlantParams;
+using jointlab::engine::ReferenceKind;
+using jointlab::engine::ReferenceSpec;
+using nlohmann::json;
+
+// The bench pins the process to one core; a job on all cores needs them back while it runs.
+class AllCores {
+ public:
+  AllCores() {
+    sched_getaffinity(0, sizeof saved_, &saved_);
+    cpu_set_t all;
+    CPU_ZERO(&all);
+    const unsigned n = std::thread::hardware_concurrency();
+    for (unsigned i = 0; i < n && i < CPU_SETSIZE; ++i) CPU_SET(i, &all);
+    sched_setaffinity(0, sizeof all, &all);
+  }
+  ~AllCores() { sched_setaffinity(0, sizeof saved_, &saved_); }
+  AllCores(const AllCores&) = delete;
+  AllCores& operator=(const AllCores&) = delete;
+
+ private:
+  cpu_set_t saved_;
+};
+
+int Cores() {
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+void RunSpec(benchmark::State& state, const json& doc, int threads) {
+  auto spec = jointlab::server::ParseJobSpec(doc);
+  if (!spec.ok()) {
+    state.SkipWithError(spec.status().ToString().c_str());
+    return;
+  }
+  jointlab::server::RunContext ctx;
+  ctx.threads = threads;
+  for (auto _ : state) {
+    auto out = jointlab::server::RunJob(*spec, ctx);
+    if (!out.ok()) {
+      state.SkipWithError(out.status().ToString().c_str());
+      return;
+    }
+    benchmark::DoNotOptimize(out->metrics.size());
+  }
+  state.counters["threads"] = threads;
+}
+
+void BM_experiment_paper_all_cores(benchmark::State& state) {
+  const AllCores cores;
+  RunSpec(state, json{{"type", "experiment"}, {"plots", false}}, Cores());
+}
+BENCHMARK(BM_experiment_paper_all_cores)
+    ->Name("experiment_paper_all_cores")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+// A record of the paper's joint on a smooth random reference: n samples at dt, in rad.
+json Record(int n, double dt, uint64_t seed) {
+  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
+  ReferenceSpec rs;
+  rs.kind = ReferenceKind::kRandom;
+  rs.duration = n * 1e-3;
+  rs.amplitude_deg = 0.5;
+  rs.bandwidth_hz = 1.5;
+  rs.seed = seed;
+  const std::vector<double> u = *jointlab::engine::SampleReference(rs, 1e-3);
+  const jointlab::engine::PlantRun run = plant->Simulate(u);
+  const int every = static_cast<int>(dt / 1e-3 + 0.5);
+  json uu = json::array(), yy = json::array();
+  for (size_t k = 0; k < u.size() && static_cast<int>(uu.size()) < n; k += every) {
+    uu.push_back(u[k]);
+    yy.push_back(run.phi_A[k]);
+  }
+  return {{"kind", "samples"}, {"dt", dt}, {"u", uu}, {"y", yy}};
+}
+
+void Identify(benchmark::State& state, int n, double dt, int threads) {
+  const json doc = {{"type", "identify"},
+                    {"plots", false},
+                    {"data", {Record(n, dt, 1)}},
+                    {"validation", {Record(n, dt, 2)}}};
+  RunSpec(state, doc, threads);
+}
+
+void BM_identify_emps_sized(benchmark::State& state) {
+  Identify(state, 24841, 1e-3, 1);
+}
+BENCHMARK(BM_identify_emps_sized)
+    ->Name("identify_emps_sized")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+void BM_identify_emps_sized_all_cores(benchmark::State& state) {
+  const AllCores cores;
+  Identify(state, 24841, 1e-3, Cores());
+}
+BENCHMARK(BM_identify_emps_sized_all_cores)
+    ->Name("identify_emps_sized_all_cores")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+void BM_identify_kuka_sized(benchmark::State& state) {
+  Identify(state, 2500, 4e-3, 1);
+}
+BENCHMARK(BM_identify_kuka_sized)
+    ->Name("identify_kuka_sized")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+}  // namespace
