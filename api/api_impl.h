@@ -142,10 +142,13 @@ struct Api::Impl {
   void ListDatasets(const Call&, Response& res);
   void GetDataset(const Call& c, Response& res);
   void DeleteDataset(const Call& c, Response& res);
-  // ?cascade=true|false (default false), or false after answering 400.
-  static bool CascadeParam(const Call& c, Response& res, bool& cascade);
-  // The answer to a deletion: 200 with what went, or the error (409 naming the referrers).
-  static void SendDeletion(const Result<storage::Deletion>& d, Response& res);
+  /// ?cascade= and ?dry_run= of a DELETE (true or false; anything else is a 400 naming it).
+  static bool CascadeParam(const Call& c, Response& res, bool& cascade, bool& dry_run);
+  /// The answer to a deletion: 200 with what went, or the error (409 naming the referrers); for
+  /// a dry run, what would be, each job with its name, type and status
+  /// and each dataset with its name (read from `store`).
+  static void SendDeletion(const Result<storage::Deletion>& d, bool dry_run, storage::Store& store,
+                           Response& res);
 };
 
 }  // namespace jointlab::api

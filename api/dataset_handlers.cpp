@@ -110,11 +110,11 @@ void Api::Impl::GetDataset(const Call& c, Response& res) {
 }
 
 void Api::Impl::DeleteDataset(const Call& c, Response& res) {
-  bool cascade = false;
-  if (!CascadeParam(c, res, cascade)) return;
+  bool cascade = false, dry_run = false;
+  if (!CascadeParam(c, res, cascade, dry_run)) return;
   auto store = Store(res);
   if (!store) return;
-  SendDeletion((*store)->DeleteDataset(c.params[0], cascade), res);
+  SendDeletion((*store)->DeleteDataset(c.params[0], cascade, dry_run), dry_run, **store, res);
 }
 
 }  // namespace jointlab::api

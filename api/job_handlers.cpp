@@ -231,34 +231,63 @@ void Api::Impl::CancelJob(const Call& c, Response& res) {
   SendJson(res, running ? 202 : 200, JobDocument(*job));
 }
 
-bool Api::Impl::CascadeParam(const Call& c, Response& res, bool& cascade) {
-  cascade = false;
-  const auto it = c.query.find("cascade");
-  if (it == c.query.end()) return true;
-  if (it->second != "true" && it->second != "false") {
-    SendError(res, Err(400, codes::kInvalidQuery, "must be true or false", "cascade"));
-    return false;
+bool Api::Impl::CascadeParam(const Call& c, Response& res, bool& cascade, bool& dry_run) {
+  for (const auto& [name, flag] : {std::pair<const char*, bool*>{"cascade", &cascade},
+                                   std::pair<const char*, bool*>{"dry_run", &dry_run}}) {
+    *flag = false;
+    const auto it = c.query.find(name);
+    if (it == c.query.end()) continue;
+    if (it->second != "true" && it->second != "false") {
+      SendError(res, Err(400, codes::kInvalidQuery, "must be true or false", name));
+      return false;
+    }
+    *flag = it->second == "true";
   }
-  cascade = it->second == "true";
   return true;
 }
 
-void Api::Impl::SendDeletion(const Result<storage::Deletion>& d, Response& res) {
+void Api::Impl::SendDeletion(const Result<storage::Deletion>& d, bool dry_run,
+                             storage::Store& store, Response& res) {
   if (!d.ok()) {
     SendError(res, FromStatus(d.status(), codes::kInvalidId));
     return;
   }
-  const json body = {{"deleted", {{"jobs", d->jobs}, {"datasets", d->datasets}}},
-                     {"freed_bytes", d->freed_bytes}};
-  SendJson(res, 200, DumpJson(body));
+  if (!dry_run) {
+    const json body = {{"deleted", {{"jobs", d->jobs}, {"datasets", d->datasets}}},
+                       {"freed_bytes", d->freed_bytes}};
+    SendJson(res, 200, DumpJson(body));
+    return;
+  }
+  // Named, so that a prompt can list them as a user knows them.
+  json jobs = json::array(), datasets = json::array();
+  for (const std::string& id : d->jobs) {
+    auto j = store.GetJob(id);
+    jobs.push_back({{"id", id},
+                    {"name", j.ok() ? json(j->name) : json(nullptr)},
+                    {"type", j.ok() ? json(j->type) : json(nullptr)},
+                    {"status", j.ok() ? json(j->status) : json(nullptr)}});
+  }
+  if (!d->datasets.empty()) {
+    auto all = store.ListDatasets();
+    for (const std::string& id : d->datasets) {
+      json name = nullptr;
+      if (all.ok())
+        for (const storage::Dataset& ds : *all)
+          if (ds.id == id) name = ds.name;
+      datasets.push_back({{"id", id}, {"name", name}});
+    }
+  }
+  SendJson(
+      res, 200,
+      DumpJson({{"dry_run", true}, {"would_delete", {{"jobs", jobs}, {"datasets", datasets}}}}));
 }
 
 void Api::Impl::DeleteJob(const Call& c, Response& res) {
-  bool cascade = false;
-  if (!CascadeParam(c, res, cascade)) return;
+  bool cascade = false, dry_run = false;
+  if (!CascadeParam(c, res, cascade, dry_run)) return;
   auto store = Store(res);
   if (!store) return;
-  SendDeletion((*store)->DeleteJob(c.params[0], cascade), res);
+  SendDeletion((*store)->DeleteJob(c.params[0], cascade, dry_run), dry_run, **store, res);
 }
 
 // The job document as JSON, or false after answering with the error.

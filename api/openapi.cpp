@@ -72,6 +72,7 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"metric", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}$"}}},
       {"job", {{"type", "string"}, {"pattern", "^[0-9a-z]{1,64}$"}}},
       {"cascade", {{"type", "boolean"}, {"default", false}}},
+      {"dry_run", {{"type", "boolean"}, {"default", false}}},
       {"metrics", {{"type", "string"}, {"pattern", "^[a-z0-9_]{1,64}(,[a-z0-9_]{1,64}){0,31}$"}}},
   };
   const std::map<std::string, std::string> query_docs = {
@@ -107,6 +108,9 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"cascade",
        "also delete the jobs that refer to it (and theirs), every one finished; without it a "
        "deletion of something referred to is refused with 409 naming the referrers"},
+      {"dry_run",
+       "delete nothing: answer with every job (id, name, type, status) and dataset (id, name) "
+       "the deletion would take, after the same checks"},
   };
   return {{"name", q},
           {"in", "query"},

@@ -63,7 +63,7 @@ Result<std::vector<std::string>> ReferrerIds(Db& db, const std::string& id) {
 }
 
 Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
-                                     const std::string& dataset_id, bool cascade) {
+                                     const std::string& dataset_id, bool cascade, bool dry_run) {
   Deletion d;
   {
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
@@ -107,6 +107,10 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
       doomed.insert(id);
       d.jobs.push_back(id);
       queue.insert(queue.end(), others.begin(), others.end());
+    }
+    if (dry_run) {  // the transaction rolls back: nothing was changed
+      std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
+      return d;
     }
     // Children before parents or not: the parent reference is checked at commit.
     JL_RETURN_IF_ERROR(db.Exec("PRAGMA defer_foreign_keys = ON"));

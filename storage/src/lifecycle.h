@@ -15,9 +15,10 @@ namespace jointlab::storage::internal {
 Result<std::vector<std::string>> ReferrerIds(Db& db, const std::string& id);
 
 /// Deletes the job `job_id` (or, when `dataset_id` is not empty, that dataset) as
-/// Store::DeleteJob / DeleteDataset say, in one transaction, then runs the incremental vacuum.
+/// Store::DeleteJob / DeleteDataset say, in one transaction, then runs the incremental vacuum
+/// (`dry_run`: only says what would go).
 Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
-                                     const std::string& dataset_id, bool cascade);
+                                     const std::string& dataset_id, bool cascade, bool dry_run);
 
 /// PRAGMA incremental_vacuum; returns the bytes given back (0 when auto_vacuum is not
 /// incremental).

@@ -291,17 +291,17 @@ Result<std::vector<JobRecord>> PgStore::Referrers(const std::string& id) {
   });
 }
 
-Result<Deletion> PgStore::DeleteJob(const std::string& job_id, bool cascade) {
+Result<Deletion> PgStore::DeleteJob(const std::string& job_id, bool cascade, bool dry_run) {
   return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return DeleteWithReferrers(job_id, "", cascade);
+    return DeleteWithReferrers(job_id, "", cascade, dry_run);
   });
 }
 
-Result<Deletion> PgStore::DeleteDataset(const std::string& dataset_id, bool cascade) {
+Result<Deletion> PgStore::DeleteDataset(const std::string& dataset_id, bool cascade, bool dry_run) {
   return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
     JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-    return DeleteWithReferrers("", dataset_id, cascade);
+    return DeleteWithReferrers("", dataset_id, cascade, dry_run);
   });
 }
 
@@ -398,7 +398,8 @@ Result<std::vector<std::string>> PgStore::ReferrerIds(const std::string& id) {
 }
 
 Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
-                                              const std::string& dataset_id, bool cascade) {
+                                              const std::string& dataset_id, bool cascade,
+                                              bool dry_run) {
   Deletion d;
   PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
   std::vector<std::string> queue;
@@ -446,6 +447,10 @@ Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
     doomed.insert(id);
     d.jobs.push_back(id);
     queue.insert(queue.end(), others.begin(), others.end());
+  }
+  if (dry_run) {  // the transaction rolls back: nothing was changed
+    std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
+    return d;
   }
   JL_RETURN_IF_ERROR(c_->ExecScript("SET CONSTRAINTS ALL DEFERRED"));
   for (const std::string& id : d.jobs) {

@@ -235,9 +235,12 @@ class PgStore final : public Store {
 
   Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
 
-  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override;
+  using Store::DeleteDataset;
+  using Store::DeleteJob;
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade, bool dry_run) override;
 
-  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override;
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade,
+                                 bool dry_run) override;
 
   // --- Maintenance --------------------------------------------------------------------------
 
@@ -317,8 +320,9 @@ class PgStore final : public Store {
 
   // Deletes a job (job_id) or a dataset (dataset_id) and, with `cascade`, every job
   // that refers to it, in one transaction.
+  // `dry_run`: only what would go, nothing deleted.
   Result<Deletion> DeleteWithReferrers(const std::string& job_id, const std::string& dataset_id,
-                                       bool cascade);
+                                       bool cascade, bool dry_run);
 
   std::unique_ptr<Conn> c_;        // the one connection
   std::function<double()> clock_;  // "now", unix seconds

@@ -192,9 +192,12 @@ class SqliteStore final : public Store {
 
   Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
 
-  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) override;
+  using Store::DeleteDataset;
+  using Store::DeleteJob;
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade, bool dry_run) override;
 
-  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) override;
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade,
+                                 bool dry_run) override;
 
   // --- Maintenance ----------------------------------------------------------------------
 

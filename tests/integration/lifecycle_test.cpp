@@ -178,6 +178,19 @@ TEST_F(LifecycleTest, DeleteJobsAndDatasetsWithWhatRefersToThem) {
   api_->WaitDone(busy);
   EXPECT_EQ(api_->Delete("/api/v1/jobs/" + busy).status, 200);
 
+  // A dry run names what the cascade would take, by name and type, and deletes nothing.
+  EXPECT_EQ(api_->Delete("/api/v1/datasets/" + ds + "?cascade=true&dry_run=1").status, 400);
+  r = api_->Delete("/api/v1/datasets/" + ds + "?cascade=true&dry_run=true");
+  ASSERT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(r.doc["dry_run"], true);
+  ASSERT_EQ(r.doc["would_delete"]["jobs"].size(), 2u) << r.body;
+  EXPECT_EQ(r.doc["would_delete"]["jobs"][0]["id"], train);
+  EXPECT_EQ(r.doc["would_delete"]["jobs"][0]["type"], "train_controller");
+  EXPECT_EQ(r.doc["would_delete"]["jobs"][1]["id"], ident);
+  EXPECT_TRUE(r.doc["would_delete"]["jobs"][1]["name"].is_string()) << r.body;
+  EXPECT_EQ(r.doc["would_delete"]["datasets"][0]["id"], ds);
+  EXPECT_EQ(api_->Get("/api/v1/jobs/" + ident).status, 200);
+  EXPECT_EQ(api_->Get("/api/v1/datasets/" + ds).status, 200);
   // The dataset with a cascade: its identification and the training through its model go too.
   r = api_->Delete("/api/v1/datasets/" + ds + "?cascade=true");
   ASSERT_EQ(r.status, 200) << r.body;

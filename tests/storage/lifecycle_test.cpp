@@ -90,6 +90,14 @@ TEST_P(AnyLifecycleTest, WhatIsReferredToIsKeptUnlessTheDeletionCascades) {
 
   // Cancelled, the chain goes with a cascade: newest first, with everything it stored.
   ASSERT_TRUE(s->RequestCancel(c.id).ok());
+  // A dry run says what the cascade takes and deletes nothing.
+  auto dry = s->DeleteJob(a.id, true, true);
+  ASSERT_TRUE(dry.ok()) << dry.status().ToString();
+  EXPECT_EQ(dry->jobs, (std::vector<std::string>{c.id, b.id, a.id}));
+  for (const std::string& id : {a.id, b.id, c.id}) EXPECT_TRUE(s->GetJob(id).ok()) << id;
+  EXPECT_TRUE(s->GetModel("model-a").ok());
+  EXPECT_EQ(s->DeleteDataset(d.id, true, true)->jobs, (std::vector<std::string>{c.id, b.id, a.id}));
+  EXPECT_TRUE(s->GetDataset(d.id).ok());
   auto gone = s->DeleteJob(a.id, true);
   ASSERT_TRUE(gone.ok()) << gone.status().ToString();
   EXPECT_EQ(gone->jobs, (std::vector<std::string>{c.id, b.id, a.id}));

@@ -651,12 +651,18 @@ test('a job and a dataset are deleted from their pages, what refers to them only
   await page.click('#delete-job');
   await page.click('#delete-job-confirm');
   await page.waitForSelector('#delete-job-confirm:has-text("Delete them all")');
-  assert.match(await page.textContent('#delete-job-control'), new RegExp(train));
+  // The prompt lists, by name, exactly what the server's dry run says the cascade takes.
+  const plan = await (await fetch(`${server.base}/api/v1/jobs/${ident}?cascade=true&dry_run=true`, { method: 'DELETE' })).json();
+  const listed = await page.$$eval('#delete-job-list li', (lis) => lis.map((li) => li.dataset.id));
+  assert.deepEqual(listed.sort(), plan.would_delete.jobs.map((j) => j.id).sort());
+  assert.ok(listed.includes(train) && listed.includes(ident));
+  const prompt = await page.textContent('#delete-job-control');
+  assert.match(prompt, /ui delete train/);
+  assert.match(prompt, /ui delete identify/);
   await shot(page, '13-delete-cascade');
   await page.click('#delete-job-confirm');
   await page.waitForURL(/#\/jobs$/);
-  assert.equal((await apiJson(server.base, `/api/v1/jobs/${ident}`)).status, 404);
-  assert.equal((await apiJson(server.base, `/api/v1/jobs/${train}`)).status, 404);
+  for (const j of plan.would_delete.jobs) assert.equal((await apiJson(server.base, `/api/v1/jobs/${j.id}`)).status, 404);
   // The dataset, referred to by nothing now, goes from its page at once.
   await page.goto(`${server.base}/#/datasets?id=${ds}`);
   await page.click('#delete-dataset');

@@ -136,8 +136,11 @@ export async function getJobSpec(id) {
   return { id: doc.id, name: doc.name, type: doc.type, spec: doc.spec };
 }
 export const cancelJob = (id) => api(urls.job(id) + '/cancel', { method: 'POST' });
-export const deleteJob = (id, cascade = false) => api(urls.job(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });
-export const deleteDataset = (id, cascade = false) => api(urls.dataset(id) + (cascade ? '?cascade=true' : ''), { method: 'DELETE' });
+/** `?cascade=true` with `cascade`; with `dryRun` too, nothing is deleted and the answer's
+ * `would_delete` names every job and dataset that would go. */
+const deletion = (cascade, dryRun) => (cascade ? '?cascade=true' + (dryRun ? '&dry_run=true' : '') : (dryRun ? '?dry_run=true' : ''));
+export const deleteJob = (id, cascade = false, dryRun = false) => api(urls.job(id) + deletion(cascade, dryRun), { method: 'DELETE' });
+export const deleteDataset = (id, cascade = false, dryRun = false) => api(urls.dataset(id) + deletion(cascade, dryRun), { method: 'DELETE' });
 export const submitJob = (spec) => api('/api/v1/jobs', { method: 'POST', body: spec });
 export const getModel = (id) => api(urls.model(id));
 export const listDatasets = () => api('/api/v1/datasets');

@@ -74,17 +74,18 @@ export function verdict(passed) {
 }
 
 /**
- * A "Delete" button that asks first, in place: "Delete WHAT? [Delete] [Keep]". `del(cascade)`
- * deletes (rejecting with the API's error); a 409 naming the jobs that refer to it offers the
- * cascade ("Delete it and those jobs"). `done(result)` runs after a deletion.
+ * A "Delete" button that asks first, in place: "Delete WHAT? [Delete] [Keep]". `del(cascade,
+ * dryRun)` deletes (rejecting with the API's error); a 409 naming the jobs that refer to it asks
+ * the server what a cascade would take (a dry run, which deletes nothing) and offers it with
+ * every job and dataset listed by name, type and id. `done(result)` runs after a deletion.
  */
 export function deleteControl(what, del, done, id = 'delete') {
   const box = h('span', { class: 'delete-control', id: `${id}-control` });
   const start = h('button', { type: 'button', class: 'danger', id }, 'Delete');
-  const ask = (cascade, question) => {
+  const ask = (cascade, question, list = null) => {
     const yes = h('button', { type: 'button', class: 'danger', id: `${id}-confirm` }, cascade ? 'Delete them all' : 'Delete');
     const no = h('button', { type: 'button', id: `${id}-keep` }, 'Keep');
-    const q = h('span', { class: 'delete-question', role: 'alert' }, question, ' ');
+    const q = h('span', { class: 'delete-question', role: 'alert' }, question, ' ', list);
     box.replaceChildren(q, yes, no);
     no.addEventListener('click', () => box.replaceChildren(start));
     yes.addEventListener('click', async () => {
@@ -95,7 +96,19 @@ export function deleteControl(what, del, done, id = 'delete') {
         done(await del(cascade));
       } catch (e) {
         if (e.status === 409 && e.field === 'cascade' && !cascade) {
-          ask(true, `${e.message}. Delete ${what} and every job that refers to it?`);
+          let plan;
+          try {
+            plan = (await del(true, true)).would_delete;
+          } catch (e2) {
+            box.replaceChildren(start, errorBanner(e2, 'Not deleted:'));
+            return;
+          }
+          const items = [
+            ...plan.jobs.map((j) => h('li', { class: 'would-delete', dataset: { id: j.id } }, h('strong', {}, j.name || '(no name)'), ` (${j.type}, ${j.status}) `, h('code', { title: j.id }, j.id))),
+            ...plan.datasets.map((d) => h('li', { class: 'would-delete', dataset: { id: d.id } }, 'dataset ', h('strong', {}, d.name || '(no name)'), ' ', h('code', { title: d.id }, d.id))),
+          ];
+          const n = items.length;
+          ask(true, `Other jobs refer to ${what}. Deleting it with them deletes these ${n}:`, h('ul', { class: 'would-delete-list', id: `${id}-list` }, items));
           return;
         }
         box.replaceChildren(start, errorBanner(e, 'Not deleted:'));

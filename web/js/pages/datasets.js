@@ -125,7 +125,7 @@ export async function render(main, route) {
       ]);
       replace(detail, h('div', { class: 'row' }, h('h2', null, `Dataset "${meta.name || meta.id}"`), h('span', { class: 'spacer' }), ident,
         h('a', { class: 'button', href: href('#/new', { type: 'identify', dataset: meta.id, name: `identify ${meta.name || meta.id}` }) }, 'Customise the identification'),
-        deleteControl('this dataset', (cascade) => deleteDataset(meta.id, cascade), () => go('#/datasets', true), 'delete-dataset')), facts, cols);
+        deleteControl('this dataset', (cascade, dryRun) => deleteDataset(meta.id, cascade, dryRun), () => go('#/datasets', true), 'delete-dataset')), facts, cols);
       if (meta.rows <= PREVIEW_MAX_ROWS) {
         const full = await getDataset(id, 'json');
         // Signals shown in degrees (angles) or millimetres (lengths); a position loop's y - u

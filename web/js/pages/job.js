@@ -49,7 +49,7 @@ export async function render(main, route) {
         h('h1', { id: 'job-title' }, jobName(doc), ' ', statusEl)),
       h('span', { class: 'spacer' }),
       cancelBtn, again, compare,
-      running ? null : deleteControl('this job', (cascade) => deleteJob(doc.id, cascade), () => go('#/jobs'), 'delete-job'));
+      running ? null : deleteControl('this job', (cascade, dryRun) => deleteJob(doc.id, cascade, dryRun), () => go('#/jobs'), 'delete-job'));
 
     const facts = dl([
       ['type', doc.type],

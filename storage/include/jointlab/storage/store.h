@@ -258,9 +258,17 @@ class Store {
   /// and gives the space back. kNotFound for no such job; kFailedPrecondition for a queued or
   /// running job ("cancel it first") and for a job others refer to, naming them, unless
   /// `cascade`: then they (and theirs, every one finished) go too, in one transaction.
-  virtual Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) = 0;
+  /// `dry_run`: the same checks and the same answer (what would go), and nothing is deleted.
+  virtual Result<Deletion> DeleteJob(const std::string& job_id, bool cascade, bool dry_run) = 0;
+  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade) {
+    return DeleteJob(job_id, cascade, false);
+  }
   /// The same for a dataset and the jobs that refer to it.
-  virtual Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) = 0;
+  virtual Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade,
+                                         bool dry_run) = 0;
+  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade) {
+    return DeleteDataset(dataset_id, cascade, false);
+  }
 
   // --- Maintenance ------------------------------------------------------------------------
 
