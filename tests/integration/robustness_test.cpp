@@ -142,12 +142,14 @@ TEST(CancelTest, AGracePeriodThatEndsAfterTheJobStoppedNeverKillsTheWorkersNextJ
   });
   ASSERT_EQ(StatusOf(running), "running") << running.dump();
   const std::string b = api.SubmitOk(SmallIdentify(600, "b"));
+  const double cancelled_at = Now();
   ASSERT_EQ(api.Post("/api/v1/jobs/" + a + "/cancel", "").status, 202);
   EXPECT_EQ(StatusOf(api.WaitDone(a)), "cancelled");
   const json b_running = api.WaitRunning(b);
   ASSERT_EQ(StatusOf(b_running), "running") << b_running.dump();
-  // Past A's grace period (1 s from its cancel, which came before B started), B still runs.
-  EXPECT_TRUE(HoldsFor(1.5, [&] { return StatusOf(api.Job(b)) == "running"; }))
+  // Until A's grace period has ended (1 s from its cancel), B still runs.
+  EXPECT_TRUE(HoldsFor(std::max(0.0, cancelled_at + 1.25 - Now()),
+                       [&] { return StatusOf(api.Job(b)) == "running"; }))
       << "B must still run when A's grace ends, or the test proves nothing";
   const json b_done = api.WaitDone(b);
   EXPECT_EQ(StatusOf(b_done), "succeeded") << b_done.dump().substr(0, 400);
