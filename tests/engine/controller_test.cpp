@@ -215,6 +215,14 @@ JointModel StableJoint() {
   return m;
 }
 
+// 2.5 s of a 1 Hz sine of 0.009 (the StableJoint's scale), at 1 ms.
+std::vector<double> SlowSine() {
+  std::vector<double> r(2500);
+  for (size_t k = 0; k < r.size(); ++k)
+    r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(k) * 1e-3);
+  return r;
+}
+
 std::vector<ControllerTrajectory> SmallSet(int L, int preview) {
   std::vector<ControllerTrajectory> set;
   for (int i = 0; i < 2; ++i) {
@@ -265,9 +273,7 @@ TEST(OptimalInputTest, GradientOfTheDistillationMatchesFiniteDifferences) {
 // stage, and max_correction bounds the optimal input and the applied controller.
 TEST(OptimalInputTest, StagesImproveAndTheBoundHolds) {
   const JointModel m = StableJoint();
-  std::vector<double> r(2500);
-  for (size_t k = 0; k < r.size(); ++k)
-    r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(k) * 1e-3);
+  const std::vector<double> r = SlowSine();
   ControllerOptions o;
   o.optimal_iterations = 80;
   o.distill_iterations = 80;
@@ -302,9 +308,7 @@ TEST(OptimalInputTest, StagesImproveAndTheBoundHolds) {
 // bound holds from the start.
 TEST(OptimalInputTest, TheInverseStartReachesALowerCostThanZero) {
   const JointModel m = StableJoint();
-  std::vector<double> r(2500);
-  for (size_t k = 0; k < r.size(); ++k)
-    r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * static_cast<double>(k) * 1e-3);
+  const std::vector<double> r = SlowSine();
   ControllerOptions o;
   o.optimal_iterations = 10;
   o.distill_iterations = 5;

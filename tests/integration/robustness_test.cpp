@@ -148,9 +148,9 @@ TEST(CancelTest, AGracePeriodThatEndsAfterTheJobStoppedNeverKillsTheWorkersNextJ
   const json b_running = api.WaitRunning(b);
   ASSERT_EQ(StatusOf(b_running), "running") << b_running.dump();
   // Until A's grace period has ended (1 s from its cancel), B still runs.
-  EXPECT_TRUE(HoldsFor(std::max(0.0, cancelled_at + 1.25 - Now()),
-                       [&] { return StatusOf(api.Job(b)) == "running"; }))
-      << "B must still run when A's grace ends, or the test proves nothing";
+  EXPECT_TRUE(HoldsFor(std::max(0.0, cancelled_at + 1.25 - Now()), [&] {
+    return StatusOf(api.Job(b)) == "running";
+  })) << "B must still run when A's grace ends, or the test proves nothing";
   const json b_done = api.WaitDone(b);
   EXPECT_EQ(StatusOf(b_done), "succeeded") << b_done.dump().substr(0, 400);
   EXPECT_EQ(b_done["attempt"], 1);
