@@ -21,6 +21,7 @@ add_library(jointlab_api STATIC
   openapi.cpp
   openapi_schemas.cpp
   plot_service.cpp
+  process_memory.cpp
   result_handlers.cpp
   router.cpp
   server_handlers.cpp

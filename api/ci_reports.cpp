@@ -371,6 +371,24 @@ std::string PrometheusText(const ServerMetrics& m) {
   o += "jointlab_event_streams " + std::to_string(m.event_streams) + "\n";
   head("jointlab_event_streams_max", "gauge", "The most event streams served at once.");
   o += "jointlab_event_streams_max " + std::to_string(m.event_streams_max) + "\n";
+  // The server process's memory (its workers are separate processes with their own cap).
+  auto gauge = [&](const char* name, const char* help, int64_t v) {
+    if (v < 0) return;
+    head(name, "gauge", help);
+    o += std::string(name) + " " + std::to_string(v) + "\n";
+  };
+  gauge("process_resident_memory_bytes", "Resident memory of the server process.",
+        m.memory.resident);
+  gauge("jointlab_process_anonymous_bytes",
+        "Of that, anonymous memory: the heap, thread stacks, anonymous maps.", m.memory.anonymous);
+  gauge("jointlab_heap_in_use_bytes", "Bytes the server has allocated and not freed.",
+        m.memory.heap_in_use);
+  gauge("jointlab_heap_free_bytes",
+        "Bytes freed but kept by the allocator in its arenas (fragmentation, reuse).",
+        m.memory.heap_free);
+  gauge("jointlab_heap_mmapped_bytes", "Of the bytes in use, large blocks in maps of their own.",
+        m.memory.heap_mmapped);
+  gauge("jointlab_heap_arenas", "The allocator's arenas.", m.memory.heap_arenas);
   return o;
 }
 

@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "jointlab/storage/store.h"
+#include "process_memory.h"
 
 namespace jointlab::api {
 
@@ -45,6 +46,7 @@ struct ServerMetrics {
   std::string version;                           ///< jointlab's
   /// HTTP requests answered: (route pattern, method, status code) -> count.
   std::map<std::tuple<std::string, std::string, int>, uint64_t> requests;
+  ProcessMemory memory;  ///< the server process's (not its workers')
 };
 
 /// The bucket bounds of the job duration histogram, s.

@@ -175,6 +175,7 @@ void Api::Impl::Metrics(const Call&, Response& res) {
     std::lock_guard<std::mutex> lock(requests_mu);
     m.requests = requests;
   }
+  m.memory = ReadProcessMemory();
   res.status = 200;
   res.set_header("Cache-Control", "no-store");
   res.set_content(PrometheusText(m), "text/plain; version=0.0.4; charset=utf-8");

@@ -3,7 +3,7 @@
 # temporary database (short simulate jobs, a few experiments, job documents, list pages,
 # plots, JUnit, badges, metrics, event streams), sampling the RSS of the server and each worker
 # every 10 s. Prints requests, errors, jobs and each process's RSS; exits 0 only when no request
-# failed, every job succeeded and no process grew by more than 10 % after the first 10 minutes
+# failed, every job succeeded and no process grew by more than 5 % after the first 10 minutes
 # (after half the run when it is shorter than 20 minutes).
 #
 #   ./scripts/soak.sh [SECONDS] [--out DIR]

@@ -215,7 +215,31 @@ bool StudyConductor::Advance(storage::Store& store, Owned& s) {
       }
     return all_ended ? Complete(store, s, *configs, true) : true;
   }
-  const study::StudyStep step = study::PlanStudy(s.study.spec, *configs);
+  // A Bayesian step may compute for a while: it keeps the lease, and it gives way to a stop, a
+  // cancel or a lost lease within a block of candidates.
+  double looked_at = MonoNow();
+  auto keep_going = [&]() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stop_) return false;
+    }
+    const double now = MonoNow();
+    if (now - s.renewed_at >= o_.renew_seconds) {
+      const Status r =
+          store.RenewLease(s.rec.id, s.rec.attempt, owner_, WallNow() + o_.lease_seconds);
+      if (r.code() == StatusCode::kFailedPrecondition) return false;  // no longer ours
+      if (r.ok()) s.renewed_at = MonoNow();
+      Note(r);
+    }
+    if (now - looked_at >= o_.renew_seconds) {
+      looked_at = now;
+      auto j = store.GetJob(s.rec.id);
+      if (j.ok() && (j->cancel_requested || j->status != storage::kStatusRunning)) return false;
+    }
+    return true;
+  };
+  const study::StudyStep step = study::PlanStudy(s.study.spec, *configs, keep_going);
+  if (step.interrupted) return true;  // stopping, cancelled or lost: the next tick sees which
   if (!step.add.empty()) {
     auto jobs = ChildJobs(s.study, s.rec.id, step.add, static_cast<int>(configs->size()),
                           o_.child_max_attempts);

@@ -55,6 +55,52 @@ GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::Vect
   return best;
 }
 
+GaussianProcess GaussianProcess::FitWith(const Eigen::MatrixXd& x, const Eigen::VectorXd& y,
+                                         double length_scale, double noise) {
+  GaussianProcess g;
+  g.llt_.compute(Eigen::MatrixXd(0, 0));
+  g.x_ = x;
+  const Eigen::Index m = x.rows();
+  g.y_mean_ = m > 0 ? y.mean() : 0.0;
+  double var = 0;
+  for (Eigen::Index i = 0; i < m; ++i) var += (y(i) - g.y_mean_) * (y(i) - g.y_mean_);
+  g.y_scale_ = m > 1 && var > 0 ? std::sqrt(var / static_cast<double>(m - 1)) : 1.0;
+  g.length_ = length_scale;
+  g.noise_ = noise;
+  if (m == 0) return g;
+  const Eigen::VectorXd z = (y.array() - g.y_mean_) / g.y_scale_;
+  Eigen::MatrixXd k(m, m);
+  for (Eigen::Index i = 0; i < m; ++i)
+    for (Eigen::Index j = 0; j <= i; ++j) k(i, j) = k(j, i) = g.Kernel(x.row(i), x.row(j));
+  k.diagonal().array() += noise;
+  g.llt_.compute(k);
+  if (g.llt_.info() != Eigen::Success) return Fit(x, y);  // the grid finds one that factors
+  g.alpha_ = g.llt_.solve(z);
+  return g;
+}
+
+void GaussianProcess::PredictMany(const Eigen::MatrixXd& p, Eigen::VectorXd& mean,
+                                  Eigen::VectorXd& sd) const {
+  const Eigen::Index m = x_.rows(), c = p.rows();
+  mean.resize(c);
+  sd.resize(c);
+  if (m == 0 || alpha_.size() != m) {
+    mean.setConstant(y_mean_);
+    sd.setConstant(y_scale_);
+    return;
+  }
+  Eigen::MatrixXd ks(m, c);
+  for (Eigen::Index j = 0; j < c; ++j)
+    for (Eigen::Index i = 0; i < m; ++i) ks(i, j) = Kernel(p.row(j), x_.row(i));
+  const Eigen::VectorXd mu = ks.transpose() * alpha_;
+  llt_.matrixL().solveInPlace(ks);  // L^-1 k: the variance is 1 - its squared norm
+  for (Eigen::Index j = 0; j < c; ++j) {
+    const double var = std::max(1e-12, 1.0 - ks.col(j).squaredNorm());
+    mean(j) = y_mean_ + y_scale_ * mu(j);
+    sd(j) = y_scale_ * std::sqrt(var);
+  }
+}
+
 void GaussianProcess::Predict(const Eigen::RowVectorXd& p, double& mean, double& sd) const {
   const Eigen::Index m = x_.rows();
   if (m == 0 || alpha_.size() != m) {
@@ -146,7 +192,9 @@ std::vector<Configuration> ProposeBayesian(const StudySpec& spec,
                                            const std::vector<Configuration>& observed,
                                            const std::vector<double>& means,
                                            const std::vector<Configuration>& pending, int n,
-                                           uint64_t seed) {
+                                           uint64_t seed, const std::function<bool()>& keep_going,
+                                           bool* interrupted) {
+  if (interrupted) *interrupted = false;
   std::mt19937_64 rng(seed * 0xD1B54A32D192ED03ull + 7);
   std::vector<Configuration> candidates = Enumerate(spec, 20000);
   size_t best_i = 0;
@@ -174,7 +222,22 @@ std::vector<Configuration> ProposeBayesian(const StudySpec& spec,
     ys.push_back(liar);
   }
   std::vector<Configuration> chosen;
+  auto go_on = [&] {
+    if (!keep_going || keep_going()) return true;
+    if (interrupted) *interrupted = true;
+    return false;
+  };
+  // Candidates encoded once, in blocks: each block is one triangular solve (m x block).
+  constexpr Eigen::Index kBlock = 1024;
+  Eigen::MatrixXd enc(static_cast<Eigen::Index>(candidates.size()),
+                      static_cast<Eigen::Index>(spec.parameters.size()));
+  for (size_t i = 0; i < candidates.size(); ++i)
+    enc.row(static_cast<Eigen::Index>(i)) = Encode(spec, candidates[i]);
+  std::vector<char> taken(candidates.size(), 0);
+  for (size_t i = 0; i < candidates.size(); ++i) taken[i] = Contains(xs, candidates[i]) ? 1 : 0;
+  double length = -1, noise = -1;
   while (static_cast<int>(chosen.size()) < n) {
+    if (!go_on()) break;
     Eigen::MatrixXd x(static_cast<Eigen::Index>(xs.size()),
                       static_cast<Eigen::Index>(spec.parameters.size()));
     Eigen::VectorXd y(static_cast<Eigen::Index>(xs.size()));
@@ -182,25 +245,40 @@ std::vector<Configuration> ProposeBayesian(const StudySpec& spec,
       x.row(static_cast<Eigen::Index>(i)) = Encode(spec, xs[i]);
       y(static_cast<Eigen::Index>(i)) = ys[i];
     }
-    const GaussianProcess gp = GaussianProcess::Fit(x, y);
+    const GaussianProcess gp =
+        length > 0 ? GaussianProcess::FitWith(x, y, length, noise) : GaussianProcess::Fit(x, y);
+    length = gp.length_scale();
+    noise = gp.noise();
     const double best = means.empty() ? 0.0 : means[best_i];
     double top = -1, top_sd = -1;
-    const Configuration* pick = nullptr;
-    for (const Configuration& c : candidates) {
-      if (Contains(xs, c)) continue;
-      double mu = 0, sd = 0;
-      gp.Predict(Encode(spec, c), mu, sd);
-      const double ei = ExpectedImprovement(mu, sd, best);
-      if (ei > top || (ei == top && sd > top_sd)) {
-        top = ei;
-        top_sd = sd;
-        pick = &c;
+    Eigen::Index pick = -1;
+    bool stopped = false;
+    Eigen::VectorXd mu, sd;
+    for (Eigen::Index b = 0; b < enc.rows(); b += kBlock) {
+      if (b > 0 && !go_on()) {
+        stopped = true;
+        break;
+      }
+      const Eigen::Index len = std::min(kBlock, enc.rows() - b);
+      gp.PredictMany(enc.middleRows(b, len), mu, sd);
+      for (Eigen::Index j = 0; j < len; ++j) {
+        if (taken[static_cast<size_t>(b + j)]) continue;
+        const double ei = ExpectedImprovement(mu(j), sd(j), best);
+        if (ei > top || (ei == top && sd(j) > top_sd)) {
+          top = ei;
+          top_sd = sd(j);
+          pick = b + j;
+        }
       }
     }
-    if (!pick) break;  // the space is exhausted
-    chosen.push_back(*pick);
-    xs.push_back(*pick);
+    if (stopped || pick < 0) break;  // stopped, or the space is exhausted
+    const Configuration& c = candidates[static_cast<size_t>(pick)];
+    chosen.push_back(c);
+    xs.push_back(c);
     ys.push_back(liar);
+    // Equal candidates (a perturbation may repeat a draw) are all taken now.
+    for (size_t i = 0; i < candidates.size(); ++i)
+      if (!taken[i] && candidates[i] == c) taken[i] = 1;
   }
   return chosen;
 }

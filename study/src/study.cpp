@@ -630,7 +630,8 @@ bool ConfigState::Ended() const {
   return true;
 }
 
-StudyStep PlanStudy(const StudySpec& spec, const std::vector<ConfigState>& configs) {
+StudyStep PlanStudy(const StudySpec& spec, const std::vector<ConfigState>& configs,
+                    const std::function<bool()>& keep_going) {
   StudyStep step;
   const bool all_ended =
       std::all_of(configs.begin(), configs.end(), [](const ConfigState& c) { return c.Ended(); });
@@ -681,11 +682,12 @@ StudyStep PlanStudy(const StudySpec& spec, const std::vector<ConfigState>& confi
         step.add = RandomConfigurations(spec, want, spec.seed + n, taken);
         break;
       }
-      step.add = ProposeBayesian(spec, observed, means, pending, want, spec.seed + n);
+      step.add = ProposeBayesian(spec, observed, means, pending, want, spec.seed + n, keep_going,
+                                 &step.interrupted);
       break;
     }
   }
-  step.done = step.add.empty() && all_ended;
+  step.done = step.add.empty() && all_ended && !step.interrupted;
   return step;
 }
 

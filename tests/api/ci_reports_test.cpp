@@ -128,6 +128,35 @@ TEST(PrometheusTest, EveryFamilyWithHelpTypeAndCumulativeBuckets) {
   EXPECT_NE(t.find("jointlab_workers{state=\"idle\"} 3\n"), std::string::npos);
 }
 
+// The server's own memory: what the process reads of itself, and only what it could read.
+TEST(PrometheusTest, TheServersMemoryAndItsAllocatorAreGaugesWhenKnown) {
+  const ProcessMemory now = ReadProcessMemory();
+  EXPECT_GT(now.resident, 0);
+  EXPECT_GT(now.anonymous, 0);
+  ServerMetrics none;
+  EXPECT_EQ(PrometheusText(none).find("heap"), std::string::npos);  // unknown: left out
+  if (now.heap_in_use < 0) GTEST_SKIP() << "not glibc's allocator (a sanitizer build)";
+  EXPECT_GT(now.heap_in_use, 0);
+  EXPECT_GE(now.heap_free, 0);
+  EXPECT_GE(now.heap_arenas, 1);
+  // A large block is counted in use while held, in its own map.
+  std::vector<char> big(64 << 20, 1);
+  const ProcessMemory held = ReadProcessMemory();
+  EXPECT_GE(held.heap_in_use - now.heap_in_use, 60 << 20);
+  EXPECT_GE(held.heap_mmapped - now.heap_mmapped, 60 << 20);
+  EXPECT_EQ(big[12345], 1);
+  ServerMetrics m;
+  m.memory = now;
+  const std::string t = PrometheusText(m);
+  EXPECT_NE(t.find("# TYPE process_resident_memory_bytes gauge\nprocess_resident_memory_bytes " +
+                   std::to_string(now.resident) + "\n"),
+            std::string::npos)
+      << t;
+  EXPECT_NE(t.find("jointlab_heap_in_use_bytes " + std::to_string(now.heap_in_use) + "\n"),
+            std::string::npos);
+  EXPECT_NE(t.find("jointlab_heap_arenas "), std::string::npos);
+}
+
 // --- The event hub ------------------------------------------------------------------------------
 
 class EventHubTest : public ::testing::Test {

@@ -226,5 +226,45 @@ TEST_F(StudyTest, ACancelledStudyLeavesNoChildQueuedOrRunning) {
   EXPECT_EQ(done["study"]["counts"]["cancelled"], 6);
 }
 
+// A Bayesian study at its largest (500 configurations, 436 random ones first, then batches of
+// 64): its plan steps compute in the server's study thread. They keep the study's lease (it is
+// never claimed again: attempt 1) and give way to SIGTERM.
+json BigBayesian() {
+  return {{"type", "study"},
+          {"name", "big bayesian"},
+          {"base", {{"type", "simulate"}, {"plots", false}, {"reference", {{"duration", 0.02}}}}},
+          {"method", "bayesian"},
+          {"budget", 500},
+          {"initial", 436},
+          {"batch", 64},
+          {"parameters",
+           {{"plant.J_M", {{"uniform", {0.1, 1.0}}}},
+            {"plant.J_A", {{"uniform", {0.1, 1.0}}}},
+            {"plant.u_G", {{"uniform", {10, 200}}}}}},
+          {"objective", {{"metric", "tracking_rmse_deg"}}}};
+}
+
+int SucceededChildren(Api& api, const std::string& id) {
+  int n = 0;
+  for (const json& k : Children(api, id)) n += k["status"] == "succeeded" ? 1 : 0;
+  return n;
+}
+
+TEST_F(StudyTest, ALargeBayesianStudyKeepsItsLeaseThroughItsPlanSteps) {
+  const std::string id = api_->SubmitOk(BigBayesian());
+  const json done = api_->WaitDone(id, 600);
+  EXPECT_EQ(done["status"], "succeeded") << done.dump().substr(0, 1000);
+  EXPECT_EQ(done["attempt"], 1) << "the study lost its lease and was claimed again";
+  EXPECT_EQ(Children(*api_, id).size(), 500u);
+}
+
+TEST_F(StudyTest, SigtermDuringABayesianPlanStepStopsTheServerWithinItsGrace) {
+  const std::string id = api_->SubmitOk(BigBayesian());
+  ASSERT_TRUE(WaitFor([&] { return SucceededChildren(*api_, id) >= 436; }, 600)) << server_->Log();
+  server_->Kill(SIGTERM);
+  // The shutdown grace is 10 s (for running workers); the plan step gives way within a block.
+  EXPECT_EQ(server_->Wait(15), 0) << "the server did not exit within its shutdown grace";
+}
+
 }  // namespace
 }  // namespace jltest

@@ -13,7 +13,7 @@
 //   - a second reader like the first.
 // At the end every submitted job must have finished (succeeded), no request may have failed
 // (an HTTP status other than the one expected, a reset, a timeout), and no process's RSS may
-// have grown by more than 10 % from the sample at 10 minutes (at half the run, for a run shorter
+// have grown by more than 5 % from the sample at 10 minutes (at half the run, for a run shorter
 // than 20 minutes) to the end. Prints one line per figure and `soak: PASS` or `soak: FAIL`;
 // exits 0 only on PASS.
 import { spawn } from 'node:child_process';
@@ -28,7 +28,7 @@ const BINARY = path.resolve(args.binary || 'build/jointlab');
 const SECONDS = Number(args.seconds || 60);
 const OUT = path.resolve(args.out || fs.mkdtempSync(path.join(os.tmpdir(), 'jointlab_soak_')));
 const SAMPLE_MS = 10_000;
-const GROWTH_LIMIT = 0.10;
+const GROWTH_LIMIT = 0.05;
 const BASELINE_S = SECONDS >= 1200 ? 600 : SECONDS / 2;
 
 if (!Number.isFinite(SECONDS) || SECONDS < 10) {
@@ -227,14 +227,30 @@ const sample = () => {
   for (const k of kids) if (!workerPids.includes(k)) fail(`a new worker process ${k} appeared (a worker died)`);
   workerPids = kids;
 };
+// The server's allocator, from its own /metrics: in use vs freed-but-kept (fragmentation).
+const heap = []; // { t, in_use, free, mmapped, arenas } bytes
+const sampleHeap = async () => {
+  const r = await call(base, 'GET', '/metrics');
+  if (r.status !== 200) return;
+  const text = r.buf.toString('utf8');
+  const get = (name) => {
+    const m = new RegExp(`^${name} (\\d+)$`, 'm').exec(text);
+    return m ? Number(m[1]) : null;
+  };
+  heap.push({ t: (Date.now() - t0) / 1000, in_use: get('jointlab_heap_in_use_bytes'),
+    free: get('jointlab_heap_free_bytes'), mmapped: get('jointlab_heap_mmapped_bytes'),
+    arenas: get('jointlab_heap_arenas') });
+};
 sample();
-const sampler = setInterval(sample, SAMPLE_MS);
+await sampleHeap();
+const sampler = setInterval(() => { sample(); sampleHeap(); }, SAMPLE_MS);
 const loops = [submitLoop(base, t0), readLoop(base), readLoop(base), streamLoop(base)];
 await sleep(SECONDS * 1000);
 stopping = true;
 await Promise.all(loops);
 clearInterval(sampler);
 sample();
+await sampleHeap();
 
 // Every job finishes.
 const deadline = Date.now() + 300_000;
@@ -272,7 +288,15 @@ for (const pid of Object.keys(last.pids)) {
 }
 if (last.server && base_.server)
   lines.push(`soak rss server anon/file: at ${Math.round(base_.t)} s ${base_.server.anon}/${base_.server.file} KiB, end ${last.server.anon}/${last.server.file} KiB`);
+const heapBase = heap.find((h) => h.t >= BASELINE_S) || heap[0];
+const heapLast = heap[heap.length - 1];
+const mib = (v) => (v == null ? '-' : (v / 1048576).toFixed(1));
+if (heapBase && heapLast)
+  lines.push(`soak heap server in use/free/mmapped MiB, arenas: at ${Math.round(heapBase.t)} s ` +
+    `${mib(heapBase.in_use)}/${mib(heapBase.free)}/${mib(heapBase.mmapped)}, ${heapBase.arenas}; ` +
+    `end ${mib(heapLast.in_use)}/${mib(heapLast.free)}/${mib(heapLast.mmapped)}, ${heapLast.arenas}`);
 fs.writeFileSync(path.join(OUT, 'rss.json'), JSON.stringify(samples));
+fs.writeFileSync(path.join(OUT, 'heap.json'), JSON.stringify(heap));
 console.log(`soak: ${SECONDS} s against serve --workers 2 (${os.cpus().length} cores); files in ${OUT}`);
 console.log(`soak requests: ${stats.requests}, errors: ${stats.errors}`);
 console.log(`soak jobs: ${stats.submitted} submitted (${stats.experiments} experiments), ${stats.submitted - unfinished.length - failedJobs.length} succeeded, ${failedJobs.length} failed, ${unfinished.length} unfinished`);
@@ -281,5 +305,5 @@ for (const l of lines) console.log(l);
 for (const e of stats.errorSamples) console.log(`soak error: ${e}`);
 for (const f of failedJobs.slice(0, 10)) console.log(`soak failed job: ${f}`);
 const pass = stats.errors === 0 && failedJobs.length === 0 && unfinished.length === 0 && growthOk && stats.submitted > 0;
-console.log(`soak: ${pass ? 'PASS' : 'FAIL'}${growthOk ? '' : ' (memory grew more than 10 %)'}`);
+console.log(`soak: ${pass ? 'PASS' : 'FAIL'}${growthOk ? '' : ` (memory grew more than ${100 * GROWTH_LIMIT} %)`}`);
 process.exit(pass ? 0 : 1);

@@ -29,6 +29,38 @@ TEST(GaussianProcessTest, InterpolatesItsPointsAndIsUnsureFarFromThem) {
   EXPECT_LT(sd_near, sd_mid);
 }
 
+TEST(GaussianProcessTest, PredictingManyAtOnceEqualsPredictingEachAndFitWithKeepsTheGridsChoice) {
+  Eigen::MatrixXd x(30, 2);
+  Eigen::VectorXd y(30);
+  for (int i = 0; i < 30; ++i) {
+    x(i, 0) = std::fmod(0.37 * i, 1.0);
+    x(i, 1) = std::fmod(0.61 * i + 0.1, 1.0);
+    y(i) = std::sin(4 * x(i, 0)) + x(i, 1) * x(i, 1);
+  }
+  const GaussianProcess gp = GaussianProcess::Fit(x, y);
+  Eigen::MatrixXd p(50, 2);
+  for (int j = 0; j < 50; ++j) {
+    p(j, 0) = std::fmod(0.13 * j + 0.05, 1.0);
+    p(j, 1) = std::fmod(0.29 * j, 1.0);
+  }
+  Eigen::VectorXd mean, sd;
+  gp.PredictMany(p, mean, sd);
+  ASSERT_EQ(mean.size(), 50);
+  ASSERT_EQ(sd.size(), 50);
+  for (int j = 0; j < 50; ++j) {
+    double m = 0, s = 0;
+    gp.Predict(p.row(j), m, s);
+    EXPECT_NEAR(mean(j), m, 1e-10 * (1 + std::fabs(m))) << j;
+    EXPECT_NEAR(sd(j), s, 1e-7 * (1 + s)) << j;
+  }
+  // The same hyperparameters given: the same predictions.
+  const GaussianProcess again = GaussianProcess::FitWith(x, y, gp.length_scale(), gp.noise());
+  Eigen::VectorXd mean2, sd2;
+  again.PredictMany(p, mean2, sd2);
+  EXPECT_LT((mean2 - mean).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((sd2 - sd).cwiseAbs().maxCoeff(), 1e-12);
+}
+
 TEST(GaussianProcessTest, ExpectedImprovementGrowsWithUncertaintyAndWithAMeanBelowTheBest) {
   EXPECT_NEAR(ExpectedImprovement(1.0, 0.0, 2.0), 1.0, 1e-15);
   EXPECT_EQ(ExpectedImprovement(3.0, 0.0, 2.0), 0.0);
@@ -99,6 +131,60 @@ TEST(BayesianSearchTest, ContinuousSpacesAndBatchesGiveDistinctProposalsInRange)
     EXPECT_GE(next[i].values[1].get<double>(), 1e-4);
     for (size_t j = 0; j < i; ++j) EXPECT_FALSE(next[i] == next[j]);
   }
+}
+
+// A caller that stops (a server shutting down, a cancelled study) is asked between proposals
+// and between blocks of candidates, and gets what was proposed so far, marked interrupted.
+TEST(BayesianSearchTest, AKeepGoingThatSaysStopEndsTheProposalsEarlyAndSaysSo) {
+  const json doc = {{"type", "study"},
+                    {"base", {{"type", "identify"}}},
+                    {"parameters", {{"a", {{"uniform", {-2, 2}}}}, {"b", {{"uniform", {0, 1}}}}}},
+                    {"method", "bayesian"},
+                    {"budget", 40},
+                    {"initial", 20},
+                    {"batch", 8},
+                    {"objective", {{"metric", "f"}}}};
+  auto s = ParseStudySpec(doc, [](const std::string&) { return false; });
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  std::vector<Configuration> obs = RandomConfigurations(*s, 20, 5);
+  std::vector<double> means;
+  for (const Configuration& c : obs) means.push_back(std::fabs(c.values[0].get<double>()));
+  // Uninterrupted: 8 proposals, keep_going asked before each and between candidate blocks
+  // (5 000 continuous candidates: 5 blocks of 1 024).
+  int asked = 0;
+  bool interrupted = true;
+  auto all = ProposeBayesian(
+      *s, obs, means, {}, 8, 3, [&] { return ++asked > 0; }, &interrupted);
+  EXPECT_EQ(all.size(), 8u);
+  EXPECT_FALSE(interrupted);
+  EXPECT_EQ(asked, 8 * 5);
+  // Stopped after the third proposal's first block: two proposals, interrupted.
+  int left = 2 * 5 + 1;
+  auto part = ProposeBayesian(
+      *s, obs, means, {}, 8, 3, [&] { return left-- > 0; }, &interrupted);
+  EXPECT_TRUE(interrupted);
+  ASSERT_EQ(part.size(), 2u);
+  EXPECT_TRUE(part[0] == all[0]);
+  EXPECT_TRUE(part[1] == all[1]);
+  // A plan step that was interrupted is never the study's last.
+  std::vector<ConfigState> configs;
+  for (size_t i = 0; i < obs.size(); ++i) {
+    ConfigState c;
+    c.config = obs[i];
+    ChildState ch;
+    ch.id = "c" + std::to_string(i);
+    ch.status = "succeeded";
+    ch.metrics["f"] = means[i];
+    c.children.push_back(ch);
+    configs.push_back(c);
+  }
+  const StudyStep stopped = PlanStudy(*s, configs, [] { return false; });
+  EXPECT_TRUE(stopped.interrupted);
+  EXPECT_TRUE(stopped.add.empty());
+  EXPECT_FALSE(stopped.done);
+  const StudyStep step = PlanStudy(*s, configs);
+  EXPECT_FALSE(step.interrupted);
+  EXPECT_EQ(step.add.size(), 8u);
 }
 
 }  // namespace

@@ -154,12 +154,15 @@ struct ConfigState {
 struct StudyStep {
   std::vector<Configuration> add;  ///< new configurations (each with one child per seed)
   bool done = false;               ///< every configuration is queued and every child ended
+  bool interrupted = false;        ///< keep_going said stop: `add` may be short, never done
 };
 
 /// The next step of a study whose configurations so far are `configs` (in the order they were
 /// added): all configurations at once for grid and random, Bayesian proposals a batch at a time
-/// as results come in. A pure function of its inputs.
-StudyStep PlanStudy(const StudySpec& spec, const std::vector<ConfigState>& configs);
+/// as results come in. A pure function of its inputs (and of `keep_going`'s answers: see
+/// ProposeBayesian; may be empty).
+StudyStep PlanStudy(const StudySpec& spec, const std::vector<ConfigState>& configs,
+                    const std::function<bool()>& keep_going = {});
 
 /// The seeds each configuration runs (spec.seeds, or {0} for "the base's own": ChildSpec then
 /// leaves the seed paths alone).

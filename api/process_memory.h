@@ -1,0 +1,23 @@
+// The server process's own memory, for /metrics and the soak: what the kernel counts resident
+// (/proc/self/status) and what the C allocator holds (glibc mallinfo2, every arena).
+#pragma once
+
+#include <cstdint>
+
+namespace jointlab::api {
+
+/// Bytes; -1 where the figure is not available on this system.
+struct ProcessMemory {
+  int64_t resident = -1;      ///< VmRSS
+  int64_t anonymous = -1;     ///< RssAnon: heap, thread stacks, anonymous maps
+  int64_t heap_in_use = -1;   ///< allocated and not freed (uordblks + hblkhd)
+  int64_t heap_free = -1;     ///< freed but kept by the allocator in its arenas (fordblks)
+  int64_t heap_mmapped = -1;  ///< of heap_in_use: large blocks in maps of their own (hblkhd)
+  int64_t heap_arenas = -1;   ///< the allocator's arenas (main + one per thread contention)
+};
+
+/// The figures now (reads /proc and walks the allocator's arenas under their locks: cheap, not
+/// for a hot loop).
+ProcessMemory ReadProcessMemory();
+
+}  // namespace jointlab::api
