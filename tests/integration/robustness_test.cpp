@@ -532,5 +532,45 @@ TEST(ConcurrencyTest, ManyClientsNothingLostOrDuplicated) {
   for (const std::string& id : ids) EXPECT_EQ(api.Job(id)["attempt"], 1);
 }
 
+// The largest trajectory a job may store (4e6 control periods, 256 MB): deleting it frees its
+// pages while submissions go on; none of them is refused meanwhile.
+TEST(DeletionTest, DeletingTheLargestJobLetsEverySubmissionThrough) {
+  TempDir dir;
+  auto server = Server::Start(dir.path(), {2, {}});
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const std::string big = api.SubmitOk(
+      {{"type", "simulate"},
+       {"name", "largest"},
+       {"plots", false},
+       {"reference", {{"duration", 3600}}},
+       {"plant", {{"control_period", 9e-4}, {"internal_step", 9e-4}}}});
+  ASSERT_EQ(StatusOf(api.WaitDone(big, 600)), "succeeded");
+  std::atomic<bool> stop{false};
+  std::atomic<int> submitted{0};
+  std::vector<int> refused;
+  std::thread submitter([&] {
+    Api other(server->port());
+    while (!stop) {
+      Reply r = other.Submit({{"type", "simulate"}, {"reference", {{"duration", 0.05}}}});
+      if (r.status == 202)
+        ++submitted;
+      else
+        refused.push_back(r.status);
+    }
+  });
+  ASSERT_TRUE(WaitFor([&] { return submitted > 0; }, 60));
+  Reply d = api.Delete("/api/v1/jobs/" + big);
+  const int during = submitted;
+  ASSERT_TRUE(WaitFor([&] { return submitted > during; }, 60));
+  stop = true;
+  submitter.join();
+  EXPECT_EQ(d.status, 200) << d.body;
+  EXPECT_GE(d.doc.value("freed_bytes", 0.0), 2.5e8) << d.body;
+  EXPECT_TRUE(refused.empty()) << refused.size() << " submissions refused, the first "
+                               << refused.front();
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + big).status, 404);
+}
+
 }  // namespace
 }  // namespace jltest
