@@ -337,6 +337,41 @@ test('runs that differ only in their seeds colour what lies outside their spread
   await page.close();
 });
 
+test('runs in other units are overlaid on charts of their own, never on one axis', async () => {
+  // A linear axis in metres (shown in mm) beside the experiment's joint (deg).
+  const rows = Array.from({ length: 600 }, (_, k) => {
+    const t = k * 1e-3;
+    const u = 0.002 * Math.sin(6 * t);
+    return `${t.toFixed(3)},${u},${0.97 * u}`;
+  });
+  const up = await fetch(`${server.base}/api/v1/datasets?name=axis%20in%20metres&unit=m`, { method: 'POST', headers: { 'Content-Type': 'text/csv' }, body: `t,u,y\n${rows.join('\n')}\n` });
+  assert.equal(up.status, 201);
+  const ds = (await up.json()).id;
+  const metres = await submit(server.base, { type: 'identify', name: 'ui identify in metres', data: { kind: 'dataset', id: ds }, rknn: { iterations: 5 } });
+  assert.equal((await waitJob(server.base, metres)).status, 'succeeded');
+  const page = await newPage();
+  await page.goto(`${server.base}/#/compare?ids=${jobs.quick},${metres}`);
+  const deg = '#compare-overlays [data-overlay="model"]';
+  const mm = '#compare-overlays [data-overlay="model-mm"]';
+  await page.waitForSelector(`${mm} .uplot`);
+  await page.waitForSelector(`${deg} .uplot`);
+  assert.equal(await page.getAttribute(deg, 'data-unit'), 'deg');
+  assert.equal(await page.getAttribute(mm, 'data-unit'), 'mm');
+  assert.equal(await page.getAttribute(deg, 'data-series'), '1');
+  assert.equal(await page.getAttribute(mm, 'data-series'), '1');
+  assert.match(await page.textContent(deg), /\[deg\]/);
+  assert.match(await page.textContent(mm), /\[mm\]/);
+  assert.doesNotMatch(await page.textContent(deg), /ui identify in metres/);
+  // An accuracy just under 1 is never shown as 100 %.
+  const shown = await page.evaluate(async () => {
+    const f = await import('/js/format.js');
+    return [0.99984, 1, 0.5].map((v) => f.metricValue('rknn_accuracy', v));
+  });
+  assert.deepEqual(shown, ['99.98 %', '100 %', '50 %']);
+  await shot(page, '06b-compare-units');
+  await page.close();
+});
+
 test('a parameter diff of two jobs that differ in one field shows exactly that field', async () => {
   const a = await submit(server.base, { type: 'simulate', name: 'ui one field a', reference: { duration: 1.0 } });
   const b = await submit(server.base, { type: 'simulate', name: 'ui one field b', reference: { duration: 1.5 } });

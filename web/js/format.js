@@ -69,14 +69,23 @@ export function num(v, digits = 4) {
   return s.includes('e') ? String(Number(s)) : s.replace(/(\.\d*?)0+$/, '$1').replace(/\.$/, '');
 }
 
+/** A percentage to 3 significant digits, or as many more as keep a value that is not 100 from
+ * showing as 100 (an accuracy of 0.99984 is 99.984 %, never 100 %). */
+function percent(p) {
+  let d = 3;
+  let s = num(p, d);
+  while (d < 10 && p !== 100 && Math.abs(p) < 1e6 && Math.abs(Number(s)) === 100) s = num(p, ++d);
+  return s;
+}
+
 /** A metric's value with its unit: accuracies and improvements as percentages. */
 export function metricValue(metric, v) {
   if (typeof v !== 'number') return num(v);
   if (metric === 'controller_applied') return v ? 'yes' : 'no';
   if (/iterations$/.test(metric)) return String(Math.round(v));
   const unit = unitOf(metric);
-  if (unit === '%' && !metric.endsWith('_percent')) return num(v * 100, 3) + ' %';
-  if (unit === '%') return num(v, 3) + ' %';
+  if (unit === '%' && !metric.endsWith('_percent')) return percent(v * 100) + ' %';
+  if (unit === '%') return percent(v) + ' %';
   return unit ? `${num(v)} ${unit}` : num(v);
 }
 

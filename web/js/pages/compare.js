@@ -152,18 +152,33 @@ function overlaysCard(ok) {
     boxes.push(box);
     card.append(box);
     Promise.all(jobs.map((d) => getTrajectory(d.id, q.trajectory).then((t) => ({ d, t })))).then((got) => {
-      const runs = [];
-      let unit = '';
+      // Runs in different units never share an axis: one chart per unit, the first unit's in
+      // this box, each other unit's in a box of its own after it.
+      const byUnit = new Map();
       for (const { d, t } of got) {
         const a = column(t, q.a);
         const b = q.b ? column(t, q.b) : null;
         if (!a || (q.b && !b)) continue;
         const disp = displayOf(q.a, dataUnitOf(d));
-        unit = disp.unit;
-        runs.push({ label: jobName(d), x: timeOf(t), unit: disp.unit, values: b ? minus(a, b, disp.factor) : a.map((v) => (v === null ? null : v * disp.factor)) });
+        if (!byUnit.has(disp.unit)) byUnit.set(disp.unit, []);
+        byUnit.get(disp.unit).push({ label: jobName(d), x: timeOf(t), unit: disp.unit, values: b ? minus(a, b, disp.factor) : a.map((v) => (v === null ? null : v * disp.factor)) });
       }
-      if (runs.length >= 2) overlayChart(box, { title: `${q.title} [${unit}]`, runs });
-      else box.remove();
+      const total = [...byUnit.values()].reduce((n, r) => n + r.length, 0);
+      if (total < 2) {
+        box.remove();
+        return;
+      }
+      let at = box;
+      [...byUnit.entries()].forEach(([unit, runs], i) => {
+        const target = i === 0 ? box : h('div', { class: 'uplot-box', dataset: { overlay: `${q.id}-${unit}` } });
+        if (i > 0) {
+          at.after(target);
+          at = target;
+        }
+        target.dataset.unit = unit;
+        const note = byUnit.size > 1 ? ` (the runs in ${unit}; ${[...byUnit.keys()].filter((u) => u !== unit).join(', ')} on ${byUnit.size > 2 ? 'their own charts' : 'its own chart'})` : '';
+        overlayChart(target, { title: `${q.title} [${unit}]${note}`, runs });
+      });
     }).catch((e) => box.replaceChildren(errorBanner(e, `${q.title}:`)));
   }
   // The objective per iteration, from the optimisers' reports (identification and controller).
