@@ -244,6 +244,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
   io.Bool("optimal_inverse_start", c.optimal_inverse_start);
   Int(io, t, "distill_iterations", c.distill_iterations);
+  Int(io, t, "distill_starts", c.distill_starts);
   Int(io, t, "fine_tune_iterations", c.fine_tune_iterations);
   io.Bool("whiten", c.whiten);
   io.Num("default_correction_factor", c.default_correction_factor,

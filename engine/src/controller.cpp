@@ -83,6 +83,7 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"random_trajectories", &O::random_trajectories, 0, 64},
        {"optimal_iterations", &O::optimal_iterations, 0, 100000},
        {"distill_iterations", &O::distill_iterations, 0, 100000},
+       {"distill_starts", &O::distill_starts, 1, 16},
        {"fine_tune_iterations", &O::fine_tune_iterations, 0, 100000}}};
   return kTable;
 }
@@ -694,9 +695,10 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   };
   // Progress over every stage in turn, as one count that never steps back.
   int done = 0;
-  const int total = o.training == ControllerTraining::kCost
-                        ? o.optimizer.max_iterations
-                        : o.optimal_iterations + o.distill_iterations + o.fine_tune_iterations;
+  const int total =
+      o.training == ControllerTraining::kCost
+          ? o.optimizer.max_iterations
+          : o.optimal_iterations + o.distill_iterations * o.distill_starts + o.fine_tune_iterations;
   auto progress = [&](int base) -> IterationCallback {
     if (!on_iteration) return {};
     return [&, base](int it, double f) { return on_iteration(std::min(total, base + it), f); };
@@ -754,9 +756,30 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
       }
       DistillObjective dist(c, set, std::move(targets), o.lambda2, o.preview, white, mean);
       lb.max_iterations = o.distill_iterations;
-      auto r2 = Minimize(dist, c.theta, lb, progress(done));
-      if (!r2.ok()) return r2.status();
-      done += o.distill_iterations;
+      // Each start from its own seeded weights; the one closest to the optimal input is kept (by
+      // the fit itself, not by its cost through the model, which would favour the network that
+      // leans hardest on the model's error).
+      Result<OptimizerReport> r2 = Status(StatusCode::kInternal, "no distillation ran");
+      double best_cost = std::numeric_limits<double>::infinity();
+      const Eigen::VectorXd theta0 = c.theta;
+      Eigen::VectorXd kept = c.theta;
+      for (int k = 0; k < o.distill_starts; ++k) {
+        Eigen::VectorXd th = k == 0 ? theta0 : InitControllerParameters(c, o.seed + 7919u * k);
+        auto rk = Minimize(dist, th, lb, progress(done));
+        if (!rk.ok()) return rk.status();
+        done += o.distill_iterations;
+        const bool cancelled = rk->cancelled;
+        double f = 0.0;
+        Eigen::VectorXd g;
+        const bool finite = o.distill_starts == 1 || dist.Evaluate(th, f, g);
+        if (k == 0 || (finite && f < best_cost)) {
+          best_cost = finite ? f : best_cost;
+          kept = th;
+          r2 = std::move(rk);
+        }
+        if (cancelled) break;
+      }
+      c.theta = kept;
       objective.Predict(c.theta, 0, u, yhat);
       add_stage("distilled", *r2, yhat);
       res.report = *r2;

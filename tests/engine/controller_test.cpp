@@ -332,6 +332,38 @@ TEST(OptimalInputTest, TheInverseStartReachesALowerCostThanZero) {
     EXPECT_LE(std::fabs(bounded->optimal_u[k] - bounded->r[k]), o.max_correction * (1 + 1e-12));
 }
 
+// Several seeded starts of the network's fit: the one kept fits the optimal input at least as
+// well as the first start alone (the single-start run), it is not always the first, and
+// progress counts every start's iterations without stepping back.
+TEST(OptimalInputTest, TheKeptDistillationStartFitsAtLeastAsWellAsTheFirst) {
+  const JointModel m = StableJoint();
+  const std::vector<double> r = SlowSine();
+  ControllerOptions o;
+  o.optimal_iterations = 40;
+  o.distill_iterations = 30;
+  o.fine_tune_iterations = 0;
+  o.distill_starts = 1;
+  auto one = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(one.ok()) << one.status().ToString();
+  o.distill_starts = 4;
+  int last = -1, steps_back = 0;
+  auto four = TrainController(m, r, 1e-3, o, [&](int it, double) {
+    if (it < last) ++steps_back;
+    last = it;
+    return true;
+  });
+  ASSERT_TRUE(four.ok()) << four.status().ToString();
+  ASSERT_EQ(one->stages.size(), 2u);
+  ASSERT_EQ(four->stages.size(), 2u);
+  EXPECT_EQ(four->stages[1].name, "distilled");
+  EXPECT_LE(four->stages[1].report.final_objective, one->stages[1].report.final_objective);
+  EXPECT_NE(four->controller.theta, one->controller.theta) << "the first start was kept";
+  EXPECT_EQ(steps_back, 0);
+  EXPECT_EQ(last, o.optimal_iterations + 4 * o.distill_iterations);
+  o.distill_starts = 17;
+  EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "distill_starts");
+}
+
 TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {
   ControllerModel c;
   c.theta = InitControllerParameters(c, 1);

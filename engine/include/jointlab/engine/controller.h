@@ -109,7 +109,10 @@ struct ControllerOptions {
   /// leans harder on the model's error away from its data: off by default, as it measured worse
   /// on joints other than the paper's (README).
   bool optimal_inverse_start = false;
-  int distill_iterations = 400;    ///< L-BFGS iterations of the least-squares fit of the network
+  int distill_iterations = 400;  ///< L-BFGS iterations of the least-squares fit of the network
+  /// Networks fitted to the optimal input from as many seeded starts; the one that fits it
+  /// best (the least-squares objective) goes on to the fine-tuning. 1..16.
+  int distill_starts = 3;
   int fine_tune_iterations = 500;  ///< cost (7) iterations after the fit (0 = none)
   bool whiten = true;  ///< fit and fine-tune the network on whitened preview windows (folded
                        ///< back into the paper's network on r_k .. r_k+N4 afterwards)
