@@ -74,10 +74,18 @@ export async function render(main, route) {
   // from an effect).
   const key0 = seedlessKey(base.spec);
   const group = ok.filter((d) => seedlessKey(d.spec) === key0);
+  // The spread is where another seed would land, 95 % of the time: mean ± t(n−1) · sd ·
+  // √(1 + 1/n) over the n seeds (never narrower than their min..max). Two seeds say little, so
+  // their interval is wide (t = 12.7).
   const spreadOf = (n) => {
     if (group.length < 2) return null;
     const vs = group.map((d) => (d.metrics || {})[n]).filter((v) => typeof v === 'number' && Number.isFinite(v));
-    return vs.length >= 2 ? [Math.min(...vs), Math.max(...vs)] : null;
+    if (vs.length < 2) return null;
+    const k = vs.length;
+    const mean = vs.reduce((a, v) => a + v, 0) / k;
+    const sd = Math.sqrt(vs.reduce((a, v) => a + (v - mean) * (v - mean), 0) / (k - 1));
+    const half = studentT975(k - 1) * sd * Math.sqrt(1 + 1 / k);
+    return [Math.min(mean - half, ...vs), Math.max(mean + half, ...vs)];
   };
   const rows = names.map((n) => {
     const b = base.metrics ? base.metrics[n] : undefined;
@@ -124,7 +132,7 @@ export async function render(main, route) {
 
   main.append(parametersCard(ok));
   const legend = group.length >= 2
-    ? `Differences are to the baseline (first) job. ${group.length} of the runs differ from it only in their seeds: a difference inside their spread is grey, outside it green (better) or red (worse).`
+    ? `Differences are to the baseline (first) job. ${group.length} of the runs differ from it only in their seeds: a difference inside the interval where another seed would land (95 %, from their mean and spread) is grey, outside it green (better) or red (worse).`
     : 'Differences are to the baseline (first) job. They stay grey: no two of these runs differ only in their seeds, so the seed noise is not known (compare several seeds of a run to colour what lies outside it).';
   main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted', id: 'compare-legend' }, legend), h('div', { class: 'table-wrap' }, tables)));
   const overlays = overlaysCard(ok);
@@ -211,6 +219,14 @@ function parametersCard(ok) {
   return h('section', { class: 'card', id: 'compare-params' }, title, h('div', { class: 'table-wrap' }, table));
 }
 
+/** The 97.5 % quantile of Student's t with `df` degrees of freedom (a two-sided 95 % interval). */
+function studentT975(df) {
+  const table = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.16, 2.145, 2.131, 2.12, 2.11, 2.101, 2.093, 2.086];
+  if (df < 1) return Infinity;
+  if (df <= table.length) return table[df - 1];
+  return df <= 30 ? 2.042 : df <= 60 ? 2.0 : 1.96;
+}
+
 /** The difference of v to the baseline b: in pt for ratios and percentages, else absolute and
  * relative; coloured (better, worse) only when v lies outside the baseline's seed spread
  * [lo, hi], neutral when inside it or when the spread is not known. */
@@ -227,7 +243,7 @@ function diff(metric, v, b, spread) {
   else if (percent) text = `${sign}${num(d, 3)} pt`;
   else text = `${sign}${num(d)}` + (b !== 0 ? ` (${sign}${num((d / Math.abs(b)) * 100, 3)} %)` : '');
   if (!spread) return h('span', { class: 'delta neutral', title: 'the seed spread is not known: not coloured' }, text);
-  if (v >= spread[0] && v <= spread[1]) return h('span', { class: 'delta neutral', title: 'within the spread of the baseline\'s seeds' }, text);
+  if (v >= spread[0] && v <= spread[1]) return h('span', { class: 'delta neutral', title: 'within the 95 % interval of another seed of the baseline' }, text);
   const better = higherIsBetter(metric) ? d > 0 : d < 0;
-  return h('span', { class: better ? 'delta good' : 'delta bad', title: (better ? 'better' : 'worse') + ' than the baseline, outside its seed spread' }, text);
+  return h('span', { class: better ? 'delta good' : 'delta bad', title: (better ? 'better' : 'worse') + ' than the baseline, outside the 95 % interval of another seed of it' }, text);
 }
