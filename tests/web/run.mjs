@@ -252,6 +252,19 @@ test('the job page shows the metrics beside the paper and every plot loads', asy
   await page.mouse.down();
   await page.mouse.move(box.x + box.width * 0.6, box.y + box.height * 0.5, { steps: 4 });
   await page.mouse.up();
+  // The two charts are linked: the zoom of one is the other's, and so is the hover.
+  await page.waitForFunction(() => {
+    const a = document.querySelector('#chart-signals'), b = document.querySelector('#chart-error');
+    return a && b && a.dataset.xmin && a.dataset.xmin === b.dataset.xmin && a.dataset.xmax === b.dataset.xmax;
+  });
+  const span = await page.$eval('#chart-error', (e) => Number(e.dataset.xmax) - Number(e.dataset.xmin));
+  const whole = await page.$eval('#chart-signals', (e) => Number(e.dataset.points));
+  assert.ok(span > 0 && span < whole * 1e-3 * 0.5, `the error chart zoomed with the signals chart: ${span} s`);
+  await page.mouse.move(box.x + box.width * 0.3, box.y + box.height * 0.5, { steps: 2 });
+  await page.waitForFunction(() => {
+    const c = document.querySelector('#chart-error .u-cursor-x');
+    return c && !c.classList.contains('u-off') && getComputedStyle(c).display !== 'none';
+  });
   await shot(page, '05b-job-charts');
   // The parameters the run changed, against the defaults of an experiment job.
   await page.waitForSelector('#parameters-table tr[data-path="rknn.iterations"]');

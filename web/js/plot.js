@@ -102,12 +102,19 @@ function zoomPan() {
   };
 }
 
+let linkCount = 0;
+/** A group of charts on one x axis: hover and zoom on one move every other (pass it as `link`). */
+export function linkGroup() {
+  return { key: `jl-link-${++linkCount}`, charts: [], busy: false };
+}
+
 /**
  * An interactive chart into `el` (emptied): x values `x` (s) and `series` [{label, values,
- * unit}] on one y axis (the first series' unit, or `yUnit`). `xLabel` names the x axis.
+ * unit}] on one y axis (the first series' unit, or `yUnit`). `xLabel` names the x axis; `link`
+ * (from linkGroup) ties its cursor and its x zoom to the group's other charts.
  * Resolves to the uPlot instance, or null after writing why into `el`.
  */
-export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUnit, height = 300 }) {
+export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUnit, height = 300, link = null }) {
   let U;
   try {
     U = await loadUplot();
@@ -122,7 +129,7 @@ export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUn
     title,
     width,
     height,
-    cursor: { drag: { x: true, y: false, setScale: true } },
+    cursor: { drag: { x: true, y: false, setScale: true }, ...(link ? { sync: { key: link.key, setSeries: false } } : {}) },
     scales: { x: { time: false } },
     axes: [{ label: xLabel }, { label: unit, size: 70, values: (u, vals) => vals.map((v) => num(v, 3)) }],
     series: [{ label: xLabel.replace(/ \[.*\]$/, ''), value: value(xLabel.includes('[s]') ? 's' : '') },
@@ -134,11 +141,23 @@ export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUn
         if (key !== 'x') return;
         el.dataset.xmin = String(u.scales.x.min);
         el.dataset.xmax = String(u.scales.x.max);
+        // The group follows (once: the others' own hooks see `busy`).
+        if (!link || link.busy) return;
+        link.busy = true;
+        try {
+          for (const c of link.charts) if (c !== u) c.setScale('x', { min: u.scales.x.min, max: u.scales.x.max });
+        } finally {
+          link.busy = false;
+        }
       }],
     },
   };
   el.replaceChildren();
   const chart = new U(opts, [x, ...series.map((s) => s.values)], el);
+  if (link) {
+    link.charts.push(chart);
+    el.dataset.linked = link.key;
+  }
   el.dataset.series = String(series.length);
   el.dataset.points = String(x.length);
   el.addEventListener('dblclick', () => chart.setScale('x', { min: x[0], max: x[x.length - 1] }));

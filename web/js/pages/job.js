@@ -7,7 +7,7 @@ import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, j
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { changedParameters, showValue } from '../params.js';
-import { column, displayOf, getTrajectory, lineChart, minus, timeOf } from '../plot.js';
+import { column, displayOf, getTrajectory, lineChart, linkGroup, minus, timeOf } from '../plot.js';
 import { deleteControl, errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
@@ -376,14 +376,16 @@ function drawTrajectory(traj, name, unit, signals, errors) {
     const d = displayOf(c, unit);
     return { label: LABELS[c] || c, unit: d.unit, values: column(traj, c).map((v) => (v === null ? null : v * d.factor)) };
   });
-  lineChart(signals, { title: `${name}: signals [${series[0] ? series[0].unit : ''}]`, x: t, series });
+  // Signals and errors share the time axis: hover and zoom on one move the other.
+  const link = linkGroup();
+  lineChart(signals, { title: `${name}: signals [${series[0] ? series[0].unit : ''}]`, x: t, series, link });
   const d = displayOf('y', unit);
   const errs = [];
   if (column(traj, 'y') && column(traj, 'r')) errs.push({ label: 'y − r (tracking error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'r'), d.factor) });
   if (column(traj, 'y') && column(traj, 'yhat')) errs.push({ label: 'y − ŷ (model error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'yhat'), d.factor) });
   if (column(traj, 'y') && column(traj, 'ylin')) errs.push({ label: 'y − ŷ linear', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'ylin'), d.factor) });
   if (column(traj, 'y_baseline') && column(traj, 'r')) errs.push({ label: 'y − r with u = r', unit: d.unit, values: minus(column(traj, 'y_baseline'), column(traj, 'r'), d.factor) });
-  if (errs.length) lineChart(errors, { title: `${name}: error [${d.unit}]`, x: t, series: errs, height: 240 });
+  if (errs.length) lineChart(errors, { title: `${name}: error [${d.unit}]`, x: t, series: errs, height: 240, link });
 }
 
 /** The spec's fields that differ from its type's defaults, as a table of flat paths. */
