@@ -592,6 +592,17 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   assert.match(await page.textContent('#dataset-stats'), /u/);
   assert.match(await page.textContent('#dataset-stats'), /y - u.*deg/s);
   await shot(page, '10-dataset');
+  // The list says each dataset's unit, and its name is the dataset's own URL.
+  const row = '#datasets-table tr:has-text("bench log")';
+  await page.waitForSelector(row);
+  assert.equal(await page.textContent(`${row} td:nth-child(2)`), 'rad');
+  const link = await page.getAttribute(`${row} a[data-row-link]`, 'href');
+  assert.match(link, /^#\/datasets\?id=[0-9a-z]+$/);
+  const other = await newPage();
+  await other.goto(server.base + '/' + link);
+  await other.waitForSelector('#dataset-detail canvas');
+  assert.match(await other.textContent('#dataset-detail'), /bench log|1000/);
+  await other.close();
   await page.click('#identify-dataset');
   await page.waitForURL(/#\/job\/[0-9a-z]+$/);
   jobs.identify = page.url().split('/').pop();

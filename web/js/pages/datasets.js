@@ -56,7 +56,7 @@ export async function render(main, route) {
 
   const tbody = h('tbody');
   const table = h('table', { id: 'datasets-table', class: 'jobs' },
-    h('thead', null, h('tr', null, ['name', 'columns', 'rows', 'dt', 'duration', 'uploaded', ''].map((c, i) => h('th', { scope: 'col', class: i >= 2 && i <= 4 ? 'num' : '' }, c)))),
+    h('thead', null, h('tr', null, ['name', 'unit', 'columns', 'rows', 'dt', 'duration', 'uploaded', ''].map((c, i) => h('th', { scope: 'col', class: i >= 3 && i <= 5 ? 'num' : '' }, c)))),
     tbody);
   const detail = h('section', { class: 'card', id: 'dataset-detail', hidden: true });
 
@@ -71,20 +71,27 @@ export async function render(main, route) {
     try {
       all = (await listDatasets()).datasets;
     } catch (e) {
-      replace(tbody, h('tr', null, h('td', { colspan: '7' }, errorBanner(e))));
+      replace(tbody, h('tr', null, h('td', { colspan: '8' }, errorBanner(e))));
       return;
     }
     if (!all.length) {
-      replace(tbody, h('tr', null, h('td', { colspan: '7', class: 'empty' }, 'No dataset yet: upload a CSV above.')));
+      replace(tbody, h('tr', null, h('td', { colspan: '8', class: 'empty' }, 'No dataset yet: upload a CSV above.')));
       return;
     }
     replace(tbody, all.map((d) => {
-      const view = h('button', { type: 'button', class: 'linkish', 'data-row-link': '' }, d.name || d.id);
-      view.addEventListener('click', () => show(d.id));
+      // A link of its own (the dataset's URL: #/datasets?id=...), opened in place.
+      const view = h('a', { href: href('#/datasets', { id: d.id }), 'data-row-link': '' }, d.name || d.id);
+      view.addEventListener('click', (e) => {
+        if (e.ctrlKey || e.metaKey || e.shiftKey || e.button !== 0) return;
+        e.preventDefault();
+        history.replaceState(null, '', view.getAttribute('href'));
+        show(d.id);
+      });
       const ident = h('button', { type: 'button', class: 'small' }, 'Identify');
       ident.addEventListener('click', () => identify(d, ident));
       return h('tr', { dataset: { id: d.id } },
         h('td', null, view),
+        h('td', null, d.unit || 'rad'),
         h('td', null, h('code', null, d.columns.join(', '))),
         h('td', { class: 'num' }, String(d.rows)),
         h('td', { class: 'num' }, num(d.dt) + ' s'),
@@ -170,7 +177,7 @@ export async function render(main, route) {
     }
   }
 
-  replace(tbody, h('tr', null, h('td', { colspan: '7' }, loading())));
+  replace(tbody, h('tr', null, h('td', { colspan: '8' }, loading())));
   await refresh();
   const want = route.params.get('id');
   if (want) show(want);
