@@ -58,11 +58,12 @@ json ProgressOf(const storage::JobRecord& j) {
     total = IterationsOf(spec, "controller");
     if (j.type == "experiment") from = 0.7, span = 0.3;
   } else if (p.contains("total") && p["total"].is_number_integer()) {
-    // A plant run says how many control periods it has: a simulation is nothing else.
-    const int64_t periods = p["total"].get<int64_t>();
-    p["fraction"] = j.type == "simulate" && periods > 0
-                        ? json(std::clamp(it / static_cast<double>(periods), 0.0, 1.0))
-                        : json(nullptr);
+    // A plant run says how many control periods it has: a simulation is nothing else. A study
+    // counts its children ended of those it will run.
+    const int64_t n = p["total"].get<int64_t>();
+    const bool counted = (j.type == "simulate" || phase == "study") && n > 0;
+    p["fraction"] =
+        counted ? json(std::clamp(it / static_cast<double>(n), 0.0, 1.0)) : json(nullptr);
     return p;
   }
   if (total > 0) {

@@ -216,6 +216,16 @@ TEST_F(StudyTest, ACancelledStudyLeavesNoChildQueuedOrRunning) {
       if (k["status"] == "running") return true;
     return false;
   })) << server_->Log();
+  // A running study's progress is a fraction: its children ended of those it will run.
+  json progress;
+  ASSERT_TRUE(WaitFor([&] {
+    progress = api_->Job(id)["progress"];
+    return progress.is_object() && progress.value("phase", "") == "study";
+  })) << progress.dump();
+  ASSERT_TRUE(progress["fraction"].is_number()) << progress.dump();
+  EXPECT_GE(progress["fraction"].get<double>(), 0.0);
+  EXPECT_LE(progress["fraction"].get<double>(), 1.0);
+  EXPECT_EQ(progress["total"], 6) << progress.dump();
   Reply c = api_->Post("/api/v1/jobs/" + id + "/cancel", "");
   EXPECT_EQ(c.status, 202) << c.body;
   const json done = api_->WaitDone(id, 120);
