@@ -53,4 +53,15 @@ ProcessMemory ReadProcessMemory() {
   return m;
 }
 
+int64_t ReturnFreedMemory() {
+#if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 33)) && \
+    !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+  const int64_t before = static_cast<int64_t>(mallinfo2().fordblks);
+  malloc_trim(0);
+  return before;
+#else
+  return -1;
+#endif
+}
+
 }  // namespace jointlab::api

@@ -20,4 +20,10 @@ struct ProcessMemory {
 /// for a hot loop).
 ProcessMemory ReadProcessMemory();
 
+/// Gives the pages the allocator holds free back to the system (glibc malloc_trim over every
+/// arena; a no-op elsewhere). Returns the bytes of free heap before, or -1 where not known.
+/// The server calls it every half minute: freed blocks in per-thread arenas are otherwise kept
+/// for reuse, and a long-running server's resident memory creeps up with them.
+int64_t ReturnFreedMemory();
+
 }  // namespace jointlab::api

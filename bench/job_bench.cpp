@@ -2,7 +2,9 @@
 // the paper experiment on every core of the machine (beside experiment_paper's one), and
 // identify jobs at the sizes of real records, with the default structure choice (linear +
 // neural, grey-box, and the paper's RKNN on a one-record job): EMPS-sized (24 841 samples at
-// 1 kHz fitted, as many for validation) and KUKA-axis-sized (2 500 samples at 4 ms).
+// 1 kHz fitted, as many for validation) and KUKA-axis-sized (2 500 samples at 4 ms); and the
+// paper experiment over 12 seeds as a study (examples/study-seeds.json), its children one after
+// another on every core (as `jointlab run` runs a study).
 #include <benchmark/benchmark.h>
 #include <sched.h>
 
@@ -14,6 +16,7 @@
 #include "jointlab/engine/reference.h"
 #include "spec.h"
 #include "spec_runner.h"
+#include "study_job.h"
 
 namespace {
 
@@ -128,6 +131,46 @@ void BM_identify_kuka_sized(benchmark::State& state) {
 }
 BENCHMARK(BM_identify_kuka_sized)
     ->Name("identify_kuka_sized")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+void BM_study_seeds_12_all_cores(benchmark::State& state) {
+  const AllCores cores;
+  const json doc = {{"type", "study"},
+                    {"name", "paper over 12 seeds"},
+                    {"base", {{"type", "experiment"}, {"name", "paper"}, {"plots", false}}},
+                    {"seeds", 12},
+                    {"objective", {{"metric", "tracking_settled_max_error_deg"}, {"goal", "min"}}}};
+  auto study = jointlab::server::PrepareStudy(doc);
+  if (!study.ok()) {
+    state.SkipWithError(study.status().ToString().c_str());
+    return;
+  }
+  jointlab::server::RunContext ctx;
+  ctx.threads = Cores();
+  const auto run_child = [&ctx](const json& child) {
+    jointlab::study::ChildState r;
+    auto spec = jointlab::server::ParseJobSpec(child);
+    auto out = spec.ok() ? jointlab::server::RunJob(*spec, ctx)
+                         : jointlab::Result<jointlab::server::JobOutput>(spec.status());
+    r.status = out.ok() ? "succeeded" : "failed";
+    return r;
+  };
+  for (auto _ : state) {
+    const auto configs = jointlab::server::RunStudyInProcess(*study, run_child, {});
+    int ok = 0;
+    for (const auto& c : configs)
+      for (const auto& ch : c.children) ok += ch.status == "succeeded" ? 1 : 0;
+    if (ok != 12) {
+      state.SkipWithError("a child of the study failed");
+      return;
+    }
+  }
+  state.counters["threads"] = Cores();
+}
+BENCHMARK(BM_study_seeds_12_all_cores)
+    ->Name("study_seeds_12_all_cores")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->Iterations(1);

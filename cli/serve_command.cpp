@@ -6,11 +6,14 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <sstream>
 #include <thread>
 
@@ -21,6 +24,7 @@
 #include "commands.h"
 #include "http_server.h"
 #include "jointlab/storage/pg_store.h"
+#include "process_memory.h"
 #include "signals.h"
 #include "supervisor.h"
 
@@ -443,6 +447,15 @@ int ServeCommand(const std::vector<std::string>& args) {
   the_api = api->get();
   studies->Start();
   std::thread http_thread([&http] { http.Serve(); });
+  // Freed heap back to the system every half minute (see ReturnFreedMemory).
+  std::mutex trim_mu;
+  std::condition_variable trim_cv;
+  bool trim_stop = false;
+  std::thread trim_thread([&] {
+    std::unique_lock<std::mutex> lock(trim_mu);
+    while (!trim_cv.wait_for(lock, std::chrono::seconds(30), [&] { return trim_stop; }))
+      ReturnFreedMemory();
+  });
   const std::string shown_host =
       o.host.find(':') != std::string::npos ? "[" + o.host + "]" : o.host;
   std::fprintf(stderr, "jointlab serve: listening on http://%s:%d (database %s, %d worker%s%s)\n",
@@ -458,6 +471,12 @@ int ServeCommand(const std::vector<std::string>& args) {
   (*api)->Shutdown();  // event streams end, so that Serve() does not wait for them
   http.Stop();
   http_thread.join();
+  {
+    std::lock_guard<std::mutex> lock(trim_mu);
+    trim_stop = true;
+  }
+  trim_cv.notify_all();
+  trim_thread.join();
   supervisor->Shutdown();
   std::fprintf(stderr, "jointlab serve: stopped\n");
   if (lock_fd >= 0) ::close(lock_fd);

@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <thread>
 
@@ -155,6 +156,30 @@ TEST(PrometheusTest, TheServersMemoryAndItsAllocatorAreGaugesWhenKnown) {
   EXPECT_NE(t.find("jointlab_heap_in_use_bytes " + std::to_string(now.heap_in_use) + "\n"),
             std::string::npos);
   EXPECT_NE(t.find("jointlab_heap_arenas "), std::string::npos);
+}
+
+// Small blocks freed in a thread's arena stay resident until the allocator is asked to give
+// them back; the server asks every half minute.
+TEST(ProcessMemoryTest, FreedHeapGoesBackToTheSystemWhenAsked) {
+  if (ReturnFreedMemory() < 0) GTEST_SKIP() << "not glibc's allocator (a sanitizer build)";
+  int64_t held = 0, freed = 0;
+  std::thread t([&] {
+    std::vector<char*> blocks;
+    for (int i = 0; i < 4096; ++i) {  // 64 MiB of 16 KiB blocks: heap, not maps of their own
+      char* b = static_cast<char*>(std::malloc(16 << 10));
+      std::memset(b, 1, 16 << 10);
+      blocks.push_back(b);
+    }
+    // Freed in allocation order but the last: the arena's top stays in use, so nothing is
+    // trimmed on its own.
+    for (size_t i = 0; i + 1 < blocks.size(); ++i) std::free(blocks[i]);
+    held = ReadProcessMemory().resident;
+    ReturnFreedMemory();
+    freed = ReadProcessMemory().resident;
+    std::free(blocks.back());
+  });
+  t.join();
+  EXPECT_GT(held - freed, 32 << 20) << "resident " << held << " -> " << freed;
 }
 
 // --- The event hub ------------------------------------------------------------------------------
