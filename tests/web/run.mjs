@@ -491,6 +491,12 @@ test('a study shows its ranked configurations, sorts them, and links the childre
     await page.click('#study-table button[data-sort="mean"]');
     await page.click('#study-table button[data-sort="mean"]');
     assert.deepEqual(await ranks(), ['3', '2', '1']);
+    // Whether the best one's interval overlaps another's, from the intervals the study reports.
+    const configs = done.study.configurations, order = done.study.ranking.map((i) => configs[i]);
+    const ci = (c) => c.objective.ci95;
+    const overlapping = order.slice(1).filter((c) => ci(c)[0] <= ci(order[0])[1] && ci(order[0])[0] <= ci(c)[1]).length;
+    assert.equal(await page.getAttribute('#study-overlap', 'data-overlap'), String(overlapping));
+    assert.match(await page.textContent('#study-overlap'), overlapping ? /do not settle/ : /overlaps no other/);
     const compare = await page.getAttribute('#compare-best', 'href');
     assert.match(compare, /^#\/compare\?ids=[0-9a-z]+%2C[0-9a-z]+%2C[0-9a-z]+$/);
     await page.waitForSelector('#study-progress-chart .uplot');

@@ -13,6 +13,23 @@ function show(v) {
   return typeof v === 'string' ? v : JSON.stringify(v);
 }
 
+/** Whether the best configuration's 95 % interval overlaps the next ones' (their order is then
+ * not settled by these seeds), in words; null with fewer than two ranked or no intervals. */
+function overlapNote(s, metric) {
+  const ranked = s.ranking.map((i) => s.configurations[i]).filter((c) => c && c.objective);
+  if (ranked.length < 2) return null;
+  const ci = (c) => c.objective.ci95;
+  const known = (c) => Array.isArray(ci(c)) && ci(c)[0] !== null && ci(c)[1] !== null;
+  const best = ranked[0];
+  if (!known(best)) return h('p', { class: 'muted', id: 'study-overlap' }, 'One seed per configuration: no interval, so the ranking may be seed noise.');
+  const over = ranked.slice(1).filter((c) => known(c) && ci(c)[0] <= ci(best)[1] && ci(best)[0] <= ci(c)[1]);
+  const iv = (c) => `${metricValue(metric, ci(c)[0])} … ${metricValue(metric, ci(c)[1])}`;
+  if (!over.length)
+    return h('p', { class: 'ok-banner', id: 'study-overlap', dataset: { overlap: '0' } }, `The best configuration's 95 % interval (${iv(best)}) overlaps no other's: its lead holds over these seeds.`);
+  return h('p', { class: 'warn-banner', id: 'study-overlap', dataset: { overlap: String(over.length) } },
+    `The best configuration's 95 % interval (${iv(best)}) overlaps ${over.length === 1 ? 'that of the configuration ranked ' + (s.ranking.indexOf(over[0].index) + 1) + ' (' + iv(over[0]) + ')' : over.length + ' others\' (ranks ' + over.map((c) => s.ranking.indexOf(c.index) + 1).slice(0, 8).join(', ') + ')'}: these seeds do not settle which is better.`);
+}
+
 /** The card of a finished study's results (doc.study), or null. */
 export function studyCard(doc) {
   const s = doc.study;
@@ -68,6 +85,7 @@ export function studyCard(doc) {
       ' · ', h('a', { href: `/api/v1/jobs/${doc.id}/study` }, 'JSON'),
       ' · ', h('a', { href: href('#/jobs', { parent: doc.id }) }, 'every child')),
     h('div', { class: 'table-wrap' }, table),
+    overlapNote(s, metric),
     s.best ? h('p', { class: 'muted' }, 'The best configuration\'s spec is ready to submit: ',
       h('a', { href: href('#/new', { fromStudy: doc.id }), id: 'submit-best' }, 'open it in the form'), '.') : null,
     chart);
