@@ -111,7 +111,7 @@ Result<JobOutput> RunSimulate(const JobSpec& spec, const RunContext& ctx) {
     u.resize(r->size());
     applied = r->size() > from ? r->size() - from : 0;
   }
-  if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0});
+  if (ctx.on_progress) ctx.on_progress({"simulate", 0, 0.0, 0, ""});
   const engine::PlantRun run = plant->Simulate(u, spec.load_torque ? &*spec.load_torque : nullptr,
                                                engine::PlantState{}, PlantRelay(ctx, "simulate"));
   if (run.cancelled) return Status(StatusCode::kCancelled, "cancelled during the simulation");

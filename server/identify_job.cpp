@@ -243,18 +243,27 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
       spec.structure == "rknn" || (spec.structure == "auto" && in.fit_recs.size() == 1);
   const bool try_joint = spec.structure == "joint" || spec.structure == "auto";
   const int parts = (try_hybrid ? 1 : 0) + (try_pure ? 1 : 0) + (try_joint ? 1 : 0);
-  const engine::IterationCallback relay = Relay(ctx, "identify");
   // The fits are independent and run on `threads` threads (each alone on its thread: the same
   // models for any count). Progress is the sum of the parts' on one 0..iterations scale; the
   // relay is called under a lock.
   const int n = spec.rknn.optimizer.max_iterations;
   std::mutex progress_mu;
   std::vector<int> at(3, 0);
+  // Each report names the fit its objective is of (the fits' objectives are not comparable).
+  static const char* const kStages[] = {"linear + neural", "RKNN", "grey-box"};
   auto part_relay = [&](int part, int scale_total) -> engine::IterationCallback {
     return [&, part, scale_total](int it, double obj) {
       std::lock_guard<std::mutex> lock(progress_mu);
-      at[static_cast<size_t>(part)] = scale_total > 0 ? it * n / std::max(1, scale_total) : it;
-      return relay((at[0] + at[1] + at[2]) / parts, obj);
+      // A fit whose count starts again (the next restart or stage) holds its mark: the sum never
+      // steps back.
+      const int mark = scale_total > 0 ? it * n / std::max(1, scale_total) : it;
+      at[static_cast<size_t>(part)] = std::max(at[static_cast<size_t>(part)], mark);
+      if (ctx.on_progress) {
+        Progress p{"identify", (at[0] + at[1] + at[2]) / parts, obj, 0, ""};
+        if (parts > 1) p.stage = kStages[part];
+        ctx.on_progress(p);
+      }
+      return !(ctx.cancel && ctx.cancel->load());
     };
   };
   const auto t1 = Clock::now();

@@ -42,7 +42,7 @@ Result<engine::ControllerModel> LoadController(const std::string& id, const RunC
 // A cancellation-aware progress relay for the optimiser.
 engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase) {
   return [&ctx, phase](int it, double obj) {
-    if (ctx.on_progress) ctx.on_progress({phase, it, obj});
+    if (ctx.on_progress) ctx.on_progress({phase, it, obj, 0, ""});
     return !(ctx.cancel && ctx.cancel->load());
   };
 }
@@ -52,7 +52,7 @@ engine::PeriodCallback PlantRelay(const RunContext& ctx, const std::string& phas
   return [&ctx, phase](size_t done, size_t total) {
     if (ctx.on_progress)
       ctx.on_progress({phase, static_cast<int>(std::min<size_t>(done, 2000000000)), std::nan(""),
-                       static_cast<int64_t>(total)});
+                       static_cast<int64_t>(total), ""});
     return !(ctx.cancel && ctx.cancel->load());
   };
 }

@@ -31,6 +31,9 @@ struct Progress {
   int iteration = 0;       ///< optimiser iteration, or control period reached in a plant run
   double objective = 0.0;  ///< NaN for plant runs
   int64_t total = 0;       ///< control periods of a plant run (0: not known here)
+  /// Which fit the objective is of, where a phase runs several ("grey-box", "linear + neural",
+  /// "RKNN"); "" for one.
+  std::string stage;
 };
 
 /// What a job may ask of whoever runs it.

@@ -154,7 +154,7 @@ class Worker {
       cancel_.store(stop_.load());
       {
         std::lock_guard<std::mutex> plock(progress_mu_);
-        latest_ = Progress{"starting", 0, 0.0};
+        latest_ = Progress{"starting", 0, 0.0, 0, ""};
         dirty_ = true;
       }
     }
@@ -298,6 +298,7 @@ class Worker {
         json pj = {{"phase", p.phase}, {"iteration", p.iteration}, {"updated_at", WallNow()}};
         pj["objective"] = std::isfinite(p.objective) ? json(p.objective) : json(nullptr);
         if (p.total > 0) pj["total"] = p.total;
+        if (!p.stage.empty()) pj["stage"] = p.stage;
         auto r = store->UpdateProgress(job_id_, attempt_, pj.dump());
         last_progress_write_ = now;
         if (r.ok()) {

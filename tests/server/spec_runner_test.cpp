@@ -178,6 +178,30 @@ TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   EXPECT_TRUE(std::get<engine::JointModel>(*back).gravity);
 }
 
+// An identify job that fits several structures says which fit each objective is of, and its
+// iteration count never steps back.
+TEST(RunnerTest, IdentifyProgressNamesTheFitOfEachObjective) {
+  auto spec = ParseJobSpec(
+      {{"type", "identify"},
+       {"rknn", {{"iterations", 20}, {"restarts", 1}}},
+       {"validation",
+        {{"kind", "reference"}, {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}}}});
+  ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+  std::map<std::string, int> stages;
+  int last = -1, back = 0;
+  RunContext ctx;
+  ctx.on_progress = [&](const Progress& p) {
+    if (p.phase != "identify") return;
+    ++stages[p.stage];
+    if (p.iteration < last) ++back;
+    last = p.iteration;
+  };
+  ASSERT_TRUE(RunJob(*spec, ctx).ok());
+  EXPECT_EQ(stages.count(""), 0u) << "a report without its fit";
+  for (const char* s : {"linear + neural", "RKNN", "grey-box"}) EXPECT_GT(stages[s], 0) << s;
+  EXPECT_EQ(back, 0);
+}
+
 TEST(RunnerTest, ModelsRoundTripThroughJson) {
   const JobOutput out = RunSpec({{"type", "experiment"},
                                  {"rknn", {{"iterations", 3}, {"restarts", 1}}},

@@ -140,6 +140,7 @@ export function jobName(job) {
 export function progressText(p) {
   if (!p) return '';
   const parts = [p.phase || 'running'];
+  if (p.stage) parts.push(p.stage);
   if (Number.isFinite(p.iteration) && p.iteration >= 0) {
     parts.push(`iteration ${p.iteration}` + (p.total ? `/${p.total}` : ''));
   } else if (p.iteration < 0) {
