@@ -39,6 +39,8 @@ Status EventHubOptions::Validate() const {
     return Status::Invalid("max_streams", "must be within 1..1024");
   if (ring_size < 16 || ring_size > (1u << 20))
     return Status::Invalid("ring_size", "must be within 16..1048576");
+  if (ring_bytes < (16u << 10) || ring_bytes > (1u << 30))
+    return Status::Invalid("ring_bytes", "must be within 16 KiB..1 GiB");
   if (!positive(keepalive_seconds))
     return Status::Invalid("keepalive_seconds", "must be within 0..86400");
   if (!positive(max_stream_seconds))
@@ -126,8 +128,16 @@ std::unique_ptr<EventStream> EventHub::Open(const std::string& job_id) {
 void EventHub::Emit(const std::string& name, const std::string& job_id, std::string data) {
   {
     std::lock_guard<std::mutex> lock(mu_);
+    auto bytes = [](const JobEvent& e) {
+      return sizeof(JobEvent) + e.name.size() + e.job_id.size() + e.data.size();
+    };
     ring_.push_back(JobEvent{++seq_, name, job_id, std::move(data)});
-    while (ring_.size() > o_.ring_size) ring_.pop_front();
+    ring_bytes_ += bytes(ring_.back());
+    // The newest event always stays, however large.
+    while (ring_.size() > 1 && (ring_.size() > o_.ring_size || ring_bytes_ > o_.ring_bytes)) {
+      ring_bytes_ -= bytes(ring_.front());
+      ring_.pop_front();
+    }
   }
   cv_.notify_all();
 }

@@ -31,10 +31,14 @@ namespace jointlab::api {
 
 /// How the event hub runs.
 struct EventHubOptions {
-  std::string db_path;              ///< the poller opens its own store connection
-  double poll_seconds = 0.25;       ///< how often running jobs are looked at (while listened to)
-  int max_streams = 4;              ///< open streams at most
-  size_t ring_size = 4096;          ///< events kept for streams that fall behind
+  std::string db_path;         ///< the poller opens its own store connection
+  double poll_seconds = 0.25;  ///< how often running jobs are looked at (while listened to)
+  int max_streams = 4;         ///< open streams at most
+  size_t ring_size = 4096;     ///< events kept for streams that fall behind, at most
+  /// ... and at most this many bytes of them (name, id and data): the memory the ring holds is
+  /// bounded whatever the events carry, and it is reached within minutes of a busy server, so
+  /// that its filling is not read as growth later (a behind stream gets `resync`).
+  size_t ring_bytes = 512u << 10;
   double keepalive_seconds = 1.0;   ///< a comment line when nothing happened for this long
   double max_stream_seconds = 600;  ///< a stream ends after this (the client reconnects)
   /// The summary JSON text of a job for an event's data (with its key figures when done),
@@ -113,6 +117,7 @@ class EventHub {
   std::condition_variable cv_;
   std::deque<JobEvent> ring_;
   uint64_t seq_ = 0;
+  size_t ring_bytes_ = 0;  // bytes of the events in ring_
   int open_ = 0;
   bool shutdown_ = false;
   // Jobs created here and not yet seen running (ids sort by creation time: oldest first).

@@ -281,6 +281,40 @@ TEST_F(EventHubTest, AJobThatEndsBetweenTwoPollsStillFinishes) {
   EXPECT_TRUE(Await(*t, "job_finished", b.id));
 }
 
+// The ring is bounded by bytes as well as by count: large events push the old ones out, and a
+// stream that fell behind them hears `resync` first, then what the ring still holds.
+TEST_F(EventHubTest, TheRingHoldsAtMostItsBytesAndABehindStreamHearsResync) {
+  EventHubOptions o = Options();
+  o.ring_bytes = 16u << 10;
+  const std::string big(4000, 'x');
+  o.summarize = [&big](const storage::JobRecord& j, storage::Store&) {
+    return "{\"id\":\"" + j.id + "\",\"pad\":\"" + big + "\"}";
+  };
+  auto hub = EventHub::Create(o);
+  ASSERT_TRUE(hub.ok()) << hub.status().ToString();
+  hub_ = std::move(*hub);
+  auto s = hub_->Open("");
+  ASSERT_TRUE(s);
+  std::vector<std::string> ids;
+  for (int i = 0; i < 20; ++i) {
+    const storage::JobRecord j = NewJob("big " + std::to_string(i));
+    ids.push_back(j.id);
+    hub_->Publish("job_created", j, *store_);
+  }
+  bool ended = false;
+  std::vector<JobEvent> got = s->Next(0.5, ended);
+  ASSERT_FALSE(got.empty());
+  EXPECT_EQ(got.front().name, "resync");
+  std::vector<std::string> created;
+  for (const JobEvent& e : got)
+    if (e.name == "job_created") created.push_back(e.job_id);
+  ASSERT_FALSE(created.empty());
+  EXPECT_LE(created.size(), 4u) << "16 KiB hold at most four 4 KB events";
+  EXPECT_EQ(created.back(), ids.back()) << "the newest is kept";
+  o.ring_bytes = 1000;
+  EXPECT_EQ(EventHub::Create(o).status().field(), "ring_bytes");
+}
+
 TEST_F(EventHubTest, ShutdownEndsStreamsAndRefusesNewOnes) {
   auto hub = EventHub::Create(Options());
   ASSERT_TRUE(hub.ok());
