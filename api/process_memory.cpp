@@ -53,6 +53,15 @@ ProcessMemory ReadProcessMemory() {
   return m;
 }
 
+bool KeepLargeBlocksOutOfTheHeap(std::size_t mmap_threshold) {
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+  return mallopt(M_MMAP_THRESHOLD, static_cast<int>(mmap_threshold)) == 1;
+#else
+  (void)mmap_threshold;
+  return false;
+#endif
+}
+
 int64_t ReturnFreedMemory() {
 #if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 33)) && \
     !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)

@@ -2,6 +2,7 @@
 // (/proc/self/status) and what the C allocator holds (glibc mallinfo2, every arena).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
 namespace jointlab::api {
@@ -25,5 +26,11 @@ ProcessMemory ReadProcessMemory();
 /// The server calls it every half minute: freed blocks in per-thread arenas are otherwise kept
 /// for reuse, and a long-running server's resident memory creeps up with them.
 int64_t ReturnFreedMemory();
+
+/// Blocks of `mmap_threshold` bytes or more get maps of their own, returned to the system when
+/// freed (glibc's M_MMAP_THRESHOLD, fixed: by default a freed large block raises the threshold,
+/// and the next ones of that size stay in the heap after they are freed: a server rendering a
+/// 2400 x 1200 plot once keeps its 11 MB). False where it cannot be set.
+bool KeepLargeBlocksOutOfTheHeap(std::size_t mmap_threshold = 1u << 20);
 
 }  // namespace jointlab::api

@@ -378,6 +378,8 @@ int ServeCommand(const std::vector<std::string>& args) {
   // A file size limit (RLIMIT_FSIZE, a full quota) makes writes fail with EFBIG, which the store
   // reports as an error, instead of killing the server.
   ::signal(SIGXFSZ, SIG_IGN);
+  // Large buffers (plots, uploads, trajectories) go back to the system when freed.
+  KeepLargeBlocksOutOfTheHeap();
 
   server::SupervisorOptions so;
   so.db_path = o.db;

@@ -182,6 +182,23 @@ TEST(ProcessMemoryTest, FreedHeapGoesBackToTheSystemWhenAsked) {
   EXPECT_GT(held - freed, 32 << 20) << "resident " << held << " -> " << freed;
 }
 
+// A large block freed once no longer raises the threshold: the next one of its size has a map of
+// its own too, and its pages leave when it is freed.
+TEST(ProcessMemoryTest, LargeBlocksStayOutOfTheHeapOnceTheThresholdIsFixed) {
+  if (!KeepLargeBlocksOutOfTheHeap()) GTEST_SKIP() << "not glibc's allocator";
+  constexpr size_t kBig = 12u << 20;
+  for (int round = 0; round < 2; ++round) {
+    const ProcessMemory before = ReadProcessMemory();
+    char* b = static_cast<char*>(std::malloc(kBig));
+    std::memset(b, 1, kBig);
+    const ProcessMemory held = ReadProcessMemory();
+    EXPECT_GE(held.heap_mmapped - before.heap_mmapped, static_cast<int64_t>(kBig)) << round;
+    std::free(b);
+    const ProcessMemory after = ReadProcessMemory();
+    EXPECT_LT(after.resident, held.resident - static_cast<int64_t>(kBig / 2)) << round;
+  }
+}
+
 // --- The event hub ------------------------------------------------------------------------------
 
 class EventHubTest : public ::testing::Test {
