@@ -22,7 +22,7 @@ void ReadStatus(ProcessMemory& m) {
 }
 
 // The number of <heap nr=...> elements malloc_info writes: one per arena.
-int64_t CountArenas() {
+[[maybe_unused]] int64_t CountArenas() {
   char* buf = nullptr;
   size_t size = 0;
   FILE* f = open_memstream(&buf, &size);
