@@ -17,33 +17,45 @@ double GaussianProcess::Kernel(const Eigen::RowVectorXd& a, const Eigen::RowVect
   return (1.0 + s5 + 5.0 / 3.0 * r * r) * std::exp(-s5);  // Matern 5/2, unit variance
 }
 
-GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::VectorXd& y) {
-  GaussianProcess best;
-  best.llt_.compute(Eigen::MatrixXd(0, 0));  // an LLT is only copied once it has computed
-  best.x_ = x;
+// A process on x with y's mean and sample deviation (1 when not known) and no factor yet; z is
+// y standardised by them.
+GaussianProcess GaussianProcess::Unfitted(const Eigen::MatrixXd& x, const Eigen::VectorXd& y,
+                                          Eigen::VectorXd& z) {
+  GaussianProcess g;
+  g.llt_.compute(Eigen::MatrixXd(0, 0));  // an LLT is only copied once it has computed
+  g.x_ = x;
   const Eigen::Index m = x.rows();
-  best.y_mean_ = m > 0 ? y.mean() : 0.0;
+  g.y_mean_ = m > 0 ? y.mean() : 0.0;
   double var = 0;
-  for (Eigen::Index i = 0; i < m; ++i) var += (y(i) - best.y_mean_) * (y(i) - best.y_mean_);
-  best.y_scale_ = m > 1 && var > 0 ? std::sqrt(var / static_cast<double>(m - 1)) : 1.0;
-  const Eigen::VectorXd z = (y.array() - best.y_mean_) / best.y_scale_;
+  for (Eigen::Index i = 0; i < m; ++i) var += (y(i) - g.y_mean_) * (y(i) - g.y_mean_);
+  g.y_scale_ = m > 1 && var > 0 ? std::sqrt(var / static_cast<double>(m - 1)) : 1.0;
+  z = (y.array() - g.y_mean_) / g.y_scale_;
+  return g;
+}
+
+bool GaussianProcess::Factor(const Eigen::VectorXd& z) {
+  const Eigen::Index m = x_.rows();
+  Eigen::MatrixXd k(m, m);
+  for (Eigen::Index i = 0; i < m; ++i)
+    for (Eigen::Index j = 0; j <= i; ++j) k(i, j) = k(j, i) = Kernel(x_.row(i), x_.row(j));
+  k.diagonal().array() += noise_;
+  llt_.compute(k);
+  if (llt_.info() != Eigen::Success) return false;
+  alpha_ = llt_.solve(z);
+  return true;
+}
+
+GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::VectorXd& y) {
+  Eigen::VectorXd z;
+  GaussianProcess best = Unfitted(x, y, z);
   double best_lml = -std::numeric_limits<double>::infinity();
   bool any = false;
   for (double length : {0.05, 0.08, 0.12, 0.18, 0.27, 0.4, 0.6, 0.9, 1.4, 2.0}) {
     for (double noise : {1e-6, 1e-4, 1e-3, 1e-2, 0.05, 0.2}) {
-      GaussianProcess g;
-      g.x_ = x;
-      g.y_mean_ = best.y_mean_;
-      g.y_scale_ = best.y_scale_;
+      GaussianProcess g = best;
       g.length_ = length;
       g.noise_ = noise;
-      Eigen::MatrixXd k(m, m);
-      for (Eigen::Index i = 0; i < m; ++i)
-        for (Eigen::Index j = 0; j <= i; ++j) k(i, j) = k(j, i) = g.Kernel(x.row(i), x.row(j));
-      k.diagonal().array() += noise;
-      g.llt_.compute(k);
-      if (g.llt_.info() != Eigen::Success) continue;
-      g.alpha_ = g.llt_.solve(z);
+      if (!g.Factor(z)) continue;
       const Eigen::MatrixXd l = g.llt_.matrixL();
       const double lml = -0.5 * z.dot(g.alpha_) - l.diagonal().array().log().sum();
       if (!std::isfinite(lml) || (any && lml <= best_lml)) continue;
@@ -57,25 +69,12 @@ GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::Vect
 
 GaussianProcess GaussianProcess::FitWith(const Eigen::MatrixXd& x, const Eigen::VectorXd& y,
                                          double length_scale, double noise) {
-  GaussianProcess g;
-  g.llt_.compute(Eigen::MatrixXd(0, 0));
-  g.x_ = x;
-  const Eigen::Index m = x.rows();
-  g.y_mean_ = m > 0 ? y.mean() : 0.0;
-  double var = 0;
-  for (Eigen::Index i = 0; i < m; ++i) var += (y(i) - g.y_mean_) * (y(i) - g.y_mean_);
-  g.y_scale_ = m > 1 && var > 0 ? std::sqrt(var / static_cast<double>(m - 1)) : 1.0;
+  Eigen::VectorXd z;
+  GaussianProcess g = Unfitted(x, y, z);
   g.length_ = length_scale;
   g.noise_ = noise;
-  if (m == 0) return g;
-  const Eigen::VectorXd z = (y.array() - g.y_mean_) / g.y_scale_;
-  Eigen::MatrixXd k(m, m);
-  for (Eigen::Index i = 0; i < m; ++i)
-    for (Eigen::Index j = 0; j <= i; ++j) k(i, j) = k(j, i) = g.Kernel(x.row(i), x.row(j));
-  k.diagonal().array() += noise;
-  g.llt_.compute(k);
-  if (g.llt_.info() != Eigen::Success) return Fit(x, y);  // the grid finds one that factors
-  g.alpha_ = g.llt_.solve(z);
+  if (x.rows() == 0) return g;
+  if (!g.Factor(z)) return Fit(x, y);  // the grid finds one that factors
   return g;
 }
 

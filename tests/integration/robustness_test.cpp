@@ -539,12 +539,12 @@ TEST(DeletionTest, DeletingTheLargestJobLetsEverySubmissionThrough) {
   auto server = Server::Start(dir.path(), {2, {}});
   ASSERT_TRUE(server);
   Api api(server->port());
-  const std::string big = api.SubmitOk(
-      {{"type", "simulate"},
-       {"name", "largest"},
-       {"plots", false},
-       {"reference", {{"duration", 3600}}},
-       {"plant", {{"control_period", 9e-4}, {"internal_step", 9e-4}}}});
+  const std::string big =
+      api.SubmitOk({{"type", "simulate"},
+                    {"name", "largest"},
+                    {"plots", false},
+                    {"reference", {{"duration", 3600}}},
+                    {"plant", {{"control_period", 9e-4}, {"internal_step", 9e-4}}}});
   ASSERT_EQ(StatusOf(api.WaitDone(big, 600)), "succeeded");
   std::atomic<bool> stop{false};
   std::atomic<int> submitted{0};

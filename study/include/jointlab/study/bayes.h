@@ -35,6 +35,9 @@ class GaussianProcess {
 
  private:
   GaussianProcess() = default;
+  static GaussianProcess Unfitted(const Eigen::MatrixXd& x, const Eigen::VectorXd& y,
+                                  Eigen::VectorXd& z);
+  bool Factor(const Eigen::VectorXd& z);  ///< the kernel matrix's factor and alpha; false if none
   double Kernel(const Eigen::RowVectorXd& a, const Eigen::RowVectorXd& b) const;
   Eigen::MatrixXd x_;
   Eigen::VectorXd alpha_;
