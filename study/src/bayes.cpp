@@ -47,12 +47,13 @@ bool GaussianProcess::Factor(const Eigen::VectorXd& z) {
 
 GaussianProcess GaussianProcess::Fit(const Eigen::MatrixXd& x, const Eigen::VectorXd& y) {
   Eigen::VectorXd z;
-  GaussianProcess best = Unfitted(x, y, z);
+  const GaussianProcess start = Unfitted(x, y, z);
+  GaussianProcess best = start;
   double best_lml = -std::numeric_limits<double>::infinity();
   bool any = false;
   for (double length : {0.05, 0.08, 0.12, 0.18, 0.27, 0.4, 0.6, 0.9, 1.4, 2.0}) {
     for (double noise : {1e-6, 1e-4, 1e-3, 1e-2, 0.05, 0.2}) {
-      GaussianProcess g = best;
+      GaussianProcess g = start;  // not best: its factor need not be copied 60 times
       g.length_ = length;
       g.noise_ = noise;
       if (!g.Factor(z)) continue;
