@@ -142,15 +142,44 @@ inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
   }
 }
 
-// Vector-Jacobian product: given cb = dL/d(dx), adds dL/dx to xb, returns dL/du, adds dL/d(phys
-// coefficient) to pb.
-inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const double* cb,
-                     double* xb, double* pb) {
+// What a stage's reverse pass needs of its transcendental functions, kept by the forward pass
+// (the very values the reverse pass would compute again from the stage's state): the dead
+// zone's D, dD/dg, dD/db, dD/ds and the friction's tanh(w / eps).
+constexpr int kKeep = 5;
+
+// Rhs, keeping the stage's dead zone and friction tanh in keep[0..kKeep).
+inline void RhsKeep(int nd, const Coefs& c, const double* x, double u, double* dx, double* keep) {
   const double* a = c.a;
   const int Q = nd, W = nd + 1;
   const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
   const double e = u - q, g = p - q;
   const DeadZone dz = Dz(g, a[kB], a[kS]);
+  keep[0] = dz.D;
+  keep[1] = dz.dg;
+  keep[2] = dz.db;
+  keep[3] = dz.ds;
+  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  dx[0] = v;
+  dx[1] = a[kVv] * v + a[kVz] * z + a[kVe] * e + a[kVg] * g + a[kVt] * tau;
+  if (nd == 3) dx[2] = a[kZv] * v + a[kZz] * z + a[kZe] * e + a[kZg] * g + a[kZt] * tau;
+  dx[Q] = w;
+  keep[4] = std::tanh(w / a[kEps]);
+  dx[W] = tau - a[kF] * keep[4] - a[kR] * w;
+  if (c.gravity) {
+    const double th = (q + c.g_offset) * c.g_angle;
+    dx[W] -= a[kGs] * std::sin(th) + a[kGc] * std::cos(th);
+  }
+}
+
+// Vector-Jacobian product: given cb = dL/d(dx), adds dL/dx to xb, returns dL/du, adds dL/d(phys
+// coefficient) to pb. `kept`: the stage's values from RhsKeep (null: computed here).
+inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const double* cb,
+                     double* xb, double* pb, const double* kept = nullptr) {
+  const double* a = c.a;
+  const int Q = nd, W = nd + 1;
+  const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
+  const double e = u - q, g = p - q;
+  const DeadZone dz = kept ? DeadZone{kept[0], kept[1], kept[2], kept[3]} : Dz(g, a[kB], a[kS]);
   const double tau = a[kK] * dz.D + a[kC] * (v - w);
   double vb = cb[0], zb = 0.0, eb = 0.0, gb = 0.0, taub = 0.0, wb = cb[Q];
   // The drive rows: d(row) = a[base + 0..4] . (v, z, e, g, tau), base kVv (dv) and kZv (dz).
@@ -168,7 +197,7 @@ inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const do
   // dw row
   const double cw = cb[W];
   taub += cw;
-  const double th = std::tanh(w / a[kEps]);
+  const double th = kept ? kept[4] : std::tanh(w / a[kEps]);
   const double sech2 = 1.0 - th * th;
   wb += -cw * (a[kF] * sech2 / a[kEps] + a[kR]);
   pb[kF] += -cw * th;
@@ -407,6 +436,8 @@ bool JointRollout::Forward(const double* theta, const double* x0, const double* 
   n_ = n;
   const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
   stages_.resize(static_cast<size_t>(std::max(n - 1, 0)) * per_step);
+  const size_t keep_per_step = static_cast<size_t>(m_) * 4 * kKeep;
+  keep_.resize(static_cast<size_t>(std::max(n - 1, 0)) * keep_per_step);
   u_.assign(u, u + n);
   double x[5], k1[5], k2[5], k3[5], k4[5];
   std::copy(x0, x0 + nx_, x);
@@ -416,19 +447,20 @@ bool JointRollout::Forward(const double* theta, const double* x0, const double* 
     yhat[k] = x[nd_];
     if (k + 1 == n) break;
     double* st = stages_.data() + static_cast<size_t>(k) * per_step;
-    for (int j = 0; j < m_; ++j, st += 4 * nx_) {
+    double* kp = keep_.data() + static_cast<size_t>(k) * keep_per_step;
+    for (int j = 0; j < m_; ++j, st += 4 * nx_, kp += 4 * kKeep) {
       double* s1 = st;
       double* s2 = st + nx_;
       double* s3 = st + 2 * nx_;
       double* s4 = st + 3 * nx_;
       std::copy(x, x + nx_, s1);
-      Rhs(nd_, c, s1, u[k], k1);
+      RhsKeep(nd_, c, s1, u[k], k1, kp);
       for (int i = 0; i < nx_; ++i) s2[i] = x[i] + 0.5 * h * k1[i];
-      Rhs(nd_, c, s2, u[k], k2);
+      RhsKeep(nd_, c, s2, u[k], k2, kp + kKeep);
       for (int i = 0; i < nx_; ++i) s3[i] = x[i] + 0.5 * h * k2[i];
-      Rhs(nd_, c, s3, u[k], k3);
+      RhsKeep(nd_, c, s3, u[k], k3, kp + 2 * kKeep);
       for (int i = 0; i < nx_; ++i) s4[i] = x[i] + h * k3[i];
-      Rhs(nd_, c, s4, u[k], k4);
+      RhsKeep(nd_, c, s4, u[k], k4, kp + 3 * kKeep);
       for (int i = 0; i < nx_; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
     if (!std::isfinite(x[nd_]) || !std::isfinite(x[nd_ + 1])) finite = false;
@@ -454,8 +486,10 @@ void JointRollout::Backward(const double* theta, const double* dy, double* grad,
     const double uk = u_[static_cast<size_t>(s)];
     double ub = 0.0;
     const double* st0 = stages_.data() + static_cast<size_t>(s) * per_step;
+    const double* kp0 = keep_.data() + static_cast<size_t>(s) * static_cast<size_t>(m_) * 4 * kKeep;
     for (int j = m_ - 1; j >= 0; --j) {
       const double* st = st0 + static_cast<size_t>(j) * 4 * static_cast<size_t>(nx_);
+      const double* kp = kp0 + static_cast<size_t>(j) * 4 * kKeep;
       for (int i = 0; i < nx_; ++i) {
         dk1[i] = h / 6.0 * lam[i];
         dk2[i] = h / 3.0 * lam[i];
@@ -464,25 +498,25 @@ void JointRollout::Backward(const double* theta, const double* dy, double* grad,
       }
       // lam stays as the direct term dx += lam.
       std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + 3 * nx_, uk, dk4, xb, pb);
+      ub += RhsVjp(nd_, c, st + 3 * nx_, uk, dk4, xb, pb, kp + 3 * kKeep);
       for (int i = 0; i < nx_; ++i) {
         lam[i] += xb[i];
         dk3[i] += h * xb[i];
       }
       std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + 2 * nx_, uk, dk3, xb, pb);
+      ub += RhsVjp(nd_, c, st + 2 * nx_, uk, dk3, xb, pb, kp + 2 * kKeep);
       for (int i = 0; i < nx_; ++i) {
         lam[i] += xb[i];
         dk2[i] += 0.5 * h * xb[i];
       }
       std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + nx_, uk, dk2, xb, pb);
+      ub += RhsVjp(nd_, c, st + nx_, uk, dk2, xb, pb, kp + kKeep);
       for (int i = 0; i < nx_; ++i) {
         lam[i] += xb[i];
         dk1[i] += 0.5 * h * xb[i];
       }
       std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st, uk, dk1, xb, pb);
+      ub += RhsVjp(nd_, c, st, uk, dk1, xb, pb, kp);
       for (int i = 0; i < nx_; ++i) lam[i] += xb[i];
     }
     if (du) du[s] = ub;

@@ -118,6 +118,7 @@ class JointRollout {
   double offset_ = 0.0;
   int n_ = 0;
   std::vector<double> stages_;  // per step, substep and stage: the stage state (nx)
+  std::vector<double> keep_;    // per step, substep and stage: its dead zone and friction tanh
   std::vector<double> u_;
 };
 
