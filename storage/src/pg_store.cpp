@@ -24,6 +24,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "job_query.h"
 #include "pg_schema.h"
 #include "pg_store_impl.h"
 
@@ -112,37 +113,34 @@ Result<JobRecord> PgStore::GetJob(const std::string& job_id) {
 
 Result<JobPage> PgStore::ListJobs(const JobFilter& f) {
   return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
-    if (!f.status.empty() && !IsValidJobStatus(f.status))
-      return Status::Invalid("status", "unknown job status '" + f.status + "'");
-    if (f.limit < 1 || f.limit > 1000) return Status::Invalid("limit", "must be within [1, 1000]");
-    double cursor_time = 0;
-    std::string cursor_id;
-    if (!f.cursor.empty())
-      JL_RETURN_IF_ERROR(internal::DecodeCursor(f.cursor, &cursor_time, &cursor_id));
-    std::string sql = f.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE true"
-                                  : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE true";
+    // Fixed fragments with every value bound (job_query.cpp).
+    PG_ASSIGN_OR_RETURN(
+        internal::JobQuery jq,
+        internal::BuildJobQuery(f, internal::SqlDialect::kPostgres,
+                                f.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
     std::vector<Param> ps;
-    const auto bind = [&](Param p) {
-      ps.push_back(std::move(p));
-      return "$" + std::to_string(ps.size());
-    };
-    if (!f.status.empty()) sql += " AND status = " + bind(P(f.status));
-    if (!f.type.empty()) sql += " AND type = " + bind(P(f.type));
-    if (!f.name_contains.empty())
-      sql += " AND strpos(lower(name), lower(" + bind(P(f.name_contains)) + ")) > 0";
-    if (!f.parent_id.empty()) sql += " AND parent_id = " + bind(P(f.parent_id));
-    if (f.top_level) sql += " AND (parent_id IS NULL OR parent_id = '')";
-    if (!f.cursor.empty()) {
-      const std::string t = bind(P(cursor_time));
-      sql += " AND (created_at, id) < (" + t + "::float8, " + bind(P(cursor_id)) + ")";
+    ps.reserve(jq.values.size());
+    for (const internal::SqlValue& v : jq.values) {
+      switch (v.kind) {
+        case internal::SqlValue::Kind::kText:
+          ps.push_back(P(v.text));
+          break;
+        case internal::SqlValue::Kind::kReal:
+          ps.push_back(P(v.real));
+          break;
+        case internal::SqlValue::Kind::kInt:
+          ps.push_back(P(v.integer));
+          break;
+      }
     }
-    sql += " ORDER BY created_at DESC, id DESC LIMIT " + bind(P(f.limit + 1));
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(sql, ps));
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(jq.sql, ps));
     JobPage page;
     for (int i = 0; i < r.Rows(); ++i) {
       if (static_cast<int>(page.jobs.size()) == f.limit) {
-        const JobRecord& last = page.jobs.back();
-        page.next_cursor = internal::EncodeCursor(last.created_at, last.id);
+        const int prev = i - 1;
+        const bool has = jq.sorted_by_metric && !r.IsNull(prev, kJobColumnCount);
+        page.next_cursor = internal::NextJobCursor(f, page.jobs.back(), has,
+                                                   has ? r.Real(prev, kJobColumnCount) : 0.0);
         break;
       }
       PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));

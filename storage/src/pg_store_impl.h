@@ -45,6 +45,9 @@ using internal::ValidateOutcome;
 #define JOB_COLUMNS "id, type, name, status, d.spec_json, d.result_json, " JOB_TAIL
 #define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL
 #define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
+// The columns of JOB_COLUMNS (and JOB_LIST_COLUMNS); a list sorted by a metric reads its sort
+// value in the column after them.
+constexpr int kJobColumnCount = 19;
 #define MODEL_COLUMNS \
   "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
 

@@ -49,10 +49,18 @@ Query::Query(Query&& other) noexcept
       in_use_(std::exchange(other.in_use_, nullptr)),
       sql_(other.sql_),
       bind_rc_(other.bind_rc_),
-      bind_what_(std::move(other.bind_what_)) {}
+      bind_what_(std::move(other.bind_what_)),
+      owned_(other.owned_),
+      owned_sql_(std::move(other.owned_sql_)) {
+  if (owned_) sql_ = owned_sql_.c_str();
+}
 
 Query::~Query() {
   if (stmt_ == nullptr) return;
+  if (owned_) {
+    sqlite3_finalize(stmt_);
+    return;
+  }
   sqlite3_reset(stmt_);
   sqlite3_clear_bindings(stmt_);
   if (in_use_ != nullptr) *in_use_ = false;
@@ -161,6 +169,19 @@ Db::~Db() {
   for (auto& entry : cache_) sqlite3_finalize(entry.second.stmt);
   cache_.clear();
   sqlite3_close(db_);
+}
+
+Result<Query> Db::PrepareOnce(const std::string& sql) {
+  sqlite3_stmt* stmt = nullptr;
+  const int rc =
+      sqlite3_prepare_v3(db_, sql.c_str(), static_cast<int>(sql.size()), 0, &stmt, nullptr);
+  if (rc != SQLITE_OK) return SqliteStatus(rc, db_, "cannot prepare (" + sql + ")");
+  if (stmt == nullptr) return Status(StatusCode::kInternal, "empty statement (" + sql + ")");
+  Query q(stmt, db_, nullptr, nullptr);
+  q.owned_ = true;
+  q.owned_sql_ = sql;
+  q.sql_ = q.owned_sql_.c_str();
+  return q;
 }
 
 Result<Query> Db::Prepare(const std::string& sql) {

@@ -73,10 +73,12 @@ class Query {
 
   sqlite3_stmt* stmt_;
   sqlite3* db_;
-  bool* in_use_;
+  bool* in_use_;  // a cached statement's lent-out flag; null for one of PrepareOnce
   const char* sql_;
   int bind_rc_ = SQLITE_OK;
   std::string bind_what_;
+  bool owned_ = false;     // PrepareOnce: finalized with this handle
+  std::string owned_sql_;  // ... and its SQL (sql_ points here)
 };
 
 /// One connection. Not thread-safe; not usable across fork.
@@ -91,6 +93,9 @@ class Db {
   /// The cached statement for `sql` (prepared on first use). The SQL must contain no values:
   /// they are bound. A statement can be lent out once at a time (else kInternal).
   Result<Query> Prepare(const std::string& sql);
+  /// A statement for `sql` that is finalized with its handle, never cached: for queries of
+  /// many shapes (a search's conditions), which would otherwise fill the cache.
+  Result<Query> PrepareOnce(const std::string& sql);
   /// Runs SQL text without parameters, possibly several statements (pragmas, migrations).
   Status Exec(const std::string& sql);
   /// The first column of the single row of a parameterless query, as text (pragmas).

@@ -5,6 +5,7 @@
 
 #include <thread>
 
+#include "job_query.h"
 #include "lifecycle.h"
 #include "migrations.h"
 #include "sqlite_store_impl.h"
@@ -60,45 +61,44 @@ Result<JobRecord> SqliteStore::GetJob(const std::string& job_id) {
 
 Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
   return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
-    if (!filter.status.empty() && !IsValidJobStatus(filter.status)) {
-      return Status::Invalid("status", "unknown job status '" + filter.status + "'");
+    // Fixed fragments with every value bound (job_query.cpp); filtered shapes are prepared
+    // afresh, the plain ones are cached.
+    ST_ASSIGN_OR_RETURN(
+        internal::JobQuery jq,
+        internal::BuildJobQuery(filter, internal::SqlDialect::kSqlite,
+                                filter.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
+    ST_ASSIGN_OR_RETURN(
+        Query q, filter.conditions.empty() ? db_->Prepare(jq.sql) : db_->PrepareOnce(jq.sql));
+    for (size_t i = 0; i < jq.values.size(); ++i) {
+      const internal::SqlValue& v = jq.values[i];
+      const int k = static_cast<int>(i + 1);
+      switch (v.kind) {
+        case internal::SqlValue::Kind::kText:
+          q.Bind(k, v.text);
+          break;
+        case internal::SqlValue::Kind::kReal:
+          q.Bind(k, v.real);
+          break;
+        case internal::SqlValue::Kind::kInt:
+          q.Bind(k, v.integer);
+          break;
+      }
     }
-    if (filter.limit < 1 || filter.limit > 1000) {
-      return Status::Invalid("limit", "must be within [1, 1000]");
-    }
-    double cursor_time = 0;
-    std::string cursor_id;
-    if (!filter.cursor.empty()) {
-      JL_RETURN_IF_ERROR(internal::DecodeCursor(filter.cursor, &cursor_time, &cursor_id));
-    }
-    // The SQL is assembled from fixed fragments only; every value is bound. Each of the 64
-    // shapes is prepared once and cached.
-    std::string sql = filter.documents ? "SELECT " JOB_COLUMNS " FROM " JOB_FROM " WHERE 1"
-                                       : "SELECT " JOB_LIST_COLUMNS " FROM " JOB_FROM " WHERE 1";
-    if (!filter.status.empty()) sql += " AND status = ?1";
-    if (!filter.type.empty()) sql += " AND type = ?2";
-    if (!filter.name_contains.empty()) sql += " AND instr(lower(name), lower(?3)) > 0";
-    if (!filter.parent_id.empty()) sql += " AND parent_id = ?4";
-    if (filter.top_level) sql += " AND (parent_id IS NULL OR parent_id = '')";
-    if (!filter.cursor.empty()) sql += " AND (created_at, id) < (?5, ?6)";
-    sql += " ORDER BY created_at DESC, id DESC LIMIT ?7";
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(sql));
-    if (!filter.status.empty()) q.Bind(1, filter.status);
-    if (!filter.type.empty()) q.Bind(2, filter.type);
-    if (!filter.name_contains.empty()) q.Bind(3, filter.name_contains);
-    if (!filter.parent_id.empty()) q.Bind(4, filter.parent_id);
-    if (!filter.cursor.empty()) q.Bind(5, cursor_time).Bind(6, cursor_id);
-    q.Bind(7, filter.limit + 1);  // one more tells whether another page follows
     JobPage page;
+    bool last_has = false;
+    double last_value = 0.0;
     for (;;) {
       ST_ASSIGN_OR_RETURN(const bool row, q.Step());
       if (!row) break;
       if (static_cast<int>(page.jobs.size()) == filter.limit) {
-        const JobRecord& last = page.jobs.back();
-        page.next_cursor = internal::EncodeCursor(last.created_at, last.id);
+        page.next_cursor = internal::NextJobCursor(filter, page.jobs.back(), last_has, last_value);
         break;
       }
       ST_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(q));
+      if (jq.sorted_by_metric) {
+        last_has = !q.IsNull(kJobColumnCount);
+        last_value = q.Real(kJobColumnCount);
+      }
       page.jobs.push_back(std::move(rec));
     }
     return page;

@@ -37,6 +37,9 @@ namespace jointlab::storage::internal {
 // The same without the documents (lists): ReadJob gets empty texts for them.
 #define JOB_LIST_COLUMNS "id, type, name, status, '', '', " JOB_TAIL_COLUMNS
 #define JOB_FROM "jobs JOIN job_documents d ON d.job_id = jobs.id"
+// The columns of JOB_COLUMNS (and JOB_LIST_COLUMNS); a list sorted by a metric reads its sort
+// value in the column after them.
+constexpr int kJobColumnCount = 19;
 
 // Column list of the queries that read a Model (ReadModel follows this order).
 #define MODEL_COLUMNS \

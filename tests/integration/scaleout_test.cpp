@@ -137,6 +137,19 @@ class ScaleOutTest : public ::testing::Test {
     pools_.push_back(pid);
     return pid;
   }
+  // Every pool's log so far (for a failure's message).
+  std::string PoolLogs() const {
+    std::string out;
+    for (size_t i = 0; i < pools_.size(); ++i) {
+      std::ifstream in(dir_.path() + "/pool" + std::to_string(i) + ".log");
+      std::stringstream ss;
+      ss << in.rdbuf();
+      std::string text = ss.str();
+      if (text.size() > 6000) text = "..." + text.substr(text.size() - 6000);
+      out += "--- pool " + std::to_string(i) + " log:\n" + text;
+    }
+    return out;
+  }
   std::unique_ptr<Server> StartFront(int workers, const std::string& name,
                                      const std::string& url = {}) {
     const std::string dir = dir_.path() + "/" + name;
@@ -344,7 +357,8 @@ TEST_F(ScaleOutTest, RestartsKilledBackendsAndAnOutageOfPostgresAreSurvived) {
                std::to_string(ids.size());
       },
       120))
-      << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status");
+      << PsqlValue(url, "SELECT status, count(*) FROM jobs GROUP BY status") << "\n"
+      << PoolLogs();
   EXPECT_EQ(PsqlValue(url, "SELECT count(*) FROM jobs"), std::to_string(ids.size()));
   EXPECT_EQ(PsqlValue(url, "SELECT count(DISTINCT job_id) FROM trajectories"),
             std::to_string(ids.size()));

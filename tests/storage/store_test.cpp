@@ -484,6 +484,204 @@ TEST_P(AnyStoreTest, ListFiltersAndOrder) {
   }
 }
 
+// Jobs of the sort and search test: kinds, specs and a metric "score" (kNone: not reported).
+constexpr double kNone = 12345.0;
+
+TEST_P(AnyStoreTest, SortsByAMetricOverEveryPageAndSearchesByConditions) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  const double inf = std::numeric_limits<double>::infinity();
+  const std::vector<double> score = {3, 1, 2, std::nan(""), 1, kNone, 5, -inf, 2, 4, kNone, 0.5};
+  const size_t n = score.size();
+  std::vector<JobRecord> jobs;
+  for (size_t i = 0; i < n; ++i) {
+    NewJob j = Job(i % 3 ? "experiment" : "identify", "job " + std::to_string(i));
+    j.spec_json = R"({"type":")" + j.type + R"(","rknn":{"seed":)" + std::to_string(i % 4) +
+                  R"(},"plant":{"stiffness":")" + (i % 2 ? "printed" : "continuous") +
+                  R"("},"plots":)" + (i % 2 ? "false" : "true") + "}";
+    auto r = s->CreateJob(j);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    jobs.push_back(*r);
+    clock_.Advance(1.0);
+  }
+  for (size_t i = 0; i < n; ++i) {
+    const JobRecord c = Claim(*s, "w1");
+    ASSERT_EQ(c.id, jobs[i].id);
+    JobOutcome o;
+    o.status = kStatusSucceeded;
+    o.result_json = "{}";
+    if (score[i] != kNone) o.metrics["score"] = score[i];
+    o.metrics["index"] = static_cast<double>(i);
+    ASSERT_TRUE(s->CompleteJob(c.id, c.attempt, o).ok());
+  }
+  // Every page of a sorted list, three at a time.
+  auto all_pages = [&](JobFilter f) {
+    std::vector<std::string> ids;
+    for (int pages = 0; pages < 100; ++pages) {
+      auto page = s->ListJobs(f);
+      EXPECT_TRUE(page.ok()) << page.status().ToString();
+      if (!page.ok()) break;
+      for (const JobRecord& j : page->jobs) ids.push_back(j.id);
+      if (page->next_cursor.empty()) break;
+      EXPECT_EQ(page->jobs.size(), static_cast<size_t>(f.limit));
+      f.cursor = page->next_cursor;
+    }
+    return ids;
+  };
+  // Expected: valued jobs by value (ties by id), then those without one or with NaN, by id.
+  auto expected = [&](bool ascending, const std::function<bool(size_t)>& keep) {
+    std::vector<size_t> idx;
+    for (size_t i = 0; i < n; ++i)
+      if (keep(i)) idx.push_back(i);
+    auto missing = [&](size_t i) { return score[i] == kNone || std::isnan(score[i]); };
+    std::sort(idx.begin(), idx.end(), [&](size_t a, size_t b) {
+      if (missing(a) != missing(b)) return missing(b);
+      if (!missing(a) && score[a] != score[b])
+        return ascending ? score[a] < score[b] : score[a] > score[b];
+      return jobs[a].id < jobs[b].id;
+    });
+    std::vector<std::string> ids;
+    for (size_t i : idx) ids.push_back(jobs[i].id);
+    return ids;
+  };
+  JobFilter f;
+  f.limit = 3;
+  f.sort_metric = "score";
+  f.ascending = true;
+  EXPECT_EQ(all_pages(f), expected(true, [](size_t) { return true; }));
+  f.ascending = false;
+  EXPECT_EQ(all_pages(f), expected(false, [](size_t) { return true; }));
+  f.limit = 1;  // a page per job, every cursor kind (a value, -inf, none)
+  EXPECT_EQ(all_pages(f), expected(false, [](size_t) { return true; }));
+  // A cursor is tied to its sort.
+  f.limit = 3;
+  auto first = s->ListJobs(f);
+  ASSERT_TRUE(first.ok());
+  JobFilter other = f;
+  other.cursor = first->next_cursor;
+  other.ascending = true;
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+  other.ascending = false;
+  other.sort_metric = "index";
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+  other.sort_metric.clear();
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+
+  using C = JobCondition;
+  auto metric = [](const std::string& key, C::Op op, double v) {
+    C c;
+    c.subject = C::Subject::kMetric;
+    c.key = key;
+    c.op = op;
+    c.number = v;
+    return c;
+  };
+  auto param_number = [](const std::string& key, C::Op op, double v) {
+    C c;
+    c.subject = C::Subject::kParam;
+    c.key = key;
+    c.op = op;
+    c.number = v;
+    return c;
+  };
+  auto text = [](C::Subject subject, const std::string& key, C::Op op, const std::string& v) {
+    C c;
+    c.subject = subject;
+    c.key = key;
+    c.op = op;
+    c.literal = C::Literal::kText;
+    c.text = v;
+    return c;
+  };
+  // The ids of the jobs a search finds, newest first, and those it should.
+  auto found = [&](const std::vector<C>& conditions) {
+    JobFilter g;
+    g.limit = 1000;
+    g.conditions = conditions;
+    auto page = s->ListJobs(g);
+    EXPECT_TRUE(page.ok()) << page.status().ToString();
+    std::set<std::string> ids;
+    if (page.ok())
+      for (const JobRecord& j : page->jobs) ids.insert(j.id);
+    return ids;
+  };
+  auto want = [&](const std::function<bool(size_t)>& keep) {
+    std::set<std::string> ids;
+    for (size_t i = 0; i < n; ++i)
+      if (keep(i)) ids.insert(jobs[i].id);
+    return ids;
+  };
+  auto valued = [&](size_t i) { return score[i] != kNone && !std::isnan(score[i]); };
+  EXPECT_EQ(found({metric("score", C::Op::kLt, 2.5)}),
+            want([&](size_t i) { return valued(i) && score[i] < 2.5; }));
+  EXPECT_EQ(found({metric("score", C::Op::kNe, 1)}),
+            want([&](size_t i) { return valued(i) && score[i] != 1; }));
+  EXPECT_EQ(found({metric("score", C::Op::kGe, 4)}),
+            want([&](size_t i) { return valued(i) && score[i] >= 4; }));
+  EXPECT_EQ(found({param_number("rknn.seed", C::Op::kEq, 3)}),
+            want([](size_t i) { return i % 4 == 3; }));
+  EXPECT_EQ(found({text(C::Subject::kParam, "rknn.seed", C::Op::kEq, "3")}),
+            want([](size_t i) { return i % 4 == 3; }))
+      << "a text that reads as a number matches the number";
+  EXPECT_EQ(found({param_number("rknn.seed", C::Op::kGt, 1)}),
+            want([](size_t i) { return i % 4 > 1; }));
+  EXPECT_EQ(found({text(C::Subject::kParam, "plant.stiffness", C::Op::kEq, "printed")}),
+            want([](size_t i) { return i % 2 == 1; }));
+  EXPECT_EQ(found({text(C::Subject::kParam, "plant.stiffness", C::Op::kLike, "PRINT%")}),
+            want([](size_t i) { return i % 2 == 1; }));
+  EXPECT_EQ(found({param_number("plant.stiffness", C::Op::kGt, 0)}),
+            want([](size_t) { return false; }))
+      << "a text parameter never compares with a number";
+  C plots;
+  plots.subject = C::Subject::kParam;
+  plots.key = "plots";
+  plots.literal = C::Literal::kBool;
+  plots.number = 1.0;
+  EXPECT_EQ(found({plots}), want([](size_t i) { return i % 2 == 0; }));
+  EXPECT_EQ(found({param_number("no.such.path", C::Op::kEq, 1)}),
+            want([](size_t) { return false; }));
+  EXPECT_EQ(found({text(C::Subject::kAttribute, "type", C::Op::kEq, "identify")}),
+            want([](size_t i) { return i % 3 == 0; }));
+  EXPECT_EQ(found({text(C::Subject::kAttribute, "name", C::Op::kLike, "JOB 1%")}),
+            want([](size_t i) { return i == 1 || i == 10 || i == 11; }));
+  C after;
+  after.subject = C::Subject::kAttribute;
+  after.key = "created_at";
+  after.op = C::Op::kGe;
+  after.number = jobs[5].created_at;
+  EXPECT_EQ(found({after}), want([](size_t i) { return i >= 5; }));
+  EXPECT_EQ(found({metric("score", C::Op::kGt, 0),
+                   text(C::Subject::kAttribute, "type", C::Op::kEq, "experiment"),
+                   param_number("rknn.seed", C::Op::kGe, 1)}),
+            want([&](size_t i) { return valued(i) && score[i] > 0 && i % 3 && i % 4 >= 1; }));
+  // A search and a sort together, a page at a time.
+  f = JobFilter{};
+  f.limit = 2;
+  f.sort_metric = "score";
+  f.ascending = true;
+  f.conditions = {text(C::Subject::kAttribute, "type", C::Op::kEq, "experiment")};
+  EXPECT_EQ(all_pages(f), expected(true, [](size_t i) { return i % 3 != 0; }));
+
+  // Refusals name the condition.
+  for (const C& bad :
+       {text(C::Subject::kAttribute, "owner", C::Op::kEq, "x"),
+        text(C::Subject::kMetric, "score", C::Op::kEq, "1"), metric("bad name", C::Op::kLt, 1),
+        metric("score", C::Op::kLt, inf), param_number("rknn..seed", C::Op::kEq, 1),
+        text(C::Subject::kAttribute, "created_at", C::Op::kEq, "x")}) {
+    JobFilter g;
+    g.conditions = {metric("score", C::Op::kGt, 0), bad};
+    auto r = s->ListJobs(g);
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument) << bad.key;
+    EXPECT_EQ(r.status().field(), "conditions[1]") << bad.key;
+  }
+  JobFilter many;
+  many.conditions.assign(17, metric("score", C::Op::kGt, 0));
+  EXPECT_EQ(s->ListJobs(many).status().field(), "conditions");
+  JobFilter bad_sort;
+  bad_sort.sort_metric = "score; DROP TABLE jobs";
+  EXPECT_EQ(s->ListJobs(bad_sort).status().field(), "sort");
+}
+
 // Follows next_cursor to the end, checking order and that nothing repeats.
 std::vector<std::string> ListAll(Store& s, JobFilter f) {
   std::vector<std::string> ids;

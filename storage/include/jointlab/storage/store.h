@@ -47,6 +47,24 @@ struct NewJob {
 };
 
 /// Filters for ListJobs; empty strings match everything.
+/// One condition of a job search: a metric, a parameter of the (filled) spec or an attribute of
+/// the job compared with a literal. Built by a caller's query parser; the store checks it again.
+struct JobCondition {
+  enum class Subject { kMetric, kParam, kAttribute };
+  enum class Op { kLt, kLe, kGt, kGe, kEq, kNe, kLike };  ///< kLike: SQL LIKE, ASCII case ignored
+  enum class Literal { kNumber, kText, kBool };
+  Subject subject = Subject::kMetric;
+  /// Metric name ([a-z0-9_], 1..64); spec path with dots ("rknn.seed": 1..8 segments of
+  /// [A-Za-z0-9_]); or one of the attributes id, name, type, status, parent_id (text) and
+  /// created_at, started_at, finished_at (Unix seconds).
+  std::string key;
+  Op op = Op::kEq;
+  Literal literal = Literal::kNumber;
+  double number = 0.0;  ///< kNumber (finite); kBool: 1 true, 0 false
+  std::string text;     ///< kText (at most 256 bytes); a text that reads as a number also
+                        ///< matches a numeric spec parameter equal to it
+};
+
 struct JobFilter {
   std::string status;         ///< one of the five statuses, or empty
   std::string type;           ///< exact type, or empty
@@ -55,6 +73,12 @@ struct JobFilter {
   bool top_level = false;     ///< only jobs that are no other job's children (a study's)
   int limit = 50;             ///< page size, 1..1000
   std::string cursor;         ///< JobPage::next_cursor of the previous page; empty = first page
+  /// Every one must hold (AND); at most 16.
+  std::vector<JobCondition> conditions;
+  /// Empty: newest first (created_at, id descending). A metric name: by that metric over the
+  /// whole store, `ascending` or not, ties by id, jobs without it (or with NaN) last.
+  std::string sort_metric;
+  bool ascending = false;  ///< with sort_metric only
   /// false: spec_json and result_json are left empty (a list that needs the digest only
   /// never reads a large spec).
   bool documents = true;
