@@ -51,9 +51,12 @@ jl_require_cmake_package(GTest "libgtest-dev and libgmock-dev")
 jl_require_cmake_package(benchmark libbenchmark-dev)
 jl_require_cmake_package(Threads libc6-dev)
 jl_require_cmake_package(nlohmann_json nlohmann-json3-dev 3.10)
+# MATLAB files (the matfile room reads dataset uploads; its tests write their own files).
+jl_require_pkg(MATIO matio libmatio-dev GLOBAL)
 
 add_subdirectory(common)
 add_subdirectory(engine)
+add_subdirectory(matfile)
 foreach(room storage render study deploy)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${room}/CMakeLists.txt)
     add_subdirectory(${room})

@@ -18,6 +18,7 @@ add_library(jointlab_api STATIC
   http_stream.cpp
   http_util.cpp
   job_handlers.cpp
+  job_search.cpp
   openapi.cpp
   openapi_schemas.cpp
   plot_service.cpp
@@ -27,4 +28,5 @@ add_library(jointlab_api STATIC
   server_handlers.cpp
 )
 target_include_directories(jointlab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(jointlab_api PUBLIC jointlab_server jointlab_storage PkgConfig::HTTPLIB Threads::Threads)
+target_link_libraries(jointlab_api PUBLIC jointlab_server jointlab_storage PkgConfig::HTTPLIB Threads::Threads
+                                   PRIVATE jointlab_matfile)

@@ -72,8 +72,10 @@ const std::vector<RouteInfo>& Api::Routes() {
       {"GET",
        "/api/v1/jobs",
        "listJobs",
-       "List jobs, newest first, with an opaque cursor",
-       {"status", "type", "name", "parent", "limit", "cursor", "metrics"},
+       "List jobs, newest first or ranked by a metric, searched by conditions, with an opaque "
+       "cursor",
+       {"status", "type", "name", "parent", "limit", "cursor", "metrics", "sort", "order",
+        "filter"},
        false,
        false},
       {"GET",
@@ -172,8 +174,8 @@ const std::vector<RouteInfo>& Api::Routes() {
       {"POST",
        "/api/v1/datasets",
        "createDataset",
-       "Upload a measured trajectory (CSV or JSON)",
-       {"name", "dt", "unit"},
+       "Upload a measured trajectory (CSV, JSON or a MAT file)",
+       {"name", "dt", "unit", "format", "t", "u", "y", "u_unit", "y_unit"},
        true,
        true},
       {"GET",
@@ -330,10 +332,13 @@ HandlerResponse Api::Impl::PreRoute(const Request& req, Response& res) {
       // all is what an HTML form on another site can send without asking.
       const std::string mt = MediaType(req);
       const bool dataset = m.info->operation_id == "createDataset";
-      if (mt != "application/json" && !(dataset && mt == "text/csv")) {
+      const bool dataset_type = mt == "text/csv" || mt == "application/x-matlab-data" ||
+                                mt == "application/octet-stream";  // the last two: MAT files
+      if (mt != "application/json" && !(dataset && dataset_type)) {
         e = Err(415, codes::kUnsupportedMediaType,
                 "the body is sent as " + (mt.empty() ? std::string("(no Content-Type)") : mt) +
-                    (dataset ? "; send CSV (Content-Type: text/csv) or JSON (application/json)"
+                    (dataset ? "; send CSV (Content-Type: text/csv), JSON (application/json) or "
+                               "a MAT file (application/x-matlab-data)"
                              : "; send JSON, e.g. curl -H 'Content-Type: application/json' "
                                "--data-binary @spec.json"));
         e.close = true;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <set>
 
+#include "jointlab/time_grid.h"
 #include "spec.h"
 
 namespace jointlab::api {
@@ -49,13 +50,17 @@ json ProgressOf(const storage::JobRecord& j) {
   const std::string phase = p.value("phase", "");
   const json& iter = p.value("iteration", json(nullptr));
   const double it = iter.is_number() ? iter.get<double>() : 0.0;
-  int total = 0;
+  int64_t total = 0;
   double from = 0.0, span = 1.0;
+  // The worker's own count where it gives one (the controller's stages and starts, the
+  // grey-box fit's candidates), else the spec's iterations.
+  const int64_t told =
+      p.contains("total") && p["total"].is_number_integer() ? p["total"].get<int64_t>() : 0;
   if (phase == "identify") {
-    total = IterationsOf(spec, "rknn");
+    total = told > 0 ? told : IterationsOf(spec, "rknn");
     if (j.type == "experiment") span = 0.7;
   } else if (phase == "controller") {
-    total = IterationsOf(spec, "controller");
+    total = told > 0 ? told : IterationsOf(spec, "controller");
     if (j.type == "experiment") from = 0.7, span = 0.3;
   } else if (p.contains("total") && p["total"].is_number_integer()) {
     // A plant run says how many control periods it has: a simulation is nothing else. A study
@@ -68,7 +73,8 @@ json ProgressOf(const storage::JobRecord& j) {
   }
   if (total > 0) {
     p["total"] = total;
-    p["fraction"] = from + span * std::clamp(it, 0.0, static_cast<double>(total)) / total;
+    p["fraction"] =
+        from + span * std::clamp(it, 0.0, static_cast<double>(total)) / static_cast<double>(total);
   } else {
     p["fraction"] = nullptr;
   }
@@ -170,18 +176,6 @@ bool ParseNumber(std::string_view cell, double& v) {
   const char* e = b + cell.size();
   const auto r = std::from_chars(b, e, v);
   return r.ec == std::errc() && r.ptr == e;
-}
-
-// Checks that t is uniform with step dt; on failure the index of the first bad sample.
-bool Uniform(const std::vector<double>& t, double dt, size_t& bad) {
-  for (size_t k = 0; k < t.size(); ++k) {
-    const double expect = t[0] + static_cast<double>(k) * dt;
-    if (!(std::fabs(t[k] - expect) <= 0.01 * dt)) {
-      bad = k;
-      return false;
-    }
-  }
-  return true;
 }
 
 DatasetParse Done(std::string name, double dt, std::vector<std::string> columns,
@@ -475,14 +469,14 @@ bool ParseCsvRow(const std::vector<std::string_view>& cells, size_t n_cells, int
 bool CsvTimeStep(const std::vector<double>& t, long t_col, const std::vector<int>& row_lines,
                  double& dt, ApiError& e) {
   const size_t rows = t.size();
-  if (dt <= 0 && rows >= 2) dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
+  if (dt <= 0 && rows >= 2) dt = MeanTimeStep(t);
   if (rows >= 2 && !(dt > 0)) {
     e = DatasetError("t must increase from one row to the next", row_lines[1],
                      static_cast<int>(t_col) + 1);
     return false;
   }
   size_t bad = 0;
-  if (dt > 0 && !Uniform(t, dt, bad)) {
+  if (dt > 0 && !OnUniformTimeGrid(t, dt, bad)) {
     char msg[160];
     std::snprintf(msg, sizeof msg,
                   "t = %.10g breaks the uniform spacing of %.10g s (expected %.10g)", t[bad], dt,
@@ -657,10 +651,10 @@ bool CheckJsonDataset(JsonDataset& d, ApiError& e) {
     if (rows < 2)
       return Bad(e, DatasetError("is required with fewer than two samples", 0, 0, "dt"));
     // The mean spacing: a logger's single-precision stamps jitter about their grid.
-    d.dt = (t.back() - t.front()) / static_cast<double>(rows - 1);
+    d.dt = MeanTimeStep(t);
   }
   size_t bad = 0;
-  if (!(d.dt > 0) || !Uniform(t, d.dt, bad))
+  if (!(d.dt > 0) || !OnUniformTimeGrid(t, d.dt, bad))
     return Bad(e, DatasetError(
                       "breaks the uniform spacing of t (dt = " + std::to_string(d.dt) + " s)", 0, 0,
                       (d.tabular ? "data[" + std::to_string(t_it - d.columns.begin()) + "]"

@@ -1,14 +1,98 @@
-// Handlers of /api/v1/datasets: upload (CSV or JSON), list, get.
+// Handlers of /api/v1/datasets: upload (CSV, JSON or a MAT file), list, get.
 #include <cmath>
 #include <cstdlib>
 
 #include "codecs.h"
+#include "jointlab/matfile/mat_import.h"
 #include "spec.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
 #include "api_impl.h"
 
 namespace jointlab::api {
+namespace {
+
+constexpr const char* kMatMediaType = "application/x-matlab-data";
+
+// The factor that takes a value in `from` to `to` (angles rad <-> deg, lengths m <-> mm); false
+// when one is an angle and the other a length.
+bool UnitFactor(server::Unit from, server::Unit to, double& factor) {
+  const auto angle = [](server::Unit u) {
+    return u == server::Unit::kRad || u == server::Unit::kDeg;
+  };
+  if (angle(from) != angle(to)) return false;
+  const auto in_si = [](server::Unit u) {  // one unit in rad or m
+    return u == server::Unit::kDeg ? M_PI / 180.0 : u == server::Unit::kMm ? 1e-3 : 1.0;
+  };
+  factor = in_si(from) / in_si(to);
+  return true;
+}
+
+// The factor of ?u_unit= or ?y_unit= (`key`) to the dataset's unit; false with the error.
+bool SignalUnit(const std::map<std::string, std::string>& query, const char* key,
+                const std::string& unit, double& factor, ApiError& e) {
+  factor = 1.0;
+  auto it = query.find(key);
+  if (it == query.end()) return true;
+  server::Unit from, to;
+  if (!server::ParseUnit(it->second, from)) {
+    e = Err(400, codes::kInvalidQuery,
+            "must be one of rad, deg, m, mm (the signal's unit in the file)", key);
+    return false;
+  }
+  server::ParseUnit(unit, to);
+  if (!UnitFactor(from, to, factor)) {
+    e = Err(400, codes::kInvalidQuery,
+            "is " + it->second + ", but the dataset's unit (unit=, default rad) is " + unit +
+                ": an angle and a length do not convert",
+            key);
+    return false;
+  }
+  return true;
+}
+
+// A MAT-file upload: t, u and y at the query's paths (matfile/), u and y converted to the
+// dataset's `unit`. The dataset of a CSV upload of the same record: columns t, u, y.
+DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
+                            const std::string& body, const std::string& name, double dt,
+                            const std::string& unit, size_t max_bytes) {
+  DatasetParse p;
+  matfile::MatSelection sel;
+  const std::pair<const char*, std::string*> paths[] = {
+      {"t", &sel.t}, {"u", &sel.u}, {"y", &sel.y}};
+  for (const auto& [key, path] : paths)
+    if (auto it = query.find(key); it != query.end()) *path = it->second;
+  sel.dt = dt;
+  sel.max_bytes = max_bytes;
+  double fu = 1.0, fy = 1.0;
+  if (!SignalUnit(query, "u_unit", unit, fu, p.error) ||
+      !SignalUnit(query, "y_unit", unit, fy, p.error))
+    return p;
+  if (const Status st = sel.Validate(); !st.ok()) {
+    p.error = Err(400, codes::kInvalidQuery, st.message(), st.field());
+    return p;
+  }
+  auto read = matfile::ReadMatSignals(body, sel);
+  if (!read.ok()) {
+    p.error = FromStatus(read.status(), codes::kInvalidDataset);
+    return p;
+  }
+  matfile::MatSignals& m = *read;
+  const size_t n = m.t.size();
+  p.ok = true;
+  p.dataset.name = name;
+  p.dataset.unit = unit;
+  p.dataset.dt = m.dt;
+  p.dataset.columns = {"t", "u", "y"};
+  p.dataset.rows = static_cast<int64_t>(n);
+  p.dataset.data.reserve(3 * n);
+  p.dataset.data.insert(p.dataset.data.end(), m.t.begin(), m.t.end());
+  for (double v : m.u) p.dataset.data.push_back(v * fu);
+  for (double v : m.y) p.dataset.data.push_back(v * fy);
+  return p;
+}
+
+}  // namespace
 
 void Api::Impl::CreateDataset(const Call& c, Response& res) {
   std::string name;
@@ -38,14 +122,44 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
       return;
     }
   }
+  std::string format;  // the body's: csv, json, mat; "" = from the Content-Type (and the body)
+  if (auto it = c.query.find("format"); it != c.query.end()) {
+    format = it->second;
+    if (format != "csv" && format != "json" && format != "mat") {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be csv, json or mat (the body's format; without it the "
+                         "Content-Type says)",
+                         "format"));
+      return;
+    }
+  }
   const std::string mt = MediaType(c.req);
   const std::string& body = c.req.body;
+  const bool is_mat = format == "mat" || (format.empty() && mt == kMatMediaType);
+  if (!is_mat) {
+    for (const char* key : {"t", "u", "y", "u_unit", "y_unit"})
+      if (c.query.count(key)) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "names a MAT file's variable or unit: give format=mat with it", key));
+        return;
+      }
+    if (format.empty() && mt == "application/octet-stream") {
+      SendError(res, Err(415, codes::kUnsupportedMediaType,
+                         "an application/octet-stream body is read as a MAT file only with "
+                         "?format=mat (or send Content-Type: application/x-matlab-data)"));
+      return;
+    }
+  }
   const size_t first = body.find_first_not_of(" \t\r\n");
-  const bool is_json = mt == "application/json" ||
-                       (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0) ||
-                       (mt != "text/csv" && first != std::string::npos && body[first] == '{');
+  const bool is_json =
+      format == "json" ||
+      (format.empty() &&
+       (mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0) ||
+        (mt != "text/csv" && first != std::string::npos && body[first] == '{')));
   DatasetParse p;
-  if (is_json) {
+  if (is_mat) {
+    p = ParseMatUpload(c.query, body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes);
+  } else if (is_json) {
     auto doc = server::ParseJsonText(body, 16);
     if (!doc.ok()) {
       SendError(res, Err(400, codes::kInvalidJson, doc.status().message()));

@@ -40,8 +40,8 @@ const CodeInfo* AllCodes(size_t* n) {
       {codes::kPayloadTooLarge, 413, "the body is larger than the server's --max-body-mb"},
       {codes::kUriTooLong, 414, "the request line is too long"},
       {codes::kUnsupportedMediaType, 415,
-       "a Content-Type this route does not take (specs: application/json; datasets: text/csv "
-       "or application/json)"},
+       "a Content-Type this route does not take (specs: application/json; datasets: text/csv, "
+       "application/json or application/x-matlab-data)"},
       {codes::kUnsupportedContentEncoding, 415,
        "compressed (Content-Encoding) request bodies are refused"},
       {codes::kRangeNotSatisfiable, 416, "several byte ranges in one request (one is ignored)"},

@@ -1,9 +1,11 @@
 // Handlers of /api/v1/jobs: submit, list, get, cancel, and the JUnit report and badge of a job.
 #include <algorithm>
 #include <cctype>
+#include <cstdlib>
 
 #include "ci_reports.h"
 #include "codecs.h"
+#include "job_search.h"
 #include "spec.h"
 #include "stored_job.h"
 #include "study_job.h"
@@ -179,6 +181,40 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     }
     f.cursor = *s;
   }
+  // ?sort=METRIC&order=asc|desc over the whole store; ?filter= in the search syntax.
+  if (const std::string* s = q("sort"); s && *s != "created_at") {
+    const bool ok =
+        !s->empty() && s->size() <= 128 && std::all_of(s->begin(), s->end(), [](char ch) {
+          return std::isalnum(static_cast<unsigned char>(ch)) != 0 || ch == '_';
+        });
+    if (!ok) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "must be created_at or a metric name (A-Z, a-z, 0-9, _; 1..128)", "sort"));
+      return;
+    }
+    f.sort_metric = *s;
+  }
+  if (const std::string* s = q("order")) {
+    if (*s != "asc" && *s != "desc") {
+      SendError(res, Err(400, codes::kInvalidQuery, "must be asc or desc", "order"));
+      return;
+    }
+    if (f.sort_metric.empty() && *s == "asc") {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "asc needs a metric in sort (the default list is newest first)", "order"));
+      return;
+    }
+    f.ascending = *s == "asc";
+  }
+  JobSearch search;
+  if (const std::string* s = q("filter"); s && !s->empty()) {
+    std::string why;
+    if (!ParseJobSearch(*s, search, why)) {
+      SendError(res, Err(400, codes::kInvalidQuery, why, "filter"));
+      return;
+    }
+    f.conditions = search.conditions;
+  }
   // ?metrics=a,b: those metrics of each succeeded job as well (a column chooser's).
   std::vector<std::string> extra;
   const std::string* wanted = q("metrics");
@@ -195,6 +231,14 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
   auto page = (*store)->ListJobs(f);
   if (!page.ok()) {
     ApiError e = FromStatus(page.status(), codes::kInvalidQuery);
+    // The store names a condition by its index: say where it begins in the filter.
+    const std::string& field = e.field;
+    if (field.rfind("conditions[", 0) == 0) {
+      const size_t i = static_cast<size_t>(std::strtoul(field.c_str() + 11, nullptr, 10));
+      if (i < search.positions.size())
+        e.message = "at position " + std::to_string(search.positions[i]) + ": " + e.message;
+      e.field = "filter";
+    }
     SendError(res, e);
     return;
   }

@@ -45,6 +45,14 @@ json PathParameters(const RouteInfo& r) {
 
 // The schema and description of a query parameter (`op_id` is the operation it belongs to).
 json QueryParameter(const std::string& q, const std::string& op_id) {
+  // A signal's path in a MAT file (matfile/mat_path.h): a name, then .field, {i}, a last [i,:]
+  // or [:,i]; zero-based.
+  const json mat_path = {{"type", "string"},
+                         {"maxLength", 1000},
+                         {"pattern",
+                          "^[A-Za-z_][A-Za-z0-9_]*(\\.[A-Za-z_][A-Za-z0-9_]*|\\{[0-9]+\\})*"
+                          "(\\[([0-9]+,:|:,[0-9]+)\\])?$"},
+                         {"example", "rec.ref_pos_deg[2,:]"}};
   const std::map<std::string, json> query_schemas = {
       {"status",
        {{"type", "string"}, {"enum", {"queued", "running", "succeeded", "failed", "cancelled"}}}},
@@ -55,9 +63,20 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"parent", {{"type", "string"}, {"pattern", "^[0-9A-Za-z]{1,64}$"}}},
       {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1000}, {"default", 50}}},
       {"cursor", {{"type", "string"}}},
+      {"sort",
+       {{"type", "string"}, {"pattern", "^[A-Za-z0-9_]{1,128}$"}, {"default", "created_at"}}},
+      {"order", {{"type", "string"}, {"enum", {"asc", "desc"}}, {"default", "desc"}}},
+      {"filter", {{"type", "string"}, {"maxLength", 2000}}},
       {"format", op_id == "exportModel"
                      ? json{{"type", "string"}, {"enum", {"onnx", "c"}}, {"default", "onnx"}}
+                 : op_id == "createDataset"
+                     ? json{{"type", "string"}, {"enum", {"csv", "json", "mat"}}}
                      : json{{"type", "string"}, {"enum", {"json", "csv"}}, {"default", "json"}}},
+      {"t", mat_path},
+      {"u", mat_path},
+      {"y", mat_path},
+      {"u_unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}}},
+      {"y_unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}}},
       {"precision",
        {{"type", "string"},
         {"enum", {"double", "float", "float64", "float32"}},
@@ -84,10 +103,38 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"parent",
        "only the children of this job (a study's); none: only jobs that are no study's children"},
       {"limit", "page size"},
-      {"cursor", "next_cursor of the previous page"},
+      {"cursor", "next_cursor of the previous page (of the same sort)"},
+      {"sort",
+       "created_at (newest first, the default) or a metric name: every job of the store ranked "
+       "by that metric (ties by id), jobs without it or with NaN last, a page at a time"},
+      {"order", "with a metric in sort: asc or desc (default desc)"},
+      {"filter",
+       "conditions joined by AND, in MLflow's search syntax: metrics.NAME, params.PATH (the "
+       "filled spec, dotted: params.rknn.seed) or attributes.NAME (id, name, type, status, "
+       "parent_id, created_at, started_at, finished_at) compared by <, <=, >, >=, =, != or LIKE "
+       "(ASCII case ignored) with a number, 'text', \"text\", true or false; e.g. "
+       "metrics.tracking_settled_max_error_deg < 0.015 and params.rknn.seed = 3 and "
+       "attributes.type = 'experiment'. A refusal names the 1-based position"},
       {"format", op_id == "exportModel"
                      ? "onnx (an ONNX graph, opset 17) or c (C99: a header and a source)"
+                 : op_id == "createDataset"
+                     ? "the body's format: mat (a MATLAB file: MAT 4, 5 or 7.3; also without "
+                       "this when the Content-Type is application/x-matlab-data), csv or json; "
+                       "default: from the Content-Type"
                      : "json or csv (with a header row)"},
+      {"t",
+       "format=mat: the path of the time vector (s) in the file: a variable, then struct "
+       "fields (rec.time), cell elements ({2}) and a matrix's row ([2,:]) or column ([:,0]); "
+       "every index zero-based. Optional with dt (then t_k = k*dt); when t is given, dt is "
+       "the step it must keep"},
+      {"u",
+       "format=mat: the path of the input signal (as t: qg, rec.ref_pos_deg[2,:], runs{0}.u); "
+       "a vector (1xN or Nx1) needs no index, a matrix needs a row or a column"},
+      {"y", "format=mat: the path of the output signal (as u)"},
+      {"u_unit",
+       "format=mat: u's unit in the file when it is not the dataset's (unit): converted on "
+       "import, angles rad/deg, lengths m/mm"},
+      {"y_unit", "format=mat: y's unit in the file when it is not the dataset's (as u_unit)"},
       {"precision", "the exported arithmetic: double (float64) or float (float32)"},
       {"period",
        "a controller's loop period, s (the preview stride is its step / period, a whole "
@@ -96,7 +143,9 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"prefix",
        "format=c: name the files and prefix every symbol and macro with this (axis1: axis1.h, "
        "axis1_step, AXIS1_WINDOW), so that several exports link into one program"},
-      {"dt", "time step, s, for a CSV without a t column"},
+      {"dt", op_id == "createDataset"
+                 ? "time step, s, for a CSV without a t column (a MAT file without t)"
+                 : "time step, s, for a CSV without a t column"},
       {"unit", "the unit of u and y: rad, deg, m or mm"},
       {"width", "draw the plot this wide (pixels; height defaults to half of it)"},
       {"height", "draw the plot this high (pixels; width defaults to twice it)"},
@@ -282,7 +331,22 @@ void AddDatasetResponses(const std::string& id, json& op, json& responses) {
               {"description",
                "a header row of column names (t,u,y ...), then one row per sample; "
                "errors name the line and column"}}}}},
-          {"application/json", {{"schema", Ref("DatasetUpload")}}}}}};
+          {"application/json", {{"schema", Ref("DatasetUpload")}}},
+          {"application/x-matlab-data",
+           {{"schema",
+             {{"type", "string"},
+              {"format", "binary"},
+              {"description",
+               "a MATLAB file (MAT 4, 5 or 7.3, compressed or not), with format=mat or this "
+               "Content-Type (application/octet-stream with format=mat too): the query's t, u "
+               "and y name its signals; real numeric classes (double, single, integers) are "
+               "read as double. Refused with 400 invalid_dataset, nothing stored, naming the "
+               "signal (field t, u or y), what it found (class and shape) and the file's "
+               "variables: a missing name or field, complex, sparse, char, logical, cell or "
+               "struct values, a matrix without an index, an index out of range, lengths that "
+               "differ, a time that does not increase or is not uniform, NaN or Inf samples "
+               "(with the zero-based index), a damaged or truncated file, a body that is not "
+               "a MAT file"}}}}}}}};
     responses["201"] = JsonResponse("stored; the Location header names it", "DatasetInfo");
   }
   if (id == "listDatasets")

@@ -2,7 +2,8 @@
 # Checks the include graph of the rooms: every #include "..." of a room's sources names a header
 # of the room itself or of a room below it. Prints each include that runs upwards; exits 1 if any.
 #   common < engine, storage, render, study < server < api < cli;  engine < deploy < server;
-#   engine, render, server < bench < cli (bench times whole jobs through the server's runner)
+#   engine, render, server < bench < cli (bench times whole jobs through the server's runner);
+#   common < matfile < api, cli (MAT-file reading: the only room that includes <matio.h>)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A allowed=(
@@ -11,13 +12,14 @@ declare -A allowed=(
   [storage]="common storage"
   [render]="common render"
   [study]="common study"
+  [matfile]="common matfile"
   [deploy]="common engine deploy"
   [server]="common engine storage render study deploy server"
-  [api]="common engine storage render study deploy server api"
+  [api]="common engine storage render study deploy server matfile api"
   [bench]="common engine storage render study deploy server bench"
-  [cli]="common engine storage render study deploy server api bench cli"
+  [cli]="common engine storage render study deploy server matfile api bench cli"
 )
-rooms="common engine storage render study deploy server api bench cli"
+rooms="common engine storage render study matfile deploy server api bench cli"
 # The room a header belongs to: jointlab/<room>/..., jointlab/x.h (common), or a file of one room.
 room_of() {
   local inc=$1 r
@@ -48,5 +50,12 @@ for room in $rooms; do
     esac
   done < <(grep -rn --include='*.h' --include='*.cpp' '#include "' "$room" | sed 's/:[0-9]*:/:/')
 done
+# Third-party headers stay in their room: libmatio's <matio.h> in matfile only.
+while IFS= read -r file; do
+  case $file in
+    matfile/*) ;;
+    *) echo "layers: $file includes <matio.h>, which only the room 'matfile' may"; bad=1 ;;
+  esac
+done < <(grep -rl --include='*.h' --include='*.cpp' '#include <matio.h>' $rooms 2>/dev/null || true)
 if [ "$bad" -eq 0 ]; then echo "layers: every include runs downwards ($rooms)"; fi
 exit "$bad"

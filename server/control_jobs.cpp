@@ -190,7 +190,8 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
   auto x = engine::RunExperiment(
       *plant, r, preview, spec.load_torque ? &*spec.load_torque : nullptr, xo,
       engine::ExperimentCallbacks{PlantRelay(ctx, "baseline"), Relay(ctx, "identify"),
-                                  Relay(ctx, "controller"), PlantRelay(ctx, "run")});
+                                  Relay(ctx, "controller", xo.controller.ProgressTotal()),
+                                  PlantRelay(ctx, "run")});
   if (!x.ok()) return x.status();
   JobOutput out;
   out.metrics = x->metrics;
@@ -278,7 +279,8 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   JL_RETURN_IF_ERROR(TrainingReference(spec, step, unit, r, unit_per_rad));
   auto bounded = WithBounds(spec, unit);
   if (!bounded.ok()) return bounded.status();
-  auto c = engine::TrainController(*model, r, dt, *bounded, Relay(ctx, "controller"), unit_per_rad);
+  auto c = engine::TrainController(
+      *model, r, dt, *bounded, Relay(ctx, "controller", bounded->ProgressTotal()), unit_per_rad);
   if (!c.ok()) return c.status().WithFieldPrefix("controller");
   if (c->report.cancelled)
     return Status(StatusCode::kCancelled, "cancelled during controller training");

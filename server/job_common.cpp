@@ -40,9 +40,9 @@ Result<engine::ControllerModel> LoadController(const std::string& id, const RunC
 }
 
 // A cancellation-aware progress relay for the optimiser.
-engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase) {
-  return [&ctx, phase](int it, double obj) {
-    if (ctx.on_progress) ctx.on_progress({phase, it, obj, 0, ""});
+engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase, int64_t total) {
+  return [&ctx, phase, total](int it, double obj) {
+    if (ctx.on_progress) ctx.on_progress({phase, it, obj, total, ""});
     return !(ctx.cancel && ctx.cancel->load());
   };
 }

@@ -35,7 +35,7 @@ Result<engine::ControllerModel> LoadController(const std::string& id, const RunC
 
 /// A progress relay for an optimiser of `phase`: reports each iteration, returns false (stop)
 /// once the context's cancel flag is set.
-engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase);
+engine::IterationCallback Relay(const RunContext& ctx, const std::string& phase, int64_t total = 0);
 
 /// The same for a plant run: the iteration is the control period reached, of `total`.
 engine::PeriodCallback PlantRelay(const RunContext& ctx, const std::string& phase);

@@ -93,6 +93,8 @@ Status SupervisorOptions::Validate() const {
     return Status::Invalid("hung_worker_seconds", "must be at least 3 lease periods");
   if (!positive(watch_seconds) || watch_seconds > 60)
     return Status::Invalid("watch_seconds", "must be within (0, 60]");
+  if (!std::isfinite(start_retry_seconds) || start_retry_seconds < 0 || start_retry_seconds > 3600)
+    return Status::Invalid("start_retry_seconds", "must be within [0, 3600]");
   return Status::Ok();
 }
 
@@ -130,9 +132,22 @@ Result<std::unique_ptr<Supervisor>> Supervisor::Create(const SupervisorOptions& 
 Status Supervisor::Start() {
   // Alone on the store, every running job is an earlier server's; shared, only the jobs whose
   // lease expired are (the others' workers renew theirs).
-  auto orphans = o_.shared_store
-                     ? store_->RequeueExpired(WallNow(), {})
-                     : store_->RequeueAllRunning("the server restarted; its worker was gone");
+  auto requeue = [&] {
+    return o_.shared_store ? store_->RequeueExpired(WallNow(), {})
+                           : store_->RequeueAllRunning("the server restarted; its worker was gone");
+  };
+  auto orphans = requeue();
+  // A database restarting while the pool starts drops the connection the store was opened on:
+  // the store opens a new one on its next call, so the requeue is tried again for a while.
+  const auto retry_until =
+      std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<int64_t>(
+                                             std::max(0.0, o_.start_retry_seconds) * 1000.0));
+  while (!orphans.ok() && orphans.status().code() == StatusCode::kUnavailable &&
+         std::chrono::steady_clock::now() < retry_until) {
+    Log("the store is unavailable (" + orphans.status().message() + "); trying again");
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    orphans = requeue();
+  }
   if (!orphans.ok()) return orphans.status();
   if (!orphans->empty())
     Log("returned " + std::to_string(orphans->size()) +

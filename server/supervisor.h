@@ -42,7 +42,10 @@ struct SupervisorOptions {
   double cancel_grace_seconds = 5.0;        ///< a cancelled job still running after this: SIGKILL
   double shutdown_grace_seconds = 10.0;     ///< on shutdown, SIGKILL workers still alive after this
   double requeue_expired_seconds = 5.0;     ///< how often expired leases are looked for
-  std::string exe = "/proc/self/exe";       ///< the jointlab binary the workers run
+  /// Start() retries a store that answers "unavailable" (a connection lost to a database
+  /// restart while the pool starts) for this long, s, before it gives up.
+  double start_retry_seconds = 30.0;
+  std::string exe = "/proc/self/exe";  ///< the jointlab binary the workers run
   /// Address space of each worker, MiB (RLIMIT_AS): a job that needs more fails with "out of
   /// memory" instead of taking the machine's. 0 = no limit (also in sanitizer builds, whose
   /// shadow memory needs terabytes of address space).

@@ -61,6 +61,8 @@ if(TARGET jointlab_render)
   jointlab_room_tests(render_tests render jointlab_render)
 endif()
 jointlab_room_tests(study_tests study jointlab_study)
+jointlab_room_tests(matfile_tests matfile jointlab_matfile PkgConfig::MATIO)
+target_compile_definitions(matfile_tests PRIVATE JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 jointlab_room_tests(server_tests server jointlab_server)
 
 # The deploy room's files against the engine: Debian's onnx checker (python3-onnx, found on an
@@ -160,3 +162,10 @@ if(TARGET jointlab_api)
                                              ENVIRONMENT JOINTLAB=$<TARGET_FILE:jointlab>)
 endif()
 
+# The Python client (clients/python) against the real server.
+find_program(JL_PYTHON3 NAMES python3)
+if(JL_PYTHON3 AND TARGET jointlab)
+  add_test(NAME python_client COMMAND ${JL_PYTHON3} -m unittest discover -s ${PROJECT_SOURCE_DIR}/clients/python/tests -v)
+  set_tests_properties(python_client PROPERTIES LABELS integration TIMEOUT 300
+                       ENVIRONMENT "JOINTLAB_BINARY=$<TARGET_FILE:jointlab>;PYTHONPATH=${PROJECT_SOURCE_DIR}/clients/python")
+endif()

@@ -695,10 +695,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   };
   // Progress over every stage in turn, as one count that never steps back.
   int done = 0;
-  const int total =
-      o.training == ControllerTraining::kCost
-          ? o.optimizer.max_iterations
-          : o.optimal_iterations + o.distill_iterations * o.distill_starts + o.fine_tune_iterations;
+  const int total = o.ProgressTotal();
   auto progress = [&](int base) -> IterationCallback {
     if (!on_iteration) return {};
     return [&, base](int it, double f) { return on_iteration(std::min(total, base + it), f); };

@@ -130,6 +130,36 @@ TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   EXPECT_EQ(f["status"], "failed");
 }
 
+// A running job's progress: the worker's own total where it gives one (a controller trained
+// through its stages and starts counts up to 2000 by default, not controller.iterations), else
+// the spec's iterations; an experiment's controller phase is its last 30 %.
+TEST(JobDocumentTest, ProgressFractionUsesTheWorkersTotal) {
+  storage::JobRecord j;
+  j.id = "01abd";
+  j.type = "train_controller";
+  j.status = "running";
+  j.attempt = 1;
+  j.max_attempts = 3;
+  j.spec_json = R"({"type":"train_controller"})";
+  j.digest_json = R"({"rknn":{"iterations":500},"controller":{"iterations":100}})";
+  j.progress_json = R"({"phase":"controller","iteration":190,"total":2000})";
+  json d = json::parse(JobDocument(j));
+  EXPECT_EQ(d["progress"]["total"], 2000);
+  EXPECT_DOUBLE_EQ(d["progress"]["fraction"].get<double>(), 0.095);
+  j.progress_json = R"({"phase":"controller","iteration":50})";  // no total: the spec's
+  d = json::parse(JobDocument(j));
+  EXPECT_EQ(d["progress"]["total"], 100);
+  EXPECT_DOUBLE_EQ(d["progress"]["fraction"].get<double>(), 0.5);
+  j.type = "experiment";
+  j.progress_json = R"({"phase":"controller","iteration":1000,"total":2000})";
+  d = json::parse(JobDocument(j));
+  EXPECT_DOUBLE_EQ(d["progress"]["fraction"].get<double>(), 0.85);
+  j.progress_json = R"({"phase":"identify","iteration":950,"total":1900,"stage":"grey-box"})";
+  d = json::parse(JobDocument(j));
+  EXPECT_DOUBLE_EQ(d["progress"]["fraction"].get<double>(), 0.35);
+  EXPECT_EQ(d["progress"]["stage"], "grey-box");
+}
+
 TEST(JobSummaryTest, ModelVerdictJudgesAsTheWarningsDo) {
   using M = std::map<std::string, double>;
   EXPECT_EQ(ModelVerdict(M{}), "");

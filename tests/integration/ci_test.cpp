@@ -3,7 +3,9 @@
 // promtool), the server-sent event stream, and the plots with their caching headers.
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
+#include <set>
 
 #include "server_harness.h"
 
@@ -453,6 +455,68 @@ TEST_F(CiTest, PlotsAreServedCachedAndRedrawnAtOtherSizes) {
   EXPECT_NE(none.body.find("plots"), std::string::npos) << none.body;
 }
 
+// GET /api/v1/jobs?sort=METRIC&order=&filter=: every job ranked over all pages, searched by
+// metrics, parameters and attributes; a bad filter is a 400 saying where.
+TEST_F(CiTest, JobsRankByAMetricAndSearchByConditionsOverHttp) {
+  std::vector<std::pair<double, std::string>> runs;  // (amplitude, id)
+  for (double amp : {0.3, 1.2, 0.6, 0.9}) {
+    json spec = FastSpec("rank " + std::to_string(amp));
+    spec["reference"]["amplitude_deg"] = amp;
+    runs.push_back({amp, api_->SubmitOk(spec)});
+  }
+  for (const auto& r : runs) ASSERT_EQ(api_->WaitDone(r.second)["status"], "succeeded");
+  // The tracking error grows with the amplitude: ranked ascending, two per page.
+  std::vector<std::string> ranked;
+  std::vector<double> values;
+  std::string cursor;
+  for (int page = 0; page < 10; ++page) {
+    std::string path =
+        "/api/v1/jobs?sort=tracking_max_error_deg&order=asc&limit=2&metrics=tracking_max_error_deg"
+        "&filter=" +
+        httplib::detail::encode_query_param("attributes.name LIKE 'rank%'");
+    if (!cursor.empty()) path += "&cursor=" + cursor;
+    const Reply l = api_->Get(path);
+    ASSERT_EQ(l.status, 200) << l.body;
+    for (const json& j : l.doc["jobs"]) {
+      ranked.push_back(j["id"]);
+      values.push_back(j["metrics"]["tracking_max_error_deg"].get<double>());
+    }
+    if (l.doc["next_cursor"].is_null()) break;
+    cursor = l.doc["next_cursor"].get<std::string>();
+  }
+  std::sort(runs.begin(), runs.end());
+  ASSERT_EQ(ranked.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) EXPECT_EQ(ranked[i], runs[i].second) << i;
+  EXPECT_TRUE(std::is_sorted(values.begin(), values.end()));
+  // A metric bound and a parameter together.
+  const std::string both = httplib::detail::encode_query_param(
+      "metrics.tracking_max_error_deg > " + std::to_string(values[1] * 0.999) +
+      " and params.reference.amplitude_deg < 1.0 and attributes.type = \"simulate\"");
+  const Reply found = api_->Get("/api/v1/jobs?filter=" + both);
+  ASSERT_EQ(found.status, 200) << found.body;
+  std::set<std::string> ids;
+  for (const json& j : found.doc["jobs"]) ids.insert(j["id"]);
+  EXPECT_EQ(ids, (std::set<std::string>{runs[1].second, runs[2].second}));
+  // Refusals: the syntax at its position, a condition the store refuses at its start.
+  const Reply bad =
+      api_->Get("/api/v1/jobs?filter=" + httplib::detail::encode_query_param("metrics.x < y"));
+  EXPECT_EQ(bad.status, 400);
+  EXPECT_EQ(bad.doc["error"]["field"], "filter") << bad.body;
+  EXPECT_EQ(bad.doc["error"]["message"].get<std::string>().rfind("at position 13: ", 0), 0u)
+      << bad.body;
+  const Reply unknown =
+      api_->Get("/api/v1/jobs?filter=" +
+                httplib::detail::encode_query_param("metrics.x < 1 and attributes.owner = 'me'"));
+  EXPECT_EQ(unknown.status, 400);
+  EXPECT_EQ(unknown.doc["error"]["field"], "filter") << unknown.body;
+  EXPECT_NE(
+      unknown.doc["error"]["message"].get<std::string>().find("at position 19: unknown attribute"),
+      std::string::npos)
+      << unknown.body;
+  EXPECT_EQ(api_->Get("/api/v1/jobs?order=up").doc["error"]["field"], "order");
+  EXPECT_EQ(api_->Get("/api/v1/jobs?sort=a;b").doc["error"]["field"], "sort");
+}
+
 TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   const std::string id =
       api_->SubmitOk(WithThresholds(FastSpec("key"), {{"tracking_rmse_deg", 1}}));
@@ -466,9 +530,10 @@ TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   const std::string run = api_->SubmitOk(LongIdentify("progress"));
   const json running = api_->WaitJob(run, [](const json& d) {
     // (its plant run reports first, as phase "simulate" with its control periods)
+    // (the grey-box fit reports beside it, of its own count, until it ends)
     return d.value("status", "") == "running" && d["progress"].is_object() &&
            d["progress"].value("phase", "") == "identify" &&
-           d["progress"].value("iteration", 0) > 0;
+           d["progress"].value("stage", "") == "RKNN" && d["progress"].value("iteration", 0) > 0;
   });
   EXPECT_EQ(running["progress"]["total"], 100000) << running.dump();
   EXPECT_GT(running["progress"]["fraction"].get<double>(), 0.0);

@@ -770,12 +770,17 @@ test('the jobs table sorts on a click, shows the metric columns one chooses, and
   });
   assert.ok(fit.table <= fit.card, `the jobs table (${fit.table} px) fits its card (${fit.card} px) at 1280 px`);
   const accuracies = async () => page.$$eval('#jobs-table tbody td[data-metric="rknn_accuracy"]', (tds) => tds.map((t) => parseFloat(t.textContent)));
+  // A metric column ranks every job through the server: wait for the ranked list.
   await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  await page.waitForURL(/sort=rknn_accuracy&order=desc/);
+  await page.waitForSelector('#jobs-status:has-text("largest first")');
   const down = await accuracies();
   assert.ok(down.length >= 3, `accuracies: ${down}`);
   assert.deepEqual(down, [...down].sort((a, b) => b - a), 'descending after one click');
   assert.equal(await page.getAttribute('#jobs-table th:has(button[data-sort="rknn_accuracy"])', 'aria-sort'), 'descending');
   await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  await page.waitForURL(/sort=rknn_accuracy&order=asc/);
+  await page.waitForSelector('#jobs-status:has-text("smallest first")');
   const up = await accuracies();
   assert.deepEqual(up, [...down].reverse(), 'ascending after a second click');
   // A metric column of one's choice, remembered over a reload.
@@ -789,6 +794,69 @@ test('the jobs table sorts on a click, shows the metric columns one chooses, and
   assert.ok(width <= 1280, `no sideways scroll at 1280 px (page ${width} px wide)`);
   // (More chosen columns than fit scroll inside the table's card, never the page.)
   await shot(page, '12b-jobs-columns');
+  await page.close();
+});
+
+test('the jobs list ranks every job by a metric on the server, takes a filter in the search syntax, and the column chooser searches and stays open', async () => {
+  const page = await newPage();
+  await page.setViewportSize({ width: 1400, height: 900 });
+  // A metric column ranks through the server: the URL says so, the rows are the API's order.
+  await page.goto(server.base + '/#/jobs');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  await page.waitForURL(/sort=rknn_accuracy&order=desc/);
+  await page.waitForSelector('#jobs-status:has-text("ranked by")');
+  const shown = await page.$$eval('#jobs-table tbody tr[data-id]', (trs) => trs.map((t) => t.dataset.id));
+  const api = (await apiJson(server.base, '/api/v1/jobs?parent=none&limit=50&sort=rknn_accuracy&order=desc')).body;
+  assert.deepEqual(shown, api.jobs.map((j) => j.id), 'the table is the server ranking');
+  assert.match(await page.textContent('#jobs-status'), /ranked by rknn accuracy, largest first/);
+  // A filter in the server's syntax; its refusal says where.
+  await page.fill('#filter-query', 'attributes.type = "identify"');
+  await page.press('#filter-query', 'Enter');
+  await page.waitForURL(/filter=/);
+  await page.waitForFunction(() => document.querySelectorAll('#jobs-table tbody tr[data-id]').length > 0);
+  const types = await page.$$eval('#jobs-table tbody tr[data-id] td:nth-child(3)', (tds) => tds.map((t) => t.textContent));
+  assert.ok(types.length > 0 && types.every((t) => t === 'identify'), `only identify jobs: ${types}`);
+  await shot(page, '12c-jobs-filter');
+  await page.fill('#filter-query', 'metrics.rknn_accuracy > high');
+  await page.press('#filter-query', 'Enter');
+  await page.waitForSelector('#filter-error');
+  assert.match(await page.textContent('#filter-error'), /at position 25: expected a value/);
+  assert.equal(await page.getAttribute('#filter-query', 'aria-invalid'), 'true');
+  await shot(page, '12d-jobs-filter-refused');
+  // The column chooser: a search over titles and units; it stays open after a tick.
+  await page.goto(server.base + '/#/jobs');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  await page.click('#column-chooser summary');
+  await page.fill('#column-search', 'linear rmse');
+  // Every word is found in a metric's name, title, unit or definition; the others are hidden.
+  const seen = await page.$$eval('#column-chooser .chooser-list label', (ls) => ls.map((l) => ({ name: l.querySelector('input').value, text: l.dataset.text, hidden: l.hidden })));
+  const visible = seen.filter((l) => !l.hidden).map((l) => l.name).sort((a, b) => (b === 'linear_rmse_deg') - (a === 'linear_rmse_deg'));
+  assert.ok(visible.includes('linear_rmse_deg'), `searched: ${visible}`);
+  assert.ok(seen.every((l) => l.hidden === !(l.text.includes('linear') && l.text.includes('rmse'))), 'hidden exactly when a word is missing');
+  assert.ok(visible.length < seen.length / 3, `the search narrows the list: ${visible.length} of ${seen.length}`);
+  await page.check(`#column-chooser input[value="${visible[0]}"]`);
+  await page.waitForSelector(`#jobs-table button.sort[data-sort="${visible[0]}"]`);
+  assert.equal(await page.getAttribute('#column-chooser', 'open'), '', 'still open after the tick');
+  assert.equal(await page.inputValue('#column-search'), 'linear rmse', 'its search kept');
+  await shot(page, '12e-jobs-chooser-search');
+  await page.uncheck(`#column-chooser input[value="${visible[0]}"]`);
+  await page.waitForFunction((n) => !document.querySelector(`#jobs-table button.sort[data-sort="${n}"]`), visible[0]);
+  // On a phone the filter box fits the screen.
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.goto(server.base + '/#/jobs?sort=rknn_accuracy&order=asc');
+  await page.waitForSelector('#jobs-table tbody tr[data-id]');
+  const phone = await page.evaluate(() => ({ page: document.scrollingElement.scrollWidth, box: document.querySelector('#filter-query').getBoundingClientRect().right }));
+  assert.ok(phone.page <= 390 && phone.box <= 390, `no sideways scroll on a phone: ${JSON.stringify(phone)}`);
+  assert.equal(await page.getAttribute('#column-chooser', 'open'), null, 'the chooser is closed on a page entered anew');
+  await shot(page, '12f-jobs-ranked-phone');
+  await page.click('#column-chooser summary');
+  const panel = await page.evaluate(() => {
+    const r = document.querySelector('#column-chooser .chooser-body').getBoundingClientRect();
+    return { left: r.left, right: r.right };
+  });
+  assert.ok(panel.left >= 0 && panel.right <= 390, `the chooser fits a phone's screen: ${JSON.stringify(panel)}`);
+  await shot(page, '12g-jobs-chooser-phone');
   await page.close();
 });
 

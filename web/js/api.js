@@ -104,8 +104,11 @@ export const urls = {
 
 /** GET /api/v1/jobs with filters (and `metrics`: names each summary should carry); resolves to
  * {jobs, next_cursor}. */
-export function listJobs({ status, type, name, parent, limit = 50, cursor, metrics } = {}, signal) {
+export function listJobs({ status, type, name, parent, limit = 50, cursor, metrics, sort, order, filter } = {}, signal) {
   const q = new URLSearchParams();
+  if (sort) q.set('sort', sort);
+  if (order) q.set('order', order);
+  if (filter) q.set('filter', filter);
   if (metrics && metrics.length) q.set('metrics', metrics.join(','));
   if (status) q.set('status', status);
   if (type) q.set('type', type);

@@ -1,9 +1,10 @@
-// The jobs table: newest first, live progress, filters, search (ASCII case ignored), cursor
-// pagination, columns sorted on a click (within the page) and metric columns of one's choice
-// (remembered per job type).
+// The jobs table: newest first, live progress, filters, search (ASCII case ignored), a search
+// box in the server's filter syntax (metrics.X < 0.015 and params.rknn.seed = 3), cursor
+// pagination, metric columns ranked by the server over every page on a click (the other
+// columns sort the page shown) and metric columns of one's choice (remembered per job type).
 import { listJobs } from '../api.js';
 import { h, replace } from '../dom.js';
-import { KEY_FIGURES, catalogueMetrics, duration, jobDuration, jobName, metricCatalogue, metricLabel, metricValue, when, ago } from '../format.js';
+import { KEY_FIGURES, catalogueMetrics, duration, jobDuration, jobName, metricCatalogue, metricInfo, metricLabel, metricValue, when, ago } from '../format.js';
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { errorBanner, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
@@ -17,7 +18,11 @@ const trail = { key: '', stack: [] };
 // Jobs ticked for comparison survive paging and filtering.
 const selected = new Map();
 // The column the page is sorted by ({key, dir: 1 ascending, -1 descending}; key '' = newest first).
+// A metric column is ranked by the server (the URL's sort and order); the others sort the page.
 const sort = { key: '', dir: -1 };
+const PAGE_COLUMNS = new Set(['name', 'type', 'status', 'created', 'duration']);
+// The column chooser stays open across the re-render a tick causes, with its search text.
+const chooserState = { open: false, query: '' };
 const COLUMNS_KEY = 'jointlab.jobColumns';
 
 /** The metric columns chosen for a job type ('' = any type), from this browser's storage. */
@@ -50,10 +55,12 @@ function sortValue(job, key) {
   return typeof v === 'number' ? v : null;
 }
 
-/** A key-figure cell; a simulation's whole-run tracking figures stand in for the settled ones. */
-function keyFigure(k, figures) {
+/** A key-figure cell; a simulation's whole-run tracking figures stand in for the settled ones,
+ * except in the column the server ranks by (there a job without the metric is last, and its
+ * cell stays empty so that the order reads true). */
+function keyFigure(k, figures, ranked = false) {
   let metric = k.metric;
-  if (!(metric in figures) && k.fallback && k.fallback in figures) metric = k.fallback;
+  if (!ranked && !(metric in figures) && k.fallback && k.fallback in figures) metric = k.fallback;
   if (!(metric in figures)) return h('td', { class: 'num muted' }, '');
   return h('td', { class: 'num', dataset: { metric }, title: metric }, metricValue(metric, figures[metric]));
 }
@@ -82,7 +89,13 @@ export async function render(main, route) {
   // jobs that are nobody's children unless asked (children=1).
   const ofStudy = p.get('parent') || '';
   const withChildren = p.get('children') === '1';
-  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '', parent: ofStudy || (withChildren ? '' : 'none') };
+  const filter = { status: p.get('status') || '', type: p.get('type') || '', name: p.get('q') || '', parent: ofStudy || (withChildren ? '' : 'none'), sort: p.get('sort') || '', order: p.get('order') === 'asc' ? 'asc' : p.get('sort') ? 'desc' : '', filter: p.get('filter') || '' };
+  if (filter.sort) {
+    sort.key = filter.sort;
+    sort.dir = filter.order === 'asc' ? 1 : -1;
+  } else if (!PAGE_COLUMNS.has(sort.key)) {
+    sort.key = '';
+  }
   const cursor = p.get('cursor') || '';
   const key = JSON.stringify(filter);
   if (trail.key !== key) {
@@ -91,7 +104,7 @@ export async function render(main, route) {
   }
   if (!cursor) trail.stack = [];
 
-  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, parent: ofStudy, children: withChildren ? '1' : '', ...params }), replaceEntry);
+  const nav = (params, replaceEntry = false) => go(href('#/jobs', { status: filter.status, type: filter.type, q: filter.name, parent: ofStudy, children: withChildren ? '1' : '', sort: filter.sort, order: filter.sort ? filter.order : '', filter: filter.filter, ...params }), replaceEntry);
 
   // --- filters ---
   const statusSel = h('select', { id: 'filter-status', 'aria-label': 'Status' }, h('option', { value: '' }, 'any status'), STATUSES.map((s) => h('option', { value: s, selected: s === filter.status }, s)));
@@ -113,6 +126,13 @@ export async function render(main, route) {
       nav({ q: search.value.trim(), cursor: '' }, true);
     }
   });
+  // The server's search syntax, applied on Enter; its refusal (with the position) shows below.
+  const query = h('input', { id: 'filter-query', type: 'search', class: 'filter-query', value: filter.filter, placeholder: 'metrics.tracking_settled_max_error_deg < 0.015 and params.rknn.seed = 3', 'aria-label': 'Filter by metrics, parameters and attributes', 'aria-describedby': 'filter-query-help', autocomplete: 'off', spellcheck: 'false' });
+  query.addEventListener('keydown', (e) => {
+    if (e.key === 'Enter') nav({ filter: query.value.trim(), cursor: '' });
+  });
+  const queryHelp = h('p', { class: 'small muted filter-help', id: 'filter-query-help' },
+    'Filter: metrics.NAME, params.PATH or attributes.NAME (name, type, status, created_at ...) with < <= > >= = != LIKE, joined by and; Enter applies it.');
 
   const compareBtn = h('button', { type: 'button', id: 'compare-selected', disabled: selected.size < 2 }, compareLabel());
   compareBtn.addEventListener('click', () => go(href('#/compare', { ids: [...selected.keys()].join(',') })));
@@ -124,24 +144,59 @@ export async function render(main, route) {
   });
 
   // --- columns: metrics of one's choice beside the key figures ---
+  // A metric chosen in the URL's sort is shown as a column too.
   const extras = chosenColumns(filter.type);
-  const chooser = h('details', { class: 'column-chooser', id: 'column-chooser' },
+  if (filter.sort && !KEY_FIGURES.some((k) => k.metric === filter.sort) && !extras.includes(filter.sort)) extras.push(filter.sort);
+  const chooserSearch = h('input', { type: 'search', class: 'chooser-search', id: 'column-search', placeholder: 'Search metrics, units ...', value: chooserState.query, 'aria-label': 'Search the metrics', autocomplete: 'off' });
+  const chooserItems = catalogueMetrics(filter.type).map((m) => {
+    const cb = h('input', { type: 'checkbox', value: m.name, checked: extras.includes(m.name) });
+    cb.addEventListener('change', () => {
+      const names = [...chooser.querySelectorAll('.chooser-list input:checked')].map((x) => x.value).slice(0, 32);
+      saveColumns(filter.type, names);
+      chooserState.open = true;
+      nav({}, true);
+    });
+    const unit = m.unit && m.unit !== '1' ? m.unit : '';
+    const label = h('label', { title: m.definition || m.name, dataset: { text: `${m.name} ${metricLabel(m.name)} ${unit} ${m.definition || ''}`.toLowerCase() } },
+      cb, ' ', h('span', { class: 'chooser-title' }, metricLabel(m.name)), unit ? h('span', { class: 'muted small' }, ` [${unit}]`) : null, ' ', h('code', { class: 'small' }, m.name));
+    return label;
+  });
+  const applyChooserSearch = () => {
+    const words = chooserSearch.value.trim().toLowerCase().split(/\s+/).filter(Boolean);
+    for (const l of chooserItems) l.hidden = !words.every((w) => l.dataset.text.includes(w));
+  };
+  chooserSearch.addEventListener('input', () => {
+    chooserState.query = chooserSearch.value;
+    applyChooserSearch();
+  });
+  // Open again only for the re-render that a tick caused (not when the page is entered anew).
+  const reopen = chooserState.open;
+  chooserState.open = false;
+  const chooser = h('details', { class: 'column-chooser', id: 'column-chooser', open: reopen },
     h('summary', null, `Columns${extras.length ? ' (' + extras.length + ')' : ''}`),
-    h('div', { class: 'chooser-list' }, catalogueMetrics(filter.type).map((m) => {
-      const cb = h('input', { type: 'checkbox', value: m.name, checked: extras.includes(m.name) });
-      cb.addEventListener('change', () => {
-        const names = [...chooser.querySelectorAll('input:checked')].map((x) => x.value).slice(0, 32);
-        saveColumns(filter.type, names);
-        nav({}, true);
-      });
-      return h('label', { title: m.definition || m.name }, cb, ' ', h('code', null, m.name));
-    })));
+    h('div', { class: 'chooser-body' }, chooserSearch, h('div', { class: 'chooser-list' }, chooserItems)));
+  applyChooserSearch();
 
-  // --- sortable headers (within the page; the server lists newest first) ---
+  // --- sortable headers: a metric is ranked by the server over every page (smaller first for
+  // an error, larger first where the catalogue says higher is better); the others sort the page ---
   const sortable = (key, label, attrs = {}) => {
     const active = sort.key === key;
-    const btn = h('button', { type: 'button', class: 'sort', dataset: { sort: key } }, label, active ? (sort.dir > 0 ? ' ▲' : ' ▼') : '');
+    const server = !PAGE_COLUMNS.has(key);
+    const btn = h('button', { type: 'button', class: 'sort', dataset: { sort: key, scope: server ? 'all' : 'page' }, title: server ? 'rank every job by this metric' : 'sort the jobs of this page' }, label, active ? (sort.dir > 0 ? ' ▲' : ' ▼') : '');
     btn.addEventListener('click', () => {
+      if (server) {
+        const info = metricInfo(key);
+        const first = info && info.better === 'higher' ? 'desc' : 'asc';
+        const order = filter.sort === key ? (filter.order === 'asc' ? 'desc' : 'asc') : first;
+        nav({ sort: key, order, cursor: '' });
+        return;
+      }
+      if (filter.sort) {
+        sort.key = key;
+        sort.dir = key === 'name' || key === 'type' || key === 'status' ? 1 : -1;
+        nav({ sort: '', order: '', cursor: '' });
+        return;
+      }
       if (sort.key === key) sort.dir = -sort.dir;
       else {
         sort.key = key;
@@ -172,6 +227,7 @@ export async function render(main, route) {
     h('span', { class: 'spacer' }),
     chooser, clearSel, compareBtn,
     h('a', { class: 'button primary', href: '#/new' }, 'New job'));
+  const queryRow = h('div', { class: 'filter-row' }, query, queryHelp);
 
   const tbody = h('tbody');
   const table = h('table', { class: 'jobs', id: 'jobs-table' },
@@ -181,7 +237,7 @@ export async function render(main, route) {
   const status = h('p', { class: 'muted', role: 'status', id: 'jobs-status' });
   const pager = h('nav', { class: 'pager', 'aria-label': 'Pages' });
   const errBox = h('div');
-  replace(main, headerRow, errBox, h('div', { class: 'table-wrap' }, table), h('div', { class: 'table-foot' }, status, pager));
+  replace(main, headerRow, queryRow, errBox, h('div', { class: 'table-wrap' }, table), h('div', { class: 'table-foot' }, status, pager));
 
   function compareLabel() {
     return selected.size < 2 ? 'Compare (tick 2+)' : `Compare ${selected.size}`;
@@ -212,7 +268,7 @@ export async function render(main, route) {
       h('td', { class: 'status-col' }, statusBadge(job.status), finishedNote(job) || (job.status === 'queued' || job.status === 'running' ? progressBar(job) : null)),
       h('td', { title: ago(job.created_at) }, when(job.created_at)),
       h('td', { class: 'num duration' }, duration(jobDuration(job))),
-      KEY_FIGURES.map((k) => keyFigure(k, figures)),
+      KEY_FIGURES.map((k) => keyFigure(k, figures, filter.sort === k.metric)),
       extras.map((n) => {
         const v = job.metrics ? job.metrics[n] : undefined;
         return typeof v === 'number' ? h('td', { class: 'num', dataset: { metric: n }, title: n }, metricValue(n, v)) : h('td', { class: 'num muted' }, '');
@@ -249,7 +305,7 @@ export async function render(main, route) {
     if (!page) return;
     rows.clear();
     const ordered = [...page.jobs];
-    if (sort.key) {
+    if (sort.key && !filter.sort) {
       // Missing values last either way; ties keep the server's order (newest first).
       ordered.sort((a, b) => {
         const x = sortValue(a, sort.key);
@@ -266,11 +322,12 @@ export async function render(main, route) {
     replace(tbody, trs);
     if (!page.jobs.length) {
       replace(tbody, h('tr', null, h('td', { colspan: String(8 + KEY_FIGURES.length + extras.length), class: 'empty' },
-        filter.status || filter.type || filter.name ? 'No job matches these filters.' : ['No jobs yet. ', h('a', { href: '#/new' }, 'Submit one'), '.'])));
+        filter.status || filter.type || filter.name || filter.filter ? 'No job matches these filters.' : ['No jobs yet. ', h('a', { href: '#/new' }, 'Submit one'), '.'])));
     }
     const first = !cursor;
     const pageNo = first ? 1 : trail.stack.length + 1;
-    status.textContent = page.jobs.length ? `Page ${pageNo} · ${page.jobs.length} job${page.jobs.length === 1 ? '' : 's'}${page.next_cursor ? '' : ' · the oldest'}` : '';
+    const ranked = filter.sort ? ` · ranked by ${metricLabel(filter.sort)}, ${filter.order === 'asc' ? 'smallest' : 'largest'} first (jobs without it last)` : '';
+    status.textContent = page.jobs.length ? `Page ${pageNo} · ${page.jobs.length} job${page.jobs.length === 1 ? '' : 's'}${ranked}${page.next_cursor || filter.sort ? '' : ' · the oldest'}` : '';
     const newer = h('button', { type: 'button', disabled: first, id: 'page-newer' }, '← Newer');
     const older = h('button', { type: 'button', disabled: !page.next_cursor, id: 'page-older' }, 'Older →');
     newer.addEventListener('click', () => nav({ cursor: trail.stack.pop() || '' }));
@@ -278,7 +335,7 @@ export async function render(main, route) {
       trail.stack.push(cursor);
       nav({ cursor: page.next_cursor });
     });
-    const firstBtn = h('button', { type: 'button', disabled: first, class: 'linkish' }, 'Newest');
+    const firstBtn = h('button', { type: 'button', disabled: first, class: 'linkish' }, filter.sort ? 'First' : 'Newest');
     firstBtn.addEventListener('click', () => nav({ cursor: '' }));
     replace(pager, firstBtn, newer, older);
   }
@@ -289,7 +346,7 @@ export async function render(main, route) {
     try {
       const early = window.__jointlabFirstJobs;
       window.__jointlabFirstJobs = null;
-      const plain = !cursor && !filter.status && !filter.type && !filter.name && filter.parent === 'none' && !extras.length;
+      const plain = !cursor && !filter.status && !filter.type && !filter.name && filter.parent === 'none' && !extras.length && !filter.sort && !filter.filter;
       page = early && plain ? await early.catch(() => listJobs({ parent: 'none', limit: PAGE_SIZE }, abort.signal)) : await listJobs({ ...filter, limit: PAGE_SIZE, cursor, metrics: extras }, abort.signal);
       replace(errBox);
       renderPage();
@@ -299,6 +356,13 @@ export async function render(main, route) {
       }
     } catch (e) {
       if (e.name === 'AbortError') return;
+      if (e.field === 'filter' || e.field === 'sort' || e.field === 'order') {
+        query.setAttribute('aria-invalid', 'true');
+        replace(errBox, h('div', { class: 'banner error', role: 'alert', id: 'filter-error' }, `The filter was refused: ${e.message}`));
+        page = { jobs: [], next_cursor: null };
+        renderPage();
+        return;
+      }
       replace(errBox, errorBanner(e, 'The jobs could not be listed:'));
       if (e.field === 'cursor') nav({ cursor: '' }, true);
     }
@@ -313,7 +377,7 @@ export async function render(main, route) {
       return;
     }
     if (updateRow(job)) return;
-    if (kind === 'job_created' && !cursor && matches(job)) {
+    if (kind === 'job_created' && !cursor && !filter.sort && !filter.filter && matches(job)) {
       page.jobs.unshift(job);
       const tr = rowOf(job);
       rows.set(job.id, { tr, job });

@@ -127,6 +127,12 @@ struct ControllerOptions {
   Status Validate() const;
   /// The numeric fields (not the optimizer's) with their ranges, under the job spec's names.
   static const FieldTable<ControllerOptions>& Fields();
+  /// The iteration count a training's progress runs up to (every stage and start in turn).
+  int ProgressTotal() const {
+    return training == ControllerTraining::kCost
+               ? optimizer.max_iterations
+               : optimal_iterations + distill_iterations * distill_starts + fine_tune_iterations;
+  }
 };
 
 /// One training trajectory: a reference (scaled, at the model step) long enough for its preview.
