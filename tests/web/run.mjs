@@ -425,6 +425,23 @@ test('every page fits a phone (390x844) and the jobs table its card at 1400x900'
       .filter((e) => e.getBoundingClientRect().right > window.innerWidth + 1 && !e.closest('.table-wrap, .uplot-box, pre'))
       .slice(0, 5).map((e) => `${e.tagName.toLowerCase()}${e.id ? '#' + e.id : ''}.${e.className}`));
     assert.ok(width <= 390, `${name}: the page is ${width} px wide at 390: ${wide.join(', ')}`);
+    if (name === 'jobs') {
+      // Each job is a card: nothing scrolls sideways inside the table's card, every figure shown
+      // lies on the screen with its label.
+      const cards = await page.evaluate(() => {
+        const wrap = document.querySelector('#jobs-table').closest('.table-wrap');
+        const cells = [...document.querySelectorAll('#jobs-table tbody td[data-metric]')];
+        return {
+          scroll: wrap.scrollWidth - wrap.clientWidth,
+          cells: cells.length,
+          off: cells.filter((c) => c.getBoundingClientRect().right > window.innerWidth + 1).length,
+          labelled: cells.filter((c) => getComputedStyle(c, '::before').content.includes(':')).length,
+        };
+      });
+      assert.equal(cards.scroll, 0, 'the jobs table does not scroll sideways on a phone');
+      assert.ok(cards.cells > 0 && cards.off === 0, `every figure on the screen: ${JSON.stringify(cards)}`);
+      assert.equal(cards.labelled, cards.cells, 'every figure carries its label');
+    }
     await shot(page, `phone-${name}`);
   }
   await page.close();

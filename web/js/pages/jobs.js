@@ -61,8 +61,8 @@ function sortValue(job, key) {
 function keyFigure(k, figures, ranked = false) {
   let metric = k.metric;
   if (!ranked && !(metric in figures) && k.fallback && k.fallback in figures) metric = k.fallback;
-  if (!(metric in figures)) return h('td', { class: 'num muted' }, '');
-  return h('td', { class: 'num', dataset: { metric }, title: metric }, metricValue(metric, figures[metric]));
+  if (!(metric in figures)) return h('td', { class: 'num muted empty-cell', dataset: { label: k.short } }, '');
+  return h('td', { class: 'num', dataset: { metric, label: metric === k.metric ? k.short : metricLabel(metric) }, title: metric }, metricValue(metric, figures[metric]));
 }
 
 /** A marker on a model that loses to the linear baseline or to doing nothing (the server's
@@ -264,16 +264,18 @@ export async function render(main, route) {
     const tr = h('tr', { dataset: { id: job.id, status: job.status } },
       h('td', { class: 'sel' }, cb),
       h('td', { class: 'name' }, link, verdictMarker(job)),
-      h('td', null, job.type),
-      h('td', { class: 'status-col' }, statusBadge(job.status), finishedNote(job) || (job.status === 'queued' || job.status === 'running' ? progressBar(job) : null)),
-      h('td', { title: ago(job.created_at) }, when(job.created_at)),
-      h('td', { class: 'num duration' }, duration(jobDuration(job))),
+      h('td', { dataset: { label: 'type' } }, job.type),
+      h('td', { class: 'status-col', dataset: { label: 'status' } }, statusBadge(job.status), finishedNote(job) || (job.status === 'queued' || job.status === 'running' ? progressBar(job) : null)),
+      h('td', { title: ago(job.created_at), dataset: { label: 'created' } }, when(job.created_at)),
+      h('td', { class: 'num duration', dataset: { label: 'duration' } }, duration(jobDuration(job))),
       KEY_FIGURES.map((k) => keyFigure(k, figures, filter.sort === k.metric)),
       extras.map((n) => {
         const v = job.metrics ? job.metrics[n] : undefined;
-        return typeof v === 'number' ? h('td', { class: 'num', dataset: { metric: n }, title: n }, metricValue(n, v)) : h('td', { class: 'num muted' }, '');
+        return typeof v === 'number' ? h('td', { class: 'num', dataset: { metric: n, label: metricLabel(n) }, title: n }, metricValue(n, v)) : h('td', { class: 'num muted empty-cell', dataset: { label: metricLabel(n) } }, '');
       }),
-      h('td', null, job.thresholds_passed === undefined || job.thresholds_passed === null ? '' : verdict(job.thresholds_passed)));
+      job.thresholds_passed === undefined || job.thresholds_passed === null
+        ? h('td', { class: 'empty-cell', dataset: { label: 'thresholds' } }, '')
+        : h('td', { dataset: { label: 'thresholds' } }, verdict(job.thresholds_passed)));
     return tr;
   }
 
