@@ -19,6 +19,7 @@ add_library(jointlab_api STATIC
   http_util.cpp
   job_handlers.cpp
   job_search.cpp
+  mat_process.cpp
   openapi.cpp
   openapi_schemas.cpp
   plot_service.cpp

@@ -23,6 +23,12 @@ Status ApiOptions::Validate() const {
     return Status::Invalid("max_event_streams", "must be within 1..1024");
   if (!std::isfinite(event_poll_seconds) || event_poll_seconds < 0.01 || event_poll_seconds > 60)
     return Status::Invalid("event_poll_seconds", "must be within 0.01..60");
+  if (!std::isfinite(mat_import_seconds) || mat_import_seconds < 0.1 || mat_import_seconds > 3600)
+    return Status::Invalid("mat_import_seconds", "must be within 0.1..3600");
+  if (mat_import_memory_mb > (size_t{1} << 24))
+    return Status::Invalid("mat_import_memory_mb", "must be at most 16 TiB");
+  if (max_mat_imports < 1 || max_mat_imports > 1024)
+    return Status::Invalid("max_mat_imports", "must be within 1..1024");
   for (char c : token)
     if (static_cast<unsigned char>(c) <= 0x20 || static_cast<unsigned char>(c) >= 0x7f)
       return Status::Invalid("token", "must be printable ASCII without spaces");

@@ -49,6 +49,17 @@ struct ApiOptions {
   /// with a token, reached by the addresses of a machine it cannot list. A rebound page's Host
   /// is a DNS name, never a literal.
   bool allow_ip_hosts = false;
+  /// The jointlab binary that reads MAT uploads in child processes (`jointlab mat-import`;
+  /// `serve` sets its own, resolved at start); "" = in this process (the api room's tests).
+  std::string mat_import_exe;
+  /// Wall-clock limit of one MAT import, s: past it the child is killed and the upload is
+  /// refused (400 invalid_dataset, "time").
+  double mat_import_seconds = 15;
+  /// Address space one MAT import may add to its child, MiB (RLIMIT_AS); 0 = twice the largest
+  /// variable read (1 GiB) plus twice the largest body plus 256 MiB.
+  size_t mat_import_memory_mb = 0;
+  /// MAT imports at once; more get 503 with Retry-After.
+  int max_mat_imports = 2;
 
   /// Every field in range; the status names the first that is not.
   Status Validate() const;

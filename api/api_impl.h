@@ -61,6 +61,7 @@ struct Api::Impl {
   std::mutex requests_mu;
   std::map<std::tuple<std::string, std::string, int>, uint64_t> requests;
   std::atomic<int> streams_max{0};
+  std::atomic<int> mat_imports{0};  ///< MAT imports running (at most opts.max_mat_imports)
 
   // --- The request path: guard, route, run a handler -----------------------------------------
   explicit Impl(const ApiOptions& o);

@@ -4,6 +4,7 @@
 
 #include "codecs.h"
 #include "jointlab/matfile/mat_import.h"
+#include "mat_process.h"
 #include "spec.h"
 
 // Last: it includes httplib.h, whose <resolv.h> `_res` macro breaks Eigen headers after it.
@@ -51,11 +52,34 @@ bool SignalUnit(const std::map<std::string, std::string>& query, const char* key
   return true;
 }
 
+// Holds one of the API's MAT import slots (Impl::mat_imports) while it lives, if it got one.
+class ImportSlot {
+ public:
+  ImportSlot(std::atomic<int>& count, int max) : count_(count) {
+    int n = count_.load();
+    while (n < max && !count_.compare_exchange_weak(n, n + 1)) {
+    }
+    held_ = n < max;
+  }
+  ~ImportSlot() {
+    if (held_) count_.fetch_sub(1);
+  }
+  ImportSlot(const ImportSlot&) = delete;
+  ImportSlot& operator=(const ImportSlot&) = delete;
+  bool held() const { return held_; }
+
+ private:
+  std::atomic<int>& count_;
+  bool held_ = false;
+};
+
 // A MAT-file upload: t, u and y at the query's paths (matfile/), u and y converted to the
-// dataset's `unit`. The dataset of a CSV upload of the same record: columns t, u, y.
+// dataset's `unit`. The dataset of a CSV upload of the same record: columns t, u, y. The file
+// is read in a child process (mat_process.h) when `child.exe` is set, else in this one.
 DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
                             const std::string& body, const std::string& name, double dt,
-                            const std::string& unit, size_t max_bytes) {
+                            const std::string& unit, size_t max_bytes,
+                            const MatProcessOptions& child) {
   DatasetParse p;
   matfile::MatSelection sel;
   const std::pair<const char*, std::string*> paths[] = {
@@ -72,7 +96,8 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
     p.error = Err(400, codes::kInvalidQuery, st.message(), st.field());
     return p;
   }
-  auto read = matfile::ReadMatSignals(body, sel);
+  auto read =
+      child.exe.empty() ? matfile::ReadMatSignals(body, sel) : ImportMatInChild(child, body, sel);
   if (!read.ok()) {
     p.error = FromStatus(read.status(), codes::kInvalidDataset);
     return p;
@@ -158,7 +183,23 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
         (mt != "text/csv" && first != std::string::npos && body[first] == '{')));
   DatasetParse p;
   if (is_mat) {
-    p = ParseMatUpload(c.query, body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes);
+    ImportSlot slot(mat_imports, opts.max_mat_imports);
+    if (!slot.held()) {
+      SendError(res, Err(503, codes::kUnavailable,
+                         "at most " + std::to_string(opts.max_mat_imports) +
+                             " MAT files are read at once; retry"));
+      return;
+    }
+    MatProcessOptions child;
+    child.exe = opts.mat_import_exe;
+    child.seconds = opts.mat_import_seconds;
+    const size_t max_variable = matfile::MatSelection{}.max_variable_bytes;
+    child.memory_mb =
+        opts.mat_import_memory_mb > 0
+            ? opts.mat_import_memory_mb
+            : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
+    p = ParseMatUpload(c.query, body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes,
+                       child);
   } else if (is_json) {
     auto doc = server::ParseJsonText(body, 16);
     if (!doc.ok()) {

@@ -6,6 +6,7 @@ add_executable(jointlab
   export_command.cpp
   gc_command.cpp
   main.cpp
+  mat_import_command.cpp
   run_command.cpp
   serve_command.cpp
   show_command.cpp
@@ -17,5 +18,5 @@ add_executable(jointlab
   $<TARGET_OBJECTS:jl_bench_c_float>
 )
 target_include_directories(jointlab PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/bench)
-target_link_libraries(jointlab PRIVATE jointlab_api jointlab_server jointlab_bench_deps)
+target_link_libraries(jointlab PRIVATE jointlab_api jointlab_server jointlab_matfile jointlab_bench_deps)
 set_target_properties(jointlab PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

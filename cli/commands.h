@@ -61,4 +61,9 @@ int ExportCommand(const std::vector<std::string>& args);
 /// through the API, never what a kept job refers to; exits 0 done, 2 usage or transport error.
 int GcCommand(const std::vector<std::string>& args);
 
+/// `jointlab mat-import --memory-mb N --cpu-seconds S --file-bytes B --result-bytes R` (internal:
+/// the API's child process of one MAT upload): a request frame on stdin, a result frame on stdout
+/// (jointlab/matfile/mat_frame.h), under those limits.
+int MatImportCommand(const std::vector<std::string>& args);
+
 }  // namespace jointlab::cli

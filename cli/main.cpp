@@ -53,6 +53,8 @@ int main(int argc, char** argv) {
   if (cmd == "gc") return jointlab::cli::GcCommand(args);
   if (cmd == "db") return jointlab::cli::DbCommand(args);
   if (cmd == "export") return jointlab::cli::ExportCommand(args);
+  // Internal: one MAT upload's import, spawned by the API (not in the help).
+  if (cmd == "mat-import") return jointlab::cli::MatImportCommand(args);
   if (cmd == "worker") {
     // With --id: one worker process of a supervisor (internal); without: a pool of them.
     const bool one = std::find(args.begin(), args.end(), "--id") != args.end();

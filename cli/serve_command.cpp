@@ -85,6 +85,10 @@ struct ServeOptions {
   double worker_memory_mb = 8192;
   double max_job_seconds = 6 * 3600;
   std::vector<std::string> allow_hosts;
+  // Hidden (tests and operators who know them): one MAT import's wall-clock limit, s, and the
+  // address space it may add to its child process, MiB (0: ApiOptions' default).
+  double mat_import_seconds = 15;
+  double mat_import_memory_mb = 0;
 
   /// Every field in range; the status names the option.
   Status Validate() const {
@@ -108,6 +112,11 @@ struct ServeOptions {
       return Status::Invalid("--worker-memory-mb", "must be 0 (no limit) or within 512..1048576");
     if (!(max_job_seconds == 0 || (max_job_seconds >= 1 && max_job_seconds <= 1e8)))
       return Status::Invalid("--max-job-seconds", "must be 0 (no limit) or within 1..1e8");
+    if (!(mat_import_seconds >= 0.1 && mat_import_seconds <= 3600))
+      return Status::Invalid("--mat-import-seconds", "must be within 0.1..3600");
+    if (!(mat_import_memory_mb == 0 ||
+          (mat_import_memory_mb >= 1 && mat_import_memory_mb <= 1048576)))
+      return Status::Invalid("--mat-import-memory-mb", "must be 0 (default) or within 1..1048576");
     return Status::Ok();
   }
 };
@@ -242,7 +251,9 @@ int ParseServeArgs(const std::vector<std::string>& args, ServeOptions& o) {
                                     "--shutdown-grace",
                                     "--worker-memory-mb",
                                     "--max-job-seconds",
-                                    "--allow-host"};
+                                    "--allow-host",
+                                    "--mat-import-seconds",
+                                    "--mat-import-memory-mb"};
     bool known = false;
     for (const char* k : kValued) known = known || a == k;
     if (!known) return Usage("unknown option " + a);
@@ -275,6 +286,10 @@ int ParseServeArgs(const std::vector<std::string>& args, ServeOptions& o) {
       ok = ToDouble(v, o.worker_memory_mb);
     else if (a == "--max-job-seconds")
       ok = ToDouble(v, o.max_job_seconds);
+    else if (a == "--mat-import-seconds")
+      ok = ToDouble(v, o.mat_import_seconds);
+    else if (a == "--mat-import-memory-mb")
+      ok = ToDouble(v, o.mat_import_memory_mb);
     else if (a == "--allow-host") {
       ok = !v.empty() && v.size() <= 253 && v.find_first_of(" /\t\r\n") == std::string::npos;
       std::string lower = v;
@@ -284,6 +299,15 @@ int ParseServeArgs(const std::vector<std::string>& args, ServeOptions& o) {
     if (!ok) return Usage(a + ": not a valid value: " + v);
   }
   return -1;
+}
+
+// This process's binary, resolved now (it runs the MAT imports: `jointlab mat-import`); the
+// kernel's name for it when the link cannot be read.
+std::string OwnExecutable() {
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0 || static_cast<size_t>(n) >= sizeof buf - 1) return "/proc/self/exe";
+  return std::string(buf, static_cast<size_t>(n));
 }
 
 // The API's options for this server: limits, the token, the hosts a tokenless server answers,
@@ -296,6 +320,9 @@ ApiOptions ApiOptionsFor(const ServeOptions& o, const std::string& token,
   ao.max_body_bytes = static_cast<size_t>(o.max_body_mb * 1024.0 * 1024.0);
   ao.max_attempts = o.max_attempts;
   ao.web_dir = o.web_dir;
+  ao.mat_import_exe = OwnExecutable();
+  ao.mat_import_seconds = o.mat_import_seconds;
+  ao.mat_import_memory_mb = static_cast<size_t>(o.mat_import_memory_mb);
   {
     // A web page whose name is rebound to this address must not reach it, reads included (with
     // a token the reads need none). A server with a token also answers any IP literal: it is

@@ -339,13 +339,14 @@ void Supervisor::HandleExit(Slot& slot, int wait_status, bool shutting_down) {
 }
 
 void Supervisor::Reap(bool shutting_down) {
-  for (;;) {
+  // Only the workers' own pids: the process has other children (a MAT import's), whose
+  // spawner collects them itself and needs their status.
+  std::lock_guard<std::mutex> lock(mu_);
+  for (Slot& s : slots_) {
+    if (s.pid <= 0) continue;
     int st = 0;
-    const pid_t pid = ::waitpid(-1, &st, WNOHANG);
-    if (pid <= 0) return;
-    std::lock_guard<std::mutex> lock(mu_);
-    for (Slot& s : slots_)
-      if (s.pid == pid) HandleExit(s, st, shutting_down);
+    const pid_t pid = ::waitpid(s.pid, &st, WNOHANG);
+    if (pid == s.pid) HandleExit(s, st, shutting_down);
   }
 }
 

@@ -2,8 +2,14 @@
 // dataset its CSV gives, units convert on import, and refusals store nothing.
 #include <gtest/gtest.h>
 
+#include <dirent.h>
+
+#include <atomic>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <sstream>
+#include <thread>
 
 #include "server_harness.h"
 
@@ -33,6 +39,65 @@ std::vector<std::vector<double>> Columns(const std::string& csv) {
     }
   }
   return cols;
+}
+
+// A MAT 5 file (uncompressed, little-endian) of one double column vector `name` of `n` samples
+// 0, 1, 2...: the layout libmatio writes, made by hand so that the test needs no libmatio.
+std::string Mat5Vector(const std::string& name, uint32_t n) {
+  std::string out(116, ' ');
+  std::memcpy(out.data(), "MATLAB 5.0 MAT-file, written by a jointlab test", 47);
+  out.append(8, '\0');          // no subsystem data
+  out.append("\x00\x01IM", 4);  // version 0x0100, little-endian
+  const auto u32 = [&out](uint32_t v) { out.append(reinterpret_cast<const char*>(&v), 4); };
+  const uint32_t name_bytes = static_cast<uint32_t>((name.size() + 7) / 8 * 8);
+  u32(14);  // miMATRIX
+  u32(16 + 16 + 8 + name_bytes + 8 + 8 * n);
+  u32(6), u32(8), u32(6), u32(0);                   // array flags: miUINT32, mxDOUBLE_CLASS
+  u32(5), u32(8), u32(n), u32(1);                   // dimensions: miINT32, n x 1
+  u32(1), u32(static_cast<uint32_t>(name.size()));  // name: miINT8
+  out.append(name);
+  out.append(name_bytes - name.size(), '\0');
+  u32(9), u32(8 * n);  // the real part: miDOUBLE
+  for (uint32_t k = 0; k < n; ++k) {
+    const double v = k;
+    out.append(reinterpret_cast<const char*>(&v), 8);
+  }
+  return out;
+}
+
+// A process's resident memory (VmRSS), bytes; -1 when it cannot be read.
+long long ResidentBytes(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmRSS:", 0) == 0) return std::stoll(line.substr(6)) * 1024;
+  return -1;
+}
+
+// The child processes of `pid` that run `jointlab mat-import` (zombies included).
+int MatImportChildren(pid_t pid) {
+  int count = 0;
+  DIR* d = ::opendir("/proc");
+  if (!d) return -1;
+  while (dirent* e = ::readdir(d)) {
+    if (e->d_name[0] < '0' || e->d_name[0] > '9') continue;
+    const std::string dir = std::string("/proc/") + e->d_name;
+    std::ifstream stat(dir + "/stat");
+    std::string all;
+    std::getline(stat, all);
+    const auto close = all.rfind(')');
+    if (close == std::string::npos) continue;
+    std::istringstream rest(all.substr(close + 2));
+    char state = 0;
+    long long ppid = 0;
+    rest >> state >> ppid;
+    if (ppid != pid) continue;
+    std::ifstream cmd(dir + "/cmdline");
+    std::string cmdline((std::istreambuf_iterator<char>(cmd)), std::istreambuf_iterator<char>());
+    if (state == 'Z' || cmdline.find("mat-import") != std::string::npos) ++count;
+  }
+  ::closedir(d);
+  return count;
 }
 
 class MatUploadTest : public ::testing::Test {
@@ -148,6 +213,115 @@ TEST_F(MatUploadTest, RefusalsNameTheVariableAndStoreNothing) {
       << p.body;
 
   EXPECT_EQ(DatasetCount(), before);
+}
+
+// Each import runs in a child process with an address-space limit: a file that needs more than
+// the limit is refused (400, "memory"), the server's own memory does not grow with it, and the
+// server goes on serving. A hidden option sets the child's limit low: a 40 MB vector needs more
+// than 64 MiB to read, a small one does not.
+TEST(MatUploadLimits, HostileMatFileThatNeedsTooMuchMemoryIsRefused) {
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+  GTEST_SKIP() << "the sanitizers' shadow memory rules out an address-space limit";
+#endif
+  TempDir dir;
+  auto server = Server::Start(dir.path(), ServerOptions{0, {"--mat-import-memory-mb", "64"}});
+  ASSERT_TRUE(server) << "the server did not start";
+  Api api(server->port());
+  const std::string small = Mat5Vector("x", 1000);
+  Reply ok =
+      api.Post("/api/v1/datasets?format=mat&dt=0.001&u=x&y=x", small, "application/octet-stream");
+  ASSERT_EQ(ok.status, 201) << ok.body;
+  EXPECT_EQ(ok.doc["rows"], 1000);
+
+  const std::string big = Mat5Vector("x", 5'000'000);  // 40 MB
+  const long long before = ResidentBytes(server->pid());
+  std::atomic<long long> peak{before};
+  std::atomic<bool> done{false};
+  std::thread sampler([&] {  // the server's resident memory while the imports run
+    while (!done) {
+      peak = std::max(peak.load(), ResidentBytes(server->pid()));
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  });
+  for (int i = 0; i < 3; ++i) {
+    Reply r =
+        api.Post("/api/v1/datasets?format=mat&dt=0.001&u=x&y=x", big, "application/octet-stream");
+    ASSERT_EQ(r.status, 400) << r.body;
+    EXPECT_EQ(r.doc["error"]["code"], "invalid_dataset") << r.body;
+    const std::string msg = r.doc["error"]["message"];
+    EXPECT_NE(msg.find("within the limits"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("memory"), std::string::npos) << msg;
+  }
+  done = true;
+  sampler.join();
+  std::printf(
+      "[ MAT limits ] server RSS %.1f MB before, %.1f MB at most after 3 refused 40 MB "
+      "files\n",
+      static_cast<double>(before) / 1e6, static_cast<double>(peak.load()) / 1e6);
+  ASSERT_GT(before, 0);
+  EXPECT_LT(peak - before, 300LL << 20);
+  EXPECT_EQ(api.Get("/healthz").status, 200);
+  Reply list = api.Get("/api/v1/datasets");
+  ASSERT_EQ(list.status, 200) << list.body;
+  EXPECT_EQ(list.doc["datasets"].size(), 1u);
+  EXPECT_EQ(MatImportChildren(server->pid()), 0);
+}
+
+// A child past its wall-clock deadline is killed and reaped; the upload is refused (400, "time")
+// and the server goes on serving. The test-only variable makes the child sleep; a hidden option
+// sets the deadline to 1 s.
+TEST(MatUploadLimits, ImportPastItsDeadlineIsKilled) {
+  TempDir dir;
+  ServerOptions o{0, {"--mat-import-seconds", "1"}};
+  o.env = {"JOINTLAB_TEST_MAT_IMPORT_SLEEP=60"};
+  auto server = Server::Start(dir.path(), o);
+  ASSERT_TRUE(server) << "the server did not start";
+  Api api(server->port());
+  const std::string mat =
+      ReadBytes(std::string(JOINTLAB_SOURCE_DIR) + "/tests/data/emps/DATA_EMPS.mat");
+  Reply r =
+      api.Post("/api/v1/datasets?format=mat&t=t&u=qg&y=qm&unit=m", mat, "application/octet-stream");
+  ASSERT_EQ(r.status, 400) << r.body;
+  EXPECT_EQ(r.doc["error"]["code"], "invalid_dataset") << r.body;
+  const std::string msg = r.doc["error"]["message"];
+  EXPECT_NE(msg.find("within the limits"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("time"), std::string::npos) << msg;
+  EXPECT_EQ(api.Get("/healthz").status, 200);
+  Reply list = api.Get("/api/v1/datasets");
+  ASSERT_EQ(list.status, 200) << list.body;
+  EXPECT_EQ(list.doc["datasets"].size(), 0u);
+  EXPECT_EQ(MatImportChildren(server->pid()), 0);
+}
+
+// At most two imports run at once: a third gets 503 with Retry-After at once instead of waiting.
+TEST(MatUploadLimits, ImportsBeyondTheLimitGet503) {
+  TempDir dir;
+  ServerOptions o{0, {"--mat-import-seconds", "5"}};
+  o.env = {"JOINTLAB_TEST_MAT_IMPORT_SLEEP=60"};
+  auto server = Server::Start(dir.path(), o);
+  ASSERT_TRUE(server) << "the server did not start";
+  const std::string mat =
+      ReadBytes(std::string(JOINTLAB_SOURCE_DIR) + "/tests/data/emps/DATA_EMPS.mat");
+  const std::string path = "/api/v1/datasets?format=mat&t=t&u=qg&y=qm&unit=m";
+  std::vector<int> statuses(2, 0);
+  std::vector<std::thread> slow;
+  for (int i = 0; i < 2; ++i)
+    slow.emplace_back([&, i] {
+      Api api(server->port());
+      statuses[static_cast<size_t>(i)] = api.Post(path, mat, "application/octet-stream").status;
+    });
+  // Both imports hold their slots while their processes live.
+  const bool both = WaitFor([&] { return MatImportChildren(server->pid()) == 2; }, 30);
+  Api api(server->port());
+  Reply third = api.Post(path, mat, "application/octet-stream");
+  for (std::thread& t : slow) t.join();
+  ASSERT_TRUE(both) << "two imports did not start";
+  EXPECT_EQ(third.status, 503) << third.body;
+  EXPECT_EQ(third.header("Retry-After"), "1");
+  EXPECT_EQ(third.doc["error"]["code"], "unavailable") << third.body;
+  EXPECT_EQ(statuses, (std::vector<int>{400, 400}));
+  EXPECT_EQ(api.Get("/healthz").status, 200);
+  EXPECT_EQ(MatImportChildren(server->pid()), 0);
 }
 
 }  // namespace

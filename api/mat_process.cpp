@@ -1,0 +1,202 @@
+// Spawning `jointlab mat-import`, feeding it and reading its answer under a deadline
+// (mat_process.h). posix_spawn, never fork: the server has many threads.
+#include "mat_process.h"
+
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <thread>
+#include <vector>
+
+#include "jointlab/matfile/mat_frame.h"
+
+extern char** environ;
+
+namespace jointlab::api {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+class Fd {
+ public:
+  Fd() = default;
+  ~Fd() { Close(); }
+  Fd(const Fd&) = delete;
+  Fd& operator=(const Fd&) = delete;
+  int& get() { return fd_; }
+  void Close() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+
+ private:
+  int fd_ = -1;
+};
+
+}  // namespace
+
+Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::string_view bytes,
+                                             const matfile::MatSelection& sel) {
+  if (o.exe.empty() || o.memory_mb == 0 || !(o.seconds > 0))
+    return Status(StatusCode::kInternal, "the MAT import's child process is not configured");
+  const double cpu = o.cpu_seconds > 0 ? o.cpu_seconds : std::max(1.0, o.seconds * 2 / 3);
+  const std::string head = matfile::EncodeMatRequestHead(bytes.size(), sel);
+  const size_t max_result = matfile::MaxMatResultBytes(sel.max_samples);
+
+  int in[2], out[2];
+  if (::pipe2(in, O_CLOEXEC) != 0)
+    return Status(StatusCode::kUnavailable, std::string("pipe: ") + std::strerror(errno));
+  Fd in_r, in_w, out_r, out_w;
+  in_r.get() = in[0];
+  in_w.get() = in[1];
+  if (::pipe2(out, O_CLOEXEC) != 0)
+    return Status(StatusCode::kUnavailable, std::string("pipe: ") + std::strerror(errno));
+  out_r.get() = out[0];
+  out_w.get() = out[1];
+
+  // Everything the child needs is made here; it inherits stderr (the server's log) and no other
+  // descriptor of the server, an empty signal mask and default dispositions.
+  std::vector<std::string> args = {
+      "jointlab",       "mat-import",
+      "--memory-mb",    std::to_string(o.memory_mb),
+      "--cpu-seconds",  std::to_string(static_cast<long long>(std::ceil(cpu))),
+      "--file-bytes",   std::to_string(std::max<size_t>(1, sel.max_bytes)),
+      "--result-bytes", std::to_string(max_result)};
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawnattr_t attr;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawnattr_init(&attr);
+  posix_spawn_file_actions_adddup2(&fa, in_r.get(), 0);
+  posix_spawn_file_actions_adddup2(&fa, out_w.get(), 1);
+  posix_spawn_file_actions_addclosefrom_np(&fa, 3);
+  sigset_t none, all;
+  sigemptyset(&none);
+  sigfillset(&all);
+  posix_spawnattr_setsigmask(&attr, &none);
+  posix_spawnattr_setsigdefault(&attr, &all);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+  pid_t pid = -1;
+  const int err = ::posix_spawn(&pid, o.exe.c_str(), &fa, &attr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  posix_spawnattr_destroy(&attr);
+  if (err != 0)
+    return Status(StatusCode::kUnavailable,
+                  "the MAT import's process cannot be started: " + std::string(std::strerror(err)));
+  in_r.Close();
+  out_w.Close();
+  ::fcntl(in_w.get(), F_SETFL, ::fcntl(in_w.get(), F_GETFL) | O_NONBLOCK);
+  ::fcntl(out_r.get(), F_SETFL, ::fcntl(out_r.get(), F_GETFL) | O_NONBLOCK);
+
+  // Write the request and read the result at once (the child may answer before it has read
+  // everything), until its stdout ends, the result is too long or the deadline passes.
+  const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                           std::chrono::duration<double>(o.seconds));
+  size_t sent = 0;
+  const size_t total = head.size() + bytes.size();
+  std::string result;
+  bool timed_out = false, too_long = false;
+  char buf[1 << 16];
+  while (out_r.get() >= 0) {
+    const auto left = deadline - Clock::now();
+    if (left <= Clock::duration::zero()) {
+      timed_out = true;
+      break;
+    }
+    pollfd fds[2];
+    nfds_t n = 0;
+    fds[n++] = {out_r.get(), POLLIN, 0};
+    if (in_w.get() >= 0) fds[n++] = {in_w.get(), POLLOUT, 0};
+    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(left).count() + 1;
+    const int pr = ::poll(fds, n, static_cast<int>(std::min<long long>(ms, 1000)));
+    if (pr < 0 && errno != EINTR) break;
+    if (pr <= 0) continue;
+    if (n > 1 && (fds[1].revents & (POLLOUT | POLLERR | POLLHUP))) {
+      const char* p = sent < head.size() ? head.data() + sent : bytes.data() + (sent - head.size());
+      const size_t len = sent < head.size() ? head.size() - sent : total - sent;
+      const ssize_t w = len == 0 ? 0 : ::write(in_w.get(), p, std::min<size_t>(len, 1 << 20));
+      if (w > 0) sent += static_cast<size_t>(w);
+      if ((w < 0 && errno != EAGAIN && errno != EINTR) || sent == total)
+        in_w.Close();  // all sent, or the child stopped reading (EPIPE): its answer says why
+    }
+    if (fds[0].revents & (POLLIN | POLLERR | POLLHUP)) {
+      for (;;) {
+        const ssize_t r = ::read(out_r.get(), buf, sizeof buf);
+        if (r > 0) {
+          if (result.size() + static_cast<size_t>(r) > max_result) {
+            too_long = true;
+            break;
+          }
+          result.append(buf, static_cast<size_t>(r));
+          continue;
+        }
+        if (r == 0 || (errno != EAGAIN && errno != EINTR)) out_r.Close();
+        break;
+      }
+      if (too_long) break;
+    }
+  }
+  in_w.Close();
+  out_r.Close();
+
+  // Reap it: at once when it is to be stopped, else once it exits (within the deadline). The
+  // supervisor reaps its workers' pids only, so this status is ours; the answer is still what
+  // the child wrote (mat-import writes a frame for every way its worker ends).
+  int ws = 0;
+  bool reaped = false;
+  const auto reap = [&](int flags) {
+    for (;;) {
+      const pid_t w = ::waitpid(pid, &ws, flags);
+      if (w == pid) reaped = true;
+      if (w == pid || (w < 0 && errno != EINTR) || w == 0) return w != 0;
+    }
+  };
+  if (timed_out || too_long) {
+    ::kill(pid, SIGKILL);
+    reap(0);
+  } else {
+    while (!reap(WNOHANG)) {
+      if (Clock::now() >= deadline) {
+        timed_out = true;
+        ::kill(pid, SIGKILL);
+        reap(0);
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  }
+  char secs[32];
+  std::snprintf(secs, sizeof secs, "%g", o.seconds);
+  if (timed_out)
+    return matfile::MatLimitError("time: the import ran past its limit of " + std::string(secs) +
+                                  " s and was stopped");
+  if (too_long)
+    return Status(StatusCode::kInternal, "the MAT import's result is longer than " +
+                                             std::to_string(max_result) + " bytes");
+  if (result.empty()) {
+    if (reaped && WIFEXITED(ws))
+      return Status(StatusCode::kInternal, "the MAT import's process exited with status " +
+                                               std::to_string(WEXITSTATUS(ws)) +
+                                               " without an answer");
+    return matfile::MatLimitError(
+        "memory or a damaged file: the import's process was ended" +
+        (reaped && WIFSIGNALED(ws) ? " by signal " + std::to_string(WTERMSIG(ws)) : std::string()) +
+        " without an answer");
+  }
+  auto r = matfile::DecodeMatResult(result, sel.max_samples);
+  std::string().swap(result);
+  return r;
+}
+
+}  // namespace jointlab::api

@@ -1,0 +1,62 @@
+// The framing of a MAT import run in a child process (`jointlab mat-import`, which the API
+// spawns for every MAT upload): the request the parent writes to the child's stdin and the
+// result the child writes to its stdout. Pure bytes in, bytes out: no process, pipe or file.
+//
+// Every integer is little-endian; a string is a u32 length and its bytes; a double is the
+// IEEE 754 binary64 bit pattern as a u64.
+//   request: "JLMATRQ1", str t, str u, str y, f64 dt, u64 max_bytes, u64 max_samples,
+//            u64 max_variable_bytes, u64 n, then the n bytes of the MAT file (nothing after)
+//   result:  "JLMATRS1", u8 1, f64 dt, str description, u64 n, then n doubles each of t, u, y
+//            "JLMATRS1", u8 0, u32 StatusCode, str field, str message
+#pragma once
+
+#include <cstddef>
+#include <string>
+#include <string_view>
+
+#include "jointlab/matfile/mat_import.h"
+#include "jointlab/status.h"
+
+namespace jointlab::matfile {
+
+/// A decoded request: the selection and the MAT file's bytes (a view into the frame).
+struct MatRequest {
+  MatSelection sel;
+  std::string_view bytes;
+};
+
+/// The exit status of a `jointlab mat-import` child that ran out of memory (its address-space
+/// limit): it writes no result.
+constexpr int kMatImportExitOutOfMemory = 4;
+
+/// The error of an import stopped by a limit, kInvalidArgument on "": "the MAT file could not be
+/// read within the limits of an import: " + `which` (time: ..., memory: ...).
+Status MatLimitError(const std::string& which);
+
+/// The request frame of `bytes` and `sel`.
+std::string EncodeMatRequest(std::string_view bytes, const MatSelection& sel);
+
+/// The request frame without its last part, the `n` bytes of the MAT file (a writer that sends
+/// them from where they are, without a copy).
+std::string EncodeMatRequestHead(size_t n, const MatSelection& sel);
+
+/// The largest request frame of a MAT file of at most `max_file_bytes` bytes.
+size_t MaxMatRequestBytes(size_t max_file_bytes);
+
+/// Reads a request frame; kInvalidArgument when it is truncated, has bytes after its end, is not
+/// one, or its MAT file is longer than `max_file_bytes` (also its selection's max_bytes).
+Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatRequest& out);
+
+/// The result frame of an import: the signals, or the error (its code, field and message).
+std::string EncodeMatResult(const Result<MatSignals>& r);
+
+/// The largest result frame of signals of at most `max_samples` samples each and a description
+/// of at most 64 KiB: what a reader of the child's stdout needs to accept.
+size_t MaxMatResultBytes(size_t max_samples);
+
+/// Reads a result frame: the signals, or the error it carries. A frame that is truncated, has
+/// bytes after its end, is not one, or holds more than `max_samples` samples per signal gives
+/// kInternal (the child misbehaved) naming what was wrong.
+Result<MatSignals> DecodeMatResult(std::string_view frame, size_t max_samples);
+
+}  // namespace jointlab::matfile
