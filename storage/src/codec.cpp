@@ -110,35 +110,46 @@ Result<std::vector<std::string>> DecodeColumns(const std::string& text, const st
   return out;
 }
 
-// The cursor is "<16 hex digits of the double's bits>.<id>".
-std::string EncodeCursor(double created_at, const std::string& id) {
-  uint64_t bits = 0;
-  std::memcpy(&bits, &created_at, 8);
+std::string HexDigits(uint64_t bits, int digits) {
   static const char kHex[] = "0123456789abcdef";
-  std::string out(16, '0');
-  for (int i = 15; i >= 0; --i) {
+  std::string out(static_cast<size_t>(digits), '0');
+  for (int i = digits - 1; i >= 0; --i) {
     out[static_cast<size_t>(i)] = kHex[bits & 15U];
     bits >>= 4;
   }
-  return out + "." + id;
+  return out;
 }
 
-Status DecodeCursor(const std::string& cursor, double* created_at, std::string* id) {
-  const Status bad = Status::Invalid("cursor", "malformed page cursor");
-  if (cursor.size() < 18 || cursor.size() > 200 || cursor[16] != '.') return bad;
-  uint64_t bits = 0;
-  for (size_t i = 0; i < 16; ++i) {
-    const char c = cursor[i];
+bool ParseHexDigits(const std::string& s, size_t from, int digits, uint64_t& bits) {
+  if (s.size() < from + static_cast<size_t>(digits)) return false;
+  bits = 0;
+  for (size_t i = from; i < from + static_cast<size_t>(digits); ++i) {
+    const char c = s[i];
     uint64_t v = 0;
     if (c >= '0' && c <= '9') {
       v = static_cast<uint64_t>(c - '0');
     } else if (c >= 'a' && c <= 'f') {
       v = static_cast<uint64_t>(c - 'a' + 10);
     } else {
-      return bad;
+      return false;
     }
     bits = (bits << 4) | v;
   }
+  return true;
+}
+
+// The cursor is "<16 hex digits of the double's bits>.<id>".
+std::string EncodeCursor(double created_at, const std::string& id) {
+  uint64_t bits = 0;
+  std::memcpy(&bits, &created_at, 8);
+  return HexDigits(bits, 16) + "." + id;
+}
+
+Status DecodeCursor(const std::string& cursor, double* created_at, std::string* id) {
+  const Status bad = Status::Invalid("cursor", "malformed page cursor");
+  if (cursor.size() < 18 || cursor.size() > 200 || cursor[16] != '.') return bad;
+  uint64_t bits = 0;
+  if (!ParseHexDigits(cursor, 0, 16, bits)) return bad;
   double t = 0;
   std::memcpy(&t, &bits, 8);
   if (!std::isfinite(t)) return bad;

@@ -35,6 +35,12 @@ std::string EncodeColumns(const std::vector<std::string>& columns);
 /// The inverse of EncodeColumns; kInternal naming `what` for anything else.
 Result<std::vector<std::string>> DecodeColumns(const std::string& text, const std::string& what);
 
+/// `digits` lowercase hex digits of the low bits of `bits`, most significant first.
+std::string HexDigits(uint64_t bits, int digits);
+/// The value of s[from, from + digits) as lowercase hex; false when a character is not one or
+/// s is too short.
+bool ParseHexDigits(const std::string& s, size_t from, int digits, uint64_t& bits);
+
 /// Opaque ListJobs cursor for the key (created_at, id).
 std::string EncodeCursor(double created_at, const std::string& id);
 /// The key of a cursor; kInvalidArgument (field "cursor") when malformed.

@@ -81,34 +81,6 @@ uint32_t Fnv1a(const std::string& s) {
   return h;
 }
 
-std::string Hex(uint64_t bits, int digits) {
-  static const char kHex[] = "0123456789abcdef";
-  std::string out(static_cast<size_t>(digits), '0');
-  for (int i = digits - 1; i >= 0; --i) {
-    out[static_cast<size_t>(i)] = kHex[bits & 15U];
-    bits >>= 4;
-  }
-  return out;
-}
-
-bool ParseHex(const std::string& s, size_t from, int digits, uint64_t& bits) {
-  if (s.size() < from + static_cast<size_t>(digits)) return false;
-  bits = 0;
-  for (size_t i = from; i < from + static_cast<size_t>(digits); ++i) {
-    const char c = s[i];
-    uint64_t v = 0;
-    if (c >= '0' && c <= '9') {
-      v = static_cast<uint64_t>(c - '0');
-    } else if (c >= 'a' && c <= 'f') {
-      v = static_cast<uint64_t>(c - 'a' + 10);
-    } else {
-      return false;
-    }
-    bits = (bits << 4) | v;
-  }
-  return true;
-}
-
 bool IsIdText(const std::string& s) {
   if (s.empty() || s.size() > 64) return false;
   for (char c : s)
@@ -126,11 +98,12 @@ struct MetricCursor {
 
 std::string EncodeMetricCursor(const JobFilter& f, bool has_value, double value,
                                const std::string& id) {
-  std::string out = std::string("m") + (f.ascending ? "a" : "d") + Hex(Fnv1a(f.sort_metric), 8);
+  std::string out =
+      std::string("m") + (f.ascending ? "a" : "d") + HexDigits(Fnv1a(f.sort_metric), 8);
   if (has_value) {
     uint64_t bits = 0;
     std::memcpy(&bits, &value, 8);
-    out += "v" + Hex(bits, 16);
+    out += "v" + HexDigits(bits, 16);
   } else {
     out += "n";
   }
@@ -144,13 +117,13 @@ Status DecodeMetricCursor(const JobFilter& f, MetricCursor& c) {
   if (s[1] != (f.ascending ? 'a' : 'd'))
     return Status::Invalid("cursor", "belongs to a list in the other order");
   uint64_t hash = 0;
-  if (!ParseHex(s, 2, 8, hash)) return bad;
+  if (!ParseHexDigits(s, 2, 8, hash)) return bad;
   if (hash != Fnv1a(f.sort_metric))
     return Status::Invalid("cursor", "belongs to a list sorted by another metric");
   size_t at = 10;
   if (s[at] == 'v') {
     uint64_t bits = 0;
-    if (!ParseHex(s, at + 1, 16, bits)) return bad;
+    if (!ParseHexDigits(s, at + 1, 16, bits)) return bad;
     std::memcpy(&c.value, &bits, 8);
     if (std::isnan(c.value)) return bad;
     c.has_value = true;
