@@ -527,13 +527,16 @@ TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   EXPECT_EQ(j["id"], id);
   EXPECT_TRUE(j["key_metrics"].contains("tracking_max_error_deg")) << j.dump();
   EXPECT_EQ(j["thresholds_passed"], true);
-  const std::string run = api_->SubmitOk(LongIdentify("progress"));
+  // The RKNN alone: with `auto` a worker of one thread fits the grey-box model first, whose
+  // progress counts to its own total (JobDocumentTest.ProgressFractionUsesTheWorkersTotal).
+  json long_rknn = LongIdentify("progress");
+  long_rknn["rknn"]["structure"] = "rknn";
+  const std::string run = api_->SubmitOk(long_rknn);
   const json running = api_->WaitJob(run, [](const json& d) {
     // (its plant run reports first, as phase "simulate" with its control periods)
-    // (the grey-box fit reports beside it, of its own count, until it ends)
     return d.value("status", "") == "running" && d["progress"].is_object() &&
            d["progress"].value("phase", "") == "identify" &&
-           d["progress"].value("stage", "") == "RKNN" && d["progress"].value("iteration", 0) > 0;
+           d["progress"].value("iteration", 0) > 0;
   });
   EXPECT_EQ(running["progress"]["total"], 100000) << running.dump();
   EXPECT_GT(running["progress"]["fraction"].get<double>(), 0.0);
