@@ -221,10 +221,12 @@ std::string ConditionSql(Builder& b, const JobCondition& c) {
                   : "json_type(d.spec_json, " + b.Text(path) + ")";
   };
   auto numeric = [&](double x) {
-    const std::string is_number =
-        b.Pg() ? type() + " = 'number'" : type() + " IN ('integer', 'real')";
-    const std::string value = b.Pg() ? "(" + node() + ")::numeric::float8" : node();
-    return "(" + is_number + " AND " + value + op + b.Real(x) + ")";
+    // PostgreSQL does not promise to test the type first in an AND: the cast of a text to a
+    // number is only reached under the CASE (else NULL, which matches nothing).
+    if (b.Pg())
+      return "(CASE WHEN " + type() + " = 'number' THEN (" + node() + ")::numeric::float8 END" +
+             op + b.Real(x) + ")";
+    return "(" + type() + " IN ('integer', 'real') AND " + node() + op + b.Real(x) + ")";
   };
   switch (c.literal) {
     case L::kNumber:
