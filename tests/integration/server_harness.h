@@ -30,6 +30,8 @@
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
+#include "../support/temp_dir.h"
+
 namespace jltest {
 
 namespace fs = std::filesystem;
@@ -79,23 +81,6 @@ inline bool HoldsFor(double seconds, const std::function<bool()>& pred, double s
   }
   return pred();
 }
-
-/// A fresh directory under the system temp dir, removed by the destructor.
-class TempDir {
- public:
-  TempDir() {
-    std::string tmpl = (fs::temp_directory_path() / "jointlab_it_XXXXXX").string();
-    path_ = ::mkdtemp(tmpl.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
 
 /// Options of a server started by a test.
 struct ServerOptions {

@@ -3,6 +3,8 @@
 // benchmark's own file against its CSV.
 #include "jointlab/matfile/mat_import.h"
 
+#include "support/temp_dir.h"
+
 #include <stdlib.h>
 #include <unistd.h>
 
@@ -33,22 +35,7 @@ struct VarFreer {
 };
 using VarPtr = std::unique_ptr<matvar_t, VarFreer>;
 
-// A fresh directory, removed with everything in it by the destructor.
-class TempDir {
- public:
-  TempDir() {
-    std::string tmpl = (fs::temp_directory_path() / "jointlab_mat_test_XXXXXX").string();
-    path_ = ::mkdtemp(tmpl.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
+using jltest::TempDir;
 
 std::string ReadFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
