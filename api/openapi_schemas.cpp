@@ -564,7 +564,10 @@ void AddDatasetSchemas(json& s) {
               {"description", "deleted jobs with their results, newest first"}}},
             {"datasets", {{"type", "array"}, {"items", str}}}}}}},
         {"freed_bytes",
-         {{"type", "integer"}, {"description", "file space given back (incremental vacuum)"}}}}}};
+         {{"type", "integer"},
+          {"description",
+           "bytes of the database pages the deletion freed: given back to the file system "
+           "(incremental vacuum) or reused by what was written meanwhile; 0 on PostgreSQL"}}}}}};
   s["Health"] = {{"type", "object"}, {"properties", {{"status", str}, {"version", str}}}};
 }
 

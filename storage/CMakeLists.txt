@@ -6,6 +6,7 @@ jl_require_pkg(LIBPQ libpq libpq-dev)
 add_library(jointlab_storage STATIC
   src/codec.cpp
   src/job_query.cpp
+  src/chunks.cpp
   src/lifecycle.cpp
   src/migrations.cpp
   src/records.cpp

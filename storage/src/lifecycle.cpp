@@ -1,5 +1,6 @@
 #include "lifecycle.h"
 
+#include "chunks.h"
 #include "store_checks.h"
 
 #include <algorithm>
@@ -112,6 +113,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
       std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
       return d;
     }
+    ST_ASSIGN_OR_RETURN(const int64_t free_before, FreePages(db));
     // Children before parents or not: the parent reference is checked at commit.
     JL_RETURN_IF_ERROR(db.Exec("PRAGMA defer_foreign_keys = ON"));
     for (const std::string& id : d.jobs) {
@@ -122,23 +124,18 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
       ST_ASSIGN_OR_RETURN(Query q, db.Prepare("DELETE FROM datasets WHERE id = ?1"));
       JL_RETURN_IF_ERROR(q.Bind(1, id).Run());
     }
+    ST_ASSIGN_OR_RETURN(const int64_t free_after, FreePages(db));
     JL_RETURN_IF_ERROR(txn.Commit());
+    ST_ASSIGN_OR_RETURN(const int64_t page, PragmaInt(db, "page_size"));
+    d.freed_bytes = std::max<int64_t>(0, free_after - free_before) * page;
   }
   // Newest first (ids sort by creation time): the order in which a client would have had to
   // delete them one by one, referrers before what they refer to.
   std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
-  ST_ASSIGN_OR_RETURN(d.freed_bytes, IncrementalVacuum(db));
+  // The rows are gone; their chunks and pages go in short steps (chunks.h).
+  ST_ASSIGN_OR_RETURN(const ChunkCollection c, CollectOrphanChunks(db));
+  d.freed_bytes += c.freed_bytes;
   return d;
-}
-
-Result<int64_t> IncrementalVacuum(Db& db) {
-  ST_ASSIGN_OR_RETURN(const int64_t mode, PragmaInt(db, "auto_vacuum"));
-  if (mode != 2) return int64_t{0};
-  ST_ASSIGN_OR_RETURN(const int64_t page, PragmaInt(db, "page_size"));
-  ST_ASSIGN_OR_RETURN(const int64_t before, PragmaInt(db, "page_count"));
-  JL_RETURN_IF_ERROR(db.Exec("PRAGMA incremental_vacuum"));
-  ST_ASSIGN_OR_RETURN(const int64_t after, PragmaInt(db, "page_count"));
-  return (before - after) * page;
 }
 
 Status ConvertToIncrementalVacuum(Db& db) {

@@ -15,14 +15,11 @@ namespace jointlab::storage::internal {
 Result<std::vector<std::string>> ReferrerIds(Db& db, const std::string& id);
 
 /// Deletes the job `job_id` (or, when `dataset_id` is not empty, that dataset) as
-/// Store::DeleteJob / DeleteDataset say, in one transaction, then runs the incremental vacuum
-/// (`dry_run`: only says what would go).
+/// Store::DeleteJob / DeleteDataset say, in one transaction, then deletes the chunks of what
+/// went and runs the incremental vacuum in short steps (CollectOrphanChunks; `dry_run`: only
+/// says what would go).
 Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
                                      const std::string& dataset_id, bool cascade, bool dry_run);
-
-/// PRAGMA incremental_vacuum; returns the bytes given back (0 when auto_vacuum is not
-/// incremental).
-Result<int64_t> IncrementalVacuum(Db& db);
 
 /// A database created before incremental vacuum was the default (auto_vacuum NONE) is
 /// converted (auto_vacuum = INCREMENTAL, then VACUUM). Best effort: a failure (busy, disk full)

@@ -159,6 +159,25 @@ INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind)
     AND substr(t.value, 1, instr(t.value, '/') - 1) IN (SELECT id FROM jobs WHERE id <> d.job_id);
 )sql";
 
+// Arrays larger than 4 MiB in 1 MiB chunks (chunks.h), so that deleting one never holds the
+// write lock for long. Rows of before keep their data inline (chunk_set NULL).
+constexpr const char* kSchemaV6 = R"sql(
+CREATE TABLE chunk_sets (
+  id    INTEGER PRIMARY KEY AUTOINCREMENT,
+  bytes INTEGER NOT NULL
+);
+CREATE TABLE chunks (
+  set_id INTEGER NOT NULL,
+  seq    INTEGER NOT NULL,
+  data   BLOB NOT NULL,
+  PRIMARY KEY (set_id, seq)
+);
+ALTER TABLE trajectories ADD COLUMN chunk_set INTEGER;
+ALTER TABLE datasets ADD COLUMN chunk_set INTEGER;
+CREATE INDEX trajectories_by_chunk_set ON trajectories (chunk_set) WHERE chunk_set IS NOT NULL;
+CREATE INDEX datasets_by_chunk_set ON datasets (chunk_set) WHERE chunk_set IS NOT NULL;
+)sql";
+
 }  // namespace
 
 const char* JobRefsInsertSql() {
@@ -181,6 +200,7 @@ const std::vector<Migration>& Migrations() {
       {3, "job documents apart from the jobs row", kSchemaV3},
       {4, "jobs.error_code", kSchemaV4},
       {5, "job references (datasets and models a job's spec names)", kSchemaV5},
+      {6, "large arrays in chunks", kSchemaV6},
   };
   return kAll;
 }

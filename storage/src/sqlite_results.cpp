@@ -10,8 +10,9 @@ namespace jointlab::storage::internal {
 Result<Trajectory> SqliteStore::GetTrajectory(const std::string& job_id, const std::string& name) {
   return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT dt, n_columns, n_rows, columns, data "
-                                              "FROM trajectories WHERE job_id = ?1 AND name = ?2"));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("SELECT dt, n_columns, n_rows, columns, data, chunk_set "
+                                     "FROM trajectories WHERE job_id = ?1 AND name = ?2"));
     q.Bind(1, job_id).Bind(2, name);
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
     if (!row) return MissingPart(job_id, "trajectory '" + name + "'");
@@ -19,8 +20,9 @@ Result<Trajectory> SqliteStore::GetTrajectory(const std::string& job_id, const s
     t.job_id = job_id;
     t.name = name;
     t.dt = q.Real(0);
-    JL_RETURN_IF_ERROR(ReadArray(q, 1, 2, 3, 4, "trajectory '" + name + "' of job " + job_id,
-                                 &t.columns, &t.rows, &t.data));
+    JL_RETURN_IF_ERROR(ReadArray(q, 1, 2, 3, 4, 5, *db_,
+                                 "trajectory '" + name + "' of job " + job_id, &t.columns, &t.rows,
+                                 &t.data));
     return t;
   });
 }
@@ -30,17 +32,30 @@ Result<std::vector<double>> SqliteStore::ReadTrajectoryColumn(const std::string&
                                                               int64_t first_row, int64_t count) {
   return Guard<Result<std::vector<double>>>([&]() -> Result<std::vector<double>> {
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT rowid, n_columns, n_rows, length(data) "
-                                              "FROM trajectories WHERE job_id = ?1 AND name = ?2"));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("SELECT t.rowid, t.n_columns, t.n_rows, coalesce(s.bytes, "
+                                     "length(t.data)), t.chunk_set FROM trajectories t LEFT JOIN "
+                                     "chunk_sets s ON s.id = t.chunk_set WHERE t.job_id = ?1 AND "
+                                     "t.name = ?2"));
     q.Bind(1, job_id).Bind(2, name);
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
     if (!row) return MissingPart(job_id, "trajectory '" + name + "'");
     const int64_t rowid = q.Int(0), cols = q.Int(1), rows = q.Int(2), bytes = q.Int(3);
+    const bool chunked = !q.IsNull(4);
+    const int64_t chunk_set = chunked ? q.Int(4) : 0;
+    const std::string what = "trajectory '" + name + "' of job " + job_id;
     int64_t n = 0;
-    JL_RETURN_IF_ERROR(CheckTrajectorySlice("trajectory '" + name + "' of job " + job_id, cols,
-                                            rows, bytes, column, first_row, count, n));
+    JL_RETURN_IF_ERROR(CheckTrajectorySlice(what, cols, rows, bytes, column, first_row, count, n));
     std::vector<double> out(static_cast<size_t>(n));
     if (n == 0) return out;
+    if (chunked) {  // only the chunks that hold the slice are read
+      std::vector<uint8_t> buf(static_cast<size_t>(n) * 8);
+      JL_RETURN_IF_ERROR(ReadChunks(*db_, chunk_set,
+                                    static_cast<size_t>(column * rows + first_row) * 8, buf.size(),
+                                    buf.data(), what));
+      ST_ASSIGN_OR_RETURN(out, DecodeFloat64(buf.data(), buf.size(), n, what));
+      return out;
+    }
     // Incremental blob I/O: only the bytes asked for leave the database file.
     sqlite3_blob* blob = nullptr;
     int rc = sqlite3_blob_open(db_->raw(), "main", "trajectories", "data", rowid, 0, &blob);
@@ -72,8 +87,9 @@ Result<std::vector<Trajectory>> SqliteStore::ListTrajectories(const std::string&
       t.job_id = job_id;
       t.name = q.Text(0);
       t.dt = q.Real(1);
-      JL_RETURN_IF_ERROR(ReadArray(q, 2, 3, 4, -1, "trajectory '" + t.name + "' of job " + job_id,
-                                   &t.columns, &t.rows, nullptr));
+      JL_RETURN_IF_ERROR(ReadArray(q, 2, 3, 4, -1, -1, *db_,
+                                   "trajectory '" + t.name + "' of job " + job_id, &t.columns,
+                                   &t.rows, nullptr));
       out.push_back(std::move(t));
     }
     return out;
@@ -194,8 +210,9 @@ Result<Dataset> SqliteStore::CreateDataset(Dataset d) {
 Result<Dataset> SqliteStore::GetDataset(const std::string& dataset_id) {
   return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
     JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT name, dt, created_at, n_columns, n_rows, "
-                                              "columns, data, unit FROM datasets WHERE id = ?1"));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("SELECT name, dt, created_at, n_columns, n_rows, columns, "
+                                     "data, unit, chunk_set FROM datasets WHERE id = ?1"));
     q.Bind(1, dataset_id);
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
     if (!row) return NotFound("dataset " + dataset_id);
@@ -206,7 +223,7 @@ Result<Dataset> SqliteStore::GetDataset(const std::string& dataset_id) {
     d.created_at = q.Real(2);
     d.unit = q.Text(7);
     JL_RETURN_IF_ERROR(
-        ReadArray(q, 3, 4, 5, 6, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
+        ReadArray(q, 3, 4, 5, 6, 8, *db_, "dataset " + dataset_id, &d.columns, &d.rows, &d.data));
     return d;
   });
 }
@@ -227,7 +244,7 @@ Result<std::vector<Dataset>> SqliteStore::ListDatasets() {
       d.created_at = q.Real(3);
       d.unit = q.Text(7);
       JL_RETURN_IF_ERROR(
-          ReadArray(q, 4, 5, 6, -1, "dataset " + d.id, &d.columns, &d.rows, nullptr));
+          ReadArray(q, 4, 5, 6, -1, -1, *db_, "dataset " + d.id, &d.columns, &d.rows, nullptr));
       out.push_back(std::move(d));
     }
     return out;
@@ -309,9 +326,19 @@ Status SqliteStore::ImportDataset(const Dataset& d) {
 
 Status SqliteStore::InsertDataset(const Dataset& d) {
   const Float64Bytes bytes(d.data);
-  ST_ASSIGN_OR_RETURN(
-      Query q, db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, n_columns, n_rows, "
-                            "columns, data, unit) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
+  const bool chunked = bytes.size > kInlineBytes;
+  int64_t chunk_set = 0;
+  if (chunked) {
+    ST_ASSIGN_OR_RETURN(chunk_set, WriteChunks(*db_, bytes.data, bytes.size));
+  }
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO datasets (id, name, dt, created_at, "
+                                            "n_columns, n_rows, columns, data, unit, chunk_set) "
+                                            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)"));
+  if (chunked) {
+    q.Bind(10, chunk_set);
+  } else {
+    q.BindNull(10);
+  }
   q.Bind(1, d.id)
       .Bind(2, d.name)
       .Bind(3, d.dt)
@@ -319,7 +346,7 @@ Status SqliteStore::InsertDataset(const Dataset& d) {
       .Bind(5, static_cast<int64_t>(d.columns.size()))
       .Bind(6, d.rows)
       .Bind(7, internal::EncodeColumns(d.columns))
-      .BindBlobStatic(8, bytes.data, bytes.size)
+      .BindBlobStatic(8, bytes.data, chunked ? 0 : bytes.size)
       .Bind(9, d.unit);
   return q.Run();
 }

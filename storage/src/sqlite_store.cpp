@@ -242,16 +242,26 @@ Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcom
   }
   for (const Trajectory& t : o.trajectories) {
     const Float64Bytes bytes(t.data);
+    const bool chunked = bytes.size > internal::kInlineBytes;
+    int64_t chunk_set = 0;
+    if (chunked) {
+      ST_ASSIGN_OR_RETURN(chunk_set, internal::WriteChunks(*db_, bytes.data, bytes.size));
+    }
     ST_ASSIGN_OR_RETURN(
         Query q, db_->Prepare("INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
-                              "columns, data) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)"));
+                              "columns, data, chunk_set) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)"));
     q.Bind(1, job_id)
         .Bind(2, t.name)
         .Bind(3, t.dt)
         .Bind(4, static_cast<int64_t>(t.columns.size()))
         .Bind(5, t.rows)
         .Bind(6, internal::EncodeColumns(t.columns))
-        .BindBlobStatic(7, bytes.data, bytes.size);
+        .BindBlobStatic(7, bytes.data, chunked ? 0 : bytes.size);
+    if (chunked) {
+      q.Bind(8, chunk_set);
+    } else {
+      q.BindNull(8);
+    }
     JL_RETURN_IF_ERROR(q.Run());
   }
   for (const Model& m : o.models) {

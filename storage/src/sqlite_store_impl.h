@@ -20,6 +20,7 @@
 #include <utility>
 #include <vector>
 
+#include "chunks.h"
 #include "codec.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
@@ -46,9 +47,11 @@ constexpr int kJobColumnCount = 19;
   "id, job_id, kind, structure_json, scaling_json, created_at, n_weights, weights"
 
 // Reads a 2-D array's shape, names and (when data_col >= 0) values, checking that they agree.
+// A chunked array (chunk_col not NULL) is read from its chunks.
 inline Status ReadArray(const Query& q, int n_columns_col, int n_rows_col, int columns_col,
-                        int data_col, const std::string& what, std::vector<std::string>* columns,
-                        int64_t* rows, std::vector<double>* data) {
+                        int data_col, int chunk_col, Db& db, const std::string& what,
+                        std::vector<std::string>* columns, int64_t* rows,
+                        std::vector<double>* data) {
   const int64_t n_columns = q.Int(n_columns_col);
   const int64_t n_rows = q.Int(n_rows_col);
   ST_ASSIGN_OR_RETURN(*columns, internal::DecodeColumns(q.Text(columns_col), what));
@@ -60,7 +63,11 @@ inline Status ReadArray(const Query& q, int n_columns_col, int n_rows_col, int c
                                              " column names is inconsistent");
   }
   *rows = n_rows;
-  if (data_col >= 0) {
+  if (data_col >= 0 && chunk_col >= 0 && !q.IsNull(chunk_col)) {
+    std::vector<uint8_t> bytes(static_cast<size_t>(n) * 8);
+    JL_RETURN_IF_ERROR(ReadChunks(db, q.Int(chunk_col), 0, bytes.size(), bytes.data(), what));
+    ST_ASSIGN_OR_RETURN(*data, internal::DecodeFloat64(bytes.data(), bytes.size(), n, what));
+  } else if (data_col >= 0) {
     const auto blob = q.Blob(data_col);
     ST_ASSIGN_OR_RETURN(*data, internal::DecodeFloat64(blob.first, blob.second, n, what));
   }

@@ -3,7 +3,9 @@
 // deleted, and the space given back.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "migrations.h"
@@ -294,6 +296,109 @@ TEST_F(LifecycleTest, AnOldDatabaseIsConvertedToGiveSpaceBack) {
   if (backend_ == "sqlite") {
     EXPECT_GT(dd->freed_bytes, 2'000'000);
   }
+}
+
+// An array larger than 4 MiB is stored in 1 MiB chunks (so that deleting it never holds the
+// write lock for long): it reads back the same, whole or by slices that cross chunk borders,
+// on both stores.
+TEST_P(AnyLifecycleTest, ALargeTrajectoryAndDatasetReadBackWholeAndBySlices) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  JobOutcome o = SomeOutcome("big");
+  Trajectory& t = o.trajectories[0];
+  t.rows = 400000;  // 2 columns x 400 000 rows = 6.4 MB: seven chunks
+  t.data.resize(static_cast<size_t>(t.rows) * 2);
+  for (size_t i = 0; i < t.data.size(); ++i) t.data[i] = 0.25 * static_cast<double>(i) - 7.0;
+  NewJob j = Job("simulate", "big");
+  auto created = s->CreateJob(j);
+  ASSERT_TRUE(created.ok());
+  clock_.Advance(1.0);
+  const JobRecord run = Claim(*s, "w1");
+  ASSERT_TRUE(s->CompleteJob(run.id, run.attempt, o).ok());
+  auto back = s->GetTrajectory(run.id, "closed_loop");
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(back->rows, t.rows);
+  EXPECT_TRUE(back->data == t.data);
+  // Rows 131 000..131 200 of column 1 start in chunk 3 (byte 4 248 000) and end in chunk 4.
+  for (const auto& [column, first, count] : std::vector<std::tuple<int, int64_t, int64_t>>{
+           {1, 131000, 200}, {0, 0, 400000}, {1, 399990, 10}, {0, 131071, 2}}) {
+    auto slice = s->ReadTrajectoryColumn(run.id, "closed_loop", column, first, count);
+    ASSERT_TRUE(slice.ok()) << slice.status().ToString();
+    ASSERT_EQ(slice->size(), static_cast<size_t>(count));
+    for (int64_t k = 0; k < count; ++k)
+      ASSERT_EQ((*slice)[k], t.data[static_cast<size_t>(column * t.rows + first + k)])
+          << column << " " << first + k;
+  }
+  Dataset d = BigDataset(*s);  // 2.4 MB: inline
+  Dataset big;
+  big.name = "long log";
+  big.dt = 1e-3;
+  big.columns = {"t", "u", "y"};
+  big.rows = 250000;  // 6 MB
+  big.data.resize(static_cast<size_t>(big.rows) * 3);
+  for (size_t i = 0; i < big.data.size(); ++i)
+    big.data[i] = std::sin(1e-3 * static_cast<double>(i));
+  auto stored = s->CreateDataset(big);
+  ASSERT_TRUE(stored.ok()) << stored.status().ToString();
+  auto read = s->GetDataset(stored->id);
+  ASSERT_TRUE(read.ok()) << read.status().ToString();
+  EXPECT_TRUE(read->data == big.data);
+  EXPECT_EQ(s->GetDataset(d.id)->data.size(), d.data.size());
+  if (backend_ == "sqlite") {
+    EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "13");  // 7 + 6
+    EXPECT_EQ(RawQuery("SELECT count(*) FROM trajectories WHERE chunk_set IS NOT NULL"), "1");
+  }
+  auto gone = s->DeleteJob(run.id, false);
+  ASSERT_TRUE(gone.ok()) << gone.status().ToString();
+  auto gone_d = s->DeleteDataset(stored->id, false);
+  ASSERT_TRUE(gone_d.ok()) << gone_d.status().ToString();
+  if (backend_ == "sqlite") {
+    EXPECT_GT(gone->freed_bytes, 6'000'000);
+    EXPECT_GT(gone_d->freed_bytes, 5'500'000);
+    EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "0");
+    EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets"), "0");
+    EXPECT_EQ(RawQuery("PRAGMA freelist_count"), "0");  // and the file gave them back
+  }
+  EXPECT_EQ(s->GetTrajectory(run.id, "closed_loop").status().code(), StatusCode::kNotFound);
+}
+
+// Chunks that no row refers to (a process killed between the deletion of a row and of its
+// chunks) are collected by the next deletion; a missing chunk is an internal error naming the
+// trajectory, never a short read.
+TEST_F(LifecycleTest, OrphanChunksAreCollectedAndAMissingChunkIsNamed) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  JobOutcome o = SomeOutcome("big");
+  o.trajectories[0].rows = 400000;
+  o.trajectories[0].data.assign(800000, 1.5);
+  o.models.clear();
+  std::vector<std::string> ids;
+  for (int i = 0; i < 2; ++i) {
+    auto created = s->CreateJob(Job("simulate", "big"));
+    ASSERT_TRUE(created.ok());
+    clock_.Advance(1.0);
+    const JobRecord run = Claim(*s, "w1");
+    ASSERT_TRUE(s->CompleteJob(run.id, run.attempt, o).ok());
+    ids.push_back(run.id);
+  }
+  ASSERT_EQ(RawQuery("SELECT count(*) FROM chunks"), "14");
+  RawExec(
+      "DELETE FROM chunks WHERE seq = 3 AND set_id = (SELECT chunk_set FROM trajectories "
+      "WHERE job_id = '" +
+      ids[1] + "')");
+  auto broken = s->GetTrajectory(ids[1], "closed_loop");
+  EXPECT_EQ(broken.status().code(), StatusCode::kInternal);
+  EXPECT_NE(broken.status().message().find("chunk 3"), std::string::npos)
+      << broken.status().message();
+  EXPECT_NE(broken.status().message().find(ids[1]), std::string::npos);
+  EXPECT_EQ(s->ReadTrajectoryColumn(ids[1], "closed_loop", 0, 131072 * 3, 5).status().code(),
+            StatusCode::kInternal);
+  EXPECT_TRUE(s->ReadTrajectoryColumn(ids[1], "closed_loop", 0, 0, 5).ok());
+  RawExec("PRAGMA foreign_keys = OFF; DELETE FROM trajectories WHERE job_id = '" + ids[0] + "'");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "13");  // the orphan's 7 are still there
+  ASSERT_TRUE(s->DeleteJob(ids[1], false).ok());
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "0");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets"), "0");
 }
 
 INSTANTIATE_TEST_SUITE_P(Stores, AnyLifecycleTest, ::testing::Values("sqlite", "postgresql"),

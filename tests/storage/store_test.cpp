@@ -90,7 +90,7 @@ TEST_F(StoreTest, MigrationsRecordedAndIdempotentOnReopen) {
     Create(*s);
   }
   EXPECT_EQ(RawQuery("SELECT version, applied_at FROM schema_migrations ORDER BY version"),
-            "1|1234.5\n2|1234.5\n3|1234.5\n4|1234.5\n5|1234.5");
+            "1|1234.5\n2|1234.5\n3|1234.5\n4|1234.5\n5|1234.5\n6|1234.5");
   EXPECT_EQ(RawQuery("PRAGMA journal_mode"), "wal");
   clock_.Set(9999.0);
   for (int i = 0; i < 3; ++i) {

@@ -11,7 +11,7 @@
 namespace jointlab::storage {
 
 /// The newest schema version this build knows; a database at a higher one is refused.
-inline constexpr int kSqliteSchemaVersion = 5;
+inline constexpr int kSqliteSchemaVersion = 6;
 
 /// How to open a SQLite store.
 struct SqliteOptions {

@@ -129,7 +129,7 @@ struct JobStatistics {
 struct Deletion {
   std::vector<std::string> jobs;      ///< deleted jobs (with everything they stored), newest first
   std::vector<std::string> datasets;  ///< deleted datasets
-  int64_t freed_bytes = 0;            ///< file space given back (incremental vacuum), bytes
+  int64_t freed_bytes = 0;  ///< bytes of the pages the deletion freed (SQLite; 0 on PostgreSQL)
 };
 
 /// A new sortable unique id: 10 characters of milliseconds since the epoch, then 16 random

@@ -1,0 +1,166 @@
+#include "chunks.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <string>
+#include <thread>
+
+namespace jointlab::storage::internal {
+
+namespace {
+
+constexpr int64_t kChunksPerStep = 4;          // 4 MiB freed per transaction
+constexpr int64_t kVacuumPagesPerStep = 1024;  // 4 MiB of 4 KiB pages
+
+Result<int64_t> PragmaValue(Db& db, const char* pragma) {
+  ST_ASSIGN_OR_RETURN(const std::string v, db.QueryText(std::string("PRAGMA ") + pragma));
+  try {
+    return static_cast<int64_t>(std::stoll(v));
+  } catch (...) {
+    return Status(StatusCode::kInternal, std::string("PRAGMA ") + pragma + " gave '" + v + "'");
+  }
+}
+
+// Leaves the lock free for as long as the last step held it (at least 1 ms).
+void YieldAfter(std::chrono::steady_clock::time_point started) {
+  const auto took = std::chrono::steady_clock::now() - started;
+  std::this_thread::sleep_for(
+      std::max<std::chrono::steady_clock::duration>(took, std::chrono::milliseconds(1)));
+}
+
+// The ids of chunk sets that no trajectory or dataset refers to.
+Result<std::vector<int64_t>> OrphanSets(Db& db) {
+  ST_ASSIGN_OR_RETURN(
+      Query q, db.Prepare("SELECT id FROM chunk_sets s WHERE NOT EXISTS (SELECT 1 FROM "
+                          "trajectories t WHERE t.chunk_set = s.id) AND NOT EXISTS (SELECT 1 "
+                          "FROM datasets d WHERE d.chunk_set = s.id) ORDER BY id"));
+  std::vector<int64_t> out;
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) break;
+    out.push_back(q.Int(0));
+  }
+  return out;
+}
+
+// One step: up to kChunksPerStep chunks of `set_id`, or the set itself once it has none.
+// Returns the chunks deleted, -1 when the set was deleted; adds the pages freed to `*freed`.
+Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
+  ST_ASSIGN_OR_RETURN(const int64_t free_before, PragmaValue(db, "freelist_count"));
+  {
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db.Prepare("DELETE FROM chunks WHERE set_id = ?1 AND seq IN (SELECT seq "
+                                   "FROM chunks WHERE set_id = ?1 ORDER BY seq DESC LIMIT ?2)"));
+    JL_RETURN_IF_ERROR(q.Bind(1, set_id).Bind(2, kChunksPerStep).Run());
+  }
+  int64_t deleted = db.Changes();
+  if (deleted == 0) {
+    // Referred to again meanwhile? Never: set ids are not reused and rows are written with
+    // their chunks in one transaction; the check costs one index probe.
+    ST_ASSIGN_OR_RETURN(Query q, db.Prepare("DELETE FROM chunk_sets WHERE id = ?1 AND NOT EXISTS "
+                                            "(SELECT 1 FROM trajectories WHERE chunk_set = ?1) "
+                                            "AND NOT EXISTS (SELECT 1 FROM datasets WHERE "
+                                            "chunk_set = ?1)"));
+    JL_RETURN_IF_ERROR(q.Bind(1, set_id).Run());
+    deleted = -1;
+  }
+  ST_ASSIGN_OR_RETURN(const int64_t free_after, PragmaValue(db, "freelist_count"));
+  JL_RETURN_IF_ERROR(txn.Commit());
+  *freed += std::max<int64_t>(0, free_after - free_before);
+  return deleted;
+}
+
+}  // namespace
+
+Result<int64_t> WriteChunks(Db& db, const void* bytes, size_t size) {
+  {
+    ST_ASSIGN_OR_RETURN(Query q, db.Prepare("INSERT INTO chunk_sets (bytes) VALUES (?1)"));
+    JL_RETURN_IF_ERROR(q.Bind(1, static_cast<int64_t>(size)).Run());
+  }
+  const int64_t set_id = sqlite3_last_insert_rowid(db.raw());
+  const auto* p = static_cast<const uint8_t*>(bytes);
+  for (size_t off = 0, seq = 0; off < size; off += kChunkBytes, ++seq) {
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db.Prepare("INSERT INTO chunks (set_id, seq, data) VALUES (?1, ?2, ?3)"));
+    JL_RETURN_IF_ERROR(q.Bind(1, set_id)
+                           .Bind(2, static_cast<int64_t>(seq))
+                           .BindBlobStatic(3, p + off, std::min(kChunkBytes, size - off))
+                           .Run());
+  }
+  return set_id;
+}
+
+Status ReadChunks(Db& db, int64_t set_id, size_t offset, size_t size, uint8_t* out,
+                  const std::string& what) {
+  if (size == 0) return Status::Ok();
+  const int64_t first = static_cast<int64_t>(offset / kChunkBytes);
+  const int64_t last = static_cast<int64_t>((offset + size - 1) / kChunkBytes);
+  ST_ASSIGN_OR_RETURN(Query q, db.Prepare("SELECT seq, data FROM chunks WHERE set_id = ?1 AND "
+                                          "seq BETWEEN ?2 AND ?3 ORDER BY seq"));
+  q.Bind(1, set_id).Bind(2, first).Bind(3, last);
+  int64_t expect = first;
+  size_t done = 0;
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) break;
+    if (q.Int(0) != expect) break;
+    const auto blob = q.Blob(1);
+    const size_t start = static_cast<size_t>(expect) * kChunkBytes;
+    const size_t from = offset > start ? offset - start : 0;
+    const size_t want = std::min(size - done, kChunkBytes - from);
+    if (blob.second < from + want)
+      return Status(StatusCode::kInternal, what + ": chunk " + std::to_string(expect) + " of set " +
+                                               std::to_string(set_id) + " holds " +
+                                               std::to_string(blob.second) + " bytes, fewer than " +
+                                               std::to_string(from + want));
+    std::memcpy(out + done, static_cast<const uint8_t*>(blob.first) + from, want);
+    done += want;
+    ++expect;
+  }
+  if (done != size)
+    return Status(StatusCode::kInternal, what + ": chunk " + std::to_string(expect) + " of set " +
+                                             std::to_string(set_id) + " is missing");
+  return Status::Ok();
+}
+
+Result<int64_t> FreePages(Db& db) {
+  return PragmaValue(db, "freelist_count");
+}
+
+Result<ChunkCollection> CollectOrphanChunks(Db& db) {
+  ChunkCollection c;
+  ST_ASSIGN_OR_RETURN(const int64_t page, PragmaValue(db, "page_size"));
+  ST_ASSIGN_OR_RETURN(const std::vector<int64_t> sets, OrphanSets(db));
+  int64_t freed_pages = 0;
+  for (const int64_t id : sets) {
+    for (;;) {
+      const auto started = std::chrono::steady_clock::now();
+      ST_ASSIGN_OR_RETURN(const int64_t n, DeleteSomeChunks(db, id, &freed_pages));
+      YieldAfter(started);
+      if (n < 0) break;
+      c.chunks += n;
+    }
+    ++c.sets;
+  }
+  c.freed_bytes = freed_pages * page;
+  ST_ASSIGN_OR_RETURN(const int64_t mode, PragmaValue(db, "auto_vacuum"));
+  if (mode != 2) return c;
+  ST_ASSIGN_OR_RETURN(int64_t pages, PragmaValue(db, "page_count"));
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const int64_t free_pages, PragmaValue(db, "freelist_count"));
+    if (free_pages == 0) break;
+    const auto started = std::chrono::steady_clock::now();
+    JL_RETURN_IF_ERROR(
+        db.Exec("PRAGMA incremental_vacuum(" + std::to_string(kVacuumPagesPerStep) + ")"));
+    ST_ASSIGN_OR_RETURN(const int64_t now, PragmaValue(db, "page_count"));
+    YieldAfter(started);
+    if (now >= pages) break;  // nothing more was given back
+    c.returned_bytes += (pages - now) * page;
+    pages = now;
+  }
+  return c;
+}
+
+}  // namespace jointlab::storage::internal
