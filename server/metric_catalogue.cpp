@@ -105,6 +105,12 @@ std::vector<MetricInfo> Build() {
   Add(m, "baseline_settled_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of the same");
   Add(m, "baseline_max_error_whole_deg", "deg", lo, {T::kExperiment},
       "max |r - phi_A| with u = r over the whole run");
+  Add(m, "baseline_period_change_deg", "deg", lo, {T::kExperiment},
+      "max |e(t + T) - e(t)| of e = r - phi_A with u = r from switch-on, T the reference's "
+      "period (only for a reference that repeats there): the loop's own motion");
+  Add(m, "baseline_period_change_ratio", "1", lo, {T::kExperiment},
+      "the same over max |e| from switch-on; over 0.25 the job warns that a feed-forward "
+      "cannot cancel that part");
   Add(m, "tracking_settled_max_error_deg", "deg", lo, {T::kExperiment},
       "max |r - phi_A| with the controller on the settled window");
   Add(m, "tracking_settled_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of the same");

@@ -358,6 +358,29 @@ void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
   m.push_back({"baseline_settled_max_error_deg", b_settled.max_deg});
   m.push_back({"baseline_settled_rmse_deg", b_settled.rms_deg});
   m.push_back({"baseline_max_error_whole_deg", b_whole.max_deg});
+  // Is the error on u = r a function of the reference? Compared over whole periods from
+  // switch-on (at least half a period of them), for a reference that repeats there.
+  const double period = PeriodOf(r, apply, static_cast<size_t>(std::ceil(0.05 / x.dt)));
+  if (period > 0.0 && static_cast<double>(n - apply) >= 1.5 * period) {
+    x.reference_period_s = period * x.dt;
+    x.baseline_period_change_deg = PeriodChangeMaxDeg(r, x.baseline.phi_A, apply, period);
+    const double from_on = ErrorOver(r, x.baseline.phi_A, SampleWindow{apply, n}).max_deg;
+    const double ratio = from_on > 0.0 ? x.baseline_period_change_deg / from_on : 0.0;
+    m.push_back({"baseline_period_change_deg", x.baseline_period_change_deg});
+    m.push_back({"baseline_period_change_ratio", ratio});
+    if (ratio > kLoopWarningRatio) {
+      char buf[512];
+      std::snprintf(buf, sizeof buf,
+                    "the joint's error on u = r changes by %.3g deg from one period of the "
+                    "reference (%.3g s) to the next after switch-on, %.0f %% of its %.3g deg "
+                    "maximum there: part of the joint's motion is its own (a limit cycle of its "
+                    "loop, or a slow transient), not a function of the reference, and a "
+                    "feed-forward of the reference cannot cancel it; the settled cut is limited "
+                    "by it (damp the loop, or let the transient die out before measuring)",
+                    x.baseline_period_change_deg, x.reference_period_s, 100.0 * ratio, from_on);
+      x.loop_warning = buf;
+    }
+  }
   m.push_back({"tracking_max_error_deg", t_apply.max_deg});
   m.push_back({"tracking_rmse_deg", t_apply.rms_deg});
   m.push_back({"tracking_settled_max_error_deg", t_settled.max_deg});

@@ -82,6 +82,41 @@ TEST_F(PaperExperimentTest, BaselineFiguresMatchTheScenario) {
   EXPECT_NEAR(m["baseline_rmse_deg"], 0.0601, 5e-4);
   EXPECT_NEAR(m["baseline_settled_max_error_deg"], 0.0813, 5e-4);
   EXPECT_NEAR(m["switch_on_error_deg"], 0.0813, 5e-4);
+  // The paper joint's error on u = r is periodic with its 1 Hz sine: nothing to warn about.
+  EXPECT_NEAR(result_->reference_period_s, 1.0, 1e-6);
+  EXPECT_LT(m["baseline_period_change_ratio"], 0.02);
+  EXPECT_TRUE(result_->loop_warning.empty()) << result_->loop_warning;
+}
+
+// A soft, lightly damped gear with wide backlash: its loop's own 7 Hz motion is not locked to
+// the reference, so the error on u = r changes from one period to the next, and the experiment
+// says that a feed-forward cannot cancel that part (the figures come from the baseline alone,
+// so the cheapest training will do).
+TEST(LoopWarningTest, AJointWhoseErrorIsNotPeriodicWithTheReferenceIsNamed) {
+  PlantParams p;
+  p.phi_B = 0.30e-3;
+  p.phi_LM = 0.44e-3;
+  p.tau_C0 = 750.0;
+  p.c_G = 4.47e6;
+  auto plant = Plant::Create(p, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
+  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+  ExperimentOptions o;
+  o.structure = ExperimentStructure::kLinear;
+  o.linear_order = 2;
+  o.controller.training = ControllerTraining::kCost;
+  o.controller.optimizer.max_iterations = 5;
+  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  auto m = Metrics(*x);
+  EXPECT_NEAR(x->reference_period_s, 1.0, 1e-6);
+  EXPECT_GT(m["baseline_period_change_ratio"], 0.5);
+  EXPECT_GT(m["baseline_period_change_deg"], 0.08);
+  EXPECT_NE(x->loop_warning.find("cannot cancel"), std::string::npos) << x->loop_warning;
 }
 
 TEST_F(PaperExperimentTest, OneContinuousRunUntilSwitchOn) {

@@ -87,4 +87,48 @@ TEST(MetricsTest, WindowOfClampsToTheSamples) {
 }
 
 }  // namespace
+
+// The reference's period, whole or fractional in samples, and none for a random or a constant
+// one; the change of an error from one period to the next: 0 for one locked to the reference,
+// the amplitude's order for an oscillation of its own.
+TEST(MetricsTest, PeriodOfAReferenceAndTheChangeOfAnErrorOverIt) {
+  const double dt = 1e-3;
+  auto sine = [&](double f, size_t n) {
+    std::vector<double> r(n);
+    for (size_t k = 0; k < n; ++k)
+      r[k] = 0.01 * std::sin(2 * M_PI * f * static_cast<double>(k) * dt);
+    return r;
+  };
+  EXPECT_NEAR(PeriodOf(sine(1.0, 3000), 1500, 50), 1000.0, 1e-6);
+  EXPECT_NEAR(PeriodOf(sine(0.6, 6000), 1000, 50), 1000.0 / 0.6, 0.01);
+  EXPECT_NEAR(PeriodOf(sine(7.0, 3000), 0, 50), 1000.0 / 7.0, 0.01);
+  EXPECT_EQ(PeriodOf(sine(1.0, 2000), 1500, 50), 0.0);  // half a period: cannot tell
+  EXPECT_EQ(PeriodOf(std::vector<double>(3000, 0.2), 0, 50), 0.0);
+  std::vector<double> noise(3000);
+  uint64_t s = 12345;
+  for (double& v : noise) {
+    s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+    v = static_cast<double>(s >> 11) / 9007199254740992.0;
+  }
+  EXPECT_EQ(PeriodOf(noise, 0, 50), 0.0);
+  std::vector<double> nan_ref = sine(1.0, 3000);
+  nan_ref[2000] = std::nan("");
+  EXPECT_EQ(PeriodOf(nan_ref, 0, 50), 0.0);
+
+  // y = r lagging by a fixed phase: periodic error; plus a 7 Hz oscillation of 1e-3 rad.
+  const std::vector<double> r = sine(1.0, 3000);
+  std::vector<double> locked(3000), own(3000);
+  for (size_t k = 0; k < 3000; ++k) {
+    const double t = static_cast<double>(k) * dt;
+    locked[k] = 0.0098 * std::sin(2 * M_PI * t - 0.05);
+    own[k] = locked[k] + 1e-3 * std::sin(2 * M_PI * 7.3 * t);
+  }
+  EXPECT_LT(PeriodChangeMaxDeg(r, locked, 1500, 1000.0), 1e-9);
+  EXPECT_NEAR(PeriodChangeMaxDeg(r, own, 1500, 1000.0), 2e-3 * std::sin(M_PI * 0.3) * kRadToDeg,
+              2e-4 * kRadToDeg);
+  EXPECT_LT(PeriodChangeMaxDeg(sine(0.6, 6000), sine(0.6, 6000), 1000, 1000.0 / 0.6), 1e-12);
+  EXPECT_TRUE(std::isnan(PeriodChangeMaxDeg(r, own, 1500, 0.0)));
+  EXPECT_TRUE(std::isnan(PeriodChangeMaxDeg(r, own, 2500, 1000.0)));
+}
+
 }  // namespace jointlab::engine

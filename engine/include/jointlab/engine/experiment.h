@@ -5,6 +5,7 @@
 // and every figure.
 #pragma once
 
+#include <cmath>
 #include <string>
 #include <utility>
 #include <vector>
@@ -92,6 +93,10 @@ struct ExperimentJoint {
   ModelFit extrapolation;  ///< run on past the window, from measure_from
 };
 
+/// The share of the error on u = r (max from switch-on) by which it changes from one period of
+/// the reference to the next, above which an experiment warns (ExperimentResult::loop_warning).
+inline constexpr double kLoopWarningRatio = 0.25;
+
 /// Everything an experiment produced.
 struct ExperimentResult {
   double dt = 1e-3;                     ///< control period, s
@@ -117,6 +122,13 @@ struct ExperimentResult {
   size_t saturated_samples = 0;  ///< applied samples where the correction met a bound
   double saturated_fraction = 0.0;  ///< of the samples from switch-on to the end
   std::string model_statement;      ///< which model the controller went through, and why
+  /// The reference's period from switch-on (s; 0 when it does not repeat there), and how much
+  /// the error on u = r changes from one period to the next (deg, max; NaN without a period):
+  /// a large change is the loop's own motion (a limit cycle, a slow transient), which no
+  /// feed-forward of the reference can cancel.
+  double reference_period_s = 0.0;
+  double baseline_period_change_deg = std::nan("");
+  std::string loop_warning;  ///< set when that change is over kLoopWarningRatio of the error
   ControllerResult controller;
   std::vector<double>
       predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)

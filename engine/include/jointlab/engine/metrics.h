@@ -41,6 +41,19 @@ double HalfPeakToPeakDeg(const std::vector<double>& v, SampleWindow w);
 /// sample is not finite.
 double FitPercent(const std::vector<double>& y, const std::vector<double>& yhat, SampleWindow w);
 
+/// The period of `r` on samples [from, n), in samples (fractional: 0.6 Hz at 1 ms is 1666.67):
+/// the smallest lag of at least `min_lag` samples over which r repeats to 1e-4 of its range
+/// (linear interpolation between samples). 0 when r is constant or not finite, or does not
+/// repeat within (n - from) / 1.5 samples (a random reference, or a single shot).
+double PeriodOf(const std::vector<double>& r, size_t from, size_t min_lag);
+
+/// How much the error e = a - b changes from one period to the next: max over k in
+/// [from, n - period) of |e(k + period) - e(k)|, degrees (e interpolated linearly at a
+/// fractional lag). Zero for an error that is periodic with the reference; NaN when
+/// period <= 0, no sample is compared, or one is not finite.
+double PeriodChangeMaxDeg(const std::vector<double>& a, const std::vector<double>& b, size_t from,
+                          double period);
+
 /// Radians to degrees.
 constexpr double kRadToDeg = 57.29577951308232;
 
