@@ -13,15 +13,6 @@ namespace {
 constexpr int64_t kChunksPerStep = 4;          // 4 MiB freed per transaction
 constexpr int64_t kVacuumPagesPerStep = 1024;  // 4 MiB of 4 KiB pages
 
-Result<int64_t> PragmaValue(Db& db, const char* pragma) {
-  ST_ASSIGN_OR_RETURN(const std::string v, db.QueryText(std::string("PRAGMA ") + pragma));
-  try {
-    return static_cast<int64_t>(std::stoll(v));
-  } catch (...) {
-    return Status(StatusCode::kInternal, std::string("PRAGMA ") + pragma + " gave '" + v + "'");
-  }
-}
-
 // Leaves the lock free for as long as the last step held it (at least 1 ms).
 void YieldAfter(std::chrono::steady_clock::time_point started) {
   const auto took = std::chrono::steady_clock::now() - started;
@@ -48,7 +39,7 @@ Result<std::vector<int64_t>> OrphanSets(Db& db) {
 // Returns the chunks deleted, -1 when the set was deleted; adds the pages freed to `*freed`.
 Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
   ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
-  ST_ASSIGN_OR_RETURN(const int64_t free_before, PragmaValue(db, "freelist_count"));
+  ST_ASSIGN_OR_RETURN(const int64_t free_before, db.QueryInt("PRAGMA freelist_count"));
   {
     ST_ASSIGN_OR_RETURN(Query q,
                         db.Prepare("DELETE FROM chunks WHERE set_id = ?1 AND seq IN (SELECT seq "
@@ -66,7 +57,7 @@ Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
     JL_RETURN_IF_ERROR(q.Bind(1, set_id).Run());
     deleted = -1;
   }
-  ST_ASSIGN_OR_RETURN(const int64_t free_after, PragmaValue(db, "freelist_count"));
+  ST_ASSIGN_OR_RETURN(const int64_t free_after, db.QueryInt("PRAGMA freelist_count"));
   JL_RETURN_IF_ERROR(txn.Commit());
   *freed += std::max<int64_t>(0, free_after - free_before);
   return deleted;
@@ -126,12 +117,12 @@ Status ReadChunks(Db& db, int64_t set_id, size_t offset, size_t size, uint8_t* o
 }
 
 Result<int64_t> FreePages(Db& db) {
-  return PragmaValue(db, "freelist_count");
+  return db.QueryInt("PRAGMA freelist_count");
 }
 
 Result<ChunkCollection> CollectOrphanChunks(Db& db) {
   ChunkCollection c;
-  ST_ASSIGN_OR_RETURN(const int64_t page, PragmaValue(db, "page_size"));
+  ST_ASSIGN_OR_RETURN(const int64_t page, db.QueryInt("PRAGMA page_size"));
   ST_ASSIGN_OR_RETURN(const std::vector<int64_t> sets, OrphanSets(db));
   int64_t freed_pages = 0;
   for (const int64_t id : sets) {
@@ -145,16 +136,16 @@ Result<ChunkCollection> CollectOrphanChunks(Db& db) {
     ++c.sets;
   }
   c.freed_bytes = freed_pages * page;
-  ST_ASSIGN_OR_RETURN(const int64_t mode, PragmaValue(db, "auto_vacuum"));
+  ST_ASSIGN_OR_RETURN(const int64_t mode, db.QueryInt("PRAGMA auto_vacuum"));
   if (mode != 2) return c;
-  ST_ASSIGN_OR_RETURN(int64_t pages, PragmaValue(db, "page_count"));
+  ST_ASSIGN_OR_RETURN(int64_t pages, db.QueryInt("PRAGMA page_count"));
   for (;;) {
-    ST_ASSIGN_OR_RETURN(const int64_t free_pages, PragmaValue(db, "freelist_count"));
+    ST_ASSIGN_OR_RETURN(const int64_t free_pages, db.QueryInt("PRAGMA freelist_count"));
     if (free_pages == 0) break;
     const auto started = std::chrono::steady_clock::now();
     JL_RETURN_IF_ERROR(
         db.Exec("PRAGMA incremental_vacuum(" + std::to_string(kVacuumPagesPerStep) + ")"));
-    ST_ASSIGN_OR_RETURN(const int64_t now, PragmaValue(db, "page_count"));
+    ST_ASSIGN_OR_RETURN(const int64_t now, db.QueryInt("PRAGMA page_count"));
     YieldAfter(started);
     if (now >= pages) break;  // nothing more was given back
     c.returned_bytes += (pages - now) * page;

@@ -11,15 +11,6 @@ namespace jointlab::storage::internal {
 
 namespace {
 
-Result<int64_t> PragmaInt(Db& db, const char* pragma) {
-  ST_ASSIGN_OR_RETURN(const std::string v, db.QueryText(std::string("PRAGMA ") + pragma));
-  try {
-    return static_cast<int64_t>(std::stoll(v));
-  } catch (...) {
-    return Status(StatusCode::kInternal, std::string("PRAGMA ") + pragma + " gave '" + v + "'");
-  }
-}
-
 // The status of a job, or "" when there is none.
 Result<std::string> StatusOf(Db& db, const std::string& job_id) {
   ST_ASSIGN_OR_RETURN(Query q, db.Prepare("SELECT status FROM jobs WHERE id = ?1"));
@@ -126,7 +117,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
     }
     ST_ASSIGN_OR_RETURN(const int64_t free_after, FreePages(db));
     JL_RETURN_IF_ERROR(txn.Commit());
-    ST_ASSIGN_OR_RETURN(const int64_t page, PragmaInt(db, "page_size"));
+    ST_ASSIGN_OR_RETURN(const int64_t page, db.QueryInt("PRAGMA page_size"));
     d.freed_bytes = std::max<int64_t>(0, free_after - free_before) * page;
   }
   // Newest first (ids sort by creation time): the order in which a client would have had to
@@ -139,7 +130,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
 }
 
 Status ConvertToIncrementalVacuum(Db& db) {
-  ST_ASSIGN_OR_RETURN(const int64_t mode, PragmaInt(db, "auto_vacuum"));
+  ST_ASSIGN_OR_RETURN(const int64_t mode, db.QueryInt("PRAGMA auto_vacuum"));
   if (mode == 2) return Status::Ok();
   JL_RETURN_IF_ERROR(db.Exec("PRAGMA auto_vacuum = INCREMENTAL"));
   Status st = db.Exec("VACUUM");

@@ -223,6 +223,15 @@ Result<std::string> Db::QueryText(const std::string& sql) {
   return q->Text(0);
 }
 
+Result<int64_t> Db::QueryInt(const std::string& sql) {
+  Result<Query> q = Prepare(sql);
+  if (!q.ok()) return q.status();
+  Result<bool> row = q->Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return Status(StatusCode::kInternal, "no row from (" + sql + ")");
+  return q->Int(0);
+}
+
 int64_t Db::Changes() const {
   return static_cast<int64_t>(sqlite3_changes64(db_));
 }

@@ -100,6 +100,8 @@ class Db {
   Status Exec(const std::string& sql);
   /// The first column of the single row of a parameterless query, as text (pragmas).
   Result<std::string> QueryText(const std::string& sql);
+  /// The same as an integer (PRAGMA page_count, freelist_count).
+  Result<int64_t> QueryInt(const std::string& sql);
 
   /// Number of rows changed by the last statement.
   int64_t Changes() const;
