@@ -85,6 +85,14 @@ Result<Measured> MeasureRecord(const JobSpec& spec, const RecordSection& rec, co
 
 // Sums of an error over records: RMS and maximum, in the figure unit.
 // Max and RMS of y - yhat over several records; both NaN once any sample is not finite.
+// The paper's RKNN under "auto" stops after its first stage (the short windows, every
+// initialisation) when its selection RMSE there is over this many times the linear model's
+// bar ((1 - min_gain) x its RMSE). Measured: EMPS 3.8 x after the first stage, 2.5 x at the
+// end (never kept); examples/identify.json 1.3 x, then kept at 0.94 x. A single
+// initialisation says too little (identify.json: 45 x after the first, 1.3 x after the second),
+// so the looks after each are reported, not acted on.
+constexpr double kPureGiveUpFactor = 2.0;
+
 struct ErrorSum {
   double sq = 0.0, max = 0.0;
   size_t n = 0;
@@ -212,6 +220,8 @@ struct Fitted {
   json candidates = json::object();  // both fitted: the figures they were chosen by
   int pure_lead = 0;
   double identify_s = 0.0, linear_s = 0.0;
+  double hybrid_s = 0.0, rknn_s = 0.0, joint_s = 0.0;       // each fit's own wall time (0: not run)
+  std::vector<std::pair<std::string, double>> pure_checks;  // the RKNN's looks: stage, RMSE
 
   // The paper's RKNN over a record at the model step; yhat[k] = y[k] before its lead.
   std::vector<double> SimulatePure(const std::vector<double>& u,
@@ -267,6 +277,46 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
     };
   };
   const auto t1 = Clock::now();
+  // Under "auto" the paper's RKNN is fitted to be compared: once its first-stage
+  // initialisations show it cannot pass the linear model's bar (the same bar the choice
+  // applies), it stops there. The linear model is fitted first for that bar.
+  std::function<std::string(const std::string&, const engine::RknnModel&)> pure_check;
+  double pure_bar = 0.0;
+  if (try_pure && spec.structure == "auto" && spec.linear.give_up_at > 0.0) {
+    auto lf = engine::FitLinearOeChosen(in.fit_recs, in.val_recs, spec.linear.linear_order,
+                                        spec.linear.linear_iterations, nullptr);
+    if (lf.ok()) {
+      const std::vector<engine::MeasuredRecord>& sel =
+          in.val_recs.empty() ? in.fit_recs : in.val_recs;
+      const int lead = spec.rknn.shape.Lead();
+      const size_t from = static_cast<size_t>(std::max(lead, lf->model.order));
+      ErrorSum el;
+      for (const engine::MeasuredRecord& r : sel)
+        el.Add(r.y, lf->model.Simulate(r.u, r.y), from, in.factor);
+      pure_bar = (1.0 - spec.linear.min_gain) * el.Rms();
+      pure_check = [&f, &in, &sel, lead, from, pure_bar](const std::string& stage,
+                                                         const engine::RknnModel& m) {
+        ErrorSum ep;
+        for (const engine::MeasuredRecord& r : sel) {
+          std::vector<double> yhat = r.y;
+          const std::vector<double> tail =
+              m.Simulate(r.u, r.y, static_cast<size_t>(lead), r.u.size() - lead);
+          std::copy(tail.begin(), tail.end(), yhat.begin() + lead);
+          ep.Add(r.y, yhat, from, in.factor);
+        }
+        const double v = ep.Rms();
+        f.pure_checks.push_back({stage, v});
+        if (stage != "first stage" || (std::isfinite(v) && v <= kPureGiveUpFactor * pure_bar))
+          return std::string();
+        char b[256];
+        std::snprintf(b, sizeof b,
+                      "stopped after its %s: selection RMSE %.4g %s, over %.3g x the %.4g the "
+                      "linear model's bar asks",
+                      stage.c_str(), v, FigureUnitName(in.unit), kPureGiveUpFactor, pure_bar);
+        return std::string(b);
+      };
+    }
+  }
   Result<engine::LinearNeuralResult> h = Status(StatusCode::kInternal, "not fitted");
   Result<engine::IdentifyResult> id = Status(StatusCode::kInternal, "not fitted");
   Result<engine::JointFitResult> j = Status(StatusCode::kInternal, "not fitted");
@@ -281,18 +331,24 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
                                                     : 0.0;
       const int total = (spec.joint.linear_iterations + spec.joint.iterations) *
                         static_cast<int>(engine::JointSubstepCandidates(spec.joint).size());
+      const auto t = Clock::now();
       j = engine::FitJointModel(in.fit_recs, in.val_recs, in.step, spec.rknn.time_scale,
                                 spec.rknn.angle_scale, jo, part_relay(2, total));
+      f.joint_s = Seconds(t, Clock::now());
     });
   if (try_hybrid)
     tasks.push_back([&] {
+      const auto t = Clock::now();
       h = engine::IdentifyLinearNeural(in.fit_recs, in.val_recs, spec.rknn, spec.linear,
                                        part_relay(0, 0));
+      f.hybrid_s = Seconds(t, Clock::now());
     });
   if (try_pure)
     tasks.push_back([&] {
       const Measured& m = in.recs.front();
-      id = engine::Identify(m.u, m.y, m.dt, spec.rknn, part_relay(1, 0));
+      const auto t = Clock::now();
+      id = engine::Identify(m.u, m.y, m.dt, spec.rknn, part_relay(1, 0), pure_check);
+      f.rknn_s = Seconds(t, Clock::now());
     });
   engine::RunInParallel(tasks, spec.threads > 0 ? spec.threads : std::max(1, ctx.threads));
   // Errors and cancellations in the serial order.
@@ -404,6 +460,13 @@ void ChooseFitted(Fitted& f, const IdentifyInputs& in, double min_gain) {
   if (f.hybrid) f.candidates["linear_rknn_rmse"] = eh.Rms();
   if (f.pure) {
     f.candidates["rknn_rmse"] = ep.Rms();
+    if (!f.pure_checks.empty()) {
+      json looks = json::array();
+      for (const auto& [stage, v] : f.pure_checks) looks.push_back({{"after", stage}, {"rmse", v}});
+      f.candidates["rknn_checks"] = looks;
+      f.candidates["rknn_stopped_early"] =
+          f.pure->report.termination == engine::Termination::kStoppedEarly;
+    }
     f.candidates["rknn_no_worse_than_linear_on_each_record"] = pure_each_ok;
     f.candidates["rknn_gains_min_gain"] = ep.Rms() <= bar;
     f.candidates["rknn_refused_on_a_record"] =
@@ -691,6 +754,10 @@ Result<JobOutput> RunIdentify(const JobSpec& spec, const RunContext& ctx) {
   out.timing.push_back({"measure_s", Seconds(t0, t1)});
   out.timing.push_back({"identify_s", f->identify_s});
   out.timing.push_back({"linear_s", f->linear_s});
+  // Each fit's own wall time (they may run side by side, so these can add up to more).
+  if (f->hybrid_s > 0) out.timing.push_back({"linear_neural_s", f->hybrid_s});
+  if (f->rknn_s > 0) out.timing.push_back({"rknn_s", f->rknn_s});
+  if (f->joint_s > 0) out.timing.push_back({"joint_s", f->joint_s});
   out.timing.push_back({"total_s", Seconds(t0, Clock::now())});
   return out;
 }

@@ -363,6 +363,7 @@ void VisitJob(IO& io, JobSpec& s) {
       Int(sub, t, "linear_iterations", js.linear.linear_iterations);
       Int(sub, t, "check_every", js.linear.check_every);
       sub.Num("min_gain", js.linear.min_gain, t.RangeOf("min_gain"));
+      sub.Num("give_up_at", js.linear.give_up_at, t.RangeOf("give_up_at"));
     });
     using K = RecordSection::Kind;
     io.Records("data", s.data, kMaxRecords,

@@ -154,7 +154,7 @@ bool RknnFitObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
 
 Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vector<double>& y_in,
                                 double dt, const IdentifyOptions& o,
-                                const IterationCallback& on_iteration) {
+                                const IterationCallback& on_iteration, const IdentifyCheck& check) {
   JL_RETURN_IF_ERROR(o.Validate());
   if (u_in.size() != y_in.size())
     return Status::Invalid("data", "u and y must have the same length");
@@ -197,6 +197,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
   RknnFitObjective second(o.shape, hs, us, ys, FitSequences(o, n, true), o.lambda1, o.emphasis,
                           o.emphasis_knee);
   OptimizerReport total;
+  std::string stop_reason;  // set when `check` stops the fit
   Eigen::VectorXd theta = InitRknnParameters(o.shape, o.seed);
   // Progress: the iterations of every initialisation and stage, in the order they run, scaled
   // to 0..max_iterations, so a progress bar never steps back.
@@ -237,9 +238,14 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
         best_report = *rep;
         break;
       }
+      if (check) {
+        r.model.theta = best_theta;
+        stop_reason = check("restart " + std::to_string(k + 1), r.model);
+        if (!stop_reason.empty()) break;
+      }
     }
     theta = best_theta;
-    if (trial < first && !best_report.cancelled) {
+    if (trial < first && !best_report.cancelled && stop_reason.empty()) {
       // The chosen initialisation continues the first stage alone.
       OptimizerOptions rest = o.optimizer;
       rest.max_iterations = first - trial;
@@ -260,8 +266,16 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     total.evaluations = ev;
     total.evaluation_s = es;
     total.wall_s = ws;
+    if (check && stop_reason.empty() && !total.cancelled) {
+      r.model.theta = theta;
+      stop_reason = check("first stage", r.model);
+    }
+    if (!stop_reason.empty()) {
+      total.status.clear();
+      total.End(Termination::kStoppedEarly, stop_reason);
+    }
   }
-  if (!total.cancelled) {
+  if (!total.cancelled && stop_reason.empty()) {
     OptimizerOptions oo = o.optimizer;
     oo.max_iterations = o.optimizer.max_iterations - first;
     auto rep = Minimize(second, theta, oo,

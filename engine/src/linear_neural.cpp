@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <optional>
 
@@ -70,7 +71,8 @@ Result<std::vector<MeasuredRecord>> Resampled(const std::vector<MeasuredRecord>&
 
 const FieldTable<LinearNeuralOptions>& LinearNeuralOptions::Fields() {
   using O = LinearNeuralOptions;
-  static const FieldTable<O> kTable = {{{"min_gain", &O::min_gain, Range::Between(0.0, 0.5)}},
+  static const FieldTable<O> kTable = {{{"min_gain", &O::min_gain, Range::Between(0.0, 0.5)},
+                                        {"give_up_at", &O::give_up_at, Range::Between(0.0, 1.0)}},
                                        {{"linear_order", &O::linear_order, 0, 4},
                                         {"linear_iterations", &O::linear_iterations, 1, 10000},
                                         {"check_every", &O::check_every, 1, 100000}}};
@@ -288,15 +290,38 @@ Result<LinearNeuralResult> IdentifyLinearNeural(const std::vector<MeasuredRecord
   // L-BFGS updates theta in place before each callback, so the checks see the current point;
   // Ipopt writes it only at the end, where the last check below looks at it.
   int last_checked = 0;
+  // A correction that has not found half the gain it needs by give_up_at of its iterations
+  // stops there (it is not kept anyway unless the rest of its fit found the other half and more).
+  const double give_up_rmse = (1.0 - 0.5 * lo.min_gain) * rep.linear_selection_rmse;
+  const int give_up_it =
+      lo.give_up_at > 0.0 ? static_cast<int>(std::ceil(lo.give_up_at * o.optimizer.max_iterations))
+                          : std::numeric_limits<int>::max();
+  double best_check = rep.linear_selection_rmse;
+  bool gave_up = false;
   auto rep_n = Minimize(objective, theta, o.optimizer, [&](int it, double obj) {
     if (it > 0 && it % lo.check_every == 0 && o.optimizer.method == OptimizerMethod::kLbfgs) {
       check(it, theta);
       last_checked = it;
+      if (std::isfinite(rep.checks.back().second))
+        best_check = std::min(best_check, rep.checks.back().second);
+      if (it >= give_up_it && it < o.optimizer.max_iterations && !(best_check < give_up_rmse)) {
+        gave_up = true;
+        return false;
+      }
     }
     return on_iteration ? on_iteration(it, obj) : true;
   });
   if (!rep_n.ok()) return rep_n.status();
   rep.neural = *rep_n;
+  if (gave_up) {
+    char b[256];
+    std::snprintf(b, sizeof b,
+                  "stopped at iteration %d of %d: its best selection RMSE %.4g (data unit) is not "
+                  "below %.4g, half the gain (rknn.min_gain) it must show over the linear model",
+                  rep.neural.iterations, o.optimizer.max_iterations, best_check, give_up_rmse);
+    rep.neural.status.clear();
+    rep.neural.End(Termination::kStoppedEarly, b);
+  }
   if (rep.neural.iterations != last_checked) check(rep.neural.iterations, theta);
 
   m.neural.theta = best_theta;

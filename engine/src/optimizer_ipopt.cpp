@@ -196,6 +196,8 @@ const char* TerminationName(Termination t) {
       return "no_progress";
     case Termination::kCancelled:
       return "cancelled";
+    case Termination::kStoppedEarly:
+      return "stopped_early";
     case Termination::kNumericalFailure:
       return "numerical_failure";
   }

@@ -85,6 +85,7 @@ TEST(LinearNeuralTest, NoValidationRecordEndsAboveTheLinearModel) {
   const std::vector<MeasuredRecord> val = {FrictionLoop(4, 3000, 40.0), FrictionLoop(5, 600, 0.0)};
   LinearNeuralOptions lo;
   lo.check_every = 10;
+  lo.give_up_at = 0.0;  // every check, to see the ones the rule refuses
   auto r = IdentifyLinearNeural({fit}, val, Small(200), lo);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   const size_t lead = static_cast<size_t>(r->model.Lead());
@@ -178,6 +179,37 @@ TEST(LinearNeuralTest, ACorrectionIsKeptOnlyIfItGainsMinGain) {
   EXPECT_NE(strict->report.statement.find("by "), std::string::npos);
   lo.min_gain = 0.6;
   EXPECT_EQ(lo.Validate().field(), "min_gain");
+}
+
+// A correction that has not found half of min_gain by give_up_at of its iterations stops there
+// ("stopped_early", not cancelled) and returns what the whole fit returns: on a loop without
+// friction there is nothing for it to learn. On the friction loop it gains and runs on.
+TEST(LinearNeuralTest, ACorrectionThatFindsNoGainGivesUpAndReturnsTheSameModel) {
+  const MeasuredRecord fit = FrictionLoop(3, 2000, 0.0);
+  const MeasuredRecord val = FrictionLoop(4, 2000, 0.0);
+  LinearNeuralOptions lo;
+  auto early = IdentifyLinearNeural({fit}, {val}, Small(200), lo);
+  ASSERT_TRUE(early.ok()) << early.status().ToString();
+  EXPECT_EQ(early->report.neural.termination, Termination::kStoppedEarly)
+      << early->report.neural.status;
+  EXPECT_FALSE(early->report.neural.cancelled);
+  EXPECT_EQ(early->report.neural.iterations, 100);  // the first check at or past 0.4 x 200
+  EXPECT_NE(early->report.neural.status.find("half the gain"), std::string::npos);
+  lo.give_up_at = 0.0;
+  auto whole = IdentifyLinearNeural({fit}, {val}, Small(200), lo);
+  ASSERT_TRUE(whole.ok());
+  EXPECT_EQ(whole->report.neural.iterations, 200);
+  EXPECT_EQ(early->model.neural_active, whole->model.neural_active);
+  EXPECT_FALSE(whole->model.neural_active) << whole->report.statement;
+  EXPECT_EQ(early->report.selection_rmse, whole->report.selection_rmse);
+
+  auto gains =
+      IdentifyLinearNeural({FrictionLoop(3, 2000, 40.0)}, {}, Small(200), LinearNeuralOptions{});
+  ASSERT_TRUE(gains.ok());
+  EXPECT_NE(gains->report.neural.termination, Termination::kStoppedEarly);
+  EXPECT_EQ(gains->report.neural.iterations, 200);
+  lo.give_up_at = 1.5;
+  EXPECT_EQ(lo.Validate().field(), "give_up_at");
 }
 
 }  // namespace

@@ -114,6 +114,61 @@ std::string ExpectedKept(const json& c) {
   return kept;
 }
 
+// A first-order lag driven by two sines: the linear model is exact, so under "auto" the
+// paper's RKNN, fitted only to be compared, cannot pass its bar and stops after its first stage
+// ("stopped_early"); with rknn.give_up_at 0 it runs every iteration, and the job keeps the same
+// model either way.
+TEST(RunnerTest, AutoStopsTheRknnThatCannotPassTheLinearBar) {
+  auto record = [](double f1, double f2) {
+    json u = json::array(), y = json::array();
+    double yk = 0.0;
+    for (int k = 0; k < 1500; ++k) {
+      const double t = 1e-3 * k;
+      const double uk = 0.01 * std::sin(2 * M_PI * f1 * t) + 0.004 * std::sin(2 * M_PI * f2 * t);
+      u.push_back(uk);
+      y.push_back(yk);
+      yk += 0.05 * (uk - yk);
+    }
+    return json{{"kind", "samples"}, {"dt", 1e-3}, {"u", u}, {"y", y}};
+  };
+  auto spec = [&](double give_up_at) {
+    return json{{"type", "identify"},
+                {"plots", false},
+                {"rknn",
+                 {{"iterations", 40},
+                  {"restarts", 2},
+                  {"joint_iterations", 20},
+                  {"give_up_at", give_up_at}}},
+                {"data", json::array({record(1.0, 3.7)})},
+                {"validation", json::array({record(1.3, 2.9)})}};
+  };
+  const JobOutput early = RunSpec(spec(0.4));
+  const json& c = early.reports["selection"]["candidates"];
+  ASSERT_TRUE(c.contains("rknn_checks")) << c.dump();
+  ASSERT_EQ(c["rknn_checks"].size(), 3u) << c.dump();
+  EXPECT_EQ(c["rknn_checks"][0]["after"], "restart 1");
+  EXPECT_EQ(c["rknn_checks"][2]["after"], "first stage");
+  EXPECT_GT(c["rknn_checks"][2]["rmse"].get<double>(), 2.0 * 0.95 * c["linear_rmse"].get<double>());
+  EXPECT_EQ(c["rknn_stopped_early"], true);
+  const JobOutput whole = RunSpec(spec(0.0));
+  const json& w = whole.reports["selection"]["candidates"];
+  EXPECT_FALSE(w.contains("rknn_checks"));
+  EXPECT_EQ(w["kept"], c["kept"]);
+  EXPECT_NE(c["kept"], "rknn");
+  // The same figures, but for how long the correction ran.
+  auto figures = [](const JobOutput& o) {
+    auto m = o.metrics;
+    m.erase(std::remove_if(m.begin(), m.end(),
+                           [](const auto& kv) {
+                             return kv.first == "rknn_iterations" ||
+                                    kv.first == "rknn_final_objective";
+                           }),
+            m.end());
+    return m;
+  };
+  EXPECT_EQ(figures(early), figures(whole));
+}
+
 TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   const json validation = {{"kind", "reference"},
                            {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}};

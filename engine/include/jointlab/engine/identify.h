@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -110,13 +111,22 @@ struct IdentifyResult {
   int lead = 0;              ///< first fitted sample, max(N1, N2)
 };
 
+/// A look at a fit in progress: `model` holds the parameters after `stage` ("restart 1",
+/// "restart 2", ..., "first stage"); returns the reason to stop the fit there, or "" to go on.
+/// A stop ends the fit with Termination::kStoppedEarly (not a cancellation), that reason as its
+/// status and those parameters.
+using IdentifyCheck = std::function<std::string(const std::string& stage, const RknnModel& model)>;
+
 /// Fits an RKNN to measured (u, y) sampled every `dt` seconds (radians). The data is resampled
 /// linearly to options.step when that differs from dt. `on_iteration` sees the progress as an
 /// iteration count 0..optimizer.max_iterations that never steps back: the iterations of every
 /// initialisation and stage, in the order they run, scaled to that range; returning false stops.
+/// `check` (may be empty) is asked after each first-stage initialisation and after the first
+/// stage (multiple shooting in two stages only).
 Result<IdentifyResult> Identify(const std::vector<double>& u, const std::vector<double>& y,
                                 double dt, const IdentifyOptions& options,
-                                const IterationCallback& on_iteration = {});
+                                const IterationCallback& on_iteration = {},
+                                const IdentifyCheck& check = {});
 
 /// How a model follows measured data it is run on (from i(z) on the first max(N1, N2) samples).
 struct ModelFit {

@@ -35,6 +35,11 @@ struct LinearNeuralOptions {
   /// linear model's: a smaller gain on the selection records did not carry over to held-out ones
   /// (EMPS: 0.1 % better on validation, 4.8 % worse on a test record). 0..0.5.
   double min_gain = 0.05;
+  /// After this share of the neural iterations, a correction whose best check so far is not
+  /// below (1 - min_gain / 2) x the linear model's selection RMSE is stopped (it has not found
+  /// half the gain it must show to be kept; EMPS: 0.1 % in 200 of 500 iterations); its report
+  /// ends "stopped_early". 0 = never (every iteration is run), 0..1.
+  double give_up_at = 0.4;
   /// Checks every field; the status names it.
   Status Validate() const;
   /// The fields with their bounds, under the job spec's names.

@@ -55,10 +55,12 @@ enum class Termination {
   kNoProgress,        ///< no step lowers the objective short of the tolerance (line search,
                       ///< tiny steps, Ipopt's restoration): the best point is kept
   kCancelled,         ///< the callback asked to stop
+  kStoppedEarly,      ///< its caller's rule stopped a fit that could not win (not a cancellation)
   kNumericalFailure,  ///< the objective could not be evaluated, or the solver failed on it
 };
 
-/// "not_run", "converged", "iteration_limit", "no_progress", "cancelled", "numerical_failure".
+/// "not_run", "converged", "iteration_limit", "no_progress", "cancelled", "stopped_early",
+/// "numerical_failure".
 const char* TerminationName(Termination t);
 
 /// How and why a minimisation ended.
