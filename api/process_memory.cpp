@@ -62,6 +62,15 @@ bool KeepLargeBlocksOutOfTheHeap(std::size_t mmap_threshold) {
 #endif
 }
 
+bool LimitArenas(int arenas) {
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+  return arenas > 0 && mallopt(M_ARENA_MAX, arenas) == 1;
+#else
+  (void)arenas;
+  return false;
+#endif
+}
+
 int64_t ReturnFreedMemory() {
 #if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 33)) && \
     !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)

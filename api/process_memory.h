@@ -27,6 +27,13 @@ ProcessMemory ReadProcessMemory();
 /// for reuse, and a long-running server's resident memory creeps up with them.
 int64_t ReturnFreedMemory();
 
+/// At most `arenas` malloc arenas (glibc's M_ARENA_MAX; its default is 8 per core, 16 here):
+/// each arena keeps freed blocks of the threads that used it for reuse, and a server with a
+/// pool of HTTP threads spread its little heap over 16 of them, each with free space of its
+/// own (a 20-minute soak: heap in use 4 MiB, free 4 -> 57 MiB, resident +10.9 %). False where
+/// it cannot be set.
+bool LimitArenas(int arenas = 2);
+
 /// Blocks of `mmap_threshold` bytes or more get maps of their own, returned to the system when
 /// freed (glibc's M_MMAP_THRESHOLD, fixed: by default a freed large block raises the threshold,
 /// and the next ones of that size stay in the heap after they are freed: a server rendering a

@@ -407,6 +407,8 @@ int ServeCommand(const std::vector<std::string>& args) {
   ::signal(SIGXFSZ, SIG_IGN);
   // Large buffers (plots, uploads, trajectories) go back to the system when freed.
   KeepLargeBlocksOutOfTheHeap();
+  // ... and the threads share two arenas (set before they start), so freed space is reused.
+  LimitArenas();
 
   server::SupervisorOptions so;
   so.db_path = o.db;

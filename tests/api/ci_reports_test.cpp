@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -197,6 +198,27 @@ TEST(ProcessMemoryTest, LargeBlocksStayOutOfTheHeapOnceTheThresholdIsFixed) {
     const ProcessMemory after = ReadProcessMemory();
     EXPECT_LT(after.resident, held.resident - static_cast<int64_t>(kBig / 2)) << round;
   }
+}
+
+// With the arenas limited, threads that allocate at once share them instead of taking one each
+// (the server sets the limit before its threads start).
+TEST(ProcessMemoryTest, ThreadsShareTheLimitedArenas) {
+  if (!LimitArenas(2)) GTEST_SKIP() << "not glibc's allocator";
+  const int64_t before = ReadProcessMemory().heap_arenas;
+  std::atomic<int> ready{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 8; ++t)
+    threads.emplace_back([&] {
+      ++ready;
+      while (ready < 8) std::this_thread::yield();
+      for (int i = 0; i < 20000; ++i) {
+        void* p = std::malloc(64 + (i % 7) * 32);
+        std::memset(p, 1, 64);
+        std::free(p);
+      }
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_LE(ReadProcessMemory().heap_arenas, std::max<int64_t>(before, 2));
 }
 
 // --- The event hub ------------------------------------------------------------------------------
