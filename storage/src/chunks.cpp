@@ -20,12 +20,15 @@ void YieldAfter(std::chrono::steady_clock::time_point started) {
       std::max<std::chrono::steady_clock::duration>(took, std::chrono::milliseconds(1)));
 }
 
-// The ids of chunk sets that no trajectory or dataset refers to.
-Result<std::vector<int64_t>> OrphanSets(Db& db) {
+// The ids of chunk sets that no trajectory or dataset refers to, and that no writer is still
+// staging.
+Result<std::vector<int64_t>> OrphanSets(Db& db, double now) {
   ST_ASSIGN_OR_RETURN(
-      Query q, db.Prepare("SELECT id FROM chunk_sets s WHERE NOT EXISTS (SELECT 1 FROM "
-                          "trajectories t WHERE t.chunk_set = s.id) AND NOT EXISTS (SELECT 1 "
-                          "FROM datasets d WHERE d.chunk_set = s.id) ORDER BY id"));
+      Query q,
+      db.Prepare("SELECT id FROM chunk_sets s WHERE (staged_at IS NULL OR staged_at < ?1) AND "
+                 "NOT EXISTS (SELECT 1 FROM trajectories t WHERE t.chunk_set = s.id) AND NOT "
+                 "EXISTS (SELECT 1 FROM datasets d WHERE d.chunk_set = s.id) ORDER BY id"));
+  q.Bind(1, now - kStagedLifetime);
   std::vector<int64_t> out;
   for (;;) {
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
@@ -64,6 +67,60 @@ Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
 }
 
 }  // namespace
+
+Result<int64_t> StageChunks(Db& db, const void* bytes, size_t size, double now) {
+  int64_t set_id = 0;
+  {
+    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db.Prepare("INSERT INTO chunk_sets (bytes, staged_at) VALUES (?1, ?2)"));
+    JL_RETURN_IF_ERROR(q.Bind(1, static_cast<int64_t>(size)).Bind(2, now).Run());
+    set_id = sqlite3_last_insert_rowid(db.raw());
+    JL_RETURN_IF_ERROR(txn.Commit());
+  }
+  const auto* p = static_cast<const uint8_t*>(bytes);
+  size_t off = 0;
+  int64_t seq = 0;
+  while (off < size) {
+    const auto started = std::chrono::steady_clock::now();
+    {
+      ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
+      for (int64_t k = 0; k < kChunksPerStep && off < size; ++k, ++seq, off += kChunkBytes) {
+        ST_ASSIGN_OR_RETURN(Query q, db.Prepare("INSERT INTO chunks (set_id, seq, data) VALUES "
+                                                "(?1, ?2, ?3)"));
+        JL_RETURN_IF_ERROR(q.Bind(1, set_id)
+                               .Bind(2, seq)
+                               .BindBlobStatic(3, p + off, std::min(kChunkBytes, size - off))
+                               .Run());
+      }
+      JL_RETURN_IF_ERROR(txn.Commit());
+    }
+    YieldAfter(started);
+  }
+  return set_id;
+}
+
+Status ClaimStaged(Db& db, int64_t set_id) {
+  ST_ASSIGN_OR_RETURN(
+      Query q, db.Prepare("UPDATE chunk_sets SET staged_at = NULL WHERE id = ?1 AND staged_at IS "
+                          "NOT NULL"));
+  JL_RETURN_IF_ERROR(q.Bind(1, set_id).Run());
+  if (db.Changes() != 1)
+    return Status(StatusCode::kInternal,
+                  "staged chunk set " + std::to_string(set_id) + " is gone or claimed already");
+  return Status::Ok();
+}
+
+Status DropChunkSets(Db& db, const std::vector<int64_t>& set_ids) {
+  for (const int64_t id : set_ids) {
+    int64_t freed = 0;
+    for (;;) {
+      ST_ASSIGN_OR_RETURN(const int64_t n, DeleteSomeChunks(db, id, &freed));
+      if (n < 0) break;
+    }
+  }
+  return Status::Ok();
+}
 
 Result<int64_t> WriteChunks(Db& db, const void* bytes, size_t size) {
   {
@@ -120,10 +177,10 @@ Result<int64_t> FreePages(Db& db) {
   return db.QueryInt("PRAGMA freelist_count");
 }
 
-Result<ChunkCollection> CollectOrphanChunks(Db& db) {
+Result<ChunkCollection> CollectOrphanChunks(Db& db, double now) {
   ChunkCollection c;
   ST_ASSIGN_OR_RETURN(const int64_t page, db.QueryInt("PRAGMA page_size"));
-  ST_ASSIGN_OR_RETURN(const std::vector<int64_t> sets, OrphanSets(db));
+  ST_ASSIGN_OR_RETURN(const std::vector<int64_t> sets, OrphanSets(db, now));
   int64_t freed_pages = 0;
   for (const int64_t id : sets) {
     for (;;) {

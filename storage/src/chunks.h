@@ -25,6 +25,22 @@ inline constexpr size_t kInlineBytes = size_t{4} << 20;
 /// Writes `size` bytes as a new chunk set in the caller's transaction; returns its id.
 Result<int64_t> WriteChunks(Db& db, const void* bytes, size_t size);
 
+/// The same ahead of the transaction that will refer to the set (a finishing job's 256 MB
+/// trajectory would otherwise hold the write lock while it is written): a few chunks per short
+/// transaction, outside any other, the set marked staged at `now` (s). ClaimStaged, in the
+/// referring transaction, clears the mark; a set left staged (its writer failed or died) is
+/// collected once it is kStagedLifetime old. Must be called outside a transaction.
+Result<int64_t> StageChunks(Db& db, const void* bytes, size_t size, double now);
+
+/// Clears the staged mark of `set_id` (in the caller's transaction); kInternal if it is gone.
+Status ClaimStaged(Db& db, int64_t set_id);
+
+/// Deletes chunk sets at once, a few chunks per transaction (a failed write's staged sets).
+Status DropChunkSets(Db& db, const std::vector<int64_t>& set_ids);
+
+/// Seconds after which a staged set no row claimed is collected (1 h: longer than any write).
+inline constexpr double kStagedLifetime = 3600.0;
+
 /// Reads `size` bytes from byte `offset` of chunk set `set_id` into `out` (which holds them).
 /// kInternal naming `what` when a chunk is missing or short.
 Status ReadChunks(Db& db, int64_t set_id, size_t offset, size_t size, uint8_t* out,
@@ -41,10 +57,10 @@ struct ChunkCollection {
 /// PRAGMA freelist_count (in the caller's transaction, if any).
 Result<int64_t> FreePages(Db& db);
 
-/// Deletes every chunk set that no trajectory or dataset refers to, a few chunks per
-/// transaction, then runs the incremental vacuum in steps; after each step it waits as long
-/// as the step took, so that other writers (under their busy timeout) get the lock. Must be
-/// called outside a transaction.
-Result<ChunkCollection> CollectOrphanChunks(Db& db);
+/// Deletes every chunk set that no trajectory or dataset refers to (and that is not staged, or
+/// was staged over kStagedLifetime before `now`), a few chunks per transaction, then runs the
+/// incremental vacuum in steps; after each step it waits as long as the step took, so that
+/// other writers (under their busy timeout) get the lock. Must be called outside a transaction.
+Result<ChunkCollection> CollectOrphanChunks(Db& db, double now);
 
 }  // namespace jointlab::storage::internal

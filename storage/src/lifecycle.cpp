@@ -55,7 +55,8 @@ Result<std::vector<std::string>> ReferrerIds(Db& db, const std::string& id) {
 }
 
 Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
-                                     const std::string& dataset_id, bool cascade, bool dry_run) {
+                                     const std::string& dataset_id, bool cascade, bool dry_run,
+                                     double now) {
   Deletion d;
   {
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
@@ -124,7 +125,7 @@ Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
   // delete them one by one, referrers before what they refer to.
   std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
   // The rows are gone; their chunks and pages go in short steps (chunks.h).
-  ST_ASSIGN_OR_RETURN(const ChunkCollection c, CollectOrphanChunks(db));
+  ST_ASSIGN_OR_RETURN(const ChunkCollection c, CollectOrphanChunks(db, now));
   d.freed_bytes += c.freed_bytes;
   return d;
 }

@@ -19,7 +19,8 @@ Result<std::vector<std::string>> ReferrerIds(Db& db, const std::string& id);
 /// went and runs the incremental vacuum in short steps (CollectOrphanChunks; `dry_run`: only
 /// says what would go).
 Result<Deletion> DeleteWithReferrers(Db& db, const std::string& job_id,
-                                     const std::string& dataset_id, bool cascade, bool dry_run);
+                                     const std::string& dataset_id, bool cascade, bool dry_run,
+                                     double now);
 
 /// A database created before incremental vacuum was the default (auto_vacuum NONE) is
 /// converted (auto_vacuum = INCREMENTAL, then VACUUM). Best effort: a failure (busy, disk full)

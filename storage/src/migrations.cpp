@@ -163,8 +163,9 @@ INSERT OR IGNORE INTO job_refs (job_id, ref_id, ref_kind)
 // write lock for long. Rows of before keep their data inline (chunk_set NULL).
 constexpr const char* kSchemaV6 = R"sql(
 CREATE TABLE chunk_sets (
-  id    INTEGER PRIMARY KEY AUTOINCREMENT,
-  bytes INTEGER NOT NULL
+  id        INTEGER PRIMARY KEY AUTOINCREMENT,
+  bytes     INTEGER NOT NULL,
+  staged_at REAL  -- written ahead of the transaction that will refer to it (NULL: not staged)
 );
 CREATE TABLE chunks (
   set_id INTEGER NOT NULL,

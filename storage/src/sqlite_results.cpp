@@ -367,7 +367,7 @@ Result<std::vector<JobRecord>> SqliteStore::Referrers(const std::string& id) {
 Result<Deletion> SqliteStore::DeleteJob(const std::string& job_id, bool cascade, bool dry_run) {
   return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return internal::DeleteWithReferrers(*db_, job_id, "", cascade, dry_run);
+    return internal::DeleteWithReferrers(*db_, job_id, "", cascade, dry_run, Now());
   });
 }
 
@@ -375,7 +375,7 @@ Result<Deletion> SqliteStore::DeleteDataset(const std::string& dataset_id, bool 
                                             bool dry_run) {
   return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
     JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-    return internal::DeleteWithReferrers(*db_, "", dataset_id, cascade, dry_run);
+    return internal::DeleteWithReferrers(*db_, "", dataset_id, cascade, dry_run, Now());
   });
 }
 

@@ -227,7 +227,8 @@ Result<bool> SqliteStore::UpdateProgress(const std::string& job_id, int attempt,
 
 // The rows of a finishing job's results: metrics, trajectories and models (inside
 // CompleteJob's transaction).
-Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now) {
+Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now,
+                                      const std::map<size_t, int64_t>* staged) {
   for (const auto& m : o.metrics) {
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO metrics (job_id, name, value) "
                                               "VALUES (?1, ?2, ?3) ON CONFLICT (job_id, name) "
@@ -240,11 +241,16 @@ Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcom
     }
     JL_RETURN_IF_ERROR(q.Run());
   }
-  for (const Trajectory& t : o.trajectories) {
+  for (size_t i = 0; i < o.trajectories.size(); ++i) {
+    const Trajectory& t = o.trajectories[i];
     const Float64Bytes bytes(t.data);
     const bool chunked = bytes.size > internal::kInlineBytes;
     int64_t chunk_set = 0;
-    if (chunked) {
+    const auto ahead = staged ? staged->find(i) : std::map<size_t, int64_t>::const_iterator();
+    if (staged && ahead != staged->end()) {
+      chunk_set = ahead->second;
+      JL_RETURN_IF_ERROR(internal::ClaimStaged(*db_, chunk_set));
+    } else if (chunked) {
       ST_ASSIGN_OR_RETURN(chunk_set, internal::WriteChunks(*db_, bytes.data, bytes.size));
     }
     ST_ASSIGN_OR_RETURN(
@@ -293,6 +299,34 @@ Status SqliteStore::CompleteJob(const std::string& job_id, int attempt, const Jo
     JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
     JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
     const double now = Now();
+    // Large trajectories are written ahead in short transactions (chunks.h); a failure below
+    // drops them again (or the next deletion collects them within the hour).
+    std::map<size_t, int64_t> staged;
+    std::vector<int64_t> staged_ids;
+    auto drop_staged = [&](Status st) {
+      if (!staged_ids.empty()) (void)internal::DropChunkSets(*db_, staged_ids);
+      return st;
+    };
+    for (size_t i = 0; i < o.trajectories.size(); ++i) {
+      const Float64Bytes bytes(o.trajectories[i].data);
+      if (bytes.size <= internal::kInlineBytes) continue;
+      Result<int64_t> id = internal::StageChunks(*db_, bytes.data, bytes.size, now);
+      if (!id.ok()) return drop_staged(id.status());
+      staged[i] = *id;
+      staged_ids.push_back(*id);
+    }
+    bool stored = false;
+    Status done = CompleteJobRows(job_id, attempt, o, now, staged, &stored);
+    if (!done.ok() || !stored) return drop_staged(done);
+    return done;
+  });
+}
+
+// CompleteJob's transaction, with the trajectories staged ahead.
+Status SqliteStore::CompleteJobRows(const std::string& job_id, int attempt, const JobOutcome& o,
+                                    double now, const std::map<size_t, int64_t>& staged,
+                                    bool* stored) {
+  {
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
     std::string status;
     int64_t current_attempt = 0;
@@ -339,10 +373,12 @@ Status SqliteStore::CompleteJob(const std::string& job_id, int attempt, const Jo
           Query q, db_->Prepare("UPDATE job_documents SET result_json = ?2 WHERE job_id = ?1"));
       JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, o.result_json).Run());
     }
-    JL_RETURN_IF_ERROR(InsertOutcomeRows(job_id, o, now));
+    JL_RETURN_IF_ERROR(InsertOutcomeRows(job_id, o, now, &staged));
     for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
-    return txn.Commit();
-  });
+    JL_RETURN_IF_ERROR(txn.Commit());
+    *stored = true;
+    return Status::Ok();
+  }
 }
 
 Result<JobRecord> SqliteStore::RequestCancel(const std::string& job_id) {

@@ -13,6 +13,7 @@
 #include <exception>
 #include <functional>
 #include <limits>
+#include <map>
 #include <memory>
 #include <new>
 #include <set>
@@ -256,7 +257,12 @@ class SqliteStore final : public Store {
   // One dataset row as it is (id, times and all), checked by the caller.
   Status InsertDataset(const Dataset& d);
   // Metrics, trajectories and models of a finishing job, in the caller's transaction.
-  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now);
+  // `*stored`: the rows were written (false when this attempt had been stored already).
+  Status CompleteJobRows(const std::string& job_id, int attempt, const JobOutcome& o, double now,
+                         const std::map<size_t, int64_t>& staged, bool* stored);
+  // `staged` (may be null): chunk sets written ahead for o.trajectories[i] (StageChunks).
+  Status InsertOutcomeRows(const std::string& job_id, const JobOutcome& o, double now,
+                           const std::map<size_t, int64_t>* staged = nullptr);
 
   Result<Model> ReadModel(const Query& q);
 

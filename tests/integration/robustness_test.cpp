@@ -532,20 +532,14 @@ TEST(ConcurrencyTest, ManyClientsNothingLostOrDuplicated) {
   for (const std::string& id : ids) EXPECT_EQ(api.Job(id)["attempt"], 1);
 }
 
-// The largest trajectory a job may store (4e6 control periods, 256 MB): deleting it frees its
-// pages while submissions go on; none of them is refused meanwhile.
+// The largest trajectory a job may store (4e6 control periods, 256 MB): storing it as its job
+// finishes and deleting it later write and free its pages in short transactions while
+// submissions go on; none of them is refused meanwhile.
 TEST(DeletionTest, DeletingTheLargestJobLetsEverySubmissionThrough) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {2, {}});
   ASSERT_TRUE(server);
   Api api(server->port());
-  const std::string big =
-      api.SubmitOk({{"type", "simulate"},
-                    {"name", "largest"},
-                    {"plots", false},
-                    {"reference", {{"duration", 3600}}},
-                    {"plant", {{"control_period", 9e-4}, {"internal_step", 9e-4}}}});
-  ASSERT_EQ(StatusOf(api.WaitDone(big, 600)), "succeeded");
   std::atomic<bool> stop{false};
   std::atomic<int> submitted{0};
   std::vector<int> refused;
@@ -557,8 +551,21 @@ TEST(DeletionTest, DeletingTheLargestJobLetsEverySubmissionThrough) {
         ++submitted;
       else
         refused.push_back(r.status);
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
   });
+  const std::string big =
+      api.SubmitOk({{"type", "simulate"},
+                    {"name", "largest"},
+                    {"plots", false},
+                    {"reference", {{"duration", 3600}}},
+                    {"plant", {{"control_period", 9e-4}, {"internal_step", 9e-4}}}});
+  const std::string finished = StatusOf(api.WaitDone(big, 600));
+  if (finished != "succeeded") {
+    stop = true;
+    submitter.join();
+  }
+  ASSERT_EQ(finished, "succeeded");
   ASSERT_TRUE(WaitFor([&] { return submitted > 0; }, 60));
   Reply d = api.Delete("/api/v1/jobs/" + big);
   const int during = submitted;

@@ -401,6 +401,44 @@ TEST_F(LifecycleTest, OrphanChunksAreCollectedAndAMissingChunkIsNamed) {
   EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets"), "0");
 }
 
+// A finishing job's large trajectory is written ahead in short transactions and claimed by the
+// transaction that stores the job; a write that is not stored (the job is not running as that
+// attempt) leaves nothing behind. A set staged by a writer that died is left alone while it
+// may still be written, and collected an hour later.
+TEST_F(LifecycleTest, StagedChunksAreClaimedOrDroppedAndAbandonedOnesCollectedLater) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  JobOutcome o = SomeOutcome("big");
+  o.trajectories[0].rows = 400000;
+  o.trajectories[0].data.assign(800000, 2.5);
+  o.models.clear();
+  auto created = s->CreateJob(Job("simulate", "big"));
+  ASSERT_TRUE(created.ok());
+  clock_.Advance(1.0);
+  const JobRecord run = Claim(*s, "w1");
+  // The wrong attempt: refused, and its staged chunks are gone again.
+  EXPECT_EQ(s->CompleteJob(run.id, run.attempt + 1, o).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets"), "0");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "0");
+  ASSERT_TRUE(s->CompleteJob(run.id, run.attempt, o).ok());
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets WHERE staged_at IS NULL"), "1");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "7");
+  // The same attempt again (a retry after a lost reply): the first write stands, nothing left.
+  ASSERT_TRUE(s->CompleteJob(run.id, run.attempt, o).ok());
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunk_sets"), "1");
+  EXPECT_EQ(RawQuery("SELECT count(*) FROM chunks"), "7");
+  EXPECT_TRUE(s->GetTrajectory(run.id, "closed_loop")->data == o.trajectories[0].data);
+  // Two writers that died while staging: one a minute ago, one two hours ago.
+  const double now = *clock_.now;
+  RawExec("INSERT INTO chunk_sets (id, bytes, staged_at) VALUES (900, 8, " +
+          std::to_string(now - 60) + "), (901, 8, " + std::to_string(now - 7200) +
+          "); INSERT INTO chunks (set_id, seq, data) VALUES (900, 0, x'0000000000000000'), "
+          "(901, 0, x'0000000000000000')");
+  ASSERT_TRUE(s->DeleteJob(run.id, false).ok());
+  EXPECT_EQ(RawQuery("SELECT id FROM chunk_sets"), "900");
+  EXPECT_EQ(RawQuery("SELECT set_id FROM chunks"), "900");
+}
+
 INSTANTIATE_TEST_SUITE_P(Stores, AnyLifecycleTest, ::testing::Values("sqlite", "postgresql"),
                          [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 
