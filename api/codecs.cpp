@@ -90,6 +90,17 @@ json OwnFields(const storage::JobRecord& j) {
   d["attempt"] = j.attempt;
   d["max_attempts"] = j.max_attempts;
   d["cancel_requested"] = j.cancel_requested;
+  // What became of a cancel request: the worker stops at its next check, but a job that ended
+  // first keeps its result ("too_late"); never a finished result thrown away.
+  if (!j.cancel_requested) {
+    d["cancel_outcome"] = nullptr;
+  } else if (j.status == storage::kStatusCancelled) {
+    d["cancel_outcome"] = "honoured";
+  } else if (j.status == storage::kStatusQueued || j.status == storage::kStatusRunning) {
+    d["cancel_outcome"] = "pending";
+  } else {
+    d["cancel_outcome"] = "too_late";
+  }
   d["progress"] = ProgressOf(j);
   d["worker"] = j.lease_owner.empty() ? json(nullptr) : json(j.lease_owner);
   d["parent_id"] = j.parent_id.empty() ? json(nullptr) : json(j.parent_id);

@@ -263,6 +263,13 @@ void AddJobSchemas(json& s) {
       {"attempt", {{"type", "integer"}}},
       {"max_attempts", {{"type", "integer"}}},
       {"cancel_requested", {{"type", "boolean"}}},
+      {"cancel_outcome",
+       Nullable({{"type", "string"},
+                 {"enum", {"pending", "honoured", "too_late"}},
+                 {"description",
+                  "after a cancel request: pending (the worker stops at its next check), "
+                  "honoured (cancelled), too_late (the job ended first and keeps its result); "
+                  "null without a request"}})},
       {"progress", Nullable(Ref("Progress"))},
       {"worker", Nullable({{"type", "string"},
                            {"description", "the worker of the current (or last) attempt"}})},

@@ -130,6 +130,28 @@ TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   EXPECT_EQ(f["status"], "failed");
 }
 
+// A cancel request's outcome follows the job's status: a job that ended before its worker saw
+// the request keeps its result, and says the request came too late.
+TEST(JobDocumentTest, ACancelRequestSaysWhatBecameOfIt) {
+  storage::JobRecord j;
+  j.id = "01abc";
+  j.type = "simulate";
+  j.attempt = 1;
+  j.max_attempts = 3;
+  j.spec_json = R"({"type":"simulate"})";
+  const std::vector<std::tuple<std::string, bool, json>> cases = {
+      {"running", false, nullptr},     {"running", true, "pending"},
+      {"queued", true, "pending"},     {"cancelled", true, "honoured"},
+      {"succeeded", true, "too_late"}, {"failed", true, "too_late"},
+      {"succeeded", false, nullptr}};
+  for (const auto& [status, requested, outcome] : cases) {
+    j.status = status;
+    j.cancel_requested = requested;
+    const json d = json::parse(JobDocument(j));
+    EXPECT_EQ(d["cancel_outcome"], outcome) << status << " " << requested;
+  }
+}
+
 // A running job's progress: the worker's own total where it gives one (a controller trained
 // through its stages and starts counts up to 2000 by default, not controller.iterations), else
 // the spec's iterations; an experiment's controller phase is its last 30 %.
