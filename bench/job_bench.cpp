@@ -84,7 +84,7 @@ json Record(int n, double dt, uint64_t seed) {
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
   ReferenceSpec rs;
   rs.kind = ReferenceKind::kRandom;
-  rs.duration = n * 1e-3;
+  rs.duration = n * dt;  // n samples at dt (was n ms: a 4 ms record had a quarter of its n)
   rs.amplitude_deg = 0.5;
   rs.bandwidth_hz = 1.5;
   rs.seed = seed;
