@@ -355,6 +355,7 @@ void VisitJob(IO& io, JobSpec& s) {
     });
   if (s.type == JobType::kIdentify) {
     io.Object("rknn", s, [](auto& sub, JobSpec& js) {
+      js.rknn_step_given = sub.Has("step");
       VisitRknn(sub, js.rknn);
       sub.Enum("structure", js.structure, kStructures);
       VisitJoint(sub, js.joint);

@@ -83,6 +83,9 @@ struct JobSpec {
   double apply_from = 0.0;       ///< s; controller on and metrics from here
   // identify (and the identification phase of an experiment)
   engine::IdentifyOptions rknn;
+  /// identify: rknn.step was given. Without it the model step is the larger of rknn.step's
+  /// default (2 ms) and the fitted records' spacing: a model is never fitted finer than its data.
+  bool rknn_step_given = false;
   /// identify: "linear_rknn" (a linear output-error model with a neural correction), "rknn"
   /// (the paper's network alone, one record) or "auto" (default: both where there is one
   /// fitted record, the one with the lower RMSE on the validation records, else the fitted ones,

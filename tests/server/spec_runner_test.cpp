@@ -169,6 +169,36 @@ TEST(RunnerTest, AutoStopsTheRknnThatCannotPassTheLinearBar) {
   EXPECT_EQ(figures(early), figures(whole));
 }
 
+// A record sampled every 4 ms is fitted at 4 ms, not at the 2 ms default (a model is never
+// finer than its data); a step the spec gives is kept.
+TEST(RunnerTest, TheModelStepIsNeverFinerThanTheData) {
+  json u = json::array(), y = json::array();
+  double yk = 0.0;
+  for (int k = 0; k < 600; ++k) {
+    const double uk = 0.01 * std::sin(2 * M_PI * 0.8 * 4e-3 * k);
+    u.push_back(uk);
+    y.push_back(yk);
+    yk += 0.1 * (uk - yk);
+  }
+  auto spec = [&](json rknn) {
+    rknn["iterations"] = 5;
+    rknn["joint_iterations"] = 5;
+    return json{{"type", "identify"},
+                {"plots", false},
+                {"rknn", rknn},
+                {"data", json::array({{{"kind", "samples"}, {"dt", 4e-3}, {"u", u}, {"y", y}}})}};
+  };
+  auto step_of = [](const JobOutput& o) {
+    EXPECT_FALSE(o.models.empty());
+    return o.models.empty() ? 0.0 : o.models[0].scaling.value("step_s", 0.0);
+  };
+  for (const char* structure : {"linear_rknn", "rknn", "joint"}) {
+    EXPECT_DOUBLE_EQ(step_of(RunSpec(spec({{"structure", structure}}))), 4e-3) << structure;
+    EXPECT_DOUBLE_EQ(step_of(RunSpec(spec({{"structure", structure}, {"step", 2e-3}}))), 2e-3)
+        << structure;
+  }
+}
+
 TEST(RunnerTest, AutoKeepsTheStructureThatValidatesBest) {
   const json validation = {{"kind", "reference"},
                            {"reference", {{"kind", "chirp"}, {"duration", 1.0}}}};
