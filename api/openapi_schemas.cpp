@@ -331,6 +331,18 @@ void AddJobSchemas(json& s) {
   job_props["versions"] = {{"type", "object"}, {"additionalProperties", str}};
   job_props["reports"] = {{"type", "object"}, {"description", "optimiser reports by phase"}};
   job_props["study"] = Ref("StudyResult");
+  job_props["progress_history"] = {
+      {"type", "array"},
+      {"description",
+       "a cancelled or failed job: the objectives its optimisers had reported, per phase and "
+       "stage (at most 1000 points each, thinned evenly over a long run)"},
+      {"items",
+       {{"type", "object"},
+        {"properties",
+         {{"phase", str},
+          {"stage", str},
+          {"iteration", {{"type", "array"}, {"items", {{"type", "integer"}}}}},
+          {"objective", {{"type", "array"}, {"items", num}}}}}}}};
   s["Job"] = {{"type", "object"},
               {"description",
                "The job document: the job's own fields and, once it is done, every field of its "

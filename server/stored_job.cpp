@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <utility>
 
 namespace jointlab::server {
@@ -438,15 +439,59 @@ storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& s
 }
 
 storage::JobOutcome UnsuccessfulOutcome(const std::string& job_id, const std::string& type,
-                                        const Status& st) {
+                                        const Status& st, const ProgressHistory* history) {
   storage::JobOutcome o;
   const bool cancelled = st.code() == StatusCode::kCancelled;
   o.status = cancelled ? storage::kStatusCancelled : storage::kStatusFailed;
   o.error = st.ToString();
   o.error_code = StatusCodeName(st.code());
   json doc = {{"id", job_id}, {"type", type}, {"status", o.status}, {"error", ErrorJson(st)}};
+  if (history && !history->Empty()) doc["progress_history"] = history->Json();
   o.result_json = Dump(doc);
   return o;
+}
+
+void ProgressHistory::Add(const Progress& p) {
+  if (!std::isfinite(p.objective)) return;  // plant runs report no objective
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = std::find_if(stages_.begin(), stages_.end(),
+                         [&](const Stage& s) { return s.phase == p.phase && s.stage == p.stage; });
+  if (it == stages_.end()) {
+    if (stages_.size() >= kMaxStages) return;
+    stages_.push_back(Stage{p.phase, p.stage, 0, 1, {}, {}});
+    it = stages_.end() - 1;
+  }
+  Stage& s = *it;
+  if (s.seen++ % s.stride != 0) return;
+  s.iteration.push_back(p.iteration);
+  s.objective.push_back(p.objective);
+  if (s.objective.size() >= kPointsPerStage) {  // every other point goes, and so from now on
+    size_t w = 0;
+    for (size_t r = 0; r < s.objective.size(); r += 2, ++w) {
+      s.iteration[w] = s.iteration[r];
+      s.objective[w] = s.objective[r];
+    }
+    s.iteration.resize(w);
+    s.objective.resize(w);
+    s.stride *= 2;
+  }
+}
+
+bool ProgressHistory::Empty() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return stages_.empty();
+}
+
+json ProgressHistory::Json() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  json out = json::array();
+  for (const Stage& s : stages_) {
+    json obj = json::array();
+    for (double v : s.objective) obj.push_back(v);
+    out.push_back(
+        {{"phase", s.phase}, {"stage", s.stage}, {"iteration", s.iteration}, {"objective", obj}});
+  }
+  return out;
 }
 
 storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& store,
@@ -464,7 +509,12 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
   if (!resolved.ok()) return UnsuccessfulOutcome(job.id, job.type, resolved.status());
 
   RunContext ctx;
-  ctx.on_progress = hooks.on_progress;
+  // What the job's optimisers reported so far, kept for a job that is cancelled or fails.
+  ProgressHistory history;
+  ctx.on_progress = [&history, &hooks](const Progress& p) {
+    history.Add(p);
+    if (hooks.on_progress) hooks.on_progress(p);
+  };
   ctx.cancel = hooks.cancel;
   ctx.threads = hooks.threads;
   ctx.load_model = [&store](const std::string& id) -> Result<ModelOutput> {
@@ -487,7 +537,7 @@ storage::JobOutcome RunStoredJob(const storage::JobRecord& job, storage::Store& 
   if (!out.ok()) {
     if (out.status().code() == StatusCode::kCancelled && cancelled_by_stop)
       *cancelled_by_stop = true;
-    return UnsuccessfulOutcome(job.id, job.type, out.status());
+    return UnsuccessfulOutcome(job.id, job.type, out.status(), &history);
   }
   std::vector<RenderedPlot> plots;
   if (hooks.render_plots && resolved->plots) {

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -66,10 +67,37 @@ struct RenderedPlot {
 storage::JobOutcome SucceededOutcome(const std::string& job_id, const JobSpec& spec, JobOutput out,
                                      double now, std::vector<RenderedPlot> plots = {});
 
+/// The objectives a job's optimisers reported, in order, per phase and stage (thread-safe): at
+/// most kPointsPerStage of each (a long run keeps every 2nd, 4th... report) and kMaxStages
+/// stages. Kept in the document of a job that is cancelled or fails, so that its page still
+/// shows how far the fits had come.
+class ProgressHistory {
+ public:
+  static constexpr size_t kPointsPerStage = 1000;
+  static constexpr size_t kMaxStages = 16;
+  /// Records p when it carries an objective (plant runs do not).
+  void Add(const Progress& p);
+  bool Empty() const;
+  /// [{"phase", "stage", "iteration": [...], "objective": [...]}]: one entry per phase and stage
+  /// (fits that run side by side report in turns), in the order they first reported.
+  nlohmann::json Json() const;
+
+ private:
+  struct Stage {
+    std::string phase, stage;
+    int64_t seen = 0, stride = 1;
+    std::vector<int> iteration;
+    std::vector<double> objective;
+  };
+  mutable std::mutex mu_;
+  std::vector<Stage> stages_;
+};
+
 /// The outcome of a run that ended with `st`: cancelled for kCancelled, failed otherwise; the
-/// result document is {"id", "type", "status", "error": {...}}.
+/// result document is {"id", "type", "status", "error": {...}}, with "progress_history" when
+/// `history` holds any report.
 storage::JobOutcome UnsuccessfulOutcome(const std::string& job_id, const std::string& type,
-                                        const Status& st);
+                                        const Status& st, const ProgressHistory* history = nullptr);
 
 /// How RunStoredJob reports and stops.
 struct StoredJobHooks {

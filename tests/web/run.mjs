@@ -565,6 +565,11 @@ test('a running job is cancelled from its page', async () => {
   // A cancel someone asked for is a plain note, not a red error.
   await page.waitForSelector('#cancel-note');
   assert.equal(await page.$$eval('.error-banner', (els) => els.length), 0);
+  // The objective curve it had reached is kept: in its document and drawn on its page.
+  const done = (await apiJson(server.base, `/api/v1/jobs/${id}`)).body;
+  assert.ok(Array.isArray(done.progress_history) && done.progress_history.length > 0, JSON.stringify(done).slice(0, 300));
+  assert.ok(done.progress_history.some((s) => s.objective.length > 1));
+  await page.waitForSelector('#history #chart-history .uplot');
   await shot(page, '08-job-cancelled');
   await page.close();
 });

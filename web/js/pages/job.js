@@ -7,7 +7,7 @@ import { PAPER_FIGURES, duration, higherIsBetter, metricCatalogue, metricInfo, j
 import { onJobEvent, onPoll } from '../live.js';
 import { go, href } from '../nav.js';
 import { changedParameters, showValue } from '../params.js';
-import { column, displayOf, getTrajectory, lineChart, linkGroup, minus, timeOf } from '../plot.js';
+import { column, displayOf, getTrajectory, lineChart, linkGroup, minus, overlayChart, timeOf } from '../plot.js';
 import { deleteControl, errorBanner, loading, progressBar, statusBadge, updateProgress, verdict } from '../widgets.js';
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
@@ -73,6 +73,8 @@ export async function render(main, route) {
       else parts.push(errorBanner(new ApiError(0, doc.error.code, doc.error.message, doc.error.field), doc.status === 'cancelled' ? 'Cancelled:' : 'Failed:'));
     }
     for (const w of doc.warnings || []) parts.push(h('p', { class: 'warn-banner', role: 'note' }, 'Warning: ', w));
+    const sofar = Array.isArray(doc.progress_history) && doc.progress_history.length ? historyCard(doc) : null;
+    if (sofar) parts.push(sofar);
     const collapsed = collapseNote(doc);
     if (collapsed) parts.push(collapsed);
     if (doc.metrics && Object.keys(doc.metrics).length) parts.push(metricsCard(doc));
@@ -342,6 +344,24 @@ function collapseNote(doc) {
 /** The unit the job's data are in ('rad' for a simulated joint). */
 export function dataUnitOf(doc) {
   return (doc.reports && doc.reports.unit && doc.reports.unit.data) || 'rad';
+}
+
+/** A job that was cancelled or failed keeps the objectives its fits had reached: one series per
+ * phase and stage, log10 of the objective against the iteration. */
+function historyCard(doc) {
+  const runs = doc.progress_history.filter((s) => Array.isArray(s.objective) && s.objective.length).map((s) => ({
+    label: s.stage ? `${s.phase}: ${s.stage}` : s.phase,
+    x: s.iteration,
+    values: s.objective.map((v) => (v > 0 ? Math.log10(v) : null)),
+    unit: 'log10',
+  }));
+  if (!runs.length) return null;
+  const box = h('div', { class: 'uplot-box', id: 'chart-history' });
+  const what = doc.status === 'cancelled' ? 'cancelled' : 'stopped';
+  const card = h('section', { class: 'card', id: 'history' }, h('h2', null, 'Objective until it ' + (what === 'cancelled' ? 'was cancelled' : 'failed')),
+    h('p', { class: 'muted' }, `What the job's optimisers had reached (${runs.map((r) => `${r.label}: ${r.x.length} reports, last at iteration ${r.x[r.x.length - 1]}`).join('; ')}).`), box);
+  overlayChart(box, { title: 'Objective per iteration (log10)', runs, xLabel: "iteration (the job's progress count)" });
+  return card;
 }
 
 /** Interactive charts of one trajectory at a time: its signals and its error, in the data's
