@@ -313,22 +313,31 @@ test('two jobs compared side by side', async () => {
 });
 
 test('runs that differ only in their seeds colour what lies outside their spread', async () => {
-  jobs.quick2 = await submit(server.base, { type: 'experiment', name: 'ui second seed experiment', rknn: { iterations: 200, seed: 2 }, controller: { iterations: 40, seed: 2 }, thresholds: { rknn_accuracy: 0.99 } });
+  const seedRun = (seed) => submit(server.base, { type: 'experiment', name: `ui seed ${seed} experiment`, rknn: { iterations: 200, seed }, controller: { iterations: 40, seed }, thresholds: { rknn_accuracy: 0.99 } });
+  jobs.quick2 = await seedRun(2);
+  jobs.quick3 = await seedRun(3);
   await waitJob(server.base, jobs.quick2);
+  await waitJob(server.base, jobs.quick3);
   const page = await newPage();
+  // Two seeds say too little: every difference grey, and the legend says why.
   await page.goto(`${server.base}/#/compare?ids=${jobs.quick},${jobs.quick2},${jobs.form}`);
   await page.waitForSelector('#compare-table');
-  assert.match(await page.textContent('#compare-legend'), /2 of the runs differ from it only in their seeds/);
-  const seedCol = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => t.children[2].querySelector('.delta')).filter(Boolean).map((d) => d.className));
-  assert.ok(seedCol.length > 5 && seedCol.every((c) => /neutral|same/.test(c)), `the seed run's differences are grey: ${[...new Set(seedCol)]}`);
-  const coloured = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => t.children[3].querySelector('.delta')).filter((d) => d && /good|bad/.test(d.className)).length);
+  assert.match(await page.textContent('#compare-legend'), /only 2 of the runs differ from it only in their seeds, too few/);
+  assert.equal(await page.$$eval('#compare-table .delta.good, #compare-table .delta.bad', (els) => els.length), 0);
+  await shot(page, '06a-compare-two-seeds');
+  // Three: the spread is known and what lies outside it is coloured.
+  await page.goto(`${server.base}/#/compare?ids=${jobs.quick},${jobs.quick2},${jobs.quick3},${jobs.form}`);
+  await page.waitForFunction(() => /3 of the runs differ/.test((document.querySelector('#compare-legend') || {}).textContent || ''));
+  const seedCol = await page.$$eval('#compare-table tbody tr', (trs) => trs.flatMap((t) => [t.children[2], t.children[3]].map((c) => c && c.querySelector('.delta'))).filter(Boolean).map((d) => d.className));
+  assert.ok(seedCol.length > 5 && seedCol.every((c) => /neutral|same/.test(c)), `the seed runs' differences are grey: ${[...new Set(seedCol)]}`);
+  const coloured = await page.$$eval('#compare-table tbody tr', (trs) => trs.map((t) => t.children[4].querySelector('.delta')).filter((d) => d && /good|bad/.test(d.className)).length);
   assert.ok(coloured > 0, 'the run with other parameters is coloured where outside the spread');
   const changed = await page.$$eval('#compare-params-table tbody tr', (trs) => trs.map((t) => t.dataset.path));
   assert.equal(changed[changed.length - 1].endsWith('seed'), true, `seeds last: ${changed}`);
   // Every run overlaid on one axis per quantity.
   for (const q of ['tracking', 'model', 'objective-rknn']) {
     await page.waitForSelector(`#compare-overlays [data-overlay="${q}"] .uplot`);
-    assert.equal(await page.getAttribute(`#compare-overlays [data-overlay="${q}"]`, 'data-series'), '3', q);
+    assert.equal(await page.getAttribute(`#compare-overlays [data-overlay="${q}"]`, 'data-series'), '4', q);
   }
   // The overlay zooms: a drag across a third of it narrows the time shown.
   const ov = '#compare-overlays [data-overlay="tracking"]';

@@ -8,6 +8,9 @@ import { differingParameters, isSeedPath, seedlessKey, showValue } from '../para
 import { column, displayOf, getTrajectory, minus, overlayChart, timeOf } from '../plot.js';
 import { dataUnitOf } from './job.js';
 import { errorBanner, loading, statusBadge } from '../widgets.js';
+
+/** Seeds of the baseline's configuration it takes to colour a difference (issue: two say too little). */
+const MIN_SEEDS = 3;
 import { plotFigure } from './job.js';
 
 const MAX_JOBS = 6;
@@ -69,18 +72,18 @@ export async function render(main, route) {
   names.push(...[...rest].sort());
 
   // The baseline's seed group: the compared runs whose specs equal the baseline's but for
-  // seeds. With two or more, each metric's spread over them is known, and a difference is
-  // coloured only outside it; without, differences stay neutral (seed noise cannot be told
-  // from an effect).
+  // seeds. With three or more, each metric's spread over them is known, and a difference is
+  // coloured only outside it; with fewer, differences stay neutral (two seeds say too little
+  // of the seed noise to tell it from an effect: their min..max is no interval).
   const key0 = seedlessKey(base.spec);
   const group = ok.filter((d) => seedlessKey(d.spec) === key0);
   // The spread is where another seed would land, 95 % of the time: mean ± t(n−1) · sd ·
   // √(1 + 1/n) over the n seeds (never narrower than their min..max). Two seeds say little, so
   // their interval is wide (t = 12.7).
   const spreadOf = (n) => {
-    if (group.length < 2) return null;
+    if (group.length < MIN_SEEDS) return null;
     const vs = group.map((d) => (d.metrics || {})[n]).filter((v) => typeof v === 'number' && Number.isFinite(v));
-    if (vs.length < 2) return null;
+    if (vs.length < MIN_SEEDS) return null;
     const k = vs.length;
     const mean = vs.reduce((a, v) => a + v, 0) / k;
     const sd = Math.sqrt(vs.reduce((a, v) => a + (v - mean) * (v - mean), 0) / (k - 1));
@@ -131,9 +134,11 @@ export async function render(main, route) {
       }))));
 
   main.append(parametersCard(ok));
-  const legend = group.length >= 2
+  const legend = group.length >= MIN_SEEDS
     ? `Differences are to the baseline (first) job. ${group.length} of the runs differ from it only in their seeds: a difference inside the interval where another seed would land (95 %, from their mean and spread) is grey, outside it green (better) or red (worse).`
-    : 'Differences are to the baseline (first) job. They stay grey: no two of these runs differ only in their seeds, so the seed noise is not known (compare several seeds of a run to colour what lies outside it).';
+    : group.length === 2
+      ? `Differences are to the baseline (first) job. They stay grey: only 2 of the runs differ from it only in their seeds, too few to know the seed noise (compare ${MIN_SEEDS} or more seeds of a run to colour what lies outside it).`
+      : `Differences are to the baseline (first) job. They stay grey: no two of these runs differ only in their seeds, so the seed noise is not known (compare ${MIN_SEEDS} or more seeds of a run to colour what lies outside it).`;
   main.append(h('section', { class: 'card' }, h('h2', null, 'Metrics'), h('p', { class: 'muted', id: 'compare-legend' }, legend), h('div', { class: 'table-wrap' }, tables)));
   const overlays = overlaysCard(ok);
   if (overlays) main.append(overlays);
