@@ -10,8 +10,33 @@ namespace jointlab::storage::internal {
 
 namespace {
 
-constexpr int64_t kChunksPerStep = 4;          // 4 MiB freed per transaction
-constexpr int64_t kVacuumPagesPerStep = 1024;  // 4 MiB of 4 KiB pages
+constexpr int64_t kChunksPerStep = 16;         // 16 MiB written or freed per transaction
+constexpr int64_t kVacuumPagesPerStep = 4096;  // 16 MiB of 4 KiB pages
+
+// These steps commit without waiting for the disk (synchronous NORMAL: in WAL mode a commit
+// is then durable at the next one that waits, or the checkpoint). Safe here: a lost step of a
+// collection only leaves chunks to collect again, and staged chunks count only once the job's
+// own (fully synced) transaction claims them, which makes every earlier frame durable too.
+// It saves a disk wait per step.
+class RelaxedSync {
+ public:
+  explicit RelaxedSync(Db& db) : db_(db) {
+    Result<int64_t> mode = db.QueryInt("PRAGMA synchronous");
+    if (mode.ok() && *mode > 1) {
+      saved_ = *mode;
+      (void)db_.Exec("PRAGMA synchronous = NORMAL");
+    }
+  }
+  ~RelaxedSync() {
+    if (saved_ > 0) (void)db_.Exec("PRAGMA synchronous = " + std::to_string(saved_));
+  }
+  RelaxedSync(const RelaxedSync&) = delete;
+  RelaxedSync& operator=(const RelaxedSync&) = delete;
+
+ private:
+  Db& db_;
+  int64_t saved_ = 0;
+};
 
 // Leaves the lock free for as long as the last step held it (at least 1 ms).
 void YieldAfter(std::chrono::steady_clock::time_point started) {
@@ -44,9 +69,13 @@ Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
   ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
   ST_ASSIGN_OR_RETURN(const int64_t free_before, db.QueryInt("PRAGMA freelist_count"));
   {
+    // Lowest first: the pages freed last (the set's end, nearest the end of the file) are then
+    // at the head of the free list, where the vacuum looks for the file's last pages. Freed
+    // highest first, the vacuum searched the list for each page: 9.8 s for 256 MB, against
+    // 0.88 s this way (16 steps of at most 64 ms; the deletion itself 17 of at most 76 ms).
     ST_ASSIGN_OR_RETURN(Query q,
                         db.Prepare("DELETE FROM chunks WHERE set_id = ?1 AND seq IN (SELECT seq "
-                                   "FROM chunks WHERE set_id = ?1 ORDER BY seq DESC LIMIT ?2)"));
+                                   "FROM chunks WHERE set_id = ?1 ORDER BY seq LIMIT ?2)"));
     JL_RETURN_IF_ERROR(q.Bind(1, set_id).Bind(2, kChunksPerStep).Run());
   }
   int64_t deleted = db.Changes();
@@ -69,6 +98,7 @@ Result<int64_t> DeleteSomeChunks(Db& db, int64_t set_id, int64_t* freed) {
 }  // namespace
 
 Result<int64_t> StageChunks(Db& db, const void* bytes, size_t size, double now) {
+  const RelaxedSync relaxed(db);
   int64_t set_id = 0;
   {
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(db));
@@ -112,6 +142,7 @@ Status ClaimStaged(Db& db, int64_t set_id) {
 }
 
 Status DropChunkSets(Db& db, const std::vector<int64_t>& set_ids) {
+  const RelaxedSync relaxed(db);
   for (const int64_t id : set_ids) {
     int64_t freed = 0;
     for (;;) {
@@ -178,6 +209,7 @@ Result<int64_t> FreePages(Db& db) {
 }
 
 Result<ChunkCollection> CollectOrphanChunks(Db& db, double now) {
+  const RelaxedSync relaxed(db);
   ChunkCollection c;
   ST_ASSIGN_OR_RETURN(const int64_t page, db.QueryInt("PRAGMA page_size"));
   ST_ASSIGN_OR_RETURN(const std::vector<int64_t> sets, OrphanSets(db, now));
@@ -202,11 +234,11 @@ Result<ChunkCollection> CollectOrphanChunks(Db& db, double now) {
     const auto started = std::chrono::steady_clock::now();
     JL_RETURN_IF_ERROR(
         db.Exec("PRAGMA incremental_vacuum(" + std::to_string(kVacuumPagesPerStep) + ")"));
-    ST_ASSIGN_OR_RETURN(const int64_t now, db.QueryInt("PRAGMA page_count"));
+    ST_ASSIGN_OR_RETURN(const int64_t after, db.QueryInt("PRAGMA page_count"));
     YieldAfter(started);
-    if (now >= pages) break;  // nothing more was given back
-    c.returned_bytes += (pages - now) * page;
-    pages = now;
+    if (after >= pages) break;  // nothing more was given back
+    c.returned_bytes += (pages - after) * page;
+    pages = after;
   }
   return c;
 }

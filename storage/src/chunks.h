@@ -5,7 +5,7 @@
 // submission meanwhile got 503. An array larger than kInlineBytes is therefore stored as rows of
 // at most kChunkBytes in `chunks`, under an id of `chunk_sets` that is never reused
 // (AUTOINCREMENT); its trajectory or dataset row keeps an empty blob and that id. Deleting the
-// row leaves the chunks unreferenced; CollectOrphanChunks deletes them a few at a time, each
+// row leaves the chunks unreferenced; CollectOrphanChunks deletes them 16 at a time, each
 // step its own short transaction, and gives the pages back the same way.
 #pragma once
 
@@ -26,7 +26,7 @@ inline constexpr size_t kInlineBytes = size_t{4} << 20;
 Result<int64_t> WriteChunks(Db& db, const void* bytes, size_t size);
 
 /// The same ahead of the transaction that will refer to the set (a finishing job's 256 MB
-/// trajectory would otherwise hold the write lock while it is written): a few chunks per short
+/// trajectory would otherwise hold the write lock while it is written): 16 chunks per short
 /// transaction, outside any other, the set marked staged at `now` (s). ClaimStaged, in the
 /// referring transaction, clears the mark; a set left staged (its writer failed or died) is
 /// collected once it is kStagedLifetime old. Must be called outside a transaction.
@@ -35,7 +35,7 @@ Result<int64_t> StageChunks(Db& db, const void* bytes, size_t size, double now);
 /// Clears the staged mark of `set_id` (in the caller's transaction); kInternal if it is gone.
 Status ClaimStaged(Db& db, int64_t set_id);
 
-/// Deletes chunk sets at once, a few chunks per transaction (a failed write's staged sets).
+/// Deletes chunk sets at once, 16 chunks per transaction (a failed write's staged sets).
 Status DropChunkSets(Db& db, const std::vector<int64_t>& set_ids);
 
 /// Seconds after which a staged set no row claimed is collected (1 h: longer than any write).
@@ -58,7 +58,7 @@ struct ChunkCollection {
 Result<int64_t> FreePages(Db& db);
 
 /// Deletes every chunk set that no trajectory or dataset refers to (and that is not staged, or
-/// was staged over kStagedLifetime before `now`), a few chunks per transaction, then runs the
+/// was staged over kStagedLifetime before `now`), 16 chunks per transaction, then runs the
 /// incremental vacuum in steps; after each step it waits as long as the step took, so that
 /// other writers (under their busy timeout) get the lock. Must be called outside a transaction.
 Result<ChunkCollection> CollectOrphanChunks(Db& db, double now);
