@@ -88,17 +88,22 @@ TEST_F(PaperExperimentTest, BaselineFiguresMatchTheScenario) {
   EXPECT_TRUE(result_->loop_warning.empty()) << result_->loop_warning;
 }
 
-// A soft, lightly damped gear with wide backlash: its loop's own 7 Hz motion is not locked to
-// the reference, so the error on u = r changes from one period to the next, and the experiment
-// says that a feed-forward cannot cancel that part (the figures come from the baseline alone,
-// so the cheapest training will do).
-TEST(LoopWarningTest, AJointWhoseErrorIsNotPeriodicWithTheReferenceIsNamed) {
+// Twice the backlash, more lost motion, 1.5 x the Coulomb friction, half the gear stiffness.
+PlantParams SoftGear() {
   PlantParams p;
   p.phi_B = 0.30e-3;
   p.phi_LM = 0.44e-3;
   p.tau_C0 = 750.0;
   p.c_G = 4.47e6;
-  auto plant = Plant::Create(p, PlantOptions{});
+  return p;
+}
+
+// A soft, lightly damped gear with wide backlash: its loop's own 7 Hz motion is not locked to
+// the reference, so the error on u = r changes from one period to the next, and the experiment
+// says that a feed-forward cannot cancel that part (the figures come from the baseline alone,
+// so the cheapest training will do).
+TEST(LoopWarningTest, AJointWhoseErrorIsNotPeriodicWithTheReferenceIsNamed) {
+  auto plant = Plant::Create(SoftGear(), PlantOptions{});
   ASSERT_TRUE(plant.ok());
   ReferenceSpec ref;
   ref.duration = 3.6;
@@ -355,12 +360,7 @@ TEST(ExperimentTest, AControllerTheGuardRefusesGivesWayToTheNextModel) {
   // Twice the backlash, more lost motion and friction, a softer gear: the grey-box model predicts
   // the hold-out best, but no input through it tracks (the guard refuses its controller); auto
   // then trains through the next model on the hold-out, forcing the grey-box model does not.
-  PlantParams p;
-  p.phi_B = 0.30e-3;
-  p.phi_LM = 0.44e-3;
-  p.tau_C0 = 750.0;
-  p.c_G = 4.47e6;
-  auto plant = Plant::Create(p, PlantOptions{});
+  auto plant = Plant::Create(SoftGear(), PlantOptions{});
   ASSERT_TRUE(plant.ok());
   const std::vector<double> r = PaperReference();
   ExperimentOptions xo;

@@ -362,16 +362,23 @@ TEST_P(AnyLifecycleTest, ALargeTrajectoryAndDatasetReadBackWholeAndBySlices) {
   EXPECT_EQ(s->GetTrajectory(run.id, "closed_loop").status().code(), StatusCode::kNotFound);
 }
 
+// A job's outcome with one 6.4 MB trajectory (2 columns of 400 000 rows, every value v): seven
+// chunks.
+JobOutcome BigOutcome(double v) {
+  JobOutcome o = SomeOutcome("big");
+  o.trajectories[0].rows = 400000;
+  o.trajectories[0].data.assign(800000, v);
+  o.models.clear();
+  return o;
+}
+
 // Chunks that no row refers to (a process killed between the deletion of a row and of its
 // chunks) are collected by the next deletion; a missing chunk is an internal error naming the
 // trajectory, never a short read.
 TEST_F(LifecycleTest, OrphanChunksAreCollectedAndAMissingChunkIsNamed) {
   auto s = Open();
   ASSERT_TRUE(s);
-  JobOutcome o = SomeOutcome("big");
-  o.trajectories[0].rows = 400000;
-  o.trajectories[0].data.assign(800000, 1.5);
-  o.models.clear();
+  const JobOutcome o = BigOutcome(1.5);
   std::vector<std::string> ids;
   for (int i = 0; i < 2; ++i) {
     auto created = s->CreateJob(Job("simulate", "big"));
@@ -408,10 +415,7 @@ TEST_F(LifecycleTest, OrphanChunksAreCollectedAndAMissingChunkIsNamed) {
 TEST_F(LifecycleTest, StagedChunksAreClaimedOrDroppedAndAbandonedOnesCollectedLater) {
   auto s = Open();
   ASSERT_TRUE(s);
-  JobOutcome o = SomeOutcome("big");
-  o.trajectories[0].rows = 400000;
-  o.trajectories[0].data.assign(800000, 2.5);
-  o.models.clear();
+  const JobOutcome o = BigOutcome(2.5);
   auto created = s->CreateJob(Job("simulate", "big"));
   ASSERT_TRUE(created.ok());
   clock_.Advance(1.0);
