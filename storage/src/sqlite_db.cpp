@@ -214,21 +214,24 @@ Status Db::Exec(const std::string& sql) {
   return Status::Ok();
 }
 
-Result<std::string> Db::QueryText(const std::string& sql) {
+Result<Query> Db::QueryOne(const std::string& sql) {
   Result<Query> q = Prepare(sql);
   if (!q.ok()) return q.status();
   Result<bool> row = q->Step();
   if (!row.ok()) return row.status();
   if (!*row) return Status(StatusCode::kInternal, "no row from (" + sql + ")");
+  return std::move(*q);
+}
+
+Result<std::string> Db::QueryText(const std::string& sql) {
+  Result<Query> q = QueryOne(sql);
+  if (!q.ok()) return q.status();
   return q->Text(0);
 }
 
 Result<int64_t> Db::QueryInt(const std::string& sql) {
-  Result<Query> q = Prepare(sql);
+  Result<Query> q = QueryOne(sql);
   if (!q.ok()) return q.status();
-  Result<bool> row = q->Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return Status(StatusCode::kInternal, "no row from (" + sql + ")");
   return q->Int(0);
 }
 

@@ -102,6 +102,8 @@ class Db {
   Result<std::string> QueryText(const std::string& sql);
   /// The same as an integer (PRAGMA page_count, freelist_count).
   Result<int64_t> QueryInt(const std::string& sql);
+  /// The statement stepped to its first row (kInternal when there is none).
+  Result<Query> QueryOne(const std::string& sql);
 
   /// Number of rows changed by the last statement.
   int64_t Changes() const;
