@@ -142,6 +142,7 @@ struct Api::Impl {
   void CreateDataset(const Call& c, Response& res);
   void ListDatasets(const Call&, Response& res);
   void GetDataset(const Call& c, Response& res);
+  void GetDatasetSignals(const Call& c, Response& res);
   void DeleteDataset(const Call& c, Response& res);
   /// ?cascade= and ?dry_run= of a DELETE (true or false; anything else is a 400 naming it).
   static bool CascadeParam(const Call& c, Response& res, bool& cascade, bool& dry_run);

@@ -384,6 +384,40 @@ std::string ArrayJson(const json& meta, const std::vector<std::string>& columns,
   return out;
 }
 
+json DatasetSignals(const storage::Dataset& d) {
+  json signals = json::array();
+  const size_t rows = static_cast<size_t>(d.rows);
+  for (size_t c = 0; c < d.columns.size(); ++c) {
+    const std::string& name = d.columns[c];
+    double lo = 0.0, hi = 0.0, sum = 0.0, sq = 0.0;
+    for (size_t k = 0; k < rows; ++k) {
+      const double v = d.data[c * rows + k];
+      if (k == 0 || v < lo) lo = v;
+      if (k == 0 || v > hi) hi = v;
+      sum += v;
+      sq += v * v;
+    }
+    const double n = static_cast<double>(std::max<size_t>(rows, 1));
+    const json unit = name == "t"                    ? json("s")
+                      : (name == "u" || name == "y") ? json(d.unit)
+                                                     : json();
+    signals.push_back({{"name", name},
+                       {"unit", unit},
+                       {"min", lo},
+                       {"max", hi},
+                       {"mean", sum / n},
+                       {"rms", std::sqrt(sq / n)}});
+  }
+  return {{"id", d.id},
+          {"name", d.name},
+          {"dt", d.dt},
+          {"rows", d.rows},
+          {"signals", signals},
+          {"links",
+           {{"dataset", "/api/v1/datasets/" + d.id},
+            {"csv", "/api/v1/datasets/" + d.id + "?format=csv"}}}};
+}
+
 json DatasetInfo(const storage::Dataset& d) {
   return {{"id", d.id},
           {"name", d.name},

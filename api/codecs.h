@@ -59,6 +59,10 @@ std::string ArrayJson(const nlohmann::json& meta, const std::vector<std::string>
 
 /// Dataset metadata (no data): id, name, dt, columns, rows, created_at, links.
 nlohmann::json DatasetInfo(const storage::Dataset& d);
+/// Every signal (column) of a dataset with its unit (s for t, the dataset's for u and y, null
+/// for the other columns a CSV kept: their unit is not known) and min, max, mean and RMS over
+/// its samples.
+nlohmann::json DatasetSignals(const storage::Dataset& d);
 
 /// The outcome of parsing a dataset upload.
 struct DatasetParse {

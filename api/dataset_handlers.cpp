@@ -264,6 +264,17 @@ void Api::Impl::GetDataset(const Call& c, Response& res) {
   }
 }
 
+void Api::Impl::GetDatasetSignals(const Call& c, Response& res) {
+  auto store = Store(res);
+  if (!store) return;
+  auto d = (*store)->GetDataset(c.params[0]);
+  if (!d.ok()) {
+    SendError(res, FromStatus(d.status()));
+    return;
+  }
+  SendJson(res, 200, DumpJson(DatasetSignals(*d)));
+}
+
 void Api::Impl::DeleteDataset(const Call& c, Response& res) {
   bool cascade = false, dry_run = false;
   if (!CascadeParam(c, res, cascade, dry_run)) return;

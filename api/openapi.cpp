@@ -242,6 +242,8 @@ void AddJobResponses(const std::string& id, json& op, json& responses) {
               "(its children, jobs naming its models): the message names them; field cascade"
             : "jobs refer to the dataset: the message names them; field cascade");
   }
+  if (id == "getDatasetSignals")
+    responses["200"] = JsonResponse("the dataset's signals, without samples", "DatasetSignals");
   if (id == "listTrajectories")
     responses["200"] = JsonResponse("the trajectories, without data", "TrajectoryList");
   if (id == "getTrajectory" || id == "getDataset") {

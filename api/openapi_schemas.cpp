@@ -551,6 +551,28 @@ void AddDatasetSchemas(json& s) {
                         {"rows", {{"type", "integer"}}},
                         {"created_at", time},
                         {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
+  s["DatasetSignals"] = {
+      {"type", "object"},
+      {"properties",
+       {{"id", str},
+        {"name", str},
+        {"dt", num},
+        {"rows", {{"type", "integer"}}},
+        {"signals",
+         {{"type", "array"},
+          {"items",
+           {{"type", "object"},
+            {"properties",
+             {{"name", str},
+              {"unit", Nullable({{"type", "string"},
+                                 {"description",
+                                  "s for t, the dataset's unit for u and y, null for a column "
+                                  "whose unit is not known"}})},
+              {"min", num},
+              {"max", num},
+              {"mean", num},
+              {"rms", num}}}}}}},
+        {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
   s["DatasetList"] = {
       {"type", "object"},
       {"properties", {{"datasets", {{"type", "array"}, {"items", Ref("DatasetInfo")}}}}}};

@@ -517,6 +517,34 @@ TEST_F(CiTest, JobsRankByAMetricAndSearchByConditionsOverHttp) {
   EXPECT_EQ(api_->Get("/api/v1/jobs?sort=a;b").doc["error"]["field"], "sort");
 }
 
+// A many-channel CSV keeps every column; its signals are listed with their units where known
+// and their figures, without the samples; an unknown dataset is a 404.
+TEST_F(CiTest, ADatasetListsItsSignalsWithUnitsAndFigures) {
+  std::string csv = "t,u,y,force\n";
+  for (int k = 0; k < 5; ++k)
+    csv += std::to_string(k * 0.001) + "," + std::to_string(0.1 * k) + "," +
+           std::to_string(-0.2 * k) + "," + std::to_string(3.0) + "\n";
+  Reply d = api_->Post("/api/v1/datasets?name=channels&unit=mm", csv, "text/csv");
+  ASSERT_EQ(d.status, 201) << d.body;
+  const std::string id = d.doc.value("id", "");
+  Reply s = api_->Get("/api/v1/datasets/" + id + "/signals");
+  ASSERT_EQ(s.status, 200) << s.body;
+  const json& sig = s.doc["signals"];
+  ASSERT_EQ(sig.size(), 4u) << s.body;
+  EXPECT_EQ(sig[0]["name"], "t");
+  EXPECT_EQ(sig[0]["unit"], "s");
+  EXPECT_EQ(sig[1]["unit"], "mm");
+  EXPECT_EQ(sig[2]["unit"], "mm");
+  EXPECT_TRUE(sig[3]["unit"].is_null());
+  EXPECT_DOUBLE_EQ(sig[1]["max"].get<double>(), 0.4);
+  EXPECT_DOUBLE_EQ(sig[2]["min"].get<double>(), -0.8);
+  EXPECT_DOUBLE_EQ(sig[1]["mean"].get<double>(), 0.2);
+  EXPECT_DOUBLE_EQ(sig[3]["rms"].get<double>(), 3.0);
+  EXPECT_EQ(s.doc["rows"], 5);
+  EXPECT_FALSE(s.doc.contains("data"));
+  EXPECT_EQ(api_->Get("/api/v1/datasets/01nosuchdataset00000000000/signals").status, 404);
+}
+
 TEST_F(CiTest, JobListCarriesKeyFiguresAndProgress) {
   const std::string id =
       api_->SubmitOk(WithThresholds(FastSpec("key"), {{"tracking_rmse_deg", 1}}));
