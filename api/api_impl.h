@@ -143,6 +143,8 @@ struct Api::Impl {
   void ListDatasets(const Call&, Response& res);
   void GetDataset(const Call& c, Response& res);
   void GetDatasetSignals(const Call& c, Response& res);
+  // The dataset `id`, or nullopt after answering (503 without a store, 404 or 400 for the id).
+  std::optional<storage::Dataset> LoadDataset(const std::string& id, Response& res);
   void DeleteDataset(const Call& c, Response& res);
   /// ?cascade= and ?dry_run= of a DELETE (true or false; anything else is a 400 naming it).
   static bool CascadeParam(const Call& c, Response& res, bool& cascade, bool& dry_run);

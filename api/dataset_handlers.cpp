@@ -244,13 +244,8 @@ void Api::Impl::GetDataset(const Call& c, Response& res) {
   const bool with_data = c.query.count("format") > 0;
   bool csv = false;
   if (!Format(c, res, csv)) return;
-  auto store = Store(res);
-  if (!store) return;
-  auto d = (*store)->GetDataset(c.params[0]);
-  if (!d.ok()) {
-    SendError(res, FromStatus(d.status()));
-    return;
-  }
+  const std::optional<storage::Dataset> d = LoadDataset(c.params[0], res);
+  if (!d) return;
   if (!with_data) {
     SendJson(res, 200, DumpJson(DatasetInfo(*d)));
   } else if (csv) {
@@ -265,14 +260,19 @@ void Api::Impl::GetDataset(const Call& c, Response& res) {
 }
 
 void Api::Impl::GetDatasetSignals(const Call& c, Response& res) {
+  const std::optional<storage::Dataset> d = LoadDataset(c.params[0], res);
+  if (d) SendJson(res, 200, DumpJson(DatasetSignals(*d)));
+}
+
+std::optional<storage::Dataset> Api::Impl::LoadDataset(const std::string& id, Response& res) {
   auto store = Store(res);
-  if (!store) return;
-  auto d = (*store)->GetDataset(c.params[0]);
+  if (!store) return std::nullopt;
+  auto d = (*store)->GetDataset(id);
   if (!d.ok()) {
     SendError(res, FromStatus(d.status()));
-    return;
+    return std::nullopt;
   }
-  SendJson(res, 200, DumpJson(DatasetSignals(*d)));
+  return std::move(*d);
 }
 
 void Api::Impl::DeleteDataset(const Call& c, Response& res) {
