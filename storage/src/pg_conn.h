@@ -272,12 +272,6 @@ class Txn {
   bool open_ = true;
 };
 
-#define PG_ASSIGN_OR_RETURN(lhs, expr) PG_ASSIGN_IMPL(PG_CAT(_pg_r, __LINE__), lhs, expr)
-#define PG_CAT(a, b) PG_CAT2(a, b)
-#define PG_CAT2(a, b) a##b
-#define PG_ASSIGN_IMPL(tmp, lhs, expr) \
-  auto tmp = (expr);                   \
-  if (!tmp.ok()) return tmp.status();  \
-  lhs = std::move(tmp).value()
+#define PG_ASSIGN_OR_RETURN JL_ASSIGN_OR_RETURN
 
 }  // namespace jointlab::storage::pg

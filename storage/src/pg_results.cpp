@@ -145,19 +145,6 @@ Result<std::vector<ArtifactInfo>> PgStore::ListArtifacts(const std::string& job_
   });
 }
 
-Status PgStore::PutArtifact(const Artifact& a) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
-    if (a.name.empty()) return Status::Invalid("name", "is empty");
-    if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
-    const double now = Now();
-    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    JL_RETURN_IF_ERROR(RequireJob(a.job_id));
-    JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
-    return txn.Commit();
-  });
-}
-
 Result<Dataset> PgStore::CreateDataset(Dataset d) {
   return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
     JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
@@ -278,33 +265,6 @@ Status PgStore::ImportDataset(const Dataset& d) {
   });
 }
 
-Result<std::vector<JobRecord>> PgStore::Referrers(const std::string& id) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckId(id, "id"));
-    PG_ASSIGN_OR_RETURN(const std::vector<std::string> ids, ReferrerIds(id));
-    std::vector<JobRecord> out;
-    for (const std::string& r : ids) {
-      PG_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
-      out.push_back(std::move(rec));
-    }
-    return out;
-  });
-}
-
-Result<Deletion> PgStore::DeleteJob(const std::string& job_id, bool cascade, bool dry_run) {
-  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return DeleteWithReferrers(job_id, "", cascade, dry_run);
-  });
-}
-
-Result<Deletion> PgStore::DeleteDataset(const std::string& dataset_id, bool cascade, bool dry_run) {
-  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-    return DeleteWithReferrers("", dataset_id, cascade, dry_run);
-  });
-}
-
 Result<int> PgStore::SchemaVersion() {
   return Guard<Result<int>>([&]() -> Result<int> {
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT coalesce(max(version), 0) FROM schema_migrations"));
@@ -342,11 +302,6 @@ Result<std::string> PgStore::IntegrityCheck() {
                              "artifacts whose bytes do not match their size"));
     return out.empty() ? std::string("ok") : out;
   });
-}
-
-Status PgStore::MissingPart(const std::string& job_id, const std::string& part) {
-  JL_RETURN_IF_ERROR(RequireJob(job_id));
-  return NotFound(part + " of job " + job_id);
 }
 
 // The metrics, trajectories and models of an outcome (inside the caller's transaction).
@@ -397,61 +352,25 @@ Result<std::vector<std::string>> PgStore::ReferrerIds(const std::string& id) {
   return out;
 }
 
-Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
-                                              const std::string& dataset_id, bool cascade,
-                                              bool dry_run) {
-  Deletion d;
-  PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-  std::vector<std::string> queue;
-  if (!dataset_id.empty()) {
-    PG_ASSIGN_OR_RETURN(
-        Res e, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR UPDATE", {P(dataset_id)}));
-    if (e.Rows() == 0) return Status(StatusCode::kNotFound, "dataset " + dataset_id + " not found");
-    PG_ASSIGN_OR_RETURN(queue, ReferrerIds(dataset_id));
-    if (!queue.empty() && !cascade)
-      return Status(StatusCode::kFailedPrecondition,
-                    "dataset " + dataset_id + " is referred to by " + NamingJobs(queue) +
-                        "; delete them first, or delete with cascade",
-                    "cascade");
-    d.datasets.push_back(dataset_id);
-  } else {
-    queue.push_back(job_id);
-  }
-  std::set<std::string> doomed;
-  for (size_t i = 0; i < queue.size(); ++i) {
-    const std::string id = queue[i];
-    if (doomed.count(id)) continue;
-    PG_ASSIGN_OR_RETURN(Res s,
-                        c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(id)}));
-    if (s.Rows() == 0) return Status(StatusCode::kNotFound, "job " + id + " not found");
-    const std::string status = s.Text(0, 0);
-    if (status == kStatusQueued || status == kStatusRunning)
-      return Status(StatusCode::kFailedPrecondition,
-                    "job " + id + " is " + status + ": cancel it first" +
-                        (id == job_id ? "" : " (it refers to what is to be deleted)"));
-    PG_ASSIGN_OR_RETURN(Res parent, c_->Exec("SELECT p.id, p.status FROM jobs c JOIN jobs p ON "
-                                             "p.id = c.parent_id WHERE c.id = $1",
-                                             {P(id)}));
-    if (parent.Rows() > 0 && !doomed.count(parent.Text(0, 0)) &&
-        (parent.Text(0, 1) == kStatusQueued || parent.Text(0, 1) == kStatusRunning))
-      return internal::ChildOfRunningStudy(id, parent.Text(0, 0), parent.Text(0, 1));
-    PG_ASSIGN_OR_RETURN(std::vector<std::string> refs, ReferrerIds(id));
-    std::vector<std::string> others;
-    for (const std::string& r : refs)
-      if (!doomed.count(r)) others.push_back(r);
-    if (!others.empty() && !cascade)
-      return Status(StatusCode::kFailedPrecondition,
-                    "job " + id + " is referred to by " + NamingJobs(others) +
-                        "; delete them first, or delete with cascade",
-                    "cascade");
-    doomed.insert(id);
-    d.jobs.push_back(id);
-    queue.insert(queue.end(), others.begin(), others.end());
-  }
-  if (dry_run) {  // the transaction rolls back: nothing was changed
-    std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
-    return d;
-  }
+Result<bool> PgStore::LockDataset(const std::string& id) {
+  PG_ASSIGN_OR_RETURN(Res e, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR UPDATE", {P(id)}));
+  return e.Rows() > 0;
+}
+
+Result<std::string> PgStore::LockJobStatus(const std::string& id) {
+  PG_ASSIGN_OR_RETURN(Res s, c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(id)}));
+  return s.Rows() > 0 ? s.Text(0, 0) : std::string();
+}
+
+Result<std::pair<std::string, std::string>> PgStore::ParentOf(const std::string& id) {
+  PG_ASSIGN_OR_RETURN(Res parent, c_->Exec("SELECT p.id, p.status FROM jobs c JOIN jobs p ON "
+                                           "p.id = c.parent_id WHERE c.id = $1",
+                                           {P(id)}));
+  if (parent.Rows() == 0) return std::pair<std::string, std::string>{};
+  return std::pair<std::string, std::string>{parent.Text(0, 0), parent.Text(0, 1)};
+}
+
+Status PgStore::DeleteRows(Deletion& d) {
   JL_RETURN_IF_ERROR(c_->ExecScript("SET CONSTRAINTS ALL DEFERRED"));
   for (const std::string& id : d.jobs) {
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM jobs WHERE id = $1", {P(id)}));
@@ -461,10 +380,12 @@ Result<Deletion> PgStore::DeleteWithReferrers(const std::string& job_id,
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("DELETE FROM datasets WHERE id = $1", {P(id)}));
     (void)r;
   }
-  JL_RETURN_IF_ERROR(txn.Commit());
-  std::sort(d.jobs.begin(), d.jobs.end(), std::greater<std::string>());
   d.freed_bytes = 0;  // rows are free for reuse; VACUUM gives the space back
-  return d;
+  return Status::Ok();
+}
+
+Status PgStore::AfterDeletion(Deletion&) {
+  return Status::Ok();
 }
 
 }  // namespace jointlab::storage::pg

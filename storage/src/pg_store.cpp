@@ -79,38 +79,6 @@ constexpr size_t kInlineTrajectoryBytes = size_t{256} << 20;
 
 }  // namespace
 
-Result<JobRecord> PgStore::CreateJob(const NewJob& job) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(ValidateNewJob(job));
-    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return rec;
-  });
-}
-
-Result<std::vector<JobRecord>> PgStore::CreateJobs(const std::vector<NewJob>& jobs) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    for (size_t i = 0; i < jobs.size(); ++i)
-      JL_RETURN_IF_ERROR(ValidateNewJob(jobs[i]).WithFieldPrefix("[" + std::to_string(i) + "]"));
-    std::vector<JobRecord> out;
-    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    for (const NewJob& job : jobs) {
-      PG_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-      out.push_back(std::move(rec));
-    }
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return out;
-  });
-}
-
-Result<JobRecord> PgStore::GetJob(const std::string& job_id) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return LoadJob(job_id);
-  });
-}
-
 Result<JobPage> PgStore::ListJobs(const JobFilter& f) {
   return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
     // Fixed fragments with every value bound (job_query.cpp).
@@ -350,14 +318,6 @@ Result<JobRecord> PgStore::RequestCancel(const std::string& job_id) {
   });
 }
 
-Result<std::vector<JobRecord>> PgStore::RequeueExpired(
-    double now, const std::vector<std::string>& spare_owners) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-    return Requeue(Orphans::kExpired, now, "", "", &spare_owners);
-  });
-}
-
 Result<std::vector<Lease>> PgStore::RunningLeases() {
   return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
@@ -366,14 +326,6 @@ Result<std::vector<Lease>> PgStore::RunningLeases() {
     for (int i = 0; i < r.Rows(); ++i)
       out.push_back(Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
     return out;
-  });
-}
-
-Result<std::vector<JobRecord>> PgStore::RequeueWorkerJobs(const std::string& worker_id,
-                                                          const std::string& reason) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    return Requeue(Orphans::kOfWorker, Now(), worker_id, reason);
   });
 }
 
@@ -390,12 +342,6 @@ Status PgStore::ReleaseJob(const std::string& job_id, int attempt, const std::st
                                         {P(job_id), P(attempt), P(worker_id), P(note)}));
     if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
     return NotifyQueued();
-  });
-}
-
-Result<std::vector<JobRecord>> PgStore::RequeueAllRunning(const std::string& reason) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    return Requeue(Orphans::kAll, Now(), "", reason);
   });
 }
 
@@ -506,17 +452,6 @@ Status PgStore::RequireJob(const std::string& job_id) {
   JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
   PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM jobs WHERE id = $1", {P(job_id)}));
   return r.Rows() > 0 ? Status::Ok() : NotFound("job " + job_id);
-}
-
-Status PgStore::NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id) {
-  PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-  std::string as = "attempt " + std::to_string(attempt);
-  if (worker_id) as += " of worker " + *worker_id;
-  return Status(StatusCode::kFailedPrecondition,
-                "job " + job_id + " is no longer running as " + as + " (it is " + job.status +
-                    ", attempt " + std::to_string(job.attempt) +
-                    (job.lease_owner.empty() ? std::string() : ", worker " + job.lease_owner) +
-                    ")");
 }
 
 // One queued job with its documents and references (inside the caller's transaction).

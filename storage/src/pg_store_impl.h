@@ -23,6 +23,7 @@
 #include "jointlab/storage/store.h"
 #include "pg_conn.h"
 #include "store_checks.h"
+#include "store_core.h"
 
 namespace jointlab::storage::pg {
 
@@ -79,9 +80,7 @@ inline Result<JobRecord> ReadJob(const Res& r, int i) {
   return j;
 }
 
-inline Status NotFound(const std::string& what) {
-  return Status(StatusCode::kNotFound, what + " not found");
-}
+using internal::NotFound;
 
 inline Status ReadArray(const Res& r, int i, int n_columns_col, int n_rows_col, int columns_col,
                         int data_col, const std::string& what, std::vector<std::string>* columns,
@@ -146,134 +145,35 @@ inline std::string IntArray(const std::vector<int64_t>& values) {
 
 // --- The store -------------------------------------------------------------------------------
 
-class PgStore final : public Store {
+class PgStore final : public internal::StoreCore<PgStore> {
  public:
   PgStore(std::unique_ptr<Conn> c, std::function<double()> clock)
-      : c_(std::move(c)), clock_(std::move(clock)), pid_(getpid()) {}
+      : c_(std::move(c)), clock_(std::move(clock)) {}
   ~PgStore() override {
     if (getpid() != pid_) c_->Leak();  // the parent's socket: never closed from a child
   }
 
-  // --- Jobs ---------------------------------------------------------------------------------
-
-  Result<JobRecord> CreateJob(const NewJob& job) override;
-
-  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override;
-
-  Result<JobRecord> GetJob(const std::string& job_id) override;
-
-  Result<JobPage> ListJobs(const JobFilter& f) override;
-
-  using Store::ClaimNextJob;
-  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
-                                                double now, const ClaimScope& scope) override;
-
-  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                    double new_deadline) override;
-
-  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
-                              const std::string& progress_json) override;
-
-  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override;
-
-  Result<JobRecord> RequestCancel(const std::string& job_id) override;
-
-  Result<std::vector<JobRecord>> RequeueExpired(
-      double now, const std::vector<std::string>& spare_owners) override;
-
-  Result<std::vector<Lease>> RunningLeases() override;
-
-  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
-                                                   const std::string& reason) override;
-
-  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                    const std::string& note) override;
-
-  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override;
-
-  Result<std::map<std::string, int64_t>> CountJobsByStatus() override;
-
-  Result<int64_t> QueueDepth() override;
-
-  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override;
+#include "store_backend.inc"  // NOLINT: the Store methods each back end writes
 
   Result<bool> WaitForQueued(double timeout_seconds) override;
 
-  // --- Results ------------------------------------------------------------------------------
-
-  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
-
-  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
-  Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
-                                                   const std::string& name, int column,
-                                                   int64_t first_row, int64_t count) override;
-
-  Result<Model> GetModel(const std::string& model_id) override;
-
-  Result<std::vector<Model>> ListModels(const std::string& job_id) override;
-
-  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override;
-
-  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override;
-
-  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override;
-
-  Status PutArtifact(const Artifact& a) override;
-
-  // --- Datasets -----------------------------------------------------------------------------
-
-  Result<Dataset> CreateDataset(Dataset d) override;
-
-  Result<Dataset> GetDataset(const std::string& dataset_id) override;
-
-  Result<std::vector<Dataset>> ListDatasets() override;
-
-  // --- Copies -------------------------------------------------------------------------------
-
-  Status ImportJob(const JobRecord& j, const JobOutcome& r) override;
-
-  Status ImportDataset(const Dataset& d) override;
-
-  // --- Deletion -----------------------------------------------------------------------------
-
-  Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
-
-  using Store::DeleteDataset;
-  using Store::DeleteJob;
-  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade, bool dry_run) override;
-
-  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade,
-                                 bool dry_run) override;
-
-  // --- Maintenance --------------------------------------------------------------------------
-
-  Result<int> SchemaVersion() override;
-
-  // PostgreSQL checks its own pages; this checks what the store promises about its rows.
-  Result<std::string> IntegrityCheck() override;
-
  private:
-  // Runs `body` in this process only, turning an escaping exception into kInternal.
-  template <typename R, typename F>
-  R Guard(F&& body) {
-    if (getpid() != pid_)
-      return Status(StatusCode::kFailedPrecondition,
-                    "this store was opened by process " + std::to_string(pid_) +
-                        " and cannot be used after fork; open a new one");
-    try {
-      return body();
-    } catch (const std::bad_alloc&) {
-      return Status(StatusCode::kInternal, "out of memory in the store");
-    } catch (const std::exception& e) {
-      return Status(StatusCode::kInternal,
-                    std::string("unexpected error in the store: ") + e.what());
-    } catch (...) {
-      return Status(StatusCode::kInternal, "unexpected error in the store");
-    }
+  friend class internal::StoreCore<PgStore>;
+
+  // StoreCore's primitives (store_core.h) that are not below.
+  Result<Txn> Begin() {
+    return Txn::Begin(*c_);
   }
+  Result<bool> LockDataset(const std::string& id);
+  Result<std::string> LockJobStatus(const std::string& id);
+  Result<std::pair<std::string, std::string>> ParentOf(const std::string& id);
+  Status DeleteRows(Deletion& d);
+  Status AfterDeletion(Deletion& d);
 
   // "Now" by the store's clock (unix seconds).
-  double Now() const { return clock_(); }
+  double Now() const {
+    return clock_();
+  }
 
   // A job became claimable: wakes the listeners (WaitForQueued) when the transaction commits.
   Status NotifyQueued();
@@ -283,12 +183,6 @@ class PgStore final : public Store {
 
   // Ok when the job exists, else kNotFound naming it.
   Status RequireJob(const std::string& job_id);
-
-  // kNotFound for a part of a job: names the job when it is the job that is missing.
-  Status MissingPart(const std::string& job_id, const std::string& part);
-
-  // Why a guarded update of a running attempt touched no row (inside the caller's txn).
-  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id);
 
   // One queued job with its documents and references (inside the caller's transaction).
   Result<JobRecord> InsertJob(const NewJob& job);
@@ -321,15 +215,8 @@ class PgStore final : public Store {
   // the specs that name it and the specs that name one of its models.
   Result<std::vector<std::string>> ReferrerIds(const std::string& id);
 
-  // Deletes a job (job_id) or a dataset (dataset_id) and, with `cascade`, every job
-  // that refers to it, in one transaction.
-  // `dry_run`: only what would go, nothing deleted.
-  Result<Deletion> DeleteWithReferrers(const std::string& job_id, const std::string& dataset_id,
-                                       bool cascade, bool dry_run);
-
   std::unique_ptr<Conn> c_;        // the one connection
   std::function<double()> clock_;  // "now", unix seconds
-  pid_t pid_;                      // the process that opened the store (Guard refuses others)
   bool listening_ = false;         // LISTEN jointlab_queued was sent (WaitForQueued)
   int listen_generation_ = 0;      // on the session of this Conn::Generation()
 };

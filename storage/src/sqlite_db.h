@@ -14,15 +14,7 @@
 
 #include "jointlab/status.h"
 
-// Evaluates `expr` (a Result); returns its status when not ok, else moves its value to `lhs`.
-#define ST_CONCAT_INNER(a, b) a##b
-#define ST_CONCAT(a, b) ST_CONCAT_INNER(a, b)
-#define ST_ASSIGN_OR_RETURN(lhs, expr) \
-  ST_ASSIGN_OR_RETURN_IMPL(ST_CONCAT(st_tmp_, __LINE__), lhs, expr)
-#define ST_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
-  auto tmp = (expr);                             \
-  if (!tmp.ok()) return tmp.status();            \
-  lhs = std::move(tmp).value()
+#define ST_ASSIGN_OR_RETURN JL_ASSIGN_OR_RETURN
 
 namespace jointlab::storage::internal {
 

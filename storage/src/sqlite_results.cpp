@@ -180,19 +180,6 @@ Result<std::vector<ArtifactInfo>> SqliteStore::ListArtifacts(const std::string& 
   });
 }
 
-Status SqliteStore::PutArtifact(const Artifact& a) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(a.job_id, "job_id"));
-    if (a.name.empty()) return Status::Invalid("name", "is empty");
-    if (a.content_type.empty()) return Status::Invalid("content_type", "is empty");
-    const double now = Now();
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    JL_RETURN_IF_ERROR(RequireJob(a.job_id));
-    JL_RETURN_IF_ERROR(UpsertArtifact(a.job_id, a, now));
-    return txn.Commit();
-  });
-}
-
 Result<Dataset> SqliteStore::CreateDataset(Dataset d) {
   return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
     JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
@@ -349,34 +336,6 @@ Status SqliteStore::InsertDataset(const Dataset& d) {
       .BindBlobStatic(8, bytes.data, chunked ? 0 : bytes.size)
       .Bind(9, d.unit);
   return q.Run();
-}
-
-Result<std::vector<JobRecord>> SqliteStore::Referrers(const std::string& id) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckId(id, "id"));
-    ST_ASSIGN_OR_RETURN(const std::vector<std::string> ids, internal::ReferrerIds(*db_, id));
-    std::vector<JobRecord> out;
-    for (const std::string& r : ids) {
-      ST_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(r));
-      out.push_back(std::move(rec));
-    }
-    return out;
-  });
-}
-
-Result<Deletion> SqliteStore::DeleteJob(const std::string& job_id, bool cascade, bool dry_run) {
-  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return internal::DeleteWithReferrers(*db_, job_id, "", cascade, dry_run, Now());
-  });
-}
-
-Result<Deletion> SqliteStore::DeleteDataset(const std::string& dataset_id, bool cascade,
-                                            bool dry_run) {
-  return Guard<Result<Deletion>>([&]() -> Result<Deletion> {
-    JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
-    return internal::DeleteWithReferrers(*db_, "", dataset_id, cascade, dry_run, Now());
-  });
 }
 
 Result<int> SqliteStore::SchemaVersion() {

@@ -25,40 +25,6 @@ Status SqliteOptions::Validate() const {
 
 namespace internal {
 
-Result<JobRecord> SqliteStore::CreateJob(const NewJob& job) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(ValidateNewJob(job));
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    ST_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return rec;
-  });
-}
-
-Result<std::vector<JobRecord>> SqliteStore::CreateJobs(const std::vector<NewJob>& jobs) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    for (size_t i = 0; i < jobs.size(); ++i) {
-      JL_RETURN_IF_ERROR(ValidateNewJob(jobs[i]).WithFieldPrefix("[" + std::to_string(i) + "]"));
-    }
-    std::vector<JobRecord> out;
-    out.reserve(jobs.size());
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    for (const NewJob& job : jobs) {
-      ST_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
-      out.push_back(std::move(rec));
-    }
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return out;
-  });
-}
-
-Result<JobRecord> SqliteStore::GetJob(const std::string& job_id) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    return LoadJob(job_id);
-  });
-}
-
 Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
   return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
     // Fixed fragments with every value bound (job_query.cpp); filtered shapes are prepared
@@ -408,14 +374,6 @@ Result<JobRecord> SqliteStore::RequestCancel(const std::string& job_id) {
   });
 }
 
-Result<std::vector<JobRecord>> SqliteStore::RequeueExpired(
-    double now, const std::vector<std::string>& spare_owners) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-    return Requeue(Orphans::kExpired, now, std::string(), std::string(), &spare_owners);
-  });
-}
-
 Result<std::vector<Lease>> SqliteStore::RunningLeases() {
   return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, attempt, lease_owner, lease_deadline "
@@ -428,14 +386,6 @@ Result<std::vector<Lease>> SqliteStore::RunningLeases() {
       out.push_back(Lease{q.Text(0), static_cast<int>(q.Int(1)), q.Text(2), q.Real(3)});
     }
     return out;
-  });
-}
-
-Result<std::vector<JobRecord>> SqliteStore::RequeueWorkerJobs(const std::string& worker_id,
-                                                              const std::string& reason) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    return Requeue(Orphans::kOfWorker, Now(), worker_id, reason);
   });
 }
 
@@ -455,12 +405,6 @@ Status SqliteStore::ReleaseJob(const std::string& job_id, int attempt, const std
     }
     if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
     return txn.Commit();
-  });
-}
-
-Result<std::vector<JobRecord>> SqliteStore::RequeueAllRunning(const std::string& reason) {
-  return Guard<Result<std::vector<JobRecord>>>([&]() -> Result<std::vector<JobRecord>> {
-    return Requeue(Orphans::kAll, Now(), std::string(), reason);
   });
 }
 
@@ -539,24 +483,7 @@ Status SqliteStore::RequireJob(const std::string& job_id) {
 }
 
 // kNotFound for a part of a job: names the job when it is the job that is missing.
-Status SqliteStore::MissingPart(const std::string& job_id, const std::string& part) {
-  JL_RETURN_IF_ERROR(RequireJob(job_id));
-  return NotFound(part + " of job " + job_id);
-}
-
 // Why a guarded update of a running attempt touched no row (inside the caller's txn).
-Status SqliteStore::NotRunningAs(const std::string& job_id, int attempt,
-                                 const std::string* worker_id) {
-  ST_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-  std::string as = "attempt " + std::to_string(attempt);
-  if (worker_id != nullptr) as += " of worker " + *worker_id;
-  return Status(StatusCode::kFailedPrecondition,
-                "job " + job_id + " is no longer running as " + as + " (it is " + job.status +
-                    ", attempt " + std::to_string(job.attempt) +
-                    (job.lease_owner.empty() ? std::string() : ", worker " + job.lease_owner) +
-                    ")");
-}
-
 // Inserts one queued job (inside the caller's transaction).
 Result<JobRecord> SqliteStore::InsertJob(const NewJob& job) {
   if (!job.parent_id.empty()) {

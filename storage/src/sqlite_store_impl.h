@@ -25,8 +25,10 @@
 #include "codec.h"
 #include "jointlab/storage/sqlite_store.h"
 #include "jointlab/storage/store.h"
+#include "lifecycle.h"
 #include "sqlite_db.h"
 #include "store_checks.h"
+#include "store_core.h"
 
 namespace jointlab::storage::internal {
 
@@ -107,10 +109,10 @@ inline Result<JobRecord> ReadJob(const Query& q) {
   return j;
 }
 
-class SqliteStore final : public Store {
+class SqliteStore final : public StoreCore<SqliteStore> {
  public:
   SqliteStore(std::unique_ptr<Db> db, std::function<double()> clock)
-      : db_(std::move(db)), clock_(std::move(clock)), pid_(getpid()) {}
+      : db_(std::move(db)), clock_(std::move(clock)) {}
 
   ~SqliteStore() override {
     // After fork the child must not close the parent's connection (SQLite forbids carrying
@@ -121,134 +123,42 @@ class SqliteStore final : public Store {
   SqliteStore(const SqliteStore&) = delete;
   SqliteStore& operator=(const SqliteStore&) = delete;
 
-  // --- Jobs -----------------------------------------------------------------------------
-
-  Result<JobRecord> CreateJob(const NewJob& job) override;
-
-  Result<std::vector<JobRecord>> CreateJobs(const std::vector<NewJob>& jobs) override;
-
-  Result<JobRecord> GetJob(const std::string& job_id) override;
-
-  Result<JobPage> ListJobs(const JobFilter& filter) override;
-
-  using Store::ClaimNextJob;
-  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
-                                                double now, const ClaimScope& scope) override;
-
-  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                    double new_deadline) override;
-
-  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
-                              const std::string& progress_json) override;
-
-  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override;
-
-  Result<JobRecord> RequestCancel(const std::string& job_id) override;
-
-  Result<std::vector<JobRecord>> RequeueExpired(
-      double now, const std::vector<std::string>& spare_owners) override;
-
-  Result<std::vector<Lease>> RunningLeases() override;
-
-  Result<std::vector<JobRecord>> RequeueWorkerJobs(const std::string& worker_id,
-                                                   const std::string& reason) override;
-
-  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                    const std::string& note) override;
-
-  Result<std::vector<JobRecord>> RequeueAllRunning(const std::string& reason) override;
-
-  Result<std::map<std::string, int64_t>> CountJobsByStatus() override;
-
-  Result<int64_t> QueueDepth() override;
-
-  Result<JobStatistics> JobStats(const std::vector<double>& bounds) override;
-
-  // --- Results --------------------------------------------------------------------------
-
-  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
-
-  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
-  Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
-                                                   const std::string& name, int column,
-                                                   int64_t first_row, int64_t count) override;
-
-  Result<Model> GetModel(const std::string& model_id) override;
-
-  Result<std::vector<Model>> ListModels(const std::string& job_id) override;
-
-  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override;
-
-  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override;
-
-  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override;
-
-  Status PutArtifact(const Artifact& a) override;
-
-  // --- Datasets -------------------------------------------------------------------------
-
-  Result<Dataset> CreateDataset(Dataset d) override;
-
-  Result<Dataset> GetDataset(const std::string& dataset_id) override;
-
-  Result<std::vector<Dataset>> ListDatasets() override;
-
-  // --- Copies ---------------------------------------------------------------------------
-
-  Status ImportJob(const JobRecord& job, const JobOutcome& results) override;
-
-  Status ImportDataset(const Dataset& d) override;
-
-  // --- Deletion -------------------------------------------------------------------------
-
-  Result<std::vector<JobRecord>> Referrers(const std::string& id) override;
-
-  using Store::DeleteDataset;
-  using Store::DeleteJob;
-  Result<Deletion> DeleteJob(const std::string& job_id, bool cascade, bool dry_run) override;
-
-  Result<Deletion> DeleteDataset(const std::string& dataset_id, bool cascade,
-                                 bool dry_run) override;
-
-  // --- Maintenance ----------------------------------------------------------------------
-
-  Result<int> SchemaVersion() override;
-
-  Result<std::string> IntegrityCheck() override;
+#include "store_backend.inc"  // NOLINT: the Store methods each back end writes
 
  private:
-  // Runs `body` in this process only, turning any escaping exception into kInternal.
-  template <typename R, typename F>
-  R Guard(F&& body) {
-    if (getpid() != pid_) {
-      return Status(StatusCode::kFailedPrecondition,
-                    "this store was opened by process " + std::to_string(pid_) +
-                        " and cannot be used after fork; open a new one");
-    }
-    try {
-      return body();
-    } catch (const std::bad_alloc&) {
-      return Status(StatusCode::kInternal, "out of memory in the store");
-    } catch (const std::exception& e) {
-      return Status(StatusCode::kInternal,
-                    std::string("unexpected error in the store: ") + e.what());
-    } catch (...) {
-      return Status(StatusCode::kInternal, "unexpected error in the store");
-    }
+  friend class StoreCore<SqliteStore>;
+
+  // StoreCore's primitives (store_core.h).
+  Result<Txn> Begin() {
+    return Txn::Begin(*db_);
+  }
+  Result<std::vector<std::string>> ReferrerIds(const std::string& id) {
+    return internal::ReferrerIds(*db_, id);
+  }
+  Result<bool> LockDataset(const std::string& id) {
+    return DatasetExists(*db_, id);
+  }
+  Result<std::string> LockJobStatus(const std::string& id) {
+    return StatusOf(*db_, id);
+  }
+  Result<std::pair<std::string, std::string>> ParentOf(const std::string& id) {
+    return internal::ParentOf(*db_, id);
+  }
+  Status DeleteRows(Deletion& d) {
+    return internal::DeleteRows(*db_, d);
+  }
+  Status AfterDeletion(Deletion& d) {
+    return internal::AfterDeletion(*db_, Now(), d);
   }
 
-  double Now() const { return clock_(); }
+  double Now() const {
+    return clock_();
+  }
 
   Result<JobRecord> LoadJob(const std::string& job_id);
 
   // Ok when the job exists, else kNotFound naming it.
   Status RequireJob(const std::string& job_id);
-
-  // kNotFound for a part of a job: names the job when it is the job that is missing.
-  Status MissingPart(const std::string& job_id, const std::string& part);
-
-  // Why a guarded update of a running attempt touched no row (inside the caller's txn).
-  Status NotRunningAs(const std::string& job_id, int attempt, const std::string* worker_id);
 
   // Inserts one queued job (inside the caller's transaction).
   Result<JobRecord> InsertJob(const NewJob& job);
@@ -273,7 +183,6 @@ class SqliteStore final : public Store {
 
   std::unique_ptr<Db> db_;
   std::function<double()> clock_;
-  pid_t pid_;
 };
 
 }  // namespace jointlab::storage::internal

@@ -129,3 +129,14 @@ class [[nodiscard]] Result {
     ::jointlab::Status _jl_st = (expr); \
     if (!_jl_st.ok()) return _jl_st;    \
   } while (0)
+
+/// Evaluates `expr` (a Result); returns its status from the enclosing function when it is not
+/// ok, else moves its value into `lhs` (a declaration or an lvalue).
+#define JL_ASSIGN_OR_RETURN(lhs, expr) \
+  JL_ASSIGN_OR_RETURN_IMPL(JL_STATUS_CONCAT(_jl_result_, __LINE__), lhs, expr)
+#define JL_STATUS_CONCAT_INNER(a, b) a##b
+#define JL_STATUS_CONCAT(a, b) JL_STATUS_CONCAT_INNER(a, b)
+#define JL_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
+  auto tmp = (expr);                             \
+  if (!tmp.ok()) return tmp.status();            \
+  lhs = std::move(tmp).value()
