@@ -145,25 +145,17 @@ Result<std::vector<ArtifactInfo>> PgStore::ListArtifacts(const std::string& job_
   });
 }
 
-Result<Dataset> PgStore::CreateDataset(Dataset d) {
-  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
-    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-    if (!std::isfinite(d.created_at) || d.created_at < 0)
-      return Status::Invalid("created_at", "must be finite and >= 0");
-    const double now = Now();
-    if (d.created_at == 0) d.created_at = now;
-    d.id = GenerateId(now);
-    const internal::Float64Bytes bytes(d.data);
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
-                                        "n_columns, n_rows, columns, data, unit) VALUES ($1, "
-                                        "$2, $3, $4, $5, $6, $7, $8, $9)",
-                                        {P(d.id), P(d.name), P(d.dt), P(d.created_at),
-                                         P(static_cast<int64_t>(d.columns.size())), P(d.rows),
-                                         P(internal::EncodeColumns(d.columns)),
-                                         Bytes(bytes.data, bytes.size), P(d.unit)}));
-    (void)r;
-    return std::move(d);
-  });
+Status PgStore::InsertDataset(const Dataset& d) {
+  const internal::Float64Bytes bytes(d.data);
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("INSERT INTO datasets (id, name, dt, created_at, "
+                                      "n_columns, n_rows, columns, data, unit) VALUES ($1, "
+                                      "$2, $3, $4, $5, $6, $7, $8, $9)",
+                                      {P(d.id), P(d.name), P(d.dt), P(d.created_at),
+                                       P(static_cast<int64_t>(d.columns.size())), P(d.rows),
+                                       P(internal::EncodeColumns(d.columns)),
+                                       Bytes(bytes.data, bytes.size), P(d.unit)}));
+  (void)r;
+  return Status::Ok();
 }
 
 Result<Dataset> PgStore::GetDataset(const std::string& dataset_id) {
@@ -208,14 +200,8 @@ Result<std::vector<Dataset>> PgStore::ListDatasets() {
 
 Status PgStore::ImportJob(const JobRecord& j, const JobOutcome& r) {
   return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
-    if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
-    if (j.status == kStatusRunning)
-      return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
-    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id, {}};
-    JL_RETURN_IF_ERROR(ValidateNewJob(shape));
+    JL_RETURN_IF_ERROR(internal::CheckImportedJob(j, r));
     const bool finished = IsTerminalJobStatus(j.status);
-    if (finished && j.status == r.status) JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
     PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
     auto ins = c_->Exec(
         "INSERT INTO jobs (id, type, name, status, error, attempt, max_attempts, "

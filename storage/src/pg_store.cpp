@@ -123,12 +123,7 @@ Result<std::optional<JobRecord>> PgStore::ClaimNextJob(const std::string& worker
                                                        const ClaimScope& scope) {
   using R = Result<std::optional<JobRecord>>;
   return Guard<R>([&]() -> R {
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    if (!std::isfinite(lease_seconds) || lease_seconds <= 0)
-      return Status::Invalid("lease_seconds", "must be finite and > 0");
-    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-    if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
-      return Status::Invalid("scope", "at most 8 types in each list");
+    JL_RETURN_IF_ERROR(internal::CheckClaim(worker_id, lease_seconds, now, scope));
     std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
     std::string where = "status = 'queued'";
     if (!scope.only_types.empty()) {
@@ -348,10 +343,7 @@ Status PgStore::ReleaseJob(const std::string& job_id, int attempt, const std::st
 Result<std::map<std::string, int64_t>> PgStore::CountJobsByStatus() {
   using R = Result<std::map<std::string, int64_t>>;
   return Guard<R>([&]() -> R {
-    std::map<std::string, int64_t> out;
-    for (const char* s :
-         {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled})
-      out[s] = 0;
+    std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
     for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
     return out;
@@ -366,9 +358,7 @@ Result<int64_t> PgStore::QueueDepth() {
 }
 
 Result<JobStatistics> PgStore::JobStats(const std::vector<double>& bounds) {
-  for (size_t i = 0; i < bounds.size(); ++i)
-    if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
-      return Status::Invalid("bounds", "must be finite and strictly ascending");
+  JL_RETURN_IF_ERROR(internal::CheckBounds(bounds));
   return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
     JobStatistics out;
     PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
@@ -455,38 +445,22 @@ Status PgStore::RequireJob(const std::string& job_id) {
 }
 
 // One queued job with its documents and references (inside the caller's transaction).
-Result<JobRecord> PgStore::InsertJob(const NewJob& job) {
-  if (!job.parent_id.empty()) {
-    Status st = RequireJob(job.parent_id);
-    if (st.code() == StatusCode::kNotFound)
-      return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
-                    "parent_id");
-    JL_RETURN_IF_ERROR(st);
-  }
-  // Each required row locked against deletion until this transaction ends (a deletion locks it
-  // FOR UPDATE first, then looks for referrers: it waits, then sees this job, or it went first
-  // and the row is gone here).
-  for (const std::string& id : job.requires) {
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR SHARE", {P(id)}));
-    if (r.Rows() > 0) continue;
-    // A model goes with its job: that row is what a deletion locks.
-    PG_ASSIGN_OR_RETURN(Res m, c_->Exec("SELECT 1 FROM jobs WHERE id = (SELECT job_id FROM "
-                                        "models WHERE id = $1) FOR SHARE",
-                                        {P(id)}));
-    if (m.Rows() > 0) continue;
-    PG_ASSIGN_OR_RETURN(Res j, c_->Exec("SELECT 1 FROM jobs WHERE id = $1 FOR SHARE", {P(id)}));
-    if (j.Rows() == 0) return internal::RequiredGone(id);
-  }
-  JobRecord rec;
-  rec.type = job.type;
-  rec.name = job.name;
-  rec.status = kStatusQueued;
-  rec.spec_json = job.spec_json;
-  rec.digest_json = job.digest_json;
-  rec.max_attempts = job.max_attempts;
-  rec.parent_id = job.parent_id;
-  rec.created_at = Now();
-  JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
+// Each required row locked against deletion until this transaction ends (a deletion locks it
+// FOR UPDATE first, then looks for referrers: it waits, then sees this job, or it went first and
+// the row is gone here).
+Status PgStore::LockRequired(const std::string& id) {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT 1 FROM datasets WHERE id = $1 FOR SHARE", {P(id)}));
+  if (r.Rows() > 0) return Status::Ok();
+  // A model goes with its job: that row is what a deletion locks.
+  PG_ASSIGN_OR_RETURN(Res m, c_->Exec("SELECT 1 FROM jobs WHERE id = (SELECT job_id FROM "
+                                      "models WHERE id = $1) FOR SHARE",
+                                      {P(id)}));
+  if (m.Rows() > 0) return Status::Ok();
+  PG_ASSIGN_OR_RETURN(Res j, c_->Exec("SELECT 1 FROM jobs WHERE id = $1 FOR SHARE", {P(id)}));
+  return j.Rows() == 0 ? internal::RequiredGone(id) : Status::Ok();
+}
+
+Status PgStore::InsertJobRows(JobRecord& rec) {
   for (int tries = 0;; ++tries) {
     rec.id = GenerateId(rec.created_at);
     PG_ASSIGN_OR_RETURN(
@@ -506,8 +480,7 @@ Result<JobRecord> PgStore::InsertJob(const NewJob& job) {
                                       {P(rec.id), P(rec.spec_json), P(rec.digest_json)}));
   (void)d;
   JL_RETURN_IF_ERROR(NotifyQueued());
-  JL_RETURN_IF_ERROR(InsertRefs(rec.id, rec.spec_json));
-  return rec;
+  return InsertRefs(rec.id, rec.spec_json);
 }
 
 // What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").

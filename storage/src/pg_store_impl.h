@@ -184,8 +184,15 @@ class PgStore final : public internal::StoreCore<PgStore> {
   // Ok when the job exists, else kNotFound naming it.
   Status RequireJob(const std::string& job_id);
 
-  // One queued job with its documents and references (inside the caller's transaction).
-  Result<JobRecord> InsertJob(const NewJob& job);
+  // A required row kept from deletion until the commit (StoreCore::InsertJob).
+  Status LockRequired(const std::string& id);
+
+  // The rows of a queued job with its documents and references, drawing rec.id (inside the
+  // caller's transaction).
+  Status InsertJobRows(JobRecord& rec);
+
+  // One dataset row as it is (id, times and all), checked by the caller.
+  Status InsertDataset(const Dataset& d);
 
   // What a job's spec names: datasets, models and jobs ("JOBID/TRAJECTORY").
   Status InsertRefs(const std::string& job_id, const std::string& spec_json);

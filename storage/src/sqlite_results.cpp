@@ -180,20 +180,6 @@ Result<std::vector<ArtifactInfo>> SqliteStore::ListArtifacts(const std::string& 
   });
 }
 
-Result<Dataset> SqliteStore::CreateDataset(Dataset d) {
-  return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
-    JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
-    if (!std::isfinite(d.created_at) || d.created_at < 0) {
-      return Status::Invalid("created_at", "must be finite and >= 0");
-    }
-    const double now = Now();
-    if (d.created_at == 0) d.created_at = now;
-    d.id = GenerateId(now);
-    JL_RETURN_IF_ERROR(InsertDataset(d));
-    return std::move(d);
-  });
-}
-
 Result<Dataset> SqliteStore::GetDataset(const std::string& dataset_id) {
   return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
     JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
@@ -240,14 +226,7 @@ Result<std::vector<Dataset>> SqliteStore::ListDatasets() {
 
 Status SqliteStore::ImportJob(const JobRecord& j, const JobOutcome& r) {
   return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
-    if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
-    if (j.status == kStatusRunning)
-      return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
-    NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id, {}};
-    JL_RETURN_IF_ERROR(ValidateNewJob(shape));
-    if (IsTerminalJobStatus(j.status) && j.status == r.status)
-      JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
+    JL_RETURN_IF_ERROR(internal::CheckImportedJob(j, r));
     ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
     {
       ST_ASSIGN_OR_RETURN(

@@ -76,13 +76,7 @@ Result<std::optional<JobRecord>> SqliteStore::ClaimNextJob(const std::string& wo
                                                            const ClaimScope& scope) {
   using R = Result<std::optional<JobRecord>>;
   return Guard<R>([&]() -> R {
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    if (!std::isfinite(lease_seconds) || lease_seconds <= 0) {
-      return Status::Invalid("lease_seconds", "must be finite and > 0");
-    }
-    JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
-    if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
-      return Status::Invalid("scope", "at most 8 types in each list");
+    JL_RETURN_IF_ERROR(internal::CheckClaim(worker_id, lease_seconds, now, scope));
     // "... AND type IN (?1, ?2) AND type NOT IN (?3)": the types are bound, never spliced.
     std::string sql = "SELECT id FROM jobs WHERE status = 'queued'";
     int n = 0;
@@ -411,11 +405,7 @@ Status SqliteStore::ReleaseJob(const std::string& job_id, int attempt, const std
 Result<std::map<std::string, int64_t>> SqliteStore::CountJobsByStatus() {
   using R = Result<std::map<std::string, int64_t>>;
   return Guard<R>([&]() -> R {
-    std::map<std::string, int64_t> out;
-    for (const char* s :
-         {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled}) {
-      out[s] = 0;
-    }
+    std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, count(*) FROM jobs GROUP BY status"));
     for (;;) {
       ST_ASSIGN_OR_RETURN(const bool row, q.Step());
@@ -435,9 +425,7 @@ Result<int64_t> SqliteStore::QueueDepth() {
 }
 
 Result<JobStatistics> SqliteStore::JobStats(const std::vector<double>& bounds) {
-  for (size_t i = 0; i < bounds.size(); ++i)
-    if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
-      return Status::Invalid("bounds", "must be finite and strictly ascending");
+  JL_RETURN_IF_ERROR(internal::CheckBounds(bounds));
   return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
     JobStatistics out;
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, type, count(*) FROM jobs "
@@ -485,34 +473,17 @@ Status SqliteStore::RequireJob(const std::string& job_id) {
 // kNotFound for a part of a job: names the job when it is the job that is missing.
 // Why a guarded update of a running attempt touched no row (inside the caller's txn).
 // Inserts one queued job (inside the caller's transaction).
-Result<JobRecord> SqliteStore::InsertJob(const NewJob& job) {
-  if (!job.parent_id.empty()) {
-    Status st = RequireJob(job.parent_id);
-    if (st.code() == StatusCode::kNotFound) {
-      return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
-                    "parent_id");
-    }
-    JL_RETURN_IF_ERROR(st);
-  }
-  // Inside the write transaction: no deletion can come between this check and the insert.
-  for (const std::string& id : job.requires) {
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT 1 FROM datasets WHERE id = ?1 UNION ALL "
-                                              "SELECT 1 FROM models WHERE id = ?1 UNION ALL "
-                                              "SELECT 1 FROM jobs WHERE id = ?1"));
-    q.Bind(1, id);
-    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-    if (!row) return internal::RequiredGone(id);
-  }
-  JobRecord rec;
-  rec.type = job.type;
-  rec.name = job.name;
-  rec.status = kStatusQueued;
-  rec.spec_json = job.spec_json;
-  rec.digest_json = job.digest_json;
-  rec.max_attempts = job.max_attempts;
-  rec.parent_id = job.parent_id;
-  rec.created_at = Now();
-  JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
+// Inside the write transaction: no deletion can come between this check and the insert.
+Status SqliteStore::LockRequired(const std::string& id) {
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT 1 FROM datasets WHERE id = ?1 UNION ALL "
+                                            "SELECT 1 FROM models WHERE id = ?1 UNION ALL "
+                                            "SELECT 1 FROM jobs WHERE id = ?1"));
+  q.Bind(1, id);
+  ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+  return row ? Status::Ok() : internal::RequiredGone(id);
+}
+
+Status SqliteStore::InsertJobRows(JobRecord& rec) {
   for (int tries = 0;; ++tries) {
     rec.id = GenerateId(rec.created_at);
     ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("INSERT INTO jobs (id, type, name, status, "
@@ -535,8 +506,7 @@ Result<JobRecord> SqliteStore::InsertJob(const NewJob& job) {
                                               "digest_json) VALUES (?1, ?2, ?3)"));
     JL_RETURN_IF_ERROR(d.Bind(1, rec.id).Bind(2, rec.spec_json).Bind(3, rec.digest_json).Run());
     ST_ASSIGN_OR_RETURN(Query refs, db_->Prepare(internal::JobRefsInsertSql()));
-    JL_RETURN_IF_ERROR(refs.Bind(1, rec.id).Bind(2, rec.spec_json).Run());
-    return rec;
+    return refs.Bind(1, rec.id).Bind(2, rec.spec_json).Run();
   }
 }
 

@@ -160,8 +160,12 @@ class SqliteStore final : public StoreCore<SqliteStore> {
   // Ok when the job exists, else kNotFound naming it.
   Status RequireJob(const std::string& job_id);
 
-  // Inserts one queued job (inside the caller's transaction).
-  Result<JobRecord> InsertJob(const NewJob& job);
+  // A required row that must exist for a new job (StoreCore::InsertJob).
+  Status LockRequired(const std::string& id);
+
+  // The rows of a queued job with its documents and references, drawing rec.id (inside the
+  // caller's transaction).
+  Status InsertJobRows(JobRecord& rec);
 
   Status UpsertArtifact(const std::string& job_id, const Artifact& a, double now);
   // One dataset row as it is (id, times and all), checked by the caller.

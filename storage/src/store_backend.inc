@@ -53,8 +53,6 @@ Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) overr
 
 // --- Datasets --------------------------------------------------------------------------------
 
-Result<Dataset> CreateDataset(Dataset d) override;
-
 Result<Dataset> GetDataset(const std::string& dataset_id) override;
 
 Result<std::vector<Dataset>> ListDatasets() override;

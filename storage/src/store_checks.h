@@ -7,6 +7,7 @@
 #include <climits>
 #include <cmath>
 #include <cstdint>
+#include <map>
 #include <set>
 #include <string>
 #include <vector>
@@ -192,6 +193,71 @@ inline std::string NamingJobs(const std::vector<std::string>& ids) {
   std::string s = std::to_string(ids.size()) + (ids.size() == 1 ? " job (" : " jobs (");
   for (size_t i = 0; i < ids.size() && i < 5; ++i) s += (i ? ", " : "") + ids[i];
   return s + (ids.size() > 5 ? ", ...)" : ")");
+}
+
+/// ClaimNextJob's arguments.
+inline Status CheckClaim(const std::string& worker_id, double lease_seconds, double now,
+                         const ClaimScope& scope) {
+  JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+  if (!std::isfinite(lease_seconds) || lease_seconds <= 0)
+    return Status::Invalid("lease_seconds", "must be finite and > 0");
+  JL_RETURN_IF_ERROR(CheckFinite(now, "now"));
+  if (scope.only_types.size() > 8 || scope.except_types.size() > 8)
+    return Status::Invalid("scope", "at most 8 types in each list");
+  return Status::Ok();
+}
+
+/// JobStats' histogram bounds: finite and strictly ascending.
+inline Status CheckBounds(const std::vector<double>& bounds) {
+  for (size_t i = 0; i < bounds.size(); ++i)
+    if (!std::isfinite(bounds[i]) || (i > 0 && !(bounds[i] > bounds[i - 1])))
+      return Status::Invalid("bounds", "must be finite and strictly ascending");
+  return Status::Ok();
+}
+
+/// Every status with a count of 0 (CountJobsByStatus fills in the ones there are).
+inline std::map<std::string, int64_t> ZeroStatusCounts() {
+  std::map<std::string, int64_t> out;
+  for (const char* s :
+       {kStatusQueued, kStatusRunning, kStatusSucceeded, kStatusFailed, kStatusCancelled})
+    out[s] = 0;
+  return out;
+}
+
+/// A new dataset's array and creation time.
+inline Status CheckNewDataset(const Dataset& d) {
+  JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+  if (!std::isfinite(d.created_at) || d.created_at < 0)
+    return Status::Invalid("created_at", "must be finite and >= 0");
+  return Status::Ok();
+}
+
+/// A job copied from another store (ImportJob): its id, a known status that is not running,
+/// the shape of a new job, and its outcome when it finished.
+inline Status CheckImportedJob(const JobRecord& j, const JobOutcome& r) {
+  JL_RETURN_IF_ERROR(CheckId(j.id, "id"));
+  if (!IsValidJobStatus(j.status)) return Status::Invalid("status", "unknown '" + j.status + "'");
+  if (j.status == kStatusRunning)
+    return Status::Invalid("status", "job " + j.id + " is running: stop its server first");
+  NewJob shape{j.type, j.name, j.spec_json, j.digest_json, j.max_attempts, j.parent_id, {}};
+  JL_RETURN_IF_ERROR(ValidateNewJob(shape));
+  if (IsTerminalJobStatus(j.status) && j.status == r.status)
+    JL_RETURN_IF_ERROR(ValidateOutcome(j.id, r));
+  return Status::Ok();
+}
+
+/// The record of a job queued at `now` (its id is drawn when it is inserted).
+inline JobRecord QueuedRecord(const NewJob& job, double now) {
+  JobRecord rec;
+  rec.type = job.type;
+  rec.name = job.name;
+  rec.status = kStatusQueued;
+  rec.spec_json = job.spec_json;
+  rec.digest_json = job.digest_json;
+  rec.max_attempts = job.max_attempts;
+  rec.parent_id = job.parent_id;
+  rec.created_at = now;
+  return rec;
 }
 
 }  // namespace jointlab::storage::internal

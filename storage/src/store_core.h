@@ -9,7 +9,10 @@
 //   double Now() const;                     "now" by the store's clock, unix seconds
 //   Result<JobRecord> LoadJob(id);          the job with its documents, or kNotFound naming it
 //   Status RequireJob(id);                  Ok when the job exists, else kNotFound naming it
-//   Result<JobRecord> InsertJob(NewJob);    one queued job (inside the caller's transaction)
+//   Status LockRequired(id);                a row a new job requires exists (a dataset, model
+//                                           or job), kept from deletion until the commit
+//   Status InsertJobRows(JobRecord& rec);   the rows of a queued job, drawing rec.id
+//   Status InsertDataset(const Dataset& d); one dataset row as it is
 //   Status UpsertArtifact(job_id, Artifact, now);          (inside the caller's transaction)
 //   Result<std::vector<std::string>> ReferrerIds(id);      Store::Referrers' ids, oldest first
 //   Result<std::vector<JobRecord>> Requeue(Orphans, now, worker_id, reason, spare owners*);
@@ -46,7 +49,7 @@ class StoreCore : public Store {
     return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
       JL_RETURN_IF_ERROR(ValidateNewJob(job));
       JL_ASSIGN_OR_RETURN(auto txn, B().Begin());
-      JL_ASSIGN_OR_RETURN(JobRecord rec, B().InsertJob(job));
+      JL_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
       JL_RETURN_IF_ERROR(txn.Commit());
       return rec;
     });
@@ -60,7 +63,7 @@ class StoreCore : public Store {
       out.reserve(jobs.size());
       JL_ASSIGN_OR_RETURN(auto txn, B().Begin());
       for (const NewJob& job : jobs) {
-        JL_ASSIGN_OR_RETURN(JobRecord rec, B().InsertJob(job));
+        JL_ASSIGN_OR_RETURN(JobRecord rec, InsertJob(job));
         out.push_back(std::move(rec));
       }
       JL_RETURN_IF_ERROR(txn.Commit());
@@ -85,6 +88,17 @@ class StoreCore : public Store {
       JL_RETURN_IF_ERROR(B().RequireJob(a.job_id));
       JL_RETURN_IF_ERROR(B().UpsertArtifact(a.job_id, a, now));
       return txn.Commit();
+    });
+  }
+
+  Result<Dataset> CreateDataset(Dataset d) final {
+    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+      JL_RETURN_IF_ERROR(CheckNewDataset(d));
+      const double now = B().Now();
+      if (d.created_at == 0) d.created_at = now;
+      d.id = GenerateId(now);
+      JL_RETURN_IF_ERROR(B().InsertDataset(d));
+      return std::move(d);
     });
   }
 
@@ -160,6 +174,22 @@ class StoreCore : public Store {
     } catch (...) {
       return Status(StatusCode::kInternal, "unexpected error in the store");
     }
+  }
+
+  // One queued job, its parent and what it requires checked (inside the caller's transaction).
+  Result<JobRecord> InsertJob(const NewJob& job) {
+    if (!job.parent_id.empty()) {
+      Status st = B().RequireJob(job.parent_id);
+      if (st.code() == StatusCode::kNotFound)
+        return Status(StatusCode::kNotFound, "parent job " + job.parent_id + " not found",
+                      "parent_id");
+      JL_RETURN_IF_ERROR(st);
+    }
+    for (const std::string& id : job.requires) JL_RETURN_IF_ERROR(B().LockRequired(id));
+    JobRecord rec = QueuedRecord(job, B().Now());
+    JL_RETURN_IF_ERROR(CheckFinite(rec.created_at, "clock"));
+    JL_RETURN_IF_ERROR(B().InsertJobRows(rec));
+    return rec;
   }
 
   // kNotFound for a part of a job: names the job when it is the job that is missing.
