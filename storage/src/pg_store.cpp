@@ -79,305 +79,270 @@ constexpr size_t kInlineTrajectoryBytes = size_t{256} << 20;
 
 }  // namespace
 
-Result<JobPage> PgStore::ListJobs(const JobFilter& f) {
-  return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
-    // Fixed fragments with every value bound (job_query.cpp).
-    PG_ASSIGN_OR_RETURN(
-        internal::JobQuery jq,
-        internal::BuildJobQuery(f, internal::SqlDialect::kPostgres,
-                                f.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
-    std::vector<Param> ps;
-    ps.reserve(jq.values.size());
-    for (const internal::SqlValue& v : jq.values) {
-      switch (v.kind) {
-        case internal::SqlValue::Kind::kText:
-          ps.push_back(P(v.text));
-          break;
-        case internal::SqlValue::Kind::kReal:
-          ps.push_back(P(v.real));
-          break;
-        case internal::SqlValue::Kind::kInt:
-          ps.push_back(P(v.integer));
-          break;
-      }
-    }
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec(jq.sql, ps));
-    JobPage page;
-    for (int i = 0; i < r.Rows(); ++i) {
-      if (static_cast<int>(page.jobs.size()) == f.limit) {
-        const int prev = i - 1;
-        const bool has = jq.sorted_by_metric && !r.IsNull(prev, kJobColumnCount);
-        page.next_cursor = internal::NextJobCursor(f, page.jobs.back(), has,
-                                                   has ? r.Real(prev, kJobColumnCount) : 0.0);
+Result<JobPage> PgStore::SqlListJobs(const JobFilter& f) {
+  // Fixed fragments with every value bound (job_query.cpp).
+  PG_ASSIGN_OR_RETURN(
+      internal::JobQuery jq,
+      internal::BuildJobQuery(f, internal::SqlDialect::kPostgres,
+                              f.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
+  std::vector<Param> ps;
+  ps.reserve(jq.values.size());
+  for (const internal::SqlValue& v : jq.values) {
+    switch (v.kind) {
+      case internal::SqlValue::Kind::kText:
+        ps.push_back(P(v.text));
         break;
-      }
-      PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));
-      page.jobs.push_back(std::move(rec));
+      case internal::SqlValue::Kind::kReal:
+        ps.push_back(P(v.real));
+        break;
+      case internal::SqlValue::Kind::kInt:
+        ps.push_back(P(v.integer));
+        break;
     }
-    return page;
-  });
+  }
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec(jq.sql, ps));
+  JobPage page;
+  for (int i = 0; i < r.Rows(); ++i) {
+    if (static_cast<int>(page.jobs.size()) == f.limit) {
+      const int prev = i - 1;
+      const bool has = jq.sorted_by_metric && !r.IsNull(prev, kJobColumnCount);
+      page.next_cursor = internal::NextJobCursor(f, page.jobs.back(), has,
+                                                 has ? r.Real(prev, kJobColumnCount) : 0.0);
+      break;
+    }
+    PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, i));
+    page.jobs.push_back(std::move(rec));
+  }
+  return page;
 }
 
-Result<std::optional<JobRecord>> PgStore::ClaimNextJob(const std::string& worker_id,
-                                                       double lease_seconds, double now,
-                                                       const ClaimScope& scope) {
-  using R = Result<std::optional<JobRecord>>;
-  return Guard<R>([&]() -> R {
-    JL_RETURN_IF_ERROR(internal::CheckClaim(worker_id, lease_seconds, now, scope));
-    std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
-    std::string where = "status = 'queued'";
-    if (!scope.only_types.empty()) {
-      ps.push_back(P(TextArray({scope.only_types.begin(), scope.only_types.end()})));
-      where += " AND type = ANY ($" + std::to_string(ps.size()) + "::text[])";
+Result<std::optional<JobRecord>> PgStore::SqlClaimNextJob(const std::string& worker_id,
+                                                          double lease_seconds, double now,
+                                                          const ClaimScope& scope) {
+  std::vector<Param> ps = {P(worker_id), P(now + lease_seconds), P(now)};
+  std::string where = "status = 'queued'";
+  if (!scope.only_types.empty()) {
+    ps.push_back(P(TextArray({scope.only_types.begin(), scope.only_types.end()})));
+    where += " AND type = ANY ($" + std::to_string(ps.size()) + "::text[])";
+  }
+  if (!scope.except_types.empty()) {
+    ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
+    where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
+  }
+  // One statement, its own transaction: the row is locked, claimed, committed and read
+  // back with its documents at once (RETURNING gives the row as this claim made it).
+  // Fair share: the oldest queued job, unless it is a study's child while that study already
+  // runs one and a job of no study waits: then that job (both candidates locked, SKIP LOCKED:
+  // concurrent claims never wait for each other, nor take the same row).
+  PG_ASSIGN_OR_RETURN(
+      Res r,
+      c_->Exec("WITH oldest AS (SELECT id, parent_id FROM jobs WHERE " + where +
+                   " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED), "
+                   "top AS (SELECT id FROM jobs WHERE " +
+                   where +
+                   " AND parent_id IS NULL ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP "
+                   "LOCKED), "
+                   "pick AS (SELECT CASE WHEN o.parent_id IS NOT NULL AND EXISTS (SELECT 1 "
+                   "FROM jobs x WHERE x.parent_id = o.parent_id AND x.status = 'running') AND "
+                   "EXISTS (SELECT 1 FROM top) THEN (SELECT id FROM top) ELSE o.id END AS id "
+                   "FROM oldest o), "
+                   "c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+                   "lease_owner = $1, lease_deadline = $2, started_at = $3, "
+                   "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM pick) "
+                   "RETURNING *) SELECT " JOB_COLUMNS
+                   " FROM c JOIN job_documents d ON d.job_id = c.id",
+               ps));
+  if (r.Rows() == 0) return std::optional<JobRecord>();
+  PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
+  return std::optional<JobRecord>(std::move(rec));
+}
+
+Status PgStore::SqlRenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                              double new_deadline) {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET lease_deadline = $4 WHERE id = $1 AND "
+                                      "status = 'running' AND attempt = $2 AND "
+                                      "lease_owner = $3",
+                                      {P(job_id), P(attempt), P(worker_id), P(new_deadline)}));
+  if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+  return Status::Ok();
+}
+
+Result<bool> PgStore::SqlUpdateProgress(const std::string& job_id, int attempt,
+                                        const std::string& progress_json) {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET progress_json = $3 WHERE id = $1 AND "
+                                      "status = 'running' AND attempt = $2 "
+                                      "RETURNING cancel_requested",
+                                      {P(job_id), P(attempt), P(progress_json)}));
+  if (r.Rows() == 0) return NotRunningAs(job_id, attempt, nullptr);
+  return r.Bool(0, 0);
+}
+
+Status PgStore::SqlCompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
+  JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
+  const double now = Now();
+  const std::string code =
+      o.status == kStatusSucceeded ? std::string()
+      : !o.error_code.empty()
+          ? o.error_code
+          : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
+  // The state, the document, the metrics and the trajectories go in one statement, judged
+  // by the update of the row itself: it ends only the attempt that runs, and writes nothing
+  // otherwise. Alone it is its own transaction (a short job's whole completion is one
+  // round trip and one commit); models and plots follow it in a transaction of their own.
+  size_t trajectory_bytes = 0;
+  for (const Trajectory& t : o.trajectories) trajectory_bytes += t.data.size() * sizeof(double);
+  const bool inline_trajectories = trajectory_bytes <= kInlineTrajectoryBytes;
+  const bool alone = inline_trajectories && o.models.empty() && o.artifacts.empty();
+  std::optional<Txn> txn;
+  if (!alone) {
+    PG_ASSIGN_OR_RETURN(Txn t, Txn::Begin(*c_));
+    txn.emplace(std::move(t));
+  }
+  std::vector<std::string> metric_names;
+  std::vector<double> metric_values;
+  for (const auto& [name, value] : o.metrics) {
+    metric_names.push_back(name);
+    metric_values.push_back(value);
+  }
+  std::vector<std::string> names, columns;
+  std::vector<double> dts;
+  std::vector<int64_t> n_columns, n_rows, offsets, lengths;
+  std::vector<uint8_t> data;
+  if (inline_trajectories) {
+    data.reserve(trajectory_bytes);
+    for (const Trajectory& t : o.trajectories) {
+      const internal::Float64Bytes bytes(t.data);
+      names.push_back(t.name);
+      columns.push_back(internal::EncodeColumns(t.columns));
+      dts.push_back(t.dt);
+      n_columns.push_back(static_cast<int64_t>(t.columns.size()));
+      n_rows.push_back(t.rows);
+      offsets.push_back(static_cast<int64_t>(data.size()));
+      lengths.push_back(static_cast<int64_t>(bytes.size));
+      const auto* b = static_cast<const uint8_t*>(bytes.data);
+      data.insert(data.end(), b, b + bytes.size);
     }
-    if (!scope.except_types.empty()) {
-      ps.push_back(P(TextArray({scope.except_types.begin(), scope.except_types.end()})));
-      where += " AND NOT (type = ANY ($" + std::to_string(ps.size()) + "::text[]))";
-    }
-    // One statement, its own transaction: the row is locked, claimed, committed and read
-    // back with its documents at once (RETURNING gives the row as this claim made it).
-    // Fair share: the oldest queued job, unless it is a study's child while that study already
-    // runs one and a job of no study waits: then that job (both candidates locked, SKIP LOCKED:
-    // concurrent claims never wait for each other, nor take the same row).
+  }
+  PG_ASSIGN_OR_RETURN(
+      Res u,
+      c_->Exec(
+          "WITH u AS (UPDATE jobs SET status = $2, error = $4, error_code = $3, "
+          "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
+          "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING id), "
+          "d AS (UPDATE job_documents SET result_json = $7 WHERE job_id IN "
+          "(SELECT id FROM u)), "
+          "m AS (INSERT INTO metrics (job_id, name, value) SELECT u.id, n, v FROM u, "
+          "unnest($8::text[], $9::double precision[]) AS m(n, v) ON CONFLICT "
+          "(job_id, name) DO UPDATE SET value = excluded.value), "
+          "t AS (INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
+          "columns, data) SELECT u.id, n, dt, nc, nr, cols, "
+          "substring($16::bytea FROM (o + 1)::int FOR l::int) FROM u, unnest($10::text[], "
+          "$11::double precision[], $12::int8[], $13::int8[], $14::text[], "
+          "$15::int8[], $17::int8[]) AS t(n, dt, nc, nr, cols, o, l)) "
+          "SELECT 1 FROM u",
+          {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt), P(o.result_json),
+           P(TextArrayOf(metric_names)), P(RealArray(metric_values)), P(TextArrayOf(names)),
+           P(RealArray(dts)), P(IntArray(n_columns)), P(IntArray(n_rows)), P(TextArrayOf(columns)),
+           P(IntArray(offsets)), Bytes(data.data(), data.size()), P(IntArray(lengths))}));
+  if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
+                                        "WHERE id = $1",
+                                        {P(job_id)}));
+    if (r.Rows() == 0) return NotFound("job " + job_id);
+    const std::string status = r.Text(0, 0);
+    const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
+    if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
+      return Status::Ok();  // this attempt was completed already: the first write stands
+    return Status(StatusCode::kFailedPrecondition,
+                  "job " + job_id + " is " + status + " at attempt " + std::to_string(current) +
+                      ", not running as attempt " + std::to_string(attempt) +
+                      "; the outcome was not stored");
+  }
+  if (alone) return Status::Ok();
+  if (!inline_trajectories)
+    for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
+  JL_RETURN_IF_ERROR(InsertModels(job_id, o.models, now));
+  for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
+  return txn->Commit();
+}
+
+Result<JobRecord> PgStore::SqlRequestCancel(const std::string& job_id) {
+  const double now = Now();
+  PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
+  PG_ASSIGN_OR_RETURN(Res lock,
+                      c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(job_id)}));
+  if (lock.Rows() == 0) return NotFound("job " + job_id);
+  const std::string status = lock.Text(0, 0);
+  if (status == kStatusQueued) {
+    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'cancelled', "
+                                        "cancel_requested = true, finished_at = $2, error = "
+                                        "'cancelled before it started', error_code = "
+                                        "'cancelled' WHERE id = $1",
+                                        {P(job_id), P(now)}));
+    (void)r;
+  } else if (status == kStatusRunning) {
     PG_ASSIGN_OR_RETURN(
-        Res r,
-        c_->Exec("WITH oldest AS (SELECT id, parent_id FROM jobs WHERE " + where +
-                     " ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP LOCKED), "
-                     "top AS (SELECT id FROM jobs WHERE " +
-                     where +
-                     " AND parent_id IS NULL ORDER BY created_at, id LIMIT 1 FOR UPDATE SKIP "
-                     "LOCKED), "
-                     "pick AS (SELECT CASE WHEN o.parent_id IS NOT NULL AND EXISTS (SELECT 1 "
-                     "FROM jobs x WHERE x.parent_id = o.parent_id AND x.status = 'running') AND "
-                     "EXISTS (SELECT 1 FROM top) THEN (SELECT id FROM top) ELSE o.id END AS id "
-                     "FROM oldest o), "
-                     "c AS (UPDATE jobs SET status = 'running', attempt = attempt + 1, "
-                     "lease_owner = $1, lease_deadline = $2, started_at = $3, "
-                     "progress_json = '', finished_at = 0 WHERE id = (SELECT id FROM pick) "
-                     "RETURNING *) SELECT " JOB_COLUMNS
-                     " FROM c JOIN job_documents d ON d.job_id = c.id",
-                 ps));
-    if (r.Rows() == 0) return std::optional<JobRecord>();
-    PG_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(r, 0));
-    return std::optional<JobRecord>(std::move(rec));
-  });
+        Res r, c_->Exec("UPDATE jobs SET cancel_requested = true WHERE id = $1", {P(job_id)}));
+    (void)r;
+  } else {
+    return Status(StatusCode::kFailedPrecondition,
+                  "job " + job_id + " has finished (" + status + "); it cannot be cancelled");
+  }
+  PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
+  JL_RETURN_IF_ERROR(txn.Commit());
+  return job;
 }
 
-Status PgStore::RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                           double new_deadline) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET lease_deadline = $4 WHERE id = $1 AND "
-                                        "status = 'running' AND attempt = $2 AND "
-                                        "lease_owner = $3",
-                                        {P(job_id), P(attempt), P(worker_id), P(new_deadline)}));
-    if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-    return Status::Ok();
-  });
+Result<std::vector<Lease>> PgStore::SqlRunningLeases() {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
+                                      "jobs WHERE status = 'running' ORDER BY created_at, id"));
+  std::vector<Lease> out;
+  for (int i = 0; i < r.Rows(); ++i)
+    out.push_back(Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
+  return out;
 }
 
-Result<bool> PgStore::UpdateProgress(const std::string& job_id, int attempt,
-                                     const std::string& progress_json) {
-  return Guard<Result<bool>>([&]() -> Result<bool> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET progress_json = $3 WHERE id = $1 AND "
-                                        "status = 'running' AND attempt = $2 "
-                                        "RETURNING cancel_requested",
-                                        {P(job_id), P(attempt), P(progress_json)}));
-    if (r.Rows() == 0) return NotRunningAs(job_id, attempt, nullptr);
-    return r.Bool(0, 0);
-  });
+Status PgStore::SqlReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                              const std::string& note) {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
+                                      "error = $4, lease_deadline = 0, lease_owner = '', "
+                                      "started_at = 0, progress_json = '' WHERE id = $1 AND "
+                                      "status = 'running' AND attempt = $2 AND "
+                                      "lease_owner = $3",
+                                      {P(job_id), P(attempt), P(worker_id), P(note)}));
+  if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+  return NotifyQueued();
 }
 
-Status PgStore::CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
-    const double now = Now();
-    const std::string code =
-        o.status == kStatusSucceeded ? std::string()
-        : !o.error_code.empty()
-            ? o.error_code
-            : std::string(o.status == kStatusCancelled ? "cancelled" : "internal");
-    // The state, the document, the metrics and the trajectories go in one statement, judged
-    // by the update of the row itself: it ends only the attempt that runs, and writes nothing
-    // otherwise. Alone it is its own transaction (a short job's whole completion is one
-    // round trip and one commit); models and plots follow it in a transaction of their own.
-    size_t trajectory_bytes = 0;
-    for (const Trajectory& t : o.trajectories) trajectory_bytes += t.data.size() * sizeof(double);
-    const bool inline_trajectories = trajectory_bytes <= kInlineTrajectoryBytes;
-    const bool alone = inline_trajectories && o.models.empty() && o.artifacts.empty();
-    std::optional<Txn> txn;
-    if (!alone) {
-      PG_ASSIGN_OR_RETURN(Txn t, Txn::Begin(*c_));
-      txn.emplace(std::move(t));
-    }
-    std::vector<std::string> metric_names;
-    std::vector<double> metric_values;
-    for (const auto& [name, value] : o.metrics) {
-      metric_names.push_back(name);
-      metric_values.push_back(value);
-    }
-    std::vector<std::string> names, columns;
-    std::vector<double> dts;
-    std::vector<int64_t> n_columns, n_rows, offsets, lengths;
-    std::vector<uint8_t> data;
-    if (inline_trajectories) {
-      data.reserve(trajectory_bytes);
-      for (const Trajectory& t : o.trajectories) {
-        const internal::Float64Bytes bytes(t.data);
-        names.push_back(t.name);
-        columns.push_back(internal::EncodeColumns(t.columns));
-        dts.push_back(t.dt);
-        n_columns.push_back(static_cast<int64_t>(t.columns.size()));
-        n_rows.push_back(t.rows);
-        offsets.push_back(static_cast<int64_t>(data.size()));
-        lengths.push_back(static_cast<int64_t>(bytes.size));
-        const auto* b = static_cast<const uint8_t*>(bytes.data);
-        data.insert(data.end(), b, b + bytes.size);
-      }
-    }
-    PG_ASSIGN_OR_RETURN(
-        Res u,
-        c_->Exec("WITH u AS (UPDATE jobs SET status = $2, error = $4, error_code = $3, "
-                 "finished_at = $5, completed_attempt = $6, lease_deadline = 0 "
-                 "WHERE id = $1 AND status = 'running' AND attempt = $6 RETURNING id), "
-                 "d AS (UPDATE job_documents SET result_json = $7 WHERE job_id IN "
-                 "(SELECT id FROM u)), "
-                 "m AS (INSERT INTO metrics (job_id, name, value) SELECT u.id, n, v FROM u, "
-                 "unnest($8::text[], $9::double precision[]) AS m(n, v) ON CONFLICT "
-                 "(job_id, name) DO UPDATE SET value = excluded.value), "
-                 "t AS (INSERT INTO trajectories (job_id, name, dt, n_columns, n_rows, "
-                 "columns, data) SELECT u.id, n, dt, nc, nr, cols, "
-                 "substring($16::bytea FROM (o + 1)::int FOR l::int) FROM u, unnest($10::text[], "
-                 "$11::double precision[], $12::int8[], $13::int8[], $14::text[], "
-                 "$15::int8[], $17::int8[]) AS t(n, dt, nc, nr, cols, o, l)) "
-                 "SELECT 1 FROM u",
-                 {P(job_id), P(o.status), P(code), P(o.error), P(now), P(attempt), P(o.result_json),
-                  P(TextArrayOf(metric_names)), P(RealArray(metric_values)), P(TextArrayOf(names)),
-                  P(RealArray(dts)), P(IntArray(n_columns)), P(IntArray(n_rows)),
-                  P(TextArrayOf(columns)), P(IntArray(offsets)), Bytes(data.data(), data.size()),
-                  P(IntArray(lengths))}));
-    if (u.Rows() == 0) {  // not running as this attempt: say what it is instead
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, attempt, completed_attempt FROM jobs "
-                                          "WHERE id = $1",
-                                          {P(job_id)}));
-      if (r.Rows() == 0) return NotFound("job " + job_id);
-      const std::string status = r.Text(0, 0);
-      const int64_t current = r.Int(0, 1), completed = r.Int(0, 2);
-      if (IsTerminalJobStatus(status) && completed == attempt && status == o.status)
-        return Status::Ok();  // this attempt was completed already: the first write stands
-      return Status(StatusCode::kFailedPrecondition,
-                    "job " + job_id + " is " + status + " at attempt " + std::to_string(current) +
-                        ", not running as attempt " + std::to_string(attempt) +
-                        "; the outcome was not stored");
-    }
-    if (alone) return Status::Ok();
-    if (!inline_trajectories)
-      for (const Trajectory& t : o.trajectories) JL_RETURN_IF_ERROR(InsertTrajectory(job_id, t));
-    JL_RETURN_IF_ERROR(InsertModels(job_id, o.models, now));
-    for (const Artifact& a : o.artifacts) JL_RETURN_IF_ERROR(UpsertArtifact(job_id, a, now));
-    return txn->Commit();
-  });
+Result<std::map<std::string, int64_t>> PgStore::SqlCountJobsByStatus() {
+  std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
+  for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
+  return out;
 }
 
-Result<JobRecord> PgStore::RequestCancel(const std::string& job_id) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    const double now = Now();
-    PG_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*c_));
-    PG_ASSIGN_OR_RETURN(Res lock,
-                        c_->Exec("SELECT status FROM jobs WHERE id = $1 FOR UPDATE", {P(job_id)}));
-    if (lock.Rows() == 0) return NotFound("job " + job_id);
-    const std::string status = lock.Text(0, 0);
-    if (status == kStatusQueued) {
-      PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'cancelled', "
-                                          "cancel_requested = true, finished_at = $2, error = "
-                                          "'cancelled before it started', error_code = "
-                                          "'cancelled' WHERE id = $1",
-                                          {P(job_id), P(now)}));
-      (void)r;
-    } else if (status == kStatusRunning) {
-      PG_ASSIGN_OR_RETURN(
-          Res r, c_->Exec("UPDATE jobs SET cancel_requested = true WHERE id = $1", {P(job_id)}));
-      (void)r;
-    } else {
-      return Status(StatusCode::kFailedPrecondition,
-                    "job " + job_id + " has finished (" + status + "); it cannot be cancelled");
-    }
-    PG_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return job;
-  });
+Result<int64_t> PgStore::SqlQueueDepth() {
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT count(*) FROM jobs WHERE status = 'queued'"));
+  return r.Int(0, 0);
 }
 
-Result<std::vector<Lease>> PgStore::RunningLeases() {
-  return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT id, attempt, lease_owner, lease_deadline FROM "
-                                        "jobs WHERE status = 'running' ORDER BY created_at, id"));
-    std::vector<Lease> out;
-    for (int i = 0; i < r.Rows(); ++i)
-      out.push_back(Lease{r.Text(i, 0), static_cast<int>(r.Int(i, 1)), r.Text(i, 2), r.Real(i, 3)});
-    return out;
-  });
-}
-
-Status PgStore::ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                           const std::string& note) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
-                                        "error = $4, lease_deadline = 0, lease_owner = '', "
-                                        "started_at = 0, progress_json = '' WHERE id = $1 AND "
-                                        "status = 'running' AND attempt = $2 AND "
-                                        "lease_owner = $3",
-                                        {P(job_id), P(attempt), P(worker_id), P(note)}));
-    if (r.Affected() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-    return NotifyQueued();
-  });
-}
-
-Result<std::map<std::string, int64_t>> PgStore::CountJobsByStatus() {
-  using R = Result<std::map<std::string, int64_t>>;
-  return Guard<R>([&]() -> R {
-    std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, count(*) FROM jobs GROUP BY status"));
-    for (int i = 0; i < r.Rows(); ++i) out[r.Text(i, 0)] = r.Int(i, 1);
-    return out;
-  });
-}
-
-Result<int64_t> PgStore::QueueDepth() {
-  return Guard<Result<int64_t>>([&]() -> Result<int64_t> {
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT count(*) FROM jobs WHERE status = 'queued'"));
-    return r.Int(0, 0);
-  });
-}
-
-Result<JobStatistics> PgStore::JobStats(const std::vector<double>& bounds) {
-  JL_RETURN_IF_ERROR(internal::CheckBounds(bounds));
-  return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
-    JobStatistics out;
-    PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
-                                        "status, type"));
-    for (int i = 0; i < r.Rows(); ++i)
-      out.by_status_type[{r.Text(i, 0), r.Text(i, 1)}] = r.Int(i, 2);
-    PG_ASSIGN_OR_RETURN(Res d, c_->Exec("SELECT type, finished_at - started_at FROM jobs WHERE "
-                                        "finished_at > 0 AND started_at > 0"));
-    for (int i = 0; i < d.Rows(); ++i) {
-      JobStatistics::Durations& h = out.durations_by_type[d.Text(i, 0)];
-      if (h.le.empty()) h.le.assign(bounds.size(), 0);
-      const double s = std::max(0.0, d.Real(i, 1));
-      for (size_t k = 0; k < bounds.size(); ++k)
-        if (s <= bounds[k]) ++h.le[k];
-      ++h.count;
-      h.sum_seconds += s;
-    }
-    return out;
-  });
+Result<JobStatistics> PgStore::SqlJobStats(const std::vector<double>& bounds) {
+  JobStatistics out;
+  PG_ASSIGN_OR_RETURN(Res r, c_->Exec("SELECT status, type, count(*) FROM jobs GROUP BY "
+                                      "status, type"));
+  for (int i = 0; i < r.Rows(); ++i) out.by_status_type[{r.Text(i, 0), r.Text(i, 1)}] = r.Int(i, 2);
+  PG_ASSIGN_OR_RETURN(Res d, c_->Exec("SELECT type, finished_at - started_at FROM jobs WHERE "
+                                      "finished_at > 0 AND started_at > 0"));
+  for (int i = 0; i < d.Rows(); ++i) {
+    JobStatistics::Durations& h = out.durations_by_type[d.Text(i, 0)];
+    if (h.le.empty()) h.le.assign(bounds.size(), 0);
+    const double s = std::max(0.0, d.Real(i, 1));
+    for (size_t k = 0; k < bounds.size(); ++k)
+      if (s <= bounds[k]) ++h.le[k];
+    ++h.count;
+    h.sum_seconds += s;
+  }
+  return out;
 }
 
 Result<bool> PgStore::WaitForQueued(double timeout_seconds) {

@@ -153,12 +153,12 @@ class PgStore final : public internal::StoreCore<PgStore> {
     if (getpid() != pid_) c_->Leak();  // the parent's socket: never closed from a child
   }
 
-#include "store_backend.inc"  // NOLINT: the Store methods each back end writes
-
   Result<bool> WaitForQueued(double timeout_seconds) override;
 
  private:
   friend class internal::StoreCore<PgStore>;
+
+#include "store_backend.inc"  // NOLINT: the SQL of the Store methods (store_core.h)
 
   // StoreCore's primitives (store_core.h) that are not below.
   Result<Txn> Begin() {

@@ -25,164 +25,150 @@ Status SqliteOptions::Validate() const {
 
 namespace internal {
 
-Result<JobPage> SqliteStore::ListJobs(const JobFilter& filter) {
-  return Guard<Result<JobPage>>([&]() -> Result<JobPage> {
-    // Fixed fragments with every value bound (job_query.cpp); filtered shapes are prepared
-    // afresh, the plain ones are cached.
-    ST_ASSIGN_OR_RETURN(
-        internal::JobQuery jq,
-        internal::BuildJobQuery(filter, internal::SqlDialect::kSqlite,
-                                filter.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
-    ST_ASSIGN_OR_RETURN(
-        Query q, filter.conditions.empty() ? db_->Prepare(jq.sql) : db_->PrepareOnce(jq.sql));
-    for (size_t i = 0; i < jq.values.size(); ++i) {
-      const internal::SqlValue& v = jq.values[i];
-      const int k = static_cast<int>(i + 1);
-      switch (v.kind) {
-        case internal::SqlValue::Kind::kText:
-          q.Bind(k, v.text);
-          break;
-        case internal::SqlValue::Kind::kReal:
-          q.Bind(k, v.real);
-          break;
-        case internal::SqlValue::Kind::kInt:
-          q.Bind(k, v.integer);
-          break;
-      }
-    }
-    JobPage page;
-    bool last_has = false;
-    double last_value = 0.0;
-    for (;;) {
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (!row) break;
-      if (static_cast<int>(page.jobs.size()) == filter.limit) {
-        page.next_cursor = internal::NextJobCursor(filter, page.jobs.back(), last_has, last_value);
+Result<JobPage> SqliteStore::SqlListJobs(const JobFilter& filter) {
+  // Fixed fragments with every value bound (job_query.cpp); filtered shapes are prepared
+  // afresh, the plain ones are cached.
+  ST_ASSIGN_OR_RETURN(
+      internal::JobQuery jq,
+      internal::BuildJobQuery(filter, internal::SqlDialect::kSqlite,
+                              filter.documents ? JOB_COLUMNS : JOB_LIST_COLUMNS, JOB_FROM));
+  ST_ASSIGN_OR_RETURN(Query q,
+                      filter.conditions.empty() ? db_->Prepare(jq.sql) : db_->PrepareOnce(jq.sql));
+  for (size_t i = 0; i < jq.values.size(); ++i) {
+    const internal::SqlValue& v = jq.values[i];
+    const int k = static_cast<int>(i + 1);
+    switch (v.kind) {
+      case internal::SqlValue::Kind::kText:
+        q.Bind(k, v.text);
         break;
-      }
-      ST_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(q));
-      if (jq.sorted_by_metric) {
-        last_has = !q.IsNull(kJobColumnCount);
-        last_value = q.Real(kJobColumnCount);
-      }
-      page.jobs.push_back(std::move(rec));
+      case internal::SqlValue::Kind::kReal:
+        q.Bind(k, v.real);
+        break;
+      case internal::SqlValue::Kind::kInt:
+        q.Bind(k, v.integer);
+        break;
     }
-    return page;
-  });
+  }
+  JobPage page;
+  bool last_has = false;
+  double last_value = 0.0;
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) break;
+    if (static_cast<int>(page.jobs.size()) == filter.limit) {
+      page.next_cursor = internal::NextJobCursor(filter, page.jobs.back(), last_has, last_value);
+      break;
+    }
+    ST_ASSIGN_OR_RETURN(JobRecord rec, ReadJob(q));
+    if (jq.sorted_by_metric) {
+      last_has = !q.IsNull(kJobColumnCount);
+      last_value = q.Real(kJobColumnCount);
+    }
+    page.jobs.push_back(std::move(rec));
+  }
+  return page;
 }
 
-Result<std::optional<JobRecord>> SqliteStore::ClaimNextJob(const std::string& worker_id,
-                                                           double lease_seconds, double now,
-                                                           const ClaimScope& scope) {
-  using R = Result<std::optional<JobRecord>>;
-  return Guard<R>([&]() -> R {
-    JL_RETURN_IF_ERROR(internal::CheckClaim(worker_id, lease_seconds, now, scope));
-    // "... AND type IN (?1, ?2) AND type NOT IN (?3)": the types are bound, never spliced.
-    std::string sql = "SELECT id FROM jobs WHERE status = 'queued'";
-    int n = 0;
-    for (const auto* list : {&scope.only_types, &scope.except_types}) {
-      if (list->empty()) continue;
-      sql += list == &scope.only_types ? " AND type IN (" : " AND type NOT IN (";
-      for (size_t i = 0; i < list->size(); ++i) sql += (i ? ", ?" : "?") + std::to_string(++n);
-      sql += ")";
+Result<std::optional<JobRecord>> SqliteStore::SqlClaimNextJob(const std::string& worker_id,
+                                                              double lease_seconds, double now,
+                                                              const ClaimScope& scope) {
+  // "... AND type IN (?1, ?2) AND type NOT IN (?3)": the types are bound, never spliced.
+  std::string sql = "SELECT id FROM jobs WHERE status = 'queued'";
+  int n = 0;
+  for (const auto* list : {&scope.only_types, &scope.except_types}) {
+    if (list->empty()) continue;
+    sql += list == &scope.only_types ? " AND type IN (" : " AND type NOT IN (";
+    for (size_t i = 0; i < list->size(); ++i) sql += (i ? ", ?" : "?") + std::to_string(++n);
+    sql += ")";
+  }
+  // Fair share: the oldest queued job, unless it is a study's child while that study already
+  // runs one and a job of no study waits: then that job. A study of thousands of children
+  // never holds every worker while other users' jobs wait behind it.
+  const std::string oldest = "SELECT id, coalesce(parent_id, '') FROM jobs WHERE " +
+                             sql.substr(sql.find("status = 'queued'")) +
+                             " ORDER BY created_at, id LIMIT 1";
+  const std::string top_level = "SELECT id, '' FROM jobs WHERE " +
+                                sql.substr(sql.find("status = 'queued'")) +
+                                " AND (parent_id IS NULL OR parent_id = '') "
+                                "ORDER BY created_at, id LIMIT 1";
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+  std::string id, parent;
+  auto pick = [&](const std::string& text, bool& found) -> Status {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(text));
+    int at = 0;
+    for (const auto* list : {&scope.only_types, &scope.except_types})
+      for (const std::string& t : *list) q.Bind(++at, t);
+    ST_ASSIGN_OR_RETURN(found, q.Step());
+    if (found) {
+      id = q.Text(0);
+      parent = q.Text(1);
     }
-    // Fair share: the oldest queued job, unless it is a study's child while that study already
-    // runs one and a job of no study waits: then that job. A study of thousands of children
-    // never holds every worker while other users' jobs wait behind it.
-    const std::string oldest = "SELECT id, coalesce(parent_id, '') FROM jobs WHERE " +
-                               sql.substr(sql.find("status = 'queued'")) +
-                               " ORDER BY created_at, id LIMIT 1";
-    const std::string top_level = "SELECT id, '' FROM jobs WHERE " +
-                                  sql.substr(sql.find("status = 'queued'")) +
-                                  " AND (parent_id IS NULL OR parent_id = '') "
-                                  "ORDER BY created_at, id LIMIT 1";
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    std::string id, parent;
-    auto pick = [&](const std::string& text, bool& found) -> Status {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare(text));
-      int at = 0;
-      for (const auto* list : {&scope.only_types, &scope.except_types})
-        for (const std::string& t : *list) q.Bind(++at, t);
-      ST_ASSIGN_OR_RETURN(found, q.Step());
-      if (found) {
-        id = q.Text(0);
-        parent = q.Text(1);
-      }
-      return Status::Ok();
-    };
-    bool found = false;
-    JL_RETURN_IF_ERROR(pick(oldest, found));
-    if (!found) {
-      JL_RETURN_IF_ERROR(txn.Commit());
-      return std::optional<JobRecord>();
-    }
-    if (!parent.empty()) {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT EXISTS (SELECT 1 FROM jobs WHERE "
-                                                "parent_id = ?1 AND status = 'running')"));
-      q.Bind(1, parent);
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (row && q.Int(0) != 0) {
-        const std::string child = id;
-        bool other = false;
-        JL_RETURN_IF_ERROR(pick(top_level, other));
-        if (!other) id = child;
-      }
-    }
-    {
-      ST_ASSIGN_OR_RETURN(Query q,
-                          db_->Prepare("UPDATE jobs SET status = 'running', attempt = attempt + 1, "
-                                       "lease_owner = ?2, lease_deadline = ?3, started_at = ?4, "
-                                       "progress_json = '', finished_at = 0 "
-                                       "WHERE id = ?1 AND status = 'queued'"));
-      JL_RETURN_IF_ERROR(
-          q.Bind(1, id).Bind(2, worker_id).Bind(3, now + lease_seconds).Bind(4, now).Run());
-    }
-    ST_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
+    return Status::Ok();
+  };
+  bool found = false;
+  JL_RETURN_IF_ERROR(pick(oldest, found));
+  if (!found) {
     JL_RETURN_IF_ERROR(txn.Commit());
-    return std::optional<JobRecord>(std::move(rec));
-  });
+    return std::optional<JobRecord>();
+  }
+  if (!parent.empty()) {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT EXISTS (SELECT 1 FROM jobs WHERE "
+                                              "parent_id = ?1 AND status = 'running')"));
+    q.Bind(1, parent);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (row && q.Int(0) != 0) {
+      const std::string child = id;
+      bool other = false;
+      JL_RETURN_IF_ERROR(pick(top_level, other));
+      if (!other) id = child;
+    }
+  }
+  {
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("UPDATE jobs SET status = 'running', attempt = attempt + 1, "
+                                     "lease_owner = ?2, lease_deadline = ?3, started_at = ?4, "
+                                     "progress_json = '', finished_at = 0 "
+                                     "WHERE id = ?1 AND status = 'queued'"));
+    JL_RETURN_IF_ERROR(
+        q.Bind(1, id).Bind(2, worker_id).Bind(3, now + lease_seconds).Bind(4, now).Run());
+  }
+  ST_ASSIGN_OR_RETURN(JobRecord rec, LoadJob(id));
+  JL_RETURN_IF_ERROR(txn.Commit());
+  return std::optional<JobRecord>(std::move(rec));
 }
 
-Status SqliteStore::RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                               double new_deadline) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET lease_deadline = ?4 WHERE id = ?1 "
-                                                "AND status = 'running' AND attempt = ?2 "
-                                                "AND lease_owner = ?3"));
-      JL_RETURN_IF_ERROR(
-          q.Bind(1, job_id).Bind(2, attempt).Bind(3, worker_id).Bind(4, new_deadline).Run());
-    }
-    if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-    return txn.Commit();
-  });
+Status SqliteStore::SqlRenewLease(const std::string& job_id, int attempt,
+                                  const std::string& worker_id, double new_deadline) {
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+  {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET lease_deadline = ?4 WHERE id = ?1 "
+                                              "AND status = 'running' AND attempt = ?2 "
+                                              "AND lease_owner = ?3"));
+    JL_RETURN_IF_ERROR(
+        q.Bind(1, job_id).Bind(2, attempt).Bind(3, worker_id).Bind(4, new_deadline).Run());
+  }
+  if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+  return txn.Commit();
 }
 
-Result<bool> SqliteStore::UpdateProgress(const std::string& job_id, int attempt,
-                                         const std::string& progress_json) {
-  return Guard<Result<bool>>([&]() -> Result<bool> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET progress_json = ?3 WHERE id = ?1 "
-                                                "AND status = 'running' AND attempt = ?2"));
-      JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, attempt).Bind(3, progress_json).Run());
-    }
-    if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, nullptr);
-    bool cancel = false;
-    {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT cancel_requested FROM jobs WHERE id = ?1"));
-      q.Bind(1, job_id);
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      cancel = row && q.Int(0) != 0;
-    }
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return cancel;
-  });
+Result<bool> SqliteStore::SqlUpdateProgress(const std::string& job_id, int attempt,
+                                            const std::string& progress_json) {
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+  {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET progress_json = ?3 WHERE id = ?1 "
+                                              "AND status = 'running' AND attempt = ?2"));
+    JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, attempt).Bind(3, progress_json).Run());
+  }
+  if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, nullptr);
+  bool cancel = false;
+  {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT cancel_requested FROM jobs WHERE id = ?1"));
+    q.Bind(1, job_id);
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    cancel = row && q.Int(0) != 0;
+  }
+  JL_RETURN_IF_ERROR(txn.Commit());
+  return cancel;
 }
 
 // The rows of a finishing job's results: metrics, trajectories and models (inside
@@ -254,32 +240,29 @@ Status SqliteStore::InsertOutcomeRows(const std::string& job_id, const JobOutcom
   return Status::Ok();
 }
 
-Status SqliteStore::CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
-    const double now = Now();
-    // Large trajectories are written ahead in short transactions (chunks.h); a failure below
-    // drops them again (or the next deletion collects them within the hour).
-    std::map<size_t, int64_t> staged;
-    std::vector<int64_t> staged_ids;
-    auto drop_staged = [&](Status st) {
-      if (!staged_ids.empty()) (void)internal::DropChunkSets(*db_, staged_ids);
-      return st;
-    };
-    for (size_t i = 0; i < o.trajectories.size(); ++i) {
-      const Float64Bytes bytes(o.trajectories[i].data);
-      if (bytes.size <= internal::kInlineBytes) continue;
-      Result<int64_t> id = internal::StageChunks(*db_, bytes.data, bytes.size, now);
-      if (!id.ok()) return drop_staged(id.status());
-      staged[i] = *id;
-      staged_ids.push_back(*id);
-    }
-    bool stored = false;
-    Status done = CompleteJobRows(job_id, attempt, o, now, staged, &stored);
-    if (!done.ok() || !stored) return drop_staged(done);
-    return done;
-  });
+Status SqliteStore::SqlCompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) {
+  JL_RETURN_IF_ERROR(ValidateOutcome(job_id, o));
+  const double now = Now();
+  // Large trajectories are written ahead in short transactions (chunks.h); a failure below
+  // drops them again (or the next deletion collects them within the hour).
+  std::map<size_t, int64_t> staged;
+  std::vector<int64_t> staged_ids;
+  auto drop_staged = [&](Status st) {
+    if (!staged_ids.empty()) (void)internal::DropChunkSets(*db_, staged_ids);
+    return st;
+  };
+  for (size_t i = 0; i < o.trajectories.size(); ++i) {
+    const Float64Bytes bytes(o.trajectories[i].data);
+    if (bytes.size <= internal::kInlineBytes) continue;
+    Result<int64_t> id = internal::StageChunks(*db_, bytes.data, bytes.size, now);
+    if (!id.ok()) return drop_staged(id.status());
+    staged[i] = *id;
+    staged_ids.push_back(*id);
+  }
+  bool stored = false;
+  Status done = CompleteJobRows(job_id, attempt, o, now, staged, &stored);
+  if (!done.ok() || !stored) return drop_staged(done);
+  return done;
 }
 
 // CompleteJob's transaction, with the trajectories staged ahead.
@@ -341,115 +324,98 @@ Status SqliteStore::CompleteJobRows(const std::string& job_id, int attempt, cons
   }
 }
 
-Result<JobRecord> SqliteStore::RequestCancel(const std::string& job_id) {
-  return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    const double now = Now();
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    ST_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
-    if (job.status == kStatusQueued) {
-      ST_ASSIGN_OR_RETURN(
-          Query q, db_->Prepare("UPDATE jobs SET status = 'cancelled', cancel_requested = 1, "
-                                "finished_at = ?2, error = 'cancelled before it started', "
-                                "error_code = 'cancelled' "
-                                "WHERE id = ?1 AND status = 'queued'"));
-      JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, now).Run());
-    } else if (job.status == kStatusRunning) {
-      ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET cancel_requested = 1 "
-                                                "WHERE id = ?1 AND status = 'running'"));
-      JL_RETURN_IF_ERROR(q.Bind(1, job_id).Run());
-    } else {
-      return Status(StatusCode::kFailedPrecondition,
-                    "job " + job_id + " has finished (" + job.status + "); it cannot be cancelled");
-    }
-    ST_ASSIGN_OR_RETURN(job, LoadJob(job_id));
-    JL_RETURN_IF_ERROR(txn.Commit());
-    return job;
-  });
+Result<JobRecord> SqliteStore::SqlRequestCancel(const std::string& job_id) {
+  const double now = Now();
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+  ST_ASSIGN_OR_RETURN(JobRecord job, LoadJob(job_id));
+  if (job.status == kStatusQueued) {
+    ST_ASSIGN_OR_RETURN(Query q,
+                        db_->Prepare("UPDATE jobs SET status = 'cancelled', cancel_requested = 1, "
+                                     "finished_at = ?2, error = 'cancelled before it started', "
+                                     "error_code = 'cancelled' "
+                                     "WHERE id = ?1 AND status = 'queued'"));
+    JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, now).Run());
+  } else if (job.status == kStatusRunning) {
+    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("UPDATE jobs SET cancel_requested = 1 "
+                                              "WHERE id = ?1 AND status = 'running'"));
+    JL_RETURN_IF_ERROR(q.Bind(1, job_id).Run());
+  } else {
+    return Status(StatusCode::kFailedPrecondition,
+                  "job " + job_id + " has finished (" + job.status + "); it cannot be cancelled");
+  }
+  ST_ASSIGN_OR_RETURN(job, LoadJob(job_id));
+  JL_RETURN_IF_ERROR(txn.Commit());
+  return job;
 }
 
-Result<std::vector<Lease>> SqliteStore::RunningLeases() {
-  return Guard<Result<std::vector<Lease>>>([&]() -> Result<std::vector<Lease>> {
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, attempt, lease_owner, lease_deadline "
-                                              "FROM jobs WHERE status = 'running' "
-                                              "ORDER BY created_at, id"));
-    std::vector<Lease> out;
-    for (;;) {
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (!row) break;
-      out.push_back(Lease{q.Text(0), static_cast<int>(q.Int(1)), q.Text(2), q.Real(3)});
-    }
-    return out;
-  });
-}
-
-Status SqliteStore::ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                               const std::string& note) {
-  return Guard<Status>([&]() -> Status {
-    JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
-    JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
-    ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
-    {
-      ST_ASSIGN_OR_RETURN(
-          Query q, db_->Prepare("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
-                                "error = ?4, lease_deadline = 0, lease_owner = '', "
-                                "started_at = 0, progress_json = '' WHERE id = ?1 "
-                                "AND status = 'running' AND attempt = ?2 AND lease_owner = ?3"));
-      JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, attempt).Bind(3, worker_id).Bind(4, note).Run());
-    }
-    if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
-    return txn.Commit();
-  });
-}
-
-Result<std::map<std::string, int64_t>> SqliteStore::CountJobsByStatus() {
-  using R = Result<std::map<std::string, int64_t>>;
-  return Guard<R>([&]() -> R {
-    std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, count(*) FROM jobs GROUP BY status"));
-    for (;;) {
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (!row) break;
-      out[q.Text(0)] = q.Int(1);
-    }
-    return out;
-  });
-}
-
-Result<int64_t> SqliteStore::QueueDepth() {
-  return Guard<Result<int64_t>>([&]() -> Result<int64_t> {
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT count(*) FROM jobs WHERE status = 'queued'"));
+Result<std::vector<Lease>> SqliteStore::SqlRunningLeases() {
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT id, attempt, lease_owner, lease_deadline "
+                                            "FROM jobs WHERE status = 'running' "
+                                            "ORDER BY created_at, id"));
+  std::vector<Lease> out;
+  for (;;) {
     ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-    return row ? q.Int(0) : int64_t{0};
-  });
+    if (!row) break;
+    out.push_back(Lease{q.Text(0), static_cast<int>(q.Int(1)), q.Text(2), q.Real(3)});
+  }
+  return out;
 }
 
-Result<JobStatistics> SqliteStore::JobStats(const std::vector<double>& bounds) {
-  JL_RETURN_IF_ERROR(internal::CheckBounds(bounds));
-  return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
-    JobStatistics out;
-    ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, type, count(*) FROM jobs "
-                                              "GROUP BY status, type"));
-    for (;;) {
-      ST_ASSIGN_OR_RETURN(const bool row, q.Step());
-      if (!row) break;
-      out.by_status_type[{q.Text(0), q.Text(1)}] = q.Int(2);
-    }
-    ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("SELECT type, finished_at - started_at FROM jobs "
-                                              "WHERE finished_at > 0 AND started_at > 0"));
-    for (;;) {
-      ST_ASSIGN_OR_RETURN(const bool row, d.Step());
-      if (!row) break;
-      JobStatistics::Durations& h = out.durations_by_type[d.Text(0)];
-      if (h.le.empty()) h.le.assign(bounds.size(), 0);
-      const double s = std::max(0.0, d.Real(1));
-      for (size_t i = 0; i < bounds.size(); ++i)
-        if (s <= bounds[i]) ++h.le[i];
-      ++h.count;
-      h.sum_seconds += s;
-    }
-    return out;
-  });
+Status SqliteStore::SqlReleaseJob(const std::string& job_id, int attempt,
+                                  const std::string& worker_id, const std::string& note) {
+  ST_ASSIGN_OR_RETURN(Txn txn, Txn::Begin(*db_));
+  {
+    ST_ASSIGN_OR_RETURN(
+        Query q, db_->Prepare("UPDATE jobs SET status = 'queued', attempt = attempt - 1, "
+                              "error = ?4, lease_deadline = 0, lease_owner = '', "
+                              "started_at = 0, progress_json = '' WHERE id = ?1 "
+                              "AND status = 'running' AND attempt = ?2 AND lease_owner = ?3"));
+    JL_RETURN_IF_ERROR(q.Bind(1, job_id).Bind(2, attempt).Bind(3, worker_id).Bind(4, note).Run());
+  }
+  if (db_->Changes() == 0) return NotRunningAs(job_id, attempt, &worker_id);
+  return txn.Commit();
+}
+
+Result<std::map<std::string, int64_t>> SqliteStore::SqlCountJobsByStatus() {
+  std::map<std::string, int64_t> out = internal::ZeroStatusCounts();
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, count(*) FROM jobs GROUP BY status"));
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) break;
+    out[q.Text(0)] = q.Int(1);
+  }
+  return out;
+}
+
+Result<int64_t> SqliteStore::SqlQueueDepth() {
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT count(*) FROM jobs WHERE status = 'queued'"));
+  ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+  return row ? q.Int(0) : int64_t{0};
+}
+
+Result<JobStatistics> SqliteStore::SqlJobStats(const std::vector<double>& bounds) {
+  JobStatistics out;
+  ST_ASSIGN_OR_RETURN(Query q, db_->Prepare("SELECT status, type, count(*) FROM jobs "
+                                            "GROUP BY status, type"));
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, q.Step());
+    if (!row) break;
+    out.by_status_type[{q.Text(0), q.Text(1)}] = q.Int(2);
+  }
+  ST_ASSIGN_OR_RETURN(Query d, db_->Prepare("SELECT type, finished_at - started_at FROM jobs "
+                                            "WHERE finished_at > 0 AND started_at > 0"));
+  for (;;) {
+    ST_ASSIGN_OR_RETURN(const bool row, d.Step());
+    if (!row) break;
+    JobStatistics::Durations& h = out.durations_by_type[d.Text(0)];
+    if (h.le.empty()) h.le.assign(bounds.size(), 0);
+    const double s = std::max(0.0, d.Real(1));
+    for (size_t i = 0; i < bounds.size(); ++i)
+      if (s <= bounds[i]) ++h.le[i];
+    ++h.count;
+    h.sum_seconds += s;
+  }
+  return out;
 }
 
 Result<JobRecord> SqliteStore::LoadJob(const std::string& job_id) {

@@ -123,10 +123,10 @@ class SqliteStore final : public StoreCore<SqliteStore> {
   SqliteStore(const SqliteStore&) = delete;
   SqliteStore& operator=(const SqliteStore&) = delete;
 
-#include "store_backend.inc"  // NOLINT: the Store methods each back end writes
-
  private:
   friend class StoreCore<SqliteStore>;
+
+#include "store_backend.inc"  // NOLINT: the SQL of the Store methods (store_core.h)
 
   // StoreCore's primitives (store_core.h).
   Result<Txn> Begin() {

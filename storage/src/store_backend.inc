@@ -1,72 +1,71 @@
-// Internal: the Store methods every back end writes in its own SQL (the others are
-// StoreCore's, store_core.h), declared once and included inside each back end's class body
-// (sqlite_store_impl.h, pg_store_impl.h). Not a header of its own: no guard, no includes.
+// Internal: the SQL each back end writes for the Store methods StoreCore guards and checks
+// (store_core.h: Name() calls B().SqlName() inside its guard, with its arguments checked),
+// declared once and included inside each back end's class body (sqlite_store_impl.h,
+// pg_store_impl.h). Not a header of its own: no guard, no includes.
 
 // --- Jobs ------------------------------------------------------------------------------------
 
-Result<JobPage> ListJobs(const JobFilter& filter) override;
+Result<JobPage> SqlListJobs(const JobFilter& filter);
 
-using Store::ClaimNextJob;
-Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
-                                              double now, const ClaimScope& scope) override;
+Result<std::optional<JobRecord>> SqlClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                              double now, const ClaimScope& scope);
 
-Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
-                  double new_deadline) override;
+Status SqlRenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                  double new_deadline);
 
-Result<bool> UpdateProgress(const std::string& job_id, int attempt,
-                            const std::string& progress_json) override;
+Result<bool> SqlUpdateProgress(const std::string& job_id, int attempt,
+                            const std::string& progress_json);
 
-Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) override;
+Status SqlCompleteJob(const std::string& job_id, int attempt, const JobOutcome& o);
 
-Result<JobRecord> RequestCancel(const std::string& job_id) override;
+Result<JobRecord> SqlRequestCancel(const std::string& job_id);
 
-Result<std::vector<Lease>> RunningLeases() override;
+Result<std::vector<Lease>> SqlRunningLeases();
 
-Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
-                  const std::string& note) override;
+Status SqlReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                  const std::string& note);
 
-Result<std::map<std::string, int64_t>> CountJobsByStatus() override;
+Result<std::map<std::string, int64_t>> SqlCountJobsByStatus();
 
-Result<int64_t> QueueDepth() override;
+Result<int64_t> SqlQueueDepth();
 
-Result<JobStatistics> JobStats(const std::vector<double>& bounds) override;
+Result<JobStatistics> SqlJobStats(const std::vector<double>& bounds);
 
 // --- Results ---------------------------------------------------------------------------------
 
-Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) override;
+Result<Trajectory> SqlGetTrajectory(const std::string& job_id, const std::string& name);
 
-Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) override;
+Result<std::vector<Trajectory>> SqlListTrajectories(const std::string& job_id);
 
-Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
+Result<std::vector<double>> SqlReadTrajectoryColumn(const std::string& job_id,
                                                  const std::string& name, int column,
-                                                 int64_t first_row, int64_t count) override;
+                                                 int64_t first_row, int64_t count);
 
-Result<Model> GetModel(const std::string& model_id) override;
+Result<Model> SqlGetModel(const std::string& model_id);
 
-Result<std::vector<Model>> ListModels(const std::string& job_id) override;
+Result<std::vector<Model>> SqlListModels(const std::string& job_id);
 
-Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) override;
+Result<std::map<std::string, double>> SqlGetMetrics(const std::string& job_id);
 
-Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) override;
+Result<Artifact> SqlGetArtifact(const std::string& job_id, const std::string& name);
 
-Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) override;
+Result<std::vector<ArtifactInfo>> SqlListArtifacts(const std::string& job_id);
 
 // --- Datasets --------------------------------------------------------------------------------
 
-Result<Dataset> GetDataset(const std::string& dataset_id) override;
+Result<Dataset> SqlGetDataset(const std::string& dataset_id);
 
-Result<std::vector<Dataset>> ListDatasets() override;
+Result<std::vector<Dataset>> SqlListDatasets();
 
 // --- Copies ----------------------------------------------------------------------------------
 
-Status ImportJob(const JobRecord& job, const JobOutcome& results) override;
+Status SqlImportJob(const JobRecord& job, const JobOutcome& results);
 
-Status ImportDataset(const Dataset& d) override;
 
 // --- Maintenance -----------------------------------------------------------------------------
 
-Result<int> SchemaVersion() override;
+Result<int> SqlSchemaVersion();
 
 // What the store promises about its rows (SQLite also checks its pages; PostgreSQL checks its
 // own).
-Result<std::string> IntegrityCheck() override;
+Result<std::string> SqlIntegrityCheck();

@@ -4,7 +4,9 @@
 // few primitives each back end writes in its own SQL over its own connection. Not a public
 // header.
 //
-// A Backend (the class deriving from StoreCore<Backend>, which befriends it) provides:
+// A Backend (the class deriving from StoreCore<Backend>, which befriends it) provides the
+// SQL of every Store method not written here, unguarded and with its arguments checked
+// (SqlListJobs, SqlClaimNextJob, ..., declared once in store_backend.inc), and:
 //   Result<Txn> Begin();                    a write transaction, rolled back unless committed
 //   double Now() const;                     "now" by the store's clock, unix seconds
 //   Result<JobRecord> LoadJob(id);          the job with its documents, or kNotFound naming it
@@ -45,6 +47,167 @@ namespace jointlab::storage::internal {
 template <class Backend>
 class StoreCore : public Store {
  public:
+  Result<JobPage> ListJobs(const JobFilter& filter) final {
+    return Guard<Result<JobPage>>([&]() -> Result<JobPage> { return B().SqlListJobs(filter); });
+  }
+
+  using Store::ClaimNextJob;
+  Result<std::optional<JobRecord>> ClaimNextJob(const std::string& worker_id, double lease_seconds,
+                                                double now, const ClaimScope& scope) final {
+    return Guard<Result<std::optional<JobRecord>>>([&]() -> Result<std::optional<JobRecord>> {
+      JL_RETURN_IF_ERROR(internal::CheckClaim(worker_id, lease_seconds, now, scope));
+      return B().SqlClaimNextJob(worker_id, lease_seconds, now, scope);
+    });
+  }
+
+  Status RenewLease(const std::string& job_id, int attempt, const std::string& worker_id,
+                    double new_deadline) final {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      JL_RETURN_IF_ERROR(CheckFinite(new_deadline, "deadline"));
+      return B().SqlRenewLease(job_id, attempt, worker_id, new_deadline);
+    });
+  }
+
+  Result<bool> UpdateProgress(const std::string& job_id, int attempt,
+                              const std::string& progress_json) final {
+    return Guard<Result<bool>>([&]() -> Result<bool> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlUpdateProgress(job_id, attempt, progress_json);
+    });
+  }
+
+  Status CompleteJob(const std::string& job_id, int attempt, const JobOutcome& o) final {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlCompleteJob(job_id, attempt, o);
+    });
+  }
+
+  Result<JobRecord> RequestCancel(const std::string& job_id) final {
+    return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlRequestCancel(job_id);
+    });
+  }
+
+  Result<std::vector<Lease>> RunningLeases() final {
+    return Guard<Result<std::vector<Lease>>>(
+        [&]() -> Result<std::vector<Lease>> { return B().SqlRunningLeases(); });
+  }
+
+  Status ReleaseJob(const std::string& job_id, int attempt, const std::string& worker_id,
+                    const std::string& note) final {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      JL_RETURN_IF_ERROR(CheckId(worker_id, "worker_id"));
+      return B().SqlReleaseJob(job_id, attempt, worker_id, note);
+    });
+  }
+
+  Result<std::map<std::string, int64_t>> CountJobsByStatus() final {
+    return Guard<Result<std::map<std::string, int64_t>>>(
+        [&]() -> Result<std::map<std::string, int64_t>> { return B().SqlCountJobsByStatus(); });
+  }
+
+  Result<int64_t> QueueDepth() final {
+    return Guard<Result<int64_t>>([&]() -> Result<int64_t> { return B().SqlQueueDepth(); });
+  }
+
+  Result<JobStatistics> JobStats(const std::vector<double>& bounds) final {
+    return Guard<Result<JobStatistics>>([&]() -> Result<JobStatistics> {
+      JL_RETURN_IF_ERROR(internal::CheckBounds(bounds));
+      return B().SqlJobStats(bounds);
+    });
+  }
+
+  Result<Trajectory> GetTrajectory(const std::string& job_id, const std::string& name) final {
+    return Guard<Result<Trajectory>>([&]() -> Result<Trajectory> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlGetTrajectory(job_id, name);
+    });
+  }
+
+  Result<std::vector<Trajectory>> ListTrajectories(const std::string& job_id) final {
+    return Guard<Result<std::vector<Trajectory>>>(
+        [&]() -> Result<std::vector<Trajectory>> { return B().SqlListTrajectories(job_id); });
+  }
+
+  Result<std::vector<double>> ReadTrajectoryColumn(const std::string& job_id,
+                                                   const std::string& name, int column,
+                                                   int64_t first_row, int64_t count) final {
+    return Guard<Result<std::vector<double>>>([&]() -> Result<std::vector<double>> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlReadTrajectoryColumn(job_id, name, column, first_row, count);
+    });
+  }
+
+  Result<Model> GetModel(const std::string& model_id) final {
+    return Guard<Result<Model>>([&]() -> Result<Model> {
+      JL_RETURN_IF_ERROR(CheckId(model_id, "model_id"));
+      return B().SqlGetModel(model_id);
+    });
+  }
+
+  Result<std::vector<Model>> ListModels(const std::string& job_id) final {
+    return Guard<Result<std::vector<Model>>>(
+        [&]() -> Result<std::vector<Model>> { return B().SqlListModels(job_id); });
+  }
+
+  Result<std::map<std::string, double>> GetMetrics(const std::string& job_id) final {
+    return Guard<Result<std::map<std::string, double>>>(
+        [&]() -> Result<std::map<std::string, double>> { return B().SqlGetMetrics(job_id); });
+  }
+
+  Result<Artifact> GetArtifact(const std::string& job_id, const std::string& name) final {
+    return Guard<Result<Artifact>>([&]() -> Result<Artifact> {
+      JL_RETURN_IF_ERROR(CheckId(job_id, "job_id"));
+      return B().SqlGetArtifact(job_id, name);
+    });
+  }
+
+  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& job_id) final {
+    return Guard<Result<std::vector<ArtifactInfo>>>(
+        [&]() -> Result<std::vector<ArtifactInfo>> { return B().SqlListArtifacts(job_id); });
+  }
+
+  Result<Dataset> GetDataset(const std::string& dataset_id) final {
+    return Guard<Result<Dataset>>([&]() -> Result<Dataset> {
+      JL_RETURN_IF_ERROR(CheckId(dataset_id, "dataset_id"));
+      return B().SqlGetDataset(dataset_id);
+    });
+  }
+
+  Result<std::vector<Dataset>> ListDatasets() final {
+    return Guard<Result<std::vector<Dataset>>>(
+        [&]() -> Result<std::vector<Dataset>> { return B().SqlListDatasets(); });
+  }
+
+  Status ImportJob(const JobRecord& job, const JobOutcome& results) final {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(internal::CheckImportedJob(job, results));
+      return B().SqlImportJob(job, results);
+    });
+  }
+
+  Status ImportDataset(const Dataset& d) final {
+    return Guard<Status>([&]() -> Status {
+      JL_RETURN_IF_ERROR(CheckId(d.id, "id"));
+      JL_RETURN_IF_ERROR(CheckArray(d.dt, d.columns, d.rows, d.data));
+      return B().InsertDataset(d);
+    });
+  }
+
+  Result<int> SchemaVersion() final {
+    return Guard<Result<int>>([&]() -> Result<int> { return B().SqlSchemaVersion(); });
+  }
+
+  Result<std::string> IntegrityCheck() final {
+    return Guard<Result<std::string>>(
+        [&]() -> Result<std::string> { return B().SqlIntegrityCheck(); });
+  }
+
   Result<JobRecord> CreateJob(const NewJob& job) final {
     return Guard<Result<JobRecord>>([&]() -> Result<JobRecord> {
       JL_RETURN_IF_ERROR(ValidateNewJob(job));
