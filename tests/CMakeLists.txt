@@ -126,11 +126,17 @@ if(INTEGRATION_TESTS AND TARGET jointlab_api)
   target_link_libraries(jl_clock_shift PRIVATE ${CMAKE_DL_LIBS})
   target_compile_options(jl_clock_shift PRIVATE -fno-sanitize=all)
   target_link_options(jl_clock_shift PRIVATE -fno-sanitize=all)
+  # An I/O error on demand for the database's files: a preloaded shim, never linked into jointlab.
+  add_library(jl_io_fault SHARED integration/io_fault.cpp)
+  target_link_libraries(jl_io_fault PRIVATE ${CMAKE_DL_LIBS})
+  target_compile_options(jl_io_fault PRIVATE -fno-sanitize=all)
+  target_link_options(jl_io_fault PRIVATE -fno-sanitize=all)
   target_compile_definitions(integration_tests PRIVATE JOINTLAB_BINARY="$<TARGET_FILE:jointlab>"
                                                        JOINTLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                        JOINTLAB_CLOCK_SHIFT_LIB="$<TARGET_FILE:jl_clock_shift>"
+                                                       JOINTLAB_IO_FAULT_LIB="$<TARGET_FILE:jl_io_fault>"
                                                        JOINTLAB_SEED_JOBS="$<TARGET_FILE:seed_jobs>")
-  add_dependencies(integration_tests jointlab jl_clock_shift seed_jobs)
+  add_dependencies(integration_tests jointlab jl_clock_shift jl_io_fault seed_jobs)
   gtest_discover_tests(integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES LABELS integration-threads TIMEOUT 600
                        FIXTURES_REQUIRED postgresql ENVIRONMENT JOINTLAB_TEST_PG_DIR=${JL_PG_DIR})
 endif()

@@ -294,6 +294,76 @@ TEST(DiskFullTest, AFullDatabaseRefusesWithAMessageLosesNothingAndServesWhenSpac
   EXPECT_EQ(integrity, "ok");
 }
 
+TEST(IoErrorTest, WritesFailingWithEioRefuseWithAMessageLoseNothingAndRecover) {
+  // Every write to the database's files fails with EIO (a preloaded shim, in the server and its
+  // workers) while a job runs and submissions come: they get 503 with the reason and
+  // Retry-After, reads go on, the running job keeps its outcome waiting; when the disk comes
+  // back the server takes writes within 5 s, the job completes once, and the file is sound.
+  TempDir dir;
+  const std::string fault = dir.path() + "/io_fault";
+  { std::ofstream(fault) << "0\n"; }
+  ServerOptions o{1, {}};
+  o.env = {std::string("LD_PRELOAD=") + JOINTLAB_IO_FAULT_LIB,
+           "JOINTLAB_TEST_IO_FAULT_FILE=" + fault};
+  auto server = Server::Start(dir.path(), o);
+  ASSERT_TRUE(server);
+  Api api(server->port());
+  const json spec = {{"type", "simulate"}, {"reference", {{"duration", 2.0}}}};
+  const std::string first = api.SubmitOk(spec);
+  EXPECT_EQ(StatusOf(api.WaitDone(first)), "succeeded");
+  const std::string running = api.SubmitOk(SmallIdentify(300, "ends on a failing disk"));
+  ASSERT_EQ(StatusOf(api.WaitRunning(running)), "running");
+  { std::ofstream(fault) << "1\n"; }
+  // The shim reads its file again every 20 ms in each thread.
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  int refused = 0;
+  for (int i = 0; i < 5; ++i) {
+    Reply r = api.Submit(spec);
+    EXPECT_EQ(r.status, 503) << r.body;
+    if (r.status != 503) continue;
+    ++refused;
+    EXPECT_NE(r.body.find("database"), std::string::npos) << r.body;
+    EXPECT_TRUE(r.doc.contains("error")) << r.body;
+  }
+  EXPECT_EQ(refused, 5);
+  EXPECT_EQ(api.Get("/api/v1/jobs?limit=50").status, 200);
+  EXPECT_EQ(api.Get("/api/v1/jobs/" + first + "/trajectories/run?format=csv").status, 200);
+  // The running job ends while the disk fails: its outcome cannot be stored yet.
+  EXPECT_TRUE(WaitFor([&] {
+    return server->Log().find("cannot store the outcome yet") != std::string::npos;
+  })) << server->Log();
+  EXPECT_EQ(StatusOf(api.Job(running)), "running");
+  { std::ofstream(fault) << "0\n"; }
+  const auto back = std::chrono::steady_clock::now();
+  std::string next;
+  ASSERT_TRUE(WaitFor([&] {
+    Reply r = api.Submit(spec);
+    if (r.status == 202) next = r.doc.value("id", "");
+    return r.status == 202;
+  })) << "no write was taken after the disk came back";
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - back).count(), 5.0);
+  const json done = api.WaitDone(running, 120);
+  EXPECT_EQ(StatusOf(done), "succeeded") << done.dump().substr(0, 300);
+  EXPECT_EQ(done["attempt"], 1);
+  EXPECT_EQ(StatusOf(api.WaitDone(next)), "succeeded");
+  const json list = api.Get("/api/v1/jobs?limit=50").doc;
+  EXPECT_EQ(list["jobs"].size(), 3u) << list.dump().substr(0, 400);  // nothing refused was kept
+  server->Kill(SIGTERM);
+  EXPECT_EQ(server->Wait(30), 0);
+  sqlite3* h = nullptr;
+  ASSERT_EQ(sqlite3_open((dir.path() + "/jointlab.db").c_str(), &h), SQLITE_OK);
+  std::string integrity;
+  sqlite3_exec(
+      h, "PRAGMA integrity_check",
+      [](void* out, int, char** v, char**) {
+        *static_cast<std::string*>(out) += v[0] ? v[0] : "";
+        return 0;
+      },
+      &integrity, nullptr);
+  sqlite3_close(h);
+  EXPECT_EQ(integrity, "ok");
+}
+
 TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {"--max-job-seconds", "2"}});
