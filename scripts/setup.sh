@@ -3,7 +3,17 @@
 # the browser tests (tests/web: playwright-core, @redocly/cli, onnxruntime-web) and of the web UI (web: uPlot),
 # each pinned by its package-lock.json.
 # Idempotent: asks apt-get only for what is missing. Run as root or with sudo.
+# --with-pytorch also installs Debian's python3-torch, for the side-by-side speed comparison
+# (bench/pytorch/compare.sh); nothing else needs it.
 set -euo pipefail
+
+with_pytorch=0
+for arg in "$@"; do
+  case "$arg" in
+    --with-pytorch) with_pytorch=1 ;;
+    *) echo "setup: unknown argument '$arg' (known: --with-pytorch)" >&2; exit 2 ;;
+  esac
+done
 
 packages=(
   build-essential cmake ninja-build pkg-config git curl ca-certificates
@@ -34,6 +44,7 @@ packages=(
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
   packages+=(nodejs npm)
 fi
+if [ "$with_pytorch" -eq 1 ]; then packages+=(python3-torch); fi
 
 missing=()
 for p in "${packages[@]}"; do

@@ -649,7 +649,15 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   const heads = await page.$$eval('#model-table thead th', (ths) => ths.map((t) => t.textContent));
   assert.deepEqual(heads.slice(1).map((t) => t.replace(/\(\d\)/, '(n)')), ['model', 'linear OE(n)', 'y = u']);
   assert.equal(await page.$$eval('#model-table tbody tr', (rs) => rs.length), 2);
-  assert.match(await page.textContent('#selection'), /Structure kept: (linear_rknn|rknn|joint)/);
+  assert.match(await page.textContent('#selection'), /Structure kept: (linear \+ neural|the paper's RKNN|grey-box joint)/);
+  // The structures it fitted and compared, by name, the kept one marked: the one the job returns.
+  const doc = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
+  const structs = await page.$$eval('#structures-table tbody tr', (rs) => rs.map((r) => [r.dataset.structure, r.classList.contains('kept'), r.textContent]));
+  const fitted = Object.keys(doc.reports.selection.candidates).filter((k) => /^(linear|linear_rknn|rknn|joint)_rmse$/.test(k));
+  assert.equal(structs.length, fitted.length, JSON.stringify(structs));
+  assert.ok(structs.length >= 2, JSON.stringify(structs));
+  assert.deepEqual(structs.filter(([, k]) => k).map(([s]) => s), [doc.reports.selection.structure]);
+  assert.match(structs.find(([s]) => s === 'linear')[2], /linear OE model.*the bar/);
   await shot(page, '10b-identify-models');
   await page.close();
 });
@@ -657,7 +665,7 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
 test('an identification worse than the linear model says so, at desktop and phone sizes', async () => {
   const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
   // Three iterations of the paper's RKNN alone: far from the linear model.
-  const id = await submit(server.base, { type: 'identify', name: 'a poor model', data: ident.spec.data, rknn: { structure: 'rknn', iterations: 3, restarts: 1 } });
+  const id = await submit(server.base, { type: 'identify', name: 'a poor model', data: ident.spec.data, validation: ident.spec.data, rknn: { structure: 'rknn', iterations: 3, restarts: 1 } });
   const done = await waitJob(server.base, id);
   assert.equal(done.status, 'succeeded');
   assert.ok(done.warnings.length > 0, JSON.stringify(done.metrics));
@@ -665,6 +673,11 @@ test('an identification worse than the linear model says so, at desktop and phon
   await page.goto(`${server.base}/#/job/${id}`);
   await page.waitForSelector('.warn-banner');
   assert.match(await page.textContent('.warn-banner'), /worse than the linear OE\(\d\) model/);
+  // The lineage names the validation dataset as well as the fitted one, by name, id on hover.
+  await page.waitForSelector('#lineage .node[data-role="validation"]');
+  assert.match(await page.textContent('#lineage .node[data-role="validation"]'), /validation dataset "bench log"/);
+  assert.match(await page.getAttribute('#lineage .node[data-role="validation"]', 'title'), /dataset [0-9a-z]+ \(validation\.id\)/);
+  assert.match(await page.textContent('#lineage .node[data-role="data"]'), /^dataset "bench log"/);
   // The jobs list marks it.
   const listed = await newPage();
   await listed.goto(`${server.base}/#/jobs`);
@@ -700,6 +713,13 @@ test('the lineage links data, model, controller and run', async () => {
   const trained = await waitJob(server.base, train);
   assert.equal(trained.status, 'succeeded', JSON.stringify(trained.error));
   const ctl = trained.models.find((m) => m.kind === 'controller');
+  // The training's page charts the model-predicted tracking error of its trajectory.
+  const tpage = await newPage();
+  await tpage.goto(`${server.base}/#/job/${train}`);
+  await tpage.waitForSelector('#chart-error .uplot');
+  assert.match(await tpage.textContent('#chart-error'), /model-predicted tracking error/);
+  await shot(tpage, '11a-train-controller');
+  await tpage.close();
   const run = await submit(server.base, { type: 'simulate', name: 'ui run with controller', controller: ctl.id, apply_from: 0.5 });
   assert.equal((await waitJob(server.base, run)).status, 'succeeded');
   const page = await newPage();

@@ -198,7 +198,9 @@ function modelComparison(doc) {
       h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'records'), models.map(([, label]) => h('th', { scope: 'col', class: 'num' }, label)))),
       h('tbody', null, rows)))];
   const sel = doc.reports && doc.reports.selection;
-  if (sel) out.push(h('p', { class: 'muted', id: 'selection' }, `Structure kept: ${sel.structure}`, sel.statement ? ` — ${sel.statement}` : ''));
+  if (sel) out.push(h('p', { class: 'muted', id: 'selection' }, `Structure kept: ${structureName(sel.structure)}`, sel.statement ? ` — ${sel.statement}` : ''));
+  const compared = structuresCompared(sel);
+  if (compared) out.push(compared);
   if (doc.records && doc.records.length > 1) {
     out.push(h('div', { class: 'table-wrap' }, h('table', { class: 'metrics', id: 'records-table' },
       h('thead', null, h('tr', null, ['record', 'role', 'samples', 'model RMSE', 'linear RMSE', 'y = u RMSE'].map((t) => h('th', { scope: 'col' }, t)))),
@@ -206,6 +208,52 @@ function modelComparison(doc) {
         [r.rknn_rmse, r.linear_rmse, r.identity_rmse].map((v) => h('td', { class: 'num' }, `${num(v)} ${r.unit}`))))))));
   }
   return out;
+}
+
+const STRUCTURES = [
+  ['linear', 'linear OE model'],
+  ['linear_rknn', 'linear + neural correction'],
+  ['joint', 'grey-box joint model'],
+  ['rknn', "the paper's RKNN"],
+];
+
+function structureName(key) {
+  const f = STRUCTURES.find(([k]) => k === key);
+  return f ? f[1] : key;
+}
+
+/** The structures an identify job fitted and compared (reports.selection.candidates), as a
+ * table: each one's RMSE on the records it was chosen on, the checks it passed, the kept one
+ * marked; null when the job compared none. */
+function structuresCompared(sel) {
+  const c = sel && sel.candidates;
+  if (!c || typeof c !== 'object') return null;
+  const fitted = STRUCTURES.filter(([k]) => typeof c[`${k}_rmse`] === 'number');
+  if (fitted.length < 2) return null;
+  const unit = c.unit || '';
+  const best = Math.min(...fitted.map(([k]) => c[`${k}_rmse`]));
+  const verdict = (k) => {
+    if (k === 'linear') return 'the bar the others must clear';
+    const says = [];
+    if (c[`${k}_gains_min_gain`] === false) says.push(`does not beat the linear model by ${Math.round((c.min_gain ?? 0) * 100)} %`);
+    if (c[`${k}_no_worse_than_linear_on_each_record`] === false) says.push('worse than the linear model on a record');
+    if (c[`${k}_refused_on_a_record`]) says.push('refused on a record');
+    if (c[`${k}_stopped_early`]) says.push('stopped early (it could not reach the bar)');
+    return says.length ? says.join('; ') : 'passes every check';
+  };
+  const rows = fitted.map(([k, name]) => {
+    const kept = c.kept === k || (!c.kept && sel.structure === k);
+    const v = c[`${k}_rmse`];
+    return h('tr', { class: kept ? 'kept' : null, dataset: { structure: k } },
+      h('th', { scope: 'row' }, name, kept ? h('span', { class: 'badge ok', title: 'the model this job returns' }, ' kept') : null),
+      h('td', { class: v === best ? 'num best' : 'num' }, `${num(v)} ${unit}`),
+      h('td', null, verdict(k)));
+  });
+  return h('div', { class: 'table-wrap', id: 'structures' },
+    h('table', { class: 'metrics', id: 'structures-table' },
+      h('caption', null, `Structures fitted and compared, by RMSE on the ${c.on || 'validation'} records`),
+      h('thead', null, h('tr', null, ['structure', 'RMSE', 'checks'].map((t) => h('th', { scope: 'col' }, t)))),
+      h('tbody', null, rows)));
 }
 
 /** An experiment's models (the RKNN, the linear OE model and, where fitted, the grey-box joint
@@ -404,6 +452,8 @@ function drawTrajectory(traj, name, unit, signals, errors) {
   if (column(traj, 'y') && column(traj, 'r')) errs.push({ label: 'y − r (tracking error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'r'), d.factor) });
   if (column(traj, 'y') && column(traj, 'yhat')) errs.push({ label: 'y − ŷ (model error)', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'yhat'), d.factor) });
   if (column(traj, 'y') && column(traj, 'ylin')) errs.push({ label: 'y − ŷ linear', unit: d.unit, values: minus(column(traj, 'y'), column(traj, 'ylin'), d.factor) });
+  // A controller's training trajectory has no measurement: its error is the model's prediction.
+  if (!column(traj, 'y') && column(traj, 'yhat') && column(traj, 'r')) errs.push({ label: 'ŷ − r (model-predicted tracking error)', unit: d.unit, values: minus(column(traj, 'yhat'), column(traj, 'r'), d.factor) });
   if (column(traj, 'y_baseline') && column(traj, 'r')) errs.push({ label: 'y − r with u = r', unit: d.unit, values: minus(column(traj, 'y_baseline'), column(traj, 'r'), d.factor) });
   if (errs.length) lineChart(errors, { title: `${name}: error [${d.unit}]`, x: t, series: errs, height: 240, link });
 }
@@ -474,7 +524,14 @@ function signature(doc) {
 function inputsOf(spec) {
   const out = [];
   if (!spec) return out;
-  if (spec.data && spec.data.kind === 'dataset' && spec.data.id) out.push({ ref: spec.data.id, field: 'data.id' });
+  // data, validation and test: one record or a list of them, each a dataset by id where stored.
+  for (const role of ['data', 'validation', 'test']) {
+    const v = spec[role];
+    const list = Array.isArray(v) ? v : v ? [v] : [];
+    list.forEach((r, i) => {
+      if (r && r.kind === 'dataset' && r.id) out.push({ ref: r.id, field: Array.isArray(v) ? `${role}[${i}].id` : `${role}.id`, role: role === 'data' ? '' : role });
+    });
+  }
   if (spec.reference && spec.reference.kind === 'dataset' && spec.reference.id) out.push({ ref: spec.reference.id, field: 'reference.id' });
   if (spec.type === 'train_controller' && typeof spec.model === 'string' && spec.model) out.push({ model: spec.model, field: 'model' });
   if (spec.type === 'simulate' && typeof spec.controller === 'string' && spec.controller) out.push({ model: spec.controller, field: 'controller' });
@@ -518,7 +575,7 @@ async function upstream(doc, depth = 0) {
         } catch {
           /* gone */
         }
-        chains.push([{ kind: 'dataset', id: inp.ref, dataset: d, field: inp.field }, self]);
+        chains.push([{ kind: 'dataset', id: inp.ref, dataset: d, field: inp.field, role: inp.role || '' }, self]);
       }
     } catch {
       chains.push([{ kind: 'missing', id: inp.model || inp.ref, field: inp.field }, self]);
@@ -536,7 +593,8 @@ function nodeView(n, current) {
     case 'model':
       return h('a', { class: 'node model', href: urls.model(n.model.id), title: `model ${n.model.id} (used as ${n.field})` }, `${n.model.kind} model `, h('code', null, n.model.id.slice(-8)));
     case 'dataset':
-      return h('a', { class: 'node data', href: `#/datasets?id=${encodeURIComponent(n.id)}`, title: `dataset ${n.id}` }, 'dataset ', n.dataset && n.dataset.name ? `"${n.dataset.name}"` : h('code', null, n.id.slice(-8)), n.dataset ? ` (${n.dataset.rows} rows)` : '');
+      return h('a', { class: 'node data', href: `#/datasets?id=${encodeURIComponent(n.id)}`, title: `dataset ${n.id} (${n.field})`, dataset: { role: n.role || 'data' } },
+        n.role ? `${n.role} dataset ` : 'dataset ', n.dataset && n.dataset.name ? `"${n.dataset.name}"` : h('code', null, n.id.slice(-8)), n.dataset ? ` (${n.dataset.rows} rows)` : '');
     case 'trajectory':
       return h('a', { class: 'node data', href: `#/job/${n.job}` }, 'trajectory ', h('code', null, n.name), ' of a job');
     default:
