@@ -27,6 +27,7 @@ packages=(
   libonnx-dev libprotobuf-dev python3-onnx
   libmatio-dev
   python3-venv
+  octave
 )
 # The browser tests drive Debian's chromium with playwright-core (never a downloaded browser);
 # promtool (package prometheus) checks GET /metrics; python3-junitparser reads the JUnit reports;
@@ -37,6 +38,7 @@ packages=(
 # onnxruntime-web (npm, tests/web) check them in the tests.
 # libmatio-dev reads MATLAB (MAT 4, 5 and 7.3) dataset uploads (matfile/) and writes the tests' files.
 # python3-venv: the Python client (clients/python) installs into a venv offline; its tests do so.
+# octave: the MATLAB/Octave client's tests (clients/matlab) run in GNU Octave against the server.
 # Ipopt's pkg-config link line names -llapack and -lblas, whose .so links only the -dev packages
 # give (coinor-libipopt-dev does not pull them in).
 # Node.js and npm: a machine's own (>= 18.17) is kept; Debian 12's (18.20) is installed when missing.

@@ -168,6 +168,18 @@ if(TARGET jointlab_api)
                                              ENVIRONMENT JOINTLAB=$<TARGET_FILE:jointlab>)
 endif()
 
+# The MATLAB/Octave client (clients/matlab) against the real server, in Debian's GNU Octave
+# (scripts/setup.sh installs it; without it the test fails saying so).
+find_program(JL_OCTAVE NAMES octave-cli octave)
+if(JL_OCTAVE)
+  add_test(NAME matlab_client COMMAND ${JL_OCTAVE} --no-gui --quiet --no-window-system
+                                      ${PROJECT_SOURCE_DIR}/clients/matlab/tests/test_client.m)
+else()
+  add_test(NAME matlab_client COMMAND sh -c "echo 'octave not found: install Debian octave (scripts/setup.sh)' >&2; exit 1")
+endif()
+set_tests_properties(matlab_client PROPERTIES LABELS integration TIMEOUT 300
+                     ENVIRONMENT "JOINTLAB_BINARY=$<TARGET_FILE:jointlab>")
+
 # The Python client (clients/python) against the real server.
 find_program(JL_PYTHON3 NAMES python3)
 if(JL_PYTHON3 AND TARGET jointlab)
