@@ -181,7 +181,7 @@ const std::vector<RouteInfo>& Api::Routes() {
        "/api/v1/datasets",
        "createDataset",
        "Upload a measured trajectory (CSV, JSON or a MAT file)",
-       {"name", "dt", "unit", "format", "t", "u", "y", "u_unit", "y_unit"},
+       {"name", "dt", "unit", "format", "t", "u", "y", "u_unit", "y_unit", "keep"},
        true,
        true},
       {"GET",

@@ -1,6 +1,9 @@
 // Handlers of /api/v1/datasets: upload (CSV, JSON or a MAT file), list, get.
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <set>
 
 #include "codecs.h"
 #include "jointlab/matfile/mat_import.h"
@@ -86,6 +89,44 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
       {"t", &sel.t}, {"u", &sel.u}, {"y", &sel.y}};
   for (const auto& [key, path] : paths)
     if (auto it = query.find(key); it != query.end()) *path = it->second;
+  // keep=PATH,PATH: more signals beside u and y, each a column named by its path (characters a
+  // column name cannot hold become '_': rec.force[1,:] is the column rec.force_1).
+  std::vector<std::string> kept_columns;
+  if (auto it = query.find("keep"); it != query.end()) {
+    std::set<std::string> seen = {"t", "u", "y"};
+    // Split at the commas outside brackets: a comma inside belongs to the path ("x[1,:]").
+    std::vector<std::string> kept_paths(1);
+    int depth = 0;
+    for (char ch : it->second) {
+      depth += ch == '[' ? 1 : ch == ']' ? -1 : 0;
+      if (ch == ',' && depth <= 0)
+        kept_paths.emplace_back();
+      else
+        kept_paths.back() += ch;
+    }
+    for (const std::string& path : kept_paths) {
+      std::string column;
+      for (char ch : path)
+        column +=
+            (std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '-' || ch == '.')
+                ? ch
+                : '_';
+      while (!column.empty() && column.back() == '_') column.pop_back();
+      if (column.empty() || column.size() > 64 || !seen.insert(column).second) {
+        p.error =
+            Err(400, codes::kInvalidQuery,
+                "keeps " + (path.empty() ? std::string("an empty path") : "\"" + path + "\"") +
+                    (column.empty() || column.size() > 64
+                         ? ", which gives no column name (1 to 64 letters, digits, _ - .)"
+                         : ", whose column \"" + column +
+                               "\" is taken (t, u, y or another kept signal)"),
+                "keep");
+        return p;
+      }
+      sel.keep.push_back(path);
+      kept_columns.push_back(column);
+    }
+  }
   sel.dt = dt;
   sel.max_bytes = max_bytes;
   double fu = 1.0, fy = 1.0;
@@ -110,10 +151,15 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
   p.dataset.dt = m.dt;
   p.dataset.columns = {"t", "u", "y"};
   p.dataset.rows = static_cast<int64_t>(n);
-  p.dataset.data.reserve(3 * n);
+  p.dataset.data.reserve((3 + m.kept.size()) * n);
   p.dataset.data.insert(p.dataset.data.end(), m.t.begin(), m.t.end());
   for (double v : m.u) p.dataset.data.push_back(v * fu);
   for (double v : m.y) p.dataset.data.push_back(v * fy);
+  // The kept signals as stored in the file: no unit is applied (they may be volts or forces).
+  for (size_t i = 0; i < m.kept.size() && i < kept_columns.size(); ++i) {
+    p.dataset.columns.push_back(kept_columns[i]);
+    p.dataset.data.insert(p.dataset.data.end(), m.kept[i].second.begin(), m.kept[i].second.end());
+  }
   return p;
 }
 
@@ -168,6 +214,13 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
                            "names a MAT file's variable or unit: give format=mat with it", key));
         return;
       }
+    if (c.query.count("keep")) {
+      SendError(res, Err(400, codes::kInvalidQuery,
+                         "names MAT variables to keep: a CSV or JSON upload keeps every column "
+                         "it has already (give format=mat for a MAT file)",
+                         "keep"));
+      return;
+    }
     if (format.empty() && mt == "application/octet-stream") {
       SendError(res, Err(415, codes::kUnsupportedMediaType,
                          "an application/octet-stream body is read as a MAT file only with "

@@ -50,7 +50,7 @@ Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::st
     return Status(StatusCode::kInternal, "the MAT import's child process is not configured");
   const double cpu = o.cpu_seconds > 0 ? o.cpu_seconds : std::max(1.0, o.seconds * 2 / 3);
   const std::string head = matfile::EncodeMatRequestHead(bytes.size(), sel);
-  const size_t max_result = matfile::MaxMatResultBytes(sel.max_samples);
+  const size_t max_result = matfile::MaxMatResultBytes(sel.max_samples, sel.keep.size());
 
   int in[2], out[2];
   if (::pipe2(in, O_CLOEXEC) != 0)

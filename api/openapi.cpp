@@ -77,6 +77,7 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"y", mat_path},
       {"u_unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}}},
       {"y_unit", {{"type", "string"}, {"enum", {"rad", "deg", "m", "mm"}}}},
+      {"keep", {{"type", "string"}}},
       {"precision",
        {{"type", "string"},
         {"enum", {"double", "float", "float64", "float32"}},
@@ -135,6 +136,10 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
        "format=mat: u's unit in the file when it is not the dataset's (unit): converted on "
        "import, angles rad/deg, lengths m/mm"},
       {"y_unit", "format=mat: y's unit in the file when it is not the dataset's (as u_unit)"},
+      {"keep",
+       "format=mat: more signals to store beside u and y, comma-separated paths (as u; at most "
+       "16), each of u's length and kept as stored (no unit applied), in a column named by its "
+       "path (characters a column name cannot hold become _: rec.force[1,:] is rec.force_1)"},
       {"precision", "the exported arithmetic: double (float64) or float (float32)"},
       {"period",
        "a controller's loop period, s (the preview stride is its step / period, a whole "

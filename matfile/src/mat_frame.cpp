@@ -10,8 +10,8 @@
 namespace jointlab::matfile {
 namespace {
 
-constexpr std::string_view kRequestMagic = "JLMATRQ1";
-constexpr std::string_view kResultMagic = "JLMATRS1";
+constexpr std::string_view kRequestMagic = "JLMATRQ2";
+constexpr std::string_view kResultMagic = "JLMATRS2";
 constexpr size_t kMaxPath = 64 * 1024;         // a selection path, bytes
 constexpr size_t kMaxDescription = 64 * 1024;  // the description, bytes
 constexpr size_t kMaxMessage = 1024 * 1024;    // an error's message or field, bytes
@@ -116,6 +116,8 @@ std::string EncodeMatRequestHead(size_t n, const MatSelection& sel) {
   PutStr(out, sel.t);
   PutStr(out, sel.u);
   PutStr(out, sel.y);
+  PutU32(out, static_cast<uint32_t>(sel.keep.size()));
+  for (const std::string& k : sel.keep) PutStr(out, k);
   PutF64(out, sel.dt);
   PutU64(out, sel.max_bytes);
   PutU64(out, sel.max_samples);
@@ -131,7 +133,7 @@ std::string EncodeMatRequest(std::string_view bytes, const MatSelection& sel) {
 }
 
 size_t MaxMatRequestBytes(size_t max_file_bytes) {
-  return kRequestMagic.size() + 3 * (4 + kMaxPath) + 5 * 8 + max_file_bytes;
+  return kRequestMagic.size() + (3 + kMaxKept) * (4 + kMaxPath) + 4 + 5 * 8 + max_file_bytes;
 }
 
 Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatRequest& out) {
@@ -143,6 +145,13 @@ Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatReques
   bool too_long = false;
   for (std::string* path : {&out.sel.t, &out.sel.u, &out.sel.y})
     if (!r.Str(*path, kMaxPath, too_long))
+      return bad(too_long ? "has a path longer than 64 KiB" : "is truncated");
+  uint32_t kept = 0;
+  if (!r.U32(kept)) return bad("is truncated");
+  if (kept > kMaxKept) return bad("keeps " + std::to_string(kept) + " signals; at most 16");
+  out.sel.keep.resize(kept);
+  for (std::string& path : out.sel.keep)
+    if (!r.Str(path, kMaxPath, too_long))
       return bad(too_long ? "has a path longer than 64 KiB" : "is truncated");
   uint64_t max_bytes = 0, max_samples = 0, max_variable = 0, n = 0;
   if (!r.F64(out.sel.dt) || !r.U64(max_bytes) || !r.U64(max_samples) || !r.U64(max_variable) ||
@@ -175,7 +184,7 @@ std::string EncodeMatResult(const Result<MatSignals>& res) {
   }
   const MatSignals& m = *res;
   out.reserve(kResultMagic.size() + 32 + m.description.size() +
-              8 * (m.t.size() + m.u.size() + m.y.size()));
+              8 * (m.t.size() + m.u.size() + m.y.size() + m.kept.size() * m.u.size()));
   out.push_back(1);
   PutF64(out, m.dt);
   PutStr(out, std::string_view(m.description).substr(0, kMaxDescription));
@@ -183,13 +192,19 @@ std::string EncodeMatResult(const Result<MatSignals>& res) {
   PutDoubles(out, m.t);
   PutDoubles(out, m.u);
   PutDoubles(out, m.y);
+  PutU32(out, static_cast<uint32_t>(m.kept.size()));
+  for (const auto& [path, v] : m.kept) {
+    PutStr(out, path);
+    PutDoubles(out, v);
+  }
   return out;
 }
 
-size_t MaxMatResultBytes(size_t max_samples) {
-  // magic, ok, dt, description, n, three signals; an error frame is smaller than 2 MiB + 64.
-  const size_t signals =
-      3 * 8 * max_samples + kResultMagic.size() + 1 + 8 + 4 + kMaxDescription + 8;
+size_t MaxMatResultBytes(size_t max_samples, size_t kept) {
+  // magic, ok, dt, description, n, three signals, the kept ones with their paths; an error
+  // frame is smaller than 2 MiB + 64.
+  const size_t signals = (3 + kept) * 8 * max_samples + kResultMagic.size() + 1 + 8 + 4 +
+                         kMaxDescription + 8 + 4 + kept * (4 + kMaxPath);
   return std::max(signals, kResultMagic.size() + 1 + 4 + 2 * (4 + kMaxMessage));
 }
 
@@ -224,6 +239,13 @@ Result<MatSignals> DecodeMatResult(std::string_view frame, size_t max_samples) {
   const size_t count = static_cast<size_t>(n);
   if (!r.Doubles(count, m.t) || !r.Doubles(count, m.u) || !r.Doubles(count, m.y))
     return bad("is truncated");
+  uint32_t kept = 0;
+  if (!r.U32(kept)) return bad("is truncated");
+  if (kept > kMaxKept) return bad("keeps " + std::to_string(kept) + " signals; at most 16");
+  m.kept.resize(kept);
+  for (auto& [path, v] : m.kept)
+    if (!r.Str(path, kMaxPath, too_long) || !r.Doubles(count, v))
+      return bad(too_long ? "has a path longer than 64 KiB" : "is truncated");
   if (r.left() != 0) return bad("has bytes after its end");
   return m;
 }

@@ -702,6 +702,13 @@ Status MatSelection::Validate() const {
                            "is required: the path of the output signal in the file (e.g. "
                            "y=qm, y=rec.act_pos_se_deg)");
   JL_RETURN_IF_ERROR(ParseMatPath(y, "y").status());
+  if (keep.size() > kMaxKept)
+    return Status::Invalid("keep", "names " + std::to_string(keep.size()) + " signals; at most " +
+                                       std::to_string(kMaxKept) + " are kept beside u and y");
+  for (const std::string& k : keep) {
+    if (k.empty()) return Status::Invalid("keep", "has an empty path");
+    JL_RETURN_IF_ERROR(ParseMatPath(k, "keep").status());
+  }
   if (max_bytes == 0) return Status::Invalid("max_bytes", "must be > 0");
   if (max_samples == 0) return Status::Invalid("max_samples", "must be > 0");
   if (max_variable_bytes == 0) return Status::Invalid("max_variable_bytes", "must be > 0");
@@ -721,6 +728,11 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
   if (!sel.t.empty()) wanted.push_back({"t", *ParseMatPath(sel.t, "t"), {}, &out.t});
   wanted.push_back({"u", *ParseMatPath(sel.u, "u"), {}, &out.u});
   wanted.push_back({"y", *ParseMatPath(sel.y, "y"), {}, &out.y});
+  out.kept.resize(sel.keep.size());  // sized once: the pointers below stay valid
+  for (size_t i = 0; i < sel.keep.size(); ++i) {
+    out.kept[i].first = sel.keep[i];
+    wanted.push_back({"keep", *ParseMatPath(sel.keep[i], "keep"), {}, &out.kept[i].second});
+  }
 
   std::lock_guard<std::mutex> lock(ImportLock());
   std::vector<std::string> log;
@@ -820,13 +832,17 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
   }
 
   // One length for all; the time on its grid.
-  const Wanted& u = wanted[wanted.size() - 2];
+  const Wanted& u =
+      *std::find_if(wanted.begin(), wanted.end(), [](const Wanted& w) { return w.field == "u"; });
+  const Wanted& y =
+      *std::find_if(wanted.begin(), wanted.end(), [](const Wanted& w) { return w.field == "y"; });
   for (const Wanted& w : wanted)
     if (w.out->size() != out.u.size())
-      return Refuse({w.field, listing}, w.leaf.label + " has " + std::to_string(w.out->size()) +
-                                            " samples, but u = " + u.leaf.label + " has " +
-                                            std::to_string(out.u.size()) +
-                                            ": t, u and y need one length");
+      return Refuse({w.field, listing},
+                    w.leaf.label + " has " + std::to_string(w.out->size()) + " samples, but u = " +
+                        u.leaf.label + " has " + std::to_string(out.u.size()) +
+                        (w.field == "keep" ? ": a kept signal needs the length of u"
+                                           : ": t, u and y need one length"));
   out.dt = sel.dt;
   std::string t_label;
   if (sel.t.empty()) {
@@ -838,7 +854,9 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
     JL_RETURN_IF_ERROR(CheckTime(out.t, t_label, {"t", listing}, out.dt));
   }
   out.description = VersionName(mat.get()) + " file; t = " + t_label + ", u = " + u.leaf.label +
-                    ", y = " + wanted.back().leaf.label;
+                    ", y = " + y.leaf.label;
+  for (const Wanted& w : wanted)
+    if (w.field == "keep") out.description += ", kept " + w.leaf.label;
   return out;
 }
 

@@ -171,6 +171,60 @@ TEST_F(MatUploadTest, EmpsMatFileGivesTheDatasetOfItsCsv) {
   EXPECT_EQ(DatasetCount(), 3u);
 }
 
+TEST_F(MatUploadTest, KeptSignalsAreStoredBesideUAndYAsTheyAre) {
+  // EMPS's motor force command vir kept beside qg and qm, in its own unit (no conversion), its
+  // column named by its path; the signals route lists it.
+  Reply m = api_->Post(
+      "/api/v1/datasets?name=emps-vir&format=mat&t=t&u=qg&y=qm&unit=mm&u_unit=m&"
+      "y_unit=m&keep=vir",
+      mat_, "application/x-matlab-data");
+  ASSERT_EQ(m.status, 201) << m.body;
+  EXPECT_EQ(m.doc["columns"], (json{"t", "u", "y", "vir"})) << m.body;
+  Reply csv = api_->Get("/api/v1/datasets/" + m.doc.value("id", "") + "?format=csv");
+  ASSERT_EQ(csv.status, 200);
+  EXPECT_EQ(csv.body.substr(0, csv.body.find('\n')), "t,u,y,vir");
+  Reply plain = api_->Post("/api/v1/datasets?format=mat&t=t&u=qg&y=qm&unit=m&keep=vir,qg", mat_,
+                           "application/x-matlab-data");
+  ASSERT_EQ(plain.status, 201) << plain.body;
+  EXPECT_EQ(plain.doc["columns"], (json{"t", "u", "y", "vir", "qg"}));
+  // qg kept as stored equals u (both in m there): row by row in the CSV.
+  Reply both = api_->Get("/api/v1/datasets/" + plain.doc.value("id", "") + "?format=csv");
+  ASSERT_EQ(both.status, 200);
+  std::istringstream in(both.body);
+  std::string line;
+  std::getline(in, line);
+  for (int row = 0; row < 100 && std::getline(in, line); ++row) {
+    std::vector<std::string> cells;
+    std::istringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+    ASSERT_EQ(cells.size(), 5u) << line;
+    EXPECT_EQ(cells[1], cells[4]) << line;
+  }
+  Reply sig = api_->Get("/api/v1/datasets/" + m.doc.value("id", "") + "/signals");
+  ASSERT_EQ(sig.status, 200) << sig.body;
+  EXPECT_NE(sig.body.find("\"vir\""), std::string::npos) << sig.body;
+
+  const size_t before = DatasetCount();
+  // Refused, nothing stored: a missing variable names keep and lists the file; a kept name
+  // that collides with t, u or y; keep on a CSV upload.
+  Reply miss = api_->Post("/api/v1/datasets?format=mat&t=t&u=qg&y=qm&keep=force", mat_,
+                          "application/x-matlab-data");
+  ASSERT_EQ(miss.status, 400) << miss.body;
+  EXPECT_EQ(miss.doc["error"]["field"], "keep") << miss.body;
+  const std::string why = miss.doc["error"].value("message", "");
+  EXPECT_NE(why.find("no variable \"force\""), std::string::npos) << why;
+  EXPECT_NE(why.find("vir (double 24841x1)"), std::string::npos) << why;
+  Reply taken = api_->Post("/api/v1/datasets?format=mat&t=t&u=qg&y=qm&keep=vir,t", mat_,
+                           "application/x-matlab-data");
+  ASSERT_EQ(taken.status, 400) << taken.body;
+  EXPECT_EQ(taken.doc["error"]["field"], "keep") << taken.body;
+  EXPECT_NE(taken.body.find("is taken"), std::string::npos) << taken.body;
+  Reply on_csv = api_->Post("/api/v1/datasets?keep=vir", csv_, "text/csv");
+  ASSERT_EQ(on_csv.status, 400) << on_csv.body;
+  EXPECT_EQ(on_csv.doc["error"]["field"], "keep") << on_csv.body;
+  EXPECT_EQ(DatasetCount(), before);
+}
+
 TEST_F(MatUploadTest, RefusalsNameTheVariableAndStoreNothing) {
   const size_t before = DatasetCount();
   Reply r = api_->Post("/api/v1/datasets?format=mat&t=t&u=qx&y=qm&unit=m", mat_,

@@ -18,6 +18,7 @@ MatSelection Selection() {
   sel.max_bytes = 12345;
   sel.max_samples = 678;
   sel.max_variable_bytes = 9999;
+  sel.keep = {"vir", "rec.force[1,:]"};
   return sel;
 }
 
@@ -36,6 +37,7 @@ TEST(MatImportFrame, RequestRoundTrips) {
   EXPECT_EQ(req.sel.max_bytes, 12345u);
   EXPECT_EQ(req.sel.max_samples, 678u);
   EXPECT_EQ(req.sel.max_variable_bytes, 9999u);
+  EXPECT_EQ(req.sel.keep, (std::vector<std::string>{"vir", "rec.force[1,:]"}));
 }
 
 TEST(MatImportFrame, RequestRefusesTruncatedOversizedAndTrailingBytes) {
@@ -56,7 +58,7 @@ TEST(MatImportFrame, RequestRefusesTruncatedOversizedAndTrailingBytes) {
   bad[0] = 'X';
   EXPECT_FALSE(DecodeMatRequest(bad, 100, req).ok());
   // A path length beyond 64 KiB is refused without reading it.
-  std::string huge = "JLMATRQ1";
+  std::string huge = "JLMATRQ2";
   huge += std::string("\xff\xff\xff\x7f", 4);
   EXPECT_NE(DecodeMatRequest(huge, 100, req).message().find("longer than 64 KiB"),
             std::string::npos);
@@ -69,8 +71,9 @@ TEST(MatImportFrame, ResultRoundTripsSignalsAndErrors) {
   m.y = {1e300, -0.0, 7};
   m.dt = 0.5;
   m.description = "MAT 5 file; t = t (double 3x1)";
+  m.kept = {{"vir", {4, 5, 6}}, {"rec.force", {-1, 0, 1}}};
   const std::string frame = EncodeMatResult(m);
-  EXPECT_LE(frame.size(), MaxMatResultBytes(3));
+  EXPECT_LE(frame.size(), MaxMatResultBytes(3, 2));
   auto r = DecodeMatResult(frame, 3);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_EQ(r->t, m.t);
@@ -78,6 +81,7 @@ TEST(MatImportFrame, ResultRoundTripsSignalsAndErrors) {
   EXPECT_EQ(r->y, m.y);
   EXPECT_EQ(r->dt, 0.5);
   EXPECT_EQ(r->description, m.description);
+  EXPECT_EQ(r->kept, m.kept);
 
   const std::string err =
       EncodeMatResult(Result<MatSignals>(Status::Invalid("u", "no variable \"qx\"")));

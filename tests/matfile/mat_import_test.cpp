@@ -409,6 +409,56 @@ TEST(MatImportTest, IndicesOutOfRangeAreRefused) {
                 {"u (double 1x5) is neither a cell array nor a struct array"});
 }
 
+TEST(MatImportTest, KeptSignalsComeBesideUAndYInTheirOrder) {
+  // A log's other channels: a plain vector, a struct field and a matrix row, as stored.
+  std::vector<double> m(10);
+  for (size_t c = 0; c < 5; ++c)
+    for (size_t r = 0; r < 2; ++r)
+      m[r + 2 * c] = 100.0 * static_cast<double>(r) + static_cast<double>(c);
+  std::vector<VarPtr> fields;
+  fields.push_back(Column("", {7, 8, 9, 10, 11}));
+  std::vector<VarPtr> v = SmallRecord();
+  v.push_back(Row("vir", {0.5, 0.25, 0.125, 0.0625, 0.03125}));
+  v.push_back(Struct("rec", {"force"}, std::move(fields)));
+  v.push_back(Doubles("mx", 2, 5, m));
+  MatSelection sel = Select("t", "u", "y");
+  sel.keep = {"vir", "rec.force", "mx[1,:]"};
+  auto r = ReadMatSignals(WriteMat(std::move(v), MAT_FT_MAT5, MAT_COMPRESSION_ZLIB), sel);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->u, (std::vector<double>{1, 2, 3, 4, 5}));
+  ASSERT_EQ(r->kept.size(), 3u);
+  EXPECT_EQ(r->kept[0].first, "vir");
+  EXPECT_EQ(r->kept[0].second, (std::vector<double>{0.5, 0.25, 0.125, 0.0625, 0.03125}));
+  EXPECT_EQ(r->kept[1].first, "rec.force");
+  EXPECT_EQ(r->kept[1].second, (std::vector<double>{7, 8, 9, 10, 11}));
+  EXPECT_EQ(r->kept[2].first, "mx[1,:]");
+  EXPECT_EQ(r->kept[2].second, (std::vector<double>{100, 101, 102, 103, 104}));
+  EXPECT_NE(r->description.find("kept vir (double 1x5)"), std::string::npos) << r->description;
+  // Without keep there is nothing kept.
+  EXPECT_TRUE(ReadMatSignals(WriteMat(SmallRecord()), Select("t", "u", "y"))->kept.empty());
+}
+
+TEST(MatImportTest, KeptSignalsAreCheckedLikeTheOthersNamingKeep) {
+  std::vector<VarPtr> v = SmallRecord();
+  v.push_back(Column("short", {1, 2, 3}));
+  v.push_back(Column("bad", {1, 2, std::nan(""), 4, 5}));
+  const std::string bytes = WriteMat(std::move(v));
+  MatSelection sel = Select("t", "u", "y");
+  sel.keep = {"short"};
+  ExpectRefused(ReadMatSignals(bytes, sel), "keep",
+                {"short (double 3x1) has 3 samples, but u = u (double 1x5) has 5",
+                 "a kept signal needs the length of u"});
+  sel.keep = {"nothere"};
+  ExpectRefused(ReadMatSignals(bytes, sel), "keep", {"no variable \"nothere\"", "the file holds"});
+  sel.keep = {"bad"};
+  ExpectRefused(ReadMatSignals(bytes, sel), "keep", {"2"});
+  sel.keep = {"u[", "y"};
+  EXPECT_EQ(sel.Validate().field(), "keep");
+  sel.keep.assign(kMaxKept + 1, "y");
+  EXPECT_EQ(sel.Validate().field(), "keep");
+  EXPECT_NE(sel.Validate().message().find("at most 16"), std::string::npos);
+}
+
 TEST(MatImportTest, LengthsThatDifferAreRefused) {
   std::vector<VarPtr> v;
   v.push_back(Column("t", Ramp(5, 0.01)));

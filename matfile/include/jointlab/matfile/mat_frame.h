@@ -4,10 +4,12 @@
 //
 // Every integer is little-endian; a string is a u32 length and its bytes; a double is the
 // IEEE 754 binary64 bit pattern as a u64.
-//   request: "JLMATRQ1", str t, str u, str y, f64 dt, u64 max_bytes, u64 max_samples,
-//            u64 max_variable_bytes, u64 n, then the n bytes of the MAT file (nothing after)
-//   result:  "JLMATRS1", u8 1, f64 dt, str description, u64 n, then n doubles each of t, u, y
-//            "JLMATRS1", u8 0, u32 StatusCode, str field, str message
+//   request: "JLMATRQ2", str t, str u, str y, u32 k, k str keep, f64 dt, u64 max_bytes,
+//            u64 max_samples, u64 max_variable_bytes, u64 n, then the n bytes of the MAT file
+//            (nothing after)
+//   result:  "JLMATRS2", u8 1, f64 dt, str description, u64 n, then n doubles each of t, u, y,
+//            u32 k, then k times: str path, n doubles
+//            "JLMATRS2", u8 0, u32 StatusCode, str field, str message
 #pragma once
 
 #include <cstddef>
@@ -50,9 +52,10 @@ Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatReques
 /// The result frame of an import: the signals, or the error (its code, field and message).
 std::string EncodeMatResult(const Result<MatSignals>& r);
 
-/// The largest result frame of signals of at most `max_samples` samples each and a description
-/// of at most 64 KiB: what a reader of the child's stdout needs to accept.
-size_t MaxMatResultBytes(size_t max_samples);
+/// The largest result frame of signals of at most `max_samples` samples each, `kept` signals
+/// beside t, u and y, and a description of at most 64 KiB: what a reader of the child's stdout
+/// needs to accept.
+size_t MaxMatResultBytes(size_t max_samples, size_t kept = 0);
 
 /// Reads a result frame: the signals, or the error it carries. A frame that is truncated, has
 /// bytes after its end, is not one, or holds more than `max_samples` samples per signal gives

@@ -6,11 +6,15 @@
 #include <cstddef>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "jointlab/status.h"
 
 namespace jointlab::matfile {
+
+/// The most signals a selection may keep beside t, u and y.
+constexpr size_t kMaxKept = 16;
 
 /// Which variables of a MAT file become the record's t, u and y, and the bounds of the work.
 /// Paths as ParseMatPath reads them ("qm", "rec.act_pos_se_deg", "runs{2}", "x[:,0]").
@@ -18,6 +22,9 @@ struct MatSelection {
   std::string t;  ///< the time vector, s; "" when `dt` gives the time (t_k = k * dt)
   std::string u;  ///< the input signal (its values as stored: no unit is applied here)
   std::string y;  ///< the output signal (likewise)
+  /// More signals to keep beside u and y (a log's other channels), by path, at most kMaxKept;
+  /// each must have the length of u. Errors name the field "keep".
+  std::vector<std::string> keep;
   double dt = 0;  ///< s; > 0: the step (t, when given, must keep it); 0: t's mean spacing
   size_t max_bytes = size_t{256} << 20;  ///< larger files are refused before libmatio sees them
   size_t max_samples = 20'000'000;       ///< samples per signal (a job spec's limit per signal)
@@ -36,6 +43,8 @@ struct MatSignals {
   std::vector<double> t;  ///< s; on the uniform grid of dt (each t_k within 1% of dt of t_0 + k dt)
   std::vector<double> u;
   std::vector<double> y;
+  /// The selection's `keep` signals, in its order: (path, samples of the length of u).
+  std::vector<std::pair<std::string, std::vector<double>>> kept;
   double dt = 0;  ///< s, > 0: the selection's dt when given, else t's mean spacing
   /// Where they came from: "MAT 5 file; t = t (double 24841x1), u = qg (double 24841x1), ...".
   std::string description;
