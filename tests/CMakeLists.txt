@@ -34,13 +34,14 @@ set_tests_properties(PostgresClusterStop PROPERTIES FIXTURES_CLEANUP postgresql 
 # libFuzzer targets (scripts/fuzz.sh builds and runs them; JOINTLAB_FUZZ=ON, clang).
 if(JOINTLAB_FUZZ AND TARGET jointlab_api)
   add_custom_target(fuzz_targets)
-  foreach(target http_head dataset job_spec ids model study)
+  foreach(target http_head dataset job_spec ids model study mat)
     add_executable(fuzz_${target} fuzz/fuzz_${target}.cpp)
     target_link_libraries(fuzz_${target} PRIVATE jointlab_api jointlab_server jointlab_storage)
     target_include_directories(fuzz_${target} PRIVATE ${PROJECT_SOURCE_DIR}/storage/src)
     target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
     add_dependencies(fuzz_targets fuzz_${target})
   endforeach()
+  target_link_libraries(fuzz_mat PRIVATE jointlab_matfile)
 endif()
 
 # The include graph of the rooms runs downwards only (scripts/check-layers.sh).

@@ -244,6 +244,49 @@ size_t SatAdd(size_t a, size_t b) {
   return a > SIZE_MAX - b ? SIZE_MAX : a + b;
 }
 
+// ---- MAT 4's matrices larger than the file: a MAT 4 header declares rows x columns that
+// libmatio allocates and reads before it finds the file shorter (a header of 20 bytes had it
+// spend 13 s and 2 GB). Only the 20-byte headers are looked at, the way libmatio steps through
+// them (type MOPT, rows, columns, imaginary flag: complex when not 0, as libmatio reads it, name
+// length); the data is libmatio's to read.
+
+// The first matrix of a MAT 4 file whose name and data reach past its end: its index and what
+// it declares; SIZE_MAX when there is none (or the bytes are not MAT 4 headers at all).
+size_t Mat4MatrixPastTheEnd(std::string_view b, std::string& why) {
+  size_t pos = 0;
+  for (size_t k = 0; pos + 20 <= b.size(); ++k) {
+    uint32_t u[5];
+    std::memcpy(u, b.data() + pos, 20);
+    if (u[0] > 4052)  // a big-endian file: its headers are too
+      for (uint32_t& v : u) v = __builtin_bswap32(v);
+    int32_t h[5];
+    for (int i = 0; i < 5; ++i) h[i] = static_cast<int32_t>(u[i]);
+    const int32_t type = h[0];
+    if (type < 0 || type > 4052 || (type / 1000) > 1)
+      return SIZE_MAX;                       // not a MAT 4 header: libmatio says what it is
+    if (h[1] < 0 || h[2] < 0 || h[4] < 1) {  // libmatio would take these as huge sizes
+      why = "it declares " + std::to_string(h[1]) + " x " + std::to_string(h[2]) +
+            " values and a name of " + std::to_string(h[4]) + " bytes";
+      return k;
+    }
+    static constexpr size_t kBytes[] = {8, 4, 4, 2, 2, 1};
+    const size_t p = static_cast<size_t>(type / 10 % 10);
+    if (p > 5) return SIZE_MAX;
+    const size_t values = SatMul(static_cast<size_t>(h[1]), static_cast<size_t>(h[2]));
+    const size_t need =
+        SatAdd(static_cast<size_t>(h[4]), SatMul(SatMul(values, kBytes[p]), h[3] != 0 ? 2 : 1));
+    const size_t left = b.size() - pos - 20;
+    if (need > left) {
+      why = "it declares " + std::to_string(h[1]) + " x " + std::to_string(h[2]) + " values (" +
+            (need == SIZE_MAX ? std::string("too many") : std::to_string(need)) +
+            " bytes with its name) where " + std::to_string(left) + " bytes are left";
+      return k;
+    }
+    pos += 20 + need;
+  }
+  return SIZE_MAX;
+}
+
 size_t Elements(const matvar_t* v) {
   if (v->dims == nullptr || v->rank <= 0) return 0;
   size_t n = 1;
@@ -746,6 +789,14 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
                            "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
                            "7.3)" +
                                LogText(log, file.name()));
+  if (Mat_GetVersion(mat.get()) == MAT_FT_MAT4) {
+    std::string why;
+    const size_t k = Mat4MatrixPastTheEnd(bytes, why);
+    if (k != SIZE_MAX)
+      return Status::Invalid("", "the MAT 4 file is damaged or truncated: its matrix " +
+                                     std::to_string(k) +
+                                     " (zero-based) reaches past its end: " + why);
+  }
 
   // Every top-level variable's information (no data): the listing for messages, and the
   // information of the variables the paths start from.

@@ -459,6 +459,23 @@ TEST(MatImportTest, KeptSignalsAreCheckedLikeTheOthersNamingKeep) {
   EXPECT_NE(sel.Validate().message().find("at most 16"), std::string::npos);
 }
 
+TEST(MatImportTest, Mat4MatrixLargerThanTheFileIsRefusedBeforeLibmatioReadsIt) {
+  // A valid MAT 4 file, then a matrix header that declares 100000 x 100000 doubles (80 GB) with
+  // 16 bytes after it: libmatio would allocate and read it (a fuzzer's 160-byte file took 13 s
+  // and 2 GB in process).
+  std::string bytes = WriteMat(SmallRecord(), MAT_FT_MAT4);
+  const int32_t head[5] = {0, 100000, 100000, 0, 2};
+  bytes.append(reinterpret_cast<const char*>(head), sizeof head);
+  bytes.append("z\0", 2);
+  bytes.append(16, '\x11');
+  // Refused by the header check (libmatio's own refusal would name an end of file).
+  ExpectRefused(ReadMatSignals(bytes, Select("t", "u", "y")), "",
+                {"the MAT 4 file is damaged or truncated",
+                 "its matrix 3 (zero-based) reaches past its end", "100000 x 100000 values"});
+  // The valid part alone still reads.
+  EXPECT_TRUE(ReadMatSignals(WriteMat(SmallRecord(), MAT_FT_MAT4), Select("t", "u", "y")).ok());
+}
+
 TEST(MatImportTest, LengthsThatDifferAreRefused) {
   std::vector<VarPtr> v;
   v.push_back(Column("t", Ramp(5, 0.01)));

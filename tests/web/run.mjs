@@ -678,6 +678,10 @@ test('an identification worse than the linear model says so, at desktop and phon
   assert.match(await page.textContent('#lineage .node[data-role="validation"]'), /validation dataset "bench log"/);
   assert.match(await page.getAttribute('#lineage .node[data-role="validation"]', 'title'), /dataset [0-9a-z]+ \(validation\.id\)/);
   assert.match(await page.textContent('#lineage .node[data-role="data"]'), /^dataset "bench log"/);
+  // Parameters name the datasets too, the id on hover.
+  await page.waitForSelector('#parameters-table tr[data-path="validation.id"] .dataset-name');
+  assert.equal(await page.textContent('#parameters-table tr[data-path="validation.id"] .dataset-name'), '"bench log"');
+  assert.match(await page.getAttribute('#parameters-table tr[data-path="validation.id"] td.value', 'title'), /^dataset [0-9a-z]+$/);
   // The jobs list marks it.
   const listed = await newPage();
   await listed.goto(`${server.base}/#/jobs`);

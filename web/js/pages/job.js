@@ -470,11 +470,24 @@ async function fillParameters(card, doc) {
     replace(card, title, h('p', { class: 'muted' }, `Every field at the default of a ${doc.type} job.`));
     return;
   }
+  // A stored dataset is shown by its name, its id on hover (data.id, validation[1].id, ...).
+  const names = new Map();
+  await Promise.all(changed.filter((c) => /^(data|validation|test)(\[\d+\])?\.id$/.test(c.path) && typeof c.value === 'string').map(async (c) => {
+    try {
+      const d = await getDataset(c.value);
+      if (d && d.name) names.set(c.path, d.name);
+    } catch {
+      /* gone: the id alone */
+    }
+  }));
+  const valueCell = (c) => names.has(c.path)
+    ? h('td', { class: 'value', title: `dataset ${c.value}` }, h('a', { href: `#/datasets?id=${encodeURIComponent(c.value)}`, class: 'dataset-name' }, `"${names.get(c.path)}"`), ' ', h('code', { class: 'muted' }, c.value.slice(-8)))
+    : h('td', { class: 'value' }, showValue(c.value));
   const table = h('table', { class: 'params', id: 'parameters-table' },
     h('thead', null, h('tr', null, h('th', { scope: 'col' }, 'parameter'), h('th', { scope: 'col' }, 'value'), h('th', { scope: 'col' }, 'default'))),
     h('tbody', null, changed.map((c) => h('tr', { dataset: { path: c.path } },
       h('th', { scope: 'row' }, h('code', null, c.path)),
-      h('td', { class: 'value' }, showValue(c.value)),
+      valueCell(c),
       h('td', { class: 'muted' }, c.def === undefined ? '(none)' : showValue(c.def))))));
   replace(card, title, h('p', { class: 'muted' }, `${changed.length} field${changed.length === 1 ? '' : 's'} of the spec differ from the defaults of a ${doc.type} job; the full spec is below.`), h('div', { class: 'table-wrap' }, table));
 }

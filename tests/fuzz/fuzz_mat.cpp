@@ -1,0 +1,74 @@
+// Fuzz target: MAT-file uploads (matfile/: libmatio in memory) and the frames a MAT import's
+// child process reads and writes. Every input is either read into a consistent record or
+// refused with kInvalidArgument and a message; a request or result frame decodes or is refused,
+// and what decodes encodes back to the same bytes.
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "jointlab/matfile/mat_frame.h"
+#include "jointlab/matfile/mat_import.h"
+
+namespace {
+
+using jointlab::StatusCode;
+using jointlab::matfile::MatSelection;
+
+void CheckRead(std::string_view bytes, MatSelection sel) {
+  sel.max_variable_bytes = size_t{16} << 20;  // libFuzzer's memory limit, not the server's
+  sel.max_samples = 1'000'000;
+  auto r = jointlab::matfile::ReadMatSignals(bytes, sel);
+  if (!r.ok()) {
+    if (r.status().code() != StatusCode::kInvalidArgument || r.status().message().empty())
+      __builtin_trap();
+    return;
+  }
+  const size_t n = r->u.size();
+  if (n == 0 || r->t.size() != n || r->y.size() != n || r->kept.size() != sel.keep.size())
+    __builtin_trap();
+  for (const auto& [path, v] : r->kept)
+    if (v.size() != n) __builtin_trap();
+  if (!(r->dt > 0) || !std::isfinite(r->dt)) __builtin_trap();
+  for (size_t k = 0; k < n; ++k)
+    if (!std::isfinite(r->u[k]) || !std::isfinite(r->y[k]) || !std::isfinite(r->t[k]))
+      __builtin_trap();
+}
+
+MatSelection Sel(const char* t, const char* u, const char* y, double dt = 0) {
+  MatSelection s;
+  s.t = t;
+  s.u = u;
+  s.y = y;
+  s.dt = dt;
+  return s;
+}
+
+}  // namespace
+
+// libmatio sizes some allocations by the file's header fields before anything of ours can check
+// them. The server reads MAT files in a child process whose address space is limited, where such
+// an allocation fails (NULL) and the import is refused: this target makes a too-large allocation
+// fail the same way instead of aborting (scripts/fuzz.sh lifts libFuzzer's own malloc limit for
+// it, so that only what is really touched counts, against -rss_limit_mb).
+extern "C" const char* __asan_default_options() {
+  return "allocator_may_return_null=1";
+}
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  const std::string_view bytes(reinterpret_cast<const char*>(data), size);
+  CheckRead(bytes, Sel("t", "u", "y"));
+  CheckRead(bytes, Sel("", "x[:,0]", "x[:,1]", 1e-3));
+  MatSelection nested = Sel("rec.t", "rec.u", "runs{0}.y");
+  nested.keep = {"y", "rec.f[1,:]"};
+  CheckRead(bytes, nested);
+  // The child's frames: the same bytes as a request and as a result.
+  jointlab::matfile::MatRequest req;
+  if (jointlab::matfile::DecodeMatRequest(bytes, size_t{1} << 20, req).ok() &&
+      jointlab::matfile::EncodeMatRequest(req.bytes, req.sel) != bytes)
+    __builtin_trap();
+  auto res = jointlab::matfile::DecodeMatResult(bytes, 100000);
+  if (res.ok() && jointlab::matfile::EncodeMatResult(res) != bytes) __builtin_trap();
+  return 0;
+}
