@@ -18,6 +18,22 @@ std::string StatusOf(const json& j) {
   return j.is_object() ? j.value("status", "") : "";
 }
 
+// What SQLite's PRAGMA integrity_check says of the database file at `path` ("ok" when sound).
+std::string IntegrityCheck(const std::string& path) {
+  sqlite3* h = nullptr;
+  if (sqlite3_open(path.c_str(), &h) != SQLITE_OK) return "cannot open " + path;
+  std::string integrity;
+  sqlite3_exec(
+      h, "PRAGMA integrity_check",
+      [](void* out, int, char** v, char**) {
+        *static_cast<std::string*>(out) += v[0] ? v[0] : "";
+        return 0;
+      },
+      &integrity, nullptr);
+  sqlite3_close(h);
+  return integrity;
+}
+
 TEST(CancelTest, QueuedJobIsCancelledAtOnce) {
   TempDir dir;
   auto server = Server::Start(dir.path(), {1, {}});
@@ -280,18 +296,7 @@ TEST(DiskFullTest, AFullDatabaseRefusesWithAMessageLosesNothingAndServesWhenSpac
   EXPECT_EQ(api.Get("/api/v1/jobs/" + first + "/trajectories/run?format=csv").status, 200);
   server->Kill(SIGTERM);
   EXPECT_EQ(server->Wait(30), 0);
-  sqlite3* h = nullptr;
-  ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
-  std::string integrity;
-  sqlite3_exec(
-      h, "PRAGMA integrity_check",
-      [](void* out, int, char** v, char**) {
-        *static_cast<std::string*>(out) += v[0] ? v[0] : "";
-        return 0;
-      },
-      &integrity, nullptr);
-  sqlite3_close(h);
-  EXPECT_EQ(integrity, "ok");
+  EXPECT_EQ(IntegrityCheck(db), "ok");
 }
 
 TEST(IoErrorTest, WritesFailingWithEioRefuseWithAMessageLoseNothingAndRecover) {
@@ -350,18 +355,7 @@ TEST(IoErrorTest, WritesFailingWithEioRefuseWithAMessageLoseNothingAndRecover) {
   EXPECT_EQ(list["jobs"].size(), 3u) << list.dump().substr(0, 400);  // nothing refused was kept
   server->Kill(SIGTERM);
   EXPECT_EQ(server->Wait(30), 0);
-  sqlite3* h = nullptr;
-  ASSERT_EQ(sqlite3_open((dir.path() + "/jointlab.db").c_str(), &h), SQLITE_OK);
-  std::string integrity;
-  sqlite3_exec(
-      h, "PRAGMA integrity_check",
-      [](void* out, int, char** v, char**) {
-        *static_cast<std::string*>(out) += v[0] ? v[0] : "";
-        return 0;
-      },
-      &integrity, nullptr);
-  sqlite3_close(h);
-  EXPECT_EQ(integrity, "ok");
+  EXPECT_EQ(IntegrityCheck(dir.path() + "/jointlab.db"), "ok");
 }
 
 TEST(LimitTest, AJobPastTheTimeLimitFailsWithTheReasonAndItsWorkerIsReplaced) {
