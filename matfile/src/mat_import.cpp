@@ -250,8 +250,11 @@ size_t SatAdd(size_t a, size_t b) {
 // them (type MOPT, rows, columns, imaginary flag: complex when not 0, as libmatio reads it, name
 // length); the data is libmatio's to read.
 
+constexpr size_t kNotMat4 = SIZE_MAX - 1;  // Mat4MatrixPastTheEnd: no MAT 4 header at 0
+
 // The first matrix of a MAT 4 file whose name and data reach past its end: its index and what
-// it declares; SIZE_MAX when there is none (or the bytes are not MAT 4 headers at all).
+// it declares; SIZE_MAX when there is none (or the bytes stop being MAT 4 headers), kNotMat4
+// when the first 20 bytes are a MAT 4 type with sizes no MAT 4 file has.
 size_t Mat4MatrixPastTheEnd(std::string_view b, std::string& why) {
   size_t pos = 0;
   for (size_t k = 0; pos + 20 <= b.size(); ++k) {
@@ -265,6 +268,10 @@ size_t Mat4MatrixPastTheEnd(std::string_view b, std::string& why) {
     if (type < 0 || type > 4052 || (type / 1000) > 1)
       return SIZE_MAX;                       // not a MAT 4 header: libmatio says what it is
     if (h[1] < 0 || h[2] < 0 || h[4] < 1) {  // libmatio would take these as huge sizes
+      if (k == 0) {                          // no first matrix: not MAT 4 at all
+        why.clear();
+        return kNotMat4;
+      }
       why = "it declares " + std::to_string(h[1]) + " x " + std::to_string(h[2]) +
             " values and a name of " + std::to_string(h[4]) + " bytes";
       return k;
@@ -780,6 +787,20 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
   std::lock_guard<std::mutex> lock(ImportLock());
   std::vector<std::string> log;
   LogScope log_scope(log);
+  // A MAT 5 or 7.3 file starts with its text header; anything else libmatio tries as MAT 4,
+  // whose first matrix it reads while it opens the file: its headers are checked first.
+  if (bytes.substr(0, 6) != "MATLAB" && bytes.substr(0, 4) != "\x89HDF") {
+    std::string why;
+    const size_t k = Mat4MatrixPastTheEnd(bytes, why);
+    if (k == kNotMat4)
+      return Status::Invalid("",
+                             "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
+                             "7.3)");
+    if (k != SIZE_MAX)
+      return Status::Invalid("", "the MAT 4 file is damaged or truncated: its matrix " +
+                                     std::to_string(k) +
+                                     " (zero-based) reaches past its end: " + why);
+  }
   BodyFile file;
   JL_RETURN_IF_ERROR(file.Make(bytes, LooksLikeMat73(bytes)));
   MatPtr mat(Mat_Open(file.name().c_str(), MAT_ACC_RDONLY));
@@ -789,14 +810,6 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
                            "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
                            "7.3)" +
                                LogText(log, file.name()));
-  if (Mat_GetVersion(mat.get()) == MAT_FT_MAT4) {
-    std::string why;
-    const size_t k = Mat4MatrixPastTheEnd(bytes, why);
-    if (k != SIZE_MAX)
-      return Status::Invalid("", "the MAT 4 file is damaged or truncated: its matrix " +
-                                     std::to_string(k) +
-                                     " (zero-based) reaches past its end: " + why);
-  }
 
   // Every top-level variable's information (no data): the listing for messages, and the
   // information of the variables the paths start from.

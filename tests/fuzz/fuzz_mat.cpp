@@ -49,11 +49,11 @@ MatSelection Sel(const char* t, const char* u, const char* y, double dt = 0) {
 
 // libmatio sizes some allocations by the file's header fields before anything of ours can check
 // them. The server reads MAT files in a child process whose address space is limited, where such
-// an allocation fails (NULL) and the import is refused: this target makes a too-large allocation
-// fail the same way instead of aborting (scripts/fuzz.sh lifts libFuzzer's own malloc limit for
-// it, so that only what is really touched counts, against -rss_limit_mb).
+// an allocation fails (NULL) and the import is refused: this target makes an allocation of more
+// than 32 MiB (no input of 64 KiB needs one; libFuzzer takes 20 MiB at its start) fail the same way
+// (ASan returns NULL) instead of aborting the fuzzer.
 extern "C" const char* __asan_default_options() {
-  return "allocator_may_return_null=1";
+  return "allocator_may_return_null=1:max_allocation_size_mb=32";
 }
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
