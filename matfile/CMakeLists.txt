@@ -3,6 +3,7 @@
 # double vectors or a Status out: no HTTP, SQL or engine. libmatio (and HDF5 under it) stays
 # private: no matio header under include/.
 add_library(jointlab_matfile STATIC
+  src/mat_damage.cpp
   src/mat_frame.cpp
   src/mat_import.cpp
   src/mat_path.cpp
