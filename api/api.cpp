@@ -404,6 +404,29 @@ void Api::Impl::BodyRoute(const Request& req, Response& res) {
   }
 }
 
+void Api::Impl::StreamedBodyRoute(const Request& req, Response& res,
+                                  const httplib::ContentReader& reader) {
+  try {
+    ApiError e;
+    Match m{nullptr, nullptr, Call{req, {}, {}}, false, {}};
+    if (!FindRoute(req, m, e, &res) || m.is_static || !m.info->body) {
+      if (e.status == 0 || e.status == 204)
+        e = Err(405, codes::kMethodNotAllowed, "not allowed here");
+      e.close = true;
+      SendError(res, e);
+      return;
+    }
+    Call call{req, m.call.params, m.call.query, &reader};
+    (this->*(m.handler))(call, res);
+    if (call.body_read) return;
+  } catch (...) {
+    Fail(res);
+  }
+  // A handler that answered before reading its whole body leaves the rest unread: the
+  // connection ends (after the lingering read, so the client still reads the answer).
+  res.set_header("Connection", "close");
+}
+
 void Api::Impl::Fail(Response& res) {
   res.headers.clear();
   SendError(res, Err(500, codes::kInternal, "internal error; see the server's log"));
@@ -485,6 +508,13 @@ void Api::Install(httplib::Server& server) {
   const httplib::Server::Handler body = [impl](const Request& req, Response& res) {
     impl->BodyRoute(req, res);
   };
+  // A dataset upload is read by its handler as it arrives (a CSV is parsed piece by piece and
+  // never held whole); httplib tries handlers with a content reader before it reads a body.
+  server.Post("/api/v1/datasets",
+              httplib::Server::HandlerWithContentReader(
+                  [impl](const Request& req, Response& res, const httplib::ContentReader& r) {
+                    impl->StreamedBodyRoute(req, res, r);
+                  }));
   server.Post(".*", body);
   server.Put(".*", body);
   server.Patch(".*", body);

@@ -38,6 +38,11 @@ struct Api::Impl {
     const Request& req;
     std::vector<std::string> params;
     std::map<std::string, std::string> query;
+    /// The body still to be read, in pieces (a dataset upload: see Install), or null when it
+    /// is in req.body.
+    const httplib::ContentReader* body_reader = nullptr;
+    /// Set by a handler that read body_reader to its end (else the connection closes after).
+    mutable bool body_read = false;
   };
   using Handler = void (Impl::*)(const Call&, Response&);
   /// A request's route (info and handler; both null for a web UI file) and its call.
@@ -83,6 +88,8 @@ struct Api::Impl {
   int Expect100(const Request& req, Response& res);
   // A request whose body httplib has read (PreRoute let it through).
   void BodyRoute(const Request& req, Response& res);
+  // A request whose body is read by its handler as it arrives (`reader`; see Install).
+  void StreamedBodyRoute(const Request& req, Response& res, const httplib::ContentReader& reader);
   // Answers 500 (an exception escaped a handler).
   static void Fail(Response& res);
   // A store connection, or false after answering 503.

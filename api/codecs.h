@@ -74,6 +74,52 @@ struct DatasetParse {
 /// Parses a CSV upload: a header row of column names, then one row of numbers per sample.
 /// Blank lines and lines starting with '#' are skipped. The time step is `dt` when > 0, else
 /// the spacing of the `t` column, whose uniformity is checked (to 1% of dt) in both cases.
+/// The same as ParseDatasetCsv, for a body that arrives in pieces: Feed() each piece in order,
+/// then Finish(). It holds one incomplete line (at most kMaxLineBytes) and the numbers read so
+/// far, never the body. Given the body's size, the numbers go straight into the dataset's
+/// column-major array, sized from the first rows' bytes per row (15 % spare, given back when
+/// the estimate was short by moving into a larger one once), so that the parse costs about the
+/// dataset's own size in memory rather than twice it.
+class CsvDatasetReader {
+ public:
+  /// A line may be at most this long (a row of 64 numbers in any notation fits many times).
+  static constexpr size_t kMaxLineBytes = size_t{1} << 20;
+  /// `body_bytes`: the whole body's size if known (Content-Length), else 0.
+  CsvDatasetReader(std::string name, double dt, size_t body_bytes = 0);
+  /// The next bytes of the body. False once the CSV is refused; Finish() then says why.
+  bool Feed(std::string_view bytes);
+  /// The dataset, or the first error (with its line and column).
+  DatasetParse Finish();
+
+ private:
+  static constexpr size_t kSampleRows = 1024;  // rows read before the array is sized
+  bool Consume(std::string_view bytes);        // lines of the body after its byte order mark
+  bool Line(std::string_view text);            // one complete line (without its newline)
+  bool Failed(ApiError e);
+  std::string name_;
+  double dt_;
+  std::string carry_;  // the start of a line whose newline has not arrived yet
+  int line_ = 0;
+  bool bom_checked_ = false;
+  bool have_header_ = false;
+  bool failed_ = false;
+  ApiError error_;
+  long t_col_ = -1;
+  size_t rows_ = 0;
+  std::vector<std::string> columns_;
+  void Size();  // sizes data_ from the rows so far and moves them in (cap_ > 0 after)
+  size_t body_bytes_;
+  size_t consumed_ = 0;        // body bytes of the lines read so far
+  size_t header_bytes_ = 0;    // ... up to the header's end
+  size_t cap_ = 0;             // rows data_ has room for per column (0: not sized yet)
+  std::vector<double> data_;   // column-major, cap_ rows per column
+  std::vector<double> first_;  // row-major rows before data_ is sized
+  std::vector<std::vector<double>> overflow_;  // per column, rows past cap_
+  std::vector<int> row_lines_;  // the CSV line of each row (with a t column, for messages)
+  std::vector<std::string_view> cells_;
+  std::vector<double> row_;
+};
+
 DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, double dt);
 
 /// Parses a JSON upload, either {"name", "dt", "columns": [...], "data": [[col0], ...]} or

@@ -163,6 +163,15 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
   return p;
 }
 
+// The answer when a body could not be read to its end (the client stopped sending or was too
+// slow; the connection layer has its own answers for those it sees first).
+ApiError BodyUnread() {
+  ApiError e = Err(400, codes::kBadRequest,
+                   "the request body ended before its Content-Length or arrived too slowly");
+  e.close = true;
+  return e;
+}
+
 }  // namespace
 
 void Api::Impl::CreateDataset(const Call& c, Response& res) {
@@ -205,7 +214,6 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
     }
   }
   const std::string mt = MediaType(c.req);
-  const std::string& body = c.req.body;
   const bool is_mat = format == "mat" || (format.empty() && mt == kMatMediaType);
   if (!is_mat) {
     for (const char* key : {"t", "u", "y", "u_unit", "y_unit"})
@@ -228,13 +236,39 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
       return;
     }
   }
-  const size_t first = body.find_first_not_of(" \t\r\n");
-  const bool is_json =
-      format == "json" ||
-      (format.empty() &&
-       (mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0) ||
-        (mt != "text/csv" && first != std::string::npos && body[first] == '{')));
+  // The body: a CSV is parsed as it arrives when the server hands it over in pieces; a JSON
+  // document or a MAT file is read whole (each reader needs all of it).
+  std::string whole;
+  const std::string* body = &c.req.body;
+  auto read_whole = [&]() -> bool {
+    if (!c.body_reader) return true;
+    whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
+    if (!(*c.body_reader)([&](const char* data, size_t n) {
+          whole.append(data, n);
+          return true;
+        }))
+      return false;
+    c.body_read = true;
+    body = &whole;
+    return true;
+  };
+  const bool json_type =
+      mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0);
+  bool is_json = format == "json" || (format.empty() && json_type);
+  if (!is_json && !is_mat && format.empty() && mt != "text/csv") {
+    // No type says which: a body that starts with '{' is JSON.
+    if (!read_whole()) {
+      SendError(res, BodyUnread());
+      return;
+    }
+    const size_t first = body->find_first_not_of(" \t\r\n");
+    is_json = first != std::string::npos && (*body)[first] == '{';
+  }
   DatasetParse p;
+  if ((is_mat || is_json) && !read_whole()) {
+    SendError(res, BodyUnread());
+    return;
+  }
   if (is_mat) {
     ImportSlot slot(mat_imports, opts.max_mat_imports);
     if (!slot.held()) {
@@ -251,18 +285,31 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
         opts.mat_import_memory_mb > 0
             ? opts.mat_import_memory_mb
             : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
-    p = ParseMatUpload(c.query, body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes,
+    p = ParseMatUpload(c.query, *body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes,
                        child);
   } else if (is_json) {
-    auto doc = server::ParseJsonText(body, 16);
+    auto doc = server::ParseJsonText(*body, 16);
     if (!doc.ok()) {
       SendError(res, Err(400, codes::kInvalidJson, doc.status().message()));
       return;
     }
     p = ParseDatasetJson(*doc, name);
     if (p.ok && dt > 0) p.dataset.dt = dt;
+  } else if (c.body_reader && !c.body_read) {
+    CsvDatasetReader csv(name, dt,
+                         static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
+    // Reading stops at the first refusal; the rest of the body is left to the lingering close.
+    const bool all = (*c.body_reader)(
+        [&](const char* data, size_t n) { return csv.Feed(std::string_view(data, n)); });
+    p = csv.Finish();
+    if (all) {
+      c.body_read = true;
+    } else if (p.ok) {
+      SendError(res, BodyUnread());
+      return;
+    }
   } else {
-    p = ParseDatasetCsv(body, name, dt);
+    p = ParseDatasetCsv(*body, name, dt);
   }
   if (!p.ok) {
     SendError(res, p.error);

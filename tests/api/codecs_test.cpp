@@ -68,6 +68,90 @@ TEST(DatasetCsvTest, LinesOfManyCommasAreCountedNotSplit) {
   EXPECT_EQ(p.error.line, 2);
 }
 
+// A body fed in pieces of any size (a byte order mark, CRLFs and numbers split between them)
+// gives the dataset, or the error, that the whole body gives.
+TEST(DatasetCsvTest, ABodyReadInPiecesGivesWhatTheWholeGives) {
+  std::string csv = "\xEF\xBB\xBF# logged\r\nt,u,y\r\n";
+  for (int k = 0; k < 70000; ++k)  // past one block of a column (65 536 values)
+    csv += std::to_string(k * 0.001) + "," + std::to_string(std::sin(k * 1e-3)) + ",-" +
+           std::to_string(k) + (k % 3 ? "\n" : "\r\n");
+  csv += "\n# end";  // no newline after the last line
+  const DatasetParse whole = ParseDatasetCsv(csv, "log", 0);
+  ASSERT_TRUE(whole.ok) << whole.error.message;
+  ASSERT_EQ(whole.dataset.rows, 70000);
+  for (size_t piece : {size_t{1}, size_t{2}, size_t{7}, size_t{4096}, size_t{1} << 20}) {
+    CsvDatasetReader r("log", 0);
+    for (size_t at = 0; at < csv.size(); at += piece)
+      ASSERT_TRUE(r.Feed(std::string_view(csv).substr(at, piece))) << piece;
+    const DatasetParse p = r.Finish();
+    ASSERT_TRUE(p.ok) << p.error.message;
+    EXPECT_EQ(p.dataset.columns, whole.dataset.columns);
+    EXPECT_EQ(p.dataset.rows, whole.dataset.rows);
+    EXPECT_EQ(p.dataset.dt, whole.dataset.dt);
+    EXPECT_EQ(p.dataset.data, whole.dataset.data) << "pieces of " << piece;
+  }
+  // An error found in pieces names the same line and column, and stops the reading.
+  std::string bad = csv.substr(0, 2000) + "\n0.5,x,1\n" + csv.substr(2000);
+  const DatasetParse bad_whole = ParseDatasetCsv(bad, "", 0);
+  ASSERT_FALSE(bad_whole.ok);
+  CsvDatasetReader r("", 0);
+  bool stopped = false;
+  for (size_t at = 0; at < bad.size() && !stopped; at += 3)
+    stopped = !r.Feed(std::string_view(bad).substr(at, 3));
+  EXPECT_TRUE(stopped);
+  const DatasetParse p = r.Finish();
+  ASSERT_FALSE(p.ok);
+  EXPECT_EQ(p.error.message, bad_whole.error.message);
+  EXPECT_EQ(p.error.line, bad_whole.error.line);
+  EXPECT_EQ(p.error.column, bad_whole.error.column);
+}
+
+// The array is sized from the first rows' bytes: rows that turn out shorter than those (more
+// rows than estimated) and longer ones (fewer) give the same dataset as a reader told nothing.
+TEST(DatasetCsvTest, RowsShorterOrLongerThanTheFirstOnesGiveTheSameDataset) {
+  auto rows = [](int from, int to, bool padded) {
+    std::string s;
+    for (int k = from; k < to; ++k)
+      s += std::to_string(k) + "," + (padded ? "000000000000000" : "") + std::to_string(k % 7) +
+           "\n";
+    return s;
+  };
+  const std::string long_first = "i,v\n" + rows(0, 2000, true) + rows(2000, 9000, false);
+  const std::string short_first = "i,v\n" + rows(0, 2000, false) + rows(2000, 9000, true);
+  for (const std::string& csv : {long_first, short_first}) {
+    CsvDatasetReader unsized("", 0.01);
+    ASSERT_TRUE(unsized.Feed(csv));
+    const DatasetParse want = unsized.Finish();
+    ASSERT_TRUE(want.ok) << want.error.message;
+    ASSERT_EQ(want.dataset.rows, 9000);
+    CsvDatasetReader sized("", 0.01, csv.size());
+    for (size_t at = 0; at < csv.size(); at += 1000)
+      ASSERT_TRUE(sized.Feed(std::string_view(csv).substr(at, 1000)));
+    const DatasetParse got = sized.Finish();
+    ASSERT_TRUE(got.ok) << got.error.message;
+    EXPECT_EQ(got.dataset.rows, 9000);
+    EXPECT_EQ(got.dataset.data, want.dataset.data);
+    EXPECT_EQ(got.dataset.data[8999], 8999.0);           // the last i
+    EXPECT_EQ(got.dataset.data[9000 + 8999], 8999 % 7);  // the last v
+  }
+}
+
+// A line longer than kMaxLineBytes is refused when it gets there, naming its line, whatever
+// the rest: a reader holds at most one line of the body.
+TEST(DatasetCsvTest, ALineLongerThanTheLimitIsRefusedNamingIt) {
+  CsvDatasetReader r("", 0.001);
+  ASSERT_TRUE(r.Feed("u,y\n1,2\n"));
+  const std::string spaces(64 * 1024, ' ');
+  bool stopped = false;
+  for (int i = 0; i < 20 && !stopped; ++i) stopped = !r.Feed(spaces);
+  EXPECT_TRUE(stopped) << "refused before the line ends";
+  const DatasetParse p = r.Finish();
+  ASSERT_FALSE(p.ok);
+  EXPECT_EQ(p.error.line, 3);
+  EXPECT_NE(p.error.message.find("longer than 1048576 bytes"), std::string::npos)
+      << p.error.message;
+}
+
 TEST(DatasetCsvTest, SmallJitterInTIsAccepted) {
   std::string csv = "t,u\n";
   for (int k = 0; k < 1000; ++k) csv += std::to_string(k * 0.001 + (k % 2 ? 2e-6 : -2e-6)) + ",0\n";

@@ -1,6 +1,7 @@
 // Malformed and hostile requests: each gets a 4xx JSON error, nothing is queued, and the
 // server keeps serving. Also the bearer token and the loopback rule.
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -614,6 +615,45 @@ TEST_F(HostileTest, ALargeTrajectoryIsStreamedNeverHeldInTheServer) {
     EXPECT_LT(after - before, 64 * 1024) << before << " kB -> " << after << " kB";
   }
   EXPECT_EQ(api_->Get("/healthz").status, 200);
+}
+
+TEST(UploadMemoryTest, ACsvUploadIsParsedAsItArrivesNeverHeldWhole) {
+  TempDir dir;
+  auto server = Server::Start(dir.path());  // the default body limit, 256 MiB
+  ASSERT_TRUE(server);
+  auto api = std::make_unique<Api>(server->port());
+  // About 64 MB of CSV, 2 million rows of 3 numbers (48 MB as doubles): the server parses it as
+  // it arrives, so its peak memory grows by about the dataset's own size, well under the body
+  // held whole next to its numbers (over 2.3 times it).
+  std::string csv = "t,u,y\n";
+  csv.reserve(66u << 20);
+  char row[96];
+  const int rows = 2000000;
+  for (int k = 0; k < rows; ++k) {
+    const int n = std::snprintf(row, sizeof row, "%.3f,%.9f,%.9f\n", k * 0.001, std::sin(k * 1e-3),
+                                std::cos(k * 1e-3));
+    csv.append(row, static_cast<size_t>(n));
+  }
+  const long before = PeakRssKb(server->pid());
+  Reply r = api->Post("/api/v1/datasets?name=big&unit=rad", csv, "text/csv");
+  ASSERT_EQ(r.status, 201) << r.body.substr(0, 300);
+  EXPECT_EQ(r.doc["rows"], rows);
+  const long after = PeakRssKb(server->pid());
+  const long dataset_kb = static_cast<long>(3.0 * rows * sizeof(double) / 1024);
+  std::printf("# a %zu-byte CSV upload: server peak RSS %ld kB -> %ld kB (dataset %ld kB)\n",
+              csv.size(), before, after, dataset_kb);
+  if (!kThreadSanitizer) {
+    EXPECT_LT(after - before, 2 * dataset_kb) << before << " kB -> " << after << " kB";
+  }
+  // The same body refused at a row half-way: the answer names it, nothing is stored.
+  std::string bad = csv;
+  bad.replace(bad.find('\n', bad.size() / 2) + 1, 1, "x");
+  Reply b = api->Post("/api/v1/datasets?name=bad", bad, "text/csv");
+  EXPECT_EQ(b.status, 400) << b.body.substr(0, 300);
+  EXPECT_EQ(b.doc["error"]["code"], "invalid_dataset") << b.body.substr(0, 300);
+  EXPECT_NE(b.doc["error"]["message"].get<std::string>().find("line "), std::string::npos);
+  EXPECT_EQ(api->Get("/api/v1/datasets").doc["datasets"].size(), 1u);
+  EXPECT_EQ(api->Get("/healthz").status, 200);
 }
 
 TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {

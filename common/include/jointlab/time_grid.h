@@ -11,15 +11,19 @@ namespace jointlab {
 
 /// The step a time column gives by itself, s: its mean spacing (t.back() - t.front()) / (n - 1);
 /// 0 for fewer than two samples. Not positive when t does not increase overall.
+inline double MeanTimeStep(const double* t, size_t n) {
+  if (n < 2) return 0.0;
+  return (t[n - 1] - t[0]) / static_cast<double>(n - 1);
+}
+/// The same for a vector.
 inline double MeanTimeStep(const std::vector<double>& t) {
-  if (t.size() < 2) return 0.0;
-  return (t.back() - t.front()) / static_cast<double>(t.size() - 1);
+  return MeanTimeStep(t.data(), t.size());
 }
 
 /// True when every t[k] lies within 1% of `dt` (s, > 0) of t[0] + k * dt; otherwise false, with
 /// the zero-based index of the first sample that does not in `bad`.
-inline bool OnUniformTimeGrid(const std::vector<double>& t, double dt, size_t& bad) {
-  for (size_t k = 0; k < t.size(); ++k) {
+inline bool OnUniformTimeGrid(const double* t, size_t n, double dt, size_t& bad) {
+  for (size_t k = 0; k < n; ++k) {
     const double expect = t[0] + static_cast<double>(k) * dt;
     if (!(std::fabs(t[k] - expect) <= 0.01 * dt)) {
       bad = k;
@@ -27,6 +31,10 @@ inline bool OnUniformTimeGrid(const std::vector<double>& t, double dt, size_t& b
     }
   }
   return true;
+}
+/// The same for a vector.
+inline bool OnUniformTimeGrid(const std::vector<double>& t, double dt, size_t& bad) {
+  return OnUniformTimeGrid(t.data(), t.size(), dt, bad);
 }
 
 }  // namespace jointlab
