@@ -181,30 +181,42 @@ void Api::Impl::ListJobs(const Call& c, Response& res) {
     }
     f.cursor = *s;
   }
-  // ?sort=METRIC&order=asc|desc over the whole store; ?filter= in the search syntax.
-  if (const std::string* s = q("sort"); s && *s != "created_at") {
-    const bool ok =
-        !s->empty() && s->size() <= 128 && std::all_of(s->begin(), s->end(), [](char ch) {
-          return std::isalnum(static_cast<unsigned char>(ch)) != 0 || ch == '_';
-        });
-    if (!ok) {
-      SendError(res, Err(400, codes::kInvalidQuery,
-                         "must be created_at or a metric name (A-Z, a-z, 0-9, _; 1..128)", "sort"));
-      return;
+  // ?sort=METRIC|name|type|status|created_at&order=asc|desc over the whole store; ?filter= in
+  // the search syntax.
+  std::string sort_field;  // a job field, or "" (a metric, or the default newest first)
+  if (const std::string* s = q("sort"); s) {
+    if (*s == "name" || *s == "type" || *s == "status" || *s == "created_at") {
+      sort_field = *s;
+    } else {
+      const bool ok =
+          !s->empty() && s->size() <= 128 && std::all_of(s->begin(), s->end(), [](char ch) {
+            return std::isalnum(static_cast<unsigned char>(ch)) != 0 || ch == '_';
+          });
+      if (!ok) {
+        SendError(res, Err(400, codes::kInvalidQuery,
+                           "must be name, type, status, created_at or a metric name (A-Z, a-z, "
+                           "0-9, _; 1..128)",
+                           "sort"));
+        return;
+      }
+      f.sort_metric = *s;
     }
-    f.sort_metric = *s;
   }
   if (const std::string* s = q("order")) {
     if (*s != "asc" && *s != "desc") {
       SendError(res, Err(400, codes::kInvalidQuery, "must be asc or desc", "order"));
       return;
     }
-    if (f.sort_metric.empty() && *s == "asc") {
-      SendError(res, Err(400, codes::kInvalidQuery,
-                         "asc needs a metric in sort (the default list is newest first)", "order"));
-      return;
-    }
     f.ascending = *s == "asc";
+  }
+  // Newest first stays the store's default list; any other order of a field is a field sort.
+  if (!sort_field.empty() && !(sort_field == "created_at" && !f.ascending))
+    f.sort_attribute = sort_field;
+  if (f.sort_metric.empty() && f.sort_attribute.empty() && f.ascending) {
+    SendError(res, Err(400, codes::kInvalidQuery,
+                       "asc needs a field or a metric in sort (the default list is newest first)",
+                       "order"));
+    return;
   }
   JobSearch search;
   if (const std::string* s = q("filter"); s && !s->empty()) {

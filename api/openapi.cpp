@@ -106,9 +106,12 @@ json QueryParameter(const std::string& q, const std::string& op_id) {
       {"limit", "page size"},
       {"cursor", "next_cursor of the previous page (of the same sort)"},
       {"sort",
-       "created_at (newest first, the default) or a metric name: every job of the store ranked "
-       "by that metric (ties by id), jobs without it or with NaN last, a page at a time"},
-      {"order", "with a metric in sort: asc or desc (default desc)"},
+       "created_at (newest first, the default), a job field (name, type, status: byte order, "
+       "ties by id) or a metric name: every job of the store ranked by that metric (ties by "
+       "id), jobs without it or with NaN last, a page at a time"},
+      {"order",
+       "asc or desc (default desc); created_at asc is oldest first; desc on name, type or "
+       "status is reverse byte order"},
       {"filter",
        "conditions joined by AND, in MLflow's search syntax: metrics.NAME, params.PATH (the "
        "filled spec, dotted: params.rknn.seed) or attributes.NAME (id, name, type, status, "

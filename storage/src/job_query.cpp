@@ -298,6 +298,81 @@ Status ValidateJobCondition(const JobCondition& c, size_t index) {
   return Status::Invalid(field, "unknown subject");
 }
 
+// Attribute-sort cursor: "t" + a|d + the field's letter (n, t, s, c) + "." + the last row's
+// value (hex of its bytes; of the double's bits for created_at) + "." + id.
+char AttributeLetter(const std::string& a) {
+  if (a == "name") return 'n';
+  if (a == "type") return 't';
+  if (a == "status") return 's';
+  if (a == "created_at") return 'c';
+  return 0;
+}
+
+std::string HexOfText(const std::string& s) {
+  static const char* kHex = "0123456789abcdef";
+  std::string out;
+  out.reserve(2 * s.size());
+  for (unsigned char c : s) {
+    out += kHex[c >> 4];
+    out += kHex[c & 15];
+  }
+  return out;
+}
+
+bool TextOfHex(const std::string& h, std::string& out) {
+  if (h.size() % 2) return false;
+  out.clear();
+  for (size_t i = 0; i < h.size(); i += 2) {
+    uint64_t v = 0;
+    if (!ParseHexDigits(h, i, 2, v)) return false;
+    out += static_cast<char>(v);
+  }
+  return true;
+}
+
+std::string EncodeAttributeCursor(const JobFilter& f, const JobRecord& last) {
+  const char letter = AttributeLetter(f.sort_attribute);
+  std::string value;
+  if (letter == 'c') {
+    uint64_t bits = 0;
+    std::memcpy(&bits, &last.created_at, 8);
+    value = HexDigits(bits, 16);
+  } else {
+    value = HexOfText(letter == 'n' ? last.name : letter == 't' ? last.type : last.status);
+  }
+  return std::string("t") + (f.ascending ? "a" : "d") + letter + "." + value + "." + last.id;
+}
+
+struct AttributeCursor {
+  std::string text;
+  double time = 0.0;
+  std::string id;
+};
+
+Status DecodeAttributeCursor(const JobFilter& f, AttributeCursor& c) {
+  const Status bad = Status::Invalid("cursor", "malformed page cursor");
+  const std::string& s = f.cursor;
+  if (s.size() < 6 || s.size() > 1200 || s[0] != 't' || s[3] != '.') return bad;
+  if (s[1] != (f.ascending ? 'a' : 'd'))
+    return Status::Invalid("cursor", "belongs to a list in the other order");
+  const char letter = AttributeLetter(f.sort_attribute);
+  if (s[2] != letter) return Status::Invalid("cursor", "belongs to a list sorted by another field");
+  const size_t dot = s.find('.', 4);
+  if (dot == std::string::npos) return bad;
+  const std::string value = s.substr(4, dot - 4);
+  if (letter == 'c') {
+    uint64_t bits = 0;
+    if (value.size() != 16 || !ParseHexDigits(value, 0, 16, bits)) return bad;
+    std::memcpy(&c.time, &bits, 8);
+    if (!std::isfinite(c.time)) return bad;
+  } else if (value.size() > 1024 || !TextOfHex(value, c.text)) {
+    return bad;
+  }
+  c.id = s.substr(dot + 1);
+  if (!IsIdText(c.id)) return bad;
+  return Status::Ok();
+}
+
 Result<JobQuery> BuildJobQuery(const JobFilter& f, SqlDialect dialect, const std::string& columns,
                                const std::string& from) {
   if (!f.status.empty() && !IsValidJobStatus(f.status))
@@ -308,14 +383,20 @@ Result<JobQuery> BuildJobQuery(const JobFilter& f, SqlDialect dialect, const std
   for (size_t i = 0; i < f.conditions.size(); ++i)
     JL_RETURN_IF_ERROR(ValidateJobCondition(f.conditions[i], i));
   const bool by_metric = !f.sort_metric.empty();
+  const bool by_attribute = !f.sort_attribute.empty();
   if (by_metric && !IsWord(f.sort_metric, 128))
     return Status::Invalid("sort", "a metric name is 1..128 characters of A-Z, a-z, 0-9, _");
+  if (by_attribute && (by_metric || AttributeLetter(f.sort_attribute) == 0))
+    return Status::Invalid("sort", "a job field to sort by is name, type, status or created_at");
   double cursor_time = 0;
   std::string cursor_id;
   MetricCursor mc;
+  AttributeCursor ac;
   if (!f.cursor.empty()) {
     if (by_metric) {
       JL_RETURN_IF_ERROR(DecodeMetricCursor(f, mc));
+    } else if (by_attribute) {
+      JL_RETURN_IF_ERROR(DecodeAttributeCursor(f, ac));
     } else {
       JL_RETURN_IF_ERROR(DecodeCursor(f.cursor, &cursor_time, &cursor_id));
     }
@@ -334,6 +415,23 @@ Result<JobQuery> BuildJobQuery(const JobFilter& f, SqlDialect dialect, const std
   if (!f.parent_id.empty()) where += " AND jobs.parent_id = " + b.Text(f.parent_id);
   if (f.top_level) where += " AND (jobs.parent_id IS NULL OR jobs.parent_id = '')";
   for (const JobCondition& c : f.conditions) where += " AND " + ConditionSql(b, c);
+  if (by_attribute) {
+    // Byte order in both stores (PostgreSQL's collation would order by the locale's rules).
+    const char letter = AttributeLetter(f.sort_attribute);
+    const std::string collate = b.Pg() ? " COLLATE \"C\"" : "";
+    const std::string key = letter == 'c'   ? std::string("jobs.created_at")
+                            : letter == 'n' ? "coalesce(jobs.name, '')" + collate
+                            : letter == 't' ? "jobs.type" + collate
+                                            : "jobs.status" + collate;
+    const char* dir = f.ascending ? " ASC" : " DESC";
+    if (!f.cursor.empty())
+      where += " AND (" + key + ", jobs.id) " + (f.ascending ? ">" : "<") + " (" +
+               (letter == 'c' ? b.Real(ac.time) : b.Text(ac.text)) + ", " + b.Text(ac.id) + ")";
+    q.sql = select + where + " ORDER BY " + key + dir + ", jobs.id" + dir + " LIMIT " +
+            b.Int(f.limit + 1);
+    q.values = b.Take();
+    return q;
+  }
   if (!by_metric) {
     if (!f.cursor.empty())
       where += " AND (jobs.created_at, jobs.id) < (" + b.Real(cursor_time) + ", " +
@@ -363,6 +461,7 @@ Result<JobQuery> BuildJobQuery(const JobFilter& f, SqlDialect dialect, const std
 }
 
 std::string NextJobCursor(const JobFilter& f, const JobRecord& last, bool has_value, double value) {
+  if (!f.sort_attribute.empty()) return EncodeAttributeCursor(f, last);
   if (f.sort_metric.empty()) return EncodeCursor(last.created_at, last.id);
   return EncodeMetricCursor(f, has_value && !std::isnan(value), value, last.id);
 }

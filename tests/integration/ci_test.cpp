@@ -465,6 +465,7 @@ TEST_F(CiTest, JobsRankByAMetricAndSearchByConditionsOverHttp) {
     runs.push_back({amp, api_->SubmitOk(spec)});
   }
   for (const auto& r : runs) ASSERT_EQ(api_->WaitDone(r.second)["status"], "succeeded");
+  const std::string runs_in_order_first = runs.front().second;
   // The tracking error grows with the amplitude: ranked ascending, two per page.
   std::vector<std::string> ranked;
   std::vector<double> values;
@@ -515,6 +516,29 @@ TEST_F(CiTest, JobsRankByAMetricAndSearchByConditionsOverHttp) {
       << unknown.body;
   EXPECT_EQ(api_->Get("/api/v1/jobs?order=up").doc["error"]["field"], "order");
   EXPECT_EQ(api_->Get("/api/v1/jobs?sort=a;b").doc["error"]["field"], "sort");
+  // By a job field over every page: the names in byte order, either way; oldest first.
+  for (const char* order : {"asc", "desc"}) {
+    std::vector<std::string> names;
+    cursor.clear();
+    for (int page = 0; page < 10; ++page) {
+      std::string path = std::string("/api/v1/jobs?sort=name&limit=3&order=") + order;
+      if (!cursor.empty()) path += "&cursor=" + cursor;
+      const Reply l = api_->Get(path);
+      ASSERT_EQ(l.status, 200) << l.body;
+      for (const json& j : l.doc["jobs"]) names.push_back(j["name"]);
+      if (l.doc["next_cursor"].is_null()) break;
+      cursor = l.doc["next_cursor"].get<std::string>();
+    }
+    ASSERT_EQ(names.size(), 4u) << order;
+    if (std::string(order) == "asc")
+      EXPECT_TRUE(std::is_sorted(names.begin(), names.end()));
+    else
+      EXPECT_TRUE(std::is_sorted(names.rbegin(), names.rend()));
+  }
+  const Reply oldest = api_->Get("/api/v1/jobs?sort=created_at&order=asc&limit=1");
+  ASSERT_EQ(oldest.status, 200) << oldest.body;
+  EXPECT_EQ(oldest.doc["jobs"][0]["id"], runs_in_order_first);
+  EXPECT_EQ(api_->Get("/api/v1/jobs?order=asc").doc["error"]["field"], "order");
 }
 
 // A many-channel CSV keeps every column; its signals are listed with their units where known

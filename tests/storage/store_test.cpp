@@ -708,6 +708,83 @@ std::vector<std::string> ListAll(Store& s, JobFilter f) {
   return ids;
 }
 
+// name, type, status and created_at sort the whole store in byte order either way, ties by
+// id, a page at a time; a cursor is tied to its field and order.
+TEST_P(AnyStoreTest, SortsByAJobFieldOverEveryPage) {
+  auto s = Open();
+  ASSERT_TRUE(s);
+  // Names with case, a space, non-ASCII bytes, a quote, ties and an empty one.
+  const std::vector<std::string> names = {"b", "a",    "B", "b", "", "z y", "\xc3\xa9t\xc3\xa9",
+                                          "a", "it's", "A"};
+  std::vector<JobRecord> jobs;
+  for (size_t i = 0; i < names.size(); ++i) {
+    auto r = s->CreateJob(Job(i % 3 ? "experiment" : "identify", names[i]));
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    jobs.push_back(*r);
+    if (i % 4 != 3) clock_.Advance(1.0);  // some equal creation times
+  }
+  ASSERT_TRUE(s->RequestCancel(jobs[2].id).ok());
+  ASSERT_TRUE(s->RequestCancel(jobs[5].id).ok());
+  for (JobRecord& j : jobs) j = *s->GetJob(j.id);
+  auto all_pages = [&](JobFilter f) {
+    std::vector<std::string> ids;
+    for (int pages = 0; pages < 100; ++pages) {
+      auto page = s->ListJobs(f);
+      EXPECT_TRUE(page.ok()) << page.status().ToString();
+      if (!page.ok()) break;
+      for (const JobRecord& j : page->jobs) ids.push_back(j.id);
+      if (page->next_cursor.empty()) break;
+      f.cursor = page->next_cursor;
+    }
+    return ids;
+  };
+  for (const std::string field : {"name", "type", "status", "created_at"}) {
+    auto key = [&](const JobRecord& j) -> std::string {
+      if (field == "name") return j.name;
+      if (field == "type") return j.type;
+      if (field == "status") return j.status;
+      char buf[32];
+      std::snprintf(buf, sizeof buf, "%020.6f", j.created_at);
+      return buf;
+    };
+    for (bool asc : {true, false}) {
+      std::vector<JobRecord> want = jobs;
+      std::sort(want.begin(), want.end(), [&](const JobRecord& a, const JobRecord& b) {
+        const std::string ka = key(a), kb = key(b);
+        if (ka != kb) return asc ? ka < kb : ka > kb;
+        return asc ? a.id < b.id : a.id > b.id;
+      });
+      std::vector<std::string> want_ids;
+      for (const JobRecord& j : want) want_ids.push_back(j.id);
+      for (int limit : {1, 3, 100}) {
+        JobFilter f;
+        f.sort_attribute = field;
+        f.ascending = asc;
+        f.limit = limit;
+        EXPECT_EQ(all_pages(f), want_ids) << field << (asc ? " asc" : " desc") << " by " << limit;
+      }
+    }
+  }
+  JobFilter f;
+  f.sort_attribute = "name";
+  f.ascending = true;
+  f.limit = 2;
+  auto first = s->ListJobs(f);
+  ASSERT_TRUE(first.ok());
+  JobFilter other = f;
+  other.cursor = first->next_cursor;
+  other.ascending = false;
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+  other.ascending = true;
+  other.sort_attribute = "type";
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+  other.sort_attribute.clear();
+  EXPECT_EQ(s->ListJobs(other).status().field(), "cursor");
+  other.sort_attribute = "priority";
+  other.cursor.clear();
+  EXPECT_EQ(s->ListJobs(other).status().field(), "sort");
+}
+
 TEST_P(AnyStoreTest, PaginationVisitsEveryJobOnce) {
   auto s = Open();
   ASSERT_TRUE(s);

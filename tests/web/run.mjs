@@ -838,6 +838,22 @@ test('the jobs table sorts on a click, shows the metric columns one chooses, and
   await page.waitForSelector('#jobs-status:has-text("smallest first")');
   const up = await accuracies();
   assert.deepEqual(up, [...down].reverse(), 'ascending after a second click');
+  // Name sorts every job through the server too (byte order), A to Z first, then Z to A.
+  const names = async () => page.$$eval('#jobs-table tbody tr[data-id] td.name a', (as) => as.map((a) => a.textContent));
+  await page.click('#jobs-table button.sort[data-sort="name"]');
+  await page.waitForURL(/sort=name&order=asc/);
+  await page.waitForSelector('#jobs-status:has-text("by name, A to Z")');
+  const az = await names();
+  assert.ok(az.length >= 3, `names: ${az}`);
+  assert.deepEqual(az, [...az].sort(), 'names A to Z (byte order) after one click');
+  assert.equal(await page.getAttribute('#jobs-table th:has(button[data-sort="name"])', 'aria-sort'), 'ascending');
+  await shot(page, '12h-jobs-by-name');
+  await page.click('#jobs-table button.sort[data-sort="name"]');
+  await page.waitForURL(/sort=name&order=desc/);
+  await page.waitForSelector('#jobs-status:has-text("by name, Z to A")');
+  assert.deepEqual(await names(), [...az].reverse(), 'Z to A after a second click');
+  await page.click('#jobs-table button.sort[data-sort="rknn_accuracy"]');
+  await page.waitForURL(/sort=rknn_accuracy&order=desc/);
   // A metric column of one's choice, remembered over a reload.
   await page.click('#column-chooser summary');
   await page.check('#column-chooser input[value="rknn_fit_percent"]');

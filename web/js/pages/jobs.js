@@ -20,7 +20,10 @@ const selected = new Map();
 // The column the page is sorted by ({key, dir: 1 ascending, -1 descending}; key '' = newest first).
 // A metric column is ranked by the server (the URL's sort and order); the others sort the page.
 const sort = { key: '', dir: -1 };
-const PAGE_COLUMNS = new Set(['name', 'type', 'status', 'created', 'duration']);
+// Columns the page sorts itself; name, type and status, like the metrics, the server sorts over
+// every page (byte order, ties by id).
+const PAGE_COLUMNS = new Set(['created', 'duration']);
+const FIELD_SORTS = new Set(['name', 'type', 'status']);
 // The column chooser stays open across the re-render a tick causes, with its search text.
 const chooserState = { open: false, query: '' };
 const COLUMNS_KEY = 'jointlab.jobColumns';
@@ -146,7 +149,7 @@ export async function render(main, route) {
   // --- columns: metrics of one's choice beside the key figures ---
   // A metric chosen in the URL's sort is shown as a column too.
   const extras = chosenColumns(filter.type);
-  if (filter.sort && !KEY_FIGURES.some((k) => k.metric === filter.sort) && !extras.includes(filter.sort)) extras.push(filter.sort);
+  if (filter.sort && !FIELD_SORTS.has(filter.sort) && !KEY_FIGURES.some((k) => k.metric === filter.sort) && !extras.includes(filter.sort)) extras.push(filter.sort);
   const chooserSearch = h('input', { type: 'search', class: 'chooser-search', id: 'column-search', placeholder: 'Search metrics, units ...', value: chooserState.query, 'aria-label': 'Search the metrics', autocomplete: 'off' });
   const chooserItems = catalogueMetrics(filter.type).map((m) => {
     const cb = h('input', { type: 'checkbox', value: m.name, checked: extras.includes(m.name) });
@@ -178,11 +181,12 @@ export async function render(main, route) {
   applyChooserSearch();
 
   // --- sortable headers: a metric is ranked by the server over every page (smaller first for
-  // an error, larger first where the catalogue says higher is better); the others sort the page ---
+  // an error, larger first where the catalogue says higher is better), and so are name, type
+  // and status (A to Z first); created and duration sort the page ---
   const sortable = (key, label, attrs = {}) => {
     const active = sort.key === key;
     const server = !PAGE_COLUMNS.has(key);
-    const btn = h('button', { type: 'button', class: 'sort', dataset: { sort: key, scope: server ? 'all' : 'page' }, title: server ? 'rank every job by this metric' : 'sort the jobs of this page' }, label, active ? (sort.dir > 0 ? ' ▲' : ' ▼') : '');
+    const btn = h('button', { type: 'button', class: 'sort', dataset: { sort: key, scope: server ? 'all' : 'page' }, title: server ? (FIELD_SORTS.has(key) ? 'sort every job by this field' : 'rank every job by this metric') : 'sort the jobs of this page' }, label, active ? (sort.dir > 0 ? ' ▲' : ' ▼') : '');
     btn.addEventListener('click', () => {
       if (server) {
         const info = metricInfo(key);
@@ -328,7 +332,9 @@ export async function render(main, route) {
     }
     const first = !cursor;
     const pageNo = first ? 1 : trail.stack.length + 1;
-    const ranked = filter.sort ? ` · ranked by ${metricLabel(filter.sort)}, ${filter.order === 'asc' ? 'smallest' : 'largest'} first (jobs without it last)` : '';
+    const ranked = !filter.sort ? ''
+      : FIELD_SORTS.has(filter.sort) ? ` · every job by ${filter.sort}, ${filter.order === 'asc' ? 'A to Z' : 'Z to A'}`
+      : ` · ranked by ${metricLabel(filter.sort)}, ${filter.order === 'asc' ? 'smallest' : 'largest'} first (jobs without it last)`;
     status.textContent = page.jobs.length ? `Page ${pageNo} · ${page.jobs.length} job${page.jobs.length === 1 ? '' : 's'}${ranked}${page.next_cursor || filter.sort ? '' : ' · the oldest'}` : '';
     const newer = h('button', { type: 'button', disabled: first, id: 'page-newer' }, '← Newer');
     const older = h('button', { type: 'button', disabled: !page.next_cursor, id: 'page-older' }, 'Older →');

@@ -78,7 +78,10 @@ struct JobFilter {
   /// Empty: newest first (created_at, id descending). A metric name: by that metric over the
   /// whole store, `ascending` or not, ties by id, jobs without it (or with NaN) last.
   std::string sort_metric;
-  bool ascending = false;  ///< with sort_metric only
+  /// Or one of the jobs' own fields: "name", "type", "status" (byte order) or "created_at",
+  /// `ascending` or not, ties by id; never with sort_metric.
+  std::string sort_attribute;
+  bool ascending = false;  ///< with sort_metric or sort_attribute
   /// false: spec_json and result_json are left empty (a list that needs the digest only
   /// never reads a large spec).
   bool documents = true;
