@@ -527,6 +527,34 @@ test('a study shows its ranked configurations, sorts them, and links the childre
     assert.match(compare, /^#\/compare\?ids=[0-9a-z]+%2C[0-9a-z]+%2C[0-9a-z]+$/);
     await page.waitForSelector('#study-progress-chart .uplot');
     await page.waitForSelector('#plots img[data-plot="study_parameters"]');
+    // The objective against its parameter: a mean, an interval and two seeds per configuration.
+    assert.equal(await page.$$eval('#study-params svg.study-panel', (p) => p.length), 1);
+    assert.equal(await page.$$eval('#study-params g.config', (g) => g.length), 3);
+    assert.equal(await page.$$eval('#study-params circle.seed', (c) => c.length), 6);
+    // Parallel coordinates: a line per configuration; brushing the top of the parameter's axis
+    // (rknn.hidden.f = 12) keeps one configuration in the table, a click on the axis clears it.
+    assert.equal(await page.$$eval('#study-parallel polyline.line', (l) => l.length), 3);
+    const axis = await page.$('#study-parallel rect.brush-hit[data-axis="rknn.hidden.f"]');
+    await axis.scrollIntoViewIfNeeded();  // the mouse acts in the viewport only
+    const box = await axis.boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + 1);
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height * 0.3, { steps: 5 });
+    await page.mouse.up();
+    await page.waitForFunction(() => document.querySelectorAll('#study-table tbody tr').length === 1);
+    const kept = await page.$eval('#study-table tbody tr', (r) => r.dataset.configuration);
+    assert.equal(done.study.configurations[Number(kept)].parameters['rknn.hidden.f'], 12);
+    assert.match(await page.textContent('#study-shown'), /1 of 3 configurations/);
+    assert.equal(await page.$$eval('#study-parallel polyline.faded', (l) => l.length), 2);
+    if (w === 1400) await shot(page, '17b-study-brushed');
+    else await (await page.$('#study-parallel')).screenshot({ path: path.join(OUT, 'phone-study-parallel.png') });
+    await page.mouse.click(box.x + box.width / 2, box.y + box.height / 2);
+    await page.waitForFunction(() => document.querySelectorAll('#study-table tbody tr').length === 3);
+    // Another metric beside the objective: its mean ± sd per configuration.
+    const other = await page.$eval('#study-metric option:nth-child(2)', (o) => o.value);
+    await page.selectOption('#study-metric', other);
+    assert.equal(await page.$$eval('#study-table td[data-column="extra"]', (t) => t.length), 3);
+    assert.match(await page.textContent('#study-table thead'), new RegExp(other));
     if (w === 390) {
       const width = await page.evaluate(() => document.documentElement.scrollWidth);
       assert.ok(width <= 390, `the study page is ${width} px wide at 390`);

@@ -6,6 +6,7 @@ import { h, replace } from '../dom.js';
 import { jobName, metricValue, num } from '../format.js';
 import { href } from '../nav.js';
 import { lineChart } from '../plot.js';
+import { parallelCoordinates, parameterCharts } from '../studyviz.js';
 import { statusBadge } from '../widgets.js';
 
 function show(v) {
@@ -37,18 +38,29 @@ export function studyCard(doc) {
   const metric = s.objective.metric;
   const rankOf = new Map(s.ranking.map((c, i) => [c, i + 1]));
   const rows = s.configurations.map((c) => ({ c, rank: rankOf.get(c.index) || Infinity, mean: c.objective ? c.objective.mean : null }));
+  // A second metric of one's choice beside the objective: mean ± sd (n) over the seeds.
+  const metricNames = [...new Set(s.configurations.flatMap((c) => Object.keys(c.metrics || {})))].filter((m) => m !== metric).sort();
+  let extra = '';
+  const summary = (m, r) => {
+    const x = r.c.metrics && r.c.metrics[m];
+    if (!x || x.n === 0 || x.mean === null) return '–';
+    return `${metricValue(m, x.mean)} ± ${x.std === null ? '–' : metricValue(m, x.std)} (${x.n})`;
+  };
   const cols = [
     { key: 'rank', label: 'rank', value: (r) => r.rank, cell: (r) => (Number.isFinite(r.rank) ? String(r.rank) : '–') },
     ...s.parameters.map((p) => ({ key: 'p:' + p, label: p, code: true, value: (r) => r.c.parameters[p], cell: (r) => show(r.c.parameters[p]) })),
     { key: 'mean', label: `${metric} mean ± sd (n)`, value: (r) => r.mean, cell: (r) => (r.c.objective ? `${metricValue(metric, r.c.objective.mean)} ± ${r.c.objective.std === null ? '–' : metricValue(metric, r.c.objective.std)} (${r.c.objective.n})` : 'no result') },
     { key: 'ci', label: '95 % interval', value: (r) => (r.c.objective ? r.c.objective.ci95[0] : null), cell: (r) => (r.c.objective && r.c.objective.ci95[0] !== null ? `${metricValue(metric, r.c.objective.ci95[0])} … ${metricValue(metric, r.c.objective.ci95[1])}` : '–') },
+    { key: 'extra', label: '', hidden: true, value: (r) => { const x = extra && r.c.metrics && r.c.metrics[extra]; return x ? x.mean : null; }, cell: (r) => summary(extra, r) },
     { key: 'failed', label: 'failed', value: (r) => r.c.failed, cell: (r) => String(r.c.failed) },
   ];
+  let visible = null;  // configurations inside the parallel coordinates' brushes (null: all)
   let sortKey = 'rank';
   let ascending = true;
   const tbody = h('tbody');
   const heads = cols.map((col) => {
     const btn = h('button', { type: 'button', class: 'sort linkish', dataset: { sort: col.key } }, col.label);
+    col.button = btn;
     btn.addEventListener('click', () => {
       ascending = sortKey === col.key ? !ascending : true;
       sortKey = col.key;
@@ -56,9 +68,13 @@ export function studyCard(doc) {
     });
     return h('th', { scope: 'col', 'aria-sort': 'none' }, btn);
   });
+  const shown = h('p', { class: 'muted', id: 'study-shown' });
   function fill() {
     const col = cols.find((c) => c.key === sortKey);
-    const sorted = [...rows].sort((a, b) => {
+    const extraCol = cols.find((c) => c.key === 'extra');
+    extraCol.button.textContent = extra ? `${extra} mean ± sd (n)` : '';
+    heads[cols.indexOf(extraCol)].hidden = !extra;
+    const sorted = [...rows].filter((r) => !visible || visible.has(r.c.index)).sort((a, b) => {
       const x = col.value(a), y = col.value(b);
       if (x === y) return a.rank - b.rank;
       if (x === null || x === undefined) return 1;
@@ -66,13 +82,36 @@ export function studyCard(doc) {
       return (x < y ? -1 : 1) * (ascending ? 1 : -1);
     });
     heads.forEach((th, i) => th.setAttribute('aria-sort', cols[i].key === sortKey ? (ascending ? 'ascending' : 'descending') : 'none'));
+    shown.textContent = visible ? `${sorted.length} of ${rows.length} configurations inside the brushed ranges (click an axis to clear it).` : '';
     replace(tbody, sorted.map((r) => h('tr', { dataset: { configuration: String(r.c.index) }, class: r.c.feasible ? '' : 'infeasible' },
-      cols.map((col) => h('td', { class: col.code ? 'code' : 'num' }, col.cell(r))),
+      cols.filter((col) => col.key !== 'extra' || extra).map((col) => h('td', { class: col.code ? 'code' : 'num', dataset: { column: col.key } }, col.cell(r))),
       h('td', { class: 'children' }, r.c.jobs.map((id, k) => [k ? ' ' : '', h('a', { href: `#/job/${id}`, title: `seed ${r.c.seeds[k]}` }, `s${r.c.seeds[k]}`)])))));
   }
   fill();
   const table = h('table', { class: 'study-table', id: 'study-table' },
     h('thead', null, h('tr', null, heads, h('th', { scope: 'col' }, 'children (by seed)'))), tbody);
+  const picker = h('select', { id: 'study-metric', 'aria-label': 'a metric beside the objective' },
+    h('option', { value: '' }, 'another metric beside it ...'), metricNames.map((m) => h('option', { value: m }, m)));
+  picker.addEventListener('change', () => {
+    extra = picker.value;
+    fill();
+  });
+  const parallel = s.parameters.length && s.configurations.some((c) => c.objective)
+    ? h('div', { class: 'chart-box', id: 'study-parallel' },
+      h('h3', null, 'Configurations in parallel coordinates'),
+      h('p', { class: 'muted' }, 'One line per configuration, the best in bold; drag along an axis to keep the configurations in that range (the table follows), click the axis to clear it.'),
+      parallelCoordinates(s, doc.spec, (inside) => {
+        visible = inside;
+        fill();
+      }))
+    : null;
+  const panels = s.parameters.length ? parameterCharts(s, doc.spec) : [];
+  const perParameter = panels.length
+    ? h('div', { class: 'chart-box', id: 'study-params' },
+      h('h3', null, `${metric} against each parameter`),
+      h('p', { class: 'muted' }, 'Each configuration\'s mean (large point) with its 95 % interval (bar) and its seeds (small points beside it).'),
+      h('div', { class: 'panel-grid' }, panels))
+    : null;
   const best = s.ranking.slice(0, 3).map((i) => s.configurations[i].jobs[0]).filter(Boolean);
   const counts = s.counts;
   const chart = h('div', { class: 'uplot-box', id: 'study-progress-chart' });
@@ -84,8 +123,12 @@ export function studyCard(doc) {
       ' · ', h('a', { href: `/api/v1/jobs/${doc.id}/study?format=csv`, download: `study-${doc.id}.csv` }, 'table as CSV'),
       ' · ', h('a', { href: `/api/v1/jobs/${doc.id}/study` }, 'JSON'),
       ' · ', h('a', { href: href('#/jobs', { parent: doc.id }) }, 'every child')),
+    metricNames.length ? h('p', { class: 'table-tools' }, picker) : null,
     h('div', { class: 'table-wrap' }, table),
+    shown,
     overlapNote(s, metric),
+    parallel,
+    perParameter,
     s.best ? h('p', { class: 'muted' }, 'The best configuration\'s spec is ready to submit: ',
       h('a', { href: href('#/new', { fromStudy: doc.id }), id: 'submit-best' }, 'open it in the form'), '.') : null,
     chart);
