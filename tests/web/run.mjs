@@ -451,6 +451,17 @@ test('every page fits a phone (390x844) and the jobs table its card at 1400x900'
       assert.ok(cards.cells > 0 && cards.off === 0, `every figure on the screen: ${JSON.stringify(cards)}`);
       assert.equal(cards.labelled, cards.cells, 'every figure carries its label');
     }
+    // Every other table is stacked cards too: none scrolls sideways inside its card, and every
+    // cell with a value lies on the screen.
+    const tables = await page.evaluate(() => [...document.querySelectorAll('.table-wrap')].filter((w) => w.offsetParent !== null).map((w) => ({
+      id: (w.querySelector('table') || {}).id || (w.querySelector('table') || {}).className,
+      scroll: w.scrollWidth - w.clientWidth,
+      off: [...w.querySelectorAll('tbody td, tbody th')].filter((c) => c.textContent.trim() && c.getBoundingClientRect().right > window.innerWidth + 1).length,
+    })));
+    if (name !== 'new') assert.ok(tables.length > 0, `${name}: tables on the page`);
+    for (const t of tables) assert.ok(t.scroll <= 1 && t.off === 0, `${name}: table ${t.id} fits the phone: ${JSON.stringify(t)}`);
+    const first = await page.$('.table-wrap:not(:has(table.jobs))');
+    if (first) await first.screenshot({ path: path.join(OUT, `phone-${name}-table.png`) });
     await shot(page, `phone-${name}`);
   }
   await page.close();
@@ -548,7 +559,9 @@ test('a study shows its ranked configurations, sorts them, and links the childre
     assert.equal(await page.$$eval('#study-parallel polyline.faded', (l) => l.length), 2);
     if (w === 1400) await shot(page, '17b-study-brushed');
     else await (await page.$('#study-parallel')).screenshot({ path: path.join(OUT, 'phone-study-parallel.png') });
-    await page.mouse.click(box.x + box.width / 2, box.y + box.height / 2);
+    await axis.scrollIntoViewIfNeeded();  // the table above it is shorter now
+    const again = await axis.boundingBox();
+    await page.mouse.click(again.x + again.width / 2, again.y + again.height / 2);
     await page.waitForFunction(() => document.querySelectorAll('#study-table tbody tr').length === 3);
     // Another metric beside the objective: its mean ± sd per configuration.
     const other = await page.$eval('#study-metric option:nth-child(2)', (o) => o.value);

@@ -6,7 +6,7 @@
 //   #/new?from=ID | ?type=&model=&dataset=&controller=   the new-job form
 //   #/datasets                        uploads
 import { setToken, getToken, setTokenPrompt } from './api.js';
-import { byId } from './dom.js';
+import { byId, labelTables } from './dom.js';
 import { startLive } from './live.js';
 import { currentRoute, go } from './nav.js';
 import * as jobsPage from './pages/jobs.js';
@@ -58,7 +58,20 @@ async function route() {
     const view = document.createElement('div');
     view.className = 'view';
     main.replaceChildren(view);
+    // Tables the page draws, now or later (sorting, live updates), get their phone labels.
+    let pending = false;
+    const label = () => {
+      pending = false;
+      labelTables(view);
+    };
+    new MutationObserver(() => {
+      if (!pending) {
+        pending = true;
+        requestAnimationFrame(label);
+      }
+    }).observe(view, { childList: true, subtree: true });
     const c = await mod.render(view, r);
+    labelTables(view);
     if (my !== generation) {
       if (typeof c === 'function') c();
       return;

@@ -56,3 +56,22 @@ export function dl(pairs, cls = 'facts') {
 export function section(title, ...children) {
   return h('section', { class: 'card' }, h('h2', null, title), children);
 }
+
+/**
+ * On a phone every table of `root` with column headings becomes stacked cards (CSS
+ * table.cards): each body cell gets its column's heading as a data-label (cells that have one
+ * keep it; a row heading is the card's title). The jobs list has cards of its own.
+ */
+export function labelTables(root) {
+  for (const table of root.querySelectorAll('table')) {
+    if (table.classList.contains('jobs') || !table.tHead || !table.tHead.rows.length) continue;
+    const heads = [...table.tHead.rows[0].cells].map((th) => th.textContent.trim());
+    if (heads.length < 2) continue;
+    table.classList.add('cards');
+    for (const body of table.tBodies)
+      for (const tr of body.rows)
+        [...tr.cells].forEach((cell, i) => {
+          if (cell.tagName === 'TD' && !cell.dataset.label && heads[i]) cell.dataset.label = heads[i];
+        });
+  }
+}
