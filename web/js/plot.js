@@ -108,13 +108,20 @@ export function linkGroup() {
   return { key: `jl-link-${++linkCount}`, charts: [], busy: false };
 }
 
+/** Tick labels with the fewest significant digits (3 to 8) that keep them distinct. */
+function distinctTicks(vals) {
+  let labels = vals.map((v) => num(v, 3));
+  for (let d = 4; d <= 8 && new Set(labels).size < labels.length; ++d) labels = vals.map((v) => num(v, d));
+  return labels;
+}
+
 /**
  * An interactive chart into `el` (emptied): x values `x` (s) and `series` [{label, values,
  * unit}] on one y axis (the first series' unit, or `yUnit`). `xLabel` names the x axis; `link`
  * (from linkGroup) ties its cursor and its x zoom to the group's other charts.
  * Resolves to the uPlot instance, or null after writing why into `el`.
  */
-export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUnit, height = 300, link = null }) {
+export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUnit, height = 300, link = null, xInteger = false }) {
   let U;
   try {
     U = await loadUplot();
@@ -131,7 +138,10 @@ export async function lineChart(el, { title, x, series, xLabel = 'time [s]', yUn
     height,
     cursor: { drag: { x: true, y: false, setScale: true }, ...(link ? { sync: { key: link.key, setSeries: false } } : {}) },
     scales: { x: { time: false } },
-    axes: [{ label: xLabel }, { label: unit, size: 70, values: (u, vals) => vals.map((v) => num(v, 3)) }],
+    // Ticks with as many digits as tell them apart (a narrow range repeated "0.058" before);
+    // an x of counts (configurations, seeds) has whole-number ticks only.
+    axes: [xInteger ? { label: xLabel, incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000], values: (u, vals) => vals.map((v) => String(Math.round(v))) } : { label: xLabel },
+      { label: unit, size: 70, values: (u, vals) => distinctTicks(vals) }],
     series: [{ label: xLabel.replace(/ \[.*\]$/, ''), value: value(xLabel.includes('[s]') ? 's' : '') },
       ...series.map((s, i) => ({ label: s.label, stroke: s.color || COLORS[i % COLORS.length], width: 1.25, value: value(s.unit || unit), spanGaps: false }))],
     plugins: [zoomPan()],

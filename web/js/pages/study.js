@@ -3,11 +3,17 @@
 // progress, links to Compare for the best few; while it runs, its children as they end.
 import { listJobs, urls } from '../api.js';
 import { h, replace } from '../dom.js';
-import { jobName, metricValue, num } from '../format.js';
+import { jobName, metricInfo, metricValue, num } from '../format.js';
 import { href } from '../nav.js';
 import { lineChart } from '../plot.js';
 import { parallelCoordinates, parameterCharts } from '../studyviz.js';
 import { statusBadge } from '../widgets.js';
+
+/** The unit the catalogue gives a metric's raw values in ('' for a ratio or a count). */
+function plainUnit(metric) {
+  const m = metricInfo(metric);
+  return m && m.unit && m.unit !== '1' ? m.unit : '';
+}
 
 function show(v) {
   if (typeof v === 'number') return num(v, 4);
@@ -143,7 +149,7 @@ export function studyCard(doc) {
     bestSoFar.push(so);
   });
   if (x.length >= 2) {
-    requestAnimationFrame(() => lineChart(chart, { title: 'the study\'s progress', x, xLabel: 'configuration', series: [{ label: 'mean over seeds', values: each }, { label: 'best so far', values: bestSoFar }], yUnit: '', height: 260 }));
+    requestAnimationFrame(() => lineChart(chart, { title: 'the study\'s progress', x, xLabel: 'configuration (in the order queued)', xInteger: true, series: [{ label: 'mean over seeds', values: each }, { label: 'best so far', values: bestSoFar }], yUnit: plainUnit(metric), height: 260 }));
   } else {
     chart.remove();
   }
