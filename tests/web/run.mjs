@@ -153,6 +153,32 @@ test('the jobs page shows an empty server, live', async () => {
   await page.close();
 });
 
+test('the form offers the catalogue metrics, says which thresholds a type change removes, and shows a reference only where the job uses one', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/#/new');
+  await page.waitForSelector('#new-job');
+  await page.selectOption('#f-type', 'experiment');
+  // The threshold metric list is the catalogue's for the type (GET /api/v1/openapi.json).
+  const doc = (await apiJson(server.base, '/api/v1/openapi.json')).body;
+  const want = doc['x-jointlab-metrics'].filter((m) => (m.job_types || []).includes('experiment')).map((m) => m.name).sort();
+  const offered = await page.$$eval('#metric-names option', (os) => os.map((o) => o.value).sort());
+  assert.deepEqual(offered, want);
+  // The default thresholds (experiment) are not reported by a train_controller job: removed, and said.
+  await page.selectOption('#f-type', 'train_controller');
+  await page.waitForSelector('#type-note:has-text("Removed the thresholds on")');
+  await page.focus('#spec-json');
+  const spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.deepEqual(Object.keys(spec.thresholds || {}), []);
+  // An identification of a dataset has no reference card; of the plant it has.
+  await page.selectOption('#f-type', 'identify');
+  assert.equal(await page.isVisible('#sec-reference'), true);
+  await page.selectOption('[data-path="data.kind"]', 'dataset');
+  await page.waitForSelector('#sec-reference', { state: 'hidden' });
+  await page.selectOption('[data-path="data.kind"]', 'plant');
+  await page.waitForSelector('#sec-reference', { state: 'visible' });
+  await page.close();
+});
+
 test('a job submitted from the form shows its progress bar moving, then finishes', async () => {
   const page = await newPage();
   await page.goto(server.base + '/#/new');

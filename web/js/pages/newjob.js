@@ -3,7 +3,7 @@
 // field they name, or in the editor when the form has no such field.
 import { ApiError, getJob, getJobSpec, getOpenApi, listDatasets, submitJob } from '../api.js';
 import { h, replace } from '../dom.js';
-import { jobName } from '../format.js';
+import { catalogueMetrics, jobName, metricCatalogue } from '../format.js';
 import { go } from '../nav.js';
 import { errorBanner, loading } from '../widgets.js';
 
@@ -14,13 +14,9 @@ const TYPES = [
   ['simulate', 'simulate', 'the plant on a reference, optionally with a trained controller'],
 ];
 
-/** Metrics each type reports (interface.md), offered for thresholds. */
-const METRICS = {
-  experiment: ['rknn_accuracy', 'rknn_max_error_deg', 'rknn_rmse_deg', 'rknn_fit_percent', 'rknn_extrapolation_max_error_deg', 'baseline_max_error_deg', 'baseline_max_error_whole_deg', 'tracking_max_error_deg', 'tracking_rmse_deg', 'tracking_settled_max_error_deg', 'tracking_settled_rmse_deg', 'improvement', 'improvement_vs_whole'],
-  identify: ['rknn_accuracy', 'rknn_max_error_deg', 'rknn_rmse_deg', 'rknn_fit_percent', 'rknn_extrapolation_max_error_deg', 'rknn_validation_max_error_deg', 'rknn_validation_rmse_deg'],
-  train_controller: ['controller_predicted_max_error_deg', 'controller_predicted_rmse_deg'],
-  simulate: ['tracking_max_error_deg', 'tracking_rmse_deg'],
-};
+/** The metrics a job type reports, offered for thresholds: the server's catalogue's (the
+ * OpenAPI document's x-jointlab-metrics), never a list of the UI's own. */
+const metricsOf = (type) => catalogueMetrics(type).map((m) => m.name);
 
 const DEFAULT_SPEC = {
   type: 'experiment',
@@ -80,11 +76,16 @@ function fitToType(spec) {
   if (t !== 'simulate' && typeof spec.controller === 'string') delete spec.controller;
   if (t === 'identify') delete spec.controller;
   if (t !== 'experiment') delete spec.phases;
+  const dropped = [];
   if (spec.thresholds) {
-    const known = new Set(METRICS[t] || []);
-    for (const m of Object.keys(spec.thresholds)) if (!known.has(m)) delete spec.thresholds[m];
+    const known = new Set(metricsOf(t));
+    for (const m of Object.keys(spec.thresholds))
+      if (!known.has(m)) {
+        dropped.push(m);
+        delete spec.thresholds[m];
+      }
   }
-  return spec;
+  return dropped;
 }
 
 // --- the form's fields ------------------------------------------------------------------------
@@ -235,6 +236,7 @@ export function restoreKept(v, kept, path = '') {
 }
 
 export async function render(main, route) {
+  await metricCatalogue;
   replace(main, loading('Preparing the form'));
   const p = route.params;
   let spec;
@@ -256,7 +258,7 @@ export async function render(main, route) {
   if (!spec) {
     spec = JSON.parse(JSON.stringify(DEFAULT_SPEC));
     const t = p.get('type');
-    if (t && METRICS[t]) {
+    if (t && TYPES.some((x) => x[0] === t)) {
       spec.type = t;
       spec.thresholds = {};
       fitToType(spec);
@@ -301,9 +303,12 @@ export async function render(main, route) {
   inputs.set('type', typeSel);
   typeSel.addEventListener('change', () => {
     spec.type = typeSel.value;
-    fitToType(spec);
+    const dropped = fitToType(spec);
     syncAll();
+    // Thresholds on metrics the new type does not report go, and the form says which.
+    typeNote.textContent = dropped.length ? `Removed the threshold${dropped.length === 1 ? '' : 's'} on ${dropped.join(', ')}: a ${spec.type} job does not report ${dropped.length === 1 ? 'it' : 'them'}.` : '';
   });
+  const typeNote = h('p', { class: 'hint', id: 'type-note', role: 'status' });
   const nameIn = h('input', { id: 'f-name', type: 'text', dataset: { path: 'name' }, placeholder: 'e.g. paper baseline, 8 hidden', autocomplete: 'off' });
   inputs.set('name', nameIn);
   nameIn.addEventListener('input', () => {
@@ -322,7 +327,7 @@ export async function render(main, route) {
   const addThr = h('button', { type: 'button', id: 'add-threshold' }, 'Add a threshold');
   addThr.addEventListener('click', () => {
     const used = new Set(Object.keys(spec.thresholds || {}));
-    const next = (METRICS[spec.type] || []).find((m) => !used.has(m)) || '';
+    const next = metricsOf(spec.type).find((m) => !used.has(m)) || '';
     if (!next) return;
     spec.thresholds = spec.thresholds || {};
     spec.thresholds[next] = '';
@@ -335,7 +340,7 @@ export async function render(main, route) {
     thrList, metricList, addThr);
 
   function thresholdRows() {
-    replace(metricList, (METRICS[spec.type] || []).map((m) => h('option', { value: m })));
+    replace(metricList, metricsOf(spec.type).map((m) => h('option', { value: m })));
     const t = spec.thresholds || {};
     replace(thrList, Object.keys(t).map((metric) => {
       const mIn = h('input', { type: 'text', class: 'metric', value: metric, list: 'metric-names', 'aria-label': 'metric', spellcheck: 'false' });
@@ -421,7 +426,7 @@ export async function render(main, route) {
   const submitBtn = h('button', { type: 'submit', class: 'primary', id: 'submit-job' }, 'Submit job');
   const form = h('form', { id: 'new-job', novalidate: true, class: 'new-job' },
     h('div', { class: 'form-side' },
-      h('fieldset', { id: 'sec-job' }, h('legend', null, 'Job'), h('div', { class: 'grid' }, fieldOf(typeSel, 'type', typeHint), fieldOf(nameIn, 'name'))),
+      h('fieldset', { id: 'sec-job' }, h('legend', null, 'Job'), h('div', { class: 'grid' }, fieldOf(typeSel, 'type', typeHint), fieldOf(nameIn, 'name')), typeNote),
       sectionEls, thrSection,
       h('div', { class: 'row actions' }, submitBtn, h('span', { class: 'muted' }, 'or Ctrl+Enter'))),
     h('div', { class: 'json-side' },
@@ -479,7 +484,7 @@ export async function render(main, route) {
   }
 
   function syncForm() {
-    typeSel.value = METRICS[spec.type] ? spec.type : 'experiment';
+    typeSel.value = TYPES.some((x) => x[0] === spec.type) ? spec.type : 'experiment';
     nameIn.value = spec.name || '';
     for (const s of SECTIONS)
       for (const f of s.fields) {
@@ -509,6 +514,9 @@ export async function render(main, route) {
     for (const el of sectionEls) el.hidden = !el.dataset.types.split(' ').includes(t);
     const kind = getPath(spec, 'reference.kind') || 'sine';
     const dkind = getPath(spec, 'data.kind') || 'plant';
+    // An identification of a dataset or of samples has no reference (only the plant source does).
+    const ref = sectionEls.find((el) => el.id === 'sec-reference');
+    if (ref && t === 'identify' && dkind !== 'plant') ref.hidden = true;
     for (const el of form.querySelectorAll('.field[data-kinds]')) {
       const ks = el.dataset.kinds ? el.dataset.kinds.split(' ') : [];
       const dks = el.dataset.dataKinds ? el.dataset.dataKinds.split(' ') : [];
