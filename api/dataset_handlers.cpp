@@ -241,7 +241,7 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
   std::string whole;
   const std::string* body = &c.req.body;
   auto read_whole = [&]() -> bool {
-    if (!c.body_reader) return true;
+    if (!c.body_reader || c.body_read) return true;  // in req.body, or read already
     whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
     if (!(*c.body_reader)([&](const char* data, size_t n) {
           whole.append(data, n);
