@@ -387,18 +387,19 @@ int Api::Impl::Expect100(const Request& req, Response& res) {
   }
 }
 
+bool Api::Impl::FindBodyRoute(const Request& req, Response& res, Match& m) const {
+  ApiError e;
+  if (FindRoute(req, m, e, &res) && !m.is_static && m.info->body) return true;
+  if (e.status == 0 || e.status == 204) e = Err(405, codes::kMethodNotAllowed, "not allowed here");
+  e.close = true;
+  SendError(res, e);
+  return false;
+}
+
 void Api::Impl::BodyRoute(const Request& req, Response& res) {
   try {
-    ApiError e;
     Match m{nullptr, nullptr, Call{req, {}, {}}, false, {}};
-    if (!FindRoute(req, m, e, &res) || m.is_static || !m.info->body) {
-      if (e.status == 0 || e.status == 204)
-        e = Err(405, codes::kMethodNotAllowed, "not allowed here");
-      e.close = true;
-      SendError(res, e);
-      return;
-    }
-    Run(m, req, res);
+    if (FindBodyRoute(req, res, m)) Run(m, req, res);
   } catch (...) {
     Fail(res);
   }
@@ -407,15 +408,8 @@ void Api::Impl::BodyRoute(const Request& req, Response& res) {
 void Api::Impl::StreamedBodyRoute(const Request& req, Response& res,
                                   const httplib::ContentReader& reader) {
   try {
-    ApiError e;
     Match m{nullptr, nullptr, Call{req, {}, {}}, false, {}};
-    if (!FindRoute(req, m, e, &res) || m.is_static || !m.info->body) {
-      if (e.status == 0 || e.status == 204)
-        e = Err(405, codes::kMethodNotAllowed, "not allowed here");
-      e.close = true;
-      SendError(res, e);
-      return;
-    }
+    if (!FindBodyRoute(req, res, m)) return;
     Call call{req, m.call.params, m.call.query, &reader};
     (this->*(m.handler))(call, res);
     if (call.body_read) return;

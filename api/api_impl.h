@@ -88,6 +88,9 @@ struct Api::Impl {
   int Expect100(const Request& req, Response& res);
   // A request whose body httplib has read (PreRoute let it through).
   void BodyRoute(const Request& req, Response& res);
+  // The route of a request with a body into `m`; false after answering 405 (or the route's
+  // error), the connection to be closed.
+  bool FindBodyRoute(const Request& req, Response& res, Match& m) const;
   // A request whose body is read by its handler as it arrives (`reader`; see Install).
   void StreamedBodyRoute(const Request& req, Response& res, const httplib::ContentReader& reader);
   // Answers 500 (an exception escaped a handler).

@@ -484,6 +484,21 @@ TEST_P(AnyStoreTest, ListFiltersAndOrder) {
   }
 }
 
+// Every page of a sorted or filtered list, following its cursors; the ids in order.
+std::vector<std::string> AllPages(Store& s, JobFilter f) {
+  std::vector<std::string> ids;
+  for (int pages = 0; pages < 100; ++pages) {
+    auto page = s.ListJobs(f);
+    EXPECT_TRUE(page.ok()) << page.status().ToString();
+    if (!page.ok()) break;
+    for (const JobRecord& j : page->jobs) ids.push_back(j.id);
+    if (page->next_cursor.empty()) break;
+    EXPECT_EQ(page->jobs.size(), static_cast<size_t>(f.limit));
+    f.cursor = page->next_cursor;
+  }
+  return ids;
+}
+
 // Jobs of the sort and search test: kinds, specs and a metric "score" (kNone: not reported).
 constexpr double kNone = 12345.0;
 
@@ -514,20 +529,7 @@ TEST_P(AnyStoreTest, SortsByAMetricOverEveryPageAndSearchesByConditions) {
     o.metrics["index"] = static_cast<double>(i);
     ASSERT_TRUE(s->CompleteJob(c.id, c.attempt, o).ok());
   }
-  // Every page of a sorted list, three at a time.
-  auto all_pages = [&](JobFilter f) {
-    std::vector<std::string> ids;
-    for (int pages = 0; pages < 100; ++pages) {
-      auto page = s->ListJobs(f);
-      EXPECT_TRUE(page.ok()) << page.status().ToString();
-      if (!page.ok()) break;
-      for (const JobRecord& j : page->jobs) ids.push_back(j.id);
-      if (page->next_cursor.empty()) break;
-      EXPECT_EQ(page->jobs.size(), static_cast<size_t>(f.limit));
-      f.cursor = page->next_cursor;
-    }
-    return ids;
-  };
+  auto all_pages = [&](const JobFilter& f) { return AllPages(*s, f); };
   // Expected: valued jobs by value (ties by id), then those without one or with NaN, by id.
   auto expected = [&](bool ascending, const std::function<bool(size_t)>& keep) {
     std::vector<size_t> idx;
@@ -726,18 +728,7 @@ TEST_P(AnyStoreTest, SortsByAJobFieldOverEveryPage) {
   ASSERT_TRUE(s->RequestCancel(jobs[2].id).ok());
   ASSERT_TRUE(s->RequestCancel(jobs[5].id).ok());
   for (JobRecord& j : jobs) j = *s->GetJob(j.id);
-  auto all_pages = [&](JobFilter f) {
-    std::vector<std::string> ids;
-    for (int pages = 0; pages < 100; ++pages) {
-      auto page = s->ListJobs(f);
-      EXPECT_TRUE(page.ok()) << page.status().ToString();
-      if (!page.ok()) break;
-      for (const JobRecord& j : page->jobs) ids.push_back(j.id);
-      if (page->next_cursor.empty()) break;
-      f.cursor = page->next_cursor;
-    }
-    return ids;
-  };
+  auto all_pages = [&](const JobFilter& f) { return AllPages(*s, f); };
   for (const std::string field : {"name", "type", "status", "created_at"}) {
     auto key = [&](const JobRecord& j) -> std::string {
       if (field == "name") return j.name;
