@@ -614,25 +614,19 @@ bool CsvDatasetReader::Line(std::string_view text) {
   }
   if (!ParseCsvRow(cells_, n_cells, columns_.size(), line_, row_, e)) return Failed(e);
   const size_t nc = columns_.size();
-  if (cap_ == 0) {
+  if (cap_ == 0)
     first_.insert(first_.end(), row_.begin(), row_.end());
-    if (rows_ + 1 == kSampleRows && body_bytes_ > 0) {
-      ++rows_;
-      Size();
-      if (t_col_ >= 0) row_lines_.push_back(line_);
-      return true;
-    }
-  } else if (rows_ < cap_) {
+  else if (rows_ < cap_)
     for (size_t c = 0; c < nc; ++c) data_[c * cap_ + rows_] = row_[c];
-  } else {
+  else
     for (size_t c = 0; c < nc; ++c) overflow_[c].push_back(row_[c]);
-  }
   ++rows_;
   if (t_col_ >= 0) row_lines_.push_back(line_);
+  if (cap_ == 0 && rows_ == kSampleRows && body_bytes_ > 0) Size(Estimate());
   return true;
 }
 
-void CsvDatasetReader::Size() {
+size_t CsvDatasetReader::Estimate() const {
   const size_t nc = columns_.size();
   // Rows still to come at the sampled rows' mean size, 15 % spare; never more values than the
   // body has bytes (a value takes at least two: a digit and a separator).
@@ -641,7 +635,12 @@ void CsvDatasetReader::Size() {
   const double per_row = static_cast<double>(sampled) / static_cast<double>(rows_);
   size_t est = rows_ + static_cast<size_t>(1.15 * static_cast<double>(left) / per_row) + 16;
   est = std::min(est, std::max(rows_, body_bytes_ / (2 * nc) + 1));
-  cap_ = std::max(est, rows_);
+  return std::max(est, rows_);
+}
+
+void CsvDatasetReader::Size(size_t cap) {
+  const size_t nc = columns_.size();
+  cap_ = cap;
   data_.assign(nc * cap_, 0.0);
   for (size_t r = 0; r < rows_; ++r)
     for (size_t c = 0; c < nc; ++c) data_[c * cap_ + r] = first_[r * nc + c];
@@ -666,14 +665,7 @@ DatasetParse CsvDatasetReader::Finish() {
     return Fail(DatasetError("the CSV is empty; it needs a header row such as t,u,y"));
   if (rows_ == 0) return Fail(DatasetError("the CSV has a header but no rows of data"));
   const size_t nc = columns_.size();
-  if (cap_ == 0) {  // fewer rows than the sample, or no size given: exactly what was read
-    body_bytes_ = 0;
-    cap_ = rows_;
-    data_.assign(nc * cap_, 0.0);
-    for (size_t r = 0; r < rows_; ++r)
-      for (size_t c = 0; c < nc; ++c) data_[c * cap_ + r] = first_[r * nc + c];
-    std::vector<double>().swap(first_);
-  }
+  if (cap_ == 0) Size(rows_);  // fewer rows than the sample, or no size given: what was read
   if (rows_ <= cap_) {
     // Each column moves down to its place (rows_ apart); the spare tail stays capacity.
     for (size_t c = 1; c < nc; ++c)

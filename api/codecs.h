@@ -107,7 +107,8 @@ class CsvDatasetReader {
   long t_col_ = -1;
   size_t rows_ = 0;
   std::vector<std::string> columns_;
-  void Size();  // sizes data_ from the rows so far and moves them in (cap_ > 0 after)
+  size_t Estimate() const;  // rows per column to size data_ for, from the rows so far
+  void Size(size_t cap);    // sizes data_ for `cap` rows and moves the rows so far in
   size_t body_bytes_;
   size_t consumed_ = 0;        // body bytes of the lines read so far
   size_t header_bytes_ = 0;    // ... up to the header's end
