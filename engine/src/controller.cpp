@@ -41,6 +41,31 @@ void FillWindows(const ControllerTrajectory& t, int k0, int L, int preview,
   }
 }
 
+// Every trajectory's preview windows over [k0(t), k0(t) + L(t)), whitened, held between
+// evaluations (they depend on the reference alone) while they take at most kWindowCacheBytes;
+// beyond that each evaluation fills them again into one scratch matrix.
+constexpr size_t kWindowCacheBytes = size_t{64} << 20;
+
+// Fills `cached` with trajectory t's windows over span(t) = (k0, L) for every t, or leaves it
+// empty when they would take more than kWindowCacheBytes.
+template <typename Span>
+void CacheWindows(const std::vector<ControllerTrajectory>& set, int preview,
+                  const Eigen::MatrixXd& transform, const Eigen::VectorXd& offset, Span span,
+                  std::vector<Eigen::MatrixXd>& cached) {
+  size_t bytes = 0;
+  for (const ControllerTrajectory& t : set)
+    bytes += static_cast<size_t>(preview + 1) * static_cast<size_t>(std::max(0, span(t).second)) *
+             sizeof(double);
+  cached.clear();
+  if (bytes > kWindowCacheBytes) return;
+  cached.resize(set.size());
+  for (size_t i = 0; i < set.size(); ++i) {
+    const auto [k0, L] = span(set[i]);
+    cached[i].resize(preview + 1, std::max(L, 0));
+    if (L > 0) FillWindows(set[i], k0, L, preview, transform, offset, cached[i]);
+  }
+}
+
 // The tracking term of one trajectory: returns the sum of e^2 (1 + q e^2) over the samples past
 // the washout (e = yhat - r, scaled) and writes its derivative, times 2 weight norm, into dy.
 double TrackingTerm(const ControllerTrajectory& t, const std::vector<double>& yhat, double q,
@@ -350,11 +375,17 @@ ControllerObjective::ControllerObjective(const TrainingModel& model, const Contr
   yhat_.resize(static_cast<size_t>(longest));
   dy_.resize(static_cast<size_t>(longest));
   du_.resize(static_cast<size_t>(longest));
+  CacheWindows(
+      set_, shape_.preview, transform_, offset_,
+      [](const ControllerTrajectory& t) { return std::pair<int, int>(0, t.length); }, windows_);
 }
 
 void ControllerObjective::SetInputTransform(Eigen::MatrixXd transform, Eigen::VectorXd offset) {
   transform_ = std::move(transform);
   offset_ = std::move(offset);
+  CacheWindows(
+      set_, shape_.preview, transform_, offset_,
+      [](const ControllerTrajectory& t) { return std::pair<int, int>(0, t.length); }, windows_);
 }
 
 void ControllerObjective::Predict(const Eigen::VectorXd& theta, size_t i, std::vector<double>& u,
@@ -390,9 +421,11 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
   const double q = o_.emphasis / (o_.emphasis_knee * o_.emphasis_knee);
   for (const ControllerTrajectory& t : set_) {
     const int L = t.length;
-    // Controller forward over the trajectory (columns of S_: preview windows).
-    FillWindows(t, 0, L, shape_.preview, transform_, offset_, S_);
-    G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
+    // Controller forward over the trajectory (columns of S: preview windows).
+    if (windows_.empty()) FillWindows(t, 0, L, shape_.preview, transform_, offset_, S_);
+    const Eigen::MatrixXd& S =
+        windows_.empty() ? S_ : windows_[static_cast<size_t>(&t - set_.data())];
+    G_.leftCols(L).noalias() = c.Wh * S.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
     clamped_.assign(static_cast<size_t>(L), 0);
@@ -433,7 +466,7 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     for (int k = 0; k < L; ++k)
       DA_.col(k) = (c.Wo.row(0).transpose() * du_[static_cast<size_t>(k)]).array() *
                    (1.0 - G_.col(k).array().square());
-    gc.Wh.noalias() += DA_.leftCols(L) * S_.leftCols(L).transpose();
+    gc.Wh.noalias() += DA_.leftCols(L) * S.leftCols(L).transpose();
     gc.bh += DA_.leftCols(L).rowwise().sum();
   }
   f = err * err_norm_ + o_.lambda3 * smooth * du_norm_ + o_.lambda_u * corr * err_norm_ +
@@ -532,6 +565,13 @@ DistillObjective::DistillObjective(const ControllerModel& shape,
   S_.resize(s.inputs, longest);
   G_.resize(s.hidden, longest);
   DA_.resize(s.hidden, longest);
+  const int judged_tail = tail_;
+  CacheWindows(
+      set_, shape_.preview, transform_, offset_,
+      [judged_tail](const ControllerTrajectory& t) {
+        return std::pair<int, int>(t.washout, std::max(0, t.length - judged_tail - t.washout));
+      },
+      windows_);
 }
 
 bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) {
@@ -546,8 +586,9 @@ bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
     const int k0 = t.washout;
     const int L = std::max(0, t.length - tail_ - k0);  // columns: samples k0 .. k0 + L
     if (L == 0) continue;
-    FillWindows(t, k0, L, shape_.preview, transform_, offset_, S_);
-    G_.leftCols(L).noalias() = c.Wh * S_.leftCols(L);
+    if (windows_.empty()) FillWindows(t, k0, L, shape_.preview, transform_, offset_, S_);
+    const Eigen::MatrixXd& S = windows_.empty() ? S_ : windows_[i];
+    G_.leftCols(L).noalias() = c.Wh * S.leftCols(L);
     G_.leftCols(L).colwise() += c.bh;
     for (int k = 0; k < L; ++k) fastmath::TanhInPlace(G_.col(k).data(), s.hidden);
     dout.resize(L);
@@ -562,7 +603,7 @@ bool DistillObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::
     gc.bo[0] += dout.sum();
     for (int k = 0; k < L; ++k)
       DA_.col(k) = (c.Wo.row(0).transpose() * dout[k]).array() * (1.0 - G_.col(k).array().square());
-    gc.Wh.noalias() += DA_.leftCols(L) * S_.leftCols(L).transpose();
+    gc.Wh.noalias() += DA_.leftCols(L) * S.leftCols(L).transpose();
     gc.bh += DA_.leftCols(L).rowwise().sum();
   }
   f = err * norm_ + lambda2_ * theta.squaredNorm();

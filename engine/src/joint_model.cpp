@@ -124,10 +124,28 @@ Coefs Decode(const Layout& L, const double* theta, double h) {
 struct DeadZone {
   double D, dg, db, ds;
 };
+// Softplus(x) and Sigmoid(x) from one exp: the softplus is the same double as Softplus's, the
+// sigmoid t / (1 + t) within an ulp or two of Sigmoid's 1 / (1 + exp(-x)).
+inline void SoftplusSigmoid(double x, double& sp, double& sg) {
+  if (x > 30.0) {
+    sp = x;
+    sg = Sigmoid(x);
+    return;
+  }
+  if (x < -37.0) {
+    sp = x < -745.2 ? 0.0 : std::exp(x);
+    sg = sp;  // 1 / (1 + exp(-x)) rounds to exp(x) here
+    return;
+  }
+  const double t = std::exp(x);
+  sp = std::log1p(t);
+  sg = t / (1.0 + t);
+}
 inline DeadZone Dz(double g, double b, double s) {
   const double a1 = (g - b) / s, a2 = (-g - b) / s;
-  const double L1 = Softplus(a1), L2 = Softplus(a2);
-  const double s1 = Sigmoid(a1), s2 = Sigmoid(a2);
+  double L1, L2, s1, s2;
+  SoftplusSigmoid(a1, L1, s1);
+  SoftplusSigmoid(a2, L2, s2);
   return {0.5 * s * (L1 - L2), 0.5 * (s1 + s2), 0.5 * (s2 - s1),
           0.5 * (L1 - L2 - a1 * s1 + a2 * s2)};
 }
@@ -157,7 +175,8 @@ inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
 constexpr int kKeep = 5;
 
 // Rhs, keeping the stage's dead zone and friction tanh in keep[0..kKeep).
-inline void RhsKeep(int nd, const Coefs& c, const double* x, double u, double* dx, double* keep) {
+template <int nd>
+inline void RhsKeep(const Coefs& c, const double* x, double u, double* dx, double* keep) {
   const double* a = c.a;
   const int Q = nd, W = nd + 1;
   const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
@@ -182,8 +201,9 @@ inline void RhsKeep(int nd, const Coefs& c, const double* x, double u, double* d
 
 // Vector-Jacobian product: given cb = dL/d(dx), adds dL/dx to xb, returns dL/du, adds dL/d(phys
 // coefficient) to pb. `kept`: the stage's values from RhsKeep (null: computed here).
-inline double RhsVjp(int nd, const Coefs& c, const double* x, double u, const double* cb,
-                     double* xb, double* pb, const double* kept = nullptr) {
+template <int nd>
+inline double RhsVjp(const Coefs& c, const double* x, double u, const double* cb, double* xb,
+                     double* pb, const double* kept) {
   const double* a = c.a;
   const int Q = nd, W = nd + 1;
   const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
@@ -439,56 +459,60 @@ void JointRollout::Derivative(const double* theta, const double* x, double u, do
   Rhs(nd_, DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_), x, u, dx);
 }
 
-bool JointRollout::Forward(const double* theta, const double* x0, const double* u, int n,
-                           double* yhat) {
-  const Coefs c = DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_);
+template <int kNd>
+bool JointRollout::ForwardImpl(const double* theta, const double* x0, const double* u, int n,
+                               double* yhat) {
+  constexpr int ND = kNd, NX = kNd + 2;
+  const Coefs c = DecodeFor(ND, gravity_, theta, h_, g_angle_, offset_);
   n_ = n;
-  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
+  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(NX);
   stages_.resize(static_cast<size_t>(std::max(n - 1, 0)) * per_step);
   const size_t keep_per_step = static_cast<size_t>(m_) * 4 * kKeep;
   keep_.resize(static_cast<size_t>(std::max(n - 1, 0)) * keep_per_step);
   u_.assign(u, u + n);
   double x[5], k1[5], k2[5], k3[5], k4[5];
-  std::copy(x0, x0 + nx_, x);
+  std::copy(x0, x0 + NX, x);
   bool finite = true;
   const double h = h_;
   for (int k = 0; k < n; ++k) {
-    yhat[k] = x[nd_];
+    yhat[k] = x[ND];
     if (k + 1 == n) break;
     double* st = stages_.data() + static_cast<size_t>(k) * per_step;
     double* kp = keep_.data() + static_cast<size_t>(k) * keep_per_step;
-    for (int j = 0; j < m_; ++j, st += 4 * nx_, kp += 4 * kKeep) {
+    for (int j = 0; j < m_; ++j, st += 4 * NX, kp += 4 * kKeep) {
       double* s1 = st;
-      double* s2 = st + nx_;
-      double* s3 = st + 2 * nx_;
-      double* s4 = st + 3 * nx_;
-      std::copy(x, x + nx_, s1);
-      RhsKeep(nd_, c, s1, u[k], k1, kp);
-      for (int i = 0; i < nx_; ++i) s2[i] = x[i] + 0.5 * h * k1[i];
-      RhsKeep(nd_, c, s2, u[k], k2, kp + kKeep);
-      for (int i = 0; i < nx_; ++i) s3[i] = x[i] + 0.5 * h * k2[i];
-      RhsKeep(nd_, c, s3, u[k], k3, kp + 2 * kKeep);
-      for (int i = 0; i < nx_; ++i) s4[i] = x[i] + h * k3[i];
-      RhsKeep(nd_, c, s4, u[k], k4, kp + 3 * kKeep);
-      for (int i = 0; i < nx_; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+      double* s2 = st + NX;
+      double* s3 = st + 2 * NX;
+      double* s4 = st + 3 * NX;
+      std::copy(x, x + NX, s1);
+      RhsKeep<kNd>(c, s1, u[k], k1, kp);
+      for (int i = 0; i < NX; ++i) s2[i] = x[i] + 0.5 * h * k1[i];
+      RhsKeep<kNd>(c, s2, u[k], k2, kp + kKeep);
+      for (int i = 0; i < NX; ++i) s3[i] = x[i] + 0.5 * h * k2[i];
+      RhsKeep<kNd>(c, s3, u[k], k3, kp + 2 * kKeep);
+      for (int i = 0; i < NX; ++i) s4[i] = x[i] + h * k3[i];
+      RhsKeep<kNd>(c, s4, u[k], k4, kp + 3 * kKeep);
+      for (int i = 0; i < NX; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
-    if (!std::isfinite(x[nd_]) || !std::isfinite(x[nd_ + 1])) finite = false;
+    if (!std::isfinite(x[ND]) || !std::isfinite(x[ND + 1])) finite = false;
   }
   return finite;
 }
 
-void JointRollout::Backward(const double* theta, const double* dy, double* grad, double* dx0,
-                            double* du) {
-  const Layout L(nd_, gravity_);
-  const Coefs c = DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_);
-  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(nx_);
+template <int kNd>
+void JointRollout::BackwardImpl(const double* theta, const double* dy, double* grad, double* dx0,
+                                double* du) {
+  constexpr int ND = kNd, NX = kNd + 2;
+  const Layout L(ND, gravity_);
+  const Coefs c = DecodeFor(ND, gravity_, theta, h_, g_angle_, offset_);
+  const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(NX);
   double lam[5] = {0, 0, 0, 0, 0};
   double pb[kPhys] = {};
   double dk1[5], dk2[5], dk3[5], dk4[5], xb[5];
   const double h = h_;
   if (du && n_ > 0) du[n_ - 1] = 0.0;  // the last input reaches no output
   for (int k = n_ - 1; k >= 0; --k) {
-    lam[nd_] += dy[k];
+    lam[ND] += dy[k];
     if (k == 0) break;
     // lam is dL/dx_k; step k-1 maps x_{k-1} to x_k through m_ substeps, input u_{k-1}.
     const int s = k - 1;
@@ -497,41 +521,54 @@ void JointRollout::Backward(const double* theta, const double* dy, double* grad,
     const double* st0 = stages_.data() + static_cast<size_t>(s) * per_step;
     const double* kp0 = keep_.data() + static_cast<size_t>(s) * static_cast<size_t>(m_) * 4 * kKeep;
     for (int j = m_ - 1; j >= 0; --j) {
-      const double* st = st0 + static_cast<size_t>(j) * 4 * static_cast<size_t>(nx_);
+      const double* st = st0 + static_cast<size_t>(j) * 4 * static_cast<size_t>(NX);
       const double* kp = kp0 + static_cast<size_t>(j) * 4 * kKeep;
-      for (int i = 0; i < nx_; ++i) {
+      for (int i = 0; i < NX; ++i) {
         dk1[i] = h / 6.0 * lam[i];
         dk2[i] = h / 3.0 * lam[i];
         dk3[i] = h / 3.0 * lam[i];
         dk4[i] = h / 6.0 * lam[i];
       }
       // lam stays as the direct term dx += lam.
-      std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + 3 * nx_, uk, dk4, xb, pb, kp + 3 * kKeep);
-      for (int i = 0; i < nx_; ++i) {
+      std::fill(xb, xb + NX, 0.0);
+      ub += RhsVjp<kNd>(c, st + 3 * NX, uk, dk4, xb, pb, kp + 3 * kKeep);
+      for (int i = 0; i < NX; ++i) {
         lam[i] += xb[i];
         dk3[i] += h * xb[i];
       }
-      std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + 2 * nx_, uk, dk3, xb, pb, kp + 2 * kKeep);
-      for (int i = 0; i < nx_; ++i) {
+      std::fill(xb, xb + NX, 0.0);
+      ub += RhsVjp<kNd>(c, st + 2 * NX, uk, dk3, xb, pb, kp + 2 * kKeep);
+      for (int i = 0; i < NX; ++i) {
         lam[i] += xb[i];
         dk2[i] += 0.5 * h * xb[i];
       }
-      std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st + nx_, uk, dk2, xb, pb, kp + kKeep);
-      for (int i = 0; i < nx_; ++i) {
+      std::fill(xb, xb + NX, 0.0);
+      ub += RhsVjp<kNd>(c, st + NX, uk, dk2, xb, pb, kp + kKeep);
+      for (int i = 0; i < NX; ++i) {
         lam[i] += xb[i];
         dk1[i] += 0.5 * h * xb[i];
       }
-      std::fill(xb, xb + nx_, 0.0);
-      ub += RhsVjp(nd_, c, st, uk, dk1, xb, pb, kp);
-      for (int i = 0; i < nx_; ++i) lam[i] += xb[i];
+      std::fill(xb, xb + NX, 0.0);
+      ub += RhsVjp<kNd>(c, st, uk, dk1, xb, pb, kp);
+      for (int i = 0; i < NX; ++i) lam[i] += xb[i];
     }
     if (du) du[s] = ub;
   }
-  if (dx0) std::copy(lam, lam + nx_, dx0);
+  if (dx0) std::copy(lam, lam + NX, dx0);
   if (grad) ChainToRaw(L, c, pb, h, grad);
+}
+
+bool JointRollout::Forward(const double* theta, const double* x0, const double* u, int n,
+                           double* yhat) {
+  return nd_ == 3 ? ForwardImpl<3>(theta, x0, u, n, yhat) : ForwardImpl<2>(theta, x0, u, n, yhat);
+}
+
+void JointRollout::Backward(const double* theta, const double* dy, double* grad, double* dx0,
+                            double* du) {
+  if (nd_ == 3)
+    BackwardImpl<3>(theta, dy, grad, dx0, du);
+  else
+    BackwardImpl<2>(theta, dy, grad, dx0, du);
 }
 
 // ---------------------------------------------------------------------------------------------

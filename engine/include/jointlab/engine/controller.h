@@ -200,6 +200,8 @@ class ControllerObjective : public Objective {
   double max_out_ = 0.0;  // scaled bound of the correction (0 = none): clamped, gradient 0 there
   Eigen::MatrixXd transform_;  // empty: the raw preview window
   Eigen::VectorXd offset_;
+  std::vector<Eigen::MatrixXd> windows_;  // each trajectory's (whitened) preview windows, or
+                                          // empty: filled into S_ at each evaluation
   // Per-trajectory scratch.
   Eigen::MatrixXd S_, G_, DA_;
   std::vector<double> u_, yhat_, dy_, du_;
@@ -289,6 +291,7 @@ class DistillObjective : public Objective {
   Eigen::MatrixXd transform_;
   Eigen::VectorXd offset_;
   double norm_ = 1.0;
+  std::vector<Eigen::MatrixXd> windows_;  // as ControllerObjective's
   Eigen::MatrixXd S_, G_, DA_;
 };
 

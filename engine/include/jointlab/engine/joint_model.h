@@ -111,6 +111,10 @@ class JointRollout {
   void Derivative(const double* theta, const double* x, double u, double* dx) const;
 
  private:
+  template <int kNd>
+  bool ForwardImpl(const double* theta, const double* x0, const double* u, int n, double* yhat);
+  template <int kNd>
+  void BackwardImpl(const double* theta, const double* dy, double* grad, double* dx0, double* du);
   int nd_, nx_, m_;
   double h_;
   bool gravity_ = false;
