@@ -123,6 +123,64 @@ class CsvDatasetReader {
 
 DatasetParse ParseDatasetCsv(std::string_view body, const std::string& name, double dt);
 
+/// The same documents as ParseDatasetJson, for a body that arrives in pieces: Feed() each piece
+/// in order, then Finish(). It holds the numbers read so far, one token (a string is refused past
+/// kMaxStringBytes) and the open containers (at most three deep in a dataset), never the body or
+/// a document tree. Columns keep the document's order; a syntax error names its line and column
+/// (400 invalid_json), a duplicate key is refused as ParseJsonText refuses it.
+class JsonDatasetReader {
+ public:
+  static constexpr size_t kMaxStringBytes = 4096;  ///< a key or a string value
+  explicit JsonDatasetReader(std::string name);
+  /// The next bytes of the body. False once the document is refused; Finish() then says why.
+  bool Feed(std::string_view bytes);
+  /// The dataset, or the first error.
+  DatasetParse Finish();
+
+ private:
+  enum class Lex { kSpace, kString, kNumber, kLiteral };
+  enum class Expect { kValue, kValueOrEnd, kKeyOrEnd, kKey, kColon, kCommaOrEnd, kNothing };
+  struct Open {
+    bool object = false;
+    size_t index = 0;  // elements completed so far (arrays)
+  };
+  bool Byte(char c);                        // the lexer
+  bool StringDone();                        // a key or a string value is complete
+  bool ScalarDone(Lex kind);                // a number or a literal is complete
+  bool Structural(char c);                  // { } [ ] : ,
+  bool BeginValue(char c);                  // may a value starting with c stand here?
+  bool ValueDone(const nlohmann::json& v);  // a scalar value is complete
+  bool AfterValue();
+  bool SetKey(std::string key);  // a key of the top-level object
+  bool Syntax(const std::string& what);
+  bool Refuse(ApiError e);
+  std::string Path() const;  // the field of the value being read, as ParseDatasetJson names it
+  std::string name_;
+  bool failed_ = false;
+  ApiError error_;
+  int line_ = 1, column_ = 0;
+  bool bom_checked_ = false;
+  std::string pending_;  // the first bytes, until a byte order mark is ruled out
+  Lex lex_ = Lex::kSpace;
+  Expect expect_ = Expect::kValue;
+  std::string token_;
+  bool escape_ = false;
+  bool reading_key_ = false;
+  int unicode_left_ = 0;  // hex digits of a \u escape still to come
+  uint32_t unicode_ = 0, high_surrogate_ = 0;
+  std::vector<Open> open_;
+  std::string key_;  // the top-level key whose value is being read
+  std::vector<std::string> top_keys_;
+  bool done_ = false;  // the top-level object has closed
+  // The dataset so far.
+  std::string unit_name_ = "rad";
+  double dt_ = 0;
+  bool tabular_ = false;          // {"columns", "data"}
+  std::string first_column_key_;  // the first column given under its own key
+  std::vector<std::string> columns_;
+  std::vector<std::vector<double>> cols_;
+};
+
 /// Parses a JSON upload, either {"name", "dt", "columns": [...], "data": [[col0], ...]} or
 /// {"name", "dt", "u": [...], "y": [...], ...} (every other key a column). `dt` may be left
 /// out when a `t` column gives it.

@@ -3,6 +3,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <optional>
 #include <set>
 
 #include "codecs.h"
@@ -236,40 +237,26 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
       return;
     }
   }
-  // The body: a CSV is parsed as it arrives when the server hands it over in pieces; a JSON
-  // document or a MAT file is read whole (each reader needs all of it).
-  std::string whole;
-  const std::string* body = &c.req.body;
-  auto read_whole = [&]() -> bool {
-    if (!c.body_reader || c.body_read) return true;  // in req.body, or read already
-    whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
-    if (!(*c.body_reader)([&](const char* data, size_t n) {
-          whole.append(data, n);
-          return true;
-        }))
-      return false;
-    c.body_read = true;
-    body = &whole;
-    return true;
-  };
+  // The body: a CSV or a JSON document is parsed as it arrives (in pieces when the server hands
+  // it over so); a MAT file is read whole (its reader needs all of it).
   const bool json_type =
       mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0);
-  bool is_json = format == "json" || (format.empty() && json_type);
-  if (!is_json && !is_mat && format.empty() && mt != "text/csv") {
-    // No type says which: a body that starts with '{' is JSON.
-    if (!read_whole()) {
-      SendError(res, BodyUnread());
-      return;
-    }
-    const size_t first = body->find_first_not_of(" \t\r\n");
-    is_json = first != std::string::npos && (*body)[first] == '{';
-  }
   DatasetParse p;
-  if ((is_mat || is_json) && !read_whole()) {
-    SendError(res, BodyUnread());
-    return;
-  }
   if (is_mat) {
+    std::string whole;
+    const std::string* body = &c.req.body;
+    if (c.body_reader && !c.body_read) {
+      whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
+      if (!(*c.body_reader)([&](const char* data, size_t n) {
+            whole.append(data, n);
+            return true;
+          })) {
+        SendError(res, BodyUnread());
+        return;
+      }
+      c.body_read = true;
+      body = &whole;
+    }
     ImportSlot slot(mat_imports, opts.max_mat_imports);
     if (!slot.held()) {
       SendError(res, Err(503, codes::kUnavailable,
@@ -287,29 +274,39 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
             : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
     p = ParseMatUpload(c.query, *body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes,
                        child);
-  } else if (is_json) {
-    auto doc = server::ParseJsonText(*body, 16);
-    if (!doc.ok()) {
-      SendError(res, Err(400, codes::kInvalidJson, doc.status().message()));
-      return;
+  } else {
+    // Which reader: the format, else the Content-Type (the route takes no other for a body
+    // that is not a MAT file).
+    const bool as_json = format == "json" || (format.empty() && json_type);
+    const size_t length = static_cast<size_t>(std::max<long long>(0, ContentLength(c.req)));
+    std::optional<CsvDatasetReader> csv;
+    std::optional<JsonDatasetReader> js;
+    if (as_json)
+      js.emplace(name);
+    else
+      csv.emplace(name, dt, length);
+    auto feed = [&](std::string_view piece) {
+      return as_json ? js->Feed(piece) : csv->Feed(piece);
+    };
+    bool all = true;
+    if (c.body_reader && !c.body_read) {
+      // Reading stops at the first refusal; the rest of the body is left to the lingering close.
+      all = (*c.body_reader)(
+          [&](const char* data, size_t n) { return feed(std::string_view(data, n)); });
+      if (all) c.body_read = true;
+    } else {
+      feed(c.req.body);
     }
-    p = ParseDatasetJson(*doc, name);
-    if (p.ok && dt > 0) p.dataset.dt = dt;
-  } else if (c.body_reader && !c.body_read) {
-    CsvDatasetReader csv(name, dt,
-                         static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
-    // Reading stops at the first refusal; the rest of the body is left to the lingering close.
-    const bool all = (*c.body_reader)(
-        [&](const char* data, size_t n) { return csv.Feed(std::string_view(data, n)); });
-    p = csv.Finish();
-    if (all) {
-      c.body_read = true;
-    } else if (p.ok) {
+    if (as_json) {
+      p = js->Finish();
+      if (p.ok && dt > 0) p.dataset.dt = dt;
+    } else {
+      p = csv->Finish();
+    }
+    if (!all && p.ok) {
       SendError(res, BodyUnread());
       return;
     }
-  } else {
-    p = ParseDatasetCsv(*body, name, dt);
   }
   if (!p.ok) {
     SendError(res, p.error);

@@ -176,6 +176,124 @@ TEST(DatasetJsonTest, BothFormsAndTheirErrors) {
   EXPECT_FALSE(ParseDatasetJson(json::array(), "").ok);
 }
 
+// The streaming reader on `text`, fed in pieces of `piece` bytes (0: whole).
+DatasetParse ReadJsonInPieces(const std::string& text, size_t piece, const std::string& name = "") {
+  JsonDatasetReader r(name);
+  if (piece == 0) {
+    r.Feed(text);
+  } else {
+    for (size_t i = 0; i < text.size(); i += piece)
+      if (!r.Feed(std::string_view(text).substr(i, piece))) break;
+  }
+  return r.Finish();
+}
+
+// Column name -> samples, whatever the column order.
+std::map<std::string, std::vector<double>> ByColumn(const storage::Dataset& d) {
+  std::map<std::string, std::vector<double>> m;
+  for (size_t c = 0; c < d.columns.size(); ++c)
+    m[d.columns[c]].assign(d.data.begin() + static_cast<std::ptrdiff_t>(c * d.rows),
+                           d.data.begin() + static_cast<std::ptrdiff_t>((c + 1) * d.rows));
+  return m;
+}
+
+TEST(DatasetJsonTest, TheStreamingReaderGivesWhatTheDocumentGivesInAnyPieces) {
+  const std::vector<std::string> docs = {
+      R"({"dt": 0.01, "u": [1, 2.5, -3e-2], "y": [3, 4, 5]})",
+      "\xEF\xBB\xBF {\"name\":\"n \\u00e9\\ud83d\\ude00\\n\",\"columns\":[\"t\",\"u\"],"
+      "\"data\":[[0,0.5,1.0],[1,2,3]],\"unit\":\"deg\"}",
+      R"({"y": [1E+2, -0.0, 12345678901234567890123], "u": [0, 1e-400, 7], "dt": 2, "unit": "mm"})",
+      "{\n  \"t\": [0, 0.001, 0.002],\n  \"u\": [1, 2, 3]\n}\n",
+      R"({"dt": 1, "u": [1e-320, 4.9e-324, 2e-324, 1e-400, -1e-400, 2.2250738585072011e-308]})",
+  };
+  for (const std::string& text : docs) {
+    auto doc = server::ParseJsonText(text, 16);
+    ASSERT_TRUE(doc.ok()) << text;
+    const DatasetParse want = ParseDatasetJson(*doc, "x");
+    ASSERT_TRUE(want.ok) << want.error.message;
+    for (size_t piece : {size_t{0}, size_t{1}, size_t{2}, size_t{3}, size_t{7}}) {
+      const DatasetParse got = ReadJsonInPieces(text, piece, "x");
+      ASSERT_TRUE(got.ok) << got.error.message << " (pieces of " << piece << ")";
+      EXPECT_EQ(ByColumn(got.dataset), ByColumn(want.dataset)) << text;
+      EXPECT_EQ(got.dataset.name, want.dataset.name);
+      EXPECT_EQ(got.dataset.unit, want.dataset.unit);
+      EXPECT_DOUBLE_EQ(got.dataset.dt, want.dataset.dt);
+      EXPECT_EQ(got.dataset.rows, want.dataset.rows);
+    }
+  }
+  // The document's column order is kept (the tree sorts its keys).
+  EXPECT_EQ(ReadJsonInPieces(docs[0], 0).dataset.columns, (std::vector<std::string>{"u", "y"}));
+  EXPECT_EQ(ReadJsonInPieces(docs[2], 0).dataset.columns, (std::vector<std::string>{"y", "u"}));
+}
+
+TEST(DatasetJsonTest, TheStreamingReaderNamesTheFieldOrThePlace) {
+  struct Case {
+    std::string text, field, code, message;
+  };
+  const std::vector<Case> cases = {
+      {R"({"dt": 0.01, "u": [1, "x"]})", "u[1]", "invalid_dataset", "finite number"},
+      {R"({"dt": 0.01, "u": [1, [2]]})", "u[1]", "invalid_dataset", "finite number"},
+      {R"({"dt": 0.01, "u": [1, 1e999]})", "u[1]", "invalid_dataset", "finite number"},
+      {R"({"columns": ["u"], "data": [[1, null]]})", "data[0][1]", "invalid_dataset", "finite"},
+      {R"({"columns": ["u"], "data": [[1]], "extra": 1})", "extra", "invalid_dataset",
+       "not a field"},
+      {R"({"u": [1], "columns": ["u"], "data": [[1]]})", "u", "invalid_dataset", "not a field"},
+      {R"({"columns": ["u", "b c"], "data": [[1], [2]]})", "columns[1]", "invalid_dataset",
+       "letters"},
+      {R"({"columns": [], "data": []})", "columns", "invalid_dataset", "1..64"},
+      {R"({"data": {"u": 1}})", "data", "invalid_dataset", "array of columns"},
+      {R"({"u": [1, 2]})", "dt", "invalid_dataset", "required"},
+      {R"({"u": [1, 2], "dt": -1})", "dt", "invalid_dataset", "> 0"},
+      {R"({"u": [1, 2], "dt": [1]})", "dt", "invalid_dataset", "> 0"},
+      {R"({"u": [1, 2], "name": {"a": 1}})", "name", "invalid_dataset", "string"},
+      {R"({"u": 5, "dt": 1})", "u", "invalid_dataset", "array of numbers"},
+      {R"({"u": [1], "y": [1, 2], "dt": 1})", "y", "invalid_dataset", "samples"},
+      {R"([1, 2])", "", "invalid_dataset", "must be an object"},
+      {R"({"u": [1], "u": [2], "dt": 1})", "", "invalid_json", "duplicate key \"u\""},
+      {"{\"dt\": 1,\n \"u\": [1 2]}", "", "invalid_json", "line 2, column 10"},
+      {R"({"dt": 1, "u": [01]})", "", "invalid_json", "invalid number '01'"},
+      {R"({"dt": 1, "u": [1,]})", "", "invalid_json", "unexpected ']'"},
+      {R"({"dt": 1, "u": [1]} x)", "", "invalid_json", "after the end"},
+      {R"({"dt": 1, "u": [1])", "", "invalid_json", "unexpected end of input"},
+      {"{\"name\": \"a\x01\", \"u\": [1], \"dt\": 1}", "", "invalid_json", "control character"},
+      {"{\"name\": \"\xC3\x28\", \"u\": [1], \"dt\": 1}", "", "invalid_json", "UTF-8"},
+      {R"({"name": "\ud800", "u": [1], "dt": 1})", "", "invalid_json", "surrogate"},
+      {R"({"dt": tru, "u": [1]})", "", "invalid_json", "invalid literal"},
+      {"{\"name\": \"" + std::string(5000, 'a') + "\"}", "name", "invalid_dataset", "longer"},
+      {"", "", "invalid_json", "end of input"},
+  };
+  for (const Case& c : cases)
+    for (size_t piece : {size_t{0}, size_t{1}, size_t{5}}) {
+      const DatasetParse p = ReadJsonInPieces(c.text, piece);
+      EXPECT_FALSE(p.ok) << c.text;
+      EXPECT_EQ(p.error.status, 400) << c.text;
+      EXPECT_EQ(p.error.field, c.field) << c.text << ": " << p.error.message;
+      EXPECT_EQ(p.error.code, c.code) << c.text << ": " << p.error.message;
+      EXPECT_NE(p.error.message.find(c.message), std::string::npos)
+          << c.text << ": " << p.error.message;
+    }
+}
+
+TEST(DatasetJsonTest, TheStreamingReaderHoldsTheNumbersNotTheText) {
+  // 200 000 samples in 2 columns, fed in 64 KiB pieces: nothing of the text is kept, and a
+  // refusal stops the reading at once.
+  std::string text = "{\"dt\": 0.001, \"u\": [";
+  for (int k = 0; k < 200000; ++k) text += (k ? "," : "") + std::to_string(k * 1e-3);
+  text += "], \"y\": [";
+  for (int k = 0; k < 200000; ++k) text += (k ? "," : "") + std::to_string(-k * 1e-3);
+  text += "]}";
+  const DatasetParse p = ReadJsonInPieces(text, 65536);
+  ASSERT_TRUE(p.ok) << p.error.message;
+  EXPECT_EQ(p.dataset.rows, 200000);
+  EXPECT_DOUBLE_EQ(p.dataset.data[199999], 199.999);
+  EXPECT_DOUBLE_EQ(p.dataset.data[200000 + 199999], -199.999);
+  JsonDatasetReader r("");
+  EXPECT_TRUE(r.Feed("{\"dt\": 1, \"u\": [1, 2, "));
+  EXPECT_FALSE(r.Feed("\"three\", 4, 5]}"));
+  EXPECT_FALSE(r.Feed("6]}"));
+  EXPECT_EQ(r.Finish().error.field, "u[2]");
+}
+
 TEST(JobDocumentTest, SplicesTheResultDocumentIntoValidJson) {
   storage::JobRecord j;
   j.id = "01abc";

@@ -656,6 +656,66 @@ TEST(UploadMemoryTest, ACsvUploadIsParsedAsItArrivesNeverHeldWhole) {
   EXPECT_EQ(api->Get("/healthz").status, 200);
 }
 
+TEST(UploadMemoryTest, AJsonUploadIsParsedAsItArrivesNeverHeldWhole) {
+  TempDir dir;
+  auto server = Server::Start(dir.path());
+  ASSERT_TRUE(server);
+  auto api = std::make_unique<Api>(server->port());
+  // The same 2 million samples of 3 columns as a JSON document (about 60 MB): neither the text
+  // nor a document tree is held, so the peak grows by about the dataset's own size (a tree of
+  // 6 million numbers alone would take several times it).
+  const int rows = 2000000;
+  std::string text = "{\"name\": \"big json\", \"unit\": \"rad\"";
+  text.reserve(64u << 20);
+  char num[48];
+  for (const char* col : {"t", "u", "y"}) {
+    text += std::string(", \"") + col + "\": [";
+    for (int k = 0; k < rows; ++k) {
+      const double v = col[0] == 't'   ? k * 0.001
+                       : col[0] == 'u' ? std::sin(k * 1e-3)
+                                       : std::cos(k * 1e-3);
+      const int n =
+          std::snprintf(num, sizeof num, col[0] == 't' ? "%s%.3f" : "%s%.9f", k ? "," : "", v);
+      text.append(num, static_cast<size_t>(n));
+    }
+    text += "]";
+  }
+  text += "}";
+  const long before = PeakRssKb(server->pid());
+  Reply r = api->Post("/api/v1/datasets", text, "application/json");
+  ASSERT_EQ(r.status, 201) << r.body.substr(0, 300);
+  EXPECT_EQ(r.doc["rows"], rows);
+  EXPECT_EQ(r.doc["name"], "big json");
+  const long after = PeakRssKb(server->pid());
+  const long dataset_kb = static_cast<long>(3.0 * rows * sizeof(double) / 1024);
+  std::printf("# a %zu-byte JSON upload: server peak RSS %ld kB -> %ld kB (dataset %ld kB)\n",
+              text.size(), before, after, dataset_kb);
+  if (!kThreadSanitizer) {
+    EXPECT_LT(after - before, 2 * dataset_kb) << before << " kB -> " << after << " kB";
+  }
+  // A string half-way through u: refused naming the element, nothing stored.
+  std::string bad = text;
+  const size_t u_at = bad.find("\"u\": [");
+  size_t comma = u_at;
+  for (int k = 0; k < rows / 2; ++k) comma = bad.find(',', comma + 1);
+  bad.insert(comma + 1, "\"x\",");
+  Reply b = api->Post("/api/v1/datasets", bad, "application/json");
+  EXPECT_EQ(b.status, 400) << b.body.substr(0, 300);
+  EXPECT_EQ(b.doc["error"]["field"], "u[" + std::to_string(rows / 2) + "]")
+      << b.body.substr(0, 300);
+  // A syntax error says where.
+  Reply s = api->Post("/api/v1/datasets", "{\"dt\": 1,\n \"u\": [1 2]}", "application/json");
+  EXPECT_EQ(s.status, 400) << s.body;
+  EXPECT_EQ(s.doc["error"]["code"], "invalid_json") << s.body;
+  EXPECT_NE(s.body.find("line 2, column 10"), std::string::npos) << s.body;
+  // ?format=json reads the body as JSON whatever its type says.
+  Reply n = api->Post("/api/v1/datasets?format=json",
+                      " {\"dt\": 0.5, \"u\": [1, 2], \"y\": [3, 4]}", "text/csv");
+  EXPECT_EQ(n.status, 201) << n.body;
+  EXPECT_EQ(api->Get("/api/v1/datasets").doc["datasets"].size(), 2u);
+  EXPECT_EQ(api->Get("/healthz").status, 200);
+}
+
 TEST_F(HostileTest, MultipleByteRangesAreRefusedWithoutBuildingThem) {
   const std::string target = UploadCsv(200000);
   ASSERT_FALSE(target.empty());
