@@ -80,19 +80,24 @@ class ImportSlot {
 // A MAT-file upload: t, u and y at the query's paths (matfile/), u and y converted to the
 // dataset's `unit`. The dataset of a CSV upload of the same record: columns t, u, y. The file
 // is read in a child process (mat_process.h) when `child.exe` is set, else in this one.
-DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
-                            const std::string& body, const std::string& name, double dt,
-                            const std::string& unit, size_t max_bytes,
-                            const MatProcessOptions& child) {
-  DatasetParse p;
+struct MatUploadPlan {
   matfile::MatSelection sel;
+  std::vector<std::string> kept_columns;  // the column of each kept signal
+  double fu = 1.0, fy = 1.0;              // u's and y's factors to the dataset's unit
+};
+
+// The query's selection of a MAT upload's signals; false with the error in p.error.
+bool PlanMatUpload(const std::map<std::string, std::string>& query, double dt,
+                   const std::string& unit, size_t max_bytes, MatUploadPlan& plan,
+                   DatasetParse& p) {
+  matfile::MatSelection& sel = plan.sel;
+  std::vector<std::string>& kept_columns = plan.kept_columns;
   const std::pair<const char*, std::string*> paths[] = {
       {"t", &sel.t}, {"u", &sel.u}, {"y", &sel.y}};
   for (const auto& [key, path] : paths)
     if (auto it = query.find(key); it != query.end()) *path = it->second;
   // keep=PATH,PATH: more signals beside u and y, each a column named by its path (characters a
   // column name cannot hold become '_': rec.force[1,:] is the column rec.force_1).
-  std::vector<std::string> kept_columns;
   if (auto it = query.find("keep"); it != query.end()) {
     std::set<std::string> seen = {"t", "u", "y"};
     // Split at the commas outside brackets: a comma inside belongs to the path ("x[1,:]").
@@ -122,7 +127,7 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
                          : ", whose column \"" + column +
                                "\" is taken (t, u, y or another kept signal)"),
                 "keep");
-        return p;
+        return false;
       }
       sel.keep.push_back(path);
       kept_columns.push_back(column);
@@ -130,16 +135,23 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
   }
   sel.dt = dt;
   sel.max_bytes = max_bytes;
-  double fu = 1.0, fy = 1.0;
-  if (!SignalUnit(query, "u_unit", unit, fu, p.error) ||
-      !SignalUnit(query, "y_unit", unit, fy, p.error))
-    return p;
+  if (!SignalUnit(query, "u_unit", unit, plan.fu, p.error) ||
+      !SignalUnit(query, "y_unit", unit, plan.fy, p.error))
+    return false;
   if (const Status st = sel.Validate(); !st.ok()) {
     p.error = Err(400, codes::kInvalidQuery, st.message(), st.field());
-    return p;
+    return false;
   }
-  auto read =
-      child.exe.empty() ? matfile::ReadMatSignals(body, sel) : ImportMatInChild(child, body, sel);
+  return true;
+}
+
+// The dataset of a MAT upload's signals: t, u and y converted to `unit`, the kept signals as
+// they are.
+DatasetParse DatasetOfMat(Result<matfile::MatSignals> read, const MatUploadPlan& plan,
+                          const std::string& name, const std::string& unit) {
+  DatasetParse p;
+  const double fu = plan.fu, fy = plan.fy;
+  const std::vector<std::string>& kept_columns = plan.kept_columns;
   if (!read.ok()) {
     p.error = FromStatus(read.status(), codes::kInvalidDataset);
     return p;
@@ -162,6 +174,19 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
     p.dataset.data.insert(p.dataset.data.end(), m.kept[i].second.begin(), m.kept[i].second.end());
   }
   return p;
+}
+
+// A MAT upload held in memory.
+DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
+                            const std::string& body, const std::string& name, double dt,
+                            const std::string& unit, size_t max_bytes,
+                            const MatProcessOptions& child) {
+  DatasetParse p;
+  MatUploadPlan plan;
+  if (!PlanMatUpload(query, dt, unit, max_bytes, plan, p)) return p;
+  return DatasetOfMat(child.exe.empty() ? matfile::ReadMatSignals(body, plan.sel)
+                                        : ImportMatInChild(child, body, plan.sel),
+                      plan, name, unit);
 }
 
 // The answer when a body could not be read to its end (the client stopped sending or was too
@@ -243,27 +268,6 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
       mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0);
   DatasetParse p;
   if (is_mat) {
-    std::string whole;
-    const std::string* body = &c.req.body;
-    if (c.body_reader && !c.body_read) {
-      whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
-      if (!(*c.body_reader)([&](const char* data, size_t n) {
-            whole.append(data, n);
-            return true;
-          })) {
-        SendError(res, BodyUnread());
-        return;
-      }
-      c.body_read = true;
-      body = &whole;
-    }
-    ImportSlot slot(mat_imports, opts.max_mat_imports);
-    if (!slot.held()) {
-      SendError(res, Err(503, codes::kUnavailable,
-                         "at most " + std::to_string(opts.max_mat_imports) +
-                             " MAT files are read at once; retry"));
-      return;
-    }
     MatProcessOptions child;
     child.exe = opts.mat_import_exe;
     child.seconds = opts.mat_import_seconds;
@@ -272,8 +276,57 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
         opts.mat_import_memory_mb > 0
             ? opts.mat_import_memory_mb
             : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
-    p = ParseMatUpload(c.query, *body, name, dt, unit.empty() ? "rad" : unit, opts.max_body_bytes,
-                       child);
+    const std::string mat_unit = unit.empty() ? "rad" : unit;
+    const auto busy = [&res, this]() {
+      SendError(res, Err(503, codes::kUnavailable,
+                         "at most " + std::to_string(opts.max_mat_imports) +
+                             " MAT files are read at once; retry"));
+    };
+    if (c.body_reader && !c.body_read && !child.exe.empty()) {
+      // The file goes to a temporary file as it arrives, and the child reads it from there:
+      // the server holds none of it. The import's slot is taken once the body is in.
+      MatUploadPlan plan;
+      if (!PlanMatUpload(c.query, dt, mat_unit, opts.max_body_bytes, plan, p)) {
+        SendError(res, p.error);
+        return;
+      }
+      MatRequestFile file(plan.sel);
+      const auto no_room = [&]() {
+        SendError(res, Err(503, codes::kUnavailable,
+                           "the MAT file cannot be received now (" + file.error() + "); retry"));
+      };
+      if (!file.ok()) return no_room();
+      if (!(*c.body_reader)([&](const char* data, size_t n) { return file.Append(data, n); })) {
+        if (!file.ok()) return no_room();
+        SendError(res, BodyUnread());
+        return;
+      }
+      c.body_read = true;
+      if (!file.Finish()) return no_room();
+      ImportSlot slot(mat_imports, opts.max_mat_imports);
+      if (!slot.held()) return busy();
+      p = DatasetOfMat(ImportMatRequestFileInChild(child, file.fd(), plan.sel), plan, name,
+                       mat_unit);
+    } else {
+      // In this process (no child configured), or a body the server has read already.
+      std::string whole;
+      const std::string* body = &c.req.body;
+      if (c.body_reader && !c.body_read) {
+        whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
+        if (!(*c.body_reader)([&](const char* data, size_t n) {
+              whole.append(data, n);
+              return true;
+            })) {
+          SendError(res, BodyUnread());
+          return;
+        }
+        c.body_read = true;
+        body = &whole;
+      }
+      ImportSlot slot(mat_imports, opts.max_mat_imports);
+      if (!slot.held()) return busy();
+      p = ParseMatUpload(c.query, *body, name, dt, mat_unit, opts.max_body_bytes, child);
+    }
   } else {
     // Which reader: the format, else the Content-Type (the route takes no other for a body
     // that is not a MAT file).

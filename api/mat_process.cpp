@@ -13,6 +13,7 @@
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <thread>
 #include <vector>
@@ -42,22 +43,24 @@ class Fd {
   int fd_ = -1;
 };
 
-}  // namespace
-
-Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::string_view bytes,
-                                             const matfile::MatSelection& sel) {
+// The import in a child: its standard input is `request_fd` when >= 0 (the whole request, read
+// by the child itself), else a pipe fed with `head` and then `bytes`.
+Result<matfile::MatSignals> RunImport(const MatProcessOptions& o, const matfile::MatSelection& sel,
+                                      int request_fd, const std::string& head,
+                                      std::string_view bytes) {
   if (o.exe.empty() || o.memory_mb == 0 || !(o.seconds > 0))
     return Status(StatusCode::kInternal, "the MAT import's child process is not configured");
   const double cpu = o.cpu_seconds > 0 ? o.cpu_seconds : std::max(1.0, o.seconds * 2 / 3);
-  const std::string head = matfile::EncodeMatRequestHead(bytes.size(), sel);
   const size_t max_result = matfile::MaxMatResultBytes(sel.max_samples, sel.keep.size());
 
   int in[2], out[2];
-  if (::pipe2(in, O_CLOEXEC) != 0)
-    return Status(StatusCode::kUnavailable, std::string("pipe: ") + std::strerror(errno));
   Fd in_r, in_w, out_r, out_w;
-  in_r.get() = in[0];
-  in_w.get() = in[1];
+  if (request_fd < 0) {
+    if (::pipe2(in, O_CLOEXEC) != 0)
+      return Status(StatusCode::kUnavailable, std::string("pipe: ") + std::strerror(errno));
+    in_r.get() = in[0];
+    in_w.get() = in[1];
+  }
   if (::pipe2(out, O_CLOEXEC) != 0)
     return Status(StatusCode::kUnavailable, std::string("pipe: ") + std::strerror(errno));
   out_r.get() = out[0];
@@ -78,7 +81,7 @@ Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::st
   posix_spawnattr_t attr;
   posix_spawn_file_actions_init(&fa);
   posix_spawnattr_init(&attr);
-  posix_spawn_file_actions_adddup2(&fa, in_r.get(), 0);
+  posix_spawn_file_actions_adddup2(&fa, request_fd >= 0 ? request_fd : in_r.get(), 0);
   posix_spawn_file_actions_adddup2(&fa, out_w.get(), 1);
   posix_spawn_file_actions_addclosefrom_np(&fa, 3);
   sigset_t none, all;
@@ -96,7 +99,7 @@ Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::st
                   "the MAT import's process cannot be started: " + std::string(std::strerror(err)));
   in_r.Close();
   out_w.Close();
-  ::fcntl(in_w.get(), F_SETFL, ::fcntl(in_w.get(), F_GETFL) | O_NONBLOCK);
+  if (in_w.get() >= 0) ::fcntl(in_w.get(), F_SETFL, ::fcntl(in_w.get(), F_GETFL) | O_NONBLOCK);
   ::fcntl(out_r.get(), F_SETFL, ::fcntl(out_r.get(), F_GETFL) | O_NONBLOCK);
 
   // Write the request and read the result at once (the child may answer before it has read
@@ -197,6 +200,71 @@ Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::st
   auto r = matfile::DecodeMatResult(result, sel.max_samples);
   std::string().swap(result);
   return r;
+}
+
+}  // namespace
+
+Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::string_view bytes,
+                                             const matfile::MatSelection& sel) {
+  return RunImport(o, sel, -1, matfile::EncodeMatRequestHead(bytes.size(), sel), bytes);
+}
+
+MatRequestFile::MatRequestFile(const matfile::MatSelection& sel) : sel_(sel) {
+  const char* env = std::getenv("TMPDIR");
+  const std::string dir = env && *env ? env : "/tmp";
+  fd_ = ::open(dir.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0600);
+  if (fd_ < 0) {  // a file system without O_TMPFILE: a named file, unlinked at once
+    std::string path = dir + "/jointlab-mat-XXXXXX";
+    fd_ = ::mkostemp(path.data(), O_CLOEXEC);
+    if (fd_ >= 0) ::unlink(path.c_str());
+  }
+  if (fd_ < 0) {
+    error_ = "no temporary file in " + dir + ": " + std::strerror(errno);
+    return;
+  }
+  const std::string head = matfile::EncodeMatRequestHead(0, sel_);
+  WriteAll(head.data(), head.size(), 0);
+  end_ = static_cast<off_t>(head.size());
+}
+
+MatRequestFile::~MatRequestFile() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+bool MatRequestFile::WriteAll(const char* data, size_t n, off_t at) {
+  while (n > 0) {
+    const ssize_t w = ::pwrite(fd_, data, n, at);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) {
+      error_ = std::string("the temporary file cannot be written: ") +
+               (w < 0 ? std::strerror(errno) : "no progress");
+      return false;
+    }
+    data += w;
+    n -= static_cast<size_t>(w);
+    at += w;
+  }
+  return true;
+}
+
+bool MatRequestFile::Append(const char* data, size_t n) {
+  if (!ok() || !WriteAll(data, n, end_)) return false;
+  end_ += static_cast<off_t>(n);
+  bytes_ += n;
+  return true;
+}
+
+bool MatRequestFile::Finish() {
+  if (!ok()) return false;
+  const std::string head = matfile::EncodeMatRequestHead(bytes_, sel_);
+  return WriteAll(head.data(), head.size(), 0);
+}
+
+Result<matfile::MatSignals> ImportMatRequestFileInChild(const MatProcessOptions& o, int request_fd,
+                                                        const matfile::MatSelection& sel) {
+  if (request_fd < 0 || ::lseek(request_fd, 0, SEEK_SET) != 0)
+    return Status(StatusCode::kInternal, "the MAT import's request file cannot be read");
+  return RunImport(o, sel, request_fd, {}, {});
 }
 
 }  // namespace jointlab::api

@@ -8,6 +8,8 @@
 #include <string>
 #include <string_view>
 
+#include <sys/types.h>
+
 #include "jointlab/matfile/mat_import.h"
 #include "jointlab/status.h"
 
@@ -27,5 +29,41 @@ struct MatProcessOptions {
 /// child can be started; kInternal when it answers nonsense. The child is always reaped.
 Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::string_view bytes,
                                              const matfile::MatSelection& sel);
+
+/// A MAT import's request written to an unlinked temporary file (in $TMPDIR, else /tmp) as the
+/// upload arrives: the head for `sel`, then the file's bytes; Finish() sets the head's size.
+/// Disk, not the server's memory, holds the file until the child reads it.
+class MatRequestFile {
+ public:
+  /// Opens the file and writes the head; ok() says whether it could.
+  explicit MatRequestFile(const matfile::MatSelection& sel);
+  ~MatRequestFile();
+  MatRequestFile(const MatRequestFile&) = delete;
+  MatRequestFile& operator=(const MatRequestFile&) = delete;
+  bool ok() const { return fd_ >= 0 && error_.empty(); }
+  /// The next bytes of the MAT file; false (and error() set) when they cannot be written.
+  bool Append(const char* data, size_t n);
+  /// After the last Append: the head rewritten with the file's size.
+  bool Finish();
+  int fd() const { return fd_; }
+  size_t file_bytes() const { return bytes_; }
+  /// Why the file could not be made or written (errno's text), empty when fine.
+  const std::string& error() const { return error_; }
+
+ private:
+  bool WriteAll(const char* data, size_t n, off_t at);
+  matfile::MatSelection sel_;
+  int fd_ = -1;
+  size_t bytes_ = 0;
+  off_t end_ = 0;
+  std::string error_;
+};
+
+/// The same, for a request already written to a file: `request_fd` holds
+/// matfile::EncodeMatRequestHead(file size, sel) and then the file, from offset 0; it becomes the
+/// child's standard input (the server holds none of the file). The descriptor stays the
+/// caller's.
+Result<matfile::MatSignals> ImportMatRequestFileInChild(const MatProcessOptions& o, int request_fd,
+                                                        const matfile::MatSelection& sel);
 
 }  // namespace jointlab::api

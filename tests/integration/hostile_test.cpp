@@ -535,15 +535,6 @@ TEST_F(HostileTest, KeepAliveConnectionsAndPipelining) {
   EXPECT_EQ(refused.find("HTTP/1.1 200"), std::string::npos) << refused;
 }
 
-// Peak resident memory of a process, kB (VmHWM).
-long PeakRssKb(pid_t pid) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-  std::string line;
-  while (std::getline(in, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
-  return -1;
-}
-
 // Reads a GET answer to its end on a fresh connection (Connection: close), keeping only its
 // head and the last bytes; returns the body's size, or -1.
 long long DrainBody(int port, const std::string& target, std::string& head, std::string& tail) {

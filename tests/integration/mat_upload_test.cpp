@@ -65,6 +65,13 @@ std::string Mat5Vector(const std::string& name, uint32_t n) {
   return out;
 }
 
+// A MAT 5 file of the double column vectors `names`, `n` samples each (0, 1, 2, ...).
+std::string Mat5Vectors(const std::vector<std::string>& names, uint32_t n) {
+  std::string out = Mat5Vector(names.at(0), n);
+  for (size_t i = 1; i < names.size(); ++i) out += Mat5Vector(names[i], n).substr(128);
+  return out;
+}
+
 // A process's resident memory (VmRSS), bytes; -1 when it cannot be read.
 long long ResidentBytes(pid_t pid) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");
@@ -169,6 +176,33 @@ TEST_F(MatUploadTest, EmpsMatFileGivesTheDatasetOfItsCsv) {
     EXPECT_NEAR(in_mm[2][k], 1000 * from_mat[2][k], 1e-12);
   }
   EXPECT_EQ(DatasetCount(), 3u);
+}
+
+TEST_F(MatUploadTest, ALargeMatFileIsNeverHeldByTheServer) {
+  // Three vectors of 4 million samples (96 MB): the upload goes to a temporary file as it
+  // arrives and the child reads it from there, so the server's peak grows by about the signals
+  // it gets back and stores, not by the file on top of them.
+  const uint32_t n = 4000000;
+  const std::string file = Mat5Vectors({"t", "u", "y"}, n);
+  const long before = PeakRssKb(server_->pid());
+  Reply m = api_->Post("/api/v1/datasets?name=big&t=t&u=u&y=y", file, "application/x-matlab-data");
+  ASSERT_EQ(m.status, 201) << m.body.substr(0, 400);
+  EXPECT_EQ(m.doc["rows"], n);
+  const long after = PeakRssKb(server_->pid());
+  const long file_kb = static_cast<long>(file.size() / 1024);
+  std::printf("# a %zu-byte MAT upload: server peak RSS %ld kB -> %ld kB\n", file.size(), before,
+              after);
+  if (!kThreadSanitizer) {
+    EXPECT_LT(after - before, 3 * file_kb) << before << " kB -> " << after << " kB";
+  }
+  // A file refused by its query before any of it is read (past the 64 MiB a lingering close
+  // reads, a client still sending would see the connection reset): nothing stored.
+  Reply bad = api_->Post("/api/v1/datasets?t=t&u=u&y=y&u_unit=furlong",
+                         Mat5Vectors({"t", "u", "y"}, 1000), "application/x-matlab-data");
+  EXPECT_EQ(bad.status, 400) << bad.body;
+  EXPECT_EQ(bad.doc["error"]["field"], "u_unit") << bad.body;
+  EXPECT_EQ(DatasetCount(), 1u);
+  EXPECT_EQ(api_->Get("/healthz").status, 200);
 }
 
 TEST_F(MatUploadTest, KeptSignalsAreStoredBesideUAndYAsTheyAre) {

@@ -52,6 +52,15 @@ inline constexpr bool kThreadSanitizer = true;
 inline constexpr bool kThreadSanitizer = false;
 #endif
 
+/// Peak resident memory of a process, kB (VmHWM); -1 when it cannot be read.
+inline long PeakRssKb(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
+  return -1;
+}
+
 /// Deadlines are multiplied by JOINTLAB_TEST_TIME_FACTOR (default 1; the ThreadSanitizer run
 /// of CI sets it, as everything runs 5-15x slower there).
 inline double TimeFactor() {
