@@ -729,6 +729,95 @@ test('a dataset is uploaded, its shape shown, and an identification started on i
   await page.close();
 });
 
+test('the form picks validation and test datasets for an identification', async () => {
+  const ds = (await apiJson(server.base, '/api/v1/datasets')).body.datasets;
+  const bench = ds.find((d) => d.name === 'bench log');
+  assert.ok(bench, JSON.stringify(ds));
+  const page = await newPage();
+  await page.goto(`${server.base}/#/new?type=identify&dataset=${bench.id}&name=identify%20with%20validation`);
+  await page.waitForSelector('#new-job');
+  await page.waitForSelector('#f-validation', { state: 'visible' });
+  await page.selectOption('#f-validation', [bench.id]);
+  await page.selectOption('#f-test', [bench.id]);
+  await page.focus('#spec-json');
+  const spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.deepEqual(spec.validation, [{ kind: 'dataset', id: bench.id }]);
+  assert.deepEqual(spec.test, [{ kind: 'dataset', id: bench.id }]);
+  // Edited in the editor, the pickers follow.
+  spec.test = [];
+  await page.fill('#spec-json', JSON.stringify(spec, null, 2));
+  await page.waitForFunction(() => document.querySelector('#f-test').selectedOptions.length === 0);
+  assert.deepEqual(await page.$$eval('#f-validation option:checked', (os) => os.map((o) => o.value)), [bench.id]);
+  await shot(page, '10d-form-validation');
+  // A plant source has no dataset pickers.
+  await page.selectOption('[data-path="data.kind"]', 'plant');
+  await page.waitForSelector('#f-validation', { state: 'hidden' });
+  await page.close();
+});
+
+test('the form turns a job into a study of itself and back, and submits it', async () => {
+  const page = await newPage();
+  await page.goto(server.base + '/#/new');
+  await page.waitForSelector('#new-job');
+  await page.selectOption('#f-type', 'experiment');
+  await page.fill('#f-name', 'form study');
+  await page.fill('#f-rknn-iterations', '60');
+  await page.selectOption('#f-type', 'study');
+  await page.waitForSelector('#sec-study', { state: 'visible' });
+  assert.equal(await page.isVisible('#sec-rknn'), false);
+  // The objective offers the base type's metrics, from the catalogue.
+  const doc = (await apiJson(server.base, '/api/v1/openapi.json')).body;
+  const want = doc['x-jointlab-metrics'].filter((m) => (m.job_types || []).includes('experiment')).map((m) => m.name).sort();
+  const offered = (await page.$$eval('#f-objective-metric option', (os) => os.map((o) => o.value))).filter((v) => v).sort();
+  assert.deepEqual(offered, want);
+  assert.equal(await page.inputValue('#f-objective-metric'), 'tracking_settled_max_error_deg');
+  await page.fill('#f-parameters', 'controller.hidden = 4, 8');
+  await page.fill('#f-seeds', '1');
+  await page.focus('#spec-json');
+  let spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.equal(spec.type, 'study');
+  assert.equal(spec.base.type, 'experiment');
+  assert.equal(spec.base.rknn.iterations, 60);
+  assert.deepEqual(spec.parameters, { 'controller.hidden': [4, 8] });
+  assert.equal(spec.thresholds, undefined);
+  // A line that does not read says which.
+  await page.fill('#f-parameters', 'controller.hidden 4, 8');
+  await page.waitForFunction(() => /line 1/.test(document.querySelector('#f-parameters-error').textContent));
+  await page.fill('#f-parameters', 'controller.hidden = 4, 8\nrknn.lambda1 = 1e-6..1e-4 x 3 log');
+  await page.focus('#spec-json');
+  spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.deepEqual(spec.parameters['rknn.lambda1'], { range: [1e-6, 1e-4], count: 3, log: true });
+  await shot(page, '10e-form-study');
+  await page.setViewportSize({ width: 390, height: 844 });
+  const width = await page.evaluate(() => document.documentElement.scrollWidth);
+  assert.ok(width <= 390, `the study form is ${width} px wide on a phone`);
+  await shot(page, 'phone-form-study');
+  await page.setViewportSize({ width: 1400, height: 900 });
+  // Back to an experiment: the base comes back as the job.
+  await page.selectOption('#f-type', 'experiment');
+  await page.focus('#spec-json');
+  spec = JSON.parse(await page.inputValue('#spec-json'));
+  assert.equal(spec.type, 'experiment');
+  assert.equal(spec.rknn.iterations, 60);
+  assert.equal(spec.parameters, undefined);
+  // ... and a study again, submitted: the server takes it.
+  await page.selectOption('#f-type', 'study');
+  await page.fill('#f-parameters', 'controller.hidden = 4, 8');
+  await page.fill('#f-seeds', '1');
+  await page.click('#submit-job');
+  await page.waitForURL(/#\/job\/[0-9a-z]+$/);
+  const id = page.url().split('/').pop();
+  const job = (await apiJson(server.base, `/api/v1/jobs/${id}`)).body;
+  assert.equal(job.type, 'study');
+  assert.deepEqual(job.spec.parameters, { 'controller.hidden': [4, 8] });
+  // Out of the way of the tests after this one: cancelled, then deleted with its children.
+  await apiJson(server.base, `/api/v1/jobs/${id}/cancel`, { method: 'POST', body: '{}' });
+  await waitJob(server.base, id);
+  const del = await apiJson(server.base, `/api/v1/jobs/${id}?cascade=true`, { method: 'DELETE' });
+  assert.ok(del.status === 200 || del.status === 204, JSON.stringify(del));
+  await page.close();
+});
+
 test('an identification worse than the linear model says so, at desktop and phone sizes', async () => {
   const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
   // Three iterations of the paper's RKNN alone: far from the linear model.

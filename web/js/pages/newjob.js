@@ -12,7 +12,70 @@ const TYPES = [
   ['identify', 'identify', 'fit an RKNN to measured (u, y)'],
   ['train_controller', 'train_controller', 'train a feed-forward controller through a stored RKNN'],
   ['simulate', 'simulate', 'the plant on a reference, optionally with a trained controller'],
+  ['study', 'study', 'one job spec over a grid, random or Bayesian choice of its fields, and over seeds'],
 ];
+
+/** The job types a study's base may have. */
+const BASE_TYPES = ['experiment', 'identify', 'train_controller', 'simulate'];
+
+/** Fields of a study spec (the others belong to its base job). */
+const STUDY_KEYS = new Set(['type', 'name', 'base', 'parameters', 'seeds', 'method', 'budget', 'initial', 'objective', 'constraints', 'thresholds', 'max_jobs', 'seed']);
+
+/** A study's parameters as lines "path = v1, v2, ..." (numbers where they parse); a range
+ * ({"range": [lo, hi], "count": n, "log": true}) as "path = lo..hi x n log". */
+export function parametersText(params) {
+  if (!params || typeof params !== 'object') return '';
+  return Object.entries(params).map(([k, v]) => {
+    if (Array.isArray(v)) return `${k} = ${v.map((x) => (typeof x === 'string' ? x : JSON.stringify(x))).join(', ')}`;
+    if (v && Array.isArray(v.range)) return `${k} = ${v.range[0]}..${v.range[1]}${v.count ? ` x ${v.count}` : ''}${v.log ? ' log' : ''}`;
+    return `${k} = ${JSON.stringify(v)}`;
+  }).join('\n');
+}
+
+/** The inverse of parametersText; throws naming the line that does not read. */
+export function parseParameters(text) {
+  const out = {};
+  text.split('\n').forEach((raw, i) => {
+    const line = raw.trim();
+    if (!line) return;
+    const eq = line.indexOf('=');
+    if (eq <= 0) throw new Error(`line ${i + 1}: write "path = value, value, ..." (e.g. rknn.hidden.f = 8, 16)`);
+    const key = line.slice(0, eq).trim();
+    const rest = line.slice(eq + 1).trim();
+    const range = /^(-?[\d.eE+-]+)\s*\.\.\s*(-?[\d.eE+-]+)(?:\s*x\s*(\d+))?(\s+log)?$/.exec(rest);
+    if (range) {
+      const r = { range: [Number(range[1]), Number(range[2])] };
+      if (range[3]) r.count = Number(range[3]);
+      if (range[4]) r.log = true;
+      out[key] = r;
+      return;
+    }
+    const values = rest.split(',').map((x) => x.trim()).filter((x) => x !== '');
+    if (!values.length) throw new Error(`line ${i + 1}: ${key} has no values`);
+    out[key] = values.map((x) => {
+      if (x === 'true' || x === 'false') return x === 'true';
+      const n = Number(x);
+      return Number.isFinite(n) && /^[-+\d.]/.test(x) ? n : x.replace(/^"(.*)"$/, '$1');
+    });
+  });
+  return out;
+}
+
+/** The spec turned into a study of itself (type study), or a study's base back into a job of
+ * type `t`. */
+function convertType(spec, t) {
+  if (t === 'study' && spec.type !== 'study') {
+    const base = {};
+    for (const [k, v] of Object.entries(spec)) if (k !== 'name' && k !== 'thresholds') base[k] = v;
+    const objective = { experiment: 'tracking_settled_max_error_deg', identify: 'rknn_rmse_deg', train_controller: 'controller_predicted_max_error_deg', simulate: 'tracking_max_error_deg' }[base.type] || 'tracking_settled_max_error_deg';
+    return { type: 'study', name: spec.name ? `${spec.name}, study` : '', base, seeds: 3, objective: { metric: objective, goal: 'min' } };
+  }
+  if (t !== 'study' && spec.type === 'study') {
+    const base = spec.base && typeof spec.base === 'object' ? structuredClone(spec.base) : {};
+    return { ...base, type: t, name: spec.name || base.name || '' };
+  }
+  return { ...spec, type: t };
+}
 
 /** The metrics a job type reports, offered for thresholds: the server's catalogue's (the
  * OpenAPI document's x-jointlab-metrics), never a list of the UI's own. */
@@ -65,10 +128,14 @@ function setPath(obj, path, value) {
  * train_controller's `model` in an experiment). */
 function fitToType(spec) {
   const t = spec.type;
+  if (t === 'study') {
+    for (const k of Object.keys(spec)) if (!STUDY_KEYS.has(k)) delete spec[k];
+  }
   if (t !== 'identify' && t !== 'experiment') delete spec.rknn;
   if (t !== 'identify') {
     delete spec.data;
     delete spec.validation;
+    delete spec.test;
   }
   if (t !== 'train_controller') delete spec.model;
   if (t !== 'simulate') delete spec.apply_from;
@@ -122,6 +189,23 @@ const SECTIONS = [
       field('from', 'data.from', 'number', { unit: 's', dataKinds: ['plant'] }),
       field('to', 'data.to', 'number', { unit: 's', dataKinds: ['plant'] }),
       field('dataset', 'data.id', 'dataset', { dataKinds: ['dataset'] }),
+      field('validation datasets', 'validation', 'datasets', { dataKinds: ['dataset'], hint: 'choose the structure and the model on these (Ctrl/Cmd for several)' }),
+      field('test datasets', 'test', 'datasets', { dataKinds: ['dataset'], hint: 'reported only, never used for a choice' }),
+    ],
+  },
+  {
+    title: 'Study',
+    id: 'sec-study',
+    types: ['study'],
+    hint: 'The base job is the spec under "base" (edit it in the editor); each configuration sets the fields listed below on it, once per seed.',
+    fields: [
+      field('base job type', 'base.type', 'select', { options: BASE_TYPES }),
+      field('parameters', 'parameters', 'params', { hint: 'one per line: path = v1, v2, ... or path = lo..hi x count [log]' }),
+      field('seeds', 'seeds', 'int'),
+      field('method', 'method', 'select', { options: ['grid', 'random', 'bayesian'] }),
+      field('budget', 'budget', 'int', { unit: 'configurations', hint: 'random and Bayesian searches' }),
+      field('objective', 'objective.metric', 'metric', { wide: true }),
+      field('goal', 'objective.goal', 'select', { options: ['min', 'max'] }),
     ],
   },
   {
@@ -285,24 +369,32 @@ export async function render(main, route) {
     } else if (f.kind === 'dataset') {
       el = h('select', { id, dataset: { path: f.path } }, h('option', { value: '' }, datasets.length ? 'choose a dataset' : 'no dataset uploaded yet'),
         datasets.map((d) => h('option', { value: d.id }, `${d.name || d.id} (${d.rows} rows, ${d.columns.join(',')})`)));
+    } else if (f.kind === 'datasets') {
+      el = h('select', { id, multiple: true, size: String(Math.min(4, Math.max(2, datasets.length))), dataset: { path: f.path } },
+        datasets.map((d) => h('option', { value: d.id }, `${d.name || d.id} (${d.rows} rows)`)));
+    } else if (f.kind === 'params') {
+      el = h('textarea', { id, rows: '3', spellcheck: 'false', autocomplete: 'off', placeholder: 'rknn.hidden.f = 8, 16, 32', dataset: { path: f.path } });
+    } else if (f.kind === 'metric') {
+      el = h('select', { id, dataset: { path: f.path } });
     } else {
       const def = schema ? schemaDefault(schema, f.path) : undefined;
       el = h('input', { id, type: f.kind === 'text' ? 'text' : 'number', step: f.kind === 'int' ? '1' : 'any', inputmode: f.kind === 'text' ? 'text' : 'decimal', placeholder: def !== undefined ? String(def) : '', dataset: { path: f.path }, autocomplete: 'off', spellcheck: 'false' });
     }
     inputs.set(f.path, el);
     el.addEventListener('change', () => fromField(f, el));
-    if (el.tagName === 'INPUT') el.addEventListener('input', () => fromField(f, el));
+    if (el.tagName === 'INPUT' || el.tagName === 'TEXTAREA') el.addEventListener('input', () => fromField(f, el));
     const err = h('span', { class: 'field-error', id: id + '-error', role: 'alert' });
     el.setAttribute('aria-describedby', id + '-error');
-    return h('div', { class: 'field', dataset: { field: f.path, kinds: (f.kinds || []).join(' '), dataKinds: (f.dataKinds || []).join(' ') } },
-      h('label', { for: id }, f.label, f.unit ? h('span', { class: 'unit' }, ` [${f.unit}]`) : null), el, err);
+    return h('div', { class: f.kind === 'params' || f.wide ? 'field wide' : 'field', dataset: { field: f.path, kinds: (f.kinds || []).join(' '), dataKinds: (f.dataKinds || []).join(' ') } },
+      h('label', { for: id }, f.label, f.unit ? h('span', { class: 'unit' }, ` [${f.unit}]`) : null), el,
+      f.hint ? h('span', { class: 'hint' }, f.hint) : null, err);
   }
 
   const typeSel = h('select', { id: 'f-type', dataset: { path: 'type' } }, TYPES.map(([v, label, what]) => h('option', { value: v, title: what }, label)));
   const typeHint = h('span', { class: 'hint', id: 'type-hint' });
   inputs.set('type', typeSel);
   typeSel.addEventListener('change', () => {
-    spec.type = typeSel.value;
+    spec = convertType(spec, typeSel.value);
     const dropped = fitToType(spec);
     syncAll();
     // Thresholds on metrics the new type does not report go, and the form says which.
@@ -452,11 +544,34 @@ export async function render(main, route) {
   // --- syncing ---
   function fromField(f, el) {
     let v;
+    if (f.kind === 'datasets') {
+      // The chosen datasets as records; records of other kinds (written in the editor) stay.
+      const others = [].concat(getPath(spec, f.path) || []).filter((r) => !r || r.kind !== 'dataset');
+      const chosen = [...el.selectedOptions].map((o) => ({ kind: 'dataset', id: o.value }));
+      v = others.length + chosen.length ? [...others, ...chosen] : undefined;
+      setPath(spec, f.path, v);
+      clearError(f.path);
+      syncJson();
+      return;
+    }
+    if (f.kind === 'params') {
+      try {
+        v = parseParameters(el.value);
+      } catch (e) {
+        showFieldError(f.path, e.message);
+        return;
+      }
+      setPath(spec, f.path, Object.keys(v).length ? v : undefined);
+      clearError(f.path);
+      syncJson();
+      return;
+    }
     if (el.value === '') v = undefined;
     else if (f.kind === 'int' || f.kind === 'number') v = Number(el.value);
     else v = el.value;
     if (typeof v === 'number' && Number.isNaN(v)) v = el.value; // the server names it
     setPath(spec, f.path, v);
+    if (f.path === 'base.type') objectiveOptions();
     if (f.path === 'reference.kind' || f.path === 'data.kind') visibility();
     clearError(f.path);
     syncJson();
@@ -490,6 +605,21 @@ export async function render(main, route) {
       for (const f of s.fields) {
         const el = inputs.get(f.path);
         const v = getPath(spec, f.path);
+        if (f.kind === 'datasets') {
+          const ids = new Set([].concat(v || []).filter((r) => r && r.kind === 'dataset').map((r) => r.id));
+          for (const id of ids) if (![...el.options].some((o) => o.value === id)) el.append(h('option', { value: id }, id));
+          for (const o of el.options) o.selected = ids.has(o.value);
+          continue;
+        }
+        if (f.kind === 'params') {
+          if (document.activeElement !== el) el.value = parametersText(v);
+          continue;
+        }
+        if (f.kind === 'metric') {
+          objectiveOptions();
+          el.value = v === undefined ? '' : String(v);
+          continue;
+        }
         if (f.kind === 'select' || f.kind === 'dataset') {
           const fallback = f.kind === 'dataset' ? '' : f.path === 'data.kind' ? 'plant' : schema ? schemaDefault(schema, f.path) || f.options[0] : f.options[0];
           el.value = v === undefined ? fallback : String(v);
@@ -525,6 +655,39 @@ export async function render(main, route) {
   }
 
   // --- errors at their field ---
+  /** The form's input for an error's field, or for the nearest section of it that has one
+   * ("validation[0].id" -> validation, "parameters.rknn.hidden.f" -> parameters). */
+  function inputForField(path) {
+    let p = path;
+    while (p) {
+      if (inputs.has(p)) return inputs.get(p);
+      const cut = Math.max(p.lastIndexOf('.'), p.lastIndexOf('['));
+      if (cut <= 0) break;
+      p = p.slice(0, cut);
+    }
+    return null;
+  }
+
+  function showFieldError(path, message) {
+    const el = inputs.get(path);
+    if (!el) return;
+    el.setAttribute('aria-invalid', 'true');
+    const msg = document.getElementById(el.getAttribute('aria-describedby'));
+    if (msg) msg.textContent = message;
+  }
+
+  /** The objective's choices: the metrics the study's base job type reports. */
+  function objectiveOptions() {
+    const el = inputs.get('objective.metric');
+    if (!el) return;
+    const base = getPath(spec, 'base.type') || 'experiment';
+    const current = getPath(spec, 'objective.metric');
+    const names = metricsOf(base);
+    if (current && !names.includes(current)) names.unshift(current);
+    replace(el, h('option', { value: '' }, 'choose a metric'), names.map((m) => h('option', { value: m }, m)));
+    el.value = current || '';
+  }
+
   function clearError(path) {
     const el = inputs.get(path);
     if (el) {
@@ -545,7 +708,7 @@ export async function render(main, route) {
   function showError(err) {
     clearErrors();
     const fieldPath = err.field || '';
-    const el = fieldPath ? inputs.get(fieldPath) : null;
+    const el = fieldPath ? inputForField(fieldPath) : null;
     const visible = el && el.offsetParent !== null;
     const goto = h('button', { type: 'button', class: 'linkish' }, 'show me');
     banner.append(h('div', { class: 'error-banner', role: 'alert', id: 'submit-error' },
