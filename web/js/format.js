@@ -47,8 +47,16 @@ export function higherIsBetter(metric) {
   return /(accuracy|fit_percent|improvement|controller_applied)/.test(metric);
 }
 
-/** The unit a metric is in, from its name. */
+/** The unit a metric is shown in: the server's catalogue's (a ratio, unit "1", is shown as a
+ * percentage; counts and flags have none), from its name only for a metric the catalogue does
+ * not list. */
 export function unitOf(metric) {
+  const info = catalogue.get(metric);
+  if (info && typeof info.unit === 'string') {
+    if (info.unit === '1') return '%';
+    if (info.unit === 'count' || info.unit === 'flag') return '';
+    return info.unit;
+  }
   if (metric.endsWith('_deg')) return 'deg';
   if (metric.endsWith('_mm')) return 'mm';
   if (metric.endsWith('_s')) return 's';
@@ -81,6 +89,14 @@ function percent(p) {
 /** A metric's value with its unit: accuracies and improvements as percentages. */
 export function metricValue(metric, v) {
   if (typeof v !== 'number') return num(v);
+  const info = catalogue.get(metric);
+  if (info && typeof info.unit === 'string') {
+    if (info.unit === 'flag') return v ? 'yes' : 'no';
+    if (info.unit === 'count') return String(Math.round(v));
+    if (info.unit === '1') return percent(v * 100) + ' %';
+    if (info.unit === '%') return percent(v) + ' %';
+    return info.unit ? `${num(v)} ${info.unit}` : num(v);
+  }
   if (metric === 'controller_applied') return v ? 'yes' : 'no';
   if (/iterations$/.test(metric)) return String(Math.round(v));
   const unit = unitOf(metric);
