@@ -278,9 +278,19 @@ std::string JobBadgeSvg(const json& job, const std::string& metric) {
     return BadgeSvg(metric.empty() ? "jointlab" : metric, value, color);
   }
   std::string value = "not reported";
+  // The job's own figure, else the one its threshold was judged on (a study judges its
+  // constraints on the best configuration's means, which are not metrics of the study).
+  const json* figure = nullptr;
   if (job.contains("metrics") && job["metrics"].is_object() && job["metrics"].contains(metric) &&
-      job["metrics"][metric].is_number()) {
-    value = MetricText(metric, job["metrics"][metric].get<double>());
+      job["metrics"][metric].is_number())
+    figure = &job["metrics"][metric];
+  else if (job.contains("thresholds") && job["thresholds"].is_object() &&
+           job["thresholds"].contains(metric) && job["thresholds"][metric].is_object() &&
+           job["thresholds"][metric].contains("value") &&
+           job["thresholds"][metric]["value"].is_number())
+    figure = &job["thresholds"][metric]["value"];
+  if (figure) {
+    value = MetricText(metric, figure->get<double>());
     color = all_passed ? kGreen : kRed;
     if (job.contains("thresholds") && job["thresholds"].contains(metric)) {
       const bool passed = job["thresholds"][metric].value("passed", false);

@@ -82,6 +82,15 @@ TEST(BadgeTest, StatusOrMetricLegibleAndEscaped) {
   EXPECT_NE(m.find("#2e8540"), std::string::npos);
   EXPECT_NE(JobBadgeSvg(Finished("failed"), "").find(">failed</text>"), std::string::npos);
   EXPECT_NE(JobBadgeSvg(j, "nope").find("not reported"), std::string::npos);
+  // A study's constraint: judged on the best configuration, not a metric of the study itself.
+  json study = Finished("succeeded");
+  study["metrics"] = {{"study_best_objective", 0.0042}};
+  study["thresholds"] = {
+      {"improvement", {{"kind", "min"}, {"limit", 0.5}, {"passed", true}, {"value", 0.948}}}};
+  const std::string b = JobBadgeSvg(study, "improvement");
+  EXPECT_NE(b.find("94.8 %"), std::string::npos) << b;
+  EXPECT_EQ(b.find("not reported"), std::string::npos) << b;
+  EXPECT_NE(b.find("#2e8540"), std::string::npos) << b;
 }
 
 TEST(MetricTextTest, Units) {
