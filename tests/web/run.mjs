@@ -158,12 +158,20 @@ test('the form offers the catalogue metrics, says which thresholds a type change
   await page.goto(server.base + '/#/new');
   await page.waitForSelector('#new-job');
   await page.selectOption('#f-type', 'experiment');
+  // The form starts from no spec of its own: the type and a name; every field shows the
+  // server's default as its placeholder.
+  await page.focus('#spec-json');
+  assert.deepEqual(JSON.parse(await page.inputValue('#spec-json')), { type: 'experiment', name: '' });
+  const defaults = (await apiJson(server.base, '/api/v1/spec-defaults')).body;
+  assert.equal(await page.getAttribute('#f-rknn-iterations', 'placeholder'), String(defaults.experiment.rknn.iterations));
+  await page.fill('#spec-json', JSON.stringify({ type: 'experiment', name: '', thresholds: { tracking_settled_max_error_deg: 0.025, rknn_accuracy: 0.96 } }));
+  await page.waitForFunction(() => document.querySelectorAll('#thresholds-rows .threshold').length === 2);
   // The threshold metric list is the catalogue's for the type (GET /api/v1/openapi.json).
   const doc = (await apiJson(server.base, '/api/v1/openapi.json')).body;
   const want = doc['x-jointlab-metrics'].filter((m) => (m.job_types || []).includes('experiment')).map((m) => m.name).sort();
   const offered = await page.$$eval('#metric-names option', (os) => os.map((o) => o.value).sort());
   assert.deepEqual(offered, want);
-  // The default thresholds (experiment) are not reported by a train_controller job: removed, and said.
+  // Those thresholds (experiment) are not reported by a train_controller job: removed, and said.
   await page.selectOption('#f-type', 'train_controller');
   await page.waitForSelector('#type-note:has-text("Removed the thresholds on")');
   await page.focus('#spec-json');

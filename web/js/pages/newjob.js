@@ -81,14 +81,9 @@ function convertType(spec, t) {
  * OpenAPI document's x-jointlab-metrics), never a list of the UI's own. */
 const metricsOf = (type) => catalogueMetrics(type).map((m) => m.name);
 
-const DEFAULT_SPEC = {
-  type: 'experiment',
-  name: '',
-  reference: { kind: 'sine', amplitude_deg: 0.52, frequency_hz: 1.0, duration: 3.5 },
-  rknn: { iterations: 500, seed: 1 },
-  controller: { iterations: 100, seed: 1 },
-  thresholds: { tracking_settled_max_error_deg: 0.025, rknn_accuracy: 0.96 },
-};
+/** A new job starts from nothing of the UI's own: its type and name, and the server's defaults
+ * for everything else (shown as the fields' placeholders, from the OpenAPI document). */
+const startSpec = (type = 'experiment') => ({ type, name: '' });
 
 // --- paths into a spec ------------------------------------------------------------------------
 
@@ -340,13 +335,9 @@ export async function render(main, route) {
     main.append(errorBanner(e, 'The job to start from could not be loaded:'));
   }
   if (!spec) {
-    spec = JSON.parse(JSON.stringify(DEFAULT_SPEC));
     const t = p.get('type');
-    if (t && TYPES.some((x) => x[0] === t)) {
-      spec.type = t;
-      spec.thresholds = {};
-      fitToType(spec);
-    }
+    spec = startSpec(t && TYPES.some((x) => x[0] === t) ? t : 'experiment');
+    if (spec.type === 'study') spec = { ...convertType(startSpec(), 'study'), name: '' };
     if (p.get('model')) spec.model = p.get('model');
     if (p.get('controller')) spec.controller = p.get('controller');
     if (p.get('dataset')) {
