@@ -546,6 +546,7 @@ test('a study shows its ranked configurations, sorts them, and links the childre
   const id = await submit(server.base, {
     type: 'study', name: 'ui study', base: { type: 'identify', rknn: { structure: 'rknn', iterations: 20, restarts: 1 } },
     parameters: { 'rknn.hidden.f': [4, 8, 12] }, seeds: 2, objective: { metric: 'rknn_rmse_deg' },
+    constraints: { rknn_accuracy: -100 },
   });
   const done = await waitJob(server.base, id);
   assert.equal(done.status, 'succeeded');
@@ -555,6 +556,13 @@ test('a study shows its ranked configurations, sorts them, and links the childre
     await page.goto(`${server.base}/#/job/${id}`);
     await page.waitForSelector('#study-table tbody tr');
     assert.equal(await page.$$eval('#study-table tbody tr', (rs) => rs.length), 3);
+    if (w === 1400) {
+      // Its badge reports its own threshold (a constraint, judged on the best configuration).
+      const src = await page.getAttribute('#ci img.badge-img', 'src');
+      const svg = await (await fetch(new URL(src, server.base))).text();
+      assert.doesNotMatch(svg, /not reported/, svg);
+      assert.match(svg, /<title>rknn_accuracy: -?[\d.]+ %/, svg);
+    }
     assert.equal(await page.$$eval('#study-table td.children a', (as) => as.length), 6);
     // Rank order first; a click on the objective's column sorts by it, a second click reverses.
     const ranks = () => page.$$eval('#study-table tbody tr', (rs) => rs.map((r) => r.cells[0].textContent));
@@ -757,6 +765,11 @@ test('the form picks validation and test datasets for an identification', async 
   await page.waitForFunction(() => document.querySelector('#f-test').selectedOptions.length === 0);
   assert.deepEqual(await page.$$eval('#f-validation option:checked', (os) => os.map((o) => o.value)), [bench.id]);
   await shot(page, '10d-form-validation');
+  await page.setViewportSize({ width: 390, height: 844 });
+  const width = await page.evaluate(() => document.documentElement.scrollWidth);
+  assert.ok(width <= 390, `the identify form is ${width} px wide on a phone`);
+  await (await page.$('#sec-data')).screenshot({ path: path.join(OUT, 'phone-form-validation.png') });
+  await page.setViewportSize({ width: 1400, height: 900 });
   // A plant source has no dataset pickers.
   await page.selectOption('[data-path="data.kind"]', 'plant');
   await page.waitForSelector('#f-validation', { state: 'hidden' });
