@@ -654,8 +654,9 @@ TEST(UploadMemoryTest, AJsonUploadIsParsedAsItArrivesNeverHeldWhole) {
   auto api = std::make_unique<Api>(server->port());
   // The same 2 million samples of 3 columns as a JSON document (about 60 MB): neither the text
   // nor a document tree is held, so the peak grows by about the dataset's own size (a tree of
-  // 6 million numbers alone would take several times it).
-  const int rows = 2000000;
+  // 6 million numbers alone would take several times it). Under ThreadSanitizer, whose memory
+  // figures are not compared, a tenth of it (it reads each byte ten times slower).
+  const int rows = kThreadSanitizer ? 200000 : 2000000;
   std::string text = "{\"name\": \"big json\", \"unit\": \"rad\"";
   text.reserve(64u << 20);
   char num[48];

@@ -182,7 +182,9 @@ TEST_F(MatUploadTest, ALargeMatFileIsNeverHeldByTheServer) {
   // Three vectors of 4 million samples (96 MB): the upload goes to a temporary file as it
   // arrives and the child reads it from there, so the server's peak grows by about the signals
   // it gets back and stores, not by the file on top of them.
-  const uint32_t n = 4000000;
+  // (Under ThreadSanitizer, whose memory figures are not compared, a tenth of it: the import's
+  // child runs about ten times slower there and has a deadline.)
+  const uint32_t n = kThreadSanitizer ? 400000 : 4000000;
   const std::string file = Mat5Vectors({"t", "u", "y"}, n);
   const long before = PeakRssKb(server_->pid());
   Reply m = api_->Post("/api/v1/datasets?name=big&t=t&u=u&y=y", file, "application/x-matlab-data");
