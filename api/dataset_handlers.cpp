@@ -263,7 +263,8 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
     }
   }
   // The body: a CSV or a JSON document is parsed as it arrives (in pieces when the server hands
-  // it over so); a MAT file is read whole (its reader needs all of it).
+  // it over so); a MAT file goes to a temporary file that the import's child reads (libmatio
+  // needs the whole file), or is read whole when no child is configured.
   const bool json_type =
       mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0);
   DatasetParse p;
