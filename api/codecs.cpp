@@ -6,6 +6,7 @@
 #include <cstring>
 #include <set>
 
+#include "http_util.h"
 #include "jointlab/time_grid.h"
 #include "spec.h"
 
@@ -1013,12 +1014,6 @@ namespace {
 char Printable(char c) {
   return static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f ? '?' : c;
 }
-int HexDigit(char c) {
-  if (c >= '0' && c <= '9') return c - '0';
-  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-  return -1;
-}
 }  // namespace
 
 bool JsonDatasetReader::Byte(char c) {
@@ -1031,7 +1026,7 @@ bool JsonDatasetReader::Byte(char c) {
   if (lex_ == Lex::kString) {
     constexpr const char* kLone = "a \\u escape's high surrogate without its low one";
     if (unicode_left_ > 0) {
-      const int h = HexDigit(c);
+      const int h = HexValue(c);
       if (h < 0) return Syntax("invalid \\u escape in a string");
       unicode_ = (unicode_ << 4) | static_cast<uint32_t>(h);
       if (--unicode_left_ > 0) return true;

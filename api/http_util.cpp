@@ -28,16 +28,12 @@ bool IsNameParam(const std::string& s) {
          });
 }
 
-namespace {
-
 int HexValue(char c) {
   if (c >= '0' && c <= '9') return c - '0';
   if (c >= 'a' && c <= 'f') return c - 'a' + 10;
   if (c >= 'A' && c <= 'F') return c - 'A' + 10;
   return -1;
 }
-
-}  // namespace
 
 // Percent-decodes one path segment or query part; false on a malformed escape.
 bool PercentDecode(const std::string& in, bool plus_is_space, std::string& out) {

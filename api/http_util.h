@@ -18,6 +18,8 @@ bool IsIdParam(const std::string& s);
 /// A path name (a trajectory, plot or web file): 1..100 of letters, digits, _ - ., not
 /// starting with a dot and without "..".
 bool IsNameParam(const std::string& s);
+/// The value of a hexadecimal digit (0..15), or -1 for any other character.
+int HexValue(char c);
 /// Percent-decodes one path segment or query part into `out` ('+' is a space in a query when
 /// plus_is_space); false on a malformed escape.
 bool PercentDecode(const std::string& in, bool plus_is_space, std::string& out);
