@@ -2,17 +2,21 @@
 # Runs the paper experiment on the README's other joints and other sine references and prints
 # each run's settled cut (`improvement`, %) and settled max (deg), one line per joint or sine:
 # the figures of the README's "How firm these figures are".
-#   scripts/generalisation.sh [--controller 'JSON fields'] [--seeds "1 2 3 4"] [joints|sines|all]
-# --controller adds fields to the spec's controller section (e.g. '"distill_starts": 1').
+#   scripts/generalisation.sh [--controller 'JSON fields'] [--rknn 'JSON fields'] [--seeds "1 2 3 4"]
+#                             [joints|sines|all]
+# --controller adds fields to the spec's controller section (e.g. '"distill_starts": 1'), --rknn
+# to its rknn section (e.g. '"joint_lost_motion": "off"').
 # Needs a built ./build/jointlab (or JOINTLAB=path) and python3.
 set -euo pipefail
 jl="${JOINTLAB:-./build/jointlab}"
 ctl=""
+rk=""
 seeds="1 2 3 4"
 what="all"
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) ctl="$2"; shift 2 ;;
+    --rknn) rk="$2"; shift 2 ;;
     --seeds) seeds="$2"; shift 2 ;;
     joints|sines|all) what="$1"; shift ;;
     *) echo "generalisation: unknown argument '$1'" >&2; exit 2 ;;
@@ -44,7 +48,7 @@ for c in "${cases[@]}"; do
   label="${c%%|*}"; fields="${c#*|}"
   line=$(printf '%-24s' "$label")
   for s in $seeds; do
-    spec="{\"type\":\"experiment\",\"plots\":false${fields:+,}$fields,\"rknn\":{\"seed\":$s},\"controller\":{\"seed\":$s${ctl:+,}$ctl}}"
+    spec="{\"type\":\"experiment\",\"plots\":false${fields:+,}$fields,\"rknn\":{\"seed\":$s${rk:+,}$rk},\"controller\":{\"seed\":$s${ctl:+,}$ctl}}"
     fig=$(echo "$spec" | "$jl" run --json - 2>/dev/null | python3 -c '
 import json, sys
 m = json.load(sys.stdin)["metrics"]

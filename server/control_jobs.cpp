@@ -18,6 +18,14 @@ using nlohmann::json;
 
 namespace {
 
+// The optimal input of stage 1 and the model's output on it, beside the trained network's
+// (columns u_optimal, yhat_optimal; only when the training computed one).
+void AddOptimalInput(const engine::ControllerResult& c, engine::Trajectory& t) {
+  if (c.optimal_u.size() != c.r.size() || c.optimal_yhat.size() != c.r.size()) return;
+  t.Add("u_optimal", c.optimal_u);
+  t.Add("yhat_optimal", c.optimal_yhat);
+}
+
 // A training's report: how it ended (the last stage's optimiser), the path and each stage with
 // the model-predicted figures on the reference's trajectory (in `unit`, `factor` per model unit).
 json ControllerReportJson(const engine::ControllerResult& c, double factor,
@@ -212,6 +220,7 @@ Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {
     t.Add("r", x->controller.r);
     t.Add("u", x->controller.u);
     t.Add("yhat", x->controller.yhat);
+    AddOptimalInput(x->controller, t);
     out.trajectories.push_back(std::move(t));
   }
   out.models.push_back(RknnToOutput(x->identification.model));
@@ -304,6 +313,7 @@ Result<JobOutput> RunTrainController(const JobSpec& spec, const RunContext& ctx)
   t.Add("r", c->r);
   t.Add("u", c->u);
   t.Add("yhat", c->yhat);
+  AddOptimalInput(*c, t);
   out.trajectories.push_back(std::move(t));
   out.models.push_back(ControllerToOutput(c->controller, unit, spec.plant_options.control_period));
   out.reports["controller"] = ControllerReportJson(*c, factor, FigureUnitName(unit));

@@ -42,17 +42,22 @@ ModelOutput JointToOutput(const engine::JointModel& m, Unit unit) {
   o.kind = "joint";
   json physical = json::object();
   for (const auto& [name, v] : m.Physical()) physical[name] = v;
-  o.structure = {{"drive_states", m.drive_states},
-                 {"substeps", m.substeps},
-                 {"parameters", engine::JointModel::ParameterNames(m.drive_states, m.gravity)},
-                 {"physical", physical},
-                 {"gravity", m.gravity},
-                 {"form", std::string("grey-box joint: linear drive on u - q, spring and damper "
-                                      "through a smooth dead zone on the gap, arm with Coulomb "
-                                      "and viscous friction") +
-                              (m.gravity ? " and a gravity load a sin(angle) + b cos(angle) of "
-                                           "the absolute angle"
-                                         : "")}};
+  o.structure = {
+      {"drive_states", m.drive_states},
+      {"substeps", m.substeps},
+      {"parameters", engine::JointModel::ParameterNames(m.drive_states, m.gravity, m.lost_motion)},
+      {"physical", physical},
+      {"gravity", m.gravity},
+      {"lost_motion", m.lost_motion},
+      {"form", std::string("grey-box joint: linear drive on u - q, spring and damper "
+                           "through a smooth dead zone on the gap") +
+                   (m.lost_motion ? ", the spring stiffening beyond a wider one (lost "
+                                    "motion)"
+                                  : "") +
+                   ", arm with Coulomb and viscous friction" +
+                   (m.gravity ? " and a gravity load a sin(angle) + b cos(angle) of "
+                                "the absolute angle"
+                              : "")}};
   o.scaling = {{"unit", UnitName(unit)},
                {"angle_scale", m.angle_scale},
                {"step_s", m.step},
@@ -76,6 +81,8 @@ Result<engine::JointModel> JointFromOutput(const ModelOutput& m, Unit& unit) {
     // Models stored before the gravity term have none.
     j.gravity = m.structure.value("gravity", false);
     if (j.gravity) j.radians_per_unit = m.scaling.at("radians_per_unit").get<double>();
+    // ... and before the lost motion none of it.
+    j.lost_motion = m.structure.value("lost_motion", false);
   } catch (const std::exception& e) {  // json::exception or a field IntOf refused
     return Status::Invalid("structure", std::string("malformed joint model: ") + e.what());
   }

@@ -210,6 +210,11 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   VisitOptimizer(io, o.optimizer);
 }
 
+const EnumNames<engine::JointLostMotion> kJointLostMotions = {
+    {"auto", engine::JointLostMotion::kAuto},
+    {"off", engine::JointLostMotion::kOff},
+    {"on", engine::JointLostMotion::kOn}};
+
 const EnumNames<engine::ControllerTraining> kTrainings = {
     {"optimal_input", engine::ControllerTraining::kOptimalInput},
     {"cost", engine::ControllerTraining::kCost}};
@@ -224,6 +229,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   Int(io, t, "hidden", c.hidden);
   io.Enum("form", c.form, kForms);
   io.Num("lambda2", c.lambda2, t.RangeOf("lambda2"));
+  io.Num("distill_lambda2", c.distill_lambda2, t.RangeOf("distill_lambda2"));
   io.Num("lambda3", c.lambda3, t.RangeOf("lambda3"));
   io.Num("lambda_u", c.lambda_u, t.RangeOf("lambda_u"));
   io.Num("emphasis", c.emphasis, t.RangeOf("emphasis"));
@@ -242,6 +248,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Enum("training", c.training, kTrainings);
   Int(io, t, "optimal_iterations", c.optimal_iterations);
   io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
+  io.Num("optimal_continuation", c.optimal_continuation, t.RangeOf("optimal_continuation"));
   io.Bool("optimal_inverse_start", c.optimal_inverse_start);
   Int(io, t, "distill_iterations", c.distill_iterations);
   Int(io, t, "distill_starts", c.distill_starts);
@@ -310,6 +317,7 @@ void VisitJoint(IO& io, engine::JointFitOptions& o) {
     io.Num(name.c_str(), o.*f.member, f.range);
   }
   io.Bool("joint_gravity", o.gravity);
+  io.Enum("joint_lost_motion", o.lost_motion, kJointLostMotions);
 }
 
 template <typename IO>

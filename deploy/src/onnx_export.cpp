@@ -533,6 +533,8 @@ class JointGraph {
     substeps_ = m.substeps;
     gravity_ = m.gravity;
     if (gravity_) g_angle_ = g.Scalar("gravity_angle", m.GravityAngle());
+    lost_motion_ = m.lost_motion;
+    if (lost_motion_) lm_width_ = g.Scalar("lost_motion_half_width", a[12] + a[20]);
   }
   int States() const { return nd_ + 2; }
 
@@ -565,7 +567,16 @@ class JointGraph {
         g_.Node("Div", {sub(g_.Node("Neg", {gap}, o + "_ng"), a_[12], "ngb"), a_[13]}, o + "_a2");
     const std::string dz =
         mul(half_s_, sub(Softplus(a1, o + "_sp1"), Softplus(a2, o + "_sp2"), "spd"), "dz");
-    const std::string tau = add(mul(a_[10], dz, "kd"), mul(a_[11], sub(v, w, "vw"), "cvw"), "tau");
+    std::string tau = add(mul(a_[10], dz, "kd"), mul(a_[11], sub(v, w, "vw"), "cvw"),
+                          lost_motion_ ? "tau0" : "tau");
+    if (lost_motion_) {  // the stiffening beyond the wider dead zone
+      const std::string c1 = g_.Node("Div", {sub(gap, lm_width_, "gb2"), a_[13]}, o + "_c1");
+      const std::string c2 = g_.Node(
+          "Div", {sub(g_.Node("Neg", {gap}, o + "_ng2"), lm_width_, "ngb2"), a_[13]}, o + "_c2");
+      const std::string dz2 =
+          mul(half_s_, sub(Softplus(c1, o + "_sq1"), Softplus(c2, o + "_sq2"), "sqd"), "dz2");
+      tau = add(tau, mul(a_[19], dz2, "k2d"), "tau");
+    }
     auto row = [&](int base, const std::string& n) {
       std::string acc = mul(a_[static_cast<size_t>(base)], v, n + "0");
       if (nd_ == 3) acc = add(acc, mul(a_[static_cast<size_t>(base + 1)], z, n + "1"), n + "s1");
@@ -615,8 +626,9 @@ class JointGraph {
   int nd_;
   int substeps_ = 1;
   bool gravity_ = false;
+  bool lost_motion_ = false;
   std::vector<std::string> a_;
-  std::string half_s_, half_h_, h_, h6_, two_, one_, g_angle_;
+  std::string half_s_, half_h_, h_, h6_, two_, one_, g_angle_, lm_width_;
 };
 
 }  // namespace

@@ -87,6 +87,7 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
   using O = ControllerOptions;
   static const FieldTable<O> kTable = {
       {{"lambda2", &O::lambda2, Range::NonNegative()},
+       {"distill_lambda2", &O::distill_lambda2, Range::Between(-1.0, 1e300), "-1 = lambda2"},
        {"lambda3", &O::lambda3, Range::NonNegative()},
        {"lambda_u", &O::lambda_u, Range::NonNegative()},
        {"emphasis", &O::emphasis, Range::NonNegative()},
@@ -101,6 +102,8 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"guard_ratio", &O::guard_ratio, Range::NonNegative()},
        {"guard_floor", &O::guard_floor, Range::NonNegative()},
        {"optimal_smoothness", &O::optimal_smoothness, Range::NonNegative()},
+       {"optimal_continuation", &O::optimal_continuation, Range::Between(1.0, 1e4),
+        "x the grey-box model's smoothing at the start; 1 = none"},
        {"default_correction_factor", &O::default_correction_factor, Range::NonNegative(),
         "x the reference's peak; 0 = no bound"}},
       {{"preview", &O::preview, 1, 1000},
@@ -763,10 +766,25 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
     OptimizerOptions lb = o.optimizer;
     lb.method = OptimizerMethod::kLbfgs;  // box bounds by projection
     lb.max_iterations = o.optimal_iterations;
+    // The continuation: through ever less smoothed copies of a grey-box model first.
+    if (const JointModel* jm = std::get_if<JointModel>(&model)) {
+      std::vector<double> factors;
+      for (double f = o.optimal_continuation; f > 1.0 + 1e-9; f /= 3.0) factors.push_back(f);
+      for (double f : factors) {
+        OptimalInputObjective smooth(TrainingModel{jm->Smoothed(f)}, c.angle_scale, set, o,
+                                     max_step);
+        auto rs = Minimize(smooth, d, lb, progress(done), dmax > 0.0 ? &lo : nullptr,
+                           dmax > 0.0 ? &hi : nullptr);
+        if (!rs.ok()) return rs.status();
+        if (rs->cancelled) break;
+      }
+    }
     auto r1 =
         Minimize(oi, d, lb, progress(done), dmax > 0.0 ? &lo : nullptr, dmax > 0.0 ? &hi : nullptr);
     if (!r1.ok()) return r1.status();
     done += o.optimal_iterations;
+    res.optimal_yhat = oi.Predict(d, 0);
+    for (double& v : res.optimal_yhat) v *= c.angle_scale;
     add_stage("optimal_input", *r1, oi.Predict(d, 0));
     res.stages.back().start = start;
     res.optimal_u.resize(static_cast<size_t>(L));
@@ -792,7 +810,9 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
         WhiteningOf(set, o.preview, o.preview, white, mean);
         objective.SetInputTransform(white, mean);
       }
-      DistillObjective dist(c, set, std::move(targets), o.lambda2, o.preview, white, mean);
+      DistillObjective dist(c, set, std::move(targets),
+                            o.distill_lambda2 >= 0.0 ? o.distill_lambda2 : o.lambda2, o.preview,
+                            white, mean);
       lb.max_iterations = o.distill_iterations;
       // Each start from its own seeded weights; the one closest to the optimal input is kept (by
       // the fit itself, not by its cost through the model, which would favour the network that

@@ -215,6 +215,7 @@ ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& p
 // One grey-box candidate (its RK4 substeps), fitted on the window and run past it.
 struct JointCandidate {
   int substeps = 0;
+  bool lost_motion = false;
   Status status;
   JointFitResult fit;
   ModelFit extrapolation;
@@ -225,6 +226,7 @@ void FitJointCandidate(const Measured& ms, const ExperimentOptions& o, JointCand
   const MeasuredRecord window{"window", ms.dt, ms.u, ms.y};
   JointFitOptions one = o.joint;
   one.substeps = c.substeps;
+  one.lost_motion = c.lost_motion ? JointLostMotion::kOn : JointLostMotion::kOff;
   auto jf = FitJointModel({window}, {}, o.rknn.step, o.rknn.time_scale, o.rknn.angle_scale, one);
   if (!jf.ok()) {
     c.status = jf.status().WithFieldPrefix("rknn.joint");
@@ -245,6 +247,7 @@ Status KeepJointCandidate(std::vector<JointCandidate>& cands, const Measured& ms
   for (size_t i = 0; i < cands.size(); ++i) {
     JL_RETURN_IF_ERROR(cands[i].status);
     tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i].substeps) + " substeps " +
+             (cands[i].lost_motion ? "with lost motion " : "") +
              Num(cands[i].holdout_rms_deg, "%.4g") + " deg";
     if (i == 0 || cands[i].holdout_rms_deg < best || !std::isfinite(best)) {
       best = cands[i].holdout_rms_deg;
@@ -255,8 +258,9 @@ Status KeepJointCandidate(std::vector<JointCandidate>& cands, const Measured& ms
   x.joint.report = cands[kept].fit.report;
   x.joint.extrapolation = std::move(cands[kept].extrapolation);
   if (cands.size() > 1)
-    x.joint.report.statement += "; kept " + std::to_string(x.joint.model.substeps) +
-                                " RK4 substeps of " + tried + " (hold-out RMS)";
+    x.joint.report.statement +=
+        "; kept " + std::to_string(x.joint.model.substeps) + " RK4 substeps" +
+        (x.joint.model.lost_motion ? " with lost motion" : "") + " of " + tried + " (hold-out RMS)";
   x.joint.fit = JointFitOf(x.joint.model, ms.u, ms.y, ms.dt, 0.0);
   return Status::Ok();
 }
@@ -464,10 +468,16 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   // The fits are independent: the longest first, on options.threads threads.
   t0 = Clock::now();
   std::vector<JointCandidate> cands;
-  for (int sub : JointSubstepCandidates(options.joint)) {
-    cands.emplace_back();
-    cands.back().substeps = sub;
-  }
+  // Each substep count without lost motion (unless it is "on"), and with it (unless "off") at
+  // each (on) or at the first (auto: 2, where the joints tried kept it as often as at 4, for
+  // half the cost).
+  const JointLostMotion lmo = options.joint.lost_motion;
+  const std::vector<int> subs = JointSubstepCandidates(options.joint);
+  for (int sub : subs)
+    if (lmo != JointLostMotion::kOn) cands.push_back({sub, false, {}, {}, {}, 0.0});
+  for (int sub : subs)
+    if (lmo == JointLostMotion::kOn || (lmo == JointLostMotion::kAuto && sub == subs.front()))
+      cands.push_back({sub, true, {}, {}, {}, 0.0});
   Status rknn_status, linear_status;
   std::vector<double> joint_task_s(cands.size(), 0.0);
   std::vector<std::function<void()>> tasks;

@@ -60,15 +60,19 @@ enum Phys {
   kEps,
   kGs,
   kGc,  // gravity: a sin(angle) + b cos(angle) on the arm (with `gravity` only)
+  kK2,  // lost motion: the stiffening k2 beyond the gap's half-width b + b2 (`lost_motion` only)
+  kB2,
   kPhys
 };
 constexpr int kPhysNoGravity = kGs;
+constexpr int kPhysNoLostMotion = kK2;
 static_assert(kZv == kVv + 5 && kVt == kVv + 4, "each drive row is 5 consecutive coefficients");
 
 struct Coefs {
   double a[kPhys] = {};
   double d[kPhys] = {};  // d a / d raw for softplus coefficients
   bool gravity = false;
+  bool lost_motion = false;
   double g_angle = 0.0;   // rad per scaled angle unit (0: a linear axis, the load is constant)
   double g_offset = 0.0;  // scaled angle added to q for the gravity term (a record's origin)
 };
@@ -78,7 +82,9 @@ struct Layout {
   int raw[kPhys];
   int count;
   bool gravity;
-  explicit Layout(int nd, bool with_gravity = false) : gravity(with_gravity) {
+  bool lost_motion;
+  explicit Layout(int nd, bool with_gravity = false, bool with_lost_motion = false)
+      : gravity(with_gravity), lost_motion(with_lost_motion) {
     for (int& r : raw) r = -1;
     int i = 0;
     if (nd == 3) {
@@ -89,6 +95,8 @@ struct Layout {
     for (Phys p : {kK, kC, kB, kS, kF, kR, kEps}) raw[p] = i++;
     if (gravity)
       for (Phys p : {kGs, kGc}) raw[p] = i++;
+    if (lost_motion)
+      for (Phys p : {kK2, kB2}) raw[p] = i++;
     count = i;
   }
 };
@@ -96,6 +104,7 @@ struct Layout {
 Coefs Decode(const Layout& L, const double* theta, double h) {
   Coefs c;
   c.gravity = L.gravity;
+  c.lost_motion = L.lost_motion;
   for (int p : {kGs, kGc})
     if (L.raw[p] >= 0) {
       c.a[p] = theta[L.raw[p]];
@@ -106,7 +115,8 @@ Coefs Decode(const Layout& L, const double* theta, double h) {
       c.a[p] = theta[L.raw[p]];
       c.d[p] = 1.0;
     }
-  for (int p : {kK, kC, kB, kF, kR}) {
+  for (int p : {kK, kC, kB, kF, kR, kK2, kB2}) {
+    if (L.raw[p] < 0) continue;
     const double x = theta[L.raw[p]];
     c.a[p] = Softplus(x);
     c.d[p] = Sigmoid(x);
@@ -157,7 +167,8 @@ inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
   const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
   const double e = u - q, g = p - q;
   const DeadZone dz = Dz(g, a[kB], a[kS]);
-  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  double tau = a[kK] * dz.D + a[kC] * (v - w);
+  if (c.lost_motion) tau += a[kK2] * Dz(g, a[kB] + a[kB2], a[kS]).D;
   dx[0] = v;
   dx[1] = a[kVv] * v + a[kVz] * z + a[kVe] * e + a[kVg] * g + a[kVt] * tau;
   if (nd == 3) dx[2] = a[kZv] * v + a[kZz] * z + a[kZe] * e + a[kZg] * g + a[kZt] * tau;
@@ -171,8 +182,9 @@ inline void Rhs(int nd, const Coefs& c, const double* x, double u, double* dx) {
 
 // What a stage's reverse pass needs of its transcendental functions, kept by the forward pass
 // (the very values the reverse pass would compute again from the stage's state): the dead
-// zone's D, dD/dg, dD/db, dD/ds and the friction's tanh(w / eps).
-constexpr int kKeep = 5;
+// zone's D, dD/dg, dD/db, dD/ds, the friction's tanh(w / eps), then the lost motion's dead
+// zone's four (with lost_motion only).
+constexpr int kKeep = 9;
 
 // Rhs, keeping the stage's dead zone and friction tanh in keep[0..kKeep).
 template <int nd>
@@ -186,7 +198,15 @@ inline void RhsKeep(const Coefs& c, const double* x, double u, double* dx, doubl
   keep[1] = dz.dg;
   keep[2] = dz.db;
   keep[3] = dz.ds;
-  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  double tau = a[kK] * dz.D + a[kC] * (v - w);
+  if (c.lost_motion) {
+    const DeadZone d2 = Dz(g, a[kB] + a[kB2], a[kS]);
+    keep[5] = d2.D;
+    keep[6] = d2.dg;
+    keep[7] = d2.db;
+    keep[8] = d2.ds;
+    tau += a[kK2] * d2.D;
+  }
   dx[0] = v;
   dx[1] = a[kVv] * v + a[kVz] * z + a[kVe] * e + a[kVg] * g + a[kVt] * tau;
   if (nd == 3) dx[2] = a[kZv] * v + a[kZz] * z + a[kZe] * e + a[kZg] * g + a[kZt] * tau;
@@ -209,7 +229,10 @@ inline double RhsVjp(const Coefs& c, const double* x, double u, const double* cb
   const double p = x[0], v = x[1], z = nd == 3 ? x[2] : 0.0, q = x[Q], w = x[W];
   const double e = u - q, g = p - q;
   const DeadZone dz = kept ? DeadZone{kept[0], kept[1], kept[2], kept[3]} : Dz(g, a[kB], a[kS]);
-  const double tau = a[kK] * dz.D + a[kC] * (v - w);
+  DeadZone d2{0.0, 0.0, 0.0, 0.0};
+  if (c.lost_motion)
+    d2 = kept ? DeadZone{kept[5], kept[6], kept[7], kept[8]} : Dz(g, a[kB] + a[kB2], a[kS]);
+  const double tau = a[kK] * dz.D + a[kC] * (v - w) + (c.lost_motion ? a[kK2] * d2.D : 0.0);
   double vb = cb[0], zb = 0.0, eb = 0.0, gb = 0.0, taub = 0.0, wb = cb[Q];
   // The drive rows: d(row) = a[base + 0..4] . (v, z, e, g, tau), base kVv (dv) and kZv (dz).
   const double terms[5] = {v, z, e, g, tau};
@@ -249,6 +272,14 @@ inline double RhsVjp(const Coefs& c, const double* x, double u, const double* cb
   gb += Db * dz.dg;
   pb[kB] += Db * dz.db;
   pb[kS] += Db * dz.ds;
+  if (c.lost_motion) {
+    const double D2b = taub * a[kK2];
+    pb[kK2] += taub * d2.D;
+    gb += D2b * d2.dg;
+    pb[kB] += D2b * d2.db;
+    pb[kB2] += D2b * d2.db;
+    pb[kS] += D2b * d2.ds;
+  }
   // e, g
   xb[0] += gb;
   xb[1] += vb;
@@ -270,17 +301,17 @@ void ChainToRaw(const Layout& L, const Coefs& c, const double* pb, double h, dou
 
 }  // namespace
 
-int JointModel::ParameterCount(int drive_states, bool gravity) {
-  return Layout(drive_states, gravity).count;
+int JointModel::ParameterCount(int drive_states, bool gravity, bool lost_motion) {
+  return Layout(drive_states, gravity, lost_motion).count;
 }
 
-std::vector<std::string> JointModel::ParameterNames(int nd, bool gravity) {
-  static const char* kNames[kPhys] = {"a_vv",    "a_vz",          "a_ve",        "a_vg",
-                                      "a_vt",    "a_zv",          "a_zz",        "a_ze",
-                                      "a_zg",    "a_zt",          "raw_spring",  "raw_damper",
-                                      "raw_gap", "raw_smoothing", "raw_coulomb", "raw_viscous",
-                                      "raw_eps", "gravity_sin",   "gravity_cos"};
-  const Layout L(nd, gravity);
+std::vector<std::string> JointModel::ParameterNames(int nd, bool gravity, bool lost_motion) {
+  static const char* kNames[kPhys] = {
+      "a_vv",        "a_vz",           "a_ve",           "a_vg",        "a_vt",       "a_zv",
+      "a_zz",        "a_ze",           "a_zg",           "a_zt",        "raw_spring", "raw_damper",
+      "raw_gap",     "raw_smoothing",  "raw_coulomb",    "raw_viscous", "raw_eps",    "gravity_sin",
+      "gravity_cos", "raw_stiffening", "raw_lost_motion"};
+  const Layout L(nd, gravity, lost_motion);
   std::vector<std::string> out(static_cast<size_t>(L.count));
   for (int p = 0; p < kPhys; ++p)
     if (L.raw[p] >= 0) out[static_cast<size_t>(L.raw[p])] = kNames[p];
@@ -298,11 +329,12 @@ Status JointModel::Validate() const {
   if (substeps < 1 || substeps > 64) return Status::Invalid("substeps", "must be in 1..64");
   if (!std::isfinite(radians_per_unit) || radians_per_unit < 0)
     return Status::Invalid("radians_per_unit", "must be finite and >= 0");
-  if (theta.size() != ParameterCount(drive_states, gravity))
-    return Status::Invalid("theta", "has " + std::to_string(theta.size()) + " values; " +
-                                        std::to_string(drive_states) + " drive states" +
-                                        (gravity ? " with gravity" : "") + " need " +
-                                        std::to_string(ParameterCount(drive_states, gravity)));
+  if (theta.size() != ParameterCount(drive_states, gravity, lost_motion))
+    return Status::Invalid(
+        "theta", "has " + std::to_string(theta.size()) + " values; " +
+                     std::to_string(drive_states) + " drive states" +
+                     (gravity ? " with gravity" : "") + (lost_motion ? " with lost motion" : "") +
+                     " need " + std::to_string(ParameterCount(drive_states, gravity, lost_motion)));
   for (Eigen::Index i = 0; i < theta.size(); ++i)
     if (!std::isfinite(theta[i])) return Status::Invalid("theta", "must be finite numbers");
   return Status::Ok();
@@ -346,15 +378,17 @@ std::vector<double> JointModel::SimulateFromRest(const std::vector<double>& u) c
 }
 
 std::vector<double> JointModel::ScaledCoefficients() const {
-  const Coefs c = Decode(Layout(drive_states, gravity), theta.data(), ScaledSubstep());
-  return std::vector<double>(c.a, c.a + (gravity ? kPhys : kPhysNoGravity));
+  const Coefs c = Decode(Layout(drive_states, gravity, lost_motion), theta.data(), ScaledSubstep());
+  return std::vector<double>(c.a, c.a + (lost_motion ? kPhys
+                                         : gravity   ? kPhysNoLostMotion
+                                                     : kPhysNoGravity));
 }
 
 std::vector<double> JointModel::InverseCorrection(const std::vector<double>& r,
                                                   double eps_factor) const {
   const int n = static_cast<int>(r.size());
   if (n < 3 || !(eps_factor >= 1.0)) return {};
-  const Coefs c = Decode(Layout(drive_states, gravity), theta.data(), ScaledSubstep());
+  const Coefs c = Decode(Layout(drive_states, gravity, lost_motion), theta.data(), ScaledSubstep());
   const double* a = c.a;
   if (!(std::fabs(a[kVe]) > 0.0)) return {};
   const double H = step / time_scale, inv = 1.0 / angle_scale, g_angle = GravityAngle();
@@ -383,8 +417,14 @@ std::vector<double> JointModel::InverseCorrection(const std::vector<double>& r,
     double x = g_prev;
     for (int it = 0; it < 60; ++it) {
       const DeadZone dz = Dz(x, a[kB], a[kS]);
-      const double f = cd * (x - g_prev) + a[kK] * dz.D - tau;
-      const double step_x = f / (cd + a[kK] * dz.dg + 1e-300);
+      double spring = a[kK] * dz.D, slope = a[kK] * dz.dg;
+      if (c.lost_motion) {
+        const DeadZone d2 = Dz(x, a[kB] + a[kB2], a[kS]);
+        spring += a[kK2] * d2.D;
+        slope += a[kK2] * d2.dg;
+      }
+      const double f = cd * (x - g_prev) + spring - tau;
+      const double step_x = f / (cd + slope + 1e-300);
       x -= step_x;
       if (std::fabs(step_x) <= 1e-13 * (1.0 + std::fabs(x))) break;
     }
@@ -401,7 +441,8 @@ std::vector<double> JointModel::InverseCorrection(const std::vector<double>& r,
   for (int k = 0; k < n; ++k) {
     const size_t i = static_cast<size_t>(k);
     const DeadZone dz = Dz(g[i], a[kB], a[kS]);
-    const double tau = a[kK] * dz.D + a[kC] * (v[i] - w[i]);
+    double tau = a[kK] * dz.D + a[kC] * (v[i] - w[i]);
+    if (c.lost_motion) tau += a[kK2] * Dz(g[i], a[kB] + a[kB2], a[kS]).D;
     e[i] = (dv[i] - a[kVv] * v[i] - a[kVz] * z - a[kVg] * g[i] - a[kVt] * tau) / a[kVe];
     if (drive_states == 3)
       z += H * (a[kZv] * v[i] + a[kZz] * z + a[kZe] * e[i] + a[kZg] * g[i] + a[kZt] * tau);
@@ -416,8 +457,21 @@ std::vector<double> JointModel::InverseCorrection(const std::vector<double>& r,
   return d;
 }
 
+JointModel JointModel::Smoothed(double factor) const {
+  JL_DEMAND(factor >= 1.0 && std::isfinite(factor), "a smoothing factor is >= 1");
+  JointModel m = *this;
+  const Layout L(drive_states, gravity, lost_motion);
+  const Coefs c = Decode(L, theta.data(), ScaledSubstep());
+  // Each smoothing is a floor plus a softplus of its raw parameter: the softplus takes what
+  // the widened value needs above the floor.
+  const double eps_floor = c.a[kEps] - Softplus(theta[L.raw[kEps]]);
+  m.theta[L.raw[kEps]] = InvSoftplus(factor * c.a[kEps] - eps_floor);
+  m.theta[L.raw[kS]] = InvSoftplus(factor * c.a[kS] - kSmoothingFloor);
+  return m;
+}
+
 std::vector<std::pair<std::string, double>> JointModel::Physical() const {
-  const Layout L(drive_states, gravity);
+  const Layout L(drive_states, gravity, lost_motion);
   const Coefs c = Decode(L, theta.data(), ScaledSubstep());
   const double T = time_scale, T2 = T * T, a = angle_scale;
   std::vector<std::pair<std::string, double>> out = {
@@ -431,6 +485,10 @@ std::vector<std::pair<std::string, double>> JointModel::Physical() const {
     out.push_back({"gravity_sin_per_inertia", c.a[kGs] * a / T2});
     out.push_back({"gravity_cos_per_inertia", c.a[kGc] * a / T2});
   }
+  if (lost_motion) {
+    out.push_back({"lost_motion_half_width", (c.a[kB] + c.a[kB2]) * a});
+    out.push_back({"stiffening_per_inertia_1_s2", c.a[kK2] / T2});
+  }
   return out;
 }
 
@@ -443,12 +501,13 @@ JointRollout::JointRollout(const JointModel& shape)
       m_(shape.substeps),
       h_(shape.ScaledSubstep()),
       gravity_(shape.gravity),
+      lost_motion_(shape.lost_motion),
       g_angle_(shape.angle_scale * shape.radians_per_unit) {}
 
 namespace {
-Coefs DecodeFor(int nd, bool gravity, const double* theta, double h, double g_angle,
-                double offset) {
-  Coefs c = Decode(Layout(nd, gravity), theta, h);
+Coefs DecodeFor(int nd, bool gravity, bool lost_motion, const double* theta, double h,
+                double g_angle, double offset) {
+  Coefs c = Decode(Layout(nd, gravity, lost_motion), theta, h);
   c.g_angle = g_angle;
   c.g_offset = offset;
   return c;
@@ -456,14 +515,14 @@ Coefs DecodeFor(int nd, bool gravity, const double* theta, double h, double g_an
 }  // namespace
 
 void JointRollout::Derivative(const double* theta, const double* x, double u, double* dx) const {
-  Rhs(nd_, DecodeFor(nd_, gravity_, theta, h_, g_angle_, offset_), x, u, dx);
+  Rhs(nd_, DecodeFor(nd_, gravity_, lost_motion_, theta, h_, g_angle_, offset_), x, u, dx);
 }
 
 template <int kNd>
 bool JointRollout::ForwardImpl(const double* theta, const double* x0, const double* u, int n,
                                double* yhat) {
   constexpr int ND = kNd, NX = kNd + 2;
-  const Coefs c = DecodeFor(ND, gravity_, theta, h_, g_angle_, offset_);
+  const Coefs c = DecodeFor(ND, gravity_, lost_motion_, theta, h_, g_angle_, offset_);
   n_ = n;
   const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(NX);
   stages_.resize(static_cast<size_t>(std::max(n - 1, 0)) * per_step);
@@ -503,8 +562,8 @@ template <int kNd>
 void JointRollout::BackwardImpl(const double* theta, const double* dy, double* grad, double* dx0,
                                 double* du) {
   constexpr int ND = kNd, NX = kNd + 2;
-  const Layout L(ND, gravity_);
-  const Coefs c = DecodeFor(ND, gravity_, theta, h_, g_angle_, offset_);
+  const Layout L(ND, gravity_, lost_motion_);
+  const Coefs c = DecodeFor(ND, gravity_, lost_motion_, theta, h_, g_angle_, offset_);
   const size_t per_step = static_cast<size_t>(m_) * 4 * static_cast<size_t>(NX);
   double lam[5] = {0, 0, 0, 0, 0};
   double pb[kPhys] = {};
@@ -648,8 +707,7 @@ namespace {
 
 // A generic start in scaled units: a servo of unit bandwidth (per time_scale) on a spring of
 // twice that frequency, a small gap and little friction.
-Eigen::VectorXd InitialTheta(int nd, bool gravity, double bandwidth, double gap, double coulomb) {
-  const Layout L(nd, gravity);
+Eigen::VectorXd InitialTheta(const Layout& L, double bandwidth, double gap, double coulomb) {
   Eigen::VectorXd t = Eigen::VectorXd::Zero(L.count);
   auto set = [&](Phys p, double v) {
     if (L.raw[p] >= 0) t[L.raw[p]] = v;
@@ -672,6 +730,8 @@ Eigen::VectorXd InitialTheta(int nd, bool gravity, double bandwidth, double gap,
   set(kF, InvSoftplus(std::max(coulomb, 1e-8)));
   set(kR, InvSoftplus(0.01 * w));
   set(kEps, InvSoftplus(1e-4));
+  set(kK2, InvSoftplus(1e-9));  // no stiffening: the restarts with lost motion give it one
+  set(kB2, InvSoftplus(std::max(gap, 1e-6)));
   return t;
 }
 
@@ -692,13 +752,55 @@ std::vector<int> JointSubstepCandidates(const JointFitOptions& options) {
   return {2, 4};
 }
 
+namespace {
+
+// One structure (with lost motion or not) at one substep count (o.substeps > 0).
+Result<JointFitResult> FitOneJointStructure(const std::vector<MeasuredRecord>& fit,
+                                            const std::vector<MeasuredRecord>& validation,
+                                            double step, double time_scale, double angle_scale,
+                                            const JointFitOptions& o, bool lost_motion,
+                                            const IterationCallback& on_iteration);
+
+}  // namespace
+
 Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
                                      const std::vector<MeasuredRecord>& validation, double step,
                                      double time_scale, double angle_scale,
                                      const JointFitOptions& o,
                                      const IterationCallback& on_iteration) {
   JL_RETURN_IF_ERROR(o.Validate());
-  if (o.substeps == 0) {
+  if (o.lost_motion == JointLostMotion::kAuto) {
+    // Without lost motion first (every substep candidate), then with it at the substeps kept;
+    // the one that predicts the selection records better is kept. Progress: the first's.
+    JointFitOptions plain = o;
+    plain.lost_motion = JointLostMotion::kOff;
+    auto a = FitJointModel(fit, validation, step, time_scale, angle_scale, plain, on_iteration);
+    if (!a.ok()) return a.status();
+    if (a->report.full.cancelled || a->report.linear.cancelled) return a;
+    JointFitOptions lm = o;
+    lm.substeps = a->model.substeps;
+    const int total = static_cast<int>(JointSubstepCandidates(plain).size()) *
+                      (o.linear_iterations + o.iterations);
+    IterationCallback cb;
+    if (on_iteration) cb = [&on_iteration, total](int, double f) { return on_iteration(total, f); };
+    auto b = FitOneJointStructure(fit, validation, step, time_scale, angle_scale, lm, true, cb);
+    if (!b.ok()) return b.status();
+    char text[160];
+    const bool with = b->report.selection_rmse < a->report.selection_rmse;
+    std::snprintf(text, sizeof text,
+                  "; %s lost motion (selection RMSE %.4g with it, %.4g without, data unit)",
+                  with ? "kept the spring with" : "kept the spring without",
+                  b->report.selection_rmse, a->report.selection_rmse);
+    JointFitResult& kept = with ? *b : *a;
+    kept.report.statement += text;
+    if (b->report.full.cancelled) a->report.full.cancelled = true;
+    return std::move(kept);
+  }
+  const bool lm = o.lost_motion == JointLostMotion::kOn;
+  if (o.substeps > 0)
+    return FitOneJointStructure(fit, validation, step, time_scale, angle_scale, o, lm,
+                                on_iteration);
+  {
     // Each candidate in turn; progress runs on over both, and the selection RMSE decides.
     const std::vector<int> cands = JointSubstepCandidates(o);
     const int per = o.linear_iterations + o.iterations;
@@ -711,7 +813,7 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
       IterationCallback cb;
       if (on_iteration)
         cb = [&on_iteration, base](int it, double f) { return on_iteration(base + it, f); };
-      auto r = FitJointModel(fit, validation, step, time_scale, angle_scale, one, cb);
+      auto r = FitOneJointStructure(fit, validation, step, time_scale, angle_scale, one, lm, cb);
       if (!r.ok()) return r.status();
       char b[96];
       std::snprintf(b, sizeof b, "%s%d substeps %.4g", tried.empty() ? "" : ", ", cands[i],
@@ -728,6 +830,15 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
                               " RK4 substeps of " + tried + " (selection RMSE, data unit)";
     return std::move(*kept);
   }
+}
+
+namespace {
+
+Result<JointFitResult> FitOneJointStructure(const std::vector<MeasuredRecord>& fit,
+                                            const std::vector<MeasuredRecord>& validation,
+                                            double step, double time_scale, double angle_scale,
+                                            const JointFitOptions& o, bool lost_motion,
+                                            const IterationCallback& on_iteration) {
   if (fit.empty()) return Status::Invalid("data", "needs at least one record");
   if (!(step > 0) || !std::isfinite(step)) return Status::Invalid("step", "must be > 0 s");
   if (!(time_scale > 0) || !std::isfinite(time_scale))
@@ -746,6 +857,7 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
   m.drive_states = o.drive_states;
   m.substeps = o.substeps;
   m.gravity = o.gravity;
+  m.lost_motion = lost_motion;
   m.radians_per_unit = o.radians_per_unit;
   m.step = step;
   m.time_scale = time_scale;
@@ -780,16 +892,17 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     };
   };
   // Stage 0: the servo bandwidth of the start, by simulation error of the linear structure.
-  const int np = JointModel::ParameterCount(o.drive_states, o.gravity);
-  const Layout L(o.drive_states, o.gravity);
+  const int np = JointModel::ParameterCount(o.drive_states, o.gravity, lost_motion);
+  const Layout L(o.drive_states, o.gravity, lost_motion);
   std::vector<bool> lin_mask(static_cast<size_t>(np), false);
-  for (Phys p : {kB, kS, kF, kEps}) lin_mask[static_cast<size_t>(L.raw[p])] = true;
+  for (Phys p : {kB, kS, kF, kEps, kK2, kB2})
+    if (L.raw[p] >= 0) lin_mask[static_cast<size_t>(L.raw[p])] = true;
   JointFitObjective lin(m, su, sy, o.emphasis, o.emphasis_knee, lin_mask, offsets);
   Eigen::VectorXd best;
   double best_f = std::numeric_limits<double>::infinity();
   Eigen::VectorXd g;
   for (double w : {0.25, 0.5, 1.0, 2.0, 4.0}) {
-    Eigen::VectorXd t = InitialTheta(o.drive_states, o.gravity, w, 1e-4, 1e-8);
+    Eigen::VectorXd t = InitialTheta(L, w, 1e-4, 1e-8);
     double f = 0.0;
     if (lin.Evaluate(t, f, g) && f < best_f) {
       best_f = f;
@@ -819,16 +932,22 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
                          0.04, 0.015, 0.002, 0.08, 0.007, 0.025, 0.05, 0.012};
   const double fr[] = {0.5, 1.0, 0.2, 0.5, 0.1, 2.0, 0.5, 1.0,
                        0.3, 0.7, 0.2, 1.0, 0.5, 0.5, 1.0, 0.3};
-  std::vector<Eigen::VectorXd> starts;
   const int each = o.restarts > 1 ? std::min(o.restart_iterations, o.iterations) : 0;
+  // With lost motion (the structure's second fit, see FitJointModel) half the starts, each
+  // with a stiffening of a tenth of the linear stage's spring: the fit finds what it is.
+  const int starts = L.lost_motion ? (o.restarts + 1) / 2 : o.restarts;
   int kept = 0;
   double kept_f = std::numeric_limits<double>::infinity();
   Eigen::VectorXd kept_t = best;
-  for (int i = 0; i < o.restarts; ++i) {
+  for (int i = 0; i < starts; ++i) {
     Eigen::VectorXd t = best;
     t[L.raw[kB]] = InvSoftplus(gaps[i]);
     t[L.raw[kS]] = InvSoftplus(0.25 * gaps[i]);
     t[L.raw[kF]] = InvSoftplus(std::max(1e-8, fr[i] * acc_rms));
+    if (L.lost_motion) {
+      t[L.raw[kB2]] = InvSoftplus(gaps[i]);
+      t[L.raw[kK2]] = InvSoftplus(0.1 * Softplus(best[L.raw[kK]]));
+    }
     if (each > 0) {
       OptimizerOptions oi = oo;
       oi.max_iterations = each;
@@ -849,6 +968,33 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     }
   }
   done += each;
+  // The figures of a fitted theta in the data unit: on the fitted records and on the selection
+  // records (the validation records, else the fitted ones).
+  auto score = [&](const JointModel& mm, double& fitted, double& selection) {
+    double ss = 0.0;
+    size_t cnt = 0;
+    for (size_t r = 0; r < ys.size(); ++r) {
+      const std::vector<double> yh = mm.Simulate(us[r], ys[r]);
+      const double e = Rms(ys[r], yh, 2);
+      ss += e * e * static_cast<double>(ys[r].size() - 2);
+      cnt += ys[r].size() - 2;
+    }
+    fitted = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : 0.0;
+    selection = fitted;
+    if (validation.empty()) return;
+    ss = 0.0;
+    cnt = 0;
+    for (const MeasuredRecord& v : validation) {
+      const std::vector<double> u = ResampleLinear(v.u, v.dt, step);
+      const std::vector<double> y = ResampleLinear(v.y, v.dt, step);
+      if (y.size() < 3) continue;
+      const std::vector<double> yh = mm.Simulate(u, y);
+      const double e = Rms(y, yh, 2);
+      ss += e * e * static_cast<double>(y.size() - 2);
+      cnt += y.size() - 2;
+    }
+    selection = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : fitted;
+  };
   rep.restart_kept = kept;
   if (!rep.full.cancelled) {
     OptimizerOptions of = oo;
@@ -858,38 +1004,18 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     rep.full = *r2;
   }
   m.theta = kept_t;
+  score(m, rep.fitted_rmse, rep.selection_rmse);
   res.model = m;
-  // Figures in the data unit.
-  double ss = 0.0;
-  size_t cnt = 0;
-  for (size_t r = 0; r < ys.size(); ++r) {
-    const std::vector<double> yh = m.Simulate(us[r], ys[r]);
-    const double e = Rms(ys[r], yh, 2);
-    ss += e * e * static_cast<double>(ys[r].size() - 2);
-    cnt += ys[r].size() - 2;
-  }
-  rep.fitted_rmse = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : 0.0;
-  rep.selection_rmse = rep.fitted_rmse;
-  if (!validation.empty()) {
-    ss = 0.0;
-    cnt = 0;
-    for (const MeasuredRecord& v : validation) {
-      const std::vector<double> u = ResampleLinear(v.u, v.dt, step);
-      const std::vector<double> y = ResampleLinear(v.y, v.dt, step);
-      if (y.size() < 3) continue;
-      const std::vector<double> yh = m.Simulate(u, y);
-      const double e = Rms(y, yh, 2);
-      ss += e * e * static_cast<double>(y.size() - 2);
-      cnt += y.size() - 2;
-    }
-    rep.selection_rmse = cnt ? std::sqrt(ss / static_cast<double>(cnt)) : rep.fitted_rmse;
-  }
   rep.statement = "grey-box joint model (" + std::to_string(o.drive_states) + " drive states" +
-                  (o.gravity ? " and a gravity load, " : ", ") + std::to_string(np) +
-                  " parameters): linear stage " + TerminationName(rep.linear.termination) + ", " +
-                  std::to_string(o.restarts) + " gap/friction starts, #" + std::to_string(kept) +
+                  (o.gravity ? " and a gravity load" : "") +
+                  (lost_motion ? (o.gravity ? ", lost motion, " : " and lost motion, ") : ", ") +
+                  std::to_string(np) + " parameters): linear stage " +
+                  TerminationName(rep.linear.termination) + ", " + std::to_string(starts) +
+                  " gap/friction starts, #" + std::to_string(rep.restart_kept) +
                   " continued, full fit " + TerminationName(rep.full.termination);
   return res;
 }
+
+}  // namespace
 
 }  // namespace jointlab::engine

@@ -841,11 +841,16 @@ TEST(ControllerExportTest, SeveralExportsWithTheirOwnPrefixesLinkIntoOneProgram)
 
 // The grey-box joint model as a C twin: a model fitted to the paper's joint, both drive sizes,
 // runs a record as the engine simulates it (1e-12 of the peak in double).
-// (drive states, precision, gravity)
-class JointExportTest : public ::testing::TestWithParam<std::tuple<int, Precision, bool>> {};
+// (drive states, precision, structure: 1 gravity, 2 lost motion, 3 both)
+class JointExportTest : public ::testing::TestWithParam<std::tuple<int, Precision, int>> {};
+
+std::string StructureName(bool gravity, bool lost_motion) {
+  return std::string(gravity ? ", gravity" : "") + (lost_motion ? ", lost motion" : "");
+}
 
 TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
-  const auto& [nd, p, gravity] = GetParam();
+  const auto& [nd, p, structure] = GetParam();
+  const bool gravity = (structure & 1) != 0, lost_motion = (structure & 2) != 0;
   auto plant = engine::Plant::Create(engine::PlantParams{}, engine::PlantOptions{});
   ASSERT_TRUE(plant.ok());
   engine::ReferenceSpec rs;
@@ -858,9 +863,11 @@ TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
   fo.restarts = 2;
   fo.substeps = 2;
   fo.gravity = gravity;
+  fo.lost_motion = lost_motion ? engine::JointLostMotion::kOn : engine::JointLostMotion::kOff;
   auto fit = engine::FitJointModel({{"window", 1e-3, run.u, run.phi_A}}, {}, 2e-3, 0.02, 0.0, fo);
   ASSERT_TRUE(fit.ok()) << fit.status().ToString();
   const engine::JointModel& m = fit->model;
+  ASSERT_EQ(m.lost_motion, lost_motion);
   auto e = ExportJoint(m, Options(Format::kC, p, 0.0));
   ASSERT_TRUE(e.ok()) << e.status().ToString();
   EXPECT_EQ(e->period_s, 2e-3);
@@ -894,20 +901,23 @@ TEST_P(JointExportTest, TheCTwinRunsTheRecordAsTheEngineSimulatesIt) {
   const Diff dt = Compare(twin, want, peak);
   EXPECT_LT(dt.rel, p == Precision::kDouble ? 1e-12 : 1e-4);
   std::printf("[ measured ] C grey-box twin (%d drive states%s, %s): %zu steps, %.3g of the peak\n",
-              nd, gravity ? ", gravity" : "", PrecisionName(p), twin.size(), dt.rel);
+              nd, StructureName(gravity, lost_motion).c_str(), PrecisionName(p), twin.size(),
+              dt.rel);
   EXPECT_EQ(ExportJoint(m, Options(Format::kC, p, 1e-3)).status().field(), "control_period_s");
 }
 
 // The ONNX twin against the C twin in double (which runs a record as the engine simulates it,
 // above): the step on 10 000 random (state, u) and the state after the lead on 10 000 leads.
 TEST_P(JointExportTest, OnnxRuntimeGivesTheCTwinsStepAndInitialState) {
-  const auto& [nd, p, gravity] = GetParam();
+  const auto& [nd, p, structure] = GetParam();
+  const bool gravity = (structure & 1) != 0, lost_motion = (structure & 2) != 0;
   engine::JointModel m;
   m.drive_states = nd;
   m.angle_scale = 0.009;
   m.gravity = gravity;
+  m.lost_motion = lost_motion;
   m.radians_per_unit = 100.0;  // states of -1..1 turn the gravity angle by -0.9..0.9 rad
-  m.theta = Eigen::VectorXd::Zero(engine::JointModel::ParameterCount(nd, gravity));
+  m.theta = Eigen::VectorXd::Zero(engine::JointModel::ParameterCount(nd, gravity, lost_motion));
   std::mt19937_64 gen(21);
   std::uniform_real_distribution<double> raw(-0.5, 0.5);
   for (Eigen::Index i = 0; i < m.theta.size(); ++i) m.theta[i] = raw(gen);
@@ -965,19 +975,20 @@ TEST_P(JointExportTest, OnnxRuntimeGivesTheCTwinsStepAndInitialState) {
   std::printf(
       "[ measured ] ONNX Runtime grey-box twin (%d drive states%s, %s): next state %.3g, y "
       "%.3g, state after the lead %.3g (max relative to the C twin in double)\n",
-      nd, gravity ? ", gravity" : "", PrecisionName(p), dn.rel, dy.rel, d0.rel);
+      nd, StructureName(gravity, lost_motion).c_str(), PrecisionName(p), dn.rel, dy.rel, d0.rel);
 }
 
 INSTANTIATE_TEST_SUITE_P(Sizes, JointExportTest,
                          ::testing::Combine(::testing::Values(2, 3),
                                             ::testing::Values(Precision::kDouble,
                                                               Precision::kFloat),
-                                            ::testing::Values(false, true)),
-                         [](const ::testing::TestParamInfo<std::tuple<int, Precision, bool>>& i) {
+                                            ::testing::Values(0, 1, 2, 3)),
+                         [](const ::testing::TestParamInfo<std::tuple<int, Precision, int>>& i) {
+                           const int s = std::get<2>(i.param);
                            return std::to_string(std::get<0>(i.param)) + "States" +
                                   (std::get<1>(i.param) == Precision::kDouble ? "Double"
                                                                               : "Float") +
-                                  (std::get<2>(i.param) ? "Gravity" : "");
+                                  ((s & 1) ? "Gravity" : "") + ((s & 2) ? "LostMotion" : "");
                          });
 
 TEST(ExportOptionsTest, BadRequestsNameTheField) {

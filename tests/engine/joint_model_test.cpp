@@ -23,12 +23,12 @@ std::vector<double> Wave(int n, double f, double phase, double amp = 1.0) {
 }
 
 // A start with every term active: a visible gap, friction, and all drive couplings non-zero.
-Eigen::VectorXd Busy(int nd, uint64_t seed, bool gravity = false) {
-  const int np = JointModel::ParameterCount(nd, gravity);
+Eigen::VectorXd Busy(int nd, uint64_t seed, bool gravity = false, bool lost_motion = false) {
+  const int np = JointModel::ParameterCount(nd, gravity, lost_motion);
   Eigen::VectorXd t(np);
   SplitMix64 rng(seed);
   for (int i = 0; i < np; ++i) t[i] = 0.6 * (rng.Uniform() - 0.5);
-  const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity);
+  const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity, lost_motion);
   for (int i = 0; i < np; ++i) {
     if (names[static_cast<size_t>(i)] == "a_vv") t[i] = -1.4;
     if (names[static_cast<size_t>(i)] == "a_ve") t[i] = 1.0;
@@ -38,23 +38,27 @@ Eigen::VectorXd Busy(int nd, uint64_t seed, bool gravity = false) {
     if (names[static_cast<size_t>(i)] == "raw_eps") t[i] = std::log(std::expm1(0.01));
     if (names[static_cast<size_t>(i)] == "gravity_sin") t[i] = 0.4;
     if (names[static_cast<size_t>(i)] == "gravity_cos") t[i] = -0.3;
+    // The wider dead zone inside the waves' gap excursions: both springs act.
+    if (names[static_cast<size_t>(i)] == "raw_lost_motion") t[i] = std::log(std::expm1(0.1));
+    if (names[static_cast<size_t>(i)] == "raw_stiffening") t[i] = std::log(std::expm1(2.0));
   }
   return t;
 }
 
-// (drive states, samples, substeps, gravity)
-class JointGradientTest : public ::testing::TestWithParam<std::tuple<int, int, int, bool>> {};
+// (drive states, samples, substeps, gravity, lost motion)
+class JointGradientTest : public ::testing::TestWithParam<std::tuple<int, int, int, bool, bool>> {};
 
 TEST_P(JointGradientTest, ParametersInputAndInitialState) {
-  const auto [nd, n, substeps, gravity] = GetParam();
+  const auto [nd, n, substeps, gravity, lost_motion] = GetParam();
   JointModel m;
   m.drive_states = nd;
   m.substeps = substeps;
   m.step = 2e-3;
   m.time_scale = 0.02;
   m.gravity = gravity;
+  m.lost_motion = lost_motion;
   m.angle_scale = 0.5;  // the gravity angle turns by 0.5 rad per scaled unit
-  const Eigen::VectorXd theta = Busy(nd, 7 + static_cast<uint64_t>(n), gravity);
+  const Eigen::VectorXd theta = Busy(nd, 7 + static_cast<uint64_t>(n), gravity, lost_motion);
   const std::vector<double> u = Wave(n, 0.05, 0.3);
   const std::vector<double> y = Wave(n, 0.05, 0.1, 0.9);
   // Parameters: the fit objective (with the quartic term; a record origin for the gravity).
@@ -87,10 +91,13 @@ TEST_P(JointGradientTest, ParametersInputAndInitialState) {
 
 INSTANTIATE_TEST_SUITE_P(
     Sizes, JointGradientTest,
-    ::testing::Values(std::make_tuple(2, 5, 1, false), std::make_tuple(3, 5, 2, false),
-                      std::make_tuple(2, 60, 2, false), std::make_tuple(3, 60, 1, false),
-                      std::make_tuple(3, 300, 3, false), std::make_tuple(2, 5, 1, true),
-                      std::make_tuple(3, 60, 2, true), std::make_tuple(3, 300, 4, true)));
+    ::testing::Values(
+        std::make_tuple(2, 5, 1, false, false), std::make_tuple(3, 5, 2, false, false),
+        std::make_tuple(2, 60, 2, false, false), std::make_tuple(3, 60, 1, false, false),
+        std::make_tuple(3, 300, 3, false, false), std::make_tuple(2, 5, 1, true, false),
+        std::make_tuple(3, 60, 2, true, false), std::make_tuple(3, 300, 4, true, false),
+        std::make_tuple(2, 5, 1, false, true), std::make_tuple(3, 60, 2, false, true),
+        std::make_tuple(3, 300, 2, false, true), std::make_tuple(3, 60, 4, true, true)));
 
 TEST(JointModelTest, OddAndShiftInvariant) {
   JointModel m;
@@ -200,16 +207,18 @@ TEST(JointModelTest, ValidateNamesTheField) {
 TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
   auto isp = [](double y) { return std::log(std::expm1(y)); };
   for (int nd : {2, 3})
-    for (bool gravity : {false, true}) {
+    for (int structure : {0, 1, 2}) {
+      const bool gravity = structure == 1, lost_motion = structure == 2;
       JointModel m;
       m.drive_states = nd;
       m.gravity = gravity;
+      m.lost_motion = lost_motion;
       m.angle_scale = 0.01;
       m.step = 2e-3;
       m.substeps = 4;
       // A stiff servo on a spring with a gap, Coulomb and viscous friction (scaled units).
-      m.theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(nd, gravity));
-      const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity);
+      m.theta = Eigen::VectorXd::Zero(JointModel::ParameterCount(nd, gravity, lost_motion));
+      const std::vector<std::string> names = JointModel::ParameterNames(nd, gravity, lost_motion);
       for (size_t i = 0; i < names.size(); ++i) {
         const std::string& n = names[i];
         double& t = m.theta[static_cast<Eigen::Index>(i)];
@@ -228,6 +237,8 @@ TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
         if (n == "raw_eps") t = isp(0.01);
         if (n == "gravity_sin") t = 0.2;
         if (n == "gravity_cos") t = 0.1;
+        if (n == "raw_stiffening") t = isp(120.0);
+        if (n == "raw_lost_motion") t = isp(0.01);
       }
       ASSERT_TRUE(m.Validate().ok()) << m.Validate().ToString();
       std::vector<double> r(1500);
@@ -236,7 +247,7 @@ TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
         r[k] = 0.009 * (1.0 - std::cos(2.0 * 3.14159265358979 * t)) * std::min(1.0, t / 0.3);
       }
       const std::vector<double> d = m.InverseCorrection(r, 1.0);
-      ASSERT_EQ(d.size(), r.size()) << nd << " " << gravity;
+      ASSERT_EQ(d.size(), r.size()) << nd << " " << structure;
       std::vector<double> u(r.size()), neg(r.size());
       for (size_t k = 0; k < r.size(); ++k) {
         u[k] = r[k] + d[k];
@@ -246,11 +257,12 @@ TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
       const ErrorStats pass = ErrorOver(r, m.SimulateFromRest(r), after);
       const ErrorStats inverse = ErrorOver(r, m.SimulateFromRest(u), after);
       EXPECT_LT(inverse.max_deg, 0.2 * pass.max_deg)
-          << nd << " states, gravity " << gravity << ": " << inverse.max_deg << " against "
+          << nd << " states, structure " << structure << ": " << inverse.max_deg << " against "
           << pass.max_deg;
       std::printf(
-          "# %d drive states, gravity %d: max error %.3g deg with the inverse, %.3g on u = r\n", nd,
-          gravity ? 1 : 0, inverse.max_deg, pass.max_deg);
+          "# %d drive states, gravity %d, lost motion %d: max error %.3g deg with the inverse, "
+          "%.3g on u = r\n",
+          nd, gravity ? 1 : 0, lost_motion ? 1 : 0, inverse.max_deg, pass.max_deg);
       if (!gravity) {  // gravity depends on the absolute angle: not odd
         const std::vector<double> dn = m.InverseCorrection(neg, 1.0);
         ASSERT_EQ(dn.size(), d.size());
@@ -283,6 +295,54 @@ TEST(JointModelTest, FitsThePaperJoint) {
   const ErrorStats none = ErrorOver(ys, us, {2, ys.size()});
   EXPECT_LT(model.max_deg, 0.2 * none.max_deg);
   EXPECT_TRUE(fit->model.Validate().ok());
+}
+
+// A joint whose spring is soft past the backlash and stiff only beyond its lost motion (the
+// paper's structure with half the Coulomb friction and offset torque): fitted on 0..1 s with
+// and without lost motion, scored on 1..1.5 s that neither saw. The spring with lost motion
+// predicts the hold-out better (measured: about a third of the error), and "auto" keeps it,
+// judged on the hold-out given as the selection record.
+TEST(JointModelTest, LostMotionIsFittedWhereTheJointHasIt) {
+  PlantParams pp;
+  pp.tau_C0 = 250.0;
+  pp.tau_E0 = 100.0;
+  auto plant = Plant::Create(pp, PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  ReferenceSpec rs;
+  rs.duration = 1.5;
+  auto r = SampleReference(rs, 1e-3);
+  ASSERT_TRUE(r.ok());
+  const PlantRun run = plant->Simulate(*r);
+  const MeasuredRecord window{"window",
+                              1e-3,
+                              {run.u.begin(), run.u.begin() + 1000},
+                              {run.phi_A.begin(), run.phi_A.begin() + 1000}};
+  const MeasuredRecord holdout{"holdout",
+                               1e-3,
+                               {run.u.begin() + 1000, run.u.end()},
+                               {run.phi_A.begin() + 1000, run.phi_A.end()}};
+  const std::vector<double> us = ResampleLinear(holdout.u, 1e-3, 2e-3);
+  const std::vector<double> ys = ResampleLinear(holdout.y, 1e-3, 2e-3);
+  double err[2] = {0.0, 0.0};
+  for (int lm = 0; lm < 2; ++lm) {
+    JointFitOptions o;
+    o.substeps = 2;
+    o.lost_motion = lm ? JointLostMotion::kOn : JointLostMotion::kOff;
+    auto fit = FitJointModel({window}, {}, 2e-3, 0.02, 0.0, o);
+    ASSERT_TRUE(fit.ok()) << fit.status().message();
+    EXPECT_EQ(fit->model.lost_motion, lm == 1);
+    EXPECT_EQ(static_cast<int>(fit->model.theta.size()), lm ? 19 : 17);
+    err[lm] = ErrorOver(ys, fit->model.Simulate(us, ys), {2, ys.size()}).rms_deg;
+  }
+  std::printf("# hold-out RMS: %.4g deg without lost motion, %.4g deg with it\n", err[0], err[1]);
+  EXPECT_LT(err[1], 0.7 * err[0]);
+  JointFitOptions o;
+  o.substeps = 2;  // (auto's default)
+  auto fit = FitJointModel({window}, {holdout}, 2e-3, 0.02, 0.0, o);
+  ASSERT_TRUE(fit.ok()) << fit.status().message();
+  EXPECT_TRUE(fit->model.lost_motion) << fit->report.statement;
+  EXPECT_NE(fit->report.statement.find("kept the spring with lost motion"), std::string::npos)
+      << fit->report.statement;
 }
 
 }  // namespace

@@ -109,6 +109,15 @@ struct ControllerOptions {
   /// leans harder on the model's error away from its data: off by default, as it measured worse
   /// on joints other than the paper's (README).
   bool optimal_inverse_start = false;
+  /// Through a grey-box joint model: stage 1 first optimises through the model with its friction
+  /// and gap smoothing widened this many times, then through ones less widened (each a third of
+  /// the last), the last through the model itself, each warm-started from the one before and
+  /// given optimal_iterations; 1 = the model itself only.
+  double optimal_continuation = 1.0;
+  /// Weight of ||Theta_C||^2 in the least-squares fit to the optimal input (the fine-tuning
+  /// keeps lambda2): the quick crossing at a reversal is a steep unit, which a weight as large
+  /// as cost (7)'s rounds off; negative = lambda2.
+  double distill_lambda2 = -1.0;
   int distill_iterations = 400;  ///< L-BFGS iterations of the least-squares fit of the network
   /// Networks fitted to the optimal input from as many seeded starts; the one that fits it
   /// best (the least-squares objective) goes on to the fine-tuning. 1..16.
@@ -237,6 +246,7 @@ struct ControllerResult {
   std::vector<ControllerStage> stages;  ///< each stage in the order run
   std::vector<double> optimal_u;        ///< kOptimalInput: the optimal input on the reference's
                                         ///< trajectory (model unit; empty otherwise)
+  std::vector<double> optimal_yhat;     ///< the model's output on optimal_u (model unit)
 };
 
 /// The optimal correction through the model: variables d (every trajectory's L samples in

@@ -49,10 +49,15 @@ struct JointModel {
   /// (radians_per_unit 0) gets a constant load b.
   bool gravity = false;
   double radians_per_unit = 1.0;  ///< rad per data unit (1 for rad; 0: a linear axis)
-  Eigen::VectorXd theta;  ///< ParameterCount(drive_states, gravity) raw parameters (the layout)
+  /// Lost motion: the spring stiffens by k2 beyond a second, wider half-width b + b2 (the
+  /// torque k D(g; b, s) + k2 D(g; b + b2, s)), the soft contact a geared joint has between its
+  /// backlash and full contact.
+  bool lost_motion = false;
+  Eigen::VectorXd theta;  ///< ParameterCount(drive_states, gravity, lost_motion) raw parameters
 
-  /// Raw parameters: 17 for 3 drive states, 11 for 2; 2 more with gravity (a, b last).
-  static int ParameterCount(int drive_states, bool gravity = false);
+  /// Raw parameters: 17 for 3 drive states, 11 for 2; 2 more with gravity (a, b), then 2 more
+  /// with lost motion (raw k2, raw b2, last).
+  static int ParameterCount(int drive_states, bool gravity = false, bool lost_motion = false);
   /// State size: drive_states + 2.
   int StateCount() const { return drive_states + 2; }
   /// First simulated sample: 2 (the initial state reads y at samples 0 and 1).
@@ -77,17 +82,23 @@ struct JointModel {
   /// An approximation (differences on the model grid, the input held over each step): a start
   /// for the optimal input, not the optimum.
   std::vector<double> InverseCorrection(const std::vector<double>& r, double eps_factor) const;
+  /// The same model with its friction smoothing eps and its gap smoothing widened `factor`
+  /// (>= 1) times: a smoother problem for an input optimised through it (its gradient does not
+  /// vanish where the arm sticks). Every other coefficient as fitted.
+  JointModel Smoothed(double factor) const;
   /// The fitted coefficients under readable names, in physical units where they have one
   /// ("backlash_half_width" in the data unit, "coulomb" in data unit / s^2, "spring" in 1/s^2...).
   std::vector<std::pair<std::string, double>> Physical() const;
   /// The coefficients the right-hand side uses (scaled units), decoded from theta: a_vv, a_vz,
   /// a_ve, a_vg, a_vt, a_zv, a_zz, a_ze, a_zg, a_zt, k, c, b, s, F, r, eps (17 values; the
-  /// 2-state model's a_vz and z row are 0), then with gravity a, b (19). An export writes these.
+  /// 2-state model's a_vz and z row are 0), then with gravity a, b (19), then with lost motion
+  /// k2, b2 (21; a, b 0 without gravity). An export writes these.
   std::vector<double> ScaledCoefficients() const;
   /// The gravity term's angle per scaled unit, rad (angle_scale x radians_per_unit).
   double GravityAngle() const { return angle_scale * radians_per_unit; }
   /// The raw parameters' names in layout order ("a_vv", ..., "raw_eps"[, "gravity_sin", ...]).
-  static std::vector<std::string> ParameterNames(int drive_states, bool gravity = false);
+  static std::vector<std::string> ParameterNames(int drive_states, bool gravity = false,
+                                                 bool lost_motion = false);
 };
 
 /// Forward and reverse pass of one rollout in scaled units (preallocated; no allocation per
@@ -118,12 +129,21 @@ class JointRollout {
   int nd_, nx_, m_;
   double h_;
   bool gravity_ = false;
+  bool lost_motion_ = false;
   double g_angle_ = 0.0;
   double offset_ = 0.0;
   int n_ = 0;
   std::vector<double> stages_;  // per step, substep and stage: the stage state (nx)
   std::vector<double> keep_;    // per step, substep and stage: its dead zone and friction tanh
   std::vector<double> u_;
+};
+
+/// Whether a fit gives the spring lost motion (JointModel::lost_motion).
+enum class JointLostMotion {
+  kOff,   ///< the spring through one dead zone
+  kOn,    ///< with lost motion
+  kAuto,  ///< both fitted; the one that predicts the selection records better is kept (the
+          ///< experiment: the one that predicts its hold-out better)
 };
 
 /// How a grey-box joint model is fitted (spec fields rknn.joint_*).
@@ -139,6 +159,9 @@ struct JointFitOptions {
   int restart_iterations = 60;  ///< each restart's iterations before the best continues
   /// A gravity load on the arm (see JointModel::gravity); spec field rknn.joint_gravity.
   bool gravity = false;
+  /// Lost motion in the spring (JointModel::lost_motion); spec field rknn.joint_lost_motion
+  /// ("off", "on", "auto"). With it the fit has half the restarts (see restarts).
+  JointLostMotion lost_motion = JointLostMotion::kAuto;
   /// rad per data unit, for the gravity term: 1 for rad, pi/180 for deg, 0 for a linear axis
   /// (set from the data's unit, not a spec field).
   double radians_per_unit = 1.0;
@@ -190,7 +213,7 @@ class JointFitObjective : public Objective {
                     std::vector<std::vector<double>> y, double emphasis, double knee,
                     std::vector<bool> mask = {}, std::vector<double> offsets = {});
   int Dimension() const override {
-    return JointModel::ParameterCount(shape_.drive_states, shape_.gravity);
+    return JointModel::ParameterCount(shape_.drive_states, shape_.gravity, shape_.lost_motion);
   }
   bool Evaluate(const Eigen::VectorXd& theta, double& f, Eigen::VectorXd& grad) override;
 
