@@ -245,6 +245,12 @@ Status KeepJointCandidate(std::vector<JointCandidate>& cands, const Measured& ms
   std::string tried;
   size_t kept = 0;
   for (size_t i = 0; i < cands.size(); ++i) {
+    // A fit with lost motion that fails leaves the others standing (auto only adds it).
+    if (!cands[i].status.ok() && cands[i].lost_motion && i > 0) {
+      tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i].substeps) +
+               " substeps with lost motion failed (" + cands[i].status.message() + ")";
+      continue;
+    }
     JL_RETURN_IF_ERROR(cands[i].status);
     tried += (tried.empty() ? "" : ", ") + std::to_string(cands[i].substeps) + " substeps " +
              (cands[i].lost_motion ? "with lost motion " : "") +

@@ -784,7 +784,10 @@ Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
     IterationCallback cb;
     if (on_iteration) cb = [&on_iteration, total](int, double f) { return on_iteration(total, f); };
     auto b = FitOneJointStructure(fit, validation, step, time_scale, angle_scale, lm, true, cb);
-    if (!b.ok()) return b.status();
+    if (!b.ok()) {  // the spring without lost motion stands; the statement says why
+      a->report.statement += "; the fit with lost motion failed (" + b.status().message() + ")";
+      return a;
+    }
     char text[160];
     const bool with = b->report.selection_rmse < a->report.selection_rmse;
     std::snprintf(text, sizeof text,
@@ -946,7 +949,7 @@ Result<JointFitResult> FitOneJointStructure(const std::vector<MeasuredRecord>& f
     t[L.raw[kF]] = InvSoftplus(std::max(1e-8, fr[i] * acc_rms));
     if (L.lost_motion) {
       t[L.raw[kB2]] = InvSoftplus(gaps[i]);
-      t[L.raw[kK2]] = InvSoftplus(0.1 * Softplus(best[L.raw[kK]]));
+      t[L.raw[kK2]] = InvSoftplus(std::max(0.1 * Softplus(best[L.raw[kK]]), 1e-9));
     }
     if (each > 0) {
       OptimizerOptions oi = oo;
