@@ -249,6 +249,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   Int(io, t, "optimal_iterations", c.optimal_iterations);
   io.Num("optimal_smoothness", c.optimal_smoothness, t.RangeOf("optimal_smoothness"));
   io.Num("optimal_continuation", c.optimal_continuation, t.RangeOf("optimal_continuation"));
+  Int(io, t, "optimal_continuation_iterations", c.optimal_continuation_iterations);
   io.Bool("optimal_inverse_start", c.optimal_inverse_start);
   Int(io, t, "distill_iterations", c.distill_iterations);
   Int(io, t, "distill_starts", c.distill_starts);

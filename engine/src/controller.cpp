@@ -110,6 +110,7 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"hidden", &O::hidden, 1, 512},
        {"random_trajectories", &O::random_trajectories, 0, 64},
        {"optimal_iterations", &O::optimal_iterations, 0, 100000},
+       {"optimal_continuation_iterations", &O::optimal_continuation_iterations, 0, 100000},
        {"distill_iterations", &O::distill_iterations, 0, 100000},
        {"distill_starts", &O::distill_starts, 1, 16},
        {"fine_tune_iterations", &O::fine_tune_iterations, 0, 100000}}};
@@ -766,21 +767,39 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
     OptimizerOptions lb = o.optimizer;
     lb.method = OptimizerMethod::kLbfgs;  // box bounds by projection
     lb.max_iterations = o.optimal_iterations;
-    // The continuation: through ever less smoothed copies of a grey-box model first.
-    if (const JointModel* jm = std::get_if<JointModel>(&model)) {
-      std::vector<double> factors;
+    // The continuation: through ever less smoothed copies of a grey-box model first. Progress:
+    // the passes share the stage's optimal_iterations, so the count never steps back.
+    std::vector<double> factors;
+    const JointModel* jm = std::get_if<JointModel>(&model);
+    if (jm != nullptr)
       for (double f = o.optimal_continuation; f > 1.0 + 1e-9; f /= 3.0) factors.push_back(f);
-      for (double f : factors) {
-        OptimalInputObjective smooth(TrainingModel{jm->Smoothed(f)}, c.angle_scale, set, o,
-                                     max_step);
-        auto rs = Minimize(smooth, d, lb, progress(done), dmax > 0.0 ? &lo : nullptr,
-                           dmax > 0.0 ? &hi : nullptr);
-        if (!rs.ok()) return rs.status();
-        if (rs->cancelled) break;
-      }
+    const int passes = static_cast<int>(factors.size()) + 1;
+    // The smoothed passes' iterations (optimal_continuation_iterations, 0: optimal_iterations
+    // each), then optimal_iterations through the model itself; the progress spreads them over
+    // the stage's optimal_iterations, so the count never steps back.
+    OptimizerOptions lp = lb;
+    lp.max_iterations = o.optimal_continuation_iterations > 0 ? o.optimal_continuation_iterations
+                                                              : o.optimal_iterations;
+    const double all = static_cast<double>(lp.max_iterations) * (passes - 1) + o.optimal_iterations;
+    auto pass_progress = [&](int pass) -> IterationCallback {
+      if (!on_iteration) return {};
+      const double before = static_cast<double>(lp.max_iterations) * pass;
+      return [&, before](int it, double f) {
+        const int shared =
+            static_cast<int>(o.optimal_iterations * std::min(1.0, (before + it) / all));
+        return on_iteration(std::min(total, done + shared), f);
+      };
+    };
+    for (size_t i = 0; i < factors.size(); ++i) {
+      OptimalInputObjective smooth(TrainingModel{jm->Smoothed(factors[i])}, c.angle_scale, set, o,
+                                   max_step);
+      auto rs = Minimize(smooth, d, lp, pass_progress(static_cast<int>(i)),
+                         dmax > 0.0 ? &lo : nullptr, dmax > 0.0 ? &hi : nullptr);
+      if (!rs.ok()) return rs.status();
+      if (rs->cancelled) break;  // the last pass stops at once too and reports it
     }
-    auto r1 =
-        Minimize(oi, d, lb, progress(done), dmax > 0.0 ? &lo : nullptr, dmax > 0.0 ? &hi : nullptr);
+    auto r1 = Minimize(oi, d, lb, pass_progress(passes - 1), dmax > 0.0 ? &lo : nullptr,
+                       dmax > 0.0 ? &hi : nullptr);
     if (!r1.ok()) return r1.status();
     done += o.optimal_iterations;
     res.optimal_yhat = oi.Predict(d, 0);

@@ -313,6 +313,7 @@ TEST(OptimalInputTest, TheInverseStartReachesALowerCostThanZero) {
   o.optimal_iterations = 10;
   o.distill_iterations = 5;
   o.fine_tune_iterations = 0;
+  o.optimal_continuation = 1.0;  // the start alone (the continuation helps the zero start too)
   o.optimal_inverse_start = true;
   auto inverse = TrainController(m, r, 1e-3, o);
   ASSERT_TRUE(inverse.ok()) << inverse.status().ToString();
@@ -330,6 +331,51 @@ TEST(OptimalInputTest, TheInverseStartReachesALowerCostThanZero) {
   ASSERT_TRUE(bounded.ok());
   for (size_t k = 0; k < bounded->optimal_u.size(); ++k)
     EXPECT_LE(std::fabs(bounded->optimal_u[k] - bounded->r[k]), o.max_correction * (1 + 1e-12));
+}
+
+// The continuation of stage 1 through smoothed copies of a grey-box model: Smoothed widens the
+// friction's and the gap's smoothing by exactly its factor and nothing else; on a joint whose
+// arm sticks (strong Coulomb friction, sharp) the continued stage 1 ends lower than the plain
+// one with the same last pass; optimal_continuation 1 runs no smoothed pass; progress never
+// steps back and ends at the stage's optimal_iterations.
+TEST(OptimalInputTest, TheContinuationThroughSmoothedModelsGetsPastASticking) {
+  auto isp = [](double y) { return std::log(std::expm1(y)); };
+  JointModel m = StableJoint();
+  m.theta[14] = isp(0.6);   // Coulomb friction well above what the spring gives at small gaps
+  m.theta[16] = isp(1e-4);  // a sharp tanh
+  const std::vector<double> a = m.ScaledCoefficients(), b = m.Smoothed(7.0).ScaledCoefficients();
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double want = i == 13 || i == 16 ? 7.0 * a[i] : a[i];  // s and eps
+    EXPECT_NEAR(b[i], want, 1e-12 * std::fabs(want)) << i;
+  }
+  const std::vector<double> r = SlowSine();
+  ControllerOptions o;
+  o.optimal_iterations = 40;
+  o.distill_iterations = 5;
+  o.distill_starts = 1;
+  o.fine_tune_iterations = 0;
+  o.optimal_continuation = 1.0;
+  auto plain = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(plain.ok()) << plain.status().ToString();
+  o.optimal_continuation = 30.0;
+  o.optimal_continuation_iterations = 40;
+  int last = -1, steps_back = 0;
+  auto continued = TrainController(m, r, 1e-3, o, [&](int it, double) {
+    if (it < last) ++steps_back;
+    last = it;
+    return true;
+  });
+  ASSERT_TRUE(continued.ok()) << continued.status().ToString();
+  std::printf("# stage 1 objective: %.4g plain, %.4g continued; settled RMS %.3g / %.3g deg\n",
+              plain->stages[0].report.final_objective, continued->stages[0].report.final_objective,
+              plain->stages[0].predicted_rmse * 57.29577951308232,
+              continued->stages[0].predicted_rmse * 57.29577951308232);
+  EXPECT_LT(continued->stages[0].report.final_objective, plain->stages[0].report.final_objective);
+  EXPECT_EQ(steps_back, 0);
+  EXPECT_EQ(last, o.optimal_iterations + o.distill_iterations);
+  o.optimal_continuation = 0.5;
+  EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "optimal_continuation");
 }
 
 // Several seeded starts of the network's fit: the one kept fits the optimal input at least as

@@ -112,8 +112,14 @@ struct ControllerOptions {
   /// Through a grey-box joint model: stage 1 first optimises through the model with its friction
   /// and gap smoothing widened this many times, then through ones less widened (each a third of
   /// the last), the last through the model itself, each warm-started from the one before and
-  /// given optimal_iterations; 1 = the model itself only.
-  double optimal_continuation = 1.0;
+  /// given optimal_iterations; 1 = the model itself only. Where the arm sticks, the gradient
+  /// through the sharp model vanishes and stage 1 from zero stalls; the smoothed models lead it
+  /// past (README: the Coulomb 0.5 joint, 77-91 % -> 87-91 % over five seeds).
+  double optimal_continuation = 30.0;
+  /// L-BFGS iterations of each smoothed pass of that continuation, 0..100000; 0 =
+  /// optimal_iterations (the last pass, through the model itself, has optimal_iterations).
+  /// README: 100 held the Coulomb 0.5 joint at 87-91 % over five seeds, 50 did not (57-90 %).
+  int optimal_continuation_iterations = 100;
   /// Weight of ||Theta_C||^2 in the least-squares fit to the optimal input (the fine-tuning
   /// keeps lambda2): the quick crossing at a reversal is a steep unit, which a weight as large
   /// as cost (7)'s rounds off; negative = lambda2.
