@@ -156,6 +156,7 @@ struct JointFitOptions {
   int linear_iterations = 150;  ///< first stage: gap and friction held near zero, 0..100000
   int iterations = 800;         ///< the full fit, shared by the restarts, 1..100000
   int restarts = 6;             ///< (gap, friction) initialisations of the full fit, 1..16
+                                ///< (with lost motion the first half of them)
   int restart_iterations = 60;  ///< each restart's iterations before the best continues
   /// A gravity load on the arm (see JointModel::gravity); spec field rknn.joint_gravity.
   bool gravity = false;
@@ -195,8 +196,11 @@ std::vector<int> JointSubstepCandidates(const JointFitOptions& options);
 
 /// Fits the grey-box model to `fit` records together (each in the data unit, all of one spacing
 /// dt; resampled to `step`), scaled by `angle_scale` (0: the largest |y| of the records) and
-/// `time_scale`. `validation` records only score the result. `on_iteration` sees 0..(linear +
-/// full iterations); returning false stops (the reports say cancelled).
+/// `time_scale`. `validation` records score the result, and choose between the substep
+/// candidates and (lost_motion kAuto) between the spring without and with lost motion (the
+/// latter fitted at the substeps kept without it; a failed fit with it leaves the other).
+/// `on_iteration` sees 0..(linear + full iterations) per substep candidate; returning false
+/// stops (the reports say cancelled).
 Result<JointFitResult> FitJointModel(const std::vector<MeasuredRecord>& fit,
                                      const std::vector<MeasuredRecord>& validation, double step,
                                      double time_scale, double angle_scale,
