@@ -15,6 +15,7 @@ add_library(jointlab_engine STATIC
   src/linear_oe.cpp
   src/linear_neural.cpp
   src/joint_model.cpp
+  src/joint_fit.cpp
   src/controller.cpp
   src/experiment.cpp
 )
