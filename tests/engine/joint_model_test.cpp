@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "jointlab/check.h"
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/plant.h"
 #include "jointlab/engine/reference.h"
@@ -273,18 +274,29 @@ TEST(JointModelTest, ItsInverseCorrectionMakesItFollowTheReference) {
     }
 }
 
-TEST(JointModelTest, FitsThePaperJoint) {
-  auto plant = Plant::Create(PlantParams{}, PlantOptions{});
-  ASSERT_TRUE(plant.ok());
+// 1.5 s of the paper's sine through a plant (1 ms samples).
+PlantRun SineRun(const PlantParams& params) {
+  auto plant = Plant::Create(params, PlantOptions{});
+  JL_DEMAND(plant.ok(), "the test's plant parameters are valid");
   ReferenceSpec rs;
   rs.duration = 1.5;
   auto r = SampleReference(rs, 1e-3);
-  ASSERT_TRUE(r.ok());
-  const PlantRun run = plant->Simulate(*r);
-  const MeasuredRecord window{"window",
-                              1e-3,
-                              {run.u.begin(), run.u.begin() + 1000},
-                              {run.phi_A.begin(), run.phi_A.begin() + 1000}};
+  JL_DEMAND(r.ok(), "the test's reference is valid");
+  return plant->Simulate(*r);
+}
+
+// Samples [from, to) of a run as a measured record.
+MeasuredRecord Slice(const PlantRun& run, size_t from, size_t to, const char* name) {
+  const auto a = static_cast<std::ptrdiff_t>(from), b = static_cast<std::ptrdiff_t>(to);
+  return {name,
+          1e-3,
+          {run.u.begin() + a, run.u.begin() + b},
+          {run.phi_A.begin() + a, run.phi_A.begin() + b}};
+}
+
+TEST(JointModelTest, FitsThePaperJoint) {
+  const PlantRun run = SineRun(PlantParams{});
+  const MeasuredRecord window = Slice(run, 0, 1000, "window");
   JointFitOptions o;
   auto fit = FitJointModel({window}, {}, 2e-3, 0.02, 0.0, o);
   ASSERT_TRUE(fit.ok()) << fit.status().message();
@@ -300,27 +312,15 @@ TEST(JointModelTest, FitsThePaperJoint) {
 // A joint whose spring is soft past the backlash and stiff only beyond its lost motion (the
 // paper's structure with half the Coulomb friction and offset torque): fitted on 0..1 s with
 // and without lost motion, scored on 1..1.5 s that neither saw. The spring with lost motion
-// predicts the hold-out better (measured: about a third of the error), and "auto" keeps it,
-// judged on the hold-out given as the selection record.
+// predicts the hold-out better (measured: 0.0076 against 0.0117 deg RMS at 2 substeps), and
+// "auto" keeps it, judged on the hold-out given as the selection record.
 TEST(JointModelTest, LostMotionIsFittedWhereTheJointHasIt) {
   PlantParams pp;
   pp.tau_C0 = 250.0;
   pp.tau_E0 = 100.0;
-  auto plant = Plant::Create(pp, PlantOptions{});
-  ASSERT_TRUE(plant.ok());
-  ReferenceSpec rs;
-  rs.duration = 1.5;
-  auto r = SampleReference(rs, 1e-3);
-  ASSERT_TRUE(r.ok());
-  const PlantRun run = plant->Simulate(*r);
-  const MeasuredRecord window{"window",
-                              1e-3,
-                              {run.u.begin(), run.u.begin() + 1000},
-                              {run.phi_A.begin(), run.phi_A.begin() + 1000}};
-  const MeasuredRecord holdout{"holdout",
-                               1e-3,
-                               {run.u.begin() + 1000, run.u.end()},
-                               {run.phi_A.begin() + 1000, run.phi_A.end()}};
+  const PlantRun run = SineRun(pp);
+  const MeasuredRecord window = Slice(run, 0, 1000, "window");
+  const MeasuredRecord holdout = Slice(run, 1000, run.u.size(), "holdout");
   const std::vector<double> us = ResampleLinear(holdout.u, 1e-3, 2e-3);
   const std::vector<double> ys = ResampleLinear(holdout.y, 1e-3, 2e-3);
   double err[2] = {0.0, 0.0};
