@@ -767,8 +767,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
     OptimizerOptions lb = o.optimizer;
     lb.method = OptimizerMethod::kLbfgs;  // box bounds by projection
     lb.max_iterations = o.optimal_iterations;
-    // The continuation: through ever less smoothed copies of a grey-box model first. Progress:
-    // the passes share the stage's optimal_iterations, so the count never steps back.
+    // The continuation: through ever less smoothed copies of a grey-box model first.
     std::vector<double> factors;
     const JointModel* jm = std::get_if<JointModel>(&model);
     if (jm != nullptr)
