@@ -102,35 +102,35 @@ void BM_joint_gradient(benchmark::State& state) {
 }
 BENCHMARK(BM_joint_gradient)->Name("joint_gradient")->Unit(benchmark::kMillisecond);
 
-// The grey-box model's fit on the paper window (linear stage, 6 starts, full fit; 2 and 4
-// substeps), defaults but the spring without lost motion.
-void BM_joint_fit_paper(benchmark::State& state) {
+// The grey-box model's fit on the paper window with options `o`, once per benchmark iteration.
+void FitPaperWindow(benchmark::State& state, const JointFitOptions& o) {
   const PaperWindow w;
   const MeasuredRecord rec{"window", 1e-3, w.u, w.y};
-  JointFitOptions o;
-  o.lost_motion = JointLostMotion::kOff;
   for (auto _ : state) {
     auto r = FitJointModel({rec}, {}, 2e-3, 0.02, 0.0, o);
     benchmark::DoNotOptimize(r.ok());
   }
+}
+
+// Linear stage, 6 starts, full fit; 2 and 4 substeps: defaults but the spring without lost
+// motion.
+void BM_joint_fit_paper(benchmark::State& state) {
+  JointFitOptions o;
+  o.lost_motion = JointLostMotion::kOff;
+  FitPaperWindow(state, o);
 }
 BENCHMARK(BM_joint_fit_paper)
     ->Name("joint_fit_paper")
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 
-// The same window, the spring with lost motion at 2 substeps (the experiment's third
-// candidate: 3 starts, full fit).
+// The spring with lost motion at 2 substeps (the experiment's third candidate: 3 starts, full
+// fit).
 void BM_joint_fit_paper_lost_motion(benchmark::State& state) {
-  const PaperWindow w;
-  const MeasuredRecord rec{"window", 1e-3, w.u, w.y};
   JointFitOptions o;
   o.lost_motion = JointLostMotion::kOn;
   o.substeps = 2;
-  for (auto _ : state) {
-    auto r = FitJointModel({rec}, {}, 2e-3, 0.02, 0.0, o);
-    benchmark::DoNotOptimize(r.ok());
-  }
+  FitPaperWindow(state, o);
 }
 BENCHMARK(BM_joint_fit_paper_lost_motion)
     ->Name("joint_fit_paper_lost_motion")
