@@ -184,6 +184,13 @@ const std::vector<RouteInfo>& Api::Routes() {
        {"name", "dt", "unit", "format", "t", "u", "y", "u_unit", "y_unit", "keep"},
        true,
        true},
+      {"POST",
+       "/api/v1/datasets/mat-variables",
+       "listMatVariables",
+       "The variables of a MAT file (class, shape) to pick t, u and y from; nothing is stored",
+       {},
+       true,
+       true},
       {"GET",
        "/api/v1/datasets",
        "listDatasets",
@@ -240,6 +247,7 @@ Api::Impl::Impl(const ApiOptions& o)
       {"getModel", &Impl::GetModel},
       {"exportModel", &Impl::ExportModel},
       {"createDataset", &Impl::CreateDataset},
+      {"listMatVariables", &Impl::ListMatFile},
       {"listDatasets", &Impl::ListDatasets},
       {"getDataset", &Impl::GetDataset},
       {"getDatasetSignals", &Impl::GetDatasetSignals},
@@ -346,9 +354,19 @@ HandlerResponse Api::Impl::PreRoute(const Request& req, Response& res) {
       // all is what an HTML form on another site can send without asking.
       const std::string mt = MediaType(req);
       const bool dataset = m.info->operation_id == "createDataset";
-      const bool dataset_type = mt == "text/csv" || mt == "application/x-matlab-data" ||
-                                mt == "application/octet-stream";  // the last two: MAT files
-      if (mt != "application/json" && !(dataset && dataset_type)) {
+      const bool listing = m.info->operation_id == "listMatVariables";
+      const bool mat_type = mt == "application/x-matlab-data" || mt == "application/octet-stream";
+      const bool dataset_type = mt == "text/csv" || mat_type;
+      if (listing && !mat_type) {
+        e = Err(415, codes::kUnsupportedMediaType,
+                "the body is sent as " + (mt.empty() ? std::string("(no Content-Type)") : mt) +
+                    "; send the MAT file as application/x-matlab-data (or "
+                    "application/octet-stream)");
+        e.close = true;
+        SendError(res, e);
+        return HandlerResponse::Handled;
+      }
+      if (!listing && mt != "application/json" && !(dataset && dataset_type)) {
         e = Err(415, codes::kUnsupportedMediaType,
                 "the body is sent as " + (mt.empty() ? std::string("(no Content-Type)") : mt) +
                     (dataset ? "; send CSV (Content-Type: text/csv), JSON (application/json) or "
@@ -504,11 +522,12 @@ void Api::Install(httplib::Server& server) {
   };
   // A dataset upload is read by its handler as it arrives (a CSV is parsed piece by piece and
   // never held whole); httplib tries handlers with a content reader before it reads a body.
-  server.Post("/api/v1/datasets",
-              httplib::Server::HandlerWithContentReader(
-                  [impl](const Request& req, Response& res, const httplib::ContentReader& r) {
-                    impl->StreamedBodyRoute(req, res, r);
-                  }));
+  for (const char* streamed : {"/api/v1/datasets", "/api/v1/datasets/mat-variables"})
+    server.Post(streamed,
+                httplib::Server::HandlerWithContentReader(
+                    [impl](const Request& req, Response& res, const httplib::ContentReader& r) {
+                      impl->StreamedBodyRoute(req, res, r);
+                    }));
   server.Post(".*", body);
   server.Put(".*", body);
   server.Patch(".*", body);

@@ -150,6 +150,7 @@ struct Api::Impl {
 
   // --- Datasets (dataset_handlers.cpp) -------------------------------------------------------
   void CreateDataset(const Call& c, Response& res);
+  void ListMatFile(const Call& c, Response& res);
   void ListDatasets(const Call&, Response& res);
   void GetDataset(const Call& c, Response& res);
   void GetDatasetSignals(const Call& c, Response& res);

@@ -189,6 +189,32 @@ DatasetParse ParseMatUpload(const std::map<std::string, std::string>& query,
                       plan, name, unit);
 }
 
+// How a MAT import's (or listing's) child runs under the server's options; exe "" = in this
+// process.
+template <typename Options>
+MatProcessOptions MatChildOf(const Options& opts) {
+  MatProcessOptions child;
+  child.exe = opts.mat_import_exe;
+  child.seconds = opts.mat_import_seconds;
+  const size_t max_variable = matfile::MatSelection{}.max_variable_bytes;
+  child.memory_mb = opts.mat_import_memory_mb > 0
+                        ? opts.mat_import_memory_mb
+                        : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
+  return child;
+}
+
+// A MAT file's listing as the API answers it.
+json MatListingJson(const matfile::MatListing& l) {
+  json vars = json::array();
+  for (const matfile::MatVariable& v : l.variables)
+    vars.push_back(
+        {{"path", v.path}, {"class", v.klass}, {"shape", v.dims}, {"numeric", v.numeric}});
+  return {{"format", l.format},
+          {"variables", std::move(vars)},
+          {"total", l.total},
+          {"truncated", l.total > l.variables.size()}};
+}
+
 // The answer when a body could not be read to its end (the client stopped sending or was too
 // slow; the connection layer has its own answers for those it sees first).
 ApiError BodyUnread() {
@@ -269,14 +295,7 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
       mt == "application/json" || (mt.size() > 5 && mt.compare(mt.size() - 5, 5, "+json") == 0);
   DatasetParse p;
   if (is_mat) {
-    MatProcessOptions child;
-    child.exe = opts.mat_import_exe;
-    child.seconds = opts.mat_import_seconds;
-    const size_t max_variable = matfile::MatSelection{}.max_variable_bytes;
-    child.memory_mb =
-        opts.mat_import_memory_mb > 0
-            ? opts.mat_import_memory_mb
-            : (2 * max_variable + 2 * opts.max_body_bytes + (size_t{256} << 20)) >> 20;
+    const MatProcessOptions child = MatChildOf(opts);
     const std::string mat_unit = unit.empty() ? "rad" : unit;
     const auto busy = [&res, this]() {
       SendError(res, Err(503, codes::kUnavailable,
@@ -432,6 +451,62 @@ void Api::Impl::DeleteDataset(const Call& c, Response& res) {
   auto store = Store(res);
   if (!store) return;
   SendDeletion((*store)->DeleteDataset(c.params[0], cascade, dry_run), dry_run, **store, res);
+}
+
+// POST /api/v1/datasets/mat-variables: the variables of the MAT file in the body, with their
+// class and shape, for a user (the web UI's dataset page) to pick t, u and y from; nothing is
+// stored. The file goes through the import's child and slots, as an upload does.
+void Api::Impl::ListMatFile(const Call& c, Response& res) {
+  const MatProcessOptions child = MatChildOf(opts);
+  matfile::MatSelection sel;
+  sel.max_bytes = opts.max_body_bytes;
+  const auto busy = [&res, this]() {
+    SendError(res, Err(503, codes::kUnavailable,
+                       "at most " + std::to_string(opts.max_mat_imports) +
+                           " MAT files are read at once; retry"));
+  };
+  Result<matfile::MatListing> l = Status(StatusCode::kInternal, "not listed");
+  if (c.body_reader && !c.body_read && !child.exe.empty()) {
+    MatRequestFile file(sel, true);
+    const auto no_room = [&]() {
+      SendError(res, Err(503, codes::kUnavailable,
+                         "the MAT file cannot be received now (" + file.error() + "); retry"));
+    };
+    if (!file.ok()) return no_room();
+    if (!(*c.body_reader)([&](const char* data, size_t n) { return file.Append(data, n); })) {
+      if (!file.ok()) return no_room();
+      SendError(res, BodyUnread());
+      return;
+    }
+    c.body_read = true;
+    if (!file.Finish()) return no_room();
+    ImportSlot slot(mat_imports, opts.max_mat_imports);
+    if (!slot.held()) return busy();
+    l = ListMatRequestFileInChild(child, file.fd(), sel.max_bytes);
+  } else {
+    std::string whole;
+    const std::string* body = &c.req.body;
+    if (c.body_reader && !c.body_read) {
+      if (!(*c.body_reader)([&](const char* data, size_t n) {
+            whole.append(data, n);
+            return true;
+          })) {
+        SendError(res, BodyUnread());
+        return;
+      }
+      c.body_read = true;
+      body = &whole;
+    }
+    ImportSlot slot(mat_imports, opts.max_mat_imports);
+    if (!slot.held()) return busy();
+    l = child.exe.empty() ? matfile::ListMatVariables(*body, sel.max_bytes)
+                          : ListMatInChild(child, *body, sel.max_bytes);
+  }
+  if (!l.ok()) {
+    SendError(res, FromStatus(l.status(), codes::kInvalidDataset));
+    return;
+  }
+  SendJson(res, 200, DumpJson(MatListingJson(*l)));
 }
 
 }  // namespace jointlab::api

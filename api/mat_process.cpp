@@ -43,15 +43,15 @@ class Fd {
   int fd_ = -1;
 };
 
-// The import in a child: its standard input is `request_fd` when >= 0 (the whole request, read
-// by the child itself), else a pipe fed with `head` and then `bytes`.
-Result<matfile::MatSignals> RunImport(const MatProcessOptions& o, const matfile::MatSelection& sel,
-                                      int request_fd, const std::string& head,
-                                      std::string_view bytes) {
+// The import (or listing, `list`) in a child: its standard input is `request_fd` when >= 0 (the
+// whole request, read by the child itself), else a pipe fed with `head` and then `bytes`.
+// Returns the child's answer frame, at most `max_result` bytes.
+Result<std::string> RunChild(const MatProcessOptions& o, size_t file_bytes, size_t max_result,
+                             bool list, int request_fd, const std::string& head,
+                             std::string_view bytes) {
   if (o.exe.empty() || o.memory_mb == 0 || !(o.seconds > 0))
     return Status(StatusCode::kInternal, "the MAT import's child process is not configured");
   const double cpu = o.cpu_seconds > 0 ? o.cpu_seconds : std::max(1.0, o.seconds * 2 / 3);
-  const size_t max_result = matfile::MaxMatResultBytes(sel.max_samples, sel.keep.size());
 
   int in[2], out[2];
   Fd in_r, in_w, out_r, out_w;
@@ -72,8 +72,9 @@ Result<matfile::MatSignals> RunImport(const MatProcessOptions& o, const matfile:
       "jointlab",       "mat-import",
       "--memory-mb",    std::to_string(o.memory_mb),
       "--cpu-seconds",  std::to_string(static_cast<long long>(std::ceil(cpu))),
-      "--file-bytes",   std::to_string(std::max<size_t>(1, sel.max_bytes)),
+      "--file-bytes",   std::to_string(std::max<size_t>(1, file_bytes)),
       "--result-bytes", std::to_string(max_result)};
+  if (list) args.push_back("--list");
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -197,9 +198,27 @@ Result<matfile::MatSignals> RunImport(const MatProcessOptions& o, const matfile:
         (reaped && WIFSIGNALED(ws) ? " by signal " + std::to_string(WTERMSIG(ws)) : std::string()) +
         " without an answer");
   }
-  auto r = matfile::DecodeMatResult(result, sel.max_samples);
-  std::string().swap(result);
+  return result;
+}
+
+Result<matfile::MatSignals> RunImport(const MatProcessOptions& o, const matfile::MatSelection& sel,
+                                      int request_fd, const std::string& head,
+                                      std::string_view bytes) {
+  auto frame =
+      RunChild(o, sel.max_bytes, matfile::MaxMatResultBytes(sel.max_samples, sel.keep.size()),
+               false, request_fd, head, bytes);
+  if (!frame.ok()) return frame.status();
+  auto r = matfile::DecodeMatResult(*frame, sel.max_samples);
+  std::string().swap(*frame);
   return r;
+}
+
+Result<matfile::MatListing> RunListing(const MatProcessOptions& o, size_t max_bytes, int request_fd,
+                                       const std::string& head, std::string_view bytes) {
+  auto frame =
+      RunChild(o, max_bytes, matfile::MaxMatListResultBytes(), true, request_fd, head, bytes);
+  if (!frame.ok()) return frame.status();
+  return matfile::DecodeMatListResult(*frame);
 }
 
 }  // namespace
@@ -209,7 +228,19 @@ Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::st
   return RunImport(o, sel, -1, matfile::EncodeMatRequestHead(bytes.size(), sel), bytes);
 }
 
-MatRequestFile::MatRequestFile(const matfile::MatSelection& sel) : sel_(sel) {
+Result<matfile::MatListing> ListMatInChild(const MatProcessOptions& o, std::string_view bytes,
+                                           size_t max_bytes) {
+  return RunListing(o, max_bytes, -1, matfile::EncodeMatListRequestHead(bytes.size(), max_bytes),
+                    bytes);
+}
+
+std::string MatRequestFile::Head(size_t n) const {
+  return list_ ? matfile::EncodeMatListRequestHead(n, sel_.max_bytes)
+               : matfile::EncodeMatRequestHead(n, sel_);
+}
+
+MatRequestFile::MatRequestFile(const matfile::MatSelection& sel, bool list)
+    : sel_(sel), list_(list) {
   const char* env = std::getenv("TMPDIR");
   const std::string dir = env && *env ? env : "/tmp";
   fd_ = ::open(dir.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0600);
@@ -222,7 +253,7 @@ MatRequestFile::MatRequestFile(const matfile::MatSelection& sel) : sel_(sel) {
     error_ = "no temporary file in " + dir + ": " + std::strerror(errno);
     return;
   }
-  const std::string head = matfile::EncodeMatRequestHead(0, sel_);
+  const std::string head = Head(0);
   WriteAll(head.data(), head.size(), 0);
   end_ = static_cast<off_t>(head.size());
 }
@@ -256,7 +287,7 @@ bool MatRequestFile::Append(const char* data, size_t n) {
 
 bool MatRequestFile::Finish() {
   if (!ok()) return false;
-  const std::string head = matfile::EncodeMatRequestHead(bytes_, sel_);
+  const std::string head = Head(bytes_);
   return WriteAll(head.data(), head.size(), 0);
 }
 
@@ -265,6 +296,13 @@ Result<matfile::MatSignals> ImportMatRequestFileInChild(const MatProcessOptions&
   if (request_fd < 0 || ::lseek(request_fd, 0, SEEK_SET) != 0)
     return Status(StatusCode::kInternal, "the MAT import's request file cannot be read");
   return RunImport(o, sel, request_fd, {}, {});
+}
+
+Result<matfile::MatListing> ListMatRequestFileInChild(const MatProcessOptions& o, int request_fd,
+                                                      size_t max_bytes) {
+  if (request_fd < 0 || ::lseek(request_fd, 0, SEEK_SET) != 0)
+    return Status(StatusCode::kInternal, "the MAT listing's request file cannot be read");
+  return RunListing(o, max_bytes, request_fd, {}, {});
 }
 
 }  // namespace jointlab::api

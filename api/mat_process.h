@@ -30,13 +30,19 @@ struct MatProcessOptions {
 Result<matfile::MatSignals> ImportMatInChild(const MatProcessOptions& o, std::string_view bytes,
                                              const matfile::MatSelection& sel);
 
-/// A MAT import's request written to an unlinked temporary file (in $TMPDIR, else /tmp) as the
-/// upload arrives: the head for `sel`, then the file's bytes; Finish() sets the head's size.
-/// Disk, not the server's memory, holds the file until the child reads it.
+/// Runs matfile::ListMatVariables(bytes, max_bytes) in a child, with the errors of
+/// ImportMatInChild.
+Result<matfile::MatListing> ListMatInChild(const MatProcessOptions& o, std::string_view bytes,
+                                           size_t max_bytes);
+
+/// A MAT import's (or listing's) request written to an unlinked temporary file (in $TMPDIR, else
+/// /tmp) as the upload arrives: the head for `sel`, then the file's bytes; Finish() sets the head's
+/// size. Disk, not the server's memory, holds the file until the child reads it.
 class MatRequestFile {
  public:
-  /// Opens the file and writes the head; ok() says whether it could.
-  explicit MatRequestFile(const matfile::MatSelection& sel);
+  /// Opens the file and writes the head; ok() says whether it could. `list`: a listing's request
+  /// (of sel.max_bytes alone).
+  explicit MatRequestFile(const matfile::MatSelection& sel, bool list = false);
   ~MatRequestFile();
   MatRequestFile(const MatRequestFile&) = delete;
   MatRequestFile& operator=(const MatRequestFile&) = delete;
@@ -52,7 +58,9 @@ class MatRequestFile {
 
  private:
   bool WriteAll(const char* data, size_t n, off_t at);
+  std::string Head(size_t n) const;
   matfile::MatSelection sel_;
+  bool list_ = false;
   int fd_ = -1;
   size_t bytes_ = 0;
   off_t end_ = 0;
@@ -65,5 +73,9 @@ class MatRequestFile {
 /// caller's.
 Result<matfile::MatSignals> ImportMatRequestFileInChild(const MatProcessOptions& o, int request_fd,
                                                         const matfile::MatSelection& sel);
+
+/// The listing's twin of ImportMatRequestFileInChild (a MatRequestFile made with list = true).
+Result<matfile::MatListing> ListMatRequestFileInChild(const MatProcessOptions& o, int request_fd,
+                                                      size_t max_bytes);
 
 }  // namespace jointlab::api

@@ -359,6 +359,21 @@ void AddDatasetResponses(const std::string& id, json& op, json& responses) {
                "a MAT file"}}}}}}}};
     responses["201"] = JsonResponse("stored; the Location header names it", "DatasetInfo");
   }
+  if (id == "listMatVariables") {
+    op["requestBody"] = {
+        {"required", true},
+        {"content",
+         {{"application/x-matlab-data",
+           {{"schema",
+             {{"type", "string"},
+              {"format", "binary"},
+              {"description",
+               "a MATLAB file (MAT 4, 5 or 7.3; application/octet-stream too); refused with 400 "
+               "invalid_dataset when it is not one or is damaged, nothing stored"}}}}}}}};
+    responses["200"] = JsonResponse(
+        "its variables in the file's order, the fields of 1x1 structs after their struct",
+        "MatListing");
+  }
   if (id == "listDatasets")
     responses["200"] = JsonResponse("every dataset, newest first", "DatasetList");
 }

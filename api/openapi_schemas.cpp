@@ -573,6 +573,34 @@ void AddDatasetSchemas(json& s) {
               {"mean", num},
               {"rms", num}}}}}}},
         {"links", {{"type", "object"}, {"additionalProperties", str}}}}}};
+  s["MatListing"] = {
+      {"type", "object"},
+      {"required", {"format", "variables", "total", "truncated"}},
+      {"properties",
+       {{"format", {{"type", "string"}, {"enum", {"MAT 4", "MAT 5", "MAT 7.3", "MAT"}}}},
+        {"variables",
+         {{"type", "array"},
+          {"maxItems", 1000},
+          {"items",
+           {{"type", "object"},
+            {"required", {"path", "class", "shape", "numeric"}},
+            {"properties",
+             {{"path",
+               {{"type", "string"},
+                {"description", "as t, u, y and keep name it (a row of a matrix: path[2,:])"},
+                {"example", "rec.act_pos_se_deg"}}},
+              {"class", {{"type", "string"}, {"example", "double"}}},
+              {"shape",
+               {{"type", "array"},
+                {"items", {{"type", "integer"}, {"minimum", 0}}},
+                {"description", "rows first, as MATLAB's size()"}}},
+              {"numeric",
+               {{"type", "boolean"},
+                {"description",
+                 "real, full, numeric and 2-D: a signal can be read from it (a matrix by a "
+                 "row or column index)"}}}}}}}}},
+        {"total", {{"type", "integer"}, {"description", "entries found"}}},
+        {"truncated", {{"type", "boolean"}, {"description", "more than 1000 entries"}}}}}};
   s["DatasetList"] = {
       {"type", "object"},
       {"properties", {{"datasets", {{"type", "array"}, {"items", Ref("DatasetInfo")}}}}}};

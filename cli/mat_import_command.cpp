@@ -1,6 +1,7 @@
-// `jointlab mat-import` (internal, not in the help): one MAT import in processes of its own. The
-// API spawns it for every MAT upload (api/mat_process.cpp), writes the request frame to its
-// stdin and reads one result frame from its stdout (jointlab/matfile/mat_frame.h).
+// `jointlab mat-import` (internal, not in the help): one MAT import, or one listing of a MAT
+// file's variables, in processes of its own. The API spawns it for every MAT upload and listing
+// (api/mat_process.cpp), writes the request frame to its stdin and reads one result frame from
+// its stdout (jointlab/matfile/mat_frame.h).
 //
 // It forks (it has one thread) a worker that sets its limits before it reads a byte of the
 // request, imports, and writes the result frame to an in-memory file; this process waits for it
@@ -13,6 +14,7 @@
 //   --file-bytes B      the largest MAT file the request may hold; RLIMIT_FSIZE is B plus the
 //   --result-bytes R    largest result R plus 1 MiB (the MAT 7.3 temporary copy of the file,
 //                       the result's in-memory file)
+//   --list              the request is a listing of the file's variables (ListMatVariables)
 // Core dumps are off. Exit 0 with a result frame on stdout; 2 for bad usage or a malformed
 // request (said on stderr), without one.
 // Test only: JOINTLAB_TEST_MAT_IMPORT_SLEEP=S makes the worker sleep S seconds after setting its
@@ -85,6 +87,7 @@ int Fail(const std::string& msg) {
 
 struct Limits {
   unsigned long long memory_mb = 0, cpu_seconds = 0, file_bytes = 0, result_bytes = 0;
+  bool list = false;  // --list: the request is a listing (its answers are listing frames)
 };
 
 // The worker: limits, then the request from stdin, the import, the result frame to stdout (the
@@ -119,7 +122,12 @@ int Work(const Limits& l) {
     matfile::MatRequest req;
     const Status st = matfile::DecodeMatRequest(frame, static_cast<size_t>(l.file_bytes), req);
     if (!st.ok()) return Fail(st.ToString());
-    const std::string out = matfile::EncodeMatResult(matfile::ReadMatSignals(req.bytes, req.sel));
+    if (req.list != l.list)
+      return Fail(l.list ? "--list needs a listing request" : "a listing request needs --list");
+    const std::string out =
+        req.list
+            ? matfile::EncodeMatListResult(matfile::ListMatVariables(req.bytes, req.sel.max_bytes))
+            : matfile::EncodeMatResult(matfile::ReadMatSignals(req.bytes, req.sel));
     if (out.size() > l.result_bytes)
       return Fail("the result has " + std::to_string(out.size()) + " bytes; at most " +
                   std::to_string(l.result_bytes));
@@ -130,19 +138,23 @@ int Work(const Limits& l) {
   return kExitOk;
 }
 
-// The frame of a worker that ended with `status` having written nothing of use.
+// The frame of a worker that ended with `status` having written nothing of use (a listing's
+// frame for --list).
 std::string Outcome(int status, const Limits& l) {
+  const auto frame = [&l](const Status& st) {
+    return l.list ? matfile::EncodeMatListResult(st) : matfile::EncodeMatResult(st);
+  };
   if (WIFEXITED(status) && WEXITSTATUS(status) == matfile::kMatImportExitOutOfMemory)
-    return matfile::EncodeMatResult(matfile::MatLimitError("memory: the import needed more than " +
-                                                           std::to_string(l.memory_mb) + " MiB"));
+    return frame(matfile::MatLimitError("memory: the import needed more than " +
+                                        std::to_string(l.memory_mb) + " MiB"));
   if (WIFSIGNALED(status)) {
     const int sig = WTERMSIG(status);
     if (sig == SIGXCPU || sig == SIGKILL)  // SIGKILL: past the hard CPU limit, or the OOM killer
-      return matfile::EncodeMatResult(matfile::MatLimitError(
-          sig == SIGXCPU
-              ? "time: the import used up its CPU time of " + std::to_string(l.cpu_seconds) + " s"
-              : "time or memory: the import was killed (SIGKILL)"));
-    return matfile::EncodeMatResult(
+      return frame(matfile::MatLimitError(sig == SIGXCPU
+                                              ? "time: the import used up its CPU time of " +
+                                                    std::to_string(l.cpu_seconds) + " s"
+                                              : "time or memory: the import was killed (SIGKILL)"));
+    return frame(
         matfile::MatLimitError("memory or a damaged file: the import was ended by signal " +
                                std::to_string(sig) + " (" + strsignal(sig) + ")"));
   }
@@ -154,19 +166,27 @@ std::string Outcome(int status, const Limits& l) {
 int MatImportCommand(const std::vector<std::string>& args) {
   ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // an orphaned import has nobody to answer
   Limits l;
-  for (size_t i = 0; i + 1 < args.size(); i += 2) {
-    const std::string& a = args[i];
+  std::vector<std::string> rest;
+  for (const std::string& a : args) {
+    if (a == "--list")
+      l.list = true;
+    else
+      rest.push_back(a);
+  }
+  for (size_t i = 0; i + 1 < rest.size(); i += 2) {
+    const std::string& a = rest[i];
     unsigned long long* v = a == "--memory-mb"      ? &l.memory_mb
                             : a == "--cpu-seconds"  ? &l.cpu_seconds
                             : a == "--file-bytes"   ? &l.file_bytes
                             : a == "--result-bytes" ? &l.result_bytes
                                                     : nullptr;
-    if (!v || !ToU64(args[i + 1], *v)) return Fail("bad option " + a);
+    if (!v || !ToU64(rest[i + 1], *v)) return Fail("bad option " + a);
   }
-  if (args.size() % 2 != 0 || l.memory_mb == 0 || l.memory_mb > (1ull << 30) ||
+  if (rest.size() % 2 != 0 || l.memory_mb == 0 || l.memory_mb > (1ull << 30) ||
       l.cpu_seconds == 0 || l.file_bytes == 0 || l.result_bytes == 0)
     return Fail(
-        "needs --memory-mb N --cpu-seconds S --file-bytes B --result-bytes R (internal command)");
+        "needs --memory-mb N --cpu-seconds S --file-bytes B --result-bytes R [--list] (internal "
+        "command)");
 
   const int result = ::memfd_create("jointlab-mat-result", MFD_CLOEXEC);
   if (result < 0) return Fail(std::string("memfd_create: ") + std::strerror(errno));

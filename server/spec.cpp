@@ -254,6 +254,8 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   Int(io, t, "distill_iterations", c.distill_iterations);
   Int(io, t, "distill_starts", c.distill_starts);
   Int(io, t, "fine_tune_iterations", c.fine_tune_iterations);
+  io.Num("sharpen_factor", c.sharpen_factor, t.RangeOf("sharpen_factor"));
+  io.Num("sharpen_lambda2", c.sharpen_lambda2, t.RangeOf("sharpen_lambda2"));
   io.Bool("whiten", c.whiten);
   io.Num("default_correction_factor", c.default_correction_factor,
          t.RangeOf("default_correction_factor"));

@@ -89,6 +89,8 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
       {{"lambda2", &O::lambda2, Range::NonNegative()},
        {"distill_lambda2", &O::distill_lambda2, Range::Between(-1.0, 1e300), "-1 = lambda2"},
        {"lambda3", &O::lambda3, Range::NonNegative()},
+       {"sharpen_factor", &O::sharpen_factor, Range::NonNegative(), "0 = never"},
+       {"sharpen_lambda2", &O::sharpen_lambda2, Range::NonNegative()},
        {"lambda_u", &O::lambda_u, Range::NonNegative()},
        {"emphasis", &O::emphasis, Range::NonNegative()},
        {"emphasis_knee", &O::emphasis_knee, Range::Positive()},
@@ -119,6 +121,8 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
 
 Status ControllerOptions::Validate() const {
   JL_RETURN_IF_ERROR(Fields().Check(*this));
+  if (!(model_error >= 0.0) || !std::isfinite(model_error))
+    return Status::Invalid("model_error", "must be finite and >= 0 (model unit; 0 = unknown)");
   if (washout >= trajectory_duration)
     return Status::Invalid("washout", "must be in [0, trajectory_duration) s");
   if (!(max_correction >= 0.0) || !std::isfinite(max_correction))
@@ -473,9 +477,11 @@ bool ControllerObjective::Evaluate(const Eigen::VectorXd& theta, double& f, Eige
     gc.Wh.noalias() += DA_.leftCols(L) * S.leftCols(L).transpose();
     gc.bh += DA_.leftCols(L).rowwise().sum();
   }
+  // The weight term: toward zero, or toward the anchor (a fitted network) when one is set.
+  const bool anchored = anchor_.size() == theta.size();
   f = err * err_norm_ + o_.lambda3 * smooth * du_norm_ + o_.lambda_u * corr * err_norm_ +
-      o_.lambda2 * theta.squaredNorm();
-  grad += 2.0 * o_.lambda2 * theta;
+      o_.lambda2 * (anchored ? (theta - anchor_).squaredNorm() : theta.squaredNorm());
+  grad += 2.0 * o_.lambda2 * (anchored ? Eigen::VectorXd(theta - anchor_) : theta);
   return std::isfinite(f);
 }
 
@@ -812,7 +818,7 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
     res.report = *r1;
     if (!r1->cancelled) {
       // Stage 2: the network fitted to those corrections.
-      std::vector<std::vector<double>> targets(set.size());
+      std::vector<std::vector<double>> targets(set.size());  // kept for a sharpened refit
       for (size_t i = 0; i < set.size(); ++i) {
         targets[i].resize(static_cast<size_t>(set[i].length));
         for (int k = 0; k < set[i].length; ++k)
@@ -828,46 +834,82 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
         WhiteningOf(set, o.preview, o.preview, white, mean);
         objective.SetInputTransform(white, mean);
       }
-      DistillObjective dist(c, set, std::move(targets),
-                            o.distill_lambda2 >= 0.0 ? o.distill_lambda2 : o.lambda2, o.preview,
-                            white, mean);
-      lb.max_iterations = o.distill_iterations;
-      // Each start from its own seeded weights; the one closest to the optimal input is kept (by
-      // the fit itself, not by its cost through the model, which would favour the network that
-      // leans hardest on the model's error).
-      Result<OptimizerReport> r2 = Status(StatusCode::kInternal, "no distillation ran");
-      double best_cost = std::numeric_limits<double>::infinity();
+      // Stages 2 and 3 with a given weight of the fit; `anchored`: the fine-tuning's weight
+      // term pulls toward the fitted network instead of toward zero. Writes the network into
+      // theta, its stages into res.stages (named fit_name, tune_name); false: cancelled.
       const Eigen::VectorXd theta0 = c.theta;
-      Eigen::VectorXd kept = c.theta;
-      for (int k = 0; k < o.distill_starts; ++k) {
-        Eigen::VectorXd th = k == 0 ? theta0 : InitControllerParameters(c, o.seed + 7919u * k);
-        auto rk = Minimize(dist, th, lb, progress(done));
-        if (!rk.ok()) return rk.status();
-        done += o.distill_iterations;
-        const bool cancelled = rk->cancelled;
-        double f = 0.0;
-        Eigen::VectorXd g;
-        const bool finite = o.distill_starts == 1 || dist.Evaluate(th, f, g);
-        if (k == 0 || (finite && f < best_cost)) {
-          best_cost = finite ? f : best_cost;
-          kept = th;
-          r2 = std::move(rk);
+      auto fit_and_tune = [&](double fit_lambda2, bool anchored, const char* fit_name,
+                              const char* tune_name, Eigen::VectorXd& theta) -> Result<bool> {
+        DistillObjective dist(c, set, targets, fit_lambda2, o.preview, white, mean);
+        lb.max_iterations = o.distill_iterations;
+        // Each start from its own seeded weights; the one closest to the optimal input is kept
+        // (by the fit itself, not by its cost through the model, which would favour the network
+        // that leans hardest on the model's error).
+        Result<OptimizerReport> r2 = Status(StatusCode::kInternal, "no distillation ran");
+        double best_cost = std::numeric_limits<double>::infinity();
+        Eigen::VectorXd kept = theta0;
+        for (int k = 0; k < o.distill_starts; ++k) {
+          Eigen::VectorXd th = k == 0 ? theta0 : InitControllerParameters(c, o.seed + 7919u * k);
+          auto rk = Minimize(dist, th, lb, progress(done));
+          if (!rk.ok()) return rk.status();
+          done += o.distill_iterations;
+          const bool cancelled = rk->cancelled;
+          double f = 0.0;
+          Eigen::VectorXd g;
+          const bool finite = o.distill_starts == 1 || dist.Evaluate(th, f, g);
+          if (k == 0 || (finite && f < best_cost)) {
+            best_cost = finite ? f : best_cost;
+            kept = th;
+            r2 = std::move(rk);
+          }
+          if (cancelled) break;
         }
-        if (cancelled) break;
-      }
-      c.theta = kept;
-      objective.Predict(c.theta, 0, u, yhat);
-      add_stage("distilled", *r2, yhat);
-      res.report = *r2;
-      // Stage 3 (option): cost (7) from the fitted network (in the same coordinates).
-      if (!r2->cancelled && o.fine_tune_iterations > 0) {
-        OptimizerOptions ft = o.optimizer;
-        ft.max_iterations = o.fine_tune_iterations;
-        auto r3 = Minimize(objective, c.theta, ft, progress(done));
-        if (!r3.ok()) return r3.status();
-        objective.Predict(c.theta, 0, u, yhat);
-        add_stage("fine_tuned", *r3, yhat);
-        res.report = *r3;
+        theta = kept;
+        objective.Predict(theta, 0, u, yhat);
+        add_stage(fit_name, *r2, yhat);
+        res.report = *r2;
+        if (r2->cancelled) return false;
+        // Stage 3 (option): cost (7) from the fitted network (in the same coordinates).
+        if (o.fine_tune_iterations > 0) {
+          OptimizerOptions ft = o.optimizer;
+          ft.max_iterations = o.fine_tune_iterations;
+          if (anchored) objective.SetAnchor(theta);
+          auto r3 = Minimize(objective, theta, ft, progress(done));
+          objective.SetAnchor({});
+          if (!r3.ok()) return r3.status();
+          done += o.fine_tune_iterations;
+          objective.Predict(theta, 0, u, yhat);
+          add_stage(tune_name, *r3, yhat);
+          res.report = *r3;
+          if (r3->cancelled) return false;
+        }
+        return true;
+      };
+      auto first = fit_and_tune(o.distill_lambda2 >= 0.0 ? o.distill_lambda2 : o.lambda2, false,
+                                "distilled", "fine_tuned", c.theta);
+      if (!first.ok()) return first.status();
+      // The sharpened refit, where the network and not the model limits the tracking.
+      const double reached = res.stages.back().predicted_max_error / c.angle_scale;
+      const double floor = o.model_error / c.angle_scale;
+      if (*first && o.sharpen_factor > 0.0 && floor > 0.0 && reached > o.sharpen_factor * floor) {
+        const OptimizerReport before = res.report;
+        Eigen::VectorXd sharp;
+        auto second = fit_and_tune(o.sharpen_lambda2, true, "sharpened_fit", "sharpened", sharp);
+        if (!second.ok()) return second.status();
+        const bool better = *second && res.stages.back().name == std::string("sharpened") &&
+                            res.stages.back().predicted_max_error / c.angle_scale < reached;
+        char text[160];
+        std::snprintf(text, sizeof text,
+                      "%s: the fine-tuned network's predicted max %.3g > %g x the model's error "
+                      "%.3g (model unit)",
+                      better ? "kept" : "not kept (no better)", reached * c.angle_scale,
+                      o.sharpen_factor, o.model_error);
+        res.stages.back().start = text;
+        if (better) {
+          c.theta = sharp;
+        } else {
+          res.report = before;  // the stages stay in the report, the note says why
+        }
       }
       if (o.whiten) {
         FoldInputTransform(c.Shape(), white, mean, c.theta);

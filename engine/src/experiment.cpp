@@ -557,7 +557,14 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                                 : x.through_linear ? TrainingModel{x.linear.model}
                                                    : TrainingModel{x.identification.model};
     // Phase 2b: the controller, trained through the model on the reference (from its start).
-    auto ctrl = TrainController(model, r_long, x.dt, options.controller, callbacks.on_controller);
+    // The model's own error on the hold-out (rad) tells the training where the network, not
+    // the model, limits the tracking (ControllerOptions::sharpen_factor).
+    ControllerOptions co = options.controller;
+    const double holdout_max_deg = x.through_joint    ? x.joint_holdout_max_deg
+                                   : x.through_linear ? x.linear_holdout_max_deg
+                                                      : x.rknn_holdout_max_deg;
+    co.model_error = std::isfinite(holdout_max_deg) ? holdout_max_deg / kRadToDeg : 0.0;
+    auto ctrl = TrainController(model, r_long, x.dt, co, callbacks.on_controller);
     if (!ctrl.ok()) return ctrl.status().WithFieldPrefix("controller");
     x.controller = std::move(*ctrl);
     if (x.controller.report.cancelled)

@@ -12,6 +12,10 @@ namespace {
 
 constexpr std::string_view kRequestMagic = "JLMATRQ2";
 constexpr std::string_view kResultMagic = "JLMATRS2";
+constexpr std::string_view kListRequestMagic = "JLMATLS1";
+constexpr std::string_view kListResultMagic = "JLMATLR1";
+constexpr size_t kMaxClass = 64;               // a listed variable's class text, bytes
+constexpr size_t kMaxRank = 32;                // a listed variable's dimensions
 constexpr size_t kMaxPath = 64 * 1024;         // a selection path, bytes
 constexpr size_t kMaxDescription = 64 * 1024;  // the description, bytes
 constexpr size_t kMaxMessage = 1024 * 1024;    // an error's message or field, bytes
@@ -132,6 +136,20 @@ std::string EncodeMatRequest(std::string_view bytes, const MatSelection& sel) {
   return out;
 }
 
+std::string EncodeMatListRequestHead(size_t n, size_t max_bytes) {
+  std::string out;
+  out.append(kListRequestMagic);
+  PutU64(out, max_bytes);
+  PutU64(out, n);
+  return out;
+}
+
+std::string EncodeMatListRequest(std::string_view bytes, size_t max_bytes) {
+  std::string out = EncodeMatListRequestHead(bytes.size(), max_bytes);
+  out.append(bytes);
+  return out;
+}
+
 size_t MaxMatRequestBytes(size_t max_file_bytes) {
   return kRequestMagic.size() + (3 + kMaxKept) * (4 + kMaxPath) + 4 + 5 * 8 + max_file_bytes;
 }
@@ -141,6 +159,19 @@ Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatReques
   const auto bad = [](const std::string& why) {
     return Status::Invalid("", "the MAT import request " + why);
   };
+  if (r.Magic(kListRequestMagic)) {
+    out.list = true;
+    uint64_t max_bytes = 0, n = 0;
+    if (!r.U64(max_bytes) || !r.U64(n)) return bad("is truncated");
+    if (n > max_file_bytes)
+      return bad("holds a MAT file of " + std::to_string(n) + " bytes; at most " +
+                 std::to_string(max_file_bytes) + " are read");
+    if (max_bytes > std::numeric_limits<size_t>::max()) return bad("has a bound out of range");
+    out.sel.max_bytes = static_cast<size_t>(max_bytes);
+    if (!r.View(static_cast<size_t>(n), out.bytes)) return bad("is truncated");
+    if (r.left() != 0) return bad("has " + std::to_string(r.left()) + " bytes after its end");
+    return Status::Ok();
+  }
   if (!r.Magic(kRequestMagic)) return bad("does not start with its magic");
   bool too_long = false;
   for (std::string* path : {&out.sel.t, &out.sel.u, &out.sel.y})
@@ -171,15 +202,36 @@ Status DecodeMatRequest(std::string_view frame, size_t max_file_bytes, MatReques
   return Status::Ok();
 }
 
+namespace {
+// The error part of a result frame (after its magic): 0, code, field, message.
+void PutError(std::string& out, const Status& st) {
+  out.push_back(0);
+  PutU32(out, static_cast<uint32_t>(st.code()));
+  PutStr(out, std::string_view(st.field()).substr(0, kMaxMessage));
+  PutStr(out, std::string_view(st.message()).substr(0, kMaxMessage));
+}
+
+// Reads the error part after the 0 (`bad` names what is wrong with the frame).
+template <typename Bad>
+Status ReadError(Reader& r, const Bad& bad) {
+  bool too_long = false;
+  uint32_t code = 0;
+  std::string field, message;
+  if (!r.U32(code) || !r.Str(field, kMaxMessage, too_long) ||
+      !r.Str(message, kMaxMessage, too_long))
+    return bad(too_long ? "has an error message longer than 1 MiB" : "is truncated");
+  if (r.left() != 0) return bad("has bytes after its end");
+  if (code == 0 || code > static_cast<uint32_t>(StatusCode::kDiverged))
+    return bad("has an unknown status code " + std::to_string(code));
+  return Status(static_cast<StatusCode>(code), std::move(message), std::move(field));
+}
+}  // namespace
+
 std::string EncodeMatResult(const Result<MatSignals>& res) {
   std::string out;
   out.append(kResultMagic);
   if (!res.ok()) {
-    const Status& st = res.status();
-    out.push_back(0);
-    PutU32(out, static_cast<uint32_t>(st.code()));
-    PutStr(out, std::string_view(st.field()).substr(0, kMaxMessage));
-    PutStr(out, std::string_view(st.message()).substr(0, kMaxMessage));
+    PutError(out, res.status());
     return out;
   }
   const MatSignals& m = *res;
@@ -217,17 +269,7 @@ Result<MatSignals> DecodeMatResult(std::string_view frame, size_t max_samples) {
   if (!r.Magic(kResultMagic)) return bad("does not start with its magic");
   if (!r.U8(ok)) return bad("is truncated");
   bool too_long = false;
-  if (ok == 0) {
-    uint32_t code = 0;
-    std::string field, message;
-    if (!r.U32(code) || !r.Str(field, kMaxMessage, too_long) ||
-        !r.Str(message, kMaxMessage, too_long))
-      return bad(too_long ? "has an error message longer than 1 MiB" : "is truncated");
-    if (r.left() != 0) return bad("has bytes after its end");
-    if (code == 0 || code > static_cast<uint32_t>(StatusCode::kDiverged))
-      return bad("has an unknown status code " + std::to_string(code));
-    return Status(static_cast<StatusCode>(code), std::move(message), std::move(field));
-  }
+  if (ok == 0) return ReadError(r, bad);
   if (ok != 1) return bad("has neither signals nor an error");
   MatSignals m;
   uint64_t n = 0;
@@ -248,6 +290,73 @@ Result<MatSignals> DecodeMatResult(std::string_view frame, size_t max_samples) {
       return bad(too_long ? "has a path longer than 64 KiB" : "is truncated");
   if (r.left() != 0) return bad("has bytes after its end");
   return m;
+}
+
+std::string EncodeMatListResult(const Result<MatListing>& res) {
+  std::string out;
+  out.append(kListResultMagic);
+  if (!res.ok()) {
+    PutError(out, res.status());
+    return out;
+  }
+  const MatListing& l = *res;
+  out.push_back(1);
+  PutStr(out, std::string_view(l.format).substr(0, kMaxClass));
+  PutU64(out, l.total);
+  const size_t n = std::min(l.variables.size(), kMaxListedVariables);
+  PutU32(out, static_cast<uint32_t>(n));
+  for (size_t i = 0; i < n; ++i) {
+    const MatVariable& v = l.variables[i];
+    PutStr(out, std::string_view(v.path).substr(0, kMaxPath));
+    PutStr(out, std::string_view(v.klass).substr(0, kMaxClass));
+    const size_t rank = std::min(v.dims.size(), kMaxRank);
+    PutU32(out, static_cast<uint32_t>(rank));
+    for (size_t d = 0; d < rank; ++d) PutU64(out, v.dims[d]);
+    out.push_back(v.numeric ? 1 : 0);
+  }
+  return out;
+}
+
+size_t MaxMatListResultBytes() {
+  const size_t entry = 4 + kMaxPath + 4 + kMaxClass + 4 + 8 * kMaxRank + 1;
+  const size_t listing =
+      kListResultMagic.size() + 1 + 4 + kMaxClass + 8 + 4 + kMaxListedVariables * entry;
+  return std::max(listing, kListResultMagic.size() + 1 + 4 + 2 * (4 + kMaxMessage));
+}
+
+Result<MatListing> DecodeMatListResult(std::string_view frame) {
+  Reader r(frame);
+  const auto bad = [](const std::string& why) {
+    return Status(StatusCode::kInternal, "the MAT listing's result " + why);
+  };
+  uint8_t ok = 0;
+  if (!r.Magic(kListResultMagic)) return bad("does not start with its magic");
+  if (!r.U8(ok)) return bad("is truncated");
+  if (ok == 0) return ReadError(r, bad);
+  if (ok != 1) return bad("has neither a listing nor an error");
+  MatListing l;
+  bool too_long = false;
+  uint32_t n = 0;
+  if (!r.Str(l.format, kMaxClass, too_long) || !r.U64(l.total) || !r.U32(n))
+    return bad("is truncated");
+  if (n > kMaxListedVariables)
+    return bad("lists " + std::to_string(n) + " variables; at most " +
+               std::to_string(kMaxListedVariables));
+  l.variables.resize(n);
+  for (MatVariable& v : l.variables) {
+    uint32_t rank = 0;
+    uint8_t numeric = 0;
+    if (!r.Str(v.path, kMaxPath, too_long) || !r.Str(v.klass, kMaxClass, too_long) || !r.U32(rank))
+      return bad(too_long ? "has a path or class too long" : "is truncated");
+    if (rank > kMaxRank) return bad("has a variable of rank " + std::to_string(rank));
+    v.dims.resize(rank);
+    for (uint64_t& d : v.dims)
+      if (!r.U64(d)) return bad("is truncated");
+    if (!r.U8(numeric) || numeric > 1) return bad("is truncated");
+    v.numeric = numeric == 1;
+  }
+  if (r.left() != 0) return bad("has bytes after its end");
+  return l;
 }
 
 }  // namespace jointlab::matfile

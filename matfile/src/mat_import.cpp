@@ -215,14 +215,20 @@ const char* BaseClassName(matio_classes c) {
   return "unknown class";
 }
 
-// "double 24841x1", "complex single 3x4", "logical 1x5", "sparse 10x10", "struct 1x1".
-std::string Describe(const matvar_t* v) {
+// "double", "complex single", "logical", "sparse", "struct".
+std::string ClassText(const matvar_t* v) {
   std::string s;
   if (v->isComplex) s += "complex ";
   if (v->isLogical)
     s += v->class_type == MAT_C_SPARSE ? "sparse logical" : "logical";
   else
     s += BaseClassName(v->class_type);
+  return s;
+}
+
+// "double 24841x1", "complex single 3x4", "logical 1x5", "sparse 10x10", "struct 1x1".
+std::string Describe(const matvar_t* v) {
+  std::string s = ClassText(v);
   if (v->dims != nullptr && v->rank > 0) {
     s += ' ';
     for (int i = 0; i < v->rank; ++i) {
@@ -604,6 +610,34 @@ Status CheckTime(const std::vector<double>& t, const std::string& label, const W
   return Status::Ok();
 }
 
+// Opens `bytes` with libmatio (the caller holds ImportLock() and captures the log): the checks
+// that run before libmatio sees the bytes, the file it opens by name, Mat_Open.
+Status OpenMat(std::string_view bytes, std::vector<std::string>& log, BodyFile& file, MatPtr& mat) {
+  // A MAT 5 or 7.3 file starts with its text header; anything else libmatio tries as MAT 4,
+  // whose first matrix it reads while it opens the file: its headers are checked first.
+  if (bytes.substr(0, 6) != "MATLAB" && bytes.substr(0, 4) != "\x89HDF") {
+    std::string why;
+    const size_t k = Mat4MatrixPastTheEnd(bytes, why);
+    if (k == kNotMat4)
+      return Status::Invalid("",
+                             "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
+                             "7.3)");
+    if (k != SIZE_MAX)
+      return Status::Invalid("", "the MAT 4 file is damaged or truncated: its matrix " +
+                                     std::to_string(k) +
+                                     " (zero-based) reaches past its end: " + why);
+  }
+  JL_RETURN_IF_ERROR(file.Make(bytes, LooksLikeMat73(bytes)));
+  mat.reset(Mat_Open(file.name().c_str(), MAT_ACC_RDONLY));
+  file.Remove();
+  if (!mat)
+    return Status::Invalid("",
+                           "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
+                           "7.3)" +
+                               LogText(log, file.name()));
+  return Status::Ok();
+}
+
 }  // namespace
 
 Status MatSelection::Validate() const {
@@ -659,29 +693,9 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
   std::lock_guard<std::mutex> lock(ImportLock());
   std::vector<std::string> log;
   LogScope log_scope(log);
-  // A MAT 5 or 7.3 file starts with its text header; anything else libmatio tries as MAT 4,
-  // whose first matrix it reads while it opens the file: its headers are checked first.
-  if (bytes.substr(0, 6) != "MATLAB" && bytes.substr(0, 4) != "\x89HDF") {
-    std::string why;
-    const size_t k = Mat4MatrixPastTheEnd(bytes, why);
-    if (k == kNotMat4)
-      return Status::Invalid("",
-                             "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
-                             "7.3)");
-    if (k != SIZE_MAX)
-      return Status::Invalid("", "the MAT 4 file is damaged or truncated: its matrix " +
-                                     std::to_string(k) +
-                                     " (zero-based) reaches past its end: " + why);
-  }
   BodyFile file;
-  JL_RETURN_IF_ERROR(file.Make(bytes, LooksLikeMat73(bytes)));
-  MatPtr mat(Mat_Open(file.name().c_str(), MAT_ACC_RDONLY));
-  file.Remove();
-  if (!mat)
-    return Status::Invalid("",
-                           "the body is not a MAT file that libmatio reads (MATLAB 4, 5 or "
-                           "7.3)" +
-                               LogText(log, file.name()));
+  MatPtr mat;
+  JL_RETURN_IF_ERROR(OpenMat(bytes, log, file, mat));
 
   // Every top-level variable's information (no data): the listing for messages, and the
   // information of the variables the paths start from.
@@ -793,6 +807,66 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
                     ", y = " + y.leaf.label;
   for (const Wanted& w : wanted)
     if (w.field == "keep") out.description += ", kept " + w.leaf.label;
+  return out;
+}
+
+}  // namespace jointlab::matfile
+
+namespace jointlab::matfile {
+namespace {
+
+// Adds `v` at `path`, then (a 1x1 struct, not too deep) its fields.
+void ListInto(const matvar_t* v, const std::string& path, int depth, MatListing& out) {
+  ++out.total;
+  if (out.variables.size() < kMaxListedVariables) {
+    MatVariable e;
+    e.path = path;
+    e.klass = ClassText(v);
+    for (int i = 0; v->dims != nullptr && i < v->rank; ++i)
+      e.dims.push_back(static_cast<uint64_t>(v->dims[i]));
+    e.numeric = IsRealNumericClass(v->class_type) && !v->isComplex && !v->isLogical && v->rank == 2;
+    out.variables.push_back(std::move(e));
+  }
+  if (v->class_type != MAT_C_STRUCT || Elements(v) != 1 || depth >= kMaxListedDepth) return;
+  const unsigned n = Mat_VarGetNumberOfFields(const_cast<matvar_t*>(v));
+  char* const* names = Mat_VarGetStructFieldnames(v);
+  for (unsigned i = 0; names != nullptr && i < n; ++i) {
+    const matvar_t* f = Mat_VarGetStructFieldByIndex(const_cast<matvar_t*>(v), i, 0);
+    if (f == nullptr || names[i] == nullptr) continue;
+    ListInto(f, path + "." + Shown(names[i]), depth + 1, out);
+  }
+}
+
+}  // namespace
+
+Result<MatListing> ListMatVariables(std::string_view bytes, size_t max_bytes) {
+  if (bytes.empty())
+    return Status::Invalid("", "the body is empty: send the MAT file itself as the body");
+  if (bytes.size() > max_bytes)
+    return Status::Invalid("", "the MAT file has " + std::to_string(bytes.size()) +
+                                   " bytes; at most " + std::to_string(max_bytes) + " are read");
+  std::lock_guard<std::mutex> lock(ImportLock());
+  std::vector<std::string> log;
+  LogScope log_scope(log);
+  BodyFile file;
+  MatPtr mat;
+  JL_RETURN_IF_ERROR(OpenMat(bytes, log, file, mat));
+  MatListing out;
+  out.format = VersionName(mat.get());
+  std::string last;
+  for (size_t seen = 0; seen < kMaxVariables; ++seen) {
+    VarPtr v(Mat_VarReadNextInfo(mat.get()));
+    if (!v) break;
+    if (v->name == nullptr) continue;
+    last = ListingEntry(v.get());
+    ListInto(v.get(), Shown(v->name), 0, out);
+  }
+  if (!log.empty())
+    return Status::Invalid("", "the " + out.format + " file is damaged or truncated: libmatio " +
+                                   "stopped " +
+                                   (last.empty() ? std::string("before its first variable")
+                                                 : "in or after the variable " + last) +
+                                   LogText(log, file.name()));
   return out;
 }
 

@@ -82,6 +82,11 @@ TEST(ControllerGradientTest, MatchesFiniteDifferences) {
       for (int i = 0; i < theta.size(); ++i)
         theta[i] += 0.3 * rng.Normal();  // off the zero output weights
       EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta), 1e-6);
+      // The weight term pulled toward an anchor (the sharpened refit's fine-tuning).
+      Eigen::VectorXd anchor = theta;
+      for (int i = 0; i < anchor.size(); ++i) anchor[i] += 0.2 * rng.Normal();
+      obj.SetAnchor(anchor);
+      EXPECT_LT(jointlab::testing::ObjectiveGradientError(obj, theta), 1e-6) << "anchored";
     }
 }
 
@@ -408,6 +413,57 @@ TEST(OptimalInputTest, TheKeptDistillationStartFitsAtLeastAsWellAsTheFirst) {
   EXPECT_EQ(last, o.optimal_iterations + 4 * o.distill_iterations);
   o.distill_starts = 17;
   EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "distill_starts");
+}
+
+// The sharpened refit runs only where the fine-tuned network's predicted maximum exceeds
+// sharpen_factor x the model's error: never without a model error, never when that error is
+// larger than the figure reached; where it runs, its two stages are reported with the reason,
+// the network kept is the refit only if the model predicts it tracks better, and progress never
+// steps back and ends at ProgressTotal().
+TEST(OptimalInputTest, TheSharpenedRefitRunsOnlyWhereTheNetworkLimitsTheTracking) {
+  const JointModel m = StableJoint();
+  const std::vector<double> r = SlowSine();
+  ControllerOptions o;
+  o.optimal_iterations = 40;
+  o.distill_iterations = 30;
+  o.distill_starts = 1;
+  o.fine_tune_iterations = 20;
+  auto plain = TrainController(m, r, 1e-3, o);  // model_error 0: unknown
+  ASSERT_TRUE(plain.ok()) << plain.status().ToString();
+  ASSERT_EQ(plain->stages.size(), 3u);
+  const double reached = plain->stages.back().predicted_max_error;
+  ASSERT_GT(reached, 0.0);
+  o.model_error = reached;  // the network is within 2x of the model: no refit
+  auto near = TrainController(m, r, 1e-3, o);
+  ASSERT_TRUE(near.ok());
+  EXPECT_EQ(near->stages.size(), 3u);
+  EXPECT_EQ(near->controller.theta, plain->controller.theta);
+  o.model_error = 0.1 * reached;
+  int last = -1, steps_back = 0;
+  auto sharp = TrainController(m, r, 1e-3, o, [&](int it, double) {
+    if (it < last) ++steps_back;
+    last = it;
+    return true;
+  });
+  ASSERT_TRUE(sharp.ok()) << sharp.status().ToString();
+  ASSERT_EQ(sharp->stages.size(), 5u);
+  EXPECT_EQ(sharp->stages[3].name, "sharpened_fit");
+  EXPECT_EQ(sharp->stages[4].name, "sharpened");
+  const std::string& note = sharp->stages[4].start;
+  const bool kept = note.rfind("kept", 0) == 0;
+  EXPECT_TRUE(kept || note.rfind("not kept", 0) == 0) << note;
+  if (kept) {
+    EXPECT_LT(sharp->stages[4].predicted_max_error, reached);
+    EXPECT_NE(sharp->controller.theta, plain->controller.theta);
+  } else {
+    EXPECT_EQ(sharp->controller.theta, plain->controller.theta);
+  }
+  EXPECT_NEAR(sharp->predicted_max_error, kept ? sharp->stages[4].predicted_max_error : reached,
+              1e-12);
+  EXPECT_EQ(steps_back, 0);
+  EXPECT_EQ(last, o.ProgressTotal());
+  o.sharpen_factor = -1.0;
+  EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "sharpen_factor");
 }
 
 TEST(ControllerTest, ApplyLimitsTheCorrectionsRate) {

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <map>
 #include <sstream>
 #include <thread>
 
@@ -303,6 +304,43 @@ TEST_F(MatUploadTest, RefusalsNameTheVariableAndStoreNothing) {
       << p.body;
 
   EXPECT_EQ(DatasetCount(), before);
+}
+
+// The listing a user picks t, u and y from: every variable with its class and shape, nothing
+// stored; what it lists uploads as listed; refusals as an upload's, a 415 for another type.
+TEST_F(MatUploadTest, ListingNamesEveryVariableAndStoresNothing) {
+  const size_t before = DatasetCount();
+  Reply l = api_->Post("/api/v1/datasets/mat-variables", mat_, "application/x-matlab-data");
+  ASSERT_EQ(l.status, 200) << l.body;
+  EXPECT_EQ(l.doc["format"], "MAT 5");
+  EXPECT_EQ(l.doc["total"], 7);
+  EXPECT_EQ(l.doc["truncated"], false);
+  std::map<std::string, nlohmann::json> by_path;
+  for (const auto& v : l.doc["variables"]) by_path[v["path"]] = v;
+  ASSERT_EQ(by_path.size(), 7u) << l.body;
+  for (const char* name : {"t", "qg", "qm", "vir"}) {
+    ASSERT_TRUE(by_path.count(name)) << name;
+    EXPECT_EQ(by_path[name]["class"], "double");
+    EXPECT_EQ(by_path[name]["shape"], nlohmann::json::array({24841, 1}));
+    EXPECT_EQ(by_path[name]["numeric"], true);
+  }
+  EXPECT_EQ(by_path["kp"]["shape"], nlohmann::json::array({1, 1}));
+  EXPECT_EQ(DatasetCount(), before);
+  Reply up = api_->Post("/api/v1/datasets?format=mat&t=t&u=qg&y=qm&unit=m", mat_,
+                        "application/x-matlab-data");
+  EXPECT_EQ(up.status, 201) << up.body;
+
+  Reply n =
+      api_->Post("/api/v1/datasets/mat-variables", "t,u,y\n0,1,2\n", "application/octet-stream");
+  ASSERT_EQ(n.status, 400) << n.body;
+  EXPECT_EQ(n.doc["error"]["code"], "invalid_dataset") << n.body;
+  EXPECT_NE(n.body.find("not a MAT file"), std::string::npos) << n.body;
+  Reply cut = api_->Post("/api/v1/datasets/mat-variables", mat_.substr(0, mat_.size() / 2),
+                         "application/octet-stream");
+  EXPECT_EQ(cut.status, 400) << cut.body;
+  Reply csv = api_->Post("/api/v1/datasets/mat-variables", csv_, "text/csv");
+  EXPECT_EQ(csv.status, 415) << csv.body;
+  EXPECT_EQ(DatasetCount(), before + 1);
 }
 
 // Each import runs in a child process with an address-space limit: a file that needs more than

@@ -115,5 +115,55 @@ TEST(MatImportFrame, ResultRefusesTruncatedOversizedAndTrailingBytes) {
   EXPECT_FALSE(DecodeMatResult(code, 10).ok());
 }
 
+TEST(MatListFrame, RequestAndResultRoundTrip) {
+  const std::string bytes("MATLAB 5.0\0\1\2\xff", 14);
+  const std::string frame = EncodeMatListRequest(bytes, 4321);
+  EXPECT_EQ(frame, EncodeMatListRequestHead(bytes.size(), 4321) + bytes);
+  EXPECT_LE(frame.size(), MaxMatRequestBytes(bytes.size()));
+  MatRequest req;
+  ASSERT_TRUE(DecodeMatRequest(frame, 100, req).ok());
+  EXPECT_TRUE(req.list);
+  EXPECT_EQ(req.bytes, bytes);
+  EXPECT_EQ(req.sel.max_bytes, 4321u);
+  MatRequest small;
+  EXPECT_FALSE(DecodeMatRequest(frame, 10, small).ok()) << "a file over the bound";
+  for (size_t cut = 0; cut < frame.size(); ++cut) {
+    MatRequest r;
+    EXPECT_FALSE(DecodeMatRequest(frame.substr(0, cut), 100, r).ok()) << cut;
+  }
+  MatRequest trailing;
+  EXPECT_FALSE(DecodeMatRequest(frame + "x", 100, trailing).ok());
+
+  MatListing l;
+  l.format = "MAT 5";
+  l.total = 7;
+  l.variables = {{"rec.act_pos_se_deg", "double", {6, 2501}, true},
+                 {"rec", "struct", {1, 1}, false}};
+  const std::string res = EncodeMatListResult(l);
+  EXPECT_LE(res.size(), MaxMatListResultBytes());
+  auto back = DecodeMatListResult(res);
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  EXPECT_EQ(back->format, "MAT 5");
+  EXPECT_EQ(back->total, 7u);
+  ASSERT_EQ(back->variables.size(), 2u);
+  EXPECT_EQ(back->variables[0].path, "rec.act_pos_se_deg");
+  EXPECT_EQ(back->variables[0].klass, "double");
+  EXPECT_EQ(back->variables[0].dims, (std::vector<uint64_t>{6, 2501}));
+  EXPECT_TRUE(back->variables[0].numeric);
+  EXPECT_FALSE(back->variables[1].numeric);
+  for (size_t cut = 0; cut < res.size(); ++cut)
+    EXPECT_EQ(DecodeMatListResult(res.substr(0, cut)).status().code(), StatusCode::kInternal)
+        << cut;
+  EXPECT_FALSE(DecodeMatListResult(res + "x").ok());
+  const Status err = Status::Invalid("", "the body is not a MAT file");
+  auto e = DecodeMatListResult(EncodeMatListResult(err));
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(e.status().message(), err.message());
+  // An import's result frame is not a listing's, nor the other way round.
+  EXPECT_FALSE(DecodeMatListResult(EncodeMatResult(err)).ok());
+  EXPECT_EQ(DecodeMatResult(res, 10).status().code(), StatusCode::kInternal);
+}
+
 }  // namespace
 }  // namespace jointlab::matfile

@@ -20,6 +20,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -783,6 +784,101 @@ TEST(MatImportTest, EmpsFileEqualsItsCsv) {
                 {"no variable \"qx\"",
                  "the file holds: gtau (double 1x1), kp (double 1x1), kv (double 1x1), qg (double "
                  "24841x1), qm (double 24841x1), t (double 24841x1), vir (double 24841x1)"});
+}
+
+// ---- the listing a user picks t, u and y from
+
+// Every top-level variable and the fields of 1x1 structs, with class, shape and whether a
+// signal can be read from it, in the file's order; each path listed reads back as a signal.
+TEST(MatListTest, ListsVariablesFieldsClassesAndShapes) {
+  std::vector<VarPtr> v = NestedRecord();
+  v.push_back(Doubles("axes", 2, 3, {1, 2, 3, 4, 5, 6}));
+  v.push_back(Cell("runs", [] {
+    std::vector<VarPtr> e;
+    e.push_back(Column("", {1, 2}));
+    return e;
+  }()));
+  size_t cdims[2] = {1, 3};
+  v.emplace_back(
+      Mat_VarCreate("label", MAT_C_CHAR, MAT_T_UINT8, 2, cdims, const_cast<char*>("abc"), 0));
+  const std::vector<std::tuple<std::string, std::string, std::vector<uint64_t>, bool>> want = {
+      {"rec", "struct", {1, 1}, false},
+      {"rec.meta", "struct", {1, 1}, false},
+      {"rec.meta.time", "double", {4, 1}, true},
+      {"rec.act", "struct", {1, 1}, false},
+      {"rec.act.ref_pos_deg", "double", {4, 1}, true},
+      {"rec.act.act_pos_se_deg", "double", {4, 1}, true},
+      {"axes", "double", {2, 3}, true},
+      {"runs", "cell", {1, 1}, false},
+      {"label", "char", {1, 3}, false}};
+  for (auto comp : {MAT_COMPRESSION_NONE, MAT_COMPRESSION_ZLIB}) {
+    std::vector<VarPtr> copy;
+    for (VarPtr& x : v) copy.emplace_back(Mat_VarDuplicate(x.get(), 1));
+    const std::string bytes = WriteMat(std::move(copy), MAT_FT_MAT5, comp);
+    auto l = ListMatVariables(bytes, bytes.size());
+    ASSERT_TRUE(l.ok()) << l.status().ToString();
+    EXPECT_EQ(l->format, "MAT 5");
+    EXPECT_EQ(l->total, want.size());
+    ASSERT_EQ(l->variables.size(), want.size());
+    for (size_t i = 0; i < want.size(); ++i) {
+      const MatVariable& e = l->variables[i];
+      EXPECT_EQ(e.path, std::get<0>(want[i])) << i;
+      EXPECT_EQ(e.klass, std::get<1>(want[i])) << e.path;
+      EXPECT_EQ(e.dims, std::get<2>(want[i])) << e.path;
+      EXPECT_EQ(e.numeric, std::get<3>(want[i])) << e.path;
+    }
+    // What the listing offers is what the import reads.
+    auto r = ReadMatSignals(
+        bytes, Select(l->variables[2].path, l->variables[4].path, l->variables[6].path + "[1,:]"));
+    EXPECT_FALSE(r.ok());  // axes' row has 3 samples, the others 4: the lengths must agree
+    auto ok = ReadMatSignals(
+        bytes, Select(l->variables[2].path, l->variables[4].path, l->variables[5].path));
+    EXPECT_TRUE(ok.ok()) << ok.status().ToString();
+  }
+}
+
+TEST(MatListTest, MatFourAndSevenThreeAreListedToo) {
+  auto four = WriteMat(SmallRecord(), MAT_FT_MAT4);
+  auto l4 = ListMatVariables(four, four.size());
+  ASSERT_TRUE(l4.ok()) << l4.status().ToString();
+  EXPECT_EQ(l4->format, "MAT 4");
+  ASSERT_EQ(l4->variables.size(), 3u);
+  EXPECT_EQ(l4->variables[1].path, "u");
+  EXPECT_EQ(l4->variables[1].dims, (std::vector<uint64_t>{1, 5}));
+  if (!Mat73Supported()) GTEST_SKIP() << "this libmatio writes no MAT 7.3 (built without HDF5)";
+  auto h5 = WriteMat(NestedRecord(), MAT_FT_MAT73);
+  auto l73 = ListMatVariables(h5, h5.size());
+  ASSERT_TRUE(l73.ok()) << l73.status().ToString();
+  EXPECT_EQ(l73->format, "MAT 7.3");
+  std::vector<std::string> paths;
+  for (const MatVariable& e : l73->variables) paths.push_back(e.path);
+  EXPECT_NE(std::find(paths.begin(), paths.end(), "rec.act.act_pos_se_deg"), paths.end());
+}
+
+// The file as a whole is refused as the import refuses it (field ""), and a listing longer
+// than kMaxListedVariables is cut there with the total said.
+TEST(MatListTest, RefusesWhatIsNoMatFileAndCutsALongListing) {
+  for (const std::string& body : {std::string(), std::string("t,u,y\n0,1,2\n")}) {
+    auto l = ListMatVariables(body, 1 << 20);
+    ASSERT_FALSE(l.ok());
+    EXPECT_EQ(l.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(l.status().field(), "");
+  }
+  const std::string small = WriteMat(SmallRecord());
+  auto big = ListMatVariables(small, small.size() - 1);
+  ASSERT_FALSE(big.ok());
+  EXPECT_NE(big.status().message().find("at most"), std::string::npos);
+  auto cut = ListMatVariables(small.substr(0, small.size() - 7), small.size());
+  EXPECT_FALSE(cut.ok()) << "a truncated file listed whole";
+  std::vector<VarPtr> many;
+  std::vector<std::string> names;
+  for (size_t i = 0; i < kMaxListedVariables + 5; ++i) names.push_back("v" + std::to_string(i));
+  for (const std::string& n : names) many.push_back(Column(n.c_str(), {1.0}));
+  const std::string bytes = WriteMat(std::move(many));
+  auto l = ListMatVariables(bytes, bytes.size());
+  ASSERT_TRUE(l.ok()) << l.status().ToString();
+  EXPECT_EQ(l->variables.size(), kMaxListedVariables);
+  EXPECT_EQ(l->total, kMaxListedVariables + 5);
 }
 
 }  // namespace

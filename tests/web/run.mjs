@@ -839,6 +839,47 @@ test('the form turns a job into a study of itself and back, and submits it', asy
   await page.close();
 });
 
+test('a MAT file\'s variables are listed and its signals picked before it is stored, at desktop and phone sizes', async () => {
+  const mat = new URL('../data/emps/DATA_EMPS.mat', import.meta.url).pathname;
+  const page = await newPage();
+  await page.goto(server.base + '/#/datasets');
+  await page.waitForSelector('#dataset-form');
+  // Not a MAT file, named as one: the server's refusal, nothing stored.
+  const before = (await apiJson(server.base, '/api/v1/datasets')).body.datasets.length;
+  await page.setInputFiles('#dataset-file', { name: 'notes.mat', mimeType: 'application/octet-stream', buffer: Buffer.from('t,u,y\n0,1,2\n') });
+  await page.waitForSelector('#mat-picker .error-banner');
+  assert.match(await page.textContent('#mat-picker'), /not a MAT file/);
+  // The benchmark's own file: its variables with class and shape, t, u and y guessed.
+  await page.setInputFiles('#dataset-file', mat);
+  await page.waitForSelector('#mat-u');
+  const listed = await page.$$eval('#mat-variables tbody tr', (trs) => trs.map((t) => [t.dataset.path, t.children[2].textContent]));
+  assert.deepEqual(listed.map((r) => r[0]).sort(), ['gtau', 'kp', 'kv', 'qg', 'qm', 't', 'vir']);
+  assert.deepEqual(listed.find((r) => r[0] === 'qm'), ['qm', '24841 x 1']);
+  const options = await page.$$eval('#mat-u option', (os) => os.map((o) => o.value));
+  assert.deepEqual(options, ['qg', 'qm', 't', 'vir'], 'the scalars (gains) are no signals');
+  assert.deepEqual([await page.inputValue('#mat-t'), await page.inputValue('#mat-u'), await page.inputValue('#mat-y')], ['t', 'qg', 'qm']);
+  await page.selectOption('#dataset-unit', 'm');
+  await page.check('#mat-keep input[value="vir"]');
+  await page.fill('#dataset-name', 'emps from its MAT file');
+  await shot(page, '10e-dataset-mat-picker');
+  await page.click('#upload-dataset');
+  await page.waitForSelector('#dataset-detail canvas');
+  assert.match(await page.textContent('#upload-result'), /24841 rows of t, u, y, vir .* in m\./);
+  const all = (await apiJson(server.base, '/api/v1/datasets')).body.datasets;
+  assert.equal(all.length, before + 1, 'the refused file stored nothing, the picked one a dataset');
+  const stored = all.find((d) => d.name === 'emps from its MAT file');
+  assert.deepEqual([stored.unit, stored.rows, stored.columns], ['m', 24841, ['t', 'u', 'y', 'vir']]);
+  assert.equal(await page.isHidden('#mat-picker'), true, 'the picker closes once the file is stored');
+  // On a phone the picker fits the screen.
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.setInputFiles('#dataset-file', mat);
+  await page.waitForSelector('#mat-u');
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  assert.ok(overflow <= 1, `the dataset page is ${overflow} px wider than the phone with the MAT picker open`);
+  await (await page.$('#dataset-form')).screenshot({ path: path.join(OUT, 'phone-dataset-mat-picker.png') });
+  await page.close();
+});
+
 test('an identification worse than the linear model says so, at desktop and phone sizes', async () => {
   const ident = (await apiJson(server.base, `/api/v1/jobs/${jobs.identify}`)).body;
   // Three iterations of the paper's RKNN alone: far from the linear model.

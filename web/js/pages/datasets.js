@@ -1,15 +1,19 @@
-// Datasets: upload a measured CSV (t,u,y), see its shape, start an identification on it, delete it.
+// Datasets: upload a measured CSV (t,u,y) or MAT file (its signals picked from its variables), see
+// its shape, start an identification on it, delete it.
 import { api, deleteDataset, getDataset, listDatasets, submitJob, urls } from '../api.js';
 import { dl, h, replace } from '../dom.js';
 import { num, when } from '../format.js';
 import { stripChart } from '../chart.js';
 import { go, href } from '../nav.js';
 import { deleteControl, errorBanner, loading } from '../widgets.js';
+import { matPicker } from '../matpick.js';
 
 const PREVIEW_MAX_ROWS = 2_000_000;
 
 export async function render(main, route) {
-  const file = h('input', { type: 'file', id: 'dataset-file', accept: '.csv,text/csv', required: true });
+  const file = h('input', { type: 'file', id: 'dataset-file', accept: '.csv,text/csv,.mat,application/x-matlab-data', required: true });
+  const matBox = h('div', { id: 'mat-picker', hidden: true, 'aria-live': 'polite' });
+  let picker = null; // the MAT picker of the chosen file, once its variables are read
   const name = h('input', { type: 'text', id: 'dataset-name', placeholder: 'e.g. bench log 2024-05-01', autocomplete: 'off' });
   const dt = h('input', { type: 'number', id: 'dataset-dt', step: 'any', placeholder: 'from the t column', inputmode: 'decimal' });
   const unit = h('select', { id: 'dataset-unit' },
@@ -17,13 +21,33 @@ export async function render(main, route) {
   const upBtn = h('button', { type: 'submit', class: 'primary', id: 'upload-dataset' }, 'Upload');
   const result = h('div', { id: 'upload-result', 'aria-live': 'polite' });
   const form = h('form', { id: 'dataset-form', class: 'stack', novalidate: true },
-    h('p', { class: 'hint' }, 'A CSV with a header row ', h('code', null, 't,u,y'), ' (more columns are kept) and one row per sample: t in seconds, u and y in the unit chosen below. The time step is the spacing of t; every t must lie within 1 % of that grid.'),
+    h('p', { class: 'hint' }, 'A CSV with a header row ', h('code', null, 't,u,y'), ' (more columns are kept) and one row per sample: t in seconds, u and y in the unit chosen below; or a MATLAB file (MAT 4, 5 or 7.3), whose variables are listed to pick t, u and y from. The time step is the spacing of t; every t must lie within 1 % of that grid.'),
     h('div', { class: 'grid wide-fields' },
-      h('div', { class: 'field' }, h('label', { for: 'dataset-file' }, 'CSV file'), file),
+      h('div', { class: 'field' }, h('label', { for: 'dataset-file' }, 'CSV or MAT file'), file),
       h('div', { class: 'field' }, h('label', { for: 'dataset-name' }, 'name'), name),
       h('div', { class: 'field' }, h('label', { for: 'dataset-unit' }, 'unit of u and y'), unit),
       h('div', { class: 'field' }, h('label', { for: 'dataset-dt' }, 'time step ', h('span', { class: 'unit' }, '[s], only without a t column')), dt)),
+    matBox,
     h('div', { class: 'row' }, upBtn));
+  const isMat = (f) => /\.mat$/i.test(f.name);
+  file.addEventListener('change', async () => {
+    picker = null;
+    replace(result);
+    const f = file.files && file.files[0];
+    if (!f || !isMat(f)) {
+      matBox.hidden = true;
+      replace(matBox);
+      return;
+    }
+    matBox.hidden = false;
+    replace(matBox, loading('Reading the file\'s variables'));
+    try {
+      const p = await matPicker(matBox, f);
+      if (file.files && file.files[0] === f) picker = p;
+    } catch (err) {
+      replace(matBox, errorBanner(err, 'Not a MAT file jointlab reads:'));
+    }
+  });
   form.addEventListener('submit', async (e) => {
     e.preventDefault();
     replace(result);
@@ -33,20 +57,40 @@ export async function render(main, route) {
       file.focus();
       return;
     }
+    const mat = isMat(f);
+    if (mat && !picker) {
+      result.append(errorBanner(new Error('the MAT file\'s variables are not read yet (or it is not one)')));
+      return;
+    }
+    if (mat && picker.needsDt() && !dt.value) {
+      result.append(errorBanner(new Error('without a t signal the time step is needed')));
+      dt.focus();
+      return;
+    }
     const q = new URLSearchParams();
-    q.set('name', name.value.trim() || f.name.replace(/\.csv$/i, ''));
+    q.set('name', name.value.trim() || f.name.replace(/\.(csv|mat)$/i, ''));
     if (dt.value) q.set('dt', dt.value);
     q.set('unit', unit.value);
+    try {
+      if (mat) for (const [k, v] of picker.query()) q.set(k, v);
+    } catch (err) {
+      result.append(errorBanner(err));
+      return;
+    }
     upBtn.disabled = true;
     upBtn.textContent = 'Uploading...';
     try {
-      const d = await api('/api/v1/datasets?' + q.toString(), { method: 'POST', body: f, contentType: 'text/csv' });
+      const d = await api('/api/v1/datasets?' + q.toString(), { method: 'POST', body: f, contentType: mat ? 'application/x-matlab-data' : 'text/csv' });
       form.reset();
+      picker = null;
+      matBox.hidden = true;
+      replace(matBox);
       replace(result, h('p', { class: 'ok-banner', role: 'status' }, `Stored "${d.name}": ${d.rows} rows of ${d.columns.join(', ')} every ${num(d.dt)} s, in ${d.unit}.`));
       await refresh();
       show(d.id);
     } catch (err) {
-      // The server's message names the line and column already ("line 3, column 2: ...").
+      // The server's message names the line and column already ("line 3, column 2: ..."), or
+      // the MAT variable, its class and shape.
       replace(result, errorBanner(err, 'Not stored:'));
     } finally {
       upBtn.disabled = false;
@@ -75,7 +119,7 @@ export async function render(main, route) {
       return;
     }
     if (!all.length) {
-      replace(tbody, h('tr', null, h('td', { colspan: '8', class: 'empty' }, 'No dataset yet: upload a CSV above.')));
+      replace(tbody, h('tr', null, h('td', { colspan: '8', class: 'empty' }, 'No dataset yet: upload a CSV or MAT file above.')));
       return;
     }
     replace(tbody, all.map((d) => {

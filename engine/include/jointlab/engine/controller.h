@@ -129,6 +129,18 @@ struct ControllerOptions {
   /// best (the least-squares objective) goes on to the fine-tuning. 1..16.
   int distill_starts = 3;
   int fine_tune_iterations = 500;  ///< cost (7) iterations after the fit (0 = none)
+  /// The sharpened refit: where the fine-tuned network's predicted maximum on the reference's
+  /// trajectory exceeds this many times model_error, the network and not the model limits the
+  /// tracking (the fit's weight term rounds off the quick crossing at a reversal); stages 2
+  /// and 3 run again, the fit with sharpen_lambda2 and the fine-tuning's weight term pulling
+  /// toward that fit (lambda2 ||theta - theta_fit||^2) instead of toward zero, and the result
+  /// is kept if the model predicts it tracks better. 0 = never.
+  double sharpen_factor = 2.0;
+  double sharpen_lambda2 = 1e-8;  ///< weight of ||Theta_C||^2 in the sharpened refit's fit
+  /// Model unit: the model's error on data it was not fitted to (the experiment passes the
+  /// chosen model's hold-out maximum); 0 = unknown, no sharpened refit. Set by the caller, not
+  /// a job spec's field.
+  double model_error = 0.0;
   bool whiten = true;  ///< fit and fine-tune the network on whitened preview windows (folded
                        ///< back into the paper's network on r_k .. r_k+N4 afterwards)
   double max_correction = 0.0;  ///< model unit (rad for an angle model); |u - r| bound of both
@@ -146,7 +158,10 @@ struct ControllerOptions {
   int ProgressTotal() const {
     return training == ControllerTraining::kCost
                ? optimizer.max_iterations
-               : optimal_iterations + distill_iterations * distill_starts + fine_tune_iterations;
+               : (optimal_iterations + distill_iterations * distill_starts + fine_tune_iterations) +
+                     (sharpen_factor > 0.0 && model_error > 0.0
+                          ? distill_iterations * distill_starts + fine_tune_iterations
+                          : 0);
   }
 };
 
@@ -205,9 +220,12 @@ class ControllerObjective : public Objective {
   /// From now on theta is the network on transform (s_k - offset) (see DistillObjective); the
   /// predictions fold it back first.
   void SetInputTransform(Eigen::MatrixXd transform, Eigen::VectorXd offset);
+  /// From now on the weight term is lambda2 ||theta - anchor||^2 (empty: lambda2 ||theta||^2).
+  void SetAnchor(Eigen::VectorXd anchor) { anchor_ = std::move(anchor); }
 
  private:
   ControllerModel shape_;
+  Eigen::VectorXd anchor_;
   std::vector<ControllerTrajectory> set_;
   ControllerOptions o_;
   std::unique_ptr<TrainingRollout> roll_;

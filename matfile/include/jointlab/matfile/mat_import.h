@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -68,5 +69,32 @@ struct MatSignals {
 /// the class and shape of what it found, and lists the file's variables (and a struct's fields).
 /// kInternal when the in-memory file cannot be made.
 Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& sel);
+
+/// One variable of a MAT file as a listing shows it, for a user to pick t, u and y from.
+struct MatVariable {
+  std::string path;            ///< as ParseMatPath reads it: "qm", "rec.act_pos_se_deg"
+  std::string klass;           ///< "double", "single", "int16", "struct", "cell", "char",
+                               ///< "complex double", "logical", "sparse", ...
+  std::vector<uint64_t> dims;  ///< its shape, rows first (MATLAB's size())
+  bool numeric = false;        ///< real, full, numeric and 2-D: a signal can be read from it
+                               ///< (a vector whole, a matrix by a row or column index)
+};
+
+/// The variables of a MAT file: every top-level variable and, inside 1x1 structs, every field,
+/// to a depth of kMaxListedDepth (cells and struct arrays listed as themselves).
+struct MatListing {
+  std::string format;                  ///< "MAT 4", "MAT 5" or "MAT 7.3"
+  std::vector<MatVariable> variables;  ///< in the file's order, fields after their struct; at
+                                       ///< most kMaxListedVariables
+  uint64_t total = 0;                  ///< entries found (more than listed when cut off)
+};
+
+constexpr size_t kMaxListedVariables = 1000;  ///< entries a listing holds
+constexpr int kMaxListedDepth = 4;            ///< struct nesting a listing follows
+
+/// The listing of the MAT file `bytes` (at most `max_bytes`), from the variables' information
+/// alone (libmatio reads no data for it). Errors as ReadMatSignals' for the file as a whole
+/// (field ""): empty, too large, not a MAT file, damaged or truncated where libmatio says so.
+Result<MatListing> ListMatVariables(std::string_view bytes, size_t max_bytes);
 
 }  // namespace jointlab::matfile
