@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <climits>
 #include <cmath>
@@ -815,7 +816,16 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
 namespace jointlab::matfile {
 namespace {
 
-// Adds `v` at `path`, then (a 1x1 struct, not too deep) its fields.
+// Whether a path can name `name`: a MATLAB identifier (a letter, then letters, digits, _).
+bool Nameable(const char* name) {
+  if (name == nullptr || !std::isalpha(static_cast<unsigned char>(name[0]))) return false;
+  for (const char* c = name; *c; ++c)
+    if (!std::isalnum(static_cast<unsigned char>(*c)) && *c != '_') return false;
+  return true;
+}
+
+// Adds `v` at `path`, then (a 1x1 struct, not too deep) its fields; a variable or field whose
+// name no path can give is left out, with what it holds.
 void ListInto(const matvar_t* v, const std::string& path, int depth, MatListing& out) {
   ++out.total;
   if (out.variables.size() < kMaxListedVariables) {
@@ -832,8 +842,8 @@ void ListInto(const matvar_t* v, const std::string& path, int depth, MatListing&
   char* const* names = Mat_VarGetStructFieldnames(v);
   for (unsigned i = 0; names != nullptr && i < n; ++i) {
     const matvar_t* f = Mat_VarGetStructFieldByIndex(const_cast<matvar_t*>(v), i, 0);
-    if (f == nullptr || names[i] == nullptr) continue;
-    ListInto(f, path + "." + Shown(names[i]), depth + 1, out);
+    if (f == nullptr || !Nameable(names[i])) continue;
+    ListInto(f, path + "." + names[i], depth + 1, out);
   }
 }
 
@@ -859,7 +869,7 @@ Result<MatListing> ListMatVariables(std::string_view bytes, size_t max_bytes) {
     if (!v) break;
     if (v->name == nullptr) continue;
     last = ListingEntry(v.get());
-    ListInto(v.get(), Shown(v->name), 0, out);
+    if (Nameable(v->name)) ListInto(v.get(), v->name, 0, out);
   }
   if (!log.empty())
     return Status::Invalid("", "the " + out.format + " file is damaged or truncated: libmatio " +

@@ -1,7 +1,8 @@
-// Fuzz target: MAT-file uploads (matfile/: libmatio in memory) and the frames a MAT import's
-// child process reads and writes. Every input is either read into a consistent record or
-// refused with kInvalidArgument and a message; a request or result frame decodes or is refused,
-// and what decodes encodes back to the same bytes.
+// Fuzz target: MAT-file uploads and listings (matfile/: libmatio in memory) and the frames a MAT
+// import's child process reads and writes. Every input is either read into a consistent record
+// (listed into a consistent listing, whose signals read or are refused) or refused with
+// kInvalidArgument and a message; a request or result frame of either kind decodes or is
+// refused, and what decodes encodes back to the same bytes.
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -36,6 +37,29 @@ void CheckRead(std::string_view bytes, MatSelection sel) {
       __builtin_trap();
 }
 
+// A listing is consistent, and the first signals it offers read as a record or are refused.
+void CheckList(std::string_view bytes) {
+  auto l = jointlab::matfile::ListMatVariables(bytes, size_t{1} << 20);
+  if (!l.ok()) {
+    if (l.status().code() != StatusCode::kInvalidArgument || l.status().message().empty())
+      __builtin_trap();
+    return;
+  }
+  if (l->variables.size() > jointlab::matfile::kMaxListedVariables ||
+      l->total < l->variables.size() || l->format.empty())
+    __builtin_trap();
+  int tried = 0;
+  for (const auto& v : l->variables) {
+    if (v.path.empty() || (v.numeric && v.dims.size() != 2)) __builtin_trap();
+    if (!v.numeric || tried >= 2 || v.dims[0] * v.dims[1] == 0) continue;
+    ++tried;
+    MatSelection s;
+    s.u = s.y = v.path + (v.dims[0] > 1 && v.dims[1] > 1 ? "[0,:]" : "");
+    s.dt = 1e-3;
+    CheckRead(bytes, s);
+  }
+}
+
 MatSelection Sel(const char* t, const char* u, const char* y, double dt = 0) {
   MatSelection s;
   s.t = t;
@@ -63,12 +87,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   MatSelection nested = Sel("rec.t", "rec.u", "runs{0}.y");
   nested.keep = {"y", "rec.f[1,:]"};
   CheckRead(bytes, nested);
-  // The child's frames: the same bytes as a request and as a result.
+  CheckList(bytes);
+  // The child's frames: the same bytes as a request (either kind) and as a result (either).
   jointlab::matfile::MatRequest req;
   if (jointlab::matfile::DecodeMatRequest(bytes, size_t{1} << 20, req).ok() &&
-      jointlab::matfile::EncodeMatRequest(req.bytes, req.sel) != bytes)
+      (req.list ? jointlab::matfile::EncodeMatListRequest(req.bytes, req.sel.max_bytes)
+                : jointlab::matfile::EncodeMatRequest(req.bytes, req.sel)) != bytes)
     __builtin_trap();
   auto res = jointlab::matfile::DecodeMatResult(bytes, 100000);
   if (res.ok() && jointlab::matfile::EncodeMatResult(res) != bytes) __builtin_trap();
+  auto listing = jointlab::matfile::DecodeMatListResult(bytes);
+  if (listing.ok() && jointlab::matfile::EncodeMatListResult(listing) != bytes) __builtin_trap();
   return 0;
 }

@@ -801,6 +801,7 @@ TEST(MatListTest, ListsVariablesFieldsClassesAndShapes) {
   size_t cdims[2] = {1, 3};
   v.emplace_back(
       Mat_VarCreate("label", MAT_C_CHAR, MAT_T_UINT8, 2, cdims, const_cast<char*>("abc"), 0));
+  v.push_back(Column("not a name", {1, 2, 3}));  // no path can give it: left out
   const std::vector<std::tuple<std::string, std::string, std::vector<uint64_t>, bool>> want = {
       {"rec", "struct", {1, 1}, false},
       {"rec.meta", "struct", {1, 1}, false},

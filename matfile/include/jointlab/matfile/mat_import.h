@@ -81,7 +81,8 @@ struct MatVariable {
 };
 
 /// The variables of a MAT file: every top-level variable and, inside 1x1 structs, every field,
-/// to a depth of kMaxListedDepth (cells and struct arrays listed as themselves).
+/// to a depth of kMaxListedDepth (cells and struct arrays listed as themselves); a name that is
+/// not a MATLAB identifier, which no path can give, is left out with all it holds.
 struct MatListing {
   std::string format;                  ///< "MAT 4", "MAT 5" or "MAT 7.3"
   std::vector<MatVariable> variables;  ///< in the file's order, fields after their struct; at
