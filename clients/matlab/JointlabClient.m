@@ -5,6 +5,7 @@ classdef JointlabClient < handle
   %   c = JointlabClient(url, 'Token', tok, 'Timeout', 60)
   %   ds  = c.uploadDataset(t, u, y, 'Name', 'axis 2', 'Unit', 'deg');  % column vectors
   %   ds  = c.uploadFile('DATA_EMPS.mat', 'T', 't', 'U', 'qg', 'Y', 'qm', 'Unit', 'm');
+  %   v   = c.matVariables('DATA_EMPS.mat');     % v(k).path, v(k).class, v(k).shape
   %   job = c.submit(struct('type', 'identify', 'data', c.ref(ds)));
   %   job = c.wait(job.id, 'Verbose', true);     % errors with the job's reason if it failed
   %   m   = c.metrics(job.id);                   % struct: m.rknn_rmse_mm ...
@@ -99,6 +100,19 @@ classdef JointlabClient < handle
       fclose(fid);
       ds = jsondecode(obj.request('POST', ['/api/v1/datasets' JointlabClient.query(q)], ...
                                   bytes, type));
+    end
+
+    function v = matVariables(obj, path)
+      % The variables of a MAT file, to pick 'T', 'U', 'Y' from (nothing is stored): a struct
+      % array with fields path, class, shape (rows first) and numeric (a signal can be read
+      % from it), every top-level variable and the fields of 1x1 structs, in the file's order.
+      fid = fopen(path, 'r');
+      if fid < 0, error('jointlab:usage', 'matVariables: cannot open %s', path); end
+      bytes = fread(fid, Inf, '*uint8')';
+      fclose(fid);
+      doc = jsondecode(obj.request('POST', '/api/v1/datasets/mat-variables', bytes, ...
+                                   'application/x-matlab-data'));
+      v = doc.variables;
     end
 
     function r = ref(~, ds)

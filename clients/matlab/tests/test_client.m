@@ -118,6 +118,12 @@ expectError(@() c.submit(failing), 'jointlab:api', '(400|404|422) ');
 % A MAT file of the variables t, u, y (Octave's -v7 is MATLAB 5, which the server reads).
 mat = fullfile(dir, 'log.mat');
 save('-v7', mat, 't', 'u', 'y');
+% Its variables first, as a user picks them: each with its class and shape.
+v = c.matVariables(mat);
+check(isequal(sort({v.path}), {'t', 'u', 'y'}), 'MAT variables %s', strjoin({v.path}, ','));
+vu = v(strcmp({v.path}, 'u'));
+check(strcmp(vu.class, 'double') && isequal(vu.shape(:)', [n 1]) && vu.numeric, ...
+      'MAT variable u %s', jsonencode(vu));
 md = c.uploadFile(mat, 'T', 't', 'U', 'u', 'Y', 'y', 'Unit', 'rad', 'Name', 'octave mat');
 check(md.rows == n && strcmp(md.name, 'octave mat'), 'MAT dataset %s', jsonencode(md));
 expectError(@() c.uploadFile(mat, 'T', 't', 'U', 'nothere', 'Y', 'y'), 'jointlab:api', 'nothere');

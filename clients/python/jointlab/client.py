@@ -165,31 +165,73 @@ class Client:
         unit: Optional[str] = None,
         name: Optional[str] = None,
         dt: Optional[float] = None,
+        t: Optional[str] = None,
+        u: Optional[str] = None,
+        y: Optional[str] = None,
+        u_unit: Optional[str] = None,
+        y_unit: Optional[str] = None,
+        keep: Optional[Sequence[str]] = None,
     ) -> Dataset:
         """Uploads a CSV file (header ``t,u,y``, more columns allowed; ``#`` comment lines
-        are skipped) as it is, or a ``.json`` file in the dataset upload form, and returns
-        its :class:`Dataset`.
+        are skipped) as it is, a ``.json`` file in the dataset upload form, or a MATLAB
+        ``.mat`` file (MAT 4, 5 or 7.3) whose signals ``t``, ``u`` and ``y`` name, and
+        returns its :class:`Dataset`.
 
         Args:
             path: the file.
             unit: ``rad``, ``deg``, ``m`` or ``mm`` (of every column but t); None: the
                 server's default ``rad`` (a JSON file's own ``unit`` for JSON).
             name: a name; default the file's name without its extension.
-            dt: the sample step, seconds, when the file has no ``t`` column.
+            dt: the sample step, seconds, when the file has no ``t`` column (signal).
+            t, u, y: a MAT file's signals by path (``"qg"``, ``"rec.act_pos_se_deg"``, a row
+                of a matrix ``"rec.ref_pos_deg[2,:]"``, zero-based); :meth:`mat_variables`
+                lists them. ``t`` may be left out when ``dt`` is given.
+            u_unit, y_unit: a MAT signal's unit in the file when it differs from ``unit``
+                (converted on import).
+            keep: more MAT signals to store beside u and y, as they are (at most 16).
 
         Raises:
             ApiError: 400 ``invalid_dataset``; for a CSV ``e.line`` and ``e.column`` (1-based)
-                say where (``line 3, column 2: "x" is not a number``).
+                say where (``line 3, column 2: "x" is not a number``); for a MAT file
+                ``e.field`` is ``t``, ``u``, ``y`` or ``keep`` and the message names the path,
+                its class and shape and the file's variables.
+            ValueError: MAT paths given for a file that is not a ``.mat``.
         """
         p = os.fspath(path)
         with open(p, "rb") as f:
             data = f.read()
         if name is None:
             name = os.path.splitext(os.path.basename(p))[0]
-        ctype = "application/json" if p.lower().endswith(".json") else "text/csv"
-        query = {"name": name, "unit": unit, "dt": dt}
+        is_mat = p.lower().endswith(".mat")
+        mat_query = {"t": t, "u": u, "y": y, "u_unit": u_unit, "y_unit": y_unit,
+                     "keep": ",".join(keep) if keep else None}
+        if not is_mat and any(v is not None for v in mat_query.values()):
+            raise ValueError("t, u, y, u_unit, y_unit and keep name a MAT file's signals: "
+                             "%s is not a .mat file" % p)
+        query: Dict[str, Any] = {"name": name, "unit": unit, "dt": dt}
+        if is_mat:
+            ctype = "application/x-matlab-data"
+            query.update({"format": "mat", **mat_query})
+        else:
+            ctype = "application/json" if p.lower().endswith(".json") else "text/csv"
         _, _, out = self._t.request("POST", "/api/v1/datasets", query, data, ctype, ok=(201,))
         return Dataset(self, json.loads(out.decode("utf-8")))
+
+    def mat_variables(self, path: PathLike) -> List[Dict[str, Any]]:
+        """The variables of a MATLAB file, to pick ``t``, ``u`` and ``y`` from
+        (``POST /api/v1/datasets/mat-variables``; nothing is stored): every top-level
+        variable and the fields of 1x1 structs, in the file's order, each a dict with
+        ``path``, ``class`` (``"double"``, ``"struct"``, ...), ``shape`` (rows first) and
+        ``numeric`` (whether a signal can be read from it).
+
+        Raises:
+            ApiError: 400 ``invalid_dataset`` when it is not a MAT file or is damaged.
+        """
+        with open(os.fspath(path), "rb") as f:
+            data = f.read()
+        _, _, out = self._t.request("POST", "/api/v1/datasets/mat-variables", None, data,
+                                    "application/x-matlab-data", ok=(200,))
+        return json.loads(out.decode("utf-8"))["variables"]
 
     def datasets(self) -> List[Dataset]:
         """Every uploaded dataset, newest first, without data (``GET /api/v1/datasets``)."""

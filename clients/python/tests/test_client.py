@@ -264,6 +264,31 @@ class DatasetTest(ClientTestCase):
             self.assertEqual((e.line, e.column), (3, 2))
             self.assertIn("not a number", e.message)
 
+    def test_mat_file_listed_then_uploaded_by_its_paths(self):
+        mat = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..",
+                           "tests", "data", "emps", "DATA_EMPS.mat")
+        variables = {v["path"]: v for v in self.client.mat_variables(mat)}
+        self.assertEqual(sorted(variables), ["gtau", "kp", "kv", "qg", "qm", "t", "vir"])
+        self.assertEqual(variables["qm"]["shape"], [24841, 1])
+        self.assertEqual(variables["qm"]["class"], "double")
+        self.assertTrue(variables["qm"]["numeric"])
+        ds = self.client.upload_dataset_file(mat, t="t", u="qg", y="qm", unit="m", keep=["vir"])
+        self.assertEqual((ds.name, ds.unit, ds.rows, ds.columns),
+                         ("DATA_EMPS", "m", 24841, ["t", "u", "y", "vir"]))
+        self.assertAlmostEqual(ds.dt, 0.001)
+        ds.delete()
+        e = self.assertApiError(400, "invalid_dataset", self.client.upload_dataset_file, mat,
+                                t="t", u="qx", y="qm")
+        self.assertEqual(e.field, "u")
+        self.assertIn("qg (double 24841x1)", e.message)
+        with tempfile.TemporaryDirectory() as d:
+            csv = os.path.join(d, "log.csv")
+            with open(csv, "w") as f:
+                f.write("t,u,y\n0,1,2\n")
+            with self.assertRaises(ValueError):
+                self.client.upload_dataset_file(csv, u="qg")
+            self.assertApiError(400, "invalid_dataset", self.client.mat_variables, csv)
+
 
 class JobTest(ClientTestCase):
     def test_submit_wait_with_progress_metrics_and_trajectory(self):
