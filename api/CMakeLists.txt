@@ -6,6 +6,7 @@ add_library(jointlab_api STATIC
   api.cpp
   ci_reports.cpp
   codecs.cpp
+  dataset_codecs.cpp
   dataset_handlers.cpp
   events.cpp
   errors.cpp

@@ -7,6 +7,7 @@
 #include <set>
 
 #include "codecs.h"
+#include "dataset_codecs.h"
 #include "jointlab/matfile/mat_import.h"
 #include "mat_process.h"
 #include "spec.h"

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "codecs.h"
+#include "dataset_codecs.h"
 #include "spec.h"
 
 namespace {
