@@ -225,6 +225,40 @@ ApiError BodyUnread() {
   return e;
 }
 
+// A MAT upload's (or listing's) body, streamed into `file` as it arrives; false when that
+// failed and the answer (503: no room for it; 400: the body did not arrive) is sent.
+bool ReceiveMatFile(const Api::Impl::Call& c, Response& res, MatRequestFile& file) {
+  const auto no_room = [&]() {
+    SendError(res, Err(503, codes::kUnavailable,
+                       "the MAT file cannot be received now (" + file.error() + "); retry"));
+    return false;
+  };
+  if (!file.ok()) return no_room();
+  if (!(*c.body_reader)([&](const char* data, size_t n) { return file.Append(data, n); })) {
+    if (!file.ok()) return no_room();
+    SendError(res, BodyUnread());
+    return false;
+  }
+  c.body_read = true;
+  return file.Finish() || no_room();
+}
+
+// The body of a request whose body is still to be read, read whole into `whole` (else the one
+// the server read already); null when it did not arrive (the 400 is sent).
+const std::string* WholeBody(const Api::Impl::Call& c, Response& res, std::string& whole) {
+  if (!c.body_reader || c.body_read) return &c.req.body;
+  whole.reserve(static_cast<size_t>(std::max<long long>(0, Api::Impl::ContentLength(c.req))));
+  if (!(*c.body_reader)([&](const char* data, size_t n) {
+        whole.append(data, n);
+        return true;
+      })) {
+    SendError(res, BodyUnread());
+    return nullptr;
+  }
+  c.body_read = true;
+  return &whole;
+}
+
 }  // namespace
 
 void Api::Impl::CreateDataset(const Call& c, Response& res) {
@@ -312,18 +346,7 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
         return;
       }
       MatRequestFile file(plan.sel);
-      const auto no_room = [&]() {
-        SendError(res, Err(503, codes::kUnavailable,
-                           "the MAT file cannot be received now (" + file.error() + "); retry"));
-      };
-      if (!file.ok()) return no_room();
-      if (!(*c.body_reader)([&](const char* data, size_t n) { return file.Append(data, n); })) {
-        if (!file.ok()) return no_room();
-        SendError(res, BodyUnread());
-        return;
-      }
-      c.body_read = true;
-      if (!file.Finish()) return no_room();
+      if (!ReceiveMatFile(c, res, file)) return;
       ImportSlot slot(mat_imports, opts.max_mat_imports);
       if (!slot.held()) return busy();
       p = DatasetOfMat(ImportMatRequestFileInChild(child, file.fd(), plan.sel), plan, name,
@@ -331,19 +354,8 @@ void Api::Impl::CreateDataset(const Call& c, Response& res) {
     } else {
       // In this process (no child configured), or a body the server has read already.
       std::string whole;
-      const std::string* body = &c.req.body;
-      if (c.body_reader && !c.body_read) {
-        whole.reserve(static_cast<size_t>(std::max<long long>(0, ContentLength(c.req))));
-        if (!(*c.body_reader)([&](const char* data, size_t n) {
-              whole.append(data, n);
-              return true;
-            })) {
-          SendError(res, BodyUnread());
-          return;
-        }
-        c.body_read = true;
-        body = &whole;
-      }
+      const std::string* body = WholeBody(c, res, whole);
+      if (body == nullptr) return;
       ImportSlot slot(mat_imports, opts.max_mat_imports);
       if (!slot.held()) return busy();
       p = ParseMatUpload(c.query, *body, name, dt, mat_unit, opts.max_body_bytes, child);
@@ -469,35 +481,14 @@ void Api::Impl::ListMatFile(const Call& c, Response& res) {
   Result<matfile::MatListing> l = Status(StatusCode::kInternal, "not listed");
   if (c.body_reader && !c.body_read && !child.exe.empty()) {
     MatRequestFile file(sel, true);
-    const auto no_room = [&]() {
-      SendError(res, Err(503, codes::kUnavailable,
-                         "the MAT file cannot be received now (" + file.error() + "); retry"));
-    };
-    if (!file.ok()) return no_room();
-    if (!(*c.body_reader)([&](const char* data, size_t n) { return file.Append(data, n); })) {
-      if (!file.ok()) return no_room();
-      SendError(res, BodyUnread());
-      return;
-    }
-    c.body_read = true;
-    if (!file.Finish()) return no_room();
+    if (!ReceiveMatFile(c, res, file)) return;
     ImportSlot slot(mat_imports, opts.max_mat_imports);
     if (!slot.held()) return busy();
     l = ListMatRequestFileInChild(child, file.fd(), sel.max_bytes);
   } else {
     std::string whole;
-    const std::string* body = &c.req.body;
-    if (c.body_reader && !c.body_read) {
-      if (!(*c.body_reader)([&](const char* data, size_t n) {
-            whole.append(data, n);
-            return true;
-          })) {
-        SendError(res, BodyUnread());
-        return;
-      }
-      c.body_read = true;
-      body = &whole;
-    }
+    const std::string* body = WholeBody(c, res, whole);
+    if (body == nullptr) return;
     ImportSlot slot(mat_imports, opts.max_mat_imports);
     if (!slot.held()) return busy();
     l = child.exe.empty() ? matfile::ListMatVariables(*body, sel.max_bytes)
