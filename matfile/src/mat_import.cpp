@@ -611,6 +611,27 @@ Status CheckTime(const std::vector<double>& t, const std::string& label, const W
   return Status::Ok();
 }
 
+// A body that is empty or larger than `max_bytes` is refused before libmatio sees it.
+Status CheckBodySize(std::string_view bytes, size_t max_bytes) {
+  if (bytes.empty())
+    return Status::Invalid("", "the body is empty: send the MAT file itself as the body");
+  if (bytes.size() > max_bytes)
+    return Status::Invalid("", "the MAT file has " + std::to_string(bytes.size()) +
+                                   " bytes; at most " + std::to_string(max_bytes) + " are read");
+  return Status::Ok();
+}
+
+// The refusal of a file libmatio logged damage in while it listed the variables: where it
+// stopped (`last`: the last variable it read, "" for none), what it said, and `tail`.
+Status Stopped(mat_t* mat, const std::string& last, const std::vector<std::string>& log,
+               const std::string& file_name, const std::string& tail) {
+  return Status::Invalid("", "the " + VersionName(mat) +
+                                 " file is damaged or truncated: libmatio stopped " +
+                                 (last.empty() ? std::string("before its first variable")
+                                               : "in or after the variable " + last) +
+                                 LogText(log, file_name) + tail);
+}
+
 // Opens `bytes` with libmatio (the caller holds ImportLock() and captures the log): the checks
 // that run before libmatio sees the bytes, the file it opens by name, Mat_Open.
 Status OpenMat(std::string_view bytes, std::vector<std::string>& log, BodyFile& file, MatPtr& mat) {
@@ -674,12 +695,7 @@ Status MatSelection::Validate() const {
 
 Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& sel) {
   JL_RETURN_IF_ERROR(sel.Validate());
-  if (bytes.empty())
-    return Status::Invalid("", "the body is empty: send the MAT file itself as the body");
-  if (bytes.size() > sel.max_bytes)
-    return Status::Invalid("", "the MAT file has " + std::to_string(bytes.size()) +
-                                   " bytes; at most " + std::to_string(sel.max_bytes) +
-                                   " are read");
+  JL_RETURN_IF_ERROR(CheckBodySize(bytes, sel.max_bytes));
   MatSignals out;
   std::vector<Wanted> wanted;
   if (!sel.t.empty()) wanted.push_back({"t", *ParseMatPath(sel.t, "t"), {}, &out.t});
@@ -721,11 +737,7 @@ Result<MatSignals> ReadMatSignals(std::string_view bytes, const MatSelection& se
   for (size_t i = 0; i < entries.size(); ++i) listing += (i ? ", " : "") + entries[i];
   if (count > entries.size()) listing += ", ... (" + std::to_string(count) + " variables)";
   if (!log.empty())  // the file as a whole: libmatio stopped in its last variable or past it
-    return Status::Invalid("", "the " + VersionName(mat.get()) +
-                                   " file is damaged or truncated: libmatio stopped " +
-                                   (last_entry.empty() ? std::string("before its first variable")
-                                                       : "in or after the variable " + last_entry) +
-                                   LogText(log, file.name()) + "; " + listing);
+    return Stopped(mat.get(), last_entry, log, file.name(), "; " + listing);
 
   if (Mat_GetVersion(mat.get()) == MAT_FT_MAT5) {
     std::string why;
@@ -850,11 +862,7 @@ void ListInto(const matvar_t* v, const std::string& path, int depth, MatListing&
 }  // namespace
 
 Result<MatListing> ListMatVariables(std::string_view bytes, size_t max_bytes) {
-  if (bytes.empty())
-    return Status::Invalid("", "the body is empty: send the MAT file itself as the body");
-  if (bytes.size() > max_bytes)
-    return Status::Invalid("", "the MAT file has " + std::to_string(bytes.size()) +
-                                   " bytes; at most " + std::to_string(max_bytes) + " are read");
+  JL_RETURN_IF_ERROR(CheckBodySize(bytes, max_bytes));
   std::lock_guard<std::mutex> lock(ImportLock());
   std::vector<std::string> log;
   LogScope log_scope(log);
@@ -871,12 +879,7 @@ Result<MatListing> ListMatVariables(std::string_view bytes, size_t max_bytes) {
     last = ListingEntry(v.get());
     if (Nameable(v->name)) ListInto(v.get(), v->name, 0, out);
   }
-  if (!log.empty())
-    return Status::Invalid("", "the " + out.format + " file is damaged or truncated: libmatio " +
-                                   "stopped " +
-                                   (last.empty() ? std::string("before its first variable")
-                                                 : "in or after the variable " + last) +
-                                   LogText(log, file.name()));
+  if (!log.empty()) return Stopped(mat.get(), last, log, file.name(), "");
   return out;
 }
 

@@ -41,6 +41,19 @@ std::vector<ControllerTrajectory> Set(int preview) {
   return set;
 }
 
+// A training's progress as its callback reports it: the last count and how often it stepped
+// back.
+struct Progress {
+  int last = -1, steps_back = 0;
+  IterationCallback Callback() {
+    return [this](int it, double) {
+      if (it < last) ++steps_back;
+      last = it;
+      return true;
+    };
+  }
+};
+
 TEST(ControllerModelTest, ValidateNamesTheFieldAndApplyDemandsIt) {
   ControllerModel m;
   m.theta = Eigen::VectorXd::Zero(m.Shape().ParameterCount());
@@ -365,20 +378,16 @@ TEST(OptimalInputTest, TheContinuationThroughSmoothedModelsGetsPastASticking) {
   ASSERT_TRUE(plain.ok()) << plain.status().ToString();
   o.optimal_continuation = 30.0;
   o.optimal_continuation_iterations = 40;
-  int last = -1, steps_back = 0;
-  auto continued = TrainController(m, r, 1e-3, o, [&](int it, double) {
-    if (it < last) ++steps_back;
-    last = it;
-    return true;
-  });
+  Progress progress;
+  auto continued = TrainController(m, r, 1e-3, o, progress.Callback());
   ASSERT_TRUE(continued.ok()) << continued.status().ToString();
   std::printf("# stage 1 objective: %.4g plain, %.4g continued; settled RMS %.3g / %.3g deg\n",
               plain->stages[0].report.final_objective, continued->stages[0].report.final_objective,
               plain->stages[0].predicted_rmse * 57.29577951308232,
               continued->stages[0].predicted_rmse * 57.29577951308232);
   EXPECT_LT(continued->stages[0].report.final_objective, plain->stages[0].report.final_objective);
-  EXPECT_EQ(steps_back, 0);
-  EXPECT_EQ(last, o.optimal_iterations + o.distill_iterations);
+  EXPECT_EQ(progress.steps_back, 0);
+  EXPECT_EQ(progress.last, o.optimal_iterations + o.distill_iterations);
   o.optimal_continuation = 0.5;
   EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "optimal_continuation");
 }
@@ -397,20 +406,16 @@ TEST(OptimalInputTest, TheKeptDistillationStartFitsAtLeastAsWellAsTheFirst) {
   auto one = TrainController(m, r, 1e-3, o);
   ASSERT_TRUE(one.ok()) << one.status().ToString();
   o.distill_starts = 4;
-  int last = -1, steps_back = 0;
-  auto four = TrainController(m, r, 1e-3, o, [&](int it, double) {
-    if (it < last) ++steps_back;
-    last = it;
-    return true;
-  });
+  Progress progress;
+  auto four = TrainController(m, r, 1e-3, o, progress.Callback());
   ASSERT_TRUE(four.ok()) << four.status().ToString();
   ASSERT_EQ(one->stages.size(), 2u);
   ASSERT_EQ(four->stages.size(), 2u);
   EXPECT_EQ(four->stages[1].name, "distilled");
   EXPECT_LE(four->stages[1].report.final_objective, one->stages[1].report.final_objective);
   EXPECT_NE(four->controller.theta, one->controller.theta) << "the first start was kept";
-  EXPECT_EQ(steps_back, 0);
-  EXPECT_EQ(last, o.optimal_iterations + 4 * o.distill_iterations);
+  EXPECT_EQ(progress.steps_back, 0);
+  EXPECT_EQ(progress.last, o.optimal_iterations + 4 * o.distill_iterations);
   o.distill_starts = 17;
   EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "distill_starts");
 }
@@ -439,12 +444,8 @@ TEST(OptimalInputTest, TheSharpenedRefitRunsOnlyWhereTheNetworkLimitsTheTracking
   EXPECT_EQ(near->stages.size(), 3u);
   EXPECT_EQ(near->controller.theta, plain->controller.theta);
   o.model_error = 0.1 * reached;
-  int last = -1, steps_back = 0;
-  auto sharp = TrainController(m, r, 1e-3, o, [&](int it, double) {
-    if (it < last) ++steps_back;
-    last = it;
-    return true;
-  });
+  Progress progress;
+  auto sharp = TrainController(m, r, 1e-3, o, progress.Callback());
   ASSERT_TRUE(sharp.ok()) << sharp.status().ToString();
   ASSERT_EQ(sharp->stages.size(), 5u);
   EXPECT_EQ(sharp->stages[3].name, "sharpened_fit");
@@ -460,8 +461,8 @@ TEST(OptimalInputTest, TheSharpenedRefitRunsOnlyWhereTheNetworkLimitsTheTracking
   }
   EXPECT_NEAR(sharp->predicted_max_error, kept ? sharp->stages[4].predicted_max_error : reached,
               1e-12);
-  EXPECT_EQ(steps_back, 0);
-  EXPECT_EQ(last, o.ProgressTotal());
+  EXPECT_EQ(progress.steps_back, 0);
+  EXPECT_EQ(progress.last, o.ProgressTotal());
   o.sharpen_factor = -1.0;
   EXPECT_EQ(TrainController(m, r, 1e-3, o).status().field(), "sharpen_factor");
 }
