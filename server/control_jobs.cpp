@@ -174,6 +174,15 @@ void AddExperimentReports(const engine::ExperimentResult& r, const JobSpec& spec
                                    {"seed", r.identify_seed},
                                    {"free_run_gap_deg", r.plausibility_gap_deg},
                                    {"free_run_limit_deg", r.plausibility_limit_deg}};
+  if (r.rknn_race_bar_deg > 0.0 || !r.rknn_race.empty()) {
+    json checks = json::array();
+    for (const auto& [stage, v] : r.rknn_race)
+      checks.push_back({{"stage", stage}, {"holdout_rmse_deg", v}});
+    out.reports["identification"]["race"] = {{"checks", checks},
+                                             {"bar_deg", r.rknn_race_bar_deg},
+                                             {"stopped", !r.rknn_race_stop.empty()},
+                                             {"reason", r.rknn_race_stop}};
+  }
 }
 
 Result<JobOutput> RunExperimentJob(const JobSpec& spec, const RunContext& ctx) {

@@ -207,6 +207,7 @@ void VisitRknn(IO& io, engine::IdentifyOptions& o) {
   Int(io, t, "restart_iterations", o.restart_iterations);
   Int(io, t, "attempts", o.attempts);
   io.Num("plausibility_factor", o.plausibility_factor, t.RangeOf("plausibility_factor"));
+  io.Num("race_factor", o.race_factor, t.RangeOf("race_factor"));
   VisitOptimizer(io, o.optimizer);
 }
 

@@ -5,7 +5,9 @@
 #include <cmath>
 #include <cstdio>
 #include <functional>
+#include <condition_variable>
 #include <limits>
+#include <mutex>
 
 #include "jointlab/engine/metrics.h"
 #include "jointlab/engine/parallel.h"
@@ -115,16 +117,77 @@ struct Measured {
   double window_s = 0.0;           // length of the window, s
 };
 
+// The grey-box candidates' hold-out figures as their fits end, for the RKNN's race (auto). The
+// RKNN's fit is queued after every candidate's, and the candidates wait for nothing, so waiting
+// here for the last of them cannot block, and the bar is the same for any thread count.
+class JointBoard {
+ public:
+  explicit JointBoard(size_t candidates) : left_(candidates) {}
+  /// One candidate ended: its hold-out RMS (deg; not finite when it failed).
+  void Post(double holdout_rms_deg) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (std::isfinite(holdout_rms_deg)) best_ = std::min(best_, holdout_rms_deg);
+    if (left_ > 0) --left_;
+    cv_.notify_all();
+  }
+  /// The best candidate's hold-out RMS (deg; infinity when none is finite), once all ended.
+  double Best() {
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [this] { return left_ == 0; });
+    return best_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  size_t left_;
+  double best_ = std::numeric_limits<double>::infinity();
+};
+
+// Max and RMS error of a model run on past its window (from measure_from) over the hold-out.
+ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& ph) {
+  return ErrorOver(extrapolation.y, extrapolation.yhat,
+                   WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
+                            extrapolation.dt, extrapolation.y.size()));
+}
+
 // Phase 2a: the RKNN on the measured window. A model whose free run on the (known) reference
 // wanders off it is identified again from the next seed: a closed loop follows its input, so
 // |yhat - u| far beyond the window's own |y - u| means the model has drifted.
-Status IdentifyWithRetry(const Measured& ms, const IdentifyOptions& rknn,
-                         const IterationCallback& on_identify, ExperimentResult& x) {
+// With a `board` (auto, race_factor > 0) the hold-out RMSE after the first stage is held against
+// race_factor x the best grey-box candidate's (each initialisation's is recorded too): the RKNN
+// only competes there, and one that far behind after its first stage has never caught up on the
+// joints measured (README).
+Status IdentifyWithRetry(const Measured& ms, const ExperimentOptions& o,
+                         const IterationCallback& on_identify, JointBoard* board,
+                         ExperimentResult& x) {
+  const IdentifyOptions& rknn = o.rknn;
   IdentifyOptions attempt_options = rknn;
   double kept_gap = std::numeric_limits<double>::infinity();  // rad, of the model kept
   for (int attempt = 0; attempt < rknn.attempts; ++attempt) {
     attempt_options.seed = rknn.seed + static_cast<uint64_t>(attempt);
-    auto id = Identify(ms.u, ms.y, ms.dt, attempt_options, on_identify);
+    std::vector<std::pair<std::string, double>> race;
+    double bar = 0.0;
+    std::string stop;
+    IdentifyCheck check;
+    if (board)
+      check = [&](const std::string& stage, const RknnModel& m) -> std::string {
+        auto e = EvaluateModel(m, ms.u_on, ms.y_on, ms.dt, ms.window_s);
+        const double v = e.ok() ? HoldoutError(*e, o.phases).rms_deg
+                                : std::numeric_limits<double>::infinity();
+        race.emplace_back(stage, v);
+        // Only the first stage's figure decides: the initialisations are independent draws,
+        // and a poor first one says nothing of the next (README: one that stopped there lost
+        // the fallback model of the 0.3 deg 2 Hz sine).
+        if (stage != "first stage") return std::string();
+        bar = rknn.race_factor * board->Best();
+        if (std::isfinite(v) && !(v > bar)) return std::string();
+        stop = "stopped after its " + stage + ": hold-out RMSE " + Num(v, "%.4g") +
+               " deg, over " + Num(rknn.race_factor, "%.3g") + " x the grey-box model's " +
+               Num(bar / rknn.race_factor, "%.4g") + " deg";
+        return stop;
+      };
+    auto id = Identify(ms.u, ms.y, ms.dt, attempt_options, on_identify, check);
     if (!id.ok()) return id.status().WithFieldPrefix("rknn");
     if (id->report.cancelled)
       return Status(StatusCode::kCancelled, "cancelled during identification");
@@ -151,8 +214,12 @@ Status IdentifyWithRetry(const Measured& ms, const IdentifyOptions& rknn,
       x.identification = std::move(*id);
       x.fit = std::move(*fit);
       x.extrapolation = std::move(*ex);
+      x.rknn_race = std::move(race);
+      x.rknn_race_bar_deg = std::isfinite(bar) ? bar : 0.0;
+      x.rknn_race_stop = stop;
     }
-    if (free_gap <= rknn.plausibility_factor * window_gap) break;
+    // A model stopped by the race is not tried again: it only competes.
+    if (!stop.empty() || free_gap <= rknn.plausibility_factor * window_gap) break;
   }
   return Status::Ok();
 }
@@ -203,13 +270,6 @@ ModelFit JointFitOf(const JointModel& m, const std::vector<double>& u, const std
   f.yhat = f.y.size() >= 3 ? m.Simulate(f.u, f.y) : f.y;
   ScoreModelFit(f, from);
   return f;
-}
-
-// Max and RMS error of a model run on past its window (from measure_from) over the hold-out.
-ErrorStats HoldoutError(const ModelFit& extrapolation, const ExperimentPhases& ph) {
-  return ErrorOver(extrapolation.y, extrapolation.yhat,
-                   WindowOf(ph.measure_to - ph.measure_from, ph.apply_from - ph.measure_from,
-                            extrapolation.dt, extrapolation.y.size()));
 }
 
 // One grey-box candidate (its RK4 substeps), fitted on the window and run past it.
@@ -302,7 +362,9 @@ void ChooseModel(const ExperimentOptions& o, ExperimentResult& x) {
   }
   const std::string holdout =
       " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." + Num(ph.apply_from, "%.3g") +
-      " s (RKNN " + Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS, linear OE(" +
+      " s (RKNN " + Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS" +
+      (x.rknn_race_stop.empty() ? "" : " when stopped after its first stage by the race") +
+      ", linear OE(" +
       std::to_string(x.linear.model.linear.order) + ") " + Num(x.linear_holdout_rmse_deg, "%.5f") +
       ", grey-box joint " + Num(x.joint_holdout_rmse_deg, "%.5f") + ")";
   const std::string name = x.through_joint    ? "grey-box joint model"
@@ -487,14 +549,21 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   Status rknn_status, linear_status;
   std::vector<double> joint_task_s(cands.size(), 0.0);
   std::vector<std::function<void()>> tasks;
+  // The race needs the candidates' figures: their tasks are queued before the RKNN's.
+  const bool race = options.structure == ExperimentStructure::kAuto && options.rknn.race_factor > 0.0;
+  JointBoard board(cands.size());
   for (size_t i = cands.size(); i-- > 0;)  // 4 substeps first: the longest fit
     tasks.push_back([&, i] {
       const auto tj = Clock::now();
       FitJointCandidate(ms, options, cands[i]);
       joint_task_s[i] = Since(tj);
+      board.Post(cands[i].status.ok() ? cands[i].holdout_rms_deg
+                                      : std::numeric_limits<double>::infinity());
     });
-  tasks.push_back(
-      [&] { rknn_status = IdentifyWithRetry(ms, options.rknn, callbacks.on_identify, x); });
+  tasks.push_back([&] {
+    rknn_status =
+        IdentifyWithRetry(ms, options, callbacks.on_identify, race ? &board : nullptr, x);
+  });
   tasks.push_back([&] {
     const auto tl = Clock::now();
     linear_status = FitLinearBeside(ms, options, x);

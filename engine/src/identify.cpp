@@ -44,7 +44,8 @@ const FieldTable<IdentifyOptions>& IdentifyOptions::Fields() {
        {"emphasis", &O::emphasis, Range::NonNegative()},
        {"emphasis_knee", &O::emphasis_knee, Range::Positive()},
        {"first_stage", &O::first_stage, Range::Between(0.0, 1.0)},
-       {"plausibility_factor", &O::plausibility_factor, Range::Positive()}},
+       {"plausibility_factor", &O::plausibility_factor, Range::Positive()},
+       {"race_factor", &O::race_factor, Range::NonNegative()}},
       {{"shooting_window", &O::shooting_window, 2, 1000000},
        {"restarts", &O::restarts, 1, 64},
        {"restart_iterations", &O::restart_iterations, 0, 1000000},
@@ -55,6 +56,8 @@ const FieldTable<IdentifyOptions>& IdentifyOptions::Fields() {
 Status IdentifyOptions::Validate() const {
   JL_RETURN_IF_ERROR(shape.Validate());
   JL_RETURN_IF_ERROR(Fields().Check(*this));
+  if (race_factor > 0.0 && race_factor < 1.0)
+    return Status::Invalid("race_factor", "must be 0 (never stop) or >= 1");
   return optimizer.Validate();
 }
 

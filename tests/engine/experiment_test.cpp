@@ -174,6 +174,48 @@ TEST_F(PaperExperimentTest, TwoThreadsGiveTheSameRunBitForBit) {
   EXPECT_EQ(bad.Validate(3.5).field(), "threads");
 }
 
+// The RKNN's race against the grey-box model (auto): the suite's run records the hold-out figure
+// after each initialisation and the first stage and goes on (2.5x behind, under the default 4x);
+// held to 1x it stops after its first stage, the same on two threads, and the controller, trained
+// through the grey-box model either way, drives the joint exactly as without the race.
+TEST_F(PaperExperimentTest, AnRknnFarBehindTheGreyBoxModelIsStoppedAfterItsFirstStage) {
+  ASSERT_EQ(result_->rknn_race.size(), 4u);
+  EXPECT_EQ(result_->rknn_race[0].first, "restart 1");
+  EXPECT_EQ(result_->rknn_race[3].first, "first stage");
+  EXPECT_TRUE(result_->rknn_race_stop.empty()) << result_->rknn_race_stop;
+  EXPECT_EQ(result_->rknn_race_bar_deg, 4.0 * result_->joint_holdout_rmse_deg);
+  EXPECT_LE(result_->rknn_race[3].second, result_->rknn_race_bar_deg);
+  EXPECT_EQ(result_->identification.report.iterations, 500);
+
+  ExperimentOptions o;
+  o.rknn.race_factor = 1.0;
+  auto x = RunPaper(o);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  EXPECT_NE(x->rknn_race_stop.find("stopped after its first stage"), std::string::npos)
+      << x->rknn_race_stop;
+  EXPECT_EQ(x->rknn_race_bar_deg, x->joint_holdout_rmse_deg);
+  EXPECT_GT(x->rknn_race.back().second, x->rknn_race_bar_deg);
+  EXPECT_EQ(x->identification.report.termination, Termination::kStoppedEarly);
+  EXPECT_LT(x->identification.report.iterations, 500);
+  EXPECT_EQ(x->identify_attempts, 1);  // a model stopped by the race is not identified again
+  EXPECT_TRUE(x->through_joint);
+  ASSERT_EQ(x->run.u.size(), result_->run.u.size());
+  EXPECT_EQ(std::memcmp(x->run.u.data(), result_->run.u.data(), 8 * x->run.u.size()), 0);
+  // Its figures are the stopped model's, worse than the whole fit's.
+  EXPECT_GT(x->rknn_holdout_rmse_deg, result_->rknn_holdout_rmse_deg);
+
+  o.threads = 2;
+  auto y = RunPaper(o);
+  ASSERT_TRUE(y.ok()) << y.status().ToString();
+  const auto a = Metrics(*x), b = Metrics(*y);
+  for (const auto& [k, v] : a) EXPECT_EQ(std::memcmp(&v, &b.at(k), sizeof v), 0) << k;
+  EXPECT_EQ(y->rknn_race, x->rknn_race);
+
+  IdentifyOptions bad;
+  bad.race_factor = 0.5;
+  EXPECT_EQ(bad.Validate().field(), "race_factor");
+}
+
 TEST_F(PaperExperimentTest, ChoosesTheGreyBoxModelOnTheHoldout) {
   // Backlash and friction: neither the linear model nor the RKNN predicts the hold-out as the
   // grey-box joint model does, and its fitted Coulomb friction is the plant's (tau_C0 / J_A).

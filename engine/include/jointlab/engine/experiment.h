@@ -110,6 +110,13 @@ struct ExperimentResult {
   double plausibility_limit_deg = 0.0;  ///< plausibility_factor x max |y - u| on the window
   ModelFit fit;                         ///< the model on its window
   ModelFit extrapolation;   ///< the model run on past its window (baseline data), from measure_from
+  /// The RKNN's race against the grey-box model (structure auto): its hold-out RMSE (deg)
+  /// after each first-stage initialisation ("restart 1", ...) and the first stage, of the
+  /// attempt kept; the bar it was held to (race_factor x the best grey-box candidate's hold-out
+  /// RMSE, deg; 0 when there was no race) and, when it was stopped, why.
+  std::vector<std::pair<std::string, double>> rknn_race;
+  double rknn_race_bar_deg = 0.0;
+  std::string rknn_race_stop;
   ExperimentLinear linear;  ///< the linear model beside the RKNN
   ExperimentJoint joint;    ///< the grey-box model beside both
   double rknn_holdout_rmse_deg = 0.0, linear_holdout_rmse_deg = 0.0;  ///< the selection figures

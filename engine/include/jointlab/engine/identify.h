@@ -51,6 +51,11 @@ struct IdentifyOptions {
   /// after the window. 1..16.
   int attempts = 3;
   double plausibility_factor = 2.0;  ///< > 0
+  /// Experiment with structure auto only: the RKNN, fitted there to be compared, is stopped
+  /// after its first stage (multiple shooting in two stages) when its hold-out RMSE exceeds
+  /// `race_factor` x the best grey-box candidate's (those fits end first); 0 = never stop,
+  /// >= 1 otherwise. README: over 48 runs, every RKNN so stopped at 4 ended >= 4.6x behind.
+  double race_factor = 4.0;
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
   Status Validate() const;
