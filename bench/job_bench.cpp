@@ -135,6 +135,47 @@ BENCHMARK(BM_identify_kuka_sized)
     ->UseRealTime()
     ->Iterations(1);
 
+// An identify job of the paper's RKNN alone (rknn.structure "rknn") on the paper's window with
+// a chirp to validate (examples/identify.json): its first stage's initialisations use the
+// threads given.
+void IdentifyRknnPaper(benchmark::State& state, int threads) {
+  const json doc = {
+      {"type", "identify"},
+      {"plots", false},
+      {"reference",
+       {{"kind", "sine"}, {"amplitude_deg", 0.52}, {"frequency_hz", 1.0}, {"duration", 2.5}}},
+      {"data", {{"kind", "plant"}, {"from", 0.0}, {"to", 1.0}}},
+      {"rknn", {{"structure", "rknn"}}},
+      {"validation",
+       {{"kind", "reference"},
+        {"reference",
+         {{"kind", "chirp"},
+          {"amplitude_deg", 0.5},
+          {"f0_hz", 0.5},
+          {"f1_hz", 1.5},
+          {"duration", 2.0}}}}}};
+  RunSpec(state, doc, threads);
+}
+
+void BM_identify_rknn_paper(benchmark::State& state) {
+  IdentifyRknnPaper(state, 1);
+}
+BENCHMARK(BM_identify_rknn_paper)
+    ->Name("identify_rknn_paper")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
+void BM_identify_rknn_paper_all_cores(benchmark::State& state) {
+  const AllCores cores;
+  IdentifyRknnPaper(state, Cores());
+}
+BENCHMARK(BM_identify_rknn_paper_all_cores)
+    ->Name("identify_rknn_paper_all_cores")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(1);
+
 void BM_study_seeds_12_all_cores(benchmark::State& state) {
   const AllCores cores;
   const json doc = {{"type", "study"},

@@ -17,6 +17,7 @@ add_library(jointlab_engine STATIC
   src/joint_model.cpp
   src/joint_fit.cpp
   src/controller.cpp
+  src/controller_objectives.cpp
   src/experiment.cpp
 )
 target_include_directories(jointlab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

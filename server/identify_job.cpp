@@ -264,6 +264,10 @@ Result<Fitted> FitModels(const JobSpec& spec, const IdentifyInputs& in, const Ru
   const int n = spec.rknn.optimizer.max_iterations;
   engine::IdentifyOptions rknn = spec.rknn;  // at the job's model step
   rknn.step = in.step;
+  // The RKNN's first-stage initialisations on the job's threads where it is fitted alone
+  // (beside the other fits they would only crowd the same cores).
+  const int job_threads = std::clamp(spec.threads > 0 ? spec.threads : ctx.threads, 1, 64);
+  rknn.threads = parts == 1 && try_pure ? job_threads : 1;
   std::mutex progress_mu;
   std::vector<int> at(3, 0);
   // Each report names the fit its objective is of (the fits' objectives are not comparable).

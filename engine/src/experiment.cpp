@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <functional>
-#include <condition_variable>
 #include <limits>
 #include <mutex>
 
@@ -163,6 +163,9 @@ Status IdentifyWithRetry(const Measured& ms, const ExperimentOptions& o,
                          ExperimentResult& x) {
   const IdentifyOptions& rknn = o.rknn;
   IdentifyOptions attempt_options = rknn;
+  // The restarts stay on this thread: the grey-box fits beside it already use the others
+  // (on them, 2.63 s against 2.42 s for the paper experiment on 2 threads: README).
+  attempt_options.threads = 1;
   double kept_gap = std::numeric_limits<double>::infinity();  // rad, of the model kept
   for (int attempt = 0; attempt < rknn.attempts; ++attempt) {
     attempt_options.seed = rknn.seed + static_cast<uint64_t>(attempt);
@@ -173,8 +176,8 @@ Status IdentifyWithRetry(const Measured& ms, const ExperimentOptions& o,
     if (board)
       check = [&](const std::string& stage, const RknnModel& m) -> std::string {
         auto e = EvaluateModel(m, ms.u_on, ms.y_on, ms.dt, ms.window_s);
-        const double v = e.ok() ? HoldoutError(*e, o.phases).rms_deg
-                                : std::numeric_limits<double>::infinity();
+        const double v =
+            e.ok() ? HoldoutError(*e, o.phases).rms_deg : std::numeric_limits<double>::infinity();
         race.emplace_back(stage, v);
         // Only the first stage's figure decides: the initialisations are independent draws,
         // and a poor first one says nothing of the next (README: one that stopped there lost
@@ -182,8 +185,8 @@ Status IdentifyWithRetry(const Measured& ms, const ExperimentOptions& o,
         if (stage != "first stage") return std::string();
         bar = rknn.race_factor * board->Best();
         if (std::isfinite(v) && !(v > bar)) return std::string();
-        stop = "stopped after its " + stage + ": hold-out RMSE " + Num(v, "%.4g") +
-               " deg, over " + Num(rknn.race_factor, "%.3g") + " x the grey-box model's " +
+        stop = "stopped after its " + stage + ": hold-out RMSE " + Num(v, "%.4g") + " deg, over " +
+               Num(rknn.race_factor, "%.3g") + " x the grey-box model's " +
                Num(bar / rknn.race_factor, "%.4g") + " deg";
         return stop;
       };
@@ -364,9 +367,9 @@ void ChooseModel(const ExperimentOptions& o, ExperimentResult& x) {
       " on the hold-out " + Num(ph.measure_to, "%.3g") + ".." + Num(ph.apply_from, "%.3g") +
       " s (RKNN " + Num(x.rknn_holdout_rmse_deg, "%.5f") + " deg RMS" +
       (x.rknn_race_stop.empty() ? "" : " when stopped after its first stage by the race") +
-      ", linear OE(" +
-      std::to_string(x.linear.model.linear.order) + ") " + Num(x.linear_holdout_rmse_deg, "%.5f") +
-      ", grey-box joint " + Num(x.joint_holdout_rmse_deg, "%.5f") + ")";
+      ", linear OE(" + std::to_string(x.linear.model.linear.order) + ") " +
+      Num(x.linear_holdout_rmse_deg, "%.5f") + ", grey-box joint " +
+      Num(x.joint_holdout_rmse_deg, "%.5f") + ")";
   const std::string name = x.through_joint    ? "grey-box joint model"
                            : x.through_linear ? "linear OE model"
                                               : "paper's RKNN";
@@ -550,7 +553,8 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   std::vector<double> joint_task_s(cands.size(), 0.0);
   std::vector<std::function<void()>> tasks;
   // The race needs the candidates' figures: their tasks are queued before the RKNN's.
-  const bool race = options.structure == ExperimentStructure::kAuto && options.rknn.race_factor > 0.0;
+  const bool race =
+      options.structure == ExperimentStructure::kAuto && options.rknn.race_factor > 0.0;
   JointBoard board(cands.size());
   for (size_t i = cands.size(); i-- > 0;)  // 4 substeps first: the longest fit
     tasks.push_back([&, i] {
@@ -561,8 +565,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                                       : std::numeric_limits<double>::infinity());
     });
   tasks.push_back([&] {
-    rknn_status =
-        IdentifyWithRetry(ms, options, callbacks.on_identify, race ? &board : nullptr, x);
+    rknn_status = IdentifyWithRetry(ms, options, callbacks.on_identify, race ? &board : nullptr, x);
   });
   tasks.push_back([&] {
     const auto tl = Clock::now();

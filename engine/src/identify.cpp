@@ -3,8 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <mutex>
 
 #include "jointlab/engine/metrics.h"
+#include "jointlab/engine/parallel.h"
 #include "jointlab/engine/reference.h"
 
 namespace jointlab::engine {
@@ -56,6 +59,7 @@ const FieldTable<IdentifyOptions>& IdentifyOptions::Fields() {
 Status IdentifyOptions::Validate() const {
   JL_RETURN_IF_ERROR(shape.Validate());
   JL_RETURN_IF_ERROR(Fields().Check(*this));
+  if (threads < 1 || threads > 64) return Status::Invalid("threads", "must be within 1..64");
   if (race_factor > 0.0 && race_factor < 1.0)
     return Status::Invalid("race_factor", "must be 0 (never stop) or >= 1");
   return optimizer.Validate();
@@ -222,11 +226,46 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     double best = std::numeric_limits<double>::infinity();
     Eigen::VectorXd best_theta = theta, grad(theta.size());
     OptimizerReport best_report;
-    for (int k = 0; k < o.restarts; ++k) {
-      Eigen::VectorXd t = InitRknnParameters(o.shape, o.seed + 1000u * static_cast<uint64_t>(k));
+    // The initialisations are independent: on o.threads threads, each with its own objective
+    // (their scratch is not shared); the choice below goes through them in order, as a serial
+    // run would. Progress: the iterations of all of them together, reported one at a time.
+    const int par = std::min(o.threads, o.restarts);
+    std::vector<Eigen::VectorXd> starts(static_cast<size_t>(o.restarts));
+    std::vector<Result<OptimizerReport>> reps(static_cast<size_t>(o.restarts),
+                                              Status(StatusCode::kInternal, "not run"));
+    std::mutex progress_mu;
+    std::vector<int> units(static_cast<size_t>(o.restarts), 0);
+    bool stop_all = false;
+    auto run_restart = [&](int k, RknnFitObjective& obj) {
+      Eigen::VectorXd& t = starts[static_cast<size_t>(k)];
+      t = InitRknnParameters(o.shape, o.seed + 1000u * static_cast<uint64_t>(k));
       // A stop request is honoured in every restart.
-      auto rep = Minimize(windows, t, oo,
-                          [&](int it, double obj) { return report_progress(k * trial + it, obj); });
+      reps[static_cast<size_t>(k)] = Minimize(obj, t, oo, [&, k](int it, double f) {
+        if (par <= 1) return report_progress(k * trial + it, f);
+        std::lock_guard<std::mutex> lock(progress_mu);
+        if (stop_all) return false;
+        units[static_cast<size_t>(k)] = it;
+        int sum = 0;
+        for (int u : units) sum += u;
+        if (!report_progress(sum, f)) stop_all = true;
+        return !stop_all;
+      });
+    };
+    if (par > 1) {
+      std::vector<std::unique_ptr<RknnFitObjective>> objs;
+      std::vector<std::function<void()>> tasks;
+      for (int k = 0; k < o.restarts; ++k) {
+        objs.push_back(std::make_unique<RknnFitObjective>(o.shape, hs, us, ys,
+                                                          FitSequences(o, n, false), o.lambda1,
+                                                          o.emphasis, o.emphasis_knee));
+        tasks.push_back([&, k] { run_restart(k, *objs[static_cast<size_t>(k)]); });
+      }
+      RunInParallel(tasks, par);
+    }
+    for (int k = 0; k < o.restarts; ++k) {
+      if (par <= 1) run_restart(k, windows);
+      const Eigen::VectorXd& t = starts[static_cast<size_t>(k)];
+      auto& rep = reps[static_cast<size_t>(k)];
       if (!rep.ok()) return rep.status();
       double v = 0.0;
       if (second.Evaluate(t, v, grad) && v < best) {

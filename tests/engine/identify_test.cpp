@@ -60,6 +60,53 @@ TEST(IdentifyTest, SameSeedSameModel) {
   EXPECT_NE(a->model.theta, c->model.theta);
 }
 
+// The first stage's initialisations on two and on three threads: the same model bit for bit, the
+// same checks in the same order, a progress count that never steps back and ends where the serial
+// one does; a stop request reaches every initialisation.
+TEST(IdentifyTest, ThreadsGiveTheSameModelAndProgressNeverStepsBack) {
+  const PaperData& d = Data();
+  IdentifyOptions o;
+  o.optimizer.max_iterations = 60;
+  std::vector<std::string> serial_checks;
+  auto serial =
+      Identify(d.U(600), d.Y(600), 1e-3, o, {}, [&](const std::string& stage, const RknnModel& m) {
+        serial_checks.push_back(stage + " " + std::to_string(m.theta.sum()));
+        return std::string();
+      });
+  ASSERT_TRUE(serial.ok());
+  ASSERT_EQ(serial_checks.size(), 4u);  // 3 initialisations and the first stage
+  for (int threads : {2, 3}) {
+    o.threads = threads;
+    int last = -1, steps_back = 0;
+    std::vector<std::string> checks;
+    auto par = Identify(
+        d.U(600), d.Y(600), 1e-3, o,
+        [&](int it, double) {
+          if (it < last) ++steps_back;
+          last = it;
+          return true;
+        },
+        [&](const std::string& stage, const RknnModel& m) {
+          checks.push_back(stage + " " + std::to_string(m.theta.sum()));
+          return std::string();
+        });
+    ASSERT_TRUE(par.ok()) << threads;
+    EXPECT_EQ(par->model.theta, serial->model.theta) << threads;
+    EXPECT_EQ(par->report.final_objective, serial->report.final_objective);
+    EXPECT_EQ(checks, serial_checks);
+    EXPECT_EQ(steps_back, 0);
+    EXPECT_EQ(last, o.optimizer.max_iterations);
+    int calls = 0;
+    auto cancelled =
+        Identify(d.U(600), d.Y(600), 1e-3, o, [&](int, double) { return ++calls < 5; });
+    ASSERT_TRUE(cancelled.ok());
+    EXPECT_TRUE(cancelled->report.cancelled);
+    EXPECT_EQ(calls, 5);  // the others stop at their next iteration without reporting
+  }
+  o.threads = 0;
+  EXPECT_EQ(o.Validate().field(), "threads");
+}
+
 TEST(IdentifyTest, ShortRestartsThenTheBestContinues) {
   // restart_iterations: every initialisation gets 5 first-stage iterations, the best continues
   // the first stage (to 20) alone, then the second stage runs the remaining 20.

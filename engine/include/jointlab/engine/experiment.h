@@ -109,7 +109,7 @@ struct ExperimentResult {
   double plausibility_gap_deg = 0.0;    ///< max |yhat - u| of the model's free run past its window
   double plausibility_limit_deg = 0.0;  ///< plausibility_factor x max |y - u| on the window
   ModelFit fit;                         ///< the model on its window
-  ModelFit extrapolation;   ///< the model run on past its window (baseline data), from measure_from
+  ModelFit extrapolation;  ///< the model run on past its window (baseline data), from measure_from
   /// The RKNN's race against the grey-box model (structure auto): its hold-out RMSE (deg)
   /// after each first-stage initialisation ("restart 1", ...) and the first stage, of the
   /// attempt kept; the bar it was held to (race_factor x the best grey-box candidate's hold-out

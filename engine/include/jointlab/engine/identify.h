@@ -56,6 +56,9 @@ struct IdentifyOptions {
   /// `race_factor` x the best grey-box candidate's (those fits end first); 0 = never stop,
   /// >= 1 otherwise. README: over 48 runs, every RKNN so stopped at 4 ended >= 4.6x behind.
   double race_factor = 4.0;
+  /// Threads the first stage's initialisations run on (1..64; the result is the same for any
+  /// count). Set by the caller from the job's `threads`, not a field of the spec's section.
+  int threads = 1;
 
   /// Checks every field; the status names it ("shape.hidden_f", "step").
   Status Validate() const;
