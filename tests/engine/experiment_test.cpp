@@ -329,6 +329,7 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
   o.restarts = 1;
   o.attempts = 2;
   o.plausibility_factor = 1e-9;
+  o.race_factor = 0.0;  // a model the race stops is not identified again (tested on its own)
   ControllerOptions c;
   c.optimizer.max_iterations = 2;
   auto x = RunExperiment(*plant, r, {}, nullptr, With(o, c));
