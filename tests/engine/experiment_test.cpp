@@ -174,21 +174,31 @@ TEST_F(PaperExperimentTest, TwoThreadsGiveTheSameRunBitForBit) {
   EXPECT_EQ(bad.Validate(3.5).field(), "threads");
 }
 
-// The RKNN's race against the grey-box model (auto): the suite's run records the hold-out figure
-// after each initialisation and the first stage and goes on (2.5x behind, under the default 4x);
-// held to 1x it stops after its first stage, the same on two threads, and the controller, trained
-// through the grey-box model either way, drives the joint exactly as without the race.
+// The RKNN's race against the grey-box model (auto; off by default): at 4 it records the hold-out
+// figure after each initialisation and the first stage and goes on (2.5x behind), every figure
+// as without it (on two threads, bit for bit as the suite's run on one); held to 1x it stops
+// after its first stage, the same on two threads, and the controller, trained through the
+// grey-box model either way, drives the joint exactly as without the race.
 TEST_F(PaperExperimentTest, AnRknnFarBehindTheGreyBoxModelIsStoppedAfterItsFirstStage) {
-  ASSERT_EQ(result_->rknn_race.size(), 4u);
-  EXPECT_EQ(result_->rknn_race[0].first, "restart 1");
-  EXPECT_EQ(result_->rknn_race[3].first, "first stage");
-  EXPECT_TRUE(result_->rknn_race_stop.empty()) << result_->rknn_race_stop;
-  EXPECT_EQ(result_->rknn_race_bar_deg, 4.0 * result_->joint_holdout_rmse_deg);
-  EXPECT_LE(result_->rknn_race[3].second, result_->rknn_race_bar_deg);
-  EXPECT_EQ(result_->identification.report.iterations, 500);
-
+  EXPECT_TRUE(result_->rknn_race.empty());  // off by default
+  EXPECT_EQ(result_->rknn_race_bar_deg, 0.0);
   ExperimentOptions o;
+  o.rknn.race_factor = 4.0;
+  o.threads = 2;
+  auto w = RunPaper(o);
+  ASSERT_TRUE(w.ok()) << w.status().ToString();
+  ASSERT_EQ(w->rknn_race.size(), 4u);
+  EXPECT_EQ(w->rknn_race[0].first, "restart 1");
+  EXPECT_EQ(w->rknn_race[3].first, "first stage");
+  EXPECT_TRUE(w->rknn_race_stop.empty()) << w->rknn_race_stop;
+  EXPECT_EQ(w->rknn_race_bar_deg, 4.0 * w->joint_holdout_rmse_deg);
+  EXPECT_LE(w->rknn_race[3].second, w->rknn_race_bar_deg);
+  EXPECT_EQ(w->identification.report.iterations, 500);
+  const auto base = Metrics(*result_), raced = Metrics(*w);
+  for (const auto& [k, v] : base) EXPECT_EQ(std::memcmp(&v, &raced.at(k), sizeof v), 0) << k;
+
   o.rknn.race_factor = 1.0;
+  o.threads = 1;
   auto x = RunPaper(o);
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   EXPECT_NE(x->rknn_race_stop.find("stopped after its first stage"), std::string::npos)
@@ -329,7 +339,6 @@ TEST(ExperimentTest, AModelThatWandersOffItsInputIsIdentifiedAgain) {
   o.restarts = 1;
   o.attempts = 2;
   o.plausibility_factor = 1e-9;
-  o.race_factor = 0.0;  // a model the race stops is not identified again (tested on its own)
   ControllerOptions c;
   c.optimizer.max_iterations = 2;
   auto x = RunExperiment(*plant, r, {}, nullptr, With(o, c));

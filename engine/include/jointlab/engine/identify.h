@@ -53,9 +53,11 @@ struct IdentifyOptions {
   double plausibility_factor = 2.0;  ///< > 0
   /// Experiment with structure auto only: the RKNN, fitted there to be compared, is stopped
   /// after its first stage (multiple shooting in two stages) when its hold-out RMSE exceeds
-  /// `race_factor` x the best grey-box candidate's (those fits end first); 0 = never stop,
-  /// >= 1 otherwise. README: over 48 runs, every RKNN so stopped at 4 ended >= 4.6x behind.
-  double race_factor = 4.0;
+  /// `race_factor` x the best grey-box candidate's (those fits end first); 0 = never stop
+  /// (default: a stopped RKNN reports its own figures, rknn_accuracy among them, as they were
+  /// when it stopped), >= 1 otherwise. README: over 48 runs, every RKNN stopped at 4 ended >= 4.6x
+  /// behind, and the model trained through was the same.
+  double race_factor = 0.0;
   /// Threads the first stage's initialisations run on (1..64; the result is the same for any
   /// count). Set by the caller from the job's `threads`, not a field of the spec's section.
   int threads = 1;
