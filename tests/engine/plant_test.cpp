@@ -131,6 +131,36 @@ TEST(PlantTest, SymmetricUnderSignFlip) {
   for (size_t k = 0; k < r.size(); ++k) EXPECT_NEAR(a.phi_A[k], -b.phi_A[k], 1e-15);
 }
 
+// The README's reason a feed-forward cannot be accurate on the soft gear: in motion it amplifies
+// a small input difference (here a 20 ms bump of 1e-5 deg at 1.5 .. 1.8 s, its largest effect in
+// the settled window 2.5 .. 3.5 s; measured 30 x), where the paper's joint damps it (0.10 x).
+double SettledGainOfAnInputBump(const PlantParams& params) {
+  auto plant = Plant::Create(params, PlantOptions{});
+  EXPECT_TRUE(plant.ok());
+  const std::vector<double> r = PaperSine(3500);
+  const PlantRun base = plant->Simulate(r);
+  const double bump = 1e-5 * kPi / 180.0;
+  double gain = 0.0;
+  for (size_t start : {1500u, 1600u, 1700u, 1800u}) {
+    std::vector<double> u = r;
+    for (size_t k = start; k < start + 20; ++k) u[k] += bump;
+    const PlantRun run = plant->Simulate(u);
+    for (size_t k = 2500; k < r.size(); ++k)
+      gain = std::fmax(gain, std::fabs(run.phi_A[k] - base.phi_A[k]) / bump);
+  }
+  return gain;
+}
+
+TEST(PlantTest, ASoftGearInMotionAmplifiesAnInputBumpThePapersJointDampsIt) {
+  PlantParams soft;
+  soft.phi_B = 0.30e-3;
+  soft.phi_LM = 0.44e-3;
+  soft.tau_C0 = 750.0;
+  soft.c_G = 4.47e6;
+  EXPECT_GT(SettledGainOfAnInputBump(soft), 10.0);
+  EXPECT_LT(SettledGainOfAnInputBump(PlantParams{}), 0.5);
+}
+
 TEST(PlantTest, LoadTorqueDeflectsTheArm) {
   auto plant = Plant::Create(PlantParams{}, PlantOptions{});
   ASSERT_TRUE(plant.ok());
