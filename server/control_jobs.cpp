@@ -44,6 +44,7 @@ json ControllerReportJson(const engine::ControllerResult& c, double factor,
     stages.push_back(std::move(st));
   }
   j["stages"] = stages;
+  j["trajectory_s"] = c.trajectory_s;
   j["max_correction_" + unit] = c.controller.max_correction * factor;
   j["max_rate_" + unit + "_s"] = c.controller.max_rate * factor;
   return j;

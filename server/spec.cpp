@@ -241,6 +241,7 @@ void VisitController(IO& io, engine::ControllerOptions& c) {
   io.Num("random_bandwidth_hz", c.random_bandwidth_hz, t.RangeOf("random_bandwidth_hz"));
   io.Num("random_weight", c.random_weight, t.RangeOf("random_weight"));
   io.Num("trajectory_duration", c.trajectory_duration, t.RangeOf("trajectory_duration"));
+  io.Num("trajectory_periods", c.trajectory_periods, t.RangeOf("trajectory_periods"));
   io.Num("washout", c.washout, t.RangeOf("washout"));
   io.Num("guard_factor", c.guard_factor, t.RangeOf("guard_factor"));
   io.Num("guard_ratio", c.guard_ratio, t.RangeOf("guard_ratio"));
@@ -501,15 +502,17 @@ void CheckJobCost(const JobSpec& s) {
   }
   if (s.type == JobType::kTrainController || s.type == JobType::kExperiment) {
     const engine::ControllerOptions& c = s.controller;
-    const double samples = (c.random_trajectories + 1) * (c.trajectory_duration / s.rknn.step);
+    // The longest trajectory trajectory_periods may ask for.
+    const double longest =
+        c.trajectory_duration * (c.trajectory_periods > 0 ? engine::kTrajectoryStretch : 1.0);
+    const double samples = (c.random_trajectories + 1) * (longest / s.rknn.step);
     const double params = (c.preview + 2.0) * c.hidden + 1.0 + s.rknn.shape.ParameterCount();
     const double work = c.optimizer.max_iterations * params * samples * 2.0;
     if (work > kMaxFitWork) {
       std::snprintf(buf, sizeof buf,
                     "iterations over %d trajectories of %.3g s with %d hidden units and a preview "
                     "of %d are %.3g units of fit work; a job may take at most %.0e",
-                    c.random_trajectories + 1, c.trajectory_duration, c.hidden, c.preview, work,
-                    kMaxFitWork);
+                    c.random_trajectories + 1, longest, c.hidden, c.preview, work, kMaxFitWork);
       throw SpecError{"controller.iterations",
                       std::to_string(c.optimizer.max_iterations) + " " + buf};
     }

@@ -48,6 +48,8 @@ const FieldTable<ControllerOptions>& ControllerOptions::Fields() {
        {"random_bandwidth_hz", &O::random_bandwidth_hz, Range::NonNegative(), "0 = automatic"},
        {"random_weight", &O::random_weight, Range::NonNegative()},
        {"trajectory_duration", &O::trajectory_duration, {0.0, 600.0, true}, "s"},
+       {"trajectory_periods", &O::trajectory_periods, Range::Between(0.0, 100.0),
+        "of the reference after the washout; 0 = trajectory_duration alone"},
        {"washout", &O::washout, Range::NonNegative(), "s"},
        {"guard_factor", &O::guard_factor, Range::NonNegative()},
        {"guard_ratio", &O::guard_ratio, Range::NonNegative()},
@@ -224,14 +226,39 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
       o.max_correction > 0.0 ? o.max_correction : o.default_correction_factor * r_peak;
   c.max_rate = o.max_rate;
   res.dt = c.step;
-  const int L = static_cast<int>(std::lround(o.trajectory_duration / c.step));
+  int L = static_cast<int>(std::lround(o.trajectory_duration / c.step));
   if (L < 10) return Status::Invalid("trajectory_duration", "gives fewer than 10 model steps");
-  const size_t need = static_cast<size_t>(L + o.preview);
   // The reference's training trajectory: from its start, at the model step, held past its end.
   std::vector<double> r = ResampleLinear(r_in, dt, c.step);
   if (r.size() < 2 + static_cast<size_t>(o.preview))
     return Status::Invalid("preview",
                            "reaches past the reference: N4 * step must be shorter than it");
+  // A slow reference: as many of its periods after the washout as the paper's trajectory holds
+  // of its own, within the reference (and its preview) and kTrajectoryStretch x the duration.
+  if (o.trajectory_periods > 0.0) {
+    double ms_all = 0.0, msd_all = 0.0;
+    for (size_t k = 0; k + 1 < r.size(); ++k) {
+      ms_all += r[k] * r[k];
+      const double d = (r[k + 1] - r[k]) / c.step;
+      msd_all += d * d;
+    }
+    if (ms_all > 0.0 && msd_all > 0.0) {
+      const double f_ref = std::sqrt(msd_all / ms_all) / (2.0 * kPi);
+      const double want = o.washout + o.trajectory_periods / f_ref;
+      // Within a quarter period the trajectory stays as it is: the RMS frequency of a reference
+      // that does not hold whole periods is off by a few per cent (the paper's sine over its 3.5
+      // s), and the paper's trajectory, which the rule reproduces, should not move by it.
+      if (want > o.trajectory_duration + 0.25 / f_ref) {
+        const int avail = static_cast<int>(r.size()) - 1 - o.preview;
+        const int cap = std::min(
+            avail,
+            static_cast<int>(std::lround(kTrajectoryStretch * o.trajectory_duration / c.step)));
+        L = std::max(L, std::min(cap, static_cast<int>(std::lround(want / c.step))));
+      }
+    }
+  }
+  res.trajectory_s = static_cast<double>(L) * c.step;
+  const size_t need = static_cast<size_t>(L + o.preview);
   r.resize(need, r.back());
   double peak = 0.0, ms = 0.0, msd = 0.0;
   for (size_t k = 0; k < static_cast<size_t>(L); ++k) {

@@ -169,6 +169,39 @@ TEST(OptimalInputTest, StagesImproveAndTheBoundHolds) {
   EXPECT_GT(saturated, 0u);
 }
 
+// A slower reference gets a longer training trajectory: 1.5 of its periods after the washout
+// (what the paper's 2 s hold of its 1 Hz sine, which keeps its 2 s), within the reference and
+// kTrajectoryStretch x trajectory_duration; trajectory_periods 0 keeps trajectory_duration.
+TEST(OptimalInputTest, ASlowReferenceIsTrainedOnAsManyOfItsPeriodsAsThePapers) {
+  const JointModel m = StableJoint();
+  auto sine = [](double f, double seconds) {
+    std::vector<double> r(static_cast<size_t>(seconds * 1000.0));
+    for (size_t k = 0; k < r.size(); ++k)
+      r[k] = 0.009 * std::sin(2.0 * 3.14159265358979 * f * static_cast<double>(k) * 1e-3);
+    return r;
+  };
+  ControllerOptions o;
+  o.optimal_iterations = 2;
+  o.distill_iterations = 2;
+  o.distill_starts = 1;
+  o.fine_tune_iterations = 0;
+  auto length = [&](double f, double seconds, const ControllerOptions& opt) {
+    auto c = TrainController(m, sine(f, seconds), 1e-3, opt);
+    EXPECT_TRUE(c.ok()) << c.status().ToString();
+    return c.ok() ? c->trajectory_s : -1.0;
+  };
+  EXPECT_NEAR(length(1.0, 3.5, o), 2.0, 1e-9);   // the paper's
+  EXPECT_NEAR(length(0.5, 5.0, o), 3.5, 0.02);   // 0.5 s + 1.5 periods of 2 s
+  EXPECT_NEAR(length(0.8, 5.0, o), 2.375, 0.02);
+  EXPECT_NEAR(length(0.5, 2.5, o), 2.5 - 0.002 * (o.preview + 1), 1e-9);  // the reference ends
+  EXPECT_NEAR(length(0.05, 60.0, o), kTrajectoryStretch * o.trajectory_duration, 1e-9);
+  ControllerOptions off = o;
+  off.trajectory_periods = 0.0;
+  EXPECT_NEAR(length(0.5, 5.0, off), 2.0, 1e-9);
+  off.trajectory_periods = 101.0;
+  EXPECT_EQ(off.Validate().field(), "trajectory_periods");
+}
+
 // Through a grey-box model the optimal input starts from the model's inverse, which scores far
 // better than the zero start after the same iterations; the stage says where it started, and the
 // bound holds from the start.

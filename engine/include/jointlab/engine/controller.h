@@ -58,6 +58,10 @@ enum class ControllerTraining {
 };
 
 /// Training settings (spec section `controller`).
+/// The longest training trajectory ControllerOptions::trajectory_periods may ask, as a multiple
+/// of trajectory_duration.
+inline constexpr double kTrajectoryStretch = 4.0;
+
 struct ControllerOptions {
   int preview = 40;  ///< N4, 1..1000; preview * model step (80 ms) covers the loop's lag
   int hidden = 16;   ///< 1..512
@@ -78,6 +82,11 @@ struct ControllerOptions {
   double trajectory_duration = 2.0;  ///< s, each training trajectory (from rest); two periods
                                      ///< of the paper's reference, so the periodic regime the
                                      ///< controller is switched into dominates the cost
+  /// At least this many periods of the reference (1 / its RMS frequency) after the washout:
+  /// a slower reference gets a longer trajectory, at most kTrajectoryStretch x
+  /// trajectory_duration and the reference's own length (1.5: what the paper's 2 s hold of its
+  /// 1 Hz sine; a 0.5 Hz sine gets 3.5 s). 0 = trajectory_duration alone. 0..100.
+  double trajectory_periods = 1.5;
   double washout = 0.5;  ///< s; tracking errors before this time of each trajectory do not count
                          ///< (the start from rest and its transient are not what is compensated)
   double guard_factor = 3.0;  ///< experiment: apply the controller only if the model's error on
@@ -259,6 +268,8 @@ struct ControllerResult {
   std::vector<double> r, u, yhat;        ///< the reference's training trajectory at the model step,
                                          ///< in the model's unit (rad for an RKNN)
   double dt = 0.0;                       ///< model step, s
+  double trajectory_s = 0.0;             ///< s, the training trajectories' length (see
+                                         ///< ControllerOptions::trajectory_periods)
   double predicted_max_error = 0.0;      ///< model-predicted tracking on it after the washout, in
                                          ///< the model's unit
   double predicted_rmse = 0.0;           ///< the same, RMS
