@@ -170,7 +170,10 @@ void AddExperimentReports(const engine::ExperimentResult& r, const JobSpec& spec
                           {"joint_holdout_rmse_deg", r.joint_holdout_rmse_deg},
                           {"statement", r.model_statement}};
   out.reports["guard"] = {{"controller_applied", r.controller_applied}, {"reason", r.guard_reason}};
-  if (!r.loop_warning.empty()) out.reports["warnings"] = json::array({r.loop_warning});
+  json warnings = json::array();
+  for (const std::string* w : {&r.loop_warning, &r.gain_warning})
+    if (!w->empty()) warnings.push_back(*w);
+  if (!warnings.empty()) out.reports["warnings"] = warnings;
   out.reports["identification"] = {{"attempts", r.identify_attempts},
                                    {"seed", r.identify_seed},
                                    {"free_run_gap_deg", r.plausibility_gap_deg},

@@ -125,6 +125,9 @@ std::vector<MetricInfo> Build() {
   Add(m, "model_error_on_applied_max_deg", "deg", lo, {T::kExperiment},
       "max |phi_A - yhat| on the settled window: the model against the plant on the applied u");
   Add(m, "model_error_on_applied_rmse_deg", "deg", lo, {T::kExperiment}, "RMS of the same");
+  Add(m, "model_input_gain", "1", lo, {T::kExperiment},
+      "largest change of the model's output on the settled window per unit of a 20 ms input "
+      "bump shortly after switch-on (over 1: the joint amplifies, a warning)");
   Add(m, "rknn_holdout_max_error_deg", "deg", lo, {T::kExperiment},
       "max |y - yhat| measured after the window, before switch-on (the guard's hold-out)");
   Add(m, "rknn_holdout_rmse_deg", "deg", lo, {T::kExperiment},

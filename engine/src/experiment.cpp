@@ -404,6 +404,30 @@ std::vector<double> PredictFromRest(const ExperimentResult& x, const TrainingMod
   return y;
 }
 
+// ExperimentResult::model_input_gain: the model's response on the settled window to a 20 ms bump
+// of 1e-5 deg on input u, placed 0, 0.1, 0.2 and 0.3 s after switch-on (before the window),
+// per unit of the bump; NaN where no bump fits before the window.
+double ModelInputGain(const ExperimentResult& x, const TrainingModel& model, double step,
+                      const std::vector<double>& u, size_t apply, const SampleWindow& settled) {
+  const size_t n = u.size();
+  const std::vector<double> base = PredictFromRest(x, model, step, u, n);
+  const double bump = 1e-5 / kRadToDeg;
+  const size_t width = static_cast<size_t>(std::lround(0.02 / x.dt));
+  double gain = std::nan("");
+  for (double t : {0.0, 0.1, 0.2, 0.3}) {
+    const size_t k0 = apply + static_cast<size_t>(std::lround(t / x.dt));
+    if (k0 + width > settled.begin) break;
+    std::vector<double> ub = u;
+    for (size_t k = k0; k < k0 + width; ++k) ub[k] += bump;
+    const std::vector<double> yb = PredictFromRest(x, model, step, ub, n);
+    double g = 0.0;
+    for (size_t k = settled.begin; k < settled.end && k < n; ++k)
+      g = std::max(g, std::fabs(yb[k] - base[k]) / bump);
+    gain = std::isnan(gain) ? g : std::max(gain, g);
+  }
+  return gain;
+}
+
 // Every figure of the experiment (paper-scenario.md section 4), in report order.
 void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
   const std::vector<double>& r = x.r;
@@ -470,6 +494,7 @@ void AddMetrics(const ExperimentPhases& ph, ExperimentResult& x) {
   m.push_back({"model_predicted_settled_rmse_deg", p_settled.rms_deg});
   m.push_back({"model_error_on_applied_max_deg", m_settled.max_deg});
   m.push_back({"model_error_on_applied_rmse_deg", m_settled.rms_deg});
+  m.push_back({"model_input_gain", x.model_input_gain});
   m.push_back({"controller_predicted_max_error_deg", x.controller.predicted_max_error_deg});
   m.push_back({"controller_predicted_rmse_deg", x.controller.predicted_rmse_deg});
   m.push_back({"rknn_holdout_max_error_deg", x.rknn_holdout_max_deg});
@@ -698,6 +723,26 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
                              : "; the guard refused every model's controller: " + refused;
   x.controller_applied = x.guard.applied;
   x.guard_reason = x.guard.reason;
+  {
+    const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
+                                : x.through_linear ? TrainingModel{x.linear.model}
+                                                   : TrainingModel{x.identification.model};
+    x.model_input_gain = ModelInputGain(x, model, options.rknn.step,
+                                        x.controller_applied ? u_ctrl : r, apply, settled_w);
+    if (x.model_input_gain > kInputGainWarning) {
+      char buf[640];
+      std::snprintf(buf, sizeof buf,
+                    "the identified model amplifies a small difference of the input: a 20 ms "
+                    "bump shortly after switch-on moves the arm on the settled window by up to "
+                    "%.3g x the bump (model_input_gain): in motion this joint does not forget "
+                    "what it was given, so any small error of the model or of the controller "
+                    "grows instead of dying out, and a feed-forward of the reference cannot be "
+                    "accurate on it; the settled cut is limited by it (damp the arm, or close a "
+                    "loop on it)",
+                    x.model_input_gain);
+      x.gain_warning = buf;
+    }
+  }
   x.predicted = x.controller_applied ? pred_ctrl : pred_r;
   t0 = Clock::now();
   if (!x.controller_applied) x.saturated_samples = 0;

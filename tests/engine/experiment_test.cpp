@@ -86,6 +86,9 @@ TEST_F(PaperExperimentTest, BaselineFiguresMatchTheScenario) {
   EXPECT_NEAR(result_->reference_period_s, 1.0, 1e-6);
   EXPECT_LT(m["baseline_period_change_ratio"], 0.02);
   EXPECT_TRUE(result_->loop_warning.empty()) << result_->loop_warning;
+  // Its model forgets a small input difference before the settled window: no gain warning.
+  EXPECT_LT(m["model_input_gain"], 0.5);
+  EXPECT_TRUE(result_->gain_warning.empty()) << result_->gain_warning;
 }
 
 // Twice the backlash, more lost motion, 1.5 x the Coulomb friction, half the gear stiffness.
@@ -96,6 +99,29 @@ PlantParams SoftGear() {
   p.tau_C0 = 750.0;
   p.c_G = 4.47e6;
   return p;
+}
+
+// The soft gear in motion amplifies a small input difference (the plant 30 x, plant_test), and
+// the grey-box model fitted to it says so on the input the controller applies (measured: 50 x;
+// the paper's joint 0.02 x): the experiment warns that no feed-forward can be accurate there.
+TEST(LoopWarningTest, AJointThatAmplifiesASmallInputDifferenceIsNamed) {
+  auto plant = Plant::Create(SoftGear(), PlantOptions{});
+  ASSERT_TRUE(plant.ok());
+  ReferenceSpec ref;
+  ref.duration = 3.6;
+  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
+  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
+  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+  ExperimentOptions o;
+  o.structure = ExperimentStructure::kJoint;
+  o.rknn.optimizer.max_iterations = 20;  // compared only
+  o.threads = 2;
+  // The gain is measured on the input the controller applies (on u = r this model's is 0.84).
+  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  ASSERT_TRUE(x.ok()) << x.status().ToString();
+  std::printf("# model_input_gain %.3g\n", x->model_input_gain);
+  EXPECT_GT(Metrics(*x)["model_input_gain"], 2.0 * kInputGainWarning);
+  EXPECT_NE(x->gain_warning.find("cannot be accurate"), std::string::npos) << x->gain_warning;
 }
 
 // A soft, lightly damped gear with wide backlash: its loop's own 7 Hz motion is not locked to

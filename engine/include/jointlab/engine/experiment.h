@@ -97,6 +97,10 @@ struct ExperimentJoint {
 /// the reference to the next, above which an experiment warns (ExperimentResult::loop_warning).
 inline constexpr double kLoopWarningRatio = 0.25;
 
+/// The identified model's amplification of a small input difference after switch-on (see
+/// ExperimentResult::model_input_gain) above which an experiment warns (gain_warning).
+inline constexpr double kInputGainWarning = 1.0;
+
 /// Everything an experiment produced.
 struct ExperimentResult {
   double dt = 1e-3;                     ///< control period, s
@@ -136,6 +140,13 @@ struct ExperimentResult {
   double reference_period_s = 0.0;
   double baseline_period_change_deg = std::nan("");
   std::string loop_warning;  ///< set when that change is over kLoopWarningRatio of the error
+  /// How much the model the controller went through amplifies a small input difference: the
+  /// largest change of its output on the settled window per unit of a 20 ms bump (1e-5 deg)
+  /// added to the applied input at 0, 0.1, 0.2 or 0.3 s after switch-on (1; NaN if not run).
+  /// A joint that in motion does not forget what it was given (> 1) turns any small error of
+  /// the model or the network into a larger one, and a feed-forward cannot be accurate on it.
+  double model_input_gain = std::nan("");
+  std::string gain_warning;  ///< set when model_input_gain is over kInputGainWarning
   ControllerResult controller;
   std::vector<double>
       predicted;  ///< the model's own prediction of y on the applied u, rad (n samples)
