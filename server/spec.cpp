@@ -521,6 +521,12 @@ void CheckJobCost(const JobSpec& s) {
 
 void ValidateSemantics(const JobSpec& s) {
   if (s.type == JobType::kIdentify) Check(s.joint.Validate(), "rknn.joint");
+  // The race is the experiment's (against its grey-box candidates on the hold-out); an identify
+  // job stops its RKNN against the linear model's bar instead. Not silently ignored.
+  if (s.type == JobType::kIdentify && s.rknn.race_factor > 0)
+    throw SpecError{"rknn.race_factor",
+                    "applies to experiments only (an identify job stops its RKNN against the "
+                    "linear model's bar after its first stage)"};
   if (s.type == JobType::kExperiment) {
     // The experiment's joint is an angle: bounds in degrees.
     if (s.bounds.max_correction_mm > 0)

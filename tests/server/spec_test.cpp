@@ -40,6 +40,8 @@ TEST(SpecTest, FieldPathsInErrors) {
             "plant.control_period");
   EXPECT_EQ(ParseError(R"({"type":"simulate","plant":{"J_X":1}})").field(), "plant.J_X");
   EXPECT_EQ(ParseError(R"({"type":"walk"})").field(), "type");
+  EXPECT_EQ(ParseError(R"({"type":"identify","rknn":{"race_factor":4}})").field(),
+            "rknn.race_factor");
   EXPECT_EQ(ParseError(R"({"type":"simulate","colour":"red"})").field(), "colour");
   EXPECT_EQ(ParseError(R"({"type":"simulate","reference":{"kind":"sine","duration":0}})").field(),
             "reference.duration");
