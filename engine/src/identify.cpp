@@ -1,6 +1,7 @@
 #include "jointlab/engine/identify.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -230,6 +231,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
     // (their scratch is not shared); the choice below goes through them in order, as a serial
     // run would. Progress: the iterations of all of them together, reported one at a time.
     const int par = std::min(o.threads, o.restarts);
+    double parallel_wall = 0.0;  // s, of the initialisations run side by side
     std::vector<Eigen::VectorXd> starts(static_cast<size_t>(o.restarts));
     std::vector<Result<OptimizerReport>> reps(static_cast<size_t>(o.restarts),
                                               Status(StatusCode::kInternal, "not run"));
@@ -260,7 +262,10 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
                                                           o.emphasis, o.emphasis_knee));
         tasks.push_back([&, k] { run_restart(k, *objs[static_cast<size_t>(k)]); });
       }
+      const auto t0 = std::chrono::steady_clock::now();
       RunInParallel(tasks, par);
+      // Side by side, the initialisations' wall time is the section's, not their sum.
+      parallel_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
     for (int k = 0; k < o.restarts; ++k) {
       if (par <= 1) run_restart(k, windows);
@@ -275,7 +280,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
       }
       total.evaluations += rep->evaluations;
       total.evaluation_s += rep->evaluation_s;
-      total.wall_s += rep->wall_s;
+      if (par <= 1) total.wall_s += rep->wall_s;
       if (rep->cancelled) {
         best_report = *rep;
         break;
@@ -286,6 +291,7 @@ Result<IdentifyResult> Identify(const std::vector<double>& u_in, const std::vect
         if (!stop_reason.empty()) break;
       }
     }
+    total.wall_s += parallel_wall;
     theta = best_theta;
     if (trial < first && !best_report.cancelled && stop_reason.empty()) {
       // The chosen initialisation continues the first stage alone.
