@@ -49,11 +49,11 @@ TEST(MetricCatalogueTest, MetricNamesOfEachJobTypeComeFromIt) {
   // the linear model beside the RKNN and the hold-out RMS of both (35 -> 42), then the grey-box
   // model's four figures, which model was used, the saturated share and the controller attempts
   // (42 -> 49; simulate 3), then how the error on u = r changes from one period to the next
-  // (49 -> 51).
+  // (49 -> 51), then how much the model amplifies a small input difference (51 -> 52).
   EXPECT_EQ(MetricNames(JobType::kSimulate).size(), 3u);
   EXPECT_EQ(MetricNames(JobType::kIdentify).size(), 50u);
   EXPECT_EQ(MetricNames(JobType::kTrainController).size(), 10u);
-  EXPECT_EQ(MetricNames(JobType::kExperiment).size(), 51u);
+  EXPECT_EQ(MetricNames(JobType::kExperiment).size(), 52u);
   for (const std::string& n : MetricNames(JobType::kExperiment)) {
     ASSERT_NE(FindMetric(n), nullptr) << n;
     EXPECT_FALSE(Has(n, "_mm")) << n;  // experiments run on the simulated joint, in degrees
