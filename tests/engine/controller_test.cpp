@@ -190,8 +190,8 @@ TEST(OptimalInputTest, ASlowReferenceIsTrainedOnAsManyOfItsPeriodsAsThePapers) {
     EXPECT_TRUE(c.ok()) << c.status().ToString();
     return c.ok() ? c->trajectory_s : -1.0;
   };
-  EXPECT_NEAR(length(1.0, 3.5, o), 2.0, 1e-9);   // the paper's
-  EXPECT_NEAR(length(0.5, 5.0, o), 3.5, 0.02);   // 0.5 s + 1.5 periods of 2 s
+  EXPECT_NEAR(length(1.0, 3.5, o), 2.0, 1e-9);  // the paper's
+  EXPECT_NEAR(length(0.5, 5.0, o), 3.5, 0.02);  // 0.5 s + 1.5 periods of 2 s
   EXPECT_NEAR(length(0.8, 5.0, o), 2.375, 0.02);
   EXPECT_NEAR(length(0.5, 2.5, o), 2.5 - 0.002 * (o.preview + 1), 1e-9);  // the reference ends
   EXPECT_NEAR(length(0.05, 60.0, o), kTrajectoryStretch * o.trajectory_duration, 1e-9);

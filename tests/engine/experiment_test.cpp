@@ -101,23 +101,28 @@ PlantParams SoftGear() {
   return p;
 }
 
-// The soft gear in motion amplifies a small input difference (the plant 30 x, plant_test), and
-// the grey-box model fitted to it says so on the input the controller applies (measured: 50 x;
-// the paper's joint 0.02 x): the experiment warns that no feed-forward can be accurate there.
-TEST(LoopWarningTest, AJointThatAmplifiesASmallInputDifferenceIsNamed) {
+// The paper experiment on the soft gear (the paper's sine, 3.5 s and its preview) with options o.
+Result<ExperimentResult> SoftGearExperiment(const ExperimentOptions& o) {
   auto plant = Plant::Create(SoftGear(), PlantOptions{});
-  ASSERT_TRUE(plant.ok());
+  if (!plant.ok()) return plant.status();
   ReferenceSpec ref;
   ref.duration = 3.6;
   const std::vector<double> r_long = *SampleReference(ref, 1e-3);
   const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
   const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
+  return RunExperiment(*plant, r, pre, nullptr, o);
+}
+
+// The soft gear in motion amplifies a small input difference (the plant 30 x, plant_test), and
+// the grey-box model fitted to it says so on the input the controller applies (measured: 50 x;
+// the paper's joint 0.02 x): the experiment warns that no feed-forward can be accurate there.
+TEST(LoopWarningTest, AJointThatAmplifiesASmallInputDifferenceIsNamed) {
   ExperimentOptions o;
   o.structure = ExperimentStructure::kJoint;
   o.rknn.optimizer.max_iterations = 20;  // compared only
   o.threads = 2;
   // The gain is measured on the input the controller applies (on u = r this model's is 0.84).
-  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  auto x = SoftGearExperiment(o);
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   std::printf("# model_input_gain %.3g\n", x->model_input_gain);
   EXPECT_GT(Metrics(*x)["model_input_gain"], 2.0 * kInputGainWarning);
@@ -129,19 +134,12 @@ TEST(LoopWarningTest, AJointThatAmplifiesASmallInputDifferenceIsNamed) {
 // says that a feed-forward cannot cancel that part (the figures come from the baseline alone,
 // so the cheapest training will do).
 TEST(LoopWarningTest, AJointWhoseErrorIsNotPeriodicWithTheReferenceIsNamed) {
-  auto plant = Plant::Create(SoftGear(), PlantOptions{});
-  ASSERT_TRUE(plant.ok());
-  ReferenceSpec ref;
-  ref.duration = 3.6;
-  const std::vector<double> r_long = *SampleReference(ref, 1e-3);
-  const std::vector<double> r(r_long.begin(), r_long.begin() + 3500);
-  const std::vector<double> pre(r_long.begin() + 3500, r_long.end());
   ExperimentOptions o;
   o.structure = ExperimentStructure::kLinear;
   o.linear_order = 2;
   o.controller.training = ControllerTraining::kCost;
   o.controller.optimizer.max_iterations = 5;
-  auto x = RunExperiment(*plant, r, pre, nullptr, o);
+  auto x = SoftGearExperiment(o);
   ASSERT_TRUE(x.ok()) << x.status().ToString();
   auto m = Metrics(*x);
   EXPECT_NEAR(x->reference_period_s, 1.0, 1e-6);
