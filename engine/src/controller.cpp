@@ -235,15 +235,19 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
                            "reaches past the reference: N4 * step must be shorter than it");
   // A slow reference: as many of its periods after the washout as the paper's trajectory holds
   // of its own, within the reference (and its preview) and kTrajectoryStretch x the duration.
-  if (o.trajectory_periods > 0.0) {
-    double ms_all = 0.0, msd_all = 0.0;
-    for (size_t k = 0; k + 1 < r.size(); ++k) {
-      ms_all += r[k] * r[k];
+  // RMS frequency of r's first `count` samples, Hz (0 for a constant one, -1 for zeros).
+  auto rms_frequency = [&](size_t count) {
+    double ms = 0.0, msd = 0.0;
+    for (size_t k = 0; k < count; ++k) {
+      ms += r[k] * r[k];
       const double d = (r[k + 1] - r[k]) / c.step;
-      msd_all += d * d;
+      msd += d * d;
     }
-    if (ms_all > 0.0 && msd_all > 0.0) {
-      const double f_ref = std::sqrt(msd_all / ms_all) / (2.0 * kPi);
+    return ms > 0.0 ? std::sqrt(msd / ms) / (2.0 * kPi) : -1.0;
+  };
+  if (o.trajectory_periods > 0.0) {
+    const double f_ref = rms_frequency(r.size() - 1);
+    if (f_ref > 0.0) {
       const double want = o.washout + o.trajectory_periods / f_ref;
       // Within a quarter period the trajectory stays as it is: the RMS frequency of a reference
       // that does not hold whole periods is off by a few per cent (the paper's sine over its 3.5
@@ -260,14 +264,10 @@ Result<ControllerResult> TrainController(const TrainingModel& model,
   res.trajectory_s = static_cast<double>(L) * c.step;
   const size_t need = static_cast<size_t>(L + o.preview);
   r.resize(need, r.back());
-  double peak = 0.0, ms = 0.0, msd = 0.0;
-  for (size_t k = 0; k < static_cast<size_t>(L); ++k) {
-    peak = std::max(peak, std::fabs(r[k]));
-    ms += r[k] * r[k];
-    const double d = (r[k + 1] - r[k]) / c.step;
-    msd += d * d;
-  }
-  const double f_mean = ms > 0 ? std::sqrt(msd / ms) / (2.0 * kPi) : 1.0;
+  double peak = 0.0;
+  for (size_t k = 0; k < static_cast<size_t>(L); ++k) peak = std::max(peak, std::fabs(r[k]));
+  const double f_traj = rms_frequency(static_cast<size_t>(L));
+  const double f_mean = f_traj >= 0.0 ? f_traj : 1.0;
   std::vector<ControllerTrajectory> set;
   const int washout = static_cast<int>(std::lround(o.washout / c.step));
   auto scaled = [&](std::vector<double> v, double w) {

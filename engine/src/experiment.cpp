@@ -404,6 +404,14 @@ std::vector<double> PredictFromRest(const ExperimentResult& x, const TrainingMod
   return y;
 }
 
+// The model the controller is trained through (x.through_joint, x.through_linear, else the
+// RKNN).
+TrainingModel ChosenModel(const ExperimentResult& x) {
+  return x.through_joint    ? TrainingModel{x.joint.model}
+         : x.through_linear ? TrainingModel{x.linear.model}
+                            : TrainingModel{x.identification.model};
+}
+
 // ExperimentResult::model_input_gain: the model's response on the settled window to a 20 ms bump
 // of 1e-5 deg on input u, placed 0, 0.1, 0.2 and 0.3 s after switch-on (before the window),
 // per unit of the bump; NaN where no bump fits before the window.
@@ -650,9 +658,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
     if (attempt > 0 && !std::isfinite(ranked[attempt].first)) break;
     x.through_joint = kind == kJointModel;
     x.through_linear = kind == kLinearModel;
-    const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
-                                : x.through_linear ? TrainingModel{x.linear.model}
-                                                   : TrainingModel{x.identification.model};
+    const TrainingModel model = ChosenModel(x);
     // Phase 2b: the controller, trained through the model on the reference (from its start).
     // The model's own error on the hold-out (rad) tells the training where the network, not
     // the model, limits the tracking (ControllerOptions::sharpen_factor).
@@ -724,9 +730,7 @@ Result<ExperimentResult> RunExperiment(const Plant& plant, const std::vector<dou
   x.controller_applied = x.guard.applied;
   x.guard_reason = x.guard.reason;
   {
-    const TrainingModel model = x.through_joint    ? TrainingModel{x.joint.model}
-                                : x.through_linear ? TrainingModel{x.linear.model}
-                                                   : TrainingModel{x.identification.model};
+    const TrainingModel model = ChosenModel(x);
     x.model_input_gain = ModelInputGain(x, model, options.rknn.step,
                                         x.controller_applied ? u_ctrl : r, apply, settled_w);
     if (x.model_input_gain > kInputGainWarning) {

@@ -57,11 +57,11 @@ enum class ControllerTraining {
                   ///< fine-tuned by cost (7)
 };
 
-/// Training settings (spec section `controller`).
 /// The longest training trajectory ControllerOptions::trajectory_periods may ask, as a multiple
 /// of trajectory_duration.
 inline constexpr double kTrajectoryStretch = 4.0;
 
+/// Training settings (spec section `controller`).
 struct ControllerOptions {
   int preview = 40;  ///< N4, 1..1000; preview * model step (80 ms) covers the loop's lag
   int hidden = 16;   ///< 1..512
