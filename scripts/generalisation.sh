@@ -3,7 +3,7 @@
 # each run's settled cut (`improvement`, %) and settled max (deg), one line per joint or sine:
 # the figures of the README's "How firm these figures are".
 #   scripts/generalisation.sh [--controller 'JSON fields'] [--rknn 'JSON fields'] [--seeds "1 2 3 4"]
-#                             [joints|sines|all]
+#                             [joints|sines|untuned|all]
 # --controller adds fields to the spec's controller section (e.g. '"distill_starts": 1'), --rknn
 # to its rknn section (e.g. '"joint_lost_motion": "off"').
 # Needs a built ./build/jointlab (or JOINTLAB=path) and python3.
@@ -18,7 +18,7 @@ while [ $# -gt 0 ]; do
     --controller) ctl="$2"; shift 2 ;;
     --rknn) rk="$2"; shift 2 ;;
     --seeds) seeds="$2"; shift 2 ;;
-    joints|sines|all) what="$1"; shift ;;
+    joints|sines|untuned|all) what="$1"; shift ;;
     *) echo "generalisation: unknown argument '$1'" >&2; exit 2 ;;
   esac
 done
@@ -32,6 +32,23 @@ joints=(
   'printed, 0.6 Hz|"plant":{"stiffness":"printed","phi_LM":0.45e-3},"reference":{"kind":"sine","frequency_hz":0.6}'
   'soft gear|"plant":{"phi_B":0.30e-3,"phi_LM":0.44e-3,"tau_C0":750,"c_G":4.47e6}'
 )
+# Joints no default was tuned on (the README's second table).
+untuned=(
+  'phi_B 0.05e-3|"plant":{"phi_B":0.05e-3}'
+  'phi_B .25 phi_LM .35|"plant":{"phi_B":0.25e-3,"phi_LM":0.35e-3}'
+  'phi_B .05 phi_LM .2|"plant":{"phi_B":0.05e-3,"phi_LM":0.2e-3,"tau_E0":216}'
+  'tau_E0 300|"plant":{"tau_E0":300}'
+  'c_G 6e6|"plant":{"c_G":6e6}'
+  'stiff gear|"plant":{"c_G":12e6,"c_LM":2e6}'
+  'tau_C0 700 R_G 500|"plant":{"tau_C0":700,"R_G":500}'
+  'printed, 1 Hz|"plant":{"stiffness":"printed"}'
+  'J_A 1500|"plant":{"J_A":1500}'
+  'J_A 800|"plant":{"J_A":800}'
+  'friction x2, 0.7/1.5|"plant":{"tau_C0":1000,"R_G":1528},"reference":{"kind":"sine","amplitude_deg":0.7,"frequency_hz":1.5}'
+  'phi_LM .5, continuous|"plant":{"phi_LM":0.5e-3,"tau_E0":504}'
+  'phi_LM .6, continuous|"plant":{"phi_LM":0.6e-3,"tau_E0":648}'
+  'phi_LM .6 alone|"plant":{"phi_LM":0.6e-3}'
+)
 sines=()
 for a_f in 0.3:0.5 0.3:1.0 0.3:2.0 0.5:0.5 0.5:2.0 0.7:0.8 0.7:1.5 1.0:0.5 1.0:1.0 1.0:2.0; do
   a="${a_f%%:*}"; f="${a_f##*:}"
@@ -41,6 +58,7 @@ cases=()
 case "$what" in
   joints) cases=("${joints[@]}") ;;
   sines) cases=("${sines[@]}") ;;
+  untuned) cases=("${untuned[@]}") ;;
   all) cases=("${joints[@]}" "${sines[@]}") ;;
 esac
 
