@@ -6,7 +6,8 @@ add_library(jointlab_api STATIC
   api.cpp
   ci_reports.cpp
   codecs.cpp
-  dataset_codecs.cpp
+  dataset_csv.cpp
+  dataset_json.cpp
   dataset_handlers.cpp
   events.cpp
   errors.cpp
